@@ -1,0 +1,183 @@
+"""Standard MIDI Files in and out: the song's conductor information as a TempoMap.
+
+Parsing is mido's; this module decides what the events mean for the timeline
+(merging tracks, defaults, conflicts, text decoding) and turns every failure
+into one :class:`MidiFileError` that names the file and the byte offset.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .timeline import Marker, TempoMap, TimelineError
+
+MAX_MIDI_BYTES = 64 * 1024 * 1024
+GROUPING_PREFIX = "rehearse:grouping "
+
+
+class MidiFileError(TimelineError):
+    """A MIDI file that cannot be read as a song: names the file and the byte offset."""
+
+
+def decode_text(text: str) -> str:
+    """Meta text as written: UTF-8 where it is valid UTF-8, Latin-1 otherwise; NULs stripped.
+
+    mido hands meta text over decoded as Latin-1, which maps every byte to one
+    character, so encoding it back recovers the file's bytes exactly.
+    """
+    raw = text.encode("latin-1", errors="replace")
+    try:
+        out = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        out = raw.decode("latin-1")
+    return out.replace("\x00", "").strip()
+
+
+@dataclass(frozen=True)
+class SongFile:
+    """What a MIDI file holds for rehearse: its timeline, format and track names."""
+
+    tempo_map: TempoMap
+    midi_type: int
+    track_names: tuple[str, ...]
+    has_meter_event: bool
+
+
+def _read_mido(data: bytes, name: str):
+    import mido
+
+    buf = io.BytesIO(data)
+    try:
+        return mido.MidiFile(file=buf, clip=True)
+    except EOFError:
+        raise MidiFileError(f"{name}: truncated at byte {buf.tell()} of {len(data)}: the file ends inside a chunk") from None
+    except Exception as exc:  # mido raises many kinds for damaged data
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MidiFileError(f"{name}: unreadable MIDI data near byte {buf.tell()}: {reason}") from None
+
+
+def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] | None = None,
+                    grouping: tuple[int, ...] = ()) -> SongFile:
+    """Read a Standard MIDI File's bytes (type 0 or 1) into a :class:`SongFile`.
+
+    ``meter`` replaces every time signature in the file (for songs such as a
+    7/8 click that carry no FF 58 event); ``grouping`` sets how its beats pulse.
+    """
+    if len(data) > MAX_MIDI_BYTES:
+        raise MidiFileError(f"{name}: {len(data)} bytes is larger than any song ({MAX_MIDI_BYTES} bytes at most)")
+    if data[:4] != b"MThd":
+        raise MidiFileError(f"{name}: not a Standard MIDI File (no 'MThd' header at byte 0)")
+    mid = _read_mido(data, name)
+    if mid.type == 2:
+        raise MidiFileError(f"{name}: MIDI type 2 (independent sequences) has no single timeline; "
+                            "export the song as type 0 or 1")
+    if mid.type not in (0, 1):
+        raise MidiFileError(f"{name}: unknown MIDI file type {mid.type} at byte 8 (expected 0 or 1)")
+    tpb = mid.ticks_per_beat
+    if tpb <= 0:
+        raise MidiFileError(f"{name}: SMPTE time division at byte 12 is not supported; "
+                            "export with ticks per quarter note")
+    tempos: list[tuple[int, float]] = []
+    meters: list[tuple[int, int, int, tuple[int, ...]]] = []
+    markers: list[Marker] = []
+    names: list[str] = []
+    groupings: dict[int, tuple[int, ...]] = {}
+    end_tick = 0
+    for track in mid.tracks:
+        tick = 0
+        track_name = ""
+        for msg in track:
+            tick += msg.time
+            if msg.type == "set_tempo":
+                tempos.append((tick, float(msg.tempo)))
+            elif msg.type == "time_signature":
+                meters.append((tick, msg.numerator, msg.denominator, ()))
+            elif msg.type == "marker":
+                markers.append(Marker("marker", decode_text(msg.text), tick))
+            elif msg.type == "cue_marker":
+                markers.append(Marker("cue", decode_text(msg.text), tick))
+            elif msg.type == "track_name" and not track_name:
+                track_name = decode_text(msg.name)
+            elif msg.type == "text" and msg.text.startswith(GROUPING_PREFIX):
+                try:
+                    groupings[tick] = tuple(int(g) for g in msg.text[len(GROUPING_PREFIX):].split("+"))
+                except ValueError:
+                    pass
+        end_tick = max(end_tick, tick)
+        names.append(track_name)
+    warnings: list[str] = []
+    has_meter = bool(meters)
+    if meter is not None:
+        meters = [(0, meter[0], meter[1], grouping)]
+    else:
+        meters = [(t, n, d, groupings.get(t, ())) for t, n, d, _ in meters]
+        if not has_meter:
+            warnings.append(f"{name}: no time signature (FF 58) event: reading it as 4/4; "
+                            "pass --meter A/B if the song is in another meter")
+    try:
+        tm = TempoMap.from_events(tpb, tempos, meters, markers, end_tick, 0.0, source=str(name), warnings=warnings)
+    except TimelineError as exc:
+        raise MidiFileError(f"{name}: {exc}") from None
+    return SongFile(tm, mid.type, tuple(names), has_meter)
+
+
+def read_song(path: str | os.PathLike, meter: tuple[int, int] | None = None, grouping: tuple[int, ...] = ()) -> SongFile:
+    """Read a MIDI file from disk; see :func:`song_from_bytes`."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_MIDI_BYTES:
+            raise MidiFileError(f"{p}: {size} bytes is larger than any song ({MAX_MIDI_BYTES} bytes at most)")
+        data = p.read_bytes()
+    except OSError as exc:
+        raise MidiFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    return song_from_bytes(data, str(p), meter, grouping)
+
+
+def read_tempo_map(path: str | os.PathLike, meter: tuple[int, int] | None = None,
+                   grouping: tuple[int, ...] = ()) -> TempoMap:
+    """The TempoMap of a MIDI file."""
+    return read_song(path, meter, grouping).tempo_map
+
+
+def conductor_bytes(tm: TempoMap, track_name: str = "Conductor (rehearse)") -> bytes:
+    """A type-1 MIDI file with one conductor track: tempo, meter, markers, end of track.
+
+    Tempos are written in whole microseconds per quarter (the SMF's resolution);
+    meter groupings that differ from the default travel as text events
+    (``rehearse:grouping 2+2+3``) that other programs ignore.
+    """
+    import mido
+
+    events: list[tuple[int, int, object]] = []
+    for t in tm.tempos:
+        events.append((t.tick, 0, mido.MetaMessage("set_tempo", tempo=int(round(t.us_per_quarter)))))
+    from .timeline import default_grouping
+
+    for m in tm.meters:
+        events.append((m.tick, 1, mido.MetaMessage("time_signature", numerator=m.numerator, denominator=m.denominator,
+                                                   clocks_per_click=24, notated_32nd_notes_per_beat=8)))
+        if m.grouping != default_grouping(m.numerator, m.denominator):
+            text = GROUPING_PREFIX + "+".join(map(str, m.grouping))
+            events.append((m.tick, 2, mido.MetaMessage("text", text=text)))
+    for k in tm.markers:
+        # Encode as UTF-8 bytes carried through mido's Latin-1 text path.
+        text = k.text.encode("utf-8").decode("latin-1")
+        kind = "marker" if k.kind == "marker" else "cue_marker"
+        events.append((k.tick, 3, mido.MetaMessage(kind, text=text)))
+    events.sort(key=lambda e: (e[0], e[1]))
+    track = mido.MidiTrack()
+    track.append(mido.MetaMessage("track_name", name=track_name))
+    now = 0
+    for tick, _, msg in events:
+        track.append(msg.copy(time=tick - now))
+        now = tick
+    track.append(mido.MetaMessage("end_of_track", time=max(0, tm.end_tick - now)))
+    mid = mido.MidiFile(type=1, ticks_per_beat=tm.ticks_per_beat)
+    mid.tracks.append(track)
+    buf = io.BytesIO()
+    mid.save(file=buf)
+    return buf.getvalue()

@@ -1,0 +1,645 @@
+"""The song's musical time: tempo changes, meter changes, markers and measures.
+
+A :class:`TempoMap` converts between seconds, MIDI ticks, beats (quarter notes)
+and (measure, beat).  Everything a person authors in rehearse is addressed in
+measures and beats; seconds only appear at the edges.
+
+Conventions
+-----------
+* ``ticks`` count MIDI ticks from the start of the song (tick 0), as floats so
+  that positions between ticks can be expressed.
+* ``beats`` (in :meth:`TempoMap.beats_to_seconds`) are quarter notes, as in MIDI.
+* ``measure`` is 1-based; ``beat`` inside a measure is 1-based and counted in
+  the meter's own unit (eighth notes in 6/8), with a fractional part.
+* Times before the song (count-in) and after its last measure are extrapolated
+  with the first and last tempo and meter, so measure 0 is the measure before
+  measure 1.
+* ``offset_s`` is the time of tick 0 on the clock (0 for MIDI files; the
+  position of the first downbeat for songs that exist only as audio).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from ..errors import RehearseError
+
+DEFAULT_US_PER_QUARTER = 500_000.0  # 120 bpm, the SMF default
+DEFAULT_METER = (4, 4)
+
+
+class TimelineError(RehearseError, ValueError):
+    """A tempo map that cannot be built, or a position outside what it can express."""
+
+
+def default_grouping(numerator: int, denominator: int) -> tuple[int, ...]:
+    """How the beats of a measure group into pulses when nobody says otherwise.
+
+    Compound meters (6/8, 9/8, 12/8: numerator a multiple of 3 above 3) pulse in
+    threes; 5 and 7 eighths take the common 2+3 and 2+2+3; everything else has
+    a pulse on every beat.
+    """
+    if numerator > 3 and numerator % 3 == 0:
+        return (3,) * (numerator // 3)
+    if denominator >= 8 and numerator == 5:
+        return (2, 3)
+    if denominator >= 8 and numerator == 7:
+        return (2, 2, 3)
+    return (1,) * numerator
+
+
+def parse_meter(text: str) -> tuple[int, int]:
+    """Parse ``"7/8"`` into ``(7, 8)``; the denominator must be a power of two."""
+    try:
+        num_s, den_s = text.strip().split("/")
+        num, den = int(num_s), int(den_s)
+    except ValueError:
+        raise TimelineError(f"meter {text!r}: expected NUMERATOR/DENOMINATOR such as 4/4 or 7/8") from None
+    if not 1 <= num <= 255:
+        raise TimelineError(f"meter {text!r}: numerator must be 1..255")
+    if den < 1 or den > 256 or den & (den - 1):
+        raise TimelineError(f"meter {text!r}: denominator must be a power of two (1..256)")
+    return num, den
+
+
+def parse_grouping(text: str, numerator: int | None = None) -> tuple[int, ...]:
+    """Parse ``"2+2+3"``; when ``numerator`` is given the groups must add up to it."""
+    try:
+        groups = tuple(int(g) for g in text.strip().split("+"))
+    except ValueError:
+        raise TimelineError(f"grouping {text!r}: expected beats per pulse joined by '+', such as 2+2+3") from None
+    if not groups or any(g < 1 for g in groups):
+        raise TimelineError(f"grouping {text!r}: every group needs at least one beat")
+    if numerator is not None and sum(groups) != numerator:
+        raise TimelineError(f"grouping {text!r} adds up to {sum(groups)} beats, the meter has {numerator}")
+    return groups
+
+
+@dataclass(frozen=True)
+class Tempo:
+    """A tempo change at ``tick``: microseconds per quarter note (MIDI FF 51)."""
+
+    tick: int
+    us_per_quarter: float
+
+    @property
+    def bpm(self) -> float:
+        return 60_000_000.0 / self.us_per_quarter
+
+
+@dataclass(frozen=True)
+class Meter:
+    """A meter (time signature, MIDI FF 58) starting a new measure at ``tick``."""
+
+    tick: int
+    numerator: int
+    denominator: int
+    grouping: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.grouping:
+            object.__setattr__(self, "grouping", default_grouping(self.numerator, self.denominator))
+        elif sum(self.grouping) != self.numerator:
+            raise TimelineError(
+                f"meter {self.numerator}/{self.denominator} at tick {self.tick}: grouping "
+                f"{'+'.join(map(str, self.grouping))} does not add up to {self.numerator}"
+            )
+
+    @property
+    def text(self) -> str:
+        return f"{self.numerator}/{self.denominator}"
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A control signal of the song: a marker (FF 06) or cue point (FF 07)."""
+
+    kind: str  # "marker" | "cue"
+    text: str
+    tick: int
+
+
+@dataclass(frozen=True)
+class Measure:
+    """One measure: ``index`` is 1-based; times in seconds; ``bpm`` at its start."""
+
+    index: int
+    start_tick: float
+    length_ticks: float
+    start_s: float
+    duration_s: float
+    numerator: int
+    denominator: int
+    grouping: tuple[int, ...]
+    bpm: float
+    short: bool = False  # a meter change closed it before its full length
+
+
+def _as_array(x: float | Sequence[float] | np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def _unwrap(result: np.ndarray, like: object) -> np.ndarray | float:
+    if np.ndim(like) == 0:
+        return float(result)
+    return result
+
+
+@dataclass(frozen=True, eq=False)
+class TempoMap:
+    """Tempo, meter and markers of one song, and conversions between its clocks.
+
+    Build one with :meth:`from_events` (which applies the SMF defaults and
+    resolves conflicts), :meth:`constant`, or the readers in
+    :mod:`rehearse.music.midifile` and :mod:`rehearse.music.tempofile`.
+    """
+
+    ticks_per_beat: int
+    tempos: tuple[Tempo, ...]
+    meters: tuple[Meter, ...]
+    markers: tuple[Marker, ...] = ()
+    end_tick: int = 0
+    offset_s: float = 0.0
+    source: str = ""
+    warnings: tuple[str, ...] = field(default=(), compare=False)
+
+    # -- construction -------------------------------------------------------------
+
+    def __post_init__(self) -> None:
+        if self.ticks_per_beat <= 0:
+            raise TimelineError(f"ticks per beat must be positive, got {self.ticks_per_beat}")
+        if not self.tempos or self.tempos[0].tick != 0:
+            raise TimelineError("a tempo map needs a tempo at tick 0 (use TempoMap.from_events for defaults)")
+        if not self.meters or self.meters[0].tick != 0:
+            raise TimelineError("a tempo map needs a meter at tick 0 (use TempoMap.from_events for defaults)")
+        for a, b in zip(self.tempos, self.tempos[1:]):
+            if b.tick <= a.tick:
+                raise TimelineError(f"tempo changes must have increasing ticks (tick {b.tick} after {a.tick})")
+        for a, b in zip(self.meters, self.meters[1:]):
+            if b.tick <= a.tick:
+                raise TimelineError(f"meter changes must have increasing ticks (tick {b.tick} after {a.tick})")
+        for t in self.tempos:
+            if not (np.isfinite(t.us_per_quarter) and 1.0 <= t.us_per_quarter <= 2**24):
+                raise TimelineError(f"tempo at tick {t.tick}: {t.us_per_quarter} µs per quarter is out of range")
+        if not np.isfinite(self.offset_s):
+            raise TimelineError("offset must be a finite number of seconds")
+        self._build_tempo_arrays()
+        self._build_measure_arrays()
+
+    @classmethod
+    def from_events(
+        cls,
+        ticks_per_beat: int,
+        tempos: Iterable[tuple[int, float]] = (),
+        meters: Iterable[tuple[int, int, int] | tuple[int, int, int, tuple[int, ...]]] = (),
+        markers: Iterable[Marker] = (),
+        end_tick: int = 0,
+        offset_s: float = 0.0,
+        source: str = "",
+        warnings: Iterable[str] = (),
+    ) -> "TempoMap":
+        """Build a map from raw events in file order, as a MIDI file holds them.
+
+        120 bpm and 4/4 apply until the first event.  Two *different* events of
+        one kind at one tick: the last one wins, with a warning.  A repeated
+        identical meter that falls on a measure boundary is dropped (it changes
+        nothing); one that falls inside a measure still starts a new measure.
+        """
+        notes = list(warnings)
+        by_tick: dict[int, float] = {}
+        for tick, us in tempos:
+            tick = int(tick)
+            if tick < 0:
+                raise TimelineError(f"tempo at negative tick {tick}")
+            if tick in by_tick and by_tick[tick] != us:
+                notes.append(
+                    f"two tempos at tick {tick} ({60e6 / by_tick[tick]:.3f} and {60e6 / us:.3f} bpm): "
+                    f"the last one, {60e6 / us:.3f} bpm, wins"
+                )
+            by_tick[tick] = float(us)
+        by_tick.setdefault(0, DEFAULT_US_PER_QUARTER)
+        tempo_list: list[Tempo] = []
+        for tick in sorted(by_tick):
+            if tempo_list and tempo_list[-1].us_per_quarter == by_tick[tick]:
+                continue  # a repeated tempo changes nothing
+            tempo_list.append(Tempo(tick, by_tick[tick]))
+
+        meter_by_tick: dict[int, Meter] = {}
+        for m in meters:
+            tick, num, den = int(m[0]), int(m[1]), int(m[2])
+            grouping = tuple(m[3]) if len(m) > 3 else ()  # type: ignore[misc]
+            if tick < 0:
+                raise TimelineError(f"meter at negative tick {tick}")
+            if num < 1 or den < 1:
+                raise TimelineError(f"meter {num}/{den} at tick {tick} is not a meter")
+            new = Meter(tick, num, den, grouping)
+            old = meter_by_tick.get(tick)
+            if old is not None and (old.numerator, old.denominator, old.grouping) != (num, den, new.grouping):
+                notes.append(f"two meters at tick {tick} ({old.text} and {new.text}): the last one, {new.text}, wins")
+            meter_by_tick[tick] = new
+        meter_by_tick.setdefault(0, Meter(0, *DEFAULT_METER))
+        meter_list: list[Meter] = []
+        for tick in sorted(meter_by_tick):
+            m = meter_by_tick[tick]
+            if meter_list:
+                prev = meter_list[-1]
+                same = (prev.numerator, prev.denominator, prev.grouping) == (m.numerator, m.denominator, m.grouping)
+                full = Fraction(4 * ticks_per_beat * prev.numerator, prev.denominator)
+                if same and (tick - prev.tick) % full == 0:
+                    continue
+            meter_list.append(m)
+        marker_list = sorted(markers, key=lambda mk: mk.tick)
+        last = max([end_tick, *(t.tick for t in tempo_list), *(m.tick for m in meter_list), *(k.tick for k in marker_list)])
+        return cls(
+            ticks_per_beat=int(ticks_per_beat),
+            tempos=tuple(tempo_list),
+            meters=tuple(meter_list),
+            markers=tuple(marker_list),
+            end_tick=int(last),
+            offset_s=float(offset_s),
+            source=source,
+            warnings=tuple(notes),
+        )
+
+    @classmethod
+    def constant(
+        cls,
+        bpm: float,
+        meter: tuple[int, int] = DEFAULT_METER,
+        measures: int = 16,
+        offset_s: float = 0.0,
+        grouping: tuple[int, ...] = (),
+        ticks_per_beat: int = 960,
+        source: str = "",
+    ) -> "TempoMap":
+        """A map of ``measures`` measures at one tempo and meter.
+
+        ``bpm`` counts quarter notes per minute, as MIDI does.
+        """
+        if not (np.isfinite(bpm) and bpm > 0):
+            raise TimelineError(f"bpm must be a positive number, got {bpm}")
+        if measures < 1:
+            raise TimelineError(f"a song needs at least one measure, got {measures}")
+        num, den = meter
+        length = Fraction(4 * ticks_per_beat * num, den)
+        return cls.from_events(
+            ticks_per_beat,
+            tempos=[(0, 60e6 / bpm)],
+            meters=[(0, num, den, grouping)],
+            end_tick=int(length * measures),
+            offset_s=offset_s,
+            source=source,
+        )
+
+    # -- derived arrays -----------------------------------------------------------
+
+    def _build_tempo_arrays(self) -> None:
+        ticks = np.array([t.tick for t in self.tempos], dtype=np.float64)
+        spt = np.array([t.us_per_quarter for t in self.tempos], dtype=np.float64) / (1e6 * self.ticks_per_beat)
+        secs = np.empty_like(ticks)
+        secs[0] = self.offset_s
+        if len(ticks) > 1:
+            secs[1:] = self.offset_s + np.cumsum(np.diff(ticks) * spt[:-1])
+        object.__setattr__(self, "_tempo_ticks", ticks)
+        object.__setattr__(self, "_tempo_secs", secs)
+        object.__setattr__(self, "_sec_per_tick", spt)
+
+    def _build_measure_arrays(self) -> None:
+        starts: list[float] = []
+        lengths: list[float] = []
+        full: list[float] = []
+        meter_idx: list[int] = []
+        notes = list(self.warnings)
+        tpb = self.ticks_per_beat
+        for i, m in enumerate(self.meters):
+            length = 4.0 * tpb * m.numerator / m.denominator
+            stop = self.meters[i + 1].tick if i + 1 < len(self.meters) else None
+            t = float(m.tick)
+            while True:
+                if stop is None:
+                    if starts and t >= self.end_tick and meter_idx[-1] == i:
+                        break
+                elif t >= stop:
+                    break
+                this = length
+                if stop is not None and t + length > stop + 1e-9:
+                    this = stop - t
+                    notes.append(
+                        f"meter change to {self.meters[i + 1].text} at tick {stop} falls inside measure "
+                        f"{len(starts) + 1}: that measure closes short ({this / (4.0 * tpb / m.denominator):g} "
+                        f"of {m.numerator} beats)"
+                    )
+                starts.append(t)
+                lengths.append(this)
+                full.append(length)
+                meter_idx.append(i)
+                t += length
+                if stop is None and t >= self.end_tick:
+                    break
+        starts_a = np.array(starts)
+        object.__setattr__(self, "_m_start", starts_a)
+        object.__setattr__(self, "_m_len", np.array(lengths))
+        object.__setattr__(self, "_m_full", np.array(full))
+        object.__setattr__(self, "_m_meter", np.array(meter_idx, dtype=np.int64))
+        num = np.array([self.meters[j].numerator for j in meter_idx], dtype=np.float64)
+        object.__setattr__(self, "_m_beat", np.array(full) / num)
+        object.__setattr__(self, "warnings", tuple(notes))
+
+    # -- basic conversions -------------------------------------------------------
+
+    def ticks_to_seconds(self, ticks: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
+        """Seconds on the clock at the given ticks (vectorised)."""
+        tk = _as_array(ticks)
+        idx = np.searchsorted(self._tempo_ticks, tk, side="right") - 1
+        idx = np.maximum(idx, 0)
+        out = self._tempo_secs[idx] + (tk - self._tempo_ticks[idx]) * self._sec_per_tick[idx]
+        return _unwrap(out, ticks)
+
+    def seconds_to_ticks(self, seconds: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
+        """Ticks (fractional) at the given seconds on the clock (vectorised)."""
+        s = _as_array(seconds)
+        idx = np.searchsorted(self._tempo_secs, s, side="right") - 1
+        idx = np.maximum(idx, 0)
+        out = self._tempo_ticks[idx] + (s - self._tempo_secs[idx]) / self._sec_per_tick[idx]
+        return _unwrap(out, seconds)
+
+    def beats_to_seconds(self, beats: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
+        """Seconds at positions counted in quarter notes from tick 0."""
+        return _unwrap(np.asarray(self.ticks_to_seconds(_as_array(beats) * self.ticks_per_beat)), beats)
+
+    def seconds_to_beats(self, seconds: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
+        """Quarter notes from tick 0 at the given seconds."""
+        return _unwrap(np.asarray(self.seconds_to_ticks(seconds)) / self.ticks_per_beat, seconds)
+
+    # -- measures ---------------------------------------------------------------
+
+    @property
+    def measure_count(self) -> int:
+        """Number of measures of the song (to the end of its last event)."""
+        return len(self._m_start)
+
+    def ticks_to_measure_beat(self, ticks: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(measure, beat) at ``ticks``: measure 1-based int, beat 1-based float in the meter's unit."""
+        tk = _as_array(ticks)
+        starts = self._m_start
+        n = len(starts)
+        idx = np.searchsorted(starts, tk, side="right") - 1
+        before = idx < 0
+        last = idx >= n - 1
+        idx_c = np.clip(idx, 0, n - 1)
+        start = starts[idx_c]
+        measure = idx_c + 1
+        beat_ticks = self._m_beat[idx_c]
+        if np.any(before):
+            full0 = self._m_full[0]
+            k = np.floor(tk[before] / full0)
+            start = np.where(before, 0.0, start)
+            start[before] = k * full0
+            measure = measure.copy()
+            measure[before] = (1 + k).astype(np.int64)
+        if np.any(last):
+            full_l = self._m_full[-1]
+            k = np.floor((tk[last] - starts[-1]) / full_l)
+            start = np.array(start, copy=True)
+            start[last] = starts[-1] + k * full_l
+            measure = np.array(measure, copy=True)
+            measure[last] = (n + k).astype(np.int64)
+        beat = 1.0 + (tk - start) / beat_ticks
+        if np.ndim(ticks) == 0:
+            return int(measure), float(beat)  # type: ignore[return-value]
+        return measure.astype(np.int64), beat
+
+    def measure_beat_to_ticks(
+        self, measure: int | Sequence[int] | np.ndarray, beat: float | Sequence[float] | np.ndarray = 1.0
+    ) -> np.ndarray | float:
+        """Ticks at (measure, beat); measures outside the song are extrapolated."""
+        m = np.asarray(measure, dtype=np.int64)
+        b = _as_array(beat)
+        n = len(self._m_start)
+        idx = np.clip(m - 1, 0, n - 1)
+        start = self._m_start[idx].astype(np.float64)
+        start = np.where(m < 1, (m - 1) * self._m_full[0], start)
+        start = np.where(m > n, self._m_start[-1] + (m - n) * self._m_full[-1], start)
+        beat_ticks = np.where(m < 1, self._m_beat[0], np.where(m > n, self._m_beat[-1], self._m_beat[idx]))
+        out = start + (b - 1.0) * beat_ticks
+        return _unwrap(out, measure if np.ndim(measure) else beat)
+
+    def seconds_to_measure_beat(self, seconds: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(measure, beat) at the given seconds on the clock (vectorised)."""
+        return self.ticks_to_measure_beat(self.seconds_to_ticks(seconds))
+
+    def measure_beat_to_seconds(
+        self, measure: int | Sequence[int] | np.ndarray, beat: float | Sequence[float] | np.ndarray = 1.0
+    ) -> np.ndarray | float:
+        """Seconds on the clock at (measure, beat)."""
+        return self.ticks_to_seconds(self.measure_beat_to_ticks(measure, beat))
+
+    def measure_start_s(self, measure: int | Sequence[int] | np.ndarray) -> np.ndarray | float:
+        """Start time in seconds of 1-based measure(s); measure ``count+1`` is the song's end."""
+        return self.measure_beat_to_seconds(measure, 1.0)
+
+    def bpm_at_tick(self, ticks: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
+        """Quarter-note tempo in effect at ``ticks``."""
+        tk = _as_array(ticks)
+        idx = np.clip(np.searchsorted(self._tempo_ticks, tk, side="right") - 1, 0, None)
+        out = 60.0 / (self._sec_per_tick[idx] * self.ticks_per_beat)
+        return _unwrap(out, ticks)
+
+    def meter_at_measure(self, measure: int) -> Meter:
+        """The meter in effect for a 1-based measure (extrapolated outside the song)."""
+        idx = min(max(measure - 1, 0), self.measure_count - 1)
+        return self.meters[int(self._m_meter[idx])]
+
+    @property
+    def measures(self) -> list[Measure]:
+        """Every measure of the song, in order."""
+        starts = self._m_start
+        ends = starts + self._m_len
+        start_s = np.asarray(self.ticks_to_seconds(starts))
+        end_s = np.asarray(self.ticks_to_seconds(ends))
+        bpm = np.asarray(self.bpm_at_tick(starts))
+        out = []
+        for i in range(len(starts)):
+            m = self.meters[int(self._m_meter[i])]
+            out.append(
+                Measure(
+                    index=i + 1,
+                    start_tick=float(starts[i]),
+                    length_ticks=float(self._m_len[i]),
+                    start_s=float(start_s[i]),
+                    duration_s=float(end_s[i] - start_s[i]),
+                    numerator=m.numerator,
+                    denominator=m.denominator,
+                    grouping=m.grouping,
+                    bpm=float(bpm[i]),
+                    short=bool(self._m_len[i] < self._m_full[i] - 1e-9),
+                )
+            )
+        return out
+
+    def measure_is_short(self, measure: int) -> bool:
+        """True when a meter change closed the 1-based measure before its full length."""
+        i = measure - 1
+        return bool(self._m_len[i] < self._m_full[i] - 1e-9)
+
+    @property
+    def duration_s(self) -> float:
+        """Seconds from tick 0 to the end of the song (its last event)."""
+        return float(self.ticks_to_seconds(self.end_tick)) - self.offset_s
+
+    @property
+    def end_of_measures_tick(self) -> float:
+        """Tick where the last measure ends (at or after the song's last event)."""
+        return float(self._m_start[-1] + self._m_len[-1])
+
+    # -- beat grids -------------------------------------------------------------
+
+    def grid(self, first_measure: int = 1, last_measure: int | None = None, subdivide: int = 1) -> "BeatGrid":
+        """Every beat (and subdivision) from ``first_measure`` to ``last_measure`` inclusive.
+
+        Measures before 1 (a count-in) and past the end are extrapolated.  Each
+        point carries its level: 0 downbeat, 1 start of a pulse (per the meter's
+        grouping), 2 other beat, 3 subdivision.
+        """
+        if subdivide < 1:
+            raise TimelineError(f"subdivide must be at least 1, got {subdivide}")
+        last = self.measure_count if last_measure is None else last_measure
+        ticks: list[np.ndarray] = []
+        levels: list[np.ndarray] = []
+        measures: list[np.ndarray] = []
+        for m in range(first_measure, last + 1):
+            meter = self.meter_at_measure(m)
+            start = float(self.measure_beat_to_ticks(m, 1.0))
+            end = float(self.measure_beat_to_ticks(m + 1, 1.0)) if m < self.measure_count else None
+            beat_ticks = 4.0 * self.ticks_per_beat / meter.denominator
+            n_beats = meter.numerator
+            if end is not None and 1 <= m <= self.measure_count:
+                n_beats = int(np.ceil((end - start) / beat_ticks - 1e-9))
+            k = np.arange(n_beats * subdivide)
+            t = start + k * beat_ticks / subdivide
+            beat_idx = k // subdivide
+            pulse_starts = np.cumsum((0,) + meter.grouping[:-1])
+            level = np.where(k % subdivide != 0, 3, np.where(np.isin(beat_idx, pulse_starts), 1, 2))
+            level[0] = 0
+            ticks.append(t)
+            levels.append(level)
+            measures.append(np.full(len(t), m))
+        tk = np.concatenate(ticks) if ticks else np.zeros(0)
+        return BeatGrid(
+            ticks=tk,
+            seconds=np.asarray(self.ticks_to_seconds(tk)),
+            level=np.concatenate(levels).astype(np.int8) if levels else np.zeros(0, np.int8),
+            measure=np.concatenate(measures).astype(np.int64) if measures else np.zeros(0, np.int64),
+        )
+
+    # -- comparison and JSON ------------------------------------------------------
+
+    def same_timeline(self, other: "TempoMap") -> bool:
+        """True when both maps hold the same tempo, meter, markers, length and offset."""
+        return (
+            self.ticks_per_beat == other.ticks_per_beat
+            and self.tempos == other.tempos
+            and self.meters == other.meters
+            and sorted(self.markers, key=lambda m: (m.tick, m.kind, m.text))
+            == sorted(other.markers, key=lambda m: (m.tick, m.kind, m.text))
+            and self.end_tick == other.end_tick
+            and self.offset_s == other.offset_s
+        )
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, TempoMap) and self.same_timeline(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def to_json(self) -> dict:
+        """The timeline as the ``rehearse timeline --json`` contract (plus exact fields).
+
+        Beyond the contract's keys it carries ``end_tick``, ``offset_s``,
+        ``us_per_quarter`` per tempo and ``grouping`` per meter, so that
+        :func:`from_json` rebuilds the identical map.
+        """
+        tempo_ticks = np.array([t.tick for t in self.tempos], dtype=np.float64)
+        meter_ticks = np.array([m.tick for m in self.meters], dtype=np.float64)
+        marker_ticks = np.array([m.tick for m in self.markers], dtype=np.float64)
+        meter_measures, _ = self.ticks_to_measure_beat(meter_ticks)
+        marker_measures, marker_beats = self.ticks_to_measure_beat(marker_ticks)
+        return {
+            "source": self.source,
+            "ticks_per_beat": self.ticks_per_beat,
+            "duration_s": self.duration_s,
+            "offset_s": self.offset_s,
+            "end_tick": self.end_tick,
+            "tempos": [
+                {"tick": t.tick, "time_s": float(s), "bpm": t.bpm, "us_per_quarter": t.us_per_quarter}
+                for t, s in zip(self.tempos, np.atleast_1d(self.ticks_to_seconds(tempo_ticks)))
+            ],
+            "meters": [
+                {
+                    "tick": m.tick,
+                    "time_s": float(s),
+                    "measure": int(mm),
+                    "numerator": m.numerator,
+                    "denominator": m.denominator,
+                    "grouping": list(m.grouping),
+                }
+                for m, s, mm in zip(self.meters, np.atleast_1d(self.ticks_to_seconds(meter_ticks)), meter_measures)
+            ],
+            "markers": [
+                {
+                    "kind": k.kind,
+                    "text": k.text,
+                    "tick": k.tick,
+                    "time_s": float(s),
+                    "measure": int(mm),
+                    "beat": float(bb),
+                }
+                for k, s, mm, bb in zip(
+                    self.markers, np.atleast_1d(self.ticks_to_seconds(marker_ticks)), marker_measures, marker_beats
+                )
+            ],
+            "measures": [
+                {
+                    "index": m.index,
+                    "start_s": m.start_s,
+                    "duration_s": m.duration_s,
+                    "numerator": m.numerator,
+                    "denominator": m.denominator,
+                    "bpm": m.bpm,
+                }
+                for m in self.measures
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict, where: str = "tempo map") -> "TempoMap":
+        """Rebuild a map written by :meth:`to_json` (``where`` names it in errors)."""
+        try:
+            tpb = int(data["ticks_per_beat"])
+            tempos = [
+                (int(t["tick"]), float(t["us_per_quarter"]) if "us_per_quarter" in t else 60e6 / float(t["bpm"]))
+                for t in data["tempos"]
+            ]
+            meters = [
+                (int(m["tick"]), int(m["numerator"]), int(m["denominator"]), tuple(int(g) for g in m.get("grouping", ())))
+                for m in data["meters"]
+            ]
+            markers = [Marker(str(k["kind"]), str(k["text"]), int(k["tick"])) for k in data.get("markers", [])]
+            end_tick = int(data.get("end_tick", 0))
+            offset = float(data.get("offset_s", 0.0))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise TimelineError(f"{where}: not a tempo map ({type(exc).__name__}: {exc})") from None
+        return cls.from_events(tpb, tempos, meters, markers, end_tick, offset, str(data.get("source", "")))
+
+
+@dataclass(frozen=True)
+class BeatGrid:
+    """Beat positions: ticks, seconds, level (0 downbeat, 1 pulse, 2 beat, 3 subdivision), measure."""
+
+    ticks: np.ndarray
+    seconds: np.ndarray
+    level: np.ndarray
+    measure: np.ndarray
