@@ -1,0 +1,422 @@
+"""The show document: one versioned JSON file holding a whole dance show.
+
+The model is plain dataclasses.  :func:`load_show` validates against the JSON
+Schema shipped beside this module (``show.schema.json``) and then checks what a
+schema cannot (unique ids, members that exist, subgroups inside their parent);
+every error names the file, the JSON path and what was expected, e.g.
+``show.json: $.dancers[3].id: duplicate id "d4"``.  :func:`save_show` writes
+atomically and keeps the previous file as ``<name>.bak``.
+
+Sections owned by other parts of rehearse (formations, segments, cues, plan)
+are kept here as JSON objects; their modules turn them into their own types.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from ..errors import RehearseError
+from ..music.timeline import TempoMap, TimelineError
+
+SHOW_VERSION = 1
+MAX_SHOW_BYTES = 256 * 1024 * 1024
+SCHEMA_PATH = Path(__file__).with_name("show.schema.json")
+
+# Colours a person can tell apart on a stage plot (Kelly/Tol-style), cycled for dancer N.
+PALETTE = (
+    "#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#9a6324",
+    "#469990", "#800000", "#808000", "#000075", "#bfef45", "#fabed4", "#dcbeff", "#aaffc3",
+)
+
+
+class ShowError(RehearseError, ValueError):
+    """A show document that cannot be read or is not valid; the message names file and JSON path."""
+
+
+# Migrations from older document versions: MIGRATIONS[n] turns a version-n dict into version n+1.
+Migration = Callable[[dict], dict]
+MIGRATIONS: dict[int, Migration] = {}
+
+
+def register_migration(from_version: int) -> Callable[[Migration], Migration]:
+    """Decorator: register the function that upgrades a ``from_version`` document by one version."""
+
+    def deco(fn: Migration) -> Migration:
+        MIGRATIONS[from_version] = fn
+        return fn
+
+    return deco
+
+
+@dataclass
+class Wing:
+    """An entrance beside the stage: a rectangle by its centre (x, y) and size, metres."""
+
+    name: str
+    x: float
+    y: float
+    width: float
+    depth: float
+
+    def contains(self, x: float, y: float) -> bool:
+        return abs(x - self.x) <= self.width / 2 and abs(y - self.y) <= self.depth / 2
+
+
+@dataclass
+class Stage:
+    """The performing area: x in [-width/2, width/2], y in [0, depth] metres (origin centre front)."""
+
+    width: float = 12.0
+    depth: float = 8.0
+    wings: list[Wing] = field(default_factory=list)
+
+    @classmethod
+    def default(cls, width: float = 12.0, depth: float = 8.0, wings_per_side: int = 3, wing_width: float = 1.5) -> "Stage":
+        """A stage with ``wings_per_side`` evenly spaced wings off each side."""
+        wings = []
+        for side, sign in (("SL", 1.0), ("SR", -1.0)):
+            for k in range(wings_per_side):
+                y = depth * (k + 0.5) / wings_per_side
+                wings.append(Wing(f"{side}{k + 1}", sign * (width / 2 + wing_width / 2), y, wing_width,
+                                  depth / wings_per_side * 0.6))
+        return cls(width, depth, wings)
+
+    def contains(self, x: float, y: float) -> bool:
+        return abs(x) <= self.width / 2 and 0.0 <= y <= self.depth
+
+
+@dataclass
+class Dancer:
+    id: str
+    name: str
+    colour: str = "#808080"
+    attributes: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Group:
+    """A named set of dancers; subgroups hold subsets of their parent's members."""
+
+    id: str
+    members: list[str]
+    name: str = ""
+    subgroups: list["Group"] = field(default_factory=list)
+
+    def walk(self) -> Iterator["Group"]:
+        yield self
+        for g in self.subgroups:
+            yield from g.walk()
+
+
+@dataclass
+class Music:
+    """The song: its file (relative to the show, may be missing) and a snapshot of its TempoMap."""
+
+    path: str | None
+    tempo_map: TempoMap
+
+
+@dataclass
+class Show:
+    title: str
+    music: Music
+    stage: Stage
+    dancers: list[Dancer] = field(default_factory=list)
+    groups: list[Group] = field(default_factory=list)
+    steps: list[dict] = field(default_factory=list)
+    formations: list[dict] = field(default_factory=list)
+    segments: list[dict] = field(default_factory=list)
+    cues: list[dict] = field(default_factory=list)
+    plan: dict | None = None
+
+    @property
+    def dancer_ids(self) -> list[str]:
+        return [d.id for d in self.dancers]
+
+    def all_groups(self) -> Iterator[Group]:
+        """Every group at every depth, parents before their subgroups."""
+        for g in self.groups:
+            yield from g.walk()
+
+    def group(self, group_id: str) -> Group:
+        for g in self.all_groups():
+            if g.id == group_id:
+                return g
+        import difflib
+
+        near = difflib.get_close_matches(group_id, [g.id for g in self.all_groups()], n=3)
+        hint = f"; did you mean {', '.join(repr(n) for n in near)}?" if near else ""
+        raise ShowError(f"unknown group {group_id!r}{hint}")
+
+    def dancer(self, dancer_id: str) -> Dancer:
+        for d in self.dancers:
+            if d.id == dancer_id:
+                return d
+        raise ShowError(f"unknown dancer {dancer_id!r}")
+
+    # -- JSON ---------------------------------------------------------------------
+
+    def to_json(self) -> dict:
+        """The document as a JSON-ready dict (version 1)."""
+        return {
+            "version": SHOW_VERSION,
+            "title": self.title,
+            "music": {"path": self.music.path, "tempo_map": self.music.tempo_map.to_json()},
+            "stage": {
+                "width": self.stage.width,
+                "depth": self.stage.depth,
+                "wings": [vars(w).copy() for w in self.stage.wings],
+            },
+            "dancers": [
+                {"id": d.id, "name": d.name, "colour": d.colour, "attributes": copy.deepcopy(d.attributes)}
+                for d in self.dancers
+            ],
+            "groups": [_group_json(g) for g in self.groups],
+            "steps": copy.deepcopy(self.steps),
+            "formations": copy.deepcopy(self.formations),
+            "segments": copy.deepcopy(self.segments),
+            "cues": copy.deepcopy(self.cues),
+            "plan": copy.deepcopy(self.plan),
+        }
+
+    @classmethod
+    def from_json(cls, data: Any, where: str = "show") -> "Show":
+        """Validate and build a show from parsed JSON; errors name ``where`` and the JSON path."""
+        data = migrate(data, where)
+        validate(data, where)
+        try:
+            tm = TempoMap.from_json(data["music"]["tempo_map"], where=f"{where}: $.music.tempo_map")
+        except TimelineError as exc:
+            raise ShowError(f"{where}: $.music.tempo_map: {exc}") from None
+        st = data["stage"]
+        stage = Stage(float(st["width"]), float(st["depth"]),
+                      [Wing(w["name"], float(w["x"]), float(w["y"]), float(w["width"]), float(w["depth"]))
+                       for w in st.get("wings", [])])
+        dancers = [Dancer(d["id"], d["name"], d.get("colour", "#808080"), dict(d.get("attributes", {})))
+                   for d in data["dancers"]]
+        return cls(
+            title=data["title"],
+            music=Music(data["music"]["path"], tm),
+            stage=stage,
+            dancers=dancers,
+            groups=[_group_from(g) for g in data["groups"]],
+            steps=list(data.get("steps", [])),
+            formations=list(data.get("formations", [])),
+            segments=list(data.get("segments", [])),
+            cues=list(data.get("cues", [])),
+            plan=data.get("plan"),
+        )
+
+
+def _group_json(g: Group) -> dict:
+    return {"id": g.id, "name": g.name, "members": list(g.members), "subgroups": [_group_json(s) for s in g.subgroups]}
+
+
+def _group_from(d: dict) -> Group:
+    return Group(d["id"], list(d["members"]), d.get("name", ""), [_group_from(s) for s in d.get("subgroups", [])])
+
+
+# -- validation --------------------------------------------------------------------
+
+
+@lru_cache(maxsize=1)
+def _validator():
+    import jsonschema
+
+    schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def _describe(error) -> str:
+    """A person's sentence for one jsonschema error."""
+    v = error.validator
+    if v == "required":
+        return error.message.replace("is a required property", "is missing (required)")
+    if v == "additionalProperties":
+        return error.message.replace("Additional properties are not allowed", "unknown field")
+    if v == "type":
+        return f"expected {error.validator_value}, got {json.dumps(error.instance)[:60]}"
+    if v in ("const", "enum"):
+        allowed = error.validator_value if v == "enum" else [error.validator_value]
+        return f"expected one of {allowed}, got {json.dumps(error.instance)[:60]}"
+    return error.message[:200]
+
+
+def validate(data: Any, where: str = "show") -> None:
+    """Raise :class:`ShowError` for the first problem in a version-1 document."""
+    if not isinstance(data, dict):
+        raise ShowError(f"{where}: $: expected a JSON object, got {type(data).__name__}")
+    errors = sorted(_validator().iter_errors(data), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
+    if errors:
+        e = errors[0]
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ShowError(f"{where}: {e.json_path}: {_describe(e)}{more}")
+    _check_references(data, where)
+
+
+def _check_references(data: dict, where: str) -> None:
+    seen: dict[str, str] = {}
+    for i, d in enumerate(data["dancers"]):
+        if d["id"] in seen:
+            raise ShowError(f'{where}: $.dancers[{i}].id: duplicate id "{d["id"]}" (first at {seen[d["id"]]})')
+        seen[d["id"]] = f"$.dancers[{i}]"
+    dancers = set(seen)
+    group_ids: dict[str, str] = {}
+
+    def check(g: dict, path: str, parent: set[str] | None) -> None:
+        if g["id"] in group_ids or g["id"] in dancers:
+            first = group_ids.get(g["id"], "a dancer")
+            raise ShowError(f'{where}: {path}.id: duplicate id "{g["id"]}" (already used by {first})')
+        group_ids[g["id"]] = path
+        members = set()
+        for j, m in enumerate(g["members"]):
+            if m not in dancers:
+                raise ShowError(f'{where}: {path}.members[{j}]: unknown dancer "{m}"')
+            if m in members:
+                raise ShowError(f'{where}: {path}.members[{j}]: dancer "{m}" listed twice')
+            if parent is not None and m not in parent:
+                raise ShowError(f'{where}: {path}.members[{j}]: dancer "{m}" is not in the parent group')
+            members.add(m)
+        for k, s in enumerate(g.get("subgroups", [])):
+            check(s, f"{path}.subgroups[{k}]", members)
+
+    for i, g in enumerate(data["groups"]):
+        check(g, f"$.groups[{i}]", None)
+    targets = dancers | set(group_ids)
+    for i, s in enumerate(data.get("steps", [])):
+        if s["group"] not in targets:
+            raise ShowError(f'{where}: $.steps[{i}].group: unknown group or dancer "{s["group"]}"')
+
+
+def migrate(data: Any, where: str = "show") -> Any:
+    """Upgrade an older document to the current version through :data:`MIGRATIONS`."""
+    if not isinstance(data, dict):
+        return data
+    version = data.get("version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise ShowError(f"{where}: $.version: expected an integer version number, got {json.dumps(version)}")
+    if version > SHOW_VERSION:
+        raise ShowError(f"{where}: $.version: version {version} was written by a newer rehearse "
+                        f"(this one reads up to {SHOW_VERSION})")
+    while version < SHOW_VERSION:
+        step = MIGRATIONS.get(version)
+        if step is None:
+            raise ShowError(f"{where}: $.version: no migration from version {version}")
+        data = step(copy.deepcopy(data))
+        data["version"] = version = version + 1
+    return data
+
+
+# -- files ---------------------------------------------------------------------------
+
+
+def load_show(path: str | os.PathLike) -> Show:
+    """Read and validate a show file."""
+    p = Path(path)
+    try:
+        if p.stat().st_size > MAX_SHOW_BYTES:
+            raise ShowError(f"{p}: larger than {MAX_SHOW_BYTES} bytes; not a show document")
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ShowError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ShowError(f"{p}: byte {exc.start}: not UTF-8 text") from None
+    return loads_show(text, str(p))
+
+
+def loads_show(text: str, where: str = "show") -> Show:
+    """Parse and validate show JSON text; ``where`` names it in errors."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ShowError(f"{where}: line {exc.lineno}, column {exc.colno}: not valid JSON: {exc.msg}") from None
+    except RecursionError:
+        raise ShowError(f"{where}: JSON nested too deeply") from None
+    return Show.from_json(data, where)
+
+
+def dumps_show(show: Show) -> str:
+    return json.dumps(show.to_json(), indent=2, ensure_ascii=False) + "\n"
+
+
+def save_show(show: Show, path: str | os.PathLike) -> Path:
+    """Write ``show`` atomically (temporary file, fsync, rename); the old file becomes ``.bak``.
+
+    The document is validated before anything touches the disk, so an invalid
+    show never replaces a good file.
+    """
+    p = Path(path)
+    text = dumps_show(show)
+    validate(json.loads(text), str(p))
+    write_atomic(p, text.encode("utf-8"), keep_backup=True)
+    return p
+
+
+def write_atomic(path: Path, data: bytes, keep_backup: bool = False) -> None:
+    """Replace ``path`` with ``data`` so that a crash leaves either the old or the new file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            # mkstemp creates 0600; a show is shared with the team, so keep the old mode or the umask's.
+            if path.exists():
+                mode = path.stat().st_mode & 0o7777
+            else:
+                umask = os.umask(0)
+                os.umask(umask)
+                mode = 0o666 & ~umask
+            os.fchmod(f.fileno(), mode)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        if keep_backup and path.exists():
+            bak = path.with_name(path.name + ".bak")
+            # A hard link makes the backup without a moment in which `path` is missing.
+            tmp_bak = bak.with_name(bak.name + ".tmp")
+            try:
+                if tmp_bak.exists():
+                    tmp_bak.unlink()
+                os.link(path, tmp_bak)
+            except OSError:
+                import shutil
+
+                shutil.copy2(path, tmp_bak)
+            os.replace(tmp_bak, bak)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    try:
+        dfd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def new_show(tempo_map: TempoMap, dancers: int = 8, title: str = "Untitled show", song_path: str | None = None,
+             stage: Stage | None = None) -> Show:
+    """A fresh show: ``dancers`` dancers d1..dN in one group ``all``, the default stage."""
+    if dancers < 0 or dancers > 10_000:
+        raise ShowError(f"dancers: expected 0..10000, got {dancers}")
+    ds = [Dancer(f"d{i + 1}", f"Dancer {i + 1}", PALETTE[i % len(PALETTE)]) for i in range(dancers)]
+    return Show(
+        title=title,
+        music=Music(song_path, tempo_map),
+        stage=stage or Stage.default(),
+        dancers=ds,
+        groups=[Group("all", [d.id for d in ds], "Everyone")],
+    )
