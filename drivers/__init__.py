@@ -1,0 +1,105 @@
+"""Adapters to the outside world: each protocol is a pure encode/decode core plus a thin transport.
+
+Nothing here imports :mod:`rehearse`; drivers hand back plain data and raise
+their own :class:`DriverError` family.  Every device reports its health as a
+:class:`Health` so a stage manager's screen can show it, and a device that goes
+away is retried, never allowed to take the show down.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+
+class DriverError(Exception):
+    """A device or wire-format problem; the message says which device and what."""
+
+
+class DecodeError(DriverError, ValueError):
+    """Bytes that are not a valid message of the protocol being decoded."""
+
+
+@dataclass
+class Health:
+    """What a device is doing now, for the operator's screen and the log.
+
+    ``state`` is ``"ok"``, ``"down"`` (lost, being retried) or ``"off"`` (not started / stopped).
+    """
+
+    name: str
+    state: str = "off"
+    detail: str = ""
+    sent: int = 0
+    errors: int = 0
+    reconnects: int = 0
+    since: float = field(default_factory=time.monotonic)
+
+    def set(self, state: str, detail: str = "") -> None:
+        """Change state (monotonic ``since`` only moves when the state changes)."""
+        if state != self.state:
+            self.since = time.monotonic()
+        self.state = state
+        self.detail = detail
+
+    def line(self) -> str:
+        """One short line: ``dmx ok 1234 sent`` or ``dmx DOWN 2.1 s: no such port``."""
+        if self.state == "ok":
+            return f"{self.name} ok {self.sent} sent" + (f" ({self.reconnects} reconnects)" if self.reconnects else "")
+        if self.state == "down":
+            return f"{self.name} DOWN {time.monotonic() - self.since:.1f} s: {self.detail}"
+        return f"{self.name} off"
+
+
+class RefreshLoop:
+    """A daemon thread calling ``tick()`` at a fixed rate (Hz), independent of whoever changes the data.
+
+    Lighting protocols must keep repeating the last frame even when the cue
+    engine stalls (hold last look), so the sending lives on its own thread
+    with absolute deadlines (no drift from the time ``tick`` takes).
+    """
+
+    def __init__(self, rate_hz: float, tick, name: str = "refresh") -> None:
+        if not (0 < rate_hz <= 1000):
+            raise DriverError(f"{name}: refresh rate {rate_hz} Hz is out of range")
+        self.period_s = 1.0 / rate_hz
+        self._tick = tick
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def poke(self) -> None:
+        """Send soon (new data) without waiting for the next period."""
+        self._wake.set()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive() and not self._stop.is_set()
+
+    def _run(self) -> None:
+        last = 0.0
+        while not self._stop.is_set():
+            # never faster than the rate, even when poked: DMX frames must not exceed it
+            wait = last + self.period_s - time.monotonic()
+            if wait > 0:
+                self._stop.wait(wait)
+                if self._stop.is_set():
+                    break
+            last = time.monotonic()
+            try:
+                self._tick()
+            except Exception:  # noqa: BLE001 - a transport must never kill its refresh thread
+                pass
+            # sleep until the next period, or until new data pokes us awake
+            self._wake.wait(max(0.0, last + self.period_s - time.monotonic()))
+            self._wake.clear()

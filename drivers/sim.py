@@ -1,0 +1,147 @@
+"""Simulated twins of the stage devices, so a show runs on a laptop with nothing plugged in.
+
+Each section is one device family; add new sections below the existing ones.
+A twin speaks the same wire format as the real device (where it has one) and
+keeps a trace of what it received, with monotonic timestamps in seconds.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from . import Health
+
+# ===================================================================================
+# DMX: an in-memory universe, and an Enttec USB Pro widget on the far end of a serial port
+# ===================================================================================
+
+
+@dataclass
+class DmxTraceEntry:
+    """One change of a universe: monotonic time (s) and the full 512-slot frame."""
+
+    t: float
+    frame: bytes
+
+
+class SimDmxUniverse:
+    """A universe that records every change (not every refresh) of its 512 slots.
+
+    Has the same ``set_channels``/``channels``/``start``/``close``/``health``
+    surface as the real senders, so the cue player cannot tell it apart.
+    """
+
+    def __init__(self, name: str = "sim-dmx", channels: int = 512, clock=time.monotonic) -> None:
+        self.health = Health(name)
+        self._values = bytearray(channels)
+        self._lock = threading.Lock()
+        self._clock = clock
+        self.trace: list[DmxTraceEntry] = []
+
+    def start(self) -> SimDmxUniverse:
+        self.health.set("ok", "simulated")
+        return self
+
+    def set_channels(self, values: Iterable[int] | bytes, first: int = 1) -> None:
+        data = bytes(values)
+        with self._lock:
+            before = bytes(self._values)
+            self._values[first - 1 : first - 1 + len(data)] = data
+            if bytes(self._values) != before:
+                self.trace.append(DmxTraceEntry(self._clock(), bytes(self._values)))
+            self.health.sent += 1
+
+    def channels(self) -> bytes:
+        with self._lock:
+            return bytes(self._values)
+
+    def close(self) -> None:
+        self.health.set("off", "closed")
+
+
+class SimEnttecWidget:
+    """The widget side of an Enttec DMX USB Pro on a serial port (e.g. one end of a socat pty pair).
+
+    Answers the host's probes the way a Pro does (label 10 serial, 3 parameters,
+    77/78 manufacturer and device name from the OLA extensions) and records
+    every label-6 frame it receives as ``(t, start_code, slots)``.  OLA accepts
+    it as an "Enttec Usb Pro Device".
+    """
+
+    def __init__(self, port: str, serial_number: str = "12345678", firmware: tuple[int, int] = (1, 44)) -> None:
+        self.port = port
+        self.serial_number = serial_number
+        self.firmware = firmware
+        self.frames: list[tuple[float, int, bytes]] = []
+        self.other: list[tuple[int, bytes]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._serial = None
+        self._cond = threading.Condition()
+
+    def start(self) -> SimEnttecWidget:
+        import serial
+
+        self._serial = serial.Serial(self.port, 115200, timeout=0.05)
+        self._thread = threading.Thread(target=self._run, name="sim-enttec", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self._serial is not None:
+            self._serial.close()
+
+    def __enter__(self) -> SimEnttecWidget:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def wait_frames(self, n: int, timeout_s: float = 5.0) -> bool:
+        """Block until at least ``n`` DMX frames have arrived."""
+        with self._cond:
+            return self._cond.wait_for(lambda: len(self.frames) >= n, timeout_s)
+
+    def _reply(self, frame) -> bytes | None:
+        from . import enttec as e
+
+        if frame.label == e.LABEL_GET_SERIAL:
+            return e.encode_serial_reply(self.serial_number)
+        if frame.label == e.LABEL_GET_PARAMS:
+            return e.encode_frame(e.LABEL_GET_PARAMS, bytes((self.firmware[1], self.firmware[0], 9, 1, 40)))
+        if frame.label == e.LABEL_MANUFACTURER:
+            return e.encode_frame(e.LABEL_MANUFACTURER, bytes((0x6B, 0x45)) + b"Enttec")  # ESTA id 0x456B
+        if frame.label == e.LABEL_DEVICE_NAME:
+            return e.encode_frame(e.LABEL_DEVICE_NAME, bytes((0x00, 0x00)) + b"Usb Pro")
+        return None
+
+    def _run(self) -> None:
+        from . import enttec as e
+
+        dec = e.FrameDecoder()
+        while not self._stop.is_set():
+            try:
+                chunk = self._serial.read(1024)  # type: ignore[union-attr]
+            except Exception:  # noqa: BLE001 - the host side went away; the twin just stops
+                return
+            for f in dec.feed(chunk):
+                if f.label == e.LABEL_SEND_DMX and f.data:
+                    with self._cond:
+                        self.frames.append((time.monotonic(), f.data[0], f.data[1:]))
+                        self._cond.notify_all()
+                    continue
+                self.other.append((f.label, f.data))
+                reply = self._reply(f)
+                if reply is not None:
+                    self._serial.write(reply)  # type: ignore[union-attr]
+
+
+# ===================================================================================
+# (further device families follow as sections below)
+# ===================================================================================
