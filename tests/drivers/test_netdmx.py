@@ -89,7 +89,7 @@ def test_senders_refresh_and_sacn_terminates_only_on_close():
     assert all(not p.terminated for p in pkts[:-3]) and all(p.terminated for p in pkts[-3:])
     assert pkts[-1].data[:3] == bytes([1, 2, 3])
     seqs = [p.sequence for p in pkts]
-    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:], strict=False))
 
 
 @pytest.mark.peer
