@@ -1,0 +1,482 @@
+"""MIDI for the stage: MIDI Show Control out, MIDI clock and MIDI time code in.
+
+Core (pure): :func:`encode_msc` / :func:`decode_msc`; :class:`ClockDecoder`
+(24 ppqn clock, start/continue/stop, song position pointer) and
+:class:`MtcDecoder` (quarter frames with free-wheel and jam, full frames).
+Transport: :func:`open_output` / :func:`open_input` through mido (rtmidi,
+ALSA or JACK), and :class:`MscOut`.
+
+MSC (MIDI Show Control 1.0, MMA RP-002): ``F0 7F <device> 02 <format> <command>
+<data> F7``; device 00–6F single, 70–7E groups, 7F all-call; command formats
+01 lighting, 10 sound, 20 machinery, 30 video, 40 projection, 50 process
+control, 60 pyro, 7F all types; commands 01 GO, 02 STOP, 03 RESUME, 04
+TIMED_GO, 05 LOAD, 06 SET, 07 FIRE, 08 ALL_OFF, 09 RESTORE, 0A RESET, 0B
+GO_OFF; cue data ``Q_number 00 Q_list 00 Q_path`` in ASCII digits with 0x2E for
+the decimal point.  MTC (MIDI 1.0 Detailed Specification, MIDI Time Code):
+quarter frame ``F1 0nnndddd``, full frame ``F0 7F <ch> 01 01 hr mn sc fr F7``,
+``hr = 0rrhhhhh`` with rr 0 = 24, 1 = 25, 2 = 29.97 drop frame, 3 = 30 fps.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from . import DecodeError, DriverError, Health
+
+
+class MidiError(DriverError):
+    """A bad MIDI message, parameter or port."""
+
+
+class MscDecodeError(DecodeError, MidiError):
+    """Bytes that are not a valid MIDI Show Control message."""
+
+
+# -- MIDI Show Control --------------------------------------------------------------
+
+MSC_FORMATS = {
+    "lighting": 0x01, "moving_lights": 0x02, "colour_changers": 0x03, "strobes": 0x04, "lasers": 0x05,
+    "chasers": 0x06, "sound": 0x10, "music": 0x11, "cd_players": 0x12, "eprom_playback": 0x13,
+    "audio_tape": 0x14, "intercoms": 0x15, "amplifiers": 0x16, "audio_effects": 0x17, "equalisers": 0x18,
+    "machinery": 0x20, "rigging": 0x21, "flys": 0x22, "lifts": 0x23, "turntables": 0x24, "trusses": 0x25,
+    "robots": 0x26, "animation": 0x27, "floats": 0x28, "breakaways": 0x29, "barges": 0x2A,
+    "video": 0x30, "projection": 0x40, "process_control": 0x50, "pyro": 0x60, "all": 0x7F,
+}  # fmt: skip
+MSC_COMMANDS = {
+    "GO": 0x01, "STOP": 0x02, "RESUME": 0x03, "TIMED_GO": 0x04, "LOAD": 0x05, "SET": 0x06, "FIRE": 0x07,
+    "ALL_OFF": 0x08, "RESTORE": 0x09, "RESET": 0x0A, "GO_OFF": 0x0B,
+}  # fmt: skip
+_CMD_NAMES = {v: k for k, v in MSC_COMMANDS.items()}
+_CUE_COMMANDS = {"GO", "STOP", "RESUME", "LOAD", "GO_OFF"}  # carry optional Q_number / Q_list / Q_path
+ALL_CALL = 0x7F
+
+
+@dataclass(frozen=True)
+class MscMessage:
+    """One MSC command as plain data.  Cue number, list and path are strings ('25.5'), '' when absent."""
+
+    command: str
+    device: int = ALL_CALL
+    format: int = 0x01
+    cue: str = ""
+    list: str = ""
+    path: str = ""
+    control: int = 0  # SET: generic control number 0–16383
+    value: int = 0  # SET: value 0–16383
+    macro: int = 0  # FIRE: macro number 0–127
+    timecode: tuple[int, int, int, int, int] | None = None  # TIMED_GO/SET: (hr with rate bits, mn, sc, fr, ff)
+
+
+def _check_number(text: str, what: str) -> bytes:
+    if text == "":
+        return b""
+    if not all(c.isdigit() or c == "." for c in text) or text.count(".") > 1 or text in (".",) or not text.isascii():
+        raise MidiError(f"MSC {what} {text!r}: only ASCII digits and one decimal point are allowed")
+    return text.encode("ascii")  # '.' is 0x2E already
+
+
+def format_code(fmt: int | str) -> int:
+    """A command format byte from a name ('lighting', 'sound', ...) or a number."""
+    if isinstance(fmt, str):
+        try:
+            return MSC_FORMATS[fmt.lower()]
+        except KeyError:
+            raise MidiError(f"MSC format {fmt!r} is not one of {', '.join(MSC_FORMATS)}") from None
+    if not 0x01 <= fmt <= 0x7F:
+        raise MidiError(f"MSC format 0x{fmt:02X} is outside 01–7F")
+    return fmt
+
+
+def encode_msc(msg: MscMessage) -> bytes:
+    """The SysEx bytes (F0 .. F7) of one MSC command."""
+    if not 0 <= msg.device <= 0x7F:
+        raise MidiError(f"MSC device id {msg.device} is outside 00–7F")
+    cmd = msg.command.upper()
+    if cmd not in MSC_COMMANDS:
+        raise MidiError(f"MSC command {msg.command!r} is not one of {', '.join(MSC_COMMANDS)}")
+    data = b""
+    if cmd in _CUE_COMMANDS or cmd == "TIMED_GO":
+        q, lst, pth = (_check_number(msg.cue, "cue"), _check_number(msg.list, "list"), _check_number(msg.path, "path"))
+        if (pth and not lst) or (lst and not q):
+            raise MidiError("MSC: a cue list needs a cue number, and a cue path needs a list")
+        parts = [p for p in (q, lst, pth) if p]
+        data = b"\x00".join(parts)
+        if cmd == "TIMED_GO":
+            data = _timecode_bytes(msg.timecode) + data
+    elif cmd == "SET":
+        for v, what in ((msg.control, "control"), (msg.value, "value")):
+            if not 0 <= v <= 0x3FFF:
+                raise MidiError(f"MSC SET {what} {v} is outside 0–16383")
+        data = bytes((msg.control & 0x7F, msg.control >> 7, msg.value & 0x7F, msg.value >> 7))
+        if msg.timecode is not None:
+            data += _timecode_bytes(msg.timecode)
+    elif cmd == "FIRE":
+        if not 0 <= msg.macro <= 0x7F:
+            raise MidiError(f"MSC FIRE macro {msg.macro} is outside 0–127")
+        data = bytes((msg.macro,))
+    return bytes((0xF0, 0x7F, msg.device, 0x02, format_code(msg.format), MSC_COMMANDS[cmd])) + data + b"\xf7"
+
+
+def _timecode_bytes(tc) -> bytes:
+    if tc is None:
+        raise MidiError("MSC TIMED_GO needs a time code (hr, mn, sc, fr, ff)")
+    if len(tc) != 5 or not all(isinstance(v, int) and 0 <= v <= 0x7F for v in tc):
+        raise MidiError(f"MSC time code {tc!r} must be five 7-bit numbers")
+    return bytes(tc)
+
+
+def decode_msc(data: bytes) -> MscMessage:
+    """Decode one MSC SysEx (with or without the F0/F7 framing); :class:`MscDecodeError` otherwise."""
+    b = bytes(data)
+    if b[:1] == b"\xf0":
+        if b[-1:] != b"\xf7":
+            raise MscDecodeError("MSC: SysEx does not end with F7")
+        b = b[1:-1]
+    if len(b) < 5 or b[0] != 0x7F or b[2] != 0x02:
+        raise MscDecodeError("MSC: not a real-time universal SysEx with sub-ID 02 (7F dev 02 fmt cmd ...)")
+    if any(x > 0x7F for x in b):
+        raise MscDecodeError("MSC: a data byte has the top bit set")
+    device, fmt, cmd_b, rest = b[1], b[3], b[4], b[5:]
+    if fmt == 0:
+        raise MscDecodeError("MSC: command format 00 is reserved")
+    cmd = _CMD_NAMES.get(cmd_b)
+    if cmd is None:
+        raise MscDecodeError(f"MSC: command 0x{cmd_b:02X} is not supported")
+    kw: dict = {}
+    if cmd == "TIMED_GO":
+        if len(rest) < 5:
+            raise MscDecodeError("MSC: TIMED_GO needs 5 time code bytes")
+        kw["timecode"] = tuple(rest[:5])
+        rest = rest[5:]
+    if cmd in _CUE_COMMANDS or cmd == "TIMED_GO":
+        fields = rest.split(b"\x00") if rest else []
+        if len(fields) > 3:
+            raise MscDecodeError("MSC: more than cue, list and path in the cue data")
+        texts = []
+        for f in fields:
+            t = f.decode("ascii")
+            if not t or not all(c.isdigit() or c == "." for c in t) or t.count(".") > 1 or t == ".":
+                raise MscDecodeError(f"MSC: cue field {t!r} is not ASCII digits with one optional '.'")
+            texts.append(t)
+        texts += [""] * (3 - len(texts))
+        kw.update(cue=texts[0], list=texts[1], path=texts[2])
+    elif cmd == "SET":
+        if len(rest) not in (4, 9):
+            raise MscDecodeError("MSC: SET needs control and value (4 bytes) and optionally a time code (5)")
+        kw.update(control=rest[0] | rest[1] << 7, value=rest[2] | rest[3] << 7)
+        if len(rest) == 9:
+            kw["timecode"] = tuple(rest[4:9])
+    elif cmd == "FIRE":
+        if len(rest) != 1:
+            raise MscDecodeError("MSC: FIRE needs exactly one macro number byte")
+        kw["macro"] = rest[0]
+    elif rest:
+        raise MscDecodeError(f"MSC: {cmd} takes no data")
+    return MscMessage(cmd, device=device, format=fmt, **kw)
+
+
+# -- MIDI clock ---------------------------------------------------------------------
+
+CLOCK, START, CONTINUE, STOP, SPP, QUARTER_FRAME = 0xF8, 0xFA, 0xFB, 0xFC, 0xF2, 0xF1
+PPQN = 24
+
+
+class ClockDecoder:
+    """Follows a MIDI clock: position in clocks (24 per quarter note) and the tick period.
+
+    Feed raw messages with their arrival time (monotonic seconds).  The period
+    and phase come from a least-squares line through the last ``window`` clock
+    arrivals, which averages out the sender's and the transport's jitter.
+    ``quarters(t)`` is the song position in quarter notes at time ``t``.
+    """
+
+    def __init__(self, window: int = 48, max_gap_s: float = 0.5) -> None:
+        self.window = window
+        self.max_gap_s = max_gap_s
+        self.running = False
+        self.clocks = 0  # clocks since song start at the last received F8
+        self._hist: deque[tuple[int, float]] = deque(maxlen=window)
+        self.last_t = 0.0
+        self.errors = 0
+
+    def feed(self, msg: bytes, t: float) -> None:
+        """One MIDI message (status byte first).  Malformed input raises :class:`~drivers.DecodeError`."""
+        if not msg:
+            raise DecodeError("midi clock: empty message")
+        st = msg[0]
+        if st == CLOCK:
+            if not self.running:
+                return
+            self.clocks += 1
+            self._hist.append((self.clocks, t))
+            self.last_t = t
+        elif st == START:
+            self.running, self.clocks = True, 0
+            self._hist.clear()
+            self._hist.append((0, t))  # the first F8 after FA is clock 1: FA marks position 0
+            self.last_t = t
+        elif st == CONTINUE:
+            self.running = True
+            self._hist.clear()
+            self._hist.append((self.clocks, t))
+            self.last_t = t
+        elif st == STOP:
+            self.running = False
+        elif st == SPP:
+            if len(msg) != 3 or msg[1] > 0x7F or msg[2] > 0x7F:
+                raise DecodeError("midi clock: song position pointer is F2 lsb msb (7-bit each)")
+            # 14 bits of MIDI beats (16th notes), 6 clocks each
+            self.clocks = (msg[1] | msg[2] << 7) * 6
+            self._hist.clear()
+        elif st >= 0xF8 or st in (0xF6,):
+            return  # other real-time bytes (active sensing, ...) carry no position
+        elif st < 0x80:
+            raise DecodeError(f"midi clock: 0x{st:02X} is not a status byte")
+
+    @property
+    def located_quarters(self) -> float:
+        """Where the last clock or song position pointer put the song (quarter notes), running or not."""
+        return self.clocks / PPQN
+
+    def period_s(self) -> float | None:
+        """Seconds per clock from the recent arrivals (None until two have come)."""
+        fit = self._fit()
+        return None if fit is None else fit[1]
+
+    def _fit(self) -> tuple[float, float] | None:
+        h = self._hist
+        if len(h) < 2:
+            return None
+        n = len(h)
+        mx = sum(c for c, _ in h) / n
+        my = sum(t for _, t in h) / n
+        sxx = sum((c - mx) ** 2 for c, _ in h)
+        if sxx == 0:
+            return None
+        slope = sum((c - mx) * (t - my) for c, t in h) / sxx
+        if slope <= 0:
+            return None
+        return my - slope * mx, slope  # t = a + slope * clocks
+
+    def quarters(self, t: float) -> float | None:
+        """Song position in quarter notes at monotonic time ``t``; None when stopped or not yet locked."""
+        if not self.running:
+            return None
+        if t - self.last_t > self.max_gap_s:
+            return None  # the clock died: do not run on blindly
+        fit = self._fit()
+        if fit is None:
+            return None
+        a, slope = fit
+        pos = (t - a) / slope
+        # never run more than one clock ahead of what has arrived (a stalling sender must not be overtaken)
+        return min(pos, self.clocks + 1) / PPQN
+
+
+# -- MIDI time code -----------------------------------------------------------------
+
+MTC_RATES = {0: 24.0, 1: 25.0, 2: 30000 / 1001, 3: 30.0}
+
+
+def timecode_to_seconds(hours: int, minutes: int, seconds: int, frames: int, rate_code: int) -> float:
+    """Seconds for an SMPTE time; 29.97 drop frame skips frame numbers 0 and 1 each minute except every tenth."""
+    if rate_code not in MTC_RATES:
+        raise DecodeError(f"mtc: rate code {rate_code} is not 0–3")
+    nominal = (24, 25, 30, 30)[rate_code]
+    if not (0 <= hours <= 23 and 0 <= minutes <= 59 and 0 <= seconds <= 59 and 0 <= frames < nominal):
+        raise DecodeError(f"mtc: {hours:02}:{minutes:02}:{seconds:02}:{frames:02} is not a valid time code")
+    count = ((hours * 60 + minutes) * 60 + seconds) * nominal + frames
+    if rate_code == 2:
+        total_minutes = hours * 60 + minutes
+        count -= 2 * (total_minutes - total_minutes // 10)
+    return count / MTC_RATES[rate_code]
+
+
+class MtcDecoder:
+    """Follows MIDI time code: assembles quarter frames, jams on full frames, free-wheels through dropouts.
+
+    A full time arrives only every 8 quarter frames (2 frames); the time it
+    carries is that of the first piece, so at piece 7 the tape is 1.75 frames
+    later.  Between quarter frames the position runs on the local clock;
+    after ``freewheel_s`` without any, the decoder reports stopped.
+    A decoded time more than ``jam_frames`` away from the free-running
+    position is a jump (the tape was located): jam to it.
+    """
+
+    def __init__(self, freewheel_s: float = 0.25, jam_frames: float = 1.0) -> None:
+        self.freewheel_s = freewheel_s
+        self.jam_frames = jam_frames
+        self._pieces: list[int | None] = [None] * 8
+        self._expect = 0
+        self.rate_code: int | None = None
+        self._anchor: tuple[float, float] | None = None  # (tape seconds, monotonic t)
+        self._last_qf = 0.0
+        self.locked = False
+        self.jams = 0
+
+    @property
+    def fps(self) -> float:
+        return MTC_RATES.get(self.rate_code or 0, 30.0)
+
+    def feed(self, msg: bytes, t: float) -> None:
+        """One message: ``F1 data`` quarter frame or a full-frame SysEx; :class:`~drivers.DecodeError` if malformed."""
+        if not msg:
+            raise DecodeError("mtc: empty message")
+        if msg[0] == QUARTER_FRAME:
+            if len(msg) != 2 or msg[1] > 0x7F:
+                raise DecodeError("mtc: quarter frame is F1 0nnndddd")
+            self._quarter(msg[1] >> 4, msg[1] & 0x0F, t)
+        elif msg[0] == 0xF0:
+            b = bytes(msg)
+            if len(b) != 10 or b[1] != 0x7F or b[3:5] != b"\x01\x01" or b[9] != 0xF7 or any(x > 0x7F for x in b[1:9]):
+                raise DecodeError("mtc: full frame is F0 7F <ch> 01 01 hr mn sc fr F7")
+            rate = (b[5] >> 5) & 0x03
+            secs = timecode_to_seconds(b[5] & 0x1F, b[6], b[7], b[8], rate)
+            self.rate_code = rate
+            self._anchor = (secs, t)  # a full frame locates; motion starts with quarter frames
+            self.locked = False
+            self.jams += 1
+        else:
+            raise DecodeError(f"mtc: 0x{msg[0]:02X} is neither a quarter frame nor a full frame")
+
+    def _quarter(self, piece: int, nibble: int, t: float) -> None:
+        if piece != self._expect:
+            self._pieces = [None] * 8  # out of order (or reverse): start a new sequence
+            if piece != 0:
+                self._expect = 0
+                self._advance(t)
+                return
+        self._pieces[piece] = nibble
+        self._expect = (piece + 1) % 8
+        self._advance(t)
+        if piece == 7 and all(p is not None for p in self._pieces):
+            p = self._pieces
+            fr, sc, mn = p[0] | p[1] << 4, p[2] | p[3] << 4, p[4] | p[5] << 4
+            hr, rate = p[6] | (p[7] & 0x1) << 4, (p[7] >> 1) & 0x3
+            try:
+                secs = timecode_to_seconds(hr, mn, sc, fr, rate)
+            except DecodeError:
+                self._pieces = [None] * 8
+                raise
+            self.rate_code = rate
+            now_tape = secs + 1.75 / MTC_RATES[rate]
+            current = self.seconds(t)
+            if current is None or not self.locked or abs(current - now_tape) > self.jam_frames / MTC_RATES[rate]:
+                self.jams += 1
+            self._anchor = (now_tape, t)  # re-anchor on every complete time: no drift accumulates
+            self.locked = True
+            self._pieces = [None] * 8
+
+    def _advance(self, t: float) -> None:
+        self._last_qf = t
+
+    def seconds(self, t: float) -> float | None:
+        """Tape position (s) at monotonic ``t``; None before the first complete time or after free-wheel ends."""
+        if self._anchor is None:
+            return None
+        tape, t0 = self._anchor
+        if not self.locked:
+            return tape  # parked at a full-frame locate
+        if t - self._last_qf > self.freewheel_s:
+            return None
+        return tape + (t - t0)
+
+
+def encode_quarter_frames(seconds: float, rate_code: int = 3) -> list[bytes]:
+    """The 8 quarter frames for the time code at ``seconds`` (non-drop rates; for tests and the simulator)."""
+    if rate_code == 2:
+        raise MidiError("encode_quarter_frames: drop frame is not supported")
+    fps = int(MTC_RATES[rate_code])
+    total = int(round(seconds * fps))
+    fr, s = total % fps, total // fps
+    sc, mn, hr = s % 60, (s // 60) % 60, (s // 3600) % 24
+    vals = [fr & 0xF, fr >> 4, sc & 0xF, sc >> 4, mn & 0xF, mn >> 4, hr & 0xF, (hr >> 4) | (rate_code << 1)]
+    return [bytes((QUARTER_FRAME, (i << 4) | v)) for i, v in enumerate(vals)]
+
+
+def encode_full_frame(seconds: float, rate_code: int = 3, channel: int = 0x7F) -> bytes:
+    """An MTC full-frame SysEx (non-drop rates)."""
+    fps = int(MTC_RATES[rate_code])
+    total = int(round(seconds * fps))
+    fr, s = total % fps, total // fps
+    return bytes((0xF0, 0x7F, channel, 0x01, 0x01, (rate_code << 5) | (s // 3600) % 24, (s // 60) % 60, s % 60, fr, 0xF7))
+
+
+# -- transport (mido) ---------------------------------------------------------------
+
+
+def backend(api: str | None = None):
+    """A mido backend: ``api`` 'jack' or 'alsa' picks rtmidi's UNIX_JACK or LINUX_ALSA."""
+    import mido
+
+    if api is None:
+        return mido
+    name = {"jack": "UNIX_JACK", "alsa": "LINUX_ALSA"}.get(api.lower(), api)
+    return mido.Backend(f"mido.backends.rtmidi/{name}")
+
+
+def open_output(name: str, api: str | None = None, virtual: bool = False):
+    """A mido output port by name (or a new virtual one)."""
+    try:
+        return backend(api).open_output(name, virtual=virtual)
+    except Exception as exc:  # noqa: BLE001 - rtmidi raises its own families; report them as ours
+        raise MidiError(f"MIDI output {name!r}: {exc}") from exc
+
+
+def open_input(name: str, callback, api: str | None = None, virtual: bool = False):
+    """A mido input port calling ``callback(raw_bytes, monotonic_t)`` for every message."""
+
+    def _cb(msg) -> None:
+        callback(bytes(msg.bytes()), time.monotonic())
+
+    try:
+        return backend(api).open_input(name, virtual=virtual, callback=_cb)
+    except Exception as exc:  # noqa: BLE001
+        raise MidiError(f"MIDI input {name!r}: {exc}") from exc
+
+
+class MscOut:
+    """Send MSC commands to a MIDI output port; a failing port is reported and reopened on the next send."""
+
+    def __init__(self, port_name: str, api: str | None = None, virtual: bool = False, name: str = "msc") -> None:
+        self.port_name, self.api, self.virtual = port_name, api, virtual
+        self.health = Health(name)
+        self._port = None
+        self._lock = threading.Lock()
+
+    def start(self) -> MscOut:
+        try:
+            self._port = open_output(self.port_name, self.api, self.virtual)
+            self.health.set("ok", self.port_name)
+        except MidiError as exc:
+            self.health.set("down", str(exc))
+        return self
+
+    def send(self, msg: MscMessage) -> bytes:
+        """Encode and send; returns the bytes (sent or not, so the log can show them)."""
+        import mido
+
+        raw = encode_msc(msg)
+        with self._lock:
+            if self._port is None:
+                self.start()
+            if self._port is None:
+                self.health.errors += 1
+                return raw
+            try:
+                self._port.send(mido.Message("sysex", data=raw[1:-1]))
+                self.health.sent += 1
+            except Exception as exc:  # noqa: BLE001
+                self.health.errors += 1
+                self.health.set("down", str(exc))
+                self._port = None
+        return raw
+
+    def close(self) -> None:
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+        self.health.set("off", "closed")
