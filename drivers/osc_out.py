@@ -1,0 +1,352 @@
+"""OSC to show controllers (QLab, ETC Eos) and OSC control in (``/rehearse/go`` ...).
+
+Core (pure): :func:`encode_message` / :func:`decode_message` (OSC 1.0 messages:
+padded address, type tag string, big-endian int32/float32, padded strings and
+blobs, T/F/N/I); the controller address builders; :func:`parse_control`, which
+turns a datagram from a host into a :class:`ControlCommand` or raises
+:class:`ControlRefused` (not on the allow-list, wrong passcode) or
+:class:`OscDecodeError` (malformed); :class:`GoGuard`, the minimum interval
+between GOs.  Transport: :class:`OscOut` (UDP) and :class:`ControlServer` (UDP).
+
+Addresses: QLab (qlab.app OSC dictionary v5) ``/go``, ``/cue/{number}/start``,
+``/stop``, ``/panic``; Eos (ETC "OSC Eos Control") ``/eos/cue/{list}/{cue}/fire``,
+``/eos/key/go_0``, ``/eos/key/stop``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from . import DecodeError, DriverError, Health
+
+
+class OscError(DriverError):
+    """A bad OSC message or parameter."""
+
+
+class OscDecodeError(DecodeError, OscError):
+    """A datagram that is not a valid OSC 1.0 message."""
+
+
+class ControlRefused(OscError):
+    """A well-formed control message that is not allowed (host, passcode, unknown command)."""
+
+
+# -- OSC 1.0 encoding -----------------------------------------------------------------
+
+
+def _pad(b: bytes) -> bytes:
+    return b + b"\x00" * (4 - len(b) % 4)  # strings always get at least one NUL
+
+
+def _blob(b: bytes) -> bytes:
+    return struct.pack(">i", len(b)) + b + b"\x00" * (-len(b) % 4)
+
+
+def encode_message(address: str, args: Iterable = ()) -> bytes:
+    """An OSC message: int -> i, float -> f, str -> s, bytes -> b, True/False/None -> T/F/N."""
+    if not address.startswith("/"):
+        raise OscError(f"OSC address {address!r} must start with '/'")
+    tags, data = ",", b""
+    for a in args:
+        if a is True:
+            tags += "T"
+        elif a is False:
+            tags += "F"
+        elif a is None:
+            tags += "N"
+        elif isinstance(a, int):
+            if not -(2**31) <= a < 2**31:
+                raise OscError(f"OSC int {a} does not fit 32 bits")
+            tags, data = tags + "i", data + struct.pack(">i", a)
+        elif isinstance(a, float):
+            tags, data = tags + "f", data + struct.pack(">f", a)
+        elif isinstance(a, str):
+            tags, data = tags + "s", data + _pad(a.encode("utf-8"))
+        elif isinstance(a, bytes | bytearray):
+            tags, data = tags + "b", data + _blob(bytes(a))
+        else:
+            raise OscError(f"OSC cannot carry {type(a).__name__} {a!r}")
+    return _pad(address.encode("utf-8")) + _pad(tags.encode("ascii")) + data
+
+
+def _read_string(buf: bytes, i: int, what: str) -> tuple[str, int]:
+    end = buf.find(b"\x00", i)
+    if end < 0:
+        raise OscDecodeError(f"osc: {what} is not NUL-terminated")
+    nxt = end + 1 + (-(end + 1 - i) % 4)
+    if nxt > len(buf) or any(buf[end:nxt]):
+        raise OscDecodeError(f"osc: {what} is not padded to 4 bytes")
+    try:
+        return buf[i:end].decode("utf-8"), nxt
+    except UnicodeDecodeError:
+        raise OscDecodeError(f"osc: {what} is not UTF-8") from None
+
+
+def decode_message(buf: bytes) -> tuple[str, list]:
+    """(address, arguments) of one OSC message; :class:`OscDecodeError` for anything malformed (bundles too)."""
+    if len(buf) % 4 or not buf:
+        raise OscDecodeError(f"osc: a message is a multiple of 4 bytes, got {len(buf)}")
+    if buf.startswith(b"#bundle"):
+        raise OscDecodeError("osc: bundles are not accepted for control")
+    address, i = _read_string(buf, 0, "address")
+    if not address.startswith("/"):
+        raise OscDecodeError("osc: address does not start with '/'")
+    if i == len(buf):
+        return address, []  # OSC 1.0 allows a missing type tag string
+    tags, i = _read_string(buf, i, "type tags")
+    if not tags.startswith(","):
+        raise OscDecodeError("osc: type tag string does not start with ','")
+    args: list = []
+    for t in tags[1:]:
+        if t in "if":
+            if i + 4 > len(buf):
+                raise OscDecodeError("osc: argument data is short")
+            args.append(struct.unpack_from(">i" if t == "i" else ">f", buf, i)[0])
+            i += 4
+        elif t == "s":
+            s, i = _read_string(buf, i, "string argument")
+            args.append(s)
+        elif t == "b":
+            if i + 4 > len(buf):
+                raise OscDecodeError("osc: blob size is missing")
+            (n,) = struct.unpack_from(">i", buf, i)
+            if n < 0 or i + 4 + n > len(buf):
+                raise OscDecodeError("osc: blob size is out of the packet")
+            args.append(bytes(buf[i + 4 : i + 4 + n]))
+            i += 4 + n + (-n % 4)
+        elif t in "TFNI":
+            args.append({"T": True, "F": False, "N": None, "I": float("inf")}[t])
+        else:
+            raise OscDecodeError(f"osc: type tag {t!r} is not supported")
+    if i != len(buf):
+        raise OscDecodeError("osc: bytes left over after the arguments")
+    return address, args
+
+
+# -- controller addresses -------------------------------------------------------------
+
+
+def _cue_part(text: str, what: str) -> str:
+    if not text or any(c in text for c in " #*,/?[]{}") or not text.isprintable():
+        raise OscError(f"{what} {text!r} cannot be part of an OSC address")
+    return text
+
+
+def qlab(action: str, cue: str = "") -> tuple[str, list]:
+    """QLab: ``go`` -> /go, ``start`` -> /cue/{cue}/start, ``stop`` -> /stop (or /cue/{cue}/stop), ``panic``."""
+    if action == "go":
+        return "/go", []
+    if action in ("start", "stop", "load", "pause", "resume") and cue:
+        return f"/cue/{_cue_part(cue, 'QLab cue')}/{action}", []
+    if action in ("stop", "panic", "pause", "resume"):
+        return f"/{action}", []
+    raise OscError(f"QLab action {action!r} (cue {cue!r}) is not one of go, start, stop, load, pause, resume, panic")
+
+
+def eos(action: str, cue: str = "", cue_list: str = "1") -> tuple[str, list]:
+    """Eos: ``fire`` -> /eos/cue/{list}/{cue}/fire, ``go`` -> /eos/key/go_0, ``stop`` -> /eos/key/stop."""
+    if action == "fire":
+        return f"/eos/cue/{_cue_part(cue_list, 'Eos cue list')}/{_cue_part(cue, 'Eos cue')}/fire", []
+    if action == "go":
+        return "/eos/key/go_0", []  # no argument: a full press (1.0 = down, 0.0 = up otherwise)
+    if action == "stop":
+        return "/eos/key/stop", []
+    raise OscError(f"Eos action {action!r} is not one of fire, go, stop")
+
+
+# -- control in -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControlCommand:
+    """An accepted control message: ``kind`` go | stop | back | goto | blackout, ``cue`` for goto."""
+
+    kind: str
+    cue: str = ""
+    host: str = ""
+
+
+@dataclass(frozen=True)
+class ControlPolicy:
+    """Who may control the show: hosts or networks (``127.0.0.1``, ``10.0.0.0/24``) and an optional passcode.
+
+    With a passcode, the last argument of every message must be that string.
+    """
+
+    allow: tuple[str, ...] = ("127.0.0.1",)
+    passcode: str = ""
+    prefix: str = "/rehearse"
+
+    def allowed(self, host: str) -> bool:
+        try:
+            ip = ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        for entry in self.allow:
+            try:
+                if ip in ipaddress.ip_network(entry, strict=False):
+                    return True
+            except ValueError:
+                continue  # a bad entry never admits anyone
+        return False
+
+
+def parse_control(datagram: bytes, host: str, policy: ControlPolicy) -> ControlCommand:
+    """Check and parse one control datagram from ``host``.
+
+    Raises :class:`ControlRefused` (host not allowed, passcode wrong, unknown
+    address) or :class:`OscDecodeError` (malformed).  The host is checked
+    before the bytes are even parsed.
+    """
+    if not policy.allowed(host):
+        raise ControlRefused(f"host {host} is not on the control allow-list")
+    address, args = decode_message(datagram)
+    if policy.passcode:
+        if not args or args[-1] != policy.passcode:
+            raise ControlRefused(f"{address} from {host}: wrong or missing passcode")
+        args = args[:-1]
+    if not address.startswith(policy.prefix + "/"):
+        raise ControlRefused(f"{address} from {host}: not a {policy.prefix}/ address")
+    kind = address[len(policy.prefix) + 1 :]
+    if kind in ("go", "stop", "back", "blackout"):
+        if args:
+            raise ControlRefused(f"{address} from {host}: takes no arguments")
+        return ControlCommand(kind, host=host)
+    if kind == "goto":
+        if len(args) != 1 or not isinstance(args[0], str | int) or isinstance(args[0], bool):
+            raise ControlRefused(f"{address} from {host}: needs one cue number (string or int)")
+        cue = str(args[0])
+        if not cue or len(cue) > 16 or not cue.isprintable():
+            raise ControlRefused(f"{address} from {host}: cue {cue!r} is not a cue number")
+        return ControlCommand("goto", cue=cue, host=host)
+    raise ControlRefused(f"{address} from {host}: unknown command")
+
+
+class GoGuard:
+    """Refuses a GO that comes less than ``min_interval_s`` after the last accepted one (double-GO)."""
+
+    def __init__(self, min_interval_s: float = 0.5, clock: Callable[[], float] = time.monotonic) -> None:
+        self.min_interval_s = min_interval_s
+        self._clock = clock
+        self._last: float | None = None
+        self._lock = threading.Lock()
+
+    def accept(self) -> bool:
+        with self._lock:
+            now = self._clock()
+            if self._last is not None and now - self._last < self.min_interval_s:
+                return False
+            self._last = now
+            return True
+
+
+# -- transports -----------------------------------------------------------------------
+
+
+class OscOut:
+    """OSC messages over UDP to one controller; send errors are counted and reported, never raised."""
+
+    def __init__(self, host: str, port: int, name: str = "osc") -> None:
+        self.host, self.port = host, port
+        self.health = Health(name)
+        self._sock: socket.socket | None = None
+
+    def start(self) -> OscOut:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.health.set("ok", f"{self.host}:{self.port}")
+        return self
+
+    def send(self, address: str, args: Iterable = ()) -> bytes:
+        pkt = encode_message(address, list(args))
+        if self._sock is None:
+            self.start()
+        try:
+            self._sock.sendto(pkt, (self.host, self.port))  # type: ignore[union-attr]
+            self.health.sent += 1
+            if self.health.state != "ok":
+                self.health.set("ok", f"{self.host}:{self.port}")
+        except OSError as exc:
+            self.health.errors += 1
+            self.health.set("down", str(exc))
+        return pkt
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        self.health.set("off", "closed")
+
+
+class ControlServer:
+    """Receives ``/rehearse/...`` on a UDP port; accepted commands go to ``on_command``, refusals to ``on_refused``.
+
+    GOs closer than the guard's minimum interval are refused as double-GOs.
+    """
+
+    def __init__(
+        self,
+        on_command: Callable[[ControlCommand], None],
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        policy: ControlPolicy | None = None,
+        min_go_interval_s: float = 0.5,
+        on_refused: Callable[[str, str], None] | None = None,
+        name: str = "osc-control",
+    ) -> None:
+        self.policy = policy or ControlPolicy()
+        self.guard = GoGuard(min_go_interval_s)
+        self.on_command = on_command
+        self.on_refused = on_refused or (lambda host, reason: None)
+        self.health = Health(name)
+        self.refused: list[tuple[float, str, str]] = []
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.settimeout(0.1)
+        self.address = self._sock.getsockname()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> ControlServer:
+        self.health.set("ok", f"listening on {self.address[0]}:{self.address[1]}")
+        self._thread.start()
+        return self
+
+    def handle(self, datagram: bytes, host: str) -> ControlCommand | None:
+        """Check one datagram; returns the accepted command (already passed to ``on_command``) or None."""
+        try:
+            cmd = parse_control(datagram, host, self.policy)
+            if cmd.kind == "go" and not self.guard.accept():
+                raise ControlRefused(f"/go from {host}: within {self.guard.min_interval_s} s of the last GO")
+        except (ControlRefused, OscDecodeError) as exc:
+            self.refused.append((time.monotonic(), host, str(exc)))
+            self.health.errors += 1
+            self.on_refused(host, str(exc))
+            return None
+        self.health.sent += 1
+        self.on_command(cmd)
+        return cmd
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, (host, _port) = self._sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.handle(data, host)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        self._sock.close()
+        self.health.set("off", "closed")
