@@ -1,0 +1,400 @@
+"""Strict BVH reading and exact writing.
+
+The hierarchy is read as a token stream (names are the rest of their line, so
+``JOINT Left Arm`` and ``mixamorig:Hips`` survive).  The motion section is read as
+whitespace-separated numbers: frames may be split over lines, but a frame never
+starts in the middle of a line.  Every problem is a :class:`BVHError` whose
+message names file, line and column and what was expected.  Nothing is
+allocated from the declared ``Frames:`` count: arrays are sized from the data
+that is actually there.
+
+Writing uses ``repr`` (shortest round-trip) formatting, so read -> write -> read
+gives bit-identical values; ``precision=`` trades exactness for size.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+from itertools import chain
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+from .skeleton import CANONICAL_CHANNEL, EndSite, Motion, Skeleton
+
+__all__ = ["BVHError", "read_bvh", "parse_bvh", "write_bvh", "format_bvh"]
+
+
+class BVHError(RehearseError, ValueError):
+    """A BVH file that cannot be read as written; ``line``/``column`` are 1-based (0 if unknown)."""
+
+    def __init__(self, message: str, path: str = "<bvh>", line: int = 0, column: int = 0) -> None:
+        self.path, self.line, self.column, self.reason = path, line, column, message
+        super().__init__(f"{path}:{line}:{column}: {message}")
+
+
+_TOKEN = re.compile(r"[{}]|[^\s{}]+")
+_SPACE = re.compile(r"\s*")
+_NEWLINE = re.compile(r"\r\n|\r|\n")
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_INT = re.compile(r"[+]?\d+\Z")
+# bytes a motion section may contain; anything else (nan, inf, 1_0, letters) is refused up front
+_MOTION_BYTES = b"0123456789+-.eE \t\r\n\x0b\x0c"
+_BAD_MOTION_BYTE = re.compile(rb"[^0-9+\-.eE \t\r\n\x0b\x0c]")
+
+
+class _Scanner:
+    """Tokens of the hierarchy with their positions; ``text`` is the file decoded as latin-1 (1 char = 1 byte)."""
+
+    def __init__(self, text: str, path: str) -> None:
+        self.text, self.path, self.pos = text, path, 0
+
+    def where(self, pos: int) -> tuple[int, int]:
+        """1-based line and column of offset ``pos`` (computed on demand: only errors and the data start ask)."""
+        newlines = list(_NEWLINE.finditer(self.text, 0, pos))
+        # a CR at pos-1 followed by LF at pos is one newline that has not ended yet
+        line_start = newlines[-1].end() if newlines else 0
+        if newlines and newlines[-1].group() == "\r" and self.text[pos: pos + 1] == "\n":
+            newlines.pop()
+            line_start = newlines[-1].end() if newlines else 0
+        return len(newlines) + 1, pos - line_start + 1
+
+    def line_start(self, pos: int) -> int:
+        """Offset of the start of the line holding ``pos``."""
+        return pos - self.where(pos)[1] + 1
+
+    def error(self, message: str, pos: int | None = None) -> BVHError:
+        line, col = self.where(self.pos if pos is None else pos)
+        return BVHError(message, self.path, line, col)
+
+    def next(self, expected: str) -> tuple[str, int]:
+        """The next token and its offset; at end of file, an error saying what was ``expected``."""
+        self.pos = _SPACE.match(self.text, self.pos).end()
+        m = _TOKEN.match(self.text, self.pos)
+        if m is None:
+            raise self.error(f"unexpected end of file, expected {expected}")
+        self.pos = m.end()
+        return m.group(), m.start()
+
+    def peek(self) -> str:
+        m = _TOKEN.match(self.text, _SPACE.match(self.text, self.pos).end())
+        return m.group() if m else ""
+
+    def expect(self, word: str) -> int:
+        tok, at = self.next(repr(word))
+        if tok.lower() != word.lower():
+            raise self.error(f"expected {word!r}, found {_show(tok)}", at)
+        return at
+
+    def number(self, what: str) -> float:
+        tok, at = self.next(what)
+        if not _NUMBER.match(tok):
+            raise self.error(f"expected {what}, found {_show(tok)}", at)
+        value = float(tok)
+        if not np.isfinite(value):
+            raise self.error(f"{what} is out of range: {_show(tok)}", at)
+        return value
+
+    def integer(self, what: str) -> int:
+        tok, at = self.next(what)
+        if not _INT.match(tok):
+            raise self.error(f"expected {what} (a whole number), found {_show(tok)}", at)
+        return int(tok)
+
+    def name(self, keyword: str) -> str:
+        """The rest of the line after JOINT/ROOT: names may contain spaces and colons."""
+        start = self.pos
+        while start < len(self.text) and self.text[start] in " \t":
+            start += 1
+        end = start
+        while end < len(self.text) and self.text[end] not in "\r\n{":
+            end += 1
+        raw = self.text[start:end].strip()
+        if not raw:
+            raise self.error(f"expected a joint name after {keyword}", start)
+        self.pos = end
+        try:  # names were decoded as latin-1 to keep byte offsets; most files are UTF-8
+            return raw.encode("latin-1").decode("utf-8")
+        except UnicodeDecodeError:
+            return raw
+
+    def label(self, words: tuple[str, ...]) -> int:
+        """A header label such as ``Frames:`` or ``Frame Time:``, however the colon is spaced."""
+        want = " ".join(words) + ":"
+        first_at = -1
+        for i, w in enumerate(words):
+            tok, at = self.next(repr(want))
+            first_at = at if i == 0 else first_at
+            last = i == len(words) - 1
+            base, colon, rest = tok.partition(":")
+            if base.lower() != w.lower() or (colon and not last):
+                raise self.error(f"expected {want!r}, found {_show(tok)}", at)
+            if last:
+                if colon:
+                    if rest:  # "Frames:12" - push the number back
+                        self.pos = at + len(base) + 1
+                    return first_at
+                self.expect(":")
+        return first_at
+
+
+def _show(tok: str) -> str:
+    return repr(tok if len(tok) <= 40 else tok[:37] + "...")
+
+
+def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) -> Motion:
+    """Parse BVH text (bytes or str) into a :class:`Motion`; ``path`` only names the source in errors.
+
+    ``lenient`` keeps the complete frames when ``Frames:`` disagrees with the data
+    (or the last frame is cut short) and records a warning instead of raising.
+    """
+    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    text = raw.decode("latin-1")
+    sc = _Scanner(text, path)
+    tok, at = sc.next("'HIERARCHY'")
+    if tok.lower().lstrip("\ufeff\xef\xbb\xbf") != "hierarchy":
+        raise sc.error(f"expected 'HIERARCHY' at the start of the file, found {_show(tok)}", at)
+
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[tuple[float, float, float]] = []
+    channels: list[tuple[str, ...]] = []
+    end_sites: list[EndSite] = []
+
+    def read_offset() -> tuple[float, float, float]:
+        sc.expect("OFFSET")
+        return (sc.number("an OFFSET x value"), sc.number("an OFFSET y value"), sc.number("an OFFSET z value"))
+
+    def read_joint(parent: int, keyword: str) -> None:
+        name = sc.name(keyword)
+        sc.expect("{")
+        index = len(names)
+        names.append(name)
+        parents.append(parent)
+        offsets.append(read_offset())
+        chans: tuple[str, ...] = ()
+        if sc.peek().lower() == "channels":
+            sc.next("'CHANNELS'")
+            n_at = sc.pos
+            n = sc.integer("the channel count after CHANNELS")
+            if n > 6:
+                raise sc.error(f"a joint has at most 6 channels, CHANNELS declares {n}", n_at)
+            got = []
+            for _ in range(n):
+                ctok, cat = sc.next("a channel name (Xposition ... Zrotation)")
+                canon = CANONICAL_CHANNEL.get(ctok.lower())
+                if canon is None:
+                    raise sc.error(f"expected a channel name (Xposition ... Zrotation), found {_show(ctok)}", cat)
+                if canon in got:
+                    raise sc.error(f"channel {canon} listed twice for joint {name!r}", cat)
+                got.append(canon)
+            chans = tuple(got)
+        channels.append(chans)
+        while True:
+            tok, at = sc.next(f"'JOINT', 'End Site' or '}}' closing joint {name!r}")
+            low = tok.lower()
+            if tok == "}":
+                return
+            if low == "joint":
+                read_joint(index, "JOINT")
+            elif low in ("end", "endsite"):
+                if low == "end":
+                    stok, sat = sc.next("'Site'")
+                    if stok.lower() != "site":
+                        raise sc.error(f"expected 'Site' after 'End', found {_show(stok)}", sat)
+                sc.expect("{")
+                end_sites.append(EndSite(index, read_offset()))
+                sc.expect("}")
+            else:
+                raise sc.error(f"expected 'JOINT', 'End Site' or '}}' in joint {name!r}, found {_show(tok)}", at)
+
+    while True:
+        tok, at = sc.next("'ROOT' or 'MOTION'")
+        low = tok.lower()
+        if low == "root":
+            read_joint(-1, "ROOT")
+        elif low == "motion":
+            break
+        else:
+            raise sc.error(f"expected 'ROOT' or 'MOTION', found {_show(tok)}", at)
+    if not names:
+        raise sc.error("expected at least one ROOT before MOTION", at)
+    skeleton = Skeleton(tuple(names), tuple(parents), np.array(offsets, dtype=np.float64), tuple(channels),
+                        tuple(end_sites))
+    n_chan = skeleton.channel_count
+    if n_chan == 0:
+        raise sc.error("the hierarchy declares no CHANNELS, so the motion has nothing to hold", at)
+
+    sc.label(("Frames",))
+    f_at = sc.pos
+    declared = sc.integer("the frame count after 'Frames:'")
+    sc.label(("Frame", "Time"))
+    ft_at = _SPACE.match(text, sc.pos).end()
+    frame_time = sc.number("the frame time in seconds after 'Frame Time:'")
+    if frame_time <= 0:
+        raise sc.error(f"Frame Time must be positive, found {frame_time!r}", ft_at)
+    values, warnings = _read_frames(raw, sc, n_chan, declared, f_at, lenient)
+    return Motion(skeleton, frame_time, values, tuple(warnings), path)
+
+
+def _read_frames(
+    raw: bytes, sc: _Scanner, n_chan: int, declared: int, declared_at: int, lenient: bool
+) -> tuple[np.ndarray, list[str]]:
+    """The motion section as frames x channels; only the values present are ever allocated."""
+    start = sc.pos
+    first_line, _ = sc.where(start)
+    body = raw[start:]
+    path = sc.path
+    if body.translate(None, _MOTION_BYTES):
+        m = _BAD_MOTION_BYTE.search(body)
+        at = m.start()
+        while at > 0 and body[at - 1: at] not in b" \t\r\n\x0b\x0c":
+            at -= 1  # point at the start of the offending token, not at its bad byte
+        line, col = sc.where(start + at)
+        word = (re.match(rb"\S*", body[at:]).group() or body[at: at + 1]).decode("latin-1")
+        hint = "NaN and infinity are not allowed" if word.lower().lstrip("+-")[:3] in ("nan", "inf") else ""
+        raise BVHError(f"expected a number, found {_show(word)}" + (f" ({hint})" if hint else ""), path, line, col)
+
+    lines = body.splitlines()
+    per_line = [ln.split() for ln in lines]
+    counts = np.fromiter(map(len, per_line), dtype=np.int64, count=len(per_line))
+    total = int(counts.sum())
+    ends = np.cumsum(counts)  # tokens up to and including line i
+
+    def locate(k: int) -> tuple[int, int]:
+        """Line and column of value number k of the motion section (k == total: end of data)."""
+        if total == 0:
+            return sc.where(len(raw))
+        if k >= total:
+            i = int(np.flatnonzero(counts)[-1])
+            return first_line + i, len(lines[i].rstrip()) + 1
+        i = int(np.searchsorted(ends, k, side="right"))
+        within = k - (int(ends[i - 1]) if i else 0)
+        m = list(re.finditer(rb"\S+", lines[i]))[within]
+        col = m.start() + 1 + (start - sc.line_start(start) if i == 0 else 0)
+        return first_line + i, col
+
+    try:
+        flat = np.fromiter(map(float, chain.from_iterable(per_line)), dtype=np.float64, count=total)
+    except ValueError:
+        for k, tok in enumerate(chain.from_iterable(per_line)):
+            if not _NUMBER.match(tok.decode("latin-1")):
+                line, col = locate(k)
+                raise BVHError(f"expected a number, found {_show(tok.decode('latin-1'))}", path, line, col) from None
+        raise
+    bad = np.flatnonzero(~np.isfinite(flat))
+    if bad.size:
+        line, col = locate(int(bad[0]))
+        raise BVHError("value out of range (NaN and infinity are not allowed)", path, line, col)
+
+    warnings: list[str] = []
+    complete = total // n_chan
+    problem: tuple[int, str, int] | None = None  # (frames kept, message, value index where it is)
+    # A frame must start at the start of a line: this catches a frame with too few
+    # values in the middle of the file, which would otherwise shift every later value.
+    if complete:
+        boundaries = np.arange(n_chan, complete * n_chan, n_chan, dtype=np.int64)
+        at = np.minimum(np.searchsorted(ends, boundaries), len(ends) - 1)
+        aligned = ends[at] == boundaries
+        if not aligned.all():
+            k = int(np.argmin(aligned))  # frame k+1 starts mid-line
+            nz = counts[counts > 0]
+            if nz.size and np.median(nz) == n_chan:  # one frame per line: name the short/long line
+                i = int(np.flatnonzero((counts != n_chan) & (counts > 0))[0])
+                frame = int(ends[i - 1] // n_chan) if i else 0
+                msg = f"frame {frame} has {int(counts[i])} values, expected {n_chan} (one per channel)"
+                line, col = first_line + i, len(lines[i].rstrip()) + 1
+                if not lenient:
+                    raise BVHError(msg, path, line, col)
+                warnings.append(f"{path}:{line}:{col}: {msg}; kept the {frame} frames before it")
+                return flat[: frame * n_chan].reshape(frame, n_chan), warnings
+            problem = (k + 1, f"frame {k + 1} does not start at the start of a line: a frame before it has "
+                              f"too few or too many values (expected {n_chan})", int(boundaries[k]))
+    if problem is None and total % n_chan:
+        problem = (complete, f"frame {complete} has only {total % n_chan} of {n_chan} values "
+                             f"(the file ends in the middle of a frame)", total)
+    if problem is None and complete != declared:
+        if complete < declared:
+            problem = (complete, f"'Frames:' declares {declared} frames but the data holds {complete}", total)
+        else:
+            problem = (complete, f"'Frames:' declares {declared} frames but the data holds {complete}",
+                       declared * n_chan)
+    if problem is not None:
+        keep, msg, where = problem
+        line, col = locate(where)
+        if not lenient:
+            raise BVHError(msg, path, line, col)
+        dl, dc = sc.where(declared_at)
+        warnings.append(f"{path}:{line}:{col}: {msg}; kept {keep} complete frames (Frames: at line {dl})")
+        return flat[: keep * n_chan].reshape(keep, n_chan), warnings
+    return flat.reshape(complete, n_chan), warnings
+
+
+def read_bvh(path: str | Path, *, lenient: bool = False) -> Motion:
+    """Read a BVH file; raises :class:`BVHError` naming file, line and column on bad input."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise BVHError(f"cannot read: {exc.strerror or exc}", str(p)) from None
+    return parse_bvh(data, str(p), lenient=lenient)
+
+
+def _fmt(x: float, precision: int | None) -> str:
+    if precision is None:
+        return repr(float(x))
+    s = f"{x:.{precision}f}"
+    if "." in s:
+        s = s.rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+def _hierarchy_lines(sk: Skeleton, precision: int | None) -> Iterable[str]:
+    kids: dict[int, list[int]] = {}
+    for j, p in enumerate(sk.parents):
+        kids.setdefault(p, []).append(j)
+    ends: dict[int, list[EndSite]] = {}
+    for e in sk.end_sites:
+        ends.setdefault(e.parent, []).append(e)
+
+    def off(v: Iterable[float]) -> str:
+        return " ".join(_fmt(x, precision) for x in v)
+
+    def joint(j: int, depth: int) -> Iterable[str]:
+        pad = "\t" * depth
+        yield f"{pad}{'ROOT' if sk.parents[j] < 0 else 'JOINT'} {sk.names[j]}"
+        yield f"{pad}{{"
+        yield f"{pad}\tOFFSET {off(sk.offsets[j])}"
+        if sk.channels[j]:
+            yield f"{pad}\tCHANNELS {len(sk.channels[j])} {' '.join(sk.channels[j])}"
+        for c in kids.get(j, []):
+            yield from joint(c, depth + 1)
+        for e in ends.get(j, []):
+            yield f"{pad}\tEnd Site"
+            yield f"{pad}\t{{"
+            yield f"{pad}\t\tOFFSET {off(e.offset)}"
+            yield f"{pad}\t}}"
+        yield f"{pad}}}"
+
+    yield "HIERARCHY"
+    for r in kids.get(-1, []):
+        yield from joint(r, 0)
+
+
+def format_bvh(motion: Motion, precision: int | None = None) -> str:
+    """BVH text of ``motion``; ``precision`` = decimals (None: shortest exact round-trip)."""
+    sk = motion.skeleton
+    out = list(_hierarchy_lines(sk, precision))
+    out += ["MOTION", f"Frames: {motion.frame_count}", f"Frame Time: {motion.frame_time!r}"]
+    if precision is None:
+        out += [" ".join(map(repr, row)) for row in motion.values.tolist()]
+    else:
+        out += [" ".join(_fmt(x, precision) for x in row) for row in np.round(motion.values, precision).tolist()]
+    return "\n".join(out) + "\n"
+
+
+def write_bvh(motion: Motion, path: str | Path, precision: int | None = None) -> None:
+    """Write ``motion`` to ``path`` as BVH (LF line endings, tabs); see :func:`format_bvh`."""
+    Path(path).write_text(format_bvh(motion, precision), encoding="utf-8", newline="\n")

@@ -1,0 +1,139 @@
+"""Rotations for BVH maths: Euler angles in a joint's channel order, matrices and quaternions.
+
+BVH defines a joint's rotation as the product of its rotation channels in the
+order they are listed: ``Zrotation Xrotation Yrotation`` means R = Rz(z) Rx(x) Ry(y)
+acting on column vectors (so the last-listed axis is applied to the vector first).
+Angles in files are degrees; functions here take radians unless they say degrees.
+Everything is vectorised over any leading shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+
+def _elementary(axis: int, c: np.ndarray, s: np.ndarray) -> list[list[object]]:
+    """Rotation about one axis as a 3x3 nested list whose constant entries are plain floats."""
+    m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    m[i][i], m[j][j], m[i][j], m[j][i] = c, c, -s, s
+    return m
+
+
+def _product(a: list[list[object]], b: list[list[object]]) -> list[list[object]]:
+    """3x3 product that skips the constant 0 and 1 entries, so three elementary rotations cost ~25 array ops."""
+    out: list[list[object]] = []
+    for r in range(3):
+        row: list[object] = []
+        for c in range(3):
+            acc: object = 0.0
+            for k in range(3):
+                x, y = a[r][k], b[k][c]
+                if isinstance(x, float) and x == 0.0 or isinstance(y, float) and y == 0.0:
+                    continue
+                term = y if isinstance(x, float) and x == 1.0 else x if isinstance(y, float) and y == 1.0 else x * y
+                acc = term if isinstance(acc, float) and acc == 0.0 else acc + term
+            row.append(acc)
+        out.append(row)
+    return out
+
+
+def euler_components(angles: list[np.ndarray], order: str) -> list[list[object]]:
+    """The 9 entries of the rotation for angle arrays ``angles[k]`` (radians, one per letter of ``order``).
+
+    Entries are arrays of the angles' shape, or plain floats where they are constant.
+    """
+    m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    for a, letter in zip(angles, order, strict=True):
+        m = _product(m, _elementary(_AXIS[letter], np.cos(a), np.sin(a)))
+    return m
+
+
+def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) from angles (..., len(order)) in radians, applied in BVH channel order."""
+    angles = np.asarray(angles, dtype=np.float64)
+    shape = angles.shape[:-1]
+    m = euler_components([angles[..., k] for k in range(len(order))], order)
+    out = np.empty(shape + (3, 3))
+    for r in range(3):
+        for c in range(3):
+            out[..., r, c] = m[r][c]
+    return out
+
+
+def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
+    """Angles (..., 3) in radians such that ``euler_to_matrix(angles, order)`` gives ``m``; order has 3 distinct axes."""
+    m = np.asarray(m, dtype=np.float64)
+    a, b, c = (_AXIS[x] for x in order)
+    if len({a, b, c}) != 3:
+        raise ValueError(f"matrix_to_euler needs three distinct axes, got {order!r}")
+    # R = Ra(t1) Rb(t2) Rc(t3); sign of the permutation decides the signs below
+    sign = 1.0 if (b - a) % 3 == 1 else -1.0
+    t2 = np.arcsin(np.clip(sign * m[..., a, c], -1.0, 1.0))
+    t1 = np.arctan2(-sign * m[..., b, c], m[..., c, c])
+    t3 = np.arctan2(-sign * m[..., a, b], m[..., a, a])
+    # gimbal lock: t2 = +-90 degrees; put everything into t1
+    lock = np.abs(m[..., a, c]) > 1.0 - 1e-12
+    if np.any(lock):
+        t3 = np.where(lock, 0.0, t3)
+        t1 = np.where(lock, np.arctan2(sign * m[..., c, b], m[..., b, b]), t1)
+    return np.stack([t1, t2, t3], axis=-1)
+
+
+def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) as (w, x, y, z) from rotation matrices (..., 3, 3)."""
+    m = np.asarray(m, dtype=np.float64)
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    cand = np.stack(
+        [
+            np.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
+            np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + 2 * m[..., 0, 0] - tr, m[..., 0, 1] + m[..., 1, 0],
+                      m[..., 0, 2] + m[..., 2, 0]], -1),
+            np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 + 2 * m[..., 1, 1] - tr,
+                      m[..., 1, 2] + m[..., 2, 1]], -1),
+            np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                      1 + 2 * m[..., 2, 2] - tr], -1),
+        ],
+        axis=-2,
+    )
+    # pick the numerically largest of the four formulas per matrix (Shepperd's method)
+    diag = np.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
+    best = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) from quaternions (..., 4) as (w, x, y, z) (normalised here)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=-2,
+    )
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation between unit quaternions (..., 4) at fractions t (broadcast to ...)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)  # take the short way round
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_t = np.sin(theta)
+    near = sin_t < 1e-9
+    safe = np.where(near, 1.0, sin_t)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    q = w0 * q0 + w1 * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
