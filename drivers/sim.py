@@ -143,5 +143,176 @@ class SimEnttecWidget:
 
 
 # ===================================================================================
+# Show control: MSC and OSC sinks that keep what they were sent
+# ===================================================================================
+
+
+class SimMscOut:
+    """Stands in for :class:`drivers.midi.MscOut`: encodes like it and keeps ``(t, bytes)``."""
+
+    def __init__(self, name: str = "sim-msc", clock=time.monotonic) -> None:
+        self.health = Health(name)
+        self.sent: list[tuple[float, bytes]] = []
+        self._clock = clock
+
+    def start(self) -> SimMscOut:
+        self.health.set("ok", "simulated")
+        return self
+
+    def send(self, msg) -> bytes:
+        from .midi import encode_msc
+
+        raw = encode_msc(msg)
+        self.sent.append((self._clock(), raw))
+        self.health.sent += 1
+        return raw
+
+    def close(self) -> None:
+        self.health.set("off", "closed")
+
+
+class SimOscOut:
+    """Stands in for :class:`drivers.osc_out.OscOut`: keeps ``(t, address, args, bytes)``."""
+
+    def __init__(self, name: str = "sim-osc", clock=time.monotonic) -> None:
+        self.health = Health(name)
+        self.sent: list[tuple[float, str, list, bytes]] = []
+        self._clock = clock
+
+    def start(self) -> SimOscOut:
+        self.health.set("ok", "simulated")
+        return self
+
+    def send(self, address: str, args=()) -> bytes:
+        from .osc_out import encode_message
+
+        pkt = encode_message(address, list(args))
+        self.sent.append((self._clock(), address, list(args), pkt))
+        self.health.sent += 1
+        return pkt
+
+    def close(self) -> None:
+        self.health.set("off", "closed")
+
+
+# ===================================================================================
+# Floor targets: the LED spike-mark board (in memory, or answering on a serial port)
+# ===================================================================================
+
+
+class SimSpikeBoard:
+    """The spike-mark device's logic: answers each protocol line and keeps the lit marks.
+
+    ``marks`` maps dancer -> (x_mm, y_mm, rrggbb); ``floor_mm`` bounds the
+    floor (a mark outside is refused with ``ERR off floor``).
+    """
+
+    def __init__(self, floor_mm: tuple[int, int, int, int] = (-10000, 0, 10000, 12000)) -> None:
+        self.floor_mm = floor_mm
+        self.marks: dict[str, tuple[int, int, str]] = {}
+        self.lines: list[bytes] = []
+
+    def handle(self, line: bytes) -> bytes:
+        from . import DecodeError
+        from .floor import parse_command
+
+        self.lines.append(line)
+        try:
+            cmd = parse_command(line)
+        except DecodeError as exc:
+            return f"ERR {exc}\n".encode()
+        if cmd.op == "T":
+            x0, y0, x1, y1 = self.floor_mm
+            if not (x0 <= cmd.x_mm <= x1 and y0 <= cmd.y_mm <= y1):
+                return b"ERR off floor\n"
+            self.marks[cmd.dancer] = (cmd.x_mm, cmd.y_mm, cmd.rgb)
+        elif cmd.op == "C":
+            if cmd.dancer == "*":
+                self.marks.clear()
+            else:
+                self.marks.pop(cmd.dancer, None)
+        return b"OK\n"
+
+
+class SimSpikeMarks:
+    """Stands in for :class:`drivers.floor.SpikeMarks` in-process (same ``show``/``clear``/``health``)."""
+
+    def __init__(self, name: str = "sim-spikes", clock=time.monotonic) -> None:
+        self.health = Health(name)
+        self.board = SimSpikeBoard()
+        self.trace: list[tuple[float, bytes, bytes]] = []
+        self._clock = clock
+
+    def start(self) -> SimSpikeMarks:
+        self.health.set("ok", "simulated")
+        return self
+
+    def send_lines(self, lines: list[bytes]) -> bool:
+        ok = True
+        for line in lines:
+            reply = self.board.handle(line)
+            self.trace.append((self._clock(), line, reply))
+            ok = ok and reply.startswith(b"OK")
+            self.health.sent += 1
+        return ok
+
+    def show(self, targets: dict[str, tuple[float, float]], colours: dict[str, str]) -> bool:
+        from .floor import encode_target
+
+        return self.send_lines([encode_target(d, x, y, colours.get(d, "#ffffff")) for d, (x, y) in targets.items()])
+
+    def clear(self) -> bool:
+        from .floor import encode_clear
+
+        return self.send_lines([encode_clear("*")])
+
+    def close(self) -> None:
+        self.health.set("off", "closed")
+
+
+class SimSpikeDevice:
+    """The spike-mark board answering on a serial port (the far end of a socat pty pair)."""
+
+    def __init__(self, port: str) -> None:
+        self.port = port
+        self.board = SimSpikeBoard()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._serial = None
+
+    def start(self) -> SimSpikeDevice:
+        import serial
+
+        self._serial = serial.Serial(self.port, 115200, timeout=0.05)
+        self._thread = threading.Thread(target=self._run, name="sim-spikes", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            try:
+                buf += self._serial.read(256)  # type: ignore[union-attr]
+            except Exception:  # noqa: BLE001 - the host side went away
+                return
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                self._serial.write(self.board.handle(line))  # type: ignore[union-attr]
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self._serial is not None:
+            self._serial.close()
+
+    def __enter__(self) -> SimSpikeDevice:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ===================================================================================
 # (further device families follow as sections below)
 # ===================================================================================
