@@ -1,0 +1,483 @@
+"""Formations: where a group stands, from a sketched shape, a density, a pattern and a symmetry.
+
+A :class:`Formation` is the choreographer's intention (paper section 4.3.1):
+
+* **shape** — the sketch: open ``polyline``, closed ``polygon``, ``circle``, ``arc``,
+  ``line``, ``v``, ``block`` (a rectangle) or explicit ``points``;
+* **density** — ``spacing`` (metres between neighbours; for ``even`` a minimum) or
+  ``density`` (dancers per square metre, area patterns);
+* **pattern** — ``even`` (evenly along the outline; the default), ``grid``
+  (square lattice filling the area), ``diagonal`` (staggered / triangular lattice),
+  ``poisson`` (random with a minimum spacing, seeded);
+* **symmetry** — ``mirror``: a drawn line; dancers stand in mirrored pairs and with
+  an odd count one stands on the axis;
+* **facing** — ``"audience"``, ``"centre"`` (towards the formation's centre),
+  ``"along"`` (along the outline, or around the centre for area patterns), a fixed
+  bearing in degrees, or ``{"towards": [x, y]}``.
+
+Angles follow the package convention (see :mod:`rehearse.stage`): bearings in
+degrees, 0 = towards the audience (-y), 90 = stage left (+x).  :func:`layout`
+turns a formation and a dancer count into marks; it is pure and deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import StageError
+
+DEFAULT_RADIUS = 0.35  # metres: a dancer's personal disc (shoulders plus arm swing)
+SHAPES = ("points", "line", "polyline", "polygon", "circle", "arc", "v", "block")
+PATTERNS = ("even", "grid", "diagonal", "poisson")
+AREA_SHAPES = ("polygon", "circle", "block")
+
+
+# -- angles -------------------------------------------------------------------------------------
+
+
+def bearing_to_vector(deg: np.ndarray | float) -> np.ndarray:
+    """Unit floor vector(s) (..., 2) of bearing(s) in degrees (0 = audience, 90 = stage left)."""
+    r = np.radians(np.asarray(deg, dtype=float))
+    return np.stack([np.sin(r), -np.cos(r)], axis=-1)
+
+
+def vector_to_bearing(v: np.ndarray) -> np.ndarray:
+    """Bearing in degrees [-180, 180) of floor vector(s) (..., 2); a zero vector gives 0 (audience)."""
+    v = np.asarray(v, dtype=float)
+    return wrap_deg(np.degrees(np.arctan2(v[..., 0], -v[..., 1])))
+
+
+def wrap_deg(deg: np.ndarray | float) -> np.ndarray:
+    """Angles in degrees wrapped into [-180, 180)."""
+    return (np.asarray(deg, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+# -- shapes -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A sketched shape; every kind is reduced to a polyline (open) or polygon (closed).
+
+    Parameters by kind (metres, bearings in degrees):
+    ``points``/``polyline``/``polygon``: ``points``; ``line``: ``points`` = [from, to];
+    ``circle``: ``centre``, ``radius``; ``arc``: ``centre``, ``radius``, ``start_deg``,
+    ``end_deg`` (bearings from the centre, swept counter-clockwise from start to end);
+    ``v``: ``apex``, ``arm`` (length of each arm), ``opening_deg``, ``pointing_deg`` (where
+    the apex points, 0 = at the audience); ``block``: ``centre``, ``width``, ``depth``,
+    ``rotation_deg``.
+    """
+
+    kind: str
+    points: tuple[tuple[float, float], ...] = ()
+    centre: tuple[float, float] = (0.0, 4.0)
+    radius: float = 2.0
+    start_deg: float = -90.0
+    end_deg: float = 90.0
+    arm: float = 3.0
+    opening_deg: float = 60.0
+    pointing_deg: float = 0.0
+    width: float = 4.0
+    depth: float = 2.0
+    rotation_deg: float = 0.0
+
+    @property
+    def closed(self) -> bool:
+        return self.kind in AREA_SHAPES
+
+    def vertices(self) -> np.ndarray:
+        """The outline as vertices (k, 2); closed shapes do not repeat the first vertex."""
+        c = np.asarray(self.centre, dtype=float)
+        if self.kind in ("points", "line", "polyline", "polygon"):
+            return np.asarray(self.points, dtype=float).reshape(-1, 2)
+        if self.kind == "circle":
+            b = np.linspace(0.0, 360.0, 360, endpoint=False)
+            return c + self.radius * bearing_to_vector(b)
+        if self.kind == "arc":
+            sweep = (self.end_deg - self.start_deg) % 360.0 or 360.0
+            b = self.start_deg + np.linspace(0.0, sweep, max(8, int(sweep)) + 1)
+            return c + self.radius * bearing_to_vector(b)
+        if self.kind == "v":
+            apex = np.asarray(self.points[0] if self.points else self.centre, dtype=float)
+            back = self.pointing_deg + 180.0
+            a = apex + self.arm * bearing_to_vector(back - self.opening_deg / 2)
+            b = apex + self.arm * bearing_to_vector(back + self.opening_deg / 2)
+            return np.stack([a, apex, b])
+        if self.kind == "block":
+            hw, hd = self.width / 2, self.depth / 2
+            corners = np.array([[-hw, -hd], [hw, -hd], [hw, hd], [-hw, hd]])
+            return c + corners @ _rotation(self.rotation_deg).T
+        raise StageError(f"unknown shape {self.kind!r}; expected one of {', '.join(SHAPES)}")
+
+    def centroid(self) -> np.ndarray:
+        """The shape's centre (area centroid for closed shapes, vertex mean otherwise), metres."""
+        v = self.vertices()
+        if self.kind == "circle":
+            return np.asarray(self.centre, dtype=float)
+        if self.closed and len(v) >= 3:
+            x, y = v[:, 0], v[:, 1]
+            xs, ys = np.roll(x, -1), np.roll(y, -1)
+            cross = x * ys - xs * y
+            a = cross.sum() / 2
+            if abs(a) > 1e-12:
+                return np.array([((x + xs) * cross).sum() / (6 * a), ((y + ys) * cross).sum() / (6 * a)])
+        if self.kind == "v":
+            return v.mean(axis=0)
+        return _resample(v, False, 200)[0].mean(axis=0) if len(v) > 1 else v.mean(axis=0)
+
+    def area(self) -> float:
+        """Area in square metres of a closed shape (0 for open ones)."""
+        if not self.closed:
+            return 0.0
+        v = self.vertices()
+        x, y = v[:, 0], v[:, 1]
+        return float(abs((x * np.roll(y, -1) - np.roll(x, -1) * y).sum()) / 2)
+
+    def contains(self, pts: np.ndarray) -> np.ndarray:
+        """Whether points (k, 2) lie inside a closed shape (even-odd rule, vectorised)."""
+        v = self.vertices()
+        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+        x, y = pts[:, 0:1], pts[:, 1:2]
+        x1, y1 = v[:, 0][None], v[:, 1][None]
+        x2, y2 = np.roll(v[:, 0], -1)[None], np.roll(v[:, 1], -1)[None]
+        crosses = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        return (crosses & (x < xint)).sum(axis=1) % 2 == 1
+
+
+def _rotation(deg: float) -> np.ndarray:
+    """Counter-clockwise (seen from above) rotation matrix: the same sense as bearings."""
+    r = np.radians(deg)
+    return np.array([[np.cos(r), -np.sin(r)], [np.sin(r), np.cos(r)]])
+
+
+def _resample(v: np.ndarray, closed: bool, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` points evenly spaced by arc length along a polyline, and their unit tangents."""
+    if closed:
+        v = np.vstack([v, v[:1]])
+    seg = np.diff(v, axis=0)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    total = cum[-1]
+    if total <= 0:
+        return np.repeat(v[:1], count, axis=0), np.tile([[0.0, -1.0]], (count, 1))
+    s = np.linspace(0.0, total, count, endpoint=not closed) if count > 1 else np.array([total / 2])
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    t = (s - cum[i]) / np.where(length[i] > 0, length[i], 1.0)
+    pts = v[i] + seg[i] * t[:, None]
+    tan = seg[i] / np.where(length[i] > 0, length[i], 1.0)[:, None]
+    return pts, tan
+
+
+def polyline_length(v: np.ndarray, closed: bool = False) -> float:
+    """Length in metres of a polyline (closed: including the closing edge)."""
+    v = np.asarray(v, dtype=float)
+    if closed:
+        v = np.vstack([v, v[:1]])
+    return float(np.hypot(*np.diff(v, axis=0).T).sum()) if len(v) > 1 else 0.0
+
+
+# -- formations ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Formation:
+    """A named, reusable formation (see the module docstring for the vocabulary)."""
+
+    name: str
+    shape: Shape
+    pattern: str = "even"
+    spacing: float | None = None
+    density: float | None = None
+    mirror: tuple[tuple[float, float], tuple[float, float]] | None = None
+    facing: Any = "audience"
+    seed: int = 0
+    facings: tuple[float, ...] = field(default=())  # explicit per-mark facing for ``points``
+
+
+@dataclass(frozen=True)
+class Marks:
+    """Marks on the floor: positions (n, 2) in metres and facing bearings (n,) in degrees."""
+
+    positions: np.ndarray
+    facing: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+
+def layout(formation: Formation, count: int, radius: float = DEFAULT_RADIUS, where: str = "") -> Marks:
+    """The ``count`` marks of ``formation``, deterministic; raises :class:`StageError` when they do not fit.
+
+    ``radius`` (metres) is the dancers' radius: marks closer than two radii are an error,
+    because no plan could keep those dancers apart.  ``where`` prefixes error messages
+    (e.g. ``"segment 'wedge in' (measure 5): "``).
+    """
+    f = formation
+    label = f"{where}formation {f.name!r}"
+    if count < 0:
+        raise StageError(f"{label}: negative dancer count {count}")
+    if f.pattern not in PATTERNS:
+        raise StageError(f"{label}: unknown pattern {f.pattern!r}; expected one of {', '.join(PATTERNS)}")
+    if count == 0:
+        return Marks(np.zeros((0, 2)), np.zeros(0))
+    spacing = _spacing(f, label)
+    if f.shape.kind == "points":
+        pts = np.asarray(f.shape.points, dtype=float).reshape(-1, 2)
+        if len(pts) != count:
+            raise StageError(f"{label}: has {len(pts)} explicit points for {count} dancers")
+        tangents = _around(pts, pts.mean(axis=0))
+    elif f.pattern == "even" or not f.shape.closed:
+        if f.pattern != "even":
+            raise StageError(f"{label}: pattern {f.pattern!r} needs an area shape ({', '.join(AREA_SHAPES)}); "
+                             f"{f.shape.kind!r} takes 'even'")
+        pts, tangents = _even(f, count, spacing, label)
+    else:
+        pts = _area(f, count, spacing, label)
+        tangents = _around(pts, f.shape.centroid())
+    _check_spacing(pts, radius, label)
+    return Marks(pts, _facing(f, pts, tangents, label))
+
+
+def _spacing(f: Formation, label: str) -> float | None:
+    if f.spacing is not None and f.density is not None:
+        raise StageError(f"{label}: give spacing or density, not both")
+    if f.spacing is not None:
+        if not f.spacing > 0:
+            raise StageError(f"{label}: spacing must be positive, got {f.spacing}")
+        return float(f.spacing)
+    if f.density is not None:
+        if not f.density > 0:
+            raise StageError(f"{label}: density must be positive, got {f.density}")
+        if f.pattern == "diagonal":  # triangular lattice: one dancer per (sqrt(3)/2) s^2
+            return float(np.sqrt(2.0 / (np.sqrt(3.0) * f.density)))
+        return float(1.0 / np.sqrt(f.density))
+    return None
+
+
+def _check_spacing(pts: np.ndarray, radius: float, label: str) -> None:
+    if len(pts) < 2:
+        return
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    i, j = np.unravel_index(np.argmin(d), d.shape)
+    if d[i, j] < 2 * radius - 1e-9:
+        raise StageError(f"{label}: marks {i + 1} and {j + 1} are {d[i, j]:.2f} m apart, closer than two "
+                         f"dancer radii ({2 * radius:.2f} m); more marks than space allows")
+
+
+def _signed(f: Formation, pts: np.ndarray) -> np.ndarray:
+    """Signed distance (metres) of points from the mirror axis, positive on its left."""
+    (ax, ay), (bx, by) = f.mirror  # type: ignore[misc]
+    d = np.array([bx - ax, by - ay])
+    n = np.array([-d[1], d[0]]) / np.hypot(*d)
+    return (pts - [ax, ay]) @ n
+
+
+def _reflect(f: Formation, pts: np.ndarray) -> np.ndarray:
+    (ax, ay), (bx, by) = f.mirror  # type: ignore[misc]
+    d = np.array([bx - ax, by - ay]) / np.hypot(bx - ax, by - ay)
+    rel = pts - [ax, ay]
+    along = rel @ d
+    return np.array([ax, ay]) + 2 * along[:, None] * d - rel
+
+
+def _even(f: Formation, count: int, spacing: float | None, label: str) -> tuple[np.ndarray, np.ndarray]:
+    v = f.shape.vertices()
+    closed = f.shape.closed
+    length = polyline_length(v, closed)
+    slots = count if closed else count - 1
+    if spacing is not None and slots > 0 and length + 1e-9 < spacing * slots:
+        room = int(length / spacing) + (0 if closed else 1)
+        raise StageError(f"{label}: {count} marks need {spacing * slots:.2f} m of outline at {spacing:.2f} m "
+                         f"spacing, the {f.shape.kind} is {length:.2f} m (room for {room}); "
+                         "more marks than space allows")
+    if f.mirror is None:
+        if count == 1:
+            pts, tan = _resample(v, False, 201)
+            return pts[100:101], tan[100:101]
+        return _resample(v, closed, count)
+    # Mirror: spread the pairs evenly over the part of the outline on the axis' left, measured
+    # from the axis, so the gap across the axis equals the gap between neighbours; then reflect.
+    dense, tan = _resample(v, closed, 4000)
+    side = _signed(f, dense)
+    if closed:  # start the loop in the middle of the right-hand part so the left part is one run
+        r = int(np.argmin(side))
+        dense, tan, side = np.roll(dense, -r, axis=0), np.roll(tan, -r, axis=0), np.roll(side, -r)
+    idx = np.flatnonzero(side > 1e-6)
+    if len(idx) == 0:
+        raise StageError(f"{label}: the shape has no part on the left of its mirror line")
+    if not closed and abs(side[idx[0]]) > abs(side[idx[-1]]):
+        idx = idx[::-1]
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense[idx], axis=0).T))])
+    half = cum[-1]
+    pairs = count // 2
+    k = np.arange(pairs, dtype=float)
+    odd = count % 2 == 1
+    if closed:
+        s_at = (k + 1) * half / (pairs + 0.5) if odd else (k + 0.5) * half / max(pairs, 1)
+    elif odd:
+        s_at = (k + 1) * half / max(pairs, 1)
+    else:
+        s_at = (k + 0.5) * half / (pairs - 0.5) if pairs > 1 else np.array([half])
+    chosen = idx[np.clip(np.searchsorted(cum, s_at - 1e-9), 0, len(idx) - 1)]
+    pts, tans = dense[chosen], tan[chosen]
+    mp = _reflect(f, pts)
+    mt = _reflect(f, pts + tans) - mp
+    out_p, out_t = [pts, mp], [tans, -mt]  # mirrored dancers go the other way: "along" stays continuous
+    if odd:
+        # The crossing sample, projected onto the axis (it is within a sample's length of it).
+        c = dense[idx[0]:idx[0] + 1]
+        out_p.append((c + _reflect(f, c)) / 2)
+        out_t.append(tan[idx[0]:idx[0] + 1])
+    return np.vstack(out_p)[:count], np.vstack(out_t)[:count]
+
+
+def _lattice(f: Formation, spacing: float, odd: bool = False) -> np.ndarray:
+    """Lattice candidates covering the shape, in the order of distance from the centre."""
+    v = f.shape.vertices()
+    c = f.shape.centroid()
+    span = float(np.hypot(*(v - c).T).max()) + spacing
+    k = int(np.ceil(span / spacing)) + 1
+    if k > 400:
+        raise StageError(f"formation {f.name!r}: spacing {spacing:.3f} m is too fine for the shape")
+    g = np.arange(-k, k + 1, dtype=float)
+    if f.mirror is not None:
+        # Lattice in the axis frame so pairs sit at equal distances either side of the line.
+        (ax, ay), (bx, by) = f.mirror
+        d = np.array([bx - ax, by - ay]) / np.hypot(bx - ax, by - ay)
+        n = np.array([-d[1], d[0]])
+        origin = np.array([ax, ay]) + ((c - [ax, ay]) @ d) * d
+        u, w = np.meshgrid(g, g, indexing="ij")
+        u = u * spacing
+        w = w * spacing
+        if f.pattern == "diagonal":
+            # Staggered rows: every other row shifted half a spacing (both rows stay symmetric).
+            w = w * np.sqrt(3) / 2
+            u = u + (np.abs(np.round(w / (spacing * np.sqrt(3) / 2))) % 2) * spacing / 2
+        elif not odd:
+            u = u + spacing / 2  # an even count: no column on the axis, pairs a spacing apart
+
+        pts = origin + u.reshape(-1, 1) * n + w.reshape(-1, 1) * d
+    else:
+        a, b = np.meshgrid(g, g, indexing="ij")
+        if f.pattern == "diagonal":
+            b = b * np.sqrt(3) / 2
+            a = a + (b.round(6) / (np.sqrt(3) / 2)).round().astype(int) % 2 * 0.5
+        pts = c + spacing * np.stack([a.ravel(), b.ravel()], axis=1)
+    pts = pts[f.shape.contains(pts)]
+    key = np.round(np.hypot(*(pts - c).T), 6)
+    order = np.lexsort((pts[:, 0], pts[:, 1], key))  # ties: downstage first, then stage right first
+    return pts[order]
+
+
+def _poisson(f: Formation, count: int, spacing: float, rng: np.random.Generator) -> np.ndarray:
+    """Dart throwing inside the shape: candidates accepted when ``spacing`` from all accepted (and mirrors)."""
+    v = f.shape.vertices()
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    accepted: list[np.ndarray] = []
+    need_pairs = f.mirror is not None
+    if need_pairs and count % 2:
+        c = f.shape.centroid()
+        on_axis = _reflect(f, c[None])[0] * 0.5 + c * 0.5  # centre projected onto the axis
+        accepted.append(on_axis)
+    for _ in range(60):
+        darts = rng.uniform(lo, hi, size=(512, 2))
+        darts = darts[f.shape.contains(darts)]
+        for p in darts:
+            group = [p]
+            if need_pairs:
+                if _signed(f, p[None])[0] < spacing / 2:
+                    continue
+                group.append(_reflect(f, p[None])[0])
+            if accepted:
+                a = np.asarray(accepted)
+                if (np.hypot(*(a - p).T).min() < spacing) or (need_pairs and np.hypot(*(a - group[1]).T).min() < spacing):
+                    continue
+            accepted.extend(group)
+            if len(accepted) >= count:
+                return np.asarray(accepted[:count])
+    return np.asarray(accepted).reshape(-1, 2)
+
+
+def _area(f: Formation, count: int, spacing: float | None, label: str) -> np.ndarray:
+    area = f.shape.area()
+    if spacing is None:
+        # The widest spacing at which ``count`` marks fit: bisection on the spacing (deterministic).
+        lo, hi = 0.05, max(0.1, float(np.sqrt(area)) * 1.5)
+        best = None
+        for _ in range(30):
+            mid = (lo + hi) / 2
+            pts = _area_at(f, count, mid)
+            if len(pts) >= count:
+                best, lo = pts, mid
+            else:
+                hi = mid
+            if hi - lo < 1e-3:
+                break
+        if best is None:
+            raise StageError(f"{label}: {count} marks do not fit in the {f.shape.kind}")
+        return best[:count]
+    pts = _area_at(f, count, spacing)
+    if len(pts) < count:
+        raise StageError(f"{label}: room for {len(pts)} marks at {spacing:.2f} m spacing in the "
+                         f"{f.shape.kind} ({area:.1f} m^2), {count} needed; more marks than space allows")
+    return pts[:count]
+
+
+def _area_at(f: Formation, count: int, spacing: float) -> np.ndarray:
+    if f.pattern == "poisson":
+        return _poisson(f, count, spacing, np.random.default_rng(f.seed))
+    cand = _lattice(f, spacing, odd=bool(count % 2))
+    if f.mirror is None:
+        return cand[:count]
+    side = _signed(f, cand)
+    left = cand[side > spacing * 0.25]
+    axis = cand[np.abs(side) <= spacing * 0.25]
+    pairs = count // 2
+    if len(left) < pairs or (count % 2 and len(axis) == 0):
+        return cand[:0]
+    if count % 2:
+        # The odd dancer stands on the axis; pairs come from lattice columns off the axis.
+        pts = np.vstack([left[:pairs], _reflect(f, left[:pairs]), axis[:1]])
+    else:
+        # Even counts use the half-offset columns when the lattice has them, else the off-axis ones.
+        pts = np.vstack([left[:pairs], _reflect(f, left[:pairs])])
+    return pts
+
+
+def _around(pts: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Unit tangents going counter-clockwise around ``centre`` (for ``along`` on area patterns)."""
+    r = pts - centre
+    t = np.stack([-r[:, 1], r[:, 0]], axis=1)
+    n = np.hypot(*t.T)[:, None]
+    return np.where(n > 1e-9, t / np.where(n > 1e-9, n, 1.0), [[1.0, 0.0]])
+
+
+def _facing(f: Formation, pts: np.ndarray, tangents: np.ndarray, label: str) -> np.ndarray:
+    fc = f.facing
+    n = len(pts)
+    if f.facings:
+        if len(f.facings) != n:
+            raise StageError(f"{label}: {len(f.facings)} facings for {n} marks")
+        return wrap_deg(np.asarray(f.facings, dtype=float))
+    if isinstance(fc, (int, float)) and not isinstance(fc, bool):
+        return np.full(n, float(wrap_deg(fc)))
+    if fc == "audience":
+        return np.zeros(n)
+    if fc == "centre":
+        towards = f.shape.centroid()
+    elif fc == "along":
+        return vector_to_bearing(tangents)
+    elif isinstance(fc, dict) and "towards" in fc:
+        towards = np.asarray(fc["towards"], dtype=float)
+    else:
+        raise StageError(f"{label}: facing {fc!r}; expected 'audience', 'centre', 'along', a bearing in "
+                         "degrees or {'towards': [x, y]}")
+    d = towards - pts
+    out = vector_to_bearing(d)
+    return np.where(np.hypot(*d.T) < 1e-6, 0.0, out)

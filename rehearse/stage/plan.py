@@ -1,0 +1,471 @@
+"""Timeline evaluation: the show's motion segments over measures become the plan.
+
+The plan is, per dancer, x, y (metres) and facing (degrees, bearing convention of
+:mod:`rehearse.stage`) at a fixed rate and at every measure end.  It is derived:
+:func:`evaluate` rebuilds it from the formations and segments at any time.
+
+Rules of the timeline
+---------------------
+* A segment covers its group's dancers from the downbeat of its first measure to
+  the end of its last.  A subgroup's (or a single dancer's) segment overrides its
+  parent's for its members in the measures they overlap; two segments claiming
+  one dancer in one measure otherwise is an error naming both.
+* Segments run in time order and start from where their dancers are.  Between
+  segments dancers hold their last position; before their first segment they
+  stand where it starts (a preset) -- except a first *transition*, which brings
+  them on from a wing.  A dancer never placed waits in the first wing.
+* ``fixed``: marks of the formation, given to the dancers by the minimal-total
+  matching from where they stand (so a repeated formation keeps everyone's mark).
+  ``boundary``: matching (three modes, pins, sub-formations, entrances and exits
+  through wings), then collision-free paths that arrive on the last measure's end.
+  ``sketch``: the group's current formation follows the sketched path.
+  ``procedural``: steering rules, or a cross-over.
+* Transitions steer around every dancer already planned over their span.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .avoidance import Steering, steer
+from .document import Segment, formations_from_show, segments_from_show
+from .errors import StageError
+from .feasibility import Limits, Warning, check, in_wings, on_stage
+from .formations import Formation, layout, vector_to_bearing
+from .matching import distance_matrix, match
+from .rules import simulate
+from .trajectories import fixed_facing, follow_path, interpolate_facing, travel_facing
+
+_TYPE_ORDER = {"fixed": 0, "sketch": 1, "procedural": 2, "boundary": 3}  # transitions steer around the rest
+
+
+@dataclass
+class Plan:
+    """A derived plan: samples at ``times`` (F,) seconds for ``dancers`` (n).
+
+    ``positions`` (F, n, 2) metres, ``facing`` (F, n) degrees; ``measure_frame[m]`` is the
+    sample at the end of measure ``m`` (0 = the downbeat of measure 1); ``grid_frame``
+    are the samples of the fixed ``fps`` grid; ``segment`` (F, n) the index of the segment
+    driving each dancer (-1: holding).
+    """
+
+    dancers: list[str]
+    times: np.ndarray
+    positions: np.ndarray
+    facing: np.ndarray
+    measure_frame: np.ndarray
+    grid_frame: np.ndarray
+    fps: float
+    segment: np.ndarray
+    onstage: np.ndarray
+    radius: np.ndarray
+    warnings: list[Warning] = field(default_factory=list)
+
+    def at_measure_end(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 2) and facing (n,) at the end of measure ``m`` (0 = start of measure 1)."""
+        f = self.measure_frame[m]
+        return self.positions[f], self.facing[f]
+
+
+@dataclass(frozen=True)
+class _Group:
+    members: tuple[str, ...]
+    ancestors: frozenset[str]
+    depth: int
+
+
+def _group_table(show: Any) -> dict[str, _Group]:
+    order = {d.id: i for i, d in enumerate(show.dancers)}
+    table: dict[str, _Group] = {}
+
+    def members_of(g: Any) -> set[str]:
+        out = set(g.members)
+        for s in g.subgroups:
+            out |= members_of(s)
+        return out
+
+    def walk(g: Any, ancestors: frozenset[str], depth: int) -> None:
+        ms = tuple(sorted(members_of(g), key=lambda d: order.get(d, 1 << 30)))
+        table[g.id] = _Group(ms, ancestors, depth)
+        for s in g.subgroups:
+            walk(s, ancestors | {g.id}, depth + 1)
+
+    for g in show.groups:
+        walk(g, frozenset(), 0)
+    for d in show.dancers:  # a single dancer is the deepest group of all
+        if d.id not in table:
+            table[d.id] = _Group((d.id,), frozenset(k for k, g in table.items() if d.id in g.members), 1 << 20)
+    return table
+
+
+def _time_grid(tm: Any, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample times: the fps grid merged with every measure boundary; their indices."""
+    M = tm.measure_count
+    tb = np.asarray(tm.measure_start_s(np.arange(1, M + 2)), dtype=float)
+    count = int(np.floor((tb[-1] - tb[0]) * fps + 1e-9)) + 1
+    grid = tb[0] + np.arange(count) / fps
+    times = np.unique(np.concatenate([grid, tb]))
+    # Merge samples closer than a microsecond, keeping the measure boundary itself.
+    keep = np.concatenate([[True], np.diff(times) > 1e-6])
+    times = times[keep]
+    mf = np.searchsorted(times, tb - 1e-6)
+    times[mf] = tb
+    gf = np.searchsorted(times, grid - 1e-6)
+    return times, mf, gf
+
+
+def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steering: Steering | None = None) -> Plan:
+    """Build the plan of ``show`` (a :class:`rehearse.show.document.Show`) at ``fps`` samples per second."""
+    limits = limits or Limits()
+    steering = steering or Steering()
+    if not fps > 0:
+        raise StageError(f"fps must be positive, got {fps}")
+    tm = show.music.tempo_map
+    M = tm.measure_count
+    dancers = [d.id for d in show.dancers]
+    col = {d: i for i, d in enumerate(dancers)}
+    n = len(dancers)
+    formations = formations_from_show(show.formations)
+    segments = segments_from_show(show.segments, M)
+    groups = _group_table(show)
+    for s in segments:
+        if s.group not in groups:
+            raise StageError(f"{s.label}: unknown group {s.group!r}")
+    times, mf, gf = _time_grid(tm, fps)
+    frame_measure = np.clip(np.searchsorted(times[mf], times, side="left"), 1, M)
+    radius = np.array([float(d.attributes.get("radius_m", limits.radius)) if isinstance(d.attributes, dict)
+                       else limits.radius for d in show.dancers])
+    owner = _ownership(segments, groups, col, M, n)
+    ctx = _Context(show, times, mf, radius, steering, formations, groups, col)
+    order = sorted(segments, key=lambda s: (s.first, groups[s.group].depth, _TYPE_ORDER[s.type], s.index))
+    for s in order:
+        ctx.run(s, owner)
+    ctx.fill()
+    seg_limit = np.array([s.speed_limit or limits.speed_limit for s in segments] + [limits.speed_limit])
+    speed_limit = seg_limit[ctx.segment]  # -1 (holding) picks the default at the end
+    onstage = on_stage(ctx.pos, show.stage.width, show.stage.depth)
+    warnings = check(dancers, times, ctx.pos, frame_measure, show.stage.width, show.stage.depth,
+                     list(show.stage.wings), radius, speed_limit, limits)
+    return Plan(dancers, times, ctx.pos, ctx.fac, mf, gf, float(fps), ctx.segment, onstage, radius, warnings)
+
+
+def _ownership(segments: list[Segment], groups: dict[str, _Group], col: dict[str, int], M: int, n: int) -> np.ndarray:
+    """owner[m-1, i]: the segment driving dancer i in measure m (-1 none); overlap errors name both."""
+    owner = np.full((M, n), -1, dtype=int)
+    by_index = {s.index: s for s in segments}
+    for s in sorted(segments, key=lambda s: (groups[s.group].depth, s.index)):
+        idx = np.array([col[d] for d in groups[s.group].members if d in col], dtype=int)
+        if len(idx) == 0:
+            continue
+        block = owner[s.first - 1:s.last, idx]
+        taken = block >= 0
+        if taken.any():
+            mi, di = np.argwhere(taken)[0]
+            other = by_index[int(block[mi, di])]
+            if other.group not in groups[s.group].ancestors:
+                dancer = next(d for d, c in col.items() if c == idx[di])
+                raise StageError(f"{s.label}: dancer {dancer} is also in {other.label} at measure "
+                                 f"{s.first + mi}; a dancer follows one segment at a time")
+        owner[s.first - 1:s.last, idx] = s.index
+    return owner
+
+
+class _Context:
+    """The plan under construction: composed samples and what each segment needs from them."""
+
+    def __init__(self, show: Any, times: np.ndarray, mf: np.ndarray, radius: np.ndarray, steering: Steering,
+                 formations: dict[str, Formation], groups: dict[str, _Group], col: dict[str, int]) -> None:
+        self.show = show
+        self.times, self.mf, self.radius, self.steering = times, mf, radius, steering
+        self.formations, self.groups, self.col = formations, groups, col
+        F, n = len(times), len(col)
+        self.pos = np.full((F, n, 2), np.nan)
+        self.fac = np.zeros((F, n))
+        self.written = np.zeros((F, n), dtype=bool)
+        self.segment = np.full((F, n), -1, dtype=int)
+        st = show.stage
+        self.bounds = (-st.width / 2, st.width / 2, 0.0, st.depth)
+        self.wings = list(st.wings)
+
+    # -- reading the composed state -------------------------------------------------------
+
+    def state(self, idx: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (k, 2) (NaN: never placed) and facing (k,) of dancers ``idx`` at sample ``f``."""
+        w = self.written[: f + 1, idx][::-1]
+        has = w.any(axis=0)
+        last = f - np.argmax(w, axis=0)
+        p = np.where(has[:, None], self.pos[last, idx], np.nan)
+        return p, np.where(has, self.fac[last, idx], 0.0)
+
+    def view(self, idx: np.ndarray, f0: int, f1: int) -> np.ndarray:
+        """Positions (f1-f0+1, k, 2) of dancers ``idx`` over samples f0..f1, holding between segments."""
+        w = self.written[: f1 + 1, idx]
+        frames = np.arange(f1 + 1)[:, None]
+        last = np.maximum.accumulate(np.where(w, frames, -1), axis=0)[f0:]
+        p = self.pos[np.clip(last, 0, None), idx[None, :]]
+        return np.where((last >= 0)[..., None], p, np.nan)
+
+    # -- running segments -----------------------------------------------------------------
+
+    def run(self, s: Segment, owner: np.ndarray) -> None:
+        members = [d for d in self.groups[s.group].members if d in self.col]
+        idx = np.array([self.col[d] for d in members], dtype=int)
+        own = owner[s.first - 1:s.last][:, idx] == s.index  # (measures, k)
+        live = own.any(axis=0)
+        idx, members = idx[live], [m for m, ok in zip(members, live, strict=True) if ok]
+        own = own[:, live]
+        if len(idx) == 0:
+            return
+        f0, f1 = int(self.mf[s.first - 1]), int(self.mf[s.last])
+        t = self.times[f0:f1 + 1]
+        p0, a0 = self.state(idx, f0)
+        where = f"{s.label}: "
+        if s.type == "fixed":
+            pos, fac = self._fixed(s, members, p0, len(t), where)
+        elif s.type == "boundary":
+            pos, fac = self._boundary(s, idx, members, p0, a0, t, f0, f1, where)
+        elif s.type == "sketch":
+            self._need_positions(p0, members, s)
+            pos, fac = follow_path(p0, a0, np.asarray(s.path), t, s.orient, s.spline, s.facing, where)
+            self._inside(pos, members, s, t)
+        else:
+            self._need_positions(p0, members, s)
+            pos, fac = simulate(p0, a0, t, list(s.rules), self.radius[idx], self.bounds, s.seed, s.max_speed,
+                                where=where)
+        # Write only the samples of the measures this segment owns for each dancer.
+        mask = np.zeros((len(t), len(idx)), dtype=bool)
+        for k in range(own.shape[0]):
+            a, b = int(self.mf[s.first - 1 + k]) - f0, int(self.mf[s.first + k]) - f0
+            mask[a:b + 1] |= own[k][None, :]
+        sl = self.pos[f0:f1 + 1, idx]
+        self.pos[f0:f1 + 1, idx] = np.where(mask[..., None], pos, sl)
+        self.fac[f0:f1 + 1, idx] = np.where(mask, fac, self.fac[f0:f1 + 1, idx])
+        self.written[f0:f1 + 1, idx] |= mask
+        self.segment[f0:f1 + 1, idx] = np.where(mask, s.index, self.segment[f0:f1 + 1, idx])
+
+    def _formation(self, name: str, s: Segment) -> Formation:
+        if name not in self.formations:
+            known = ", ".join(sorted(self.formations)) or "none"
+            raise StageError(f"{s.label}: unknown formation {name!r} (formations: {known})")
+        return self.formations[name]
+
+    def _need_positions(self, p0: np.ndarray, members: list[str], s: Segment) -> None:
+        missing = [m for m, p in zip(members, p0, strict=True) if not np.isfinite(p).all()]
+        if missing:
+            raise StageError(f"{s.label}: {', '.join(missing)} not on stage yet at measure {s.first}; "
+                             "start with a fixed formation or a transition")
+
+    def _inside(self, pos: np.ndarray, members: list[str], s: Segment, t: np.ndarray) -> None:
+        st = self.show.stage
+        ok = on_stage(pos, st.width, st.depth)
+        if not ok.all():
+            f, i = np.argwhere(~ok)[0]
+            m, _ = self.show.music.tempo_map.seconds_to_measure_beat(t[f])
+            x, y = pos[f, i]
+            raise StageError(f"{s.label}: the path takes {members[i]} off the stage at measure {int(m)} "
+                             f"(x={x:.2f}, y={y:.2f} m)")
+
+    def _fixed(self, s: Segment, members: list[str], p0: np.ndarray, F: int, where: str):
+        from scipy.optimize import linear_sum_assignment
+
+        marks = layout(self._formation(s.formation or "", s), len(members), float(self.radius.max()), where)
+        placed = np.isfinite(p0).all(axis=1) & on_stage(np.nan_to_num(p0, nan=-1e6), *self._wd())
+        goal = np.empty(len(members), dtype=int)
+        free = list(range(len(members)))
+        if placed.any():
+            # Dancers already on stage keep the nearest marks (min total); the rest fill in by order.
+            r, c = linear_sum_assignment(distance_matrix(p0[placed], marks.positions))
+            goal[np.flatnonzero(placed)[r]] = c
+            free = [j for j in range(len(members)) if j not in set(c.tolist())]
+        for i, j in zip(np.flatnonzero(~placed), free, strict=True):
+            goal[i] = j
+        pos = np.repeat(marks.positions[goal][None], F, axis=0)
+        fac = np.repeat(marks.facing[goal][None], F, axis=0)
+        return pos, fac
+
+    def _wd(self) -> tuple[float, float]:
+        return self.show.stage.width, self.show.stage.depth
+
+    def _expand(self, ids: tuple[str, ...], s: Segment, what: str) -> set[str]:
+        out: set[str] = set()
+        for e in ids:
+            if e not in self.groups:
+                raise StageError(f"{s.label}: unknown group or dancer {e!r} in {what}")
+            out |= set(self.groups[e].members)
+        return out
+
+    def _wing_points(self, s: Segment) -> tuple[np.ndarray, list[str]]:
+        if not self.wings:
+            raise StageError(f"{s.label}: dancers enter or exit but the stage has no wings")
+        if s.wing != "nearest":
+            chosen = [w for w in self.wings if w.name == s.wing]
+            if not chosen:
+                names = ", ".join(w.name for w in self.wings)
+                raise StageError(f"{s.label}: unknown wing {s.wing!r} (wings: {names})")
+            return np.array([[chosen[0].x, chosen[0].y]]), [chosen[0].name]
+        return np.array([[w.x, w.y] for w in self.wings]), [w.name for w in self.wings]
+
+    def _slots(self, marks: np.ndarray, wpts: np.ndarray, wnames: list[str]) -> np.ndarray:
+        """Places in the wings (k, 2) for dancers entering to (or leaving from) ``marks`` (k, 2).
+
+        Each dancer uses the wing nearest its mark; inside a wing dancers stand on distinct
+        slots a body apart, the one going farthest onto the stage nearest the stage edge, so
+        nobody waits behind someone who stops at the first mark.
+        """
+        byname = {w.name: w for w in self.wings}
+        which = np.argmin(distance_matrix(marks, wpts), axis=1)
+        out = np.empty_like(marks)
+        half = self.show.stage.width / 2
+        for w_i in np.unique(which):
+            rows = np.flatnonzero(which == w_i)
+            w = byname[wnames[w_i]]
+            step = 2 * float(self.radius.max()) + 0.05
+            nx = max(1, int(w.width // step))
+            ny = max(1, int(w.depth // step))
+            gx = w.x + (np.arange(nx) - (nx - 1) / 2) * (w.width / nx)
+            gy = w.y + (np.arange(ny) - (ny - 1) / 2) * (w.depth / ny)
+            sx, sy = np.meshgrid(gx, gy, indexing="ij")
+            slots = np.stack([sx.ravel(), sy.ravel()], axis=1)
+            edge = np.abs(np.abs(slots[:, 0]) - half)
+            slots = slots[np.lexsort((slots[:, 1], edge))]
+            far = rows[np.argsort(-np.hypot(*(marks[rows] - [w.x, w.y]).T), kind="stable")]
+            out[far] = slots[np.arange(len(far)) % len(slots)]
+        return out
+
+    def _boundary(self, s: Segment, idx: np.ndarray, members: list[str], p0: np.ndarray, a0: np.ndarray,
+                  t: np.ndarray, f0: int, f1: int, where: str):
+        exits = self._expand(s.exits, s, "exits") & set(members)
+        stay = [i for i, m in enumerate(members) if m not in exits]
+        leave = [i for i, m in enumerate(members) if m in exits]
+        rad = float(self.radius.max())
+        # Target marks, with sub-formation restrictions.
+        parts: list[tuple[list[int], Any]] = []
+        covered: set[int] = set()
+        for g, fname in s.to:
+            if g is None:
+                rows = stay
+            else:
+                gm = self._expand((g,), s, "to")
+                rows = [i for i in stay if members[i] in gm and i not in covered]
+            covered |= set(rows)
+            parts.append((rows, layout(self._formation(fname, s), len(rows), rad, where)))
+        uncovered = [members[i] for i in stay if i not in covered]
+        if uncovered:
+            raise StageError(f"{where}{', '.join(uncovered)} have no mark: no sub-formation covers them")
+        marks = np.vstack([m.positions for _, m in parts]) if parts else np.zeros((0, 2))
+        mark_fac = np.concatenate([m.facing for _, m in parts]) if parts else np.zeros(0)
+        rows = [r for rr, _ in parts for r in rr]  # dancer row per mark block, in mark order
+        k = len(rows)
+        allowed = np.zeros((k, k), dtype=bool)
+        start = p0[rows]
+        wd = self._wd()
+        entering = ~(np.isfinite(start).all(axis=1) & on_stage(np.nan_to_num(start, nan=-1e6), *wd))
+        off = 0
+        row_pos = {r: i for i, r in enumerate(rows)}
+        for rr, m in parts:
+            for r in rr:
+                allowed[row_pos[r], off:off + len(m)] = True
+            off += len(m)
+        for d, pin in s.pins.items():
+            if d not in members or self.col.get(d) is None:
+                raise StageError(f"{where}pin for {d!r}, who is not in group {s.group!r}")
+            i = members.index(d)
+            if i not in row_pos:
+                raise StageError(f"{where}{d} is pinned but exits")
+            if isinstance(pin, int):
+                if not 1 <= pin <= k:
+                    raise StageError(f"{where}{d} is pinned to mark {pin}; marks are 1..{k}")
+                j = pin - 1
+            else:
+                j = int(np.argmin(np.hypot(*(marks - np.asarray(pin, dtype=float)).T)))
+            row = allowed[row_pos[i]].copy()
+            allowed[:, j] = False
+            allowed[row_pos[i]] = False
+            allowed[row_pos[i], j] = row[j]
+        cost = distance_matrix(np.nan_to_num(start, nan=0.0), marks)
+        if entering.any():
+            wpts, _ = self._wing_points(s)
+            dw = distance_matrix(marks, wpts)  # (marks, wings)
+            cost[entering] = dw.min(axis=1)[None, :]
+        assign = match(np.nan_to_num(start, nan=0.0), marks, s.matching, allowed, cost, where)
+        goal_stay = marks[assign.mark]
+        if entering.any():
+            wpts, wnames = self._wing_points(s)
+            ent = np.flatnonzero(entering)
+            start = start.copy()
+            start[ent] = self._slots(goal_stay[ent], wpts, wnames)
+        start_all = np.nan_to_num(p0.copy(), nan=0.0)
+        goal_all = start_all.copy()
+        end_fac = a0.copy()
+        start_all[rows] = start
+        goal_all[rows] = goal_stay
+        end_fac[rows] = mark_fac[assign.mark]
+        if leave:
+            wpts, wnames = self._wing_points(s)
+            lp = p0[leave]
+            if not np.isfinite(lp).all():
+                bad = [members[i] for i, p in zip(leave, lp, strict=True) if not np.isfinite(p).all()]
+                raise StageError(f"{where}{', '.join(bad)} exit but are not on stage")
+            goal_all[leave] = self._slots(lp, wpts, wnames)
+        start_fac = a0.copy()
+        ent_rows = np.array(rows)[entering] if entering.any() else np.zeros(0, dtype=int)
+        if len(ent_rows):
+            start_fac[ent_rows] = vector_to_bearing(goal_all[ent_rows] - start_all[ent_rows])
+        # Everyone else already planned over this span is an obstacle to steer around.
+        others = np.setdiff1d(np.arange(len(self.col)), idx)
+        obstacles = self.view(others, f0, f1) if len(others) else None
+        pos = steer(start_all, goal_all, t, self.radius[idx], obstacles,
+                    self.radius[others] if len(others) else 0.35, self.bounds, self.steering)
+        if s.facing == "path":
+            fac = travel_facing(pos, t, start_fac, end_fac)
+        elif s.facing == "interpolate":
+            fac = interpolate_facing(start_fac, end_fac, (t - t[0]) / max(t[-1] - t[0], 1e-9))
+        else:
+            fac = fixed_facing(s.facing, pos, where)
+        return pos, fac
+
+    def fill(self) -> None:
+        """Hold between segments; preset before the first; never-placed dancers wait in the first wing."""
+        F, n = self.written.shape
+        frames = np.arange(F)[:, None]
+        last = np.maximum.accumulate(np.where(self.written, frames, -1), axis=0)
+        nxt = np.minimum.accumulate(np.where(self.written, frames, F)[::-1], axis=0)[::-1]
+        src = np.where(last >= 0, last, np.where(nxt < F, nxt, -1))
+        cols = np.arange(n)[None, :].repeat(F, axis=0)
+        ok = src >= 0
+        pos = np.where(ok[..., None], self.pos[np.clip(src, 0, None), cols], np.nan)
+        fac = np.where(ok, self.fac[np.clip(src, 0, None), cols], 0.0)
+        if not ok.all():
+            w = self.wings[0] if self.wings else None
+            park = np.array([w.x, w.y]) if w else np.array([-self.show.stage.width / 2 - 1.0, 0.5])
+            pos = np.where(np.isnan(pos), park, pos)
+        self.pos, self.fac = pos, fac
+
+
+def plan_json(plan: Plan, stored: bool = False) -> dict:
+    """The JSON contract of ``rehearse plan --json``; ``stored=True`` adds the fixed-rate samples."""
+    measures = []
+    for m, f in enumerate(plan.measure_frame):
+        measures.append({
+            "index": m,
+            "time_s": round(float(plan.times[f]), 6),
+            "positions": {d: [round(float(plan.positions[f, i, 0]), 3), round(float(plan.positions[f, i, 1]), 3),
+                              round(float(plan.facing[f, i]), 1)] for i, d in enumerate(plan.dancers)},
+        })
+    out: dict[str, Any] = {"dancers": list(plan.dancers), "measures": measures,
+                           "warnings": [w.to_json() for w in plan.warnings]}
+    if stored:
+        g = plan.grid_frame
+        out["fps"] = plan.fps
+        out["t0_s"] = round(float(plan.times[g[0]]), 6) if len(g) else 0.0
+        xy = np.round(plan.positions[g], 3)
+        fa = np.round(plan.facing[g], 1)
+        out["frames"] = {d: np.concatenate([xy[:, i], fa[:, i, None]], axis=1).tolist()
+                         for i, d in enumerate(plan.dancers)}
+    return out
+
+
+__all__ = ["Plan", "evaluate", "plan_json", "Limits", "in_wings"]

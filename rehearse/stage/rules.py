@@ -1,0 +1,174 @@
+"""Procedural evolution rules (paper 4.3.2): steering forces on each dancer, within the stage.
+
+Every dancer is an autonomous agent on the stage floor.  Rules add steering
+accelerations (m/s^2), vectorised over dancers:
+
+* ``attract`` / ``repel`` — around ``point`` [x, y] with ``strength`` and ``falloff``
+  (metres at which the pull halves: magnitude ``strength / (1 + (d/falloff)^2)``);
+* ``spread`` — push away from everyone else and the stage edges, filling the stage;
+* OpenSteer's building blocks: ``separation``, ``cohesion``, ``alignment`` (within
+  ``radius`` metres), ``wander`` (a seeded smooth random heading), ``seek`` and
+  ``flee`` (a ``point``).
+
+``cross_over`` is not a force: the group swaps sides through itself across ``axis``
+(a line [[x, y], [x, y]], default the centre line), each dancer going to its mirror
+position with the collision-free steering of :mod:`rehearse.stage.avoidance`.
+
+All of it is seeded and deterministic; dancers never overlap (the same hard
+separation as transitions) and stay inside the stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .avoidance import _separate, steer
+from .errors import StageError
+from .formations import vector_to_bearing
+
+FORCES = ("attract", "repel", "spread", "separation", "cohesion", "alignment", "wander", "seek", "flee")
+KINDS = FORCES + ("cross_over",)
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One rule: ``kind`` and its parameters (see the module docstring; metres, m/s^2)."""
+
+    kind: str
+    point: tuple[float, float] = (0.0, 4.0)
+    strength: float = 1.0
+    falloff: float = 2.0
+    radius: float = 1.5
+    axis: tuple[tuple[float, float], tuple[float, float]] | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def simulate(
+    start: np.ndarray,
+    facing: np.ndarray,
+    times: np.ndarray,
+    rules: list[Rule],
+    radius: np.ndarray | float = 0.35,
+    bounds: tuple[float, float, float, float] = (-6.0, 6.0, 0.0, 8.0),
+    seed: int = 0,
+    max_speed: float = 1.5,
+    drag: float = 1.5,
+    where: str = "",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (F, n, 2) m and facing (F, n) deg of dancers following ``rules`` over ``times`` (F,) s."""
+    start = np.asarray(start, dtype=float).reshape(-1, 2)
+    n, F = len(start), len(times)
+    for r in rules:
+        if r.kind not in KINDS:
+            raise StageError(f"{where}unknown rule {r.kind!r}; expected one of {', '.join(KINDS)}")
+    crossing = [r for r in rules if r.kind == "cross_over"]
+    if crossing:
+        if len(rules) > 1:
+            raise StageError(f"{where}cross_over is a complete motion; it cannot be combined with other rules")
+        goal = mirror(start, crossing[0].axis or ((0.0, 0.0), (0.0, 1.0)))
+        pos = steer(start, goal, times, radius, bounds=bounds)
+        fac = _heading(pos, times, np.asarray(facing, dtype=float))
+        return pos, fac
+    r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
+    R = r_a[:, None] + r_a[None, :]
+    lo = np.array([bounds[0], bounds[2]]) + r_a[:, None]
+    hi = np.array([bounds[1], bounds[3]]) - r_a[:, None]
+    rng = np.random.default_rng(seed)
+    wander = rng.uniform(-np.pi, np.pi, n)
+    p = start.copy()
+    v = np.zeros((n, 2))
+    out = np.empty((F, n, 2))
+    out[0] = p
+    ii, jj = np.nonzero(~np.eye(n, dtype=bool))
+    share = np.full(len(ii), 0.5)
+    for k in range(1, F):
+        dt = times[k] - times[k - 1]
+        if dt <= 0:
+            out[k] = p
+            continue
+        acc = np.zeros((n, 2))
+        dx = p[:, None, :] - p[None, :, :]  # from j to i
+        d = np.sqrt((dx**2).sum(axis=2))
+        np.fill_diagonal(d, np.inf)
+        for r in rules:
+            acc += _force(r, p, v, dx, d, lo, hi, wander, rng, dt, max_speed)
+        # Walls: a firm push back within half a metre of the edge keeps everyone on stage.
+        acc += 4.0 * (np.clip(lo + 0.5 - p, 0, None) - np.clip(p - (hi - 0.5), 0, None))
+        v = v + (acc - drag * v) * dt
+        s = np.sqrt((v**2).sum(axis=1, keepdims=True))
+        v = np.where(s > max_speed, v * max_speed / np.maximum(s, 1e-12), v)
+        p_new = np.clip(p + v * dt, lo, hi)
+        if n > 1:
+            p_new = _separate(p_new, None, ii, jj, R[ii, jj], share, None, 40, n)
+            p_new = np.clip(p_new, lo, hi)
+        v = (p_new - p) / dt
+        p = p_new
+        out[k] = p
+    return out, _heading(out, times, np.asarray(facing, dtype=float))
+
+
+def mirror(points: np.ndarray, axis: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
+    """Reflect points (n, 2) across the line through the two points of ``axis``."""
+    a = np.asarray(axis[0], dtype=float)
+    d = np.asarray(axis[1], dtype=float) - a
+    d = d / np.hypot(*d)
+    rel = np.asarray(points, dtype=float) - a
+    return a + 2 * (rel @ d)[:, None] * d - rel
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.sqrt((v**2).sum(axis=-1, keepdims=True))
+    return v / np.maximum(n, 1e-9), n[..., 0]
+
+
+def _force(r: Rule, p, v, dx, d, lo, hi, wander, rng, dt, max_speed) -> np.ndarray:
+    """Steering acceleration (n, 2) of one rule; ``dx[i, j] = p_i - p_j``, ``d`` their distances."""
+    if r.kind in ("attract", "repel", "seek", "flee"):
+        u, dist = _unit(np.asarray(r.point, dtype=float) - p)
+        if r.kind in ("seek", "flee"):  # Reynolds: desired velocity at full speed minus current velocity
+            desired = (1 if r.kind == "seek" else -1) * u * max_speed
+            return r.strength * (desired - v)
+        mag = r.strength / (1.0 + (dist / r.falloff) ** 2)
+        # Attraction fades out inside a body width of the point so the crowd settles around it.
+        if r.kind == "attract":
+            return u * (mag * np.clip(dist / 0.5, 0.0, 1.0))[:, None]
+        return -u * mag[:, None]
+    if r.kind == "spread":
+        inv = 1.0 / np.maximum(d, 0.1) ** 2
+        push = (dx * inv[..., None]).sum(axis=1)
+        wall = 1.0 / np.maximum(p - lo, 0.1) ** 2 - 1.0 / np.maximum(hi - p, 0.1) ** 2
+        return r.strength * (push + wall)
+    near = d < r.radius
+    if r.kind == "separation":
+        w = np.where(near, 1.0 / np.maximum(d, 0.05) ** 2, 0.0)
+        return r.strength * (dx * w[..., None]).sum(axis=1)
+    count = near.sum(axis=1)
+    has = count > 0
+    if r.kind == "cohesion":
+        centre = (near[..., None] * p[None, :, :]).sum(axis=1) / np.maximum(count, 1)[:, None]
+        return np.where(has[:, None], r.strength * (centre - p), 0.0)
+    if r.kind == "alignment":
+        mean_v = (near[..., None] * v[None, :, :]).sum(axis=1) / np.maximum(count, 1)[:, None]
+        return np.where(has[:, None], r.strength * (mean_v - v), 0.0)
+    if r.kind == "wander":
+        # A heading that drifts by a seeded random walk (OpenSteer's steerForWander), per dancer.
+        wander += rng.normal(0.0, 2.0 * np.sqrt(dt), len(wander))
+        return r.strength * np.stack([np.cos(wander), np.sin(wander)], axis=1)
+    raise StageError(f"unknown rule {r.kind!r}")
+
+
+def _heading(pos: np.ndarray, times: np.ndarray, facing0: np.ndarray) -> np.ndarray:
+    """Facing (F, n) along the velocity while moving faster than 0.15 m/s, held otherwise."""
+    F = len(times)
+    vel = np.gradient(pos, times, axis=0) if F > 1 else np.zeros_like(pos)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    heading = vector_to_bearing(vel)
+    out = np.empty(pos.shape[:2])
+    cur = facing0.astype(float).copy()
+    moving = speed > 0.15
+    for k in range(F):  # a running hold over frames; cheap (F small vectors)
+        cur = np.where(moving[k], heading[k], cur)
+        out[k] = cur
+    return out

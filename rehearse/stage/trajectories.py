@@ -1,0 +1,139 @@
+"""Sketched trajectories (initial conditions, paper Fig. 13) and facing along a motion.
+
+A group keeps its formation while its centre follows a sketched polyline or a
+Catmull-Rom spline through the sketched points, at an eased constant pace over the
+segment.  ``orient="translate"`` keeps the formation's orientation; ``"rotate"``
+turns it with the path's tangent (as a marching block turns a corner).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .avoidance import smoothstep
+from .errors import StageError
+from .formations import _rotation, bearing_to_vector, vector_to_bearing, wrap_deg
+
+
+def catmull_rom(points: np.ndarray, samples_per_span: int = 24) -> np.ndarray:
+    """A centripetal-free (uniform) Catmull-Rom curve through ``points`` (k, 2), densely sampled."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 3:
+        return p
+    ext = np.vstack([2 * p[0] - p[1], p, 2 * p[-1] - p[-2]])
+    u = np.linspace(0.0, 1.0, samples_per_span, endpoint=False)[:, None]
+    out = []
+    for i in range(1, len(ext) - 2):
+        p0, p1, p2, p3 = ext[i - 1], ext[i], ext[i + 1], ext[i + 2]
+        out.append(0.5 * ((2 * p1) + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
+                          + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3))
+    out.append(p[-1:])
+    return np.vstack(out)
+
+
+def _along(curve: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points and unit tangents at arc lengths ``s`` along a polyline ``curve``."""
+    seg = np.diff(curve, axis=0)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    keep = length > 1e-12
+    seg, length = seg[keep], length[keep]
+    start = curve[:-1][keep]
+    if len(seg) == 0:
+        return np.repeat(curve[:1], len(s), axis=0), np.tile([0.0, -1.0], (len(s), 1))
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    t = np.clip((s - cum[i]) / length[i], 0.0, 1.0)
+    return start[i] + seg[i] * t[:, None], seg[i] / length[i][:, None]
+
+
+def follow_path(
+    positions: np.ndarray,
+    facing: np.ndarray,
+    path: np.ndarray,
+    times: np.ndarray,
+    orient: str = "translate",
+    spline: bool = False,
+    facing_mode: object = "keep",
+    where: str = "",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (F, n, 2) m and facing (F, n) deg of a group whose centre follows ``path`` over ``times`` (F,) s.
+
+    The path starts where the group's centre is: when its first point is elsewhere
+    the centre is joined to it first.  ``facing_mode``: ``"keep"`` (the formation's
+    facing, turned with it when rotating), ``"path"`` (the direction of travel),
+    ``"audience"``, a bearing, or ``{"towards": [x, y]}``.
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    if len(path) < 1:
+        raise StageError(f"{where}a sketched path needs at least one point")
+    if orient not in ("translate", "rotate"):
+        raise StageError(f"{where}orient {orient!r}; expected 'translate' or 'rotate'")
+    centre = positions.mean(axis=0)
+    if np.hypot(*(path[0] - centre)) > 0.05:
+        path = np.vstack([centre, path])
+    curve = catmull_rom(path) if spline else path
+    total = float(np.hypot(*np.diff(curve, axis=0).T).sum()) if len(curve) > 1 else 0.0
+    u = (times - times[0]) / max(times[-1] - times[0], 1e-9)
+    s = smoothstep(u) * total
+    c, tan = _along(curve, s)
+    offsets = positions - centre
+    F, n = len(times), len(positions)
+    travel = vector_to_bearing(tan)  # (F,)
+    if orient == "rotate":
+        turn = np.unwrap(np.radians(travel))
+        turn = np.degrees(turn - turn[0])
+        rot = np.stack([_rotation(a) for a in turn])  # (F, 2, 2)
+        pos = c[:, None, :] + np.einsum("fij,nj->fni", rot, offsets)
+    else:
+        turn = np.zeros(F)
+        pos = c[:, None, :] + offsets[None]
+    base = np.asarray(facing, dtype=float).reshape(n)
+    if facing_mode == "keep":
+        fac = wrap_deg(base[None] + turn[:, None])
+    elif facing_mode == "path":
+        fac = np.repeat(travel[:, None], n, axis=1)
+    else:
+        fac = fixed_facing(facing_mode, pos, where)
+    return pos, fac
+
+
+def fixed_facing(mode: object, pos: np.ndarray, where: str = "") -> np.ndarray:
+    """Facing (F, n) deg for ``"audience"``, a bearing, or ``{"towards": [x, y]}`` over positions (F, n, 2)."""
+    F, n = pos.shape[:2]
+    if mode == "audience":
+        return np.zeros((F, n))
+    if isinstance(mode, (int, float)) and not isinstance(mode, bool):
+        return np.full((F, n), float(wrap_deg(mode)))
+    if isinstance(mode, dict) and "towards" in mode:
+        return vector_to_bearing(np.asarray(mode["towards"], dtype=float) - pos)
+    raise StageError(f"{where}facing {mode!r}; expected 'path', 'interpolate', 'keep', 'audience', a bearing "
+                     "or {'towards': [x, y]}")
+
+
+def travel_facing(pos: np.ndarray, times: np.ndarray, start: np.ndarray, end: np.ndarray,
+                  min_speed: float = 0.15) -> np.ndarray:
+    """Facing (F, n) deg along the direction of travel, easing from ``start`` and into ``end`` facing.
+
+    While a dancer is (nearly) still the facing blends between its start and end
+    facing; over the last and first 15 % of the motion it turns into the marks' facing.
+    """
+    F, n = pos.shape[:2]
+    vel = np.gradient(pos, times, axis=0) if F > 1 else np.zeros_like(pos)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    heading = vector_to_bearing(vel)
+    u = ((times - times[0]) / max(times[-1] - times[0], 1e-9))[:, None]
+    rest = interpolate_facing(start, end, u[:, 0])
+    # Weight of the heading: zero when still or at the very ends, one when moving in the middle.
+    w = np.clip(speed / (2 * min_speed), 0.0, 1.0) * np.clip(np.minimum(u, 1 - u) / 0.15, 0.0, 1.0)
+    delta = wrap_deg(heading - rest)
+    return wrap_deg(rest + w * delta)
+
+
+def interpolate_facing(start: np.ndarray, end: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Facing (F, n) deg turning the shorter way from ``start`` (n,) to ``end`` (n,) over eased progress ``u`` (F,)."""
+    d = wrap_deg(np.asarray(end, dtype=float) - np.asarray(start, dtype=float))
+    return wrap_deg(np.asarray(start)[None] + smoothstep(np.asarray(u))[:, None] * d[None])
+
+
+__all__ = ["catmull_rom", "follow_path", "fixed_facing", "travel_facing", "interpolate_facing", "bearing_to_vector"]
