@@ -1,0 +1,238 @@
+"""Clock sources for cue playback: where the music is (song seconds) at a monotonic instant.
+
+- :class:`InternalClock`: ``time.monotonic`` through a rate (1.0 = the song's tempo).
+- :class:`MidiClockSource`: chases an incoming MIDI clock (24 ppqn, start/continue/stop,
+  song position pointer) through the song's :class:`~rehearse.music.timeline.TempoMap`.
+- :class:`MtcSource`: chases MIDI time code (free-wheel and jam), minus a start offset.
+
+Every source answers ``now(t)`` (song seconds, or None when stopped or not
+locked) and ``wall_at(song_s)`` (the monotonic time at which the song will
+reach ``song_s`` at the current speed), which the player uses to schedule
+ahead instead of polling.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from drivers import Health
+from drivers.midi import ClockDecoder, MtcDecoder
+
+from ..music.timeline import TempoMap
+from . import CueError
+
+
+class InternalClock:
+    """Song time from the monotonic clock: ``song = song0 + (t - t0) * rate`` while running."""
+
+    name = "internal"
+
+    def __init__(self, rate: float = 1.0) -> None:
+        self.health = Health("clock:internal")
+        self._lock = threading.Lock()
+        self._t0 = 0.0
+        self._song0 = 0.0
+        self.rate = rate
+        self.running = False
+
+    def start(self, t: float | None = None) -> None:
+        with self._lock:
+            if not self.running:
+                self._t0 = time.monotonic() if t is None else t
+                self.running = True
+        self.health.set("ok", f"running ×{self.rate:g}")
+
+    def stop(self, t: float | None = None) -> None:
+        with self._lock:
+            if self.running:
+                t = time.monotonic() if t is None else t
+                self._song0 += (t - self._t0) * self.rate
+                self.running = False
+        self.health.set("ok", "stopped")
+
+    def locate(self, song_s: float, t: float | None = None) -> None:
+        with self._lock:
+            self._song0 = song_s
+            self._t0 = time.monotonic() if t is None else t
+
+    def set_rate(self, rate: float, t: float | None = None) -> None:
+        if not 0.01 <= rate <= 20:
+            raise CueError(f"rate {rate:g} is outside 1 %–2000 %")
+        with self._lock:
+            t = time.monotonic() if t is None else t
+            if self.running:
+                self._song0 += (t - self._t0) * self.rate
+                self._t0 = t
+            self.rate = rate
+
+    def now(self, t: float) -> float | None:
+        with self._lock:
+            return self._song0 + (t - self._t0) * self.rate if self.running else self._song0
+
+    def wall_at(self, song_s: float) -> float | None:
+        with self._lock:
+            if not self.running:
+                return None
+            return self._t0 + (song_s - self._song0) / self.rate
+
+    def close(self) -> None:
+        pass
+
+
+class MidiClockSource:
+    """Chases a MIDI clock; the decoder's least-squares fit gives both position and speed."""
+
+    name = "midi"
+
+    def __init__(self, tempo_map: TempoMap, decoder: ClockDecoder | None = None, port: str = "", api: str | None = None):
+        self.tempo_map = tempo_map
+        self.decoder = decoder or ClockDecoder()
+        self.port_name, self.api = port, api
+        self.health = Health(f"clock:midi {port}".strip())
+        self._port = None
+        self._lock = threading.Lock()
+        self.rate = 1.0
+
+    @property
+    def running(self) -> bool:
+        return self.decoder.running
+
+    def feed(self, msg: bytes, t: float) -> None:
+        from drivers import DecodeError
+
+        with self._lock:
+            try:
+                self.decoder.feed(msg, t)
+            except DecodeError as exc:
+                self.health.errors += 1
+                self.health.detail = str(exc)
+                return
+        self.health.sent += 1
+
+    def start(self, t: float | None = None) -> None:
+        if self.port_name and self._port is None:
+            from drivers.midi import MidiError, open_input
+
+            try:
+                self._port = open_input(self.port_name, self.feed, api=self.api, virtual=True)
+                self.health.set("ok", f"listening on {self.port_name}")
+            except MidiError as exc:
+                self.health.set("down", str(exc))
+        elif not self.port_name:
+            self.health.set("ok", "fed directly")
+
+    def stop(self, t: float | None = None) -> None:
+        pass  # the sender owns the transport
+
+    def locate(self, song_s: float, t: float | None = None) -> None:
+        pass
+
+    def set_rate(self, rate: float, t: float | None = None) -> None:
+        raise CueError("the rate follows the incoming MIDI clock; change the tempo at the sender")
+
+    def now(self, t: float) -> float | None:
+        with self._lock:
+            q = self.decoder.quarters(t)
+        if q is None:
+            return None
+        return float(self.tempo_map.ticks_to_seconds(q * self.tempo_map.ticks_per_beat))
+
+    def wall_at(self, song_s: float) -> float | None:
+        with self._lock:
+            fit = self.decoder._fit() if self.decoder.running else None
+        if fit is None:
+            return None
+        a, slope = fit
+        clocks = float(self.tempo_map.seconds_to_ticks(song_s)) / self.tempo_map.ticks_per_beat * 24
+        return a + slope * clocks
+
+    def close(self) -> None:
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+
+
+class MtcSource:
+    """Chases MIDI time code; ``offset_s`` is the time code at which the song starts (e.g. 3600 for 01:00:00:00)."""
+
+    name = "mtc"
+
+    def __init__(self, decoder: MtcDecoder | None = None, offset_s: float = 0.0, port: str = "", api: str | None = None):
+        self.decoder = decoder or MtcDecoder()
+        self.offset_s = offset_s
+        self.port_name, self.api = port, api
+        self.health = Health(f"clock:mtc {port}".strip())
+        self._port = None
+        self._lock = threading.Lock()
+        self.rate = 1.0
+
+    @property
+    def running(self) -> bool:
+        return self.decoder.locked
+
+    def feed(self, msg: bytes, t: float) -> None:
+        from drivers import DecodeError
+
+        with self._lock:
+            try:
+                self.decoder.feed(msg, t)
+            except DecodeError as exc:
+                self.health.errors += 1
+                self.health.detail = str(exc)
+                return
+        self.health.sent += 1
+
+    def start(self, t: float | None = None) -> None:
+        if self.port_name and self._port is None:
+            from drivers.midi import MidiError, open_input
+
+            try:
+                self._port = open_input(self.port_name, self.feed, api=self.api, virtual=True)
+                self.health.set("ok", f"listening on {self.port_name}")
+            except MidiError as exc:
+                self.health.set("down", str(exc))
+        elif not self.port_name:
+            self.health.set("ok", "fed directly")
+
+    def stop(self, t: float | None = None) -> None:
+        pass
+
+    def locate(self, song_s: float, t: float | None = None) -> None:
+        pass
+
+    def set_rate(self, rate: float, t: float | None = None) -> None:
+        raise CueError("the rate follows the incoming time code")
+
+    def now(self, t: float) -> float | None:
+        with self._lock:
+            s = self.decoder.seconds(t)
+        return None if s is None else s - self.offset_s
+
+    def wall_at(self, song_s: float) -> float | None:
+        with self._lock:
+            anchor = self.decoder._anchor if self.decoder.locked else None
+        if anchor is None:
+            return None
+        tape, t0 = anchor
+        return t0 + (song_s + self.offset_s - tape)
+
+    def close(self) -> None:
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+
+
+def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0):
+    """``internal`` | ``midi:PORT`` | ``mtc:PORT`` (PORT may be ``jack/NAME`` or ``alsa/NAME``)."""
+    kind, _, port = spec.partition(":")
+    api = None
+    if "/" in port and port.split("/", 1)[0] in ("jack", "alsa"):
+        api, port = port.split("/", 1)
+    if kind == "internal" and not port:
+        return InternalClock()
+    if kind == "midi" and port:
+        return MidiClockSource(tempo_map, port=port, api=api)
+    if kind == "mtc" and port:
+        return MtcSource(offset_s=mtc_offset_s, port=port, api=api)
+    raise CueError(f"--clock {spec!r}: expected internal, midi:PORT or mtc:PORT")

@@ -1,0 +1,408 @@
+"""The cue list of a show document as dataclasses.
+
+Cue JSON (``$.cues[i]`` in the show, schema ``$defs/cue``)::
+
+    {"number": "1.5", "label": "Warm wash",
+     "trigger": {"type": "go"}                          # waits for the stage manager's GO
+              | {"type": "at", "measure": 5, "beat": 1}  # on the music clock
+              | {"type": "follow", "wait_s": 2.0}        # after the previous cue *starts*
+              | {"type": "hang", "wait_s": 0.0},         # after the previous cue *completes*
+     "actions": [
+       {"type": "look", "channels": {"1": 255}, "fixtures": {"wash": {"intensity": 0.8, "colour": "#ff8800"}},
+        "up_s": 3, "down_s": 5, "up_delay_s": 0, "down_delay_s": 0, "output": "dmx"},
+       {"type": "msc", "command": "GO", "cue": "12", "list": "1", "path": "", "device": 127, "format": "lighting"},
+       {"type": "osc", "target": "qlab", "action": "start", "cue": "5"}
+     | {"type": "osc", "target": "eos", "action": "fire", "cue": "3", "list": "1"}
+     | {"type": "osc", "address": "/any/address", "args": [1, "x"], "output": "qlab"},
+       {"type": "floor", "group": "all", "measure": 9}     # show group G its marks at measure M
+     ]}
+
+Numbers are strings sorted numerically ("1", "1.5", "2", "10"); a number may
+carry a non-numeric suffix ("10a") that sorts after "10".  Times in seconds,
+measures 1-based, beats 1-based in the meter's unit.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from decimal import Decimal
+from typing import Any
+
+from . import CueError
+
+TRIGGERS = ("go", "at", "follow", "hang")
+ACTIONS = ("look", "msc", "osc", "floor")
+_NUMBER = re.compile(r"^(\d{1,6})(\.\d{1,3})?([A-Za-z]{0,3})$")
+
+
+def number_key(number: str) -> tuple[Decimal, str]:
+    """Sort key of a cue number: its numeric value, then any letter suffix."""
+    m = _NUMBER.match(number)
+    if not m:
+        raise CueError(f"cue number {number!r}: expected digits with an optional decimal part, e.g. 12 or 12.5")
+    return Decimal(m.group(1) + (m.group(2) or "")), m.group(3)
+
+
+@dataclass(frozen=True)
+class Trigger:
+    """When a cue fires: ``go``; ``at`` (measure, beat); ``follow``/``hang`` after ``wait_s`` seconds."""
+
+    type: str = "go"
+    measure: int = 0
+    beat: float = 1.0
+    wait_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class FixtureLevel:
+    """Fixture-level look: intensity 0–1 and an optional colour ``#rrggbb``."""
+
+    intensity: float = 1.0
+    colour: str | None = None
+
+
+@dataclass(frozen=True)
+class LookAction:
+    """Channel values (1-based channel -> 0–255) and/or fixture levels, with separate up/down times and delays (s)."""
+
+    channels: dict[int, int] = field(default_factory=dict)
+    fixtures: dict[str, FixtureLevel] = field(default_factory=dict)
+    up_s: float = 0.0
+    down_s: float = 0.0
+    up_delay_s: float = 0.0
+    down_delay_s: float = 0.0
+    output: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return max(self.up_delay_s + self.up_s, self.down_delay_s + self.down_s)
+
+
+@dataclass(frozen=True)
+class MscAction:
+    command: str = "GO"
+    cue: str = ""
+    list: str = ""
+    path: str = ""
+    device: int = 0x7F
+    format: str | int = "lighting"
+    control: int = 0
+    value: int = 0
+    macro: int = 0
+    output: str = ""
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class OscAction:
+    """QLab/Eos by ``target`` + ``action`` (+ ``cue``, ``list``), or a raw ``address`` with ``args``."""
+
+    target: str = ""
+    action: str = ""
+    cue: str = ""
+    list: str = "1"
+    address: str = ""
+    args: tuple = ()
+    output: str = ""
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class FloorAction:
+    """Show ``group`` its marks for ``measure`` (0 = the next measure after the cue fires)."""
+
+    group: str = "all"
+    measure: int = 0
+    output: str = ""
+    duration_s: float = 0.0
+
+
+Action = LookAction | MscAction | OscAction | FloorAction
+
+
+@dataclass(frozen=True)
+class Cue:
+    number: str
+    label: str = ""
+    trigger: Trigger = field(default_factory=Trigger)
+    actions: tuple[Action, ...] = ()
+    notes: str = ""
+
+    @property
+    def key(self) -> tuple[Decimal, str]:
+        return number_key(self.number)
+
+    @property
+    def duration_s(self) -> float:
+        """Seconds from firing until every fade of the cue is complete (at rate 100 %)."""
+        return max((a.duration_s for a in self.actions), default=0.0)
+
+    def describe_trigger(self) -> str:
+        t = self.trigger
+        if t.type == "at":
+            return f"at {t.measure}.{t.beat:g}"
+        if t.type in ("follow", "hang"):
+            return f"{t.type} {t.wait_s:g} s"
+        return "GO"
+
+
+# -- parsing -----------------------------------------------------------------------
+
+
+class _P:
+    """Reads one JSON object, naming the JSON path in every error."""
+
+    def __init__(self, obj: Any, path: str, allowed: tuple[str, ...]) -> None:
+        if not isinstance(obj, dict):
+            raise CueError(f"{path}: expected an object, got {_show(obj)}")
+        for k in obj:
+            if k not in allowed:
+                raise CueError(f"{path}.{k}: unknown field (expected one of {', '.join(allowed)})")
+        self.obj, self.path = obj, path
+
+    def get(self, key: str, kind, default: Any = None, *, lo: float | None = None, hi: float | None = None):
+        if key not in self.obj:
+            if default is _REQUIRED:
+                raise CueError(f"{self.path}.{key}: is missing (required)")
+            return default
+        v = self.obj[key]
+        where = f"{self.path}.{key}"
+        if kind is float:
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise CueError(f"{where}: expected a number, got {_show(v)}")
+            v = float(v)
+        elif kind is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise CueError(f"{where}: expected an integer, got {_show(v)}")
+        elif kind is str:
+            if not isinstance(v, str):
+                raise CueError(f"{where}: expected a string, got {_show(v)}")
+        elif not isinstance(v, kind):
+            raise CueError(f"{where}: expected {kind.__name__ if isinstance(kind, type) else 'a value'}, got {_show(v)}")
+        if lo is not None and v < lo or hi is not None and v > hi:
+            raise CueError(f"{where}: {v} is outside {lo:g}..{hi:g}" if hi is not None else f"{where}: {v} is below {lo:g}")
+        return v
+
+
+_REQUIRED = object()
+
+
+def _show(v: Any) -> str:
+    text = repr(v)
+    return f"{type(v).__name__} {text[:40]}"
+
+
+def _trigger(obj: Any, path: str) -> Trigger:
+    p = _P(obj, path, ("type", "measure", "beat", "wait_s"))
+    kind = p.get("type", str, _REQUIRED)
+    if kind not in TRIGGERS:
+        raise CueError(f"{path}.type: expected one of {list(TRIGGERS)}, got {kind!r}")
+    if kind == "at":
+        return Trigger("at", measure=p.get("measure", int, _REQUIRED, lo=1, hi=100000), beat=p.get("beat", float, 1.0, lo=1, hi=64))
+    if kind in ("follow", "hang"):
+        return Trigger(kind, wait_s=p.get("wait_s", float, 0.0, lo=-3600 if kind == "hang" else 0, hi=3600))
+    return Trigger("go")
+
+
+def _colour(v: Any, path: str) -> str:
+    if not isinstance(v, str) or not re.fullmatch(r"#[0-9a-fA-F]{6}", v):
+        raise CueError(f"{path}: expected a colour like #ff8800, got {_show(v)}")
+    return v.lower()
+
+
+def _action(obj: Any, path: str) -> Action:
+    if not isinstance(obj, dict):
+        raise CueError(f"{path}: expected an object, got {_show(obj)}")
+    kind = obj.get("type")
+    if kind not in ACTIONS:
+        raise CueError(f"{path}.type: expected one of {list(ACTIONS)}, got {_show(kind)}")
+    if kind == "look":
+        p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output"))
+        channels: dict[int, int] = {}
+        raw = p.get("channels", dict, {})
+        for k, v in raw.items():
+            where = f"{path}.channels.{k}"
+            if not (isinstance(k, str) and k.isdigit() and 1 <= int(k) <= 512):
+                raise CueError(f"{where}: channel must be 1..512")
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+                raise CueError(f"{where}: expected a DMX value 0..255, got {_show(v)}")
+            channels[int(k)] = v
+        fixtures: dict[str, FixtureLevel] = {}
+        for name, fv in p.get("fixtures", dict, {}).items():
+            fp = _P(fv, f"{path}.fixtures.{name}", ("intensity", "colour"))
+            col = fv.get("colour")
+            fixtures[name] = FixtureLevel(
+                fp.get("intensity", float, 1.0, lo=0, hi=1), None if col is None else _colour(col, f"{fp.path}.colour")
+            )
+        both = p.get("time_s", float, None, lo=0, hi=3600)
+        up = p.get("up_s", float, both if both is not None else 0.0, lo=0, hi=3600)
+        down = p.get("down_s", float, both if both is not None else up, lo=0, hi=3600)
+        return LookAction(
+            channels, fixtures, up, down,
+            p.get("up_delay_s", float, 0.0, lo=0, hi=3600), p.get("down_delay_s", float, 0.0, lo=0, hi=3600),
+            p.get("output", str, ""),
+        )  # fmt: skip
+    if kind == "msc":
+        p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
+        from drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
+
+        cmd = p.get("command", str, "GO").upper()
+        if cmd not in MSC_COMMANDS:
+            raise CueError(f"{path}.command: expected one of {list(MSC_COMMANDS)}, got {cmd!r}")
+        fmt = obj.get("format", "lighting")
+        if isinstance(fmt, str) and fmt.lower() not in MSC_FORMATS:
+            raise CueError(f"{path}.format: expected one of {list(MSC_FORMATS)} or 1..127, got {fmt!r}")
+        if not isinstance(fmt, str):
+            fmt = p.get("format", int, 1, lo=1, hi=127)
+        a = MscAction(
+            cmd, _cue_text(p, "cue"), _cue_text(p, "list"), _cue_text(p, "path"),
+            p.get("device", int, 0x7F, lo=0, hi=0x7F), fmt,
+            p.get("control", int, 0, lo=0, hi=16383), p.get("value", int, 0, lo=0, hi=16383),
+            p.get("macro", int, 0, lo=0, hi=127), p.get("output", str, ""),
+        )  # fmt: skip
+        try:
+            encode_msc(MscMessage(a.command, a.device, 0x01, a.cue, a.list, a.path, a.control, a.value, a.macro,
+                                  (0, 0, 0, 0, 0) if cmd == "TIMED_GO" else None))  # fmt: skip
+        except MidiError as exc:
+            raise CueError(f"{path}: {exc}") from None
+        return a
+    if kind == "osc":
+        p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
+        from drivers.osc_out import OscError, eos, qlab
+
+        target = p.get("target", str, "")
+        address = p.get("address", str, "")
+        args = p.get("args", list, [])
+        for i, a in enumerate(args):
+            if not isinstance(a, int | float | str | bool) and a is not None:
+                raise CueError(f"{path}.args[{i}]: expected a number, string, boolean or null, got {_show(a)}")
+        a = OscAction(target, p.get("action", str, ""), _cue_text(p, "cue"), _cue_text(p, "list") or "1",
+                      address, tuple(args), p.get("output", str, ""))  # fmt: skip
+        try:
+            if address:
+                if target:
+                    raise CueError(f"{path}: give either target+action or address, not both")
+                if not address.startswith("/") or " " in address:
+                    raise CueError(f"{path}.address: expected an OSC address starting with '/', got {address!r}")
+            elif target == "qlab":
+                qlab(a.action, a.cue)
+            elif target == "eos":
+                eos(a.action, a.cue, a.list)
+            else:
+                raise CueError(f"{path}.target: expected 'qlab' or 'eos' (or give an address), got {target!r}")
+        except OscError as exc:
+            raise CueError(f"{path}: {exc}") from None
+        return a
+    p = _P(obj, path, ("type", "group", "measure", "output"))
+    return FloorAction(p.get("group", str, "all"), p.get("measure", int, 0, lo=0, hi=100000), p.get("output", str, ""))
+
+
+def _cue_text(p: _P, key: str) -> str:
+    v = p.obj.get(key, "")
+    if isinstance(v, int) and not isinstance(v, bool):
+        v = str(v)
+    if not isinstance(v, str) or len(v) > 16:
+        raise CueError(f"{p.path}.{key}: expected a cue number string, got {_show(v)}")
+    return v
+
+
+def parse_cue(obj: Any, path: str = "$.cues[0]") -> Cue:
+    """One cue from its JSON object; :class:`CueError` names the path of the first problem."""
+    p = _P(obj, path, ("number", "label", "trigger", "actions", "notes"))
+    number = p.get("number", str, _REQUIRED)
+    try:
+        number_key(number)
+    except CueError as exc:
+        raise CueError(f"{path}.number: {exc}") from None
+    actions = p.get("actions", list, [])
+    return Cue(
+        number,
+        p.get("label", str, ""),
+        _trigger(obj.get("trigger", {"type": "go"}), f"{path}.trigger"),
+        tuple(_action(a, f"{path}.actions[{i}]") for i, a in enumerate(actions)),
+        p.get("notes", str, ""),
+    )
+
+
+@dataclass(frozen=True)
+class CueList:
+    """Cues in number order (numbers are never rewritten)."""
+
+    cues: tuple[Cue, ...]
+
+    def index(self, number: str) -> int:
+        for i, c in enumerate(self.cues):
+            if c.number == number:
+                return i
+        try:
+            want = number_key(number)
+        except CueError:
+            want = None
+        for i, c in enumerate(self.cues):  # "5" finds "5.0"
+            if want is not None and c.key == want:
+                return i
+        raise CueError(f"no cue {number!r} in the cue list")
+
+    def __len__(self) -> int:
+        return len(self.cues)
+
+    def __iter__(self):
+        return iter(self.cues)
+
+    def __getitem__(self, i: int) -> Cue:
+        return self.cues[i]
+
+
+def parse_cues(objs: Any, where: str = "$.cues") -> CueList:
+    """The whole cue list; duplicate numbers (numerically equal) are an error."""
+    if not isinstance(objs, list):
+        raise CueError(f"{where}: expected a list of cues, got {_show(objs)}")
+    cues = [parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs)]
+    seen: dict[tuple, int] = {}
+    for i, c in enumerate(cues):
+        if c.key in seen:
+            raise CueError(f"{where}[{i}].number: cue {c.number!r} duplicates {where}[{seen[c.key]}]")
+        seen[c.key] = i
+    return CueList(tuple(sorted(cues, key=lambda c: c.key)))
+
+
+def cue_to_json(cue: Cue) -> dict:
+    """The JSON object of a cue (the inverse of :func:`parse_cue` up to defaults)."""
+    t = cue.trigger
+    trig: dict = {"type": t.type}
+    if t.type == "at":
+        trig.update(measure=t.measure, beat=t.beat)
+    elif t.type in ("follow", "hang"):
+        trig["wait_s"] = t.wait_s
+    acts = []
+    for a in cue.actions:
+        if isinstance(a, LookAction):
+            d: dict = {"type": "look"}
+            if a.channels:
+                d["channels"] = {str(k): v for k, v in sorted(a.channels.items())}
+            if a.fixtures:
+                d["fixtures"] = {
+                    n: {"intensity": f.intensity, **({"colour": f.colour} if f.colour else {})} for n, f in a.fixtures.items()
+                }
+            d.update(up_s=a.up_s, down_s=a.down_s, up_delay_s=a.up_delay_s, down_delay_s=a.down_delay_s)
+        elif isinstance(a, MscAction):
+            d = {"type": "msc", "command": a.command, "cue": a.cue, "list": a.list, "path": a.path, "device": a.device,
+                 "format": a.format}  # fmt: skip
+            if a.command == "SET":
+                d.update(control=a.control, value=a.value)
+            if a.command == "FIRE":
+                d["macro"] = a.macro
+        elif isinstance(a, OscAction):
+            d = {"type": "osc", **({"address": a.address, "args": list(a.args)} if a.address else
+                                   {"target": a.target, "action": a.action, "cue": a.cue, "list": a.list})}  # fmt: skip
+        else:
+            d = {"type": "floor", "group": a.group, "measure": a.measure}
+        if a.output:
+            d["output"] = a.output
+        acts.append(d)
+    out = {"number": cue.number, "label": cue.label, "trigger": trig, "actions": acts}
+    if cue.notes:
+        out["notes"] = cue.notes
+    return out

@@ -1,0 +1,502 @@
+"""The cue player: a stage manager's cue list on the music clock.
+
+One scheduler thread fires cues: ``at`` cues when the clock reaches their
+measure and beat, ``follow``/``hang`` cues a wait after the previous cue starts
+or completes, ``go`` cues on :meth:`Player.go`.  It schedules ahead from the
+clock's ``wall_at`` (sleeping until just before a deadline, then a short spin),
+so firing does not depend on a polling period.  A render thread turns the fade
+state into DMX frames at up to 44 Hz; device transports repeat the last
+frame on their own, so a stalled player still holds the last look.
+
+Commands (any thread): :meth:`go`, :meth:`back`, :meth:`stop`, :meth:`goto`,
+:meth:`set_rate`, :meth:`blackout` (latched, separate from stop, never waits
+for the scheduler).  Every fired cue is logged with its scheduled and actual
+time (monotonic seconds since the run started) to ``log`` and, as JSON lines,
+to ``log_path``.  In show mode the cue list cannot be edited.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers import RefreshLoop
+from drivers.osc_out import GoGuard
+
+from ..music.timeline import TempoMap
+from . import CueError
+from .cuelist import Cue, CueList, FloorAction, LookAction, MscAction, OscAction, parse_cues
+from .looks import Fixture, Universe, default_patch, look_channels
+from .outputs import Outputs
+
+MAX_SNAPSHOTS = 64  # looks remembered for BACK
+
+
+@dataclass
+class FireRecord:
+    """One fired cue.  Times in seconds since the run started (monotonic); ``late_ms`` = fired - scheduled."""
+
+    number: str
+    label: str
+    how: str  # go | clock | follow | hang | goto
+    scheduled_s: float
+    fired_s: float
+    late_ms: float
+    song_s: float | None
+    measure: int | None
+    beat: float | None
+    actions: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+
+
+class Player:
+    """Plays a :class:`CueList` against a clock source and named outputs (see the module docstring)."""
+
+    def __init__(
+        self,
+        cues: CueList,
+        tempo_map: TempoMap,
+        clock,
+        outputs: Outputs,
+        *,
+        patch: dict[str, Fixture] | None = None,
+        plan: dict | None = None,
+        groups: dict[str, list[str]] | None = None,
+        colours: dict[str, str] | None = None,
+        heads: list | None = None,
+        log_path: str | Path | None = None,
+        min_go_interval_s: float = 0.3,
+        render_hz: float = 44.0,
+        show_mode: bool = True,
+        spin_s: float = 0.0004,
+    ) -> None:
+        self.cues = cues
+        self.tempo_map = tempo_map
+        self.clock = clock
+        self.outputs = outputs
+        self.patch = default_patch() if patch is None else patch
+        self.plan = plan
+        self.groups = groups or {}
+        self.colours = colours or {}
+        self.heads = heads or []
+        self.show_mode = show_mode
+        self.go_guard = GoGuard(min_go_interval_s)
+        self.spin_s = spin_s
+        self.universes = {o.name: Universe() for o in outputs.of_kind("dmx")}
+        self.log: list[FireRecord] = []
+        self.events: list[dict] = []
+        self.rate = 1.0
+        self.playhead = 0  # index of the standby cue
+        self.current: int | None = None
+        self._blackout = False
+        self._lock = threading.RLock()
+        self._wake = threading.Event()
+        self._stop_evt = threading.Event()
+        self._timers: list[tuple[float, int, str, float]] = []  # (deadline, index, how, scheduled)
+        self._fired: set[int] = set()
+        self._snapshots: dict[int, dict[str, tuple]] = {}
+        self._t_start = time.monotonic()
+        self._at: list[tuple[float, int]] = []
+        self._at_pos = 0  # first entry of _at that may still be unfired
+        self._logf = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115 - lives with the player
+        self._health_seen: dict[str, str] = {}
+        self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
+        self._render = RefreshLoop(render_hz, self.render_once, name="cue-render")
+        self._index_at_cues()
+
+    # -- set-up ----------------------------------------------------------------------
+
+    def _index_at_cues(self) -> None:
+        self._at = sorted(
+            (float(self.tempo_map.measure_beat_to_seconds(c.trigger.measure, c.trigger.beat)), i)
+            for i, c in enumerate(self.cues)
+            if c.trigger.type == "at"
+        )
+
+    def replace_cues(self, objs: list[dict]) -> None:
+        """Load a new cue list (refused in show mode: editing is locked while the show runs)."""
+        if self.show_mode:
+            raise CueError("show mode: the cue list is locked while the show runs (leave show mode to edit)")
+        with self._lock:
+            self.cues = parse_cues(objs)
+            self._index_at_cues()
+            self.playhead = min(self.playhead, len(self.cues))
+
+    def start(self, song_s: float = 0.0) -> Player:
+        """Start the outputs, the clock (internal: at ``song_s``), the scheduler and the renderer."""
+        self._t_start = time.monotonic()
+        self.outputs.start()
+        if hasattr(self.clock, "locate"):
+            self.clock.locate(song_s)
+        # at-cues already behind the start position are not fired (a run starting mid-song)
+        for s, i in self._at:
+            if s < song_s - 1e-9:
+                self._fired.add(i)
+                self.playhead = max(self.playhead, i + 1)
+        self.clock.start()
+        self._event("start", song_s=song_s, clock=getattr(self.clock, "name", "?"))
+        self._thread.start()
+        self._render.start()
+        return self
+
+    def close(self) -> None:
+        """Stop scheduling and rendering; the outputs are closed (sACN terminates, Enttec holds its look)."""
+        self._stop_evt.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        self._render.stop()
+        self.render_once()
+        self.outputs.close()
+        self.clock.close()
+        self._event("close")
+        if self._logf:
+            self._logf.close()
+            self._logf = None
+
+    def __enter__(self) -> Player:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- time ------------------------------------------------------------------------
+
+    def rel(self, t: float) -> float:
+        return t - self._t_start
+
+    def song_now(self, t: float | None = None) -> float | None:
+        return self.clock.now(time.monotonic() if t is None else t)
+
+    def position(self, t: float | None = None) -> tuple[int, float] | None:
+        s = self.song_now(t)
+        if s is None:
+            return None
+        m, b = self.tempo_map.seconds_to_measure_beat(s)
+        return int(m), float(b)
+
+    # -- commands --------------------------------------------------------------------
+
+    def go(self, source: str = "key") -> FireRecord | None:
+        """Fire the standby cue now (beats any pending follow or clock time); double GOs are refused."""
+        if not self.go_guard.accept():
+            self._event("go_refused", source=source, reason=f"within {self.go_guard.min_interval_s} s of the last GO")
+            return None
+        with self._lock:
+            if not self.clock.running and hasattr(self.clock, "start"):
+                self.clock.start()
+            if self.playhead >= len(self.cues):
+                self._event("go_refused", source=source, reason="end of the cue list")
+                return None
+            i = self.playhead
+            self._timers = [x for x in self._timers if x[1] != i]
+            now = time.monotonic()
+            rec = self._fire(i, "go", now, now)
+        self._wake.set()
+        return rec
+
+    def back(self) -> None:
+        """Undo the current cue: its look returns to what it was before, and it is on standby again."""
+        with self._lock:
+            if self.current is None:
+                return
+            i = self.current
+            now = time.monotonic()
+            self._timers.clear()
+            snap = self._snapshots.get(i)
+            if snap:
+                for name, s in snap.items():
+                    self.universes[name].restore(s, now)
+            self.playhead = i
+            self._fired.discard(i)
+            self._at_pos = 0
+            self.current = max((j for j in self._fired if j < i), default=None)
+            self._event("back", to=self.cues[i].number)
+        self.render_once()
+
+    def stop(self) -> None:
+        """Stop cues: pending follows are cancelled, fades freeze, the internal clock pauses (not a blackout)."""
+        with self._lock:
+            now = time.monotonic()
+            self._timers.clear()
+            for u in self.universes.values():
+                u.freeze(now)
+            self.clock.stop()
+            self._event("stop")
+        self._wake.set()
+
+    def goto(self, number: str, fire: bool = False) -> FireRecord | None:
+        """Put cue ``number`` on standby (QLab GoTo); ``fire`` fires it at once too."""
+        with self._lock:
+            i = self.cues.index(number)
+            self._timers.clear()
+            self.playhead = i
+            now = time.monotonic()
+            if self.cues[i].trigger.type == "at" and getattr(self.clock, "name", "") == "internal":
+                # going to a clock cue moves the music there: locate the internal clock to its time
+                self.clock.locate(next(s for s, j in self._at if j == i) - 1e-6)
+            song = self.clock.now(now)
+            for s, j in self._at:
+                # clock cues before the target (or already behind the music) are done; the rest are re-armed
+                if j < i or (song is not None and s < song):
+                    self._fired.add(j)
+                else:
+                    self._fired.discard(j)
+            self._at_pos = 0
+            self._event("goto", cue=self.cues[i].number, fire=fire)
+            rec = None
+            if fire:
+                now = time.monotonic()
+                rec = self._fire(i, "goto", now, now)
+        self._wake.set()
+        return rec
+
+    def set_rate(self, rate: float) -> None:
+        """Rate override (1.0 = 100 %): the internal clock, follow waits and new fades all scale."""
+        if not 0.01 <= rate <= 20:
+            raise CueError(f"rate {rate:g} is outside 1 %–2000 %")
+        with self._lock:
+            if hasattr(self.clock, "set_rate") and getattr(self.clock, "name", "") == "internal":
+                self.clock.set_rate(rate)
+            self.rate = rate
+            self._event("rate", rate=rate)
+        self._wake.set()
+
+    def blackout(self, on: bool | None = None) -> bool:
+        """Latch (True), release (False) or toggle (None) the blackout; returns the new state.
+
+        Takes no scheduler lock, so it always works, whatever the cue engine is doing.
+        """
+        self._blackout = (not self._blackout) if on is None else bool(on)
+        self.render_once()
+        self._event("blackout", on=self._blackout)
+        return self._blackout
+
+    @property
+    def blacked_out(self) -> bool:
+        return self._blackout
+
+    # -- firing ------------------------------------------------------------------------
+
+    def _fire(self, i: int, how: str, scheduled: float, now: float) -> FireRecord:
+        cue = self.cues[i]
+        self._snapshots[i] = {n: u.snapshot() for n, u in self.universes.items()}
+        if len(self._snapshots) > MAX_SNAPSHOTS:
+            del self._snapshots[min(self._snapshots)]
+        song = self.clock.now(now)
+        mb = None if song is None else self.tempo_map.seconds_to_measure_beat(song)
+        rec = FireRecord(
+            cue.number, cue.label, how, round(self.rel(scheduled), 6), round(self.rel(now), 6),
+            round((now - scheduled) * 1000, 3), None if song is None else round(song, 6),
+            None if mb is None else int(mb[0]), None if mb is None else round(float(mb[1]), 4),
+        )  # fmt: skip
+        for a in cue.actions:
+            try:
+                rec.actions.append(self._do(a, now, mb))
+            except Exception as exc:  # noqa: BLE001 - one bad action or device never stops the show
+                rec.problems.append(f"{type(a).__name__}: {exc}")
+        self._fired.add(i)
+        self.current = i
+        if self.playhead <= i:
+            self.playhead = i + 1
+        self.log.append(rec)
+        self._write({"event": "fire", **asdict(rec)})
+        self._chain(i, scheduled)
+        return rec
+
+    def _chain(self, i: int, scheduled: float) -> None:
+        j = i + 1
+        if j >= len(self.cues):
+            return
+        t = self.cues[j].trigger
+        if t.type == "follow":
+            self._timers.append((scheduled + t.wait_s / self.rate, j, "follow", 0.0))
+        elif t.type == "hang":
+            self._timers.append((scheduled + (self.cues[i].duration_s + t.wait_s) / self.rate, j, "hang", 0.0))
+
+    def _do(self, a, now: float, mb) -> str:
+        if isinstance(a, LookAction):
+            out = self.outputs.pick("dmx", a.output)
+            if out is None:
+                raise CueError(f"no DMX output{' ' + a.output if a.output else ''} for the look")
+            values = look_channels(a, self.patch)
+            self.universes[out.name].apply(values, now, a, self.rate)
+            return f"look {len(values)} ch on {out.name} ↑{a.up_s:g}/↓{a.down_s:g} s"
+        if isinstance(a, MscAction):
+            from drivers.midi import MscMessage
+
+            out = self.outputs.pick("msc", a.output)
+            if out is None:
+                raise CueError("no MSC output")
+            raw = out.device.send(MscMessage(a.command, a.device, a.format, a.cue, a.list, a.path, a.control, a.value, a.macro))
+            return f"msc {out.name} {raw.hex(' ')}"
+        if isinstance(a, OscAction):
+            from drivers.osc_out import eos, qlab
+
+            if a.address:
+                address, args = a.address, list(a.args)
+                out = self.outputs.pick("osc", a.output)
+            else:
+                address, args = qlab(a.action, a.cue) if a.target == "qlab" else eos(a.action, a.cue, a.list)
+                out = self.outputs.pick("osc", a.output, dialect=a.target)
+            if out is None:
+                raise CueError(f"no OSC output for {address}")
+            out.device.send(address, args)
+            return f"osc {out.name} {address}"
+        if isinstance(a, FloorAction):
+            return self._floor(a, now, mb)
+        raise CueError(f"unknown action {a!r}")
+
+    def _floor(self, a: FloorAction, now: float, mb) -> str:
+        if not self.plan or not self.plan.get("measures"):
+            raise CueError("floor targets need the show's plan (run the group-motion planner first)")
+        measure = a.measure or ((mb[0] + 1) if mb else 1)
+        rows = {m["index"]: m for m in self.plan["measures"]}
+        row = rows.get(measure) or rows[min(rows, key=lambda k: abs(k - measure))]
+        members = self.groups.get(a.group, [a.group] if a.group in row["positions"] else [])
+        if not members:
+            raise CueError(f"floor: unknown group or dancer {a.group!r}")
+        targets = {d: (float(row["positions"][d][0]), float(row["positions"][d][1])) for d in members if d in row["positions"]}
+        done = []
+        for out in self.outputs.of_kind("floor"):
+            out.device.show(targets, self.colours)
+            done.append(out.name)
+        if self.heads:
+            dmx = self.outputs.pick("dmx")
+            if dmx is not None:
+                values: dict[int, int] = {}
+                dancers = sorted(targets)
+                for k, head in enumerate(self.heads):
+                    if k < len(dancers):
+                        d = dancers[k]
+                        pan, tilt = head.aim(*targets[d])
+                        values.update(head.dmx(pan, tilt, 1.0, self.colours.get(d)))
+                self.universes[dmx.name].apply(values, now, LookAction(), self.rate)
+                done.append(f"{len(self.heads)} heads on {dmx.name}")
+        return f"floor {a.group} m{row['index']} {len(targets)} marks -> {', '.join(done) or 'no floor output'}"
+
+    # -- threads ---------------------------------------------------------------------
+
+    def _due(self, now: float) -> list[tuple[float, int, str, float]]:
+        """Work due at ``now`` and the next deadline (for sleeping)."""
+        due = []
+        keep = []
+        for tm in self._timers:
+            (due if tm[0] <= now else keep).append(tm)
+        self._timers = keep
+        song = self.clock.now(now) if self.clock.running else None
+        at = self._at
+        while self._at_pos < len(at) and at[self._at_pos][1] in self._fired:
+            self._at_pos += 1
+        if song is not None:
+            for k in range(self._at_pos, len(at)):
+                s, i = at[k]
+                if s > song:
+                    break
+                if i not in self._fired:
+                    w = self.clock.wall_at(s)
+                    due.append((w if w is not None else now, i, "clock", 0.0))
+        return sorted(due)
+
+    def _next_deadline(self) -> float | None:
+        cands = [tm[0] for tm in self._timers]
+        if self.clock.running:
+            for k in range(self._at_pos, len(self._at)):
+                s, i = self._at[k]
+                if i not in self._fired:
+                    w = self.clock.wall_at(s)
+                    if w is not None:
+                        cands.append(w)
+                    break
+        return min(cands) if cands else None
+
+    def _run(self) -> None:
+        external = getattr(self.clock, "name", "internal") != "internal"
+        while not self._stop_evt.is_set():
+            with self._lock:
+                now = time.monotonic()
+                for deadline, i, how, _ in self._due(now):
+                    if i in self._fired and how == "clock":
+                        continue
+                    self._fire(i, how, deadline, time.monotonic())
+                nxt = self._next_deadline()
+            if nxt is None:
+                self._wake.wait(0.005 if external else 0.05)
+                self._wake.clear()
+                continue
+            dt = nxt - time.monotonic()
+            if dt > self.spin_s + 0.002:
+                self._wake.wait(min(dt - self.spin_s - 0.001, 0.005 if external else 0.05))
+                self._wake.clear()
+            elif dt > self.spin_s:
+                time.sleep(dt - self.spin_s)
+            elif dt > 0:
+                while time.monotonic() < nxt and not self._wake.is_set():
+                    pass  # a few hundred µs of spin: sleep's wake-up latency would eat the 2 ms budget
+
+    def render_once(self) -> None:
+        """Compute every DMX output's frame now (zeros while blacked out) and hand it to its device."""
+        now = time.monotonic()
+        for name, uni in self.universes.items():
+            frame = bytes(512) if self._blackout else uni.frame(now)
+            out = self.outputs.by_name[name]
+            try:
+                out.device.set_channels(frame)
+            except Exception:  # noqa: BLE001 - a device problem is reported by its health, not here
+                pass
+        self._watch_health()
+
+    def _watch_health(self) -> None:
+        for o in self.outputs.by_name.values():
+            st = o.device.health.state
+            if self._health_seen.get(o.name) not in (None, st):
+                self._event("device", name=o.name, state=st, detail=o.device.health.detail)
+            self._health_seen[o.name] = st
+
+    # -- status and log ----------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """What the stage manager's screen shows."""
+        pos = self.position()
+        cur = None if self.current is None else self.cues[self.current]
+        sb = self.cues[self.playhead] if self.playhead < len(self.cues) else None
+        return {
+            "current": None if cur is None else f"{cur.number} {cur.label}".strip(),
+            "standby": None if sb is None else f"{sb.number} {sb.label} [{sb.describe_trigger()}]".strip(),
+            "measure": None if pos is None else pos[0],
+            "beat": None if pos is None else pos[1],
+            "rate": self.rate,
+            "blackout": self._blackout,
+            "running": bool(self.clock.running),
+            "fired": len(self.log),
+            "devices": [self.clock.health.line(), *self.outputs.health_lines()],
+        }
+
+    def _event(self, kind: str, **kw) -> None:
+        rec = {"event": kind, "t_s": round(self.rel(time.monotonic()), 6), **kw}
+        self.events.append(rec)
+        self._write(rec)
+
+    def _write(self, rec: dict) -> None:
+        if self._logf:
+            self._logf.write(json.dumps(rec, ensure_ascii=False) + "\n")
+            self._logf.flush()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait until no timers are pending and every at-cue has fired (for scripted runs)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                pending = self._timers or any(i not in self._fired for _, i in self._at)
+            if not pending:
+                return True
+            time.sleep(0.01)
+        return False
+
+
+def cue_of(player: Player, number: str) -> Cue:
+    return player.cues[player.cues.index(number)]
