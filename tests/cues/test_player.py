@@ -1,0 +1,179 @@
+"""The cue player on the internal clock with simulated devices: triggers, commands, fades, blackout, log."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from drivers.floor import MovingHead
+from rehearse.cues import CueError
+from rehearse.cues.clocks import InternalClock
+from rehearse.cues.cuelist import parse_cues
+from rehearse.cues.outputs import parse_outputs
+from rehearse.cues.player import Player
+from rehearse.music.timeline import TempoMap
+
+TM = TempoMap.constant(240, measures=16)  # 4/4 at 240 bpm: one measure per second, a beat per 0.25 s
+
+
+def make(cues, outs=("dmx=sim", "msc=sim", "qlab=sim", "eos=sim", "spikes=sim"), **kw):
+    outputs = parse_outputs(list(outs))
+    return Player(parse_cues(cues), TM, InternalClock(), outputs, **kw), outputs
+
+
+def dev(outputs, name):
+    return outputs.by_name[name].device
+
+
+def test_at_follow_hang_fire_on_time_and_are_logged(tmp_path):
+    cues = [
+        {"number": "1", "trigger": {"type": "at", "measure": 1, "beat": 3}, "actions": [{"type": "look", "channels": {"1": 200}, "up_s": 0.2}]},
+        {"number": "2", "trigger": {"type": "follow", "wait_s": 0.1}, "actions": [{"type": "msc", "command": "GO", "cue": "2", "list": "1"}]},
+        {"number": "3", "trigger": {"type": "hang", "wait_s": 0.05}, "actions": [{"type": "osc", "target": "qlab", "action": "start", "cue": "3"}]},
+        {"number": "4", "trigger": {"type": "at", "measure": 2, "beat": 1}, "actions": [{"type": "osc", "target": "eos", "action": "fire", "cue": "4"}]},
+    ]  # fmt: skip
+    log = tmp_path / "cues.jsonl"
+    p, outs = make(cues, log_path=log)
+    p.start()
+    try:
+        assert p.wait_idle(3)
+    finally:
+        p.close()
+    got = {r.number: r for r in p.log}
+    assert got["1"].scheduled_s == pytest.approx(0.5, abs=1e-3) and got["1"].how == "clock"
+    assert got["2"].scheduled_s == pytest.approx(0.6, abs=1e-3) and got["2"].how == "follow"
+    assert got["3"].scheduled_s == pytest.approx(0.6 + 0.05, abs=1e-3) and got["3"].how == "hang"  # cue 2 has no fade
+    assert got["4"].scheduled_s == pytest.approx(1.0, abs=1e-3) and (got["4"].measure, round(got["4"].beat)) == (2, 1)
+    assert all(r.late_ms < 5 for r in p.log)
+    assert dev(outs, "msc").sent[0][1] == bytes.fromhex("F0 7F 7F 02 01 01 32 00 31 F7")
+    assert [a for _, a, _, _ in dev(outs, "qlab").sent] == ["/cue/3/start"]
+    assert [a for _, a, _, _ in dev(outs, "eos").sent] == ["/eos/cue/1/4/fire"]
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    fired = [x for x in lines if x["event"] == "fire"]
+    assert [x["number"] for x in fired] == ["1", "2", "3", "4"]
+    assert {"scheduled_s", "fired_s", "late_ms", "measure", "beat"} <= set(fired[0])
+
+
+def test_go_back_stop_goto_and_show_mode():
+    cues = [
+        {"number": "1", "actions": [{"type": "look", "channels": {"1": 100}}]},
+        {"number": "2", "actions": [{"type": "look", "channels": {"1": 250, "2": 50}}]},
+        {"number": "5", "label": "far", "actions": [{"type": "look", "channels": {"3": 7}}]},
+    ]
+    p, outs = make(cues, min_go_interval_s=0.0)
+    p.start()
+    try:
+        assert p.status()["standby"].startswith("1")
+        p.go()
+        p.go()
+        p.render_once()
+        assert dev(outs, "dmx").channels()[:2] == bytes([250, 50])
+        p.back()  # cue 2 undone: back to cue 1's look, cue 2 on standby
+        p.render_once()
+        assert dev(outs, "dmx").channels()[:2] == bytes([100, 0]) and p.status()["standby"].startswith("2")
+        p.goto("5")
+        assert p.status()["standby"].startswith("5 far") and p.log[-1].number == "2"  # goto does not fire
+        p.go()
+        p.render_once()
+        assert dev(outs, "dmx").channels()[2] == 7
+        assert p.go() is None  # end of the list
+        p.stop()
+        assert not p.clock.running
+        with pytest.raises(CueError, match="show mode"):
+            p.replace_cues([{"number": "9"}])
+        p.show_mode = False
+        p.replace_cues([{"number": "9"}])
+        assert len(p.cues) == 1
+    finally:
+        p.close()
+
+
+def test_double_go_is_refused():
+    p, _ = make([{"number": str(i)} for i in range(1, 5)], min_go_interval_s=0.2)
+    p.start()
+    try:
+        assert p.go() is not None
+        assert p.go() is None
+        assert any(e["event"] == "go_refused" for e in p.events)
+        time.sleep(0.21)
+        assert p.go() is not None
+    finally:
+        p.close()
+
+
+def test_fades_up_and_down_with_delays_and_rate():
+    cues = [
+        {"number": "1", "actions": [{"type": "look", "channels": {"1": 200, "2": 0}}]},
+        {"number": "2", "actions": [{"type": "look", "channels": {"1": 0, "2": 200}, "up_s": 1.0, "down_s": 2.0, "up_delay_s": 0.5}]},
+    ]
+    p, _ = make(cues, min_go_interval_s=0)
+    p.start()
+    try:
+        p.go()
+        t0 = time.monotonic()
+        p.go()
+        uni = p.universes["dmx"]
+        v = uni.values_at(t0 + 1.0)  # down: 1 s of 2 s; up: 0.5 s into its 1 s after a 0.5 s delay
+        assert v[0] == pytest.approx(100, abs=2) and v[1] == pytest.approx(100, abs=2)
+        assert uni.values_at(t0 + 0.4)[1] == pytest.approx(0, abs=1)  # still in the up delay
+        p.set_rate(2.0)  # at 200 % every time halves
+        p.goto("1", fire=True)
+        t1 = time.monotonic()
+        p.goto("2", fire=True)
+        v = uni.values_at(t1 + 0.5)  # down 2 s -> 1 s: half way
+        assert v[0] == pytest.approx(100, abs=3)
+        assert p.clock.rate == 2.0
+    finally:
+        p.close()
+
+
+def test_blackout_is_latched_and_separate_from_stop():
+    p, outs = make([{"number": "1", "actions": [{"type": "look", "channels": {"1": 255}}]}])
+    p.start()
+    try:
+        p.go()
+        p.blackout(True)
+        time.sleep(0.06)  # the render thread keeps sending zeros
+        assert dev(outs, "dmx").channels()[0] == 0
+        p.stop()
+        assert p.blacked_out
+        p.blackout(False)
+        assert dev(outs, "dmx").channels()[0] == 255  # the look underneath was kept
+    finally:
+        p.close()
+
+
+def test_floor_targets_from_the_plan_to_spikes_and_moving_heads():
+    plan = {"dancers": ["d1", "d2"], "measures": [
+        {"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0], "d2": [-1.0, 3.0, 90.0]}},
+        {"index": 3, "time_s": 2.0, "positions": {"d1": [0.5, 1.0, 0.0], "d2": [-2.0, 4.0, 90.0]}}]}  # fmt: skip
+    heads = [MovingHead("mh1", 101, position=(0.0, 4.0, 6.0)), MovingHead("mh2", 121, position=(2.0, 4.0, 6.0))]
+    cues = [{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 3}]}]
+    p, outs = make(cues, plan=plan, groups={"all": ["d1", "d2"]}, colours={"d1": "#ff0000"}, heads=heads)
+    p.start()
+    try:
+        p.go()
+        p.render_once()
+    finally:
+        p.close()
+    assert dev(outs, "spikes").board.marks == {"d1": (500, 1000, "ff0000"), "d2": (-2000, 4000, "ffffff")}
+    frame = dev(outs, "dmx").channels()
+    values = {c: frame[c - 1] for c in range(101, 140)}
+    pan, tilt = heads[0].dmx_to_angles(values)
+    x, y = heads[0].floor_point(pan, tilt)
+    assert (x, y) == pytest.approx((0.5, 1.0), abs=0.01)
+    assert frame[100 + 5 - 1 + 1 : 100 + 8] == bytes([255, 0, 0])  # d1's colour on mh1's RGB channels
+
+
+def test_a_failing_action_is_logged_and_the_show_goes_on():
+    cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"nosuch": {"intensity": 1}}}]}, {"number": "2", "trigger": {"type": "follow"}}]
+    p, _ = make(cues)
+    p.start()
+    try:
+        p.go()
+        assert p.wait_idle(1)
+    finally:
+        p.close()
+    assert [r.number for r in p.log] == ["1", "2"] and "nosuch" in p.log[0].problems[0]
