@@ -11,7 +11,7 @@ accelerations (m/s^2), vectorised over dancers:
   ``flee`` (a ``point``).
 
 ``cross_over`` is not a force: the group swaps sides through itself across ``axis``
-(a line [[x, y], [x, y]], default the centre line), each dancer going to its mirror
+(a line [[x, y], [x, y]], default the up-down line through the group's centre), each dancer going to its mirror
 position with the collision-free steering of :mod:`rehearse.stage.avoidance`.
 
 All of it is seeded and deterministic; dancers never overlap (the same hard
@@ -67,7 +67,9 @@ def simulate(
     if crossing:
         if len(rules) > 1:
             raise StageError(f"{where}cross_over is a complete motion; it cannot be combined with other rules")
-        goal = mirror(start, crossing[0].axis or ((0.0, 0.0), (0.0, 1.0)))
+        # Default axis: the up-down line through the group's centre, so its halves swap sides.
+        cx = float(start[:, 0].mean()) if n else 0.0
+        goal = mirror(start, crossing[0].axis or ((cx, 0.0), (cx, 1.0)))
         pos = steer(start, goal, times, radius, bounds=bounds)
         fac = _heading(pos, times, np.asarray(facing, dtype=float))
         return pos, fac

@@ -16,17 +16,29 @@ from .formations import _rotation, bearing_to_vector, vector_to_bearing, wrap_de
 
 
 def catmull_rom(points: np.ndarray, samples_per_span: int = 24) -> np.ndarray:
-    """A centripetal-free (uniform) Catmull-Rom curve through ``points`` (k, 2), densely sampled."""
+    """A centripetal Catmull-Rom curve through ``points`` (k, 2), densely sampled (k-1 spans).
+
+    Centripetal parametrisation (alpha = 1/2) never forms cusps or loops between
+    unevenly spaced sketch points, which the uniform one does.
+    """
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     if len(p) < 3:
         return p
     ext = np.vstack([2 * p[0] - p[1], p, 2 * p[-1] - p[-2]])
-    u = np.linspace(0.0, 1.0, samples_per_span, endpoint=False)[:, None]
     out = []
     for i in range(1, len(ext) - 2):
         p0, p1, p2, p3 = ext[i - 1], ext[i], ext[i + 1], ext[i + 2]
-        out.append(0.5 * ((2 * p1) + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u**2
-                          + (-p0 + 3 * p1 - 3 * p2 + p3) * u**3))
+        t0 = 0.0
+        t1 = t0 + max(np.hypot(*(p1 - p0)) ** 0.5, 1e-6)
+        t2 = t1 + max(np.hypot(*(p2 - p1)) ** 0.5, 1e-6)
+        t3 = t2 + max(np.hypot(*(p3 - p2)) ** 0.5, 1e-6)
+        t = np.linspace(t1, t2, samples_per_span, endpoint=False)[:, None]
+        a1 = (t1 - t) / (t1 - t0) * p0 + (t - t0) / (t1 - t0) * p1
+        a2 = (t2 - t) / (t2 - t1) * p1 + (t - t1) / (t2 - t1) * p2
+        a3 = (t3 - t) / (t3 - t2) * p2 + (t - t2) / (t3 - t2) * p3
+        b1 = (t2 - t) / (t2 - t0) * a1 + (t - t0) / (t2 - t0) * a2
+        b2 = (t3 - t) / (t3 - t1) * a2 + (t - t1) / (t3 - t1) * a3
+        out.append((t2 - t) / (t2 - t1) * b1 + (t - t1) / (t2 - t1) * b2)
     out.append(p[-1:])
     return np.vstack(out)
 
@@ -83,6 +95,13 @@ def follow_path(
     if orient == "rotate":
         turn = np.unwrap(np.radians(travel))
         turn = np.degrees(turn - turn[0])
+        # A block turns its corners over about a second, not in one frame: smooth the heading.
+        from scipy.ndimage import gaussian_filter1d
+
+        sigma = 0.5 / max(float(np.median(np.diff(times))), 1e-3) if F > 2 else 0.0
+        if sigma > 0:
+            turn = gaussian_filter1d(turn, sigma, mode="nearest")
+            turn -= turn[0]
         rot = np.stack([_rotation(a) for a in turn])  # (F, 2, 2)
         pos = c[:, None, :] + np.einsum("fij,nj->fni", rot, offsets)
     else:
