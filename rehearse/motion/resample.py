@@ -1,0 +1,55 @@
+"""Resampling a Motion in time: positions interpolate linearly, rotations by slerp.
+
+Rotation channels of a joint are turned into a quaternion per frame, slerped
+between the two neighbouring frames, and turned back into Euler angles in the
+joint's own channel order; the angles are then unwrapped towards the linearly
+interpolated originals so a 179 -> -179 degree step stays a 2 degree step.
+Frames that fall exactly on an input frame are copied bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix, slerp
+from .skeleton import Motion
+
+
+def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = None) -> Motion:
+    """Motion at fractional frame ``positions`` (0 .. frame_count-1) of ``motion``; frame time given or kept."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if motion.frame_count == 0 or pos.size == 0:
+        return Motion(motion.skeleton, frame_time or motion.frame_time, np.zeros((0, motion.skeleton.channel_count)))
+    pos = np.clip(pos, 0.0, motion.frame_count - 1)
+    i0 = np.minimum(np.floor(pos).astype(np.intp), motion.frame_count - 1)
+    i1 = np.minimum(i0 + 1, motion.frame_count - 1)
+    t = pos - i0
+    v0, v1 = motion.values[i0], motion.values[i1]
+    out = v0 + (v1 - v0) * t[:, None]  # right for positions, a first guess for angles
+    sk = motion.skeleton
+    for j, chans in enumerate(sk.channels):
+        cols = [sk.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
+        order = sk.rotation_order(j)
+        if len(cols) != 3 or len(set(order)) != 3:
+            continue  # fewer than three axes: linear interpolation of the angles is exact enough
+        a0, a1 = np.radians(v0[:, cols]), np.radians(v1[:, cols])
+        q = slerp(matrix_to_quaternion(euler_to_matrix(a0, order)), matrix_to_quaternion(euler_to_matrix(a1, order)), t)
+        ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
+        guess = out[:, cols]
+        ang += 360.0 * np.round((guess - ang) / 360.0)
+        out[:, cols] = ang
+    exact = t == 0
+    out[exact] = v0[exact]
+    return Motion(sk, frame_time or motion.frame_time, out, source=motion.source)
+
+
+def resample(motion: Motion, fps: float) -> Motion:
+    """``motion`` at ``fps`` frames per second over the same time span (frame 0 stays frame 0)."""
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be positive, got {fps}")
+    new_ft = 1.0 / fps
+    if abs(new_ft - motion.frame_time) < 1e-12 * motion.frame_time:
+        return motion
+    span = (motion.frame_count - 1) * motion.frame_time
+    n = int(np.floor(span / new_ft + 1e-9)) + 1 if motion.frame_count else 0
+    return sample_at(motion, np.arange(n) * (new_ft / motion.frame_time), new_ft)
