@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .timeline import Marker, TempoMap, TimelineError
 
-MAX_MIDI_BYTES = 64 * 1024 * 1024
+MAX_MIDI_BYTES = 16 * 1024 * 1024  # the largest real songs are a few MB; mido needs ~1 s per MB
 GROUPING_PREFIX = "rehearse:grouping "
 
 
@@ -46,6 +46,42 @@ class SongFile:
     has_meter_event: bool
 
 
+def scan_chunks(data: bytes, name: str) -> tuple[list[tuple[bytes, int, int]], int]:
+    """(type, offset of data, declared length) of the header and each chunk up to the last declared track.
+
+    Walking the chunk headers first lets a damaged file be described exactly
+    (which chunk, where it starts, how much is missing) before mido parses it.
+    Bytes after the last declared track are ignored, as players do; their
+    count is returned.
+    """
+    if len(data) < 14:
+        raise MidiFileError(f"{name}: truncated at byte {len(data)}: the MThd header needs 14 bytes")
+    declared = int.from_bytes(data[10:12], "big")
+    chunks = []
+    tracks = 0
+    pos = 0
+    while pos < len(data) and (not chunks or tracks < declared):
+        if len(data) - pos < 8:
+            raise MidiFileError(f"{name}: truncated at byte {len(data)}: {len(data) - pos} stray bytes where the "
+                                f"header of track {tracks + 1} of {declared} (8 bytes) should start")
+        kind = data[pos:pos + 4]
+        length = int.from_bytes(data[pos + 4:pos + 8], "big")
+        start = pos + 8
+        if start + length > len(data):
+            label = kind.decode("latin-1") if kind.isalnum() else kind.hex()
+            raise MidiFileError(
+                f"{name}: truncated at byte {len(data)}: chunk {len(chunks)} ('{label}' at byte {pos}) declares "
+                f"{length} bytes but only {len(data) - start} remain"
+            )
+        chunks.append((kind, start, length))
+        tracks += kind == b"MTrk"
+        pos = start + length
+    if tracks < declared:
+        raise MidiFileError(f"{name}: truncated at byte {len(data)}: the header (byte 10) declares {declared} "
+                            f"tracks but the file holds {tracks}")
+    return chunks, len(data) - pos
+
+
 def _read_mido(data: bytes, name: str):
     import mido
 
@@ -70,6 +106,7 @@ def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] |
         raise MidiFileError(f"{name}: {len(data)} bytes is larger than any song ({MAX_MIDI_BYTES} bytes at most)")
     if data[:4] != b"MThd":
         raise MidiFileError(f"{name}: not a Standard MIDI File (no 'MThd' header at byte 0)")
+    _, trailing = scan_chunks(data, name)
     mid = _read_mido(data, name)
     if mid.type == 2:
         raise MidiFileError(f"{name}: MIDI type 2 (independent sequences) has no single timeline; "

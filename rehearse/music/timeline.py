@@ -30,6 +30,7 @@ from ..errors import RehearseError
 
 DEFAULT_US_PER_QUARTER = 500_000.0  # 120 bpm, the SMF default
 DEFAULT_METER = (4, 4)
+MAX_MEASURES = 100_000  # four hours of 4/4 at 120 bpm is 7,200; a larger count is damage, not music
 
 
 class TimelineError(RehearseError, ValueError):
@@ -309,44 +310,38 @@ class TempoMap:
         object.__setattr__(self, "_sec_per_tick", spt)
 
     def _build_measure_arrays(self) -> None:
-        starts: list[float] = []
-        lengths: list[float] = []
-        full: list[float] = []
-        meter_idx: list[int] = []
-        notes = list(self.warnings)
         tpb = self.ticks_per_beat
-        for i, m in enumerate(self.meters):
-            length = 4.0 * tpb * m.numerator / m.denominator
-            stop = self.meters[i + 1].tick if i + 1 < len(self.meters) else None
-            t = float(m.tick)
-            while True:
-                if stop is None:
-                    if starts and t >= self.end_tick and meter_idx[-1] == i:
-                        break
-                elif t >= stop:
-                    break
-                this = length
-                if stop is not None and t + length > stop + 1e-9:
-                    this = stop - t
-                    notes.append(
-                        f"meter change to {self.meters[i + 1].text} at tick {stop} falls inside measure "
-                        f"{len(starts) + 1}: that measure closes short ({this / (4.0 * tpb / m.denominator):g} "
-                        f"of {m.numerator} beats)"
-                    )
-                starts.append(t)
-                lengths.append(this)
-                full.append(length)
-                meter_idx.append(i)
-                t += length
-                if stop is None and t >= self.end_tick:
-                    break
-        starts_a = np.array(starts)
-        object.__setattr__(self, "_m_start", starts_a)
-        object.__setattr__(self, "_m_len", np.array(lengths))
-        object.__setattr__(self, "_m_full", np.array(full))
-        object.__setattr__(self, "_m_meter", np.array(meter_idx, dtype=np.int64))
-        num = np.array([self.meters[j].numerator for j in meter_idx], dtype=np.float64)
-        object.__setattr__(self, "_m_beat", np.array(full) / num)
+        lengths_full = np.array([4.0 * tpb * m.numerator / m.denominator for m in self.meters])
+        seg_start = np.array([float(m.tick) for m in self.meters])
+        seg_stop = np.append(seg_start[1:], max(float(self.end_tick), seg_start[-1] + 1.0))
+        # Measures per meter segment; the last segment runs to the song's end (at least one measure).
+        counts = np.maximum(1, np.ceil((seg_stop - seg_start) / lengths_full - 1e-9)).astype(np.int64)
+        total = int(counts.sum())
+        if total > MAX_MEASURES:
+            raise TimelineError(f"the song would have {total} measures (it lasts to tick {self.end_tick}); "
+                                f"more than {MAX_MEASURES} is no song")
+        meter_idx = np.repeat(np.arange(len(self.meters)), counts)
+        first = np.cumsum(counts) - counts
+        k = np.arange(total) - np.repeat(first, counts)
+        full = lengths_full[meter_idx]
+        starts = seg_start[meter_idx] + k * full
+        ends = np.minimum(starts + full, np.repeat(seg_stop, counts))
+        ends[-1] = starts[-1] + full[-1]  # the last measure is whole, past the song's last event
+        lengths = ends - starts
+        notes = list(self.warnings)
+        for i in np.flatnonzero(lengths[:-1] < full[:-1] - 1e-9)[:20]:
+            m = self.meters[int(meter_idx[i])]
+            nxt = self.meters[int(meter_idx[i]) + 1]
+            notes.append(
+                f"meter change to {nxt.text} at tick {nxt.tick} falls inside measure {i + 1}: that measure closes "
+                f"short ({lengths[i] / (4.0 * tpb / m.denominator):g} of {m.numerator} beats)"
+            )
+        num = np.array([m.numerator for m in self.meters], dtype=np.float64)[meter_idx]
+        object.__setattr__(self, "_m_start", starts)
+        object.__setattr__(self, "_m_len", lengths)
+        object.__setattr__(self, "_m_full", full)
+        object.__setattr__(self, "_m_meter", meter_idx.astype(np.int64))
+        object.__setattr__(self, "_m_beat", full / num)
         object.__setattr__(self, "warnings", tuple(notes))
 
     # -- basic conversions -------------------------------------------------------
@@ -384,34 +379,29 @@ class TempoMap:
 
     def ticks_to_measure_beat(self, ticks: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(measure, beat) at ``ticks``: measure 1-based int, beat 1-based float in the meter's unit."""
-        tk = _as_array(ticks)
+        tk = np.atleast_1d(_as_array(ticks))
         starts = self._m_start
         n = len(starts)
-        idx = np.searchsorted(starts, tk, side="right") - 1
-        before = idx < 0
-        last = idx >= n - 1
-        idx_c = np.clip(idx, 0, n - 1)
-        start = starts[idx_c]
-        measure = idx_c + 1
-        beat_ticks = self._m_beat[idx_c]
-        if np.any(before):
+        idx = np.clip(np.searchsorted(starts, tk, side="right") - 1, 0, n - 1)
+        start = starts[idx].copy()
+        measure = (idx + 1).astype(np.int64)
+        beat_ticks = self._m_beat[idx]
+        before = tk < 0
+        if np.any(before):  # a count-in: whole measures of the first meter before tick 0
             full0 = self._m_full[0]
             k = np.floor(tk[before] / full0)
-            start = np.where(before, 0.0, start)
             start[before] = k * full0
-            measure = measure.copy()
             measure[before] = (1 + k).astype(np.int64)
-        if np.any(last):
+        last = (idx == n - 1) & ~before
+        if np.any(last):  # at or after the last measure: the last meter goes on
             full_l = self._m_full[-1]
             k = np.floor((tk[last] - starts[-1]) / full_l)
-            start = np.array(start, copy=True)
             start[last] = starts[-1] + k * full_l
-            measure = np.array(measure, copy=True)
             measure[last] = (n + k).astype(np.int64)
         beat = 1.0 + (tk - start) / beat_ticks
         if np.ndim(ticks) == 0:
-            return int(measure), float(beat)  # type: ignore[return-value]
-        return measure.astype(np.int64), beat
+            return int(measure[0]), float(beat[0])  # type: ignore[return-value]
+        return measure, beat
 
     def measure_beat_to_ticks(
         self, measure: int | Sequence[int] | np.ndarray, beat: float | Sequence[float] | np.ndarray = 1.0

@@ -1,0 +1,81 @@
+"""Run rehearse end to end on the bundled song and simulated devices.
+
+  rehearse demo --out demo-out/
+
+Writes, with progress, into the output folder:
+  timeline.json, timeline.png    the song's measures, tempo and markers
+  song-sections.mid, changes.md  the musician's loop: sections marked in measures,
+                                 a new conductor track and the change list
+  click.mid, click.wav           a click with one measure of count-in
+  show.json                      a new 8-dancer show on the song
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+BUNDLED = Path(__file__).resolve().parents[1] / "data"
+DEMO_SONG = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
+# The groove has no markers; the choreographer asks the musician for sections, in measures.
+DEMO_EDITS = [
+    "add marker 'intro' at measure 1",
+    "add marker 'verse' at measure 5",
+    "add marker 'chorus' at measure 9",
+    "add marker 'hit' at measure 12 beat 3",
+    "add marker 'outro' at measure 13",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="demo-out", help="output folder (default demo-out/)")
+    parser.add_argument("--song", default=str(DEMO_SONG), help="the song (default: the bundled groove)")
+    parser.add_argument("--dancers", type=int, default=8, help="dancers in the demo show (default 8)")
+
+
+class Progress:
+    """One line per stage with its time, so a long demo shows where it is."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self.n, self.t0 = total, 0, time.perf_counter()
+
+    def __call__(self, what: str) -> None:
+        self.n += 1
+        print(f"[{self.n}/{self.total}] {what} ({time.perf_counter() - self.t0:.1f} s)", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
+    from ..music.edits import apply_edits, change_list
+    from ..music.midifile import conductor_bytes, read_tempo_map
+    from ..music.plot import plot_timeline
+    from ..show.document import new_show, save_show, write_atomic
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    step = Progress(5)
+    tm = read_tempo_map(args.song)
+    write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
+    plot_timeline(tm, out / "timeline.png")
+    step(f"timeline: {tm.measure_count} measures, {tm.duration_s:.1f} s -> timeline.json, timeline.png")
+
+    edited, notes = apply_edits(tm, DEMO_EDITS)
+    write_atomic(out / "song-sections.mid", conductor_bytes(edited))
+    write_atomic(out / "changes.md", change_list(tm, edited, notes, Path(args.song).name).encode())
+    step(f"musician's loop: {len(notes)} changes -> song-sections.mid, changes.md")
+
+    track = click_track(edited, count_in=1)
+    write_atomic(out / "click.mid", click_midi_bytes(track))
+    write_atomic(out / "click.wav", wav_bytes(click_audio(track)))
+    step(f"click: {len(track.grid.ticks)} clicks with 1 measure count-in -> click.mid, click.wav")
+
+    show = new_show(edited, args.dancers, "Demo: funk groove", "song-sections.mid")
+    save_show(show, out / "show.json")
+    step(f"show: {len(show.dancers)} dancers, {show.music.tempo_map.measure_count} measures -> show.json")
+
+    plot_timeline(edited, out / "timeline-sections.png", title="the demo song with its sections")
+    step(f"done: everything is in {out}/")
+    return 0

@@ -1,0 +1,154 @@
+"""Read a song's timeline: measures, tempo changes, meters and markers.
+
+  rehearse timeline SONG.mid                 a readable table
+  rehearse timeline SONG.mid --json          one JSON object (the stable contract below)
+  rehearse timeline SONG.mid --plot out.png  a picture of measures, tempo and markers
+  rehearse timeline --bpm 120 --meter 7/8 --grouping 2+2+3 --measures 32 --offset 0.5
+  rehearse timeline song.tempo.toml          sections written by hand (see below)
+
+The musician's loop: apply changes asked for in measures and get a new
+conductor track plus a change list for the musician:
+
+  rehearse timeline edit SONG.mid --edit "add 2 measures to section 'chorus'" \\
+      --edit "make measures 17-20 3/4" --edit "move marker 'hit' to measure 33 beat 3" \\
+      -o song-v2.mid --changes changes.md
+
+Edits: add N measures to section 'NAME' | remove N measures from section 'NAME' |
+make measures A-B M/N [grouping 2+2+3] | move marker 'NAME' to measure M [beat B] |
+add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B].
+
+JSON contract: {"source", "ticks_per_beat", "duration_s", "tempos": [{"tick", "time_s",
+"bpm"}], "meters": [{"tick", "time_s", "measure", "numerator", "denominator"}],
+"markers": [{"kind", "text", "tick", "time_s", "measure", "beat"}], "measures":
+[{"index", "start_s", "duration_s", "numerator", "denominator", "bpm"}]} (plus exact
+fields: offset_s, end_tick, us_per_quarter, grouping). Measures run to the end of
+the song's last event; beats count in the meter's unit (eighths in 6/8), from 1.
+
+Tempo file (TOML), for a song that exists only as a recording:
+  offset_s = 0.48
+  [[section]]
+  name = "intro"
+  bpm = 120
+  meter = "4/4"
+  measures = 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..errors import RehearseError
+from .songopts import add_tempo_arguments, tempo_map_from_args
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("target", nargs="*", metavar="[edit] SONG",
+                        help="the song (MIDI, tempo file, or recording with a tempo file); 'edit SONG' to change it")
+    parser.add_argument("--json", action="store_true", help="print the timeline as one JSON object")
+    parser.add_argument("--plot", metavar="OUT.png", help="draw measures, tempo and markers to a PNG (or PDF)")
+    parser.add_argument("--all", action="store_true", help="list every tempo change in the table (default: first 20)")
+    edit = parser.add_argument_group("timeline edit")
+    edit.add_argument("--edit", action="append", default=[], metavar="TEXT", help="one change, in measures (repeatable)")
+    edit.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment)")
+    edit.add_argument("-o", "--output", metavar="OUT.mid", help="the new conductor track (MIDI)")
+    edit.add_argument("--changes", metavar="OUT.md", help="the change list for the musician (default: print it)")
+    add_tempo_arguments(parser, song_flag=False)
+
+
+def _print_warnings(tm) -> None:
+    for w in tm.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    target = list(args.target)
+    editing = bool(target) and target[0] == "edit"
+    if editing:
+        target = target[1:]
+    if len(target) > 1:
+        raise RehearseError(f"expected one song, got {len(target)}: {' '.join(target)}")
+    song = target[0] if target else None
+    tm = tempo_map_from_args(args, song)
+    _print_warnings(tm)
+    if editing:
+        return _edit(args, tm, song)
+    if args.edit or args.edits or args.output:
+        raise RehearseError("--edit, --edits and -o belong to `rehearse timeline edit SONG`")
+    if args.plot:
+        from ..music.plot import plot_timeline
+
+        plot_timeline(tm, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    if args.json:
+        json.dump(tm.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    elif not args.plot:
+        print(_table(tm, args.all))
+    return 0
+
+
+def _edit(args: argparse.Namespace, tm, song: str | None) -> int:
+    from ..music.edits import apply_edits, change_list
+    from ..music.midifile import conductor_bytes, song_from_bytes
+    from ..show.document import write_atomic
+
+    edits = list(args.edit)
+    if args.edits:
+        try:
+            lines = Path(args.edits).read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RehearseError(f"{args.edits}: cannot read: {exc}") from None
+        edits += [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith("#")]
+    if not edits:
+        raise RehearseError("no changes: give --edit \"...\" (repeatable) or --edits FILE")
+    if not args.output:
+        raise RehearseError("where should the new conductor track go? give -o OUT.mid")
+    new, notes = apply_edits(tm, edits)
+    data = conductor_bytes(new)
+    check = song_from_bytes(data, args.output).tempo_map
+    if check != new:  # the promise to the musician: the file is exactly the edited timeline
+        raise RehearseError("internal: the written conductor track does not read back to the edited timeline")
+    write_atomic(Path(args.output), data)
+    text = change_list(tm, new, notes, Path(song).name if song else "the song")
+    if args.changes:
+        write_atomic(Path(args.changes), text.encode("utf-8"))
+        print(f"wrote {args.output} and {args.changes}", file=sys.stderr)
+    else:
+        print(text)
+        print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def _table(tm, show_all: bool) -> str:
+    out = [f"{tm.source or 'song'}: {tm.measure_count} measures, {tm.duration_s:.3f} s, "
+           f"{tm.ticks_per_beat} ticks per quarter, {len(tm.tempos)} tempo(s), {len(tm.meters)} meter(s), "
+           f"{len(tm.markers)} marker(s)"]
+    out.append("")
+    out.append("tempo       tick      time_s       bpm")
+    tempos = tm.tempos if show_all else tm.tempos[:20]
+    for t in tempos:
+        out.append(f"      {t.tick:>10d} {float(tm.ticks_to_seconds(t.tick)):>11.3f} {t.bpm:>9.3f}")
+    if len(tempos) < len(tm.tempos):
+        out.append(f"      ... {len(tm.tempos) - len(tempos)} more (--all lists them)")
+    out.append("")
+    out.append("meter       tick      time_s  measure  meter  grouping")
+    for m in tm.meters:
+        meas, _ = tm.ticks_to_measure_beat(m.tick)
+        out.append(f"      {m.tick:>10d} {float(tm.ticks_to_seconds(m.tick)):>11.3f} {meas:>8d}  {m.text:>5}  "
+                   f"{'+'.join(map(str, m.grouping))}")
+    if tm.markers:
+        out.append("")
+        out.append("marker      tick      time_s  measure   beat  text")
+        for k in tm.markers:
+            meas, beat = tm.ticks_to_measure_beat(k.tick)
+            out.append(f"{k.kind:<6}{k.tick:>10d} {float(tm.ticks_to_seconds(k.tick)):>11.3f} {meas:>8d} {beat:>6.2f}  {k.text}")
+    out.append("")
+    out.append("measure   start_s  duration_s  meter      bpm")
+    for m in tm.measures:
+        flag = "  (short)" if m.short else ""
+        out.append(f"{m.index:>7d} {m.start_s:>9.3f} {m.duration_s:>11.3f}  {m.numerator:>2d}/{m.denominator:<2d} "
+                   f"{m.bpm:>8.2f}{flag}")
+    return "\n".join(out)

@@ -1,0 +1,127 @@
+"""Configuration from TOML: ``config/default.toml`` overlaid with a user's file.
+
+The default file documents every key (units and the stage convention).  A
+user's file may set any of them; an unknown key or a value of the wrong type is
+an error naming the file, the line and the key, so a typo never silently falls
+back to a default.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import RehearseError
+
+DEFAULT_PATH = Path(__file__).resolve().parents[1] / "config" / "default.toml"
+MAX_CONFIG_BYTES = 1024 * 1024
+
+
+class ConfigError(RehearseError, ValueError):
+    """A configuration file that cannot be used; names file, line and key."""
+
+
+def _line_of(text: str, table: list[str], key: str) -> int | None:
+    """The line on which ``key`` is set inside ``[table]`` (best effort, for messages)."""
+    current: list[str] = []
+    for i, raw in enumerate(text.splitlines()):
+        line = raw.strip()
+        if line.startswith("[") and not line.startswith("[["):
+            current = [p.strip().strip('"') for p in line.strip("[]").split(".")]
+        elif line.split("=")[0].strip().strip('"') == key and current == table:
+            return i + 1
+    return None
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true/false"
+    if isinstance(v, (int, float)):
+        return "a number"
+    if isinstance(v, str):
+        return "text"
+    if isinstance(v, list):
+        return "a list"
+    if isinstance(v, dict):
+        return "a table"
+    return type(v).__name__
+
+
+def _merge(base: dict, over: dict, text: str, name: str, path: list[str]) -> None:
+    for key, value in over.items():
+        where = ".".join(path + [key])
+        line = _line_of(text, path, key)
+        at = f"{name}:{line}" if line else name
+        if key not in base:
+            known = ", ".join(sorted(base)) or "none"
+            raise ConfigError(f"{at}: unknown key {where!r} (known here: {known})")
+        old = base[key]
+        if isinstance(old, dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{at}: {where}: expected a table, got {_kind(value)}")
+            _merge(old, value, text, name, path + [key])
+            continue
+        if _kind(old) != _kind(value):
+            raise ConfigError(f"{at}: {where}: expected {_kind(old)}, got {_kind(value)} ({value!r})")
+        base[key] = value
+
+
+def _parse(text: str, name: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{name}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Config:
+    """The merged settings; ``data`` holds the nested tables as read."""
+
+    data: dict
+    sources: tuple[str, ...]
+
+    def get(self, dotted: str) -> Any:
+        node: Any = self.data
+        for part in dotted.split("."):
+            node = node[part]
+        return node
+
+    def stage(self):
+        """The configured stage (a :class:`rehearse.show.document.Stage`)."""
+        from .show.document import Stage
+
+        s = self.data["stage"]
+        if s["width"] <= 0 or s["depth"] <= 0:
+            raise ConfigError(f"{self.sources[-1]}: stage width and depth must be positive metres")
+        return Stage.default(float(s["width"]), float(s["depth"]), int(s["wings_per_side"]), float(s["wing_width"]))
+
+
+def config_from_text(text: str, name: str = "<config>", defaults: dict | None = None) -> Config:
+    """Overlay config text on the defaults; raises :class:`ConfigError` naming the line."""
+    base = copy.deepcopy(defaults if defaults is not None else _defaults())
+    _merge(base, _parse(text, name), text, name, [])
+    return Config(base, (str(DEFAULT_PATH), name))
+
+
+def _defaults() -> dict:
+    return _parse(DEFAULT_PATH.read_text(encoding="utf-8"), str(DEFAULT_PATH))
+
+
+def load_config(path: str | os.PathLike | None = None) -> Config:
+    """The default configuration, overlaid with ``path`` when given."""
+    if path is None:
+        return Config(_defaults(), (str(DEFAULT_PATH),))
+    p = Path(path)
+    try:
+        if p.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{p}: larger than {MAX_CONFIG_BYTES} bytes; not a configuration file")
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: byte {exc.start}: not UTF-8 text") from None
+    return config_from_text(text, str(p))

@@ -1,0 +1,296 @@
+"""The musician's loop: changes a choreographer asks for in measures, applied to a TempoMap.
+
+Choreographers speak in measures ("add 2 measures to section 'chorus'"); the
+musician needs the new conductor track and a plain list of what changed.  Edits
+work on a measure-level view of the map (each measure with its meter, and the
+tempo changes and markers it holds at offsets inside it), so inserting or
+re-metering measures carries everything after them along.
+
+Edit language (one edit per string, case-insensitive keywords)::
+
+    add N measures to section 'NAME'          (at the end of the section)
+    remove N measures from section 'NAME'     (from the end of the section)
+    make measures A-B M/N [grouping 2+2+3]    (also: make measure A M/N)
+    move marker 'NAME' to measure M [beat B]
+    add marker 'NAME' at measure M [beat B]
+    set tempo BPM at measure M [beat B]
+
+A section runs from its marker's measure to the measure before the next marker.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .timeline import Marker, TempoMap, TimelineError, default_grouping, parse_grouping, parse_meter
+
+
+class EditError(TimelineError):
+    """An edit that cannot be parsed or applied; names the edit and what was expected."""
+
+
+@dataclass
+class MeasureRow:
+    """One measure: its meter, its length in ticks, and the events it holds (offsets in ticks)."""
+
+    numerator: int
+    denominator: int
+    grouping: tuple[int, ...]
+    length: int
+    full: int
+    tempos: list[tuple[int, float]] = field(default_factory=list)
+    markers: list[tuple[int, str, str]] = field(default_factory=list)  # (offset, kind, text)
+    end_offset: int | None = None  # set on the measure that holds the song's end
+
+
+def measure_rows(tm: TempoMap) -> tuple[list[MeasureRow], float]:
+    ms = tm.measures
+    rows = []
+    for m in ms:
+        full = 4 * tm.ticks_per_beat * m.numerator / m.denominator
+        if m.start_tick != int(m.start_tick) or m.length_ticks != int(m.length_ticks) or full != int(full):
+            raise EditError("this song's measures do not fall on whole ticks; edits need a finer ticks_per_beat")
+        rows.append(MeasureRow(m.numerator, m.denominator, m.grouping, int(m.length_ticks), int(full)))
+    starts = np.array([m.start_tick for m in ms])
+
+    def locate(tick: int) -> tuple[int, int]:
+        i = int(np.searchsorted(starts, tick, side="right") - 1)
+        i = max(0, min(i, len(rows) - 1))
+        return i, int(tick - starts[i])
+
+    initial_us = tm.tempos[0].us_per_quarter
+    for t in tm.tempos[1:]:
+        i, off = locate(t.tick)
+        rows[i].tempos.append((off, t.us_per_quarter))
+    for k in tm.markers:
+        i, off = locate(k.tick)
+        rows[i].markers.append((off, k.kind, k.text))
+    i, off = locate(tm.end_tick)
+    rows[-1].end_offset = off if i == len(rows) - 1 else rows[-1].length
+    return rows, initial_us
+
+
+def build_from_rows(rows: list[MeasureRow], initial_us: float, like: TempoMap) -> TempoMap:
+    tempos = [(0, initial_us)]
+    meters = []
+    markers = []
+    tick = 0
+    prev: MeasureRow | None = None
+    for r in rows:
+        if prev is None or (prev.numerator, prev.denominator, prev.grouping) != (r.numerator, r.denominator, r.grouping) \
+                or prev.length != prev.full:
+            meters.append((tick, r.numerator, r.denominator, r.grouping))
+        tempos += [(tick + off, us) for off, us in r.tempos]
+        markers += [Marker(kind, text, tick + off) for off, kind, text in r.markers]
+        prev = r
+        tick += r.length
+    last = rows[-1]
+    end_off = last.end_offset if last.end_offset is not None else last.length
+    end_tick = tick - last.length + max(1, min(end_off, last.length))
+    return TempoMap.from_events(like.ticks_per_beat, tempos, meters, markers, end_tick, like.offset_s, like.source)
+
+
+def _sections(rows: list[MeasureRow]) -> list[tuple[str, int, int]]:
+    """(name, first row, last row) of every section, in order."""
+    heads = [(i, text) for i, r in enumerate(rows) for _, kind, text in sorted(r.markers) if kind == "marker"]
+    out = []
+    for j, (i, text) in enumerate(heads):
+        nxt = next((h for h, _ in heads[j + 1:] if h > i), len(rows))
+        out.append((text, i, nxt - 1))
+    return out
+
+
+def _find_section(rows: list[MeasureRow], name: str, edit: str) -> tuple[int, int]:
+    secs = _sections(rows)
+    hits = [(a, b) for n, a, b in secs if n == name]
+    if not hits:
+        names = [n for n, _, _ in secs]
+        near = difflib.get_close_matches(name, names, n=3)
+        hint = f"; did you mean {', '.join(repr(n) for n in near)}?" if near else (
+            f"; the sections are {', '.join(repr(n) for n in names)}" if names else "; the song has no markers")
+        raise EditError(f"{edit!r}: no section {name!r}{hint}")
+    if len(hits) > 1:
+        raise EditError(f"{edit!r}: {len(hits)} sections are called {name!r} (measures "
+                        f"{', '.join(str(a + 1) for a, _ in hits)}); rename one first")
+    return hits[0]
+
+
+def _check_measure(rows: list[MeasureRow], m: int, edit: str) -> int:
+    if not 1 <= m <= len(rows):
+        raise EditError(f"{edit!r}: measure {m} is outside the song (measures 1-{len(rows)})")
+    return m - 1
+
+
+def _beat_offset(row: MeasureRow, beat: float, edit: str, tpb: int) -> int:
+    beat_ticks = 4 * tpb / row.denominator
+    off = (beat - 1.0) * beat_ticks
+    if not 0 <= off < row.length or off != int(off):
+        raise EditError(f"{edit!r}: beat {beat:g} is not a beat of a {row.numerator}/{row.denominator} measure "
+                        f"(beats 1-{row.length / beat_ticks:g})")
+    return int(off)
+
+
+_NAME = r"""['"‘’“”](?P<name>.+?)['"‘’“”]"""
+_AT = r"(?:measure|m\.?)\s*(?P<m>\d+)(?:\s*(?:,\s*)?beat\s*(?P<b>\d+(?:\.\d+)?))?"
+PATTERNS = {
+    "add_measures": re.compile(rf"^add\s+(?P<n>\d+)\s+measures?\s+(?:to|at the end of)\s+(?:section\s+)?{_NAME}$", re.I),
+    "remove_measures": re.compile(rf"^remove\s+(?P<n>\d+)\s+measures?\s+from\s+(?:section\s+)?{_NAME}$", re.I),
+    "make_meter": re.compile(r"^make\s+measures?\s+(?P<a>\d+)(?:\s*(?:-|–|to)\s*(?P<b>\d+))?\s+(?P<meter>\d+/\d+)"
+                             r"(?:\s+grouping\s+(?P<g>\d+(?:\+\d+)*))?$", re.I),
+    "move_marker": re.compile(rf"^move\s+(?:marker\s+)?{_NAME}\s+to\s+{_AT}$", re.I),
+    "add_marker": re.compile(rf"^add\s+(?P<kind>marker|cue)\s+{_NAME}\s+at\s+{_AT}$", re.I),
+    "set_tempo": re.compile(rf"^set\s+tempo\s+(?:to\s+)?(?P<bpm>\d+(?:\.\d+)?)\s*(?:bpm)?\s+(?:at|from)\s+{_AT}$", re.I),
+}
+
+
+def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
+    """Apply one edit; returns the new map and one plain-language line for the musician."""
+    text = " ".join(edit.strip().split())
+    rows, initial = measure_rows(tm)
+    tpb = tm.ticks_per_beat
+    old_secs = np.asarray(tm.measure_start_s(np.arange(1, len(rows) + 2)))
+
+    def shift_note(new: TempoMap, from_old_measure: int, new_measure: int) -> str:
+        if from_old_measure > len(rows):
+            return ""
+        before = old_secs[from_old_measure - 1]
+        after = float(new.measure_start_s(new_measure))
+        return f" Everything from old measure {from_old_measure} now starts at measure {new_measure} ({after - before:+.2f} s)."
+
+    for kind, pat in PATTERNS.items():
+        mt = pat.match(text)
+        if mt:
+            break
+    else:
+        raise EditError(f"{edit!r}: not an edit I know; expected one of: add N measures to section 'NAME' | "
+                        "remove N measures from section 'NAME' | make measures A-B M/N | move marker 'NAME' to measure M "
+                        "[beat B] | add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B]")
+    g = mt.groupdict()
+    if kind == "add_measures":
+        n = int(g["n"])
+        if not 1 <= n <= 10_000:
+            raise EditError(f"{edit!r}: expected 1..10000 measures, got {n}")
+        first, last = _find_section(rows, g["name"], edit)
+        model = rows[last]
+        new_rows = [MeasureRow(model.numerator, model.denominator, model.grouping, model.full, model.full) for _ in range(n)]
+        if model.end_offset is not None:  # the section ends the song: the end moves with it
+            new_rows[-1].end_offset, model.end_offset = model.full, None
+        rows[last + 1:last + 1] = new_rows
+        new = build_from_rows(rows, initial, tm)
+        bpm = float(new.bpm_at_tick(new.measure_beat_to_ticks(last + 2)))
+        note = (f"Inserted {n} measure{'s' * (n > 1)} of {model.numerator}/{model.denominator} at {bpm:.2f} bpm after "
+                f"measure {last + 1}, the end of section '{g['name']}' (now measures {first + 1}-{last + 1 + n}).")
+        return new, note + shift_note(new, last + 2, last + 2 + n)
+    if kind == "remove_measures":
+        n = int(g["n"])
+        first, last = _find_section(rows, g["name"], edit)
+        if n < 1 or n >= last - first + 1:
+            raise EditError(f"{edit!r}: section {g['name']!r} has {last - first + 1} measures; "
+                            f"expected to remove 1..{last - first}")
+        gone = rows[last - n + 1:last + 1]
+        carried = [t for r in gone for t in r.tempos]
+        moved = [mk for r in gone for mk in r.markers]
+        del rows[last - n + 1:last + 1]
+        follow = last - n + 1
+        if follow < len(rows):
+            if carried and not any(off == 0 for off, _ in rows[follow].tempos):
+                rows[follow].tempos.insert(0, (0, carried[-1][1]))  # keep the tempo that was in force
+            rows[follow].markers = [(0, k, t) for _, k, t in moved] + rows[follow].markers
+        else:
+            rows[-1].end_offset = rows[-1].length
+            rows[-1].markers += [(rows[-1].length - 1, k, t) for _, k, t in moved]
+        new = build_from_rows(rows, initial, tm)
+        note = f"Removed the last {n} measure{'s' * (n > 1)} of section '{g['name']}' (old measures {last - n + 2}-{last + 1})."
+        if moved:
+            note += " Moved marker(s) " + ", ".join(repr(t) for _, _, t in moved) + f" to measure {follow + 1}."
+        return new, note + shift_note(new, last + 2, follow + 1)
+    if kind == "make_meter":
+        a = _check_measure(rows, int(g["a"]), edit)
+        b = _check_measure(rows, int(g["b"] or g["a"]), edit)
+        if b < a:
+            raise EditError(f"{edit!r}: measures {a + 1}-{b + 1} run backwards")
+        try:
+            num, den = parse_meter(g["meter"])
+            grouping = parse_grouping(g["g"], num) if g["g"] else default_grouping(num, den)
+        except TimelineError as exc:
+            raise EditError(f"{edit!r}: {exc}") from None
+        full = 4 * tpb * num / den
+        if full != int(full):
+            raise EditError(f"{edit!r}: {num}/{den} is not a whole number of ticks at {tpb} ticks per beat")
+        was = sorted({f"{r.numerator}/{r.denominator}" for r in rows[a:b + 1]})
+        for r in rows[a:b + 1]:
+            scale = int(full) / r.length
+            r.tempos = [(min(int(round(off * scale)), int(full) - 1), us) for off, us in r.tempos]
+            r.markers = [(min(int(round(off * scale)), int(full) - 1), k, t) for off, k, t in r.markers]
+            if r.end_offset is not None:
+                r.end_offset = int(full)
+            r.numerator, r.denominator, r.grouping, r.length, r.full = num, den, grouping, int(full), int(full)
+        new = build_from_rows(rows, initial, tm)
+        span = f"measure {a + 1}" if a == b else f"measures {a + 1}-{b + 1}"
+        group_txt = f" (grouped {'+'.join(map(str, grouping))})" if g["g"] else ""
+        note = f"Made {span} {num}/{den}{group_txt}; they were {' and '.join(was)}."
+        return new, note + shift_note(new, b + 2, b + 2)
+    m = _check_measure(rows, int(g["m"]), edit)
+    beat = float(g["b"]) if g.get("b") else 1.0
+    off = _beat_offset(rows[m], beat, edit, tpb)
+    if kind == "move_marker":
+        found = [(i, j) for i, r in enumerate(rows) for j, (_, _, t) in enumerate(r.markers) if t == g["name"]]
+        if not found:
+            names = [t for r in rows for _, _, t in r.markers]
+            near = difflib.get_close_matches(g["name"], names, n=3)
+            hint = f"; did you mean {', '.join(repr(x) for x in near)}?" if near else ""
+            raise EditError(f"{edit!r}: no marker {g['name']!r}{hint}")
+        if len(found) > 1:
+            raise EditError(f"{edit!r}: {len(found)} markers are called {g['name']!r}; rename one first")
+        i, j = found[0]
+        old_off, k, t = rows[i].markers.pop(j)
+        old_beat = 1 + old_off / (4 * tpb / rows[i].denominator)
+        rows[m].markers.append((off, k, t))
+        return build_from_rows(rows, initial, tm), (f"Moved marker '{t}' from measure {i + 1} beat {old_beat:g} "
+                                            f"to measure {m + 1} beat {beat:g}.")
+    if kind == "add_marker":
+        k = "cue" if g["kind"].lower() == "cue" else "marker"
+        rows[m].markers.append((off, k, g["name"]))
+        return build_from_rows(rows, initial, tm), f"Added {k} '{g['name']}' at measure {m + 1} beat {beat:g}."
+    # set_tempo
+    bpm = float(g["bpm"])
+    if not 1 <= bpm <= 1000:
+        raise EditError(f"{edit!r}: tempo {bpm:g} bpm is outside 1..1000")
+    us = float(round(60e6 / bpm))
+    if m == 0 and off == 0:
+        initial = us
+    else:
+        rows[m].tempos = [(o, u) for o, u in rows[m].tempos if o != off] + [(off, us)]
+        rows[m].tempos.sort()
+    new = build_from_rows(rows, initial, tm)
+    return new, (f"Tempo {bpm:g} bpm from measure {m + 1} beat {beat:g} (was {float(tm.bpm_at_tick(tm.measure_beat_to_ticks(m + 1, beat))):.2f})."
+                 + shift_note(new, m + 2, m + 2))
+
+
+def apply_edits(tm: TempoMap, edits: list[str]) -> tuple[TempoMap, list[str]]:
+    """Apply edits in order; returns the new map and the change list, one line per edit."""
+    notes = []
+    for e in edits:
+        tm, note = apply_edit(tm, e)
+        notes.append(note)
+    return tm, notes
+
+
+def change_list(old: TempoMap, new: TempoMap, notes: list[str], song: str = "the song") -> str:
+    """The change list for the musician, as Markdown."""
+    lines = [f"# Changes to {song}", ""]
+    lines += [f"{i + 1}. {n}" for i, n in enumerate(notes)]
+    lines += [
+        "",
+        f"Before: {old.measure_count} measures, {old.duration_s:.2f} s. "
+        f"After: {new.measure_count} measures, {new.duration_s:.2f} s.",
+        "",
+        "The attached MIDI file is the new conductor track (tempo, meter and markers); "
+        "import it into the session to see the new bar lines.",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,48 @@
+"""Find a song's TempoMap from whatever the musician brought: MIDI, a tempo file, or audio.
+
+A recording (``song.wav``) has its measures in a tempo file beside it
+(``song.tempo.toml``), written by hand or by the beat tracker; every command
+reads the same file, so a correction made once holds everywhere.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .timeline import TempoMap, TimelineError
+
+MIDI_SUFFIXES = {".mid", ".midi", ".smf", ".kar"}
+TEMPO_SUFFIXES = {".toml"}
+
+
+def tempo_file_for(song: str | os.PathLike) -> Path:
+    """Where the tempo file of a recording lives: ``NAME.tempo.toml`` beside it."""
+    p = Path(song)
+    return p.with_name(p.stem + ".tempo.toml")
+
+
+def load_song_map(song: str | os.PathLike, meter: tuple[int, int] | None = None,
+                  grouping: tuple[int, ...] = ()) -> TempoMap:
+    """The TempoMap of a song file; ``meter`` overrides a MIDI file's time signatures."""
+    p = Path(song)
+    suffix = p.suffix.lower()
+    if suffix in MIDI_SUFFIXES:
+        from .midifile import read_tempo_map
+
+        return read_tempo_map(p, meter, grouping)
+    if suffix in TEMPO_SUFFIXES:
+        from .tempofile import read_tempo_file
+
+        return read_tempo_file(p)
+    beside = tempo_file_for(p)
+    if beside.exists():
+        from .tempofile import read_tempo_file
+
+        return read_tempo_file(beside)
+    if not p.exists():
+        raise TimelineError(f"{p}: no such file")
+    raise TimelineError(
+        f"{p}: no timeline for this recording yet: write its measures in {beside} "
+        "(sections with bpm, meter, measures; see `rehearse timeline --help`) or give the song as MIDI"
+    )

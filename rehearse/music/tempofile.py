@@ -1,0 +1,131 @@
+"""Tempo files: a song's measures written by hand, for songs that exist only as audio.
+
+A tempo file is TOML::
+
+    # measures of "Stormy" (the recording's first downbeat is at 0.48 s)
+    offset_s = 0.48
+
+    [[section]]
+    name = "intro"          # becomes a marker at the section's first measure
+    bpm = 120               # quarter notes per minute
+    meter = "4/4"
+    measures = 4
+
+    [[section]]
+    name = "verse"
+    bpm = 96
+    meter = "7/8"
+    grouping = "2+2+3"      # optional: how the beats pulse
+    measures = 8
+
+Errors name the file, the line of the section and the field.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from .timeline import Marker, TempoMap, TimelineError, parse_grouping, parse_meter
+
+MAX_TEMPO_FILE_BYTES = 4 * 1024 * 1024
+MAX_MEASURES = 100_000
+
+
+class TempoFileError(TimelineError):
+    """A tempo file that cannot be read; names file, line and field."""
+
+
+def _section_lines(text: str) -> list[int]:
+    return [i + 1 for i, line in enumerate(text.splitlines()) if line.strip().startswith("[[section]]")]
+
+
+def tempo_map_from_toml(text: str, name: str = "<tempo file>", ticks_per_beat: int = 960) -> TempoMap:
+    """Build a TempoMap from tempo-file text; see the module docstring for the format."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TempoFileError(f"{name}: {exc}") from None
+    lines = _section_lines(text)
+    known = {"offset_s", "section", "ticks_per_beat", "title"}
+    for key in doc:
+        if key not in known:
+            raise TempoFileError(f"{name}: unknown field {key!r} (expected offset_s, ticks_per_beat, title, [[section]])")
+    offset = doc.get("offset_s", 0.0)
+    if not isinstance(offset, (int, float)) or isinstance(offset, bool):
+        raise TempoFileError(f"{name}: offset_s: expected seconds as a number, got {offset!r}")
+    tpb = doc.get("ticks_per_beat", ticks_per_beat)
+    if not isinstance(tpb, int) or isinstance(tpb, bool) or not 1 <= tpb <= 32767:
+        raise TempoFileError(f"{name}: ticks_per_beat: expected an integer 1..32767, got {tpb!r}")
+    sections = doc.get("section")
+    if not isinstance(sections, list) or not sections:
+        raise TempoFileError(f"{name}: no [[section]] tables: a tempo file needs at least one section")
+    return tempo_map_from_sections(sections, float(offset), tpb, name, lines)
+
+
+def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.0, ticks_per_beat: int = 960,
+                            name: str = "<sections>", lines: list[int] | None = None) -> TempoMap:
+    """Build a map from section dicts (name, bpm, meter, measures, grouping)."""
+    tempos: list[tuple[int, float]] = []
+    meters: list[tuple[int, int, int, tuple[int, ...]]] = []
+    markers: list[Marker] = []
+    tick = Fraction(0)
+    total = 0
+    for i, sec in enumerate(sections):
+        where = f"{name}: section {i + 1}" + (f" (line {lines[i]})" if lines and i < len(lines) else "")
+        if not isinstance(sec, dict):
+            raise TempoFileError(f"{where}: expected a table")
+        unknown = set(sec) - {"name", "bpm", "meter", "measures", "grouping"}
+        if unknown:
+            raise TempoFileError(f"{where}: unknown field {sorted(unknown)[0]!r} "
+                                 "(expected name, bpm, meter, measures, grouping)")
+        bpm = sec.get("bpm")
+        if not isinstance(bpm, (int, float)) or isinstance(bpm, bool) or not 1 <= bpm <= 1000:
+            raise TempoFileError(f"{where}: bpm: expected quarter notes per minute, 1..1000, got {bpm!r}")
+        meas = sec.get("measures")
+        if not isinstance(meas, int) or isinstance(meas, bool) or meas < 1:
+            raise TempoFileError(f"{where}: measures: expected a whole number of measures, at least 1, got {meas!r}")
+        total += meas
+        if total > MAX_MEASURES:
+            raise TempoFileError(f"{where}: measures: more than {MAX_MEASURES} measures in all")
+        meter_text = sec.get("meter", "4/4")
+        if not isinstance(meter_text, str):
+            raise TempoFileError(f"{where}: meter: expected text such as \"7/8\", got {meter_text!r}")
+        try:
+            num, den = parse_meter(meter_text)
+            grouping = parse_grouping(str(sec["grouping"]), num) if "grouping" in sec else ()
+        except TimelineError as exc:
+            raise TempoFileError(f"{where}: {exc}") from None
+        itick = int(tick)
+        if tick != itick:
+            raise TempoFileError(f"{where}: meter {meter_text} does not fit a whole number of ticks; "
+                                 "raise ticks_per_beat")
+        tempos.append((itick, 60e6 / bpm))
+        meters.append((itick, num, den, grouping))
+        label = sec.get("name")
+        if label is not None:
+            markers.append(Marker("marker", str(label), itick))
+        tick += Fraction(4 * ticks_per_beat * num, den) * meas
+    if tick != int(tick):
+        raise TempoFileError(f"{name}: the sections do not end on a whole tick; raise ticks_per_beat")
+    try:
+        return TempoMap.from_events(ticks_per_beat, tempos, meters, markers, int(tick), offset_s, source=name)
+    except TimelineError as exc:
+        raise TempoFileError(f"{name}: {exc}") from None
+
+
+def read_tempo_file(path: str | os.PathLike) -> TempoMap:
+    """Read a tempo file from disk."""
+    p = Path(path)
+    try:
+        if p.stat().st_size > MAX_TEMPO_FILE_BYTES:
+            raise TempoFileError(f"{p}: larger than {MAX_TEMPO_FILE_BYTES} bytes; not a tempo file")
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise TempoFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise TempoFileError(f"{p}: byte {exc.start}: not UTF-8 text") from None
+    return tempo_map_from_toml(text, str(p))
