@@ -311,28 +311,37 @@ class _Context:
     def _slots(self, marks: np.ndarray, wpts: np.ndarray, wnames: list[str]) -> np.ndarray:
         """Places in the wings (k, 2) for dancers entering to (or leaving from) ``marks`` (k, 2).
 
-        Each dancer uses the wing nearest its mark; inside a wing dancers stand on distinct
-        slots a body apart, the one going farthest onto the stage nearest the stage edge, so
-        nobody waits behind someone who stops at the first mark.
+        Every wing offers slots a body apart; a slot costs its distance to the dancer's
+        mark plus 1.5 m for each dancer queued in front of it, and the slots are given
+        out by a minimal-cost matching -- so a crowd spreads over neighbouring wings
+        instead of queueing in one.
         """
+        from scipy.optimize import linear_sum_assignment
+
         byname = {w.name: w for w in self.wings}
-        which = np.argmin(distance_matrix(marks, wpts), axis=1)
-        out = np.empty_like(marks)
         half = self.show.stage.width / 2
-        for w_i in np.unique(which):
-            rows = np.flatnonzero(which == w_i)
-            w = byname[wnames[w_i]]
-            step = 2 * float(self.radius.max()) + 0.05
-            nx = max(1, int(w.width // step))
-            ny = max(1, int(w.depth // step))
+        body = 2 * float(self.radius.max())
+        slots, queue = [], []
+        for name in wnames:
+            w = byname[name]
+            # Queue one behind the other into the wing; side by side only with room to walk on unbrushed.
+            nx = max(1, int(w.width // (body + 0.05)))
+            ny = max(1, int(w.depth // (body + 0.6)))
             gx = w.x + (np.arange(nx) - (nx - 1) / 2) * (w.width / nx)
             gy = w.y + (np.arange(ny) - (ny - 1) / 2) * (w.depth / ny)
             sx, sy = np.meshgrid(gx, gy, indexing="ij")
-            slots = np.stack([sx.ravel(), sy.ravel()], axis=1)
-            edge = np.abs(np.abs(slots[:, 0]) - half)
-            slots = slots[np.lexsort((slots[:, 1], edge))]
-            far = rows[np.argsort(-np.hypot(*(marks[rows] - [w.x, w.y]).T), kind="stable")]
-            out[far] = slots[np.arange(len(far)) % len(slots)]
+            pts = np.stack([sx.ravel(), sy.ravel()], axis=1)
+            depth_in = np.abs(np.abs(pts[:, 0]) - half)
+            slots.append(pts)
+            queue.append(np.searchsorted(np.unique(np.round(depth_in, 6)), np.round(depth_in, 6)))
+        pts = np.vstack(slots)
+        q = np.concatenate(queue).astype(float)
+        reps = int(np.ceil(len(marks) / len(pts)))  # more dancers than slots: they share, backstage
+        pts, q = np.tile(pts, (reps, 1)), np.concatenate([q + 3.0 * r for r in range(reps)])
+        cost = distance_matrix(marks, pts) + 1.5 * q[None, :]
+        rows, cols = linear_sum_assignment(cost)
+        out = np.empty_like(marks)
+        out[rows] = pts[cols]
         return out
 
     def _boundary(self, s: Segment, idx: np.ndarray, members: list[str], p0: np.ndarray, a0: np.ndarray,

@@ -1,0 +1,378 @@
+"""Storyboard pages and spike sheets of a plan, drawn with matplotlib (PDF or PNG).
+
+A storyboard page per section (motion segment): the stage from above with the
+audience at the bottom (so stage left is on the right, as the house sees it),
+wings, the centre line and a 1 m spike grid; dancers as coloured circles at true
+size with a facing triangle; where they started as faint rings; their paths with
+a dot on every count and the measure number on every downbeat.
+
+A spike sheet per dancer: every mark they hit, numbered, with the measure and
+count, the distance from the centre line (SL/SR) and from the downstage edge,
+the facing, and where they go next.
+
+Everything here is drawing; the numbers come from :class:`rehearse.stage.plan.Plan`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .formations import bearing_to_vector
+from .plan import Plan
+
+PAGE = (11.69, 8.27)  # inches: A4 landscape
+FLOOR = "#f3ede2"
+GRID = "#d8cfbf"
+INK = "#2b2b2b"
+MUTED = "#8a8273"
+WARN = "#b3261e"
+
+TYPE_WORDS = {"fixed": "hold a formation", "boundary": "transition", "sketch": "sketched path",
+              "procedural": "procedural rules"}
+MATCH_WORDS = {"min_total": "shortest total travel", "equal": "equal distances", "bottleneck": "shortest longest path"}
+
+
+@dataclass(frozen=True)
+class Mark:
+    """A place a dancer stops: ``number`` on their sheet, arrival (measure, count), position m, facing deg."""
+
+    number: int
+    measure: int
+    count: int
+    x: float
+    y: float
+    facing: float
+    leave: tuple[int, int] | None
+    onstage: bool
+    wing: str | None
+    label: str
+
+
+def side_text(x: float) -> str:
+    """Distance from the centre line with its side: ``2.40 SL``, ``1.10 SR`` or ``CL``."""
+    if abs(x) < 0.005:
+        return "CL"
+    return f"{abs(x):.2f} {'SL' if x > 0 else 'SR'}"
+
+
+def facing_text(deg: float) -> str:
+    """A facing in stage words (eight directions) from a bearing in degrees."""
+    names = ["front", "DSL corner", "SL", "USL corner", "back", "USR corner", "SR", "DSR corner"]
+    return names[int(np.round((deg % 360) / 45.0)) % 8]
+
+
+def direction_text(dx: float, dy: float) -> str:
+    """Travel direction in stage shorthand: ``to USL`` (upstage-left), ``DS`` (downstage), ``to SR`` ..."""
+    if np.hypot(dx, dy) < 0.05:
+        return "stay"
+    ang = np.degrees(np.arctan2(dy, dx))  # 0 = +x (stage left), 90 = upstage
+    names = ["to SL", "to USL", "US", "to USR", "to SR", "to DSR", "DS", "to DSL"]
+    return names[int(np.round(ang / 45.0)) % 8]
+
+
+def _counts(show: Any, m: int) -> int:
+    return int(show.music.tempo_map.meter_at_measure(m).numerator)
+
+
+def _mmss(t: float) -> str:
+    return f"{int(t // 60)}:{t % 60:04.1f}"
+
+
+def _at_times(plan: Plan, t: np.ndarray, i: int) -> np.ndarray:
+    return np.stack([np.interp(t, plan.times, plan.positions[:, i, 0]),
+                     np.interp(t, plan.times, plan.positions[:, i, 1])], axis=1)
+
+
+def draw_stage(ax: Any, show: Any, labels: bool = True) -> None:
+    """The stage from above: floor, 1 m spike grid, centre line, wings, edge labels (metres)."""
+    from matplotlib.patches import Rectangle
+
+    st = show.stage
+    hw, d = st.width / 2, st.depth
+    ax.add_patch(Rectangle((-hw, 0), st.width, d, facecolor=FLOOR, edgecolor=INK, lw=1.6, zorder=0))
+    for x in np.arange(np.ceil(-hw), np.floor(hw) + 1):
+        ax.plot([x, x], [0, d], color=GRID, lw=0.6 if x else 0, zorder=1)
+    for y in np.arange(1, np.floor(d) + 1):
+        ax.plot([-hw, hw], [y, y], color=GRID, lw=0.6, zorder=1)
+    ax.plot([0, 0], [0, d], color=INK, lw=1.0, ls=(0, (6, 4)), zorder=1)
+    for w in st.wings:
+        ax.add_patch(Rectangle((w.x - w.width / 2, w.y - w.depth / 2), w.width, w.depth, facecolor="#e2ddd3",
+                               edgecolor=MUTED, lw=0.8, hatch="////", zorder=0))
+        if labels:
+            ax.text(w.x, w.y, w.name, ha="center", va="center", fontsize=7, color=INK, zorder=2,
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+    margin = max((abs(w.x) + w.width / 2 for w in st.wings), default=hw) - hw
+    ax.set_xlim(-hw - margin - 0.3, hw + margin + 0.3)
+    ax.set_ylim(-0.95, d + 0.6)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    # Spike-grid numbers on the floor's own edges: metres from the centre line and from downstage.
+    for x in np.arange(np.ceil(-hw), np.floor(hw) + 1):
+        ax.text(x, -0.2, "CL" if x == 0 else f"{abs(int(x))}", ha="center", va="center", fontsize=6.5, color=MUTED)
+    for y in np.arange(1, np.floor(d) + 1):
+        ax.text(-hw + 0.12, y, f"{int(y)}", ha="left", va="bottom", fontsize=6.5, color=MUTED)
+        ax.text(hw - 0.12, y, f"{int(y)}", ha="right", va="bottom", fontsize=6.5, color=MUTED)
+    for s in ax.spines.values():
+        s.set_visible(False)
+    if labels:
+        ax.text(0, -0.7, "AUDIENCE", ha="center", va="center", fontsize=9, color=MUTED, weight="bold")
+        ax.text(-hw, -0.7, "◀ stage right (SR)", ha="left", va="center", fontsize=7, color=MUTED)
+        ax.text(hw, -0.7, "stage left (SL) ▶", ha="right", va="center", fontsize=7, color=MUTED)
+        ax.text(0, d + 0.35, "UPSTAGE", ha="center", va="center", fontsize=8, color=MUTED)
+
+
+def draw_dancer(ax: Any, x: float, y: float, facing: float, colour: str, label: str, r: float = 0.35,
+                ghost: bool = False, z: int = 5) -> None:
+    """A dancer as a circle of radius ``r`` m with a triangle on its rim pointing the way it faces."""
+    from matplotlib.patches import Circle, Polygon
+
+    if ghost:
+        ax.add_patch(Circle((x, y), r, facecolor="none", edgecolor=colour, lw=1.0, ls=(0, (2, 2)), alpha=0.8,
+                            zorder=z - 2))
+        return
+    ax.add_patch(Circle((x, y), r, facecolor=colour, edgecolor=INK, lw=0.9, zorder=z))
+    f = bearing_to_vector(facing)
+    side = np.array([-f[1], f[0]])
+    tip = np.array([x, y]) + f * (r + 0.22)
+    base = np.array([x, y]) + f * (r - 0.02)
+    ax.add_patch(Polygon([tip, base + side * 0.16, base - side * 0.16], closed=True, facecolor=INK,
+                         edgecolor=INK, lw=0.5, zorder=z + 1))
+    ax.text(x, y, label, ha="center", va="center", fontsize=6.5, color=_text_on(colour), weight="bold", zorder=z + 2)
+
+
+def _text_on(colour: str) -> str:
+    from matplotlib.colors import to_rgb
+
+    r, g, b = to_rgb(colour)
+    return INK if 0.299 * r + 0.587 * g + 0.114 * b > 0.6 else "white"
+
+
+def _short(show: Any, i: int) -> str:
+    d = show.dancers[i]
+    return d.id if len(d.id) <= 3 else d.id[:3]
+
+
+def _segment_word(seg: dict) -> str:
+    kind = seg.get("type", "")
+    words = TYPE_WORDS.get(kind, kind)
+    if kind == "boundary":
+        words += f" to '{seg.get('to') if isinstance(seg.get('to'), str) else 'sub-formations'}', " \
+                 f"{MATCH_WORDS.get(seg.get('matching', 'min_total'), '')}"
+        if seg.get("exits"):
+            words += f"; exits: {', '.join(seg['exits'])}"
+    elif kind == "fixed":
+        words += f" '{seg.get('formation')}'"
+    elif kind == "sketch":
+        words += " (formation " + ("turning with the path" if seg.get("orient") == "rotate" else "kept square") + ")"
+    elif kind == "procedural":
+        words += ": " + ", ".join(r.get("kind", "?").replace("_", "-") for r in seg.get("rules", []))
+    return words
+
+
+def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict):
+    """One storyboard page (a matplotlib Figure) for the segment ``seg`` (JSON), page ``k`` of ``total``."""
+    import matplotlib.pyplot as plt
+
+    tm = show.music.tempo_map
+    first, last = seg["measures"]
+    f0, f1 = int(plan.measure_frame[first - 1]), int(plan.measure_frame[last])
+    t0, t1 = plan.times[f0], plan.times[f1]
+    fig = plt.figure(figsize=PAGE)
+    ax = fig.add_axes((0.03, 0.2, 0.74, 0.68))
+    draw_stage(ax, show)
+    idx = [i for i in range(len(plan.dancers)) if (plan.segment[f0:f1 + 1, i] == _seg_index(show, seg)).any()]
+    moving = seg.get("type") != "fixed"
+    for i in range(len(plan.dancers)):
+        colour = show.dancers[i].colour
+        p0, p1 = plan.positions[f0, i], plan.positions[f1, i]
+        if i in idx and moving:
+            draw_dancer(ax, *p0, plan.facing[f0, i], colour, "", plan.radius[i], ghost=True)
+            path = plan.positions[f0:f1 + 1, i]
+            ax.plot(path[:, 0], path[:, 1], color=colour, lw=2.0, alpha=0.9, zorder=3, solid_capstyle="round")
+            for m in range(first, last + 1):
+                n = _counts(show, m)
+                beats = np.asarray(tm.measure_beat_to_seconds(np.full(n, m), np.arange(1, n + 1)), dtype=float)
+                pts = _at_times(plan, beats, i)
+                ax.scatter(pts[1:, 0], pts[1:, 1], s=5, color=colour, edgecolors=INK, linewidths=0.3, zorder=4)
+                ax.scatter(pts[:1, 0], pts[:1, 1], s=22, color="white", edgecolors=colour, linewidths=1.2, zorder=4)
+                ax.annotate(str(m), pts[0], xytext=(4, 4), textcoords="offset points", fontsize=6, color=INK,
+                            zorder=6)
+        draw_dancer(ax, *p1, plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
+                    plan.radius[i])
+    index = _seg_index(show, seg)
+    name = seg.get("id", f"#{index + 1}")
+    fig.text(0.04, 0.955, show.title, fontsize=15, weight="bold", color=INK)
+    fig.text(0.04, 0.918, f"{k}/{total}  ·  {name}  ·  measures {first}–{last}  ({_mmss(t0)}–{_mmss(t1)})",
+             fontsize=11, color=INK)
+    fig.text(0.04, 0.89, f"{_segment_word(seg)}; group '{seg.get('group')}'", fontsize=9, color=MUTED)
+    _legend(fig, show, plan, idx)
+    warns = [w for w in plan.warnings if first <= w.measure <= last]
+    y = 0.17
+    fig.text(0.04, y, ("Warnings" if warns else "No warnings in these measures") + "  (rings: where they start; "
+             "dots: every count; numbers: the downbeat of each measure)", fontsize=8, color=WARN if warns else MUTED)
+    for w in warns[:6]:
+        y -= 0.018
+        fig.text(0.05, y, f"m{w.measure}  {w.kind.replace('_', '-')}: {w.message}", fontsize=7.5, color=WARN)
+    if len(warns) > 6:
+        fig.text(0.05, y - 0.018, f"... and {len(warns) - 6} more (rehearse plan SHOW.json lists them all)",
+                 fontsize=7.5, color=WARN)
+    return fig
+
+
+def _seg_index(show: Any, seg: dict) -> int:
+    for i, s in enumerate(show.segments):
+        if s is seg:
+            return i
+    return show.segments.index(seg)
+
+
+def _legend(fig: Any, show: Any, plan: Plan, active: list[int]) -> None:
+    ax = fig.add_axes((0.79, 0.17, 0.19, 0.72))
+    ax.axis("off")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.text(0, 0.98, "Dancers", fontsize=10, weight="bold", color=INK, va="top")
+    step = min(0.06, 0.9 / max(len(show.dancers), 1))
+    for j, d in enumerate(show.dancers):
+        y = 0.92 - j * step
+        colour = d.colour if j in active else "#cfcac0"
+        ax.scatter([0.05], [y], s=110, color=colour, edgecolors=INK, linewidths=0.8)
+        ax.text(0.05, y, _short(show, j), ha="center", va="center", fontsize=5.5, color=_text_on(colour),
+                weight="bold")
+        ax.text(0.13, y, d.name, va="center", fontsize=8, color=INK if j in active else MUTED)
+
+
+def marks_of(show: Any, plan: Plan, i: int) -> list[Mark]:
+    """The marks dancer ``i`` hits: where they are at the start and at the end of each of their segments."""
+    from .feasibility import in_wings
+
+    ends = sorted({0} | {s["measures"][1] for k, s in enumerate(show.segments)
+                         if (plan.segment[:, i] == k).any()})
+    moves = sorted({s["measures"][0] for k, s in enumerate(show.segments)
+                    if (plan.segment[:, i] == k).any() and s.get("type") != "fixed"})
+    out: list[Mark] = []
+    for m in ends:
+        f = int(plan.measure_frame[m])
+        x, y = plan.positions[f, i]
+        if out and np.hypot(x - out[-1].x, y - out[-1].y) < 0.05:
+            continue  # held: the same mark
+        wing = None
+        on = bool(plan.onstage[f, i])
+        if not on:
+            for w in show.stage.wings:
+                if bool(in_wings(np.array([x, y]), [w])):
+                    wing = w.name
+        out.append(Mark(len(out) + 1, m + 1 if m < len(plan.measure_frame) - 1 else m, 1, float(x), float(y),
+                        float(plan.facing[f, i]), None, on, wing, ""))
+    # When they leave each mark: the first moving segment starting after they arrive.
+    final: list[Mark] = []
+    for j, mk in enumerate(out):
+        nxt = out[j + 1] if j + 1 < len(out) else None
+        leave = next((m for m in moves if m >= mk.measure), None) if nxt else None
+        if nxt is None:
+            label = "end of the piece"
+        else:
+            dx, dy = nxt.x - mk.x, nxt.y - mk.y
+            label = f"to mark {nxt.number}: {np.hypot(dx, dy):.1f} m {direction_text(dx, dy)}"
+        final.append(Mark(mk.number, mk.measure, mk.count, mk.x, mk.y, mk.facing,
+                          (leave, 1) if leave else None, mk.onstage, mk.wing, label))
+    return final
+
+
+def _leave_text(mk: Mark) -> str:
+    if not mk.leave:
+        return ""
+    if mk.leave[0] == mk.measure and mk.number > 1:
+        return "keep going"
+    return f"m{mk.leave[0]} ct{mk.leave[1]}"
+
+
+def spike_sheet(show: Any, plan: Plan, i: int):
+    """A dancer's spike sheet (a matplotlib Figure): their marks on the stage and as a table."""
+    import matplotlib.pyplot as plt
+
+    d = show.dancers[i]
+    marks = marks_of(show, plan, i)
+    fig = plt.figure(figsize=PAGE)
+    fig.text(0.04, 0.955, f"Spike sheet — {d.name} ({d.id})", fontsize=15, weight="bold", color=INK)
+    fig.text(0.04, 0.918, f"{show.title}  ·  x from the centre line (SL = stage left, SR = stage right), "
+                          "y from the downstage edge, metres", fontsize=9, color=MUTED)
+    ax = fig.add_axes((0.03, 0.30, 0.5, 0.58))
+    draw_stage(ax, show, labels=True)
+    path = plan.positions[:, i]
+    ax.plot(path[:, 0], path[:, 1], color=d.colour, lw=1.0, alpha=0.45, zorder=2)
+    for mk in marks:
+        ax.scatter([mk.x], [mk.y], s=150, color=d.colour, edgecolors=INK, linewidths=0.9, zorder=5)
+        ax.text(mk.x, mk.y, str(mk.number), ha="center", va="center", fontsize=7, weight="bold",
+                color=_text_on(d.colour), zorder=6)
+    tab = fig.add_axes((0.55, 0.06, 0.43, 0.83))
+    tab.axis("off")
+    tab.set_xlim(0, 1)
+    tab.set_ylim(0, 1)
+    cols = [(0.0, "#"), (0.06, "hit by"), (0.2, "x"), (0.33, "y"), (0.43, "facing"), (0.6, "leave"),
+            (0.72, "next")]
+    for x, h in cols:
+        tab.text(x, 0.98, h, fontsize=9, weight="bold", color=INK, va="top")
+    row = min(0.05, 0.9 / max(len(marks), 1))
+    for j, mk in enumerate(marks):
+        y = 0.93 - j * row
+        where = side_text(mk.x) if mk.onstage else f"wing {mk.wing or '—'}"
+        cells = [str(mk.number), f"m{mk.measure} ct{mk.count}" if mk.number > 1 else "start",
+                 where, f"{mk.y:.2f}" if mk.onstage else "", facing_text(mk.facing) if mk.onstage else "",
+                 _leave_text(mk), mk.label]
+        for (x, _), c in zip(cols, cells, strict=True):
+            tab.text(x, y, c, fontsize=8 if x < 0.7 else 7, color=INK, va="top")
+        tab.plot([0, 1], [y - row * 0.8, y - row * 0.8], color=GRID, lw=0.5)
+    mine = [w for w in plan.warnings if w.dancer == d.id or f" {d.id} " in f" {w.message} "]
+    y = 0.25
+    fig.text(0.04, y, "Watch out" if mine else "No warnings for this dancer", fontsize=9, weight="bold",
+             color=WARN if mine else MUTED)
+    for w in mine[:9]:
+        y -= 0.02
+        fig.text(0.05, y, f"m{w.measure}  {w.message}", fontsize=7.5, color=WARN)
+    if len(mine) > 9:
+        fig.text(0.05, y - 0.02, f"... and {len(mine) - 9} more", fontsize=7.5, color=WARN)
+    return fig
+
+
+def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110) -> list[Path]:
+    """Write the storyboard and spike sheets; returns the files written.
+
+    ``output`` ending in ``.pdf`` gives one multi-page PDF (plus ``<stem>-NN.png`` pages when
+    ``png``); ending in ``.png`` gives only the PNG pages ``<stem>-NN.png``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    out = Path(output)
+    as_pdf = out.suffix.lower() == ".pdf"
+    want_png = png or not as_pdf
+    segs = sorted(show.segments, key=lambda s: (s["measures"][0], s["measures"][1]))
+    total = len(segs)
+    written: list[Path] = []
+    pdf = PdfPages(out) if as_pdf else None
+    try:
+        pages = [(lambda s=s, k=k: section_page(show, plan, k, total, s)) for k, s in enumerate(segs, start=1)]
+        pages += [(lambda i=i: spike_sheet(show, plan, i)) for i in range(len(show.dancers))]
+        for n, make in enumerate(pages, start=1):
+            fig = make()
+            if pdf is not None:
+                pdf.savefig(fig)
+            if want_png:
+                p = out.with_name(f"{out.stem}-{n:02d}.png")
+                fig.savefig(p, dpi=dpi)
+                written.append(p)
+            plt.close(fig)
+    finally:
+        if pdf is not None:
+            pdf.close()
+            written.insert(0, out)
+    return written
