@@ -29,6 +29,7 @@ class Feet:
 
     joints: dict[str, list[int]]
     end_sites: dict[str, list[int]]
+    hips: dict[str, int]  # first joint of each leg branch: left minus right gives the body's side axis
 
 
 _LEFT = re.compile(r"(^|[^a-z])(left|l)([^a-z]|$)|^l(?=[A-Z])|left", re.IGNORECASE)
@@ -54,7 +55,7 @@ def find_feet(skeleton: Skeleton) -> Feet:
     branches = sorted(branches, key=len, reverse=True)[:2]
     if len(branches) < 2:
         raise ValueError("could not find two legs in the skeleton")
-    feet_j, feet_e = {}, {}
+    feet_j, feet_e, hips = {}, {}, {}
     sides = [_side([sk.names[x] for x in b]) for b in branches]
     if sides[0] is None or sides[0] == sides[1]:
         sides = ["L", "R"]  # names do not say; keep an order, the caller can swap
@@ -69,6 +70,8 @@ def find_feet(skeleton: Skeleton) -> Feet:
             if not kids:
                 break
             k = max(kids, key=lambda c: len(_subtree(sk, c)))
+        # the thigh (not a hip joint that may sit on the root) marks the side of the body
+        hips[side] = chain[1] if len(chain) > 2 else chain[0]
         # the last joint and its End Site make the foot; the joint before belongs to it too
         # when the last bone is short (ankle -> toe), not when it is a shin (knee -> ankle)
         lengths = [float(np.linalg.norm(sk.offsets[x])) for x in chain[1:]]
@@ -76,7 +79,7 @@ def find_feet(skeleton: Skeleton) -> Feet:
         foot = chain[-2:] if len(chain) >= 2 and last_bone < 0.3 * max(sum(lengths), 1e-12) else chain[-1:]
         feet_j[side] = foot
         feet_e[side] = [i for i, e in enumerate(sk.end_sites) if e.parent in foot]
-    return Feet(feet_j, feet_e)
+    return Feet(feet_j, feet_e, hips)
 
 
 def _floor(lows: np.ndarray, window: int) -> np.ndarray:

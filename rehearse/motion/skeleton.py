@@ -167,6 +167,17 @@ class Motion:
         """Frames ``start`` (inclusive) to ``stop`` (exclusive) as a new Motion."""
         return Motion(self.skeleton, self.frame_time, self.values[start:stop].copy(), source=self.source)
 
+    def scaled(self, factor: float) -> Motion:
+        """Lengths multiplied by ``factor`` (offsets, End Sites, position channels); angles unchanged."""
+        sk = self.skeleton
+        new_sk = Skeleton(sk.names, sk.parents, sk.offsets * factor, sk.channels,
+                          tuple(EndSite(e.parent, tuple(float(x) * factor for x in e.offset)) for e in sk.end_sites))
+        values = self.values.copy()
+        cols = [sk.channel_starts[j] + k for j, ch in enumerate(sk.channels) for k, c in enumerate(ch)
+                if c.endswith("position")]
+        values[:, cols] *= factor
+        return Motion(new_sk, self.frame_time, values, self.warnings, self.source)
+
     def channel(self, joint: int | str, channel: str) -> np.ndarray | None:
         """One channel of one joint over all frames, or None if the joint lacks it."""
         j = self.skeleton.index(joint) if isinstance(joint, str) else joint
