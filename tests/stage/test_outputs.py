@@ -81,3 +81,14 @@ def test_stage_words():
     assert side_text(2.4) == "2.40 SL" and side_text(-1.1) == "1.10 SR" and side_text(0.0) == "CL"
     assert facing_text(0) == "front" and facing_text(90) == "SL" and facing_text(-90) == "SR"
     assert direction_text(0, 2) == "US" and direction_text(-1, -1) == "to DSR"
+
+
+def test_preview_writes_a_readable_mp4_with_one_frame_per_sample(demo_path, out_dir):
+    import cv2
+
+    out = out_dir / "plan.mp4"
+    assert main(["preview", str(demo_path), "-o", str(out), "--fps", "5", "--scale", "30"]) == 0
+    cap = cv2.VideoCapture(str(out))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 64 * 5 + 1
+    ok, frame = cap.read()
+    assert ok and frame.shape[2] == 3 and frame.std() > 5  # a drawn stage, not a blank frame

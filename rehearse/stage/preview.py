@@ -1,0 +1,125 @@
+"""The 2D plan animated (paper Fig. 8): frames drawn with OpenCV, written as MP4.
+
+The stage is drawn as the house sees it (audience at the bottom, stage left on
+the right), with wings, the centre line and the 1 m spike grid; dancers are
+coloured circles at true size with a facing triangle and a one-second trail.
+The caption gives the clock, the measure and count, and the segment running.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import StageError
+from .formations import bearing_to_vector
+from .plan import Plan
+
+
+def _bgr(colour: str) -> tuple[int, int, int]:
+    c = colour.lstrip("#")
+    if len(c) != 6:
+        return (128, 128, 128)
+    r, g, b = (int(c[i:i + 2], 16) for i in (0, 2, 4))
+    return (b, g, r)
+
+
+class StageCanvas:
+    """Metres to pixels for a stage (``scale`` px per metre) and the static background image."""
+
+    def __init__(self, show: Any, scale: float = 60.0) -> None:
+        import cv2
+
+        st = show.stage
+        self.show, self.scale = show, scale
+        reach = max([st.width / 2] + [abs(w.x) + w.width / 2 for w in st.wings]) + 0.3
+        self.x0, self.y_top = -reach, st.depth + 0.6
+        self.w = int(round(2 * reach * scale)) // 2 * 2
+        self.h = int(round((st.depth + 0.6 + 1.6) * scale)) // 2 * 2  # codecs like even sizes
+        img = np.full((self.h, self.w, 3), 250, np.uint8)
+        hw = st.width / 2
+        cv2.rectangle(img, self.px(-hw, st.depth), self.px(hw, 0), (226, 237, 243), -1)
+        for x in np.arange(np.ceil(-hw), np.floor(hw) + 1):
+            cv2.line(img, self.px(x, 0), self.px(x, st.depth), (191, 207, 216), 1)
+        for y in np.arange(1, np.floor(st.depth) + 1):
+            cv2.line(img, self.px(-hw, y), self.px(hw, y), (191, 207, 216), 1)
+        for y in np.arange(0, st.depth, 0.3):
+            cv2.line(img, self.px(0, y), self.px(0, min(y + 0.18, st.depth)), (43, 43, 43), 1)
+        cv2.rectangle(img, self.px(-hw, st.depth), self.px(hw, 0), (43, 43, 43), 2)
+        for wg in st.wings:
+            a, b = self.px(wg.x - wg.width / 2, wg.y + wg.depth / 2), self.px(wg.x + wg.width / 2, wg.y - wg.depth / 2)
+            cv2.rectangle(img, a, b, (211, 221, 226), -1)
+            cv2.rectangle(img, a, b, (115, 130, 138), 1)
+            cv2.putText(img, wg.name, (a[0] + 4, b[1] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (43, 43, 43), 1, cv2.LINE_AA)
+        cx, _ = self.px(0, 0)
+        cv2.putText(img, "AUDIENCE", (cx - 40, self.px(0, -0.45)[1]), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    (115, 130, 138), 1, cv2.LINE_AA)
+        self.background = img
+
+    def px(self, x: float, y: float) -> tuple[int, int]:
+        """Pixel (column, row) of stage point (x, y) metres."""
+        return int(round((x - self.x0) * self.scale)), int(round((self.y_top - y) * self.scale))
+
+
+def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0):
+    """Yield BGR frames (h, w, 3) uint8 of the plan at its fixed rate."""
+    import cv2
+
+    canvas = StageCanvas(show, scale)
+    tm = show.music.tempo_map
+    colours = [_bgr(d.colour) for d in show.dancers]
+    names = {i: s.get("id", f"#{i + 1}") for i, s in enumerate(show.segments)}
+    grid = plan.grid_frame
+    trail = max(1, int(round(trail_s * plan.fps)))
+    m_all, b_all = tm.seconds_to_measure_beat(plan.times[grid])
+    for k, f in enumerate(grid):
+        img = canvas.background.copy()
+        for i in range(len(plan.dancers)):
+            seg = grid[max(0, k - trail):k + 1]
+            pts = np.array([canvas.px(*p) for p in plan.positions[seg, i]], np.int32)
+            if len(pts) > 1:
+                cv2.polylines(img, [pts], False, colours[i], 2, cv2.LINE_AA)
+        for i in range(len(plan.dancers)):
+            x, y = plan.positions[f, i]
+            c = canvas.px(x, y)
+            r = max(2, int(round(plan.radius[i] * scale)))
+            cv2.circle(img, c, r, colours[i], -1, cv2.LINE_AA)
+            cv2.circle(img, c, r, (43, 43, 43), 1, cv2.LINE_AA)
+            v = bearing_to_vector(plan.facing[f, i])
+            side = np.array([-v[1], v[0]])
+            tip = np.array([x, y]) + v * (plan.radius[i] + 0.22)
+            base = np.array([x, y]) + v * (plan.radius[i] - 0.02)
+            tri = np.array([canvas.px(*tip), canvas.px(*(base + side * 0.16)), canvas.px(*(base - side * 0.16))],
+                           np.int32)
+            cv2.fillConvexPoly(img, tri, (43, 43, 43), cv2.LINE_AA)
+            label = plan.dancers[i][:3]
+            (tw, th), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)
+            cv2.putText(img, label, (c[0] - tw // 2, c[1] + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
+                        (255, 255, 255), 1, cv2.LINE_AA)
+        t = float(plan.times[f])
+        running = {int(s) for s in plan.segment[f] if s >= 0}
+        caption = (f"{show.title}   {int(t // 60)}:{t % 60:05.2f}   measure {int(m_all[k])} count "
+                   f"{int(np.floor(b_all[k]))}   " + ", ".join(names[s] for s in sorted(running)))
+        cv2.putText(img, caption, (10, canvas.h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (43, 43, 43), 1, cv2.LINE_AA)
+        yield img
+
+
+def write_video(show: Any, plan: Plan, output: str | Path, scale: float = 60.0) -> int:
+    """Write the animated plan to ``output`` (MP4, the plan's fps); returns the number of frames."""
+    import cv2
+
+    out = Path(output)
+    canvas = StageCanvas(show, scale)
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), plan.fps, (canvas.w, canvas.h))
+    if not writer.isOpened():
+        raise StageError(f"{out}: OpenCV cannot write an MP4 here (no mp4v encoder?)")
+    n = 0
+    try:
+        for img in frames(show, plan, scale):
+            writer.write(img)
+            n += 1
+    finally:
+        writer.release()
+    return n
