@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _edit(args: argparse.Namespace, tm, song: str | None) -> int:
     from ..music.edits import apply_edits, change_list
-    from ..music.midifile import conductor_bytes, song_from_bytes
+    from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
     from ..show.document import write_atomic
 
     edits = list(args.edit)
@@ -106,7 +106,10 @@ def _edit(args: argparse.Namespace, tm, song: str | None) -> int:
         raise RehearseError("no changes: give --edit \"...\" (repeatable) or --edits FILE")
     if not args.output:
         raise RehearseError("where should the new conductor track go? give -o OUT.mid")
-    new, notes = apply_edits(tm, edits)
+    exact = quantized_for_midi(tm)
+    if exact is not tm:
+        print("note: tempos rounded to whole microseconds per quarter, as a MIDI file stores them", file=sys.stderr)
+    new, notes = apply_edits(exact, edits)
     data = conductor_bytes(new)
     check = song_from_bytes(data, args.output).tempo_map
     if check != new:  # the promise to the musician: the file is exactly the edited timeline

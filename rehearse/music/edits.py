@@ -161,14 +161,12 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         after = float(new.measure_start_s(new_measure))
         return f" Everything from old measure {from_old_measure} now starts at measure {new_measure} ({after - before:+.2f} s)."
 
-    for kind, pat in PATTERNS.items():
-        mt = pat.match(text)
-        if mt:
-            break
-    else:
+    found = next(((k, m) for k, pat in PATTERNS.items() if (m := pat.match(text))), None)
+    if found is None:
         raise EditError(f"{edit!r}: not an edit I know; expected one of: add N measures to section 'NAME' | "
                         "remove N measures from section 'NAME' | make measures A-B M/N | move marker 'NAME' to measure M "
                         "[beat B] | add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B]")
+    kind, mt = found
     g = mt.groupdict()
     if kind == "add_measures":
         n = int(g["n"])

@@ -180,6 +180,15 @@ def read_tempo_map(path: str | os.PathLike, meter: tuple[int, int] | None = None
     return read_song(path, meter, grouping).tempo_map
 
 
+def quantized_for_midi(tm: TempoMap) -> TempoMap:
+    """The same map with every tempo in whole microseconds per quarter, as a MIDI file stores it."""
+    tempos = [(t.tick, float(round(t.us_per_quarter))) for t in tm.tempos]
+    if all(t.us_per_quarter == us for t, (_, us) in zip(tm.tempos, tempos)):
+        return tm
+    return TempoMap.from_events(tm.ticks_per_beat, tempos, [(m.tick, m.numerator, m.denominator, m.grouping)
+                                for m in tm.meters], tm.markers, tm.end_tick, tm.offset_s, tm.source, tm.warnings)
+
+
 def conductor_bytes(tm: TempoMap, track_name: str = "Conductor (rehearse)") -> bytes:
     """A type-1 MIDI file with one conductor track: tempo, meter, markers, end of track.
 

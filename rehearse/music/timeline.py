@@ -20,9 +20,9 @@ Conventions
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -140,6 +140,50 @@ class Measure:
     short: bool = False  # a meter change closed it before its full length
 
 
+class SegmentIndex:
+    """``searchsorted(knots, x, 'right') - 1`` clipped to ``[0, n-1]``, for many queries at once.
+
+    A uniform bucket table over the knots' range gives each query its segment in
+    a few vectorised passes instead of a binary search per element, which is
+    what makes a million conversions cheap.  NaN queries land in segment 0.
+    """
+
+    def __init__(self, knots: np.ndarray) -> None:
+        self.knots = np.asarray(knots, dtype=np.float64)
+        self.n = len(self.knots)
+        self.lo = float(self.knots[0]) if self.n else 0.0
+        span = float(self.knots[-1] - self.knots[0]) if self.n > 1 else 0.0
+        self.table: np.ndarray | None = None
+        if self.n < 2 or not np.isfinite(span) or span <= 0:
+            return
+        buckets = max(64, 4 * self.n)
+        while True:
+            scale = buckets / span
+            edges = self.lo + np.arange(buckets + 1) / scale
+            table = np.clip(np.searchsorted(self.knots, edges, side="right") - 1, 0, self.n - 1)
+            steps = int(np.max(np.diff(table))) if buckets > 1 else 0
+            if steps <= 2 or buckets >= 1 << 20:
+                break
+            buckets *= 4
+        self.table, self.scale, self.buckets, self.steps = table[:-1], scale, buckets, max(1, steps)
+        self.knots_pad = np.append(self.knots, np.inf)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.table is None:
+            return np.zeros(np.shape(x), dtype=np.intp)
+        shape = np.shape(x)
+        x = np.atleast_1d(x)
+        b = np.subtract(x, self.lo)
+        b *= self.scale
+        np.fmax(b, 0.0, out=b)
+        np.fmin(b, self.buckets - 1, out=b)
+        idx = self.table[b.astype(np.intp)]
+        for _ in range(self.steps):
+            # knots_pad ends in +inf, so idx + 1 is always a valid place to look
+            idx += self.knots_pad[idx + 1] <= x
+        return idx.reshape(shape)
+
+
 def _as_array(x: float | Sequence[float] | np.ndarray) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
@@ -202,7 +246,7 @@ class TempoMap:
         offset_s: float = 0.0,
         source: str = "",
         warnings: Iterable[str] = (),
-    ) -> "TempoMap":
+    ) -> TempoMap:
         """Build a map from raw events in file order, as a MIDI file holds them.
 
         120 bpm and 4/4 apply until the first event.  Two *different* events of
@@ -276,7 +320,7 @@ class TempoMap:
         grouping: tuple[int, ...] = (),
         ticks_per_beat: int = 960,
         source: str = "",
-    ) -> "TempoMap":
+    ) -> TempoMap:
         """A map of ``measures`` measures at one tempo and meter.
 
         ``bpm`` counts quarter notes per minute, as MIDI does.
@@ -308,6 +352,8 @@ class TempoMap:
         object.__setattr__(self, "_tempo_ticks", ticks)
         object.__setattr__(self, "_tempo_secs", secs)
         object.__setattr__(self, "_sec_per_tick", spt)
+        object.__setattr__(self, "_by_tick", SegmentIndex(ticks))
+        object.__setattr__(self, "_by_sec", SegmentIndex(secs))
 
     def _build_measure_arrays(self) -> None:
         tpb = self.ticks_per_beat
@@ -338,27 +384,42 @@ class TempoMap:
             )
         num = np.array([m.numerator for m in self.meters], dtype=np.float64)[meter_idx]
         object.__setattr__(self, "_m_start", starts)
+        object.__setattr__(self, "_m_index", SegmentIndex(starts))
         object.__setattr__(self, "_m_len", lengths)
         object.__setattr__(self, "_m_full", full)
         object.__setattr__(self, "_m_meter", meter_idx.astype(np.int64))
         object.__setattr__(self, "_m_beat", full / num)
         object.__setattr__(self, "warnings", tuple(notes))
+        self._build_measure_beat_table()
+
+    def _build_measure_beat_table(self) -> None:
+        """Between consecutive tempo changes and bar lines, beat is linear in seconds: tabulate it."""
+        end = self._m_start[-1] + self._m_len[-1]
+        kt = np.union1d(self._tempo_ticks[self._tempo_ticks < end], self._m_start)
+        ks = np.asarray(self.ticks_to_seconds(kt))
+        m_idx = self._m_index(kt)
+        spt = self._sec_per_tick[self._by_tick(kt)]
+        bt = self._m_beat[m_idx]
+        object.__setattr__(self, "_mb_index", SegmentIndex(ks))
+        object.__setattr__(self, "_mb_secs", ks)
+        object.__setattr__(self, "_mb_measure", (m_idx + 1).astype(np.int64))
+        object.__setattr__(self, "_mb_beat0", 1.0 + (kt - self._m_start[m_idx]) / bt)
+        object.__setattr__(self, "_mb_rate", 1.0 / (spt * bt))
+        object.__setattr__(self, "_mb_range", (float(ks[0]), float(self.ticks_to_seconds(end))))
 
     # -- basic conversions -------------------------------------------------------
 
     def ticks_to_seconds(self, ticks: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
         """Seconds on the clock at the given ticks (vectorised)."""
         tk = _as_array(ticks)
-        idx = np.searchsorted(self._tempo_ticks, tk, side="right") - 1
-        idx = np.maximum(idx, 0)
+        idx = self._by_tick(tk)
         out = self._tempo_secs[idx] + (tk - self._tempo_ticks[idx]) * self._sec_per_tick[idx]
         return _unwrap(out, ticks)
 
     def seconds_to_ticks(self, seconds: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
         """Ticks (fractional) at the given seconds on the clock (vectorised)."""
         s = _as_array(seconds)
-        idx = np.searchsorted(self._tempo_secs, s, side="right") - 1
-        idx = np.maximum(idx, 0)
+        idx = self._by_sec(s)
         out = self._tempo_ticks[idx] + (s - self._tempo_secs[idx]) / self._sec_per_tick[idx]
         return _unwrap(out, seconds)
 
@@ -382,8 +443,8 @@ class TempoMap:
         tk = np.atleast_1d(_as_array(ticks))
         starts = self._m_start
         n = len(starts)
-        idx = np.clip(np.searchsorted(starts, tk, side="right") - 1, 0, n - 1)
-        start = starts[idx].copy()
+        idx = self._m_index(tk)
+        start = starts[idx]
         measure = (idx + 1).astype(np.int64)
         beat_ticks = self._m_beat[idx]
         before = tk < 0
@@ -420,7 +481,19 @@ class TempoMap:
 
     def seconds_to_measure_beat(self, seconds: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(measure, beat) at the given seconds on the clock (vectorised)."""
-        return self.ticks_to_measure_beat(self.seconds_to_ticks(seconds))
+        s = np.atleast_1d(_as_array(seconds))
+        idx = self._mb_index(s)
+        measure = self._mb_measure[idx]
+        beat = self._mb_beat0[idx] + self._mb_rate[idx] * (s - self._mb_secs[idx])
+        lo, hi = self._mb_range
+        outside = (s < lo) | (s >= hi)
+        if outside.any():  # count-in or past the last measure: extrapolate through ticks
+            m2, b2 = self.ticks_to_measure_beat(np.asarray(self.seconds_to_ticks(s[outside])))
+            measure[outside] = m2
+            beat[outside] = b2
+        if np.ndim(seconds) == 0:
+            return int(measure[0]), float(beat[0])  # type: ignore[return-value]
+        return measure, beat
 
     def measure_beat_to_seconds(
         self, measure: int | Sequence[int] | np.ndarray, beat: float | Sequence[float] | np.ndarray = 1.0
@@ -488,7 +561,7 @@ class TempoMap:
 
     # -- beat grids -------------------------------------------------------------
 
-    def grid(self, first_measure: int = 1, last_measure: int | None = None, subdivide: int = 1) -> "BeatGrid":
+    def grid(self, first_measure: int = 1, last_measure: int | None = None, subdivide: int = 1) -> BeatGrid:
         """Every beat (and subdivision) from ``first_measure`` to ``last_measure`` inclusive.
 
         Measures before 1 (a count-in) and past the end are extrapolated.  Each
@@ -528,7 +601,7 @@ class TempoMap:
 
     # -- comparison and JSON ------------------------------------------------------
 
-    def same_timeline(self, other: "TempoMap") -> bool:
+    def same_timeline(self, other: TempoMap) -> bool:
         """True when both maps hold the same tempo, meter, markers, length and offset."""
         return (
             self.ticks_per_beat == other.ticks_per_beat
@@ -605,7 +678,7 @@ class TempoMap:
         }
 
     @classmethod
-    def from_json(cls, data: dict, where: str = "tempo map") -> "TempoMap":
+    def from_json(cls, data: dict, where: str = "tempo map") -> TempoMap:
         """Rebuild a map written by :meth:`to_json` (``where`` names it in errors)."""
         try:
             tpb = int(data["ticks_per_beat"])

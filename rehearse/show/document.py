@@ -17,10 +17,11 @@ import copy
 import json
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from ..errors import RehearseError
 from ..music.timeline import TempoMap, TimelineError
@@ -78,7 +79,7 @@ class Stage:
     wings: list[Wing] = field(default_factory=list)
 
     @classmethod
-    def default(cls, width: float = 12.0, depth: float = 8.0, wings_per_side: int = 3, wing_width: float = 1.5) -> "Stage":
+    def default(cls, width: float = 12.0, depth: float = 8.0, wings_per_side: int = 3, wing_width: float = 1.5) -> Stage:
         """A stage with ``wings_per_side`` evenly spaced wings off each side."""
         wings = []
         for side, sign in (("SL", 1.0), ("SR", -1.0)):
@@ -107,9 +108,9 @@ class Group:
     id: str
     members: list[str]
     name: str = ""
-    subgroups: list["Group"] = field(default_factory=list)
+    subgroups: list[Group] = field(default_factory=list)
 
-    def walk(self) -> Iterator["Group"]:
+    def walk(self) -> Iterator[Group]:
         yield self
         for g in self.subgroups:
             yield from g.walk()
@@ -187,7 +188,7 @@ class Show:
         }
 
     @classmethod
-    def from_json(cls, data: Any, where: str = "show") -> "Show":
+    def from_json(cls, data: Any, where: str = "show") -> Show:
         """Validate and build a show from parsed JSON; errors name ``where`` and the JSON path."""
         data = migrate(data, where)
         validate(data, where)

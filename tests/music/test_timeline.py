@@ -164,3 +164,18 @@ def test_a_damaged_length_that_would_make_millions_of_measures_is_refused_fast()
     with pytest.raises(TimelineError, match="measures"):
         TempoMap.from_events(480, [(0, 500_000)], [(0, 4, 4)], end_tick=2**40)
     assert time.perf_counter() - t0 < 0.5
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=300, unique=True),
+       st.lists(st.floats(-2e6, 2e6) | st.just(float("nan")), min_size=1, max_size=300))
+def test_segment_index_agrees_with_searchsorted(knots, queries):
+    from rehearse.music.timeline import SegmentIndex
+
+    k = np.sort(np.array(knots))
+    q = np.array(queries)
+    got = SegmentIndex(k)(q)
+    want = np.clip(np.searchsorted(k, q, side="right") - 1, 0, len(k) - 1)
+    finite = ~np.isnan(q)
+    assert np.array_equal(got[finite], want[finite])
+    assert np.all((got >= 0) & (got < len(k)))

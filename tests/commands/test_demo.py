@@ -1,0 +1,33 @@
+"""`rehearse demo` runs end to end on the bundled data (rehearse/commands/demo.py)."""
+
+from __future__ import annotations
+
+import io
+import json
+import wave
+
+import numpy as np
+import pytest
+
+from rehearse.cli import main
+from rehearse.music.midifile import read_tempo_map
+from rehearse.show.document import load_show
+
+
+def test_demo_writes_timeline_click_and_show(tmp_path):
+    out = tmp_path / "demo-out"
+    assert main(["demo", "--out", str(out)]) == 0
+    timeline = json.loads((out / "timeline.json").read_text())
+    assert len(timeline["measures"]) == 17 and timeline["tempos"][0]["bpm"] == pytest.approx(138.0, abs=1e-3)
+    edited = read_tempo_map(out / "song-sections.mid")
+    assert [k.text for k in edited.markers] == ["intro", "verse", "chorus", "hit", "outro"]
+    show = load_show(out / "show.json")
+    assert len(show.dancers) == 8 and show.music.tempo_map == edited
+    with wave.open(io.BytesIO((out / "click.wav").read_bytes())) as w:
+        assert w.getframerate() == 48_000
+        pcm = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2")
+    first_downbeat_of_song = int(round(float(edited.measure_start_s(2)) * 48_000))  # after one 4/4 count-in measure
+    assert pcm[first_downbeat_of_song] != 0 and pcm[first_downbeat_of_song - 1] == 0
+    for name in ("timeline.png", "timeline-sections.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert "measure 12 beat 3" in (out / "changes.md").read_text()
