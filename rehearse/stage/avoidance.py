@@ -51,12 +51,15 @@ def steer(
     obstacle_radius: np.ndarray | float = 0.35,
     bounds: tuple[float, float, float, float] | None = None,
     params: Steering = Steering(),
+    bulge: float = 0.0,
 ) -> np.ndarray:
     """Positions (F, n, 2) in metres of n dancers going from ``start`` to ``goal`` over ``times`` (F,) s.
 
     ``obstacles`` (F, m, 2): scripted dancers to avoid (NaN where absent); ``bounds`` =
     (xmin, xmax, ymin, ymax) of the stage: dancers inside it stay inside and apart.
-    Frame 0 is ``start`` and the last frame is exactly ``goal``.
+    Frame 0 is ``start`` and the last frame is exactly ``goal``.  ``bulge`` (metres) bows
+    every reference line to its own right by that much at mid-way, so dancers meeting
+    head-on (a cross-over) pass each other on the right by design rather than by dodging.
     """
     start = np.asarray(start, dtype=float).reshape(-1, 2)
     goal = np.asarray(goal, dtype=float).reshape(-1, 2)
@@ -78,7 +81,12 @@ def steer(
     self_pair[np.arange(n), np.arange(n)] = True
     t0, T = times[0], max(times[-1] - times[0], 1e-9)
     delta = goal - start
-    ref = start[None] + smoothstep((times - t0) / T)[:, None, None] * delta[None]
+    u = (times - t0) / T
+    ref = start[None] + smoothstep(u)[:, None, None] * delta[None]
+    if bulge:
+        length = np.hypot(delta[:, 0], delta[:, 1])
+        right = np.stack([delta[:, 1], -delta[:, 0]], axis=1) / np.maximum(length, 1e-9)[:, None]
+        ref = ref + (bulge * np.sin(np.pi * smoothstep(u)))[:, None, None] * right[None] * (length > 0.1)[None, :, None]
     p = start.copy()
     v = np.zeros((n, 2))
     if bounds is not None:
@@ -146,7 +154,8 @@ def steer(
         ii, jj = np.nonzero(touch)
         if len(ii):
             others = None if not m else np.nan_to_num(o_next, nan=1e6)
-            p_new = _separate(p_new, others, ii, jj, R[ii, jj], share[0, jj], bounds, pr.passes, n)
+            box = (lo, hi, confine) if bounds is not None else None
+            p_new = _separate(p_new, others, ii, jj, R[ii, jj], share[0, jj], bounds, pr.passes, n, box)
         if bounds is not None:
             p_new = np.where(confine, np.clip(p_new, lo, hi), p_new)
         v = (p_new - p) / dt
@@ -176,8 +185,14 @@ def _active(q: np.ndarray, bounds: tuple[float, float, float, float] | None) -> 
 
 
 def _separate(p: np.ndarray, others: np.ndarray | None, ii: np.ndarray, jj: np.ndarray, R: np.ndarray,
-              share: np.ndarray, bounds: tuple[float, float, float, float] | None, passes: int, n: int) -> np.ndarray:
-    """Project agent positions apart (Jacobi passes over the candidate pairs ii-jj) until no pair on stage touches."""
+              share: np.ndarray, bounds: tuple[float, float, float, float] | None, passes: int, n: int,
+              box: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Project agent positions apart (Jacobi passes over the candidate pairs ii-jj) until no pair on stage touches.
+
+    ``box`` = (lo, hi, mask): after every pass the masked dancers are put back inside
+    [lo, hi], so a dancer pushed against the edge of the stage pushes back on its neighbour
+    instead of being clipped into it afterwards.
+    """
     target = R + 2e-3  # two millimetres of slack so rounding never reads as contact
     for _ in range(passes):
         q = p if others is None else np.concatenate([p, others])
@@ -194,4 +209,6 @@ def _separate(p: np.ndarray, others: np.ndarray | None, ii: np.ndarray, jj: np.n
         ey = np.where(d > 1e-9, dy / safe, 0.0)
         push = np.where(over, (target - d) * share, 0.0) * 0.9
         p = p + np.stack([np.bincount(ii, push * ex, n), np.bincount(ii, push * ey, n)], axis=1)
+        if box is not None:
+            p = np.where(box[2], np.clip(p, box[0], box[1]), p)
     return p

@@ -170,10 +170,20 @@ def _pairs(dancers, times, positions, stage, frame_measure, radius, limits: Limi
         i, j, m, lim = dancers[iu[k]], dancers[ju[k]], int(frame_measure[f]), float(contact[k])
         out.append(Warning("collision", i, m, v, lim,
                            f"{i} and {j} collide in measure {m}: {v:.2f} m apart, closer than {lim:.2f} m"))
+    seen: dict[tuple[int, int], int] = {}
     for k, f, v, fastest in _episodes(close, d - contact, rel):
         if fastest <= limits.pass_speed or v < 0:
             continue  # standing together, or already reported as a collision
         i, j, m = dancers[iu[k]], dancers[ju[k]], int(frame_measure[f])
-        out.append(Warning("near_miss", i, m, v, limits.near_miss,
-                           f"{i} passes {j} in measure {m} with {v:.2f} m between them (under {limits.near_miss:.2f} m)"))
+        if (k, m) in seen:  # one warning per pair per measure: the closest pass
+            w = out[seen[(k, m)]]
+            if v < w.value:
+                out[seen[(k, m)]] = Warning("near_miss", i, m, v, limits.near_miss, _near_text(i, j, m, v, limits))
+            continue
+        seen[(k, m)] = len(out)
+        out.append(Warning("near_miss", i, m, v, limits.near_miss, _near_text(i, j, m, v, limits)))
     return out
+
+
+def _near_text(i: str, j: str, m: int, v: float, limits: Limits) -> str:
+    return f"{i} passes {j} in measure {m} with {v:.2f} m between them (under {limits.near_miss:.2f} m)"

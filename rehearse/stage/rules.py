@@ -70,7 +70,8 @@ def simulate(
         # Default axis: the up-down line through the group's centre, so its halves swap sides.
         cx = float(start[:, 0].mean()) if n else 0.0
         goal = mirror(start, crossing[0].axis or ((cx, 0.0), (cx, 1.0)))
-        pos = steer(start, goal, times, radius, bounds=bounds)
+        # Partners meet head-on in the middle: bow every path to its right so they pass shoulder to shoulder.
+        pos = steer(start, goal, times, radius, bounds=bounds, bulge=crossing[0].extra.get("bulge", 0.5))
         fac = _heading(pos, times, np.asarray(facing, dtype=float))
         return pos, fac
     r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
@@ -103,7 +104,7 @@ def simulate(
         v = np.where(s > max_speed, v * max_speed / np.maximum(s, 1e-12), v)
         p_new = np.clip(p + v * dt, lo, hi)
         if n > 1:
-            p_new = _separate(p_new, None, ii, jj, R[ii, jj], share, None, 40, n)
+            p_new = _separate(p_new, None, ii, jj, R[ii, jj], share, None, 40, n, (lo, hi, np.ones((n, 1), bool)))
             p_new = np.clip(p_new, lo, hi)
         v = (p_new - p) / dt
         p = p_new
