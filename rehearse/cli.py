@@ -17,6 +17,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "timeline": ("rehearse.commands.timeline", "a song's measures, tempo and markers (table, --json, --plot); 'timeline edit'"),
     "click": ("rehearse.commands.click", "write a click track (MIDI or WAV) for a song or a tempo"),
     "show": ("rehearse.commands.show", "create ('show new') and validate ('show check') show documents"),
+    "bvh": ("rehearse.commands.bvh", "BVH motion capture: 'bvh info', 'bvh fk' joint positions, 'bvh convert'"),
+    "library": ("rehearse.commands.library", "the step library: init, import takes cut into measures, list, annotate"),
     "plan": ("rehearse.commands.plan", "group motion: every dancer at every measure, with feasibility warnings"),
     "storyboard": ("rehearse.commands.storyboard", "storyboard pages and spike sheets (PDF or PNG) of the plan"),
     "preview": ("rehearse.commands.preview", "the 2D plan animated as a video (MP4)"),

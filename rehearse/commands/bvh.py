@@ -1,0 +1,148 @@
+"""Inspect and convert BVH motion capture.
+
+  rehearse bvh info FILE [--json]                 skeleton, frames, rate, rotation orders, height, up axis
+  rehearse bvh fk FILE --frames 0,10,100 [--json] world joint positions in the file's units
+  rehearse bvh convert IN OUT [--fps N] [--scale S|auto] [--precision P]
+
+JSON contracts (stable):
+  info: {"roots": [str], "joints": int (End Sites not counted), "end_sites": int, "channels": int,
+         "frames": int, "frame_time": float, "rotation_orders": {joint: "ZXY", ...}, "height": float,
+         "up_axis": "x"|"y"|"z"}  (height in the file's units)
+  fk:   {"joints": [names in file order], "frames": {"0": [[x, y, z], ...], ...}}
+
+A bad file is reported as FILE:LINE:COLUMN: what was expected.  --lenient keeps
+the complete frames when 'Frames:' disagrees with the data, with a warning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..errors import RehearseError
+
+
+class BVHCommandError(RehearseError, ValueError):
+    """A bad request to `rehearse bvh` (frames out of range, bad --scale...)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="info|fk|convert")
+    info = sub.add_parser("info", help="what a BVH file holds")
+    info.add_argument("file", metavar="FILE")
+    info.add_argument("--json", action="store_true", help="one JSON object (contract above)")
+    info.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    fk = sub.add_parser("fk", help="world joint positions at some frames")
+    fk.add_argument("file", metavar="FILE")
+    fk.add_argument("--frames", required=True, metavar="0,10,100", help="frame indices (0-based), comma separated")
+    fk.add_argument("--json", action="store_true", help="one JSON object (contract above)")
+    fk.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    conv = sub.add_parser("convert", help="write a BVH again: other frame rate, units or precision")
+    conv.add_argument("input", metavar="IN")
+    conv.add_argument("output", metavar="OUT")
+    conv.add_argument("--fps", type=float, help="resample to this frame rate (slerp of rotations)")
+    conv.add_argument("--scale", metavar="S|auto",
+                      help="multiply lengths by S; 'auto' converts to metres from the estimated height")
+    conv.add_argument("--precision", type=int, metavar="P",
+                      help="decimals to write (default: shortest exact form, bit-identical on reading)")
+    conv.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+
+
+def _read(args: argparse.Namespace, path: str):
+    from ..motion.bvh import read_bvh
+
+    m = read_bvh(path, lenient=args.lenient)
+    for w in m.warnings:
+        print(f"rehearse bvh: warning: {w}", file=sys.stderr)
+    return m
+
+
+def info_dict(motion) -> dict:
+    """The `bvh info --json` object for a Motion."""
+    from ..motion.kinematics import skeleton_height, up_axis
+
+    sk = motion.skeleton
+    axis, _ = up_axis(motion)
+    return {
+        "roots": [sk.names[r] for r in sk.roots],
+        "joints": sk.joint_count,
+        "end_sites": len(sk.end_sites),
+        "channels": sk.channel_count,
+        "frames": motion.frame_count,
+        "frame_time": motion.frame_time,
+        "rotation_orders": {sk.names[j]: sk.rotation_order(j) for j in range(sk.joint_count) if sk.rotation_order(j)},
+        "height": skeleton_height(motion),
+        "up_axis": "xyz"[axis],
+    }
+
+
+def _frames(text: str, count: int) -> list[int]:
+    try:
+        frames = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise BVHCommandError(f"--frames takes comma-separated frame numbers, got {text!r}") from None
+    bad = [f for f in frames if not 0 <= f < count]
+    if bad or not frames:
+        shown = ", ".join(map(str, bad)) if bad else repr(text)
+        raise BVHCommandError(f"frame(s) {shown} outside 0..{count - 1}")
+    return frames
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "info":
+        m = _read(args, args.file)
+        d = info_dict(m)
+        if args.json:
+            print(json.dumps(d))
+            return 0
+        orders = sorted(set(d["rotation_orders"].values()))
+        print(f"{args.file}")
+        print(f"  roots       {', '.join(d['roots'])}")
+        print(f"  joints      {d['joints']} (+ {d['end_sites']} End Sites), {d['channels']} channels")
+        print(f"  frames      {d['frames']} at {d['frame_time']!r} s = {m.fps:.6g} fps, {m.duration_s:.3f} s")
+        print(f"  rotations   {', '.join(orders) or 'none'}")
+        print(f"  height      {d['height']:.4g} file units, up axis {d['up_axis']}")
+        return 0
+    if args.action == "fk":
+        from ..motion.kinematics import forward_kinematics
+
+        m = _read(args, args.file)
+        frames = _frames(args.frames, m.frame_count)
+        pos = forward_kinematics(m, frames).positions
+        names = list(m.skeleton.names)
+        if args.json:
+            print(json.dumps({"joints": names, "frames": {str(f): pos[i].tolist() for i, f in enumerate(frames)}}))
+            return 0
+        width = max(len(n) for n in names)
+        for i, f in enumerate(frames):
+            print(f"frame {f}")
+            for n, p in zip(names, pos[i], strict=True):
+                print(f"  {n:<{width}}  {p[0]:12.6g} {p[1]:12.6g} {p[2]:12.6g}")
+        return 0
+    # convert
+    from ..motion.bvh import write_bvh
+    from ..motion.kinematics import metres_per_unit, skeleton_height
+    from ..motion.resample import resample
+
+    m = _read(args, args.input)
+    if args.scale is not None:
+        if args.scale == "auto":
+            factor = metres_per_unit(skeleton_height(m))
+        else:
+            try:
+                factor = float(args.scale)
+            except ValueError:
+                raise BVHCommandError(f"--scale takes a number or 'auto', got {args.scale!r}") from None
+            if not factor > 0:
+                raise BVHCommandError(f"--scale must be positive, got {args.scale}")
+        m = m.scaled(factor)
+    if args.fps is not None:
+        if not args.fps > 0:
+            raise BVHCommandError(f"--fps must be positive, got {args.fps}")
+        m = resample(m, args.fps)
+    if args.precision is not None and not 0 <= args.precision <= 17:
+        raise BVHCommandError(f"--precision takes 0..17 decimals, got {args.precision}")
+    write_bvh(m, args.output, args.precision)
+    print(f"wrote {args.output}: {m.frame_count} frames at {m.fps:.6g} fps")
+    return 0

@@ -1,0 +1,194 @@
+"""The step library: whole-measure BVH clips with a catalogue of their steps and variations.
+
+  rehearse library init DIR [--fps N] [--scale S]
+  rehearse library import DIR TAKE.bvh (--song SONG.mid --offset S | --bpm N --meter A/B --offset S |
+                                        --detect-beat [--bpm N] [--meter A/B] [--offset S])
+                                       [--annotate "1-2=step:pas de bourree,foot:L,start:plie,end:sous-sus; 3-4=..."]
+  rehearse library list DIR [--step NAME] [--json]
+  rehearse library show DIR CLIP [--json]
+  rehearse library annotate DIR CLIP --step NAME [--style S] [--foot L|R] [--start-pose P] [--end-pose P]
+  rehearse library remove DIR CLIP
+  rehearse library rebuild DIR          recompute the derived locomotion cache from the clip files
+
+--offset S is where the take's first frame lies on the song's clock, in seconds
+(with --bpm the clock's first downbeat is at 0 s, so a take whose first downbeat
+comes 0.8 s in is --offset -0.8).  --detect-beat estimates tempo and phase from
+the motion (printing its confidence); --bpm or --offset given with it fix that part.
+Annotated spans use the song's measure numbers, from 1; without --annotate every
+whole measure becomes a one-measure clip.  One library holds one skeleton: a take
+with another is refused, naming the joints that differ.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from ..errors import RehearseError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="init|import|list|show|annotate|remove|rebuild")
+    p = sub.add_parser("init", help="make a new, empty library folder")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--fps", type=float, help="the library's frame rate (default: the first take's)")
+    p.add_argument("--scale", type=float, metavar="S", help="metres per file unit (default: guessed from body height)")
+
+    p = sub.add_parser("import", help="cut a take into whole-measure clips and catalogue them")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("take", metavar="TAKE.bvh")
+    p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file)")
+    p.add_argument("--bpm", type=float, help="tempo in quarter notes per minute (no song file)")
+    p.add_argument("--meter", metavar="A/B", help="meter, e.g. 4/4 (with --bpm or --detect-beat; default 4/4)")
+    p.add_argument("--offset", type=float, metavar="S", help="the take's first frame on the song's clock, seconds")
+    p.add_argument("--detect-beat", action="store_true", help="estimate tempo and phase from the motion")
+    p.add_argument("--annotate", metavar="SPANS", help='e.g. "1-2=step:pas de bourree,foot:L; 3-4=step:..."')
+    p.add_argument("--name", help="the take's name in the library (default: the file name)")
+    p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    p.add_argument("--json", action="store_true", help="print the new clips as JSON")
+
+    p = sub.add_parser("list", help="the clips in a library")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--step", help="only clips of this step")
+    p.add_argument("--json", action="store_true", help="a JSON list of clips")
+
+    p = sub.add_parser("show", help="one clip: annotation, source, locomotion per measure")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("clip", metavar="CLIP")
+    p.add_argument("--json", action="store_true", help="the clip as JSON")
+
+    p = sub.add_parser("annotate", help="set a clip's step and variations")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("clip", metavar="CLIP")
+    p.add_argument("--step", required=True, help="the step's name")
+    p.add_argument("--style", help="style variation")
+    p.add_argument("--foot", help="lead foot, L or R")
+    p.add_argument("--start-pose", help="pose the step starts from")
+    p.add_argument("--end-pose", help="pose the step ends in")
+
+    p = sub.add_parser("remove", help="remove a clip (its file too)")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("clip", metavar="CLIP")
+
+    p = sub.add_parser("rebuild", help="recompute derived caches (locomotion) from the clip files")
+    p.add_argument("dir", metavar="DIR")
+
+
+class LibraryCommandError(RehearseError, ValueError):
+    """Options of `rehearse library` that do not fit together."""
+
+
+def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
+    """TempoMap, take start on its clock, and a record of how the timing was given."""
+    from ..music.timeline import TempoMap, parse_meter
+
+    given = [bool(args.song), args.bpm is not None and not args.detect_beat, args.detect_beat]
+    if sum(given) != 1:
+        raise LibraryCommandError("give exactly one of --song SONG --offset S, --bpm N --meter A/B --offset S, "
+                                  "or --detect-beat")
+    meter = parse_meter(args.meter) if args.meter else None
+    if args.song:
+        from ..music.song import load_song_map
+
+        if args.offset is None:
+            raise LibraryCommandError("--song needs --offset S: where the take starts on the song's clock")
+        tm = load_song_map(args.song, meter, ())
+        return tm, args.offset, {"song": args.song, "offset_s": args.offset}
+    meter = meter or (4, 4)
+    if not args.detect_beat:
+        if args.offset is None:
+            raise LibraryCommandError("--bpm needs --offset S: where the take starts on the click's clock")
+        start = args.offset
+        bpm = args.bpm
+        clock = {"bpm": bpm, "meter": f"{meter[0]}/{meter[1]}", "offset_s": start}
+    else:
+        from ..motion.kinematic_beats import estimate_beats
+
+        pulse_bpm = None if args.bpm is None else args.bpm * meter[1] / 4
+        first = None if args.offset is None else -args.offset
+        est = estimate_beats(motion, bpm=pulse_bpm, first_beat_s=first)
+        bpm = est.bpm * 4 / meter[1]  # the pulse is the meter's beat unit; TempoMap counts quarters
+        start = -est.first_beat_s
+        print(f"detected beat: {est.bpm:.2f} beats per minute, first beat {est.first_beat_s:.3f} s into the take, "
+              f"confidence {est.confidence:.2f}", file=sys.stderr)
+        clock = {"detected": True, "bpm": bpm, "meter": f"{meter[0]}/{meter[1]}", "offset_s": start,
+                 "confidence": est.confidence}
+    measure_s = 240.0 / bpm * meter[0] / meter[1]
+    measures = max(1, math.ceil((motion.duration_s + abs(start)) / measure_s) + 1)
+    return TempoMap.constant(bpm, meter, measures, 0.0, source=f"--bpm {bpm:g}"), start, clock
+
+
+def _clip_line(c) -> str:
+    loco = " ".join(f"{m.forward_m:+.2f}/{m.left_m:+.2f}m {m.turn_deg:+.0f}°" for m in c.locomotion)
+    ann = ", ".join(f"{k}={v}" for k, v in (("step", c.step), ("style", c.style), ("foot", c.foot),
+                                             ("start", c.start_pose), ("end", c.end_pose)) if v)
+    span = f"{c.first_measure}" + (f"-{c.last_measure}" if c.last_measure != c.first_measure else "")
+    return f"{c.id}  measures {span}  {c.frames} frames  {ann or '(not annotated)'}  [{loco}]"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..library import StepLibrary, parse_annotations
+
+    if args.action == "init":
+        StepLibrary.create(args.dir, fps=args.fps, scale=args.scale).close()
+        print(f"made an empty step library in {args.dir}")
+        return 0
+    with StepLibrary.open(args.dir) as lib:
+        if args.action == "import":
+            from ..motion.bvh import read_bvh
+
+            motion = read_bvh(args.take, lenient=args.lenient)
+            for w in motion.warnings:
+                print(f"rehearse library: warning: {w}", file=sys.stderr)
+            tm, start, clock = _clock(args, motion)
+            annotations = parse_annotations(args.annotate) if args.annotate else None
+            from pathlib import Path
+
+            clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
+                                    clock=clock)
+            if args.json:
+                print(json.dumps([c.to_json() for c in clips]))
+            else:
+                print(f"imported {len(clips)} clip(s) from {args.take}:")
+                for c in clips:
+                    print("  " + _clip_line(c))
+            return 0
+        if args.action == "list":
+            clips = lib.clips(args.step)
+            if args.json:
+                print(json.dumps([c.to_json() for c in clips]))
+            else:
+                for c in clips:
+                    print(_clip_line(c))
+                if not clips:
+                    print("(no clips)")
+            return 0
+        if args.action == "show":
+            c = lib.clip(args.clip)
+            take = lib.conn.execute("SELECT * FROM takes WHERE name=?", (c.take,)).fetchone()
+            d = c.to_json()
+            d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
+                           "clock": json.loads(take["clock"])}
+            if args.json:
+                print(json.dumps(d))
+                return 0
+            print(_clip_line(c))
+            print(f"  from {take['source']} frames {c.frame_start}-{c.frame_stop} at {1 / c.frame_time:.6g} fps")
+            for m in c.locomotion:
+                print(f"  measure {c.first_measure + m.measure}: forward {m.forward_m:+.3f} m, "
+                      f"left {m.left_m:+.3f} m, turn {m.turn_deg:+.1f}°")
+            return 0
+        if args.action == "annotate":
+            c = lib.annotate(args.clip, step=args.step, style=args.style, foot=args.foot,
+                             start_pose=args.start_pose, end_pose=args.end_pose)
+            print(_clip_line(c))
+            return 0
+        if args.action == "remove":
+            lib.remove(args.clip)
+            print(f"removed {args.clip}")
+            return 0
+        n = lib.rebuild()
+        print(f"rebuilt locomotion for {n} clip(s)")
+        return 0

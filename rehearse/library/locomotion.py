@@ -1,0 +1,70 @@
+"""Locomotion of a clip, per measure: how far the root travels and turns, in the dancer's own facing frame.
+
+Facing is the horizontal direction the pelvis points: ``left x up`` where "left"
+is the left thigh minus the right one (so it is independent of how the rig
+oriented its root).  For measure k the displacement between its start and end
+boundary is expressed in the facing frame at its start: ``forward`` along the
+facing, ``left`` to the dancer's left; ``turn`` is the change of facing in degrees,
+counter-clockwise seen from above, unwrapped so a pirouette counts 360.
+Lengths are in metres (file units x ``metres_per_unit``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..motion.contacts import find_feet
+from ..motion.kinematics import forward_kinematics, up_axis
+from ..motion.skeleton import Motion
+
+
+@dataclass(frozen=True)
+class MeasureLocomotion:
+    """One measure's root motion: ``forward_m``/``left_m`` in metres, ``turn_deg`` counter-clockwise."""
+
+    measure: int  # 0-based within the clip
+    forward_m: float
+    left_m: float
+    turn_deg: float
+
+
+def facing_angles(motion: Motion) -> tuple[np.ndarray, np.ndarray, int]:
+    """Per frame: the root's ground-plane position (F x 2), the unwrapped facing angle (radians), and the up axis.
+
+    Ground coordinates are the two non-up axes in cyclic order after up (so for
+    y-up: (z, x)), which makes counter-clockwise-from-above positive.
+    """
+    axis, sign = up_axis(motion)
+    pose = forward_kinematics(motion)
+    sk = motion.skeleton
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    up = np.zeros(3)
+    up[axis] = sign
+    try:
+        feet = find_feet(sk)
+        side = pose.positions[:, feet.hips["L"]] - pose.positions[:, feet.hips["R"]]
+        fwd = np.cross(side, up)
+    except ValueError:  # no legs (a test rig): the root's own z axis is its facing
+        fwd = forward_kinematics(motion, rotations=True).rotations[:, sk.roots[0], :, 2]
+    ang = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
+    root = pose.positions[:, sk.roots[0]]
+    return np.stack([root[:, a], root[:, b]], axis=1), ang, axis
+
+
+def measure_locomotion(motion: Motion, boundaries: np.ndarray, metres_per_unit: float = 1.0) -> list[MeasureLocomotion]:
+    """Locomotion for each measure between consecutive fractional frame ``boundaries`` of the clip."""
+    ground, ang, _ = facing_angles(motion)
+    frames = np.arange(motion.frame_count, dtype=np.float64)
+    b = np.clip(np.asarray(boundaries, dtype=np.float64), 0, motion.frame_count - 1)
+    gx = np.interp(b, frames, ground[:, 0])
+    gy = np.interp(b, frames, ground[:, 1])
+    th = np.interp(b, frames, ang)
+    out = []
+    for k in range(len(b) - 1):
+        d = np.array([gx[k + 1] - gx[k], gy[k + 1] - gy[k]]) * metres_per_unit
+        f = np.array([np.cos(th[k]), np.sin(th[k])])
+        left = np.array([-f[1], f[0]])
+        out.append(MeasureLocomotion(k, float(d @ f), float(d @ left), float(np.degrees(th[k + 1] - th[k]))))
+    return out

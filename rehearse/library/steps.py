@@ -1,0 +1,395 @@
+"""The step library: a folder of BVH clips and a SQLite catalogue of their annotations.
+
+Layout of a library folder::
+
+    DIR/catalogue.sqlite   the catalogue (WAL mode)
+    DIR/clips/<clip>.bvh   one BVH per clip, whole measures of one take
+
+One library holds one skeleton (names, parents, channel layout): clips of one
+library can be blended and joined channel by channel.  Takes at another frame
+rate are resampled to the library's rate on import.  The locomotion table is a
+derived cache: :meth:`StepLibrary.rebuild` recomputes it from the clip files.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import re
+import sqlite3
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..motion.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
+from ..motion.kinematics import metres_per_unit, skeleton_height
+from ..motion.resample import resample
+from ..motion.segmentation import cut_measures
+from ..motion.skeleton import Motion, Skeleton
+from ..music.timeline import TempoMap
+from .annotations import Annotation, check_foot
+from .locomotion import MeasureLocomotion, measure_locomotion
+
+SCHEMA_VERSION = 1
+CATALOGUE = "catalogue.sqlite"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS takes (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    source TEXT NOT NULL,
+    sha256 TEXT NOT NULL,
+    frame_time REAL NOT NULL,
+    frames INTEGER NOT NULL,
+    start_s REAL NOT NULL,
+    clock TEXT NOT NULL,
+    imported_at TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS clips (
+    id TEXT PRIMARY KEY,
+    take_id INTEGER NOT NULL REFERENCES takes(id),
+    first_measure INTEGER NOT NULL,
+    last_measure INTEGER NOT NULL,
+    frame_start INTEGER NOT NULL,
+    frame_stop INTEGER NOT NULL,
+    boundaries TEXT NOT NULL,
+    frame_time REAL NOT NULL,
+    frames INTEGER NOT NULL,
+    file TEXT NOT NULL,
+    step TEXT,
+    style TEXT,
+    foot TEXT CHECK (foot IN ('L', 'R') OR foot IS NULL),
+    start_pose TEXT,
+    end_pose TEXT
+);
+CREATE TABLE IF NOT EXISTS locomotion (
+    clip_id TEXT NOT NULL REFERENCES clips(id) ON DELETE CASCADE,
+    measure INTEGER NOT NULL,
+    forward_m REAL NOT NULL,
+    left_m REAL NOT NULL,
+    turn_deg REAL NOT NULL,
+    PRIMARY KEY (clip_id, measure)
+);
+CREATE INDEX IF NOT EXISTS clips_step ON clips(step);
+"""
+
+
+class LibraryError(RehearseError, ValueError):
+    """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
+
+
+@dataclass(frozen=True)
+class Clip:
+    """One catalogue entry.  ``boundaries`` are the fractional frames of each measure boundary in the clip."""
+
+    id: str
+    take: str
+    first_measure: int
+    last_measure: int
+    frame_start: int
+    frame_stop: int
+    frame_time: float
+    frames: int
+    file: str
+    step: str | None = None
+    style: str | None = None
+    foot: str | None = None
+    start_pose: str | None = None
+    end_pose: str | None = None
+    boundaries: list[float] = field(default_factory=list)
+    locomotion: list[MeasureLocomotion] = field(default_factory=list)
+
+    @property
+    def measure_count(self) -> int:
+        """How many measures the clip spans."""
+        return self.last_measure - self.first_measure + 1
+
+    def to_json(self) -> dict:
+        """Plain data for ``--json``."""
+        d = asdict(self)
+        d["measures"] = self.measure_count
+        d["fps"] = 1.0 / self.frame_time
+        return d
+
+
+def _safe_name(text: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")
+    return name or "take"
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+class StepLibrary:
+    """An open library folder.  Use :meth:`create` or :meth:`open`; close with :meth:`close` (or ``with``)."""
+
+    def __init__(self, root: Path, conn: sqlite3.Connection) -> None:
+        self.root = root
+        self.conn = conn
+
+    # -- opening ---------------------------------------------------------------------
+
+    @staticmethod
+    def _connect(path: Path) -> sqlite3.Connection:
+        conn = sqlite3.connect(str(path), timeout=10.0)
+        conn.row_factory = sqlite3.Row
+        conn.execute("PRAGMA foreign_keys = ON")
+        conn.execute("PRAGMA journal_mode = WAL")  # readers (GUI, synthesis) never block an import
+        return conn
+
+    @classmethod
+    def create(cls, root: str | Path, *, fps: float | None = None, scale: float | None = None) -> StepLibrary:
+        """Make ``root`` a new, empty library.  ``fps``: the library's frame rate (default: the first take's);
+        ``scale``: metres per file unit (default: guessed from the first take's height)."""
+        root = Path(root)
+        if (root / CATALOGUE).exists():
+            raise LibraryError(f"{root} is already a step library")
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "clips").mkdir(exist_ok=True)
+        conn = cls._connect(root / CATALOGUE)
+        with conn:
+            conn.executescript(_SCHEMA)
+            conn.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+            if fps is not None:
+                conn.execute("INSERT INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
+            if scale is not None:
+                conn.execute("INSERT INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
+        return cls(root, conn)
+
+    @classmethod
+    def open(cls, root: str | Path) -> StepLibrary:
+        """Open an existing library folder (LibraryError if it is not one)."""
+        root = Path(root)
+        if not (root / CATALOGUE).is_file():
+            raise LibraryError(f"{root} is not a step library (no {CATALOGUE}); make one with `rehearse library init`")
+        conn = cls._connect(root / CATALOGUE)
+        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if version is None or int(version[0]) > SCHEMA_VERSION:
+            raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
+        return cls(root, conn)
+
+    def close(self) -> None:
+        """Close the catalogue."""
+        self.conn.close()
+
+    def __enter__(self) -> StepLibrary:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- library-wide facts ----------------------------------------------------------
+
+    def _meta(self, key: str) -> str | None:
+        row = self.conn.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    @property
+    def skeleton(self) -> Skeleton | None:
+        """The library's skeleton (None until the first take is imported)."""
+        text = self._meta("skeleton")
+        return None if text is None else parse_bvh(text, f"{self.root}/{CATALOGUE}:skeleton").skeleton
+
+    @property
+    def fps(self) -> float | None:
+        """The library's frame rate (None until set or the first import)."""
+        v = self._meta("fps")
+        return None if v is None else float(v)
+
+    @property
+    def metres_per_unit(self) -> float | None:
+        """Metres per file unit used for locomotion."""
+        v = self._meta("metres_per_unit")
+        return None if v is None else float(v)
+
+    # -- import ----------------------------------------------------------------------
+
+    def check_skeleton(self, skeleton: Skeleton, source: str = "the take") -> None:
+        """LibraryError naming the differing joints if ``skeleton`` is not the library's."""
+        mine = self.skeleton
+        if mine is None:
+            return
+        diffs = mine.topology_differences(skeleton)
+        if not diffs:
+            return
+        only_lib = [d for d in diffs if d.endswith("(only in the library)")]
+        only_new = [d for d in diffs if d.endswith("(only in the new take)")]
+        other = [d for d in diffs if d not in only_lib and d not in only_new]
+        if len(only_lib) + len(only_new) > 8:  # a whole other rig: list a few names of each side
+
+            def few(items: list[str]) -> str:
+                names = [d.rsplit(" (", 1)[0] for d in items]
+                return ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+
+            parts = [f"only in the library: {few(only_lib)}" if only_lib else "",
+                     f"only in the new take: {few(only_new)}" if only_new else "", "; ".join(other[:4])]
+            shown = "; ".join(p for p in parts if p)
+        else:
+            shown = "; ".join(diffs[:8]) + (f"; and {len(diffs) - 8} more" if len(diffs) > 8 else "")
+        raise LibraryError(f"{source} has another skeleton than the library {self.root}: {shown}")
+
+    def import_take(
+        self,
+        take: str | Path | Motion,
+        tempo_map: TempoMap,
+        take_start_s: float,
+        annotations: Sequence[Annotation] | None = None,
+        *,
+        name: str | None = None,
+        clock: dict | None = None,
+    ) -> list[Clip]:
+        """Cut a take into whole-measure clips and catalogue them; returns the new clips.
+
+        ``take_start_s`` is the take's first frame on the song's clock.  With
+        ``annotations``, each annotated span becomes one clip carrying its fields;
+        without, every whole measure becomes a one-measure clip.  ``clock`` records
+        how the timing was given (song file, bpm, detected beat) for provenance.
+        """
+        if isinstance(take, Motion):
+            motion, source = take, take.source or "<motion>"
+            digest = hashlib.sha256(format_bvh(take).encode()).hexdigest()
+        else:
+            source = str(take)
+            digest = hashlib.sha256(Path(take).read_bytes()).hexdigest()
+            motion = read_bvh(take)
+        self.check_skeleton(motion.skeleton, source)
+        take_name = _safe_name(name or Path(source).stem)
+        if self.conn.execute("SELECT 1 FROM takes WHERE name=?", (take_name,)).fetchone():
+            raise LibraryError(f"a take named {take_name!r} is already in {self.root}; pass another name (--name)")
+        fps = self.fps or motion.fps
+        if abs(motion.fps - fps) > 1e-9 * fps:
+            motion = resample(motion, fps)
+        scale = self.metres_per_unit or metres_per_unit(skeleton_height(motion))
+        spans = None if not annotations else [(a.first, a.last) for a in annotations]
+        cuts = cut_measures(motion, tempo_map, take_start_s, spans)
+        fields = [a.fields for a in annotations] if annotations else [{} for _ in cuts]
+        written: list[Path] = []
+        clips: list[Clip] = []
+        try:
+            with self.conn:
+                if self.skeleton is None:
+                    empty = Motion(motion.skeleton, motion.frame_time, np.zeros((0, motion.skeleton.channel_count)))
+                    self.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
+                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
+                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(scale),))
+                cur = self.conn.execute(
+                    "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (take_name, source, digest, motion.frame_time, motion.frame_count, take_start_s,
+                     json.dumps(clock or {}), _now()),
+                )
+                take_id = cur.lastrowid
+                for cut, f in zip(cuts, fields, strict=True):
+                    span = f"m{cut.first:03d}" + (f"-{cut.last:03d}" if cut.last != cut.first else "")
+                    clip_id = f"{take_name}.{span}"
+                    rel = f"clips/{clip_id}.bvh"
+                    write_bvh(cut.motion, self.root / rel)
+                    written.append(self.root / rel)
+                    clip = Clip(clip_id, take_name, cut.first, cut.last, cut.frame_start, cut.frame_stop,
+                                cut.motion.frame_time, cut.motion.frame_count, rel,
+                                f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
+                                f.get("start_pose") or None, f.get("end_pose") or None,
+                                [float(x) for x in cut.boundaries],
+                                measure_locomotion(cut.motion, cut.boundaries, scale))
+                    self._insert_clip(take_id, clip)
+                    clips.append(clip)
+        except sqlite3.IntegrityError as exc:
+            for p in written:
+                p.unlink(missing_ok=True)
+            raise LibraryError(f"cannot import {source}: {exc}") from None
+        except BaseException:
+            for p in written:
+                p.unlink(missing_ok=True)
+            raise
+        return clips
+
+    def _insert_clip(self, take_id: int, c: Clip) -> None:
+        self.conn.execute(
+            "INSERT INTO clips (id, take_id, first_measure, last_measure, frame_start, frame_stop, boundaries, "
+            "frame_time, frames, file, step, style, foot, start_pose, end_pose) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (c.id, take_id, c.first_measure, c.last_measure, c.frame_start, c.frame_stop, json.dumps(c.boundaries),
+             c.frame_time, c.frames, c.file, c.step, c.style, c.foot, c.start_pose, c.end_pose),
+        )
+        self._write_locomotion(c.id, c.locomotion)
+
+    def _write_locomotion(self, clip_id: str, loco: Sequence[MeasureLocomotion]) -> None:
+        self.conn.execute("DELETE FROM locomotion WHERE clip_id=?", (clip_id,))
+        self.conn.executemany(
+            "INSERT INTO locomotion VALUES (?, ?, ?, ?, ?)",
+            [(clip_id, m.measure, m.forward_m, m.left_m, m.turn_deg) for m in loco],
+        )
+
+    # -- queries and edits -----------------------------------------------------------
+
+    def _clip_from_row(self, row: sqlite3.Row) -> Clip:
+        loco = [MeasureLocomotion(r["measure"], r["forward_m"], r["left_m"], r["turn_deg"])
+                for r in self.conn.execute("SELECT * FROM locomotion WHERE clip_id=? ORDER BY measure", (row["id"],))]
+        return Clip(row["id"], row["take"], row["first_measure"], row["last_measure"], row["frame_start"],
+                    row["frame_stop"], row["frame_time"], row["frames"], row["file"], row["step"], row["style"],
+                    row["foot"], row["start_pose"], row["end_pose"], json.loads(row["boundaries"]), loco)
+
+    _SELECT = "SELECT clips.*, takes.name AS take FROM clips JOIN takes ON takes.id = clips.take_id"
+
+    def clips(self, step: str | None = None) -> list[Clip]:
+        """All clips (of one ``step`` if given), ordered by take and measure."""
+        sql, args = self._SELECT, ()
+        if step is not None:
+            sql, args = sql + " WHERE clips.step = ?", (step,)
+        rows = self.conn.execute(sql + " ORDER BY takes.id, clips.first_measure", args).fetchall()
+        return [self._clip_from_row(r) for r in rows]
+
+    def clip(self, clip_id: str) -> Clip:
+        """One clip by id (LibraryError naming near matches if unknown)."""
+        row = self.conn.execute(self._SELECT + " WHERE clips.id = ?", (clip_id,)).fetchone()
+        if row is None:
+            import difflib
+
+            ids = [r[0] for r in self.conn.execute("SELECT id FROM clips")]
+            near = difflib.get_close_matches(clip_id, ids, n=3)
+            hint = f" (did you mean {', '.join(near)}?)" if near else ""
+            raise LibraryError(f"no clip {clip_id!r} in {self.root}{hint}")
+        return self._clip_from_row(row)
+
+    def motion(self, clip_id: str) -> Motion:
+        """The clip's motion, read from its BVH file."""
+        return read_bvh(self.root / self.clip(clip_id).file)
+
+    def annotate(self, clip_id: str, **fields: str | None) -> Clip:
+        """Set annotation fields (step, style, foot, start_pose, end_pose) of a clip; None leaves one unchanged."""
+        allowed = {"step", "style", "foot", "start_pose", "end_pose"}
+        bad = set(fields) - allowed
+        if bad:
+            raise LibraryError(f"unknown annotation field(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(allowed))}")
+        self.clip(clip_id)
+        changes = {k: v for k, v in fields.items() if v is not None}
+        if "foot" in changes:
+            changes["foot"] = check_foot(changes["foot"])
+        if changes:
+            with self.conn:
+                sets = ", ".join(f"{k} = ?" for k in changes)
+                self.conn.execute(f"UPDATE clips SET {sets} WHERE id = ?", (*changes.values(), clip_id))
+        return self.clip(clip_id)
+
+    def remove(self, clip_id: str) -> None:
+        """Remove a clip from the catalogue and delete its file."""
+        clip = self.clip(clip_id)
+        with self.conn:
+            self.conn.execute("DELETE FROM clips WHERE id = ?", (clip_id,))
+        (self.root / clip.file).unlink(missing_ok=True)
+
+    def rebuild(self) -> int:
+        """Recompute the derived locomotion cache from the clip files; returns the number of clips done."""
+        scale = self.metres_per_unit or 1.0
+        clips = self.clips()
+        with self.conn:
+            for c in clips:
+                m = read_bvh(self.root / c.file)
+                self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale))
+        return len(clips)
