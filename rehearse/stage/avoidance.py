@@ -193,21 +193,24 @@ def _separate(p: np.ndarray, others: np.ndarray | None, ii: np.ndarray, jj: np.n
     [lo, hi], so a dancer pushed against the edge of the stage pushes back on its neighbour
     instead of being clipped into it afterwards.
     """
-    target = R + 2e-3  # two millimetres of slack so rounding never reads as contact
+    check = R + 1e-3  # contact: closer than the two radii plus a millimetre of rounding
+    target = R + 3e-3  # pushed a little past it, so one pass usually settles a pair
+    q0 = p if others is None else np.concatenate([p, others])
+    active = _active(q0, bounds)  # who is on stage does not change within one frame's passes
+    pair_on = active[ii] & active[jj]
     for _ in range(passes):
         q = p if others is None else np.concatenate([p, others])
-        active = _active(q, bounds)
         dx = p[ii, 0] - q[jj, 0]
         dy = p[ii, 1] - q[jj, 1]
         d = np.sqrt(dx * dx + dy * dy)
-        over = (d < target) & active[ii] & active[jj]
+        over = (d < check) & pair_on
         if not over.any():
             break
         # Coincident dancers: separate along x by index so the push is deterministic.
         safe = np.where(d > 1e-9, d, 1.0)
         ex = np.where(d > 1e-9, dx / safe, np.where(ii > jj, 1.0, -1.0))
         ey = np.where(d > 1e-9, dy / safe, 0.0)
-        push = np.where(over, (target - d) * share, 0.0) * 0.9
+        push = np.where(over, (target - d) * share, 0.0)
         p = p + np.stack([np.bincount(ii, push * ex, n), np.bincount(ii, push * ey, n)], axis=1)
         if box is not None:
             p = np.where(box[2], np.clip(p, box[0], box[1]), p)

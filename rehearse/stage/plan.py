@@ -189,6 +189,7 @@ class _Context:
         st = show.stage
         self.bounds = (-st.width / 2, st.width / 2, 0.0, st.depth)
         self.wings = list(st.wings)
+        self._marks: dict[tuple[str, int], Any] = {}
 
     # -- reading the composed state -------------------------------------------------------
 
@@ -252,6 +253,13 @@ class _Context:
             raise StageError(f"{s.label}: unknown formation {name!r} (formations: {known})")
         return self.formations[name]
 
+    def _layout(self, name: str, count: int, s: Segment, where: str):
+        """Marks of a formation for ``count`` dancers; repeated formations are laid out once."""
+        key = (name, count)
+        if key not in self._marks:
+            self._marks[key] = layout(self._formation(name, s), count, float(self.radius.max()), where)
+        return self._marks[key]
+
     def _need_positions(self, p0: np.ndarray, members: list[str], s: Segment) -> None:
         missing = [m for m, p in zip(members, p0, strict=True) if not np.isfinite(p).all()]
         if missing:
@@ -271,7 +279,7 @@ class _Context:
     def _fixed(self, s: Segment, members: list[str], p0: np.ndarray, F: int, where: str):
         from scipy.optimize import linear_sum_assignment
 
-        marks = layout(self._formation(s.formation or "", s), len(members), float(self.radius.max()), where)
+        marks = self._layout(s.formation or "", len(members), s, where)
         placed = np.isfinite(p0).all(axis=1) & on_stage(np.nan_to_num(p0, nan=-1e6), *self._wd())
         goal = np.empty(len(members), dtype=int)
         free = list(range(len(members)))
@@ -349,7 +357,6 @@ class _Context:
         exits = self._expand(s.exits, s, "exits") & set(members)
         stay = [i for i, m in enumerate(members) if m not in exits]
         leave = [i for i, m in enumerate(members) if m in exits]
-        rad = float(self.radius.max())
         # Target marks, with sub-formation restrictions.
         parts: list[tuple[list[int], Any]] = []
         covered: set[int] = set()
@@ -360,7 +367,7 @@ class _Context:
                 gm = self._expand((g,), s, "to")
                 rows = [i for i in stay if members[i] in gm and i not in covered]
             covered |= set(rows)
-            parts.append((rows, layout(self._formation(fname, s), len(rows), rad, where)))
+            parts.append((rows, self._layout(fname, len(rows), s, where)))
         uncovered = [members[i] for i in stay if i not in covered]
         if uncovered:
             raise StageError(f"{where}{', '.join(uncovered)} have no mark: no sub-formation covers them")
