@@ -40,6 +40,8 @@ _SPACE = re.compile(r"\s*")
 _NEWLINE = re.compile(r"\r\n|\r|\n")
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
 _INT = re.compile(r"[+]?\d+\Z")
+_NAME = re.compile(r"[ \t]*([^\r\n{]*)")
+_MAX_DEPTH = 200  # deeper than any real rig; stops a hostile file from exhausting the stack
 # bytes a motion section may contain; anything else (nan, inf, 1_0, letters) is refused up front
 _MOTION_BYTES = b"0123456789+-.eE \t\r\n\x0b\x0c"
 _BAD_MOTION_BYTE = re.compile(rb"[^0-9+\-.eE \t\r\n\x0b\x0c]")
@@ -105,13 +107,9 @@ class _Scanner:
 
     def name(self, keyword: str) -> str:
         """The rest of the line after JOINT/ROOT: names may contain spaces and colons."""
-        start = self.pos
-        while start < len(self.text) and self.text[start] in " \t":
-            start += 1
-        end = start
-        while end < len(self.text) and self.text[end] not in "\r\n{":
-            end += 1
-        raw = self.text[start:end].strip()
+        m = _NAME.match(self.text, self.pos)
+        start, end = m.start(1), m.end(1)
+        raw = m.group(1).strip()
         if not raw:
             raise self.error(f"expected a joint name after {keyword}", start)
         self.pos = end
@@ -167,7 +165,9 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
         sc.expect("OFFSET")
         return (sc.number("an OFFSET x value"), sc.number("an OFFSET y value"), sc.number("an OFFSET z value"))
 
-    def read_joint(parent: int, keyword: str) -> None:
+    def read_joint(parent: int, keyword: str, depth: int = 0) -> None:
+        if depth > _MAX_DEPTH:
+            raise sc.error(f"joints nested more than {_MAX_DEPTH} deep")
         name = sc.name(keyword)
         sc.expect("{")
         index = len(names)
@@ -198,7 +198,7 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
             if tok == "}":
                 return
             if low == "joint":
-                read_joint(index, "JOINT")
+                read_joint(index, "JOINT", depth + 1)
             elif low in ("end", "endsite"):
                 if low == "end":
                     stok, sat = sc.next("'Site'")

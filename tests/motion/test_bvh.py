@@ -216,3 +216,15 @@ def test_hierarchy_errors_point_at_the_token(edit, where):
 def test_unreadable_file_is_a_bvh_error(tmp_path):
     with pytest.raises(BVHError, match="cannot read"):
         read_bvh(tmp_path / "missing.bvh")
+
+
+def test_deep_nesting_and_old_mac_line_endings():
+    deep = b"HIERARCHY\n" + b"".join(
+        (b"ROOT r" if i == 0 else b"JOINT j%d" % i) + b"\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n" for i in range(300)
+    ) + b"}\n" * 300 + b"MOTION\nFrames: 1\nFrame Time: 0.1\n" + b"0 " * 300 + b"\n"
+    err = _error(deep)
+    assert "nested more than" in str(err)
+    cr = parse_bvh(SIMPLE.replace(b"\n", b"\r"))
+    assert np.array_equal(cr.values, parse_bvh(SIMPLE).values)
+    err = _error(SIMPLE.replace(b"\n", b"\r").replace(b"1.0 1.0 1.0 1.0 1.0", b"1.0 1.0 x 1.0 1.0", 1))
+    assert (err.line, err.column) == (20, 9)
