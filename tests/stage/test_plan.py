@@ -195,3 +195,46 @@ def test_plan_json_has_the_contract_shape():
     assert [m["index"] for m in out["measures"]] == list(range(25))
     assert out["measures"][1]["time_s"] == pytest.approx(2.0)
     assert all(len(v) == 3 for v in out["measures"][5]["positions"].values())
+
+
+def test_sub_formations_restrict_subgroups_and_pins_hold():
+    show = demo_show()
+    show.formations += [
+        {"name": "sl-col", "shape": {"kind": "line", "from": [3, 2], "to": [3, 6]}},
+        {"name": "sr-col", "shape": {"kind": "line", "from": [-3, 2], "to": [-3, 6]}},
+    ]
+    show.segments = [
+        {"id": "line", "type": "fixed", "group": "all", "measures": [1, 2], "formation": "line"},
+        # The left subgroup stands stage right of centre in the line; send it across to stage left.
+        {"id": "split", "type": "boundary", "group": "all", "measures": [3, 6], "matching": "bottleneck",
+         "to": [{"group": "left", "formation": "sl-col"}, {"group": "right", "formation": "sr-col"}],
+         "pins": {"d1": [3, 6]}},
+    ]
+    plan = evaluate(show)
+    end, _ = plan.at_measure_end(6)
+    ids = show.dancer_ids
+    for d in ("d1", "d2", "d3", "d4"):
+        assert end[ids.index(d), 0] == pytest.approx(3.0)
+    for d in ("d5", "d6", "d7", "d8"):
+        assert end[ids.index(d), 0] == pytest.approx(-3.0)
+    assert np.allclose(end[ids.index("d1")], [3, 6])
+    assert not [w for w in plan.warnings if w.kind == "collision"]
+
+
+def test_procedural_segment_before_anyone_is_placed_is_an_error():
+    show = demo_show()
+    show.segments = [{"id": "drift", "type": "procedural", "group": "all", "measures": [1, 2],
+                      "rules": [{"kind": "wander"}]}]
+    with pytest.raises(StageError, match=r"segment 'drift' .*not on stage yet at measure 1"):
+        evaluate(show)
+
+
+def test_plans_are_deterministic():
+    show = demo_show()
+    show.segments = [
+        {"id": "in", "type": "boundary", "group": "all", "measures": [1, 4], "to": "ring", "matching": "equal"},
+        {"id": "w", "type": "procedural", "group": "all", "measures": [5, 8], "seed": 5,
+         "rules": [{"kind": "wander"}, {"kind": "separation"}]},
+    ]
+    a, b = evaluate(show), evaluate(show)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.facing, b.facing)
