@@ -14,6 +14,7 @@
 (with --bpm the clock's first downbeat is at 0 s, so a take whose first downbeat
 comes 0.8 s in is --offset -0.8).  --detect-beat estimates tempo and phase from
 the motion (printing its confidence); --bpm or --offset given with it fix that part.
+--joint-map renames a take's joints to the library's (same rig, other names).
 Annotated spans use the song's measure numbers, from 1; without --annotate every
 whole measure becomes a one-measure clip.  One library holds one skeleton: a take
 with another is refused, naming the joints that differ.
@@ -46,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--detect-beat", action="store_true", help="estimate tempo and phase from the motion")
     p.add_argument("--annotate", metavar="SPANS", help='e.g. "1-2=step:pas de bourree,foot:L; 3-4=step:..."')
     p.add_argument("--name", help="the take's name in the library (default: the file name)")
+    p.add_argument("--joint-map", metavar="MAP",
+                   help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib}")
     p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
     p.add_argument("--json", action="store_true", help="print the new clips as JSON")
 
@@ -120,6 +123,26 @@ def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
     return TempoMap.constant(bpm, meter, measures, 0.0, source=f"--bpm {bpm:g}"), start, clock
 
 
+def _joint_map(text: str | None) -> dict[str, str] | None:
+    """``--joint-map``: 'a=b,c=d' or the path of a JSON object."""
+    if not text:
+        return None
+    from pathlib import Path
+
+    if Path(text).is_file():
+        try:
+            data = json.loads(Path(text).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise LibraryCommandError(f"--joint-map {text}: not a JSON object of names ({exc})") from None
+        if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
+            raise LibraryCommandError(f"--joint-map {text}: expected a JSON object {{take joint: library joint}}")
+        return data
+    pairs = [p.split("=", 1) for p in text.split(",") if p.strip()]
+    if not pairs or any(len(p) != 2 or not p[0].strip() or not p[1].strip() for p in pairs):
+        raise LibraryCommandError(f"--joint-map takes 'take=library,...' or a JSON file, got {text!r}")
+    return {a.strip(): b.strip() for a, b in pairs}
+
+
 def _clip_line(c) -> str:
     loco = " ".join(f"{m.forward_m:+.2f}/{m.left_m:+.2f}m {m.turn_deg:+.0f}°" for m in c.locomotion)
     ann = ", ".join(f"{k}={v}" for k, v in (("step", c.step), ("style", c.style), ("foot", c.foot),
@@ -147,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             from pathlib import Path
 
             clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
-                                    clock=clock)
+                                    clock=clock, joint_map=_joint_map(args.joint_map))
             if args.json:
                 print(json.dumps([c.to_json() for c in clips]))
             else:

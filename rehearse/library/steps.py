@@ -243,6 +243,7 @@ class StepLibrary:
         *,
         name: str | None = None,
         clock: dict | None = None,
+        joint_map: dict[str, str] | None = None,
     ) -> list[Clip]:
         """Cut a take into whole-measure clips and catalogue them; returns the new clips.
 
@@ -250,6 +251,8 @@ class StepLibrary:
         ``annotations``, each annotated span becomes one clip carrying its fields;
         without, every whole measure becomes a one-measure clip.  ``clock`` records
         how the timing was given (song file, bpm, detected beat) for provenance.
+        ``joint_map`` renames the take's joints (take name -> library name) before the
+        skeleton check, for a take from a rig whose joints are only named differently.
         """
         if isinstance(take, Motion):
             motion, source = take, take.source or "<motion>"
@@ -258,6 +261,12 @@ class StepLibrary:
             source = str(take)
             digest = hashlib.sha256(Path(take).read_bytes()).hexdigest()
             motion = read_bvh(take)
+        if joint_map:
+            try:  # retargeting by name: the take's joints renamed to the library's
+                motion = Motion(motion.skeleton.renamed(joint_map), motion.frame_time, motion.values,
+                                motion.warnings, motion.source)
+            except KeyError as exc:
+                raise LibraryError(f"joint map for {source}: {exc.args[0]}") from None
         self.check_skeleton(motion.skeleton, source)
         take_name = _safe_name(name or Path(source).stem)
         if self.conn.execute("SELECT 1 FROM takes WHERE name=?", (take_name,)).fetchone():

@@ -100,6 +100,16 @@ class Skeleton:
         except ValueError:
             return None
 
+    def renamed(self, mapping: dict[str, str]) -> Skeleton:
+        """The same skeleton with joints renamed by ``mapping`` (old -> new); KeyError for unknown or clashing names."""
+        unknown = sorted(set(mapping) - set(self.names))
+        if unknown:
+            raise KeyError(f"no joint named {', '.join(map(repr, unknown))}")
+        names = tuple(mapping.get(n, n) for n in self.names)
+        if len(set(names)) != len(names):
+            raise KeyError("renaming would give two joints the same name")
+        return Skeleton(names, self.parents, self.offsets, self.channels, self.end_sites)
+
     def topology_differences(self, other: Skeleton) -> list[str]:
         """Joints that differ between two skeletons (missing, extra, other parent or other channels).
 

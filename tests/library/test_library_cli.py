@@ -101,3 +101,20 @@ def test_not_a_library_and_bad_annotation(capsys, tmp_path):
     assert "already" in fails(capsys, "library", "init", lib)
     assert "foot" in fails(capsys, "library", "import", lib, LEAD, "--bpm", "100", "--offset", "0",
                            "--annotate", "1=step:x,foot:middle")
+
+
+def test_joint_map_option(capsys, tmp_path):
+    lib = str(tmp_path / "steps")
+    ok(capsys, "library", "init", lib)
+    ok(capsys, "library", "import", lib, LEAD, "--bpm", "120", "--offset", "0")
+    text = Path(FOLLOW).read_text().replace("ROOT hip", "ROOT pelvis")
+    other = tmp_path / "other.bvh"
+    other.write_text(text)
+    assert "pelvis" in fails(capsys, "library", "import", lib, str(other), "--bpm", "120", "--offset", "0")
+    ok(capsys, "library", "import", lib, str(other), "--bpm", "120", "--offset", "0", "--joint-map", "pelvis=hip")
+    mapping = tmp_path / "map.json"
+    mapping.write_text(json.dumps({"pelvis": "hip"}))
+    ok(capsys, "library", "import", lib, str(other), "--bpm", "120", "--offset", "0", "--joint-map", str(mapping),
+       "--name", "third")
+    assert "joint-map" in fails(capsys, "library", "import", lib, str(other), "--bpm", "120", "--offset", "0",
+                                "--joint-map", "pelvis", "--name", "fourth")

@@ -142,3 +142,17 @@ def test_catalogue_is_sqlite_in_wal_mode_and_reopens(lib):
 def test_bad_annotations_are_refused(bad):
     with pytest.raises(AnnotationError):
         parse_annotations(bad)
+
+
+def test_a_joint_map_lets_a_renamed_rig_join(lib):
+    tm = TempoMap.constant(120, measures=12)
+    lib.import_take(LEAD, tm, 0.0)
+    lead = read_bvh(LEAD)
+    sk = lead.skeleton
+    renamed = Motion(sk.renamed({"lFoot": "LeftFoot", "hip": "Hips"}), lead.frame_time, lead.values)
+    with pytest.raises(LibraryError, match="LeftFoot"):
+        lib.import_take(renamed, tm, 0.0, name="other_rig")
+    clips = lib.import_take(renamed, tm, 0.0, name="other_rig", joint_map={"LeftFoot": "lFoot", "Hips": "hip"})
+    assert lib.motion(clips[0].id).skeleton == sk
+    with pytest.raises(LibraryError, match="no joint named 'Nope'"):
+        lib.import_take(renamed, tm, 0.0, name="again", joint_map={"Nope": "hip"})
