@@ -275,8 +275,10 @@ class EnttecPro:
         return self
 
     def close(self) -> None:
-        """Stop refreshing and close the port (the widget itself keeps the last look)."""
+        """Send the current look once more, stop refreshing and close the port (the widget keeps the last look)."""
         self._loop.stop()
+        if self._serial is not None:
+            self._tick()
         self._drop("closed", state="off")
 
     def __enter__(self) -> EnttecPro:

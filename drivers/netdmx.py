@@ -254,8 +254,10 @@ class _UdpDmxSender:
         self._send(self._packet())
 
     def close(self) -> None:
+        """Stop refreshing after sending the current look once more (it may have changed since the last tick)."""
         self._loop.stop()
         if self._sock is not None:
+            self._tick()
             self._sock.close()
             self._sock = None
         self.health.set("off", "closed")
@@ -330,6 +332,9 @@ class SacnSender(_UdpDmxSender):
         """Deliberate stop: three Stream_Terminated packets (E1.31 §6.2.6), then close."""
         self._loop.stop()
         if self._sock is not None:
+            self._tick()
             for _ in range(3):
                 self._send(self._packet(OPT_TERMINATED))
-        super().close()
+            self._sock.close()
+            self._sock = None
+        self.health.set("off", "closed")

@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from drivers import RefreshLoop
-from drivers.osc_out import GoGuard
+from drivers.midi import MscMessage
+from drivers.osc_out import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
 from . import CueError
@@ -126,8 +127,12 @@ class Player:
             self._index_at_cues()
             self.playhead = min(self.playhead, len(self.cues))
 
-    def start(self, song_s: float = 0.0) -> Player:
-        """Start the outputs, the clock (internal: at ``song_s``), the scheduler and the renderer."""
+    def start(self, song_s: float = 0.0, run_clock: bool = True) -> Player:
+        """Start the outputs, the clock (internal: at ``song_s``), the scheduler and the renderer.
+
+        With ``run_clock`` False the internal clock waits for the first GO (the preset
+        cue's GO starts the music).
+        """
         self._t_start = time.monotonic()
         self.outputs.start()
         if hasattr(self.clock, "locate"):
@@ -137,7 +142,8 @@ class Player:
             if s < song_s - 1e-9:
                 self._fired.add(i)
                 self.playhead = max(self.playhead, i + 1)
-        self.clock.start()
+        if run_clock:
+            self.clock.start()
         self._event("start", song_s=song_s, clock=getattr(self.clock, "name", "?"))
         self._thread.start()
         self._render.start()
@@ -320,23 +326,22 @@ class Player:
 
     def _do(self, a, now: float, mb) -> str:
         if isinstance(a, LookAction):
-            out = self.outputs.pick("dmx", a.output)
-            if out is None:
+            # a look names its output, or goes to every DMX output (one universe mirrored to each interface)
+            outs = [self.outputs.pick("dmx", a.output)] if a.output else self.outputs.of_kind("dmx")
+            if not outs or outs[0] is None:
                 raise CueError(f"no DMX output{' ' + a.output if a.output else ''} for the look")
             values = look_channels(a, self.patch)
-            self.universes[out.name].apply(values, now, a, self.rate)
-            return f"look {len(values)} ch on {out.name} ↑{a.up_s:g}/↓{a.down_s:g} s"
+            for out in outs:
+                self.universes[out.name].apply(values, now, a, self.rate)
+            names = ", ".join(o.name for o in outs)
+            return f"look {len(values)} ch on {names} ↑{a.up_s:g}/↓{a.down_s:g} s"
         if isinstance(a, MscAction):
-            from drivers.midi import MscMessage
-
             out = self.outputs.pick("msc", a.output)
             if out is None:
                 raise CueError("no MSC output")
             raw = out.device.send(MscMessage(a.command, a.device, a.format, a.cue, a.list, a.path, a.control, a.value, a.macro))
             return f"msc {out.name} {raw.hex(' ')}"
         if isinstance(a, OscAction):
-            from drivers.osc_out import eos, qlab
-
             if a.address:
                 address, args = a.address, list(a.args)
                 out = self.outputs.pick("osc", a.output)
@@ -489,13 +494,14 @@ class Player:
     def wait_idle(self, timeout_s: float) -> bool:
         """Wait until no timers are pending and every at-cue has fired (for scripted runs)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while True:
             with self._lock:
                 pending = self._timers or any(i not in self._fired for _, i in self._at)
             if not pending:
                 return True
+            if time.monotonic() >= deadline:
+                return False
             time.sleep(0.01)
-        return False
 
 
 def cue_of(player: Player, number: str) -> Cue:

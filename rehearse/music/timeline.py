@@ -161,7 +161,8 @@ class SegmentIndex:
             scale = buckets / span
             edges = self.lo + np.arange(buckets + 1) / scale
             table = np.clip(np.searchsorted(self.knots, edges, side="right") - 1, 0, self.n - 1)
-            steps = int(np.max(np.diff(table))) if buckets > 1 else 0
+            # Count to the last knot itself: float error can put the last edge just short of it.
+            steps = int(np.max(np.diff(np.append(table[:-1], self.n - 1))))
             if steps <= 2 or buckets >= 1 << 20:
                 break
             buckets *= 4

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rehearse.music.timeline import (
@@ -167,6 +167,7 @@ def test_a_damaged_length_that_would_make_millions_of_measures_is_refused_fast()
 
 
 @settings(max_examples=200, deadline=None)
+@example(knots=[0.0, 4.56330312700569e-306, -1.0], queries=[1.0])  # last bucket edge just short of the last knot
 @given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=300, unique=True),
        st.lists(st.floats(-2e6, 2e6) | st.just(float("nan")), min_size=1, max_size=300))
 def test_segment_index_agrees_with_searchsorted(knots, queries):

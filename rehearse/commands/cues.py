@@ -1,0 +1,154 @@
+"""Run a show's cue list: the stage manager's screen, or headless for scripted runs.
+
+  rehearse cues run SHOW.json --clock internal --out dmx=enttec:/dev/ttyUSB0 \\
+      --out artnet=127.0.0.1:0 --out qlab=osc://127.0.0.1:53000 [--headless --log FILE]
+  rehearse cues list SHOW.json           the cue list as a table
+  rehearse cues check SHOW.json          validate the cue list (one line naming the JSON path; exit 2)
+  rehearse cues demo SHOW.json -o OUT/   the show's cues (or the demo list) headless on simulated devices
+
+Clocks: internal (the song's tempo map on this computer's clock; the first GO
+starts it unless --start now), midi:PORT (chase a MIDI clock; PORT jack/NAME or
+alsa/NAME opens a virtual port), mtc:PORT (chase MIDI time code, --mtc-offset).
+Outputs (--out NAME=SPEC, repeatable): enttec:/dev/ttyUSB0, artnet:HOST[:UNIVERSE],
+sacn:HOST[:UNIVERSE], osc://HOST:PORT (NAME qlab or eos), msc:[jack/]PORT,
+spikes:/dev/ttyACM0, or sim.  Without --out everything is simulated.
+Screen keys: space GO, b back, Esc blackout, s stop, g go to, +/- rate, q q quit.
+OSC control in (--control HOST:PORT): /rehearse/go, /stop, /back, /goto <cue>,
+/blackout, from --allow hosts only, with --passcode if set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="{run,list,check,demo}")
+    run = sub.add_parser("run", help="play the cue list (screen, or --headless)", description="Play a show's cue list.")
+    run.add_argument("show", metavar="SHOW.json")
+    run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT (default internal)")
+    run.add_argument("--out", action="append", default=[], metavar="NAME=SPEC", help="an output device (repeatable)")
+    run.add_argument("--headless", action="store_true", help="no screen: run to the end of the list, logging")
+    run.add_argument("--log", metavar="FILE", help="append every event and fired cue as JSON lines")
+    run.add_argument("--go-after", type=float, default=None, metavar="S",
+                     help="headless: GO each GO cue S seconds after it comes on standby (default: wait for control in)")  # fmt: skip
+    run.add_argument("--control", metavar="HOST:PORT", help="listen for OSC control (/rehearse/go ...)")
+    run.add_argument("--allow", action="append", default=[], metavar="HOST", help="control allow-list (default 127.0.0.1)")
+    run.add_argument("--passcode", default="", help="control passcode (last argument of every message)")
+    run.add_argument("--min-go-interval", type=float, default=0.3, metavar="S", help="refuse GOs closer than this")
+    run.add_argument("--rate", type=float, default=1.0, help="rate override, 1.0 = 100 %%")
+    run.add_argument("--from-measure", type=int, default=1, metavar="M", help="start the internal clock at measure M")
+    run.add_argument("--start", choices=("go", "now"), default="go", help="internal clock starts on the first GO or now")
+    run.add_argument("--mtc-offset", type=float, default=0.0, metavar="S", help="time code of the song's start (s)")
+    run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
+    run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
+    run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines")
+    for name, help_ in (("list", "the cue list as a table"), ("check", "validate the cue list")):
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.add_argument("show", metavar="SHOW.json")
+    demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices")
+    demo.add_argument("show", metavar="SHOW.json")
+    demo.add_argument("-o", "--out", required=True, metavar="FOLDER")
+    demo.add_argument("--rate", type=float, default=4.0, help="speed (default 4× so the demo is short)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..show.document import load_show
+
+    show = load_show(args.show)
+    if args.action == "check":
+        from ..cues.headless import check_cues
+
+        cl = check_cues(show)
+        print(f"{args.show}: {len(cl)} cues ok")
+        return 0
+    if args.action == "list":
+        from ..cues.headless import check_cues
+
+        for c in check_cues(show):
+            acts = ", ".join(type(a).__name__.replace("Action", "").lower() for a in c.actions) or "-"
+            print(f"{c.number:>8}  {c.label[:36]:<36}  {c.describe_trigger():<14} {acts}")
+        return 0
+    if args.action == "demo":
+        from ..cues.headless import run_demo_cues
+
+        r = run_demo_cues(show, args.out, rate=args.rate)
+        print(f"fired {len(r.fired)} cues ({' '.join(r.fired)}), worst clock lateness {r.late_ms_max:.2f} ms")
+        for p in r.problems:
+            print(f"  problem: {p}")
+        print("files: " + ", ".join(r.files.values()))
+        return 0 if r.completed else 1
+    return _run(args, show)
+
+
+def _run(args: argparse.Namespace, show) -> int:
+    from ..cues import CueError
+    from ..cues.clocks import parse_clock
+    from ..cues.headless import DEMO_OUTPUTS, check_cues, run_headless, show_context, write_dmx_trace
+    from ..cues.outputs import parse_outputs
+    from ..cues.player import Player
+
+    cues = check_cues(show)
+    tm = show.music.tempo_map
+    clock = parse_clock(args.clock, tm, args.mtc_offset)
+    outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
+    player = Player(cues, tm, clock, outputs, log_path=args.log, min_go_interval_s=args.min_go_interval, **show_context(show))
+    control = None
+    if args.control:
+        from drivers.osc_out import ControlPolicy, ControlServer
+
+        host, _, port = args.control.rpartition(":")
+        if not host or not port.isdigit():
+            raise CueError(f"--control {args.control!r}: expected HOST:PORT")
+
+        def on_command(cmd) -> None:
+            {"go": lambda: player.go(source=f"osc {cmd.host}"), "stop": player.stop, "back": player.back,
+             "blackout": player.blackout, "goto": lambda: player.goto(cmd.cue)}[cmd.kind]()  # fmt: skip
+
+        def on_refused(host_: str, reason: str) -> None:
+            player._event("control_refused", host=host_, reason=reason)
+
+        control = ControlServer(
+            on_command, host=host, port=int(port), policy=ControlPolicy(tuple(args.allow or ["127.0.0.1"]), args.passcode),
+            min_go_interval_s=args.min_go_interval, on_refused=on_refused,
+        ).start()  # fmt: skip
+    start_s = float(tm.measure_start_s(args.from_measure))
+    player.start(song_s=start_s, run_clock=args.start == "now" or getattr(clock, "name", "") != "internal")
+    if args.rate != 1.0:
+        player.set_rate(args.rate)
+    try:
+        if args.headless:
+            n_before = 0
+            import threading
+
+            done_evt = threading.Event()
+            result: list[bool] = []
+
+            def worker() -> None:
+                result.append(run_headless(player, go_after_s=args.go_after, timeout_s=args.timeout))
+                done_evt.set()
+
+            threading.Thread(target=worker, daemon=True).start()
+            while not done_evt.wait(0.1):
+                for r in player.log[n_before:]:
+                    print(f"fired {r.number:>6} {r.how:<6} m{r.measure}.{r.beat} late {r.late_ms:+.2f} ms {r.label}", flush=True)
+                n_before = len(player.log)
+            for r in player.log[n_before:]:
+                print(f"fired {r.number:>6} {r.how:<6} m{r.measure}.{r.beat} late {r.late_ms:+.2f} ms {r.label}", flush=True)
+            for line in player.status()["devices"]:
+                print(f"device {line}")
+            ok = bool(result and result[0])
+            if not ok:
+                print("rehearse cues: the cue list did not finish (timeout)", file=sys.stderr)
+            return 0 if ok else 1
+        from ..cues.screen import run_screen
+
+        run_screen(player, title=f"{show.title} ({len(cues)} cues, clock {args.clock})")
+        return 0
+    finally:
+        if control is not None:
+            control.close()
+        player.close()
+        if args.trace:
+            write_dmx_trace(outputs, __import__("pathlib").Path(args.trace), player._t_start)

@@ -1,0 +1,226 @@
+"""`rehearse cues ...`: headless runs on simulated and real devices, the demo function, the curses screen,
+OSC control in, and one-line errors naming the JSON path."""
+
+from __future__ import annotations
+
+import json
+import os
+import pty
+import select
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from drivers.osc_out import encode_message
+from drivers.sim import SimEnttecWidget
+from rehearse.cli import main
+from rehearse.cues.headless import default_demo_cues, run_demo_cues
+from rehearse.music.timeline import TempoMap
+from rehearse.show.document import new_show, save_show
+from tests.conftest import REPO, require_program
+from tests.drivers.peers import Olad, PtyPair, free_port, public_dir, stop, wait_for
+
+
+def demo_show(tmp_path, measures=8, bpm=240, cues=None, plan=True):
+    show = new_show(TempoMap.constant(bpm, measures=measures), 4, "cue test")
+    show.cues = default_demo_cues(show) if cues is None else cues
+    if plan:
+        show.plan = {"dancers": show.dancer_ids, "warnings": [], "measures": [
+            {"index": m, "time_s": float(m), "positions": {d: [0.5 * k - 1, 1.0 + 0.25 * m, 0.0] for k, d in enumerate(show.dancer_ids)}}
+            for m in range(1, measures + 1)]}  # fmt: skip
+    path = tmp_path / "show.json"
+    save_show(show, path)
+    return show, path
+
+
+def read_log(path):
+    return [json.loads(x) for x in path.read_text().splitlines()]
+
+
+def test_demo_function_writes_log_and_trace(tmp_path):
+    show, _ = demo_show(tmp_path)
+    r = run_demo_cues(show, tmp_path / "out", rate=8.0, go_after_s=0.2)
+    assert r.completed and r.fired == ["1", "2", "3", "4", "5", "5.5", "6", "6.5", "7"]
+    assert not r.problems and r.late_ms_max < 5
+    trace = [json.loads(x) for x in (tmp_path / "out" / "dmx-trace.jsonl").read_text().splitlines()]
+    assert trace and trace[-1]["channels"] == {}  # faded to black at the end
+    assert json.loads((tmp_path / "out" / "floor-marks.json").read_text())  # the chorus marks are lit
+    fired = [e for e in read_log(tmp_path / "out" / "cue-log.jsonl") if e["event"] == "fire"]
+    assert [e["number"] for e in fired] == r.fired
+
+
+def test_headless_run_on_simulated_devices(tmp_path, capsys):
+    _, path = demo_show(tmp_path)
+    log = tmp_path / "log.jsonl"
+    code = main(["cues", "run", str(path), "--headless", "--go-after", "0.2", "--rate", "8", "--log", str(log),
+                 "--trace", str(tmp_path / "trace.jsonl")])  # fmt: skip
+    assert code == 0
+    out = capsys.readouterr().out
+    assert out.count("fired ") == 9 and "device dmx: dmx ok" in out
+    assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2", "3", "4", "5", "5.5", "6", "6.5", "7"]
+    assert (tmp_path / "trace.jsonl").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "cues,where",
+    [
+        ([{"number": "1", "actions": [{"type": "look", "channels": {"1": 300}}]}], "$.cues[0].actions[0].channels"),  # schema
+        ([{"number": "1"}, {"number": "1.0"}], "$.cues[1].number"),  # the cue parser: numerically equal numbers
+        ([{"number": "1", "actions": [{"type": "msc", "command": "JUMP"}]}], "$.cues[0].actions[0].command"),
+    ],
+)
+def test_check_names_the_json_path(tmp_path, capsys, cues, where):
+    show, path = demo_show(tmp_path, cues=[])
+    data = show.to_json()
+    data["cues"] = cues
+    path.write_text(json.dumps(data))
+    assert main(["cues", "check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert where in err and err.count("\n") == 1
+
+
+def test_list_is_sorted_numerically(tmp_path, capsys):
+    cues = [{"number": n, "label": f"cue {n}"} for n in ("10", "2", "1.5", "1")]
+    _, path = demo_show(tmp_path, cues=cues)
+    assert main(["cues", "list", str(path)]) == 0
+    assert [ln.split()[0] for ln in capsys.readouterr().out.splitlines()] == ["1", "1.5", "2", "10"]
+
+
+@pytest.mark.peer
+def test_same_headless_run_drives_a_pty_enttec_olad_and_oscdump(tmp_path):
+    """One run: Enttec frames on a socat pty (our widget twin reads them), Art-Net into olad, OSC into oscdump."""
+    require_program("socat")
+    require_program("olad")
+    require_program("oscdump")
+    cues = [
+        {"number": "1", "trigger": {"type": "at", "measure": 1, "beat": 2},
+         "actions": [{"type": "look", "channels": {"1": 11, "2": 22, "512": 99}},
+                     {"type": "osc", "target": "qlab", "action": "start", "cue": "1"}]},
+        {"number": "2", "trigger": {"type": "at", "measure": 2, "beat": 1},
+         "actions": [{"type": "look", "channels": {"3": 33}}, {"type": "osc", "target": "qlab", "action": "go"}]},
+    ]  # fmt: skip
+    _, path = demo_show(tmp_path, cues=cues)
+    osc_port = free_port()
+    with public_dir() as pub, PtyPair(tmp_path) as serial_pair, SimEnttecWidget(serial_pair.b) as widget, \
+            Olad(pub, {"artnet": {"ip": "127.0.0.1", "use_loopback": "true"}}) as ola:  # fmt: skip
+        art_in = [p for p in ola.ports() if not p["is_output"]][0]
+        ola.patch(4, [art_in["id"]])
+        dump = subprocess.Popen(["oscdump", "-L", str(osc_port)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            time.sleep(0.3)
+            log = tmp_path / "log.jsonl"
+            seen: list[list[int]] = []
+            done = threading.Event()
+
+            def watch() -> None:  # olad forgets a source that stops sending, so read while the run is on
+                while not done.is_set():
+                    seen.append(ola.get_dmx(4))
+                    time.sleep(0.05)
+
+            watcher = threading.Thread(target=watch, daemon=True)
+            watcher.start()
+            code = subprocess.run(
+                [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--headless", "--start", "now",
+                 "--out", f"dmx=enttec:{serial_pair.a}", "--out", "artnet=127.0.0.1:4",
+                 "--out", f"qlab=osc://127.0.0.1:{osc_port}", "--log", str(log), "--timeout", "20"],
+                cwd=REPO, timeout=60, capture_output=True, text=True,
+            )  # fmt: skip
+            done.set()
+            watcher.join(5)
+            seen.append(ola.get_dmx(4))  # olad holds the last frame: the final look, sent as the run closed
+            assert code.returncode == 0, code.stderr
+        finally:
+            done.set()
+            stop(dump)
+        osc_lines = [ln.split(" ", 1)[1].strip() for ln in dump.stdout.read().splitlines() if " " in ln]
+    want = [0] * 512
+    want[0], want[1], want[2], want[511] = 11, 22, 33, 99
+    assert want in seen, (code.stdout, [x[:4] for x in seen][-5:])  # olad received exactly the look we sent
+    assert any(sl[:3] == bytes([11, 22, 33]) and sl[511] == 99 for _, _, sl in widget.frames)
+    assert osc_lines == ["/cue/1/start", "/go"]
+    assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2"]
+
+
+def test_osc_control_in_drives_a_headless_run(tmp_path):
+    cues = [{"number": str(k), "label": f"go {k}"} for k in (1, 2, 3)]
+    _, path = demo_show(tmp_path, cues=cues)
+    port = free_port()
+    log = tmp_path / "log.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--headless", "--control", f"127.0.0.1:{port}",
+         "--min-go-interval", "0.2", "--log", str(log), "--timeout", "20"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    import socket
+
+    try:
+        wait_for(lambda: log.exists() and "start" in log.read_text(), 10, "the run to start")
+        ok, bad = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        bad.bind(("127.0.0.2", 0))
+        bad.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))  # off the allow-list
+        for _ in range(20):  # a flood: only one GO per 0.2 s gets through
+            ok.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))
+            time.sleep(0.01)
+        time.sleep(0.25)
+        ok.sendto(encode_message("/rehearse/goto", ["3"]), ("127.0.0.1", port))
+        time.sleep(0.1)
+        ok.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))
+        proc.wait(15)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    assert proc.returncode == 0, proc.stderr.read()
+    events = read_log(log)
+    assert [e["number"] for e in events if e["event"] == "fire"] == ["1", "3"]
+    refused = [e for e in events if e["event"] == "control_refused"]
+    assert any(e["host"] == "127.0.0.2" and "allow-list" in e["reason"] for e in refused)
+    assert sum("of the last GO" in e["reason"] for e in refused) >= 15
+
+
+def test_terminal_screen_keys(tmp_path):
+    """The curses screen in a real pty: space GOes, Esc latches the blackout, q q quits."""
+    cues = [{"number": "1", "label": "first", "actions": [{"type": "look", "channels": {"1": 255}}]}, {"number": "2", "label": "second"}]
+    _, path = demo_show(tmp_path, cues=cues)
+    log = tmp_path / "log.jsonl"
+    pid, fd = pty.fork()
+    if pid == 0:  # child: the screen, in the pty
+        os.chdir(REPO)
+        os.environ.update(TERM="xterm", LINES="30", COLUMNS="100")
+        os.execv(sys.executable, [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--log", str(log)])
+    screen = b""
+
+    def pump(seconds: float) -> None:
+        nonlocal screen
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            r, _, _ = select.select([fd], [], [], 0.05)
+            if r:
+                try:
+                    screen += os.read(fd, 65536)
+                except OSError:
+                    return
+
+    try:
+        pump(2.0)
+        assert b"STANDBY" in screen
+        os.write(fd, b" ")
+        pump(0.5)
+        os.write(fd, b"\x1b")
+        pump(0.5)
+        assert b"BLACKOUT" in screen
+        os.write(fd, b"qq")
+        pump(1.0)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        try:
+            os.kill(pid, 9)
+        except ProcessLookupError:
+            pass
+        os.close(fd)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    events = read_log(log)
+    assert [e["number"] for e in events if e["event"] == "fire"] == ["1"]
+    assert any(e["event"] == "blackout" and e["on"] for e in events)
