@@ -6,7 +6,8 @@
    with rehearse and with bvhio (readAsBvh, its lightest reader) in the same run;
    the target is rehearse at least 5x faster.
 2. Forward kinematics for 100,000 frames x 60 joints (the Rokoko take's skeleton,
-   its frames repeated); the target is under 1 s.
+   its frames repeated); the target is under 1 s (float64, the default; float32,
+   Blender's precision, is shown too).
 Times are the best of --repeat runs (bvhio on the long file: one run, it is slow).
 """
 
@@ -66,10 +67,12 @@ def main() -> int:
     n = 100_000
     big = Motion(r.skeleton, r.frame_time, np.tile(r.values, (int(np.ceil(n / r.frame_count)), 1))[:n])
     fk = best(lambda: forward_kinematics(big), args.repeat)
+    fk32 = best(lambda: forward_kinematics(big, dtype=np.float32), args.repeat)
     fk_rot = best(lambda: forward_kinematics(big, rotations=True), 1)
     ok &= fk < 1.0
-    print(f"forward kinematics {n} frames x {r.skeleton.joint_count} joints: {fk:.3f} s "
-          f"({'OK' if fk < 1.0 else 'OVER 1 s'}); with world rotations returned too: {fk_rot:.3f} s")
+    print(f"forward kinematics {n} frames x {r.skeleton.joint_count} joints: float64 {fk:.3f} s "
+          f"({'OK' if fk < 1.0 else 'OVER 1 s'}), float32 {fk32:.3f} s; "
+          f"float64 with world rotations returned too: {fk_rot:.3f} s")
     return 0 if ok else 1
 
 

@@ -62,14 +62,20 @@ class Pose:
 
 
 def forward_kinematics(
-    motion: Motion, frames: np.ndarray | list[int] | slice | None = None, *, rotations: bool = False
+    motion: Motion,
+    frames: np.ndarray | list[int] | slice | None = None,
+    *,
+    rotations: bool = False,
+    dtype: type = np.float64,
 ) -> Pose:
     """World positions (file units) of every joint and End Site for ``frames`` (default all).
 
     ``rotations=True`` also returns the world rotation matrices (F x J x 3 x 3).
+    ``dtype=np.float32`` computes in single precision, as Blender does: about twice
+    as fast, positions good to ~1e-6 of body height (plenty for display and contacts).
     """
     values = motion.values if frames is None else motion.values[frames]
-    return forward_kinematics_values(motion.skeleton, np.atleast_2d(values), rotations=rotations)
+    return forward_kinematics_values(motion.skeleton, np.atleast_2d(values), rotations=rotations, dtype=dtype)
 
 
 def _depth_order(parents: tuple[int, ...]) -> tuple[np.ndarray, list[tuple[slice, np.ndarray | slice]]]:
@@ -94,7 +100,9 @@ def _depth_order(parents: tuple[int, ...]) -> tuple[np.ndarray, list[tuple[slice
     return perm, levels
 
 
-def forward_kinematics_values(skeleton: Skeleton, values: np.ndarray, *, rotations: bool = False) -> Pose:
+def forward_kinematics_values(
+    skeleton: Skeleton, values: np.ndarray, *, rotations: bool = False, dtype: type = np.float64
+) -> Pose:
     """:func:`forward_kinematics` on a raw frames x channels array (degrees, file units)."""
     sk = skeleton
     values = np.asarray(values, dtype=np.float64)
@@ -106,29 +114,29 @@ def forward_kinematics_values(skeleton: Skeleton, values: np.ndarray, *, rotatio
     n_roots = len(sk.roots)
     ends = sk.end_sites
     end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
-    end_offset = np.array([e.offset for e in ends], dtype=np.float64).reshape(len(ends), 3)
+    end_offset = np.array([e.offset for e in ends], dtype=dtype).reshape(len(ends), 3)
     pos_joint = where[lay.pos_joint]
     groups = [(order, where[joints], cols) for order, joints, cols in lay.rot_groups]
     no_rot = np.setdiff1d(np.arange(n_joints), np.concatenate([g[1] for g in groups] or [np.zeros(0, np.intp)]))
-    offsets_t = sk.offsets[perm].T[:, :, None]
-    out_pos = np.empty((n_frames, n_joints, 3))
-    out_end = np.empty((n_frames, len(ends), 3))
-    out_rot = np.empty((n_frames, n_joints, 3, 3)) if rotations else None
+    offsets_t = sk.offsets[perm].T[:, :, None].astype(dtype)
+    out_pos = np.empty((n_frames, n_joints, 3), dtype)
+    out_end = np.empty((n_frames, len(ends), 3), dtype)
+    out_rot = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
 
     def chunk(lo: int) -> None:
         hi = min(n_frames, lo + _CHUNK)
         n = hi - lo
         # component-major layout (3, 3, joint, frame) in depth order: every op below
         # runs over contiguous frame vectors and a whole depth level at once
-        vt = np.ascontiguousarray(values[lo:hi].T)
-        t = np.empty((3, n_joints, n))
+        vt = np.ascontiguousarray(values[lo:hi].T, dtype=dtype)
+        t = np.empty((3, n_joints, n), dtype)
         t[:] = offsets_t
         if lay.pos_col.size:
             t[lay.pos_axis, pos_joint] = vt[lay.pos_col]
-        lr = np.empty((3, 3, n_joints, n))
+        lr = np.empty((3, 3, n_joints, n), dtype)
         for order, joints, cols in groups:
             ang = vt[cols]
-            ang *= np.pi / 180.0
+            ang *= dtype(np.pi / 180.0)
             m = euler_components([ang[:, k] for k in range(len(order))], order)
             for r in range(3):
                 for c in range(3):
@@ -136,7 +144,7 @@ def forward_kinematics_values(skeleton: Skeleton, values: np.ndarray, *, rotatio
         if no_rot.size:
             lr[:, :, no_rot] = np.eye(3)[:, :, None, None]
         wr = np.empty_like(lr)
-        wp = np.empty((3, n_joints, n))
+        wp = np.empty((3, n_joints, n), dtype)
         wr[:, :, :n_roots] = lr[:, :, :n_roots]
         wp[:, :n_roots] = t[:, :n_roots]
         for block, par in levels:

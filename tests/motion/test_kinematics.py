@@ -26,13 +26,13 @@ REFERENCE = Path(__file__).parent / "reference"
 REFERENCED = sorted(n for n in REAL if (REFERENCE / (Path(n).stem + ".json")).exists())
 
 
-def check_against_reference(path: Path) -> float:
+def check_against_reference(path: Path, dtype: type = np.float64) -> float:
     ref = json.loads((REFERENCE / (path.stem + ".json")).read_text())
     assert ref["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest(), "reference made from another file"
     m = read_bvh(path)
     assert list(m.skeleton.names) == ref["joints"]
     frames = [int(f) for f in ref["frames"]]
-    mine = forward_kinematics(m, frames).positions
+    mine = forward_kinematics(m, frames, dtype=dtype).positions
     blender = np.array([ref["frames"][str(f)] for f in frames])
     height = skeleton_height(m)
     err = float(np.abs(mine - blender).max())
@@ -50,9 +50,10 @@ def test_fk_matches_blender_on_real_files(shared_data, name):
     check_against_reference(shared_data / "bvh" / name)
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("name", BUNDLED)
-def test_fk_matches_blender_on_bundled_copies(name):
-    check_against_reference(BUNDLED_BVH / name)
+def test_fk_matches_blender_on_bundled_copies(name, dtype):
+    check_against_reference(BUNDLED_BVH / name, dtype)
 
 
 @pytest.mark.shared_data
