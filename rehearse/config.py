@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import RehearseError
+from .files import read_text
 
 DEFAULT_PATH = Path(__file__).resolve().parents[1] / "config" / "default.toml"
 MAX_CONFIG_BYTES = 1024 * 1024
@@ -115,13 +116,4 @@ def load_config(path: str | os.PathLike | None = None) -> Config:
     """The default configuration, overlaid with ``path`` when given."""
     if path is None:
         return Config(_defaults(), (str(DEFAULT_PATH),))
-    p = Path(path)
-    try:
-        if p.stat().st_size > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{p}: larger than {MAX_CONFIG_BYTES} bytes; not a configuration file")
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{p}: byte {exc.start}: not UTF-8 text") from None
-    return config_from_text(text, str(p))
+    return config_from_text(read_text(path, MAX_CONFIG_BYTES, ConfigError, "a configuration file"), str(path))

@@ -29,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..files import write_atomic
     from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
-    from ..show.document import write_atomic
 
     out = Path(args.output)
     suffix = out.suffix.lower()

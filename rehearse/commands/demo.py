@@ -48,11 +48,12 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..files import write_atomic
     from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
     from ..music.edits import apply_edits, change_list
     from ..music.midifile import conductor_bytes, read_tempo_map
     from ..music.plot import plot_timeline
-    from ..show.document import new_show, save_show, write_atomic
+    from ..show.document import new_show, save_show
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

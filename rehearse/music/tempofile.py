@@ -26,9 +26,9 @@ from __future__ import annotations
 import os
 import tomllib
 from fractions import Fraction
-from pathlib import Path
 from typing import Any
 
+from ..files import read_text
 from .timeline import Marker, TempoMap, TimelineError, parse_grouping, parse_meter
 
 MAX_TEMPO_FILE_BYTES = 4 * 1024 * 1024
@@ -119,13 +119,4 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
 
 def read_tempo_file(path: str | os.PathLike) -> TempoMap:
     """Read a tempo file from disk."""
-    p = Path(path)
-    try:
-        if p.stat().st_size > MAX_TEMPO_FILE_BYTES:
-            raise TempoFileError(f"{p}: larger than {MAX_TEMPO_FILE_BYTES} bytes; not a tempo file")
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise TempoFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise TempoFileError(f"{p}: byte {exc.start}: not UTF-8 text") from None
-    return tempo_map_from_toml(text, str(p))
+    return tempo_map_from_toml(read_text(path, MAX_TEMPO_FILE_BYTES, TempoFileError, "a tempo file"), str(path))

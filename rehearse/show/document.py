@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RehearseError
+from ..files import read_text, write_atomic  # noqa: F401  (write_atomic: also used through this module)
 from ..music.timeline import TempoMap, TimelineError
 
 SHOW_VERSION = 1
@@ -322,16 +322,7 @@ def migrate(data: Any, where: str = "show") -> Any:
 
 def load_show(path: str | os.PathLike) -> Show:
     """Read and validate a show file."""
-    p = Path(path)
-    try:
-        if p.stat().st_size > MAX_SHOW_BYTES:
-            raise ShowError(f"{p}: larger than {MAX_SHOW_BYTES} bytes; not a show document")
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ShowError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ShowError(f"{p}: byte {exc.start}: not UTF-8 text") from None
-    return loads_show(text, str(p))
+    return loads_show(read_text(path, MAX_SHOW_BYTES, ShowError, "a show document"), str(path))
 
 
 def loads_show(text: str, where: str = "show") -> Show:
@@ -360,52 +351,6 @@ def save_show(show: Show, path: str | os.PathLike) -> Path:
     validate(json.loads(text), str(p))
     write_atomic(p, text.encode("utf-8"), keep_backup=True)
     return p
-
-
-def write_atomic(path: Path, data: bytes, keep_backup: bool = False) -> None:
-    """Replace ``path`` with ``data`` so that a crash leaves either the old or the new file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            # mkstemp creates 0600; a show is shared with the team, so keep the old mode or the umask's.
-            if path.exists():
-                mode = path.stat().st_mode & 0o7777
-            else:
-                umask = os.umask(0)
-                os.umask(umask)
-                mode = 0o666 & ~umask
-            os.fchmod(f.fileno(), mode)
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        if keep_backup and path.exists():
-            bak = path.with_name(path.name + ".bak")
-            # A hard link makes the backup without a moment in which `path` is missing.
-            tmp_bak = bak.with_name(bak.name + ".tmp")
-            try:
-                if tmp_bak.exists():
-                    tmp_bak.unlink()
-                os.link(path, tmp_bak)
-            except OSError:
-                import shutil
-
-                shutil.copy2(path, tmp_bak)
-            os.replace(tmp_bak, bak)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:
-        dfd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
 
 
 def new_show(tempo_map: TempoMap, dancers: int = 8, title: str = "Untitled show", song_path: str | None = None,
