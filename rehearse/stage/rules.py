@@ -14,8 +14,9 @@ accelerations (m/s^2), vectorised over dancers:
 (a line [[x, y], [x, y]], default the up-down line through the group's centre), each dancer going to its mirror
 position with the collision-free steering of :mod:`rehearse.stage.avoidance`.
 
-All of it is seeded and deterministic; dancers never overlap (the same hard
-separation as transitions) and stay inside the stage.
+All of it is seeded and deterministic; dancers keep some personal space (a push
+within ``SPACE`` metres of contact), never overlap (the same hard separation as
+transitions) and stay inside the stage.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from .avoidance import _separate, steer
 from .errors import StageError
 from .formations import vector_to_bearing
 
+SPACE = 0.35  # metres of clearance beyond contact that procedural dancers keep from each other
 FORCES = ("attract", "repel", "spread", "separation", "cohesion", "alignment", "wander", "seek", "flee")
 KINDS = FORCES + ("cross_over",)
 
@@ -97,6 +99,11 @@ def simulate(
         np.fill_diagonal(d, np.inf)
         for r in rules:
             acc += _force(r, p, v, dx, d, lo, hi, wander, rng, dt, max_speed)
+        # Personal space: a firm push within SPACE metres of contact, so rules that crowd dancers
+        # together (an attractor) settle them a hand apart instead of squeezed shoulder to shoulder.
+        gap = np.minimum(d, 1e6) - R  # the diagonal (self) is inf: far away
+        w = np.where(gap < SPACE, 3.0 * (SPACE - np.clip(gap, 0.0, SPACE)) / SPACE / np.maximum(d, 1e-6), 0.0)
+        acc += (dx * w[..., None]).sum(axis=1)
         # Walls: a firm push back within half a metre of the edge keeps everyone on stage.
         acc += 4.0 * (np.clip(lo + 0.5 - p, 0, None) - np.clip(p - (hi - 0.5), 0, None))
         v = v + (acc - drag * v) * dt
