@@ -2,9 +2,11 @@
 
 from .annotations import Annotation, AnnotationError, parse_annotations
 from .locomotion import MeasureLocomotion, measure_locomotion
-from .steps import Clip, LibraryError, StepLibrary
+from .steps import BUNDLED_BVH, BUNDLED_DANCE_TAKES, Clip, LibraryError, StepLibrary
 
 __all__ = [
+    "BUNDLED_BVH",
+    "BUNDLED_DANCE_TAKES",
     "Annotation",
     "AnnotationError",
     "Clip",

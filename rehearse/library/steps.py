@@ -36,6 +36,9 @@ from .locomotion import MeasureLocomotion, measure_locomotion
 
 SCHEMA_VERSION = 1
 CATALOGUE = "catalogue.sqlite"
+# clips shipped with the package (see rehearse/data/bvh/LICENSES.md); the salsa pair share one skeleton
+BUNDLED_BVH = Path(__file__).resolve().parents[1] / "data" / "bvh"
+BUNDLED_DANCE_TAKES = (BUNDLED_BVH / "cmu_60_10_salsa_lead_scaled.bvh", BUNDLED_BVH / "cmu_61_10_salsa_follow_scaled.bvh")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -173,6 +176,33 @@ class StepLibrary:
         if version is None or int(version[0]) > SCHEMA_VERSION:
             raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
         return cls(root, conn)
+
+    @classmethod
+    def from_takes(
+        cls,
+        root: str | Path,
+        tempo_map: TempoMap,
+        takes: Sequence[tuple[str | Path | Motion, float] | tuple[str | Path | Motion, float, str]],
+        *,
+        fps: float | None = None,
+        scale: float | None = None,
+    ) -> StepLibrary:
+        """A new library at ``root`` holding ``takes``: (take, start on the song's clock[, annotation text]).
+
+        E.g. ``StepLibrary.from_takes(dir, TempoMap.constant(100), [(p, 0.0) for p in BUNDLED_DANCE_TAKES])``.
+        """
+        from .annotations import parse_annotations
+
+        lib = cls.create(root, fps=fps, scale=scale)
+        try:
+            for item in takes:
+                take, start = item[0], item[1]
+                ann = parse_annotations(item[2]) if len(item) > 2 and item[2] else None
+                lib.import_take(take, tempo_map, start, ann)
+        except BaseException:
+            lib.close()
+            raise
+        return lib
 
     def close(self) -> None:
         """Close the catalogue."""

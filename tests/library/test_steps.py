@@ -156,3 +156,16 @@ def test_a_joint_map_lets_a_renamed_rig_join(lib):
     assert lib.motion(clips[0].id).skeleton == sk
     with pytest.raises(LibraryError, match="no joint named 'Nope'"):
         lib.import_take(renamed, tm, 0.0, name="again", joint_map={"Nope": "hip"})
+
+
+def test_a_small_library_from_the_bundled_dance_takes(tmp_path):
+    from rehearse.library import BUNDLED_DANCE_TAKES
+
+    tm = TempoMap.constant(100, meter=(4, 4), measures=8)
+    takes = [(BUNDLED_DANCE_TAKES[0], -0.1, "1-2=step:basic,foot:L; 3=step:turn"), (BUNDLED_DANCE_TAKES[1], -0.1)]
+    with StepLibrary.from_takes(tmp_path / "demo", tm, takes) as lib:
+        clips = lib.clips()
+        assert {c.take for c in clips} == {p.stem for p in BUNDLED_DANCE_TAKES}
+        assert [c.step for c in clips if c.take == BUNDLED_DANCE_TAKES[0].stem] == ["basic", "turn"]
+        assert all(len(c.locomotion) == c.measure_count for c in clips)
+        assert all((lib.root / c.file).is_file() for c in clips)
