@@ -103,6 +103,8 @@ class _Scanner:
         tok, at = self.next(what)
         if not _INT.match(tok):
             raise self.error(f"expected {what} (a whole number), found {_show(tok)}", at)
+        if len(tok) > 18:  # also keeps int() clear of Python's 4300-digit conversion limit
+            raise self.error(f"{what} is too large: {_show(tok)}", at)
         return int(tok)
 
     def name(self, keyword: str) -> str:

@@ -89,3 +89,11 @@ def test_mutated_small_files_only_raise_bvh_error(name, ops):
 @given(st.lists(mutation, min_size=1, max_size=3))
 def test_mutated_real_walk_only_raises_bvh_error(ops):
     check(mutate(WALK, ops))
+
+
+@settings(max_examples=60, deadline=2000)
+@given(st.sampled_from([b"Frames: 2", b"CHANNELS 3", b"OFFSET 0.0 0.0 15.0", b"Frame Time: 0.033333333"]),
+       st.sampled_from([b"9" * 5000, b"1" + b"0" * 400, b"-" + b"9" * 30, b"1e999999", b"." * 50, b"+" * 3]))
+def test_absurd_numbers_in_the_header_are_bvh_errors(where, number):
+    label = where.rsplit(b" ", 1)[0] if where.startswith(b"F") else where.split(b" ")[0]
+    check(SMALL["bvh_anim_test_simple.bvh"].replace(where, label + b" " + number, 1))
