@@ -79,13 +79,13 @@ def mutate(data: bytes, ops) -> bytes:
     return data
 
 
-@settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1500, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(sorted(SMALL)), st.lists(mutation, min_size=1, max_size=4))
 def test_mutated_small_files_only_raise_bvh_error(name, ops):
     check(mutate(SMALL[name], ops))
 
 
-@settings(max_examples=40, deadline=3000, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=3000, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(mutation, min_size=1, max_size=3))
 def test_mutated_real_walk_only_raises_bvh_error(ops):
     check(mutate(WALK, ops))
@@ -97,3 +97,29 @@ def test_mutated_real_walk_only_raises_bvh_error(ops):
 def test_absurd_numbers_in_the_header_are_bvh_errors(where, number):
     label = where.rsplit(b" ", 1)[0] if where.startswith(b"F") else where.split(b" ")[0]
     check(SMALL["bvh_anim_test_simple.bvh"].replace(where, label + b" " + number, 1))
+
+
+HEADER_END = WALK.index(b"MOTION") + 40
+
+
+@settings(max_examples=300, deadline=3000, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(mutation, min_size=1, max_size=3))
+def test_mutations_in_the_real_hierarchy_only_raise_bvh_error(ops):
+    # positions folded into the hierarchy and header, where the grammar is
+    ops = [(op, pos % HEADER_END, arg) for op, pos, arg in ops]
+    check(mutate(WALK, ops))
+
+
+@settings(max_examples=30, deadline=5000, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(sorted(SMALL)), st.lists(mutation, min_size=1, max_size=4))
+def test_memory_stays_proportional_to_the_input(name, ops):
+    import tracemalloc
+
+    data = mutate(SMALL[name], ops)
+    tracemalloc.start()
+    try:
+        check(data)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 2_000_000 + 200 * len(data)
