@@ -337,7 +337,7 @@ def _even(f: Formation, count: int, spacing: float | None, label: str) -> tuple[
     return np.vstack(out_p)[:count], np.vstack(out_t)[:count]
 
 
-def _lattice(f: Formation, spacing: float, odd: bool = False) -> np.ndarray:
+def _lattice(f: Formation, spacing: float, odd: bool = False, shift: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Lattice candidates covering the shape, in the order of distance from the centre."""
     v = f.shape.vertices()
     c = f.shape.centroid()
@@ -368,7 +368,7 @@ def _lattice(f: Formation, spacing: float, odd: bool = False) -> np.ndarray:
         if f.pattern == "diagonal":
             b = b * np.sqrt(3) / 2
             a = a + (b.round(6) / (np.sqrt(3) / 2)).round().astype(int) % 2 * 0.5
-        pts = c + spacing * np.stack([a.ravel(), b.ravel()], axis=1)
+        pts = c + spacing * (np.stack([a.ravel(), b.ravel()], axis=1) + shift)
     pts = pts[f.shape.contains(pts)]
     key = np.round(np.hypot(*(pts - c).T), 6)
     order = np.lexsort((pts[:, 0], pts[:, 1], key))  # ties: downstage first, then stage right first
@@ -432,9 +432,23 @@ def _area(f: Formation, count: int, spacing: float | None, label: str) -> np.nda
 def _area_at(f: Formation, count: int, spacing: float) -> np.ndarray:
     if f.pattern == "poisson":
         return _poisson(f, count, spacing, np.random.default_rng(f.seed))
-    cand = _lattice(f, spacing, odd=bool(count % 2))
     if f.mirror is None:
-        return cand[:count]
+        # Anchor the lattice on the centre or half a spacing off it, whichever gives the most
+        # compact block for this count (8 dancers: a 4 x 2 block, not a 3 x 3 missing one).
+        # Balanced first (the block's centre on the shape's), then the smallest reach, then the tightest.
+        best, score = None, (np.inf,)
+        c = f.shape.centroid()
+        for shift in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)):
+            cand = _lattice(f, spacing, shift=shift)[:count]
+            if len(cand) < count:
+                continue
+            r = np.hypot(*(cand - c).T)
+            sc = (round(float(np.hypot(*(cand.mean(axis=0) - c))), 6), round(float(r.max()), 6),
+                  round(float(r.sum()), 6))
+            if sc < score:
+                best, score = cand, sc
+        return best if best is not None else cand
+    cand = _lattice(f, spacing, odd=bool(count % 2))
     side = _signed(f, cand)
     left = cand[side > spacing * 0.25]
     axis = cand[np.abs(side) <= spacing * 0.25]

@@ -21,6 +21,8 @@ Rules of the timeline
   ``sketch``: the group's current formation follows the sketched path.
   ``procedural``: steering rules, or a cross-over.
 * Transitions steer around every dancer already planned over their span.
+* Speed limits: the configured one, a segment's ``speed_limit``, and a step's
+  ``constraints.max_speed`` on the step timeline (the lowest applies).
 """
 
 from __future__ import annotations
@@ -146,10 +148,31 @@ def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steerin
     ctx.fill()
     seg_limit = np.array([s.speed_limit or limits.speed_limit for s in segments] + [limits.speed_limit])
     speed_limit = seg_limit[ctx.segment]  # -1 (holding) picks the default at the end
+    _step_limits(show, groups, col, frame_measure, speed_limit)
     onstage = on_stage(ctx.pos, show.stage.width, show.stage.depth)
     warnings = check(dancers, times, ctx.pos, frame_measure, show.stage.width, show.stage.depth,
                      list(show.stage.wings), radius, speed_limit, limits)
     return Plan(dancers, times, ctx.pos, ctx.fac, mf, gf, float(fps), ctx.segment, onstage, radius, warnings)
+
+
+def _step_limits(show: Any, groups: dict[str, _Group], col: dict[str, int], frame_measure: np.ndarray,
+                 speed_limit: np.ndarray) -> None:
+    """Lower the speed limit where a step on the timeline says how fast it can travel.
+
+    A step entry's ``constraints.max_speed`` (m/s) applies to its group's dancers over
+    its measures (``start_measure`` for ``measures``); unknown groups are the show
+    document's business, not the plan's, and are skipped.
+    """
+    for st in show.steps or []:
+        lim = (st.get("constraints") or {}).get("max_speed") if isinstance(st, dict) else None
+        if not isinstance(lim, (int, float)) or isinstance(lim, bool) or lim <= 0 or st.get("group") not in groups:
+            continue
+        a = int(st.get("start_measure", 1))
+        b = a + int(st.get("measures", 1)) - 1
+        idx = [col[d] for d in groups[st["group"]].members if d in col]
+        rows = (frame_measure >= a) & (frame_measure <= b)
+        block = speed_limit[np.ix_(rows, idx)]
+        speed_limit[np.ix_(rows, idx)] = np.minimum(block, float(lim))
 
 
 def _ownership(segments: list[Segment], groups: dict[str, _Group], col: dict[str, int], M: int, n: int) -> np.ndarray:

@@ -128,3 +128,11 @@ def test_explicit_points_with_facings():
     assert np.allclose(m.facing, [10, -160])
     with pytest.raises(StageError, match="2 explicit points for 3 dancers"):
         layout(f, 3)
+
+
+@pytest.mark.parametrize("n", [4, 6, 8, 9])
+def test_grid_blocks_are_balanced_on_the_shape_centre(n):
+    f = Formation("b", Shape("block", centre=(1, 4), width=6, depth=4), pattern="grid", spacing=1.0)
+    p = layout(f, n).positions
+    assert np.allclose(p.mean(axis=0), [1, 4])
+    assert pair_min(p) == pytest.approx(1.0)

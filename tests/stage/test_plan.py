@@ -238,3 +238,17 @@ def test_plans_are_deterministic():
     ]
     a, b = evaluate(show), evaluate(show)
     assert np.array_equal(a.positions, b.positions) and np.array_equal(a.facing, b.facing)
+
+
+def test_a_steps_max_speed_constraint_lowers_the_limit_for_its_measures():
+    show = demo_show()
+    show.segments = [
+        {"id": "line", "type": "fixed", "group": "all", "measures": [1, 1], "formation": "line"},
+        {"id": "ring", "type": "boundary", "group": "all", "measures": [2, 5], "to": "ring"},
+    ]
+    assert not [w for w in evaluate(show).warnings if w.kind == "speed"]
+    show.steps = [{"group": "left", "step": "slow walk", "start_measure": 3, "measures": 2,
+                   "constraints": {"max_speed": 0.2}}]
+    speed = [w for w in evaluate(show).warnings if w.kind == "speed"]
+    assert speed and {w.measure for w in speed} <= {3, 4} and all(w.limit == 0.2 for w in speed)
+    assert {w.dancer for w in speed} <= {"d1", "d2", "d3", "d4"}
