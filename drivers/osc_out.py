@@ -51,8 +51,8 @@ def _blob(b: bytes) -> bytes:
 
 def encode_message(address: str, args: Iterable = ()) -> bytes:
     """An OSC message: int -> i, float -> f, str -> s, bytes -> b, True/False/None -> T/F/N."""
-    if not address.startswith("/"):
-        raise OscError(f"OSC address {address!r} must start with '/'")
+    if not address.startswith("/") or "\x00" in address:
+        raise OscError(f"OSC address {address!r} must start with '/' and hold no NUL")
     tags, data = ",", b""
     for a in args:
         if a is True:
@@ -68,6 +68,8 @@ def encode_message(address: str, args: Iterable = ()) -> bytes:
         elif isinstance(a, float):
             tags, data = tags + "f", data + struct.pack(">f", a)
         elif isinstance(a, str):
+            if "\x00" in a:
+                raise OscError("an OSC string cannot contain NUL (it ends the string)")
             tags, data = tags + "s", data + _pad(a.encode("utf-8"))
         elif isinstance(a, bytes | bytearray):
             tags, data = tags + "b", data + _blob(bytes(a))

@@ -74,6 +74,7 @@ class Player:
         render_hz: float = 44.0,
         show_mode: bool = True,
         spin_s: float = 0.0004,
+        realtime: bool = True,
     ) -> None:
         self.cues = cues
         self.tempo_map = tempo_map
@@ -87,6 +88,7 @@ class Player:
         self.show_mode = show_mode
         self.go_guard = GoGuard(min_go_interval_s)
         self.spin_s = spin_s
+        self.realtime = realtime
         self.universes = {o.name: Universe() for o in outputs.of_kind("dmx")}
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
@@ -419,7 +421,20 @@ class Player:
                     break
         return min(cands) if cands else None
 
+    def _realtime(self) -> str:
+        """Ask for SCHED_FIFO on the scheduler thread (a busy machine must not make cues late); best effort."""
+        import os
+
+        if not self.realtime or not hasattr(os, "sched_setscheduler"):
+            return "normal"
+        try:
+            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(20))
+            return "SCHED_FIFO 20"
+        except (OSError, AttributeError):
+            return "normal (no permission for SCHED_FIFO)"
+
     def _run(self) -> None:
+        self._event("scheduler", policy=self._realtime())
         external = getattr(self.clock, "name", "internal") != "internal"
         while not self._stop_evt.is_set():
             with self._lock:

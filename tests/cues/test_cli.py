@@ -44,7 +44,7 @@ def test_demo_function_writes_log_and_trace(tmp_path):
     show, _ = demo_show(tmp_path)
     r = run_demo_cues(show, tmp_path / "out", rate=8.0, go_after_s=0.2)
     assert r.completed and r.fired == ["1", "2", "3", "4", "5", "5.5", "6", "6.5", "7"]
-    assert not r.problems and r.late_ms_max < 5
+    assert not r.problems and r.late_ms_max < 20  # timing proper is bench/cues.py's job
     trace = [json.loads(x) for x in (tmp_path / "out" / "dmx-trace.jsonl").read_text().splitlines()]
     assert trace and trace[-1]["channels"] == {}  # faded to black at the end
     assert json.loads((tmp_path / "out" / "floor-marks.json").read_text())  # the chorus marks are lit

@@ -110,7 +110,12 @@ osc_arg = st.one_of(st.integers(-(2**31), 2**31 - 1), st.text(max_size=20), st.b
 @given(st.sampled_from(["/rehearse/go", "/rehearse/goto", "/rehearse/stop", "/rehearse/x", "/other"]), st.lists(osc_arg, max_size=3))
 def test_control_fuzz_messages(addr, args):
     try:
-        cmd = parse_control(encode_message(addr, args), "127.0.0.1", ControlPolicy())
+        msg = encode_message(addr, args)
+    except OscError:
+        assert any(isinstance(a, str) and "\x00" in a for a in args)
+        return
+    try:
+        cmd = parse_control(msg, "127.0.0.1", ControlPolicy())
     except ControlRefused:
         return
     assert cmd.kind in ("go", "goto", "stop")
