@@ -149,20 +149,14 @@ def forward_kinematics_values(
         wp[:, :n_roots] = t[:, :n_roots]
         for block, par in levels:
             rp = wr[:, :, par]
-            loc = lr[:, :, block]
-            w = wr[:, :, block]
-            np.multiply(rp[:, 0, None], loc[0][None], out=w)
-            w += rp[:, 1, None] * loc[1][None]
-            w += rp[:, 2, None] * loc[2][None]
-            tb = t[:, block]
-            wp[:, block] = wp[:, par] + rp[:, 0] * tb[0] + rp[:, 1] * tb[1] + rp[:, 2] * tb[2]
+            # einsum's fused loop measured ~1.5x faster here than broadcasting products and sums
+            np.einsum("ikjn,kljn->iljn", rp, lr[:, :, block], out=wr[:, :, block])
+            wp[:, block] = wp[:, par] + np.einsum("ikjn,kjn->ijn", rp, t[:, block])
         out_pos[lo:hi] = wp[:, where].transpose(2, 1, 0)
         if out_rot is not None:
             out_rot[lo:hi] = wr[:, :, where].transpose(3, 2, 0, 1)
         if len(ends):
-            rp = wr[:, :, end_parent]
-            eo = end_offset.T[:, :, None]
-            tip = wp[:, end_parent] + rp[:, 0] * eo[0] + rp[:, 1] * eo[1] + rp[:, 2] * eo[2]
+            tip = wp[:, end_parent] + np.einsum("ikjn,kj->ijn", wr[:, :, end_parent], end_offset.T)
             out_end[lo:hi] = tip.transpose(2, 1, 0)
 
     # (two threads over chunks were measured slower: the ops are small and GIL-bound)
