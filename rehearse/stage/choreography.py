@@ -74,3 +74,23 @@ def demo_group_motion(show: Any, group: str | None = None, first: int = 1, last:
     show.formations = [f for f in show.formations if f.get("name") not in names] + copy.deepcopy(FORMATIONS)
     show.segments = segments
     return show
+
+
+def write_group_motion_outputs(show: Any, out_dir: Any, fps: float = 30.0, dpi: int = 110) -> list:
+    """Plan ``show`` (stored into ``show.plan``), then write into ``out_dir``: ``storyboard.pdf``,
+    its pages as ``storyboard-NN.png`` (sections, then one spike sheet per dancer) and
+    ``plan.mp4``.  Returns the paths written; the caller saves the show.
+    """
+    from pathlib import Path
+
+    from .plan import evaluate, plan_json
+    from .preview import write_video
+    from .storyboard import render
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = evaluate(show, fps=fps)
+    show.plan = plan_json(plan, stored=True)
+    files = render(show, plan, out / "storyboard.pdf", png=True, dpi=dpi)
+    write_video(show, plan, out / "plan.mp4")
+    return files + [out / "plan.mp4"]

@@ -214,6 +214,8 @@ def _rule(d: Any, path: str) -> Rule:
             kw[key] = _number(d[key], f"{path}.{key}", positive=key != "strength")
     if d.get("axis") is not None:
         kw["axis"] = _points(d["axis"], f"{path}.axis", 2)[:2]
+    if d.get("bulge") is not None:  # cross_over: how far (m) each path bows to its right mid-way
+        kw["extra"] = {"bulge": _number(d["bulge"], f"{path}.bulge")}
     return Rule(**kw)
 
 

@@ -12,7 +12,9 @@ accelerations (m/s^2), vectorised over dancers:
 
 ``cross_over`` is not a force: the group swaps sides through itself across ``axis``
 (a line [[x, y], [x, y]], default the up-down line through the group's centre), each dancer going to its mirror
-position with the collision-free steering of :mod:`rehearse.stage.avoidance`.
+position with the collision-free steering of :mod:`rehearse.stage.avoidance`; every
+path bows ``bulge`` metres (default 0.8) to its own right mid-way, so partners meeting
+head-on pass shoulder to shoulder by design.
 
 All of it is seeded and deterministic; dancers keep some personal space (a push
 within ``SPACE`` metres of contact), never overlap (the same hard separation as
@@ -72,8 +74,9 @@ def simulate(
         # Default axis: the up-down line through the group's centre, so its halves swap sides.
         cx = float(start[:, 0].mean()) if n else 0.0
         goal = mirror(start, crossing[0].axis or ((cx, 0.0), (cx, 1.0)))
-        # Partners meet head-on in the middle: bow every path to its right so they pass shoulder to shoulder.
-        pos = steer(start, goal, times, radius, bounds=bounds, bulge=crossing[0].extra.get("bulge", 0.5))
+        # Partners meet head-on in the middle: bow every path to its right so they pass shoulder to
+        # shoulder (0.8 m gave the fewest tight passes over the demo at four tempi and the bench show).
+        pos = steer(start, goal, times, radius, bounds=bounds, bulge=crossing[0].extra.get("bulge", 0.8))
         fac = _heading(pos, times, np.asarray(facing, dtype=float))
         return pos, fac
     r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
