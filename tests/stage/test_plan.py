@@ -42,10 +42,14 @@ def formations(draw, name):
     return f
 
 
+MIDDLES = st.sampled_from(["attract", "wander", "cross_over", "spread", "sketch", "hold"])
+
+
 @given(n=st.integers(3, 7), fa=formations("A"), fb=formations("B"), fc=formations("C"),
-       modes=st.tuples(*[st.sampled_from(["min_total", "equal", "bottleneck"])] * 2))
-@settings(max_examples=20, deadline=None)
-def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, fa, fb, fc, modes):
+       modes=st.tuples(*[st.sampled_from(["min_total", "equal", "bottleneck"])] * 2), middle=MIDDLES,
+       point=st.tuples(st.floats(-4, 4), st.floats(1, 7)))
+@settings(max_examples=25, deadline=None)
+def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, fa, fb, fc, modes, middle, point):
     marks = {}
     for f in (fa, fb, fc):
         try:
@@ -55,19 +59,29 @@ def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, 
         inside = (np.abs(m.positions[:, 0]) <= 5.6) & (m.positions[:, 1] >= 0.4) & (m.positions[:, 1] <= 7.6)
         assume(inside.all())
         marks[f["name"]] = m.positions
-    show = make_show(n, measures=7)
+    show = make_show(n, measures=9)
     show.formations = [fa, fb, fc]
+    cx, cy = marks["B"].mean(axis=0)
+    body = {
+        "attract": {"type": "procedural", "rules": [{"kind": "attract", "point": list(point)}]},
+        "wander": {"type": "procedural", "seed": 3, "rules": [{"kind": "wander"}, {"kind": "separation"}]},
+        "cross_over": {"type": "procedural", "rules": [{"kind": "cross_over"}]},
+        "spread": {"type": "procedural", "rules": [{"kind": "spread"}]},
+        "sketch": {"type": "sketch", "path": [[cx, cy], [cx + 0.3, cy + 0.3], [cx - 0.3, cy]], "spline": True},
+        "hold": {"type": "fixed", "formation": "B"},
+    }[middle]
     show.segments = [
         {"id": "a", "type": "fixed", "group": "all", "measures": [1, 1], "formation": "A"},
         {"id": "ab", "type": "boundary", "group": "all", "measures": [2, 4], "to": "B", "matching": modes[0]},
-        {"id": "bc", "type": "boundary", "group": "all", "measures": [5, 7], "to": "C", "matching": modes[1]},
+        {"id": "mid", "group": "all", "measures": [5, 6], **body},
+        {"id": "bc", "type": "boundary", "group": "all", "measures": [7, 9], "to": "C", "matching": modes[1]},
     ]
     plan = evaluate(show, fps=20)
     p = plan.positions
     d = np.hypot(*(p[:, :, None] - p[:, None, :]).transpose(3, 0, 1, 2))
     d[:, np.arange(n), np.arange(n)] = np.inf
     assert d.min() >= 0.7 - 1e-3
-    for m, name in ((1, "A"), (4, "B"), (7, "C")):
+    for m, name in ((1, "A"), (4, "B"), (9, "C")):
         at, _ = plan.at_measure_end(m)
         assert distance_matrix(marks[name], at).min(axis=1).max() < 1e-6
     assert not [w for w in plan.warnings if w.kind == "collision"]
