@@ -10,6 +10,10 @@ JSON contracts (stable):
          "up_axis": "x"|"y"|"z"}  (height in the file's units)
   fk:   {"joints": [names in file order], "frames": {"0": [[x, y, z], ...], ...}}
 
+Units and axes are estimated (height from the body, up axis from torso over legs);
+--up-axis and --config FILE.toml override them: a [motion] table with
+up_axis = "y" and metres_per_unit = 0.01 (used by --scale auto) is read if present.
+
 A bad file is reported as FILE:LINE:COLUMN: what was expected.  --lenient keeps
 the complete frames when 'Frames:' disagrees with the data, with a warning.
 """
@@ -19,8 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from ..errors import RehearseError
+
+if TYPE_CHECKING:
+    from ..motion.skeleton import Motion
 
 
 class BVHCommandError(RehearseError, ValueError):
@@ -33,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     info.add_argument("file", metavar="FILE")
     info.add_argument("--json", action="store_true", help="one JSON object (contract above)")
     info.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    _unit_arguments(info)
     fk = sub.add_parser("fk", help="world joint positions at some frames")
     fk.add_argument("file", metavar="FILE")
     fk.add_argument("--frames", required=True, metavar="0,10,100", help="frame indices (0-based), comma separated")
@@ -47,6 +56,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     conv.add_argument("--precision", type=int, metavar="P",
                       help="decimals to write (default: shortest exact form, bit-identical on reading)")
     conv.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    _unit_arguments(conv)
+
+
+def _unit_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--up-axis", metavar="y|z", help="the file's up axis, instead of the estimate")
+    p.add_argument("--config", metavar="FILE.toml", help="read [motion] up_axis / metres_per_unit overrides")
+
+
+def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | None]:
+    """(up axis, metres per unit) overrides from --up-axis and the config's [motion] table."""
+    from ..motion.kinematics import parse_up_axis
+
+    up, scale = None, None
+    if args.config:
+        from ..config import load_config
+
+        motion = load_config(args.config).data.get("motion", {})
+        if motion.get("up_axis") not in (None, "", "auto"):
+            up = motion["up_axis"]
+        if motion.get("metres_per_unit"):
+            scale = float(motion["metres_per_unit"])
+    up = args.up_axis or up
+    try:
+        return (parse_up_axis(up) if up else None), scale
+    except ValueError as exc:
+        raise BVHCommandError(str(exc)) from None
 
 
 def _read(args: argparse.Namespace, path: str):
@@ -58,12 +93,13 @@ def _read(args: argparse.Namespace, path: str):
     return m
 
 
-def info_dict(motion) -> dict:
-    """The `bvh info --json` object for a Motion."""
+def info_dict(motion: Motion, up: tuple[int, float] | None = None) -> dict:
+    """The `bvh info --json` object for a Motion (``up`` overrides the estimated up axis)."""
     from ..motion.kinematics import skeleton_height, up_axis
 
     sk = motion.skeleton
-    axis, _ = up_axis(motion)
+    up = up or up_axis(motion)
+    axis = up[0]
     return {
         "roots": [sk.names[r] for r in sk.roots],
         "joints": sk.joint_count,
@@ -72,7 +108,7 @@ def info_dict(motion) -> dict:
         "frames": motion.frame_count,
         "frame_time": motion.frame_time,
         "rotation_orders": {sk.names[j]: sk.rotation_order(j) for j in range(sk.joint_count) if sk.rotation_order(j)},
-        "height": skeleton_height(motion),
+        "height": skeleton_height(motion, up),
         "up_axis": "xyz"[axis],
     }
 
@@ -92,7 +128,7 @@ def _frames(text: str, count: int) -> list[int]:
 def run(args: argparse.Namespace) -> int:
     if args.action == "info":
         m = _read(args, args.file)
-        d = info_dict(m)
+        d = info_dict(m, _units(args)[0])
         if args.json:
             print(json.dumps(d))
             return 0
@@ -126,9 +162,10 @@ def run(args: argparse.Namespace) -> int:
     from ..motion.resample import resample
 
     m = _read(args, args.input)
+    up, config_scale = _units(args)
     if args.scale is not None:
         if args.scale == "auto":
-            factor = metres_per_unit(skeleton_height(m))
+            factor = config_scale or metres_per_unit(skeleton_height(m, up))
         else:
             try:
                 factor = float(args.scale)

@@ -219,12 +219,23 @@ def up_axis(motion: Motion | Skeleton) -> tuple[int, float]:
     return axis, float(np.sign(direction[axis]) or 1.0)
 
 
-def skeleton_height(motion: Motion | Skeleton) -> float:
+def parse_up_axis(text: str) -> tuple[int, float]:
+    """``"y"``, ``"-z"``, ``"+y"`` ... as (axis index, sign); ValueError otherwise."""
+    t = text.strip().lower()
+    sign = -1.0 if t.startswith("-") else 1.0
+    t = t.lstrip("+-")
+    if t not in ("x", "y", "z"):
+        raise ValueError(f"an up axis is x, y or z (optionally signed), got {text!r}")
+    return "xyz".index(t), sign
+
+
+def skeleton_height(motion: Motion | Skeleton, up: tuple[int, float] | None = None) -> float:
     """Standing height in file units: the median over sampled frames of the body's extent along the up axis.
 
     The median keeps raised arms or a crouch in a few frames from moving the figure.
+    ``up`` overrides the estimated up axis (as from :func:`parse_up_axis`).
     """
-    axis, _ = up_axis(motion)
+    axis, _ = up if up is not None else up_axis(motion)
     if isinstance(motion, Skeleton) or motion.frame_count == 0:
         sk = motion if isinstance(motion, Skeleton) else motion.skeleton
         pos, ends = rest_pose(sk)

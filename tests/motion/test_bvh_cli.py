@@ -109,3 +109,12 @@ def test_convert_fps_scale_and_precision(capsys, tmp_path):
     height = run_json(capsys, "bvh", "info", str(auto), "--json")["height"]
     assert 1.2 < height < 2.1  # metres
     assert main(["bvh", "convert", str(src), str(auto), "--scale", "-1"]) == 2
+
+
+def test_up_axis_override(capsys):
+    path = str(BUNDLED_BVH / "cmu_12_01_walk.bvh")
+    estimated = run_json(capsys, "bvh", "info", path, "--json")
+    forced = run_json(capsys, "bvh", "info", path, "--json", "--up-axis", "z")
+    assert estimated["up_axis"] == "y" and forced["up_axis"] == "z"
+    assert forced["height"] < estimated["height"]  # a walker is shorter front to back than tall
+    assert main(["bvh", "info", path, "--up-axis", "w"]) == 2
