@@ -288,7 +288,7 @@ def _leave_text(mk: Mark) -> str:
     if not mk.leave:
         return ""
     if mk.leave[0] == mk.measure and mk.number > 1:
-        return "keep going"
+        return "no stop"
     return f"m{mk.leave[0]} ct{mk.leave[1]}"
 
 
@@ -314,8 +314,8 @@ def spike_sheet(show: Any, plan: Plan, i: int):
     tab.axis("off")
     tab.set_xlim(0, 1)
     tab.set_ylim(0, 1)
-    cols = [(0.0, "#"), (0.06, "hit by"), (0.2, "x"), (0.33, "y"), (0.43, "facing"), (0.6, "leave"),
-            (0.72, "next")]
+    cols = [(0.0, "#"), (0.05, "hit by"), (0.18, "x"), (0.3, "y"), (0.39, "facing"), (0.55, "leave"),
+            (0.68, "next")]
     for x, h in cols:
         tab.text(x, 0.98, h, fontsize=9, weight="bold", color=INK, va="top")
     row = min(0.05, 0.9 / max(len(marks), 1))
@@ -326,7 +326,7 @@ def spike_sheet(show: Any, plan: Plan, i: int):
                  where, f"{mk.y:.2f}" if mk.onstage else "", facing_text(mk.facing) if mk.onstage else "",
                  _leave_text(mk), mk.label]
         for (x, _), c in zip(cols, cells, strict=True):
-            tab.text(x, y, c, fontsize=8 if x < 0.7 else 7, color=INK, va="top")
+            tab.text(x, y, c, fontsize=8 if x < 0.6 else 7.5, color=INK, va="top")
         tab.plot([0, 1], [y - row * 0.8, y - row * 0.8], color=GRID, lw=0.5)
     mine = [w for w in plan.warnings if w.dancer == d.id or f" {d.id} " in f" {w.message} "]
     y = 0.25
