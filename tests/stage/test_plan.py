@@ -154,10 +154,13 @@ def test_a_dancer_in_two_segments_is_an_error_naming_both():
      "segment 's' (segments[0], measures 1-2): d1 is pinned to mark 12; marks are 1..8"),
     ({"id": "s", "type": "boundary", "group": "all", "measures": [5, 6], "to": "tiny"},
      "segment 's' (segments[0], measures 5-6): formation 'tiny'"),
+    ({"id": "s", "type": "boundary", "group": "all", "measures": [3, 4], "to": "three"},
+     "segment 's' (segments[0], measures 3-4): formation 'three': has 3 explicit points for 8 dancers"),
 ])
 def test_bad_input_is_one_line_naming_segment_and_measure(segment, fragment):
     show = demo_show()
     show.formations.append({"name": "tiny", "shape": {"kind": "circle", "centre": [0, 4], "radius": 0.6}})
+    show.formations.append({"name": "three", "shape": {"kind": "points", "points": [[0, 2], [1, 2], [2, 2]]}})
     show.segments = [segment]
     with pytest.raises(StageError) as e:
         evaluate(show)
@@ -266,3 +269,23 @@ def test_a_steps_max_speed_constraint_lowers_the_limit_for_its_measures():
     speed = [w for w in evaluate(show).warnings if w.kind == "speed"]
     assert speed and {w.measure for w in speed} <= {3, 4} and all(w.limit == 0.2 for w in speed)
     assert {w.dancer for w in speed} <= {"d1", "d2", "d3", "d4"}
+
+
+@pytest.mark.parametrize("formation, segment, fragment", [
+    ({"name": "star", "shape": {"kind": "star"}}, None, "formations[3].shape.kind: unknown shape 'star'"),
+    ({"name": "r", "shape": {"kind": "circle", "centre": [0, 4], "radius": -1}}, None,
+     "formations[3].shape.radius: must be positive"),
+    (None, {"id": "t", "type": "boundary", "group": "all", "measures": [2, 3]},
+     "segments[0].to: segments[0] segment 't' (measures 2-3): expected a formation name"),
+    (None, {"id": "t", "type": "boundary", "group": "all", "measures": [2, 3], "to": "line", "matching": "fair"},
+     "segments[0].matching: segments[0] segment 't' (measures 2-3): unknown matching 'fair'"),
+    (None, {"id": "t", "type": "glide", "group": "all", "measures": [2, 3]}, "segments[0].type: segment 't'"),
+])
+def test_bad_json_names_the_json_path(formation, segment, fragment):
+    show = demo_show()
+    if formation:
+        show.formations.append(formation)
+    show.segments = [segment] if segment else []
+    with pytest.raises(StageError) as e:
+        evaluate(show)
+    assert fragment in str(e.value) and "\n" not in str(e.value)
