@@ -193,7 +193,10 @@ def single_support(
     one foot swings past the other, i.e. in single support, so only the vertical
     reading selects what the paper describes.  Frames where it exceeds ``ratio`` of
     its maximum in the clip form phases; phases shorter than ``min_frames`` frames are
-    ignored.  The supporting foot is the lower one.
+    ignored, and two phases on the same foot less than ``min_frames`` or 0.15 s apart
+    are one swing (a foot's lowest point can touch down briefly between heel-off and
+    toe-off).
+    The supporting foot is the lower one.
     """
     c = contacts or foot_contacts(motion)
     sep = c.heights[:, 0] - c.heights[:, 1]  # > 0: left foot higher, right foot supports
@@ -207,9 +210,16 @@ def single_support(
     cuts = np.union1d(change, flips)
     starts = np.concatenate([[0], cuts])
     stops = np.concatenate([cuts, [apart.size]])
+    merge_gap = max(min_frames, int(round(0.15 / motion.frame_time)))
     phases = []
     for a, b in zip(starts, stops, strict=True):  # segments, not frames
         if not apart[a] or b - a < min_frames:
             continue
-        phases.append(SupportPhase(int(a), int(b), "R" if sep[a:b].mean() > 0 else "L"))
+        foot = "R" if sep[a:b].mean() > 0 else "L"
+        if phases and phases[-1].foot == foot and a - phases[-1].stop < merge_gap:
+            # the same swing dipped briefly under the threshold (heel-off, then toe clearance):
+            # one phase, since steps are smooth
+            phases[-1] = SupportPhase(phases[-1].start, int(b), foot)
+        else:
+            phases.append(SupportPhase(int(a), int(b), foot))
     return phases

@@ -54,8 +54,9 @@ def test_walks_alternate_feet_and_always_stand(shared_data, name):
     feet = [p.foot for p in phases]
     assert "L" in feet and "R" in feet
     if "zombie" not in name:  # the zombie drags its feet, so it lifts one clear of the other rarely
-        # a walk has a single-support phase every step: about one per 0.3-1.2 s
+        # a walk has a single-support phase every step: about one per 0.3-1.2 s, feet taking turns
         assert m.duration_s / 1.2 < len(phases) < m.duration_s / 0.3
+        assert all(a.foot != b.foot for a, b in zip(phases, phases[1:], strict=False))
 
 
 def test_feet_are_found_by_topology_and_named_sides():
