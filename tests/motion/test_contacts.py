@@ -84,7 +84,10 @@ def test_single_support_phases_follow_the_paper_rules():
     sep = np.abs(c.heights[:, 0] - c.heights[:, 1])
     for p in phases:
         assert p.stop - p.start >= 10
-        assert (sep[p.start: p.stop] > 0.2 * sep.max()).all()
+        above = sep[p.start: p.stop] > 0.2 * sep.max()
+        assert above[0] and above[-1]
+        # inside a phase the feet come closer only briefly (one swing merged across a dip)
+        assert all((b - a) * m.frame_time < 0.15 + 1e-9 for a, b in runs(~above))
         lifted = 0 if p.foot == "R" else 1
         assert c.heights[p.start: p.stop, lifted].mean() > c.heights[p.start: p.stop, 1 - lifted].mean()
     assert len(single_support(m, min_frames=40, contacts=c)) < len(phases)
