@@ -65,3 +65,19 @@ def test_a_still_figure_has_no_confident_beat():
     still = Motion(m.skeleton, m.frame_time, np.tile(m.values[100], (600, 1)))
     still.values[:, 5] += np.random.default_rng(1).normal(0, 0.01, 600)
     assert estimate_beats(still).confidence < 0.5
+
+
+@pytest.mark.shared_data
+def test_jumping_jacks_beat_twice_per_jack(shared_data):
+    from rehearse.motion.kinematics import forward_kinematics
+
+    m = read_bvh(shared_data / "bvh" / "other" / "cmu1_jumping_jacks.bvh")
+    e = estimate_beats(m)
+    # one jack = arms up and down once: the wrists' height, on its own, gives the cycle
+    wrists = [m.skeleton.index("LeftWrist"), m.skeleton.index("RightWrist")]
+    y = forward_kinematics(m).positions[:, wrists, 1].mean(axis=1)
+    y = y - y.mean()
+    spectrum = np.abs(np.fft.rfft(y, 8 * len(y)))
+    freqs = np.fft.rfftfreq(8 * len(y), m.frame_time)
+    cycle_s = 1 / freqs[1:][np.argmax(spectrum[1:])]
+    assert e.period_s == pytest.approx(cycle_s / 2, rel=0.1)  # "out" and "in" are one beat each
