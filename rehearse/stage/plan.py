@@ -71,6 +71,44 @@ class Plan:
         f = self.measure_frame[m]
         return self.positions[f], self.facing[f]
 
+    def at(self, seconds: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (T, n, 2) m and facing (T, n) deg at any times (T,) s, linearly interpolated.
+
+        Facing is interpolated the short way round; times outside the plan hold its ends.
+        """
+        return sample(self.times, self.positions, self.facing, seconds)
+
+
+def sample(times: np.ndarray, positions: np.ndarray, facing: np.ndarray,
+           seconds: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate samples (F,), (F, n, 2), (F, n) at ``seconds`` (T,): positions (T, n, 2), facing (T, n)."""
+    t = np.atleast_1d(np.asarray(seconds, dtype=float))
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2) if len(times) > 1 else np.zeros(
+        len(t), dtype=int)
+    if len(times) < 2:
+        return np.repeat(positions[:1], len(t), axis=0), np.repeat(facing[:1], len(t), axis=0)
+    span = np.maximum(times[i + 1] - times[i], 1e-12)
+    u = np.clip((t - times[i]) / span, 0.0, 1.0)[:, None]
+    pos = positions[i] + (positions[i + 1] - positions[i]) * u[..., None]
+    turn = (facing[i + 1] - facing[i] + 180.0) % 360.0 - 180.0
+    fac = (facing[i] + turn * u + 180.0) % 360.0 - 180.0
+    return pos, fac
+
+
+def plan_from_json(d: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """The stored fixed-rate samples of a show's plan: dancers, times (F,) s, positions (F, n, 2), facing (F, n).
+
+    For readers (synthesis, GUI, tracking) that use the plan without re-evaluating it.
+    """
+    from .errors import StageError
+
+    if not isinstance(d, dict) or "frames" not in d or "fps" not in d:
+        raise StageError("plan: no fixed-rate samples stored; run `rehearse plan SHOW.json` first")
+    ids = list(d["dancers"])
+    arr = np.array([d["frames"][k] for k in ids], dtype=float).reshape(len(ids), -1, 3)  # (n, F, 3)
+    times = float(d.get("t0_s", 0.0)) + np.arange(arr.shape[1]) / float(d["fps"])
+    return ids, times, arr[:, :, :2].transpose(1, 0, 2), arr[:, :, 2].T
+
 
 @dataclass(frozen=True)
 class _Group:
@@ -507,4 +545,4 @@ def plan_json(plan: Plan, stored: bool = False) -> dict:
     return out
 
 
-__all__ = ["Plan", "evaluate", "plan_json", "Limits", "in_wings"]
+__all__ = ["Plan", "evaluate", "plan_json", "plan_from_json", "sample", "Limits", "in_wings"]

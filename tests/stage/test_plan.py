@@ -289,3 +289,22 @@ def test_bad_json_names_the_json_path(formation, segment, fragment):
     with pytest.raises(StageError) as e:
         evaluate(show)
     assert fragment in str(e.value) and "\n" not in str(e.value)
+
+
+def test_stored_plan_reads_back_and_samples_between_frames():
+    from rehearse.stage.plan import plan_from_json, sample
+
+    show = demo_show()
+    show.segments = [
+        {"id": "line", "type": "fixed", "group": "all", "measures": [1, 1], "formation": "line"},
+        {"id": "ring", "type": "boundary", "group": "all", "measures": [2, 5], "to": "ring"},
+    ]
+    plan = evaluate(show, fps=10)
+    ids, times, pos, fac = plan_from_json(plan_json(plan, stored=True))
+    assert ids == plan.dancers and np.allclose(times, plan.times[plan.grid_frame], atol=1e-6)
+    assert np.allclose(pos, plan.positions[plan.grid_frame], atol=6e-4)
+    p, f = plan.at([plan.times[7], (plan.times[7] + plan.times[8]) / 2])
+    assert np.allclose(p[0], plan.positions[7])
+    assert np.allclose(p[1], (plan.positions[7] + plan.positions[8]) / 2)
+    _, g = sample(np.array([0.0, 1.0]), np.zeros((2, 1, 2)), np.array([[170.0], [-170.0]]), 0.5)
+    assert abs(abs(g[0, 0]) - 180) < 1e-9  # facing turns the short way
