@@ -92,3 +92,15 @@ def test_preview_writes_a_readable_mp4_with_one_frame_per_sample(demo_path, out_
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 64 * 5 + 1
     ok, frame = cap.read()
     assert ok and frame.shape[2] == 3 and frame.std() > 5  # a drawn stage, not a blank frame
+
+
+def test_write_group_motion_outputs_fills_a_demo_folder(demo_path, tmp_path):
+    from rehearse.stage.choreography import write_group_motion_outputs
+
+    show = load_show(demo_path)
+    show.plan = None
+    files = write_group_motion_outputs(show, tmp_path / "demo-out", fps=5, dpi=40)
+    names = {f.name for f in files}
+    assert {"storyboard.pdf", "plan.mp4", "storyboard-01.png", "storyboard-17.png"} <= names
+    assert all(f.stat().st_size > 0 for f in files)
+    assert show.plan["fps"] == 5 and show.plan["dancers"] == show.dancer_ids
