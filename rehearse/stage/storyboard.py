@@ -204,6 +204,7 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict):
                             zorder=6)
         draw_dancer(ax, *p1, plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
                     plan.radius[i])
+    _draw_intent(ax, show, seg, plan, f0)
     index = _seg_index(show, seg)
     name = seg.get("id", f"#{index + 1}")
     fig.text(0.04, 0.955, show.title, fontsize=15, weight="bold", color=INK)
@@ -222,6 +223,41 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict):
         fig.text(0.05, y - 0.018, f"... and {len(warns) - 6} more (rehearse plan SHOW.json lists them all)",
                  fontsize=7.5, color=WARN)
     return fig
+
+
+def _draw_intent(ax: Any, show: Any, seg: dict, plan: Plan, f0: int) -> None:
+    """What the choreographer drew: a sketched path, attractors and repellers, a cross-over axis."""
+    if seg.get("type") == "sketch" and seg.get("path"):
+        from .trajectories import catmull_rom
+
+        pts = np.asarray(seg["path"], dtype=float).reshape(-1, 2)
+        curve = catmull_rom(pts) if seg.get("spline") else pts
+        ax.plot(curve[:, 0], curve[:, 1], color=INK, lw=1.2, ls=(0, (5, 3)), alpha=0.7, zorder=2)
+        ax.scatter(pts[:, 0], pts[:, 1], s=14, marker="s", color=INK, alpha=0.7, zorder=2)
+        ax.annotate("sketched path", curve[-1], xytext=(6, -10), textcoords="offset points", fontsize=7,
+                    color=INK, alpha=0.8)
+    for r in seg.get("rules", []) if seg.get("type") == "procedural" else []:
+        kind = r.get("kind")
+        if kind in ("attract", "repel", "seek", "flee") and r.get("point") is not None:
+            x, y = r["point"]
+            ax.scatter([x], [y], s=160, marker="*" if kind in ("attract", "seek") else "X", color="#f2b705",
+                       edgecolors=INK, linewidths=0.8, zorder=7)
+            ax.annotate(kind, (x, y), xytext=(8, 6), textcoords="offset points", fontsize=7.5, color=INK, zorder=7)
+        elif kind == "cross_over":
+            if r.get("axis"):
+                (ax0, ay0), (ax1, ay1) = r["axis"]
+            else:
+                cx = float(np.nanmean(plan.positions[f0, :, 0]))
+                ax0, ay0, ax1, ay1 = cx, 0.0, cx, 1.0
+            d = np.array([ax1 - ax0, ay1 - ay0]) / max(np.hypot(ax1 - ax0, ay1 - ay0), 1e-9)
+            line = np.array([ax0, ay0]) + np.linspace(-30, 30, 6001)[:, None] * d
+            w, dep = show.stage.width, show.stage.depth
+            keep = (np.abs(line[:, 0]) <= w / 2) & (line[:, 1] >= 0) & (line[:, 1] <= dep)  # on the floor only
+            if keep.any():
+                seg_ = line[keep]
+                ax.plot(seg_[[0, -1], 0], seg_[[0, -1], 1], color="#f2b705", lw=1.5, ls=(0, (2, 2)), zorder=2)
+                ax.annotate("cross-over axis", seg_[-1], xytext=(4, -10), textcoords="offset points", fontsize=7,
+                            color=INK)
 
 
 def _seg_index(show: Any, seg: dict) -> int:
