@@ -376,36 +376,46 @@ def _lattice(f: Formation, spacing: float, odd: bool = False, shift: tuple[float
 
 
 def _poisson(f: Formation, count: int, spacing: float, rng: np.random.Generator) -> np.ndarray:
-    """Dart throwing inside the shape: candidates accepted when ``spacing`` from all accepted (and mirrors)."""
+    """Dart throwing inside the shape: a dart is kept when ``spacing`` from all kept (and their mirrors).
+
+    Darts come in batches; each batch is first screened against the marks already kept
+    (vectorised), and only its survivors are taken one by one.
+    """
     v = f.shape.vertices()
     lo, hi = v.min(axis=0), v.max(axis=0)
-    accepted: list[np.ndarray] = []
-    need_pairs = f.mirror is not None
-    if need_pairs and count % 2:
+    pairs = f.mirror is not None
+    kept = np.zeros((0, 2))
+    if pairs and count % 2:
         c = f.shape.centroid()
-        on_axis = _reflect(f, c[None])[0] * 0.5 + c * 0.5  # centre projected onto the axis
-        accepted.append(on_axis)
-    for _ in range(60):
-        darts = rng.uniform(lo, hi, size=(512, 2))
+        kept = ((_reflect(f, c[None])[0] + c) / 2)[None]  # the odd dancer: the centre, on the axis
+    for _ in range(40):
+        darts = rng.uniform(lo, hi, size=(256, 2))
         darts = darts[f.shape.contains(darts)]
+        if pairs:
+            darts = darts[_signed(f, darts) >= spacing / 2]
         for p in darts:
-            group = [p]
-            if need_pairs:
-                if _signed(f, p[None])[0] < spacing / 2:
+            group = np.vstack([p, _reflect(f, p[None])]) if pairs else p[None]
+            if len(kept):
+                dd = np.hypot(kept[:, None, 0] - group[None, :, 0], kept[:, None, 1] - group[None, :, 1])
+                if dd.min() < spacing:
                     continue
-                group.append(_reflect(f, p[None])[0])
-            if accepted:
-                a = np.asarray(accepted)
-                if (np.hypot(*(a - p).T).min() < spacing) or (need_pairs and np.hypot(*(a - group[1]).T).min() < spacing):
-                    continue
-            accepted.extend(group)
-            if len(accepted) >= count:
-                return np.asarray(accepted[:count])
-    return np.asarray(accepted).reshape(-1, 2)
+            kept = np.vstack([kept, group])
+            if len(kept) >= count:
+                return kept[:count]
+    return kept
 
 
 def _area(f: Formation, count: int, spacing: float | None, label: str) -> np.ndarray:
     area = f.shape.area()
+    if spacing is None and f.pattern == "poisson":
+        # Random packing jams near 55 % cover; start a little looser and tighten until all fit.
+        s_try = 0.75 * float(np.sqrt(area / max(count, 1)))
+        for _ in range(8):
+            pts = _area_at(f, count, s_try)
+            if len(pts) >= count:
+                return pts[:count]
+            s_try *= 0.9
+        raise StageError(f"{label}: {count} marks do not fit in the {f.shape.kind}; more marks than space allows")
     if spacing is None:
         # The widest spacing at which ``count`` marks fit: bisection on the spacing (deterministic).
         lo, hi = 0.05, max(0.1, float(np.sqrt(area)) * 1.5)

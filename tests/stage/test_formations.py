@@ -136,3 +136,15 @@ def test_grid_blocks_are_balanced_on_the_shape_centre(n):
     p = layout(f, n).positions
     assert np.allclose(p.mean(axis=0), [1, 4])
     assert pair_min(p) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("mirror", [None, ((0, 0), (0, 8))])
+def test_poisson_without_spacing_spreads_over_the_shape(mirror):
+    f = Formation("p", Shape("circle", centre=(0, 4), radius=3.5), pattern="poisson", mirror=mirror, seed=1)
+    p = layout(f, 15).positions
+    assert len(p) == 15 and pair_min(p) >= 0.7
+    assert f.shape.contains(p).all()
+    assert np.hypot(*(p - [0, 4]).T).max() > 2.0  # spread out, not huddled in the middle
+    if mirror:
+        d = np.hypot(*((p * [-1, 1])[:, None] - p[None]).transpose(2, 0, 1)).min(axis=1)
+        assert d.max() < 1e-9
