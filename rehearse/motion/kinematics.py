@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import euler_components
+from .rotations import euler_components_cs, sincos_degrees
 from .skeleton import Motion, Skeleton
 
 _CHUNK = 1024  # frames per chunk: big enough to amortise Python overhead, small enough for cache
@@ -135,9 +135,13 @@ def forward_kinematics_values(
             t[lay.pos_axis, pos_joint] = vt[lay.pos_col]
         lr = np.empty((3, 3, n_joints, n), dtype)
         for order, joints, cols in groups:
-            ang = vt[cols]
-            ang *= dtype(np.pi / 180.0)
-            m = euler_components([ang[:, k] for k in range(len(order))], order)
+            if dtype == np.float64:
+                sin, cos = sincos_degrees(vt[cols])  # (J_g, k, n)
+            else:  # float32 sin/cos are vectorised already
+                ang = vt[cols] * dtype(np.pi / 180.0)
+                sin, cos = np.sin(ang), np.cos(ang)
+            k = len(order)
+            m = euler_components_cs([cos[:, i] for i in range(k)], [sin[:, i] for i in range(k)], order)
             for r in range(3):
                 for c in range(3):
                     lr[r, c, joints] = m[r][c]

@@ -45,10 +45,44 @@ def euler_components(angles: list[np.ndarray], order: str) -> list[list[object]]
 
     Entries are arrays of the angles' shape, or plain floats where they are constant.
     """
+    return euler_components_cs([np.cos(a) for a in angles], [np.sin(a) for a in angles], order)
+
+
+def euler_components_cs(cos: list[np.ndarray], sin: list[np.ndarray], order: str) -> list[list[object]]:
+    """:func:`euler_components` from the cosines and sines of the angles."""
     m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    for a, letter in zip(angles, order, strict=True):
-        m = _product(m, _elementary(_AXIS[letter], np.cos(a), np.sin(a)))
+    for c, s, letter in zip(cos, sin, order, strict=True):
+        m = _product(m, _elementary(_AXIS[letter], c, s))
     return m
+
+
+def sincos_degrees(degrees: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sine and cosine of angles in degrees, accurate to a few 1e-15.
+
+    Through the half-angle tangent, because numpy's float64 ``tan`` is vectorised
+    (SIMD) on this hardware while ``sin``/``cos`` are not: measured about twice as
+    fast for the pair, which is a third of forward kinematics.  The reduction to
+    [-90, 90] degrees is exact, so |tan| <= 1 and the formulas are well conditioned.
+    """
+    d = np.asarray(degrees, dtype=np.float64)
+    r = d * (1 / 360.0)
+    np.round(r, out=r)
+    r *= -360.0
+    r += d  # d - 360 k: in [-180, 180], exact
+    half = np.copysign(180.0, r)
+    flip = np.abs(r) > 90.0
+    half *= flip
+    r -= half  # [-90, 90], exact; the half turn taken off flips both signs
+    r *= np.pi / 360.0
+    u = np.tan(r, out=r)
+    u2 = u * u
+    inv = u2 + 1.0
+    np.divide(1.0 - 2.0 * flip, inv, out=inv)  # +-1 / (1 + u^2)
+    sin = u * inv
+    sin *= 2.0
+    np.subtract(1.0, u2, out=u2)
+    u2 *= inv
+    return sin, u2
 
 
 def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:

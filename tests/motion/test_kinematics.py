@@ -150,3 +150,19 @@ def test_salsa_scaled_to_metres_is_recognised():
     assert metres_per_unit(skeleton_height(m)) == 1.0
     walk = read_bvh(BUNDLED_BVH / "cmu_12_01_walk.bvh")
     assert 1.3 < skeleton_height(walk) * metres_per_unit(skeleton_height(walk)) < 2.0
+
+
+def test_sincos_degrees_is_accurate_everywhere():
+    from rehearse.motion.rotations import sincos_degrees
+
+    special = np.array([0.0, 90.0, -90.0, 180.0, -180.0, 270.0, 360.0, 45.0, -0.0, 1e4, 179.9999999999, 90.0000001])
+    d = np.concatenate([np.random.default_rng(5).uniform(-1080, 1080, 100_000), special])
+    s, c = sincos_degrees(d)
+    # reference: numpy on the exactly reduced angle (radians(1e4) itself would round by ~2e-14)
+    reduced = np.radians(d - 360.0 * np.round(d / 360.0))
+    assert np.abs(s - np.sin(reduced)).max() < 1.5e-15
+    assert np.abs(c - np.cos(reduced)).max() < 1.5e-15
+    # whole and half turns come out exact (numpy's sin(pi) is 1.2e-16)
+    exact = d[-12:] % 180 == 0
+    assert np.all(s[-12:][exact] == 0.0) and np.all(np.abs(c[-12:][exact]) == 1.0)
+    assert np.allclose(s * s + c * c, 1.0, atol=4e-16 * 8)
