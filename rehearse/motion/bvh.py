@@ -223,6 +223,9 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
             raise sc.error(f"expected 'ROOT' or 'MOTION', found {_show(tok)}", at)
     if not names:
         raise sc.error("expected at least one ROOT before MOTION", at)
+    # End Sites in joint order: a file may list one before its parent's other children,
+    # which the writer puts after them; sorting keeps read -> write -> read identical
+    end_sites.sort(key=lambda e: e.parent)
     skeleton = Skeleton(tuple(names), tuple(parents), np.array(offsets, dtype=np.float64), tuple(channels),
                         tuple(end_sites))
     n_chan = skeleton.channel_count

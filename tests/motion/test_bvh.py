@@ -228,3 +228,13 @@ def test_deep_nesting_and_old_mac_line_endings():
     assert np.array_equal(cr.values, parse_bvh(SIMPLE).values)
     err = _error(SIMPLE.replace(b"\n", b"\r").replace(b"1.0 1.0 1.0 1.0 1.0", b"1.0 1.0 x 1.0 1.0", 1))
     assert (err.line, err.column) == (20, 9)
+
+
+def test_end_site_listed_before_a_sibling_joint_round_trips():
+    text = SIMPLE.decode()
+    # Base gets its own End Site, listed before its JOINT child
+    text = text.replace("    JOINT End\n", "    End Site\n    {\n        OFFSET 1.0 2.0 3.0\n    }\n    JOINT End\n", 1)
+    m = parse_bvh(text)
+    assert [e.parent for e in m.skeleton.end_sites] == [0, 1]
+    again = parse_bvh(format_bvh(m))
+    assert_same(m, again)
