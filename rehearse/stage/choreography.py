@@ -45,7 +45,7 @@ _PLAN: list[tuple[str, int, dict]] = [
 def demo_group_motion(show: Any, group: str | None = None, first: int = 1, last: int | None = None) -> Any:
     """Write the demo formations and segments into ``show`` (in place) and return it.
 
-    ``group`` (default: the first top-level group) must hold eight dancers; the
+    ``group`` (default: the first top-level group) is laid out for eight dancers; the
     segments fill measures ``first``..``last`` (default: the song's last measure),
     scaled from the 32-measure layout, and need at least 16 measures.  Existing
     formations of the same names and all existing segments are replaced.

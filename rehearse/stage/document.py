@@ -305,3 +305,17 @@ def segment_from_json(d: Any, index: int, measure_count: int | None = None) -> S
 def segments_from_show(items: list[dict], measure_count: int | None = None) -> list[Segment]:
     """Every segment of the show, in document order."""
     return [segment_from_json(d, i, measure_count) for i, d in enumerate(items or [])]
+
+
+def formation_from_positions(name: str, positions: Any, facing: Any = None) -> dict:
+    """A formation's JSON from where dancers stand now (explicit points; facing per mark in degrees).
+
+    For "save this arrangement as a formation" in an editor: positions (n, 2) metres.
+    """
+    pts = [[round(float(x), 3), round(float(y), 3)] for x, y in positions]
+    if not name:
+        raise StageError("a formation needs a name")
+    out: dict[str, Any] = {"name": name, "shape": {"kind": "points", "points": pts}, "pattern": "even"}
+    if facing is not None:
+        out["facings"] = [round(float(f), 1) for f in facing]
+    return out

@@ -148,3 +148,30 @@ def test_poisson_without_spacing_spreads_over_the_shape(mirror):
     if mirror:
         d = np.hypot(*((p * [-1, 1])[:, None] - p[None]).transpose(2, 0, 1)).min(axis=1)
         assert d.max() < 1e-9
+
+
+def test_formation_from_positions_round_trips_through_json():
+    from rehearse.stage.document import formation_from_json, formation_from_positions, formation_to_json
+
+    d = formation_from_positions("now", [[0, 2], [1.5, 3]], [0, 90])
+    f = formation_from_json(d)
+    m = layout(f, 2)
+    assert np.allclose(m.positions, [[0, 2], [1.5, 3]]) and np.allclose(m.facing, [0, 90])
+    assert formation_from_json(formation_to_json(f)) == f
+
+
+@pytest.mark.parametrize("shape", [
+    {"kind": "circle", "centre": [0, 4], "radius": 2},
+    {"kind": "arc", "centre": [0, 6], "radius": 3, "start_deg": -50, "end_deg": 40},
+    {"kind": "v", "apex": [0, 2], "arm": 3, "opening_deg": 80, "pointing_deg": 10},
+    {"kind": "block", "centre": [1, 4], "width": 4, "depth": 2, "rotation_deg": 15},
+    {"kind": "line", "from": [-3, 2], "to": [3, 3]},
+    {"kind": "polygon", "points": [[0, 1], [3, 4], [0, 7], [-3, 4]]},
+    {"kind": "polyline", "points": [[-4, 2], [0, 5], [4, 2]]},
+])
+def test_every_shape_round_trips_through_json(shape):
+    from rehearse.stage.document import formation_from_json, formation_to_json
+
+    f = formation_from_json({"name": "x", "shape": shape, "spacing": 0.9, "mirror": [[0, 0], [0, 8]],
+                             "facing": {"towards": [0, 4]}})
+    assert formation_from_json(formation_to_json(f)) == f
