@@ -46,8 +46,13 @@ def estimate_beats(
     prior_bpm: float = 110.0,
     bpm: float | None = None,
     first_beat_s: float | None = None,
+    octaves: float = 1.0,
 ) -> BeatEstimate:
-    """Estimate tempo and beat phase of ``motion``; ``bpm``/``first_beat_s`` override either estimate."""
+    """Estimate tempo and beat phase of ``motion``; ``bpm``/``first_beat_s`` override either estimate.
+
+    Candidate tempi lie in ``min_bpm``..``max_bpm``; the prior is a log-normal around
+    ``prior_bpm`` with a standard deviation of ``octaves`` octaves.
+    """
     ft = motion.frame_time
     n = motion.frame_count
     if n < 8:
@@ -84,7 +89,7 @@ def estimate_beats(
                              f"{min_bpm:g} and {max_bpm:g} bpm")
         lags = np.arange(lo, hi + 1)
         local_max = (ac[lags] > ac[lags - 1]) & (ac[lags] >= ac[np.minimum(lags + 1, n - 1)])
-        weight = np.exp(-0.5 * (np.log2((60.0 / (lags * ft)) / prior_bpm) / 1.0) ** 2)
+        weight = np.exp(-0.5 * (np.log2((60.0 / (lags * ft)) / prior_bpm) / octaves) ** 2)
         score = np.where(local_max, ac[lags] * weight, -np.inf)
         k = int(np.argmax(score))
         periodic = bool(np.isfinite(score[k]))
