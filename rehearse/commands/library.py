@@ -190,10 +190,10 @@ def run(args: argparse.Namespace) -> int:
             return 0
         if args.action == "show":
             c = lib.clip(args.clip)
-            take = lib.conn.execute("SELECT * FROM takes WHERE name=?", (c.take,)).fetchone()
+            take = lib.take(c.take)
             d = c.to_json()
             d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
-                           "clock": json.loads(take["clock"])}
+                           "clock": take["clock"]}
             if args.json:
                 print(json.dumps(d))
                 return 0

@@ -396,6 +396,15 @@ class StepLibrary:
             raise LibraryError(f"no clip {clip_id!r} in {self.root}{hint}")
         return self._clip_from_row(row)
 
+    def take(self, name: str) -> dict:
+        """A take's provenance: source file, sha256, frame time, frames, start on the song's clock, clock."""
+        row = self.conn.execute("SELECT * FROM takes WHERE name = ?", (name,)).fetchone()
+        if row is None:
+            raise LibraryError(f"no take {name!r} in {self.root}")
+        d = dict(row)
+        d["clock"] = json.loads(d["clock"])
+        return d
+
     def motion(self, clip_id: str) -> Motion:
         """The clip's motion, read from its BVH file."""
         return read_bvh(self.root / self.clip(clip_id).file)
