@@ -7,7 +7,11 @@ Writes, with progress, into the output folder:
   song-sections.mid, changes.md  the musician's loop: sections marked in measures,
                                  a new conductor track and the change list
   click.mid, click.wav           a click with one measure of count-in
-  show.json                      a new 8-dancer show on the song
+  show.json                      the 8-dancer show: song, dancers, formations, motion
+                                 segments, cue list and the derived plan
+  stage/                         storyboard.pdf (+ PNG pages, spike sheets), plan.mp4
+  cues/                          the cue list run headless on simulated devices:
+                                 cue-log.jsonl, dmx-trace.jsonl, floor-marks.json, osc-msc.jsonl
 """
 
 from __future__ import annotations
@@ -21,19 +25,22 @@ from pathlib import Path
 BUNDLED = Path(__file__).resolve().parents[1] / "data"
 DEMO_SONG = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
 # The groove has no markers; the choreographer asks the musician for sections, in measures.
+# The chorus is asked for twice as long again, so the group has room to move (the
+# dancers rehearse to the click, which follows the edited conductor track).
 DEMO_EDITS = [
     "add marker 'intro' at measure 1",
     "add marker 'verse' at measure 5",
     "add marker 'chorus' at measure 9",
     "add marker 'hit' at measure 12 beat 3",
     "add marker 'outro' at measure 13",
+    "add 16 measures to section 'chorus'",
 ]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo-out", help="output folder (default demo-out/)")
     parser.add_argument("--song", default=str(DEMO_SONG), help="the song (default: the bundled groove)")
-    parser.add_argument("--dancers", type=int, default=8, help="dancers in the demo show (default 8)")
+    parser.add_argument("--no-cues", action="store_true", help="skip running the cue list (it takes about 15 s)")
 
 
 class Progress:
@@ -57,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(5)
+    step = Progress(7)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -66,17 +73,39 @@ def run(args: argparse.Namespace) -> int:
     edited, notes = apply_edits(tm, DEMO_EDITS)
     write_atomic(out / "song-sections.mid", conductor_bytes(edited))
     write_atomic(out / "changes.md", change_list(tm, edited, notes, Path(args.song).name).encode())
-    step(f"musician's loop: {len(notes)} changes -> song-sections.mid, changes.md")
+    plot_timeline(edited, out / "timeline-sections.png", title="the demo song with its sections")
+    step(f"musician's loop: {len(notes)} changes, now {edited.measure_count} measures -> song-sections.mid, changes.md")
 
     track = click_track(edited, count_in=1)
     write_atomic(out / "click.mid", click_midi_bytes(track))
     write_atomic(out / "click.wav", wav_bytes(click_audio(track)))
     step(f"click: {len(track.grid.ticks)} clicks with 1 measure count-in -> click.mid, click.wav")
 
-    show = new_show(edited, args.dancers, "Demo: funk groove", "song-sections.mid")
+    show = new_show(edited, 8, "Demo: funk groove", "song-sections.mid")
     save_show(show, out / "show.json")
     step(f"show: {len(show.dancers)} dancers, {show.music.tempo_map.measure_count} measures -> show.json")
 
-    plot_timeline(edited, out / "timeline-sections.png", title="the demo song with its sections")
+    from ..stage.choreography import demo_group_motion, write_group_motion_outputs
+
+    demo_group_motion(show)
+    files = write_group_motion_outputs(show, out / "stage")
+    save_show(show, out / "show.json")
+    warnings = show.plan.get("warnings", []) if show.plan else []
+    step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "
+         f"feasibility warnings -> stage/ ({len(files)} files), plan in show.json")
+
+    if args.no_cues:
+        step("cues: skipped (--no-cues)")
+    else:
+        from ..cues.headless import default_demo_cues, run_demo_cues
+
+        show.cues = default_demo_cues(show)
+        save_show(show, out / "show.json")
+        result = run_demo_cues(show, out / "cues")
+        late = f"latest {result.late_ms_max:.1f} ms after schedule"
+        step(f"cues: {len(result.fired)} fired on simulated DMX/MSC/OSC/floor, {late} -> cues/")
+        for problem in result.problems:
+            print(f"  problem: {problem}", file=sys.stderr)
+
     step(f"done: everything is in {out}/")
     return 0

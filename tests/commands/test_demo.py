@@ -30,4 +30,15 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     assert pcm[first_downbeat_of_song] != 0 and pcm[first_downbeat_of_song - 1] == 0
     for name in ("timeline.png", "timeline-sections.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
-    assert "measure 12 beat 3" in (out / "changes.md").read_text()
+    changes = (out / "changes.md").read_text()
+    assert "measure 12 beat 3" in changes and "Inserted 16 measures" in changes
+    assert edited.measure_count == 33
+    # group motion: formations, segments and the derived plan in the show, storyboard and preview beside it
+    assert len(show.formations) == 3 and len(show.segments) >= 8
+    assert show.plan is not None and len(show.plan["measures"]) >= 33
+    assert (out / "stage" / "storyboard.pdf").read_bytes()[:5] == b"%PDF-"
+    assert (out / "stage" / "plan.mp4").stat().st_size > 10_000
+    # cues ran headless on simulated devices and logged every fired cue
+    log = [json.loads(line) for line in (out / "cues" / "cue-log.jsonl").read_text().splitlines()]
+    assert len(show.cues) >= 5 and log
+    assert (out / "cues" / "dmx-trace.jsonl").stat().st_size > 0
