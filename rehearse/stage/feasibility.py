@@ -45,6 +45,7 @@ class Warning:
     message: str
 
     def to_json(self) -> dict:
+        """The warning as the JSON object of the plan contract (values rounded to millimetres)."""
         return {"kind": self.kind, "dancer": self.dancer, "measure": self.measure,
                 "value": round(float(self.value), 3), "limit": round(float(self.limit), 3), "message": self.message}
 

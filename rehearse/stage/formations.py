@@ -86,6 +86,7 @@ class Shape:
 
     @property
     def closed(self) -> bool:
+        """Whether the shape encloses an area (polygon, circle, block)."""
         return self.kind in AREA_SHAPES
 
     def vertices(self) -> np.ndarray:

@@ -35,10 +35,12 @@ class Assignment:
 
     @property
     def total(self) -> float:
+        """Sum of the travelled distances, metres."""
         return float(self.distance.sum())
 
     @property
     def longest(self) -> float:
+        """The longest single travel, metres."""
         return float(self.distance.max()) if len(self.distance) else 0.0
 
     @property

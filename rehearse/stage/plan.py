@@ -122,12 +122,14 @@ def _group_table(show: Any) -> dict[str, _Group]:
     table: dict[str, _Group] = {}
 
     def members_of(g: Any) -> set[str]:
+        """Every dancer of a group, its subgroups' included."""
         out = set(g.members)
         for s in g.subgroups:
             out |= members_of(s)
         return out
 
     def walk(g: Any, ancestors: frozenset[str], depth: int) -> None:
+        """Record a group with its ancestors and depth, then its subgroups."""
         ms = tuple(sorted(members_of(g), key=lambda d: order.get(d, 1 << 30)))
         table[g.id] = _Group(ms, ancestors, depth)
         for s in g.subgroups:
@@ -273,6 +275,7 @@ class _Context:
     # -- running segments -----------------------------------------------------------------
 
     def run(self, s: Segment, owner: np.ndarray) -> None:
+        """Evaluate one segment from the current state and write the samples it owns."""
         members = [d for d in self.groups[s.group].members if d in self.col]
         idx = np.array([self.col[d] for d in members], dtype=int)
         own = owner[s.first - 1:s.last][:, idx] == s.index  # (measures, k)

@@ -8,6 +8,7 @@ The caption gives the clock, the measure and count, and the segment running.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +64,7 @@ class StageCanvas:
         return int(round((x - self.x0) * self.scale)), int(round((self.y_top - y) * self.scale))
 
 
-def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0):
+def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0) -> Iterator[np.ndarray]:
     """Yield BGR frames (h, w, 3) uint8 of the plan at its fixed rate."""
     import cv2
 

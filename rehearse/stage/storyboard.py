@@ -174,7 +174,7 @@ def _segment_word(seg: dict) -> str:
     return words
 
 
-def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict):
+def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
     """One storyboard page (a matplotlib Figure) for the segment ``seg`` (JSON), page ``k`` of ``total``."""
     import matplotlib.pyplot as plt
 
@@ -328,7 +328,7 @@ def _leave_text(mk: Mark) -> str:
     return f"m{mk.leave[0]} ct{mk.leave[1]}"
 
 
-def spike_sheet(show: Any, plan: Plan, i: int):
+def spike_sheet(show: Any, plan: Plan, i: int) -> Any:
     """A dancer's spike sheet (a matplotlib Figure): their marks on the stage and as a table."""
     import matplotlib.pyplot as plt
 
