@@ -13,6 +13,14 @@ conductor track plus a change list for the musician:
       --edit "make measures 17-20 3/4" --edit "move marker 'hit' to measure 33 beat 3" \\
       -o song-v2.mid --changes changes.md
 
+A recording without a tempo file is analysed (beats, downbeats, meter, tempo curve; with
+--json also a confidence per measure and suggested sections). Correct it in seconds:
+
+  rehearse timeline fix SONG.wav --downbeat 12.34 --meter 3/4 [--bpm 96] [--from-measure 33]
+
+pins a downbeat (and the meter, and the tempo), re-fits the rest and writes SONG.tempo.toml
+beside the song, which every command then reads.
+
 Edits: add N measures to section 'NAME' | remove N measures from section 'NAME' |
 make measures A-B M/N [grouping 2+2+3] | move marker 'NAME' to measure M [beat B] |
 add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B].
@@ -55,6 +63,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     edit.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment)")
     edit.add_argument("-o", "--output", metavar="OUT.mid", help="the new conductor track (MIDI)")
     edit.add_argument("--changes", metavar="OUT.md", help="the change list for the musician (default: print it)")
+    fix = parser.add_argument_group("timeline fix (a recording)")
+    fix.add_argument("--downbeat", type=float, metavar="S", help="a downbeat of the recording, in seconds")
+    fix.add_argument("--from-measure", type=int, metavar="M",
+                     help="the downbeat starts measure M; measures before it stay as they are")
     add_tempo_arguments(parser, song_flag=False)
 
 
@@ -66,11 +78,25 @@ def _print_warnings(tm) -> None:
 def run(args: argparse.Namespace) -> int:
     target = list(args.target)
     editing = bool(target) and target[0] == "edit"
-    if editing:
+    fixing = bool(target) and target[0] == "fix"
+    if editing or fixing:
         target = target[1:]
     if len(target) > 1:
         raise RehearseError(f"expected one song, got {len(target)}: {' '.join(target)}")
     song = target[0] if target else None
+    if fixing:
+        return _fix(args, song)
+    if args.downbeat is not None or args.from_measure is not None:
+        raise RehearseError("--downbeat and --from-measure belong to `rehearse timeline fix SONG`")
+    if song and args.json and args.bpm is None and _unanalysed_recording(song):
+        from ..music.beats import analyse_file
+
+        res = analyse_file(song, meter=args.meter)
+        for w in res.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+        json.dump(res.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+        return 0
     tm = tempo_map_from_args(args, song)
     _print_warnings(tm)
     if editing:
@@ -87,6 +113,41 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     elif not args.plot:
         print(_table(tm, args.all))
+    return 0
+
+
+def _unanalysed_recording(song: str) -> bool:
+    from ..music.audio import is_audio_path
+    from ..music.song import tempo_file_for
+
+    return is_audio_path(song) and Path(song).is_file() and not tempo_file_for(song).exists()
+
+
+def _fix(args: argparse.Namespace, song: str | None) -> int:
+    """`timeline fix SONG --downbeat S --meter A/B [--bpm N] [--from-measure M]`: write SONG.tempo.toml."""
+    from ..files import write_atomic
+    from ..music.audio import is_audio_path
+    from ..music.beats import fix_timeline
+    from ..music.song import load_song_map, tempo_file_for
+
+    if not song or not is_audio_path(song):
+        raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S --meter A/B")
+    if args.downbeat is None or not args.meter:
+        raise RehearseError("`timeline fix` needs --downbeat S (a downbeat, in seconds) and --meter A/B")
+    if args.from_measure is not None and args.from_measure < 1:
+        raise RehearseError(f"--from-measure {args.from_measure}: measures count from 1")
+    if args.bpm is not None and not 20 <= args.bpm <= 400:
+        raise RehearseError(f"--bpm {args.bpm:g}: expected quarter notes per minute, 20..400")
+    previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
+    fixed = fix_timeline(song, args.downbeat, args.meter, args.bpm, args.from_measure, previous)
+    out = tempo_file_for(song)
+    write_atomic(out, fixed.text.encode("utf-8"))
+    for note in fixed.notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"wrote {out}: {fixed.tempo_map.measure_count} measures", file=sys.stderr)
+    if args.json:
+        json.dump(fixed.tempo_map.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
     return 0
 
 

@@ -42,6 +42,16 @@ def load_song_map(song: str | os.PathLike, meter: tuple[int, int] | None = None,
         return read_tempo_file(beside)
     if not p.exists():
         raise TimelineError(f"{p}: no such file")
+    from .audio import is_audio_path
+
+    if is_audio_path(p):  # no tempo file yet: listen to the recording (rehearse/music/beats.py)
+        from .audio import AudioError
+        from .beats import tempo_map_from_audio
+
+        try:
+            return tempo_map_from_audio(p, meter=f"{meter[0]}/{meter[1]}" if meter else None)
+        except AudioError as exc:
+            raise type(exc)(f"{exc}; or write its measures by hand in {beside}") from None
     raise TimelineError(
         f"{p}: no timeline for this recording yet: write its measures in {beside} "
         "(sections with bpm, meter, measures; see `rehearse timeline --help`) or give the song as MIDI"

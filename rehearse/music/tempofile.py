@@ -17,6 +17,10 @@ A tempo file is TOML::
     meter = "7/8"
     grouping = "2+2+3"      # optional: how the beats pulse
     measures = 8
+    # optional: the tempo curve, one bpm per beat of the section (measures x
+    # numerator values, beats counted in the meter's unit); the beat tracker
+    # writes it so that rubato survives.  `bpm` stays the section's nominal tempo.
+    beat_bpm = [96.0, 95.1, 94.8, 96.3, 97.0, 95.5, 96.2, ...]
 
 Errors name the file, the line of the section and the field.
 """
@@ -78,10 +82,10 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
         where = f"{name}: section {i + 1}" + (f" (line {lines[i]})" if lines and i < len(lines) else "")
         if not isinstance(sec, dict):
             raise TempoFileError(f"{where}: expected a table")
-        unknown = set(sec) - {"name", "bpm", "meter", "measures", "grouping"}
+        unknown = set(sec) - {"name", "bpm", "meter", "measures", "grouping", "beat_bpm"}
         if unknown:
             raise TempoFileError(f"{where}: unknown field {sorted(unknown)[0]!r} "
-                                 "(expected name, bpm, meter, measures, grouping)")
+                                 "(expected name, bpm, meter, measures, grouping, beat_bpm)")
         bpm = sec.get("bpm")
         if not isinstance(bpm, (int, float)) or isinstance(bpm, bool) or not 1 <= bpm <= 1000:
             raise TempoFileError(f"{where}: bpm: expected quarter notes per minute, 1..1000, got {bpm!r}")
@@ -103,7 +107,19 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
         if tick != itick:
             raise TempoFileError(f"{where}: meter {meter_text} does not fit a whole number of ticks; "
                                  "raise ticks_per_beat")
-        tempos.append((itick, 60e6 / bpm))
+        beat_bpm = sec.get("beat_bpm")
+        if beat_bpm is None:
+            tempos.append((itick, 60e6 / bpm))
+        else:
+            if (not isinstance(beat_bpm, list) or len(beat_bpm) != meas * num
+                    or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and 1 <= b <= 1000
+                               for b in beat_bpm)):
+                raise TempoFileError(f"{where}: beat_bpm: expected {meas * num} numbers 1..1000 "
+                                     f"(one per beat: {meas} measures of {num})")
+            beat = Fraction(4 * ticks_per_beat, den)
+            if beat != int(beat):
+                raise TempoFileError(f"{where}: beats of {meter_text} do not fit whole ticks; raise ticks_per_beat")
+            tempos.extend((itick + k * int(beat), 60e6 / b) for k, b in enumerate(beat_bpm))
         meters.append((itick, num, den, grouping))
         label = sec.get("name")
         if label is not None:
@@ -120,3 +136,39 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
 def read_tempo_file(path: str | os.PathLike) -> TempoMap:
     """Read a tempo file from disk."""
     return tempo_map_from_toml(read_text(path, MAX_TEMPO_FILE_BYTES, TempoFileError, "a tempo file"), str(path))
+
+
+def tempo_file_text(sections: list[dict[str, Any]], offset_s: float = 0.0, title: str = "",
+                    comment: str = "", ticks_per_beat: int = 960) -> str:
+    """Tempo-file TOML for ``sections`` (dicts as :func:`tempo_map_from_sections` takes).
+
+    Floats are written with ``repr`` so that the file reads back to the same map.
+    """
+    out = [f"# {line}" for line in comment.splitlines()]
+    if title:
+        out.append(f"title = {_toml_str(title)}")
+    out.append(f"offset_s = {float(offset_s)!r}")
+    if ticks_per_beat != 960:
+        out.append(f"ticks_per_beat = {int(ticks_per_beat)}")
+    for sec in sections:
+        out.append("")
+        out.append("[[section]]")
+        if sec.get("name") is not None:
+            out.append(f"name = {_toml_str(str(sec['name']))}")
+        out.append(f"bpm = {float(sec['bpm'])!r}")
+        out.append(f"meter = {_toml_str(str(sec.get('meter', '4/4')))}")
+        if sec.get("grouping"):
+            out.append(f"grouping = {_toml_str(str(sec['grouping']))}")
+        out.append(f"measures = {int(sec['measures'])}")
+        if sec.get("beat_bpm") is not None:
+            vals = [f"{float(b)!r}" for b in sec["beat_bpm"]]
+            rows = [", ".join(vals[i:i + 8]) for i in range(0, len(vals), 8)]
+            out.append("beat_bpm = [\n    " + ",\n    ".join(rows) + ",\n]")
+    return "\n".join(out) + "\n"
+
+
+def _toml_str(text: str) -> str:
+    """A TOML basic string (JSON's escaping is a subset TOML accepts)."""
+    import json
+
+    return json.dumps(text, ensure_ascii=False)

@@ -1,0 +1,177 @@
+"""Decode a recording into mono samples: soundfile for WAV/FLAC/OGG, ffmpeg for MP3/AAC.
+
+Everything downstream (beat tracking, alignment) works on one mono float32
+array at one sample rate, so decoding mixes down and resamples here.  Every
+failure is an :class:`AudioError` with one line naming the file and what is
+wrong with it: no such file, a format we do not read, bytes that are not
+audio, silence, or too little audio to say anything about.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+
+ANALYSIS_SR = 22_050  # Hz: enough for onsets and chroma, half the work of 44.1 kHz
+SOUNDFILE_SUFFIXES = {".wav", ".wave", ".flac", ".ogg", ".oga", ".aif", ".aiff"}
+FFMPEG_SUFFIXES = {".mp3", ".m4a", ".aac", ".mp4", ".opus", ".wma"}
+AUDIO_SUFFIXES = SOUNDFILE_SUFFIXES | FFMPEG_SUFFIXES
+SILENCE_DBFS = -60.0  # a recording whose loudest 1-second stretch is quieter than this is silence
+MAX_SECONDS = 4 * 3600.0  # longer than any show; a bigger claim is a damaged header
+
+
+class AudioError(RehearseError):
+    """A recording that cannot be decoded or holds nothing to analyse."""
+
+
+@dataclass(frozen=True)
+class Audio:
+    """Mono samples in [-1, 1] (float32) at ``sr`` Hz, decoded from ``source``."""
+
+    samples: np.ndarray
+    sr: int
+    source: str
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.samples) / self.sr
+
+
+def is_audio_path(path: str | os.PathLike) -> bool:
+    """True when the file's suffix is one we decode."""
+    return Path(path).suffix.lower() in AUDIO_SUFFIXES
+
+
+def _resample(y: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
+    if sr_in == sr_out:
+        return y
+    from math import gcd
+
+    from scipy.signal import resample_poly
+
+    g = gcd(int(sr_in), int(sr_out))
+    return resample_poly(y, sr_out // g, sr_in // g).astype(np.float32)
+
+
+def _read_soundfile(p: Path, max_s: float | None) -> tuple[np.ndarray, int]:
+    import soundfile as sf
+
+    try:
+        with sf.SoundFile(str(p)) as f:
+            sr = int(f.samplerate)
+            if sr <= 0 or f.frames < 0 or f.frames / max(sr, 1) > MAX_SECONDS:
+                raise AudioError(f"{p}: the header claims {f.frames} frames at {sr} Hz; not a recording we can use")
+            frames = f.frames if max_s is None else min(f.frames, int(max_s * sr))
+            data = f.read(frames, dtype="float32", always_2d=True)
+    except AudioError:
+        raise
+    except (RuntimeError, ValueError, TypeError, OverflowError, MemoryError, EOFError) as exc:
+        # soundfile reports every libsndfile failure as a RuntimeError subclass (LibsndfileError)
+        reason = str(exc).split("\n")[0].strip() or type(exc).__name__
+        raise AudioError(f"{p}: not a readable {p.suffix.lower().lstrip('.').upper()} file ({reason})") from None
+    return data.mean(axis=1), sr
+
+
+def _read_ffmpeg(p: Path, sr: int, max_s: float | None) -> np.ndarray:
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise AudioError(f"{p}: decoding {p.suffix.lower()} needs ffmpeg (Debian: apt-get install ffmpeg)")
+    cmd = [exe, "-nostdin", "-v", "error", "-i", str(p), "-vn"]
+    if max_s is not None:
+        cmd += ["-t", f"{max_s:.3f}"]
+    cmd += ["-f", "f32le", "-ac", "1", "-ar", str(sr), "-"]
+    try:
+        run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
+    except subprocess.TimeoutExpired:
+        raise AudioError(f"{p}: ffmpeg took more than 10 minutes to decode it") from None
+    if run.returncode != 0 or not run.stdout:
+        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
+        reason = lines[-1] if lines else "no audio stream"
+        raise AudioError(f"{p}: ffmpeg cannot decode it ({reason})")
+    return np.frombuffer(run.stdout[: len(run.stdout) // 4 * 4], dtype="<f4").astype(np.float32)
+
+
+def load_audio(path: str | os.PathLike, sr: int = ANALYSIS_SR, min_seconds: float = 0.0,
+               max_seconds: float | None = None) -> Audio:
+    """Decode ``path`` to mono float32 at ``sr`` Hz (first ``max_seconds`` only, when given).
+
+    Raises :class:`AudioError` for a missing file, an unsupported suffix,
+    undecodable bytes, non-finite samples, silence (loudest second below
+    ``SILENCE_DBFS``), or less than ``min_seconds`` of audio.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in AUDIO_SUFFIXES:
+        known = " ".join(sorted(s.lstrip(".") for s in AUDIO_SUFFIXES))
+        raise AudioError(f"{p}: {suffix or 'no suffix'} is not an audio format rehearse reads ({known})")
+    if not p.is_file():
+        raise AudioError(f"{p}: no such file")
+    if suffix in SOUNDFILE_SUFFIXES:
+        y, native = _read_soundfile(p, max_seconds)
+        y = _resample(y.astype(np.float32), native, sr)
+    else:
+        y = _read_ffmpeg(p, sr, max_seconds)
+    if len(y) == 0:
+        raise AudioError(f"{p}: holds no audio samples")
+    if not np.all(np.isfinite(y)):
+        raise AudioError(f"{p}: holds samples that are not numbers (NaN or infinite)")
+    audio = Audio(np.ascontiguousarray(y, dtype=np.float32), int(sr), str(p))
+    if audio.duration_s < min_seconds:
+        raise AudioError(f"{p}: only {audio.duration_s:.1f} s of audio; at least {min_seconds:g} s are needed")
+    if loudest_second_dbfs(audio) < SILENCE_DBFS:
+        raise AudioError(f"{p}: silent (quieter than {SILENCE_DBFS:g} dBFS throughout); nothing to analyse")
+    return audio
+
+
+def loudest_second_dbfs(audio: Audio) -> float:
+    """RMS level of the loudest whole second (or of everything, if shorter), in dBFS."""
+    y = audio.samples.astype(np.float64)
+    n = min(len(y), audio.sr)
+    if n == 0:
+        return -np.inf
+    csum = np.concatenate([[0.0], np.cumsum(y * y)])
+    power = (csum[n:] - csum[:-n]) / n
+    peak = float(power.max()) if len(power) else 0.0
+    return 10.0 * np.log10(peak) if peak > 0 else -np.inf
+
+
+SOUNDFONTS = ("/usr/share/sounds/sf2/TimGM6mb.sf2", "/usr/share/sounds/sf2/FluidR3_GM.sf2",
+              "/usr/share/sounds/sf2/default-GM.sf2")
+
+
+def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int = ANALYSIS_SR,
+                       seconds: float | None = None, soundfont: str | None = None) -> Path:
+    """Render a MIDI file to a mono WAV with fluidsynth and a General MIDI soundfont.
+
+    ``seconds`` keeps only the first stretch (the rest is cut after rendering).
+    Debian: ``apt-get install fluidsynth timgm6mb-soundfont``.
+    """
+    import soundfile as sf
+
+    exe = shutil.which("fluidsynth")
+    if exe is None:
+        raise AudioError("rendering MIDI needs fluidsynth (Debian: apt-get install fluidsynth timgm6mb-soundfont)")
+    sf2 = soundfont or next((s for s in SOUNDFONTS if Path(s).is_file()), None)
+    if sf2 is None:
+        raise AudioError("no General MIDI soundfont found (Debian: apt-get install timgm6mb-soundfont)")
+    out = Path(wav)
+    tmp = out.with_name(out.name + ".render.wav")
+    run = subprocess.run([exe, "-ni", "-q", "-F", str(tmp), "-r", str(sr), sf2, str(mid)],
+                         capture_output=True, timeout=600, check=False)
+    if run.returncode != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        raise AudioError(f"{mid}: fluidsynth could not render it ({run.stderr.decode('utf-8', 'replace').strip()[:200]})")
+    y, got_sr = sf.read(str(tmp), dtype="float32", always_2d=True)
+    tmp.unlink(missing_ok=True)
+    y = y.mean(axis=1)
+    if seconds is not None:
+        y = y[: int(seconds * got_sr)]
+    sf.write(str(out), y, got_sr, subtype="PCM_16")
+    return out

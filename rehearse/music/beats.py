@@ -1,0 +1,757 @@
+"""Beats, downbeats, meter and measures of a recording.
+
+The pipeline, and who does what:
+
+1. **Onsets** (librosa): a mel spectral-flux onset envelope at 11.6 ms hops,
+   the same for the lowest mel bands (bass and kick), and a chromagram.
+2. **Tatum** (ours): the fastest regular pulse the music is built on, normally
+   the eighth note.  Its period is the autocorrelation peak between 110 and
+   320 per minute that is best backed by its own multiples (2x for simple,
+   3x for compound time), which keeps the tracker off syncopations.
+3. **Tracking** (librosa's dynamic-programming beat tracker, the *engine*)
+   follows that tatum through the song, rubato and all.  librosa was chosen
+   over essentia after measuring both (bench/audio.py): with our tatum choice it
+   scores as well or better on the rendered set, it is ISC-licensed (essentia is
+   AGPL-3.0, which would bind the whole product) and imports in 0.1 s (essentia
+   2.8 s).  Plain essentia output stays in the bench as the comparison.
+4. **Meter and downbeats** (ours; neither library gives them): every tatum
+   gets an accent (onset strength + bass onset + harmonic change, each as a
+   z-score).  For each candidate meter (2/4 3/4 4/4 6/8 9/8 12/8 5/8 7/8) a
+   Viterbi pass finds the position-in-measure of every tatum that best matches
+   that meter's accent template, allowing the tracker an occasional missed or
+   extra tatum.  The meter with the best score per tatum (plus a small prior
+   for the common ones) wins; its path gives the downbeats.
+5. **Measures**: downbeats and beats become a :class:`TempoMap` with one tempo
+   per beat (the tempo curve), so a beat of the map lands on a tracked beat.
+   Each measure gets a confidence in [0, 1] (how clearly the pulse is there
+   times how clearly its downbeat beats the other phases), and a novelty curve
+   over measure-wise chroma/timbre suggests where sections change; those come
+   as markers of kind ``"suggestion"``.
+
+Cost: a 4-minute song takes a few seconds warm on one core.  librosa's tracker
+is numba-compiled; numba caches the machine code on disk, so only the very
+first run on a machine pays the compilation (~15 s); later processes load it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
+from .timeline import Marker, TempoMap, TimelineError, default_grouping
+
+HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
+FPS = ANALYSIS_SR / HOP
+MIN_BEAT_SECONDS = 2.5  # below this there are too few beats to call anything a pulse
+MIN_METER_SECONDS = 8.0  # below this the meter is a guess; it is reported with low confidence
+TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quarter notes
+TICKS_PER_BEAT = 960
+NO_PULSE = 0.15  # onset autocorrelation at the tatum below this: no steady pulse to hang measures on
+SLOW_TATUM_BPM = 135.0  # a tracked pulse slower than this is the beat itself: eighths are put between
+
+# name -> (tatums per measure, numerator, denominator, grouping in tatums, prior per tatum)
+METERS: dict[str, tuple[int, int, int, tuple[int, ...], float]] = {
+    "4/4": (8, 4, 4, (2, 2, 2, 2), 0.06),
+    "3/4": (6, 3, 4, (2, 2, 2), 0.02),
+    "2/4": (4, 2, 4, (2, 2), -0.02),
+    "6/8": (6, 6, 8, (3, 3), 0.02),
+    "9/8": (9, 9, 8, (3, 3, 3), 0.0),
+    "12/8": (12, 12, 8, (3, 3, 3, 3), -0.02),
+    "5/8": (5, 5, 8, (2, 3), -0.02),
+    "5/8 3+2": (5, 5, 8, (3, 2), -0.02),
+    "7/8": (7, 7, 8, (2, 2, 3), -0.02),
+    "7/8 3+2+2": (7, 7, 8, (3, 2, 2), -0.02),
+}
+
+
+class BeatError(AudioError):
+    """A recording with no beat we can honestly report."""
+
+
+@dataclass
+class Features:
+    """Frame-wise analysis of one recording (frames of ``HOP`` samples)."""
+
+    onset: np.ndarray  # full-band onset strength per frame
+    bass: np.ndarray  # onset strength of the mel bands below ~200 Hz
+    chroma: np.ndarray  # 12 x frames (chroma hop = 4 onset frames)
+    timbre: np.ndarray  # n x frames, log-mel summary for section novelty (same hop as chroma)
+    bands: np.ndarray  # 8 x frames: spectral flux in 8 groups of mel bands (the rhythm's colour)
+    duration_s: float
+    first_sound_s: float = 0.0  # first sample above 1 % of the peak (a song starting at sample 0 has no onset rise)
+
+
+@dataclass
+class BeatAnalysis:
+    """What the recording's analysis found; ``tempo_map`` is what every command uses."""
+
+    tempo_map: TempoMap
+    meter: str
+    tatums_s: np.ndarray
+    beats_s: np.ndarray
+    downbeats_s: np.ndarray
+    measure_confidence: np.ndarray
+    meter_scores: dict[str, float]
+    pulse_clarity: float
+    tatum_bpm: float
+    suggestions: list[tuple[int, str, float]] = field(default_factory=list)  # (measure, label, strength)
+    engine: str = "librosa"
+    warnings: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        """``TempoMap.to_json()`` plus per-measure confidence and an ``analysis`` block."""
+        data = self.tempo_map.to_json()
+        conf = self.measure_confidence
+        for m in data["measures"]:
+            i = m["index"] - 1
+            m["confidence"] = float(conf[i]) if 0 <= i < len(conf) else 0.0
+        data["analysis"] = {
+            "engine": self.engine,
+            "meter": self.meter,
+            "meter_scores": {k: round(v, 4) for k, v in self.meter_scores.items()},
+            "tatum_bpm": self.tatum_bpm,
+            "pulse_clarity": self.pulse_clarity,
+            "confidence": float(np.mean(conf)) if len(conf) else 0.0,
+            "beats_s": [round(float(t), 4) for t in self.beats_s],
+            "downbeats_s": [round(float(t), 4) for t in self.downbeats_s],
+            "suggested_sections": [
+                {"measure": m, "label": lab, "strength": round(s, 3), "suggestion": True}
+                for m, lab, s in self.suggestions
+            ],
+            "warnings": list(self.warnings),
+        }
+        return data
+
+
+# -- features -------------------------------------------------------------------------
+
+
+def features(audio: Audio) -> Features:
+    """Onset envelopes, chroma and a timbre summary (librosa, imported here: it is heavy)."""
+    import librosa
+
+    y = audio.samples
+    if audio.sr != ANALYSIS_SR:
+        raise AudioError(f"{audio.source}: analysis needs {ANALYSIS_SR} Hz samples, got {audio.sr}")
+    mel = librosa.feature.melspectrogram(y=y, sr=ANALYSIS_SR, n_fft=2048, hop_length=HOP, n_mels=64, fmax=8000)
+    logmel = librosa.power_to_db(mel, ref=np.max)
+    onset = librosa.onset.onset_strength(S=logmel, sr=ANALYSIS_SR, hop_length=HOP)
+    freqs = librosa.mel_frequencies(n_mels=64, fmax=8000)
+    low = freqs < 200.0
+    bass = librosa.onset.onset_strength(S=logmel[low], sr=ANALYSIS_SR, hop_length=HOP)
+    chroma = librosa.feature.chroma_stft(y=y, sr=ANALYSIS_SR, n_fft=4096, hop_length=4 * HOP)
+    # timbre for section novelty: 16 coarse log-mel bands at the chroma hop
+    timbre = logmel[:, ::4].reshape(16, 4, -1).mean(axis=1)
+    flux = np.maximum(0.0, np.diff(logmel, axis=1, prepend=logmel[:, :1]))
+    bands = flux.reshape(8, 8, -1).mean(axis=1)
+    loud = np.flatnonzero(np.abs(y) > 0.01 * float(np.max(np.abs(y))))
+    first = float(loud[0]) / ANALYSIS_SR if len(loud) else 0.0
+    return Features(onset.astype(np.float64), bass.astype(np.float64), chroma.astype(np.float64),
+                    timbre.astype(np.float64), bands.astype(np.float64), audio.duration_s, first)
+
+
+def _autocorr(x: np.ndarray, max_lag: int) -> np.ndarray:
+    """Autocorrelation of ``x`` (mean removed) for lags 0..max_lag, by FFT."""
+    x = x - x.mean()
+    n = 1 << int(np.ceil(np.log2(2 * len(x))))
+    f = np.fft.rfft(x, n)
+    ac = np.fft.irfft(f * np.conj(f), n)[: max_lag + 1]
+    return ac / max(ac[0], 1e-12)
+
+
+def pulse_strength(onset: np.ndarray, bpm: float) -> float:
+    """Autocorrelation of the onset envelope at 1-4 tatum periods, the best (0 = no pulse, 1 = a click)."""
+    lag = FPS * 60.0 / bpm
+    ac = _autocorr(onset, min(int(4 * lag) + 2, len(onset) - 1))
+    vals = [ac[int(round(m * lag)) + d] for m in (1, 2, 3, 4) for d in (-1, 0, 1) if int(round(m * lag)) + d < len(ac)]
+    return float(max(vals)) if vals else 0.0
+
+
+def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None) -> float:
+    """The tatum rate per minute: the onset periodicity best backed by its 2x or 3x multiple.
+
+    ``hint_bpm`` (a quarter-note tempo a person gave) fixes the tatum at twice it.
+    """
+    if hint_bpm is not None:
+        return 2.0 * float(hint_bpm)
+    lo, hi = TATUM_BPM_RANGE
+    max_lag = int(np.ceil(FPS * 60.0 / lo * 6)) + 2
+    ac = _autocorr(onset, min(max_lag, len(onset) - 1))
+    peak = np.maximum(ac, np.maximum(np.roll(ac, 1), np.roll(ac, -1)))  # +-1 frame: multiples are not whole lags
+    lags = np.arange(int(np.floor(FPS * 60.0 / hi)), int(np.ceil(FPS * 60.0 / lo)) + 1)
+    lags = lags[(lags >= 1) & (6 * lags < len(ac) - 1)]
+    if len(lags) == 0:
+        raise BeatError("too short to find a pulse")
+    # own strength + the metrical hierarchy above it (beat and half measure: 2x and 4x, or 3x and 6x);
+    # a syncopated figure (a funk groove's dotted eighths) repeats too, but nothing regular is built on it
+    simple = peak[2 * lags] + peak[4 * lags]
+    compound = peak[3 * lags] + peak[6 * lags]
+    score = ac[lags] + 0.5 * np.maximum(simple, compound)
+    best = int(lags[int(np.argmax(score))])
+    # the tatum is the fastest regular pulse: halve the period while the half is in range and holds
+    # at least half the strength (the eighths under a quarter-note pulse)
+    while best // 2 >= lags[0] and peak[int(round(best / 2))] >= 0.5 * peak[best]:
+        best = int(round(best / 2))
+    a, b, c = ac[best - 1], ac[best], ac[min(best + 1, len(ac) - 1)]
+    denom = a - 2 * b + c
+    frac = 0.5 * (a - c) / denom if abs(denom) > 1e-12 else 0.0
+    return 60.0 * FPS / (best + float(np.clip(frac, -0.5, 0.5)))
+
+
+def track_tatums(feat: Features, bpm: float, engine: str = "librosa") -> np.ndarray:
+    """Tatum times (s) through the song at about ``bpm`` per minute, with the given engine."""
+    if engine != "librosa":
+        raise TimelineError(f"unknown beat engine {engine!r}")
+    import librosa
+
+    _, frames = librosa.beat.beat_track(onset_envelope=feat.onset, sr=ANALYSIS_SR, hop_length=HOP,
+                                        bpm=bpm, tightness=100, trim=False, units="frames")
+    t = np.asarray(frames, dtype=np.float64) / FPS
+    # the tracker keeps walking through silence; keep the tatums between the first and last real sound
+    on = np.flatnonzero(feat.onset > 0.1 * np.percentile(feat.onset, 99))
+    if len(on) == 0:
+        return np.zeros(0)
+    first, last = min(on[0] / FPS, feat.first_sound_s) - 0.05, on[-1] / FPS + 0.05
+    t = t[(t >= first) & (t <= last)]
+    if len(t) >= 2:
+        # the tracker often settles a few tatums in; walk back to the first sound at the first period
+        period = t[1] - t[0]
+        back = int(np.floor((t[0] - first) / period + 0.35))
+        if back > 0:
+            t = np.concatenate([t[0] - period * np.arange(back, 0, -1), t])
+    return t
+
+
+def engine_beats(audio: Audio, engine: str) -> np.ndarray:
+    """Plain library beats, as the library gives them (the bench's peers): librosa or essentia."""
+    if engine == "librosa":
+        import librosa
+
+        _, beats = librosa.beat.beat_track(y=audio.samples, sr=audio.sr, units="time")
+        return np.asarray(beats, dtype=np.float64)
+    if engine == "essentia":
+        import essentia.standard as es  # AGPL-3.0: bench only, never a runtime dependency
+
+        y = _resample_to(audio, 44_100)
+        beats, _ = es.BeatTrackerMultiFeature()(y)
+        return np.asarray(beats, dtype=np.float64)
+    raise TimelineError(f"unknown beat engine {engine!r}")
+
+
+def _resample_to(audio: Audio, sr: int) -> np.ndarray:
+    from math import gcd
+
+    from scipy.signal import resample_poly
+
+    g = gcd(audio.sr, sr)
+    return resample_poly(audio.samples, sr // g, audio.sr // g).astype(np.float32)
+
+
+# -- accents, meter and downbeats ------------------------------------------------------
+
+
+def _zscore(x: np.ndarray) -> np.ndarray:
+    s = x.std()
+    return (x - x.mean()) / s if s > 1e-12 else np.zeros_like(x)
+
+
+def _peak_near(env: np.ndarray, frames: np.ndarray, radius: int = 2) -> np.ndarray:
+    """Largest envelope value within ``radius`` frames of each frame index."""
+    idx = np.clip(frames[:, None] + np.arange(-radius, radius + 1)[None, :], 0, len(env) - 1)
+    return env[idx].max(axis=1)
+
+
+# onset, bass onset, harmonic change: the best downbeat F of a small grid on the rendered bench set
+# (bench/audio.py); harmonic change hurt there, so it is kept at 0 until a better chroma cue exists
+ACCENT_WEIGHTS = (0.5, 1.0, 0.0)
+
+
+def tatum_accents(feat: Features, tatums: np.ndarray, weights: tuple[float, float, float] | None = None) -> np.ndarray:
+    """One accent per tatum: weighted z(onset) + z(bass onset) + z(harmonic change), unitless."""
+    frames = np.round(tatums * FPS).astype(np.int64)
+    o = _peak_near(feat.onset, frames)
+    b = _peak_near(feat.bass, frames)
+    # harmonic change: chroma of the next tatum against the previous one (chroma hop is 4 frames)
+    cf = np.clip(np.round(tatums * FPS / 4).astype(np.int64), 0, feat.chroma.shape[1] - 1)
+    csum = np.concatenate([np.zeros((12, 1)), np.cumsum(feat.chroma, axis=1)], axis=1)
+    edges = np.concatenate([cf, [feat.chroma.shape[1]]])
+    span = np.maximum(np.diff(edges), 1)
+    seg = (csum[:, edges[1:]] - csum[:, edges[:-1]]) / span  # mean chroma over each tatum
+    seg = seg / np.maximum(np.linalg.norm(seg, axis=0, keepdims=True), 1e-9)
+    prev = np.concatenate([seg[:, :1], seg[:, :-1]], axis=1)
+    h = 1.0 - np.sum(seg * prev, axis=0)
+    wo, wb, wh = weights or ACCENT_WEIGHTS
+    return wo * _zscore(o) + wb * _zscore(b) + wh * _zscore(h)
+
+
+def meter_template(name: str) -> np.ndarray:
+    """Expected accent per tatum position of a measure, zero-mean and unit-norm.
+
+    Downbeat 1, start of each pulse 0.5, other beats 0.25, tatums between beats 0.
+    """
+    k, num, den, groups, _ = METERS[name]
+    w = np.zeros(k)
+    per_beat = 2 if den == 4 else 1
+    w[::per_beat] = 0.25
+    w[np.cumsum((0,) + groups[:-1])] = 0.5
+    w[0] = 1.0
+    w = w - w.mean()
+    return w / np.linalg.norm(w) * np.sqrt(k)  # mean square 1: scores compare across measure lengths
+
+
+def viterbi_positions(accent: np.ndarray, template: np.ndarray, slip: float = 1e-6,
+                      pin: tuple[int, int] | None = None) -> tuple[np.ndarray, float]:
+    """Position in the measure (0..k-1) of every tatum, and the path's accent score per tatum.
+
+    Each tatum normally advances one position; with probability ``slip`` the
+    tracker is allowed to have missed one (advance two) or added one (stay).
+    ``pin=(i, j)`` forces tatum ``i`` to position ``j`` (a person's correction).
+    """
+    k = len(template)
+    n = len(accent)
+    stay, adv, skip = np.log(slip), np.log(1 - 2 * slip), np.log(slip)
+    emit = accent[:, None] * template[None, :]  # n x k
+    # songs mostly begin on a downbeat: a prior worth a few measures of accents, which settles the
+    # half-measure ambiguity of drum grooves (snare on 2 and 4) but yields to a clear pickup
+    emit[0, 0] += START_PRIOR
+    if pin is not None:
+        i, j = pin
+        mask = np.full(k, -1e9)
+        mask[j % k] = 0.0
+        emit[i] += mask
+    score = emit[0].copy()
+    back = np.zeros((n, k), dtype=np.int8)  # 0 advance, 1 skip, 2 stay
+    for i in range(1, n):
+        cand = np.stack([np.roll(score, 1) + adv, np.roll(score, 2) + skip, score + stay])
+        choice = np.argmax(cand, axis=0)
+        back[i] = choice
+        score = cand[choice, np.arange(k)] + emit[i]
+    pos = np.zeros(n, dtype=np.int64)
+    pos[-1] = int(np.argmax(score))
+    for i in range(n - 1, 0, -1):
+        step = (1, 2, 0)[back[i, pos[i]]]
+        pos[i - 1] = (pos[i] - step) % k
+    path = float(np.sum(emit[np.arange(n), pos]))
+    return pos, path / max(n, 1)
+
+
+START_PRIOR = 4.0  # accent units (z-score x template) for "the first tatum is a downbeat"
+BAR_PRIOR = {4: -0.02, 5: 0.0, 6: 0.0, 7: 0.0, 8: 0.03, 9: 0.0, 12: -0.01}  # 4/4 is the common case
+
+
+def tatum_vectors(feat: Features, tatums: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per tatum: the 8-band onset pattern and the chroma, columns unit-norm after removing the mean."""
+    frames = np.clip(np.round(tatums * FPS).astype(np.int64), 0, feat.bands.shape[1] - 1)
+    idx = np.clip(frames[:, None] + np.arange(-2, 3)[None, :], 0, feat.bands.shape[1] - 1)
+    rhythm = feat.bands[:, idx].max(axis=2)
+    cf = np.clip(np.round(tatums * FPS / 4).astype(np.int64), 0, feat.chroma.shape[1] - 1)
+    out = []
+    for v in (rhythm, feat.chroma[:, cf]):
+        v = v - v.mean(axis=1, keepdims=True)
+        out.append(v / np.maximum(np.linalg.norm(v, axis=0, keepdims=True), 1e-9))
+    return out[0], out[1]
+
+
+def bar_periodicity(feat: Features, tatums: np.ndarray) -> dict[int, float]:
+    """How strongly the music repeats every k tatums, for each measure length k we know.
+
+    The mean cosine similarity of tatum vectors (rhythm and harmony) k apart,
+    above the average of its neighbours k-1 and k+1 (which removes the slow
+    decay of sustained harmony), plus half the same at 2k: a measure repeats,
+    and so does a pair of measures.
+    """
+    rhythm, chroma = tatum_vectors(feat, tatums)
+    n = len(tatums)
+    max_lag = 2 * max(BAR_PRIOR) + 1
+    sim = np.zeros(max_lag + 2)
+    for lag in range(1, min(max_lag + 2, n)):
+        sim[lag] = float(np.mean(np.sum(rhythm[:, :-lag] * rhythm[:, lag:], axis=0))
+                         + np.mean(np.sum(chroma[:, :-lag] * chroma[:, lag:], axis=0)))
+    rel = np.zeros_like(sim)
+    rel[2:-1] = sim[2:-1] - 0.5 * (sim[1:-2] + sim[3:])
+    return {k: float(rel[k] + 0.5 * rel[2 * k]) + p for k, p in BAR_PRIOR.items() if 2 * k + 1 < n}
+
+
+def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, int] | None = None,
+                 periodicity: dict[int, float] | None = None) -> tuple[str, np.ndarray, dict[str, float]]:
+    """Best meter, its tatum positions and every candidate's score.
+
+    The measure length (in tatums) comes from ``periodicity`` (how the music
+    repeats); among meters of that length (3/4 or 6/8) the accents decide, and
+    the Viterbi path of the winner gives the downbeats.
+    """
+    names = [only] if only else list(METERS)
+    if periodicity and not only:
+        k_best = max(periodicity, key=periodicity.__getitem__)
+        names = [n for n in names if METERS[n][0] == k_best] or names
+    scores: dict[str, float] = {}
+    paths: dict[str, np.ndarray] = {}
+    for name in names:
+        pos, s = viterbi_positions(accent, meter_template(name), pin=pin)
+        scores[name] = s + METERS[name][4]
+        paths[name] = pos
+    best = max(scores, key=scores.__getitem__)
+    if periodicity:
+        scores = {f"{k} tatums": v for k, v in periodicity.items()} | scores
+    return best, paths[best], scores
+
+
+# -- from positions to measures --------------------------------------------------------
+
+
+def regular_grid(tatums: np.ndarray, pos: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Consecutive tatum numbers (measure m covers numbers m*k..m*k+k-1) and their times.
+
+    A position that stays put marks an extra tatum (dropped); one that jumps by
+    two marks a missed tatum (put back halfway).  The first measure is extended
+    back to its downbeat with the first tatum period.
+    """
+    step = np.diff(pos) % k
+    keep = np.concatenate([[True], step != 0])
+    t, p = tatums[keep], pos[keep]
+    step = np.diff(p) % k
+    num = np.concatenate([[p[0]], p[0] + np.cumsum(step)])
+    full = np.arange(num[0], num[-1] + 1)
+    times = np.interp(full, num, t)
+    # back to the first downbeat, forward to the end of the last measure, at the edge periods
+    period0 = times[1] - times[0] if len(times) > 1 else 0.25
+    period1 = times[-1] - times[-2] if len(times) > 1 else 0.25
+    start = (full[0] // k) * k
+    stop = ((full[-1]) // k + 1) * k
+    head = np.arange(start, full[0])
+    tail = np.arange(full[-1] + 1, stop + 1)
+    times = np.concatenate([times[0] - (full[0] - head) * period0, times, times[-1] + (tail - full[-1]) * period1])
+    return np.arange(start, stop + 1) - start, times
+
+
+@dataclass(frozen=True)
+class BarSpan:
+    """Measures of one meter: ``beats_s`` holds every beat (meter's unit) and the closing downbeat."""
+
+    numerator: int
+    denominator: int
+    grouping: tuple[int, ...]
+    beats_s: np.ndarray  # measures * numerator + 1 times
+
+    @property
+    def measures(self) -> int:
+        return (len(self.beats_s) - 1) // self.numerator
+
+
+def bars_from_grid(times: np.ndarray, meter: str) -> BarSpan:
+    """Tatum times of whole measures (plus the closing downbeat) as beats of ``meter``."""
+    k, num, den, groups, _ = METERS[meter]
+    per_beat = 2 if den == 4 else 1
+    beats = times[::per_beat]
+    grouping = tuple(g // per_beat for g in groups)
+    return BarSpan(num, den, grouping, beats)
+
+
+def tempo_map_from_bars(spans: list[BarSpan], source: str = "", markers: list[Marker] | None = None,
+                        ticks_per_beat: int = TICKS_PER_BEAT) -> TempoMap:
+    """A TempoMap whose beats are the spans' beats: one tempo per beat, meters per span."""
+    tempos: list[tuple[int, float]] = []
+    meters: list[tuple[int, int, int, tuple[int, ...]]] = []
+    tick = 0
+    offset = float(spans[0].beats_s[0])
+    for sp in spans:
+        unit = 4 * ticks_per_beat // sp.denominator
+        meters.append((tick, sp.numerator, sp.denominator, sp.grouping))
+        dt = np.diff(sp.beats_s)
+        if np.any(dt <= 0):
+            raise TimelineError(f"{source}: beats out of order; cannot make measures of them")
+        us = dt / (unit / ticks_per_beat) * 1e6
+        tempos.extend((tick + i * unit, float(u)) for i, u in enumerate(us))
+        tick += unit * (len(sp.beats_s) - 1)
+    return TempoMap.from_events(ticks_per_beat, tempos, meters, markers or [], tick, offset, source)
+
+
+def sections_from_bars(spans: list[BarSpan], names: dict[int, str] | None = None) -> list[dict]:
+    """Tempo-file sections (one per span, split at named measures) with the per-beat tempo curve."""
+    names = names or {}
+    out: list[dict] = []
+    first_measure = 1
+    for sp in spans:
+        bpms = 60.0 / (np.diff(sp.beats_s) / (4.0 / sp.denominator))
+        cuts = sorted({0, *[m - first_measure for m in names if 0 < m - first_measure < sp.measures]})
+        for a, b in zip(cuts, [*cuts[1:], sp.measures]):
+            vals = bpms[a * sp.numerator:b * sp.numerator]
+            sec = {"bpm": round(float(np.median(vals)), 3), "meter": f"{sp.numerator}/{sp.denominator}",
+                   "measures": b - a, "beat_bpm": [float(v) for v in vals]}
+            if sp.grouping != default_grouping(sp.numerator, sp.denominator):
+                sec["grouping"] = "+".join(map(str, sp.grouping))
+            if first_measure + a in names:
+                sec["name"] = names[first_measure + a]
+            out.append(sec)
+        first_measure += sp.measures
+    return out
+
+
+# -- confidence and sections ------------------------------------------------------------
+
+
+def pulse_clarity(feat: Features, tatums: np.ndarray) -> np.ndarray:
+    """Per tatum, how much the onset envelope peaks on the tatum against between tatums (0..1)."""
+    if len(tatums) < 2:
+        return np.zeros(len(tatums))
+    frames = np.round(tatums * FPS).astype(np.int64)
+    on = _peak_near(feat.onset, frames)
+    # the envelope between tatums: its median level over the stretch, as the background
+    between = np.array([np.median(feat.onset[a + 3:max(b - 2, a + 4)]) for a, b in zip(frames[:-1], frames[1:])])
+    between = np.concatenate([between, between[-1:]])
+    ratio = on / np.maximum(between, 1e-3 * max(float(feat.onset.max()), 1e-9))
+    return np.clip((ratio - 1.0) / 3.0, 0.0, 1.0)
+
+
+def measure_confidence(accent: np.ndarray, pos: np.ndarray, template: np.ndarray, clarity: np.ndarray,
+                       measure_of_tatum: np.ndarray, n_measures: int) -> np.ndarray:
+    """Per measure: pulse clarity x how clearly its downbeat phase beats every other phase."""
+    k = len(template)
+    shifts = np.stack([np.roll(template, -s) for s in range(k)])  # shift s: template[(pos + s) % k]
+    contrib = accent[:, None] * shifts[:, pos].T  # n x k
+    conf = np.zeros(n_measures)
+    for m in range(n_measures):
+        sel = measure_of_tatum == m
+        if not np.any(sel):
+            continue
+        per_shift = contrib[sel].sum(axis=0)
+        margin = per_shift[0] - np.max(per_shift[1:]) if k > 1 else per_shift[0]
+        phase = 1.0 / (1.0 + np.exp(-2.0 * margin))
+        conf[m] = float(np.mean(clarity[sel])) * phase
+    return np.clip(conf, 0.0, 1.0)
+
+
+def suggest_sections(feat: Features, downbeats: np.ndarray, min_measures: int = 4,
+                     max_count: int = 12) -> list[tuple[int, str, float]]:
+    """Measures where the music changes (Foote novelty on measure-wise chroma and timbre).
+
+    Returns (1-based measure, label, strength 0..1); labels are letters, the same letter
+    for sections that sound alike.  These are suggestions for a person to accept.
+    """
+    n = len(downbeats) - 1
+    if n < 2 * min_measures:
+        return []
+    cf = np.clip(np.round(downbeats * FPS / 4).astype(np.int64), 0, feat.chroma.shape[1])
+    x = np.vstack([feat.chroma, _zscore_rows(feat.timbre)])
+    csum = np.concatenate([np.zeros((x.shape[0], 1)), np.cumsum(x, axis=1)], axis=1)
+    span = np.maximum(np.diff(cf), 1)
+    bar = (csum[:, cf[1:]] - csum[:, cf[:-1]]) / span
+    bar = _zscore_rows(bar)
+    bar = bar / np.maximum(np.linalg.norm(bar, axis=0, keepdims=True), 1e-9)
+    ssm = bar.T @ bar
+    w = min_measures
+    kern = np.kron(np.array([[1, -1], [-1, 1]]), np.ones((w, w)))
+    pad = np.pad(ssm, w, mode="edge")
+    nov = np.array([np.sum(pad[i:i + 2 * w, i:i + 2 * w] * kern) for i in range(n + 1)])
+    nov = np.maximum(nov, 0)
+    if nov.max() <= 0:
+        return []
+    nov = nov / nov.max()
+    peaks = [i for i in range(w, n - w + 1) if nov[i] >= 0.3 and nov[i] == nov[max(0, i - w):i + w + 1].max()]
+    peaks = sorted(sorted(peaks, key=lambda i: -nov[i])[:max_count])
+    bounds = [0, *peaks, n]
+    segs = [bar[:, a:b].mean(axis=1) for a, b in zip(bounds[:-1], bounds[1:])]
+    letters = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
+    labels: list[str] = []
+    protos: list[np.ndarray] = []
+    for s in segs:
+        s = s / max(np.linalg.norm(s), 1e-9)
+        sims = np.array([float(s @ p) for p in protos])
+        if len(sims) and sims.max() > 0.8:  # sounds like an earlier section: same letter
+            labels.append(letters[int(np.argmax(sims))])
+        else:
+            protos.append(s)
+            labels.append(letters[min(len(protos) - 1, 25)])
+    return [(int(b) + 1, labels[i + 1], float(nov[b])) for i, b in enumerate(peaks)]
+
+
+def _zscore_rows(x: np.ndarray) -> np.ndarray:
+    mu = x.mean(axis=1, keepdims=True)
+    sd = x.std(axis=1, keepdims=True)
+    return (x - mu) / np.maximum(sd, 1e-9)
+
+
+# -- the whole analysis -----------------------------------------------------------------
+
+
+def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = None,
+                  downbeat_s: float | None = None, feat: Features | None = None) -> BeatAnalysis:
+    """Beats, downbeats, meter, tempo curve, confidences and section suggestions of ``audio``.
+
+    ``meter`` ("3/4"), ``bpm`` (quarter notes per minute) and ``downbeat_s`` (a
+    time that is a downbeat) pin what a person knows; the rest is fitted.
+    """
+    if meter is not None and meter not in METERS:
+        raise TimelineError(f"meter {meter}: the analysis knows {', '.join(METERS)}")
+    if audio.duration_s < MIN_BEAT_SECONDS:
+        raise BeatError(f"{audio.source}: only {audio.duration_s:.1f} s of audio; at least "
+                        f"{MIN_BEAT_SECONDS:g} s are needed to find a beat")
+    warnings: list[str] = []
+    feat = feat if feat is not None else features(audio)
+    tbpm = tatum_bpm(feat.onset, bpm)
+    tatums = track_tatums(feat, tbpm)
+    if len(tatums) < 8:
+        raise BeatError(f"{audio.source}: no steady pulse found (only {len(tatums)} beats); "
+                        "give the tempo with `rehearse timeline fix SONG --downbeat S --meter A/B --bpm N`")
+    overall = pulse_strength(feat.onset, tbpm)
+    if overall < NO_PULSE and bpm is None:
+        raise BeatError(f"{audio.source}: no steady pulse found (periodicity {overall:.2f}); "
+                        "give the tempo with `rehearse timeline fix SONG --downbeat S --meter A/B --bpm N`")
+    if tbpm < SLOW_TATUM_BPM:
+        # nothing faster than the beat (a click, a chorale): the meter model counts in eighths
+        tatums = np.sort(np.concatenate([tatums, 0.5 * (tatums[1:] + tatums[:-1])]))
+        tbpm *= 2
+    clarity = pulse_clarity(feat, tatums)
+    pin = None
+    if downbeat_s is not None:
+        # the person's downbeat becomes a tatum: tracked tatums closer than half a period give way to it
+        period = 60.0 / tbpm
+        tatums = np.sort(np.append(tatums[np.abs(tatums - downbeat_s) >= 0.5 * period], downbeat_s))
+        pin = (int(np.searchsorted(tatums, downbeat_s)), 0)
+        clarity = pulse_clarity(feat, tatums)
+    accent = tatum_accents(feat, tatums)
+    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums))
+    if audio.duration_s < MIN_METER_SECONDS and meter is None:
+        warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
+    k = METERS[name][0]
+    num_idx, grid = regular_grid(tatums, pos, k)
+    span = bars_from_grid(grid, name)
+    n_measures = span.measures
+    # confidence: map each tracked tatum to its measure by time
+    downbeats = grid[::k]
+    m_of_t = np.clip(np.searchsorted(downbeats, tatums + 1e-6, side="right") - 1, 0, n_measures - 1)
+    conf = measure_confidence(accent, pos, meter_template(name), clarity, m_of_t, n_measures)
+    if audio.duration_s < MIN_METER_SECONDS and meter is None:
+        conf = conf * (audio.duration_s / MIN_METER_SECONDS)
+    sugg = suggest_sections(feat, downbeats)
+    markers = [Marker("suggestion", f"section {lab}?", int(round((m - 1) * 4 * TICKS_PER_BEAT * span.numerator
+                                                                   / span.denominator)))
+               for m, lab, _ in sugg]
+    tm = tempo_map_from_bars([span], source=audio.source, markers=markers)
+    if overall < 2 * NO_PULSE:
+        warnings.append(f"weak pulse (periodicity {overall:.2f}): check the measures, or pin them with `timeline fix`")
+    per_beat = 2 if METERS[name][2] == 4 else 1
+    return BeatAnalysis(tm, name, tatums, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
+                        sugg, "librosa", warnings)
+
+
+@lru_cache(maxsize=8)
+def _cached(path: str, mtime_ns: int, size: int, meter: str | None, bpm: float | None,
+            downbeat_s: float | None) -> BeatAnalysis:
+    audio = load_audio(path)
+    return analyse_audio(audio, meter, bpm, downbeat_s)
+
+
+def analyse_file(path: str | os.PathLike, meter: str | None = None, bpm: float | None = None,
+                 downbeat_s: float | None = None) -> BeatAnalysis:
+    """:func:`analyse_audio` of a file (cached per path, size and modification time in this process)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError:
+        raise AudioError(f"{p}: no such file") from None
+    return _cached(str(p), st.st_mtime_ns, st.st_size, meter, bpm, downbeat_s)
+
+
+def tempo_map_from_audio(path: str | os.PathLike, meter: str | None = None, bpm: float | None = None) -> TempoMap:
+    """The measures of a recording, found by listening to it (see the module docstring)."""
+    return analyse_file(path, meter, bpm).tempo_map
+
+
+# -- a person's correction: `rehearse timeline fix` ----------------------------------------
+
+
+def spans_from_map(tm: TempoMap, last_measure: int) -> list[BarSpan]:
+    """Measures 1..last_measure of ``tm`` as spans of one meter each (beats in seconds)."""
+    spans: list[BarSpan] = []
+    run_start = 1
+    for m in range(1, last_measure + 1):
+        nxt = tm.meter_at_measure(m + 1) if m < last_measure else None
+        cur = tm.meter_at_measure(m)
+        if nxt is not None and (nxt.numerator, nxt.denominator, nxt.grouping) == (cur.numerator, cur.denominator,
+                                                                                    cur.grouping):
+            continue
+        g = tm.grid(run_start, m)
+        closing = float(tm.measure_start_s(m + 1))
+        spans.append(BarSpan(cur.numerator, cur.denominator, cur.grouping, np.append(g.seconds, closing)))
+        run_start = m + 1
+    return spans
+
+
+@dataclass
+class Fix:
+    """The corrected timeline, the tempo-file text that holds it, and notes for the person."""
+
+    tempo_map: TempoMap
+    text: str
+    notes: list[str]
+
+
+def fix_timeline(song: str | os.PathLike, downbeat_s: float, meter: str, bpm: float | None = None,
+                 from_measure: int | None = None, previous: TempoMap | None = None) -> Fix:
+    """Pin a downbeat at ``downbeat_s`` and the meter (and tempo), re-fit the rest of the song.
+
+    Without ``from_measure`` the whole song is re-fitted with a downbeat at
+    ``downbeat_s`` (measures count from the first downbeat of the recording).
+    With it, measures before ``from_measure`` stay as ``previous`` has them and
+    measure ``from_measure`` starts at ``downbeat_s``.
+    """
+    from .tempofile import tempo_file_text, tempo_map_from_toml
+
+    key = meter if meter in METERS else None
+    if key is None:
+        raise TimelineError(f"meter {meter}: `timeline fix` knows {', '.join(k for k in METERS if ' ' not in k)}")
+    audio = load_audio(song)
+    if not 0 <= downbeat_s < audio.duration_s:
+        raise TimelineError(f"--downbeat {downbeat_s:g}: the recording runs 0..{audio.duration_s:.2f} s")
+    res = analyse_audio(audio, key, bpm, downbeat_s)
+    notes = list(res.warnings)
+    k, num, den, groups, _ = METERS[key]
+    per_beat = 2 if den == 4 else 1
+    beats = res.beats_s
+    # the analysis grid has a downbeat at the pinned tatum; find the one at the person's downbeat
+    downs = beats[:: num]
+    first = int(np.argmin(np.abs(downs - downbeat_s)))
+    new_beats = beats[first * num:].copy()
+    new_beats[0] = downbeat_s  # the person's time wins over the tracked tatum's
+    grouping = tuple(g // per_beat for g in groups)
+    names: dict[int, str] = {}
+    if from_measure is not None and from_measure > 1:
+        if previous is None:
+            raise TimelineError("--from-measure needs the song's current timeline")
+        kept = spans_from_map(previous, from_measure - 1)
+        last = kept[-1]
+        if downbeat_s <= last.beats_s[-2]:
+            raise TimelineError(f"--downbeat {downbeat_s:g} is before the last beat of measure {from_measure - 1} "
+                                f"({last.beats_s[-2]:.3f} s)")
+        kept[-1] = BarSpan(last.numerator, last.denominator, last.grouping,
+                           np.append(last.beats_s[:-1], downbeat_s))
+        spans = kept + [BarSpan(num, den, grouping, new_beats)]
+        for mk in previous.markers:
+            mm, bb = previous.ticks_to_measure_beat(mk.tick)
+            if mk.kind == "marker" and mm < from_measure and abs(bb - 1.0) < 1e-6:
+                names[int(mm)] = mk.text
+        notes.append(f"measures 1-{from_measure - 1} kept; measure {from_measure} starts at {downbeat_s:.3f} s "
+                     f"in {meter}")
+    else:
+        whole = beats[: first * num + 1] if first > 0 else np.zeros(0)
+        if len(whole):
+            whole[-1] = downbeat_s
+            spans = [BarSpan(num, den, grouping, np.concatenate([whole[:-1], new_beats]))]
+        else:
+            spans = [BarSpan(num, den, grouping, new_beats)]
+        notes.append(f"{meter} throughout, a downbeat at {downbeat_s:.3f} s (measure {first + 1})")
+    spans = [sp for sp in spans if sp.measures >= 1]
+    sections = sections_from_bars(spans, names)
+    text = tempo_file_text(sections, offset_s=float(spans[0].beats_s[0]),
+                           comment=f"measures of {Path(song).name}, fixed with `rehearse timeline fix`\n"
+                                   f"--downbeat {downbeat_s:g} --meter {meter}"
+                                   + (f" --bpm {bpm:g}" if bpm else "")
+                                   + (f" --from-measure {from_measure}" if from_measure else ""))
+    tm = tempo_map_from_toml(text, str(Path(song)))
+    return Fix(tm, text, notes)

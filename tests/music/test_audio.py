@@ -1,0 +1,100 @@
+"""Decoding recordings (rehearse/music/audio.py): formats, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+import soundfile as sf
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from rehearse.music.audio import ANALYSIS_SR, AudioError, load_audio, loudest_second_dbfs
+from rehearse.music.click import click_audio, click_track
+from rehearse.music.timeline import TempoMap
+from tests.conftest import require_program
+
+
+def click_samples(bpm: float = 120.0, measures: int = 4, sr: int = 44_100) -> np.ndarray:
+    return click_audio(click_track(TempoMap.constant(bpm, (4, 4), measures)), sr)
+
+
+def first_onset_s(y: np.ndarray, sr: int) -> float:
+    return float(np.flatnonzero(np.abs(y) > 0.05)[0] / sr)
+
+
+@pytest.mark.parametrize("suffix,subtype", [(".wav", "PCM_16"), (".flac", "PCM_16"), (".ogg", "VORBIS")])
+def test_soundfile_formats_decode_to_mono_at_the_analysis_rate(tmp_path, suffix, subtype):
+    y = click_samples()
+    stereo = np.stack([y, 0.5 * y], axis=1)
+    path = tmp_path / f"click{suffix}"
+    sf.write(str(path), stereo, 44_100, subtype=subtype)
+    audio = load_audio(path)
+    assert audio.sr == ANALYSIS_SR
+    assert audio.duration_s == pytest.approx(len(y) / 44_100, abs=0.01)
+    # the clicks are on the beats of 120 bpm: every 0.5 s, after resampling too
+    env = np.abs(audio.samples)
+    onsets = np.flatnonzero((env[1:] > 0.05) & (np.maximum.accumulate(env[:-1]) >= 0))[:1]
+    assert onsets[0] / ANALYSIS_SR < 0.01
+    half = int(0.5 * ANALYSIS_SR)
+    assert env[half - 50: half + 200].max() > 0.2 and env[half - 400: half - 100].max() < 0.01
+
+
+def test_mp3_decodes_through_ffmpeg(tmp_path):
+    ffmpeg = require_program("ffmpeg")
+    wav = tmp_path / "click.wav"
+    sf.write(str(wav), click_samples(), 44_100)
+    mp3 = tmp_path / "click.mp3"
+    subprocess.run([ffmpeg, "-v", "error", "-y", "-i", str(wav), str(mp3)], check=True)
+    a, b = load_audio(wav), load_audio(mp3)
+    assert b.duration_s == pytest.approx(a.duration_s, abs=0.1)  # MP3 pads a frame or two
+    assert loudest_second_dbfs(b) == pytest.approx(loudest_second_dbfs(a), abs=1.5)
+
+
+def test_missing_unsupported_and_garbage_files_give_one_line_errors(tmp_path):
+    with pytest.raises(AudioError, match="no such file"):
+        load_audio(tmp_path / "nope.wav")
+    txt = tmp_path / "song.txt"
+    txt.write_text("la la la")
+    with pytest.raises(AudioError, match="not an audio format"):
+        load_audio(txt)
+    bad = tmp_path / "song.wav"
+    bad.write_bytes(b"RIFF\x00\x00\x00\x00WAVEjunkjunkjunk")
+    with pytest.raises(AudioError, match="not a readable WAV file") as exc:
+        load_audio(bad)
+    assert "\n" not in str(exc.value)
+
+
+def test_garbage_mp3_gives_the_ffmpeg_error_in_one_line(tmp_path):
+    require_program("ffmpeg")
+    bad = tmp_path / "song.mp3"
+    bad.write_bytes(b"\x00" * 1000)
+    with pytest.raises(AudioError, match="ffmpeg cannot decode it") as exc:
+        load_audio(bad)
+    assert "\n" not in str(exc.value)
+
+
+def test_silence_and_too_short_are_refused(tmp_path):
+    quiet = tmp_path / "quiet.wav"
+    sf.write(str(quiet), np.full(44_100 * 5, 1e-5, dtype=np.float32), 44_100)
+    with pytest.raises(AudioError, match="silent"):
+        load_audio(quiet)
+    short = tmp_path / "short.wav"
+    sf.write(str(short), click_samples(measures=1)[: 44_100 * 2], 44_100)
+    with pytest.raises(AudioError, match=r"only 2\.0 s of audio; at least 5 s"):
+        load_audio(short, min_seconds=5)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.one_of(st.binary(max_size=2000),
+                      st.binary(max_size=200).map(lambda b: b"RIFF\x24\x00\x00\x00WAVEfmt " + b)))
+def test_fuzz_random_bytes_named_wav_give_only_audio_error(tmp_path, data):
+    path = tmp_path / "fuzz.wav"
+    path.write_bytes(data)
+    try:
+        audio = load_audio(path)
+    except AudioError as exc:
+        assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+    else:  # a few random headers are valid WAVs: then the samples must be usable
+        assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))

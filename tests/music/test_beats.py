@@ -1,0 +1,170 @@
+"""Beats, downbeats and meter from audio (rehearse/music/beats.py), checked against tempo maps.
+
+Ground truth is a tempo map: clicks we synthesise, and MIDI files rendered with
+fluidsynth (their tempo map is what the audio must give back).
+"""
+
+from __future__ import annotations
+
+import json
+
+import mir_eval
+import numpy as np
+import pytest
+
+from rehearse.cli import main
+from rehearse.music.audio import Audio, render_midi_to_wav
+from rehearse.music.beats import BeatError, analyse_audio, analyse_file
+from rehearse.music.click import click_audio, click_track, wav_bytes
+from rehearse.music.midifile import read_tempo_map
+from rehearse.music.song import load_song_map, tempo_file_for
+from rehearse.music.tempofile import TempoFileError, tempo_file_text, tempo_map_from_toml
+from rehearse.music.timeline import TempoMap
+from tests.conftest import BUNDLED, require_program
+
+SR = 22_050
+
+
+def f70(ref: np.ndarray, est: np.ndarray) -> float:
+    return float(mir_eval.beat.f_measure(np.asarray(ref), np.asarray(est), 0.07))
+
+
+def pulses(tm: TempoMap, until: float) -> np.ndarray:
+    g = tm.grid()
+    return g.seconds[(g.level <= 1) & (g.seconds < until)]
+
+
+def downbeats(tm: TempoMap, until: float) -> np.ndarray:
+    g = tm.grid()
+    return g.seconds[(g.level == 0) & (g.seconds < until)]
+
+
+@pytest.fixture(scope="session")
+def rendered(tmp_path_factory):
+    """MIDI files rendered by fluidsynth into tmp once per session: name -> (wav, tempo map, seconds)."""
+    require_program("fluidsynth")
+    out = tmp_path_factory.mktemp("rendered")
+    cache: dict[str, tuple] = {}
+
+    def get(mid, seconds: float = 30.0):
+        key = f"{mid}:{seconds}"
+        if key not in cache:
+            wav = out / (mid.stem + f"_{int(seconds)}.wav")
+            render_midi_to_wav(mid, wav, SR, seconds)
+            cache[key] = (wav, read_tempo_map(mid), seconds)
+        return cache[key]
+
+    return get
+
+
+@pytest.mark.parametrize("meter", [(3, 4), (4, 4)])
+def test_a_click_gives_back_its_meter_beats_and_downbeats(meter):
+    tm = TempoMap.constant(110, meter, 16)
+    res = analyse_audio(Audio(click_audio(click_track(tm), SR), SR, "click"))
+    assert res.meter == f"{meter[0]}/{meter[1]}"
+    assert f70(pulses(tm, 99), pulses(res.tempo_map, 99)) >= 0.95
+    assert f70(downbeats(tm, 99), res.downbeats_s) >= 0.9
+    assert res.tempo_map.measures[3].bpm == pytest.approx(110, rel=0.03)
+
+
+def test_noise_has_no_steady_pulse_and_two_seconds_are_too_short():
+    rng = np.random.default_rng(1)
+    with pytest.raises(BeatError, match="no steady pulse"):
+        analyse_audio(Audio((0.3 * rng.standard_normal(SR * 20)).astype(np.float32), SR, "noise.wav"))
+    click = click_audio(click_track(TempoMap.constant(120, (4, 4), 2)), SR)[: 2 * SR]
+    with pytest.raises(BeatError, match=r"only 2\.0 s of audio; at least 2\.5 s"):
+        analyse_audio(Audio(click, SR, "short.wav"))
+
+
+def test_a_short_recording_reports_its_meter_as_a_guess(shared_data):
+    res = analyse_file(shared_data / "audio" / "noncommercial" / "madmom_sample.wav")
+    ref = np.loadtxt(shared_data / "audio" / "noncommercial" / "madmom_sample.beats")
+    assert any("is a guess" in w for w in res.warnings)
+    assert res.measure_confidence.max() < 0.5  # 2.8 s: low confidence, honestly
+    assert f70(ref[:, 0], res.beats_s) >= 0.5
+
+
+@pytest.mark.shared_data
+def test_rendered_4_4_piano_gives_its_measures(shared_data, rendered):
+    wav, tm, secs = rendered(shared_data / "midi" / "pianomidi_debussy_childrens_corner_4_timesig_changes.mid")
+    res = analyse_file(wav)
+    assert res.meter == "4/4"
+    assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9
+    assert f70(downbeats(tm, secs), res.downbeats_s) >= 0.9
+    assert 0.3 < float(np.mean(res.measure_confidence)) <= 1.0
+
+
+@pytest.mark.shared_data
+def test_rendered_5_8_finds_five_eighths_and_the_downbeats(shared_data, rendered):
+    wav, tm, secs = rendered(shared_data / "midi" / "seq66_wallstsm_5-8_tempo_changes.mid")
+    res = analyse_file(wav)
+    assert res.meter.startswith("5/8")
+    assert f70(downbeats(tm, secs), res.downbeats_s) >= 0.8
+
+
+def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_path, capsys):
+    """The demo's song: beats from audio; the downbeat and meter pinned by `timeline fix`.
+
+    Known shortfall (bench/RESULTS.md): the tracker slips two eighths in measure 3 of this
+    funk groove, so only measures 1-2 agree with the MIDI within 70 ms; the rest are one beat late.
+    """
+    wav, tm, secs = rendered(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid")
+    song = tmp_path / "drummer.wav"
+    song.write_bytes(wav.read_bytes())
+    res = analyse_file(song)
+    assert res.meter == "4/4"
+    assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9
+    assert main(["timeline", "fix", str(song), "--downbeat", "0", "--meter", "4/4"]) == 0
+    assert "wrote" in capsys.readouterr().err
+    assert tempo_file_for(song).exists()
+    fixed = load_song_map(song)  # every command reads the tempo file now
+    n = min(fixed.measure_count, tm.measure_count) - 1  # the last measure runs past the audio
+    m = np.arange(1, n + 1)
+    err = np.abs(np.asarray(fixed.measure_start_s(m)) - np.asarray(tm.measure_start_s(m)))
+    assert n >= 14 and err[:2].max() < 0.07
+    assert fixed.meters[0].text == "4/4" and np.median([m.bpm for m in fixed.measures]) == pytest.approx(138, rel=0.03)
+    # the slip is one beat (0.435 s at 138 bpm), not drift: every later measure is off by the same beat
+    assert np.all(np.abs(err[3:] - 60 / 138) < 0.07)
+
+
+def test_timeline_json_from_a_recording_carries_confidence_and_suggestions(tmp_path, capsys):
+    tm = TempoMap.constant(110, (3, 4), 24)
+    song = tmp_path / "waltz.wav"
+    song.write_bytes(wav_bytes(click_audio(click_track(tm), SR), SR))
+    assert main(["timeline", str(song), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["meters"][0]["numerator"] == 3 and data["meters"][0]["denominator"] == 4
+    assert data["analysis"]["meter"] == "3/4"
+    assert all(0.0 <= m["confidence"] <= 1.0 for m in data["measures"])
+    assert len(data["measures"]) in (24, 25)
+    assert all(s["suggestion"] for s in data["analysis"]["suggested_sections"])
+    assert all(k["kind"] == "suggestion" for k in data["markers"])
+
+
+def test_timeline_fix_refuses_a_midi_song_and_needs_downbeat_and_meter(tmp_path, capsys):
+    assert main(["timeline", "fix", str(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"),
+                 "--downbeat", "0", "--meter", "4/4"]) == 2
+    assert "corrects a recording" in capsys.readouterr().err
+    song = tmp_path / "x.wav"
+    song.write_bytes(wav_bytes(click_audio(click_track(TempoMap.constant(100, (4, 4), 8)), SR), SR))
+    assert main(["timeline", "fix", str(song), "--meter", "4/4"]) == 2
+    assert "needs --downbeat" in capsys.readouterr().err
+
+
+# -- the tempo file's per-beat tempo curve (rehearse/music/tempofile.py, beat_bpm) --------------
+
+
+def test_tempo_file_beat_bpm_round_trips_a_rubato_curve():
+    bpms = [100.0, 90.0, 80.0, 120.0, 101.5, 99.25, 97.0, 95.0]
+    text = tempo_file_text([{"name": "A", "bpm": 96.0, "meter": "4/4", "measures": 2, "beat_bpm": bpms}], 0.5)
+    tm = tempo_map_from_toml(text)
+    beats = tm.grid().seconds
+    expect = 0.5 + np.concatenate([[0.0], np.cumsum(60.0 / np.array(bpms))])[:8]
+    assert np.allclose(beats, expect, atol=1e-9)
+    assert tm.markers[0].text == "A" and tm.measure_count == 2
+
+
+def test_tempo_file_beat_bpm_of_the_wrong_length_names_the_field():
+    text = '[[section]]\nbpm = 96\nmeter = "3/4"\nmeasures = 2\nbeat_bpm = [96, 96]\n'
+    with pytest.raises(TempoFileError, match=r"section 1 \(line 1\): beat_bpm: expected 6 numbers"):
+        tempo_map_from_toml(text, "song.tempo.toml")
