@@ -52,6 +52,7 @@ def steer(
     bounds: tuple[float, float, float, float] | None = None,
     params: Steering = Steering(),
     bulge: float = 0.0,
+    regions: list[tuple[float, float, float, float]] | None = None,
 ) -> np.ndarray:
     """Positions (F, n, 2) in metres of n dancers going from ``start`` to ``goal`` over ``times`` (F,) s.
 
@@ -60,6 +61,8 @@ def steer(
     Frame 0 is ``start`` and the last frame is exactly ``goal``.  ``bulge`` (metres) bows
     every reference line to its own right by that much at mid-way, so dancers meeting
     head-on (a cross-over) pass each other on the right by design rather than by dodging.
+    ``regions`` (boxes xmin, xmax, ymin, ymax: the stage and its wings) are where dancers
+    entering or leaving may walk; a push never moves them outside all of them.
     """
     start = np.asarray(start, dtype=float).reshape(-1, 2)
     goal = np.asarray(goal, dtype=float).reshape(-1, 2)
@@ -119,10 +122,12 @@ def steer(
         speed = np.sqrt((v_pref * v_pref).sum(axis=1))
         q_speed = np.sqrt((qv * qv).sum(axis=1))
         reach = R + pr.margin + pr.horizon_s * (speed[:, None] + q_speed[None, :])
-        # Anticipation also backstage (present pairs), so a queue out of a wing files on in order;
-        # the hard separation below only binds on stage.
+        # Anticipation for every pair with at least one dancer on stage, so a queue out of a wing
+        # files on in order; backstage pairs (both in the wings) are left alone, and the hard
+        # separation below only binds on stage.
         present = np.isfinite(q).all(axis=1)
-        near = (dist < reach) & present[None, :] & ~self_pair
+        on = _active(q, bounds)
+        near = (dist < reach) & present[None, :] & (on[:n, None] | on[None, :]) & ~self_pair
         ii, jj = np.nonzero(near)
         if len(ii):
             ex, ey = xx[ii, jj], xy[ii, jj]
@@ -158,11 +163,26 @@ def steer(
             p_new = _separate(p_new, others, ii, jj, R[ii, jj], share[0, jj], bounds, pr.passes, n, box)
         if bounds is not None:
             p_new = np.where(confine, np.clip(p_new, lo, hi), p_new)
+        if regions:
+            p_new = np.where(confine, p_new, _into_regions(p_new, regions)) if bounds is not None else \
+                _into_regions(p_new, regions)
         v = (p_new - p) / dt
         p = p_new
         out[k] = p
     out[-1] = goal
     return out
+
+
+def _into_regions(p: np.ndarray, regions: list[tuple[float, float, float, float]]) -> np.ndarray:
+    """Each point moved to the nearest point of the nearest box (unchanged when inside one)."""
+    best = p.copy()
+    dist = np.full(len(p), np.inf)
+    for x0, x1, y0, y1 in regions:
+        c = np.stack([np.clip(p[:, 0], x0, x1), np.clip(p[:, 1], y0, y1)], axis=1)
+        d = np.hypot(*(c - p).T)
+        better = d < dist
+        best[better], dist[better] = c[better], d[better]
+    return best
 
 
 def _cap(v: np.ndarray, limit: float) -> np.ndarray:

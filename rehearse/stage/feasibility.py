@@ -8,8 +8,8 @@ vectorised over frames and dancer pairs.
   ``speed_limit`` or :attr:`Limits.speed_limit`);
 * ``collision`` — two dancers on stage closer than the sum of their radii (m);
 * ``near_miss`` — two dancers passing each other (relative speed above
-  :attr:`Limits.pass_speed`) with less than :attr:`Limits.near_miss` metres of
-  clearance between their bodies;
+  :attr:`Limits.pass_speed` at their closest) with less than :attr:`Limits.near_miss`
+  metres of clearance between their bodies (centre distance minus both radii);
 * ``off_stage`` — outside the stage and not in a wing (metres outside);
 * ``wing`` — entering or leaving the stage somewhere other than through a wing.
 """
@@ -155,7 +155,8 @@ def _pairs(dancers, times, positions, stage, frame_measure, radius, limits: Limi
     """One warning per collision or near-miss episode of a pair, at the measure of its closest moment.
 
     A near-miss episode is a stretch where the pair is within the clearance limit and, at
-    some moment of it, moves past each other faster than ``pass_speed``.
+    its closest moment, moves past each other faster than ``pass_speed`` (two dancers
+    walking side by side in a flow are not passing).
     """
     F, n = positions.shape[:2]
     iu, ju = np.triu_indices(n, 1)
@@ -172,9 +173,9 @@ def _pairs(dancers, times, positions, stage, frame_measure, radius, limits: Limi
         out.append(Warning("collision", i, m, v, lim,
                            f"{i} and {j} collide in measure {m}: {v:.2f} m apart, closer than {lim:.2f} m"))
     seen: dict[tuple[int, int], int] = {}
-    for k, f, v, fastest in _episodes(close, d - contact, rel):
-        if fastest <= limits.pass_speed or v < 0:
-            continue  # standing together, or already reported as a collision
+    for k, f, v, _ in _episodes(close, d - contact, rel):
+        if rel[f, k] <= limits.pass_speed or v < 0:
+            continue  # moving together (or standing) at the closest moment, or already a collision
         i, j, m = dancers[iu[k]], dancers[ju[k]], int(frame_measure[f])
         if (k, m) in seen:  # one warning per pair per measure: the closest pass
             w = out[seen[(k, m)]]

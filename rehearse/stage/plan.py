@@ -393,12 +393,16 @@ class _Context:
         byname = {w.name: w for w in self.wings}
         half = self.show.stage.width / 2
         body = 2 * float(self.radius.max())
+        # Queue one behind the other into the wing; side by side only with room to walk on
+        # unbrushed -- unless the crowd needs the wings packed.
+        room = sum(max(1, int(byname[n].width // (body + 0.05))) * max(1, int(byname[n].depth // (body + 0.6)))
+                   for n in wnames)
+        beside = body + (0.6 if room >= len(marks) else 0.05)
         slots, queue = [], []
         for name in wnames:
             w = byname[name]
-            # Queue one behind the other into the wing; side by side only with room to walk on unbrushed.
             nx = max(1, int(w.width // (body + 0.05)))
-            ny = max(1, int(w.depth // (body + 0.6)))
+            ny = max(1, int(w.depth // beside))
             gx = w.x + (np.arange(nx) - (nx - 1) / 2) * (w.width / nx)
             gy = w.y + (np.arange(ny) - (ny - 1) / 2) * (w.depth / ny)
             sx, sy = np.meshgrid(gx, gy, indexing="ij")
@@ -497,8 +501,10 @@ class _Context:
         # Everyone else already planned over this span is an obstacle to steer around.
         others = np.setdiff1d(np.arange(len(self.col)), idx)
         obstacles = self.view(others, f0, f1) if len(others) else None
+        regions = [self.bounds] + [(w.x - w.width / 2, w.x + w.width / 2, w.y - w.depth / 2, w.y + w.depth / 2)
+                                   for w in self.wings]
         pos = steer(start_all, goal_all, t, self.radius[idx], obstacles,
-                    self.radius[others] if len(others) else 0.35, self.bounds, self.steering)
+                    self.radius[others] if len(others) else 0.35, self.bounds, self.steering, regions=regions)
         if s.facing == "path":
             fac = travel_facing(pos, t, start_fac, end_fac)
         elif s.facing == "interpolate":

@@ -303,8 +303,8 @@ def marks_of(show: Any, plan: Plan, i: int) -> list[Mark]:
             for w in show.stage.wings:
                 if bool(in_wings(np.array([x, y]), [w])):
                     wing = w.name
-        out.append(Mark(len(out) + 1, m + 1 if m < len(plan.measure_frame) - 1 else m, 1, float(x), float(y),
-                        float(plan.facing[f, i]), None, on, wing, ""))
+        # Arriving at the end of measure m is the downbeat of m + 1 (past the song's end: "end").
+        out.append(Mark(len(out) + 1, m + 1, 1, float(x), float(y), float(plan.facing[f, i]), None, on, wing, ""))
     # When they leave each mark: the first moving segment starting after they arrive.
     final: list[Mark] = []
     for j, mk in enumerate(out):
@@ -358,7 +358,10 @@ def spike_sheet(show: Any, plan: Plan, i: int) -> Any:
     for j, mk in enumerate(marks):
         y = 0.93 - j * row
         where = side_text(mk.x) if mk.onstage else f"wing {mk.wing or '—'}"
-        cells = [str(mk.number), f"m{mk.measure} ct{mk.count}" if mk.number > 1 else "start",
+        last_m = len(plan.measure_frame) - 1
+        hit = "start" if mk.number == 1 else (f"m{mk.measure} ct{mk.count}" if mk.measure <= last_m
+                                              else f"end m{last_m}")
+        cells = [str(mk.number), hit,
                  where, f"{mk.y:.2f}" if mk.onstage else "", facing_text(mk.facing) if mk.onstage else "",
                  _leave_text(mk), mk.label]
         for (x, _), c in zip(cols, cells, strict=True):
