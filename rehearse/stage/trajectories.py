@@ -95,12 +95,14 @@ def follow_path(
     if orient == "rotate":
         turn = np.unwrap(np.radians(travel))
         turn = np.degrees(turn - turn[0])
-        # A block turns its corners over about a second, not in one frame: smooth the heading.
+        # A block turns its corners over about a second, not in one frame: smooth the heading
+        # (sigma 0.5 s) on a uniform clock, since samples at measure ends are unevenly spaced.
         from scipy.ndimage import gaussian_filter1d
 
-        sigma = 0.5 / max(float(np.median(np.diff(times))), 1e-3) if F > 2 else 0.0
-        if sigma > 0:
-            turn = gaussian_filter1d(turn, sigma, mode="nearest")
+        if F > 2 and times[-1] > times[0]:
+            clock = np.linspace(times[0], times[-1], max(3, int((times[-1] - times[0]) * 60) + 1))
+            even = gaussian_filter1d(np.interp(clock, times, turn), 0.5 * 60, mode="nearest")
+            turn = np.interp(times, clock, even)
             turn -= turn[0]
         rot = np.stack([_rotation(a) for a in turn])  # (F, 2, 2)
         pos = c[:, None, :] + np.einsum("fij,nj->fni", rot, offsets)

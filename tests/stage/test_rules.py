@@ -120,3 +120,15 @@ def test_facing_along_the_path_and_interpolated():
     assert f[0, 0] == pytest.approx(0) and f[-1, 0] == pytest.approx(0)
     g = interpolate_facing(np.array([170.0]), np.array([-170.0]), np.linspace(0, 1, 11))
     assert np.all(np.abs(g[:, 0]) >= 169.999)  # the short way round, through 180
+
+
+def test_rotating_formation_has_no_speed_spike_at_unevenly_spaced_samples():
+    # Measure ends fall between frames, so the plan's clock has a few short steps; turning
+    # the formation must follow time, not sample count.
+    p0 = np.array([[-2.0, 4.0], [2.0, 4.0], [0.0, 6.0], [0.0, 2.0]])
+    path = np.array([[0.0, 4.0], [1.0, 4.5], [2.0, 4.0]])
+    times = np.unique(np.concatenate([np.linspace(0, 4, 121), [1.2345, 2.5001, 3.0002]]))
+    pos, _ = follow_path(p0, np.zeros(4), path, times, "rotate", spline=True)
+    speed = np.hypot(*np.diff(pos, axis=0).transpose(2, 0, 1)) / np.diff(times)[:, None]
+    smooth = np.hypot(*np.diff(pos[::6], axis=0).transpose(2, 0, 1)).max() / np.diff(times[::6]).min()
+    assert speed.max() < 1.5 * smooth
