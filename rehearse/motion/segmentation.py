@@ -122,3 +122,23 @@ def cut_measures(
         bounds = np.concatenate([mf.start_frames[i: j + 1], mf.end_frames[j: j + 1]]) - lo
         clips.append(MeasureClip(first, last, motion.slice(lo, hi + 1), lo, hi, bounds))
     return clips
+
+
+def sample_measures(motion: Motion, boundaries: np.ndarray, frames_per_measure: int) -> Motion:
+    """``motion`` resampled so every measure has exactly ``frames_per_measure`` frames.
+
+    ``boundaries`` are the fractional frames of the measure boundaries (a clip's
+    :attr:`MeasureClip.boundaries`); the result starts on the first downbeat and ends
+    on the last boundary, so it has ``measures * frames_per_measure + 1`` frames and
+    clips of equal measure count line up frame for frame, whatever their tempo.
+    Its frame time is the mean measure length divided by ``frames_per_measure``.
+    """
+    from .resample import sample_at
+
+    b = np.asarray(boundaries, dtype=np.float64)
+    if b.ndim != 1 or b.size < 2 or frames_per_measure < 1:
+        raise SegmentationError("need at least two measure boundaries and one frame per measure")
+    steps = np.arange(frames_per_measure) / frames_per_measure
+    positions = np.concatenate([(b[:-1, None] + np.diff(b)[:, None] * steps[None, :]).ravel(), b[-1:]])
+    frame_time = float(np.mean(np.diff(b))) * motion.frame_time / frames_per_measure
+    return sample_at(motion, positions, frame_time)

@@ -91,3 +91,21 @@ def test_resampling_to_the_same_rate_is_the_identity():
     assert resample(m, m.fps) is m
     same = sample_at(m, np.arange(m.frame_count, dtype=float))
     assert np.array_equal(same.values, m.values)
+
+
+def test_measures_resampled_to_a_fixed_frame_count_line_up():
+    from rehearse.motion.segmentation import sample_measures
+
+    m = read_bvh(SALSA)
+    slow = cut_measures(m, TempoMap.constant(90, meter=(4, 4), measures=10), 0.0, spans=[(1, 2)])[0]
+    fast = cut_measures(m, TempoMap.constant(130, meter=(4, 4), measures=12), 0.0, spans=[(2, 3)])[0]
+    a = sample_measures(slow.motion, slow.boundaries, 96)
+    b = sample_measures(fast.motion, fast.boundaries, 96)
+    assert a.frame_count == b.frame_count == 2 * 96 + 1
+    assert a.frame_time == pytest.approx(60 / 90 * 4 / 96) and b.frame_time == pytest.approx(60 / 130 * 4 / 96)
+    # the first frame is the pose at the downbeat itself (between two captured frames)
+    first = sample_at(slow.motion, np.array([slow.boundaries[0]]))
+    assert np.array_equal(a.values[0], first.values[0])
+    # frame 96 is the second downbeat
+    mid = sample_at(slow.motion, np.array([slow.boundaries[1]]))
+    assert np.allclose(a.values[96], mid.values[0])
