@@ -15,7 +15,8 @@ from rehearse.stage.storyboard import direction_text, facing_text, marks_of, sid
 
 @pytest.fixture(scope="module")
 def demo_path(tmp_path_factory):
-    show = new_show(TempoMap.constant(120, measures=32), dancers=8, title="Demo")
+    # The real demo's tempo: measure ends fall between frames, which once hid a speed spike.
+    show = new_show(TempoMap.constant(138, measures=33), dancers=8, title="Demo")
     demo_group_motion(show)
     path = tmp_path_factory.mktemp("stage") / "show.json"
     save_show(show, path)
@@ -39,11 +40,12 @@ def test_plan_command_prints_the_contract_and_stores_the_plan(demo_path, capsys)
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"dancers", "measures", "warnings"}
     assert out["dancers"] == [f"d{i}" for i in range(1, 9)]
-    assert [m["index"] for m in out["measures"]] == list(range(33))
+    assert [m["index"] for m in out["measures"]] == list(range(34))
     for w in out["warnings"]:
         assert set(w) == {"kind", "dancer", "measure", "value", "limit", "message"}
     stored = load_show(demo_path).plan
-    assert stored["fps"] == 10 and len(stored["frames"]["d1"]) == 64 * 10 + 1
+    duration = 33 * 4 * 60 / 138
+    assert stored["fps"] == 10 and len(stored["frames"]["d1"]) == int(duration * 10) + 1
     assert stored["measures"] == out["measures"]
 
 
@@ -89,7 +91,7 @@ def test_preview_writes_a_readable_mp4_with_one_frame_per_sample(demo_path, out_
     out = out_dir / "plan.mp4"
     assert main(["preview", str(demo_path), "-o", str(out), "--fps", "5", "--scale", "30"]) == 0
     cap = cv2.VideoCapture(str(out))
-    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 64 * 5 + 1
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == int(33 * 4 * 60 / 138 * 5) + 1
     ok, frame = cap.read()
     assert ok and frame.shape[2] == 3 and frame.std() > 5  # a drawn stage, not a blank frame
 
