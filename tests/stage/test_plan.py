@@ -47,9 +47,10 @@ MIDDLES = st.sampled_from(["attract", "wander", "cross_over", "spread", "sketch"
 
 @given(n=st.integers(3, 7), fa=formations("A"), fb=formations("B"), fc=formations("C"),
        modes=st.tuples(*[st.sampled_from(["min_total", "equal", "bottleneck"])] * 2), middle=MIDDLES,
-       point=st.tuples(st.floats(-4, 4), st.floats(1, 7)))
+       point=st.tuples(st.floats(-4, 4), st.floats(1, 7)), bpm=st.sampled_from([240, 233, 187]))
 @settings(max_examples=25, deadline=None)
-def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, fa, fb, fc, modes, middle, point):
+def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, fa, fb, fc, modes, middle, point,
+                                                                             bpm):
     marks = {}
     for f in (fa, fb, fc):
         try:
@@ -59,7 +60,7 @@ def test_plans_from_feasible_specifications_never_overlap_and_hit_every_mark(n, 
         inside = (np.abs(m.positions[:, 0]) <= 5.6) & (m.positions[:, 1] >= 0.4) & (m.positions[:, 1] <= 7.6)
         assume(inside.all())
         marks[f["name"]] = m.positions
-    show = make_show(n, measures=9)
+    show = make_show(n, measures=9, bpm=bpm)  # 233 and 187 bpm: measure ends fall between frames
     show.formations = [fa, fb, fc]
     cx, cy = marks["B"].mean(axis=0)
     body = {
