@@ -116,8 +116,17 @@ def forward_kinematics_values(
     end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
     end_offset = np.array([e.offset for e in ends], dtype=dtype).reshape(len(ends), 3)
     pos_joint = where[lay.pos_joint]
-    groups = [(order, where[joints], cols) for order, joints, cols in lay.rot_groups]
-    no_rot = np.setdiff1d(np.arange(n_joints), np.concatenate([g[1] for g in groups] or [np.zeros(0, np.intp)]))
+    groups: list[tuple[str, np.ndarray | slice, np.ndarray]] = []
+    covered = []
+    for order, joints, cols in lay.rot_groups:
+        wj = where[joints]
+        sort = np.argsort(wj)
+        wj, cols = wj[sort], cols[sort]
+        covered.append(wj)
+        # usually one order covers a contiguous run of joints: a slice writes without a scatter
+        contiguous = np.array_equal(wj, np.arange(wj[0], wj[0] + len(wj)))
+        groups.append((order, slice(int(wj[0]), int(wj[0]) + len(wj)) if contiguous else wj, cols))
+    no_rot = np.setdiff1d(np.arange(n_joints), np.concatenate(covered or [np.zeros(0, np.intp)]))
     offsets_t = sk.offsets[perm].T[:, :, None].astype(dtype)
     out_pos = np.empty((n_frames, n_joints, 3), dtype)
     out_end = np.empty((n_frames, len(ends), 3), dtype)
