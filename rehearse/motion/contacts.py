@@ -9,7 +9,8 @@ centimetres or inches and at any frame rate.
 
 Single support follows the paper's section 5.2.2: the feet are apart by more
 than 20 % of their largest distance in the clip, and segments shorter than 10
-frames are ignored.
+frames are ignored.  "Apart" is read along the up axis (one foot lifted above the
+other), see :func:`single_support` for why.
 """
 
 from __future__ import annotations
