@@ -30,22 +30,23 @@ class MeasureLocomotion:
     turn_deg: float
 
 
-def facing_angles(motion: Motion) -> tuple[np.ndarray, np.ndarray, int]:
+def facing_angles(motion: Motion, up: tuple[int, float] | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """Per frame: the root's ground-plane position (F x 2), the unwrapped facing angle (radians), and the up axis.
 
     Ground coordinates are the two non-up axes in cyclic order after up (so for
-    y-up: (z, x)), which makes counter-clockwise-from-above positive.
+    y-up: (z, x)), which makes counter-clockwise-from-above positive.  ``up`` (axis, sign)
+    overrides the estimate: a library passes its own, so a clip danced lying down keeps it.
     """
-    axis, sign = up_axis(motion)
+    axis, sign = up if up is not None else up_axis(motion)
     pose = forward_kinematics(motion)
     sk = motion.skeleton
     a, b = (axis + 1) % 3, (axis + 2) % 3
-    up = np.zeros(3)
-    up[axis] = sign
+    up_vec = np.zeros(3)
+    up_vec[axis] = sign
     try:
         feet = find_feet(sk)
         side = pose.positions[:, feet.hips["L"]] - pose.positions[:, feet.hips["R"]]
-        fwd = np.cross(side, up)
+        fwd = np.cross(side, up_vec)
     except ValueError:  # no legs (a test rig): the root's own z axis is its facing
         fwd = forward_kinematics(motion, rotations=True).rotations[:, sk.roots[0], :, 2]
     ang = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
@@ -53,9 +54,11 @@ def facing_angles(motion: Motion) -> tuple[np.ndarray, np.ndarray, int]:
     return np.stack([root[:, a], root[:, b]], axis=1), ang, axis
 
 
-def measure_locomotion(motion: Motion, boundaries: np.ndarray, metres_per_unit: float = 1.0) -> list[MeasureLocomotion]:
+def measure_locomotion(
+    motion: Motion, boundaries: np.ndarray, metres_per_unit: float = 1.0, up: tuple[int, float] | None = None
+) -> list[MeasureLocomotion]:
     """Locomotion for each measure between consecutive fractional frame ``boundaries`` of the clip."""
-    ground, ang, _ = facing_angles(motion)
+    ground, ang, _ = facing_angles(motion, up)
     frames = np.arange(motion.frame_count, dtype=np.float64)
     b = np.clip(np.asarray(boundaries, dtype=np.float64), 0, motion.frame_count - 1)
     gx = np.interp(b, frames, ground[:, 0])

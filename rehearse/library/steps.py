@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..motion.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
-from ..motion.kinematics import metres_per_unit, skeleton_height
+from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.resample import resample
 from ..motion.segmentation import cut_measures
 from ..motion.skeleton import Motion, Skeleton
@@ -233,6 +233,15 @@ class StepLibrary:
         return None if v is None else float(v)
 
     @property
+    def up(self) -> tuple[int, float] | None:
+        """The library's up axis and sign (from its first take), or None before any import."""
+        v = self._meta("up_axis")
+        if v is None:
+            return None
+        axis, sign = v.split(",")
+        return int(axis), float(sign)
+
+    @property
     def metres_per_unit(self) -> float | None:
         """Metres per file unit used for locomotion."""
         v = self._meta("metres_per_unit")
@@ -304,7 +313,8 @@ class StepLibrary:
         fps = self.fps or motion.fps
         if abs(motion.fps - fps) > 1e-9 * fps:
             motion = resample(motion, fps)
-        scale = self.metres_per_unit or metres_per_unit(skeleton_height(motion))
+        up = self.up or up_axis(motion)  # one up axis for the whole library, from a whole take
+        scale = self.metres_per_unit or metres_per_unit(skeleton_height(motion, up))
         spans = None if not annotations else [(a.first, a.last) for a in annotations]
         cuts = cut_measures(motion, tempo_map, take_start_s, spans)
         fields = [a.fields for a in annotations] if annotations else [{} for _ in cuts]
@@ -317,6 +327,7 @@ class StepLibrary:
                     self.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
                     self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
                     self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(scale),))
+                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{up[0]},{up[1]!r}",))
                 cur = self.conn.execute(
                     "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -335,7 +346,7 @@ class StepLibrary:
                                 f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
                                 f.get("start_pose") or None, f.get("end_pose") or None,
                                 [float(x) for x in cut.boundaries],
-                                measure_locomotion(cut.motion, cut.boundaries, scale))
+                                measure_locomotion(cut.motion, cut.boundaries, scale, up))
                     self._insert_clip(take_id, clip)
                     clips.append(clip)
         except sqlite3.IntegrityError as exc:
@@ -435,9 +446,10 @@ class StepLibrary:
     def rebuild(self) -> int:
         """Recompute the derived locomotion cache from the clip files; returns the number of clips done."""
         scale = self.metres_per_unit or 1.0
+        up = self.up
         clips = self.clips()
         with self.conn:
             for c in clips:
                 m = read_bvh(self.root / c.file)
-                self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale))
+                self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale, up))
         return len(clips)

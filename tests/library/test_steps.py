@@ -169,3 +169,21 @@ def test_a_small_library_from_the_bundled_dance_takes(tmp_path):
         assert [c.step for c in clips if c.take == BUNDLED_DANCE_TAKES[0].stem] == ["basic", "turn"]
         assert all(len(c.locomotion) == c.measure_count for c in clips)
         assert all((lib.root / c.file).is_file() for c in clips)
+
+
+def test_the_library_keeps_one_up_axis_for_every_clip(lib):
+    from rehearse.library import measure_locomotion
+
+    tm = TempoMap.constant(120, measures=12)
+    clips = lib.import_take(LEAD, tm, 0.0)
+    root = lib.root
+    lib.close()
+    with StepLibrary.open(root) as again:
+        assert again.up == (1, 1.0)  # the salsa take stands on y, and the library remembers it
+        for c in clips:
+            m = again.motion(c.id)
+            mine = measure_locomotion(m, np.array(c.boundaries), again.metres_per_unit, again.up)
+            assert again.clip(c.id).locomotion == mine
+            # judged with another up axis the same clip would travel differently
+            other = measure_locomotion(m, np.array(c.boundaries), again.metres_per_unit, (2, 1.0))
+            assert other != mine
