@@ -20,7 +20,9 @@ Rules of the timeline
   through wings), then collision-free paths that arrive on the last measure's end.
   ``sketch``: the group's current formation follows the sketched path.
   ``procedural``: steering rules, or a cross-over.
-* Transitions steer around every dancer already planned over their span.
+* Transitions and procedural rules steer around every dancer already planned over
+  their span; when that still leaves collisions (someone standing preset whose first
+  segment comes later), a second pass steers around the first pass's whole plan.
 * Speed limits: the configured one, a segment's ``speed_limit``, and a step's
   ``constraints.max_speed`` on the step timeline (the lowest applies).
 """
@@ -181,17 +183,29 @@ def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steerin
     radius = np.array([float(d.attributes.get("radius_m", limits.radius)) if isinstance(d.attributes, dict)
                        else limits.radius for d in show.dancers])
     owner = _ownership(segments, groups, col, M, n)
-    ctx = _Context(show, times, mf, radius, steering, formations, groups, col)
     order = sorted(segments, key=lambda s: (s.first, groups[s.group].depth, _TYPE_ORDER[s.type], s.index))
-    for s in order:
-        ctx.run(s, owner)
-    ctx.fill()
     seg_limit = np.array([s.speed_limit or limits.speed_limit for s in segments] + [limits.speed_limit])
-    speed_limit = seg_limit[ctx.segment]  # -1 (holding) picks the default at the end
-    _step_limits(show, groups, col, frame_measure, speed_limit)
+
+    def one_pass(prior: np.ndarray | None) -> tuple[_Context, list[Warning], np.ndarray]:
+        ctx = _Context(show, times, mf, radius, steering, formations, groups, col, prior)
+        for s in order:
+            ctx.run(s, owner)
+        ctx.fill()
+        speed_limit = seg_limit[ctx.segment]  # -1 (holding) picks the default at the end
+        _step_limits(show, groups, col, frame_measure, speed_limit)
+        warnings = check(dancers, times, ctx.pos, frame_measure, show.stage.width, show.stage.depth,
+                         list(show.stage.wings), radius, speed_limit, limits)
+        return ctx, warnings, speed_limit
+
+    ctx, warnings, _ = one_pass(None)
+    hits = sum(w.kind == "collision" for w in warnings)
+    if hits:
+        # Segments run in time order, so a transition cannot see dancers whose first segment
+        # comes later (standing preset).  A second pass steers around the first pass's plan.
+        ctx2, warnings2, _ = one_pass(ctx.pos)
+        if sum(w.kind == "collision" for w in warnings2) < hits:
+            ctx, warnings = ctx2, warnings2
     onstage = on_stage(ctx.pos, show.stage.width, show.stage.depth)
-    warnings = check(dancers, times, ctx.pos, frame_measure, show.stage.width, show.stage.depth,
-                     list(show.stage.wings), radius, speed_limit, limits)
     return Plan(dancers, times, ctx.pos, ctx.fac, mf, gf, float(fps), ctx.segment, onstage, radius, warnings)
 
 
@@ -240,7 +254,8 @@ class _Context:
     """The plan under construction: composed samples and what each segment needs from them."""
 
     def __init__(self, show: Any, times: np.ndarray, mf: np.ndarray, radius: np.ndarray, steering: Steering,
-                 formations: dict[str, Formation], groups: dict[str, _Group], col: dict[str, int]) -> None:
+                 formations: dict[str, Formation], groups: dict[str, _Group], col: dict[str, int],
+                 prior: np.ndarray | None = None) -> None:
         self.show = show
         self.times, self.mf, self.radius, self.steering = times, mf, radius, steering
         self.formations, self.groups, self.col = formations, groups, col
@@ -253,6 +268,7 @@ class _Context:
         self.bounds = (-st.width / 2, st.width / 2, 0.0, st.depth)
         self.wings = list(st.wings)
         self._marks: dict[tuple[str, int], Any] = {}
+        self.prior = prior  # a previous pass's positions (F, n, 2): where not-yet-planned dancers will be
 
     # -- reading the composed state -------------------------------------------------------
 
@@ -270,7 +286,11 @@ class _Context:
         frames = np.arange(f1 + 1)[:, None]
         last = np.maximum.accumulate(np.where(w, frames, -1), axis=0)[f0:]
         p = self.pos[np.clip(last, 0, None), idx[None, :]]
-        return np.where((last >= 0)[..., None], p, np.nan)
+        out = np.where((last >= 0)[..., None], p, np.nan)
+        if self.prior is not None:
+            # Not planned yet in this pass: where the previous pass put them (e.g. a preset).
+            out = np.where((last >= 0)[..., None], out, self.prior[f0:f1 + 1, idx])
+        return out
 
     # -- running segments -----------------------------------------------------------------
 
@@ -298,8 +318,10 @@ class _Context:
             self._inside(pos, members, s, t)
         else:
             self._need_positions(p0, members, s)
+            others = np.setdiff1d(np.arange(len(self.col)), idx)
             pos, fac = simulate(p0, a0, t, list(s.rules), self.radius[idx], self.bounds, s.seed, s.max_speed,
-                                where=where)
+                                where=where, obstacles=self.view(others, f0, f1) if len(others) else None,
+                                obstacle_radius=self.radius[others] if len(others) else 0.35)
         # Write only the samples of the measures this segment owns for each dancer.
         mask = np.zeros((len(t), len(idx)), dtype=bool)
         for k in range(own.shape[0]):

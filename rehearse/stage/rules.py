@@ -60,8 +60,14 @@ def simulate(
     max_speed: float = 1.5,
     drag: float = 1.5,
     where: str = "",
+    obstacles: np.ndarray | None = None,
+    obstacle_radius: np.ndarray | float = 0.35,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (F, n, 2) m and facing (F, n) deg of dancers following ``rules`` over ``times`` (F,) s."""
+    """Positions (F, n, 2) m and facing (F, n) deg of dancers following ``rules`` over ``times`` (F,) s.
+
+    ``obstacles`` (F, m, 2): other dancers already planned (NaN where absent); the rules'
+    dancers keep their personal space from them and never overlap them.
+    """
     start = np.asarray(start, dtype=float).reshape(-1, 2)
     n, F = len(start), len(times)
     for r in rules:
@@ -76,7 +82,8 @@ def simulate(
         goal = mirror(start, crossing[0].axis or ((cx, 0.0), (cx, 1.0)))
         # Partners meet head-on in the middle: bow every path to its right so they pass shoulder to
         # shoulder (0.8 m gave the fewest tight passes over the demo at four tempi and the bench show).
-        pos = steer(start, goal, times, radius, bounds=bounds, bulge=crossing[0].extra.get("bulge", 0.8))
+        pos = steer(start, goal, times, radius, obstacles, obstacle_radius, bounds=bounds,
+                    bulge=crossing[0].extra.get("bulge", 0.8))
         fac = _heading(pos, times, np.asarray(facing, dtype=float))
         return pos, fac
     r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
@@ -89,8 +96,12 @@ def simulate(
     v = np.zeros((n, 2))
     out = np.empty((F, n, 2))
     out[0] = p
-    ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-    share = np.full(len(ii), 0.5)
+    m = 0 if obstacles is None else obstacles.shape[1]
+    r_o = np.broadcast_to(np.asarray(obstacle_radius, dtype=float), (m,)).astype(float)
+    R_o = r_a[:, None] + r_o[None, :]
+    ii, jj = np.nonzero(np.concatenate([~np.eye(n, dtype=bool), np.ones((n, m), dtype=bool)], axis=1))
+    share = np.where(jj < n, 0.5, 1.0)  # obstacles are scripted: the rule's dancer gives all the way
+    R_all = np.concatenate([R, R_o], axis=1)
     for k in range(1, F):
         dt = times[k] - times[k - 1]
         if dt <= 0:
@@ -107,14 +118,23 @@ def simulate(
         gap = np.minimum(d, 1e6) - R  # the diagonal (self) is inf: far away
         w = np.where(gap < SPACE, 3.0 * (SPACE - np.clip(gap, 0.0, SPACE)) / SPACE / np.maximum(d, 1e-6), 0.0)
         acc += (dx * w[..., None]).sum(axis=1)
+        if m:
+            o_now = np.nan_to_num(obstacles[k - 1], nan=1e6)
+            ox = p[:, None, :] - o_now[None, :, :]
+            od = np.sqrt((ox**2).sum(axis=2))
+            ogap = od - R_o
+            ow = np.where(ogap < SPACE, 3.0 * (SPACE - np.clip(ogap, 0.0, SPACE)) / SPACE / np.maximum(od, 1e-6), 0.0)
+            acc += (ox * ow[..., None]).sum(axis=1)
         # Walls: a firm push back within half a metre of the edge keeps everyone on stage.
         acc += 4.0 * (np.clip(lo + 0.5 - p, 0, None) - np.clip(p - (hi - 0.5), 0, None))
         v = v + (acc - drag * v) * dt
         s = np.sqrt((v**2).sum(axis=1, keepdims=True))
         v = np.where(s > max_speed, v * max_speed / np.maximum(s, 1e-12), v)
         p_new = np.clip(p + v * dt, lo, hi)
-        if n > 1:
-            p_new = _separate(p_new, None, ii, jj, R[ii, jj], share, None, 40, n, (lo, hi, np.ones((n, 1), bool)))
+        if n > 1 or m:
+            others = None if not m else np.nan_to_num(obstacles[k], nan=1e6)
+            p_new = _separate(p_new, others, ii, jj, R_all[ii, jj], share, None, 40, n,
+                              (lo, hi, np.ones((n, 1), bool)))
             p_new = np.clip(p_new, lo, hi)
         v = (p_new - p) / dt
         p = p_new
