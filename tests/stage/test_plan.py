@@ -309,3 +309,54 @@ def test_stored_plan_reads_back_and_samples_between_frames():
     assert np.allclose(p[1], (plan.positions[7] + plan.positions[8]) / 2)
     _, g = sample(np.array([0.0, 1.0]), np.zeros((2, 1, 2)), np.array([[170.0], [-170.0]]), 0.5)
     assert abs(abs(g[0, 0]) - 180) < 1e-9  # facing turns the short way
+
+
+FUZZ_FORMATIONS = [
+    {"name": "line", "shape": {"kind": "line", "from": [-4, 2], "to": [4, 2]}},
+    {"name": "ring", "shape": {"kind": "circle", "centre": [0, 4], "radius": 2.5}, "facing": "centre"},
+    {"name": "blk", "shape": {"kind": "block", "centre": [0, 4], "width": 5, "depth": 4}, "pattern": "diagonal"},
+    {"name": "pois", "shape": {"kind": "polygon", "points": [[-5, 1], [5, 1], [5, 7], [-5, 7]]}, "pattern": "poisson"},
+    {"name": "tiny", "shape": {"kind": "circle", "centre": [0, 4], "radius": 0.3}},
+]
+FUZZ_SEGMENT = st.fixed_dictionaries({
+    "type": st.sampled_from(["fixed", "boundary", "sketch", "procedural"]),
+    "group": st.sampled_from(["all", "all", "left", "right", "d1", "nobody"]),
+    "len": st.integers(1, 4), "overlap": st.booleans(),
+    "f": st.sampled_from(["line", "ring", "blk", "pois", "tiny", "ghost"]),
+    "mode": st.sampled_from(["min_total", "equal", "bottleneck"]),
+    "rule": st.sampled_from(["attract", "repel", "spread", "wander", "cross_over", "seek", "flee", "cohesion"]),
+    "exits": st.booleans(),
+    "path": st.lists(st.tuples(st.floats(-7, 7), st.floats(-1, 9)), min_size=1, max_size=4),
+})
+
+
+@given(st.lists(FUZZ_SEGMENT, min_size=1, max_size=7), st.integers(2, 9), st.sampled_from([90, 177]))
+@settings(max_examples=40, deadline=None)
+def test_any_segment_sequence_plans_or_fails_with_one_line(segs, n, bpm):
+    show = make_show(n, measures=14, bpm=bpm)
+    ids = show.dancer_ids
+    show.groups[0].subgroups = [Group("left", ids[: n // 2]), Group("right", ids[n // 2:])]
+    show.formations = FUZZ_FORMATIONS
+    out, m = [], 1
+    for i, s in enumerate(segs):
+        first = max(1, m - 1) if s["overlap"] else m
+        d = {"id": f"s{i}", "type": s["type"], "group": s["group"], "measures": [first, first + s["len"] - 1]}
+        m = first + s["len"]
+        if s["type"] == "fixed":
+            d["formation"] = s["f"]
+        elif s["type"] == "boundary":
+            d.update(to=s["f"], matching=s["mode"], exits=["right"] if s["exits"] else [])
+        elif s["type"] == "sketch":
+            d["path"] = [list(p) for p in s["path"]]
+        else:
+            d["rules"] = [{"kind": s["rule"]}]
+        out.append(d)
+    show.segments = out
+    try:
+        plan = evaluate(show, fps=10)
+    except StageError as e:
+        assert "\n" not in str(e) and ("segment" in str(e) or "formation" in str(e))
+        return
+    assert np.isfinite(plan.positions).all() and np.isfinite(plan.facing).all()
+    for w in plan.warnings:
+        assert w.dancer in ids and 1 <= w.measure <= 14 and w.dancer in w.message
