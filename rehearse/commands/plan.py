@@ -9,8 +9,10 @@ transitions, sketched paths, procedural rules) are evaluated over the song's
 measures; the result is written into the show as its derived plan (use
 --dry-run to leave the file alone).  Positions are metres from the centre line
 (x, stage left positive) and the downstage edge (y); facing is degrees,
-0 = the audience, 90 = stage left.  Warnings (speed, collision, near_miss,
-off_stage, wing) name the dancer, the measure, the value and the limit.
+0 = the audience, 90 = stage left.  Measure ``index`` m is the end of measure m
+(index 0: the downbeat of measure 1, where everyone starts).  Warnings (speed,
+collision, near_miss, off_stage, wing) name the dancer, the measure, the value and
+the limit; near_miss is clearance between bodies (centre distance minus both radii).
 """
 
 from __future__ import annotations
