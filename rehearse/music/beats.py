@@ -46,11 +46,16 @@ from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
 
 HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
+BASS_HZ = 200.0  # the "bass" onset: mel bands below this (kick drum, bass line)
 FPS = ANALYSIS_SR / HOP
 MIN_BEAT_SECONDS = 2.5  # below this there are too few beats to call anything a pulse
 MIN_METER_SECONDS = 8.0  # below this the meter is a guess; it is reported with low confidence
 TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quarter notes
 TICKS_PER_BEAT = 960
+# spectral flux peaks while a note's energy rises, after its start: tracked tatums were 12 ms late on
+# clicks and 18-46 ms late on the rendered set (bench/audio.py), so the reported times are moved 20 ms
+# earlier (features are still read at the detector's own times, where its peaks are)
+ONSET_LATENCY_S = 0.020
 NO_PULSE = 0.15  # onset autocorrelation at the tatum below this: no steady pulse to hang measures on
 SLOW_TATUM_BPM = 135.0  # a tracked pulse slower than this is the beat itself: eighths are put between
 
@@ -142,7 +147,7 @@ def features(audio: Audio) -> Features:
     logmel = librosa.power_to_db(mel, ref=np.max)
     onset = librosa.onset.onset_strength(S=logmel, sr=ANALYSIS_SR, hop_length=HOP)
     freqs = librosa.mel_frequencies(n_mels=64, fmax=8000)
-    low = freqs < 200.0
+    low = freqs < BASS_HZ
     bass = librosa.onset.onset_strength(S=logmel[low], sr=ANALYSIS_SR, hop_length=HOP)
     chroma = librosa.feature.chroma_stft(y=y, sr=ANALYSIS_SR, n_fft=4096, hop_length=4 * HOP)
     # timbre for section novelty: 16 coarse log-mel bands at the chroma hop
@@ -304,43 +309,75 @@ def meter_template(name: str) -> np.ndarray:
     return w / np.linalg.norm(w) * np.sqrt(k)  # mean square 1: scores compare across measure lengths
 
 
-def viterbi_positions(accent: np.ndarray, template: np.ndarray, slip: float = 1e-6,
-                      pin: tuple[int, int] | None = None) -> tuple[np.ndarray, float]:
-    """Position in the measure (0..k-1) of every tatum, and the path's accent score per tatum.
+def viterbi_positions(accent: np.ndarray, template: np.ndarray, slip_log: np.ndarray,
+                      first: int | None = None, pin: tuple[int, int] | None = None) -> np.ndarray:
+    """Position in the measure (0..k-1) of every tatum, best matching the accent template.
 
-    Each tatum normally advances one position; with probability ``slip`` the
-    tracker is allowed to have missed one (advance two) or added one (stay).
-    ``pin=(i, j)`` forces tatum ``i`` to position ``j`` (a person's correction).
+    Each tatum advances one position; at tatum ``i`` the tracker may instead have
+    missed one (advance two) or added one (stay), at log-probabilities ``slip_log[i] = (skip, stay)``.
+    ``first`` fixes the first tatum's position, ``pin=(i, j)`` tatum ``i``'s.
     """
     k = len(template)
     n = len(accent)
-    stay, adv, skip = np.log(slip), np.log(1 - 2 * slip), np.log(slip)
     emit = accent[:, None] * template[None, :]  # n x k
-    # songs mostly begin on a downbeat: a prior worth a few measures of accents, which settles the
-    # half-measure ambiguity of drum grooves (snare on 2 and 4) but yields to a clear pickup
-    emit[0, 0] += START_PRIOR
+    if first is not None:
+        emit[0] += np.where(np.arange(k) == first % k, 0.0, -1e9)
     if pin is not None:
-        i, j = pin
-        mask = np.full(k, -1e9)
-        mask[j % k] = 0.0
-        emit[i] += mask
+        emit[pin[0]] += np.where(np.arange(k) == pin[1] % k, 0.0, -1e9)
     score = emit[0].copy()
     back = np.zeros((n, k), dtype=np.int8)  # 0 advance, 1 skip, 2 stay
     for i in range(1, n):
-        cand = np.stack([np.roll(score, 1) + adv, np.roll(score, 2) + skip, score + stay])
+        cand = np.stack([np.roll(score, 1), np.roll(score, 2) + slip_log[i, 0], score + slip_log[i, 1]])
         choice = np.argmax(cand, axis=0)
         back[i] = choice
         score = cand[choice, np.arange(k)] + emit[i]
     pos = np.zeros(n, dtype=np.int64)
     pos[-1] = int(np.argmax(score))
     for i in range(n - 1, 0, -1):
-        step = (1, 2, 0)[back[i, pos[i]]]
-        pos[i - 1] = (pos[i] - step) % k
-    path = float(np.sum(emit[np.arange(n), pos]))
-    return pos, path / max(n, 1)
+        pos[i - 1] = (pos[i] - (1, 2, 0)[back[i, pos[i]]]) % k
+    return pos
 
 
-START_PRIOR = 4.0  # accent units (z-score x template) for "the first tatum is a downbeat"
+def slip_costs(tatums: np.ndarray) -> np.ndarray:
+    """Log-probabilities (n x 2: skip, stay) that the tracker missed or added a tatum before each one.
+
+    Practically never where the tracker's period is steady; plausible where an interval
+    is 20 % off the local median (the tracker catching up with rubato).
+    """
+    n = len(tatums)
+    dt = np.diff(tatums, prepend=tatums[0] - (tatums[1] - tatums[0] if n > 1 else 0.25))
+    pad = np.pad(dt, 4, mode="edge")
+    med = np.median(np.lib.stride_tricks.sliding_window_view(pad, 9), axis=1)
+    ratio = dt / np.maximum(med, 1e-6)
+    # a short interval may hide an extra tatum (stay), a long one a missed tatum (skip); not the other way
+    stay = np.where(ratio < 1.0 - ODD_INTERVAL, SLIP_LOG_ODD, SLIP_LOG_STEADY)
+    skip = np.where(ratio > 1.0 + ODD_INTERVAL, SLIP_LOG_ODD, SLIP_LOG_STEADY)
+    return np.stack([skip, stay], axis=1)
+
+
+def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Accent score per tatum of each phase: phase ``f`` puts tatum ``i`` at position ``(i + f) % k``.
+
+    The tracker walks the tatum at a steady period, so the measure positions
+    advance one per tatum; the whole song has one phase.  (A Viterbi that let
+    the position slip to chase accents was tried: it traded real measures for
+    drum accents.)
+    """
+    k = len(template)
+    n = len(accent)
+    pattern = np.bincount(np.arange(n) % k, weights=accent, minlength=k)  # summed accent per i mod k
+    # score(f) = sum_j pattern[j] * template[(j + f) % k]
+    shifted = np.stack([np.roll(template, -f) for f in range(k)])
+    return shifted @ pattern / max(n, 1)
+
+
+# songs mostly begin on a downbeat: when the phase starting at the first sound scores within this
+# fraction of the best phase's lead over the typical phase, it wins (drum grooves put the loudest
+# accents on 2 and 4, or the kick on 3, so the best phase alone is often a beat or half a bar off)
+START_MARGIN = 0.5
+ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd"
+SLIP_LOG_STEADY = -40.0  # a missed/extra tatum where the tracker's period is steady: never, in practice
+SLIP_LOG_ODD = -1.0  # where its period jumps by 20 %: cheap enough for a few measures of accents
 BAR_PRIOR = {4: -0.02, 5: 0.0, 6: 0.0, 7: 0.0, 8: 0.03, 9: 0.0, 12: -0.01}  # 4/4 is the common case
 
 
@@ -378,7 +415,8 @@ def bar_periodicity(feat: Features, tatums: np.ndarray) -> dict[int, float]:
 
 
 def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, int] | None = None,
-                 periodicity: dict[int, float] | None = None) -> tuple[str, np.ndarray, dict[str, float]]:
+                 periodicity: dict[int, float] | None = None,
+                 slips: np.ndarray | None = None) -> tuple[str, np.ndarray, dict[str, float]]:
     """Best meter, its tatum positions and every candidate's score.
 
     The measure length (in tatums) comes from ``periodicity`` (how the music
@@ -391,10 +429,23 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
         names = [n for n in names if METERS[n][0] == k_best] or names
     scores: dict[str, float] = {}
     paths: dict[str, np.ndarray] = {}
+    n = len(accent)
     for name in names:
-        pos, s = viterbi_positions(accent, meter_template(name), pin=pin)
-        scores[name] = s + METERS[name][4]
-        paths[name] = pos
+        k = METERS[name][0]
+        ph = phase_scores(accent, meter_template(name))
+        if pin is not None:
+            f = (pin[1] - pin[0]) % k
+        else:
+            f = int(np.argmax(ph))
+            lead = ph[f] - float(np.median(ph))
+            if ph[0] >= ph[f] - START_MARGIN * lead:
+                f = 0
+        scores[name] = float(ph[f]) + METERS[name][4]
+        if slips is None or METERS[name][2] == 4:
+            # in x/4 a slipped eighth would put the downbeat between beats: one phase for the song
+            paths[name] = (np.arange(n) + f) % k
+        else:
+            paths[name] = viterbi_positions(accent, meter_template(name), slips, first=f, pin=pin)
     best = max(scores, key=scores.__getitem__)
     if periodicity:
         scores = {f"{k} tatums": v for k, v in periodicity.items()} | scores
@@ -611,20 +662,25 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if downbeat_s is not None:
         # the person's downbeat becomes a tatum: tracked tatums closer than half a period give way to it
         period = 60.0 / tbpm
-        tatums = np.sort(np.append(tatums[np.abs(tatums - downbeat_s) >= 0.5 * period], downbeat_s))
-        pin = (int(np.searchsorted(tatums, downbeat_s)), 0)
+        at = downbeat_s + ONSET_LATENCY_S  # in the detector's time
+        tatums = np.sort(np.append(tatums[np.abs(tatums - at) >= 0.5 * period], at))
+        pin = (int(np.searchsorted(tatums, at)), 0)
         clarity = pulse_clarity(feat, tatums)
     accent = tatum_accents(feat, tatums)
-    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums))
+    slips = slip_costs(tatums)
+    if pin is not None:  # the intervals around an inserted downbeat are the person's, not the tracker's
+        slips[max(pin[0] - 1, 0):pin[0] + 3] = SLIP_LOG_STEADY
+    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums), slips)
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
         warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
     k = METERS[name][0]
     num_idx, grid = regular_grid(tatums, pos, k)
+    grid = grid - ONSET_LATENCY_S
     span = bars_from_grid(grid, name)
     n_measures = span.measures
     # confidence: map each tracked tatum to its measure by time
     downbeats = grid[::k]
-    m_of_t = np.clip(np.searchsorted(downbeats, tatums + 1e-6, side="right") - 1, 0, n_measures - 1)
+    m_of_t = np.clip(np.searchsorted(downbeats, tatums - ONSET_LATENCY_S + 1e-6, side="right") - 1, 0, n_measures - 1)
     conf = measure_confidence(accent, pos, meter_template(name), clarity, m_of_t, n_measures)
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
         conf = conf * (audio.duration_s / MIN_METER_SECONDS)
@@ -636,7 +692,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if overall < 2 * NO_PULSE:
         warnings.append(f"weak pulse (periodicity {overall:.2f}): check the measures, or pin them with `timeline fix`")
     per_beat = 2 if METERS[name][2] == 4 else 1
-    return BeatAnalysis(tm, name, tatums, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
+    return BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
                         sugg, "librosa", warnings)
 
 

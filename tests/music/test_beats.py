@@ -103,10 +103,9 @@ def test_rendered_5_8_finds_five_eighths_and_the_downbeats(shared_data, rendered
 
 
 def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_path, capsys):
-    """The demo's song: beats from audio; the downbeat and meter pinned by `timeline fix`.
+    """The demo's song: beats from audio; with `timeline fix` pinning the downbeat, the MIDI's measures.
 
-    Known shortfall (bench/RESULTS.md): the tracker slips two eighths in measure 3 of this
-    funk groove, so only measures 1-2 agree with the MIDI within 70 ms; the rest are one beat late.
+    The analysis alone gets the downbeat of this funk groove wrong (bench/RESULTS.md).
     """
     wav, tm, secs = rendered(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid")
     song = tmp_path / "drummer.wav"
@@ -121,10 +120,8 @@ def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_pa
     n = min(fixed.measure_count, tm.measure_count) - 1  # the last measure runs past the audio
     m = np.arange(1, n + 1)
     err = np.abs(np.asarray(fixed.measure_start_s(m)) - np.asarray(tm.measure_start_s(m)))
-    assert n >= 14 and err[:2].max() < 0.07
+    assert n >= 14 and err.max() < 0.07
     assert fixed.meters[0].text == "4/4" and np.median([m.bpm for m in fixed.measures]) == pytest.approx(138, rel=0.03)
-    # the slip is one beat (0.435 s at 138 bpm), not drift: every later measure is off by the same beat
-    assert np.all(np.abs(err[3:] - 60 / 138) < 0.07)
 
 
 def test_timeline_json_from_a_recording_carries_confidence_and_suggestions(tmp_path, capsys):
