@@ -9,6 +9,8 @@ Writes, with progress, into the output folder:
   click.mid, click.wav           a click with one measure of count-in
   show.json                      the 8-dancer show: song, dancers, formations, motion
                                  segments, cue list and the derived plan
+  steps/                         a step library: the bundled salsa lead and follow takes, their
+                                 beat found from the motion, cut into whole measures, annotated
   stage/                         storyboard.pdf (+ PNG pages, spike sheets), plan.mp4
   cues/                          the cue list run headless on simulated devices:
                                  cue-log.jsonl, dmx-trace.jsonl, floor-marks.json, osc-msc.jsonl
@@ -43,6 +45,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-cues", action="store_true", help="skip running the cue list (it takes about 15 s)")
 
 
+def _step_library(root: Path) -> list:
+    """Build the demo's step library the way a user would: init, import with --detect-beat, annotate."""
+    import contextlib
+    import io
+    import shutil
+
+    from ..cli import main as rehearse
+    from ..errors import RehearseError
+    from ..library import BUNDLED_DANCE_TAKES, StepLibrary
+
+    if root.exists():
+        shutil.rmtree(root)
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):
+        if rehearse(["library", "init", str(root)]) != 0:
+            raise RehearseError(f"could not create the step library in {root}")
+        for take in BUNDLED_DANCE_TAKES[:2]:
+            if rehearse(["library", "import", str(root), str(take), "--detect-beat", "--meter", "4/4"]) != 0:
+                raise RehearseError(f"could not import {take}")
+    for line in said.getvalue().splitlines():
+        if line.startswith("detected beat"):
+            print(f"  {line}", file=sys.stderr)
+    with StepLibrary.open(root) as lib:
+        for clip in lib.clips():
+            # The CMU take 60/61_10 is one salsa: the lead steps off on the left foot, the follow on the right.
+            lead = "lead" in clip.id or "60_10" in clip.id
+            lib.annotate(clip.id, step="salsa basic", style="lead" if lead else "follow", foot="L" if lead else "R")
+        return lib.clips()
+
+
 class Progress:
     """One line per stage with its time, so a long demo shows where it is."""
 
@@ -64,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(7)
+    step = Progress(8)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -84,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
     show = new_show(edited, 8, "Demo: funk groove", "song-sections.mid")
     save_show(show, out / "show.json")
     step(f"show: {len(show.dancers)} dancers, {show.music.tempo_map.measure_count} measures -> show.json")
+
+    clips = _step_library(out / "steps")
+    step(f"step library: {len(clips)} whole-measure clips from 2 takes -> steps/")
 
     from ..stage.choreography import demo_group_motion, write_group_motion_outputs
 

@@ -33,6 +33,12 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     changes = (out / "changes.md").read_text()
     assert "measure 12 beat 3" in changes and "Inserted 16 measures" in changes
     assert edited.measure_count == 33
+    # a step library from both bundled salsa takes, every clip annotated
+    from rehearse.library import StepLibrary
+
+    with StepLibrary.open(out / "steps") as lib:
+        clips = lib.clips()
+    assert {c.style for c in clips} == {"lead", "follow"} and all(c.step == "salsa basic" for c in clips)
     # group motion: formations, segments and the derived plan in the show, storyboard and preview beside it
     assert len(show.formations) == 3 and len(show.segments) >= 8
     assert show.plan is not None and len(show.plan["measures"]) >= 33
