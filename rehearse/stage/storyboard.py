@@ -1,6 +1,7 @@
 """Storyboard pages and spike sheets of a plan, drawn with matplotlib (PDF or PNG).
 
-A storyboard page per section (motion segment): the stage from above with the
+A cover page with the running order (every section on a measure timeline), then
+a storyboard page per section (motion segment): the stage from above with the
 audience at the bottom (so stage left is on the right, as the house sees it),
 wings, the centre line and a 1 m spike grid; dancers as coloured circles at true
 size with a facing triangle; where they started as faint rings; their paths with
@@ -379,6 +380,72 @@ def spike_sheet(show: Any, plan: Plan, i: int) -> Any:
     return fig
 
 
+KIND_COLOURS = {"fixed": "#9aa5b1", "boundary": "#4c78a8", "sketch": "#59a14f", "procedural": "#e15759"}
+
+
+def running_order(show: Any, plan: Plan) -> Any:
+    """The cover page (a matplotlib Figure): every section on a measure timeline, one row per group."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    tm = show.music.tempo_map
+    M = tm.measure_count
+    segs = sorted(show.segments, key=lambda s: (s["measures"][0], s["measures"][1]))
+    groups: list[str] = []
+    for sg in segs:
+        if sg["group"] not in groups:
+            groups.append(sg["group"])
+    fig = plt.figure(figsize=PAGE)
+    fig.text(0.04, 0.955, show.title, fontsize=18, weight="bold", color=INK)
+    fig.text(0.04, 0.915, f"Group motion running order  ·  {len(show.dancers)} dancers  ·  {M} measures "
+             f"({_mmss(float(tm.measure_start_s(M + 1)) - float(tm.measure_start_s(1)))})  ·  stage "
+             f"{show.stage.width:g} x {show.stage.depth:g} m", fontsize=10, color=MUTED)
+    h = min(0.3, 0.05 * len(groups) + 0.03)
+    ax = fig.add_axes((0.1, 0.86 - h, 0.86, h))
+    for k, sg in enumerate(segs, start=1):
+        a, b = sg["measures"]
+        row = groups.index(sg["group"])
+        ax.barh(row, b - a + 1, left=a - 0.5, height=0.6, color=KIND_COLOURS.get(sg.get("type"), MUTED),
+                edgecolor="white")
+        ax.text((a + b) / 2, row, str(k), ha="center", va="center", fontsize=8, color="white", weight="bold")
+    ax.set_yticks(range(len(groups)))
+    ax.set_yticklabels([f"group '{g}'" for g in groups], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0.5, M + 0.5)
+    step = 1 if M <= 40 else (4 if M <= 160 else 8)
+    ax.set_xticks(range(1, M + 1, step))
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("measure", fontsize=8, color=MUTED)
+    for sp in ("top", "right"):
+        ax.spines[sp].set_visible(False)
+    ax.legend(handles=[Patch(color=c, label=TYPE_WORDS[k]) for k, c in KIND_COLOURS.items()], fontsize=7,
+              loc="upper left", bbox_to_anchor=(0.0, -0.45 / max(h / 0.08, 1.0)), ncol=4, frameon=False)
+    top = 0.86 - h - 0.12
+    tab = fig.add_axes((0.04, 0.04, 0.92, top - 0.04))
+    tab.axis("off")
+    tab.set_xlim(0, 1)
+    tab.set_ylim(0, 1)
+    heads = [(0.0, "#"), (0.03, "page"), (0.08, "section"), (0.25, "measures"), (0.34, "time"), (0.45, "what")]
+    for x, h in heads:
+        tab.text(x, 0.98, h, fontsize=8.5, weight="bold", color=INK, va="top")
+    row = min(0.06, 0.9 / max(len(segs), 1))
+    for k, sg in enumerate(segs, start=1):
+        y = 0.92 - k * row + row
+        a, b = sg["measures"]
+        t0, t1 = float(tm.measure_start_s(a)), float(tm.measure_start_s(b + 1))
+        n_warn = sum(a <= w.measure <= b for w in plan.warnings)
+        cells = [str(k), str(k + 1), str(sg.get("id", k)), f"{a}–{b}", f"{_mmss(t0)}–{_mmss(t1)}",
+                 _segment_word(sg) + (f"   ({n_warn} warnings)" if n_warn else "")]
+        for (x, _), c in zip(heads, cells, strict=True):
+            tab.text(x, y, c, fontsize=7.5, color=INK, va="top")
+    first = len(segs) + 2
+    tab.text(0.0, 0.92 - len(segs) * row - row * 0.5,
+             f"pages {first}–{first + len(show.dancers) - 1}: a spike sheet for each dancer "
+             f"({', '.join(d.name for d in show.dancers[:6])}{' ...' if len(show.dancers) > 6 else ''})",
+             fontsize=8, color=MUTED, va="top")
+    return fig
+
+
 def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110) -> list[Path]:
     """Write the storyboard and spike sheets; returns the files written.
 
@@ -399,7 +466,8 @@ def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: in
     written: list[Path] = []
     pdf = PdfPages(out) if as_pdf else None
     try:
-        pages = [(lambda s=s, k=k: section_page(show, plan, k, total, s)) for k, s in enumerate(segs, start=1)]
+        pages = [lambda: running_order(show, plan)]
+        pages += [(lambda s=s, k=k: section_page(show, plan, k, total, s)) for k, s in enumerate(segs, start=1)]
         pages += [(lambda i=i: spike_sheet(show, plan, i)) for i in range(len(show.dancers))]
         for n, make in enumerate(pages, start=1):
             fig = make()

@@ -64,7 +64,7 @@ def test_storyboard_writes_pdf_and_png_pages(demo_path, out_dir):
     assert main(["storyboard", str(demo_path), "-o", str(out), "--png", "--dpi", "60"]) == 0
     assert out.read_bytes()[:5] == b"%PDF-"
     pngs = sorted(out_dir.glob("board-*.png"))
-    assert len(pngs) == 9 + 8  # a page per section, a spike sheet per dancer
+    assert len(pngs) == 1 + 9 + 8  # the running order, a page per section, a spike sheet per dancer
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
 
 
@@ -103,6 +103,6 @@ def test_write_group_motion_outputs_fills_a_demo_folder(demo_path, tmp_path):
     show.plan = None
     files = write_group_motion_outputs(show, tmp_path / "demo-out", fps=5, dpi=40)
     names = {f.name for f in files}
-    assert {"storyboard.pdf", "plan.mp4", "storyboard-01.png", "storyboard-17.png"} <= names
+    assert {"storyboard.pdf", "plan.mp4", "storyboard-01.png", "storyboard-18.png"} <= names
     assert all(f.stat().st_size > 0 for f in files)
     assert show.plan["fps"] == 5 and show.plan["dancers"] == show.dancer_ids
