@@ -1,6 +1,7 @@
 """Storyboard and spike sheets of a show's group motion.
 
-  rehearse storyboard show.json -o board.pdf          one PDF: a page per section, a spike sheet per dancer
+  rehearse storyboard show.json -o board.pdf          one PDF: the running order, a page per section,
+                                                      a spike sheet per dancer
   rehearse storyboard show.json -o board.pdf --png    and the same pages as board-01.png, board-02.png, ...
   rehearse storyboard show.json -o board.png          only the PNG pages
 
@@ -40,6 +41,6 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{args.show}: no motion segments to draw; add formations and segments first")
     plan = evaluate(show, limits=limits_from_config(args.config))
     files = render(show, plan, args.output, png=args.png, dpi=args.dpi)
-    print(f"{args.show}: {len(show.segments)} section pages and {len(show.dancers)} spike sheets -> "
+    print(f"{args.show}: running order, {len(show.segments)} section pages, {len(show.dancers)} spike sheets -> "
           + ", ".join(str(f) for f in files[:3]) + (f" ... ({len(files)} files)" if len(files) > 3 else ""))
     return 0
