@@ -14,4 +14,21 @@ Conventions used everywhere in this package
   ``(sin b, -cos b)``; angles are reported in ``[-180, 180)``.
 * Time is measures of the song; a segment's ``measures: [first, last]`` runs from
   the downbeat of ``first`` to the end of ``last`` (inclusive).
+
+Public API (import from the modules; nothing heavy is imported here)
+--------------------------------------------------------------------
+* :func:`rehearse.stage.plan.evaluate` ``(show, fps=30, limits=None) -> Plan``: the
+  plan of a show; ``Plan.positions`` (F, n, 2) m, ``Plan.facing`` (F, n) deg at
+  ``Plan.times`` (F,) s, ``Plan.at(seconds)``, ``Plan.at_measure_end(m)``,
+  ``Plan.warnings``; :func:`~rehearse.stage.plan.plan_json` (the CLI contract, and
+  ``stored=True`` for the show's plan) and :func:`~rehearse.stage.plan.plan_from_json`.
+* :func:`rehearse.stage.formations.layout` ``(formation, count) -> Marks`` with
+  :func:`rehearse.stage.document.formation_from_json` / ``formation_to_json`` /
+  ``formation_from_positions``.
+* :func:`rehearse.stage.matching.match` ``(start, marks, mode, allowed) -> Assignment``.
+* :func:`rehearse.stage.avoidance.steer`, :func:`rehearse.stage.rules.simulate`,
+  :func:`rehearse.stage.trajectories.follow_path`: the motion pieces on arrays.
+* :func:`rehearse.stage.storyboard.render`, :func:`rehearse.stage.preview.write_video`,
+  :func:`rehearse.stage.choreography.demo_group_motion` and
+  :func:`~rehearse.stage.choreography.write_group_motion_outputs`.
 """
