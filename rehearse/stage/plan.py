@@ -343,7 +343,14 @@ class _Context:
         """Marks of a formation for ``count`` dancers; repeated formations are laid out once."""
         key = (name, count)
         if key not in self._marks:
-            self._marks[key] = layout(self._formation(name, s), count, float(self.radius.max()), where)
+            marks = layout(self._formation(name, s), count, float(self.radius.max()), where)
+            off = ~on_stage(marks.positions, *self._wd())
+            if off.any():
+                j = int(np.argmax(off))
+                x, y = marks.positions[j]
+                raise StageError(f"{where}formation {name!r} puts mark {j + 1} of {count} off the stage at "
+                                 f"measure {s.first} (x={x:.2f}, y={y:.2f} m)")
+            self._marks[key] = marks
         return self._marks[key]
 
     def _need_positions(self, p0: np.ndarray, members: list[str], s: Segment) -> None:

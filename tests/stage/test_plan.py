@@ -155,6 +155,8 @@ def test_a_dancer_in_two_segments_is_an_error_naming_both():
      "segment 's' (segments[0], measures 1-2): d1 is pinned to mark 12; marks are 1..8"),
     ({"id": "s", "type": "boundary", "group": "all", "measures": [5, 6], "to": "tiny"},
      "segment 's' (segments[0], measures 5-6): formation 'tiny'"),
+    ({"id": "s", "type": "fixed", "group": "all", "measures": [3, 4], "formation": "wide"},
+     "segment 's' (segments[0], measures 3-4): formation 'wide' puts mark 1 of 8 off the stage at measure 3"),
     ({"id": "s", "type": "boundary", "group": "all", "measures": [3, 4], "to": "three"},
      "segment 's' (segments[0], measures 3-4): formation 'three': has 3 explicit points for 8 dancers"),
 ])
@@ -162,6 +164,7 @@ def test_bad_input_is_one_line_naming_segment_and_measure(segment, fragment):
     show = demo_show()
     show.formations.append({"name": "tiny", "shape": {"kind": "circle", "centre": [0, 4], "radius": 0.6}})
     show.formations.append({"name": "three", "shape": {"kind": "points", "points": [[0, 2], [1, 2], [2, 2]]}})
+    show.formations.append({"name": "wide", "shape": {"kind": "line", "from": [-8, 2], "to": [8, 2]}})
     show.segments = [segment]
     with pytest.raises(StageError) as e:
         evaluate(show)
