@@ -15,6 +15,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("rehearse.commands.demo", "run the whole pipeline on the bundled song and simulated devices"),
     "timeline": ("rehearse.commands.timeline", "a song's measures, tempo and markers (table, --json, --plot); 'timeline edit'"),
+    "align": ("rehearse.commands.align", "align a recording with its MIDI file: the MIDI's measures on the recording"),
     "click": ("rehearse.commands.click", "write a click track (MIDI or WAV) for a song or a tempo"),
     "show": ("rehearse.commands.show", "create ('show new') and validate ('show check') show documents"),
     "cues": ("rehearse.commands.cues", "run a cue list: stage manager's screen or --headless; DMX, MSC, OSC, floor targets"),
