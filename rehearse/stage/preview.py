@@ -2,7 +2,8 @@
 
 The stage is drawn as the house sees it (audience at the bottom, stage left on
 the right), with wings, the centre line and the 1 m spike grid; dancers are
-coloured circles at true size with a facing triangle and a one-second trail.
+coloured circles at true size with a facing triangle and a one-second trail;
+pairs passing closer than the near-miss clearance are linked in orange (red: touching).
 The caption gives the clock, the measure and count, and the segment running.
 """
 
@@ -64,10 +65,16 @@ class StageCanvas:
         return int(round((x - self.x0) * self.scale)), int(round((self.y_top - y) * self.scale))
 
 
-def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0) -> Iterator[np.ndarray]:
-    """Yield BGR frames (h, w, 3) uint8 of the plan at its fixed rate."""
+def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
+           near_miss: float = 0.6) -> Iterator[np.ndarray]:
+    """Yield BGR frames (h, w, 3) uint8 of the plan at its fixed rate.
+
+    Dancers closer than ``near_miss`` metres of clearance are linked in orange, touching
+    ones in red, so a rehearsal director sees the tight spots while it plays.
+    """
     import cv2
 
+    contact = plan.radius[:, None] + plan.radius[None, :]
     canvas = StageCanvas(show, scale)
     tm = show.music.tempo_map
     colours = [_bgr(d.colour) for d in show.dancers]
@@ -82,6 +89,13 @@ def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0) -> 
             pts = np.array([canvas.px(*p) for p in plan.positions[seg, i]], np.int32)
             if len(pts) > 1:
                 cv2.polylines(img, [pts], False, colours[i], 2, cv2.LINE_AA)
+        # Pairs on stage closer than the near-miss clearance get an orange link, touching ones red.
+        p = plan.positions[f]
+        gap = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1]) - contact
+        on = plan.onstage[f]
+        for a, b in zip(*np.nonzero(np.triu(gap < near_miss, 1) & on[:, None] & on[None, :]), strict=True):
+            colour = (40, 40, 200) if gap[a, b] < 0 else (40, 140, 245)
+            cv2.line(img, canvas.px(*p[a]), canvas.px(*p[b]), colour, 2, cv2.LINE_AA)
         for i in range(len(plan.dancers)):
             x, y = plan.positions[f, i]
             c = canvas.px(x, y)
