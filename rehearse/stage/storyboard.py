@@ -188,6 +188,7 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
     draw_stage(ax, show)
     idx = [i for i in range(len(plan.dancers)) if (plan.segment[f0:f1 + 1, i] == _seg_index(show, seg)).any()]
     moving = seg.get("type") != "fixed"
+    label_every = max(1, int(np.ceil((last - first + 1) / 6)))
     for i in range(len(plan.dancers)):
         colour = show.dancers[i].colour
         p0, p1 = plan.positions[f0, i], plan.positions[f1, i]
@@ -201,8 +202,9 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
                 pts = _at_times(plan, beats, i)
                 ax.scatter(pts[1:, 0], pts[1:, 1], s=5, color=colour, edgecolors=INK, linewidths=0.3, zorder=4)
                 ax.scatter(pts[:1, 0], pts[:1, 1], s=22, color="white", edgecolors=colour, linewidths=1.2, zorder=4)
-                ax.annotate(str(m), pts[0], xytext=(4, 4), textcoords="offset points", fontsize=6, color=INK,
-                            zorder=6)
+                if (m - first) % label_every == 0:  # long sections: a number on every other downbeat or so
+                    ax.annotate(str(m), pts[0], xytext=(4, 4), textcoords="offset points", fontsize=6, color=INK,
+                                zorder=6)
         draw_dancer(ax, *p1, plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
                     plan.radius[i])
     _draw_intent(ax, show, seg, plan, f0)
