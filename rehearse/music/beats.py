@@ -371,10 +371,12 @@ def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
     return shifted @ pattern / max(n, 1)
 
 
-# songs mostly begin on a downbeat: when the phase starting at the first sound scores within this
-# fraction of the best phase's lead over the typical phase, it wins (drum grooves put the loudest
-# accents on 2 and 4, or the kick on 3, so the best phase alone is often a beat or half a bar off)
-START_MARGIN = 0.5
+# songs mostly begin on a downbeat: the phase that puts one on the first sound wins unless the best
+# phase leads it by more than START_MARGIN x (best - median phase score), i.e. unless it is clearly
+# below a typical phase.  Drum grooves put the loudest accents on 2 and 4 (or the kick on 3), so the
+# best phase alone is often a beat or half a bar off.  1.3 was measured on the rendered set: 1.0 kept
+# the demo drummer a beat off, 2.0 cost the Debussy 9/8 (bench/audio.py); `timeline fix` corrects it.
+START_MARGIN = 1.3
 ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd"
 SLIP_LOG_STEADY = -40.0  # a missed/extra tatum where the tracker's period is steady: never, in practice
 SLIP_LOG_ODD = -1.0  # where its period jumps by 20 %: cheap enough for a few measures of accents

@@ -126,7 +126,7 @@ def test_playback_clock_plays_where_there_is_an_output_device():
 
     audio = load_audio_from(click_samples(measures=2, sr=48_000), 48_000)
     if not output_available():
-        with pytest.raises(PlaybackError, match="no output device"):
+        with pytest.raises(PlaybackError, match="no output device|PortAudio is missing"):
             PlaybackClock(audio)
         pytest.skip("no audio output device here (the clock refuses cleanly, checked above)")
     import time

@@ -103,9 +103,10 @@ def test_rendered_5_8_finds_five_eighths_and_the_downbeats(shared_data, rendered
 
 
 def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_path, capsys):
-    """The demo's song: beats from audio; with `timeline fix` pinning the downbeat, the MIDI's measures.
+    """The demo's song: from its audio rendering, the MIDI's measures; and `timeline fix` keeps them.
 
-    The analysis alone gets the downbeat of this funk groove wrong (bench/RESULTS.md).
+    The downbeat phase here rests on the first-sound prior (START_MARGIN): the snare on 2 and 4
+    outweighs the kick in the accents, so the accents alone would put the downbeat on beat 3.
     """
     wav, tm, secs = rendered(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid")
     song = tmp_path / "drummer.wav"
@@ -113,6 +114,10 @@ def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_pa
     res = analyse_file(song)
     assert res.meter == "4/4"
     assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9
+    # what `rehearse demo` does: the audio's measures are the MIDI's, within 70 ms
+    k = np.arange(1, min(res.tempo_map.measure_count, tm.measure_count) + 1)
+    assert len(k) >= 15
+    assert np.abs(np.asarray(res.tempo_map.measure_start_s(k)) - np.asarray(tm.measure_start_s(k))).max() < 0.07
     assert main(["timeline", "fix", str(song), "--downbeat", "0", "--meter", "4/4"]) == 0
     assert "wrote" in capsys.readouterr().err
     assert tempo_file_for(song).exists()
