@@ -66,6 +66,8 @@ def main() -> None:
             g = tm.grid()
             keep = g.seconds < LIMIT_S
             pulse, down = g.seconds[keep & (g.level <= 1)], g.seconds[keep & (g.level == 0)]
+            e = tm.grid(subdivide=2 if tm.meters[0].denominator == 4 else 1).seconds
+            eighths = e[e < LIMIT_S]
             audio = load_audio(wav)
             res = analyse_audio(audio)
             og = res.tempo_map.grid()
@@ -74,13 +76,15 @@ def main() -> None:
             ess = f70(pulse, engine_beats(audio, "essentia")) if have_essentia else float("nan")
             truth = tm.meters[0].text
             right = res.meter.split()[0] == truth
-            rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess))
+            tat = f70(eighths, res.tatums_s)
+            rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess, tat))
             print(f"{name[:44]:44} {res.meter + ('' if right else ' x'):>10} {rows[-1][5]:>10.2f} {rows[-1][6]:>6.2f} "
-                  f"{lib:>8.2f} {ess:>8.2f}  truth {truth}")
+                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  truth {truth}")
     for group in ("set", "extra"):
         r = [x for x in rows if x[0] == group]
         print(f"mean over {group} ({len(r)} files): beat F {np.mean([x[5] for x in r]):.2f}, downbeat F "
-              f"{np.mean([x[6] for x in r]):.2f}, meter right {sum(x[4] for x in r)}/{len(r)}; plain librosa "
+              f"{np.mean([x[6] for x in r]):.2f}, meter right {sum(x[4] for x in r)}/{len(r)}, eighths F "
+              f"{np.mean([x[9] for x in r]):.2f}; plain librosa "
               f"{np.mean([x[7] for x in r]):.2f}, plain essentia {np.mean([x[8] for x in r]):.2f}")
 
     sample = SHARED / "audio" / "noncommercial" / "madmom_sample.wav"
