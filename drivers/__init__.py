@@ -52,6 +52,21 @@ class Health:
         return f"{self.name} off"
 
 
+def set_realtime(priority: int) -> str:
+    """Put the calling thread under SCHED_FIFO at ``priority`` (best effort; needs root or CAP_SYS_NICE).
+
+    Time-critical threads of one process should all be real-time: a normal
+    thread preempted while holding the GIL would otherwise stall them.
+    """
+    import os
+
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
+    except (OSError, AttributeError):
+        return "normal (no permission for SCHED_FIFO)"
+
+
 class RefreshLoop:
     """A daemon thread calling ``tick()`` at a fixed rate (Hz), independent of whoever changes the data.
 
@@ -60,11 +75,12 @@ class RefreshLoop:
     with absolute deadlines (no drift from the time ``tick`` takes).
     """
 
-    def __init__(self, rate_hz: float, tick, name: str = "refresh") -> None:
+    def __init__(self, rate_hz: float, tick, name: str = "refresh", realtime_priority: int | None = None) -> None:
         if not (0 < rate_hz <= 1000):
             raise DriverError(f"{name}: refresh rate {rate_hz} Hz is out of range")
         self.period_s = 1.0 / rate_hz
         self._tick = tick
+        self.realtime_priority = realtime_priority
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -87,6 +103,8 @@ class RefreshLoop:
         return self._thread.is_alive() and not self._stop.is_set()
 
     def _run(self) -> None:
+        if self.realtime_priority is not None:
+            set_realtime(self.realtime_priority)
         last = 0.0
         while not self._stop.is_set():
             # never faster than the rate, even when poked: DMX frames must not exceed it

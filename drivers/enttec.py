@@ -250,7 +250,7 @@ class EnttecPro:
         self._serial = None
         self._next_try = 0.0
         self._on_event = on_event or (lambda kind, detail: None)
-        self._loop = RefreshLoop(rate_hz, self._tick, name=f"{name}-refresh")
+        self._loop = RefreshLoop(rate_hz, self._tick, name=f"{name}-refresh", realtime_priority=10)
         self.frames_sent = 0
         self.last_frame_at = 0.0
 

@@ -206,7 +206,7 @@ class _UdpDmxSender:
         self._lock = threading.Lock()
         self._bind = bind
         self._sock: socket.socket | None = None
-        self._loop = RefreshLoop(rate_hz, self._tick, name=f"{name}-refresh")
+        self._loop = RefreshLoop(rate_hz, self._tick, name=f"{name}-refresh", realtime_priority=10)
         self.frames_sent = 0
 
     def set_channels(self, values, first: int = 1) -> None:

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from drivers import RefreshLoop
+from drivers import RefreshLoop, set_realtime
 from drivers.midi import MscMessage
 from drivers.osc_out import GoGuard, eos, qlab
 
@@ -98,6 +98,7 @@ class Player:
         self._blackout = False
         self._lock = threading.RLock()
         self._wake = threading.Event()
+        self._fired_evt = threading.Event()
         self._stop_evt = threading.Event()
         self._timers: list[tuple[float, int, str, float]] = []  # (deadline, index, how, scheduled)
         self._fired: set[int] = set()
@@ -108,7 +109,8 @@ class Player:
         self._logf = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115 - lives with the player
         self._health_seen: dict[str, str] = {}
         self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
-        self._render = RefreshLoop(render_hz, self.render_once, name="cue-render")
+        # the renderer is real-time too (lower): preempted while holding the GIL it would stall the scheduler
+        self._render = RefreshLoop(render_hz, self.render_once, name="cue-render", realtime_priority=15 if realtime else None)
         self._index_at_cues()
 
     # -- set-up ----------------------------------------------------------------------
@@ -146,6 +148,9 @@ class Player:
                 self.playhead = max(self.playhead, i + 1)
         if run_clock:
             self.clock.start()
+        import gc
+
+        gc.freeze()  # what exists now is long-lived: keep it out of collections that would pause the cue thread
         self._event("start", song_s=song_s, clock=getattr(self.clock, "name", "?"))
         self._thread.start()
         self._render.start()
@@ -313,6 +318,7 @@ class Player:
             self.playhead = i + 1
         self.log.append(rec)
         self._write({"event": "fire", **asdict(rec)})
+        self._fired_evt.set()
         self._chain(i, scheduled)
         return rec
 
@@ -422,16 +428,8 @@ class Player:
         return min(cands) if cands else None
 
     def _realtime(self) -> str:
-        """Ask for SCHED_FIFO on the scheduler thread (a busy machine must not make cues late); best effort."""
-        import os
-
-        if not self.realtime or not hasattr(os, "sched_setscheduler"):
-            return "normal"
-        try:
-            os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(20))
-            return "SCHED_FIFO 20"
-        except (OSError, AttributeError):
-            return "normal (no permission for SCHED_FIFO)"
+        """SCHED_FIFO for the scheduler thread (a busy machine must not make cues late); best effort."""
+        return set_realtime(20) if self.realtime else "normal"
 
     def _run(self) -> None:
         self._event("scheduler", policy=self._realtime())
@@ -514,9 +512,13 @@ class Player:
                 pending = self._timers or any(i not in self._fired for _, i in self._at)
             if not pending:
                 return True
-            if time.monotonic() >= deadline:
+            left = deadline - time.monotonic()
+            if left <= 0:
                 return False
-            time.sleep(0.01)
+            # block on an event the scheduler sets after each fire, rather than polling: a polling
+            # thread preempted while holding the GIL would stall the real-time scheduler thread
+            self._fired_evt.wait(min(left, 0.5))
+            self._fired_evt.clear()
 
 
 def cue_of(player: Player, number: str) -> Cue:

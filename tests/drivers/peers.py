@@ -200,8 +200,12 @@ class Olad:
 class Jackd:
     """``jackd --no-realtime -d dummy`` under a private server name."""
 
-    def __init__(self, folder: Path) -> None:
-        self.name = f"rehearse{os.getpid()}"
+    def __init__(self, folder: Path, period: int = 256, realtime: bool = False) -> None:
+        self.period = period
+        self.realtime = realtime  # SCHED_FIFO for jackd's cycle (root only): steady periods on a busy machine
+        # one fixed name: JACK keeps a small table of server names in shared memory, and a new
+        # name per run fills it up ("Too many servers already active")
+        self.name = "rehearse-test"
         self.env = dict(os.environ, JACK_NO_AUDIO_RESERVATION="1", JACK_DEFAULT_SERVER=self.name)
         self.proc: subprocess.Popen | None = None
         self.log = folder / "jackd.log"
@@ -209,7 +213,8 @@ class Jackd:
     def start(self) -> Jackd:
         self._logf = open(self.log, "wb")
         self.proc = subprocess.Popen(
-            ["jackd", "-n", self.name, "--no-realtime", "-d", "dummy", "-r", "48000", "-p", "256"],
+            ["jackd", "-n", self.name, *(["-R", "-P", "40"] if self.realtime else ["--no-realtime"]),
+             "-d", "dummy", "-r", "48000", "-p", str(self.period)],
             env=self.env,
             stdout=self._logf,
             stderr=subprocess.STDOUT,
