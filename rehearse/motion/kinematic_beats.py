@@ -1,15 +1,43 @@
 """Tempo and beat phase estimated from the motion itself, for takes recorded without a click.
 
-Tempo: the autocorrelation of the body's total limb speed (joint speeds relative
-to the root, in body heights per second, summed over joints) over lags of 0.3-1.5 s, weighted by a broad prior around 110 beats per
-minute so octave errors lean towards a danceable pulse.  A body that repeats a
-movement every P seconds correlates with itself at lag P.
+Signals.  Six per-frame signals, each large where a dancer marks a beat: the body is
+still (minus the mean limb speed relative to the root, each joint's speed scaled by its
+own mean), the root is still, the root is low, the feet are still, a foot is stopping
+(foot strikes: the decrease of each foot's speed), the root is bottoming out (its upward
+acceleration).  All are in body heights, smoothed over 20 ms and brought to 60 frames per
+second or fewer.  Each is clipped at its 1st/99th percentile, reduced to what rises above
+its own 1.5 s running mean (an onset-like envelope: a slow drift or a still lead-in add
+nothing) and scaled to unit RMS, so no signal outweighs another.
 
-Phase: dancers mark a beat by going down, so beats are placed where the root is
-lowest: the phase of the root's height at the beat frequency.
+Tempo.  A periodicity salience over 30-240 bpm, per signal the product of the
+autocorrelation at the lag (the signal repeats every P seconds) and the Fourier amplitude
+at 1/P (a pulse at 1/P, not a multiple of it: the autocorrelation alone also peaks at 2P,
+3P, the spectrum alone also at P/2), averaged over the signals, so signals that agree add
+up.  Its highest peak is the dominant period P0 (for a dance usually a movement pattern
+of two or four beats, for a walk the step).  P0 is refined on the whole take with the
+autocorrelation at P0 and its multiples up to half the take, which pins it to a fraction
+of a percent where one lag alone is blurred by the take's length.
 
-Confidence is the normalised autocorrelation at the chosen lag (0..1): near 1
-for a metronomic exercise (jumping jacks), low for free movement.
+Level.  The reported pulse is P0 times an exact power of two (1/4 ... 4), the one inside
+the tactus range ``tactus`` (80-160 bpm) unless another octave has evidence of its own
+(salience at least half of P0's), then the prior (flat on the tactus range, log-normal
+with ``octaves`` outside) decides.  Because the octave is an exact multiple of one refined
+period, two dancers of the same take get the same tempo even when their own evidence at
+the beat level differs.
+
+The CMU salsa pair (60_10 lead, 61_10 follow) is the reference case: its dominant
+periodicity is the four-count half basic (~47 bpm at the declared 120 fps, the ~1.27 s hip
+cycle), clear in both dancers.  The step level (each count, ~189 bpm) is too irregular in
+the lead (variations, a tremble at the start) to be found on its own, so both report the
+two-count pulse, ~94 bpm; the counted salsa beat is twice that (and if the files are
+really 60 fps, as LICENSES.md suspects, all figures halve).
+
+Phase.  Beats are placed where the signals peak: the phase of their sum's component at
+the pulse frequency.
+
+Confidence is the square root of the salience at P0 (0..1): about 0.6-0.7 for a metronomic
+exercise or a steady walk, 0.15-0.35 for the salsa, below 0.3 for a still figure or noise.
+``bpm``/``first_beat_s`` override either estimate (an overridden tempo has confidence 1).
 """
 
 from __future__ import annotations
@@ -17,15 +45,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
+from .contacts import find_feet
 from .kinematics import forward_kinematics, skeleton_height, up_axis
 from .skeleton import Motion
+
+_RATE = 60.0  # analysis frames per second, at most
+_SMOOTH_S = 0.02  # smoothing of positions before differentiating (mocap jitter)
+_RUNNING_MEAN_S = 1.5  # what rises above this running mean counts
+_OCTAVES = (0.25, 0.5, 1.0, 2.0, 4.0)
+_ROOT_LOW = [2, -1]  # columns of _signals: the root is low, the root bottoms out
 
 
 @dataclass(frozen=True)
 class BeatEstimate:
     """``bpm`` beats per minute of the pulse; ``first_beat_s`` the first beat's time in the take (seconds,
-    0 <= first_beat_s < period); ``confidence`` 0..1; ``beat_times`` every beat inside the take."""
+    0 <= first_beat_s < period unless overridden); ``confidence`` 0..1; ``beat_times`` every beat inside the take."""
 
     bpm: float
     first_beat_s: float
@@ -38,77 +74,121 @@ class BeatEstimate:
         return 60.0 / self.bpm
 
 
+def _signals(motion: Motion) -> tuple[np.ndarray, float]:
+    """F' x S beat-likeness signals (see the module doc) and their frame time."""
+    ft = motion.frame_time
+    pose = forward_kinematics(motion)
+    height = skeleton_height(motion) or 1.0
+    axis, sign = up_axis(motion)
+    root = motion.skeleton.roots[0]
+    p = gaussian_filter1d(pose.positions / height, _SMOOTH_S / ft, axis=0, mode="nearest")
+    v = np.gradient(p, ft, axis=0)
+    rel = np.linalg.norm(v - v[:, [root]], axis=-1)
+    rel = np.minimum(rel, np.percentile(rel, 95, axis=0))
+    rel = rel / (rel.mean(axis=0) + 1e-9)
+    cols = [-rel.mean(axis=1), -np.linalg.norm(v[:, root], axis=-1), -p[:, root, axis] * sign]
+    try:
+        feet = find_feet(motion.skeleton)
+        foot = [feet.joints[s][-1] for s in ("L", "R")]
+    except ValueError:  # no two legs (a tiny test skeleton): the body signals only
+        foot = []
+    if foot:
+        fs = np.linalg.norm(v[:, foot], axis=-1)
+        cols.append(-np.minimum(fs, np.percentile(fs, 95, axis=0)).sum(axis=1))
+        cols.append(np.maximum(0.0, -np.gradient(fs, ft, axis=0)).sum(axis=1))
+    cols.append(np.maximum(0.0, np.gradient(v[:, root, axis] * sign, ft)))
+    x = np.stack(cols, axis=1)
+    step = max(1, int(round(1.0 / (_RATE * ft))))
+    if step > 1:
+        x = gaussian_filter1d(x, step / 2, axis=0, mode="nearest")[::step]
+    dt = ft * step
+    lo, hi = np.percentile(x, [1, 99], axis=0)
+    x = np.clip(x, lo, hi)
+    w = max(3, int(round(_RUNNING_MEAN_S / dt)) | 1)
+    x = np.maximum(0.0, x - uniform_filter1d(x, w, axis=0, mode="nearest"))
+    x = x - x.mean(axis=0)
+    rms = np.sqrt((x**2).mean(axis=0))
+    return np.where(rms > 1e-12, x / np.where(rms > 1e-12, rms, 1.0), 0.0), dt
+
+
+def _at(table: np.ndarray, lag: np.ndarray) -> np.ndarray:
+    """Rows of ``table`` (L x S) at fractional indices ``lag`` (any shape), linearly interpolated."""
+    lag = np.clip(lag, 0.0, table.shape[0] - 1.000001)
+    i0 = np.floor(lag).astype(np.intp)
+    frac = (lag - i0)[..., None]
+    return table[i0] * (1.0 - frac) + table[i0 + 1] * frac
+
+
 def estimate_beats(
     motion: Motion,
     *,
-    min_bpm: float = 40.0,
-    max_bpm: float = 200.0,
-    prior_bpm: float = 110.0,
+    min_bpm: float = 30.0,
+    max_bpm: float = 240.0,
+    tactus: tuple[float, float] = (80.0, 160.0),
+    octaves: float = 0.5,
     bpm: float | None = None,
     first_beat_s: float | None = None,
-    octaves: float = 1.0,
 ) -> BeatEstimate:
     """Estimate tempo and beat phase of ``motion``; ``bpm``/``first_beat_s`` override either estimate.
 
-    Candidate tempi lie in ``min_bpm``..``max_bpm``; the prior is a log-normal around
-    ``prior_bpm`` with a standard deviation of ``octaves`` octaves.
+    The pulse lies in ``min_bpm``..``max_bpm``; octaves are chosen with a prior flat on
+    ``tactus`` and log-normal with a standard deviation of ``octaves`` octaves outside it.
+    A take too short to hold two beats at ``max_bpm`` (or fewer than 8 frames) gets
+    confidence 0 and the tactus centre unless ``bpm`` is given.
     """
-    ft = motion.frame_time
-    n = motion.frame_count
-    if n < 8:
-        raise ValueError("a take needs at least 8 frames to estimate its beat")
-    pose = forward_kinematics(motion)
-    height = skeleton_height(motion)
-    axis, sign = up_axis(motion)
-    p = pose.positions / height
-    # limbs relative to the root: travelling adds the same velocity to every joint and
-    # would drown the movement's own rhythm
-    rel = p - p[:, motion.skeleton.roots[:1]]
-    # speeds, not velocity vectors: a walk's left and right steps then look alike, so the
-    # step (the beat) repeats rather than only the two-step stride
-    speed = np.linalg.norm(np.gradient(rel, ft, axis=0), axis=-1)
-    # clip each joint's speed at its 95th percentile: one jump (CMU takes start in a
-    # T-pose a frame before the motion) must not outweigh the rhythm
-    speed = np.minimum(speed, np.percentile(speed, 95, axis=0))
-    speed -= speed.mean(axis=0)
+    n0, ft = motion.frame_count, motion.frame_time
+    duration = n0 * ft
+    if n0 < 8 or duration < 2 * 60.0 / max_bpm:
+        if bpm is None:
+            bpm, confidence = float(np.sqrt(tactus[0] * tactus[1])), 0.0
+        else:
+            confidence = 1.0
+        first = 0.0 if first_beat_s is None else first_beat_s
+        beats = np.arange(first, duration, 60.0 / bpm)
+        return BeatEstimate(float(bpm), float(first), confidence, beats[beats >= 0])
+    x, dt = _signals(motion)
+    n, _ = x.shape
+    t = np.arange(n) * dt
     confidence = 1.0
     if bpm is None:
-        # the whole body's speed, summed over joints before correlating: left and right
-        # steps then add up to one pattern per step instead of one per stride
-        flat = speed.sum(axis=1, keepdims=True)
-        # autocorrelation by FFT, unbiased (divided by the overlap length)
-        size = int(2 ** np.ceil(np.log2(2 * n)))
-        spec = np.fft.rfft(flat, size, axis=0)
-        ac = np.fft.irfft((spec * spec.conj()).real.sum(axis=1), size)[:n]
-        ac /= np.arange(n, 0, -1)
-        ac /= ac[0] if ac[0] > 0 else 1.0
-        lo = max(1, int(np.floor(60.0 / max_bpm / ft)))
-        hi = min(n // 2, int(np.ceil(60.0 / min_bpm / ft)))
-        if hi <= lo + 1:
-            raise ValueError(f"the take ({motion.duration_s:.2f} s) is too short to find a beat between "
-                             f"{min_bpm:g} and {max_bpm:g} bpm")
-        lags = np.arange(lo, hi + 1)
-        local_max = (ac[lags] > ac[lags - 1]) & (ac[lags] >= ac[np.minimum(lags + 1, n - 1)])
-        weight = np.exp(-0.5 * (np.log2((60.0 / (lags * ft)) / prior_bpm) / octaves) ** 2)
-        score = np.where(local_max, ac[lags] * weight, -np.inf)
-        k = int(np.argmax(score))
-        periodic = bool(np.isfinite(score[k]))
-        if not periodic:  # nothing repeats in range: report the best lag with no confidence
-            k = int(np.argmax(ac[lags]))
-        lag = float(lags[k])
-        if 0 < k < len(lags) - 1:  # parabolic refinement between frames
-            y0, y1, y2 = ac[lags[k] - 1], ac[lags[k]], ac[lags[k] + 1]
-            den = y0 - 2 * y1 + y2
-            if den < 0:
-                lag += 0.5 * (y0 - y2) / den
-        bpm = 60.0 / (lag * ft)
-        confidence = float(np.clip(ac[lags[k]], 0.0, 1.0)) if periodic else 0.0
+        bpms = np.exp(np.linspace(np.log(min_bpm), np.log(max_bpm), 600))
+        periods = 60.0 / bpms
+        # autocorrelation (unbiased, 1 at lag 0) and Fourier amplitude (1 for a unit-RMS sinusoid), by FFT
+        size = int(2 ** np.ceil(np.log2(8 * n)))
+        spec = np.fft.rfft(x, size, axis=0)
+        ac = np.fft.irfft(np.abs(spec) ** 2, size, axis=0)[:n] / np.arange(n, 0, -1)[:, None]
+        ac = ac / np.where(ac[:1] > 0, ac[:1], 1.0)
+        lag = periods / dt
+        auto = np.where((lag < n / 2)[:, None], _at(ac, lag), 0.0)
+        amp = _at(np.abs(spec), size * dt / periods) * np.sqrt(2.0) / n
+        salience = (np.clip(auto, 0.0, None) * np.clip(amp, 0.0, 1.0)).mean(axis=1)
+        k0 = int(np.argmax(salience))
+        # refine the dominant period with its multiples: their peaks sharpen it
+        fine = periods[k0] * np.linspace(0.95, 1.05, 201)
+        mult = np.arange(1, 9)
+        lags = fine[:, None] * mult[None, :] / dt
+        fit = np.where(lags < n / 2, _at(ac, lags).mean(axis=-1) / mult, 0.0).sum(axis=1)
+        p0 = float(fine[int(np.argmax(fit))])
+        # the octave: the tactus unless another octave has a peak of its own
+        lb = np.log2(bpms)
+        dist = np.maximum(0.0, np.maximum(np.log2(tactus[0]) - lb, lb - np.log2(tactus[1])))
+        prior = np.exp(-0.5 * (dist / octaves) ** 2)
+        best, factor = -1.0, 1.0
+        for m in _OCTAVES:  # five candidates
+            f = 60.0 / p0 * m
+            near = np.abs(np.log2(bpms / f)) < 0.04
+            if not (min_bpm <= f <= max_bpm) or not near.any():
+                continue
+            j = np.flatnonzero(near)[int(np.argmax(salience[near]))]
+            s = prior[j] * (1.0 if salience[j] >= 0.5 * salience[k0] else 0.6)
+            if s > best:
+                best, factor = s, m
+        bpm = 60.0 / p0 * factor
+        confidence = float(min(1.0, np.sqrt(2.0 * max(float(salience[k0]), 0.0))))
     period = 60.0 / bpm
-    t = np.arange(n) * ft
     if first_beat_s is None:
-        root = p[:, motion.skeleton.roots[0], axis] * sign
-        depth = -(root - root.mean())  # large when the root is low
-        z = np.sum(depth * np.exp(-2j * np.pi * t / period))
-        first_beat_s = float((-np.angle(z) / (2 * np.pi) * period) % period)
-    beats = np.arange(first_beat_s, n * ft, period)
-    return BeatEstimate(float(bpm), float(first_beat_s), confidence, beats)
+        low = x[:, _ROOT_LOW].sum(axis=1)  # the root low and bottoming out: dancers mark a beat by going down
+        z = np.sum(low * np.exp(-2j * np.pi * t / period))
+        first_beat_s = float((-np.angle(z) / (2 * np.pi) * period) % period) if abs(z) > 0 else 0.0
+    beats = np.arange(first_beat_s, duration, period)
+    return BeatEstimate(float(bpm), float(first_beat_s), confidence, beats[beats >= 0])
