@@ -35,6 +35,8 @@ from .looks import Fixture, Universe, default_patch, look_channels
 from .outputs import Outputs
 
 MAX_SNAPSHOTS = 64  # looks remembered for BACK
+JUMP_S = 0.25  # song time off its expected course by more than this: the clock was located
+JUMP_GRACE_S = 0.05  # after a locate, clock cues this close behind the new position still fire
 
 
 @dataclass
@@ -106,6 +108,8 @@ class Player:
         self._t_start = time.monotonic()
         self._at: list[tuple[float, int]] = []
         self._at_pos = 0  # first entry of _at that may still be unfired
+        self._last_song: float | None = None
+        self._last_wall = 0.0
         self._logf = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115 - lives with the player
         self._health_seen: dict[str, str] = {}
         self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
@@ -402,6 +406,10 @@ class Player:
             (due if tm[0] <= now else keep).append(tm)
         self._timers = keep
         song = self.clock.now(now) if self.clock.running else None
+        if song is not None:
+            self._follow_jumps(song, now)
+        else:
+            self._last_song = None
         at = self._at
         while self._at_pos < len(at) and at[self._at_pos][1] in self._fired:
             self._at_pos += 1
@@ -414,6 +422,33 @@ class Player:
                     w = self.clock.wall_at(s)
                     due.append((w if w is not None else now, i, "clock", 0.0))
         return sorted(due)
+
+    def _follow_jumps(self, song: float, now: float) -> None:
+        """Chase a clock that jumps: a locate forward skips the clock cues left behind (more than
+        ``JUMP_GRACE_S``), a jump back re-arms the ones ahead.  Cues are fired only when the music
+        passes them, never in a burst for a stretch of song that was not played."""
+        last = self._last_song
+        self._last_song, last_wall = song, self._last_wall
+        self._last_wall = now
+        if last is not None:
+            expected = last + (now - last_wall) * getattr(self.clock, "rate", 1.0)
+            if abs(song - expected) <= JUMP_S:
+                return
+        skipped, rearmed = [], []
+        for s, i in self._at:
+            if s < song - JUMP_GRACE_S:
+                if i not in self._fired:
+                    self._fired.add(i)
+                    skipped.append(self.cues[i].number)
+            elif last is not None and song < last and i in self._fired:
+                self._fired.discard(i)
+                rearmed.append(self.cues[i].number)
+        self._at_pos = 0
+        if last is not None or skipped:
+            self._event("locate", song_s=round(song, 4), skipped=skipped, rearmed=rearmed)
+        if skipped:
+            beyond = max(self.cues.index(n) for n in skipped) + 1
+            self.playhead = max(self.playhead, beyond)
 
     def _next_deadline(self) -> float | None:
         cands = [tm[0] for tm in self._timers]
