@@ -32,11 +32,16 @@ the lead (variations, a tremble at the start) to be found on its own, so both re
 two-count pulse, ~94 bpm; the counted salsa beat is twice that (and if the files are
 really 60 fps, as LICENSES.md suspects, all figures halve).
 
-Phase.  Beats are placed where the signals peak: the phase of their sum's component at
-the pulse frequency.
+Phase.  Beats are placed where the root is low and bottoms out (dancers mark a beat by
+going down): the phase of those two signals' component at the pulse frequency.  The root
+bottoms out just after a foot lands, so beats fall 0.05-0.1 s after the heel strikes of a
+walk or the landings of a jumping jack.
 
-Confidence is the square root of the salience at P0 (0..1): about 0.6-0.7 for a metronomic
-exercise or a steady walk, 0.15-0.35 for the salsa, below 0.3 for a still figure or noise.
+Confidence is the square root of twice the salience at P0, at most 1: a single clean
+periodic signal scores ~0.9, so the confidence reaches 1 when about half the signals
+agree on the period and falls as they disagree.  About 0.9-1 for a metronomic exercise or
+a steady walk, 0.2-0.5 for the salsa pair (the lead is barely above noise), below 0.25
+for a still figure or random-walk noise; 0 for a take too short to hold two beats.
 ``bpm``/``first_beat_s`` override either estimate (an overridden tempo has confidence 1).
 """
 

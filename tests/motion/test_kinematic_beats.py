@@ -75,6 +75,9 @@ def test_walk_tempo_is_its_step_rate():
     step = np.median(np.diff(onsets)) * m.frame_time
     assert e.bpm == pytest.approx(60 / step, rel=0.05)
     assert e.confidence > 0.8
+    # beats follow the heel strikes closely (the root bottoms out just after a foot lands)
+    lag = (e.first_beat_s - onsets * m.frame_time) % e.period_s
+    assert np.median(lag) < 0.15
 
 
 def test_a_still_figure_has_no_confident_beat():
