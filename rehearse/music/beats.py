@@ -202,10 +202,20 @@ def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None) -> float:
     # at least half the strength (the eighths under a quarter-note pulse)
     while best // 2 >= lags[0] and peak[int(round(best / 2))] >= 0.5 * peak[best]:
         best = int(round(best / 2))
-    a, b, c = ac[best - 1], ac[best], ac[min(best + 1, len(ac) - 1)]
-    denom = a - 2 * b + c
-    frac = 0.5 * (a - c) / denom if abs(denom) > 1e-12 else 0.0
-    return 60.0 * FPS / (best + float(np.clip(frac, -0.5, 0.5)))
+    # one frame is 4 % of an eighth at 280 per minute, enough for the tracker to drift: refine the period
+    # at its 2x, 4x and 8x multiples (8 tatums: a measure of 4/4), each search centred on the last estimate
+    long = _autocorr(onset, min(8 * best + 12, len(onset) - 1))
+    period = float(best)
+    for mult in (1, 2, 4, 8):
+        centre = int(round(mult * period))
+        if centre + 2 >= len(long):
+            break
+        i = centre - 1 + int(np.argmax(long[centre - 1:centre + 2]))
+        a, b, c = long[i - 1], long[i], long[i + 1]
+        denom = a - 2 * b + c
+        frac = 0.5 * (a - c) / denom if abs(denom) > 1e-12 else 0.0
+        period = (i + float(np.clip(frac, -0.5, 0.5))) / mult
+    return 60.0 * FPS / period
 
 
 def track_tatums(feat: Features, bpm: float, engine: str = "librosa") -> np.ndarray:
@@ -374,9 +384,9 @@ def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
 # songs mostly begin on a downbeat: the phase that puts one on the first sound wins unless the best
 # phase leads it by more than START_MARGIN x (best - median phase score), i.e. unless it is clearly
 # below a typical phase.  Drum grooves put the loudest accents on 2 and 4 (or the kick on 3), so the
-# best phase alone is often a beat or half a bar off.  1.3 was measured on the rendered set: 1.0 kept
+# best phase alone is often a beat or half a bar off.  1.5 was measured on the rendered set: 1.0 kept
 # the demo drummer a beat off, 2.0 cost the Debussy 9/8 (bench/audio.py); `timeline fix` corrects it.
-START_MARGIN = 1.3
+START_MARGIN = 1.5
 ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd"
 SLIP_LOG_STEADY = -40.0  # a missed/extra tatum where the tracker's period is steady: never, in practice
 SLIP_LOG_ODD = -1.0  # where its period jumps by 20 %: cheap enough for a few measures of accents
