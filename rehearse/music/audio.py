@@ -175,3 +175,27 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
         y = y[: int(seconds * got_sr)]
     sf.write(str(out), y, got_sr, subtype="PCM_16")
     return out
+
+
+def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.PathLike,
+              offset_s: float = 0.0) -> Path:
+    """Write ``out``: the video's picture (copied, not re-encoded) with the recording as AAC sound.
+
+    ``offset_s`` is where in the recording the video's first frame is (a preview
+    that starts at measure 17 starts that far into the song).  The result is
+    as long as the shorter of the two.
+    """
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise AudioError("muxing audio into a video needs ffmpeg (Debian: apt-get install ffmpeg)")
+    dst = Path(out)
+    cmd = [exe, "-nostdin", "-v", "error", "-y", "-i", str(video)]
+    if offset_s > 0:
+        cmd += ["-ss", f"{offset_s:.6f}"]
+    cmd += ["-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k",
+            "-shortest", str(dst)]
+    run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
+    if run.returncode != 0:
+        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
+        raise AudioError(f"{dst}: ffmpeg could not mux {audio} into {video} ({lines[-1] if lines else 'failed'})")
+    return dst

@@ -146,3 +146,29 @@ def load_audio_from(samples: np.ndarray, sr: int):
     from rehearse.music.audio import Audio
 
     return Audio(samples.astype(np.float32), sr, "click")
+
+
+def test_aac_decodes_and_mux_puts_the_recording_under_a_preview(tmp_path):
+    ffmpeg = require_program("ffmpeg")
+    import json
+
+    from rehearse.music.audio import mux_audio
+
+    wav = tmp_path / "click.wav"
+    y = click_samples(measures=3)
+    sf.write(str(wav), y, 44_100)
+    m4a = tmp_path / "click.m4a"
+    subprocess.run([ffmpeg, "-v", "error", "-y", "-i", str(wav), "-c:a", "aac", str(m4a)], check=True)
+    assert load_audio(m4a).duration_s == pytest.approx(len(y) / 44_100, abs=0.1)
+    video = tmp_path / "preview.mp4"
+    subprocess.run([ffmpeg, "-v", "error", "-y", "-f", "lavfi", "-i", "testsrc2=size=160x120:rate=25:duration=4",
+                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(video)], check=True)
+    out = mux_audio(video, wav, tmp_path / "with_sound.mp4", offset_s=1.0)
+    probe = subprocess.run(["ffprobe", "-v", "error", "-show_streams", "-of", "json", str(out)],
+                           capture_output=True, check=True)
+    kinds = {s["codec_type"]: s for s in json.loads(probe.stdout)["streams"]}
+    assert set(kinds) == {"video", "audio"} and kinds["audio"]["codec_name"] == "aac"
+    # the sound starts 1 s into the clicks: 6 s of clicks minus 1 s, under 4 s of picture -> 4 s
+    assert float(kinds["audio"]["duration"]) == pytest.approx(4.0, abs=0.15)
+    heard = load_audio(out)
+    assert heard.duration_s == pytest.approx(4.0, abs=0.15)

@@ -170,3 +170,23 @@ def test_tempo_file_beat_bpm_of_the_wrong_length_names_the_field():
     text = '[[section]]\nbpm = 96\nmeter = "3/4"\nmeasures = 2\nbeat_bpm = [96, 96]\n'
     with pytest.raises(TempoFileError, match=r"section 1 \(line 1\): beat_bpm: expected 6 numbers"):
         tempo_map_from_toml(text, "song.tempo.toml")
+
+
+def test_timeline_fix_from_a_measure_keeps_the_measures_before_it(tmp_path, capsys):
+    """A song that turns from 4/4 to 3/4 at measure 9: the fix from measure 9 gives both meters."""
+    tm = TempoMap.from_events(960, [(0, 60e6 / 110)], [(0, 4, 4), (8 * 3840, 3, 4)], end_tick=8 * 3840 + 10 * 2880)
+    song = tmp_path / "turn.wav"
+    song.write_bytes(wav_bytes(click_audio(click_track(tm), SR), SR))
+    nine = float(tm.measure_start_s(9))
+    # first the whole song in 4/4 with its first downbeat, then the turn
+    assert main(["timeline", "fix", str(song), "--downbeat", "0", "--meter", "4/4"]) == 0
+    assert main(["timeline", "fix", str(song), "--downbeat", f"{nine:.3f}", "--meter", "3/4",
+                 "--from-measure", "9"]) == 0
+    capsys.readouterr()
+    fixed = load_song_map(song)
+    assert [(m.text, int(fixed.ticks_to_measure_beat(m.tick)[0])) for m in fixed.meters] == [("4/4", 1), ("3/4", 9)]
+    m = np.arange(1, 18)
+    err = np.abs(np.asarray(fixed.measure_start_s(m)) - np.asarray(tm.measure_start_s(m)))
+    assert err.max() < 0.03
+    text = tempo_file_for(song).read_text()
+    assert "--from-measure 9" in text and text.count("[[section]]") == 2
