@@ -21,16 +21,22 @@ of a percent where one lag alone is blurred by the take's length.
 Level.  The reported pulse is P0 times an exact power of two (1/4 ... 4), the one inside
 the tactus range ``tactus`` (80-160 bpm) unless another octave has evidence of its own
 (salience at least half of P0's), then the prior (flat on the tactus range, log-normal
-with ``octaves`` outside) decides.  Because the octave is an exact multiple of one refined
+with ``octaves`` outside) decides.  The tactus is preferred, not forced: an octave where
+the motion is anti-periodic (the signals' mean autocorrelation at that period below
+-0.2, as halfway between the steps of a slow walk) is not a candidate, nor are the
+octaves beyond it, so a walk at 47 steps a minute keeps its beats on its steps.  Because the octave is an exact multiple of one refined
 period, two dancers of the same take get the same tempo even when their own evidence at
 the beat level differs.
 
 The CMU salsa pair (60_10 lead, 61_10 follow) is the reference case: its dominant
 periodicity is the four-count half basic (~47 bpm at the declared 120 fps, the ~1.27 s hip
 cycle), clear in both dancers.  The step level (each count, ~189 bpm) is too irregular in
-the lead (variations, a tremble at the start) to be found on its own, so both report the
-two-count pulse, ~94 bpm; the counted salsa beat is twice that (and if the files are
-really 60 fps, as LICENSES.md suspects, all figures halve).
+the lead (variations, a tremble at the start) to be found on its own, and the two-count
+level has mixed evidence (steps on 1-2-3, none on 4), so the tactus preference decides:
+both report the two-count pulse, ~94 bpm, one basic step per 4/4 measure.  The counted
+salsa beat is twice that.  (If the files are really 60 fps, as LICENSES.md suspects,
+every figure halves; read that way the lead's four-count cycle, 2.5 s, is longer than the
+1.5 s running mean and the pair no longer agree: lead ~66, follow ~95 bpm.)
 
 Phase.  Beats are placed where the root is low and bottoms out (dancers mark a beat by
 going down): the phase of those two signals' component at the pulse frequency.  The root
@@ -59,7 +65,6 @@ from .skeleton import Motion
 _RATE = 60.0  # analysis frames per second, at most
 _SMOOTH_S = 0.02  # smoothing of positions before differentiating (mocap jitter)
 _RUNNING_MEAN_S = 1.5  # what rises above this running mean counts
-_OCTAVES = (0.25, 0.5, 1.0, 2.0, 4.0)
 _ROOT_LOW = [2, -1]  # columns of _signals: the root is low, the root bottoms out
 
 
@@ -179,15 +184,20 @@ def estimate_beats(
         dist = np.maximum(0.0, np.maximum(np.log2(tactus[0]) - lb, lb - np.log2(tactus[1])))
         prior = np.exp(-0.5 * (dist / octaves) ** 2)
         best, factor = -1.0, 1.0
-        for m in _OCTAVES:  # five candidates
-            f = 60.0 / p0 * m
-            near = np.abs(np.log2(bpms / f)) < 0.04
-            if not (min_bpm <= f <= max_bpm) or not near.any():
-                continue
-            j = np.flatnonzero(near)[int(np.argmax(salience[near]))]
-            s = prior[j] * (1.0 if salience[j] >= 0.5 * salience[k0] else 0.6)
-            if s > best:
-                best, factor = s, m
+        for side in ((1.0, 2.0, 4.0), (0.5, 0.25)):  # outwards from P0, faster then slower
+            for m in side:
+                f = 60.0 / p0 * m
+                near = np.abs(np.log2(bpms / f)) < 0.04
+                if not (min_bpm <= f <= max_bpm) or not near.any():
+                    break
+                j = np.flatnonzero(near)[int(np.argmax(salience[near]))]
+                # anti-periodic there (halfway between the steps of a slow walk): no beat at this
+                # octave, nor at any beyond it
+                if m != 1.0 and auto[j].mean() < -0.2:
+                    break
+                s = prior[j] * (1.0 if salience[j] >= 0.5 * salience[k0] else 0.6)
+                if s > best:
+                    best, factor = s, m
         bpm = 60.0 / p0 * factor
         confidence = float(min(1.0, np.sqrt(2.0 * max(float(salience[k0]), 0.0))))
     period = 60.0 / bpm

@@ -80,6 +80,16 @@ def test_walk_tempo_is_its_step_rate():
     assert np.median(lag) < 0.15
 
 
+def test_a_slow_walk_keeps_its_beats_on_its_steps():
+    # the walk played at half speed: 47 steps a minute, below the tactus range; the octave
+    # above it (beats halfway between the steps) is contradicted by the motion, so not chosen
+    m = read_bvh(WALK)
+    normal = estimate_beats(m)
+    slow = estimate_beats(Motion(m.skeleton, 2 * m.frame_time, m.values))
+    assert slow.bpm == pytest.approx(normal.bpm / 2, rel=0.02)
+    assert phase_gap(slow.first_beat_s, 2 * normal.first_beat_s, slow.period_s) < 0.05 * slow.period_s
+
+
 def test_a_still_figure_has_no_confident_beat():
     m = read_bvh(WALK)
     still = Motion(m.skeleton, m.frame_time, np.tile(m.values[100], (600, 1)))
