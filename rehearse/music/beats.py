@@ -492,6 +492,21 @@ def regular_grid(tatums: np.ndarray, pos: np.ndarray, k: int) -> tuple[np.ndarra
     return np.arange(start, stop + 1) - start, times
 
 
+def smooth_times(t: np.ndarray, window: int = 7) -> np.ndarray:
+    """Tatum times with the onset frames' quantisation (11.6 ms) smoothed out.
+
+    A quadratic Savitzky-Golay fit over ``window`` tatums keeps tempo changes
+    and rubato but not the +-4 % per-beat jitter whole frames put into the
+    tempo curve.  Moves a time by a few milliseconds at most on steady music.
+    """
+    if len(t) <= window:
+        return t
+    from scipy.signal import savgol_filter
+
+    out = savgol_filter(t, window, 2, mode="interp")
+    return np.maximum.accumulate(out)  # order is sacred
+
+
 @dataclass(frozen=True)
 class BarSpan:
     """Measures of one meter: ``beats_s`` holds every beat (meter's unit) and the closing downbeat."""
@@ -687,7 +702,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
     k = METERS[name][0]
     num_idx, grid = regular_grid(tatums, pos, k)
-    grid = grid - ONSET_LATENCY_S
+    grid = smooth_times(grid) - ONSET_LATENCY_S
     span = bars_from_grid(grid, name)
     n_measures = span.measures
     # confidence: map each tracked tatum to its measure by time
