@@ -4,8 +4,18 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-# Debian packages the tests use as real counterparts (installed by `make test` when root).
+# Debian packages the tests use as real counterparts (installed by `make test` when root),
+# and the few the demo uses to render its song as audio (installed by `make demo` when root).
 APT_PACKAGES := $(shell cat .ci/apt-packages.txt 2>/dev/null | grep -v '^\#')
+DEMO_APT_PACKAGES := fluidsynth timgm6mb-soundfont ffmpeg
+
+define apt_install
+	@if [ "$$(id -u)" = 0 ] && [ -n "$(1)" ]; then \
+	  missing=""; for p in $(1); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	  if [ -n "$$missing" ]; then echo "apt-get install:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing >/dev/null; fi; \
+	fi
+endef
 
 .PHONY: demo test lint bench clean apt
 
@@ -17,14 +27,11 @@ $(STAMP): pyproject.toml
 	touch $@
 
 demo: $(STAMP)
+	$(call apt_install,$(DEMO_APT_PACKAGES))
 	$(VENV)/bin/rehearse demo --out demo-out/
 
 apt:
-	@if [ "$$(id -u)" = 0 ] && [ -n "$(APT_PACKAGES)" ]; then \
-	  missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
-	  if [ -n "$$missing" ]; then echo "apt-get install:$$missing"; \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing >/dev/null; fi; \
-	fi
+	$(call apt_install,$(APT_PACKAGES))
 
 test: $(STAMP) apt
 	$(PY) -m ruff check rehearse drivers tests bench

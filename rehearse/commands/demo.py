@@ -4,6 +4,8 @@
 
 Writes, with progress, into the output folder:
   timeline.json, timeline.png    the song's measures, tempo and markers
+  song.wav, audio-timeline.json  the song rendered as audio (fluidsynth) and its measures found
+                                 again from the recording, compared with the MIDI's
   song-sections.mid, changes.md  the musician's loop: sections marked in measures,
                                  a new conductor track and the change list
   click.mid, click.wav           a click with one measure of count-in
@@ -43,6 +45,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo-out", help="output folder (default demo-out/)")
     parser.add_argument("--song", default=str(DEMO_SONG), help="the song (default: the bundled groove)")
     parser.add_argument("--no-cues", action="store_true", help="skip running the cue list (it takes about 15 s)")
+
+
+def _audio_timeline(song: Path, tm, out: Path) -> str:
+    """Render the song to audio, find its measures from the recording, compare with the MIDI's."""
+    import shutil
+
+    import numpy as np
+
+    if shutil.which("fluidsynth") is None:
+        return "audio: skipped (needs fluidsynth and timgm6mb-soundfont; `make demo` installs them when run as root)"
+    from ..files import write_atomic
+    from ..music.audio import render_midi_to_wav
+    from ..music.beats import tempo_map_from_audio
+
+    wav = render_midi_to_wav(song, out / "song.wav")
+    heard = tempo_map_from_audio(wav)
+    write_atomic(out / "audio-timeline.json", (json.dumps(heard.to_json(), indent=1) + "\n").encode())
+    n = min(heard.measure_count, tm.measure_count)
+    both = np.arange(1, n + 1)
+    worst_ms = float(np.max(np.abs(heard.measure_start_s(both) - tm.measure_start_s(both)))) * 1e3
+    return (f"audio: song.wav heard as {heard.measure_count} measures ({tm.measure_count} in the MIDI); the first {n} "
+            f"start within {worst_ms:.0f} ms of the MIDI's -> song.wav, audio-timeline.json")
 
 
 def _step_library(root: Path) -> list:
@@ -96,11 +120,13 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(8)
+    step = Progress(9)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
     step(f"timeline: {tm.measure_count} measures, {tm.duration_s:.1f} s -> timeline.json, timeline.png")
+
+    step(_audio_timeline(Path(args.song), tm, out))
 
     edited, notes = apply_edits(tm, DEMO_EDITS)
     write_atomic(out / "song-sections.mid", conductor_bytes(edited))

@@ -15,6 +15,9 @@ from rehearse.show.document import load_show
 
 
 def test_demo_writes_timeline_click_and_show(tmp_path):
+    from tests.conftest import require_program
+
+    require_program("fluidsynth")  # the demo renders its song as audio and times it against the MIDI
     out = tmp_path / "demo-out"
     assert main(["demo", "--out", str(out)]) == 0
     timeline = json.loads((out / "timeline.json").read_text())
@@ -33,6 +36,15 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     changes = (out / "changes.md").read_text()
     assert "measure 12 beat 3" in changes and "Inserted 16 measures" in changes
     assert edited.measure_count == 33
+    # the song as audio: its measures found from the recording land within 70 ms of the MIDI's
+    from rehearse.music.timeline import TempoMap
+
+    heard = TempoMap.from_json(json.loads((out / "audio-timeline.json").read_text()))
+    original = TempoMap.from_json(timeline)
+    n = min(heard.measure_count, original.measure_count)
+    assert n >= 16
+    both = np.arange(1, n + 1)
+    assert np.max(np.abs(heard.measure_start_s(both) - original.measure_start_s(both))) < 0.070
     # a step library from both bundled salsa takes, every clip annotated
     from rehearse.library import StepLibrary
 
