@@ -77,15 +77,26 @@ def main() -> None:
             truth = tm.meters[0].text
             right = res.meter.split()[0] == truth
             tat = f70(eighths, res.tatums_s)
-            rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess, tat))
+            if have_essentia:  # the other engine through the same meter and downbeat inference
+                er = analyse_audio(audio, engine="essentia")
+                eg = er.tempo_map.grid()
+                ess_ours = (f70(pulse, eg.seconds[(eg.level <= 1) & (eg.seconds < LIMIT_S)]),
+                            f70(down, er.downbeats_s), er.meter.split()[0] == tm.meters[0].text)
+            else:
+                ess_ours = (float("nan"), float("nan"), False)
+            rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess, tat,
+                         *ess_ours))
             print(f"{name[:44]:44} {res.meter + ('' if right else ' x'):>10} {rows[-1][5]:>10.2f} {rows[-1][6]:>6.2f} "
-                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  truth {truth}")
+                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  truth {truth}  | our pipeline on essentia: "
+                  f"beat {ess_ours[0]:.2f} down {ess_ours[1]:.2f} meter {'ok' if ess_ours[2] else 'x'}")
     for group in ("set", "extra"):
         r = [x for x in rows if x[0] == group]
         print(f"mean over {group} ({len(r)} files): beat F {np.mean([x[5] for x in r]):.2f}, downbeat F "
               f"{np.mean([x[6] for x in r]):.2f}, meter right {sum(x[4] for x in r)}/{len(r)}, eighths F "
               f"{np.mean([x[9] for x in r]):.2f}; plain librosa "
-              f"{np.mean([x[7] for x in r]):.2f}, plain essentia {np.mean([x[8] for x in r]):.2f}")
+              f"{np.mean([x[7] for x in r]):.2f}, plain essentia {np.mean([x[8] for x in r]):.2f}; our pipeline on "
+              f"essentia's tracker: beat F {np.mean([x[10] for x in r]):.2f}, downbeat F {np.mean([x[11] for x in r]):.2f}, "
+              f"meter right {sum(x[12] for x in r)}/{len(r)}")
 
     sample = SHARED / "audio" / "noncommercial" / "madmom_sample.wav"
     ref = np.loadtxt(sample.with_suffix(".beats"))

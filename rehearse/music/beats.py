@@ -218,23 +218,45 @@ def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None) -> float:
     return 60.0 * FPS / period
 
 
-def track_tatums(feat: Features, bpm: float, engine: str = "librosa") -> np.ndarray:
-    """Tatum times (s) through the song at about ``bpm`` per minute, with the given engine."""
+def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Audio | None = None) -> np.ndarray:
+    """Tatum times (s) through the song at about ``bpm`` per minute, with the given engine.
+
+    ``"librosa"`` (the product's engine) follows our tatum directly.  ``"essentia"``
+    (bench comparison only: AGPL-3.0) cannot be told a tempo above 208 per minute,
+    so its multi-feature tracker runs in 40-208 and its beats are split into
+    tatums at the nearest whole ratio to ``bpm``; it needs ``audio``.
+    """
+    if engine == "essentia":
+        if audio is None:
+            raise TimelineError("the essentia engine needs the audio samples")
+        beats = engine_beats(audio, "essentia")
+        if len(beats) < 2:
+            return beats
+        ratio = max(1, int(round(bpm / (60.0 / float(np.median(np.diff(beats)))))))
+        k = np.arange(ratio * (len(beats) - 1) + 1) / ratio
+        # essentia reports onsets a little earlier than our detector; put them on its time base
+        t = np.interp(k, np.arange(len(beats)), beats) + ONSET_LATENCY_S
+        return _from_first_sound(feat, t[t >= 0])
     if engine != "librosa":
         raise TimelineError(f"unknown beat engine {engine!r}")
     import librosa
 
     _, frames = librosa.beat.beat_track(onset_envelope=feat.onset, sr=ANALYSIS_SR, hop_length=HOP,
                                         bpm=bpm, tightness=100, trim=False, units="frames")
-    t = np.asarray(frames, dtype=np.float64) / FPS
-    # the tracker keeps walking through silence; keep the tatums between the first and last real sound
+    return _from_first_sound(feat, np.asarray(frames, dtype=np.float64) / FPS)
+
+
+def _from_first_sound(feat: Features, t: np.ndarray) -> np.ndarray:
+    """Tatums between the first and last real sound, walked back to the first sound at the first period.
+
+    A tracker keeps walking through silence, and often settles a few tatums in.
+    """
     on = np.flatnonzero(feat.onset > 0.1 * np.percentile(feat.onset, 99))
     if len(on) == 0:
         return np.zeros(0)
     first, last = min(on[0] / FPS, feat.first_sound_s) - 0.05, on[-1] / FPS + 0.05
     t = t[(t >= first) & (t <= last)]
     if len(t) >= 2:
-        # the tracker often settles a few tatums in; walk back to the first sound at the first period
         period = t[1] - t[0]
         back = int(np.floor((t[0] - first) / period + 0.35))
         if back > 0:
@@ -658,7 +680,8 @@ def _zscore_rows(x: np.ndarray) -> np.ndarray:
 
 
 def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = None,
-                  downbeat_s: float | None = None, feat: Features | None = None) -> BeatAnalysis:
+                  downbeat_s: float | None = None, feat: Features | None = None,
+                  engine: str = "librosa") -> BeatAnalysis:
     """Beats, downbeats, meter, tempo curve, confidences and section suggestions of ``audio``.
 
     ``meter`` ("3/4"), ``bpm`` (quarter notes per minute) and ``downbeat_s`` (a
@@ -672,7 +695,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     warnings: list[str] = []
     feat = feat if feat is not None else features(audio)
     tbpm = tatum_bpm(feat.onset, bpm)
-    tatums = track_tatums(feat, tbpm)
+    tatums = track_tatums(feat, tbpm, engine, audio)
     if len(tatums) < 8:
         raise BeatError(f"{audio.source}: no steady pulse found (only {len(tatums)} beats); "
                         "give the tempo with `rehearse timeline fix SONG --downbeat S --meter A/B --bpm N`")
@@ -720,7 +743,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         warnings.append(f"weak pulse (periodicity {overall:.2f}): check the measures, or pin them with `timeline fix`")
     per_beat = 2 if METERS[name][2] == 4 else 1
     return BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
-                        sugg, "librosa", warnings)
+                        sugg, engine, warnings)
 
 
 @lru_cache(maxsize=8)
