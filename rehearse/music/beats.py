@@ -601,8 +601,11 @@ def pulse_clarity(feat: Features, tatums: np.ndarray) -> np.ndarray:
         return np.zeros(len(tatums))
     frames = np.round(tatums * FPS).astype(np.int64)
     on = _peak_near(feat.onset, frames)
-    # the envelope between tatums: its median level over the stretch, as the background
-    between = np.array([np.median(feat.onset[a + 3:max(b - 2, a + 4)]) for a, b in zip(frames[:-1], frames[1:])])
+    # the background: the envelope's mean between tatums, away from both (3 frames after, 2 before)
+    csum = np.concatenate([[0.0], np.cumsum(feat.onset)])
+    a = np.clip(frames[:-1] + 3, 0, len(feat.onset))
+    b = np.clip(np.maximum(frames[1:] - 2, a + 1), 0, len(feat.onset))
+    between = (csum[b] - csum[a]) / np.maximum(b - a, 1)
     between = np.concatenate([between, between[-1:]])
     ratio = on / np.maximum(between, 1e-3 * max(float(feat.onset.max()), 1e-9))
     return np.clip((ratio - 1.0) / 3.0, 0.0, 1.0)
@@ -614,16 +617,13 @@ def measure_confidence(accent: np.ndarray, pos: np.ndarray, template: np.ndarray
     k = len(template)
     shifts = np.stack([np.roll(template, -s) for s in range(k)])  # shift s: template[(pos + s) % k]
     contrib = accent[:, None] * shifts[:, pos].T  # n x k
-    conf = np.zeros(n_measures)
-    for m in range(n_measures):
-        sel = measure_of_tatum == m
-        if not np.any(sel):
-            continue
-        per_shift = contrib[sel].sum(axis=0)
-        margin = per_shift[0] - np.max(per_shift[1:]) if k > 1 else per_shift[0]
-        phase = 1.0 / (1.0 + np.exp(-2.0 * margin))
-        conf[m] = float(np.mean(clarity[sel])) * phase
-    return np.clip(conf, 0.0, 1.0)
+    per_shift = np.zeros((n_measures, k))
+    np.add.at(per_shift, measure_of_tatum, contrib)  # summed per measure and phase shift
+    count = np.bincount(measure_of_tatum, minlength=n_measures)[:n_measures]
+    clear = np.bincount(measure_of_tatum, weights=clarity, minlength=n_measures)[:n_measures] / np.maximum(count, 1)
+    margin = per_shift[:, 0] - (per_shift[:, 1:].max(axis=1) if k > 1 else 0.0)
+    phase = 1.0 / (1.0 + np.exp(-2.0 * margin))  # margin in accent units: 1 unit -> 0.88
+    return np.clip(np.where(count > 0, clear * phase, 0.0), 0.0, 1.0)
 
 
 def suggest_sections(feat: Features, downbeats: np.ndarray, min_measures: int = 4,
@@ -724,7 +724,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
         warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
     k = METERS[name][0]
-    num_idx, grid = regular_grid(tatums, pos, k)
+    _, grid = regular_grid(tatums, pos, k)
     grid = smooth_times(grid) - ONSET_LATENCY_S
     span = bars_from_grid(grid, name)
     n_measures = span.measures
