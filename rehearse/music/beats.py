@@ -3,34 +3,42 @@
 The pipeline, and who does what:
 
 1. **Onsets** (librosa): a mel spectral-flux onset envelope at 11.6 ms hops,
-   the same for the lowest mel bands (bass and kick), and a chromagram.
+   the same for the mel bands below 200 Hz (bass and kick), 8-band flux and a
+   chromagram.
 2. **Tatum** (ours): the fastest regular pulse the music is built on, normally
-   the eighth note.  Its period is the autocorrelation peak between 110 and
-   320 per minute that is best backed by its own multiples (2x for simple,
-   3x for compound time), which keeps the tracker off syncopations.
-3. **Tracking** (librosa's dynamic-programming beat tracker, the *engine*)
-   follows that tatum through the song, rubato and all.  librosa was chosen
-   over essentia after measuring both (bench/audio.py): with our tatum choice it
-   scores as well or better on the rendered set, it is ISC-licensed (essentia is
-   AGPL-3.0, which would bind the whole product) and imports in 0.1 s (essentia
-   2.8 s).  Plain essentia output stays in the bench as the comparison.
-4. **Meter and downbeats** (ours; neither library gives them): every tatum
-   gets an accent (onset strength + bass onset + harmonic change, each as a
-   z-score).  For each candidate meter (2/4 3/4 4/4 6/8 9/8 12/8 5/8 7/8) a
-   Viterbi pass finds the position-in-measure of every tatum that best matches
-   that meter's accent template, allowing the tracker an occasional missed or
-   extra tatum.  The meter with the best score per tatum (plus a small prior
-   for the common ones) wins; its path gives the downbeats.
-5. **Measures**: downbeats and beats become a :class:`TempoMap` with one tempo
-   per beat (the tempo curve), so a beat of the map lands on a tracked beat.
-   Each measure gets a confidence in [0, 1] (how clearly the pulse is there
-   times how clearly its downbeat beats the other phases), and a novelty curve
-   over measure-wise chroma/timbre suggests where sections change; those come
-   as markers of kind ``"suggestion"``.
+   the eighth note.  Its period is the onset autocorrelation peak between 110
+   and 320 per minute best backed by its metrical multiples (2x and 4x, or 3x
+   and 6x), which keeps it off a syncopated figure; halved while the half is
+   still strong; refined at its 8x multiple (a frame is 4 % of an eighth).
+   A pulse slower than 135 per minute is the beat itself: eighths go between.
+3. **Tracking** (the *engine*: librosa's dynamic-programming beat tracker)
+   follows that tatum, walked back to the first sound.  librosa was chosen over
+   essentia after measuring both through this same pipeline (bench/audio.py):
+   meter right 4/5 against 2/5, downbeat F 0.58 against 0.49 on the target set;
+   librosa is also ISC-licensed (essentia is AGPL-3.0, which would bind the
+   product) and imports in 0.1 s (essentia 2.8 s).  Essentia stays in the bench.
+4. **Meter and downbeats** (ours; neither library gives them): the measure
+   length in tatums is how the music repeats (tatum-vector similarity k apart,
+   above its neighbours).  Every tatum gets an accent (0.5 z(onset) + z(bass
+   onset)); among meters of that length (3/4 or 6/8; 5/8 as 2+3 or 3+2) the
+   accent template that fits best wins, and fixes the downbeat phase, which is
+   one for the whole song in x/4 (a tracker slip in x/8 is allowed where its
+   period jumps).  A downbeat on the first sound is preferred unless the
+   accents clearly disagree (START_MARGIN).
+5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
+   earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
+   per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
+   clarity x how clearly its downbeat beats the other phases), and a novelty
+   curve over measure-wise chroma/timbre suggests where sections change; those
+   come as markers of kind ``"suggestion"``.
 
-Cost: a 4-minute song takes a few seconds warm on one core.  librosa's tracker
-is numba-compiled; numba caches the machine code on disk, so only the very
-first run on a machine pays the compilation (~15 s); later processes load it.
+Bad input: under 2.5 s is refused; no periodicity in the onsets ("no steady
+pulse": noise, a drone) is refused; under 8 s the meter is flagged as a guess
+and the confidences scaled down.
+
+Cost: a 232 s song analyses in 1.5 s warm on one core (5.3 s for a fresh
+process).  librosa's tracker is numba-compiled; numba caches the machine code
+on disk, so only the very first run on a machine pays the compilation (~15 s).
 """
 
 from __future__ import annotations
