@@ -53,8 +53,9 @@ from .songopts import add_tempo_arguments, tempo_map_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", nargs="*", metavar="[edit] SONG",
-                        help="the song (MIDI, tempo file, or recording with a tempo file); 'edit SONG' to change it")
+    parser.add_argument("target", nargs="*", metavar="[edit|fix] SONG",
+                        help="the song (MIDI, tempo file, or a recording: analysed unless a tempo file is beside it); "
+                             "'edit SONG' to change it, 'fix SONG.wav' to correct a recording's analysis")
     parser.add_argument("--json", action="store_true", help="print the timeline as one JSON object")
     parser.add_argument("--plot", metavar="OUT.png", help="draw measures, tempo and markers to a PNG (or PDF)")
     parser.add_argument("--all", action="store_true", help="list every tempo change in the table (default: first 20)")

@@ -76,6 +76,7 @@ def test_noise_has_no_steady_pulse_and_two_seconds_are_too_short():
         analyse_audio(Audio(click, SR, "short.wav"))
 
 
+@pytest.mark.shared_data
 def test_a_short_recording_reports_its_meter_as_a_guess(shared_data):
     res = analyse_file(shared_data / "audio" / "noncommercial" / "madmom_sample.wav")
     ref = np.loadtxt(shared_data / "audio" / "noncommercial" / "madmom_sample.beats")
