@@ -60,6 +60,8 @@ MIN_BEAT_SECONDS = 2.5  # below this there are too few beats to call anything a 
 MIN_METER_SECONDS = 8.0  # below this the meter is a guess; it is reported with low confidence
 TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quarter notes
 TICKS_PER_BEAT = 960
+FOLLOW_TEMPO = True
+STEADY_SPREAD = 0.03  # local tatum rates within this inter-quartile spread are one steady tempo
 # spectral flux peaks while a note's energy rises, after its start: tracked tatums were 12 ms late on
 # clicks and 18-46 ms late on the rendered set (bench/audio.py), so the reported times are moved 20 ms
 # earlier (features are still read at the detector's own times, where its peaks are)
@@ -226,6 +228,40 @@ def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None) -> float:
     return 60.0 * FPS / period
 
 
+def local_tatum_bpm(onset: np.ndarray, bpm: float, window_s: float = 6.0, step_s: float = 1.0) -> np.ndarray:
+    """The tatum rate per onset frame, from the autocorrelation of 6 s windows within 1/1.25..1.25 of ``bpm``.
+
+    Each window's period is the best lag (with its double) near the global one,
+    parabola-refined; the values are median-smoothed over 5 windows and
+    interpolated to every frame.
+    """
+    n = len(onset)
+    win, step = int(window_s * FPS), int(step_s * FPS)
+    period = FPS * 60.0 / bpm
+    if n < win + 2:
+        return np.full(n, bpm)
+    starts = np.arange(0, n - win + 1, step)
+    segs = np.lib.stride_tricks.sliding_window_view(onset, win)[starts]
+    segs = segs - segs.mean(axis=1, keepdims=True)
+    size = 1 << int(np.ceil(np.log2(2 * win)))
+    f = np.fft.rfft(segs, size, axis=1)
+    ac = np.fft.irfft(f * np.conj(f), size, axis=1)[:, : int(2.6 * period) + 3]
+    ac = ac / np.maximum(ac[:, :1], 1e-12)
+    lags = np.arange(max(int(period / 1.25), 2), int(period * 1.25) + 1)
+    lags = lags[2 * lags + 1 < ac.shape[1]]
+    score = ac[:, lags] + 0.5 * ac[:, 2 * lags]
+    best = lags[np.argmax(score, axis=1)]
+    rows = np.arange(len(best))
+    a, b, c = ac[rows, best - 1], ac[rows, best], ac[rows, best + 1]
+    denom = a - 2 * b + c
+    frac = np.where(np.abs(denom) > 1e-12, 0.5 * (a - c) / np.where(np.abs(denom) > 1e-12, denom, 1.0), 0.0)
+    local = 60.0 * FPS / (best + np.clip(frac, -0.5, 0.5))
+    pad = np.pad(local, 2, mode="edge")
+    local = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5), axis=1)
+    centres = starts + win / 2
+    return np.interp(np.arange(n), centres, local)
+
+
 def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Audio | None = None) -> np.ndarray:
     """Tatum times (s) through the song at about ``bpm`` per minute, with the given engine.
 
@@ -249,8 +285,14 @@ def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Aud
         raise TimelineError(f"unknown beat engine {engine!r}")
     import librosa
 
+    tempo: float | np.ndarray = bpm
+    if FOLLOW_TEMPO:
+        local = local_tatum_bpm(feat.onset, bpm)
+        q25, q50, q75 = np.percentile(local, [25, 50, 75])
+        if (q75 - q25) / q50 > STEADY_SPREAD:  # the tempo moves: let the tracker follow it
+            tempo = local
     _, frames = librosa.beat.beat_track(onset_envelope=feat.onset, sr=ANALYSIS_SR, hop_length=HOP,
-                                        bpm=bpm, tightness=100, trim=False, units="frames")
+                                        bpm=tempo, tightness=100, trim=False, units="frames")
     return _from_first_sound(feat, np.asarray(frames, dtype=np.float64) / FPS)
 
 
