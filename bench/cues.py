@@ -8,7 +8,8 @@
 3. Cues chasing an incoming MIDI clock (120 bpm) whose ticks jitter by ±2 ms (uniform):
    cue fire time minus the ideal (jitter-free) beat time, p50 / p99 / max.  Target p99 < 5 ms.
    (a) in process (the clock's bytes fed to the clock source as they "arrive");
-   (b) through JACK: mido's JACK output -> jackd (dummy, 64-frame periods) -> our JACK input.
+   (b) through JACK: a sender process (rtmidi JACK output) -> jackd -R (dummy, 256-frame periods,
+       BENCH_JACK_PERIOD to change) -> our JACK input (rtmidi queue read by our thread, transport timestamps).
 
 Run: .venv/bin/python bench/cues.py   (socat, olad, jackd optional: missing ones are reported)
 """
@@ -133,6 +134,8 @@ def jitter_clock(feed, t0: float, period: float, n: int, jitter_s: float, seed: 
         feed(b"\xf8")
 
 
+JACK_PERIOD = int(os.environ.get("BENCH_JACK_PERIOD", "256"))  # frames at 48 kHz
+
 SENDER = """
 import sys, time, mido
 sys.path.insert(0, ".")
@@ -159,7 +162,7 @@ def bench_midi_clock(jack: bool, beats: int = 120, jitter_s: float = 0.002) -> d
             if not (shutil.which("jackd") and shutil.which("jack_connect")):
                 return None
             tmp = Path(os.environ.get("TMPDIR", "/tmp"))
-            jackd = Jackd(tmp, period=64, realtime=os.geteuid() == 0)
+            jackd = Jackd(tmp, period=JACK_PERIOD, realtime=os.geteuid() == 0)
             jackd.start()
             os.environ["JACK_DEFAULT_SERVER"] = jackd.name
             source = MidiClockSource(tm, ClockDecoder(), port="rehearse clock", api="jack")
@@ -225,7 +228,7 @@ def main() -> int:
     print("   peer: olad -> USB Pro on a pty: " + ("not run (needs olad, socat, root)" if o is None else f"{o['hz']:.1f} Hz"))
     for jack in (False, True):
         m = bench_midi_clock(jack)
-        name = "through JACK (dummy, 64-frame periods)" if jack else "in process"
+        name = f"through JACK (dummy, {JACK_PERIOD}-frame periods)" if jack else "in process"
         if m is None:
             print(f"3. MIDI clock chase {name}: jackd missing")
             continue

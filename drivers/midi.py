@@ -438,6 +438,71 @@ def open_input(name: str, callback, api: str | None = None, virtual: bool = Fals
         raise MidiError(f"MIDI input {name!r}: {exc}") from exc
 
 
+class TimedInput:
+    """A MIDI input read by our own thread, timestamped from the MIDI transport's clock.
+
+    rtmidi would run a Python callback inside JACK's process thread, where
+    waiting for the GIL makes JACK miss its cycle; instead rtmidi queues the
+    messages with their delta times (taken from JACK's frame clock / ALSA's
+    queue), and this thread rebuilds arrival times from those deltas,
+    anchored to ``time.monotonic`` and never later than the moment it read
+    them.  ``callback(raw_bytes, t)`` gets every message, clock bytes included.
+    """
+
+    def __init__(self, name: str, callback, api: str | None = None, virtual: bool = True, poll_s: float = 0.0005) -> None:
+        try:
+            import rtmidi
+        except ImportError as exc:  # pragma: no cover - python-rtmidi is a dependency
+            raise MidiError(f"MIDI input {name!r}: python-rtmidi is not installed") from exc
+        apis = {"jack": rtmidi.API_UNIX_JACK, "alsa": rtmidi.API_LINUX_ALSA, None: rtmidi.API_UNSPECIFIED}
+        try:
+            self._rt = rtmidi.MidiIn(apis[api.lower() if api else None], name="rehearse")
+            if virtual:
+                self._rt.open_virtual_port(name)
+            else:
+                names = self._rt.get_ports()
+                match = [i for i, n in enumerate(names) if n == name or name in n]
+                if not match:
+                    raise MidiError(f"MIDI input {name!r} not found (have: {', '.join(names) or 'none'})")
+                self._rt.open_port(match[0])
+        except (KeyError, rtmidi.RtMidiError) as exc:  # type: ignore[attr-defined]
+            raise MidiError(f"MIDI input {name!r}: {exc}") from exc
+        self._rt.ignore_types(sysex=False, timing=False, active_sense=True)
+        self.callback = callback
+        self.poll_s = poll_s
+        self._stop = threading.Event()
+        self._t: float | None = None
+        self._thread = threading.Thread(target=self._run, name=f"midi-in {name}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from . import set_realtime
+
+        set_realtime(25)  # above the cue scheduler: a clock tick read late is a cue fired late
+        while not self._stop.is_set():
+            got = self._rt.get_message()
+            if got is None:
+                self._t = self._t if self._t is not None else None
+                time.sleep(self.poll_s)
+                continue
+            data, delta = got
+            now = time.monotonic()
+            t = now if self._t is None else self._t + delta
+            if t > now or now - t > 0.05:
+                t = now  # the transport's clock ran ahead of ours, or we fell far behind: re-anchor
+            self._t = t
+            try:
+                self.callback(bytes(data), t)
+            except Exception:  # noqa: BLE001 - a bad consumer must not kill the reader
+                pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._rt.close_port()
+        del self._rt
+
+
 class MscOut:
     """Send MSC commands to a MIDI output port; a failing port is reported and reopened on the next send."""
 

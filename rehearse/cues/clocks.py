@@ -112,10 +112,10 @@ class MidiClockSource:
 
     def start(self, t: float | None = None) -> None:
         if self.port_name and self._port is None:
-            from drivers.midi import MidiError, open_input
+            from drivers.midi import MidiError, TimedInput
 
             try:
-                self._port = open_input(self.port_name, self.feed, api=self.api, virtual=True)
+                self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
                 self.health.set("ok", f"listening on {self.port_name}")
             except MidiError as exc:
                 self.health.set("down", str(exc))
@@ -185,10 +185,10 @@ class MtcSource:
 
     def start(self, t: float | None = None) -> None:
         if self.port_name and self._port is None:
-            from drivers.midi import MidiError, open_input
+            from drivers.midi import MidiError, TimedInput
 
             try:
-                self._port = open_input(self.port_name, self.feed, api=self.api, virtual=True)
+                self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
                 self.health.set("ok", f"listening on {self.port_name}")
             except MidiError as exc:
                 self.health.set("down", str(exc))
