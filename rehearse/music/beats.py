@@ -12,9 +12,10 @@ The pipeline, and who does what:
    still strong; refined at its 8x multiple (a frame is 4 % of an eighth).
    A pulse slower than 135 per minute is the beat itself: eighths go between.
 3. **Tracking** (the *engine*: librosa's dynamic-programming beat tracker)
-   follows that tatum, walked back to the first sound.  librosa was chosen over
+   follows that tatum (its local rate from 6 s windows where the tempo moves,
+   one period where it is steady), walked back to the first sound.  librosa was chosen over
    essentia after measuring both through this same pipeline (bench/audio.py):
-   meter right 4/5 against 2/5, downbeat F 0.58 against 0.49 on the target set;
+   meter right 4/5 against 2/5, downbeat F 0.66 against 0.49 on the target set;
    librosa is also ISC-licensed (essentia is AGPL-3.0, which would bind the
    product) and imports in 0.1 s (essentia 2.8 s).  Essentia stays in the bench.
 4. **Meter and downbeats** (ours; neither library gives them): the measure
