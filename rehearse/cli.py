@@ -18,6 +18,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "align": ("rehearse.commands.align", "align a recording with its MIDI file: the MIDI's measures on the recording"),
     "click": ("rehearse.commands.click", "write a click track (MIDI or WAV) for a song or a tempo"),
     "show": ("rehearse.commands.show", "create ('show new') and validate ('show check') show documents"),
+    "bvh": ("rehearse.commands.bvh", "BVH motion capture: 'bvh info', 'bvh fk' joint positions, 'bvh convert'"),
+    "library": ("rehearse.commands.library", "the step library: init, import takes cut into measures, list, annotate"),
     "cues": ("rehearse.commands.cues", "run a cue list: stage manager's screen or --headless; DMX, MSC, OSC, floor targets"),
     "plan": ("rehearse.commands.plan", "group motion: every dancer at every measure, with feasibility warnings"),
     "storyboard": ("rehearse.commands.storyboard", "storyboard pages and spike sheets (PDF or PNG) of the plan"),
