@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--from-measure", type=int, default=1, metavar="M", help="start the internal clock at measure M")
     run.add_argument("--start", choices=("go", "now"), default="go", help="internal clock starts on the first GO or now")
     run.add_argument("--mtc-offset", type=float, default=0.0, metavar="S", help="time code of the song's start (s)")
+    run.add_argument("--rig", metavar="RIG.toml", help="fixtures and moving heads (see config/devices/demo-rig.toml)")
     run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
     run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
     run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines")
@@ -93,7 +94,13 @@ def _run(args: argparse.Namespace, show) -> int:
     tm = show.music.tempo_map
     clock = parse_clock(args.clock, tm, args.mtc_offset)
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
-    player = Player(cues, tm, clock, outputs, log_path=args.log, min_go_interval_s=args.min_go_interval, **show_context(show))
+    patch, heads = None, None
+    if args.rig:
+        from ..cues.looks import load_rig
+
+        patch, heads = load_rig(args.rig)
+    player = Player(cues, tm, clock, outputs, log_path=args.log, min_go_interval_s=args.min_go_interval,
+                    patch=patch, heads=heads, **show_context(show))  # fmt: skip
     control = None
     if args.control:
         from drivers.osc_out import ControlPolicy, ControlServer

@@ -22,6 +22,7 @@ from .outputs import Outputs, parse_outputs
 from .player import Player
 
 DEMO_OUTPUTS = ("dmx=sim", "msc=sim", "qlab=sim", "eos=sim", "spikes=sim")
+DEMO_RIG = Path(__file__).resolve().parents[2] / "config" / "devices" / "demo-rig.toml"
 
 
 def show_context(show) -> dict[str, Any]:
@@ -132,15 +133,27 @@ def write_dmx_trace(outputs: Outputs, path: Path, t0: float) -> int:
     return n
 
 
-def run_demo_cues(show, out_dir: str | Path, *, rate: float = 4.0, go_after_s: float = 1.0, timeout_s: float = 120.0) -> RunResult:
+def run_demo_cues(
+    show,
+    out_dir: str | Path,
+    *,
+    rate: float = 4.0,
+    go_after_s: float = 1.0,
+    timeout_s: float = 120.0,
+    rig: str | Path | None = DEMO_RIG,
+) -> RunResult:
     """Run the show's cue list (or :func:`default_demo_cues` when it has none) headless on simulated devices.
 
     ``rate`` speeds the music clock and every fade and wait (4.0 = four times
     as fast).  Writes into ``out_dir``: ``cues.json`` (the cue list played),
     ``cue-log.jsonl`` (every event and fired cue with scheduled and actual
     time), ``dmx-trace.jsonl`` (every change of the simulated DMX universe),
-    ``floor-marks.json`` (the spike marks lit at the end) and ``osc-msc.jsonl``.
+    ``floor-marks.json`` (the spike marks lit at the end) and ``osc-msc.jsonl``.  ``rig``: fixtures
+    and moving heads (default ``config/devices/demo-rig.toml`` when present).
     """
+    from .looks import load_rig
+
+    patch, heads = load_rig(rig) if rig is not None and Path(rig).exists() else (None, None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cue_objs = show.cues or default_demo_cues(show)
@@ -151,7 +164,8 @@ def run_demo_cues(show, out_dir: str | Path, *, rate: float = 4.0, go_after_s: f
     log = out / "cue-log.jsonl"
     log.unlink(missing_ok=True)
     clock = InternalClock()
-    player = Player(cues, show.music.tempo_map, clock, outputs, log_path=log, min_go_interval_s=0.0, **ctx)
+    player = Player(cues, show.music.tempo_map, clock, outputs, log_path=log, min_go_interval_s=0.0,
+                    patch=patch, heads=heads, **ctx)  # fmt: skip
     player.start(run_clock=False)  # the first GO starts the music
     player.set_rate(rate)
     try:

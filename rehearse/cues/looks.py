@@ -70,6 +70,30 @@ def patch_from_config(table: dict) -> dict[str, Fixture]:
     return out
 
 
+def load_rig(path) -> tuple[dict[str, Fixture], list]:
+    """A rig file (TOML, see ``config/devices/demo-rig.toml``): the fixture patch and the moving heads."""
+    import tomllib
+
+    from drivers.floor import FloorError, MovingHead
+
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CueError(f"rig {path}: {exc}") from None
+    patch = patch_from_config(data.get("fixtures", {})) if "fixtures" in data else default_patch()
+    heads = []
+    for i, h in enumerate(data.get("heads", [])):
+        try:
+            pos = tuple(float(v) for v in h.get("position", (0.0, 4.0, 6.0)))
+            keys = ("yaw_deg", "hanging", "pan_range_deg", "tilt_range_deg", "bits")
+            heads.append(MovingHead(str(h.get("name", f"head{i + 1}")), int(h["address"]), pos,  # type: ignore[arg-type]
+                                    **{k: h[k] for k in keys if k in h}))  # fmt: skip
+        except (KeyError, TypeError, ValueError, FloorError) as exc:
+            raise CueError(f"rig {path}: heads[{i}]: {exc}") from None
+    return patch, heads
+
+
 def look_channels(look: LookAction, patch: dict[str, Fixture]) -> dict[int, int]:
     """Channel -> value of a look: its fixture levels through the patch, then its raw channels on top."""
     out: dict[int, int] = {}

@@ -46,8 +46,10 @@ def test_demo_function_writes_log_and_trace(tmp_path):
     assert r.completed and r.fired == ["1", "2", "3", "4", "5", "5.5", "6", "6.5", "7"]
     assert not r.problems and r.late_ms_max < 20  # timing proper is bench/cues.py's job
     trace = [json.loads(x) for x in (tmp_path / "out" / "dmx-trace.jsonl").read_text().splitlines()]
-    assert trace and trace[-1]["channels"] == {}  # faded to black at the end
+    assert trace and not [c for c in trace[-1]["channels"] if int(c) <= 17]  # the washes faded to black at the end
     assert json.loads((tmp_path / "out" / "floor-marks.json").read_text())  # the chorus marks are lit
+    heads = [e for e in trace if "101" in e["channels"] and "105" in e["channels"]]
+    assert heads  # the demo rig's moving heads were aimed at the chorus marks
     fired = [e for e in read_log(tmp_path / "out" / "cue-log.jsonl") if e["event"] == "fire"]
     assert [e["number"] for e in fired] == r.fired
 
