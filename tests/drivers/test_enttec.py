@@ -226,3 +226,20 @@ def run_ola_widget_check(tmp_path):
         # OLA's reference frame, rebuilt from what arrived, is exactly our encoder's frame
         assert bytes([0x7E, 6, 0x01, 0x02, sc]) + slots + b"\xe7" == enttec.encode_dmx(look)
         assert (10, b"") in widget.other  # OLA asked for our serial number (label 10)
+
+
+@pytest.mark.peer
+def test_widget_queries_through_a_pty(tmp_path):
+    """Label 10 (serial) and label 3 (parameters) answered by the widget twin, then label 4 set."""
+    require_program("socat")
+    with PtyPair(tmp_path) as pty, SimEnttecWidget(pty.b, serial_number="87654321") as widget:
+        dmx = enttec.EnttecPro(pty.a)
+        try:
+            assert enttec.decode_serial(dmx.query(enttec.encode_get_serial(), enttec.LABEL_GET_SERIAL)) == "87654321"
+            params = enttec.decode_params(dmx.query(enttec.encode_get_params(), enttec.LABEL_GET_PARAMS))
+            assert params.firmware == (1, 44) and params.rate_hz == 40
+            dmx._serial.write(enttec.encode_set_params(rate_hz=0))  # type: ignore[union-attr]
+            wait_for(lambda: any(label == 4 for label, _ in widget.other), 2, "the widget to get label 4")
+        finally:
+            dmx.close()
+    assert (4, bytes([0, 0, 9, 1, 0])) in widget.other
