@@ -16,6 +16,7 @@ from .timeline import Marker, TempoMap, TimelineError
 
 MAX_MIDI_BYTES = 16 * 1024 * 1024  # the largest real songs are a few MB; mido needs ~1 s per MB
 GROUPING_PREFIX = "rehearse:grouping "
+SUGGESTION_PREFIX = "suggestion: "  # a section change found in a recording travels as a marker with this prefix
 
 
 class MidiFileError(TimelineError):
@@ -133,7 +134,11 @@ def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] |
             elif msg.type == "time_signature":
                 meters.append((tick, msg.numerator, msg.denominator, ()))
             elif msg.type == "marker":
-                markers.append(Marker("marker", decode_text(msg.text), tick))
+                text = decode_text(msg.text)
+                if text.startswith(SUGGESTION_PREFIX):
+                    markers.append(Marker("suggestion", text[len(SUGGESTION_PREFIX):], tick))
+                else:
+                    markers.append(Marker("marker", text, tick))
             elif msg.type == "cue_marker":
                 markers.append(Marker("cue", decode_text(msg.text), tick))
             elif msg.type == "track_name" and not track_name:
@@ -211,8 +216,9 @@ def conductor_bytes(tm: TempoMap, track_name: str = "Conductor (rehearse)") -> b
             events.append((m.tick, 2, mido.MetaMessage("text", text=text)))
     for k in tm.markers:
         # Encode as UTF-8 bytes carried through mido's Latin-1 text path.
-        text = k.text.encode("utf-8").decode("latin-1")
-        kind = "marker" if k.kind == "marker" else "cue_marker"
+        label = SUGGESTION_PREFIX + k.text if k.kind == "suggestion" else k.text
+        text = label.encode("utf-8").decode("latin-1")
+        kind = "cue_marker" if k.kind == "cue" else "marker"
         events.append((k.tick, 3, mido.MetaMessage(kind, text=text)))
     events.sort(key=lambda e: (e[0], e[1]))
     track = mido.MidiTrack()

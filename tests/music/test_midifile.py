@@ -208,10 +208,12 @@ def test_conductor_track_reads_back_to_the_same_timeline(path):
 
 
 def test_conductor_track_keeps_grouping_and_unicode_markers():
-    tm = TempoMap.from_events(480, [(0, 600_000)], [(0, 7, 8, (3, 2, 2))], [Marker("marker", "Refrain ♪ é", 0)],
-                              end_tick=480 * 14)
+    tm = TempoMap.from_events(480, [(0, 600_000)], [(0, 7, 8, (3, 2, 2))],
+                              [Marker("marker", "Refrain ♪ é", 0), Marker("suggestion", "section B?", 960),
+                               Marker("cue", "lights", 1920)], end_tick=480 * 14)
     back = song_from_bytes(conductor_bytes(tm), "c.mid").tempo_map
     assert back == tm and back.meters[0].grouping == (3, 2, 2) and back.markers[0].text == "Refrain ♪ é"
+    assert [k.kind for k in back.markers] == ["marker", "suggestion", "cue"]
 
 
 def _seeds() -> list[bytes]:

@@ -141,7 +141,13 @@ def test_fuzz_mutated_show_json_gives_only_the_documented_error(show, data):
 
 
 def test_a_tempo_map_snapshot_survives_json(tmp_path):
-    tm = TempoMap.constant(96, (7, 8), 12, offset_s=0.48, grouping=(3, 2, 2))
+    from rehearse.music.timeline import Marker
+
+    base = TempoMap.constant(96, (7, 8), 12, offset_s=0.48, grouping=(3, 2, 2))
+    # a recording's map carries suggested sections; a show on it must save
+    tm = TempoMap.from_events(base.ticks_per_beat, [(t.tick, t.us_per_quarter) for t in base.tempos],
+                              [(m.tick, m.numerator, m.denominator, m.grouping) for m in base.meters],
+                              [Marker("suggestion", "section B?", 3360)], base.end_tick, base.offset_s)
     s = new_show(tm, 3)
     back = load_show(save_show(s, tmp_path / "s.json"))
     assert back.music.tempo_map == tm and back.music.tempo_map.meters[0].grouping == (3, 2, 2)
