@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--headless", action="store_true", help="no screen: run to the end of the list, logging")
     run.add_argument("--log", metavar="FILE", help="append every event and fired cue as JSON lines")
     run.add_argument("--go-after", type=float, default=None, metavar="S",
-                     help="headless: GO each GO cue S seconds after it comes on standby (default: wait for control in)")  # fmt: skip
+                     help="headless: GO each GO cue S seconds after it comes on standby "
+                          "(default: wait for --control; 1 s when there is no --control)")  # fmt: skip
     run.add_argument("--control", metavar="HOST:PORT", help="listen for OSC control (/rehearse/go ...)")
     run.add_argument("--allow", action="append", default=[], metavar="HOST", help="control allow-list (default 127.0.0.1)")
     run.add_argument("--passcode", default="", help="control passcode (last argument of every message)")
@@ -132,8 +133,10 @@ def _run(args: argparse.Namespace, show) -> int:
             done_evt = threading.Event()
             result: list[bool] = []
 
+            go_after = args.go_after if (args.go_after is not None or args.control) else 1.0
+
             def worker() -> None:
-                result.append(run_headless(player, go_after_s=args.go_after, timeout_s=args.timeout))
+                result.append(run_headless(player, go_after_s=go_after, timeout_s=args.timeout))
                 done_evt.set()
 
             threading.Thread(target=worker, daemon=True).start()

@@ -226,3 +226,54 @@ def test_terminal_screen_keys(tmp_path):
     events = read_log(log)
     assert [e["number"] for e in events if e["event"] == "fire"] == ["1"]
     assert any(e["event"] == "blackout" and e["on"] for e in events)
+
+
+@pytest.mark.peer
+def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, monkeypatch):
+    """`--clock midi:jack/NAME` and `--out msc=msc:jack/NAME`: a clock from another JACK client drives
+    the cues, whose MSC reaches jack_midi_dump byte for byte."""
+    require_program("jackd")
+    require_program("jack_midi_dump")
+    require_program("jack_connect")
+    pytest.importorskip("rtmidi")
+    import mido
+
+    from drivers.midi import backend
+    from tests.drivers.peers import Jackd
+
+    cues = [{"number": str(k), "trigger": {"type": "at", "measure": 2, "beat": k},
+             "actions": [{"type": "msc", "command": "GO", "cue": f"{k}.5", "list": "1"}]} for k in (1, 2, 3)]  # fmt: skip
+    _, path = demo_show(tmp_path, cues=cues)
+    log = tmp_path / "log.jsonl"
+    with Jackd(tmp_path) as jack:
+        monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)
+        dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        run = subprocess.Popen(
+            [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--headless", "--clock", "midi:jack/rh clock",
+             "--out", "msc=msc:jack/rh msc", "--log", str(log), "--timeout", "20"],
+            cwd=REPO, env=dict(os.environ, JACK_DEFAULT_SERVER=jack.name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        out = backend("jack").open_output("test clock", virtual=True)
+        try:
+            ports = wait_for(lambda: (p := jack.lsp()) and all(any(x.endswith(n) for x in p) for n in ("rh clock", "rh msc", "test clock"))
+                             and any(x.startswith("midi-monitor:") for x in p) and p, 10, "the JACK ports")  # fmt: skip
+            name = {n: [x for x in ports if x.endswith(n)][0] for n in ("rh clock", "rh msc", "test clock")}
+            subprocess.run(["jack_connect", name["test clock"], name["rh clock"]], env=jack.env, check=True, timeout=5)
+            subprocess.run(["jack_connect", name["rh msc"], "midi-monitor:input"], env=jack.env, check=True, timeout=5)
+            time.sleep(0.2)
+            t0 = time.monotonic() + 0.05
+            out.send(mido.Message.from_bytes([0xFA]))
+            for i in range(1, 24 * 8 + 1):  # two measures at 240 bpm
+                time.sleep(max(0.0, t0 + i * 0.25 / 24 - time.monotonic()))
+                out.send(mido.Message.from_bytes([0xF8]))
+            run.wait(15)
+        finally:
+            out.close()
+            if run.poll() is None:
+                stop(run)
+            stop(dump)
+        text = dump.stdout.read()
+    assert run.returncode == 0, run.stderr.read()
+    assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2", "3"]
+    lines = [ln.split(":", 1)[1].strip().upper() for ln in text.splitlines() if "f0" in ln.lower()]
+    assert lines == [f"F0 7F 7F 02 01 01 3{k} 2E 35 00 31 F7" for k in (1, 2, 3)]
