@@ -1,0 +1,1 @@
+"""Stage camera tracking: floor calibration, dancer detection and tracking, planned-versus-tracked comparison."""
