@@ -97,8 +97,9 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
         raise CueError(f"--out {spec!r}: expected NAME=SPEC, e.g. dmx=enttec:/dev/ttyUSB0")
     if value.startswith("osc://"):
         scheme, rest = "osc", value[len("osc://") :]
-    elif ":" in value and value.split(":", 1)[0] in ("enttec", "artnet", "sacn", "msc", "spikes"):
+    elif ":" in value and value.split(":", 1)[0] in ("enttec", "artnet", "sacn", "msc", "midi", "spikes", "serial"):
         scheme, rest = value.split(":", 1)
+        scheme = {"midi": "msc", "serial": "spikes"}.get(scheme, scheme)  # config/default.toml's spellings
     elif value == "sim":
         scheme, rest = "sim", ""
     else:
@@ -151,6 +152,17 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
 
         return Output(name, "floor", SpikeMarks(rest, name=name), "", spec)
     raise CueError(f"--out {spec!r}: unknown device {scheme!r} (enttec, artnet, sacn, osc://, msc, spikes, sim)")
+
+
+def specs_from_config(devices: dict[str, str]) -> list[str]:
+    """``--out`` specs from a ``[devices]`` table: ``dmx = "enttec:/dev/ttyUSB0"`` -> ``dmx=enttec:/dev/ttyUSB0``;
+    a value that already names its output (``osc = "qlab=osc://127.0.0.1:53000"``) is taken as it is."""
+    out = []
+    for key, value in devices.items():
+        if not isinstance(value, str) or not value:
+            raise CueError(f"devices.{key}: expected a device spec string, got {value!r}")
+        out.append(value if "=" in value else f"{key}={value}")
+    return out
 
 
 def parse_outputs(specs: list[str], dmx_rate_hz: float = 40.0) -> Outputs:
