@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("rehearse.commands.plan", "group motion: every dancer at every measure, with feasibility warnings"),
     "storyboard": ("rehearse.commands.storyboard", "storyboard pages and spike sheets (PDF or PNG) of the plan"),
     "preview": ("rehearse.commands.preview", "the 2D plan animated as a video (MP4)"),
+    "track": ("rehearse.commands.track", "track marker-wearing dancers in stage video: time_s,id,x,y,confidence CSV"),
 }
 
 EPILOG = """\

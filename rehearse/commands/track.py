@@ -1,0 +1,110 @@
+"""Track dancers in stage video: where everyone was, frame by frame, in stage metres.
+
+  rehearse track rehearsal.mp4 --calib calib.toml -o tracked.csv
+  rehearse track rehearsal.mp4 --calib calib.toml --show show.json -o tracked.csv
+
+Each dancer wears an ArUco marker (DICT_4X4_50) whose id is their index in the
+show's dancer list (--show gives the names: marker 0 is the first dancer);
+without --show tracks are named m0, m1, ...  The floor calibration (calib.toml)
+maps pixels to stage metres.  Output rows: time_s,id,x,y,confidence (seconds from
+the first frame, metres, 0..1: 1 when seen in that frame, lower while coasting
+through an occlusion).  Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import RehearseError
+
+
+class TrackError(RehearseError):
+    """A video or show that cannot be tracked."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("video", metavar="VIDEO", help="a video file OpenCV can read")
+    parser.add_argument("--calib", required=True, metavar="calib.toml", help="floor calibration (image -> stage)")
+    parser.add_argument("--show", metavar="SHOW.json", help="name tracks by the show's dancers (marker i = dancer i)")
+    parser.add_argument("-o", "--out", required=True, metavar="tracked.csv", help="where to write the rows")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def dancer_names(show_path: str) -> list[str]:
+    """The dancer ids of a show, in order (marker id i belongs to the i-th)."""
+    from ..show.document import load_show
+
+    return [d.id for d in load_show(show_path).dancers]
+
+
+def track_video(video: str, calib: str, names: list[str] | None, progress=None) -> list:
+    """Track every frame of ``video``; returns the rows as :class:`~rehearse.track.tracking.TrackPoint`."""
+    import os
+
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # our one-line error, not FFmpeg's complaints
+    import cv2
+
+    from ..track.calibration import FloorCalibration
+    from ..track.detection import MarkerDetector
+    from ..track.tracking import Tracker
+
+    cal = FloorCalibration.load(calib)
+    if not os.path.isfile(video):
+        raise TrackError(f"{video}: no such file")
+    cap = cv2.VideoCapture(video)
+    if not cap.isOpened():
+        raise TrackError(f"{video}: cannot open as a video")
+    fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
+    if fps <= 0 or fps > 1000:
+        cap.release()
+        raise TrackError(f"{video}: no usable frame rate ({fps})")
+    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    detector = MarkerDetector(cal, max_id=None if names is None else len(names) - 1)
+    tracker = Tracker(names=names)
+    rows: list = []
+    k = 0
+    try:
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            if k == 0 and (frame.shape[1], frame.shape[0]) != tuple(cal.image_size):
+                raise TrackError(f"{video}: frames are {frame.shape[1]}×{frame.shape[0]} but {calib} is for "
+                                 f"{cal.image_size[0]}×{cal.image_size[1]}")
+            rows.extend(tracker.step(k / fps, detector.detect(frame)))
+            k += 1
+            if progress and (k % 30 == 0):
+                progress(k, total)
+    finally:
+        cap.release()
+    if k == 0:
+        raise TrackError(f"{video}: no frames could be read")
+    if progress:
+        progress(k, total)
+    return rows
+
+
+def write_csv(rows: list, path: str) -> None:
+    """``time_s,id,x,y,confidence`` rows, written atomically."""
+    from ..files import write_atomic
+
+    lines = ["time_s,id,x,y,confidence"]
+    lines += [f"{r.time:.4f},{r.id},{r.x:.4f},{r.y:.4f},{r.confidence:.3f}" for r in rows]
+    write_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
+
+
+def run(args: argparse.Namespace) -> int:
+    names = dancer_names(args.show) if args.show else None
+
+    def progress(k: int, total: int) -> None:
+        of = f"/{total}" if total > 0 else ""
+        print(f"\rtrack: frame {k}{of}", end="", file=sys.stderr, flush=True)
+
+    rows = track_video(args.video, args.calib, names, None if args.quiet else progress)
+    if not args.quiet:
+        print(file=sys.stderr)
+    write_csv(rows, args.out)
+    ids = sorted({r.id for r in rows})
+    print(f"{args.out}: {len(rows)} rows, {len(ids)} tracks ({', '.join(ids[:12])}{' ...' if len(ids) > 12 else ''})")
+    return 0

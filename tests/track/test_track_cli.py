@@ -1,0 +1,82 @@
+"""`rehearse track VIDEO --calib calib.toml [--show SHOW.json] -o tracked.csv` end to end on synthetic video."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from rehearse.cli import main
+from rehearse.music.timeline import TempoMap
+from rehearse.show.document import new_show, save_show
+from rehearse.stage.plan import plan_from_json
+from rehearse.track.synthetic import Render, calibration_for, render_plan, write_video
+
+from .plans import crossing_plan
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    """A 2 s synthetic clip of the crossing plan, its calib.toml, a show naming the dancers, and the truth."""
+    d = tmp_path_factory.mktemp("trackcli")
+    ids, times, pos, fac = plan_from_json(crossing_plan())
+    r = Render()
+    truth = write_video(d / "stage.mp4", render_plan(times, pos, fac, duration=2.0, start=1.0, r=r), r.fps, r.size)
+    calibration_for(r.homography(), r.size).save(d / "calib.toml")
+    show = new_show(TempoMap.constant(120, measures=4), dancers=len(ids))
+    save_show(show, d / "show.json")
+    return d, [x.id for x in show.dancers], truth, r.fps
+
+
+def test_track_writes_rows_named_by_the_show(clip, capsys) -> None:
+    d, names, truth, fps = clip
+    out = d / "tracked.csv"
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
+                 "-o", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "track: frame 60" in cap.err and "tracked.csv" in cap.out
+    with out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["time_s", "id", "x", "y", "confidence"]
+    assert {r["id"] for r in rows} == set(names)
+    err = [np.hypot(float(r["x"]) - truth[round(float(r["time_s"]) * fps), names.index(r["id"]), 0],
+                    float(r["y"]) - truth[round(float(r["time_s"]) * fps), names.index(r["id"]), 1]) for r in rows]
+    assert len(rows) >= 0.98 * truth.shape[0] * truth.shape[1]
+    assert np.sqrt(np.mean(np.square(err))) <= 0.05
+
+
+def test_track_without_show_names_markers(clip, capsys) -> None:
+    d, _, truth, _ = clip
+    out = d / "anon.csv"
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(d / "calib.toml"), "-o", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    ids = {line.split(",")[1] for line in out.read_text().splitlines()[1:]}
+    assert ids == {f"m{i}" for i in range(truth.shape[1])}
+
+
+def test_bad_input_is_one_line(clip, tmp_path, capsys) -> None:
+    d, _, _, _ = clip
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"not a video")
+    assert main(["track", str(junk), "--calib", str(d / "calib.toml"), "-o", str(tmp_path / "x.csv")]) == 2
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(tmp_path / "no.toml"), "-o",
+                 str(tmp_path / "x.csv")]) == 2
+    small = tmp_path / "small.toml"
+    small.write_text((d / "calib.toml").read_text().replace("image_size = [1280, 720]", "image_size = [640, 360]"))
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(small), "-o", str(tmp_path / "x.csv")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 3 and all(line.startswith("rehearse track: error: ") for line in err)
+    assert "junk.mp4" in err[0] and "no.toml" in err[1] and "1280×720" in err[2]
+
+
+def test_help_stays_fast_and_lists_track() -> None:
+    t = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", "rehearse", "--help"], capture_output=True, text=True, check=True)
+    assert time.perf_counter() - t < 1.0  # interpreter start included; the 0.3 s budget is the import's
+    assert "track" in out.stdout
+    assert "cv2" not in subprocess.run([sys.executable, "-c", "import sys, rehearse.cli, rehearse.commands.track;"
+                                        "print(sorted(sys.modules))"], capture_output=True, text=True).stdout
