@@ -22,3 +22,14 @@ def crossing_plan(n: int = 8, seconds: float = 4.0, fps: float = 30.0) -> dict:
     facing = (np.degrees(a)[None, :] + 200 * s[..., 0]) % 360
     frames = {f"d{i + 1}": np.c_[pos[:, i], facing[:, i]].round(4).tolist() for i in range(n)}
     return {"dancers": list(frames), "fps": fps, "t0_s": 0.0, "frames": frames}
+
+
+def with_measures(plan: dict, every_s: float = 0.5) -> dict:
+    """``plan`` plus ``measures`` (index, time_s, positions) every ``every_s`` seconds, as the plan stores them."""
+    fps = plan["fps"]
+    n = len(next(iter(plan["frames"].values())))
+    step = int(round(every_s * fps))
+    plan = dict(plan)
+    plan["measures"] = [{"index": m, "time_s": f / fps, "positions": {d: plan["frames"][d][f] for d in plan["dancers"]}}
+                        for m, f in enumerate(range(0, n, step))]
+    return plan
