@@ -2,12 +2,13 @@
 
   rehearse track rehearsal.mp4 --calib calib.toml -o tracked.csv
   rehearse track rehearsal.mp4 --calib calib.toml --show show.json -o tracked.csv
+  rehearse track 0 --calib calib.toml --show show.json -o tracked.csv     (camera 0, until it stops)
 
 Each dancer wears an ArUco marker (DICT_4X4_50) whose id is their index in the
 show's dancer list (--show gives the names: marker 0 is the first dancer);
 without --show tracks are named m0, m1, ...  The floor calibration (calib.toml)
 maps pixels to stage metres.  Output rows: time_s,id,x,y,confidence (seconds from
-the first frame, metres, 0..1: 1 when seen in that frame, lower while coasting
+the source's clock, metres, 0..1: 1 when seen in that frame, lower while coasting
 through an occlusion).  Progress goes to stderr.
 """
 
@@ -24,10 +25,11 @@ class TrackError(RehearseError):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("video", metavar="VIDEO", help="a video file OpenCV can read")
+    parser.add_argument("video", metavar="VIDEO|CAMERA", help="a video file, a device index (0) or a stream URL")
     parser.add_argument("--calib", required=True, metavar="calib.toml", help="floor calibration (image -> stage)")
     parser.add_argument("--show", metavar="SHOW.json", help="name tracks by the show's dancers (marker i = dancer i)")
     parser.add_argument("-o", "--out", required=True, metavar="tracked.csv", help="where to write the rows")
+    parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -38,50 +40,37 @@ def dancer_names(show_path: str) -> list[str]:
     return [d.id for d in load_show(show_path).dancers]
 
 
-def track_video(video: str, calib: str, names: list[str] | None, progress=None) -> list:
-    """Track every frame of ``video``; returns the rows as :class:`~rehearse.track.tracking.TrackPoint`."""
-    import os
-
-    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # our one-line error, not FFmpeg's complaints
-    import cv2
+def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None) -> list:
+    """Track every frame of ``video`` (a file, device index or stream URL); returns the rows as
+    :class:`~rehearse.track.tracking.TrackPoint`.  ``progress(frames, total, dropped)`` is called now and then."""
+    from drivers.camera import Camera, CameraError
 
     from ..track.calibration import FloorCalibration
     from ..track.detection import MarkerDetector
     from ..track.tracking import Tracker
 
     cal = FloorCalibration.load(calib)
-    if not os.path.isfile(video):
-        raise TrackError(f"{video}: no such file")
-    cap = cv2.VideoCapture(video)
-    if not cap.isOpened():
-        raise TrackError(f"{video}: cannot open as a video")
-    fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
-    if fps <= 0 or fps > 1000:
-        cap.release()
-        raise TrackError(f"{video}: no usable frame rate ({fps})")
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    try:
+        cam = Camera(video, fps=fps)
+    except CameraError as exc:
+        raise TrackError(str(exc)) from None
     detector = MarkerDetector(cal, max_id=None if names is None else len(names) - 1)
     tracker = Tracker(names=names)
     rows: list = []
     k = 0
-    try:
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            if k == 0 and (frame.shape[1], frame.shape[0]) != tuple(cal.image_size):
-                raise TrackError(f"{video}: frames are {frame.shape[1]}×{frame.shape[0]} but {calib} is for "
-                                 f"{cal.image_size[0]}×{cal.image_size[1]}")
-            rows.extend(tracker.step(k / fps, detector.detect(frame)))
+    with cam:
+        for frame in cam.frames():
+            if k == 0 and (frame.image.shape[1], frame.image.shape[0]) != tuple(cal.image_size):
+                raise TrackError(f"{video}: frames are {frame.image.shape[1]}×{frame.image.shape[0]} but {calib} "
+                                 f"is for {cal.image_size[0]}×{cal.image_size[1]}")
+            rows.extend(tracker.step(frame.time_s, detector.detect(frame.image)))
             k += 1
-            if progress and (k % 30 == 0):
-                progress(k, total)
-    finally:
-        cap.release()
+            if progress and k % 30 == 0:
+                progress(k, cam.frame_count, cam.dropped)
     if k == 0:
         raise TrackError(f"{video}: no frames could be read")
     if progress:
-        progress(k, total)
+        progress(k, cam.frame_count, cam.dropped)
     return rows
 
 
@@ -97,11 +86,12 @@ def write_csv(rows: list, path: str) -> None:
 def run(args: argparse.Namespace) -> int:
     names = dancer_names(args.show) if args.show else None
 
-    def progress(k: int, total: int) -> None:
+    def progress(k: int, total: int, dropped: int) -> None:
         of = f"/{total}" if total > 0 else ""
-        print(f"\rtrack: frame {k}{of}", end="", file=sys.stderr, flush=True)
+        lost = f", {dropped} dropped" if dropped else ""
+        print(f"\rtrack: frame {k}{of}{lost}", end="", file=sys.stderr, flush=True)
 
-    rows = track_video(args.video, args.calib, names, None if args.quiet else progress)
+    rows = track_video(args.video, args.calib, names, None if args.quiet else progress, args.fps)
     if not args.quiet:
         print(file=sys.stderr)
     write_csv(rows, args.out)
