@@ -1,0 +1,264 @@
+"""Exact step sequencing: a choreographer's step list matched on the motion graph (paper section 5.1.1).
+
+The paper searches the graph exhaustively; here a dynamic programme over
+(measure boundary in the specification x clip ending there) finds, in
+O(M x E) for M measures and E edges, the walk whose clips' steps match the
+specification exactly, measure for measure, with the least total transition
+cost.  Each spec item may be filled by several clips of its step (a 2-measure
+'basic' clip danced twice fills 4 measures) but a clip never straddles two items.
+
+Variation constraints: ``foot`` and ``style`` hold for every clip of the item,
+``start_pose`` for its first clip and ``end_pose`` for its last.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import RehearseError
+from .graph import MotionGraph
+
+# Relaxed matching (for feedback): a measure danced as another step costs this; a broken variation constraint half.
+STEP_PENALTY = 1000.0
+VARIATION_PENALTY = 500.0
+
+
+class SpecError(RehearseError, ValueError):
+    """A step specification that cannot be read or names something the library lacks."""
+
+
+class NoSequenceError(RehearseError):
+    """No walk on the graph matches the specification exactly; ``feedback`` says what to record."""
+
+    def __init__(self, message: str, feedback: object) -> None:
+        super().__init__(message)
+        self.feedback = feedback
+
+
+@dataclass(frozen=True)
+class SpecItem:
+    """One line of the choreographer's list: ``step`` for ``measures`` measures, with optional constraints."""
+
+    step: str
+    measures: int
+    foot: str | None = None
+    start_pose: str | None = None
+    end_pose: str | None = None
+    style: str | None = None
+
+    def describe(self) -> str:
+        """The item in the dancers' words, e.g. "'basic' (2 measures, left foot, from closed)"."""
+        bits = [f"{self.measures} measure{'s' if self.measures != 1 else ''}"]
+        if self.foot:
+            bits.append(f"{'left' if self.foot == 'L' else 'right'} foot")
+        if self.start_pose:
+            bits.append(f"from {self.start_pose}")
+        if self.end_pose:
+            bits.append(f"ending in {self.end_pose}")
+        if self.style:
+            bits.append(f"style {self.style}")
+        return f"'{self.step}' ({', '.join(bits)})"
+
+
+@dataclass
+class Sequence:
+    """A matched walk: ``clips`` (index into the graph) with the spec measure each starts on (0-based).
+
+    ``per_measure`` is the clip id danced in each measure of the specification;
+    ``transition_costs`` the graph cost (metres) of each join, one fewer than clips.
+    """
+
+    clips: list[int]
+    starts: list[int]
+    clip_ids: list[str]
+    per_measure: list[str]
+    transition_costs: list[float]
+    total_cost: float
+    penalty: float = 0.0
+    mismatches: list[int] = field(default_factory=list)
+
+
+_ITEM = re.compile(r"^\s*(?P<step>[^:*x]+?)\s*(?:[x*]\s*(?P<n>\d+))?\s*(?:\[(?P<opts>[^\]]*)\])?\s*$")
+
+
+def parse_spec(text: str) -> list[SpecItem]:
+    """``"basic x2 [foot:L,start:closed]; turn x1; basic x2"`` as spec items (a missing ``xN`` is 1 measure)."""
+    items: list[SpecItem] = []
+    keys = {"foot": "foot", "start": "start_pose", "end": "end_pose", "style": "style",
+            "start_pose": "start_pose", "end_pose": "end_pose"}
+    for part in (p for p in text.split(";") if p.strip()):
+        m = _ITEM.match(part)
+        if not m:
+            raise SpecError(f"expected 'STEP xMEASURES [foot:L,start:POSE,end:POSE,style:S]', got {part.strip()!r}")
+        kw: dict[str, str] = {}
+        for opt in (o for o in (m.group("opts") or "").split(",") if o.strip()):
+            k, colon, v = opt.partition(":")
+            if not colon or k.strip().lower() not in keys:
+                raise SpecError(f"in {part.strip()!r}: expected foot:, start:, end: or style:, got {opt.strip()!r}")
+            kw[keys[k.strip().lower()]] = v.strip()
+        if "foot" in kw:
+            kw["foot"] = kw["foot"].upper()
+            if kw["foot"] not in ("L", "R"):
+                raise SpecError(f"in {part.strip()!r}: foot must be L or R")
+        items.append(SpecItem(m.group("step"), int(m.group("n") or 1), **kw))
+    return items
+
+
+def check_spec(graph: MotionGraph, spec: Iterable[SpecItem]) -> list[SpecItem]:
+    """The spec as a list, or SpecError naming an unknown step and the nearest known names."""
+    spec = list(spec)
+    if not graph.clips:
+        raise SpecError("the library is empty; fill it with 'rehearse library import DIR TAKE.bvh --song SONG "
+                        "--annotate \"1-2=step:NAME,...\"'")
+    if not spec:
+        raise SpecError("the specification is empty; give at least one 'STEP xMEASURES'")
+    known = sorted({c.step for c in graph.clips if c.step})
+    for item in spec:
+        if item.measures < 1:
+            raise SpecError(f"{item.describe()}: a step lasts at least 1 measure")
+        if item.step not in known:
+            near = difflib.get_close_matches(item.step, known, n=3, cutoff=0.0)
+            hint = f"; nearest: {', '.join(repr(n) for n in near)}" if near else "; the library has no annotated steps"
+            raise SpecError(f"no step {item.step!r} in the library{hint}")
+    return spec
+
+
+def placement_penalty(graph: MotionGraph, spec: list[SpecItem], *, exact: bool) -> np.ndarray:
+    """(M + 1) x N: the penalty of clip c starting at spec measure t (inf where it cannot; row M unused).
+
+    Exact: 0 where every measure of the clip is inside one item of its step and the
+    constraints hold, inf otherwise.  Relaxed: STEP_PENALTY per measure danced as
+    another step, VARIATION_PENALTY per broken constraint, inf only past the end.
+    """
+    clips = graph.clips
+    n, total = len(clips), sum(i.measures for i in spec)
+    length = np.array([c.last_measure - c.first_measure + 1 for c in clips])
+    item_of = np.repeat(np.arange(len(spec)), [i.measures for i in spec])  # per spec measure
+    item_start = np.concatenate([[0], np.cumsum([i.measures for i in spec])])
+    t = np.arange(total + 1)[:, None]
+    end = t + length[None, :]  # exclusive end measure of the clip if started at t
+    fits = end <= total
+    t_c = np.minimum(t, total - 1)
+    last = np.clip(end - 1, 0, total - 1)
+    same_item = item_of[t_c] == item_of[last]
+
+    def matches(attr: str, per_item: list[str | None]) -> np.ndarray:
+        """Per (item, clip): does the clip satisfy the item's constraint on ``attr``."""
+        vals = np.array([getattr(c, attr) for c in clips], dtype=object)
+        want = np.array(per_item, dtype=object)
+        return (want[:, None] == None) | (want[:, None] == vals[None, :])  # noqa: E711 - elementwise None test
+
+    step_ok = matches("step", [i.step for i in spec])
+    foot_ok = matches("foot", [i.foot for i in spec])
+    style_ok = matches("style", [i.style for i in spec])
+    start_ok = matches("start_pose", [i.start_pose for i in spec])
+    end_ok = matches("end_pose", [i.end_pose for i in spec])
+    first_item, last_item = item_of[t_c], item_of[last]
+    at_item_start = item_start[first_item] == t
+    at_item_end = item_start[last_item + 1] == end
+    cols = np.arange(n)[None, :]
+    violations = ((~foot_ok[first_item, cols]).astype(float) + (~style_ok[first_item, cols])
+                  + (at_item_start & ~start_ok[first_item, cols]) + (at_item_end & ~end_ok[last_item, cols]))
+    if exact:
+        ok = fits & same_item & step_ok[first_item, cols] & (violations == 0)
+        return np.where(ok, 0.0, np.inf)
+    # per measure step mismatch, summed over the clip's measures with a cumulative sum along t
+    miss = (~step_ok[item_of]).astype(float)  # total x N
+    cum = np.vstack([np.zeros((1, n)), np.cumsum(miss, axis=0)])
+    steps_missed = cum[np.minimum(end, total), cols] - cum[t_c, cols]
+    pen = STEP_PENALTY * steps_missed + VARIATION_PENALTY * violations
+    return np.where(fits, pen, np.inf)
+
+
+def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, float, list[int], list[int]] | None:
+    """The least (penalty + cost) walk covering measures 0..total, or None.
+
+    best[t, c] is the least score of a walk whose last clip c ends at measure t.
+    A clip c' placed at t ends at t + len(c'), so every cell is reached from one
+    row only and the rows can be filled in increasing t, each with one vectorised
+    pass over the edges out of clips that end at t.
+    """
+    clips = graph.clips
+    n = len(clips)
+    length = np.array([c.last_measure - c.first_measure + 1 for c in clips])
+    src, dst, w = graph.edges()
+    best = np.full((total + 1, n), np.inf)
+    back = np.full((total + 1, n), -1, dtype=np.int64)
+    first = penalty[0]
+    ends0 = length
+    okf = np.isfinite(first) & (ends0 <= total)
+    best[ends0[okf], np.flatnonzero(okf)] = first[okf]
+    for t in range(1, total):
+        row = best[t]
+        if not np.isfinite(row).any():
+            continue
+        score = row[src] + w + penalty[t, dst]
+        live = np.isfinite(score)
+        if not live.any():
+            continue
+        s, d, v = src[live], dst[live], score[live]
+        order = np.lexsort((v, d))  # per destination, the cheapest predecessor first
+        d_sorted = d[order]
+        head = np.ones(len(order), dtype=bool)
+        head[1:] = d_sorted[1:] != d_sorted[:-1]
+        pick = order[head]
+        dd, tt = d[pick], t + length[d[pick]]
+        better = v[pick] < best[tt, dd]
+        best[tt[better], dd[better]] = v[pick][better]
+        back[tt[better], dd[better]] = s[pick][better]
+    last = int(np.argmin(best[total]))
+    if not np.isfinite(best[total, last]):
+        return None
+    seq, starts, t, c = [], [], total, last
+    while c >= 0:
+        seq.append(c)
+        t -= int(length[c])
+        starts.append(t)
+        c = int(back[t + length[c], c])
+    seq.reverse()
+    starts.reverse()
+    pen = float(sum(penalty[s, c] for s, c in zip(starts, seq, strict=True)))
+    return float(best[total, last]), pen, seq, starts
+
+
+def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]], spec: list[SpecItem]) -> Sequence:
+    _, pen, seq, starts = walk
+    costs = [float(graph.cost[a, b]) for a, b in zip(seq, seq[1:], strict=False)]
+    per: list[str] = []
+    for c in seq:
+        clip = graph.clips[c]
+        per.extend([clip.id] * (clip.last_measure - clip.first_measure + 1))
+    want = np.repeat([i.step for i in spec], [i.measures for i in spec])
+    got = [graph.clips[c].step for c in seq for _ in range(graph.clips[c].last_measure - graph.clips[c].first_measure + 1)]
+    mismatches = [k for k, (a, b) in enumerate(zip(want, got, strict=True)) if a != b]
+    return Sequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
+
+
+def sequence(graph: MotionGraph, spec: Iterable[SpecItem]) -> Sequence:
+    """The exact match of ``spec`` on ``graph`` with the least total transition cost.
+
+    SpecError for an unknown step or an empty library; NoSequenceError, carrying
+    :class:`~rehearse.synth.feedback.Feedback`, when no walk matches exactly.
+    """
+    spec = check_spec(graph, spec)
+    total = sum(i.measures for i in spec)
+    walk = _walk(graph, placement_penalty(graph, spec, exact=True), total)
+    if walk is None:
+        from .feedback import explain
+
+        fb = explain(graph, spec)
+        raise NoSequenceError(fb.summary, fb)
+    return _result(graph, walk, spec)
+
+
+def nearest(graph: MotionGraph, spec: Iterable[SpecItem]) -> Sequence | None:
+    """The walk with the fewest measures off the specification (then fewest broken constraints, then cost)."""
+    spec = check_spec(graph, spec)
+    total = sum(i.measures for i in spec)
+    walk = _walk(graph, placement_penalty(graph, spec, exact=False), total)
+    return None if walk is None else _result(graph, walk, spec)
