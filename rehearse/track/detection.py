@@ -73,3 +73,51 @@ class MarkerDetector:
         ids, c = ids[keep], c[keep]
         px = diagonal_centres(c)
         return Detections(ids, self.calibration.image_to_stage(px), px, np.ones(len(ids)))
+
+
+class BlobDetector:
+    """Markerless detection: MOG2 background subtraction, one detection per silhouette.
+
+    ``point="centroid"`` (overhead camera: the silhouette's centre is over the feet) or ``"foot"``
+    (elevated camera: the bottom centre of its bounding box).  Blobs smaller than ``min_area_px``
+    are noise.  Give ``background`` (an empty-stage image) so dancers standing still from the first
+    frame are not learnt as floor; ``learning_rate`` then stays low.
+    """
+
+    def __init__(self, calibration: FloorCalibration, background: np.ndarray | None = None,
+                 point: str = "centroid", min_area_px: int = 200, learning_rate: float = 0.0005) -> None:
+        import cv2
+
+        if point not in ("centroid", "foot"):
+            raise ValueError(f"point: expected centroid or foot, got {point!r}")
+        self._cv2 = cv2
+        self._mog = cv2.createBackgroundSubtractorMOG2(history=500, varThreshold=25, detectShadows=False)
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+        self.calibration = calibration
+        self.point = point
+        self.min_area_px = min_area_px
+        self.learning_rate = learning_rate
+        if background is not None:
+            for _ in range(3):
+                self._mog.apply(background, learningRate=1.0 if _ == 0 else 0.5)
+
+    def mask(self, frame: np.ndarray) -> np.ndarray:
+        """The foreground mask (uint8 0/255) of ``frame``, cleaned by an opening."""
+        cv2 = self._cv2
+        m = self._mog.apply(frame, learningRate=self.learning_rate)
+        return cv2.morphologyEx(m, cv2.MORPH_OPEN, self._kernel)
+
+    def detect(self, frame: np.ndarray) -> Detections:
+        """Silhouettes in ``frame`` as unlabelled detections; confidence grows with area up to 1."""
+        cv2 = self._cv2
+        n, _, stats, cent = cv2.connectedComponentsWithStats(self.mask(frame), connectivity=8)
+        keep = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= self.min_area_px)[0] + 1
+        if len(keep) == 0:
+            return Detections.empty()
+        st = stats[keep]
+        if self.point == "centroid":
+            px = cent[keep].astype(float)
+        else:
+            px = np.stack([st[:, 0] + st[:, 2] / 2.0, (st[:, 1] + st[:, 3]).astype(float)], axis=1)
+        conf = np.minimum(1.0, st[:, cv2.CC_STAT_AREA] / (4.0 * self.min_area_px))
+        return Detections(np.full(len(keep), -1), self.calibration.image_to_stage(px), px, conf)

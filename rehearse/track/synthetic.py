@@ -75,7 +75,7 @@ def sample_plan(times: np.ndarray, plan_times: np.ndarray, positions: np.ndarray
 
 @dataclass
 class Render:
-    """Settings of a synthetic render: image ``size`` px, ``fps``, disc ``radius`` m, marker side m."""
+    """Settings of a synthetic render: image ``size`` px, ``fps``, disc ``radius`` m, marker side m (0: none)."""
 
     size: tuple[int, int] = (1280, 720)
     fps: float = 30.0
@@ -88,10 +88,11 @@ class Render:
         return overhead_homography(self.size) if self.stage_to_px is None else self.stage_to_px
 
 
-def _background(r: Render, H: np.ndarray) -> np.ndarray:
-    """The empty stage: dark surround, the floor, and a 1 m grid."""
+def empty_stage(r: Render) -> np.ndarray:
+    """The empty stage (BGR): dark surround, the floor, and a 1 m grid."""
     import cv2
 
+    H = r.homography()
     w, h = r.size
     img = np.full((h, w, 3), 40, np.uint8)
     floor = apply_homography(H, np.array([[-6, 0], [6, 0], [6, 8], [-6, 8]], float))
@@ -128,6 +129,8 @@ def render_frame(base: np.ndarray, H: np.ndarray, pos: np.ndarray, facing: np.nd
     for k in range(n):  # drawn in order: later dancers cover earlier ones where they overlap
         colour = tuple(float(c) for c in _COLOURS[k % len(_COLOURS)])
         cv2.fillPoly(img, [fix(pos[k] + circle)], colour, cv2.LINE_AA, SHIFT)
+        if r.marker <= 0:
+            continue
         cv2.fillPoly(img, [fix(pos[k] + quiet @ rot[k].T)], (255, 255, 255), cv2.LINE_AA, SHIFT)
         world = pos[k] + cells @ rot[k].T  # (36, 4, 2)
         white = bits[k].ravel()
@@ -146,8 +149,8 @@ def render_plan(plan_times: np.ndarray, positions: np.ndarray, facing: np.ndarra
     end = plan_times[-1] if duration is None else min(plan_times[-1], start + duration)
     times = np.arange(start, end + 1e-9, 1.0 / r.fps)
     pos, fac = sample_plan(times, plan_times, positions, facing)
-    bits = _marker_bits(positions.shape[1])
-    base = _background(r, H)
+    bits = _marker_bits(positions.shape[1]) if r.marker > 0 else np.zeros((positions.shape[1], 6, 6), bool)
+    base = empty_stage(r)
     for t, p, f in zip(times, pos, fac, strict=True):
         yield float(t), render_frame(base, H, p, f, bits, r), p
 

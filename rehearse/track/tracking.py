@@ -12,6 +12,7 @@ unseen for ``max_missed_s`` end.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,8 @@ class Tracker:
 
     ``accel`` process noise (m/s²), ``sigma`` measurement noise (m), ``gate`` Mahalanobis² gate,
     ``gate_m`` distance always accepted (m), ``max_missed_s`` coasting time before a track ends (s).
+    ``plan_at(t)`` (positions (n, 2) m of the ``names`` at time t s) names markerless tracks: a new
+    unlabelled track takes the nearest planned dancer no live track holds, within ``claim_m``.
     """
 
     names: list[str] | None = None
@@ -59,6 +62,8 @@ class Tracker:
     gate_m: float = 0.3
     max_missed_s: float = 0.5
     min_hits: int = 3
+    plan_at: Callable[[float], np.ndarray] | None = None
+    claim_m: float = 1.0
     tracks: list[_Track] = field(default_factory=list)
     _next: int = 0
     _t: float | None = None
@@ -95,6 +100,23 @@ class Tracker:
         tr.missed = 0
         tr.last_t = t
 
+    def _claim(self, t: float) -> None:
+        """Give unlabelled tracks the free planned dancers nearest to them (Hungarian, within ``claim_m``)."""
+        if self.plan_at is None:
+            return
+        free_t = [i for i, tr in enumerate(self.tracks) if tr.label < 0 and tr.hits >= self.min_hits]
+        held = {tr.label for tr in self.tracks if tr.label >= 0}
+        free_d = [j for j in range(len(self.names or [])) if j not in held]
+        if not free_t or not free_d:
+            return
+        plan = np.asarray(self.plan_at(t), dtype=float)[free_d]
+        X = np.array([self.tracks[i].x[:2] for i in free_t])
+        d = np.linalg.norm(X[:, None] - plan[None], axis=2)
+        rows, cols = linear_sum_assignment(np.where(d <= self.claim_m, d, _FORBIDDEN))
+        for r, c in zip(rows, cols, strict=True):
+            if d[r, c] <= self.claim_m:
+                self.tracks[free_t[r]].label = free_d[c]
+
     def cost(self, det: Detections) -> np.ndarray:
         """Assignment cost (tracks, detections): Mahalanobis², forbidden outside the gate or for another marker."""
         T, N = len(self.tracks), len(det.labels)
@@ -125,6 +147,7 @@ class Tracker:
                     self._update(self.tracks[r], det.points[c], t)
                     used_t.add(int(r))
                     used_d.add(int(c))
+        self._claim(t)
         by_label = {tr.label: i for i, tr in enumerate(self.tracks) if tr.label >= 0}
         for c in range(len(det.labels)):
             if c in used_d:
