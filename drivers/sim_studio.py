@@ -1,0 +1,109 @@
+"""Simulated mocap studio: streams a clip's joints over OSC in the rehearse scheme, in real time.
+
+Plain data in (joint names, local translations F x J x 3, local rotations as
+quaternions F x J x 4 in w x y z, frame time in seconds) so this module knows
+nothing of BVH or of :mod:`rehearse`; the caller converts a clip.
+
+Frame k is "captured" at ``start_time + k * frame_time`` (Unix seconds) and
+carries that capture time as its bundle timetag.  It leaves the sender
+``latency`` seconds later plus a uniform random ``jitter`` in [0, jitter)
+(send times never go backwards, as a real network path keeps order), and with
+probability ``drop`` it is never sent.  The clip loops for as long as the
+sender runs, so a take of any length can be recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .osc_mocap import encode_frame_bundle, encode_message, joint_messages
+
+
+@dataclass
+class SimSettings:
+    """Latency and jitter in seconds, drop as a probability per frame; ``per_joint`` sends loose messages."""
+
+    latency: float = 0.0
+    jitter: float = 0.0
+    drop: float = 0.0
+    seed: int = 0
+    per_joint: bool = False
+    timetags: bool = True
+
+
+class SimStudio:
+    """A thread streaming ``positions``/``quats`` to ``(host, port)``; :meth:`start`, :meth:`stop`.
+
+    ``sent``, ``dropped`` count frames; ``start_time`` is the capture time of frame 0.
+    """
+
+    def __init__(self, names: Sequence[str], positions: np.ndarray, quats: np.ndarray, frame_time: float,
+                 host: str = "127.0.0.1", port: int = 9000, settings: SimSettings | None = None) -> None:
+        self.names = list(names)
+        self.positions = np.asarray(positions, np.float64)
+        self.quats = np.asarray(quats, np.float64)
+        if self.positions.shape[:2] != self.quats.shape[:2] or self.positions.shape[1] != len(self.names):
+            raise ValueError("positions (F x J x 3) and quats (F x J x 4) must match the joint names")
+        if not (frame_time > 0):
+            raise ValueError(f"frame time must be positive, got {frame_time}")
+        self.frame_time = float(frame_time)
+        self.addr = (host, port)
+        self.settings = settings or SimSettings()
+        self.sent = 0
+        self.dropped = 0
+        self.start_time = math.nan
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self, start_time: float | None = None) -> None:
+        """Begin streaming; frame 0 is captured at ``start_time`` (default: now)."""
+        self.start_time = time.time() if start_time is None else start_time
+        self._thread = threading.Thread(target=self._run, name="sim-studio", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        s = self.settings
+        rng = random.Random(s.seed)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        frames = len(self.positions)
+        last_send = -math.inf
+        k = 0
+        try:
+            while not self._stop.is_set():
+                capture = self.start_time + k * self.frame_time
+                send_at = max(last_send, capture + s.latency + (rng.random() * s.jitter if s.jitter else 0.0))
+                if rng.random() < s.drop:
+                    self.dropped += 1
+                    k += 1
+                    continue
+                wait = send_at - time.time()
+                if wait > 0 and self._stop.wait(wait):
+                    break
+                last_send = send_at
+                f = k % frames
+                tt = capture if s.timetags else math.nan
+                if s.per_joint:
+                    sock.sendto(encode_message("/rehearse/frame", "i", k), self.addr)
+                    for m in joint_messages(self.names, self.positions[f], self.quats[f]):
+                        sock.sendto(m, self.addr)
+                else:
+                    sock.sendto(encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt), self.addr)
+                self.sent += 1
+                k += 1
+        finally:
+            sock.close()
+
+    def stop(self) -> None:
+        """Stop streaming and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+            self._thread = None

@@ -1,0 +1,307 @@
+"""The beat-aligned recorder: mocap frames in, a take on the song's clock out.
+
+Clocks.  Recording starts at wall time ``t_start`` (Unix seconds).  ``count_in``
+measures of the first measure's length are counted in, then the song's first
+measure begins, so song second ``s`` is wall time ``t_zero + s`` with
+``t_zero = t_start + count_in_s - tempo_map.measure_start_s(1)``.  Each frame's
+capture time is its receive time (or, with ``clock="source"``, the sender's
+timetag) minus ``latency_s``, the calibrated delay between a movement and its
+frame arriving.
+
+Frames go to a :mod:`take_log <rehearse.record.take_log>` as they arrive
+(``values`` = J x 7 float32 per frame: local translation xyz, rotation
+quaternion wxyz in the skeleton's joint order), so a crash keeps the take;
+:func:`take_from_log` turns a finished or recovered log into a
+:class:`~rehearse.motion.Motion` plus its first frame's time on the song's
+clock, ready for :meth:`StepLibrary.import_take`.
+
+Why fit the frame times instead of using them one by one: receive times jitter
+(network, scheduler) but the mocap system samples on a steady clock, so frame
+``k`` is at ``a + k * frame_time``.  The network only ever adds delay, so ``a``
+is taken from a low quantile of ``t_k - k * frame_time`` (the frames that were
+least delayed), not the mean, which would carry half the jitter as bias.
+Frames that never arrived are interpolated (translations linearly, rotations by
+normalised linear interpolation of hemisphere-aligned quaternions).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..motion import Motion, Skeleton, format_bvh, parse_bvh
+from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
+from ..music.timeline import TempoMap
+from .take_log import TakeLog, TakeLogWriter, read_take_log
+
+SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
+
+
+class RecordError(RehearseError):
+    """A recording that cannot be made or turned into a take (one line, says why)."""
+
+
+# -- skeleton <-> joint stream ------------------------------------------------------------
+
+def _rot_slices(sk: Skeleton, j: int) -> tuple[list[int], str]:
+    cols = [sk.channel_starts[j] + i for i, c in enumerate(sk.channels[j]) if c.endswith("rotation")]
+    return cols, sk.rotation_order(j)
+
+
+def motion_to_joint_arrays(motion: Motion) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Joint names, local translations (F x J x 3, file units) and local rotations (F x J x 4, wxyz) of a take."""
+    sk, v = motion.skeleton, motion.values
+    f, jn = motion.frame_count, sk.joint_count
+    pos = np.broadcast_to(sk.offsets, (f, jn, 3)).copy()
+    quats = np.zeros((f, jn, 4))
+    quats[..., 0] = 1.0
+    for j in range(jn):
+        for axis, name in enumerate(("Xposition", "Yposition", "Zposition")):
+            c = sk.channel_index(j, name)
+            if c is not None:
+                pos[:, j, axis] += v[:, c]
+        cols, order = _rot_slices(sk, j)
+        if cols:
+            quats[:, j] = matrix_to_quaternion(euler_to_matrix(np.radians(v[:, cols]), order))
+    return list(sk.names), pos, quats
+
+
+def joint_arrays_to_values(sk: Skeleton, positions: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """BVH channel values (F x C, degrees) from local translations and rotations in ``sk``'s joint order.
+
+    Angles are unwrapped along time so a turn past 180 degrees does not jump by
+    360 (the library interpolates channel values when it resamples).
+    """
+    f = positions.shape[0]
+    out = np.zeros((f, sk.channel_count))
+    for j in range(sk.joint_count):
+        for axis, name in enumerate(("Xposition", "Yposition", "Zposition")):
+            c = sk.channel_index(j, name)
+            if c is not None:
+                out[:, c] = positions[:, j, axis] - sk.offsets[j, axis]
+        cols, order = _rot_slices(sk, j)
+        if not cols:
+            continue
+        if len(cols) != 3 or len(set(order)) != 3:
+            raise RecordError(f"joint {sk.names[j]}: only three-axis rotation channels can be recorded")
+        ang = np.degrees(matrix_to_euler(quaternion_to_matrix(quats[:, j]), order))
+        out[:, cols] = np.unwrap(ang, period=360.0, axis=0)
+    return out
+
+
+def skeleton_text(sk: Skeleton, frame_time: float) -> str:
+    """The BVH HIERARCHY of ``sk`` (no frames), for a take log's header."""
+    return format_bvh(Motion(sk, frame_time, np.zeros((0, sk.channel_count))))
+
+
+# -- a log -> a take ------------------------------------------------------------------------
+
+@dataclass
+class RecordedTake:
+    """A take ready for the library: ``motion`` and ``take_start_s``, its first frame on the song's clock (s)."""
+
+    motion: Motion
+    take_start_s: float
+    tempo_map: TempoMap
+    name: str
+    received: int
+    missing: int  # frames that never arrived (or arrived incomplete) and were interpolated
+    log_path: Path | None = None
+    recovered: bool = False  # the log was cut off by a crash
+    warnings: list[str] = field(default_factory=list)
+
+
+def _fill(k: np.ndarray, grid: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` (N x ...) known at sorted indices ``k``, linearly interpolated on ``grid`` (vectorised)."""
+    flat = x.reshape(len(k), -1)
+    pos = np.clip(np.searchsorted(k, grid), 1, max(len(k) - 1, 1))
+    if len(k) == 1:
+        return np.repeat(flat, len(grid), 0).reshape((len(grid),) + x.shape[1:])
+    k0, k1 = k[pos - 1], k[pos]
+    w = np.clip((grid - k0) / (k1 - k0), 0.0, 1.0)[:, None]
+    return ((1 - w) * flat[pos - 1] + w * flat[pos]).reshape((len(grid),) + x.shape[1:])
+
+
+def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | None = None) -> RecordedTake:
+    """The take a log holds, on the song's clock.  ``latency_s``/``clock`` override what the header says."""
+    h = log.header
+    try:
+        sk = parse_bvh(h["skeleton"]).skeleton
+        frame_time = float(h["frame_time"])
+        tmap = TempoMap.from_json(h["tempo_map"])
+        t_zero = float(h["t_zero"])
+        name = str(h["take"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordError(f"{log.path}: the take log's header lacks what a take needs ({exc})") from None
+    latency_s = float(h.get("latency_s", 0.0)) if latency_s is None else latency_s
+    clock = h.get("clock", "receive") if clock is None else clock
+    jn = sk.joint_count
+    vals = log.values.reshape(len(log.index), jn, 7).astype(np.float64)
+    ok = np.isfinite(vals).all(axis=(1, 2))  # frames with missing joints count as missing
+    k, order = np.unique(log.index[ok], return_index=True)
+    vals = vals[ok][order]
+    times = (log.source_time if clock == "source" else log.receive_time)[ok][order]
+    if clock == "source" and not np.isfinite(times).all():
+        raise RecordError(f"{log.path}: the source sent no timetags; record with the receive clock")
+    if len(k) < 2:
+        raise RecordError(f"{log.path}: the take has {len(k)} frame(s); nothing to keep")
+    warnings: list[str] = []
+    resid = times - latency_s - k * frame_time
+    a = float(np.quantile(resid, 0.05))  # the least-delayed frames: network delay is one-sided
+    slope = float(np.polyfit(k.astype(float), times, 1)[0])
+    if abs(slope - frame_time) > 0.01 * frame_time:
+        warnings.append(f"frames came every {slope * 1e3:.3f} ms, not the expected {frame_time * 1e3:.3f} ms")
+    grid = np.arange(k[0], k[-1] + 1)
+    pos = _fill(k, grid, vals[:, :, :3])
+    q = vals[:, :, 3:].copy()
+    # hemisphere-align consecutive quaternions (q and -q are one rotation) before interpolating
+    flip = np.sign(np.einsum("fjc,fjc->fj", q[1:], q[:-1]))
+    flip[flip == 0] = 1
+    q[1:] *= np.cumprod(flip, axis=0)[..., None]
+    q = _fill(k, grid, q)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    motion = Motion(sk, frame_time, joint_arrays_to_values(sk, pos, q), source=str(log.path))
+    start = a + k[0] * frame_time - t_zero
+    return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings)
+
+
+def recover_take(path: str | Path, latency_s: float | None = None) -> RecordedTake:
+    """The take in a log left by a crashed recording (every complete frame)."""
+    return take_from_log(read_take_log(path), latency_s)
+
+
+# -- recording ------------------------------------------------------------------------------
+
+@dataclass
+class Progress:
+    """What the recorder shows while recording.  ``phase``: "count-in", "recording" or "done";
+    ``measure``/``beat`` on the song (count-in measures are 0, -1, ...)."""
+
+    phase: str
+    measure: int
+    beat: float
+    frames: int
+    dropped: int
+    bad_packets: int
+    warning: str = ""
+
+    def line(self) -> str:
+        where = f"count-in beat {int(self.beat)}" if self.phase == "count-in" else \
+            f"measure {self.measure} beat {int(self.beat)}"
+        w = f"  !! {self.warning}" if self.warning else ""
+        return f"{where:<22} {self.frames:7d} frames  {self.dropped:5d} dropped  {self.bad_packets:5d} bad{w}"
+
+
+class Recorder:
+    """Records ``measures`` of ``tempo_map`` (after ``count_in`` measures) from a mocap receiver.
+
+    ``receiver`` needs ``poll(timeout) -> frames`` (``index``, ``receive_time``,
+    ``source_time``, ``positions``, ``quats``) and ``stats`` (``dropped``,
+    ``junk``...), as :class:`drivers.osc_mocap.MocapReceiver` has, with joints
+    in ``skeleton``'s order.
+    """
+
+    def __init__(self, receiver, skeleton: Skeleton, frame_time: float, tempo_map: TempoMap, *,
+                 log_path: str | Path, take: str, count_in: int = 1, measures: int | None = None,
+                 latency_s: float = 0.0, clock: str = "receive") -> None:
+        if clock not in ("receive", "source"):
+            raise RecordError(f"clock must be 'receive' or 'source', not {clock!r}")
+        if count_in < 0:
+            raise RecordError("count-in must be zero or more measures")
+        self.receiver = receiver
+        self.skeleton = skeleton
+        self.frame_time = frame_time
+        self.tempo_map = tempo_map
+        self.measures = measures or tempo_map.measure_count
+        if not 1 <= self.measures <= tempo_map.measure_count:
+            raise RecordError(f"the song has {tempo_map.measure_count} measures; cannot record {self.measures}")
+        self.log_path = Path(log_path)
+        self.take = take
+        self.count_in = count_in
+        self.latency_s = latency_s
+        self.clock = clock
+        m1 = float(tempo_map.measure_start_s(1))
+        self.count_in_s = count_in * (float(tempo_map.measure_start_s(2)) - m1)
+        self.song_start_s = m1
+        self.song_end_s = float(tempo_map.measure_start_s(self.measures + 1))
+        self.t_zero = math.nan
+
+    def _header(self) -> dict:
+        return {"format": "rehearse take log 1", "take": self.take, "frame_time": self.frame_time,
+                "tempo_map": self.tempo_map.to_json(), "skeleton": skeleton_text(self.skeleton, self.frame_time),
+                "joints": list(self.skeleton.names), "values": 7 * self.skeleton.joint_count,
+                "layout": "per joint: tx ty tz qw qx qy qz", "t_zero": self.t_zero, "count_in": self.count_in,
+                "measures": self.measures, "latency_s": self.latency_s, "clock": self.clock,
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+    def _where(self, now: float) -> tuple[str, int, float]:
+        s = now - self.t_zero
+        if s < self.song_start_s:
+            beats_in = (s - (self.song_start_s - self.count_in_s)) / (self.count_in_s / max(self.count_in, 1))
+            per = self.tempo_map.meter_at_measure(1).numerator
+            return "count-in", 0, 1 + (beats_in * per) % per
+        m, b = self.tempo_map.seconds_to_measure_beat(s)
+        return "recording", int(m), float(b)
+
+    def run(self, start_time: float | None = None, progress: Callable[[Progress], None] | None = None,
+            should_stop: Callable[[], bool] | None = None, progress_every: float = 0.1) -> RecordedTake:
+        """Record now (or from wall time ``start_time``) to the end of the last measure; returns the take."""
+        t_start = time.time() if start_time is None else start_time
+        self.t_zero = t_start + self.count_in_s - self.song_start_s
+        t_end = self.t_zero + self.song_end_s + self.latency_s + 2 * self.frame_time  # the last frames in flight
+        rx = self.receiver
+        jn = self.skeleton.joint_count
+        last_frame = time.time()
+        next_progress = 0.0
+        warned = ""
+        with TakeLogWriter(self.log_path, self._header()) as log:
+            while True:
+                now = time.time()
+                if now >= t_end or (should_stop is not None and should_stop()):
+                    break
+                frames = rx.poll(min(0.02, max(0.0, t_end - now)))
+                if frames:
+                    n = len(frames)
+                    vals = np.empty((n, jn, 7), np.float32)
+                    for i, f in enumerate(frames):
+                        vals[i, :, :3] = f.positions
+                        vals[i, :, 3:] = f.quats
+                    log.append_many(np.array([f.index for f in frames]), np.array([f.receive_time for f in frames]),
+                                    np.array([f.source_time for f in frames]), vals.reshape(n, -1))
+                    last_frame = frames[-1].receive_time
+                    warned = ""
+                log.tick()
+                now = time.time()
+                if now - last_frame > SILENCE_S and now - self.t_zero > self.song_start_s - self.count_in_s:
+                    warned = f"no frames from the source for {now - last_frame:.1f} s"
+                if progress is not None and now >= next_progress:
+                    phase, m, b = self._where(now)
+                    st = rx.stats
+                    bad = st.junk + st.unknown_address + st.bad_arguments + st.unknown_joint
+                    progress(Progress(phase, m, b, log.frames, st.dropped, bad, warned))
+                    next_progress = now + progress_every
+        take = take_from_log(read_take_log(self.log_path))
+        if warned:
+            take.warnings.append(warned)
+        return take
+
+
+def import_into_library(take: RecordedTake, library: str | Path, annotations=None) -> list:
+    """Cut ``take`` into measures and add it to the step library at ``library`` (created if new)."""
+    from ..library import StepLibrary
+    from ..library.steps import CATALOGUE
+
+    root = Path(library)
+    lib = StepLibrary.open(root) if (root / CATALOGUE).is_file() else StepLibrary.create(root)
+    try:
+        clock = {"recorded": True, "take_start_s": take.take_start_s, "missing_frames": take.missing}
+        return lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
+                               clock=clock)
+    finally:
+        lib.close()

@@ -1,0 +1,122 @@
+"""rehearse/record/recorder.py with drivers/sim_studio.py: a real BVH clip streamed over OSC, on the beat."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.osc_mocap import MocapReceiver
+from drivers.sim_studio import SimSettings, SimStudio
+from rehearse.library import StepLibrary
+from rehearse.motion import read_bvh
+from rehearse.motion.rotations import quaternion_to_matrix
+from rehearse.music.timeline import TempoMap
+from rehearse.record.recorder import (
+    Recorder,
+    RecordError,
+    import_into_library,
+    joint_arrays_to_values,
+    motion_to_joint_arrays,
+    recover_take,
+    take_from_log,
+)
+from rehearse.record.take_log import TakeLogError, read_take_log
+from tests.conftest import BUNDLED
+
+CLIP = BUNDLED / "bvh" / "cmu_12_01_walk.bvh"
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return read_bvh(CLIP)
+
+
+def test_joint_arrays_round_trip_the_rotations(clip) -> None:
+    names, pos, q = motion_to_joint_arrays(clip)
+    vals = joint_arrays_to_values(clip.skeleton, pos, q)
+    _, pos2, q2 = motion_to_joint_arrays(type(clip)(clip.skeleton, clip.frame_time, vals))
+    np.testing.assert_allclose(pos2, pos, atol=1e-9)
+    np.testing.assert_allclose(quaternion_to_matrix(q2), quaternion_to_matrix(q), atol=1e-9)
+    assert names == list(clip.skeleton.names)
+
+
+def _record(clip, tmp_path, settings: SimSettings, latency_s: float, tmap: TempoMap, count_in: int = 1):
+    names, pos, q = motion_to_joint_arrays(clip)
+    with MocapReceiver(names) as rx:
+        sim = SimStudio(names, pos, q, clip.frame_time, port=rx.port, settings=settings)
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "t.take", take="walk",
+                       count_in=count_in, latency_s=latency_s)
+        seen = []
+        import time
+
+        t0 = time.time() + 0.05
+        sim.start(t0)  # the "dancer" starts with the count-in
+        try:
+            take = rec.run(t0, progress=seen.append)
+        finally:
+            sim.stop()
+    return take, rec, sim, seen, (names, pos, q)
+
+
+def test_frames_land_on_the_beat_within_one_frame(clip, tmp_path) -> None:
+    tmap = TempoMap.constant(240, (4, 4), 2)  # 1 s measures: a 3 s take with the count-in
+    latency = 0.040
+    s = SimSettings(latency=latency, jitter=0.004, drop=0.03, seed=3)
+    take, rec, sim, seen, (_, pos, q) = _record(clip, tmp_path, s, latency, tmap)
+    dt = clip.frame_time
+    # truth: the sim's frame k was captured at sim.start_time + k*dt; the first kept frame is k0
+    log = read_take_log(rec.log_path)
+    k0 = int(log.index.min())
+    truth = sim.start_time + k0 * dt - rec.t_zero
+    assert abs(take.take_start_s - truth) < dt, (take.take_start_s, truth)
+    assert take.missing >= 1 and sim.dropped >= 1  # drops happened and were filled in
+    # the values are the clip's, frame for frame (rotations compared as matrices)
+    _, pos2, q2 = motion_to_joint_arrays(take.motion)
+    frames = (k0 + np.arange(len(pos2))) % len(pos)
+    received = np.isin(k0 + np.arange(len(pos2)), log.index)
+    np.testing.assert_allclose(pos2[received], pos[frames][received], atol=1e-3)
+    np.testing.assert_allclose(quaternion_to_matrix(q2[received]), quaternion_to_matrix(q[frames][received]),
+                               atol=1e-5)
+    # without the latency calibration the take would sit a latency late: the test can tell
+    late = take_from_log(log, latency_s=0.0)
+    assert late.take_start_s - truth == pytest.approx(latency, abs=dt)
+    # progress: count-in first, then measures 1 and 2
+    phases = [(p.phase, p.measure) for p in seen]
+    assert phases[0] == ("count-in", 0) and ("recording", 1) in phases and ("recording", 2) in phases
+    assert seen[-1].frames > 0
+    # into the library, cut into the song's measures
+    clips = import_into_library(take, tmp_path / "lib")
+    assert [(c.first_measure, c.last_measure) for c in clips] == [(1, 1), (2, 2)]
+    with StepLibrary.open(tmp_path / "lib") as lib:
+        assert lib.conn.execute("SELECT COUNT(*) FROM clips").fetchone()[0] == 2
+
+
+def test_recovered_log_and_silent_source(clip, tmp_path) -> None:
+    tmap = TempoMap.constant(240, (4, 4), 1)
+    names, pos, q = motion_to_joint_arrays(clip)
+    with MocapReceiver(names) as rx:
+        sim = SimStudio(names, pos, q, clip.frame_time, port=rx.port)
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "s.take", take="s",
+                       count_in=1)
+        import threading
+        import time
+
+        t0 = time.time()
+        sim.start(t0)
+        threading.Timer(0.4, sim.stop).start()  # the source dies in the count-in
+        seen = []
+        take = rec.run(t0, progress=seen.append)
+    assert any("no frames from the source" in p.warning for p in seen)
+    assert any("no frames" in w for w in take.warnings)
+    # a log cut short (a crash) is still a take
+    data = rec.log_path.read_bytes()
+    rec.log_path.write_bytes(data[: len(data) - 100])
+    again = recover_take(rec.log_path)
+    assert again.recovered and again.received < take.received
+    hlen = 12 + int.from_bytes(data[8:12], "little")
+    rec.log_path.write_bytes(data[: hlen + 10])  # header, then a torn first frame: nothing to keep
+    with pytest.raises(RecordError, match="0 frame"):
+        recover_take(rec.log_path)
+    rec.log_path.write_bytes(data[:300])
+    with pytest.raises(TakeLogError, match="header is damaged"):
+        recover_take(rec.log_path)
