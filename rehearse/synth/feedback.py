@@ -44,32 +44,33 @@ class Feedback:
         return "\n".join(lines) + "\n"
 
 
-def _foot(f: str | None) -> str:
-    return {"L": "the left foot", "R": "the right foot"}.get(f or "", "either foot")
+def _feet(feet: set[str | None]) -> str:
+    """"right foot", "left or right foot" ... for a set of lead feet."""
+    names = sorted({"L": "left", "R": "right"}[f] for f in feet if f)
+    return f"{' or '.join(names)} foot" if names else ""
 
 
-def _ending(graph: MotionGraph, idx: list[int]) -> list[str]:
-    """Distinct ways clips ``idx`` end, e.g. "ending in open on the right foot"."""
-    out = []
+def _by_pose(graph: MotionGraph, idx: list[int], attr: str) -> dict[str, set[str | None]]:
+    """Pose (or clip id where the pose is not annotated) -> the lead feet of clips ``idx`` with it, in order."""
+    out: dict[str, set[str | None]] = {}
     for c in idx:
         clip = graph.clips[c]
-        pose = f"in {clip.end_pose} " if clip.end_pose else ""
-        d = f"ending {pose}on {_foot(clip.foot)}" if clip.foot or pose else f"ending as clip {clip.id}"
-        if d not in out:
-            out.append(d)
+        out.setdefault(getattr(clip, attr) or f"as clip {clip.id}", set()).add(clip.foot)
     return out
 
 
-def _starting(graph: MotionGraph, idx: list[int]) -> list[str]:
-    """Distinct ways clips ``idx`` start, e.g. "from closed on the left foot"."""
-    out = []
-    for c in idx:
-        clip = graph.clips[c]
-        pose = f"from {clip.start_pose} " if clip.start_pose else ""
-        d = f"{pose}on {_foot(clip.foot)}" if clip.foot or pose else f"as clip {clip.id} starts"
-        if d not in out:
-            out.append(d)
-    return out
+def _ways(graph: MotionGraph, idx: list[int], attr: str, word: str) -> str:
+    """E.g. "ending in fourth (right foot)" or "from plié (left or right foot)"."""
+    parts = []
+    for pose, feet in _by_pose(graph, idx, attr).items():
+        f = _feet(feet)
+        parts.append((pose if pose.startswith("as clip") else f"{word} {pose}") + (f" ({f})" if f else ""))
+    return " or ".join(parts)
+
+
+def _poses(graph: MotionGraph, idx: list[int], attr: str, word: str) -> str:
+    """The poses alone, e.g. "in plié or sous-sus" (a fix names what to dance, the feet follow the step)."""
+    return " or ".join(p if p.startswith("as clip") else f"{word} {p}" for p in _by_pose(graph, idx, attr))
 
 
 def _len(graph: MotionGraph) -> np.ndarray:
@@ -114,8 +115,8 @@ def _item_alone(graph: MotionGraph, item: SpecItem) -> tuple[str, list[str]] | N
     fitting = [c for c in of_step
                if (item.foot in (None, c.foot)) and (item.style in (None, c.style))]
     if not fitting:
-        return (f"no {item.describe()} in the library: its clips are on "
-                f"{', '.join(sorted({_foot(c.foot) for c in of_step}))}",
+        return (f"no {item.describe()} in the library: its clips are on the "
+                f"{_feet({c.foot for c in of_step}) or 'no annotated foot'}",
                 [f"record {item.describe()}"])
     lengths = sorted({c.last_measure - c.first_measure + 1 for c in fitting})
     return (f"the {item.describe()} clips ({', '.join(map(str, lengths))} measures long, with their start and "
@@ -144,11 +145,11 @@ def explain(graph: MotionGraph, spec: list[SpecItem]) -> Feedback:
             if np.isfinite(cost).any():
                 continue
             end_idx, start_idx = list(np.flatnonzero(ends)), list(np.flatnonzero(starts))
-            a_end, b_start = _ending(graph, end_idx), _starting(graph, start_idx)
-            problems.append(f"no way from '{a.step}' {' or '.join(a_end)} into '{b.step}' {' or '.join(b_start)}")
-            a_fix = _starting_as_end(graph, start_idx)
-            b_fix = _ending_as_start(graph, end_idx)
-            suggestions.append(f"record '{a.step}' {a_fix}, or '{b.step}' {b_fix}")
+            problems.append(f"no way from '{a.step}' {_ways(graph, end_idx, 'end_pose', 'ending in')} "
+                            f"into '{b.step}' {_ways(graph, start_idx, 'start_pose', 'from')}")
+            # the smallest fix is one recording: either step in the variation that meets the other
+            suggestions.append(f"record '{a.step}' ending {_poses(graph, start_idx, 'start_pose', 'in')}, "
+                               f"or '{b.step}' starting {_poses(graph, end_idx, 'end_pose', 'from')}")
             break
     near = nearest(graph, spec)
     if not problems:  # not reached when the checks above are complete; kept so the message is never empty
@@ -156,27 +157,3 @@ def explain(graph: MotionGraph, spec: list[SpecItem]) -> Feedback:
         suggestions.append("record the whole sequence once in one take")
     summary = problems[0] + (": " + suggestions[0] if suggestions else "")
     return Feedback(summary, problems, suggestions, [near] if near is not None else [])
-
-
-def _starting_as_end(graph: MotionGraph, start_idx: list[int]) -> str:
-    """How the first item should end to meet the second's starts, e.g. "ending in closed on the left foot"."""
-    ways = []
-    for c in start_idx:
-        clip = graph.clips[c]
-        pose = f"in {clip.start_pose} " if clip.start_pose else ""
-        d = f"ending {pose}ready for {_foot(clip.foot)}" if clip.foot or pose else f"ending as clip {clip.id} starts"
-        if d not in ways:
-            ways.append(d)
-    return " or ".join(ways)
-
-
-def _ending_as_start(graph: MotionGraph, end_idx: list[int]) -> str:
-    """How the second item should start to meet the first's ends, e.g. "starting from open"."""
-    ways = []
-    for c in end_idx:
-        clip = graph.clips[c]
-        pose = f"from {clip.end_pose} " if clip.end_pose else ""
-        d = f"starting {pose}after {_foot(clip.foot)}" if clip.foot or pose else f"starting as clip {clip.id} ends"
-        if d not in ways:
-            ways.append(d)
-    return " or ".join(ways)
