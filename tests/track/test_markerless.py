@@ -34,7 +34,7 @@ def test_blob_tracking_named_by_the_plan() -> None:
         out.append(tracker.step(t, d))
         truth.append(p)
     s = score(np.array(truth), ids, out)
-    assert s["rms_m"] <= 0.05 and s["swaps"] == 0 and s["wrong_id"] == 0  # measured ≈ 0.4 cm
+    assert s["rms_m"] <= 0.05 and s["swaps"] == 0 and s["wrong_id"] == 0  # measured ≈ 1.3 cm RMS, 4 cm max
     assert s["missed"] <= 3 * len(ids)  # the frames before a track is confirmed
 
 

@@ -16,7 +16,7 @@ from rehearse.show.document import new_show, save_show
 from rehearse.stage.plan import plan_from_json
 from rehearse.track.synthetic import Render, calibration_for, render_plan, write_video
 
-from .plans import crossing_plan
+from .plans import crossing_plan, with_measures
 
 
 @pytest.fixture(scope="module")
@@ -80,3 +80,31 @@ def test_help_stays_fast_and_lists_track() -> None:
     assert "track" in out.stdout
     assert "cv2" not in subprocess.run([sys.executable, "-c", "import sys, rehearse.cli, rehearse.commands.track;"
                                         "print(sorted(sys.modules))"], capture_output=True, text=True).stdout
+
+
+def test_markerless_track_named_by_the_stored_plan(tmp_path, capsys) -> None:
+    import cv2
+
+    from rehearse.track.synthetic import empty_stage
+
+    from .test_markerless import parallel_plan
+
+    stored = with_measures(parallel_plan(), 0.5) | {"warnings": []}
+    ids, times, pos, fac = plan_from_json(stored)
+    r = Render(marker=0.0)
+    truth = write_video(tmp_path / "m.mp4", render_plan(times, pos, fac, duration=1.5, start=0.5, r=r), r.fps, r.size)
+    calibration_for(r.homography(), r.size).save(tmp_path / "calib.toml")
+    cv2.imwrite(str(tmp_path / "empty.png"), empty_stage(r))
+    show = new_show(TempoMap.constant(120, measures=2), dancers=len(ids))
+    show.plan = stored
+    save_show(show, tmp_path / "show.json")
+    out = tmp_path / "m.csv"
+    assert main(["track", str(tmp_path / "m.mp4"), "--calib", str(tmp_path / "calib.toml"), "--show",
+                 str(tmp_path / "show.json"), "--markerless", "--background", str(tmp_path / "empty.png"),
+                 "-o", str(out), "--quiet"]) == 0, capsys.readouterr().err
+    with out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r_["id"] for r_ in rows} == set(ids)
+    err = [np.hypot(float(q["x"]) - truth[round(float(q["time_s"]) * r.fps), ids.index(q["id"]), 0],
+                    float(q["y"]) - truth[round(float(q["time_s"]) * r.fps), ids.index(q["id"]), 1]) for q in rows]
+    assert np.sqrt(np.mean(np.square(err))) <= 0.05
