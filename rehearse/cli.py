@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "storyboard": ("rehearse.commands.storyboard", "storyboard pages and spike sheets (PDF or PNG) of the plan"),
     "preview": ("rehearse.commands.preview", "the 2D plan animated as a video (MP4)"),
     "track": ("rehearse.commands.track", "track marker-wearing dancers in stage video: time_s,id,x,y,confidence CSV"),
+    "record": ("rehearse.commands.record", "record a take to the click from mocap over OSC (or sim://), into the library"),
 }
 
 EPILOG = """\

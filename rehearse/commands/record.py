@@ -1,0 +1,150 @@
+"""Record a take to the click: mocap over OSC (or the simulated studio), on the song's measures, into the library.
+
+  rehearse record --bpm 120 --meter 4/4 --measures 8 --source osc://0.0.0.0:9000 --skeleton rig.bvh \\
+      --take waltz1 --library steps/
+  rehearse record --song song.mid --measures 4 --source sim://walk.bvh --sim-latency 0.03 --take t1 --library steps/
+
+The source streams the rehearse OSC scheme (see drivers/osc_mocap.py: one
+timetagged bundle per frame, /rehearse/frame i and /rehearse/j sfffffff per
+joint); sim://CLIP.bvh streams a BVH clip through that scheme from this
+process.  While recording it shows the count-in, the measure and beat, frames
+received and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come
+(fsynced every 50 ms: a crash keeps the take, see `--recover`).  At the end the
+take is put on the song's clock (minus --latency, the calibrated delay from
+movement to frame), cut into whole measures and imported into the library.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import RehearseError
+from .songopts import add_tempo_arguments, tempo_map_from_args
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_tempo_arguments(parser)
+    parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
+    parser.add_argument("--source", required=True, metavar="osc://HOST:PORT|sim://CLIP.bvh",
+                        help="where the frames come from")
+    parser.add_argument("--skeleton", metavar="RIG.bvh",
+                        help="the rig's BVH (joint names and channels; its frame time unless --fps); "
+                             "default: the library's skeleton (for sim://, the clip's)")
+    parser.add_argument("--fps", type=float, help="the mocap frame rate (default: the skeleton BVH's or library's)")
+    parser.add_argument("--latency", type=float, default=0.0, metavar="S",
+                        help="seconds from a movement to its frame arriving (calibrated; default 0)")
+    parser.add_argument("--clock", choices=("receive", "source"), default="receive",
+                        help="time frames by arrival (default) or by the sender's timetags")
+    parser.add_argument("--sim-latency", type=float, default=0.0, metavar="S", help="sim:// network delay")
+    parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
+    parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
+    parser.add_argument("--take", required=True, metavar="NAME", help="the take's name in the library")
+    parser.add_argument("--library", required=True, metavar="DIR", help="the step library (created if new)")
+
+
+def _skeleton_and_frame_time(args: argparse.Namespace, clip):
+    """The rig the stream follows and its frame time in seconds."""
+    from ..library import StepLibrary
+    from ..library.steps import CATALOGUE
+    from ..motion import read_bvh
+
+    frame_time = 1.0 / args.fps if args.fps else None
+    if clip is not None:
+        return clip.skeleton, frame_time or clip.frame_time
+    if args.skeleton:
+        rig = read_bvh(args.skeleton, lenient=True)
+        return rig.skeleton, frame_time or rig.frame_time
+    root = Path(args.library)
+    if (root / CATALOGUE).is_file():
+        with StepLibrary.open(root) as lib:
+            if lib.skeleton is not None:
+                return lib.skeleton, frame_time or (1.0 / lib.fps if lib.fps else None)
+    raise RehearseError("no skeleton: give --skeleton RIG.bvh (the library has none yet)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.fps is not None and not args.fps > 0:
+        raise RehearseError(f"--fps {args.fps}: expected a positive frame rate")
+    if args.measures is not None and args.measures < 1:
+        raise RehearseError(f"--measures {args.measures}: expected at least 1")
+    if not 0.0 <= args.sim_drop < 1.0 or args.sim_latency < 0 or args.sim_jitter < 0:
+        raise RehearseError("--sim-latency and --sim-jitter must be >= 0 and --sim-drop in [0, 1)")
+    tempo_map = tempo_map_from_args(args)
+    source = args.source
+    clip = None
+    if source.startswith("sim://"):
+        from ..motion import read_bvh
+
+        path = source[len("sim://"):]
+        if not Path(path).is_file():
+            raise RehearseError(f"--source {source}: no such BVH file {path}")
+        clip = read_bvh(path)
+        host, port = "127.0.0.1", 0
+    elif source.startswith("osc://"):
+        from drivers.osc_mocap import parse_osc_url
+
+        try:
+            host, port = parse_osc_url(source)
+        except ValueError as exc:
+            raise RehearseError(str(exc)) from None
+    else:
+        raise RehearseError(f"--source {source}: expected osc://HOST:PORT or sim://CLIP.bvh")
+    skeleton, frame_time = _skeleton_and_frame_time(args, clip)
+    if not frame_time:
+        raise RehearseError("no frame rate: give --fps")
+
+    from drivers.osc_mocap import MocapReceiver
+    from drivers.sim_studio import SimSettings, SimStudio
+
+    from ..record.recorder import Recorder, import_into_library, motion_to_joint_arrays
+
+    log_dir = Path(args.library) / "recording"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{args.take}.take"
+    if log_path.exists():
+        raise RehearseError(f"{log_path} exists: a take named {args.take!r} was recorded already; pick another --take")
+    try:
+        rx = MocapReceiver(skeleton.names, host, port)
+    except OSError as exc:
+        raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
+    tty = sys.stderr.isatty()
+    last_shown = [""]
+
+    def show(p) -> None:
+        line = p.line()
+        if tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif line.split("  ")[0] != last_shown[0]:  # in a log file: one line per beat, not per update
+            print(line, file=sys.stderr)
+        last_shown[0] = line.split("  ")[0]
+
+    sim = None
+    with rx:
+        rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=args.take,
+                       count_in=args.count_in, measures=args.measures, latency_s=args.latency, clock=args.clock)
+        import time
+
+        t0 = time.time() + 0.1
+        if clip is not None:
+            names, pos, quats = motion_to_joint_arrays(clip)
+            sim = SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port,
+                            SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop))
+            sim.start(t0)
+        try:
+            take = rec.run(t0, progress=show)
+        finally:
+            if sim is not None:
+                sim.stop()
+            if tty:
+                print(file=sys.stderr)
+        stats = rx.stats
+    for w in take.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    clips = import_into_library(take, args.library)
+    print(f"{args.take}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
+          f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
+          f"{take.take_start_s:.3f} s on the song's clock")
+    print(f"{len(clips)} clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
+    return 0
