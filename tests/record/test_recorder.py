@@ -120,3 +120,46 @@ def test_recovered_log_and_silent_source(clip, tmp_path) -> None:
     rec.log_path.write_bytes(data[:300])
     with pytest.raises(TakeLogError, match="header is damaged"):
         recover_take(rec.log_path)
+
+
+def test_junk_flood_loses_no_legitimate_frame(clip, tmp_path) -> None:
+    import socket
+    import threading
+    import time
+
+    from drivers.osc_mocap import encode_message
+
+    tmap = TempoMap.constant(240, (4, 4), 1)
+    names, pos, q = motion_to_joint_arrays(clip)
+    rng = np.random.default_rng(9)
+    junk = [rng.bytes(int(n)) for n in rng.integers(1, 300, 200)]
+    junk += [encode_message("/rehearse/j", "iii", 1, 2, 3), encode_message("/nobody/home", "f", 1.0),
+             encode_message("/rehearse/frame", "s", "x")]
+    with MocapReceiver(names) as rx:
+        sim = SimStudio(names, pos, q, clip.frame_time, port=rx.port)
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "j.take", take="j", count_in=0)
+        stop = threading.Event()
+
+        def flood() -> None:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            i = 0
+            while not stop.is_set():
+                s.sendto(junk[i % len(junk)], ("127.0.0.1", rx.port))
+                i += 1
+                if i % 20 == 0:
+                    time.sleep(0.001)
+            s.close()
+
+        t = threading.Thread(target=flood)
+        t0 = time.time()
+        sim.start(t0)
+        t.start()
+        try:
+            take = rec.run(t0)
+        finally:
+            stop.set()
+            t.join()
+            sim.stop()
+        st = rx.stats
+    assert take.missing == 0 and st.dropped == 0 and take.received >= 100
+    assert st.junk > 100 and st.bad_arguments > 0 and st.unknown_address > 0
