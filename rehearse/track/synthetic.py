@@ -75,13 +75,21 @@ def sample_plan(times: np.ndarray, plan_times: np.ndarray, positions: np.ndarray
 
 @dataclass
 class Render:
-    """Settings of a synthetic render: image ``size`` px, ``fps``, disc ``radius`` m, marker side m (0: none)."""
+    """Settings of a synthetic render: image ``size`` px, ``fps``, disc ``radius`` m, marker side m (0: none).
+
+    ``light`` (0..1) dims the whole frame by up to that fraction, cycling every ``light_period_s``
+    (a lighting change); ``noise`` is the sensor noise's standard deviation in grey levels.
+    """
 
     size: tuple[int, int] = (1280, 720)
     fps: float = 30.0
     radius: float = 0.3
     marker: float = 0.36
     stage_to_px: np.ndarray | None = None
+    light: float = 0.0
+    light_period_s: float = 2.0
+    noise: float = 0.0
+    seed: int = 0
 
     def homography(self) -> np.ndarray:
         """Stage metres → pixels."""
@@ -151,8 +159,16 @@ def render_plan(plan_times: np.ndarray, positions: np.ndarray, facing: np.ndarra
     pos, fac = sample_plan(times, plan_times, positions, facing)
     bits = _marker_bits(positions.shape[1]) if r.marker > 0 else np.zeros((positions.shape[1], 6, 6), bool)
     base = empty_stage(r)
+    rng = np.random.default_rng(r.seed)
     for t, p, f in zip(times, pos, fac, strict=True):
-        yield float(t), render_frame(base, H, p, f, bits, r), p
+        img = render_frame(base, H, p, f, bits, r)
+        if r.light > 0 or r.noise > 0:
+            gain = 1.0 - r.light * 0.5 * (1 - np.cos(2 * np.pi * t / r.light_period_s))
+            g = img.astype(np.float32) * gain
+            if r.noise > 0:
+                g += rng.normal(0.0, r.noise, g.shape).astype(np.float32)
+            img = np.clip(g, 0, 255).astype(np.uint8)
+        yield float(t), img, p
 
 
 def write_video(path: str | Path, frames: Iterator[tuple[float, np.ndarray, np.ndarray]], fps: float,

@@ -148,3 +148,18 @@ def test_score_counts_swaps_and_wrong_ids() -> None:
     s = score(truth, ["d1", "d2"], [ok, ok, bad, bad])
     assert s["swaps"] == 2 and s["wrong_id"] == 4 and s["rms_m"] == 0 and s["missed"] == 0
     assert score(truth, ["d1", "d2"], [ok, [], ok, ok[:1]])["missed"] == 3
+
+
+def test_marker_tracking_survives_lighting_changes_and_noise(plan, out_dir) -> None:
+    """The lights dim to 35 % and back every 2 s, with sensor noise (σ 6 grey levels)."""
+    ids, times, pos, fac = plan
+    r = Render(light=0.65, noise=6.0)
+    frames = list(render_plan(times, pos, fac, duration=2.0, start=1.0, r=r))
+    darkest = min(frames, key=lambda f: f[1].mean())
+    brightest = max(frames, key=lambda f: f[1].mean())
+    assert darkest[1].mean() < 0.5 * brightest[1].mean()  # the render really dims
+    cv2.imwrite(str(out_dir / "dim.png"), darkest[1])
+    truth, out = _track(frames, ids, r)
+    s = score(truth, ids, out)
+    assert s["rms_m"] <= 0.05 and s["swaps"] == 0 and s["wrong_id"] == 0
+    assert s["missed"] <= 0.02 * truth.shape[0] * truth.shape[1]
