@@ -155,6 +155,9 @@ class MotionGraph:
     threshold: float
     scc: np.ndarray = field(init=False)
     scc_count: int = field(init=False)
+    _edges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(init=False, default=None, repr=False)
+    _indptr: np.ndarray | None = field(init=False, default=None, repr=False)
+    _codes: dict[str, tuple[np.ndarray, dict[str | None, int]]] = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         adj = csr_matrix(np.isfinite(self.cost))
@@ -232,9 +235,33 @@ class MotionGraph:
         return out
 
     def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(source, destination, cost) arrays of all edges, sorted by destination then source."""
-        dst, src = np.nonzero(np.isfinite(self.cost.T))
-        return src, dst, self.cost[src, dst]
+        """(source, destination, cost) arrays of all edges, sorted by source then destination.
+
+        Cached: sequencing calls this once per request, and the cost matrix does not change.
+        """
+        if self._edges is None:
+            src, dst = np.nonzero(np.isfinite(self.cost))
+            self._edges = (src, dst, self.cost[src, dst])
+        return self._edges
+
+    def out_edges(self) -> np.ndarray:
+        """CSR row pointer over :meth:`edges`: clip i's out-edges are ``indptr[i]:indptr[i + 1]``."""
+        if self._indptr is None:
+            src = self.edges()[0]
+            self._indptr = np.searchsorted(src, np.arange(len(self.clips) + 1))
+        return self._indptr
+
+    def codes(self, attr: str) -> tuple[np.ndarray, dict[str | None, int]]:
+        """Integer codes of a clip field (step, foot, style, start_pose, end_pose) and the code of each value.
+
+        Comparing small integers instead of Python strings keeps sequencing vectorised.
+        """
+        if attr not in self._codes:
+            values = [getattr(c, attr) for c in self.clips]
+            table: dict[str | None, int] = {}
+            codes = np.array([table.setdefault(v, len(table)) for v in values], dtype=np.int64)
+            self._codes[attr] = (codes, table)
+        return self._codes[attr]
 
     def unreachable(self) -> list[list[str]]:
         """Clip ids of every strongly connected component except the largest, smallest last.

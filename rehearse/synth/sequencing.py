@@ -148,10 +148,10 @@ def placement_penalty(graph: MotionGraph, spec: list[SpecItem], *, exact: bool) 
     same_item = item_of[t_c] == item_of[last]
 
     def matches(attr: str, per_item: list[str | None]) -> np.ndarray:
-        """Per (item, clip): does the clip satisfy the item's constraint on ``attr``."""
-        vals = np.array([getattr(c, attr) for c in clips], dtype=object)
-        want = np.array(per_item, dtype=object)
-        return (want[:, None] == None) | (want[:, None] == vals[None, :])  # noqa: E711 - elementwise None test
+        """Per (item, clip): does the clip satisfy the item's constraint on ``attr`` (None: anything does)."""
+        codes, table = graph.codes(attr)
+        want = np.array([-2 if v is None else table.get(v, -1) for v in per_item])  # -1: a value no clip has
+        return (want[:, None] == -2) | (want[:, None] == codes[None, :])
 
     step_ok = matches("step", [i.step for i in spec])
     foot_ok = matches("foot", [i.foot for i in spec])
@@ -187,6 +187,7 @@ def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, f
     n = len(clips)
     length = np.array([c.last_measure - c.first_measure + 1 for c in clips])
     src, dst, w = graph.edges()
+    indptr = graph.out_edges()
     best = np.full((total + 1, n), np.inf)
     back = np.full((total + 1, n), -1, dtype=np.int64)
     first = penalty[0]
@@ -195,13 +196,20 @@ def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, f
     best[ends0[okf], np.flatnonzero(okf)] = first[okf]
     for t in range(1, total):
         row = best[t]
-        if not np.isfinite(row).any():
+        ending = np.flatnonzero(np.isfinite(row))
+        if ending.size == 0:
             continue
-        score = row[src] + w + penalty[t, dst]
+        # only the out-edges of clips that end at t: gather their CSR ranges in one go
+        lo, hi = indptr[ending], indptr[ending + 1]
+        count = hi - lo
+        if count.sum() == 0:
+            continue
+        e = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(count.sum())
+        score = row[src[e]] + w[e] + penalty[t, dst[e]]
         live = np.isfinite(score)
         if not live.any():
             continue
-        s, d, v = src[live], dst[live], score[live]
+        s, d, v = src[e][live], dst[e][live], score[live]
         order = np.lexsort((v, d))  # per destination, the cheapest predecessor first
         d_sorted = d[order]
         head = np.ones(len(order), dtype=bool)
