@@ -153,6 +153,7 @@ class MotionGraph:
     cost: np.ndarray
     natural: np.ndarray
     threshold: float
+    features: BoundaryFeatures | None = None
     scc: np.ndarray = field(init=False)
     scc_count: int = field(init=False)
     _edges: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(init=False, default=None, repr=False)
@@ -190,7 +191,7 @@ class MotionGraph:
         natural = _natural_continuations(clips)
         cost = np.where(dist <= threshold, dist, np.inf)
         cost[natural] = 0.0
-        return cls(clips, cost, natural, float(threshold))
+        return cls(clips, cost, natural, float(threshold), features)
 
     @classmethod
     def from_motions(cls, clips: Sequence[Clip], motions: Sequence[Motion], *, metres_per_unit: float = 1.0,
@@ -233,6 +234,28 @@ class MotionGraph:
         for i, c in enumerate(self.clips):
             out.setdefault(component_of(c), []).append(i)
         return out
+
+    def component_outliers(self) -> list[tuple[str, str, float]]:
+        """Clips whose start or end state is far from the rest of their structural component.
+
+        A component groups clips the dancers annotated alike (foot, start and end
+        pose); if one clip's boundary lies beyond the edge threshold from the
+        component's medoid, the annotation is probably wrong, and sequencing would
+        treat unlike poses as interchangeable.  Returns (clip id, "start"/"end",
+        distance) for each, worst first; [] without features.
+        """
+        if self.features is None:
+            return []
+        out: list[tuple[str, str, float]] = []
+        for idx in self.components().values():
+            if len(idx) < 3:  # with two clips there is no majority to say which one is off
+                continue
+            for side, states in (("start", self.features.start[idx]), ("end", self.features.end[idx])):
+                d = pairwise_distances(states, states)
+                medoid = int(np.argmin(d.sum(axis=1)))
+                far = np.flatnonzero(d[medoid] > self.threshold)
+                out.extend((self.clips[idx[k]].id, side, float(d[medoid, k])) for k in far)
+        return sorted(out, key=lambda x: -x[2])
 
     def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(source, destination, cost) arrays of all edges, sorted by source then destination.
@@ -287,6 +310,7 @@ class MotionGraph:
             "components": len(self.components()),
             "strongly_connected_components": self.scc_count,
             "unreachable": self.unreachable(),
+            "component_outliers": [{"clip": c, "boundary": b, "distance_m": d} for c, b, d in self.component_outliers()],
         }
 
 

@@ -109,8 +109,9 @@ def parse_spec(text: str) -> list[SpecItem]:
     return items
 
 
-def check_spec(graph: MotionGraph, spec: Iterable[SpecItem]) -> list[SpecItem]:
-    """The spec as a list, or SpecError naming an unknown step and the nearest known names."""
+def check_spec(graph: MotionGraph, spec: Iterable[SpecItem], song_measures: int | None = None) -> list[SpecItem]:
+    """The spec as a list, or SpecError naming an unknown step (and the nearest known names) or the
+    measure where the song runs out (``song_measures``: the song's whole measures)."""
     spec = list(spec)
     if not graph.clips:
         raise SpecError("the library is empty; fill it with 'rehearse library import DIR TAKE.bvh --song SONG "
@@ -125,6 +126,13 @@ def check_spec(graph: MotionGraph, spec: Iterable[SpecItem]) -> list[SpecItem]:
             near = difflib.get_close_matches(item.step, known, n=3, cutoff=0.0)
             hint = f"; nearest: {', '.join(repr(n) for n in near)}" if near else "; the library has no annotated steps"
             raise SpecError(f"no step {item.step!r} in the library{hint}")
+    if song_measures is not None:
+        at = 0
+        for item in spec:
+            if at + item.measures > song_measures:
+                raise SpecError(f"the song has {song_measures} measures but {item.describe()} starts at measure "
+                                f"{at + 1} and runs out at measure {song_measures + 1}")
+            at += item.measures
     return spec
 
 
@@ -247,13 +255,14 @@ def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]],
     return Sequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
 
 
-def sequence(graph: MotionGraph, spec: Iterable[SpecItem]) -> Sequence:
+def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int | None = None) -> Sequence:
     """The exact match of ``spec`` on ``graph`` with the least total transition cost.
 
-    SpecError for an unknown step or an empty library; NoSequenceError, carrying
+    SpecError for an unknown step, an empty library or a spec longer than
+    ``song_measures``; NoSequenceError, carrying
     :class:`~rehearse.synth.feedback.Feedback`, when no walk matches exactly.
     """
-    spec = check_spec(graph, spec)
+    spec = check_spec(graph, spec, song_measures)
     total = sum(i.measures for i in spec)
     walk = _walk(graph, placement_penalty(graph, spec, exact=True), total)
     if walk is None:

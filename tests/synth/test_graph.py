@@ -122,3 +122,16 @@ def test_library_graph_structure(salsa, salsa_graph):
     rep = g.report()
     assert rep["clips"] == len(clips) and rep["edges"] == int(np.isfinite(g.cost).sum())
     assert sum(len(u) for u in rep["unreachable"]) + np.bincount(g.scc).max() == len(clips)
+
+
+def test_a_clip_annotated_into_the_wrong_component_is_flagged():
+    clips = [clip(f"b{i}", "basic", "L", "closed", "open") for i in range(4)]
+    clips.append(clip("liar", "basic", "L", "closed", "open"))
+    g = pose_graph(clips, jitter=0.2, seed=2)
+    assert g.component_outliers() == []
+    # move the last clip's start state to another pose: it is annotated 'closed' but does not start like the others
+    g.features.start[4] = g.features.end[0]
+    g2 = MotionGraph.build(clips, g.features, threshold=g.threshold)
+    flagged = g2.component_outliers()
+    assert [(c, side) for c, side, _ in flagged] == [("liar", "start")]
+    assert flagged[0][2] > g2.threshold

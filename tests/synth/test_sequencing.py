@@ -110,3 +110,11 @@ def test_real_salsa_sequence_is_exact_and_uses_real_joins(salsa_graph):
     assert steps == [i.step for i in spec for _ in range(i.measures)]
     assert all(np.isfinite(got.transition_costs)) and all(c <= g.threshold for c in got.transition_costs)
     assert all(g.clips[c].foot == "R" for c, s in zip(got.clips, got.starts, strict=True) if 3 <= s < 5)
+
+
+def test_a_spec_longer_than_the_song_names_the_measure_where_it_runs_out():
+    g = pose_graph([clip("b", "basic", "L", "p", "p")])
+    spec = parse_spec("basic x3; basic x4")
+    assert len(sequence(g, spec, song_measures=7).per_measure) == 7
+    with pytest.raises(SpecError, match="song has 6 measures.*starts at measure 4 and runs out at measure 7"):
+        sequence(g, spec, song_measures=6)
