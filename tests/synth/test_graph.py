@@ -135,3 +135,44 @@ def test_a_clip_annotated_into_the_wrong_component_is_flagged():
     flagged = g2.component_outliers()
     assert [(c, side) for c, side, _ in flagged] == [("liar", "start")]
     assert flagged[0][2] > g2.threshold
+
+
+def _turned(m: Motion, degrees: float) -> Motion:
+    """The take turned about the vertical (y) axis through the origin by ``degrees``."""
+    from rehearse.motion.rotations import euler_to_matrix, matrix_to_euler
+
+    sk = m.skeleton
+    root = sk.roots[0]
+    order = sk.rotation_order(root)
+    rot_cols = [sk.channel_index(root, f"{a}rotation") for a in order]
+    pos_cols = [sk.channel_index(root, f"{a}position") for a in "XYZ"]
+    a = np.radians(degrees)
+    ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    v = m.values.copy()
+    v[:, pos_cols] = v[:, pos_cols] @ ry.T
+    v[:, rot_cols] = np.degrees(matrix_to_euler(ry @ euler_to_matrix(np.radians(v[:, rot_cols]), order), order))
+    return Motion(sk, m.frame_time, v, source=m.source)
+
+
+def test_states_ignore_which_way_the_dancer_faced(salsa):
+    assert salsa.up == (1, 1.0)  # the turn below is about y
+    m = salsa.motion(salsa.clips()[6].id)
+    s0, e0, _ = boundary_states(m, up=salsa.up)
+    for deg in (35.0, 160.0):
+        s1, e1, _ = boundary_states(_turned(m, deg), up=salsa.up)
+        assert np.allclose(s0, s1, atol=1e-6) and np.allclose(e0, e1, atol=1e-6)
+
+
+def test_feet_weigh_more_than_other_joints(salsa):
+    from rehearse.motion.contacts import find_feet
+
+    m = salsa.motion(salsa.clips()[6].id)
+    feet = find_feet(m.skeleton)
+    foot_joints = feet.joints["L"] + feet.joints["R"]
+    J = m.skeleton.joint_count
+
+    def foot_share(weight: float) -> float:
+        s = boundary_states(m, up=salsa.up, foot_weight=weight)[0][: J * 3].reshape(J, 3)  # the pose half
+        return float((s[foot_joints] ** 2).sum() / (s**2).sum())
+
+    assert foot_share(4.0) > foot_share(1.0) * 2
