@@ -253,3 +253,20 @@ class TsaiCamera:
         c = -self.R.T @ self.T  # camera centre in the world
         lam = -c[2] / dw[..., 2]
         return (c[:2] + lam[..., None] * dw[..., :2]) / 1000.0
+
+    def ground_mapper(self, size: tuple[int, int] | None = None) -> TsaiGround:
+        """An ``image_to_stage`` mapper for video of ``size`` (w, h) px (a rescaled copy of this camera's image)."""
+        return TsaiGround(self, (self.width, self.height) if size is None else (int(size[0]), int(size[1])))
+
+
+@dataclass(frozen=True)
+class TsaiGround:
+    """Image points of a video of ``size`` px to ground-plane metres through a :class:`TsaiCamera`."""
+
+    camera: TsaiCamera
+    size: tuple[int, int]
+
+    def image_to_stage(self, pixels: np.ndarray) -> np.ndarray:
+        """Ground points (..., 2) m of video pixels (..., 2)."""
+        scale = np.array([self.camera.width / self.size[0], self.camera.height / self.size[1]])
+        return self.camera.image_to_ground(np.asarray(pixels, dtype=float) * scale)

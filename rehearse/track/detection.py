@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import FloorCalibration
+from .calibration import FloorCalibration, TsaiGround
 
 ARUCO_DICT = "DICT_4X4_50"
 
@@ -84,7 +84,7 @@ class BlobDetector:
     frame are not learnt as floor; ``learning_rate`` then stays low.
     """
 
-    def __init__(self, calibration: FloorCalibration, background: np.ndarray | None = None,
+    def __init__(self, calibration: FloorCalibration | TsaiGround, background: np.ndarray | None = None,
                  point: str = "centroid", min_area_px: int = 200, learning_rate: float = 0.0005) -> None:
         import cv2
 

@@ -49,3 +49,25 @@ def test_foot_point_and_bad_point(tmp_path) -> None:
     np.testing.assert_allclose(feet.points[order], p + [0.0, -r.radius], atol=0.03)
     with pytest.raises(ValueError, match="centroid or foot"):
         BlobDetector(cal, point="head")
+
+
+@pytest.mark.shared_data
+def test_pets_silhouette_foot_points_on_the_ground_plane(shared_data) -> None:
+    """Naive markerless baseline on real video (PETS 2009 S2.L1 View_001, 480×360): MOG2 foot points through Tsai.
+
+    Each ground-truth position (m) against the nearest detection of its frame; measured median 0.49 m,
+    51 % within 0.5 m, 74 % within 1 m (merged and split silhouettes in a crowd).
+    """
+    from drivers.camera import Camera
+    from rehearse.track.calibration import TsaiCamera
+
+    v = shared_data / "video"
+    cam = TsaiCamera.from_xml(v / "gt" / "View_001_calibration_tsai.xml")
+    det = BlobDetector(cam.ground_mapper((480, 360)), point="foot", min_area_px=150, learning_rate=0.005)
+    with Camera(str(v / "vtest_pets2009_s2l1_view001_480x360.mp4")) as c:
+        found = {f.index: det.detect(f.image).points for f in c.frames()}
+    assert len(found) == 795
+    gt = np.loadtxt(v / "gt" / "trajnet_PETS09-S2L1_groundplane.txt")
+    d = np.array([np.linalg.norm(found[int(f)] - (x, y), axis=1).min() if len(found.get(int(f), ())) else np.inf
+                  for f, _, x, y in gt])
+    assert np.median(d) < 0.7 and np.mean(d < 1.0) > 0.65
