@@ -2,10 +2,10 @@
 
 from .feedback import Feedback, explain
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
-from .sequencing import NoSequenceError, Sequence, SpecError, SpecItem, nearest, parse_spec, sequence
+from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
 
 __all__ = [
-    "BoundaryFeatures", "Feedback", "GraphError", "MotionGraph", "NoSequenceError", "Sequence", "SpecError",
+    "BoundaryFeatures", "Feedback", "GraphError", "MotionGraph", "NoSequenceError", "StepSequence", "SpecError",
     "SpecItem", "boundary_states", "component_of", "explain", "nearest", "pairwise_distances", "parse_spec",
     "sequence",
 ]

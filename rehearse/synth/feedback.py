@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .graph import MotionGraph
-from .sequencing import Sequence, SpecItem, nearest, placement_penalty
+from .sequencing import SpecItem, StepSequence, nearest, placement_penalty
 
 
 @dataclass
@@ -30,7 +30,7 @@ class Feedback:
     summary: str
     problems: list[str] = field(default_factory=list)
     suggestions: list[str] = field(default_factory=list)
-    nearest: list[Sequence] = field(default_factory=list)
+    nearest: list[StepSequence] = field(default_factory=list)
 
     def to_record_list(self) -> str:
         """The feedback as a Markdown to-record list for the dancers."""

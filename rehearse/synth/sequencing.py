@@ -66,7 +66,7 @@ class SpecItem:
 
 
 @dataclass
-class Sequence:
+class StepSequence:
     """A matched walk: ``clips`` (index into the graph) with the spec measure each starts on (0-based).
 
     ``per_measure`` is the clip id danced in each measure of the specification;
@@ -242,7 +242,8 @@ def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, f
     return float(best[total, last]), pen, seq, starts
 
 
-def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]], spec: list[SpecItem]) -> Sequence:
+def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]], spec: list[SpecItem]) -> StepSequence:
+    """The walk as a :class:`StepSequence`: clip ids, the clip of each measure, join costs and measures off the spec."""
     _, pen, seq, starts = walk
     costs = [float(graph.cost[a, b]) for a, b in zip(seq, seq[1:], strict=False)]
     per: list[str] = []
@@ -252,10 +253,10 @@ def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]],
     want = np.repeat([i.step for i in spec], [i.measures for i in spec])
     got = [graph.clips[c].step for c in seq for _ in range(graph.clips[c].last_measure - graph.clips[c].first_measure + 1)]
     mismatches = [k for k, (a, b) in enumerate(zip(want, got, strict=True)) if a != b]
-    return Sequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
+    return StepSequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
 
 
-def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int | None = None) -> Sequence:
+def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int | None = None) -> StepSequence:
     """The exact match of ``spec`` on ``graph`` with the least total transition cost.
 
     SpecError for an unknown step, an empty library or a spec longer than
@@ -273,7 +274,7 @@ def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int
     return _result(graph, walk, spec)
 
 
-def nearest(graph: MotionGraph, spec: Iterable[SpecItem]) -> Sequence | None:
+def nearest(graph: MotionGraph, spec: Iterable[SpecItem]) -> StepSequence | None:
     """The walk with the fewest measures off the specification (then fewest broken constraints, then cost)."""
     spec = check_spec(graph, spec)
     total = sum(i.measures for i in spec)

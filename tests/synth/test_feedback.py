@@ -48,3 +48,15 @@ def test_nearest_sequence_has_the_fewest_measures_off_the_list():
     assert fb.nearest and fb.nearest[0].clip_ids == near.clip_ids
     md = fb.to_record_list()
     assert md.startswith("# To record") and "- [ ] record 'chassé'" in md
+
+
+def test_a_count_the_clips_cannot_fill_asks_for_a_take_of_that_length():
+    clips = [clip("b2", "basic", "L", "closed", "closed", measures=2), clip("t", "turn", "R", "closed", "closed")]
+    g = pose_graph(clips)
+    spec = parse_spec("basic x3; turn")
+    fb = explain(g, spec)
+    assert "cannot be joined to fill 3 measures" in fb.problems[0] and "2 measures long" in fb.problems[0]
+    assert fb.suggestions == ["record 'basic' (3 measures) in one take"]
+    # recording what it asks for makes the list danceable
+    fixed = pose_graph(clips + [clip("b3", "basic", "L", "closed", "closed", measures=3)])
+    assert sequence(fixed, spec).clip_ids == ["b3", "t"]
