@@ -9,7 +9,8 @@ timetagged bundle per frame, /rehearse/frame i and /rehearse/j sfffffff per
 joint); sim://CLIP.bvh streams a BVH clip through that scheme from this
 process.  While recording it shows the count-in, the measure and beat, frames
 received and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come
-(fsynced every 50 ms: a crash keeps the take, see `--recover`).  At the end the
+(fsynced every 50 ms): after a crash, `rehearse record --recover --library DIR`
+imports every complete frame of the interrupted takes.  At the end the
 take is put on the song's clock (minus --latency, the calibrated delay from
 movement to frame), cut into whole measures and imported into the library.
 """
@@ -27,7 +28,7 @@ from .songopts import add_tempo_arguments, tempo_map_from_args
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
-    parser.add_argument("--source", required=True, metavar="osc://HOST:PORT|sim://CLIP.bvh",
+    parser.add_argument("--source", metavar="osc://HOST:PORT|sim://CLIP.bvh",
                         help="where the frames come from")
     parser.add_argument("--skeleton", metavar="RIG.bvh",
                         help="the rig's BVH (joint names and channels; its frame time unless --fps); "
@@ -40,8 +41,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-latency", type=float, default=0.0, metavar="S", help="sim:// network delay")
     parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
     parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
-    parser.add_argument("--take", required=True, metavar="NAME", help="the take's name in the library")
+    parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
     parser.add_argument("--library", required=True, metavar="DIR", help="the step library (created if new)")
+    parser.add_argument("--recover", action="store_true",
+                        help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
+
+
+def recover(library: str) -> int:
+    """Import the takes whose logs a crash left behind (every complete frame of each)."""
+    from ..library import StepLibrary
+    from ..library.steps import CATALOGUE
+    from ..record.recorder import import_into_library, recover_take
+
+    root = Path(library)
+    logs = sorted((root / "recording").glob("*.take"))
+    done: set[str] = set()
+    if (root / CATALOGUE).is_file():
+        with StepLibrary.open(root) as lib:
+            done = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
+    found = failed = 0
+    for log in logs:
+        try:
+            take = recover_take(log)
+        except RehearseError as exc:
+            print(f"{log}: not recoverable: {exc}", file=sys.stderr)
+            failed += 1
+            continue
+        if take.name in done:
+            continue
+        try:
+            clips = import_into_library(take, root)
+        except RehearseError as exc:  # one bad take must not keep the others out of the library
+            print(f"{log}: not imported: {exc}", file=sys.stderr)
+            failed += 1
+            continue
+        found += 1
+        print(f"{take.name}: recovered {take.received} frames{' (cut off by a crash)' if take.recovered else ''}, "
+              f"{len(clips)} clip(s): " + ", ".join(c.id for c in clips))
+    if not found and not failed:
+        print(f"nothing to recover in {root / 'recording'}")
+    return 1 if failed else 0
 
 
 def _skeleton_and_frame_time(args: argparse.Namespace, clip):
@@ -65,6 +104,10 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.recover:
+        return recover(args.library)
+    if not args.source or not args.take:
+        raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
     if args.fps is not None and not args.fps > 0:
         raise RehearseError(f"--fps {args.fps}: expected a positive frame rate")
     if args.measures is not None and args.measures < 1:

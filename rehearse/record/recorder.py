@@ -180,8 +180,8 @@ def recover_take(path: str | Path, latency_s: float | None = None) -> RecordedTa
 
 @dataclass
 class Progress:
-    """What the recorder shows while recording.  ``phase``: "count-in", "recording" or "done";
-    ``measure``/``beat`` on the song (count-in measures are 0, -1, ...)."""
+    """What the recorder shows while recording.  ``phase``: "waiting" (before the count-in), "count-in", "recording";
+    ``measure``/``beat`` on the song (the count-in's measures are 0, -1, ... counting back from measure 1)."""
 
     phase: str
     measure: int
@@ -192,8 +192,8 @@ class Progress:
     warning: str = ""
 
     def line(self) -> str:
-        where = f"count-in beat {int(self.beat)}" if self.phase == "count-in" else \
-            f"measure {self.measure} beat {int(self.beat)}"
+        where = {"count-in": f"count-in beat {int(self.beat)}", "waiting": "get ready"}.get(
+            self.phase, f"measure {self.measure} beat {int(self.beat)}")
         w = f"  !! {self.warning}" if self.warning else ""
         return f"{where:<22} {self.frames:7d} frames  {self.dropped:5d} dropped  {self.bad_packets:5d} bad{w}"
 
@@ -227,7 +227,8 @@ class Recorder:
         self.latency_s = latency_s
         self.clock = clock
         m1 = float(tempo_map.measure_start_s(1))
-        self.count_in_s = count_in * (float(tempo_map.measure_start_s(2)) - m1)
+        self.measure1_s = float(tempo_map.measure_start_s(2)) - m1
+        self.count_in_s = count_in * self.measure1_s
         self.song_start_s = m1
         self.song_end_s = float(tempo_map.measure_start_s(self.measures + 1))
         self.t_zero = math.nan
@@ -243,9 +244,11 @@ class Recorder:
     def _where(self, now: float) -> tuple[str, int, float]:
         s = now - self.t_zero
         if s < self.song_start_s:
-            beats_in = (s - (self.song_start_s - self.count_in_s)) / (self.count_in_s / max(self.count_in, 1))
+            # count-in measures have measure 1's length and meter; before them (waiting to start) too
             per = self.tempo_map.meter_at_measure(1).numerator
-            return "count-in", 0, 1 + (beats_in * per) % per
+            beats_in = (s - self.song_start_s) / self.measure1_s * per
+            phase = "count-in" if s >= self.song_start_s - self.count_in_s else "waiting"
+            return phase, int(np.floor(beats_in / per)) + 1, 1 + beats_in % per
         m, b = self.tempo_map.seconds_to_measure_beat(s)
         return "recording", int(m), float(b)
 

@@ -36,3 +36,38 @@ def test_bad_input_is_one_line(tmp_path, capsys, argv, message) -> None:
     code = main(["record", "--bpm", "120", "--measures", "1", "--take", "t", "--library", str(tmp_path / "l"), *argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_kill_9_of_the_recorder_then_recover(tmp_path, capsys) -> None:
+    """A real `rehearse record` process killed mid-take: the take opens and lands in the library."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import REPO
+
+    lib = tmp_path / "lib"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "4",
+                             "--count-in", "1", "--source", f"sim://{CLIP}", "--take", "crash", "--library",
+                             str(lib)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
+    try:
+        for line in proc.stderr:  # wait until measure 3 is being recorded, then kill -9
+            if "measure 3 beat 2" in line:
+                break
+        t_kill = time.time()
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(5)
+        proc.stderr.close()
+    from rehearse.record.take_log import read_take_log
+
+    log = read_take_log(lib / "recording" / "crash.take")
+    assert t_kill - log.receive_time[-1] <= 0.100
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    out = capsys.readouterr().out
+    assert "crash: recovered" in out and "crash.m001" in out and "crash.m002" in out and "m004" not in out
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    assert "nothing to recover" in capsys.readouterr().out

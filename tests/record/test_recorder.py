@@ -82,7 +82,8 @@ def test_frames_land_on_the_beat_within_one_frame(clip, tmp_path) -> None:
     assert late.take_start_s - truth == pytest.approx(latency, abs=dt)
     # progress: count-in first, then measures 1 and 2
     phases = [(p.phase, p.measure) for p in seen]
-    assert phases[0] == ("count-in", 0) and ("recording", 1) in phases and ("recording", 2) in phases
+    assert phases.index(("count-in", 0)) < phases.index(("recording", 1)) < phases.index(("recording", 2))
+    assert {p for p, _ in phases} <= {"waiting", "count-in", "recording"}
     assert seen[-1].frames > 0
     # into the library, cut into the song's measures
     clips = import_into_library(take, tmp_path / "lib")
@@ -163,3 +164,16 @@ def test_junk_flood_loses_no_legitimate_frame(clip, tmp_path) -> None:
         st = rx.stats
     assert take.missing == 0 and st.dropped == 0 and take.received >= 100
     assert st.junk > 100 and st.bad_arguments > 0 and st.unknown_address > 0
+
+
+@pytest.mark.parametrize("count_in", [0, 2])
+def test_where_counts_in_and_waits(clip, tmp_path, count_in) -> None:
+    tmap = TempoMap.constant(120, (3, 4), 4)  # 1.5 s measures
+    rec = Recorder(None, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "w.take", take="w",
+                   count_in=count_in)
+    rec.t_zero = 100.0
+    assert rec._where(100.0 + 0.5 + 1.5)[:2] == ("recording", 2) and rec._where(101.6)[2] == pytest.approx(1.2)
+    phase, measure, beat = rec._where(100.0 - 1.0)  # 1 s before measure 1: beat 2 of the measure before
+    assert (phase, measure, beat) == ("count-in" if count_in else "waiting", 0, pytest.approx(2.0))
+    with pytest.raises(RecordError, match="cannot record 5"):
+        Recorder(None, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "x", take="x", measures=5)
