@@ -188,3 +188,26 @@ def write_video(path: str | Path, frames: Iterator[tuple[float, np.ndarray, np.n
     finally:
         out.release()
     return np.array(truth)
+
+
+def render_show(show_path: str | Path, video_path: str | Path, calib_path: str | Path | None = None,
+                r: Render | None = None, duration: float | None = None) -> np.ndarray:
+    """Render a show's stored plan as overhead video (and its ``calib.toml``); returns the truth (F, n, 2) m.
+
+    Video time 0 is the plan's first sample (``t0_s``): compare with ``offset_s=t0_s``.
+    """
+    import json
+
+    from ..files import read_text
+    from ..stage.plan import plan_from_json
+
+    r = r or Render()
+    try:
+        doc = json.loads(read_text(show_path, 200_000_000, SyntheticError, "a show document"))
+    except json.JSONDecodeError as exc:
+        raise SyntheticError(f"{show_path}: not JSON: {exc.msg} at line {exc.lineno}") from None
+    _, times, pos, fac = plan_from_json(doc.get("plan") if isinstance(doc, dict) else None)
+    truth = write_video(video_path, render_plan(times - times[0], pos, fac, duration=duration, r=r), r.fps, r.size)
+    if calib_path is not None:
+        calibration_for(r.homography(), r.size).save(calib_path)
+    return truth

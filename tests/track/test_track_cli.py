@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from rehearse.cli import main
+from rehearse.errors import RehearseError
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
 from rehearse.stage.plan import plan_from_json
@@ -108,3 +109,25 @@ def test_markerless_track_named_by_the_stored_plan(tmp_path, capsys) -> None:
     err = [np.hypot(float(q["x"]) - truth[round(float(q["time_s"]) * r.fps), ids.index(q["id"]), 0],
                     float(q["y"]) - truth[round(float(q["time_s"]) * r.fps), ids.index(q["id"]), 1]) for q in rows]
     assert np.sqrt(np.mean(np.square(err))) <= 0.05
+
+
+def test_render_show_then_track_it(tmp_path) -> None:
+    """A show with a stored plan rendered to video and calib.toml, tracked by the command, named by the show."""
+    from rehearse.track.synthetic import SyntheticError, render_show
+
+    show = new_show(TempoMap.constant(120, measures=2), dancers=8)
+    show.plan = with_measures(crossing_plan(), 0.5) | {"warnings": []}
+    save_show(show, tmp_path / "show.json")
+    truth = render_show(tmp_path / "show.json", tmp_path / "s.mp4", tmp_path / "calib.toml", duration=1.0)
+    assert truth.shape == (31, 8, 2)
+    assert main(["track", str(tmp_path / "s.mp4"), "--calib", str(tmp_path / "calib.toml"), "--show",
+                 str(tmp_path / "show.json"), "-o", str(tmp_path / "t.csv"), "--quiet"]) == 0
+    rows = (tmp_path / "t.csv").read_text().splitlines()[1:]
+    assert len(rows) == 31 * 8 and {r.split(",")[1] for r in rows} == {d.id for d in show.dancers}
+    bare = new_show(TempoMap.constant(120, measures=2), dancers=2)
+    save_show(bare, tmp_path / "bare.json")
+    with pytest.raises(RehearseError, match="no fixed-rate samples"):
+        render_show(tmp_path / "bare.json", tmp_path / "x.mp4")
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(SyntheticError, match="not JSON"):
+        render_show(tmp_path / "bad.json", tmp_path / "x.mp4")
