@@ -191,10 +191,21 @@ class ClockDecoder:
     and phase come from a least-squares line through the last ``window`` clock
     arrivals, which averages out the sender's and the transport's jitter.
     ``quarters(t)`` is the song position in quarter notes at time ``t``.
+
+    ``quantum_s``: the transport's timestamp quantum.  rtmidi's JACK input
+    stamps every event with the time of the process cycle that delivered it,
+    and a sender handing events to JACK "now" (rtmidi's own JACK output, which
+    writes them at frame 0 of the next cycle) gets them delivered up to one
+    period after it sent them, uniformly: the stamps are late by half a period
+    on average (2.67 ms at 256 frames / 48 kHz), a constant that no fit of the
+    stamps, nor of rtmidi's delta times (taken at the same cycle), can see.
+    The decoder takes each clock as having happened ``quantum_s / 2`` before
+    its stamp.  0 (the default) for transports that stamp events one by one.
     """
 
-    def __init__(self, window: int = 48, max_gap_s: float = 0.5) -> None:
+    def __init__(self, window: int = 48, max_gap_s: float = 0.5, quantum_s: float = 0.0) -> None:
         self.window = window
+        self.quantum_s = quantum_s
         self.max_gap_s = max_gap_s
         self.running = False
         self.clocks = 0  # clocks since song start at the last received F8
@@ -211,17 +222,17 @@ class ClockDecoder:
             if not self.running:
                 return
             self.clocks += 1
-            self._hist.append((self.clocks, t))
+            self._hist.append((self.clocks, t - self.quantum_s / 2))
             self.last_t = t
         elif st == START:
             self.running, self.clocks = True, 0
             self._hist.clear()
-            self._hist.append((0, t))  # the first F8 after FA is clock 1: FA marks position 0
+            self._hist.append((0, t - self.quantum_s / 2))  # the first F8 after FA is clock 1: FA marks position 0
             self.last_t = t
         elif st == CONTINUE:
             self.running = True
             self._hist.clear()
-            self._hist.append((self.clocks, t))
+            self._hist.append((self.clocks, t - self.quantum_s / 2))
             self.last_t = t
         elif st == STOP:
             self.running = False
@@ -438,6 +449,37 @@ def open_input(name: str, callback, api: str | None = None, virtual: bool = Fals
         raise MidiError(f"MIDI input {name!r}: {exc}") from exc
 
 
+def jack_period_s() -> float | None:
+    """The running JACK server's period (buffer size / sample rate, seconds), or None without one.
+
+    Asked through a short-lived client of our own (libjack by ctypes): rtmidi does not expose its client.
+    The server is the one ``JACK_DEFAULT_SERVER`` names, as for rtmidi.
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        lib = ctypes.CDLL(ctypes.util.find_library("jack") or "libjack.so.0")
+    except OSError:
+        return None
+    lib.jack_client_open.restype = ctypes.c_void_p
+    lib.jack_client_open.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.POINTER(ctypes.c_int)]
+    for f in ("jack_get_buffer_size", "jack_get_sample_rate", "jack_client_close"):
+        getattr(lib, f).argtypes = [ctypes.c_void_p]
+    lib.jack_get_buffer_size.restype = lib.jack_get_sample_rate.restype = ctypes.c_uint32
+    status = ctypes.c_int(0)
+    client = lib.jack_client_open(b"rehearse-period", 0x01 | 0x02, ctypes.byref(status))  # JackNoStartServer | JackUseExactName
+    if not client:
+        client = lib.jack_client_open(b"rehearse-period", 0x01, ctypes.byref(status))
+    if not client:
+        return None
+    try:
+        frames, rate = lib.jack_get_buffer_size(client), lib.jack_get_sample_rate(client)
+    finally:
+        lib.jack_client_close(client)
+    return frames / rate if frames and rate else None
+
+
 class TimedInput:
     """A MIDI input read by our own thread, timestamped from the MIDI transport's clock.
 
@@ -447,6 +489,11 @@ class TimedInput:
     queue), and this thread rebuilds arrival times from those deltas,
     anchored to ``time.monotonic`` and never later than the moment it read
     them.  ``callback(raw_bytes, t)`` gets every message, clock bytes included.
+
+    ``quantum_s``: how finely the stamps resolve time.  rtmidi's JACK input
+    stamps events at the process cycle that delivers them (not at their frame
+    offset), so through JACK it is the server's period; 0 for ALSA.  Clock
+    decoders use it to undo the mean half-period delay (see ClockDecoder).
     """
 
     def __init__(self, name: str, callback, api: str | None = None, virtual: bool = True, poll_s: float = 0.0005) -> None:
@@ -468,6 +515,7 @@ class TimedInput:
         except (KeyError, rtmidi.RtMidiError) as exc:  # type: ignore[attr-defined]
             raise MidiError(f"MIDI input {name!r}: {exc}") from exc
         self._rt.ignore_types(sysex=False, timing=False, active_sense=True)
+        self.quantum_s = (jack_period_s() or 0.0) if self._rt.get_current_api() == rtmidi.API_UNIX_JACK else 0.0
         self.callback = callback
         self.poll_s = poll_s
         self._stop = threading.Event()

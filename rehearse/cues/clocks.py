@@ -116,7 +116,9 @@ class MidiClockSource:
 
             try:
                 self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
-                self.health.set("ok", f"listening on {self.port_name}")
+                with self._lock:
+                    self.decoder.quantum_s = self._port.quantum_s  # JACK: stamps are per cycle, half a period late
+                self.health.set("ok", f"listening on {self.port_name}" + (f" (stamps per {self._port.quantum_s * 1000:.2f} ms cycle)" if self._port.quantum_s else ""))
             except MidiError as exc:
                 self.health.set("down", str(exc))
         elif not self.port_name:

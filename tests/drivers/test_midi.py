@@ -132,6 +132,37 @@ def test_clock_regression_averages_jitter():
     assert max(errs) < 0.0015  # seconds
 
 
+def _jack_stamps(send_times, cycle_s, wake_s=0.0003):
+    """What rtmidi's JACK input reports for events a JACK-output client sent at ``send_times``: each is
+    written at frame 0 of the next cycle and stamped when that cycle's process callback runs."""
+    import math
+
+    return [(math.floor(s / cycle_s) + 1) * cycle_s + wake_s for s in send_times]
+
+
+def test_clock_through_jack_cycles_is_not_half_a_period_late():
+    # 120 bpm, ±2 ms jitter, 256 frames at 48 kHz: the stamps sit on cycle starts, up to a period after
+    # each send (the bench's +3.3 ms).  With the cycle as quantum the fit lands on the sent beats.
+    rnd = random.Random(5)
+    period, cycle = 0.5 / 24, 256 / 48000
+    sends = [0.1003] + [0.1003 + i * period + rnd.uniform(-0.002, 0.002) for i in range(1, 24 * 40)]
+    stamps = _jack_stamps(sends, cycle)
+    for quantum, worst in ((0.0, None), (cycle, 0.0025)):
+        d = ClockDecoder(quantum_s=quantum)
+        d.feed(b"\xfa", stamps[0])
+        errs = []
+        for i, t in enumerate(stamps[1:], start=1):
+            d.feed(b"\xf8", t)
+            if i >= 48 and i % 24 == 0:  # where the next beat will be, as the player asks
+                a, slope = d._fit()
+                errs.append(a + slope * (i + 24) - (0.1003 + (i + 24) * period))
+        mean = sum(errs) / len(errs)
+        if worst is None:
+            assert mean > cycle / 2 - 0.0005  # without the quantum: late by half a cycle and the wake-up
+        else:
+            assert abs(mean) < 0.0006 and max(abs(e) for e in errs) < worst
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.binary(min_size=0, max_size=4), max_size=60))
 def test_clock_and_mtc_decoders_fuzz(msgs):
