@@ -1,11 +1,12 @@
-"""Synthesis: the measure-synchronous motion graph, exact step sequencing and feedback to dancers (paper section 5)."""
+"""Synthesis: the measure-synchronous motion graph, exact step sequencing, feedback to dancers and joins (paper section 5)."""
 
 from .feedback import Feedback, explain
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
+from .joins import JoinError, align_to, join
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
 
 __all__ = [
-    "BoundaryFeatures", "Feedback", "GraphError", "MotionGraph", "NoSequenceError", "StepSequence", "SpecError",
-    "SpecItem", "boundary_states", "component_of", "explain", "nearest", "pairwise_distances", "parse_spec",
-    "sequence",
+    "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",
+    "SpecItem", "StepSequence", "align_to", "boundary_states", "component_of", "explain", "join", "nearest",
+    "pairwise_distances", "parse_spec", "sequence",
 ]

@@ -1,0 +1,86 @@
+"""Joins: root alignment on the floor, slerp blend at the boundary, natural continuations reproduced."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rehearse.library.locomotion import facing_angles
+from rehearse.motion import forward_kinematics
+from rehearse.motion.skeleton import Motion
+from rehearse.synth.joins import DEFAULT_BLEND_S, JoinError, align_to, join
+
+
+def _by_id(salsa, suffix):
+    return next(c for c in salsa.clips() if c.id.endswith(suffix))
+
+
+def test_aligned_clip_starts_where_and_as_the_previous_ends(salsa):
+    a = salsa.motion(_by_id(salsa, "lead_scaled.m001-002").id)
+    b = salsa.motion(_by_id(salsa, "follow_scaled.m003-004").id)
+    al = align_to(a, b, salsa.up)
+    ga, ya, _ = facing_angles(a, salsa.up)
+    gb, yb, _ = facing_angles(al, salsa.up)
+    assert np.allclose(gb[0], ga[-1], atol=1e-6)
+    assert np.angle(np.exp(1j * (yb[0] - ya[-1]))) == pytest.approx(0.0, abs=1e-6)
+    # the clip's own shape is kept: joint positions relative to its first root position, turned, are unchanged
+    p0 = forward_kinematics(b).positions
+    p1 = forward_kinematics(al).positions
+    h = salsa.up[0]
+    assert np.allclose(p1[..., h], p0[..., h], atol=1e-6)  # heights untouched
+    d0 = np.linalg.norm(p0 - p0[:1, :1], axis=-1)
+    d1 = np.linalg.norm(p1 - p1[:1, :1], axis=-1)
+    assert np.allclose(d0, d1, atol=1e-6)  # a rigid motion of the whole clip
+
+
+def test_joining_a_natural_continuation_reproduces_the_take(salsa):
+    first, second = _by_id(salsa, "lead_scaled.m001-002"), _by_id(salsa, "lead_scaled.m003")
+    a, b = salsa.motion(first.id), salsa.motion(second.id)
+    assert first.take == second.take and second.frame_start < first.frame_stop  # the clips overlap in the take
+    bounds = [(first.boundaries[0], first.boundaries[-1]), (second.boundaries[0], second.boundaries[-1])]
+    joined = join([a, b], salsa.up, boundaries=bounds)
+    # output frame o is take frame o: the overlap is dropped and the take comes back unchanged
+    take = np.concatenate([a.values, b.values[first.frame_stop + 1 - second.frame_start:]])
+    n = joined.frame_count
+    assert n == int(np.floor(bounds[0][1] - bounds[0][0] + bounds[1][1] - bounds[1][0])) + 1
+    want = forward_kinematics(Motion(a.skeleton, a.frame_time, take[:n])).positions
+    assert np.abs(forward_kinematics(joined).positions - want).max() < 1e-6
+
+
+def test_a_blended_join_is_smoother_than_a_cut_and_ends_on_the_next_clip(salsa):
+    a = salsa.motion(_by_id(salsa, "lead_scaled.m001-002").id)
+    b = salsa.motion(_by_id(salsa, "follow_scaled.m003-004").id)
+    fa = a.frame_count
+
+    def jump(m):
+        p = forward_kinematics(m).positions
+        return np.linalg.norm(np.diff(p[fa - 3: fa + 15], axis=0), axis=-1).max()
+
+    cut = join([a, b], salsa.up, blend_s=a.frame_time)  # one frame: the pose snaps at the next frame
+    blended = join([a, b], salsa.up)
+    assert jump(blended) < jump(cut)
+    own = np.percentile(np.linalg.norm(np.diff(forward_kinematics(b).positions, axis=0), axis=-1).max(1), 99)
+    assert jump(blended) < 3 * own  # within the data's own frame-to-frame change, up to a small factor
+    # once the blend is over (the shared frame plus the blend frames), the motion is the aligned next clip itself
+    k = round(DEFAULT_BLEND_S / a.frame_time) + 1
+    tail = forward_kinematics(blended).positions[fa - 1 + k:]
+    assert np.allclose(tail, forward_kinematics(align_to(a, b, salsa.up)).positions[k:], atol=1e-6)
+    assert not np.allclose(forward_kinematics(blended).positions[fa], forward_kinematics(align_to(a, b, salsa.up))
+                           .positions[1], atol=1e-3)  # and inside the blend it is not: the blend did something
+
+
+def test_other_frame_rates_are_refused(salsa):
+    a = salsa.motion(salsa.clips()[0].id)
+    b = Motion(a.skeleton, a.frame_time * 2, a.values)
+    with pytest.raises(JoinError, match="frame rate"):
+        join([a, b], salsa.up)
+
+
+def test_measure_boundaries_do_not_drift_over_many_joins(salsa):
+    c = _by_id(salsa, "follow_scaled.m003-004")
+    m = salsa.motion(c.id)
+    b0, b1 = c.boundaries[0], c.boundaries[-1]
+    assert b0 % 1 and b1 % 1  # fractional boundaries, so rounding per clip would add up
+    n = 7
+    joined = join([m] * n, salsa.up, boundaries=[(b0, b1)] * n)
+    assert joined.frame_count == int(np.floor(n * (b1 - b0))) + 1  # the last boundary within a frame of its place
