@@ -79,9 +79,13 @@ def _aligned_positions(positions: np.ndarray, ground: np.ndarray, yaw: np.ndarra
 
 
 def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_unit: float = 1.0,
-                    up: tuple[int, float] | None = None, foot_weight: float = FOOT_WEIGHT
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    up: tuple[int, float] | None = None, foot_weight: float = FOOT_WEIGHT,
+                    bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The clip's start state, end state (D,) and its consecutive-frame distances (metres).
+
+    ``bounds`` are the clip's first and last measure boundaries as fractional frame
+    indices (``Clip.boundaries[0]``, ``[-1]``); the states are taken at the nearest
+    frames.  By default, the first and last frames.
 
     A state at boundary frame f is the root-aligned joint positions at f plus the
     joint velocities over the ``window`` frames on the clip's side of f (after f
@@ -97,7 +101,9 @@ def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_
     F = motion.frame_count
     if F < 2:
         raise GraphError(f"clip {motion.source or '<motion>'} has {F} frame(s); a boundary needs at least 2")
-    w = max(1, min(window, F - 1))
+    f0, f1 = (0, F - 1) if bounds is None else (int(np.clip(np.rint(bounds[0]), 0, F - 2)),
+                                                 int(np.clip(np.rint(bounds[1]), 1, F - 1)))
+    w = max(1, min(window, F - 1 - f0, f1))
     pos = forward_kinematics(motion).positions * metres_per_unit
     ground, yaw, _ = facing_angles(motion, up)
     ground = ground * metres_per_unit
@@ -121,8 +127,8 @@ def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_
         vel_term = vel * sw * w / np.sqrt(w)
         return np.concatenate([(al[:, 0] * sw).reshape(len(anchor), -1), vel_term.reshape(len(anchor), -1)], axis=1)
 
-    start = states(np.array([0]), 1)[0]
-    end = states(np.array([F - 1]), -1)[0]
+    start = states(np.array([f0]), 1)[0]
+    end = states(np.array([f1]), -1)[0]
     # the data's own frame-to-frame change, the same measure as an edge: end state at t vs start state at t+1,
     # at up to CONSECUTIVE_SAMPLES frames of the clip (all frames would cost hours of FK-sized arrays)
     lo, hi = w, F - 2 - w
@@ -201,7 +207,11 @@ class MotionGraph:
             raise GraphError(f"{len(clips)} clips but {len(motions)} motions")
         if not clips:
             return cls.build([], BoundaryFeatures(np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(0)))
-        states = [boundary_states(m, window=window, metres_per_unit=metres_per_unit, up=up) for m in motions]
+        # clips overlap their neighbours around the fractional measure boundary: take the states at the
+        # boundary's own frame, so a natural continuation compares one instant with itself
+        states = [boundary_states(m, window=window, metres_per_unit=metres_per_unit, up=up,
+                                  bounds=(c.boundaries[0], c.boundaries[-1]) if len(c.boundaries) >= 2 else None)
+                  for c, m in zip(clips, motions, strict=True)]
         dims = {s[0].size for s in states}
         if len(dims) != 1:
             raise GraphError("clips have different skeletons or windows; one library holds one skeleton")

@@ -176,3 +176,20 @@ def test_feet_weigh_more_than_other_joints(salsa):
         return float((s[foot_joints] ** 2).sum() / (s**2).sum())
 
     assert foot_share(4.0) > foot_share(1.0) * 2
+
+
+def test_natural_continuations_in_the_library_meet_at_one_instant(salsa, salsa_graph):
+    # the clips overlap around each fractional boundary; states taken at the boundary's frame make a natural
+    # continuation's two states one pose (distance from velocities alone); most lie inside the edge threshold
+    # (not all: the lead's first join accelerates hard, which is why natural continuations are edges regardless)
+    from rehearse.synth.graph import pairwise_distances
+
+    d = pairwise_distances(salsa_graph.features.end, salsa_graph.features.start)
+    nat = d[salsa_graph.natural]
+    assert nat.size == int(salsa_graph.natural.sum()) > 0
+    J = salsa.motion(salsa.clips()[0].id).skeleton.joint_count
+    pose = J * 3
+    same_pose = np.linalg.norm(salsa_graph.features.end[:, :pose][:, None] - salsa_graph.features.start[:, :pose][None],
+                               axis=2)[salsa_graph.natural]
+    assert same_pose.max() < 1e-9
+    assert np.median(nat) < salsa_graph.threshold
