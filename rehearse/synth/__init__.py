@@ -2,11 +2,11 @@
 
 from .feedback import Feedback, explain
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
-from .joins import JoinError, align_to, join
+from .joins import JoinError, align_to, join, sequence_motion
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
 
 __all__ = [
     "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",
     "SpecItem", "StepSequence", "align_to", "boundary_states", "component_of", "explain", "join", "nearest",
-    "pairwise_distances", "parse_spec", "sequence",
+    "pairwise_distances", "parse_spec", "sequence", "sequence_motion",
 ]

@@ -166,3 +166,17 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
             prev, prev_last = m, int(idx[-1])
         done, t = stop, t_next
     return Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
+
+
+def sequence_motion(lib: object, graph: object, seq: object, *, blend_s: float = DEFAULT_BLEND_S) -> Motion:
+    """The motion of a sequenced walk (:class:`~rehearse.synth.StepSequence`) from a library's clip files.
+
+    Output frame 0 is the first measure's start; measure boundaries stay within half
+    a frame of their place on the library's frame grid.
+    """
+    clips = [graph.clips[c] for c in seq.clips]  # type: ignore[attr-defined]
+    motions = [lib.motion(c.id) for c in clips]  # type: ignore[attr-defined]
+    bounds = [(c.boundaries[0], c.boundaries[-1]) if len(c.boundaries) >= 2 else (0.0, m.frame_count - 1.0)
+              for c, m in zip(clips, motions, strict=True)]
+    up = lib.up or (1, 1.0)  # type: ignore[attr-defined]
+    return join(motions, up, boundaries=bounds, blend_s=blend_s)

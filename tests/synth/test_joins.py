@@ -84,3 +84,28 @@ def test_measure_boundaries_do_not_drift_over_many_joins(salsa):
     n = 7
     joined = join([m] * n, salsa.up, boundaries=[(b0, b1)] * n)
     assert joined.frame_count == int(np.floor(n * (b1 - b0))) + 1  # the last boundary within a frame of its place
+
+
+def test_a_sequenced_walk_becomes_one_motion_on_the_measures(salsa, salsa_graph):
+    from rehearse.synth import parse_spec, sequence, sequence_motion
+
+    seq = sequence(salsa_graph, parse_spec("basic x2; turn; basic x2 [foot:R]; cross"))
+    m = sequence_motion(salsa, salsa_graph, seq)
+    clips = [salsa_graph.clips[c] for c in seq.clips]
+    measure_frames = sum(c.boundaries[-1] - c.boundaries[0] for c in clips)
+    assert m.frame_count == int(np.floor(measure_frames)) + 1
+    # at every join, the frame-to-frame change stays within the source clips' own p99; the one join that is
+    # not a natural continuation is smoother blended than snapped within two frames
+    src = [forward_kinematics(salsa.motion(c.id)).positions for c in clips]
+    p99 = np.percentile(np.concatenate([np.linalg.norm(np.diff(q, axis=0), axis=-1).max(1) for q in src]), 99)
+    ends = np.cumsum([c.boundaries[-1] - c.boundaries[0] for c in clips])[:-1].astype(int)
+
+    def join_steps(motion):
+        q = forward_kinematics(motion).positions
+        step = np.linalg.norm(np.diff(q, axis=0), axis=-1).max(axis=1)
+        return np.array([step[e - 2: e + 4].max() for e in ends])
+
+    blended, snapped = join_steps(m), join_steps(sequence_motion(salsa, salsa_graph, seq, blend_s=m.frame_time))
+    assert (blended <= p99).all()
+    natural = np.array([salsa_graph.natural[a, b] for a, b in zip(seq.clips, seq.clips[1:], strict=False)])
+    assert (~natural).any() and (blended[~natural] < snapped[~natural]).all()
