@@ -263,6 +263,7 @@ class Recorder:
         last_frame = time.time()
         next_progress = 0.0
         warned = ""
+        gaps: list[str] = []
         with TakeLogWriter(self.log_path, self._header()) as log:
             while True:
                 now = time.time()
@@ -277,6 +278,9 @@ class Recorder:
                         vals[i, :, 3:] = f.quats
                     log.append_many(np.array([f.index for f in frames]), np.array([f.receive_time for f in frames]),
                                     np.array([f.source_time for f in frames]), vals.reshape(n, -1))
+                    if warned:  # the source came back: say for how long it was gone
+                        gaps.append(f"no frames from the source for {frames[-1].receive_time - last_frame:.1f} s "
+                                    f"(until {time.strftime('%H:%M:%S', time.localtime(now))})")
                     last_frame = frames[-1].receive_time
                     warned = ""
                 log.tick()
@@ -290,8 +294,7 @@ class Recorder:
                     progress(Progress(phase, m, b, log.frames, st.dropped, bad, warned))
                     next_progress = now + progress_every
         take = take_from_log(read_take_log(self.log_path))
-        if warned:
-            take.warnings.append(warned)
+        take.warnings.extend(gaps + ([warned + " at the end of the take"] if warned else []))
         return take
 
 

@@ -80,6 +80,9 @@ def test_frames_land_on_the_beat_within_one_frame(clip, tmp_path) -> None:
     # without the latency calibration the take would sit a latency late: the test can tell
     late = take_from_log(log, latency_s=0.0)
     assert late.take_start_s - truth == pytest.approx(latency, abs=dt)
+    # the sender's timetags are capture times here: on the source clock no latency is to be taken off
+    by_source = take_from_log(log, latency_s=0.0, clock="source")
+    assert abs(by_source.take_start_s - truth) < 1e-3
     # progress: count-in first, then measures 1 and 2
     phases = [(p.phase, p.measure) for p in seen]
     assert phases.index(("count-in", 0)) < phases.index(("recording", 1)) < phases.index(("recording", 2))
