@@ -185,7 +185,10 @@ def run(args: argparse.Namespace) -> int:
         stats = rx.stats
     for w in take.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    clips = import_into_library(take, args.library)
+    try:
+        clips = import_into_library(take, args.library)
+    except RehearseError as exc:  # the frames are safe in the log: say where
+        raise RehearseError(f"{exc}; the frames are kept in {log_path}") from None
     print(f"{args.take}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
           f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
           f"{take.take_start_s:.3f} s on the song's clock")

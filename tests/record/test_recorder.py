@@ -180,3 +180,24 @@ def test_where_counts_in_and_waits(clip, tmp_path, count_in) -> None:
     assert (phase, measure, beat) == ("count-in" if count_in else "waiting", 0, pytest.approx(2.0))
     with pytest.raises(RecordError, match="cannot record 5"):
         Recorder(None, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "x", take="x", measures=5)
+
+
+def test_one_message_per_joint_records_every_frame(clip, tmp_path) -> None:
+    import time
+
+    tmap = TempoMap.constant(240, (4, 4), 1)
+    names, pos, q = motion_to_joint_arrays(clip)
+    with MocapReceiver(names) as rx:
+        sim = SimStudio(names, pos, q, clip.frame_time, port=rx.port, settings=SimSettings(per_joint=True))
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tmap, log_path=tmp_path / "p.take", take="p", count_in=0)
+        t0 = time.time()
+        sim.start(t0)
+        try:
+            take = rec.run(t0)
+        finally:
+            sim.stop()
+        st = rx.stats
+    assert take.missing == 0 and st.dropped == 0 and st.incomplete == 0 and take.received >= 110
+    log = read_take_log(rec.log_path)
+    truth = sim.start_time + int(log.index.min()) * clip.frame_time - rec.t_zero
+    assert abs(take.take_start_s - truth) < clip.frame_time
