@@ -201,3 +201,52 @@ def test_one_message_per_joint_records_every_frame(clip, tmp_path) -> None:
     log = read_take_log(rec.log_path)
     truth = sim.start_time + int(log.index.min()) * clip.frame_time - rec.t_zero
     assert abs(take.take_start_s - truth) < clip.frame_time
+
+
+def test_take_through_liblo_oscsend_lands_in_the_library(clip, tmp_path) -> None:
+    """liblo's oscsend as the mocap source (one process per message, so 8 frames/s), cut into the measure."""
+    import subprocess
+    import threading
+    import time
+
+    from tests.conftest import require_program
+
+    oscsend = require_program("oscsend")
+    step = 15  # 120 Hz clip -> 8 Hz: oscsend needs ~2 ms per message, 32 messages per frame
+    ft = clip.frame_time * step
+    names, pos, q = motion_to_joint_arrays(clip)
+    pos, q = pos[::step], q[::step]
+    tmap = TempoMap.constant(240, (4, 4), 1)
+    with MocapReceiver(names) as rx:
+        rec = Recorder(rx, clip.skeleton, ft, tmap, log_path=tmp_path / "o.take", take="oscsend", count_in=1)
+        url = f"osc.udp://127.0.0.1:{rx.port}"
+        t0 = time.time() + 0.1
+        stop = threading.Event()
+
+        def send() -> None:
+            k = 0
+            while not stop.is_set() and k < len(pos):
+                wait = t0 + k * ft - time.time()
+                if wait > 0:
+                    time.sleep(wait)
+                subprocess.run([oscsend, url, "/rehearse/frame", "i", str(k)], check=True, timeout=5)
+                for n, p, r in zip(names, pos[k], q[k]):
+                    subprocess.run([oscsend, url, "/rehearse/j", "sfffffff", n, *(f"{x:.9g}" for x in (*p, *r))],
+                                   check=True, timeout=5)
+                k += 1
+
+        th = threading.Thread(target=send)
+        th.start()
+        try:
+            take = rec.run(t0)
+        finally:
+            stop.set()
+            th.join(10)
+    log = read_take_log(rec.log_path)
+    assert take.received >= 14 and log.index[0] == 0
+    truth = t0 - rec.t_zero  # frame 0's message left at t0 (+ an oscsend start-up, a few ms)
+    assert abs(take.take_start_s - truth) < ft
+    _, pos2, _ = motion_to_joint_arrays(take.motion)
+    np.testing.assert_allclose(pos2, pos[: len(pos2)], atol=1e-4)
+    clips = import_into_library(take, tmp_path / "lib")
+    assert [(c.first_measure, c.last_measure) for c in clips] == [(1, 1)]
