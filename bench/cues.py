@@ -10,6 +10,8 @@
    (a) in process (the clock's bytes fed to the clock source as they "arrive");
    (b) through JACK: a sender process (rtmidi JACK output) -> jackd -R (dummy, 256-frame periods,
        BENCH_JACK_PERIOD to change) -> our JACK input (rtmidi queue read by our thread, transport timestamps).
+       rtmidi stamps events per JACK cycle, half a period late on average; the clock source undoes that
+       from JACK's period (ClockDecoder.quantum_s).  BENCH_NO_QUANTUM=1 turns that off (the old figure).
 
 Run: .venv/bin/python bench/cues.py   (socat, olad, jackd optional: missing ones are reported)
 """
@@ -170,6 +172,9 @@ def bench_midi_clock(jack: bool, beats: int = 120, jitter_s: float = 0.002) -> d
             source = MidiClockSource(tm, ClockDecoder())
         player = Player(parse_cues(clock_cues(tm, beats)), tm, source, parse_outputs(["dmx=sim"]), min_go_interval_s=0)
         player.start()
+        if jack and os.environ.get("BENCH_NO_QUANTUM"):
+            source.decoder.quantum_s = 0.0
+        quantum = source.decoder.quantum_s
         if jack:
             # the sender is another process (as a DAW would be), so its busy-waiting cannot delay our input thread
             sender = subprocess.Popen(
@@ -190,15 +195,23 @@ def bench_midi_clock(jack: bool, beats: int = 120, jitter_s: float = 0.002) -> d
             def feed(b: bytes) -> None:
                 source.feed(b, time.monotonic())
 
+            def gen_run() -> None:
+                # the bytes arrive on a real-time thread, as they do from TimedInput's reader (SCHED_FIFO 25):
+                # a normal thread here is woken late by the machine's other load, a late sender, not a late cue
+                from drivers import set_realtime
+
+                set_realtime(25)
+                jitter_clock(feed, t0, period, n_ticks, jitter_s)
+
             t0 = time.monotonic() + 0.5
-            gen = threading.Thread(target=jitter_clock, args=(feed, t0, period, n_ticks, jitter_s), daemon=True)
+            gen = threading.Thread(target=gen_run, daemon=True)
             gen.start()
             gen.join(n_ticks * period + 10)
         player.wait_idle(2)
         player.close()
         # the ideal wall time of song time s is t0 + s (clock 0 = FA at t0, tempo exactly 120 bpm)
         errs = [(player._t_start + r.fired_s) - (t0 + r.song_s_ideal) for r in _with_ideal(player, tm)]
-        return {"fired": len(errs), "err_ms": [e * 1000 for e in errs]}
+        return {"fired": len(errs), "err_ms": [e * 1000 for e in errs], "quantum_ms": quantum * 1000}
     finally:
         if jackd is not None:
             jackd.close()
@@ -229,6 +242,8 @@ def main() -> int:
     for jack in (False, True):
         m = bench_midi_clock(jack)
         name = f"through JACK (dummy, {JACK_PERIOD}-frame periods)" if jack else "in process"
+        if m is not None and jack:
+            name += f", stamps {m['quantum_ms']:.2f} ms cycles" + (" (quantum off)" if os.environ.get("BENCH_NO_QUANTUM") else "")
         if m is None:
             print(f"3. MIDI clock chase {name}: jackd missing")
             continue
