@@ -114,6 +114,10 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"--measures {args.measures}: expected at least 1")
     if not 0.0 <= args.sim_drop < 1.0 or args.sim_latency < 0 or args.sim_jitter < 0:
         raise RehearseError("--sim-latency and --sim-jitter must be >= 0 and --sim-drop in [0, 1)")
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.take):  # it names a file in LIBRARY/recording
+        raise RehearseError(f"--take {args.take!r}: use letters, digits, '.', '_' and '-' only")
     tempo_map = tempo_map_from_args(args)
     source = args.source
     clip = None

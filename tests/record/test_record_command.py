@@ -31,6 +31,8 @@ def test_record_from_sim_into_library(tmp_path, capsys) -> None:
     (["--source", "sim://nowhere.bvh"], "no such BVH file"),
     (["--source", "osc://127.0.0.1:nope"], "osc://HOST:PORT"),
     (["--source", "osc://127.0.0.1:0"], "no skeleton"),
+    (["--source", "osc://127.0.0.1:0", "--take", "../up"], "letters, digits"),
+    ([], "give --source"),
 ])
 def test_bad_input_is_one_line(tmp_path, capsys, argv, message) -> None:
     code = main(["record", "--bpm", "120", "--measures", "1", "--take", "t", "--library", str(tmp_path / "l"), *argv])
