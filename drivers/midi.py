@@ -317,8 +317,9 @@ class MtcDecoder:
     position is a jump (the tape was located): jam to it.
     """
 
-    def __init__(self, freewheel_s: float = 0.25, jam_frames: float = 1.0) -> None:
+    def __init__(self, freewheel_s: float = 0.25, jam_frames: float = 1.0, quantum_s: float = 0.0) -> None:
         self.freewheel_s = freewheel_s
+        self.quantum_s = quantum_s  # the transport's stamp quantum: a time is anchored quantum/2 before its stamp (see ClockDecoder)
         self.jam_frames = jam_frames
         self._pieces: list[int | None] = [None] * 8
         self._expect = 0
@@ -377,7 +378,7 @@ class MtcDecoder:
             current = self.seconds(t)
             if current is None or not self.locked or abs(current - now_tape) > self.jam_frames / MTC_RATES[rate]:
                 self.jams += 1
-            self._anchor = (now_tape, t)  # re-anchor on every complete time: no drift accumulates
+            self._anchor = (now_tape, t - self.quantum_s / 2)  # re-anchor on every complete time: no drift accumulates
             self.locked = True
             self._pieces = [None] * 8
 

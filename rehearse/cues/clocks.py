@@ -191,6 +191,8 @@ class MtcSource:
 
             try:
                 self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
+                with self._lock:
+                    self.decoder.quantum_s = self._port.quantum_s  # JACK: stamps are per cycle, half a period late
                 self.health.set("ok", f"listening on {self.port_name}")
             except MidiError as exc:
                 self.health.set("down", str(exc))

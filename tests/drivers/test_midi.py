@@ -180,6 +180,28 @@ def test_clock_and_mtc_decoders_fuzz(msgs):
 # -- MTC ----------------------------------------------------------------------------
 
 
+def test_mtc_through_jack_cycles_is_not_half_a_period_late():
+    # 30 fps quarter frames (tape = wall time) stamped on the cycle after they were sent, 256 frames at 48 kHz
+    cycle, fps = 256 / 48000, 30
+    rnd = random.Random(9)  # the sender's jitter spreads the phases (a piece 7 comes every 12.5 cycles)
+    sends, msgs = [], []
+    for j in range(60):
+        tape = 10.0 + j * 2 / fps
+        for k, m in enumerate(encode_quarter_frames(tape, 3)):
+            sends.append(tape + k / (4 * fps) + rnd.uniform(-0.002, 0.002))
+            msgs.append(m)
+    stamps = _jack_stamps(sends, cycle)
+    for quantum in (0.0, cycle):
+        d = MtcDecoder(quantum_s=quantum)
+        errs = []
+        for m, t in zip(msgs, stamps):
+            d.feed(m, t)
+            if m[1] >> 4 == 7:
+                errs.append(d.seconds(t + 0.004) - (t + 0.004))
+        mean = sum(errs[4:]) / len(errs[4:])
+        assert (mean < -cycle / 2 + 0.0005) if quantum == 0 else abs(mean) < 0.0006
+
+
 def test_drop_frame_arithmetic():
     # 29.97 drop frame: 00:01:00;02 is frame 1800 (frames 0 and 1 of minute 1 do not exist)
     assert abs(timecode_to_seconds(0, 1, 0, 2, 2) - 1800 / (30000 / 1001)) < 1e-9
