@@ -132,27 +132,17 @@ def forward_kinematics_values(
     out_end = np.empty((n_frames, len(ends), 3), dtype)
     out_rot = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
 
-    # Scratch arrays are made once and reused by every chunk: fresh large arrays are
-    # page-faulted in on every allocation, which on a busy VM cost more than the maths.
-    size = min(_CHUNK, max(n_frames, 1))
-    buf_t = np.empty((3, n_joints, size), dtype)
-    buf_lr = np.empty((3, 3, n_joints, size), dtype)
-    buf_wr = np.empty_like(buf_lr)
-    buf_wp = np.empty((3, n_joints, size), dtype)
-    buf_step = np.empty((3, n_joints, size), dtype)
-    if no_rot.size:
-        buf_lr[:, :, no_rot] = np.eye(3, dtype=dtype)[:, :, None, None]
-
     def chunk(lo: int) -> None:
         hi = min(n_frames, lo + _CHUNK)
         n = hi - lo
         # component-major layout (3, 3, joint, frame) in depth order: every op below
         # runs over contiguous frame vectors and a whole depth level at once
         vt = np.ascontiguousarray(values[lo:hi].T, dtype=dtype)
-        t, lr, wr, wp = buf_t[:, :, :n], buf_lr[:, :, :, :n], buf_wr[:, :, :, :n], buf_wp[:, :, :n]
+        t = np.empty((3, n_joints, n), dtype)
         t[:] = offsets_t
         if lay.pos_col.size:
             t[lay.pos_axis, pos_joint] = vt[lay.pos_col]
+        lr = np.empty((3, 3, n_joints, n), dtype)
         for order, joints, cols in groups:
             if dtype == np.float64:
                 sin, cos = sincos_degrees(vt[cols])  # (J_g, k, n)
@@ -164,15 +154,17 @@ def forward_kinematics_values(
             for r in range(3):
                 for c in range(3):
                     lr[r, c, joints] = m[r][c]
+        if no_rot.size:
+            lr[:, :, no_rot] = np.eye(3)[:, :, None, None]
+        wr = np.empty_like(lr)
+        wp = np.empty((3, n_joints, n), dtype)
         wr[:, :, :n_roots] = lr[:, :, :n_roots]
         wp[:, :n_roots] = t[:, :n_roots]
         for block, par in levels:
             rp = wr[:, :, par]
             # einsum's fused loop measured ~1.5x faster here than broadcasting products and sums
             np.einsum("ikjn,kljn->iljn", rp, lr[:, :, block], out=wr[:, :, block])
-            step = buf_step[:, block, :n]
-            np.einsum("ikjn,kjn->ijn", rp, t[:, block], out=step)
-            np.add(wp[:, par], step, out=wp[:, block])
+            wp[:, block] = wp[:, par] + np.einsum("ikjn,kjn->ijn", rp, t[:, block])
         out_pos[lo:hi] = wp[:, where].transpose(2, 1, 0)
         if out_rot is not None:
             out_rot[lo:hi] = wr[:, :, where].transpose(3, 2, 0, 1)
