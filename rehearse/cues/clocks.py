@@ -80,23 +80,21 @@ class InternalClock:
         pass
 
 
-class MidiClockSource:
-    """Chases a MIDI clock; the decoder's least-squares fit gives both position and speed."""
+class _MidiInputSource:
+    """What the MIDI-clock and time-code sources share: a port (or direct feeding), a lock, health.
 
-    name = "midi"
+    A subclass sets ``name`` and ``decoder`` and says how the decoder gives the song position.
+    """
 
-    def __init__(self, tempo_map: TempoMap, decoder: ClockDecoder | None = None, port: str = "", api: str | None = None):
-        self.tempo_map = tempo_map
-        self.decoder = decoder or ClockDecoder()
+    name = "midi-in"
+    decoder: object
+
+    def __init__(self, port: str = "", api: str | None = None) -> None:
         self.port_name, self.api = port, api
-        self.health = Health(f"clock:midi {port}".strip())
+        self.health = Health(f"clock:{self.name} {port}".strip())
         self._port = None
         self._lock = threading.Lock()
         self.rate = 1.0
-
-    @property
-    def running(self) -> bool:
-        return self.decoder.running
 
     def feed(self, msg: bytes, t: float) -> None:
         from drivers import DecodeError
@@ -118,7 +116,8 @@ class MidiClockSource:
                 self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
                 with self._lock:
                     self.decoder.quantum_s = self._port.quantum_s  # JACK: stamps are per cycle, half a period late
-                self.health.set("ok", f"listening on {self.port_name}" + (f" (stamps per {self._port.quantum_s * 1000:.2f} ms cycle)" if self._port.quantum_s else ""))
+                cycle = f" (stamps per {self._port.quantum_s * 1000:.2f} ms cycle)" if self._port.quantum_s else ""
+                self.health.set("ok", f"listening on {self.port_name}{cycle}")
             except MidiError as exc:
                 self.health.set("down", str(exc))
         elif not self.port_name:
@@ -129,6 +128,26 @@ class MidiClockSource:
 
     def locate(self, song_s: float, t: float | None = None) -> None:
         pass
+
+    def close(self) -> None:
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+
+
+class MidiClockSource(_MidiInputSource):
+    """Chases a MIDI clock; the decoder's least-squares fit gives both position and speed."""
+
+    name = "midi"
+
+    def __init__(self, tempo_map: TempoMap, decoder: ClockDecoder | None = None, port: str = "", api: str | None = None):
+        self.tempo_map = tempo_map
+        self.decoder = decoder or ClockDecoder()
+        super().__init__(port, api)
+
+    @property
+    def running(self) -> bool:
+        return self.decoder.running
 
     def set_rate(self, rate: float, t: float | None = None) -> None:
         raise CueError("the rate follows the incoming MIDI clock; change the tempo at the sender")
@@ -149,13 +168,8 @@ class MidiClockSource:
         clocks = float(self.tempo_map.seconds_to_ticks(song_s)) / self.tempo_map.ticks_per_beat * 24
         return a + slope * clocks
 
-    def close(self) -> None:
-        if self._port is not None:
-            self._port.close()
-            self._port = None
 
-
-class MtcSource:
+class MtcSource(_MidiInputSource):
     """Chases MIDI time code; ``offset_s`` is the time code at which the song starts (e.g. 3600 for 01:00:00:00)."""
 
     name = "mtc"
@@ -163,47 +177,11 @@ class MtcSource:
     def __init__(self, decoder: MtcDecoder | None = None, offset_s: float = 0.0, port: str = "", api: str | None = None):
         self.decoder = decoder or MtcDecoder()
         self.offset_s = offset_s
-        self.port_name, self.api = port, api
-        self.health = Health(f"clock:mtc {port}".strip())
-        self._port = None
-        self._lock = threading.Lock()
-        self.rate = 1.0
+        super().__init__(port, api)
 
     @property
     def running(self) -> bool:
         return self.decoder.locked
-
-    def feed(self, msg: bytes, t: float) -> None:
-        from drivers import DecodeError
-
-        with self._lock:
-            try:
-                self.decoder.feed(msg, t)
-            except DecodeError as exc:
-                self.health.errors += 1
-                self.health.detail = str(exc)
-                return
-        self.health.sent += 1
-
-    def start(self, t: float | None = None) -> None:
-        if self.port_name and self._port is None:
-            from drivers.midi import MidiError, TimedInput
-
-            try:
-                self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
-                with self._lock:
-                    self.decoder.quantum_s = self._port.quantum_s  # JACK: stamps are per cycle, half a period late
-                self.health.set("ok", f"listening on {self.port_name}")
-            except MidiError as exc:
-                self.health.set("down", str(exc))
-        elif not self.port_name:
-            self.health.set("ok", "fed directly")
-
-    def stop(self, t: float | None = None) -> None:
-        pass
-
-    def locate(self, song_s: float, t: float | None = None) -> None:
-        pass
 
     def set_rate(self, rate: float, t: float | None = None) -> None:
         raise CueError("the rate follows the incoming time code")
@@ -220,11 +198,6 @@ class MtcSource:
             return None
         tape, t0 = anchor
         return t0 + (song_s + self.offset_s - tape)
-
-    def close(self) -> None:
-        if self._port is not None:
-            self._port.close()
-            self._port = None
 
 
 def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0):
