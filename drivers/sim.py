@@ -62,33 +62,27 @@ class SimDmxUniverse:
         self.health.set("off", "closed")
 
 
-class SimEnttecWidget:
-    """The widget side of an Enttec DMX USB Pro on a serial port (e.g. one end of a socat pty pair).
+class _SerialTwin:
+    """A simulated device on the far end of a serial port (a socat pty): a thread runs ``_run``."""
 
-    Answers the host's probes the way a Pro does (label 10 serial, 3 parameters,
-    77/78 manufacturer and device name from the OLA extensions) and records
-    every label-6 frame it receives as ``(t, start_code, slots)``.  OLA accepts
-    it as an "Enttec Usb Pro Device".
-    """
+    thread_name = "sim-serial"
 
-    def __init__(self, port: str, serial_number: str = "12345678", firmware: tuple[int, int] = (1, 44)) -> None:
+    def __init__(self, port: str) -> None:
         self.port = port
-        self.serial_number = serial_number
-        self.firmware = firmware
-        self.frames: list[tuple[float, int, bytes]] = []
-        self.other: list[tuple[int, bytes]] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._serial = None
-        self._cond = threading.Condition()
 
-    def start(self) -> SimEnttecWidget:
+    def start(self):
         import serial
 
         self._serial = serial.Serial(self.port, 115200, timeout=0.05)
-        self._thread = threading.Thread(target=self._run, name="sim-enttec", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
         self._thread.start()
         return self
+
+    def _run(self) -> None:
+        raise NotImplementedError  # each device answers in its own protocol
 
     def close(self) -> None:
         self._stop.set()
@@ -97,11 +91,31 @@ class SimEnttecWidget:
         if self._serial is not None:
             self._serial.close()
 
-    def __enter__(self) -> SimEnttecWidget:
+    def __enter__(self):
         return self.start()
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class SimEnttecWidget(_SerialTwin):
+    """The widget side of an Enttec DMX USB Pro on a serial port (e.g. one end of a socat pty pair).
+
+    Answers the host's probes the way a Pro does (label 10 serial, 3 parameters,
+    77/78 manufacturer and device name from the OLA extensions) and records
+    every label-6 frame it receives as ``(t, start_code, slots)``.  OLA accepts
+    it as an "Enttec Usb Pro Device".
+    """
+
+    thread_name = "sim-enttec"
+
+    def __init__(self, port: str, serial_number: str = "12345678", firmware: tuple[int, int] = (1, 44)) -> None:
+        super().__init__(port)
+        self.serial_number = serial_number
+        self.firmware = firmware
+        self.frames: list[tuple[float, int, bytes]] = []
+        self.other: list[tuple[int, bytes]] = []
+        self._cond = threading.Condition()
 
     def wait_frames(self, n: int, timeout_s: float = 5.0) -> bool:
         """Block until at least ``n`` DMX frames have arrived."""
@@ -270,23 +284,14 @@ class SimSpikeMarks:
         self.health.set("off", "closed")
 
 
-class SimSpikeDevice:
+class SimSpikeDevice(_SerialTwin):
     """The spike-mark board answering on a serial port (the far end of a socat pty pair)."""
 
+    thread_name = "sim-spikes"
+
     def __init__(self, port: str) -> None:
-        self.port = port
+        super().__init__(port)
         self.board = SimSpikeBoard()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._serial = None
-
-    def start(self) -> SimSpikeDevice:
-        import serial
-
-        self._serial = serial.Serial(self.port, 115200, timeout=0.05)
-        self._thread = threading.Thread(target=self._run, name="sim-spikes", daemon=True)
-        self._thread.start()
-        return self
 
     def _run(self) -> None:
         buf = b""
@@ -298,19 +303,6 @@ class SimSpikeDevice:
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 self._serial.write(self.board.handle(line))  # type: ignore[union-attr]
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-        if self._serial is not None:
-            self._serial.close()
-
-    def __enter__(self) -> SimSpikeDevice:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 # ===================================================================================
