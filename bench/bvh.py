@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,18 +23,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from timing import best_of as best  # noqa: E402  (bench/timing.py)
+
 from rehearse.motion.bvh import format_bvh, read_bvh  # noqa: E402
 from rehearse.motion.kinematics import forward_kinematics  # noqa: E402
 from rehearse.motion.skeleton import Motion  # noqa: E402
-
-
-def best(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def main() -> int:

@@ -28,21 +28,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from timing import best_timed as best  # noqa: E402  (bench/timing.py)
+
 from rehearse.music.timeline import TempoMap  # noqa: E402
 from rehearse.show.document import Group, new_show  # noqa: E402
 from rehearse.stage.avoidance import steer  # noqa: E402
 from rehearse.stage.document import formation_from_json  # noqa: E402
 from rehearse.stage.formations import Formation, Shape, layout  # noqa: E402
 from rehearse.stage.matching import match  # noqa: E402
-
-
-def best(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
 
 
 def three_minute_show(dancers: int = 20):

@@ -22,20 +22,13 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from timing import best_of  # noqa: E402  (bench/timing.py)
+
 from rehearse.library import Clip  # noqa: E402
 from rehearse.synth import BoundaryFeatures, MotionGraph, SpecItem, sequence  # noqa: E402
 
 STEPS, VARIATIONS, LOCOMOTIONS, POSES, DIM = 40, 5, 10, 80, 60
 MEASURES = 128
-
-
-def best_of(fn, repeat: int = 7) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def build_features(seed: int = 0) -> tuple[list[Clip], BoundaryFeatures]:

@@ -10,7 +10,6 @@ Run: .venv/bin/python bench/timeline.py   (needs ../shared/data beside the check
 from __future__ import annotations
 
 import sys
-import time
 import warnings
 from pathlib import Path
 
@@ -19,19 +18,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from timing import best_of  # noqa: E402  (bench/timing.py)
+
 from rehearse.music.midifile import MidiFileError, read_song  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data" / "midi"
 BACH = SHARED / "pianomidi_bach_bwv847_markers_tempomap.mid"
-
-
-def best_of(fn, repeat: int = 7) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> int:
