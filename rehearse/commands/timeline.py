@@ -153,9 +153,9 @@ def _fix(args: argparse.Namespace, song: str | None) -> int:
 
 
 def _edit(args: argparse.Namespace, tm, song: str | None) -> int:
+    from ..files import write_atomic
     from ..music.edits import apply_edits, change_list
     from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
-    from ..show.document import write_atomic
 
     edits = list(args.edit)
     if args.edits:

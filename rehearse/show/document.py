@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RehearseError
-from ..files import read_text, write_atomic  # noqa: F401  (write_atomic: also used through this module)
+from ..files import read_text, write_atomic
 from ..music.timeline import TempoMap, TimelineError
 
 SHOW_VERSION = 1
