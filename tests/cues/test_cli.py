@@ -263,17 +263,21 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
             time.sleep(0.2)
             t0 = time.monotonic() + 0.05
             out.send(mido.Message.from_bytes([0xFA]))
-            for i in range(1, 24 * 8 + 1):  # two measures at 240 bpm
+            # like a drum machine, the sender keeps its clock running (240 bpm) until the cue list is done:
+            # a loaded machine that delays a tick must not stop the song under the cues
+            i = 0
+            while run.poll() is None and time.monotonic() - t0 < 15:
+                i += 1
                 time.sleep(max(0.0, t0 + i * 0.25 / 24 - time.monotonic()))
                 out.send(mido.Message.from_bytes([0xF8]))
-            run.wait(15)
+            run.wait(5)
         finally:
             out.close()
             if run.poll() is None:
                 stop(run)
             stop(dump)
         text = dump.stdout.read()
-    assert run.returncode == 0, run.stderr.read()
+    assert run.returncode == 0, (run.stdout.read(), run.stderr.read())
     assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2", "3"]
     lines = [ln.split(":", 1)[1].strip().upper() for ln in text.splitlines() if "f0" in ln.lower()]
     assert lines == [f"F0 7F 7F 02 01 01 3{k} 2E 35 00 31 F7" for k in (1, 2, 3)]
