@@ -26,6 +26,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "preview": ("rehearse.commands.preview", "the 2D plan animated as a video (MP4)"),
     "track": ("rehearse.commands.track", "track marker-wearing dancers in stage video: time_s,id,x,y,confidence CSV"),
     "record": ("rehearse.commands.record", "record a take to the click from mocap over OSC (or sim://), into the library"),
+    "synth": ("rehearse.commands.synth", "synthesize every dancer's motion from the show and the step library: BVH per dancer"),
+    "metrics": ("rehearse.commands.metrics", "quality of a dancer's BVH: foot skate, joins, path error, beat alignment"),
+    "compare": ("rehearse.commands.compare", "planned versus tracked positions, measure by measure: report with plots"),
+    "gui": ("rehearse.commands.gui", "the choreographer's interface: steps mode, group mode, previews"),
 }
 
 EPILOG = """\
