@@ -8,7 +8,9 @@
 
 Clocks: internal (the song's tempo map on this computer's clock; the first GO
 starts it unless --start now), midi:PORT (chase a MIDI clock; PORT jack/NAME or
-alsa/NAME opens a virtual port), mtc:PORT (chase MIDI time code, --mtc-offset).
+alsa/NAME opens a virtual port), mtc:PORT (chase MIDI time code, --mtc-offset),
+audio[:SONG.wav] (play the recording, default the show's song, and follow its playback
+position), audio-silent[:SONG.wav] (the same clock on a null device, without sound).
 Outputs (--out NAME=SPEC, repeatable): enttec:/dev/ttyUSB0, artnet:HOST[:UNIVERSE],
 sacn:HOST[:UNIVERSE], osc://HOST:PORT (NAME qlab or eos), msc:[jack/]PORT,
 spikes:/dev/ttyACM0, or sim.  Without --out everything is simulated.
@@ -27,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="{run,list,check,demo}")
     run = sub.add_parser("run", help="play the cue list (screen, or --headless)", description="Play a show's cue list.")
     run.add_argument("show", metavar="SHOW.json")
-    run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT (default internal)")
+    run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT | audio[:SONG] | audio-silent[:SONG] (default internal)")
     run.add_argument("--out", action="append", default=[], metavar="NAME=SPEC", help="an output device (repeatable)")
     run.add_argument("--headless", action="store_true", help="no screen: run to the end of the list, logging")
     run.add_argument("--log", metavar="FILE", help="append every event and fired cue as JSON lines")
@@ -93,7 +95,8 @@ def _run(args: argparse.Namespace, show) -> int:
 
     cues = check_cues(show)
     tm = show.music.tempo_map
-    clock = parse_clock(args.clock, tm, args.mtc_offset)
+    song = show.music.path and str(__import__("pathlib").Path(args.show).parent / show.music.path)
+    clock = parse_clock(args.clock, tm, args.mtc_offset, song_path=song)
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
     patch, heads = None, None
     if args.rig:

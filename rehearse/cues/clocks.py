@@ -4,6 +4,8 @@
 - :class:`MidiClockSource`: chases an incoming MIDI clock (24 ppqn, start/continue/stop,
   song position pointer) through the song's :class:`~rehearse.music.timeline.TempoMap`.
 - :class:`MtcSource`: chases MIDI time code (free-wheel and jam), minus a start offset.
+- ``audio[:SONG]`` / ``audio-silent[:SONG]``: the recording's playback position
+  (:mod:`rehearse.music.playback`), played on the output device or on a null device.
 
 Every source answers ``now(t)`` (song seconds, or None when stopped or not
 locked) and ``wall_at(song_s)`` (the monotonic time at which the song will
@@ -200,9 +202,27 @@ class MtcSource(_MidiInputSource):
         return t0 + (song_s + self.offset_s - tape)
 
 
-def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0):
-    """``internal`` | ``midi:PORT`` | ``mtc:PORT`` (PORT may be ``jack/NAME`` or ``alsa/NAME``)."""
+def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_path: str | None = None):
+    """``internal`` | ``midi:PORT`` | ``mtc:PORT`` (PORT may be ``jack/NAME`` or ``alsa/NAME``)
+    | ``audio[:SONG]`` | ``audio-silent[:SONG]``.
+
+    ``audio`` plays the recording (SONG, or the show's ``song_path``; a MIDI song is
+    rendered first) on the output device and takes the song time from the playback
+    position; ``audio-silent`` is the same clock on a null device (no sound), for
+    CI and machines without an output.
+    """
     kind, _, port = spec.partition(":")
+    if kind in ("audio", "audio-silent"):
+        from ..music.audio import AudioError
+        from ..music.playback import PlaybackError, recording_clock
+
+        song = port or song_path
+        if not song:
+            raise CueError(f"--clock {spec}: the show names no song; give it as --clock {kind}:SONG.wav")
+        try:
+            return recording_clock(song, silent=kind == "audio-silent")
+        except (AudioError, PlaybackError) as exc:
+            raise CueError(f"--clock {spec}: {exc}") from None
     api = None
     if "/" in port and port.split("/", 1)[0] in ("jack", "alsa"):
         api, port = port.split("/", 1)
@@ -212,4 +232,4 @@ def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0):
         return MidiClockSource(tempo_map, port=port, api=api)
     if kind == "mtc" and port:
         return MtcSource(offset_s=mtc_offset_s, port=port, api=api)
-    raise CueError(f"--clock {spec!r}: expected internal, midi:PORT or mtc:PORT")
+    raise CueError(f"--clock {spec!r}: expected internal, midi:PORT, mtc:PORT, audio[:SONG] or audio-silent[:SONG]")

@@ -177,6 +177,27 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
     return out
 
 
+def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = None) -> Path:
+    """A recording of ``song``: the file itself if it is audio, a fluidsynth rendering (WAV in ``work_dir``) if MIDI."""
+    from .song import MIDI_SUFFIXES
+
+    p = Path(song)
+    if is_audio_path(p):
+        if not p.is_file():
+            raise AudioError(f"{p}: no such file")
+        return p
+    if p.suffix.lower() in MIDI_SUFFIXES:
+        if not p.is_file():
+            raise AudioError(f"{p}: no such file")
+        import tempfile
+
+        folder = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="rehearse-render-"))
+        folder.mkdir(parents=True, exist_ok=True)
+        return render_midi_to_wav(p, folder / (p.stem + ".wav"), sr=44_100)  # CD rate: it may be listened to
+    known = " ".join(sorted(s.lstrip(".") for s in AUDIO_SUFFIXES))
+    raise AudioError(f"{p}: not a recording or a MIDI file (audio: {known}; MIDI: mid midi)")
+
+
 def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.PathLike,
               offset_s: float = 0.0) -> Path:
     """Write ``out``: the video's picture (copied, not re-encoded) with the recording as AAC sound.

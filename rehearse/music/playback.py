@@ -15,10 +15,15 @@ jitter.  Rate changes are not supported (the recording plays at its speed).
 
 sounddevice needs PortAudio and an output device; :func:`output_available`
 says whether there is one (CI machines and containers often have none).
+:class:`SilentPlaybackClock` is the same clock on a null device: it consumes
+the samples in real time without sound, for CI and for a desk that follows a
+recording played elsewhere.  :func:`recording_clock` opens either from a song
+file (a MIDI song is rendered with fluidsynth first).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,6 +32,8 @@ import numpy as np
 
 from ..errors import RehearseError
 from .audio import Audio
+
+PLAYBACK_SR = 44_100  # Hz: what every output device takes
 
 
 class PlaybackError(RehearseError):
@@ -105,63 +112,62 @@ def output_available() -> bool:
         return False
 
 
-class PlaybackClock:
-    """Play ``audio`` and be the show clock: song seconds are the recording's seconds."""
+class _RecordingClock:
+    """What both playback clocks share: the recording, the position, start/stop/locate and the clock protocol.
+
+    A subclass says how buffers reach the listener: ``_open()``, ``_begin()``,
+    ``_end()`` and ``_shut()``; each buffer it hands out goes through
+    :meth:`_serve`, which advances the sample position.
+    """
 
     name = "playback"
 
-    def __init__(self, audio: Audio, device: int | str | None = None, blocksize: int = 512) -> None:
-        try:
-            import sounddevice as sd
-        except OSError as exc:
-            raise PlaybackError(f"cannot play audio: PortAudio is missing ({exc}); "
-                                "Debian: apt-get install libportaudio2") from None
-        if not output_available():
-            raise PlaybackError("cannot play audio: no output device (use the internal clock instead)")
+    def __init__(self, audio: Audio, health_name: str) -> None:
         self.audio = audio
-        self.health = ClockHealth("clock:playback")
+        self.health = ClockHealth(health_name)
         self.position = PlaybackPosition(audio.sr)
         self._next = 0  # next sample to hand to the device
         self._lock = threading.Lock()
-        self._sd = sd
-        self._stream = sd.OutputStream(samplerate=audio.sr, channels=1, dtype="float32", device=device,
-                                       blocksize=blocksize, latency="low", callback=self._callback,
-                                       finished_callback=self._finished)
         self.rate = 1.0
 
     @property
     def running(self) -> bool:
         return self.position.playing
 
-    def _callback(self, outdata: np.ndarray, frames: int, time_info, status) -> None:
+    @property
+    def finished(self) -> bool:
+        """True once every sample of the recording has been handed out."""
+        return self._next >= len(self.audio.samples)
+
+    def _serve(self, frames: int) -> tuple[int, np.ndarray]:
+        """The next ``frames`` samples (zero-padded past the end) and the index of the first."""
         with self._lock:
             start = self._next
             chunk = self.audio.samples[start:start + frames]
-            outdata[: len(chunk), 0] = chunk
-            outdata[len(chunk):, 0] = 0.0
             self._next = start + frames
-        self.position.report(start, time_info.outputBufferDacTime, self._stream.time, time.monotonic())
-        self.health.sent += 1
-        if status.output_underflow:
-            self.health.errors += 1
+        if len(chunk) < frames:
+            chunk = np.concatenate([chunk, np.zeros(frames - len(chunk), dtype=np.float32)])
+        return start, chunk
 
-    def _finished(self) -> None:
-        self.position.playing = False
-        self.health.set("off", "finished")
+    def _begin(self) -> None:
+        raise NotImplementedError
+
+    def _end(self) -> None:
+        raise NotImplementedError
 
     def start(self, t: float | None = None) -> None:
+        self.position.playing = True
         try:
-            self.position.playing = True
-            self._stream.start()
-        except self._sd.PortAudioError as exc:
+            self._begin()
+        except PlaybackError as exc:
             self.position.playing = False
             self.health.set("down", str(exc))
-            raise PlaybackError(f"cannot play audio: {exc}") from None
+            raise
         self.health.set("ok", "playing")
 
     def stop(self, t: float | None = None) -> None:
         heard = self.position.now(time.monotonic() if t is None else t)
-        self._stream.stop()
+        self._end()
         self.position.playing = False
         self.locate(heard)
         self.health.set("ok", "stopped")
@@ -182,6 +188,116 @@ class PlaybackClock:
     def wall_at(self, song_s: float) -> float | None:
         return self.position.wall_at(song_s)
 
+
+class PlaybackClock(_RecordingClock):
+    """Play ``audio`` on an output device (sounddevice) and be the show clock: song seconds are the recording's."""
+
+    name = "audio"
+
+    def __init__(self, audio: Audio, device: int | str | None = None, blocksize: int = 512) -> None:
+        try:
+            import sounddevice as sd
+        except OSError as exc:
+            raise PlaybackError(f"cannot play audio: PortAudio is missing ({exc}); "
+                                "Debian: apt-get install libportaudio2") from None
+        if not output_available():
+            raise PlaybackError("cannot play audio: no output device (--clock audio-silent:SONG runs the same "
+                                "clock without sound, or use the internal clock)")
+        super().__init__(audio, "clock:audio")
+        self._sd = sd
+        self._stream = sd.OutputStream(samplerate=audio.sr, channels=1, dtype="float32", device=device,
+                                       blocksize=blocksize, latency="low", callback=self._callback,
+                                       finished_callback=self._finished)
+
+    def _callback(self, outdata: np.ndarray, frames: int, time_info, status) -> None:
+        start, chunk = self._serve(frames)
+        outdata[:, 0] = chunk
+        self.position.report(start, time_info.outputBufferDacTime, self._stream.time, time.monotonic())
+        self.health.sent += 1
+        if status.output_underflow:
+            self.health.errors += 1
+
+    def _finished(self) -> None:
+        self.position.playing = False
+        self.health.set("off", "finished")
+
+    def _begin(self) -> None:
+        try:
+            self._stream.start()
+        except self._sd.PortAudioError as exc:
+            raise PlaybackError(f"cannot play audio: {exc}") from None
+
+    def _end(self) -> None:
+        self._stream.stop()
+
     def close(self) -> None:
         self._stream.close()
         self.health.set("off", "closed")
+
+
+class SilentPlaybackClock(_RecordingClock):
+    """The recording as the show clock with no sound: a null output device that consumes samples in real time.
+
+    A thread takes one buffer of ``blocksize`` samples every ``blocksize / sr``
+    seconds of ``time.monotonic`` and reports it as heard at that instant, so
+    song time advances by the recording's sample position exactly as it does
+    with :class:`PlaybackClock` (minus the device latency).  For machines with
+    no output device: CI, containers, a lighting desk following a recording
+    that plays elsewhere.  Stops by itself at the end of the recording.
+    """
+
+    name = "audio-silent"
+
+    def __init__(self, audio: Audio, blocksize: int = 512) -> None:
+        super().__init__(audio, "clock:audio-silent")
+        self.blocksize = int(blocksize)
+        self._thread: threading.Thread | None = None
+        self._halt = threading.Event()
+
+    def _run(self) -> None:
+        period = self.blocksize / self.audio.sr
+        due = time.monotonic()
+        while not self._halt.is_set():
+            if self.finished:
+                self.position.playing = False
+                self.health.set("off", "finished")
+                return
+            start, _ = self._serve(self.blocksize)
+            self.position.report(start, due, due, due)  # this buffer is "heard" at its due time
+            self.health.sent += 1
+            due += period
+            late = time.monotonic() - due
+            if late > 0.25:  # the machine stalled: carry on from now rather than rushing to catch up
+                self.health.errors += 1
+                due = time.monotonic()
+            self._halt.wait(max(due - time.monotonic(), 0.0))
+
+    def _begin(self) -> None:
+        self._halt.clear()
+        self._thread = threading.Thread(target=self._run, name="audio-silent clock", daemon=True)
+        self._thread.start()
+
+    def _end(self) -> None:
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+            self._thread = None
+
+    def close(self) -> None:
+        self._end()
+        self.position.playing = False
+        self.health.set("off", "closed")
+
+
+def recording_clock(song: str | os.PathLike, silent: bool = False, device: int | str | None = None,
+                    work_dir: str | os.PathLike | None = None) -> _RecordingClock:
+    """The show clock from a song file: played on ``device``, or silent (the null device) when ``silent``.
+
+    A MIDI song is rendered to a WAV in ``work_dir`` (a temporary folder by default) first.
+    """
+    from .audio import load_audio, recording_for
+
+    wav = recording_for(song, work_dir)
+    if silent:
+        return SilentPlaybackClock(load_audio(wav))
+    return PlaybackClock(load_audio(wav, sr=PLAYBACK_SR), device=device)

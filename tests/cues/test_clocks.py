@@ -155,3 +155,85 @@ def test_a_clock_jumping_back_rearms_and_forward_skips():
     assert "5" not in fired and "6" not in fired
     skipped = [n for e in p.events if e["event"] == "locate" for n in e["skipped"]]
     assert "5" in skipped and "6" in skipped
+
+
+# -- the recording as the clock: `rehearse cues run SHOW --clock audio-silent[:SONG]` -----------------------
+
+
+def click_wav(path, seconds: float, bpm: float = 240.0, sr: int = 22_050):
+    import numpy as np
+    import soundfile as sf
+
+    y = np.zeros(int(seconds * sr), dtype=np.float32)
+    for k in range(int(seconds * bpm / 60) + 1):
+        i = int(k * 60 / bpm * sr)
+        y[i:i + 200] += 0.5 * np.hanning(200)[: len(y[i:i + 200])]
+    sf.write(str(path), y, sr)
+    return path
+
+
+def audio_show(tmp_path, cues: list[dict], song_name: str | None = "song.wav"):
+    import json as _json
+
+    from rehearse.show.document import new_show, save_show
+
+    show = new_show(TM, 4, "audio clock", song_path=song_name)
+    show.cues = cues
+    path = tmp_path / "show.json"
+    save_show(show, path)
+    return path, _json
+
+
+def test_cues_run_headless_on_the_silent_recording_clock(tmp_path, capsys):
+    """End to end: the cue player driven by the recording's sample position (null device), from the CLI."""
+    from rehearse.cli import main
+
+    click_wav(tmp_path / "song.wav", 3.0)
+    cues = [{"number": str(k + 1), "trigger": {"type": "at", "measure": 1 + k // 4, "beat": 1 + k % 4}}
+            for k in range(8)]  # beats every 0.25 s of the recording
+    path, json = audio_show(tmp_path, cues)
+    log = tmp_path / "log.jsonl"
+    code = main(["cues", "run", str(path), "--clock", "audio-silent", "--headless", "--log", str(log),
+                 "--timeout", "10"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    events = [json.loads(x) for x in log.read_text().splitlines()]
+    assert next(e for e in events if e["event"] == "start")["clock"] == "audio-silent"
+    fired = [e for e in events if e["event"] == "fire"]
+    assert [e["number"] for e in fired] == [str(k) for k in range(1, 9)]
+    for k, e in enumerate(fired):  # each cue fires when the recording reaches its beat, 1.0 s song = 1.0 s wall
+        assert e["song_s"] == pytest.approx(0.25 * k, abs=0.03)
+        assert e["fired_s"] - e["song_s"] == pytest.approx(fired[0]["fired_s"] - fired[0]["song_s"], abs=0.03)
+    assert "clock:audio-silent ok" in capsys.readouterr().out
+
+
+def test_silent_recording_clock_starts_at_the_from_measure(tmp_path, capsys):
+    from rehearse.cli import main
+
+    click_wav(tmp_path / "other.wav", 3.0)
+    cues = [{"number": str(k + 1), "trigger": {"type": "at", "measure": 1 + k // 4, "beat": 1 + k % 4}}
+            for k in range(8)]
+    path, json = audio_show(tmp_path, cues, song_name=None)  # the show names no song: the clock names it
+    log = tmp_path / "log.jsonl"
+    t0 = time.monotonic()
+    code = main(["cues", "run", str(path), "--clock", f"audio-silent:{tmp_path / 'other.wav'}", "--headless",
+                 "--from-measure", "2", "--log", str(log), "--timeout", "10"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert time.monotonic() - t0 < 2.5  # the recording started 1 s in, at measure 2
+    fired = [json.loads(x) for x in log.read_text().splitlines() if '"fire"' in x]
+    assert [e["number"] for e in fired] == ["5", "6", "7", "8"]
+    assert [round(e["song_s"] * 4) for e in fired] == [4, 5, 6, 7]
+
+
+def test_recording_clock_specs_and_their_errors(tmp_path):
+    from rehearse.music.playback import SilentPlaybackClock, output_available
+
+    wav = click_wav(tmp_path / "song.wav", 1.0)
+    assert isinstance(parse_clock(f"audio-silent:{wav}", TM), SilentPlaybackClock)
+    assert isinstance(parse_clock("audio-silent", TM, song_path=str(wav)), SilentPlaybackClock)
+    with pytest.raises(CueError, match="names no song"):
+        parse_clock("audio", TM)
+    with pytest.raises(CueError, match="no such file"):
+        parse_clock(f"audio-silent:{tmp_path / 'gone.wav'}", TM)
+    if not output_available():
+        with pytest.raises(CueError, match="no output device.*audio-silent"):
+            parse_clock(f"audio:{wav}", TM)
