@@ -19,6 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RehearseError
+from ..files import read_text
+
+EDGE_S = 0.1  # how far (s) before its first or after its last sample a track still holds its position
 
 
 class CompareError(RehearseError):
@@ -33,34 +36,45 @@ class Track:
     xy: np.ndarray
 
     def at(self, t: np.ndarray, max_gap_s: float) -> np.ndarray:
-        """Positions (N, 2) m at times ``t`` (N,) s, NaN outside the track or across a gap > ``max_gap_s``."""
+        """Positions (N, 2) m at times ``t`` (N,) s, NaN across a gap > ``max_gap_s`` or outside the track
+        (by more than ``EDGE_S``, so a mark a fraction of a frame after the last one keeps its position)."""
         t = np.asarray(t, dtype=float)
         out = np.stack([np.interp(t, self.times, self.xy[:, 0]), np.interp(t, self.times, self.xy[:, 1])], -1)
         i = np.clip(np.searchsorted(self.times, t), 1, max(len(self.times) - 1, 1))
         lo, hi = self.times[i - 1], self.times[np.minimum(i, len(self.times) - 1)]
-        bad = (t < self.times[0]) | (t > self.times[-1]) | ((hi - lo) > max_gap_s)
-        exact = np.isin(t, self.times)
-        out[bad & ~exact] = np.nan
+        edge = min(EDGE_S, max_gap_s)
+        outside = (t < self.times[0] - edge) | (t > self.times[-1] + edge)
+        inside = (t >= self.times[0]) & (t <= self.times[-1])
+        across_gap = inside & ((hi - lo) > max_gap_s) & ~np.isin(t, self.times)
+        out[outside | across_gap] = np.nan
         return out
 
 
+MAX_TRACKED_BYTES = 1_000_000_000  # 10 dancers at 60 fps for 8 hours is ≈ 700 MB
+
+
 def read_tracked_csv(path: str | Path) -> dict[str, Track]:
-    """``time_s,id,x,y,confidence`` rows (as ``rehearse track`` writes them) grouped by id."""
+    """``time_s,id,x,y[,confidence]`` rows (as ``rehearse track`` writes them) grouped by id, each sorted by time."""
+    import io
+
     p = Path(path)
+    text = read_text(p, MAX_TRACKED_BYTES, CompareError, "a tracked CSV")
     try:
-        with p.open(newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            need = {"time_s", "id", "x", "y"}
-            if not reader.fieldnames or not need <= set(reader.fieldnames):
-                raise CompareError(f"{p}: header must have time_s,id,x,y (got {reader.fieldnames})")
-            by: dict[str, list[tuple[float, float, float]]] = {}
-            for n, row in enumerate(reader, start=2):
-                try:
-                    by.setdefault(row["id"], []).append((float(row["time_s"]), float(row["x"]), float(row["y"])))
-                except (TypeError, ValueError):
-                    raise CompareError(f"{p}: line {n}: time_s, x and y must be numbers") from None
-    except OSError as exc:
-        raise CompareError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        need = {"time_s", "id", "x", "y"}
+        if not reader.fieldnames or not need <= set(reader.fieldnames):
+            raise CompareError(f"{p}: header must have time_s,id,x,y (got {reader.fieldnames})")
+        by: dict[str, list[tuple[float, float, float]]] = {}
+        for n, row in enumerate(reader, start=2):
+            try:
+                v = (float(row["time_s"]), float(row["x"]), float(row["y"]))
+            except (TypeError, ValueError):
+                raise CompareError(f"{p}: line {n}: time_s, x and y must be numbers") from None
+            if not all(map(np.isfinite, v)) or not row["id"]:
+                raise CompareError(f"{p}: line {n}: time_s, x and y must be finite and id not empty")
+            by.setdefault(row["id"], []).append(v)
+    except csv.Error as exc:
+        raise CompareError(f"{p}: not CSV: {exc}") from None
     out = {}
     for k, rows in by.items():
         a = np.array(sorted(rows))
@@ -79,21 +93,95 @@ def _marks(plan: dict) -> tuple[list[str], np.ndarray, np.ndarray, list[int]]:
     return ids, times, pos, [int(m["index"]) for m in ms]
 
 
+def timeline(plan: dict, tracked: dict[str, Track], max_gap_s: float = 0.5
+             ) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """Planned and tracked positions on the plan's own frame times (show time) where any tracking exists.
+
+    Returns dancers, times (F,) s, planned (F, n, 2) m and tracked (F, n, 2) m (NaN where a dancer is untracked).
+    ``tracked`` is already on show time.
+    """
+    from ..stage.plan import plan_from_json
+
+    ids, t, pos, _ = plan_from_json(plan)
+    spans = [(v.times[0], v.times[-1]) for k, v in tracked.items() if k in ids and len(v.times)]
+    if not spans:
+        return ids, t[:0], pos[:0], pos[:0]
+    keep = (t >= min(s[0] for s in spans)) & (t <= max(s[1] for s in spans))
+    t, pos = t[keep], pos[keep]
+    tr = np.full(pos.shape, np.nan)
+    for j, d in enumerate(ids):
+        if d in tracked and len(tracked[d].times):
+            tr[:, j] = tracked[d].at(t, max_gap_s)
+    return ids, t, pos, tr
+
+
+def find_swaps(ids: list[str], planned: np.ndarray, tracked: np.ndarray, index: list[int],
+               tolerance_m: float) -> list[dict]:
+    """Pairs of dancers standing on each other's marks at a measure end: ``[{"measure", "dancers": [a, b]}]``.
+
+    ``planned`` and ``tracked`` are (M, n, 2) m at the measure ends; both must be off their own mark
+    and within ``tolerance_m`` of the other's.
+    """
+    d = np.linalg.norm(tracked[:, :, None, :] - planned[:, None, :, :], axis=3)  # (M, n tracked, n marks)
+    own = np.diagonal(d, axis1=1, axis2=2)  # (M, n)
+    off = own > tolerance_m
+    hit = (d <= tolerance_m) & (np.swapaxes(d, 1, 2) <= tolerance_m) & off[:, :, None] & off[:, None, :]
+    m, a, b = np.nonzero(np.triu(hit, k=1))
+    return [{"measure": index[mm], "dancers": [ids[aa], ids[bb]]} for mm, aa, bb in zip(m, a, b, strict=True)]
+
+
+def find_near_misses(ids: list[str], times: np.ndarray, planned: np.ndarray, tracked: np.ndarray,
+                     measure_times: np.ndarray, index: list[int], near_m: float) -> list[dict]:
+    """Moments two tracked dancers came closer than ``near_m`` (m) where the plan keeps them at least that far apart.
+
+    One event per contiguous run of frames: ``{"dancers", "measure", "start_s", "end_s", "min_distance_m"}``
+    (``measure``: the measure whose end last passed at ``start_s``, or the first measure).
+    """
+    n = len(ids)
+    if len(times) == 0 or n < 2:
+        return []
+    a, b = np.triu_indices(n, k=1)
+    dt = np.linalg.norm(tracked[:, a] - tracked[:, b], axis=2)  # (F, pairs), NaN when either is untracked
+    dp = np.linalg.norm(planned[:, a] - planned[:, b], axis=2)
+    close = np.nan_to_num(dt, nan=np.inf) < near_m
+    close &= dp >= near_m
+    pad = np.zeros((1, close.shape[1]), bool)
+    edges = np.diff(np.concatenate([pad, close, pad]).astype(np.int8), axis=0)
+    out = []
+    for s, p in zip(*np.nonzero(edges == 1), strict=True):  # one iteration per event, not per frame
+        e = s + int(np.argmax(edges[s:, p] == -1))
+        m = max(int(np.searchsorted(measure_times, times[s], side="right")) - 1, 0)
+        out.append({"dancers": [ids[a[p]], ids[b[p]]], "measure": index[m],
+                    "start_s": round(float(times[s]), 4), "end_s": round(float(times[e - 1]), 4),
+                    "min_distance_m": round(float(np.min(dt[s:e, p])), 4)})
+    return sorted(out, key=lambda ev: (ev["start_s"], ev["dancers"]))
+
+
+def shift(tracked: dict[str, Track], offset_s: float) -> dict[str, Track]:
+    """Tracks moved onto show time: tracked time 0 is show time ``offset_s``."""
+    return {k: Track(v.times + offset_s, v.xy) for k, v in tracked.items()}
+
+
 def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
-            late_s: float = 0.25, max_gap_s: float = 0.5) -> dict:
+            late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5) -> dict:
     """The comparison as ``compare.json`` data: ``{"dancers": {id: {...}}, "measures": [{"index", "errors"}]}``.
 
     Per dancer: ``mean_error_m``, ``max_error_m`` (over measure ends with tracking), ``late_measures``
-    (indices), ``lateness_s`` (per measure, ``None`` = not reached) and ``tracked_measures``.
+    (indices), ``lateness_s`` (per measure, ``None`` = not reached), ``tracked_measures``, ``swaps`` and
+    ``near_misses`` (counts).  Top level also: ``swaps`` (see :func:`find_swaps`) and ``near_misses``
+    (:func:`find_near_misses`, closer than ``near_m``).
     """
     ids, mt, mpos, index = _marks(plan)
-    shifted = {k: Track(v.times + offset_s, v.xy) for k, v in tracked.items()}
+    shifted = shift(tracked, offset_s)
+    if tracked and not set(ids) & set(tracked):
+        raise CompareError(f"tracked ids {', '.join(sorted(tracked)[:6])} name none of the show's dancers "
+                           f"({', '.join(ids[:6])}); track with --show so tracks take the dancers' ids")
     spans = [(v.times[0], v.times[-1]) for v in shifted.values() if len(v.times)]
     if not spans or max(s[1] for s in spans) < mt[0] or min(s[0] for s in spans) > mt[-1]:
         lo = min((s[0] for s in spans), default=float("nan"))
         hi = max((s[1] for s in spans), default=float("nan"))
         raise CompareError(f"tracked times {lo:.2f}..{hi:.2f} s (show time) do not overlap the show's "
-                           f"measures {mt[0]:.2f}..{mt[-1]:.2f} s; use the offset between video and show")
+                           f"measures {mt[0]:.2f}..{mt[-1]:.2f} s; give the show time of the video's start (--offset S)")
     M = len(mt)
     err = np.full((M, len(ids)), np.nan)
     late: np.ndarray = np.full((M, len(ids)), np.nan)
@@ -129,7 +217,16 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
                       "late_measures": late_idx,
                       "lateness_s": [num(v) if reached[m, j] else None for m, v in enumerate(late[:, j])],
                       "tracked_measures": int(known.sum())}
+    at_marks = np.stack([shifted[d].at(mt, max_gap_s) if d in shifted and len(shifted[d].times)
+                         else np.full((M, 2), np.nan) for d in ids], axis=1)  # (M, n, 2)
+    swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
+    _, times, planned, trk = timeline(plan, shifted, max_gap_s)
+    near = find_near_misses(ids, times, planned, trk, mt, index, near_m)
+    for d in ids:
+        dancers[d]["swaps"] = sum(d in s["dancers"] for s in swaps)
+        dancers[d]["near_misses"] = sum(d in e["dancers"] for e in near)
     measures = [{"index": index[m], "time_s": round(float(mt[m]), 6),
-                 "errors": {d: num(err[m, j]) for j, d in enumerate(ids)}} for m in range(M)]
-    return {"dancers": dancers, "measures": measures,
-            "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s}}
+                 "errors": {d: num(err[m, j]) for j, d in enumerate(ids)},
+                 "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(M)]
+    return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
+            "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}

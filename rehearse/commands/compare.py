@@ -1,0 +1,60 @@
+"""Planned versus tracked, measure by measure: who was off their mark, who was late, who swapped.
+
+  rehearse compare show.json tracked.csv -o report/
+  rehearse compare show.json tracked.csv -o report/ --offset 12.5 --tolerance 0.4
+
+SHOW.json must hold a plan (`rehearse plan SHOW.json`); tracked.csv is what
+`rehearse track ... --show SHOW.json` writes (time_s,id,x,y,confidence, ids =
+the show's dancer ids).  --offset says where the video starts on the show's
+clock (s): tracked time 0 is show time OFFSET.
+
+For every dancer at every measure end: the offset from the planned mark (m), the
+lateness (how long after the measure end the mark was reached), swaps (two
+dancers on each other's marks) and near-misses (two dancers closer than --near
+where the plan keeps them apart).
+
+The report folder gets index.html (open it in a browser: summary table, the
+paths over the stage, error over time per dancer, measure-by-measure grid),
+the PNGs it shows, and compare.json with the numbers:
+  {"dancers": {"d1": {"mean_error_m", "max_error_m", "late_measures": [...], ...}},
+   "measures": [{"index", "time_s", "errors": {"d1": m}, "late": [...]}], "swaps": [...], "near_misses": [...]}
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored")
+    parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows")
+    parser.add_argument("-o", "--out", required=True, metavar="report/", help="folder for index.html, PNGs, compare.json")
+    parser.add_argument("--offset", type=float, default=0.0, metavar="S",
+                        help="show time (s) of tracked time 0 (default 0: the video starts with the show)")
+    parser.add_argument("--tolerance", type=float, default=0.3, metavar="M",
+                        help="how close (m) counts as on the mark (default 0.3)")
+    parser.add_argument("--late", type=float, default=0.25, metavar="S",
+                        help="reaching a mark more than S seconds after its measure end is late (default 0.25)")
+    parser.add_argument("--near", type=float, default=0.5, metavar="M",
+                        help="two dancers closer than M metres, where the plan keeps them apart, is a near-miss")
+    parser.add_argument("--max-gap", type=float, default=0.5, metavar="S",
+                        help="a tracking gap longer than S seconds leaves a mark unknown (default 0.5)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..track.compare import CompareError, read_tracked_csv
+    from ..track.report import build_report, summary
+
+    for name, v in (("--tolerance", args.tolerance), ("--near", args.near), ("--max-gap", args.max_gap)):
+        if not v > 0:
+            raise CompareError(f"{name}: expected a positive number, got {v}")
+    if not args.late >= 0:
+        raise CompareError(f"--late: expected seconds ≥ 0, got {args.late}")
+    print(f"compare: reading {args.tracked}", file=sys.stderr)
+    tracked = read_tracked_csv(args.tracked)
+    print(f"compare: {len(tracked)} tracks; drawing the report", file=sys.stderr)
+    res = build_report(args.show, tracked, args.out, offset_s=args.offset, tolerance_m=args.tolerance,
+                       late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
+    print(f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html")
+    return 0
