@@ -199,12 +199,15 @@ def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = 
 
 
 def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.PathLike,
-              offset_s: float = 0.0) -> Path:
+              offset_s: float = 0.0, duration_s: float | None = None) -> Path:
     """Write ``out``: the video's picture (copied, not re-encoded) with the recording as AAC sound.
 
     ``offset_s`` is where in the recording the video's first frame is (a preview
     that starts at measure 17 starts that far into the song).  The result is
-    as long as the shorter of the two.
+    as long as the picture: a recording that ends first is padded with silence,
+    one that runs on is cut at the last frame.  ``duration_s`` (the picture's
+    length, frames / fps) makes the cut exact; without it ffmpeg's ``-shortest``
+    may leave an AAC packet or two (~50 ms) of sound past the last frame.
     """
     exe = shutil.which("ffmpeg")
     if exe is None:
@@ -213,8 +216,10 @@ def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.
     cmd = [exe, "-nostdin", "-v", "error", "-y", "-i", str(video)]
     if offset_s > 0:
         cmd += ["-ss", f"{offset_s:.6f}"]
-    cmd += ["-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac", "-b:a", "160k",
-            "-shortest", str(dst)]
+    cmd += ["-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-af", "apad", "-c:a", "aac",
+            "-b:a", "160k"]
+    cmd += ["-t", f"{duration_s:.6f}"] if duration_s is not None else ["-shortest"]
+    cmd += [str(dst)]
     run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
     if run.returncode != 0:
         lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
