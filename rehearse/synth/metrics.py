@@ -1,0 +1,225 @@
+"""Quality measures of synthesized motion (issue 4): foot skate, join discontinuity, path error, beat alignment.
+
+Every measure here is independent of the frame rate where the issue asks it to be
+(speeds in cm/s or m/s from central differences), in metres on the stage, and
+computed on arrays over all frames at once.  ``rehearse synth`` writes them into
+``synth-report.json`` and ``rehearse metrics`` computes them again from a BVH file:
+both go through these functions.
+
+* **Foot skate**: the median horizontal speed of a foot while it is grounded
+  (:func:`rehearse.motion.contacts.foot_contacts`), cm/s.  A planted foot that
+  slides is what the eye sees; a walk's swing foot does not count.
+* **Frame change**: per frame, the largest move of any joint since the previous
+  frame (metres).  The join discontinuity at a measure boundary is the largest frame
+  change into or out of the boundary frame, compared with the 95th percentile of the
+  same measure on the source clips (how much captured motion changes in one frame);
+  the largest change within ``JOIN_WINDOW_S`` of the boundary is reported beside it,
+  so a blend that only spreads a jump out shows too.
+* **Path error**: the root's ground position and facing at each measure end against
+  the plan's target (x, y, facing) on the stage.
+* **Beat alignment**: the frame where a clip's first measure starts against the
+  song's measure start on the output frame grid.
+
+Stage coordinates (rehearse.stage): x to stage left, y upstage, metres; facing is a
+bearing, 0 = towards the audience (-y), positive turning to the dancer's left.  The
+BVH's floor maps onto the stage as in :mod:`rehearse.synth.following`: with the ground
+coordinates (g_a, g_b) of :func:`rehearse.library.locomotion.facing_angles` and the up
+sign s, stage (x, y) = metres_per_unit * (s * g_b, -g_a), and the facing angle is the
+bearing (for a y-up BVH: stage x = BVH x, stage y = -BVH z, facing +z faces the audience).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..motion.skeleton import Motion
+
+# Frames on each side of a measure boundary that a join may disturb, in seconds (the join blend is 1/8 s).
+JOIN_WINDOW_S = 0.15
+# A person sprints at about 10 m/s; dancing on a stage stays far below this (the issue's limit).
+MAX_ROOT_SPEED = 6.0
+
+
+@dataclass
+class FootSkate:
+    """Per frame and foot (F x 2, left then right): horizontal speed (cm/s) and grounded flags."""
+
+    speed_cm_s: np.ndarray
+    grounded: np.ndarray
+
+    def median(self, frames: slice | np.ndarray | None = None) -> float | None:
+        """Median grounded speed over ``frames`` (both feet pooled), cm/s; None if no foot is down there."""
+        s = self.speed_cm_s if frames is None else self.speed_cm_s[frames]
+        g = self.grounded if frames is None else self.grounded[frames]
+        v = s[g]
+        return float(np.median(v)) if v.size else None
+
+    def per_measure(self, boundaries: np.ndarray) -> list[float | None]:
+        """Median grounded speed in each measure between consecutive fractional-frame ``boundaries``."""
+        b = np.clip(np.rint(np.asarray(boundaries)).astype(int), 0, len(self.speed_cm_s))
+        return [self.median(slice(b[k], b[k + 1])) for k in range(len(b) - 1)]
+
+
+def _ground_axes(up: tuple[int, float]) -> tuple[int, int]:
+    axis = up[0]
+    return (axis + 1) % 3, (axis + 2) % 3
+
+
+def _speed(points: np.ndarray, frame_time: float) -> np.ndarray:
+    """Per frame speed (units/s) of points F x ... x d by central differences (one-sided at the ends)."""
+    n = points.shape[0]
+    v = np.zeros(points.shape[:-1])
+    if n < 2:
+        return v
+    d = np.linalg.norm(points[2:] - points[:-2], axis=-1) / (2 * frame_time) if n > 2 else None
+    if d is not None:
+        v[1:-1] = d
+    v[0] = np.linalg.norm(points[1] - points[0], axis=-1) / frame_time
+    v[-1] = np.linalg.norm(points[-1] - points[-2], axis=-1) / frame_time
+    return v
+
+
+def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
+               positions: np.ndarray | None = None) -> FootSkate:
+    """Horizontal speed of each foot (mean of its joints' ground-plane speeds, cm/s) and whether it is grounded.
+
+    ``positions``: the motion's FK joint positions (F x J x 3, file units) if already computed.
+    """
+    from ..motion.contacts import find_feet, foot_contacts
+    from ..motion.kinematics import forward_kinematics
+
+    feet = find_feet(motion.skeleton)
+    pos = forward_kinematics(motion).positions if positions is None else positions
+    a, b = _ground_axes(up)
+    speed = np.zeros((motion.frame_count, 2))
+    for col, side in enumerate(("L", "R")):
+        ground = pos[:, feet.joints[side]][..., [a, b]] * metres_per_unit
+        speed[:, col] = _speed(ground, motion.frame_time).mean(axis=1) * 100.0
+    c = foot_contacts(motion)
+    return FootSkate(speed, c.both)
+
+
+def frame_change(positions: np.ndarray, metres_per_unit: float) -> np.ndarray:
+    """Per frame t >= 1: the largest joint move (metres) from frame t-1 to t; F-1 values."""
+    if positions.shape[0] < 2:
+        return np.zeros(0)
+    return np.linalg.norm(np.diff(positions, axis=0), axis=-1).max(axis=1) * metres_per_unit
+
+
+def join_discontinuity(change: np.ndarray, boundaries: np.ndarray, window: int = 1) -> np.ndarray:
+    """Per boundary (fractional output frame): the largest frame change within ``window`` frames of it (m).
+
+    ``change[t - 1]`` is the move into frame t (as from :func:`frame_change`).  With the
+    default ``window=1`` it is the moves into and out of the boundary frame: what a cut
+    would make jump.  A wider window also sees a blend that spreads the jump out.
+    """
+    if change.size == 0:
+        return np.zeros(len(boundaries))
+    b = np.rint(np.asarray(boundaries, dtype=float)).astype(int)
+    lo = np.clip(b - window, 0, change.size - 1)
+    hi = np.clip(b + window, 1, change.size)
+    # a running maximum over a variable window: small counts (one per measure), so one slice each
+    return np.array([change[x:y].max() if y > x else 0.0 for x, y in zip(lo, hi, strict=True)])
+
+
+def interior_change(change: np.ndarray, boundaries: np.ndarray, window: int) -> np.ndarray:
+    """The frame changes at least ``window`` frames away from every boundary: the motion's own change."""
+    t = np.arange(1, change.size + 1)
+    b = np.asarray(boundaries, dtype=float)
+    if b.size == 0:
+        return change
+    near = np.abs(t[:, None] - b[None, :]).min(axis=1) <= window
+    return change[~near]
+
+
+def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray | None = None) -> np.ndarray:
+    """Per frame speed of the root joint in 3D, m/s (central differences)."""
+    from ..motion.kinematics import forward_kinematics
+
+    pos = forward_kinematics(motion).positions if positions is None else positions
+    return _speed(pos[:, motion.skeleton.roots[0]] * metres_per_unit, motion.frame_time)
+
+
+def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
+               up: tuple[int, float]) -> np.ndarray:
+    """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180))."""
+    from ..library.locomotion import facing_angles
+
+    ground, yaw, _ = facing_angles(motion, up)
+    idx = np.arange(motion.frame_count, dtype=float)
+    f = np.clip(np.asarray(frames, dtype=float), 0, motion.frame_count - 1)
+    x = up[1] * np.interp(f, idx, ground[:, 1]) * metres_per_unit
+    y = -np.interp(f, idx, ground[:, 0]) * metres_per_unit
+    bearing = np.degrees(np.interp(f, idx, yaw))
+    return np.stack([x, y, (bearing + 180.0) % 360.0 - 180.0], axis=1)
+
+
+def path_errors(pose: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position error (m) and facing error (deg, absolute, shortest way) of poses K x 3 against targets K x 3."""
+    pos = np.linalg.norm(pose[:, :2] - targets[:, :2], axis=1)
+    turn = np.abs((pose[:, 2] - targets[:, 2] + 180.0) % 360.0 - 180.0)
+    return pos, turn
+
+
+def song_boundaries(tempo_map: object, fps: float, first: int = 1, last: int | None = None) -> np.ndarray:
+    """Fractional output frames of the song's measure boundaries, measure ``first``'s start at frame 0.
+
+    ``last`` (default the song's last measure) is included: the result has last - first + 2 values.
+    """
+    last = tempo_map.measure_count if last is None else last  # type: ignore[attr-defined]
+    starts = np.asarray(tempo_map.measure_start_s(np.arange(first, last + 2)), dtype=float)  # type: ignore[attr-defined]
+    return (starts - starts[0]) * fps
+
+
+def alignment_frames(clip_starts: Sequence[float], measure_starts: Sequence[float]) -> np.ndarray:
+    """Clip start frame minus the song's measure start frame, per clip (frames; 0 is on the beat)."""
+    return np.asarray(clip_starts, dtype=float) - np.asarray(measure_starts, dtype=float)
+
+
+def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float, up: tuple[int, float],
+              targets: np.ndarray | None = None, source_change_p95: float | None = None) -> dict:
+    """The measures of one dancer's motion as plain data (what ``rehearse metrics --json`` prints).
+
+    ``boundaries``: fractional frames of every measure boundary; ``targets``: the plan's
+    (x, y, bearing) at each boundary (measure 0's start first), or None; the reference
+    frame change is ``source_change_p95`` (m) when given, else the motion's own change away
+    from the boundaries.
+    """
+    from ..motion.kinematics import forward_kinematics
+
+    pos = forward_kinematics(motion).positions
+    skate = foot_skate(motion, metres_per_unit=metres_per_unit, up=up, positions=pos)
+    change = frame_change(pos, metres_per_unit)
+    window = max(1, int(round(JOIN_WINDOW_S / motion.frame_time)))
+    inner = np.asarray(boundaries)[1:-1]
+    joins = join_discontinuity(change, inner)
+    spread = join_discontinuity(change, inner, window)
+    own = interior_change(change, np.asarray(boundaries), window)
+    ref = source_change_p95 if source_change_p95 is not None else (
+        float(np.percentile(own, 95)) if own.size else None)
+    speed = root_speed(motion, metres_per_unit=metres_per_unit, positions=pos)
+    out: dict = {
+        "frames": motion.frame_count,
+        "fps": motion.fps,
+        "measures": len(boundaries) - 1,
+        "foot_skate_cm_s": skate.median(),
+        "foot_skate_per_measure_cm_s": skate.per_measure(np.asarray(boundaries)),
+        "grounded_share": float(skate.grounded.mean()) if skate.grounded.size else 0.0,
+        "join_discontinuity_m": [float(x) for x in joins],
+        "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
+        "join_window_max_m": [float(x) for x in spread],
+        "reference_change_p95_m": ref,
+        "reference": "source clips" if source_change_p95 is not None else "this motion away from the boundaries",
+        "max_root_speed_m_s": float(speed.max()) if speed.size else 0.0,
+        "root_speed_limit_m_s": MAX_ROOT_SPEED,
+    }
+    if targets is not None:
+        pose = stage_pose(motion, np.asarray(boundaries), metres_per_unit=metres_per_unit, up=up)
+        err, turn = path_errors(pose, np.asarray(targets, dtype=float))
+        out["path_error_m"] = [float(x) for x in err]
+        out["path_error_max_m"] = float(err[1:].max()) if err.size > 1 else 0.0
+        out["facing_error_deg"] = [float(x) for x in turn]
+    return out

@@ -1,0 +1,599 @@
+"""End-to-end synthesis: a show's step timeline and stage plan -> one motion per dancer (paper section 5).
+
+For each dancer:
+
+1. **Specification.**  The entries of ``show.steps`` that apply to the dancer,
+   measure by measure: the dancer's own entries win over its groups', an inner
+   group's over an outer one's, and at the same level a later entry over an
+   earlier one.  Consecutive measures of one entry form one spec item.
+2. **Exact sequencing** of each run of consecutive measures with steps over the
+   measure-synchronous motion graph (:func:`~rehearse.synth.sequencing.sequence`).
+   A run that cannot be danced exactly gives :class:`~rehearse.synth.feedback.Feedback`
+   (what to record) instead of a motion: the dancer gets no BVH, the report and
+   the to-record list say why.
+3. **Measures without a step hold a pose.**  Before the first step the dancer
+   stands in the first clip's first pose; after a step, in that step's last pose,
+   until the next step starts (the join blends out of the hold as out of a clip).
+   A hold is reported per measure as ``"hold"``; the choreographer sees that
+   nothing was asked for there.  A dancer with no step at all is an error.
+4. **Joins** (:func:`~rehearse.synth.joins.join`) in the clips' own time, then one
+   **retiming** of the whole joined motion onto the song: a piecewise-linear map
+   sends every clip measure boundary to the song's measure boundary on the
+   library's frame grid, so clips recorded at another tempo dance on this song's
+   measures, and a clip start is never more than half a frame from its measure.
+5. **Following the plan**: each measure end placed on the plan's (x, y, facing)
+   target (``rehearse.synth.following`` when present; until then the motion is
+   placed once, rigidly, on the plan's first mark, and the residual per measure says
+   how far the dance is from the plan).
+6. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
+   (``rehearse.synth.variation`` when present).
+
+Everything is in memory; :mod:`rehearse.commands.synth` writes the files.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..motion.skeleton import Motion
+from . import metrics
+from .graph import MotionGraph
+from .joins import join
+from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
+
+# Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
+TIME_WARP_STRENGTH = 0.05
+UPPER_BODY_SCALE = (0.85, 1.15)
+
+_CONSTRAINT_KEYS = {"foot": "foot", "start": "start_pose", "start_pose": "start_pose", "end": "end_pose",
+                    "end_pose": "end_pose", "style": "style"}
+
+
+class SynthesisError(RehearseError, ValueError):
+    """A show or library that cannot be synthesized; the message says what is missing and how to add it."""
+
+
+@dataclass
+class DancerFeedback:
+    """Why a dancer's steps in song measures ``first``..``last`` cannot be danced from the library."""
+
+    dancer: str
+    first: int
+    last: int
+    feedback: object  # rehearse.synth.feedback.Feedback
+
+    def to_json(self) -> dict:
+        fb = self.feedback
+        return {"dancer": self.dancer, "measures": [self.first, self.last], "summary": fb.summary,  # type: ignore[attr-defined]
+                "problems": list(fb.problems), "suggestions": list(fb.suggestions),  # type: ignore[attr-defined]
+                "nearest": [{"clips": s.clip_ids, "off_the_list_measures": [self.first + m for m in s.mismatches]}
+                            for s in fb.nearest]}  # type: ignore[attr-defined]
+
+
+@dataclass
+class Synthesis:
+    """``motions``: dancer id -> Motion on the library's skeleton and frame rate, one frame per song
+    frame from the first measure's downbeat to the last measure's end; ``report``: JSON-ready
+    per dancer and measure; ``feedback``: dancers whose steps cannot be danced exactly."""
+
+    motions: dict[str, Motion]
+    report: dict
+    feedback: list[DancerFeedback] = field(default_factory=list)
+
+    def record_list(self) -> str:
+        """All feedback as one Markdown to-record list for the dancers (empty string when there is none)."""
+        if not self.feedback:
+            return ""
+        parts = []
+        for f in self.feedback:
+            text = f.feedback.to_record_list()  # type: ignore[attr-defined]
+            parts.append(f"<!-- {f.dancer}, measures {f.first}-{f.last} -->\n"
+                         + text.replace("# To record", f"# To record for {f.dancer} (measures {f.first}-{f.last})", 1))
+        return "\n".join(parts)
+
+
+@dataclass(frozen=True)
+class Run:
+    """Consecutive song measures ``first``.. (1-based) with steps: the spec ``items`` and the show.steps index of each."""
+
+    first: int
+    items: tuple[SpecItem, ...]
+    entries: tuple[int, ...]
+
+    @property
+    def last(self) -> int:
+        return self.first + sum(i.measures for i in self.items) - 1
+
+
+# -- the specification ------------------------------------------------------------------------
+
+
+def _group_depths(show: object) -> dict[str, tuple[int, set[str]]]:
+    """Group id -> (nesting depth, 0 for top level; its members)."""
+    out: dict[str, tuple[int, set[str]]] = {}
+
+    def walk(g: object, depth: int) -> None:
+        out[g.id] = (depth, set(g.members))  # type: ignore[attr-defined]
+        for s in g.subgroups:  # type: ignore[attr-defined]
+            walk(s, depth + 1)
+
+    for g in show.groups:  # type: ignore[attr-defined]
+        walk(g, 0)
+    return out
+
+
+def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) -> SpecItem:
+    kw: dict[str, str] = {}
+    for k, v in (entry.get("constraints") or {}).items():
+        key = _CONSTRAINT_KEYS.get(str(k).lower())
+        if key is None:
+            raise SynthesisError(f"show.steps[{index}].constraints.{k}: unknown constraint; expected one of "
+                                 "foot, start, end, style")
+        if key == "foot":
+            v = str(v).upper()
+            if v not in ("L", "R"):
+                raise SynthesisError(f"show.steps[{index}].constraints.foot: expected L or R, got {v!r}")
+        if (key == "start_pose" and not at_start) or (key == "end_pose" and not at_end):
+            continue  # another entry dances the measures where this pose was asked for
+        kw[key] = str(v)
+    return SpecItem(entry["step"], measures, **kw)
+
+
+def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
+    """The dancer's step specification as runs of consecutive measures (see the module doc for precedence).
+
+    SynthesisError when an entry runs past the song's end (naming the measure) or has a bad constraint.
+    """
+    depths = _group_depths(show)
+    steps: list[dict] = list(show.steps)  # type: ignore[attr-defined]
+    owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
+    level = np.full(song_measures, -1, dtype=np.int64)
+    for i, s in enumerate(steps):
+        first, n = int(s["start_measure"]), int(s["measures"])
+        if first + n - 1 > song_measures:
+            raise SynthesisError(
+                f"show.steps[{i}]: '{s['step']}' for {n} measures from measure {first} runs out of the song at "
+                f"measure {song_measures + 1}: the song has {song_measures} measures")
+        target = s["group"]
+        if target == dancer:
+            lv = 1 << 20  # the dancer's own entries win over any group's
+        elif target in depths and dancer in depths[target][1]:
+            lv = depths[target][0]
+        else:
+            continue
+        span = slice(first - 1, first - 1 + n)
+        take = level[span] <= lv  # same level: the later entry wins
+        owner[span] = np.where(take, i, owner[span])
+        level[span] = np.where(take, lv, level[span])
+    runs: list[Run] = []
+    m = 0
+    while m < song_measures:
+        if owner[m] < 0:
+            m += 1
+            continue
+        start = m
+        items: list[SpecItem] = []
+        entries: list[int] = []
+        while m < song_measures and owner[m] >= 0:
+            e = int(owner[m])
+            k = m
+            while k < song_measures and owner[k] == e:
+                k += 1
+            s = steps[e]
+            entry_first = int(s["start_measure"]) - 1
+            entry_last = entry_first + int(s["measures"]) - 1
+            items.append(_item(s, e, k - m, m == entry_first, k - 1 == entry_last))
+            entries.append(e)
+            m = k
+        runs.append(Run(start + 1, tuple(items), tuple(entries)))
+    return runs
+
+
+# -- the library --------------------------------------------------------------------------------
+
+
+@dataclass
+class LibraryData:
+    """A library's graph, its clip motions (by clip id), frame rate, up axis and scale."""
+
+    graph: MotionGraph
+    motions: dict[str, Motion]
+    fps: float
+    up: tuple[int, float]
+    metres_per_unit: float
+    _retimed: dict[tuple[str, int], Motion] = field(default_factory=dict, repr=False)
+
+    def retimed(self, clip_index: int, song_frames_per_measure: float) -> Motion:
+        """The clip at the song's tempo (a measure ``song_frames_per_measure`` frames long): the source as
+        the dancers use it, for the reference measures (skate, frame change)."""
+        clip = self.graph.clips[clip_index]
+        key = (clip.id, int(round(song_frames_per_measure * 1000)))
+        if key not in self._retimed:
+            from ..motion.resample import sample_at
+
+            m = self.motions[clip.id]
+            b = np.asarray(clip.boundaries if len(clip.boundaries) >= 2 else [0.0, m.frame_count - 1.0])
+            n = int(np.floor((len(b) - 1) * song_frames_per_measure)) + 1
+            song = np.arange(len(b)) * song_frames_per_measure
+            self._retimed[key] = sample_at(m, np.interp(np.arange(n), song, b))
+        return self._retimed[key]
+
+
+def load_library(library: object) -> LibraryData:
+    """Graph and motions of a :class:`~rehearse.library.StepLibrary`.
+
+    SynthesisError for an empty library (how to fill it) or clip files on more than one skeleton.
+    """
+    clips = library.clips()  # type: ignore[attr-defined]
+    root = library.root  # type: ignore[attr-defined]
+    if not clips:
+        raise SynthesisError(f"the step library {root} is empty; fill it with 'rehearse library import {root} "
+                             "TAKE.bvh --song SONG.mid --annotate \"1-2=step:NAME,foot:L\"' (or --detect-beat)")
+    skeleton = library.skeleton  # type: ignore[attr-defined]
+    motions: dict[str, Motion] = {}
+    for c in clips:
+        m = library.motion(c.id)  # type: ignore[attr-defined]
+        diffs = skeleton.topology_differences(m.skeleton) if skeleton is not None else []
+        if diffs:
+            raise SynthesisError(f"the library {root} holds two skeletons: clip {c.id} differs from the library's "
+                                 f"({'; '.join(diffs[:3])}); one library holds one skeleton, so re-import that take "
+                                 "into a library of its own")
+        motions[c.id] = m
+    fts = {round(m.frame_time, 9) for m in motions.values()}
+    if len(fts) > 1:
+        raise SynthesisError(f"the library {root} holds clips at {len(fts)} frame rates; one library has one")
+    up = library.up or (1, 1.0)  # type: ignore[attr-defined]
+    mpu = library.metres_per_unit or 1.0  # type: ignore[attr-defined]
+    graph = MotionGraph.from_motions(clips, [motions[c.id] for c in clips], metres_per_unit=mpu, up=up)
+    fps = library.fps or next(iter(motions.values())).fps  # type: ignore[attr-defined]
+    return LibraryData(graph, motions, float(fps), up, mpu)
+
+
+def check_steps(show: object, graph: MotionGraph) -> None:
+    """SpecError naming the show.steps entry whose step the library lacks, with the nearest names."""
+    for i, s in enumerate(show.steps):  # type: ignore[attr-defined]
+        try:
+            check_spec(graph, [SpecItem(s["step"], int(s["measures"]))])
+        except SpecError as exc:
+            raise SpecError(f"show.steps[{i}] (group {s['group']!r}, measure {s['start_measure']}): {exc}") from None
+
+
+# -- placing motion on the stage ----------------------------------------------------------------
+
+
+def _root_columns(motion: Motion) -> tuple[int, list[int], str, list[int]]:
+    sk = motion.skeleton
+    root = sk.roots[0]
+    pos = [sk.channel_index(root, f"{a}position") for a in "XYZ"]
+    order = sk.rotation_order(root)
+    if any(p is None for p in pos) or len(order) != 3:
+        raise SynthesisError("synthesis needs a root with X/Y/Z position and three rotation channels")
+    return root, pos, order, [sk.channel_index(root, f"{a}rotation") for a in order]  # type: ignore[return-value]
+
+
+def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: tuple[int, float],
+                   metres_per_unit: float) -> Motion:
+    """``motion`` moved on the floor and turned about the vertical, rigidly, so that at ``frame`` its
+    root stands on stage point (x, y) metres facing bearing ``target[2]`` degrees (rehearse.stage)."""
+    from ..library.locomotion import facing_angles
+    from ..motion.kinematics import forward_kinematics
+    from ..motion.rotations import euler_to_matrix, matrix_to_euler
+
+    root, pos_cols, order, rot_cols = _root_columns(motion)
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    ground, yaw, _ = facing_angles(motion, up)
+    # the facing angle is the stage bearing (see rehearse.synth.metrics for the floor-to-stage map)
+    psi = (np.radians(float(target[2])) - float(yaw[frame])) * sign
+    g = np.eye(3)
+    g[a, a], g[a, b], g[b, a], g[b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
+    world = forward_kinematics(motion).positions[:, root]
+    pivot = np.zeros(3)
+    pivot[[a, b]] = ground[frame]
+    dest = np.zeros(3)
+    dest[[a, b]] = np.array([-float(target[1]), sign * float(target[0])]) / metres_per_unit
+    moved = (world - pivot) @ g.T + dest
+    v = motion.values.copy()
+    v[:, pos_cols] = moved - motion.skeleton.offsets[root]
+    rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
+    v[:, rot_cols] = np.degrees(matrix_to_euler(g @ rot, order))
+    return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+def plan_targets(show: object, dancer: str, measures: int) -> np.ndarray | None:
+    """The plan's (x, y, bearing) for ``dancer`` at every measure boundary (measures + 1 rows), or None."""
+    plan = show.plan  # type: ignore[attr-defined]
+    if not plan or dancer not in plan.get("dancers", []):
+        return None
+    rows = {int(m["index"]): m["positions"].get(dancer) for m in plan["measures"]}
+    if any(rows.get(k) is None for k in range(measures + 1)):
+        return None
+    return np.array([rows[k] for k in range(measures + 1)], dtype=float)
+
+
+def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
+            lib: LibraryData) -> tuple[Motion, dict]:
+    """The plug-in point for following the plan: the motion and how it was placed.
+
+    ``targets`` are the plan's (x, y, bearing in degrees) at every boundary.  A plan the
+    dancer cannot follow (:class:`~rehearse.synth.following.PathTooFast`) leaves the
+    motion placed on the first mark, and the report carries the message.
+    """
+    if targets is None:
+        return motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it"}
+    placed = place_on_stage(motion, 0, targets[0], up=lib.up, metres_per_unit=lib.metres_per_unit)
+    try:
+        from .following import PathTooFast, follow_path
+    except ImportError:
+        return placed, {"following": False, "why": "placed on the plan's first mark (path following not available)"}
+    goal = targets.copy()
+    goal[:, 2] = np.radians(goal[:, 2])
+    try:
+        followed, residual = follow_path(motion, boundaries, goal[1:], up=lib.up, metres_per_unit=lib.metres_per_unit,
+                                         start=goal[0])
+    except PathTooFast as exc:
+        return placed, {"following": False, "why": f"the plan is too fast to follow: {exc}; placed on the first "
+                        "mark instead"}
+    return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}
+
+
+def _vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator) -> tuple[Motion, dict]:
+    """The plug-in point for crowd variation (rehearse.synth.variation): the varied motion and what was done."""
+    try:
+        from . import variation  # type: ignore[attr-defined]
+    except ImportError:
+        return motion, {"applied": False, "why": "crowd variation not available"}
+    scale = float(rng.uniform(*UPPER_BODY_SCALE))
+    warped = variation.time_warp(motion, boundaries, rng, TIME_WARP_STRENGTH)
+    return variation.scale_upper_body(warped, scale), {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH,
+                                                        "upper_body_scale": scale}
+
+
+# -- one dancer ---------------------------------------------------------------------------------
+
+
+@dataclass
+class _Piece:
+    """One stretch of the joined motion: a clip (``clip`` index into the graph) or a hold (``clip`` = -1)."""
+
+    motion: Motion
+    b0: float
+    b1: float
+    first: int  # 1-based song measure
+    measures: int
+    clip: int = -1
+    cost: float | None = None
+
+
+def _hold(pose: np.ndarray, motion: Motion, frames: float) -> Motion:
+    """A still pose lasting ``frames`` frames (plus two, so a join can blend into it)."""
+    n = int(np.ceil(frames)) + 2
+    return Motion(motion.skeleton, motion.frame_time, np.repeat(pose[None, :], n, axis=0), source="hold")
+
+
+def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: np.ndarray,
+            song_measures: int) -> list[_Piece]:
+    """Clips of every run and holds in the gaps, covering song measures 1..song_measures in order."""
+    clips = lib.graph.clips
+    out: list[_Piece] = []
+    m = 1
+    for run, seq in zip(runs, seqs, strict=True):
+        first_clip = clips[seq.clips[0]]
+        first_motion = lib.motions[first_clip.id]
+        if run.first > m:  # measures without a step: hold the last pose (before the first step: the first one)
+            if out:
+                prev = out[-1]
+                pose = prev.motion.values[int(np.clip(np.rint(prev.b1), 0, prev.motion.frame_count - 1))]
+            else:
+                b0 = first_clip.boundaries[0] if first_clip.boundaries else 0.0
+                pose = first_motion.values[int(np.clip(np.rint(b0), 0, first_motion.frame_count - 1))]
+            length = song[run.first - 1] - song[m - 1]
+            out.append(_Piece(_hold(pose, first_motion, length), 0.0, length, m, run.first - m))
+        for k, (c, start) in enumerate(zip(seq.clips, seq.starts, strict=True)):
+            clip = clips[c]
+            mo = lib.motions[clip.id]
+            b = clip.boundaries if len(clip.boundaries) >= 2 else [0.0, mo.frame_count - 1.0]
+            cost = seq.transition_costs[k - 1] if k > 0 else None
+            out.append(_Piece(mo, float(b[0]), float(b[-1]), run.first + start, clip.measure_count, c, cost))
+        m = run.last + 1
+    if m <= song_measures:
+        prev = out[-1]
+        pose = prev.motion.values[int(np.clip(np.rint(prev.b1), 0, prev.motion.frame_count - 1))]
+        length = song[song_measures] - song[m - 1]
+        out.append(_Piece(_hold(pose, prev.motion, length), 0.0, length, m, song_measures - m + 1))
+    return out
+
+
+def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
+                      targets: np.ndarray | None, rng: np.random.Generator, *,
+                      vary: bool = True) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+    """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
+    report entry and any feedback (then the motion is None)."""
+    from ..motion.resample import sample_at
+
+    song_measures = len(song) - 1
+    seqs: list[StepSequence] = []
+    feedback: list[DancerFeedback] = []
+    for run in runs:
+        try:
+            seqs.append(sequence(lib.graph, list(run.items)))
+        except NoSequenceError as exc:
+            feedback.append(DancerFeedback(dancer, run.first, run.last, exc.feedback))
+    if feedback:
+        return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
+    pieces = _pieces(runs, seqs, lib, song, song_measures)
+    joined = join([p.motion for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces])
+    # joined time of every measure boundary: each clip's own boundaries, holds evenly
+    jb = [0.0]
+    clips = lib.graph.clips
+    for p in pieces:
+        if p.clip >= 0 and len(clips[p.clip].boundaries) == p.measures + 1:
+            inner = np.asarray(clips[p.clip].boundaries[1:]) - p.b0
+        else:
+            inner = np.linspace(0.0, p.b1 - p.b0, p.measures + 1)[1:]
+        base = jb[-1]
+        jb.extend(float(base + x) for x in inner)
+    joined_bounds = np.asarray(jb)
+    frames = int(np.floor(song[-1] + 1e-9)) + 1
+    positions = np.interp(np.arange(frames, dtype=float), song, joined_bounds)
+    motion = sample_at(joined, positions)
+    motion, placement = _follow(motion, song, targets, lib)
+    variation = {"applied": False, "why": "switched off"}
+    if vary:
+        motion, variation = _vary(motion, song, rng)
+    motion = Motion(motion.skeleton, 1.0 / lib.fps, motion.values, source=f"rehearse synth: {dancer}")
+    # where each clip's first measure starts in the output, through the actual time map (frames)
+    out_idx = np.arange(frames, dtype=float)
+    clip_rows = []
+    for p in pieces:
+        if p.clip < 0:
+            continue
+        k = p.first - 1
+        shown = float(np.interp(joined_bounds[k], positions, out_idx))  # output frame showing the clip's start
+        clip_rows.append((p, shown, float(song[k])))
+    report = _dancer_report(dancer, motion, pieces, clip_rows, lib, song, targets, runs, placement, variation)
+    return motion, report, []
+
+
+def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows: list, lib: LibraryData,
+                   song: np.ndarray, targets: np.ndarray | None, runs: list[Run], placement: dict,
+                   variation: dict) -> dict:
+    """The report entry of one dancer: per measure clips, costs, residuals, skate and beat alignment."""
+    mpu, up = lib.metres_per_unit, lib.up
+    summary = metrics.summarize(motion, song, metres_per_unit=mpu, up=up, targets=targets)
+    # the sources as the dancers use them: each clip retimed to this song's measure length
+    per_measure_frames = float(np.mean(np.diff(song)))
+    used = sorted({p.clip for p in pieces if p.clip >= 0})
+    src_speed, src_change = [], []
+    from ..motion.kinematics import forward_kinematics
+
+    for c in used:
+        m = lib.retimed(c, per_measure_frames)
+        pos = forward_kinematics(m).positions
+        sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up, positions=pos)
+        src_speed.append(sk.speed_cm_s[sk.grounded])
+        src_change.append(metrics.frame_change(pos, mpu))
+    speeds = np.concatenate(src_speed) if src_speed else np.zeros(0)
+    change = np.concatenate(src_change) if src_change else np.zeros(0)
+    src_skate = float(np.median(speeds)) if speeds.size else None
+    src_p95 = float(np.percentile(change, 95)) if change.size else None
+    alignment = {p.first: (shown, start) for p, shown, start in clip_rows}
+    measures = []
+    m_skate = summary["foot_skate_per_measure_cm_s"]
+    clips = lib.graph.clips
+    for p in pieces:
+        for k in range(p.measures):
+            n = p.first + k  # 1-based song measure
+            row: dict = {"measure": n}
+            if p.clip >= 0:
+                row["step"] = clips[p.clip].step
+                row["clip"] = clips[p.clip].id
+                row["clip_measure"] = k + 1
+                if k == 0:
+                    row["transition_cost"] = p.cost
+                    shown, start = alignment[p.first]
+                    row["clip_start_frame"] = shown
+                    row["measure_start_frame"] = start
+                    row["beat_alignment_frames"] = float(metrics.alignment_frames([round(shown)], [start])[0])
+            else:
+                row["step"] = None
+                row["clip"] = "hold"
+            row["foot_skate_cm_s"] = m_skate[n - 1]
+            if "path_error_m" in summary:
+                row["path_residual_m"] = summary["path_error_m"][n]
+                row["facing_residual_deg"] = summary["facing_error_deg"][n]
+            if n < len(song) - 1:
+                row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 1]
+            measures.append(row)
+    joins = np.asarray(summary["join_discontinuity_m"])
+    aligns = [abs(r["beat_alignment_frames"]) for r in measures if "beat_alignment_frames" in r]
+    return {
+        "exact": True,
+        "spec": [{"first_measure": r.first, "items": [i.describe() for i in r.items],
+                  "show_steps": list(r.entries)} for r in runs],
+        "frames": motion.frame_count,
+        "placement": placement,
+        "variation": variation,
+        "foot_skate_cm_s": summary["foot_skate_cm_s"],
+        "source_foot_skate_cm_s": src_skate,
+        "source_change_p95_m": src_p95,
+        "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
+        "max_root_speed_m_s": summary["max_root_speed_m_s"],
+        "path_error_max_m": summary.get("path_error_max_m"),
+        "beat_alignment_max_frames": max(aligns) if aligns else 0.0,
+        "total_transition_cost": float(sum(p.cost for p in pieces if p.cost is not None)),
+        "measures": measures,
+    }
+
+
+# -- the whole show -----------------------------------------------------------------------------
+
+
+def _rng(seed: int, dancer: str) -> np.random.Generator:
+    """A generator per dancer: the same seed and dancer id give the same variation, whatever else is synthesized."""
+    return np.random.default_rng([int(seed), zlib.crc32(dancer.encode("utf-8"))])
+
+
+def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
+               progress: Callable[[str], None] | None = None, vary: bool = True,
+               lib_data: LibraryData | None = None) -> Synthesis:
+    """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
+
+    ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips).
+    SynthesisError/SpecError for bad input (unknown dancer or step, a step past the song's end, an empty
+    library or one with two skeletons, a dancer without steps); dancers whose steps cannot be danced
+    exactly are in ``feedback`` and get no motion.
+    """
+    say = progress or (lambda _msg: None)
+    known = show.dancer_ids  # type: ignore[attr-defined]
+    chosen = list(known) if dancers is None else list(dancers)
+    for d in chosen:
+        if d not in known:
+            import difflib
+
+            near = difflib.get_close_matches(d, known, n=3, cutoff=0.0)
+            raise SynthesisError(f"no dancer {d!r} in the show; nearest: {', '.join(map(repr, near))}")
+    tm = show.music.tempo_map  # type: ignore[attr-defined]
+    song_measures = tm.measure_count
+    lib = lib_data or load_library(library)
+    say(f"library: {len(lib.graph.clips)} clips, {int(np.isfinite(lib.graph.cost).sum())} joins, "
+        f"{lib.fps:g} fps")
+    check_steps(show, lib.graph)
+    runs = {d: dancer_runs(show, d, song_measures) for d in chosen}
+    missing = [d for d in chosen if not runs[d]]
+    if missing:
+        raise SynthesisError(f"{', '.join(missing)} {'has' if len(missing) == 1 else 'have'} no steps in show.steps "
+                             "(for the dancer or a group of theirs); add e.g. {\"group\": \"all\", \"step\": \"NAME\", "
+                             f"\"start_measure\": 1, \"measures\": {song_measures}}}")
+    song = metrics.song_boundaries(tm, lib.fps)
+    motions: dict[str, Motion] = {}
+    feedback: list[DancerFeedback] = []
+    per: dict[str, dict] = {}
+    for i, d in enumerate(chosen):
+        targets = plan_targets(show, d, song_measures)
+        motion, rep, fb = synthesize_dancer(d, runs[d], lib, song, targets, _rng(seed, d), vary=vary)
+        per[d] = rep
+        feedback.extend(fb)
+        if motion is not None:
+            motions[d] = motion
+            say(f"[{i + 1}/{len(chosen)}] {d}: {motion.frame_count} frames, skate {rep['foot_skate_cm_s']:.1f} cm/s "
+                f"(sources {rep['source_foot_skate_cm_s']:.1f}), worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
+        else:
+            say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")  # type: ignore[attr-defined]
+    report = {
+        "version": 1,
+        "song": {"measures": song_measures, "first_downbeat_s": float(tm.measure_start_s(1)),
+                 "end_s": float(tm.measure_start_s(song_measures + 1))},
+        "library": {"clips": len(lib.graph.clips), "fps": lib.fps, "metres_per_unit": lib.metres_per_unit,
+                    "graph": lib.graph.report()},
+        "seed": int(seed),
+        "holds": "measures without a step hold the previous step's last pose (before the first step, its first pose)",
+        "dancers": per,
+        "feedback": [f.to_json() for f in feedback],
+    }
+    return Synthesis(motions, report, feedback)
