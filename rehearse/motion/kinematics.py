@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rotations import euler_components_cs, sincos_degrees
+from .rotations import euler_polynomials, sincos_degrees_into
 from .skeleton import Motion, Skeleton
 
-_CHUNK = 1024  # frames per chunk: big enough to amortise Python overhead, small enough for cache
+_CHUNK = 512  # frames per chunk: measured best of 128-2048 (256-1024 within noise); ~6 MB working set
 
 
 @dataclass(frozen=True)
@@ -100,10 +100,79 @@ def _depth_order(parents: tuple[int, ...]) -> tuple[np.ndarray, list[tuple[slice
     return perm, levels
 
 
+class _Scratch:
+    """Arrays (J_g x n) handed out once per FK call, so the chunk loop allocates nothing.
+
+    Fresh temporaries of a few hundred kB are not free on this VM: every one is a new
+    mapping whose pages fault in on first touch, which cost more than the maths.
+    """
+
+    def __init__(self, dtype: type) -> None:
+        self.dtype = dtype
+        self.arrays: list[np.ndarray] = []
+
+    def new(self, *shape: int) -> np.ndarray:
+        a = np.zeros(shape, self.dtype)
+        self.arrays.append(a)
+        return a
+
+
+def _entry_program(terms: list, cs: dict[tuple[str, int], np.ndarray], out: np.ndarray,
+                   pairs: dict[tuple, np.ndarray], scratch: _Scratch) -> list[tuple]:
+    """In-place operations that evaluate one rotation entry (a sum of signed cos/sin products) into ``out``.
+
+    Returns a list of (ufunc, args) to run per chunk; products of the first two factors
+    of degree-3 terms are shared between entries through ``pairs`` (computed once per chunk).
+    """
+    ops: list[tuple] = []
+    terms = sorted(terms, key=lambda t: -t[0])  # a positive term first: out = a - b needs no negation
+    tmp = None
+    for n_term, (sign, factors) in enumerate(terms):
+        target = out if n_term == 0 else None
+        if len(factors) == 1:
+            value = cs[factors[0]]
+            if target is not None:
+                ops.append((np.copyto, (target, value)))
+        else:
+            if len(factors) == 2:
+                a, b = cs[factors[0]], cs[factors[1]]
+            else:
+                key = factors[:2]
+                if key not in pairs:
+                    pairs[key] = scratch.new(*out.shape)
+                a = pairs[key]
+                rest = factors[2:]
+                b = cs[rest[0]]
+                if len(rest) > 1:  # repeated axes (not seen in real files): multiply the rest in turn
+                    b = scratch.new(*out.shape)
+                    ops.append((np.copyto, (b, cs[rest[0]])))
+                    for f in rest[1:]:
+                        ops.append((np.multiply, (b, cs[f], b)))
+            if target is None:
+                tmp = tmp if tmp is not None else scratch.new(*out.shape)
+                target = tmp
+            ops.append((np.multiply, (a, b, target)))
+            value = target
+        if n_term == 0:
+            if sign < 0:
+                ops.append((np.negative, (out, out)))
+        else:
+            ops.append(((np.add if sign > 0 else np.subtract), (out, value, out)))
+    return ops
+
+
 def forward_kinematics_values(
     skeleton: Skeleton, values: np.ndarray, *, rotations: bool = False, dtype: type = np.float64
 ) -> Pose:
-    """:func:`forward_kinematics` on a raw frames x channels array (degrees, file units)."""
+    """:func:`forward_kinematics` on a raw frames x channels array (degrees, file units).
+
+    Per chunk of frames, in component-major layout (3, 3, joint, frame) with joints
+    in depth order: sines and cosines of every rotation channel at once, each joint's
+    local matrix from the closed-form products of its three angles
+    (:func:`~rehearse.motion.rotations.euler_polynomials`), then one batched product
+    with the parents' world rotations per depth level.  Every operation writes into
+    arrays made once per call.
+    """
     sk = skeleton
     values = np.asarray(values, dtype=np.float64)
     n_frames, n_joints = values.shape[0], sk.joint_count
@@ -113,69 +182,128 @@ def forward_kinematics_values(
     where[perm] = np.arange(n_joints)
     n_roots = len(sk.roots)
     ends = sk.end_sites
+    n_ends = len(ends)
     end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
-    end_offset = np.array([e.offset for e in ends], dtype=dtype).reshape(len(ends), 3)
+    end_offset = np.array([e.offset for e in ends], dtype=dtype).reshape(n_ends, 3)
     pos_joint = where[lay.pos_joint]
-    groups: list[tuple[str, np.ndarray | slice, np.ndarray]] = []
-    covered = []
+    out_pos = np.empty((n_frames, n_joints, 3), dtype)
+    out_end = np.empty((n_frames, n_ends, 3), dtype)
+    out_rot = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
+    if n_frames == 0:
+        return Pose(out_pos, out_end, out_rot)
+    n = min(n_frames, _CHUNK)
+    buf = _Scratch(dtype)
+
+    # rotation channels as rows of one angle block: group by group, letter by letter
+    rot_cols: list[np.ndarray] = []
+    programs: list[tuple] = []
+    lr = buf.new(3, 3, n_joints, n)  # local rotations
+    covered = np.zeros(n_joints, bool)
+    row = 0
+    group_rows = []
     for order, joints, cols in lay.rot_groups:
         wj = where[joints]
         sort = np.argsort(wj)
         wj, cols = wj[sort], cols[sort]
-        covered.append(wj)
-        # usually one order covers a contiguous run of joints: a slice writes without a scatter
+        covered[wj] = True
+        k = len(order)
+        rows = [slice(row + i * len(wj), row + (i + 1) * len(wj)) for i in range(k)]
+        row += k * len(wj)
+        rot_cols.extend(cols[:, i] for i in range(k))
+        group_rows.append((order, wj, rows))
+    n_rot = row
+    ang_sin = buf.new(max(n_rot, 1), n)
+    ang_cos = buf.new(max(n_rot, 1), n)
+    rot_cols_all = np.concatenate(rot_cols) if rot_cols else np.zeros(0, np.intp)
+    for order, wj, rows in group_rows:
         contiguous = np.array_equal(wj, np.arange(wj[0], wj[0] + len(wj)))
-        groups.append((order, slice(int(wj[0]), int(wj[0]) + len(wj)) if contiguous else wj, cols))
-    no_rot = np.setdiff1d(np.arange(n_joints), np.concatenate(covered or [np.zeros(0, np.intp)]))
-    offsets_t = sk.offsets[perm].T[:, :, None].astype(dtype)
-    out_pos = np.empty((n_frames, n_joints, 3), dtype)
-    out_end = np.empty((n_frames, len(ends), 3), dtype)
-    out_rot = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
+        cs = {}
+        for i in range(len(order)):
+            cs[("c", i)] = ang_cos[rows[i]]
+            cs[("s", i)] = ang_sin[rows[i]]
+        pairs: dict[tuple, np.ndarray] = {}
+        entry_ops = []
+        for r, row_polys in enumerate(euler_polynomials(order)):
+            for c, terms in enumerate(row_polys):
+                if all(not factors for _, factors in terms):
+                    # a constant entry (0, or 1 on the axis of a single rotation): set once, never touched again
+                    lr[r, c, wj] = sum(sign for sign, _ in terms)
+                    continue
+                if contiguous:
+                    target = lr[r, c, int(wj[0]):int(wj[0]) + len(wj)]
+                else:
+                    target = buf.new(len(wj), n)
+                entry_ops.extend(_entry_program(terms, cs, target, pairs, buf))
+                if not contiguous:
+                    entry_ops.append((_scatter, (lr[r, c], wj, target)))
+        pair_ops = [(np.multiply, (cs[key[0]], cs[key[1]], arr)) for key, arr in pairs.items()]
+        programs.extend(pair_ops + entry_ops)
+    for j in np.flatnonzero(~covered):
+        lr[:, :, j] = np.eye(3, dtype=dtype)[:, :, None]
 
-    def chunk(lo: int) -> None:
-        hi = min(n_frames, lo + _CHUNK)
-        n = hi - lo
-        # component-major layout (3, 3, joint, frame) in depth order: every op below
-        # runs over contiguous frame vectors and a whole depth level at once
-        vt = np.ascontiguousarray(values[lo:hi].T, dtype=dtype)
-        t = np.empty((3, n_joints, n), dtype)
-        t[:] = offsets_t
+    # local translations: the offsets, with position channels written over them per chunk
+    t = buf.new(3, n_joints, n)
+    t[:] = sk.offsets[perm].T[:, :, None]
+    vt = buf.new(max(sk.channel_count, 1), n)
+    wr = buf.new(3, 3, n_joints, n)
+    wp = buf.new(3, n_joints, n)
+    level_bufs = []
+    for block, par in levels:
+        size = block.stop - block.start
+        gather = None if isinstance(par, slice) else (buf.new(3, 3, size, n), buf.new(3, size, n))
+        level_bufs.append((block, par, gather, buf.new(3, size, n)))
+    if n_ends:
+        end_rot = buf.new(3, 3, n_ends, n)
+        end_pos = buf.new(3, n_ends, n)
+        end_tip = buf.new(3, n_ends, n)
+    sincos = sincos_degrees_into if dtype == np.float64 else _sincos_float
+    order_out = perm  # depth-order joint i is file joint perm[i]
+
+    for lo in range(0, n_frames, n):
+        hi = min(n_frames, lo + n)
+        m = hi - lo
+        np.copyto(vt[:, :m], values[lo:hi].T)
+        if n_rot:
+            np.take(vt, rot_cols_all, axis=0, out=ang_sin, mode="clip")
+            sincos(ang_sin, ang_sin, ang_cos)
+            for fn, args in programs:
+                fn(*args)
         if lay.pos_col.size:
             t[lay.pos_axis, pos_joint] = vt[lay.pos_col]
-        lr = np.empty((3, 3, n_joints, n), dtype)
-        for order, joints, cols in groups:
-            if dtype == np.float64:
-                sin, cos = sincos_degrees(vt[cols])  # (J_g, k, n)
-            else:  # float32 sin/cos are vectorised already
-                ang = vt[cols] * dtype(np.pi / 180.0)
-                sin, cos = np.sin(ang), np.cos(ang)
-            k = len(order)
-            m = euler_components_cs([cos[:, i] for i in range(k)], [sin[:, i] for i in range(k)], order)
-            for r in range(3):
-                for c in range(3):
-                    lr[r, c, joints] = m[r][c]
-        if no_rot.size:
-            lr[:, :, no_rot] = np.eye(3)[:, :, None, None]
-        wr = np.empty_like(lr)
-        wp = np.empty((3, n_joints, n), dtype)
         wr[:, :, :n_roots] = lr[:, :, :n_roots]
         wp[:, :n_roots] = t[:, :n_roots]
-        for block, par in levels:
-            rp = wr[:, :, par]
+        for block, par, gather, ptmp in level_bufs:
+            if gather is None:
+                rp, pp = wr[:, :, par], wp[:, par]
+            else:
+                rp, pp = gather
+                np.take(wr, par, axis=2, out=rp, mode="clip")
+                np.take(wp, par, axis=1, out=pp, mode="clip")
             # einsum's fused loop measured ~1.5x faster here than broadcasting products and sums
             np.einsum("ikjn,kljn->iljn", rp, lr[:, :, block], out=wr[:, :, block])
-            wp[:, block] = wp[:, par] + np.einsum("ikjn,kjn->ijn", rp, t[:, block])
-        out_pos[lo:hi] = wp[:, where].transpose(2, 1, 0)
+            np.einsum("ikjn,kjn->ijn", rp, t[:, block], out=ptmp)
+            np.add(pp, ptmp, out=wp[:, block])
+        out_pos[lo:hi].transpose(2, 1, 0)[:, order_out] = wp[:, :, :m]
         if out_rot is not None:
-            out_rot[lo:hi] = wr[:, :, where].transpose(3, 2, 0, 1)
-        if len(ends):
-            tip = wp[:, end_parent] + np.einsum("ikjn,kj->ijn", wr[:, :, end_parent], end_offset.T)
-            out_end[lo:hi] = tip.transpose(2, 1, 0)
-
-    # (two threads over chunks were measured slower: the ops are small and GIL-bound)
-    for lo in range(0, n_frames, _CHUNK):
-        chunk(lo)
+            out_rot[lo:hi].transpose(2, 3, 1, 0)[:, :, order_out] = wr[:, :, :, :m]
+        if n_ends:
+            np.take(wr, end_parent, axis=2, out=end_rot, mode="clip")
+            np.take(wp, end_parent, axis=1, out=end_pos, mode="clip")
+            np.einsum("ikjn,kj->ijn", end_rot, end_offset.T, out=end_tip)
+            end_tip += end_pos
+            np.copyto(out_end[lo:hi].transpose(2, 1, 0), end_tip[:, :, :m])
     return Pose(out_pos, out_end, out_rot)
+
+
+def _scatter(dest: np.ndarray, index: np.ndarray, src: np.ndarray) -> None:
+    dest[index] = src
+
+
+def _sincos_float(degrees: np.ndarray, sin: np.ndarray, cos: np.ndarray) -> None:
+    """Sine and cosine in single precision (numpy's float32 sin/cos are vectorised already)."""
+    np.multiply(degrees, np.float32(np.pi / 180.0), out=cos)
+    np.sin(cos, out=sin)
+    np.cos(cos, out=cos)
 
 
 def rest_pose(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:

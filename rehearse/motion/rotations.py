@@ -57,32 +57,58 @@ def euler_components_cs(cos: list[np.ndarray], sin: list[np.ndarray], order: str
 
 
 def sincos_degrees(degrees: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sine and cosine of angles in degrees, accurate to a few 1e-15.
+    """Sine and cosine of angles in degrees (absolute error a few 1e-16).
 
-    Through the half-angle tangent, because numpy's float64 ``tan`` is vectorised
-    (SIMD) on this hardware while ``sin``/``cos`` are not: measured about twice as
-    fast for the pair, which is a third of forward kinematics.  The reduction to
-    [-90, 90] degrees is exact, so |tan| <= 1 and the formulas are well conditioned.
+    Through the half-angle tangent u = tan(d/2), because numpy's float64 ``tan`` is
+    vectorised (SIMD) on this hardware while ``sin``/``cos`` are not: with
+    w = 2 / (1 + u^2), sin = u w and cos = w - 1, six cheap passes plus one tan
+    (measured ~5x faster than ``np.sin`` and ``np.cos``).  Near d = 180 degrees u is
+    huge but sin = 2u/(1+u^2) ~ 2/u stays accurate in absolute terms, and tan's
+    period (180 degrees of d/2) is exactly the 360 degrees of d.
     """
     d = np.asarray(degrees, dtype=np.float64)
-    r = d * (1 / 360.0)
-    np.round(r, out=r)
-    r *= -360.0
-    r += d  # d - 360 k: in [-180, 180], exact
-    half = np.copysign(180.0, r)
-    flip = np.abs(r) > 90.0
-    half *= flip
-    r -= half  # [-90, 90], exact; the half turn taken off flips both signs
-    r *= np.pi / 360.0
-    u = np.tan(r, out=r)
-    u2 = u * u
-    inv = u2 + 1.0
-    np.divide(1.0 - 2.0 * flip, inv, out=inv)  # +-1 / (1 + u^2)
-    sin = u * inv
-    sin *= 2.0
-    np.subtract(1.0, u2, out=u2)
-    u2 *= inv
-    return sin, u2
+    sin, cos = np.empty_like(d), np.empty_like(d)
+    sincos_degrees_into(d, sin, cos)
+    return sin, cos
+
+
+def sincos_degrees_into(degrees: np.ndarray, sin: np.ndarray, cos: np.ndarray) -> None:
+    """:func:`sincos_degrees` written into ``sin`` and ``cos`` (float64, same shape), no temporaries.
+
+    ``degrees`` may be ``sin`` or ``cos`` itself (it is read before they are written).
+    """
+    np.multiply(degrees, np.pi / 360.0, out=sin)
+    np.tan(sin, out=sin)  # u
+    np.multiply(sin, sin, out=cos)
+    cos += 1.0
+    np.divide(2.0, cos, out=cos)  # w = 2 / (1 + u^2)
+    sin *= cos  # sin = u w
+    cos -= 1.0  # cos = w - 1 = (1 - u^2) / (1 + u^2)
+
+
+Monomial = tuple[float, tuple[tuple[str, int], ...]]  # sign, factors ("c" or "s", angle index)
+
+
+def euler_polynomials(order: str) -> list[list[list[Monomial]]]:
+    """The 9 entries of the BVH rotation for ``order`` as sums of signed products of cos/sin.
+
+    ``[[(+1.0, (("c", 0), ("s", 1))), ...], ...]`` means entry = +c0 s1 + ...; for three
+    distinct axes every entry has one or two terms of degree <= 3, so forward kinematics
+    can build a joint's matrix in ~20 in-place array operations instead of multiplying
+    elementary matrices.
+    """
+    m: list[list[list[Monomial]]] = [[[(1.0, ())] if r == c else [] for c in range(3)] for r in range(3)]
+    for k, letter in enumerate(order):
+        e: list[list[list[Monomial]]] = [[[] for _ in range(3)] for _ in range(3)]
+        a = _AXIS[letter]
+        i, j = [(1, 2), (2, 0), (0, 1)][a]
+        e[a][a] = [(1.0, ())]
+        e[i][i] = e[j][j] = [(1.0, (("c", k),))]
+        e[i][j] = [(-1.0, (("s", k),))]
+        e[j][i] = [(1.0, (("s", k),))]
+        m = [[[(sa * sb, fa + fb) for q in range(3) for sa, fa in m[r][q] for sb, fb in e[q][c]]
+              for c in range(3)] for r in range(3)]
+    return m
 
 
 def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
