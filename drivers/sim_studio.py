@@ -1,4 +1,4 @@
-"""Simulated mocap studio: streams a clip's joints over OSC in the rehearse scheme, in real time.
+"""Simulated mocap studio: streams a clip's joints over OSC (the rehearse scheme or a preset), in real time.
 
 Plain data in (joint names, local translations F x J x 3, local rotations as
 quaternions F x J x 4 in w x y z, frame time in seconds) so this module knows
@@ -10,6 +10,12 @@ carries that capture time as its bundle timetag.  It leaves the sender
 (send times never go backwards, as a real network path keeps order), and with
 probability ``drop`` it is never sent.  The clip loops for as long as the
 sender runs, so a take of any length can be recorded.
+
+``settings.preset`` (a :class:`drivers.osc_mocap.Preset`) sends the frames as
+that sender would (KinectV2-OSC, OSCeleton, NatNetThree2OSC ...): then
+``names`` are the stream's joint names and ``positions``/``quats`` the stream's
+values (world positions for a positions-only preset).  ``settings.transport =
+"tcp"`` connects to the receiver and sends SLIP-framed packets (OSC 1.1).
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .osc_mocap import encode_frame_bundle, encode_message, joint_messages
+from .osc_mocap import Preset, encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, slip_encode
 
 
 @dataclass
@@ -37,6 +43,8 @@ class SimSettings:
     seed: int = 0
     per_joint: bool = False
     timetags: bool = True
+    preset: Preset | None = None
+    transport: str = "udp"
 
 
 class SimStudio:
@@ -60,6 +68,7 @@ class SimStudio:
         self.sent = 0
         self.dropped = 0
         self.start_time = math.nan
+        self.error = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -69,10 +78,38 @@ class SimStudio:
         self._thread = threading.Thread(target=self._run, name="sim-studio", daemon=True)
         self._thread.start()
 
+    def _connect(self) -> socket.socket:
+        if self.settings.transport == "udp":
+            return socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        deadline = time.monotonic() + 5.0
+        while True:  # the receiver may still be starting: retry like a real sender
+            try:
+                return socket.create_connection(self.addr, timeout=1.0)
+            except OSError:
+                if time.monotonic() > deadline or self._stop.wait(0.05):
+                    raise
+
+    def _packets(self, k: int, f: int, capture: float) -> list[bytes]:
+        s = self.settings
+        if s.preset is not None and s.preset.frames != "rehearse":
+            quats = self.quats[f] if s.preset.space == "local" else None
+            return encode_preset_frame(s.preset, k, self.names, self.positions[f], quats,
+                                       capture - self.start_time if s.timetags else 0.0)
+        if s.per_joint:
+            return [encode_message("/rehearse/frame", "i", k), *joint_messages(self.names, self.positions[f],
+                                                                                self.quats[f])]
+        tt = capture if s.timetags else math.nan
+        return [encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt)]
+
     def _run(self) -> None:
         s = self.settings
         rng = random.Random(s.seed)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock = self._connect()
+        except OSError:
+            self.error = f"cannot connect to {self.addr[0]}:{self.addr[1]}"
+            return
+        tcp = s.transport == "tcp"
         frames = len(self.positions)
         last_send = -math.inf
         k = 0
@@ -88,16 +125,16 @@ class SimStudio:
                 if wait > 0 and self._stop.wait(wait):
                     break
                 last_send = send_at
-                f = k % frames
-                tt = capture if s.timetags else math.nan
-                if s.per_joint:
-                    sock.sendto(encode_message("/rehearse/frame", "i", k), self.addr)
-                    for m in joint_messages(self.names, self.positions[f], self.quats[f]):
-                        sock.sendto(m, self.addr)
+                pkts = self._packets(k, k % frames, capture)
+                if tcp:
+                    sock.sendall(b"".join(slip_encode(p) for p in pkts))
                 else:
-                    sock.sendto(encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt), self.addr)
+                    for p in pkts:
+                        sock.sendto(p, self.addr)
                 self.sent += 1
                 k += 1
+        except OSError as exc:  # the receiver went away: stop, and say why
+            self.error = str(exc)
         finally:
             sock.close()
 

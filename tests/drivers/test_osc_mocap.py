@@ -178,3 +178,251 @@ def test_oscsend_frames_are_decoded() -> None:
         assert f.complete and math.isnan(f.source_time)
         np.testing.assert_allclose(np.hstack([f.positions, f.quats]), np.array(list(values.values())), rtol=1e-6)
     assert rx.stats.dropped == 1 and rx.stats.junk == 0
+
+
+# -- presets of other senders ------------------------------------------------------------
+
+from drivers.osc_mocap import (  # noqa: E402
+    LengthPrefixDecoder,
+    PresetAssembler,
+    PresetError,
+    SlipDecoder,
+    encode_preset_frame,
+    load_preset,
+    parse_source_url,
+    preset_from_toml,
+    slip_encode,
+)
+
+RIG = ["Spine", "Head", "LeftUpLeg", "LeftLeg"]
+
+
+def _stream_names(preset, rig=RIG):
+    inv = {v: k for k, v in preset.joints if v}
+    return [inv[n] for n in rig]
+
+
+@pytest.mark.parametrize("name", ["kinectv2", "osceleton", "natnet"])
+def test_each_preset_round_trips_frames_with_drops(name) -> None:
+    """The simulated sender's packets for each preset decode to the same values; a skipped frame is a drop."""
+    p = load_preset(name)
+    rng = np.random.default_rng(5)
+    ft = 1 / 30
+    names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(len(RIG))]
+    asm = PresetAssembler(p, RIG, ft)
+    out: list = []
+    sent = []
+    for k in (0, 1, 2, 4, 5):  # frame 3 never sent
+        pos, q = _frame(rng, len(RIG))
+        sent.append((pos, q))
+        for pkt in encode_preset_frame(p, k, names, pos, q if p.space == "local" else None, k * ft):
+            asm.feed(pkt, 100.0 + k * ft, out)
+    asm.flush(out)
+    assert [f.index for f in out] == [0, 1, 2, 4, 5]
+    for f, (pos, q) in zip(out, sent):
+        np.testing.assert_allclose(f.positions, pos, rtol=1e-6)
+        if p.space == "local":
+            np.testing.assert_allclose(f.quats, q, rtol=1e-6)
+        else:
+            assert np.isnan(f.quats).all()
+        assert f.complete
+    s = asm.stats
+    assert (s.dropped, s.incomplete, s.unknown_address, s.unknown_joint, s.bad_arguments, s.junk) == (1, 0, 0, 0, 0, 0)
+
+
+def test_second_body_and_unused_joints_are_counted_not_recorded() -> None:
+    p = load_preset("kinectv2")
+    asm = PresetAssembler(p, RIG, 1 / 30)
+    out: list = []
+    names = _stream_names(p)
+    pos = np.arange(12, dtype=float).reshape(4, 3)
+    for pkt in encode_preset_frame(p, 0, names, pos, body=7):
+        asm.feed(pkt, 1.0, out)
+    for pkt in encode_preset_frame(p, 0, names, pos + 100, body=8):  # a second dancer walks in
+        asm.feed(pkt, 1.001, out)
+    asm.feed(encode_message("/bodies/7/joints/ThumbLeft", "fffs", 0.0, 0.0, 0.0, "Tracked"), 1.002, out)
+    asm.feed(encode_message("/bodies/7/joints/Tail", "fffs", 0.0, 0.0, 0.0, "Tracked"), 1.003, out)
+    asm.feed(encode_message("/bodies/7/joints/Head", "iii", 1, 2, 3), 1.004, out)
+    assert len(out) == 1 and out[0].receive_time == 1.0
+    np.testing.assert_array_equal(out[0].positions, pos)
+    s = asm.stats
+    assert (s.other_body, s.unknown_joint, s.bad_arguments, s.unknown_address) == (4, 1, 1, 0)
+
+
+def test_sequence_frames_are_numbered_from_arrival_gaps() -> None:
+    p = load_preset("kinectv2")
+    asm = PresetAssembler(p, RIG, 1 / 30)
+    out: list = []
+    names = _stream_names(p)
+    for t in (0.0, 1 / 30 + 0.004, 2 / 30 - 0.003, 5 / 30 + 0.002):  # frames 3 and 4 lost on the way
+        for pkt in encode_preset_frame(p, 0, names, np.zeros((4, 3))):
+            asm.feed(pkt, 50.0 + t, out)
+    assert [f.index for f in out] == [0, 1, 2, 5] and asm.stats.dropped == 2
+
+
+@pytest.mark.parametrize("text, message", [
+    ("name = 'x'\nspace = 'sideways'", "space"),
+    ("name = 'x'\nframes = 'markers'\n[[message]]\naddress = '/a'\ntags = 'f'\njoint = 0\nposition = [0, 1, 2]",
+     "message[0].tags"),
+    ("name = 'x'\nframes = 'sequence'\n[[message]]\naddress = 'a'\ntags = 'fff'", "message[0].address"),
+    ("name = 'x'\nbogus = 1", "unknown key 'bogus'"),
+    ("name = 'x'\nframes = 'sequence'\naxes = ['x', 'x', 'z']\n[[message]]\naddress = '/j/{joint}'\ntags = 'fff'\n"
+     "position = [0, 1, 2]\n[joints]\na = 'b'", "axes"),
+    ("name = [", "preset.toml"),
+])
+def test_bad_presets_name_file_and_key(text, message) -> None:
+    with pytest.raises(PresetError, match=message.replace("[", r"\[").replace("]", r"\]")) as info:
+        preset_from_toml(text, "preset.toml")
+    assert str(info.value).startswith("preset.toml") and "\n" not in str(info.value)
+
+
+def test_unknown_preset_lists_the_known_ones() -> None:
+    with pytest.raises(PresetError, match="kinectv2.*natnet.*osceleton.*rehearse"):
+        load_preset("vicon")
+
+
+def test_parse_source_url() -> None:
+    assert parse_source_url("osc://0.0.0.0:9000?preset=natnet") == ("udp", "0.0.0.0", 9000, {"preset": "natnet"})
+    assert parse_source_url("osc.tcp://127.0.0.1:9001") == ("tcp", "127.0.0.1", 9001, {})
+    assert parse_source_url("osc.udp://:7110?preset=osceleton&scale=2") == (
+        "udp", "0.0.0.0", 7110, {"preset": "osceleton", "scale": "2"})
+    for bad in ("osc.sctp://h:1", "osc://h:1?preset", "tcp://h:1"):
+        with pytest.raises(ValueError, match="OSC source"):
+            parse_source_url(bad)
+
+
+@pytest.mark.peer
+@pytest.mark.parametrize("name", ["osceleton", "kinectv2", "natnet"])
+def test_oscsend_frames_in_each_preset_are_decoded(name) -> None:
+    """liblo's oscsend, speaking each preset's messages, gives the frames our receiver decodes."""
+    oscsend = require_program("oscsend")
+    p = load_preset(name)
+    ft = 1 / 30
+    vals = np.array([[1.5, 2.0, -3.25], [0.0, 10.0, 0.5], [0.0, 5.0, 1.0], [4.0, -2.0, 0.25]])
+    quat = np.tile([0.5, 0.5, 0.5, 0.5], (4, 1))
+    names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(4)]
+    with MocapReceiver(RIG, preset=p, frame_time=ft) as rx:
+        url = f"osc.udp://127.0.0.1:{rx.port}"
+        got: list = []
+        for k in (0, 2):
+            for pkt in encode_preset_frame(p, k, names, vals + k, quat if p.space == "local" else None, k * ft):
+                [(_, address, tags, args)] = decode_packet(pkt)
+                subprocess.run([oscsend, url, address, tags, *(f"{a:.9g}" if isinstance(a, float) else str(a)
+                                                               for a in args)], check=True, timeout=5)
+                got += rx.poll(0.0)
+        if name == "kinectv2":  # a sequence ends when a joint comes round again: send frame 3's first joint
+            subprocess.run([oscsend, url, f"/bodies/1/joints/{names[0]}", "fff", "0", "0", "0"], check=True, timeout=5)
+        deadline = time.monotonic() + 2.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += rx.poll(0.05)
+    assert len(got) == 2 and all(f.complete for f in got)
+    np.testing.assert_allclose(got[1].positions, vals + 2, rtol=1e-6)
+    if name != "kinectv2":  # numbered by the sender; the Kinect's by arrival (oscsend is slow: not by frame time)
+        assert [f.index for f in got] == [0, 2] and rx.stats.dropped == 1
+    assert rx.stats.junk == rx.stats.unknown_address == rx.stats.bad_arguments == 0
+
+
+# -- SLIP (RFC 1055) and OSC over TCP ------------------------------------------------------
+
+def test_slip_bytes_match_rfc_1055() -> None:
+    # END 0xC0 -> ESC ESC_END (DB DC); ESC 0xDB -> ESC ESC_ESC (DB DD); END on both sides (OSC 1.1)
+    assert slip_encode(b"\x01\xc0\x02\xdb\x03") == bytes.fromhex("c0 01 db dc 02 db dd 03 c0")
+    assert slip_encode(b"\xdb\xdc") == bytes.fromhex("c0 db dd dc c0")  # ESC_END alone is plain data
+    assert slip_encode(b"") == b"\xc0\xc0"
+    dec = SlipDecoder()
+    assert dec.feed(bytes.fromhex("c0 01 db dc 02 db dd 03 c0")) == [b"\x01\xc0\x02\xdb\x03"]
+    # split anywhere, even between ESC and ESC_END; empty packets (END END) are skipped
+    wire = slip_encode(b"\xc0\xc0") + slip_encode(b"ab")
+    got = []
+    for i in range(len(wire)):
+        got += dec.feed(wire[i:i + 1])
+    assert got == [b"\xc0\xc0", b"ab"] and dec.errors == 0
+    assert dec.feed(bytes.fromhex("c0 01 db 41 c0")) == [] and dec.errors == 1  # ESC then a plain byte
+
+
+def test_slip_agrees_with_python_osc() -> None:
+    from pythonosc import slip
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        pkt = rng.choice(np.array([0xC0, 0xDB, 0xDC, 0xDD, 0, 1, 0x7F], np.uint8), int(rng.integers(1, 40))).tobytes()
+        assert slip_encode(pkt) == slip.encode(pkt)
+        assert SlipDecoder().feed(slip.encode(pkt)) == [pkt]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.binary(max_size=60), max_size=5), st.binary(max_size=80), st.integers(1, 16))
+def test_fuzz_slip_stream_round_trips_and_survives_junk(packets, junk, chunk) -> None:
+    wire = b"".join(slip_encode(p) for p in packets)
+    dec = SlipDecoder(max_packet=64)
+    got = []
+    for i in range(0, len(wire), chunk):
+        got += dec.feed(wire[i:i + chunk])
+    assert got == [p for p in packets if p]
+    junk_dec = SlipDecoder(max_packet=64)
+    for i in range(0, len(junk), chunk):
+        for p in junk_dec.feed(junk[i:i + chunk]):
+            assert 0 < len(p) <= 64
+    assert len(junk_dec._buf) <= 64 * 2 + 16
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=120))
+def test_fuzz_length_prefix_never_allocates_past_its_limit(data) -> None:
+    dec = LengthPrefixDecoder(max_packet=256)
+    for p in dec.feed(data):
+        assert len(p) <= 256
+    assert len(dec._buf) <= len(data)
+
+
+def _tcp_receive(rx, n: int, seconds: float = 3.0) -> list:
+    got: list = []
+    deadline = time.monotonic() + seconds
+    while len(got) < n and time.monotonic() < deadline:
+        got += rx.poll(0.05)
+    return got
+
+
+def test_tcp_slip_frames_from_python_osc_and_ours() -> None:
+    """OSC 1.1 over TCP: python-osc's SLIP client (an independent encoder) and ours, junk between."""
+    from pythonosc.tcp_client import SimpleTCPClient
+
+    rng = np.random.default_rng(6)
+    frames = [_frame(rng) for _ in range(50)]
+    with MocapReceiver(JOINTS, transport="tcp") as rx:
+        client = SimpleTCPClient("127.0.0.1", rx.port, mode="1.1")
+        for i, (p, q) in enumerate(frames[:25]):
+            client.send_message("/rehearse/frame", i)
+            for n, pp, qq in zip(JOINTS, p.tolist(), q.tolist()):
+                client.send_message("/rehearse/j", [n, *pp, *qq])
+        got = _tcp_receive(rx, 24)
+        s = socket.create_connection(("127.0.0.1", rx.port))
+        for i, (p, q) in enumerate(frames[25:], start=25):
+            s.sendall(slip_encode(encode_frame_bundle(i, JOINTS, p, q, time.time())) + slip_encode(b"\x13junk"))
+        got += _tcp_receive(rx, 49 - len(got))
+        client.close()
+        s.close()
+        got += _tcp_receive(rx, 1, 0.3)
+        rx.assembler.flush(got)
+    assert [f.index for f in got] == list(range(50))
+    np.testing.assert_array_equal(np.stack([f.positions for f in got]), np.stack([p for p, _ in frames]))
+    assert rx.connections == 2 and rx.stats.junk == 25 and rx.stats.dropped == 0
+
+
+@pytest.mark.peer
+def test_oscsend_over_tcp_is_decoded() -> None:
+    """liblo's oscsend osc.tcp:// frames packets with a size prefix (OSC 1.0): also taken."""
+    oscsend = require_program("oscsend")
+    with MocapReceiver(JOINTS, transport="tcp") as rx:
+        url = f"osc.tcp://127.0.0.1:{rx.port}"
+        got: list = []
+        for index in (3, 4):
+            for args in (["/rehearse/frame", "i", str(index)],
+                         *(["/rehearse/j", "sfffffff", n, "1.5", "0", "0", "1", "0", "0", "0"] for n in JOINTS)):
+                proc = subprocess.Popen([oscsend, url, *args])
+                while proc.poll() is None:  # oscsend waits for its TCP peer: keep accepting
+                    got += rx.poll(0.01)
+                assert proc.returncode == 0
+        got += _tcp_receive(rx, 2)
+    assert [f.index for f in got] == [3, 4] and all(f.complete for f in got)
+    assert float(got[0].positions[0, 0]) == 1.5 and rx.stats.junk == 0
