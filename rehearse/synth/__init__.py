@@ -1,11 +1,26 @@
 """Synthesis: the measure-synchronous motion graph, exact step sequencing, feedback to dancers and joins (paper section 5)."""
 
 from .feedback import Feedback, explain
+from .following import (
+    PathTooFast,
+    SpeedProblem,
+    blend_motions,
+    choose_variations,
+    follow_path,
+    locomotion_array,
+    path_speeds,
+    root_speeds,
+    stage_track,
+    turn_on_support,
+    wanted_locomotion,
+)
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
 from .joins import JoinError, align_to, join, sequence_motion
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
 
 __all__ = [
+    "PathTooFast", "SpeedProblem", "blend_motions", "choose_variations", "follow_path", "locomotion_array",
+    "path_speeds", "root_speeds", "stage_track", "turn_on_support", "wanted_locomotion",
     "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",
     "SpecItem", "StepSequence", "align_to", "boundary_states", "component_of", "explain", "join", "nearest",
     "pairwise_distances", "parse_spec", "sequence", "sequence_motion",

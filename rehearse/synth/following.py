@@ -1,0 +1,496 @@
+"""Following the planned path: each measure's end placed on its stage target (paper section 5.2.1-5.2.2).
+
+Stage coordinates are those of :mod:`rehearse.stage`: metres on the floor, ``x``
+towards stage left, ``y`` upstage, facing a *bearing* (here in radians) with 0 =
+facing the audience (-y), positive turning the dancer to their own left
+(counter-clockwise from above).  A motion's floor is mapped onto the stage so
+that its facing angle (:func:`rehearse.library.locomotion.facing_angles`) *is*
+the stage bearing: with the ground coordinates (g_a, g_b) of that function
+(the two non-up axes in cyclic order after up; (z, x) for y-up) and the up sign
+s, stage ``(x, y) = metres_per_unit * (s * g_b, -g_a)``.  For a y-up BVH that is
+stage x = BVH x, stage y = -BVH z, and a dancer facing +z faces the audience
+(the usual front view).  So the output BVH stands where the plan says without a
+further transform.
+
+:func:`follow_path` edits one dancer's joined motion:
+
+1. ``start`` places the motion rigidly (turn about the vertical, slide on the
+   floor) so its root at boundary 0 stands at ``start``.
+2. Turns: the facing change each measure needs (target facing minus what the
+   motion reaches by itself, the short way round) is added gradually over the
+   measure's single-support frames (:func:`rehearse.motion.contacts.single_support`),
+   each frame turning the whole body about its supporting foot so that foot stays
+   where it is (the paper's figure 18).  A measure without single support turns
+   smoothly about the root.
+3. Translation: what is left between where the root ends each measure and the
+   *absolute* target is a correction at each boundary, interpolated by a C1
+   cubic (Catmull-Rom) between boundaries, so no error is carried into the next
+   measure and the added velocity has no jumps.
+
+Only the root's floor translation and its yaw change; heights and every other
+channel stay bit for bit.  Paths a body cannot dance raise :class:`PathTooFast`
+naming the measures, what they need and what is possible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from ..errors import RehearseError
+from ..motion.contacts import single_support
+from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
+from ..motion.skeleton import Motion
+
+# travelling faster than this cannot be danced (the stage planner's and config's default: a run is ~3 m/s)
+DANCEABLE_SPEED = 3.0
+# no frame of a dancer's root may move faster than this (a sprint is ~10 m/s, a dance never near it)
+HUMAN_SPEED = 6.0
+# the fastest turn added to a measure's own (a pirouette is ~2 turns/s; added turns should not look like one)
+MAX_TURN_RATE = np.radians(270.0)
+# a turn of 180 degrees counts as much as 1 m of travel when comparing locomotion variations
+TURN_METRES_PER_DEG = 1.0 / 180.0
+
+
+@dataclass(frozen=True)
+class SpeedProblem:
+    """One measure a path asks too much of: ``measure`` (1-based as the message shows it)."""
+
+    measure: int
+    distance_m: float
+    duration_s: float
+    needed_m_s: float  # the average speed the plan needs, or the edited root's peak speed
+    limit_m_s: float
+    peak: bool = False  # True: the edited root's fastest frame, not the plan's average
+
+    def message(self) -> str:
+        """The line a dancer or choreographer reads."""
+        if self.peak:
+            return (f"measure {self.measure}: the root would move at {self.needed_m_s:.1f} m/s at its fastest; "
+                    f"a body reaches at most {self.limit_m_s:.0f} m/s: move the mark or give it more measures")
+        more = max(2, int(np.ceil(self.needed_m_s / self.limit_m_s)))
+        return (f"measure {self.measure}: {self.distance_m:.1f} m in one measure of {self.duration_s:.2f} s needs "
+                f"{self.needed_m_s:.2f} m/s; at most ~{self.limit_m_s:.1f} m/s is danceable: move the mark "
+                f"or give it {more} measures")
+
+
+class PathTooFast(RehearseError, ValueError):
+    """A planned path a dancer cannot follow; ``problems`` lists the measures (:class:`SpeedProblem`)."""
+
+    def __init__(self, problems: list[SpeedProblem]) -> None:
+        self.problems = problems
+        shown = "; ".join(p.message() for p in problems[:3])
+        more = f" (and {len(problems) - 3} more measures)" if len(problems) > 3 else ""
+        super().__init__(shown + more)
+
+
+# ---------------------------------------------------------------- stage frame
+
+
+def _floor_axes(up: tuple[int, float]) -> tuple[int, int, float]:
+    axis, sign = up
+    return (axis + 1) % 3, (axis + 2) % 3, float(sign)
+
+
+def stage_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the root's stage position (F x 2, metres) and facing bearing (F, radians, unwrapped)."""
+    from ..library.locomotion import facing_angles
+
+    ground, ang, _ = facing_angles(motion, up)
+    _, _, sign = _floor_axes(up)
+    xy = np.stack([sign * ground[:, 1], -ground[:, 0]], axis=1) * metres_per_unit
+    return xy, ang
+
+
+def _rot2(angle: np.ndarray) -> np.ndarray:
+    """2 x 2 counter-clockwise rotations (..., 2, 2)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _measure_frames(boundaries: np.ndarray, frames: int) -> np.ndarray:
+    raw = np.asarray(boundaries, dtype=np.float64)
+    if raw.ndim != 1 or raw.size < 2:
+        raise ValueError("boundaries: need at least two measure boundaries (start and end)")
+    if raw[0] < -1 or raw[-1] > frames:
+        raise ValueError(f"boundaries {raw[0]:g}..{raw[-1]:g} fall outside the motion's {frames} frames")
+    # a joined motion ends on the frame at or before its last (fractional) boundary: the nearest frame there is
+    b = np.clip(np.rint(raw).astype(np.intp), 0, frames - 1)
+    if np.any(np.diff(b) <= 0):
+        raise ValueError("boundaries must increase by at least one frame per measure")
+    return b
+
+
+def root_speeds(xy: np.ndarray, frame_time: float) -> np.ndarray:
+    """Horizontal speed (m/s) per frame of a stage track (F x 2 metres, from :func:`stage_track`), central differences."""
+    n = len(xy)
+    speed = np.zeros(n)
+    if n > 2:
+        speed[1:-1] = np.linalg.norm(xy[2:] - xy[:-2], axis=1) / (2 * frame_time)
+        speed[0], speed[-1] = speed[1], speed[-2]
+    elif n == 2:
+        speed[:] = np.linalg.norm(xy[1] - xy[0]) / frame_time
+    return speed
+
+
+def path_speeds(start: np.ndarray, targets: np.ndarray, boundaries: np.ndarray, frame_time: float) -> np.ndarray:
+    """Average speed (m/s) each measure of the plan asks for: straight distance between marks over its duration.
+
+    ``boundaries`` in frames; :func:`follow_path` checks this on the nearest whole frames.
+    """
+    pts = np.vstack([np.asarray(start, dtype=np.float64)[None, :2], np.asarray(targets, dtype=np.float64)[:, :2]])
+    dur = np.diff(np.asarray(boundaries, dtype=np.float64)) * frame_time
+    return np.linalg.norm(np.diff(pts, axis=0), axis=1) / dur
+
+
+def wanted_locomotion(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Per measure (M x 3): forward and leftward metres in the facing at its start, and turn in degrees.
+
+    The same reading as :class:`rehearse.library.locomotion.MeasureLocomotion`, so the
+    plan can be compared with clips' ``(forward_m, left_m, turn_deg)``.
+    """
+    poses = np.vstack([np.asarray(start, dtype=np.float64)[None], np.asarray(targets, dtype=np.float64)])
+    d = np.diff(poses[:, :2], axis=0)
+    th = poses[:-1, 2]
+    fwd = np.stack([np.sin(th), -np.cos(th)], 1)  # bearing -> stage direction
+    left = np.stack([np.cos(th), np.sin(th)], 1)  # the facing turned a quarter to the dancer's left
+    turn = np.degrees(_wrap(np.diff(poses[:, 2])))
+    return np.stack([np.sum(d * fwd, 1), np.sum(d * left, 1), turn], 1)
+
+
+# ---------------------------------------------------------------- editing
+
+
+def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: its weight in its measure's added turn, and the foot it turns about (-1 the root, 0 L, 1 R).
+
+    ``turns`` (M,) radians is each measure's added turn.  Single-support frames carry it
+    (the paper's method); where they are too few to turn at most :data:`MAX_TURN_RATE`,
+    the rest is spread smoothly over the whole measure, turning about the root.
+    """
+    n = motion.frame_count
+    ss = np.zeros(n)
+    foot = np.full(n, -1, dtype=np.intp)
+    try:
+        phases = single_support(motion)
+    except ValueError:  # no two legs: no single support to turn on
+        phases = []
+    for p in phases:  # phases, not frames: a few per measure
+        ss[p.start:p.stop] = 1.0
+        foot[p.start:p.stop] = 0 if p.foot == "L" else 1
+    idx = np.arange(n)
+    k = np.clip(np.searchsorted(b, idx, side="left"), 1, len(b) - 1)  # frame t lies in (b[k-1], b[k]]
+    inside = (idx > b[0]) & (idx <= b[-1])
+    ss *= inside
+    tau = np.clip((idx - b[k - 1]) / (b[k] - b[k - 1]), 0.0, 1.0)
+    bump = np.sin(np.pi * tau) ** 2 * inside  # its running sum is a smooth ramp over the measure
+    cs, cb = np.cumsum(ss), np.cumsum(bump)
+    ss_n, bump_n = cs[b[1:]] - cs[b[:-1]], cb[b[1:]] - cb[b[:-1]]
+    needed = np.abs(turns) / (MAX_TURN_RATE * motion.frame_time)  # frames the turn needs at the highest rate
+    share = np.where(ss_n > 0, np.minimum(1.0, ss_n / np.maximum(needed, 1e-9)), 0.0)  # on single support
+    w = share[k - 1] * ss / np.maximum(ss_n[k - 1], 1e-12) + (1 - share[k - 1]) * bump / np.maximum(bump_n[k - 1],
+                                                                                                    1e-12)
+    foot = np.where(share[k - 1] > 0, foot, -1)
+    return w, foot
+
+
+def _ramps(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the share (0..1) of its measure's change done by that frame, from frame weights ``w``."""
+    n = w.size
+    idx = np.arange(n)
+    cw = np.cumsum(w)
+    k = np.clip(np.searchsorted(b, idx, side="left"), 1, len(b) - 1)
+    lo, hi = cw[b[k - 1]], cw[b[k]]
+    r = np.where(hi > lo, (cw - lo) / np.where(hi > lo, hi - lo, 1.0), 1.0)
+    r = np.where(idx <= b[0], 0.0, np.where(idx >= b[-1], 1.0, r))
+    return np.clip(r, 0.0, 1.0), k
+
+
+def _hermite(knots: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Catmull-Rom cubic through (knots, values) (K x D) at frames 0..n-1; constant outside the knots."""
+    t = np.arange(n, dtype=np.float64)
+    kx = knots.astype(np.float64)
+    slope = np.zeros_like(values)
+    if len(kx) > 2:
+        slope[1:-1] = (values[2:] - values[:-2]) / (kx[2:] - kx[:-2])[:, None]
+    # ends: the slope of the first and last segment, halved, so a single move starts and stops gently
+    slope[0] = 0.5 * (values[1] - values[0]) / (kx[1] - kx[0])
+    slope[-1] = 0.5 * (values[-1] - values[-2]) / (kx[-1] - kx[-2])
+    k = np.clip(np.searchsorted(kx, t, side="right") - 1, 0, len(kx) - 2)
+    h = kx[k + 1] - kx[k]
+    u = np.clip((t - kx[k]) / h, 0.0, 1.0)[:, None]
+    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+    return h00 * values[k] + h10 * h[:, None] * slope[k] + h01 * values[k + 1] + h11 * h[:, None] * slope[k + 1]
+
+
+def _foot_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
+    """Stage positions (F x 2 x 2, metres) of the left and right foot (their lowest point's ground projection)."""
+    from ..motion.contacts import find_feet
+    from ..motion.kinematics import forward_kinematics
+
+    feet = find_feet(motion.skeleton)
+    pose = forward_kinematics(motion)
+    a, b, sign = _floor_axes(up)
+    out = []
+    for s in ("L", "R"):
+        pts = np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]], axis=1)
+        g = pts.mean(axis=1)
+        out.append(np.stack([sign * g[:, b], -g[:, a]], axis=1))
+    return np.stack(out, axis=1) * metres_per_unit
+
+
+def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, float],
+           metres_per_unit: float) -> Motion:
+    """``motion`` with frame t turned by ``yaw[t]`` (radians, adds to the bearing) about the stage origin and then
+    moved by ``shift[t]`` (stage metres): root floor position and root rotation only."""
+    from .joins import _root_columns
+
+    _, pos_cols, order, rot_cols = _root_columns(motion)
+    a, b, sign = _floor_axes(up)
+    v = motion.values.copy()
+    # the root's world position is its channels (position channels replace the offset)
+    ga, gb = motion.values[:, pos_cols[a]], motion.values[:, pos_cols[b]]
+    xy = np.stack([sign * gb, -ga], axis=1) * metres_per_unit
+    new = np.einsum("fij,fj->fi", _rot2(yaw), xy) + shift
+    v[:, pos_cols[b]] = new[:, 0] / metres_per_unit * sign
+    v[:, pos_cols[a]] = -new[:, 1] / metres_per_unit
+    turn = _turn_about_up_many(up, yaw)
+    rot = euler_to_matrix(np.radians(motion.values[:, rot_cols]), order)
+    ang = np.degrees(matrix_to_euler(turn @ rot, order))
+    old = motion.values[:, rot_cols]
+    ang += 360.0 * np.round((old - ang) / 360.0)  # stay on the branch of the original angles
+    v[:, rot_cols] = np.where((yaw == 0.0)[:, None], old, ang)  # unturned frames keep their exact values
+    return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+def _turn_about_up_many(up: tuple[int, float], angle: np.ndarray) -> np.ndarray:
+    """F x 3 x 3 rotations about the up axis adding ``angle`` (radians) to the facing bearing."""
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    psi = np.asarray(angle, dtype=np.float64) * sign
+    g = np.zeros(psi.shape + (3, 3))
+    g[..., axis, axis] = 1.0
+    g[..., a, a], g[..., a, b], g[..., b, a], g[..., b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
+    return g
+
+
+def _turn_edit(motion: Motion, b: np.ndarray, yaw: np.ndarray, support: np.ndarray, xy: np.ndarray,
+               up: tuple[int, float], metres_per_unit: float, turn_about: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (F x 2 x 2) and shifts (F x 2, m) that turn frame t by ``yaw[t]`` about its pivot.
+
+    Frame t turns by yaw[t] - yaw[t-1] about its pivot q_t (the supporting foot, or the
+    root): the shift follows from G_t(q_t) = G_{t-1}(q_t), i.e.
+    s_t = s_{t-1} + (R(yaw_{t-1}) - R(yaw_t)) q_t, so the pivot does not move.
+    """
+    n = motion.frame_count
+    if turn_about not in ("support", "root"):
+        raise ValueError(f"turn_about is 'support' or 'root', got {turn_about!r}")
+    if turn_about == "support" and (support >= 0).any():
+        feet = _foot_track(motion, up, metres_per_unit)
+        pivot = np.where((support >= 0)[:, None], feet[np.arange(n), np.maximum(support, 0)], xy)
+    else:
+        pivot = xy
+    rot = _rot2(yaw)
+    step = np.zeros((n, 2))
+    step[1:] = np.einsum("fij,fj->fi", rot[:-1] - rot[1:], pivot[1:])
+    return rot, np.cumsum(step, axis=0)
+
+
+def turn_on_support(motion: Motion, boundaries: np.ndarray, turns: np.ndarray, *, up: tuple[int, float],
+                    metres_per_unit: float, turn_about: str = "support") -> Motion:
+    """``motion`` turned ``turns[k]`` radians more (to the dancer's left) over measure k, nothing else done.
+
+    The turn is spread over the measure's single-support frames, each turning the whole
+    body about the supporting foot so it does not slide (paper section 5.2.2); too few
+    such frames for :data:`MAX_TURN_RATE` spread the rest smoothly about the root.
+    Boundary 0 stays where it is.  Step 2 of :func:`follow_path`, without placing.
+    """
+    b = _measure_frames(boundaries, motion.frame_count)
+    turns = np.asarray(turns, dtype=np.float64).ravel()
+    if turns.size != len(b) - 1:
+        raise ValueError(f"{len(b) - 1} measures need {len(b) - 1} turns, got {turns.size}")
+    xy, _ = stage_track(motion, up, metres_per_unit)
+    need = np.concatenate([[0.0], np.cumsum(turns)])
+    w, support = _turn_weights(motion, b, turns)
+    ramp, k = _ramps(w, b)
+    yaw = np.where(np.arange(motion.frame_count) <= b[0], 0.0, need[k - 1] + turns[k - 1] * ramp)
+    rot, shift = _turn_edit(motion, b, yaw, support, xy, up, metres_per_unit, turn_about)
+    shift += xy[b[0]] - (rot[b[0]] @ xy[b[0]] + shift[b[0]])
+    return _apply(motion, yaw, shift, up, metres_per_unit)
+
+
+def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
+                metres_per_unit: float, start: np.ndarray | None = None, max_speed: float = DANCEABLE_SPEED,
+                first_measure: int = 1, turn_about: str = "support") -> tuple[Motion, np.ndarray]:
+    """``motion`` steered so each measure ends on its target; returns (edited motion, residual per measure in m).
+
+    ``boundaries`` (M+1,) are frames of the measure boundaries (fractional ones are
+    rounded to the nearest frame), ``targets`` (M x 3) the stage x, y (metres) and
+    facing bearing (radians) at the end of each measure, ``start`` (3,) the same at
+    boundary 0 (default: the motion stays where it is).  ``up`` and
+    ``metres_per_unit`` are the library's.  The residual is measured on the edited
+    motion (root ground position against the target), so it checks the edit.
+    ``turn_about="root"`` turns about the root even in single support (for comparison).
+
+    Raises :class:`PathTooFast` when a measure needs more than ``max_speed`` m/s on
+    average (check first with :func:`path_speeds`), or the edit would push the root
+    past :data:`HUMAN_SPEED` at a frame; measures are named from ``first_measure``.
+    A source clip's own capture glitch (a root teleport) is not the path's fault and
+    is not raised here: :func:`root_speeds` on :func:`stage_track` finds it.
+    """
+    targets = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    b = _measure_frames(boundaries, motion.frame_count)
+    if len(b) != len(targets) + 1:
+        raise ValueError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
+    xy, bearing = stage_track(motion, up, metres_per_unit)
+    n = motion.frame_count
+
+    # 1. rigid placement at boundary 0
+    if start is None:
+        start = np.array([xy[b[0], 0], xy[b[0], 1], bearing[b[0]]])
+    start = np.asarray(start, dtype=np.float64)
+    speeds = path_speeds(start, targets, b, motion.frame_time)
+    dur = np.diff(b) * motion.frame_time
+    slow = np.flatnonzero(speeds > max_speed + 1e-9)
+    if slow.size:
+        raise PathTooFast([SpeedProblem(int(k) + first_measure, float(speeds[k] * dur[k]), float(dur[k]),
+                                        float(speeds[k]), max_speed) for k in slow])
+    alpha0 = float(_wrap(start[2] - bearing[b[0]]))
+
+    # 2. the turn each measure needs, reached over its single-support frames about the supporting foot
+    # extra turn by each boundary: target facing minus the motion's own, both relative to boundary 0;
+    # each measure adds the short way round, so a pirouette the clip dances is kept, not undone
+    gap = np.concatenate([[0.0], (targets[:, 2] - start[2]) - (bearing[b[1:]] - bearing[b[0]])])
+    need = np.concatenate([[0.0], np.cumsum(_wrap(np.diff(gap)))])
+    w, support = _turn_weights(motion, b, np.diff(need))
+    ramp, k = _ramps(w, b)
+    yaw = alpha0 + need[k - 1] + (need[k] - need[k - 1]) * ramp
+    yaw = np.where(np.arange(n) <= b[0], alpha0, yaw)
+
+    rot, shift = _turn_edit(motion, b, yaw, support, xy, up, metres_per_unit, turn_about)
+    shift += start[:2] - (rot[b[0]] @ xy[b[0]] + shift[b[0]])
+
+    # 3. what is left at each boundary, spread by a C1 cubic between boundaries
+    placed = np.einsum("fij,fj->fi", rot, xy) + shift
+    error = np.vstack([start[None, :2], targets[:, :2]]) - placed[b]
+    error[0] = 0.0
+    shift += _hermite(b, error, n)
+
+    out = _apply(motion, yaw, shift, up, metres_per_unit)
+    got, _ = stage_track(out, up, metres_per_unit)
+    residual = np.linalg.norm(got[b[1:]] - targets[:, :2], axis=1)
+
+    # a danceable plan on a clean source stays far below a body's limit; where the edit itself pushes the
+    # root past it, say so (a source's own glitch is the library's to clean: see root_speeds)
+    speed, own = root_speeds(got, motion.frame_time), root_speeds(xy, motion.frame_time)
+    fast = (speed > HUMAN_SPEED) & (speed > own + 0.5)
+    if fast.any():
+        bad = sorted(set(np.clip(np.searchsorted(b, np.flatnonzero(fast), side="left"), 1, len(b) - 1) - 1))
+        raise PathTooFast([SpeedProblem(int(m) + first_measure, float(speeds[m] * dur[m]), float(dur[m]),
+                                        float(speed[b[m]:b[m + 1] + 1].max()), HUMAN_SPEED, peak=True) for m in bad])
+    return out, residual
+
+
+# ---------------------------------------------------------------- locomotion variations
+
+
+def locomotion_array(locomotion: list) -> np.ndarray:
+    """A clip's per-measure locomotion (:class:`~rehearse.library.locomotion.MeasureLocomotion` list) as M x 3:
+    forward metres, leftward metres, turn degrees."""
+    return np.array([[m.forward_m, m.left_m, m.turn_deg] for m in locomotion], dtype=np.float64).reshape(-1, 3)
+
+
+def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most: int = 3) -> np.ndarray:
+    """Blend weights (one per candidate, >= 0, summing to 1) whose mix of locomotions comes nearest ``wanted``.
+
+    ``candidates[i]`` is clip i's locomotion (M x 3, as :func:`locomotion_array`: forward m,
+    left m, turn degrees) and ``wanted`` the plan's (M x 3, :func:`wanted_locomotion`), over the
+    same measures.  Turns count :data:`TURN_METRES_PER_DEG` metres per degree.  Only the ``most``
+    nearest candidates may get weight: a forward and a sideways clip mix into a diagonal; a
+    wanted step beyond every clip gets the nearest one alone.  Weights mix locomotion linearly, which is what
+    :func:`blend_motions` does to the root paths.
+    """
+    if not candidates:
+        raise ValueError("choose_variations: no candidate clips")
+    scale = np.array([1.0, 1.0, TURN_METRES_PER_DEG])
+    want = (np.asarray(wanted, dtype=np.float64).reshape(-1, 3) * scale).ravel()
+    feats = []
+    for i, c in enumerate(candidates):
+        c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
+        if c.size != want.size:
+            raise ValueError(f"candidate {i} has {len(c)} measures of locomotion, the wanted path {want.size // 3}")
+        feats.append((c * scale).ravel())
+    a = np.stack(feats)  # N x 3M
+    near = np.argsort(np.linalg.norm(a - want, axis=1), kind="stable")[:max(1, most)]
+    # min |A^T w - want| with w >= 0 and sum w = 1: the sum as a heavily weighted extra row of a NNLS
+    heavy = 1e3 * max(1.0, float(np.abs(a).max(initial=0.0)))
+    mat = np.vstack([a[near].T, np.full((1, len(near)), heavy)])
+    rhs = np.concatenate([want, [heavy]])
+    w_near, _ = nnls(mat, rhs)
+    w_near = w_near / w_near.sum() if w_near.sum() > 0 else np.eye(len(near))[0]
+    w = np.zeros(len(candidates))
+    w[near] = w_near
+    w[w < 1e-6] = 0.0
+    return w / w.sum()
+
+
+def _mean_rotations(mats: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted mean of rotation matrices (K x ... x 3 x 3) as the normalised weighted quaternion sum.
+
+    Signs are aligned to the first rotation first (q and -q are one rotation); for the
+    nearby poses of one step this is within a hair of the exact (Markley) mean and costs
+    one pass.
+    """
+    q = matrix_to_quaternion(mats)
+    flip = np.sum(q * q[:1], axis=-1, keepdims=True) < 0
+    q = np.where(flip, -q, q)
+    m = np.tensordot(weights, q, axes=(0, 0))
+    return quaternion_to_matrix(m / np.linalg.norm(m, axis=-1, keepdims=True))
+
+
+def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, float] | None = None) -> Motion:
+    """The weighted mix of clips of one step (same skeleton): joint rotations averaged, root path mixed linearly.
+
+    Every clip is first placed (:func:`~rehearse.synth.joins.align_to`) where and as the
+    heaviest one starts, so root paths mix as displacements, not as places on the capture
+    floor.  Clips of other lengths are stretched in time to the heaviest one's frame count
+    (fractional resampling with slerp).  ``weights`` >= 0 are normalised; ``up`` is the
+    library's (estimated if None).  One clip with all the weight comes back unchanged.
+    """
+    from ..motion.kinematics import up_axis
+    from ..motion.resample import sample_at
+    from .joins import JoinError, _rotation_groups, align_to
+
+    if not motions:
+        raise ValueError("blend_motions: nothing to blend")
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    if w.size != len(motions) or (w < 0).any() or w.sum() <= 0:
+        raise ValueError(f"blend_motions: need {len(motions)} weights >= 0 with a positive sum, got {w}")
+    w = w / w.sum()
+    first = motions[int(np.argmax(w))]
+    if np.count_nonzero(w) == 1:
+        return first
+    up = up if up is not None else up_axis(first)
+    n = first.frame_count
+    placed = []
+    for m in motions:
+        if m.skeleton.topology_differences(first.skeleton):
+            raise JoinError("clips to blend must share one skeleton")
+        if m.frame_count != n:
+            m = sample_at(m, np.linspace(0.0, m.frame_count - 1.0, n), first.frame_time)
+        placed.append(m if m is first else align_to(first, m, up, 0, 0))
+    vals = np.stack([m.values for m in placed])  # K x F x C
+    out = np.tensordot(w, vals, axes=(0, 0))  # right for positions; angles are redone below
+    for order, (_, cols) in _rotation_groups(first).items():
+        r = euler_to_matrix(np.radians(vals[:, :, cols]), order)  # K x F x J x 3 x 3
+        ang = np.degrees(matrix_to_euler(_mean_rotations(r, w), order))
+        ref = first.values[:, cols]
+        out[:, cols] = ang + 360.0 * np.round((ref - ang) / 360.0)  # the heaviest clip's angle branch
+    return Motion(first.skeleton, first.frame_time, out, source="blend")

@@ -1,0 +1,208 @@
+"""Following the plan: every measure ends on its absolute target, turns ride on single support, too-fast paths
+are named, and locomotion variations mix towards the wanted step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rehearse.motion import forward_kinematics
+from rehearse.motion.contacts import find_feet, single_support
+from rehearse.synth.following import (
+    HUMAN_SPEED,
+    PathTooFast,
+    blend_motions,
+    choose_variations,
+    follow_path,
+    locomotion_array,
+    path_speeds,
+    root_speeds,
+    stage_track,
+    turn_on_support,
+    wanted_locomotion,
+)
+from rehearse.synth.joins import _turn_about_up, join
+
+# clips whose captured root stays under 3 m/s (the lead's first turn carries a capture glitch)
+CLEAN = ("lead_scaled.m001-002", "lead_scaled.m004-005", "lead_scaled.m006", "follow_scaled.m003-004",
+         "follow_scaled.m002", "follow_scaled.m005", "follow_scaled.m006")
+
+
+def _clip(salsa, suffix):
+    return next(c for c in salsa.clips() if c.id.endswith(suffix))
+
+
+def joined(salsa, measures: int):
+    """A real joined dance of at least ``measures`` measures, with its output measure boundaries (frames)."""
+    clips, total = [], 0
+    while total < measures:
+        c = _clip(salsa, CLEAN[len(clips) % len(CLEAN)])
+        clips.append(c)
+        total += c.measure_count
+    motions = [salsa.motion(c.id) for c in clips]
+    m = join(motions, salsa.up, boundaries=[(c.boundaries[0], c.boundaries[-1]) for c in clips])
+    per = np.concatenate([np.diff(c.boundaries) for c in clips])
+    return m, np.concatenate([[0.0], np.cumsum(per)])[: measures + 1]
+
+
+@pytest.fixture(scope="module")
+def demo_plan():
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import new_show
+    from rehearse.stage.choreography import demo_group_motion
+    from rehearse.stage.plan import evaluate
+
+    # the salsa library's tempo, so plan measures and clip measures are one length
+    show = new_show(TempoMap.constant(188.6, (4, 4), 16), dancers=8, title="follow")
+    demo_group_motion(show)
+    return evaluate(show)
+
+
+def _targets(plan, dancer: int, measures: int):
+    poses = [plan.at_measure_end(k) for k in range(measures + 1)]
+    pts = np.array([[p[0][dancer, 0], p[0][dancer, 1], np.radians(p[1][dancer])] for p in poses])
+    return pts[0], pts[1:]
+
+
+def test_every_measure_of_a_real_plan_ends_on_its_mark(salsa, demo_plan):
+    motion, bounds = joined(salsa, 16)
+    src_xy, _ = stage_track(motion, salsa.up, salsa.metres_per_unit)
+    assert root_speeds(src_xy, motion.frame_time).max() < 3.0
+    b = np.rint(bounds).astype(int).clip(0, motion.frame_count - 1)
+    followed = 0
+    for d in range(len(demo_plan.dancers)):
+        start, targets = _targets(demo_plan, d, 16)
+        if (path_speeds(start, targets, b, motion.frame_time) > 3.0).any():
+            with pytest.raises(PathTooFast, match=r"measure \d+: .* m/s is danceable"):
+                follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit, start=start)
+            continue
+        out, residual = follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                                    start=start)
+        followed += 1
+        assert residual.shape == (16,) and (residual <= 0.05).all()
+        xy, bearing = stage_track(out, salsa.up, salsa.metres_per_unit)
+        assert np.allclose(xy[b[0]], start[:2], atol=0.01)
+        turn_error = np.angle(np.exp(1j * (bearing[b[1:]] - targets[:, 2])))
+        assert np.abs(np.degrees(turn_error)).max() < 1.0
+        assert root_speeds(xy, out.frame_time).max() < HUMAN_SPEED
+        # only the root's floor position and yaw changed: height and every other joint are untouched
+        root = out.skeleton.roots[0]
+        other = np.ones(out.skeleton.channel_count, bool)
+        other[list(range(out.skeleton.channel_starts[root], out.skeleton.channel_starts[root] + 6))] = False
+        assert np.array_equal(out.values[:, other], motion.values[:, other])
+        h = salsa.up[0]
+        assert np.allclose(forward_kinematics(out).positions[..., h], forward_kinematics(motion).positions[..., h])
+    assert followed >= 4
+
+
+def test_errors_do_not_add_up_when_the_library_steps_short(salsa):
+    # a straight line of 1 m per measure: far more than the salsa travels by itself
+    motion, bounds = joined(salsa, 10)
+    targets = np.array([[0.0, 1.0 + k, 0.0] for k in range(1, 11)])
+    out, residual = follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                                start=np.array([0.0, 1.0, 0.0]))
+    assert (residual <= 0.05).all()
+    xy, _ = stage_track(out, salsa.up, salsa.metres_per_unit)
+    assert xy[-1, 1] == pytest.approx(11.0, abs=0.05)  # the last mark, not the sum of ten measures' errors
+
+
+def test_turns_ride_on_single_support_about_the_supporting_foot(salsa):
+    c = _clip(salsa, "follow_scaled.m003-004")
+    motion = salsa.motion(c.id)
+    bounds = np.array(c.boundaries)
+    phases = single_support(motion)
+    _, bearing0 = stage_track(motion, salsa.up, salsa.metres_per_unit)
+    kw = dict(up=salsa.up, metres_per_unit=salsa.metres_per_unit)
+    out = turn_on_support(motion, bounds, np.radians([45.0, -30.0]), **kw)
+    _, bearing = stage_track(out, salsa.up, salsa.metres_per_unit)
+    b = np.rint(bounds).astype(int).clip(0, motion.frame_count - 1)
+    assert np.degrees(bearing[b] - bearing0[b]) == pytest.approx([0.0, 45.0, 15.0], abs=1e-6)
+    added = np.diff(bearing - bearing0)
+    ss = np.zeros(motion.frame_count, bool)
+    for p in phases:
+        ss[p.start:p.stop] = True
+    turning = np.abs(added) > 1e-9
+    assert turning.any() and ss[1:][turning].all()  # the turn happens only while one foot carries the weight
+    assert np.degrees(np.abs(added)).max() / out.frame_time <= 270.0 + 1e-6  # never faster than MAX_TURN_RATE
+
+    # the supporting foot stays where it is while the body turns about it: each frame's step of the foot is its
+    # own step, turned with the body; turning about the root would swing it round
+    feet = find_feet(motion.skeleton)
+    floor = [i for i in range(3) if i != salsa.up[0]]
+    yaw = bearing - bearing0
+
+    def added_slide(m):
+        pose = forward_kinematics(m)
+        total = 0.0
+        for ph in phases:
+            s = feet.joints[ph.foot], feet.end_sites[ph.foot]
+            centre = np.concatenate([pose.positions[:, s[0]], pose.end_sites[:, s[1]]], axis=1).mean(axis=1)
+            src = forward_kinematics(motion)
+            c0 = np.concatenate([src.positions[:, s[0]], src.end_sites[:, s[1]]], axis=1).mean(axis=1)
+            f = np.arange(ph.start + 1, ph.stop)
+            turned = np.einsum("fij,fj->fi", np.stack([_turn_about_up(salsa.up, a) for a in yaw[f - 1]]),
+                               c0[f] - c0[f - 1])
+            total += np.linalg.norm((centre[f] - centre[f - 1] - turned)[:, floor], axis=1).sum()
+        return total
+
+    about_root = turn_on_support(motion, bounds, np.radians([45.0, -30.0]), turn_about="root", **kw)
+    assert added_slide(out) < 1e-6 and added_slide(about_root) > 0.05
+
+
+def test_a_path_too_fast_to_dance_names_the_measure_and_what_it_needs(salsa):
+    motion, bounds = joined(salsa, 4)
+    targets = np.array([[0.0, 1.0, 0.0], [0.0, 2.0, 0.0], [5.0, 2.0, 0.0], [5.0, 3.0, 0.0]])
+    with pytest.raises(PathTooFast) as err:
+        follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                    start=np.zeros(3), first_measure=9)
+    (problem,) = err.value.problems
+    assert problem.measure == 11 and problem.distance_m == pytest.approx(5.0)
+    assert "measure 11: 5.0 m in one measure" in str(err.value) and "give it 2 measures" in str(err.value)
+
+
+def test_wanted_locomotion_reads_the_plan_in_the_dancers_facing():
+    # facing the audience (bearing 0 faces -y): a step towards the audience is forward, towards +x is left
+    start = np.array([0.0, 5.0, 0.0])
+    targets = np.array([[0.0, 4.0, 0.0], [1.0, 4.0, np.radians(90)]])
+    w = wanted_locomotion(start, targets)
+    assert np.allclose(w, [[1.0, 0.0, 0.0], [0.0, 1.0, 90.0]])
+
+
+def test_forward_and_sideways_mix_into_a_diagonal():
+    fwd, side, back = np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]), np.array([[-1.0, 0.0, 0.0]])
+    w = choose_variations([fwd, side, back], np.array([[0.5, 0.5, 0.0]]))
+    assert np.allclose(w, [0.5, 0.5, 0.0], atol=1e-6)
+    assert np.allclose(choose_variations([fwd, side, back], np.array([[1.2, 0.0, 0.0]])), [1, 0, 0], atol=1e-6)
+    # the diagonal from a back step and a side step, whatever the order the candidates come in
+    w = choose_variations([side, fwd, back], np.array([[-0.3, 0.7, 0.0]]))
+    assert np.allclose(w, [0.7, 0.0, 0.3], atol=1e-6)
+    assert (w >= 0).all() and w.sum() == pytest.approx(1.0)
+
+
+def test_blending_two_real_variations_mixes_their_locomotion(salsa):
+    from rehearse.library.locomotion import measure_locomotion
+
+    a = _clip(salsa, "lead_scaled.m001-002")
+    b = _clip(salsa, "lead_scaled.m004-005")
+    ma, mb = salsa.motion(a.id), salsa.motion(b.id)
+    la, lb = locomotion_array(a.locomotion), locomotion_array(b.locomotion)
+    w = choose_variations([la, lb], 0.5 * (la + lb))
+    assert np.allclose(w, [0.5, 0.5], atol=1e-3)
+    mix = blend_motions([ma, mb], w, up=salsa.up)
+    assert mix.frame_count == ma.frame_count
+    got = locomotion_array(measure_locomotion(mix, np.array(a.boundaries), salsa.metres_per_unit, salsa.up))
+    # the mix travels between the two (root paths mix linearly; facing is read off the averaged pelvis)
+    assert np.abs(got[:, :2] - 0.5 * (la[:, :2] + lb[:, :2])).max() < 0.1
+    assert blend_motions([ma, mb], np.array([0.0, 1.0]), up=salsa.up) is mb
+    # joint rotations are a proper mean: halfway, each joint's rotation is the geodesic midpoint of the two
+    from rehearse.motion.rotations import euler_to_matrix
+
+    j = ma.skeleton.index("lThigh")
+    cols = [ma.skeleton.channel_index(j, f"{x}rotation") for x in ma.skeleton.rotation_order(j)]
+    r = [euler_to_matrix(np.radians(m.values[:, cols]), ma.skeleton.rotation_order(j)) for m in (ma, mb, mix)]
+
+    def angle(x, y):
+        return np.arccos(np.clip((np.einsum("fij,fij->f", x, y) - 1) / 2, -1, 1))
+
+    assert np.allclose(angle(r[2], r[0]), angle(r[2], r[1]), atol=1e-6)
+    assert np.allclose(angle(r[2], r[0]), angle(r[0], r[1]) / 2, atol=1e-6)
