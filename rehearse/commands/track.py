@@ -16,6 +16,26 @@ With --markerless, dancers are silhouettes found by background subtraction
 silhouette for an elevated camera) and are named by the plan stored in --show:
 a new track takes the nearest planned dancer no other track holds (t0, t1, ...
 without --show).
+
+Calibrate first, from the camera's view of the stage (an image, or a video whose
+first --frames frames are used):
+
+  rehearse track calibrate view.png --markers floor.toml -o calib.toml
+  rehearse track calibrate view.png --points 102,655,-6,0 --points 1180,650,6,0 \
+      --points 1010,90,6,8 --points 270,95,-6,8 -o calib.toml
+  rehearse track calibrate view.mp4 --markers floor.toml --lens board.mp4 -o calib.toml
+  rehearse track calibrate pets.mp4 --tsai View_001_calibration_tsai.xml -o calib.toml
+
+floor.toml maps ArUco ids (use ids no dancer wears) to stage metres, e.g.
+  dictionary = "DICT_4X4_50"
+  [markers]
+  40 = [-5.0, 1.0]
+  41 = [5.0, 1.0]
+and may describe a ChArUco [board] (squares = [7, 5], square_m, marker_m,
+dictionary, and origin = [x, y] / rotation_deg when it lies on the floor).
+--lens fits lens distortion from a video of that board held at many angles.
+The reprojection error (cm on the stage, px in the image) is printed and kept
+in calib.toml.
 """
 
 from __future__ import annotations
@@ -31,8 +51,11 @@ class TrackError(RehearseError):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("video", metavar="VIDEO|CAMERA", help="a video file, a device index (0) or a stream URL")
-    parser.add_argument("--calib", required=True, metavar="calib.toml", help="floor calibration (image -> stage)")
+    parser.add_argument("video", metavar="VIDEO|CAMERA",
+                        help="a video file, a device index (0) or a stream URL; or 'calibrate' (see below)")
+    parser.add_argument("source", nargs="?", metavar="IMAGE|VIDEO",
+                        help="calibrate: the camera's view of the stage with the floor markers in it")
+    parser.add_argument("--calib", metavar="calib.toml", help="floor calibration (image -> stage), from 'calibrate'")
     parser.add_argument("--show", metavar="SHOW.json", help="name tracks by the show's dancers (marker i = dancer i)")
     parser.add_argument("-o", "--out", required=True, metavar="tracked.csv", help="where to write the rows")
     parser.add_argument("--markerless", action="store_true",
@@ -41,6 +64,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--foot", action="store_true", help="--markerless with an elevated camera: use foot points")
     parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    cal = parser.add_argument_group("calibrate (rehearse track calibrate IMAGE|VIDEO ... -o calib.toml)")
+    cal.add_argument("--markers", metavar="FILE", help="markers file: ArUco id = [x, y] stage metres, optional [board]")
+    cal.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
+                     help="an image point (px) and its stage position (m); give four or more")
+    cal.add_argument("--lens", metavar="VIDEO|IMAGE", help="views of the [board] ChArUco board: fit lens distortion")
+    cal.add_argument("--tsai", metavar="FILE.xml", help="import a Tsai calibration (PETS 2009 XML) instead")
+    cal.add_argument("--frames", type=int, default=30, metavar="N",
+                     help="calibrate from a video: use its first N frames (median marker positions)")
 
 
 def dancer_names(show_path: str) -> list[str]:
@@ -119,7 +150,112 @@ def plan_sampler(show_path: str):
     return lambda t: sample_plan(np.array([t]), times, pos, fac)[0][0]
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def read_views(source: str, max_frames: int, step: int = 1) -> list:
+    """Images of ``source``: one image file, or up to ``max_frames`` frames (every ``step``-th) of a video."""
+    from drivers.camera import Camera, CameraError
+
+    if source.lower().endswith(IMAGE_SUFFIXES):
+        import cv2
+
+        img = cv2.imread(source)
+        if img is None:
+            raise TrackError(f"{source}: cannot read as an image")
+        return [img]
+    try:
+        cam = Camera(source)
+    except CameraError as exc:
+        raise TrackError(str(exc)) from None
+    views = []
+    with cam:
+        for k, frame in enumerate(cam.frames()):
+            if k % step == 0:
+                views.append(frame.image)
+            if len(views) >= max_frames:
+                break
+    if not views:
+        raise TrackError(f"{source}: no frames could be read")
+    return views
+
+
+def parse_point(text: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``"U,V,X,Y"`` → ((u, v) px, (x, y) m)."""
+    import math
+
+    from ..track.calibration import CalibrationError
+
+    try:
+        u, v, x, y = (float(t) for t in text.split(","))
+    except ValueError:
+        raise CalibrationError(f"--points {text!r}: expected U,V,X,Y (pixel column, row, stage x, y in m)") from None
+    if not all(map(math.isfinite, (u, v, x, y))):
+        raise CalibrationError(f"--points {text!r}: numbers must be finite")
+    return (u, v), (x, y)
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    """``rehearse track calibrate IMAGE|VIDEO --markers FILE | --points ... | --tsai FILE -o calib.toml``."""
+    import numpy as np
+
+    from ..track.calibration import CalibrationError, TsaiCamera, fit_homography
+    from ..track.survey import calibrate_lens, load_markers, survey
+
+    if not args.source:
+        raise CalibrationError("calibrate: give the camera's view: rehearse track calibrate IMAGE|VIDEO "
+                               "--markers FILE -o calib.toml")
+    if not (args.markers or args.points or args.tsai):
+        raise CalibrationError("calibrate: give --markers FILE, four or more --points U,V,X,Y, or --tsai FILE")
+    if args.frames < 1:
+        raise CalibrationError(f"--frames: expected 1 or more, got {args.frames}")
+    views = read_views(args.source, args.frames)
+    size = (views[0].shape[1], views[0].shape[0])
+    if args.tsai:
+        cal = TsaiCamera.from_xml(args.tsai).floor_calibration(size)
+        said = f"Tsai camera {args.tsai}"
+    else:
+        markers = load_markers(args.markers) if args.markers else None
+        lens = None
+        said = ""
+        if args.lens:
+            if markers is None or markers.board is None:
+                raise CalibrationError("--lens: the --markers file needs a [board] (the ChArUco board filmed)")
+            lens, rms, used = calibrate_lens(read_views(args.lens, 300, step=5), markers.board)
+            print(f"lens: {used} board views, reprojection RMS {rms:.2f} px, focal {lens.K[0, 0]:.0f} px, "
+                  f"k1 {lens.dist[0]:+.3f}", file=sys.stderr)
+        img, stg, missing = survey(views, markers) if markers else (np.zeros((0, 2)), np.zeros((0, 2)), [])
+        pairs = [parse_point(p) for p in args.points]
+        if pairs:
+            img = np.r_[img, np.array([p[0] for p in pairs])]
+            stg = np.r_[stg, np.array([p[1] for p in pairs])]
+        if len(img) < 4:
+            lost = f"; not seen: {', '.join(missing[:8])}" if missing else ""
+            raise CalibrationError(f"calibrate: {len(img)} known points found, need at least 4{lost}")
+        if missing:
+            print(f"calibrate: not seen: {', '.join(missing)}", file=sys.stderr)
+        cal = fit_homography(img, stg, size, lens=lens)
+        said = f"{len(img)} points"
+    cal.save(args.out)
+    rep = cal.report()
+    es, _ = cal.reprojection_errors()
+    worst = int(np.argmax(es)) if len(es) else -1
+    far = "" if worst < 0 else (f"; worst at image ({cal.image_points[worst][0]:.0f}, {cal.image_points[worst][1]:.0f})"
+                                f" px = stage ({cal.stage_points[worst][0]:.2f}, {cal.stage_points[worst][1]:.2f}) m")
+    print(f"{args.out}: {said}, reprojection RMS {rep.get('rms_m', 0) * 100:.2f} cm "
+          f"(max {rep.get('max_m', 0) * 100:.2f} cm) on the stage, {rep.get('rms_px', 0):.2f} px "
+          f"(max {rep.get('max_px', 0):.2f} px) in the image{far}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.video == "calibrate":
+        return run_calibrate(args)
+    if args.source:
+        raise TrackError(f"track: one source only (got {args.video!r} and {args.source!r}); "
+                         "did you mean `rehearse track calibrate IMAGE|VIDEO`?")
+    if not args.calib:
+        raise TrackError("track: --calib calib.toml is needed (make one with `rehearse track calibrate`)")
     names = dancer_names(args.show) if args.show else None
     plan_at = plan_sampler(args.show) if args.show and args.markerless else None
 

@@ -4,8 +4,10 @@ A :class:`FloorCalibration` holds the 3×3 matrix ``H`` mapping image points
 (pixels, origin top left) to stage points (metres, origin centre stage on the
 downstage edge, x to stage left, y upstage), the image size, the point pairs it
 was fitted from and its reprojection error.  It is read and written as
-``calib.toml``.  :class:`TsaiCamera` imports a Tsai calibration (the PETS 2009
-XML) and maps pixels to its ground plane through the lens model.
+``calib.toml``.  An optional :class:`Lens` (OpenCV's model, e.g. from a ChArUco
+board, or Tsai's) is removed from pixels before the homography.  :class:`TsaiCamera`
+imports a Tsai calibration (the PETS 2009 XML) and maps pixels to its ground plane
+through the lens model; :meth:`TsaiCamera.floor_calibration` turns it into a calib.toml.
 """
 
 from __future__ import annotations
@@ -52,6 +54,70 @@ def _collinear(p: np.ndarray, tol: float) -> bool:
     return bool(s[1] <= tol * max(s[0], 1e-300))
 
 
+LENS_MODELS = ("opencv", "tsai")
+
+
+@dataclass
+class Lens:
+    """Lens distortion of a camera, removed from pixel coordinates before the floor homography.
+
+    ``model="opencv"``: OpenCV's Brown–Conrady model, ``K`` the camera matrix (px), ``dist`` (k1, k2, p1, p2[, k3]).
+    ``model="tsai"``: Tsai's radial term on the sensor, ``K`` maps sensor millimetres to pixels
+    (``[[sx/dpx, 0, cx], [0, 1/dpy, cy], [0, 0, 1]]``), ``dist`` is ``[kappa1]`` (1/mm²); undistortion is
+    exact (``Xu = Xd (1 + κ r_d²)``), distortion iterates.
+    """
+
+    model: str
+    K: np.ndarray
+    dist: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.K = np.asarray(self.K, dtype=float).reshape(3, 3)
+        self.dist = np.asarray(self.dist, dtype=float).ravel()
+        if self.model not in LENS_MODELS:
+            raise CalibrationError(f"lens model: expected one of {', '.join(LENS_MODELS)}, got {self.model!r}")
+        want = (1,) if self.model == "tsai" else (4, 5, 8, 12, 14)
+        if len(self.dist) not in want or not np.all(np.isfinite(self.dist)) or not np.all(np.isfinite(self.K)):
+            raise CalibrationError(f"lens: {self.model} distortion needs {' or '.join(map(str, want))} finite numbers, "
+                                   f"got {len(self.dist)}")
+        if abs(np.linalg.det(self.K)) < 1e-12 or self.K[2, 2] != 1.0:
+            raise CalibrationError("lens: camera matrix must be invertible with K[2][2] = 1")
+
+    def undistort(self, pixels: np.ndarray) -> np.ndarray:
+        """Ideal (pinhole) pixel coordinates (..., 2) of observed pixels (..., 2)."""
+        p = np.asarray(pixels, dtype=float)
+        q = p.reshape(-1, 2)
+        if len(q) == 0:
+            return p.copy()
+        if self.model == "tsai":
+            m = apply_homography(np.linalg.inv(self.K), q)
+            return apply_homography(self.K, m * (1.0 + self.dist[0] * (m**2).sum(-1, keepdims=True))).reshape(p.shape)
+        import cv2
+
+        # OpenCV's default 5 iterations leave ~0.1 px at the corners of a strong lens; iterate to convergence
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+        return cv2.undistortPoints(q.reshape(-1, 1, 2), self.K, self.dist, None, None, self.K,
+                                   crit).reshape(p.shape)
+
+    def distort(self, pixels: np.ndarray) -> np.ndarray:
+        """Observed pixel coordinates (..., 2) of ideal (pinhole) pixels (..., 2)."""
+        p = np.asarray(pixels, dtype=float)
+        q = p.reshape(-1, 2)
+        if len(q) == 0:
+            return p.copy()
+        m = apply_homography(np.linalg.inv(self.K), q)
+        if self.model == "tsai":
+            md = m.copy()
+            for _ in range(30):  # fixed point of Xd = Xu / (1 + κ |Xd|²); converges for the small κ r² of real lenses
+                md = m / (1.0 + self.dist[0] * (md**2).sum(-1, keepdims=True))
+            return apply_homography(self.K, md).reshape(p.shape)
+        import cv2
+
+        obj = np.c_[m, np.ones(len(m))].reshape(-1, 1, 3)
+        out, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), self.K, self.dist)
+        return out.reshape(p.shape)
+
+
 @dataclass
 class FloorCalibration:
     """Image pixels ↔ stage metres through the floor homography ``H`` (image → stage)."""
@@ -60,6 +126,7 @@ class FloorCalibration:
     image_size: tuple[int, int]  # (width, height) pixels
     image_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) px
     stage_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (N, 2) m
+    lens: Lens | None = None  # removed from pixels before H (H maps ideal pixels to the stage)
 
     def __post_init__(self) -> None:
         self.H = np.asarray(self.H, dtype=float).reshape(3, 3)
@@ -68,11 +135,12 @@ class FloorCalibration:
 
     def image_to_stage(self, pixels: np.ndarray) -> np.ndarray:
         """Stage points (..., 2) m of image points (..., 2) px."""
-        return apply_homography(self.H, pixels)
+        return apply_homography(self.H, pixels if self.lens is None else self.lens.undistort(pixels))
 
     def stage_to_image(self, metres: np.ndarray) -> np.ndarray:
         """Image points (..., 2) px of stage points (..., 2) m."""
-        return apply_homography(self.H_inv, metres)
+        ideal = apply_homography(self.H_inv, metres)
+        return ideal if self.lens is None else self.lens.distort(ideal)
 
     def reprojection_errors(self) -> tuple[np.ndarray, np.ndarray]:
         """Per point: stage error (N,) m of mapped image points, image error (N,) px of mapped stage points."""
@@ -102,6 +170,10 @@ class FloorCalibration:
                  f"image_size = [{int(self.image_size[0])}, {int(self.image_size[1])}]", ""]
         for (u, v), (x, y) in zip(self.image_points, self.stage_points, strict=True):
             lines += ["[[points]]", f"image = [{num(u)}, {num(v)}]", f"stage = [{num(x)}, {num(y)}]", ""]
+        if self.lens is not None:
+            K = ", ".join("[" + ", ".join(num(v) for v in r) + "]" for r in self.lens.K)
+            lines += ["[lens]", f'model = "{self.lens.model}"', f"camera_matrix = [{K}]",
+                      f"distortion = [{', '.join(num(v) for v in self.lens.dist)}]", ""]
         rep = self.report()
         if rep.get("points"):
             lines += ["[error]"] + [f"{k} = {v if k == 'points' else num(v)}" for k, v in rep.items()] + [""]
@@ -134,8 +206,20 @@ class FloorCalibration:
             stg = np.array([p["stage"] for p in pts], dtype=float).reshape(-1, 2)
         except (KeyError, TypeError, ValueError):
             raise CalibrationError(f"{where}: each [[points]] needs image = [u, v] and stage = [x, y]") from None
+        lens = None
+        if "lens" in d:
+            ln = d["lens"]
+            if not isinstance(ln, dict) or not {"model", "camera_matrix", "distortion"} <= set(ln):
+                raise CalibrationError(f"{where}: [lens] needs model, camera_matrix (3×3) and distortion")
+            try:
+                lens = Lens(str(ln["model"]), np.array(ln["camera_matrix"], dtype=float).reshape(3, 3),
+                            np.array(ln["distortion"], dtype=float))
+            except (TypeError, ValueError):
+                raise CalibrationError(f"{where}: [lens] camera_matrix must be 3×3 numbers, distortion numbers") from None
+            except CalibrationError as exc:
+                raise CalibrationError(f"{where}: {exc}") from None
         try:
-            return cls(H, size, img, stg)  # type: ignore[arg-type]
+            return cls(H, size, img, stg, lens)  # type: ignore[arg-type]
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
 
@@ -156,11 +240,13 @@ def check_homography(H: np.ndarray) -> None:
 
 
 def fit_homography(image_points: np.ndarray, stage_points: np.ndarray,
-                   image_size: tuple[int, int], ransac_px: float | None = None) -> FloorCalibration:
+                   image_size: tuple[int, int], ransac_px: float | None = None,
+                   lens: Lens | None = None) -> FloorCalibration:
     """Fit the floor homography from ≥ 4 image (px) ↔ stage (m) point pairs.
 
     Least squares over all points, or RANSAC with ``ransac_px`` reprojection threshold
-    (in stage metres, since the fit maps image → stage) when given.
+    (in stage metres, since the fit maps image → stage) when given.  With ``lens`` the
+    image points are undistorted first (the calibration keeps the lens).
     """
     import cv2
 
@@ -174,10 +260,11 @@ def fit_homography(image_points: np.ndarray, stage_points: np.ndarray,
         if _collinear(p, 1e-6):
             raise CalibrationError(f"degenerate homography: the {what} points are collinear")
     method = cv2.RANSAC if ransac_px is not None else 0
-    H, _ = cv2.findHomography(img, stg, method, ransac_px or 3.0)
+    ideal = img if lens is None else lens.undistort(img)
+    H, _ = cv2.findHomography(ideal, stg, method, ransac_px or 3.0)
     if H is None:
         raise CalibrationError("degenerate homography: OpenCV found no homography for these points")
-    return FloorCalibration(H, image_size, img, stg)
+    return FloorCalibration(H, image_size, img, stg, lens)
 
 
 # ---- Tsai -------------------------------------------------------------------------------------------
@@ -253,6 +340,27 @@ class TsaiCamera:
         c = -self.R.T @ self.T  # camera centre in the world
         lam = -c[2] / dw[..., 2]
         return (c[:2] + lam[..., None] * dw[..., :2]) / 1000.0
+
+    def floor_calibration(self, size: tuple[int, int] | None = None, grid_m: float = 2.0) -> FloorCalibration:
+        """The exact :class:`FloorCalibration` (Tsai lens + ground homography, metres) for video of ``size`` px.
+
+        Its points are a ``grid_m`` ground grid seen in the image, projected through this camera's own
+        model, so its reprojection error shows how well the file's calibration is reproduced.
+        """
+        w, h = (self.width, self.height) if size is None else (int(size[0]), int(size[1]))
+        S = np.diag([w / self.width, h / self.height, 1.0])
+        Kmm = S @ np.array([[self.sx / self.dpx, 0.0, self.cx], [0.0, 1.0 / self.dpy, self.cy], [0.0, 0.0, 1.0]])
+        G = Kmm @ np.diag([self.focal, self.focal, 1.0]) @ np.c_[self.R[:, 0], self.R[:, 1], self.T]  # ground mm → px
+        H = np.linalg.inv(G @ np.diag([1000.0, 1000.0, 1.0]))
+        # ground points in view: a grid around the point under the image centre, kept where it lands in the frame
+        centre = TsaiGround(self, (w, h)).image_to_stage(np.array([w / 2, h / 2]))
+        g = np.arange(-15, 16) * grid_m
+        pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2) + centre
+        depth = (np.c_[pts * 1000.0, np.zeros(len(pts))] @ self.R.T + self.T)[:, 2]
+        pts = pts[depth > 0]
+        px = self.world_to_image(np.c_[pts * 1000.0, np.zeros(len(pts))]) @ S[:2, :2]
+        inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+        return FloorCalibration(H, (w, h), px[inside], pts[inside], Lens("tsai", Kmm, [self.kappa1]))
 
     def ground_mapper(self, size: tuple[int, int] | None = None) -> TsaiGround:
         """An ``image_to_stage`` mapper for video of ``size`` (w, h) px (a rescaled copy of this camera's image)."""
