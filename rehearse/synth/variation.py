@@ -1,0 +1,201 @@
+"""Crowd variation and recombination (paper section 5.2.3 and 5.2.1).
+
+Copies of one dancer's motion for a crowd are made different in two ways, both
+seeded so a show renders the same twice:
+
+* a **time warp**: within each measure, time runs a little early or late along a
+  smooth monotone curve, with every measure boundary frame fixed, so the copies
+  stay on the music and on their marks but do not move in lockstep;
+* **upper-body amplitude**: each upper-body joint's rotation swings further from
+  or closer to its mean pose (scaled in the rotation's log space), with the lower
+  body untouched because that is where floor contacts live.
+
+**Recombination** takes the upper body of one stylistic variation of a step and
+the lower body (and root) of another.
+
+The split of the skeleton: the *upper body* is the root's torso branch (the
+branch carrying the arms and head, as in
+:func:`rehearse.motion.kinematics._torso_and_legs`: spine upwards, e.g. CMU
+``abdomen``/``chest``/``neck``/arms or ``LowerBack``/``Spine``...); the *lower
+body* is everything else: the root (position and rotation), any pelvis chain
+below the spine, hips, legs and feet.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..motion.kinematics import _torso_and_legs
+from ..motion.resample import sample_at
+from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
+from ..motion.skeleton import Motion
+
+# time warps larger than this fraction of a measure fold time back (the warp's slope would reach zero)
+MAX_WARP = 0.3
+# crowd copies: upper-body amplitude drawn from 1 +- this
+AMPLITUDE_SPREAD = 0.15
+
+
+class VariationError(RehearseError, ValueError):
+    """Motions that cannot be varied or recombined (other skeletons or lengths, bad parameters)."""
+
+
+def upper_body_joints(motion: Motion) -> np.ndarray:
+    """Indices of the upper-body joints (the root's torso branch: spine upwards), sorted."""
+    torso, _ = _torso_and_legs(motion.skeleton)
+    root = motion.skeleton.roots[0]
+    return np.array(sorted(j for j in torso if j != root), dtype=np.intp)
+
+
+def _rotation_columns(motion: Motion, joints: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Rotation order -> (joints, J x 3 columns) for the given joints that have three rotation channels."""
+    sk = motion.skeleton
+    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
+    for j in joints:
+        order = sk.rotation_order(int(j))
+        if len(order) == 3 and len(set(order)) == 3:
+            js, cols = groups.setdefault(order, ([], []))
+            js.append(int(j))
+            cols.append([sk.channel_index(int(j), f"{x}rotation") for x in order])
+    return {o: (np.array(js), np.array(cols)) for o, (js, cols) in groups.items()}
+
+
+def _columns_of(motion: Motion, joints: np.ndarray) -> np.ndarray:
+    sk = motion.skeleton
+    return np.array([sk.channel_starts[j] + k for j in joints for k in range(len(sk.channels[j]))], dtype=np.intp)
+
+
+# ---------------------------------------------------------------- time warp
+
+
+def _warp_positions(b: np.ndarray, n: int, a1: np.ndarray, a2: np.ndarray) -> np.ndarray:
+    """Source frame for each output frame: inside measure k, tau -> tau + a1 sin(pi tau) + a2 sin(2 pi tau) / 2.
+
+    Its slope is 1 + pi (a1 cos(pi tau) + a2 cos(2 pi tau)) >= 1 - pi (|a1| + |a2|) > 0, so the
+    warp is monotone; tau = 0 and 1 (the boundaries) map to themselves.
+    """
+    idx = np.arange(n, dtype=np.float64)
+    k = np.clip(np.searchsorted(b, idx, side="right") - 1, 0, len(b) - 2)
+    lo, hi = b[k].astype(np.float64), b[k + 1].astype(np.float64)
+    tau = (idx - lo) / (hi - lo)
+    inside = (idx > b[0]) & (idx < b[-1])
+    warped = tau + a1[k] * np.sin(np.pi * tau) + a2[k] * np.sin(2 * np.pi * tau) / 2
+    pos = np.where(inside, lo + warped * (hi - lo), idx)
+    pos[b] = b  # boundary frames exactly (sin(pi) is not exactly 0 in floating point)
+    return pos
+
+
+def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, strength: float = 0.05) -> Motion:
+    """``motion`` retimed by a smooth monotone warp in each measure, every boundary frame kept bit for bit.
+
+    ``boundaries`` (M+1,) are the measure boundary frames (rounded to whole frames);
+    ``strength`` is the largest shift as a fraction of a measure (below :data:`MAX_WARP`).
+    Frames outside the first and last boundary are untouched.  Rotations are resampled
+    with slerp (:func:`rehearse.motion.resample.sample_at`), positions linearly.
+    """
+    if not 0.0 <= strength < MAX_WARP:
+        raise VariationError(f"time warp strength is a fraction of a measure in [0, {MAX_WARP}), got {strength}")
+    b = np.clip(np.rint(np.asarray(boundaries, dtype=np.float64)).astype(np.intp), 0, motion.frame_count - 1)
+    if b.size < 2 or np.any(np.diff(b) <= 0):
+        raise VariationError("time warp: boundaries must be at least two increasing frames")
+    m = len(b) - 1
+    # amplitudes with |a1| + |a2| <= strength, so the shift never exceeds it
+    share = rng.uniform(0.0, 1.0, m)
+    sign = rng.choice([-1.0, 1.0], size=(2, m))
+    a1 = strength * share * sign[0]
+    a2 = strength * (1.0 - share) * sign[1]
+    pos = _warp_positions(b, motion.frame_count, a1, a2)
+    return sample_at(motion, pos)
+
+
+# ---------------------------------------------------------------- amplitude
+
+
+def _quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3, radians) of unit quaternions (..., 4) (w, x, y, z), the short way."""
+    q = np.where(q[..., :1] < 0, -q, q)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2 * np.arctan2(s, q[..., :1])
+    return np.where(s > 1e-12, v / np.maximum(s, 1e-12) * angle, 2 * v)
+
+
+def _quat_exp(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3)."""
+    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = angle / 2
+    axis = np.where(angle > 1e-12, r / np.maximum(angle, 1e-12), 0.0)
+    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+
+
+def _mean_matrix(mats: np.ndarray) -> np.ndarray:
+    """The mean rotation over axis 0 (F x J x 3 x 3 -> J x 3 x 3): the chordal L2 mean (Markley's eigenvector)."""
+    q = matrix_to_quaternion(mats)  # F x J x 4
+    cov = np.einsum("fji,fjk->jik", q, q)
+    _, vecs = np.linalg.eigh(cov)
+    return quaternion_to_matrix(vecs[..., -1])
+
+
+def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | None = None) -> Motion:
+    """Upper-body joint rotations swung ``scale`` times as far from the mean pose; lower body bit for bit.
+
+    For each upper-body joint (:func:`upper_body_joints`) with three rotation channels,
+    R = M exp(scale * log(M^T R)) with M its mean rotation: over the motion's own frames,
+    or from ``mean_pose`` (channel values, degrees, one frame) when given, so copies of
+    one clip can share a mean.  ``scale`` 1 returns the motion's values unchanged.
+    """
+    if not np.isfinite(scale) or scale < 0:
+        raise VariationError(f"amplitude scale must be a finite number >= 0, got {scale}")
+    v = motion.values.copy()
+    if scale == 1.0 or motion.frame_count == 0:
+        return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+    upper = upper_body_joints(motion)
+    for order, (_, cols) in _rotation_columns(motion, upper).items():
+        r = euler_to_matrix(np.radians(motion.values[:, cols]), order)  # F x J x 3 x 3
+        if mean_pose is None:
+            mean = _mean_matrix(r)
+        else:
+            mean = euler_to_matrix(np.radians(np.asarray(mean_pose, dtype=np.float64)[cols]), order)
+        dev = _quat_log(matrix_to_quaternion(np.swapaxes(mean, -1, -2)[None] @ r))
+        new = mean[None] @ quaternion_to_matrix(_quat_exp(scale * dev))
+        ang = np.degrees(matrix_to_euler(new, order))
+        old = motion.values[:, cols]
+        v[:, cols] = ang + 360.0 * np.round((old - ang) / 360.0)  # stay on the original angle branch
+    return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+# ---------------------------------------------------------------- crowds and recombination
+
+
+def crowd_copies(motion: Motion, boundaries: np.ndarray, n: int, seed: int, *, strength: float = 0.05,
+                 spread: float = AMPLITUDE_SPREAD) -> list[Motion]:
+    """``n`` varied copies of ``motion``: each time-warped (``strength``) and with upper-body amplitude in
+    1 +- ``spread``.  The same seed gives identical arrays; copy i depends only on (seed, i)."""
+    if n < 0:
+        raise VariationError(f"crowd copies: n must be >= 0, got {n}")
+    out = []
+    for child in np.random.SeedSequence(seed).spawn(n):
+        rng = np.random.default_rng(child)
+        scale = float(rng.uniform(1.0 - spread, 1.0 + spread))
+        warped = time_warp(motion, boundaries, rng, strength)
+        out.append(scale_upper_body(warped, scale))
+    return out
+
+
+def recombine(upper_from: Motion, lower_from: Motion) -> Motion:
+    """The upper body (spine upwards) of ``upper_from`` on the lower body and root of ``lower_from``.
+
+    Both must be the same step on one skeleton with one frame count (cut from one
+    library, the measures align them by construction, as the paper argues).  Upper-body
+    channels are taken as they are: their rotations are relative to the lower body's pelvis.
+    """
+    if upper_from.skeleton.topology_differences(lower_from.skeleton):
+        raise VariationError("recombine: the two motions must share one skeleton")
+    if upper_from.frame_count != lower_from.frame_count:
+        raise VariationError(f"recombine: {upper_from.frame_count} frames against {lower_from.frame_count}; "
+                             "recombine clips of one step and measure count")
+    v = lower_from.values.copy()
+    cols = _columns_of(lower_from, upper_body_joints(lower_from))
+    v[:, cols] = upper_from.values[:, cols]
+    return Motion(lower_from.skeleton, lower_from.frame_time, v, source="recombined")
