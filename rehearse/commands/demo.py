@@ -71,33 +71,6 @@ def _audio_timeline(song: Path, tm, out: Path) -> str:
             f"start within {worst_ms:.0f} ms of the MIDI's -> song.wav, audio-timeline.json")
 
 
-def _tracked_rehearsal(show_path: Path, folder: Path) -> str:
-    """Film the plan from above (synthetic), track it with `rehearse track`, compare with the plan."""
-    import contextlib
-    import io
-
-    from ..cli import main as rehearse
-    from ..errors import RehearseError
-    from ..files import write_atomic
-    from ..track.compare import compare, read_tracked_csv
-    from ..track.synthetic import render_show
-
-    folder.mkdir(parents=True, exist_ok=True)
-    video, calib, tracked = folder / "overhead.mp4", folder / "calib.toml", folder / "tracked.csv"
-    render_show(show_path, video, calib)
-    with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
-        if rehearse(["track", str(video), "--calib", str(calib), "--show", str(show_path), "-o", str(tracked),
-                     "--quiet"]) != 0:
-            raise RehearseError(f"tracking {video} failed")
-    plan = json.loads(show_path.read_text(encoding="utf-8"))["plan"]
-    report = compare(plan, read_tracked_csv(tracked), offset_s=float(plan["measures"][0]["time_s"]))
-    write_atomic(folder / "compare.json", (json.dumps(report, indent=1) + "\n").encode())
-    worst = max(d["max_error_m"] for d in report["dancers"].values())
-    late = sum(len(d["late_measures"]) for d in report["dancers"].values())
-    return (f"rehearsal: overhead video tracked, {len(report['dancers'])} dancers, worst error at a measure end "
-            f"{worst * 100:.1f} cm, {late} late marks -> rehearsal/ (overhead.mp4, tracked.csv, compare.json)")
-
-
 def _step_library(root: Path) -> list:
     """Build the demo's step library the way a user would: init, import with --detect-beat, annotate."""
     import contextlib
@@ -184,7 +157,9 @@ def run(args: argparse.Namespace) -> int:
     step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "
          f"feasibility warnings -> stage/ ({len(files)} files), plan in show.json")
 
-    step(_tracked_rehearsal(out / "show.json", out / "rehearsal"))
+    from ..track.report import demo_tracked_rehearsal
+
+    step(demo_tracked_rehearsal(out / "show.json", out / "rehearsal"))
 
     if args.no_cues:
         step("cues: skipped (--no-cues)")

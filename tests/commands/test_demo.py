@@ -57,7 +57,8 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     assert (out / "stage" / "storyboard.pdf").read_bytes()[:5] == b"%PDF-"
     assert (out / "stage" / "plan.mp4").stat().st_size > 10_000
     # the synthetic rehearsal video, tracked and compared with the plan: every dancer within 5 cm, none late
-    report = json.loads((out / "rehearsal" / "compare.json").read_text())
+    report = json.loads((out / "rehearsal" / "report" / "compare.json").read_text())
+    assert (out / "rehearsal" / "report" / "index.html").stat().st_size > 1000
     assert sorted(report["dancers"]) == [f"d{i}" for i in range(1, 9)]
     assert all(d["max_error_m"] < 0.05 and not d["late_measures"] for d in report["dancers"].values())
     # cues ran headless on simulated devices and logged every fired cue
