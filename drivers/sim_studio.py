@@ -84,7 +84,9 @@ class SimStudio:
         deadline = time.monotonic() + 5.0
         while True:  # the receiver may still be starting: retry like a real sender
             try:
-                return socket.create_connection(self.addr, timeout=1.0)
+                sock = socket.create_connection(self.addr, timeout=1.0)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # a frame goes now, not after an ACK
+                return sock
             except OSError:
                 if time.monotonic() > deadline or self._stop.wait(0.05):
                     raise

@@ -2,17 +2,25 @@
 
   rehearse record --bpm 120 --meter 4/4 --measures 8 --source osc://0.0.0.0:9000 --skeleton rig.bvh \\
       --take waltz1 --library steps/
+  rehearse record --bpm 96 --measures 4 --source "osc://0.0.0.0:12345?preset=kinectv2" --skeleton rig.bvh ...
   rehearse record --song song.mid --measures 4 --source sim://walk.bvh --sim-latency 0.03 --take t1 --library steps/
 
-The source streams the rehearse OSC scheme (see drivers/osc_mocap.py: one
-timetagged bundle per frame, /rehearse/frame i and /rehearse/j sfffffff per
-joint); sim://CLIP.bvh streams a BVH clip through that scheme from this
-process.  While recording it shows the count-in, the measure and beat, frames
-received and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come
-(fsynced every 50 ms): after a crash, `rehearse record --recover --library DIR`
-imports every complete frame of the interrupted takes.  At the end the
-take is put on the song's clock (minus --latency, the calibrated delay from
-movement to frame), cut into whole measures and imported into the library.
+Sources: osc://HOST:PORT (UDP) or osc.tcp://HOST:PORT (OSC 1.1 SLIP framing, or
+OSC 1.0 size prefixes as liblo sends) in the rehearse scheme (drivers/osc_mocap.py:
+one timetagged bundle per frame, /rehearse/frame i and /rehearse/j sfffffff per
+joint), or ?preset=NAME for another sender: kinectv2 (KinectV2-OSC), osceleton,
+natnet (NatNetThree2OSC), or a PATH.toml like those in config/mocap/.  Positions-
+only senders (Kinect, OSCeleton) get rotations fitted on the rig, so every take
+is a BVH; ?scale=N overrides the preset's units.  sim://CLIP.bvh[?preset=NAME]
+streams a BVH clip from this process (the simulated studio).
+
+While recording it shows the count-in, the measure and beat, frames received
+and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come, written and
+fsynced every --flush-ms (default 50 ms, never more than 100 ms): a crash or power
+cut loses at most that much.  An interrupted take is recovered when the library
+next opens it, or at once with `rehearse record --recover --library DIR`.  At the
+end the take is put on the song's clock (minus --latency, the calibrated delay
+from movement to frame), cut into whole measures and imported into the library.
 """
 
 from __future__ import annotations
@@ -28,8 +36,8 @@ from .songopts import add_tempo_arguments, tempo_map_from_args
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
-    parser.add_argument("--source", metavar="osc://HOST:PORT|sim://CLIP.bvh",
-                        help="where the frames come from")
+    parser.add_argument("--source", metavar="osc://HOST:PORT[?preset=NAME]|osc.tcp://HOST:PORT|sim://CLIP.bvh",
+                        help="where the frames come from (presets: kinectv2, osceleton, natnet, rehearse, PATH.toml)")
     parser.add_argument("--skeleton", metavar="RIG.bvh",
                         help="the rig's BVH (joint names and channels; its frame time unless --fps); "
                              "default: the library's skeleton (for sim://, the clip's)")
@@ -41,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-latency", type=float, default=0.0, metavar="S", help="sim:// network delay")
     parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
     parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
+    parser.add_argument("--flush-ms", type=float, default=50.0, metavar="MS",
+                        help="the take log is written and fsynced at least every MS milliseconds (default 50, at "
+                             "most 100): a crash loses at most that much of the take")
     parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
     parser.add_argument("--library", required=True, metavar="DIR", help="the step library (created if new)")
     parser.add_argument("--recover", action="store_true",
@@ -121,23 +132,46 @@ def run(args: argparse.Namespace) -> int:
     tempo_map = tempo_map_from_args(args)
     source = args.source
     clip = None
+    from drivers.osc_mocap import PresetError, load_preset, parse_source_url
+
+    transport, options = "udp", {}
     if source.startswith("sim://"):
         from ..motion import read_bvh
 
-        path = source[len("sim://"):]
+        path, _, query = source[len("sim://"):].partition("?")
         if not Path(path).is_file():
             raise RehearseError(f"--source {source}: no such BVH file {path}")
         clip = read_bvh(path)
         host, port = "127.0.0.1", 0
-    elif source.startswith("osc://"):
-        from drivers.osc_mocap import parse_osc_url
-
         try:
-            host, port = parse_osc_url(source)
+            transport, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
+        except ValueError as exc:
+            raise RehearseError(str(exc)) from None
+        transport = options.pop("transport", "udp")
+        if transport not in ("udp", "tcp"):
+            raise RehearseError(f"--source {source}: transport is udp or tcp")
+    elif source.split("://", 1)[0] in ("osc", "osc.udp", "osc.tcp"):
+        try:
+            transport, host, port, options = parse_source_url(source)
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
     else:
         raise RehearseError(f"--source {source}: expected osc://HOST:PORT or sim://CLIP.bvh")
+    unknown = sorted(set(options) - {"preset", "scale"})
+    if unknown:
+        raise RehearseError(f"--source {source}: unknown option {unknown[0]!r} (known: preset, scale)")
+    try:
+        preset = load_preset(options.get("preset", "rehearse"))
+    except PresetError as exc:
+        raise RehearseError(f"--source {source}: {exc}") from None
+    stream = preset.describe()
+    if "scale" in options:
+        try:
+            stream["scale"] = float(options["scale"])
+        except ValueError:
+            raise RehearseError(f"--source {source}: scale={options['scale']}: expected a number") from None
+    if not 1 <= args.flush_ms <= 100:
+        raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
     skeleton, frame_time = _skeleton_and_frame_time(args, clip)
     if not frame_time:
         raise RehearseError("no frame rate: give --fps")
@@ -145,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.osc_mocap import MocapReceiver
     from drivers.sim_studio import SimSettings, SimStudio
 
-    from ..record.recorder import Recorder, import_into_library, motion_to_joint_arrays
+    from ..record.recorder import Recorder, import_into_library
 
     log_dir = Path(args.library) / "recording"
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -153,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     if log_path.exists():
         raise RehearseError(f"{log_path} exists: a take named {args.take!r} was recorded already; pick another --take")
     try:
-        rx = MocapReceiver(skeleton.names, host, port)
+        rx = MocapReceiver(skeleton.names, host, port, preset=preset, frame_time=frame_time, transport=transport)
     except OSError as exc:
         raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
     tty = sys.stderr.isatty()
@@ -170,14 +204,22 @@ def run(args: argparse.Namespace) -> int:
     sim = None
     with rx:
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=args.take,
-                       count_in=args.count_in, measures=args.measures, latency_s=args.latency, clock=args.clock)
+                       count_in=args.count_in, measures=args.measures, latency_s=args.latency, clock=args.clock,
+                       stream=stream, flush_interval=args.flush_ms / 1000)
         import time
 
         t0 = time.time() + 0.1
         if clip is not None:
-            names, pos, quats = motion_to_joint_arrays(clip)
+            from ..record.studio import clip_stream
+
+            names, pos, quats = clip_stream(clip, preset)
+            if quats is None:
+                import numpy as np
+
+                quats = np.zeros(pos.shape[:2] + (4,))
             sim = SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port,
-                            SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop))
+                            SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop, preset=preset,
+                                        transport=transport))
             sim.start(t0)
         try:
             take = rec.run(t0, progress=show)

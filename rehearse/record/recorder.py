@@ -38,6 +38,7 @@ from ..errors import RehearseError
 from ..motion import Motion, Skeleton, format_bvh, parse_bvh
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..music.timeline import TempoMap
+from .retarget import fit_local_scale
 from .take_log import TakeLog, TakeLogWriter, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
@@ -141,9 +142,15 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         raise RecordError(f"{log.path}: the take log's header lacks what a take needs ({exc})") from None
     latency_s = float(h.get("latency_s", 0.0)) if latency_s is None else latency_s
     clock = h.get("clock", "receive") if clock is None else clock
+    stream = h.get("stream") or {}
+    world = stream.get("space", "local") == "world"
     jn = sk.joint_count
     vals = log.values.reshape(len(log.index), jn, 7).astype(np.float64)
-    ok = np.isfinite(vals).all(axis=(1, 2))  # frames with missing joints count as missing
+    if world:  # positions only, of the joints the stream gives: the rest is NaN by design
+        streamed = np.isfinite(vals[:, :, :3]).all(axis=2).any(axis=0)
+        ok = np.isfinite(vals[:, streamed, :3]).all(axis=(1, 2)) if streamed.any() else np.zeros(len(vals), bool)
+    else:
+        ok = np.isfinite(vals).all(axis=(1, 2))  # frames with missing joints count as missing
     k, order = np.unique(log.index[ok], return_index=True)
     vals = vals[ok][order]
     times = (log.source_time if clock == "source" else log.receive_time)[ok][order]
@@ -158,17 +165,38 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
     if abs(slope - frame_time) > 0.01 * frame_time:
         warnings.append(f"frames came every {slope * 1e3:.3f} ms, not the expected {frame_time * 1e3:.3f} ms")
     grid = np.arange(k[0], k[-1] + 1)
-    pos = _fill(k, grid, vals[:, :, :3])
-    q = vals[:, :, 3:].copy()
-    # hemisphere-align consecutive quaternions (q and -q are one rotation) before interpolating
-    flip = np.sign(np.einsum("fjc,fjc->fj", q[1:], q[:-1]))
-    flip[flip == 0] = 1
-    q[1:] *= np.cumprod(flip, axis=0)[..., None]
-    q = _fill(k, grid, q)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    if world:
+        pos, q = _fit_world_stream(sk, _fill(k, grid, vals[:, streamed, :3]), streamed, stream, log.path)
+    else:
+        pos = _fill(k, grid, vals[:, :, :3])
+        q = vals[:, :, 3:].copy()
+        # hemisphere-align consecutive quaternions (q and -q are one rotation) before interpolating
+        flip = np.sign(np.einsum("fjc,fjc->fj", q[1:], q[:-1]))
+        flip[flip == 0] = 1
+        q[1:] *= np.cumprod(flip, axis=0)[..., None]
+        q = _fill(k, grid, q)
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        scale = stream.get("scale", 1.0)
+        if scale != 1.0:  # a sender in metres (NatNet) onto a rig in its own units
+            pos = pos * (fit_local_scale(sk, pos) if scale == "auto" else float(scale))
     motion = Motion(sk, frame_time, joint_arrays_to_values(sk, pos, q), source=str(log.path))
     start = a + k[0] * frame_time - t_zero
     return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings)
+
+
+def _fit_world_stream(sk: Skeleton, streamed_pos: np.ndarray, streamed: np.ndarray, stream: dict,
+                      path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Local translations and rotations of ``sk`` from streamed world positions (F x S x 3, stream axes and units)."""
+    from .retarget import RetargetError, apply_axes, fit_scale, rotations_from_positions
+
+    world = np.full(streamed_pos.shape[:1] + (sk.joint_count, 3), np.nan)
+    world[:, streamed] = apply_axes(streamed_pos, stream.get("axes", ("x", "y", "z")))
+    try:
+        scale = stream.get("scale", 1.0)
+        world *= fit_scale(sk, world, streamed) if scale == "auto" else float(scale)
+        return rotations_from_positions(sk, world, streamed)
+    except RetargetError as exc:
+        raise RecordError(f"{path}: {exc}") from None
 
 
 def recover_take(path: str | Path, latency_s: float | None = None) -> RecordedTake:
@@ -209,7 +237,8 @@ class Recorder:
 
     def __init__(self, receiver, skeleton: Skeleton, frame_time: float, tempo_map: TempoMap, *,
                  log_path: str | Path, take: str, count_in: int = 1, measures: int | None = None,
-                 latency_s: float = 0.0, clock: str = "receive") -> None:
+                 latency_s: float = 0.0, clock: str = "receive", stream: dict | None = None,
+                 flush_interval: float = 0.05) -> None:
         if clock not in ("receive", "source"):
             raise RecordError(f"clock must be 'receive' or 'source', not {clock!r}")
         if count_in < 0:
@@ -226,6 +255,10 @@ class Recorder:
         self.count_in = count_in
         self.latency_s = latency_s
         self.clock = clock
+        if not 0 < flush_interval <= 0.1:
+            raise RecordError(f"flush interval {flush_interval * 1000:g} ms: a crash may lose at most 100 ms; use 1-100")
+        self.flush_interval = flush_interval
+        self.stream = dict(stream or {})  # the sender's preset: space, axes, scale (drivers.osc_mocap.Preset.describe)
         m1 = float(tempo_map.measure_start_s(1))
         self.measure1_s = float(tempo_map.measure_start_s(2)) - m1
         self.count_in_s = count_in * self.measure1_s
@@ -238,7 +271,7 @@ class Recorder:
                 "tempo_map": self.tempo_map.to_json(), "skeleton": skeleton_text(self.skeleton, self.frame_time),
                 "joints": list(self.skeleton.names), "values": 7 * self.skeleton.joint_count,
                 "layout": "per joint: tx ty tz qw qx qy qz", "t_zero": self.t_zero, "count_in": self.count_in,
-                "measures": self.measures, "latency_s": self.latency_s, "clock": self.clock,
+                "measures": self.measures, "latency_s": self.latency_s, "clock": self.clock, "stream": self.stream,
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
     def _where(self, now: float) -> tuple[str, int, float]:
@@ -257,14 +290,15 @@ class Recorder:
         """Record now (or from wall time ``start_time``) to the end of the last measure; returns the take."""
         t_start = time.time() if start_time is None else start_time
         self.t_zero = t_start + self.count_in_s - self.song_start_s
-        t_end = self.t_zero + self.song_end_s + self.latency_s + 2 * self.frame_time  # the last frames in flight
+        # the last frames in flight: two frame times, and 50 ms for a sender or a loaded machine running late
+        t_end = self.t_zero + self.song_end_s + self.latency_s + 2 * self.frame_time + 0.05
         rx = self.receiver
         jn = self.skeleton.joint_count
         last_frame = time.time()
         next_progress = 0.0
         warned = ""
         gaps: list[str] = []
-        with TakeLogWriter(self.log_path, self._header()) as log:
+        with TakeLogWriter(self.log_path, self._header(), self.flush_interval) as log:
             while True:
                 now = time.time()
                 if now >= t_end or (should_stop is not None and should_stop()):

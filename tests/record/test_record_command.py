@@ -26,7 +26,25 @@ def test_record_from_sim_into_library(tmp_path, capsys) -> None:
     assert [r[0] for r in rows] == [1, 2]
 
 
+def test_record_sim_in_a_preset_over_tcp(tmp_path, capsys) -> None:
+    """sim://CLIP.bvh?preset=osceleton&transport=tcp: positions only, over OSC 1.1 TCP, still a BVH take."""
+    lib = tmp_path / "lib"
+    code = main(["record", "--bpm", "240", "--meter", "4/4", "--measures", "1", "--count-in", "1",
+                 "--source", f"sim://{CLIP}?preset=osceleton&transport=tcp", "--flush-ms", "20",
+                 "--take", "osc1", "--library", str(lib)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "1 clip(s)" in out and "osc1.m001" in out and " 0 dropped" in out
+    from rehearse.record.take_log import read_take_log
+
+    log = read_take_log(lib / "recording" / "osc1.take")
+    assert log.header["stream"]["preset"] == "osceleton" and log.header["stream"]["space"] == "world"
+
+
 @pytest.mark.parametrize("argv, message", [
+    (["--source", "osc://127.0.0.1:0?preset=vicon"], "no mocap preset 'vicon'"),
+    (["--source", "osc://127.0.0.1:0?colour=red"], "unknown option 'colour'"),
+    (["--source", "osc://127.0.0.1:0", "--flush-ms", "250"], "at most 100 ms"),
     (["--source", "ftp://x"], "expected osc://HOST:PORT or sim://CLIP.bvh"),
     (["--source", "sim://nowhere.bvh"], "no such BVH file"),
     (["--source", "osc://127.0.0.1:nope"], "osc://HOST:PORT"),
