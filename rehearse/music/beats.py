@@ -62,6 +62,7 @@ MIN_METER_SECONDS = 8.0  # below this the meter is a guess; it is reported with 
 TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quarter notes
 TICKS_PER_BEAT = 960
 FOLLOW_TEMPO = True
+TIGHTNESS = 50.0  # librosa beat_track: how strongly the tracker keeps its period against the onsets
 STEADY_SPREAD = 0.03  # local tatum rates within this inter-quartile spread are one steady tempo
 # spectral flux peaks while a note's energy rises, after its start: tracked tatums were 12 ms late on
 # clicks and 18-46 ms late on the rendered set (bench/audio.py), so the reported times are moved 20 ms
@@ -293,7 +294,7 @@ def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Aud
         if (q75 - q25) / q50 > STEADY_SPREAD:  # the tempo moves: let the tracker follow it
             tempo = local
     _, frames = librosa.beat.beat_track(onset_envelope=feat.onset, sr=ANALYSIS_SR, hop_length=HOP,
-                                        bpm=tempo, tightness=100, trim=False, units="frames")
+                                        bpm=tempo, tightness=TIGHTNESS, trim=False, units="frames")
     return _from_first_sound(feat, np.asarray(frames, dtype=np.float64) / FPS)
 
 
@@ -354,27 +355,51 @@ def _peak_near(env: np.ndarray, frames: np.ndarray, radius: int = 2) -> np.ndarr
     return env[idx].max(axis=1)
 
 
-# onset, bass onset, harmonic change: the best downbeat F of a small grid on the rendered bench set
-# (bench/audio.py); harmonic change hurt there, so it is kept at 0 until a better chroma cue exists
-ACCENT_WEIGHTS = (0.5, 1.0, 0.0)
+# onset, bass onset, run start (see tatum_accents); harmonic change is scored separately, at the downbeat
+# only (harmonic_change).  The weights are a small grid's best on the rendered bench set (bench/audio.py),
+# so those figures flatter the method; the extras and the annotated sample are the check.
+ACCENT_WEIGHTS = (0.5, 1.0, 1.0)
+
+
+def _onset_presence(env: np.ndarray, frames: np.ndarray, span: int = 8) -> np.ndarray:
+    """Per tatum, its onset peak against the loudest within ``span`` tatums either side (0..1)."""
+    o = _peak_near(env, frames)
+    pad = np.pad(o, span, mode="edge")
+    local = np.lib.stride_tricks.sliding_window_view(pad, 2 * span + 1).max(axis=1)[: len(o)]
+    return np.clip(o / np.maximum(local, 1e-9), 0.0, 1.0)
 
 
 def tatum_accents(feat: Features, tatums: np.ndarray, weights: tuple[float, float, float] | None = None) -> np.ndarray:
-    """One accent per tatum: weighted z(onset) + z(bass onset) + z(harmonic change), unitless."""
+    """One accent per tatum: weighted z(onset) + z(bass onset) + z(run start), unitless.
+
+    The run start is a durational accent (Povel & Essens 1985): a note after a
+    tatum with no onset begins a group (in q e e e of 5/8, the second group
+    starts on the eighth after the quarter's silent half).
+    """
     frames = np.round(tatums * FPS).astype(np.int64)
     o = _peak_near(feat.onset, frames)
     b = _peak_near(feat.bass, frames)
-    # harmonic change: chroma of the next tatum against the previous one (chroma hop is 4 frames)
-    cf = np.clip(np.round(tatums * FPS / 4).astype(np.int64), 0, feat.chroma.shape[1] - 1)
+    present = _onset_presence(feat.onset, frames)
+    run_start = present * (1.0 - np.concatenate([present[:1], present[:-1]]))
+    wo, wb, wg = weights or ACCENT_WEIGHTS
+    return wo * _zscore(o) + wb * _zscore(b) + wg * _zscore(run_start)
+
+
+def harmonic_change(feat: Features, tatums: np.ndarray, width: int) -> np.ndarray:
+    """Per tatum, z-scored chroma change across it: cosine distance of the mean chroma of the
+    ``width`` tatums before against the ``width`` from it.  Chords change on downbeats (Goto 2001)."""
+    cf = np.clip(np.round(tatums * FPS / 4).astype(np.int64), 0, feat.chroma.shape[1] - 1)  # chroma hop: 4 frames
     csum = np.concatenate([np.zeros((12, 1)), np.cumsum(feat.chroma, axis=1)], axis=1)
     edges = np.concatenate([cf, [feat.chroma.shape[1]]])
-    span = np.maximum(np.diff(edges), 1)
-    seg = (csum[:, edges[1:]] - csum[:, edges[:-1]]) / span  # mean chroma over each tatum
-    seg = seg / np.maximum(np.linalg.norm(seg, axis=0, keepdims=True), 1e-9)
-    prev = np.concatenate([seg[:, :1], seg[:, :-1]], axis=1)
-    h = 1.0 - np.sum(seg * prev, axis=0)
-    wo, wb, wh = weights or ACCENT_WEIGHTS
-    return wo * _zscore(o) + wb * _zscore(b) + wh * _zscore(h)
+    seg = (csum[:, edges[1:]] - csum[:, edges[:-1]]) / np.maximum(np.diff(edges), 1)  # mean chroma per tatum
+    n = seg.shape[1]
+    cs = np.concatenate([np.zeros((12, 1)), np.cumsum(seg, axis=1)], axis=1)
+    i = np.arange(n)
+    before = cs[:, i] - cs[:, np.clip(i - width, 0, n)]
+    after = cs[:, np.clip(i + width, 0, n)] - cs[:, i]
+    before = before / np.maximum(np.linalg.norm(before, axis=0), 1e-9)
+    after = after / np.maximum(np.linalg.norm(after, axis=0), 1e-9)
+    return _zscore(1.0 - np.sum(before * after, axis=0))
 
 
 def meter_template(name: str) -> np.ndarray:
@@ -461,8 +486,9 @@ def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
 # the demo drummer a beat off, 2.0 cost the Debussy 9/8 (bench/audio.py); `timeline fix` corrects it.
 START_MARGIN = 1.5
 ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd"
-SLIP_LOG_STEADY = -40.0  # a missed/extra tatum where the tracker's period is steady: never, in practice
-SLIP_LOG_ODD = -1.0  # where its period jumps by 20 %: cheap enough for a few measures of accents
+SLIP_LOG_STEADY = -1e6  # a missed/extra tatum where the tracker's period is steady: never (-40 was outbid by
+# a few dozen measures of accents, which undid the first-sound prior right after the start)
+SLIP_LOG_ODD = -3.0  # where its period jumps by 8 %: payable by a few measures of clearly better accents
 BAR_PRIOR = {4: -0.02, 5: 0.0, 6: 0.0, 7: 0.0, 8: 0.03, 9: 0.0, 12: -0.01}  # 4/4 is the common case
 
 
@@ -499,42 +525,89 @@ def bar_periodicity(feat: Features, tatums: np.ndarray) -> dict[int, float]:
     return {k: float(rel[k] + 0.5 * rel[2 * k]) + p for k, p in BAR_PRIOR.items() if 2 * k + 1 < n}
 
 
+def harmony_width(k: int) -> int:
+    """Tatums either side over which a measure of ``k`` tatums compares its chords: half a measure."""
+    return max(2, k // 2)
+
+
+def downbeat_harmony(harmony: np.ndarray, k: int) -> np.ndarray:
+    """Per phase ``f`` (tatum ``i`` at position ``(i + f) % k``): mean harmonic change on the downbeats."""
+    n = len(harmony)
+    per_res = np.bincount(np.arange(n) % k, weights=harmony, minlength=k) / np.maximum(
+        np.bincount(np.arange(n) % k, minlength=k), 1)
+    return per_res[(-np.arange(k)) % k]
+
+
+HARMONY_WEIGHT = 0.5  # chords changing on the downbeat (harmonic_change), in accent-template units
+# a song that repeats every 4 tatums may be in 4/4 with halves that sound alike (Bach's prelude repeats its
+# figure every half measure): 4/4 wins over 2/4 when its chords change on its downbeat more than at its
+# middle by this much (z units of harmonic change).  Only 2/4 is doubled: 4/4 is the commoner meter by far,
+# while 6/8 against 12/8 or 3/4 against 6/4 stays with how the music repeats.
+DOUBLE_CONTRAST = 0.5
+SHORT_SONG_METER = "4/4"  # what a recording too short for bar_periodicity is assumed to be (flagged a guess)
+
+
+def _phase_and_score(accent: np.ndarray, name: str, harmony: dict[int, np.ndarray] | None,
+                     pin: tuple[int, int] | None) -> tuple[int, float, np.ndarray]:
+    """Best downbeat phase of meter ``name``, its score and the per-phase downbeat harmony."""
+    k = METERS[name][0]
+    ph = phase_scores(accent, meter_template(name))
+    dh = np.zeros(k)
+    if harmony is not None and harmony_width(k) in harmony:
+        dh = downbeat_harmony(harmony[harmony_width(k)], k)
+        ph = ph + HARMONY_WEIGHT * dh
+    if pin is not None:
+        f = (pin[1] - pin[0]) % k
+    else:
+        f = int(np.argmax(ph))
+        lead = ph[f] - float(np.median(ph))
+        if ph[0] >= ph[f] - START_MARGIN * lead:
+            f = 0
+    return f, float(ph[f]) + METERS[name][4], dh
+
+
 def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, int] | None = None,
                  periodicity: dict[int, float] | None = None,
-                 slips: np.ndarray | None = None) -> tuple[str, np.ndarray, dict[str, float]]:
+                 slips: np.ndarray | None = None, harmony: dict[int, np.ndarray] | None = None,
+                 ) -> tuple[str, np.ndarray, dict[str, float]]:
     """Best meter, its tatum positions and every candidate's score.
 
     The measure length (in tatums) comes from ``periodicity`` (how the music
-    repeats); among meters of that length (3/4 or 6/8) the accents decide, and
-    the Viterbi path of the winner gives the downbeats.
+    repeats), doubled where the harmony says the repeat is half a measure
+    (DOUBLE_CONTRAST); among meters of that length (3/4 or 6/8; 5/8 as 2+3 or
+    3+2) the accent template plus the harmonic change on the downbeat decides,
+    and fixes the downbeat phase (``harmony``: width -> per-tatum change).
     """
     names = [only] if only else list(METERS)
     if periodicity and not only:
         k_best = max(periodicity, key=periodicity.__getitem__)
+        lengths = {v[0] for v in METERS.values()}
+        if k_best == 4 and 2 * k_best in lengths and harmony is not None:
+            longer = [nm for nm in names if METERS[nm][0] == 2 * k_best]
+            best_long = max(longer, key=lambda nm: _phase_and_score(accent, nm, harmony, pin)[1])
+            f, _, dh = _phase_and_score(accent, best_long, harmony, pin)
+            contrast = dh[f] - dh[(f + k_best) % (2 * k_best)]
+            if contrast > DOUBLE_CONTRAST:
+                k_best = 2 * k_best
         names = [n for n in names if METERS[n][0] == k_best] or names
+    elif not only:
+        # too short to hear how it repeats (under two measures of any length): the commonest meter, as a guess
+        names = [SHORT_SONG_METER]
     scores: dict[str, float] = {}
-    paths: dict[str, np.ndarray] = {}
+    phases: dict[str, int] = {}
     n = len(accent)
     for name in names:
-        k = METERS[name][0]
-        ph = phase_scores(accent, meter_template(name))
-        if pin is not None:
-            f = (pin[1] - pin[0]) % k
-        else:
-            f = int(np.argmax(ph))
-            lead = ph[f] - float(np.median(ph))
-            if ph[0] >= ph[f] - START_MARGIN * lead:
-                f = 0
-        scores[name] = float(ph[f]) + METERS[name][4]
-        if slips is None or METERS[name][2] == 4:
-            # in x/4 a slipped eighth would put the downbeat between beats: one phase for the song
-            paths[name] = (np.arange(n) + f) % k
-        else:
-            paths[name] = viterbi_positions(accent, meter_template(name), slips, first=f, pin=pin)
+        phases[name], scores[name], _ = _phase_and_score(accent, name, harmony, pin)
     best = max(scores, key=scores.__getitem__)
+    k, f = METERS[best][0], phases[best]
+    if slips is None or METERS[best][2] == 4:
+        # in x/4 a slipped eighth would put the downbeat between beats: one phase for the song
+        path = (np.arange(n) + f) % k
+    else:
+        path = viterbi_positions(accent, meter_template(best), slips, first=f, pin=pin)
     if periodicity:
         scores = {f"{k} tatums": v for k, v in periodicity.items()} | scores
-    return best, paths[best], scores
+    return best, path, scores
 
 
 # -- from positions to measures --------------------------------------------------------
@@ -771,7 +844,8 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     slips = slip_costs(tatums)
     if pin is not None:  # the intervals around an inserted downbeat are the person's, not the tracker's
         slips[max(pin[0] - 1, 0):pin[0] + 3] = SLIP_LOG_STEADY
-    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums), slips)
+    harmony = {w: harmonic_change(feat, tatums, w) for w in {harmony_width(v[0]) for v in METERS.values()}}
+    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums), slips, harmony)
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
         warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
     k = METERS[name][0]

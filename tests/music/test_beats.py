@@ -80,9 +80,10 @@ def test_noise_has_no_steady_pulse_and_two_seconds_are_too_short():
 def test_a_short_recording_reports_its_meter_as_a_guess(shared_data):
     res = analyse_file(shared_data / "audio" / "noncommercial" / "madmom_sample.wav")
     ref = np.loadtxt(shared_data / "audio" / "noncommercial" / "madmom_sample.beats")
-    assert any("is a guess" in w for w in res.warnings)
+    assert any("the meter 4/4 is a guess" in w for w in res.warnings)  # too short to hear it repeat: assumed
     assert res.measure_confidence.max() < 0.5  # 2.8 s: low confidence, honestly
-    assert f70(ref[:, 0], res.beats_s) >= 0.5
+    # the annotated beats are the tapped pulse (mir_eval: where a listener taps), the quarters of 4/4 here
+    assert f70(ref[:, 0], pulses(res.tempo_map, 2.8)) >= 0.75
 
 
 @pytest.mark.shared_data
