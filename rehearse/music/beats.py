@@ -63,7 +63,7 @@ TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quar
 TICKS_PER_BEAT = 960
 FOLLOW_TEMPO = True
 TIGHTNESS = 50.0  # librosa beat_track: how strongly the tracker keeps its period against the onsets
-STEADY_SPREAD = 0.03  # local tatum rates within this inter-quartile spread are one steady tempo
+LOCAL_WINDOW_S = 6.0  # s: the windows local_tatum_bpm reads the tatum rate in
 # spectral flux peaks while a note's energy rises, after its start: tracked tatums were 12 ms late on
 # clicks and 18-46 ms late on the rendered set (bench/audio.py), so the reported times are moved 20 ms
 # earlier (features are still read at the detector's own times, where its peaks are)
@@ -287,12 +287,10 @@ def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Aud
         raise TimelineError(f"unknown beat engine {engine!r}")
     import librosa
 
-    tempo: float | np.ndarray = bpm
-    if FOLLOW_TEMPO:
-        local = local_tatum_bpm(feat.onset, bpm)
-        q25, q50, q75 = np.percentile(local, [25, 50, 75])
-        if (q75 - q25) / q50 > STEADY_SPREAD:  # the tempo moves: let the tracker follow it
-            tempo = local
+    # the tracker always follows the local rate: a steady song's local rate is its one rate anyway, and a
+    # rule that kept one period when the rates' inter-quartile spread was under 3 % lost Bach's Presto
+    # (5 % of the first minute, 20 % faster), and with it the beat for the rest of the song
+    tempo: float | np.ndarray = local_tatum_bpm(feat.onset, bpm, window_s=LOCAL_WINDOW_S) if FOLLOW_TEMPO else bpm
     _, frames = librosa.beat.beat_track(onset_envelope=feat.onset, sr=ANALYSIS_SR, hop_length=HOP,
                                         bpm=tempo, tightness=TIGHTNESS, trim=False, units="frames")
     return _from_first_sound(feat, np.asarray(frames, dtype=np.float64) / FPS)
