@@ -127,8 +127,16 @@ def _frames(text: str, count: int) -> list[int]:
 
 def run(args: argparse.Namespace) -> int:
     if args.action == "info":
+        from dataclasses import asdict
+
+        from ..motion.glitches import find_glitches
+
         m = _read(args, args.file)
-        d = info_dict(m, _units(args)[0])
+        up, scale = _units(args)
+        d = info_dict(m, up)
+        # frames a body cannot make (rehearse.motion.glitches): an addition to the contract's keys
+        found = find_glitches(m, scale=scale, height=d["height"]).glitches
+        d["glitches"] = [asdict(g) for g in found]
         if args.json:
             print(json.dumps(d))
             return 0
@@ -139,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  frames      {d['frames']} at {d['frame_time']!r} s = {m.fps:.6g} fps, {m.duration_s:.3f} s")
         print(f"  rotations   {', '.join(orders) or 'none'}")
         print(f"  height      {d['height']:.4g} file units, up axis {d['up_axis']}")
+        print(f"  glitches    {len(found) or 'none'}" + "".join(f"\n    {g.describe(m.frame_time)}" for g in found[:5])
+              + (f"\n    and {len(found) - 5} more" if len(found) > 5 else ""))
         return 0
     if args.action == "fk":
         from ..motion.kinematics import forward_kinematics

@@ -17,7 +17,10 @@ the motion (printing its confidence); --bpm or --offset given with it fix that p
 --joint-map renames a take's joints to the library's (same rig, other names).
 Annotated spans use the song's measure numbers, from 1; without --annotate every
 whole measure becomes a one-measure clip.  One library holds one skeleton: a take
-with another is refused, naming the joints that differ.
+with another is refused, naming the joints that differ.  On import, frames a body
+cannot make (root or joint speeds beyond human limits) are trimmed at the take's
+ends or interpolated when short, or the take is refused; Euler flips are unwrapped.
+What was done is printed and kept with the take (`library show`).
 """
 
 from __future__ import annotations
@@ -171,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
 
             clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
                                     clock=clock, joint_map=_joint_map(args.joint_map))
+            if clips:  # glitch repair on import (rehearse.motion.glitches): say what it did
+                print(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}", file=sys.stderr)
             if args.json:
                 print(json.dumps([c.to_json() for c in clips]))
             else:
@@ -193,12 +198,14 @@ def run(args: argparse.Namespace) -> int:
             take = lib.take(c.take)
             d = c.to_json()
             d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
-                           "clock": take["clock"]}
+                           "clock": take["clock"], "cleaning": take["cleaning"]}
             if args.json:
                 print(json.dumps(d))
                 return 0
             print(_clip_line(c))
             print(f"  from {take['source']} frames {c.frame_start}-{c.frame_stop} at {1 / c.frame_time:.6g} fps")
+            if take["cleaning"]:
+                print(f"  cleaning on import: {take['cleaning']}")
             for m in c.locomotion:
                 print(f"  measure {c.first_measure + m.measure}: forward {m.forward_m:+.3f} m, "
                       f"left {m.left_m:+.3f} m, turn {m.turn_deg:+.1f}°")

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..motion.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
+from ..motion.glitches import repair_glitches
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.resample import resample
 from ..motion.segmentation import cut_measures
@@ -80,6 +81,9 @@ CREATE TABLE IF NOT EXISTS locomotion (
 );
 CREATE INDEX IF NOT EXISTS clips_step ON clips(step);
 """
+# what cleaning did to a take on import (rehearse.motion.glitches); made on demand, so older libraries gain it
+_NOTES = """CREATE TABLE IF NOT EXISTS take_notes (
+    take_id INTEGER PRIMARY KEY REFERENCES takes(id), cleaning TEXT NOT NULL)"""
 
 
 class LibraryError(RehearseError, ValueError):
@@ -314,9 +318,15 @@ class StepLibrary:
         if abs(motion.fps - fps) > 1e-9 * fps:
             motion = resample(motion, fps)
         up = self.up or up_axis(motion)  # one up axis for the whole library, from a whole take
-        scale = self.metres_per_unit or metres_per_unit(skeleton_height(motion, up))
+        height = skeleton_height(motion, up)
+        scale = self.metres_per_unit or metres_per_unit(height)
+        # frames a body cannot make never enter the library: trimmed, interpolated, or the take refused
+        cleaning = repair_glitches(motion, scale=scale, height=height)
+        take_frames = motion.frame_count
+        motion = cleaning.motion
+        trimmed = cleaning.trimmed_start  # clip frames stay numbered as in the (resampled) take
         spans = None if not annotations else [(a.first, a.last) for a in annotations]
-        cuts = cut_measures(motion, tempo_map, take_start_s, spans)
+        cuts = cut_measures(motion, tempo_map, take_start_s + trimmed * motion.frame_time, spans)
         fields = [a.fields for a in annotations] if annotations else [{} for _ in cuts]
         written: list[Path] = []
         clips: list[Clip] = []
@@ -331,17 +341,20 @@ class StepLibrary:
                 cur = self.conn.execute(
                     "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    (take_name, source, digest, motion.frame_time, motion.frame_count, take_start_s,
+                    (take_name, source, digest, motion.frame_time, take_frames, take_start_s,
                      json.dumps(clock or {}), _now()),
                 )
                 take_id = cur.lastrowid
+                self.conn.execute(_NOTES)
+                self.conn.execute("INSERT INTO take_notes VALUES (?, ?)", (take_id, cleaning.summary()))
                 for cut, f in zip(cuts, fields, strict=True):
                     span = f"m{cut.first:03d}" + (f"-{cut.last:03d}" if cut.last != cut.first else "")
                     clip_id = f"{take_name}.{span}"
                     rel = f"clips/{clip_id}.bvh"
                     write_bvh(cut.motion, self.root / rel)
                     written.append(self.root / rel)
-                    clip = Clip(clip_id, take_name, cut.first, cut.last, cut.frame_start, cut.frame_stop,
+                    clip = Clip(clip_id, take_name, cut.first, cut.last, cut.frame_start + trimmed,
+                                cut.frame_stop + trimmed,
                                 cut.motion.frame_time, cut.motion.frame_count, rel,
                                 f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
                                 f.get("start_pose") or None, f.get("end_pose") or None,
@@ -408,12 +421,18 @@ class StepLibrary:
         return self._clip_from_row(row)
 
     def take(self, name: str) -> dict:
-        """A take's provenance: source file, sha256, frame time, frames, start on the song's clock, clock."""
+        """A take's provenance: source file, sha256, frame time, frames, start on the song's clock, clock,
+        and ``cleaning``: what glitch repair did on import (None for takes imported before it existed)."""
         row = self.conn.execute("SELECT * FROM takes WHERE name = ?", (name,)).fetchone()
         if row is None:
             raise LibraryError(f"no take {name!r} in {self.root}")
         d = dict(row)
         d["clock"] = json.loads(d["clock"])
+        try:
+            note = self.conn.execute("SELECT cleaning FROM take_notes WHERE take_id = ?", (d["id"],)).fetchone()
+        except sqlite3.OperationalError:  # a library older than the notes table
+            note = None
+        d["cleaning"] = None if note is None else note[0]
         return d
 
     def motion(self, clip_id: str) -> Motion:

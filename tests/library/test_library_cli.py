@@ -118,3 +118,15 @@ def test_joint_map_option(capsys, tmp_path):
        "--name", "third")
     assert "joint-map" in fails(capsys, "library", "import", lib, str(other), "--bpm", "120", "--offset", "0",
                                 "--joint-map", "pelvis", "--name", "fourth")
+
+
+def test_import_prints_and_keeps_what_cleaning_did(capsys, tmp_path):
+    lib = str(tmp_path / "lib")
+    ok(capsys, "library", "init", lib)
+    assert main(["library", "import", lib, LEAD, "--bpm", "120", "--offset", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "cleaning " in err and "interpolated frames 308-318" in err and "trimmed frames 0-2" in err
+    clip = json.loads(ok(capsys, "library", "list", lib, "--json"))[0]["id"]
+    shown = json.loads(ok(capsys, "library", "show", lib, clip, "--json"))
+    assert "interpolated frames 308-318" in shown["source"]["cleaning"]
+    assert "cleaning on import: " in ok(capsys, "library", "show", lib, clip)

@@ -10,6 +10,7 @@ import pytest
 
 from rehearse.library import AnnotationError, LibraryError, StepLibrary, parse_annotations
 from rehearse.motion.bvh import read_bvh
+from rehearse.motion.glitches import repair_glitches
 from rehearse.motion.kinematics import forward_kinematics
 from rehearse.motion.resample import resample
 from rehearse.motion.skeleton import Motion
@@ -31,12 +32,21 @@ def test_a_take_becomes_one_clip_per_whole_measure(lib):
     tm = TempoMap.constant(120, meter=(4, 4), measures=12)
     clips = lib.import_take(LEAD, tm, take_start_s=0.5)
     take = read_bvh(LEAD)
+    # cleaned on import: 3 glitchy first frames trimmed, two short runs at 2.6-3.0 s interpolated
+    cleaned = repair_glitches(take)
+    assert lib.take(clips[0].take)["cleaning"] == cleaned.summary() and cleaned.trimmed_start == 3
     # 10 s take starting 0.5 s into the song: measures of 2 s at 2, 4, 6, 8 -> measures 2..5 are whole
     assert [c.first_measure for c in clips] == [2, 3, 4, 5]
+    whole = forward_kinematics(take).positions
     for c in clips:
         m = lib.motion(c.id)
         assert m.skeleton == take.skeleton
-        assert np.array_equal(m.values, take.values[c.frame_start: c.frame_stop + 1])
+        # clip frames are numbered as in the take, and hold the cleaned take's values
+        assert np.array_equal(m.values, cleaned.motion.values[c.frame_start - 3: c.frame_stop - 2])
+        repaired = [f for a, b in cleaned.interpolated for f in range(a, b + 1)]
+        same = [f for f in range(c.frame_start, c.frame_stop + 1) if f not in repaired]
+        pos = forward_kinematics(m).positions
+        assert np.abs(pos[np.array(same) - c.frame_start] - whole[same]).max() < 1e-6  # a written BVH's rounding
         assert (c.boundaries[-1] - c.boundaries[0]) * c.frame_time == pytest.approx(2.0)
         assert len(c.locomotion) == 1
     assert [c.id for c in lib.clips()] == [c.id for c in clips]
@@ -187,3 +197,23 @@ def test_the_library_keeps_one_up_axis_for_every_clip(lib):
             # judged with another up axis the same clip would travel differently
             other = measure_locomotion(m, np.array(c.boundaries), again.metres_per_unit, (2, 1.0))
             assert other != mine
+
+
+def test_clips_never_inherit_a_teleport_and_a_take_that_cannot_be_repaired_is_refused(lib, tmp_path):
+    from rehearse.motion.glitches import GlitchError, find_glitches
+
+    tm = TempoMap.constant(120, meter=(4, 4), measures=12)
+    clips = lib.import_take(LEAD, tm, take_start_s=-0.5)
+    take = read_bvh(LEAD)
+    limit = find_glitches(take).root_limit_mps
+    for c in clips:
+        p = forward_kinematics(lib.motion(c.id)).positions[:, 0]  # metres: the salsa file is in metres
+        assert (np.linalg.norm(np.diff(p, axis=0), axis=1) / c.frame_time).max() <= limit
+    # the root leaves for 2.5 s, 2 m away: no interpolation can make that a body's motion
+    v = take.values.copy()
+    v[400:700, 0] += 2.0
+    bad = Motion(take.skeleton, take.frame_time, v, source="jumpy.bvh")
+    with pytest.raises(GlitchError, match=r"jumpy.bvh: frame 400 \(3.333 s\): root speed"):
+        lib.import_take(bad, tm, 0.0, name="jumpy")
+    assert {c.take for c in lib.clips()} == {LEAD.stem}
+    assert not list((lib.root / "clips").glob("jumpy*"))

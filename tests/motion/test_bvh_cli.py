@@ -25,7 +25,7 @@ def run_json(capsys, *argv: str) -> dict:
 def check_info(capsys, path: Path) -> None:
     d = run_json(capsys, "bvh", "info", str(path), "--json")
     assert set(d) == {"roots", "joints", "end_sites", "channels", "frames", "frame_time", "rotation_orders",
-                      "height", "up_axis"}
+                      "height", "up_axis", "glitches"}
     text = path.read_text(encoding="latin-1")
     # counted independently from the text of the file
     assert d["roots"] == re.findall(r"^\s*ROOT\s+(.+?)\s*$", text, re.M)

@@ -1,0 +1,320 @@
+"""Frames a body cannot make: find them, and trim, repair or refuse them before a take enters the library.
+
+Two kinds of trouble look alike in the channels and are told apart here:
+
+* **Euler branch flips are not glitches of the body.**  A channel that jumps by
+  ~360 degrees, or a joint whose three angles jump to the other solution of the same
+  rotation ((a, b, c) -> (a + 180, 180 - b, c + 180) for three distinct axes), leaves
+  every joint where it was.  They are *unwrapped* (:func:`unwrap_euler`) so that
+  interpolation, resampling and blending see smooth channels; world positions stay
+  the same to rounding.
+* **Speed glitches are.**  Marker swaps and lost tracking make the root or a limb move
+  faster than a body can.  The limits, for a 1.75 m adult:
+
+  - root (pelvis) ``ROOT_SPEED_LIMIT_MPS`` = 6 m/s.  The fastest human running is
+    ~12 m/s (Bolt's peak 12.4 m/s over 100 m) and takes 30-60 m to reach; on a stage or
+    in a capture volume a dancer's travelling leaps and runs stay well below that, and
+    the synthesis issue sets the same bound for the dancers we make ("under 6 m/s at
+    every frame").
+  - any joint relative to the root ``JOINT_SPEED_LIMIT_MPS`` = 20 m/s.  The fastest
+    limb ends in sport are a pitcher's hand (~35-40 m/s, a throw with a whole-body
+    whip that dance does not make), kicks (foot ~15-18 m/s in taekwondo roundhouse
+    kicks) and punches (~10-13 m/s); 20 m/s leaves room for a whipped arm and for
+    capture noise at high frame rates, and a tracking swap moves a joint far faster.
+
+  Limits scale with the figure's height (``height / 1.75``): speeds in body heights per
+  second are what hold across performers, and across files whose units are only
+  guessed (the CMU "scaled" salsa figures are 1.13 units tall).
+
+A take is repaired (:func:`repair_glitches`) by trimming glitch frames at its start or
+end, interpolating short interior runs (slerp of rotations, linear root), and refusing
+longer interior runs with a message naming the frames and seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import RehearseError
+from .kinematics import forward_kinematics, metres_per_unit, skeleton_height, up_axis
+from .resample import sample_at
+from .skeleton import Motion
+
+ROOT_SPEED_LIMIT_MPS = 6.0
+JOINT_SPEED_LIMIT_MPS = 20.0
+REFERENCE_HEIGHT_M = 1.75
+MAX_REPAIR_S = 0.25  # longest interior run we interpolate: ~half a beat at 120 bpm
+EDGE_S = 0.25  # a run that starts (ends) this close to the take's start (end) is trimmed with everything before (after)
+
+
+class GlitchError(RehearseError, ValueError):
+    """A take with glitches that cannot be repaired (a long interior run of impossible frames)."""
+
+
+@dataclass(frozen=True)
+class Glitch:
+    """Frames ``frame_start``..``frame_end`` (inclusive) of one kind of trouble.
+
+    ``kind`` is ``"root speed"``, ``"joint speed (NAME)"``, ``"euler wrap (NAME)"`` or
+    ``"euler branch (NAME)"``; ``value`` is the worst speed (m/s) or channel jump
+    (degrees) and ``limit`` the limit it broke, in the same unit.
+    """
+
+    frame_start: int
+    frame_end: int
+    kind: str
+    value: float
+    limit: float
+
+    def describe(self, frame_time: float) -> str:
+        """E.g. ``"frames 308-318 (2.567-2.650 s): root speed 10.9 m/s > 3.87 m/s"``."""
+        unit = "°" if self.kind.startswith("euler") else " m/s"
+        if self.frame_end == self.frame_start:
+            span = f"frame {self.frame_start} ({self.frame_start * frame_time:.3f} s)"
+        else:
+            span = (f"frames {self.frame_start}-{self.frame_end} "
+                    f"({self.frame_start * frame_time:.3f}-{self.frame_end * frame_time:.3f} s)")
+        return (f"{span}: "
+                f"{self.kind} {self.value:.3g}{unit} > {self.limit:.3g}{unit}")
+
+
+@dataclass(frozen=True)
+class GlitchReport:
+    """``mask``: per frame, True where the body cannot be (a speed glitch); ``glitches``: those frames as runs;
+    ``root_limit_mps`` / ``joint_limit_mps``: the limits used for this figure."""
+
+    mask: np.ndarray
+    glitches: tuple[Glitch, ...]
+    root_limit_mps: float
+    joint_limit_mps: float
+
+
+@dataclass(frozen=True)
+class Repair:
+    """What :func:`repair_glitches` did: the clean ``motion``, frames trimmed at each end, runs interpolated,
+    Euler flips unwrapped, and the glitches found (on the unwrapped take)."""
+
+    motion: Motion
+    trimmed_start: int
+    trimmed_end: int
+    interpolated: tuple[tuple[int, int], ...]
+    unwrapped: tuple[Glitch, ...]
+    glitches: tuple[Glitch, ...]
+    frame_time: float = field(default=0.0)
+
+    @property
+    def changed(self) -> bool:
+        """Whether the take was altered at all."""
+        return bool(self.trimmed_start or self.trimmed_end or self.interpolated or self.unwrapped)
+
+    def summary(self) -> str:
+        """One line: what was found and done, in frames and seconds of the original take."""
+        ft = self.frame_time
+        parts = []
+        if self.glitches:
+            worst = max(self.glitches, key=lambda g: g.value / g.limit)
+            events = len({(g.frame_start, g.frame_end) for g in self.glitches})
+            parts.append(f"{events} run(s) of frames a body cannot make, worst {worst.describe(ft)}")
+        if self.trimmed_start:
+            parts.append(f"trimmed frames 0-{self.trimmed_start - 1} ({self.trimmed_start * ft:.3f} s) at the start")
+        if self.trimmed_end:
+            parts.append(f"trimmed the last {self.trimmed_end} frame(s) ({self.trimmed_end * ft:.3f} s)")
+        for a, b in self.interpolated:
+            parts.append(f"interpolated frames {a}-{b} ({a * ft:.3f}-{b * ft:.3f} s)")
+        if self.unwrapped:
+            joints = sorted({g.kind.split("(", 1)[1].rstrip(")") for g in self.unwrapped})
+            parts.append(f"unwrapped {len(self.unwrapped)} Euler flip(s) in {', '.join(joints[:4])}"
+                         + (f" and {len(joints) - 4} more joint(s)" if len(joints) > 4 else ""))
+        return "; ".join(parts) if parts else "no glitches"
+
+
+# -- Euler branches ----------------------------------------------------------------
+
+
+def _wrap(d: np.ndarray) -> np.ndarray:
+    """Angles (degrees) folded into [-180, 180)."""
+    return (d + 180.0) % 360.0 - 180.0
+
+
+def unwrap_euler(motion: Motion) -> tuple[Motion, tuple[Glitch, ...]]:
+    """The take with every rotation channel continuous, and the flips that were undone.
+
+    For joints with three distinct rotation axes, a jump to the other Euler solution of
+    the same rotation is undone first (the alternative is taken wherever it is the
+    nearer one by more than 90 degrees); then each channel is unwrapped by whole turns.
+    World positions are unchanged (to rounding): the rotations are the same.
+    """
+    sk = motion.skeleton
+    values = motion.values.copy()
+    found: list[Glitch] = []
+    if motion.frame_count < 2:
+        return motion, ()
+    for j, chans in enumerate(sk.channels):
+        cols = [sk.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
+        if not cols:
+            continue
+        order = sk.rotation_order(j)
+        ang = values[:, cols]
+        if len(cols) == 3 and len(set(order)) == 3:
+            alt = ang + np.array([180.0, 0.0, 180.0])
+            alt[:, 1] = 180.0 - ang[:, 1]
+            d_orig = np.abs(_wrap(np.diff(ang, axis=0))).max(axis=1)
+            d_alt = np.abs(_wrap(alt[1:] - ang[:-1])).max(axis=1)
+            # a flip into the other branch, or back out of it: the parity says which frames to re-express
+            flip = (d_orig > 90.0) & (d_alt + 90.0 < d_orig)
+            if flip.any():
+                parity = np.concatenate([[0], np.cumsum(flip)]) % 2 == 1
+                ang = np.where(parity[:, None], alt, ang)
+                for e in np.flatnonzero(flip):
+                    found.append(Glitch(int(e), int(e) + 1, f"euler branch ({sk.names[j]})", float(d_orig[e]), 90.0))
+        jumps = np.abs(np.diff(ang, axis=0)) > 180.0
+        if jumps.any():
+            for e in np.flatnonzero(jumps.any(axis=1)):
+                found.append(Glitch(int(e), int(e) + 1, f"euler wrap ({sk.names[j]})",
+                                    float(np.abs(np.diff(ang[e:e + 2], axis=0)).max()), 180.0))
+            ang = np.unwrap(ang, period=360.0, axis=0)
+        values[:, cols] = ang
+    if not found:
+        return motion, ()
+    found.sort(key=lambda g: (g.frame_start, g.kind))
+    return Motion(sk, motion.frame_time, values, motion.warnings, motion.source), tuple(found)
+
+
+# -- speed glitches ----------------------------------------------------------------
+
+
+def _scale(motion: Motion, scale: float | None, height: float | None) -> tuple[float, float]:
+    """(metres per file unit, figure height in metres)."""
+    h = height if height is not None else skeleton_height(motion, up_axis(motion))
+    s = scale if scale is not None else metres_per_unit(h)
+    return s, h * s
+
+
+def _speeds(motion: Motion, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per transition f -> f+1 (F-1): root speed and every joint's speed relative to the root (F-1 x J), m/s."""
+    p = forward_kinematics(motion).positions * scale
+    root = p[:, motion.skeleton.roots[0]]
+    root_v = np.linalg.norm(np.diff(root, axis=0), axis=-1) / motion.frame_time
+    rel = p - root[:, None]
+    joint_v = np.linalg.norm(np.diff(rel, axis=0), axis=-1) / motion.frame_time
+    return root_v, joint_v
+
+
+def _clusters(bad: np.ndarray, gap: int) -> list[tuple[int, int]]:
+    """Runs of bad transitions (indices) no more than ``gap`` apart, as (first, last)."""
+    idx = np.flatnonzero(bad)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > gap)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def find_glitches(
+    motion: Motion, *, scale: float | None = None, height: float | None = None,
+    root_limit_mps: float = ROOT_SPEED_LIMIT_MPS, joint_limit_mps: float = JOINT_SPEED_LIMIT_MPS,
+) -> GlitchReport:
+    """Frames of ``motion`` a body cannot make (root or joint speeds beyond the limits, see the module).
+
+    ``scale`` is metres per file unit and ``height`` the figure's height in file units
+    (both estimated when not given).  A run of impossible transitions f -> f+1 that lie
+    within a few frames of each other is one glitch; its frames (the mask) are those
+    between its first and last bad transition, or the frame after a single one.
+    Run :func:`unwrap_euler` first if the channels are to be used as well: speeds come
+    from world positions, which Euler flips do not move.
+    """
+    s, h_m = _scale(motion, scale, height)
+    k = h_m / REFERENCE_HEIGHT_M
+    rl, jl = root_limit_mps * k, joint_limit_mps * k
+    mask = np.zeros(motion.frame_count, bool)
+    if motion.frame_count < 2:
+        return GlitchReport(mask, (), rl, jl)
+    root_v, joint_v = _speeds(motion, s)
+    worst_joint = joint_v.argmax(axis=1)
+    worst_v = joint_v[np.arange(len(worst_joint)), worst_joint]
+    bad = (root_v > rl) | (worst_v > jl)
+    gap = max(1, int(round(0.05 / motion.frame_time)))  # bad transitions within 50 ms belong to one event
+    glitches = []
+    for a, b in _clusters(bad, gap):
+        lo, hi = a + 1, max(a + 1, b)
+        mask[lo:hi + 1] = True
+        # one entry per kind that broke its limit, over the same frames
+        if root_v[a:b + 1].max() > rl:
+            glitches.append(Glitch(lo, hi, "root speed", float(root_v[a:b + 1].max()), rl))
+        if worst_v[a:b + 1].max() > jl:
+            e = a + int(worst_v[a:b + 1].argmax())
+            glitches.append(Glitch(lo, hi, f"joint speed ({motion.skeleton.names[worst_joint[e]]})",
+                                   float(worst_v[e]), jl))
+    return GlitchReport(mask, tuple(glitches), rl, jl)
+
+
+def _run_ok(values: np.ndarray, motion: Motion, lo: int, hi: int, scale: float, rl: float, jl: float) -> bool:
+    """Whether frames lo-1 .. hi+1 of ``values`` move within the limits."""
+    window = Motion(motion.skeleton, motion.frame_time, values[lo - 1:hi + 2])
+    root_v, joint_v = _speeds(window, scale)
+    return bool(root_v.max() <= rl and joint_v.max() <= jl)
+
+
+def repair_glitches(
+    motion: Motion, *, scale: float | None = None, height: float | None = None,
+    max_repair_s: float = MAX_REPAIR_S, edge_s: float = EDGE_S,
+    root_limit_mps: float = ROOT_SPEED_LIMIT_MPS, joint_limit_mps: float = JOINT_SPEED_LIMIT_MPS,
+) -> Repair:
+    """A take with Euler flips unwrapped and speed glitches trimmed or interpolated (GlitchError if it cannot be).
+
+    Glitches that start within ``edge_s`` of the take's start are trimmed with every
+    frame before them (likewise at the end).  An interior run is replaced by slerp of
+    each joint's rotation and linear interpolation of positions between the good frames
+    either side; when the interpolation itself would still be too fast (a step, not a
+    spike), the run grows a frame on each side until it is not.  A run longer than
+    ``max_repair_s`` is refused, naming its frames and seconds.
+    """
+    name = motion.source or "the take"
+    clean, flips = unwrap_euler(motion)
+    ft = motion.frame_time
+    if height is None:
+        height = skeleton_height(clean, up_axis(clean))
+    report = find_glitches(clean, scale=scale, height=height, root_limit_mps=root_limit_mps,
+                           joint_limit_mps=joint_limit_mps)
+    s = scale if scale is not None else metres_per_unit(height)
+    rl, jl = report.root_limit_mps, report.joint_limit_mps
+    n = clean.frame_count
+    edge = max(1, int(round(edge_s / ft)))
+    longest = max(1, int(round(max_repair_s / ft)))
+    values = clean.values.copy()
+    trim_start, trim_end = 0, 0
+    runs: list[tuple[int, int]] = []
+    for g in report.glitches:
+        if g.frame_start - 1 < edge:
+            trim_start = max(trim_start, g.frame_end + 1)
+            continue
+        if g.frame_end + 1 >= n - edge:
+            trim_end = max(trim_end, n - g.frame_start)
+            continue
+        lo, hi = g.frame_start, g.frame_end
+        if any(a <= lo and hi <= b for a, b in runs):
+            continue  # the same frames broke both limits: already repaired
+        while True:
+            if hi - lo + 1 > longest or lo - 1 < trim_start or hi + 1 >= n - trim_end:
+                raise GlitchError(
+                    f"{name}: {g.describe(ft)}, a body cannot move so; the good frames around it are more than "
+                    f"{max_repair_s:g} s apart, too long to interpolate: re-record or cut the take there")
+            anchors = Motion(clean.skeleton, ft, values[[lo - 1, hi + 1]])
+            filled = sample_at(anchors, np.arange(1, hi - lo + 2) / (hi - lo + 2)).values
+            trial = values.copy()
+            trial[lo:hi + 1] = filled
+            if _run_ok(trial, clean, lo, hi, s, rl, jl):
+                values = trial
+                runs.append((lo, hi))
+                break
+            lo, hi = lo - 1, hi + 1
+    if trim_start + trim_end >= n:
+        raise GlitchError(f"{name}: every frame is part of a glitch; nothing is left to keep")
+    if trim_start or trim_end:
+        values = values[trim_start:n - trim_end]
+    out = Motion(clean.skeleton, ft, values, motion.warnings, motion.source)
+    return Repair(out, trim_start, trim_end, tuple(runs), flips, report.glitches, ft)
+
