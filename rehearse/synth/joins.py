@@ -16,12 +16,20 @@ rotation is slerped from A's rotation back onto B's own, and the root height
 offset is faded alike.  A natural continuation inside a take therefore comes out
 as the take itself.
 
-Not done yet: keeping a planted foot fixed through the blend (issue 4, "Joins").
+A foot that is on the floor across the join stays where the previous clip put
+it (on the floor plane; its height follows the blend): the blend would
+otherwise drag it from the old clip's footprint to the new one's.  Through the
+rest of that contact the leg is bent onto the footprint by a two-bone IK (hip,
+knee, ankle; the foot keeps its world orientation); when the foot lifts, the
+remaining offset fades out over the blend length, in the air.  A natural
+continuation inside a take has nothing blended, so nothing is planted and it
+comes out as the take.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -79,7 +87,7 @@ def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int =
     target[[a, b]] = g_prev[prev_frame]
     moved = (world - pivot) @ turn.T + target
     v = nxt.values.copy()
-    v[:, pos_cols] = moved - nxt.skeleton.offsets[root]
+    v[:, pos_cols] = moved  # position channels replace the root's offset (see motion.kinematics)
     rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
     v[:, rot_cols] = np.degrees(matrix_to_euler(turn @ rot, order))
     return Motion(nxt.skeleton, nxt.frame_time, v, source=nxt.source)
@@ -123,13 +131,14 @@ def blend_into(prev_pose: np.ndarray, nxt: Motion, blend_frames: int, ref: int =
 
 
 def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequence[tuple[float, float]] | None = None,
-         blend_s: float = DEFAULT_BLEND_S) -> Motion:
+         blend_s: float = DEFAULT_BLEND_S, plant_feet: bool = True) -> Motion:
     """One motion of ``motions`` played in order, each aligned to and blended from the one before.
 
     ``boundaries`` gives each clip's first and last measure boundary as fractional
     frame indices (``(clip.boundaries[0], clip.boundaries[-1])``); by default a clip's
     first and last frames, so clips abut on a shared frame.  Output frame 0 is the
-    first boundary; the result ends on the last.  ``blend_s`` seconds.
+    first boundary; the result ends on the last.  ``blend_s`` seconds.  ``plant_feet``
+    keeps a foot that is down across a join from sliding (see the module docstring).
     """
     if not motions:
         raise JoinError("nothing to join")
@@ -145,6 +154,7 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
     done, t = 0, 0.0  # output frames written; output time (frames) of the current clip's first boundary
     prev: Motion | None = None
     prev_last = 0  # frame index in prev of the last output frame
+    seams: list[_Seam] = []
     for n, (m, (b0, b1)) in enumerate(zip(motions, bounds, strict=True)):
         t_next = t + (b1 - b0)
         # output frames whose time lies in this clip's measures (the last clip also takes its end boundary)
@@ -160,12 +170,157 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
                 ref, a_frame = ref + 1, a_frame + 1
             ref = int(np.clip(ref, 0, m.frame_count - 1))
             m = align_to(prev, m, up, a_frame, ref)
+            if len(idx) and np.abs(prev.values[a_frame] - m.values[ref]).max() > 1e-6:
+                seams.append(_Seam(done, stop))  # a real seam (not a take's own continuation): plant feet
             m = blend_into(prev.values[a_frame], m, blend_frames + 1, ref)
         parts.append(m.values[idx])
         if len(idx):
             prev, prev_last = m, int(idx[-1])
         done, t = stop, t_next
-    return Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
+    joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
+    if plant_feet and seams:
+        joined = _plant(joined, seams, blend_frames, up)
+    return joined
+
+
+# ---------------------------------------------------------------- planted feet
+
+
+@dataclass(frozen=True)
+class _Seam:
+    """A join at output frame ``start`` (the next clip's first frame); that clip lasts until ``stop``."""
+
+    start: int
+    stop: int
+
+
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) about unit ``axis`` (..., 3) by ``angle`` (...) radians (Rodrigues)."""
+    x, y, z = np.moveaxis(axis, -1, 0)
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1.0 - c
+    return np.stack([
+        np.stack([c + x * x * t, x * y * t - z * s, x * z * t + y * s], -1),
+        np.stack([y * x * t + z * s, c + y * y * t, y * z * t - x * s], -1),
+        np.stack([z * x * t - y * s, z * y * t + x * s, c + z * z * t], -1),
+    ], -2)
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-12), n[..., 0]
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.arccos(np.clip(np.sum(u * v, axis=-1), -1.0, 1.0))
+
+
+def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndarray) -> Motion:
+    """``motion`` with the leg above ``ankle`` (hip = its grandparent, knee = its parent) bent so the ankle
+    reaches ``targets`` (len(frames) x 3, file units) at ``frames``; the foot keeps its world orientation.
+
+    Analytic: the knee angle is set so hip-to-ankle has the target's distance (bending in
+    the leg's current plane), then the hip swings the leg onto the target.  Out-of-reach
+    targets straighten the leg towards them.  Vectorised over the frames.
+    """
+    from ..motion.kinematics import forward_kinematics
+
+    sk = motion.skeleton
+    frames = np.asarray(frames, dtype=np.intp)
+    knee = sk.parents[ankle]
+    hip = sk.parents[knee] if knee >= 0 else -1
+    if hip < 0:
+        raise JoinError(f"joint {sk.names[ankle]!r} has no two bones above it for leg IK")
+    if frames.size == 0:
+        return motion
+    pose = forward_kinematics(motion, frames, rotations=True)
+    p, g = pose.positions, pose.rotations
+    a, b, c = p[:, hip], p[:, knee], p[:, ankle]
+    t = np.asarray(targets, dtype=np.float64)
+    lab = np.linalg.norm(b - a, axis=-1)
+    lcb = np.linalg.norm(c - b, axis=-1)
+    lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-6, (lab + lcb) * (1 - 1e-6))
+    ac, _ = _unit(c - a)
+    ab, _ = _unit(b - a)
+    ba, bc = -ab, _unit(c - b)[0]
+    # angles at the hip (ankle-hip-knee) and at the knee, now and wanted (law of cosines)
+    hip_now, knee_now = _angle(ac, ab), _angle(ba, bc)
+    hip_want = np.arccos(np.clip((lcb**2 - lab**2 - lat**2) / (-2 * lab * lat), -1, 1))
+    knee_want = np.arccos(np.clip((lat**2 - lab**2 - lcb**2) / (-2 * lab * lcb), -1, 1))
+    axis0, n0 = _unit(np.cross(ac, ab))
+    bend = n0 > 1e-9  # a straight leg has no plane to bend in: leave its bend alone
+    w0 = _axis_angle(axis0, np.where(bend, hip_want - hip_now, 0.0))
+    w1 = _axis_angle(axis0, np.where(bend, knee_want - knee_now, 0.0))
+    # where the ankle is after the bend, then the swing that takes it onto the target
+    b1 = a + np.einsum("fij,fj->fi", w0, b - a)
+    c1 = b1 + np.einsum("fij,fj->fi", w1 @ w0, c - b)
+    axis2, n2 = _unit(np.cross(c1 - a, t - a))
+    w2 = _axis_angle(axis2, np.where(n2 > 1e-12, _angle(_unit(c1 - a)[0], _unit(t - a)[0]), 0.0))
+    g_hip = w2 @ w0 @ g[:, hip]
+    g_knee = w2 @ w1 @ w0 @ g[:, knee]
+    parent = sk.parents[hip]
+    g_par = g[:, parent] if parent >= 0 else np.broadcast_to(np.eye(3), g_hip.shape)
+    local = {hip: np.swapaxes(g_par, -1, -2) @ g_hip, knee: np.swapaxes(g_hip, -1, -2) @ g_knee,
+             ankle: np.swapaxes(g_knee, -1, -2) @ g[:, ankle]}
+    v = motion.values.copy()
+    for j, r in local.items():
+        order = sk.rotation_order(j)
+        if len(order) != 3 or len(set(order)) != 3:
+            raise JoinError(f"leg IK needs three rotation channels on {sk.names[j]!r}")
+        cols = [sk.channel_index(j, f"{x}rotation") for x in order]
+        ang = np.degrees(matrix_to_euler(r, order))
+        old = motion.values[np.ix_(frames, cols)]
+        v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
+    return Motion(sk, motion.frame_time, v, source=motion.source)
+
+
+def _runs(mask: np.ndarray, at: int) -> tuple[int, int]:
+    """The run of True in ``mask`` that contains index ``at``: [start, stop)."""
+    lo = at
+    while lo > 0 and mask[lo - 1]:  # a contact lasts a fraction of a second: a few dozen steps at most
+        lo -= 1
+    hi = at
+    while hi < mask.size and mask[hi]:
+        hi += 1
+    return lo, hi
+
+
+def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int, float]) -> Motion:
+    """Feet down across a join stay on the previous clip's footprint until they lift (then fade to their own)."""
+    from ..motion.contacts import find_feet, foot_contacts
+    from ..motion.kinematics import forward_kinematics_values
+
+    try:
+        feet = find_feet(joined.skeleton)
+    except ValueError:  # no legs, nothing to plant
+        return joined
+    down = foot_contacts(joined).both
+    out = joined
+    for seam in seams:
+        j = seam.start
+        if j < 1 or j >= out.frame_count:
+            continue
+        for col, side in enumerate(("L", "R")):
+            if not (down[j - 1, col] and down[j, col]):
+                continue  # a foot in the air may move: the blend is not a slide there
+            ankle = feet.joints[side][0]
+            _, stop = _runs(down[:, col], j)
+            stop = min(stop, seam.stop)
+            fade = np.arange(stop, min(stop + blend_frames, seam.stop, out.frame_count))
+            frames = np.concatenate([np.arange(j, stop), fade])
+            now = forward_kinematics_values(out.skeleton, out.values[np.concatenate([[j - 1], frames])]).positions
+            here = now[1:, ankle]
+            # the footprint: where the foot was at j - 1, on the floor plane; heights as blended
+            path = np.repeat(now[:1, ankle], len(frames), axis=0)
+            path[:, up[0]] = here[:, up[0]]
+            keep = np.ones(len(frames))
+            k = np.arange(len(fade)) / max(len(fade), 1)
+            keep[stop - j:] = 1 - (3 * k**2 - 2 * k**3)  # fade the offset out once the foot is in the air
+            out = two_bone_ik(out, frames, ankle, here + keep[:, None] * (path - here))
+    return out
+
+
+# ---------------------------------------------------------------- sequenced walks
 
 
 def sequence_motion(lib: object, graph: object, seq: object, *, blend_s: float = DEFAULT_BLEND_S) -> Motion:

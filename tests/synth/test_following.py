@@ -23,20 +23,30 @@ from rehearse.synth.following import (
 )
 from rehearse.synth.joins import _turn_about_up, join
 
-# clips whose captured root stays under 3 m/s (the lead's first turn carries a capture glitch)
-CLEAN = ("lead_scaled.m001-002", "lead_scaled.m004-005", "lead_scaled.m006", "follow_scaled.m003-004",
-         "follow_scaled.m002", "follow_scaled.m005", "follow_scaled.m006")
+
+def clean_clips(salsa):
+    """Clips whose captured root stays under 3 m/s at every frame (a capture glitch would mask the edit)."""
+    out = []
+    for c in salsa.clips():
+        xy, _ = stage_track(salsa.motion(c.id), salsa.up, salsa.metres_per_unit)
+        if root_speeds(xy, c.frame_time).max() < 3.0:
+            out.append(c)
+    assert len(out) >= 3
+    return out
 
 
-def _clip(salsa, suffix):
-    return next(c for c in salsa.clips() if c.id.endswith(suffix))
+def two_measure_clips(salsa):
+    """The library's two-measure clips (the same length, so they blend frame for frame), by id."""
+    out = [c for c in salsa.clips() if c.measure_count == 2]
+    assert len(out) >= 2
+    return out
 
 
 def joined(salsa, measures: int):
     """A real joined dance of at least ``measures`` measures, with its output measure boundaries (frames)."""
-    clips, total = [], 0
+    clips, total, clean = [], 0, clean_clips(salsa)
     while total < measures:
-        c = _clip(salsa, CLEAN[len(clips) % len(CLEAN)])
+        c = clean[len(clips) % len(clean)]
         clips.append(c)
         total += c.measure_count
     motions = [salsa.motion(c.id) for c in clips]
@@ -107,7 +117,9 @@ def test_errors_do_not_add_up_when_the_library_steps_short(salsa):
 
 
 def test_turns_ride_on_single_support_about_the_supporting_foot(salsa):
-    c = _clip(salsa, "follow_scaled.m003-004")
+    # a two-measure clip with single support in both measures
+    c = next(c for c in two_measure_clips(salsa) if len({np.searchsorted(c.boundaries, p.start) for p in
+                                                         single_support(salsa.motion(c.id))} & {1, 2}) == 2)
     motion = salsa.motion(c.id)
     bounds = np.array(c.boundaries)
     phases = single_support(motion)
@@ -182,8 +194,7 @@ def test_forward_and_sideways_mix_into_a_diagonal():
 def test_blending_two_real_variations_mixes_their_locomotion(salsa):
     from rehearse.library.locomotion import measure_locomotion
 
-    a = _clip(salsa, "lead_scaled.m001-002")
-    b = _clip(salsa, "lead_scaled.m004-005")
+    a, b = two_measure_clips(salsa)[:2]
     ma, mb = salsa.motion(a.id), salsa.motion(b.id)
     la, lb = locomotion_array(a.locomotion), locomotion_array(b.locomotion)
     w = choose_variations([la, lb], 0.5 * (la + lb))

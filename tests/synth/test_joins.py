@@ -109,3 +109,84 @@ def test_a_sequenced_walk_becomes_one_motion_on_the_measures(salsa, salsa_graph)
     assert (blended <= p99).all()
     natural = np.array([salsa_graph.natural[a, b] for a, b in zip(seq.clips, seq.clips[1:], strict=False)])
     assert (~natural).any() and (blended[~natural] < snapped[~natural]).all()
+
+
+def test_a_foot_down_across_a_join_stays_planted(salsa):
+    """Foot skate (the metrics measure) right after every real join where a foot is down across it: the blend
+    alone drags the foot from one clip's footprint to the other's; planted, it stays within the sources' own."""
+    from itertools import permutations
+
+    from rehearse.synth.metrics import foot_skate
+
+    kw = dict(metres_per_unit=salsa.metres_per_unit, up=salsa.up)
+    clips = salsa.clips()
+    motions = {c.id: salsa.motion(c.id) for c in clips}
+    own = [foot_skate(m, **kw) for m in motions.values()]
+    source = np.median(np.concatenate([s.speed_cm_s[s.grounded] for s in own]))
+    window = round(DEFAULT_BLEND_S / clips[0].frame_time) + 2
+    dragged, planted = [], []
+    for a, b in permutations(clips, 2):
+        bounds = [(a.boundaries[0], a.boundaries[-1]), (b.boundaries[0], b.boundaries[-1])]
+        j = int(np.ceil(bounds[0][1] - bounds[0][0] - 1e-9))  # the next clip's first output frame
+        loose = join([motions[a.id], motions[b.id]], salsa.up, boundaries=bounds, plant_feet=False)
+        s0 = foot_skate(loose, **kw)
+        across = s0.grounded[j - 1] & s0.grounded[j]
+        if not across.any():
+            continue
+        s1 = foot_skate(join([motions[a.id], motions[b.id]], salsa.up, boundaries=bounds), **kw)
+        w = slice(j - 1, j + window)
+        down = s0.grounded[w][:, across]
+        dragged.append(s0.speed_cm_s[w][:, across][down])
+        planted.append(s1.speed_cm_s[w][:, across][down])
+    assert len(dragged) >= 5
+    before, after = np.median(np.concatenate(dragged)), np.median(np.concatenate(planted))
+    assert before > source  # the problem is real on these clips
+    assert after < before and after <= 1.1 * source
+
+
+def test_two_bone_ik_puts_the_ankle_on_target_and_keeps_the_foot_and_the_rest(salsa):
+    from rehearse.motion.contacts import find_feet
+    from rehearse.synth.joins import two_bone_ik
+
+    m = salsa.motion(salsa.clips()[0].id)
+    sk = m.skeleton
+    ankle = find_feet(sk).joints["L"][0]
+    frames = np.arange(10, 60)
+    before = forward_kinematics(m, rotations=True)
+    target = before.positions[frames, ankle] + np.array([0.03, 0.05, 0.02])  # a few cm (within reach)
+    out = two_bone_ik(m, frames, ankle, target)
+    after = forward_kinematics(out, rotations=True)
+    assert np.abs(after.positions[frames, ankle] - target).max() < 1e-6
+    assert np.allclose(after.rotations[frames, ankle], before.rotations[frames, ankle], atol=1e-9)  # foot kept
+    knee, hip = sk.parents[ankle], sk.parents[sk.parents[ankle]]
+    leg = {hip, knee, ankle}
+    rest = [j for j in range(sk.joint_count) if j not in leg]
+    assert np.allclose(after.positions[:, rest], before.positions[:, rest])
+    others = np.setdiff1d(np.arange(m.frame_count), frames)
+    assert np.array_equal(out.values[others], m.values[others])
+    # the knee still bends forwards: it stays on the same side of the hip-ankle line as before
+    def side(p):
+        n = np.cross(p[frames, ankle] - p[frames, hip], p[frames, knee] - p[frames, hip])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    assert (np.sum(side(after.positions) * side(before.positions), axis=1) > 0.9).all()
+
+
+def test_alignment_keeps_heights_when_the_root_has_an_offset(salsa):
+    """Position channels replace the root's OFFSET (a Rokoko root sits at OFFSET 0 94 0): aligning must not
+    subtract it again."""
+    from rehearse.motion.skeleton import Skeleton
+
+    clips = salsa.clips()
+    a, b = salsa.motion(clips[0].id), salsa.motion(clips[-1].id)  # the lead's first, the follow's last
+    sk = a.skeleton
+    offsets = sk.offsets.copy()
+    offsets[sk.roots[0]] = [0.3, 0.9, -0.2]
+    lifted = Skeleton(sk.names, sk.parents, offsets, sk.channels, sk.end_sites)
+    a2, b2 = Motion(lifted, a.frame_time, a.values), Motion(lifted, b.frame_time, b.values)
+    al = align_to(a2, b2, salsa.up)
+    h = salsa.up[0]
+    assert np.allclose(forward_kinematics(al).positions[..., h], forward_kinematics(b2).positions[..., h])
+    ga, _, _ = facing_angles(a2, salsa.up)
+    gb, _, _ = facing_angles(al, salsa.up)
+    assert np.allclose(gb[0], ga[-1], atol=1e-6)

@@ -19,8 +19,9 @@ from rehearse.synth.variation import (
 )
 
 
-def _clip(salsa, suffix):
-    c = next(c for c in salsa.clips() if c.id.endswith(suffix))
+def _clip(salsa, k=0):
+    """The k-th two-measure clip of the library and its motion."""
+    c = [c for c in salsa.clips() if c.measure_count == 2][k]
     return c, salsa.motion(c.id)
 
 
@@ -32,14 +33,14 @@ def _lower_columns(m: Motion) -> np.ndarray:
 
 
 def test_upper_body_is_the_spine_upwards(salsa):
-    _, m = _clip(salsa, "lead_scaled.m001-002")
+    _, m = _clip(salsa, 0)
     names = {m.skeleton.names[j] for j in upper_body_joints(m)}
     assert {"abdomen", "chest", "neck", "head", "lShldr", "rHand"} <= names
     assert not names & {"hip", "lThigh", "rShin", "lFoot", "rButtock"}
 
 
 def test_time_warp_keeps_every_boundary_and_is_smooth_and_monotone(salsa):
-    c, m = _clip(salsa, "lead_scaled.m004-005")
+    c, m = _clip(salsa, 1)
     b = np.rint(c.boundaries).astype(int).clip(0, m.frame_count - 1)
     warped = time_warp(m, c.boundaries, np.random.default_rng(3), strength=0.05)
     assert np.array_equal(warped.values[b], m.values[b])  # bit for bit on the measure boundaries
@@ -59,13 +60,13 @@ def test_time_warp_keeps_every_boundary_and_is_smooth_and_monotone(salsa):
 
 
 def test_time_warp_refuses_a_strength_that_would_fold_time(salsa):
-    c, m = _clip(salsa, "lead_scaled.m001-002")
+    c, m = _clip(salsa, 0)
     with pytest.raises(VariationError, match="strength"):
         time_warp(m, c.boundaries, np.random.default_rng(0), strength=0.4)
 
 
 def test_upper_body_amplitude_scales_around_the_mean_and_leaves_the_lower_body(salsa):
-    _, m = _clip(salsa, "follow_scaled.m003-004")
+    _, m = _clip(salsa, -1)
     lower = _lower_columns(m)
     big = scale_upper_body(m, 1.3)
     assert np.array_equal(big.values[:, lower], m.values[:, lower])  # lower body and root bit for bit
@@ -98,7 +99,7 @@ def test_upper_body_amplitude_scales_around_the_mean_and_leaves_the_lower_body(s
 
 
 def test_crowd_copies_are_reproducible_by_seed_and_differ_between_seeds(salsa):
-    c, m = _clip(salsa, "lead_scaled.m001-002")
+    c, m = _clip(salsa, 0)
     b = np.rint(c.boundaries).astype(int).clip(0, m.frame_count - 1)
     one = crowd_copies(m, c.boundaries, 4, seed=7)
     again = crowd_copies(m, c.boundaries, 4, seed=7)
@@ -115,8 +116,8 @@ def test_crowd_copies_are_reproducible_by_seed_and_differ_between_seeds(salsa):
 
 
 def test_recombine_takes_the_upper_body_of_one_and_the_lower_body_of_another(salsa):
-    _, a = _clip(salsa, "lead_scaled.m001-002")
-    _, b = _clip(salsa, "lead_scaled.m004-005")
+    _, a = _clip(salsa, 0)
+    _, b = _clip(salsa, 1)
     mix = recombine(a, b)
     lower = _lower_columns(a)
     upper = np.setdiff1d(np.arange(a.skeleton.channel_count), lower)
