@@ -320,6 +320,56 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
     return out
 
 
+def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
+                   fade_s: float = DEFAULT_BLEND_S) -> Motion:
+    """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
+
+    During each contact (:func:`rehearse.motion.contacts.foot_contacts`, or ``contacts``)
+    the ankle stays, on the floor plane, where it touched down (its height as it is), by
+    :func:`two_bone_ik`; after lift-off the offset fades out over ``fade_s`` seconds in the
+    air.  For motion whose root was moved under planted feet, such as
+    :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.
+    """
+    from ..motion.contacts import Contacts, find_feet, foot_contacts
+    from ..motion.kinematics import forward_kinematics
+
+    try:
+        feet = find_feet(motion.skeleton)
+    except ValueError:  # no legs, nothing to plant
+        return motion
+    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion)
+    down = c.both
+    n = motion.frame_count
+    fade = max(1, round(fade_s / motion.frame_time))
+    pos = forward_kinematics(motion).positions
+    out = motion
+    idx = np.arange(n)
+    for col, side in enumerate(("L", "R")):
+        ankle = feet.joints[side][0]
+        d = down[:, col]
+        if not d.any():
+            continue
+        # each frame's latest touch-down, and whether it is down now
+        start = np.where(d & ~np.concatenate([[False], d[:-1]]), idx, -1)
+        touch = np.maximum.accumulate(start)
+        # frames since the latest lift-off, for the fade in the air
+        lift = np.where(~d & np.concatenate([[False], d[:-1]]), idx, -1)
+        since = idx - np.maximum.accumulate(lift)
+        last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
+        here = pos[:, ankle]
+        pin = here[np.maximum(touch, 0)]
+        offset = pin - here
+        offset[:, up[0]] = 0.0  # heights stay as they are
+        k = np.clip(since / fade, 0.0, 1.0)
+        keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - (3 * k**2 - 2 * k**3), 0.0))
+        held = np.where(d[:, None], offset, offset[np.maximum(last, 0)])  # after lift-off: the last offset, fading
+        shift = held * keep[:, None]
+        frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
+        if frames.size:
+            out = two_bone_ik(out, frames, ankle, here[frames] + shift[frames])
+    return out
+
+
 # ---------------------------------------------------------------- sequenced walks
 
 

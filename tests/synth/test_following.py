@@ -217,3 +217,25 @@ def test_blending_two_real_variations_mixes_their_locomotion(salsa):
 
     assert np.allclose(angle(r[2], r[0]), angle(r[2], r[1]), atol=1e-6)
     assert np.allclose(angle(r[2], r[0]), angle(r[0], r[1]) / 2, atol=1e-6)
+
+
+def test_planting_contacts_after_following_brings_the_skate_back_within_the_sources(salsa, demo_plan):
+    """Moving the root to the marks drags planted feet; the contact cleanup holds them on their footprints."""
+    from rehearse.synth.joins import plant_contacts
+    from rehearse.synth.metrics import foot_skate
+
+    kw = dict(metres_per_unit=salsa.metres_per_unit, up=salsa.up)
+    own = [foot_skate(salsa.motion(c.id), **kw) for c in clean_clips(salsa)]
+    source = np.median(np.concatenate([s.speed_cm_s[s.grounded] for s in own]))
+    motion, bounds = joined(salsa, 16)
+    start, targets = _targets(demo_plan, 0, 16)
+    out, residual = follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                                start=start)
+    followed = foot_skate(out, **kw).median()
+    planted = plant_contacts(out, up=salsa.up)
+    after = foot_skate(planted, **kw).median()
+    assert followed > 1.1 * source  # following the plan alone skates more than the captures do
+    assert after < followed and after <= 1.1 * source
+    root = planted.skeleton.roots[0]
+    cols = slice(planted.skeleton.channel_starts[root], planted.skeleton.channel_starts[root] + 6)
+    assert np.array_equal(planted.values[:, cols], out.values[:, cols])  # the marks are still hit: root untouched
