@@ -507,8 +507,8 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
             if "path_error_m" in summary:
                 row["path_residual_m"] = summary["path_error_m"][n]
                 row["facing_residual_deg"] = summary["facing_error_deg"][n]
-            if n < len(song) - 1:
-                row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 1]
+            if n >= 2:  # the join into this measure, at its first boundary
+                row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 2]
             measures.append(row)
     joins = np.asarray(summary["join_discontinuity_m"])
     aligns = [abs(r["beat_alignment_frames"]) for r in measures if "beat_alignment_frames" in r]

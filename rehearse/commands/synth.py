@@ -1,0 +1,140 @@
+"""Synthesize every dancer's motion from the show's step timeline and the step library.
+
+  rehearse synth show.json --library steps/ --out synth/
+  rehearse synth show.json --library steps/ --out synth/ --dancers d1,d2 --seed 3
+  rehearse synth show.json --library steps/ --out synth/ --feedback record-list.md
+
+For each dancer, the steps of show.steps that apply to them (their own entries
+win over their groups', an inner group's over an outer one's) are matched exactly,
+measure for measure, on the library's motion graph; clips are joined, retimed onto
+the song's measures, placed on the plan's mark at every measure end (the show's
+stored plan, or one evaluated from its formations and segments) and varied a
+little per dancer (seeded by --seed).  Measures without a step hold the last pose.
+
+Writes into --out:
+  DANCER.bvh         one per dancer: the library's skeleton and frame rate, one frame per
+                     song frame from the first downbeat to the end of the last measure
+  synth-report.json  per dancer and measure: the clip danced, transition cost, path
+                     residual (m), foot skate (cm/s), join discontinuity (m), where the
+                     clip starts against the measure start (frames); and any feedback
+
+When a dancer's steps cannot be danced exactly from the library, that dancer gets no
+BVH; the report (and --feedback FILE, a Markdown to-record list) says what the dancers
+should record, and the command exits with status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("show", metavar="SHOW.json", help="the show: its steps (show.steps) and plan")
+    parser.add_argument("--library", required=True, metavar="DIR", help="the step library (rehearse library init/import)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="folder for DANCER.bvh and synth-report.json")
+    parser.add_argument("--dancers", metavar="d1,d2", help="only these dancers (default: all)")
+    parser.add_argument("--seed", type=int, default=0, help="crowd variation seed (default 0): same seed, same dance")
+    parser.add_argument("--feedback", metavar="FILE.md", help="write what to record as a Markdown list here")
+    parser.add_argument("--no-variation", action="store_true", help="every dancer dances the clips exactly")
+
+
+def _with_plan(show: object) -> object:
+    """The show with a plan: its stored one, else one evaluated from formations and segments (not saved)."""
+    if show.plan is None and show.segments:  # type: ignore[attr-defined]
+        from ..stage.plan import evaluate, plan_json
+
+        show.plan = plan_json(evaluate(show), stored=False)  # type: ignore[attr-defined]
+    return show
+
+
+def write_outputs(result: object, out: Path, feedback_path: Path | None = None) -> list[Path]:
+    """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths."""
+    from ..files import write_atomic
+    from ..motion.bvh import format_bvh
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for dancer, motion in result.motions.items():  # type: ignore[attr-defined]
+        p = out / f"{dancer}.bvh"
+        write_atomic(p, format_bvh(motion).encode("ascii"))
+        paths.append(p)
+    report = out / "synth-report.json"
+    write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))  # type: ignore[attr-defined]
+    paths.append(report)
+    if feedback_path is not None:
+        text = result.record_list() or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"  # type: ignore[attr-defined]
+        write_atomic(feedback_path, text.encode("utf-8"))
+        paths.append(feedback_path)
+    return paths
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..library import StepLibrary
+    from ..show.document import load_show
+    from ..synth.synthesis import synthesize
+
+    show = _with_plan(load_show(args.show))
+    dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
+    with StepLibrary.open(args.library) as lib:
+        result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
+                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    out = Path(args.out)
+    write_outputs(result, out, Path(args.feedback) if args.feedback else None)
+    print(f"{len(result.motions)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
+    if result.feedback:
+        where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
+        for f in result.feedback:
+            print(f"{f.dancer} (measures {f.first}-{f.last}): {f.feedback.summary}", file=sys.stderr)
+        print(f"{len({f.dancer for f in result.feedback})} dancer(s) cannot be danced exactly from the library{where}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def demo_steps(show: object, library: object) -> list[dict]:
+    """The demo's steps: every dancer dances the library's 'salsa basic' over the whole song, the first
+    half of the dancers in the lead's style, the others in the follow's (when the library has both)."""
+    styles = sorted({c.style for c in library.clips() if c.step == "salsa basic" and c.style})  # type: ignore[attr-defined]
+    n = show.music.tempo_map.measure_count  # type: ignore[attr-defined]
+    ids = show.dancer_ids  # type: ignore[attr-defined]
+    steps = []
+    for i, d in enumerate(ids):
+        entry: dict = {"group": d, "step": "salsa basic", "start_measure": 1, "measures": n}
+        if styles:
+            entry["constraints"] = {"style": styles[min(len(styles) - 1, i * len(styles) // max(1, len(ids)))]}
+        steps.append(entry)
+    return steps
+
+
+def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
+    """The demo's synthesis stage: give every dancer of ``show_path`` the demo steps (saved into the show)
+    when it has none, synthesize all dancers from ``library_dir``, write BVH + report into ``out_dir``;
+    returns a one-line summary."""
+    import numpy as np
+
+    from ..library import StepLibrary
+    from ..show.document import load_show, save_show
+    from ..synth.synthesis import synthesize
+
+    show = load_show(show_path)
+    with StepLibrary.open(library_dir) as lib:
+        if not show.steps:
+            show.steps = demo_steps(show, lib)
+            save_show(show, show_path)
+        result = synthesize(_with_plan(show), lib, seed=0)
+    write_outputs(result, Path(out_dir), Path(out_dir) / "record-list.md" if result.feedback else None)
+    per = result.report["dancers"]
+    done = [d for d in per.values() if d.get("exact")]
+    if not done:
+        return f"synthesis: no dancer can be danced exactly; see {out_dir}/record-list.md"
+    skate = float(np.median([d["foot_skate_cm_s"] for d in done]))
+    src = float(np.median([d["source_foot_skate_cm_s"] for d in done]))
+    path = max((d["path_error_max_m"] or 0.0) for d in done)
+    align = max(d["beat_alignment_max_frames"] for d in done)
+    frames = done[0]["frames"]
+    return (f"synthesis: {len(result.motions)} dancers x {frames} frames, foot skate {skate:.1f} cm/s (sources "
+            f"{src:.1f}), worst path error {path * 100:.1f} cm, clip starts within {align:.2f} frame of the measure "
+            f"-> {Path(out_dir).name}/ (BVH per dancer, synth-report.json)")

@@ -1,0 +1,261 @@
+"""End-to-end synthesis on the bundled real clips: the demo's 8-dancer show over the bundled song."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from rehearse.library import StepLibrary
+from rehearse.motion import forward_kinematics
+from rehearse.motion.bvh import read_bvh
+from rehearse.motion.resample import sample_at
+from rehearse.show.document import load_show
+from rehearse.synth import metrics
+from rehearse.synth.sequencing import SpecError
+from rehearse.synth.synthesis import SynthesisError, dancer_runs, load_library, synthesize
+
+from .demo_show import build_demo
+
+# The CMU salsa lead's root jumps by ~40 cm between two frames at its measure 1/2 boundary (take frame 306).
+# The library's import repairs the teleport, but the frames around it still move joints ~11 cm per frame
+# (2-3x the take's p95): the lead's natural continuation m001 -> m002 carries that into every lead dancer.
+LEAD_GLITCH = "the lead take's repaired teleport at its measure 1/2 boundary still moves joints ~11 cm in a frame"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    show_path, lib_dir = build_demo(tmp_path_factory.mktemp("demo"))
+    lib = StepLibrary.open(lib_dir)
+    yield show_path, lib
+    lib.close()
+
+
+@pytest.fixture(scope="module")
+def data(demo):
+    return load_library(demo[1])
+
+
+@pytest.fixture(scope="module")
+def result(demo, data):
+    return synthesize(load_show(demo[0]), demo[1], seed=0, lib_data=data)
+
+
+def _style(show_path, dancer):
+    show = load_show(show_path)
+    return next(s["constraints"]["style"] for s in show.steps if s["group"] == dancer)
+
+
+def _dancers(demo, style):
+    return [d for d in load_show(demo[0]).dancer_ids if _style(demo[0], d) == style]
+
+
+def test_every_dancer_gets_the_songs_measures_on_the_librarys_skeleton_and_rate(demo, result, data):
+    show = load_show(demo[0])
+    tm = show.music.tempo_map
+    song_end = (tm.measure_start_s(tm.measure_count + 1) - tm.measure_start_s(1)) * data.fps
+    assert set(result.motions) == set(show.dancer_ids) and not result.feedback
+    for d, m in result.motions.items():
+        assert m.frame_count == int(np.floor(song_end)) + 1
+        assert m.frame_time == pytest.approx(1 / data.fps, rel=1e-9)
+        assert not demo[1].skeleton.topology_differences(m.skeleton)
+        rows = result.report["dancers"][d]["measures"]
+        assert [r["measure"] for r in rows] == list(range(1, tm.measure_count + 1))
+        assert all(r["step"] == "salsa basic" and r["clip"].startswith("cmu_6") for r in rows)
+        # the style asked for is the style danced: the lead's clips for the lead's style
+        want = "lead" if _style(demo[0], d) == "lead" else "follow"
+        assert all(want in r["clip"] for r in rows)
+
+
+def test_clip_starts_are_within_one_frame_of_the_measure_starts(result):
+    for d, rep in result.report["dancers"].items():
+        starts = [r for r in rep["measures"] if "beat_alignment_frames" in r]
+        assert len(starts) == len(rep["measures"])  # one-measure clips: a clip starts on every measure
+        assert max(abs(r["beat_alignment_frames"]) for r in starts) <= 1.0, d
+
+
+def test_the_measure_starts_show_the_clips_own_boundary_pose(demo, data):
+    """Independent of the report: at the frame of each measure start where the take continues naturally,
+    the body's shape is the source clip's pose at its measure boundary, at this tempo,
+    to within one output frame of time (joins sample clips on their own frame grid)."""
+    show = load_show(demo[0])
+    show.plan = None  # no following: the root-relative pose is the clips' own
+    res = synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
+    m = res.motions["d1"]
+    song = metrics.song_boundaries(show.music.tempo_map, data.fps)
+    rows = res.report["dancers"]["d1"]["measures"]
+    pos = forward_kinematics(m).positions
+
+    def shape(p):  # joint-to-joint distances: the body's pose, whatever way the join turned it
+        return np.linalg.norm(p[..., :, None, :] - p[..., None, :, :], axis=-1)
+
+    def error(clip, src, measure, o, shift):
+        ratio = (clip.boundaries[1] - clip.boundaries[0]) / (song[measure] - song[measure - 1])
+        at = sample_at(src, clip.boundaries[0] + (o - song[measure - 1] + shift) * ratio)
+        d = shape(forward_kinematics(at).positions) - shape(pos[o])[None]
+        return np.abs(d).max(axis=(1, 2)) * data.metres_per_unit
+
+    checked = 0
+    for r in rows:
+        if r.get("transition_cost") != 0.0:  # a blended join changes the first frames; a natural one does not
+            continue
+        clip = demo[1].clip(r["clip"])
+        src = data.motions[clip.id]
+        o = int(round(song[r["measure"] - 1]))
+        near = error(clip, src, r["measure"], o, np.linspace(-1, 1, 41)).min()
+        late = error(clip, src, r["measure"], o, np.array([12.0])).min()
+        # on the real clips: under 1 mm mostly, 6 mm at worst, against ~20 cm for 12 frames late
+        assert near < 0.01 and late > 0.1, (r["measure"], near, late)
+        checked += 1
+    assert checked >= 10
+
+
+def test_joins_and_retiming_add_no_foot_skate_to_the_sources(demo, data):
+    show = load_show(demo[0])
+    show.plan = None
+    res = synthesize(show, demo[1], dancers=["d1", "d5"], vary=False, lib_data=data)
+    for d in ("d1", "d5"):
+        rep = res.report["dancers"][d]
+        assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d
+
+
+@pytest.mark.xfail(strict=True, reason="following the demo plan (rehearse.synth.following) slides the feet: "
+                   "15-35 % above the sources (joins, retiming and variation alone stay within 2 %)")
+def test_demo_show_foot_skate_is_within_ten_percent_of_the_sources(result):
+    for d, rep in result.report["dancers"].items():
+        assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d
+
+
+def test_follow_style_dancers_meet_the_speed_join_and_path_targets(demo, result):
+    for d in _dancers(demo, "follow"):
+        rep = result.report["dancers"][d]
+        assert rep["max_root_speed_m_s"] < metrics.MAX_ROOT_SPEED, d
+        assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
+        assert rep["placement"]["following"], d
+        assert rep["path_error_max_m"] <= 0.05, d
+
+
+def test_lead_style_dancers_meet_the_speed_and_path_targets(demo, result):
+    for d in _dancers(demo, "lead"):
+        rep = result.report["dancers"][d]
+        assert rep["max_root_speed_m_s"] < metrics.MAX_ROOT_SPEED, d
+        assert rep["placement"]["following"], d
+        assert rep["path_error_max_m"] <= 0.05, d
+
+
+@pytest.mark.xfail(strict=True, reason=LEAD_GLITCH)
+def test_lead_style_dancers_joins_are_within_the_source_p95(demo, result):
+    for d in _dancers(demo, "lead"):
+        rep = result.report["dancers"][d]
+        assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
+
+
+def test_the_lead_dancers_worst_join_is_inside_the_take_itself(demo, result):
+    """What keeps the lead's joins over the target is the source: the worst is a natural continuation
+    (the take itself, transition cost 0), where the repaired capture moves joints ~11 cm in a frame."""
+    for d in _dancers(demo, "lead"):
+        rows = [r for r in result.report["dancers"][d]["measures"] if "join_discontinuity_m" in r]
+        worst = max(rows, key=lambda r: r["join_discontinuity_m"])
+        assert worst["transition_cost"] == 0.0 and worst["clip"].endswith("lead_scaled.m002"), (d, worst)
+        blended = [r["join_discontinuity_m"] for r in rows if r["transition_cost"]]
+        assert max(blended) < worst["join_discontinuity_m"]
+
+
+def test_same_seed_same_dance(demo, data, result):
+    again = synthesize(load_show(demo[0]), demo[1], dancers=["d2"], seed=0, lib_data=data)
+    assert np.array_equal(again.motions["d2"].values, result.motions["d2"].values)
+
+
+def test_own_entries_win_over_the_groups_and_gaps_hold_the_last_pose(demo, data):
+    show = load_show(demo[0])
+    show.plan = None
+    n = show.music.tempo_map.measure_count
+    show.groups[0].subgroups = []
+    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 6,
+                   "constraints": {"style": "follow"}},
+                  {"group": "d1", "step": "salsa basic", "start_measure": 3, "measures": 2,
+                   "constraints": {"style": "lead"}},
+                  {"group": "all", "step": "salsa basic", "start_measure": 10, "measures": n - 9,
+                   "constraints": {"style": "follow"}}]
+    runs = dancer_runs(show, "d1", n)
+    assert [(r.first, r.last) for r in runs] == [(1, 6), (10, n)]
+    assert [(i.measures, i.style) for i in runs[0].items] == [(2, "follow"), (2, "lead"), (2, "follow")]
+    res = synthesize(show, demo[1], dancers=["d1", "d2"], vary=False, lib_data=data)
+    rows = res.report["dancers"]["d1"]["measures"]
+    assert ["lead" in r["clip"] for r in rows[:6]] == [False, False, True, True, False, False]
+    assert [r["clip"] for r in rows[6:9]] == ["hold"] * 3 and rows[9]["step"] == "salsa basic"
+    # a hold stands still: after the blend out of measure 6, measures 7-9 do not move
+    m = res.motions["d1"]
+    song = metrics.song_boundaries(show.music.tempo_map, data.fps)
+    blend = int(np.ceil(0.125 * data.fps)) + 2
+    still = m.values[int(np.ceil(song[6])) + blend: int(np.floor(song[9]))]
+    assert still.shape[0] > 100 and np.ptp(still, axis=0).max() < 1e-9
+    assert all("lead" not in r["clip"] for r in res.report["dancers"]["d2"]["measures"] if r["step"])
+
+
+def test_feedback_when_no_exact_sequence_exists(demo, data):
+    show = load_show(demo[0])
+    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                   "constraints": {"style": "follow", "foot": "L"}}]  # the follow steps off on the right foot
+    res = synthesize(show, demo[1], dancers=["d1", "d2"], lib_data=data)
+    assert res.motions == {} and {f.dancer for f in res.feedback} == {"d1", "d2"}
+    fb = res.report["feedback"][0]
+    assert fb["measures"] == [1, 4] and "left foot" in fb["summary"]
+    assert res.report["dancers"]["d1"]["exact"] is False
+    text = res.record_list()
+    assert "# To record for d1 (measures 1-4)" in text and "- [ ] record 'salsa basic'" in text
+
+
+def test_unknown_step_names_the_nearest(demo, data):
+    show = load_show(demo[0])
+    show.steps[0]["step"] = "salsa basik"
+    with pytest.raises(SpecError, match=r"show.steps\[0\].*no step 'salsa basik'.*nearest: 'salsa basic'"):
+        synthesize(show, demo[1], lib_data=data)
+
+
+def test_a_step_past_the_songs_end_names_the_measure(demo, data):
+    show = load_show(demo[0])
+    n = show.music.tempo_map.measure_count
+    show.steps[0]["start_measure"] = n - 1
+    show.steps[0]["measures"] = 4
+    with pytest.raises(SynthesisError, match=rf"show.steps\[0\].*from measure {n - 1} runs out of the song at "
+                       rf"measure {n + 1}: the song has {n} measures"):
+        synthesize(show, demo[1], lib_data=data)
+
+
+def test_a_dancer_without_steps_is_named(demo, data):
+    show = load_show(demo[0])
+    show.steps = [s for s in show.steps if s["group"] != "d3"]
+    with pytest.raises(SynthesisError, match=r"d3 has no steps in show.steps"):
+        synthesize(show, demo[1], lib_data=data)
+
+
+def test_an_empty_library_says_how_to_fill_it(demo, tmp_path):
+    with StepLibrary.create(tmp_path / "empty") as lib, \
+            pytest.raises(SynthesisError, match=r"is empty; fill it with 'rehearse library import"):
+        synthesize(load_show(demo[0]), lib)
+
+
+def test_a_library_with_two_skeletons_is_refused(demo, tmp_path):
+    import shutil
+
+    from rehearse.library import BUNDLED_BVH
+    from rehearse.motion.bvh import write_bvh
+
+    lib_dir = tmp_path / "two"
+    shutil.copytree(demo[1].root, lib_dir)
+    with StepLibrary.open(lib_dir) as lib:
+        clip = lib.clips()[0]
+        walk = read_bvh(BUNDLED_BVH / "cmu_12_01_walk.bvh")  # a CMU rig of another shape
+        write_bvh(walk.slice(0, 50), lib_dir / clip.file)
+        with pytest.raises(SynthesisError, match=rf"holds two skeletons: clip {clip.id}"):
+            synthesize(load_show(demo[0]), lib)
+
+
+def test_constraints_with_unknown_keys_are_named(demo, data):
+    show = load_show(demo[0])
+    show.steps = copy.deepcopy(show.steps)
+    show.steps[2]["constraints"] = {"colour": "red"}
+    with pytest.raises(SynthesisError, match=r"show.steps\[2\].constraints.colour: unknown constraint"):
+        synthesize(show, demo[1], lib_data=data)
