@@ -594,3 +594,94 @@ class MscOut:
             self._port.close()
             self._port = None
         self.health.set("off", "closed")
+
+
+# -- click and clock out (recording) --------------------------------------------------
+
+NOTE_ON, NOTE_OFF = 0x90, 0x80
+
+
+def note_on(channel: int, note: int, velocity: int) -> bytes:
+    """A note-on message (channel 0-15, note and velocity 0-127)."""
+    if not (0 <= channel <= 15 and 0 <= note <= 127 and 0 <= velocity <= 127):
+        raise MidiError(f"note on: channel {channel}, note {note}, velocity {velocity} out of range")
+    return bytes((NOTE_ON | channel, note, velocity))
+
+
+def note_off(channel: int, note: int) -> bytes:
+    """A note-off message (velocity 0)."""
+    if not (0 <= channel <= 15 and 0 <= note <= 127):
+        raise MidiError(f"note off: channel {channel}, note {note} out of range")
+    return bytes((NOTE_OFF | channel, note, 0))
+
+
+class ScheduledOut:
+    """Sends ``(t, bytes)`` events at their times (``clock()`` seconds, default Unix time) from its own thread.
+
+    ``send`` is the transport (e.g. a mido port's bytes sender, or a list's
+    append for a simulated device).  ``sent`` records ``(t_actual, bytes)``;
+    ``late_s`` the worst lateness.  Events already past when :meth:`start` runs
+    are sent at once, in order (a click never skips a beat silently).
+    """
+
+    def __init__(self, send, events, clock=time.time, name: str = "midi-out") -> None:
+        self._send = send
+        self.events = sorted(events, key=lambda e: e[0])
+        self.clock = clock
+        self.sent: list[tuple[float, bytes]] = []
+        self.late_s = 0.0
+        self.errors = 0
+        self.health = Health(name)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> ScheduledOut:
+        self._thread = threading.Thread(target=self._run, name=self.health.name, daemon=True)
+        self._thread.start()
+        self.health.set("ok", f"{len(self.events)} events scheduled")
+        return self
+
+    def _run(self) -> None:
+        from . import set_realtime
+
+        set_realtime(20)  # a click heard late is a dancer out of time
+        for t, msg in self.events:
+            while True:
+                wait = t - self.clock()
+                if wait <= 0 or self._stop.is_set():
+                    break
+                if self._stop.wait(min(wait, 0.002) if wait < 0.004 else wait - 0.002):
+                    return
+            if self._stop.is_set():
+                return
+            now = self.clock()
+            try:
+                self._send(msg)
+            except Exception as exc:  # noqa: BLE001 - a port gone must not kill the recording
+                self.errors += 1
+                self.health.set("down", str(exc))
+                continue
+            self.sent.append((now, msg))
+            self.health.sent += 1
+            self.late_s = max(self.late_s, now - t)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait until every event is sent; False on timeout."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self.health.set("off", "closed")
+
+
+def open_bytes_output(name: str, api: str | None = None, virtual: bool = True):
+    """A MIDI output and a function sending raw bytes on it: ``(port, send)``."""
+    import mido
+
+    port = open_output(name, api, virtual)
+    return port, lambda msg: port.send(mido.Message.from_bytes(list(msg)))

@@ -309,6 +309,36 @@ class MocapStats:
                 f"{self.junk + self.unknown_address + self.bad_arguments + self.unknown_joint} bad packets")
 
 
+class ArrivalCounter:
+    """Frame numbers for a stream that sends none, from arrival times (s) and the nominal ``frame_time``.
+
+    Network and scheduler delays are one-sided: ``origin`` follows the least
+    delayed arrivals (the running minimum of ``t - k * frame_time``), and a
+    frame is numbered by the last frame slot that began before it arrived
+    (``floor``, not ``round``): a frame up to one frame time later than the
+    least-delayed ones keeps its number, so a scheduler hiccup is not taken for
+    a drop (the next frames then come in a burst, and every later number would
+    stay one too high), while a lost frame is still counted as long as the
+    delay varies by less than a frame.  ``slack_frames`` widens that tolerance.
+    """
+
+    def __init__(self, frame_time: float, slack_frames: float = 0.5) -> None:
+        self.frame_time = frame_time
+        self.slack = slack_frames
+        self.origin = math.nan
+        self.last: int | None = None
+
+    def next(self, t: float) -> int:
+        """The number of the frame arriving at ``t`` (0 for the first)."""
+        if self.last is None:
+            k = 0
+        else:
+            k = max(self.last + 1, int(math.floor((t - self.origin) / self.frame_time - self.slack + 0.5)))
+        self.origin = t - k * self.frame_time if not self.origin <= t - k * self.frame_time else self.origin
+        self.last = k
+        return k
+
+
 class FrameAssembler:
     """Turns decoded messages into :class:`MocapFrame` objects and keeps the counters (pure; no I/O)."""
 
@@ -613,8 +643,8 @@ class PresetAssembler:
     """Frames from a preset's stream (pure; no I/O), counted like :class:`FrameAssembler`.
 
     ``frame_time`` (s) numbers frames of streams that carry no frame number
-    (``"sequence"``: from the receive-time gap; ``"timestamp"``: from the time
-    argument).  Only the first body / user seen is recorded; others are counted.
+    (``"sequence"``: from arrival times, see :class:`ArrivalCounter`;
+    ``"timestamp"``: from the time argument).  Only the first body / user seen is recorded; others are counted.
     Positions and quaternions are the raw stream values (quaternions reordered
     to w x y z), in the skeleton's joint order; joints the stream does not give
     hold NaN.
@@ -642,13 +672,12 @@ class PresetAssembler:
         self._end = _address_regex(preset.end_address) if preset.end_address else None
         self._body: object = None
         self._last_index: int | None = None
-        self._last_open_t = math.nan
+        self._arrivals = ArrivalCounter(self.frame_time)
         self._cur: list | None = None  # [index, source_time, receive_time, values J x 7, bits J, time key]
 
     def _open(self, index: int, receive_time: float, key: object = None) -> None:
         vals = np.full((len(self.joints), 7), np.nan, dtype=np.float32)
         self._cur = [index, math.nan, receive_time, vals, np.zeros(len(self.joints), np.uint8), key]
-        self._last_open_t = receive_time
 
     def _close(self, out: list[MocapFrame]) -> None:
         cur, self._cur = self._cur, None
@@ -747,10 +776,7 @@ class PresetAssembler:
                     self._close(out)  # the joint came round again: a new frame began
                     cur = None
                 if cur is None:
-                    last = self._last_index
-                    gap = receive_time - self._last_open_t
-                    step = 1 if not gap == gap else max(1, int(round(gap / self.frame_time)))
-                    self._open(0 if last is None else last + step, receive_time)
+                    self._open(self._arrivals.next(receive_time), receive_time)
             elif cur is None:
                 st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
                 continue

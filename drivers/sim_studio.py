@@ -146,3 +146,93 @@ class SimStudio:
         if self._thread is not None:
             self._thread.join(5)
             self._thread = None
+
+
+class SimBvhServer:
+    """The simulated studio as an Axis Neuron BVH broadcast server: text frames of BVH channel values over TCP.
+
+    ``values`` (F x C channel values of a clip, looped) go out at ``frame_time``
+    to every client connected to ``(host, port)`` (``port=0`` picks one, see
+    :attr:`port`), with the latency, jitter and drops of ``settings``; frame k
+    is captured at ``start_time + k * frame_time``.
+    """
+
+    def __init__(self, values: np.ndarray, frame_time: float, host: str = "127.0.0.1", port: int = 0,
+                 settings: SimSettings | None = None, avatar: int = 0, name: str = "Avatar00") -> None:
+        from .bvh_broadcast import encode_frame
+
+        self.values = np.asarray(values, np.float64)
+        if self.values.ndim != 2 or not len(self.values) or not frame_time > 0:
+            raise ValueError("values must be frames x channels and the frame time positive")
+        self.frame_time = float(frame_time)
+        self.settings = settings or SimSettings()
+        self._encode = lambda v: encode_frame(avatar, name, v)
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind((host, port))
+        self.listener.listen(4)
+        self.listener.settimeout(0.0)
+        self.port: int = self.listener.getsockname()[1]
+        self.sent = 0
+        self.dropped = 0
+        self.start_time = math.nan
+        self.clients: list[socket.socket] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self, start_time: float | None = None) -> None:
+        """Begin serving; frame 0 is captured at ``start_time`` (default: now)."""
+        self.start_time = time.time() if start_time is None else start_time
+        self._thread = threading.Thread(target=self._run, name="sim-bvh", daemon=True)
+        self._thread.start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                c, _ = self.listener.accept()
+            except OSError:
+                return
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients.append(c)
+
+    def drop_clients(self) -> None:
+        """Close every connection (a server restart, as the recorder sees it)."""
+        for c in self.clients:
+            c.close()
+        self.clients = []
+
+    def _run(self) -> None:
+        s = self.settings
+        rng = random.Random(s.seed)
+        last_send = -math.inf
+        k = 0
+        while not self._stop.is_set():
+            capture = self.start_time + k * self.frame_time
+            send_at = max(last_send, capture + s.latency + (rng.random() * s.jitter if s.jitter else 0.0))
+            self._accept()
+            if rng.random() < s.drop:
+                self.dropped += 1
+                k += 1
+                continue
+            wait = send_at - time.time()
+            if wait > 0 and self._stop.wait(wait):
+                break
+            last_send = send_at
+            data = self._encode(self.values[k % len(self.values)])
+            for c in list(self.clients):
+                try:
+                    c.sendall(data)
+                except OSError:
+                    self.clients.remove(c)
+                    c.close()
+            self.sent += 1
+            k += 1
+
+    def stop(self) -> None:
+        """Stop serving, close every connection and the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+            self._thread = None
+        self.drop_clients()
+        self.listener.close()

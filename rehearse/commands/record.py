@@ -34,18 +34,37 @@ from .songopts import add_tempo_arguments, tempo_map_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("action", nargs="?", choices=("take", "calibrate"), default="take",
+                        help="take (default): record a take; calibrate: the dancer jumps (or claps) on every beat "
+                             "for a few measures and the mocap's latency is measured and stored in --config")
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
-    parser.add_argument("--source", metavar="osc://HOST:PORT[?preset=NAME]|osc.tcp://HOST:PORT|sim://CLIP.bvh",
-                        help="where the frames come from (presets: kinectv2, osceleton, natnet, rehearse, PATH.toml)")
+    parser.add_argument("--source", metavar="URL",
+                        help="where the frames come from: osc://HOST:PORT[?preset=NAME] (UDP), osc.tcp://HOST:PORT, "
+                             "bvh://HOST:7001 (Axis Neuron BVH broadcast), sim://CLIP.bvh[?preset=NAME|transport=bvh]"
+                             " (presets: kinectv2, osceleton, natnet, rehearse, PATH.toml)")
     parser.add_argument("--skeleton", metavar="RIG.bvh",
-                        help="the rig's BVH (joint names and channels; its frame time unless --fps); "
-                             "default: the library's skeleton (for sim://, the clip's)")
+                        help="the rig's BVH (joint names and channels; its frame time unless --fps; for bvh:// the "
+                             "reference header); default: the library's skeleton (for sim://, the clip's)")
     parser.add_argument("--fps", type=float, help="the mocap frame rate (default: the skeleton BVH's or library's)")
-    parser.add_argument("--latency", type=float, default=0.0, metavar="S",
-                        help="seconds from a movement to its frame arriving (calibrated; default 0)")
-    parser.add_argument("--clock", choices=("receive", "source"), default="receive",
-                        help="time frames by arrival (default) or by the sender's timetags")
+    parser.add_argument("--latency", type=float, default=None, metavar="S",
+                        help="seconds from a movement to its frame arriving (default: the calibrated value in "
+                             "--config, else 0)")
+    parser.add_argument("--config", metavar="PATH",
+                        help="the record configuration holding the calibrated latency (default "
+                             "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml)")
+    parser.add_argument("--clock", default="receive", metavar="receive|source|midi:PORT|mtc:PORT",
+                        help="time frames by arrival (default) or by the sender's timetags; midi:PORT / mtc:PORT "
+                             "follow an external MIDI clock or time code whose position 0 is the count-in start "
+                             "(PORT may be jack/NAME)")
+    parser.add_argument("--click", default="none", metavar="midi:PORT|audio|sim|none",
+                        help="the click while recording: MIDI notes and MIDI clock on a new output PORT (jack/NAME "
+                             "for JACK), audio through the default sound device, sim (silent), none (default)")
+    parser.add_argument("--annotate", metavar="TEXT",
+                        help="annotations of the take's measures, as `library import --annotate`: "
+                             "\"1-2=step:pas de bourree,foot:L; 3-4=step:chasse\"")
+    parser.add_argument("--method", choices=("jump", "clap"), default="jump",
+                        help="calibrate: what the dancer does on each beat (default jump)")
     parser.add_argument("--sim-latency", type=float, default=0.0, metavar="S", help="sim:// network delay")
     parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
     parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
@@ -53,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the take log is written and fsynced at least every MS milliseconds (default 50, at "
                              "most 100): a crash loses at most that much of the take")
     parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
-    parser.add_argument("--library", required=True, metavar="DIR", help="the step library (created if new)")
+    parser.add_argument("--library", metavar="DIR", help="the step library (created if new)")
     parser.add_argument("--recover", action="store_true",
                         help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
 
@@ -114,27 +133,13 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
     raise RehearseError("no skeleton: give --skeleton RIG.bvh (the library has none yet)")
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.recover:
-        return recover(args.library)
-    if not args.source or not args.take:
-        raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
-    if args.fps is not None and not args.fps > 0:
-        raise RehearseError(f"--fps {args.fps}: expected a positive frame rate")
-    if args.measures is not None and args.measures < 1:
-        raise RehearseError(f"--measures {args.measures}: expected at least 1")
-    if not 0.0 <= args.sim_drop < 1.0 or args.sim_latency < 0 or args.sim_jitter < 0:
-        raise RehearseError("--sim-latency and --sim-jitter must be >= 0 and --sim-drop in [0, 1)")
-    import re
+def _source(args: argparse.Namespace):
+    """(kind, clip, preset, stream description, transport, host, port) of --source."""
+    from drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url
 
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.take):  # it names a file in LIBRARY/recording
-        raise RehearseError(f"--take {args.take!r}: use letters, digits, '.', '_' and '-' only")
-    tempo_map = tempo_map_from_args(args)
     source = args.source
     clip = None
-    from drivers.osc_mocap import PresetError, load_preset, parse_source_url
-
-    transport, options = "udp", {}
+    kind, options = "osc", {}
     if source.startswith("sim://"):
         from ..motion import read_bvh
 
@@ -144,52 +149,170 @@ def run(args: argparse.Namespace) -> int:
         clip = read_bvh(path)
         host, port = "127.0.0.1", 0
         try:
-            transport, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
+            _t, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
         transport = options.pop("transport", "udp")
-        if transport not in ("udp", "tcp"):
-            raise RehearseError(f"--source {source}: transport is udp or tcp")
+        if transport not in ("udp", "tcp", "bvh"):
+            raise RehearseError(f"--source {source}: transport is udp, tcp or bvh")
+        kind = "bvh" if transport == "bvh" else "osc"
+    elif source.startswith("bvh://"):
+        kind, transport = "bvh", "tcp"
+        rest, _, query = source[len("bvh://"):].partition("?")
+        try:
+            host, port = parse_osc_url("osc://" + rest)
+            _t, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
+        except ValueError as exc:
+            raise RehearseError(str(exc).replace("osc://", "bvh://")) from None
     elif source.split("://", 1)[0] in ("osc", "osc.udp", "osc.tcp"):
         try:
             transport, host, port, options = parse_source_url(source)
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
     else:
-        raise RehearseError(f"--source {source}: expected osc://HOST:PORT or sim://CLIP.bvh")
-    unknown = sorted(set(options) - {"preset", "scale"})
+        raise RehearseError(f"--source {source}: expected osc://HOST:PORT, osc.tcp://, bvh://HOST:PORT or sim://CLIP.bvh")
+    known = {"preset", "scale"} if kind == "osc" else {"reference"}
+    unknown = sorted(set(options) - known)
     if unknown:
-        raise RehearseError(f"--source {source}: unknown option {unknown[0]!r} (known: preset, scale)")
-    try:
-        preset = load_preset(options.get("preset", "rehearse"))
-    except PresetError as exc:
-        raise RehearseError(f"--source {source}: {exc}") from None
-    stream = preset.describe()
-    if "scale" in options:
+        raise RehearseError(f"--source {source}: unknown option {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    preset, stream = None, {}
+    if kind == "osc":
         try:
-            stream["scale"] = float(options["scale"])
-        except ValueError:
-            raise RehearseError(f"--source {source}: scale={options['scale']}: expected a number") from None
+            preset = load_preset(options.get("preset", "rehearse"))
+        except PresetError as exc:
+            raise RehearseError(f"--source {source}: {exc}") from None
+        stream = preset.describe()
+        if "scale" in options:
+            try:
+                stream["scale"] = float(options["scale"])
+            except ValueError:
+                raise RehearseError(f"--source {source}: scale={options['scale']}: expected a number") from None
+    elif clip is None:
+        ref = options.get("reference") or _bvh_reference()
+        if ref and not args.skeleton:
+            args.skeleton = ref
+        stream = {"preset": "axis_neuron", "space": "channels"}
+    return kind, clip, preset, stream, transport, host, port
+
+
+def _bvh_reference() -> str:
+    """The reference BVH named in config/mocap/bvh/axis_neuron.toml ('' when none)."""
+    import tomllib
+
+    from drivers.osc_mocap import PRESET_DIR
+
+    path = PRESET_DIR / "bvh" / "axis_neuron.toml"
+    try:
+        ref = str(tomllib.loads(path.read_text(encoding="utf-8")).get("reference", ""))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise RehearseError(f"{path}: {exc}") from None
+    if ref and not Path(ref).is_absolute():
+        ref = str(path.parent / ref)
+    return ref
+
+
+def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source):
+    """The receive side: an OSC receiver, or a BVH broadcast client (connecting to host:port)."""
+    from drivers.osc_mocap import MocapReceiver
+
+    if kind == "bvh":
+        from drivers.bvh_broadcast import BvhBroadcastReceiver
+
+        from ..record.recorder import ChannelStream
+
+        return ChannelStream(BvhBroadcastReceiver(skeleton.channel_count, host, port, frame_time), skeleton,
+                             frame_time)
+    try:
+        return MocapReceiver(skeleton.names, host, port, preset=preset, frame_time=frame_time, transport=transport)
+    except OSError as exc:
+        raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
+
+
+def _simulator(kind, clip, preset, transport, rx, args):
+    """The simulated studio streaming ``clip`` to ``rx`` (or serving it as a BVH broadcast)."""
+    import numpy as np
+
+    from drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
+
+    from ..record.studio import clip_stream
+
+    settings = SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop, preset=preset,
+                           transport=transport if kind == "osc" else "tcp")
+    if kind == "bvh":
+        server = SimBvhServer(clip.values, clip.frame_time, settings=settings)
+        rx.source.addr = ("127.0.0.1", server.port)
+        return server
+    names, pos, quats = clip_stream(clip, preset)
+    if quats is None:
+        quats = np.zeros(pos.shape[:2] + (4,))
+    return SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port, settings)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.recover:
+        if not args.library:
+            raise RehearseError("--recover needs --library DIR")
+        return recover(args.library)
+    calibrate = args.action == "calibrate"
+    if not args.source or not (args.take or calibrate):
+        raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
+    if not calibrate and not args.library:
+        raise RehearseError("give --library DIR: the step library the take goes into")
+    if args.fps is not None and not args.fps > 0:
+        raise RehearseError(f"--fps {args.fps}: expected a positive frame rate")
+    if args.measures is not None and args.measures < 1:
+        raise RehearseError(f"--measures {args.measures}: expected at least 1")
+    if not 0.0 <= args.sim_drop < 1.0 or args.sim_latency < 0 or args.sim_jitter < 0:
+        raise RehearseError("--sim-latency and --sim-jitter must be >= 0 and --sim-drop in [0, 1)")
+    import re
+
+    take_name = args.take or "calibration"
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", take_name):  # it names a file in LIBRARY/recording
+        raise RehearseError(f"--take {args.take!r}: use letters, digits, '.', '_' and '-' only")
+    annotations = None
+    if args.annotate:
+        from ..library.annotations import parse_annotations
+
+        annotations = parse_annotations(args.annotate)
+    tempo_map = tempo_map_from_args(args)
+    kind, clip, preset, stream, transport, host, port = _source(args)
     if not 1 <= args.flush_ms <= 100:
         raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
+    clock = args.clock
+    if clock not in ("receive", "source") and clock.split(":", 1)[0] not in ("midi", "mtc"):
+        raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT or mtc:PORT")
+    from ..record.calibration import load_latency
+
+    latency = 0.0 if calibrate else args.latency
+    if latency is None:
+        latency = load_latency(args.config) or 0.0
+    if args.library is None and not calibrate:
+        raise RehearseError("give --library DIR")
     skeleton, frame_time = _skeleton_and_frame_time(args, clip)
     if not frame_time:
         raise RehearseError("no frame rate: give --fps")
+    if kind == "bvh" and clip is None and not args.skeleton:
+        raise RehearseError("bvh:// needs the avatar's reference BVH: --skeleton REF.bvh, ?reference=, or "
+                            "config/mocap/bvh/axis_neuron.toml")
 
-    from drivers.osc_mocap import MocapReceiver
-    from drivers.sim_studio import SimSettings, SimStudio
+    import tempfile
+    import time
 
+    from ..record.metronome import Click, clock_source, wait_for_clock
     from ..record.recorder import Recorder, import_into_library
 
-    log_dir = Path(args.library) / "recording"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f"{args.take}.take"
+    if calibrate:
+        log_dir = Path(tempfile.mkdtemp(prefix="rehearse-calibrate-"))
+    else:
+        log_dir = Path(args.library) / "recording"
+        log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{take_name}.take"
     if log_path.exists():
-        raise RehearseError(f"{log_path} exists: a take named {args.take!r} was recorded already; pick another --take")
-    try:
-        rx = MocapReceiver(skeleton.names, host, port, preset=preset, frame_time=frame_time, transport=transport)
-    except OSError as exc:
-        raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
+        raise RehearseError(f"{log_path} exists: a take named {take_name!r} was recorded already; pick another --take")
+    measures = args.measures or tempo_map.measure_count
+    click = Click(args.click, tempo_map, args.count_in, measures)
+    external = clock_source(clock, tempo_map, args.count_in) if clock.split(":", 1)[0] in ("midi", "mtc") else None
+    rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
     tty = sys.stderr.isatty()
     last_shown = [""]
 
@@ -202,41 +325,61 @@ def run(args: argparse.Namespace) -> int:
         last_shown[0] = line.split("  ")[0]
 
     sim = None
-    with rx:
-        rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=args.take,
-                       count_in=args.count_in, measures=args.measures, latency_s=args.latency, clock=args.clock,
-                       stream=stream, flush_interval=args.flush_ms / 1000)
-        import time
+    try:
+        rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
+                       count_in=args.count_in, measures=args.measures, latency_s=latency,
+                       clock="source" if clock == "source" else "receive", stream=stream,
+                       flush_interval=args.flush_ms / 1000)
+        if external is not None:
+            from ..music.click import with_count_in
 
-        t0 = time.time() + 0.1
+            print(f"waiting for the clock on {clock} ...", file=sys.stderr)
+            origin = float(with_count_in(tempo_map, args.count_in).measure_start_s(1))
+            t0 = wait_for_clock(external, origin)
+        else:
+            t0 = time.time() + 0.1
         if clip is not None:
-            from ..record.studio import clip_stream
-
-            names, pos, quats = clip_stream(clip, preset)
-            if quats is None:
-                import numpy as np
-
-                quats = np.zeros(pos.shape[:2] + (4,))
-            sim = SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port,
-                            SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop, preset=preset,
-                                        transport=transport))
-            sim.start(t0)
+            sim = _simulator(kind, clip, preset, transport, rx, args)
+            sim.start(t0)  # the simulated dancer starts with the count-in
+        click.start(t0)
         try:
             take = rec.run(t0, progress=show)
         finally:
             if sim is not None:
                 sim.stop()
+            click.close()
+            if external is not None:
+                external.close()
             if tty:
                 print(file=sys.stderr)
         stats = rx.stats
+    finally:
+        (rx.source if kind == "bvh" else rx).close()
     for w in take.warnings:
         print(f"warning: {w}", file=sys.stderr)
+    if calibrate:
+        return _store_calibration(take, args, t0, rec)
     try:
-        clips = import_into_library(take, args.library)
+        clips = import_into_library(take, args.library, annotations)
     except RehearseError as exc:  # the frames are safe in the log: say where
         raise RehearseError(f"{exc}; the frames are kept in {log_path}") from None
-    print(f"{args.take}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
+    print(f"{take_name}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
           f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
-          f"{take.take_start_s:.3f} s on the song's clock")
+          f"{take.take_start_s:.3f} s on the song's clock (latency {latency * 1000:.1f} ms taken off)")
     print(f"{len(clips)} clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
+    return 0
+
+
+def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:
+    """Measure the movement-vs-click offset of a calibration take and store it in the record configuration."""
+    from ..record.calibration import event_signal, measure_offset, save_calibration
+    from ..record.metronome import beat_times
+
+    beats = beat_times(rec.tempo_map, rec.count_in, rec.measures, t0) - rec.t_zero
+    beats = beats[beats >= rec.song_start_s]  # the beats of the measures, not the count-in (the dancer starts)
+    sig = event_signal(take.motion, args.method)
+    cal = measure_offset(sig, take.motion.frame_time, take.take_start_s, beats, args.method)
+    path = save_calibration(cal, args.config)
+    print(f"latency {cal.latency_s * 1000:.1f} ms (median of {cal.beats} beats, spread {cal.spread_s * 1000:.1f} ms) "
+          f"stored in {path}; every take now takes it off")
     return 0

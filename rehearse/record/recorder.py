@@ -101,6 +101,34 @@ def skeleton_text(sk: Skeleton, frame_time: float) -> str:
     return format_bvh(Motion(sk, frame_time, np.zeros((0, sk.channel_count))))
 
 
+class ChannelStream:
+    """A source of BVH channel values (e.g. :class:`drivers.bvh_broadcast.BvhBroadcastReceiver`) as a joint stream.
+
+    The recorder logs joints (translation and rotation each); this turns each
+    polled batch of channel frames on ``skeleton`` into frames with
+    ``positions``/``quats`` (vectorised over the batch).
+    """
+
+    def __init__(self, source, skeleton: Skeleton, frame_time: float) -> None:
+        self.source = source
+        self.skeleton = skeleton
+        self.frame_time = frame_time
+
+    @property
+    def stats(self):
+        return self.source.stats
+
+    def poll(self, timeout: float = 0.05) -> list:
+        frames = self.source.poll(timeout)
+        if not frames:
+            return frames
+        values = np.stack([f.values for f in frames])
+        _names, pos, quats = motion_to_joint_arrays(Motion(self.skeleton, self.frame_time, values))
+        for f, p, q in zip(frames, pos, quats):
+            f.positions, f.quats = p, q
+        return frames
+
+
 # -- a log -> a take ------------------------------------------------------------------------
 
 @dataclass

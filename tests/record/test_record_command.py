@@ -41,11 +41,38 @@ def test_record_sim_in_a_preset_over_tcp(tmp_path, capsys) -> None:
     assert log.header["stream"]["preset"] == "osceleton" and log.header["stream"]["space"] == "world"
 
 
+def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
+    """bvh://HOST:PORT with the reference BVH as --skeleton: Axis Neuron's text frames become a take."""
+    from drivers.sim_studio import SimBvhServer, SimSettings
+    from rehearse.motion import read_bvh
+
+    clip = read_bvh(CLIP)
+    server = SimBvhServer(clip.values, clip.frame_time, settings=SimSettings(latency=0.01))
+    server.start()  # a server that is already broadcasting when the recorder connects
+    try:
+        code = main(["record", "--bpm", "240", "--measures", "1", "--count-in", "1", "--latency", "0.01",
+                     "--source", f"bvh://127.0.0.1:{server.port}", "--skeleton", str(CLIP),
+                     "--take", "neuron1", "--library", str(tmp_path / "lib")])
+    finally:
+        server.stop()
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "neuron1.m001" in out and " 0 dropped" in out and " 0 bad packets" in out
+    # and the simulated studio serves it itself
+    assert main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}?transport=bvh",
+                 "--take", "neuron2", "--library", str(tmp_path / "lib")]) == 0
+    assert "neuron2.m001" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--source", "osc://127.0.0.1:0?preset=vicon"], "no mocap preset 'vicon'"),
     (["--source", "osc://127.0.0.1:0?colour=red"], "unknown option 'colour'"),
     (["--source", "osc://127.0.0.1:0", "--flush-ms", "250"], "at most 100 ms"),
-    (["--source", "ftp://x"], "expected osc://HOST:PORT or sim://CLIP.bvh"),
+    (["--source", "bvh://127.0.0.1:1?preset=x"], "unknown option 'preset'"),
+    (["--source", "bvh://127.0.0.1:1"], "no skeleton"),
+    (["--source", "osc://127.0.0.1:0", "--clock", "wall"], "--clock 'wall'"),
+    (["--source", "osc://127.0.0.1:0", "--annotate", "1-2=colour:red"], "expected one of step:"),
+    (["--source", "ftp://x"], "expected osc://HOST:PORT"),
     (["--source", "sim://nowhere.bvh"], "no such BVH file"),
     (["--source", "osc://127.0.0.1:nope"], "osc://HOST:PORT"),
     (["--source", "osc://127.0.0.1:0"], "no skeleton"),
