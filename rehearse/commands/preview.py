@@ -18,6 +18,7 @@ is exactly as long as the picture (padded with silence, or cut).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,17 +31,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="mux this recording (or MIDI, rendered with fluidsynth) in as the sound")
 
 
-def run(args: argparse.Namespace) -> int:
+def write_preview(show, plan, output: str | Path, scale: float = 60.0, audio: str | Path | None = None) -> str:
+    """Write the plan video (MP4) to ``output``, with ``audio`` (a recording or a MIDI file) muxed in.
+
+    Returns a one-line summary.  Raises AudioError (one line) for an audio file
+    that cannot be read or rendered, before any video is written.
+    """
     import sys
     import tempfile
-    from pathlib import Path
 
-    from ..errors import RehearseError
     from ..music.audio import mux_audio, recording_for
     from ..music.song import MIDI_SUFFIXES
+    from ..stage.preview import write_video
+
+    out = Path(output)
+    if audio is None:
+        n = write_video(show, plan, out, scale)
+        return f"{n} frames at {plan.fps:g} fps -> {out}"
+    with tempfile.TemporaryDirectory(prefix="rehearse-preview-", dir=out.parent if out.parent.is_dir() else None) as tmp:
+        if Path(audio).suffix.lower() in MIDI_SUFFIXES and Path(audio).is_file():
+            print(f"rendering {audio} with fluidsynth ...", file=sys.stderr)
+        wav = recording_for(audio, tmp)  # before the video: a bad --audio fails fast
+        silent = Path(tmp) / "picture.mp4"
+        n = write_video(show, plan, silent, scale)
+        first_s = float(plan.times[plan.grid_frame[0]]) if len(plan.grid_frame) else 0.0
+        mux_audio(silent, wav, out, offset_s=max(first_s, 0.0), duration_s=n / plan.fps)
+    return f"{n} frames at {plan.fps:g} fps with the sound of {audio} -> {out}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import RehearseError
     from ..show.document import load_show
     from ..stage.plan import evaluate
-    from ..stage.preview import write_video
     from .plan import limits_from_config
 
     if not args.output.lower().endswith(".mp4"):
@@ -49,18 +71,5 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError("--fps must be 1..120 and --scale 10..400 pixels per metre")
     show = load_show(args.show)
     plan = evaluate(show, fps=args.fps, limits=limits_from_config(args.config))
-    if not args.audio:
-        n = write_video(show, plan, args.output, args.scale)
-        print(f"{args.show}: {n} frames at {args.fps:g} fps -> {args.output}")
-        return 0
-    out = Path(args.output)
-    with tempfile.TemporaryDirectory(prefix="rehearse-preview-", dir=out.parent if out.parent.is_dir() else None) as tmp:
-        if Path(args.audio).suffix.lower() in MIDI_SUFFIXES and Path(args.audio).is_file():
-            print(f"rendering {args.audio} with fluidsynth ...", file=sys.stderr)
-        wav = recording_for(args.audio, tmp)  # before the video: a bad --audio fails fast
-        silent = Path(tmp) / "picture.mp4"
-        n = write_video(show, plan, silent, args.scale)
-        first_s = float(plan.times[plan.grid_frame[0]]) if len(plan.grid_frame) else 0.0
-        mux_audio(silent, wav, out, offset_s=max(first_s, 0.0), duration_s=n / args.fps)
-    print(f"{args.show}: {n} frames at {args.fps:g} fps with the sound of {args.audio} -> {args.output}")
+    print(f"{args.show}: {write_preview(show, plan, args.output, args.scale, args.audio)}")
     return 0

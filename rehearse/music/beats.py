@@ -11,21 +11,28 @@ The pipeline, and who does what:
    and 6x), which keeps it off a syncopated figure; halved while the half is
    still strong; refined at its 8x multiple (a frame is 4 % of an eighth).
    A pulse slower than 135 per minute is the beat itself: eighths go between.
-3. **Tracking** (the *engine*: librosa's dynamic-programming beat tracker)
-   follows that tatum (its local rate from 6 s windows where the tempo moves,
-   one period where it is steady), walked back to the first sound.  librosa was chosen over
-   essentia after measuring both through this same pipeline (bench/audio.py):
-   meter right 4/5 against 2/5, downbeat F 0.66 against 0.49 on the target set;
-   librosa is also ISC-licensed (essentia is AGPL-3.0, which would bind the
-   product) and imports in 0.1 s (essentia 2.8 s).  Essentia stays in the bench.
+3. **Tracking** (the *engine*: librosa's dynamic-programming beat tracker,
+   tightness 50) follows that tatum at its local rate, read from 6 s windows
+   through the whole song (rubato, a Presto), walked back to the first sound.
+   librosa was chosen over essentia after measuring both through this same
+   pipeline (bench/audio.py); librosa is also ISC-licensed (essentia is
+   AGPL-3.0, which would bind the product) and imports in 0.1 s (essentia
+   2.8 s).  Essentia stays in the bench.  (A beat-pointer HMM of our own, as
+   in madmom, found more of Clair de lune's eighths, 0.88 against 0.83, but
+   lost their phase through the meter stage; it was not kept.)
 4. **Meter and downbeats** (ours; neither library gives them): the measure
    length in tatums is how the music repeats (tatum-vector similarity k apart,
-   above its neighbours).  Every tatum gets an accent (0.5 z(onset) + z(bass
-   onset)); among meters of that length (3/4 or 6/8; 5/8 as 2+3 or 3+2) the
-   accent template that fits best wins, and fixes the downbeat phase, which is
-   one for the whole song in x/4 (a tracker slip in x/8 is allowed where its
-   period jumps).  A downbeat on the first sound is preferred unless the
-   accents clearly disagree (START_MARGIN).
+   above its neighbours); 4 tatums (2/4) becomes 8 (4/4) when the chords
+   change on the 4/4 downbeat clearly more than in its middle, and a song too
+   short to repeat is assumed 4/4 (flagged a guess).  Every tatum gets an
+   accent: 0.5 z(onset) + z(bass onset) + z(run start), the last a durational
+   accent (a note after a silent tatum starts a group: q e e e is 2+3).  Among
+   meters of that length (3/4 or 6/8; 5/8 as 2+3 or 3+2) the accent template
+   plus 0.5 x the harmonic change on the downbeat (half-measure chroma before
+   against after) fits best wins, and fixes the downbeat phase: one for the
+   whole song in x/4; in x/8 a tracker slip is allowed only where its period
+   jumps by 8 %.  A downbeat on the first sound is preferred unless the cues
+   clearly disagree (START_MARGIN).
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
    per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
@@ -37,8 +44,8 @@ Bad input: under 2.5 s is refused; no periodicity in the onsets ("no steady
 pulse": noise, a drone) is refused; under 8 s the meter is flagged as a guess
 and the confidences scaled down.
 
-Cost: a 232 s song analyses in 1.5 s warm on one core (5.3 s for a fresh
-process).  librosa's tracker is numba-compiled; numba caches the machine code
+Cost: a 232 s song analyses in about 1.5 s warm on one core (see
+bench/RESULTS.md for the measured figure).  librosa's tracker is numba-compiled; numba caches the machine code
 on disk, so only the very first run on a machine pays the compilation (~15 s).
 """
 
