@@ -80,44 +80,58 @@ class BlobDetector:
 
     ``point="centroid"`` (overhead camera: the silhouette's centre is over the feet) or ``"foot"``
     (elevated camera: the bottom centre of its bounding box).  Blobs smaller than ``min_area_px``
-    are noise.  Give ``background`` (an empty-stage image) so dancers standing still from the first
-    frame are not learnt as floor; ``learning_rate`` then stays low.
+    (full-resolution pixels) are noise.  Give ``background`` (an empty-stage image) so dancers standing
+    still from the first frame are not learnt as floor; ``learning_rate`` then stays low.  The work is
+    done on the frame resized by ``scale`` (0.5: a quarter of the pixels, ≈ 5× faster for MOG2 and the
+    components, at a cost of about a millimetre in the centroids); positions come back in full-size pixels.
     """
 
     def __init__(self, calibration: FloorCalibration | TsaiGround, background: np.ndarray | None = None,
-                 point: str = "centroid", min_area_px: int = 200, learning_rate: float = 0.0005) -> None:
+                 point: str = "centroid", min_area_px: int = 200, learning_rate: float = 0.0005,
+                 scale: float = 0.5) -> None:
         import cv2
 
         if point not in ("centroid", "foot"):
             raise ValueError(f"point: expected centroid or foot, got {point!r}")
+        if not 0 < scale <= 1:
+            raise ValueError(f"scale: expected 0 < scale <= 1, got {scale}")
         self._cv2 = cv2
         self._mog = cv2.createBackgroundSubtractorMOG2(history=500, varThreshold=25, detectShadows=False)
-        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+        k = max(3, int(round(5 * scale)) | 1)  # the 5 px opening of full resolution, at least 3 px
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         self.calibration = calibration
         self.point = point
         self.min_area_px = min_area_px
         self.learning_rate = learning_rate
+        self.scale = scale
         if background is not None:
+            small = self._small(background)
             for _ in range(3):
-                self._mog.apply(background, learningRate=1.0 if _ == 0 else 0.5)
+                self._mog.apply(small, learningRate=1.0 if _ == 0 else 0.5)
+
+    def _small(self, frame: np.ndarray) -> np.ndarray:
+        if self.scale == 1:
+            return frame
+        return self._cv2.resize(frame, None, fx=self.scale, fy=self.scale, interpolation=self._cv2.INTER_AREA)
 
     def mask(self, frame: np.ndarray) -> np.ndarray:
-        """The foreground mask (uint8 0/255) of ``frame``, cleaned by an opening."""
+        """The foreground mask (uint8 0/255) of ``frame`` at ``scale``, cleaned by an opening."""
         cv2 = self._cv2
-        m = self._mog.apply(frame, learningRate=self.learning_rate)
+        m = self._mog.apply(self._small(frame), learningRate=self.learning_rate)
         return cv2.morphologyEx(m, cv2.MORPH_OPEN, self._kernel)
 
     def detect(self, frame: np.ndarray) -> Detections:
         """Silhouettes in ``frame`` as unlabelled detections; confidence grows with area up to 1."""
         cv2 = self._cv2
         n, _, stats, cent = cv2.connectedComponentsWithStats(self.mask(frame), connectivity=8)
-        keep = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= self.min_area_px)[0] + 1
+        area = stats[1:, cv2.CC_STAT_AREA] / self.scale**2  # in full-resolution pixels
+        keep = np.nonzero(area >= self.min_area_px)[0] + 1
         if len(keep) == 0:
             return Detections.empty()
-        st = stats[keep]
+        st = stats[keep].astype(float)
         if self.point == "centroid":
-            px = cent[keep].astype(float)
-        else:
-            px = np.stack([st[:, 0] + st[:, 2] / 2.0, (st[:, 1] + st[:, 3]).astype(float)], axis=1)
-        conf = np.minimum(1.0, st[:, cv2.CC_STAT_AREA] / (4.0 * self.min_area_px))
+            px = (cent[keep] + 0.5) / self.scale - 0.5  # pixel centres of the small image -> full size
+        else:  # box edges scale as they are
+            px = np.stack([st[:, 0] + st[:, 2] / 2.0, st[:, 1] + st[:, 3]], axis=1) / self.scale
+        conf = np.minimum(1.0, area[keep - 1] / (4.0 * self.min_area_px))
         return Detections(np.full(len(keep), -1), self.calibration.image_to_stage(px), px, conf)

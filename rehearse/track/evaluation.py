@@ -122,3 +122,72 @@ class MotAccumulator:
                 "idr": idtp / self.objects if self.objects else float("nan"),
                 "objects": self.objects, "hypotheses": self.hypotheses, "matches": self.matches,
                 "misses": self.misses, "false_positives": self.false_positives, "switches": self.switches}
+
+
+class NearestNeighbourTracker:
+    """The naive baseline: each detection takes the id of the nearest previous-frame detection within
+    ``max_m`` (m, greedy, nearest pairs first), else a new id.  No motion model, no coasting."""
+
+    def __init__(self, max_m: float = 1.0) -> None:
+        self.max_m = max_m
+        self._pts = np.zeros((0, 2))
+        self._ids: list[int] = []
+        self._next = 0
+
+    def step(self, points: np.ndarray) -> list[int]:
+        """Ids of this frame's detections ``points`` (N, 2) m."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        ids = [-1] * len(p)
+        if len(p) and len(self._pts):
+            d = np.linalg.norm(p[:, None] - self._pts[None], axis=2)
+            order = np.argsort(d, axis=None)
+            used_new, used_old = set(), set()
+            for k in order[: d.size]:
+                i, j = divmod(int(k), d.shape[1])
+                if d[i, j] > self.max_m:
+                    break
+                if i not in used_new and j not in used_old:
+                    ids[i] = self._ids[j]
+                    used_new.add(i)
+                    used_old.add(j)
+        for i in range(len(p)):
+            if ids[i] < 0:
+                ids[i] = self._next
+                self._next += 1
+        self._pts, self._ids = p, ids
+        return ids
+
+
+def read_pets_boxes(path) -> dict[int, tuple[list[int], np.ndarray]]:
+    """PETS 2009 / ViPER-style ground truth XML: frame number → (object ids, boxes (N, 4) x, y, w, h px).
+
+    ``<frame number><objectlist><object id><box xc yc w h/>``; boxes are given by their centre.
+    """
+    import xml.etree.ElementTree as ET
+
+    from ..files import read_text
+    from .calibration import CalibrationError
+
+    text = read_text(path, 200_000_000, CalibrationError, "a PETS ground-truth file")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise CalibrationError(f"{path}: not XML: {exc}") from None
+    out: dict[int, tuple[list[int], np.ndarray]] = {}
+    for fr in root.iter("frame"):
+        try:
+            n = int(fr.attrib["number"])
+            ids, boxes = [], []
+            for ob in fr.iter("object"):
+                b = ob.find("box")
+                if b is None:
+                    raise KeyError("box")
+                w, h = float(b.attrib["w"]), float(b.attrib["h"])
+                boxes.append((float(b.attrib["xc"]) - w / 2, float(b.attrib["yc"]) - h / 2, w, h))
+                ids.append(int(ob.attrib["id"]))
+        except (KeyError, ValueError) as exc:
+            raise CalibrationError(f"{path}: frame {fr.attrib.get('number', '?')}: missing or bad {exc}") from None
+        out[n] = (ids, np.array(boxes, dtype=float).reshape(-1, 4))
+    if not out:
+        raise CalibrationError(f"{path}: no <frame> elements")
+    return out

@@ -106,3 +106,42 @@ def test_random_sequences_match_motmetrics(seed) -> None:
             hid.append(int(rng.integers(200, 203)))
         frames.append((np.nonzero(present)[0].tolist(), hid, ground_distances(pos[f, present], hyp, 1.0)))
     _same(_ours(frames), _motmetrics(frames))
+
+
+def test_nearest_neighbour_baseline_keeps_and_makes_ids() -> None:
+    from rehearse.track.evaluation import NearestNeighbourTracker
+
+    nn = NearestNeighbourTracker(max_m=1.0)
+    a = nn.step(np.array([[0.0, 0.0], [5.0, 0.0]]))
+    b = nn.step(np.array([[5.2, 0.0], [0.3, 0.0], [9.0, 9.0]]))
+    assert b[0] == a[1] and b[1] == a[0] and b[2] not in a
+    assert nn.step(np.zeros((0, 2))) == [] and len(set(nn.step(np.array([[0.0, 0.0]])) + b)) == 4
+
+
+@pytest.mark.shared_data
+def test_pets_ours_beats_the_naive_baseline(shared_data) -> None:
+    """PETS 2009 S2.L1 View_001 on the ground plane (1 m): measured ours MOTA 0.42 / IDF1 0.40 / 59 switches,
+    baseline 0.39 / 0.33 / 114 (bench/RESULTS.md)."""
+    from rehearse.track.pets import evaluate
+
+    r = evaluate(shared_data / "video")
+    ours, base = r["ours"], r["baseline"]
+    assert ours["frames"] == 795 and ours["objects"] == base["objects"] > 4000
+    assert ours["mota"] > base["mota"] and ours["idf1"] > base["idf1"] and ours["switches"] < base["switches"]
+    assert ours["mota"] > 0.35 and ours["idf1"] > 0.35 and ours["motp"] < 0.6
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(alphabet="<>/=\" frameumbrojectlisidbxcyhw0123456789.-", max_size=200))
+def test_pets_xml_fuzz_is_read_or_one_line_error(tmp_path_factory, text) -> None:
+    from rehearse.track.calibration import CalibrationError
+    from rehearse.track.evaluation import read_pets_boxes
+
+    p = tmp_path_factory.mktemp("x") / "gt.xml"
+    p.write_text("<dataset>" + text + "</dataset>" if text.startswith("<frame") else text)
+    try:
+        out = read_pets_boxes(p)
+    except CalibrationError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert all(len(ids) == len(b) for ids, b in out.values())

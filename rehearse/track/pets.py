@@ -1,0 +1,60 @@
+"""Markerless tracking scored on real video: PETS 2009 S2.L1 View_001 (research use only; never bundled).
+
+The ground truth is the View_001 box annotation (PETS2009-S2L1.xml, 768×576 px):
+each box's bottom centre mapped to the ground plane through the Tsai calibration.
+Our path (MOG2 foot points + Kalman/Hungarian :class:`~rehearse.track.tracking.Tracker`)
+and the naive baseline (the same foot points + :class:`NearestNeighbourTracker`)
+are scored with CLEAR MOT and IDF1 on the ground plane, a match being within 1 m.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .calibration import TsaiCamera
+from .detection import BlobDetector
+from .evaluation import MotAccumulator, NearestNeighbourTracker, ground_distances, read_pets_boxes
+from .tracking import Tracker
+
+VIDEO = "vtest_pets2009_s2l1_view001_480x360.mp4"
+GT = "gt/PETS2009-S2L1.xml"
+TSAI = "gt/View_001_calibration_tsai.xml"
+
+
+def median_background(frames: list[np.ndarray], samples: int = 60) -> np.ndarray:
+    """The per-pixel median of ``samples`` frames spread over ``frames``: the empty scene when people keep moving."""
+    k = np.linspace(0, len(frames) - 1, min(samples, len(frames))).round().astype(int)
+    return np.median(np.stack([frames[i] for i in k]), axis=0).astype(np.uint8)
+
+
+def pets_tracker() -> Tracker:
+    """Our tracker set for people seen from 20 m: foot points scatter ≈ 0.3 m, walkers turn slowly, and a
+    split silhouette must persist 5 frames before it is a person."""
+    return Tracker(accel=2.0, sigma=0.3, gate=9.0, gate_m=0.8, max_missed_s=0.5, min_hits=5)
+
+
+def evaluate(data: Path, max_m: float = 1.0) -> dict[str, dict[str, float]]:
+    """MOTA, MOTP (m), IDF1 ... of ``ours`` and ``baseline`` on PETS S2.L1 View_001 under ``data`` (shared/data/video)."""
+    from drivers.camera import Camera
+
+    cam = TsaiCamera.from_xml(data / TSAI)
+    gt = read_pets_boxes(data / GT)
+    with Camera(str(data / VIDEO)) as c:
+        frames = [(f.index, f.time_s, f.image) for f in c.frames()]
+    size = (frames[0][2].shape[1], frames[0][2].shape[0])
+    mapper = cam.floor_calibration(size)
+    det = BlobDetector(mapper, background=median_background([f[2] for f in frames]), point="foot",
+                       min_area_px=400, learning_rate=0.001, scale=1.0)  # people are ~20 px wide: full size
+    ours, base = pets_tracker(), NearestNeighbourTracker(max_m=max_m)
+    acc = {"ours": MotAccumulator(), "baseline": MotAccumulator()}
+    for index, t, img in frames:
+        d = det.detect(img)
+        ids, boxes = gt.get(index, ([], np.zeros((0, 4))))
+        truth = cam.image_to_ground(np.c_[boxes[:, 0] + boxes[:, 2] / 2, boxes[:, 1] + boxes[:, 3]])
+        pts = [p for p in ours.step(t, d) if p.confidence >= 0.99]  # seen in this frame: coasting is not a sighting
+        hyp = np.array([[p.x, p.y] for p in pts]).reshape(-1, 2)
+        acc["ours"].update(ids, [p.id for p in pts], ground_distances(truth, hyp, max_m))
+        acc["baseline"].update(ids, base.step(d.points), ground_distances(truth, d.points, max_m))
+    return {k: a.summary() | {"frames": len(frames)} for k, a in acc.items()}
