@@ -230,20 +230,43 @@ def _hermite(knots: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return h00 * values[k] + h10 * h[:, None] * slope[k] + h01 * values[k + 1] + h11 * h[:, None] * slope[k + 1]
 
 
-def _foot_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
-    """Stage positions (F x 2 x 2, metres) of the left and right foot (their lowest point's ground projection)."""
+def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
+    rad, unwrapped; as :func:`stage_track`), and the feet's stage positions (F x 2 x 2: L, R; None without legs)."""
     from ..motion.contacts import find_feet
     from ..motion.kinematics import forward_kinematics
 
-    feet = find_feet(motion.skeleton)
+    try:
+        feet = find_feet(motion.skeleton)
+    except ValueError:  # no legs: the library's own fallback for the facing
+        xy, bearing = stage_track(motion, up, metres_per_unit)
+        return xy, bearing, None
     pose = forward_kinematics(motion)
+    axis, sign = up
+    a, b, _ = _floor_axes(up)
+
+    def stage(g: np.ndarray) -> np.ndarray:
+        return np.stack([sign * g[:, b], -g[:, a]], axis=1) * metres_per_unit
+
+    # facing as rehearse.library.locomotion.facing_angles reads it: (left thigh - right thigh) x up
+    up_vec = np.zeros(3)
+    up_vec[axis] = sign
+    fwd = np.cross(pose.positions[:, feet.hips["L"]] - pose.positions[:, feet.hips["R"]], up_vec)
+    bearing = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
+    xy = stage(pose.positions[:, motion.skeleton.roots[0]])
+    foot = [stage(np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]],
+                                 axis=1).mean(axis=1)) for s in ("L", "R")]
+    return xy, bearing, np.stack(foot, axis=1)
+
+
+def _root_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
+    """The root's stage position (F x 2, m) read from its position channels (they are its world position)."""
+    from .joins import _root_columns
+
+    _, pos_cols, _, _ = _root_columns(motion)
     a, b, sign = _floor_axes(up)
-    out = []
-    for s in ("L", "R"):
-        pts = np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]], axis=1)
-        g = pts.mean(axis=1)
-        out.append(np.stack([sign * g[:, b], -g[:, a]], axis=1))
-    return np.stack(out, axis=1) * metres_per_unit
+    return np.stack([sign * motion.values[:, pos_cols[b]], -motion.values[:, pos_cols[a]]], axis=1) * metres_per_unit
 
 
 def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, float],
@@ -281,8 +304,8 @@ def _turn_about_up_many(up: tuple[int, float], angle: np.ndarray) -> np.ndarray:
     return g
 
 
-def _turn_edit(motion: Motion, b: np.ndarray, yaw: np.ndarray, support: np.ndarray, xy: np.ndarray,
-               up: tuple[int, float], metres_per_unit: float, turn_about: str) -> tuple[np.ndarray, np.ndarray]:
+def _turn_edit(motion: Motion, yaw: np.ndarray, support: np.ndarray, xy: np.ndarray, feet: np.ndarray | None,
+               turn_about: str) -> tuple[np.ndarray, np.ndarray]:
     """Rotations (F x 2 x 2) and shifts (F x 2, m) that turn frame t by ``yaw[t]`` about its pivot.
 
     Frame t turns by yaw[t] - yaw[t-1] about its pivot q_t (the supporting foot, or the
@@ -292,8 +315,7 @@ def _turn_edit(motion: Motion, b: np.ndarray, yaw: np.ndarray, support: np.ndarr
     n = motion.frame_count
     if turn_about not in ("support", "root"):
         raise ValueError(f"turn_about is 'support' or 'root', got {turn_about!r}")
-    if turn_about == "support" and (support >= 0).any():
-        feet = _foot_track(motion, up, metres_per_unit)
+    if turn_about == "support" and feet is not None and (support >= 0).any():
         pivot = np.where((support >= 0)[:, None], feet[np.arange(n), np.maximum(support, 0)], xy)
     else:
         pivot = xy
@@ -316,12 +338,12 @@ def turn_on_support(motion: Motion, boundaries: np.ndarray, turns: np.ndarray, *
     turns = np.asarray(turns, dtype=np.float64).ravel()
     if turns.size != len(b) - 1:
         raise ValueError(f"{len(b) - 1} measures need {len(b) - 1} turns, got {turns.size}")
-    xy, _ = stage_track(motion, up, metres_per_unit)
+    xy, _, feet = _tracks(motion, up, metres_per_unit)
     need = np.concatenate([[0.0], np.cumsum(turns)])
     w, support = _turn_weights(motion, b, turns)
     ramp, k = _ramps(w, b)
     yaw = np.where(np.arange(motion.frame_count) <= b[0], 0.0, need[k - 1] + turns[k - 1] * ramp)
-    rot, shift = _turn_edit(motion, b, yaw, support, xy, up, metres_per_unit, turn_about)
+    rot, shift = _turn_edit(motion, yaw, support, xy, feet, turn_about)
     shift += xy[b[0]] - (rot[b[0]] @ xy[b[0]] + shift[b[0]])
     return _apply(motion, yaw, shift, up, metres_per_unit)
 
@@ -335,8 +357,8 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     rounded to the nearest frame), ``targets`` (M x 3) the stage x, y (metres) and
     facing bearing (radians) at the end of each measure, ``start`` (3,) the same at
     boundary 0 (default: the motion stays where it is).  ``up`` and
-    ``metres_per_unit`` are the library's.  The residual is measured on the edited
-    motion (root ground position against the target), so it checks the edit.
+    ``metres_per_unit`` are the library's.  The residual is read back from the edited
+    motion's root channels (its ground position against the target), so it checks the edit.
     ``turn_about="root"`` turns about the root even in single support (for comparison).
 
     Raises :class:`PathTooFast` when a measure needs more than ``max_speed`` m/s on
@@ -349,7 +371,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     b = _measure_frames(boundaries, motion.frame_count)
     if len(b) != len(targets) + 1:
         raise ValueError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
-    xy, bearing = stage_track(motion, up, metres_per_unit)
+    xy, bearing, feet = _tracks(motion, up, metres_per_unit)
     n = motion.frame_count
 
     # 1. rigid placement at boundary 0
@@ -374,7 +396,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     yaw = alpha0 + need[k - 1] + (need[k] - need[k - 1]) * ramp
     yaw = np.where(np.arange(n) <= b[0], alpha0, yaw)
 
-    rot, shift = _turn_edit(motion, b, yaw, support, xy, up, metres_per_unit, turn_about)
+    rot, shift = _turn_edit(motion, yaw, support, xy, feet, turn_about)
     shift += start[:2] - (rot[b[0]] @ xy[b[0]] + shift[b[0]])
 
     # 3. what is left at each boundary, spread by a C1 cubic between boundaries
@@ -384,7 +406,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     shift += _hermite(b, error, n)
 
     out = _apply(motion, yaw, shift, up, metres_per_unit)
-    got, _ = stage_track(out, up, metres_per_unit)
+    got = _root_track(out, up, metres_per_unit)  # read back from the written channels: checks the edit
     residual = np.linalg.norm(got[b[1:]] - targets[:, :2], axis=1)
 
     # a danceable plan on a clean source stays far below a body's limit; where the edit itself pushes the

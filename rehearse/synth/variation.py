@@ -27,8 +27,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..motion.kinematics import _torso_and_legs
-from ..motion.resample import sample_at
-from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
+from ..motion.rotations import matrix_to_euler
 from ..motion.skeleton import Motion
 
 # time warps larger than this fraction of a measure fold time back (the warp's slope would reach zero)
@@ -66,6 +65,67 @@ def _columns_of(motion: Motion, joints: np.ndarray) -> np.ndarray:
     return np.array([sk.channel_starts[j] + k for j in joints for k in range(len(sk.channels[j]))], dtype=np.intp)
 
 
+# ---------------------------------------------------------------- quaternions straight from Euler angles
+# Quaternions here are component-major, shape (4, ...) as (w, x, y, z): every operation then runs over
+# contiguous arrays (measured several times faster than (..., 4) on a 3-minute take), and three half-angle
+# rotations multiplied need no 3 x 3 matrices on the way in.
+
+
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products of component-major quaternions (4, ...)."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw])
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return np.concatenate([q[:1], -q[1:]])
+
+
+def _euler_to_quat(degrees: np.ndarray, order: str) -> np.ndarray:
+    """Unit quaternions (4, ...) of BVH Euler angles (..., 3) in degrees, R = R_order[0] R_order[1] R_order[2]."""
+    half = np.ascontiguousarray(np.moveaxis(np.radians(degrees) / 2, -1, 0))
+    c, s = np.cos(half), np.sin(half)
+    zero = np.zeros_like(c[0])
+    # the first rotation as it is, then each next one multiplied on: q (cos, sin * axis)
+    w, x, y, z = (c[0], s[0] if order[0] == "X" else zero, s[0] if order[0] == "Y" else zero,
+                  s[0] if order[0] == "Z" else zero)
+    for k, letter in enumerate(order[1:], start=1):
+        ck, sk = c[k], s[k]
+        if letter == "X":
+            w, x, y, z = w * ck - x * sk, x * ck + w * sk, y * ck + z * sk, z * ck - y * sk
+        elif letter == "Y":
+            w, x, y, z = w * ck - y * sk, x * ck - z * sk, y * ck + w * sk, z * ck + x * sk
+        else:
+            w, x, y, z = w * ck - z * sk, x * ck + y * sk, y * ck - x * sk, z * ck + w * sk
+    return np.stack([w, x, y, z])
+
+
+def _quat_to_euler(q: np.ndarray, order: str, near: np.ndarray) -> np.ndarray:
+    """BVH Euler angles (..., 3, degrees) of quaternions (4, ...), on the 360-degree branch nearest ``near``."""
+    w, x, y, z = q / np.sqrt(np.sum(q * q, axis=0))
+    m = np.empty((3, 3) + w.shape)
+    m[0, 0], m[0, 1], m[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    m[1, 0], m[1, 1], m[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    m[2, 0], m[2, 1], m[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    ang = np.degrees(matrix_to_euler(np.moveaxis(m, (0, 1), (-2, -1)), order))
+    return ang + 360.0 * np.round((near - ang) / 360.0)
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of component-major unit quaternions at fractions ``t`` (broadcast to ...)."""
+    dot = np.sum(q0 * q1, axis=0)
+    q1 = np.where(dot < 0, -q1, q1)  # the short way round
+    theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
+    sin = np.sin(theta)
+    near = sin < 1e-9
+    safe = np.where(near, 1.0, sin)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
+    w1 = np.where(near, t, np.sin(t * theta) / safe)
+    return w0 * q0 + w1 * q1
+
+
 # ---------------------------------------------------------------- time warp
 
 
@@ -92,7 +152,7 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
     ``boundaries`` (M+1,) are the measure boundary frames (rounded to whole frames);
     ``strength`` is the largest shift as a fraction of a measure (below :data:`MAX_WARP`).
     Frames outside the first and last boundary are untouched.  Rotations are resampled
-    with slerp (:func:`rehearse.motion.resample.sample_at`), positions linearly.
+    with slerp, positions linearly (as :func:`rehearse.motion.resample.sample_at`).
     """
     if not 0.0 <= strength < MAX_WARP:
         raise VariationError(f"time warp strength is a fraction of a measure in [0, {MAX_WARP}), got {strength}")
@@ -106,35 +166,55 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
     a1 = strength * share * sign[0]
     a2 = strength * (1.0 - share) * sign[1]
     pos = _warp_positions(b, motion.frame_count, a1, a2)
-    return sample_at(motion, pos)
+    return _sample(motion, pos)
+
+
+def _sample(motion: Motion, pos: np.ndarray) -> Motion:
+    """``motion`` at fractional frames ``pos``: positions linearly, three-axis rotations by slerp; whole frames exact.
+
+    The same reading as :func:`rehearse.motion.resample.sample_at`, all joints of one
+    rotation order at once and with no matrices on the way in.
+    """
+    n = motion.frame_count
+    pos = np.clip(pos, 0.0, n - 1)
+    i0 = np.minimum(np.floor(pos).astype(np.intp), n - 1)
+    i1 = np.minimum(i0 + 1, n - 1)
+    t = pos - i0
+    v0, v1 = motion.values[i0], motion.values[i1]
+    out = v0 + (v1 - v0) * t[:, None]  # right for positions and single-axis angles
+    for order, (_, cols) in _rotation_columns(motion, np.arange(motion.skeleton.joint_count)).items():
+        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J, once for every source frame
+        out[:, cols] = _quat_to_euler(_slerp(q[:, i0], q[:, i1], t[:, None]), order, out[:, cols])
+    whole = t == 0
+    out[whole] = v0[whole]  # frames that fall on a source frame are that frame, bit for bit
+    return Motion(motion.skeleton, motion.frame_time, out, source=motion.source)
 
 
 # ---------------------------------------------------------------- amplitude
 
 
 def _quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors (..., 3, radians) of unit quaternions (..., 4) (w, x, y, z), the short way."""
-    q = np.where(q[..., :1] < 0, -q, q)
-    v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2 * np.arctan2(s, q[..., :1])
-    return np.where(s > 1e-12, v / np.maximum(s, 1e-12) * angle, 2 * v)
+    """Rotation vectors (3, ..., radians) of component-major unit quaternions (4, ...), the short way."""
+    q = np.where(q[:1] < 0, -q, q)
+    v = q[1:]
+    s = np.sqrt(np.sum(v * v, axis=0))
+    angle = 2 * np.arctan2(s, q[0])
+    return v * np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
 
 
 def _quat_exp(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) of rotation vectors (..., 3)."""
-    angle = np.linalg.norm(r, axis=-1, keepdims=True)
+    """Component-major unit quaternions (4, ...) of rotation vectors (3, ...)."""
+    angle = np.sqrt(np.sum(r * r, axis=0))
     half = angle / 2
-    axis = np.where(angle > 1e-12, r / np.maximum(angle, 1e-12), 0.0)
-    return np.concatenate([np.cos(half), axis * np.sin(half)], axis=-1)
+    f = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
+    return np.concatenate([np.cos(half)[None], r * f])
 
 
-def _mean_matrix(mats: np.ndarray) -> np.ndarray:
-    """The mean rotation over axis 0 (F x J x 3 x 3 -> J x 3 x 3): the chordal L2 mean (Markley's eigenvector)."""
-    q = matrix_to_quaternion(mats)  # F x J x 4
-    cov = np.einsum("fji,fjk->jik", q, q)
+def _mean_quaternion(q: np.ndarray) -> np.ndarray:
+    """The mean rotation over frames (4 x F x J -> 4 x J): Markley's eigenvector of sum q q^T (sign-free)."""
+    cov = np.einsum("ifj,kfj->jik", q, q)
     _, vecs = np.linalg.eigh(cov)
-    return quaternion_to_matrix(vecs[..., -1])
+    return np.ascontiguousarray(vecs[..., -1].T)
 
 
 def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | None = None) -> Motion:
@@ -152,16 +232,14 @@ def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | No
         return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
     upper = upper_body_joints(motion)
     for order, (_, cols) in _rotation_columns(motion, upper).items():
-        r = euler_to_matrix(np.radians(motion.values[:, cols]), order)  # F x J x 3 x 3
+        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J
         if mean_pose is None:
-            mean = _mean_matrix(r)
+            mean = _mean_quaternion(q)
         else:
-            mean = euler_to_matrix(np.radians(np.asarray(mean_pose, dtype=np.float64)[cols]), order)
-        dev = _quat_log(matrix_to_quaternion(np.swapaxes(mean, -1, -2)[None] @ r))
-        new = mean[None] @ quaternion_to_matrix(_quat_exp(scale * dev))
-        ang = np.degrees(matrix_to_euler(new, order))
-        old = motion.values[:, cols]
-        v[:, cols] = ang + 360.0 * np.round((old - ang) / 360.0)  # stay on the original angle branch
+            mean = _euler_to_quat(np.asarray(mean_pose, dtype=np.float64)[cols], order)
+        dev = _quat_log(_qmul(_conj(mean)[:, None], q))
+        new = _qmul(mean[:, None], _quat_exp(scale * dev))
+        v[:, cols] = _quat_to_euler(new, order, motion.values[:, cols])  # on the original angle branch
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
