@@ -154,6 +154,11 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
     Frames outside the first and last boundary are untouched.  Rotations are resampled
     with slerp, positions linearly (as :func:`rehearse.motion.resample.sample_at`).
     """
+    return _vary(motion, _warp_for(motion, boundaries, rng, strength), 1.0)
+
+
+def _warp_for(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarray:
+    """The source frame (fractional) of each output frame for one random warp (see :func:`time_warp`)."""
     if not 0.0 <= strength < MAX_WARP:
         raise VariationError(f"time warp strength is a fraction of a measure in [0, {MAX_WARP}), got {strength}")
     b = np.clip(np.rint(np.asarray(boundaries, dtype=np.float64)).astype(np.intp), 0, motion.frame_count - 1)
@@ -163,31 +168,7 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
     # amplitudes with |a1| + |a2| <= strength, so the shift never exceeds it
     share = rng.uniform(0.0, 1.0, m)
     sign = rng.choice([-1.0, 1.0], size=(2, m))
-    a1 = strength * share * sign[0]
-    a2 = strength * (1.0 - share) * sign[1]
-    pos = _warp_positions(b, motion.frame_count, a1, a2)
-    return _sample(motion, pos)
-
-
-def _sample(motion: Motion, pos: np.ndarray) -> Motion:
-    """``motion`` at fractional frames ``pos``: positions linearly, three-axis rotations by slerp; whole frames exact.
-
-    The same reading as :func:`rehearse.motion.resample.sample_at`, all joints of one
-    rotation order at once and with no matrices on the way in.
-    """
-    n = motion.frame_count
-    pos = np.clip(pos, 0.0, n - 1)
-    i0 = np.minimum(np.floor(pos).astype(np.intp), n - 1)
-    i1 = np.minimum(i0 + 1, n - 1)
-    t = pos - i0
-    v0, v1 = motion.values[i0], motion.values[i1]
-    out = v0 + (v1 - v0) * t[:, None]  # right for positions and single-axis angles
-    for order, (_, cols) in _rotation_columns(motion, np.arange(motion.skeleton.joint_count)).items():
-        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J, once for every source frame
-        out[:, cols] = _quat_to_euler(_slerp(q[:, i0], q[:, i1], t[:, None]), order, out[:, cols])
-    whole = t == 0
-    out[whole] = v0[whole]  # frames that fall on a source frame are that frame, bit for bit
-    return Motion(motion.skeleton, motion.frame_time, out, source=motion.source)
+    return _warp_positions(b, motion.frame_count, strength * share * sign[0], strength * (1.0 - share) * sign[1])
 
 
 # ---------------------------------------------------------------- amplitude
@@ -227,19 +208,50 @@ def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | No
     """
     if not np.isfinite(scale) or scale < 0:
         raise VariationError(f"amplitude scale must be a finite number >= 0, got {scale}")
+    return _vary(motion, None, scale, mean_pose)
+
+
+def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.ndarray | None = None) -> Motion:
+    """``motion`` sampled at fractional frames ``pos`` (None: as it is), upper body scaled by ``scale``.
+
+    Sampling reads positions linearly and three-axis rotations by slerp, as
+    :func:`rehearse.motion.resample.sample_at` does; frames that fall on a source frame are
+    that frame bit for bit.  Both edits happen on one set of quaternions, so a crowd copy
+    converts each rotation once each way.  Channels nothing changes are copied as they are.
+    """
+    n = motion.frame_count
     v = motion.values.copy()
-    if scale == 1.0 or motion.frame_count == 0:
+    if n == 0 or (pos is None and scale == 1.0):
         return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
-    upper = upper_body_joints(motion)
-    for order, (_, cols) in _rotation_columns(motion, upper).items():
-        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J
-        if mean_pose is None:
-            mean = _mean_quaternion(q)
+    if pos is not None:
+        pos = np.clip(pos, 0.0, n - 1)
+        i0 = np.minimum(np.floor(pos).astype(np.intp), n - 1)
+        i1 = np.minimum(i0 + 1, n - 1)
+        t = pos - i0
+        v0, v1 = motion.values[i0], motion.values[i1]
+        v = v0 + (v1 - v0) * t[:, None]  # right for positions and single-axis angles
+    upper = set(upper_body_joints(motion).tolist()) if scale != 1.0 else set()
+    joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
+    for order, (js, cols) in _rotation_columns(motion, joints).items():
+        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J, once for every source frame
+        mine = np.array([j in upper for j in js])
+        if mine.any():
+            qs = q[:, :, mine]
+            mean = (_mean_quaternion(qs) if mean_pose is None else
+                    _euler_to_quat(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
+        if pos is not None:
+            q = _slerp(q[:, i0], q[:, i1], t[:, None])
+        if mine.any():
+            dev = _quat_log(_qmul(_conj(mean)[:, None], q[:, :, mine]))
+            q[:, :, mine] = _qmul(mean[:, None], _quat_exp(scale * dev))
+        v[:, cols] = _quat_to_euler(q, order, v[:, cols])  # on the branch of the (interpolated) originals
+    if pos is not None:
+        whole = t == 0
+        if scale == 1.0:
+            v[whole] = v0[whole]  # a source frame comes back bit for bit
         else:
-            mean = _euler_to_quat(np.asarray(mean_pose, dtype=np.float64)[cols], order)
-        dev = _quat_log(_qmul(_conj(mean)[:, None], q))
-        new = _qmul(mean[:, None], _quat_exp(scale * dev))
-        v[:, cols] = _quat_to_euler(new, order, motion.values[:, cols])  # on the original angle branch
+            lower = np.setdiff1d(np.arange(motion.skeleton.channel_count), _columns_of(motion, np.array(sorted(upper))))
+            v[np.ix_(np.flatnonzero(whole), lower)] = v0[whole][:, lower]
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
@@ -256,8 +268,7 @@ def crowd_copies(motion: Motion, boundaries: np.ndarray, n: int, seed: int, *, s
     for child in np.random.SeedSequence(seed).spawn(n):
         rng = np.random.default_rng(child)
         scale = float(rng.uniform(1.0 - spread, 1.0 + spread))
-        warped = time_warp(motion, boundaries, rng, strength)
-        out.append(scale_upper_body(warped, scale))
+        out.append(_vary(motion, _warp_for(motion, boundaries, rng, strength), scale))  # warp and scale at once
     return out
 
 
