@@ -41,6 +41,9 @@ from ..motion.skeleton import Motion
 JOIN_WINDOW_S = 0.15
 # A person sprints at about 10 m/s; dancing on a stage stays far below this (the issue's limit).
 MAX_ROOT_SPEED = 6.0
+# Foot speeds are taken over this window: long enough that capture jitter does not scale with the frame rate,
+# short against a step (a grounded phase lasts a beat or more).
+SKATE_WINDOW_S = 1.0 / 15.0
 
 
 @dataclass
@@ -68,23 +71,33 @@ def _ground_axes(up: tuple[int, float]) -> tuple[int, int]:
     return (axis + 1) % 3, (axis + 2) % 3
 
 
-def _speed(points: np.ndarray, frame_time: float) -> np.ndarray:
-    """Per frame speed (units/s) of points F x ... x d by central differences (one-sided at the ends)."""
+def _speed(points: np.ndarray, frame_time: float, window_s: float | None = None) -> np.ndarray:
+    """Per frame speed (units/s) of points F x ... x d: the move over ``window_s`` seconds centred on the frame
+    (linearly interpolated between frames; shortened at the ends), or over one frame each side when None.
+
+    A fixed window in seconds makes the figure the same at any frame rate: capture jitter of a few
+    millimetres would otherwise count twice as fast at twice the rate.
+    """
     n = points.shape[0]
-    v = np.zeros(points.shape[:-1])
     if n < 2:
-        return v
-    d = np.linalg.norm(points[2:] - points[:-2], axis=-1) / (2 * frame_time) if n > 2 else None
-    if d is not None:
-        v[1:-1] = d
-    v[0] = np.linalg.norm(points[1] - points[0], axis=-1) / frame_time
-    v[-1] = np.linalg.norm(points[-1] - points[-2], axis=-1) / frame_time
-    return v
+        return np.zeros(points.shape[:-1])
+    h = 1.0 if window_s is None else max(1.0, 0.5 * window_s / frame_time)
+    t = np.arange(n, dtype=float)
+    lo, hi = np.clip(t - h, 0, n - 1), np.clip(t + h, 0, n - 1)
+
+    def at(f: np.ndarray) -> np.ndarray:
+        i0 = np.minimum(np.floor(f).astype(np.intp), n - 2)
+        w = (f - i0).reshape((-1,) + (1,) * (points.ndim - 1))
+        return points[i0] * (1 - w) + points[i0 + 1] * w
+
+    span = ((hi - lo) * frame_time).reshape((-1,) + (1,) * (points.ndim - 2))
+    return np.linalg.norm(at(hi) - at(lo), axis=-1) / span
 
 
 def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
                positions: np.ndarray | None = None) -> FootSkate:
-    """Horizontal speed of each foot (mean of its joints' ground-plane speeds, cm/s) and whether it is grounded.
+    """Horizontal speed of each foot (mean of its joints' ground-plane speeds over ``SKATE_WINDOW_S``, cm/s)
+    and whether it is grounded.
 
     ``positions``: the motion's FK joint positions (F x J x 3, file units) if already computed.
     """
@@ -97,7 +110,7 @@ def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
     speed = np.zeros((motion.frame_count, 2))
     for col, side in enumerate(("L", "R")):
         ground = pos[:, feet.joints[side]][..., [a, b]] * metres_per_unit
-        speed[:, col] = _speed(ground, motion.frame_time).mean(axis=1) * 100.0
+        speed[:, col] = _speed(ground, motion.frame_time, SKATE_WINDOW_S).mean(axis=1) * 100.0
     c = foot_contacts(motion)
     return FootSkate(speed, c.both)
 

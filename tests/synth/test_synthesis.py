@@ -121,7 +121,7 @@ def test_joins_and_retiming_add_no_foot_skate_to_the_sources(demo, data):
 
 
 @pytest.mark.xfail(strict=True, reason="following the demo plan (rehearse.synth.following) slides the feet: "
-                   "15-35 % above the sources (joins, retiming and variation alone stay within 2 %)")
+                   "60-95 % above the sources; joins and retiming alone add 5-7 %, the crowd time warp up to 13 %")
 def test_demo_show_foot_skate_is_within_ten_percent_of_the_sources(result):
     for d, rep in result.report["dancers"].items():
         assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d

@@ -1,0 +1,125 @@
+"""`rehearse synth`: BVH per dancer and synth-report.json from the demo show; Blender imports every BVH."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from rehearse.cli import main
+from rehearse.library import StepLibrary
+from rehearse.motion.bvh import read_bvh
+from rehearse.show.document import load_show, save_show
+from tests.conftest import require_program
+from tests.synth.demo_show import build_demo
+
+# Blender 3.4's BVH importer opens files with mode 'rU', which Python 3.11 refuses: map it to 'r' first.
+BLENDER_IMPORT = r"""
+import builtins, json, sys
+_open = builtins.open
+builtins.open = lambda file, mode="r", *a, **k: _open(file, mode.replace("U", ""), *a, **k)
+import bpy
+out = {}
+for path in sys.argv[sys.argv.index("--") + 1:]:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=path, update_scene_fps=True, update_scene_duration=True)
+    ob = bpy.context.selected_objects[0]
+    fr = ob.animation_data.action.frame_range
+    out[path] = {"bones": [b.name for b in ob.data.bones], "frames": [fr[0], fr[1]],
+                 "fps": bpy.context.scene.render.fps / bpy.context.scene.render.fps_base}
+print("RESULT " + json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth-cli")
+    show, lib = build_demo(root)
+    return root, show, lib
+
+
+@pytest.fixture(scope="module")
+def synthesized(demo):
+    root, show, lib = demo
+    out = root / "out"
+    code = main(["synth", str(show), "--library", str(lib), "--out", str(out), "--dancers", "d1,d5", "--seed", "3"])
+    return code, out
+
+
+def test_synth_writes_a_bvh_per_dancer_and_the_report(demo, synthesized):
+    code, out = synthesized
+    root, show_path, lib_dir = demo
+    assert code == 0
+    assert sorted(p.name for p in out.iterdir()) == ["d1.bvh", "d5.bvh", "synth-report.json"]
+    show = load_show(show_path)
+    tm = show.music.tempo_map
+    report = json.loads((out / "synth-report.json").read_text())
+    with StepLibrary.open(lib_dir) as lib:
+        for d in ("d1", "d5"):
+            m = read_bvh(out / f"{d}.bvh")
+            assert m.fps == pytest.approx(lib.fps, rel=1e-9)
+            assert not lib.skeleton.topology_differences(m.skeleton)
+            span = (tm.measure_start_s(tm.measure_count + 1) - tm.measure_start_s(1)) * lib.fps
+            assert m.frame_count == int(np.floor(span)) + 1
+            rows = report["dancers"][d]["measures"]
+            assert len(rows) == tm.measure_count
+            assert {"clip", "transition_cost", "path_residual_m", "foot_skate_cm_s", "beat_alignment_frames",
+                    "join_discontinuity_m"} <= set(rows[1])
+    assert report["seed"] == 3 and set(report["dancers"]) == {"d1", "d5"} and report["feedback"] == []
+
+
+def test_every_exported_bvh_imports_into_blender(demo, synthesized):
+    blender = require_program("blender")
+    _, out = synthesized
+    files = sorted(str(p) for p in out.glob("*.bvh"))
+    run = subprocess.run([blender, "-b", "--factory-startup", "--python-expr", BLENDER_IMPORT, "--", *files],
+                         capture_output=True, text=True, timeout=300)
+    line = next((x for x in run.stdout.splitlines() if x.startswith("RESULT ")), None)
+    assert line is not None, run.stdout[-2000:] + run.stderr[-2000:]
+    got = json.loads(line[len("RESULT "):])
+    assert sorted(got) == files
+    for path, info in got.items():
+        m = read_bvh(path)
+        assert set(m.skeleton.names) <= set(info["bones"])
+        assert info["frames"] == [1.0, float(m.frame_count)]
+        assert info["fps"] == pytest.approx(m.fps, rel=1e-4)
+
+
+def test_feedback_goes_into_the_report_and_the_to_record_list(demo, tmp_path):
+    root, show_path, lib_dir = demo
+    show = load_show(show_path)
+    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                   "constraints": {"style": "follow", "foot": "L"}}]
+    bad = tmp_path / "show.json"
+    save_show(show, bad)
+    out, md = tmp_path / "out", tmp_path / "record-list.md"
+    assert main(["synth", str(bad), "--library", str(lib_dir), "--out", str(out), "--dancers", "d2",
+                 "--feedback", str(md)]) == 1
+    assert not (out / "d2.bvh").exists()
+    report = json.loads((out / "synth-report.json").read_text())
+    assert report["feedback"][0]["dancer"] == "d2" and "left foot" in report["feedback"][0]["summary"]
+    assert md.read_text().startswith("<!-- d2, measures 1-4 -->\n# To record for d2 (measures 1-4)")
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    ({"step": "salsa basik"}, "no step 'salsa basik' in the library; nearest: 'salsa basic'"),
+    ({"start_measure": 32, "measures": 8}, "runs out of the song at measure 34: the song has 33 measures"),
+])
+def test_bad_input_is_one_line_and_exit_2(demo, tmp_path, capsys, edit, message):
+    root, show_path, lib_dir = demo
+    show = load_show(show_path)
+    show.steps[0].update(edit)
+    bad = tmp_path / "show.json"
+    save_show(show, bad)
+    assert main(["synth", str(bad), "--library", str(lib_dir), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and "Traceback" not in "".join(err)
+
+
+def test_an_empty_library_says_how_to_fill_it(demo, tmp_path, capsys):
+    _, show_path, _ = demo
+    StepLibrary.create(tmp_path / "empty").close()
+    assert main(["synth", str(show_path), "--library", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    assert "rehearse library import" in capsys.readouterr().err
