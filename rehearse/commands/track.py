@@ -64,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--foot", action="store_true", help="--markerless with an elevated camera: use foot points")
     parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--annotate", metavar="out.mp4", help="also write the video with tracks, ids and stage grid")
     cal = parser.add_argument_group("calibrate (rehearse track calibrate IMAGE|VIDEO ... -o calib.toml)")
     cal.add_argument("--markers", metavar="FILE", help="markers file: ArUco id = [x, y] stage metres, optional [board]")
     cal.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
@@ -83,9 +84,11 @@ def dancer_names(show_path: str) -> list[str]:
 
 def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None,
                 markerless: bool = False, background: str | None = None, foot: bool = False,
-                plan_at=None) -> list:
+                plan_at=None, sinks: list | None = None) -> list:
     """Track every frame of ``video`` (a file, device index or stream URL); returns the rows as
-    :class:`~rehearse.track.tracking.TrackPoint`.  ``progress(frames, total, dropped)`` is called now and then."""
+    :class:`~rehearse.track.tracking.TrackPoint`.  ``progress(frames, total, dropped)`` is called now and then;
+    each of ``sinks`` is called with ``(frame, points)`` (a :class:`drivers.camera.Frame` and that frame's
+    points) as it is tracked, and gets ``sink.open(calibration, fps)`` before the first frame if it has one."""
     from drivers.camera import Camera, CameraError
 
     from ..track.calibration import FloorCalibration
@@ -113,12 +116,19 @@ def track_video(video: str, calib: str, names: list[str] | None, progress=None, 
     tracker = Tracker(names=names, plan_at=plan_at)
     rows: list = []
     k = 0
+    sinks = sinks or []
+    for sink in sinks:
+        if hasattr(sink, "open"):
+            sink.open(cal, cam.fps)
     with cam:
         for frame in cam.frames():
             if k == 0 and (frame.image.shape[1], frame.image.shape[0]) != tuple(cal.image_size):
                 raise TrackError(f"{video}: frames are {frame.image.shape[1]}×{frame.image.shape[0]} but {calib} "
                                  f"is for {cal.image_size[0]}×{cal.image_size[1]}")
-            rows.extend(tracker.step(frame.time_s, detector.detect(frame.image)))
+            points = tracker.step(frame.time_s, detector.detect(frame.image))
+            rows.extend(points)
+            for sink in sinks:
+                sink(frame, points)
             k += 1
             if progress and k % 30 == 0:
                 progress(k, cam.frame_count, cam.dropped)
@@ -136,6 +146,34 @@ def write_csv(rows: list, path: str) -> None:
     lines = ["time_s,id,x,y,confidence"]
     lines += [f"{r.time:.4f},{r.id},{r.x:.4f},{r.y:.4f},{r.confidence:.3f}" for r in rows]
     write_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
+
+
+class AnnotateSink:
+    """``--annotate``: the frames with tracks, ids and the stage grid (the show's stage, else 12 × 8 m) to MP4."""
+
+    def __init__(self, path: str, show_path: str | None) -> None:
+        self.path, self.show_path, self.annotator = path, show_path, None
+
+    def open(self, calibration, fps: float) -> None:
+        from ..track.annotate import Annotator
+
+        w, d = 12.0, 8.0
+        if self.show_path:
+            from ..show.document import load_show
+
+            st = load_show(self.show_path).stage
+            w, d = st.width, st.depth
+        try:
+            self.annotator = Annotator(self.path, calibration, fps, w, d)
+        except OSError as exc:
+            raise TrackError(str(exc)) from None
+
+    def __call__(self, frame, points: list) -> None:
+        self.annotator.write(frame.image, points)
+
+    def close(self) -> None:
+        if self.annotator is not None:
+            self.annotator.close()
 
 
 def plan_sampler(show_path: str):
@@ -264,11 +302,20 @@ def run(args: argparse.Namespace) -> int:
         lost = f", {dropped} dropped" if dropped else ""
         print(f"\rtrack: frame {k}{of}{lost}", end="", file=sys.stderr, flush=True)
 
-    rows = track_video(args.video, args.calib, names, None if args.quiet else progress, args.fps,
-                       args.markerless, args.background, args.foot, plan_at)
+    sinks: list = []
+    if args.annotate:
+        sinks.append(AnnotateSink(args.annotate, args.show))
+    try:
+        rows = track_video(args.video, args.calib, names, None if args.quiet else progress, args.fps,
+                           args.markerless, args.background, args.foot, plan_at, sinks)
+    finally:
+        for sink in sinks:
+            sink.close()
     if not args.quiet:
         print(file=sys.stderr)
     write_csv(rows, args.out)
+    if args.annotate:
+        print(f"{args.annotate}: the video with tracks, ids and the stage grid")
     ids = sorted({r.id for r in rows})
     print(f"{args.out}: {len(rows)} rows, {len(ids)} tracks ({', '.join(ids[:12])}{' ...' if len(ids) > 12 else ''})")
     return 0
