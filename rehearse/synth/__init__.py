@@ -2,6 +2,7 @@
 
 from .feedback import Feedback, explain
 from .following import (
+    FollowError,
     PathTooFast,
     SpeedProblem,
     blend_motions,
@@ -15,12 +16,13 @@ from .following import (
     wanted_locomotion,
 )
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
-from .joins import JoinError, align_to, join, sequence_motion
+from .joins import JoinError, align_to, join, plant_contacts, sequence_motion, two_bone_ik
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
 from .variation import VariationError, crowd_copies, recombine, scale_upper_body, time_warp, upper_body_joints
 
 __all__ = [
-    "PathTooFast", "SpeedProblem", "blend_motions", "choose_variations", "follow_path", "locomotion_array",
+    "FollowError", "PathTooFast", "SpeedProblem", "plant_contacts", "two_bone_ik", "blend_motions",
+    "choose_variations", "follow_path", "locomotion_array",
     "path_speeds", "root_speeds", "stage_track", "turn_on_support", "wanted_locomotion",
     "VariationError", "crowd_copies", "recombine", "scale_upper_body", "time_warp", "upper_body_joints",
     "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",

@@ -76,7 +76,11 @@ class SpeedProblem:
                 f"or give it {more} measures")
 
 
-class PathTooFast(RehearseError, ValueError):
+class FollowError(RehearseError, ValueError):
+    """Input that cannot be followed: boundaries, targets or weights of the wrong shape or value."""
+
+
+class PathTooFast(FollowError):
     """A planned path a dancer cannot follow; ``problems`` lists the measures (:class:`SpeedProblem`)."""
 
     def __init__(self, problems: list[SpeedProblem]) -> None:
@@ -117,13 +121,13 @@ def _wrap(a: np.ndarray | float) -> np.ndarray:
 def _measure_frames(boundaries: np.ndarray, frames: int) -> np.ndarray:
     raw = np.asarray(boundaries, dtype=np.float64)
     if raw.ndim != 1 or raw.size < 2:
-        raise ValueError("boundaries: need at least two measure boundaries (start and end)")
+        raise FollowError("boundaries: need at least two measure boundaries (start and end)")
     if raw[0] < -1 or raw[-1] > frames:
-        raise ValueError(f"boundaries {raw[0]:g}..{raw[-1]:g} fall outside the motion's {frames} frames")
+        raise FollowError(f"boundaries {raw[0]:g}..{raw[-1]:g} fall outside the motion's {frames} frames")
     # a joined motion ends on the frame at or before its last (fractional) boundary: the nearest frame there is
     b = np.clip(np.rint(raw).astype(np.intp), 0, frames - 1)
     if np.any(np.diff(b) <= 0):
-        raise ValueError("boundaries must increase by at least one frame per measure")
+        raise FollowError("boundaries must increase by at least one frame per measure")
     return b
 
 
@@ -314,7 +318,7 @@ def _turn_edit(motion: Motion, yaw: np.ndarray, support: np.ndarray, xy: np.ndar
     """
     n = motion.frame_count
     if turn_about not in ("support", "root"):
-        raise ValueError(f"turn_about is 'support' or 'root', got {turn_about!r}")
+        raise FollowError(f"turn_about is 'support' or 'root', got {turn_about!r}")
     if turn_about == "support" and feet is not None and (support >= 0).any():
         pivot = np.where((support >= 0)[:, None], feet[np.arange(n), np.maximum(support, 0)], xy)
     else:
@@ -337,7 +341,7 @@ def turn_on_support(motion: Motion, boundaries: np.ndarray, turns: np.ndarray, *
     b = _measure_frames(boundaries, motion.frame_count)
     turns = np.asarray(turns, dtype=np.float64).ravel()
     if turns.size != len(b) - 1:
-        raise ValueError(f"{len(b) - 1} measures need {len(b) - 1} turns, got {turns.size}")
+        raise FollowError(f"{len(b) - 1} measures need {len(b) - 1} turns, got {turns.size}")
     xy, _, feet = _tracks(motion, up, metres_per_unit)
     need = np.concatenate([[0.0], np.cumsum(turns)])
     w, support = _turn_weights(motion, b, turns)
@@ -367,10 +371,15 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     A source clip's own capture glitch (a root teleport) is not the path's fault and
     is not raised here: :func:`root_speeds` on :func:`stage_track` finds it.
     """
-    targets = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    targets = np.asarray(targets, dtype=np.float64)
+    if targets.ndim != 2 or targets.shape[1] != 3:
+        raise FollowError(f"targets: expected M x 3 (x m, y m, facing rad), got shape {targets.shape}")
+    bad = np.flatnonzero(~np.isfinite(targets).all(axis=1))
+    if bad.size:
+        raise FollowError(f"measure {int(bad[0]) + first_measure}: target {targets[bad[0]].tolist()} is not a number")
     b = _measure_frames(boundaries, motion.frame_count)
     if len(b) != len(targets) + 1:
-        raise ValueError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
+        raise FollowError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
     xy, bearing, feet = _tracks(motion, up, metres_per_unit)
     n = motion.frame_count
 
@@ -378,6 +387,8 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     if start is None:
         start = np.array([xy[b[0], 0], xy[b[0], 1], bearing[b[0]]])
     start = np.asarray(start, dtype=np.float64)
+    if start.shape != (3,) or not np.isfinite(start).all():
+        raise FollowError(f"start: expected three numbers (x m, y m, facing rad), got {start.tolist()}")
     speeds = path_speeds(start, targets, b, motion.frame_time)
     dur = np.diff(b) * motion.frame_time
     slow = np.flatnonzero(speeds > max_speed + 1e-9)
@@ -440,14 +451,14 @@ def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most:
     :func:`blend_motions` does to the root paths.
     """
     if not candidates:
-        raise ValueError("choose_variations: no candidate clips")
+        raise FollowError("choose_variations: no candidate clips")
     scale = np.array([1.0, 1.0, TURN_METRES_PER_DEG])
     want = (np.asarray(wanted, dtype=np.float64).reshape(-1, 3) * scale).ravel()
     feats = []
     for i, c in enumerate(candidates):
         c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
         if c.size != want.size:
-            raise ValueError(f"candidate {i} has {len(c)} measures of locomotion, the wanted path {want.size // 3}")
+            raise FollowError(f"candidate {i} has {len(c)} measures of locomotion, the wanted path {want.size // 3}")
         feats.append((c * scale).ravel())
     a = np.stack(feats)  # N x 3M
     near = np.argsort(np.linalg.norm(a - want, axis=1), kind="stable")[:max(1, most)]
@@ -491,10 +502,10 @@ def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, 
     from .joins import JoinError, _rotation_groups, align_to
 
     if not motions:
-        raise ValueError("blend_motions: nothing to blend")
+        raise FollowError("blend_motions: nothing to blend")
     w = np.asarray(weights, dtype=np.float64).ravel()
     if w.size != len(motions) or (w < 0).any() or w.sum() <= 0:
-        raise ValueError(f"blend_motions: need {len(motions)} weights >= 0 with a positive sum, got {w}")
+        raise FollowError(f"blend_motions: need {len(motions)} weights >= 0 with a positive sum, got {w}")
     w = w / w.sum()
     first = motions[int(np.argmax(w))]
     if np.count_nonzero(w) == 1:

@@ -239,3 +239,22 @@ def test_planting_contacts_after_following_brings_the_skate_back_within_the_sour
     root = planted.skeleton.roots[0]
     cols = slice(planted.skeleton.channel_starts[root], planted.skeleton.channel_starts[root] + 6)
     assert np.array_equal(planted.values[:, cols], out.values[:, cols])  # the marks are still hit: root untouched
+
+
+def test_bad_targets_are_refused_with_the_measure_named(salsa):
+    from rehearse.errors import RehearseError
+    from rehearse.synth.following import FollowError
+
+    motion, bounds = joined(salsa, 3)
+    kw = dict(up=salsa.up, metres_per_unit=salsa.metres_per_unit)
+    good = np.array([[0.0, 1.0, 0.0], [0.0, 1.5, 0.0], [0.0, 2.0, 0.0]])
+    bad = good.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(FollowError, match="measure 6: target"):
+        follow_path(motion, bounds, bad, first_measure=5, **kw)
+    with pytest.raises(RehearseError, match="3 targets need 4 boundaries"):
+        follow_path(motion, bounds[:3], good, **kw)
+    with pytest.raises(FollowError, match="M x 3"):
+        follow_path(motion, bounds, good[:, :2], **kw)
+    with pytest.raises(FollowError, match="increase"):
+        follow_path(motion, np.array([0, 10, 10, 30]), good, **kw)
