@@ -60,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--click", default="none", metavar="midi:PORT|audio|sim|none",
                         help="the click while recording: MIDI notes and MIDI clock on a new output PORT (jack/NAME "
                              "for JACK), audio through the default sound device, sim (silent), none (default)")
+    parser.add_argument("--ready", type=float, default=0.1, metavar="S",
+                        help="seconds from starting to the first click of the count-in (time to connect the click "
+                             "port or walk to the mark; default 0.1)")
     parser.add_argument("--annotate", metavar="TEXT",
                         help="annotations of the take's measures, as `library import --annotate`: "
                              "\"1-2=step:pas de bourree,foot:L; 3-4=step:chasse\"")
@@ -311,6 +314,7 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{log_path} exists: a take named {take_name!r} was recorded already; pick another --take")
     measures = args.measures or tempo_map.measure_count
     click = Click(args.click, tempo_map, args.count_in, measures)
+    click.open()  # the port exists from now on, so it can be connected before the count-in
     external = clock_source(clock, tempo_map, args.count_in) if clock.split(":", 1)[0] in ("midi", "mtc") else None
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
     tty = sys.stderr.isatty()
@@ -337,7 +341,9 @@ def run(args: argparse.Namespace) -> int:
             origin = float(with_count_in(tempo_map, args.count_in).measure_start_s(1))
             t0 = wait_for_clock(external, origin)
         else:
-            t0 = time.time() + 0.1
+            if not 0 <= args.ready <= 600:
+                raise RehearseError(f"--ready {args.ready:g}: expected 0 to 600 seconds")
+            t0 = time.time() + args.ready
         if clip is not None:
             sim = _simulator(kind, clip, preset, transport, rx, args)
             sim.start(t0)  # the simulated dancer starts with the count-in

@@ -83,6 +83,27 @@ class Click:
         self._stream = None
         self.sent: list[tuple[float, bytes]] = []
 
+    def open(self) -> None:
+        """Open the output (a MIDI port appears now, so it can be connected before the count-in)."""
+        if self.kind == "sim":
+            self._send: Callable[[bytes], None] = lambda _msg: None  # the simulated device only listens
+        elif self.kind == "midi" and self._port is None:
+            from drivers.midi import MidiError, open_bytes_output
+
+            api, name = None, self.port_name
+            if "/" in name and name.split("/", 1)[0] in ("jack", "alsa"):
+                api, name = name.split("/", 1)
+            try:
+                self._port, self._send = open_bytes_output(name, api, virtual=True)
+            except MidiError as exc:
+                raise RecordError(f"--click {self.kind}:{self.port_name}: {exc}") from None
+        elif self.kind == "audio":
+            from ..music.playback import output_available
+
+            if not output_available():
+                raise RecordError("--click audio: no audio output device (PortAudio found none); "
+                                  "use --click midi:PORT")
+
     def start(self, t_start: float) -> None:
         """Schedule the click so the count-in's first beat sounds at Unix time ``t_start``."""
         if self.kind == "none":
@@ -90,28 +111,17 @@ class Click:
         if self.kind == "audio":
             self._start_audio(t_start)
             return
-        from drivers.midi import MidiError, ScheduledOut, open_bytes_output
+        from drivers.midi import ScheduledOut
 
+        self.open()
         events = click_events(self.tempo_map, self.count_in, self.measures, t_start)
-        if self.kind == "sim":
-            send: Callable[[bytes], None] = lambda _msg: None  # noqa: E731 - the simulated device only listens
-        else:
-            api, name = None, self.port_name
-            if "/" in name and name.split("/", 1)[0] in ("jack", "alsa"):
-                api, name = name.split("/", 1)
-            try:
-                self._port, send = open_bytes_output(name, api, virtual=True)
-            except MidiError as exc:
-                raise RecordError(f"--click {self.kind}:{self.port_name}: {exc}") from None
-        self.out = ScheduledOut(send, events, name=f"click {self.port_name or self.kind}").start()
+        self.out = ScheduledOut(self._send, events, name=f"click {self.port_name or self.kind}").start()
         self.sent = self.out.sent
 
     def _start_audio(self, t_start: float) -> None:
-        from ..music.playback import output_available
-
-        if not output_available():
-            raise RecordError("--click audio: no audio output device (PortAudio found none); use --click midi:PORT")
         import sounddevice as sd
+
+        self.open()
 
         track = click_track(self.tempo_map, self.count_in)
         samples = click_audio(track)
