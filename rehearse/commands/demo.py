@@ -118,11 +118,11 @@ def run(args: argparse.Namespace) -> int:
     from ..music.edits import apply_edits, change_list
     from ..music.midifile import conductor_bytes, read_tempo_map
     from ..music.plot import plot_timeline
-    from ..show.document import new_show, save_show
+    from ..show.document import load_show, new_show, save_show
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(10)
+    step = Progress(11)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -156,6 +156,11 @@ def run(args: argparse.Namespace) -> int:
     warnings = show.plan.get("warnings", []) if show.plan else []
     step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "
          f"feasibility warnings -> stage/ ({len(files)} files), plan in show.json")
+
+    from .synth import demo_synthesis
+
+    step(demo_synthesis(out / "show.json", out / "steps", out / "synth"))
+    show = load_show(out / "show.json")  # synthesis saved the dancers' steps into it
 
     from ..track.report import demo_tracked_rehearsal
 

@@ -56,6 +56,12 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     assert show.plan is not None and len(show.plan["measures"]) >= 33
     assert (out / "stage" / "storyboard.pdf").read_bytes()[:5] == b"%PDF-"
     assert (out / "stage" / "plan.mp4").stat().st_size > 10_000
+    # synthesis: one BVH per dancer as long as the song, on the measures, at the planned marks
+    synth = json.loads((out / "synth" / "synth-report.json").read_text())
+    assert sorted(synth["dancers"]) == [f"d{i}" for i in range(1, 9)]
+    assert all(d["exact"] and d["beat_alignment_max_frames"] <= 1 and d["path_error_max_m"] <= 0.05
+               for d in synth["dancers"].values())
+    assert all((out / "synth" / f"d{i}.bvh").read_bytes().startswith(b"HIERARCHY") for i in range(1, 9))
     # the synthetic rehearsal video, tracked and compared with the plan: every dancer within 5 cm, none late
     report = json.loads((out / "rehearsal" / "report" / "compare.json").read_text())
     assert (out / "rehearsal" / "report" / "index.html").stat().st_size > 1000
