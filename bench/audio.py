@@ -1,10 +1,22 @@
 """Audio timeline benchmarks (issue 10): beats, downbeats and meter from recordings.
 
 1. MIDI files rendered with fluidsynth (TimGM6mb, first 60 s); ground truth is the MIDI
-   tempo map itself. Beat F (pulse level: quarters in x/4, dotted quarters in 6/8 and 9/8,
-   the 2+3 pulses of 5/8) and downbeat F with mir_eval's +-70 ms window, and whether the
+   tempo map itself. Beat F and downbeat F with mir_eval's +-70 ms window, and whether the
    meter is right, for ours next to plain librosa and plain essentia beats (neither gives
    downbeats or a meter).
+
+   What "the beat" is: mir_eval scores beats as "the times at which a typical human
+   listener might tap their foot" (mir_eval.beat), the tactus, and annotated beat
+   corpora follow it; in compound meter the tactus is the dotted quarter, not the
+   eighth.  So the reference beat is the pulse level of the file's time signature
+   (TempoMap.grid level <= 1): quarters in 4/4, dotted quarters in 6/8 and 9/8, and in
+   5/8 the pulses of rehearse's default 2+3 grouping (the file does not state one; its
+   notes, a quarter then three eighths, read 2+3).  These files' time signatures set
+   the MIDI metronome to the eighth (clocks_per_click 12), so the eighth level is scored
+   too ("eighths F": our tatums against every eighth).  mir_eval's usual trim of the
+   first 5 s (trim_beats) is not applied: the start is where our downbeat prior acts.
+   "Tempo err" is the median relative error of our pulse intervals against the true
+   ones where both ends match within 70 ms: how well the tempo curve (rubato) is followed.
 2. The madmom annotated sample (non-commercial: read in place, never copied).
 3. Speed: a 4-minute rendering analysed on one core, first call in this process and warm.
 
@@ -48,7 +60,23 @@ def f70(ref, est) -> float:
     return float(mir_eval.beat.f_measure(np.asarray(ref), np.asarray(est), 0.07))
 
 
+def tempo_error(ref: np.ndarray, est: np.ndarray) -> float:
+    """Median |our interval - true interval| / true interval over consecutive pulses both matched within 70 ms."""
+    if len(ref) < 2 or len(est) < 2:
+        return float("nan")
+    j = np.clip(np.searchsorted(est, ref), 1, len(est) - 1)
+    j = np.where(np.abs(est[j - 1] - ref) < np.abs(est[j] - ref), j - 1, j)
+    hit = np.abs(est[j] - ref) < 0.07
+    both = hit[1:] & hit[:-1] & (np.diff(j) == 1)
+    if not both.any():
+        return float("nan")
+    true_iv, ours_iv = np.diff(ref)[both], np.diff(est[j])[both]
+    return float(np.median(np.abs(ours_iv - true_iv) / true_iv))
+
+
 def main() -> None:
+    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1, 5, 15 min) "
+          f"on {os.cpu_count()} cores")
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core, as the target says
     try:
         import essentia  # noqa: F401
@@ -77,6 +105,7 @@ def main() -> None:
             truth = tm.meters[0].text
             right = res.meter.split()[0] == truth
             tat = f70(eighths, res.tatums_s)
+            terr = tempo_error(pulse, ours)
             if have_essentia:  # the other engine through the same meter and downbeat inference
                 er = analyse_audio(audio, engine="essentia")
                 eg = er.tempo_map.grid()
@@ -85,9 +114,10 @@ def main() -> None:
             else:
                 ess_ours = (float("nan"), float("nan"), False)
             rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess, tat,
-                         *ess_ours))
+                         *ess_ours, terr))
             print(f"{name[:44]:44} {res.meter + ('' if right else ' x'):>10} {rows[-1][5]:>10.2f} {rows[-1][6]:>6.2f} "
-                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  truth {truth}  | our pipeline on essentia: "
+                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  tempo err {100 * terr:.1f} %  truth {truth}  | "
+                  f"our pipeline on essentia: "
                   f"beat {ess_ours[0]:.2f} down {ess_ours[1]:.2f} meter {'ok' if ess_ours[2] else 'x'}")
     for group in ("set", "extra"):
         r = [x for x in rows if x[0] == group]
@@ -96,14 +126,18 @@ def main() -> None:
               f"{np.mean([x[9] for x in r]):.2f}; plain librosa "
               f"{np.mean([x[7] for x in r]):.2f}, plain essentia {np.mean([x[8] for x in r]):.2f}; our pipeline on "
               f"essentia's tracker: beat F {np.mean([x[10] for x in r]):.2f}, downbeat F {np.mean([x[11] for x in r]):.2f}, "
-              f"meter right {sum(x[12] for x in r)}/{len(r)}")
+              f"meter right {sum(x[12] for x in r)}/{len(r)}; median tempo err "
+              f"{100 * np.nanmedian([x[13] for x in r]):.1f} %")
 
     sample = SHARED / "audio" / "noncommercial" / "madmom_sample.wav"
     ref = np.loadtxt(sample.with_suffix(".beats"))
     audio = load_audio(sample)
     res = analyse_audio(audio)
-    print(f"madmom sample (2.8 s): ours beat F {f70(ref[:, 0], res.beats_s):.2f}, downbeat F "
-          f"{f70(ref[ref[:, 1] == 1, 0], res.downbeats_s):.2f}, meter {res.meter} ({'; '.join(res.warnings)}); "
+    sg = res.tempo_map.grid()
+    pulses = sg.seconds[(sg.level <= 1) & (sg.seconds < audio.duration_s)]
+    print(f"madmom sample (2.8 s): ours beat F {f70(ref[:, 0], pulses):.2f}, downbeat F "
+          f"{f70(ref[ref[:, 1] == 1, 0], res.downbeats_s[res.downbeats_s < audio.duration_s]):.2f}, meter "
+          f"{res.meter} ({'; '.join(res.warnings)}); "
           f"plain librosa {f70(ref[:, 0], engine_beats(audio, 'librosa')):.2f}"
           + (f", plain essentia {f70(ref[:, 0], engine_beats(audio, 'essentia')):.2f}" if have_essentia else ""))
 

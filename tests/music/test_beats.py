@@ -100,8 +100,29 @@ def test_rendered_4_4_piano_gives_its_measures(shared_data, rendered):
 def test_rendered_5_8_finds_five_eighths_and_the_downbeats(shared_data, rendered):
     wav, tm, secs = rendered(shared_data / "midi" / "seq66_wallstsm_5-8_tempo_changes.mid")
     res = analyse_file(wav)
-    assert res.meter.startswith("5/8")
+    assert res.meter == "5/8"  # 2+3: a quarter then three eighths, the run-start accent hears the second group
     assert f70(downbeats(tm, secs), res.downbeats_s) >= 0.8
+    assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9
+
+
+@pytest.mark.shared_data
+def test_rendered_6_8_pulses_on_dotted_quarters(shared_data, rendered):
+    """Prokofiev's 6/8 etude: its loudest bass comes on the last eighth, a pickup; the phase must not chase it."""
+    wav, tm, secs = rendered(shared_data / "midi" / "music21_test09_6-8_tempo_changes.mid")
+    res = analyse_file(wav)
+    assert res.meter == "6/8"
+    assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9  # the tapped pulse: dotted quarters
+    assert f70(downbeats(tm, secs), res.downbeats_s) >= 0.8
+
+
+@pytest.mark.shared_data
+def test_rendered_bach_prelude_is_4_4_though_it_repeats_every_half_measure(shared_data, rendered):
+    wav, tm, secs = rendered(shared_data / "midi" / "pianomidi_bach_bwv847_markers_tempomap.mid", 60.0)
+    res = analyse_file(wav)
+    assert res.meter == "4/4"  # the chords change on the downbeat, not in the middle of the measure
+    assert f70(downbeats(tm, secs), res.downbeats_s) >= 0.8
+    # the expressive tempo map, Presto included: every quarter within 70 ms
+    assert f70(pulses(tm, secs), pulses(res.tempo_map, secs)) >= 0.9
 
 
 def test_drummer_beats_and_the_fix_that_gives_the_midi_measures(rendered, tmp_path, capsys):
