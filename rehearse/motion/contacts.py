@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import _subtree, _torso_and_legs, forward_kinematics, skeleton_height, up_axis
+from .kinematics import Pose, _subtree, _torso_and_legs, forward_kinematics, skeleton_height, up_axis
 from .skeleton import Motion, Skeleton
 
 
@@ -131,6 +131,7 @@ def foot_contacts(
     speed_threshold: float = 0.3,
     min_frames_s: float = 0.05,
     floor_window_s: float = 2.0,
+    pose: Pose | None = None,
 ) -> Contacts:
     """Foot contacts of ``motion``: near the floor (``height_threshold`` x body height above the
     foot's lowest level) and slow (``speed_threshold`` x body height per second).
@@ -141,7 +142,7 @@ def foot_contacts(
     """
     sk = motion.skeleton
     feet = find_feet(sk)
-    pose = forward_kinematics(motion)
+    pose = forward_kinematics(motion) if pose is None else pose  # a caller's own FK of the motion saves one
     axis, sign = up_axis(motion)
     height = skeleton_height(motion)
     n = motion.frame_count

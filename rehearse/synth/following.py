@@ -40,7 +40,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from ..errors import RehearseError
-from ..motion.contacts import single_support
+from ..motion.contacts import foot_contacts, single_support
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..motion.skeleton import Motion
 
@@ -171,7 +171,8 @@ def wanted_locomotion(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- editing
 
 
-def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray, pose: object | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: its weight in its measure's added turn, and the foot it turns about (-1 the root, 0 L, 1 R).
 
     ``turns`` (M,) radians is each measure's added turn.  Single-support frames carry it
@@ -182,7 +183,7 @@ def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray) -> tuple[np.
     ss = np.zeros(n)
     foot = np.full(n, -1, dtype=np.intp)
     try:
-        phases = single_support(motion)
+        phases = single_support(motion, contacts=foot_contacts(motion, pose=pose))  # type: ignore[arg-type]
     except ValueError:  # no two legs: no single support to turn on
         phases = []
     for p in phases:  # phases, not frames: a few per measure
@@ -235,9 +236,10 @@ def _hermite(knots: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
 
 
 def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, object | None]:
     """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
-    rad, unwrapped; as :func:`stage_track`), and the feet's stage positions (F x 2 x 2: L, R; None without legs)."""
+    rad, unwrapped; as :func:`stage_track`), the feet's stage positions (F x 2 x 2: L, R; None without legs),
+    and the FK pose itself (for the contacts)."""
     from ..motion.contacts import find_feet
     from ..motion.kinematics import forward_kinematics
 
@@ -245,7 +247,7 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs: the library's own fallback for the facing
         xy, bearing = stage_track(motion, up, metres_per_unit)
-        return xy, bearing, None
+        return xy, bearing, None, None
     pose = forward_kinematics(motion)
     axis, sign = up
     a, b, _ = _floor_axes(up)
@@ -261,7 +263,7 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
     xy = stage(pose.positions[:, motion.skeleton.roots[0]])
     foot = [stage(np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]],
                                  axis=1).mean(axis=1)) for s in ("L", "R")]
-    return xy, bearing, np.stack(foot, axis=1)
+    return xy, bearing, np.stack(foot, axis=1), pose
 
 
 def _root_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
@@ -342,9 +344,9 @@ def turn_on_support(motion: Motion, boundaries: np.ndarray, turns: np.ndarray, *
     turns = np.asarray(turns, dtype=np.float64).ravel()
     if turns.size != len(b) - 1:
         raise FollowError(f"{len(b) - 1} measures need {len(b) - 1} turns, got {turns.size}")
-    xy, _, feet = _tracks(motion, up, metres_per_unit)
+    xy, _, feet, pose = _tracks(motion, up, metres_per_unit)
     need = np.concatenate([[0.0], np.cumsum(turns)])
-    w, support = _turn_weights(motion, b, turns)
+    w, support = _turn_weights(motion, b, turns, pose)
     ramp, k = _ramps(w, b)
     yaw = np.where(np.arange(motion.frame_count) <= b[0], 0.0, need[k - 1] + turns[k - 1] * ramp)
     rot, shift = _turn_edit(motion, yaw, support, xy, feet, turn_about)
@@ -380,7 +382,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     b = _measure_frames(boundaries, motion.frame_count)
     if len(b) != len(targets) + 1:
         raise FollowError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
-    xy, bearing, feet = _tracks(motion, up, metres_per_unit)
+    xy, bearing, feet, pose = _tracks(motion, up, metres_per_unit)
     n = motion.frame_count
 
     # 1. rigid placement at boundary 0
@@ -402,7 +404,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     # each measure adds the short way round, so a pirouette the clip dances is kept, not undone
     gap = np.concatenate([[0.0], (targets[:, 2] - start[2]) - (bearing[b[1:]] - bearing[b[0]])])
     need = np.concatenate([[0.0], np.cumsum(_wrap(np.diff(gap)))])
-    w, support = _turn_weights(motion, b, np.diff(need))
+    w, support = _turn_weights(motion, b, np.diff(need), pose)
     ramp, k = _ramps(w, b)
     yaw = alpha0 + need[k - 1] + (need[k] - need[k - 1]) * ramp
     yaw = np.where(np.arange(n) <= b[0], alpha0, yaw)

@@ -225,18 +225,31 @@ def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndar
     """
     from ..motion.kinematics import forward_kinematics
 
-    sk = motion.skeleton
     frames = np.asarray(frames, dtype=np.intp)
-    knee = sk.parents[ankle]
-    hip = sk.parents[knee] if knee >= 0 else -1
-    if hip < 0:
-        raise JoinError(f"joint {sk.names[ankle]!r} has no two bones above it for leg IK")
+    _leg(motion.skeleton, ankle)
     if frames.size == 0:
         return motion
     pose = forward_kinematics(motion, frames, rotations=True)
-    p, g = pose.positions, pose.rotations
+    v = motion.values.copy()
+    _leg_ik(motion, v, frames, ankle, np.asarray(targets, dtype=np.float64), pose.positions, pose.rotations)
+    return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+def _leg(sk: object, ankle: int) -> tuple[int, int]:
+    """(hip, knee) above ``ankle``; JoinError when there are not two bones."""
+    knee = sk.parents[ankle]  # type: ignore[attr-defined]
+    hip = sk.parents[knee] if knee >= 0 else -1  # type: ignore[attr-defined]
+    if hip < 0:
+        raise JoinError(f"joint {sk.names[ankle]!r} has no two bones above it for leg IK")  # type: ignore[attr-defined]
+    return hip, knee
+
+
+def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np.ndarray, p: np.ndarray,
+            g: np.ndarray) -> None:
+    """:func:`two_bone_ik` into channel values ``v``, from the FK positions ``p`` and rotations ``g`` of ``frames``."""
+    sk = motion.skeleton
+    hip, knee = _leg(sk, ankle)
     a, b, c = p[:, hip], p[:, knee], p[:, ankle]
-    t = np.asarray(targets, dtype=np.float64)
     lab = np.linalg.norm(b - a, axis=-1)
     lcb = np.linalg.norm(c - b, axis=-1)
     lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-6, (lab + lcb) * (1 - 1e-6))
@@ -262,7 +275,6 @@ def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndar
     g_par = g[:, parent] if parent >= 0 else np.broadcast_to(np.eye(3), g_hip.shape)
     local = {hip: np.swapaxes(g_par, -1, -2) @ g_hip, knee: np.swapaxes(g_hip, -1, -2) @ g_knee,
              ankle: np.swapaxes(g_knee, -1, -2) @ g[:, ankle]}
-    v = motion.values.copy()
     for j, r in local.items():
         order = sk.rotation_order(j)
         if len(order) != 3 or len(set(order)) != 3:
@@ -271,7 +283,6 @@ def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndar
         ang = np.degrees(matrix_to_euler(r, order))
         old = motion.values[np.ix_(frames, cols)]
         v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
-    return Motion(sk, motion.frame_time, v, source=motion.source)
 
 
 def _runs(mask: np.ndarray, at: int) -> tuple[int, int]:
@@ -337,13 +348,13 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs, nothing to plant
         return motion
-    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion)
+    pose = forward_kinematics(motion)
+    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion, pose=pose)
     down = c.both
     n = motion.frame_count
     fade = max(1, round(fade_s / motion.frame_time))
-    pos = forward_kinematics(motion).positions
-    out = motion
     idx = np.arange(n)
+    work = []  # (ankle, frames, targets) per foot
     for col, side in enumerate(("L", "R")):
         ankle = feet.joints[side][0]
         d = down[:, col]
@@ -356,9 +367,8 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         lift = np.where(~d & np.concatenate([[False], d[:-1]]), idx, -1)
         since = idx - np.maximum.accumulate(lift)
         last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
-        here = pos[:, ankle]
-        pin = here[np.maximum(touch, 0)]
-        offset = pin - here
+        here = pose.positions[:, ankle]
+        offset = here[np.maximum(touch, 0)] - here
         offset[:, up[0]] = 0.0  # heights stay as they are
         k = np.clip(since / fade, 0.0, 1.0)
         keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - (3 * k**2 - 2 * k**3), 0.0))
@@ -366,8 +376,17 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         shift = held * keep[:, None]
         frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
         if frames.size:
-            out = two_bone_ik(out, frames, ankle, here[frames] + shift[frames])
-    return out
+            work.append((ankle, frames, here[frames] + shift[frames]))
+    if not work:
+        return motion
+    # one FK with rotations for both legs: a leg's IK moves nothing of the other leg
+    union = np.unique(np.concatenate([f for _, f, _ in work]))
+    sub = forward_kinematics(motion, union, rotations=True)
+    v = motion.values.copy()
+    for ankle, frames, targets in work:
+        at = np.searchsorted(union, frames)
+        _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at])
+    return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
 # ---------------------------------------------------------------- sequenced walks
