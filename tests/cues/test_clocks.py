@@ -9,6 +9,8 @@ import subprocess
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from drivers.midi import encode_quarter_frames
 from rehearse.cues import CueError
@@ -237,3 +239,16 @@ def test_recording_clock_specs_and_their_errors(tmp_path):
     if not output_available():
         with pytest.raises(CueError, match="no output device.*audio-silent"):
             parse_clock(f"audio:{wav}", TM)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(spec=st.text(max_size=40))
+def test_any_clock_spec_is_a_clock_or_one_line_error(spec, tmp_path):
+    """Fuzz: whatever --clock says, a clock source or a one-line CueError (no port is opened: not started)."""
+    try:
+        clock = parse_clock(spec, TM, song_path=None)
+    except CueError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("--clock")
+    else:
+        assert callable(clock.now)
+        clock.close()
