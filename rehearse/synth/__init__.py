@@ -18,13 +18,14 @@ from .following import (
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
 from .joins import JoinError, align_to, join, plant_contacts, sequence_motion, two_bone_ik
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
-from .variation import VariationError, crowd_copies, recombine, scale_upper_body, time_warp, upper_body_joints
+from .variation import VariationError, crowd_copies, recombine, scale_upper_body, time_warp, upper_body_joints, vary
 
 __all__ = [
     "FollowError", "PathTooFast", "SpeedProblem", "plant_contacts", "two_bone_ik", "blend_motions",
     "choose_variations", "follow_path", "locomotion_array",
     "path_speeds", "root_speeds", "stage_track", "turn_on_support", "wanted_locomotion",
     "VariationError", "crowd_copies", "recombine", "scale_upper_body", "time_warp", "upper_body_joints",
+    "vary",
     "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",
     "SpecItem", "StepSequence", "align_to", "boundary_states", "component_of", "explain", "join", "nearest",
     "pairwise_distances", "parse_spec", "sequence", "sequence_motion",

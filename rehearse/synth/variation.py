@@ -258,6 +258,15 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
 # ---------------------------------------------------------------- crowds and recombination
 
 
+def vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, *, strength: float = 0.05,
+         scale: float = 1.0) -> Motion:
+    """``scale_upper_body(time_warp(motion, boundaries, rng, strength), scale)`` in one pass (same warp for
+    the same ``rng`` state; the amplitude's mean is the unwarped motion's), about half the work of the two."""
+    if not np.isfinite(scale) or scale < 0:
+        raise VariationError(f"amplitude scale must be a finite number >= 0, got {scale}")
+    return _vary(motion, _warp_for(motion, boundaries, rng, strength), scale)
+
+
 def crowd_copies(motion: Motion, boundaries: np.ndarray, n: int, seed: int, *, strength: float = 0.05,
                  spread: float = AMPLITUDE_SPREAD) -> list[Motion]:
     """``n`` varied copies of ``motion``: each time-warped (``strength``) and with upper-body amplitude in
@@ -268,7 +277,7 @@ def crowd_copies(motion: Motion, boundaries: np.ndarray, n: int, seed: int, *, s
     for child in np.random.SeedSequence(seed).spawn(n):
         rng = np.random.default_rng(child)
         scale = float(rng.uniform(1.0 - spread, 1.0 + spread))
-        out.append(_vary(motion, _warp_for(motion, boundaries, rng, strength), scale))  # warp and scale at once
+        out.append(vary(motion, boundaries, rng, strength=strength, scale=scale))
     return out
 
 

@@ -127,3 +127,17 @@ def test_recombine_takes_the_upper_body_of_one_and_the_lower_body_of_another(sal
     assert np.allclose(forward_kinematics(mix).positions[:, legs], forward_kinematics(b).positions[:, legs])
     with pytest.raises(VariationError, match="frames"):
         recombine(a, a.slice(0, 100))
+
+
+def test_one_pass_variation_is_the_warp_then_the_scaling(salsa):
+    from rehearse.synth.variation import vary
+
+    c, m = _clip(salsa, 1)
+    both = vary(m, c.boundaries, np.random.default_rng(5), scale=1.2)
+    two = scale_upper_body(time_warp(m, c.boundaries, np.random.default_rng(5)), 1.2, mean_pose=None)
+    # the same warp; the amplitude differs only in which frames its mean is taken over
+    lower = _lower_columns(m)
+    assert np.allclose(both.values[:, lower], two.values[:, lower], atol=1e-9)
+    warped = time_warp(m, c.boundaries, np.random.default_rng(5))
+    assert not np.allclose(both.values, warped.values)  # and the upper body is scaled
+    assert np.array_equal(vary(m, c.boundaries, np.random.default_rng(5), scale=1.0).values, warped.values)
