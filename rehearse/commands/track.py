@@ -17,6 +17,18 @@ silhouette for an elevated camera) and are named by the plan stored in --show:
 a new track takes the nearest planned dancer no other track holds (t0, t1, ...
 without --show).
 
+Live, from a camera (or a video file played as one), against the plan:
+
+  rehearse track 0 --calib calib.toml --show show.json --live --offset 0
+  rehearse track 0 --calib calib.toml --show show.json --psn -o tracked.csv
+
+--live prints, as each measure of the show ends (show time = video time +
+--offset), every dancer's distance from their mark, flags those off by more
+than --tolerance, and reports when they reach the mark late.  --psn sends the
+tracked positions (PosiStageNet tracker i = dancer i) and the planned ones
+(tracker 500 + i, "d1 (plan)") to 236.10.10.10:56565 for lighting and media
+servers: x, y in stage metres (x to stage left, y upstage), z = 0.
+
 Calibrate first, from the camera's view of the stage (an image, or a video whose
 first --frames frames are used):
 
@@ -45,6 +57,9 @@ import sys
 
 from ..errors import RehearseError
 
+PSN_GROUP, PSN_PORT = "236.10.10.10", 56565
+PLANNED_ID = 500  # PSN tracker id of dancer i's planned position: 500 + i (tracked: i)
+
 
 class TrackError(RehearseError):
     """A video or show that cannot be tracked."""
@@ -57,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="calibrate: the camera's view of the stage with the floor markers in it")
     parser.add_argument("--calib", metavar="calib.toml", help="floor calibration (image -> stage), from 'calibrate'")
     parser.add_argument("--show", metavar="SHOW.json", help="name tracks by the show's dancers (marker i = dancer i)")
-    parser.add_argument("-o", "--out", required=True, metavar="tracked.csv", help="where to write the rows")
+    parser.add_argument("-o", "--out", metavar="tracked.csv", help="where to write the rows (calibrate: calib.toml)")
     parser.add_argument("--markerless", action="store_true",
                         help="no markers: silhouettes by background subtraction, named by the plan of --show")
     parser.add_argument("--background", metavar="IMAGE", help="an empty-stage image for --markerless")
@@ -65,6 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--annotate", metavar="out.mp4", help="also write the video with tracks, ids and stage grid")
+    parser.add_argument("--psn", nargs="?", const=f"{PSN_GROUP}:{PSN_PORT}", metavar="GROUP:PORT",
+                        help=f"send tracked (and, with --show, planned) positions as PosiStageNet "
+                             f"(default {PSN_GROUP}:{PSN_PORT})")
+    parser.add_argument("--psn-interface", metavar="ADDRESS", help="the network interface (its address) for --psn")
+    parser.add_argument("--live", action="store_true",
+                        help="with --show: print every dancer's distance from their mark as each measure ends")
+    parser.add_argument("--offset", type=float, default=0.0, metavar="S",
+                        help="show time (s) at the video's time 0, for --live and the planned positions of --psn")
+    parser.add_argument("--tolerance", type=float, default=0.3, metavar="M", help="--live: on the mark within M metres")
     cal = parser.add_argument_group("calibrate (rehearse track calibrate IMAGE|VIDEO ... -o calib.toml)")
     cal.add_argument("--markers", metavar="FILE", help="markers file: ArUco id = [x, y] stage metres, optional [board]")
     cal.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
@@ -174,6 +198,76 @@ class AnnotateSink:
     def close(self) -> None:
         if self.annotator is not None:
             self.annotator.close()
+
+
+class PsnSink:
+    """``--psn``: each frame's tracked positions (tracker i = dancer i, else 1000 + order of appearance) and,
+    with a plan, the planned ones (tracker 500 + i) as PosiStageNet; x, y = stage metres, z = 0; status =
+    the track's confidence."""
+
+    def __init__(self, target: str, interface: str | None, names: list[str] | None, show_path: str | None,
+                 offset_s: float) -> None:
+        from drivers.psn import PsnSender
+
+        group, _, port = target.rpartition(":")
+        try:
+            self.sender = PsnSender("rehearse track", group or PSN_GROUP, int(port), interface)
+        except (ValueError, OSError) as exc:
+            raise TrackError(f"--psn {target}: expected GROUP:PORT that can be sent to ({exc})") from None
+        self.ids = {n: i for i, n in enumerate(names or [])}
+        self.names = {i: n for n, i in self.ids.items()}
+        self.plan_at = plan_sampler(show_path) if show_path and _has_plan(show_path) else None
+        if self.plan_at is not None:
+            self.names |= {PLANNED_ID + i: f"{n} (plan)" for n, i in self.ids.items()}
+        self.offset_s = offset_s
+
+    def _id(self, name: str) -> int:
+        if name not in self.ids:
+            self.ids[name] = 1000 + sum(1 for v in self.ids.values() if v >= 1000)
+            self.names[self.ids[name]] = name
+        return self.ids[name]
+
+    def __call__(self, frame, points: list) -> None:
+        from drivers.psn import Tracker
+
+        out = [Tracker(self._id(p.id), pos=(p.x, p.y, 0.0), status=p.confidence) for p in points]
+        if self.plan_at is not None:
+            planned = self.plan_at(frame.time_s + self.offset_s)
+            out += [Tracker(PLANNED_ID + i, pos=(float(x), float(y), 0.0), status=1.0)
+                    for i, (x, y) in enumerate(planned)]
+        try:
+            self.sender.send(out, int(round(frame.time_s * 1e6)), self.names)
+        except OSError as exc:
+            raise TrackError(f"--psn: cannot send: {exc}") from None
+
+    def close(self) -> None:
+        self.sender.close()
+
+
+class LiveSink:
+    """``--live``: prints each measure's deltas (and late arrivals) on stdout as the video plays."""
+
+    def __init__(self, show_path: str, offset_s: float, tolerance_m: float) -> None:
+        from ..show.document import load_show
+        from ..track.live import LiveComparer
+
+        plan = load_show(show_path).plan
+        if not plan or not plan.get("measures"):
+            raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
+        self.live = LiveComparer(plan, offset_s, tolerance_m)
+
+    def __call__(self, frame, points: list) -> None:
+        for line in self.live.update(frame.time_s, points):
+            print(line, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def _has_plan(show_path: str) -> bool:
+    from ..show.document import load_show
+
+    return bool(load_show(show_path).plan)
 
 
 def plan_sampler(show_path: str):
@@ -294,6 +388,10 @@ def run(args: argparse.Namespace) -> int:
                          "did you mean `rehearse track calibrate IMAGE|VIDEO`?")
     if not args.calib:
         raise TrackError("track: --calib calib.toml is needed (make one with `rehearse track calibrate`)")
+    if not args.out and not args.live:
+        raise TrackError("track: give -o tracked.csv (or --live to print the per-measure deltas)")
+    if args.live and not args.show:
+        raise TrackError("track: --live compares with the plan: give --show SHOW.json")
     names = dancer_names(args.show) if args.show else None
     plan_at = plan_sampler(args.show) if args.show and args.markerless else None
 
@@ -305,14 +403,20 @@ def run(args: argparse.Namespace) -> int:
     sinks: list = []
     if args.annotate:
         sinks.append(AnnotateSink(args.annotate, args.show))
+    if args.psn:
+        sinks.append(PsnSink(args.psn, args.psn_interface, names, args.show, args.offset))
+    if args.live:
+        sinks.append(LiveSink(args.show, args.offset, args.tolerance))
     try:
-        rows = track_video(args.video, args.calib, names, None if args.quiet else progress, args.fps,
+        rows = track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
                            args.markerless, args.background, args.foot, plan_at, sinks)
     finally:
         for sink in sinks:
             sink.close()
     if not args.quiet:
         print(file=sys.stderr)
+    if not args.out:
+        return 0
     write_csv(rows, args.out)
     if args.annotate:
         print(f"{args.annotate}: the video with tracks, ids and the stage grid")
