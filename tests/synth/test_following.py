@@ -117,9 +117,16 @@ def test_errors_do_not_add_up_when_the_library_steps_short(salsa):
 
 
 def test_turns_ride_on_single_support_about_the_supporting_foot(salsa):
-    # a two-measure clip with single support in both measures
-    c = next(c for c in two_measure_clips(salsa) if len({np.searchsorted(c.boundaries, p.start) for p in
-                                                         single_support(salsa.motion(c.id))} & {1, 2}) == 2)
+    # the two-measure clip with the most single support in its poorer measure: enough to carry the turns
+    def support_frames(c):
+        ss = np.zeros(c.frames, bool)
+        for p in single_support(salsa.motion(c.id)):
+            ss[p.start:p.stop] = True
+        b = np.rint(c.boundaries).astype(int)
+        return min(ss[b[k]:b[k + 1]].sum() for k in range(len(b) - 1))
+
+    c = max(two_measure_clips(salsa), key=support_frames)
+    assert support_frames(c) >= 40  # 45 degrees at the 270 deg/s cap needs 20 frames at 120 fps
     motion = salsa.motion(c.id)
     bounds = np.array(c.boundaries)
     phases = single_support(motion)

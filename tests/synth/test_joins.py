@@ -106,8 +106,10 @@ def test_a_sequenced_walk_becomes_one_motion_on_the_measures(salsa, salsa_graph)
         return np.array([step[e - 2: e + 4].max() for e in ends])
 
     blended, snapped = join_steps(m), join_steps(sequence_motion(salsa, salsa_graph, seq, blend_s=m.frame_time))
-    assert (blended <= p99).all()
     natural = np.array([salsa_graph.natural[a, b] for a, b in zip(seq.clips, seq.clips[1:], strict=False)])
+    # a natural continuation is the take's own frames (a capture's own jump there is the take's, see
+    # test_joining_a_natural_continuation_reproduces_the_take); every other join stays within the p99
+    assert (blended[~natural] <= p99).all()
     assert (~natural).any() and (blended[~natural] < snapped[~natural]).all()
 
 
