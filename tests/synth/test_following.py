@@ -265,3 +265,38 @@ def test_bad_targets_are_refused_with_the_measure_named(salsa):
         follow_path(motion, bounds, good[:, :2], **kw)
     with pytest.raises(FollowError, match="increase"):
         follow_path(motion, np.array([0, 10, 10, 30]), good, **kw)
+
+
+@pytest.fixture(scope="module")
+def six_measures(salsa):
+    return joined(salsa, 6)
+
+
+def test_any_danceable_path_is_followed_exactly(salsa, six_measures):
+    """Random marks and facings within the danceable speed: every measure ends on its mark and facing, and no
+    frame of the root goes faster than a body can."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    motion, bounds = six_measures
+    dur = np.diff(bounds) * motion.frame_time
+    steps = st.tuples(st.floats(0.0, 2.9), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi))
+
+    @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(steps, min_size=6, max_size=6), st.floats(-np.pi, np.pi))
+    def check(moves, facing0):
+        start = np.array([0.0, 4.0, facing0])
+        pts, at = [], start[:2].copy()
+        for (speed, heading, facing), d in zip(moves, dur, strict=True):
+            at = at + speed * d * np.array([np.cos(heading), np.sin(heading)])
+            pts.append([at[0], at[1], facing])
+        targets = np.array(pts)
+        out, residual = follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                                    start=start)
+        assert (residual <= 0.05).all()
+        xy, bearing = stage_track(out, salsa.up, salsa.metres_per_unit)
+        b = np.rint(bounds).astype(int).clip(0, motion.frame_count - 1)
+        assert np.abs(np.angle(np.exp(1j * (bearing[b[1:]] - targets[:, 2])))).max() < np.radians(1.0)
+        assert root_speeds(xy, out.frame_time).max() < HUMAN_SPEED
+
+    check()
