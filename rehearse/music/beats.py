@@ -11,6 +11,8 @@ The pipeline, and who does what:
    and 6x), which keeps it off a syncopated figure; halved while the half is
    still strong; refined at its 8x multiple (a frame is 4 % of an eighth).
    A pulse slower than 135 per minute is the beat itself: eighths go between.
+   Where nothing is regular at 110-320 (a click at 90 has no eighths), the
+   fastest pulse is looked for again at 50-112 per minute.
 3. **Tracking** (the *engine*: librosa's dynamic-programming beat tracker,
    tightness 50) follows that tatum at its local rate, read from 6 s windows
    through the whole song (rubato, a Presto), walked back to the first sound.
@@ -67,6 +69,7 @@ FPS = ANALYSIS_SR / HOP
 MIN_BEAT_SECONDS = 2.5  # below this there are too few beats to call anything a pulse
 MIN_METER_SECONDS = 8.0  # below this the meter is a guess; it is reported with low confidence
 TATUM_BPM_RANGE = (110.0, 320.0)  # per minute: eighth notes of 55..160 bpm quarter notes
+SLOW_TATUM_RANGE = (50.0, 112.0)  # per minute: where a song with no pulse at TATUM_BPM_RANGE is asked again
 TICKS_PER_BEAT = 960
 FOLLOW_TEMPO = True
 TIGHTNESS = 50.0  # librosa beat_track: how strongly the tracker keeps its period against the onsets
@@ -196,14 +199,15 @@ def pulse_strength(onset: np.ndarray, bpm: float) -> float:
     return float(max(vals)) if vals else 0.0
 
 
-def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None) -> float:
+def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None,
+              bpm_range: tuple[float, float] = TATUM_BPM_RANGE) -> float:
     """The tatum rate per minute: the onset periodicity best backed by its 2x or 3x multiple.
 
     ``hint_bpm`` (a quarter-note tempo a person gave) fixes the tatum at twice it.
     """
     if hint_bpm is not None:
         return 2.0 * float(hint_bpm)
-    lo, hi = TATUM_BPM_RANGE
+    lo, hi = bpm_range
     max_lag = int(np.ceil(FPS * 60.0 / lo * 6)) + 2
     ac = _autocorr(onset, min(max_lag, len(onset) - 1))
     peak = np.maximum(ac, np.maximum(np.roll(ac, 1), np.roll(ac, -1)))  # +-1 frame: multiples are not whole lags
@@ -824,6 +828,12 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     warnings: list[str] = []
     feat = feat if feat is not None else features(audio)
     tbpm = tatum_bpm(feat.onset, bpm)
+    if bpm is None and pulse_strength(feat.onset, tbpm) < NO_PULSE:
+        # nothing regular at 110-320 per minute: the fastest pulse may be slower (a click at 90 has no
+        # eighths); the slow range is only asked then, since music with eighths has its quarters there too
+        slow = tatum_bpm(feat.onset, None, SLOW_TATUM_RANGE)
+        if pulse_strength(feat.onset, slow) >= NO_PULSE:
+            tbpm = slow
     tatums = track_tatums(feat, tbpm, engine, audio)
     if len(tatums) < 8:
         raise BeatError(f"{audio.source}: no steady pulse found (only {len(tatums)} beats); "

@@ -57,14 +57,15 @@ def rendered(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize("meter", [(3, 4), (4, 4)])
-def test_a_click_gives_back_its_meter_beats_and_downbeats(meter):
-    tm = TempoMap.constant(110, meter, 16)
+@pytest.mark.parametrize("meter,bpm", [((3, 4), 110), ((4, 4), 110), ((3, 4), 90), ((4, 4), 72)])
+def test_a_click_gives_back_its_meter_beats_and_downbeats(meter, bpm):
+    """A click has no eighths: below 110 per minute its beat is found in the slow range (SLOW_TATUM_RANGE)."""
+    tm = TempoMap.constant(bpm, meter, 16)
     res = analyse_audio(Audio(click_audio(click_track(tm), SR), SR, "click"))
     assert res.meter == f"{meter[0]}/{meter[1]}"
     assert f70(pulses(tm, 99), pulses(res.tempo_map, 99)) >= 0.95
     assert f70(downbeats(tm, 99), res.downbeats_s) >= 0.9
-    assert res.tempo_map.measures[3].bpm == pytest.approx(110, rel=0.03)
+    assert res.tempo_map.measures[3].bpm == pytest.approx(bpm, rel=0.03)
 
 
 def test_noise_has_no_steady_pulse_and_two_seconds_are_too_short():
