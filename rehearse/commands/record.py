@@ -84,34 +84,26 @@ def recover(library: str) -> int:
     """Import the takes whose logs a crash left behind (every complete frame of each)."""
     from ..library import StepLibrary
     from ..library.steps import CATALOGUE
-    from ..record.recorder import import_into_library, recover_take
+    from ..record.recovery import pending_logs, recover_pending
 
     root = Path(library)
-    logs = sorted((root / "recording").glob("*.take"))
-    done: set[str] = set()
-    if (root / CATALOGUE).is_file():
-        with StepLibrary.open(root) as lib:
-            done = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
-    found = failed = 0
-    for log in logs:
-        try:
-            take = recover_take(log)
-        except RehearseError as exc:
-            print(f"{log}: not recoverable: {exc}", file=sys.stderr)
-            failed += 1
-            continue
-        if take.name in done:
-            continue
-        try:
-            clips = import_into_library(take, root)
-        except RehearseError as exc:  # one bad take must not keep the others out of the library
-            print(f"{log}: not imported: {exc}", file=sys.stderr)
-            failed += 1
-            continue
-        found += 1
-        print(f"{take.name}: recovered {take.received} frames{' (cut off by a crash)' if take.recovered else ''}, "
-              f"{len(clips)} clip(s): " + ", ".join(c.id for c in clips))
-    if not found and not failed:
+    if not (root / CATALOGUE).is_file():
+        if not pending_logs(root, set()):
+            print(f"nothing to recover in {root / 'recording'}")
+            return 0
+        StepLibrary.create(root).close()  # the crash came before the first take made the library
+    failed: list[str] = []
+
+    def say(line: str) -> None:
+        if ": not recoverable: " in line:
+            failed.append(line)
+            print(line, file=sys.stderr)
+        else:
+            print(line)
+
+    with StepLibrary.open(root, recover=False) as lib:
+        done = recover_pending(lib, say)
+    if not done and not failed:
         print(f"nothing to recover in {root / 'recording'}")
     return 1 if failed else 0
 
@@ -333,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
                        count_in=args.count_in, measures=args.measures, latency_s=latency,
                        clock="source" if clock == "source" else "receive", stream=stream,
-                       flush_interval=args.flush_ms / 1000)
+                       flush_interval=args.flush_ms / 1000, annotate=args.annotate or "")
         if external is not None:
             from ..music.click import with_count_in
 
@@ -364,11 +356,14 @@ def run(args: argparse.Namespace) -> int:
     for w in take.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if calibrate:
+        rec.release()
         return _store_calibration(take, args, t0, rec)
     try:
         clips = import_into_library(take, args.library, annotations)
     except RehearseError as exc:  # the frames are safe in the log: say where
         raise RehearseError(f"{exc}; the frames are kept in {log_path}") from None
+    finally:
+        rec.release()
     print(f"{take_name}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
           f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
           f"{take.take_start_s:.3f} s on the song's clock (latency {latency * 1000:.1f} ms taken off)")

@@ -170,8 +170,11 @@ class StepLibrary:
         return cls(root, conn)
 
     @classmethod
-    def open(cls, root: str | Path) -> StepLibrary:
-        """Open an existing library folder (LibraryError if it is not one)."""
+    def open(cls, root: str | Path, *, recover: bool = True) -> StepLibrary:
+        """Open an existing library folder (LibraryError if it is not one).
+
+        With ``recover``, takes a crashed recording left in ``recording/`` are imported first.
+        """
         root = Path(root)
         if not (root / CATALOGUE).is_file():
             raise LibraryError(f"{root} is not a step library (no {CATALOGUE}); make one with `rehearse library init`")
@@ -179,7 +182,12 @@ class StepLibrary:
         version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
         if version is None or int(version[0]) > SCHEMA_VERSION:
             raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
-        return cls(root, conn)
+        lib = cls(root, conn)
+        if recover and any((root / "recording").glob("*.take")):
+            from ..record.recovery import recover_pending  # only when the recorder left logs: its format, its code
+
+            recover_pending(lib)
+        return lib
 
     @classmethod
     def from_takes(

@@ -27,6 +27,7 @@ normalised linear interpolation of hemisphere-aligned quaternions).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ from .retarget import fit_local_scale
 from .take_log import TakeLog, TakeLogWriter, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
+END_WAIT_S = 0.5  # after the last measure, how long to wait for a late sender's last frame
 
 
 class RecordError(RehearseError):
@@ -144,6 +146,7 @@ class RecordedTake:
     log_path: Path | None = None
     recovered: bool = False  # the log was cut off by a crash
     warnings: list[str] = field(default_factory=list)
+    header: dict = field(default_factory=dict)  # the take log's header (annotations given when recording began ...)
 
 
 def _fill(k: np.ndarray, grid: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -209,7 +212,8 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
             pos = pos * (fit_local_scale(sk, pos) if scale == "auto" else float(scale))
     motion = Motion(sk, frame_time, joint_arrays_to_values(sk, pos, q), source=str(log.path))
     start = a + k[0] * frame_time - t_zero
-    return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings)
+    return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings,
+                        dict(h))
 
 
 def _fit_world_stream(sk: Skeleton, streamed_pos: np.ndarray, streamed: np.ndarray, stream: dict,
@@ -266,7 +270,7 @@ class Recorder:
     def __init__(self, receiver, skeleton: Skeleton, frame_time: float, tempo_map: TempoMap, *,
                  log_path: str | Path, take: str, count_in: int = 1, measures: int | None = None,
                  latency_s: float = 0.0, clock: str = "receive", stream: dict | None = None,
-                 flush_interval: float = 0.05) -> None:
+                 flush_interval: float = 0.05, annotate: str = "") -> None:
         if clock not in ("receive", "source"):
             raise RecordError(f"clock must be 'receive' or 'source', not {clock!r}")
         if count_in < 0:
@@ -286,6 +290,8 @@ class Recorder:
         if not 0 < flush_interval <= 0.1:
             raise RecordError(f"flush interval {flush_interval * 1000:g} ms: a crash may lose at most 100 ms; use 1-100")
         self.flush_interval = flush_interval
+        self.annotate = annotate  # the --annotate text, kept in the header so a recovered take gets it too
+        self._lock: int | None = None
         self.stream = dict(stream or {})  # the sender's preset: space, axes, scale (drivers.osc_mocap.Preset.describe)
         m1 = float(tempo_map.measure_start_s(1))
         self.measure1_s = float(tempo_map.measure_start_s(2)) - m1
@@ -300,7 +306,7 @@ class Recorder:
                 "joints": list(self.skeleton.names), "values": 7 * self.skeleton.joint_count,
                 "layout": "per joint: tx ty tz qw qx qy qz", "t_zero": self.t_zero, "count_in": self.count_in,
                 "measures": self.measures, "latency_s": self.latency_s, "clock": self.clock, "stream": self.stream,
-                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                "annotate": self.annotate, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
     def _where(self, now: float) -> tuple[str, int, float]:
         s = now - self.t_zero
@@ -322,16 +328,40 @@ class Recorder:
         t_end = self.t_zero + self.song_end_s + self.latency_s + 2 * self.frame_time + 0.05
         rx = self.receiver
         jn = self.skeleton.joint_count
+        try:
+            return self._record(t_end, rx, jn, progress, should_stop, progress_every)
+        except BaseException:
+            self.release()  # the log stays for recovery: whoever opens the library next takes it in
+            raise
+
+    def release(self) -> None:
+        """Let go of the take log (once the take is in the library): until then recovery leaves it alone."""
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
+
+    def __del__(self) -> None:
+        if getattr(self, "_lock", None) is not None:
+            self.release()
+
+    def _record(self, t_end, rx, jn, progress, should_stop, progress_every) -> RecordedTake:
         last_frame = time.time()
         next_progress = 0.0
         warned = ""
         gaps: list[str] = []
         with TakeLogWriter(self.log_path, self._header(), self.flush_interval) as log:
+            from .recovery import hold
+
+            self._lock = hold(self.log_path)  # no one recovers a take that is still being recorded
             while True:
                 now = time.time()
-                if now >= t_end or (should_stop is not None and should_stop()):
+                # the end: a frame from past the last measure is in (a slow sender's may come late: wait up
+                # to half a second more for it), or the caller stops us
+                if now >= t_end and (last_frame >= t_end or now >= t_end + END_WAIT_S):
                     break
-                frames = rx.poll(min(0.02, max(0.0, t_end - now)))
+                if should_stop is not None and should_stop():
+                    break
+                frames = rx.poll(min(0.02, max(0.005, t_end - now)))
                 if frames:
                     n = len(frames)
                     vals = np.empty((n, jn, 7), np.float32)
@@ -360,6 +390,15 @@ class Recorder:
         return take
 
 
+def take_clock(take: RecordedTake, recovered: bool = False) -> dict:
+    """How a recorded take was put on the song's clock, for the library's provenance."""
+    clock = {"recorded": True, "take_start_s": take.take_start_s, "missing_frames": take.missing,
+             "latency_s": take.header.get("latency_s", 0.0), "stream": take.header.get("stream", {})}
+    if recovered:
+        clock["recovered"] = True
+    return clock
+
+
 def import_into_library(take: RecordedTake, library: str | Path, annotations=None) -> list:
     """Cut ``take`` into measures and add it to the step library at ``library`` (created if new)."""
     from ..library import StepLibrary
@@ -368,8 +407,7 @@ def import_into_library(take: RecordedTake, library: str | Path, annotations=Non
     root = Path(library)
     lib = StepLibrary.open(root) if (root / CATALOGUE).is_file() else StepLibrary.create(root)
     try:
-        clock = {"recorded": True, "take_start_s": take.take_start_s, "missing_frames": take.missing}
         return lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
-                               clock=clock)
+                               clock=take_clock(take))
     finally:
         lib.close()

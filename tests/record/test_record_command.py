@@ -118,3 +118,69 @@ def test_kill_9_of_the_recorder_then_recover(tmp_path, capsys) -> None:
     assert "crash: recovered" in out and "crash.m001" in out and "crash.m002" in out and "m004" not in out
     assert main(["record", "--recover", "--library", str(lib)]) == 0
     assert "nothing to recover" in capsys.readouterr().out
+
+
+def test_annotate_names_the_clips(tmp_path, capsys) -> None:
+    lib = tmp_path / "lib"
+    code = main(["record", "--bpm", "240", "--meter", "3/4", "--measures", "3", "--source", f"sim://{CLIP}",
+                 "--take", "ann", "--library", str(lib), "--annotate", "1-2=step:chasse,foot:L; 3=step:hold"])
+    assert code == 0, capsys.readouterr().err
+    with StepLibrary.open(lib) as library:
+        clips = sorted(library.clips(), key=lambda c: c.first_measure)
+    assert [(c.first_measure, c.last_measure, c.step, c.foot) for c in clips] == [(1, 2, "chasse", "L"),
+                                                                                 (3, 3, "hold", None)]
+
+
+def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsys) -> None:
+    """kill -9 mid-take (with --annotate): the next open of the library imports it, annotated; a log still
+    being recorded is left alone; one that cannot be recovered is reported once."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from rehearse.record.recovery import hold
+    from tests.conftest import REPO
+
+    lib = tmp_path / "lib"
+    assert main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}", "--take", "first",
+                 "--library", str(lib)]) == 0
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "4",
+                             "--source", f"sim://{CLIP}", "--take", "crash", "--library", str(lib),
+                             "--annotate", "1=step:jump; 2=step:turn,foot:R"],
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
+    try:
+        for line in proc.stderr:
+            if "measure 3 beat 1" in line:
+                break
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(5)
+        proc.stderr.close()
+    # a take being recorded right now (its recorder holds the lock) is not touched
+    busy = lib / "recording" / "busy.take"
+    busy.write_bytes((lib / "recording" / "crash.take").read_bytes())
+    fd = hold(busy)
+    capsys.readouterr()
+    try:
+        with StepLibrary.open(lib) as library:
+            names = {r[0] for r in library.conn.execute("SELECT name FROM takes")}
+            clips = {c.id: c for c in library.clips()}
+    finally:
+        os.close(fd)
+    err = capsys.readouterr().err
+    assert names == {"first", "crash"} and "crash: recovered" in err
+    assert clips["crash.m001"].step == "jump" and clips["crash.m002"].foot == "R" and "crash.m003" not in clips
+    assert "busy" not in names
+    # once free, it is taken in too (its header names it "crash", already there: nothing twice)
+    busy.rename(lib / "recording" / "later.take")
+    junk = lib / "recording" / "junk.take"
+    junk.write_bytes(b"RHTAKE01" + b"\x05\x00\x00\x00" + b"{oops")
+    with StepLibrary.open(lib) as library:
+        assert {r[0] for r in library.conn.execute("SELECT name FROM takes")} == {"first", "crash"}
+    err = capsys.readouterr().err
+    assert "junk.take: not recoverable" in err and (lib / "recording" / "junk.take.unrecoverable").is_file()
+    with StepLibrary.open(lib):
+        pass
+    assert "junk" not in capsys.readouterr().err  # reported once, not at every open
