@@ -24,7 +24,9 @@ Live, from a camera (or a video file played as one), against the plan:
 
 --live prints, as each measure of the show ends (show time = video time +
 --offset), every dancer's distance from their mark, flags those off by more
-than --tolerance, and reports when they reach the mark late.  --psn sends the
+than --tolerance, and reports when they reach the mark late; with --marks
+(a serial port, or sim) the LED spike-mark floor lights a late dancer's mark
+in their colour until they reach it.  --psn sends the
 tracked positions (PosiStageNet tracker i = dancer i) and the planned ones
 (tracker 500 + i, "d1 (plan)") to 236.10.10.10:56565 for lighting and media
 servers: x, y in stage metres (x to stage left, y upstage), z = 0.
@@ -86,6 +88,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--psn-interface", metavar="ADDRESS", help="the network interface (its address) for --psn")
     parser.add_argument("--live", action="store_true",
                         help="with --show: print every dancer's distance from their mark as each measure ends")
+    parser.add_argument("--marks", metavar="PORT|sim",
+                        help="--live: light a late dancer's mark on the LED spike-mark floor (serial port, or sim)")
     parser.add_argument("--offset", type=float, default=0.0, metavar="S",
                         help="show time (s) at the video's time 0, for --live and the planned positions of --psn")
     parser.add_argument("--tolerance", type=float, default=0.3, metavar="M", help="--live: on the mark within M metres")
@@ -247,21 +251,40 @@ class PsnSink:
 class LiveSink:
     """``--live``: prints each measure's deltas (and late arrivals) on stdout as the video plays."""
 
-    def __init__(self, show_path: str, offset_s: float, tolerance_m: float) -> None:
+    def __init__(self, show_path: str, offset_s: float, tolerance_m: float, marks: str | None = None) -> None:
         from ..show.document import load_show
         from ..track.live import LiveComparer
 
-        plan = load_show(show_path).plan
-        if not plan or not plan.get("measures"):
+        show = load_show(show_path)
+        if not show.plan or not show.plan.get("measures"):
             raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
-        self.live = LiveComparer(plan, offset_s, tolerance_m)
+        self.live = LiveComparer(show.plan, offset_s, tolerance_m)
+        self.colours = {d.id: d.colour for d in show.dancers}
+        self.marks = None
+        if marks:
+            from drivers.floor import SpikeMarks
+            from drivers.sim import SimSpikeMarks
+
+            self.marks = SimSpikeMarks() if marks == "sim" else SpikeMarks(marks)
+            self.marks.start()
 
     def __call__(self, frame, points: list) -> None:
         for line in self.live.update(frame.time_s, points):
             print(line, flush=True)
+        if self.marks is not None and self.live.corrections:
+            from drivers.floor import encode_clear, encode_target
+
+            lines = [encode_target(d, *xy, self.colours.get(d, "#ffffff")) if op == "show" else encode_clear(d)
+                     for op, d, xy in self.live.corrections]
+            self.live.corrections.clear()
+            if not self.marks.send_lines(lines):  # a lost device is retried with the next correction
+                print(f"  spike marks: {self.marks.health.state}: {self.marks.health.detail}", file=sys.stderr)
+        else:
+            self.live.corrections.clear()
 
     def close(self) -> None:
-        pass
+        if self.marks is not None:
+            self.marks.close()
 
 
 def _has_plan(show_path: str) -> bool:
@@ -406,7 +429,9 @@ def run(args: argparse.Namespace) -> int:
     if args.psn:
         sinks.append(PsnSink(args.psn, args.psn_interface, names, args.show, args.offset))
     if args.live:
-        sinks.append(LiveSink(args.show, args.offset, args.tolerance))
+        sinks.append(LiveSink(args.show, args.offset, args.tolerance, args.marks))
+    elif args.marks:
+        raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
     try:
         rows = track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
                            args.markerless, args.background, args.foot, plan_at, sinks)

@@ -5,6 +5,9 @@ and returns the lines to print: at each measure end (show time = video time +
 ``offset_s``) one line with every dancer's distance from the planned mark, then one line
 when a dancer who was off reaches that mark late, or a note at the next measure end that
 they never did.  The same rules as ``rehearse compare`` (tolerance, late after ``late_s``).
+:attr:`LiveComparer.corrections` collects what the floor should show: a dancer off
+their mark gets it lit (``("show", dancer, (x, y))``) until they reach it or the next
+measure ends (``("clear", dancer, None)``).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ class LiveComparer:
     _next: int = field(init=False, default=0)
     _pending: dict = field(init=False, default_factory=dict)  # dancer -> measure position k still to reach
     _last: dict = field(init=False, default_factory=dict)  # dancer -> (x, y) last seen
+    corrections: list = field(init=False, default_factory=list)  # ("show"|"clear", dancer, (x, y) | None)
 
     def __post_init__(self) -> None:
         self.ids, self.times, self.marks, self.index = _marks(self.plan)
@@ -50,11 +54,13 @@ class LiveComparer:
                 flag = "LATE" if late > self.late_s else "just late"
                 out.append(f"  {d} on the m{self.index[k]} mark {late:.2f} s after its measure end ({flag})")
                 del self._pending[d]
+                self.corrections.append(("clear", d, None))
         while self._next < len(self.times) and t >= self.times[self._next] - 1e-9:
             k = self._next
             missed = sorted(d for d, kk in self._pending.items() if kk < k)
             for d in missed:
                 del self._pending[d]
+                self.corrections.append(("clear", d, None))
             cells = []
             for j, d in enumerate(self.ids):
                 if d not in self._last:
@@ -64,6 +70,7 @@ class LiveComparer:
                 bad = off > self.tolerance_m
                 if bad:
                     self._pending[d] = k
+                    self.corrections.append(("show", d, (float(self.marks[k, j, 0]), float(self.marks[k, j, 1]))))
                 cells.append(f"{d} {off * 100:.0f} cm{' OFF' if bad else ''}")
             line = f"m{self.index[k]} {self._clock(self.times[k])}  " + "  ".join(cells)
             if missed:

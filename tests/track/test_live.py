@@ -118,3 +118,40 @@ def test_psn_out_of_tracked_and_planned_positions(clip, capsys) -> None:
         np.testing.assert_allclose(last[500 + i].pos[:2], truth[-1][i], atol=1e-4)  # planned at that time
         assert last[i].pos[2] == 0.0 and last[i].status == pytest.approx(1.0)
     assert data[-1].timestamp_us == pytest.approx((len(truth) - 1) / 30 * 1e6, abs=2e3)
+
+
+def test_live_corrections(plan) -> None:
+    live = LiveComparer(plan)
+    far = [p if p.id != "d3" else TrackPoint(p.time, "d3", 20.0, 20.0, 1.0) for p in _points(plan, 0.0, {})]
+    live.update(0.0, far)
+    mark0 = plan["measures"][0]["positions"]["d3"][:2]
+    assert live.corrections == [("show", "d3", pytest.approx(tuple(mark0)))]
+    live.corrections.clear()
+    live.update(0.1, _points(plan, 0.0, {}))  # d3 steps onto the m0 mark
+    assert live.corrections == [("clear", "d3", None)]
+
+
+@pytest.mark.peer
+def test_live_lights_late_dancers_marks_on_the_spike_floor(clip, tmp_path, capsys) -> None:
+    """--live --marks through a socat pty to the spike-mark board: late dancers' marks lit, then cleared."""
+    from drivers.sim import SimSpikeDevice
+    from tests.conftest import require_program
+    from tests.drivers.peers import PtyPair
+
+    require_program("socat")
+    d, ids, _ = clip
+    pty = PtyPair(tmp_path).start()
+    dev = SimSpikeDevice(pty.b).start()
+    try:
+        # the video starts 0.3 s into the show: every dancer runs 0.3 s behind their plan
+        assert main(["track", str(d / "v.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
+                     "--live", "--offset", "0.3", "--marks", pty.a]) == 0, capsys.readouterr().err
+    finally:
+        dev.close()
+        pty.drop()
+    out = capsys.readouterr().out
+    lit = [ln.decode().split()[1] for ln in dev.board.lines if ln.startswith(b"T ")]
+    cleared = [ln.decode().split()[1] for ln in dev.board.lines if ln.startswith(b"C ")]
+    off = set(re.findall(r"(d\d) \d+ cm OFF", out))
+    assert off and set(lit) == off  # exactly the dancers reported off got their mark lit
+    assert set(cleared) <= set(lit) and cleared  # and it went out when they reached it
