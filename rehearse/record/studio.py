@@ -9,6 +9,8 @@ recording stage).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..motion import Motion, forward_kinematics
@@ -42,3 +44,71 @@ def clip_stream(motion: Motion, preset=None, stream_units: float = 1.0
     if not pairs:
         raise ValueError(f"preset {preset.name!r} maps none of the clip's joints")
     return [s for s, _ in pairs], unapply_axes(world[:, [j for _, j in pairs]], preset.axes, stream_units), None
+
+
+def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures: int = 2,
+              latency_s: float = 0.030, jitter_s: float = 0.004, drop: float = 0.01) -> str:
+    """Record a short take through the simulated studio into ``library_dir``; one line saying how it went.
+
+    The simulated dancer is the bundled CMU walk (120 Hz), streamed over OSC on
+    loopback in the rehearse scheme with ``latency_s`` delay, ``jitter_s``
+    jitter and ``drop`` lost frames, to a simulated click (one measure of
+    count-in, then ``measures`` of 4/4 at ``bpm``); the latency is taken off as
+    a calibration would.  Writes ``out_dir/demo-take.bvh`` (the whole take) and
+    ``out_dir/demo-click.txt`` (each click's scheduled and sent time).  About
+    ``(measures + 1) * 240 / bpm`` seconds (3.6 s by default; the take must stay
+    shorter than the 4.4 s clip, whose loop back to its start is a jump the
+    library would cut out).
+    """
+    import time
+
+    from drivers.osc_mocap import MocapReceiver
+    from drivers.sim_studio import SimSettings, SimStudio
+
+    from ..motion import read_bvh, write_bvh
+    from ..music.timeline import TempoMap
+    from .metronome import Click, click_events
+    from .recorder import Recorder, import_into_library
+    from .take_log import read_take_log
+
+    library_dir, out_dir = Path(library_dir), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clip = read_bvh(Path(__file__).resolve().parents[1] / "data" / "bvh" / "cmu_12_01_walk.bvh")
+    tempo_map = TempoMap.constant(bpm, (4, 4), measures)
+    (library_dir / "recording").mkdir(parents=True, exist_ok=True)
+    name, n = "demo-take", 1
+    while (library_dir / "recording" / f"{name}.take").exists():
+        n += 1
+        name = f"demo-take-{n}"
+    names, pos, quats = clip_stream(clip)
+    click = Click("sim", tempo_map, 1, measures)
+    with MocapReceiver(names) as rx:
+        sim = SimStudio(names, pos, quats, clip.frame_time, port=rx.port,
+                        settings=SimSettings(latency=latency_s, jitter=jitter_s, drop=drop, seed=11))
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tempo_map, log_path=library_dir / "recording" / f"{name}.take",
+                       take=name, count_in=1, latency_s=latency_s)
+        t0 = time.time() + 0.1
+        sim.start(t0)  # the dancer starts on the count-in's first click
+        click.start(t0)
+        try:
+            take = rec.run(t0)
+        finally:
+            sim.stop()
+            click.close()
+        dropped = rx.stats.dropped
+    try:
+        clips = import_into_library(take, library_dir)
+    finally:
+        rec.release()
+    log = read_take_log(rec.log_path)
+    truth = sim.start_time + int(log.index.min()) * clip.frame_time - rec.t_zero
+    error_frames = abs(take.take_start_s - truth) / clip.frame_time
+    write_bvh(take.motion, out_dir / "demo-take.bvh")
+    planned = [t for t, m in click_events(tempo_map, 1, measures, t0) if m[0] == 0x99]
+    sent = [t for t, m in click.sent if m[0] == 0x99]
+    (out_dir / "demo-click.txt").write_text(
+        "# click: scheduled and sent (Unix s), lateness (ms)\n"
+        + "".join(f"{a:.6f} {b:.6f} {(b - a) * 1000:.2f}\n" for a, b in zip(planned, sent)), encoding="utf-8")
+    return (f"{name}: {take.received} frames, {dropped} dropped ({take.missing} filled in), {len(clips)} measures cut "
+            f"into {library_dir}, alignment error {error_frames:.2f} frames "
+            f"(latency {latency_s * 1000:.0f} ms, jitter {jitter_s * 1000:.0f} ms, {len(sent)} clicks)")
