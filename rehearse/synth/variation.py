@@ -27,7 +27,6 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..motion.kinematics import _torso_and_legs
-from ..motion.rotations import matrix_to_euler
 from ..motion.skeleton import Motion
 
 # time warps larger than this fraction of a measure fold time back (the warp's slope would reach zero)
@@ -102,14 +101,35 @@ def _euler_to_quat(degrees: np.ndarray, order: str) -> np.ndarray:
     return np.stack([w, x, y, z])
 
 
+def _matrix_entry(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Entry (i, j) of the rotation matrix of the unit quaternion (w, x, y, z)."""
+    v = (x, y, z)
+    if i == j:
+        o = [k for k in range(3) if k != i]
+        return 1 - 2 * (v[o[0]] * v[o[0]] + v[o[1]] * v[o[1]])
+    k = 3 - i - j  # the third axis; the sign of w's term follows the cyclic order of (i, j)
+    return 2 * (v[i] * v[j] + (w * v[k] if (j - i) % 3 == 2 else -w * v[k]))
+
+
 def _quat_to_euler(q: np.ndarray, order: str, near: np.ndarray) -> np.ndarray:
-    """BVH Euler angles (..., 3, degrees) of quaternions (4, ...), on the 360-degree branch nearest ``near``."""
+    """BVH Euler angles (..., 3, degrees) of quaternions (4, ...), on the 360-degree branch nearest ``near``.
+
+    The reading of :func:`rehearse.motion.rotations.matrix_to_euler`, from the five matrix
+    entries it needs computed straight from the quaternion (the whole matrix cost more than
+    the rest of a crowd copy).
+    """
     w, x, y, z = q / np.sqrt(np.sum(q * q, axis=0))
-    m = np.empty((3, 3) + w.shape)
-    m[0, 0], m[0, 1], m[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    m[1, 0], m[1, 1], m[1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    m[2, 0], m[2, 1], m[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    ang = np.degrees(matrix_to_euler(np.moveaxis(m, (0, 1), (-2, -1)), order))
+    a, b, c = ("XYZ".index(ch) for ch in order)
+    sign = 1.0 if (b - a) % 3 == 1 else -1.0
+    m_ac = _matrix_entry(w, x, y, z, a, c)
+    t2 = np.arcsin(np.clip(sign * m_ac, -1.0, 1.0))
+    t1 = np.arctan2(-sign * _matrix_entry(w, x, y, z, b, c), _matrix_entry(w, x, y, z, c, c))
+    t3 = np.arctan2(-sign * _matrix_entry(w, x, y, z, a, b), _matrix_entry(w, x, y, z, a, a))
+    lock = np.abs(m_ac) > 1.0 - 1e-12
+    if np.any(lock):  # gimbal lock: everything into the first angle, as matrix_to_euler does
+        t3 = np.where(lock, 0.0, t3)
+        t1 = np.where(lock, np.arctan2(sign * _matrix_entry(w, x, y, z, c, b), _matrix_entry(w, x, y, z, b, b)), t1)
+    ang = np.degrees(np.stack([t1, t2, t3], axis=-1))
     return ang + 360.0 * np.round((near - ang) / 360.0)
 
 
