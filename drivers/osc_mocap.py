@@ -766,6 +766,9 @@ class PresetAssembler:
             cur = self._cur
             if p.frames == "timestamp":
                 key = args[spec.time]
+                if not (isinstance(key, (int, float)) and abs(key * p.time_scale) < 1e9):  # also NaN, inf
+                    st.bad_arguments += 1
+                    continue
                 if cur is not None and cur[5] != key:
                     self._close(out)
                     cur = None

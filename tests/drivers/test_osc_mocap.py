@@ -426,3 +426,36 @@ def test_oscsend_over_tcp_is_decoded() -> None:
         got += _tcp_receive(rx, 2)
     assert [f.index for f in got] == [3, 4] and all(f.complete for f in got)
     assert float(got[0].positions[0, 0]) == 1.5 and rx.stats.junk == 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(["kinectv2", "osceleton", "natnet"]), st.integers(0, 400), st.binary(min_size=1, max_size=6),
+       st.lists(st.sampled_from(["i", "f", "s", "d", "h"]), max_size=9))
+def test_fuzz_preset_assembler_counts_and_never_raises(name, cut, noise, tags) -> None:
+    """Corrupted preset packets, and messages on a preset's addresses with any type tags: counted, never raised."""
+    p = load_preset(name)
+    asm = PresetAssembler(p, RIG, 1 / 30)
+    names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(len(RIG))]
+    pkts = encode_preset_frame(p, 1, names, np.ones((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1)), 0.5)
+    out: list = []
+    for k, pkt in enumerate(pkts):
+        bad = bytearray(pkt)
+        for i, b in enumerate(noise):
+            bad[(cut + 5 * i + k) % len(bad)] = b
+        asm.feed(bytes(bad), 1.0 + k * 1e-4, out)
+    t = "".join(tags)
+    args = [{"i": 1, "f": 1.0, "s": "x", "d": 2.0, "h": 3}[c] for c in t]
+    for address in ("/bodies/1/joints/Head", "/joint", "/skeleton/bone", "/frame/start", "/frame/end"):
+        asm.feed(encode_message(address, t, *args), 2.0, out)
+    asm.flush(out)
+    for f in out:
+        assert f.positions.shape == (4, 3) and f.quats.shape == (4, 4)
+
+
+def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
+    p = load_preset("osceleton")
+    asm = PresetAssembler(p, RIG, 1 / 30)
+    out: list = []
+    for ts in (math.nan, math.inf, 1e300):
+        asm.feed(encode_message("/joint", "siiffffd", "head", 0, 1, 0.0, 0.0, 0.0, 1.0, ts), 1.0, out)
+    assert not out and asm.stats.bad_arguments == 3
