@@ -244,6 +244,15 @@ def _leg(sk: object, ankle: int) -> tuple[int, int]:
     return hip, knee
 
 
+def _can_bend(sk: object, ankle: int) -> bool:
+    """Whether the leg above ``ankle`` has the two bones and three-axis rotations leg IK writes."""
+    try:
+        joints = (*_leg(sk, ankle), ankle)
+    except JoinError:
+        return False
+    return all(len(o) == 3 and len(set(o)) == 3 for o in (sk.rotation_order(j) for j in joints))  # type: ignore[attr-defined]
+
+
 def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np.ndarray, p: np.ndarray,
             g: np.ndarray) -> None:
     """:func:`two_bone_ik` into channel values ``v``, from the FK positions ``p`` and rotations ``g`` of ``frames``."""
@@ -312,9 +321,10 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
         if j < 1 or j >= out.frame_count:
             continue
         for col, side in enumerate(("L", "R")):
-            if not (down[j - 1, col] and down[j, col]):
-                continue  # a foot in the air may move: the blend is not a slide there
             ankle = feet.joints[side][0]
+            # a foot in the air may move (the blend is not a slide there); a leg without rotations cannot bend
+            if not (down[j - 1, col] and down[j, col]) or not _can_bend(out.skeleton, ankle):
+                continue
             _, stop = _runs(down[:, col], j)
             stop = min(stop, seam.stop)
             fade = np.arange(stop, min(stop + blend_frames, seam.stop, out.frame_count))
@@ -358,7 +368,7 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
     for col, side in enumerate(("L", "R")):
         ankle = feet.joints[side][0]
         d = down[:, col]
-        if not d.any():
+        if not d.any() or not _can_bend(motion.skeleton, ankle):
             continue
         # each frame's latest touch-down, and whether it is down now
         start = np.where(d & ~np.concatenate([[False], d[:-1]]), idx, -1)
