@@ -72,3 +72,18 @@ def test_recording_clock_opens_a_wav_and_refuses_what_is_not_a_song(tmp_path):
     if not output_available():  # the audible clock says what to do instead
         with pytest.raises(PlaybackError, match="audio-silent"):
             recording_clock(wav)
+
+
+def test_recording_clock_of_a_midi_song_plays_its_fluidsynth_rendering(tmp_path):
+    from rehearse.music.midifile import read_tempo_map
+    from tests.conftest import BUNDLED, require_program
+
+    require_program("fluidsynth")
+    mid = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
+    clock = recording_clock(mid, silent=True, work_dir=tmp_path)
+    assert (tmp_path / (mid.stem + ".wav")).is_file()
+    # the rendering holds the whole song, from sample 0: song seconds are the MIDI's seconds
+    y = np.abs(clock.audio.samples)
+    loud = np.flatnonzero(y > 0.05 * y.max()) / clock.audio.sr
+    end_s = float(read_tempo_map(mid).measure_start_s(17))
+    assert loud[0] < 0.05 and end_s - 1.0 < loud[-1] < end_s + 2.0
