@@ -183,7 +183,10 @@ def read_pets_boxes(path) -> dict[int, tuple[list[int], np.ndarray]]:
                 if b is None:
                     raise KeyError("box")
                 w, h = float(b.attrib["w"]), float(b.attrib["h"])
-                boxes.append((float(b.attrib["xc"]) - w / 2, float(b.attrib["yc"]) - h / 2, w, h))
+                box = (float(b.attrib["xc"]) - w / 2, float(b.attrib["yc"]) - h / 2, w, h)
+                if not all(np.isfinite(box)) or w < 0 or h < 0:
+                    raise ValueError(f"box {box}")
+                boxes.append(box)
                 ids.append(int(ob.attrib["id"]))
         except (KeyError, ValueError) as exc:
             raise CalibrationError(f"{path}: frame {fr.attrib.get('number', '?')}: missing or bad {exc}") from None

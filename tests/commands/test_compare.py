@@ -74,10 +74,13 @@ def test_offsets_lateness_swaps_and_near_misses_are_found(rehearsal) -> None:
     assert not any(set(e["dancers"]) == {"d2", "d6"} for e in r["near_misses"])  # swapping is not touching
 
 
-def test_report_page_shows_every_picture_beside_it(rehearsal) -> None:
+def test_report_page_shows_every_picture_beside_it(rehearsal, out_dir) -> None:
+    import shutil
+
     import cv2
 
     d, _, r = rehearsal
+    shutil.copytree(d / "report", out_dir / "report", dirs_exist_ok=True)  # for a person to open
     page = (d / "report" / "index.html").read_text()
     images = re.findall(r'<img src="([^"]+)"', page)
     assert set(images) == {"paths.png", "paths_by_dancer.png", "error.png", "measures.png"}

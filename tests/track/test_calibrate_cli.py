@@ -197,3 +197,27 @@ def test_markers_file_fuzz_valid_documents(pos, board) -> None:
     if board:
         corner0 = m.board.stage_points([0])[0]
         np.testing.assert_allclose(corner0, [1.1, 2.1])  # the first inner corner is one square in
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=200).map(lambda t: "[homography]\nimage_to_stage = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n"
+                                 "image_size = [10, 10]\n" + t) | st.text(max_size=300))
+def test_calib_toml_fuzz_is_read_or_one_line_error(text) -> None:
+    try:
+        cal = FloorCalibration.from_toml(text, "calib.toml")
+    except CalibrationError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("calib.toml")
+        return
+    assert np.all(np.isfinite(cal.image_to_stage(np.array([[1.0, 2.0]])))) or cal.lens is not None
+
+
+def test_calib_toml_lens_section_errors() -> None:
+    base = "[homography]\nimage_to_stage = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\nimage_size = [10, 10]\n"
+    for lens, msg in (('[lens]\nmodel = "opencv"\n', "needs model, camera_matrix"),
+                      ('[lens]\nmodel = "tsai"\ncamera_matrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n'
+                       'distortion = [1, 2]\n', "tsai distortion needs 1"),
+                      ('[lens]\nmodel = "opencv"\ncamera_matrix = [[1, 0], [0, 1]]\ndistortion = [0, 0, 0, 0]\n',
+                       "camera_matrix must be 3×3")):
+        with pytest.raises(CalibrationError, match=msg) as e:
+            FloorCalibration.from_toml(base + lens, "calib.toml")
+        assert str(e.value).startswith("calib.toml: ")
