@@ -106,9 +106,16 @@ def paths_figure(inp: ReportInputs, focus: str | None = None, ax=None):
         late = np.isin(mindex, res["dancers"][d]["late_measures"])
         ax.scatter(marks[~late, 0], marks[~late, 1], s=36, facecolors="none", edgecolors=c, lw=1.2, zorder=4)
         ax.scatter(marks[late, 0], marks[late, 1], s=60, facecolors=LATE, edgecolors="k", lw=1.0, alpha=0.8, zorder=5)
-        if focus is not None:
-            for (x, y), k in zip(marks[late], mindex[late], strict=True):
-                ax.annotate(f"m{k}", (x, y), xytext=(4, 4), textcoords="offset points", fontsize=7)
+        if focus is not None:  # one label per spot: a held mark missed at m10, m11, m12 reads "m10–m12"
+            spots: list[tuple[np.ndarray, list[int]]] = []
+            for p, k in zip(marks[late], mindex[late], strict=True):
+                if spots and np.linalg.norm(spots[-1][0] - p) < 0.05:
+                    spots[-1][1].append(int(k))
+                else:
+                    spots.append((p, [int(k)]))
+            for p, ks in spots:
+                text = f"m{ks[0]}" if len(ks) == 1 else f"m{ks[0]}–m{ks[-1]}"
+                ax.annotate(text, tuple(p), xytext=(4, 4), textcoords="offset points", fontsize=7)
         start = inp.plan_pos[0, j]
         ax.annotate(inp.names[d], start, xytext=(-6, 6), textcoords="offset points", fontsize=8, color=c,
                     fontweight="bold", zorder=6)
