@@ -1,7 +1,10 @@
 """Mocap receive benchmark (issue 6): 240 Hz x 60 joints over loopback in the rehearse OSC scheme.
 
-Two modes: one bundle per frame (timetagged, /rehearse/frame + 60 /rehearse/j), and one
-message per joint (61 datagrams per frame: 14,400 joint messages/s plus the frame markers).
+Modes: one bundle per frame (timetagged, /rehearse/frame + 60 /rehearse/j), one message per
+joint (61 datagrams per frame: 14,400 joint messages/s plus the frame markers), ``slip``: the
+bundles over one TCP connection with OSC 1.1 SLIP framing (oscdump cannot take it), and
+``natnet``: the NatNetThree2OSC preset (/frame/start, a position and a quat message per bone,
+/frame/end: 122 datagrams per frame, 29,280/s).
 A sender process paces frames at 240 Hz and sends every datagram to two ports: our
 :class:`drivers.osc_mocap.MocapReceiver` (in this process, alone, so this process's CPU time
 is the receive path's) and liblo's ``oscdump`` (line-buffered output to a file, its CPU time from wait4).
@@ -25,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from drivers.osc_mocap import MocapReceiver  # noqa: E402
+from drivers.osc_mocap import MocapReceiver, load_preset  # noqa: E402
 
 JOINTS = [f"joint{j:02d}" for j in range(60)]
 RATE = 240.0
@@ -34,7 +37,8 @@ SENDER = r"""
 import socket, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[1])
-from drivers.osc_mocap import encode_frame_bundle, encode_message, joint_messages
+from drivers.osc_mocap import encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, load_preset
+from drivers.osc_mocap import slip_encode
 mode, seconds, ports = sys.argv[2], float(sys.argv[3]), [int(p) for p in sys.argv[4:]]
 names = [f"joint{j:02d}" for j in range(60)]
 rng = np.random.default_rng(0)
@@ -44,6 +48,11 @@ joints = [joint_messages(names, pos[f], q[f]) for f in range(240)]  # one second
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
 dests = [("127.0.0.1", p) for p in ports]
+natnet = load_preset("natnet")
+ids = [str(j + 1) for j in range(60)]
+if mode == "slip":
+    tcp = socket.create_connection(dests[0])
+    tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 n = int(seconds * 240)
 t0 = time.time() + 0.2
 for k in range(n):
@@ -51,8 +60,13 @@ for k in range(n):
     d = t - time.time()
     if d > 0:
         time.sleep(d)
+    if mode == "slip":
+        tcp.sendall(slip_encode(encode_frame_bundle(k, names, pos[k % 240], q[k % 240], t)))
+        continue
     if mode == "bundle":
         pkts = [encode_frame_bundle(k, names, pos[k % 240], q[k % 240], t)]
+    elif mode == "natnet":
+        pkts = encode_preset_frame(natnet, k, ids, pos[k % 240], q[k % 240])
     else:
         pkts = [encode_message("/rehearse/frame", "i", k)] + joints[k % 240]
     for p in pkts:
@@ -63,9 +77,12 @@ print(n, flush=True)
 
 
 def run_mode(mode: str, seconds: float) -> dict:
-    """Stream ``seconds`` of frames in ``mode`` ("bundle" or "joint"); our counts and CPU, and oscdump's."""
-    oscdump = shutil.which("oscdump")
-    with MocapReceiver(JOINTS) as rx, tempfile.TemporaryDirectory() as tmp:
+    """Stream ``seconds`` of frames in ``mode``; our counts and CPU, and oscdump's (UDP modes)."""
+    oscdump = shutil.which("oscdump") if mode != "slip" else None
+    kw = {"transport": "tcp"} if mode == "slip" else {}
+    if mode == "natnet":
+        kw = {"preset": load_preset("natnet"), "frame_time": 1 / RATE}
+    with MocapReceiver(JOINTS, **kw) as rx, tempfile.TemporaryDirectory() as tmp:
         ports = [rx.port]
         dump = None
         if oscdump:
@@ -111,10 +128,12 @@ def run_mode(mode: str, seconds: float) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="seconds per mode (default 60; 600 = 10 minutes)")
+    ap.add_argument("--modes", default="bundle,joint,slip,natnet", help="comma-separated (default: all four)")
     args = ap.parse_args()
-    for mode in ("bundle", "joint"):
+    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}", flush=True)
+    for mode in args.modes.split(","):
         r = run_mode(mode, args.seconds)
-        expected = r["sent"] * 61
+        expected = r["sent"] * (122 if mode == "natnet" else 61)
         line = (f"{mode:6s}: {r['frames']}/{r['sent']} frames, {r['dropped']} dropped, {r['incomplete']} incomplete, "
                 f"{r['messages']}/{expected} messages ({r['messages'] / r['wall']:.0f}/s), "
                 f"receive CPU {r['cpu_pct']:.1f} % of one core")

@@ -661,6 +661,7 @@ class PresetAssembler:
         self._map = preset.joint_map(self.joints)
         self.mapped = np.zeros(len(self.joints), bool)
         self.mapped[[j for j in self._map.values() if j is not None]] = True
+        self._n_mapped = int(self.mapped.sum())
         self._need = 3 if preset.space == "local" else 1  # bit 1 position, bit 2 rotation
         self.stats = MocapStats()
         self._by_address: dict[str, list[MessageSpec]] = {}
@@ -676,14 +677,19 @@ class PresetAssembler:
         self._cur: list | None = None  # [index, source_time, receive_time, values J x 7, bits J, time key]
 
     def _open(self, index: int, receive_time: float, key: object = None) -> None:
-        vals = np.full((len(self.joints), 7), np.nan, dtype=np.float32)
-        self._cur = [index, math.nan, receive_time, vals, np.zeros(len(self.joints), np.uint8), key]
+        # plain lists while a frame fills (a numpy write per message costs more than the decode); one array at close
+        self._cur = [index, math.nan, receive_time, [None] * len(self.joints), [0] * len(self.joints), key, 0]
 
     def _close(self, out: list[MocapFrame]) -> None:
         cur, self._cur = self._cur, None
         if cur is None:
             return
-        index, src, rcv, vals, bits, _ = cur
+        index, src, rcv, slots, bit_list, _, _ = cur
+        vals = np.full((len(self.joints), 7), np.nan, dtype=np.float32)
+        for j, v in enumerate(slots):
+            if v is not None:
+                vals[j] = v
+        bits = np.array(bit_list, np.uint8)
         last = self._last_index
         if last is not None and index <= last:
             self.stats.late += 1
@@ -699,7 +705,7 @@ class PresetAssembler:
 
     def _complete(self) -> bool:
         cur = self._cur
-        return cur is not None and bool((cur[4][self.mapped] == self._need).all())
+        return cur is not None and cur[6] == self._n_mapped
 
     def _spec(self, address: str, tags: str, args: list) -> tuple[MessageSpec | None, dict, bool]:
         """The message spec for a message, its address fields, and whether the address is ours at all."""
@@ -714,8 +720,12 @@ class PresetAssembler:
         if not cands:
             return None, fields, False
         for m in cands:
-            if tags in m.tags and all(args[k] == v for k, v in m.constants):
-                return m, fields, True
+            if tags in m.tags:
+                for k, v in m.constants:
+                    if args[k] != v:
+                        break
+                else:
+                    return m, fields, True
         return None, fields, True
 
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
@@ -784,12 +794,19 @@ class PresetAssembler:
                 st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
                 continue
             cur = self._cur
+            slot = cur[3][j]
+            if slot is None:
+                slot = cur[3][j] = [math.nan] * 7
+            before = cur[4][j]
             if spec.position:
-                cur[3][j, :3] = [args[i] for i in spec.position]
-                cur[4][j] |= 1
+                slot[0], slot[1], slot[2] = args[spec.position[0]], args[spec.position[1]], args[spec.position[2]]
+                cur[4][j] = before | 1
             if spec.quat:
-                cur[3][j, 3:] = [args[i] for i in spec.quat]
+                q = spec.quat
+                slot[3], slot[4], slot[5], slot[6] = args[q[0]], args[q[1]], args[q[2]], args[q[3]]
                 cur[4][j] |= 2
+            if before != self._need and cur[4][j] == self._need:
+                cur[6] += 1  # joints complete so far
             if p.frames in ("timestamp", "sequence") and self._complete():
                 self._close(out)
 
