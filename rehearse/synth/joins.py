@@ -24,6 +24,11 @@ knee, ankle; the foot keeps its world orientation); when the foot lifts, the
 remaining offset fades out over the blend length, in the air.  A natural
 continuation inside a take has nothing blended, so nothing is planted and it
 comes out as the take.
+
+:func:`plant_contacts` does the same for every contact of a motion: after
+:func:`rehearse.synth.following.follow_path` has moved the root under planted feet
+(the correction that puts each measure on its mark), it holds each contact on its
+touch-down footprint again.
 """
 
 from __future__ import annotations
