@@ -1,0 +1,360 @@
+"""A 3D stick-figure preview of every dancer on the stage, synchronised to the song's measures.
+
+The camera is fixed in the house: centred, a few metres in front of the stage edge
+and above the floor, looking at the middle of the stage, so stage left is on the
+right of the picture as the audience sees it.  The floor has the 1 m grid, the
+centre line and the stage edge; each dancer is drawn in their own colour with a
+shadow on the floor and their id above the head.  A corner shows the song clock,
+the measure and the beat (a dot per beat of the measure, the current one filled).
+
+Motion is placed on the stage by the mapping the synthesis uses
+(:mod:`rehearse.synth.following`): with the up axis ``u`` (sign ``s``) and the two
+other axes ``a, b`` in cyclic order after it, stage ``(x, y, height)`` =
+``metres_per_unit * (s * p_b, -p_a, s * p_u)``; a y-up BVH stands at stage
+x = BVH x, y = -BVH z.  So a synthesized dancer appears where the plan puts them.
+
+Everything is vectorised: forward kinematics of every frame of a dancer at once,
+then every point of every video frame projected in one numpy expression; only the
+drawing is per frame, and encoding runs on a second thread (OpenCV releases the
+interpreter lock while it encodes).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..motion.kinematics import forward_kinematics_values, metres_per_unit, skeleton_height, up_axis
+from ..motion.skeleton import Motion
+
+# Kelly/Tol-style colours a person can tell apart (the show document's palette), as hex
+PALETTE = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#9a6324",
+           "#469990", "#800000", "#808000", "#000075", "#bfef45", "#fabed4", "#dcbeff", "#aaffc3")
+INK = (43, 43, 43)  # BGR text and outlines
+FLOOR = (214, 226, 233)
+GRID = (186, 200, 209)
+BACKDROP = (246, 244, 241)
+SHADOW = (188, 196, 202)
+
+
+class PreviewError(RehearseError, ValueError):
+    """A preview that cannot be made (no dancers, no frames, no MP4 encoder)."""
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera in stage metres: ``position``, unit axes ``right``, ``up``, ``forward``, focal length in
+    pixels and the image centre; :meth:`project` maps stage points to pixels."""
+
+    position: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    forward: np.ndarray
+    focal: float
+    centre: tuple[float, float]
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (..., 2) float and depth (...) metres along the view of stage points (..., 3)."""
+        d = np.asarray(points, dtype=np.float64) - self.position
+        z = d @ self.forward
+        zc = np.maximum(z, 1e-3)  # points behind the camera would flip; nothing on stage is
+        u = self.centre[0] + self.focal * (d @ self.right) / zc
+        v = self.centre[1] - self.focal * (d @ self.up) / zc
+        return np.stack([u, v], axis=-1), z
+
+
+def house_camera(region: tuple[float, float, float, float], size: tuple[int, int], tilt_deg: float = 40.0) -> Camera:
+    """A fixed view from the audience of the floor ``region`` (x0, x1, y0, y1) metres, fitted to ``size`` (w, h) px.
+
+    The camera stands in the house on the region's centre line, looking up-stage and
+    ``tilt_deg`` down at the region's middle 0.9 m above the floor (a balcony's view: low
+    enough that figures read as people, high enough that the floor shows who is where),
+    far enough back that the perspective stays gentle; the focal length makes the region,
+    up to head height, fill the picture with a margin.
+    """
+    w, h = size
+    x0, x1, y0, y1 = region
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    extent = max(x1 - x0, 1.6 * (y1 - y0), 3.0)
+    dist = 1.5 * extent + 2.0
+    tilt = np.radians(tilt_deg)
+    target = np.array([cx, cy, 0.9])
+    pos = target + dist * np.array([0.0, -np.cos(tilt), np.sin(tilt)])
+    fwd = (target - pos) / np.linalg.norm(target - pos)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    cam = Camera(pos, right, up, fwd, 1.0, (0.0, 0.0))
+    corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (0.0, 2.2)])
+    uv, _ = cam.project(corners)
+    span = uv.max(axis=0) - uv.min(axis=0)
+    room = h - 48  # the caption's strip at the top stays clear
+    focal = 0.96 * min(w / span[0], room / span[1])
+    mid = (uv.max(axis=0) + uv.min(axis=0)) / 2
+    centre = (w / 2 - focal * mid[0], 48 + room / 2 - focal * mid[1])
+    return Camera(pos, right, up, fwd, focal, centre)
+
+
+def _bgr(colour: str) -> tuple[int, int, int]:
+    c = colour.lstrip("#")
+    r, g, b = (int(c[i:i + 2], 16) for i in (0, 2, 4))
+    return (b, g, r)
+
+
+def stage_points(motion: Motion, up: tuple[int, float], scale: float) -> tuple[np.ndarray, list[tuple[int, int]], int]:
+    """Every frame's joints and End Sites in stage metres (F x P x 3), the bones as point pairs, and the head point.
+
+    Float32 forward kinematics over all frames at once (display precision); the head is
+    the joint named like "head" if there is one, else the highest point of the rest pose.
+    """
+    sk = motion.skeleton
+    pose = forward_kinematics_values(sk, motion.values, dtype=np.float32)
+    p = np.concatenate([pose.positions, pose.end_sites], axis=1).astype(np.float64)
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    out = np.empty_like(p)
+    out[..., 0] = sign * p[..., b]
+    out[..., 1] = -p[..., a]
+    out[..., 2] = sign * p[..., axis]
+    out *= scale
+    bones = [(p_, j) for j, p_ in enumerate(sk.parents) if p_ >= 0]
+    bones += [(e.parent, sk.joint_count + i) for i, e in enumerate(sk.end_sites)]
+    # fingers, toes' tips and eyes are bones a few cm long: drawn, they blur hands into blobs
+    rest = out[0]
+    tall = float(np.ptp(rest[:, 2])) or 1.0
+    bones = [(a_, b_) for a_, b_ in bones if np.linalg.norm(rest[a_] - rest[b_]) >= 0.045 * tall] or bones
+    heads = [j for j, n in enumerate(sk.names) if n.lower().split(":")[-1] in ("head", "head_top", "headtop")]
+    head = heads[0] if heads else int(np.argmax(out[0, :, 2]))
+    return out, bones, head
+
+
+def _video_times(motions: dict[str, Motion], tempo_map: object | None, fps: float) -> tuple[np.ndarray, float]:
+    """Song seconds of each video frame, and the song time of motion frame 0."""
+    longest = max(m.duration_s for m in motions.values())
+    if tempo_map is None:
+        return np.arange(max(1, int(round(longest * fps)))) / fps, 0.0
+    t0 = float(tempo_map.measure_start_s(1))  # type: ignore[attr-defined]
+    end = float(tempo_map.measure_start_s(tempo_map.measure_count + 1))  # type: ignore[attr-defined]
+    end = min(end, t0 + longest) if longest > 0 else end
+    n = max(1, int(round((end - t0) * fps)))
+    return t0 + np.arange(n) / fps, t0
+
+
+def _sample(points: np.ndarray, frame_time: float, times: np.ndarray) -> np.ndarray:
+    """Points (F x P x 3) at the given seconds from frame 0, linearly between frames; held past the end."""
+    f = np.clip(times / frame_time, 0.0, points.shape[0] - 1)
+    i0 = np.floor(f).astype(np.intp)
+    i1 = np.minimum(i0 + 1, points.shape[0] - 1)
+    t = (f - i0)[:, None, None]
+    return points[i0] * (1 - t) + points[i1] * t
+
+
+def _background(cam: Camera, width: float, depth: float, size: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    w, h = size
+    img = np.full((h, w, 3), BACKDROP, np.uint8)
+    far = np.array([cam.position[0], cam.position[1] + 1e4, 0.0])  # the floor far up-stage: the horizon
+    img[max(0, int(cam.project(far)[0][1])):] = (226, 230, 233)
+
+    def px(pts: Sequence[Sequence[float]]) -> np.ndarray:
+        return np.round(cam.project(np.asarray(pts, float))[0] * 16).astype(np.int32)  # 4 bits of sub-pixel
+
+    hw = width / 2
+    floor = px([[-hw, 0, 0], [hw, 0, 0], [hw, depth, 0], [-hw, depth, 0]])
+    wings = px([[-hw - 1.5, -0.3, 0], [hw + 1.5, -0.3, 0], [hw + 1.5, depth, 0], [-hw - 1.5, depth, 0]])
+    cv2.fillPoly(img, [wings], (232, 236, 238), cv2.LINE_AA, 4)
+    cv2.fillPoly(img, [floor], FLOOR, cv2.LINE_AA, 4)
+    for x in np.arange(np.ceil(-hw), np.floor(hw) + 1):
+        cv2.line(img, *px([[x, 0, 0], [x, depth, 0]]), GRID, 1, cv2.LINE_AA, 4)
+    for y in np.arange(1, np.floor(depth) + 1):
+        cv2.line(img, *px([[-hw, y, 0], [hw, y, 0]]), GRID, 1, cv2.LINE_AA, 4)
+    for y in np.arange(0, depth, 0.4):  # the centre line, dashed
+        cv2.line(img, *px([[0, y, 0], [0, min(y + 0.2, depth), 0]]), (120, 130, 138), 1, cv2.LINE_AA, 4)
+    cv2.polylines(img, [floor], True, INK, 2, cv2.LINE_AA, 4)
+    for label, x in (("SR", -hw + 0.4), ("SL", hw - 0.9)):  # stage right / left as the dancers name them
+        u, v = cam.project(np.array([x, 0.25, 0.0]))[0]
+        cv2.putText(img, label, (int(u), int(v)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (120, 130, 138), 1, cv2.LINE_AA)
+    return img
+
+
+def _caption(img: np.ndarray, t: float, measure: int | None, beat: float | None, beats: int) -> None:
+    import cv2
+
+    clock = f"{int(t // 60)}:{t % 60:05.2f}"
+    if measure is None:
+        text = clock
+    else:
+        text = f"measure {measure}  beat {int(np.floor(beat))}"
+    cv2.rectangle(img, (12, 12), (318, 74), (255, 255, 255), -1)
+    cv2.rectangle(img, (12, 12), (318, 74), (200, 200, 200), 1)
+    cv2.putText(img, text, (22, 42), cv2.FONT_HERSHEY_SIMPLEX, 0.75, INK, 2, cv2.LINE_AA)
+    if measure is not None:
+        cv2.putText(img, clock, (22, 65), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (110, 110, 110), 1, cv2.LINE_AA)
+        current = int(np.floor(beat)) - 1
+        for k in range(beats):  # one dot per beat of the measure, the current one filled
+            c = (120 + 22 * k, 60)
+            cv2.circle(img, c, 7, INK, -1 if k == current else 1, cv2.LINE_AA)
+
+
+def render_preview(
+    motions: dict[str, Motion],
+    out: Path,
+    *,
+    tempo_map: object | None = None,
+    fps: float = 30.0,
+    size: tuple[int, int] = (1280, 720),
+    stage: object | None = None,
+    png_every_measure: bool = True,
+    colours: dict[str, str] | None = None,
+    up: tuple[int, float] | None = None,
+    scale: float | None = None,
+) -> list[Path]:
+    """Render every dancer as a 3D stick figure to the MP4 ``out`` (mp4v) and PNGs beside it; returns the paths.
+
+    ``motions`` maps dancer id -> Motion.  With ``tempo_map`` (a TempoMap), every motion's
+    frame 0 is the start of measure 1 (as synthesis writes them), video frames are sampled on
+    the song clock from there to the end of the song or of the longest motion, the corner
+    shows measure and beat, and a PNG ``<stem>-mNNN.png`` is written at each measure start;
+    without it, the corner shows seconds and a PNG is written every 2 s.  ``stage`` is the
+    show's Stage (width, depth in metres; default 12 x 8).  ``colours``: dancer id -> "#rrggbb"
+    (default a palette).  ``up`` (axis, sign) and ``scale`` (metres per file unit) override
+    the estimates from each motion.  ``size`` is (width, height) in pixels, even numbers.
+    """
+    import cv2
+
+    if not motions:
+        raise PreviewError("nothing to preview: no dancers given")
+    out = Path(out)
+    w, h = int(size[0]) // 2 * 2, int(size[1]) // 2 * 2
+    width = float(getattr(stage, "width", 12.0))
+    depth = float(getattr(stage, "depth", 8.0))
+    times, t0 = _video_times(motions, tempo_map, fps)
+    n = len(times)
+
+    # every dancer's points at every video frame, in stage metres
+    names = list(motions)
+    placed = []
+    for d in names:
+        m = motions[d]
+        if m.frame_count == 0:
+            raise PreviewError(f"dancer {d!r} has no frames")
+        dup = up or up_axis(m)
+        dscale = scale if scale is not None else metres_per_unit(skeleton_height(m, dup))
+        pts, bones, head = stage_points(m, dup, dscale)
+        placed.append((_sample(pts, m.frame_time, times - t0), bones, head))
+    # the view: the whole stage when one is given, else where the dancers go (plus a margin)
+    floor = np.concatenate([p[0][..., :2].reshape(-1, 2) for p in placed])
+    lo, hi = floor.min(axis=0) - 0.75, floor.max(axis=0) + 0.75
+    if stage is not None:
+        lo = np.minimum(lo, [-width / 2, 0.0])
+        hi = np.maximum(hi, [width / 2, depth])
+    cam = house_camera((float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])), (w, h))
+
+    dancers = []
+    for i, (d, (at, bones, head)) in enumerate(zip(names, placed, strict=True)):
+        uv, z = cam.project(at)
+        shadow, _ = cam.project(np.concatenate([at[..., :2], np.zeros(at.shape[:-1] + (1,))], axis=-1))
+        colour = _bgr((colours or {}).get(d) or PALETTE[i % len(PALETTE)])
+        dancers.append({
+            "id": d, "colour": colour, "pairs": np.array(bones, np.intp).reshape(-1, 2),
+            "uv": np.round(uv * 16).astype(np.int32),  # fixed point, 4 fractional bits, for smooth lines
+            "shadow": np.round(shadow * 16).astype(np.int32),
+            "depth": z[:, head], "head_uv": uv[:, head],
+            "head_px": cam.focal * 0.075 / np.maximum(z[:, head], 0.5),
+            "thick": np.clip(np.round(cam.focal * 0.03 / np.maximum(z.mean(axis=1), 0.5)), 1, 8).astype(int),
+        })
+
+    if tempo_map is not None:
+        measure, beat = tempo_map.seconds_to_measure_beat(times)  # type: ignore[attr-defined]
+        measure, beat = np.asarray(measure), np.asarray(beat)
+        counts = {int(mm): tempo_map.meter_at_measure(int(mm)).numerator for mm in np.unique(measure)}  # type: ignore[attr-defined]
+        starts = np.asarray(tempo_map.measure_start_s(np.unique(measure)), float)  # type: ignore[attr-defined]
+        png_frames = {int(round((s - t0) * fps)): int(mm) for s, mm in zip(starts, np.unique(measure), strict=True)}
+    else:
+        measure = beat = None
+        counts = {}
+        every = max(1, int(round(2.0 * fps)))
+        png_frames = {k: k // every for k in range(0, n, every)}
+    png_frames = {k: v for k, v in png_frames.items() if 0 <= k < n} if png_every_measure else {}
+
+    background = _background(cam, width, depth, (w, h))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+    if not writer.isOpened():
+        raise PreviewError(f"{out}: OpenCV cannot write an MP4 here (no mp4v encoder?)")
+    paths: list[Path] = [out]
+    frames_q: queue.Queue = queue.Queue(maxsize=6)
+    # frames drawn into a ring of reused images: a fresh 2.7 MB array per frame costs page faults
+    ring = [np.empty_like(background) for _ in range(frames_q.maxsize + 2)]
+
+    def encode() -> None:  # a second core encodes while this one draws
+        while (item := frames_q.get()) is not None:
+            writer.write(item)
+
+    worker = threading.Thread(target=encode, name="preview-encoder", daemon=True)
+    worker.start()
+    try:
+        for k in range(n):
+            img = ring[k % len(ring)]
+            np.copyto(img, background)
+            order = sorted(dancers, key=lambda d: -d["depth"][k])  # far dancers first: near ones cover them
+            for d in order:  # shadows under everyone first; soft grey on the floor hides jaggies, so no AA
+                s = d["shadow"][k][d["pairs"]]
+                cv2.polylines(img, list(s), False, SHADOW, int(d["thick"][k]) + 1, cv2.LINE_8, 4)
+            for d in order:
+                segs = d["uv"][k][d["pairs"]]
+                cv2.polylines(img, list(segs), False, d["colour"], int(d["thick"][k]), cv2.LINE_AA, 4)
+                hx, hy = d["head_uv"][k]
+                r = max(3, int(round(d["head_px"][k])))
+                cv2.circle(img, (int(hx), int(hy)), r, d["colour"], -1, cv2.LINE_AA)
+                cv2.circle(img, (int(hx), int(hy)), r, INK, 1, cv2.LINE_AA)
+                label = str(d["id"])
+                (tw, th), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+                org = (int(hx) - tw // 2, int(hy) - r - 8)
+                cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 3, cv2.LINE_AA)
+                cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, d["colour"], 1, cv2.LINE_AA)
+            if measure is not None:
+                mm = int(measure[k])
+                _caption(img, float(times[k]), mm, float(beat[k]), counts.get(mm, 4))
+            else:
+                _caption(img, float(times[k]), None, None, 0)
+            if k in png_frames:
+                tag = f"m{png_frames[k]:03d}" if measure is not None else f"t{int(round(times[k])):04d}s"
+                p = out.with_name(f"{out.stem}-{tag}.png")
+                if not cv2.imwrite(str(p), img):
+                    raise PreviewError(f"{p}: could not write the PNG")
+                paths.append(p)
+            frames_q.put(img)
+    finally:
+        frames_q.put(None)
+        worker.join()
+        writer.release()
+    return paths
+
+
+def demo_preview(show_path: Path, synth_dir: Path, out: Path) -> str:
+    """The demo's preview stage: every dancer BVH in ``synth_dir`` on the show's stage and song, to the MP4 ``out``
+    (PNGs at each measure start beside it); returns a one-line summary."""
+    import time
+
+    from ..motion.bvh import read_bvh
+    from ..show.document import load_show
+
+    show = load_show(show_path)
+    colours = {d.id: d.colour for d in show.dancers}
+    ids = [d.id for d in show.dancers if (Path(synth_dir) / f"{d.id}.bvh").is_file()]
+    if not ids:
+        raise PreviewError(f"no dancer BVH in {synth_dir}: run the synthesis first")
+    motions = {d: read_bvh(Path(synth_dir) / f"{d}.bvh") for d in ids}
+    t = time.perf_counter()
+    paths = render_preview(motions, Path(out), tempo_map=show.music.tempo_map, stage=show.stage, colours=colours)
+    took = time.perf_counter() - t
+    return (f"preview: {len(motions)} dancers, {len(paths) - 1} measure PNGs, rendered in {took:.1f} s "
+            f"-> {Path(out).name} and {Path(out).stem}-mNNN.png")
