@@ -28,7 +28,10 @@ Two kinds of trouble look alike in the channels and are told apart here:
 
 A take is repaired (:func:`repair_glitches`) by trimming glitch frames at its start or
 end, interpolating short interior runs (slerp of rotations, linear root), and refusing
-longer interior runs with a message naming the frames and seconds.
+longer interior runs with a message naming the frames and seconds.  A trim of at most
+``HOLD_S`` holds the first (last) good pose over the glitch frames instead of dropping
+them, so the take keeps its length and its place on the song's clock: three bad first
+frames must not cost a take its first whole measure.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ JOINT_SPEED_LIMIT_MPS = 20.0
 REFERENCE_HEIGHT_M = 1.75
 MAX_REPAIR_S = 0.25  # longest interior run we interpolate: ~half a beat at 120 bpm
 EDGE_S = 0.25  # a run that starts (ends) this close to the take's start (end) is trimmed with everything before (after)
+HOLD_S = 0.1  # a trim this short holds the nearest good pose instead (a still body for a few frames is possible)
+TRIM_S = 1.0  # a glitch that cannot be interpolated this close to an end is trimmed with the frames beyond it
 
 
 class GlitchError(RehearseError, ValueError):
@@ -93,7 +98,8 @@ class GlitchReport:
 
 @dataclass(frozen=True)
 class Repair:
-    """What :func:`repair_glitches` did: the clean ``motion``, frames trimmed at each end, runs interpolated,
+    """What :func:`repair_glitches` did: the clean ``motion``, frames dropped at each end, frames at each end
+    overwritten by the nearest good pose (``held_*``), runs interpolated (frames of the input, inclusive),
     Euler flips unwrapped, and the glitches found (on the unwrapped take)."""
 
     motion: Motion
@@ -103,11 +109,14 @@ class Repair:
     unwrapped: tuple[Glitch, ...]
     glitches: tuple[Glitch, ...]
     frame_time: float = field(default=0.0)
+    held_start: int = 0
+    held_end: int = 0
 
     @property
     def changed(self) -> bool:
         """Whether the take was altered at all."""
-        return bool(self.trimmed_start or self.trimmed_end or self.interpolated or self.unwrapped)
+        return bool(self.trimmed_start or self.trimmed_end or self.held_start or self.held_end
+                    or self.interpolated or self.unwrapped)
 
     def summary(self) -> str:
         """One line: what was found and done, in frames and seconds of the original take."""
@@ -121,6 +130,11 @@ class Repair:
             parts.append(f"trimmed frames 0-{self.trimmed_start - 1} ({self.trimmed_start * ft:.3f} s) at the start")
         if self.trimmed_end:
             parts.append(f"trimmed the last {self.trimmed_end} frame(s) ({self.trimmed_end * ft:.3f} s)")
+        if self.held_start:
+            parts.append(f"held frame {self.held_start}'s pose over glitch frames 0-{self.held_start - 1} "
+                         f"({self.held_start * ft:.3f} s) at the start")
+        if self.held_end:
+            parts.append(f"held the last good pose over the last {self.held_end} frame(s) ({self.held_end * ft:.3f} s)")
         for a, b in self.interpolated:
             parts.append(f"interpolated frames {a}-{b} ({a * ft:.3f}-{b * ft:.3f} s)")
         if self.unwrapped:
@@ -260,13 +274,16 @@ def _run_ok(values: np.ndarray, motion: Motion, lo: int, hi: int, scale: float, 
 
 def repair_glitches(
     motion: Motion, *, scale: float | None = None, height: float | None = None,
-    max_repair_s: float = MAX_REPAIR_S, edge_s: float = EDGE_S,
+    max_repair_s: float = MAX_REPAIR_S, edge_s: float = EDGE_S, hold_s: float = HOLD_S, trim_s: float = TRIM_S,
     root_limit_mps: float = ROOT_SPEED_LIMIT_MPS, joint_limit_mps: float = JOINT_SPEED_LIMIT_MPS,
 ) -> Repair:
     """A take with Euler flips unwrapped and speed glitches trimmed or interpolated (GlitchError if it cannot be).
 
     Glitches that start within ``edge_s`` of the take's start are trimmed with every
-    frame before them (likewise at the end).  An interior run is replaced by slerp of
+    frame before them (likewise at the end); a trim of at most ``hold_s`` holds the
+    nearest good pose over those frames instead, keeping the take's length.  A glitch
+    within ``trim_s`` of an end that interpolation cannot mend (a jump that does not
+    come back: the frames beyond it are the wrong ones) is trimmed with them too.  An interior run is replaced by slerp of
     each joint's rotation and linear interpolation of positions between the good frames
     either side; when the interpolation itself would still be too fast (a step, not a
     spike), the run grows a frame on each side until it is not.  A run longer than
@@ -299,9 +316,16 @@ def repair_glitches(
             continue  # the same frames broke both limits: already repaired
         while True:
             if hi - lo + 1 > longest or lo - 1 < trim_start or hi + 1 >= n - trim_end:
+                if g.frame_start * ft <= trim_s:
+                    trim_start = max(trim_start, g.frame_end + 1)
+                    break
+                if (n - g.frame_end - 1) * ft <= trim_s:
+                    trim_end = max(trim_end, n - g.frame_start)
+                    break
                 raise GlitchError(
                     f"{name}: {g.describe(ft)}, a body cannot move so; the good frames around it are more than "
-                    f"{max_repair_s:g} s apart, too long to interpolate: re-record or cut the take there")
+                    f"{max_repair_s:g} s apart, too long to interpolate, and more than {trim_s:g} s from either end "
+                    f"of the take to trim: re-record or cut the take there")
             anchors = Motion(clean.skeleton, ft, values[[lo - 1, hi + 1]])
             filled = sample_at(anchors, np.arange(1, hi - lo + 2) / (hi - lo + 2)).values
             trial = values.copy()
@@ -313,8 +337,15 @@ def repair_glitches(
             lo, hi = lo - 1, hi + 1
     if trim_start + trim_end >= n:
         raise GlitchError(f"{name}: every frame is part of a glitch; nothing is left to keep")
+    held_start = held_end = 0
+    if 0 < trim_start * ft <= hold_s + 1e-12:
+        values[:trim_start] = values[trim_start]
+        held_start, trim_start = trim_start, 0
+    if 0 < trim_end * ft <= hold_s + 1e-12:
+        values[n - trim_end:] = values[n - trim_end - 1]
+        held_end, trim_end = trim_end, 0
     if trim_start or trim_end:
         values = values[trim_start:n - trim_end]
     out = Motion(clean.skeleton, ft, values, motion.warnings, motion.source)
-    return Repair(out, trim_start, trim_end, tuple(runs), flips, report.glitches, ft)
+    return Repair(out, trim_start, trim_end, tuple(runs), flips, report.glitches, ft, held_start, held_end)
 

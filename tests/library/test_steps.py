@@ -32,9 +32,9 @@ def test_a_take_becomes_one_clip_per_whole_measure(lib):
     tm = TempoMap.constant(120, meter=(4, 4), measures=12)
     clips = lib.import_take(LEAD, tm, take_start_s=0.5)
     take = read_bvh(LEAD)
-    # cleaned on import: 3 glitchy first frames trimmed, two short runs at 2.6-3.0 s interpolated
+    # cleaned on import: 3 glitchy first frames held at the first good pose, two short runs at 2.6-3.0 s interpolated
     cleaned = repair_glitches(take)
-    assert lib.take(clips[0].take)["cleaning"] == cleaned.summary() and cleaned.trimmed_start == 3
+    assert lib.take(clips[0].take)["cleaning"] == cleaned.summary() and cleaned.held_start == 3
     # 10 s take starting 0.5 s into the song: measures of 2 s at 2, 4, 6, 8 -> measures 2..5 are whole
     assert [c.first_measure for c in clips] == [2, 3, 4, 5]
     whole = forward_kinematics(take).positions
@@ -42,7 +42,7 @@ def test_a_take_becomes_one_clip_per_whole_measure(lib):
         m = lib.motion(c.id)
         assert m.skeleton == take.skeleton
         # clip frames are numbered as in the take, and hold the cleaned take's values
-        assert np.array_equal(m.values, cleaned.motion.values[c.frame_start - 3: c.frame_stop - 2])
+        assert np.array_equal(m.values, cleaned.motion.values[c.frame_start: c.frame_stop + 1])
         repaired = [f for a, b in cleaned.interpolated for f in range(a, b + 1)]
         same = [f for f in range(c.frame_start, c.frame_stop + 1) if f not in repaired]
         pos = forward_kinematics(m).positions
@@ -217,3 +217,21 @@ def test_clips_never_inherit_a_teleport_and_a_take_that_cannot_be_repaired_is_re
         lib.import_take(bad, tm, 0.0, name="jumpy")
     assert {c.take for c in lib.clips()} == {LEAD.stem}
     assert not list((lib.root / "clips").glob("jumpy*"))
+
+
+def test_a_trimmed_start_keeps_frames_and_measures_on_the_take_clock(tmp_path):
+    tm = TempoMap.constant(120, meter=(4, 4), measures=12)
+    take = read_bvh(LEAD)
+    v = take.values.copy()
+    v[:60, 0] += 2.0  # the first half second 2 m away: dropped, not held
+    bad = Motion(take.skeleton, take.frame_time, v, source="late.bvh")
+    with StepLibrary.create(tmp_path / "a") as a, StepLibrary.create(tmp_path / "b") as b:
+        plain = {c.first_measure: c for c in a.import_take(LEAD, tm, 0.5)}
+        cut = {c.first_measure: c for c in b.import_take(bad, tm, 0.5, name="late")}
+        # the step at 59 -> 60 leaves frame 60 in doubt: it goes too
+        assert "trimmed frames 0-60 (0.508 s) at the start" in b.take("late")["cleaning"]
+        assert b.take("late")["frames"] == take.frame_count and b.take("late")["start_s"] == 0.5
+        assert set(cut) == set(plain)  # 0.5 s lost lies before measure 2's start (2 s on the song)
+        for m, c in cut.items():
+            assert (c.frame_start, c.frame_stop) == (plain[m].frame_start, plain[m].frame_stop)
+            assert np.array_equal(b.motion(c.id).values, a.motion(plain[m].id).values)

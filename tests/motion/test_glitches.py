@@ -49,20 +49,22 @@ def check_lead(path):
     after_root, after_joint = speeds(fixed.motion)
     assert after_root.max() <= rep.root_limit_mps and after_joint.max() <= rep.joint_limit_mps
     assert not find_glitches(fixed.motion).glitches
-    # the glitch near the start (2.6-3.0 s) is interpolated, the T-pose-like first frames trimmed
-    assert fixed.trimmed_start == 3 and fixed.trimmed_end == 0
+    # the glitch near the start (2.6-3.0 s) is interpolated; the T-pose-like first frames are trimmed,
+    # but so few that the first good pose is held over them and the take keeps its length and clock
+    assert fixed.held_start == 3 and fixed.trimmed_start == fixed.trimmed_end == 0
     assert any(a <= jump + 1 <= b for a, b in fixed.interpolated)
     assert all((b - a + 1) * m.frame_time <= 0.25 for a, b in fixed.interpolated)
-    assert fixed.motion.frame_count == m.frame_count - 3
+    assert fixed.motion.frame_count == m.frame_count
+    assert np.array_equal(fixed.motion.values[:3], np.repeat(fixed.motion.values[3:4], 3, axis=0))
     # frames outside the repaired runs are the take's own (positions unchanged by unwrapping)
     keep = np.ones(m.frame_count, bool)
     keep[:3] = False
     for a, b in fixed.interpolated:
         keep[a:b + 1] = False
     before = forward_kinematics(m).positions[keep]
-    now = forward_kinematics(fixed.motion).positions[keep[3:]]
+    now = forward_kinematics(fixed.motion).positions[keep]
     assert np.abs(before - now).max() < 1e-9
-    assert "interpolated frames" in fixed.summary() and "trimmed frames 0-2" in fixed.summary()
+    assert "interpolated frames" in fixed.summary() and "held frame 3's pose over glitch frames 0-2" in fixed.summary()
 
 
 def test_the_salsa_lead_root_jump_is_found_and_repaired():
@@ -80,9 +82,11 @@ def test_the_shared_salsa_lead_too(shared_data):
 def test_clean_real_takes_keep_every_interior_frame(shared_data, name):
     m = read_bvh(shared_data / "bvh" / name)
     fixed = repair_glitches(m)
-    assert not fixed.interpolated and fixed.trimmed_end == 0 and fixed.trimmed_start <= 2
-    assert np.abs(forward_kinematics(fixed.motion).positions
-                  - forward_kinematics(m).positions[fixed.trimmed_start:]).max() < 1e-9 * skeleton_height(m) * 1e3
+    assert not fixed.interpolated and not (fixed.trimmed_start or fixed.trimmed_end or fixed.held_end)
+    assert fixed.held_start <= 2
+    h = fixed.held_start
+    assert np.abs(forward_kinematics(fixed.motion).positions[h:]
+                  - forward_kinematics(m).positions[h:]).max() < 1e-9 * skeleton_height(m)
 
 
 def test_a_360_degree_wrap_and_a_branch_flip_are_unwrapped_not_glitches():
@@ -130,10 +134,15 @@ def test_a_short_interior_spike_is_interpolated():
     assert speeds(fixed.motion)[0].max() <= rep.root_limit_mps
 
 
-def test_glitches_at_the_end_are_trimmed():
+def test_glitches_at_the_end_are_trimmed_or_held_when_few():
     m = read_bvh(FOLLOW)
-    fixed = repair_glitches(_moved(m, slice(m.frame_count - 5, None), 2.0))
-    assert fixed.trimmed_end == 5 and fixed.motion.frame_count == m.frame_count - fixed.trimmed_start - 5
+    n = m.frame_count
+    fixed = repair_glitches(_moved(m, slice(n - 30, None), 2.0))  # 0.25 s: dropped
+    assert fixed.trimmed_end == 30 and fixed.motion.frame_count == n - 30
+    assert "trimmed the last 30 frame(s) (0.250 s)" in fixed.summary()
+    few = repair_glitches(_moved(m, slice(n - 5, None), 2.0))  # 5 frames: the last good pose held over them
+    assert few.held_end == 5 and few.trimmed_end == 0 and few.motion.frame_count == n
+    assert np.array_equal(few.motion.values[-6:], np.repeat(few.motion.values[-6:-5], 6, axis=0))
 
 
 def test_a_long_interior_run_is_refused_naming_frames_and_seconds():
