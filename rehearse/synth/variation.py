@@ -33,6 +33,8 @@ from ..motion.skeleton import Motion
 MAX_WARP = 0.3
 # crowd copies: upper-body amplitude drawn from 1 +- this
 AMPLITUDE_SPREAD = 0.15
+# frames per chunk of quaternion work: temporaries of a few MB stay in cache (as forward kinematics does)
+_CHUNK = 2048
 
 
 class VariationError(RehearseError, ValueError):
@@ -253,18 +255,20 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
     upper = set(upper_body_joints(motion).tolist()) if scale != 1.0 else set()
     joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
     for order, (js, cols) in _rotation_columns(motion, joints).items():
-        q = _euler_to_quat(motion.values[:, cols], order)  # 4 x F x J, once for every source frame
         mine = np.array([j in upper for j in js])
+        q_src = np.empty((4, n, len(js)))
+        for lo in range(0, n, _CHUNK):  # chunks of frames keep the temporaries in cache
+            q_src[:, lo:lo + _CHUNK] = _euler_to_quat(motion.values[lo:lo + _CHUNK][:, cols], order)
         if mine.any():
-            qs = q[:, :, mine]
-            mean = (_mean_quaternion(qs) if mean_pose is None else
+            mean = (_mean_quaternion(q_src[:, :, mine]) if mean_pose is None else
                     _euler_to_quat(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
-        if pos is not None:
-            q = _slerp(q[:, i0], q[:, i1], t[:, None])
-        if mine.any():
-            dev = _quat_log(_qmul(_conj(mean)[:, None], q[:, :, mine]))
-            q[:, :, mine] = _qmul(mean[:, None], _quat_exp(scale * dev))
-        v[:, cols] = _quat_to_euler(q, order, v[:, cols])  # on the branch of the (interpolated) originals
+        for lo in range(0, n, _CHUNK):
+            hi = min(n, lo + _CHUNK)
+            q = _slerp(q_src[:, i0[lo:hi]], q_src[:, i1[lo:hi]], t[lo:hi, None]) if pos is not None else q_src[:, lo:hi]
+            if mine.any():
+                dev = _quat_log(_qmul(_conj(mean)[:, None], q[:, :, mine]))
+                q[:, :, mine] = _qmul(mean[:, None], _quat_exp(scale * dev))
+            v[lo:hi, cols] = _quat_to_euler(q, order, v[lo:hi][:, cols])  # on the (interpolated) originals' branch
     if pos is not None:
         whole = t == 0
         if scale == 1.0:
