@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(11)
+    step = Progress(12)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -147,6 +147,15 @@ def run(args: argparse.Namespace) -> int:
 
     clips = _step_library(out / "steps")
     step(f"step library: {len(clips)} whole-measure clips from 2 takes -> steps/")
+
+    import shutil
+
+    from ..library import StepLibrary
+    from ..record.studio import demo_take
+
+    shutil.rmtree(out / "studio", ignore_errors=True)
+    StepLibrary.create(out / "studio" / "library").close()
+    step("studio " + demo_take(out / "studio" / "library", out / "studio").replace(str(out) + "/", ""))
 
     from ..stage.choreography import demo_group_motion, write_group_motion_outputs
 

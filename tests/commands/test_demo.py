@@ -51,6 +51,9 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     with StepLibrary.open(out / "steps") as lib:
         clips = lib.clips()
     assert {c.style for c in clips} == {"lead", "follow"} and all(c.step == "salsa basic" for c in clips)
+    # a take recorded through the simulated studio (OSC on loopback, to a click), cut into its 2 measures
+    with StepLibrary.open(out / "studio" / "library") as lib:
+        assert len(lib.clips()) == 2
     # group motion: formations, segments and the derived plan in the show, storyboard and preview beside it
     assert len(show.formations) == 3 and len(show.segments) >= 8
     assert show.plan is not None and len(show.plan["measures"]) >= 33
