@@ -32,10 +32,8 @@ import numpy as np
 from ..errors import RehearseError
 from ..motion.kinematics import forward_kinematics_values, metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
+from ..show.document import PALETTE  # dancers get the colours they have on the stage plots
 
-# Kelly/Tol-style colours a person can tell apart (the show document's palette), as hex
-PALETTE = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#9a6324",
-           "#469990", "#800000", "#808000", "#000075", "#bfef45", "#fabed4", "#dcbeff", "#aaffc3")
 INK = (43, 43, 43)  # BGR text and outlines
 FLOOR = (214, 226, 233)
 GRID = (186, 200, 209)
