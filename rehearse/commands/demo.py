@@ -161,6 +161,12 @@ def run(args: argparse.Namespace) -> int:
 
     demo_group_motion(show)
     files = write_group_motion_outputs(show, out / "stage")
+    if shutil.which("fluidsynth") and shutil.which("ffmpeg"):
+        from ..music.audio import mux_audio, recording_for
+
+        # the plan video starts at the song's first measure (plan t0 = 0 s): the sections song under it as is
+        files.append(mux_audio(out / "stage" / "plan.mp4", recording_for(out / "song-sections.mid", out / "stage"),
+                               out / "stage" / "plan-with-sound.mp4"))
     save_show(show, out / "show.json")
     warnings = show.plan.get("warnings", []) if show.plan else []
     step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "

@@ -59,6 +59,7 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     assert show.plan is not None and len(show.plan["measures"]) >= 33
     assert (out / "stage" / "storyboard.pdf").read_bytes()[:5] == b"%PDF-"
     assert (out / "stage" / "plan.mp4").stat().st_size > 10_000
+    assert (out / "stage" / "plan-with-sound.mp4").stat().st_size > (out / "stage" / "plan.mp4").stat().st_size
     # synthesis: one BVH per dancer as long as the song, on the measures, at the planned marks
     synth = json.loads((out / "synth" / "synth-report.json").read_text())
     assert sorted(synth["dancers"]) == [f"d{i}" for i in range(1, 9)]
