@@ -88,3 +88,23 @@ def test_a_show_stage_and_no_tempo_map(salsa, tmp_path):
         tmp_path / "nopng.mp4"]
     with pytest.raises(PreviewError, match="no dancers"):
         render_preview({}, tmp_path / "x.mp4")
+
+
+def test_demo_preview_renders_a_shows_dancers(tmp_path):
+    import shutil
+
+    from rehearse.show.document import new_show, save_show
+    from rehearse.synth.preview import demo_preview
+
+    show = new_show(TempoMap.constant(120, (4, 4), 2), 3, "preview test")
+    save_show(show, tmp_path / "show.json")
+    synth = tmp_path / "synth"
+    synth.mkdir()
+    for d, take in zip(("d1", "d2"), BUNDLED_DANCE_TAKES, strict=True):  # d3 has no BVH: left out
+        shutil.copy(take, synth / f"{d}.bvh")
+    line = demo_preview(tmp_path / "show.json", synth, tmp_path / "stage" / "preview.mp4")
+    assert line.startswith("preview: 2 dancers, 2 measure PNGs") and "\n" not in line
+    assert (tmp_path / "stage" / "preview.mp4").stat().st_size > 0
+    assert (tmp_path / "stage" / "preview-m002.png").is_file()
+    with pytest.raises(PreviewError, match="no dancer BVH"):
+        demo_preview(tmp_path / "show.json", tmp_path, tmp_path / "x.mp4")
