@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rehearse.library.steps import BUNDLED_BVH
 from rehearse.motion import forward_kinematics
 from rehearse.motion.contacts import find_feet, single_support
 from rehearse.synth.following import (
@@ -300,3 +301,28 @@ def test_any_danceable_path_is_followed_exactly(salsa, six_measures):
         assert root_speeds(xy, out.frame_time).max() < HUMAN_SPEED
 
     check()
+
+
+def test_a_walk_faces_where_it_goes_and_follows_a_path_in_other_units():
+    """The CMU walk (inch-like units, 0.056 m per unit): on the stage its bearing points along its travel, as
+    rehearse.stage's convention has it (bearing b faces (sin b, -cos b)), and it follows a path with turns."""
+    from rehearse.motion import read_bvh
+    from rehearse.motion.kinematics import metres_per_unit, skeleton_height, up_axis
+
+    m = read_bvh(BUNDLED_BVH / "cmu_12_01_walk.bvh")
+    up = up_axis(m)
+    mpu = metres_per_unit(skeleton_height(m, up))
+    xy, bearing = stage_track(m, up, mpu)
+    travel = xy[-1] - xy[0]
+    mean = np.angle(np.exp(1j * bearing).mean())
+    assert np.linalg.norm(travel) > 3.0
+    assert np.dot(travel / np.linalg.norm(travel), [np.sin(mean), -np.cos(mean)]) > 0.95
+    b = np.linspace(0, m.frame_count - 1, 5)
+    targets = np.array([[0.0, -1.0, 0.0], [1.0, -1.5, np.radians(90)], [2.0, -1.5, np.radians(90)],
+                        [2.5, -2.5, 0.0]])
+    out, residual = follow_path(m, b, targets, up=up, metres_per_unit=mpu, start=np.zeros(3))
+    assert (residual <= 0.05).all()
+    got, facing = stage_track(out, up, mpu)
+    at = np.rint(b[1:]).astype(int)
+    assert np.abs(np.degrees(np.angle(np.exp(1j * (facing[at] - targets[:, 2]))))).max() < 1.0
+    assert root_speeds(got, out.frame_time).max() < HUMAN_SPEED
