@@ -442,7 +442,8 @@ def locomotion_array(locomotion: list) -> np.ndarray:
     return np.array([[m.forward_m, m.left_m, m.turn_deg] for m in locomotion], dtype=np.float64).reshape(-1, 3)
 
 
-def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most: int = 3) -> np.ndarray:
+def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most: int = 3,
+                      insert_turns: bool = False) -> np.ndarray:
     """Blend weights (one per candidate, >= 0, summing to 1) whose mix of locomotions comes nearest ``wanted``.
 
     ``candidates[i]`` is clip i's locomotion (M x 3, as :func:`locomotion_array`: forward m,
@@ -451,16 +452,27 @@ def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most:
     nearest candidates may get weight: a forward and a sideways clip mix into a diagonal; a
     wanted step beyond every clip gets the nearest one alone.  Weights mix locomotion linearly, which is what
     :func:`blend_motions` does to the root paths.
+
+    ``insert_turns``: compare each clip as it travels once :func:`follow_path` has added the
+    turn the plan still wants (the paper's "total stage locomotion when the desired rotation
+    is inserted"): a turn added evenly over a measure turns that measure's displacement by
+    about half of it, and the turn itself then matches, so only displacement is compared.
     """
     if not candidates:
         raise FollowError("choose_variations: no candidate clips")
     scale = np.array([1.0, 1.0, TURN_METRES_PER_DEG])
     want = (np.asarray(wanted, dtype=np.float64).reshape(-1, 3) * scale).ravel()
+    wanted3 = np.asarray(wanted, dtype=np.float64).reshape(-1, 3)
     feats = []
     for i, c in enumerate(candidates):
         c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
         if c.size != want.size:
             raise FollowError(f"candidate {i} has {len(c)} measures of locomotion, the wanted path {want.size // 3}")
+        if insert_turns:
+            half = np.radians(wanted3[:, 2] - c[:, 2]) / 2  # counter-clockwise, as forward/left are
+            fwd = c[:, 0] * np.cos(half) - c[:, 1] * np.sin(half)
+            left = c[:, 0] * np.sin(half) + c[:, 1] * np.cos(half)
+            c = np.stack([fwd, left, wanted3[:, 2]], axis=1)
         feats.append((c * scale).ravel())
     a = np.stack(feats)  # N x 3M
     near = np.argsort(np.linalg.norm(a - want, axis=1), kind="stable")[:max(1, most)]

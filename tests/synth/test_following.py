@@ -326,3 +326,23 @@ def test_a_walk_faces_where_it_goes_and_follows_a_path_in_other_units():
     at = np.rint(b[1:]).astype(int)
     assert np.abs(np.degrees(np.angle(np.exp(1j * (facing[at] - targets[:, 2]))))).max() < 1.0
     assert root_speeds(got, out.frame_time).max() < HUMAN_SPEED
+
+
+def test_choosing_with_the_turn_inserted_reads_the_clip_as_follow_path_will_make_it_travel():
+    from rehearse.motion import read_bvh
+    from rehearse.motion.kinematics import metres_per_unit, skeleton_height, up_axis
+
+    fwd, diag = np.array([[1.0, 0.0, 0.0]]), np.array([[0.71, 0.71, 0.0]])
+    wanted = np.array([[0.71, 0.71, 90.0]])  # a diagonal step that also turns a quarter to the left
+    assert np.allclose(choose_variations([fwd, diag], wanted), [0, 1], atol=1e-6)  # as recorded: the diagonal
+    # with the quarter turn added over the measure, the forward step bends to the left by about half of it
+    assert np.allclose(choose_variations([fwd, diag], wanted, insert_turns=True), [1, 0], atol=1e-6)
+    # "about half" on a real walk: a quarter turn added over one measure turns its travel by 30-50 degrees
+    m = read_bvh(BUNDLED_BVH / "cmu_12_01_walk.bvh")
+    up = up_axis(m)
+    mpu = metres_per_unit(skeleton_height(m, up))
+    b = np.array([60, 200, 340])
+    out = turn_on_support(m, b, np.radians([90.0, 0.0]), up=up, metres_per_unit=mpu)
+    d0, d1 = (np.diff(stage_track(x, up, mpu)[0][b[:2]], axis=0)[0] for x in (m, out))
+    bend = np.degrees(np.arctan2(d1[1], d1[0]) - np.arctan2(d0[1], d0[0]))
+    assert 30.0 < bend < 50.0
