@@ -20,8 +20,8 @@ further transform.
    motion reaches by itself, the short way round) is added gradually over the
    measure's single-support frames (:func:`rehearse.motion.contacts.single_support`),
    each frame turning the whole body about its supporting foot so that foot stays
-   where it is (the paper's figure 18).  A measure without single support turns
-   smoothly about the root.
+   where it is (the paper's figure 18).  What single support cannot carry at
+   :data:`MAX_TURN_RATE` (or a measure without any) turns smoothly about the root.
 3. Translation: what is left between where the root ends each measure and the
    *absolute* target is a correction at each boundary, interpolated by a C1
    cubic (Catmull-Rom) between boundaries, so no error is carried into the next
@@ -29,7 +29,9 @@ further transform.
 
 Only the root's floor translation and its yaw change; heights and every other
 channel stay bit for bit.  Paths a body cannot dance raise :class:`PathTooFast`
-naming the measures, what they need and what is possible.
+naming the measures, what they need and what is possible.  The translation moves
+the root under planted feet; :func:`rehearse.synth.joins.plant_contacts` afterwards
+holds them on their footprints again.
 """
 
 from __future__ import annotations
