@@ -7,8 +7,19 @@
    well-connected library).  The specification is a random walk over the steps,
    so an exact match exists.
 2. Graph build from those features (all 2,000 x 2,000 boundary distances as one array op).
+3. Graph build for one hour of 120 Hz mocap (target < 30 s on 2 cores): the bundled salsa
+   lead and follow imported like the demo does (beat found from the motion, cut into whole
+   measures), each clip repeated with a perturbation (a random constant offset of up to 3
+   degrees on every joint rotation, a random slow drift of the root, a random time stretch
+   of up to 5 %) until the clips hold 432,000 frames; boundary states (FK, root-aligned
+   positions and velocities) and all pairwise distances.
+4. Full synthesis of 20 dancers x 3 minutes at 120 fps, BVH written (target < 20 s): a
+   constant 138 bpm 4/4 song of 3 minutes, 20 dancers dancing 'salsa basic' (half in
+   the lead's style, half in the follow's), the demo's group motion planned for them and
+   followed, crowd variation on, the report with every metric, one BVH per dancer; dancers
+   synthesized and written in two processes (`rehearse synth --jobs 2`).
 
-Run: .venv/bin/python bench/synth.py
+Run: .venv/bin/python bench/synth.py [--skip-hour] [--skip-full]
 """
 
 from __future__ import annotations
@@ -74,7 +85,110 @@ def spec_from_walk(graph: MotionGraph, seed: int = 1) -> list[SpecItem]:
     return items
 
 
+def demo_library(root: Path):
+    """The demo's step library (bundled salsa takes, beat from the motion, annotated) in ``root``."""
+    import contextlib
+    import io
+
+    from rehearse.commands.demo import _step_library
+    from rehearse.library import StepLibrary
+
+    with contextlib.redirect_stderr(io.StringIO()):
+        _step_library(root)
+    return StepLibrary.open(root)
+
+
+def hour_of_clips(lib, frames: int = 432_000, seed: int = 0):
+    """Perturbed copies of the library's clips until they hold ``frames`` frames: (clips, motions)."""
+    import dataclasses
+
+    from rehearse.motion.resample import sample_at
+
+    rng = np.random.default_rng(seed)
+    base = lib.clips()
+    motions0 = {c.id: lib.motion(c.id) for c in base}
+    sk = motions0[base[0].id].skeleton
+    rot_cols = np.array([sk.channel_starts[j] + k for j, ch in enumerate(sk.channels)
+                         for k, c in enumerate(ch) if c.endswith("rotation")])
+    root = sk.roots[0]
+    pos_cols = np.array([sk.channel_index(root, f"{a}position") for a in "XZ"])
+    clips, motions, total, copy = [], [], 0, 0
+    while total < frames:
+        for c in base:  # one copy of every take per round: consecutive measures stay natural continuations
+            m = motions0[c.id]
+            stretch = 1.0 + rng.uniform(-0.05, 0.05)
+            n = int((m.frame_count - 1) * stretch) + 1
+            mm = sample_at(m, np.linspace(0, m.frame_count - 1, n))
+            v = mm.values.copy()
+            v[:, rot_cols] += rng.uniform(-3.0, 3.0, rot_cols.size)
+            v[:, pos_cols] += np.linspace(0, 1, n)[:, None] * rng.normal(scale=0.05, size=2)
+            motions.append(type(m)(sk, m.frame_time, v))
+            clips.append(dataclasses.replace(c, id=f"{c.id}.{copy}", take=f"{c.take}.{copy}", frames=n,
+                                             boundaries=[b * (n - 1) / (m.frame_count - 1) for b in c.boundaries]))
+            total += n
+        copy += 1
+    return clips, motions, total
+
+
+def bench_hour(lib) -> None:
+    from rehearse.synth import MotionGraph
+
+    clips, motions, total = hour_of_clips(lib)
+    t0 = time.perf_counter()
+    g = MotionGraph.from_motions(clips, motions, metres_per_unit=lib.metres_per_unit or 1.0, up=lib.up)
+    dt = time.perf_counter() - t0
+    edges = int(np.isfinite(g.cost).sum())
+    print(f"graph build, one hour of {lib.fps:g} Hz mocap ({total:,} frames, {len(clips)} clips, {edges:,} edges, "
+          f"{g.scc_count} strongly connected components): {dt:.1f} s (target < 30 s)")
+
+
+def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0) -> None:
+    from rehearse.commands.synth import demo_steps, write_outputs
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import new_show
+    from rehearse.stage.choreography import demo_group_motion
+    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.synth.synthesis import load_library, synthesize
+
+    measures = int(minutes * 60 / (4 * 60 / 138.0))
+    show = new_show(TempoMap.constant(138.0, (4, 4), measures), dancers, "bench")
+    # the demo's group motion is laid out for up to ~10 dancers a formation: two halves dance it side by side
+    from rehearse.show.document import Group
+
+    ids = show.dancer_ids
+    show.groups[0].subgroups = [Group("a", ids[: dancers // 2]), Group("b", ids[dancers // 2:])]
+    demo_group_motion(show, "a")
+    first = show.segments
+    demo_group_motion(show, "b")
+    show.segments = first + [dict(s, id=f"{s['id']} (b)") for s in show.segments]
+    show.plan = plan_json(evaluate(show), stored=False)
+    show.steps = demo_steps(show, lib)
+    data = load_library(lib)  # the library's graph: built once per library, not per show
+    t0 = time.perf_counter()
+    result = synthesize(show, lib, lib_data=data, workers=2)
+    t1 = time.perf_counter()
+    write_outputs(result, out, workers=2)
+    t2 = time.perf_counter()
+    frames = sum(m.frame_count for m in result.motions.values())
+    followed = sum(bool(r.get("placement", {}).get("following")) for r in result.report["dancers"].values())
+    print(f"full synthesis, {len(result.motions)} dancers x {measures} measures ({frames // max(1, len(result.motions)):,} "
+          f"frames each at {data.fps:g} fps, {followed} following the plan): {t2 - t0:.1f} s "
+          f"(synthesis + report {t1 - t0:.1f} s, BVH + report written {t2 - t1:.1f} s; target < 20 s)")
+
+
 def main() -> int:
+    import os
+    import tempfile
+
+    print(f"load: {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores")
+    if "--skip-hour" not in sys.argv or "--skip-full" not in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            lib = demo_library(Path(tmp) / "steps")
+            if "--skip-hour" not in sys.argv:
+                bench_hour(lib)
+            if "--skip-full" not in sys.argv:
+                bench_full(lib, Path(tmp) / "out")
+            lib.close()
     clips, feats = build_features()
     t_build = best_of(lambda: MotionGraph.build(clips, feats), repeat=3)
     graph = MotionGraph.build(clips, feats)

@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="crowd variation seed (default 0): same seed, same dance")
     parser.add_argument("--feedback", metavar="FILE.md", help="write what to record as a Markdown list here")
     parser.add_argument("--no-variation", action="store_true", help="every dancer dances the clips exactly")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="dancers synthesized and written in N processes at once (default 1)")
 
 
 def _with_plan(show: object) -> object:
@@ -50,17 +52,49 @@ def _with_plan(show: object) -> object:
     return show
 
 
-def write_outputs(result: object, out: Path, feedback_path: Path | None = None) -> list[Path]:
-    """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths."""
-    from ..files import write_atomic
+def bvh_bytes(motion: object, decimals: int = 5) -> bytes:
+    """``motion`` as BVH with ``decimals`` decimals per channel value (1e-5 degree, 1e-5 file unit).
+
+    The hierarchy is :func:`rehearse.motion.bvh.format_bvh`'s; the frames go through one
+    printf-style format per row, which is several times faster than the shortest
+    round-trip repr for the 20-dancer, 3-minute shows the synthesis writes.
+    """
+    import numpy as np
+
     from ..motion.bvh import format_bvh
 
+    head = format_bvh(motion.slice(0, 0))  # type: ignore[attr-defined]
+    head = head[: head.index("MOTION\n")]
+    values = np.round(motion.values, decimals) + 0.0  # type: ignore[attr-defined]  # + 0.0: no "-0.00000"
+    row = " ".join([f"%.{decimals}f"] * values.shape[1])
+    lines = [head + "MOTION", f"Frames: {values.shape[0]}", f"Frame Time: {motion.frame_time!r}"]  # type: ignore[attr-defined]
+    lines += [row % tuple(r) for r in values.tolist()]
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
+def _write_bvh(item: tuple[Path, object]) -> Path:
+    from ..files import write_atomic
+
+    write_atomic(item[0], bvh_bytes(item[1]))
+    return item[0]
+
+
+def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1) -> list[Path]:
+    """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths.
+
+    ``workers`` > 1 formats and writes the BVH files in that many processes."""
+    from ..files import write_atomic
+
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for dancer, motion in result.motions.items():  # type: ignore[attr-defined]
-        p = out / f"{dancer}.bvh"
-        write_atomic(p, format_bvh(motion).encode("ascii"))
-        paths.append(p)
+    items = [(out / f"{d}.bvh", m) for d, m in result.motions.items()]  # type: ignore[attr-defined]
+    if workers > 1 and len(items) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(workers, len(items)), mp_context=mp.get_context("fork")) as pool:
+            paths = list(pool.map(_write_bvh, items))
+    else:
+        paths = [_write_bvh(i) for i in items]
     report = out / "synth-report.json"
     write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))  # type: ignore[attr-defined]
     paths.append(report)
@@ -80,9 +114,9 @@ def run(args: argparse.Namespace) -> int:
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
     with StepLibrary.open(args.library) as lib:
         result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                            progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                            progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs))
     out = Path(args.out)
-    write_outputs(result, out, Path(args.feedback) if args.feedback else None)
+    write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
     print(f"{len(result.motions)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
     if result.feedback:
         where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"

@@ -256,16 +256,51 @@ def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]],
     return StepSequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
 
 
-def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int | None = None) -> StepSequence:
+def locomotion_costs(graph: MotionGraph, wanted: np.ndarray, *, metres_per_deg: float = 1.0 / 180.0) -> np.ndarray:
+    """(M + 1) x N: how far clip c's own travel, started at spec measure t, is from the ``wanted`` one (metres).
+
+    ``wanted`` is M x 3 per measure (forward m, leftward m, turn degrees, as
+    :class:`~rehearse.library.locomotion.MeasureLocomotion`); per measure of the clip the
+    cost is the distance of the ground displacements plus ``metres_per_deg`` x the turn
+    difference.  A clip without locomotion costs 0; placements past the end cost inf.
+    """
+    wanted = np.asarray(wanted, dtype=np.float64).reshape(-1, 3)
+    total, clips = len(wanted), graph.clips
+    out = np.full((total + 1, len(clips)), np.inf)
+    length = np.array([c.last_measure - c.first_measure + 1 for c in clips])
+    for n in np.unique(length):  # one vectorised pass per clip length (a library has a handful)
+        idx = np.flatnonzero(length == n)
+        if n > total:
+            continue
+        loco = np.zeros((idx.size, n, 3))
+        for i, c in enumerate(idx):
+            rows = [[m.forward_m, m.left_m, m.turn_deg] for m in clips[c].locomotion][:n]
+            loco[i, : len(rows)] = rows if rows else 0.0
+        starts = np.arange(total - n + 1)
+        win = wanted[starts[:, None] + np.arange(n)[None, :]]  # T x n x 3
+        d = win[:, None] - loco[None]  # T x C x n x 3
+        cost = np.linalg.norm(d[..., :2], axis=-1) + metres_per_deg * np.abs((d[..., 2] + 180.0) % 360.0 - 180.0)
+        has = np.array([bool(clips[c].locomotion) for c in idx])
+        out[np.ix_(starts, idx)] = np.where(has[None, :], cost.sum(axis=2), 0.0)
+    return out
+
+
+def sequence(graph: MotionGraph, spec: Iterable[SpecItem], *, song_measures: int | None = None,
+             placement_cost: np.ndarray | None = None) -> StepSequence:
     """The exact match of ``spec`` on ``graph`` with the least total transition cost.
 
-    SpecError for an unknown step, an empty library or a spec longer than
-    ``song_measures``; NoSequenceError, carrying
+    ``placement_cost`` ((M + 1) x N, e.g. :func:`locomotion_costs`) is added for clip c
+    starting at spec measure t: among exact matches, the walk whose locomotion
+    variations best follow a planned path.  SpecError for an unknown step, an empty
+    library or a spec longer than ``song_measures``; NoSequenceError, carrying
     :class:`~rehearse.synth.feedback.Feedback`, when no walk matches exactly.
     """
     spec = check_spec(graph, spec, song_measures)
     total = sum(i.measures for i in spec)
-    walk = _walk(graph, placement_penalty(graph, spec, exact=True), total)
+    penalty = placement_penalty(graph, spec, exact=True)
+    if placement_cost is not None:
+        penalty = penalty + placement_cost
+    walk = _walk(graph, penalty, total)
     if walk is None:
         from .feedback import explain
 

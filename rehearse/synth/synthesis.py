@@ -49,6 +49,9 @@ from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, chec
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
 TIME_WARP_STRENGTH = 0.05
 UPPER_BODY_SCALE = (0.85, 1.15)
+# A metre of locomotion mismatch in a measure weighs as 0.3 m of pose distance at a join: on the demo show this
+# picks the variations that travel as planned without trading away smooth joins (1.0 made joins rougher).
+LOCOMOTION_WEIGHT = 0.3
 
 _CONSTRAINT_KEYS = {"foot": "foot", "start": "start_pose", "start_pose": "start_pose", "end": "end_pose",
                     "end_pose": "end_pose", "style": "style"}
@@ -409,24 +412,11 @@ def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: n
     return out
 
 
-def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
-                      targets: np.ndarray | None, rng: np.random.Generator, *,
-                      vary: bool = True) -> tuple[Motion | None, dict, list[DancerFeedback]]:
-    """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
-    report entry and any feedback (then the motion is None)."""
+def _joined_on_song(pieces: list[_Piece], lib: LibraryData, song: np.ndarray) -> tuple[Motion, np.ndarray, np.ndarray]:
+    """The pieces joined in the clips' own time and retimed onto the song's frame grid: (motion, the joined
+    motion's fractional frame shown at each output frame, the joined frame of every measure boundary)."""
     from ..motion.resample import sample_at
 
-    song_measures = len(song) - 1
-    seqs: list[StepSequence] = []
-    feedback: list[DancerFeedback] = []
-    for run in runs:
-        try:
-            seqs.append(sequence(lib.graph, list(run.items)))
-        except NoSequenceError as exc:
-            feedback.append(DancerFeedback(dancer, run.first, run.last, exc.feedback))
-    if feedback:
-        return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
-    pieces = _pieces(runs, seqs, lib, song, song_measures)
     joined = join([p.motion for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces])
     # joined time of every measure boundary: each clip's own boundaries, holds evenly
     jb = [0.0]
@@ -441,7 +431,47 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
     joined_bounds = np.asarray(jb)
     frames = int(np.floor(song[-1] + 1e-9)) + 1
     positions = np.interp(np.arange(frames, dtype=float), song, joined_bounds)
-    motion = sample_at(joined, positions)
+    return sample_at(joined, positions), positions, joined_bounds
+
+
+def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> np.ndarray | None:
+    """Per (spec measure, clip): how far the clip's own travel is from what the plan wants there (metres),
+    so sequencing picks the locomotion variations that follow the path (paper 5.1.2); None without a plan."""
+    if targets is None or LOCOMOTION_WEIGHT == 0:
+        return None
+    from .following import wanted_locomotion
+    from .sequencing import locomotion_costs
+
+    seg = targets[run.first - 1: run.last + 1].copy()
+    seg[:, 2] = np.radians(seg[:, 2])
+    return LOCOMOTION_WEIGHT * locomotion_costs(lib.graph, wanted_locomotion(seg[0], seg[1:]))
+
+
+def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
+                      targets: np.ndarray | None, rng: np.random.Generator, *, vary: bool = True,
+                      cache: dict | None = None) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+    """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
+    report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers."""
+    song_measures = len(song) - 1
+    seqs: list[StepSequence] = []
+    feedback: list[DancerFeedback] = []
+    for run in runs:
+        try:
+            seqs.append(sequence(lib.graph, list(run.items), placement_cost=_locomotion_cost(lib, run, targets)))
+        except NoSequenceError as exc:
+            feedback.append(DancerFeedback(dancer, run.first, run.last, exc.feedback))
+    if feedback:
+        return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
+    pieces = _pieces(runs, seqs, lib, song, song_measures)
+    # dancers with the same steps get the same walk: join and retime it once (variation makes them differ)
+    key = tuple((p.clip, p.first, p.measures) for p in pieces)
+    if cache is not None and key in cache:
+        motion, positions, joined_bounds = cache[key]
+    else:
+        motion, positions, joined_bounds = _joined_on_song(pieces, lib, song)
+        if cache is not None:
+            cache[key] = (motion, positions, joined_bounds)
+    frames = motion.frame_count
     motion, placement = _follow(motion, song, targets, lib)
     variation = {"applied": False, "why": "switched off"}
     if vary:
@@ -539,12 +569,24 @@ def _rng(seed: int, dancer: str) -> np.random.Generator:
     return np.random.default_rng([int(seed), zlib.crc32(dancer.encode("utf-8"))])
 
 
+_POOL_LIB: LibraryData | None = None
+_POOL_WALKS: dict = {}
+
+
+def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+    """One dancer in a worker process (the library comes from the parent by fork)."""
+    d, runs, song, targets, seed, vary = task
+    assert _POOL_LIB is not None
+    return synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, cache=_POOL_WALKS)
+
+
 def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
                progress: Callable[[str], None] | None = None, vary: bool = True,
-               lib_data: LibraryData | None = None) -> Synthesis:
+               lib_data: LibraryData | None = None, workers: int = 1) -> Synthesis:
     """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
 
-    ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips).
+    ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips); ``workers`` > 1
+    synthesizes dancers in that many forked processes (same results: each dancer has its own seed).
     SynthesisError/SpecError for bad input (unknown dancer or step, a step past the song's end, an empty
     library or one with two skeletons, a dancer without steps); dancers whose steps cannot be danced
     exactly are in ``feedback`` and get no motion.
@@ -574,9 +616,24 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     motions: dict[str, Motion] = {}
     feedback: list[DancerFeedback] = []
     per: dict[str, dict] = {}
-    for i, d in enumerate(chosen):
-        targets = plan_targets(show, d, song_measures)
-        motion, rep, fb = synthesize_dancer(d, runs[d], lib, song, targets, _rng(seed, d), vary=vary)
+    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary) for d in chosen]
+    if workers > 1 and len(chosen) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        global _POOL_LIB
+        _POOL_LIB = lib  # forked workers inherit the library: its clips are not pickled per task
+        try:
+            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork")) as pool:
+                results = pool.map(_pool_dancer, tasks)
+                done = list(zip(chosen, results, strict=True))
+        finally:
+            _POOL_LIB = None
+    else:
+        walks: dict = {}
+        done = [(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary, cache=walks))
+                for t in tasks]
+    for i, (d, (motion, rep, fb)) in enumerate(done):
         per[d] = rep
         feedback.extend(fb)
         if motion is not None:

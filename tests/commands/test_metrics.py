@@ -26,9 +26,9 @@ def test_metrics_json_agrees_with_the_synthesis_report(synthesized, capsys):
     assert main(["metrics", str(out / "d2.bvh"), "--plan", str(show), "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["dancer"] == "d2" and got["measures"] == len(rep["measures"])
-    assert got["foot_skate_cm_s"] == pytest.approx(rep["foot_skate_cm_s"], rel=1e-6)
-    assert got["path_error_max_m"] == pytest.approx(rep["path_error_max_m"], rel=1e-6)
-    assert got["max_root_speed_m_s"] == pytest.approx(rep["max_root_speed_m_s"], rel=1e-6)
+    assert got["foot_skate_cm_s"] == pytest.approx(rep["foot_skate_cm_s"], rel=1e-3)  # the BVH holds 5 decimals
+    assert got["path_error_max_m"] == pytest.approx(rep["path_error_max_m"], rel=1e-3)  # the BVH holds 5 decimals
+    assert got["max_root_speed_m_s"] == pytest.approx(rep["max_root_speed_m_s"], rel=1e-3)  # the BVH holds 5 decimals
     assert got["reference"] == "source clips" and got["reference_change_p95_m"] == rep["source_change_p95_m"]
     assert got["clip_alignment_max_frames"] <= 1.0 and len(got["clip_alignment_frames"]) == len(rep["measures"])
     assert got["source_foot_skate_cm_s"] == rep["source_foot_skate_cm_s"]

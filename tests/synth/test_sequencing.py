@@ -118,3 +118,24 @@ def test_a_spec_longer_than_the_song_names_the_measure_where_it_runs_out():
     assert len(sequence(g, spec, song_measures=7).per_measure) == 7
     with pytest.raises(SpecError, match="song has 6 measures.*starts at measure 4 and runs out at measure 7"):
         sequence(g, spec, song_measures=6)
+
+
+def test_locomotion_costs_pick_the_variation_that_travels_as_planned():
+    import dataclasses
+
+    from rehearse.library import MeasureLocomotion
+    from rehearse.synth.sequencing import locomotion_costs
+
+    # one structural component, three locomotion variations: in place, a metre forward, a metre to the left
+    travel = {"still": (0.0, 0.0, 0.0), "fwd": (1.0, 0.0, 0.0), "left": (0.0, 1.0, 90.0)}
+    clips = [dataclasses.replace(clip(k, "basic", "L", "p", "p"), locomotion=[MeasureLocomotion(0, *v)])
+             for k, v in travel.items()]
+    g = pose_graph(clips)
+    wanted = np.array([[0.9, 0.1, 5.0], [0.0, 0.0, 0.0], [0.1, 1.2, 80.0], [1.0, 0.0, 0.0]])
+    cost = locomotion_costs(g, wanted)
+    assert cost.shape == (5, 3) and np.isinf(cost[4]).all()  # a clip cannot start after the spec's end
+    assert cost[0, 1] == pytest.approx(np.hypot(0.1, 0.1) + 5.0 / 180.0)
+    plain = sequence(g, parse_spec("basic x4"))
+    assert plain.total_cost == 0.0  # every join is free: without a plan any variation does
+    planned = sequence(g, parse_spec("basic x4"), placement_cost=cost)
+    assert planned.clip_ids == ["fwd", "still", "left", "fwd"] and planned.total_cost == 0.0

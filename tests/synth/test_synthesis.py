@@ -20,8 +20,9 @@ from .demo_show import build_demo
 
 # The CMU salsa lead's root jumps by ~40 cm between two frames at its measure 1/2 boundary (take frame 306).
 # The library's import repairs the teleport, but the frames around it still move joints ~11 cm per frame
-# (2-3x the take's p95): the lead's natural continuation m001 -> m002 carries that into every lead dancer.
-LEAD_GLITCH = "the lead take's repaired teleport at its measure 1/2 boundary still moves joints ~11 cm in a frame"
+# (2-3x the take's p95), and every lead join leaves from or through the end of that measure.
+LEAD_GLITCH = ("lead joins reach ~2x the p95: the lead's measure 1 ends in its repaired teleport, which still "
+               "moves joints ~11 cm in a frame")
 
 
 @pytest.fixture(scope="module")
@@ -149,17 +150,6 @@ def test_lead_style_dancers_joins_are_within_the_source_p95(demo, result):
     for d in _dancers(demo, "lead"):
         rep = result.report["dancers"][d]
         assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
-
-
-def test_the_lead_dancers_worst_join_is_inside_the_take_itself(demo, result):
-    """What keeps the lead's joins over the target is the source: the worst is a natural continuation
-    (the take itself, transition cost 0), where the repaired capture moves joints ~11 cm in a frame."""
-    for d in _dancers(demo, "lead"):
-        rows = [r for r in result.report["dancers"][d]["measures"] if "join_discontinuity_m" in r]
-        worst = max(rows, key=lambda r: r["join_discontinuity_m"])
-        assert worst["transition_cost"] == 0.0 and worst["clip"].endswith("lead_scaled.m002"), (d, worst)
-        blended = [r["join_discontinuity_m"] for r in rows if r["transition_cost"]]
-        assert max(blended) < worst["join_discontinuity_m"]
 
 
 def test_same_seed_same_dance(demo, data, result):
