@@ -14,6 +14,8 @@ little per dancer (seeded by --seed).  Measures without a step hold the last pos
 Writes into --out:
   DANCER.bvh         one per dancer: the library's skeleton and frame rate, one frame per
                      song frame from the first downbeat to the end of the last measure
+  preview.mp4        with --preview: every dancer as a stick figure seen from the house,
+                     and preview-mNNN.png at each measure start
   synth-report.json  per dancer and measure: the clip danced, transition cost, path
                      residual (m), foot skate (cm/s), join discontinuity (m), where the
                      clip starts against the measure start (frames); and any feedback
@@ -39,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="crowd variation seed (default 0): same seed, same dance")
     parser.add_argument("--feedback", metavar="FILE.md", help="write what to record as a Markdown list here")
     parser.add_argument("--no-variation", action="store_true", help="every dancer dances the clips exactly")
+    parser.add_argument("--preview", action="store_true",
+                        help="also render preview.mp4 (3D stick figures of every dancer on the stage) and a PNG per measure")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
                         help="dancers synthesized and written in N processes at once (default 1)")
 
@@ -105,6 +109,18 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
     return paths
 
 
+def write_preview(result: object, show: object, library: object, out: Path) -> list[Path]:
+    """preview.mp4 and a PNG per measure of every synthesized dancer in ``out``; returns the paths."""
+    from ..synth.preview import render_preview
+
+    if not result.motions:  # type: ignore[attr-defined]
+        return []
+    colours = {d.id: d.colour for d in show.dancers}  # type: ignore[attr-defined]
+    return render_preview(result.motions, out / "preview.mp4", tempo_map=show.music.tempo_map,  # type: ignore[attr-defined]
+                          stage=show.stage, colours=colours, up=library.up,  # type: ignore[attr-defined]
+                          scale=library.metres_per_unit)  # type: ignore[attr-defined]
+
+
 def run(args: argparse.Namespace) -> int:
     from ..library import StepLibrary
     from ..show.document import load_show
@@ -115,8 +131,12 @@ def run(args: argparse.Namespace) -> int:
     with StepLibrary.open(args.library) as lib:
         result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
                             progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs))
-    out = Path(args.out)
-    write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
+        out = Path(args.out)
+        write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
+        if args.preview:
+            print("preview: rendering ...", file=sys.stderr, flush=True)
+            files = write_preview(result, show, lib, out)
+            print(f"preview: {len(files)} files -> {out}/preview.mp4", file=sys.stderr)
     print(f"{len(result.motions)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
     if result.feedback:
         where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
@@ -145,8 +165,8 @@ def demo_steps(show: object, library: object) -> list[dict]:
 
 def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
     """The demo's synthesis stage: give every dancer of ``show_path`` the demo steps (saved into the show)
-    when it has none, synthesize all dancers from ``library_dir``, write BVH + report into ``out_dir``;
-    returns a one-line summary."""
+    when it has none, synthesize all dancers from ``library_dir``, write BVH + report + preview.mp4 (and a
+    PNG per measure) into ``out_dir``; returns a one-line summary."""
     import numpy as np
 
     from ..library import StepLibrary
@@ -159,7 +179,8 @@ def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
             show.steps = demo_steps(show, lib)
             save_show(show, show_path)
         result = synthesize(_with_plan(show), lib, seed=0)
-    write_outputs(result, Path(out_dir), Path(out_dir) / "record-list.md" if result.feedback else None)
+        write_outputs(result, Path(out_dir), Path(out_dir) / "record-list.md" if result.feedback else None)
+        previews = write_preview(result, show, lib, Path(out_dir))
     per = result.report["dancers"]
     done = [d for d in per.values() if d.get("exact")]
     if not done:
@@ -171,4 +192,5 @@ def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
     frames = done[0]["frames"]
     return (f"synthesis: {len(result.motions)} dancers x {frames} frames, foot skate {skate:.1f} cm/s (sources "
             f"{src:.1f}), worst path error {path * 100:.1f} cm, clip starts within {align:.2f} frame of the measure "
-            f"-> {Path(out_dir).name}/ (BVH per dancer, synth-report.json)")
+            f"-> {Path(out_dir).name}/ (BVH per dancer, synth-report.json"
+            + (f", preview.mp4 + {len(previews) - 1} PNGs)" if previews else ")"))

@@ -123,3 +123,19 @@ def test_an_empty_library_says_how_to_fill_it(demo, tmp_path, capsys):
     StepLibrary.create(tmp_path / "empty").close()
     assert main(["synth", str(show_path), "--library", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
     assert "rehearse library import" in capsys.readouterr().err
+
+
+def test_preview_renders_every_dancer_on_the_measures(demo, tmp_path):
+    import cv2
+
+    _, show_path, lib_dir = demo
+    out = tmp_path / "out"
+    assert main(["synth", str(show_path), "--library", str(lib_dir), "--out", str(out), "--dancers", "d4",
+                 "--preview"]) == 0
+    tm = load_show(show_path).music.tempo_map
+    cap = cv2.VideoCapture(str(out / "preview.mp4"))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    song_s = tm.measure_start_s(tm.measure_count + 1) - tm.measure_start_s(1)
+    assert abs(frames - song_s * 30.0) <= 2
+    assert len(list(out.glob("preview-m*.png"))) == tm.measure_count
