@@ -82,7 +82,8 @@ def throughput(args: argparse.Namespace) -> list[str]:
                 return MarkerDetector(cal, max_id=DANCERS - 1), Tracker(names=ids)
             return BlobDetector(cal, background=bg), Tracker(names=ids, plan_at=plan_at)
 
-        best, (lat, out) = best_timed(lambda make=make, frames=frames: run_path(frames, t, make), repeat=args.repeat)
+        # the least disturbed of the runs (the shared machine's other work lands in some of them)
+        lat, out = min((run_path(frames, t, make) for _ in range(max(1, args.repeat))), key=lambda r: r[0].sum())
         fps = len(frames) / lat.sum()
         sc = score(truth, ids, out)
         with tempfile.TemporaryDirectory() as d:
