@@ -339,7 +339,33 @@ class ArrivalCounter:
         return k
 
 
-class FrameAssembler:
+def _deliver(stats: MocapStats, out: list[MocapFrame], index: int, rcv: float, src: float, vals: np.ndarray,
+             present: np.ndarray, complete: bool) -> None:
+    if not complete:
+        stats.incomplete += 1
+    stats.frames += 1
+    out.append(MocapFrame(index, rcv, src, vals[:, :3], vals[:, 3:], present))
+
+
+class _InOrder:
+    """What both assemblers share: frames are delivered in index order, skipped indices counted as dropped."""
+
+    stats: MocapStats
+    _last_index: int | None
+
+    def _in_order(self, index: int) -> bool:
+        """Whether frame ``index`` comes after the last delivered one (counting the frames skipped to it)."""
+        last = self._last_index
+        if last is not None and index <= last:
+            self.stats.late += 1
+            return False
+        if last is not None and index > last + 1:
+            self.stats.dropped += index - last - 1
+        self._last_index = index
+        return True
+
+
+class FrameAssembler(_InOrder):
     """Turns decoded messages into :class:`MocapFrame` objects and keeps the counters (pure; no I/O)."""
 
     def __init__(self, joints: Sequence[str]) -> None:
@@ -360,17 +386,9 @@ class FrameAssembler:
         if cur is None:
             return
         index, src, rcv, vals, present, _count = cur
-        last = self._last_index
-        if last is not None and index <= last:
-            self.stats.late += 1
-            return
-        if last is not None and index > last + 1:
-            self.stats.dropped += index - last - 1
-        self._last_index = index
-        if not present.all():
-            self.stats.incomplete += 1
-        self.stats.frames += 1
-        out.append(MocapFrame(index, rcv, src, vals[:, :3], vals[:, 3:], present))
+        if self._in_order(index):
+            _deliver(self.stats, out, index, rcv, src, vals, present, bool(present.all()))
+
 
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
         """Decode one datagram received at ``receive_time`` and append the frames it completes to ``out``."""
@@ -639,7 +657,7 @@ def load_preset(spec: str, directory: str | Path | None = None) -> Preset:
     return preset_from_toml(text, str(path))
 
 
-class PresetAssembler:
+class PresetAssembler(_InOrder):
     """Frames from a preset's stream (pure; no I/O), counted like :class:`FrameAssembler`.
 
     ``frame_time`` (s) numbers frames of streams that carry no frame number
@@ -689,19 +707,9 @@ class PresetAssembler:
         for j, v in enumerate(slots):
             if v is not None:
                 vals[j] = v
-        bits = np.array(bit_list, np.uint8)
-        last = self._last_index
-        if last is not None and index <= last:
-            self.stats.late += 1
-            return
-        if last is not None and index > last + 1:
-            self.stats.dropped += index - last - 1
-        self._last_index = index
-        present = bits == self._need
-        if not present[self.mapped].all():
-            self.stats.incomplete += 1
-        self.stats.frames += 1
-        out.append(MocapFrame(index, rcv, src, vals[:, :3], vals[:, 3:], present))
+        if self._in_order(index):
+            present = np.array(bit_list, np.uint8) == self._need
+            _deliver(self.stats, out, index, rcv, src, vals, present, bool(present[self.mapped].all()))
 
     def _complete(self) -> bool:
         cur = self._cur

@@ -47,11 +47,69 @@ class SimSettings:
     transport: str = "udp"
 
 
-class SimStudio:
+class _Paced:
+    """What both simulated senders share: frame k captured at ``start_time + k * frame_time``, sent after the
+    settings' latency and jitter (never out of order), or dropped; a thread runs ``_run``."""
+
+    thread_name = "sim"
+    frame_time: float
+    settings: SimSettings
+
+    def _init_pacing(self) -> None:
+        self.sent = 0
+        self.dropped = 0
+        self.start_time = math.nan
+        self.error = ""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self, start_time: float | None = None) -> None:
+        """Begin sending; frame 0 is captured at ``start_time`` (default: now)."""
+        self.start_time = time.time() if start_time is None else start_time
+        self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def _frames(self, before_each=None):
+        """Yield (k, capture time) of each frame to send, when it is due; drops are counted, not yielded."""
+        s = self.settings
+        rng = random.Random(s.seed)
+        last_send = -math.inf
+        k = 0
+        while not self._stop.is_set():
+            capture = self.start_time + k * self.frame_time
+            send_at = max(last_send, capture + s.latency + (rng.random() * s.jitter if s.jitter else 0.0))
+            if before_each is not None:
+                before_each()
+            if rng.random() < s.drop:
+                self.dropped += 1
+                k += 1
+                continue
+            wait = send_at - time.time()
+            if wait > 0 and self._stop.wait(wait):
+                return
+            last_send = send_at
+            yield k, capture
+            self.sent += 1
+            k += 1
+
+    def stop(self) -> None:
+        """Stop sending and wait for the thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5)
+            self._thread = None
+
+
+class SimStudio(_Paced):
     """A thread streaming ``positions``/``quats`` to ``(host, port)``; :meth:`start`, :meth:`stop`.
 
     ``sent``, ``dropped`` count frames; ``start_time`` is the capture time of frame 0.
     """
+
+    thread_name = "sim-studio"
 
     def __init__(self, names: Sequence[str], positions: np.ndarray, quats: np.ndarray, frame_time: float,
                  host: str = "127.0.0.1", port: int = 9000, settings: SimSettings | None = None) -> None:
@@ -65,18 +123,7 @@ class SimStudio:
         self.frame_time = float(frame_time)
         self.addr = (host, port)
         self.settings = settings or SimSettings()
-        self.sent = 0
-        self.dropped = 0
-        self.start_time = math.nan
-        self.error = ""
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self, start_time: float | None = None) -> None:
-        """Begin streaming; frame 0 is captured at ``start_time`` (default: now)."""
-        self.start_time = time.time() if start_time is None else start_time
-        self._thread = threading.Thread(target=self._run, name="sim-studio", daemon=True)
-        self._thread.start()
+        self._init_pacing()
 
     def _connect(self) -> socket.socket:
         if self.settings.transport == "udp":
@@ -104,51 +151,28 @@ class SimStudio:
         return [encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt)]
 
     def _run(self) -> None:
-        s = self.settings
-        rng = random.Random(s.seed)
         try:
             sock = self._connect()
         except OSError:
             self.error = f"cannot connect to {self.addr[0]}:{self.addr[1]}"
             return
-        tcp = s.transport == "tcp"
+        tcp = self.settings.transport == "tcp"
         frames = len(self.positions)
-        last_send = -math.inf
-        k = 0
         try:
-            while not self._stop.is_set():
-                capture = self.start_time + k * self.frame_time
-                send_at = max(last_send, capture + s.latency + (rng.random() * s.jitter if s.jitter else 0.0))
-                if rng.random() < s.drop:
-                    self.dropped += 1
-                    k += 1
-                    continue
-                wait = send_at - time.time()
-                if wait > 0 and self._stop.wait(wait):
-                    break
-                last_send = send_at
+            for k, capture in self._frames():
                 pkts = self._packets(k, k % frames, capture)
                 if tcp:
                     sock.sendall(b"".join(slip_encode(p) for p in pkts))
                 else:
                     for p in pkts:
                         sock.sendto(p, self.addr)
-                self.sent += 1
-                k += 1
         except OSError as exc:  # the receiver went away: stop, and say why
             self.error = str(exc)
         finally:
             sock.close()
 
-    def stop(self) -> None:
-        """Stop streaming and wait for the thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5)
-            self._thread = None
 
-
-class SimBvhServer:
+class SimBvhServer(_Paced):
     """The simulated studio as an Axis Neuron BVH broadcast server: text frames of BVH channel values over TCP.
 
     ``values`` (F x C channel values of a clip, looped) go out at ``frame_time``
@@ -156,6 +180,8 @@ class SimBvhServer:
     :attr:`port`), with the latency, jitter and drops of ``settings``; frame k
     is captured at ``start_time + k * frame_time``.
     """
+
+    thread_name = "sim-bvh"
 
     def __init__(self, values: np.ndarray, frame_time: float, host: str = "127.0.0.1", port: int = 0,
                  settings: SimSettings | None = None, avatar: int = 0, name: str = "Avatar00") -> None:
@@ -173,18 +199,8 @@ class SimBvhServer:
         self.listener.listen(4)
         self.listener.settimeout(0.0)
         self.port: int = self.listener.getsockname()[1]
-        self.sent = 0
-        self.dropped = 0
-        self.start_time = math.nan
         self.clients: list[socket.socket] = []
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self, start_time: float | None = None) -> None:
-        """Begin serving; frame 0 is captured at ``start_time`` (default: now)."""
-        self.start_time = time.time() if start_time is None else start_time
-        self._thread = threading.Thread(target=self._run, name="sim-bvh", daemon=True)
-        self._thread.start()
+        self._init_pacing()
 
     def _accept(self) -> None:
         while True:
@@ -202,22 +218,7 @@ class SimBvhServer:
         self.clients = []
 
     def _run(self) -> None:
-        s = self.settings
-        rng = random.Random(s.seed)
-        last_send = -math.inf
-        k = 0
-        while not self._stop.is_set():
-            capture = self.start_time + k * self.frame_time
-            send_at = max(last_send, capture + s.latency + (rng.random() * s.jitter if s.jitter else 0.0))
-            self._accept()
-            if rng.random() < s.drop:
-                self.dropped += 1
-                k += 1
-                continue
-            wait = send_at - time.time()
-            if wait > 0 and self._stop.wait(wait):
-                break
-            last_send = send_at
+        for k, _capture in self._frames(before_each=self._accept):
             data = self._encode(self.values[k % len(self.values)])
             for c in list(self.clients):
                 try:
@@ -225,14 +226,9 @@ class SimBvhServer:
                 except OSError:
                     self.clients.remove(c)
                     c.close()
-            self.sent += 1
-            k += 1
 
     def stop(self) -> None:
         """Stop serving, close every connection and the port."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(5)
-            self._thread = None
+        super().stop()
         self.drop_clients()
         self.listener.close()
