@@ -364,6 +364,17 @@ class _InOrder:
         self._last_index = index
         return True
 
+    def _decode(self, data: bytes, receive_time: float) -> list | None:
+        """The packet's messages, counted; None (and counted as junk) when it is not OSC."""
+        st = self.stats
+        st.datagrams += 1
+        st.last_receive = receive_time
+        try:
+            return decode_packet(data)
+        except OscMocapDecodeError:
+            st.junk += 1
+            return None
+
 
 class FrameAssembler(_InOrder):
     """Turns decoded messages into :class:`MocapFrame` objects and keeps the counters (pure; no I/O)."""
@@ -393,12 +404,8 @@ class FrameAssembler(_InOrder):
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
         """Decode one datagram received at ``receive_time`` and append the frames it completes to ``out``."""
         st = self.stats
-        st.datagrams += 1
-        st.last_receive = receive_time
-        try:
-            msgs = decode_packet(data)
-        except OscMocapDecodeError:
-            st.junk += 1
+        msgs = self._decode(data, receive_time)
+        if msgs is None:
             return
         bundled = data[:8] == BUNDLE_TAG
         for timetag, address, tags, args in msgs:
@@ -739,12 +746,8 @@ class PresetAssembler(_InOrder):
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
         """Decode one packet received at ``receive_time``; append the frames it completes to ``out``."""
         st, p = self.stats, self.preset
-        st.datagrams += 1
-        st.last_receive = receive_time
-        try:
-            msgs = decode_packet(data)
-        except OscMocapDecodeError:
-            st.junk += 1
+        msgs = self._decode(data, receive_time)
+        if msgs is None:
             return
         for _tt, address, tags, args in msgs:
             st.messages += 1
