@@ -207,11 +207,17 @@ def _scale(motion: Motion, scale: float | None, height: float | None) -> tuple[f
 
 
 def _speeds(motion: Motion, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per transition f -> f+1 (F-1): root speed and every joint's speed relative to the root (F-1 x J), m/s."""
+    """Per transition f -> f+1 (F-1): the fastest root's speed and every joint's speed relative to its own
+    figure's root (F-1 x J), m/s (a file may hold several figures, one root each)."""
+    sk = motion.skeleton
     p = forward_kinematics(motion).positions * scale
-    root = p[:, motion.skeleton.roots[0]]
-    root_v = np.linalg.norm(np.diff(root, axis=0), axis=-1) / motion.frame_time
-    rel = p - root[:, None]
+    own_root = np.arange(sk.joint_count)
+    for j, parent in enumerate(sk.parents):  # parents precede children, so one pass finds every root
+        if parent >= 0:
+            own_root[j] = own_root[parent]
+    roots = p[:, sk.roots]
+    root_v = np.linalg.norm(np.diff(roots, axis=0), axis=-1).max(axis=1) / motion.frame_time
+    rel = p - p[:, own_root]
     joint_v = np.linalg.norm(np.diff(rel, axis=0), axis=-1) / motion.frame_time
     return root_v, joint_v
 

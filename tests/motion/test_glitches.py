@@ -161,3 +161,22 @@ def test_bvh_info_json_gains_glitches(capsys):
     assert {"frame_start", "frame_end", "kind", "value", "limit"} == set(roots[0])
     assert main(["bvh", "info", str(LEAD)]) == 0
     assert "root speed" in capsys.readouterr().out
+
+
+def test_two_figures_in_one_file_are_judged_each_on_its_own():
+    from rehearse.motion.skeleton import Skeleton
+
+    m = read_bvh(FOLLOW)
+    sk = m.skeleton
+    j = sk.joint_count
+    # the follow twice: the second figure 3 m away, both dancing the same (a duo in one file)
+    two = Skeleton(sk.names + tuple(n + "_2" for n in sk.names), sk.parents + tuple(p + j if p >= 0 else -1
+                   for p in sk.parents), np.concatenate([sk.offsets, sk.offsets]), sk.channels + sk.channels,
+                   sk.end_sites + tuple(type(e)(e.parent + j, e.offset) for e in sk.end_sites))
+    v = np.concatenate([m.values, m.values], axis=1)
+    v[:, sk.channel_count] += 3.0  # the second root's X position
+    duo = Motion(two, m.frame_time, v)
+    assert [g for g in find_glitches(duo).glitches if g.frame_start > 10] == []  # 3 m apart is not a speed
+    v[400:405, sk.channel_count] += 1.0  # the second figure's root spikes
+    hits = [g for g in find_glitches(Motion(two, m.frame_time, v)).glitches if g.frame_start > 10]
+    assert [(g.frame_start, g.frame_end, g.kind) for g in hits][0] == (400, 404, "root speed")
