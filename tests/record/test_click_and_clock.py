@@ -199,3 +199,48 @@ def test_wait_for_clock_on_time_code_and_timeout() -> None:
     assert abs(wall - want) < 0.02, wall - want
     with pytest.raises(RecordError, match="no clock arrived"):
         wait_for_clock(MtcSource(), 0.0, timeout_s=0.1)
+
+
+@pytest.mark.peer
+def test_recording_follows_midi_time_code_through_jack(tmp_path) -> None:
+    """MTC quarter frames (30 fps, from 00:00:00:00) through JACK: tape 0 is the count-in start."""
+    require_program("jackd")
+    require_program("jack_connect")
+    pytest.importorskip("rtmidi")
+    import mido
+
+    from drivers.midi import backend, encode_quarter_frames
+    from rehearse.record.take_log import read_take_log
+    from tests.drivers.peers import Jackd, stop
+
+    with Jackd(tmp_path) as jack:
+        env = _jack_env(jack)
+        os.environ["JACK_DEFAULT_SERVER"] = jack.name
+        try:
+            out_port = backend("jack").open_output("tape machine", virtual=True)
+        finally:
+            del os.environ["JACK_DEFAULT_SERVER"]
+        run = subprocess.Popen([sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "2",
+                                "--count-in", "1", "--source", f"sim://{CLIP}", "--clock", "mtc:jack/rh mtc in",
+                                "--take", "ontape", "--library", str(tmp_path / "lib")],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            subprocess.run(["jack_connect", _port(jack, "tape machine"), _port(jack, "rh mtc in")], env=env,
+                           check=True, timeout=5)
+            time.sleep(0.3)
+            t_tape0 = time.time() + 0.05
+            k = 0
+            while run.poll() is None and k < 120 * 20:  # a quarter frame every 1/120 s until the take is done
+                msg = encode_quarter_frames((k // 8) * 2 / 30, 3)[k % 8]
+                time.sleep(max(0.0, t_tape0 + k / 120 - time.time()))
+                out_port.send(mido.Message.from_bytes(list(msg)))
+                k += 1
+            out, err = run.communicate(timeout=10)
+        finally:
+            out_port.close()
+            if run.poll() is None:
+                stop(run)
+    assert run.returncode == 0, err
+    assert "ontape.m001" in out and "ontape.m002" in out
+    header = read_take_log(tmp_path / "lib" / "recording" / "ontape.take").header
+    assert abs(header["t_zero"] - (t_tape0 + 1.0)) < 0.010, header["t_zero"] - (t_tape0 + 1.0)
