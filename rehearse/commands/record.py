@@ -4,6 +4,9 @@
       --take waltz1 --library steps/
   rehearse record --bpm 96 --measures 4 --source "osc://0.0.0.0:12345?preset=kinectv2" --skeleton rig.bvh ...
   rehearse record --song song.mid --measures 4 --source sim://walk.bvh --sim-latency 0.03 --take t1 --library steps/
+  rehearse record --bpm 120 --measures 8 --source bvh://192.168.1.20:7001 --skeleton neuron.bvh \\
+      --click midi:jack/click --annotate "1-4=step:basic,foot:L; 5-8=step:turn" --take salsa1 --library steps/
+  rehearse record calibrate --bpm 120 --measures 4 --source osc://0.0.0.0:9000 --skeleton rig.bvh --click audio
 
 Sources: osc://HOST:PORT (UDP) or osc.tcp://HOST:PORT (OSC 1.1 SLIP framing, or
 OSC 1.0 size prefixes as liblo sends) in the rehearse scheme (drivers/osc_mocap.py:
@@ -12,7 +15,19 @@ joint), or ?preset=NAME for another sender: kinectv2 (KinectV2-OSC), osceleton,
 natnet (NatNetThree2OSC), or a PATH.toml like those in config/mocap/.  Positions-
 only senders (Kinect, OSCeleton) get rotations fitted on the rig, so every take
 is a BVH; ?scale=N overrides the preset's units.  sim://CLIP.bvh[?preset=NAME]
-streams a BVH clip from this process (the simulated studio).
+streams a BVH clip from this process (the simulated studio; ?transport=tcp|bvh).
+bvh://HOST:PORT reads Axis Neuron's BVH data broadcast (text frames), with the
+channel layout of the reference BVH (--skeleton, ?reference=, or
+config/mocap/bvh/axis_neuron.toml).
+
+The click: --click midi:PORT sends the click's notes and MIDI clock (FA at the
+count-in, F8 24 per quarter, FC at the end) on a new MIDI output; audio plays it.
+--clock midi:PORT / mtc:PORT instead follows a drum machine's MIDI clock or time
+code, whose position 0 is the start of the count-in.  `rehearse record
+calibrate` measures the delay from a movement to its frame (the dancer hops or
+claps on each beat) and stores it in the record config (--config, default
+$REHEARSE_RECORD_CONFIG or ~/.config/rehearse/record.toml); every take then takes
+it off unless --latency says otherwise.
 
 While recording it shows the count-in, the measure and beat, frames received
 and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come, written and
