@@ -84,11 +84,14 @@ class BlobDetector:
     still from the first frame are not learnt as floor; ``learning_rate`` then stays low.  The work is
     done on the frame resized by ``scale`` (0.5: a quarter of the pixels, ≈ 5× faster for MOG2 and the
     components, at a cost of about a millimetre in the centroids); positions come back in full-size pixels.
+    ``shadows=True`` has MOG2 tell cast shadows from bodies and leaves them out (a shadow drags the foot
+    point of an elevated camera away from the feet; it costs some speed).  ``open_px`` is the opening
+    that removes specks, in full-resolution pixels.
     """
 
     def __init__(self, calibration: FloorCalibration | TsaiGround, background: np.ndarray | None = None,
                  point: str = "centroid", min_area_px: int = 200, learning_rate: float = 0.0005,
-                 scale: float = 0.5) -> None:
+                 scale: float = 0.5, shadows: bool = False, open_px: int = 5) -> None:
         import cv2
 
         if point not in ("centroid", "foot"):
@@ -96,8 +99,9 @@ class BlobDetector:
         if not 0 < scale <= 1:
             raise ValueError(f"scale: expected 0 < scale <= 1, got {scale}")
         self._cv2 = cv2
-        self._mog = cv2.createBackgroundSubtractorMOG2(history=500, varThreshold=25, detectShadows=False)
-        k = max(3, int(round(5 * scale)) | 1)  # the 5 px opening of full resolution, at least 3 px
+        self._mog = cv2.createBackgroundSubtractorMOG2(history=500, varThreshold=25, detectShadows=shadows)
+        self.shadows = shadows
+        k = max(3, int(round(open_px * scale)) | 1)  # the opening of full resolution, at least 3 px
         self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
         self.calibration = calibration
         self.point = point
@@ -118,6 +122,8 @@ class BlobDetector:
         """The foreground mask (uint8 0/255) of ``frame`` at ``scale``, cleaned by an opening."""
         cv2 = self._cv2
         m = self._mog.apply(self._small(frame), learningRate=self.learning_rate)
+        if self.shadows:  # MOG2 marks shadow pixels 127, bodies 255
+            m = cv2.threshold(m, 200, 255, cv2.THRESH_BINARY)[1]
         return cv2.morphologyEx(m, cv2.MORPH_OPEN, self._kernel)
 
     def detect(self, frame: np.ndarray) -> Detections:

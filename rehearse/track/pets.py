@@ -46,7 +46,8 @@ def evaluate(data: Path, max_m: float = 1.0) -> dict[str, dict[str, float]]:
     size = (frames[0][2].shape[1], frames[0][2].shape[0])
     mapper = cam.floor_calibration(size)
     det = BlobDetector(mapper, background=median_background([f[2] for f in frames]), point="foot",
-                       min_area_px=400, learning_rate=0.001, scale=1.0)  # people are ~20 px wide: full size
+                       min_area_px=300, learning_rate=0.001, scale=1.0,  # people are ~20 px wide: full size
+                       shadows=True, open_px=3)  # soft shadows reach below the feet: without, 0.5 m off
     ours, base = pets_tracker(), NearestNeighbourTracker(max_m=max_m)
     acc = {"ours": MotAccumulator(), "baseline": MotAccumulator()}
     for index, t, img in frames:

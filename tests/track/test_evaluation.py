@@ -120,15 +120,15 @@ def test_nearest_neighbour_baseline_keeps_and_makes_ids() -> None:
 
 @pytest.mark.shared_data
 def test_pets_ours_beats_the_naive_baseline(shared_data) -> None:
-    """PETS 2009 S2.L1 View_001 on the ground plane (1 m): measured ours MOTA 0.42 / IDF1 0.40 / 59 switches,
-    baseline 0.39 / 0.33 / 114 (bench/RESULTS.md)."""
+    """PETS 2009 S2.L1 View_001 on the ground plane (1 m): measured ours MOTA 0.62 / IDF1 0.435 / 55 switches /
+    0.24 m, baseline 0.58 / 0.31 / 164 / 0.23 m (bench/RESULTS.md)."""
     from rehearse.track.pets import evaluate
 
     r = evaluate(shared_data / "video")
     ours, base = r["ours"], r["baseline"]
     assert ours["frames"] == 795 and ours["objects"] == base["objects"] > 4000
     assert ours["mota"] > base["mota"] and ours["idf1"] > base["idf1"] and ours["switches"] < base["switches"]
-    assert ours["mota"] > 0.35 and ours["idf1"] > 0.35 and ours["motp"] < 0.6
+    assert ours["mota"] > 0.55 and ours["idf1"] > 0.4 and ours["motp"] < 0.3
 
 
 @settings(max_examples=100, deadline=None)
