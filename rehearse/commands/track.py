@@ -79,6 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no markers: silhouettes by background subtraction, named by the plan of --show")
     parser.add_argument("--background", metavar="IMAGE", help="an empty-stage image for --markerless")
     parser.add_argument("--foot", action="store_true", help="--markerless with an elevated camera: use foot points")
+    parser.add_argument("--shadows", action="store_true",
+                        help="--markerless: leave cast shadows out of the silhouettes (slower; for soft floor shadows)")
     parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--annotate", metavar="out.mp4", help="also write the video with tracks, ids and stage grid")
@@ -112,7 +114,7 @@ def dancer_names(show_path: str) -> list[str]:
 
 def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None,
                 markerless: bool = False, background: str | None = None, foot: bool = False,
-                plan_at=None, sinks: list | None = None) -> list:
+                plan_at=None, sinks: list | None = None, shadows: bool = False) -> list:
     """Track every frame of ``video`` (a file, device index or stream URL); returns the rows as
     :class:`~rehearse.track.tracking.TrackPoint`.  ``progress(frames, total, dropped)`` is called now and then;
     each of ``sinks`` is called with ``(frame, points)`` (a :class:`drivers.camera.Frame` and that frame's
@@ -138,7 +140,7 @@ def track_video(video: str, calib: str, names: list[str] | None, progress=None, 
             bg = cv2.imread(background)
             if bg is None:
                 raise TrackError(f"{background}: cannot read as an image")
-        detector = BlobDetector(cal, background=bg, point="foot" if foot else "centroid")
+        detector = BlobDetector(cal, background=bg, point="foot" if foot else "centroid", shadows=shadows)
     else:
         detector = MarkerDetector(cal, max_id=None if names is None else len(names) - 1)
     tracker = Tracker(names=names, plan_at=plan_at)
@@ -434,7 +436,7 @@ def run(args: argparse.Namespace) -> int:
         raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
     try:
         rows = track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
-                           args.markerless, args.background, args.foot, plan_at, sinks)
+                           args.markerless, args.background, args.foot, plan_at, sinks, args.shadows)
     finally:
         for sink in sinks:
             sink.close()

@@ -66,6 +66,8 @@ class Annotator:
                 cv2.putText(self._overlay, f"{x}m", (int(u) - 10, int(v) + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                             (200, 200, 200), 1, cv2.LINE_AA)
         self._mask = self._overlay.any(axis=2)
+        self._r = max(4, w // 100)  # disc radius (px): 12 at 1280 wide, still visible at 480
+        self._font = max(0.35, 0.6 * w / 1280)
         self._trails: dict[str, deque] = {}
 
     def write(self, image: np.ndarray, points: list) -> None:
@@ -85,10 +87,10 @@ class Annotator:
                 if len(trail) > 1:
                     cv2.polylines(img, [np.round(np.array(trail) * 16).astype(np.int32)], False, c, 2, cv2.LINE_AA, 4)
                 centre = (int(round(u * 16)), int(round(v * 16)))
-                cv2.circle(img, centre, 12 * 16, c, -1 if p.confidence >= 0.99 else 2, cv2.LINE_AA, 4)
-                cv2.putText(img, p.id, (int(u) + 14, int(v) - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3,
-                            cv2.LINE_AA)
-                cv2.putText(img, p.id, (int(u) + 14, int(v) - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, c, 1, cv2.LINE_AA)
+                cv2.circle(img, centre, self._r * 16, c, -1 if p.confidence >= 0.99 else 2, cv2.LINE_AA, 4)
+                at = (int(u) + self._r + 2, int(v) - self._r)
+                cv2.putText(img, p.id, at, cv2.FONT_HERSHEY_SIMPLEX, self._font, (0, 0, 0), 3, cv2.LINE_AA)
+                cv2.putText(img, p.id, at, cv2.FONT_HERSHEY_SIMPLEX, self._font, c, 1, cv2.LINE_AA)
         self._out.write(img)
 
     def close(self) -> None:
