@@ -287,13 +287,13 @@ def repair_glitches(
 
     Glitches that start within ``edge_s`` of the take's start are trimmed with every
     frame before them (likewise at the end); a trim of at most ``hold_s`` holds the
-    nearest good pose over those frames instead, keeping the take's length.  A glitch
-    within ``trim_s`` of an end that interpolation cannot mend (a jump that does not
-    come back: the frames beyond it are the wrong ones) is trimmed with them too.  An interior run is replaced by slerp of
-    each joint's rotation and linear interpolation of positions between the good frames
-    either side; when the interpolation itself would still be too fast (a step, not a
-    spike), the run grows a frame on each side until it is not.  A run longer than
-    ``max_repair_s`` is refused, naming its frames and seconds.
+    nearest good pose over those frames instead, keeping the take's length.  An interior
+    run is replaced by slerp of each joint's rotation and linear interpolation of
+    positions between the good frames either side; when the interpolation itself would
+    still be too fast (a step, not a spike), the run grows a frame on each side until it
+    is not.  A glitch within ``trim_s`` of an end that interpolation cannot mend (a jump
+    that does not come back: the frames beyond it are the wrong ones) is trimmed with
+    them; any other run longer than ``max_repair_s`` is refused, naming its frames and seconds.
     """
     name = motion.source or "the take"
     clean, flips = unwrap_euler(motion)
@@ -333,13 +333,12 @@ def repair_glitches(
                     f"{max_repair_s:g} s apart, too long to interpolate, and more than {trim_s:g} s from either end "
                     f"of the take to trim: re-record or cut the take there")
             anchors = Motion(clean.skeleton, ft, values[[lo - 1, hi + 1]])
-            filled = sample_at(anchors, np.arange(1, hi - lo + 2) / (hi - lo + 2)).values
-            trial = values.copy()
-            trial[lo:hi + 1] = filled
-            if _run_ok(trial, clean, lo, hi, s, rl, jl):
-                values = trial
+            kept = values[lo:hi + 1].copy()
+            values[lo:hi + 1] = sample_at(anchors, np.arange(1, hi - lo + 2) / (hi - lo + 2)).values
+            if _run_ok(values, clean, lo, hi, s, rl, jl):
                 runs.append((lo, hi))
                 break
+            values[lo:hi + 1] = kept  # still too fast: a step, not a spike; widen the run
             lo, hi = lo - 1, hi + 1
     if trim_start + trim_end >= n:
         raise GlitchError(f"{name}: every frame is part of a glitch; nothing is left to keep")
