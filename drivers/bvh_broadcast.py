@@ -17,8 +17,23 @@ order; a sender that stalls shows as silence, which the recorder reports);
 ``by_arrival=True`` numbers them by arrival time instead
 (:class:`drivers.osc_mocap.ArrivalCounter`), for a sender known to skip frames.
 
-Core (pure): :func:`parse_frame`, :func:`encode_frame`, :class:`BvhFrameParser`.
-Transport: :class:`BvhBroadcastReceiver` (a TCP client that reconnects).
+The binary variant goes to UDP port 7002: one datagram per frame, a 64-byte
+header then ``DataCount`` little-endian float32 values.  The header, packed
+little-endian (the Perception Neuron SDK's ``BvhDataHeader``, ``Pack=1``)::
+
+    u16 HeaderToken1 = 0xDDFF      u8[4] DataVersion (build, revision, minor, major)
+    u32 DataCount                  u32 bWithDisp        u32 bWithReference
+    u32 AvatarIndex                char[32] AvatarName (NUL-padded)
+    u32 Reserved1   u32 Reserved2  u16 HeaderToken2 = 0xEEFF
+
+With ``bWithReference`` the first 6 values are a reference bone (position and
+rotation) that is not part of the avatar's channels.  UDP may lose frames and
+the header carries no frame number: frames are numbered by arrival
+(:class:`drivers.osc_mocap.ArrivalCounter`).
+
+Core (pure): :func:`parse_frame`, :func:`encode_frame`, :class:`BvhFrameParser`,
+:func:`parse_binary_frame`, :func:`encode_binary_frame`.  Transport:
+:class:`BvhBroadcastReceiver` (a TCP client that reconnects), :class:`BvhBinaryReceiver` (UDP).
 """
 
 from __future__ import annotations
@@ -27,6 +42,7 @@ import math
 import re
 import select
 import socket
+import struct
 import time
 from dataclasses import dataclass, field
 
@@ -36,6 +52,10 @@ from . import DecodeError
 from .osc_mocap import ArrivalCounter
 
 DEFAULT_PORT = 7001
+BINARY_PORT = 7002
+BINARY_HEADER = struct.Struct("<H4BIIII32sIIH")  # 64 bytes
+TOKEN1, TOKEN2 = 0xDDFF, 0xEEFF
+REFERENCE_VALUES = 6
 FRAME_END = b"||"
 _INDEX = re.compile(r"-?[0-9]{1,9}")
 _NUMBER = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]{1,3})?")
@@ -244,6 +264,119 @@ class BvhBroadcastReceiver:
             self.sock = None
 
     def __enter__(self) -> BvhBroadcastReceiver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -- the binary variant (UDP 7002) -------------------------------------------------------
+
+def encode_binary_frame(avatar: int, name: str, values: np.ndarray, with_disp: bool = True,
+                        reference: np.ndarray | None = None, version: tuple[int, int, int, int] = (2, 0, 0, 1)) -> bytes:
+    """One binary frame: the 64-byte header, then the values (after the 6 reference ones, if given) as float32."""
+    vals = np.asarray(values, "<f4").ravel()
+    if reference is not None:
+        vals = np.concatenate([np.asarray(reference, "<f4").ravel()[:REFERENCE_VALUES], vals])
+    raw = name.encode("ascii")
+    if len(raw) > 31:
+        raise ValueError(f"avatar name {name!r} is longer than 31 bytes")
+    header = BINARY_HEADER.pack(TOKEN1, *version, len(vals), int(with_disp), int(reference is not None), avatar,
+                                raw, 0, 0, TOKEN2)
+    return header + vals.tobytes()
+
+
+def parse_binary_frame(data: bytes, channels: int | None = None) -> tuple[int, str, np.ndarray]:
+    """(avatar index, avatar name, channel values) of one binary datagram; :class:`BvhBroadcastError` naming the field."""
+    n = BINARY_HEADER.size
+    if len(data) < n:
+        raise BvhBroadcastError(f"BVH binary frame: {len(data)} bytes, shorter than its {n}-byte header")
+    (t1, _b, _r, _mi, _ma, count, _disp, with_ref, avatar, raw_name, _x, _y, t2) = BINARY_HEADER.unpack_from(data)
+    if t1 != TOKEN1:
+        raise BvhBroadcastError(f"BVH binary frame: header token 0x{t1:04X}, expected 0xDDFF")
+    if t2 != TOKEN2:
+        raise BvhBroadcastError(f"BVH binary frame: header end token 0x{t2:04X}, expected 0xEEFF")
+    if with_ref not in (0, 1):
+        raise BvhBroadcastError(f"BVH binary frame: bWithReference is {with_ref}, expected 0 or 1")
+    if len(data) - n != 4 * count:
+        raise BvhBroadcastError(f"BVH binary frame: DataCount {count} needs {4 * count} bytes of values, "
+                                f"got {len(data) - n}")
+    ref = REFERENCE_VALUES if with_ref else 0
+    if count < ref or (channels is not None and count - ref != channels):
+        raise BvhBroadcastError(f"BVH binary frame: {count - ref} values, the reference BVH has {channels} channels "
+                                "(is Displacement set as in the reference?)")
+    values = np.frombuffer(data, "<f4", count, n)[ref:].astype(np.float64)
+    if not np.isfinite(values).all():
+        bad = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise BvhBroadcastError(f"BVH binary frame: value {bad + 1} is not a finite number")
+    name = raw_name.split(b"\0", 1)[0].decode("ascii", "replace")
+    return avatar, name, values
+
+
+class BvhBinaryReceiver:
+    """Receives the binary BVH broadcast on a UDP port (``port=0`` picks one, see :attr:`port`)."""
+
+    def __init__(self, channels: int, host: str = "127.0.0.1", port: int = BINARY_PORT, frame_time: float = 1 / 60,
+                 rcvbuf: int = 4 << 20) -> None:
+        if channels < 1 or not frame_time > 0:
+            raise ValueError("channels must be >= 1 and the frame time positive")
+        self.channels = channels
+        self.stats = BvhStreamStats()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        except OSError:
+            pass
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.port: int = self.sock.getsockname()[1]
+        self._arrivals = ArrivalCounter(frame_time)
+        self._avatar: int | None = None
+        self._last_index: int | None = None
+
+    def feed(self, data: bytes, t: float, out: list[BvhFrame]) -> None:
+        """One datagram received at ``t`` (pure; counted, never raised)."""
+        st = self.stats
+        try:
+            avatar, name, values = parse_binary_frame(data, self.channels)
+        except BvhBroadcastError as exc:
+            st.junk += 1
+            st.last_error = str(exc)
+            return
+        if self._avatar is None:
+            self._avatar = avatar
+        elif avatar != self._avatar:
+            st.other_body += 1
+            return
+        index = self._arrivals.next(t)
+        if self._last_index is not None:
+            st.dropped += index - self._last_index - 1
+        self._last_index = index
+        st.frames += 1
+        st.last_receive = t
+        out.append(BvhFrame(index, t, avatar, name, values))
+
+    def poll(self, timeout: float = 0.05) -> list[BvhFrame]:
+        """Frames received now (waits up to ``timeout`` seconds for the first)."""
+        out: list[BvhFrame] = []
+        r, _, _ = select.select([self.sock], [], [], timeout)
+        if not r:
+            return out
+        for _ in range(10_000):
+            try:
+                data = self.sock.recv(65535)
+            except BlockingIOError:
+                break
+            except OSError:
+                self.stats.junk += 1
+                continue
+            self.feed(data, time.time(), out)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> BvhBinaryReceiver:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -173,7 +173,8 @@ class SimStudio(_Paced):
 
 
 class SimBvhServer(_Paced):
-    """The simulated studio as an Axis Neuron BVH broadcast server: text frames of BVH channel values over TCP.
+    """The simulated studio as an Axis Neuron BVH broadcast server: text frames of BVH channel values over TCP
+    (and, with ``binary_to``, the binary variant as UDP datagrams to that address).
 
     ``values`` (F x C channel values of a clip, looped) go out at ``frame_time``
     to every client connected to ``(host, port)`` (``port=0`` picks one, see
@@ -184,8 +185,9 @@ class SimBvhServer(_Paced):
     thread_name = "sim-bvh"
 
     def __init__(self, values: np.ndarray, frame_time: float, host: str = "127.0.0.1", port: int = 0,
-                 settings: SimSettings | None = None, avatar: int = 0, name: str = "Avatar00") -> None:
-        from .bvh_broadcast import encode_frame
+                 settings: SimSettings | None = None, avatar: int = 0, name: str = "Avatar00",
+                 binary_to: tuple[str, int] | None = None) -> None:
+        from .bvh_broadcast import encode_binary_frame, encode_frame
 
         self.values = np.asarray(values, np.float64)
         if self.values.ndim != 2 or not len(self.values) or not frame_time > 0:
@@ -193,6 +195,9 @@ class SimBvhServer(_Paced):
         self.frame_time = float(frame_time)
         self.settings = settings or SimSettings()
         self._encode = lambda v: encode_frame(avatar, name, v)
+        self._encode_binary = lambda v: encode_binary_frame(avatar, name, v)
+        self.binary_to = binary_to  # also send each frame as the binary variant, one UDP datagram, here
+        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if binary_to else None
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind((host, port))
@@ -219,7 +224,10 @@ class SimBvhServer(_Paced):
 
     def _run(self) -> None:
         for k, _capture in self._frames(before_each=self._accept):
-            data = self._encode(self.values[k % len(self.values)])
+            frame = self.values[k % len(self.values)]
+            if self._udp is not None:
+                self._udp.sendto(self._encode_binary(frame), self.binary_to)
+            data = self._encode(frame)
             for c in list(self.clients):
                 try:
                     c.sendall(data)
@@ -231,4 +239,6 @@ class SimBvhServer(_Paced):
         """Stop serving, close every connection and the port."""
         super().stop()
         self.drop_clients()
+        if self._udp is not None:
+            self._udp.close()
         self.listener.close()

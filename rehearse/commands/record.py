@@ -15,8 +15,9 @@ joint), or ?preset=NAME for another sender: kinectv2 (KinectV2-OSC), osceleton,
 natnet (NatNetThree2OSC), or a PATH.toml like those in config/mocap/.  Positions-
 only senders (Kinect, OSCeleton) get rotations fitted on the rig, so every take
 is a BVH; ?scale=N overrides the preset's units.  sim://CLIP.bvh[?preset=NAME]
-streams a BVH clip from this process (the simulated studio; ?transport=tcp|bvh).
-bvh://HOST:PORT reads Axis Neuron's BVH data broadcast (text frames), with the
+streams a BVH clip from this process (the simulated studio; ?transport=tcp|bvh|bvh.udp).
+bvh://HOST:PORT reads Axis Neuron's BVH data broadcast (text frames over TCP,
+port 7001), bvh.udp://HOST:PORT its binary variant (UDP, port 7002), with the
 channel layout of the reference BVH (--skeleton, ?reference=, or
 config/mocap/bvh/axis_neuron.toml).
 
@@ -56,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
     parser.add_argument("--source", metavar="URL",
                         help="where the frames come from: osc://HOST:PORT[?preset=NAME] (UDP), osc.tcp://HOST:PORT, "
-                             "bvh://HOST:7001 (Axis Neuron BVH broadcast), sim://CLIP.bvh[?preset=NAME|transport=bvh]"
+                             "bvh://HOST:7001 or bvh.udp://HOST:7002 (Axis Neuron BVH broadcast), "
+                             "sim://CLIP.bvh[?preset=NAME|transport=tcp|bvh|bvh.udp]"
                              " (presets: kinectv2, osceleton, natnet, rehearse, PATH.toml)")
     parser.add_argument("--skeleton", metavar="RIG.bvh",
                         help="the rig's BVH (joint names and channels; its frame time unless --fps; for bvh:// the "
@@ -163,12 +165,13 @@ def _source(args: argparse.Namespace):
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
         transport = options.pop("transport", "udp")
-        if transport not in ("udp", "tcp", "bvh"):
-            raise RehearseError(f"--source {source}: transport is udp, tcp or bvh")
-        kind = "bvh" if transport == "bvh" else "osc"
-    elif source.startswith("bvh://"):
-        kind, transport = "bvh", "tcp"
-        rest, _, query = source[len("bvh://"):].partition("?")
+        if transport not in ("udp", "tcp", "bvh", "bvh.udp"):
+            raise RehearseError(f"--source {source}: transport is udp, tcp, bvh or bvh.udp")
+        kind = "osc" if transport in ("udp", "tcp") else "bvh"
+        transport = "udp" if transport == "bvh.udp" else transport
+    elif source.startswith(("bvh://", "bvh.udp://")):
+        kind, transport = "bvh", ("udp" if source.startswith("bvh.udp://") else "tcp")
+        rest, _, query = source.split("://", 1)[1].partition("?")
         try:
             host, port = parse_osc_url("osc://" + rest)
             _t, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
@@ -180,7 +183,8 @@ def _source(args: argparse.Namespace):
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
     else:
-        raise RehearseError(f"--source {source}: expected osc://HOST:PORT, osc.tcp://, bvh://HOST:PORT or sim://CLIP.bvh")
+        raise RehearseError(f"--source {source}: expected osc://HOST:PORT, osc.tcp://, bvh://HOST:PORT, bvh.udp:// "
+                            "or sim://CLIP.bvh")
     known = {"preset", "scale"} if kind == "osc" else {"reference"}
     unknown = sorted(set(options) - known)
     if unknown:
@@ -226,10 +230,16 @@ def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source)
     from drivers.osc_mocap import MocapReceiver
 
     if kind == "bvh":
-        from drivers.bvh_broadcast import BvhBroadcastReceiver
+        from drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
 
         from ..record.recorder import ChannelStream
 
+        if transport == "udp":  # the binary variant: we listen
+            try:
+                binary = BvhBinaryReceiver(skeleton.channel_count, host, port, frame_time)
+            except OSError as exc:
+                raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
+            return ChannelStream(binary, skeleton, frame_time)
         return ChannelStream(BvhBroadcastReceiver(skeleton.channel_count, host, port, frame_time), skeleton,
                              frame_time)
     try:
@@ -249,6 +259,8 @@ def _simulator(kind, clip, preset, transport, rx, args):
     settings = SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop, preset=preset,
                            transport=transport if kind == "osc" else "tcp")
     if kind == "bvh":
+        if transport == "udp":
+            return SimBvhServer(clip.values, clip.frame_time, settings=settings, binary_to=("127.0.0.1", rx.source.port))
         server = SimBvhServer(clip.values, clip.frame_time, settings=settings)
         rx.source.addr = ("127.0.0.1", server.port)
         return server

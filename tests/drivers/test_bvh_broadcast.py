@@ -103,3 +103,72 @@ def test_receiver_reconnects_to_a_restarted_server() -> None:
     first = diff.argmin(axis=1)
     assert diff.min(axis=1).max() < 1e-5 and (np.diff(first) == 1).all()
     assert math.isnan(got[0].source_time) and got[0].index == 0
+
+
+# -- the binary variant (UDP 7002) -----------------------------------------------------------
+
+from drivers.bvh_broadcast import BvhBinaryReceiver, encode_binary_frame, parse_binary_frame  # noqa: E402
+
+
+def test_binary_header_bytes_match_the_sdk_layout() -> None:
+    data = encode_binary_frame(3, "Avatar00", [1.5, -2.0], with_disp=True, version=(2, 0, 0, 1))
+    assert len(data) == 64 + 8
+    assert data[:2] == b"\xff\xdd"  # HeaderToken1 0xDDFF, little-endian
+    assert data[2:6] == bytes([2, 0, 0, 1])  # DataVersion: build, revision, minor, major
+    assert data[6:10] == (2).to_bytes(4, "little")  # DataCount
+    assert data[10:14] == (1).to_bytes(4, "little") and data[14:18] == bytes(4)  # bWithDisp, bWithReference
+    assert data[18:22] == (3).to_bytes(4, "little") and data[22:54] == b"Avatar00".ljust(32, b"\0")
+    assert data[54:62] == bytes(8) and data[62:64] == b"\xff\xee"  # reserved, HeaderToken2 0xEEFF
+    assert data[64:] == np.array([1.5, -2.0], "<f4").tobytes()
+    assert parse_binary_frame(data, 2)[:2] == (3, "Avatar00")
+    with_ref = encode_binary_frame(0, "A", [7.0], reference=np.arange(6))
+    avatar, name, values = parse_binary_frame(with_ref, 1)
+    assert values.tolist() == [7.0]  # the 6 reference values are not channels
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d[:30], "shorter than its 64-byte header"),
+    (lambda d: b"\x00\x00" + d[2:], "header token 0x0000"),
+    (lambda d: d[:62] + b"\x00\x00" + d[64:], "end token"),
+    (lambda d: d + b"\x00\x00\x00\x00", "DataCount 2 needs 8 bytes"),
+    (lambda d: d[:64] + np.array([1.0, np.inf], "<f4").tobytes(), "value 2 is not a finite number"),
+])
+def test_bad_binary_frames_say_which_field(mutate, message) -> None:
+    good = encode_binary_frame(0, "A", [1.0, 2.0])
+    with pytest.raises(BvhBroadcastError, match=re.escape(message)):
+        parse_binary_frame(mutate(good), 2)
+    with pytest.raises(BvhBroadcastError, match="1 values, the reference BVH has 2"):
+        parse_binary_frame(encode_binary_frame(0, "A", [1.0]), 2)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=200), st.integers(0, 140), st.binary(min_size=1, max_size=4))
+def test_fuzz_binary_parser_raises_only_its_error(junk, cut, noise) -> None:
+    good = bytearray(encode_binary_frame(0, "A", np.arange(4.0)))
+    for i, b in enumerate(noise):
+        good[(cut + 3 * i) % len(good)] = b
+    for data in (junk, bytes(good), bytes(good[:cut])):
+        try:
+            avatar, name, values = parse_binary_frame(data, 4)
+        except BvhBroadcastError as exc:
+            assert "\n" not in str(exc)
+        else:
+            assert values.shape == (4,) and np.isfinite(values).all()
+
+
+def test_binary_frames_over_udp_from_the_simulated_studio() -> None:
+    from rehearse.motion import read_bvh
+
+    clip = read_bvh(BUNDLED / "bvh" / "cmu_12_01_walk.bvh")
+    with BvhBinaryReceiver(clip.skeleton.channel_count, port=0, frame_time=clip.frame_time) as rx:
+        server = SimBvhServer(clip.values, clip.frame_time, settings=SimSettings(drop=0.05, seed=3),
+                              binary_to=("127.0.0.1", rx.port))
+        server.start()
+        got: list = []
+        deadline = time.monotonic() + 3
+        while len(got) < 100 and time.monotonic() < deadline:
+            got += rx.poll(0.05)
+        server.stop()
+    assert len(got) >= 100 and rx.stats.junk == 0
+    np.testing.assert_allclose(got[0].values, clip.values[0], rtol=1e-6, atol=1e-5)  # float32 on the wire
+    assert rx.stats.dropped >= 1 and got[-1].index + 1 == len(got) + rx.stats.dropped  # the losses are counted

@@ -62,6 +62,22 @@ def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     assert main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}?transport=bvh",
                  "--take", "neuron2", "--library", str(tmp_path / "lib")]) == 0
     assert "neuron2.m001" in capsys.readouterr().out
+    # the binary variant over UDP: a sender streaming to our port (bvh.udp://HOST:PORT)
+    from tests.drivers.peers import free_port
+
+    port = free_port()
+    server = SimBvhServer(clip.values, clip.frame_time, settings=SimSettings(latency=0.01),
+                          binary_to=("127.0.0.1", port))
+    server.start()
+    try:
+        code = main(["record", "--bpm", "240", "--measures", "1", "--latency", "0.01", "--source",
+                     f"bvh.udp://127.0.0.1:{port}", "--skeleton", str(CLIP), "--take", "neuron3",
+                     "--library", str(tmp_path / "lib")])
+    finally:
+        server.stop()
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "neuron3.m001" in out and " 0 bad packets" in out
 
 
 @pytest.mark.parametrize("argv, message", [
