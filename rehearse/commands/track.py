@@ -114,11 +114,12 @@ def dancer_names(show_path: str) -> list[str]:
 
 def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None,
                 markerless: bool = False, background: str | None = None, foot: bool = False,
-                plan_at=None, sinks: list | None = None, shadows: bool = False) -> list:
+                plan_at=None, sinks: list | None = None, shadows: bool = False, rows: list | None = None) -> list:
     """Track every frame of ``video`` (a file, device index or stream URL); returns the rows as
     :class:`~rehearse.track.tracking.TrackPoint`.  ``progress(frames, total, dropped)`` is called now and then;
     each of ``sinks`` is called with ``(frame, points)`` (a :class:`drivers.camera.Frame` and that frame's
-    points) as it is tracked, and gets ``sink.open(calibration, fps)`` before the first frame if it has one."""
+    points) as it is tracked, and gets ``sink.open(calibration, fps)`` before the first frame if it has one.
+    Rows are appended to ``rows`` when given, so a caller keeps what was tracked if the run is interrupted."""
     from drivers.camera import Camera, CameraError
 
     from ..track.calibration import FloorCalibration
@@ -144,7 +145,7 @@ def track_video(video: str, calib: str, names: list[str] | None, progress=None, 
     else:
         detector = MarkerDetector(cal, max_id=None if names is None else len(names) - 1)
     tracker = Tracker(names=names, plan_at=plan_at)
-    rows: list = []
+    rows = [] if rows is None else rows
     k = 0
     sinks = sinks or []
     for sink in sinks:
@@ -434,19 +435,25 @@ def run(args: argparse.Namespace) -> int:
         sinks.append(LiveSink(args.show, args.offset, args.tolerance, args.marks))
     elif args.marks:
         raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
+    rows: list = []
+    interrupted = False
     try:
-        rows = track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
-                           args.markerless, args.background, args.foot, plan_at, sinks, args.shadows)
+        track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
+                    args.markerless, args.background, args.foot, plan_at, sinks, args.shadows, rows)
+    except KeyboardInterrupt:  # Ctrl-C ends a live camera run: keep what was tracked
+        interrupted = True
     finally:
         for sink in sinks:
             sink.close()
     if not args.quiet:
         print(file=sys.stderr)
+    if interrupted:
+        print(f"track: interrupted; keeping the {len(rows)} rows tracked so far", file=sys.stderr)
     if not args.out:
-        return 0
+        return 130 if interrupted else 0
     write_csv(rows, args.out)
     if args.annotate:
         print(f"{args.annotate}: the video with tracks, ids and the stage grid")
     ids = sorted({r.id for r in rows})
     print(f"{args.out}: {len(rows)} rows, {len(ids)} tracks ({', '.join(ids[:12])}{' ...' if len(ids) > 12 else ''})")
-    return 0
+    return 130 if interrupted else 0

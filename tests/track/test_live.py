@@ -155,3 +155,26 @@ def test_live_lights_late_dancers_marks_on_the_spike_floor(clip, tmp_path, capsy
     off = set(re.findall(r"(d\d) \d+ cm OFF", out))
     assert off and set(lit) == off  # exactly the dancers reported off got their mark lit
     assert set(cleared) <= set(lit) and cleared  # and it went out when they reached it
+
+
+def test_an_interrupted_live_run_keeps_its_rows(clip, monkeypatch, capsys) -> None:
+    """Ctrl-C during a camera run: the rows tracked so far are written, the exit code says interrupted."""
+    from rehearse.commands import track as cmd
+
+    d, ids, _ = clip
+    seen = []
+    real = cmd.LiveSink.__call__
+
+    def stop_after_ten(self, frame, points):
+        real(self, frame, points)
+        seen.append(frame.index)
+        if len(seen) == 10:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cmd.LiveSink, "__call__", stop_after_ten)
+    out = d / "partial.csv"
+    assert main(["track", str(d / "v.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
+                 "--live", "-o", str(out)]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    rows = out.read_text().splitlines()[1:]
+    assert len(rows) == 10 * len(ids)
