@@ -6,7 +6,8 @@
 SHOW.json must hold a plan (`rehearse plan SHOW.json`); tracked.csv is what
 `rehearse track ... --show SHOW.json` writes (time_s,id,x,y,confidence, ids =
 the show's dancer ids).  --offset says where the video starts on the show's
-clock (s): tracked time 0 is show time OFFSET.
+clock (s): tracked time 0 is show time OFFSET; --offset auto finds it by laying
+the tracks over the plan.
 
 For every dancer at every measure end: the offset from the planned mark (m), the
 lateness (how long after the measure end the mark was reached), swaps (two
@@ -30,8 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored")
     parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows")
     parser.add_argument("-o", "--out", required=True, metavar="report/", help="folder for index.html, PNGs, compare.json")
-    parser.add_argument("--offset", type=float, default=0.0, metavar="S",
-                        help="show time (s) of tracked time 0 (default 0: the video starts with the show)")
+    parser.add_argument("--offset", default="0", metavar="S|auto",
+                        help="show time (s) of tracked time 0 (default 0: the video starts with the show); "
+                             "'auto' finds the offset that lays the tracks over the plan best")
     parser.add_argument("--tolerance", type=float, default=0.3, metavar="M",
                         help="how close (m) counts as on the mark (default 0.3)")
     parser.add_argument("--late", type=float, default=0.25, metavar="S",
@@ -40,6 +42,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="two dancers closer than M metres, where the plan keeps them apart, is a near-miss")
     parser.add_argument("--max-gap", type=float, default=0.5, metavar="S",
                         help="a tracking gap longer than S seconds leaves a mark unknown (default 0.5)")
+
+
+def _offset(text: str, show_path: str, tracked: dict) -> float:
+    """``--offset``: seconds, or ``auto`` (estimated from the tracks and the plan, and said on stderr)."""
+    import math
+
+    from ..track.compare import CompareError, estimate_offset
+
+    if text.strip().lower() == "auto":
+        from ..show.document import load_show
+
+        plan = load_show(show_path).plan
+        if not plan:
+            raise CompareError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
+        offset, err = estimate_offset(plan, tracked)
+        print(f"compare: --offset auto: {offset:.3f} s (mean distance from the plan there {err * 100:.0f} cm)",
+              file=sys.stderr)
+        return offset
+    try:
+        v = float(text)
+    except ValueError:
+        raise CompareError(f"--offset {text!r}: expected seconds or auto") from None
+    if not math.isfinite(v):
+        raise CompareError(f"--offset {text!r}: expected a finite number of seconds")
+    return v
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,8 +80,9 @@ def run(args: argparse.Namespace) -> int:
         raise CompareError(f"--late: expected seconds ≥ 0, got {args.late}")
     print(f"compare: reading {args.tracked}", file=sys.stderr)
     tracked = read_tracked_csv(args.tracked)
+    offset = _offset(args.offset, args.show, tracked)
     print(f"compare: {len(tracked)} tracks; drawing the report", file=sys.stderr)
-    res = build_report(args.show, tracked, args.out, offset_s=args.offset, tolerance_m=args.tolerance,
+    res = build_report(args.show, tracked, args.out, offset_s=offset, tolerance_m=args.tolerance,
                        late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
     print(f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html")
     return 0

@@ -230,3 +230,47 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
                  "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(M)]
     return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
             "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}
+
+
+def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:
+    """The show time of tracked time 0 that best lays the tracks over the plan, and the mean distance (m) there.
+
+    Every offset that keeps some tracking inside the plan is tried at 0.1 s, then around the best at
+    ``step_s`` (default: the plan's frame interval); the score is the mean distance between each dancer's
+    tracked positions (up to 300 samples each) and their planned positions at the shifted times.
+    """
+    from ..stage.plan import plan_from_json, sample
+
+    ids, t, pos, fac = plan_from_json(plan)
+    step_s = step_s or (t[1] - t[0] if len(t) > 1 else 0.1)
+    ts, js, xy = [], [], []
+    for j, d in enumerate(ids):
+        tr = tracked.get(d)
+        if tr is None or len(tr.times) == 0:
+            continue
+        k = np.linspace(0, len(tr.times) - 1, min(300, len(tr.times))).round().astype(int)
+        ts.append(tr.times[k])
+        js.append(np.full(len(k), j))
+        xy.append(tr.xy[k])
+    if not ts:
+        raise CompareError(f"tracked ids name none of the show's dancers ({', '.join(ids[:6])}); cannot align")
+    tt, jj, pp = np.concatenate(ts), np.concatenate(js), np.concatenate(xy)
+
+    def score(offsets: np.ndarray) -> np.ndarray:
+        q = tt[None, :] + offsets[:, None]  # (O, S) show times
+        inside = (q >= t[0]) & (q <= t[-1])
+        planned, _ = sample(t, pos, fac, q.ravel())  # (O*S, n, 2)
+        planned = planned.reshape(len(offsets), len(tt), len(ids), 2)[:, np.arange(len(tt)), jj]
+        d = np.linalg.norm(planned - pp[None], axis=2)
+        enough = inside.mean(axis=1) >= 0.5  # at least half the tracking inside the show
+        return np.where(enough, np.where(inside, d, 0).sum(axis=1) / np.maximum(inside.sum(axis=1), 1), np.inf)
+
+    coarse = np.arange(t[0] - tt.max(), t[-1] - tt.min() + 0.1, 0.1)
+    s = np.concatenate([score(c) for c in np.array_split(coarse, max(1, len(coarse) // 200))])
+    if not np.isfinite(s).any():
+        raise CompareError("tracked times are too long for the show to lay them over it; give --offset")
+    best = coarse[int(np.argmin(s))]
+    fine = np.arange(best - 0.1, best + 0.1 + 1e-9, step_s)
+    sf = score(fine)
+    k = int(np.argmin(sf))
+    return float(fine[k]), float(sf[k])

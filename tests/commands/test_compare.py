@@ -149,3 +149,24 @@ def test_demo_tracked_rehearsal_renders_tracks_and_reports(tmp_path) -> None:
     r = json.loads((tmp_path / "rehearsal" / "report" / "compare.json").read_text())
     assert max(d["max_error_m"] for d in r["dancers"].values()) < 0.05  # markers on synthetic video: centimetres
     assert (tmp_path / "rehearsal" / "report" / "index.html").is_file()
+
+
+def test_offset_auto_finds_where_the_video_starts(rehearsal, tmp_path, capsys) -> None:
+    """A video started 1.5 s into the show (and ending early): --offset auto lays it over the plan."""
+    d, plan, _ = rehearsal
+    ids, t, pos, _ = plan_from_json(plan)
+    keep = (t >= 1.5) & (t <= 4.5)
+    lines = ["time_s,id,x,y"] + [f"{tt - 1.5:.4f},{k},{pos[f, j, 0]:.4f},{pos[f, j, 1]:.4f}"
+                                 for f, tt in zip(np.nonzero(keep)[0], t[keep], strict=True)
+                                 for j, k in enumerate(ids)]
+    (tmp_path / "late-start.csv").write_text("\n".join(lines) + "\n")
+    assert main(["compare", str(d / "show.json"), str(tmp_path / "late-start.csv"), "-o", str(tmp_path / "r"),
+                 "--offset", "auto"]) == 0
+    err = capsys.readouterr().err
+    got = float(re.search(r"--offset auto: ([\d.-]+) s", err).group(1))
+    assert got == pytest.approx(1.5, abs=1 / 30 + 1e-6)
+    r = json.loads((tmp_path / "r" / "compare.json").read_text())
+    assert max(v["max_error_m"] for v in r["dancers"].values()) < 0.05
+    code = main(["compare", str(d / "show.json"), str(tmp_path / "late-start.csv"), "-o", str(tmp_path / "r"),
+                 "--offset", "soon"])
+    assert code == 2 and "expected seconds or auto" in capsys.readouterr().err
