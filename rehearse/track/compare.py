@@ -273,4 +273,4 @@ def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None 
     fine = np.arange(best - 0.1, best + 0.1 + 1e-9, step_s)
     sf = score(fine)
     k = int(np.argmin(sf))
-    return float(fine[k]), float(sf[k])
+    return float(fine[k]) + 0.0, float(sf[k])  # + 0.0: no "-0.000 s"
