@@ -19,7 +19,7 @@
    followed, crowd variation on, the report with every metric, one BVH per dancer; dancers
    synthesized and written in two processes (`rehearse synth --jobs 2`).
 
-Run: .venv/bin/python bench/synth.py [--skip-hour] [--skip-full]
+Run: .venv/bin/python bench/synth.py [--skip-hour] [--skip-full] [--jobs N (default 2)]
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def bench_hour(lib) -> None:
           f"{g.scc_count} strongly connected components): {dt:.1f} s (target < 30 s)")
 
 
-def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0) -> None:
+def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: int = 2) -> None:
     from rehearse.commands.synth import demo_steps, write_outputs
     from rehearse.music.timeline import TempoMap
     from rehearse.show.document import new_show
@@ -165,14 +165,14 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0) -> None:
     show.steps = demo_steps(show, lib)
     data = load_library(lib)  # the library's graph: built once per library, not per show
     t0 = time.perf_counter()
-    result = synthesize(show, lib, lib_data=data, workers=2)
+    result = synthesize(show, lib, lib_data=data, workers=jobs)
     t1 = time.perf_counter()
-    write_outputs(result, out, workers=2)
+    write_outputs(result, out, workers=jobs)
     t2 = time.perf_counter()
     frames = sum(m.frame_count for m in result.motions.values())
     followed = sum(bool(r.get("placement", {}).get("following")) for r in result.report["dancers"].values())
     print(f"full synthesis, {len(result.motions)} dancers x {measures} measures ({frames // max(1, len(result.motions)):,} "
-          f"frames each at {data.fps:g} fps, {followed} following the plan): {t2 - t0:.1f} s "
+          f"frames each at {data.fps:g} fps, {followed} following the plan, {jobs} process(es)): {t2 - t0:.1f} s "
           f"(synthesis + report {t1 - t0:.1f} s, BVH + report written {t2 - t1:.1f} s; target < 20 s)")
 
 
@@ -187,7 +187,8 @@ def main() -> int:
             if "--skip-hour" not in sys.argv:
                 bench_hour(lib)
             if "--skip-full" not in sys.argv:
-                bench_full(lib, Path(tmp) / "out")
+                jobs = int(sys.argv[sys.argv.index("--jobs") + 1]) if "--jobs" in sys.argv else 2
+                bench_full(lib, Path(tmp) / "out", jobs=jobs)
             lib.close()
     clips, feats = build_features()
     t_build = best_of(lambda: MotionGraph.build(clips, feats), repeat=3)

@@ -18,6 +18,7 @@ from .following import (
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
 from .joins import JoinError, align_to, join, plant_contacts, sequence_motion, two_bone_ik
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
+from .synthesis import Synthesis, SynthesisError, synthesize
 from .variation import VariationError, crowd_copies, recombine, scale_upper_body, time_warp, upper_body_joints, vary
 
 __all__ = [
@@ -28,5 +29,5 @@ __all__ = [
     "vary",
     "BoundaryFeatures", "Feedback", "GraphError", "JoinError", "MotionGraph", "NoSequenceError", "SpecError",
     "SpecItem", "StepSequence", "align_to", "boundary_states", "component_of", "explain", "join", "nearest",
-    "pairwise_distances", "parse_spec", "sequence", "sequence_motion",
+    "pairwise_distances", "parse_spec", "sequence", "sequence_motion", "Synthesis", "SynthesisError", "synthesize",
 ]

@@ -21,12 +21,14 @@ For each dancer:
    sends every clip measure boundary to the song's measure boundary on the
    library's frame grid, so clips recorded at another tempo dance on this song's
    measures, and a clip start is never more than half a frame from its measure.
-5. **Following the plan**: each measure end placed on the plan's (x, y, facing)
-   target (``rehearse.synth.following`` when present; until then the motion is
-   placed once, rigidly, on the plan's first mark, and the residual per measure says
-   how far the dance is from the plan).
+5. **Following the plan**: sequencing prefers, among exact matches, the locomotion
+   variations whose travel is closest to what the plan asks per measure; then each
+   measure end is placed on the plan's (x, y, facing) target
+   (:func:`~rehearse.synth.following.follow_path`).  A plan too fast to dance leaves
+   the motion placed on the first mark, and the report says which measures.
 6. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
-   (``rehearse.synth.variation`` when present).
+   (:func:`~rehearse.synth.variation.vary`: a time warp that keeps every measure
+   boundary, upper-body amplitude around the mean pose).
 
 Everything is in memory; :mod:`rehearse.commands.synth` writes the files.
 """
@@ -43,7 +45,7 @@ from ..errors import RehearseError
 from ..motion.skeleton import Motion
 from . import metrics
 from .graph import MotionGraph
-from .joins import join
+from .joins import _root_columns, join  # one reading of the root channels for joins and placement
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
@@ -269,33 +271,23 @@ def check_steps(show: object, graph: MotionGraph) -> None:
 # -- placing motion on the stage ----------------------------------------------------------------
 
 
-def _root_columns(motion: Motion) -> tuple[int, list[int], str, list[int]]:
-    sk = motion.skeleton
-    root = sk.roots[0]
-    pos = [sk.channel_index(root, f"{a}position") for a in "XYZ"]
-    order = sk.rotation_order(root)
-    if any(p is None for p in pos) or len(order) != 3:
-        raise SynthesisError("synthesis needs a root with X/Y/Z position and three rotation channels")
-    return root, pos, order, [sk.channel_index(root, f"{a}rotation") for a in order]  # type: ignore[return-value]
-
-
 def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: tuple[int, float],
                    metres_per_unit: float) -> Motion:
     """``motion`` moved on the floor and turned about the vertical, rigidly, so that at ``frame`` its
     root stands on stage point (x, y) metres facing bearing ``target[2]`` degrees (rehearse.stage)."""
     from ..library.locomotion import facing_angles
-    from ..motion.kinematics import forward_kinematics
     from ..motion.rotations import euler_to_matrix, matrix_to_euler
 
     root, pos_cols, order, rot_cols = _root_columns(motion)
     axis, sign = up
     a, b = (axis + 1) % 3, (axis + 2) % 3
-    ground, yaw, _ = facing_angles(motion, up)
+    ground, yaw, _ = facing_angles(motion.slice(frame, frame + 1), up)  # only the frame placed needs FK
+    ground, yaw = ground[[0] * (frame + 1)], yaw[[0] * (frame + 1)]
     # the facing angle is the stage bearing (see rehearse.synth.metrics for the floor-to-stage map)
     psi = (np.radians(float(target[2])) - float(yaw[frame])) * sign
     g = np.eye(3)
     g[a, a], g[a, b], g[b, a], g[b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
-    world = forward_kinematics(motion).positions[:, root]
+    world = motion.values[:, pos_cols] + motion.skeleton.offsets[root]  # a root's world position: no FK
     pivot = np.zeros(3)
     pivot[[a, b]] = ground[frame]
     dest = np.zeros(3)
@@ -321,40 +313,37 @@ def plan_targets(show: object, dancer: str, measures: int) -> np.ndarray | None:
 
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
             lib: LibraryData) -> tuple[Motion, dict]:
-    """The plug-in point for following the plan: the motion and how it was placed.
+    """Every measure end on the plan (:func:`~rehearse.synth.following.follow_path`): the motion and how it
+    was placed.
 
     ``targets`` are the plan's (x, y, bearing in degrees) at every boundary.  A plan the
     dancer cannot follow (:class:`~rehearse.synth.following.PathTooFast`) leaves the
     motion placed on the first mark, and the report carries the message.
     """
+    from .following import PathTooFast, follow_path
+
     if targets is None:
         return motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it"}
-    placed = place_on_stage(motion, 0, targets[0], up=lib.up, metres_per_unit=lib.metres_per_unit)
-    try:
-        from .following import PathTooFast, follow_path
-    except ImportError:
-        return placed, {"following": False, "why": "placed on the plan's first mark (path following not available)"}
     goal = targets.copy()
     goal[:, 2] = np.radians(goal[:, 2])
     try:
         followed, residual = follow_path(motion, boundaries, goal[1:], up=lib.up, metres_per_unit=lib.metres_per_unit,
                                          start=goal[0])
     except PathTooFast as exc:
+        placed = place_on_stage(motion, 0, targets[0], up=lib.up, metres_per_unit=lib.metres_per_unit)
         return placed, {"following": False, "why": f"the plan is too fast to follow: {exc}; placed on the first "
                         "mark instead"}
     return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}
 
 
 def _vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator) -> tuple[Motion, dict]:
-    """The plug-in point for crowd variation (rehearse.synth.variation): the varied motion and what was done."""
-    try:
-        from . import variation  # type: ignore[attr-defined]
-    except ImportError:
-        return motion, {"applied": False, "why": "crowd variation not available"}
+    """Crowd variation (:func:`~rehearse.synth.variation.vary`): a boundary-keeping time warp and upper-body
+    amplitude drawn from ``rng``; the varied motion and what was done."""
+    from .variation import vary
+
     scale = float(rng.uniform(*UPPER_BODY_SCALE))
-    warped = variation.time_warp(motion, boundaries, rng, TIME_WARP_STRENGTH)
-    return variation.scale_upper_body(warped, scale), {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH,
-                                                        "upper_body_scale": scale}
+    return vary(motion, boundaries, rng, strength=TIME_WARP_STRENGTH, scale=scale), {
+        "applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
 
 
 # -- one dancer ---------------------------------------------------------------------------------
