@@ -306,17 +306,26 @@ class TsaiCamera:
             g, i, e = (root.find(t) for t in ("Geometry", "Intrinsic", "Extrinsic"))
             if g is None or i is None or e is None:
                 raise CalibrationError(f"{path}: needs Geometry, Intrinsic and Extrinsic elements")
-            f = lambda el, k: float(el.attrib[k])  # noqa: E731
-            dx, ncx, nfx = f(g, "dx"), f(g, "ncx"), f(g, "nfx")
-            dpx = f(g, "dpx") if "dpx" in g.attrib else dx * ncx / nfx
-            return cls(int(f(g, "width")), int(f(g, "height")), dpx, f(g, "dpy") if "dpy" in g.attrib else f(g, "dy"),
-                       f(i, "cx"), f(i, "cy"), f(i, "sx"), f(i, "focal"), f(i, "kappa1"),
+            def f(el: ET.Element, k: str, positive: bool = False) -> float:
+                v = float(el.attrib[k])
+                if not math.isfinite(v) or (positive and v <= 0):
+                    raise ValueError(f"{el.tag} {k}={el.attrib[k]!r}: expected a finite{' positive' if positive else ''}"
+                                     " number")
+                return v
+
+            dx, ncx, nfx = f(g, "dx", True), f(g, "ncx", True), f(g, "nfx", True)
+            dpx = f(g, "dpx", True) if "dpx" in g.attrib else dx * ncx / nfx
+            dpy = f(g, "dpy", True) if "dpy" in g.attrib else f(g, "dy", True)
+            return cls(int(f(g, "width", True)), int(f(g, "height", True)), dpx, dpy,
+                       f(i, "cx"), f(i, "cy"), f(i, "sx", True), f(i, "focal", True), f(i, "kappa1"),
                        cls.rotation(f(e, "rx"), f(e, "ry"), f(e, "rz")),
                        np.array([f(e, "tx"), f(e, "ty"), f(e, "tz")]))
         except ET.ParseError as exc:
             raise CalibrationError(f"{path}: not XML: {exc}") from None
-        except (KeyError, ValueError) as exc:
-            raise CalibrationError(f"{path}: missing or bad attribute {exc}") from None
+        except KeyError as exc:
+            raise CalibrationError(f"{path}: missing attribute {exc}") from None
+        except ValueError as exc:
+            raise CalibrationError(f"{path}: bad attribute: {exc}") from None
 
     def world_to_image(self, world_mm: np.ndarray) -> np.ndarray:
         """Image points (N, 2) px of world points (N, 3) mm, with radial distortion."""

@@ -221,3 +221,22 @@ def test_calib_toml_lens_section_errors() -> None:
         with pytest.raises(CalibrationError, match=msg) as e:
             FloorCalibration.from_toml(base + lens, "calib.toml")
         assert str(e.value).startswith("calib.toml: ")
+
+
+_TSAI = ('<Camera><Geometry width="768" height="576" ncx="{ncx}" nfx="{nfx}" dx="{dx}" dy="0.00465"/>'
+         '<Intrinsic focal="{focal}" kappa1="0.005" cx="324" cy="282" sx="{sx}"/>'
+         '<Extrinsic tx="828" ty="-3175" tz="35469" rx="2.04" ry="-0.89" rz="-0.43"/></Camera>')
+_num = st.sampled_from(["0", "-1", "nan", "inf", "1e400", "x", "", "795", "752", "0.00485", "5.55", "1.09"])
+
+
+@settings(max_examples=200, deadline=None)
+@given(_num, _num, _num, _num, _num)
+def test_tsai_xml_fuzz_is_read_or_one_line_error(tmp_path_factory, ncx, nfx, dx, focal, sx) -> None:
+    p = tmp_path_factory.mktemp("tsai") / "cam.xml"
+    p.write_text(_TSAI.format(ncx=ncx, nfx=nfx, dx=dx, focal=focal, sx=sx))
+    try:
+        cam = TsaiCamera.from_xml(p)
+    except CalibrationError as exc:
+        assert "\n" not in str(exc) and str(p) in str(exc)
+        return
+    assert cam.focal > 0 and cam.sx > 0 and cam.dpx > 0
