@@ -247,7 +247,8 @@ def find_glitches(
     from world positions, which Euler flips do not move.
     """
     s, h_m = _scale(motion, scale, height)
-    k = h_m / REFERENCE_HEIGHT_M
+    # a rig with no measurable height (all offsets zero, a test skeleton) keeps the adult limits
+    k = h_m / REFERENCE_HEIGHT_M if h_m >= 0.2 else 1.0
     rl, jl = root_limit_mps * k, joint_limit_mps * k
     mask = np.zeros(motion.frame_count, bool)
     if motion.frame_count < 2:

@@ -180,3 +180,15 @@ def test_two_figures_in_one_file_are_judged_each_on_its_own():
     v[400:405, sk.channel_count] += 1.0  # the second figure's root spikes
     hits = [g for g in find_glitches(Motion(two, m.frame_time, v)).glitches if g.frame_start > 10]
     assert [(g.frame_start, g.frame_end, g.kind) for g in hits][0] == (400, 404, "root speed")
+
+
+def test_a_rig_without_height_keeps_the_adult_limits():
+    from rehearse.motion.skeleton import Skeleton
+
+    sk = Skeleton(("root",), (-1,), np.zeros((1, 3)), (("Xposition", "Yposition", "Zposition"),))
+    walk = np.zeros((240, 3))
+    walk[:, 0] = np.arange(240) * 1.5 / 120  # 1.5 m/s along x for 2 s
+    rep = find_glitches(Motion(sk, 1 / 120, walk), scale=1.0)
+    assert rep.root_limit_mps == 6.0 and not rep.glitches
+    walk[100:103, 0] += 1.0
+    assert [g.kind for g in find_glitches(Motion(sk, 1 / 120, walk), scale=1.0).glitches] == ["root speed"]
