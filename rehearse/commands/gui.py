@@ -1,0 +1,62 @@
+"""The choreographer's interface: steps mode, group mode, the music timeline, previews.
+
+  rehearse gui                                   an empty 8-dancer show
+  rehearse gui show.json --library steps/        the show and its step library
+
+Steps mode (Ctrl+1): the library's steps (names, variations, clip counts) on the
+right, the selected clip as a figure in the centre; drag a step onto a group's
+lane on the timeline, at the measure where it starts.  Group mode (Ctrl+2): the
+stage from above with the dancers as circles and facing triangles; draw
+formations with the mouse (polyline or polygon; density, pattern, symmetry), add
+motion segments by dragging over measures of a lane (fixed, boundary with its
+matching mode, a sketched path, a procedural attractor placed by click); Space
+plays the plan, the red cursor scrubs it, feasibility warnings are marked on the
+timeline and the stage.  The Synthesis tab runs `rehearse synth` and previews the
+synthesized dancers in step with the music position.
+
+Every edit can be undone (Ctrl+Z) and redone (Ctrl+Shift+Z); the show is saved
+atomically (Ctrl+S, the old file kept as .bak) and autosaved to SHOW.json.autosave,
+which is offered back when the show is opened after a crash.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import RehearseError
+
+
+class GuiError(RehearseError):
+    """The interface cannot start: a missing show or library, or Qt not installed."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("show", nargs="?", metavar="SHOW.json", help="the show to open (default: a new one)")
+    parser.add_argument("--library", metavar="DIR", help="the step library (a folder made by `rehearse library init`)")
+    parser.add_argument("--mode", choices=("steps", "group"), default="steps", help="the mode to start in")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    if args.show and not Path(args.show).is_file():
+        raise GuiError(f"{args.show}: no such show file (make one with `rehearse show new`)")
+    if args.library and not Path(args.library).is_dir():
+        raise GuiError(f"{args.library}: no such step library folder")
+    try:
+        from PySide6.QtWidgets import QApplication
+    except ImportError as exc:  # a broken Qt install: say what is missing, in one line
+        raise GuiError(f"the interface needs PySide6 and pyqtgraph ({exc})") from None
+    from ..gui.window import MainWindow
+
+    app = QApplication.instance() or QApplication(["rehearse"])
+    app.setApplicationName("rehearse")
+    win = MainWindow()
+    if args.library and not win.open_library(args.library):
+        raise GuiError(f"{args.library}: {win.statusBar().currentMessage()}")
+    if args.show and not win.open_show(args.show):
+        raise GuiError(win.statusBar().currentMessage())
+    win.set_mode(args.mode)
+    win.show()
+    return int(app.exec())
+

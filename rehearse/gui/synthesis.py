@@ -1,0 +1,217 @@
+"""The synthesis panel: run ``rehearse synth`` as a child process, list what to record, preview the dancers.
+
+The panel saves the show (synthesis reads the file), runs
+``rehearse synth SHOW.json --library DIR --out DIR --seed N --feedback DIR/feedback.md``
+with :class:`QProcess` so the window stays live, shows its stderr progress, and
+when it ends lists the feedback (what the dancers should record) and loads the
+BVH written for each dancer as stick figures that follow the music position.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+
+from PySide6.QtCore import QProcess, Signal
+from PySide6.QtWidgets import (
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QPlainTextEdit,
+    QProgressBar,
+    QPushButton,
+    QSpinBox,
+    QVBoxLayout,
+    QWidget,
+)
+
+from .editing import ShowEditor
+from .figure import FigureView, figure_of
+
+_PROGRESS = (re.compile(r"(\d+)\s*/\s*(\d+)"), re.compile(r"(\d+(?:\.\d+)?)\s*%"))
+
+
+def synth_available() -> bool:
+    """Whether this rehearse has the ``synth`` command."""
+    return importlib.util.find_spec("rehearse.commands.synth") is not None
+
+
+def progress_of(line: str) -> float | None:
+    """A fraction 0..1 from a progress line ("dancer 3/8 ...", "... 40%"), or None."""
+    m = _PROGRESS[1].search(line)
+    if m:
+        return min(1.0, float(m.group(1)) / 100.0)
+    m = _PROGRESS[0].search(line)
+    if m and int(m.group(2)) > 0:
+        return min(1.0, int(m.group(1)) / int(m.group(2)))
+    return None
+
+
+def feedback_lines(report: object, feedback_md: str = "") -> list[str]:
+    """What to record, from the synth report (its ``suggestions``/``to_record`` lists, at any depth) and the
+    ``--feedback`` Markdown list (``- [ ] ...`` lines); each line once, in order."""
+    out: list[str] = []
+
+    def walk(x: object, who: str = "") -> None:
+        if isinstance(x, dict):
+            name = str(x.get("dancer", x.get("id", who)) or who)
+            for key in ("suggestions", "to_record", "record"):
+                v = x.get(key)
+                if isinstance(v, list):
+                    out.extend(f"{name}: {s}" if name else str(s) for s in v if isinstance(s, str))
+            for k, v in x.items():
+                if isinstance(v, dict | list) and k not in ("suggestions", "to_record", "record"):
+                    walk(v, name if k not in ("dancers",) else "")
+        elif isinstance(x, list):
+            for v in x:
+                walk(v, who)
+
+    walk(report)
+    for line in feedback_md.splitlines():
+        s = line.strip()
+        if s.startswith("- [ ]"):
+            out.append(s[5:].strip())
+    return list(dict.fromkeys(out))
+
+
+class SynthPanel(QWidget):
+    """Run synthesis; feedback list; preview of the synthesized dancers in step with the music position."""
+
+    finished = Signal(bool)
+
+    def __init__(self, editor: ShowEditor, library_dir=None) -> None:
+        super().__init__()
+        self.editor = editor
+        self.library_dir: Path | None = Path(library_dir) if library_dir else None
+        self.out_dir: Path | None = None
+        self.process: QProcess | None = None
+        self.status = QLabel()
+        self.status.setWordWrap(True)
+        self.run_btn = QPushButton("Synthesize")
+        self.run_btn.clicked.connect(self.run)
+        self.seed = QSpinBox()
+        self.seed.setRange(0, 1_000_000)
+        self.seed.setPrefix("seed ")
+        self.bar = QProgressBar()
+        self.bar.setRange(0, 100)
+        self.log = QPlainTextEdit()
+        self.log.setReadOnly(True)
+        self.log.setMaximumBlockCount(500)
+        self.log.setMaximumHeight(90)
+        self.feedback = QListWidget()
+        self.feedback.setToolTip("what the dancers should record so the show can be danced from the library")
+        self.preview = FigureView(title="synthesized dancers (seen from the audience)")
+        self.preview.setMinimumHeight(180)
+        top = QHBoxLayout()
+        top.addWidget(self.run_btn)
+        top.addWidget(self.seed)
+        lay = QVBoxLayout(self)
+        lay.addWidget(self.status)
+        lay.addLayout(top)
+        lay.addWidget(self.bar)
+        lay.addWidget(self.log)
+        lay.addWidget(QLabel("To record:"))
+        lay.addWidget(self.feedback, 1)
+        lay.addWidget(self.preview, 2)
+        self.update_status()
+
+    def set_library(self, path) -> None:
+        self.library_dir = Path(path) if path else None
+        self.update_status()
+
+    def update_status(self) -> None:
+        if not synth_available():
+            self.status.setText("Synthesis is not available in this rehearse yet (no `rehearse synth` command).")
+            self.run_btn.setEnabled(False)
+            return
+        if self.library_dir is None:
+            self.status.setText("Open a step library to synthesize (File > Open Step Library…).")
+            self.run_btn.setEnabled(False)
+            return
+        self.status.setText(f"library {self.library_dir}")
+        self.run_btn.setEnabled(self.process is None)
+
+    def command(self) -> list[str]:
+        """The argument list of ``rehearse synth`` for the saved show."""
+        show = self.editor.path
+        self.out_dir = show.with_name(show.stem + "-synth")
+        return ["-m", "rehearse", "synth", str(show), "--library", str(self.library_dir), "--out",
+                str(self.out_dir), "--seed", str(self.seed.value()), "--feedback", str(self.out_dir / "feedback.md")]
+
+    def run(self) -> bool:
+        """Save the show and start synthesis (False when it cannot start)."""
+        if not synth_available() or self.library_dir is None or self.process is not None:
+            return False
+        if self.editor.path is None:
+            self.editor.message.emit("save the show first: synthesis reads it from its file")
+            return False
+        self.editor.save()
+        self.feedback.clear()
+        self.log.clear()
+        self.bar.setValue(0)
+        p = QProcess(self)
+        p.setProgram(sys.executable)
+        p.setArguments(self.command())
+        p.readyReadStandardError.connect(self._stderr)
+        p.readyReadStandardOutput.connect(lambda: self.log.appendPlainText(
+            bytes(p.readAllStandardOutput()).decode(errors="replace").rstrip()))
+        p.finished.connect(self._done)
+        self.process = p
+        self.run_btn.setEnabled(False)
+        self.status.setText("synthesizing…")
+        p.start()
+        return True
+
+    def _stderr(self) -> None:
+        text = bytes(self.process.readAllStandardError()).decode(errors="replace")
+        for line in text.splitlines():
+            if line.strip():
+                self.log.appendPlainText(line)
+                frac = progress_of(line)
+                if frac is not None:
+                    self.bar.setValue(int(round(frac * 100)))
+
+    def _done(self, code: int, _status=None) -> None:
+        self.process = None
+        ok = code == 0
+        self.bar.setValue(100 if ok else self.bar.value())
+        self.load_results(self.out_dir)
+        self.status.setText("synthesis done" if ok else f"synthesis failed (exit {code}); see the log")
+        self.update_status() if not ok else None
+        self.run_btn.setEnabled(True)
+        self.finished.emit(ok)
+
+    def load_results(self, out_dir) -> int:
+        """Feedback list and preview from a synthesis folder; returns the number of dancers loaded."""
+        if out_dir is None or not Path(out_dir).is_dir():
+            return 0
+        out = Path(out_dir)
+        report: object = {}
+        if (out / "synth-report.json").is_file():
+            try:
+                report = json.loads((out / "synth-report.json").read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:
+                self.log.appendPlainText(f"synth-report.json: {exc}")
+        md = (out / "feedback.md").read_text(encoding="utf-8") if (out / "feedback.md").is_file() else ""
+        self.feedback.clear()
+        lines = feedback_lines(report, md)
+        self.feedback.addItems(lines or ["nothing to record: every step can be danced from the library"])
+        from ..errors import RehearseError
+        from ..motion.bvh import read_bvh
+
+        colours = {d.id: d.colour for d in self.editor.show.dancers}
+        figures = []
+        for path in sorted(out.glob("*.bvh")):
+            try:
+                figures.append(figure_of(read_bvh(path), colours.get(path.stem, "#555555"), path.stem))
+            except RehearseError as exc:
+                self.log.appendPlainText(str(exc))
+        self.preview.set_figures(figures, centre=False)
+        return len(figures)
+
+    def set_time(self, seconds: float) -> None:
+        """Follow the music position."""
+        self.preview.set_time(seconds)

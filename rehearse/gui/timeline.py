@@ -1,0 +1,421 @@
+"""The authoring timeline along the bottom: the song's measures and markers, one lane per group.
+
+x is musical time in measures (measure ``m`` spans ``[m, m + 1)``); the music
+cursor sits at a fractional measure and is converted to seconds through the
+show's :class:`~rehearse.music.timeline.TempoMap`.  In steps mode the lanes hold
+the step timeline (a step list item dragged onto a lane lands on the measure under
+the pointer); in group mode they hold the motion segments and the feasibility
+warnings of the plan.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtGui import QBrush, QColor, QPen
+from PySide6.QtWidgets import QGraphicsRectItem
+
+from .editing import ShowEditor
+
+STEP_MIME = "application/x-rehearse-step"
+HEADER = 0.6  # the top row (measure numbers, meters, markers), in lane heights above lane 0
+SEGMENT_COLOURS = {"fixed": "#7f93b8", "boundary": "#e8a33d", "sketch": "#5fae6b", "procedural": "#a873c9"}
+STEP_COLOUR = "#4aa3a8"
+WARNING_COLOUR = "#d62728"
+
+
+@dataclass
+class Lane:
+    """One row: a group (or a dancer addressed directly) at ``depth`` in the hierarchy."""
+
+    id: str
+    label: str
+    depth: int
+
+
+@dataclass
+class Block:
+    """A box on a lane: ``kind`` 'step' or 'segment', ``index`` into show.steps / show.segments."""
+
+    kind: str
+    index: int
+    lane: int
+    first: float
+    end: float  # exclusive, in measures
+    label: str
+
+
+def step_payload(step: str, measures: int, constraints: dict | None = None) -> bytes:
+    """The drag-and-drop payload of a step list item."""
+    return json.dumps({"step": step, "measures": int(measures), "constraints": constraints or {}}).encode()
+
+
+def segment_label(seg: dict) -> str:
+    """A segment's text on the timeline: its id and what it does."""
+    typ = seg.get("type", "?")
+    what = {"fixed": seg.get("formation"), "boundary": f"-> {seg.get('to')} ({seg.get('matching', 'min_total')})"
+            if isinstance(seg.get("to"), str) else "-> sub-formations",
+            "sketch": f"path of {len(seg.get('path', []))} points",
+            "procedural": ", ".join(r.get("kind", "?") for r in seg.get("rules", []))}.get(typ, "")
+    name = seg.get("id")
+    return f"{name}: {typ} {what}" if name else f"{typ} {what}"
+
+
+def step_label(step: dict) -> str:
+    c = step.get("constraints") or {}
+    extra = ", ".join(f"{k} {v}" for k, v in c.items() if isinstance(v, str | int | float))
+    return f"{step['step']}" + (f" [{extra}]" if extra else "")
+
+
+class TimelineView(pg.PlotWidget):
+    """Measures, markers, lanes and blocks; emits what the user points at."""
+
+    position_changed = Signal(float)  # seconds on the song's clock
+    block_selected = Signal(str, int)  # kind, index (-1: none)
+    span_selected = Signal(str, int, int)  # lane id, first, last measure (inclusive)
+
+    def __init__(self, editor: ShowEditor, parent=None) -> None:
+        super().__init__(parent, background="#1e2126")
+        self.editor = editor
+        self.mode = "steps"
+        self.lanes: list[Lane] = []
+        self.blocks: list[Block] = []
+        self.selected: tuple[str, int] | None = None
+        self.span: tuple[str, int, int] | None = None
+        self._items: list = []
+        self._press: tuple[int, int] | None = None
+        self.setAcceptDrops(True)
+        self.viewport().setAcceptDrops(True)
+        pi = self.getPlotItem()
+        pi.setMenuEnabled(False)
+        pi.hideButtons()
+        pi.invertY(True)
+        pi.setMouseEnabled(x=True, y=False)
+        pi.showGrid(x=False, y=False)
+        for ax in ("left", "bottom"):
+            pi.getAxis(ax).setTextPen("#c8ccd2")
+            pi.getAxis(ax).setPen("#5a6068")
+        pi.getAxis("left").setWidth(130)
+        self.cursor = pg.InfiniteLine(pos=1.0, angle=90, movable=True, pen=pg.mkPen("#ff5050", width=2),
+                                      hoverPen=pg.mkPen("#ff9090", width=3))
+        self.cursor.setZValue(100)
+        self.cursor.sigPositionChanged.connect(self._cursor_moved)
+        pi.addItem(self.cursor, ignoreBounds=True)
+        editor.changed.connect(lambda parts: self.rebuild())
+        editor.plan_changed.connect(self.rebuild)
+        self.rebuild()
+
+    # -- coordinates ----------------------------------------------------------------------
+
+    @property
+    def tempo_map(self):
+        return self.editor.show.music.tempo_map
+
+    def measure_to_seconds(self, x: float) -> float:
+        """Seconds at fractional measure ``x`` (measure m, beat 1 + fraction x numerator)."""
+        m = int(math.floor(x))
+        beats = self.tempo_map.meter_at_measure(max(m, 1)).numerator
+        return float(self.tempo_map.measure_beat_to_seconds(m, 1.0 + (x - m) * beats))
+
+    def seconds_to_measure(self, s: float) -> float:
+        m, beat = self.tempo_map.seconds_to_measure_beat(s)
+        beats = self.tempo_map.meter_at_measure(max(int(m), 1)).numerator
+        return float(m) + (float(beat) - 1.0) / beats
+
+    def lane_y(self, lane: int) -> float:
+        return lane + 0.5
+
+    def view_point(self, pos) -> QPointF:
+        """Widget (viewport) pixel position to (measure, lane row) view coordinates."""
+        return self.getPlotItem().vb.mapSceneToView(self.mapToScene(pos.toPoint() if hasattr(pos, "toPoint")
+                                                                         else pos))
+
+    def pixel_of(self, measure: float, lane: int):
+        """Viewport pixel position of (measure, middle of lane) -- for tests and tooltips."""
+        scene = self.getPlotItem().vb.mapViewToScene(QPointF(measure, self.lane_y(lane)))
+        return self.mapFromScene(scene)
+
+    def lane_at(self, y: float) -> int | None:
+        i = int(math.floor(y))
+        return i if 0 <= i < len(self.lanes) else None
+
+    def lane_index(self, lane_id: str) -> int | None:
+        return next((i for i, ln in enumerate(self.lanes) if ln.id == lane_id), None)
+
+    # -- content -------------------------------------------------------------------------
+
+    def set_mode(self, mode: str) -> None:
+        """'steps' (the step timeline) or 'group' (motion segments and warnings)."""
+        self.mode = mode
+        self.selected = None
+        self.rebuild()
+
+    def _lanes(self) -> list[Lane]:
+        show = self.editor.show
+        lanes: list[Lane] = []
+
+        def walk(g, depth: int) -> None:
+            lanes.append(Lane(g.id, g.name or g.id, depth))
+            for s in g.subgroups:
+                walk(s, depth + 1)
+
+        for g in show.groups:
+            walk(g, 0)
+        known = {ln.id for ln in lanes}
+        items = show.steps if self.mode == "steps" else show.segments
+        for d in show.dancers:  # a dancer gets a lane when something addresses them directly
+            if d.id not in known and any(it.get("group") == d.id for it in items):
+                lanes.append(Lane(d.id, d.name, 1))
+        return lanes
+
+    def rebuild(self) -> None:
+        """Redraw everything from the document (cheap: tens of items)."""
+        pi = self.getPlotItem()
+        for it in self._items:
+            pi.removeItem(it)
+        self._items = []
+        show = self.editor.show
+        tm = show.music.tempo_map
+        M = tm.measure_count
+        self.lanes = self._lanes()
+        n = len(self.lanes)
+        bottom = n + (1 if self.mode == "group" else 0)
+        # lane backgrounds, alternating
+        for i in range(bottom):
+            r = QGraphicsRectItem(QRectF(1, i, M, 1))
+            r.setBrush(QBrush(QColor("#262a30" if i % 2 == 0 else "#2c3037")))
+            r.setPen(QPen(Qt.PenStyle.NoPen))
+            r.setZValue(-10)
+            self._add(r)
+        # header row
+        hdr = QGraphicsRectItem(QRectF(1, -HEADER, M, HEADER))
+        hdr.setBrush(QBrush(QColor("#33373e")))
+        hdr.setPen(QPen(Qt.PenStyle.NoPen))
+        hdr.setZValue(-10)
+        self._add(hdr)
+        # measure lines: every measure thin, every 4th stronger (phrases)
+        xs = np.arange(1, M + 2, dtype=float)
+        thin = np.repeat(xs, 2)
+        ys = np.tile([-HEADER, bottom], len(xs))
+        self._add(pg.PlotDataItem(thin, ys, connect="pairs", pen=pg.mkPen("#464b53", width=1)))
+        strong = xs[(xs - 1) % 4 == 0]
+        self._add(pg.PlotDataItem(np.repeat(strong, 2), np.tile([-HEADER, bottom], len(strong)), connect="pairs",
+                                  pen=pg.mkPen("#6a717b", width=1.5)))
+        # measure numbers and meter changes in the header
+        every = 1 if M <= 48 else 4
+        for m in tm.measures:
+            if (m.index - 1) % every == 0:
+                t = pg.TextItem(str(m.index), color="#c8ccd2", anchor=(0, 0))
+                t.setPos(m.index + 0.05, -HEADER)
+                self._add(t)
+        for meter in tm.meters:
+            mi, _ = tm.ticks_to_measure_beat(meter.tick)
+            t = pg.TextItem(meter.text, color="#8fd0ff", anchor=(1, 0))  # top right of its first measure
+            t.setPos(int(mi) + 0.97, -HEADER)
+            self._add(t)
+        # markers: dashed lines with their text
+        for mk in tm.markers:
+            mi, beat = tm.ticks_to_measure_beat(mk.tick)
+            x = int(mi) + (float(beat) - 1.0) / tm.meter_at_measure(int(mi)).numerator
+            ln = pg.InfiniteLine(pos=x, angle=90, pen=pg.mkPen("#f0b030", width=1.5, style=Qt.PenStyle.DashLine))
+            self._add(ln)
+            t = pg.TextItem(mk.text, color="#f0b030", anchor=(0, 1))
+            t.setPos(x + 0.05, -0.02)
+            self._add(t)
+        self.blocks = self._blocks()
+        for b in self.blocks:
+            colour = STEP_COLOUR if b.kind == "step" else SEGMENT_COLOURS.get(
+                show.segments[b.index].get("type"), "#888888")
+            r = QGraphicsRectItem(QRectF(b.first + 0.04, b.lane + 0.12, b.end - b.first - 0.08, 0.76))
+            brush = QColor(colour)
+            r.setBrush(QBrush(brush))
+            sel = self.selected == (b.kind, b.index)
+            r.setPen(pg.mkPen("#ffffff", width=2.5) if sel else pg.mkPen(brush.darker(150), width=1))
+            r.setZValue(5)
+            r.setToolTip(b.label)
+            # the label is a child of its box, clipped to it: long names never spill onto the next block
+            r.setFlag(QGraphicsRectItem.GraphicsItemFlag.ItemClipsChildrenToShape, True)
+            self._add(r)
+            t = pg.TextItem(b.label, color="#101214", anchor=(0, 0.5))
+            t.setParentItem(r)
+            t.setPos(b.first + 0.1, b.lane + 0.5)
+        if self.span is not None and self.lane_index(self.span[0]) is not None:
+            li = self.lane_index(self.span[0])
+            r = QGraphicsRectItem(QRectF(self.span[1], li + 0.05, self.span[2] - self.span[1] + 1, 0.9))
+            r.setBrush(QBrush(QColor(255, 255, 255, 40)))
+            r.setPen(pg.mkPen("#ffffff", width=1, style=Qt.PenStyle.DotLine))
+            r.setZValue(4)
+            self._add(r)
+        if self.mode == "group":
+            self._warnings(n)
+        ticks = [(self.lane_y(i), ("   " * ln.depth) + ln.label) for i, ln in enumerate(self.lanes)]
+        if self.mode == "group":
+            ticks.append((self.lane_y(n), "warnings"))
+        pi.getAxis("left").setTicks([ticks, []])
+        pi.getAxis("bottom").setTicks([[(float(m), str(m)) for m in range(1, M + 2, 4)],
+                                       [(float(m), "") for m in range(1, M + 2)]])
+        pi.setLimits(xMin=0.5, xMax=M + 1.5, yMin=-HEADER - 0.1, yMax=bottom + 0.1)
+        pi.setYRange(-HEADER, bottom, padding=0.02)
+        if not getattr(self, "_ranged", False):
+            pi.setXRange(1, M + 1, padding=0.01)
+            self._ranged = True
+
+    def _add(self, item) -> None:
+        self.getPlotItem().addItem(item, ignoreBounds=True)
+        self._items.append(item)
+
+    def _blocks(self) -> list[Block]:
+        show = self.editor.show
+        out = []
+        if self.mode == "steps":
+            for i, s in enumerate(show.steps):
+                li = self.lane_index(s["group"])
+                if li is not None:
+                    first = int(s["start_measure"])
+                    out.append(Block("step", i, li, first, first + int(s["measures"]), step_label(s)))
+        else:
+            for i, s in enumerate(show.segments):
+                li = self.lane_index(str(s.get("group")))
+                ms = s.get("measures") or [1, 1]
+                if li is not None:
+                    out.append(Block("segment", i, li, int(ms[0]), int(ms[1]) + 1, segment_label(s)))
+        return out
+
+    def _warnings(self, row: int) -> None:
+        plan = self.editor.plan
+        if plan is None or not plan.warnings:
+            return
+        show = self.editor.show
+        groups = list(show.all_groups())
+        xs, ys, tips = [], [], []
+        for w in plan.warnings:
+            x = w.measure + 0.5
+            xs.append(x)
+            ys.append(self.lane_y(row))
+            tips.append(w.message)
+            for i, ln in enumerate(self.lanes):  # and on every lane the dancer belongs to
+                g = next((g for g in groups if g.id == ln.id), None)
+                if (g is not None and w.dancer in g.members) or ln.id == w.dancer:
+                    xs.append(x)
+                    ys.append(i + 0.9)
+                    tips.append(w.message)
+        sc = pg.ScatterPlotItem(xs, ys, symbol="t1", size=11, brush=pg.mkBrush(WARNING_COLOUR),
+                                pen=pg.mkPen("#ffffff", width=0.8), tip=None, hoverable=True)
+        sc.setData(xs, ys, data=tips, symbol="t1", size=11, brush=pg.mkBrush(WARNING_COLOUR))
+        sc.setToolTip(f"{len(plan.warnings)} feasibility warnings; hover a mark")
+        sc.setZValue(20)
+        self._add(sc)
+        self.warning_marks = sc
+
+    # -- the music cursor ------------------------------------------------------------------
+
+    def set_position(self, seconds: float) -> None:
+        """Move the cursor to ``seconds`` without echoing position_changed."""
+        self.cursor.blockSignals(True)
+        self.cursor.setValue(self.seconds_to_measure(seconds))
+        self.cursor.blockSignals(False)
+
+    def position(self) -> float:
+        """The cursor's time in seconds."""
+        return self.measure_to_seconds(float(self.cursor.value()))
+
+    def _cursor_moved(self) -> None:
+        M = self.tempo_map.measure_count
+        x = min(max(float(self.cursor.value()), 1.0), M + 1.0)
+        self.position_changed.emit(self.measure_to_seconds(x))
+
+    # -- mouse -------------------------------------------------------------------------------
+
+    def block_at(self, x: float, y: float) -> Block | None:
+        return next((b for b in self.blocks if b.lane == int(math.floor(y)) and b.first <= x < b.end), None)
+
+    def mousePressEvent(self, ev) -> None:  # noqa: N802 (Qt's name)
+        if ev.button() != Qt.MouseButton.LeftButton:
+            return super().mousePressEvent(ev)
+        p = self.view_point(ev.position())
+        near_cursor = abs(self.pixel_of(float(self.cursor.value()), 0).x() - ev.position().x()) < 6
+        if near_cursor:
+            return super().mousePressEvent(ev)
+        if p.y() < 0:  # header: place the music cursor
+            self.cursor.setValue(max(1.0, p.x()))
+            ev.accept()
+            return None
+        b = self.block_at(p.x(), p.y())
+        self.selected = (b.kind, b.index) if b else None
+        self.block_selected.emit(b.kind if b else "", b.index if b else -1)
+        li = self.lane_at(p.y())
+        self._press = (li, int(math.floor(p.x()))) if li is not None else None
+        ev.accept()
+        return None
+
+    def mouseReleaseEvent(self, ev) -> None:  # noqa: N802
+        if self._press is None or ev.button() != Qt.MouseButton.LeftButton:
+            return super().mouseReleaseEvent(ev)
+        li, m0 = self._press
+        self._press = None
+        m1 = int(math.floor(self.view_point(ev.position()).x()))
+        M = self.tempo_map.measure_count
+        a, b = sorted((min(max(m0, 1), M), min(max(m1, 1), M)))
+        self.span = (self.lanes[li].id, a, b)
+        self.span_selected.emit(*self.span)
+        self.rebuild()
+        ev.accept()
+        return None
+
+    def mouseMoveEvent(self, ev) -> None:  # noqa: N802
+        if self._press is not None:
+            ev.accept()
+            return None
+        return super().mouseMoveEvent(ev)
+
+    # -- drag and drop of steps --------------------------------------------------------------
+
+    def dragEnterEvent(self, ev) -> None:  # noqa: N802
+        if ev.mimeData().hasFormat(STEP_MIME) and self.mode == "steps":
+            ev.acceptProposedAction()
+        else:
+            ev.ignore()
+
+    def dragMoveEvent(self, ev) -> None:  # noqa: N802
+        p = self.view_point(ev.position())
+        if ev.mimeData().hasFormat(STEP_MIME) and self.lane_at(p.y()) is not None and p.x() >= 1:
+            ev.acceptProposedAction()
+        else:
+            ev.ignore()
+
+    def dropEvent(self, ev) -> None:  # noqa: N802
+        if not ev.mimeData().hasFormat(STEP_MIME):
+            ev.ignore()
+            return
+        payload = json.loads(bytes(ev.mimeData().data(STEP_MIME)).decode())
+        p = self.view_point(ev.position())
+        li = self.lane_at(p.y())
+        if li is None or p.x() < 1:
+            ev.ignore()
+            return
+        if self.place_step(self.lanes[li].id, int(math.floor(p.x())), payload):
+            ev.acceptProposedAction()
+        else:
+            ev.ignore()
+
+    def place_step(self, group: str, measure: int, payload: dict) -> bool:
+        """Put a step on ``group``'s lane from ``measure``; steps of that lane it covers are replaced."""
+        M = self.tempo_map.measure_count
+        n = max(1, min(int(payload.get("measures", 1)), M - measure + 1))
+        if measure > M:
+            return False
+        item = {"group": group, "step": payload["step"], "start_measure": measure, "measures": n}
+        if payload.get("constraints"):
+            item["constraints"] = dict(payload["constraints"])
+
+        def change(show) -> None:
+            keep = [s for s in show.steps if s["group"] != group or s["start_measure"] + s["measures"] <= measure
+                    or s["start_measure"] >= measure + n]
+            show.steps = sorted(keep + [item], key=lambda s: (s["group"], s["start_measure"]))
+
+        return self.editor.edit(f"Place '{payload['step']}' on {group}, measure {measure}", change)

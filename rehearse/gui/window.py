@@ -1,0 +1,369 @@
+"""The main window: steps mode and group mode over one music timeline (paper figures 5 and 6).
+
+Layout: the mode's view in the centre (the selected clip as a figure in steps mode,
+the stage from above in group mode), the panels on the right (steps, formations,
+segments, groups, synthesis), the timeline along the bottom.  Every edit is an
+undo step; the menus show the keyboard shortcuts.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QElapsedTimer, Qt, QTimer
+from PySide6.QtGui import QAction, QKeySequence
+from PySide6.QtWidgets import (
+    QFileDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QSplitter,
+    QStackedWidget,
+    QTabWidget,
+)
+
+from ..errors import RehearseError
+from .editing import ShowEditor
+from .figure import figure_of, make_clip_view
+from .panels import FormationPanel, GroupPanel, SegmentPanel, StepPanel
+from .stage_view import StageView
+from .synthesis import SynthPanel
+from .timeline import TimelineView
+
+PLAY_FPS = 30
+
+
+class MainWindow(QMainWindow):
+    """The choreographer's window.  ``ask`` answers yes/no questions (tests replace it)."""
+
+    def __init__(self, show_path: str | Path | None = None, library: str | Path | None = None) -> None:
+        super().__init__()
+        self.started = time.perf_counter()
+        self.editor = ShowEditor(parent=self)
+        self.library = None
+        self.library_dir: Path | None = None
+        self.ask = self._ask  # yes/no questions and warnings go through these two (tests replace them)
+        self.warn = self._warn
+        self.mode = "steps"
+        self.seconds = 0.0
+        self.resize(1500, 920)
+
+        self.timeline = TimelineView(self.editor)
+        self.stage = StageView(self.editor)
+        clip_widget, self.clip_view = make_clip_view()
+        self.centre = QStackedWidget()
+        self.centre.addWidget(clip_widget)
+        self.centre.addWidget(self.stage)
+
+        self.steps_panel = StepPanel(self.editor)
+        self.formations = FormationPanel(self.editor)
+        self.segments = SegmentPanel(self.editor)
+        self.groups = GroupPanel(self.editor, self.positions_by_dancer)
+        self.synth = SynthPanel(self.editor)
+        self.tabs = QTabWidget()
+        for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),
+                        (self.groups, "Groups"), (self.synth, "Synthesis")):
+            self.tabs.addTab(w, name)
+        self.tabs.setMinimumWidth(360)
+
+        top = QSplitter(Qt.Orientation.Horizontal)
+        top.addWidget(self.centre)
+        top.addWidget(self.tabs)
+        top.setStretchFactor(0, 3)
+        top.setStretchFactor(1, 1)
+        top.setSizes([1080, 420])
+        main = QSplitter(Qt.Orientation.Vertical)
+        main.addWidget(top)
+        main.addWidget(self.timeline)
+        main.setStretchFactor(0, 3)
+        main.setStretchFactor(1, 1)
+        main.setSizes([620, 300])
+        self.setCentralWidget(main)
+
+        self.where = QLabel()
+        self.statusBar().addPermanentWidget(self.where)
+        self._menus()
+        self._wire()
+        self.set_mode("steps")
+        if library:
+            self.open_library(library)
+        if show_path:
+            self.open_show(show_path)
+        self._title()
+        self.set_position(self.timeline.measure_to_seconds(1.0))
+
+    # -- menus and shortcuts ------------------------------------------------------------------
+
+    def _action(self, menu, text: str, slot, shortcut=None, tip: str = "") -> QAction:
+        a = QAction(text, self)
+        if shortcut is not None:
+            a.setShortcut(QKeySequence(shortcut))
+        a.setStatusTip(tip)
+        a.triggered.connect(slot)
+        menu.addAction(a)
+        return a
+
+    def _menus(self) -> None:
+        mb = self.menuBar()
+        f = mb.addMenu("&File")
+        self._action(f, "&Open Show…", self._open_dialog, QKeySequence.StandardKey.Open)
+        self._action(f, "Open Step &Library…", self._library_dialog, "Ctrl+L")
+        self._action(f, "&Save", self.save, QKeySequence.StandardKey.Save)
+        self._action(f, "Save &As…", self._save_as_dialog, "Ctrl+Shift+S")
+        f.addSeparator()
+        self._action(f, "&Quit", self.close, QKeySequence.StandardKey.Quit)
+        e = mb.addMenu("&Edit")
+        self.undo_action = self.editor.undo.createUndoAction(self, "&Undo")
+        self.undo_action.setShortcut(QKeySequence.StandardKey.Undo)
+        self.redo_action = self.editor.undo.createRedoAction(self, "&Redo")
+        self.redo_action.setShortcuts([QKeySequence("Ctrl+Shift+Z"), QKeySequence("Ctrl+Y")])
+        e.addAction(self.undo_action)
+        e.addAction(self.redo_action)
+        e.addSeparator()
+        self._action(e, "&Delete Selected", self.delete_selected, QKeySequence.StandardKey.Delete)
+        self._action(e, "&Lengthen Step by a Measure", lambda: self.resize_step(+1), "Ctrl+]")
+        self._action(e, "&Shorten Step by a Measure", lambda: self.resize_step(-1), "Ctrl+[")
+        v = mb.addMenu("&View")
+        self._action(v, "&Steps Mode", lambda: self.set_mode("steps"), "Ctrl+1")
+        self._action(v, "&Group Mode", lambda: self.set_mode("group"), "Ctrl+2")
+        p = mb.addMenu("&Play")
+        self.play_action = self._action(p, "&Play / Pause", self.toggle_play, "Space")
+        self._action(p, "Back to the &Start", lambda: self.set_position(self.timeline.measure_to_seconds(1.0)),
+                     "Home")
+        self._action(p, "&Next Measure", lambda: self.jump(+1), "Ctrl+Right")
+        self._action(p, "P&revious Measure", lambda: self.jump(-1), "Ctrl+Left")
+        self._action(p, "Regenerate the P&lan", self.editor.regenerate_plan, "Ctrl+P")
+        s = mb.addMenu("&Synthesis")
+        self._action(s, "&Synthesize Dancers", self.synth.run, "Ctrl+R")
+
+    def _wire(self) -> None:
+        ed = self.editor
+        ed.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
+        ed.undo.cleanChanged.connect(lambda clean: self._title())
+        ed.path_changed.connect(self._title)
+        ed.plan_changed.connect(self._plan_status)
+        self.timeline.position_changed.connect(self.set_position)
+        self.timeline.block_selected.connect(self._block_selected)
+        self.timeline.span_selected.connect(self.segments.set_span)
+        self.steps_panel.clip_selected.connect(self.show_clip)
+        self.formations.formation_selected.connect(self.stage.show_formation)
+        self.formations.draw_requested.connect(self.stage.start_tool)
+        self.segments.tool_requested.connect(self.stage.start_tool)
+        self.segments.segment_shown.connect(self.stage.show_segment)
+        self.stage.drawn.connect(self._drawn)
+        self.play_timer = QTimer(self)
+        self.play_timer.setInterval(int(1000 / PLAY_FPS))
+        self.play_timer.timeout.connect(self._play_tick)
+        self.play_clock = QElapsedTimer()
+
+    # -- modes --------------------------------------------------------------------------------
+
+    def set_mode(self, mode: str) -> None:
+        """'steps' (figure 5) or 'group' (figure 6)."""
+        self.mode = mode
+        steps = mode == "steps"
+        self.centre.setCurrentIndex(0 if steps else 1)
+        self.tabs.setTabVisible(0, steps)
+        self.tabs.setTabVisible(1, not steps)
+        self.tabs.setTabVisible(2, not steps)
+        self.tabs.setCurrentIndex(0 if steps else 1)
+        self.timeline.set_mode(mode)
+        self._title()
+
+    def _title(self) -> None:
+        ed = self.editor
+        name = ed.path.name if ed.path else "untitled"
+        mark = " •" if ed.dirty else ""
+        mode = "Steps mode" if self.mode == "steps" else "Group mode"
+        self.setWindowTitle(f"{name}{mark} — {ed.show.title} — {mode} — rehearse")
+
+    # -- files ----------------------------------------------------------------------------------
+
+    def _ask(self, question: str) -> bool:
+        return QMessageBox.question(self, "rehearse", question) == QMessageBox.StandardButton.Yes
+
+    def _warn(self, text: str) -> None:
+        self.statusBar().showMessage(text, 15000)
+        if self.isVisible():
+            QMessageBox.warning(self, "rehearse", text)
+
+    def open_show(self, path) -> bool:
+        """Open a show file (offering a newer autosave).  False with the reason shown when it is invalid."""
+        try:
+            self.editor.open(path, lambda auto: self.ask(f"{auto.name} has changes newer than the show. "
+                                                         "Recover them?"))
+        except RehearseError as exc:
+            self.warn(str(exc))
+            return False
+        self.stage.build_stage()
+        self.set_position(self.timeline.measure_to_seconds(1.0))
+        return True
+
+    def open_library(self, path) -> bool:
+        from ..library import StepLibrary
+
+        try:
+            lib = StepLibrary.open(path)
+        except RehearseError as exc:
+            self.statusBar().showMessage(str(exc), 15000)
+            return False
+        if self.library is not None:
+            self.library.close()
+        self.library, self.library_dir = lib, Path(path)
+        self.steps_panel.set_library(lib)
+        self.synth.set_library(path)
+        return True
+
+    def save(self) -> bool:
+        if self.editor.path is None:
+            return self._save_as_dialog()
+        try:
+            self.editor.save()
+        except RehearseError as exc:
+            self.warn(str(exc))
+            return False
+        self.statusBar().showMessage(f"saved {self.editor.path}", 5000)
+        return True
+
+    def _open_dialog(self) -> None:
+        if not self._may_discard():
+            return
+        path, _ = QFileDialog.getOpenFileName(self, "Open show", "", "Show documents (*.json)")
+        if path:
+            self.open_show(path)
+
+    def _library_dialog(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Open step library")
+        if path:
+            self.open_library(path)
+
+    def _save_as_dialog(self) -> bool:
+        path, _ = QFileDialog.getSaveFileName(self, "Save show as", "", "Show documents (*.json)")
+        if not path:
+            return False
+        self.editor.save(path)
+        return True
+
+    def _may_discard(self) -> bool:
+        """Closing or opening another show: offer to save unsaved changes (the autosave stays until answered)."""
+        if not self.editor.dirty:
+            return True
+        if self.ask("Save the changes to the show before closing it?"):
+            return self.save()
+        self.editor.discard_autosave()
+        return True
+
+    def closeEvent(self, ev) -> None:  # noqa: N802 (Qt's name)
+        if self._may_discard():
+            self.play(False)
+            if self.library is not None:
+                self.library.close()
+            ev.accept()
+        else:
+            ev.ignore()
+
+    # -- the music position ---------------------------------------------------------------------
+
+    def set_position(self, seconds: float) -> None:
+        """Move everything to ``seconds`` on the song's clock: cursor, stage, synthesized preview."""
+        self.seconds = float(seconds)
+        self.timeline.set_position(self.seconds)
+        self.stage.set_time(self.seconds)
+        self.synth.set_time(self.seconds)
+        m, beat = self.editor.show.music.tempo_map.seconds_to_measure_beat(self.seconds)
+        minutes, secs = divmod(max(self.seconds, 0.0), 60)
+        self.where.setText(f"measure {int(m)}  beat {float(beat):.2f}   {int(minutes)}:{secs:05.2f}")
+
+    def jump(self, measures: int) -> None:
+        tm = self.editor.show.music.tempo_map
+        m, _ = tm.seconds_to_measure_beat(self.seconds + 1e-6)
+        target = min(max(int(m) + measures, 1), tm.measure_count + 1)
+        self.set_position(float(tm.measure_start_s(target)))
+
+    def play(self, on: bool = True) -> None:
+        if on:
+            self._play_from = self.seconds
+            self.play_clock.start()
+            self.play_timer.start()
+        else:
+            self.play_timer.stop()
+
+    def toggle_play(self) -> None:
+        self.play(not self.play_timer.isActive())
+
+    def _play_tick(self) -> None:
+        t = self._play_from + self.play_clock.elapsed() / 1000.0
+        end = float(self.editor.show.music.tempo_map.measure_start_s(self.editor.show.music.tempo_map.measure_count
+                                                                     + 1))
+        if t >= end:
+            t = end
+            self.play(False)
+        self.set_position(t)
+
+    def positions_by_dancer(self) -> dict[str, tuple[float, float]]:
+        pos, _, _ = self.stage.positions()
+        return {d.id: (float(pos[i, 0]), float(pos[i, 1])) for i, d in enumerate(self.editor.show.dancers[:len(pos)])}
+
+    # -- selection and edits ----------------------------------------------------------------------
+
+    def show_clip(self, clip_id: str) -> None:
+        """Preview a library clip as a figure (looping)."""
+        if self.library is None:
+            return
+        try:
+            motion = self.library.motion(clip_id)
+        except RehearseError as exc:
+            self.statusBar().showMessage(str(exc), 8000)
+            return
+        self.clip_view.set_figures([figure_of(motion, name=clip_id, scale=self.library.metres_per_unit)])
+        self.clip_view.play(True)
+        self.statusBar().showMessage(f"clip {clip_id}: {motion.frame_count} frames at {motion.fps:.0f} fps", 5000)
+
+    def _block_selected(self, kind: str, index: int) -> None:
+        if kind == "segment" or (kind == "" and self.mode == "group"):
+            self.segments.select(index)
+            if index >= 0:
+                self.tabs.setCurrentWidget(self.segments)
+        self.timeline.rebuild()
+
+    def _drawn(self, tool: str, points: list) -> None:
+        if tool in ("polyline", "polygon"):
+            self.formations.add_drawn(tool, points)
+        else:
+            self.segments.stage_input(tool, points)
+
+    def delete_selected(self) -> None:
+        sel = self.timeline.selected
+        if sel is None:
+            return
+        kind, i = sel
+        if kind == "segment":
+            self.segments.index = i
+            self.segments.delete_selected()
+        else:
+            def change(show) -> None:
+                del show.steps[i]
+            self.editor.edit(f"Remove step '{self.editor.show.steps[i]['step']}'", change)
+        self.timeline.selected = None
+        self.timeline.rebuild()
+
+    def resize_step(self, by: int) -> None:
+        sel = self.timeline.selected
+        if sel is None or sel[0] != "step":
+            return
+        i = sel[1]
+
+        def change(show) -> None:
+            s = show.steps[i]
+            s["measures"] = max(1, s["measures"] + by)
+
+        self.editor.edit("Lengthen step" if by > 0 else "Shorten step", change)
+
+    def _plan_status(self) -> None:
+        ed = self.editor
+        if ed.plan_error:
+            self.statusBar().showMessage(f"plan: {ed.plan_error}", 15000)
+        elif ed.plan is not None:
+            self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings", 5000)
+        self.stage.set_time(self.seconds)

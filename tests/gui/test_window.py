@@ -1,0 +1,360 @@
+"""The choreographer's interface, driven as a user would: drag steps, draw on the stage, undo, save, reopen."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QPoint, QPointF, Qt
+from PySide6.QtWidgets import QApplication
+
+from rehearse.show.document import load_show
+
+pytestmark = pytest.mark.timeout(120)
+
+
+# -- user actions ---------------------------------------------------------------------------
+
+
+def drag_and_drop(source_tree, item, target, pos: QPoint) -> bool:
+    """Drag ``item`` of a tree onto ``target``'s viewport at ``pos`` (what QDrag delivers, event by event)."""
+    from PySide6.QtGui import QDragEnterEvent, QDragMoveEvent, QDropEvent
+
+    mime = source_tree.mimeData([item])
+    vp = target.viewport()
+    args = (Qt.DropAction.CopyAction, mime, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
+    enter = QDragEnterEvent(pos, *args)
+    QApplication.sendEvent(vp, enter)
+    assert enter.isAccepted(), "the timeline refused the drag"
+    move = QDragMoveEvent(pos, *args)
+    QApplication.sendEvent(vp, move)
+    drop = QDropEvent(QPointF(pos), *args)
+    QApplication.sendEvent(vp, drop)
+    return drop.isAccepted()
+
+
+def click_stage(qtbot, stage, points, finish=True) -> None:
+    """Click stage points (metres) with the mouse; Enter finishes a shape or path."""
+    for x, y in points:
+        qtbot.mouseClick(stage.viewport(), Qt.MouseButton.LeftButton, pos=stage.pixel_of(x, y))
+    if finish:
+        qtbot.keyClick(stage, Qt.Key.Key_Return)
+
+
+def drag_over_measures(qtbot, timeline, lane: int, first: int, last: int) -> None:
+    vp = timeline.viewport()
+    qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=timeline.pixel_of(first + 0.5, lane))
+    qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=timeline.pixel_of(last + 0.5, lane))
+
+
+def saved(path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+# -- tests ----------------------------------------------------------------------------------
+
+
+def test_window_opens_in_under_two_seconds(demo_files):
+    """From importing the interface to the painted window with the demo show, its plan and the library: < 2 s.
+
+    Asserted on the process's CPU time, which other sessions' load on a shared machine does not inflate
+    (the wall time is printed beside it; bench/gui_open.py measures it on a quiet machine).
+    """
+    show, steps = demo_files
+    script = (
+        "import time\n"
+        "from PySide6.QtWidgets import QApplication\n"
+        "app = QApplication([])\n"
+        "t, c = time.perf_counter(), time.process_time()\n"
+        "from rehearse.gui.window import MainWindow\n"
+        f"w = MainWindow({str(show)!r}, {str(steps)!r})\n"
+        "w.show(); app.processEvents(); w.grab()\n"
+        "assert w.editor.plan is not None and len(w.editor.show.dancers) == 8\n"
+        "assert w.steps_panel.tree.topLevelItemCount() == 1\n"
+        "print(time.perf_counter() - t, time.process_time() - c)\n"
+        "w.editor.undo.setClean()\n"
+    )
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen"}
+    runs = [tuple(map(float, subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                                            check=True, env=env, timeout=60).stdout.split()[-2:]))
+            for _ in range(3)]
+    wall, cpu = min(r[0] for r in runs), min(r[1] for r in runs)
+    print(f"window open: {wall:.2f} s wall, {cpu:.2f} s CPU (load {os.getloadavg()[0]:.1f})")
+    assert cpu < 2.0
+
+
+def test_help_does_not_import_qt():
+    """`rehearse gui --help` (and so `rehearse --help`) stays fast: Qt is imported only when the window opens."""
+    code = ("import sys, rehearse.cli as c; c.command_parser('gui'); "
+            "print('PySide6' in sys.modules, 'pyqtgraph' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
+
+
+def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window, show_copy, tmp_path):
+    w = window
+    tl, stage = w.timeline, w.stage
+    # Steps mode: drag a variation of the step from the list onto measure 3 of the 'Everyone' lane.
+    w.set_mode("steps")
+    item = w.steps_panel.item_for("style lead, foot L")
+    assert item is not None, "the library's variations are listed under the step"
+    w.steps_panel.length.setValue(4)
+    assert drag_and_drop(w.steps_panel.tree, item, tl, tl.pixel_of(3.4, tl.lane_index("all")))
+    assert w.editor.show.steps == [{"group": "all", "step": "salsa basic", "start_measure": 3, "measures": 4,
+                                    "constraints": {"style": "lead", "foot": "L"}}]
+    assert any(b.kind == "step" and b.first == 3 and b.end == 7 for b in tl.blocks)
+    # A second drop onto measure 5 replaces the part it covers.
+    step_item = w.steps_panel.item_for("salsa basic")
+    w.steps_panel.length.setValue(2)
+    assert drag_and_drop(w.steps_panel.tree, step_item, tl, tl.pixel_of(5.2, 0))
+    assert [(s["start_measure"], s["measures"]) for s in w.editor.show.steps] == [(5, 2)]
+
+    # Group mode: draw a polygon with the mouse, make it a grid, mirrored.
+    w.set_mode("group")
+    n_before = len(w.editor.show.formations)
+    qtbot.mouseClick(w.formations.findChildren(type(w.formations.apply_btn))[1], Qt.MouseButton.LeftButton)
+    assert stage.tool == "polygon"
+    corners = [(-3.0, 1.0), (3.0, 1.0), (3.0, 5.0), (-3.0, 5.0)]
+    click_stage(qtbot, stage, corners)
+    assert len(w.editor.show.formations) == n_before + 1
+    drawn = w.editor.show.formations[-1]
+    assert drawn["shape"]["kind"] == "polygon"
+    assert np.allclose(drawn["shape"]["points"], corners, atol=0.05)  # a pixel is about 2 cm here
+    w.formations.pattern.setCurrentText("grid")
+    w.formations.mirror.setChecked(True)
+    w.formations.spacing.setValue(1.5)
+    qtbot.mouseClick(w.formations.apply_btn, Qt.MouseButton.LeftButton)
+    drawn = w.editor.show.formations[-1]
+    assert (drawn["pattern"], drawn["spacing"], drawn["mirror"]) == ("grid", 1.5, [[0.0, 0.0], [0.0, 8.0]])
+
+    # A fixed segment in the drawn formation over measures 13-16 (drag over the lane, then Add).
+    drag_over_measures(qtbot, tl, tl.lane_index("all"), 13, 16)
+    assert w.segments.first.value() == 13 and w.segments.last.value() == 16
+    w.segments.type.setCurrentText("fixed")
+    w.segments.formation.setCurrentText(drawn["name"])
+    assert w.segments.add_from_fields()
+    seg = next(s for s in w.editor.show.segments if s["measures"] == [13, 16])
+    assert (seg["type"], seg["formation"]) == ("fixed", drawn["name"])
+
+    # A sketched path over measures 17-18, drawn on the stage.
+    drag_over_measures(qtbot, tl, tl.lane_index("all"), 17, 18)
+    w.segments.type.setCurrentText("sketch")
+    w.segments.add_from_fields()
+    assert stage.tool == "path"
+    click_stage(qtbot, stage, [(0.0, 3.0), (1.0, 3.6), (2.0, 3.2)])
+    seg = next(s for s in w.editor.show.segments if s["measures"] == [17, 18])
+    assert seg["type"] == "sketch" and np.allclose(seg["path"], [(0.0, 3.0), (1.0, 3.6), (2.0, 3.2)], atol=0.05)
+
+    # A procedural rule over measures 25-28 with its attractor placed by a click.
+    drag_over_measures(qtbot, tl, tl.lane_index("all"), 25, 28)
+    w.segments.type.setCurrentText("procedural")
+    w.segments.add_from_fields()
+    assert stage.tool == "attractor"
+    click_stage(qtbot, stage, [(1.5, 6.0)], finish=False)
+    seg = next(s for s in w.editor.show.segments if s["measures"] == [25, 28])
+    assert seg["rules"][0]["kind"] == "attract" and np.allclose(seg["rules"][0]["point"], (1.5, 6.0), atol=0.05)
+
+    # The plan follows the edits through the stage API: at the end of measure 16 everyone stands on a grid mark.
+    plan = w.editor.regenerate_plan()
+    assert plan is not None, w.editor.plan_error
+    pos, _ = plan.at_measure_end(16)
+    from rehearse.stage.document import formation_from_json
+    from rehearse.stage.formations import layout
+
+    marks = layout(formation_from_json(drawn), 8).positions
+    assert np.abs(pos[:, None, :] - marks[None]).sum(axis=2).min(axis=1).max() < 0.05
+
+    # Save (atomic, through the show module), reload, same document.
+    assert w.save()
+    on_disk = saved(show_copy)
+    assert on_disk == w.editor.document()
+    assert load_show(show_copy).to_json() == on_disk
+    assert (show_copy.with_name(show_copy.name + ".bak")).is_file()
+    from rehearse.gui.window import MainWindow
+
+    again = MainWindow()
+    again.warn = pytest.fail
+    qtbot.addWidget(again)
+    assert again.open_show(show_copy)
+    assert again.editor.document() == on_disk
+
+
+def test_undo_and_redo_every_edit(qtbot, window):
+    w = window
+    ed = w.editor
+    states = [ed.document()]
+    ed.plan = None  # the derived plan is not part of undo; compare the authored parts
+
+    def authored() -> dict:
+        d = ed.document()
+        d.pop("plan")
+        return d
+
+    states = [authored()]
+    w.timeline.set_mode("steps")
+    w.timeline.place_step("all", 1, {"step": "salsa basic", "measures": 2})
+    states.append(authored())
+    assert w.groups.split("all", "halves")
+    states.append(authored())
+    sub = ed.show.groups[0].subgroups[0].id
+    assert w.groups.rename(sub, "the front line")
+    states.append(authored())
+    w.formations.add_drawn("polyline", [[-2, 2], [0, 3], [2, 2]])
+    states.append(authored())
+    w.segments.set_span("all", 1, 2)
+    w.segments.type.setCurrentText("boundary")
+    w.segments.formation.setCurrentText("ring")
+    w.segments.matching.setCurrentText("bottleneck")
+    assert w.segments.add_from_fields()
+    states.append(authored())
+    assert ed.undo.count() == 5
+    for i in range(5, 0, -1):
+        w.undo_action.trigger()
+        assert authored() == states[i - 1], f"undo to state {i - 1}"
+    assert not ed.dirty
+    for i in range(1, 6):
+        w.redo_action.trigger()
+        assert authored() == states[i], f"redo to state {i}"
+    assert ed.undo.undoText().startswith("Add boundary segment")
+    # the menus show the shortcuts
+    assert w.undo_action.shortcut().toString() == "Ctrl+Z"
+    texts = {a.text().replace("&", ""): a.shortcut().toString() for m in w.menuBar().findChildren(type(
+        w.menuBar().actions()[0].menu())) for a in m.actions()}
+    assert texts["Group Mode"] == "Ctrl+2" and texts["Save"] == "Ctrl+S" and texts["Play / Pause"] == "Space"
+
+
+def test_an_invalid_edit_is_refused_and_changes_nothing(window):
+    ed = window.editor
+    before = ed.document()
+    messages = []
+    ed.message.connect(messages.append)
+    assert not ed.edit("step for nobody", lambda show: show.steps.append(
+        {"group": "nobody", "step": "x", "start_measure": 1, "measures": 1}))
+    assert ed.document() == before and ed.undo.count() == 0
+    assert "unknown group or dancer" in messages[-1]
+
+
+def test_autosave_is_offered_back_on_open(qtbot, window, show_copy):
+    w = window
+    w.groups.split("all", "alternate")
+    edited = w.editor.document()
+    auto = w.editor.autosave()
+    assert auto is not None and auto.name == "show.json.autosave"
+    assert saved(show_copy)["groups"][0]["subgroups"] == []  # the show itself is untouched
+    from rehearse.gui.window import MainWindow
+
+    other = MainWindow()
+    other.warn = pytest.fail
+    qtbot.addWidget(other)
+    asked = []
+    other.ask = lambda q: asked.append(q) or True
+    assert other.open_show(show_copy)
+    assert asked and "autosave" in asked[0]
+    assert other.editor.document()["groups"] == edited["groups"]
+    assert other.editor.dirty
+    other.editor.undo.undo()  # back to the file on disk
+    assert other.editor.document()["groups"] == saved(show_copy)["groups"]
+    other.editor.undo.setClean()
+    # declining keeps the file as it is
+    third = MainWindow()
+    third.warn = pytest.fail
+    qtbot.addWidget(third)
+    third.ask = lambda q: False
+    third.open_show(show_copy)
+    assert third.editor.document()["groups"] == saved(show_copy)["groups"]
+
+
+def test_group_hierarchy_create_split_rename(window):
+    w = window
+    assert w.groups.create("all", "soloists", ["d1", "d2"])
+    assert w.groups.split("all", "stage sides")
+    all_ = w.editor.show.groups[0]
+    names = [g.name for g in all_.subgroups]
+    assert names[0] == "soloists" and any("stage left" in n for n in names)
+    left = next(g for g in all_.subgroups if "stage left" in g.name)
+    pos = w.positions_by_dancer()
+    assert left.members and all(pos[d][0] > 0 for d in left.members)
+    assert w.groups.rename(left.id, "SL crew")
+    assert w.editor.show.group(left.id).name == "SL crew"
+    assert w.groups.tree.topLevelItem(0).childCount() == 3
+    # a subgroup gets its own lane on the timeline, under its parent
+    assert [ln.id for ln in w.timeline.lanes][:2] == ["all", all_.subgroups[0].id]
+
+
+def test_feasibility_warnings_are_marked_on_timeline_and_stage(window):
+    w = window
+    w.set_mode("group")
+    plan = w.editor.plan
+    assert plan is not None and plan.warnings, "the demo's crossings give the plan some warnings"
+    marks = w.timeline.warning_marks.data
+    assert len(marks) >= len(plan.warnings)
+    warn = plan.warnings[0]
+    tm = w.editor.show.music.tempo_map
+    w.set_position(float(tm.measure_beat_to_seconds(warn.measure, 2.0)))
+    x, y = w.stage.warn_marks.getData()
+    assert len(x) >= 1
+    pos, _, _ = w.stage.positions()
+    i = plan.dancers.index(warn.dancer)
+    assert np.min(np.hypot(x - pos[i, 0], y - pos[i, 1])) < 1e-6
+
+
+def test_scrubbing_moves_the_dancers_along_the_plan(qtbot, window):
+    w = window
+    w.set_mode("group")
+    plan = w.editor.plan
+    tm = w.editor.show.music.tempo_map
+    for m in (4, 10, 20):
+        w.timeline.cursor.setValue(m + 1.0)  # the downbeat after measure m = the end of measure m
+        pos, _, _ = w.stage.positions()
+        want, _ = plan.at_measure_end(m)
+        assert np.allclose(pos, want, atol=1e-3), m
+        assert abs(w.seconds - float(tm.measure_start_s(m + 1))) < 1e-6
+    w.set_position(0.0)
+    w.play(True)
+    qtbot.wait(300)
+    w.play(False)
+    assert 0.15 < w.seconds < 1.5
+
+
+def test_clip_preview_is_a_standing_figure(window):
+    w = window
+    w.set_mode("steps")
+    item = w.steps_panel.item_for("style follow, foot R").child(0)
+    w.steps_panel.tree.setCurrentItem(item)
+    view = w.clip_view
+    view.play(False)
+    assert view.figures and view.figures[0].name == item.text(0)
+    x, h = view.curves[0].getData()
+    height = float(h.max() - h.min())
+    assert 1.0 < height < 2.2, height  # metres, through the library's scale
+    assert float(x.max() - x.min()) > 0.3  # seen from the front: shoulders and arms spread across
+
+
+def test_screenshots_of_both_modes(qtbot, window, out_dir):
+    w = window
+    w.set_mode("steps")
+    w.timeline.place_step("all", 1, {"step": "salsa basic", "measures": 4, "constraints": {"style": "lead"}})
+    w.timeline.place_step("all", 5, {"step": "salsa basic", "measures": 4, "constraints": {"style": "follow"}})
+    w.steps_panel.tree.setCurrentItem(w.steps_panel.item_for("style lead, foot L").child(0))
+    w.clip_view.play(False)
+    w.clip_view.set_frame(40)
+    qtbot.wait(50)
+    steps = w.grab()
+    steps.save(str(out_dir / "steps-mode.png"))
+    w.set_mode("group")
+    w.formations.select("ring")
+    tm = w.editor.show.music.tempo_map
+    w.set_position(float(tm.measure_beat_to_seconds(9, 3.0)))
+    qtbot.wait(50)
+    group = w.grab()
+    group.save(str(out_dir / "group-mode.png"))
+    for img in (steps, group):
+        assert img.width() >= 1400 and img.height() >= 850
+    # the stage's wings are grey rectangles; a wing pixel in the group-mode picture is grey
+    px = w.stage.mapTo(w, w.stage.pixel_of(w.editor.show.stage.wings[0].x, w.editor.show.stage.wings[0].y))
+    c = group.toImage().pixelColor(px.x(), px.y() + 12)
+    assert abs(c.red() - c.green()) < 8 and abs(c.green() - c.blue()) < 8 and 100 < c.red() < 170
