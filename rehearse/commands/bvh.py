@@ -8,6 +8,9 @@ JSON contracts (stable):
   info: {"roots": [str], "joints": int (End Sites not counted), "end_sites": int, "channels": int,
          "frames": int, "frame_time": float, "rotation_orders": {joint: "ZXY", ...}, "height": float,
          "up_axis": "x"|"y"|"z"}  (height in the file's units)
+        plus "glitches": [{"frame_start": int, "frame_end": int (inclusive), "kind": "root speed" |
+         "joint speed (NAME)", "value": m/s, "limit": m/s}]: frames a body cannot make (6 m/s for the
+         root, 20 m/s for a joint against it, for a 1.75 m figure; see rehearse/motion/glitches.py)
   fk:   {"joints": [names in file order], "frames": {"0": [[x, y, z], ...], ...}}
 
 Units and axes are estimated (height from the body, up axis from torso over legs);
