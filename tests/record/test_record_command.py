@@ -200,3 +200,58 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
     with StepLibrary.open(lib):
         pass
     assert "junk" not in capsys.readouterr().err  # reported once, not at every open
+
+
+def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
+    """20 `rehearse record` processes killed at random moments of 3 s takes: every log opens, at most
+    100 ms of received frames are lost, and recovery takes in every take that holds a whole measure."""
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rehearse.record.take_log import read_take_log
+    from tests.conftest import REPO
+
+    rng = random.Random(20)
+    lib = tmp_path / "lib"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    kills: dict[str, float] = {}
+    for batch in range(10):  # two at a time: more would starve each other of the 2 cores, not test the log
+        procs = []
+        for k in range(2):
+            name = f"k{batch}{k}"
+            procs.append((name, subprocess.Popen(
+                [sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "2", "--count-in", "1",
+                 "--source", f"sim://{CLIP}", "--flush-ms", "50", "--take", name, "--library", str(lib)],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)))
+        due: dict[str, float] = {}
+        deadline = time.time() + 30
+        while len(due) < len(procs) and time.time() < deadline:  # each take's log appears as it starts
+            for name, _proc in procs:
+                if name not in due and (lib / "recording" / f"{name}.take").exists():
+                    due[name] = time.time() + rng.uniform(0.05, 2.9)  # anywhere in the 3 s take
+            time.sleep(0.005)
+        for name, proc in sorted(procs, key=lambda p: due.get(p[0], 0.0)):
+            time.sleep(max(0.0, due.get(name, 0.0) - time.time()))
+            kills[name] = time.time()
+            os.kill(proc.pid, signal.SIGKILL)
+        for _name, proc in procs:
+            proc.wait(10)
+    whole = set()
+    for name, t_kill in kills.items():
+        log = read_take_log(lib / "recording" / f"{name}.take")  # always opens
+        if len(log.index):
+            assert t_kill - log.receive_time[-1] <= 0.100, f"{name}: lost {t_kill - log.receive_time[-1]:.3f} s"
+            # measure 1 (1 s long, after a 1 s count-in) is whole when frames reach past its end
+            if log.receive_time[-1] - log.header["t_zero"] > 1.0 + 2 / 120:
+                whole.add(name)
+    assert 3 <= len(whole) <= 17  # both kinds happened: killed before and after a whole measure
+    main(["record", "--recover", "--library", str(lib)])
+    out = capsys.readouterr().out
+    recovered = {line.split(":")[0] for line in out.splitlines() if ": recovered" in line}
+    assert recovered == whole, (recovered, whole)
+    for name in set(kills) - whole:  # the rest are noted once, with the reason, not retried at every open
+        assert (lib / "recording" / f"{name}.take.unrecoverable").is_file()
