@@ -287,14 +287,14 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
     psi = (np.radians(float(target[2])) - float(yaw[frame])) * sign
     g = np.eye(3)
     g[a, a], g[a, b], g[b, a], g[b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
-    world = motion.values[:, pos_cols] + motion.skeleton.offsets[root]  # a root's world position: no FK
+    world = motion.values[:, pos_cols]  # a root's position channels replace its offset: its world position
     pivot = np.zeros(3)
     pivot[[a, b]] = ground[frame]
     dest = np.zeros(3)
     dest[[a, b]] = np.array([-float(target[1]), sign * float(target[0])]) / metres_per_unit
     moved = (world - pivot) @ g.T + dest
     v = motion.values.copy()
-    v[:, pos_cols] = moved - motion.skeleton.offsets[root]
+    v[:, pos_cols] = moved
     rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
     v[:, rot_cols] = np.degrees(matrix_to_euler(g @ rot, order))
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)

@@ -88,3 +88,16 @@ def test_song_boundaries_are_frames_from_the_first_downbeat():
     b = metrics.song_boundaries(tm, 120.0)
     assert b == pytest.approx(np.arange(9) * 240.0)
     assert metrics.alignment_frames([240.0, 481.0], b[1:3]) == pytest.approx([0.0, 1.0])
+
+
+def test_placement_holds_for_a_root_with_an_offset(follow):
+    import dataclasses
+
+    m, up, mpu = follow
+    sk = m.skeleton
+    offsets = sk.offsets.copy()
+    offsets[sk.roots[0]] = [0.3 / mpu, 0.0, -0.2 / mpu]  # a rig whose root OFFSET is not the origin
+    moved = Motion(dataclasses.replace(sk, offsets=offsets), m.frame_time, m.values)
+    placed = place_on_stage(moved, 0, (-2.0, 1.0, -60.0), up=up, metres_per_unit=mpu)
+    pose = metrics.stage_pose(placed, np.array([0.0]), metres_per_unit=mpu, up=up)
+    assert pose[0] == pytest.approx([-2.0, 1.0, -60.0], abs=1e-6)
