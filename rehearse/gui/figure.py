@@ -31,6 +31,7 @@ class Figure:
     colour: str = "#2b6cb0"
     name: str = ""
     across: int | None = None  # the floor axis from the figure's right to its left (a front view)
+    lift: float = 0.0  # drawn height += lift x depth: upstage dancers stand higher, as seen from the house
 
     @property
     def frames(self) -> int:
@@ -46,9 +47,9 @@ class Figure:
     def projected(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Bone end points of one frame seen from the front: x (2B,), height (2B,) metres."""
         p = self.points[min(max(frame, 0), self.frames - 1)]
-        across, _ = self.floor_axes()
+        across, depth = self.floor_axes()
         seg = p[self.bones.reshape(-1)]
-        return seg[:, across], seg[:, self.up]
+        return seg[:, across], seg[:, self.up] + self.lift * seg[:, depth]
 
 
 def figure_of(motion: Motion, colour: str = "#2b6cb0", name: str = "", scale: float | None = None) -> Figure:
@@ -66,6 +67,19 @@ def figure_of(motion: Motion, colour: str = "#2b6cb0", name: str = "", scale: fl
     bones += [(e.parent, J + k) for k, e in enumerate(sk.end_sites)]
     return Figure(pts, np.asarray(bones, dtype=np.intp).reshape(-1, 2), motion.frame_time, up[0], colour, name,
                   _across_axis(sk.names, pts[:, :J], up[0]))
+
+
+def stage_figure(motion: Motion, colour: str, name: str, scale: float | None = None, lift: float = 0.35) -> Figure:
+    """A synthesized dancer on the stage (metres, x stage left, y upstage), by the synthesis's own mapping
+    (:func:`rehearse.synth.preview.stage_points`), seen from the house with upstage drawn ``lift`` higher."""
+    from ..synth.preview import stage_points
+
+    up = up_axis(motion)
+    if scale is None:
+        scale = metres_per_unit(skeleton_height(motion, up))
+    pts, bones, _ = stage_points(motion, up, scale)
+    return Figure(pts.astype(np.float32), np.asarray(bones, dtype=np.intp).reshape(-1, 2), motion.frame_time, 2,
+                  colour, name, across=0, lift=lift)
 
 
 def _mirror_name(name: str) -> str | None:
@@ -127,12 +141,13 @@ class FigureView(pg.PlotWidget):
         self.set_frame(0)
 
     def _fit(self) -> None:
-        if not self.figures:
+        if not self.figures or getattr(self, "floor_fixed", False):
             return
         f = self.figures[0]
         across, _ = f.floor_axes()
+        _, depth = f.floor_axes()
         xs = np.concatenate([g.points[..., across].ravel() for g in self.figures])
-        hs = np.concatenate([g.points[..., g.up].ravel() for g in self.figures])
+        hs = np.concatenate([(g.points[..., g.up] + g.lift * g.points[..., depth]).ravel() for g in self.figures])
         lo_h, hi_h = float(np.min(hs)), float(np.max(hs))
         if self.centre:
             half = max(1.0, (hi_h - lo_h) * 0.6)
@@ -141,6 +156,15 @@ class FigureView(pg.PlotWidget):
             self.getPlotItem().setXRange(float(np.min(xs)) - 0.5, float(np.max(xs)) + 0.5, padding=0.02)
         self.getPlotItem().setYRange(lo_h - 0.1, hi_h + 0.1, padding=0.05)
         self.ground = lo_h
+        self._extent = (-half, half) if self.centre else (float(np.min(xs)) - 0.5, float(np.max(xs)) + 0.5)
+
+    def set_stage(self, width: float, depth: float, lift: float) -> None:
+        """Draw the stage floor as the house sees it: the front edge at height 0, upstage ``lift`` x depth higher."""
+        w, top = width / 2, lift * depth
+        self.floor.setData([-w, w, w, -w, -w], [0, 0, top, top, 0])
+        self.floor_fixed = True
+        self.getPlotItem().setXRange(-w - 0.5, w + 0.5, padding=0.0)
+        self.getPlotItem().setYRange(-0.2, top + 2.2, padding=0.0)
 
     def set_frame(self, frame: int) -> None:
         """Draw every figure at ``frame`` (clamped to each figure's length)."""
@@ -151,9 +175,9 @@ class FigureView(pg.PlotWidget):
                 across, _ = f.floor_axes()
                 x = x - float(f.points[min(max(frame, 0), f.frames - 1), 0, across])
             c.setData(x, h)
-        if self.figures:
-            r = self.getPlotItem().vb.viewRange()[0]
-            self.floor.setData(r, [self.ground, self.ground])
+        if self.figures and not getattr(self, "floor_fixed", False):
+            lo, hi = self._extent
+            self.floor.setData([lo, hi], [self.ground, self.ground])
         self.frame_changed.emit(frame)
 
     def set_time(self, seconds: float) -> None:

@@ -260,7 +260,7 @@ class GroupPanel(QWidget):
             g = show.group(group_id)
             for label, ms in parts:
                 gid = self._fresh_id(show, f"{group_id}-")
-                g.subgroups.append(Group(gid, ms, f"{g.name or g.id}: {label}"))
+                g.subgroups.append(Group(gid, ms, label))
 
         return self.editor.edit(f"Split '{group_id}' by {how}", change)
 

@@ -29,8 +29,9 @@ from PySide6.QtWidgets import (
 )
 
 from .editing import ShowEditor
-from .figure import FigureView, figure_of
+from .figure import FigureView, stage_figure
 
+LIFT = 0.3  # upstage is drawn this much higher per metre of depth (a view from the house, above the floor)
 _PROGRESS = (re.compile(r"(\d+)\s*/\s*(\d+)"), re.compile(r"(\d+(?:\.\d+)?)\s*%"))
 
 
@@ -179,8 +180,13 @@ class SynthPanel(QWidget):
         ok = code == 0
         self.bar.setValue(100 if ok else self.bar.value())
         self.load_results(self.out_dir)
-        self.status.setText("synthesis done" if ok else f"synthesis failed (exit {code}); see the log")
-        self.update_status() if not ok else None
+        n = self.preview.figures and len(self.preview.figures) or 0
+        if ok:
+            self.status.setText(f"synthesis done: {n} dancers; press Space to watch them with the plan")
+        elif code == 1:  # some dancers cannot be danced exactly: the list says what to record
+            self.status.setText(f"{n} dancers synthesized; the others need new recordings (see the list)")
+        else:
+            self.status.setText(f"synthesis failed (exit {code}); see the log")
         self.run_btn.setEnabled(True)
         self.finished.emit(ok)
 
@@ -203,15 +209,33 @@ class SynthPanel(QWidget):
         from ..motion.bvh import read_bvh
 
         colours = {d.id: d.colour for d in self.editor.show.dancers}
+        scale = self._library_scale()
         figures = []
         for path in sorted(out.glob("*.bvh")):
             try:
-                figures.append(figure_of(read_bvh(path), colours.get(path.stem, "#555555"), path.stem))
+                figures.append(stage_figure(read_bvh(path), colours.get(path.stem, "#555555"), path.stem, scale,
+                                            lift=LIFT))
             except RehearseError as exc:
                 self.log.appendPlainText(str(exc))
+        st = self.editor.show.stage
+        self.preview.set_stage(st.width, st.depth, LIFT)
         self.preview.set_figures(figures, centre=False)
         return len(figures)
 
+    def _library_scale(self) -> float | None:
+        """Metres per file unit of the library the dancers were synthesized from (None: guess per motion)."""
+        if self.library_dir is None:
+            return None
+        from ..errors import RehearseError
+        from ..library import StepLibrary
+
+        try:
+            with StepLibrary.open(self.library_dir) as lib:
+                return lib.metres_per_unit
+        except RehearseError:
+            return None
+
     def set_time(self, seconds: float) -> None:
-        """Follow the music position."""
-        self.preview.set_time(seconds)
+        """Follow the music position (synthesized frame 0 is the downbeat of measure 1)."""
+        start = float(self.editor.show.music.tempo_map.measure_start_s(1))
+        self.preview.set_time(max(0.0, seconds - start))

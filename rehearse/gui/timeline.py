@@ -27,6 +27,11 @@ HEADER = 0.6  # the top row (measure numbers, meters, markers), in lane heights 
 SEGMENT_COLOURS = {"fixed": "#7f93b8", "boundary": "#e8a33d", "sketch": "#5fae6b", "procedural": "#a873c9"}
 STEP_COLOUR = "#4aa3a8"
 WARNING_COLOUR = "#d62728"
+LABEL_CHARS, LABEL_WIDTH = 22, 160  # lane names longer than this are elided (the axis hides what does not fit)
+
+
+def _elide(text: str, n: int) -> str:
+    return text if len(text) <= n else text[: n - 1] + "…"
 
 
 @dataclass
@@ -100,7 +105,7 @@ class TimelineView(pg.PlotWidget):
         for ax in ("left", "bottom"):
             pi.getAxis(ax).setTextPen("#c8ccd2")
             pi.getAxis(ax).setPen("#5a6068")
-        pi.getAxis("left").setWidth(130)
+        pi.getAxis("left").setWidth(LABEL_WIDTH)
         self.cursor = pg.InfiniteLine(pos=1.0, angle=90, movable=True, pen=pg.mkPen("#ff5050", width=2),
                                       hoverPen=pg.mkPen("#ff9090", width=3))
         self.cursor.setZValue(100)
@@ -253,7 +258,7 @@ class TimelineView(pg.PlotWidget):
             self._add(r)
         if self.mode == "group":
             self._warnings(n)
-        ticks = [(self.lane_y(i), ("   " * ln.depth) + ln.label) for i, ln in enumerate(self.lanes)]
+        ticks = [(self.lane_y(i), _elide(("  " * ln.depth) + ln.label, LABEL_CHARS)) for i, ln in enumerate(self.lanes)]
         if self.mode == "group":
             ticks.append((self.lane_y(n), "warnings"))
         pi.getAxis("left").setTicks([ticks, []])

@@ -358,3 +358,59 @@ def test_screenshots_of_both_modes(qtbot, window, out_dir):
     px = w.stage.mapTo(w, w.stage.pixel_of(w.editor.show.stage.wings[0].x, w.editor.show.stage.wings[0].y))
     c = group.toImage().pixelColor(px.x(), px.y() + 12)
     assert abs(c.red() - c.green()) < 8 and abs(c.green() - c.blue()) < 8 and 100 < c.red() < 170
+
+
+def test_feedback_and_progress_are_read_from_synthesis_output():
+    from rehearse.gui.synthesis import feedback_lines, progress_of
+
+    assert progress_of("[3/8] d3: 9217 frames") == pytest.approx(3 / 8)
+    assert progress_of("rendering 40%") == pytest.approx(0.4)
+    assert progress_of("library: 8 clips") is None
+    report = {"dancers": {"d1": {}}, "feedback": [
+        {"dancer": "d5", "measures": [1, 4], "summary": "no clip", "problems": ["p"],
+         "suggestions": ["record 'salsa basic' in style jazz"]}]}
+    md = "# To record\n\n- [ ] record 'salsa basic' in style jazz\n- [ ] record a turn\n"
+    assert feedback_lines(report, md) == ["d5: record 'salsa basic' in style jazz",
+                                          "record 'salsa basic' in style jazz", "record a turn"]
+
+
+def test_resynthesize_and_watch_from_the_window(qtbot, window, out_dir):
+    """Change a step, resynthesize through `rehearse synth`, get the to-record list and watch the dancers."""
+    from rehearse.gui.synthesis import synth_available
+
+    if not synth_available():
+        pytest.fail("rehearse synth is part of rehearse; the panel runs it")
+    w = window
+    assert w.groups.split("all", "halves")
+    first, second = w.editor.show.groups[0].subgroups
+    w.set_mode("steps")
+    tl = w.timeline
+    lead = w.steps_panel.item_for("style lead, foot L")
+    w.steps_panel.length.setValue(4)
+    assert drag_and_drop(w.steps_panel.tree, lead, tl, tl.pixel_of(1.5, tl.lane_index(first.id)))
+    # the second half asks for a variation nobody recorded: synthesis answers with what to record
+    w.timeline.place_step(second.id, 1, {"step": "salsa basic", "measures": 4, "constraints": {"style": "jazz"}})
+    with qtbot.waitSignal(w.synth.finished, timeout=180_000):
+        assert w.synth.run()
+        assert not w.synth.run_btn.isEnabled()
+    assert not w.editor.dirty, "the show was saved for synthesis to read"
+    items = [w.synth.feedback.item(i).text() for i in range(w.synth.feedback.count())]
+    assert items and any("jazz" in t for t in items), items
+    assert w.synth.bar.value() > 0
+    names = sorted(f.name for f in w.synth.preview.figures)
+    assert names == sorted(first.members), names
+    # the preview follows the music position, on the same stage positions as the plan
+    tm = w.editor.show.music.tempo_map
+    w.set_position(float(tm.measure_start_s(3)))
+    pos, _, _ = w.stage.positions()
+    fig = w.synth.preview.figures[0]
+    i = w.editor.show.dancer_ids.index(fig.name)
+    frame = w.synth.preview.frame
+    assert frame == round((tm.measure_start_s(3) - tm.measure_start_s(1)) / fig.frame_time)
+    root = fig.points[frame, 0]
+    assert np.hypot(root[0] - pos[i, 0], root[1] - pos[i, 1]) < 0.5  # the pelvis over the planned mark
+    w.tabs.setCurrentWidget(w.synth)
+    w.set_mode("group")
+    w.tabs.setCurrentWidget(w.synth)
+    qtbot.wait(50)
+    w.grab().save(str(out_dir / "synthesis.png"))
