@@ -367,3 +367,41 @@ class MainWindow(QMainWindow):
         elif ed.plan is not None:
             self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings", 5000)
         self.stage.set_time(self.seconds)
+
+
+def demo_screenshots(show_path: str | Path, library_dir: str | Path | None, out_dir: str | Path) -> str:
+    """Open the interface on a show (offscreen when there is no display) and write a picture of each mode
+    into ``out_dir``: ``gui-steps.png`` (the library's first clip, the step timeline) and ``gui-group.png``
+    (the stage at measure 9 with the plan, formations and segments).  Returns a one-line summary."""
+    import os
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from PySide6.QtWidgets import QApplication
+
+    app = QApplication.instance() or QApplication(["rehearse"])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    win = MainWindow(show_path, library_dir)
+    win.warn = lambda text: None
+    win.resize(1500, 920)
+    win.show()
+    app.processEvents()
+    win.editor.regenerate_plan()
+    first = win.steps_panel.tree.topLevelItem(0)
+    if first is not None:
+        win.steps_panel.tree.setCurrentItem(first)
+        win.clip_view.play(False)
+    app.processEvents()
+    win.grab().save(str(out / "gui-steps.png"))
+    win.set_mode("group")
+    tm = win.editor.show.music.tempo_map
+    win.set_position(float(tm.measure_start_s(min(9, tm.measure_count))))
+    app.processEvents()
+    win.grab().save(str(out / "gui-group.png"))
+    show = win.editor.show
+    warnings = len(win.editor.plan.warnings) if win.editor.plan else 0
+    win.editor.undo.setClean()
+    win.close()
+    return (f"gui: {len(show.dancers)} dancers, {len(show.steps)} steps, {len(show.formations)} formations, "
+            f"{len(show.segments)} segments, {warnings} warnings -> {out.name}/gui-steps.png, gui-group.png")

@@ -414,3 +414,37 @@ def test_resynthesize_and_watch_from_the_window(qtbot, window, out_dir):
     w.tabs.setCurrentWidget(w.synth)
     qtbot.wait(50)
     w.grab().save(str(out_dir / "synthesis.png"))
+
+
+def test_the_command_opens_the_window(qtbot, demo_files):
+    """`rehearse gui SHOW --library DIR --mode group` opens the window on them; a missing show is a one-line error."""
+    from PySide6.QtCore import QTimer
+
+    from rehearse.cli import main
+
+    show, steps = demo_files
+    seen = {}
+
+    def look() -> None:
+        wins = [w for w in QApplication.topLevelWidgets() if type(w).__name__ == "MainWindow" and w.isVisible()]
+        seen["title"] = wins[-1].windowTitle() if wins else ""
+        seen["lanes"] = [ln.id for ln in wins[-1].timeline.lanes] if wins else []
+        for w in wins:
+            w.editor.undo.setClean()
+            w.close()
+        QApplication.instance().quit()
+
+    QTimer.singleShot(300, look)
+    assert main(["gui", str(show), "--library", str(steps), "--mode", "group"]) == 0
+    assert "show.json" in seen["title"] and "Group mode" in seen["title"]
+    assert seen["lanes"] == ["all"]
+    assert main(["gui", str(show.with_name("nope.json"))]) == 2
+
+
+def test_demo_screenshots(demo_files, out_dir):
+    from rehearse.gui.window import demo_screenshots
+
+    line = demo_screenshots(demo_files[0], demo_files[1], out_dir)
+    assert line.startswith("gui: 8 dancers") and "9 segments" in line
+    assert (out_dir / "gui-steps.png").stat().st_size > 20_000
+    assert (out_dir / "gui-group.png").stat().st_size > 20_000
