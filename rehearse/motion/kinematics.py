@@ -244,7 +244,7 @@ def forward_kinematics_values(
     # local translations: the offsets, with position channels written over them per chunk
     t = buf.new(3, n_joints, n)
     t[:] = sk.offsets[perm].T[:, :, None]
-    vt = buf.new(max(sk.channel_count, 1), n)
+    vt = buf.new(sk.channel_count, n)
     wr = buf.new(3, 3, n_joints, n)
     wp = buf.new(3, n_joints, n)
     level_bufs = []

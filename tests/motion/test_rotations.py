@@ -98,3 +98,9 @@ def test_sincos_degrees_matches_numpy():
     d = np.linspace(-720, 720, 10_001)
     s, c = sincos_degrees(d)
     assert np.allclose(s, np.sin(np.radians(d)), atol=2e-15) and np.allclose(c, np.cos(np.radians(d)), atol=2e-15)
+
+
+def test_fk_of_a_skeleton_without_channels_is_its_rest_pose():
+    sk = Skeleton(("a", "b"), (-1, 0), np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), ((), ()))
+    pose = forward_kinematics_values(sk, np.zeros((3, 0)))
+    assert np.array_equal(pose.positions, np.tile([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]], (3, 1, 1)))
