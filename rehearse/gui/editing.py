@@ -69,9 +69,9 @@ def stored_plan(show: Show) -> Plan | None:
         ids, times, pos, fac = plan_from_json(show.plan)
         warnings = [Warning(w["kind"], w["dancer"], int(w["measure"]), float(w["value"]), float(w["limit"]),
                             w["message"]) for w in show.plan.get("warnings", [])]
-    except (RehearseError, KeyError, TypeError, ValueError):
+    except (RehearseError, KeyError, TypeError, ValueError, IndexError, AttributeError):
         return None
-    if ids != show.dancer_ids or len(times) < 2:
+    if ids != show.dancer_ids or len(times) < 2 or not np.all(np.isfinite(pos)) or not np.all(np.isfinite(fac)):
         return None
     tm = show.music.tempo_map
     ends = np.asarray(tm.measure_start_s(np.arange(1, tm.measure_count + 2)), dtype=float)
@@ -149,8 +149,8 @@ class ShowEditor(QObject):
             trial.plan = None
             after = json.loads(json.dumps(trial.to_json()))  # as it will be saved: tuples become lists
             validate(after, self.where)
-        except (RehearseError, ValueError, KeyError) as exc:
-            self.message.emit(f"{text}: {exc}")
+        except (RehearseError, ValueError, KeyError, IndexError, StopIteration) as exc:
+            self.message.emit(f"{text}: {exc or type(exc).__name__}")
             return False
         if after == before:
             return False

@@ -313,6 +313,7 @@ class FormationPanel(QWidget):
 
     formation_selected = Signal(object)  # the formation's JSON dict or None
     draw_requested = Signal(str)  # 'polyline' or 'polygon'
+    replace_next = False  # the next drawn shape replaces the selected formation's instead of adding one
 
     def __init__(self, editor: ShowEditor) -> None:
         super().__init__()
@@ -325,6 +326,13 @@ class FormationPanel(QWidget):
         gon = QPushButton("Draw polygon")
         gon.setToolTip(poly.toolTip())
         gon.clicked.connect(lambda: self.draw_requested.emit("polygon"))
+        redraw = QPushButton("Redraw selected")
+        redraw.setToolTip("draw the selected formation's shape again (polygon if it was one, else polyline)")
+        redraw.clicked.connect(self.redraw_current)
+        here = QPushButton("Save positions as formation")
+        here.setToolTip("where the dancers stand at the music position, as a new formation of explicit marks")
+        here.clicked.connect(lambda: self.add_from_positions(*self.positions()) if self.positions else None)
+        self.positions = None  # () -> (positions (n, 2), facing (n,)) at the music position
         self.pattern = QComboBox()
         self.pattern.addItems(list(PATTERNS))
         self.spacing = QDoubleSpinBox()
@@ -355,6 +363,7 @@ class FormationPanel(QWidget):
         lay = QVBoxLayout(self)
         lay.addWidget(self.list, 1)
         lay.addWidget(_row(poly, gon))
+        lay.addWidget(_row(redraw, here))
         lay.addLayout(form)
         lay.addWidget(_row(self.apply_btn, self.rename_btn, self.delete_btn))
         editor.changed.connect(lambda parts: self.rebuild() if "formations" in parts else None)
@@ -406,17 +415,57 @@ class FormationPanel(QWidget):
                 "mirror": [[0.0, 0.0], [0.0, depth]] if self.mirror.isChecked() else None,
                 "facing": self.facing.currentText()}
 
-    def add_drawn(self, kind: str, points: list) -> bool:
-        """A new formation from a shape drawn on the stage (with the panel's pattern, density, symmetry)."""
-        need = {"polyline": 2, "polygon": 3}[kind]
-        if len(points) < need:
-            self.editor.message.emit(f"a {kind} needs at least {need} points; got {len(points)}")
+    def redraw_current(self) -> None:
+        cur = self.current()
+        if cur is not None:
+            self.replace_next = True
+            self.draw_requested.emit("polygon" if cur["shape"]["kind"] in ("polygon", "circle", "block")
+                                     else "polyline")
+
+    def add_from_positions(self, positions, facing) -> bool:
+        """A new formation of explicit marks where the dancers stand now (the stage API's formation_from_positions)."""
+        from ..stage.document import formation_from_positions
+
+        if len(positions) == 0:
             return False
+        name = self._fresh_name()
+        f = formation_from_positions(name, positions, facing)
+        ok = self.editor.edit(f"Save positions as '{name}'", lambda show: show.formations.append(f))
+        if ok:
+            self.select(name)
+        return ok
+
+    def _fresh_name(self) -> str:
         names = {f["name"] for f in self.editor.show.formations}
         k = 1
         while f"formation {k}" in names:
             k += 1
-        name = f"formation {k}"
+        return f"formation {k}"
+
+    def add_drawn(self, kind: str, points: list) -> bool:
+        """A new formation from a shape drawn on the stage (with the panel's pattern, density, symmetry);
+        after "Redraw selected", the selected formation's shape is replaced instead."""
+        need = {"polyline": 2, "polygon": 3}[kind]
+        replace, self.replace_next = self.replace_next, False
+        if len(points) < need:
+            self.editor.message.emit(f"a {kind} needs at least {need} points; got {len(points)}")
+            return False
+        cur = self.current()
+        if replace and cur is not None:
+            name = cur["name"]
+
+            def change(show) -> None:
+                f = next(x for x in show.formations if x["name"] == name)
+                f["shape"] = {"kind": kind, "points": [list(map(float, p)) for p in points]}
+                if kind != "polygon":
+                    f["pattern"] = "even"
+                f.pop("facings", None)
+
+            ok = self.editor.edit(f"Redraw formation '{name}'", change)
+            if ok:
+                self.select(name)
+            return ok
+        name = self._fresh_name()
         f: dict[str, Any] = {"name": name, "shape": {"kind": kind, "points": [list(map(float, p)) for p in points]}}
         f.update({key: v for key, v in self._fields().items() if v is not None})
         if f["pattern"] != "even" and kind != "polygon":

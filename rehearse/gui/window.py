@@ -60,6 +60,7 @@ class MainWindow(QMainWindow):
         self.formations = FormationPanel(self.editor)
         self.segments = SegmentPanel(self.editor)
         self.groups = GroupPanel(self.editor, self.positions_by_dancer)
+        self.formations.positions = lambda: self.stage.positions()[:2]
         self.synth = SynthPanel(self.editor)
         self.tabs = QTabWidget()
         for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),

@@ -416,29 +416,34 @@ def test_resynthesize_and_watch_from_the_window(qtbot, window, out_dir):
     w.grab().save(str(out_dir / "synthesis.png"))
 
 
-def test_the_command_opens_the_window(qtbot, demo_files):
-    """`rehearse gui SHOW --library DIR --mode group` opens the window on them; a missing show is a one-line error."""
-    from PySide6.QtCore import QTimer
+def test_the_command_opens_the_window(demo_files):
+    """`rehearse gui SHOW --library DIR --mode group` opens the window on them; a missing show is a one-line error.
 
-    from rehearse.cli import main
-
+    Run in its own process: the command runs Qt's event loop until the window closes."""
     show, steps = demo_files
-    seen = {}
-
-    def look() -> None:
-        wins = [w for w in QApplication.topLevelWidgets() if type(w).__name__ == "MainWindow" and w.isVisible()]
-        seen["title"] = wins[-1].windowTitle() if wins else ""
-        seen["lanes"] = [ln.id for ln in wins[-1].timeline.lanes] if wins else []
-        for w in wins:
-            w.editor.undo.setClean()
-            w.close()
-        QApplication.instance().quit()
-
-    QTimer.singleShot(300, look)
-    assert main(["gui", str(show), "--library", str(steps), "--mode", "group"]) == 0
-    assert "show.json" in seen["title"] and "Group mode" in seen["title"]
-    assert seen["lanes"] == ["all"]
-    assert main(["gui", str(show.with_name("nope.json"))]) == 2
+    script = (
+        "import sys\n"
+        "from PySide6.QtCore import QTimer\n"
+        "from PySide6.QtWidgets import QApplication\n"
+        "from rehearse.cli import main\n"
+        "app = QApplication([])\n"
+        "def look():\n"
+        "    w = [w for w in QApplication.topLevelWidgets() if type(w).__name__ == 'MainWindow'][0]\n"
+        "    print(w.windowTitle()); print(','.join(ln.id for ln in w.timeline.lanes))\n"
+        "    w.editor.undo.setClean(); w.close()\n"
+        "QTimer.singleShot(500, look)\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen"}
+    run = subprocess.run([sys.executable, "-c", script, "gui", str(show), "--library", str(steps), "--mode", "group"],
+                         capture_output=True, text=True, env=env, timeout=60)
+    assert run.returncode == 0, run.stderr
+    title, lanes = run.stdout.splitlines()[-2:]
+    assert "show.json" in title and "Group mode" in title
+    assert lanes == "all"
+    bad = subprocess.run([sys.executable, "-m", "rehearse", "gui", str(show.with_name("nope.json"))],
+                         capture_output=True, text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope.json: no such show file" in bad.stderr
 
 
 def test_demo_screenshots(demo_files, out_dir):
@@ -448,3 +453,89 @@ def test_demo_screenshots(demo_files, out_dir):
     assert line.startswith("gui: 8 dancers") and "9 segments" in line
     assert (out_dir / "gui-steps.png").stat().st_size > 20_000
     assert (out_dir / "gui-group.png").stat().st_size > 20_000
+
+
+def test_change_an_existing_formation_by_redrawing_it(qtbot, window):
+    """The demo's line, redrawn as a diagonal with the mouse: every segment using it follows."""
+    w = window
+    w.set_mode("group")
+    w.formations.select("line")
+    qtbot.mouseClick(next(b for b in w.formations.findChildren(type(w.formations.apply_btn))
+                          if b.text() == "Redraw selected"), Qt.MouseButton.LeftButton)
+    assert w.stage.tool == "polyline"
+    click_stage(qtbot, w.stage, [(-4.0, 1.5), (4.0, 5.5)])
+    line = next(f for f in w.editor.show.formations if f["name"] == "line")
+    assert line["shape"]["kind"] == "polyline" and np.allclose(line["shape"]["points"], [[-4, 1.5], [4, 5.5]],
+                                                                atol=0.05)
+    plan = w.editor.regenerate_plan()
+    hold = next(s for s in w.editor.show.segments if s.get("formation") == "line")
+    pos, _ = plan.at_measure_end(hold["measures"][1])
+    # everyone stands on the drawn diagonal y = 3.5 + x / 2
+    assert np.allclose(pos[:, 1], 3.5 + pos[:, 0] / 2, atol=0.05)
+    w.undo_action.trigger()
+    assert next(f for f in w.editor.show.formations if f["name"] == "line")["shape"]["kind"] == "line"
+
+
+def test_save_where_the_dancers_stand_as_a_formation(window):
+    w = window
+    w.set_mode("group")
+    tm = w.editor.show.music.tempo_map
+    w.set_position(float(tm.measure_start_s(12)))
+    pos, fac, _ = w.stage.positions()
+    assert w.formations.add_from_positions(pos, fac)
+    f = w.editor.show.formations[-1]
+    assert f["shape"]["kind"] == "points" and np.allclose(f["shape"]["points"], pos, atol=1e-3)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_malformed_show_files_give_one_line_errors(tmp_path, seed):
+    """Whatever is in the file, opening it for editing raises the show module's one-line error or works."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from rehearse.errors import RehearseError
+    from rehearse.gui.editing import load_for_editing
+
+    path = tmp_path / f"fuzz-{seed}.json"
+    leaf = st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8)
+    doc = st.recursive(leaf, lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c,
+                                                                                    max_size=4), max_leaves=20)
+
+    @settings(max_examples=60, deadline=None, database=None)
+    @given(st.one_of(st.binary(max_size=200), doc.map(lambda d: json.dumps(d).encode()),
+                     st.fixed_dictionaries({"version": st.just(1), "plan": doc}).map(lambda d: json.dumps(d).encode())))
+    def check(data: bytes) -> None:
+        path.write_bytes(data)
+        try:
+            load_for_editing(path)
+        except RehearseError as exc:
+            msg = str(exc)
+            assert "\n" not in msg and str(path) in msg
+
+    check()
+
+
+def test_a_broken_stored_plan_is_ignored_and_rebuilt(demo_files):
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from rehearse.gui.editing import stored_plan
+
+    show = load_show(demo_files[0])
+    good = show.plan
+    assert stored_plan(show) is not None
+    nums = st.floats(allow_nan=True, allow_infinity=True) | st.integers() | st.text(max_size=3)
+
+    @settings(max_examples=80, deadline=None, database=None)
+    @given(st.fixed_dictionaries({"dancers": st.lists(st.sampled_from(show.dancer_ids), max_size=9) | nums,
+                                  "fps": nums, "frames": st.dictionaries(st.sampled_from(show.dancer_ids),
+                                                                         st.lists(st.lists(nums, max_size=4),
+                                                                                  max_size=3), max_size=8) | nums,
+                                  "warnings": st.lists(st.dictionaries(st.text(max_size=6), nums), max_size=2)}))
+    def check(plan) -> None:
+        show.plan = plan
+        p = stored_plan(show)  # never raises: a plan it cannot use is None (and gets regenerated)
+        assert p is None or (p.positions.shape[1] == len(show.dancers) and np.isfinite(p.positions).all())
+
+    check()
+    show.plan = good
