@@ -26,6 +26,8 @@ For each dancer:
    measure end is placed on the plan's (x, y, facing) target
    (:func:`~rehearse.synth.following.follow_path`).  A plan too fast to dance leaves
    the motion placed on the first mark, and the report says which measures.
+   Then every foot contact is held on its footprint by leg IK
+   (:func:`~rehearse.synth.joins.plant_contacts`): the root moved under the feet.
 6. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
    (:func:`~rehearse.synth.variation.vary`: a time warp that keeps every measure
    boundary, upper-body amplitude around the mean pose).
@@ -45,7 +47,7 @@ from ..errors import RehearseError
 from ..motion.skeleton import Motion
 from . import metrics
 from .graph import MotionGraph
-from .joins import _root_columns, join  # one reading of the root channels for joins and placement
+from .joins import _root_columns, join, plant_contacts  # one reading of the root channels for joins and placement
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
@@ -438,7 +440,7 @@ def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> 
 
 def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
                       targets: np.ndarray | None, rng: np.random.Generator, *, vary: bool = True,
-                      cache: dict | None = None) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+                      plant: bool = True, cache: dict | None = None) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
     report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers."""
     song_measures = len(song) - 1
@@ -462,6 +464,8 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
             cache[key] = (motion, positions, joined_bounds)
     frames = motion.frame_count
     motion, placement = _follow(motion, song, targets, lib)
+    if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
+        motion = plant_contacts(motion, up=lib.up)
     variation = {"applied": False, "why": "switched off"}
     if vary:
         motion, variation = _vary(motion, song, rng)
@@ -564,16 +568,18 @@ _POOL_WALKS: dict = {}
 
 def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer in a worker process (the library comes from the parent by fork)."""
-    d, runs, song, targets, seed, vary = task
+    d, runs, song, targets, seed, vary, plant = task
     assert _POOL_LIB is not None
-    return synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, cache=_POOL_WALKS)
+    return synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
+                             cache=_POOL_WALKS)
 
 
 def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
                progress: Callable[[str], None] | None = None, vary: bool = True,
-               lib_data: LibraryData | None = None, workers: int = 1) -> Synthesis:
+               lib_data: LibraryData | None = None, workers: int = 1, plant: bool = True) -> Synthesis:
     """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
 
+    ``plant`` holds every foot contact on its footprint after following (:func:`~rehearse.synth.joins.plant_contacts`).
     ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips); ``workers`` > 1
     synthesizes dancers in that many forked processes (same results: each dancer has its own seed).
     SynthesisError/SpecError for bad input (unknown dancer or step, a step past the song's end, an empty
@@ -605,7 +611,7 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     motions: dict[str, Motion] = {}
     feedback: list[DancerFeedback] = []
     per: dict[str, dict] = {}
-    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary) for d in chosen]
+    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant) for d in chosen]
     if workers > 1 and len(chosen) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -620,8 +626,8 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
             _POOL_LIB = None
     else:
         walks: dict = {}
-        done = [(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary, cache=walks))
-                for t in tasks]
+        done = [(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary, plant=plant,
+                                         cache=walks)) for t in tasks]
     for i, (d, (motion, rep, fb)) in enumerate(done):
         per[d] = rep
         feedback.extend(fb)

@@ -82,7 +82,7 @@ def test_the_measure_starts_show_the_clips_own_boundary_pose(demo, data):
     to within one output frame of time (joins sample clips on their own frame grid)."""
     show = load_show(demo[0])
     show.plan = None  # no following: the root-relative pose is the clips' own
-    res = synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
+    res = synthesize(show, demo[1], dancers=["d1"], vary=False, plant=False, lib_data=data)
     m = res.motions["d1"]
     song = metrics.song_boundaries(show.music.tempo_map, data.fps)
     rows = res.report["dancers"]["d1"]["measures"]
@@ -115,17 +115,23 @@ def test_the_measure_starts_show_the_clips_own_boundary_pose(demo, data):
 def test_joins_and_retiming_add_no_foot_skate_to_the_sources(demo, data):
     show = load_show(demo[0])
     show.plan = None
-    res = synthesize(show, demo[1], dancers=["d1", "d5"], vary=False, lib_data=data)
+    res = synthesize(show, demo[1], dancers=["d1", "d5"], vary=False, plant=False, lib_data=data)
     for d in ("d1", "d5"):
         rep = res.report["dancers"][d]
         assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d
 
 
-@pytest.mark.xfail(strict=True, reason="following the demo plan (rehearse.synth.following) slides the feet: "
-                   "60-95 % above the sources; joins and retiming alone add 5-7 %, the crowd time warp up to 13 %")
 def test_demo_show_foot_skate_is_within_ten_percent_of_the_sources(result):
     for d, rep in result.report["dancers"].items():
         assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d
+
+
+def test_following_alone_slides_the_feet_and_planting_holds_them(demo, data, result):
+    """Without planting, moving the root under the feet onto the plan shows as skate; planting removes it."""
+    loose = synthesize(load_show(demo[0]), demo[1], dancers=["d1"], plant=False, lib_data=data)
+    rep = loose.report["dancers"]["d1"]
+    assert rep["foot_skate_cm_s"] > 1.3 * rep["source_foot_skate_cm_s"]
+    assert result.report["dancers"]["d1"]["foot_skate_cm_s"] < 0.2 * rep["foot_skate_cm_s"]
 
 
 def test_follow_style_dancers_meet_the_speed_join_and_path_targets(demo, result):
