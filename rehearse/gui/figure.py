@@ -103,18 +103,42 @@ def _across_axis(names: tuple[str, ...], joints: np.ndarray, up: int) -> int:
     return floor[int(np.argmax(spread))]
 
 
-class FigureView(pg.PlotWidget):
+def bare_plot(widget: pg.PlotWidget, grid: float = 0.2, aspect: bool = True):
+    """A plot without pyqtgraph's context menu and auto-range button, with a light grid; returns its PlotItem."""
+    pi = widget.getPlotItem()
+    pi.setMenuEnabled(False)
+    pi.hideButtons()
+    pi.setAspectLocked(aspect)
+    pi.showGrid(x=True, y=True, alpha=grid)
+    return pi
+
+
+class Looping:
+    """Loops ``figures[0]`` at its own frame rate from a timer (about 30 redraws a second)."""
+
+    figures: list[Figure]
+    frame: int
+    timer: QTimer
+
+    def play(self, on: bool = True) -> None:
+        if on and self.figures:
+            self.timer.start(33)
+        else:
+            self.timer.stop()
+
+    def _tick(self) -> None:
+        f = self.figures[0]
+        self.set_frame((self.frame + max(1, int(round(0.033 / f.frame_time)))) % f.frames)  # type: ignore[attr-defined]
+
+
+class FigureView(Looping, pg.PlotWidget):
     """Projected 2D stick figures; plays on a timer or follows :meth:`set_time`."""
 
     frame_changed = Signal(int)
 
     def __init__(self, parent=None, title: str = "") -> None:
         super().__init__(parent, background="#fbfaf7")
-        pi = self.getPlotItem()
-        pi.setMenuEnabled(False)
-        pi.hideButtons()
-        pi.setAspectLocked(True)
-        pi.showGrid(x=True, y=True, alpha=0.2)
+        pi = bare_plot(self)
         pi.getAxis("left").setLabel("height (m)")
         if title:
             pi.setTitle(title, color="#333333")
@@ -185,17 +209,6 @@ class FigureView(pg.PlotWidget):
         if self.figures:
             self.set_frame(int(round(seconds / self.figures[0].frame_time)))
 
-    def play(self, on: bool = True) -> None:
-        """Loop the clip at its own frame rate (the timer drives frames; ~30 redraws a second)."""
-        if on and self.figures:
-            self.timer.start(33)
-        else:
-            self.timer.stop()
-
-    def _tick(self) -> None:
-        f = self.figures[0]
-        step = max(1, int(round(0.033 / f.frame_time)))
-        self.set_frame((self.frame + step) % f.frames)
 
 
 def opengl_available() -> bool:
@@ -209,7 +222,7 @@ def opengl_available() -> bool:
     return True
 
 
-class GLFigureView:
+class GLFigureView(Looping):
     """The clip as a 3D figure in pyqtgraph's OpenGL view (same interface as :class:`FigureView`)."""
 
     def __init__(self, parent=None) -> None:
@@ -241,15 +254,6 @@ class GLFigureView:
         xyz = np.stack([p[:, across] - p[0, across], p[:, depth] - p[0, depth], p[:, f.up]], axis=1)
         self.lines.setData(pos=xyz[f.bones.reshape(-1)])
 
-    def play(self, on: bool = True) -> None:
-        if on and self.figures:
-            self.timer.start(33)
-        else:
-            self.timer.stop()
-
-    def _tick(self) -> None:
-        f = self.figures[0]
-        self.set_frame((self.frame + max(1, int(round(0.033 / f.frame_time)))) % f.frames)
 
 
 def make_clip_view(parent=None):

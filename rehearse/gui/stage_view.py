@@ -19,6 +19,7 @@ from PySide6.QtWidgets import QGraphicsPathItem, QGraphicsRectItem
 
 from ..stage.formations import bearing_to_vector
 from .editing import ShowEditor
+from .figure import bare_plot
 from .timeline import WARNING_COLOUR
 
 TOOLS = ("polyline", "polygon", "path", "attractor")
@@ -57,11 +58,7 @@ class StageView(pg.PlotWidget):
         self.seconds = 0.0
         self._static: list = []
         self._overlay: list = []
-        pi = self.getPlotItem()
-        pi.setMenuEnabled(False)
-        pi.hideButtons()
-        pi.setAspectLocked(True)
-        pi.showGrid(x=True, y=True, alpha=0.15)
+        pi = bare_plot(self, grid=0.15)
         pi.getAxis("bottom").setLabel("x (m, stage left →)")
         pi.getAxis("left").setLabel("y (m, upstage ↑)")
         self.circles = pg.ScatterPlotItem(pxMode=False)
@@ -88,14 +85,18 @@ class StageView(pg.PlotWidget):
         self.build_stage()
         self.refresh()
 
+    def _drop(self, items: list) -> list:
+        """Take ``items`` off the plot; returns the empty list to keep."""
+        for it in items:
+            self.getPlotItem().removeItem(it)
+        return []
+
     # -- the stage itself -------------------------------------------------------------------
 
     def build_stage(self) -> None:
         """Outline, wings (grey rectangles), centre line, the audience side."""
         pi = self.getPlotItem()
-        for it in self._static:
-            pi.removeItem(it)
-        self._static = []
+        self._static = self._drop(self._static)
         st = self.editor.show.stage
         w, d = st.width, st.depth
         floor = QGraphicsRectItem(-w / 2, 0, w, d)
@@ -163,9 +164,7 @@ class StageView(pg.PlotWidget):
                              data=[d.id for d in show.dancers][: len(pos)])
         self.triangles.setPath(triangles_path(pos, fac, rad))
         pi = self.getPlotItem()
-        for t in self.labels:
-            pi.removeItem(t)
-        self.labels = []
+        self.labels = self._drop(self.labels)
         for i, d in enumerate(show.dancers[: len(pos)]):
             t = pg.TextItem(d.id, color="#202020", anchor=(0.5, -0.15))
             t.setPos(pos[i, 0], pos[i, 1] - rad[i])
@@ -202,9 +201,7 @@ class StageView(pg.PlotWidget):
 
     def _draw_overlays(self) -> None:
         pi = self.getPlotItem()
-        for it in self._overlay:
-            pi.removeItem(it)
-        self._overlay = []
+        self._overlay = self._drop(self._overlay)
         f = self.overlay_formation
         if f is not None:
             self._formation_overlay(f)
