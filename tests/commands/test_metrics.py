@@ -26,7 +26,8 @@ def test_metrics_json_agrees_with_the_synthesis_report(synthesized, capsys):
     assert main(["metrics", str(out / "d2.bvh"), "--plan", str(show), "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     assert got["dancer"] == "d2" and got["measures"] == len(rep["measures"])
-    assert got["foot_skate_cm_s"] == pytest.approx(rep["foot_skate_cm_s"], rel=1e-3)  # the BVH holds 5 decimals
+    # the BVH holds 5 decimals; planted feet skate ~0.03 cm/s, where 1e-5 rounding shows in the relative error
+    assert got["foot_skate_cm_s"] == pytest.approx(rep["foot_skate_cm_s"], rel=1e-3, abs=0.01)
     assert got["path_error_max_m"] == pytest.approx(rep["path_error_max_m"], rel=1e-3)  # the BVH holds 5 decimals
     assert got["max_root_speed_m_s"] == pytest.approx(rep["max_root_speed_m_s"], rel=1e-3)  # the BVH holds 5 decimals
     assert got["reference"] == "source clips" and got["reference_change_p95_m"] == rep["source_change_p95_m"]
