@@ -128,7 +128,35 @@ def encode_frame(avatar: int, name: str, values: np.ndarray) -> bytes:
     return f"{avatar} {name} {body} ||\n".encode("ascii")
 
 
-class BvhFrameParser:
+class _Frames:
+    """What both BVH receivers share: one avatar kept, frames numbered in order (or by arrival), counted."""
+
+    def __init__(self, frame_time: float, by_arrival: bool) -> None:
+        self.stats = BvhStreamStats()
+        self._arrivals = ArrivalCounter(frame_time) if by_arrival else None
+        self._avatar: int | None = None
+        self._last_index: int | None = None
+
+    def _deliver(self, avatar: int, name: str, values: np.ndarray, t: float, out: list[BvhFrame]) -> None:
+        st = self.stats
+        if self._avatar is None:
+            self._avatar = avatar
+        elif avatar != self._avatar:
+            st.other_body += 1
+            return
+        if self._arrivals is not None:
+            index = self._arrivals.next(t)
+        else:
+            index = 0 if self._last_index is None else self._last_index + 1
+        if self._last_index is not None:
+            st.dropped += index - self._last_index - 1
+        self._last_index = index
+        st.frames += 1
+        st.last_receive = t
+        out.append(BvhFrame(index, t, avatar, name, values))
+
+
+class BvhFrameParser(_Frames):
     """Frames out of the byte stream, fed in arbitrary pieces (pure; counts errors, never raises).
 
     ``frame_time`` (s) numbers frames by arrival with ``by_arrival``; only the first avatar
@@ -140,15 +168,12 @@ class BvhFrameParser:
                  by_arrival: bool = False) -> None:
         if channels < 1 or not frame_time > 0:
             raise ValueError("channels must be >= 1 and the frame time positive")
+        super().__init__(frame_time, by_arrival)
         self.channels = channels
         self.frame_time = frame_time
         self.max_frame_bytes = max_frame_bytes
-        self.stats = BvhStreamStats()
         self._buf = bytearray()
         self._skip = False  # inside an overlong piece of garbage: drop up to the next '||'
-        self._avatar: int | None = None
-        self._last_index: int | None = None
-        self._arrivals = ArrivalCounter(frame_time) if by_arrival else None
 
     def feed(self, data: bytes, receive_time: float) -> list[BvhFrame]:
         """The frames completed by ``data`` (received at ``receive_time``)."""
@@ -179,21 +204,7 @@ class BvhFrameParser:
             st.junk += 1
             st.last_error = str(exc) if isinstance(exc, BvhBroadcastError) else "BVH broadcast frame: not ASCII"
             return
-        if self._avatar is None:
-            self._avatar = avatar
-        elif avatar != self._avatar:
-            st.other_body += 1
-            return
-        if self._arrivals is not None:
-            index = self._arrivals.next(t)
-        else:
-            index = 0 if self._last_index is None else self._last_index + 1
-        if self._last_index is not None:
-            st.dropped += index - self._last_index - 1
-        self._last_index = index
-        st.frames += 1
-        st.last_receive = t
-        out.append(BvhFrame(index, t, avatar, name, values))
+        self._deliver(avatar, name, values, t, out)
 
 
 class BvhBroadcastReceiver:
@@ -313,15 +324,15 @@ def parse_binary_frame(data: bytes, channels: int | None = None) -> tuple[int, s
     return avatar, name, values
 
 
-class BvhBinaryReceiver:
+class BvhBinaryReceiver(_Frames):
     """Receives the binary BVH broadcast on a UDP port (``port=0`` picks one, see :attr:`port`)."""
 
     def __init__(self, channels: int, host: str = "127.0.0.1", port: int = BINARY_PORT, frame_time: float = 1 / 60,
                  rcvbuf: int = 4 << 20) -> None:
         if channels < 1 or not frame_time > 0:
             raise ValueError("channels must be >= 1 and the frame time positive")
+        super().__init__(frame_time, by_arrival=True)  # UDP loses frames, and the header has no frame number
         self.channels = channels
-        self.stats = BvhStreamStats()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
@@ -330,9 +341,6 @@ class BvhBinaryReceiver:
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.port: int = self.sock.getsockname()[1]
-        self._arrivals = ArrivalCounter(frame_time)
-        self._avatar: int | None = None
-        self._last_index: int | None = None
 
     def feed(self, data: bytes, t: float, out: list[BvhFrame]) -> None:
         """One datagram received at ``t`` (pure; counted, never raised)."""
@@ -343,18 +351,7 @@ class BvhBinaryReceiver:
             st.junk += 1
             st.last_error = str(exc)
             return
-        if self._avatar is None:
-            self._avatar = avatar
-        elif avatar != self._avatar:
-            st.other_body += 1
-            return
-        index = self._arrivals.next(t)
-        if self._last_index is not None:
-            st.dropped += index - self._last_index - 1
-        self._last_index = index
-        st.frames += 1
-        st.last_receive = t
-        out.append(BvhFrame(index, t, avatar, name, values))
+        self._deliver(avatar, name, values, t, out)
 
     def poll(self, timeout: float = 0.05) -> list[BvhFrame]:
         """Frames received now (waits up to ``timeout`` seconds for the first)."""

@@ -157,11 +157,13 @@ def clock_source(spec: str, tempo_map: TempoMap, count_in: int):
         raise RecordError(str(exc)) from None
 
 
-def wait_for_clock(src, origin_s: float = 0.0, timeout_s: float = 30.0, settle_clocks: int = 12, on_wait=None) -> float:
+def wait_for_clock(src, origin_s: float = 0.0, timeout_s: float = 30.0, settle_clocks: int = 48, on_wait=None) -> float:
     """Unix time of the external clock's position 0 (the count-in start), once it runs steadily.
 
-    Waits for ``settle_clocks`` MIDI clocks (or a locked time code) so the
-    fitted phase is steady; RecordError after ``timeout_s`` without one.
+    Waits for ``settle_clocks`` MIDI clocks (default 48, two beats: the
+    decoder's whole fitting window, so one late tick moves the phase little) or
+    a locked time code; RecordError after ``timeout_s`` without one.  The
+    count-in's first beats pass meanwhile (their frames are not part of any clip).
     ``origin_s`` is the count-in start on the clock source's song
     (``with_count_in(tempo_map).measure_start_s(1)``, 0 for a plain ``--bpm`` song).
     """

@@ -117,9 +117,12 @@ def test_click_and_midi_clock_out_reach_jack_midi_dump(tmp_path) -> None:
     assert sum(m.startswith("89") for m in msgs) == 12
 
 
-@pytest.mark.peer
-def test_recording_follows_an_external_midi_clock(tmp_path) -> None:
-    """A drum machine's MIDI clock (FA, then F8 at 240 bpm) through JACK: the take sits on its beats."""
+def _record_on_jack_clock(tmp_path, sender_name: str, clock: str, take: str, send_ticks) -> tuple[str, dict]:
+    """`rehearse record --clock CLOCK` in a process, fed by ``send_ticks(send, running)`` from a JACK port of ours.
+
+    ``send_ticks`` returns the Unix time of the clock's position 0; we return (stdout, the take log's header)
+    together with that time in the header under ``"_sent_zero"``.
+    """
     require_program("jackd")
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
@@ -133,37 +136,52 @@ def test_recording_follows_an_external_midi_clock(tmp_path) -> None:
         env = _jack_env(jack)
         os.environ["JACK_DEFAULT_SERVER"] = jack.name
         try:
-            out_port = backend("jack").open_output("drum machine", virtual=True)
+            out_port = backend("jack").open_output(sender_name, virtual=True)
         finally:
             del os.environ["JACK_DEFAULT_SERVER"]
+        port_name = clock.split("/", 1)[1]
         run = subprocess.Popen([sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "2",
-                                "--count-in", "1", "--source", f"sim://{CLIP}", "--clock", "midi:jack/rh clock in",
-                                "--take", "onclock", "--library", str(tmp_path / "lib")],
+                                "--count-in", "1", "--source", f"sim://{CLIP}", "--clock", clock, "--take", take,
+                                "--library", str(tmp_path / "lib")],
                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            subprocess.run(["jack_connect", _port(jack, "drum machine"), _port(jack, "rh clock in")], env=env,
+            subprocess.run(["jack_connect", _port(jack, sender_name), _port(jack, port_name)], env=env,
                            check=True, timeout=5)
             time.sleep(0.3)
-            period = 0.25 / 24
-            t_fa = time.time() + 0.05
-            time.sleep(max(0.0, t_fa - time.time()))
-            t_fa = time.time()
-            out_port.send(mido.Message.from_bytes([0xFA]))
-            i = 0
-            while run.poll() is None and time.time() - t_fa < 20:  # like a drum machine: runs until we stop
-                i += 1
-                time.sleep(max(0.0, t_fa + i * period - time.time()))
-                out_port.send(mido.Message.from_bytes([0xF8]))
+            zero = send_ticks(lambda raw: out_port.send(mido.Message.from_bytes(list(raw))),
+                              lambda: run.poll() is None)
             out, err = run.communicate(timeout=10)
         finally:
             out_port.close()
             if run.poll() is None:
                 stop(run)
     assert run.returncode == 0, err
-    assert "waiting for the clock" in err and "onclock.m001" in out and "onclock.m002" in out
-    header = read_take_log(tmp_path / "lib" / "recording" / "onclock.take").header
+    assert f"{take}.m001" in out and f"{take}.m002" in out
+    header = read_take_log(tmp_path / "lib" / "recording" / f"{take}.take").header
+    return err, dict(header, _sent_zero=zero)
+
+
+@pytest.mark.peer
+def test_recording_follows_an_external_midi_clock(tmp_path) -> None:
+    """A drum machine's MIDI clock (FA, then F8 at 240 bpm) through JACK: the take sits on its beats."""
+
+    def drum_machine(send, running) -> float:
+        period = 0.25 / 24
+        t_fa = time.time() + 0.05
+        time.sleep(max(0.0, t_fa - time.time()))
+        t_fa = time.time()
+        send(b"\xfa")
+        i = 0
+        while running() and time.time() - t_fa < 20:  # like a drum machine: runs until we stop
+            i += 1
+            time.sleep(max(0.0, t_fa + i * period - time.time()))
+            send(b"\xf8")
+        return t_fa
+
+    err, header = _record_on_jack_clock(tmp_path, "drum machine", "midi:jack/rh clock in", "onclock", drum_machine)
+    assert "waiting for the clock" in err
     # the clock's position 0 (FA) is the count-in start: song time 0 (measure 1) is one measure (1 s) later
-    assert abs(header["t_zero"] - (t_fa + 1.0)) < 0.010, header["t_zero"] - (t_fa + 1.0)
+    assert abs(header["t_zero"] - (header["_sent_zero"] + 1.0)) < 0.010, header["t_zero"] - header["_sent_zero"]
 
 
 def test_wait_for_clock_on_time_code_and_timeout() -> None:
@@ -204,43 +222,17 @@ def test_wait_for_clock_on_time_code_and_timeout() -> None:
 @pytest.mark.peer
 def test_recording_follows_midi_time_code_through_jack(tmp_path) -> None:
     """MTC quarter frames (30 fps, from 00:00:00:00) through JACK: tape 0 is the count-in start."""
-    require_program("jackd")
-    require_program("jack_connect")
-    pytest.importorskip("rtmidi")
-    import mido
+    from drivers.midi import encode_quarter_frames
 
-    from drivers.midi import backend, encode_quarter_frames
-    from rehearse.record.take_log import read_take_log
-    from tests.drivers.peers import Jackd, stop
+    def tape_machine(send, running) -> float:
+        t_tape0 = time.time() + 0.05
+        k = 0
+        while running() and k < 120 * 20:  # a quarter frame every 1/120 s until the take is done
+            msg = encode_quarter_frames((k // 8) * 2 / 30, 3)[k % 8]
+            time.sleep(max(0.0, t_tape0 + k / 120 - time.time()))
+            send(msg)
+            k += 1
+        return t_tape0
 
-    with Jackd(tmp_path) as jack:
-        env = _jack_env(jack)
-        os.environ["JACK_DEFAULT_SERVER"] = jack.name
-        try:
-            out_port = backend("jack").open_output("tape machine", virtual=True)
-        finally:
-            del os.environ["JACK_DEFAULT_SERVER"]
-        run = subprocess.Popen([sys.executable, "-m", "rehearse", "record", "--bpm", "240", "--measures", "2",
-                                "--count-in", "1", "--source", f"sim://{CLIP}", "--clock", "mtc:jack/rh mtc in",
-                                "--take", "ontape", "--library", str(tmp_path / "lib")],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        try:
-            subprocess.run(["jack_connect", _port(jack, "tape machine"), _port(jack, "rh mtc in")], env=env,
-                           check=True, timeout=5)
-            time.sleep(0.3)
-            t_tape0 = time.time() + 0.05
-            k = 0
-            while run.poll() is None and k < 120 * 20:  # a quarter frame every 1/120 s until the take is done
-                msg = encode_quarter_frames((k // 8) * 2 / 30, 3)[k % 8]
-                time.sleep(max(0.0, t_tape0 + k / 120 - time.time()))
-                out_port.send(mido.Message.from_bytes(list(msg)))
-                k += 1
-            out, err = run.communicate(timeout=10)
-        finally:
-            out_port.close()
-            if run.poll() is None:
-                stop(run)
-    assert run.returncode == 0, err
-    assert "ontape.m001" in out and "ontape.m002" in out
-    header = read_take_log(tmp_path / "lib" / "recording" / "ontape.take").header
-    assert abs(header["t_zero"] - (t_tape0 + 1.0)) < 0.010, header["t_zero"] - (t_tape0 + 1.0)
+    _err, header = _record_on_jack_clock(tmp_path, "tape machine", "mtc:jack/rh mtc in", "ontape", tape_machine)
+    assert abs(header["t_zero"] - (header["_sent_zero"] + 1.0)) < 0.010, header["t_zero"] - header["_sent_zero"]
