@@ -95,23 +95,24 @@ def _speed(points: np.ndarray, frame_time: float, window_s: float | None = None)
 
 
 def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
-               positions: np.ndarray | None = None) -> FootSkate:
+               pose: object | None = None) -> FootSkate:
     """Horizontal speed of each foot (mean of its joints' ground-plane speeds over ``SKATE_WINDOW_S``, cm/s)
     and whether it is grounded.
 
-    ``positions``: the motion's FK joint positions (F x J x 3, file units) if already computed.
+    ``pose``: the motion's :func:`~rehearse.motion.kinematics.forward_kinematics` if already computed.
     """
     from ..motion.contacts import find_feet, foot_contacts
     from ..motion.kinematics import forward_kinematics
 
     feet = find_feet(motion.skeleton)
-    pos = forward_kinematics(motion).positions if positions is None else positions
+    pose = forward_kinematics(motion) if pose is None else pose
+    pos = pose.positions  # type: ignore[attr-defined]
     a, b = _ground_axes(up)
     speed = np.zeros((motion.frame_count, 2))
     for col, side in enumerate(("L", "R")):
         ground = pos[:, feet.joints[side]][..., [a, b]] * metres_per_unit
         speed[:, col] = _speed(ground, motion.frame_time, SKATE_WINDOW_S).mean(axis=1) * 100.0
-    c = foot_contacts(motion)
+    c = foot_contacts(motion, pose=pose)  # type: ignore[arg-type]
     return FootSkate(speed, c.both)
 
 
@@ -203,8 +204,9 @@ def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float,
     """
     from ..motion.kinematics import forward_kinematics
 
-    pos = forward_kinematics(motion).positions
-    skate = foot_skate(motion, metres_per_unit=metres_per_unit, up=up, positions=pos)
+    fk = forward_kinematics(motion)
+    pos = fk.positions
+    skate = foot_skate(motion, metres_per_unit=metres_per_unit, up=up, pose=fk)
     change = frame_change(pos, metres_per_unit)
     window = max(1, int(round(JOIN_WINDOW_S / motion.frame_time)))
     inner = np.asarray(boundaries)[1:-1]

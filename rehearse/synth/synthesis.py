@@ -214,6 +214,8 @@ class LibraryData:
     up: tuple[int, float]
     metres_per_unit: float
     _retimed: dict[tuple[str, int], Motion] = field(default_factory=dict, repr=False)
+    # (clip index, song frames per measure) -> (grounded foot speeds cm/s, frame changes m) of the retimed source
+    source_measures: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
 
     def retimed(self, clip_index: int, song_frames_per_measure: float) -> Motion:
         """The clip at the song's tempo (a measure ``song_frames_per_measure`` frames long): the source as
@@ -496,11 +498,15 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     from ..motion.kinematics import forward_kinematics
 
     for c in used:
-        m = lib.retimed(c, per_measure_frames)
-        pos = forward_kinematics(m).positions
-        sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up, positions=pos)
-        src_speed.append(sk.speed_cm_s[sk.grounded])
-        src_change.append(metrics.frame_change(pos, mpu))
+        key = (c, round(per_measure_frames, 3))
+        if key not in lib.source_measures:  # the same clips serve many dancers: measure each once
+            m = lib.retimed(c, per_measure_frames)
+            fk = forward_kinematics(m)
+            sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up, pose=fk)
+            lib.source_measures[key] = (sk.speed_cm_s[sk.grounded], metrics.frame_change(fk.positions, mpu))
+        speed, change = lib.source_measures[key]
+        src_speed.append(speed)
+        src_change.append(change)
     speeds = np.concatenate(src_speed) if src_speed else np.zeros(0)
     change = np.concatenate(src_change) if src_change else np.zeros(0)
     src_skate = float(np.median(speeds)) if speeds.size else None
