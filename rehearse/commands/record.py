@@ -303,6 +303,9 @@ def run(args: argparse.Namespace) -> int:
     clock = args.clock
     if clock not in ("receive", "source") and clock.split(":", 1)[0] not in ("midi", "mtc"):
         raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT or mtc:PORT")
+    if clock.split(":", 1)[0] in ("midi", "mtc") and args.count_in < 1:
+        raise RehearseError(f"--clock {clock}: give --count-in 1 or more (the clock is trusted after its first two "
+                            "beats, which the count-in covers)")
     from ..record.calibration import load_latency
 
     latency = 0.0 if calibrate else args.latency

@@ -87,6 +87,7 @@ def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     (["--source", "bvh://127.0.0.1:1?preset=x"], "unknown option 'preset'"),
     (["--source", "bvh://127.0.0.1:1"], "no skeleton"),
     (["--source", "osc://127.0.0.1:0", "--clock", "wall"], "--clock 'wall'"),
+    (["--source", "osc://127.0.0.1:0", "--clock", "midi:x", "--count-in", "0"], "give --count-in 1"),
     (["--source", "osc://127.0.0.1:0", "--annotate", "1-2=colour:red"], "expected one of step:"),
     (["--source", "ftp://x"], "expected osc://HOST:PORT"),
     (["--source", "sim://nowhere.bvh"], "no such BVH file"),
