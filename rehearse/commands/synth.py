@@ -8,8 +8,9 @@ For each dancer, the steps of show.steps that apply to them (their own entries
 win over their groups', an inner group's over an outer one's) are matched exactly,
 measure for measure, on the library's motion graph; clips are joined, retimed onto
 the song's measures, placed on the plan's mark at every measure end (the show's
-stored plan, or one evaluated from its formations and segments) and varied a
-little per dancer (seeded by --seed).  Measures without a step hold the last pose.
+stored plan, or one evaluated from its formations and segments), every foot
+contact held on its footprint, and varied a little per dancer (seeded by --seed).
+Measures without a step hold the last pose.
 
 Writes into --out:
   DANCER.bvh         one per dancer: the library's skeleton and frame rate, one frame per

@@ -255,3 +255,39 @@ def test_constraints_with_unknown_keys_are_named(demo, data):
     show.steps[2]["constraints"] = {"colour": "red"}
     with pytest.raises(SynthesisError, match=r"show.steps\[2\].constraints.colour: unknown constraint"):
         synthesize(show, demo[1], lib_data=data)
+
+
+def test_any_step_timeline_gives_runs_or_one_clear_error():
+    """Fuzz: whatever show.steps holds (within the schema), the spec is runs covering the asked measures
+    exactly, or a SynthesisError naming the entry; never another exception."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import Group, new_show
+
+    show = new_show(TempoMap.constant(120.0, (4, 4), 12), 3)
+    show.groups[0].subgroups = [Group("pair", ["d1", "d2"])]
+    entry = st.fixed_dictionaries(
+        {"group": st.sampled_from(["all", "pair", "d1", "d2", "d3"]), "step": st.sampled_from(["a", "b"]),
+         "start_measure": st.integers(1, 14), "measures": st.integers(1, 6)},
+        optional={"constraints": st.dictionaries(st.sampled_from(["foot", "start", "end", "style", "knee"]),
+                                                 st.sampled_from(["L", "R", "x", "open"]), max_size=3)})
+
+    @settings(max_examples=200, deadline=None)
+    @given(st.lists(entry, max_size=6))
+    def check(steps):
+        show.steps = steps
+        for d in show.dancer_ids:
+            try:
+                runs = dancer_runs(show, d, 12)
+            except SynthesisError as exc:
+                assert str(exc).startswith("show.steps[") and "\n" not in str(exc)
+                return
+            covered = [m for r in runs for m in range(r.first, r.last + 1)]
+            assert covered == sorted(set(covered)) and all(1 <= m <= 12 for m in covered)
+            mine = {m for s in steps if s["group"] in (d, "all") or (s["group"] == "pair" and d != "d3")
+                    for m in range(s["start_measure"], s["start_measure"] + s["measures"])}
+            assert set(covered) == mine
+
+    check()
