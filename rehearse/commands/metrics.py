@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from ..errors import RehearseError
@@ -108,8 +107,7 @@ def compute(args: argparse.Namespace) -> dict:
 def run(args: argparse.Namespace) -> int:
     out = compute(args)
     if args.json:
-        json.dump(out, sys.stdout, separators=(",", ":"))
-        sys.stdout.write("\n")
+        print(json.dumps(out, separators=(",", ":")))
         return 0
     ref = out["reference_change_p95_m"]
     print(f"{out['file']}: {out['frames']} frames at {out['fps']:g} fps, {out['measures']} measures")
