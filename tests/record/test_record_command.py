@@ -169,7 +169,7 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
                             stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
     try:
         for line in proc.stderr:
-            if "measure 3 beat 1" in line:
+            if "measure 3 beat 2" in line:  # a beat into measure 3: measure 2 is flushed whole
                 break
         os.kill(proc.pid, signal.SIGKILL)
     finally:
