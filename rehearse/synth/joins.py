@@ -77,19 +77,22 @@ def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int =
     Height is untouched (the floor is the floor).  Positions in file units.
     """
     from ..library.locomotion import facing_angles
-    from ..motion.kinematics import forward_kinematics
 
-    root, pos_cols, order, rot_cols = _root_columns(nxt)
+    _, pos_cols, order, rot_cols = _root_columns(nxt)
     axis = up[0]
-    g_prev, yaw_prev, _ = facing_angles(prev, up)
-    g_next, yaw_next, _ = facing_angles(nxt, up)
-    turn = _turn_about_up(up, float(yaw_prev[prev_frame] - yaw_next[next_frame]))
+    # only the two frames that meet need FK (a facing angle is per frame; a 2 pi unwrap makes the same turn)
+    pf = prev_frame % prev.frame_count
+    nf = next_frame % nxt.frame_count
+    g_prev, yaw_prev, _ = facing_angles(prev.slice(pf, pf + 1), up)
+    g_next, yaw_next, _ = facing_angles(nxt.slice(nf, nf + 1), up)
+    turn = _turn_about_up(up, float(yaw_prev[0] - yaw_next[0]))
     a, b = (axis + 1) % 3, (axis + 2) % 3
-    world = forward_kinematics(nxt).positions[:, root]  # root world = offset + channels
+    # a root's position channels replace its offset (see motion.kinematics): they are its world position
+    world = nxt.values[:, pos_cols]
     pivot = np.zeros(3)
-    pivot[[a, b]] = g_next[next_frame]
+    pivot[[a, b]] = g_next[0]
     target = np.zeros(3)
-    target[[a, b]] = g_prev[prev_frame]
+    target[[a, b]] = g_prev[0]
     moved = (world - pivot) @ turn.T + target
     v = nxt.values.copy()
     v[:, pos_cols] = moved  # position channels replace the root's offset (see motion.kinematics)
