@@ -60,21 +60,16 @@ def _with_plan(show: object) -> object:
 def bvh_bytes(motion: object, decimals: int = 5) -> bytes:
     """``motion`` as BVH with ``decimals`` decimals per channel value (1e-5 degree, 1e-5 file unit).
 
-    The hierarchy is :func:`rehearse.motion.bvh.format_bvh`'s; the frames go through one
-    printf-style format per row, which is several times faster than the shortest
-    round-trip repr for the 20-dancer, 3-minute shows the synthesis writes.
+    The hierarchy is :func:`rehearse.motion.bvh.format_bvh`'s; the frames are
+    :func:`rehearse.motion.bvh.format_frames` (all values formatted at once, about twice as
+    fast as a printf format per row for the 20-dancer, 3-minute shows the synthesis writes).
     """
-    import numpy as np
-
-    from ..motion.bvh import format_bvh
+    from ..motion.bvh import format_bvh, format_frames
 
     head = format_bvh(motion.slice(0, 0))  # type: ignore[attr-defined]
     head = head[: head.index("MOTION\n")]
-    values = np.round(motion.values, decimals) + 0.0  # type: ignore[attr-defined]  # + 0.0: no "-0.00000"
-    row = " ".join([f"%.{decimals}f"] * values.shape[1])
-    lines = [head + "MOTION", f"Frames: {values.shape[0]}", f"Frame Time: {motion.frame_time!r}"]  # type: ignore[attr-defined]
-    lines += [row % tuple(r) for r in values.tolist()]
-    return ("\n".join(lines) + "\n").encode("ascii")
+    text = f"{head}MOTION\nFrames: {motion.frame_count}\nFrame Time: {motion.frame_time!r}\n"  # type: ignore[attr-defined]
+    return text.encode("ascii") + format_frames(motion.values, decimals)  # type: ignore[attr-defined]
 
 
 def _write_bvh(item: tuple[Path, object]) -> Path:

@@ -388,6 +388,59 @@ def _hierarchy_lines(sk: Skeleton, precision: int | None) -> Iterable[str]:
         yield from joint(r, 0)
 
 
+_DIGIT_TABLES: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _digit_table(digits: int, leading_zeros: bool) -> np.ndarray:
+    """8 bytes per number 0 .. 10**digits - 1: its decimal digits right-aligned in bytes 1..digits
+    (byte 0 free for a sign), unshown leading zeros as 0 bytes (dropped when the text is packed)."""
+    key = (digits, leading_zeros)
+    if key not in _DIGIT_TABLES:
+        n = np.arange(10**digits)
+        t = np.zeros((n.size, 8), np.uint8)
+        for i in range(digits):
+            p10 = 10 ** (digits - 1 - i)
+            d = (n // p10) % 10 + ord("0")
+            t[:, 1 + i] = d if leading_zeros else np.where((n >= p10) | (p10 == 1), d, 0)
+        _DIGIT_TABLES[key] = t
+    return _DIGIT_TABLES[key]
+
+
+def format_frames(values: np.ndarray, decimals: int = 5) -> bytes:
+    """Frame rows of a BVH MOTION section: ``values`` (frames x channels) with exactly ``decimals`` (0-6)
+    decimals, one space between values, LF after each row; ASCII, ``"%.{decimals}f"``'s layout.
+
+    Vectorised over every value at once: each value's bytes come from digit tables by one
+    gather (16 bytes: sign, integer digits, point, decimals, separator), and the unused
+    bytes are dropped; no per-value Python formatting, for the long many-dancer shows
+    synthesis writes.  Each value reads back within half a unit of the last decimal (a tie
+    may round the other way than printf's exact binary rounding); ``-0`` prints as ``0``.  ValueError for values that are not finite or 1e7 and beyond.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 2 or not 0 <= decimals <= 6:
+        raise ValueError(f"frame values must be frames x channels with 0-6 decimals, got {v.shape}, {decimals}")
+    if v.size == 0:
+        return b"\n" * v.shape[0]
+    a = np.abs(v).ravel()
+    if not (np.isfinite(a).all() and a.max() < 1e7):
+        raise ValueError("frame values must be finite and below 1e7 in magnitude")
+    scale = 10**decimals
+    ip, fp = np.divmod(np.floor(a * scale + 0.5).astype(np.int64), scale)  # |value| in last-decimal units
+    k = len(str(int(ip.max())))  # integer digits of the widest value (<= 7)
+    out = np.empty((a.size, 16), np.uint8)
+    out[:, :8] = _digit_table(k, False)[ip]
+    out[:, 0] = np.where((v.ravel() < 0) & ((ip > 0) | (fp > 0)), ord("-"), 0)
+    tail = out[:, 8:]
+    tail[:] = 0
+    if decimals:
+        tail[:, 0] = ord(".")
+        tail[:, 1: 1 + decimals] = _digit_table(decimals, True)[fp][:, 1: 1 + decimals]
+    tail[:, 1 + decimals] = ord(" ")
+    out.reshape(v.shape[0], v.shape[1], 16)[:, -1, 9 + decimals] = ord("\n")
+    flat = out.ravel()
+    return flat[flat != 0].tobytes()
+
+
 def format_bvh(motion: Motion, precision: int | None = None) -> str:
     """BVH text of ``motion``; ``precision`` = decimals (None: shortest exact round-trip)."""
     sk = motion.skeleton
