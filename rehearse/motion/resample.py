@@ -11,8 +11,45 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix, slerp
+from .rotations import matrix_to_euler, quaternion_to_matrix, slerp
 from .skeleton import Motion
+
+_CHUNK = 512  # frames per batch of the slerp
+
+
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternions (..., 4) as (w, x, y, z)."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
+
+
+def euler_to_quaternion(angles: np.ndarray, order: str) -> np.ndarray:
+    """Unit quaternions (..., 4) as (w, x, y, z) of Euler ``angles`` (..., 3) in radians, in the rotation
+    order of :func:`~rehearse.motion.rotations.euler_to_matrix` (the same rotation, maybe the other sign):
+    the product of the three axis quaternions, without building matrices."""
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    c, s = np.cos(half), np.sin(half)
+    q = None
+    for i, axis in enumerate(order.upper()):
+        e = np.zeros(c.shape[:-1] + (4,))
+        e[..., 0] = c[..., i]
+        e[..., 1 + "XYZ".index(axis)] = s[..., i]
+        q = e if q is None else _qmul(q, e)
+    return q  # type: ignore[return-value]
+
+
+def _rotation_groups(motion: Motion) -> list[tuple[str, np.ndarray]]:
+    """(rotation order, J_g x 3 channel columns) for the joints with three distinct rotation channels."""
+    sk = motion.skeleton
+    groups: dict[str, list[list[int]]] = {}
+    for j, chans in enumerate(sk.channels):
+        cols = [sk.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
+        order = sk.rotation_order(j)
+        if len(cols) == 3 and len(set(order)) == 3:
+            groups.setdefault(order, []).append(cols)
+    return [(o, np.array(c, dtype=np.intp)) for o, c in groups.items()]
 
 
 def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = None) -> Motion:
@@ -26,21 +63,25 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
     t = pos - i0
     v0, v1 = motion.values[i0], motion.values[i1]
     out = v0 + (v1 - v0) * t[:, None]  # right for positions, a first guess for angles
-    sk = motion.skeleton
-    for j, chans in enumerate(sk.channels):
-        cols = [sk.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
-        order = sk.rotation_order(j)
-        if len(cols) != 3 or len(set(order)) != 3:
-            continue  # fewer than three axes: linear interpolation of the angles is exact enough
-        a0, a1 = np.radians(v0[:, cols]), np.radians(v1[:, cols])
-        q = slerp(matrix_to_quaternion(euler_to_matrix(a0, order)), matrix_to_quaternion(euler_to_matrix(a1, order)), t)
-        ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
-        guess = out[:, cols]
-        ang += 360.0 * np.round((guess - ang) / 360.0)
-        out[:, cols] = ang
+    between = np.flatnonzero(t != 0)  # frames on an input frame are copied as they are (below)
+    groups = _rotation_groups(motion)
+    # every joint of one rotation order at once, in chunks of frames small enough to stay in cache
+    # (fresh large temporaries fault their pages in, which costs more than the maths)
+    for lo in range(0, between.size, _CHUNK):
+        rows = between[lo: lo + _CHUNK]
+        tb = t[rows][:, None]
+        v0b, v1b, outb = v0[rows], v1[rows], out[rows]
+        for order, cols in groups:
+            flat, shape = cols.ravel(), (rows.size, *cols.shape)
+            a0, a1 = np.radians(v0b[:, flat]).reshape(shape), np.radians(v1b[:, flat]).reshape(shape)
+            q = slerp(euler_to_quaternion(a0, order), euler_to_quaternion(a1, order), tb)
+            ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order)).reshape(rows.size, -1)
+            ang += 360.0 * np.round((outb[:, flat] - ang) / 360.0)
+            outb[:, flat] = ang
+        out[rows] = outb
     exact = t == 0
     out[exact] = v0[exact]
-    return Motion(sk, frame_time or motion.frame_time, out, source=motion.source)
+    return Motion(motion.skeleton, frame_time or motion.frame_time, out, source=motion.source)
 
 
 def resample(motion: Motion, fps: float) -> Motion:

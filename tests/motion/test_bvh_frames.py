@@ -29,7 +29,7 @@ def test_same_text_as_printf_away_from_ties():
     rng = np.random.default_rng(3)
     v = np.concatenate([rng.normal(scale=100, size=(200, 5)), rng.normal(scale=1e-4, size=(200, 5))], axis=1)
     v[0, :3] = [0.0, -0.0, -4e-6]
-    expected = "".join(" ".join("%.5f" % x for x in np.round(r, 5) + 0.0) + "\n" for r in v)
+    expected = "".join(" ".join(f"{x:.5f}" for x in np.round(r, 5) + 0.0) + "\n" for r in v)
     assert format_frames(v, 5).decode() == expected
 
 
