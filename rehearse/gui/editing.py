@@ -192,6 +192,10 @@ class ShowEditor(QObject):
         self.plan_changed.emit()
         return self.plan
 
+    def schedule_plan(self, delay_ms: int = 0) -> None:
+        """Regenerate the plan once the event loop runs (after ``delay_ms``)."""
+        self._replan_open.start(delay_ms)
+
     def plan_pending(self) -> bool:
         """Whether an edit is waiting for the plan to be regenerated."""
         return self._replan.isActive() or self._replan_open.isActive()
@@ -224,7 +228,7 @@ class ShowEditor(QObject):
         self.plan, self.plan_error = stored_plan(show), None
         self.changed.emit(list(ALL_PARTS))
         self.plan_changed.emit()
-        self._replan_open.start(0 if self.plan is None else OPEN_REPLAN_MS)
+        self.schedule_plan(0 if self.plan is None else OPEN_REPLAN_MS)
 
     def save(self, path: str | os.PathLike | None = None) -> Path:
         """Write the show atomically (the old file becomes ``.bak``) and drop the autosave."""

@@ -57,7 +57,7 @@ class StepTree(QTreeWidget):
         super().__init__()
         self.panel = panel
         self.setHeaderLabels(["step / variation / clip", "clips", "measures"])
-        self.setColumnWidth(0, 210)
+        self.setColumnWidth(0, 300)
         self.setDragEnabled(True)
         self.setDragDropMode(QAbstractItemView.DragDropMode.DragOnly)
 

@@ -12,10 +12,12 @@ import time
 from pathlib import Path
 
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
-from PySide6.QtGui import QAction, QKeySequence
+from PySide6.QtGui import QAction, QColor, QKeySequence
 from PySide6.QtWidgets import (
     QFileDialog,
     QLabel,
+    QListWidget,
+    QListWidgetItem,
     QMainWindow,
     QMessageBox,
     QSplitter,
@@ -62,18 +64,21 @@ class MainWindow(QMainWindow):
         self.groups = GroupPanel(self.editor, self.positions_by_dancer)
         self.formations.positions = lambda: self.stage.positions()[:2]
         self.synth = SynthPanel(self.editor)
+        self.warnings = QListWidget()
+        self.warnings.setToolTip("feasibility warnings of the plan; double-click one to go to its measure")
+        self.warnings.itemDoubleClicked.connect(self._go_to_warning)
         self.tabs = QTabWidget()
         for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),
-                        (self.groups, "Groups"), (self.synth, "Synthesis")):
+                        (self.warnings, "Warnings"), (self.groups, "Groups"), (self.synth, "Synthesis")):
             self.tabs.addTab(w, name)
-        self.tabs.setMinimumWidth(360)
+        self.tabs.setMinimumWidth(440)
 
         top = QSplitter(Qt.Orientation.Horizontal)
         top.addWidget(self.centre)
         top.addWidget(self.tabs)
         top.setStretchFactor(0, 3)
         top.setStretchFactor(1, 1)
-        top.setSizes([1080, 420])
+        top.setSizes([1020, 480])
         main = QSplitter(Qt.Orientation.Vertical)
         main.addWidget(top)
         main.addWidget(self.timeline)
@@ -91,6 +96,8 @@ class MainWindow(QMainWindow):
             self.open_library(library)
         if show_path:
             self.open_show(show_path)
+        else:
+            self.editor.schedule_plan()
         self._title()
         self.set_position(self.timeline.measure_to_seconds(1.0))
 
@@ -168,12 +175,17 @@ class MainWindow(QMainWindow):
         self.tabs.setTabVisible(0, steps)
         self.tabs.setTabVisible(1, not steps)
         self.tabs.setTabVisible(2, not steps)
+        self.tabs.setTabVisible(3, not steps)
         self.tabs.setCurrentIndex(0 if steps else 1)
         self.timeline.set_mode(mode)
         self._title()
 
     def _title(self) -> None:
+        import shiboken6
+
         ed = self.editor
+        if not (shiboken6.isValid(self) and shiboken6.isValid(ed.undo)):
+            return  # the undo stack says "clean" once more while the window is being destroyed
         name = ed.path.name if ed.path else "untitled"
         mark = " •" if ed.dirty else ""
         mode = "Steps mode" if self.mode == "steps" else "Group mode"
@@ -361,8 +373,20 @@ class MainWindow(QMainWindow):
 
         self.editor.edit("Lengthen step" if by > 0 else "Shorten step", change)
 
+    def _go_to_warning(self, item) -> None:
+        m = item.data(Qt.ItemDataRole.UserRole)
+        tm = self.editor.show.music.tempo_map
+        self.set_position(float(tm.measure_beat_to_seconds(m, 1.5)))
+
     def _plan_status(self) -> None:
         ed = self.editor
+        self.warnings.clear()
+        for w in (ed.plan.warnings if ed.plan is not None else []):
+            it = QListWidgetItem(f"m{w.measure}  {w.kind}: {w.message}")
+            it.setData(Qt.ItemDataRole.UserRole, int(w.measure))
+            it.setForeground(QColor("#b01e1e") if w.kind == "collision" else QColor("#7a4a00"))
+            self.warnings.addItem(it)
+        self.tabs.setTabText(3, f"Warnings ({self.warnings.count()})")
         if ed.plan_error:
             self.statusBar().showMessage(f"plan: {ed.plan_error}", 15000)
         elif ed.plan is not None:

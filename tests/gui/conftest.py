@@ -13,6 +13,18 @@ from pathlib import Path
 import pytest
 
 
+@pytest.fixture(autouse=True)
+def no_modal_boxes(monkeypatch):
+    """A message box would wait for a click for ever offscreen: fail the test instead."""
+    from PySide6.QtWidgets import QMessageBox
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"a modal message box was opened: {args[1:3]}")
+
+    for name in ("question", "warning", "information", "critical"):
+        monkeypatch.setattr(QMessageBox, name, refuse)
+
+
 @pytest.fixture(scope="session")
 def demo_files(tmp_path_factory) -> tuple[Path, Path]:
     """(show.json, steps/): the demo's group motion on a 32-measure song, and a library of annotated clips."""

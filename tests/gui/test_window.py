@@ -58,6 +58,22 @@ def saved(path) -> dict:
 # -- tests ----------------------------------------------------------------------------------
 
 
+def test_a_new_show_without_a_file(qtbot):
+    from rehearse.gui.window import MainWindow
+
+    w = MainWindow()
+    w.warn = pytest.fail
+    qtbot.addWidget(w)
+    qtbot.waitUntil(lambda: w.editor.plan is not None, timeout=10_000)
+    assert len(w.editor.show.dancers) == 8 and w.windowTitle().startswith("untitled")
+    assert w.timeline.place_step("all", 2, {"step": "walk", "measures": 2})
+    assert w.editor.dirty and w.editor.autosave() is None  # nowhere to autosave before the first save
+    asked = []
+    w.ask = lambda q: asked.append(q) or False
+    w.close()
+    assert asked == ["Save the changes to the show before closing it?"]
+
+
 def test_window_opens_in_under_two_seconds(demo_files):
     """From importing the interface to the painted window with the demo show, its plan and the library: < 2 s.
 
@@ -290,6 +306,9 @@ def test_feasibility_warnings_are_marked_on_timeline_and_stage(window):
     w.set_mode("group")
     plan = w.editor.plan
     assert plan is not None and plan.warnings, "the demo's crossings give the plan some warnings"
+    assert w.warnings.count() == len(plan.warnings)
+    w.warnings.itemDoubleClicked.emit(w.warnings.item(0))
+    assert w.stage.current_measure() == plan.warnings[0].measure
     marks = w.timeline.warning_marks.data
     assert len(marks) >= len(plan.warnings)
     warn = plan.warnings[0]
@@ -348,7 +367,10 @@ def test_screenshots_of_both_modes(qtbot, window, out_dir):
     w.set_mode("group")
     w.formations.select("ring")
     tm = w.editor.show.music.tempo_map
-    w.set_position(float(tm.measure_beat_to_seconds(9, 3.0)))
+    travel = next(i for i, s in enumerate(w.editor.show.segments) if s["type"] == "sketch")
+    w.timeline.selected = ("segment", travel)
+    w.timeline.block_selected.emit("segment", travel)  # as a click on its block does: the path shows on stage
+    w.set_position(float(tm.measure_beat_to_seconds(13, 1.0)))
     qtbot.wait(50)
     group = w.grab()
     group.save(str(out_dir / "group-mode.png"))
