@@ -43,6 +43,13 @@ def run(args: argparse.Namespace) -> int:
         raise GuiError(f"{args.show}: no such show file (make one with `rehearse show new`)")
     if args.library and not Path(args.library).is_dir():
         raise GuiError(f"{args.library}: no such step library folder")
+    import os
+    import sys
+
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+                                                 or os.environ.get("QT_QPA_PLATFORM")):
+        raise GuiError("no display to open the window on (DISPLAY is not set); on a machine without one, "
+                       "QT_QPA_PLATFORM=offscreen runs it invisibly")
     try:
         from PySide6.QtWidgets import QApplication
     except ImportError as exc:  # a broken Qt install: say what is missing, in one line

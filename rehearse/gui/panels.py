@@ -559,7 +559,8 @@ class SegmentPanel(QWidget):
         self.strength = QDoubleSpinBox()
         self.strength.setRange(0.1, 10.0)
         self.strength.setValue(1.5)
-        self.label = QLabel("Select a segment on the timeline, or drag over measures of a lane to add one.")
+        self.label = QLabel("Click a segment on the timeline to edit it, drag it to move it; to add one, drag over "
+                            "measures of a lane (Shift+drag over existing segments) or type them here.")
         self.label.setWordWrap(True)
         add = QPushButton("Add segment")
         add.clicked.connect(self.add_from_fields)

@@ -94,6 +94,7 @@ class TimelineView(pg.PlotWidget):
         self.span: tuple[str, int, int] | None = None
         self._items: list = []
         self._press: tuple[int, int] | None = None
+        self._grabbed: Block | None = None
         self.setAcceptDrops(True)
         self.viewport().setAcceptDrops(True)
         pi = self.getPlotItem()
@@ -355,6 +356,8 @@ class TimelineView(pg.PlotWidget):
         self.block_selected.emit(b.kind if b else "", b.index if b else -1)
         li = self.lane_at(p.y())
         self._press = (li, int(math.floor(p.x()))) if li is not None else None
+        # a press on a block and a release elsewhere moves the block; with Shift it selects a span over blocks
+        self._grabbed = None if ev.modifiers() & Qt.KeyboardModifier.ShiftModifier else b
         ev.accept()
         return None
 
@@ -363,8 +366,15 @@ class TimelineView(pg.PlotWidget):
             return super().mouseReleaseEvent(ev)
         li, m0 = self._press
         self._press = None
-        m1 = int(math.floor(self.view_point(ev.position()).x()))
+        p = self.view_point(ev.position())
+        m1 = int(math.floor(p.x()))
         M = self.tempo_map.measure_count
+        grabbed, self._grabbed = self._grabbed, None
+        to_lane = self.lane_at(p.y())
+        if grabbed is not None and to_lane is not None and (m1 != m0 or to_lane != li):
+            self.move_block(grabbed, m1 - m0, self.lanes[to_lane].id)
+            ev.accept()
+            return None
         a, b = sorted((min(max(m0, 1), M), min(max(m1, 1), M)))
         self.span = (self.lanes[li].id, a, b)
         self.span_selected.emit(*self.span)
@@ -377,6 +387,28 @@ class TimelineView(pg.PlotWidget):
             ev.accept()
             return None
         return super().mouseMoveEvent(ev)
+
+    def move_block(self, block: Block, by: int, lane: str) -> bool:
+        """Move a step or segment ``by`` measures (and onto ``lane``), kept inside the song."""
+        M = self.tempo_map.measure_count
+        length = int(block.end - block.first)
+        first = min(max(int(block.first) + by, 1), M - length + 1)
+        i = block.index
+
+        def change(show) -> None:
+            if block.kind == "step":
+                s = show.steps[i]
+                s["start_measure"], s["group"] = first, lane
+            else:
+                s = show.segments[i]
+                s["measures"], s["group"] = [first, first + length - 1], lane
+
+        what = "step" if block.kind == "step" else "segment"
+        ok = self.editor.edit(f"Move {what} to {lane}, measure {first}", change)
+        if ok:
+            self.selected = (block.kind, i)
+            self.rebuild()
+        return ok
 
     # -- drag and drop of steps --------------------------------------------------------------
 

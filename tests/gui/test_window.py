@@ -46,9 +46,11 @@ def click_stage(qtbot, stage, points, finish=True) -> None:
 
 
 def drag_over_measures(qtbot, timeline, lane: int, first: int, last: int) -> None:
+    """Shift+drag: select measures of a lane even where segments already are (a plain drag moves them)."""
     vp = timeline.viewport()
-    qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=timeline.pixel_of(first + 0.5, lane))
-    qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=timeline.pixel_of(last + 0.5, lane))
+    shift = Qt.KeyboardModifier.ShiftModifier
+    qtbot.mousePress(vp, Qt.MouseButton.LeftButton, shift, timeline.pixel_of(first + 0.5, lane))
+    qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, shift, timeline.pixel_of(last + 0.5, lane))
 
 
 def saved(path) -> dict:
@@ -561,3 +563,22 @@ def test_a_broken_stored_plan_is_ignored_and_rebuilt(demo_files):
 
     check()
     show.plan = good
+
+
+def test_move_a_step_and_a_segment_by_dragging_their_blocks(qtbot, window):
+    w = window
+    tl = w.timeline
+    w.set_mode("steps")
+    assert tl.place_step("all", 3, {"step": "salsa basic", "measures": 2})
+    vp = tl.viewport()
+    qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(3.5, 0))
+    qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(7.5, 0))
+    assert [(s["start_measure"], s["measures"]) for s in w.editor.show.steps] == [(7, 2)]
+    w.set_mode("group")
+    bow = len(w.editor.show.segments) - 1
+    first, last = w.editor.show.segments[bow]["measures"]
+    qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(first + 0.5, 0))
+    qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(first + 5.5, 0))
+    assert w.editor.show.segments[bow]["measures"] == [first, last]  # kept inside the song's last measure
+    w.undo_action.trigger()
+    assert w.editor.show.steps[0]["start_measure"] == 3
