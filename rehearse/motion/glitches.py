@@ -27,7 +27,9 @@ Two kinds of trouble look alike in the channels and are told apart here:
   guessed (the CMU "scaled" salsa figures are 1.13 units tall).
 
 A take is repaired (:func:`repair_glitches`) by trimming glitch frames at its start or
-end, interpolating short interior runs (slerp of rotations, linear root), and refusing
+end, interpolating short interior runs (slerp of rotations, linear root; each run widened
+over the glitch's ramp, the neighbouring frames that still move a joint far faster than the
+take's own median, ``RAMP_FACTOR``), and refusing
 longer interior runs with a message naming the frames and seconds.  A trim of at most
 ``HOLD_S`` holds the first (last) good pose over the glitch frames instead of dropping
 them, so the take keeps its length and its place on the song's clock: three bad first
@@ -52,6 +54,12 @@ MAX_REPAIR_S = 0.25  # longest interior run we interpolate: ~half a beat at 120 
 EDGE_S = 0.25  # a run that starts (ends) this close to the take's start (end) is trimmed with everything before (after)
 HOLD_S = 0.1  # a trim this short holds the nearest good pose instead (a still body for a few frames is possible)
 TRIM_S = 1.0  # a glitch that cannot be interpolated this close to an end is trimmed with the frames beyond it
+# A capture glitch ramps in and out: the frames either side of the impossible ones are often still off, moving
+# a joint several times faster than the take usually does, though below the hard limit.  A repaired run takes in
+# a neighbouring frame while the move to it is above this many times the take's own median worst-joint speed
+# (on the bundled salsa takes the take's own p99 is ~2.5x the median), for at most EDGE_RAMP_S each side.
+RAMP_FACTOR = 4.0
+EDGE_RAMP_S = 0.05
 
 
 class GlitchError(RehearseError, ValueError):
@@ -279,6 +287,18 @@ def _run_ok(values: np.ndarray, motion: Motion, lo: int, hi: int, scale: float, 
     return bool(root_v.max() <= rl and joint_v.max() <= jl)
 
 
+def _ramp_speeds(motion: Motion, scale: float, mask: np.ndarray) -> np.ndarray:
+    """Per transition f -> f+1: whether its worst joint speed (relative to the root) is above ``RAMP_FACTOR``
+    times the take's median over transitions outside the glitch ``mask`` (the take's own robust pace)."""
+    if motion.frame_count < 2:
+        return np.zeros(0, bool)
+    _, joint_v = _speeds(motion, scale)
+    worst = joint_v.max(axis=1) if joint_v.shape[1] else np.zeros(joint_v.shape[0])
+    calm = ~(mask[1:] | mask[:-1])
+    typical = float(np.median(worst[calm])) if calm.any() else float(np.median(worst))
+    return worst > RAMP_FACTOR * typical if typical > 0 else np.zeros(worst.shape, bool)
+
+
 def repair_glitches(
     motion: Motion, *, scale: float | None = None, height: float | None = None,
     max_repair_s: float = MAX_REPAIR_S, edge_s: float = EDGE_S, hold_s: float = HOLD_S, trim_s: float = TRIM_S,
@@ -311,6 +331,8 @@ def repair_glitches(
     values = clean.values.copy()
     trim_start, trim_end = 0, 0
     runs: list[tuple[int, int]] = []
+    ramp = _ramp_speeds(clean, s, report.mask)
+    reach = max(1, int(round(EDGE_RAMP_S / ft)))
     for g in report.glitches:
         if g.frame_start - 1 < edge:
             trim_start = max(trim_start, g.frame_end + 1)
@@ -321,6 +343,13 @@ def repair_glitches(
         lo, hi = g.frame_start, g.frame_end
         if any(a <= lo and hi <= b for a, b in runs):
             continue  # the same frames broke both limits: already repaired
+        # the glitch's ramp: the anchor frames either side still far off the take's own speeds belong to it
+        for _ in range(reach):
+            if lo - 2 >= max(trim_start, 0) and ramp[lo - 2]:
+                lo -= 1
+        for _ in range(reach):
+            if hi + 2 < n - trim_end and ramp[hi + 1]:
+                hi += 1
         while True:
             if hi - lo + 1 > longest or lo - 1 < trim_start or hi + 1 >= n - trim_end:
                 if g.frame_start * ft <= trim_s:
@@ -341,6 +370,16 @@ def repair_glitches(
                 break
             values[lo:hi + 1] = kept  # still too fast: a step, not a spike; widen the run
             lo, hi = lo - 1, hi + 1
+    # a trimmed glitch's ramp goes with it: the first (last) frames kept must not still be off
+    if trim_start:
+        for _ in range(reach):  # the move from the first frame kept is still far off: that frame goes too
+            if trim_start < n - 2 and ramp[trim_start] and all(trim_start + 1 < a for a, _ in runs):
+                trim_start += 1
+    if trim_end:
+        for _ in range(reach):
+            last = n - trim_end - 1  # the last frame kept
+            if last > trim_start + 1 and ramp[last - 1] and all(b < last - 1 for _, b in runs):
+                trim_end += 1
     if trim_start + trim_end >= n:
         raise GlitchError(f"{name}: every frame is part of a glitch; nothing is left to keep")
     held_start = held_end = 0

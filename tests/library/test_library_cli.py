@@ -125,8 +125,8 @@ def test_import_prints_and_keeps_what_cleaning_did(capsys, tmp_path):
     ok(capsys, "library", "init", lib)
     assert main(["library", "import", lib, LEAD, "--bpm", "120", "--offset", "0"]) == 0
     err = capsys.readouterr().err
-    assert "cleaning " in err and "interpolated frames 308-318" in err and "held frame 3's pose over glitch frames 0-2" in err
+    assert "cleaning " in err and "interpolated frames 307-319" in err and "held frame 4's pose over glitch frames 0-3" in err
     clip = json.loads(ok(capsys, "library", "list", lib, "--json"))[0]["id"]
     shown = json.loads(ok(capsys, "library", "show", lib, clip, "--json"))
-    assert "interpolated frames 308-318" in shown["source"]["cleaning"]
+    assert "interpolated frames 307-319" in shown["source"]["cleaning"]
     assert "cleaning on import: " in ok(capsys, "library", "show", lib, clip)

@@ -32,9 +32,10 @@ def test_a_take_becomes_one_clip_per_whole_measure(lib):
     tm = TempoMap.constant(120, meter=(4, 4), measures=12)
     clips = lib.import_take(LEAD, tm, take_start_s=0.5)
     take = read_bvh(LEAD)
-    # cleaned on import: 3 glitchy first frames held at the first good pose, two short runs at 2.6-3.0 s interpolated
+    # cleaned on import: 4 glitchy first frames (3 impossible, 1 ramp) held at the first good pose, two short runs
+    # at 2.6-3.0 s interpolated
     cleaned = repair_glitches(take)
-    assert lib.take(clips[0].take)["cleaning"] == cleaned.summary() and cleaned.held_start == 3
+    assert lib.take(clips[0].take)["cleaning"] == cleaned.summary() and cleaned.held_start == 4
     # 10 s take starting 0.5 s into the song: measures of 2 s at 2, 4, 6, 8 -> measures 2..5 are whole
     assert [c.first_measure for c in clips] == [2, 3, 4, 5]
     whole = forward_kinematics(take).positions

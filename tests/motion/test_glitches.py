@@ -51,20 +51,21 @@ def check_lead(path):
     assert not find_glitches(fixed.motion).glitches
     # the glitch near the start (2.6-3.0 s) is interpolated; the T-pose-like first frames are trimmed,
     # but so few that the first good pose is held over them and the take keeps its length and clock
-    assert fixed.held_start == 3 and fixed.trimmed_start == fixed.trimmed_end == 0
+    # (frame 3 still moves a joint 4x faster than the take's median: the glitch's ramp, held too)
+    assert fixed.held_start == 4 and fixed.trimmed_start == fixed.trimmed_end == 0
     assert any(a <= jump + 1 <= b for a, b in fixed.interpolated)
     assert all((b - a + 1) * m.frame_time <= 0.25 for a, b in fixed.interpolated)
     assert fixed.motion.frame_count == m.frame_count
-    assert np.array_equal(fixed.motion.values[:3], np.repeat(fixed.motion.values[3:4], 3, axis=0))
+    assert np.array_equal(fixed.motion.values[:4], np.repeat(fixed.motion.values[4:5], 4, axis=0))
     # frames outside the repaired runs are the take's own (positions unchanged by unwrapping)
     keep = np.ones(m.frame_count, bool)
-    keep[:3] = False
+    keep[:4] = False
     for a, b in fixed.interpolated:
         keep[a:b + 1] = False
     before = forward_kinematics(m).positions[keep]
     now = forward_kinematics(fixed.motion).positions[keep]
     assert np.abs(before - now).max() < 1e-9
-    assert "interpolated frames" in fixed.summary() and "held frame 3's pose over glitch frames 0-2" in fixed.summary()
+    assert "interpolated frames" in fixed.summary() and "held frame 4's pose over glitch frames 0-3" in fixed.summary()
 
 
 def test_the_salsa_lead_root_jump_is_found_and_repaired():
@@ -132,6 +133,28 @@ def test_a_short_interior_spike_is_interpolated():
     x0, x1 = v[399 - t0, 0], v[405 - t0, 0]
     assert np.allclose(v[400 - t0:405 - t0, 0], x0 + (x1 - x0) * np.arange(1, 6) / 6)  # linear root
     assert speeds(fixed.motion)[0].max() <= rep.root_limit_mps
+
+
+def test_a_spike_with_a_ramp_is_repaired_over_the_ramp_too():
+    # a tracking spike in the shin (impossible speeds) entered and left through one frame each that moves the
+    # foot ~4.5x faster than the take's median but below the hard limit: those frames are part of the glitch
+    m = read_bvh(FOLLOW)
+    col = m.skeleton.channel_index(m.skeleton.names.index("rShin"), "Xrotation")
+    v = m.values.copy()
+    v[400:405, col] += 60.0
+    v[399, col] += 13.0
+    v[405, col] += 16.0
+    spiky = Motion(m.skeleton, m.frame_time, v)
+    rep = find_glitches(spiky)
+    assert [(g.frame_start, g.frame_end) for g in rep.glitches if "rFoot" in g.kind] == [(400, 404)]
+    worst = speeds(spiky)[1]
+    assert worst[398] < rep.joint_limit_mps and worst[405] < rep.joint_limit_mps  # the ramp breaks no limit
+    fixed = repair_glitches(spiky)
+    assert (399, 405) in fixed.interpolated
+    after = speeds(fixed.motion)[1]
+    assert after[395:408].max() < 4.0 * np.median(worst)  # nothing left far above the take's own pace there
+    # the take's own fast moves elsewhere are not widened into: only runs the hard limits found are repaired
+    assert all(b - a <= 8 for a, b in fixed.interpolated)
 
 
 def test_glitches_at_the_end_are_trimmed_or_held_when_few():

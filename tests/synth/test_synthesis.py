@@ -21,8 +21,10 @@ from .demo_show import build_demo
 # The CMU salsa lead's root jumps by ~40 cm between two frames at its measure 1/2 boundary (take frame 306).
 # The library's import repairs the teleport, but the frames around it still move joints ~11 cm per frame
 # (2-3x the take's p95), and every lead join leaves from or through the end of that measure.
-LEAD_GLITCH = ("lead joins reach ~2x the p95: the lead's measure 1 ends in its repaired teleport, which still "
-               "moves joints ~11 cm in a frame")
+LEAD_GLITCH = ("lead joins reach 1.1-1.5x the p95 (d6, d8): not the take's glitch any more (its ramp is repaired "
+               "since), but the lead's measure 3 ends mid-step, its left foot swinging 4.5 cm a frame at 94 bpm "
+               "(take frames 1134-1141), 6-7 cm at the song's 138 bpm; the measure counts the take's own fastest "
+               "frames at a boundary against the p95 of all of them")
 
 
 @pytest.fixture(scope="module")
