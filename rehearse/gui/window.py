@@ -36,6 +36,16 @@ from .timeline import TimelineView
 PLAY_FPS = 30
 
 
+class _NobodyToAsk(Exception):
+    """A question for the user where no one can see a message box (the offscreen platform)."""
+
+
+def _someone_can_answer() -> bool:
+    from PySide6.QtGui import QGuiApplication
+
+    return QGuiApplication.platformName() != "offscreen"
+
+
 class MainWindow(QMainWindow):
     """The choreographer's window.  ``ask`` answers yes/no questions (tests replace it)."""
 
@@ -194,18 +204,25 @@ class MainWindow(QMainWindow):
     # -- files ----------------------------------------------------------------------------------
 
     def _ask(self, question: str) -> bool:
+        if not _someone_can_answer():
+            raise _NobodyToAsk(question)
         return QMessageBox.question(self, "rehearse", question) == QMessageBox.StandardButton.Yes
 
     def _warn(self, text: str) -> None:
         self.statusBar().showMessage(text, 15000)
-        if self.isVisible():
+        if self.isVisible() and _someone_can_answer():
             QMessageBox.warning(self, "rehearse", text)
+
+    def _offer_autosave(self, auto: Path) -> bool:
+        try:
+            return self.ask(f"{auto.name} has changes newer than the show. Recover them?")
+        except _NobodyToAsk:
+            return False  # the autosave stays on disk for the next open where someone can answer
 
     def open_show(self, path) -> bool:
         """Open a show file (offering a newer autosave).  False with the reason shown when it is invalid."""
         try:
-            self.editor.open(path, lambda auto: self.ask(f"{auto.name} has changes newer than the show. "
-                                                         "Recover them?"))
+            self.editor.open(path, self._offer_autosave)
         except RehearseError as exc:
             self.warn(str(exc))
             return False
@@ -262,7 +279,14 @@ class MainWindow(QMainWindow):
         """Closing or opening another show: offer to save unsaved changes (the autosave stays until answered)."""
         if not self.editor.dirty:
             return True
-        if self.ask("Save the changes to the show before closing it?"):
+        try:
+            keep = self.ask("Save the changes to the show before closing it?")
+        except _NobodyToAsk:
+            # offscreen (a script, a test): nobody can answer a box, so keep the changes in the autosave,
+            # which the next open offers back, rather than block for ever or lose them
+            self.editor.autosave()
+            return True
+        if keep:
             return self.save()
         self.editor.discard_autosave()
         return True

@@ -286,6 +286,23 @@ def test_autosave_is_offered_back_on_open(qtbot, window, show_copy):
     assert third.editor.document()["groups"] == saved(show_copy)["groups"]
 
 
+def test_closing_with_unsaved_changes_where_nobody_can_answer_keeps_them(qtbot, show_copy, demo_files):
+    """Offscreen (a script, CI) no message box can be answered: closing neither blocks nor loses the edit;
+    it stays in the autosave, which the next open offers back."""
+    from rehearse.gui.window import MainWindow
+
+    w = MainWindow(show_copy, demo_files[1])  # its own ask and warn, as a user's window has
+    qtbot.addWidget(w)
+    qtbot.waitUntil(lambda: not w.editor.plan_pending(), timeout=10_000)
+    before = show_copy.read_bytes()
+    w.groups.split("all", "alternate")
+    assert w.editor.dirty
+    w.close()  # the autouse fixture fails the test if a box opens
+    assert show_copy.read_bytes() == before
+    kept = json.loads((show_copy.parent / "show.json.autosave").read_text(encoding="utf-8"))
+    assert kept["groups"][0]["subgroups"] != []
+
+
 def test_group_hierarchy_create_split_rename(window):
     w = window
     assert w.groups.create("all", "soloists", ["d1", "d2"])
