@@ -71,6 +71,15 @@ def _audio_timeline(song: Path, tm, out: Path) -> str:
             f"start within {worst_ms:.0f} ms of the MIDI's -> song.wav, audio-timeline.json")
 
 
+def _interface_pictures(out: Path) -> str:
+    """Open the choreographer's interface on the demo show (offscreen without a display): a picture of each mode."""
+    try:
+        from ..gui.window import demo_screenshots
+    except ImportError as exc:  # Qt's system libraries missing: `make demo` installs them when run as root
+        return f"gui: skipped (Qt could not load: {exc})"
+    return demo_screenshots(out / "show.json", out / "steps", out / "gui").replace(str(out) + "/", "")
+
+
 def _step_library(root: Path) -> list:
     """Build the demo's step library the way a user would: init, import with --detect-beat, annotate."""
     import contextlib
@@ -122,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(12)
+    step = Progress(13)
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -176,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
 
     step(demo_synthesis(out / "show.json", out / "steps", out / "synth"))
     show = load_show(out / "show.json")  # synthesis saved the dancers' steps into it
+    step(_interface_pictures(out))
 
     from ..track.report import demo_tracked_rehearsal
 

@@ -66,6 +66,8 @@ def test_demo_writes_timeline_click_and_show(tmp_path):
     assert all(d["exact"] and d["beat_alignment_max_frames"] <= 1 and d["path_error_max_m"] <= 0.05
                for d in synth["dancers"].values())
     assert all((out / "synth" / f"d{i}.bvh").read_bytes().startswith(b"HIERARCHY") for i in range(1, 9))
+    # the choreographer's interface opened on the demo show: a picture of each mode
+    assert all((out / "gui" / f"gui-{m}.png").stat().st_size > 20_000 for m in ("steps", "group"))
     # the synthetic rehearsal video, tracked and compared with the plan: every dancer within 5 cm, none late
     report = json.loads((out / "rehearsal" / "report" / "compare.json").read_text())
     assert (out / "rehearsal" / "report" / "index.html").stat().st_size > 1000
