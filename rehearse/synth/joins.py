@@ -33,14 +33,17 @@ touch-down footprint again.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from ..errors import RehearseError
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix, slerp
 from ..motion.skeleton import Motion
+
+T = TypeVar("T")
 
 # 1/8 s at any frame rate: a fraction of a beat at dance tempi (a beat is 0.3-0.75 s).
 DEFAULT_BLEND_S = 0.125
@@ -71,21 +74,66 @@ def _turn_about_up(up: tuple[int, float], angle: float) -> np.ndarray:
     return g
 
 
+def _per_skeleton(fn: Callable[[object], T]) -> Callable[[object], T]:
+    """``fn(skeleton)`` worked out once per skeleton object (skeletons compare by value but are not hashable;
+    one library has one, so a handful of entries, each keeping its skeleton alive so its id stays its own)."""
+    cache: dict[int, tuple[object, T]] = {}
+
+    def cached(sk: object) -> T:
+        hit = cache.get(id(sk))
+        if hit is None or hit[0] is not sk:
+            if len(cache) >= 16:
+                cache.clear()
+            hit = cache[id(sk)] = (sk, fn(sk))
+        return hit[1]
+
+    return cached
+
+
+@_per_skeleton
+def _hips(skeleton: object) -> tuple[int, int] | None:
+    """(left hip, right hip) joints of a skeleton, None without two legs."""
+    from ..motion.contacts import find_feet
+
+    try:
+        feet = find_feet(skeleton)  # type: ignore[arg-type]
+    except ValueError:
+        return None
+    return feet.hips["L"], feet.hips["R"]
+
+
+def _facing_of_rows(skeleton: object, rows: np.ndarray, up: tuple[int, float]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rehearse.library.locomotion.facing_angles` of single frames (channel rows, unrelated to each
+    other, so not unwrapped): ground positions (n x 2) and facing angles (n, radians); one FK for them all."""
+    from ..motion.kinematics import forward_kinematics_values
+
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    hips = _hips(skeleton)
+    pose = forward_kinematics_values(skeleton, rows, rotations=hips is None)  # type: ignore[arg-type]
+    root = skeleton.roots[0]  # type: ignore[attr-defined]
+    if hips is not None:
+        up_vec = np.zeros(3)
+        up_vec[axis] = sign
+        fwd = np.cross(pose.positions[:, hips[0]] - pose.positions[:, hips[1]], up_vec)
+    else:  # no legs (a test rig): the root's own z axis is its facing
+        fwd = pose.rotations[:, root, :, 2]  # type: ignore[index]
+    ground = pose.positions[:, root][:, [a, b]]
+    return ground, np.arctan2(fwd[:, b], fwd[:, a]) * sign
+
+
 def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int = -1, next_frame: int = 0) -> Motion:
     """``nxt`` moved on the floor and turned about the vertical so its ``next_frame`` stands as ``prev``'s ``prev_frame``.
 
     Height is untouched (the floor is the floor).  Positions in file units.
     """
-    from ..library.locomotion import facing_angles
-
     _, pos_cols, order, rot_cols = _root_columns(nxt)
     axis = up[0]
     # only the two frames that meet need FK (a facing angle is per frame; a 2 pi unwrap makes the same turn)
-    pf = prev_frame % prev.frame_count
-    nf = next_frame % nxt.frame_count
-    g_prev, yaw_prev, _ = facing_angles(prev.slice(pf, pf + 1), up)
-    g_next, yaw_next, _ = facing_angles(nxt.slice(nf, nf + 1), up)
-    turn = _turn_about_up(up, float(yaw_prev[0] - yaw_next[0]))
+    rows = np.stack([prev.values[prev_frame % prev.frame_count], nxt.values[next_frame % nxt.frame_count]])
+    ground, yaw = _facing_of_rows(nxt.skeleton, rows, up)
+    g_prev, g_next = ground[:1], ground[1:]
+    turn = _turn_about_up(up, float(yaw[0] - yaw[1]))
     a, b = (axis + 1) % 3, (axis + 2) % 3
     # a root's position channels replace its offset (see motion.kinematics): they are its world position
     world = nxt.values[:, pos_cols]
@@ -103,7 +151,12 @@ def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int =
 
 def _rotation_groups(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rotation order -> (joints, J_g x 3 columns) for joints with three rotation channels."""
-    sk = motion.skeleton
+    return _rotation_groups_of(motion.skeleton)
+
+
+@_per_skeleton
+def _rotation_groups_of(sk: object) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`_rotation_groups` per skeleton (by identity: one library has one), worked out once."""
     groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     for j in range(sk.joint_count):
         order = sk.rotation_order(j)
