@@ -685,3 +685,181 @@ def open_bytes_output(name: str, api: str | None = None, virtual: bool = True):
 
     port = open_output(name, api, virtual)
     return port, lambda msg: port.send(mido.Message.from_bytes(list(msg)))
+
+
+# -- note-based click in (a drum machine's click) -------------------------------------
+
+_DATA_LENGTHS = {0x80: 3, 0x90: 3, 0xA0: 3, 0xB0: 3, 0xC0: 2, 0xD0: 2, 0xE0: 3}  # channel messages, status included
+_SYSTEM_LENGTHS = {0xF1: 2, 0xF2: 3, 0xF3: 2, 0xF6: 1}  # system common with a fixed length
+MIN_CLICK_GAP_S = 0.04  # notes closer than this are one click (a flam, a chord), even before a period is known
+
+
+def _check_message(msg: bytes, what: str) -> None:
+    """Raise DecodeError unless ``msg`` is one well-formed MIDI message (status first, 7-bit data, right length)."""
+    if not msg:
+        raise DecodeError(f"{what}: empty message")
+    st = msg[0]
+    if st < 0x80:
+        raise DecodeError(f"{what}: 0x{st:02X} is not a status byte")
+    if st == 0xF0:
+        if msg[-1] != 0xF7 or any(x > 0x7F for x in msg[1:-1]):
+            raise DecodeError(f"{what}: SysEx is F0, 7-bit data, F7")
+        return
+    if st >= 0xF8:
+        if len(msg) != 1:
+            raise DecodeError(f"{what}: real-time message 0x{st:02X} is one byte")
+        return
+    want = _DATA_LENGTHS.get(st & 0xF0) if st < 0xF0 else _SYSTEM_LENGTHS.get(st)
+    if want is None:
+        raise DecodeError(f"{what}: 0x{st:02X} is an undefined status")
+    if len(msg) != want or any(x > 0x7F for x in msg[1:]):
+        raise DecodeError(f"{what}: 0x{st:02X} takes {want - 1} data byte(s) of 7 bits, got {bytes(msg[1:]).hex(' ')}")
+
+
+class NoteClickDecoder:
+    """Follows a drum machine's click played as notes: beat times by regression over the recent clicks.
+
+    A click is a note-on with velocity > 0 (velocity 0 is a note-off), on
+    ``channel`` (0-15; any when None) and of ``note`` (any when None; with
+    ``accent_note`` that note is a click too).  Notes within ``merge`` of a
+    period of the previous click are the same click (a kick and a hi-hat
+    played together).  Each click gets a beat number: the first is beat 0,
+    later ones the previous one plus the whole number of periods since it,
+    so a dropped click is bridged (a gap of ~2 periods is 2 beats).  The beat
+    times are the least-squares line ``t = a + period * beat`` through the
+    last ``window`` clicks, which averages the sender's and transport's jitter
+    (the newest beat's error is about 0.55 of the jitter's std with 12 clicks).
+    Silence longer than ``stop_periods`` periods (or FC) stops it: ``running``
+    turns False at the next message or query (:meth:`running_at`, :meth:`beats`)
+    that sees it, and the next click starts again at beat 0.  2.5, not 2: one
+    dropped click leaves a gap of 2 periods give or take the jitter.  ``quantum_s`` as for :class:`ClockDecoder`.
+
+    Accents (measure starts): clicks on ``accent_note``, or, without one, on
+    another note than most clicks or louder than most by 10 or more.
+    """
+
+    def __init__(self, note: int | None = None, channel: int | None = None, accent_note: int | None = None,
+                 window: int = 12, stop_periods: float = 2.5, merge: float = 0.3, quantum_s: float = 0.0,
+                 max_period_s: float = 3.0) -> None:
+        for v, what, top in ((note, "note", 127), (accent_note, "accent note", 127), (channel, "channel", 15)):
+            if v is not None and not 0 <= v <= top:
+                raise MidiError(f"note click: {what} {v} is outside 0-{top}")
+        if window < 2:
+            raise MidiError(f"note click: window {window} needs at least 2 clicks")
+        self.note, self.channel, self.accent_note = note, channel, accent_note
+        self.window, self.stop_periods, self.merge = window, stop_periods, merge
+        self.quantum_s, self.max_period_s = quantum_s, max_period_s
+        self.running = False
+        self.beat = -1  # beat number of the last click
+        self.last_t = 0.0
+        self.clicks = 0  # clicks since the last (re)start
+        self.bridged = 0  # dropped clicks the fit stepped over
+        self.starts = 0
+        self._hist: deque[tuple[int, float]] = deque(maxlen=window)
+        self._marks: deque[tuple[int, int, int]] = deque(maxlen=4096)  # (beat, note, velocity) since the start
+
+    def _is_click(self, msg: bytes) -> bool:
+        st = msg[0]
+        if st & 0xF0 != NOTE_ON or msg[2] == 0:
+            return False
+        if self.channel is not None and st & 0x0F != self.channel:
+            return False
+        return self.note is None or msg[1] in (self.note, self.accent_note)
+
+    def feed(self, msg: bytes, t: float) -> None:
+        """One MIDI message (status byte first) that arrived at monotonic ``t``; DecodeError if malformed."""
+        _check_message(msg, "note click")
+        if msg[0] == STOP:
+            self.running = False
+            return
+        if not self._is_click(msg):
+            return
+        t_click = t - self.quantum_s / 2
+        period = self.period_s()
+        if self.running and period is None and t_click - self.last_t > self.max_period_s:
+            self.running = False  # one click then nothing: that was no tempo
+        if self.running and period is not None and t_click - self.last_t > self.stop_periods * period:
+            self.running = False
+        if not self.running:
+            self.running, self.beat, self.clicks = True, 0, 1
+            self.starts += 1
+            self._hist.clear()
+            self._marks.clear()
+        else:
+            gap = t_click - self.last_t
+            ref = period if period is not None else gap
+            if gap < max(self.merge * ref, MIN_CLICK_GAP_S):
+                self._merge(msg)
+                return
+            steps = max(1, round(gap / ref)) if period is not None else 1
+            self.bridged += steps - 1
+            self.beat += steps
+            self.clicks += 1
+        self._hist.append((self.beat, t_click))
+        self._marks.append((self.beat, msg[1], msg[2]))
+        self.last_t = t_click
+
+    def _merge(self, msg: bytes) -> None:
+        """A note played with the previous click: keep the louder (or the accent) as the click's mark."""
+        b, note, vel = self._marks[-1]
+        if msg[1] == self.accent_note or (self.accent_note is None and msg[2] > vel):
+            self._marks[-1] = (b, msg[1], msg[2])
+
+    def _fit(self) -> tuple[float, float] | None:
+        h = self._hist
+        if len(h) < 2:
+            return None
+        n = len(h)
+        mx = sum(b for b, _ in h) / n
+        my = sum(t for _, t in h) / n
+        sxx = sum((b - mx) ** 2 for b, _ in h)
+        slope = sum((b - mx) * (t - my) for b, t in h) / sxx
+        if slope <= 0:
+            return None
+        return my - slope * mx, slope
+
+    def period_s(self) -> float | None:
+        """Seconds per beat from the recent clicks (None until two have come)."""
+        fit = self._fit()
+        return None if fit is None else fit[1]
+
+    def beat_time(self, beat: float) -> float | None:
+        """The monotonic time of beat number ``beat`` on the current fit (None before two clicks)."""
+        fit = self._fit()
+        return None if fit is None else fit[0] + fit[1] * beat
+
+    def running_at(self, t: float) -> bool:
+        """Whether the click still runs at ``t``: started and not silent for longer than ``stop_periods`` periods."""
+        period = self.period_s()
+        if not self.running or period is None:
+            return False
+        if t - self.last_t > self.stop_periods * period:
+            self.running = False  # the click stopped: the next one starts again at beat 0
+        return self.running
+
+    def beats(self, t: float) -> float | None:
+        """Position in beats (0 = the first click) at monotonic ``t``; None when stopped or before two clicks."""
+        if not self.running_at(t):
+            return None
+        a, slope = self._fit()  # type: ignore[misc]  # running_at saw a fit
+        # never more than one beat past the last click: a stalling sender must not be overtaken
+        return min((t - a) / slope, self.beat + 1.0)
+
+    def downbeats(self) -> list[int]:
+        """Beat numbers of the accented clicks (measure starts) since the start; [] when no click stands out."""
+        marks = list(self._marks)
+        if len(marks) < 2:
+            return []
+        if self.accent_note is not None:
+            return [b for b, n, _ in marks if n == self.accent_note]
+        notes = [n for _, n, _ in marks]
+        common = max(set(notes), key=notes.count)
+        vels = sorted(v for _, n, v in marks if n == common)
+        median = vels[len(vels) // 2]
+        return [b for b, n, v in marks if n != common or v >= median + 10]
+
+    def beats_per_measure(self) -> int | None:
+        """The most common spacing of the accents, in beats (None with fewer than two accents)."""
+        d = self.downbeats()
+        steps = [b - a for a, b in zip(d, d[1:]) if b > a]
+        return max(set(steps), key=steps.count) if steps else None
