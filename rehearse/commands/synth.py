@@ -79,6 +79,15 @@ def _write_bvh(item: tuple[Path, object]) -> Path:
     return item[0]
 
 
+_FORKED_ITEMS: list[tuple[Path, object]] = []
+
+
+def _write_forked(i: int) -> Path:
+    """Item ``i`` of the list the parent set before forking: a worker reads the motion from its inherited
+    memory instead of unpickling 20 MB per dancer."""
+    return _write_bvh(_FORKED_ITEMS[i])
+
+
 def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1) -> list[Path]:
     """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths.
 
@@ -91,8 +100,13 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(min(workers, len(items)), mp_context=mp.get_context("fork")) as pool:
-            paths = list(pool.map(_write_bvh, items))
+        global _FORKED_ITEMS
+        _FORKED_ITEMS = items
+        try:
+            with ProcessPoolExecutor(min(workers, len(items)), mp_context=mp.get_context("fork")) as pool:
+                paths = list(pool.map(_write_forked, range(len(items))))
+        finally:
+            _FORKED_ITEMS = []
     else:
         paths = [_write_bvh(i) for i in items]
     report = out / "synth-report.json"

@@ -572,6 +572,18 @@ _POOL_LIB: LibraryData | None = None
 _POOL_WALKS: dict = {}
 
 
+def _pool_init() -> None:
+    """A worker uses one BLAS thread: with a multi-threaded BLAS in each of two workers on two cores, the small
+    matrix products of FK and IK fight over the cores (6 dancers: 14.3 s against 9.8 s with one thread each)."""
+    from threadpoolctl import threadpool_limits
+
+    global _POOL_LIMITS
+    _POOL_LIMITS = threadpool_limits(limits=1)
+
+
+_POOL_LIMITS: object = None
+
+
 def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer in a worker process (the library comes from the parent by fork)."""
     d, runs, song, targets, seed, vary, plant = task
@@ -625,7 +637,8 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
         global _POOL_LIB
         _POOL_LIB = lib  # forked workers inherit the library: its clips are not pickled per task
         try:
-            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork")) as pool:
+            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork"),
+                                     initializer=_pool_init) as pool:
                 results = pool.map(_pool_dancer, tasks)
                 done = list(zip(chosen, results, strict=True))
         finally:
