@@ -164,16 +164,28 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: in
     show.plan = plan_json(evaluate(show), stored=False)
     show.steps = demo_steps(show, lib)
     data = load_library(lib)  # the library's graph: built once per library, not per show
+    cpu0 = _cpu_s()
     t0 = time.perf_counter()
     result = synthesize(show, lib, lib_data=data, workers=jobs)
     t1 = time.perf_counter()
     write_outputs(result, out, workers=jobs)
     t2 = time.perf_counter()
+    cpu = _cpu_s() - cpu0
     frames = sum(m.frame_count for m in result.motions.values())
     followed = sum(bool(r.get("placement", {}).get("following")) for r in result.report["dancers"].values())
     print(f"full synthesis, {len(result.motions)} dancers x {measures} measures ({frames // max(1, len(result.motions)):,} "
           f"frames each at {data.fps:g} fps, {followed} following the plan, {jobs} process(es)): {t2 - t0:.1f} s "
-          f"(synthesis + report {t1 - t0:.1f} s, BVH + report written {t2 - t1:.1f} s; target < 20 s)")
+          f"(synthesis + report {t1 - t0:.1f} s, BVH + report written {t2 - t1:.1f} s; target < 20 s); "
+          f"{cpu:.1f} CPU s in all, {cpu / max(1, len(result.motions)):.2f} CPU s per dancer (the figure that does not "
+          "depend on the shared machine's load)")
+
+
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process and its finished worker processes."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> int:

@@ -376,7 +376,9 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
     except ValueError:  # no legs, nothing to plant
         return joined
     down = foot_contacts(joined).both
-    out = joined
+    # one working copy edited in place seam by seam (two_bone_ik would copy the whole motion per contact)
+    v = joined.values.copy()
+    out = Motion(joined.skeleton, joined.frame_time, v, source=joined.source)
     for seam in seams:
         j = seam.start
         if j < 1 or j >= out.frame_count:
@@ -398,7 +400,8 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
             keep = np.ones(len(frames))
             k = np.arange(len(fade)) / max(len(fade), 1)
             keep[stop - j:] = 1 - (3 * k**2 - 2 * k**3)  # fade the offset out once the foot is in the air
-            out = two_bone_ik(out, frames, ankle, here + keep[:, None] * (path - here))
+            pose = forward_kinematics_values(out.skeleton, v[frames], rotations=True)
+            _leg_ik(out, v, frames, ankle, here + keep[:, None] * (path - here), pose.positions, pose.rotations)
     return out
 
 
