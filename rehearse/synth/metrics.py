@@ -157,12 +157,35 @@ def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray 
     return _speed(pos[:, motion.skeleton.roots[0]] * metres_per_unit, motion.frame_time)
 
 
-def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
-               up: tuple[int, float]) -> np.ndarray:
-    """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180))."""
+def _facing(motion: Motion, up: tuple[int, float], pose: object | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rehearse.library.locomotion.facing_angles` (ground position, unwrapped facing) from an FK ``pose``
+    of the whole motion already at hand (the same arithmetic), or by its own FK."""
     from ..library.locomotion import facing_angles
+    from ..motion.contacts import find_feet
 
-    ground, yaw, _ = facing_angles(motion, up)
+    if pose is None:
+        return facing_angles(motion, up)[:2]
+    try:
+        feet = find_feet(motion.skeleton)
+    except ValueError:  # no legs: the root's own axis, which needs the rotations
+        return facing_angles(motion, up)[:2]
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    up_vec = np.zeros(3)
+    up_vec[axis] = sign
+    p = pose.positions  # type: ignore[attr-defined]
+    fwd = np.cross(p[:, feet.hips["L"]] - p[:, feet.hips["R"]], up_vec)
+    ang = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
+    root = p[:, motion.skeleton.roots[0]]
+    return np.stack([root[:, a], root[:, b]], axis=1), ang
+
+
+def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
+               up: tuple[int, float], pose: object | None = None) -> np.ndarray:
+    """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180)).
+
+    ``pose``: the motion's FK (:func:`rehearse.motion.kinematics.forward_kinematics`) when already computed."""
+    ground, yaw = _facing(motion, up, pose)
     idx = np.arange(motion.frame_count, dtype=float)
     f = np.clip(np.asarray(frames, dtype=float), 0, motion.frame_count - 1)
     x = up[1] * np.interp(f, idx, ground[:, 1]) * metres_per_unit
@@ -232,7 +255,7 @@ def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float,
         "root_speed_limit_m_s": MAX_ROOT_SPEED,
     }
     if targets is not None:
-        pose = stage_pose(motion, np.asarray(boundaries), metres_per_unit=metres_per_unit, up=up)
+        pose = stage_pose(motion, np.asarray(boundaries), metres_per_unit=metres_per_unit, up=up, pose=fk)
         err, turn = path_errors(pose, np.asarray(targets, dtype=float))
         out["path_error_m"] = [float(x) for x in err]
         out["path_error_max_m"] = float(err[1:].max()) if err.size > 1 else 0.0
