@@ -24,7 +24,12 @@ config/mocap/bvh/axis_neuron.toml).
 The click: --click midi:PORT sends the click's notes and MIDI clock (FA at the
 count-in, F8 24 per quarter, FC at the end) on a new MIDI output; audio plays it.
 --clock midi:PORT / mtc:PORT instead follows a drum machine's MIDI clock or time
-code, whose position 0 is the start of the count-in.  `rehearse record
+code, whose position 0 is the start of the count-in; --clock notes:PORT follows
+a drum machine's click played as notes (any note on any channel, or
+?note=N&channel=1-16, ?accent=N for the downbeat's note): its first click is the
+count-in's first beat, the first click after the count-in is measure 1, and
+the beats come from a least-squares fit through the clicks (jitter averaged, a
+missing click bridged).  `rehearse record
 calibrate` measures the delay from a movement to its frame (the dancer hops or
 claps on each beat) and stores it in the record config (--config, default
 $REHEARSE_RECORD_CONFIG or ~/.config/rehearse/record.toml); every take then takes
@@ -70,10 +75,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="PATH",
                         help="the record configuration holding the calibrated latency (default "
                              "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml)")
-    parser.add_argument("--clock", default="receive", metavar="receive|source|midi:PORT|mtc:PORT",
+    parser.add_argument("--clock", default="receive", metavar="receive|source|midi:PORT|mtc:PORT|notes:PORT",
                         help="time frames by arrival (default) or by the sender's timetags; midi:PORT / mtc:PORT "
                              "follow an external MIDI clock or time code whose position 0 is the count-in start "
-                             "(PORT may be jack/NAME)")
+                             "(PORT may be jack/NAME); notes:PORT[?note=N&channel=C&accent=N] follows a drum "
+                             "machine's click played as notes, its first click the count-in's first beat")
     parser.add_argument("--click", default="none", metavar="midi:PORT|audio|sim|none",
                         help="the click while recording: MIDI notes and MIDI clock on a new output PORT (jack/NAME "
                              "for JACK), audio through the default sound device, sim (silent), none (default)")
@@ -301,9 +307,10 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.flush_ms <= 100:
         raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
     clock = args.clock
-    if clock not in ("receive", "source") and clock.split(":", 1)[0] not in ("midi", "mtc"):
-        raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT or mtc:PORT")
-    if clock.split(":", 1)[0] in ("midi", "mtc") and args.count_in < 1:
+    external_kinds = ("midi", "mtc", "notes")
+    if clock not in ("receive", "source") and clock.split(":", 1)[0] not in external_kinds:
+        raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT, mtc:PORT or notes:PORT")
+    if clock.split(":", 1)[0] in external_kinds and args.count_in < 1:
         raise RehearseError(f"--clock {clock}: give --count-in 1 or more (the clock is trusted after its first two "
                             "beats, which the count-in covers)")
     from ..record.calibration import load_latency
@@ -323,7 +330,7 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
     import time
 
-    from ..record.metronome import Click, clock_source, wait_for_clock
+    from ..record.metronome import Click, clock_source, note_click_warnings, wait_for_clock
     from ..record.recorder import Recorder, import_into_library
 
     if calibrate:
@@ -337,7 +344,8 @@ def run(args: argparse.Namespace) -> int:
     measures = args.measures or tempo_map.measure_count
     click = Click(args.click, tempo_map, args.count_in, measures)
     click.open()  # the port exists from now on, so it can be connected before the count-in
-    external = clock_source(clock, tempo_map, args.count_in) if clock.split(":", 1)[0] in ("midi", "mtc") else None
+    external = (clock_source(clock, tempo_map, args.count_in, measures)
+                if clock.split(":", 1)[0] in external_kinds else None)
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
     tty = sys.stderr.isatty()
     last_shown = [""]
@@ -383,7 +391,10 @@ def run(args: argparse.Namespace) -> int:
         stats = rx.stats
     finally:
         (rx.source if kind == "bvh" else rx).close()
-    for w in take.warnings:
+    warnings = list(take.warnings)
+    if external is not None and hasattr(external, "ready"):
+        warnings += note_click_warnings(external, tempo_map, args.count_in)
+    for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     if calibrate:
         rec.release()

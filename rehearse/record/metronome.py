@@ -14,6 +14,11 @@ MIDI clock or time code (the decoders of :mod:`drivers.midi`, through the cue
 player's clock sources).  The sender's position 0 is the start of the count-in;
 :func:`wait_for_clock` returns the Unix time of that instant once the clock is
 running and steady.
+
+``--clock notes:PORT[?note=N&channel=C&accent=N]`` follows a drum machine's
+click played as notes (:class:`~drivers.midi.NoteClickDecoder`): its first
+click is the count-in's first beat, so the first click after the count-in is
+measure 1; each click is one click of the song's grid (as ``--click`` plays it).
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..music.click import DRUM_CHANNEL, MIDI_VOICES, click_audio, click_track
+from ..cues.clocks import _MidiInputSource
+from ..music.click import DRUM_CHANNEL, MIDI_VOICES, click_audio, click_track, with_count_in
 from ..music.timeline import TempoMap
 from .recorder import RecordError
 
@@ -143,14 +149,16 @@ class Click:
             self._stream = None
 
 
-def clock_source(spec: str, tempo_map: TempoMap, count_in: int):
-    """The cue player's clock source for ``midi:PORT`` / ``mtc:PORT``, on the song with its count-in."""
+def clock_source(spec: str, tempo_map: TempoMap, count_in: int, measures: int | None = None):
+    """The clock source for ``midi:PORT`` / ``mtc:PORT`` (the cue player's) or ``notes:PORT[?...]``, on the song
+    with its count-in (``measures``: how many the take records, for the note click's grid)."""
     from ..cues.clocks import parse_clock
     from ..errors import RehearseError
-    from ..music.click import with_count_in
 
+    if spec.split(":", 1)[0] == "notes" and spec[len("notes:"):]:
+        return note_click_source(spec, tempo_map, count_in, measures or tempo_map.measure_count)
     if spec.split(":", 1)[0] not in ("midi", "mtc") or ":" not in spec:
-        raise RecordError(f"--clock {spec!r}: expected receive, source, midi:PORT or mtc:PORT")
+        raise RecordError(f"--clock {spec!r}: expected receive, source, midi:PORT, mtc:PORT or notes:PORT")
     try:
         return parse_clock(spec, with_count_in(tempo_map, count_in))
     except RehearseError as exc:
@@ -171,7 +179,10 @@ def wait_for_clock(src, origin_s: float = 0.0, timeout_s: float = 30.0, settle_c
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         dec = src.decoder
-        ready = dec.clocks >= settle_clocks if hasattr(dec, "clocks") else bool(getattr(dec, "locked", False))
+        if hasattr(src, "ready"):  # a note click: ready after its own count of clicks
+            ready = src.ready()
+        else:
+            ready = dec.clocks >= settle_clocks if hasattr(dec, "clocks") else bool(getattr(dec, "locked", False))
         if ready and getattr(src, "running", True):
             mono = src.wall_at(origin_s)
             if mono is not None:
@@ -180,3 +191,116 @@ def wait_for_clock(src, origin_s: float = 0.0, timeout_s: float = 30.0, settle_c
             on_wait()
         time.sleep(0.005)
     raise RecordError(f"no clock arrived on {src.port_name!r} within {timeout_s:g} s (is the sender playing?)")
+
+
+def _extrapolate(x: float, xs: np.ndarray, ys: np.ndarray) -> float:
+    """Piecewise-linear ``ys(x)`` through the points, continued along the last (or first) segment outside them."""
+    if x > xs[-1]:
+        return float(ys[-1] + (x - xs[-1]) * (ys[-1] - ys[-2]) / (xs[-1] - xs[-2]))
+    if x < xs[0]:
+        return float(ys[0] + (x - xs[0]) * (ys[1] - ys[0]) / (xs[1] - xs[0]))
+    return float(np.interp(x, xs, ys))
+
+
+class NoteClickSource(_MidiInputSource):
+    """Song time from a drum machine's click played as notes: click ``k`` is the song's click ``k``.
+
+    ``grid_s``: the song time (count-in included, as ``with_count_in`` lays it out) of each click the
+    take expects; ``settle``: how many clicks to hear before trusting the fit.
+    """
+
+    name = "notes"
+
+    def __init__(self, decoder, grid_s: np.ndarray, settle: int, port: str = "", api: str | None = None):
+        self.decoder, self.grid_s, self.settle = decoder, np.asarray(grid_s, float), settle
+        self._k = np.arange(len(self.grid_s), dtype=float)
+        super().__init__(port, api)
+
+    @property
+    def running(self) -> bool:
+        return self.decoder.running
+
+    def ready(self) -> bool:
+        """The click runs, has been heard ``settle`` times since it started, and gives a tempo."""
+        with self._lock:
+            dec = self.decoder
+            return dec.running and dec.clicks >= self.settle and dec.period_s() is not None
+
+    def set_rate(self, rate: float, t: float | None = None) -> None:
+        raise RecordError("the tempo follows the drum machine's click; change it at the drum machine")
+
+    def now(self, t: float) -> float | None:
+        with self._lock:
+            b = self.decoder.beats(t)
+        return None if b is None else _extrapolate(b, self._k, self.grid_s)
+
+    def wall_at(self, song_s: float) -> float | None:
+        with self._lock:
+            return self.decoder.beat_time(_extrapolate(song_s, self.grid_s, self._k))
+
+
+def _parse_note_spec(spec: str) -> tuple[str, str | None, dict]:
+    """``notes:[jack/|alsa/]PORT[?note=N&channel=C&accent=N]`` -> (port, api, NoteClickDecoder keywords)."""
+    from urllib.parse import parse_qsl
+
+    port, _, query = spec[len("notes:"):].partition("?")
+    api = None
+    if "/" in port and port.split("/", 1)[0] in ("jack", "alsa"):
+        api, port = port.split("/", 1)
+    if not port:
+        raise RecordError(f"--clock {spec!r}: expected notes:PORT[?note=N&channel=C&accent=N]")
+    kw: dict = {}
+    names = {"note": ("note", 0, 127), "accent": ("accent_note", 0, 127), "channel": ("channel", 1, 16)}
+    for key, value in parse_qsl(query, keep_blank_values=True):
+        if key not in names:
+            raise RecordError(f"--clock {spec}: unknown option {key!r} (known: accent, channel, note)")
+        field, lo, hi = names[key]
+        if not value.isdigit() or not lo <= int(value) <= hi:
+            raise RecordError(f"--clock {spec}: {key}={value}: expected a whole number {lo}-{hi}")
+        kw[field] = int(value) - (1 if key == "channel" else 0)  # channels 1-16 as drum machines number them
+    return port, api, kw
+
+
+def note_click_source(spec: str, tempo_map: TempoMap, count_in: int, measures: int):
+    """The clock source following a drum machine's note click (``notes:PORT?...``) for a take of ``measures``.
+
+    It is ready once it has heard all but the last click of the count-in (at least 2): the
+    fit then spans the count-in, and one click is left before measure 1 to start recording.
+    """
+    from drivers.midi import MidiError, NoteClickDecoder
+
+    port, api, kw = _parse_note_spec(spec)
+    try:
+        decoder = NoteClickDecoder(**kw)
+    except MidiError as exc:
+        raise RecordError(f"--clock {spec}: {exc}") from None
+    track, _full, keep, origin, _end = _clicks(tempo_map, count_in, measures)
+    grid = track.grid.seconds[keep]
+    counted = int(np.sum(track.grid.measure[keep] <= count_in))
+    settle = max(2, counted - 1)
+    return NoteClickSource(decoder, grid, settle, port=port, api=api)
+
+
+def note_click_warnings(src: NoteClickSource, tempo_map: TempoMap, count_in: int) -> list[str]:
+    """What the drum machine's click did that the take should know: another tempo or meter, drops, a restart."""
+    dec = src.decoder
+    out: list[str] = []
+    with src._lock:
+        period, per_measure, downbeats = dec.period_s(), dec.beats_per_measure(), dec.downbeats()
+        bridged, starts = dec.bridged, dec.starts
+    song_period = float(src.grid_s[1] - src.grid_s[0])
+    if period is not None and abs(period / song_period - 1) > 0.01:
+        out.append(f"the drum machine clicks every {period * 1000:.1f} ms, the song every {song_period * 1000:.1f} "
+                   "ms: the take is on the song's tempo from the first click")
+    full = with_count_in(tempo_map, count_in)
+    expected = int(np.sum((src.grid_s >= float(full.measure_start_s(1)) - 1e-9)
+                          & (src.grid_s < float(full.measure_start_s(2)) - 1e-9)))
+    if per_measure is not None and per_measure != expected:
+        out.append(f"the drum machine accents every {per_measure} clicks, the song's measure has {expected}")
+    elif downbeats and downbeats[0] % expected:
+        out.append(f"the drum machine's first accent is on its click {downbeats[0] + 1}, not on a measure start")
+    if bridged:
+        out.append(f"{bridged} click(s) of the drum machine went missing (bridged by the fit)")
+    if starts > 1:
+        out.append("the drum machine's click stopped and started again during the take")
+    return out
