@@ -277,7 +277,7 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
                 stop(run)
             stop(dump)
         text = dump.stdout.read()
-    assert run.returncode == 0, (run.stdout.read(), run.stderr.read())
+    assert run.returncode == 0, (run.stdout.read(), run.stderr.read(), jack.log.read_text()[-800:])
     assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2", "3"]
     lines = [ln.split(":", 1)[1].strip().upper() for ln in text.splitlines() if "f0" in ln.lower()]
     assert lines == [f"F0 7F 7F 02 01 01 3{k} 2E 35 00 31 F7" for k in (1, 2, 3)]

@@ -15,6 +15,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import tempfile
 import time
 import urllib.request
 from pathlib import Path
@@ -189,6 +190,9 @@ class Olad:
             self.proc = None
         if getattr(self, "_logf", None):
             self._logf.close()
+        if getattr(self, "_lock", None):
+            self._lock.close()  # releases the flock
+            self._lock = None
 
     def __enter__(self) -> Olad:
         return self.start()
@@ -211,6 +215,12 @@ class Jackd:
         self.log = folder / "jackd.log"
 
     def start(self) -> Jackd:
+        import fcntl
+
+        # one server name means one server at a time on this machine: a second test session (another
+        # checkout, a helper) waits here instead of sharing, and then killing, the first one's server
+        self._lock = open(Path(tempfile.gettempdir()) / f"{self.name}.lock", "w")  # noqa: SIM115 - held until close
+        fcntl.flock(self._lock, fcntl.LOCK_EX)
         self._logf = open(self.log, "wb")
         self.proc = subprocess.Popen(
             ["jackd", "-n", self.name, *(["-R", "-P", "40"] if self.realtime else ["--no-realtime"]),
@@ -219,7 +229,11 @@ class Jackd:
             stdout=self._logf,
             stderr=subprocess.STDOUT,
         )
-        wait_for(self._up, 10, "jackd", step_s=0.1)
+        try:
+            wait_for(self._up, 10, "jackd", step_s=0.1)
+        except BaseException:
+            self.close()
+            raise
         return self
 
     def _up(self) -> bool:
@@ -238,6 +252,9 @@ class Jackd:
             self.proc = None
         if getattr(self, "_logf", None):
             self._logf.close()
+        if getattr(self, "_lock", None):
+            self._lock.close()  # releases the flock
+            self._lock = None
 
     def __enter__(self) -> Jackd:
         return self.start()
