@@ -757,6 +757,7 @@ class NoteClickDecoder:
         self.starts = 0
         self._hist: deque[tuple[int, float]] = deque(maxlen=window)
         self._marks: deque[tuple[int, int, int]] = deque(maxlen=4096)  # (beat, note, velocity) since the start
+        self.history: deque[tuple[int, float]] = deque(maxlen=4096)  # (beat, time) of every click since the start
 
     def _is_click(self, msg: bytes) -> bool:
         st = msg[0]
@@ -785,6 +786,7 @@ class NoteClickDecoder:
             self.starts += 1
             self._hist.clear()
             self._marks.clear()
+            self.history.clear()
         else:
             gap = t_click - self.last_t
             ref = period if period is not None else gap
@@ -796,6 +798,7 @@ class NoteClickDecoder:
             self.beat += steps
             self.clicks += 1
         self._hist.append((self.beat, t_click))
+        self.history.append((self.beat, t_click))
         self._marks.append((self.beat, msg[1], msg[2]))
         self.last_t = t_click
 

@@ -394,6 +394,7 @@ def run(args: argparse.Namespace) -> int:
     warnings = list(take.warnings)
     if external is not None and hasattr(external, "ready"):
         warnings += note_click_warnings(external, tempo_map, args.count_in)
+        _reanchor_on_clicks(take, external, t0)
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     if calibrate:
@@ -410,6 +411,24 @@ def run(args: argparse.Namespace) -> int:
           f"{take.take_start_s:.3f} s on the song's clock (latency {latency * 1000:.1f} ms taken off)")
     print(f"{len(clips)} clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
     return 0
+
+
+def _reanchor_on_clicks(take, src, t0: float) -> None:
+    """Put the take on the line through all of the drum machine's clicks (the count-in's few fixed ``t0``).
+
+    The take log keeps the count-in's anchor, which is what a recovery after a crash uses.
+    """
+    import time
+
+    fit = src.zero_from_all_clicks()
+    if fit is None:
+        return
+    mono, n = fit
+    shift = mono + (time.time() - time.monotonic()) - t0
+    take.take_start_s -= shift  # click 0 later than the count-in said: every frame is earlier on the song
+    take.header["clicks_shift_s"] = shift
+    print(f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor",
+          file=sys.stderr)
 
 
 def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:

@@ -229,6 +229,21 @@ class NoteClickSource(_MidiInputSource):
     def set_rate(self, rate: float, t: float | None = None) -> None:
         raise RecordError("the tempo follows the drum machine's click; change it at the drum machine")
 
+    def zero_from_all_clicks(self) -> tuple[float, int] | None:
+        """(monotonic time of click 0, clicks used) from a line through every click of the take heard since
+        the start; None after a restart (the clicks no longer count from the count-in) or with fewer than 2.
+
+        The count-in alone fixes click 0 to about the jitter's std; the whole take, to a fraction of it.
+        """
+        with self._lock:
+            dec = self.decoder
+            pts = [(b, t) for b, t in dec.history if b < len(self.grid_s)] if dec.starts == 1 else []
+        if len(pts) < 2:
+            return None
+        b, t = np.array(pts, dtype=float).T
+        slope, icept = np.polyfit(b, t, 1)
+        return float(icept), len(pts)
+
     def now(self, t: float) -> float | None:
         with self._lock:
             b = self.decoder.beats(t)

@@ -28,7 +28,7 @@ def test_estimated_beat_times_beat_the_jitter(bpm: float, jitter_ms: float, seed
     """Each click's beat time estimated from the clicks so far is closer to the truth than the click itself."""
     rng = np.random.default_rng(seed)
     period, sigma = 60 / bpm, jitter_ms / 1000
-    n = 80
+    n = 600  # consecutive estimates share 11 of 12 clicks: the RMS needs many to settle
     true = 100.0 + period * np.arange(n)
     heard = true + rng.normal(0, sigma, n)
     dec = NoteClickDecoder()
@@ -39,9 +39,8 @@ def test_estimated_beat_times_beat_the_jitter(bpm: float, jitter_ms: float, seed
             est.append(dec.beat_time(k) - true[k])
             assert dec.beat == k
     rms = float(np.sqrt(np.mean(np.square(est))))
-    raw = float(np.sqrt(np.mean(np.square(heard[dec.window:] - true[dec.window:]))))
-    assert rms < 0.75 * raw, (rms, raw)
-    assert abs(dec.period_s() - period) < 3 * sigma / dec.window
+    assert rms < 0.8 * sigma, (rms, sigma)  # ~0.54 expected for the newest of 12 points; the clicks are at 1.0
+    assert abs(dec.period_s() - period) < 0.45 * sigma  # the slope of 12 points: std 0.084 sigma
     t = float(true[-1] + 0.4 * period)
     assert dec.beats(t) == pytest.approx(n - 1 + 0.4, abs=4 * sigma / period)
 

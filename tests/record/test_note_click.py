@@ -113,6 +113,17 @@ def test_recording_follows_a_drum_machines_note_click_through_jack(tmp_path) -> 
     k, t = np.array(sent).T
     slope, icept = np.polyfit(k, t, 1)  # where the clicks put the beats
     measure1 = icept + 4 * slope  # the first click after the one-measure count-in
-    assert abs(header["t_zero"] - measure1) < 0.010, header["t_zero"] - measure1
+    assert abs(header["t_zero"] - measure1) < 0.010, header["t_zero"] - measure1  # the count-in's anchor (the log's)
+    from rehearse.library import StepLibrary
+    from rehearse.record.recorder import take_from_log
+    from rehearse.record.take_log import read_take_log
+
+    logged = take_from_log(read_take_log(tmp_path / "lib" / "recording" / "onnotes.take"))
+    with StepLibrary.open(tmp_path / "lib") as lib:
+        stored = lib.take("onnotes")["start_s"]
+    # the library's take sits on the line through all the take's clicks: its measure 1 is where they put it
+    zero = header["t_zero"] + (logged.take_start_s - stored)
+    assert abs(zero - measure1) < 0.010, (zero - measure1, header["t_zero"] - measure1)
+    assert "clicks of the drum machine: the take moves" in err
     assert "click(s) of the drum machine went missing" in err
     assert "accents every" not in err and "clicks every" not in err  # the right tempo and meter
