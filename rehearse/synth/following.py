@@ -359,6 +359,17 @@ def turn_on_support(motion: Motion, boundaries: np.ndarray, turns: np.ndarray, *
 def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
                 metres_per_unit: float, start: np.ndarray | None = None, max_speed: float = DANCEABLE_SPEED,
                 first_measure: int = 1, turn_about: str = "support") -> tuple[Motion, np.ndarray]:
+    """See :func:`follow_path_pose`, which also returns the edited motion's FK positions."""
+    out, residual, _ = follow_path_pose(motion, boundaries, targets, up=up, metres_per_unit=metres_per_unit,
+                                        start=start, max_speed=max_speed, first_measure=first_measure,
+                                        turn_about=turn_about)
+    return out, residual
+
+
+def follow_path_pose(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
+                     metres_per_unit: float, start: np.ndarray | None = None, max_speed: float = DANCEABLE_SPEED,
+                     first_measure: int = 1, turn_about: str = "support"
+                     ) -> tuple[Motion, np.ndarray, object | None]:
     """``motion`` steered so each measure ends on its target; returns (edited motion, residual per measure in m).
 
     ``boundaries`` (M+1,) are frames of the measure boundaries (fractional ones are
@@ -368,6 +379,8 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
     ``metres_per_unit`` are the library's.  The residual is read back from the edited
     motion's root channels (its ground position against the target), so it checks the edit.
     ``turn_about="root"`` turns about the root even in single support (for comparison).
+    The third value is the edited motion's FK positions (a :class:`~rehearse.motion.kinematics.Pose`
+    without rotations; None for a skeleton without legs), for :func:`rehearse.synth.joins.plant_contacts`.
 
     Raises :class:`PathTooFast` when a measure needs more than ``max_speed`` m/s on
     average (check first with :func:`path_speeds`), or the edit would push the root
@@ -432,7 +445,29 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
         bad = sorted(set(np.clip(np.searchsorted(b, np.flatnonzero(fast), side="left"), 1, len(b) - 1) - 1))
         raise PathTooFast([SpeedProblem(int(m) + first_measure, float(speeds[m] * dur[m]), float(dur[m]),
                                         float(speed[b[m]:b[m + 1] + 1].max()), HUMAN_SPEED, peak=True) for m in bad])
-    return out, residual
+    return out, residual, _moved_pose(motion, out, pose, yaw, up)
+
+
+def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarray,
+                up: tuple[int, float]) -> object | None:
+    """FK positions of ``out`` (``motion`` turned by ``yaw`` about the up axis and moved, frame by frame, by its
+    root channels) from ``motion``'s FK ``pose``: the edit is rigid per frame, so no second FK is needed
+    (to rounding); None without a pose."""
+    if pose is None:
+        return None
+    from ..motion.kinematics import Pose
+    from .joins import _root_columns
+
+    _, pos_cols, _, _ = _root_columns(motion)
+    root = motion.skeleton.roots[0]
+    turn = _turn_about_up_many(up, yaw)
+    was = pose.positions[:, root]  # type: ignore[attr-defined]
+    now = out.values[:, pos_cols]  # the root's world position is its position channels
+
+    def move(p: np.ndarray) -> np.ndarray:
+        return now[:, None] + np.einsum("fij,fkj->fki", turn, p - was[:, None])
+
+    return Pose(move(pose.positions), move(pose.end_sites), None)  # type: ignore[attr-defined]
 
 
 # ---------------------------------------------------------------- locomotion variations

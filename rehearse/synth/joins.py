@@ -406,14 +406,15 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
 
 
 def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
-                   fade_s: float = DEFAULT_BLEND_S) -> Motion:
+                   fade_s: float = DEFAULT_BLEND_S, pose: object | None = None) -> Motion:
     """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
 
     During each contact (:func:`rehearse.motion.contacts.foot_contacts`, or ``contacts``)
     the ankle stays, on the floor plane, where it touched down (its height as it is), by
     :func:`two_bone_ik`; after lift-off the offset fades out over ``fade_s`` seconds in the
     air.  For motion whose root was moved under planted feet, such as
-    :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.
+    :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.  ``pose``: the
+    motion's FK positions when already at hand (:func:`rehearse.synth.following.follow_path_pose`).
     """
     from ..motion.contacts import Contacts, find_feet, foot_contacts
     from ..motion.kinematics import forward_kinematics
@@ -422,8 +423,8 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs, nothing to plant
         return motion
-    pose = forward_kinematics(motion)
-    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion, pose=pose)
+    pose = forward_kinematics(motion) if pose is None else pose
+    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion, pose=pose)  # type: ignore[arg-type]
     down = c.both
     n = motion.frame_count
     fade = max(1, round(fade_s / motion.frame_time))
@@ -441,7 +442,7 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         lift = np.where(~d & np.concatenate([[False], d[:-1]]), idx, -1)
         since = idx - np.maximum.accumulate(lift)
         last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
-        here = pose.positions[:, ankle]
+        here = pose.positions[:, ankle]  # type: ignore[attr-defined]
         offset = here[np.maximum(touch, 0)] - here
         offset[:, up[0]] = 0.0  # heights stay as they are
         k = np.clip(since / fade, 0.0, 1.0)

@@ -316,7 +316,7 @@ def plan_targets(show: object, dancer: str, measures: int) -> np.ndarray | None:
 
 
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
-            lib: LibraryData) -> tuple[Motion, dict]:
+            lib: LibraryData) -> tuple[Motion, dict, object | None]:
     """Every measure end on the plan (:func:`~rehearse.synth.following.follow_path`): the motion and how it
     was placed.
 
@@ -324,20 +324,20 @@ def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
     dancer cannot follow (:class:`~rehearse.synth.following.PathTooFast`) leaves the
     motion placed on the first mark, and the report carries the message.
     """
-    from .following import PathTooFast, follow_path
+    from .following import PathTooFast, follow_path_pose
 
     if targets is None:
-        return motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it"}
+        return motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it"}, None
     goal = targets.copy()
     goal[:, 2] = np.radians(goal[:, 2])
     try:
-        followed, residual = follow_path(motion, boundaries, goal[1:], up=lib.up, metres_per_unit=lib.metres_per_unit,
-                                         start=goal[0])
+        followed, residual, pose = follow_path_pose(motion, boundaries, goal[1:], up=lib.up,
+                                                    metres_per_unit=lib.metres_per_unit, start=goal[0])
     except PathTooFast as exc:
         placed = place_on_stage(motion, 0, targets[0], up=lib.up, metres_per_unit=lib.metres_per_unit)
         return placed, {"following": False, "why": f"the plan is too fast to follow: {exc}; placed on the first "
-                        "mark instead"}
-    return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}
+                        "mark instead"}, None
+    return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}, pose
 
 
 def _vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator) -> tuple[Motion, dict]:
@@ -465,9 +465,9 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
         if cache is not None:
             cache[key] = (motion, positions, joined_bounds)
     frames = motion.frame_count
-    motion, placement = _follow(motion, song, targets, lib)
+    motion, placement, pose = _follow(motion, song, targets, lib)
     if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
-        motion = plant_contacts(motion, up=lib.up)
+        motion = plant_contacts(motion, up=lib.up, pose=pose)
     variation = {"applied": False, "why": "switched off"}
     if vary:
         motion, variation = _vary(motion, song, rng)
