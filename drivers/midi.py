@@ -184,6 +184,23 @@ CLOCK, START, CONTINUE, STOP, SPP, QUARTER_FRAME = 0xF8, 0xFA, 0xFB, 0xFC, 0xF2,
 PPQN = 24
 
 
+def line_fit(points) -> tuple[float, float] | None:
+    """Least-squares ``t = a + slope * n`` through ``(n, t)`` points: ``(a, slope)``, or None with fewer than
+    two distinct ``n`` or a slope that is not positive (time running backwards is no tempo)."""
+    if len(points) < 2:
+        return None
+    n = len(points)
+    mx = sum(c for c, _ in points) / n
+    my = sum(t for _, t in points) / n
+    sxx = sum((c - mx) ** 2 for c, _ in points)
+    if sxx == 0:
+        return None
+    slope = sum((c - mx) * (t - my) for c, t in points) / sxx
+    if slope <= 0:
+        return None
+    return my - slope * mx, slope
+
+
 class ClockDecoder:
     """Follows a MIDI clock: position in clocks (24 per quarter note) and the tick period.
 
@@ -258,19 +275,7 @@ class ClockDecoder:
         return None if fit is None else fit[1]
 
     def _fit(self) -> tuple[float, float] | None:
-        h = self._hist
-        if len(h) < 2:
-            return None
-        n = len(h)
-        mx = sum(c for c, _ in h) / n
-        my = sum(t for _, t in h) / n
-        sxx = sum((c - mx) ** 2 for c, _ in h)
-        if sxx == 0:
-            return None
-        slope = sum((c - mx) * (t - my) for c, t in h) / sxx
-        if slope <= 0:
-            return None
-        return my - slope * mx, slope  # t = a + slope * clocks
+        return line_fit(self._hist)  # t = a + slope * clocks
 
     def quarters(self, t: float) -> float | None:
         """Song position in quarter notes at monotonic time ``t``; None when stopped or not yet locked."""
@@ -809,17 +814,7 @@ class NoteClickDecoder:
             self._marks[-1] = (b, msg[1], msg[2])
 
     def _fit(self) -> tuple[float, float] | None:
-        h = self._hist
-        if len(h) < 2:
-            return None
-        n = len(h)
-        mx = sum(b for b, _ in h) / n
-        my = sum(t for _, t in h) / n
-        sxx = sum((b - mx) ** 2 for b, _ in h)
-        slope = sum((b - mx) * (t - my) for b, t in h) / sxx
-        if slope <= 0:
-            return None
-        return my - slope * mx, slope
+        return line_fit(self._hist)  # t = a + period * beat
 
     def period_s(self) -> float | None:
         """Seconds per beat from the recent clicks (None until two have come)."""
