@@ -15,6 +15,7 @@ from rehearse.synth.following import (
     blend_motions,
     choose_variations,
     follow_path,
+    follow_path_pose,
     locomotion_array,
     path_speeds,
     root_speeds,
@@ -22,7 +23,7 @@ from rehearse.synth.following import (
     turn_on_support,
     wanted_locomotion,
 )
-from rehearse.synth.joins import _turn_about_up, join
+from rehearse.synth.joins import _turn_about_up, join, plant_contacts
 
 
 def clean_clips(salsa):
@@ -115,6 +116,24 @@ def test_errors_do_not_add_up_when_the_library_steps_short(salsa):
     assert (residual <= 0.05).all()
     xy, _ = stage_track(out, salsa.up, salsa.metres_per_unit)
     assert xy[-1, 1] == pytest.approx(11.0, abs=0.05)  # the last mark, not the sum of ten measures' errors
+
+
+def test_the_followed_pose_handed_to_planting_is_the_followed_motions_fk(salsa):
+    # following turns and moves each frame rigidly, so its FK gives the edited motion's without a second pass
+    motion, bounds = joined(salsa, 6)
+    targets = np.array([[0.3 * k, 1.0 + 0.5 * k, 20.0 * k] for k in range(1, 7)])
+    targets[:, 2] = np.radians(targets[:, 2])
+    out, residual, pose = follow_path_pose(motion, bounds, targets, up=salsa.up,
+                                           metres_per_unit=salsa.metres_per_unit, start=np.array([0.0, 1.0, 0.0]))
+    again, residual2 = follow_path(motion, bounds, targets, up=salsa.up, metres_per_unit=salsa.metres_per_unit,
+                                   start=np.array([0.0, 1.0, 0.0]))
+    assert np.array_equal(out.values, again.values) and np.array_equal(residual, residual2)
+    fk = forward_kinematics(out)
+    assert np.abs(pose.positions - fk.positions).max() < 1e-9
+    assert np.abs(pose.end_sites - fk.end_sites).max() < 1e-9
+    planted = plant_contacts(out, up=salsa.up, pose=pose)
+    assert np.abs(planted.values - plant_contacts(out, up=salsa.up).values).max() < 1e-6
+    assert not np.array_equal(planted.values, out.values)  # there was something to plant
 
 
 def test_turns_ride_on_single_support_about_the_supporting_foot(salsa):
