@@ -28,8 +28,9 @@ code, whose position 0 is the start of the count-in; --clock notes:PORT follows
 a drum machine's click played as notes (any note on any channel, or
 ?note=N&channel=1-16, ?accent=N for the downbeat's note): its first click is the
 count-in's first beat, the first click after the count-in is measure 1, and
-the beats come from a least-squares fit through the clicks (jitter averaged, a
-missing click bridged).  `rehearse record
+the take is put on a least-squares line through its clicks (jitter averaged, a
+missing click bridged); a drum machine at another tempo or meter than the song's
+is warned about, not followed.  `rehearse record
 calibrate` measures the delay from a movement to its frame (the dancer hops or
 claps on each beat) and stores it in the record config (--config, default
 $REHEARSE_RECORD_CONFIG or ~/.config/rehearse/record.toml); every take then takes

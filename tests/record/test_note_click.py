@@ -127,3 +127,18 @@ def test_recording_follows_a_drum_machines_note_click_through_jack(tmp_path) -> 
     assert "clicks of the drum machine: the take moves" in err
     assert "click(s) of the drum machine went missing" in err
     assert "accents every" not in err and "clicks every" not in err  # the right tempo and meter
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--clock", "notes:drums", "--count-in", "0"], "give --count-in 1"),
+    (["--clock", "notes:drums?note=300"], "note=300: expected a whole number 0-127"),
+    (["--clock", "notes:drums?tempo=120"], "unknown option 'tempo'"),
+])
+def test_bad_note_clock_is_one_line(tmp_path, capsys, argv, message) -> None:
+    from rehearse.cli import main
+    from tests.conftest import BUNDLED
+
+    code = main(["record", "--bpm", "120", "--measures", "1", "--take", "t", "--library", str(tmp_path / "l"),
+                 "--source", f"sim://{BUNDLED / 'bvh' / 'cmu_12_01_walk.bvh'}", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
