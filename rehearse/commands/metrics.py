@@ -8,9 +8,13 @@ Measures, all independent of the frame rate:
 
   foot skate           median horizontal speed of a foot while it is grounded, cm/s
   join discontinuity   largest joint move into or out of each measure-boundary frame (m),
-                       against the 95th percentile of the source clips' own frame-to-frame
-                       change (from synth-report.json beside the BVH, or --report), else of
-                       this motion's own change away from the boundaries
+                       against the as-danced source p95: the 95th percentile of the
+                       frame-to-frame change of the clips this dancer uses, retimed as the
+                       show dances them (same speed factor, same output frame rate; from
+                       synth-report.json beside the BVH, or --report), else of this
+                       motion's own change away from the boundaries.  The clips' p95 as
+                       recorded (their own tempo and frames) is shown beside it: a take at
+                       94 bpm danced at 138 changes ~1.47x as much per frame, joins or not
   path error           root position at each measure end against the plan (m), with
                        --plan SHOW.json --dancer ID (the show's stored plan)
   clip alignment       where each clip starts against its measure start, in frames
@@ -101,6 +105,9 @@ def compute(args: argparse.Namespace) -> dict:
                                         for r, o in zip(rows, off, strict=True)]
         out["clip_alignment_max_frames"] = float(np.abs(off).max()) if off.size else 0.0
         out["source_foot_skate_cm_s"] = synth.get("source_foot_skate_cm_s")
+        out["source_change_p95_m"] = synth.get("source_change_p95_m")
+        out["source_change_p95_as_recorded_m"] = synth.get("source_change_p95_as_recorded_m")
+        out["source_speed_factor"] = synth.get("source_speed_factor")
     return out
 
 
@@ -113,8 +120,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"{out['file']}: {out['frames']} frames at {out['fps']:g} fps, {out['measures']} measures")
     src = out.get("source_foot_skate_cm_s")
     print(f"  foot skate          {out['foot_skate_cm_s']:.1f} cm/s" + (f" (sources {src:.1f})" if src else ""))
-    print(f"  worst join          {out['join_discontinuity_max_m'] * 100:.1f} cm"
-          + (f" (p95 of {out['reference']}: {ref * 100:.1f} cm)" if ref else ""))
+    line = f"  worst join          {out['join_discontinuity_max_m'] * 100:.1f} cm"
+    if ref:
+        raw, factor = out.get("source_change_p95_as_recorded_m"), out.get("source_speed_factor")
+        also = f"; as recorded {raw * 100:.1f} cm, danced {factor:.2f}x as fast" if raw and factor else ""
+        line += f" (p95 of {out['reference']}: {ref * 100:.1f} cm{also})"
+    print(line)
     print(f"  max root speed      {out['max_root_speed_m_s']:.2f} m/s (a body: < {out['root_speed_limit_m_s']:g})")
     if "path_error_max_m" in out:
         print(f"  worst path error    {out['path_error_max_m'] * 100:.1f} cm at a measure end")

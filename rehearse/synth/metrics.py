@@ -11,10 +11,16 @@ both go through these functions.
   slides is what the eye sees; a walk's swing foot does not count.
 * **Frame change**: per frame, the largest move of any joint since the previous
   frame (metres).  The join discontinuity at a measure boundary is the largest frame
-  change into or out of the boundary frame, compared with the 95th percentile of the
-  same measure on the source clips (how much captured motion changes in one frame);
-  the largest change within ``JOIN_WINDOW_S`` of the boundary is reported beside it,
-  so a blend that only spreads a jump out shows too.
+  change into or out of the boundary frame.  It is compared with the **as-danced source
+  p95**: the 95th percentile of the frame change of the clips that dancer uses, each
+  retimed the way the show dances it (the same piecewise-linear resampling that puts a
+  clip measure on a song measure, so the same speed factor, on the output frame grid).
+  A take recorded at 94 bpm and danced at 138 moves ~1.47x as far per frame, joins or
+  not, so the clips as recorded are no fair reference; their p95 (the **as-recorded
+  source p95**, on their own frames) is reported beside it, with the speed factor
+  (source measure length / song measure length).  The largest change within
+  ``JOIN_WINDOW_S`` of the boundary is reported too, so a blend that only spreads a
+  jump out shows.
 * **Path error**: the root's ground position and facing at each measure end against
   the plan's target (x, y, facing) on the stage.
 * **Beat alignment**: the frame where a clip's first measure starts against the
@@ -250,7 +256,7 @@ def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float,
         "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
         "join_window_max_m": [float(x) for x in spread],
         "reference_change_p95_m": ref,
-        "reference": "source clips" if source_change_p95 is not None else "this motion away from the boundaries",
+        "reference": "the source clips as danced" if source_change_p95 is not None else "this motion away from the boundaries",
         "max_root_speed_m_s": float(speed.max()) if speed.size else 0.0,
         "root_speed_limit_m_s": MAX_ROOT_SPEED,
     }

@@ -214,8 +214,10 @@ class LibraryData:
     up: tuple[int, float]
     metres_per_unit: float
     _retimed: dict[tuple[str, int], Motion] = field(default_factory=dict, repr=False)
-    # (clip index, song frames per measure) -> (grounded foot speeds cm/s, frame changes m) of the retimed source
-    source_measures: dict[tuple[int, float], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
+    # (clip index, song frames per measure) -> (grounded foot speeds cm/s, frame changes m) of the source as danced
+    # (retimed to the song's measure), and its frame changes as recorded (m)
+    source_measures: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=dict, repr=False)
 
     def retimed(self, clip_index: int, song_frames_per_measure: float) -> Motion:
         """The clip at the song's tempo (a measure ``song_frames_per_measure`` frames long): the source as
@@ -485,6 +487,18 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
     return motion, report, []
 
 
+def _recorded_change(lib: LibraryData, clip_index: int) -> np.ndarray:
+    """Frame changes (m) of a clip as recorded: its own frames from its first to its last measure boundary."""
+    from ..motion.kinematics import forward_kinematics
+
+    clip = lib.graph.clips[clip_index]
+    m = lib.motions[clip.id]
+    b = clip.boundaries if len(clip.boundaries) >= 2 else [0.0, m.frame_count - 1.0]
+    lo = int(np.clip(np.floor(b[0]), 0, m.frame_count - 1))
+    hi = int(np.clip(np.ceil(b[-1]), lo, m.frame_count - 1))
+    return metrics.frame_change(forward_kinematics(m.slice(lo, hi + 1)).positions, lib.metres_per_unit)
+
+
 def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows: list, lib: LibraryData,
                    song: np.ndarray, targets: np.ndarray | None, runs: list[Run], placement: dict,
                    variation: dict) -> dict:
@@ -494,7 +508,8 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     # the sources as the dancers use them: each clip retimed to this song's measure length
     per_measure_frames = float(np.mean(np.diff(song)))
     used = sorted({p.clip for p in pieces if p.clip >= 0})
-    src_speed, src_change = [], []
+    clips_of = lib.graph.clips
+    src_speed, src_change, src_raw, src_frames = [], [], [], []
     from ..motion.kinematics import forward_kinematics
 
     for c in used:
@@ -503,14 +518,22 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
             m = lib.retimed(c, per_measure_frames)
             fk = forward_kinematics(m)
             sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up, pose=fk)
-            lib.source_measures[key] = (sk.speed_cm_s[sk.grounded], metrics.frame_change(fk.positions, mpu))
-        speed, change = lib.source_measures[key]
+            lib.source_measures[key] = (sk.speed_cm_s[sk.grounded], metrics.frame_change(fk.positions, mpu),
+                                        _recorded_change(lib, c))
+        speed, change, raw = lib.source_measures[key]
         src_speed.append(speed)
         src_change.append(change)
+        src_raw.append(raw)
+        b = clips_of[c].boundaries
+        src_frames.append((b[-1] - b[0]) / max(1, len(b) - 1) if len(b) >= 2 else None)
     speeds = np.concatenate(src_speed) if src_speed else np.zeros(0)
     change = np.concatenate(src_change) if src_change else np.zeros(0)
+    raw = np.concatenate(src_raw) if src_raw else np.zeros(0)
     src_skate = float(np.median(speeds)) if speeds.size else None
     src_p95 = float(np.percentile(change, 95)) if change.size else None
+    raw_p95 = float(np.percentile(raw, 95)) if raw.size else None
+    lengths = [f for f in src_frames if f]
+    speed_factor = float(np.mean(lengths)) / per_measure_frames if lengths and per_measure_frames > 0 else None
     alignment = {p.first: (shown, start) for p, shown, start in clip_rows}
     measures = []
     m_skate = summary["foot_skate_per_measure_cm_s"]
@@ -551,6 +574,8 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         "foot_skate_cm_s": summary["foot_skate_cm_s"],
         "source_foot_skate_cm_s": src_skate,
         "source_change_p95_m": src_p95,
+        "source_change_p95_as_recorded_m": raw_p95,
+        "source_speed_factor": speed_factor,
         "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
         "max_root_speed_m_s": summary["max_root_speed_m_s"],
         "path_error_max_m": summary.get("path_error_max_m"),

@@ -30,9 +30,21 @@ def test_metrics_json_agrees_with_the_synthesis_report(synthesized, capsys):
     assert got["foot_skate_cm_s"] == pytest.approx(rep["foot_skate_cm_s"], rel=1e-3, abs=0.01)
     assert got["path_error_max_m"] == pytest.approx(rep["path_error_max_m"], rel=1e-3)  # the BVH holds 5 decimals
     assert got["max_root_speed_m_s"] == pytest.approx(rep["max_root_speed_m_s"], rel=1e-3)  # the BVH holds 5 decimals
-    assert got["reference"] == "source clips" and got["reference_change_p95_m"] == rep["source_change_p95_m"]
+    assert got["reference"] == "the source clips as danced"
+    assert got["reference_change_p95_m"] == rep["source_change_p95_m"]
+    assert got["source_change_p95_as_recorded_m"] == rep["source_change_p95_as_recorded_m"]
+    assert got["source_speed_factor"] == rep["source_speed_factor"]
     assert got["clip_alignment_max_frames"] <= 1.0 and len(got["clip_alignment_frames"]) == len(rep["measures"])
     assert got["source_foot_skate_cm_s"] == rep["source_foot_skate_cm_s"]
+
+
+def test_metrics_text_shows_both_source_p95s(synthesized, capsys):
+    show, out, rep = synthesized
+    capsys.readouterr()
+    assert main(["metrics", str(out / "d2.bvh"), "--plan", str(show)]) == 0
+    text = capsys.readouterr().out
+    assert f"p95 of the source clips as danced: {rep['source_change_p95_m'] * 100:.1f} cm" in text
+    assert f"as recorded {rep['source_change_p95_as_recorded_m'] * 100:.1f} cm" in text
 
 
 def test_metrics_without_report_or_plan_uses_the_motions_own_change(synthesized, tmp_path, capsys):

@@ -18,13 +18,12 @@ from rehearse.synth.synthesis import SynthesisError, dancer_runs, load_library, 
 
 from .demo_show import build_demo
 
-# The CMU salsa lead's root jumps by ~40 cm between two frames at its measure 1/2 boundary (take frame 306).
-# The library's import repairs the teleport, but the frames around it still move joints ~11 cm per frame
-# (2-3x the take's p95), and every lead join leaves from or through the end of that measure.
-LEAD_GLITCH = ("lead joins reach 1.1-1.5x the p95 (d6, d8): not the take's glitch any more (its ramp is repaired "
-               "since), but the lead's measure 3 ends mid-step, its left foot swinging 4.5 cm a frame at 94 bpm "
-               "(take frames 1134-1141), 6-7 cm at the song's 138 bpm; the measure counts the take's own fastest "
-               "frames at a boundary against the p95 of all of them")
+# Compared with the sources as danced (retimed to 138 bpm, so ~1.47x the change per frame of the 94 bpm takes),
+# d6 and d8 still exceed the p95, for two reasons measured on the demo show (tests/synth, 2026-12-14):
+LEAD_JOINS = ("the lead's measure 3 ends mid-swing (its last frames change 5.1-5.8 cm a frame as danced, above "
+              "the 4.7 cm as-danced p95) into measure 1's nearly still start (0.2 cm), and the 1/8 s blend stops "
+              "that swing: d8's m003 -> m001 joins reach 6.3 cm without crowd variation; the crowd time warp "
+              "speeds some measures up locally (d6: 4.0 cm without it, 4.9 cm with it)")
 
 
 @pytest.fixture(scope="module")
@@ -153,11 +152,41 @@ def test_lead_style_dancers_meet_the_speed_and_path_targets(demo, result):
         assert rep["path_error_max_m"] <= 0.05, d
 
 
-@pytest.mark.xfail(strict=True, reason=LEAD_GLITCH)
-def test_lead_style_dancers_joins_are_within_the_source_p95(demo, result):
+@pytest.mark.xfail(strict=True, reason=LEAD_JOINS)
+def test_lead_style_dancers_joins_are_within_the_as_danced_source_p95(demo, result):
     for d in _dancers(demo, "lead"):
         rep = result.report["dancers"][d]
         assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
+
+
+def test_the_source_p95_is_that_of_the_clips_as_danced(demo, data, result):
+    """Independent of the report: the dancer's clips, each measure resampled onto the song's measure
+    length at the output frame rate, give the reported p95; as recorded they change less per frame,
+    by about the speed factor (94 bpm takes on a 138 bpm song)."""
+    show = load_show(demo[0])
+    song = metrics.song_boundaries(show.music.tempo_map, data.fps)
+    per = float(np.mean(np.diff(song)))
+    for d in ("d1", "d5"):
+        rep = result.report["dancers"][d]
+        used = sorted({r["clip"] for r in rep["measures"]})
+        danced, recorded, lengths = [], [], []
+        for cid in used:
+            clip = demo[1].clip(cid)
+            src = data.motions[cid]
+            b0, b1 = clip.boundaries[0], clip.boundaries[-1]
+            n = int(np.floor(per)) + 1
+            at = sample_at(src, b0 + np.arange(n) * (b1 - b0) / per)
+            danced.append(metrics.frame_change(forward_kinematics(at).positions, data.metres_per_unit))
+            own = src.slice(int(np.floor(b0)), int(np.ceil(b1)) + 1)
+            recorded.append(metrics.frame_change(forward_kinematics(own).positions, data.metres_per_unit))
+            lengths.append(b1 - b0)
+        p95 = float(np.percentile(np.concatenate(danced), 95))
+        raw = float(np.percentile(np.concatenate(recorded), 95))
+        assert rep["source_change_p95_m"] == pytest.approx(p95, rel=1e-6), d
+        assert rep["source_change_p95_as_recorded_m"] == pytest.approx(raw, rel=1e-6), d
+        assert rep["source_speed_factor"] == pytest.approx(np.mean(lengths) / per, rel=1e-9), d
+        assert rep["source_speed_factor"] > 1.4  # the takes dance at 94 bpm, the song at 138
+        assert 1.2 * raw < p95 < 1.6 * raw, d
 
 
 def test_same_seed_same_dance(demo, data, result):
