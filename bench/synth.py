@@ -143,7 +143,7 @@ def bench_hour(lib) -> None:
 
 
 def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: int = 2) -> None:
-    from rehearse.commands.synth import demo_steps, write_outputs
+    from rehearse.commands.synth import BvhWriter, demo_steps, write_outputs
     from rehearse.music.timeline import TempoMap
     from rehearse.show.document import new_show
     from rehearse.stage.choreography import demo_group_motion
@@ -166,17 +166,21 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: in
     data = load_library(lib)  # the library's graph: built once per library, not per show
     cpu0 = _cpu_s()
     t0 = time.perf_counter()
-    result = synthesize(show, lib, lib_data=data, workers=jobs)
+    out.mkdir(parents=True, exist_ok=True)
+    # as `rehearse synth` does: each BVH written (fsynced) in the worker that synthesized the dancer
+    result = synthesize(show, lib, lib_data=data, workers=jobs, sink=BvhWriter(out))
     t1 = time.perf_counter()
     write_outputs(result, out, workers=jobs)
     t2 = time.perf_counter()
     cpu = _cpu_s() - cpu0
-    frames = sum(m.frame_count for m in result.motions.values())
+    done = [r for r in result.report["dancers"].values() if r.get("exact")]
+    assert len(result.sunk) == len(done) == dancers, "every dancer synthesized and written"
+    frames = sum(r["frames"] for r in done)
     followed = sum(bool(r.get("placement", {}).get("following")) for r in result.report["dancers"].values())
-    print(f"full synthesis, {len(result.motions)} dancers x {measures} measures ({frames // max(1, len(result.motions)):,} "
+    print(f"full synthesis, {len(done)} dancers x {measures} measures ({frames // max(1, len(done)):,} "
           f"frames each at {data.fps:g} fps, {followed} following the plan, {jobs} process(es)): {t2 - t0:.1f} s "
-          f"(synthesis + report {t1 - t0:.1f} s, BVH + report written {t2 - t1:.1f} s; target < 20 s); "
-          f"{cpu:.1f} CPU s in all, {cpu / max(1, len(result.motions)):.2f} CPU s per dancer (the figure that does not "
+          f"(synthesis + BVH written {t1 - t0:.1f} s, report written {t2 - t1:.1f} s; target < 20 s); "
+          f"{cpu:.1f} CPU s in all, {cpu / max(1, len(done)):.2f} CPU s per dancer (the figure that does not "
           "depend on the shared machine's load)")
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -72,6 +73,21 @@ def bvh_bytes(motion: object, decimals: int = 5) -> bytes:
     return text.encode("ascii") + format_frames(motion.values, decimals)  # type: ignore[attr-defined]
 
 
+@dataclass(frozen=True)
+class BvhWriter:
+    """A synthesis ``sink``: writes a dancer's motion as ``out/DANCER.bvh`` (atomically, fsynced) where it was
+    synthesized, so the file is written in the worker while the other works on, and returns the path."""
+
+    out: Path
+
+    def __call__(self, dancer: str, motion: object) -> Path:
+        from ..files import write_atomic
+
+        path = self.out / f"{dancer}.bvh"
+        write_atomic(path, bvh_bytes(motion))
+        return path
+
+
 def _write_bvh(item: tuple[Path, object]) -> Path:
     from ..files import write_atomic
 
@@ -91,7 +107,8 @@ def _write_forked(i: int) -> Path:
 def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1) -> list[Path]:
     """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths.
 
-    ``workers`` > 1 formats and writes the BVH files in that many processes."""
+    ``workers`` > 1 formats and writes the BVH files in that many processes.  Dancers a :class:`BvhWriter`
+    sink already wrote (``result.sunk``) are not written again; their paths are in the list."""
     from ..files import write_atomic
 
     out.mkdir(parents=True, exist_ok=True)
@@ -109,6 +126,7 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
             _FORKED_ITEMS = []
     else:
         paths = [_write_bvh(i) for i in items]
+    paths = [Path(p) for p in result.sunk.values()] + paths  # type: ignore[attr-defined]
     report = out / "synth-report.json"
     write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))  # type: ignore[attr-defined]
     paths.append(report)
@@ -138,16 +156,19 @@ def run(args: argparse.Namespace) -> int:
 
     show = _with_plan(load_show(args.show))
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     with StepLibrary.open(args.library) as lib:
+        # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)
         result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                            progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs))
-        out = Path(args.out)
+                            progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs),
+                            sink=None if args.preview else BvhWriter(out))
         write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
         if args.preview:
             print("preview: rendering ...", file=sys.stderr, flush=True)
             files = write_preview(result, show, lib, out)
             print(f"preview: {len(files)} files -> {out}/preview.mp4", file=sys.stderr)
-    print(f"{len(result.motions)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
+    print(f"{len(result.motions) + len(result.sunk)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
     if result.feedback:
         where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
         for f in result.feedback:

@@ -91,6 +91,8 @@ class Synthesis:
     motions: dict[str, Motion]
     report: dict
     feedback: list[DancerFeedback] = field(default_factory=list)
+    # dancer id -> what ``synthesize``'s ``sink`` returned for the dancer's motion (e.g. the BVH path written)
+    sunk: dict[str, object] = field(default_factory=dict)
 
     def record_list(self) -> str:
         """All feedback as one Markdown to-record list for the dancers (empty string when there is none)."""
@@ -610,21 +612,44 @@ _POOL_LIMITS: object = None
 
 
 def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
-    """One dancer in a worker process (the library comes from the parent by fork)."""
+    """One dancer in a worker process (the library and the sink come from the parent by fork)."""
     d, runs, song, targets, seed, vary, plant = task
     assert _POOL_LIB is not None
-    return synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
-                             cache=_POOL_WALKS)
+    return _sunk(d, synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
+                                      cache=_POOL_WALKS), _POOL_SINK)
+
+
+_POOL_SINK: Callable[[str, Motion], object] | None = None
+
+
+def _sunk(dancer: str, done: tuple[Motion | None, dict, list[DancerFeedback]],
+          sink: Callable[[str, Motion], object] | None) -> tuple[Motion | object | None, dict, list[DancerFeedback]]:
+    """``done`` with its motion handed to ``sink`` and replaced by the sink's return value (wrapped in _Sunk)."""
+    motion, rep, fb = done
+    if sink is None or motion is None:
+        return done
+    return _Sunk(sink(dancer, motion)), rep, fb
+
+
+@dataclass(frozen=True)
+class _Sunk:
+    """What the sink returned for a dancer whose motion it took (the motion itself stays in the worker)."""
+
+    value: object
 
 
 def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
                progress: Callable[[str], None] | None = None, vary: bool = True,
-               lib_data: LibraryData | None = None, workers: int = 1, plant: bool = True) -> Synthesis:
+               lib_data: LibraryData | None = None, workers: int = 1, plant: bool = True,
+               sink: Callable[[str, Motion], object] | None = None) -> Synthesis:
     """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
 
     ``plant`` holds every foot contact on its footprint after following (:func:`~rehearse.synth.joins.plant_contacts`).
     ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips); ``workers`` > 1
     synthesizes dancers in that many forked processes (same results: each dancer has its own seed).
+    ``sink(dancer, motion)`` is called with each synthesized motion where it was made (in the worker with
+    ``workers`` > 1), e.g. to write its BVH there; the motion is then not kept, nor sent back to this
+    process (20 MB a dancer for 3 minutes), and ``Synthesis.sunk`` holds what the sink returned instead.
     SynthesisError/SpecError for bad input (unknown dancer or step, a step past the song's end, an empty
     library or one with two skeletons, a dancer without steps); dancers whose steps cannot be danced
     exactly are in ``feedback`` and get no motion.
@@ -659,25 +684,29 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        global _POOL_LIB
-        _POOL_LIB = lib  # forked workers inherit the library: its clips are not pickled per task
+        global _POOL_LIB, _POOL_SINK
+        _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
         try:
             with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork"),
                                      initializer=_pool_init) as pool:
                 results = pool.map(_pool_dancer, tasks)
                 done = list(zip(chosen, results, strict=True))
         finally:
-            _POOL_LIB = None
+            _POOL_LIB, _POOL_SINK = None, None
     else:
         walks: dict = {}
-        done = [(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary, plant=plant,
-                                         cache=walks)) for t in tasks]
+        done = [(t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
+                                                     plant=plant, cache=walks), sink)) for t in tasks]
+    sunk: dict[str, object] = {}
     for i, (d, (motion, rep, fb)) in enumerate(done):
         per[d] = rep
         feedback.extend(fb)
         if motion is not None:
-            motions[d] = motion
-            say(f"[{i + 1}/{len(chosen)}] {d}: {motion.frame_count} frames, skate {rep['foot_skate_cm_s']:.1f} cm/s "
+            if isinstance(motion, _Sunk):
+                sunk[d] = motion.value
+            else:
+                motions[d] = motion
+            say(f"[{i + 1}/{len(chosen)}] {d}: {rep['frames']} frames, skate {rep['foot_skate_cm_s']:.1f} cm/s "
                 f"(sources {rep['source_foot_skate_cm_s']:.1f}), worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
         else:
             say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")  # type: ignore[attr-defined]
@@ -692,4 +721,4 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
         "dancers": per,
         "feedback": [f.to_json() for f in feedback],
     }
-    return Synthesis(motions, report, feedback)
+    return Synthesis(motions, report, feedback, sunk)

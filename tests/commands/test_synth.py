@@ -139,3 +139,24 @@ def test_preview_renders_every_dancer_on_the_measures(demo, tmp_path):
     song_s = tm.measure_start_s(tm.measure_count + 1) - tm.measure_start_s(1)
     assert abs(frames - song_s * 30.0) <= 2
     assert len(list(out.glob("preview-m*.png"))) == tm.measure_count
+
+
+def test_bvh_written_in_the_workers_is_byte_for_byte_the_in_memory_one(demo, synthesized, tmp_path):
+    """--jobs 2 writes each BVH in the worker that synthesized the dancer and sends back only the report:
+    same files as synthesizing in this process and writing the motions afterwards."""
+    from rehearse.commands.synth import _with_plan, write_outputs
+    from rehearse.synth.synthesis import synthesize
+
+    root, show, lib_dir = demo
+    _, serial = synthesized
+    out = tmp_path / "jobs2"
+    assert main(["synth", str(show), "--library", str(lib_dir), "--out", str(out), "--dancers", "d1,d5",
+                 "--seed", "3", "--jobs", "2"]) == 0
+    with StepLibrary.open(lib_dir) as lib:
+        result = synthesize(_with_plan(load_show(show)), lib, dancers=["d1", "d5"], seed=3)
+    assert set(result.motions) == {"d1", "d5"} and not result.sunk  # no sink: the motions come back
+    memory = tmp_path / "memory"
+    write_outputs(result, memory)
+    for d in ("d1", "d5"):
+        assert (out / f"{d}.bvh").read_bytes() == (memory / f"{d}.bvh").read_bytes() == (serial / f"{d}.bvh").read_bytes()
+    assert json.loads((out / "synth-report.json").read_text()) == json.loads((memory / "synth-report.json").read_text())
