@@ -314,11 +314,38 @@ def _can_bend(sk: object, ankle: int) -> bool:
     return all(len(o) == 3 and len(set(o)) == 3 for o in (sk.rotation_order(j) for j in joints))  # type: ignore[attr-defined]
 
 
+def _legs_fk(motion: Motion, frames: np.ndarray, ankles: Sequence[int]) -> tuple[object, np.ndarray]:
+    """FK with rotations at ``frames`` of only the joints from the root down to ``ankles``, and per skeleton
+    joint its column in that pose (-1 where not computed).  Leg IK reads nothing else, and the chains are a
+    fifth of a body's joints: the same arithmetic per joint at a fifth of the work."""
+    from ..motion.kinematics import forward_kinematics_values
+    from ..motion.skeleton import Skeleton
+
+    sk = motion.skeleton
+    keep: set[int] = set()
+    for j in ankles:
+        while j >= 0 and j not in keep:
+            keep.add(j)
+            j = sk.parents[j]
+    joints = sorted(keep)  # a parent comes before its children, as in the file
+    col = np.full(sk.joint_count, -1, dtype=np.intp)
+    col[joints] = np.arange(len(joints))
+    sub = Skeleton(tuple(sk.names[j] for j in joints), tuple(int(col[sk.parents[j]]) if sk.parents[j] >= 0 else -1
+                                                               for j in joints),
+                   sk.offsets[joints], tuple(sk.channels[j] for j in joints))
+    chans = np.concatenate([np.arange(sk.channel_starts[j], sk.channel_starts[j] + len(sk.channels[j]))
+                            for j in joints]).astype(np.intp)
+    return forward_kinematics_values(sub, motion.values[np.ix_(frames, chans)], rotations=True), col
+
+
 def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np.ndarray, p: np.ndarray,
-            g: np.ndarray) -> None:
-    """:func:`two_bone_ik` into channel values ``v``, from the FK positions ``p`` and rotations ``g`` of ``frames``."""
+            g: np.ndarray, col: np.ndarray | None = None) -> None:
+    """:func:`two_bone_ik` into channel values ``v``, from the FK positions ``p`` and rotations ``g`` of ``frames``
+    (joint j in column ``col[j]`` of them when given, as from :func:`_legs_fk`)."""
     sk = motion.skeleton
     hip, knee = _leg(sk, ankle)
+    if col is not None:  # read through the column map: a view of the computed joints only
+        p, g = _Columns(p, col), _Columns(g, col)  # type: ignore[assignment]
     a, b, c = p[:, hip], p[:, knee], p[:, ankle]
     lab = np.linalg.norm(b - a, axis=-1)
     lcb = np.linalg.norm(c - b, axis=-1)
@@ -353,6 +380,17 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
         ang = np.degrees(matrix_to_euler(r, order))
         old = motion.values[np.ix_(frames, cols)]
         v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
+
+
+class _Columns:
+    """``array[:, j]`` read as ``array[:, col[j]]``: joint indices of the whole skeleton on a pose of some joints."""
+
+    def __init__(self, array: np.ndarray, col: np.ndarray) -> None:
+        self.array, self.col = array, col
+
+    def __getitem__(self, key: tuple) -> np.ndarray:
+        rows, j = key
+        return self.array[rows, self.col[j]]
 
 
 def _runs(mask: np.ndarray, at: int) -> tuple[int, int]:
@@ -456,11 +494,11 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         return motion
     # one FK with rotations for both legs: a leg's IK moves nothing of the other leg
     union = np.unique(np.concatenate([f for _, f, _ in work]))
-    sub = forward_kinematics(motion, union, rotations=True)
+    sub, col = _legs_fk(motion, union, [a for a, _, _ in work])
     v = motion.values.copy()
     for ankle, frames, targets in work:
         at = np.searchsorted(union, frames)
-        _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at])
+        _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at], col)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
