@@ -245,7 +245,7 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
              "actions": [{"type": "msc", "command": "GO", "cue": f"{k}.5", "list": "1"}]} for k in (1, 2, 3)]  # fmt: skip
     _, path = demo_show(tmp_path, cues=cues)
     log = tmp_path / "log.jsonl"
-    with Jackd(tmp_path) as jack:
+    with Jackd(tmp_path, period=2048) as jack:  # bytes counted, not timed: slack against xruns
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         run = subprocess.Popen(

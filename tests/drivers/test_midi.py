@@ -237,7 +237,7 @@ def test_msc_through_jack_to_jack_midi_dump(tmp_path, monkeypatch):
     require_program("jack_midi_dump")
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
-    with Jackd(tmp_path) as jack:
+    with Jackd(tmp_path, period=2048) as jack:  # bytes counted, not timed: slack against xruns
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)  # rtmidi in this process joins our private server
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         try:
