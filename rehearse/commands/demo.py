@@ -73,6 +73,10 @@ def _audio_timeline(song: Path, tm, out: Path) -> str:
 
 def _interface_pictures(out: Path) -> str:
     """Open the choreographer's interface on the demo show (offscreen without a display): a picture of each mode."""
+    import os
+
+    # the offscreen platform warns that it cannot size windows to their hints: true, and noise in the demo
+    os.environ.setdefault("QT_LOGGING_RULES", "default.warning=false")
     try:
         from ..gui.window import demo_screenshots
     except ImportError as exc:  # Qt's system libraries missing: `make demo` installs them when run as root
