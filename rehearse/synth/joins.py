@@ -314,12 +314,14 @@ def _can_bend(sk: object, ankle: int) -> bool:
     return all(len(o) == 3 and len(set(o)) == 3 for o in (sk.rotation_order(j) for j in joints))  # type: ignore[attr-defined]
 
 
-def _legs_fk(motion: Motion, frames: np.ndarray, ankles: Sequence[int]) -> tuple[object, np.ndarray]:
-    """FK with rotations at ``frames`` of only the joints from the root down to ``ankles``, and per skeleton
-    joint its column in that pose (-1 where not computed).  Leg IK reads nothing else, and the chains are a
-    fifth of a body's joints: the same arithmetic per joint at a fifth of the work."""
+def _legs_fk(motion: Motion, frames: np.ndarray | slice, ankles: Sequence[int], *, rotations: bool = True,
+             end_sites: Sequence[int] = ()) -> tuple[object, np.ndarray, np.ndarray]:
+    """FK at ``frames`` of only the joints from the root down to ``ankles`` (and the skeleton's ``end_sites``
+    on them): the pose, and per skeleton joint and End Site its column in it (-1 where not computed).  Leg IK
+    and contact detection read nothing else, and the chains are a fifth of a body's joints: the same
+    arithmetic per joint at a fifth of the work."""
     from ..motion.kinematics import forward_kinematics_values
-    from ..motion.skeleton import Skeleton
+    from ..motion.skeleton import EndSite, Skeleton
 
     sk = motion.skeleton
     keep: set[int] = set()
@@ -330,12 +332,24 @@ def _legs_fk(motion: Motion, frames: np.ndarray, ankles: Sequence[int]) -> tuple
     joints = sorted(keep)  # a parent comes before its children, as in the file
     col = np.full(sk.joint_count, -1, dtype=np.intp)
     col[joints] = np.arange(len(joints))
+    ecol = np.full(len(sk.end_sites), -1, dtype=np.intp)
+    ecol[list(end_sites)] = np.arange(len(end_sites))
     sub = Skeleton(tuple(sk.names[j] for j in joints), tuple(int(col[sk.parents[j]]) if sk.parents[j] >= 0 else -1
                                                                for j in joints),
-                   sk.offsets[joints], tuple(sk.channels[j] for j in joints))
+                   sk.offsets[joints], tuple(sk.channels[j] for j in joints),
+                   tuple(EndSite(int(col[sk.end_sites[e].parent]), sk.end_sites[e].offset) for e in end_sites))
     chans = np.concatenate([np.arange(sk.channel_starts[j], sk.channel_starts[j] + len(sk.channels[j]))
                             for j in joints]).astype(np.intp)
-    return forward_kinematics_values(sub, motion.values[np.ix_(frames, chans)], rotations=True), col
+    rows = motion.values[frames]
+    return forward_kinematics_values(sub, rows[:, chans], rotations=rotations), col, ecol
+
+
+@dataclass(frozen=True)
+class _FeetPose:
+    """A pose of some joints read with the whole skeleton's joint and End Site indices (for foot_contacts)."""
+
+    positions: object
+    end_sites: object
 
 
 def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np.ndarray, p: np.ndarray,
@@ -413,7 +427,13 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
         feet = find_feet(joined.skeleton)
     except ValueError:  # no legs, nothing to plant
         return joined
-    down = foot_contacts(joined).both
+    # contacts read the feet only: FK of the chains down to them (the joined walk is in the clips' time,
+    # 1.47x the song's frames for the demo's 94 bpm takes on a 138 bpm song)
+    foot = [j for side in ("L", "R") for j in feet.joints[side]]
+    ends = [e for side in ("L", "R") for e in feet.end_sites[side]]
+    sub, col, ecol = _legs_fk(joined, slice(None), foot, rotations=False, end_sites=ends)
+    down = foot_contacts(joined, pose=_FeetPose(_Columns(sub.positions, col),  # type: ignore[arg-type]
+                                                _Columns(sub.end_sites, ecol))).both  # type: ignore[attr-defined]
     # one working copy edited in place seam by seam (two_bone_ik would copy the whole motion per contact)
     v = joined.values.copy()
     out = Motion(joined.skeleton, joined.frame_time, v, source=joined.source)
@@ -494,7 +514,7 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         return motion
     # one FK with rotations for both legs: a leg's IK moves nothing of the other leg
     union = np.unique(np.concatenate([f for _, f, _ in work]))
-    sub, col = _legs_fk(motion, union, [a for a, _, _ in work])
+    sub, col, _ = _legs_fk(motion, union, [a for a, _, _ in work])
     v = motion.values.copy()
     for ankle, frames, targets in work:
         at = np.searchsorted(union, frames)
