@@ -71,6 +71,36 @@ def _audio_timeline(song: Path, tm, out: Path) -> str:
             f"start within {worst_ms:.0f} ms of the MIDI's -> song.wav, audio-timeline.json")
 
 
+def _relative(line: str, out: Path) -> str:
+    """A stage's summary with the demo folder's paths shown relative to it."""
+    return line.replace(str(out) + "/", "")
+
+
+def _studio_take(out: Path) -> str:
+    """Record a take through the simulated studio into a library of its own (its rig is not the salsa one)."""
+    import shutil
+
+    from ..library import StepLibrary
+    from ..record.studio import demo_take
+
+    shutil.rmtree(out / "studio", ignore_errors=True)
+    StepLibrary.create(out / "studio" / "library").close()
+    return "studio " + _relative(demo_take(out / "studio" / "library", out / "studio"), out)
+
+
+def _plan_with_sound(out: Path) -> list[Path]:
+    """The plan video with the sections song under it (needs fluidsynth and ffmpeg); the files written."""
+    import shutil
+
+    if not (shutil.which("fluidsynth") and shutil.which("ffmpeg")):
+        return []
+    from ..music.audio import mux_audio, recording_for
+
+    # the plan video starts at the song's first measure (plan t0 = 0 s): the sections song under it as is
+    song = recording_for(out / "song-sections.mid", out / "stage")
+    return [mux_audio(out / "stage" / "plan.mp4", song, out / "stage" / "plan-with-sound.mp4")]
+
+
 def _interface_pictures(out: Path) -> str:
     """Open the choreographer's interface on the demo show (offscreen without a display): a picture of each mode."""
     import os
@@ -81,7 +111,7 @@ def _interface_pictures(out: Path) -> str:
         from ..gui.window import demo_screenshots
     except ImportError as exc:  # Qt's system libraries missing: `make demo` installs them when run as root
         return f"gui: skipped (Qt could not load: {exc})"
-    return demo_screenshots(out / "show.json", out / "steps", out / "gui").replace(str(out) + "/", "")
+    return _relative(demo_screenshots(out / "show.json", out / "steps", out / "gui"), out)
 
 
 def _step_library(root: Path) -> list:
@@ -161,25 +191,12 @@ def run(args: argparse.Namespace) -> int:
     clips = _step_library(out / "steps")
     step(f"step library: {len(clips)} whole-measure clips from 2 takes -> steps/")
 
-    import shutil
-
-    from ..library import StepLibrary
-    from ..record.studio import demo_take
-
-    shutil.rmtree(out / "studio", ignore_errors=True)
-    StepLibrary.create(out / "studio" / "library").close()
-    step("studio " + demo_take(out / "studio" / "library", out / "studio").replace(str(out) + "/", ""))
+    step(_studio_take(out))
 
     from ..stage.choreography import demo_group_motion, write_group_motion_outputs
 
     demo_group_motion(show)
-    files = write_group_motion_outputs(show, out / "stage")
-    if shutil.which("fluidsynth") and shutil.which("ffmpeg"):
-        from ..music.audio import mux_audio, recording_for
-
-        # the plan video starts at the song's first measure (plan t0 = 0 s): the sections song under it as is
-        files.append(mux_audio(out / "stage" / "plan.mp4", recording_for(out / "song-sections.mid", out / "stage"),
-                               out / "stage" / "plan-with-sound.mp4"))
+    files = write_group_motion_outputs(show, out / "stage") + _plan_with_sound(out)
     save_show(show, out / "show.json")
     warnings = show.plan.get("warnings", []) if show.plan else []
     step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "
