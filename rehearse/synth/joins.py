@@ -1,4 +1,4 @@
-"""Joining clips at measure boundaries: root alignment and a slerp blend into the next clip.
+"""Joining clips at measure boundaries: root alignment and a slerp cross-fade into the next clip.
 
 Library clips carry their measure boundaries as fractional frame indices
 (``Clip.boundaries``) and overlap their neighbours by a frame or two around
@@ -10,10 +10,13 @@ its place and the error never adds up over many joins.
 At a join, the next clip B is first moved on the floor and turned about the
 vertical so that, at the instant of the last output frame of clip A, B's root
 ground position and facing equal A's (fairmotion's ``append`` does the same).
-The remaining pose difference at that instant is then carried into B and faded
-out over ``blend_frames`` frames (a fraction of a beat): each joint's local
-rotation is slerped from A's rotation back onto B's own, and the root height
-offset is faded alike.  A natural continuation inside a take therefore comes out
+Then the two clips are cross-faded over ``blend_s`` (a fraction of a beat),
+centred on the seam: through the last half of the window A's pose is slerped
+towards B's first pose, through the first half of B A's last pose is slerped into
+B's own (each joint's local rotation; the root height alike; the root's floor
+position is each clip's own, already continuous).  Centred, a foot or hand in
+full swing at the end of A slows into B's start instead of stopping dead on the
+boundary frame.  A natural continuation inside a take has no seam and comes out
 as the take itself.
 
 A foot that is on the floor across the join stays where the previous clip put
@@ -21,7 +24,7 @@ it (on the floor plane; its height follows the blend): the blend would
 otherwise drag it from the old clip's footprint to the new one's.  Through the
 rest of that contact the leg is bent onto the footprint by a two-bone IK (hip,
 knee, ankle; the foot keeps its world orientation); when the foot lifts, the
-remaining offset fades out over the blend length, in the air.  A natural
+remaining offset fades out over ``PLANT_FADE_S``, in the air.  A natural
 continuation inside a take has nothing blended, so nothing is planted and it
 comes out as the take.
 
@@ -45,8 +48,13 @@ from ..motion.skeleton import Motion
 
 T = TypeVar("T")
 
-# 1/8 s at any frame rate: a fraction of a beat at dance tempi (a beat is 0.3-0.75 s).
-DEFAULT_BLEND_S = 0.125
+# The cross-fade across a seam: 1/4 s at any frame rate, a fraction of a beat at dance tempi (a beat is
+# 0.3-0.75 s).  On the demo show 1/8 s put the change of pose into too few frames: the lead's joins reached
+# 1.3x the frame change of the clips as danced, against 0.9x with 1/4 s.
+DEFAULT_BLEND_S = 0.25
+# After a planted foot lifts, its footprint's offset fades out over this long in the air: with 1/8 s the fade
+# added up to 1.7 cm a frame to a foot swinging off the floor on the demo show (d1: 10.0 cm against 8.3 unplanted).
+PLANT_FADE_S = 0.25
 
 
 class JoinError(RehearseError, ValueError):
@@ -167,30 +175,6 @@ def _rotation_groups_of(sk: object) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return {o: (np.array(js), np.array(cols)) for o, (js, cols) in groups.items()}
 
 
-def blend_into(prev_pose: np.ndarray, nxt: Motion, blend_frames: int, ref: int = 0) -> Motion:
-    """``nxt`` with frame ``ref`` set to ``prev_pose`` (channel values), fading back to its own over ``blend_frames``.
-
-    Rotations are slerped per joint (shortest way); root positions are offset
-    linearly.  The fade is a smoothstep so velocity does not jump where it ends.
-    """
-    k = max(1, min(blend_frames, nxt.frame_count - ref))
-    i = np.arange(k) / k
-    keep = 1.0 - (3 * i**2 - 2 * i**3)  # share of the boundary difference still applied at frame ref + i
-    win = slice(ref, ref + k)
-    v = nxt.values.copy()
-    _, pos_cols, _, _ = _root_columns(nxt)
-    v[win, pos_cols] += keep[:, None] * (prev_pose[pos_cols] - nxt.values[ref, pos_cols])
-    for order, (_, cols) in _rotation_groups(nxt).items():
-        r_prev = euler_to_matrix(np.radians(prev_pose[cols]), order)  # J_g x 3 x 3
-        r_next = euler_to_matrix(np.radians(nxt.values[win][:, cols]), order)  # k x J_g x 3 x 3
-        delta = matrix_to_quaternion(r_prev @ np.swapaxes(r_next[0], -1, -2))  # J_g x 4, prev = delta @ next
-        ident = np.zeros_like(delta)
-        ident[:, 0] = 1.0
-        q = slerp(ident[None], delta[None], keep[:, None])  # k x J_g x 4
-        v[win, cols] = np.degrees(matrix_to_euler(quaternion_to_matrix(q) @ r_next, order))
-    return Motion(nxt.skeleton, nxt.frame_time, v, source=nxt.source)
-
-
 def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequence[tuple[float, float]] | None = None,
          blend_s: float = DEFAULT_BLEND_S, plant_feet: bool = True) -> Motion:
     """One motion of ``motions`` played in order, each aligned to and blended from the one before.
@@ -215,7 +199,9 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
     done, t = 0, 0.0  # output frames written; output time (frames) of the current clip's first boundary
     prev: Motion | None = None
     prev_last = 0  # frame index in prev of the last output frame
+    prev_start = 0  # output frame of prev's first frame in the joined motion
     seams: list[_Seam] = []
+    fades: list[_Fade] = []
     for n, (m, (b0, b1)) in enumerate(zip(motions, bounds, strict=True)):
         t_next = t + (b1 - b0)
         # output frames whose time lies in this clip's measures (the last clip also takes its end boundary)
@@ -224,24 +210,85 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
         idx = np.clip(np.rint(b0 + out - t).astype(int), 0, m.frame_count - 1)
         if prev is not None:
             # B's frame at the instant of A's last output frame: where A's pose is carried into B
-            ref, a_frame = int(np.rint(b0 + (done - 1) - t)), prev_last
+            ref, a_frame, meet = int(np.rint(b0 + (done - 1) - t)), prev_last, done - 1
             if ref < 0 and a_frame + 1 < prev.frame_count:
                 # B starts after that instant (clips abutting on a shared frame): meet one frame later,
                 # where A's last frame and B's first are the same instant
-                ref, a_frame = ref + 1, a_frame + 1
+                ref, a_frame, meet = ref + 1, a_frame + 1, done
             ref = int(np.clip(ref, 0, m.frame_count - 1))
             m = align_to(prev, m, up, a_frame, ref)
             if len(idx) and np.abs(prev.values[a_frame] - m.values[ref]).max() > 1e-6:
-                seams.append(_Seam(done, stop))  # a real seam (not a take's own continuation): plant feet
-            m = blend_into(prev.values[a_frame], m, blend_frames + 1, ref)
+                # a real seam (not a take's own continuation): cross-fade across it, half before and half after
+                before = min(blend_frames // 2, (done - prev_start) // 2)
+                after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
+                frames = np.arange(done - before, done + after)
+                fades.append(_Fade(frames, prev.values[np.clip(a_frame + frames - meet, 0, prev.frame_count - 1)],
+                                   m.values[np.clip(ref + frames - meet, 0, m.frame_count - 1)],
+                                   _crossfade_weights(before, after), done))
+                seams.append(_Seam(done - before, stop))  # plant feet from the first faded frame
         parts.append(m.values[idx])
         if len(idx):
-            prev, prev_last = m, int(idx[-1])
+            prev, prev_last, prev_start = m, int(idx[-1]), done
         done, t = stop, t_next
     joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
+    if fades:
+        _crossfade(joined, fades, up)
     if plant_feet and seams:
-        joined = _plant(joined, seams, blend_frames, up)
+        joined = _plant(joined, seams, max(1, round(PLANT_FADE_S / first.frame_time)), up)
     return joined
+
+
+@dataclass(frozen=True)
+class _Fade:
+    """A cross-fade at a seam: output ``frames``, the previous clip's rows ``a`` and the next clip's rows ``b``
+    there (channel values, both on the floor as joined), the next clip's share ``w`` per frame; ``seam`` is the
+    next clip's first output frame (the root's floor position is each clip's own on its side of it)."""
+
+    frames: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    w: np.ndarray
+    seam: int
+
+
+def _crossfade_weights(before: int, after: int) -> np.ndarray:
+    """The next clip's share at ``before`` frames before a seam and ``after`` from it: a smoothstep from 0 to
+    1, one half on each side, passing 1/2 between the last frame of the old clip and the first of the new."""
+    x = np.concatenate([(np.arange(before) - before + 0.5) / (before + 0.5),
+                        (np.arange(after) + 0.5) / (after + 0.5)])  # -1..1, 0 at the seam
+    s = (x + 1.0) / 2.0
+    return 3 * s**2 - 2 * s**3
+
+
+def _crossfade(joined: Motion, fades: list[_Fade], up: tuple[int, float]) -> None:
+    """Every seam's frames set (in place) to the previous clip's pose slerped into the next clip's.
+
+    Centred on the seam, the fade starts the change of pose before the boundary: a foot or
+    hand in full swing at the end of one clip slows into the next clip's start rather than
+    stopping dead on the boundary frame, so the frame-to-frame change there stays within
+    the clips' own.  Every seam of the walk is done in one batch.  Three-axis rotations
+    are slerped per joint (shortest way, written on the nearer of the two clips' Euler
+    branches), other channels are mixed linearly, except the root's floor position: the
+    alignment already made the two clips meet there, so each side keeps its own.
+    """
+    v = joined.values
+    frames = np.concatenate([f.frames for f in fades])
+    a = np.concatenate([f.a for f in fades])
+    b = np.concatenate([f.b for f in fades])
+    w = np.concatenate([f.w for f in fades])
+    side_b = np.concatenate([f.frames >= f.seam for f in fades])
+    mixed = a + (b - a) * w[:, None]
+    _, pos_cols, _, _ = _root_columns(joined)
+    floor = [c for i, c in enumerate(pos_cols) if i != up[0]]
+    mixed[:, floor] = np.where(side_b[:, None], b[:, floor], a[:, floor])
+    for order, (_, cols) in _rotation_groups(joined).items():
+        ra = euler_to_matrix(np.radians(a[:, cols]), order)
+        rb = euler_to_matrix(np.radians(b[:, cols]), order)
+        q = slerp(matrix_to_quaternion(ra), matrix_to_quaternion(rb), np.broadcast_to(w[:, None], ra.shape[:2]))
+        ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
+        near = np.where(side_b[:, None, None], b[:, cols], a[:, cols])
+        mixed[:, cols] = ang + 360.0 * np.round((near - ang) / 360.0)
+    v[frames] = mixed
 
 
 # ---------------------------------------------------------------- planted feet
@@ -418,7 +465,7 @@ def _runs(mask: np.ndarray, at: int) -> tuple[int, int]:
     return lo, hi
 
 
-def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int, float]) -> Motion:
+def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, float]) -> Motion:
     """Feet down across a join stay on the previous clip's footprint until they lift (then fade to their own)."""
     from ..motion.contacts import find_feet, foot_contacts
     from ..motion.kinematics import forward_kinematics_values
@@ -448,7 +495,7 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
                 continue
             _, stop = _runs(down[:, col], j)
             stop = min(stop, seam.stop)
-            fade = np.arange(stop, min(stop + blend_frames, seam.stop, out.frame_count))
+            fade = np.arange(stop, min(stop + fade_frames, seam.stop, out.frame_count))
             frames = np.concatenate([np.arange(j, stop), fade])
             now = forward_kinematics_values(out.skeleton, out.values[np.concatenate([[j - 1], frames])]).positions
             here = now[1:, ankle]
@@ -464,7 +511,7 @@ def _plant(joined: Motion, seams: list[_Seam], blend_frames: int, up: tuple[int,
 
 
 def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
-                   fade_s: float = DEFAULT_BLEND_S, pose: object | None = None) -> Motion:
+                   fade_s: float = PLANT_FADE_S, pose: object | None = None) -> Motion:
     """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
 
     During each contact (:func:`rehearse.motion.contacts.foot_contacts`, or ``contacts``)
@@ -501,10 +548,10 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         since = idx - np.maximum.accumulate(lift)
         last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
         here = pose.positions[:, ankle]  # type: ignore[attr-defined]
-        offset = here[np.maximum(touch, 0)] - here
-        offset[:, up[0]] = 0.0  # heights stay as they are
         k = np.clip(since / fade, 0.0, 1.0)
         keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - (3 * k**2 - 2 * k**3), 0.0))
+        offset = here[np.maximum(touch, 0)] + _carried(here, d, keep, up)[np.maximum(touch, 0)] - here
+        offset[:, up[0]] = 0.0  # heights stay as they are
         held = np.where(d[:, None], offset, offset[np.maximum(last, 0)])  # after lift-off: the last offset, fading
         shift = held * keep[:, None]
         frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
@@ -520,6 +567,28 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         at = np.searchsorted(union, frames)
         _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at], col)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+def _carried(here: np.ndarray, down: np.ndarray, keep: np.ndarray, up: tuple[int, float]) -> np.ndarray:
+    """Per frame (used at touch-downs): the offset still held from the previous contact when the foot lands.
+
+    A foot that lands before the previous contact's offset has faded out lands where it is
+    drawn, not where the motion puts it: the new footprint takes the rest of the old offset
+    along, so the ankle never jumps at a touch-down (on the demo show it jumped 10-19 cm in a
+    frame when a short hop ended inside the fade).  One step per contact (a few hundred in
+    three minutes), not per frame.
+    """
+    out = np.zeros_like(here)
+    starts = np.flatnonzero(down & ~np.concatenate([[False], down[:-1]]))
+    ends = np.flatnonzero(down & ~np.concatenate([down[1:], [False]]))  # the last frame of each contact
+    carry = np.zeros(here.shape[1])
+    for k in range(1, starts.size):
+        s0, e0 = starts[k - 1], ends[k - 1]
+        held = here[s0] + carry - here[e0]  # the old footprint's offset at lift-off
+        carry = keep[starts[k] - 1] * held if starts[k] - 1 > e0 else held
+        carry[up[0]] = 0.0
+        out[starts[k]] = carry
+    return out
 
 
 # ---------------------------------------------------------------- sequenced walks

@@ -152,17 +152,19 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _warp_positions(b: np.ndarray, n: int, a1: np.ndarray, a2: np.ndarray) -> np.ndarray:
-    """Source frame for each output frame: inside measure k, tau -> tau + a1 sin(pi tau) + a2 sin(2 pi tau) / 2.
+    """Source frame for each output frame: inside measure k, tau -> tau + a1 sin^2(pi tau) + a2 sin^2(2 pi tau) / 2.
 
-    Its slope is 1 + pi (a1 cos(pi tau) + a2 cos(2 pi tau)) >= 1 - pi (|a1| + |a2|) > 0, so the
-    warp is monotone; tau = 0 and 1 (the boundaries) map to themselves.
+    Its slope is 1 + pi (a1 sin(2 pi tau) + a2 sin(4 pi tau)) >= 1 - pi (|a1| + |a2|) > 0, so the
+    warp is monotone; tau = 0 and 1 (the boundaries) map to themselves, and there the slope is 1:
+    a varied copy moves at its own speed across every measure boundary, so the warp never
+    speeds up the join the motion graph made there.
     """
     idx = np.arange(n, dtype=np.float64)
     k = np.clip(np.searchsorted(b, idx, side="right") - 1, 0, len(b) - 2)
     lo, hi = b[k].astype(np.float64), b[k + 1].astype(np.float64)
     tau = (idx - lo) / (hi - lo)
     inside = (idx > b[0]) & (idx < b[-1])
-    warped = tau + a1[k] * np.sin(np.pi * tau) + a2[k] * np.sin(2 * np.pi * tau) / 2
+    warped = tau + a1[k] * np.sin(np.pi * tau) ** 2 + a2[k] * np.sin(2 * np.pi * tau) ** 2 / 2
     pos = np.where(inside, lo + warped * (hi - lo), idx)
     pos[b] = b  # boundary frames exactly (sin(pi) is not exactly 0 in floating point)
     return pos

@@ -192,3 +192,59 @@ def test_alignment_keeps_heights_when_the_root_has_an_offset(salsa):
     ga, _, _ = facing_angles(a2, salsa.up)
     gb, _, _ = facing_angles(al, salsa.up)
     assert np.allclose(gb[0], ga[-1], atol=1e-6)
+
+
+def test_a_foot_that_lands_while_its_last_footprint_is_fading_does_not_jump(salsa):
+    """A hop inside the lift-off fade: the new footprint takes the rest of the old offset along (on the demo show,
+    before this, an ankle jumped 10-19 cm in one frame where a short hop ended)."""
+    from rehearse.motion.contacts import Contacts, find_feet, foot_contacts
+    from rehearse.synth.joins import PLANT_FADE_S, plant_contacts
+
+    m = salsa.motion(salsa.clips()[0].id)
+    sk = m.skeleton
+    n = m.frame_count
+    # the left foot's longest real contact, split by a short hop that lands a third of the way into the fade
+    down = foot_contacts(m).left
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(np.int8), [0]])))
+    s0, e0 = max(zip(edges[::2], edges[1::2], strict=True), key=lambda r: r[1] - r[0])
+    gap = max(2, round(PLANT_FADE_S / m.frame_time) // 3)
+    mid = (s0 + e0) // 2
+    assert mid - s0 > 10 and e0 - mid - gap > 10
+    left = np.zeros(n, dtype=bool)
+    left[s0:mid] = True
+    left[mid + gap: e0] = True
+    v = m.values.copy()
+    root = sk.roots[0]
+    ground = [sk.channel_index(root, f"{a}position") for i, a in enumerate("XYZ") if i != salsa.up[0]]
+    v[:, ground[0]] += 0.001 / salsa.metres_per_unit * np.arange(n)  # the root slides 1 mm a frame under the feet
+    slid = Motion(sk, m.frame_time, v)
+    contacts = Contacts(left, np.zeros(n, dtype=bool), np.zeros((n, 2)), np.zeros((n, 2)))
+    planted = plant_contacts(slid, up=salsa.up, contacts=contacts)
+    ankle = find_feet(sk).joints["L"][0]
+
+    def ankle_path(motion):
+        return forward_kinematics(motion).positions[:, ankle] * salsa.metres_per_unit
+
+    p, own = ankle_path(planted), ankle_path(slid)
+    floor = [i for i in range(3) if i != salsa.up[0]]
+    assert np.ptp(p[s0:s0 + 40][:, floor], axis=0).max() < 0.001  # held on its footprint (while the leg reaches)
+    # at lift-off the foot is held well away from where the sliding motion puts it ...
+    assert np.linalg.norm((p - own)[mid - 1, floor]) > 0.03
+    # ... and it lands a third of the way into the fade without snapping to where the motion puts it
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    assert step[mid + gap - 2: mid + gap + 2].max() < 0.01
+
+
+def test_the_cross_fade_is_centred_on_the_seam(salsa):
+    """Half the blend before the boundary, half after: A is A's own until the fade starts, B is B's own (aligned)
+    after it ends."""
+    a = salsa.motion(_by_id(salsa, "lead_scaled.m001-002").id)
+    b = salsa.motion(_by_id(salsa, "follow_scaled.m003-004").id)
+    fa = a.frame_count
+    half = round(DEFAULT_BLEND_S / a.frame_time) // 2
+    blended = forward_kinematics(join([a, b], salsa.up)).positions
+    own_a = forward_kinematics(a).positions
+    own_b = forward_kinematics(align_to(a, b, salsa.up)).positions
+    assert np.allclose(blended[: fa - 1 - half], own_a[: fa - 1 - half], atol=1e-9)  # before the fade: A itself
+    assert not np.allclose(blended[fa - 3], own_a[fa - 3], atol=1e-3)  # the fade began before the seam
+    assert np.allclose(blended[fa - 1 + half + 1:], own_b[half + 1:], atol=1e-6)  # after it: B itself

@@ -13,17 +13,11 @@ from rehearse.motion.bvh import read_bvh
 from rehearse.motion.resample import sample_at
 from rehearse.show.document import load_show
 from rehearse.synth import metrics
+from rehearse.synth.joins import DEFAULT_BLEND_S
 from rehearse.synth.sequencing import SpecError
 from rehearse.synth.synthesis import SynthesisError, dancer_runs, load_library, synthesize
 
 from .demo_show import build_demo
-
-# Compared with the sources as danced (retimed to 138 bpm, so ~1.47x the change per frame of the 94 bpm takes),
-# d6 and d8 still exceed the p95, for two reasons measured on the demo show (tests/synth, 2026-12-14):
-LEAD_JOINS = ("the lead's measure 3 ends mid-swing (its last frames change 5.1-5.8 cm a frame as danced, above "
-              "the 4.7 cm as-danced p95) into measure 1's nearly still start (0.2 cm), and the 1/8 s blend stops "
-              "that swing: d8's m003 -> m001 joins reach 6.3 cm without crowd variation; the crowd time warp "
-              "speeds some measures up locally (d6: 4.0 cm without it, 4.9 cm with it)")
 
 
 @pytest.fixture(scope="module")
@@ -152,8 +146,10 @@ def test_lead_style_dancers_meet_the_speed_and_path_targets(demo, result):
         assert rep["path_error_max_m"] <= 0.05, d
 
 
-@pytest.mark.xfail(strict=True, reason=LEAD_JOINS)
 def test_lead_style_dancers_joins_are_within_the_as_danced_source_p95(demo, result):
+    """The lead's measure 3 ends mid-swing (5.1-5.8 cm a frame as danced, above the clips' 4.7 cm p95) into
+    measure 1's nearly still start: the cross-fade centred on the seam slows the swing before the boundary
+    (with a blend that began at the boundary, d8 reached 7.1 cm)."""
     for d in _dancers(demo, "lead"):
         rep = result.report["dancers"][d]
         assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
@@ -212,12 +208,14 @@ def test_own_entries_win_over_the_groups_and_gaps_hold_the_last_pose(demo, data)
     rows = res.report["dancers"]["d1"]["measures"]
     assert ["lead" in r["clip"] for r in rows[:6]] == [False, False, True, True, False, False]
     assert [r["clip"] for r in rows[6:9]] == ["hold"] * 3 and rows[9]["step"] == "salsa basic"
-    # a hold stands still: after the blend out of measure 6, measures 7-9 do not move
+    # a hold stands still: after the cross-fade out of measure 6 and before the one into measure 10 (half the
+    # blend each side of the seam), measures 7-9 do not move
     m = res.motions["d1"]
     song = metrics.song_boundaries(show.music.tempo_map, data.fps)
-    blend = int(np.ceil(0.125 * data.fps)) + 2
-    still = m.values[int(np.ceil(song[6])) + blend: int(np.floor(song[9]))]
+    half = int(np.ceil(DEFAULT_BLEND_S / 2 * data.fps)) + 1
+    still = m.values[int(np.ceil(song[6])) + half: int(np.floor(song[9])) - half]
     assert still.shape[0] > 100 and np.ptp(still, axis=0).max() < 1e-9
+    assert np.ptp(m.values[int(np.floor(song[9])) - half: int(np.floor(song[9]))], axis=0).max() > 1e-3
     assert all("lead" not in r["clip"] for r in res.report["dancers"]["d2"]["measures"] if r["step"])
 
 
@@ -322,3 +320,20 @@ def test_any_step_timeline_gives_runs_or_one_clear_error():
             assert set(covered) == mine
 
     check()
+
+
+def test_no_joint_jumps_further_in_a_frame_than_in_the_sources_as_danced(demo, data, result):
+    """The largest move of any joint in one frame, anywhere in a dancer's motion, is within 1.25x the largest in
+    the clips the dancer uses (retimed to the song's measures).  Joins, following, planting and crowd variation
+    all act on it; before planting carried a fading footprint into the next contact, an ankle landing from a
+    short hop snapped up to 11 cm in a frame (1.4x the sources')."""
+    show = load_show(demo[0])
+    song = metrics.song_boundaries(show.music.tempo_map, data.fps)
+    per = float(np.mean(np.diff(song)))
+    index = {c.id: i for i, c in enumerate(data.graph.clips)}
+    for d, m in result.motions.items():
+        used = {r["clip"] for r in result.report["dancers"][d]["measures"] if r["step"]}
+        src = max(metrics.frame_change(forward_kinematics(data.retimed(index[c], per)).positions,
+                                       data.metres_per_unit).max() for c in used)
+        out = metrics.frame_change(forward_kinematics(m).positions, data.metres_per_unit).max()
+        assert out <= 1.25 * src, (d, out, src)

@@ -53,7 +53,13 @@ def test_time_warp_keeps_every_boundary_and_is_smooth_and_monotone(salsa):
     pos = time_warp(Motion(sk, m.frame_time, ramp), c.boundaries, np.random.default_rng(3), 0.05).values[:, col]
     assert (np.diff(pos) > 0).all()
     assert np.abs(pos - np.arange(m.frame_count)).max() <= 0.05 * np.diff(b).max() + 1e-9
-    assert np.abs(np.diff(pos, 2)).max() < 0.01  # no kinks: the slope changes by under 1 % a frame
+    # no kinks: the slope bends by at most the warp's own bound a frame (4 pi^2 strength / measure length)
+    assert np.abs(np.diff(pos, 2)).max() <= 4 * np.pi**2 * 0.05 / np.diff(b).min() + 1e-9
+    # and across every inner boundary the slope is 1 on both sides: the warp never speeds up a join there
+    inner = b[1:-1]
+    assert inner.size >= 1
+    assert np.abs(pos[inner + 1] - pos[inner] - 1).max() < 0.01
+    assert np.abs(pos[inner] - pos[inner - 1] - 1).max() < 0.01
     # the pose changes smoothly too: no frame jumps further than the clip's own fastest frame, up to a hair
     step = lambda q: np.linalg.norm(np.diff(forward_kinematics(q).positions, axis=0), axis=-1).max()  # noqa: E731
     assert step(warped) < 1.3 * step(m)
