@@ -410,7 +410,7 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
     a, b, c = p[:, hip], p[:, knee], p[:, ankle]
     lab = np.linalg.norm(b - a, axis=-1)
     lcb = np.linalg.norm(c - b, axis=-1)
-    lat = np.clip(np.linalg.norm(t - a, axis=-1), 1e-6, (lab + lcb) * (1 - 1e-6))
+    lat = _soft_reach(np.linalg.norm(t - a, axis=-1), lab + lcb)
     ac, _ = _unit(c - a)
     ab, _ = _unit(b - a)
     ba, bc = -ab, _unit(c - b)[0]
@@ -441,6 +441,25 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
         ang = np.degrees(matrix_to_euler(r, order))
         old = motion.values[np.ix_(frames, cols)]
         v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
+
+
+# the last share of a leg's length over which its reach is softened (see _soft_reach)
+SOFT_REACH = 0.03
+
+
+def _soft_reach(distance: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Hip-to-ankle distances the IK aims for: ``distance`` itself up to (1 - SOFT_REACH) of the leg's
+    ``length``, then approaching the full length smoothly and never reaching it (soft IK).
+
+    Near full extension the knee angle changes without bound for a small change in reach, so a
+    target that comes back within reach would snap a straightened knee to its bend in one frame
+    (a knee moved 10 cm in a frame on the demo show); softened, the leg never locks straight.
+    """
+    soft = SOFT_REACH * length
+    start = length - soft
+    over = np.maximum(distance - start, 0.0)
+    return np.clip(np.where(distance > start, start + soft * (1.0 - np.exp(-over / np.maximum(soft, 1e-12))),
+                            distance), 1e-6, length * (1 - 1e-6))
 
 
 class _Columns:

@@ -21,6 +21,8 @@ For each dancer:
    sends every clip measure boundary to the song's measure boundary on the
    library's frame grid, so clips recorded at another tempo dance on this song's
    measures, and a clip start is never more than half a frame from its measure.
+   The crowd **time warp** (below) is folded into this map, so the motion is
+   resampled once.
 5. **Following the plan**: sequencing prefers, among exact matches, the locomotion
    variations whose travel is closest to what the plan asks per measure; then each
    measure end is placed on the plan's (x, y, facing) target
@@ -29,8 +31,10 @@ For each dancer:
    Then every foot contact is held on its footprint by leg IK
    (:func:`~rehearse.synth.joins.plant_contacts`): the root moved under the feet.
 6. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
-   (:func:`~rehearse.synth.variation.vary`: a time warp that keeps every measure
-   boundary, upper-body amplitude around the mean pose).
+   (:mod:`~rehearse.synth.variation`): a time warp that keeps every measure
+   boundary (in the retiming, so following and planting see it: it can neither
+   move a mark nor slide a foot), and upper-body amplitude around the mean pose
+   after planting (the lower body is untouched).
 
 Everything is in memory; :mod:`rehearse.commands.synth` writes the files.
 """
@@ -44,6 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RehearseError
+from ..motion.resample import sample_at
 from ..motion.skeleton import Motion
 from . import metrics
 from .graph import MotionGraph
@@ -227,8 +232,6 @@ class LibraryData:
         clip = self.graph.clips[clip_index]
         key = (clip.id, int(round(song_frames_per_measure * 1000)))
         if key not in self._retimed:
-            from ..motion.resample import sample_at
-
             m = self.motions[clip.id]
             b = np.asarray(clip.boundaries if len(clip.boundaries) >= 2 else [0.0, m.frame_count - 1.0])
             n = int(np.floor((len(b) - 1) * song_frames_per_measure)) + 1
@@ -344,14 +347,13 @@ def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
     return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}, pose
 
 
-def _vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator) -> tuple[Motion, dict]:
-    """Crowd variation (:func:`~rehearse.synth.variation.vary`): a boundary-keeping time warp and upper-body
-    amplitude drawn from ``rng``; the varied motion and what was done."""
-    from .variation import vary
+def _crowd_warp(frames: int, song: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """Crowd variation drawn from ``rng`` (:mod:`~rehearse.synth.variation`): the time warp (for each output
+    frame, the unwarped output frame it shows; every measure boundary kept) and the upper-body scale."""
+    from .variation import warp_positions
 
     scale = float(rng.uniform(*UPPER_BODY_SCALE))
-    return vary(motion, boundaries, rng, strength=TIME_WARP_STRENGTH, scale=scale), {
-        "applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
+    return warp_positions(frames, song, rng, TIME_WARP_STRENGTH), scale
 
 
 # -- one dancer ---------------------------------------------------------------------------------
@@ -409,12 +411,14 @@ def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: n
     return out
 
 
-def _joined_on_song(pieces: list[_Piece], lib: LibraryData, song: np.ndarray) -> tuple[Motion, np.ndarray, np.ndarray]:
-    """The pieces joined in the clips' own time and retimed onto the song's frame grid: (motion, the joined
-    motion's fractional frame shown at each output frame, the joined frame of every measure boundary)."""
-    from ..motion.resample import sample_at
-
-    joined = join([p.motion for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces])
+def _joined_walk(pieces: list[_Piece], lib: LibraryData, song: np.ndarray, *,
+                 plant_seams: bool = True) -> tuple[Motion, np.ndarray, np.ndarray]:
+    """The pieces joined in the clips' own time, and its time map onto the song's frame grid: (joined motion,
+    the joined motion's fractional frame to show at each output frame, the joined frame of every measure
+    boundary).  ``plant_seams``: hold feet down across each seam (not needed when every contact is planted
+    later)."""
+    joined = join([p.motion for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces],
+                  plant_feet=plant_seams)
     # joined time of every measure boundary: each clip's own boundaries, holds evenly
     jb = [0.0]
     clips = lib.graph.clips
@@ -428,7 +432,7 @@ def _joined_on_song(pieces: list[_Piece], lib: LibraryData, song: np.ndarray) ->
     joined_bounds = np.asarray(jb)
     frames = int(np.floor(song[-1] + 1e-9)) + 1
     positions = np.interp(np.arange(frames, dtype=float), song, joined_bounds)
-    return sample_at(joined, positions), positions, joined_bounds
+    return joined, positions, joined_bounds
 
 
 def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> np.ndarray | None:
@@ -460,21 +464,31 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
     if feedback:
         return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
     pieces = _pieces(runs, seqs, lib, song, song_measures)
-    # dancers with the same steps get the same walk: join and retime it once (variation makes them differ)
+    # dancers with the same steps get the same walk: join it once (retiming and variation make them differ)
     key = tuple((p.clip, p.first, p.measures) for p in pieces)
     if cache is not None and key in cache:
-        motion, positions, joined_bounds = cache[key]
+        joined, positions, joined_bounds = cache[key]
     else:
-        motion, positions, joined_bounds = _joined_on_song(pieces, lib, song)
+        # with plant, every contact is held on its footprint after following: planting seams first is work undone
+        joined, positions, joined_bounds = _joined_walk(pieces, lib, song, plant_seams=not plant)
         if cache is not None:
-            cache[key] = (motion, positions, joined_bounds)
-    frames = motion.frame_count
+            cache[key] = (joined, positions, joined_bounds)
+    frames = len(positions)
+    variation: dict = {"applied": False, "why": "switched off"}
+    if vary:
+        # the crowd time warp is folded into the retiming: one resampling, and following and planting then
+        # work on the warped motion, so the warp can neither move a mark nor slide a planted foot
+        warp, scale = _crowd_warp(frames, song, rng)
+        positions = np.interp(warp, np.arange(frames, dtype=float), positions)
+        variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
+    motion = sample_at(joined, positions)
     motion, placement, pose = _follow(motion, song, targets, lib)
     if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
         motion = plant_contacts(motion, up=lib.up, pose=pose)
-    variation = {"applied": False, "why": "switched off"}
     if vary:
-        motion, variation = _vary(motion, song, rng)
+        from .variation import scale_upper_body
+
+        motion = scale_upper_body(motion, variation["upper_body_scale"])
     motion = Motion(motion.skeleton, 1.0 / lib.fps, motion.values, source=f"rehearse synth: {dancer}")
     # where each clip's first measure starts in the output, through the actual time map (frames)
     out_idx = np.arange(frames, dtype=float)

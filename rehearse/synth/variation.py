@@ -183,16 +183,26 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
 
 def _warp_for(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarray:
     """The source frame (fractional) of each output frame for one random warp (see :func:`time_warp`)."""
+    return warp_positions(motion.frame_count, boundaries, rng, strength)
+
+
+def warp_positions(frames: int, boundaries: np.ndarray, rng: np.random.Generator, strength: float = 0.05) -> np.ndarray:
+    """For each of ``frames`` output frames, the fractional frame a random time warp shows there.
+
+    The warp of :func:`time_warp` drawn from ``rng``: monotone, the (rounded) ``boundaries``
+    map to themselves with slope 1, no shift over ``strength`` of a measure.  For folding the
+    warp into another resampling (``rehearse synth`` composes it with the song retiming).
+    """
     if not 0.0 <= strength < MAX_WARP:
         raise VariationError(f"time warp strength is a fraction of a measure in [0, {MAX_WARP}), got {strength}")
-    b = np.clip(np.rint(np.asarray(boundaries, dtype=np.float64)).astype(np.intp), 0, motion.frame_count - 1)
+    b = np.clip(np.rint(np.asarray(boundaries, dtype=np.float64)).astype(np.intp), 0, frames - 1)
     if b.size < 2 or np.any(np.diff(b) <= 0):
         raise VariationError("time warp: boundaries must be at least two increasing frames")
     m = len(b) - 1
     # amplitudes with |a1| + |a2| <= strength, so the shift never exceeds it
     share = rng.uniform(0.0, 1.0, m)
     sign = rng.choice([-1.0, 1.0], size=(2, m))
-    return _warp_positions(b, motion.frame_count, strength * share * sign[0], strength * (1.0 - share) * sign[1])
+    return _warp_positions(b, frames, strength * share * sign[0], strength * (1.0 - share) * sign[1])
 
 
 # ---------------------------------------------------------------- amplitude

@@ -248,3 +248,27 @@ def test_the_cross_fade_is_centred_on_the_seam(salsa):
     assert np.allclose(blended[: fa - 1 - half], own_a[: fa - 1 - half], atol=1e-9)  # before the fade: A itself
     assert not np.allclose(blended[fa - 3], own_a[fa - 3], atol=1e-3)  # the fade began before the seam
     assert np.allclose(blended[fa - 1 + half + 1:], own_b[half + 1:], atol=1e-6)  # after it: B itself
+
+
+def test_a_leg_coming_back_within_reach_bends_smoothly(salsa):
+    """A target pulled in from beyond the leg's reach, a few mm a frame: the knee bends a little each frame
+    rather than snapping from locked straight to bent as the target comes within reach (soft IK)."""
+    from rehearse.motion.contacts import find_feet
+    from rehearse.synth.joins import two_bone_ik
+
+    m = salsa.motion(salsa.clips()[0].id)
+    sk = m.skeleton
+    ankle = find_feet(sk).joints["L"][0]
+    knee, hip = sk.parents[ankle], sk.parents[sk.parents[ankle]]
+    frames = np.arange(40, 80)
+    p = forward_kinematics(m).positions
+    length = np.linalg.norm(p[0, knee] - p[0, hip]) + np.linalg.norm(p[0, ankle] - p[0, knee])
+    direction = (p[frames, ankle] - p[frames, hip])
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    reach = np.linspace(1.05, 0.90, frames.size) * length  # from beyond reach to well within, 0.4 % a frame
+    out = forward_kinematics(two_bone_ik(m, frames, ankle, p[frames, hip] + direction * reach[:, None])).positions
+    thigh, shin = out[frames, hip] - out[frames, knee], out[frames, ankle] - out[frames, knee]
+    cos = np.sum(thigh * shin, axis=1) / np.linalg.norm(thigh, axis=1) / np.linalg.norm(shin, axis=1)
+    bend = 180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert bend.max() > 20.0 and bend.min() < 10.0  # it did go from nearly straight to bent
+    assert np.abs(np.diff(bend)).max() < 4.0  # degrees per frame
