@@ -410,8 +410,8 @@ def format_frames(values: np.ndarray, decimals: int = 5) -> bytes:
     """Frame rows of a BVH MOTION section: ``values`` (frames x channels) with exactly ``decimals`` (0-6)
     decimals, one space between values, LF after each row; ASCII, ``"%.{decimals}f"``'s layout.
 
-    Vectorised over every value at once: each value's bytes come from digit tables by one
-    gather (16 bytes: sign, integer digits, point, decimals, separator), and the unused
+    Vectorised over every value at once: each value's bytes come from digit tables by two
+    8-byte gathers (sign slot and integer digits; point, decimals, separator), and the unused
     bytes are dropped; no per-value Python formatting, for the long many-dancer shows
     synthesis writes.  Each value reads back within half a unit of the last decimal (a tie
     may round the other way than printf's exact binary rounding); ``-0`` prints as ``0``.  ValueError for values that are not finite or 1e7 and beyond.
@@ -421,24 +421,47 @@ def format_frames(values: np.ndarray, decimals: int = 5) -> bytes:
         raise ValueError(f"frame values must be frames x channels with 0-6 decimals, got {v.shape}, {decimals}")
     if v.size == 0:
         return b"\n" * v.shape[0]
-    a = np.abs(v).ravel()
-    if not (np.isfinite(a).all() and a.max() < 1e7):
+    if not (np.isfinite(v).all() and np.abs(v).max() < 1e7):
         raise ValueError("frame values must be finite and below 1e7 in magnitude")
+    # blocks of frames: the temporaries (16 bytes a value) stay in cache and are reused, rather than tens of
+    # MB faulted in fresh for a long take (0.11 s against 0.15-0.3 s for 21,000 frames x 132 channels)
+    return b"".join(_formatted(v[i:i + _FRAME_BLOCK], decimals) for i in range(0, v.shape[0], _FRAME_BLOCK))
+
+
+_FRAME_BLOCK = 512
+
+
+def _formatted(v: np.ndarray, decimals: int) -> bytes:
+    """:func:`format_frames` of one block of frames (checked already)."""
+    a = np.abs(v).ravel()
     scale = 10**decimals
-    ip, fp = np.divmod(np.floor(a * scale + 0.5).astype(np.int64), scale)  # |value| in last-decimal units
+    q = np.floor(a * scale + 0.5).astype(np.int64)  # |value| in last-decimal units
+    ip, fp = np.divmod(q, scale)
     k = len(str(int(ip.max())))  # integer digits of the widest value (<= 7)
-    out = np.empty((a.size, 16), np.uint8)
-    out[:, :8] = _digit_table(k, False)[ip]
-    out[:, 0] = np.where((v.ravel() < 0) & ((ip > 0) | (fp > 0)), ord("-"), 0)
-    tail = out[:, 8:]
-    tail[:] = 0
-    if decimals:
-        tail[:, 0] = ord(".")
-        tail[:, 1: 1 + decimals] = _digit_table(decimals, True)[fp][:, 1: 1 + decimals]
-    tail[:, 1 + decimals] = ord(" ")
-    out.reshape(v.shape[0], v.shape[1], 16)[:, -1, 9 + decimals] = ord("\n")
-    flat = out.ravel()
+    # each value is two 8-byte words gathered whole (one load and store each, not eight): the integer
+    # part (sign slot, digits) and the fraction (point, decimals, separator)
+    out = np.empty((a.size, 2), np.uint64)
+    out[:, 0] = _digit_table(k, False).view(np.uint64).ravel()[ip]
+    out[:, 1] = _fraction_table(decimals).view(np.uint64).ravel()[fp]
+    b = out.view(np.uint8).reshape(a.size, 16)
+    b[(v.ravel() < 0) & (q > 0), 0] = ord("-")
+    b.reshape(v.shape[0], v.shape[1], 16)[:, -1, 9 + decimals] = ord("\n")
+    flat = b.ravel()
     return flat[flat != 0].tobytes()
+
+
+def _fraction_table(decimals: int) -> np.ndarray:
+    """8 bytes per fraction 0 .. 10**decimals - 1: the point and the decimals with their leading zeros (0 bytes
+    for 0 decimals), a space, then 0 bytes (0 bytes are dropped when the text is packed)."""
+    key = (-1, decimals)
+    if key not in _DIGIT_TABLES:
+        t = np.zeros((10**decimals, 8), np.uint8)
+        if decimals:
+            t[:, 0] = ord(".")
+            t[:, 1: 1 + decimals] = _digit_table(decimals, True)[:, 1: 1 + decimals]
+        t[:, 1 + decimals] = ord(" ")
+        _DIGIT_TABLES[key] = t
+    return _DIGIT_TABLES[key]
 
 
 def format_bvh(motion: Motion, precision: int | None = None) -> str:

@@ -135,26 +135,37 @@ def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int =
 
     Height is untouched (the floor is the floor).  Positions in file units.
     """
-    _, pos_cols, order, rot_cols = _root_columns(nxt)
-    axis = up[0]
     # only the two frames that meet need FK (a facing angle is per frame; a 2 pi unwrap makes the same turn)
     rows = np.stack([prev.values[prev_frame % prev.frame_count], nxt.values[next_frame % nxt.frame_count]])
     ground, yaw = _facing_of_rows(nxt.skeleton, rows, up)
-    g_prev, g_next = ground[:1], ground[1:]
-    turn = _turn_about_up(up, float(yaw[0] - yaw[1]))
-    a, b = (axis + 1) % 3, (axis + 2) % 3
-    # a root's position channels replace its offset (see motion.kinematics): they are its world position
-    world = nxt.values[:, pos_cols]
-    pivot = np.zeros(3)
-    pivot[[a, b]] = g_next[0]
-    target = np.zeros(3)
-    target[[a, b]] = g_prev[0]
-    moved = (world - pivot) @ turn.T + target
-    v = nxt.values.copy()
-    v[:, pos_cols] = moved  # position channels replace the root's offset (see motion.kinematics)
-    rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
-    v[:, rot_cols] = np.degrees(matrix_to_euler(turn @ rot, order))
+    v = _on_floor(nxt, up, float(yaw[0] - yaw[1]), ground[1], ground[0])
     return Motion(nxt.skeleton, nxt.frame_time, v, source=nxt.source)
+
+
+def _on_floor(motion: Motion, up: tuple[int, float], turn: float, pivot: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``motion``'s channel values turned by ``turn`` (radians of facing angle) about the vertical through floor
+    point ``pivot`` and moved so that ``pivot`` lands on floor point ``target`` (both 2-vectors, file units)."""
+    _, pos_cols, order, rot_cols = _root_columns(motion)
+    axis = up[0]
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    g = _turn_about_up(up, turn)
+    p3, t3 = np.zeros(3), np.zeros(3)
+    p3[[a, b]], t3[[a, b]] = pivot, target
+    v = motion.values.copy()
+    # a root's position channels replace its offset (see motion.kinematics): they are its world position
+    v[:, pos_cols] = (v[:, pos_cols] - p3) @ g.T + t3
+    rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
+    v[:, rot_cols] = np.degrees(matrix_to_euler(g @ rot, order))
+    return v
+
+
+def _floor_map(up: tuple[int, float], turn: float, pivot: np.ndarray, target: np.ndarray,
+               point: np.ndarray) -> np.ndarray:
+    """Floor ``point`` (2-vector) under the move of :func:`_on_floor`."""
+    axis = up[0]
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    g = _turn_about_up(up, turn)[np.ix_([a, b], [a, b])]
+    return g @ (np.asarray(point) - pivot) + target
 
 
 def _rotation_groups(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -189,52 +200,73 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
         raise JoinError("nothing to join")
     first = motions[0]
     for m in motions[1:]:
-        if m.skeleton.topology_differences(first.skeleton) or abs(m.frame_time - first.frame_time) > 1e-9:
+        same = m.skeleton is first.skeleton or not m.skeleton.topology_differences(first.skeleton)
+        if not same or abs(m.frame_time - first.frame_time) > 1e-9:
             raise JoinError("clips to join must share one skeleton and frame rate (one library holds one)")
     bounds = list(boundaries) if boundaries is not None else [(0.0, m.frame_count - 1.0) for m in motions]
     if len(bounds) != len(motions):
         raise JoinError(f"{len(motions)} clips but {len(bounds)} boundary pairs")
     blend_frames = max(1, round(blend_s / first.frame_time))
-    parts: list[np.ndarray] = []
+    # which frames of each clip fill which output frames, and where each clip meets the one before
+    fill: list[tuple[np.ndarray, int, tuple[int, int, int, int] | None]] = []  # (idx, first output frame, seam)
     done, t = 0, 0.0  # output frames written; output time (frames) of the current clip's first boundary
-    prev: Motion | None = None
-    prev_last = 0  # frame index in prev of the last output frame
-    prev_start = 0  # output frame of prev's first frame in the joined motion
-    seams: list[_Seam] = []
-    fades: list[_Fade] = []
+    prev, prev_last = -1, 0  # the last clip with output frames; its frame shown last
     for n, (m, (b0, b1)) in enumerate(zip(motions, bounds, strict=True)):
         t_next = t + (b1 - b0)
         # output frames whose time lies in this clip's measures (the last clip also takes its end boundary)
         stop = int(np.floor(t_next + 1e-9)) + 1 if n == len(motions) - 1 else int(np.ceil(t_next - 1e-9))
-        out = np.arange(done, stop)
-        idx = np.clip(np.rint(b0 + out - t).astype(int), 0, m.frame_count - 1)
-        if prev is not None:
+        idx = np.clip(np.rint(b0 + np.arange(done, stop) - t).astype(int), 0, m.frame_count - 1)
+        seam = None
+        if prev >= 0:
             # B's frame at the instant of A's last output frame: where A's pose is carried into B
             ref, a_frame, meet = int(np.rint(b0 + (done - 1) - t)), prev_last, done - 1
-            if ref < 0 and a_frame + 1 < prev.frame_count:
+            if ref < 0 and a_frame + 1 < motions[prev].frame_count:
                 # B starts after that instant (clips abutting on a shared frame): meet one frame later,
                 # where A's last frame and B's first are the same instant
                 ref, a_frame, meet = ref + 1, a_frame + 1, done
-            ref = int(np.clip(ref, 0, m.frame_count - 1))
-            m = align_to(prev, m, up, a_frame, ref)
-            if len(idx) and np.abs(prev.values[a_frame] - m.values[ref]).max() > 1e-6:
-                # a real seam (not a take's own continuation): cross-fade across it, half before and half after
-                before = min(blend_frames // 2, (done - prev_start) // 2)
-                after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
-                frames = np.arange(done - before, done + after)
-                fades.append(_Fade(frames, prev.values[np.clip(a_frame + frames - meet, 0, prev.frame_count - 1)],
-                                   m.values[np.clip(ref + frames - meet, 0, m.frame_count - 1)],
-                                   _crossfade_weights(before, after), done))
-                seams.append(_Seam(done - before, stop))  # plant feet from the first faded frame
-        parts.append(m.values[idx])
+            seam = (prev, a_frame, int(np.clip(ref, 0, m.frame_count - 1)), meet)
+        fill.append((idx, done, seam))
         if len(idx):
-            prev, prev_last, prev_start = m, int(idx[-1]), done
+            prev, prev_last = n, int(idx[-1])
         done, t = stop, t_next
+    # every clip on the floor where the one before leaves off: the facing of all frames that meet from one FK
+    # of the clips as they are, then each clip's move composed with its predecessor's (the moves are rigid)
+    seams = [(n, s) for n, (_, _, s) in enumerate(fill) if s is not None]
+    moves: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, np.zeros(2), np.zeros(2))] * len(motions)
+    if seams:
+        rows = np.stack([r for n, (p, a_frame, ref, _) in seams
+                         for r in (motions[p].values[a_frame], motions[n].values[ref])])
+        ground, yaw = _facing_of_rows(first.skeleton, rows, up)
+        for k, (n, (p, _, _, _)) in enumerate(seams):
+            turn_p, pivot_p, target_p = moves[p]
+            meets = _floor_map(up, turn_p, pivot_p, target_p, ground[2 * k])  # A's frame, as A was moved
+            moves[n] = (float(yaw[2 * k] + turn_p - yaw[2 * k + 1]), ground[2 * k + 1], meets)
+    placed = [m.values if n == 0 or fill[n][2] is None else _on_floor(m, up, *moves[n])
+              for n, m in enumerate(motions)]
+    parts: list[np.ndarray] = []
+    cuts: list[_Seam] = []
+    fades: list[_Fade] = []
+    starts = [d for _, d, _ in fill] + [done]
+    for n, (idx, start, seam) in enumerate(fill):
+        v = placed[n]
+        if seam is not None and len(idx):
+            p, a_frame, ref, meet = seam
+            pv = placed[p]
+            if np.abs(pv[a_frame] - v[ref]).max() > 1e-6:
+                # a real seam (not a take's own continuation): cross-fade across it, half before and half after
+                before = min(blend_frames // 2, (start - starts[p]) // 2)
+                after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
+                frames = np.arange(start - before, start + after)
+                fades.append(_Fade(frames, pv[np.clip(a_frame + frames - meet, 0, len(pv) - 1)],
+                                   v[np.clip(ref + frames - meet, 0, len(v) - 1)],
+                                   _crossfade_weights(before, after), start))
+                cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
+        parts.append(v[idx])
     joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
     if fades:
         _crossfade(joined, fades, up)
-    if plant_feet and seams:
-        joined = _plant(joined, seams, max(1, round(PLANT_FADE_S / first.frame_time)), up)
+    if plant_feet and cuts:
+        joined = _plant(joined, cuts, max(1, round(PLANT_FADE_S / first.frame_time)), up)
     return joined
 
 
