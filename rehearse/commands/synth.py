@@ -6,11 +6,16 @@
 
 For each dancer, the steps of show.steps that apply to them (their own entries
 win over their groups', an inner group's over an outer one's) are matched exactly,
-measure for measure, on the library's motion graph; clips are joined, retimed onto
-the song's measures, placed on the plan's mark at every measure end (the show's
-stored plan, or one evaluated from its formations and segments), every foot
-contact held on its footprint, and varied a little per dancer (seeded by --seed).
-Measures without a step hold the last pose.
+measure for measure, on the library's motion graph; where the library holds
+locomotion variations of a clip (same step, foot, poses and style, travelling
+differently) and a mix of them travels clearly nearer the plan, the clip is danced
+as that mix (forward + sideways -> diagonal); with a step's constraint
+"upper": STYLE, the upper body comes from that style's clip of the step
+(recombination).  Clips are joined, retimed onto the song's measures, placed on
+the plan's mark at every measure end (the show's stored plan, or one evaluated
+from its formations and segments), every foot contact held on its footprint, and
+varied a little per dancer (seeded by --seed).  Measures without a step hold the
+last pose.
 
 Writes into --out:
   DANCER.bvh         one per dancer: the library's skeleton and frame rate, one frame per
@@ -43,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="crowd variation seed (default 0): same seed, same dance")
     parser.add_argument("--feedback", metavar="FILE.md", help="write what to record as a Markdown list here")
     parser.add_argument("--no-variation", action="store_true", help="every dancer dances the clips exactly")
+    parser.add_argument("--no-blend", action="store_true",
+                        help="dance each sequenced clip as recorded: no mix of its locomotion variations toward the plan")
     parser.add_argument("--preview", action="store_true",
                         help="also render preview.mp4 (3D stick figures of every dancer on the stage) and a PNG per measure")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
@@ -161,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     with StepLibrary.open(args.library) as lib:
         # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)
         result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                            progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs),
+                            blend=not args.no_blend, progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs),
                             sink=None if args.preview else BvhWriter(out))
         write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
         if args.preview:

@@ -174,6 +174,26 @@ def _rotation_groups(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 @_per_skeleton
+def _leg_columns(sk: object) -> np.ndarray:
+    """Channels of the root and of every joint from it down to the feet: where two clips must differ for a
+    seam to move a foot (an upper body danced from another clip does not)."""
+    from ..motion.contacts import find_feet
+
+    try:
+        feet = find_feet(sk)
+    except ValueError:  # no legs: every channel counts
+        return np.arange(sk.channel_count)  # type: ignore[attr-defined]
+    joints: set[int] = set()
+    for side in ("L", "R"):
+        j = feet.joints[side][0]
+        while j >= 0:
+            joints.add(j)
+            j = sk.parents[j]  # type: ignore[attr-defined]
+    return np.array([sk.channel_starts[j] + i for j in sorted(joints)  # type: ignore[attr-defined]
+                     for i in range(len(sk.channels[j]))], dtype=np.intp)  # type: ignore[attr-defined]
+
+
+@_per_skeleton
 def _rotation_groups_of(sk: object) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """:func:`_rotation_groups` per skeleton (by identity: one library has one), worked out once."""
     groups: dict[str, tuple[list[int], list[list[int]]]] = {}
@@ -259,8 +279,9 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
                 frames = np.arange(start - before, start + after)
                 fades.append(_Fade(frames, pv[np.clip(a_frame + frames - meet, 0, len(pv) - 1)],
                                    v[np.clip(ref + frames - meet, 0, len(v) - 1)],
-                                   _crossfade_weights(before, after), start))
-                cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
+                                   _crossfade_weights(before, after), start, np.abs(pv[a_frame] - v[ref]) > 1e-6))
+                if (np.abs(pv[a_frame] - v[ref])[_leg_columns(first.skeleton)] > 1e-6).any():
+                    cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
         parts.append(v[idx])
     joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
     if fades:
@@ -274,13 +295,15 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
 class _Fade:
     """A cross-fade at a seam: output ``frames``, the previous clip's rows ``a`` and the next clip's rows ``b``
     there (channel values, both on the floor as joined), the next clip's share ``w`` per frame; ``seam`` is the
-    next clip's first output frame (the root's floor position is each clip's own on its side of it)."""
+    next clip's first output frame (the root's floor position is each clip's own on its side of it).  A joint
+    whose channels meet exactly (a take's own continuation under another upper body) is not faded."""
 
     frames: np.ndarray
     a: np.ndarray
     b: np.ndarray
     w: np.ndarray
     seam: int
+    differs: np.ndarray  # per channel: whether the two clips meet apart there (only those are faded)
 
 
 def _crossfade_weights(before: int, after: int) -> np.ndarray:
@@ -320,7 +343,10 @@ def _crossfade(joined: Motion, fades: list[_Fade], up: tuple[int, float]) -> Non
         ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
         near = np.where(side_b[:, None, None], b[:, cols], a[:, cols])
         mixed[:, cols] = ang + 360.0 * np.round((near - ang) / 360.0)
-    v[frames] = mixed
+    differs = np.concatenate([np.broadcast_to(f.differs, f.a.shape) for f in fades])
+    for _, cols in _rotation_groups(joined).values():  # a joint is faded whole or not at all
+        differs[:, cols] = differs[:, cols].any(axis=-1, keepdims=True)
+    v[frames] = np.where(differs, mixed, np.where(side_b[:, None], b, a))
 
 
 # ---------------------------------------------------------------- planted feet

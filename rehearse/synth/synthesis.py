@@ -16,21 +16,31 @@ For each dancer:
    until the next step starts (the join blends out of the hold as out of a clip).
    A hold is reported per measure as ``"hold"``; the choreographer sees that
    nothing was asked for there.  A dancer with no step at all is an error.
-4. **Joins** (:func:`~rehearse.synth.joins.join`) in the clips' own time, then one
+4. **Variations of each clip.**  With a plan, where the library holds locomotion
+   variations of a sequenced clip (same structural component and style, joinable to
+   both neighbours, turning alike) and a mix of them travels clearly nearer the plan
+   (:data:`BLEND_GAIN`), the clip is danced as that mix (forward + sideways ->
+   diagonal; :func:`~rehearse.synth.following.choose_variations` and
+   :func:`~rehearse.synth.following.blend_motions`; the sequenced clip keeps at
+   least :data:`BLEND_KEEP`).  A step entry's ``"upper": STYLE`` constraint dances
+   that style's upper body on the sequenced lower body
+   (:func:`~rehearse.synth.variation.recombine`).  The report says per measure what
+   was mixed in and how far the clip's own travel is from the plan's.
+5. **Joins** (:func:`~rehearse.synth.joins.join`) in the clips' own time, then one
    **retiming** of the whole joined motion onto the song: a piecewise-linear map
    sends every clip measure boundary to the song's measure boundary on the
    library's frame grid, so clips recorded at another tempo dance on this song's
    measures, and a clip start is never more than half a frame from its measure.
    The crowd **time warp** (below) is folded into this map, so the motion is
    resampled once.
-5. **Following the plan**: sequencing prefers, among exact matches, the locomotion
+6. **Following the plan**: sequencing prefers, among exact matches, the locomotion
    variations whose travel is closest to what the plan asks per measure; then each
    measure end is placed on the plan's (x, y, facing) target
    (:func:`~rehearse.synth.following.follow_path`).  A plan too fast to dance leaves
    the motion placed on the first mark, and the report says which measures.
    Then every foot contact is held on its footprint by leg IK
    (:func:`~rehearse.synth.joins.plant_contacts`): the root moved under the feet.
-6. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
+7. **Crowd variation** per dancer, seeded from ``seed`` and the dancer's id
    (:mod:`~rehearse.synth.variation`): a time warp that keeps every measure
    boundary (in the retiming, so following and planting see it: it can neither
    move a mark nor slide a foot), and upper-body amplitude around the mean pose
@@ -62,8 +72,15 @@ UPPER_BODY_SCALE = (0.85, 1.15)
 # picks the variations that travel as planned without trading away smooth joins (1.0 made joins rougher).
 LOCOMOTION_WEIGHT = 0.3
 
+# In a mix of locomotion variations (plan following), the clip sequencing chose keeps at least this weight,
+# and a mix is made only when it takes at least BLEND_GAIN of the travel mismatch away.
+BLEND_KEEP = 0.5
+BLEND_GAIN = 0.25
+# ... and mixes only variations whose turn per measure is within this of the chosen clip's (degrees)
+BLEND_TURN_DEG = 45.0
+
 _CONSTRAINT_KEYS = {"foot": "foot", "start": "start_pose", "start_pose": "start_pose", "end": "end_pose",
-                    "end_pose": "end_pose", "style": "style"}
+                    "end_pose": "end_pose", "style": "style", "upper": "upper", "upper_style": "upper"}
 
 
 class SynthesisError(RehearseError, ValueError):
@@ -118,6 +135,17 @@ class Run:
     first: int
     items: tuple[SpecItem, ...]
     entries: tuple[int, ...]
+    # per item: the style whose upper body is danced on the sequenced clips' lower body (recombination), or None
+    upper: tuple[str | None, ...] = ()
+
+    def upper_at(self, measure: int) -> str | None:
+        """The upper-body style asked for at song ``measure`` (1-based) of this run."""
+        m = self.first
+        for item, up in zip(self.items, self.upper or (None,) * len(self.items), strict=True):
+            if m <= measure < m + item.measures:
+                return up
+            m += item.measures
+        return None
 
     @property
     def last(self) -> int:
@@ -147,13 +175,13 @@ def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) 
         key = _CONSTRAINT_KEYS.get(str(k).lower())
         if key is None:
             raise SynthesisError(f"show.steps[{index}].constraints.{k}: unknown constraint; expected one of "
-                                 "foot, start, end, style")
+                                 "foot, start, end, style, upper")
         if key == "foot":
             v = str(v).upper()
             if v not in ("L", "R"):
                 raise SynthesisError(f"show.steps[{index}].constraints.foot: expected L or R, got {v!r}")
-        if (key == "start_pose" and not at_start) or (key == "end_pose" and not at_end):
-            continue  # another entry dances the measures where this pose was asked for
+        if (key == "start_pose" and not at_start) or (key == "end_pose" and not at_end) or key == "upper":
+            continue  # another entry dances the measures where this pose was asked for; upper: not sequenced
         kw[key] = str(v)
     return SpecItem(entry["step"], measures, **kw)
 
@@ -193,6 +221,7 @@ def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
         start = m
         items: list[SpecItem] = []
         entries: list[int] = []
+        uppers: list[str | None] = []
         while m < song_measures and owner[m] >= 0:
             e = int(owner[m])
             k = m
@@ -203,8 +232,11 @@ def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
             entry_last = entry_first + int(s["measures"]) - 1
             items.append(_item(s, e, k - m, m == entry_first, k - 1 == entry_last))
             entries.append(e)
+            c = s.get("constraints") or {}
+            up = c.get("upper", c.get("upper_style"))
+            uppers.append(None if up is None else str(up))
             m = k
-        runs.append(Run(start + 1, tuple(items), tuple(entries)))
+        runs.append(Run(start + 1, tuple(items), tuple(entries), tuple(uppers)))
     return runs
 
 
@@ -370,6 +402,9 @@ class _Piece:
     measures: int
     clip: int = -1
     cost: float | None = None
+    blend: dict[str, float] | None = None  # locomotion variations mixed for this clip: clip id -> weight
+    upper: str | None = None  # the clip whose upper body was danced on this one's lower body
+    travel_off: list[float] | None = None  # per measure: metres between the clip's own travel and the plan's
 
 
 def _hold(pose: np.ndarray, motion: Motion, frames: float) -> Motion:
@@ -408,6 +443,105 @@ def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: n
         pose = prev.motion.values[int(np.clip(np.rint(prev.b1), 0, prev.motion.frame_count - 1))]
         length = song[song_measures] - song[m - 1]
         out.append(_Piece(_hold(pose, prev.motion, length), 0.0, length, m, song_measures - m + 1))
+    return out
+
+
+def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
+    """Clip ``src`` resampled onto clip ``dst``'s frames, measure boundary on measure boundary (the frames
+    outside the boundaries at the same rate as the nearest measure): the two can then be mixed frame by frame."""
+    clips = lib.graph.clips
+    m = lib.motions[clips[src].id]
+    bs, bd = np.asarray(clips[src].boundaries, float), np.asarray(clips[dst].boundaries, float)
+    f = np.arange(lib.motions[clips[dst].id].frame_count, dtype=float)
+    at = np.interp(f, bd, bs)
+    lo, hi = f < bd[0], f > bd[-1]
+    at[lo] = bs[0] + (f[lo] - bd[0]) * (bs[1] - bs[0]) / (bd[1] - bd[0])
+    at[hi] = bs[-1] + (f[hi] - bd[-1]) * (bs[-1] - bs[-2]) / (bd[-1] - bd[-2])
+    return sample_at(m, np.clip(at, 0.0, m.frame_count - 1.0))
+
+
+def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
+    """How far per-measure travel (M x 3: forward m, left m, turn degrees) is from the plan's: metres summed over
+    the measures, a turn's degrees counted as the sequencing's locomotion cost does (180 degrees = 1 m)."""
+    d = np.asarray(locomotion) - np.asarray(wanted)
+    return float(np.linalg.norm(d[:, :2], axis=1).sum() + (np.abs((d[:, 2] + 180.0) % 360.0 - 180.0) / 180.0).sum())
+
+
+def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: np.ndarray | None, *,
+              blend: bool = True) -> list[_Piece]:
+    """Each sequenced clip as danced: with a plan (and ``blend``), the mix of its locomotion variations whose
+    travel comes nearest the plan's (forward + sideways -> diagonal, paper 5.1.2); with an ``upper`` style,
+    that style's upper body on it (recombination, paper 5.2.1).  Holds and clips without either stay as they
+    are.  With a plan, each clip piece also carries how far its own travel is from the plan's per measure."""
+    from .following import blend_motions, choose_variations, locomotion_array, wanted_locomotion
+    from .graph import component_of
+    from .variation import recombine
+
+    clips = lib.graph.clips
+    components = lib.graph.components()
+    goal = None
+    if targets is not None:
+        goal = targets.copy()
+        goal[:, 2] = np.radians(goal[:, 2])
+    cost = lib.graph.cost
+    out = []
+    for k, p in enumerate(pieces):
+        if p.clip < 0:
+            out.append(p)
+            continue
+        c = clips[p.clip]
+        motion, mixed_in, upper, off = p.motion, None, None, None
+        before = pieces[k - 1].clip if k > 0 and pieces[k - 1].first + pieces[k - 1].measures == p.first else -1
+        after = pieces[k + 1].clip if k + 1 < len(pieces) else -1
+        # the variations that could stand in this clip's place: the graph joins them to both neighbours
+        same = [i for i in components[component_of(c)] if clips[i].style == c.style
+                and clips[i].measure_count == c.measure_count and len(clips[i].boundaries) == c.measure_count + 1
+                and (i == p.clip or ((before < 0 or np.isfinite(cost[before, i]))
+                                     and (after < 0 or np.isfinite(cost[i, after]))))]
+        wanted = None
+        if goal is not None and len(c.locomotion) == c.measure_count:
+            wanted = wanted_locomotion(goal[p.first - 1], goal[p.first: p.first + p.measures])
+            off = locomotion_array(c.locomotion) - wanted
+        if wanted is not None and blend:
+            # a mix averages rotations frame by frame: only clips that turn alike can be mixed (a clip with a
+            # half turn and one without would average to nonsense mid-turn)
+            own = locomotion_array(c.locomotion)
+            same = [i for i in same if len(clips[i].locomotion) == c.measure_count and np.all(np.abs(
+                (locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2] + 180.0) % 360.0 - 180.0) <= BLEND_TURN_DEG)]
+        if wanted is not None and blend and len(same) > 1:
+            loco = [locomotion_array(clips[i].locomotion) for i in same]
+            # the sequenced clip keeps at least half the weight (BLEND_KEEP): sequencing chose it for its joins
+            # too, so a mix may adjust its travel, not swap it for a clip the joins were not chosen for.  With
+            # w = keep e + (1 - keep) u, the nearest mix is u's nearest to (want - keep loco) / (1 - keep).
+            keep = BLEND_KEEP
+            base = loco[same.index(p.clip)]
+            u = choose_variations(loco, (wanted - keep * base) / (1.0 - keep), insert_turns=True)
+            w = (1.0 - keep) * u
+            w[same.index(p.clip)] += keep
+            mix = np.tensordot(w, np.stack(loco), axes=(0, 0))
+            # only a mix that travels clearly nearer the plan is worth its blur: with BLEND_GAIN of the mismatch
+            # gone (on the demo's takes, whose measures travel alike, a mix would gain 3 %, and it is not made)
+            if _mismatch(mix, wanted) <= (1.0 - BLEND_GAIN) * _mismatch(base, wanted):
+                mixed = [i for i, x in zip(same, w, strict=True) if x > 0]
+                motion = blend_motions([p.motion if i == p.clip else _on_frames_of(lib, i, p.clip) for i in mixed],
+                                       np.array([w[same.index(i)] for i in mixed]), up=lib.up)
+                mixed_in = {clips[i].id: float(w[same.index(i)]) for i in mixed}
+                off = mix - wanted
+        style = next((r.upper_at(p.first) for r in runs if r.first <= p.first <= r.last), None)
+        if style is not None and style != c.style:
+            other = [i for i in lib.graph.clusters().get(c.step, []) if clips[i].style == style
+                     and clips[i].measure_count == c.measure_count and len(clips[i].boundaries) == c.measure_count + 1]
+            if not other:
+                styles = sorted({str(clips[i].style) for i in lib.graph.clusters().get(c.step, [])})
+                raise SynthesisError(f"no {c.measure_count}-measure clip of '{c.step}' in style {style!r} to take the "
+                                     f"upper body from; the library has {', '.join(styles)}: record '{c.step}' in "
+                                     f"style {style!r} or change the 'upper' constraint")
+            # the one recorded at the same measure of its take when there is one, so the arms fit the phrase
+            pick = next((i for i in other if clips[i].first_measure == c.first_measure), other[0])
+            motion = recombine(_on_frames_of(lib, pick, p.clip), motion)
+            upper = clips[pick].id
+        travel = None if off is None else [float(x) for x in np.linalg.norm(off[:, :2], axis=1)]
+        out.append(_Piece(motion, p.b0, p.b1, p.first, p.measures, p.clip, p.cost, mixed_in, upper, travel))
     return out
 
 
@@ -450,7 +584,7 @@ def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> 
 
 def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
                       targets: np.ndarray | None, rng: np.random.Generator, *, vary: bool = True,
-                      plant: bool = True, cache: dict | None = None) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+                      plant: bool = True, cache: dict | None = None, blend: bool = True) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
     report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers."""
     song_measures = len(song) - 1
@@ -463,9 +597,9 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
             feedback.append(DancerFeedback(dancer, run.first, run.last, exc.feedback))
     if feedback:
         return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
-    pieces = _pieces(runs, seqs, lib, song, song_measures)
+    pieces = _variants(_pieces(runs, seqs, lib, song, song_measures), runs, lib, targets, blend=blend)
     # dancers with the same steps get the same walk: join it once (retiming and variation make them differ)
-    key = tuple((p.clip, p.first, p.measures) for p in pieces)
+    key = tuple((p.clip, p.first, p.measures, tuple(sorted((p.blend or {}).items())), p.upper) for p in pieces)
     if cache is not None and key in cache:
         joined, positions, joined_bounds = cache[key]
     else:
@@ -523,7 +657,10 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     summary = metrics.summarize(motion, song, metres_per_unit=mpu, up=up, targets=targets)
     # the sources as the dancers use them: each clip retimed to this song's measure length
     per_measure_frames = float(np.mean(np.diff(song)))
-    used = sorted({p.clip for p in pieces if p.clip >= 0})
+    index = {c.id: i for i, c in enumerate(lib.graph.clips)}
+    # every clip danced: the sequenced ones, the variations mixed into them and those lending an upper body
+    used = sorted({p.clip for p in pieces if p.clip >= 0} | {index[c] for p in pieces for c in (p.blend or {})}
+                  | {index[p.upper] for p in pieces if p.upper})
     clips_of = lib.graph.clips
     src_speed, src_change, src_raw, src_frames = [], [], [], []
     from ..motion.kinematics import forward_kinematics
@@ -562,6 +699,12 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
                 row["step"] = clips[p.clip].step
                 row["clip"] = clips[p.clip].id
                 row["clip_measure"] = k + 1
+                if p.blend:
+                    row["blend"] = p.blend  # locomotion variations mixed (clip id -> weight)
+                if p.upper:
+                    row["upper_body_from"] = p.upper
+                if p.travel_off is not None:  # what following had to add to the clip's own travel
+                    row["travel_correction_m"] = p.travel_off[k]
                 if k == 0:
                     row["transition_cost"] = p.cost
                     shown, start = alignment[p.first]
@@ -627,10 +770,10 @@ _POOL_LIMITS: object = None
 
 def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer in a worker process (the library and the sink come from the parent by fork)."""
-    d, runs, song, targets, seed, vary, plant = task
+    d, runs, song, targets, seed, vary, plant, blend = task
     assert _POOL_LIB is not None
     return _sunk(d, synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
-                                      cache=_POOL_WALKS), _POOL_SINK)
+                                      cache=_POOL_WALKS, blend=blend), _POOL_SINK)
 
 
 _POOL_SINK: Callable[[str, Motion], object] | None = None
@@ -655,10 +798,11 @@ class _Sunk:
 def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
                progress: Callable[[str], None] | None = None, vary: bool = True,
                lib_data: LibraryData | None = None, workers: int = 1, plant: bool = True,
-               sink: Callable[[str, Motion], object] | None = None) -> Synthesis:
+               sink: Callable[[str, Motion], object] | None = None, blend: bool = True) -> Synthesis:
     """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
 
     ``plant`` holds every foot contact on its footprint after following (:func:`~rehearse.synth.joins.plant_contacts`).
+    ``blend`` lets a clip be danced as a mix of its locomotion variations that travels nearer the plan.
     ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips); ``workers`` > 1
     synthesizes dancers in that many forked processes (same results: each dancer has its own seed).
     ``sink(dancer, motion)`` is called with each synthesized motion where it was made (in the worker with
@@ -693,7 +837,7 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     motions: dict[str, Motion] = {}
     feedback: list[DancerFeedback] = []
     per: dict[str, dict] = {}
-    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant) for d in chosen]
+    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend) for d in chosen]
     if workers > 1 and len(chosen) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -710,7 +854,7 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     else:
         walks: dict = {}
         done = [(t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
-                                                     plant=plant, cache=walks), sink)) for t in tasks]
+                                                     plant=plant, cache=walks, blend=blend), sink)) for t in tasks]
     sunk: dict[str, object] = {}
     for i, (d, (motion, rep, fb)) in enumerate(done):
         per[d] = rep

@@ -14,7 +14,7 @@ from rehearse.motion.resample import sample_at
 from rehearse.show.document import load_show
 from rehearse.synth import metrics
 from rehearse.synth.joins import DEFAULT_BLEND_S
-from rehearse.synth.sequencing import SpecError
+from rehearse.synth.sequencing import SpecError, SpecItem
 from rehearse.synth.synthesis import SynthesisError, dancer_runs, load_library, synthesize
 
 from .demo_show import build_demo
@@ -337,3 +337,93 @@ def test_no_joint_jumps_further_in_a_frame_than_in_the_sources_as_danced(demo, d
                                        data.metres_per_unit).max() for c in used)
         out = metrics.frame_change(forward_kinematics(m).positions, data.metres_per_unit).max()
         assert out <= 1.25 * src, (d, out, src)
+
+
+def _travelling_copy(data, i, forward_m, left_m, name):
+    """Clip ``i`` of the demo library as a locomotion variation: its root carried ``forward_m`` / ``left_m``
+    further per measure in its starting facing, and its locomotion annotated from the result."""
+    import dataclasses
+
+    from rehearse.library.locomotion import facing_angles, measure_locomotion
+    from rehearse.motion.skeleton import Motion
+
+    c = data.graph.clips[i]
+    m = data.motions[c.id]
+    _, yaw, _ = facing_angles(m, data.up)
+    b = np.asarray(c.boundaries)
+    th = float(np.interp(b[0], np.arange(m.frame_count), yaw))
+    f = np.array([np.cos(th), np.sin(th)])
+    per = (forward_m * f + left_m * np.array([-f[1], f[0]])) / data.metres_per_unit
+    ramp = (np.arange(m.frame_count) - b[0]) / ((b[-1] - b[0]) / c.measure_count)
+    sk = m.skeleton
+    cols = [sk.channel_index(sk.roots[0], f"{a}position") for a in "XYZ"]
+    v = m.values.copy()
+    v[:, cols[(data.up[0] + 1) % 3]] += ramp * per[0]
+    v[:, cols[(data.up[0] + 2) % 3]] += ramp * per[1]
+    moved = Motion(sk, m.frame_time, v)
+    return dataclasses.replace(c, id=f"{c.id}.{name}", take=f"{c.take}.{name}",
+                               locomotion=measure_locomotion(moved, b, data.metres_per_unit, data.up)), moved
+
+
+def test_a_forward_and_a_sideways_variation_mix_into_the_planned_diagonal(data):
+    """Paper 5.1.2: a library with the follow's basic recorded travelling forward and travelling to the left,
+    and a plan that goes diagonally: each measure is danced as a mix of the two, whose own travel is within a
+    few cm of the plan's, where either clip alone is 35 cm off and following would have to make up the rest."""
+    from rehearse.synth import MotionGraph
+    from rehearse.synth.synthesis import LibraryData, Run, synthesize_dancer
+
+    i = next(k for k, c in enumerate(data.graph.clips) if c.style == "follow")
+    own = data.graph.clips[i].locomotion[0]
+    made = [_travelling_copy(data, i, 0.5 - own.forward_m, -own.left_m, "forward"),
+            _travelling_copy(data, i, -own.forward_m, 0.5 - own.left_m, "left")]
+    clips = [c for c, _ in made]
+    assert [round(c.locomotion[0].forward_m, 3) for c in clips] == [0.5, 0.0]
+    motions = {c.id: m for c, m in made}
+    graph = MotionGraph.from_motions(clips, [motions[c.id] for c in clips], metres_per_unit=data.metres_per_unit,
+                                     up=data.up)
+    lib = LibraryData(graph, motions, data.fps, data.up, data.metres_per_unit)
+    n = 8
+    song = np.arange(n + 1) * (clips[0].boundaries[-1] - clips[0].boundaries[0])
+    run = Run(1, (SpecItem("salsa basic", n, style="follow"),), (0,), (None,))
+    k = np.arange(n + 1)
+    plan = np.stack([0.25 * k, -0.25 * k, np.zeros(n + 1)], axis=1)  # facing bearing 0: 25 cm forward, 25 cm left
+    reports = {}
+    for blend in (False, True):
+        _, rep, _ = synthesize_dancer("d1", [run], lib, song, plan, np.random.default_rng(0), vary=False,
+                                      blend=blend)
+        reports[blend] = rep
+        assert rep["path_error_max_m"] <= 0.05  # on every mark either way: following makes up the rest
+    alone, mixed = reports[False]["measures"], reports[True]["measures"]
+    assert all("blend" not in r for r in alone)
+    assert min(r["travel_correction_m"] for r in alone) > 0.3
+    for r in mixed:
+        w = r["blend"]
+        assert set(w) == {c.id for c in clips} and min(w.values()) > 0.3, r
+        assert r["travel_correction_m"] < 0.08, r
+
+
+def test_the_upper_body_of_one_style_on_the_lower_body_of_another(demo, data):
+    """Recombination (paper 5.2.1): constraints {"style": "follow", "upper": "lead"} dance the follow's steps and
+    floor path with the lead's arms and torso; an upper style the library lacks is refused, naming what it has."""
+    from rehearse.synth.variation import upper_body_joints
+
+    show = load_show(demo[0])
+    show.plan = None
+    n = show.music.tempo_map.measure_count
+    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": n,
+                   "constraints": {"style": "follow"}}]
+    plain = synthesize(show, demo[1], dancers=["d1"], vary=False, plant=False, lib_data=data)
+    show.steps[0]["constraints"]["upper"] = "lead"
+    mixed = synthesize(show, demo[1], dancers=["d1"], vary=False, plant=False, lib_data=data)
+    rows = mixed.report["dancers"]["d1"]["measures"]
+    assert all("follow" in r["clip"] and "lead" in r["upper_body_from"] for r in rows)
+    a, b = plain.motions["d1"], mixed.motions["d1"]
+    sk = a.skeleton
+    upper = np.array([sk.channel_starts[j] + i for j in upper_body_joints(a) for i in range(len(sk.channels[j]))])
+    lower = np.setdiff1d(np.arange(sk.channel_count), upper)
+    # the steps and the path are the follow's (the cross-fades at seams mix the lead's arms in too)
+    assert np.abs(b.values[:, lower] - a.values[:, lower]).max() < 1e-6
+    assert np.abs(b.values[:, upper] - a.values[:, upper]).max() > 5.0  # degrees: other arms
+    show.steps[0]["constraints"]["upper"] = "ballet"
+    with pytest.raises(SynthesisError, match="style 'ballet'.*the library has follow, lead"):
+        synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
