@@ -450,9 +450,11 @@ def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
     """Clip ``src`` resampled onto clip ``dst``'s frames, measure boundary on measure boundary (the frames
     outside the boundaries at the same rate as the nearest measure): the two can then be mixed frame by frame."""
     clips = lib.graph.clips
-    m = lib.motions[clips[src].id]
+    m, n = lib.motions[clips[src].id], lib.motions[clips[dst].id].frame_count
     bs, bd = np.asarray(clips[src].boundaries, float), np.asarray(clips[dst].boundaries, float)
-    f = np.arange(lib.motions[clips[dst].id].frame_count, dtype=float)
+    if bs.size < 2 or bs.size != bd.size:  # clips without their measure boundaries: first frame to last
+        bs, bd = np.array([0.0, m.frame_count - 1.0]), np.array([0.0, n - 1.0])
+    f = np.arange(n, dtype=float)
     at = np.interp(f, bd, bs)
     lo, hi = f < bd[0], f > bd[-1]
     at[lo] = bs[0] + (f[lo] - bd[0]) * (bs[1] - bs[0]) / (bd[1] - bd[0])
@@ -530,7 +532,7 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
         style = next((r.upper_at(p.first) for r in runs if r.first <= p.first <= r.last), None)
         if style is not None and style != c.style:
             other = [i for i in lib.graph.clusters().get(c.step, []) if clips[i].style == style
-                     and clips[i].measure_count == c.measure_count and len(clips[i].boundaries) == c.measure_count + 1]
+                     and clips[i].measure_count == c.measure_count]
             if not other:
                 styles = sorted({str(clips[i].style) for i in lib.graph.clusters().get(c.step, [])})
                 raise SynthesisError(f"no {c.measure_count}-measure clip of '{c.step}' in style {style!r} to take the "
