@@ -255,12 +255,19 @@ def find_glitches(
     from world positions, which Euler flips do not move.
     """
     s, h_m = _scale(motion, scale, height)
+    return _detect(motion, s, h_m, root_limit_mps, joint_limit_mps)[0]
+
+
+def _detect(motion: Motion, s: float, h_m: float, root_limit_mps: float,
+            joint_limit_mps: float) -> tuple[GlitchReport, np.ndarray]:
+    """:func:`find_glitches` at ``s`` metres per unit for a figure ``h_m`` metres tall, and the worst joint
+    speed (m/s, relative to the root) of every transition, which repair reads the glitches' ramps from."""
     # a rig with no measurable height (all offsets zero, a test skeleton) keeps the adult limits
     k = h_m / REFERENCE_HEIGHT_M if h_m >= 0.2 else 1.0
     rl, jl = root_limit_mps * k, joint_limit_mps * k
     mask = np.zeros(motion.frame_count, bool)
     if motion.frame_count < 2:
-        return GlitchReport(mask, (), rl, jl)
+        return GlitchReport(mask, (), rl, jl), np.zeros(0)
     root_v, joint_v = _speeds(motion, s)
     worst_joint = joint_v.argmax(axis=1)
     worst_v = joint_v[np.arange(len(worst_joint)), worst_joint]
@@ -277,7 +284,7 @@ def find_glitches(
             e = a + int(worst_v[a:b + 1].argmax())
             glitches.append(Glitch(lo, hi, f"joint speed ({motion.skeleton.names[worst_joint[e]]})",
                                    float(worst_v[e]), jl))
-    return GlitchReport(mask, tuple(glitches), rl, jl)
+    return GlitchReport(mask, tuple(glitches), rl, jl), worst_v
 
 
 def _run_ok(values: np.ndarray, motion: Motion, lo: int, hi: int, scale: float, rl: float, jl: float) -> bool:
@@ -287,13 +294,11 @@ def _run_ok(values: np.ndarray, motion: Motion, lo: int, hi: int, scale: float, 
     return bool(root_v.max() <= rl and joint_v.max() <= jl)
 
 
-def _ramp_speeds(motion: Motion, scale: float, mask: np.ndarray) -> np.ndarray:
-    """Per transition f -> f+1: whether its worst joint speed (relative to the root) is above ``RAMP_FACTOR``
+def _ramp(worst: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per transition f -> f+1: whether its ``worst`` joint speed (relative to the root) is above ``RAMP_FACTOR``
     times the take's median over transitions outside the glitch ``mask`` (the take's own robust pace)."""
-    if motion.frame_count < 2:
+    if worst.size == 0:
         return np.zeros(0, bool)
-    _, joint_v = _speeds(motion, scale)
-    worst = joint_v.max(axis=1) if joint_v.shape[1] else np.zeros(joint_v.shape[0])
     calm = ~(mask[1:] | mask[:-1])
     typical = float(np.median(worst[calm])) if calm.any() else float(np.median(worst))
     return worst > RAMP_FACTOR * typical if typical > 0 else np.zeros(worst.shape, bool)
@@ -319,11 +324,9 @@ def repair_glitches(
     name = motion.source or "the take"
     clean, flips = unwrap_euler(motion)
     ft = motion.frame_time
-    if height is None:
-        height = skeleton_height(clean, up_axis(clean))
-    report = find_glitches(clean, scale=scale, height=height, root_limit_mps=root_limit_mps,
-                           joint_limit_mps=joint_limit_mps)
-    s = scale if scale is not None else metres_per_unit(height)
+    s, h_m = _scale(clean, scale, height)
+    # one forward kinematics of the take gives both the glitches and the pace their ramps are judged by
+    report, worst = _detect(clean, s, h_m, root_limit_mps, joint_limit_mps)
     rl, jl = report.root_limit_mps, report.joint_limit_mps
     n = clean.frame_count
     edge = max(1, int(round(edge_s / ft)))
@@ -331,7 +334,7 @@ def repair_glitches(
     values = clean.values.copy()
     trim_start, trim_end = 0, 0
     runs: list[tuple[int, int]] = []
-    ramp = _ramp_speeds(clean, s, report.mask)
+    ramp = _ramp(worst, report.mask)
     reach = max(1, int(round(EDGE_RAMP_S / ft)))
     for g in report.glitches:
         if g.frame_start - 1 < edge:
