@@ -38,7 +38,7 @@ frames must not cost a take its first whole measure.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -116,7 +116,7 @@ class Repair:
     interpolated: tuple[tuple[int, int], ...]
     unwrapped: tuple[Glitch, ...]
     glitches: tuple[Glitch, ...]
-    frame_time: float = field(default=0.0)
+    frame_time: float = 0.0
     held_start: int = 0
     held_end: int = 0
 
