@@ -28,7 +28,7 @@ class LiveComparer:
     tolerance_m: float = 0.3
     late_s: float = 0.25
     ids: list[str] = field(init=False)
-    _next: int = field(init=False, default=0)
+    _next: int | None = field(init=False, default=None)  # the next measure to report; None before the first frame
     _pending: dict = field(init=False, default_factory=dict)  # dancer -> measure position k still to reach
     _last: dict = field(init=False, default_factory=dict)  # dancer -> (x, y) last seen
     corrections: list = field(init=False, default_factory=list)  # ("show"|"clear", dancer, (x, y) | None)
@@ -42,7 +42,7 @@ class LiveComparer:
     def update(self, video_t: float, points: list) -> list[str]:
         """Lines to print after the frame at ``video_t`` (s) whose tracker points are ``points``."""
         t = video_t + self.offset_s
-        if self._next == 0:  # measures that ended before the first frame are not this rehearsal's
+        if self._next is None:  # measures that ended before the first frame are not this rehearsal's
             self._next = int(np.searchsorted(self.times, t - 0.1))
         for p in points:
             self._last[p.id] = (p.x, p.y)

@@ -54,6 +54,14 @@ def test_live_reports_a_mark_never_reached(plan) -> None:
     assert out[1].startswith("m1 ") and "never reached their previous mark: d3" in out[1]
 
 
+def test_live_reports_the_first_measure_when_frames_straddle_it(plan) -> None:
+    """A first frame just before m0 and the next one 0.3 s later (a slow camera): m0 is still reported."""
+    live = LiveComparer(plan, offset_s=-0.05)
+    assert live.update(0.0, _points(plan, 0.0, {})) == []
+    heads = [ln.split()[0] for ln in live.update(0.3, _points(plan, 0.25, {}))]
+    assert heads == ["m0"]
+
+
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory, plan):
     d = tmp_path_factory.mktemp("live")
