@@ -181,6 +181,29 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton products of quaternions (..., 4) as (w, x, y, z)."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
+
+
+def euler_to_quaternion(angles: np.ndarray, order: str) -> np.ndarray:
+    """Unit quaternions (..., 4) as (w, x, y, z) of Euler ``angles`` (..., 3) in radians, in the rotation
+    order of :func:`euler_to_matrix` (the same rotation, maybe the other sign):
+    the product of the three axis quaternions, without building matrices."""
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    c, s = np.cos(half), np.sin(half)
+    q = None
+    for i, axis in enumerate(order.upper()):
+        e = np.zeros(c.shape[:-1] + (4,))
+        e[..., 0] = c[..., i]
+        e[..., 1 + "XYZ".index(axis)] = s[..., i]
+        q = e if q is None else _qmul(q, e)
+    return q  # type: ignore[return-value]
+
+
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Spherical interpolation between unit quaternions (..., 4) at fractions t (broadcast to ...)."""
     q0 = np.asarray(q0, dtype=np.float64)

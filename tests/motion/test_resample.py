@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from rehearse.motion.bvh import read_bvh
-from rehearse.motion.resample import euler_to_quaternion, resample, sample_at
+from rehearse.motion.resample import resample, sample_at
 from rehearse.motion.rotations import (
     euler_to_matrix,
+    euler_to_quaternion,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
