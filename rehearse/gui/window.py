@@ -8,7 +8,6 @@ undo step; the menus show the keyboard shortcuts.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
@@ -51,10 +50,8 @@ class MainWindow(QMainWindow):
 
     def __init__(self, show_path: str | Path | None = None, library: str | Path | None = None) -> None:
         super().__init__()
-        self.started = time.perf_counter()
         self.editor = ShowEditor(parent=self)
         self.library = None
-        self.library_dir: Path | None = None
         self.ask = self._ask  # yes/no questions and warnings go through these two (tests replace them)
         self.warn = self._warn
         self.mode = "steps"
@@ -240,7 +237,7 @@ class MainWindow(QMainWindow):
             return False
         if self.library is not None:
             self.library.close()
-        self.library, self.library_dir = lib, Path(path)
+        self.library = lib
         self.steps_panel.set_library(lib)
         self.synth.set_library(path)
         return True
