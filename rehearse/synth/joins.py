@@ -138,11 +138,11 @@ def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int =
     # only the two frames that meet need FK (a facing angle is per frame; a 2 pi unwrap makes the same turn)
     rows = np.stack([prev.values[prev_frame % prev.frame_count], nxt.values[next_frame % nxt.frame_count]])
     ground, yaw = _facing_of_rows(nxt.skeleton, rows, up)
-    v = _on_floor(nxt, up, float(yaw[0] - yaw[1]), ground[1], ground[0])
+    v = move_on_floor(nxt, up, float(yaw[0] - yaw[1]), ground[1], ground[0])
     return Motion(nxt.skeleton, nxt.frame_time, v, source=nxt.source)
 
 
-def _on_floor(motion: Motion, up: tuple[int, float], turn: float, pivot: np.ndarray, target: np.ndarray) -> np.ndarray:
+def move_on_floor(motion: Motion, up: tuple[int, float], turn: float, pivot: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``motion``'s channel values turned by ``turn`` (radians of facing angle) about the vertical through floor
     point ``pivot`` and moved so that ``pivot`` lands on floor point ``target`` (both 2-vectors, file units)."""
     _, pos_cols, order, rot_cols = _root_columns(motion)
@@ -161,7 +161,7 @@ def _on_floor(motion: Motion, up: tuple[int, float], turn: float, pivot: np.ndar
 
 def _floor_map(up: tuple[int, float], turn: float, pivot: np.ndarray, target: np.ndarray,
                point: np.ndarray) -> np.ndarray:
-    """Floor ``point`` (2-vector) under the move of :func:`_on_floor`."""
+    """Floor ``point`` (2-vector) under the move of :func:`move_on_floor`."""
     axis = up[0]
     a, b = (axis + 1) % 3, (axis + 2) % 3
     g = _turn_about_up(up, turn)[np.ix_([a, b], [a, b])]
@@ -261,7 +261,7 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
             turn_p, pivot_p, target_p = moves[p]
             meets = _floor_map(up, turn_p, pivot_p, target_p, ground[2 * k])  # A's frame, as A was moved
             moves[n] = (float(yaw[2 * k] + turn_p - yaw[2 * k + 1]), ground[2 * k + 1], meets)
-    placed = [m.values if n == 0 or fill[n][2] is None else _on_floor(m, up, *moves[n])
+    placed = [m.values if n == 0 or fill[n][2] is None else move_on_floor(m, up, *moves[n])
               for n, m in enumerate(motions)]
     parts: list[np.ndarray] = []
     cuts: list[_Seam] = []

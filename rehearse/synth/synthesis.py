@@ -54,6 +54,7 @@ from __future__ import annotations
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -62,7 +63,7 @@ from ..motion.resample import sample_at
 from ..motion.skeleton import Motion
 from . import metrics
 from .graph import MotionGraph
-from .joins import _root_columns, join, plant_contacts  # one reading of the root channels for joins and placement
+from .joins import join, move_on_floor, plant_contacts
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
@@ -169,8 +170,11 @@ def _group_depths(show: object) -> dict[str, tuple[int, set[str]]]:
     return out
 
 
-def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) -> SpecItem:
+def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) -> tuple[SpecItem, str | None]:
+    """The spec item of ``measures`` measures of show.steps[``index``], and the style of its upper body (None:
+    the clip's own)."""
     kw: dict[str, str] = {}
+    upper = None
     for k, v in (entry.get("constraints") or {}).items():
         key = _CONSTRAINT_KEYS.get(str(k).lower())
         if key is None:
@@ -180,10 +184,11 @@ def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) 
             v = str(v).upper()
             if v not in ("L", "R"):
                 raise SynthesisError(f"show.steps[{index}].constraints.foot: expected L or R, got {v!r}")
-        if (key == "start_pose" and not at_start) or (key == "end_pose" and not at_end) or key == "upper":
-            continue  # another entry dances the measures where this pose was asked for; upper: not sequenced
-        kw[key] = str(v)
-    return SpecItem(entry["step"], measures, **kw)
+        if key == "upper":
+            upper = str(v)  # not sequenced: the upper body is taken from another clip afterwards
+        elif not ((key == "start_pose" and not at_start) or (key == "end_pose" and not at_end)):
+            kw[key] = str(v)  # (a pose asked for where another entry dances that measure does not apply)
+    return SpecItem(entry["step"], measures, **kw), upper
 
 
 def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
@@ -230,11 +235,10 @@ def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
             s = steps[e]
             entry_first = int(s["start_measure"]) - 1
             entry_last = entry_first + int(s["measures"]) - 1
-            items.append(_item(s, e, k - m, m == entry_first, k - 1 == entry_last))
+            item, upper = _item(s, e, k - m, m == entry_first, k - 1 == entry_last)
+            items.append(item)
             entries.append(e)
-            c = s.get("constraints") or {}
-            up = c.get("upper", c.get("upper_style"))
-            uppers.append(None if up is None else str(up))
+            uppers.append(upper)
             m = k
         runs.append(Run(start + 1, tuple(items), tuple(entries), tuple(uppers)))
     return runs
@@ -258,6 +262,18 @@ class LibraryData:
     source_measures: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False)
 
+    @cached_property
+    def clip_index(self) -> dict[str, int]:
+        """Clip id -> its index in the graph."""
+        return {c.id: i for i, c in enumerate(self.graph.clips)}
+
+    def bounds(self, clip_index: int) -> np.ndarray:
+        """The clip's measure boundaries (fractional frames); its first and last frame when it has none."""
+        clip = self.graph.clips[clip_index]
+        if len(clip.boundaries) >= 2:
+            return np.asarray(clip.boundaries, dtype=float)
+        return np.array([0.0, self.motions[clip.id].frame_count - 1.0])
+
     def retimed(self, clip_index: int, song_frames_per_measure: float) -> Motion:
         """The clip at the song's tempo (a measure ``song_frames_per_measure`` frames long): the source as
         the dancers use it, for the reference measures (skate, frame change)."""
@@ -265,7 +281,7 @@ class LibraryData:
         key = (clip.id, int(round(song_frames_per_measure * 1000)))
         if key not in self._retimed:
             m = self.motions[clip.id]
-            b = np.asarray(clip.boundaries if len(clip.boundaries) >= 2 else [0.0, m.frame_count - 1.0])
+            b = self.bounds(clip_index)
             n = int(np.floor((len(b) - 1) * song_frames_per_measure)) + 1
             song = np.arange(len(b)) * song_frames_per_measure
             self._retimed[key] = sample_at(m, np.interp(np.arange(n), song, b))
@@ -319,27 +335,12 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
     """``motion`` moved on the floor and turned about the vertical, rigidly, so that at ``frame`` its
     root stands on stage point (x, y) metres facing bearing ``target[2]`` degrees (rehearse.stage)."""
     from ..library.locomotion import facing_angles
-    from ..motion.rotations import euler_to_matrix, matrix_to_euler
 
-    root, pos_cols, order, rot_cols = _root_columns(motion)
-    axis, sign = up
-    a, b = (axis + 1) % 3, (axis + 2) % 3
     ground, yaw, _ = facing_angles(motion.slice(frame, frame + 1), up)  # only the frame placed needs FK
-    ground, yaw = ground[[0] * (frame + 1)], yaw[[0] * (frame + 1)]
-    # the facing angle is the stage bearing (see rehearse.synth.metrics for the floor-to-stage map)
-    psi = (np.radians(float(target[2])) - float(yaw[frame])) * sign
-    g = np.eye(3)
-    g[a, a], g[a, b], g[b, a], g[b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
-    world = motion.values[:, pos_cols]  # a root's position channels replace its offset: its world position
-    pivot = np.zeros(3)
-    pivot[[a, b]] = ground[frame]
-    dest = np.zeros(3)
-    dest[[a, b]] = np.array([-float(target[1]), sign * float(target[0])]) / metres_per_unit
-    moved = (world - pivot) @ g.T + dest
-    v = motion.values.copy()
-    v[:, pos_cols] = moved
-    rot = euler_to_matrix(np.radians(v[:, rot_cols]), order)
-    v[:, rot_cols] = np.degrees(matrix_to_euler(g @ rot, order))
+    # the facing angle is the stage bearing; stage (x, y) is the floor's (b, -a) axes turned by the up sign
+    # (see rehearse.synth.metrics for the floor-to-stage map)
+    dest = np.array([-float(target[1]), up[1] * float(target[0])]) / metres_per_unit
+    v = move_on_floor(motion, up, np.radians(float(target[2])) - float(yaw[0]), ground[0], dest)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
@@ -427,16 +428,15 @@ def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: n
                 prev = out[-1]
                 pose = prev.motion.values[int(np.clip(np.rint(prev.b1), 0, prev.motion.frame_count - 1))]
             else:
-                b0 = first_clip.boundaries[0] if first_clip.boundaries else 0.0
+                b0 = lib.bounds(seq.clips[0])[0]
                 pose = first_motion.values[int(np.clip(np.rint(b0), 0, first_motion.frame_count - 1))]
             length = song[run.first - 1] - song[m - 1]
             out.append(_Piece(_hold(pose, first_motion, length), 0.0, length, m, run.first - m))
         for k, (c, start) in enumerate(zip(seq.clips, seq.starts, strict=True)):
-            clip = clips[c]
-            mo = lib.motions[clip.id]
-            b = clip.boundaries if len(clip.boundaries) >= 2 else [0.0, mo.frame_count - 1.0]
+            b = lib.bounds(c)
             cost = seq.transition_costs[k - 1] if k > 0 else None
-            out.append(_Piece(mo, float(b[0]), float(b[-1]), run.first + start, clip.measure_count, c, cost))
+            out.append(_Piece(lib.motions[clips[c].id], float(b[0]), float(b[-1]), run.first + start,
+                              clips[c].measure_count, c, cost))
         m = run.last + 1
     if m <= song_measures:
         prev = out[-1]
@@ -449,11 +449,10 @@ def _pieces(runs: list[Run], seqs: list[StepSequence], lib: LibraryData, song: n
 def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
     """Clip ``src`` resampled onto clip ``dst``'s frames, measure boundary on measure boundary (the frames
     outside the boundaries at the same rate as the nearest measure): the two can then be mixed frame by frame."""
-    clips = lib.graph.clips
-    m, n = lib.motions[clips[src].id], lib.motions[clips[dst].id].frame_count
-    bs, bd = np.asarray(clips[src].boundaries, float), np.asarray(clips[dst].boundaries, float)
-    if bs.size < 2 or bs.size != bd.size:  # clips without their measure boundaries: first frame to last
-        bs, bd = np.array([0.0, m.frame_count - 1.0]), np.array([0.0, n - 1.0])
+    m, n = lib.motions[lib.graph.clips[src].id], lib.motions[lib.graph.clips[dst].id].frame_count
+    bs, bd = lib.bounds(src), lib.bounds(dst)
+    if bs.size != bd.size:  # measures that do not pair up: first boundary on first, last on last
+        bs, bd = bs[[0, -1]], bd[[0, -1]]
     f = np.arange(n, dtype=float)
     at = np.interp(f, bd, bs)
     lo, hi = f < bd[0], f > bd[-1]
@@ -469,82 +468,100 @@ def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
     return float(np.linalg.norm(d[:, :2], axis=1).sum() + (np.abs((d[:, 2] + 180.0) % 360.0 - 180.0) / 180.0).sum())
 
 
+def _mix_weights(lib: LibraryData, p: _Piece, same: list[int], wanted: np.ndarray) -> np.ndarray | None:
+    """Weights over the variations ``same`` (the sequenced clip among them) whose mix of travel comes nearest
+    ``wanted`` (M x 3), or None when no mix is clearly nearer than the sequenced clip alone."""
+    from .following import choose_variations, locomotion_array
+
+    loco = np.stack([locomotion_array(lib.graph.clips[i].locomotion) for i in same])
+    here = same.index(p.clip)
+    # the sequenced clip keeps at least BLEND_KEEP: sequencing chose it for its joins too, so a mix may adjust
+    # its travel, not swap it for a clip the joins were not chosen for.  With w = keep e + (1 - keep) u, the
+    # nearest mix is u's nearest to (want - keep loco) / (1 - keep).
+    u = choose_variations(list(loco), (wanted - BLEND_KEEP * loco[here]) / (1.0 - BLEND_KEEP), insert_turns=True)
+    w = (1.0 - BLEND_KEEP) * u
+    w[here] += BLEND_KEEP
+    # only a mix that travels clearly nearer the plan is worth its blur: with BLEND_GAIN of the mismatch gone
+    # (on the demo's takes, whose measures travel alike, a mix would gain 3 %, and it is not made)
+    if _mismatch(np.tensordot(w, loco, axes=(0, 0)), wanted) > (1.0 - BLEND_GAIN) * _mismatch(loco[here], wanted):
+        return None
+    return w
+
+
 def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: np.ndarray | None, *,
               blend: bool = True) -> list[_Piece]:
-    """Each sequenced clip as danced: with a plan (and ``blend``), the mix of its locomotion variations whose
-    travel comes nearest the plan's (forward + sideways -> diagonal, paper 5.1.2); with an ``upper`` style,
-    that style's upper body on it (recombination, paper 5.2.1).  Holds and clips without either stay as they
-    are.  With a plan, each clip piece also carries how far its own travel is from the plan's per measure."""
-    from .following import blend_motions, choose_variations, locomotion_array, wanted_locomotion
+    """Which variations each sequenced clip is danced with: with a plan (and ``blend``), the mix of its
+    locomotion variations whose travel comes nearest the plan's (forward + sideways -> diagonal, paper 5.1.2);
+    with an ``upper`` style, the clip of that style lending its upper body (recombination, paper 5.2.1).  With a
+    plan, each clip piece also carries how far its own travel is from the plan's per measure.  Only the choice:
+    :func:`_danced` makes the motion, once per walk."""
+    from .following import locomotion_array, wanted_locomotion
     from .graph import component_of
-    from .variation import recombine
 
     clips = lib.graph.clips
-    components = lib.graph.components()
+    components, clusters = lib.graph.components(), lib.graph.clusters()
     goal = None
     if targets is not None:
         goal = targets.copy()
         goal[:, 2] = np.radians(goal[:, 2])
-    cost = lib.graph.cost
     out = []
     for k, p in enumerate(pieces):
         if p.clip < 0:
             out.append(p)
             continue
         c = clips[p.clip]
-        motion, mixed_in, upper, off = p.motion, None, None, None
-        before = pieces[k - 1].clip if k > 0 and pieces[k - 1].first + pieces[k - 1].measures == p.first else -1
-        after = pieces[k + 1].clip if k + 1 < len(pieces) else -1
-        # the variations that could stand in this clip's place: the graph joins them to both neighbours
-        same = [i for i in components[component_of(c)] if clips[i].style == c.style
-                and clips[i].measure_count == c.measure_count and len(clips[i].boundaries) == c.measure_count + 1
-                and (i == p.clip or ((before < 0 or np.isfinite(cost[before, i]))
-                                     and (after < 0 or np.isfinite(cost[i, after]))))]
-        wanted = None
+        mixed_in, upper, off = None, None, None
         if goal is not None and len(c.locomotion) == c.measure_count:
             wanted = wanted_locomotion(goal[p.first - 1], goal[p.first: p.first + p.measures])
-            off = locomotion_array(c.locomotion) - wanted
-        if wanted is not None and blend:
-            # a mix averages rotations frame by frame: only clips that turn alike can be mixed (a clip with a
-            # half turn and one without would average to nonsense mid-turn)
             own = locomotion_array(c.locomotion)
-            same = [i for i in same if len(clips[i].locomotion) == c.measure_count and np.all(np.abs(
-                (locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2] + 180.0) % 360.0 - 180.0) <= BLEND_TURN_DEG)]
-        if wanted is not None and blend and len(same) > 1:
-            loco = [locomotion_array(clips[i].locomotion) for i in same]
-            # the sequenced clip keeps at least half the weight (BLEND_KEEP): sequencing chose it for its joins
-            # too, so a mix may adjust its travel, not swap it for a clip the joins were not chosen for.  With
-            # w = keep e + (1 - keep) u, the nearest mix is u's nearest to (want - keep loco) / (1 - keep).
-            keep = BLEND_KEEP
-            base = loco[same.index(p.clip)]
-            u = choose_variations(loco, (wanted - keep * base) / (1.0 - keep), insert_turns=True)
-            w = (1.0 - keep) * u
-            w[same.index(p.clip)] += keep
-            mix = np.tensordot(w, np.stack(loco), axes=(0, 0))
-            # only a mix that travels clearly nearer the plan is worth its blur: with BLEND_GAIN of the mismatch
-            # gone (on the demo's takes, whose measures travel alike, a mix would gain 3 %, and it is not made)
-            if _mismatch(mix, wanted) <= (1.0 - BLEND_GAIN) * _mismatch(base, wanted):
-                mixed = [i for i, x in zip(same, w, strict=True) if x > 0]
-                motion = blend_motions([p.motion if i == p.clip else _on_frames_of(lib, i, p.clip) for i in mixed],
-                                       np.array([w[same.index(i)] for i in mixed]), up=lib.up)
-                mixed_in = {clips[i].id: float(w[same.index(i)]) for i in mixed}
-                off = mix - wanted
+            off = own - wanted
+            before = pieces[k - 1].clip if k > 0 and pieces[k - 1].first + pieces[k - 1].measures == p.first else -1
+            after = pieces[k + 1].clip if k + 1 < len(pieces) else -1
+            # the variations that could stand in this clip's place: same component, style and length, joined
+            # by the graph to both neighbours, and turning alike (a mix averages rotations frame by frame: a
+            # clip with a half turn and one without would average to nonsense mid-turn)
+            same = [i for i in components[component_of(c)] if i == p.clip or (
+                clips[i].style == c.style and len(clips[i].locomotion) == c.measure_count
+                and (before < 0 or np.isfinite(lib.graph.cost[before, i]))
+                and (after < 0 or np.isfinite(lib.graph.cost[i, after]))
+                and np.all(np.abs((locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2] + 180.0) % 360.0 - 180.0)
+                           <= BLEND_TURN_DEG))]
+            w = _mix_weights(lib, p, same, wanted) if blend and len(same) > 1 else None
+            if w is not None:
+                mixed_in = {clips[i].id: float(x) for i, x in zip(same, w, strict=True) if x > 0}
+                off = np.tensordot(w, np.stack([locomotion_array(clips[i].locomotion) for i in same]),
+                                   axes=(0, 0)) - wanted
         style = next((r.upper_at(p.first) for r in runs if r.first <= p.first <= r.last), None)
         if style is not None and style != c.style:
-            other = [i for i in lib.graph.clusters().get(c.step, []) if clips[i].style == style
+            other = [i for i in clusters.get(c.step, []) if clips[i].style == style
                      and clips[i].measure_count == c.measure_count]
             if not other:
-                styles = sorted({str(clips[i].style) for i in lib.graph.clusters().get(c.step, [])})
+                styles = sorted({str(clips[i].style) for i in clusters.get(c.step, [])})
                 raise SynthesisError(f"no {c.measure_count}-measure clip of '{c.step}' in style {style!r} to take the "
                                      f"upper body from; the library has {', '.join(styles)}: record '{c.step}' in "
                                      f"style {style!r} or change the 'upper' constraint")
             # the one recorded at the same measure of its take when there is one, so the arms fit the phrase
-            pick = next((i for i in other if clips[i].first_measure == c.first_measure), other[0])
-            motion = recombine(_on_frames_of(lib, pick, p.clip), motion)
-            upper = clips[pick].id
+            upper = clips[next((i for i in other if clips[i].first_measure == c.first_measure), other[0])].id
         travel = None if off is None else [float(x) for x in np.linalg.norm(off[:, :2], axis=1)]
-        out.append(_Piece(motion, p.b0, p.b1, p.first, p.measures, p.clip, p.cost, mixed_in, upper, travel))
+        out.append(_Piece(p.motion, p.b0, p.b1, p.first, p.measures, p.clip, p.cost, mixed_in, upper, travel))
     return out
+
+
+def _danced(p: _Piece, lib: LibraryData) -> Motion:
+    """The motion of a piece as :func:`_variants` chose it: its clip, the mix of its variations, with another
+    style's upper body."""
+    from .following import blend_motions
+    from .variation import recombine
+
+    index = lib.clip_index
+    motion = p.motion
+    if p.blend:
+        mixed = [index[c] for c in p.blend]
+        motion = blend_motions([p.motion if i == p.clip else _on_frames_of(lib, i, p.clip) for i in mixed],
+                               np.array(list(p.blend.values())), up=lib.up)
+    if p.upper:
+        motion = recombine(_on_frames_of(lib, index[p.upper], p.clip), motion)
+    return motion
 
 
 def _joined_walk(pieces: list[_Piece], lib: LibraryData, song: np.ndarray, *,
@@ -553,14 +570,14 @@ def _joined_walk(pieces: list[_Piece], lib: LibraryData, song: np.ndarray, *,
     the joined motion's fractional frame to show at each output frame, the joined frame of every measure
     boundary).  ``plant_seams``: hold feet down across each seam (not needed when every contact is planted
     later)."""
-    joined = join([p.motion for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces],
+    joined = join([_danced(p, lib) for p in pieces], lib.up, boundaries=[(p.b0, p.b1) for p in pieces],
                   plant_feet=plant_seams)
     # joined time of every measure boundary: each clip's own boundaries, holds evenly
     jb = [0.0]
-    clips = lib.graph.clips
     for p in pieces:
-        if p.clip >= 0 and len(clips[p.clip].boundaries) == p.measures + 1:
-            inner = np.asarray(clips[p.clip].boundaries[1:]) - p.b0
+        b = lib.bounds(p.clip) if p.clip >= 0 else None
+        if b is not None and len(b) == p.measures + 1:
+            inner = b[1:] - p.b0
         else:
             inner = np.linspace(0.0, p.b1 - p.b0, p.measures + 1)[1:]
         base = jb[-1]
@@ -643,9 +660,8 @@ def _recorded_change(lib: LibraryData, clip_index: int) -> np.ndarray:
     """Frame changes (m) of a clip as recorded: its own frames from its first to its last measure boundary."""
     from ..motion.kinematics import forward_kinematics
 
-    clip = lib.graph.clips[clip_index]
-    m = lib.motions[clip.id]
-    b = clip.boundaries if len(clip.boundaries) >= 2 else [0.0, m.frame_count - 1.0]
+    m = lib.motions[lib.graph.clips[clip_index].id]
+    b = lib.bounds(clip_index)
     lo = int(np.clip(np.floor(b[0]), 0, m.frame_count - 1))
     hi = int(np.clip(np.ceil(b[-1]), lo, m.frame_count - 1))
     return metrics.frame_change(forward_kinematics(m.slice(lo, hi + 1)).positions, lib.metres_per_unit)
@@ -659,11 +675,10 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     summary = metrics.summarize(motion, song, metres_per_unit=mpu, up=up, targets=targets)
     # the sources as the dancers use them: each clip retimed to this song's measure length
     per_measure_frames = float(np.mean(np.diff(song)))
-    index = {c.id: i for i, c in enumerate(lib.graph.clips)}
+    index = lib.clip_index
     # every clip danced: the sequenced ones, the variations mixed into them and those lending an upper body
     used = sorted({p.clip for p in pieces if p.clip >= 0} | {index[c] for p in pieces for c in (p.blend or {})}
                   | {index[p.upper] for p in pieces if p.upper})
-    clips_of = lib.graph.clips
     src_speed, src_change, src_raw, src_frames = [], [], [], []
     from ..motion.kinematics import forward_kinematics
 
@@ -679,8 +694,8 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         src_speed.append(speed)
         src_change.append(change)
         src_raw.append(raw)
-        b = clips_of[c].boundaries
-        src_frames.append((b[-1] - b[0]) / max(1, len(b) - 1) if len(b) >= 2 else None)
+        b = lib.bounds(c)
+        src_frames.append((b[-1] - b[0]) / (len(b) - 1))
     speeds = np.concatenate(src_speed) if src_speed else np.zeros(0)
     change = np.concatenate(src_change) if src_change else np.zeros(0)
     raw = np.concatenate(src_raw) if src_raw else np.zeros(0)

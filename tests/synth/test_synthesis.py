@@ -427,3 +427,18 @@ def test_the_upper_body_of_one_style_on_the_lower_body_of_another(demo, data):
     show.steps[0]["constraints"]["upper"] = "ballet"
     with pytest.raises(SynthesisError, match="style 'ballet'.*the library has follow, lead"):
         synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
+
+
+def test_the_upper_constraint_is_read_like_every_other_constraint(demo):
+    """Constraint names are case-blind and 'upper_style' is 'upper': the recombination style comes through
+    whatever way the show spells it, and it does not constrain sequencing."""
+    show = load_show(demo[0])
+    n = show.music.tempo_map.measure_count
+    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 2,
+                   "constraints": {"Style": "follow", "Upper": "lead"}},
+                  {"group": "d1", "step": "salsa basic", "start_measure": 3, "measures": n - 2,
+                   "constraints": {"upper_style": "follow"}}]
+    (run,) = dancer_runs(show, "d1", n)
+    assert run.upper == ("lead", "follow")
+    assert [i.style for i in run.items] == ["follow", None]
+    assert run.upper_at(2) == "lead" and run.upper_at(3) == "follow"
