@@ -45,19 +45,15 @@ def euler_components(angles: list[np.ndarray], order: str) -> list[list[object]]
 
     Entries are arrays of the angles' shape, or plain floats where they are constant.
     """
-    return euler_components_cs([np.cos(a) for a in angles], [np.sin(a) for a in angles], order)
-
-
-def euler_components_cs(cos: list[np.ndarray], sin: list[np.ndarray], order: str) -> list[list[object]]:
-    """:func:`euler_components` from the cosines and sines of the angles."""
     m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    for c, s, letter in zip(cos, sin, order, strict=True):
-        m = _product(m, _elementary(_AXIS[letter], c, s))
+    for a, letter in zip(angles, order, strict=True):
+        m = _product(m, _elementary(_AXIS[letter], np.cos(a), np.sin(a)))
     return m
 
 
 def sincos_degrees(degrees: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sine and cosine of angles in degrees (absolute error a few 1e-16).
+    """Sine and cosine of angles in degrees (absolute error a few 1e-16 within a turn or two; ``d * pi / 360``
+    is rounded once, unreduced, so the error grows with |d| as numpy's does on unreduced radians: ~1e-14 at 1e4).
 
     Through the half-angle tangent u = tan(d/2), because numpy's float64 ``tan`` is
     vectorised (SIMD) on this hardware while ``sin``/``cos`` are not: with
