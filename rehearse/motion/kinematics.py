@@ -109,12 +109,9 @@ class _Scratch:
 
     def __init__(self, dtype: type) -> None:
         self.dtype = dtype
-        self.arrays: list[np.ndarray] = []
 
     def new(self, *shape: int) -> np.ndarray:
-        a = np.zeros(shape, self.dtype)
-        self.arrays.append(a)
-        return a
+        return np.zeros(shape, self.dtype)
 
 
 def _entry_program(terms: list, cs: dict[tuple[str, int], np.ndarray], out: np.ndarray,
