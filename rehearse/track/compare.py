@@ -183,7 +183,9 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
         raise CompareError(f"tracked times {lo:.2f}..{hi:.2f} s (show time) do not overlap the show's "
                            f"measures {mt[0]:.2f}..{mt[-1]:.2f} s; give the show time of the video's start (--offset S)")
     M = len(mt)
-    err = np.full((M, len(ids)), np.nan)
+    at_marks = np.stack([shifted[d].at(mt, max_gap_s) if d in shifted and len(shifted[d].times)
+                         else np.full((M, 2), np.nan) for d in ids], axis=1)  # (M, n, 2), NaN untracked
+    err = np.linalg.norm(at_marks - mpos, axis=2)  # (M, n)
     late: np.ndarray = np.full((M, len(ids)), np.nan)
     reached = np.zeros((M, len(ids)), bool)
     ends = np.append(mt[1:], mt[-1] + (mt[-1] - mt[-2] if M > 1 else 1.0))
@@ -191,7 +193,6 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
         tr = shifted.get(d)
         if tr is None or len(tr.times) == 0:
             continue
-        err[:, j] = np.linalg.norm(tr.at(mt, max_gap_s) - mpos[:, j], axis=1)
         # first sample at or after each measure end within tolerance of its mark, before the next measure end
         dist = np.linalg.norm(tr.xy[None, :, :] - mpos[:, j, None, :], axis=2)  # (M, T)
         window = (tr.times[None, :] >= mt[:, None] - 1e-9) & (tr.times[None, :] < ends[:, None])
@@ -217,8 +218,6 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
                       "late_measures": late_idx,
                       "lateness_s": [num(v) if reached[m, j] else None for m, v in enumerate(late[:, j])],
                       "tracked_measures": int(known.sum())}
-    at_marks = np.stack([shifted[d].at(mt, max_gap_s) if d in shifted and len(shifted[d].times)
-                         else np.full((M, 2), np.nan) for d in ids], axis=1)  # (M, n, 2)
     swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
     _, times, planned, trk = timeline(plan, shifted, max_gap_s)
     near = find_near_misses(ids, times, planned, trk, mt, index, near_m)
