@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
+from functools import cache
 from itertools import chain
 from pathlib import Path
 
@@ -388,22 +389,17 @@ def _hierarchy_lines(sk: Skeleton, precision: int | None) -> Iterable[str]:
         yield from joint(r, 0)
 
 
-_DIGIT_TABLES: dict[tuple[int, int], np.ndarray] = {}
-
-
+@cache
 def _digit_table(digits: int, leading_zeros: bool) -> np.ndarray:
     """8 bytes per number 0 .. 10**digits - 1: its decimal digits right-aligned in bytes 1..digits
     (byte 0 free for a sign), unshown leading zeros as 0 bytes (dropped when the text is packed)."""
-    key = (digits, leading_zeros)
-    if key not in _DIGIT_TABLES:
-        n = np.arange(10**digits)
-        t = np.zeros((n.size, 8), np.uint8)
-        for i in range(digits):
-            p10 = 10 ** (digits - 1 - i)
-            d = (n // p10) % 10 + ord("0")
-            t[:, 1 + i] = d if leading_zeros else np.where((n >= p10) | (p10 == 1), d, 0)
-        _DIGIT_TABLES[key] = t
-    return _DIGIT_TABLES[key]
+    n = np.arange(10**digits)
+    t = np.zeros((n.size, 8), np.uint8)
+    for i in range(digits):
+        p10 = 10 ** (digits - 1 - i)
+        d = (n // p10) % 10 + ord("0")
+        t[:, 1 + i] = d if leading_zeros else np.where((n >= p10) | (p10 == 1), d, 0)
+    return t
 
 
 def format_frames(values: np.ndarray, decimals: int = 5) -> bytes:
@@ -450,18 +446,16 @@ def _formatted(v: np.ndarray, decimals: int) -> bytes:
     return flat[flat != 0].tobytes()
 
 
+@cache
 def _fraction_table(decimals: int) -> np.ndarray:
     """8 bytes per fraction 0 .. 10**decimals - 1: the point and the decimals with their leading zeros (0 bytes
     for 0 decimals), a space, then 0 bytes (0 bytes are dropped when the text is packed)."""
-    key = (-1, decimals)
-    if key not in _DIGIT_TABLES:
-        t = np.zeros((10**decimals, 8), np.uint8)
-        if decimals:
-            t[:, 0] = ord(".")
-            t[:, 1: 1 + decimals] = _digit_table(decimals, True)[:, 1: 1 + decimals]
-        t[:, 1 + decimals] = ord(" ")
-        _DIGIT_TABLES[key] = t
-    return _DIGIT_TABLES[key]
+    t = np.zeros((10**decimals, 8), np.uint8)
+    if decimals:
+        t[:, 0] = ord(".")
+        t[:, 1: 1 + decimals] = _digit_table(decimals, True)[:, 1: 1 + decimals]
+    t[:, 1 + decimals] = ord(" ")
+    return t
 
 
 def format_bvh(motion: Motion, precision: int | None = None) -> str:
