@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QTimer, Signal
+from PySide6.QtCore import QTimer
 
 from ..motion.kinematics import forward_kinematics, metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
@@ -134,8 +134,6 @@ class Looping:
 class FigureView(Looping, pg.PlotWidget):
     """Projected 2D stick figures; plays on a timer or follows :meth:`set_time`."""
 
-    frame_changed = Signal(int)
-
     def __init__(self, parent=None, title: str = "") -> None:
         super().__init__(parent, background="#fbfaf7")
         pi = bare_plot(self)
@@ -148,6 +146,7 @@ class FigureView(Looping, pg.PlotWidget):
         pi.addItem(self.floor)
         self.frame = 0
         self.centre = True  # keep a single clip centred (it may travel out of view)
+        self.floor_fixed = False  # set_stage drew a stage floor: the view no longer fits the figures
         self.timer = QTimer(self)
         self.timer.timeout.connect(self._tick)
 
@@ -165,22 +164,20 @@ class FigureView(Looping, pg.PlotWidget):
         self.set_frame(0)
 
     def _fit(self) -> None:
-        if not self.figures or getattr(self, "floor_fixed", False):
+        if not self.figures or self.floor_fixed:
             return
-        f = self.figures[0]
-        across, _ = f.floor_axes()
-        _, depth = f.floor_axes()
-        xs = np.concatenate([g.points[..., across].ravel() for g in self.figures])
+        across, depth = self.figures[0].floor_axes()
         hs = np.concatenate([(g.points[..., g.up] + g.lift * g.points[..., depth]).ravel() for g in self.figures])
         lo_h, hi_h = float(np.min(hs)), float(np.max(hs))
         if self.centre:
             half = max(1.0, (hi_h - lo_h) * 0.6)
-            self.getPlotItem().setXRange(-half, half, padding=0.05)
+            self._extent = (-half, half)
         else:
-            self.getPlotItem().setXRange(float(np.min(xs)) - 0.5, float(np.max(xs)) + 0.5, padding=0.02)
+            xs = np.concatenate([g.points[..., across].ravel() for g in self.figures])
+            self._extent = (float(np.min(xs)) - 0.5, float(np.max(xs)) + 0.5)
+        self.getPlotItem().setXRange(*self._extent, padding=0.05 if self.centre else 0.02)
         self.getPlotItem().setYRange(lo_h - 0.1, hi_h + 0.1, padding=0.05)
         self.ground = lo_h
-        self._extent = (-half, half) if self.centre else (float(np.min(xs)) - 0.5, float(np.max(xs)) + 0.5)
 
     def set_stage(self, width: float, depth: float, lift: float) -> None:
         """Draw the stage floor as the house sees it: the front edge at height 0, upstage ``lift`` x depth higher."""
@@ -199,16 +196,14 @@ class FigureView(Looping, pg.PlotWidget):
                 across, _ = f.floor_axes()
                 x = x - float(f.points[min(max(frame, 0), f.frames - 1), 0, across])
             c.setData(x, h)
-        if self.figures and not getattr(self, "floor_fixed", False):
+        if self.figures and not self.floor_fixed:
             lo, hi = self._extent
             self.floor.setData([lo, hi], [self.ground, self.ground])
-        self.frame_changed.emit(frame)
 
     def set_time(self, seconds: float) -> None:
         """Show the frame at ``seconds`` from the motions' first frame."""
         if self.figures:
             self.set_frame(int(round(seconds / self.figures[0].frame_time)))
-
 
 
 def opengl_available() -> bool:
@@ -253,7 +248,6 @@ class GLFigureView(Looping):
         across, depth = f.floor_axes()
         xyz = np.stack([p[:, across] - p[0, across], p[:, depth] - p[0, depth], p[:, f.up]], axis=1)
         self.lines.setData(pos=xyz[f.bones.reshape(-1)])
-
 
 
 def make_clip_view(parent=None):
