@@ -45,6 +45,7 @@ from ..errors import RehearseError
 from ..motion.contacts import foot_contacts, single_support
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..motion.skeleton import Motion
+from .joins import JoinError, _root_columns, _rotation_groups, _turn_about_up, align_to
 
 # travelling faster than this cannot be danced (the stage planner's and config's default: a run is ~3 m/s)
 DANCEABLE_SPEED = 3.0
@@ -270,8 +271,6 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
 
 def _root_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
     """The root's stage position (F x 2, m) read from its position channels (they are its world position)."""
-    from .joins import _root_columns
-
     _, pos_cols, _, _ = _root_columns(motion)
     a, b, sign = _floor_axes(up)
     return np.stack([sign * motion.values[:, pos_cols[b]], -motion.values[:, pos_cols[a]]], axis=1) * metres_per_unit
@@ -281,8 +280,6 @@ def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, fl
            metres_per_unit: float) -> Motion:
     """``motion`` with frame t turned by ``yaw[t]`` (radians, adds to the bearing) about the stage origin and then
     moved by ``shift[t]`` (stage metres): root floor position and root rotation only."""
-    from .joins import _root_columns
-
     _, pos_cols, order, rot_cols = _root_columns(motion)
     a, b, sign = _floor_axes(up)
     v = motion.values.copy()
@@ -292,24 +289,13 @@ def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, fl
     new = np.einsum("fij,fj->fi", _rot2(yaw), xy) + shift
     v[:, pos_cols[b]] = new[:, 0] / metres_per_unit * sign
     v[:, pos_cols[a]] = -new[:, 1] / metres_per_unit
-    turn = _turn_about_up_many(up, yaw)
+    turn = _turn_about_up(up, yaw)
     rot = euler_to_matrix(np.radians(motion.values[:, rot_cols]), order)
     ang = np.degrees(matrix_to_euler(turn @ rot, order))
     old = motion.values[:, rot_cols]
     ang += 360.0 * np.round((old - ang) / 360.0)  # stay on the branch of the original angles
     v[:, rot_cols] = np.where((yaw == 0.0)[:, None], old, ang)  # unturned frames keep their exact values
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
-
-
-def _turn_about_up_many(up: tuple[int, float], angle: np.ndarray) -> np.ndarray:
-    """F x 3 x 3 rotations about the up axis adding ``angle`` (radians) to the facing bearing."""
-    axis, sign = up
-    a, b = (axis + 1) % 3, (axis + 2) % 3
-    psi = np.asarray(angle, dtype=np.float64) * sign
-    g = np.zeros(psi.shape + (3, 3))
-    g[..., axis, axis] = 1.0
-    g[..., a, a], g[..., a, b], g[..., b, a], g[..., b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
-    return g
 
 
 def _turn_edit(motion: Motion, yaw: np.ndarray, support: np.ndarray, xy: np.ndarray, feet: np.ndarray | None,
@@ -456,11 +442,9 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
     if pose is None:
         return None
     from ..motion.kinematics import Pose
-    from .joins import _root_columns
-
     _, pos_cols, _, _ = _root_columns(motion)
     root = motion.skeleton.roots[0]
-    turn = _turn_about_up_many(up, yaw)
+    turn = _turn_about_up(up, yaw)
     was = pose.positions[:, root]  # type: ignore[attr-defined]
     now = out.values[:, pos_cols]  # the root's world position is its position channels
 
@@ -550,7 +534,6 @@ def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, 
     """
     from ..motion.kinematics import up_axis
     from ..motion.resample import sample_at
-    from .joins import JoinError, _rotation_groups, align_to
 
     if not motions:
         raise FollowError("blend_motions: nothing to blend")

@@ -72,13 +72,15 @@ def _root_columns(motion: Motion) -> tuple[int, list[int], str, list[int]]:
     return root, pos, order, rot  # type: ignore[return-value]
 
 
-def _turn_about_up(up: tuple[int, float], angle: float) -> np.ndarray:
-    """3 x 3 rotation about the up axis that adds ``angle`` (radians) to the facing angle of locomotion."""
+def _turn_about_up(up: tuple[int, float], angle: float | np.ndarray) -> np.ndarray:
+    """Rotations (... x 3 x 3, one per ``angle``) about the up axis that add ``angle`` (radians) to the facing
+    angle of locomotion."""
     axis, sign = up
     a, b = (axis + 1) % 3, (axis + 2) % 3
-    psi = angle * sign  # facing angles are measured with the up sign folded in
-    g = np.eye(3)
-    g[a, a], g[a, b], g[b, a], g[b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
+    psi = np.asarray(angle, dtype=np.float64) * sign  # facing angles are measured with the up sign folded in
+    g = np.zeros(psi.shape + (3, 3))
+    g[..., axis, axis] = 1.0
+    g[..., a, a], g[..., a, b], g[..., b, a], g[..., b, b] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi)
     return g
 
 
