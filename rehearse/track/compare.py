@@ -164,12 +164,20 @@ def shift(tracked: dict[str, Track], offset_s: float) -> dict[str, Track]:
 
 def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
             late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5) -> dict:
+    """The comparison as ``compare.json`` data; see :func:`compare_with_timeline`."""
+    return compare_with_timeline(plan, tracked, offset_s, tolerance_m, late_s, max_gap_s, near_m)[0]
+
+
+def compare_with_timeline(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
+                          late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5
+                          ) -> tuple[dict, tuple[list[str], np.ndarray, np.ndarray, np.ndarray]]:
     """The comparison as ``compare.json`` data: ``{"dancers": {id: {...}}, "measures": [{"index", "errors"}]}``.
 
     Per dancer: ``mean_error_m``, ``max_error_m`` (over measure ends with tracking), ``late_measures``
     (indices), ``lateness_s`` (per measure, ``None`` = not reached), ``tracked_measures``, ``swaps`` and
     ``near_misses`` (counts).  Top level also: ``swaps`` (see :func:`find_swaps`) and ``near_misses``
-    (:func:`find_near_misses`, closer than ``near_m``).
+    (:func:`find_near_misses`, closer than ``near_m``).  Also returns the :func:`timeline` (on show time) the
+    near-misses were found on, for the report's pictures.
     """
     ids, mt, mpos, index = _marks(plan)
     shifted = shift(tracked, offset_s)
@@ -219,8 +227,8 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
                       "lateness_s": [num(v) if reached[m, j] else None for m, v in enumerate(late[:, j])],
                       "tracked_measures": int(known.sum())}
     swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
-    _, times, planned, trk = timeline(plan, shifted, max_gap_s)
-    near = find_near_misses(ids, times, planned, trk, mt, index, near_m)
+    line = timeline(plan, shifted, max_gap_s)
+    near = find_near_misses(ids, *line[1:], mt, index, near_m)
     for d in ids:
         dancers[d]["swaps"] = sum(d in s["dancers"] for s in swaps)
         dancers[d]["near_misses"] = sum(d in e["dancers"] for e in near)
@@ -228,7 +236,7 @@ def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolera
                  "errors": {d: num(err[m, j]) for j, d in enumerate(ids)},
                  "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(M)]
     return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
-            "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}
+            "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
 
 
 def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:

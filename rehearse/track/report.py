@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_atomic
-from .compare import CompareError, Track, compare, shift, timeline
+from .compare import CompareError, Track, compare_with_timeline
 
 LATE = "#d62728"  # late or missed marks, in every picture
 FIGURES = ("paths.png", "paths_by_dancer.png", "error.png", "measures.png")
@@ -328,11 +328,10 @@ def build_report(show_path: str | Path, tracked: dict[str, Track], out_dir: str 
     show = load_show(show_path)
     if not show.plan:
         raise CompareError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
-    res = compare(show.plan, tracked, offset_s=offset_s, **settings)
+    res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s=offset_s, **settings)
     from ..stage.plan import plan_from_json
 
-    ids, pt, ppos, _ = plan_from_json(show.plan)
-    _, times, planned, trk = timeline(show.plan, shift(tracked, offset_s), settings.get("max_gap_s", 0.5))
+    _, pt, ppos, _ = plan_from_json(show.plan)
     by = {d.id: d for d in show.dancers}
     inp = ReportInputs(ids, {d: by[d].name if d in by else d for d in ids},
                        {d: by[d].colour if d in by else "#808080" for d in ids}, show.stage, times, planned, trk,
