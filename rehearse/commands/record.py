@@ -319,8 +319,6 @@ def run(args: argparse.Namespace) -> int:
     latency = 0.0 if calibrate else args.latency
     if latency is None:
         latency = load_latency(args.config) or 0.0
-    if args.library is None and not calibrate:
-        raise RehearseError("give --library DIR")
     skeleton, frame_time = _skeleton_and_frame_time(args, clip)
     if not frame_time:
         raise RehearseError("no frame rate: give --fps")
