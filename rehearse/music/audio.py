@@ -182,20 +182,19 @@ def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = 
     from .song import MIDI_SUFFIXES
 
     p = Path(song)
-    if is_audio_path(p):
-        if not p.is_file():
-            raise AudioError(f"{p}: no such file")
+    midi = p.suffix.lower() in MIDI_SUFFIXES
+    if not (midi or is_audio_path(p)):
+        known, midis = (" ".join(sorted(s.lstrip(".") for s in suffixes)) for suffixes in (AUDIO_SUFFIXES, MIDI_SUFFIXES))
+        raise AudioError(f"{p}: not a recording or a MIDI file (audio: {known}; MIDI: {midis})")
+    if not p.is_file():
+        raise AudioError(f"{p}: no such file")
+    if not midi:
         return p
-    if p.suffix.lower() in MIDI_SUFFIXES:
-        if not p.is_file():
-            raise AudioError(f"{p}: no such file")
-        import tempfile
+    import tempfile
 
-        folder = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="rehearse-render-"))
-        folder.mkdir(parents=True, exist_ok=True)
-        return render_midi_to_wav(p, folder / (p.stem + ".wav"), sr=44_100)  # CD rate: it may be listened to
-    known = " ".join(sorted(s.lstrip(".") for s in AUDIO_SUFFIXES))
-    raise AudioError(f"{p}: not a recording or a MIDI file (audio: {known}; MIDI: mid midi)")
+    folder = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="rehearse-render-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    return render_midi_to_wav(p, folder / (p.stem + ".wav"), sr=44_100)  # CD rate: it may be listened to
 
 
 def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.PathLike,

@@ -115,9 +115,9 @@ def output_available() -> bool:
 class _RecordingClock:
     """What both playback clocks share: the recording, the position, start/stop/locate and the clock protocol.
 
-    A subclass says how buffers reach the listener: ``_open()``, ``_begin()``,
-    ``_end()`` and ``_shut()``; each buffer it hands out goes through
-    :meth:`_serve`, which advances the sample position.
+    A subclass says how buffers reach the listener: ``_begin()`` and ``_end()``
+    start and stop them, ``close()`` lets the output go; each buffer it hands out
+    goes through :meth:`_serve`, which advances the sample position.
     """
 
     name = "playback"
@@ -293,11 +293,18 @@ def recording_clock(song: str | os.PathLike, silent: bool = False, device: int |
                     work_dir: str | os.PathLike | None = None) -> _RecordingClock:
     """The show clock from a song file: played on ``device``, or silent (the null device) when ``silent``.
 
-    A MIDI song is rendered to a WAV in ``work_dir`` (a temporary folder by default) first.
+    A MIDI song is rendered to a WAV in ``work_dir`` first (by default a temporary folder, removed once the
+    rendering is loaded: the clock plays from memory).
     """
+    import contextlib
+    import tempfile
+
     from .audio import load_audio, recording_for
 
-    wav = recording_for(song, work_dir)
+    folder = tempfile.TemporaryDirectory(prefix="rehearse-render-") if work_dir is None else None
+    with folder or contextlib.nullcontext():
+        wav = recording_for(song, folder.name if folder else work_dir)
+        audio = load_audio(wav) if silent else load_audio(wav, sr=PLAYBACK_SR)
     if silent:
-        return SilentPlaybackClock(load_audio(wav))
-    return PlaybackClock(load_audio(wav, sr=PLAYBACK_SR), device=device)
+        return SilentPlaybackClock(audio)
+    return PlaybackClock(audio, device=device)

@@ -87,3 +87,15 @@ def test_recording_clock_of_a_midi_song_plays_its_fluidsynth_rendering(tmp_path)
     loud = np.flatnonzero(y > 0.05 * y.max()) / clock.audio.sr
     end_s = float(read_tempo_map(mid).measure_start_s(17))
     assert loud[0] < 0.05 and end_s - 1.0 < loud[-1] < end_s + 2.0
+
+
+def test_recording_clock_of_a_midi_song_leaves_no_rendering_behind(tmp_path, monkeypatch):
+    import tempfile
+
+    from tests.conftest import BUNDLED, require_program
+
+    require_program("fluidsynth")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where a default work folder would go
+    clock = recording_clock(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid", silent=True)
+    assert clock.audio.duration_s > 10 and np.abs(clock.audio.samples).max() > 0.05  # played from memory
+    assert list(tmp_path.iterdir()) == []  # the temporary rendering is gone
