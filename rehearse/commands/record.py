@@ -304,7 +304,6 @@ def run(args: argparse.Namespace) -> int:
 
         annotations = parse_annotations(args.annotate)
     tempo_map = tempo_map_from_args(args)
-    kind, clip, preset, stream, transport, host, port = _source(args)
     if not 1 <= args.flush_ms <= 100:
         raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
     clock = args.clock
@@ -314,6 +313,10 @@ def run(args: argparse.Namespace) -> int:
     if clock.split(":", 1)[0] in external_kinds and args.count_in < 1:
         raise RehearseError(f"--clock {clock}: give --count-in 1 or more (the clock is trusted after its first two "
                             "beats, which the count-in covers)")
+    if clock.split(":", 1)[0] not in external_kinds and not 0 <= args.ready <= 600:
+        raise RehearseError(f"--ready {args.ready:g}: expected 0 to 600 seconds")
+    # the arguments are checked before the clip is read and any port is opened
+    kind, clip, preset, stream, transport, host, port = _source(args)
     from ..record.calibration import load_latency
 
     latency = 0.0 if calibrate else args.latency
@@ -370,8 +373,6 @@ def run(args: argparse.Namespace) -> int:
             origin = float(with_count_in(tempo_map, args.count_in).measure_start_s(1))
             t0 = wait_for_clock(external, origin)
         else:
-            if not 0 <= args.ready <= 600:
-                raise RehearseError(f"--ready {args.ready:g}: expected 0 to 600 seconds")
             t0 = time.time() + args.ready
         if clip is not None:
             sim = _simulator(kind, clip, preset, transport, rx, args)
