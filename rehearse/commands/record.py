@@ -390,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
                 print(file=sys.stderr)
         stats = rx.stats
     finally:
-        (rx.source if kind == "bvh" else rx).close()
+        rx.close()
     warnings = list(take.warnings)
     if external is not None and hasattr(external, "ready"):
         warnings += note_click_warnings(external, tempo_map, args.count_in)

@@ -130,6 +130,10 @@ class ChannelStream:
             f.positions, f.quats = p, q
         return frames
 
+    def close(self) -> None:
+        """Close the source (its socket)."""
+        self.source.close()
+
 
 # -- a log -> a take ------------------------------------------------------------------------
 
