@@ -592,9 +592,8 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
         k_best = max(periodicity, key=periodicity.__getitem__)
         lengths = {v[0] for v in METERS.values()}
         if k_best == 4 and 2 * k_best in lengths and harmony is not None:
-            longer = [nm for nm in names if METERS[nm][0] == 2 * k_best]
-            best_long = max(longer, key=lambda nm: _phase_and_score(accent, nm, harmony, pin)[1])
-            f, _, dh = _phase_and_score(accent, best_long, harmony, pin)
+            longer = [_phase_and_score(accent, nm, harmony, pin) for nm in names if METERS[nm][0] == 2 * k_best]
+            f, _, dh = max(longer, key=lambda scored: scored[1])  # the best-scoring meter of twice the length
             contrast = dh[f] - dh[(f + k_best) % (2 * k_best)]
             if contrast > DOUBLE_CONTRAST:
                 k_best = 2 * k_best
