@@ -222,11 +222,15 @@ class BvhBroadcastReceiver:
         self.retry_s = retry_s
         self.sock: socket.socket | None = None
         self._next_try = 0.0
-        self.connected = False
 
     @property
     def stats(self) -> BvhStreamStats:
         return self.parser.stats
+
+    @property
+    def connected(self) -> bool:
+        """Whether a connection to the server is open now."""
+        return self.sock is not None
 
     def _connect(self) -> None:
         now = time.monotonic()
@@ -239,9 +243,9 @@ class BvhBroadcastReceiver:
             self.stats.last_error = f"bvh://{self.addr[0]}:{self.addr[1]}: {exc.strerror or exc}"
             return
         s.setblocking(False)
-        if self.connected is False and self.sock is None and self.stats.frames:
+        if self.stats.frames:  # _connect runs only without a connection: frames before it mean it was lost
             self.stats.reconnects += 1
-        self.sock, self.connected = s, True
+        self.sock = s
 
     def poll(self, timeout: float = 0.05) -> list[BvhFrame]:
         """Frames received now (waits up to ``timeout`` seconds for data)."""
@@ -263,7 +267,7 @@ class BvhBroadcastReceiver:
                 data = b""
             if not data:  # the server went away: keep what we have, try again later
                 self.sock.close()
-                self.sock, self.connected = None, False
+                self.sock = None
                 self.stats.last_error = f"bvh://{self.addr[0]}:{self.addr[1]}: connection closed"
                 break
             out += self.parser.feed(data, time.time())

@@ -96,6 +96,7 @@ def test_receiver_reconnects_to_a_restarted_server() -> None:
         deadline = time.monotonic() + 3
         while len(got) < n + 30 and time.monotonic() < deadline:
             got += rx.poll(0.05)
+        assert rx.connected  # to the server as it came back
         server.stop()
     assert len(got) >= n + 30 and rx.stats.reconnects == 1 and rx.stats.junk == 0
     # every frame is one of the clip's, to the 6 decimals of the text format, in order
