@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,7 +96,8 @@ def _run(args: argparse.Namespace, show) -> int:
 
     cues = check_cues(show)
     tm = show.music.tempo_map
-    song = show.music.path and str(__import__("pathlib").Path(args.show).parent / show.music.path)
+    # the show's song path is relative to the show file (an absolute one stays as it is)
+    song = show.music.path and str(Path(args.show).parent / show.music.path)
     clock = parse_clock(args.clock, tm, args.mtc_offset, song_path=song)
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
     patch, heads = None, None
