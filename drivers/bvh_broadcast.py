@@ -131,7 +131,11 @@ def encode_frame(avatar: int, name: str, values: np.ndarray) -> bytes:
 class _Frames:
     """What both BVH receivers share: one avatar kept, frames numbered in order (or by arrival), counted."""
 
-    def __init__(self, frame_time: float, by_arrival: bool) -> None:
+    def __init__(self, channels: int, frame_time: float, by_arrival: bool) -> None:
+        if channels < 1 or not frame_time > 0:
+            raise ValueError("channels must be >= 1 and the frame time positive")
+        self.channels = channels
+        self.frame_time = frame_time
         self.stats = BvhStreamStats()
         self._arrivals = ArrivalCounter(frame_time) if by_arrival else None
         self._avatar: int | None = None
@@ -166,11 +170,7 @@ class BvhFrameParser(_Frames):
 
     def __init__(self, channels: int, frame_time: float, max_frame_bytes: int = MAX_FRAME_BYTES,
                  by_arrival: bool = False) -> None:
-        if channels < 1 or not frame_time > 0:
-            raise ValueError("channels must be >= 1 and the frame time positive")
-        super().__init__(frame_time, by_arrival)
-        self.channels = channels
-        self.frame_time = frame_time
+        super().__init__(channels, frame_time, by_arrival)
         self.max_frame_bytes = max_frame_bytes
         self._buf = bytearray()
         self._skip = False  # inside an overlong piece of garbage: drop up to the next '||'
@@ -333,10 +333,7 @@ class BvhBinaryReceiver(_Frames):
 
     def __init__(self, channels: int, host: str = "127.0.0.1", port: int = BINARY_PORT, frame_time: float = 1 / 60,
                  rcvbuf: int = 4 << 20) -> None:
-        if channels < 1 or not frame_time > 0:
-            raise ValueError("channels must be >= 1 and the frame time positive")
-        super().__init__(frame_time, by_arrival=True)  # UDP loses frames, and the header has no frame number
-        self.channels = channels
+        super().__init__(channels, frame_time, by_arrival=True)  # UDP loses frames, and the header has no frame number
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)

@@ -173,3 +173,10 @@ def test_binary_frames_over_udp_from_the_simulated_studio() -> None:
     assert len(got) >= 100 and rx.stats.junk == 0
     np.testing.assert_allclose(got[0].values, clip.values[0], rtol=1e-6, atol=1e-5)  # float32 on the wire
     assert rx.stats.dropped >= 1 and got[-1].index + 1 == len(got) + rx.stats.dropped  # the losses are counted
+
+
+def test_both_receivers_refuse_a_layout_without_channels_or_frame_time() -> None:
+    for make in (lambda: BvhFrameParser(0, 1 / 60), lambda: BvhFrameParser(3, 0.0),
+                 lambda: BvhBinaryReceiver(0, port=0), lambda: BvhBinaryReceiver(3, port=0, frame_time=-1.0)):
+        with pytest.raises(ValueError, match="channels must be >= 1 and the frame time positive"):
+            make()
