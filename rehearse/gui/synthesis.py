@@ -52,29 +52,17 @@ def progress_of(line: str) -> float | None:
 
 
 def feedback_lines(report: object, feedback_md: str = "") -> list[str]:
-    """What to record, from the synth report (its ``suggestions``/``to_record`` lists, at any depth) and the
-    ``--feedback`` Markdown list (``- [ ] ...`` lines); each line once, in order."""
+    """What to record, each line once, in order: every ``suggestions`` entry of the synth report's
+    ``feedback`` list (:meth:`rehearse.synth.synthesis.DancerFeedback.to_json`) as "dancer: suggestion";
+    without a report, the ``- [ ]`` lines of the ``--feedback`` Markdown (which repeats the same suggestions)."""
     out: list[str] = []
-
-    def walk(x: object, who: str = "") -> None:
-        if isinstance(x, dict):
-            name = str(x.get("dancer", x.get("id", who)) or who)
-            for key in ("suggestions", "to_record", "record"):
-                v = x.get(key)
-                if isinstance(v, list):
-                    out.extend(f"{name}: {s}" if name else str(s) for s in v if isinstance(s, str))
-            for k, v in x.items():
-                if isinstance(v, dict | list) and k not in ("suggestions", "to_record", "record"):
-                    walk(v, name if k not in ("dancers",) else "")
-        elif isinstance(x, list):
-            for v in x:
-                walk(v, who)
-
-    walk(report)
-    for line in feedback_md.splitlines():
-        s = line.strip()
-        if s.startswith("- [ ]"):
-            out.append(s[5:].strip())
+    items = report.get("feedback") if isinstance(report, dict) else None
+    for f in items if isinstance(items, list) else []:
+        if isinstance(f, dict) and isinstance(f.get("suggestions"), list):
+            who = str(f.get("dancer") or "")
+            out.extend(f"{who}: {s}" if who else s for s in f["suggestions"] if isinstance(s, str))
+    if not out:
+        out = [s[5:].strip() for s in map(str.strip, feedback_md.splitlines()) if s.startswith("- [ ]")]
     return list(dict.fromkeys(out))
 
 

@@ -407,12 +407,20 @@ def test_feedback_and_progress_are_read_from_synthesis_output():
     assert progress_of("[3/8] d3: 9217 frames") == pytest.approx(3 / 8)
     assert progress_of("rendering 40%") == pytest.approx(0.4)
     assert progress_of("library: 8 clips") is None
-    report = {"dancers": {"d1": {}}, "feedback": [
-        {"dancer": "d5", "measures": [1, 4], "summary": "no clip", "problems": ["p"],
-         "suggestions": ["record 'salsa basic' in style jazz"]}]}
-    md = "# To record\n\n- [ ] record 'salsa basic' in style jazz\n- [ ] record a turn\n"
-    assert feedback_lines(report, md) == ["d5: record 'salsa basic' in style jazz",
-                                          "record 'salsa basic' in style jazz", "record a turn"]
+    # what `rehearse synth --feedback` writes: the report's feedback list and the Markdown made from the same objects
+    from rehearse.synth.feedback import Feedback
+    from rehearse.synth.synthesis import DancerFeedback, Synthesis
+
+    jazz = "record 'salsa basic' in style jazz"
+    fbs = [DancerFeedback("d5", 1, 4, Feedback("no clip", ["p"], [jazz, "record a turn"])),
+           DancerFeedback("d6", 1, 4, Feedback("no clip", ["p"], [jazz]))]
+    report = {"dancers": {"d5": {"exact": False, "feedback": [fbs[0].to_json()]}},
+              "feedback": [f.to_json() for f in fbs]}
+    md = Synthesis({}, report, fbs).record_list()
+    # each suggestion once, with its dancer (the Markdown repeats the report's suggestions)
+    assert feedback_lines(report, md) == [f"d5: {jazz}", "d5: record a turn", f"d6: {jazz}"]
+    assert feedback_lines({}, md) == [jazz, "record a turn"]  # no report: the Markdown's checklist
+    assert feedback_lines({"feedback": []}, "# To record\n\nNothing: every dancer's steps can be danced exactly.\n") == []
 
 
 def test_resynthesize_and_watch_from_the_window(qtbot, window, out_dir):
