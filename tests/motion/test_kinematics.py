@@ -168,4 +168,4 @@ def test_sincos_degrees_is_accurate_everywhere():
     # whole and half turns come out within a rounding of 0 and +-1
     turns = d[-12:] % 180 == 0
     assert np.all(np.abs(s[-12:][turns]) < 3e-16) and np.all(np.abs(np.abs(c[-12:][turns]) - 1) < 3e-16)
-    assert np.allclose(s * s + c * c, 1.0, atol=4e-16 * 8)
+    assert np.allclose(s * s + c * c, 1.0, atol=4e-16 * 8, rtol=0)

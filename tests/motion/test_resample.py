@@ -24,7 +24,7 @@ def test_euler_quaternion_is_the_matrix_rotation(order):
     a = np.random.default_rng(1).uniform(-np.pi, np.pi, (500, 3))
     q = euler_to_quaternion(a, order)
     assert np.allclose(np.linalg.norm(q, axis=-1), 1.0)
-    assert np.allclose(quaternion_to_matrix(q), euler_to_matrix(a, order), atol=1e-12)
+    assert np.allclose(quaternion_to_matrix(q), euler_to_matrix(a, order), atol=1e-12, rtol=0)
 
 
 def _reference(motion, pos):

@@ -27,7 +27,7 @@ def test_polynomials_equal_the_product_of_elementary_rotations(order):
                 for kind, k in factors:
                     term = term * (c[:, k] if kind == "c" else s[:, k])
                 got[:, r, col] += term
-    assert np.allclose(got, euler_to_matrix(angles, order), atol=1e-14)
+    assert np.allclose(got, euler_to_matrix(angles, order), atol=1e-14, rtol=0)
     if len(set(order)) == 3:  # three distinct axes: at most two terms of degree <= 3 per entry
         assert all(len(t) <= 2 and all(len(f) <= 3 for _, f in t) for row in euler_polynomials(order) for t in row)
 
@@ -97,7 +97,7 @@ def test_fk_of_no_frames_is_empty():
 def test_sincos_degrees_matches_numpy():
     d = np.linspace(-720, 720, 10_001)
     s, c = sincos_degrees(d)
-    assert np.allclose(s, np.sin(np.radians(d)), atol=2e-15) and np.allclose(c, np.cos(np.radians(d)), atol=2e-15)
+    assert np.allclose(s, np.sin(np.radians(d)), atol=2e-15, rtol=0) and np.allclose(c, np.cos(np.radians(d)), atol=2e-15, rtol=0)
 
 
 def test_fk_of_a_skeleton_without_channels_is_its_rest_pose():
