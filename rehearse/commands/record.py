@@ -234,7 +234,7 @@ def _bvh_reference() -> str:
 
 def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source):
     """The receive side: an OSC receiver, or a BVH broadcast client (connecting to host:port)."""
-    from drivers.osc_mocap import MocapReceiver
+    from drivers.osc_mocap import MocapReceiver, PresetError
 
     if kind == "bvh":
         from drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
@@ -251,6 +251,8 @@ def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source)
                              frame_time)
     try:
         return MocapReceiver(skeleton.names, host, port, preset=preset, frame_time=frame_time, transport=transport)
+    except PresetError as exc:  # the preset's joints are not the rig's
+        raise RehearseError(f"--source {source}: {exc}") from None
     except OSError as exc:
         raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {exc.strerror}") from None
 

@@ -85,6 +85,8 @@ def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     (["--source", "osc://127.0.0.1:0?colour=red"], "unknown option 'colour'"),
     (["--source", "osc://127.0.0.1:0", "--flush-ms", "250"], "at most 100 ms"),
     (["--source", "osc://127.0.0.1:0", "--ready", "-1"], "--ready -1: expected 0 to 600"),  # before any port opens
+    (["--source", "osc://127.0.0.1:0?preset=kinectv2", "--skeleton", str(BUNDLED / "bvh" / "bvh_anim_test_simple.bvh")],
+     "none of the preset's joints is in the skeleton"),
     (["--source", "bvh://127.0.0.1:1?preset=x"], "unknown option 'preset'"),
     (["--source", "bvh://127.0.0.1:1"], "no skeleton"),
     (["--source", "osc://127.0.0.1:0", "--clock", "wall"], "--clock 'wall'"),
