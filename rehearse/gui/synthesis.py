@@ -167,8 +167,7 @@ class SynthPanel(QWidget):
         self.process = None
         ok = code == 0
         self.bar.setValue(100 if ok else self.bar.value())
-        self.load_results(self.out_dir)
-        n = self.preview.figures and len(self.preview.figures) or 0
+        n = self.load_results(self.out_dir)
         if ok:
             self.status.setText(f"synthesis done: {n} dancers; press Space to watch them with the plan")
         elif code == 1:  # some dancers cannot be danced exactly: the list says what to record
