@@ -105,13 +105,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="calibrate from a video: use its first N frames (median marker positions)")
 
 
-def dancer_names(show_path: str) -> list[str]:
-    """The dancer ids of a show, in order (marker id i belongs to the i-th)."""
-    from ..show.document import load_show
-
-    return [d.id for d in load_show(show_path).dancers]
-
-
 def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None,
                 markerless: bool = False, background: str | None = None, foot: bool = False,
                 plan_at=None, sinks: list | None = None, shadows: bool = False, rows: list | None = None) -> list:
@@ -180,22 +173,16 @@ def write_csv(rows: list, path: str) -> None:
 
 
 class AnnotateSink:
-    """``--annotate``: the frames with tracks, ids and the stage grid (the show's stage, else 12 × 8 m) to MP4."""
+    """``--annotate``: the frames with tracks, ids and the grid of a ``width`` × ``depth`` m stage to MP4."""
 
-    def __init__(self, path: str, show_path: str | None) -> None:
-        self.path, self.show_path, self.annotator = path, show_path, None
+    def __init__(self, path: str, width: float, depth: float) -> None:
+        self.path, self.size, self.annotator = path, (width, depth), None
 
     def open(self, calibration, fps: float) -> None:
         from ..track.annotate import Annotator
 
-        w, d = 12.0, 8.0
-        if self.show_path:
-            from ..show.document import load_show
-
-            st = load_show(self.show_path).stage
-            w, d = st.width, st.depth
         try:
-            self.annotator = Annotator(self.path, calibration, fps, w, d)
+            self.annotator = Annotator(self.path, calibration, fps, *self.size)
         except OSError as exc:
             raise TrackError(str(exc)) from None
 
@@ -212,8 +199,8 @@ class PsnSink:
     with a plan, the planned ones (tracker 500 + i) as PosiStageNet; x, y = stage metres, z = 0; status =
     the track's confidence."""
 
-    def __init__(self, target: str, interface: str | None, names: list[str] | None, show_path: str | None,
-                 offset_s: float) -> None:
+    def __init__(self, target: str, interface: str | None, names: list[str] | None, plan_at, offset_s: float) -> None:
+        """``plan_at``: :func:`plan_sampler` of the show's plan, or None (no planned trackers)."""
         from drivers.psn import PsnSender
 
         group, _, port = target.rpartition(":")
@@ -223,7 +210,7 @@ class PsnSink:
             raise TrackError(f"--psn {target}: expected GROUP:PORT that can be sent to ({exc})") from None
         self.ids = {n: i for i, n in enumerate(names or [])}
         self.names = {i: n for n, i in self.ids.items()}
-        self.plan_at = plan_sampler(show_path) if show_path and _has_plan(show_path) else None
+        self.plan_at = plan_at
         if self.plan_at is not None:
             self.names |= {PLANNED_ID + i: f"{n} (plan)" for n, i in self.ids.items()}
         self.offset_s = offset_s
@@ -254,11 +241,10 @@ class PsnSink:
 class LiveSink:
     """``--live``: prints each measure's deltas (and late arrivals) on stdout as the video plays."""
 
-    def __init__(self, show_path: str, offset_s: float, tolerance_m: float, marks: str | None = None) -> None:
-        from ..show.document import load_show
+    def __init__(self, show, show_path: str, offset_s: float, tolerance_m: float, marks: str | None = None) -> None:
+        """``show``: the loaded :class:`~rehearse.show.document.Show` read from ``show_path``."""
         from ..track.live import LiveComparer
 
-        show = load_show(show_path)
         if not show.plan or not show.plan.get("measures"):
             raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
         self.live = LiveComparer(show.plan, offset_s, tolerance_m)
@@ -290,21 +276,14 @@ class LiveSink:
             self.marks.close()
 
 
-def _has_plan(show_path: str) -> bool:
-    from ..show.document import load_show
-
-    return bool(load_show(show_path).plan)
-
-
-def plan_sampler(show_path: str):
-    """``t -> positions (n, 2) m`` of the show's stored plan (names markerless tracks)."""
+def plan_sampler(plan: dict):
+    """``t -> positions (n, 2) m`` of a show's stored ``plan`` (names markerless tracks, planned PSN trackers)."""
     import numpy as np
 
-    from ..show.document import load_show
     from ..stage.plan import plan_from_json
     from ..track.synthetic import sample_plan
 
-    _, times, pos, fac = plan_from_json(load_show(show_path).plan)
+    _, times, pos, fac = plan_from_json(plan)
     return lambda t: sample_plan(np.array([t]), times, pos, fac)[0][0]
 
 
@@ -418,8 +397,14 @@ def run(args: argparse.Namespace) -> int:
         raise TrackError("track: give -o tracked.csv (or --live to print the per-measure deltas)")
     if args.live and not args.show:
         raise TrackError("track: --live compares with the plan: give --show SHOW.json")
-    names = dancer_names(args.show) if args.show else None
-    plan_at = plan_sampler(args.show) if args.show and args.markerless else None
+    show = None
+    if args.show:  # read once: names, plan, stage and colours all come from it
+        from ..show.document import load_show
+
+        show = load_show(args.show)
+    names = [d.id for d in show.dancers] if show is not None else None  # marker id i is the i-th dancer
+    # the plan names markerless tracks and gives --psn its planned trackers
+    plan_at = plan_sampler(show.plan) if show is not None and (args.markerless or args.psn and show.plan) else None
 
     def progress(k: int, total: int, dropped: int) -> None:
         of = f"/{total}" if total > 0 else ""
@@ -428,18 +413,20 @@ def run(args: argparse.Namespace) -> int:
 
     sinks: list = []
     if args.annotate:
-        sinks.append(AnnotateSink(args.annotate, args.show))
+        stage = (show.stage.width, show.stage.depth) if show is not None else (12.0, 8.0)  # no show: a 12 × 8 m grid
+        sinks.append(AnnotateSink(args.annotate, *stage))
     if args.psn:
-        sinks.append(PsnSink(args.psn, args.psn_interface, names, args.show, args.offset))
+        sinks.append(PsnSink(args.psn, args.psn_interface, names, plan_at, args.offset))
     if args.live:
-        sinks.append(LiveSink(args.show, args.offset, args.tolerance, args.marks))
+        sinks.append(LiveSink(show, args.show, args.offset, args.tolerance, args.marks))
     elif args.marks:
         raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
     rows: list = []
     interrupted = False
     try:
         track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
-                    args.markerless, args.background, args.foot, plan_at, sinks, args.shadows, rows)
+                    args.markerless, args.background, args.foot, plan_at if args.markerless else None, sinks,
+                    args.shadows, rows)
     except KeyboardInterrupt:  # Ctrl-C ends a live camera run: keep what was tracked
         interrupted = True
     finally:
