@@ -66,6 +66,14 @@ def feedback_lines(report: object, feedback_md: str = "") -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def _report_scale(report: object) -> float | None:
+    """Metres per file unit of the library the dancers were synthesized from, as the synth report records it
+    (None: guess per motion)."""
+    lib = report.get("library") if isinstance(report, dict) else None
+    scale = lib.get("metres_per_unit") if isinstance(lib, dict) else None
+    return float(scale) if isinstance(scale, int | float) and scale > 0 else None
+
+
 class SynthPanel(QWidget):
     """Run synthesis; feedback list; preview of the synthesized dancers in step with the music position."""
 
@@ -196,7 +204,7 @@ class SynthPanel(QWidget):
         from ..motion.bvh import read_bvh
 
         colours = {d.id: d.colour for d in self.editor.show.dancers}
-        scale = self._library_scale()
+        scale = _report_scale(report)
         figures = []
         for path in sorted(out.glob("*.bvh")):
             try:
@@ -208,19 +216,6 @@ class SynthPanel(QWidget):
         self.preview.set_stage(st.width, st.depth, LIFT)
         self.preview.set_figures(figures, centre=False)
         return len(figures)
-
-    def _library_scale(self) -> float | None:
-        """Metres per file unit of the library the dancers were synthesized from (None: guess per motion)."""
-        if self.library_dir is None:
-            return None
-        from ..errors import RehearseError
-        from ..library import StepLibrary
-
-        try:
-            with StepLibrary.open(self.library_dir) as lib:
-                return lib.metres_per_unit
-        except RehearseError:
-            return None
 
     def set_time(self, seconds: float) -> None:
         """Follow the music position (synthesized frame 0 is the downbeat of measure 1)."""
