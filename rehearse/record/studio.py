@@ -30,20 +30,13 @@ def clip_stream(motion: Motion, preset=None, stream_units: float = 1.0
     names, pos, quats = motion_to_joint_arrays(motion)
     if preset is None or preset.frames == "rehearse":
         return names, pos, quats
-    sk = motion.skeleton
+    # the receiver's own map, stream name -> rig joint (PresetError when it maps none of them)
+    pairs = [(s, j) for s, j in preset.joint_map(motion.skeleton.names).items() if j is not None]
+    stream_names, idx = [s for s, _ in pairs], [j for _, j in pairs]
     if preset.space == "local":
-        if preset.joint_ids == "order":
-            return [str(preset.id_base + j) for j in range(sk.joint_count)], pos / stream_units, quats
-        slot = {n: j for j, n in enumerate(names)}
-        pairs = [(s, slot[t]) for s, t in preset.joints if t in slot]
-        idx = [j for _, j in pairs]
-        return [s for s, _ in pairs], pos[:, idx] / stream_units, quats[:, idx]
+        return stream_names, pos[:, idx] / stream_units, quats[:, idx]
     world = forward_kinematics(motion).positions
-    slot = {n: j for j, n in enumerate(sk.names)}
-    pairs = [(s, slot[t]) for s, t in preset.joints if t in slot]
-    if not pairs:
-        raise ValueError(f"preset {preset.name!r} maps none of the clip's joints")
-    return [s for s, _ in pairs], unapply_axes(world[:, [j for _, j in pairs]], preset.axes, stream_units), None
+    return stream_names, unapply_axes(world[:, idx], preset.axes, stream_units), None
 
 
 def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures: int = 2,
