@@ -46,6 +46,7 @@ from ..motion.contacts import foot_contacts, single_support
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..motion.skeleton import Motion
 from .joins import JoinError, _root_columns, _rotation_groups, _turn_about_up, align_to
+from .sequencing import TURN_METRES_PER_DEG
 
 # travelling faster than this cannot be danced (the stage planner's and config's default: a run is ~3 m/s)
 DANCEABLE_SPEED = 3.0
@@ -53,8 +54,6 @@ DANCEABLE_SPEED = 3.0
 HUMAN_SPEED = 6.0
 # the fastest turn added to a measure's own (a pirouette is ~2 turns/s; added turns should not look like one)
 MAX_TURN_RATE = np.radians(270.0)
-# a turn of 180 degrees counts as much as 1 m of travel when comparing locomotion variations
-TURN_METRES_PER_DEG = 1.0 / 180.0
 
 
 @dataclass(frozen=True)
@@ -101,14 +100,18 @@ def _floor_axes(up: tuple[int, float]) -> tuple[int, int, float]:
     return (axis + 1) % 3, (axis + 2) % 3, float(sign)
 
 
+def on_stage(ga: np.ndarray, gb: np.ndarray, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
+    """Stage (x, y) in metres (... x 2) of floor coordinates ``ga``, ``gb`` in file units (the two non-up axes in
+    cyclic order after up, as :func:`rehearse.library.locomotion.facing_angles` gives them; see the module doc)."""
+    return np.stack([up[1] * np.asarray(gb), -np.asarray(ga)], axis=-1) * metres_per_unit
+
+
 def stage_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: the root's stage position (F x 2, metres) and facing bearing (F, radians, unwrapped)."""
     from ..library.locomotion import facing_angles
 
     ground, ang, _ = facing_angles(motion, up)
-    _, _, sign = _floor_axes(up)
-    xy = np.stack([sign * ground[:, 1], -ground[:, 0]], axis=1) * metres_per_unit
-    return xy, ang
+    return on_stage(ground[:, 0], ground[:, 1], up, metres_per_unit), ang
 
 
 def _rot2(angle: np.ndarray) -> np.ndarray:
@@ -256,7 +259,7 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
     a, b, _ = _floor_axes(up)
 
     def stage(g: np.ndarray) -> np.ndarray:
-        return np.stack([sign * g[:, b], -g[:, a]], axis=1) * metres_per_unit
+        return on_stage(g[:, a], g[:, b], up, metres_per_unit)
 
     # facing as rehearse.library.locomotion.facing_angles reads it: (left thigh - right thigh) x up
     up_vec = np.zeros(3)
@@ -272,8 +275,8 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
 def _root_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> np.ndarray:
     """The root's stage position (F x 2, m) read from its position channels (they are its world position)."""
     _, pos_cols, _, _ = _root_columns(motion)
-    a, b, sign = _floor_axes(up)
-    return np.stack([sign * motion.values[:, pos_cols[b]], -motion.values[:, pos_cols[a]]], axis=1) * metres_per_unit
+    a, b, _ = _floor_axes(up)
+    return on_stage(motion.values[:, pos_cols[a]], motion.values[:, pos_cols[b]], up, metres_per_unit)
 
 
 def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, float],
@@ -284,8 +287,7 @@ def _apply(motion: Motion, yaw: np.ndarray, shift: np.ndarray, up: tuple[int, fl
     a, b, sign = _floor_axes(up)
     v = motion.values.copy()
     # the root's world position is its channels (position channels replace the offset)
-    ga, gb = motion.values[:, pos_cols[a]], motion.values[:, pos_cols[b]]
-    xy = np.stack([sign * gb, -ga], axis=1) * metres_per_unit
+    xy = on_stage(motion.values[:, pos_cols[a]], motion.values[:, pos_cols[b]], up, metres_per_unit)
     new = np.einsum("fij,fj->fi", _rot2(yaw), xy) + shift
     v[:, pos_cols[b]] = new[:, 0] / metres_per_unit * sign
     v[:, pos_cols[a]] = -new[:, 1] / metres_per_unit

@@ -191,13 +191,14 @@ def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
     """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180)).
 
     ``pose``: the motion's FK (:func:`rehearse.motion.kinematics.forward_kinematics`) when already computed."""
+    from .following import on_stage
+
     ground, yaw = _facing(motion, up, pose)
     idx = np.arange(motion.frame_count, dtype=float)
     f = np.clip(np.asarray(frames, dtype=float), 0, motion.frame_count - 1)
-    x = up[1] * np.interp(f, idx, ground[:, 1]) * metres_per_unit
-    y = -np.interp(f, idx, ground[:, 0]) * metres_per_unit
+    xy = on_stage(np.interp(f, idx, ground[:, 0]), np.interp(f, idx, ground[:, 1]), up, metres_per_unit)
     bearing = np.degrees(np.interp(f, idx, yaw))
-    return np.stack([x, y, (bearing + 180.0) % 360.0 - 180.0], axis=1)
+    return np.column_stack([xy, (bearing + 180.0) % 360.0 - 180.0])
 
 
 def path_errors(pose: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

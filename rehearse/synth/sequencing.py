@@ -26,6 +26,8 @@ from .graph import MotionGraph
 # Relaxed matching (for feedback): a measure danced as another step costs this; a broken variation constraint half.
 STEP_PENALTY = 1000.0
 VARIATION_PENALTY = 500.0
+# a turn of 180 degrees counts as much as 1 m of travel when comparing locomotion (clips' and the plan's)
+TURN_METRES_PER_DEG = 1.0 / 180.0
 
 
 class SpecError(RehearseError, ValueError):
@@ -256,7 +258,8 @@ def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]],
     return StepSequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
 
 
-def locomotion_costs(graph: MotionGraph, wanted: np.ndarray, *, metres_per_deg: float = 1.0 / 180.0) -> np.ndarray:
+def locomotion_costs(graph: MotionGraph, wanted: np.ndarray, *,
+                     metres_per_deg: float = TURN_METRES_PER_DEG) -> np.ndarray:
     """(M + 1) x N: how far clip c's own travel, started at spec measure t, is from the ``wanted`` one (metres).
 
     ``wanted`` is M x 3 per measure (forward m, leftward m, turn degrees, as

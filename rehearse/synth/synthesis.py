@@ -463,9 +463,12 @@ def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
 
 def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
     """How far per-measure travel (M x 3: forward m, left m, turn degrees) is from the plan's: metres summed over
-    the measures, a turn's degrees counted as the sequencing's locomotion cost does (180 degrees = 1 m)."""
+    the measures, a turn's degrees counted as the sequencing's locomotion cost does (TURN_METRES_PER_DEG)."""
+    from .sequencing import TURN_METRES_PER_DEG
+
     d = np.asarray(locomotion) - np.asarray(wanted)
-    return float(np.linalg.norm(d[:, :2], axis=1).sum() + (np.abs((d[:, 2] + 180.0) % 360.0 - 180.0) / 180.0).sum())
+    turn = np.abs((d[:, 2] + 180.0) % 360.0 - 180.0)
+    return float(np.linalg.norm(d[:, :2], axis=1).sum() + TURN_METRES_PER_DEG * turn.sum())
 
 
 def _mix_weights(lib: LibraryData, p: _Piece, same: list[int], wanted: np.ndarray) -> np.ndarray | None:
