@@ -44,18 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a tracking gap longer than S seconds leaves a mark unknown (default 0.5)")
 
 
-def _offset(text: str, show_path: str, tracked: dict) -> float:
-    """``--offset``: seconds, or ``auto`` (estimated from the tracks and the plan, and said on stderr)."""
+def _offset(text: str, plan: dict, tracked: dict) -> float:
+    """``--offset``: seconds, or ``auto`` (estimated from the tracks and the show's ``plan``, and said on stderr)."""
     import math
 
     from ..track.compare import CompareError, estimate_offset
 
     if text.strip().lower() == "auto":
-        from ..show.document import load_show
-
-        plan = load_show(show_path).plan
-        if not plan:
-            raise CompareError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
         offset, err = estimate_offset(plan, tracked)
         print(f"compare: --offset auto: {offset:.3f} s (mean distance from the plan there {err * 100:.0f} cm)",
               file=sys.stderr)
@@ -70,6 +65,7 @@ def _offset(text: str, show_path: str, tracked: dict) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..show.document import load_show
     from ..track.compare import CompareError, read_tracked_csv
     from ..track.report import build_report, summary
 
@@ -78,11 +74,14 @@ def run(args: argparse.Namespace) -> int:
             raise CompareError(f"{name}: expected a positive number, got {v}")
     if not args.late >= 0:
         raise CompareError(f"--late: expected seconds ≥ 0, got {args.late}")
+    show = load_show(args.show)
+    if not show.plan:
+        raise CompareError(f"{args.show}: no plan stored; run `rehearse plan {args.show}` first")
     print(f"compare: reading {args.tracked}", file=sys.stderr)
     tracked = read_tracked_csv(args.tracked)
-    offset = _offset(args.offset, args.show, tracked)
+    offset = _offset(args.offset, show.plan, tracked)
     print(f"compare: {len(tracked)} tracks; drawing the report", file=sys.stderr)
-    res = build_report(args.show, tracked, args.out, offset_s=offset, tolerance_m=args.tolerance,
+    res = build_report(show, tracked, args.out, offset_s=offset, tolerance_m=args.tolerance,
                        late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
     print(f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html")
     return 0

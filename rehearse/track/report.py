@@ -316,18 +316,16 @@ def summary(res: dict) -> str:
             f"{len(res['near_misses'])} near-misses")
 
 
-def build_report(show_path: str | Path, tracked: dict[str, Track], out_dir: str | Path, offset_s: float = 0.0,
+def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s: float = 0.0,
                  **settings: float) -> dict:
-    """Compare ``tracked`` (tracked time 0 = show time ``offset_s``) with the show's plan; write the report folder.
+    """Compare ``tracked`` (tracked time 0 = show time ``offset_s``) with the plan of ``show`` (a loaded
+    :class:`~rehearse.show.document.Show`); write the report folder.
 
     ``settings`` go to :func:`~rehearse.track.compare.compare` (tolerance_m, late_s, max_gap_s, near_m).
     Returns the ``compare.json`` data.
     """
-    from ..show.document import load_show
-
-    show = load_show(show_path)
     if not show.plan:
-        raise CompareError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
+        raise CompareError(f"{show.title}: no plan stored; run `rehearse plan SHOW.json` first")
     res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s=offset_s, **settings)
     from ..stage.plan import plan_from_json
 
