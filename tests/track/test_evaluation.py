@@ -36,9 +36,12 @@ def test_a_correspondence_is_kept_while_allowed() -> None:
 
 
 def test_iou_distances() -> None:
-    d = iou_distances([[0, 0, 10, 10]], [[0, 0, 10, 10], [5, 0, 10, 10], [50, 50, 5, 5]])
-    assert d[0, 0] == 0 and d[0, 1] == pytest.approx(1 - 50 / 150) or np.isnan(d[0, 1])
-    assert np.isnan(d[0, 2])
+    boxes = [[0, 0, 10, 10], [5, 0, 10, 10], [50, 50, 5, 5]]
+    d = iou_distances([[0, 0, 10, 10]], boxes)
+    # same box: 0; half overlap: IoU 50/150, beyond the 0.5 default, so it may not match; apart: may not match
+    assert d[0, 0] == 0 and np.isnan(d[0, 1]) and np.isnan(d[0, 2])
+    np.testing.assert_allclose(iou_distances([[0, 0, 10, 10]], boxes, max_d=1.0), [[0.0, 1 - 50 / 150, 1.0]])
+    np.testing.assert_allclose(iou_distances([[0, 0, 10, 10]], [[2, 0, 10, 10]]), [[1 - 80 / 120]])
     np.testing.assert_allclose(iou_distances([[0, 0, 10, 10]], [[0, 0, 10, 5]], max_d=1.0), [[0.5]])
 
 
