@@ -31,24 +31,14 @@ class _Layout:
 
 def _layout(sk: Skeleton) -> _Layout:
     pj, pa, pc = [], [], []
-    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     for j, chans in enumerate(sk.channels):
-        start = sk.channel_starts[j]
-        rot_cols = []
         for k, ch in enumerate(chans):
             if ch.endswith("position"):
                 pj.append(j)
                 pa.append("XYZ".index(ch[0]))
-                pc.append(start + k)
-            else:
-                rot_cols.append(start + k)
-        order = sk.rotation_order(j)
-        if order:
-            g = groups.setdefault(order, ([], []))
-            g[0].append(j)
-            g[1].append(rot_cols)
-    rot = tuple((o, np.array(js), np.array(cs)) for o, (js, cs) in groups.items())
-    return _Layout(np.array(pj, dtype=np.intp), np.array(pa, dtype=np.intp), np.array(pc, dtype=np.intp), rot)
+                pc.append(sk.channel_starts[j] + k)
+    return _Layout(np.array(pj, dtype=np.intp), np.array(pa, dtype=np.intp), np.array(pc, dtype=np.intp),
+                   tuple(sk.rotation_groups()))
 
 
 @dataclass(frozen=True)

@@ -19,14 +19,7 @@ _CHUNK = 512  # frames per batch of the slerp
 
 def _rotation_groups(motion: Motion) -> list[tuple[str, np.ndarray]]:
     """(rotation order, J_g x 3 channel columns) for the joints with three distinct rotation channels."""
-    sk = motion.skeleton
-    groups: dict[str, list[list[int]]] = {}
-    for j, chans in enumerate(sk.channels):
-        cols = [sk.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
-        order = sk.rotation_order(j)
-        if len(cols) == 3 and len(set(order)) == 3:
-            groups.setdefault(order, []).append(cols)
-    return [(o, np.array(c, dtype=np.intp)) for o, c in groups.items()]
+    return [(o, cols) for o, _, cols in motion.skeleton.rotation_groups() if len(o) == 3 and len(set(o)) == 3]
 
 
 def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = None) -> Motion:

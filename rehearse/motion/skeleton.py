@@ -93,6 +93,19 @@ class Skeleton:
         """The joint's rotation channels as axis letters in file order, e.g. ``"ZXY"`` ('' if none)."""
         return "".join(c[0] for c in self.channels[joint] if c.endswith("rotation"))
 
+    def rotation_groups(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The joints with rotation channels grouped by rotation order, for work on every joint of an order at
+        once: ``(order, joints, columns)`` with ``columns`` J_g x len(order), each row a joint's rotation channel
+        columns in file order; groups in the order their first joint comes, joints in file order."""
+        groups: dict[str, tuple[list[int], list[list[int]]]] = {}
+        for j, chans in enumerate(self.channels):
+            cols = [self.channel_starts[j] + k for k, c in enumerate(chans) if c.endswith("rotation")]
+            if cols:
+                g = groups.setdefault(self.rotation_order(j), ([], []))
+                g[0].append(j)
+                g[1].append(cols)
+        return [(o, np.array(js, dtype=np.intp), np.array(cs, dtype=np.intp)) for o, (js, cs) in groups.items()]
+
     def channel_index(self, joint: int, channel: str) -> int | None:
         """Column of ``channel`` (e.g. ``"Yposition"``) of ``joint`` in a frame, or None if absent."""
         try:

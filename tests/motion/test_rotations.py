@@ -104,3 +104,16 @@ def test_fk_of_a_skeleton_without_channels_is_its_rest_pose():
     sk = Skeleton(("a", "b"), (-1, 0), np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), ((), ()))
     pose = forward_kinematics_values(sk, np.zeros((3, 0)))
     assert np.array_equal(pose.positions, np.tile([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]], (3, 1, 1)))
+
+
+def test_rotation_groups_of_an_awkward_skeleton():
+    sk = _odd_skeleton()
+    groups = [(o, j.tolist(), c.tolist()) for o, j, c in sk.rotation_groups()]
+    starts = sk.channel_starts
+    # first-seen order of the orders; joints in file order; each row the joint's rotation columns in file order
+    assert [g[0] for g in groups] == ["ZXY", "YXZ", "XZ", "Y", "ZYX", "XYZ"]
+    assert groups[0] == ("ZXY", [0, 2, 7, 9], [[starts[0] + 3, starts[0] + 4, starts[0] + 5], [starts[2], starts[2] + 1,
+                         starts[2] + 2], [starts[7], starts[7] + 1, starts[7] + 2], [starts[9], starts[9] + 1, starts[9] + 2]])
+    assert groups[3] == ("Y", [5], [[starts[5]]])  # a rotation before the positions
+    assert groups[5] == ("XYZ", [8], [[starts[8], starts[8] + 1, starts[8] + 2]])
+    assert 4 not in {j for _, js, _ in groups for j in js}  # positions only: no group
