@@ -265,11 +265,9 @@ class LiveSink:
 
             lines = [encode_target(d, *xy, self.colours.get(d, "#ffffff")) if op == "show" else encode_clear(d)
                      for op, d, xy in self.live.corrections]
-            self.live.corrections.clear()
             if not self.marks.send_lines(lines):  # a lost device is retried with the next correction
                 print(f"  spike marks: {self.marks.health.state}: {self.marks.health.detail}", file=sys.stderr)
-        else:
-            self.live.corrections.clear()
+        self.live.corrections.clear()  # sent, or nowhere to send them
 
     def close(self) -> None:
         if self.marks is not None:
