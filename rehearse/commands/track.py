@@ -352,7 +352,6 @@ def run_calibrate(args: argparse.Namespace) -> int:
     else:
         markers = load_markers(args.markers) if args.markers else None
         lens = None
-        said = ""
         if args.lens:
             if markers is None or markers.board is None:
                 raise CalibrationError("--lens: the --markers file needs a [board] (the ChArUco board filmed)")
