@@ -308,6 +308,15 @@ class GroupPanel(QWidget):
 # -- formations -------------------------------------------------------------------------------
 
 
+def _formation_refs(seg: dict) -> list[tuple[dict, str]]:
+    """Where a segment names a formation, as (dict, key) pairs: a fixed segment's ``formation``, a boundary
+    segment's ``to`` (a name, or the ``formation`` of each {group, formation} part)."""
+    refs = [(seg, k) for k in ("formation", "to") if isinstance(seg.get(k), str)]
+    if isinstance(seg.get("to"), list):
+        refs += [(part, "formation") for part in seg["to"] if isinstance(part, dict) and "formation" in part]
+    return refs
+
+
 class FormationPanel(QWidget):
     """The formation list; draw a new shape on the stage; density, pattern, symmetry and facing."""
 
@@ -500,14 +509,9 @@ class FormationPanel(QWidget):
                 if f["name"] == old:
                     f["name"] = new
             for s in show.segments:
-                if s.get("formation") == old:
-                    s["formation"] = new
-                if s.get("to") == old:
-                    s["to"] = new
-                if isinstance(s.get("to"), list):
-                    for part in s["to"]:
-                        if part.get("formation") == old:
-                            part["formation"] = new
+                for holder, key in _formation_refs(s):
+                    if holder[key] == old:
+                        holder[key] = new
 
         return self.editor.edit(f"Rename formation '{old}' to '{new}'", change)
 
@@ -522,7 +526,8 @@ class FormationPanel(QWidget):
         cur = self.current()
         if cur is None:
             return False
-        used = [s.get("id", "?") for s in self.editor.show.segments if cur["name"] in (s.get("formation"), s.get("to"))]
+        used = [s.get("id", "?") for s in self.editor.show.segments
+                if any(holder[key] == cur["name"] for holder, key in _formation_refs(s))]
         if used:
             self.editor.message.emit(f"formation {cur['name']!r} is used by segments {', '.join(map(str, used))}")
             return False

@@ -607,3 +607,23 @@ def test_move_a_step_and_a_segment_by_dragging_their_blocks(qtbot, window):
     assert w.editor.show.segments[bow]["measures"] == [first, last]  # kept inside the song's last measure
     w.undo_action.trigger()
     assert w.editor.show.steps[0]["start_measure"] == 3
+
+
+def test_a_formation_named_by_a_part_of_a_boundary_is_kept_and_renamed_with_it(window):
+    """A boundary into sub-formations names its formations inside ``to``: delete refuses, rename follows."""
+    w = window
+    ed = w.editor
+    assert w.groups.split("all", "halves")
+    front, back = (g.id for g in ed.show.groups[0].subgroups)
+    i = next(k for k, s in enumerate(ed.show.segments) if s.get("to") == "wedge")
+    assert ed.edit("Split the wedge", lambda show: show.segments[i].update(
+        to=[{"group": front, "formation": "wedge"}, {"group": back, "formation": "ring"}]))
+    messages: list[str] = []
+    ed.message.connect(messages.append)
+    w.formations.select("wedge")
+    assert not w.formations.delete_current()
+    assert "wedge" in [f["name"] for f in ed.show.formations]
+    assert "into the wedge" in messages[-1]
+    assert w.formations.rename("wedge", "arrow")
+    assert [p["formation"] for p in ed.show.segments[i]["to"]] == ["arrow", "ring"]
+    assert ed.regenerate_plan() is not None and ed.plan_error is None, ed.plan_error
