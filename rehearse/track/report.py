@@ -71,7 +71,7 @@ def _draw_stage(ax, stage) -> None:
 
 
 def _mark_arrays(inp: ReportInputs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Measure-end times (M,), planned marks (M, n, 2) and errors (M, n) m (NaN unknown) from the result."""
+    """Measure-end times (M,) s, errors (M, n) m (NaN unknown) and measure indices (M,) from the result."""
     ms = inp.result["measures"]
     mt = np.array([m["time_s"] for m in ms])
     err = np.array([[np.nan if m["errors"][d] is None else m["errors"][d] for d in inp.ids] for m in ms])
