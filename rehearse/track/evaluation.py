@@ -140,9 +140,8 @@ class NearestNeighbourTracker:
         ids = [-1] * len(p)
         if len(p) and len(self._pts):
             d = np.linalg.norm(p[:, None] - self._pts[None], axis=2)
-            order = np.argsort(d, axis=None)
             used_new, used_old = set(), set()
-            for k in order[: d.size]:
+            for k in np.argsort(d, axis=None):
                 i, j = divmod(int(k), d.shape[1])
                 if d[i, j] > self.max_m:
                     break
