@@ -425,6 +425,12 @@ def encode_full_frame(seconds: float, rate_code: int = 3, channel: int = 0x7F) -
 # -- transport (mido) ---------------------------------------------------------------
 
 
+def split_api(port: str) -> tuple[str | None, str]:
+    """``jack/NAME`` or ``alsa/NAME`` as (api, NAME); any other port name as (None, name)."""
+    api, sep, name = port.partition("/")
+    return (api, name) if sep and api in ("jack", "alsa") else (None, port)
+
+
 def backend(api: str | None = None):
     """A mido backend: ``api`` 'jack' or 'alsa' picks rtmidi's UNIX_JACK or LINUX_ALSA."""
     import mido

@@ -94,11 +94,9 @@ class Click:
         if self.kind == "sim":
             self._send: Callable[[bytes], None] = lambda _msg: None  # the simulated device only listens
         elif self.kind == "midi" and self._port is None:
-            from drivers.midi import MidiError, open_bytes_output
+            from drivers.midi import MidiError, open_bytes_output, split_api
 
-            api, name = None, self.port_name
-            if "/" in name and name.split("/", 1)[0] in ("jack", "alsa"):
-                api, name = name.split("/", 1)
+            api, name = split_api(self.port_name)
             try:
                 self._port, self._send = open_bytes_output(name, api, virtual=True)
             except MidiError as exc:
@@ -258,10 +256,10 @@ def _parse_note_spec(spec: str) -> tuple[str, str | None, dict]:
     """``notes:[jack/|alsa/]PORT[?note=N&channel=C&accent=N]`` -> (port, api, NoteClickDecoder keywords)."""
     from urllib.parse import parse_qsl
 
+    from drivers.midi import split_api
+
     port, _, query = spec[len("notes:"):].partition("?")
-    api = None
-    if "/" in port and port.split("/", 1)[0] in ("jack", "alsa"):
-        api, port = port.split("/", 1)
+    api, port = split_api(port)
     if not port:
         raise RecordError(f"--clock {spec!r}: expected notes:PORT[?note=N&channel=C&accent=N]")
     kw: dict = {}

@@ -256,3 +256,11 @@ def test_msc_through_jack_to_jack_midi_dump(tmp_path, monkeypatch):
     lines = [ln.split(":", 1)[1].strip().upper() for ln in text.splitlines() if ":" in ln and "F0" in ln.upper()]
     assert lines == [h for _, h in SPEC_EXAMPLES]
     assert [bytes.fromhex(h) for h in lines] == sent
+
+
+def test_split_api_takes_jack_or_alsa_off_a_port_name() -> None:
+    from drivers.midi import split_api
+
+    assert split_api("jack/rh click") == ("jack", "rh click")
+    assert split_api("alsa/Drums/Out 1") == ("alsa", "Drums/Out 1")  # only the first segment is the API
+    assert split_api("Drums/Out 1") == (None, "Drums/Out 1") and split_api("click") == (None, "click")
