@@ -4,6 +4,7 @@ near their beats."""
 
 from __future__ import annotations
 
+import json
 import random
 import subprocess
 import time
@@ -175,15 +176,13 @@ def click_wav(path, seconds: float, bpm: float = 240.0, sr: int = 22_050):
 
 
 def audio_show(tmp_path, cues: list[dict], song_name: str | None = "song.wav"):
-    import json as _json
-
     from rehearse.show.document import new_show, save_show
 
     show = new_show(TM, 4, "audio clock", song_path=song_name)
     show.cues = cues
     path = tmp_path / "show.json"
     save_show(show, path)
-    return path, _json
+    return path
 
 
 def test_cues_run_headless_on_the_silent_recording_clock(tmp_path, capsys):
@@ -193,7 +192,7 @@ def test_cues_run_headless_on_the_silent_recording_clock(tmp_path, capsys):
     click_wav(tmp_path / "song.wav", 3.0)
     cues = [{"number": str(k + 1), "trigger": {"type": "at", "measure": 1 + k // 4, "beat": 1 + k % 4}}
             for k in range(8)]  # beats every 0.25 s of the recording
-    path, json = audio_show(tmp_path, cues)
+    path = audio_show(tmp_path, cues)
     log = tmp_path / "log.jsonl"
     code = main(["cues", "run", str(path), "--clock", "audio-silent", "--headless", "--log", str(log),
                  "--timeout", "10"])  # fmt: skip
@@ -214,7 +213,7 @@ def test_silent_recording_clock_starts_at_the_from_measure(tmp_path, capsys):
     click_wav(tmp_path / "other.wav", 3.0)
     cues = [{"number": str(k + 1), "trigger": {"type": "at", "measure": 1 + k // 4, "beat": 1 + k % 4}}
             for k in range(8)]
-    path, json = audio_show(tmp_path, cues, song_name=None)  # the show names no song: the clock names it
+    path = audio_show(tmp_path, cues, song_name=None)  # the show names no song: the clock names it
     log = tmp_path / "log.jsonl"
     t0 = time.monotonic()
     code = main(["cues", "run", str(path), "--clock", f"audio-silent:{tmp_path / 'other.wav'}", "--headless",
