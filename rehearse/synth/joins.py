@@ -274,15 +274,16 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
         if seam is not None and len(idx):
             p, a_frame, ref, meet = seam
             pv = placed[p]
-            if np.abs(pv[a_frame] - v[ref]).max() > 1e-6:
+            differs = np.abs(pv[a_frame] - v[ref]) > 1e-6
+            if differs.any():
                 # a real seam (not a take's own continuation): cross-fade across it, half before and half after
                 before = min(blend_frames // 2, (start - starts[p]) // 2)
                 after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
                 frames = np.arange(start - before, start + after)
                 fades.append(_Fade(frames, pv[np.clip(a_frame + frames - meet, 0, len(pv) - 1)],
                                    v[np.clip(ref + frames - meet, 0, len(v) - 1)],
-                                   _crossfade_weights(before, after), start, np.abs(pv[a_frame] - v[ref]) > 1e-6))
-                if (np.abs(pv[a_frame] - v[ref])[_leg_columns(first.skeleton)] > 1e-6).any():
+                                   _crossfade_weights(before, after), start, differs))
+                if differs[_leg_columns(first.skeleton)].any():
                     cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
         parts.append(v[idx])
     joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")

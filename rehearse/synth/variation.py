@@ -50,15 +50,15 @@ def upper_body_joints(motion: Motion) -> np.ndarray:
 
 def _rotation_columns(motion: Motion, joints: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rotation order -> (joints, J x 3 columns) for the given joints that have three rotation channels."""
-    sk = motion.skeleton
-    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
-    for j in joints:
-        order = sk.rotation_order(int(j))
-        if len(order) == 3 and len(set(order)) == 3:
-            js, cols = groups.setdefault(order, ([], []))
-            js.append(int(j))
-            cols.append([sk.channel_index(int(j), f"{x}rotation") for x in order])
-    return {o: (np.array(js), np.array(cols)) for o, (js, cols) in groups.items()}
+    from .joins import _rotation_groups
+
+    wanted = np.asarray(joints, dtype=np.intp)
+    out = {}
+    for order, (js, cols) in _rotation_groups(motion).items():
+        keep = np.isin(js, wanted)
+        if keep.any():
+            out[order] = (js[keep], cols[keep])
+    return out
 
 
 def _columns_of(motion: Motion, joints: np.ndarray) -> np.ndarray:
