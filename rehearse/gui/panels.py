@@ -47,6 +47,14 @@ def _row(*widgets: QWidget) -> QWidget:
     return w
 
 
+def _fresh(base: str, used, start: int = 1) -> str:
+    """``base`` followed by the first number from ``start`` that makes a name not in ``used``."""
+    k = start
+    while f"{base}{k}" in used:
+        k += 1
+    return f"{base}{k}"
+
+
 # -- steps ------------------------------------------------------------------------------------
 
 
@@ -214,11 +222,7 @@ class GroupPanel(QWidget):
                                                      else None)
 
     def _fresh_id(self, show, base: str) -> str:
-        used = {g.id for g in show.all_groups()} | set(show.dancer_ids)
-        k = 1
-        while f"{base}{k}" in used:
-            k += 1
-        return f"{base}{k}"
+        return _fresh(base, {g.id for g in show.all_groups()} | set(show.dancer_ids))
 
     def create(self, parent_id: str | None, name: str, members: list[str]) -> bool:
         """A new subgroup of ``parent_id`` (top level when None) holding ``members``."""
@@ -445,11 +449,7 @@ class FormationPanel(QWidget):
         return ok
 
     def _fresh_name(self) -> str:
-        names = {f["name"] for f in self.editor.show.formations}
-        k = 1
-        while f"formation {k}" in names:
-            k += 1
-        return f"formation {k}"
+        return _fresh("formation ", {f["name"] for f in self.editor.show.formations})
 
     def add_drawn(self, kind: str, points: list) -> bool:
         """A new formation from a shape drawn on the stage (with the panel's pattern, density, symmetry);
@@ -671,11 +671,8 @@ class SegmentPanel(QWidget):
 
     def _insert(self, body: dict) -> bool:
         first, last = body["measures"]
-        ids = {str(s.get("id")) for s in self.editor.show.segments}
-        k = len(self.editor.show.segments) + 1
-        while f"{body['type']} {k}" in ids:
-            k += 1
-        seg = {"id": f"{body['type']} {k}", **body}
+        segs = self.editor.show.segments
+        seg = {"id": _fresh(f"{body['type']} ", {str(s.get("id")) for s in segs}, len(segs) + 1), **body}
 
         def change(show) -> None:
             # A new segment replaces the ones it overlaps on the same lane (one segment owns a dancer at a time).
