@@ -120,12 +120,6 @@ class Repair:
     held_start: int = 0
     held_end: int = 0
 
-    @property
-    def changed(self) -> bool:
-        """Whether the take was altered at all."""
-        return bool(self.trimmed_start or self.trimmed_end or self.held_start or self.held_end
-                    or self.interpolated or self.unwrapped)
-
     def summary(self) -> str:
         """One line: what was found and done, in frames and seconds of the original take."""
         ft = self.frame_time
