@@ -185,14 +185,20 @@ def _leg_columns(sk: object) -> np.ndarray:
         feet = find_feet(sk)
     except ValueError:  # no legs: every channel counts
         return np.arange(sk.channel_count)  # type: ignore[attr-defined]
-    joints: set[int] = set()
-    for side in ("L", "R"):
-        j = feet.joints[side][0]
-        while j >= 0:
-            joints.add(j)
-            j = sk.parents[j]  # type: ignore[attr-defined]
-    return np.array([sk.channel_starts[j] + i for j in sorted(joints)  # type: ignore[attr-defined]
+    joints = _chains(sk, [feet.joints[side][0] for side in ("L", "R")])
+    return np.array([sk.channel_starts[j] + i for j in joints  # type: ignore[attr-defined]
                      for i in range(len(sk.channels[j]))], dtype=np.intp)  # type: ignore[attr-defined]
+
+
+def _chains(sk: object, ends: Sequence[int]) -> list[int]:
+    """The joints from the root down to each of ``ends``, sorted (so a parent comes before its children, as in
+    the file)."""
+    keep: set[int] = set()
+    for j in ends:
+        while j >= 0 and j not in keep:
+            keep.add(j)
+            j = sk.parents[j]  # type: ignore[attr-defined]
+    return sorted(keep)
 
 
 @_per_skeleton
@@ -432,12 +438,7 @@ def _legs_fk(motion: Motion, frames: np.ndarray | slice, ankles: Sequence[int], 
     from ..motion.skeleton import EndSite, Skeleton
 
     sk = motion.skeleton
-    keep: set[int] = set()
-    for j in ankles:
-        while j >= 0 and j not in keep:
-            keep.add(j)
-            j = sk.parents[j]
-    joints = sorted(keep)  # a parent comes before its children, as in the file
+    joints = _chains(sk, ankles)
     col = np.full(sk.joint_count, -1, dtype=np.intp)
     col[joints] = np.arange(len(joints))
     ecol = np.full(len(sk.end_sites), -1, dtype=np.intp)
