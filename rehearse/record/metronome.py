@@ -29,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..cues.clocks import _MidiInputSource
-from ..music.click import DRUM_CHANNEL, MIDI_VOICES, click_audio, click_track, with_count_in
+from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, click_track, with_count_in
 from ..music.timeline import TempoMap
 from .recorder import RecordError
 
@@ -126,14 +126,11 @@ class Click:
         import sounddevice as sd
 
         self.open()
-
-        track = click_track(self.tempo_map, self.count_in)
-        samples = click_audio(track)
-        sr = 48_000
+        samples = click_audio(click_track(self.tempo_map, self.count_in), SAMPLE_RATE)
         wait = t_start - time.time() - float(sd.query_devices(kind="output")["default_low_output_latency"])
         if wait > 0:
             time.sleep(wait)
-        sd.play(samples, sr)
+        sd.play(samples, SAMPLE_RATE)  # the rate the samples were made at, or the click plays off tempo
         self._stream = sd
 
     def close(self) -> None:

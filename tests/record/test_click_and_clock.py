@@ -60,12 +60,22 @@ def test_audio_click_plays_when_a_device_exists() -> None:
 
     if not output_available():
         pytest.skip("no audio output device here (PortAudio found none): --click audio cannot play")
+    import sounddevice as sd
+
+    from rehearse.music.click import SAMPLE_RATE
+
     tm = TempoMap.constant(240, (4, 4), 1)
     c = Click("audio", tm, 0, 1)
     c.open()
-    c.start(time.time() + 0.05)
+    t0 = time.time() + 0.05
+    c.start(t0)
+    stream = sd.get_stream()
+    # playing, at the rate the click's samples were made at, started no earlier than the device's latency
+    assert stream.active and stream.samplerate == SAMPLE_RATE
+    assert time.time() >= t0 - stream.latency - 0.05
     time.sleep(1.2)
     c.close()
+    assert not stream.active  # close() stops the click
 
 
 def _jack_env(jack):
