@@ -320,8 +320,12 @@ def _crossfade_weights(before: int, after: int) -> np.ndarray:
     1, one half on each side, passing 1/2 between the last frame of the old clip and the first of the new."""
     x = np.concatenate([(np.arange(before) - before + 0.5) / (before + 0.5),
                         (np.arange(after) + 0.5) / (after + 0.5)])  # -1..1, 0 at the seam
-    s = (x + 1.0) / 2.0
-    return 3 * s**2 - 2 * s**3
+    return _smoothstep((x + 1.0) / 2.0)
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    """0 at 0, 1 at 1, with zero slope at both ends: the shape of every fade here."""
+    return 3 * x**2 - 2 * x**3
 
 
 def _crossfade(joined: Motion, fades: list[_Fade], up: tuple[int, float]) -> None:
@@ -578,16 +582,17 @@ def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, 
             stop = min(stop, seam.stop)
             fade = np.arange(stop, min(stop + fade_frames, seam.stop, out.frame_count))
             frames = np.concatenate([np.arange(j, stop), fade])
-            now = forward_kinematics_values(out.skeleton, out.values[np.concatenate([[j - 1], frames])]).positions
-            here = now[1:, ankle]
+            # one FK of the frame before the seam (the footprint) and of the frames to bend
+            pose = forward_kinematics_values(out.skeleton, v[np.concatenate([[j - 1], frames])], rotations=True)
+            here = pose.positions[1:, ankle]
             # the footprint: where the foot was at j - 1, on the floor plane; heights as blended
-            path = np.repeat(now[:1, ankle], len(frames), axis=0)
+            path = np.repeat(pose.positions[:1, ankle], len(frames), axis=0)
             path[:, up[0]] = here[:, up[0]]
             keep = np.ones(len(frames))
             k = np.arange(len(fade)) / max(len(fade), 1)
-            keep[stop - j:] = 1 - (3 * k**2 - 2 * k**3)  # fade the offset out once the foot is in the air
-            pose = forward_kinematics_values(out.skeleton, v[frames], rotations=True)
-            _leg_ik(out, v, frames, ankle, here + keep[:, None] * (path - here), pose.positions, pose.rotations)
+            keep[stop - j:] = 1 - _smoothstep(k)  # fade the offset out once the foot is in the air
+            _leg_ik(out, v, frames, ankle, here + keep[:, None] * (path - here), pose.positions[1:],
+                    pose.rotations[1:])
     return out
 
 
@@ -630,7 +635,7 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
         here = pose.positions[:, ankle]  # type: ignore[attr-defined]
         k = np.clip(since / fade, 0.0, 1.0)
-        keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - (3 * k**2 - 2 * k**3), 0.0))
+        keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - _smoothstep(k), 0.0))
         offset = here[np.maximum(touch, 0)] + _carried(here, d, keep, up)[np.maximum(touch, 0)] - here
         offset[:, up[0]] = 0.0  # heights stay as they are
         held = np.where(d[:, None], offset, offset[np.maximum(last, 0)])  # after lift-off: the last offset, fading
