@@ -9,6 +9,7 @@ are scored with CLEAR MOT and IDF1 on the ground plane, a match being within 1 m
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +24,11 @@ GT = "gt/PETS2009-S2L1.xml"
 TSAI = "gt/View_001_calibration_tsai.xml"
 
 
-def median_background(frames: list[np.ndarray], samples: int = 60) -> np.ndarray:
-    """The per-pixel median of ``samples`` frames spread over ``frames``: the empty scene when people keep moving."""
-    k = np.linspace(0, len(frames) - 1, min(samples, len(frames))).round().astype(int)
-    return np.median(np.stack([frames[i] for i in k]), axis=0).astype(np.uint8)
+def median_background(frames: Iterable[np.ndarray], count: int, samples: int = 60) -> np.ndarray:
+    """The per-pixel median of ``samples`` of the ``count`` images ``frames`` yields, spread evenly over them:
+    the empty scene when people keep moving.  Only the samples are kept, not the whole clip."""
+    k = set(np.linspace(0, count - 1, min(samples, count)).round().astype(int).tolist())
+    return np.median(np.stack([f for i, f in enumerate(frames) if i in k]), axis=0).astype(np.uint8)
 
 
 def pets_tracker() -> Tracker:
@@ -41,21 +43,24 @@ def evaluate(data: Path, max_m: float = 1.0) -> dict[str, dict[str, float]]:
 
     cam = TsaiCamera.from_xml(data / TSAI)
     gt = read_pets_boxes(data / GT)
+    # two passes over the video, so only the background's samples are held (the whole clip is ≈ 400 MB)
     with Camera(str(data / VIDEO)) as c:
-        frames = [(f.index, f.time_s, f.image) for f in c.frames()]
-    size = (frames[0][2].shape[1], frames[0][2].shape[0])
-    mapper = cam.floor_calibration(size)
-    det = BlobDetector(mapper, background=median_background([f[2] for f in frames]), point="foot",
+        background = median_background((f.image for f in c.frames()), c.frame_count)
+    mapper = cam.floor_calibration((background.shape[1], background.shape[0]))
+    det = BlobDetector(mapper, background=background, point="foot",
                        min_area_px=300, learning_rate=0.001, scale=1.0,  # people are ~20 px wide: full size
                        shadows=True, open_px=3)  # soft shadows reach below the feet: without, 0.5 m off
     ours, base = pets_tracker(), NearestNeighbourTracker(max_m=max_m)
     acc = {"ours": MotAccumulator(), "baseline": MotAccumulator()}
-    for index, t, img in frames:
-        d = det.detect(img)
-        ids, boxes = gt.get(index, ([], np.zeros((0, 4))))
-        truth = cam.image_to_ground(np.c_[boxes[:, 0] + boxes[:, 2] / 2, boxes[:, 1] + boxes[:, 3]])
-        pts = [p for p in ours.step(t, d) if p.confidence >= 0.99]  # seen in this frame: coasting is not a sighting
-        hyp = np.array([[p.x, p.y] for p in pts]).reshape(-1, 2)
-        acc["ours"].update(ids, [p.id for p in pts], ground_distances(truth, hyp, max_m))
-        acc["baseline"].update(ids, base.step(d.points), ground_distances(truth, d.points, max_m))
-    return {k: a.summary() | {"frames": len(frames)} for k, a in acc.items()}
+    frames = 0
+    with Camera(str(data / VIDEO)) as c:
+        for f in c.frames():
+            frames += 1
+            d = det.detect(f.image)
+            ids, boxes = gt.get(f.index, ([], np.zeros((0, 4))))
+            truth = cam.image_to_ground(np.c_[boxes[:, 0] + boxes[:, 2] / 2, boxes[:, 1] + boxes[:, 3]])
+            pts = [p for p in ours.step(f.time_s, d) if p.confidence >= 0.99]  # coasting is not a sighting
+            hyp = np.array([[p.x, p.y] for p in pts]).reshape(-1, 2)
+            acc["ours"].update(ids, [p.id for p in pts], ground_distances(truth, hyp, max_m))
+            acc["baseline"].update(ids, base.step(d.points), ground_distances(truth, d.points, max_m))
+    return {k: a.summary() | {"frames": frames} for k, a in acc.items()}
