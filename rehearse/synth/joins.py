@@ -627,8 +627,8 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         if not d.any() or not _can_bend(motion.skeleton, ankle):
             continue
         # each frame's latest touch-down, and whether it is down now
-        start = np.where(d & ~np.concatenate([[False], d[:-1]]), idx, -1)
-        touch = np.maximum.accumulate(start)
+        lands = d & ~np.concatenate([[False], d[:-1]])
+        touch = np.maximum.accumulate(np.where(lands, idx, -1))
         # frames since the latest lift-off, for the fade in the air
         lift = np.where(~d & np.concatenate([[False], d[:-1]]), idx, -1)
         since = idx - np.maximum.accumulate(lift)
@@ -636,7 +636,7 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         here = pose.positions[:, ankle]  # type: ignore[attr-defined]
         k = np.clip(since / fade, 0.0, 1.0)
         keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - _smoothstep(k), 0.0))
-        offset = here[np.maximum(touch, 0)] + _carried(here, d, keep, up)[np.maximum(touch, 0)] - here
+        offset = here[np.maximum(touch, 0)] + _carried(here, d, lands, keep, up)[np.maximum(touch, 0)] - here
         offset[:, up[0]] = 0.0  # heights stay as they are
         held = np.where(d[:, None], offset, offset[np.maximum(last, 0)])  # after lift-off: the last offset, fading
         shift = held * keep[:, None]
@@ -655,17 +655,18 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
-def _carried(here: np.ndarray, down: np.ndarray, keep: np.ndarray, up: tuple[int, float]) -> np.ndarray:
+def _carried(here: np.ndarray, down: np.ndarray, lands: np.ndarray, keep: np.ndarray,
+             up: tuple[int, float]) -> np.ndarray:
     """Per frame (used at touch-downs): the offset still held from the previous contact when the foot lands.
 
     A foot that lands before the previous contact's offset has faded out lands where it is
     drawn, not where the motion puts it: the new footprint takes the rest of the old offset
     along, so the ankle never jumps at a touch-down (on the demo show it jumped 10-19 cm in a
     frame when a short hop ended inside the fade).  One step per contact (a few hundred in
-    three minutes), not per frame.
+    three minutes), not per frame.  ``lands``: the frames a contact starts on.
     """
     out = np.zeros_like(here)
-    starts = np.flatnonzero(down & ~np.concatenate([[False], down[:-1]]))
+    starts = np.flatnonzero(lands)
     ends = np.flatnonzero(down & ~np.concatenate([down[1:], [False]]))  # the last frame of each contact
     carry = np.zeros(here.shape[1])
     for k in range(1, starts.size):
