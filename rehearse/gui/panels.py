@@ -58,6 +58,11 @@ def _fresh(base: str, used, start: int = 1) -> str:
 # -- steps ------------------------------------------------------------------------------------
 
 
+def _typical_length(clips: list) -> int:
+    """The most common clip length in measures: what a step or variation shows and fills when dropped."""
+    return Counter(c.measure_count for c in clips).most_common(1)[0][0]
+
+
 class StepTree(QTreeWidget):
     """Steps -> variations -> clips.  Dragging an item carries the step (and its variation) to the timeline."""
 
@@ -123,8 +128,7 @@ class StepPanel(QWidget):
             by_step[c.step or "(not annotated)"].append(c)
         for step in sorted(by_step):
             cs = by_step[step]
-            lengths = Counter(c.measure_count for c in cs)
-            typical = lengths.most_common(1)[0][0]
+            typical = _typical_length(cs)
             top = QTreeWidgetItem([step, str(len(cs)), str(typical)])
             top.setData(0, ROLE, {"step": step, "measures": typical})
             self.tree.addTopLevelItem(top)
@@ -135,9 +139,9 @@ class StepPanel(QWidget):
                 cons = {k: v for k, v in (("style", style), ("foot", foot), ("start_pose", start),
                                           ("end_pose", end)) if v}
                 label = ", ".join(f"{k.replace('_pose', '')} {v}" for k, v in cons.items()) or "any variation"
-                vi = QTreeWidgetItem([label, str(len(vcs)), str(Counter(c.measure_count for c in vcs)
-                                                                 .most_common(1)[0][0])])
-                vi.setData(0, ROLE, {"step": step, "measures": vcs[0].measure_count, "constraints": cons})
+                typical = _typical_length(vcs)
+                vi = QTreeWidgetItem([label, str(len(vcs)), str(typical)])
+                vi.setData(0, ROLE, {"step": step, "measures": typical, "constraints": cons})
                 top.addChild(vi)
                 for c in vcs:
                     ci = QTreeWidgetItem([c.id, "", str(c.measure_count)])

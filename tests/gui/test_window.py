@@ -627,3 +627,22 @@ def test_a_formation_named_by_a_part_of_a_boundary_is_kept_and_renamed_with_it(w
     assert w.formations.rename("wedge", "arrow")
     assert [p["formation"] for p in ed.show.segments[i]["to"]] == ["arrow", "ring"]
     assert ed.regenerate_plan() is not None and ed.plan_error is None, ed.plan_error
+
+
+def test_a_dropped_variation_fills_the_length_its_row_shows(window):
+    """With "drop fills: clip length", a step or variation fills its most common clip length, the number listed."""
+    from types import SimpleNamespace
+
+    def clip(cid: str, measures: int) -> SimpleNamespace:
+        return SimpleNamespace(id=cid, step="turn", style="lead", foot="L", start_pose=None, end_pose=None,
+                               measure_count=measures)
+
+    lib = SimpleNamespace(root="mixed", clips=lambda: [clip("a", 2), clip("b", 4), clip("c", 4)])
+    panel = window.steps_panel
+    panel.set_library(lib)
+    panel.length.setValue(0)
+    for text in ("turn", "style lead, foot L"):
+        item = panel.item_for(text)
+        assert item.text(2) == "4"
+        payload = json.loads(bytes(panel.tree.mimeData([item]).data("application/x-rehearse-step")).decode())
+        assert payload["measures"] == 4, text
