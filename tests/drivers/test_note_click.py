@@ -141,6 +141,7 @@ def test_fuzz_only_decode_errors(messages) -> None:
         except DecodeError:
             pass
         b = dec.beats(t)
-        assert b is None or np.isfinite(b)
-    dec.downbeats()
-    dec.beats_per_measure()
+        assert b is None or (np.isfinite(b) and b <= dec.beat + 1)  # never past one beat after the last click
+    assert all(0 <= d <= dec.beat for d in dec.downbeats())
+    per_measure = dec.beats_per_measure()
+    assert per_measure is None or per_measure >= 1

@@ -367,12 +367,20 @@ def test_fuzz_slip_stream_round_trips_and_survives_junk(packets, junk, chunk) ->
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.binary(max_size=120))
-def test_fuzz_length_prefix_never_allocates_past_its_limit(data) -> None:
+@given(st.lists(st.binary(min_size=1, max_size=256), max_size=5), st.binary(max_size=1200), st.integers(1, 64))
+def test_fuzz_length_prefix_round_trips_and_never_buffers_past_its_limit(packets, data, chunk) -> None:
+    wire = b"".join(struct.pack(">i", len(p)) + p for p in packets)  # OSC 1.0: int32 big-endian size, packet
     dec = LengthPrefixDecoder(max_packet=256)
-    for p in dec.feed(data):
-        assert len(p) <= 256
-    assert len(dec._buf) <= len(data)
+    got = []
+    for i in range(0, len(wire), chunk):
+        got += dec.feed(wire[i:i + chunk])
+    assert got == packets and dec.errors == 0 and not dec.broken
+    junk = LengthPrefixDecoder(max_packet=256)
+    for i in range(0, len(data), chunk):
+        for p in junk.feed(data[i:i + chunk]):
+            assert len(p) <= 256
+        # at most a size and an unfinished packet are held: a bogus size is refused, never waited for
+        assert len(junk._buf) < 4 + 256
 
 
 def _tcp_receive(rx, n: int, seconds: float = 3.0) -> list:
@@ -450,6 +458,9 @@ def test_fuzz_preset_assembler_counts_and_never_raises(name, cut, noise, tags) -
     asm.flush(out)
     for f in out:
         assert f.positions.shape == (4, 3) and f.quats.shape == (4, 4)
+    s = asm.stats  # every packet counted, every frame delivered once and in order
+    assert s.datagrams == len(pkts) + 5 and s.messages >= 5 and s.frames == len(out)
+    assert all(a.index < b.index for a, b in zip(out, out[1:]))
 
 
 def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
