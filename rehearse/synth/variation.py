@@ -178,12 +178,7 @@ def time_warp(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, 
     Frames outside the first and last boundary are untouched.  Rotations are resampled
     with slerp, positions linearly (as :func:`rehearse.motion.resample.sample_at`).
     """
-    return _vary(motion, _warp_for(motion, boundaries, rng, strength), 1.0)
-
-
-def _warp_for(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarray:
-    """The source frame (fractional) of each output frame for one random warp (see :func:`time_warp`)."""
-    return warp_positions(motion.frame_count, boundaries, rng, strength)
+    return _vary(motion, warp_positions(motion.frame_count, boundaries, rng, strength), 1.0)
 
 
 def warp_positions(frames: int, boundaries: np.ndarray, rng: np.random.Generator, strength: float = 0.05) -> np.ndarray:
@@ -300,7 +295,7 @@ def vary(motion: Motion, boundaries: np.ndarray, rng: np.random.Generator, *, st
     the same ``rng`` state; the amplitude's mean is the unwarped motion's), about half the work of the two."""
     if not np.isfinite(scale) or scale < 0:
         raise VariationError(f"amplitude scale must be a finite number >= 0, got {scale}")
-    return _vary(motion, _warp_for(motion, boundaries, rng, strength), scale)
+    return _vary(motion, warp_positions(motion.frame_count, boundaries, rng, strength), scale)
 
 
 def crowd_copies(motion: Motion, boundaries: np.ndarray, n: int, seed: int, *, strength: float = 0.05,
