@@ -9,19 +9,54 @@ are scored with CLEAR MOT and IDF1 on the ground plane, a match being within 1 m
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
-from .calibration import TsaiCamera
+from ..files import read_text
+from .calibration import CalibrationError, TsaiCamera
 from .detection import BlobDetector
-from .evaluation import MotAccumulator, NearestNeighbourTracker, ground_distances, read_pets_boxes
+from .evaluation import MotAccumulator, NearestNeighbourTracker, ground_distances
 from .tracking import Tracker
 
 VIDEO = "vtest_pets2009_s2l1_view001_480x360.mp4"
 GT = "gt/PETS2009-S2L1.xml"
 TSAI = "gt/View_001_calibration_tsai.xml"
+
+
+def read_pets_boxes(path: str | Path) -> dict[int, tuple[list[int], np.ndarray]]:
+    """PETS 2009 / ViPER-style ground truth XML: frame number → (object ids, boxes (N, 4) x, y, w, h px).
+
+    ``<frame number><objectlist><object id><box xc yc w h/>``; boxes are given by their centre.
+    """
+    text = read_text(path, 200_000_000, CalibrationError, "a PETS ground-truth file")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise CalibrationError(f"{path}: not XML: {exc}") from None
+    out: dict[int, tuple[list[int], np.ndarray]] = {}
+    for fr in root.iter("frame"):
+        try:
+            n = int(fr.attrib["number"])
+            ids, boxes = [], []
+            for ob in fr.iter("object"):
+                b = ob.find("box")
+                if b is None:
+                    raise KeyError("box")
+                w, h = float(b.attrib["w"]), float(b.attrib["h"])
+                box = (float(b.attrib["xc"]) - w / 2, float(b.attrib["yc"]) - h / 2, w, h)
+                if not all(np.isfinite(box)) or w < 0 or h < 0:
+                    raise ValueError(f"box {box}")
+                boxes.append(box)
+                ids.append(int(ob.attrib["id"]))
+        except (KeyError, ValueError) as exc:
+            raise CalibrationError(f"{path}: frame {fr.attrib.get('number', '?')}: missing or bad {exc}") from None
+        out[n] = (ids, np.array(boxes, dtype=float).reshape(-1, 4))
+    if not out:
+        raise CalibrationError(f"{path}: no <frame> elements")
+    return out
 
 
 def median_background(frames: Iterable[np.ndarray], count: int, samples: int = 60) -> np.ndarray:

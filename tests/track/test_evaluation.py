@@ -138,7 +138,7 @@ def test_pets_ours_beats_the_naive_baseline(shared_data) -> None:
 @given(st.text(alphabet="<>/=\" frameumbrojectlisidbxcyhw0123456789.-", max_size=200))
 def test_pets_xml_fuzz_is_read_or_one_line_error(tmp_path_factory, text) -> None:
     from rehearse.track.calibration import CalibrationError
-    from rehearse.track.evaluation import read_pets_boxes
+    from rehearse.track.pets import read_pets_boxes
 
     p = tmp_path_factory.mktemp("x") / "gt.xml"
     p.write_text("<dataset>" + text + "</dataset>" if text.startswith("<frame") else text)
