@@ -43,7 +43,8 @@ import numpy as np
 
 from ..motion.skeleton import Motion
 
-# Frames on each side of a measure boundary that a join may disturb, in seconds (the join blend is 1/8 s).
+# Frames on each side of a measure boundary that a join may disturb, in seconds (the cross-fade reaches half of
+# rehearse.synth.joins.DEFAULT_BLEND_S, 1/8 s, to each side of the seam in the clips' time).
 JOIN_WINDOW_S = 0.15
 # A person sprints at about 10 m/s; dancing on a stage stays far below this (the issue's limit).
 MAX_ROOT_SPEED = 6.0
