@@ -334,7 +334,9 @@ class ArrivalCounter:
             k = 0
         else:
             k = max(self.last + 1, int(math.floor((t - self.origin) / self.frame_time - self.slack + 0.5)))
-        self.origin = t - k * self.frame_time if not self.origin <= t - k * self.frame_time else self.origin
+        start = t - k * self.frame_time  # when this frame's slot began, if it arrived without delay
+        if not self.origin <= start:  # the first frame (origin NaN), or the least delayed so far
+            self.origin = start
         self.last = k
         return k
 
@@ -399,7 +401,6 @@ class FrameAssembler(_InOrder):
         index, src, rcv, vals, present, _count = cur
         if self._in_order(index):
             _deliver(self.stats, out, index, rcv, src, vals, present, bool(present.all()))
-
 
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
         """Decode one datagram received at ``receive_time`` and append the frames it completes to ``out``."""
