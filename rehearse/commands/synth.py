@@ -168,7 +168,8 @@ def run(args: argparse.Namespace) -> int:
     with StepLibrary.open(args.library) as lib:
         # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)
         result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                            blend=not args.no_blend, progress=lambda msg: print(msg, file=sys.stderr, flush=True), workers=max(1, args.jobs),
+                            blend=not args.no_blend, workers=max(1, args.jobs),
+                            progress=lambda msg: print(msg, file=sys.stderr, flush=True),
                             sink=None if args.preview else BvhWriter(out))
         write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
         if args.preview:
