@@ -95,6 +95,8 @@ class TimelineView(pg.PlotWidget):
         self._items: list = []
         self._press: tuple[int, int] | None = None
         self._grabbed: Block | None = None
+        self._ranged = False  # the x range is set once; later rebuilds keep the user's zoom
+        self.warning_marks: pg.ScatterPlotItem | None = None  # the warning marks drawn in group mode
         self.setAcceptDrops(True)
         self.viewport().setAcceptDrops(True)
         pi = self.getPlotItem()
@@ -185,6 +187,7 @@ class TimelineView(pg.PlotWidget):
         for it in self._items:
             pi.removeItem(it)
         self._items = []
+        self.warning_marks = None
         show = self.editor.show
         tm = show.music.tempo_map
         M = tm.measure_count
@@ -267,7 +270,7 @@ class TimelineView(pg.PlotWidget):
                                        [(float(m), "") for m in range(1, M + 2)]])
         pi.setLimits(xMin=0.5, xMax=M + 1.5, yMin=-HEADER - 0.1, yMax=bottom + 0.1)
         pi.setYRange(-HEADER, bottom, padding=0.02)
-        if not getattr(self, "_ranged", False):
+        if not self._ranged:
             pi.setXRange(1, M + 1, padding=0.01)
             self._ranged = True
 
@@ -293,26 +296,20 @@ class TimelineView(pg.PlotWidget):
         return out
 
     def _warnings(self, row: int) -> None:
+        """A mark per warning on the warnings row and on every lane the dancer is in (hover: the message)."""
         plan = self.editor.plan
         if plan is None or not plan.warnings:
             return
-        show = self.editor.show
-        groups = list(show.all_groups())
+        members = {g.id: set(g.members) for g in self.editor.show.all_groups()}
         xs, ys, tips = [], [], []
         for w in plan.warnings:
-            x = w.measure + 0.5
-            xs.append(x)
-            ys.append(self.lane_y(row))
-            tips.append(w.message)
-            for i, ln in enumerate(self.lanes):  # and on every lane the dancer belongs to
-                g = next((g for g in groups if g.id == ln.id), None)
-                if (g is not None and w.dancer in g.members) or ln.id == w.dancer:
-                    xs.append(x)
-                    ys.append(i + 0.9)
-                    tips.append(w.message)
-        sc = pg.ScatterPlotItem(xs, ys, symbol="t1", size=11, brush=pg.mkBrush(WARNING_COLOUR),
+            rows = [self.lane_y(row)] + [i + 0.9 for i, ln in enumerate(self.lanes)
+                                         if ln.id == w.dancer or w.dancer in members.get(ln.id, ())]
+            xs += [w.measure + 0.5] * len(rows)
+            ys += rows
+            tips += [w.message] * len(rows)
+        sc = pg.ScatterPlotItem(xs, ys, data=tips, symbol="t1", size=11, brush=pg.mkBrush(WARNING_COLOUR),
                                 pen=pg.mkPen("#ffffff", width=0.8), tip=None, hoverable=True)
-        sc.setData(xs, ys, data=tips, symbol="t1", size=11, brush=pg.mkBrush(WARNING_COLOUR))
         sc.setToolTip(f"{len(plan.warnings)} feasibility warnings; hover a mark")
         sc.setZValue(20)
         self._add(sc)

@@ -329,7 +329,10 @@ def test_feasibility_warnings_are_marked_on_timeline_and_stage(window):
     w.warnings.itemDoubleClicked.emit(w.warnings.item(0))
     assert w.stage.current_measure() == plan.warnings[0].measure
     marks = w.timeline.warning_marks.data
-    assert len(marks) >= len(plan.warnings)
+    # each warning on the warnings row and on the one lane, 'all', which every dancer is in; hover shows its message
+    assert w.timeline.lanes[0].id == "all" and len(w.timeline.lanes) == 1
+    assert sorted(marks["data"]) == sorted(x.message for x in plan.warnings for _ in range(2))
+    assert sorted(set(marks["y"])) == [0.9, w.timeline.lane_y(1)]
     warn = plan.warnings[0]
     tm = w.editor.show.music.tempo_map
     w.set_position(float(tm.measure_beat_to_seconds(warn.measure, 2.0)))
