@@ -266,8 +266,11 @@ def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None 
     def score(offsets: np.ndarray) -> np.ndarray:
         q = tt[None, :] + offsets[:, None]  # (O, S) show times
         inside = (q >= t[0]) & (q <= t[-1])
-        planned, _ = sample(t, pos, fac, q.ravel())  # (O*S, n, 2)
-        planned = planned.reshape(len(offsets), len(tt), len(ids), 2)[:, np.arange(len(tt)), jj]
+        planned = np.empty(q.shape + (2,))  # (O, S, 2): each sample's own dancer only, not all n of them
+        for j in np.unique(jj):
+            cols = jj == j
+            planned[:, cols] = sample(t, pos[:, j:j + 1], fac[:, j:j + 1], q[:, cols].ravel())[0].reshape(
+                len(offsets), -1, 2)
         d = np.linalg.norm(planned - pp[None], axis=2)
         enough = inside.mean(axis=1) >= 0.5  # at least half the tracking inside the show
         return np.where(enough, np.where(inside, d, 0).sum(axis=1) / np.maximum(inside.sum(axis=1), 1), np.inf)
