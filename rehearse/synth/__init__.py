@@ -8,7 +8,6 @@ from .following import (
     blend_motions,
     choose_variations,
     follow_path,
-    locomotion_array,
     path_speeds,
     root_speeds,
     stage_track,
@@ -17,7 +16,16 @@ from .following import (
 )
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
 from .joins import JoinError, align_to, join, plant_contacts, sequence_motion, two_bone_ik
-from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, nearest, parse_spec, sequence
+from .sequencing import (
+    NoSequenceError,
+    SpecError,
+    SpecItem,
+    StepSequence,
+    locomotion_array,
+    nearest,
+    parse_spec,
+    sequence,
+)
 from .synthesis import Synthesis, SynthesisError, synthesize
 from .variation import VariationError, crowd_copies, recombine, scale_upper_body, time_warp, upper_body_joints, vary
 

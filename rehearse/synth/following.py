@@ -459,17 +459,11 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
 # ---------------------------------------------------------------- locomotion variations
 
 
-def locomotion_array(locomotion: list) -> np.ndarray:
-    """A clip's per-measure locomotion (:class:`~rehearse.library.locomotion.MeasureLocomotion` list) as M x 3:
-    forward metres, leftward metres, turn degrees."""
-    return np.array([[m.forward_m, m.left_m, m.turn_deg] for m in locomotion], dtype=np.float64).reshape(-1, 3)
-
-
 def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most: int = 3,
                       insert_turns: bool = False) -> np.ndarray:
     """Blend weights (one per candidate, >= 0, summing to 1) whose mix of locomotions comes nearest ``wanted``.
 
-    ``candidates[i]`` is clip i's locomotion (M x 3, as :func:`locomotion_array`: forward m,
+    ``candidates[i]`` is clip i's locomotion (M x 3, as :func:`~rehearse.synth.sequencing.locomotion_array`: forward m,
     left m, turn degrees) and ``wanted`` the plan's (M x 3, :func:`wanted_locomotion`), over the
     same measures.  Turns count :data:`TURN_METRES_PER_DEG` metres per degree.  Only the ``most``
     nearest candidates may get weight: a forward and a sideways clip mix into a diagonal; a

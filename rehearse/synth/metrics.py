@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.skeleton import Motion
+from ..stage.formations import wrap_deg
 
 # Frames on each side of a measure boundary that a join may disturb, in seconds (the cross-fade reaches half of
 # rehearse.synth.joins.DEFAULT_BLEND_S, 1/8 s, to each side of the seam in the clips' time).
@@ -199,13 +200,13 @@ def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
     f = np.clip(np.asarray(frames, dtype=float), 0, motion.frame_count - 1)
     xy = on_stage(np.interp(f, idx, ground[:, 0]), np.interp(f, idx, ground[:, 1]), up, metres_per_unit)
     bearing = np.degrees(np.interp(f, idx, yaw))
-    return np.column_stack([xy, (bearing + 180.0) % 360.0 - 180.0])
+    return np.column_stack([xy, wrap_deg(bearing)])
 
 
 def path_errors(pose: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position error (m) and facing error (deg, absolute, shortest way) of poses K x 3 against targets K x 3."""
     pos = np.linalg.norm(pose[:, :2] - targets[:, :2], axis=1)
-    turn = np.abs((pose[:, 2] - targets[:, 2] + 180.0) % 360.0 - 180.0)
+    turn = np.abs(wrap_deg(pose[:, 2] - targets[:, 2]))
     return pos, turn
 
 

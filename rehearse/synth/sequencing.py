@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RehearseError
+from ..stage.formations import wrap_deg
 from .graph import MotionGraph
 
 # Relaxed matching (for feedback): a measure danced as another step costs this; a broken variation constraint half.
@@ -258,6 +259,12 @@ def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]],
     return StepSequence(seq, starts, [graph.clips[c].id for c in seq], per, costs, float(sum(costs)), pen, mismatches)
 
 
+def locomotion_array(locomotion: list) -> np.ndarray:
+    """A clip's per-measure locomotion (:class:`~rehearse.library.locomotion.MeasureLocomotion` list) as M x 3:
+    forward metres, leftward metres, turn degrees."""
+    return np.array([[m.forward_m, m.left_m, m.turn_deg] for m in locomotion], dtype=np.float64).reshape(-1, 3)
+
+
 def locomotion_costs(graph: MotionGraph, wanted: np.ndarray, *,
                      metres_per_deg: float = TURN_METRES_PER_DEG) -> np.ndarray:
     """(M + 1) x N: how far clip c's own travel, started at spec measure t, is from the ``wanted`` one (metres).
@@ -277,12 +284,12 @@ def locomotion_costs(graph: MotionGraph, wanted: np.ndarray, *,
             continue
         loco = np.zeros((idx.size, n, 3))
         for i, c in enumerate(idx):
-            rows = [[m.forward_m, m.left_m, m.turn_deg] for m in clips[c].locomotion][:n]
-            loco[i, : len(rows)] = rows if rows else 0.0
+            rows = locomotion_array(clips[c].locomotion)[:n]
+            loco[i, : len(rows)] = rows
         starts = np.arange(total - n + 1)
         win = wanted[starts[:, None] + np.arange(n)[None, :]]  # T x n x 3
         d = win[:, None] - loco[None]  # T x C x n x 3
-        cost = np.linalg.norm(d[..., :2], axis=-1) + metres_per_deg * np.abs((d[..., 2] + 180.0) % 360.0 - 180.0)
+        cost = np.linalg.norm(d[..., :2], axis=-1) + metres_per_deg * np.abs(wrap_deg(d[..., 2]))
         has = np.array([bool(clips[c].locomotion) for c in idx])
         out[np.ix_(starts, idx)] = np.where(has[None, :], cost.sum(axis=2), 0.0)
     return out

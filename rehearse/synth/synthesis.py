@@ -464,17 +464,18 @@ def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
 def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
     """How far per-measure travel (M x 3: forward m, left m, turn degrees) is from the plan's: metres summed over
     the measures, a turn's degrees counted as the sequencing's locomotion cost does (TURN_METRES_PER_DEG)."""
+    from ..stage.formations import wrap_deg
     from .sequencing import TURN_METRES_PER_DEG
 
     d = np.asarray(locomotion) - np.asarray(wanted)
-    turn = np.abs((d[:, 2] + 180.0) % 360.0 - 180.0)
-    return float(np.linalg.norm(d[:, :2], axis=1).sum() + TURN_METRES_PER_DEG * turn.sum())
+    return float(np.linalg.norm(d[:, :2], axis=1).sum() + TURN_METRES_PER_DEG * np.abs(wrap_deg(d[:, 2])).sum())
 
 
 def _mix_weights(lib: LibraryData, p: _Piece, same: list[int], wanted: np.ndarray) -> np.ndarray | None:
     """Weights over the variations ``same`` (the sequenced clip among them) whose mix of travel comes nearest
     ``wanted`` (M x 3), or None when no mix is clearly nearer than the sequenced clip alone."""
-    from .following import choose_variations, locomotion_array
+    from .following import choose_variations
+    from .sequencing import locomotion_array
 
     loco = np.stack([locomotion_array(lib.graph.clips[i].locomotion) for i in same])
     here = same.index(p.clip)
@@ -498,8 +499,10 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
     with an ``upper`` style, the clip of that style lending its upper body (recombination, paper 5.2.1).  With a
     plan, each clip piece also carries how far its own travel is from the plan's per measure.  Only the choice:
     :func:`_danced` makes the motion, once per walk."""
-    from .following import locomotion_array, wanted_locomotion
+    from ..stage.formations import wrap_deg
+    from .following import wanted_locomotion
     from .graph import component_of
+    from .sequencing import locomotion_array
 
     clips = lib.graph.clips
     components, clusters = lib.graph.components(), lib.graph.clusters()
@@ -527,8 +530,7 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
                 clips[i].style == c.style and len(clips[i].locomotion) == c.measure_count
                 and (before < 0 or np.isfinite(lib.graph.cost[before, i]))
                 and (after < 0 or np.isfinite(lib.graph.cost[i, after]))
-                and np.all(np.abs((locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2] + 180.0) % 360.0 - 180.0)
-                           <= BLEND_TURN_DEG))]
+                and np.all(np.abs(wrap_deg(locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2])) <= BLEND_TURN_DEG))]
             w = _mix_weights(lib, p, same, wanted) if blend and len(same) > 1 else None
             if w is not None:
                 mixed_in = {clips[i].id: float(x) for i, x in zip(same, w, strict=True) if x > 0}

@@ -16,7 +16,6 @@ from rehearse.synth.following import (
     choose_variations,
     follow_path,
     follow_path_pose,
-    locomotion_array,
     path_speeds,
     root_speeds,
     stage_track,
@@ -24,6 +23,7 @@ from rehearse.synth.following import (
     wanted_locomotion,
 )
 from rehearse.synth.joins import _turn_about_up, join, plant_contacts
+from rehearse.synth.sequencing import locomotion_array
 
 
 def clean_clips(salsa):
