@@ -276,13 +276,12 @@ class LiveSink:
 
 def plan_sampler(plan: dict):
     """``t -> positions (n, 2) m`` of a show's stored ``plan`` (names markerless tracks, planned PSN trackers)."""
-    import numpy as np
-
-    from ..stage.plan import plan_from_json
-    from ..track.synthetic import sample_plan
+    from ..stage.plan import plan_from_json, sample
 
     _, times, pos, fac = plan_from_json(plan)
-    return lambda t: sample_plan(np.array([t]), times, pos, fac)[0][0]
+    # stage.plan.sample works on the two samples around t (synthetic.sample_plan unwraps the whole facing
+    # track on every call: ≈ 8 ms a frame for 20 dancers over 3 minutes, on the live --psn path)
+    return lambda t: sample(times, pos, fac, t)[0][0]
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
