@@ -118,15 +118,12 @@ def recover(library: str) -> int:
         StepLibrary.create(root).close()  # the crash came before the first take made the library
     failed: list[str] = []
 
-    def say(line: str) -> None:
-        if ": not recoverable: " in line:
-            failed.append(line)
-            print(line, file=sys.stderr)
-        else:
-            print(line)
+    def fail(line: str) -> None:
+        failed.append(line)
+        print(line, file=sys.stderr)
 
     with StepLibrary.open(root, recover=False) as lib:
-        done = recover_pending(lib, say)
+        done = recover_pending(lib, print, fail)
     if not done and not failed:
         print(f"nothing to recover in {root / 'recording'}")
     return 1 if failed else 0

@@ -47,15 +47,17 @@ def pending_logs(root: str | Path, known: set[str]) -> list[Path]:
             if p.stem not in known and not p.with_name(p.name + ".unrecoverable").exists()]
 
 
-def recover_pending(lib, report=None) -> list[tuple[str, list]]:
+def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
     """Import into the open library ``lib`` every interrupted take in its recording folder; (name, clips) each.
 
-    ``report(line)`` is told what happened (default: a line on stderr per take).
+    ``report(line)`` is told what happened (default: a line on stderr per take); ``failed(line)`` is told of a
+    take that cannot be recovered (default: ``report``).
     """
     from ..library.annotations import parse_annotations
     from .recorder import recover_take, take_clock
 
     say = report or (lambda line: print(line, file=sys.stderr))
+    fail = failed or say
     known = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
     done: list[tuple[str, list]] = []
     for log in pending_logs(lib.root, known):
@@ -73,7 +75,7 @@ def recover_pending(lib, report=None) -> list[tuple[str, list]]:
                                     clock=take_clock(take, recovered=True))
         except RehearseError as exc:
             log.with_name(log.name + ".unrecoverable").write_text(f"{exc}\n", encoding="utf-8")
-            say(f"{log}: not recoverable: {exc}")
+            fail(f"{log}: not recoverable: {exc}")
             continue
         finally:
             os.close(fd)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from rehearse.cli import main
@@ -253,9 +255,12 @@ def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
             if log.receive_time[-1] - log.header["t_zero"] > 1.0 + 2 / 120:
                 whole.add(name)
     assert 3 <= len(whole) <= 17  # both kinds happened: killed before and after a whole measure
-    main(["record", "--recover", "--library", str(lib)])
-    out = capsys.readouterr().out
+    code = main(["record", "--recover", "--library", str(lib)])
+    out, err = capsys.readouterr()
     recovered = {line.split(":")[0] for line in out.splitlines() if ": recovered" in line}
     assert recovered == whole, (recovered, whole)
+    # the takes without a whole measure are reported on stderr, one line each, and make the exit status 1
+    unrecoverable = {Path(line.split(":")[0]).stem for line in err.splitlines() if ": not recoverable: " in line}
+    assert unrecoverable == set(kills) - whole and code == (1 if unrecoverable else 0), (unrecoverable, code)
     for name in set(kills) - whole:  # the rest are noted once, with the reason, not retried at every open
         assert (lib / "recording" / f"{name}.take.unrecoverable").is_file()
