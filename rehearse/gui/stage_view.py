@@ -140,9 +140,9 @@ class StageView(pg.PlotWidget):
     # -- dancers at the music position ----------------------------------------------------------
 
     def set_time(self, seconds: float) -> None:
-        """Show the plan at ``seconds`` on the song's clock."""
+        """Show the plan at ``seconds`` on the song's clock (the overlays do not depend on it)."""
         self.seconds = float(seconds)
-        self.refresh()
+        self._draw_dancers()
 
     def positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (n, 2) m, facing (n,) deg and radius (n,) m of the dancers at the current time."""
@@ -155,24 +155,30 @@ class StageView(pg.PlotWidget):
 
     def refresh(self) -> None:
         """Redraw dancers and overlays for the current time and selection."""
+        self._draw_dancers()
+        self._draw_overlays()
+
+    def _draw_dancers(self) -> None:
+        """Circles, facing triangles, names and warning rings at the current time (30 times a second in play)."""
         show = self.editor.show
         pos, fac, rad = self.positions()
+        ids = [d.id for d in show.dancers][: len(pos)]
         colours = [d.colour for d in show.dancers][: len(pos)]
         self.circles.setData(pos[:, 0] if len(pos) else [], pos[:, 1] if len(pos) else [],
                              size=2 * rad if len(pos) else 1, brush=[pg.mkBrush(c) for c in colours],
                              pen=pg.mkPen("#202020", width=1.5, cosmetic=True) if len(pos) else None,
-                             data=[d.id for d in show.dancers][: len(pos)])
+                             data=ids)
         self.triangles.setPath(triangles_path(pos, fac, rad))
-        pi = self.getPlotItem()
-        self.labels = self._drop(self.labels)
-        for i, d in enumerate(show.dancers[: len(pos)]):
-            t = pg.TextItem(d.id, color="#202020", anchor=(0.5, -0.15))
-            t.setPos(pos[i, 0], pos[i, 1] - rad[i])
-            t.setZValue(32)
-            pi.addItem(t)
-            self.labels.append(t)
+        if [t.toPlainText() for t in self.labels] != ids:  # new names only when the dancers change
+            self.labels = self._drop(self.labels)
+            for d in ids:
+                t = pg.TextItem(d, color="#202020", anchor=(0.5, -0.15))
+                t.setZValue(32)
+                self.getPlotItem().addItem(t)
+                self.labels.append(t)
+        for t, p, r in zip(self.labels, pos, rad):
+            t.setPos(p[0], p[1] - r)
         self._mark_warnings(pos, rad)
-        self._draw_overlays()
 
     def current_measure(self) -> int:
         m, _ = self.editor.show.music.tempo_map.seconds_to_measure_beat(self.seconds)

@@ -346,6 +346,7 @@ def test_feasibility_warnings_are_marked_on_timeline_and_stage(window):
 def test_scrubbing_moves_the_dancers_along_the_plan(qtbot, window):
     w = window
     w.set_mode("group")
+    w.formations.select("ring")
     plan = w.editor.plan
     tm = w.editor.show.music.tempo_map
     for m in (4, 10, 20):
@@ -354,6 +355,12 @@ def test_scrubbing_moves_the_dancers_along_the_plan(qtbot, window):
         want, _ = plan.at_measure_end(m)
         assert np.allclose(pos, want, atol=1e-3), m
         assert abs(w.seconds - float(tm.measure_start_s(m + 1))) < 1e-6
+        # each name rides under its dancer's circle; the selected formation's overlay stays drawn
+        at = {t.toPlainText(): (t.pos().x(), t.pos().y()) for t in w.stage.labels}
+        assert sorted(at) == sorted(plan.dancers)
+        assert all(abs(at[d][0] - pos[i, 0]) < 1e-6 and abs(at[d][1] - (pos[i, 1] - plan.radius[i])) < 1e-6
+                   for i, d in enumerate(plan.dancers)), m
+        assert w.stage._overlay, "the formation overlay is drawn"
     w.set_position(0.0)
     w.play(True)
     qtbot.wait(300)
