@@ -180,7 +180,8 @@ def find_board(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray]
 def survey(images: list[np.ndarray], markers: FloorMarkers) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Image (N, 2) px ↔ stage (N, 2) m pairs of the known floor points seen in ``images`` (median per point).
 
-    Also returns the names of the known points that were never seen ("marker 42", "board corner 3").
+    Also returns the floor markers that were never seen ("marker 42"); a board's corners are not listed,
+    since some are usually hidden by the board's angle or the dancers.
     """
     seen: dict[tuple[str, int], list[np.ndarray]] = {}
     for img in images:
