@@ -393,6 +393,8 @@ def run(args: argparse.Namespace) -> int:
         raise TrackError("track: give -o tracked.csv (or --live to print the per-measure deltas)")
     if args.live and not args.show:
         raise TrackError("track: --live compares with the plan: give --show SHOW.json")
+    if args.marks and not args.live:  # checked before any sink opens a socket or a device
+        raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
     show = None
     if args.show:  # read once: names, plan, stage and colours all come from it
         from ..show.document import load_show
@@ -415,8 +417,6 @@ def run(args: argparse.Namespace) -> int:
         sinks.append(PsnSink(args.psn, args.psn_interface, names, plan_at, args.offset))
     if args.live:
         sinks.append(LiveSink(show, args.show, args.offset, args.tolerance, args.marks))
-    elif args.marks:
-        raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
     rows: list = []
     interrupted = False
     try:

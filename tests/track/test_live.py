@@ -90,6 +90,10 @@ def test_live_needs_a_show(clip, capsys) -> None:
     d, _, _ = clip
     assert main(["track", str(d / "v.mp4"), "--calib", str(d / "calib.toml"), "--live"]) == 2
     assert "--show" in capsys.readouterr().err
+    # --marks without --live is refused before --psn opens its socket (nothing is tracked or sent)
+    assert main(["track", str(d / "v.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
+                 "--psn", "--marks", "sim", "-o", str(d / "never.csv")]) == 2
+    assert "add --live" in capsys.readouterr().err and not (d / "never.csv").exists()
 
 
 def test_psn_out_of_tracked_and_planned_positions(clip, capsys) -> None:
