@@ -106,23 +106,29 @@ class _Paced:
 class SimStudio(_Paced):
     """A thread streaming ``positions``/``quats`` to ``(host, port)``; :meth:`start`, :meth:`stop`.
 
+    ``quats`` is None for a positions-only preset (``settings.preset.space == "world"``).
+
     ``sent``, ``dropped`` count frames; ``start_time`` is the capture time of frame 0.
     """
 
     thread_name = "sim-studio"
 
-    def __init__(self, names: Sequence[str], positions: np.ndarray, quats: np.ndarray, frame_time: float,
+    def __init__(self, names: Sequence[str], positions: np.ndarray, quats: np.ndarray | None, frame_time: float,
                  host: str = "127.0.0.1", port: int = 9000, settings: SimSettings | None = None) -> None:
         self.names = list(names)
         self.positions = np.asarray(positions, np.float64)
-        self.quats = np.asarray(quats, np.float64)
-        if self.positions.shape[:2] != self.quats.shape[:2] or self.positions.shape[1] != len(self.names):
+        self.quats = None if quats is None else np.asarray(quats, np.float64)
+        self.settings = settings or SimSettings()
+        if self.positions.shape[1] != len(self.names) or (
+                self.quats is not None and self.positions.shape[:2] != self.quats.shape[:2]):
             raise ValueError("positions (F x J x 3) and quats (F x J x 4) must match the joint names")
+        preset = self.settings.preset
+        if self.quats is None and (preset is None or preset.frames == "rehearse" or preset.space == "local"):
+            raise ValueError("quats (F x J x 4) are needed: only a positions-only preset sends none")
         if not (frame_time > 0):
             raise ValueError(f"frame time must be positive, got {frame_time}")
         self.frame_time = float(frame_time)
         self.addr = (host, port)
-        self.settings = settings or SimSettings()
         self._init_pacing()
 
     def _connect(self) -> socket.socket:

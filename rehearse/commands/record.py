@@ -256,8 +256,6 @@ def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source)
 
 def _simulator(kind, clip, preset, transport, rx, args):
     """The simulated studio streaming ``clip`` to ``rx`` (or serving it as a BVH broadcast)."""
-    import numpy as np
-
     from drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
 
     from ..record.studio import clip_stream
@@ -270,9 +268,7 @@ def _simulator(kind, clip, preset, transport, rx, args):
         server = SimBvhServer(clip.values, clip.frame_time, settings=settings)
         rx.source.addr = ("127.0.0.1", server.port)
         return server
-    names, pos, quats = clip_stream(clip, preset)
-    if quats is None:
-        quats = np.zeros(pos.shape[:2] + (4,))
+    names, pos, quats = clip_stream(clip, preset)  # quats None: a positions-only preset
     return SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port, settings)
 
 

@@ -51,3 +51,15 @@ def test_a_preset_over_tcp() -> None:
     assert len(got) >= 40 and not sim.error and stats.junk == 0
     assert [f.index for f in got] == list(range(got[0].index, got[0].index + len(got)))
     np.testing.assert_array_equal(got[3].positions[0], [got[3].index % 50, 0, 0])
+
+
+def test_only_a_positions_only_preset_may_send_without_rotations() -> None:
+    import pytest
+
+    pos = np.zeros((5, 2, 3))
+    for settings in (SimSettings(), SimSettings(preset=load_preset("natnet"))):  # both send rotations
+        with pytest.raises(ValueError, match="quats .* are needed"):
+            SimStudio(JOINTS, pos, None, 0.01, settings=settings)
+    kinect = load_preset("kinectv2")
+    sim = SimStudio(["SpineBase", "Head"], pos, None, 0.01, settings=SimSettings(preset=kinect))
+    assert sim.quats is None and len(sim._packets(0, 0, 0.0)) == 3  # two joints and the frame's end message

@@ -39,8 +39,7 @@ def _record(clip, tmp_path, preset, transport="udp", stream_units=1.0, latency=0
     tmap = TempoMap.constant(240, (4, 4), 2)  # 1 s measures
     with MocapReceiver(clip.skeleton.names, preset=preset, frame_time=ft, transport=transport) as rx:
         settings = SimSettings(latency=latency, jitter=jitter, drop=drop, seed=4, preset=preset, transport=transport)
-        sim = SimStudio(names, values, quats if quats is not None else np.zeros(values.shape[:2] + (4,)), ft,
-                        port=rx.port, settings=settings)
+        sim = SimStudio(names, values, quats, ft, port=rx.port, settings=settings)  # quats None: positions only
         rec = Recorder(rx, clip.skeleton, ft, tmap, log_path=tmp_path / f"{preset.name}.take", take=preset.name,
                        count_in=1, latency_s=latency, stream=preset.describe())
         t0 = time.time() + 0.05
