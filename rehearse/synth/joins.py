@@ -203,15 +203,10 @@ def _chains(sk: object, ends: Sequence[int]) -> list[int]:
 
 @_per_skeleton
 def _rotation_groups_of(sk: object) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """:func:`_rotation_groups` per skeleton (by identity: one library has one), worked out once."""
-    groups: dict[str, tuple[list[int], list[list[int]]]] = {}
-    for j in range(sk.joint_count):
-        order = sk.rotation_order(j)
-        if len(order) == 3 and len(set(order)) == 3:
-            js, cols = groups.setdefault(order, ([], []))
-            js.append(j)
-            cols.append([sk.channel_index(j, f"{x}rotation") for x in order])
-    return {o: (np.array(js), np.array(cols)) for o, (js, cols) in groups.items()}
+    """:func:`_rotation_groups` per skeleton (by identity: one library has one), worked out once: the skeleton's
+    rotation groups (:meth:`~rehearse.motion.skeleton.Skeleton.rotation_groups`) of three distinct axes."""
+    return {o: (js, cols) for o, js, cols in sk.rotation_groups()  # type: ignore[attr-defined]
+            if len(o) == 3 and len(set(o)) == 3}
 
 
 def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequence[tuple[float, float]] | None = None,
