@@ -412,7 +412,6 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage(f"plan: {ed.plan_error}", 15000)
         elif ed.plan is not None:
             self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings", 5000)
-        self.stage.set_time(self.seconds)
 
 
 def demo_screenshots(show_path: str | Path, library_dir: str | Path | None, out_dir: str | Path) -> str:

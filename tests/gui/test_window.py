@@ -526,11 +526,16 @@ def test_change_an_existing_formation_by_redrawing_it(qtbot, window):
     line = next(f for f in w.editor.show.formations if f["name"] == "line")
     assert line["shape"]["kind"] == "polyline" and np.allclose(line["shape"]["points"], [[-4, 1.5], [4, 5.5]],
                                                                 atol=0.05)
-    plan = w.editor.regenerate_plan()
     hold = next(s for s in w.editor.show.segments if s.get("formation") == "line")
+    w.set_position(float(w.editor.show.music.tempo_map.measure_start_s(hold["measures"][1])))
+    plan = w.editor.regenerate_plan()
     pos, _ = plan.at_measure_end(hold["measures"][1])
     # everyone stands on the drawn diagonal y = 3.5 + x / 2
     assert np.allclose(pos[:, 1], 3.5 + pos[:, 0] / 2, atol=0.05)
+    # the stage shows the new plan at once, at the music position
+    x, y = w.stage.circles.getData()
+    now, _ = plan.at(w.seconds)
+    assert np.allclose(x, now[0, :, 0]) and np.allclose(y, now[0, :, 1])
     w.undo_action.trigger()
     assert next(f for f in w.editor.show.formations if f["name"] == "line")["shape"]["kind"] == "line"
 
