@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_atomic
-from .compare import CompareError, Track, compare_with_timeline
+from .compare import Track, compare_with_timeline
 
 LATE = "#d62728"  # late or missed marks, in every picture
 FIGURES = ("paths.png", "paths_by_dancer.png", "error.png", "measures.png")
@@ -322,10 +322,9 @@ def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s:
     :class:`~rehearse.show.document.Show`); write the report folder.
 
     ``settings`` go to :func:`~rehearse.track.compare.compare` (tolerance_m, late_s, max_gap_s, near_m).
-    Returns the ``compare.json`` data.
+    Returns the ``compare.json`` data.  A show without a plan raises :class:`~rehearse.track.compare.CompareError`
+    (from :func:`~rehearse.track.compare.compare`, which needs the plan's measures).
     """
-    if not show.plan:
-        raise CompareError(f"{show.title}: no plan stored; run `rehearse plan SHOW.json` first")
     res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s=offset_s, **settings)
     from ..stage.plan import plan_from_json
 
