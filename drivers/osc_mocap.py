@@ -700,7 +700,8 @@ class PresetAssembler(_InOrder):
         self._body: object = None
         self._last_index: int | None = None
         self._arrivals = ArrivalCounter(self.frame_time)
-        self._cur: list | None = None  # [index, source_time, receive_time, values J x 7, bits J, time key]
+        # [index, source_time, receive_time, values J x 7, bits J, time key, joints complete so far]
+        self._cur: list | None = None
 
     def _open(self, index: int, receive_time: float, key: object = None) -> None:
         # plain lists while a frame fills (a numpy write per message costs more than the decode); one array at close
