@@ -90,10 +90,13 @@ def throughput(args: argparse.Namespace) -> list[str]:
             video = Path(d) / "clip.mp4"
             write_video(video, iter(clip), r.fps, r.size)
 
-            def end_to_end(video=video, make=make):
+            def end_to_end(video=video, make=make) -> int:
                 det, tracker = make()
+                n = 0
                 with Camera(str(video)) as cam:
-                    n = sum(1 for f in cam.frames() if tracker.step(f.time_s, det.detect(f.image)) is not None)
+                    for f in cam.frames():
+                        tracker.step(f.time_s, det.detect(f.image))
+                        n += 1
                 return n
 
             e2e, n = best_timed(end_to_end, repeat=max(1, args.repeat // 2))
