@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bvh_broadcast import encode_binary_frame, encode_frame
 from .osc_mocap import Preset, encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, slip_encode
 
 
@@ -193,15 +194,12 @@ class SimBvhServer(_Paced):
     def __init__(self, values: np.ndarray, frame_time: float, host: str = "127.0.0.1", port: int = 0,
                  settings: SimSettings | None = None, avatar: int = 0, name: str = "Avatar00",
                  binary_to: tuple[str, int] | None = None) -> None:
-        from .bvh_broadcast import encode_binary_frame, encode_frame
-
         self.values = np.asarray(values, np.float64)
         if self.values.ndim != 2 or not len(self.values) or not frame_time > 0:
             raise ValueError("values must be frames x channels and the frame time positive")
         self.frame_time = float(frame_time)
         self.settings = settings or SimSettings()
-        self._encode = lambda v: encode_frame(avatar, name, v)
-        self._encode_binary = lambda v: encode_binary_frame(avatar, name, v)
+        self.avatar, self.name = avatar, name
         self.binary_to = binary_to  # also send each frame as the binary variant, one UDP datagram, here
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if binary_to else None
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -232,8 +230,8 @@ class SimBvhServer(_Paced):
         for k, _capture in self._frames(before_each=self._accept):
             frame = self.values[k % len(self.values)]
             if self._udp is not None:
-                self._udp.sendto(self._encode_binary(frame), self.binary_to)
-            data = self._encode(frame)
+                self._udp.sendto(encode_binary_frame(self.avatar, self.name, frame), self.binary_to)
+            data = encode_frame(self.avatar, self.name, frame)
             for c in list(self.clients):
                 try:
                     c.sendall(data)
