@@ -190,9 +190,6 @@ class Olad:
             self.proc = None
         if getattr(self, "_logf", None):
             self._logf.close()
-        if getattr(self, "_lock", None):
-            self._lock.close()  # releases the flock
-            self._lock = None
 
     def __enter__(self) -> Olad:
         return self.start()
