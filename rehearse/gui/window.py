@@ -124,7 +124,7 @@ class MainWindow(QMainWindow):
         f = mb.addMenu("&File")
         self._action(f, "&Open Show…", self._open_dialog, QKeySequence.StandardKey.Open)
         self._action(f, "Open Step &Library…", self._library_dialog, "Ctrl+L")
-        self._action(f, "&Save", self.save, QKeySequence.StandardKey.Save)
+        self._action(f, "&Save", lambda: self.save(), QKeySequence.StandardKey.Save)
         self._action(f, "Save &As…", self._save_as_dialog, "Ctrl+Shift+S")
         f.addSeparator()
         self._action(f, "&Quit", self.close, QKeySequence.StandardKey.Quit)
@@ -242,12 +242,13 @@ class MainWindow(QMainWindow):
         self.synth.set_library(path)
         return True
 
-    def save(self) -> bool:
-        if self.editor.path is None:
+    def save(self, path: str | Path | None = None) -> bool:
+        """Save to ``path`` (default: the show's file; none yet: ask for one).  False with the reason shown."""
+        if path is None and self.editor.path is None:
             return self._save_as_dialog()
         try:
-            self.editor.save()
-        except RehearseError as exc:
+            self.editor.save(path)
+        except (RehearseError, OSError) as exc:  # an invalid show, or a file that cannot be written
             self.warn(str(exc))
             return False
         self.statusBar().showMessage(f"saved {self.editor.path}", 5000)
@@ -267,10 +268,7 @@ class MainWindow(QMainWindow):
 
     def _save_as_dialog(self) -> bool:
         path, _ = QFileDialog.getSaveFileName(self, "Save show as", "", "Show documents (*.json)")
-        if not path:
-            return False
-        self.editor.save(path)
-        return True
+        return bool(path) and self.save(path)
 
     def _may_discard(self) -> bool:
         """Closing or opening another show: offer to save unsaved changes (the autosave stays until answered)."""

@@ -661,3 +661,16 @@ def test_a_dropped_variation_fills_the_length_its_row_shows(window):
         assert item.text(2) == "4"
         payload = json.loads(bytes(panel.tree.mimeData([item]).data("application/x-rehearse-step")).decode())
         assert payload["measures"] == 4, text
+
+
+def test_saving_where_the_file_cannot_be_written_says_why_and_keeps_the_show(window, tmp_path):
+    w = window
+    where = w.editor.path
+    warned: list[str] = []
+    w.warn = warned.append
+    (tmp_path / "a-file").write_text("not a folder")
+    assert w.groups.split("all", "halves")
+    assert not w.save(tmp_path / "a-file" / "show.json")  # Save As into a "folder" that is a file
+    assert len(warned) == 1 and "a-file" in warned[0]
+    assert w.editor.path == where and w.editor.dirty
+    assert w.save() and not w.editor.dirty and saved(where)["groups"][0]["subgroups"]
