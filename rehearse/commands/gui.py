@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     app.setApplicationName("rehearse")
     win = MainWindow()
     if args.library and not win.open_library(args.library):
-        raise GuiError(f"{args.library}: {win.statusBar().currentMessage()}")
+        raise GuiError(win.statusBar().currentMessage())  # the library's own message names the folder
     if args.show and not win.open_show(args.show):
         raise GuiError(win.statusBar().currentMessage())
     win.set_mode(args.mode)

@@ -503,6 +503,13 @@ def test_the_command_opens_the_window(demo_files):
     bad = subprocess.run([sys.executable, "-m", "rehearse", "gui", str(show.with_name("nope.json"))],
                          capture_output=True, text=True, env=env, timeout=60)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope.json: no such show file" in bad.stderr
+    # a folder that is not a step library: one line naming the folder once
+    notlib = show.parent / "not-a-library"
+    notlib.mkdir(exist_ok=True)
+    bad = subprocess.run([sys.executable, "-m", "rehearse", "gui", "--library", str(notlib)],
+                         capture_output=True, text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+    assert bad.stderr.count(str(notlib)) == 1 and "not a step library" in bad.stderr, bad.stderr
 
 
 def test_demo_screenshots(demo_files, out_dir):
