@@ -37,21 +37,40 @@ def facing_angles(motion: Motion, up: tuple[int, float] | None = None) -> tuple[
     y-up: (z, x)), which makes counter-clockwise-from-above positive.  ``up`` (axis, sign)
     overrides the estimate: a library passes its own, so a clip danced lying down keeps it.
     """
-    axis, sign = up if up is not None else up_axis(motion)
+    up = up if up is not None else up_axis(motion)
     pose = forward_kinematics(motion)
-    sk = motion.skeleton
+    got = facing_of_positions(motion.skeleton, pose.positions, up)
+    if got is None:  # no legs (a test rig): the root's own z axis is its facing
+        got = facing_of_root(motion.skeleton, pose.positions, forward_kinematics(motion, rotations=True).rotations, up)
+    return got[0], np.unwrap(got[1]), up[0]
+
+
+def facing_of_positions(skeleton: object, positions: np.ndarray, up: tuple[int, float]
+                        ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The reading of :func:`facing_angles` from FK joint ``positions`` (F x J x 3) already at hand: the root's
+    ground position (F x 2) and the facing angle (F, radians, *not* unwrapped: frames may be unrelated);
+    None for a skeleton without two legs."""
+    try:
+        feet = find_feet(skeleton)  # type: ignore[arg-type]
+    except ValueError:
+        return None
+    axis, sign = up
     a, b = (axis + 1) % 3, (axis + 2) % 3
     up_vec = np.zeros(3)
     up_vec[axis] = sign
-    try:
-        feet = find_feet(sk)
-        side = pose.positions[:, feet.hips["L"]] - pose.positions[:, feet.hips["R"]]
-        fwd = np.cross(side, up_vec)
-    except ValueError:  # no legs (a test rig): the root's own z axis is its facing
-        fwd = forward_kinematics(motion, rotations=True).rotations[:, sk.roots[0], :, 2]
-    ang = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
-    root = pose.positions[:, sk.roots[0]]
-    return np.stack([root[:, a], root[:, b]], axis=1), ang, axis
+    fwd = np.cross(positions[:, feet.hips["L"]] - positions[:, feet.hips["R"]], up_vec)
+    root = positions[:, skeleton.roots[0]]  # type: ignore[attr-defined]
+    return root[:, [a, b]], np.arctan2(fwd[:, b], fwd[:, a]) * sign
+
+
+def facing_of_root(skeleton: object, positions: np.ndarray, rotations: np.ndarray, up: tuple[int, float]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`facing_of_positions` for a skeleton without legs: the root's own z axis is its facing."""
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    root = skeleton.roots[0]  # type: ignore[attr-defined]
+    fwd = rotations[:, root, :, 2]
+    return positions[:, root][:, [a, b]], np.arctan2(fwd[:, b], fwd[:, a]) * sign
 
 
 def measure_locomotion(

@@ -246,6 +246,7 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
     """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
     rad, unwrapped; as :func:`stage_track`), the feet's stage positions (F x 2 x 2: L, R; None without legs),
     and the FK pose itself (for the contacts)."""
+    from ..library.locomotion import facing_of_positions
     from ..motion.contacts import find_feet
     from ..motion.kinematics import forward_kinematics
 
@@ -255,18 +256,14 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
         xy, bearing = stage_track(motion, up, metres_per_unit)
         return xy, bearing, None, None
     pose = forward_kinematics(motion)
-    axis, sign = up
     a, b, _ = _floor_axes(up)
 
     def stage(g: np.ndarray) -> np.ndarray:
         return on_stage(g[:, a], g[:, b], up, metres_per_unit)
 
-    # facing as rehearse.library.locomotion.facing_angles reads it: (left thigh - right thigh) x up
-    up_vec = np.zeros(3)
-    up_vec[axis] = sign
-    fwd = np.cross(pose.positions[:, feet.hips["L"]] - pose.positions[:, feet.hips["R"]], up_vec)
-    bearing = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
-    xy = stage(pose.positions[:, motion.skeleton.roots[0]])
+    ground, facing = facing_of_positions(motion.skeleton, pose.positions, up)  # type: ignore[misc]
+    bearing = np.unwrap(facing)
+    xy = on_stage(ground[:, 0], ground[:, 1], up, metres_per_unit)
     foot = [stage(np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]],
                                  axis=1).mean(axis=1)) for s in ("L", "R")]
     return xy, bearing, np.stack(foot, axis=1), pose

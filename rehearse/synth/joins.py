@@ -100,36 +100,18 @@ def _per_skeleton(fn: Callable[[object], T]) -> Callable[[object], T]:
     return cached
 
 
-@_per_skeleton
-def _hips(skeleton: object) -> tuple[int, int] | None:
-    """(left hip, right hip) joints of a skeleton, None without two legs."""
-    from ..motion.contacts import find_feet
-
-    try:
-        feet = find_feet(skeleton)  # type: ignore[arg-type]
-    except ValueError:
-        return None
-    return feet.hips["L"], feet.hips["R"]
-
-
 def _facing_of_rows(skeleton: object, rows: np.ndarray, up: tuple[int, float]) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` of single frames (channel rows, unrelated to each
     other, so not unwrapped): ground positions (n x 2) and facing angles (n, radians); one FK for them all."""
+    from ..library.locomotion import facing_of_positions, facing_of_root
     from ..motion.kinematics import forward_kinematics_values
 
-    axis, sign = up
-    a, b = (axis + 1) % 3, (axis + 2) % 3
-    hips = _hips(skeleton)
-    pose = forward_kinematics_values(skeleton, rows, rotations=hips is None)  # type: ignore[arg-type]
-    root = skeleton.roots[0]  # type: ignore[attr-defined]
-    if hips is not None:
-        up_vec = np.zeros(3)
-        up_vec[axis] = sign
-        fwd = np.cross(pose.positions[:, hips[0]] - pose.positions[:, hips[1]], up_vec)
-    else:  # no legs (a test rig): the root's own z axis is its facing
-        fwd = pose.rotations[:, root, :, 2]  # type: ignore[index]
-    ground = pose.positions[:, root][:, [a, b]]
-    return ground, np.arctan2(fwd[:, b], fwd[:, a]) * sign
+    pose = forward_kinematics_values(skeleton, rows)  # type: ignore[arg-type]
+    got = facing_of_positions(skeleton, pose.positions, up)
+    if got is None:  # no legs: the root's axis, which needs the rotations
+        pose = forward_kinematics_values(skeleton, rows, rotations=True)  # type: ignore[arg-type]
+        got = facing_of_root(skeleton, pose.positions, pose.rotations, up)
+    return got
 
 
 def align_to(prev: Motion, nxt: Motion, up: tuple[int, float], prev_frame: int = -1, next_frame: int = 0) -> Motion:

@@ -167,25 +167,13 @@ def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray 
 
 def _facing(motion: Motion, up: tuple[int, float], pose: object | None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` (ground position, unwrapped facing) from an FK ``pose``
-    of the whole motion already at hand (the same arithmetic), or by its own FK."""
-    from ..library.locomotion import facing_angles
-    from ..motion.contacts import find_feet
+    of the whole motion already at hand, or by its own FK."""
+    from ..library.locomotion import facing_angles, facing_of_positions
 
-    if pose is None:
+    got = None if pose is None else facing_of_positions(motion.skeleton, pose.positions, up)  # type: ignore[attr-defined]
+    if got is None:  # no pose, or no legs (the root's own axis, which needs the rotations)
         return facing_angles(motion, up)[:2]
-    try:
-        feet = find_feet(motion.skeleton)
-    except ValueError:  # no legs: the root's own axis, which needs the rotations
-        return facing_angles(motion, up)[:2]
-    axis, sign = up
-    a, b = (axis + 1) % 3, (axis + 2) % 3
-    up_vec = np.zeros(3)
-    up_vec[axis] = sign
-    p = pose.positions  # type: ignore[attr-defined]
-    fwd = np.cross(p[:, feet.hips["L"]] - p[:, feet.hips["R"]], up_vec)
-    ang = np.unwrap(np.arctan2(fwd[:, b], fwd[:, a]) * sign)
-    root = p[:, motion.skeleton.roots[0]]
-    return np.stack([root[:, a], root[:, b]], axis=1), ang
+    return got[0], np.unwrap(got[1])
 
 
 def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
