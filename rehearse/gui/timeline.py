@@ -229,8 +229,7 @@ class TimelineView(pg.PlotWidget):
             self._add(t)
         # markers: dashed lines with their text
         for mk in tm.markers:
-            mi, beat = tm.ticks_to_measure_beat(mk.tick)
-            x = int(mi) + (float(beat) - 1.0) / tm.meter_at_measure(int(mi)).numerator
+            x = self.seconds_to_measure(float(tm.ticks_to_seconds(mk.tick)))
             ln = pg.InfiniteLine(pos=x, angle=90, pen=pg.mkPen("#f0b030", width=1.5, style=Qt.PenStyle.DashLine))
             self._add(ln)
             t = pg.TextItem(mk.text, color="#f0b030", anchor=(0, 1))

@@ -681,3 +681,14 @@ def test_saving_where_the_file_cannot_be_written_says_why_and_keeps_the_show(win
     assert len(warned) == 1 and "a-file" in warned[0]
     assert w.editor.path == where and w.editor.dirty
     assert w.save() and not w.editor.dirty and saved(where)["groups"][0]["subgroups"]
+
+
+def test_the_song_markers_stand_on_their_measures(window):
+    """The demo song's markers, 'verse' on the downbeat of measure 1 and 'chorus' on measure 17."""
+    import pyqtgraph as pg
+
+    tl = window.timeline
+    lines = sorted(float(it.value()) for it in tl._items if isinstance(it, pg.InfiniteLine))
+    texts = {it.toPlainText(): float(it.pos().x()) for it in tl._items if isinstance(it, pg.TextItem)}
+    assert lines == pytest.approx([1.0, 17.0])
+    assert texts["verse"] == pytest.approx(1.05) and texts["chorus"] == pytest.approx(17.05)
