@@ -7,8 +7,8 @@ STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 # Debian packages the tests use as real counterparts (installed by `make test` when root),
 # and the few the demo uses to render its song as audio and to open the interface offscreen
 # (installed by `make demo` when root).
-APT_PACKAGES := $(shell cat .ci/apt-packages.txt 2>/dev/null | grep -v '^\#')
-DEMO_APT_PACKAGES := fluidsynth timgm6mb-soundfont ffmpeg libegl1 libgl1 libxkbcommon0 libfontconfig1 libdbus-1-3 libglib2.0-0
+APT_PACKAGES := $(shell sed 's/\#.*//' .ci/apt-packages.txt 2>/dev/null)
+DEMO_APT_PACKAGES := $(shell grep '\# *demo' .ci/apt-packages.txt 2>/dev/null | sed 's/\#.*//')
 
 define apt_install
 	@if [ "$$(id -u)" = 0 ] && [ -n "$(1)" ]; then \
