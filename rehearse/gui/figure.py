@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QTimer
+from PySide6.QtCore import QPoint, QPointF, QTimer
 
 from ..motion.kinematics import forward_kinematics, metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
@@ -111,6 +111,17 @@ def bare_plot(widget: pg.PlotWidget, grid: float = 0.2, aspect: bool = True):
     pi.setAspectLocked(aspect)
     pi.showGrid(x=True, y=True, alpha=grid)
     return pi
+
+
+def view_point(widget: pg.PlotWidget, pos) -> QPointF:
+    """A viewport pixel position (QPoint or QPointF) in the plot's view coordinates."""
+    return widget.getPlotItem().vb.mapSceneToView(widget.mapToScene(pos.toPoint() if hasattr(pos, "toPoint")
+                                                                    else pos))
+
+
+def view_pixel(widget: pg.PlotWidget, x: float, y: float) -> QPoint:
+    """The viewport pixel of view point (x, y): the inverse of :func:`view_point` (tests click with it)."""
+    return widget.mapFromScene(widget.getPlotItem().vb.mapViewToScene(QPointF(x, y)))
 
 
 class Looping:

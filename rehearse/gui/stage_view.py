@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QPointF, Qt, Signal
+from PySide6.QtCore import QPoint, QPointF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPainterPath
 from PySide6.QtWidgets import QGraphicsPathItem, QGraphicsRectItem
 
 from ..stage.formations import bearing_to_vector
 from .editing import ShowEditor
-from .figure import bare_plot
+from .figure import bare_plot, view_pixel, view_point
 from .timeline import WARNING_COLOUR
 
 TOOLS = ("polyline", "polygon", "path", "attractor")
@@ -266,12 +266,13 @@ class StageView(pg.PlotWidget):
             self.setFocus()
 
     def stage_point(self, pos) -> tuple[float, float]:
-        p = self.getPlotItem().vb.mapSceneToView(self.mapToScene(pos.toPoint()))
+        """The stage point (x, y) metres, to the centimetre, under a viewport pixel position."""
+        p = view_point(self, pos)
         return round(float(p.x()), 2), round(float(p.y()), 2)
 
-    def pixel_of(self, x: float, y: float):
+    def pixel_of(self, x: float, y: float) -> QPoint:
         """Viewport pixel of stage point (x, y) metres -- for tests."""
-        return self.mapFromScene(self.getPlotItem().vb.mapViewToScene(QPointF(x, y)))
+        return view_pixel(self, x, y)
 
     def mousePressEvent(self, ev) -> None:  # noqa: N802 (Qt's name)
         if self.tool is None or ev.button() != Qt.MouseButton.LeftButton:

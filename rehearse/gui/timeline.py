@@ -16,11 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
 from .editing import ShowEditor
+from .figure import view_pixel, view_point
 
 STEP_MIME = "application/x-rehearse-step"
 HEADER = 0.6  # the top row (measure numbers, meters, markers), in lane heights above lane 0
@@ -140,13 +141,11 @@ class TimelineView(pg.PlotWidget):
 
     def view_point(self, pos) -> QPointF:
         """Widget (viewport) pixel position to (measure, lane row) view coordinates."""
-        return self.getPlotItem().vb.mapSceneToView(self.mapToScene(pos.toPoint() if hasattr(pos, "toPoint")
-                                                                         else pos))
+        return view_point(self, pos)
 
-    def pixel_of(self, measure: float, lane: int):
+    def pixel_of(self, measure: float, lane: int) -> QPoint:
         """Viewport pixel position of (measure, middle of lane) -- for tests and tooltips."""
-        scene = self.getPlotItem().vb.mapViewToScene(QPointF(measure, self.lane_y(lane)))
-        return self.mapFromScene(scene)
+        return view_pixel(self, measure, self.lane_y(lane))
 
     def lane_at(self, y: float) -> int | None:
         i = int(math.floor(y))
