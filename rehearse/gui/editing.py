@@ -29,7 +29,6 @@ AUTOSAVE_SUFFIX = ".autosave"
 AUTOSAVE_INTERVAL_MS = 20_000
 OPEN_REPLAN_MS = 600  # on open the stored plan is shown at once and the fresh one follows after the first paint
 # Parts of the document the group-motion plan depends on: an edit touching them regenerates it.
-ALL_PARTS = ("title", "music", "stage", "dancers", "groups", "steps", "formations", "segments", "cues")
 PLAN_INPUTS = ("formations", "segments", "groups", "stage", "dancers", "music", "steps")
 
 
@@ -226,7 +225,7 @@ class ShowEditor(QObject):
         self.path_changed.emit()
         # Show the stored plan at once; the fresh one follows as soon as the window is up.
         self.plan, self.plan_error = stored_plan(show), None
-        self.changed.emit(list(ALL_PARTS))
+        self.changed.emit(list(_snapshot(show)))  # every top-level field is new
         self.plan_changed.emit()
         self.schedule_plan(0 if self.plan is None else OPEN_REPLAN_MS)
 
