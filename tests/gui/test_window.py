@@ -80,7 +80,7 @@ def test_window_opens_in_under_two_seconds(demo_files):
     """From importing the interface to the painted window with the demo show, its plan and the library: < 2 s.
 
     Asserted on the process's CPU time, which other sessions' load on a shared machine does not inflate
-    (the wall time is printed beside it; bench/gui_open.py measures it on a quiet machine).
+    (the wall time is printed beside it; bench/gui.py measures it on a quiet machine).
     """
     show, steps = demo_files
     script = (
@@ -106,11 +106,12 @@ def test_window_opens_in_under_two_seconds(demo_files):
 
 
 def test_help_does_not_import_qt():
-    """`rehearse gui --help` (and so `rehearse --help`) stays fast: Qt is imported only when the window opens."""
+    """`rehearse gui --help` (and so `rehearse --help`) stays fast: Qt (and numpy) are imported only when the
+    window opens."""
     code = ("import sys, rehearse.cli as c; c.command_parser('gui'); "
-            "print('PySide6' in sys.modules, 'pyqtgraph' in sys.modules)")
+            "print('PySide6' in sys.modules, 'pyqtgraph' in sys.modules, 'numpy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["False", "False"]
+    assert out.split() == ["False", "False", "False"]
 
 
 def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window, show_copy, tmp_path):
@@ -204,10 +205,8 @@ def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window
 def test_undo_and_redo_every_edit(qtbot, window):
     w = window
     ed = w.editor
-    states = [ed.document()]
-    ed.plan = None  # the derived plan is not part of undo; compare the authored parts
 
-    def authored() -> dict:
+    def authored() -> dict:  # the derived plan is not part of undo; compare the authored parts
         d = ed.document()
         d.pop("plan")
         return d
@@ -562,6 +561,7 @@ def test_save_where_the_dancers_stand_as_a_formation(window):
 def test_malformed_show_files_give_one_line_errors(tmp_path, seed):
     """Whatever is in the file, opening it for editing raises the show module's one-line error or works."""
     from hypothesis import given, settings
+    from hypothesis import seed as hypothesis_seed
     from hypothesis import strategies as st
 
     from rehearse.errors import RehearseError
@@ -572,6 +572,7 @@ def test_malformed_show_files_give_one_line_errors(tmp_path, seed):
     doc = st.recursive(leaf, lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c,
                                                                                     max_size=4), max_leaves=20)
 
+    @hypothesis_seed(seed)  # three different, reproducible runs
     @settings(max_examples=60, deadline=None, database=None)
     @given(st.one_of(st.binary(max_size=200), doc.map(lambda d: json.dumps(d).encode()),
                      st.fixed_dictionaries({"version": st.just(1), "plan": doc}).map(lambda d: json.dumps(d).encode())))
