@@ -205,10 +205,11 @@ def _source(args: argparse.Namespace):
                 stream["scale"] = float(options["scale"])
             except ValueError:
                 raise RehearseError(f"--source {source}: scale={options['scale']}: expected a number") from None
-    elif clip is None:
-        ref = options.get("reference") or _bvh_reference()
-        if ref and not args.skeleton:
-            args.skeleton = ref
+    else:  # a BVH broadcast, real or simulated: the take log says so either way
+        if clip is None:
+            ref = options.get("reference") or _bvh_reference()
+            if ref and not args.skeleton:
+                args.skeleton = ref
         stream = {"preset": "axis_neuron", "space": "channels"}
     return kind, clip, preset, stream, transport, host, port
 

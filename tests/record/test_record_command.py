@@ -64,6 +64,11 @@ def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     assert main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}?transport=bvh",
                  "--take", "neuron2", "--library", str(tmp_path / "lib")]) == 0
     assert "neuron2.m001" in capsys.readouterr().out
+    from rehearse.record.take_log import read_take_log
+
+    for name in ("neuron1", "neuron2"):  # the real broadcast and the simulated one are logged alike
+        stream = read_take_log(tmp_path / "lib" / "recording" / f"{name}.take").header["stream"]
+        assert stream == {"preset": "axis_neuron", "space": "channels"}, (name, stream)
     # the binary variant over UDP: a sender streaming to our port (bvh.udp://HOST:PORT)
     from tests.drivers.peers import free_port
 
