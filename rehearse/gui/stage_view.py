@@ -278,9 +278,8 @@ class StageView(pg.PlotWidget):
         if self.tool is None or ev.button() != Qt.MouseButton.LeftButton:
             return super().mousePressEvent(ev)
         pt = self.stage_point(ev.position())
-        if self.tool == "attractor":
-            self.tool = None
-            self.setCursor(Qt.CursorShape.ArrowCursor)
+        if self.tool == "attractor":  # one click places it
+            self.start_tool(None)
             self.drawn.emit("attractor", [list(pt)])
         else:
             self.points.append(pt)
