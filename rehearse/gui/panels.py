@@ -663,13 +663,9 @@ class SegmentPanel(QWidget):
         if body["type"] in ("fixed", "boundary") and not body.get("formation", body.get("to")):
             self.editor.message.emit("draw or pick a formation first")
             return False
-        if body["type"] == "sketch":
+        if body["type"] in ("sketch", "procedural"):
             self.pending = body
-            self.tool_requested.emit("path")
-            return True
-        if body["type"] == "procedural":
-            self.pending = body
-            self.tool_requested.emit("attractor")
+            self.tool_requested.emit("path" if body["type"] == "sketch" else "attractor")
             return True
         return self._insert(body)
 
@@ -699,9 +695,8 @@ class SegmentPanel(QWidget):
                 body.update(path=points, spline=len(points) > 2, orient="translate", facing="path")
                 return self._insert(body)
             if tool == "attractor" and body["type"] == "procedural":
-                body.update(seed=0, max_speed=1.2, rules=[
-                    {"kind": "attract", "point": points[0], "strength": self.strength.value(), "falloff": 2.5},
-                    {"kind": "separation", "radius": 1.4, "strength": 1.5}])
+                body.update(seed=0, max_speed=1.2, rules=[self._attractor(points[0]),
+                                                          {"kind": "separation", "radius": 1.4, "strength": 1.5}])
                 return self._insert(body)
             return False
         if self.index is None:
@@ -714,10 +709,13 @@ class SegmentPanel(QWidget):
             return self._edit_selected("Redraw the path", change)
         if tool == "attractor" and seg["type"] == "procedural":
             def change(show) -> None:
-                show.segments[i]["rules"].append({"kind": "attract", "point": points[0],
-                                                  "strength": self.strength.value(), "falloff": 2.5})
+                show.segments[i]["rules"].append(self._attractor(points[0]))
             return self._edit_selected("Place an attractor", change)
         return False
+
+    def _attractor(self, point: list) -> dict:
+        """An attract rule toward ``point`` (metres) at the panel's strength."""
+        return {"kind": "attract", "point": point, "strength": self.strength.value(), "falloff": 2.5}
 
     def _edit_selected(self, text: str, change) -> bool:
         ok = self.editor.edit(f"{text} of segment {self.index + 1}", change)

@@ -693,3 +693,21 @@ def test_the_song_markers_stand_on_their_measures(window):
     texts = {it.toPlainText(): float(it.pos().x()) for it in tl._items if isinstance(it, pg.TextItem)}
     assert lines == pytest.approx([1.0, 17.0])
     assert texts["verse"] == pytest.approx(1.05) and texts["chorus"] == pytest.approx(17.05)
+
+
+def test_an_attractor_placed_for_a_selected_procedural_segment_is_added_to_its_rules(qtbot, window):
+    w = window
+    w.set_mode("group")
+    i = next(k for k, s in enumerate(w.editor.show.segments) if s["type"] == "procedural")
+    rules_before = len(w.editor.show.segments[i]["rules"])
+    w.segments.select(i)
+    w.segments.strength.setValue(2.5)
+    qtbot.mouseClick(w.segments.attr_btn, Qt.MouseButton.LeftButton)
+    assert w.stage.tool == "attractor"
+    click_stage(qtbot, w.stage, [(-2.0, 4.0)], finish=False)
+    assert w.stage.tool is None
+    rules = w.editor.show.segments[i]["rules"]
+    assert len(rules) == rules_before + 1
+    assert rules[-1]["kind"] == "attract" and rules[-1]["strength"] == 2.5
+    assert np.allclose(rules[-1]["point"], (-2.0, 4.0), atol=0.05)
+    assert w.editor.undo.undoText().startswith("Place an attractor")
