@@ -9,7 +9,6 @@ BVH written for each dancer as stick figures that follow the music position.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import sys
@@ -33,11 +32,6 @@ from .figure import FigureView, stage_figure
 
 LIFT = 0.3  # upstage is drawn this much higher per metre of depth (a view from the house, above the floor)
 _PROGRESS = (re.compile(r"(\d+)\s*/\s*(\d+)"), re.compile(r"(\d+(?:\.\d+)?)\s*%"))
-
-
-def synth_available() -> bool:
-    """Whether this rehearse has the ``synth`` command."""
-    return importlib.util.find_spec("rehearse.commands.synth") is not None
 
 
 def progress_of(line: str) -> float | None:
@@ -120,10 +114,6 @@ class SynthPanel(QWidget):
         self.update_status()
 
     def update_status(self) -> None:
-        if not synth_available():
-            self.status.setText("Synthesis is not available in this rehearse yet (no `rehearse synth` command).")
-            self.run_btn.setEnabled(False)
-            return
         if self.library_dir is None:
             self.status.setText("Open a step library to synthesize (File > Open Step Library…).")
             self.run_btn.setEnabled(False)
@@ -140,7 +130,7 @@ class SynthPanel(QWidget):
 
     def run(self) -> bool:
         """Save the show and start synthesis (False when it cannot start)."""
-        if not synth_available() or self.library_dir is None or self.process is not None:
+        if self.library_dir is None or self.process is not None:
             return False
         if self.editor.path is None:
             self.editor.message.emit("save the show first: synthesis reads it from its file")

@@ -434,11 +434,8 @@ def test_feedback_and_progress_are_read_from_synthesis_output():
 
 def test_resynthesize_and_watch_from_the_window(qtbot, window, out_dir):
     """Change a step, resynthesize through `rehearse synth`, get the to-record list and watch the dancers."""
-    from rehearse.gui.synthesis import synth_available
-
-    if not synth_available():
-        pytest.fail("rehearse synth is part of rehearse; the panel runs it")
     w = window
+    assert w.synth.run_btn.isEnabled(), w.synth.status.text()  # a library is open: synthesis can run
     assert w.groups.split("all", "halves")
     first, second = w.editor.show.groups[0].subgroups
     w.set_mode("steps")
