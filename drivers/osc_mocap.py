@@ -1027,14 +1027,18 @@ def parse_source_url(url: str) -> tuple[str, str, int, dict[str, str]]:
     if transport is None:
         raise ValueError(f"bad OSC source {url!r}: expected osc://HOST:PORT or osc.tcp://HOST:PORT")
     host, port = parse_osc_url("osc://" + rest)
+    return transport, host, port, parse_url_options(rest.partition("?")[2], url)
+
+
+def parse_url_options(query: str, url: str, what: str = "OSC source") -> dict[str, str]:
+    """The ``key=value&...`` after a source URL's ``?`` as a dict; ValueError naming ``url`` if malformed."""
     options: dict[str, str] = {}
-    query = rest.split("?", 1)[1] if "?" in rest else ""
     for item in (q for q in query.split("&") if q):
         key, eq, value = item.partition("=")
         if not eq or not key:
-            raise ValueError(f"bad OSC source {url!r}: options are ?key=value&key=value")
+            raise ValueError(f"bad {what} {url!r}: options are ?key=value&key=value")
         options[key] = value
-    return transport, host, port, options
+    return options
 
 
 class MocapReceiver:

@@ -151,7 +151,7 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
 
 def _source(args: argparse.Namespace):
     """(kind, clip, preset, stream description, transport, host, port) of --source."""
-    from drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url
+    from drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url, parse_url_options
 
     source = args.source
     clip = None
@@ -162,15 +162,15 @@ def _source(args: argparse.Namespace):
         path, _, query = source[len("sim://"):].partition("?")
         if not Path(path).is_file():
             raise RehearseError(f"--source {source}: no such BVH file {path}")
-        clip = read_bvh(path)
         host, port = "127.0.0.1", 0
         try:
-            _t, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
+            options = parse_url_options(query, source, "--source")
         except ValueError as exc:
             raise RehearseError(str(exc)) from None
         transport = options.pop("transport", "udp")
         if transport not in ("udp", "tcp", "bvh", "bvh.udp"):
             raise RehearseError(f"--source {source}: transport is udp, tcp, bvh or bvh.udp")
+        clip = read_bvh(path)
         kind = "osc" if transport in ("udp", "tcp") else "bvh"
         transport = "udp" if transport == "bvh.udp" else transport
     elif source.startswith(("bvh://", "bvh.udp://")):
@@ -178,7 +178,7 @@ def _source(args: argparse.Namespace):
         rest, _, query = source.split("://", 1)[1].partition("?")
         try:
             host, port = parse_osc_url("osc://" + rest)
-            _t, _h, _p, options = parse_source_url(f"osc://127.0.0.1:0?{query}")
+            options = parse_url_options(query, source, "--source")
         except ValueError as exc:
             raise RehearseError(str(exc).replace("osc://", "bvh://")) from None
     elif source.split("://", 1)[0] in ("osc", "osc.udp", "osc.tcp"):

@@ -101,6 +101,8 @@ def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     (["--source", "osc://127.0.0.1:0", "--annotate", "1-2=colour:red"], "expected one of step:"),
     (["--source", "ftp://x"], "expected osc://HOST:PORT"),
     (["--source", "sim://nowhere.bvh"], "no such BVH file"),
+    (["--source", f"sim://{CLIP}?preset"], f"bad --source 'sim://{CLIP}?preset': options are ?key=value"),
+    (["--source", f"sim://{CLIP}?transport=carrier-pigeon"], "transport is udp, tcp, bvh or bvh.udp"),
     (["--source", "osc://127.0.0.1:nope"], "osc://HOST:PORT"),
     (["--source", "osc://127.0.0.1:0"], "no skeleton"),
     (["--source", "osc://127.0.0.1:0", "--take", "../up"], "letters, digits"),
