@@ -39,7 +39,7 @@ from ..errors import RehearseError
 from ..motion import Motion, Skeleton, format_bvh, parse_bvh
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..music.timeline import TempoMap
-from .retarget import fit_local_scale
+from .retarget import RetargetError, apply_axes, fit_local_scale, fit_scale, rotations_from_positions
 from .take_log import TakeLog, TakeLogWriter, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
@@ -223,8 +223,6 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
 def _fit_world_stream(sk: Skeleton, streamed_pos: np.ndarray, streamed: np.ndarray, stream: dict,
                       path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Local translations and rotations of ``sk`` from streamed world positions (F x S x 3, stream axes and units)."""
-    from .retarget import RetargetError, apply_axes, fit_scale, rotations_from_positions
-
     world = np.full(streamed_pos.shape[:1] + (sk.joint_count, 3), np.nan)
     world[:, streamed] = apply_axes(streamed_pos, stream.get("axes", ("x", "y", "z")))
     try:
