@@ -316,6 +316,11 @@ class GroupPanel(QWidget):
 # -- formations -------------------------------------------------------------------------------
 
 
+def _formation(show, name: str) -> dict:
+    """The formation called ``name`` (StopIteration, which the editor reports, when there is none)."""
+    return next(f for f in show.formations if f["name"] == name)
+
+
 def _formation_refs(seg: dict) -> list[tuple[dict, str]]:
     """Where a segment names a formation, as (dict, key) pairs: a fixed segment's ``formation``, a boundary
     segment's ``to`` (a name, or the ``formation`` of each {group, formation} part)."""
@@ -447,13 +452,17 @@ class FormationPanel(QWidget):
             return False
         name = self._fresh_name()
         f = formation_from_positions(name, positions, facing)
-        ok = self.editor.edit(f"Save positions as '{name}'", lambda show: show.formations.append(f))
-        if ok:
-            self.select(name)
-        return ok
+        return self._edit_and_select(f"Save positions as '{name}'", lambda show: show.formations.append(f), name)
 
     def _fresh_name(self) -> str:
         return _fresh("formation ", {f["name"] for f in self.editor.show.formations})
+
+    def _edit_and_select(self, text: str, change, name: str) -> bool:
+        """One undoable edit; afterwards formation ``name`` is the selected one."""
+        ok = self.editor.edit(text, change)
+        if ok:
+            self.select(name)
+        return ok
 
     def add_drawn(self, kind: str, points: list) -> bool:
         """A new formation from a shape drawn on the stage (with the panel's pattern, density, symmetry);
@@ -468,26 +477,19 @@ class FormationPanel(QWidget):
             name = cur["name"]
 
             def change(show) -> None:
-                f = next(x for x in show.formations if x["name"] == name)
+                f = _formation(show, name)
                 f["shape"] = {"kind": kind, "points": [list(map(float, p)) for p in points]}
                 if kind != "polygon":
                     f["pattern"] = "even"
                 f.pop("facings", None)
 
-            ok = self.editor.edit(f"Redraw formation '{name}'", change)
-            if ok:
-                self.select(name)
-            return ok
+            return self._edit_and_select(f"Redraw formation '{name}'", change, name)
         name = self._fresh_name()
         f: dict[str, Any] = {"name": name, "shape": {"kind": kind, "points": [list(map(float, p)) for p in points]}}
         f.update({key: v for key, v in self._fields().items() if v is not None})
         if f["pattern"] != "even" and kind != "polygon":
             f["pattern"] = "even"  # area patterns need an enclosed shape
-
-        ok = self.editor.edit(f"Draw {kind} '{name}'", lambda show: show.formations.append(f))
-        if ok:
-            self.select(name)
-        return ok
+        return self._edit_and_select(f"Draw {kind} '{name}'", lambda show: show.formations.append(f), name)
 
     def apply_fields(self) -> bool:
         """Set the selected formation's pattern, density, symmetry and facing from the panel."""
@@ -497,7 +499,7 @@ class FormationPanel(QWidget):
         name = cur["name"]
 
         def change(show) -> None:
-            f = next(x for x in show.formations if x["name"] == name)
+            f = _formation(show, name)
             for key, v in self._fields().items():
                 if v is None:
                     f.pop(key, None)
@@ -536,8 +538,7 @@ class FormationPanel(QWidget):
             self.editor.message.emit(f"formation {cur['name']!r} is used by segments {', '.join(map(str, used))}")
             return False
         return self.editor.edit(f"Delete formation '{cur['name']}'",
-                                lambda show: show.formations.remove(next(f for f in show.formations
-                                                                         if f["name"] == cur["name"])))
+                                lambda show: show.formations.remove(_formation(show, cur["name"])))
 
 
 # -- motion segments --------------------------------------------------------------------------
