@@ -40,23 +40,23 @@ class RetargetError(RehearseError):
     """A joint stream that cannot be put on the skeleton (one line, says why)."""
 
 
+def _axis_map(axes: tuple[str, ...] | list[str]) -> tuple[list[int], np.ndarray]:
+    """For each skeleton axis, the stream axis it comes from and its sign (``["x", "-y", "z"]``)."""
+    return ["xyz".index(a.lstrip("-")) for a in axes], np.array([-1.0 if a.startswith("-") else 1.0 for a in axes])
+
+
 def apply_axes(positions: np.ndarray, axes: tuple[str, ...] | list[str], scale: float = 1.0) -> np.ndarray:
     """Stream positions (... x 3) in the skeleton's axes and units: skeleton axis i = sign * stream axis."""
-    p = np.asarray(positions, np.float64)
-    out = np.empty_like(p)
-    for i, a in enumerate(axes):
-        sign = -1.0 if a.startswith("-") else 1.0
-        out[..., i] = sign * p[..., "xyz".index(a.lstrip("-"))]
-    return out * scale
+    src, sign = _axis_map(axes)
+    return np.asarray(positions, np.float64)[..., src] * (sign * scale)
 
 
 def unapply_axes(positions: np.ndarray, axes: tuple[str, ...] | list[str], scale: float = 1.0) -> np.ndarray:
     """The inverse of :func:`apply_axes` (skeleton positions as the stream would send them)."""
-    p = np.asarray(positions, np.float64) / scale
+    src, sign = _axis_map(axes)
+    p = np.asarray(positions, np.float64)
     out = np.empty_like(p)
-    for i, a in enumerate(axes):
-        sign = -1.0 if a.startswith("-") else 1.0
-        out[..., "xyz".index(a.lstrip("-"))] = sign * p[..., i]
+    out[..., src] = p * (sign / scale)
     return out
 
 

@@ -118,3 +118,14 @@ def test_positions_to_rotations_round_trip_on_real_clips():
         pos, q = rotations_from_positions(sk, moved)
         again = forward_kinematics(Motion(sk, m.frame_time, joint_arrays_to_values(sk, pos, q))).positions
         assert np.abs(again - moved).max() < 1e-6 * height
+
+
+def test_stream_axes_and_units_round_trip():
+    """Skeleton axis i is sign * stream axis: a sender with z up and x mirrored, in metres, and back."""
+    from rehearse.record.retarget import apply_axes, unapply_axes
+
+    stream = np.array([[1.0, 2.0, 3.0], [-4.0, 0.5, 6.0]])
+    axes = ["-x", "z", "y"]  # skeleton x = -stream x, skeleton y (up) = stream z, skeleton z = stream y
+    skel = apply_axes(stream, axes, 100.0)
+    np.testing.assert_array_equal(skel, [[-100.0, 300.0, 200.0], [400.0, 600.0, 50.0]])
+    np.testing.assert_allclose(unapply_axes(skel, axes, 100.0), stream)
