@@ -341,8 +341,7 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{log_path} exists: a take named {take_name!r} was recorded already; pick another --take")
     measures = args.measures or tempo_map.measure_count
     click = Click(args.click, tempo_map, args.count_in, measures)
-    click.open()  # the port exists from now on, so it can be connected before the count-in
-    external = (clock_source(clock, tempo_map, args.count_in, measures)
+    external = (clock_source(clock, tempo_map, args.count_in, measures)  # its port opens in wait_for_clock
                 if clock.split(":", 1)[0] in external_kinds else None)
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
     tty = sys.stderr.isatty()
@@ -357,7 +356,8 @@ def run(args: argparse.Namespace) -> int:
         last_shown[0] = line.split("  ")[0]
 
     sim = None
-    try:
+    try:  # whatever fails from here on, every port opened is closed again
+        click.open()  # the port exists from now on, so it can be connected before the count-in
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
                        count_in=args.count_in, measures=args.measures, latency_s=latency,
                        clock="source" if clock == "source" else "receive", stream=stream,
@@ -377,15 +377,15 @@ def run(args: argparse.Namespace) -> int:
         try:
             take = rec.run(t0, progress=show)
         finally:
-            if sim is not None:
-                sim.stop()
-            click.close()
-            if external is not None:
-                external.close()
             if tty:
                 print(file=sys.stderr)
         stats = rx.stats
     finally:
+        if sim is not None:
+            sim.stop()
+        click.close()
+        if external is not None:
+            external.close()
         rx.close()
     warnings = list(take.warnings)
     if external is not None and hasattr(external, "ready"):

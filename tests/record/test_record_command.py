@@ -271,3 +271,26 @@ def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
     assert unrecoverable == set(kills) - whole and code == (1 if unrecoverable else 0), (unrecoverable, code)
     for name in set(kills) - whole:  # the rest are noted once, with the reason, not retried at every open
         assert (lib / "recording" / f"{name}.take.unrecoverable").is_file()
+
+
+def test_a_clock_that_never_comes_closes_the_click_and_the_clock_port(tmp_path, capsys, monkeypatch) -> None:
+    """`--clock midi:PORT` with no sender: one line, and the click output and the clock input are closed."""
+    from rehearse.record import metronome
+
+    closed: list[str] = []
+
+    class Source:  # the clock input as clock_source returns it; nothing ever arrives on it
+        def close(self) -> None:
+            closed.append("clock")
+
+    def no_clock(src, origin_s=0.0, **_kw) -> float:
+        raise metronome.RecordError("no clock arrived on 'x' within 30 s (is the sender playing?)")
+
+    monkeypatch.setattr(metronome.Click, "close", lambda self: closed.append("click"))
+    monkeypatch.setattr(metronome, "clock_source", lambda *a, **k: Source())
+    monkeypatch.setattr(metronome, "wait_for_clock", no_clock)
+    code = main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}", "--clock", "midi:x",
+                 "--click", "sim", "--take", "t", "--library", str(tmp_path / "lib")])
+    err = capsys.readouterr().err
+    assert code == 2 and "no clock arrived" in err and len(err.strip().splitlines()) == 2  # the wait, the error
+    assert sorted(closed) == ["click", "clock"]
