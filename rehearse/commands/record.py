@@ -394,8 +394,13 @@ def run(args: argparse.Namespace) -> int:
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     if calibrate:
+        import shutil
+
         rec.release()
-        return _store_calibration(take, args, t0, rec)
+        try:
+            return _store_calibration(take, args, t0, rec)
+        finally:
+            shutil.rmtree(log_dir, ignore_errors=True)  # the take was only for measuring: no log left in /tmp
     try:
         clips = import_into_library(take, args.library, annotations)
     except RehearseError as exc:  # the frames are safe in the log: say where

@@ -67,11 +67,19 @@ def test_calibrate_through_the_simulated_studio_recovers_the_latency(tmp_path, c
     clip = jumping_clip(tmp_path / "hop.bvh")
     config = tmp_path / "record.toml"
     latency = 0.037
+    import tempfile
+    from pathlib import Path
+
+    def calibration_logs() -> set:
+        return set(Path(tempfile.gettempdir()).glob("rehearse-calibrate-*"))
+
+    before = calibration_logs()
     code = main(["record", "calibrate", "--bpm", "240", "--measures", "3", "--count-in", "1",
                  "--source", f"sim://{tmp_path / 'hop.bvh'}", "--sim-latency", str(latency), "--sim-jitter", "0.003",
                  "--config", str(config)])
     out, err = capsys.readouterr()
     assert code == 0, err
+    assert calibration_logs() <= before  # the measuring take's log is not left behind
     got = load_latency(config)
     assert abs(got - latency) < clip.frame_time, (got, latency)
     assert "stored in" in out and "median of 12 beats" in out
