@@ -303,13 +303,13 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.flush_ms <= 100:
         raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
     clock = args.clock
-    external_kinds = ("midi", "mtc", "notes")
-    if clock not in ("receive", "source") and clock.split(":", 1)[0] not in external_kinds:
+    external_clock = clock.split(":", 1)[0] in ("midi", "mtc", "notes")
+    if clock not in ("receive", "source") and not external_clock:
         raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT, mtc:PORT or notes:PORT")
-    if clock.split(":", 1)[0] in external_kinds and args.count_in < 1:
+    if external_clock and args.count_in < 1:
         raise RehearseError(f"--clock {clock}: give --count-in 1 or more (the clock is trusted after its first two "
                             "beats, which the count-in covers)")
-    if clock.split(":", 1)[0] not in external_kinds and not 0 <= args.ready <= 600:
+    if not external_clock and not 0 <= args.ready <= 600:
         raise RehearseError(f"--ready {args.ready:g}: expected 0 to 600 seconds")
     # the arguments are checked before the clip is read and any port is opened
     kind, clip, preset, stream, transport, host, port = _source(args)
@@ -341,8 +341,8 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{log_path} exists: a take named {take_name!r} was recorded already; pick another --take")
     measures = args.measures or tempo_map.measure_count
     click = Click(args.click, tempo_map, args.count_in, measures)
-    external = (clock_source(clock, tempo_map, args.count_in, measures)  # its port opens in wait_for_clock
-                if clock.split(":", 1)[0] in external_kinds else None)
+    # its port opens in wait_for_clock
+    external = clock_source(clock, tempo_map, args.count_in, measures) if external_clock else None
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
     tty = sys.stderr.isatty()
     last_shown = [""]
