@@ -63,9 +63,7 @@ def figure_of(motion: Motion, colour: str = "#2b6cb0", name: str = "", scale: fl
         pts[..., up[0]] *= -1
     sk = motion.skeleton
     J = sk.joint_count
-    bones = [(p, j) for j, p in enumerate(sk.parents) if p >= 0]
-    bones += [(e.parent, J + k) for k, e in enumerate(sk.end_sites)]
-    return Figure(pts, np.asarray(bones, dtype=np.intp).reshape(-1, 2), motion.frame_time, up[0], colour, name,
+    return Figure(pts, np.asarray(sk.bones(), dtype=np.intp).reshape(-1, 2), motion.frame_time, up[0], colour, name,
                   _across_axis(sk.names, pts[:, :J], up[0]))
 
 

@@ -93,6 +93,12 @@ class Skeleton:
         """The joint's rotation channels as axis letters in file order, e.g. ``"ZXY"`` ('' if none)."""
         return "".join(c[0] for c in self.channels[joint] if c.endswith("rotation"))
 
+    def bones(self) -> list[tuple[int, int]]:
+        """Every bone as a (parent point, child point) pair, with End Site i as point ``joint_count + i``: the
+        points of forward kinematics' positions followed by its end sites, as drawing code stacks them."""
+        out = [(p, j) for j, p in enumerate(self.parents) if p >= 0]
+        return out + [(e.parent, self.joint_count + i) for i, e in enumerate(self.end_sites)]
+
     def rotation_groups(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The joints with rotation channels grouped by rotation order, for work on every joint of an order at
         once: ``(order, joints, columns)`` with ``columns`` J_g x len(order), each row a joint's rotation channel

@@ -121,8 +121,7 @@ def stage_points(motion: Motion, up: tuple[int, float], scale: float) -> tuple[n
     out[..., 1] = -p[..., a]
     out[..., 2] = sign * p[..., axis]
     out *= scale
-    bones = [(p_, j) for j, p_ in enumerate(sk.parents) if p_ >= 0]
-    bones += [(e.parent, sk.joint_count + i) for i, e in enumerate(sk.end_sites)]
+    bones = sk.bones()
     # fingers, toes' tips and eyes are bones a few cm long: drawn, they blur hands into blobs
     rest = out[0]
     tall = float(np.ptp(rest[:, 2])) or 1.0
