@@ -130,7 +130,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="seconds per mode (default 60; 600 = 10 minutes)")
     ap.add_argument("--modes", default="bundle,joint,slip,natnet", help="comma-separated (default: all four)")
     args = ap.parse_args()
-    print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}", flush=True)
+    print("load: " + " ".join(f"{x:.2f}" for x in os.getloadavg()), flush=True)
     for mode in args.modes.split(","):
         r = run_mode(mode, args.seconds)
         expected = r["sent"] * (122 if mode == "natnet" else 61)
