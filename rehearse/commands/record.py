@@ -334,7 +334,9 @@ def run(args: argparse.Namespace) -> int:
     if calibrate:
         log_dir = Path(tempfile.mkdtemp(prefix="rehearse-calibrate-"))
     else:
-        log_dir = Path(args.library) / "recording"
+        from ..record.recovery import RECORDING_DIR
+
+        log_dir = Path(args.library) / RECORDING_DIR
         log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{take_name}.take"
     if log_path.exists():

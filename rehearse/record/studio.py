@@ -62,15 +62,17 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     from ..music.timeline import TempoMap
     from .metronome import Click, click_events
     from .recorder import Recorder, import_into_library
+    from .recovery import RECORDING_DIR
     from .take_log import read_take_log
 
     library_dir, out_dir = Path(library_dir), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     clip = read_bvh(Path(__file__).resolve().parents[1] / "data" / "bvh" / "cmu_12_01_walk.bvh")
     tempo_map = TempoMap.constant(bpm, (4, 4), measures)
-    (library_dir / "recording").mkdir(parents=True, exist_ok=True)
+    log_dir = library_dir / RECORDING_DIR
+    log_dir.mkdir(parents=True, exist_ok=True)
     name, n = "demo-take", 1
-    while (library_dir / "recording" / f"{name}.take").exists():
+    while (log_dir / f"{name}.take").exists():
         n += 1
         name = f"demo-take-{n}"
     names, pos, quats = clip_stream(clip)
@@ -78,7 +80,7 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     with MocapReceiver(names) as rx:
         sim = SimStudio(names, pos, quats, clip.frame_time, port=rx.port,
                         settings=SimSettings(latency=latency_s, jitter=jitter_s, drop=drop, seed=11))
-        rec = Recorder(rx, clip.skeleton, clip.frame_time, tempo_map, log_path=library_dir / "recording" / f"{name}.take",
+        rec = Recorder(rx, clip.skeleton, clip.frame_time, tempo_map, log_path=log_dir / f"{name}.take",
                        take=name, count_in=1, latency_s=latency_s)
         t0 = time.time() + 0.1
         sim.start(t0)  # the dancer starts on the count-in's first click
