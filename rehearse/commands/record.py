@@ -108,12 +108,12 @@ def recover(library: str) -> int:
     """Import the takes whose logs a crash left behind (every complete frame of each)."""
     from ..library import StepLibrary
     from ..library.steps import CATALOGUE
-    from ..record.recovery import pending_logs, recover_pending
+    from ..record.recovery import RECORDING_DIR, pending_logs, recover_pending
 
     root = Path(library)
     if not (root / CATALOGUE).is_file():
         if not pending_logs(root, set()):
-            print(f"nothing to recover in {root / 'recording'}")
+            print(f"nothing to recover in {root / RECORDING_DIR}")
             return 0
         StepLibrary.create(root).close()  # the crash came before the first take made the library
     failed: list[str] = []
@@ -125,7 +125,7 @@ def recover(library: str) -> int:
     with StepLibrary.open(root, recover=False) as lib:
         done = recover_pending(lib, print, fail)
     if not done and not failed:
-        print(f"nothing to recover in {root / 'recording'}")
+        print(f"nothing to recover in {root / RECORDING_DIR}")
     return 1 if failed else 0
 
 
