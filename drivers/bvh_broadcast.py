@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import DecodeError
-from .osc_mocap import ArrivalCounter
+from .osc_mocap import ArrivalCounter, read_stream
 
 DEFAULT_PORT = 7001
 BINARY_PORT = 7002
@@ -258,19 +258,13 @@ class BvhBroadcastReceiver:
         r, _, _ = select.select([self.sock], [], [], timeout)
         if not r:
             return out
-        for _ in range(64):
-            try:
-                data = self.sock.recv(1 << 20)
-            except BlockingIOError:
-                break
-            except OSError:
-                data = b""
-            if not data:  # the server went away: keep what we have, try again later
-                self.sock.close()
-                self.sock = None
-                self.stats.last_error = f"bvh://{self.addr[0]}:{self.addr[1]}: connection closed"
-                break
-            out += self.parser.feed(data, time.time())
+        chunks, closed = read_stream(self.sock)
+        for data, t in chunks:
+            out += self.parser.feed(data, t)
+        if closed:  # the server went away: keep what we have, try again later
+            self.sock.close()
+            self.sock = None
+            self.stats.last_error = f"bvh://{self.addr[0]}:{self.addr[1]}: connection closed"
         return out
 
     def close(self) -> None:

@@ -1041,6 +1041,23 @@ def parse_url_options(query: str, url: str, what: str = "OSC source") -> dict[st
     return options
 
 
+def read_stream(sock: socket.socket, reads: int = 64) -> tuple[list[tuple[bytes, float]], bool]:
+    """What a non-blocking stream socket holds now, as (data, Unix receive time) pieces, and whether the peer
+    closed (or the connection failed).  At most ``reads`` reads: one busy connection must not starve the others."""
+    chunks: list[tuple[bytes, float]] = []
+    for _ in range(reads):
+        try:
+            data = sock.recv(1 << 20)
+        except BlockingIOError:
+            return chunks, False
+        except OSError:
+            data = b""
+        if not data:
+            return chunks, True
+        chunks.append((data, time.time()))
+    return chunks, False
+
+
 class MocapReceiver:
     """Receives mocap over OSC on a UDP port (or TCP with ``transport="tcp"``); call :meth:`poll` often.
 
@@ -1123,22 +1140,15 @@ class MocapReceiver:
                 self.connections += 1
                 continue
             dec = self._clients[s]
-            for _ in range(64):  # drain what is there now, without starving the other connections
-                try:
-                    data = s.recv(1 << 20)
-                except BlockingIOError:
-                    break
-                except OSError:
-                    data = b""
-                if not data:  # the sender closed: what it sent is kept
-                    del self._clients[s]
-                    s.close()
-                    break
-                now = time.time()
-                before = dec.errors
+            chunks, closed = read_stream(s)
+            before = dec.errors
+            for data, now in chunks:
                 for packet in dec.feed(data):
                     self.assembler.feed(packet, now, out)
-                self.assembler.stats.junk += dec.errors - before
+            self.assembler.stats.junk += dec.errors - before
+            if closed:  # the sender closed: what it sent is kept
+                del self._clients[s]
+                s.close()
         return out
 
     def close(self) -> None:

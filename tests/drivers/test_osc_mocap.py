@@ -470,3 +470,24 @@ def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
     for ts in (math.nan, math.inf, 1e300):
         asm.feed(encode_message("/joint", "siiffffd", "head", 0, 1, 0.0, 0.0, 0.0, 1.0, ts), 1.0, out)
     assert not out and asm.stats.bad_arguments == 3
+
+
+def test_read_stream_drains_what_is_there_and_sees_the_peer_close() -> None:
+    from drivers.osc_mocap import read_stream
+
+    a, b = socket.socketpair()
+    a.setblocking(False)
+    try:
+        assert read_stream(a) == ([], False)  # nothing yet, still open
+        b.sendall(b"\xc0abc\xc0")
+        time.sleep(0.05)
+        chunks, closed = read_stream(a)
+        assert b"".join(d for d, _ in chunks) == b"\xc0abc\xc0" and not closed
+        assert all(abs(t - time.time()) < 5 for _, t in chunks)  # Unix receive times
+        b.sendall(b"tail")
+        b.close()
+        time.sleep(0.05)
+        chunks, closed = read_stream(a)
+        assert b"".join(d for d, _ in chunks) == b"tail" and closed  # what came before the close is kept
+    finally:
+        a.close()
