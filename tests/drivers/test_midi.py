@@ -11,6 +11,7 @@ F0 7F cc 01 01 hr mn sc fr F7 full frame, hr = 0rrhhhhh).
 
 from __future__ import annotations
 
+import math
 import random
 import subprocess
 import time
@@ -80,9 +81,11 @@ def test_msc_refuses_bad_commands(msg):
 @given(st.binary(max_size=40))
 def test_msc_decode_fuzz(raw):
     try:
-        decode_msc(raw)
-    except MscDecodeError:
-        pass
+        m = decode_msc(raw)
+    except MscDecodeError as exc:
+        assert "\n" not in str(exc)
+    else:  # what decodes is a message we can send again as it was understood
+        assert decode_msc(encode_msc(m)) == m
 
 
 @settings(max_examples=200, deadline=None)
@@ -173,8 +176,8 @@ def test_clock_and_mtc_decoders_fuzz(msgs):
                 dec.feed(msg, i * 0.01)
             except DecodeError:
                 pass
-        c.quarters(i * 0.01)
-        m.seconds(i * 0.01)
+        q, sec = c.quarters(i * 0.01), m.seconds(i * 0.01)
+        assert (q is None or math.isfinite(q)) and (sec is None or math.isfinite(sec))
 
 
 # -- MTC ----------------------------------------------------------------------------

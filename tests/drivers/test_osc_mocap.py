@@ -102,9 +102,12 @@ def test_loose_messages_make_a_frame() -> None:
 @given(st.binary(max_size=200))
 def test_fuzz_random_bytes_raise_only_the_documented_error(data: bytes) -> None:
     try:
-        decode_packet(data)
-    except OscMocapDecodeError:
-        pass
+        msgs = decode_packet(data)
+    except OscMocapDecodeError as exc:
+        assert "\n" not in str(exc)
+    else:  # whatever decodes is well-formed: an address, type tags, one argument per tag
+        for _tt, address, tags, args in msgs:
+            assert address.startswith("/") and len(args) == len(tags)
 
 
 @settings(max_examples=300, deadline=None)
@@ -120,8 +123,12 @@ def test_fuzz_corrupted_valid_bundles(cut: int, noise: bytes) -> None:
         except OscMocapDecodeError:
             pass
     asm = FrameAssembler(JOINTS)  # and the assembler never raises on them either
-    asm.feed(bytes(bad), 0.0, [])
-    asm.feed(good[:cut], 0.0, [])
+    out: list = []
+    asm.feed(bytes(bad), 0.0, out)
+    asm.feed(good[:cut], 0.0, out)
+    asm.flush(out)
+    assert asm.stats.datagrams == 2 and asm.stats.frames == len(out)  # both counted, every frame delivered once
+    assert all(a.index < b.index for a, b in zip(out, out[1:]))  # and in order
 
 
 def test_nested_bundle_and_malformed_sizes() -> None:
