@@ -19,7 +19,7 @@ import threading
 import time
 
 from drivers import Health
-from drivers.midi import ClockDecoder, MtcDecoder
+from drivers.midi import ClockDecoder, MtcDecoder, split_api
 
 from ..music.timeline import TempoMap
 from . import CueError
@@ -223,9 +223,7 @@ def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_
             return recording_clock(song, silent=kind == "audio-silent")
         except (AudioError, PlaybackError) as exc:
             raise CueError(f"--clock {spec}: {exc}") from None
-    api = None
-    if "/" in port and port.split("/", 1)[0] in ("jack", "alsa"):
-        api, port = port.split("/", 1)
+    api, port = split_api(port)
     if kind == "internal" and not port:
         return InternalClock()
     if kind == "midi" and port:

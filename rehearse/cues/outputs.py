@@ -139,11 +139,9 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
             raise CueError(f"--out {spec!r}: expected osc://HOST:PORT")
         return Output(name, "osc", OscOut(host, int(port), name=name), dialect, spec)
     if scheme in ("msc", "midi"):
-        from drivers.midi import MscOut
+        from drivers.midi import MscOut, split_api
 
-        api = None
-        if "/" in rest and rest.split("/", 1)[0] in ("jack", "alsa"):
-            api, rest = rest.split("/", 1)
+        api, rest = split_api(rest)
         if not rest:
             raise CueError(f"--out {spec!r}: msc needs a MIDI port name")
         return Output(name, "msc", MscOut(rest, api=api, virtual=api == "jack", name=name), "", spec)

@@ -37,6 +37,8 @@ from .locomotion import MeasureLocomotion, measure_locomotion
 
 SCHEMA_VERSION = 1
 CATALOGUE = "catalogue.sqlite"
+# where the recorder keeps the log of a take in progress (rehearse.record.recovery)
+RECORDING_DIR = "recording"
 # clips shipped with the package (see rehearse/data/bvh/LICENSES.md); the salsa pair share one skeleton
 BUNDLED_BVH = Path(__file__).resolve().parents[1] / "data" / "bvh"
 BUNDLED_DANCE_TAKES = (BUNDLED_BVH / "cmu_60_10_salsa_lead_scaled.bvh", BUNDLED_BVH / "cmu_61_10_salsa_follow_scaled.bvh")
@@ -183,7 +185,7 @@ class StepLibrary:
         if version is None or int(version[0]) > SCHEMA_VERSION:
             raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
         lib = cls(root, conn)
-        if recover and any((root / "recording").glob("*.take")):
+        if recover and any((root / RECORDING_DIR).glob("*.take")):
             from ..record.recovery import recover_pending  # only when the recorder left logs: its format, its code
 
             recover_pending(lib)

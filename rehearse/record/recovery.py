@@ -23,8 +23,7 @@ import sys
 from pathlib import Path
 
 from ..errors import RehearseError
-
-RECORDING_DIR = "recording"
+from ..library.steps import RECORDING_DIR  # the library's folder for take logs
 
 
 def hold(path: str | Path) -> int:
