@@ -66,8 +66,7 @@ def stored_plan(show: Show) -> Plan | None:
         return None
     try:
         ids, times, pos, fac = plan_from_json(show.plan)
-        warnings = [Warning(w["kind"], w["dancer"], int(w["measure"]), float(w["value"]), float(w["limit"]),
-                            w["message"]) for w in show.plan.get("warnings", [])]
+        warnings = [Warning.from_json(w) for w in show.plan.get("warnings", [])]
     except (RehearseError, KeyError, TypeError, ValueError, IndexError, AttributeError):
         return None
     if ids != show.dancer_ids or len(times) < 2 or not np.all(np.isfinite(pos)) or not np.all(np.isfinite(fac)):

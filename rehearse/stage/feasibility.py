@@ -49,6 +49,12 @@ class Warning:
         return {"kind": self.kind, "dancer": self.dancer, "measure": self.measure,
                 "value": round(float(self.value), 3), "limit": round(float(self.limit), 3), "message": self.message}
 
+    @classmethod
+    def from_json(cls, d: dict) -> Warning:
+        """The warning back from :meth:`to_json`'s object (KeyError, TypeError or ValueError when it is not one)."""
+        return cls(str(d["kind"]), str(d["dancer"]), int(d["measure"]), float(d["value"]), float(d["limit"]),
+                   str(d["message"]))
+
 
 def in_wings(pos: np.ndarray, wings: list) -> np.ndarray:
     """Whether positions (..., 2) lie inside any wing rectangle (objects with x, y, width, depth)."""

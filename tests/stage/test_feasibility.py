@@ -59,3 +59,17 @@ def test_off_stage_and_leaving_away_from_a_wing():
 def test_exit_through_a_wing_is_fine():
     pos = np.stack([np.linspace(4, 6.75, 30), np.full(30, 2.0)], axis=1)[:, None, :]
     assert run(pos) == []
+
+
+def test_a_warning_comes_back_from_its_json_and_a_broken_one_is_refused():
+    import pytest
+
+    from rehearse.stage.feasibility import Warning
+
+    w = Warning("speed", "d3", 7, 4.2349, 3.0, "d3 must run 4.2 m/s in measure 7")
+    back = Warning.from_json(w.to_json())
+    assert back == Warning("speed", "d3", 7, 4.235, 3.0, w.message)  # to_json rounds values to millimetres
+    with pytest.raises(KeyError):
+        Warning.from_json({"kind": "speed"})
+    with pytest.raises(ValueError):
+        Warning.from_json(dict(w.to_json(), measure="seven"))
