@@ -32,10 +32,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from drivers.enttec import EnttecPro  # noqa: E402
-from drivers.midi import ClockDecoder  # noqa: E402
-from drivers.netdmx import ArtNetSender  # noqa: E402
-from drivers.sim import SimEnttecWidget  # noqa: E402
+from rehearse.drivers.enttec import EnttecPro  # noqa: E402
+from rehearse.drivers.midi import ClockDecoder  # noqa: E402
+from rehearse.drivers.netdmx import ArtNetSender  # noqa: E402
+from rehearse.drivers.sim import SimEnttecWidget  # noqa: E402
+
 from rehearse.cues.clocks import InternalClock, MidiClockSource  # noqa: E402
 from rehearse.cues.cuelist import parse_cues  # noqa: E402
 from rehearse.cues.outputs import parse_outputs  # noqa: E402
@@ -142,7 +143,7 @@ SENDER = """
 import sys, time, mido
 sys.path.insert(0, ".")
 from bench.cues import jitter_clock
-from drivers.midi import backend
+from rehearse.drivers.midi import backend
 period, n, jitter = float(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 out = backend("jack").open_output("bench clock", virtual=True)
 print("ready", flush=True)
@@ -198,7 +199,7 @@ def bench_midi_clock(jack: bool, beats: int = 120, jitter_s: float = 0.002) -> d
             def gen_run() -> None:
                 # the bytes arrive on a real-time thread, as they do from TimedInput's reader (SCHED_FIFO 25):
                 # a normal thread here is woken late by the machine's other load, a late sender, not a late cue
-                from drivers import set_realtime
+                from rehearse.drivers import set_realtime
 
                 set_realtime(25)
                 jitter_clock(feed, t0, period, n_ticks, jitter_s)

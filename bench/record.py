@@ -28,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from drivers.osc_mocap import MocapReceiver, load_preset  # noqa: E402
+from rehearse.drivers.osc_mocap import MocapReceiver, load_preset  # noqa: E402
 
 JOINTS = [f"joint{j:02d}" for j in range(60)]
 RATE = 240.0
@@ -37,8 +37,8 @@ SENDER = r"""
 import socket, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[1])
-from drivers.osc_mocap import encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, load_preset
-from drivers.osc_mocap import slip_encode
+from rehearse.drivers.osc_mocap import encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, load_preset
+from rehearse.drivers.osc_mocap import slip_encode
 mode, seconds, ports = sys.argv[2], float(sys.argv[3]), [int(p) for p in sys.argv[4:]]
 names = [f"joint{j:02d}" for j in range(60)]
 rng = np.random.default_rng(0)

@@ -109,7 +109,7 @@ def _run(args: argparse.Namespace, show) -> int:
                     patch=patch, heads=heads, **show_context(show))  # fmt: skip
     control = None
     if args.control:
-        from drivers.osc_out import ControlPolicy, ControlServer
+        from rehearse.drivers.osc_out import ControlPolicy, ControlServer
 
         host, _, port = args.control.rpartition(":")
         if not host or not port.isdigit():

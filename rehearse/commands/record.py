@@ -151,7 +151,7 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
 
 def _source(args: argparse.Namespace):
     """(kind, clip, preset, stream description, transport, host, port) of --source."""
-    from drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url, parse_url_options
+    from rehearse.drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url, parse_url_options
 
     source = args.source
     clip = None
@@ -218,7 +218,7 @@ def _bvh_reference() -> str:
     """The reference BVH named in config/mocap/bvh/axis_neuron.toml ('' when none)."""
     import tomllib
 
-    from drivers.osc_mocap import PRESET_DIR
+    from rehearse.drivers.osc_mocap import PRESET_DIR
 
     path = PRESET_DIR / "bvh" / "axis_neuron.toml"
     try:
@@ -232,10 +232,10 @@ def _bvh_reference() -> str:
 
 def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source):
     """The receive side: an OSC receiver, or a BVH broadcast client (connecting to host:port)."""
-    from drivers.osc_mocap import MocapReceiver, PresetError
+    from rehearse.drivers.osc_mocap import MocapReceiver, PresetError
 
     if kind == "bvh":
-        from drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
+        from rehearse.drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
 
         from ..record.recorder import ChannelStream
 
@@ -257,7 +257,7 @@ def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source)
 
 def _simulator(kind, clip, preset, transport, rx, args):
     """The simulated studio streaming ``clip`` to ``rx`` (or serving it as a BVH broadcast)."""
-    from drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
+    from rehearse.drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
 
     from ..record.studio import clip_stream
 

@@ -113,7 +113,7 @@ def track_video(video: str, calib: str, names: list[str] | None, progress=None, 
     each of ``sinks`` is called with ``(frame, points)`` (a :class:`drivers.camera.Frame` and that frame's
     points) as it is tracked, and gets ``sink.open(calibration, fps)`` before the first frame if it has one.
     Rows are appended to ``rows`` when given, so a caller keeps what was tracked if the run is interrupted."""
-    from drivers.camera import Camera, CameraError
+    from rehearse.drivers.camera import Camera, CameraError
 
     from ..track.calibration import FloorCalibration
     from ..track.detection import MarkerDetector
@@ -201,7 +201,7 @@ class PsnSink:
 
     def __init__(self, target: str, interface: str | None, names: list[str] | None, plan_at, offset_s: float) -> None:
         """``plan_at``: :func:`plan_sampler` of the show's plan, or None (no planned trackers)."""
-        from drivers.psn import PsnSender
+        from rehearse.drivers.psn import PsnSender
 
         group, _, port = target.rpartition(":")
         try:
@@ -222,7 +222,7 @@ class PsnSink:
         return self.ids[name]
 
     def __call__(self, frame, points: list) -> None:
-        from drivers.psn import Tracker
+        from rehearse.drivers.psn import Tracker
 
         out = [Tracker(self._id(p.id), pos=(p.x, p.y, 0.0), status=p.confidence) for p in points]
         if self.plan_at is not None:
@@ -251,8 +251,8 @@ class LiveSink:
         self.colours = {d.id: d.colour for d in show.dancers}
         self.marks = None
         if marks:
-            from drivers.floor import SpikeMarks
-            from drivers.sim import SimSpikeMarks
+            from rehearse.drivers.floor import SpikeMarks
+            from rehearse.drivers.sim import SimSpikeMarks
 
             self.marks = SimSpikeMarks() if marks == "sim" else SpikeMarks(marks)
             self.marks.start()
@@ -261,7 +261,7 @@ class LiveSink:
         for line in self.live.update(frame.time_s, points):
             print(line, flush=True)
         if self.marks is not None and self.live.corrections:
-            from drivers.floor import encode_clear, encode_target
+            from rehearse.drivers.floor import encode_clear, encode_target
 
             lines = [encode_target(d, *xy, self.colours.get(d, "#ffffff")) if op == "show" else encode_clear(d)
                      for op, d, xy in self.live.corrections]
@@ -289,7 +289,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 def read_views(source: str, max_frames: int, step: int = 1) -> list:
     """Images of ``source``: one image file, or up to ``max_frames`` frames (every ``step``-th) of a video."""
-    from drivers.camera import Camera, CameraError
+    from rehearse.drivers.camera import Camera, CameraError
 
     if source.lower().endswith(IMAGE_SUFFIXES):
         import cv2

@@ -18,8 +18,8 @@ from __future__ import annotations
 import threading
 import time
 
-from drivers import Health
-from drivers.midi import ClockDecoder, MtcDecoder, split_api
+from rehearse.drivers import Health
+from rehearse.drivers.midi import ClockDecoder, MtcDecoder, split_api
 
 from ..music.timeline import TempoMap
 from . import CueError
@@ -99,7 +99,7 @@ class _MidiInputSource:
         self.rate = 1.0
 
     def feed(self, msg: bytes, t: float) -> None:
-        from drivers import DecodeError
+        from rehearse.drivers import DecodeError
 
         with self._lock:
             try:
@@ -112,7 +112,7 @@ class _MidiInputSource:
 
     def start(self, t: float | None = None) -> None:
         if self.port_name and self._port is None:
-            from drivers.midi import MidiError, TimedInput
+            from rehearse.drivers.midi import MidiError, TimedInput
 
             try:
                 self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)

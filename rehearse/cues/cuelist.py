@@ -246,7 +246,7 @@ def _action(obj: Any, path: str) -> Action:
         )  # fmt: skip
     if kind == "msc":
         p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
-        from drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
+        from rehearse.drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
 
         cmd = p.get("command", str, "GO").upper()
         if cmd not in MSC_COMMANDS:
@@ -270,7 +270,7 @@ def _action(obj: Any, path: str) -> Action:
         return a
     if kind == "osc":
         p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
-        from drivers.osc_out import OscError, eos, qlab
+        from rehearse.drivers.osc_out import OscError, eos, qlab
 
         target = p.get("target", str, "")
         address = p.get("address", str, "")

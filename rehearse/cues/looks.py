@@ -74,7 +74,7 @@ def load_rig(path) -> tuple[dict[str, Fixture], list]:
     """A rig file (TOML, see ``config/devices/demo-rig.toml``): the fixture patch and the moving heads."""
     import tomllib
 
-    from drivers.floor import FloorError, MovingHead
+    from rehearse.drivers.floor import FloorError, MovingHead
 
     try:
         with open(path, "rb") as f:

@@ -106,7 +106,7 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
         scheme, rest = name, value
     dialect = name if name in ("qlab", "eos") else ""
     if scheme == "sim":
-        from drivers import sim
+        from rehearse.drivers import sim
 
         kind = KIND_BY_NAME.get(name)
         if kind is None:
@@ -116,37 +116,37 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
         )
         return Output(name, kind, dev, dialect, spec)
     if scheme == "enttec":
-        from drivers.enttec import EnttecPro
+        from rehearse.drivers.enttec import EnttecPro
 
         if not rest:
             raise CueError(f"--out {spec!r}: enttec needs a serial port, e.g. enttec:/dev/ttyUSB0")
         return Output(name, "dmx", EnttecPro(rest, rate_hz=dmx_rate_hz, name=name), "", spec)
     if scheme == "artnet":
-        from drivers.netdmx import ArtNetSender
+        from rehearse.drivers.netdmx import ArtNetSender
 
         host, uni = _host_universe(rest, 0, name)
         return Output(name, "dmx", ArtNetSender(host, uni, rate_hz=dmx_rate_hz, name=name), "", spec)
     if scheme == "sacn":
-        from drivers.netdmx import SacnSender
+        from rehearse.drivers.netdmx import SacnSender
 
         host, uni = _host_universe(rest, 1, name)
         return Output(name, "dmx", SacnSender(None if host == "multicast" else host, uni, rate_hz=dmx_rate_hz, name=name), "", spec)
     if scheme == "osc":
-        from drivers.osc_out import OscOut
+        from rehearse.drivers.osc_out import OscOut
 
         host, _, port = rest.rpartition(":")
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise CueError(f"--out {spec!r}: expected osc://HOST:PORT")
         return Output(name, "osc", OscOut(host, int(port), name=name), dialect, spec)
     if scheme in ("msc", "midi"):
-        from drivers.midi import MscOut, split_api
+        from rehearse.drivers.midi import MscOut, split_api
 
         api, rest = split_api(rest)
         if not rest:
             raise CueError(f"--out {spec!r}: msc needs a MIDI port name")
         return Output(name, "msc", MscOut(rest, api=api, virtual=api == "jack", name=name), "", spec)
     if scheme in ("spikes", "floor"):
-        from drivers.floor import SpikeMarks
+        from rehearse.drivers.floor import SpikeMarks
 
         return Output(name, "floor", SpikeMarks(rest, name=name), "", spec)
     raise CueError(f"--out {spec!r}: unknown device {scheme!r} (enttec, artnet, sacn, osc://, msc, spikes, sim)")

@@ -24,9 +24,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from drivers import RefreshLoop, set_realtime
-from drivers.midi import MscMessage
-from drivers.osc_out import GoGuard, eos, qlab
+from rehearse.drivers import RefreshLoop, set_realtime
+from rehearse.drivers.midi import MscMessage
+from rehearse.drivers.osc_out import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
 from . import CueError

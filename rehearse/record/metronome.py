@@ -48,7 +48,7 @@ def _clicks(tempo_map: TempoMap, count_in: int, measures: int):
 def click_events(tempo_map: TempoMap, count_in: int, measures: int, t_start: float,
                  clock: bool = True) -> list[tuple[float, bytes]]:
     """``(unix time, MIDI bytes)`` of the click notes (and MIDI clock) for ``count_in`` + ``measures`` measures."""
-    from drivers.midi import CLOCK, PPQN, START, STOP, note_off, note_on
+    from rehearse.drivers.midi import CLOCK, PPQN, START, STOP, note_off, note_on
 
     track, full, keep, origin, end_s = _clicks(tempo_map, count_in, measures)
     beats = track.grid.seconds[keep] - origin + t_start
@@ -94,7 +94,7 @@ class Click:
         if self.kind == "sim":
             self._send: Callable[[bytes], None] = lambda _msg: None  # the simulated device only listens
         elif self.kind == "midi" and self._port is None:
-            from drivers.midi import MidiError, open_bytes_output, split_api
+            from rehearse.drivers.midi import MidiError, open_bytes_output, split_api
 
             api, name = split_api(self.port_name)
             try:
@@ -115,7 +115,7 @@ class Click:
         if self.kind == "audio":
             self._start_audio(t_start)
             return
-        from drivers.midi import ScheduledOut
+        from rehearse.drivers.midi import ScheduledOut
 
         self.open()
         events = click_events(self.tempo_map, self.count_in, self.measures, t_start)
@@ -253,7 +253,7 @@ def _parse_note_spec(spec: str) -> tuple[str, str | None, dict]:
     """``notes:[jack/|alsa/]PORT[?note=N&channel=C&accent=N]`` -> (port, api, NoteClickDecoder keywords)."""
     from urllib.parse import parse_qsl
 
-    from drivers.midi import split_api
+    from rehearse.drivers.midi import split_api
 
     port, _, query = spec[len("notes:"):].partition("?")
     api, port = split_api(port)
@@ -277,7 +277,7 @@ def note_click_source(spec: str, tempo_map: TempoMap, count_in: int, measures: i
     It is ready once it has heard all but the last click of the count-in (at least 2): the
     fit then spans the count-in, and one click is left before measure 1 to start recording.
     """
-    from drivers.midi import MidiError, NoteClickDecoder
+    from rehearse.drivers.midi import MidiError, NoteClickDecoder
 
     port, api, kw = _parse_note_spec(spec)
     try:

@@ -55,8 +55,8 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     """
     import time
 
-    from drivers.osc_mocap import MocapReceiver
-    from drivers.sim_studio import SimSettings, SimStudio
+    from rehearse.drivers.osc_mocap import MocapReceiver
+    from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
     from ..motion import read_bvh, write_bvh
     from ..music.timeline import TempoMap

@@ -74,7 +74,7 @@ def pets_tracker() -> Tracker:
 
 def evaluate(data: Path, max_m: float = 1.0) -> dict[str, dict[str, float]]:
     """MOTA, MOTP (m), IDF1 ... of ``ours`` and ``baseline`` on PETS S2.L1 View_001 under ``data`` (shared/data/video)."""
-    from drivers.camera import Camera
+    from rehearse.drivers.camera import Camera
 
     cam = TsaiCamera.from_xml(data / TSAI)
     gt = read_pets_boxes(data / GT)

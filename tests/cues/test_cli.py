@@ -13,9 +13,9 @@ import threading
 import time
 
 import pytest
+from rehearse.drivers.osc_out import encode_message
+from rehearse.drivers.sim import SimEnttecWidget
 
-from drivers.osc_out import encode_message
-from drivers.sim import SimEnttecWidget
 from rehearse.cli import main
 from rehearse.cues.headless import default_demo_cues, run_demo_cues
 from rehearse.music.timeline import TempoMap
@@ -237,8 +237,8 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
     import mido
+    from rehearse.drivers.midi import backend
 
-    from drivers.midi import backend
     from tests.drivers.peers import Jackd
 
     cues = [{"number": str(k), "trigger": {"type": "at", "measure": 2, "beat": k},

@@ -12,8 +12,8 @@ import time
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rehearse.drivers.midi import encode_quarter_frames
 
-from drivers.midi import encode_quarter_frames
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock, MidiClockSource, MtcSource, parse_clock
 from rehearse.cues.cuelist import parse_cues
@@ -120,8 +120,7 @@ def test_midi_clock_through_jack(tmp_path, monkeypatch):
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
     import mido
-
-    from drivers.midi import backend
+    from rehearse.drivers.midi import backend
 
     with Jackd(tmp_path) as jack:
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)

@@ -6,8 +6,8 @@ import json
 import time
 
 import pytest
+from rehearse.drivers.floor import MovingHead
 
-from drivers.floor import MovingHead
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
 from rehearse.cues.cuelist import parse_cues

@@ -11,9 +11,9 @@ from __future__ import annotations
 import time
 
 import pytest
+from rehearse.drivers.enttec import EnttecPro
+from rehearse.drivers.sim import SimEnttecWidget
 
-from drivers.enttec import EnttecPro
-from drivers.sim import SimEnttecWidget
 from rehearse.cues.clocks import InternalClock
 from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import Output, Outputs

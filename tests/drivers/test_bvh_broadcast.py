@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.bvh_broadcast import (
+from rehearse.drivers.bvh_broadcast import (
     BvhBroadcastError,
     BvhBroadcastReceiver,
     BvhFrameParser,
     encode_frame,
     parse_frame,
 )
-from drivers.sim_studio import SimBvhServer, SimSettings
+from rehearse.drivers.sim_studio import SimBvhServer, SimSettings
+
 from tests.conftest import BUNDLED
 
 
@@ -108,7 +108,7 @@ def test_receiver_reconnects_to_a_restarted_server() -> None:
 
 # -- the binary variant (UDP 7002) -----------------------------------------------------------
 
-from drivers.bvh_broadcast import BvhBinaryReceiver, encode_binary_frame, parse_binary_frame  # noqa: E402
+from rehearse.drivers.bvh_broadcast import BvhBinaryReceiver, encode_binary_frame, parse_binary_frame  # noqa: E402
 
 
 def test_binary_header_bytes_match_the_sdk_layout() -> None:

@@ -19,9 +19,8 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers import DecodeError
-from drivers.midi import (
+from rehearse.drivers import DecodeError
+from rehearse.drivers.midi import (
     ClockDecoder,
     MidiError,
     MscDecodeError,
@@ -34,6 +33,7 @@ from drivers.midi import (
     encode_quarter_frames,
     timecode_to_seconds,
 )
+
 from tests.conftest import require_program
 from tests.drivers.peers import Jackd, wait_for
 
@@ -262,7 +262,7 @@ def test_msc_through_jack_to_jack_midi_dump(tmp_path, monkeypatch):
 
 
 def test_split_api_takes_jack_or_alsa_off_a_port_name() -> None:
-    from drivers.midi import split_api
+    from rehearse.drivers.midi import split_api
 
     assert split_api("jack/rh click") == ("jack", "rh click")
     assert split_api("alsa/Drums/Out 1") == ("alsa", "Drums/Out 1")  # only the first segment is the API

@@ -18,8 +18,8 @@ import uuid
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rehearse.drivers import DecodeError, netdmx
 
-from drivers import DecodeError, netdmx
 from tests.conftest import REPO, require_program
 from tests.drivers.peers import Olad, public_dir, wait_for
 
@@ -110,7 +110,7 @@ def test_artnet_received_by_olad_on_loopback():
 SACN_SENDER = """
 import sys, time
 sys.path.insert(0, {repo!r})
-from drivers.netdmx import SacnSender
+from rehearse.drivers.netdmx import SacnSender
 s = SacnSender("127.0.0.1", universe=2, bind="127.0.0.1").start()
 s.set_channels(bytes((11 * i + 3) % 256 for i in range(512)))
 time.sleep({seconds})

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers import DecodeError
-from drivers.midi import MidiError, NoteClickDecoder, note_off, note_on
+from rehearse.drivers import DecodeError
+from rehearse.drivers.midi import MidiError, NoteClickDecoder, note_off, note_on
 
 
 def _play(dec: NoteClickDecoder, times, notes=None, vel=100, channel=9) -> None:

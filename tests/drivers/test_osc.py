@@ -15,8 +15,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.osc_out import (
+from rehearse.drivers.osc_out import (
     ControlPolicy,
     ControlRefused,
     ControlServer,
@@ -29,6 +28,7 @@ from drivers.osc_out import (
     parse_control,
     qlab,
 )
+
 from tests.conftest import require_program
 from tests.drivers.peers import free_port, stop, wait_for
 

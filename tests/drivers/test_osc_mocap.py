@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from drivers.osc_mocap import (
+from rehearse.drivers.osc_mocap import (
     IMMEDIATELY,
     FrameAssembler,
     MocapReceiver,
@@ -26,6 +25,7 @@ from drivers.osc_mocap import (
     timetag_to_unix,
     unix_to_timetag,
 )
+
 from tests.conftest import require_program
 
 JOINTS = ["Hips", "Spine", "Head"]
@@ -189,7 +189,7 @@ def test_oscsend_frames_are_decoded() -> None:
 
 # -- presets of other senders ------------------------------------------------------------
 
-from drivers.osc_mocap import (  # noqa: E402
+from rehearse.drivers.osc_mocap import (  # noqa: E402
     LengthPrefixDecoder,
     PresetAssembler,
     PresetError,
@@ -480,7 +480,7 @@ def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
 
 
 def test_read_stream_drains_what_is_there_and_sees_the_peer_close() -> None:
-    from drivers.osc_mocap import read_stream
+    from rehearse.drivers.osc_mocap import read_stream
 
     a, b = socket.socketpair()
     a.setblocking(False)

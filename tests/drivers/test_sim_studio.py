@@ -5,9 +5,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-
-from drivers.osc_mocap import MocapReceiver, load_preset
-from drivers.sim_studio import SimSettings, SimStudio
+from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
+from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
 JOINTS = ["a", "b"]
 

@@ -34,7 +34,7 @@ def test_the_spec_names_port_note_channel_and_accent() -> None:
 
 def _click_feeder(src, t_first: float, period: float, n: int, per_measure: int, jitter: float, drop=()):
     """A thread feeding ``src`` like a port would: returns (thread, stop event, list of sent (beat, t))."""
-    from drivers.midi import note_on
+    from rehearse.drivers.midi import note_on
 
     stop, sent = threading.Event(), []
     rng = random.Random(7)
@@ -74,7 +74,7 @@ def test_wait_for_clock_finds_the_first_click_and_warns_of_another_tempo() -> No
     assert abs(wall - (t_first + (time.time() - time.monotonic()))) < 0.010
     assert abs(src.now(icept + 4 * slope) - 1.0) < 0.005  # the first click after the count-in is measure 1
     assert note_click_warnings(src, tm, 1) == ["1 click(s) of the drum machine went missing (bridged by the fit)"]
-    from drivers.midi import note_on
+    from rehearse.drivers.midi import note_on
 
     slow = note_click_source("notes:fed", TempoMap.constant(200, (3, 4), 2), 1, 2)
     for i in range(9):  # 240 bpm in 4/4 against a song at 200 in 3/4
@@ -87,7 +87,8 @@ def test_wait_for_clock_finds_the_first_click_and_warns_of_another_tempo() -> No
 @pytest.mark.peer
 def test_recording_follows_a_drum_machines_note_click_through_jack(tmp_path) -> None:
     """Jittered note clicks at 240 bpm (one dropped) from a mido JACK port: measure 1 is the 5th click."""
-    from drivers.midi import note_off, note_on
+    from rehearse.drivers.midi import note_off, note_on
+
     from tests.record.test_click_and_clock import _record_on_jack_clock
 
     sent: list[tuple[int, float]] = []

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import pytest
+from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
+from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
-from drivers.osc_mocap import MocapReceiver, load_preset
-from drivers.sim_studio import SimSettings, SimStudio
 from rehearse.library import StepLibrary
 from rehearse.motion import Motion, forward_kinematics, read_bvh
 from rehearse.motion.kinematics import skeleton_height

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rehearse.drivers.osc_mocap import MocapReceiver
+from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
-from drivers.osc_mocap import MocapReceiver
-from drivers.sim_studio import SimSettings, SimStudio
 from rehearse.library import StepLibrary
 from rehearse.motion import read_bvh
 from rehearse.motion.rotations import quaternion_to_matrix
@@ -131,7 +131,7 @@ def test_junk_flood_loses_no_legitimate_frame(clip, tmp_path) -> None:
     import threading
     import time
 
-    from drivers.osc_mocap import encode_message
+    from rehearse.drivers.osc_mocap import encode_message
 
     tmap = TempoMap.constant(240, (4, 4), 1)
     names, pos, q = motion_to_joint_arrays(clip)

@@ -7,8 +7,8 @@ import socket
 
 import numpy as np
 import pytest
+from rehearse.drivers.psn import DEFAULT_GROUP, decode
 
-from drivers.psn import DEFAULT_GROUP, decode
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
@@ -146,7 +146,8 @@ def test_live_corrections(plan) -> None:
 @pytest.mark.peer
 def test_live_lights_late_dancers_marks_on_the_spike_floor(clip, tmp_path, capsys) -> None:
     """--live --marks through a socat pty to the spike-mark board: late dancers' marks lit, then cleared."""
-    from drivers.sim import SimSpikeDevice
+    from rehearse.drivers.sim import SimSpikeDevice
+
     from tests.conftest import require_program
     from tests.drivers.peers import PtyPair
 

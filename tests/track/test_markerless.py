@@ -58,7 +58,8 @@ def test_pets_silhouette_foot_points_on_the_ground_plane(shared_data) -> None:
     Each ground-truth position (m) against the nearest detection of its frame; measured median 0.49 m,
     51 % within 0.5 m, 74 % within 1 m (merged and split silhouettes in a crowd).
     """
-    from drivers.camera import Camera
+    from rehearse.drivers.camera import Camera
+
     from rehearse.track.calibration import TsaiCamera
 
     v = shared_data / "video"
