@@ -28,6 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from rehearse.config import MOCAP_PRESETS  # noqa: E402
 from rehearse.drivers.osc_mocap import MocapReceiver, load_preset  # noqa: E402
 
 JOINTS = [f"joint{j:02d}" for j in range(60)]
@@ -37,6 +38,7 @@ SENDER = r"""
 import socket, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[1])
+from rehearse.config import MOCAP_PRESETS
 from rehearse.drivers.osc_mocap import encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, load_preset
 from rehearse.drivers.osc_mocap import slip_encode
 mode, seconds, ports = sys.argv[2], float(sys.argv[3]), [int(p) for p in sys.argv[4:]]
@@ -48,7 +50,7 @@ joints = [joint_messages(names, pos[f], q[f]) for f in range(240)]  # one second
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
 dests = [("127.0.0.1", p) for p in ports]
-natnet = load_preset("natnet")
+natnet = load_preset("natnet", MOCAP_PRESETS)
 ids = [str(j + 1) for j in range(60)]
 if mode == "slip":
     tcp = socket.create_connection(dests[0])
@@ -81,7 +83,7 @@ def run_mode(mode: str, seconds: float) -> dict:
     oscdump = shutil.which("oscdump") if mode != "slip" else None
     kw = {"transport": "tcp"} if mode == "slip" else {}
     if mode == "natnet":
-        kw = {"preset": load_preset("natnet"), "frame_time": 1 / RATE}
+        kw = {"preset": load_preset("natnet", MOCAP_PRESETS), "frame_time": 1 / RATE}
     with MocapReceiver(JOINTS, **kw) as rx, tempfile.TemporaryDirectory() as tmp:
         ports = [rx.port]
         dump = None

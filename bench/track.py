@@ -60,8 +60,8 @@ def run_path(frames: list[np.ndarray], times: np.ndarray, make) -> tuple[np.ndar
 
 def throughput(args: argparse.Namespace) -> list[str]:
     import cv2
-    from rehearse.drivers.camera import Camera
 
+    from rehearse.drivers.camera import Camera
     from rehearse.track.detection import BlobDetector, MarkerDetector
     from rehearse.track.synthetic import Render, calibration_for, empty_stage, render_plan, write_video
     from rehearse.track.tracking import Tracker, score

@@ -447,7 +447,6 @@ class FrameAssembler(_InOrder):
 
 # -- pure core: address presets of other senders (config/mocap/*.toml) -----------------
 
-PRESET_DIR = Path(__file__).resolve().parents[1] / "config" / "mocap"
 _ARG_TYPES = {"i": int, "h": int, "f": float, "d": float, "s": str}
 
 
@@ -652,10 +651,14 @@ def preset_from_toml(text: str, path: str = "<preset>") -> Preset:
                   tuple(ignore), tuple(axes), scale, port, path)
 
 
-def load_preset(spec: str, directory: str | Path | None = None) -> Preset:
-    """The preset ``spec``: a name in ``config/mocap/`` (``kinectv2``, ``osceleton``, ``natnet``, ``rehearse``)
-    or the path of a TOML file."""
-    folder = Path(directory) if directory is not None else PRESET_DIR
+def load_preset(spec: str, directory: str | Path) -> Preset:
+    """The preset ``spec``: a name in ``directory`` (``kinectv2``, ``osceleton``, ``natnet``, ``rehearse``)
+    or the path of a TOML file.
+
+    The caller names the folder (rehearse passes :data:`rehearse.config.MOCAP_PRESETS`, the shipped
+    ``config/mocap/``) because drivers import nothing of rehearse and so cannot know where it is installed.
+    """
+    folder = Path(directory)
     path = Path(spec) if spec.endswith(".toml") else folder / f"{spec}.toml"
     try:
         text = path.read_text(encoding="utf-8")

@@ -1,9 +1,14 @@
-"""Configuration from TOML: ``config/default.toml`` overlaid with a user's file.
+"""Configuration from TOML: ``config/default.toml`` overlaid with a user's file; where shipped files are.
 
 The default file documents every key (units and the stage convention).  A
 user's file may set any of them; an unknown key or a value of the wrong type is
 an error naming the file, the line and the key, so a typo never silently falls
 back to a default.
+
+The checkout's ``config/`` folder installs as the package ``rehearse.config_files``
+and ``rehearse/data`` as package data, so every shipped file is found here with
+:mod:`importlib.resources` (:func:`bundled_path`), the same from a wheel as from the
+checkout, and never by walking up from ``__file__``.
 """
 
 from __future__ import annotations
@@ -12,13 +17,31 @@ import copy
 import os
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from .errors import RehearseError
 from .files import read_text
 
-DEFAULT_PATH = Path(__file__).resolve().parents[1] / "config" / "default.toml"
+
+def bundled_path(package: str, *parts: str) -> Path:
+    """The file or folder ``parts`` shipped inside the installed ``package`` (e.g. ``rehearse.config_files``).
+
+    A real path on disk: callers open, glob and hand these to other programs, which a
+    wheel installed by pip (always unpacked) allows; a zipped install is refused by name.
+    """
+    root = resources.files(package)
+    if not isinstance(root, Path):
+        raise RehearseError(f"{package} is not installed as files on disk ({root!r}); install rehearse with pip")
+    return root.joinpath(*parts)
+
+
+CONFIG_FILES = bundled_path("rehearse.config_files")  # the checkout's config/
+DEFAULT_PATH = CONFIG_FILES / "default.toml"
+MOCAP_PRESETS = CONFIG_FILES / "mocap"  # the folder rehearse.drivers.osc_mocap.load_preset looks names up in
+DEVICE_RIGS = CONFIG_FILES / "devices"
+BUNDLED_DATA = bundled_path("rehearse", "data")  # the bundled songs (midi/) and takes (bvh/)
 MAX_CONFIG_BYTES = 1024 * 1024
 
 

@@ -28,7 +28,9 @@ import sys
 import time
 from pathlib import Path
 
-BUNDLED = Path(__file__).resolve().parents[1] / "data"
+from ..config import BUNDLED_DATA
+
+BUNDLED = BUNDLED_DATA
 DEMO_SONG = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
 # The groove has no markers; the choreographer asks the musician for sections, in measures.
 # The chorus is asked for twice as long again, so the group has room to move (the

@@ -151,6 +151,7 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
 
 def _source(args: argparse.Namespace):
     """(kind, clip, preset, stream description, transport, host, port) of --source."""
+    from rehearse.config import MOCAP_PRESETS
     from rehearse.drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url, parse_url_options
 
     source = args.source
@@ -196,7 +197,7 @@ def _source(args: argparse.Namespace):
     preset, stream = None, {}
     if kind == "osc":
         try:
-            preset = load_preset(options.get("preset", "rehearse"))
+            preset = load_preset(options.get("preset", "rehearse"), MOCAP_PRESETS)
         except PresetError as exc:
             raise RehearseError(f"--source {source}: {exc}") from None
         stream = preset.describe()
@@ -218,7 +219,7 @@ def _bvh_reference() -> str:
     """The reference BVH named in config/mocap/bvh/axis_neuron.toml ('' when none)."""
     import tomllib
 
-    from rehearse.drivers.osc_mocap import PRESET_DIR
+    from rehearse.config import MOCAP_PRESETS as PRESET_DIR
 
     path = PRESET_DIR / "bvh" / "axis_neuron.toml"
     try:

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..config import DEVICE_RIGS
 from . import CueError
 from .clocks import InternalClock
 from .cuelist import CueList, parse_cues
@@ -22,7 +23,7 @@ from .outputs import Outputs, parse_outputs
 from .player import Player
 
 DEMO_OUTPUTS = ("dmx=sim", "msc=sim", "qlab=sim", "eos=sim", "spikes=sim")
-DEMO_RIG = Path(__file__).resolve().parents[2] / "config" / "devices" / "demo-rig.toml"
+DEMO_RIG = DEVICE_RIGS / "demo-rig.toml"
 
 
 def show_context(show) -> dict[str, Any]:

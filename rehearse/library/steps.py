@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import BUNDLED_DATA
 from ..errors import RehearseError
 from ..motion.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
 from ..motion.glitches import repair_glitches
@@ -40,7 +41,7 @@ CATALOGUE = "catalogue.sqlite"
 # where the recorder keeps the log of a take in progress (rehearse.record.recovery)
 RECORDING_DIR = "recording"
 # clips shipped with the package (see rehearse/data/bvh/LICENSES.md); the salsa pair share one skeleton
-BUNDLED_BVH = Path(__file__).resolve().parents[1] / "data" / "bvh"
+BUNDLED_BVH = BUNDLED_DATA / "bvh"
 BUNDLED_DANCE_TAKES = (BUNDLED_BVH / "cmu_60_10_salsa_lead_scaled.bvh", BUNDLED_BVH / "cmu_61_10_salsa_follow_scaled.bvh")
 
 _SCHEMA = """

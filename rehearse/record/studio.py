@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import BUNDLED_DATA
 from ..motion import Motion, forward_kinematics
 from .recorder import motion_to_joint_arrays
 from .retarget import unapply_axes
@@ -67,7 +68,7 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
 
     library_dir, out_dir = Path(library_dir), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    clip = read_bvh(Path(__file__).resolve().parents[1] / "data" / "bvh" / "cmu_12_01_walk.bvh")
+    clip = read_bvh(BUNDLED_DATA / "bvh" / "cmu_12_01_walk.bvh")
     tempo_map = TempoMap.constant(bpm, (4, 4), measures)
     log_dir = library_dir / RECORDING_DIR
     log_dir.mkdir(parents=True, exist_ok=True)

@@ -13,11 +13,11 @@ import threading
 import time
 
 import pytest
-from rehearse.drivers.osc_out import encode_message
-from rehearse.drivers.sim import SimEnttecWidget
 
 from rehearse.cli import main
 from rehearse.cues.headless import default_demo_cues, run_demo_cues
+from rehearse.drivers.osc_out import encode_message
+from rehearse.drivers.sim import SimEnttecWidget
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
 from tests.conftest import REPO, require_program
@@ -237,8 +237,8 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
     import mido
-    from rehearse.drivers.midi import backend
 
+    from rehearse.drivers.midi import backend
     from tests.drivers.peers import Jackd
 
     cues = [{"number": str(k), "trigger": {"type": "at", "measure": 2, "beat": k},

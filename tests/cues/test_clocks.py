@@ -12,13 +12,13 @@ import time
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rehearse.drivers.midi import encode_quarter_frames
 
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock, MidiClockSource, MtcSource, parse_clock
 from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
+from rehearse.drivers.midi import encode_quarter_frames
 from rehearse.music.timeline import TempoMap
 from tests.conftest import require_program
 from tests.drivers.peers import Jackd, wait_for
@@ -120,6 +120,7 @@ def test_midi_clock_through_jack(tmp_path, monkeypatch):
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
     import mido
+
     from rehearse.drivers.midi import backend
 
     with Jackd(tmp_path) as jack:

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import pytest
+
+from rehearse.cues import CueError
+from rehearse.cues.outputs import make_output, parse_outputs, specs_from_config
 from rehearse.drivers.enttec import EnttecPro
 from rehearse.drivers.floor import SpikeMarks
 from rehearse.drivers.midi import MscOut
 from rehearse.drivers.netdmx import ArtNetSender, SacnSender
 from rehearse.drivers.osc_out import OscOut
 from rehearse.drivers.sim import SimDmxUniverse, SimSpikeMarks
-
-from rehearse.cues import CueError
-from rehearse.cues.outputs import make_output, parse_outputs, specs_from_config
 
 
 @pytest.mark.parametrize(

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers.bvh_broadcast import (
     BvhBroadcastError,
     BvhBroadcastReceiver,
@@ -18,7 +19,6 @@ from rehearse.drivers.bvh_broadcast import (
     parse_frame,
 )
 from rehearse.drivers.sim_studio import SimBvhServer, SimSettings
-
 from tests.conftest import BUNDLED
 
 

@@ -6,8 +6,8 @@ import socket
 import subprocess
 
 import numpy as np
-from rehearse.drivers.camera import Camera
 
+from rehearse.drivers.camera import Camera
 from tests.conftest import require_program
 
 

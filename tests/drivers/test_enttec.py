@@ -15,10 +15,10 @@ import pytest
 import serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers import DecodeError, enttec
 from rehearse.drivers.netdmx import ArtNetSender
 from rehearse.drivers.sim import SimEnttecWidget
-
 from tests.conftest import require_program
 from tests.drivers.peers import Olad, PtyPair, public_dir, wait_for
 

@@ -11,10 +11,10 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers import DecodeError
 from rehearse.drivers.floor import FloorError, MovingHead, SpikeMarks, encode_target, parse_command, parse_reply
 from rehearse.drivers.sim import SimSpikeDevice
-
 from tests.conftest import require_program
 from tests.drivers.peers import PtyPair
 

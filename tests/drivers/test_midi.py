@@ -19,6 +19,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers import DecodeError
 from rehearse.drivers.midi import (
     ClockDecoder,
@@ -33,7 +34,6 @@ from rehearse.drivers.midi import (
     encode_quarter_frames,
     timecode_to_seconds,
 )
-
 from tests.conftest import require_program
 from tests.drivers.peers import Jackd, wait_for
 

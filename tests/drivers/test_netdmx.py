@@ -18,8 +18,8 @@ import uuid
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rehearse.drivers import DecodeError, netdmx
 
+from rehearse.drivers import DecodeError, netdmx
 from tests.conftest import REPO, require_program
 from tests.drivers.peers import Olad, public_dir, wait_for
 

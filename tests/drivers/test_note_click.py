@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers import DecodeError
 from rehearse.drivers.midi import MidiError, NoteClickDecoder, note_off, note_on
 

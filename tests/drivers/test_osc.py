@@ -15,6 +15,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers.osc_out import (
     ControlPolicy,
     ControlRefused,
@@ -28,7 +29,6 @@ from rehearse.drivers.osc_out import (
     parse_control,
     qlab,
 )
-
 from tests.conftest import require_program
 from tests.drivers.peers import free_port, stop, wait_for
 

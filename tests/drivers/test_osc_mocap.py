@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers.osc_mocap import (
     IMMEDIATELY,
     FrameAssembler,
@@ -25,7 +26,6 @@ from rehearse.drivers.osc_mocap import (
     timetag_to_unix,
     unix_to_timetag,
 )
-
 from tests.conftest import require_program
 
 JOINTS = ["Hips", "Spine", "Head"]
@@ -189,6 +189,7 @@ def test_oscsend_frames_are_decoded() -> None:
 
 # -- presets of other senders ------------------------------------------------------------
 
+from rehearse.config import MOCAP_PRESETS  # noqa: E402
 from rehearse.drivers.osc_mocap import (  # noqa: E402
     LengthPrefixDecoder,
     PresetAssembler,
@@ -212,7 +213,7 @@ def _stream_names(preset, rig=RIG):
 @pytest.mark.parametrize("name", ["kinectv2", "osceleton", "natnet"])
 def test_each_preset_round_trips_frames_with_drops(name) -> None:
     """The simulated sender's packets for each preset decode to the same values; a skipped frame is a drop."""
-    p = load_preset(name)
+    p = load_preset(name, MOCAP_PRESETS)
     rng = np.random.default_rng(5)
     ft = 1 / 30
     names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(len(RIG))]
@@ -238,7 +239,7 @@ def test_each_preset_round_trips_frames_with_drops(name) -> None:
 
 
 def test_second_body_and_unused_joints_are_counted_not_recorded() -> None:
-    p = load_preset("kinectv2")
+    p = load_preset("kinectv2", MOCAP_PRESETS)
     asm = PresetAssembler(p, RIG, 1 / 30)
     out: list = []
     names = _stream_names(p)
@@ -257,7 +258,7 @@ def test_second_body_and_unused_joints_are_counted_not_recorded() -> None:
 
 
 def test_sequence_frames_are_numbered_from_arrival_gaps() -> None:
-    p = load_preset("kinectv2")
+    p = load_preset("kinectv2", MOCAP_PRESETS)
     asm = PresetAssembler(p, RIG, 1 / 30)
     out: list = []
     names = _stream_names(p)
@@ -285,7 +286,7 @@ def test_bad_presets_name_file_and_key(text, message) -> None:
 
 def test_unknown_preset_lists_the_known_ones() -> None:
     with pytest.raises(PresetError, match="kinectv2.*natnet.*osceleton.*rehearse"):
-        load_preset("vicon")
+        load_preset("vicon", MOCAP_PRESETS)
 
 
 def test_parse_source_url() -> None:
@@ -303,7 +304,7 @@ def test_parse_source_url() -> None:
 def test_oscsend_frames_in_each_preset_are_decoded(name) -> None:
     """liblo's oscsend, speaking each preset's messages, gives the frames our receiver decodes."""
     oscsend = require_program("oscsend")
-    p = load_preset(name)
+    p = load_preset(name, MOCAP_PRESETS)
     ft = 1 / 30
     vals = np.array([[1.5, 2.0, -3.25], [0.0, 10.0, 0.5], [0.0, 5.0, 1.0], [4.0, -2.0, 0.25]])
     quat = np.tile([0.5, 0.5, 0.5, 0.5], (4, 1))
@@ -448,7 +449,7 @@ def test_oscsend_over_tcp_is_decoded() -> None:
        st.lists(st.sampled_from(["i", "f", "s", "d", "h"]), max_size=9))
 def test_fuzz_preset_assembler_counts_and_never_raises(name, cut, noise, tags) -> None:
     """Corrupted preset packets, and messages on a preset's addresses with any type tags: counted, never raised."""
-    p = load_preset(name)
+    p = load_preset(name, MOCAP_PRESETS)
     asm = PresetAssembler(p, RIG, 1 / 30)
     names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(len(RIG))]
     pkts = encode_preset_frame(p, 1, names, np.ones((4, 3)), np.tile([1.0, 0, 0, 0], (4, 1)), 0.5)
@@ -471,7 +472,7 @@ def test_fuzz_preset_assembler_counts_and_never_raises(name, cut, noise, tags) -
 
 
 def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
-    p = load_preset("osceleton")
+    p = load_preset("osceleton", MOCAP_PRESETS)
     asm = PresetAssembler(p, RIG, 1 / 30)
     out: list = []
     for ts in (math.nan, math.inf, 1e300):

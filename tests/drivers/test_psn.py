@@ -8,6 +8,7 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rehearse.drivers.psn import (
     DEFAULT_GROUP,
     MAX_PACKET,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from rehearse.config import MOCAP_PRESETS
 from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
 from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
@@ -46,7 +48,7 @@ def test_drops_are_counted_on_both_sides() -> None:
 
 
 def test_a_preset_over_tcp() -> None:
-    sim, got, stats = _stream(SimSettings(preset=load_preset("natnet"), transport="tcp"), 0.5)
+    sim, got, stats = _stream(SimSettings(preset=load_preset("natnet", MOCAP_PRESETS), transport="tcp"), 0.5)
     assert len(got) >= 40 and not sim.error and stats.junk == 0
     assert [f.index for f in got] == list(range(got[0].index, got[0].index + len(got)))
     np.testing.assert_array_equal(got[3].positions[0], [got[3].index % 50, 0, 0])
@@ -56,9 +58,9 @@ def test_only_a_positions_only_preset_may_send_without_rotations() -> None:
     import pytest
 
     pos = np.zeros((5, 2, 3))
-    for settings in (SimSettings(), SimSettings(preset=load_preset("natnet"))):  # both send rotations
+    for settings in (SimSettings(), SimSettings(preset=load_preset("natnet", MOCAP_PRESETS))):  # both send rotations
         with pytest.raises(ValueError, match="quats .* are needed"):
             SimStudio(JOINTS, pos, None, 0.01, settings=settings)
-    kinect = load_preset("kinectv2")
+    kinect = load_preset("kinectv2", MOCAP_PRESETS)
     sim = SimStudio(["SpineBase", "Head"], pos, None, 0.01, settings=SimSettings(preset=kinect))
     assert sim.quats is None and len(sim._packets(0, 0, 0.0)) == 3  # two joints and the frame's end message

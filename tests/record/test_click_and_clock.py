@@ -139,8 +139,8 @@ def _record_on_jack_clock(tmp_path, sender_name: str, clock: str, take: str, sen
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
     import mido
-    from rehearse.drivers.midi import backend
 
+    from rehearse.drivers.midi import backend
     from rehearse.record.take_log import read_take_log
     from tests.drivers.peers import Jackd, stop
 
@@ -200,9 +200,8 @@ def test_wait_for_clock_on_time_code_and_timeout() -> None:
     """MTC (quarter frames, 30 fps) fed as a port would: the count-in start is where the tape reads 0."""
     import threading
 
-    from rehearse.drivers.midi import encode_quarter_frames
-
     from rehearse.cues.clocks import MtcSource
+    from rehearse.drivers.midi import encode_quarter_frames
     from rehearse.record.metronome import wait_for_clock
     from rehearse.record.recorder import RecordError
 

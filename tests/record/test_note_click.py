@@ -88,7 +88,6 @@ def test_wait_for_clock_finds_the_first_click_and_warns_of_another_tempo() -> No
 def test_recording_follows_a_drum_machines_note_click_through_jack(tmp_path) -> None:
     """Jittered note clicks at 240 bpm (one dropped) from a mido JACK port: measure 1 is the 5th click."""
     from rehearse.drivers.midi import note_off, note_on
-
     from tests.record.test_click_and_clock import _record_on_jack_clock
 
     sent: list[tuple[int, float]] = []

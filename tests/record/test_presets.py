@@ -11,9 +11,10 @@ import time
 
 import numpy as np
 import pytest
+
+from rehearse.config import MOCAP_PRESETS
 from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
 from rehearse.drivers.sim_studio import SimSettings, SimStudio
-
 from rehearse.library import StepLibrary
 from rehearse.motion import Motion, forward_kinematics, read_bvh
 from rehearse.motion.kinematics import skeleton_height
@@ -60,7 +61,7 @@ def _record(clip, tmp_path, preset, transport="udp", stream_units=1.0, latency=0
     ("osceleton", "tcp", METRE / 100, 0.03),  # centimetres, over OSC 1.1 TCP (SLIP)
 ])
 def test_clip_through_each_preset_lands_in_the_library(clip, tmp_path, name, transport, stream_units, tolerance):
-    preset = load_preset(name)
+    preset = load_preset(name, MOCAP_PRESETS)
     if name == "kinectv2":  # a Kinect runs at 30 Hz, and its frames are numbered by arrival: send them at 30 Hz
         clip = Motion(clip.skeleton, clip.frame_time * 4, clip.values[::4])
     take, rec, sim, stats = _record(clip, tmp_path, preset, transport, stream_units)
@@ -103,7 +104,7 @@ def test_positions_to_rotations_round_trip_on_real_clips():
         # only some joints streamed (a Kinect's 21 on the CMU rig), root given: still exact at those joints
         # root not given (OSCeleton): placed by a rigid fit, within 1 % of the body's height
         if name.startswith("cmu_12"):
-            kin = load_preset("kinectv2")
+            kin = load_preset("kinectv2", MOCAP_PRESETS)
             carried = np.array([n in {t for _, t in kin.joints if t} for n in sk.names])
             for drop_root, tol in ((False, 1e-6), (True, 0.01)):
                 mask = carried.copy()

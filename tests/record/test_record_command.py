@@ -46,7 +46,6 @@ def test_record_sim_in_a_preset_over_tcp(tmp_path, capsys) -> None:
 def test_record_from_a_bvh_broadcast(tmp_path, capsys) -> None:
     """bvh://HOST:PORT with the reference BVH as --skeleton: Axis Neuron's text frames become a take."""
     from rehearse.drivers.sim_studio import SimBvhServer, SimSettings
-
     from rehearse.motion import read_bvh
 
     clip = read_bvh(CLIP)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from rehearse.drivers.osc_mocap import MocapReceiver
 from rehearse.drivers.sim_studio import SimSettings, SimStudio
-
 from rehearse.library import StepLibrary
 from rehearse.motion import read_bvh
 from rehearse.motion.rotations import quaternion_to_matrix

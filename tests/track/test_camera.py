@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+
 from rehearse.drivers.camera import Camera, CameraError, dropped_between, parse_source
 
 

@@ -7,9 +7,9 @@ import socket
 
 import numpy as np
 import pytest
-from rehearse.drivers.psn import DEFAULT_GROUP, decode
 
 from rehearse.cli import main
+from rehearse.drivers.psn import DEFAULT_GROUP, decode
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
 from rehearse.stage.plan import plan_from_json
@@ -147,7 +147,6 @@ def test_live_corrections(plan) -> None:
 def test_live_lights_late_dancers_marks_on_the_spike_floor(clip, tmp_path, capsys) -> None:
     """--live --marks through a socat pty to the spike-mark board: late dancers' marks lit, then cleared."""
     from rehearse.drivers.sim import SimSpikeDevice
-
     from tests.conftest import require_program
     from tests.drivers.peers import PtyPair
 

@@ -59,7 +59,6 @@ def test_pets_silhouette_foot_points_on_the_ground_plane(shared_data) -> None:
     51 % within 0.5 m, 74 % within 1 m (merged and split silhouettes in a crowd).
     """
     from rehearse.drivers.camera import Camera
-
     from rehearse.track.calibration import TsaiCamera
 
     v = shared_data / "video"
