@@ -15,8 +15,9 @@ Conventions used everywhere in this package
 * Time is measures of the song; a segment's ``measures: [first, last]`` runs from
   the downbeat of ``first`` to the end of ``last`` (inclusive).
 
-Public API (import from the modules; nothing heavy is imported here)
---------------------------------------------------------------------
+Public API (nothing heavy is imported here: ``from rehearse.stage import evaluate, layout``
+loads each name on first use; the pictures and video only from their modules)
+-------------------------------------------------------------------------------------------
 * :func:`rehearse.stage.plan.evaluate` ``(show, fps=30, limits=None) -> Plan``: the
   plan of a show; ``Plan.positions`` (F, n, 2) m, ``Plan.facing`` (F, n) deg at
   ``Plan.times`` (F,) s, ``Plan.at(seconds)``, ``Plan.at_measure_end(m)``,
@@ -32,3 +33,44 @@ Public API (import from the modules; nothing heavy is imported here)
   :func:`rehearse.stage.choreography.demo_group_motion` and
   :func:`~rehearse.stage.choreography.write_group_motion_outputs`.
 """
+
+from __future__ import annotations
+
+from .._lazy import lazy_exports
+
+_EXPORTS = {
+    **dict.fromkeys(("Plan", "evaluate", "plan_json", "plan_from_json"), ".plan"),
+    **dict.fromkeys(("Limits",), ".feasibility"),
+    **dict.fromkeys(("Formation", "Marks", "layout"), ".formations"),
+    **dict.fromkeys(("Assignment", "match"), ".matching"),
+    **dict.fromkeys(("Rule", "simulate"), ".rules"),
+    **dict.fromkeys(("follow_path",), ".trajectories"),
+    **dict.fromkeys(("Steering", "steer"), ".avoidance"),
+    **dict.fromkeys((
+        "Segment", "formation_from_json", "formation_to_json", "formation_from_positions", "segments_from_show",
+    ), ".document"),
+    **dict.fromkeys(("StageError",), ".errors"),
+    **dict.fromkeys(("demo_group_motion", "write_group_motion_outputs"), ".choreography"),
+}
+
+TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
+if TYPE_CHECKING:
+    from .avoidance import Steering, steer
+    from .choreography import demo_group_motion, write_group_motion_outputs
+    from .document import Segment, formation_from_json, formation_from_positions, formation_to_json, segments_from_show
+    from .errors import StageError
+    from .feasibility import Limits
+    from .formations import Formation, Marks, layout
+    from .matching import Assignment, match
+    from .plan import Plan, evaluate, plan_from_json, plan_json
+    from .rules import Rule, simulate
+    from .trajectories import follow_path
+
+__all__ = [
+    "Plan", "evaluate", "plan_json", "plan_from_json", "Limits", "Formation", "Marks", "layout", "Assignment",
+    "match", "Rule", "simulate", "follow_path", "Steering", "steer", "Segment", "formation_from_json",
+    "formation_to_json", "formation_from_positions", "segments_from_show", "StageError", "demo_group_motion",
+    "write_group_motion_outputs",
+]
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
