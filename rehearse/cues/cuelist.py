@@ -82,6 +82,8 @@ class LookAction:
 
 @dataclass(frozen=True)
 class MscAction:
+    """A MIDI Show Control command (GO, STOP, SET, FIRE, ...) for ``cue`` in ``list`` to ``device`` (0x7F: all)."""
+
     command: str = "GO"
     cue: str = ""
     list: str = ""
@@ -124,6 +126,8 @@ Action = LookAction | MscAction | OscAction | FloorAction
 
 @dataclass(frozen=True)
 class Cue:
+    """One cue: its ``number`` (a string, sorted numerically), label, :class:`Trigger`, actions and notes."""
+
     number: str
     label: str = ""
     trigger: Trigger = field(default_factory=Trigger)
@@ -140,6 +144,7 @@ class Cue:
         return max((a.duration_s for a in self.actions), default=0.0)
 
     def describe_trigger(self) -> str:
+        """The trigger as the cue list shows it: ``GO``, ``at 9.1`` (measure.beat), ``follow 2 s``."""
         t = self.trigger
         if t.type == "at":
             return f"at {t.measure}.{t.beat:g}"
@@ -333,6 +338,7 @@ class CueList:
     cues: tuple[Cue, ...]
 
     def index(self, number: str) -> int:
+        """The position of cue ``number`` ("5" finds "5.0"); CueError if the list has no such cue."""
         for i, c in enumerate(self.cues):
             if c.number == number:
                 return i
@@ -356,7 +362,8 @@ class CueList:
 
 
 def parse_cues(objs: Any, where: str = "$.cues") -> CueList:
-    """The whole cue list; duplicate numbers (numerically equal) are an error."""
+    """The whole cue list from its JSON (a show's ``cues``), in number order; duplicate numbers (numerically
+    equal) are a CueError naming both JSON paths."""
     if not isinstance(objs, list):
         raise CueError(f"{where}: expected a list of cues, got {_show(objs)}")
     cues = [parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs)]

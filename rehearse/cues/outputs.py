@@ -38,6 +38,8 @@ class Output:
 
 @dataclass
 class Outputs:
+    """The stage outputs of a run by name; the player picks one per action by kind (and OSC dialect)."""
+
     by_name: dict[str, Output] = field(default_factory=dict)
 
     def add(self, out: Output) -> None:
@@ -164,6 +166,8 @@ def specs_from_config(devices: dict[str, str]) -> list[str]:
 
 
 def parse_outputs(specs: list[str], dmx_rate_hz: float = 40.0) -> Outputs:
+    """Every ``NAME=SPEC`` (see the module doc) as :class:`Outputs`; DMX outputs refresh ``dmx_rate_hz`` times a
+    second.  CueError for a bad or repeated spec."""
     outs = Outputs()
     for s in specs:
         outs.add(make_output(s, dmx_rate_hz))

@@ -339,7 +339,9 @@ def _read_frames(
 
 
 def read_bvh(path: str | Path, *, lenient: bool = False) -> Motion:
-    """Read a BVH file; raises :class:`BVHError` naming file, line and column on bad input."""
+    """Read a BVH file as a :class:`Motion`: channel values in the file's units (offsets, positions) and
+    degrees (rotations), ``frame_time`` in seconds.  Raises :class:`BVHError` naming file, line and column on bad
+    input; ``lenient`` keeps the complete frames when ``Frames:`` disagrees with the data."""
     p = Path(path)
     try:
         data = p.read_bytes()
@@ -471,5 +473,6 @@ def format_bvh(motion: Motion, precision: int | None = None) -> str:
 
 
 def write_bvh(motion: Motion, path: str | Path, precision: int | None = None) -> None:
-    """Write ``motion`` to ``path`` as BVH (LF line endings, tabs); see :func:`format_bvh`."""
+    """Write ``motion`` to ``path`` as BVH (LF line endings, tabs), its values as they are (file units, degrees);
+    ``precision`` decimals, None for the shortest text that reads back exactly.  See :func:`format_bvh`."""
     Path(path).write_text(format_bvh(motion, precision), encoding="utf-8", newline="\n")

@@ -181,7 +181,11 @@ def read_song(path: str | os.PathLike, meter: tuple[int, int] | None = None, gro
 
 def read_tempo_map(path: str | os.PathLike, meter: tuple[int, int] | None = None,
                    grouping: tuple[int, ...] = ()) -> TempoMap:
-    """The TempoMap of a MIDI file."""
+    """The TempoMap of a MIDI file (type 0 or 1): tempo, meter and markers merged from all tracks.
+
+    ``meter`` (numerator, denominator) overrides the file's time signatures; ``grouping`` splits
+    a measure into pulses of that many beats (e.g. ``(2, 2, 3)`` for 7/8).  MidiFileError on a
+    damaged file."""
     return read_song(path, meter, grouping).tempo_map
 
 

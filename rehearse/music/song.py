@@ -24,7 +24,9 @@ def tempo_file_for(song: str | os.PathLike) -> Path:
 
 def load_song_map(song: str | os.PathLike, meter: tuple[int, int] | None = None,
                   grouping: tuple[int, ...] = ()) -> TempoMap:
-    """The TempoMap of a song file; ``meter`` overrides a MIDI file's time signatures."""
+    """The TempoMap of a song file: MIDI, a tempo file (``.toml``), or a recording (its tempo file beside it,
+    else its beats found from the audio).  ``meter`` (numerator, denominator) overrides a MIDI file's time
+    signatures and hints the analysis of a recording; ``grouping`` as in :func:`read_tempo_map`."""
     p = Path(song)
     suffix = p.suffix.lower()
     if suffix in MIDI_SUFFIXES:

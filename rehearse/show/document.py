@@ -95,6 +95,9 @@ class Stage:
 
 @dataclass
 class Dancer:
+    """One dancer: ``id`` (used everywhere in the show), display name, ``#rrggbb`` colour and free attributes
+    (e.g. ``radius_m``: the body's radius in metres for collision checks)."""
+
     id: str
     name: str
     colour: str = "#808080"
@@ -126,6 +129,15 @@ class Music:
 
 @dataclass
 class Show:
+    """A whole dance show, as one versioned JSON document (see the module doc).
+
+    Read with :func:`load_show`, make with :func:`new_show`, write with :func:`save_show`.
+    ``steps`` (the step timeline per group, in measures), ``formations``, ``segments`` (group
+    motion over measure spans), ``cues`` and ``plan`` (the derived plan, as :func:`rehearse.stage.plan.plan_json`
+    stores it: per measure end ``[x m, y m, facing deg]`` per dancer) are kept as their JSON;
+    :func:`rehearse.stage.plan.evaluate` and :func:`rehearse.cues.cuelist.parse_cues` turn them into types.
+    """
+
     title: str
     music: Music
     stage: Stage
@@ -139,6 +151,7 @@ class Show:
 
     @property
     def dancer_ids(self) -> list[str]:
+        """The dancers' ids in document order."""
         return [d.id for d in self.dancers]
 
     def all_groups(self) -> Iterator[Group]:
@@ -147,6 +160,7 @@ class Show:
             yield from g.walk()
 
     def group(self, group_id: str) -> Group:
+        """The group with this id at any depth (ShowError naming near matches if there is none)."""
         for g in self.all_groups():
             if g.id == group_id:
                 return g
@@ -157,6 +171,7 @@ class Show:
         raise ShowError(f"unknown group {group_id!r}{hint}")
 
     def dancer(self, dancer_id: str) -> Dancer:
+        """The dancer with this id (ShowError if there is none)."""
         for d in self.dancers:
             if d.id == dancer_id:
                 return d
@@ -321,7 +336,7 @@ def migrate(data: Any, where: str = "show") -> Any:
 
 
 def load_show(path: str | os.PathLike) -> Show:
-    """Read and validate a show file."""
+    """Read, migrate to the current version and validate a show file (ShowError naming the file and JSON path)."""
     return loads_show(read_text(path, MAX_SHOW_BYTES, ShowError, "a show document"), str(path))
 
 
@@ -337,6 +352,7 @@ def loads_show(text: str, where: str = "show") -> Show:
 
 
 def dumps_show(show: Show) -> str:
+    """The show as JSON text (indented, UTF-8, a final newline), as :func:`save_show` writes it."""
     return json.dumps(show.to_json(), indent=2, ensure_ascii=False) + "\n"
 
 
@@ -355,7 +371,8 @@ def save_show(show: Show, path: str | os.PathLike) -> Path:
 
 def new_show(tempo_map: TempoMap, dancers: int = 8, title: str = "Untitled show", song_path: str | None = None,
              stage: Stage | None = None) -> Show:
-    """A fresh show: ``dancers`` dancers d1..dN in one group ``all``, the default stage."""
+    """A fresh show on ``tempo_map``: ``dancers`` dancers d1..dN in one group ``all``, the default stage
+    (12 m wide, 8 m deep, three wings a side); ``song_path`` is stored as the show's music file."""
     if dancers < 0 or dancers > 10_000:
         raise ShowError(f"dancers: expected 0..10000, got {dancers}")
     ds = [Dancer(f"d{i + 1}", f"Dancer {i + 1}", PALETTE[i % len(PALETTE)]) for i in range(dancers)]

@@ -162,7 +162,14 @@ def _time_grid(tm: Any, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steering: Steering | None = None) -> Plan:
-    """Build the plan of ``show`` (a :class:`rehearse.show.document.Show`) at ``fps`` samples per second."""
+    """Build the plan of ``show`` (a :class:`rehearse.show.document.Show`) at ``fps`` samples per second.
+
+    Every formation and motion segment of the show is evaluated over the song's measures; the
+    :class:`Plan` holds positions in metres, facing in degrees at times in seconds, and the
+    feasibility warnings (speed, collision, near miss, off stage) against ``limits`` (metres, m/s).
+    ``steering`` tunes collision avoidance in transitions.  The show is not changed: store the
+    result with ``show.plan = plan_json(plan, stored=True)``.  StageError for a bad segment.
+    """
     limits = limits or Limits()
     steering = steering or Steering()
     if not fps > 0:
@@ -561,7 +568,12 @@ class _Context:
 
 
 def plan_json(plan: Plan, stored: bool = False) -> dict:
-    """The JSON contract of ``rehearse plan --json``; ``stored=True`` adds the fixed-rate samples."""
+    """The JSON contract of ``rehearse plan --json``; ``stored=True`` adds the fixed-rate samples (as a show stores
+    its plan, which synthesis and the cue player read).
+
+    ``measures[m]``: the end of measure ``m`` (0: the downbeat of measure 1) at ``time_s`` seconds, with
+    ``positions[dancer] = [x m, y m, facing deg]``; ``warnings`` as :meth:`Warning.to_json`.
+    """
     measures = []
     for m, f in enumerate(plan.measure_frame):
         measures.append({

@@ -823,6 +823,14 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
                sink: Callable[[str, Motion], object] | None = None, blend: bool = True) -> Synthesis:
     """Synthesize ``dancers`` (default: all) of ``show`` from a step ``library`` (see the module doc).
 
+    ``show`` (a :class:`~rehearse.show.document.Show`) gives the steps per group in measures and, when it
+    holds one, the stored plan (``show.plan``, as :func:`rehearse.stage.plan.plan_json` with ``stored=True``
+    writes it) that every measure end is placed on; without one the motion stays where the clips put it.
+    ``library`` is an open :class:`~rehearse.library.StepLibrary`.  Each motion is on the library's skeleton,
+    in its file units and degrees, at its frame rate (seconds per frame in ``Motion.frame_time``); the
+    report gives per measure costs, path residuals (m) and foot skate (cm/s).  ``seed`` seeds the crowd
+    variation (``vary=False``: none); ``progress`` receives one line per dancer.
+
     ``plant`` holds every foot contact on its footprint after following (:func:`~rehearse.synth.joins.plant_contacts`).
     ``blend`` lets a clip be danced as a mix of its locomotion variations that travels nearer the plan.
     ``lib_data`` reuses a :func:`load_library` result (the library's graph and clips); ``workers`` > 1
