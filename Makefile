@@ -18,7 +18,7 @@ define apt_install
 	fi
 endef
 
-.PHONY: demo test lint bench clean apt
+.PHONY: demo test lint bench clean apt docs
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -38,8 +38,23 @@ test: $(STAMP) apt
 	$(PY) -m ruff check rehearse drivers tests bench
 	$(PY) -m pytest -q
 
+# The API reference from the docstrings: the public layer (rehearse and its subpackages) as HTML in docs/api/
+DOCS_STAMP := $(VENV)/.docs-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+API_MODULES := rehearse rehearse.music rehearse.motion rehearse.library rehearse.show rehearse.stage \
+	rehearse.synth rehearse.cues rehearse.record rehearse.track
+
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,docs]'
+	rm -f $(VENV)/.docs-*
+	touch $@
+
+docs: $(DOCS_STAMP)
+	rm -rf docs/api
+	$(PY) -W error::UserWarning -m pdoc --docformat restructuredtext -o docs/api $(API_MODULES)
+	@echo "API reference: docs/api/index.html"
+
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) demo-out test-output .pytest_cache .hypothesis
+	rm -rf $(VENV) demo-out test-output docs/api .pytest_cache .hypothesis
