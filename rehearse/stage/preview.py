@@ -9,7 +9,7 @@ The caption gives the clock, the measure and count, and the segment running.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -121,8 +121,12 @@ def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
         yield img
 
 
-def write_video(show: Any, plan: Plan, output: str | Path, scale: float = 60.0) -> int:
-    """Write the animated plan to ``output`` (MP4, the plan's fps); returns the number of frames."""
+def write_video(show: Any, plan: Plan, output: str | Path, scale: float = 60.0,
+                progress: Callable[[int, int], None] | None = None) -> int:
+    """Write the animated plan to ``output`` (MP4, the plan's fps); returns the number of frames.
+
+    ``progress(frames done, frames)`` is called every 30 frames and at the end.
+    """
     import cv2
 
     out = Path(output)
@@ -135,6 +139,10 @@ def write_video(show: Any, plan: Plan, output: str | Path, scale: float = 60.0) 
         for img in frames(show, plan, scale):
             writer.write(img)
             n += 1
+            if progress is not None and n % 30 == 0:
+                progress(n, len(plan.grid_frame))
     finally:
         writer.release()
+    if progress is not None:
+        progress(n, n)
     return n

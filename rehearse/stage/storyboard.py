@@ -16,6 +16,7 @@ Everything here is drawing; the numbers come from :class:`rehearse.stage.plan.Pl
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -448,11 +449,13 @@ def running_order(show: Any, plan: Plan) -> Any:
     return fig
 
 
-def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110) -> list[Path]:
+def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110,
+           progress: Callable[[int, int], None] | None = None) -> list[Path]:
     """Write the storyboard and spike sheets; returns the files written.
 
     ``output`` ending in ``.pdf`` gives one multi-page PDF (plus ``<stem>-NN.png`` pages when
-    ``png``); ending in ``.png`` gives only the PNG pages ``<stem>-NN.png``.
+    ``png``); ending in ``.png`` gives only the PNG pages ``<stem>-NN.png``.  ``progress(pages
+    done, pages)`` is called after each page.
     """
     import matplotlib
 
@@ -480,6 +483,8 @@ def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: in
                 fig.savefig(p, dpi=dpi)
                 written.append(p)
             plt.close(fig)
+            if progress is not None:
+                progress(n, len(pages))
     finally:
         if pdf is not None:
             pdf.close()
