@@ -146,40 +146,67 @@ def test_same_headless_run_drives_a_pty_enttec_olad_and_oscdump(tmp_path):
     assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2"]
 
 
+def logged_so_far(path) -> list[dict]:
+    """The log's complete lines while the run is still writing it (a line being written is left for later)."""
+    if not path.exists():
+        return []
+    text = path.read_text()
+    return [json.loads(x) for x in text[: text.rfind("\n") + 1].splitlines()]
+
+
+def go_outcomes(events: list[dict]) -> list[dict]:
+    """What became of each GO from an allowed host: fired, or refused as a double-GO (by the control port's
+    guard or the player's own)."""
+    return [e for e in events if (e["event"] == "fire" and e["how"] == "go")
+            or (e["event"] == "control_refused" and "of the last GO" in e["reason"])
+            or e["event"] == "go_refused"]  # fmt: skip
+
+
 def test_osc_control_in_drives_a_headless_run(tmp_path):
     cues = [{"number": str(k), "label": f"go {k}"} for k in (1, 2, 3)]
     _, path = demo_show(tmp_path, cues=cues)
     port = free_port()
     log = tmp_path / "log.jsonl"
+    min_go = 0.2
     proc = subprocess.Popen(
         [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--headless", "--control", f"127.0.0.1:{port}",
-         "--min-go-interval", "0.2", "--log", str(log), "--timeout", "20"],
+         "--min-go-interval", str(min_go), "--log", str(log), "--timeout", "20"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     import socket
 
     try:
-        wait_for(lambda: log.exists() and "start" in log.read_text(), 10, "the run to start")
+        wait_for(lambda: "start" in (log.read_text() if log.exists() else ""), 10, "the run to start")
         ok, bad = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         bad.bind(("127.0.0.2", 0))
         bad.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))  # off the allow-list
-        for _ in range(20):  # a flood: only one GO per 0.2 s gets through
-            ok.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))
-            time.sleep(0.01)
-        time.sleep(0.25)
+        go = encode_message("/rehearse/go")
+        for _ in range(20):  # a flood, sent as one burst (no pauses a busy machine would stretch past min_go)
+            ok.sendto(go, ("127.0.0.1", port))
+        wait_for(lambda: len(go_outcomes(logged_so_far(log))) == 20, 10, "every GO of the flood to be handled")
+        # every GO of the flood is in the log, so the one accepted is this long before the next GO sent
+        time.sleep(min_go + 0.1)
         ok.sendto(encode_message("/rehearse/goto", ["3"]), ("127.0.0.1", port))
-        time.sleep(0.1)
-        ok.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))
+        wait_for(lambda: any(e["event"] == "goto" for e in logged_so_far(log)), 10, "the goto to be handled")
+        ok.sendto(go, ("127.0.0.1", port))
         proc.wait(15)
     finally:
         if proc.poll() is None:
             stop(proc)
     assert proc.returncode == 0, proc.stderr.read()
     events = read_log(log)
-    assert [e["number"] for e in events if e["event"] == "fire"] == ["1", "3"]
+    flood = go_outcomes(events)[:20]
+    fired = [e for e in flood if e["event"] == "fire"]
+    assert flood[0] is fired[0] and fired[0]["number"] == "1"  # the first GO fires the first cue
+    # at most one GO per min_go of the player's own clock gets through: all 20 were handled within
+    # milliseconds of each other unless the machine stalled the player mid-flood (then a second may pass)
+    times = [e.get("fired_s", e.get("t_s")) for e in flood]
+    span = max(times) - min(times)
+    assert len(fired) <= 1 + int(span / min_go + 0.25), (span, [e["number"] for e in fired])
+    assert sum("of the last GO" in e.get("reason", "") for e in flood) == 20 - len(fired) >= 15
+    assert [e["number"] for e in events if e["event"] == "fire"] == [e["number"] for e in fired] + ["3"]
     refused = [e for e in events if e["event"] == "control_refused"]
     assert any(e["host"] == "127.0.0.2" and "allow-list" in e["reason"] for e in refused)
-    assert sum("of the last GO" in e["reason"] for e in refused) >= 15
 
 
 def test_terminal_screen_keys(tmp_path):
