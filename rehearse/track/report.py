@@ -15,6 +15,7 @@ from __future__ import annotations
 import html
 import io
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -317,11 +318,12 @@ def summary(res: dict) -> str:
 
 
 def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s: float = 0.0,
-                 **settings: float) -> dict:
+                 progress: Callable[[int, int], None] | None = None, **settings: float) -> dict:
     """Compare ``tracked`` (tracked time 0 = show time ``offset_s``) with the plan of ``show`` (a loaded
     :class:`~rehearse.show.document.Show`); write the report folder.
 
     ``settings`` go to :func:`~rehearse.track.compare.compare` (tolerance_m, late_s, max_gap_s, near_m).
+    ``progress(steps done, steps)`` is called after the comparison and after each figure and page.
     Returns the ``compare.json`` data.  A show without a plan raises :class:`~rehearse.track.compare.CompareError`
     (from :func:`~rehearse.track.compare.compare`, which needs the plan's measures).
     """
@@ -336,10 +338,15 @@ def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "compare.json", (json.dumps(res, indent=1) + "\n").encode("utf-8"))
-    for name, make in zip(FIGURES, (paths_figure, paths_small_multiples, error_figure, measures_figure),
-                          strict=True):
+    steps = 2 + len(FIGURES)
+    say = progress or (lambda _done, _total: None)
+    say(1, steps)
+    for k, (name, make) in enumerate(zip(FIGURES, (paths_figure, paths_small_multiples, error_figure,
+                                                    measures_figure), strict=True), start=2):
         write_atomic(out / name, _png(make(inp)))
+        say(k, steps)
     write_atomic(out / "index.html", report_html(inp, show.title).encode("utf-8"))
+    say(steps, steps)
     return res
 
 
