@@ -62,11 +62,12 @@ print("\n".join(problems) or f"  {len(names)} files; top level: rehearse; config
 sys.exit(1 if problems else 0)
 EOF
 
-# 3. A fresh venv outside the checkout; the wheel's own metadata pulls in its dependencies.
+# 3. A fresh venv outside the checkout; the wheel's own metadata pulls in its dependencies
+# (--no-compile: byte-compiling all of SciPy and Qt up front would double the install time).
 step "installing into a fresh venv"
 rm -rf "$WORK/venv"
 "$PYTHON" -m venv "$WORK/venv"
-"$WORK/venv/bin/python" -m pip install -q "$WHEEL" >"$WORK/install.log" 2>&1 \
+"$WORK/venv/bin/python" -m pip install -q --no-compile "$WHEEL" >"$WORK/install.log" 2>&1 \
   || { cat "$WORK/install.log" >&2; exit 1; }
 "$WORK/venv/bin/python" -m pip check
 BIN="$WORK/venv/bin"
