@@ -18,7 +18,7 @@ define apt_install
 	fi
 endef
 
-.PHONY: demo test lint bench clean apt docs
+.PHONY: demo test lint bench clean apt docs wheel-check
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -52,6 +52,10 @@ docs: $(DOCS_STAMP)
 	rm -rf docs/api
 	$(PY) -W error::UserWarning -m pdoc --docformat restructuredtext -o docs/api $(API_MODULES)
 	@echo "API reference: docs/api/index.html"
+
+# The wheel built, installed non-editable in a fresh venv outside the checkout, and run there.
+wheel-check: $(STAMP)
+	PYTHON=$(PYTHON) .ci/wheel-check.sh
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
