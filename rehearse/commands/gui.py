@@ -17,11 +17,20 @@ synthesized dancers in step with the music position.
 Every edit can be undone (Ctrl+Z) and redone (Ctrl+Shift+Z); the show is saved
 atomically (Ctrl+S, the old file kept as .bak) and autosaved to SHOW.json.autosave,
 which is offered back when the show is opened after a crash.
+
+  rehearse gui show.json --library steps/ --screenshot shots/
+
+opens the window, switches through both modes, writes a picture of each as the
+display shows it (shots/gui-steps.png, shots/gui-group.png) and quits: a check
+that the interface starts on this machine's display (under Xvfb in the tests).
+Before Qt starts, the system libraries its platform plugin needs are checked:
+a missing one is named with its Debian package instead of Qt's abort.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ..errors import RehearseError
 
@@ -34,11 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", nargs="?", metavar="SHOW.json", help="the show to open (default: a new one)")
     parser.add_argument("--library", metavar="DIR", help="the step library (a folder made by `rehearse library init`)")
     parser.add_argument("--mode", choices=("steps", "group"), default="steps", help="the mode to start in")
+    parser.add_argument("--screenshot", metavar="DIR",
+                        help="write a picture of each mode as the display shows it into DIR, then quit")
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     if args.show and not Path(args.show).is_file():
         raise GuiError(f"{args.show}: no such show file (make one with `rehearse show new`)")
     if args.library and not Path(args.library).is_dir():
@@ -50,6 +59,11 @@ def run(args: argparse.Namespace) -> int:
                                                  or os.environ.get("QT_QPA_PLATFORM")):
         raise GuiError("no display to open the window on (DISPLAY is not set); on a machine without one, "
                        "QT_QPA_PLATFORM=offscreen runs it invisibly")
+    from ..gui.qt_platform import platform_problem
+
+    problem = platform_problem()  # Qt would abort the process (status 134) without saying what is missing
+    if problem:
+        raise GuiError(problem)
     try:
         from PySide6.QtWidgets import QApplication
     except ImportError as exc:  # a broken Qt install: say what is missing, in one line
@@ -59,11 +73,35 @@ def run(args: argparse.Namespace) -> int:
     app = QApplication.instance() or QApplication(["rehearse"])
     app.setApplicationName("rehearse")
     win = MainWindow()
+    if args.screenshot:  # nobody is there to answer: keep an autosave for later, warnings go to stderr
+        win.ask = lambda question: False
+        win.warn = lambda text: print(f"rehearse gui: {text}", file=sys.stderr)
     if args.library and not win.open_library(args.library):
         raise GuiError(win.statusBar().currentMessage())  # the library's own message names the folder
     if args.show and not win.open_show(args.show):
         raise GuiError(win.statusBar().currentMessage())
     win.set_mode(args.mode)
     win.show()
+    if args.screenshot:
+        return _screenshots(app, win, Path(args.screenshot))
     return int(app.exec())
+
+
+def _screenshots(app, win, out: Path) -> int:
+    """Both modes' pictures from the display, one line each (path, size in pixels, platform); then quit."""
+    from ..gui.window import mode_pictures
+
+    try:
+        shots = mode_pictures(win, out, from_screen=True)
+    except RehearseError as exc:
+        raise GuiError(str(exc)) from None
+    finally:
+        win.editor.undo.setClean()  # nothing was edited: close without the save question
+        win.close()
+    from PySide6.QtGui import QImage
+
+    for path in shots:
+        img = QImage(str(path))
+        print(f"{path}: {img.width()}x{img.height()} px on {app.platformName()}")
+    return 0
 

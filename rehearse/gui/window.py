@@ -412,10 +412,60 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings", 5000)
 
 
+def settle(win: MainWindow, timeout_s: float = 10.0) -> None:
+    """Process events until the window is exposed on its screen, the plan is evaluated and the paint is done."""
+    from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QEventLoop
+
+    deadline = QDeadlineTimer(int(timeout_s * 1000))
+    handle = win.windowHandle()
+    while not deadline.hasExpired() and (handle is None or not handle.isExposed() or win.editor.plan_pending()):
+        QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 50)
+        handle = handle or win.windowHandle()
+    for _ in range(3):  # the layout settles, then the repaint it asks for reaches the backing store
+        QCoreApplication.processEvents()
+
+
+def mode_pictures(win: MainWindow, out_dir: str | Path, from_screen: bool = False) -> list[Path]:
+    """Switch the shown window through both modes and write a picture of each into ``out_dir``:
+    ``gui-steps.png`` (the library's first clip, the step timeline) and ``gui-group.png`` (the stage at
+    measure 9 with the plan, formations and segments).
+
+    ``from_screen`` takes the pixels back from the display (the window as the X server or compositor
+    holds it, through the platform plugin); otherwise the widgets render themselves into the picture.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def picture(name: str) -> Path:
+        settle(win)
+        path = out / name
+        if from_screen:
+            handle = win.windowHandle()
+            shot = handle.screen().grabWindow(win.winId()) if handle is not None else None
+            if shot is None or shot.isNull():
+                raise RehearseError(f"{path}: the display gave back no picture of the window")
+        else:
+            shot = win.grab()
+        if not shot.save(str(path)):
+            raise RehearseError(f"{path}: the picture could not be written")
+        return path
+
+    first = win.steps_panel.tree.topLevelItem(0)
+    if first is not None:
+        win.steps_panel.tree.setCurrentItem(first)
+        win.clip_view.play(False)
+    win.set_mode("steps")
+    shots = [picture("gui-steps.png")]
+    win.set_mode("group")
+    tm = win.editor.show.music.tempo_map
+    win.set_position(float(tm.measure_start_s(min(9, tm.measure_count))))
+    shots.append(picture("gui-group.png"))
+    return shots
+
+
 def demo_screenshots(show_path: str | Path, library_dir: str | Path | None, out_dir: str | Path) -> str:
     """Open the interface on a show (offscreen when there is no display) and write a picture of each mode
-    into ``out_dir``: ``gui-steps.png`` (the library's first clip, the step timeline) and ``gui-group.png``
-    (the stage at measure 9 with the plan, formations and segments).  Returns a one-line summary."""
+    into ``out_dir`` (see :func:`mode_pictures`).  Returns a one-line summary."""
     import os
 
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
@@ -424,24 +474,13 @@ def demo_screenshots(show_path: str | Path, library_dir: str | Path | None, out_
 
     app = QApplication.instance() or QApplication(["rehearse"])
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     win = MainWindow(show_path, library_dir)
     win.warn = lambda text: None
     win.resize(1500, 920)
     win.show()
     app.processEvents()
     win.editor.regenerate_plan()
-    first = win.steps_panel.tree.topLevelItem(0)
-    if first is not None:
-        win.steps_panel.tree.setCurrentItem(first)
-        win.clip_view.play(False)
-    app.processEvents()
-    win.grab().save(str(out / "gui-steps.png"))
-    win.set_mode("group")
-    tm = win.editor.show.music.tempo_map
-    win.set_position(float(tm.measure_start_s(min(9, tm.measure_count))))
-    app.processEvents()
-    win.grab().save(str(out / "gui-group.png"))
+    mode_pictures(win, out)
     show = win.editor.show
     warnings = len(win.editor.plan.warnings) if win.editor.plan else 0
     win.editor.undo.setClean()
