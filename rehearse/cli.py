@@ -2,7 +2,13 @@
 
 Start-up stays fast because nothing heavy is imported here: each command lives
 in its own module under :mod:`rehearse.commands`, imported only when it runs.
-A command module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+A command module provides ``add_arguments(parser)`` and ``run(args) -> int``, and
+``VERBS`` when it has named actions besides its default (`track calibrate`).
+
+Conventions every command shares (set up here, once): ``-v/--verbose`` and
+``-q/--quiet`` before or after the command's name (logging, :mod:`rehearse.console`);
+errors as one line on stderr with exit status 2; progress only on a terminal
+(:mod:`rehearse.progress`); ``-`` for stdin or stdout (:mod:`rehearse.commands.streams`).
 """
 
 from __future__ import annotations
@@ -10,6 +16,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
+from collections.abc import Iterator
 
 # name -> (module, one line of help).  Keep the lines short: `rehearse --help` shows them.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -36,6 +44,9 @@ EPILOG = """\
 Every position you author is in measures and beats of the song; seconds only
 appear at the edges. Run `rehearse COMMAND --help` for a command's options.
 
+-v (debug lines) and -q (warnings only, no progress) work before or after any
+command; `-` reads stdin or writes stdout wherever a file is named.
+
 examples:
   rehearse timeline song.mid                  measures, tempo and markers as a table
   rehearse timeline song.mid --json           the same as JSON, for other tools
@@ -45,6 +56,8 @@ examples:
 
 
 def _top_parser() -> argparse.ArgumentParser:
+    from .console import add_verbosity_arguments
+
     width = max(len(n) for n in COMMANDS)
     listing = "\n".join(f"  {name:<{width}}  {help_}" for name, (_, help_) in COMMANDS.items())
     parser = argparse.ArgumentParser(
@@ -52,32 +65,95 @@ def _top_parser() -> argparse.ArgumentParser:
         description="rehearse: make dance shows on the music's measures.\n\ncommands:\n" + listing,
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        usage="rehearse [-h] [--version] COMMAND ...",
+        usage="rehearse [-h] [--version] [-v] [-q] COMMAND ...",
     )
     parser.add_argument("--version", action="store_true", help="print the version and exit")
+    add_verbosity_arguments(parser)
     parser.add_argument("command", nargs="?", metavar="COMMAND", help="one of the commands above")
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     return parser
 
 
-def command_parser(name: str) -> tuple[argparse.ArgumentParser, object]:
-    """The argument parser of one command, and its module."""
+def _finish(parser: argparse.ArgumentParser, help_: str = "") -> None:
+    """Give ``parser`` and every sub-command parser below it -v/-q, a description and the raw layout."""
+    from .console import add_verbosity_arguments
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
+            for name, sub in action.choices.items():
+                sub.formatter_class = argparse.RawDescriptionHelpFormatter
+                if not sub.description and helps.get(name):
+                    sub.description = helps[name][0].upper() + helps[name][1:] + "."
+                add_verbosity_arguments(sub, inherited=True)
+                _finish(sub)
+
+
+def command_parser(name: str, verb: str | None = None) -> tuple[argparse.ArgumentParser, object]:
+    """The argument parser of one command (or of its ``verb``, `track calibrate`), and its run function."""
+    from .console import add_verbosity_arguments
+
     module_name, help_ = COMMANDS[name]
     module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(
-        prog=f"rehearse {name}",
-        description=(module.__doc__ or help_).strip(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    module.add_arguments(parser)
-    return parser, module
+    verbs = getattr(module, "VERBS", {})
+    if verb is not None:
+        v = verbs[verb]
+        parser = argparse.ArgumentParser(prog=f"rehearse {name} {verb}", description=v.help[0].upper() + v.help[1:] + ".",
+                                         formatter_class=argparse.RawDescriptionHelpFormatter)
+        v.add_arguments(parser)
+        run = v.run
+    else:
+        epilog = None
+        if verbs:
+            width = max(len(n) for n in verbs)
+            epilog = "also:\n" + "\n".join(f"  rehearse {name} {n:<{width}}  {v.help} (its own --help)"
+                                            for n, v in verbs.items())
+        parser = argparse.ArgumentParser(
+            prog=f"rehearse {name}",
+            description=(module.__doc__ or help_).strip(),
+            epilog=epilog,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.add_arguments(parser)
+        run = module.run
+    add_verbosity_arguments(parser)
+    _finish(parser)
+    return parser, run
+
+
+def command_paths() -> Iterator[tuple[str, ...]]:
+    """Every command and sub-command, as the words that name it: ("timeline",), ("timeline", "edit"), ..."""
+
+    def below(parser: argparse.ArgumentParser, path: tuple[str, ...]) -> Iterator[tuple[str, ...]]:
+        yield path
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    yield from below(sub, (*path, sub_name))
+
+    for name, (module_name, _) in COMMANDS.items():
+        yield from below(command_parser(name)[0], (name,))
+        for verb in getattr(importlib.import_module(module_name), "VERBS", {}):
+            yield from below(command_parser(name, verb)[0], (name, verb))
+
+
+def parser_for(path: tuple[str, ...]) -> argparse.ArgumentParser:
+    """The parser that `rehearse *path --help` prints (see :func:`command_paths`)."""
+    module = importlib.import_module(COMMANDS[path[0]][0])
+    verb = path[1] if len(path) > 1 and path[1] in getattr(module, "VERBS", {}) else None
+    parser = command_parser(path[0], verb)[0]
+    for word in path[2 if verb else 1:]:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[word]
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run `rehearse` with ``argv`` (default: the process arguments); returns the exit code."""
-    argv = sys.argv[1:] if argv is None else argv
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # global options come before the command's name; everything after it is the command's
+    at = next((i for i, a in enumerate(argv) if not a.startswith("-")), len(argv))
     top = _top_parser()
-    ns = top.parse_args(argv[:1] if argv and not argv[0].startswith("-") else argv)
+    ns = top.parse_args(argv[: at + 1])
     if ns.version:
         from . import __version__
 
@@ -93,20 +169,52 @@ def main(argv: list[str] | None = None) -> int:
         hint = f" (did you mean {', '.join(near)}?)" if near else ""
         print(f"rehearse: unknown command {ns.command!r}{hint}; run `rehearse --help` for the list", file=sys.stderr)
         return 2
-    parser, module = command_parser(ns.command)
-    args = parser.parse_args(argv[1:])
+    rest = argv[at + 1:]
+    module = importlib.import_module(COMMANDS[ns.command][0])
+    verb = rest[0] if rest and rest[0] in getattr(module, "VERBS", {}) else None
+    parser, run = command_parser(ns.command, verb)
+    args = parser.parse_args(rest[1:] if verb else rest)
+    name = f"{ns.command} {verb}" if verb else ns.command
+    from .console import logging_session
     from .errors import RehearseError
 
+    verbose = ns.verbose + getattr(args, "verbose", 0)
+    quiet = ns.quiet + getattr(args, "quiet", 0)
+    with logging_session(name, verbose, quiet):
+        t0 = time.perf_counter()
+        try:
+            code = int(run(args) or 0)
+        except RehearseError as exc:
+            print(f"rehearse {name}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"rehearse {name}: interrupted", file=sys.stderr)
+            return 130
+        except BrokenPipeError:  # `rehearse ... | head`: the reader has what it wanted
+            _quiet_stdout()
+            return 0
+        except OSError as exc:  # a file that cannot be written, a device gone: one line, not a traceback
+            print(f"rehearse {name}: error: {exc}", file=sys.stderr)
+            if verbose > quiet:
+                import traceback
+
+                traceback.print_exc()
+            return 2
+        from .console import log
+
+        log.debug(f"finished in {time.perf_counter() - t0:.2f} s with status {code}")
+        return code
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe, point stdout at /dev/null so the interpreter's final flush does not complain."""
+    import os
+
     try:
-        return int(module.run(args) or 0)
-    except RehearseError as exc:
-        print(f"rehearse {ns.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"rehearse {ns.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 0
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,6 +4,8 @@
   rehearse bvh fk FILE --frames 0,10,100 [--json] world joint positions in the file's units
   rehearse bvh convert IN OUT [--fps N] [--scale S|auto] [--precision P]
 
+FILE, IN and OUT may be - for stdin or stdout (`rehearse bvh convert - - --fps 30 < a.bvh > b.bvh`).
+
 JSON contracts (stable):
   info: {"roots": [str], "joints": int (End Sites not counted), "end_sites": int, "channels": int,
          "frames": int, "frame_time": float, "rotation_orders": {joint: "ZXY", ...}, "height": float,
@@ -25,10 +27,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from typing import TYPE_CHECKING
 
 from ..errors import RehearseError
+from .streams import STDIN_NAME, is_stdio, read_stdin, write_bytes
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from ..motion.skeleton import Motion
@@ -41,18 +46,18 @@ class BVHCommandError(RehearseError, ValueError):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="info|fk|convert")
     info = sub.add_parser("info", help="what a BVH file holds")
-    info.add_argument("file", metavar="FILE")
+    info.add_argument("file", metavar="FILE", help="the BVH file (- for stdin)")
     info.add_argument("--json", action="store_true", help="one JSON object (contract above)")
     info.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
     _unit_arguments(info)
     fk = sub.add_parser("fk", help="world joint positions at some frames")
-    fk.add_argument("file", metavar="FILE")
+    fk.add_argument("file", metavar="FILE", help="the BVH file (- for stdin)")
     fk.add_argument("--frames", required=True, metavar="0,10,100", help="frame indices (0-based), comma separated")
     fk.add_argument("--json", action="store_true", help="one JSON object (contract above)")
     fk.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
     conv = sub.add_parser("convert", help="write a BVH again: other frame rate, units or precision")
-    conv.add_argument("input", metavar="IN")
-    conv.add_argument("output", metavar="OUT")
+    conv.add_argument("input", metavar="IN", help="the BVH file to read (- for stdin)")
+    conv.add_argument("output", metavar="OUT", help="the BVH file to write (- for stdout)")
     conv.add_argument("--fps", type=float, help="resample to this frame rate (slerp of rotations)")
     conv.add_argument("--scale", metavar="S|auto",
                       help="multiply lengths by S; 'auto' converts to metres from the estimated height")
@@ -88,11 +93,13 @@ def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | 
 
 
 def _read(args: argparse.Namespace, path: str):
-    from ..motion.bvh import read_bvh
+    """The Motion of ``path`` (``-``: a BVH on stdin), its warnings logged."""
+    from ..motion.bvh import parse_bvh, read_bvh
 
-    m = read_bvh(path, lenient=args.lenient)
+    m = parse_bvh(read_stdin(), STDIN_NAME, lenient=args.lenient) if is_stdio(path) else read_bvh(path, lenient=args.lenient)
     for w in m.warnings:
-        print(f"rehearse bvh: warning: {w}", file=sys.stderr)
+        log.warning(w)
+    log.debug(f"{path}: {m.skeleton.joint_count} joints, {m.frame_count} frames at {m.fps:.6g} fps")
     return m
 
 
@@ -144,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(d))
             return 0
         orders = sorted(set(d["rotation_orders"].values()))
-        print(f"{args.file}")
+        print(f"{STDIN_NAME if is_stdio(args.file) else args.file}")
         print(f"  roots       {', '.join(d['roots'])}")
         print(f"  joints      {d['joints']} (+ {d['end_sites']} End Sites), {d['channels']} channels")
         print(f"  frames      {d['frames']} at {d['frame_time']!r} s = {m.fps:.6g} fps, {m.duration_s:.3f} s")
@@ -170,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {n:<{width}}  {p[0]:12.6g} {p[1]:12.6g} {p[2]:12.6g}")
         return 0
     # convert
-    from ..motion.bvh import write_bvh
+    from ..motion.bvh import format_bvh
     from ..motion.kinematics import metres_per_unit, skeleton_height
     from ..motion.resample import resample
 
@@ -193,6 +200,6 @@ def run(args: argparse.Namespace) -> int:
         m = resample(m, args.fps)
     if args.precision is not None and not 0 <= args.precision <= 17:
         raise BVHCommandError(f"--precision takes 0..17 decimals, got {args.precision}")
-    write_bvh(m, args.output, args.precision)
-    print(f"wrote {args.output}: {m.frame_count} frames at {m.fps:.6g} fps")
+    write_bytes(args.output, format_bvh(m, args.precision).encode("utf-8"))
+    log.info(f"wrote {'stdout' if is_stdio(args.output) else args.output}: {m.frame_count} frames at {m.fps:.6g} fps")
     return 0

@@ -2,8 +2,9 @@
 
   rehearse compare show.json tracked.csv -o report/
   rehearse compare show.json tracked.csv -o report/ --offset 12.5 --tolerance 0.4
+  rehearse track ... -o - | rehearse compare show.json - -o report/ --json      (- : stdin)
 
-SHOW.json must hold a plan (`rehearse plan SHOW.json`); tracked.csv is what
+SHOW.json must hold a plan (`rehearse plan SHOW.json --write`); tracked.csv is what
 `rehearse track ... --show SHOW.json` writes (time_s,id,x,y,confidence, ids =
 the show's dancer ids).  --offset says where the video starts on the show's
 clock (s): tracked time 0 is show time OFFSET; --offset auto finds it by laying
@@ -16,20 +17,29 @@ where the plan keeps them apart).
 
 The report folder gets index.html (open it in a browser: summary table, the
 paths over the stage, error over time per dancer, measure-by-measure grid),
-the PNGs it shows, and compare.json with the numbers:
+the PNGs it shows, and compare.json with the numbers; --json prints the same object on stdout.
+
+JSON contract (compare.json, --json):
   {"dancers": {"d1": {"mean_error_m", "max_error_m", "late_measures": [...], ...}},
-   "measures": [{"index", "time_s", "errors": {"d1": m}, "late": [...]}], "swaps": [...], "near_misses": [...]}
+   "measures": [{"index", "time_s", "errors": {"d1": m}, "late": [...]}], "swaps": [...], "near_misses": [...],
+   "settings": {"tolerance_m", "late_s", "max_gap_s", "near_m", ...}}
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+import json
+import logging
+
+from .show import load_show_arg
+from .streams import is_stdio, only_one_stdin, readable
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored")
-    parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows")
+    parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored (- for stdin)")
+    parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows (- for stdin)")
     parser.add_argument("-o", "--out", required=True, metavar="report/", help="folder for index.html, PNGs, compare.json")
     parser.add_argument("--offset", default="0", metavar="S|auto",
                         help="show time (s) of tracked time 0 (default 0: the video starts with the show); "
@@ -42,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="two dancers closer than M metres, where the plan keeps them apart, is a near-miss")
     parser.add_argument("--max-gap", type=float, default=0.5, metavar="S",
                         help="a tracking gap longer than S seconds leaves a mark unknown (default 0.5)")
+    parser.add_argument("--json", action="store_true", help="print compare.json's numbers on stdout (contract above)")
 
 
 def _offset(text: str, plan: dict, tracked: dict) -> float:
@@ -52,8 +63,7 @@ def _offset(text: str, plan: dict, tracked: dict) -> float:
 
     if text.strip().lower() == "auto":
         offset, err = estimate_offset(plan, tracked)
-        print(f"compare: --offset auto: {offset:.3f} s (mean distance from the plan there {err * 100:.0f} cm)",
-              file=sys.stderr)
+        log.info(f"compare: --offset auto: {offset:.3f} s (mean distance from the plan there {err * 100:.0f} cm)")
         return offset
     try:
         v = float(text)
@@ -65,7 +75,6 @@ def _offset(text: str, plan: dict, tracked: dict) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..show.document import load_show
     from ..track.compare import CompareError, read_tracked_csv
     from ..track.report import build_report, summary
 
@@ -74,14 +83,25 @@ def run(args: argparse.Namespace) -> int:
             raise CompareError(f"{name}: expected a positive number, got {v}")
     if not args.late >= 0:
         raise CompareError(f"--late: expected seconds ≥ 0, got {args.late}")
-    show = load_show(args.show)
+    only_one_stdin(SHOW=args.show, **{"tracked.csv": args.tracked})
+    show = load_show_arg(args.show)
+    name = "<stdin>" if is_stdio(args.show) else args.show
     if not show.plan:
-        raise CompareError(f"{args.show}: no plan stored; run `rehearse plan {args.show}` first")
-    print(f"compare: reading {args.tracked}", file=sys.stderr)
-    tracked = read_tracked_csv(args.tracked)
+        raise CompareError(f"{name}: no plan stored; run `rehearse plan {args.show} --write` first")
+    from ..progress import progress
+
+    log.info(f"compare: reading {args.tracked}")
+    with readable(args.tracked, ".csv") as path:
+        tracked = read_tracked_csv(path)
     offset = _offset(args.offset, show.plan, tracked)
-    print(f"compare: {len(tracked)} tracks; drawing the report", file=sys.stderr)
-    res = build_report(show, tracked, args.out, offset_s=offset, tolerance_m=args.tolerance,
-                       late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
-    print(f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html")
+    log.info(f"compare: {len(tracked)} tracks; drawing the report")
+    with progress("compare", unit="step") as bar:
+        res = build_report(show, tracked, args.out, offset_s=offset, progress=bar.callback, tolerance_m=args.tolerance,
+                           late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
+    line = f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html"
+    if args.json:
+        print(json.dumps(res))
+        log.info(line)
+    else:
+        print(line)
     return 0

@@ -2,9 +2,11 @@
 
   rehearse cues run SHOW.json --clock internal --out dmx=enttec:/dev/ttyUSB0 \\
       --out artnet=127.0.0.1:0 --out qlab=osc://127.0.0.1:53000 [--headless --log FILE]
-  rehearse cues list SHOW.json           the cue list as a table
-  rehearse cues check SHOW.json          validate the cue list (one line naming the JSON path; exit 2)
+  rehearse cues list SHOW.json [--json]  the cue list as a table
+  rehearse cues check SHOW.json [--json] validate the cue list (one line naming the JSON path; exit 2)
   rehearse cues demo SHOW.json -o OUT/   the show's cues (or the demo list) headless on simulated devices
+
+SHOW.json may be - (the show on stdin; `cues run` then needs --headless, the screen reads the terminal).
 
 Clocks: internal (the song's tempo map on this computer's clock; the first GO
 starts it unless --start now), midi:PORT (chase a MIDI clock; PORT jack/NAME or
@@ -17,19 +19,34 @@ spikes:/dev/ttyACM0, or sim.  Without --out everything is simulated.
 Screen keys: space GO, b back, Esc blackout, s stop, g go to, +/- rate, q q quit.
 OSC control in (--control HOST:PORT): /rehearse/go, /stop, /back, /goto <cue>,
 /blackout, from --allow hosts only, with --passcode if set.
+
+JSON contracts:
+  list --json:  [{"number": str, "label": str, "trigger": {"type": "go"|"at"|"follow"|"hang", "measure": int,
+                  "beat": float, "wait_s": float}, "describe": "GO"|"at 9.1"|"follow 2 s", "duration_s": float,
+                  "actions": [{"type": "look"|"msc"|"osc"|"floor"|..., fields of the action}], "notes": str}]
+                (in firing order)
+  check --json: {"file": str, "ok": true, "cues": int}   (an invalid list: one line on stderr, exit 2)
+  demo --json:  {"fired": [cue numbers], "late_ms_max": float, "problems": [str], "devices": [str],
+                 "files": {name: path}, "completed": bool}
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+import json
+import logging
 from pathlib import Path
+
+from .show import load_show_arg
+from .streams import is_stdio
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="{run,list,check,demo}")
     run = sub.add_parser("run", help="play the cue list (screen, or --headless)", description="Play a show's cue list.")
-    run.add_argument("show", metavar="SHOW.json")
+    run.add_argument("show", metavar="SHOW.json", help="the show (- for stdin, with --headless)")
     run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT | audio[:SONG] | audio-silent[:SONG] (default internal)")
     run.add_argument("--out", action="append", default=[], metavar="NAME=SPEC", help="an output device (repeatable)")
     run.add_argument("--headless", action="store_true", help="no screen: run to the end of the list, logging")
@@ -49,42 +66,76 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
     run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
     run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines")
+    contracts = __doc__[__doc__.index("JSON contracts"):]
     for name, help_ in (("list", "the cue list as a table"), ("check", "validate the cue list")):
-        p = sub.add_parser(name, help=help_, description=help_)
-        p.add_argument("show", metavar="SHOW.json")
-    demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices")
-    demo.add_argument("show", metavar="SHOW.json")
+        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".", epilog=contracts)
+        p.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
+        p.add_argument("--json", action="store_true", help="print it as JSON (contracts below)")
+    demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices",
+                          epilog=contracts)
+    demo.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     demo.add_argument("-o", "--out", required=True, metavar="FOLDER")
     demo.add_argument("--rate", type=float, default=4.0, help="speed (default 4× so the demo is short)")
+    demo.add_argument("--json", action="store_true", help="print the result as JSON (contracts below)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..show.document import load_show
+    if args.action == "run" and is_stdio(args.show) and not args.headless:
+        from ..cues import CueError
 
-    show = load_show(args.show)
+        raise CueError("the stage manager's screen reads its keys from the terminal: a show on stdin (-) "
+                       "runs with --headless")
+    show = load_show_arg(args.show)
+    name = "<stdin>" if is_stdio(args.show) else args.show
     if args.action == "check":
         from ..cues.headless import check_cues
 
         cl = check_cues(show)
-        print(f"{args.show}: {len(cl)} cues ok")
+        if args.json:
+            print(json.dumps({"file": name, "ok": True, "cues": len(cl)}))
+        else:
+            print(f"{name}: {len(cl)} cues ok")
         return 0
     if args.action == "list":
         from ..cues.headless import check_cues
 
-        for c in check_cues(show):
-            acts = ", ".join(type(a).__name__.replace("Action", "").lower() for a in c.actions) or "-"
+        cues = check_cues(show)
+        if args.json:
+            print(json.dumps([cue_json(c) for c in cues]))
+            return 0
+        for c in cues:
+            acts = ", ".join(_kind(a) for a in c.actions) or "-"
             print(f"{c.number:>8}  {c.label[:36]:<36}  {c.describe_trigger():<14} {acts}")
         return 0
     if args.action == "demo":
+        from dataclasses import asdict
+
         from ..cues.headless import run_demo_cues
 
         r = run_demo_cues(show, args.out, rate=args.rate)
+        if args.json:
+            print(json.dumps(asdict(r)))
+            return 0 if r.completed else 1
         print(f"fired {len(r.fired)} cues ({' '.join(r.fired)}), worst clock lateness {r.late_ms_max:.2f} ms")
         for p in r.problems:
             print(f"  problem: {p}")
         print("files: " + ", ".join(r.files.values()))
         return 0 if r.completed else 1
     return _run(args, show)
+
+
+def _kind(action) -> str:
+    """An action's kind as the cue list names it: LookAction -> "look"."""
+    return type(action).__name__.replace("Action", "").lower()
+
+
+def cue_json(cue) -> dict:
+    """One cue of `cues list --json` (the contract above)."""
+    from dataclasses import asdict
+
+    return {"number": cue.number, "label": cue.label, "trigger": asdict(cue.trigger),
+            "describe": cue.describe_trigger(), "duration_s": cue.duration_s,
+            "actions": [{"type": _kind(a), **asdict(a)} for a in cue.actions], "notes": cue.notes}
 
 
 def _run(args: argparse.Namespace, show) -> int:
@@ -97,7 +148,8 @@ def _run(args: argparse.Namespace, show) -> int:
     cues = check_cues(show)
     tm = show.music.tempo_map
     # the show's song path is relative to the show file (an absolute one stays as it is)
-    song = show.music.path and str(Path(args.show).parent / show.music.path)
+    base = Path.cwd() if is_stdio(args.show) else Path(args.show).parent
+    song = show.music.path and str(base / show.music.path)
     clock = parse_clock(args.clock, tm, args.mtc_offset, song_path=song)
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
     patch, heads = None, None
@@ -155,7 +207,7 @@ def _run(args: argparse.Namespace, show) -> int:
                 print(f"device {line}")
             ok = bool(result and result[0])
             if not ok:
-                print("rehearse cues: the cue list did not finish (timeout)", file=sys.stderr)
+                log.error("the cue list did not finish (timeout)")
             return 0 if ok else 1
         from ..cues.screen import run_screen
 

@@ -18,12 +18,17 @@ Writes, with progress, into the output folder:
                                  tracked back to stage positions and compared with the plan
   cues/                          the cue list run headless on simulated devices:
                                  cue-log.jsonl, dmx-trace.jsonl, floor-marks.json, osc-msc.jsonl
+
+A line per stage goes to stderr as it ends (-q: none).  JSON contract (--json, on stdout at the end):
+  {"out": str, "elapsed_s": float, "stages": [{"stage": int, "of": int, "summary": str, "elapsed_s": float}],
+   "problems": [str], "files": [path relative to out, ...]}
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -31,6 +36,7 @@ from pathlib import Path
 from ..config import BUNDLED_DATA
 
 BUNDLED = BUNDLED_DATA
+log = logging.getLogger(__name__)
 DEMO_SONG = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
 # The groove has no markers; the choreographer asks the musician for sections, in measures.
 # The chorus is asked for twice as long again, so the group has room to move (the
@@ -49,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="demo-out", help="output folder (default demo-out/)")
     parser.add_argument("--song", default=str(DEMO_SONG), help="the song (default: the bundled groove)")
     parser.add_argument("--no-cues", action="store_true", help="skip running the cue list (it takes about 15 s)")
+    parser.add_argument("--json", action="store_true", help="at the end, print the stages and files as JSON "
+                        "(contract above)")
 
 
 def _audio_timeline(song: Path, tm, out: Path) -> str:
@@ -146,15 +154,18 @@ def _step_library(root: Path) -> list:
         return lib.clips()
 
 
-class Progress:
-    """One line per stage with its time, so a long demo shows where it is."""
+class Stages:
+    """One line per stage with its time, so a long demo shows where it is; kept for --json."""
 
     def __init__(self, total: int) -> None:
         self.total, self.n, self.t0 = total, 0, time.perf_counter()
+        self.done: list[dict] = []
 
     def __call__(self, what: str) -> None:
         self.n += 1
-        print(f"[{self.n}/{self.total}] {what} ({time.perf_counter() - self.t0:.1f} s)", file=sys.stderr, flush=True)
+        elapsed = time.perf_counter() - self.t0
+        self.done.append({"stage": self.n, "of": self.total, "summary": what, "elapsed_s": round(elapsed, 3)})
+        log.info(f"[{self.n}/{self.total}] {what} ({elapsed:.1f} s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -167,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    step = Progress(13)
+    step = Stages(13)
+    problems: list[str] = []
     tm = read_tempo_map(args.song)
     write_atomic(out / "timeline.json", (json.dumps(tm.to_json(), indent=1) + "\n").encode())
     plot_timeline(tm, out / "timeline.png")
@@ -225,7 +237,12 @@ def run(args: argparse.Namespace) -> int:
         late = f"latest {result.late_ms_max:.1f} ms after schedule"
         step(f"cues: {len(result.fired)} fired on simulated DMX/MSC/OSC/floor, {late} -> cues/")
         for problem in result.problems:
-            print(f"  problem: {problem}", file=sys.stderr)
+            problems.append(problem)
+            log.warning(f"problem: {problem}")
 
     step(f"done: everything is in {out}/")
+    if args.json:
+        files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+        print(json.dumps({"out": str(out), "elapsed_s": round(time.perf_counter() - step.t0, 3), "stages": step.done,
+                          "problems": problems, "files": files}))
     return 0

@@ -20,17 +20,30 @@ whole measure becomes a one-measure clip.  One library holds one skeleton: a tak
 with another is refused, naming the joints that differ.  On import, frames a body
 cannot make (root or joint speeds beyond human limits) are trimmed at the take's
 ends or interpolated when short, or the take is refused; Euler flips are unwrapped.
-What was done is printed and kept with the take (`library show`).
+What was done is printed and kept with the take (`library show`).  TAKE.bvh may be - (a
+BVH on stdin, with --name).  `list` and `show` only read: a take an interrupted recording
+left behind is named, not imported (`rehearse record --recover --library DIR` does that).
+
+JSON contracts:
+  list --json, import --json: [clip, ...]
+  show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}
+  clip: {"id", "take", "first_measure", "last_measure", "frame_start", "frame_stop", "frame_time" (s),
+         "frames", "file" (relative to DIR), "step", "style", "foot", "start_pose", "end_pose",
+         "boundaries" (frame of each measure start), "locomotion": [{"measure", "forward_m", "left_m",
+         "turn_deg"}]}  (annotation fields null when not set)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
-import sys
 
 from ..errors import RehearseError
+from .streams import STDIN_NAME, is_stdio, read_stdin
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = sub.add_parser("import", help="cut a take into whole-measure clips and catalogue them")
     p.add_argument("dir", metavar="DIR")
-    p.add_argument("take", metavar="TAKE.bvh")
+    p.add_argument("take", metavar="TAKE.bvh", help="the take (- for a BVH on stdin, with --name)")
     p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file)")
     p.add_argument("--bpm", type=float, help="tempo in quarter notes per minute (no song file)")
     p.add_argument("--meter", metavar="A/B", help="meter, e.g. 4/4 (with --bpm or --detect-beat; default 4/4)")
@@ -117,8 +130,8 @@ def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
         est = estimate_beats(motion, bpm=pulse_bpm, first_beat_s=first)
         bpm = est.bpm * 4 / meter[1]  # the pulse is the meter's beat unit; TempoMap counts quarters
         start = -est.first_beat_s
-        print(f"detected beat: {est.bpm:.2f} beats per minute, first beat {est.first_beat_s:.3f} s into the take, "
-              f"confidence {est.confidence:.2f}", file=sys.stderr)
+        log.info(f"detected beat: {est.bpm:.2f} beats per minute, first beat {est.first_beat_s:.3f} s into the take, "
+                 f"confidence {est.confidence:.2f}")
         clock = {"detected": True, "bpm": bpm, "meter": f"{meter[0]}/{meter[1]}", "offset_s": start,
                  "confidence": est.confidence}
     measure_s = 240.0 / bpm * meter[0] / meter[1]
@@ -146,6 +159,17 @@ def _joint_map(text: str | None) -> dict[str, str] | None:
     return {a.strip(): b.strip() for a, b in pairs}
 
 
+def _say_pending(lib) -> None:
+    """A warning naming the take logs an interrupted recording left in the library (not imported here)."""
+    from ..record.recovery import pending_logs
+
+    known = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
+    left = pending_logs(lib.root, known)
+    if left:
+        log.warning(f"{len(left)} interrupted take(s) waiting in {left[0].parent} ({', '.join(p.stem for p in left)}); "
+                    f"`rehearse record --recover --library {lib.root}` imports them")
+
+
 def _clip_line(c) -> str:
     loco = " ".join(f"{m.forward_m:+.2f}/{m.left_m:+.2f}m {m.turn_deg:+.0f}°" for m in c.locomotion)
     ann = ", ".join(f"{k}={v}" for k, v in (("step", c.step), ("style", c.style), ("foot", c.foot),
@@ -161,21 +185,36 @@ def run(args: argparse.Namespace) -> int:
         StepLibrary.create(args.dir, fps=args.fps, scale=args.scale).close()
         print(f"made an empty step library in {args.dir}")
         return 0
-    with StepLibrary.open(args.dir) as lib:
+    reading = args.action in ("list", "show")
+    if args.action == "import" and is_stdio(args.take) and not args.name:
+        raise LibraryCommandError("a take read from stdin needs a name in the library: --name NAME")
+    # a read command never writes: takes an interrupted recording left are named, not imported
+    with StepLibrary.open(args.dir, recover=not reading) as lib:
+        if reading:
+            _say_pending(lib)
         if args.action == "import":
-            from ..motion.bvh import read_bvh
-
-            motion = read_bvh(args.take, lenient=args.lenient)
-            for w in motion.warnings:
-                print(f"rehearse library: warning: {w}", file=sys.stderr)
-            tm, start, clock = _clock(args, motion)
-            annotations = parse_annotations(args.annotate) if args.annotate else None
             from pathlib import Path
 
-            clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
-                                    clock=clock, joint_map=_joint_map(args.joint_map))
+            from ..motion.bvh import parse_bvh, read_bvh
+            from ..progress import progress
+
+            with progress("library import", total=3, unit="step") as bar:
+                bar.update(0, note="reading the take")
+                if is_stdio(args.take):
+                    motion = parse_bvh(read_stdin(), STDIN_NAME, lenient=args.lenient)
+                else:
+                    motion = read_bvh(args.take, lenient=args.lenient)
+                for w in motion.warnings:
+                    log.warning(w)
+                bar.update(1, note="finding the beat" if args.detect_beat else "placing it on the clock")
+                tm, start, clock = _clock(args, motion)
+                annotations = parse_annotations(args.annotate) if args.annotate else None
+                bar.update(2, note="cleaning, cutting into measures, writing clips")
+                clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
+                                        clock=clock, joint_map=_joint_map(args.joint_map))
+                bar.update(3)
             if clips:  # glitch repair on import (rehearse.motion.glitches): say what it did
-                print(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}", file=sys.stderr)
+                log.info(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}")
             if args.json:
                 print(json.dumps([c.to_json() for c in clips]))
             else:

@@ -48,17 +48,45 @@ from movement to frame), cut into whole measures and imported into the library.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
 from ..errors import RehearseError
+from . import Verb
 from .songopts import add_tempo_arguments, tempo_map_from_args
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", nargs="?", choices=("take", "calibrate"), default="take",
-                        help="take (default): record a take; calibrate: the dancer jumps (or claps) on every beat "
-                             "for a few measures and the mocap's latency is measured and stored in --config")
+    """`rehearse record` (and `record take`): a take into the library."""
+    _add_stream_arguments(parser)
+    parser.add_argument("--latency", type=float, default=None, metavar="S",
+                        help="seconds from a movement to its frame arriving (default: the calibrated value in "
+                             "--config, else 0)")
+    parser.add_argument("--annotate", metavar="TEXT",
+                        help="annotations of the take's measures, as `library import --annotate`: "
+                             "\"1-2=step:pas de bourree,foot:L; 3-4=step:chasse\"")
+    parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
+    parser.add_argument("--library", metavar="DIR", help="the step library (created if new)")
+    parser.add_argument("--recover", action="store_true",
+                        help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
+    parser.set_defaults(action="take")
+
+
+def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
+    """`rehearse record calibrate`: the dancer jumps (or claps) on every beat; the latency goes into --config."""
+    _add_stream_arguments(parser)
+    parser.add_argument("--method", choices=("jump", "clap"), default="jump",
+                        help="what the dancer does on each beat (default jump)")
+    parser.add_argument("--library", metavar="DIR", help="take the rig from this step library when there is no "
+                        "--skeleton")
+    parser.set_defaults(action="calibrate", latency=None, annotate=None, take=None, recover=False)
+
+
+def _add_stream_arguments(parser: argparse.ArgumentParser) -> None:
+    """The song, the stream, the click and the clock: what a take and a calibration both need."""
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
     parser.add_argument("--source", metavar="URL",
@@ -70,9 +98,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the rig's BVH (joint names and channels; its frame time unless --fps; for bvh:// the "
                              "reference header); default: the library's skeleton (for sim://, the clip's)")
     parser.add_argument("--fps", type=float, help="the mocap frame rate (default: the skeleton BVH's or library's)")
-    parser.add_argument("--latency", type=float, default=None, metavar="S",
-                        help="seconds from a movement to its frame arriving (default: the calibrated value in "
-                             "--config, else 0)")
     parser.add_argument("--config", metavar="PATH",
                         help="the record configuration holding the calibrated latency (default "
                              "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml)")
@@ -87,21 +112,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ready", type=float, default=0.1, metavar="S",
                         help="seconds from starting to the first click of the count-in (time to connect the click "
                              "port or walk to the mark; default 0.1)")
-    parser.add_argument("--annotate", metavar="TEXT",
-                        help="annotations of the take's measures, as `library import --annotate`: "
-                             "\"1-2=step:pas de bourree,foot:L; 3-4=step:chasse\"")
-    parser.add_argument("--method", choices=("jump", "clap"), default="jump",
-                        help="calibrate: what the dancer does on each beat (default jump)")
     parser.add_argument("--sim-latency", type=float, default=0.0, metavar="S", help="sim:// network delay")
     parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
     parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
     parser.add_argument("--flush-ms", type=float, default=50.0, metavar="MS",
                         help="the take log is written and fsynced at least every MS milliseconds (default 50, at "
                              "most 100): a crash loses at most that much of the take")
-    parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
-    parser.add_argument("--library", metavar="DIR", help="the step library (created if new)")
-    parser.add_argument("--recover", action="store_true",
-                        help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
 
 
 def recover(library: str) -> int:
@@ -141,8 +157,8 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
     if args.skeleton:
         rig = read_bvh(args.skeleton, lenient=True)
         return rig.skeleton, frame_time or rig.frame_time
-    root = Path(args.library)
-    if (root / CATALOGUE).is_file():
+    root = Path(args.library) if args.library else None
+    if root is not None and (root / CATALOGUE).is_file():
         with StepLibrary.open(root) as lib:
             if lib.skeleton is not None:
                 return lib.skeleton, frame_time or (1.0 / lib.fps if lib.fps else None)
@@ -347,7 +363,9 @@ def run(args: argparse.Namespace) -> int:
     # its port opens in wait_for_clock
     external = clock_source(clock, tempo_map, args.count_in, measures) if external_clock else None
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source)
-    tty = sys.stderr.isatty()
+    from ..progress import on_terminal
+
+    tty = on_terminal()  # the live count-in line on a terminal (not with -q)
     last_shown = [""]
 
     def show(p) -> None:
@@ -355,7 +373,7 @@ def run(args: argparse.Namespace) -> int:
         if tty:
             print("\r" + line, end="", file=sys.stderr, flush=True)
         elif line.split("  ")[0] != last_shown[0]:  # in a log file: one line per beat, not per update
-            print(line, file=sys.stderr)
+            log.info(line)
         last_shown[0] = line.split("  ")[0]
 
     sim = None
@@ -368,7 +386,7 @@ def run(args: argparse.Namespace) -> int:
         if external is not None:
             from ..music.click import with_count_in
 
-            print(f"waiting for the clock on {clock} ...", file=sys.stderr)
+            log.info(f"waiting for the clock on {clock} ...")
             origin = float(with_count_in(tempo_map, args.count_in).measure_start_s(1))
             t0 = wait_for_clock(external, origin)
         else:
@@ -395,7 +413,7 @@ def run(args: argparse.Namespace) -> int:
         warnings += note_click_warnings(external, tempo_map, args.count_in)
         _reanchor_on_clicks(take, external, t0)
     for w in warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        log.warning(w)
     if calibrate:
         import shutil
 
@@ -431,8 +449,7 @@ def _reanchor_on_clicks(take, src, t0: float) -> None:
     shift = mono + (time.time() - time.monotonic()) - t0
     take.take_start_s -= shift  # click 0 later than the count-in said: every frame is earlier on the song
     take.header["clicks_shift_s"] = shift
-    print(f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor",
-          file=sys.stderr)
+    log.info(f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor")
 
 
 def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:
@@ -448,3 +465,10 @@ def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:
     print(f"latency {cal.latency_s * 1000:.1f} ms (median of {cal.beats} beats, spread {cal.spread_s * 1000:.1f} ms) "
           f"stored in {path}; every take now takes it off")
     return 0
+
+
+VERBS = {
+    "take": Verb("record a take to the click into the library (the default: `rehearse record ...`)", add_arguments, run),
+    "calibrate": Verb("measure the mocap's latency while the dancer hops or claps on the beat; store it in --config",
+                      add_calibrate_arguments, run),
+}

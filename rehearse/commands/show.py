@@ -1,7 +1,8 @@
 """Create and check show documents.
 
   rehearse show new --song SONG.mid --dancers 8 -o show.json [--title "Spring piece"]
-  rehearse show check show.json
+  rehearse show check show.json [--json]
+  rehearse show new --bpm 120 --measures 16 -o - | rehearse show check -      (- : stdout / stdin)
 
 A show is one JSON file: the song and a snapshot of its tempo map (so the show
 opens without the MIDI file), the stage, the dancers and their groups, the step
@@ -9,16 +10,26 @@ timeline, formations, motion segments, the cue list and the derived plan.
 Saves are atomic and keep the previous file as show.json.bak.  `show check`
 prints one line naming the file, the JSON path and what was expected, and
 exits 2, when something is wrong.
+
+JSON contract (show check --json), when the show is valid:
+  {"file": str ("<stdin>" for -), "ok": true, "version": int, "title": str, "dancers": int,
+   "groups": int, "measures": int, "steps": int, "formations": int, "segments": int,
+   "cues": int, "plan": bool (a derived plan is stored)}
+An invalid show prints no JSON: one line on stderr and exit status 2, as without --json.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import os
-import sys
 from pathlib import Path
 
 from .songopts import add_tempo_arguments, tempo_map_from_args
+from .streams import is_stdio, write_bytes
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,38 +39,79 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     new.add_argument("--dancers", type=int, default=8, help="number of dancers (default 8), ids d1..dN")
     new.add_argument("--title", help="the show's title (default: the song's name)")
     new.add_argument("--config", metavar="FILE.toml", help="stage settings (default: config/default.toml)")
-    new.add_argument("-o", "--output", required=True, metavar="SHOW.json")
+    new.add_argument("-o", "--output", required=True, metavar="SHOW.json", help="where the show goes (- for stdout)")
     new.add_argument("--force", action="store_true", help="replace an existing file (it is kept as .bak)")
-    check = sub.add_parser("check", help="validate a show document", description="Validate a show document.")
-    check.add_argument("show", metavar="SHOW.json")
+    check = sub.add_parser("check", help="validate a show document", description="Validate a show document.",
+                           epilog=__doc__[__doc__.index("JSON contract"):])
+    check.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
+    check.add_argument("--json", action="store_true", help="print the summary as one JSON object (contract below)")
+
+
+def load_show_arg(path: str):
+    """The show named by a command's argument: a file, or ``-`` for a show document on stdin."""
+    from ..show.document import MAX_SHOW_BYTES, load_show, loads_show
+    from .streams import STDIN_NAME, StreamError, read_stdin
+
+    if not is_stdio(path):
+        return load_show(path)
+    data = read_stdin()
+    if len(data) > MAX_SHOW_BYTES:
+        raise StreamError(f"{STDIN_NAME}: larger than {MAX_SHOW_BYTES} bytes; not a show document")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise StreamError(f"{STDIN_NAME}: byte {exc.start}: not UTF-8 text") from None
+    return loads_show(text, STDIN_NAME)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import RehearseError
-    from ..show.document import load_show, new_show, save_show
+    from ..show.document import dumps_show, new_show, save_show, validate
 
     if args.action == "check":
-        show = load_show(args.show)
-        groups = sum(1 for _ in show.all_groups())
-        print(f"{args.show}: ok: '{show.title}', {len(show.dancers)} dancers, {groups} groups, "
-              f"{show.music.tempo_map.measure_count} measures, {len(show.steps)} steps, {len(show.formations)} "
-              f"formations, {len(show.segments)} segments, {len(show.cues)} cues")
+        show = load_show_arg(args.show)
+        d = check_summary(show, "<stdin>" if is_stdio(args.show) else args.show)
+        if args.json:
+            print(json.dumps(d))
+            return 0
+        print(f"{d['file']}: ok: '{d['title']}', {d['dancers']} dancers, {d['groups']} groups, "
+              f"{d['measures']} measures, {d['steps']} steps, {d['formations']} "
+              f"formations, {d['segments']} segments, {d['cues']} cues")
         return 0
+    to_stdout = is_stdio(args.output)
     out = Path(args.output)
-    if out.exists() and not args.force:
+    if not to_stdout and out.exists() and not args.force:
         raise RehearseError(f"{out} exists; pass --force to replace it (the old file is kept as {out.name}.bak)")
+    if is_stdio(args.song):
+        raise RehearseError("--song -: a show names its song by path, to open it again; give the song's file")
     from ..config import load_config
 
     cfg = load_config(args.config)
     tm = tempo_map_from_args(args)
     for w in tm.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        log.warning(w)
     song_rel = None
     if args.song:
-        song_rel = os.path.relpath(Path(args.song).resolve(), out.resolve().parent)
+        base = Path.cwd() if to_stdout else out.resolve().parent
+        song_rel = os.path.relpath(Path(args.song).resolve(), base)
     title = args.title or (Path(args.song).stem if args.song else "Untitled show")
     show = new_show(tm, args.dancers, title, song_rel, cfg.stage())
-    save_show(show, out)
-    print(f"wrote {out}: {len(show.dancers)} dancers on a {show.stage.width:g} m x {show.stage.depth:g} m stage, "
-          f"{tm.measure_count} measures", file=sys.stderr)
+    if to_stdout:
+        text = dumps_show(show)
+        validate(json.loads(text), "<stdout>")
+        write_bytes(args.output, text.encode("utf-8"))
+    else:
+        save_show(show, out)
+    log.info(f"wrote {'stdout' if to_stdout else out}: {len(show.dancers)} dancers on a {show.stage.width:g} m x "
+             f"{show.stage.depth:g} m stage, {tm.measure_count} measures")
     return 0
+
+
+def check_summary(show, name: str) -> dict:
+    """The `show check --json` object of a valid ``show`` read from ``name``."""
+    from ..show.document import SHOW_VERSION
+
+    return {"file": name, "ok": True, "version": SHOW_VERSION, "title": show.title, "dancers": len(show.dancers),
+            "groups": sum(1 for _ in show.all_groups()), "measures": show.music.tempo_map.measure_count,
+            "steps": len(show.steps), "formations": len(show.formations), "segments": len(show.segments),
+            "cues": len(show.cues), "plan": bool(show.plan)}

@@ -4,6 +4,7 @@
                                                       a spike sheet per dancer
   rehearse storyboard show.json -o board.pdf --png    and the same pages as board-01.png, board-02.png, ...
   rehearse storyboard show.json -o board.png          only the PNG pages
+  rehearse storyboard show.json -o - > board.pdf      the PDF on stdout (SHOW.json may be - too)
 
 Each section page shows the stage from above with the audience at the bottom
 (stage left on the right, as the house sees it): wings, the centre line and a
@@ -12,35 +13,63 @@ their paths with a dot on every count and the measure number on each downbeat.
 Each spike sheet lists a dancer's marks: measure and count, metres from the
 centre line and the downstage edge, facing, and where to go next.  The plan
 is re-evaluated from the show's formations and segments.
+
+JSON contract (--json): {"show": str, "files": [path, ...] (the PDF first), "pages": int,
+  "sections": int, "spike_sheets": int, "warnings": int (feasibility warnings of the plan)}
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
+
+from .show import load_show_arg
+from .streams import is_stdio, only_one_stdout, writable
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", metavar="SHOW.json")
-    parser.add_argument("-o", "--output", required=True, metavar="BOARD.pdf|BOARD.png")
+    parser.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
+    parser.add_argument("-o", "--output", required=True, metavar="BOARD.pdf|BOARD.png",
+                        help="the storyboard: PDF, or PNG pages; - for the PDF on stdout")
     parser.add_argument("--png", action="store_true", help="also write every page as PNG beside the PDF")
     parser.add_argument("--dpi", type=int, default=110, help="PNG resolution (default 110)")
     parser.add_argument("--config", metavar="FILE.toml", help="limits for the warnings ([dancers])")
+    parser.add_argument("--json", action="store_true", help="print what was written as JSON (contract above)")
 
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import RehearseError
-    from ..show.document import load_show
+    from ..progress import progress
     from ..stage.plan import evaluate
     from ..stage.storyboard import render
     from .plan import limits_from_config
 
-    if not args.output.lower().endswith((".pdf", ".png")):
+    to_stdout = is_stdio(args.output)
+    if not to_stdout and not args.output.lower().endswith((".pdf", ".png")):
         raise RehearseError(f"{args.output}: the storyboard is written as .pdf or .png")
-    show = load_show(args.show)
+    if to_stdout and args.png:
+        raise RehearseError("-o - writes the PDF to stdout; --png pages need a file name (-o board.pdf --png)")
+    only_one_stdout(**{"-o -": to_stdout, "--json": args.json})
+    show = load_show_arg(args.show)
+    name = "<stdin>" if is_stdio(args.show) else args.show
     if not show.segments:
-        raise RehearseError(f"{args.show}: no motion segments to draw; add formations and segments first")
+        raise RehearseError(f"{name}: no motion segments to draw; add formations and segments first")
     plan = evaluate(show, limits=limits_from_config(args.config))
-    files = render(show, plan, args.output, png=args.png, dpi=args.dpi)
-    print(f"{args.show}: running order, {len(show.segments)} section pages, {len(show.dancers)} spike sheets -> "
-          + ", ".join(str(f) for f in files[:3]) + (f" ... ({len(files)} files)" if len(files) > 3 else ""))
+    with writable(args.output, ".pdf") as out, progress("storyboard", unit="page") as bar:
+        files = render(show, plan, out, png=args.png, dpi=args.dpi, progress=bar.callback)
+    shown = ["<stdout>"] if to_stdout else [str(f) for f in files]
+    pages = 1 + len(show.segments) + len(show.dancers)
+    if args.json:
+        print(json.dumps({"show": name, "files": shown, "pages": pages, "sections": len(show.segments),
+                          "spike_sheets": len(show.dancers), "warnings": len(plan.warnings)}))
+        return 0
+    line = (f"{name}: running order, {len(show.segments)} section pages, {len(show.dancers)} spike sheets -> "
+            + ", ".join(shown[:3]) + (f" ... ({len(shown)} files)" if len(shown) > 3 else ""))
+    if to_stdout:
+        log.info(line)
+    else:
+        print(line)
     return 0

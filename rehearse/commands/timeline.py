@@ -2,7 +2,7 @@
 
   rehearse timeline SONG.mid                 a readable table
   rehearse timeline SONG.mid --json          one JSON object (the stable contract below)
-  rehearse timeline SONG.mid --plot out.png  a picture of measures, tempo and markers
+  rehearse timeline SONG.mid --plot out.png  a picture of measures, tempo and markers (--plot - : PNG to stdout)
   rehearse timeline --bpm 120 --meter 7/8 --grouping 2+2+3 --measures 32 --offset 0.5
   rehearse timeline song.tempo.toml          sections written by hand (see below)
 
@@ -19,18 +19,23 @@ A recording without a tempo file is analysed (beats, downbeats, meter, tempo cur
   rehearse timeline fix SONG.wav --downbeat 12.34 --meter 3/4 [--bpm 96] [--from-measure 33]
 
 pins a downbeat (and the meter, and the tempo), re-fits the rest and writes SONG.tempo.toml
-beside the song, which every command then reads.
+beside the song, which every command then reads (-o FILE elsewhere, -o - to stdout).
+
+SONG may be - (stdin: MIDI, a tempo file or a recording, told apart by their bytes);
+-o - and --changes - write stdout.
 
 Edits: add N measures to section 'NAME' | remove N measures from section 'NAME' |
 make measures A-B M/N [grouping 2+2+3] | move marker 'NAME' to measure M [beat B] |
 add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B].
 
-JSON contract: {"source", "ticks_per_beat", "duration_s", "tempos": [{"tick", "time_s",
+JSON contract (timeline --json, timeline fix --json): {"source", "ticks_per_beat", "duration_s", "tempos": [{"tick", "time_s",
 "bpm"}], "meters": [{"tick", "time_s", "measure", "numerator", "denominator"}],
 "markers": [{"kind", "text", "tick", "time_s", "measure", "beat"}], "measures":
 [{"index", "start_s", "duration_s", "numerator", "denominator", "bpm"}]} (plus exact
 fields: offset_s, end_tick, us_per_quarter, grouping). Measures run to the end of
 the song's last event; beats count in the meter's unit (eighths in 6/8), from 1.
+A recording without a tempo file adds "analysis" ({"meter", "suggested_sections": [...]})
+and a "confidence" (0..1) per measure.
 
 Tempo file (TOML), for a song that exists only as a recording:
   offset_s = 0.48
@@ -44,77 +49,99 @@ Tempo file (TOML), for a song that exists only as a recording:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import sys
 from pathlib import Path
 
 from ..errors import RehearseError
+from . import Verb
 from .songopts import add_tempo_arguments, tempo_map_from_args
+from .streams import STDIN_NAME, is_stdio, only_one_stdin, only_one_stdout, readable, writable, write_bytes
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", nargs="*", metavar="[edit|fix] SONG",
-                        help="the song (MIDI, tempo file, or a recording: analysed unless a tempo file is beside it); "
-                             "'edit SONG' to change it, 'fix SONG.wav' to correct a recording's analysis")
-    parser.add_argument("--json", action="store_true", help="print the timeline as one JSON object")
-    parser.add_argument("--plot", metavar="OUT.png", help="draw measures, tempo and markers to a PNG (or PDF)")
+    parser.add_argument("song", nargs="?", metavar="SONG",
+                        help="the song: MIDI, a tempo file, or a recording (analysed unless a tempo file is beside "
+                             "it); - reads it from stdin")
+    parser.add_argument("--json", action="store_true", help="print the timeline as one JSON object (contract above)")
+    parser.add_argument("--plot", metavar="OUT.png", help="draw measures, tempo and markers to a PNG (or PDF); - for "
+                        "PNG on stdout")
     parser.add_argument("--all", action="store_true", help="list every tempo change in the table (default: first 20)")
-    edit = parser.add_argument_group("timeline edit")
-    edit.add_argument("--edit", action="append", default=[], metavar="TEXT", help="one change, in measures (repeatable)")
-    edit.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment)")
-    edit.add_argument("-o", "--output", metavar="OUT.mid", help="the new conductor track (MIDI)")
-    edit.add_argument("--changes", metavar="OUT.md", help="the change list for the musician (default: print it)")
-    fix = parser.add_argument_group("timeline fix (a recording)")
-    fix.add_argument("--downbeat", type=float, metavar="S", help="a downbeat of the recording, in seconds")
-    fix.add_argument("--from-measure", type=int, metavar="M",
-                     help="the downbeat starts measure M; measures before it stay as they are")
     add_tempo_arguments(parser, song_flag=False)
+
+
+def add_edit_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("song", nargs="?", metavar="SONG", help="the song to change (MIDI or tempo file; - for stdin)")
+    parser.add_argument("--edit", action="append", default=[], metavar="TEXT",
+                        help="one change, in measures (repeatable; the forms are in `rehearse timeline --help`)")
+    parser.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment; - stdin)")
+    parser.add_argument("-o", "--output", metavar="OUT.mid", help="the new conductor track (MIDI; - for stdout)")
+    parser.add_argument("--changes", metavar="OUT.md",
+                        help="the change list for the musician (default: print it; - for stdout)")
+    add_tempo_arguments(parser, song_flag=False)
+
+
+def add_fix_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("song", metavar="SONG.wav", help="the recording (- for stdin, with -o)")
+    parser.add_argument("--downbeat", type=float, metavar="S", help="a downbeat of the recording, in seconds")
+    parser.add_argument("--meter", metavar="A/B", help="the meter from that downbeat, e.g. 3/4")
+    parser.add_argument("--bpm", type=float, help="the tempo there, quarter notes per minute (default: re-fitted)")
+    parser.add_argument("--from-measure", type=int, metavar="M",
+                        help="the downbeat starts measure M; measures before it stay as they are")
+    parser.add_argument("-o", "--output", metavar="OUT.toml",
+                        help="where the tempo file goes (default: SONG.tempo.toml beside the song; - for stdout)")
+    parser.add_argument("--json", action="store_true", help="also print the fixed timeline as JSON (contract above)")
 
 
 def _print_warnings(tm) -> None:
     for w in tm.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        log.warning(w)
 
 
 def run(args: argparse.Namespace) -> int:
-    target = list(args.target)
-    editing = bool(target) and target[0] == "edit"
-    fixing = bool(target) and target[0] == "fix"
-    if editing or fixing:
-        target = target[1:]
-    if len(target) > 1:
-        raise RehearseError(f"expected one song, got {len(target)}: {' '.join(target)}")
-    song = target[0] if target else None
-    if fixing:
-        return _fix(args, song)
-    if args.downbeat is not None or args.from_measure is not None:
-        raise RehearseError("--downbeat and --from-measure belong to `rehearse timeline fix SONG`")
-    if song and args.json and args.bpm is None and _unanalysed_recording(song):
-        from ..music.beats import analyse_file
+    plot_stdout = is_stdio(args.plot)
+    only_one_stdout(**{"--plot -": plot_stdout, "--json": args.json})
+    with readable(args.song) if args.song else contextlib.nullcontext() as song:
+        if song and args.json and args.bpm is None and _unanalysed_recording(song):
+            from ..music.beats import analyse_file
 
-        res = analyse_file(song, meter=args.meter)
-        for w in res.warnings:
-            print(f"warning: {w}", file=sys.stderr)
-        json.dump(res.to_json(), sys.stdout, indent=1)
-        sys.stdout.write("\n")
-        return 0
-    tm = tempo_map_from_args(args, song)
+            res = analyse_file(song, meter=args.meter)
+            for w in res.warnings:
+                log.warning(w)
+            data = res.to_json()
+            if is_stdio(args.song):
+                data["source"] = STDIN_NAME
+            json.dump(data, sys.stdout, indent=1)
+            sys.stdout.write("\n")
+            return 0
+        tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
-    if editing:
-        return _edit(args, tm, song)
-    if args.edit or args.edits or args.output:
-        raise RehearseError("--edit, --edits and -o belong to `rehearse timeline edit SONG`")
     if args.plot:
         from ..music.plot import plot_timeline
 
-        plot_timeline(tm, args.plot)
-        print(f"wrote {args.plot}", file=sys.stderr)
+        with writable(args.plot, ".png") as out:
+            plot_timeline(tm, out)
+        if not plot_stdout:
+            log.info(f"wrote {args.plot}")
     if args.json:
         json.dump(tm.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")
     elif not args.plot:
         print(_table(tm, args.all))
     return 0
+
+
+def _named(tm, song: str | None):
+    """``tm`` with its source called ``<stdin>`` when it was read from stdin (not the temporary copy's name)."""
+    if not is_stdio(song):
+        return tm
+    import dataclasses
+
+    return dataclasses.replace(tm, source=STDIN_NAME)
 
 
 def _unanalysed_recording(song: str) -> bool:
@@ -124,67 +151,90 @@ def _unanalysed_recording(song: str) -> bool:
     return is_audio_path(song) and Path(song).is_file() and not tempo_file_for(song).exists()
 
 
-def _fix(args: argparse.Namespace, song: str | None) -> int:
+def run_fix(args: argparse.Namespace) -> int:
     """`timeline fix SONG --downbeat S --meter A/B [--bpm N] [--from-measure M]`: write SONG.tempo.toml."""
-    from ..files import write_atomic
     from ..music.audio import is_audio_path
     from ..music.beats import fix_timeline
     from ..music.song import load_song_map, tempo_file_for
 
-    if not song or not is_audio_path(song):
-        raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S --meter A/B")
+    if is_stdio(args.song) and not args.output:
+        raise RehearseError("`timeline fix -` has no song file to write the tempo file beside: give -o OUT.toml "
+                            "(or -o - for stdout)")
+    only_one_stdout(**{"-o -": is_stdio(args.output), "--json": args.json})
     if args.downbeat is None or not args.meter:
+        if not is_stdio(args.song) and not is_audio_path(args.song):
+            raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
+                                "--meter A/B")
         raise RehearseError("`timeline fix` needs --downbeat S (a downbeat, in seconds) and --meter A/B")
     if args.from_measure is not None and args.from_measure < 1:
         raise RehearseError(f"--from-measure {args.from_measure}: measures count from 1")
     if args.bpm is not None and not 20 <= args.bpm <= 400:
         raise RehearseError(f"--bpm {args.bpm:g}: expected quarter notes per minute, 20..400")
-    previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
-    fixed = fix_timeline(song, args.downbeat, args.meter, args.bpm, args.from_measure, previous)
-    out = tempo_file_for(song)
-    write_atomic(out, fixed.text.encode("utf-8"))
+    with readable(args.song) as song:
+        if not is_audio_path(song):
+            raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
+                                "--meter A/B")
+        previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
+        fixed = fix_timeline(song, args.downbeat, args.meter, args.bpm, args.from_measure, previous)
+    out = args.output or str(tempo_file_for(args.song))
+    write_bytes(out, fixed.text.encode("utf-8"))
     for note in fixed.notes:
-        print(f"note: {note}", file=sys.stderr)
-    print(f"wrote {out}: {fixed.tempo_map.measure_count} measures", file=sys.stderr)
+        log.info(f"note: {note}")
+    log.info(f"wrote {'stdout' if is_stdio(out) else out}: {fixed.tempo_map.measure_count} measures")
     if args.json:
         json.dump(fixed.tempo_map.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")
     return 0
 
 
-def _edit(args: argparse.Namespace, tm, song: str | None) -> int:
-    from ..files import write_atomic
+def run_edit(args: argparse.Namespace) -> int:
+    """`timeline edit SONG --edit TEXT ... -o OUT.mid [--changes OUT.md]`: the musician's loop."""
     from ..music.edits import apply_edits, change_list
     from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
+    from .streams import read_text_arg
 
+    only_one_stdin(SONG=args.song, **{"--edits": args.edits})
+    only_one_stdout(**{"-o -": is_stdio(args.output), "--changes -": is_stdio(args.changes)})
     edits = list(args.edit)
     if args.edits:
-        try:
-            lines = Path(args.edits).read_text(encoding="utf-8").splitlines()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise RehearseError(f"{args.edits}: cannot read: {exc}") from None
-        edits += [ln.strip() for ln in lines if ln.strip() and not ln.strip().startswith("#")]
+        text, _ = read_text_arg(args.edits, "text")
+        edits += [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
     if not edits:
         raise RehearseError("no changes: give --edit \"...\" (repeatable) or --edits FILE")
     if not args.output:
         raise RehearseError("where should the new conductor track go? give -o OUT.mid")
+    with readable(args.song) if args.song else contextlib.nullcontext() as song:
+        tm = _named(tempo_map_from_args(args, song), args.song)
+    _print_warnings(tm)
     exact = quantized_for_midi(tm)
     if exact is not tm:
-        print("note: tempos rounded to whole microseconds per quarter, as a MIDI file stores them", file=sys.stderr)
+        log.info("note: tempos rounded to whole microseconds per quarter, as a MIDI file stores them")
     new, notes = apply_edits(exact, edits)
     data = conductor_bytes(new)
     check = song_from_bytes(data, args.output).tempo_map
     if check != new:  # the promise to the musician: the file is exactly the edited timeline
         raise RehearseError("internal: the written conductor track does not read back to the edited timeline")
-    write_atomic(Path(args.output), data)
-    text = change_list(tm, new, notes, Path(song).name if song else "the song")
+    write_bytes(args.output, data)
+    name = "the song" if not args.song or is_stdio(args.song) else Path(args.song).name
+    text = change_list(tm, new, notes, name)
+    wrote = "stdout" if is_stdio(args.output) else args.output
     if args.changes:
-        write_atomic(Path(args.changes), text.encode("utf-8"))
-        print(f"wrote {args.output} and {args.changes}", file=sys.stderr)
+        write_bytes(args.changes, text.encode("utf-8"))
+        log.info(f"wrote {wrote} and {'stdout' if is_stdio(args.changes) else args.changes}")
     else:
-        print(text)
-        print(f"wrote {args.output}", file=sys.stderr)
+        if is_stdio(args.output):  # stdout holds the MIDI: the change list goes with the messages
+            log.info(text)
+        else:
+            print(text)
+        log.info(f"wrote {wrote}")
     return 0
+
+
+VERBS = {
+    "edit": Verb("apply changes asked for in measures: a new conductor track and the musician's change list",
+                 add_edit_arguments, run_edit),
+    "fix": Verb("pin a recording's downbeat, meter and tempo; write its tempo file", add_fix_arguments, run_fix),
+}
 
 
 def _table(tm, show_all: bool) -> str:

@@ -9,7 +9,9 @@ show's dancer list (--show gives the names: marker 0 is the first dancer);
 without --show tracks are named m0, m1, ...  The floor calibration (calib.toml)
 maps pixels to stage metres.  Output rows: time_s,id,x,y,confidence (seconds from
 the source's clock, metres, 0..1: 1 when seen in that frame, lower while coasting
-through an occlusion).  Progress goes to stderr.
+through an occlusion).  Progress goes to stderr: a bar on a terminal, a plain line every
+10 s in a log file, none with -q.  - reads the video, --calib or --show from stdin and
+writes -o (the CSV) or --annotate to stdout.
 
 With --markerless, dancers are silhouettes found by background subtraction
 (MOG2; --background gives an empty-stage image, --foot uses the bottom of each
@@ -49,15 +51,20 @@ and may describe a ChArUco [board] (squares = [7, 5], square_m, marker_m,
 dictionary, and origin = [x, y] / rotation_deg when it lies on the floor).
 --lens fits lens distortion from a video of that board held at many angles.
 The reprojection error (cm on the stage, px in the image) is printed and kept
-in calib.toml.
+in calib.toml (-o - prints calib.toml on stdout; the view and --markers may be -).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
+import contextlib
+import logging
 
 from ..errors import RehearseError
+from . import Verb
+from .streams import is_stdio, only_one_stdin, only_one_stdout, readable, writable
+
+log = logging.getLogger(__name__)
 
 PSN_GROUP, PSN_PORT = "236.10.10.10", 56565
 PLANNED_ID = 500  # PSN tracker id of dancer i's planned position: 500 + i (tracked: i)
@@ -69,12 +76,12 @@ class TrackError(RehearseError):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("video", metavar="VIDEO|CAMERA",
-                        help="a video file, a device index (0) or a stream URL; or 'calibrate' (see below)")
-    parser.add_argument("source", nargs="?", metavar="IMAGE|VIDEO",
-                        help="calibrate: the camera's view of the stage with the floor markers in it")
-    parser.add_argument("--calib", metavar="calib.toml", help="floor calibration (image -> stage), from 'calibrate'")
-    parser.add_argument("--show", metavar="SHOW.json", help="name tracks by the show's dancers (marker i = dancer i)")
-    parser.add_argument("-o", "--out", metavar="tracked.csv", help="where to write the rows (calibrate: calib.toml)")
+                        help="a video file (- for stdin), a device index (0) or a stream URL")
+    parser.add_argument("--calib", metavar="calib.toml",
+                        help="floor calibration (image -> stage), from `rehearse track calibrate` (- for stdin)")
+    parser.add_argument("--show", metavar="SHOW.json",
+                        help="name tracks by the show's dancers (marker i = dancer i; - for stdin)")
+    parser.add_argument("-o", "--out", metavar="tracked.csv", help="where to write the rows (- for stdout)")
     parser.add_argument("--markerless", action="store_true",
                         help="no markers: silhouettes by background subtraction, named by the plan of --show")
     parser.add_argument("--background", metavar="IMAGE", help="an empty-stage image for --markerless")
@@ -82,8 +89,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shadows", action="store_true",
                         help="--markerless: leave cast shadows out of the silhouettes (slower; for soft floor shadows)")
     parser.add_argument("--fps", type=float, help="frame rate, when the source reports none")
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    parser.add_argument("--annotate", metavar="out.mp4", help="also write the video with tracks, ids and stage grid")
+    parser.add_argument("--annotate", metavar="out.mp4",
+                        help="also write the video with tracks, ids and stage grid (- for stdout)")
     parser.add_argument("--psn", nargs="?", const=f"{PSN_GROUP}:{PSN_PORT}", metavar="GROUP:PORT",
                         help=f"send tracked (and, with --show, planned) positions as PosiStageNet "
                              f"(default {PSN_GROUP}:{PSN_PORT})")
@@ -95,14 +102,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--offset", type=float, default=0.0, metavar="S",
                         help="show time (s) at the video's time 0, for --live and the planned positions of --psn")
     parser.add_argument("--tolerance", type=float, default=0.3, metavar="M", help="--live: on the mark within M metres")
-    cal = parser.add_argument_group("calibrate (rehearse track calibrate IMAGE|VIDEO ... -o calib.toml)")
-    cal.add_argument("--markers", metavar="FILE", help="markers file: ArUco id = [x, y] stage metres, optional [board]")
-    cal.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
-                     help="an image point (px) and its stage position (m); give four or more")
-    cal.add_argument("--lens", metavar="VIDEO|IMAGE", help="views of the [board] ChArUco board: fit lens distortion")
-    cal.add_argument("--tsai", metavar="FILE.xml", help="import a Tsai calibration (PETS 2009 XML) instead")
-    cal.add_argument("--frames", type=int, default=30, metavar="N",
-                     help="calibrate from a video: use its first N frames (median marker positions)")
+
+
+def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", nargs="?", metavar="IMAGE|VIDEO",
+                        help="the camera's view of the stage with the floor markers in it (- for stdin)")
+    parser.add_argument("-o", "--out", metavar="calib.toml", help="where the calibration goes (- for stdout)")
+    parser.add_argument("--markers", metavar="FILE",
+                        help="markers file: ArUco id = [x, y] stage metres, optional [board] (- for stdin)")
+    parser.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
+                        help="an image point (px) and its stage position (m); give four or more")
+    parser.add_argument("--lens", metavar="VIDEO|IMAGE", help="views of the [board] ChArUco board: fit lens distortion")
+    parser.add_argument("--tsai", metavar="FILE.xml", help="import a Tsai calibration (PETS 2009 XML) instead")
+    parser.add_argument("--frames", type=int, default=30, metavar="N",
+                        help="calibrate from a video: use its first N frames (median marker positions)")
 
 
 def track_video(video: str, calib: str, names: list[str] | None, progress=None, fps: float | None = None,
@@ -164,12 +177,12 @@ def track_video(video: str, calib: str, names: list[str] | None, progress=None, 
 
 
 def write_csv(rows: list, path: str) -> None:
-    """``time_s,id,x,y,confidence`` rows, written atomically."""
-    from ..files import write_atomic
+    """``time_s,id,x,y,confidence`` rows, written atomically (``-``: to stdout)."""
+    from .streams import write_bytes
 
     lines = ["time_s,id,x,y,confidence"]
     lines += [f"{r.time:.4f},{r.id},{r.x:.4f},{r.y:.4f},{r.confidence:.3f}" for r in rows]
-    write_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
+    write_bytes(path, ("\n".join(lines) + "\n").encode("utf-8"))
 
 
 class AnnotateSink:
@@ -246,7 +259,7 @@ class LiveSink:
         from ..track.live import LiveComparer
 
         if not show.plan or not show.plan.get("measures"):
-            raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path}` first")
+            raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path} --write` first")
         self.live = LiveComparer(show.plan, offset_s, tolerance_m)
         self.colours = {d.id: d.colour for d in show.dancers}
         self.marks = None
@@ -266,7 +279,7 @@ class LiveSink:
             lines = [encode_target(d, *xy, self.colours.get(d, "#ffffff")) if op == "show" else encode_clear(d)
                      for op, d, xy in self.live.corrections]
             if not self.marks.send_lines(lines):  # a lost device is retried with the next correction
-                print(f"  spike marks: {self.marks.health.state}: {self.marks.health.detail}", file=sys.stderr)
+                log.warning(f"spike marks: {self.marks.health.state}: {self.marks.health.detail}")
         self.live.corrections.clear()  # sent, or nowhere to send them
 
     def close(self) -> None:
@@ -337,26 +350,34 @@ def run_calibrate(args: argparse.Namespace) -> int:
     from ..track.survey import calibrate_lens, load_markers, survey
 
     if not args.source:
-        raise CalibrationError("calibrate: give the camera's view: rehearse track calibrate IMAGE|VIDEO "
+        raise CalibrationError("give the camera's view: rehearse track calibrate IMAGE|VIDEO "
                                "--markers FILE -o calib.toml")
+    if not args.out:
+        raise CalibrationError("where should the calibration go? give -o calib.toml (or -o -)")
     if not (args.markers or args.points or args.tsai):
-        raise CalibrationError("calibrate: give --markers FILE, four or more --points U,V,X,Y, or --tsai FILE")
+        raise CalibrationError("give --markers FILE, four or more --points U,V,X,Y, or --tsai FILE")
     if args.frames < 1:
         raise CalibrationError(f"--frames: expected 1 or more, got {args.frames}")
-    views = read_views(args.source, args.frames)
+    only_one_stdin(**{"IMAGE|VIDEO": args.source, "--markers": args.markers, "--lens": args.lens,
+                      "--tsai": args.tsai})
+    with readable(args.source) as source:
+        views = read_views(source, args.frames)
     size = (views[0].shape[1], views[0].shape[0])
     if args.tsai:
-        cal = TsaiCamera.from_xml(args.tsai).floor_calibration(size)
+        with readable(args.tsai, ".xml") as xml:
+            cal = TsaiCamera.from_xml(xml).floor_calibration(size)
         said = f"Tsai camera {args.tsai}"
     else:
-        markers = load_markers(args.markers) if args.markers else None
+        with readable(args.markers, ".toml") if args.markers else contextlib.nullcontext() as path:
+            markers = load_markers(path) if path else None
         lens = None
         if args.lens:
             if markers is None or markers.board is None:
                 raise CalibrationError("--lens: the --markers file needs a [board] (the ChArUco board filmed)")
-            lens, rms, used = calibrate_lens(read_views(args.lens, 300, step=5), markers.board)
-            print(f"lens: {used} board views, reprojection RMS {rms:.2f} px, focal {lens.K[0, 0]:.0f} px, "
-                  f"k1 {lens.dist[0]:+.3f}", file=sys.stderr)
+            with readable(args.lens) as lens_views:
+                lens, rms, used = calibrate_lens(read_views(lens_views, 300, step=5), markers.board)
+            log.info(f"lens: {used} board views, reprojection RMS {rms:.2f} px, focal {lens.K[0, 0]:.0f} px, "
+                     f"k1 {lens.dist[0]:+.3f}")
         img, stg, missing = survey(views, markers) if markers else (np.zeros((0, 2)), np.zeros((0, 2)), [])
         pairs = [parse_point(p) for p in args.points]
         if pairs:
@@ -364,29 +385,26 @@ def run_calibrate(args: argparse.Namespace) -> int:
             stg = np.r_[stg, np.array([p[1] for p in pairs])]
         if len(img) < 4:
             lost = f"; not seen: {', '.join(missing[:8])}" if missing else ""
-            raise CalibrationError(f"calibrate: {len(img)} known points found, need at least 4{lost}")
+            raise CalibrationError(f"{len(img)} known points found, need at least 4{lost}")
         if missing:
-            print(f"calibrate: not seen: {', '.join(missing)}", file=sys.stderr)
+            log.warning(f"not seen: {', '.join(missing)}")
         cal = fit_homography(img, stg, size, lens=lens)
         said = f"{len(img)} points"
-    cal.save(args.out)
+    with writable(args.out, ".toml") as out:
+        cal.save(out)
     rep = cal.report()
     es, _ = cal.reprojection_errors()
     worst = int(np.argmax(es)) if len(es) else -1
     far = "" if worst < 0 else (f"; worst at image ({cal.image_points[worst][0]:.0f}, {cal.image_points[worst][1]:.0f})"
                                 f" px = stage ({cal.stage_points[worst][0]:.2f}, {cal.stage_points[worst][1]:.2f}) m")
-    print(f"{args.out}: {said}, reprojection RMS {rep.get('rms_m', 0) * 100:.2f} cm "
+    report = print if not is_stdio(args.out) else log.info
+    report(f"{'<stdout>' if is_stdio(args.out) else args.out}: {said}, reprojection RMS {rep.get('rms_m', 0) * 100:.2f} cm "
           f"(max {rep.get('max_m', 0) * 100:.2f} cm) on the stage, {rep.get('rms_px', 0):.2f} px "
           f"(max {rep.get('max_px', 0):.2f} px) in the image{far}")
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.video == "calibrate":
-        return run_calibrate(args)
-    if args.source:
-        raise TrackError(f"track: one source only (got {args.video!r} and {args.source!r}); "
-                         "did you mean `rehearse track calibrate IMAGE|VIDEO`?")
     if not args.calib:
         raise TrackError("track: --calib calib.toml is needed (make one with `rehearse track calibrate`)")
     if not args.out and not args.live:
@@ -395,48 +413,62 @@ def run(args: argparse.Namespace) -> int:
         raise TrackError("track: --live compares with the plan: give --show SHOW.json")
     if args.marks and not args.live:  # checked before any sink opens a socket or a device
         raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
+    only_one_stdin(VIDEO=args.video, **{"--calib": args.calib, "--show": args.show})
+    only_one_stdout(**{"-o -": is_stdio(args.out), "--annotate -": is_stdio(args.annotate), "--live": args.live})
     show = None
     if args.show:  # read once: names, plan, stage and colours all come from it
-        from ..show.document import load_show
+        from .show import load_show_arg
 
-        show = load_show(args.show)
+        show = load_show_arg(args.show)
     names = [d.id for d in show.dancers] if show is not None else None  # marker id i is the i-th dancer
     # the plan names markerless tracks and gives --psn its planned trackers
     plan_at = plan_sampler(show.plan) if show is not None and (args.markerless or args.psn and show.plan) else None
+    from ..progress import progress
 
-    def progress(k: int, total: int, dropped: int) -> None:
-        of = f"/{total}" if total > 0 else ""
-        lost = f", {dropped} dropped" if dropped else ""
-        print(f"\rtrack: frame {k}{of}{lost}", end="", file=sys.stderr, flush=True)
-
-    sinks: list = []
-    if args.annotate:
-        stage = (show.stage.width, show.stage.depth) if show is not None else (12.0, 8.0)  # no show: a 12 × 8 m grid
-        sinks.append(AnnotateSink(args.annotate, *stage))
-    if args.psn:
-        sinks.append(PsnSink(args.psn, args.psn_interface, names, plan_at, args.offset))
-    if args.live:
-        sinks.append(LiveSink(show, args.show, args.offset, args.tolerance, args.marks))
     rows: list = []
     interrupted = False
-    try:
-        track_video(args.video, args.calib, names, None if args.quiet or args.live else progress, args.fps,
-                    args.markerless, args.background, args.foot, plan_at if args.markerless else None, sinks,
-                    args.shadows, rows)
-    except KeyboardInterrupt:  # Ctrl-C ends a live camera run: keep what was tracked
-        interrupted = True
-    finally:
-        for sink in sinks:
-            sink.close()
-    if not args.quiet:
-        print(file=sys.stderr)
+    with contextlib.ExitStack() as stack:
+        video = stack.enter_context(readable(args.video)) if is_stdio(args.video) else args.video
+        calib = stack.enter_context(readable(args.calib, ".toml"))
+        annotate = stack.enter_context(writable(args.annotate, ".mp4")) if args.annotate else None
+        sinks: list = []
+        if annotate:
+            stage = (show.stage.width, show.stage.depth) if show is not None else (12.0, 8.0)  # no show: a 12 × 8 m grid
+            sinks.append(AnnotateSink(annotate, *stage))
+        if args.psn:
+            sinks.append(PsnSink(args.psn, args.psn_interface, names, plan_at, args.offset))
+        if args.live:
+            sinks.append(LiveSink(show, args.show, args.offset, args.tolerance, args.marks))
+        frames_done = None
+        if not args.live:  # --live prints its own lines as measures end
+            # a bar on a terminal; in a log file a plain line every 10 s, never \r counters; none with -q
+            bar = stack.enter_context(progress("track", unit="frame", plain_every_s=10.0))
+
+            def frames_done(k: int, total: int, dropped: int) -> None:
+                bar.update(k, total if total > 0 else None, note=f"{dropped} dropped" if dropped else None)
+
+        try:
+            track_video(video, calib, names, frames_done, args.fps,
+                        args.markerless, args.background, args.foot, plan_at if args.markerless else None, sinks,
+                        args.shadows, rows)
+        except KeyboardInterrupt:  # Ctrl-C ends a live camera run: keep what was tracked
+            interrupted = True
+        finally:
+            for sink in sinks:
+                sink.close()
     if interrupted:
-        print(f"track: interrupted; keeping the {len(rows)} rows tracked so far", file=sys.stderr)
+        log.warning(f"interrupted; keeping the {len(rows)} rows tracked so far")
     if not args.out:
         return 130 if interrupted else 0
     write_csv(rows, args.out)
+    say = log.info if is_stdio(args.out) or is_stdio(args.annotate) else print
     if args.annotate:
-        print(f"{args.annotate}: the video with tracks, ids and the stage grid")
+        say(f"{'<stdout>' if is_stdio(args.annotate) else args.annotate}: the video with tracks, ids and the stage grid")
     ids = sorted({r.id for r in rows})
-    print(f"{args.out}: {len(rows)} rows, {len(ids)} tracks ({', '.join(ids[:12])}{' ...' if len(ids) > 12 else ''})")
+    say(f"{'<stdout>' if is_stdio(args.out) else args.out}: {len(rows)} rows, {len(ids)} tracks "
+        f"({', '.join(ids[:12])}{' ...' if len(ids) > 12 else ''})")
     return 130 if interrupted else 0
+
+
+VERBS = {"calibrate": Verb("the floor calibration from the camera's view: image pixels to stage metres",
+                           add_calibrate_arguments, run_calibrate)}

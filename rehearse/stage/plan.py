@@ -105,7 +105,7 @@ def plan_from_json(d: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarr
     from .errors import StageError
 
     if not isinstance(d, dict) or "frames" not in d or "fps" not in d:
-        raise StageError("plan: no fixed-rate samples stored; run `rehearse plan SHOW.json` first")
+        raise StageError("plan: no fixed-rate samples stored; run `rehearse plan SHOW.json --write` first")
     ids = list(d["dancers"])
     arr = np.array([d["frames"][k] for k in ids], dtype=float).reshape(len(ids), -1, 3)  # (n, F, 3)
     times = float(d.get("t0_s", 0.0)) + np.arange(arr.shape[1]) / float(d["fps"])

@@ -85,7 +85,7 @@ def read_tracked_csv(path: str | Path) -> dict[str, Track]:
 def _marks(plan: dict) -> tuple[list[str], np.ndarray, np.ndarray, list[int]]:
     """Dancers, measure-end times (M,) s, planned positions (M, n, 2) m and measure indices from a plan dict."""
     if not isinstance(plan, dict) or not plan.get("measures"):
-        raise CompareError("plan: no measures stored; run `rehearse plan SHOW.json` first")
+        raise CompareError("plan: no measures stored; run `rehearse plan SHOW.json --write` first")
     ids = list(plan["dancers"])
     ms = plan["measures"]
     times = np.array([m["time_s"] for m in ms], dtype=float)

@@ -36,7 +36,7 @@ def test_demo_has_three_formations_every_matching_mode_a_sketch_an_attractor_and
 
 
 def test_plan_command_prints_the_contract_and_stores_the_plan(demo_path, capsys):
-    assert main(["plan", str(demo_path), "--json", "--fps", "10"]) == 0
+    assert main(["plan", str(demo_path), "--json", "--fps", "10", "--write"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"dancers", "measures", "warnings"}
     assert out["dancers"] == [f"d{i}" for i in range(1, 9)]

@@ -46,7 +46,7 @@ def floor_view(markers: dict[int, tuple[float, float]], side_m: float = 0.6) -> 
 def _calibrate(args, capsys) -> tuple[int, str, str]:
     code = main(["track", "calibrate", *map(str, args)])
     out = capsys.readouterr()
-    return code, out.out, "\n".join(x for x in out.err.splitlines() if x.startswith("rehearse track:"))
+    return code, out.out, "\n".join(x for x in out.err.splitlines() if x.startswith("rehearse track calibrate:"))
 
 
 def test_markers_give_the_floor_homography(tmp_path, capsys) -> None:

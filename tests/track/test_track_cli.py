@@ -39,7 +39,9 @@ def test_track_writes_rows_named_by_the_show(clip, capsys) -> None:
     assert main(["track", str(d / "stage.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
                  "-o", str(out)]) == 0
     cap = capsys.readouterr()
-    assert "track: frame 60" in cap.err and "tracked.csv" in cap.out
+    # not a terminal: no \r counters, a plain line at the end (and every 10 s on a long run)
+    n = truth.shape[0]
+    assert f"track: frame {n}/{n}\n" in cap.err and "\r" not in cap.err and "tracked.csv" in cap.out
     with out.open() as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == ["time_s", "id", "x", "y", "confidence"]
