@@ -89,6 +89,17 @@ _NOTES = """CREATE TABLE IF NOT EXISTS take_notes (
     take_id INTEGER PRIMARY KEY REFERENCES takes(id), cleaning TEXT NOT NULL)"""
 
 
+# the meter each clip was recorded in ("7/8 2+2+3"); made on demand, so older libraries gain it (their clips: unknown)
+_METERS = """CREATE TABLE IF NOT EXISTS clip_meters (
+    clip_id TEXT PRIMARY KEY REFERENCES clips(id) ON DELETE CASCADE, meter TEXT NOT NULL)"""
+
+
+def meter_text(meter: object) -> str:
+    """A :class:`~rehearse.music.timeline.Meter` as a clip stores it: "4/4 2+2" (numerator/denominator and the
+    beats per pulse), so a 7/8 in 2+2+3 and one in 3+2+2 are told apart."""
+    return f"{meter.text} {'+'.join(str(g) for g in meter.grouping)}"  # type: ignore[attr-defined]
+
+
 class LibraryError(RehearseError, ValueError):
     """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
 
@@ -113,6 +124,7 @@ class Clip:
     end_pose: str | None = None
     boundaries: list[float] = field(default_factory=list)
     locomotion: list[MeasureLocomotion] = field(default_factory=list)
+    meter: str | None = None  # as meter_text: the song's meter where the clip was recorded (None: not known)
 
     @property
     def measure_count(self) -> int:
@@ -370,7 +382,8 @@ class StepLibrary:
                                 f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
                                 f.get("start_pose") or None, f.get("end_pose") or None,
                                 [float(x) for x in cut.boundaries],
-                                measure_locomotion(cut.motion, cut.boundaries, scale, up))
+                                measure_locomotion(cut.motion, cut.boundaries, scale, up),
+                                meter_text(tempo_map.meter_at_measure(cut.first)))
                     self._insert_clip(take_id, clip)
                     clips.append(clip)
         except sqlite3.IntegrityError as exc:
@@ -392,6 +405,9 @@ class StepLibrary:
              c.frame_time, c.frames, c.file, c.step, c.style, c.foot, c.start_pose, c.end_pose),
         )
         self._write_locomotion(c.id, c.locomotion)
+        if c.meter:
+            self.conn.execute(_METERS)
+            self.conn.execute("INSERT OR REPLACE INTO clip_meters VALUES (?, ?)", (c.id, c.meter))
 
     def _write_locomotion(self, clip_id: str, loco: Sequence[MeasureLocomotion]) -> None:
         self.conn.execute("DELETE FROM locomotion WHERE clip_id=?", (clip_id,))
@@ -405,9 +421,13 @@ class StepLibrary:
     def _clip_from_row(self, row: sqlite3.Row) -> Clip:
         loco = [MeasureLocomotion(r["measure"], r["forward_m"], r["left_m"], r["turn_deg"])
                 for r in self.conn.execute("SELECT * FROM locomotion WHERE clip_id=? ORDER BY measure", (row["id"],))]
+        meter = None
+        if self.conn.execute("SELECT 1 FROM sqlite_master WHERE name='clip_meters'").fetchone():
+            got = self.conn.execute("SELECT meter FROM clip_meters WHERE clip_id=?", (row["id"],)).fetchone()
+            meter = got[0] if got else None
         return Clip(row["id"], row["take"], row["first_measure"], row["last_measure"], row["frame_start"],
                     row["frame_stop"], row["frame_time"], row["frames"], row["file"], row["step"], row["style"],
-                    row["foot"], row["start_pose"], row["end_pose"], json.loads(row["boundaries"]), loco)
+                    row["foot"], row["start_pose"], row["end_pose"], json.loads(row["boundaries"]), loco, meter)
 
     _SELECT = "SELECT clips.*, takes.name AS take FROM clips JOIN takes ON takes.id = clips.take_id"
 

@@ -176,6 +176,39 @@ def foot_contacts(
     return Contacts(flags[0], flags[1], heights, speeds)
 
 
+# Feet are planted where some joint of the foot is within this share of body height above its own lowest level:
+# a little above the 2 % at which rehearse.synth.metrics counts a foot as grounded, so every frame the measure
+# counts is one the synthesis holds still.
+PLANT_SHARE = 0.021
+
+
+def ground_contacts(motion: Motion, *, share: float = PLANT_SHARE, pose: Pose | None = None,
+                    up: tuple[int, float] | None = None, fill_s: float = 0.02) -> np.ndarray:
+    """Per frame and foot (F x 2, left then right): whether the foot is on the ground, by height alone.
+
+    A foot is down while some joint of it is within ``share`` x body height above that joint's own lowest
+    level in ``motion`` -- what a viewer sees, and the contact of the standard foot-skate measure
+    (:func:`rehearse.synth.metrics.foot_skate`).  Unlike :func:`foot_contacts` no speed decides, so a
+    foot that is down but sliding (a root moved under it) still counts as down.  Gaps shorter than
+    ``fill_s`` seconds are closed (a foot rocking on the threshold is one contact).
+    """
+    feet = find_feet(motion.skeleton)
+    pose = forward_kinematics(motion) if pose is None else pose
+    axis, sign = up if up is not None else up_axis(motion)
+    body = skeleton_height(motion, (axis, sign))
+    k = max(1, int(np.ceil(fill_s / motion.frame_time - 1e-9)))
+    out = np.zeros((motion.frame_count, 2), dtype=bool)
+    for col, side in enumerate(("L", "R")):
+        h = pose.positions[:, feet.joints[side], axis] * sign
+        down = _fill_short((h - h.min(axis=0, keepdims=True) <= share * body).any(axis=1), False, k + 1)
+        # one frame more on each side: the foot is already still on the frame before it comes within the
+        # height, so the step into the first grounded frame (which the skate measure counts) is still too
+        down[1:] |= down[:-1].copy()
+        down[:-1] |= down[1:].copy()
+        out[:, col] = down
+    return out
+
+
 @dataclass(frozen=True)
 class SupportPhase:
     """Frames [start, stop) where the feet are apart and one foot (``foot``: "L" or "R") bears the weight."""

@@ -56,6 +56,44 @@ HUMAN_SPEED = 6.0
 MAX_TURN_RATE = np.radians(270.0)
 
 
+# The stride limit a dancer can do.  Travel the plan adds to a clip goes into its swings: each planted foot
+# holds its footprint, and the hip may pass over it at most STANCE_SHIFT of the leg's length (hip to ankle)
+# further than in the clip -- a stride lengthened by up to about 2 x STANCE_SHIFT leg lengths per step, as a
+# dancer stretches a step without changing it.  A measure that would need more travels as far as that allows
+# and is reported as limited.
+STANCE_SHIFT = 0.35
+
+
+@dataclass(frozen=True)
+class LimitedMeasure:
+    """A measure followed only as far as the stride limits allow: ``measure`` 1-based, the travel the plan adds
+    to the clip's own there (``needed_m``), what was danced of it (``danced_m``), and how far from its mark the
+    dancer ends it (``residual_m``, filled in once the edit is done)."""
+
+    measure: int
+    needed_m: float
+    danced_m: float
+    residual_m: float = 0.0
+
+    def message(self) -> str:
+        """The line a choreographer reads."""
+        return (f"measure {self.measure}: the plan adds {self.needed_m:.2f} m to the step's own travel; with planted "
+                f"feet {self.danced_m:.2f} m of it can be danced, so the dancer ends {self.residual_m:.2f} m off the mark")
+
+
+@dataclass
+class Following:
+    """What :func:`follow_limited` made: the edited ``motion``, its ``residual`` per measure (m), its FK ``pose``
+    (positions; None without legs), the ground ``contacts`` (F x 2) its feet are planted on, and the measures
+    followed only as far as the stride limits allow (``limited``)."""
+
+    motion: Motion
+    residual: np.ndarray
+    pose: object | None
+    contacts: np.ndarray | None
+    limited: list[LimitedMeasure]
+
+
 @dataclass(frozen=True)
 class SpeedProblem:
     """One measure a path asks too much of: ``measure`` (1-based as the message shows it)."""
@@ -355,6 +393,27 @@ def follow_path_pose(motion: Motion, boundaries: np.ndarray, targets: np.ndarray
                      metres_per_unit: float, start: np.ndarray | None = None, max_speed: float = DANCEABLE_SPEED,
                      first_measure: int = 1, turn_about: str = "support"
                      ) -> tuple[Motion, np.ndarray, object | None]:
+    """See :func:`_follow`; raises :class:`PathTooFast` for a measure too fast to follow."""
+    got = _follow(motion, boundaries, targets, up=up, metres_per_unit=metres_per_unit, start=start,
+                  max_speed=max_speed, first_measure=first_measure, turn_about=turn_about, limit=False)
+    return got.motion, got.residual, got.pose
+
+
+def follow_limited(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
+                   metres_per_unit: float, start: np.ndarray | None = None, first_measure: int = 1,
+                   turn_about: str = "support") -> Following:
+    """:func:`follow_path_pose` that degrades per measure instead of refusing the whole path: each measure
+    travels only as far as a dancer can with planted feet (:data:`STANCE_REACH`; feet on the ground by
+    :func:`rehearse.motion.contacts.ground_contacts`), the measures that could not reach their mark are in
+    ``limited``, and every other measure is still followed (marks are absolute, so the next measure makes
+    up what a limited one could not).  Plant the result with ``plant_contacts(..., contacts=got.contacts)``."""
+    return _follow(motion, boundaries, targets, up=up, metres_per_unit=metres_per_unit, start=start,
+                   max_speed=np.inf, first_measure=first_measure, turn_about=turn_about, limit=True)
+
+
+def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
+            metres_per_unit: float, start: np.ndarray | None, max_speed: float, first_measure: int,
+            turn_about: str, limit: bool) -> Following:
     """``motion`` steered so each measure ends on its target; returns (edited motion, residual per measure in m).
 
     ``boundaries`` (M+1,) are frames of the measure boundaries (fractional ones are
@@ -416,6 +475,11 @@ def follow_path_pose(motion: Motion, boundaries: np.ndarray, targets: np.ndarray
     placed = np.einsum("fij,fj->fi", rot, xy) + shift
     error = np.vstack([start[None, :2], targets[:, :2]]) - placed[b]
     error[0] = 0.0
+    limited: list[LimitedMeasure] = []
+    contacts = None
+    if limit and pose is not None:
+        error, limited, contacts = _limit_travel(motion, pose, b, error, rot, shift, up, metres_per_unit,
+                                                 first_measure)
     shift += _hermite(b, error, n)
 
     out = _apply(motion, yaw, shift, up, metres_per_unit)
@@ -424,13 +488,79 @@ def follow_path_pose(motion: Motion, boundaries: np.ndarray, targets: np.ndarray
 
     # a danceable plan on a clean source stays far below a body's limit; where the edit itself pushes the
     # root past it, say so (a source's own glitch is the library's to clean: see root_speeds)
+    limited = [LimitedMeasure(x.measure, x.needed_m, x.danced_m, float(residual[x.measure - first_measure]))
+               for x in limited]
     speed, own = root_speeds(got, motion.frame_time), root_speeds(xy, motion.frame_time)
     fast = (speed > HUMAN_SPEED) & (speed > own + 0.5)
-    if fast.any():
+    if fast.any() and not limit:
         bad = sorted(set(np.clip(np.searchsorted(b, np.flatnonzero(fast), side="left"), 1, len(b) - 1) - 1))
         raise PathTooFast([SpeedProblem(int(m) + first_measure, float(speeds[m] * dur[m]), float(dur[m]),
                                         float(speed[b[m]:b[m + 1] + 1].max()), HUMAN_SPEED, peak=True) for m in bad])
-    return out, residual, _moved_pose(motion, out, pose, yaw, up)
+    return Following(out, residual, _moved_pose(motion, out, pose, yaw, up), contacts, limited)
+
+
+def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray, rot: np.ndarray,
+                  shift: np.ndarray, up: tuple[int, float], metres_per_unit: float, first_measure: int
+                  ) -> tuple[np.ndarray, list[LimitedMeasure], np.ndarray | None]:
+    """The boundary corrections (M+1 x 2, m) cut back, measure by measure, to what planted feet allow.
+
+    With the corrections spread as :func:`follow_path` spreads them, each planted ankle's footprint
+    (:func:`rehearse.synth.joins.footprint_offsets`) may lie at most :data:`STANCE_SHIFT` of its leg's length
+    further from the hip (on the floor) than in the clip.  A measure that asks more gets its share of the correction cut (by 0.7 a
+    round, a few rounds), the next measures still aim at their absolute marks.  Returns the corrections, the
+    limited measures and the contacts (F x 2) the check planted."""
+    from ..motion.contacts import find_feet, ground_contacts
+    from .joins import _leg, footprint_offsets
+
+    try:
+        feet = find_feet(motion.skeleton)
+        legs = [(feet.joints[s][0],) + _leg(motion.skeleton, feet.joints[s][0]) for s in ("L", "R")]
+    except (ValueError, JoinError):
+        return error, [], None
+    down = ground_contacts(motion, pose=pose, up=up)  # type: ignore[arg-type]
+    pos = pose.positions  # type: ignore[attr-defined]
+    a, bb, _ = _floor_axes(up)
+    sk = motion.skeleton
+    n = motion.frame_count
+
+    def stage(p: np.ndarray) -> np.ndarray:
+        return on_stage(p[:, a], p[:, bb], up, metres_per_unit)
+
+    sides = []
+    for col, (ankle, hip, knee) in enumerate(legs):
+        length = (np.linalg.norm(sk.offsets[knee]) + np.linalg.norm(sk.offsets[ankle])) * metres_per_unit
+        ank0, hip0 = stage(pos[:, ankle]), stage(pos[:, hip])
+        own = np.linalg.norm(ank0 + footprint_offsets(ank0, down[:, col])[0] - hip0, axis=1)
+        allowed = own + STANCE_SHIFT * length
+        turned_a = np.einsum("fij,fj->fi", rot, ank0) + shift
+        turned_h = np.einsum("fij,fj->fi", rot, hip0) + shift
+        sides.append((down[:, col], allowed, turned_a, turned_h))
+    k_of = np.clip(np.searchsorted(b, np.arange(n), side="left"), 1, len(b) - 1) - 1  # frame -> measure
+    m = len(b) - 1
+    wanted = error.copy()
+    scale = np.ones(m)
+    got = error
+    for _ in range(10):
+        got = np.zeros_like(error)
+        for k in range(1, m + 1):  # each measure aims at its absolute mark from where the last one ended
+            got[k] = got[k - 1] + scale[k - 1] * (wanted[k] - got[k - 1])
+        corr = _hermite(b, got, n)
+        ratio = np.zeros(m)
+        for d, allowed, ta, th in sides:
+            ank, hip = ta + corr, th + corr
+            need = np.linalg.norm(ank + footprint_offsets(ank, d)[0] - hip, axis=1)
+            over = np.where(d, need / allowed, 0.0)
+            np.maximum.at(ratio, k_of, over)
+        bad = ratio > 1.0 + 1e-6
+        if not bad.any():
+            break
+        scale[bad] *= 0.7
+    limited = []
+    for k in np.flatnonzero(scale < 1.0):
+        needed = float(np.linalg.norm(wanted[k + 1] - got[k]))
+        danced = float(np.linalg.norm(got[k + 1] - got[k]))
+        limited.append(LimitedMeasure(int(k) + first_measure, needed, danced))
+    return got, limited, down
 
 
 def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarray,

@@ -486,6 +486,12 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
         v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
 
 
+# A swing foot catching up on a footprint moved further than its own swing goes at most this fast, in body
+# heights per second (a 1.75 m dancer: 2.6 m/s on top of the step's own), starting earlier and landing later
+# when it must; meanwhile it clears the floor by SWING_LIFT of the body's height.
+SWING_CATCH_UP = 1.5
+SWING_LIFT = 0.03
+
 # the last share of a leg's length over which its reach is softened (see _soft_reach)
 SOFT_REACH = 0.03
 
@@ -573,50 +579,124 @@ def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, 
     return out
 
 
+# the share of a lengthened swing spent lifting the foot before it travels (and setting it down after)
+_RISE = 0.2
+
+
+def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame (F x D, like ``points``): the move that holds a foot on one footprint during each contact, and
+    per frame (F) how far it is lifted off the floor while it moves between two (0..1, see below).
+
+    ``points`` (F x D) is where the foot is drawn (its floor coordinates), ``down`` (F,) whether it is on the
+    ground.  During each contact the foot stays on one footprint, the mean of where it is drawn over the
+    contact (footprint-preserving path editing: Gleicher 2001, "Motion path editing"; Kovar, Schreiner and
+    Gleicher 2002, "Footskate cleanup for motion capture editing"): the mean, not the touch-down, so a
+    stride lengthened by a moving root stretches the leg half before and half after mid-stance.  Between two
+    contacts the move goes smoothly (C1) from the one at lift-off to the one at the next touch-down, so the
+    swing foot covers whatever the footprints added.  Before the first contact and after the last it holds.
+
+    ``max_step`` (units per frame): a swing too short to cover the change between two footprints at that
+    speed starts earlier and lands later, taking up to half of each neighbouring contact, and goes straight
+    from footprint to footprint; the second array is then a smooth 0..1..0 bump over that longer swing, for
+    the caller to lift the foot clear of the floor (a foot that must reach further lifts, it does not shuffle
+    across the floor).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    d = np.asarray(down, dtype=bool)
+    n = len(pts)
+    out = np.zeros_like(pts)
+    lift = np.zeros(n)
+    if n == 0 or not d.any():
+        return out, lift
+    edges = np.diff(np.concatenate([[0], d.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    total = np.concatenate([np.zeros((1,) + pts.shape[1:]), np.cumsum(pts, axis=0)])
+    prints = (total[stops] - total[starts]) / (stops - starts)[:, None]
+    run = np.cumsum(edges[:-1] == 1) - 1  # each frame's latest contact (-1 before the first)
+    out[d] = prints[run[d]] - pts[d]
+    held = out.copy()
+    gap = np.flatnonzero(~d)
+    k = run[gap]
+    before, after = k < 0, k >= len(starts) - 1
+    out[gap[before]] = out[starts[0]]
+    out[gap[after & ~before]] = out[stops[-1] - 1]
+    # the swings between contacts: lift-off at lo (the last frame down), touch-down at hi
+    lo, hi = stops[:-1] - 1, starts[1:].copy()
+    if max_step is not None and lo.size:
+        dist = np.linalg.norm(prints[1:] - prints[:-1], axis=-1)
+        need = np.ceil(dist / max(max_step, 1e-12) / (1 - 2 * _RISE)).astype(np.intp)
+        short = np.maximum(need - (hi - lo), 0)
+        room_lo = (stops[:-1] - starts[:-1]) // 2
+        room_hi = (stops[1:] - starts[1:]) // 2
+        grow_lo = np.minimum((short + 1) // 2, room_lo)
+        grow_hi = np.minimum(short - grow_lo, room_hi)
+        grow_lo = np.minimum(short - grow_hi, room_lo)
+        longer = short > 0
+        lo, hi = lo - grow_lo, hi + grow_hi
+    else:
+        longer = np.zeros(lo.size, dtype=bool)
+    for g in range(lo.size):  # swings, a few per second of motion
+        t = np.arange(lo[g] + 1, hi[g])
+        if not t.size:
+            continue
+        u = (t - lo[g]) / (hi[g] - lo[g])
+        if longer[g]:
+            # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
+            # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
+            w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
+            out[t] = prints[g] * (1 - w) + prints[g + 1] * w - pts[t]
+            lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
+        else:
+            w = _smoothstep(u)[:, None]
+            out[t] = held[lo[g]] * (1 - w) + held[hi[g]] * w
+    return out, lift
+
+
 def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
                    fade_s: float = PLANT_FADE_S, pose: object | None = None) -> Motion:
     """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
 
-    During each contact (:func:`rehearse.motion.contacts.foot_contacts`, or ``contacts``)
-    the ankle stays, on the floor plane, where it touched down (its height as it is), by
-    :func:`two_bone_ik`; after lift-off the offset fades out over ``fade_s`` seconds in the
-    air.  For motion whose root was moved under planted feet, such as
-    :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.  ``pose``: the
+    Contacts are read from height alone (:func:`rehearse.motion.contacts.ground_contacts`: the frames the
+    standard foot-skate measure counts as grounded), or given as ``contacts`` (an F x 2 boolean array, or a
+    :class:`~rehearse.motion.contacts.Contacts`).  During each contact the ankle stays, on the floor plane,
+    on its footprint (:func:`footprint_offsets`; its height as it is), by :func:`two_bone_ik`; in the air
+    the swing foot moves on to its next footprint, at most :data:`SWING_CATCH_UP` body heights a second
+    faster than its own swing (a longer swing then lifts it :data:`SWING_LIFT` of the body's height clear).  For motion whose root was moved under planted feet, such
+    as :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.  ``pose``: the
     motion's FK positions when already at hand (:func:`rehearse.synth.following.follow_path_pose`).
+    ``fade_s`` is kept for callers of the earlier touch-down footprints; the swing now decides the fade.
     """
-    from ..motion.contacts import Contacts, find_feet, foot_contacts
-    from ..motion.kinematics import forward_kinematics
+    from ..motion.contacts import Contacts, find_feet, ground_contacts
+    from ..motion.kinematics import forward_kinematics, skeleton_height
 
+    del fade_s
     try:
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs, nothing to plant
         return motion
     pose = forward_kinematics(motion) if pose is None else pose
-    c = contacts if isinstance(contacts, Contacts) else foot_contacts(motion, pose=pose)  # type: ignore[arg-type]
-    down = c.both
-    n = motion.frame_count
-    fade = max(1, round(fade_s / motion.frame_time))
-    idx = np.arange(n)
+    if isinstance(contacts, Contacts):
+        down = contacts.both
+    elif contacts is not None:
+        down = np.asarray(contacts, dtype=bool)
+    else:
+        down = ground_contacts(motion, pose=pose, up=up)  # type: ignore[arg-type]
+    a, b = (up[0] + 1) % 3, (up[0] + 2) % 3
+    body = skeleton_height(motion, up)
+    step = SWING_CATCH_UP * body * motion.frame_time
     work = []  # (ankle, frames, targets) per foot
     for col, side in enumerate(("L", "R")):
         ankle = feet.joints[side][0]
-        d = down[:, col]
-        if not d.any() or not _can_bend(motion.skeleton, ankle):
+        if not down[:, col].any() or not _can_bend(motion.skeleton, ankle):
             continue
-        # each frame's latest touch-down, and whether it is down now
-        lands = d & ~np.concatenate([[False], d[:-1]])
-        touch = np.maximum.accumulate(np.where(lands, idx, -1))
-        # frames since the latest lift-off, for the fade in the air
-        lift = np.where(~d & np.concatenate([[False], d[:-1]]), idx, -1)
-        since = idx - np.maximum.accumulate(lift)
-        last = np.maximum.accumulate(np.where(d, idx, -1))  # the last frame down at or before each frame
         here = pose.positions[:, ankle]  # type: ignore[attr-defined]
-        k = np.clip(since / fade, 0.0, 1.0)
-        keep = np.where(d, 1.0, np.where((touch >= 0) & (last >= 0), 1 - _smoothstep(k), 0.0))
-        offset = here[np.maximum(touch, 0)] + _carried(here, d, lands, keep, up)[np.maximum(touch, 0)] - here
-        offset[:, up[0]] = 0.0  # heights stay as they are
-        held = np.where(d[:, None], offset, offset[np.maximum(last, 0)])  # after lift-off: the last offset, fading
-        shift = held * keep[:, None]
+        shift = np.zeros_like(here)
+        shift[:, [a, b]], lift = footprint_offsets(here[:, [a, b]], down[:, col], step)
+        if lift.any():  # a swing made longer lifts the whole foot clear of the floor, never less than it was
+            pts = pose.positions[:, feet.joints[side], up[0]] * up[1]  # type: ignore[attr-defined]
+            clear = np.maximum(pts.min(axis=0) + SWING_LIFT * body - pts, 0.0).max(axis=1)
+            shift[:, up[0]] = up[1] * lift * clear
         frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
         if frames.size:
             work.append((ankle, frames, here[frames] + shift[frames]))
@@ -630,29 +710,6 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
         at = np.searchsorted(union, frames)
         _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at], col)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
-
-
-def _carried(here: np.ndarray, down: np.ndarray, lands: np.ndarray, keep: np.ndarray,
-             up: tuple[int, float]) -> np.ndarray:
-    """Per frame (used at touch-downs): the offset still held from the previous contact when the foot lands.
-
-    A foot that lands before the previous contact's offset has faded out lands where it is
-    drawn, not where the motion puts it: the new footprint takes the rest of the old offset
-    along, so the ankle never jumps at a touch-down (on the demo show it jumped 10-19 cm in a
-    frame when a short hop ended inside the fade).  One step per contact (a few hundred in
-    three minutes), not per frame.  ``lands``: the frames a contact starts on.
-    """
-    out = np.zeros_like(here)
-    starts = np.flatnonzero(lands)
-    ends = np.flatnonzero(down & ~np.concatenate([down[1:], [False]]))  # the last frame of each contact
-    carry = np.zeros(here.shape[1])
-    for k in range(1, starts.size):
-        s0, e0 = starts[k - 1], ends[k - 1]
-        held = here[s0] + carry - here[e0]  # the old footprint's offset at lift-off
-        carry = keep[starts[k] - 1] * held if starts[k] - 1 > e0 else held
-        carry[up[0]] = 0.0
-        out[starts[k]] = carry
-    return out
 
 
 # ---------------------------------------------------------------- sequenced walks

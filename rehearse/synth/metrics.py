@@ -6,9 +6,14 @@ computed on arrays over all frames at once.  ``rehearse synth`` writes them into
 ``synth-report.json`` and ``rehearse metrics`` computes them again from a BVH file:
 both go through these functions.
 
-* **Foot skate**: the median horizontal speed of a foot while it is grounded
-  (:func:`rehearse.motion.contacts.foot_contacts`), cm/s.  A planted foot that
-  slides is what the eye sees; a walk's swing foot does not count.
+* **Foot skate** (:func:`foot_skate`): by the standard definition (PhysDiff, Yuan et al.
+  2023; also the GMD and MDM evaluations), the horizontal speed between adjacent frames of
+  each foot joint while it is in contact with the ground, contact read from *height alone*
+  (within 2 % of body height of the joint's own lowest level), cm/s: median and p95 per
+  dancer and per measure, the sliding share (grounded frames over 10 cm/s), never None.
+  A foot that slides stays in the measure however fast it slides; the speed in the air of
+  a walk's swing foot does not count.  The synthesis reports the same figures for the
+  source clips as danced beside them.
 * **Frame change**: per frame, the largest move of any joint since the previous
   frame (metres).  The join discontinuity at a measure boundary is the largest frame
   change into or out of the boundary frame.  It is compared with the **as-danced source
@@ -49,29 +54,49 @@ from ..stage.formations import wrap_deg
 JOIN_WINDOW_S = 0.15
 # A person sprints at about 10 m/s; dancing on a stage stays far below this (the issue's limit).
 MAX_ROOT_SPEED = 6.0
-# Foot speeds are taken over this window: long enough that capture jitter does not scale with the frame rate,
-# short against a step (a grounded phase lasts a beat or more).
-SKATE_WINDOW_S = 1.0 / 15.0
+# A foot joint is grounded within this share of the body's height above its own lowest level (2 %: 3.5 cm for a
+# 1.75 m dancer); the share, not centimetres, so the test reads alike in any unit.
+GROUND_SHARE = 0.02
+# A grounded foot faster than this slides (cm/s); the sliding share counts grounded frames above it.
+SLIDE_CM_S = 10.0
+# The per-measure ceiling on the grounded-foot p95 (cm/s) for a measure the report calls followed.
+FOLLOWED_P95_CM_S = 30.0
+# Over this p95 (cm/s) a measure must be named on the console, in the report and in the record list.
+NAMED_P95_CM_S = 50.0
 
 
 @dataclass
 class FootSkate:
-    """Per frame and foot (F x 2, left then right): horizontal speed (cm/s) and grounded flags."""
+    """Per frame and foot point (F x P: the joints of the left foot, then of the right, as
+    :func:`rehearse.motion.contacts.find_feet` names them): horizontal speed (cm/s) and whether the point is
+    grounded; ``side[p]`` is 0 for a left-foot point, 1 for a right one."""
 
     speed_cm_s: np.ndarray
     grounded: np.ndarray
+    side: np.ndarray
 
-    def median(self, frames: slice | np.ndarray | None = None) -> float | None:
-        """Median grounded speed over ``frames`` (both feet pooled), cm/s; None if no foot is down there."""
+    def stats(self, frames: slice | np.ndarray | None = None) -> dict:
+        """Grounded-foot speed over ``frames`` (every foot point pooled): median and p95 (cm/s), the sliding
+        share (grounded frames faster than :data:`SLIDE_CM_S`) and how many point-frames were grounded.
+
+        A stretch with no grounded frame (a jump) has no speed to report: its figures are 0.0 with
+        ``grounded_frames`` 0, never None, so no measure can hide behind a missing value."""
         s = self.speed_cm_s if frames is None else self.speed_cm_s[frames]
         g = self.grounded if frames is None else self.grounded[frames]
         v = s[g]
-        return float(np.median(v)) if v.size else None
+        if not v.size:
+            return {"median_cm_s": 0.0, "p95_cm_s": 0.0, "sliding_share": 0.0, "grounded_frames": 0}
+        return {"median_cm_s": float(np.median(v)), "p95_cm_s": float(np.percentile(v, 95)),
+                "sliding_share": float(np.mean(v > SLIDE_CM_S)), "grounded_frames": int(v.size)}
 
-    def per_measure(self, boundaries: np.ndarray) -> list[float | None]:
-        """Median grounded speed in each measure between consecutive fractional-frame ``boundaries``."""
+    def median(self, frames: slice | np.ndarray | None = None) -> float:
+        """Median grounded-foot speed over ``frames``, cm/s (0.0 where no foot is down)."""
+        return self.stats(frames)["median_cm_s"]
+
+    def per_measure(self, boundaries: np.ndarray) -> list[dict]:
+        """:meth:`stats` of each measure between consecutive fractional-frame ``boundaries``."""
         b = np.clip(np.rint(np.asarray(boundaries)).astype(int), 0, len(self.speed_cm_s))
-        return [self.median(slice(b[k], b[k + 1])) for k in range(len(b) - 1)]
+        return [self.stats(slice(b[k], b[k + 1])) for k in range(len(b) - 1)]
 
 
 def _ground_axes(up: tuple[int, float]) -> tuple[int, int]:
@@ -104,24 +129,64 @@ def _speed(points: np.ndarray, frame_time: float, window_s: float | None = None)
 
 def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
                pose: object | None = None) -> FootSkate:
-    """Horizontal speed of each foot (mean of its joints' ground-plane speeds over ``SKATE_WINDOW_S``, cm/s)
-    and whether it is grounded.
+    """Foot skating by the standard definition: the horizontal displacement between adjacent frames of each foot
+    joint while it is in contact with the ground, as a speed (cm/s).
+
+    Contact is read from height alone, as a viewer judges it: a foot joint is grounded while it is within
+    :data:`GROUND_SHARE` of the body's height above its own lowest level in the motion (PhysDiff, Yuan et al.
+    2023, section 5: "foot skating ... horizontal displacement of foot joints in contact with the ground, height
+    below a threshold, between adjacent frames"; the same reading as the GMD and MDM evaluations).  No speed
+    test decides contact, so a planted foot that slides cannot drop out of the measure by sliding fast.
 
     ``pose``: the motion's :func:`~rehearse.motion.kinematics.forward_kinematics` if already computed.
     """
-    from ..motion.contacts import find_feet, foot_contacts
-    from ..motion.kinematics import forward_kinematics
+    from ..motion.contacts import find_feet
+    from ..motion.kinematics import forward_kinematics, skeleton_height
 
     feet = find_feet(motion.skeleton)
+    joints = [j for side in ("L", "R") for j in feet.joints[side]]
+    side = np.array([0] * len(feet.joints["L"]) + [1] * len(feet.joints["R"]))
     pose = forward_kinematics(motion) if pose is None else pose
-    pos = pose.positions  # type: ignore[attr-defined]
+    pos = pose.positions[:, joints]  # type: ignore[attr-defined]
     a, b = _ground_axes(up)
-    speed = np.zeros((motion.frame_count, 2))
-    for col, side in enumerate(("L", "R")):
-        ground = pos[:, feet.joints[side]][..., [a, b]] * metres_per_unit
-        speed[:, col] = _speed(ground, motion.frame_time, SKATE_WINDOW_S).mean(axis=1) * 100.0
-    c = foot_contacts(motion, pose=pose)  # type: ignore[arg-type]
-    return FootSkate(speed, c.both)
+    height = pos[..., up[0]] * up[1]
+    body = skeleton_height(motion, up)
+    grounded = height - height.min(axis=0, keepdims=True) <= GROUND_SHARE * body
+    speed = np.zeros(height.shape)
+    if motion.frame_count > 1:
+        step = np.linalg.norm(np.diff(pos[..., [a, b]], axis=0), axis=-1) * metres_per_unit / motion.frame_time
+        speed[1:] = step * 100.0
+        speed[0] = speed[1]
+    return FootSkate(speed, grounded, side)
+
+
+def source_skate(motions: Sequence[Motion], *, metres_per_unit: float, up: tuple[int, float]) -> FootSkate:
+    """:func:`foot_skate` of several motions (the source clips as danced) pooled into one."""
+    parts = [foot_skate(m, metres_per_unit=metres_per_unit, up=up) for m in motions]
+    if not parts:
+        return FootSkate(np.zeros((0, 2)), np.zeros((0, 2), dtype=bool), np.array([0, 1]))
+    return FootSkate(np.concatenate([p.speed_cm_s for p in parts]), np.concatenate([p.grounded for p in parts]),
+                     parts[0].side)
+
+
+SKATE_DEFINITION = ("horizontal speed of each foot joint between adjacent frames while it is within "
+                    f"{GROUND_SHARE:.0%} of body height of its own lowest level (PhysDiff, Yuan et al. 2023; GMD; MDM)")
+
+
+def skate_summary(skate: FootSkate, boundaries: np.ndarray) -> dict:
+    """The foot-skate figures of a report: the whole motion's median, p95 and sliding share, and per measure
+    between ``boundaries`` (fractional frames) the same with the grounded frame count."""
+    whole = skate.stats()
+    rows = skate.per_measure(boundaries)
+    return {
+        "foot_skate_cm_s": whole["median_cm_s"],
+        "foot_skate_p95_cm_s": whole["p95_cm_s"],
+        "sliding_share": whole["sliding_share"],
+        "foot_skate_definition": SKATE_DEFINITION,
+        "foot_skate_per_measure": rows,
+        "foot_skate_per_measure_cm_s": [r["median_cm_s"] for r in rows],
+        "grounded_share": float(skate.grounded.mean()) if skate.grounded.size else 0.0,
+    }
 
 
 def frame_change(positions: np.ndarray, metres_per_unit: float) -> np.ndarray:
@@ -240,15 +305,14 @@ def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float,
         "frames": motion.frame_count,
         "fps": motion.fps,
         "measures": len(boundaries) - 1,
-        "foot_skate_cm_s": skate.median(),
-        "foot_skate_per_measure_cm_s": skate.per_measure(np.asarray(boundaries)),
-        "grounded_share": float(skate.grounded.mean()) if skate.grounded.size else 0.0,
+        **skate_summary(skate, np.asarray(boundaries)),
         "join_discontinuity_m": [float(x) for x in joins],
         "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
         "join_window_max_m": [float(x) for x in spread],
         "reference_change_p95_m": ref,
         "reference": "the source clips as danced" if source_change_p95 is not None else "this motion away from the boundaries",
         "max_root_speed_m_s": float(speed.max()) if speed.size else 0.0,
+        "root_speed_p999_m_s": float(np.percentile(speed, 99.9)) if speed.size else 0.0,
         "root_speed_limit_m_s": MAX_ROOT_SPEED,
     }
     if targets is not None:

@@ -68,6 +68,8 @@ from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, chec
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
 TIME_WARP_STRENGTH = 0.05
+# a measure whose end is further than this from its mark is not called followed (m)
+FOLLOWED_RESIDUAL_M = 0.05
 UPPER_BODY_SCALE = (0.85, 1.15)
 # A metre of locomotion mismatch in a measure weighs as 0.3 m of pose distance at a join: on the demo show this
 # picks the variations that travel as planned without trading away smooth joins (1.0 made joins rougher).
@@ -105,6 +107,30 @@ class DancerFeedback:
                             for s in fb.nearest]}  # type: ignore[attr-defined]
 
 
+@dataclass(frozen=True)
+class MeasureWarning:
+    """A stretch of a dancer's measures ``first``..``last`` danced, but not as asked: ``message`` says what the
+    viewer sees (off the mark, feet sliding), ``record`` what to record or change so it can be (empty if
+    nothing to record would help), ``kind`` is "travel" (the plan moves the dancer further than planted feet
+    allow) or "skate" (grounded feet slide)."""
+
+    dancer: str
+    first: int
+    last: int
+    kind: str
+    message: str
+    record: str
+
+    def to_json(self) -> dict:
+        return {"dancer": self.dancer, "measures": [self.first, self.last], "kind": self.kind,
+                "message": self.message, "record": self.record}
+
+    def line(self) -> str:
+        """The console line: dancer, measures, what is wrong."""
+        where = f"measure {self.first}" if self.first == self.last else f"measures {self.first}-{self.last}"
+        return f"warning: {self.dancer} {where}: {self.message}"
+
+
 @dataclass
 class Synthesis:
     """``motions``: dancer id -> Motion on the library's skeleton and frame rate, one frame per song
@@ -116,12 +142,21 @@ class Synthesis:
     feedback: list[DancerFeedback] = field(default_factory=list)
     # dancer id -> what ``synthesize``'s ``sink`` returned for the dancer's motion (e.g. the BVH path written)
     sunk: dict[str, object] = field(default_factory=dict)
+    # measures danced but not as asked (too far to travel with planted feet, feet sliding): named, never hidden
+    warnings: list[MeasureWarning] = field(default_factory=list)
 
     def record_list(self) -> str:
-        """All feedback as one Markdown to-record list for the dancers (empty string when there is none)."""
-        if not self.feedback:
+        """All feedback and every warning's request as one Markdown to-record list for the dancers (empty string
+        when there is none)."""
+        if not self.feedback and not self.warnings:
             return ""
         parts = []
+        if self.warnings:
+            lines = ["# To record or change: measures danced, but not as planned", ""]
+            for w in self.warnings:
+                lines.append(f"- [ ] {w.dancer}, {'measure ' + str(w.first) if w.first == w.last else f'measures {w.first}-{w.last}'}: "
+                             f"{w.record or 'nothing to record: change the plan'} ({w.message})")
+            parts.append("\n".join(lines) + "\n")
         for f in self.feedback:
             text = f.feedback.to_record_list()  # type: ignore[attr-defined]
             parts.append(f"<!-- {f.dancer}, measures {f.first}-{f.last} -->\n"
@@ -356,28 +391,27 @@ def plan_targets(show: object, dancer: str, measures: int) -> np.ndarray | None:
 
 
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
-            lib: LibraryData) -> tuple[Motion, dict, object | None]:
-    """Every measure end on the plan (:func:`~rehearse.synth.following.follow_path`): the motion and how it
-    was placed.
+            lib: LibraryData) -> tuple[Motion, dict, object | None, object | None]:
+    """Every measure end on the plan (:func:`~rehearse.synth.following.follow_limited`): the motion, how it was
+    placed, its FK positions and the ground contacts to plant.
 
-    ``targets`` are the plan's (x, y, bearing in degrees) at every boundary.  A plan the
-    dancer cannot follow (:class:`~rehearse.synth.following.PathTooFast`) leaves the
-    motion placed on the first mark, and the report carries the message.
+    A measure that asks more travel than planted feet allow is followed as far as they do and named in
+    ``placement["limited"]`` (with what it needed, what was danced and how far off the mark it ends); the
+    rest of the show is still followed.
     """
-    from .following import PathTooFast, follow_path_pose
+    from .following import follow_limited
 
     if targets is None:
-        return motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it"}, None
+        return (motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it",
+                         "limited": []}, None, None)
     goal = targets.copy()
     goal[:, 2] = np.radians(goal[:, 2])
-    try:
-        followed, residual, pose = follow_path_pose(motion, boundaries, goal[1:], up=lib.up,
-                                                    metres_per_unit=lib.metres_per_unit, start=goal[0])
-    except PathTooFast as exc:
-        placed = place_on_stage(motion, 0, targets[0], up=lib.up, metres_per_unit=lib.metres_per_unit)
-        return placed, {"following": False, "why": f"the plan is too fast to follow: {exc}; placed on the first "
-                        "mark instead"}, None
-    return followed, {"following": True, "max_residual_m": float(np.max(residual)) if residual.size else 0.0}, pose
+    got = follow_limited(motion, boundaries, goal[1:], up=lib.up, metres_per_unit=lib.metres_per_unit,
+                         start=goal[0])
+    placement = {"following": True, "max_residual_m": float(np.max(got.residual)) if got.residual.size else 0.0,
+                 "limited": [{"measure": x.measure, "needed_m": x.needed_m, "danced_m": x.danced_m,
+                              "residual_m": x.residual_m, "message": x.message()} for x in got.limited]}
+    return got.motion, placement, got.pose, got.contacts
 
 
 def _crowd_warp(frames: int, song: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
@@ -606,19 +640,73 @@ def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> 
     return LOCOMOTION_WEIGHT * locomotion_costs(lib.graph, wanted_locomotion(seg[0], seg[1:]))
 
 
+def _meter_cost(lib: LibraryData, run: Run, meters: Sequence[str] | None) -> np.ndarray | None:
+    """Per (spec measure, clip): infinite where the clip was recorded in another meter than the song's measures
+    it would be danced on (a 4/4 clip is not stretched into a 7/8 measure), else 0; None when the song's
+    meters are not given.  Clips of unknown meter (older libraries) are not refused."""
+    if meters is None:
+        return None
+    clips = lib.graph.clips
+    total = run.last - run.first + 1
+    cost = np.zeros((total + 1, len(clips)))
+    for c, clip in enumerate(clips):
+        if not getattr(clip, "meter", None):
+            continue
+        for t in range(total):
+            span = meters[run.first - 1 + t: min(run.first - 1 + t + clip.measure_count, len(meters))]
+            if any(m != clip.meter for m in span):
+                cost[t, c] = np.inf
+    return cost
+
+
+def _meter_feedback(lib: LibraryData, run: Run, meters: Sequence[str]) -> object:
+    """Why ``run`` cannot be danced in the song's meters, and what to record (paper 5.1.1's feedback)."""
+    from .feedback import Feedback
+
+    problems, suggestions = [], []
+    m = run.first
+    for item in run.items:
+        want = sorted(set(meters[m - 1: m - 1 + item.measures]))
+        have = sorted({str(c.meter) for c in lib.graph.clips if c.step == item.step and getattr(c, "meter", None)})
+        missing = [w for w in want if w not in have]
+        for w in missing:
+            num, _, group = w.partition(" ")
+            where = [k for k in range(m, m + item.measures) if meters[k - 1] == w]
+            problems.append(f"measures {where[0]}-{where[-1]} are in {num}; the library's '{item.step}' clips are in "
+                            f"{', '.join(h.partition(' ')[0] for h in have) or 'no known meter'}")
+            suggestions.append(f"record '{item.step}' in {num} (grouping {group}) for measures {where[0]}-{where[-1]}")
+        m += item.measures
+    summary = problems[0] if problems else "the steps cannot be danced in the song's meters"
+    return Feedback(summary + ": " + (suggestions[0] if suggestions else "record the steps in the song's meter"),
+                    problems, suggestions)
+
+
 def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
                       targets: np.ndarray | None, rng: np.random.Generator, *, vary: bool = True,
-                      plant: bool = True, cache: dict | None = None, blend: bool = True) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+                      plant: bool = True, cache: dict | None = None, blend: bool = True,
+                      meters: Sequence[str] | None = None) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer's motion on the song grid ``song`` (fractional frames of every measure boundary), its
-    report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers."""
+    report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers.
+    ``meters`` (the song's meter per measure, as :func:`rehearse.library.steps.meter_text`) refuses clips
+    recorded in another meter, with feedback saying what to record."""
     song_measures = len(song) - 1
     seqs: list[StepSequence] = []
     feedback: list[DancerFeedback] = []
     for run in runs:
+        cost = _locomotion_cost(lib, run, targets)
+        meter = _meter_cost(lib, run, meters)
         try:
-            seqs.append(sequence(lib.graph, list(run.items), placement_cost=_locomotion_cost(lib, run, targets)))
+            seqs.append(sequence(lib.graph, list(run.items), placement_cost=cost if meter is None else (
+                meter if cost is None else cost + meter)))
         except NoSequenceError as exc:
-            feedback.append(DancerFeedback(dancer, run.first, run.last, exc.feedback))
+            fb = exc.feedback
+            if meter is not None and np.isinf(meter).any():
+                try:  # danceable but for the meter: say so, rather than blame a missing join
+                    sequence(lib.graph, list(run.items), placement_cost=cost)
+                    fb = _meter_feedback(lib, run, meters)  # type: ignore[arg-type]
+                except NoSequenceError:
+                    pass
+            feedback.append(DancerFeedback(dancer, run.first, run.last, fb))
     if feedback:
         return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
     pieces = _variants(_pieces(runs, seqs, lib, song, song_measures), runs, lib, targets, blend=blend)
@@ -640,9 +728,9 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
         positions = np.interp(warp, np.arange(frames, dtype=float), positions)
         variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
     motion = sample_at(joined, positions)
-    motion, placement, pose = _follow(motion, song, targets, lib)
+    motion, placement, pose, contacts = _follow(motion, song, targets, lib)
     if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
-        motion = plant_contacts(motion, up=lib.up, pose=pose)
+        motion = plant_contacts(motion, up=lib.up, pose=pose, contacts=contacts)
     if vary:
         from .variation import scale_upper_body
 
@@ -705,6 +793,8 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     change = np.concatenate(src_change) if src_change else np.zeros(0)
     raw = np.concatenate(src_raw) if src_raw else np.zeros(0)
     src_skate = float(np.median(speeds)) if speeds.size else None
+    src_skate_p95 = float(np.percentile(speeds, 95)) if speeds.size else None
+    src_sliding = float(np.mean(speeds > metrics.SLIDE_CM_S)) if speeds.size else None
     src_p95 = float(np.percentile(change, 95)) if change.size else None
     raw_p95 = float(np.percentile(raw, 95)) if raw.size else None
     lengths = [f for f in src_frames if f]
@@ -712,6 +802,7 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     alignment = {p.first: (shown, start) for p, shown, start in clip_rows}
     measures = []
     m_skate = summary["foot_skate_per_measure_cm_s"]
+    limited = {x["measure"]: x for x in placement.get("limited", [])}
     clips = lib.graph.clips
     for p in pieces:
         for k in range(p.measures):
@@ -737,9 +828,15 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
                 row["step"] = None
                 row["clip"] = "hold"
             row["foot_skate_cm_s"] = m_skate[n - 1]
+            row["foot_skate"] = summary["foot_skate_per_measure"][n - 1]
             if "path_error_m" in summary:
                 row["path_residual_m"] = summary["path_error_m"][n]
                 row["facing_residual_deg"] = summary["facing_error_deg"][n]
+            if n in limited:
+                row["limited"] = limited[n]["message"]
+            row["followed"] = bool(targets is not None and placement.get("following") and n not in limited
+                                   and row.get("path_residual_m", 0.0) <= FOLLOWED_RESIDUAL_M
+                                   and row["foot_skate"]["p95_cm_s"] <= metrics.FOLLOWED_P95_CM_S)
             if n >= 2:  # the join into this measure, at its first boundary
                 row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 2]
             measures.append(row)
@@ -753,7 +850,15 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         "placement": placement,
         "variation": variation,
         "foot_skate_cm_s": summary["foot_skate_cm_s"],
+        "foot_skate_p95_cm_s": summary["foot_skate_p95_cm_s"],
+        "sliding_share": summary["sliding_share"],
+        "foot_skate_definition": summary["foot_skate_definition"],
         "source_foot_skate_cm_s": src_skate,
+        "source_foot_skate_p95_cm_s": src_skate_p95,
+        "source_sliding_share": src_sliding,
+        "root_speed_p999_m_s": summary["root_speed_p999_m_s"],
+        "followed_measures": sum(1 for r in measures if r["followed"]),
+        "warnings": [w.to_json() for w in _measure_warnings(dancer, measures, limited, targets)],
         "source_change_p95_m": src_p95,
         "source_change_p95_as_recorded_m": raw_p95,
         "source_speed_factor": speed_factor,
@@ -764,6 +869,64 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         "total_transition_cost": float(sum(p.cost for p in pieces if p.cost is not None)),
         "measures": measures,
     }
+
+
+def _direction(fwd: float, left: float) -> str:
+    """"forward", "back-left", ... for a move in the dancer's own facing (metres forward and to the left)."""
+    names = ["forward", "forward-left", "left", "back-left", "back", "back-right", "right", "forward-right"]
+    return names[int(np.round(np.degrees(np.arctan2(left, fwd)) / 45.0)) % 8]
+
+
+def _ranges(measures: list[int]) -> list[tuple[int, int]]:
+    """Consecutive runs of sorted measure numbers as (first, last)."""
+    out: list[tuple[int, int]] = []
+    for m in measures:
+        if out and m == out[-1][1] + 1:
+            out[-1] = (out[-1][0], m)
+        else:
+            out.append((m, m))
+    return out
+
+
+def _measure_warnings(dancer: str, rows: list[dict], limited: dict[int, dict],
+                      targets: np.ndarray | None) -> list[MeasureWarning]:
+    """What a viewer would see wrong in a dancer's measures, and what to record: stretches the plan moves
+    further than planted feet allow (the paper's locomotion feedback: the step, the measures, the direction
+    and distance per measure to record it travelling), and measures whose grounded feet slide."""
+    from .following import wanted_locomotion
+
+    out = []
+    step_of = {r["measure"]: r.get("step") for r in rows}
+    if targets is not None and limited:
+        goal = targets.copy()
+        goal[:, 2] = np.radians(goal[:, 2])
+        for first, last in _ranges(sorted(limited)):
+            want = wanted_locomotion(goal[first - 1], goal[first:last + 1])
+            per = float(np.mean(np.linalg.norm(want[:, :2], axis=1)))
+            way = _direction(float(want[:, 0].mean()), float(want[:, 1].mean()))
+            off = max(limited[m]["residual_m"] for m in range(first, last + 1))
+            danced = sum(limited[m]["danced_m"] for m in range(first, last + 1))
+            needed = sum(limited[m]["needed_m"] for m in range(first, last + 1))
+            steps = sorted({str(step_of.get(m)) for m in range(first, last + 1) if step_of.get(m)})
+            span = f"measure {first}" if first == last else f"measures {first}-{last}"
+            msg = (f"the plan adds {needed:.1f} m to the step's own travel; with planted feet {danced:.1f} m of it "
+                   f"can be danced, so the dancer ends up to {off:.2f} m off the mark")
+            if steps:
+                record = (f"record '{steps[0]}' travelling about {per:.1f} m {way} per measure, {span} "
+                          "(or give them a travelling step, or move the marks)")
+            else:
+                record = (f"{span} hold a pose but the plan moves the dancer about {per:.1f} m {way} per measure: "
+                          "give them a travelling step (record a walk or chassé travelling that far) or move the marks")
+            out.append(MeasureWarning(dancer, first, last, "travel", msg, record))
+    slid = [r["measure"] for r in rows if r["measure"] not in limited
+            and r["foot_skate"]["p95_cm_s"] > metrics.FOLLOWED_P95_CM_S]
+    for first, last in _ranges(slid):
+        worst = max((r for r in rows if first <= r["measure"] <= last), key=lambda r: r["foot_skate"]["p95_cm_s"])
+        msg = (f"grounded feet slide (p95 {worst['foot_skate']['p95_cm_s']:.0f} cm/s in measure {worst['measure']}, "
+               f"limit {metrics.FOLLOWED_P95_CM_S:.0f})")
+        out.append(MeasureWarning(dancer, first, last, "skate", msg,
+                                  "re-record the step there with clean foot contacts, or ask less travel or turn of it"))
+    return out
 
 
 # -- the whole show -----------------------------------------------------------------------------
@@ -792,10 +955,10 @@ _POOL_LIMITS: object = None
 
 def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
     """One dancer in a worker process (the library and the sink come from the parent by fork)."""
-    d, runs, song, targets, seed, vary, plant, blend = task
+    d, runs, song, targets, seed, vary, plant, blend, meters = task
     assert _POOL_LIB is not None
     return _sunk(d, synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
-                                      cache=_POOL_WALKS, blend=blend), _POOL_SINK)
+                                      cache=_POOL_WALKS, blend=blend, meters=meters), _POOL_SINK)
 
 
 _POOL_SINK: Callable[[str, Motion], object] | None = None
@@ -867,7 +1030,11 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     motions: dict[str, Motion] = {}
     feedback: list[DancerFeedback] = []
     per: dict[str, dict] = {}
-    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend) for d in chosen]
+    from ..library.steps import meter_text
+
+    meters = [meter_text(tm.meter_at_measure(m)) for m in range(1, song_measures + 1)]
+    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend, meters)
+             for d in chosen]
     if workers > 1 and len(chosen) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
@@ -884,18 +1051,26 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     else:
         walks: dict = {}
         done = [(t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
-                                                     plant=plant, cache=walks, blend=blend), sink)) for t in tasks]
+                                                     plant=plant, cache=walks, blend=blend, meters=meters), sink))
+                for t in tasks]
     sunk: dict[str, object] = {}
+    warnings: list[MeasureWarning] = []
     for i, (d, (motion, rep, fb)) in enumerate(done):
         per[d] = rep
         feedback.extend(fb)
+        warnings.extend(MeasureWarning(w["dancer"], w["measures"][0], w["measures"][1], w["kind"], w["message"],
+                                       w["record"]) for w in rep.get("warnings", []))
         if motion is not None:
             if isinstance(motion, _Sunk):
                 sunk[d] = motion.value
             else:
                 motions[d] = motion
-            say(f"[{i + 1}/{len(chosen)}] {d}: {rep['frames']} frames, skate {rep['foot_skate_cm_s']:.1f} cm/s "
-                f"(sources {rep['source_foot_skate_cm_s']:.1f}), worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
+            worst = max(rep["measures"], key=lambda r: r["foot_skate"]["p95_cm_s"])
+            say(f"[{i + 1}/{len(chosen)}] {d}: {rep['frames']} frames, grounded feet {rep['foot_skate_cm_s']:.1f} "
+                f"cm/s median, {rep['foot_skate_p95_cm_s']:.1f} p95 (sources as danced {rep['source_foot_skate_cm_s']:.1f}"
+                f", {rep['source_foot_skate_p95_cm_s']:.1f}); worst measure {worst['measure']} at "
+                f"{worst['foot_skate']['p95_cm_s']:.1f} p95; {rep['followed_measures']}/{len(rep['measures'])} measures "
+                f"followed; worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
         else:
             say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")  # type: ignore[attr-defined]
     report = {
@@ -905,8 +1080,10 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
         "library": {"clips": len(lib.graph.clips), "fps": lib.fps, "metres_per_unit": lib.metres_per_unit,
                     "graph": lib.graph.report()},
         "seed": int(seed),
-        "holds": "measures without a step hold the previous step's last pose (before the first step, its first pose)",
+        "holds": "measures without a step hold the previous step's last pose (before the first step, its first pose) "
+                 "with its feet planted; a hold the plan moves further than planted feet allow is named in warnings",
         "dancers": per,
         "feedback": [f.to_json() for f in feedback],
+        "warnings": [w.to_json() for w in warnings],
     }
-    return Synthesis(motions, report, feedback, sunk)
+    return Synthesis(motions, report, feedback, sunk, warnings)

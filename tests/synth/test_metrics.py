@@ -24,13 +24,41 @@ def follow():
     return m, up, metres_per_unit(skeleton_height(m, up))
 
 
-def test_foot_skate_does_not_depend_on_the_frame_rate(follow):
+def _slid(m: Motion, mpu: float, speed_m_s: float, frames: slice) -> Motion:
+    """``m`` frozen on one pose, its root moved along the floor (BVH x) at ``speed_m_s`` over ``frames``:
+    every grounded foot slides at that speed, as a plan followed without planted feet makes it slide."""
+    v = np.repeat(m.values[100:101], m.frame_count, axis=0)
+    t = np.arange(m.frame_count) * m.frame_time
+    x = np.zeros(m.frame_count)
+    x[frames] = (t[frames] - t[frames][0]) * speed_m_s / mpu
+    x[frames.stop:] = x[frames.stop - 1]
+    col = m.skeleton.channel_index(m.skeleton.roots[0], "Xposition")
+    v[:, col] += x
+    return Motion(m.skeleton, m.frame_time, v)
+
+
+def test_foot_skate_is_the_standard_definition_and_a_fast_slide_cannot_hide(follow):
+    """Contact by height alone: a foot sliding at 2 m/s (faster than any speed-based contact detector lets
+    through) counts as grounded and reads 200 cm/s; a still foot reads 0, at any frame rate."""
     m, up, mpu = follow
-    at120 = metrics.foot_skate(m, metres_per_unit=mpu, up=up).median()
-    at60 = metrics.foot_skate(resample(m, 60.0), metres_per_unit=mpu, up=up).median()
-    at30 = metrics.foot_skate(resample(m, 30.0), metres_per_unit=mpu, up=up).median()
-    assert 5.0 < at120 < 60.0  # cm/s: a salsa's grounded feet pivot and shuffle, they are not bolted down
-    assert at60 == pytest.approx(at120, rel=0.1) and at30 == pytest.approx(at120, rel=0.15)
+    slid = _slid(m, mpu, 2.0, slice(240, 480))
+    for motion in (slid, resample(slid, 30.0)):
+        sk = metrics.foot_skate(motion, metres_per_unit=mpu, up=up)
+        per = sk.per_measure(np.array([0, 240, 480, 720, 960]) * motion.fps / m.fps)
+        assert per[0]["median_cm_s"] == 0.0 and per[0]["grounded_frames"] > 0
+        assert per[1]["median_cm_s"] == pytest.approx(200.0, rel=0.02) and per[1]["sliding_share"] > 0.9
+        assert per[3]["p95_cm_s"] < 1e-9
+    # the old detector-based reading (slow AND low) did not see the slide at all
+    from rehearse.motion.contacts import foot_contacts
+
+    assert not foot_contacts(slid).both[300:420].any()
+
+
+def test_a_measure_in_the_air_reports_zero_with_no_grounded_frames_not_none(follow):
+    m, up, mpu = follow
+    sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up)
+    sk.grounded[:] = False
+    assert sk.stats() == {"median_cm_s": 0.0, "p95_cm_s": 0.0, "sliding_share": 0.0, "grounded_frames": 0}
 
 
 def test_a_still_pose_has_no_skate_and_no_frame_change(follow):

@@ -121,12 +121,31 @@ def test_demo_show_foot_skate_is_within_ten_percent_of_the_sources(result):
         assert rep["foot_skate_cm_s"] <= 1.10 * rep["source_foot_skate_cm_s"], d
 
 
+def _p95s(rep):
+    return np.array([r["foot_skate"]["p95_cm_s"] for r in rep["measures"]])
+
+
 def test_following_alone_slides_the_feet_and_planting_holds_them(demo, data, result):
-    """Without planting, moving the root under the feet onto the plan shows as skate; planting removes it."""
+    """Without planting, moving the root under the feet onto the plan slides the grounded feet (by the standard
+    height-only measure, in the measures the plan moves the dancer); planted, no measure slides."""
     loose = synthesize(load_show(demo[0]), demo[1], dancers=["d1"], plant=False, lib_data=data)
     rep = loose.report["dancers"]["d1"]
-    assert rep["foot_skate_cm_s"] > 1.3 * rep["source_foot_skate_cm_s"]
-    assert result.report["dancers"]["d1"]["foot_skate_cm_s"] < 0.2 * rep["foot_skate_cm_s"]
+    assert (_p95s(rep) > 100).sum() >= 10 and rep["sliding_share"] > 0.3
+    for d, planted in result.report["dancers"].items():
+        assert _p95s(planted).max() <= metrics.FOLLOWED_P95_CM_S, d
+        assert planted["sliding_share"] < 0.05 and planted["foot_skate_cm_s"] <= planted["source_foot_skate_cm_s"]
+        assert all(r["foot_skate"]["grounded_frames"] > 0 for r in planted["measures"])  # never a hidden measure
+
+
+def _followed_or_named(rep, d):
+    """Every measure is followed (on its mark within 5 cm, feet held) or named in a warning for its dancer."""
+    named = {m for w in rep["warnings"] for m in range(w["measures"][0], w["measures"][1] + 1)}
+    for r in rep["measures"]:
+        if r["followed"]:
+            assert r["path_residual_m"] <= 0.05, (d, r["measure"])
+        else:
+            assert r["measure"] in named and "limited" in r, (d, r["measure"])
+    assert rep["followed_measures"] >= len(rep["measures"]) // 2, d
 
 
 def test_follow_style_dancers_meet_the_speed_join_and_path_targets(demo, result):
@@ -135,7 +154,7 @@ def test_follow_style_dancers_meet_the_speed_join_and_path_targets(demo, result)
         assert rep["max_root_speed_m_s"] < metrics.MAX_ROOT_SPEED, d
         assert rep["join_discontinuity_max_m"] <= rep["source_change_p95_m"], d
         assert rep["placement"]["following"], d
-        assert rep["path_error_max_m"] <= 0.05, d
+        _followed_or_named(rep, d)
 
 
 def test_lead_style_dancers_meet_the_speed_and_path_targets(demo, result):
@@ -143,7 +162,7 @@ def test_lead_style_dancers_meet_the_speed_and_path_targets(demo, result):
         rep = result.report["dancers"][d]
         assert rep["max_root_speed_m_s"] < metrics.MAX_ROOT_SPEED, d
         assert rep["placement"]["following"], d
-        assert rep["path_error_max_m"] <= 0.05, d
+        _followed_or_named(rep, d)
 
 
 def test_lead_style_dancers_joins_are_within_the_as_danced_source_p95(demo, result):
@@ -442,3 +461,79 @@ def test_the_upper_constraint_is_read_like_every_other_constraint(demo):
     assert run.upper == ("lead", "follow")
     assert [i.style for i in run.items] == ["follow", None]
     assert run.upper_at(2) == "lead" and run.upper_at(3) == "follow"
+
+
+def _plan_rows(show, dancer):
+    """The stored plan's (x, y, bearing) of ``dancer`` per boundary, and a function writing them back."""
+    rows = show.plan["measures"]
+
+    def put(xyb):
+        for k, r in enumerate(rows):
+            r["positions"][dancer] = [float(v) for v in xyb[k]]
+    return np.array([r["positions"][dancer] for r in rows], dtype=float), put
+
+
+def test_a_hold_the_plan_moves_does_not_glide(demo, data):
+    """Measures without a step hold a pose: where the plan carries the dancer 3 m over them, the feet stay
+    planted (no grounded foot slides) and the measures are named, with what to record, instead of a frozen
+    pose gliding along the floor."""
+    show = load_show(demo[0])
+    n = show.music.tempo_map.measure_count
+    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                   "constraints": {"style": "follow"}},
+                  {"group": "d1", "step": "salsa basic", "start_measure": 7, "measures": n - 6,
+                   "constraints": {"style": "follow"}}]
+    xyb, put = _plan_rows(show, "d1")
+    xyb[:, :2] = xyb[0, :2]
+    xyb[:, 2] = 0.0
+    xyb[6:, 0] += 3.0  # measures 5-6 (boundaries 4 -> 6) carry the dancer 3 m to stage left
+    put(xyb)
+    res = synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
+    rep = res.report["dancers"]["d1"]
+    rows = rep["measures"]
+    assert [r["clip"] for r in rows[4:6]] == ["hold", "hold"]
+    assert max(r["foot_skate"]["p95_cm_s"] for r in rows) <= metrics.FOLLOWED_P95_CM_S
+    held = [w for w in res.warnings if w.kind == "travel" and w.first <= 6 and w.last >= 5]
+    assert held and "hold a pose" in held[0].record and "left" in held[0].record
+    assert not rows[4]["followed"] and not rows[5]["followed"]
+    assert rows[1]["followed"] and rows[1]["path_residual_m"] <= 0.05
+    assert "hold a pose" in res.record_list()
+
+
+def test_one_measure_too_fast_degrades_that_measure_only_and_says_so(demo, data):
+    """A plan that asks 8 m in measure 3 once left the whole dancer unfollowed, on the first mark, silently;
+    now measure 3 goes as far as planted feet allow and is named, and the marks well after it are met."""
+    show = load_show(demo[0])
+    xyb, put = _plan_rows(show, "d1")
+    xyb[:, :2] = xyb[0, :2]
+    xyb[:, 2] = 0.0
+    xyb[3:, 0] += 8.0
+    xyb[3:, 0] -= 8.0 * np.clip((np.arange(len(xyb) - 3)) / 6.0, 0, 1)  # and back over six measures
+    put(xyb)
+    res = synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
+    rep = res.report["dancers"]["d1"]
+    assert rep["placement"]["following"]
+    rows = {r["measure"]: r for r in rep["measures"]}
+    assert not rows[3]["followed"] and "limited" in rows[3]
+    assert any(w.first <= 3 <= w.last and w.dancer == "d1" for w in res.warnings)
+    late = [r for m, r in rows.items() if m >= 16]
+    assert late and all(r["followed"] and r["path_residual_m"] <= 0.05 for r in late)
+    assert rows[1]["followed"] and rows[2]["followed"]
+    assert max(r["foot_skate"]["p95_cm_s"] for r in rows.values()) <= metrics.FOLLOWED_P95_CM_S
+
+
+def test_a_four_four_clip_is_not_stretched_into_a_seven_eight_measure(demo, data):
+    """The library's salsa basics were recorded in 4/4; a song in 7/8 gets no motion for them but the
+    feedback to record the step in 7/8, naming the measures."""
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import new_show
+
+    tm = TempoMap.constant(138.0, meter=(7, 8), measures=4, grouping=(2, 2, 3))
+    show = new_show(tm, 1, "7/8")
+    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4}]
+    res = synthesize(show, demo[1], lib_data=data)
+    assert not res.motions and res.feedback
+    fb = res.feedback[0].feedback
+    assert "7/8" in fb.summary and any("record 'salsa basic' in 7/8 (grouping 2+2+3)" in s for s in fb.suggestions)
+    assert "in 7/8" in res.record_list()
+    assert all(c.meter == "4/4 1+1+1+1" for c in data.graph.clips)
