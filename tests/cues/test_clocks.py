@@ -143,14 +143,15 @@ def test_midi_clock_through_jack(tmp_path, monkeypatch):
 
 
 def test_a_clock_jumping_back_rearms_and_forward_skips():
-    p = Player(beat_cues(8), TM, InternalClock(), parse_outputs(["dmx=sim"]), min_go_interval_s=0)
+    slow = TempoMap.constant(120, measures=16)  # a beat per 0.5 s: the test has half a beat to act on a cue
+    p = Player(beat_cues(8), slow, InternalClock(), parse_outputs(["dmx=sim"]), min_go_interval_s=0)
     p.start()
     try:
-        time.sleep(0.6)  # cues 1-3 (0, 0.25, 0.5 s) fire
-        p.clock.locate(0.1)  # rewind (an MTC rehearsal loop): cues 2 and 3 come round again
-        time.sleep(0.55)
-        p.clock.locate(1.6)  # jump ahead: cues at 0.75 .. 1.5 s are skipped, not fired in a burst
-        assert p.wait_idle(1)
+        wait_for(lambda: len(p.log) >= 3, 5, "cues 1-3 (0, 0.5, 1 s)")
+        p.clock.locate(0.2)  # rewind (an MTC rehearsal loop): cues 2 and 3 come round again
+        wait_for(lambda: len(p.log) >= 5, 5, "cues 2 and 3 again")
+        p.clock.locate(3.2)  # jump ahead: cues at 1.5 .. 3 s are skipped, not fired in a burst
+        assert p.wait_idle(2)
     finally:
         p.close()
     fired = [r.number for r in p.log]

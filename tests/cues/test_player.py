@@ -91,13 +91,18 @@ def test_go_back_stop_goto_and_show_mode():
 
 
 def test_double_go_is_refused():
+    from rehearse.drivers.osc_out import GoGuard
+
     p, _ = make([{"number": str(i)} for i in range(1, 5)], min_go_interval_s=0.2)
+    now = [100.0]  # the guard's clock, moved by hand: a busy machine cannot stretch the 0.2 s between GOs
+    p.go_guard = GoGuard(p.go_guard.min_interval_s, clock=lambda: now[0])
     p.start()
     try:
         assert p.go() is not None
+        now[0] += 0.19
         assert p.go() is None
-        assert any(e["event"] == "go_refused" for e in p.events)
-        time.sleep(0.21)
+        assert any(e["event"] == "go_refused" and "within 0.2 s" in e["reason"] for e in p.events)
+        now[0] += 0.02  # 0.21 s after the accepted GO (the refused one does not restart the interval)
         assert p.go() is not None
     finally:
         p.close()
