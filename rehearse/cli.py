@@ -73,8 +73,24 @@ def _top_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _finish(parser: argparse.ArgumentParser, help_: str = "") -> None:
-    """Give ``parser`` and every sub-command parser below it -v/-q, a description and the raw layout."""
+def json_contract(doc: str | None) -> str | None:
+    """The "JSON contract(s) ..." paragraph of a command's documentation, if it has one."""
+    start = (doc or "").find("JSON contract")
+    if start < 0:
+        return None
+    lines = doc[start:].splitlines()
+    end = next((i for i in range(1, len(lines)) if not lines[i].strip() and
+                (i + 1 == len(lines) or not lines[i + 1][:1].isspace())), len(lines))
+    return "\n".join(lines[:end]).rstrip()
+
+
+def _has_json(parser: argparse.ArgumentParser) -> bool:
+    return any("--json" in a.option_strings for a in parser._actions)
+
+
+def _finish(parser: argparse.ArgumentParser, doc: str | None = None) -> None:
+    """Give every sub-command parser below ``parser`` -v/-q, a description, the raw layout and, when it
+    has --json, the JSON contract from the command's documentation ``doc`` as its epilog."""
     from .console import add_verbosity_arguments
 
     for action in parser._actions:
@@ -84,8 +100,10 @@ def _finish(parser: argparse.ArgumentParser, help_: str = "") -> None:
                 sub.formatter_class = argparse.RawDescriptionHelpFormatter
                 if not sub.description and helps.get(name):
                     sub.description = helps[name][0].upper() + helps[name][1:] + "."
+                if not sub.epilog and _has_json(sub):
+                    sub.epilog = json_contract(doc)
                 add_verbosity_arguments(sub, inherited=True)
-                _finish(sub)
+                _finish(sub, doc)
 
 
 def command_parser(name: str, verb: str | None = None) -> tuple[argparse.ArgumentParser, object]:
@@ -100,6 +118,8 @@ def command_parser(name: str, verb: str | None = None) -> tuple[argparse.Argumen
         parser = argparse.ArgumentParser(prog=f"rehearse {name} {verb}", description=v.help[0].upper() + v.help[1:] + ".",
                                          formatter_class=argparse.RawDescriptionHelpFormatter)
         v.add_arguments(parser)
+        if _has_json(parser):
+            parser.epilog = json_contract(module.__doc__)
         run = v.run
     else:
         epilog = None
@@ -116,7 +136,7 @@ def command_parser(name: str, verb: str | None = None) -> tuple[argparse.Argumen
         module.add_arguments(parser)
         run = module.run
     add_verbosity_arguments(parser)
-    _finish(parser)
+    _finish(parser, module.__doc__)
     return parser, run
 
 

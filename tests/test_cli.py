@@ -10,18 +10,25 @@ import time
 
 import pytest
 
-from rehearse.cli import COMMANDS, main
+from rehearse.cli import COMMANDS, command_paths, main, parser_for
 from tests.conftest import BUNDLED, REPO
 
 SONG = BUNDLED / "midi" / "music21_test09_6-8_tempo_changes.mid"
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 
 
-def rehearse(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    p = subprocess.run([sys.executable, "-m", "rehearse", *args], capture_output=True, text=True, env=ENV, timeout=120)
+def rehearse(*args: str, check: bool = True, cwd=None) -> subprocess.CompletedProcess:
+    p = subprocess.run([sys.executable, "-m", "rehearse", *args], capture_output=True, text=True, env=ENV, timeout=120,
+                       cwd=cwd)
     if check:
         assert p.returncode == 0, p.stderr
     return p
+
+
+def rehearse_bytes(*args: str, stdin: bytes = b"", cwd=None) -> subprocess.CompletedProcess:
+    """`rehearse ARGS` with ``stdin`` piped in, stdout kept as bytes (for `-`)."""
+    return subprocess.run([sys.executable, "-m", "rehearse", *args], input=stdin, capture_output=True, env=ENV,
+                          timeout=120, cwd=cwd)
 
 
 def test_help_lists_every_command_and_starts_fast():
@@ -128,3 +135,170 @@ def test_click_and_show_commands(tmp_path):
 def test_main_in_process_version(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("rehearse ")
+
+
+# -- every command and sub-command has its own, correct --help ----------------------------------------
+
+PATHS = sorted(command_paths())
+
+
+def test_the_walk_reaches_every_nested_subcommand():
+    nested = {("timeline", "edit"), ("timeline", "fix"), ("show", "new"), ("show", "check"), ("bvh", "info"),
+              ("bvh", "fk"), ("bvh", "convert"), ("library", "init"), ("library", "import"), ("library", "list"),
+              ("library", "show"), ("library", "annotate"), ("library", "remove"), ("library", "rebuild"),
+              ("cues", "list"), ("cues", "check"), ("cues", "run"), ("cues", "demo"), ("record", "calibrate"),
+              ("track", "calibrate")}
+    assert nested <= set(PATHS)
+    assert {(name,) for name in COMMANDS} <= set(PATHS)
+
+
+@pytest.mark.parametrize("path", PATHS, ids=" ".join)
+def test_every_subcommand_prints_its_own_help(path, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([*path, "--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: rehearse " + " ".join(path) + " "), out[:200]
+    # every option of this parser is in the text, and the shared -v/-q
+    for action in parser_for(path)._actions:
+        longest = max(action.option_strings, key=len, default=None)
+        if longest and action.help != "==SUPPRESS==":
+            assert longest in out, (path, longest)
+    assert "--verbose" in out and "--quiet" in out
+
+
+@pytest.mark.parametrize("path,own,other", [
+    (("track", "calibrate"), "--markers", "--markerless"),
+    (("track",), "--markerless", "--markers"),
+    (("record", "calibrate"), "--method", "--recover"),
+    (("record",), "--recover", "--method"),
+    (("timeline", "edit"), "--changes", "--downbeat"),
+    (("timeline", "fix"), "--downbeat", "--changes"),
+    (("timeline",), "--plot", "--edit"),
+    (("show", "check"), "--json", "--dancers"),
+])
+def test_a_verb_shows_its_options_not_its_siblings(path, own, other, capsys):
+    with pytest.raises(SystemExit):
+        main([*path, "--help"])
+    usage = capsys.readouterr().out.split("\n\n")[0]  # the usage block lists every option the parser takes
+    assert own in usage and other not in usage
+
+
+# -- -v / -q: logging on stderr, before or after the command's name -----------------------------------
+
+
+def test_quiet_silences_info_and_verbose_shows_debug(tmp_path):
+    args = ["click", "--bpm", "100", "--measures", "2"]
+    plain = rehearse(*args, "-o", str(tmp_path / "a.mid"))
+    assert plain.stderr.startswith("wrote ") and "debug" not in plain.stderr
+    for quiet in (["-q", *args], [*args, "-q"], [*args, "--quiet"]):
+        p = rehearse(*quiet, "-o", str(tmp_path / "b.mid"))
+        assert p.stderr == "", quiet
+    for verbose in (["-v", *args], [*args, "-v"], ["--verbose", *args]):
+        p = rehearse(*verbose, "-o", str(tmp_path / "c.mid"))
+        assert "wrote " in p.stderr and "rehearse click: debug: finished in " in p.stderr, verbose
+
+
+def test_quiet_keeps_warnings_and_errors_and_applies_after_a_subcommand(tmp_path):
+    p = rehearse("show", "new", "--bpm", "120", "--measures", "4", "-o", str(tmp_path / "s.json"), "-q")
+    assert p.stderr == "" and (tmp_path / "s.json").is_file()
+    again = rehearse("-qq", "show", "new", "--bpm", "120", "-o", str(tmp_path / "s.json"), check=False)
+    assert again.returncode == 2 and "--force" in again.stderr and len(again.stderr.splitlines()) == 1
+    bad = BUNDLED / "bvh" / "bvh_anim_test_simple.bvh"
+    text = bad.read_text()
+    lenient = rehearse_bytes("bvh", "info", "-", "--lenient", "-q", stdin=text.replace("Frames: 2", "Frames: 3").encode())
+    assert lenient.returncode == 0 and b"rehearse bvh: warning: " in lenient.stderr
+
+
+def test_verbose_debug_lines_come_from_the_command(tmp_path):
+    show = tmp_path / "show.json"
+    rehearse("show", "new", "--bpm", "120", "--measures", "4", "--dancers", "2", "-o", str(show))
+    p = rehearse("-v", "plan", str(show))
+    assert "rehearse plan: debug: evaluated the plan in " in p.stderr
+
+
+# -- `-` is stdin or stdout wherever a file is named ---------------------------------------------------
+
+
+def test_timeline_reads_stdin_and_plots_to_stdout_not_a_file_named_dash(tmp_path):
+    by_name = json.loads(rehearse("timeline", str(SONG), "--json").stdout)
+    piped = rehearse_bytes("timeline", "-", "--json", stdin=SONG.read_bytes())
+    d = json.loads(piped.stdout)
+    assert d["source"] == "<stdin>" and d["measures"] == by_name["measures"] and d["markers"] == by_name["markers"]
+    png = rehearse_bytes("timeline", str(SONG), "--plot", "-", cwd=tmp_path)
+    assert png.returncode == 0 and png.stdout[:8] == b"\x89PNG\r\n\x1a\n"
+    assert list(tmp_path.iterdir()) == []  # no "-.png", no "-"
+    both = rehearse("timeline", str(SONG), "--plot", "-", "--json", check=False)
+    assert both.returncode == 2 and "both write stdout" in both.stderr
+
+
+def test_timeline_edit_and_click_write_midi_to_stdout():
+    edited = rehearse_bytes("timeline", "edit", "-", "--edit", "add 2 measures to section 'Allegro'", "-o", "-",
+                            stdin=SONG.read_bytes())
+    assert edited.returncode == 0 and edited.stdout[:4] == b"MThd" and b"Inserted 2 measures" in edited.stderr
+    d = json.loads(rehearse_bytes("timeline", "-", "--json", stdin=edited.stdout).stdout)
+    assert len(d["measures"]) == 84
+    click = rehearse_bytes("click", "--song", "-", "--count-in", "1", "-o", "-", "--format", "wav",
+                           stdin=SONG.read_bytes())
+    assert click.returncode == 0 and click.stdout[:4] == b"RIFF" and click.stdout[8:12] == b"WAVE"
+    no_format = rehearse("click", "--bpm", "100", "-o", "-", check=False)
+    assert no_format.returncode == 2 and "--format" in no_format.stderr
+
+
+def test_show_new_to_stdout_and_show_check_from_stdin_with_json(tmp_path):
+    new = rehearse_bytes("show", "new", "--bpm", "120", "--measures", "16", "--dancers", "4", "-o", "-", cwd=tmp_path)
+    assert new.returncode == 0 and json.loads(new.stdout)["version"] == 1
+    assert list(tmp_path.iterdir()) == []
+    check = rehearse_bytes("show", "check", "-", "--json", stdin=new.stdout)
+    d = json.loads(check.stdout)
+    assert d == {"file": "<stdin>", "ok": True, "version": 1, "title": "Untitled show", "dancers": 4, "groups": 1,
+                 "measures": 16, "steps": 0, "formations": 0, "segments": 0, "cues": 0, "plan": False}
+    bad = json.loads(new.stdout)
+    bad["dancers"][1]["id"] = "d1"
+    refused = rehearse_bytes("show", "check", "-", "--json", stdin=json.dumps(bad).encode())
+    assert refused.returncode == 2 and refused.stdout == b""
+    assert refused.stderr.decode().strip().startswith("rehearse show: error: <stdin>: $.dancers[1].id")
+
+
+def test_two_inputs_cannot_both_be_stdin():
+    p = rehearse("align", "-", "-", check=False)
+    assert p.returncode == 2 and "both read stdin" in p.stderr and "Traceback" not in p.stderr
+
+
+# -- read commands never write --------------------------------------------------------------------------
+
+
+def _snapshot(folder) -> dict:
+    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_read_commands_leave_every_file_as_it_was(tmp_path, capsys, monkeypatch):
+    from rehearse.library import StepLibrary
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import new_show, save_show
+    from rehearse.stage.choreography import demo_group_motion
+
+    show = new_show(TempoMap.constant(138, measures=16), dancers=8, title="read only")
+    demo_group_motion(show)
+    show.cues = [{"number": "1", "label": "house to half"}]
+    save_show(show, tmp_path / "show.json")
+    take = BUNDLED / "bvh" / "cmu_60_10_salsa_lead_scaled.bvh"
+    (tmp_path / "take.bvh").write_bytes(take.read_bytes())
+    (tmp_path / "song.mid").write_bytes(SONG.read_bytes())
+    StepLibrary.from_takes(tmp_path / "steps", TempoMap.constant(100), [(take, 0.0)]).close()
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(tmp_path)
+    assert len(before) > 5
+    s = str(tmp_path / "show.json")
+    for args in (["plan", s], ["plan", s, "--json"], ["show", "check", s], ["show", "check", s, "--json"],
+                 ["cues", "list", s], ["cues", "list", s, "--json"], ["cues", "check", s, "--json"],
+                 ["bvh", "info", str(tmp_path / "take.bvh"), "--json"], ["library", "list", str(tmp_path / "steps")],
+                 ["library", "list", str(tmp_path / "steps"), "--json"], ["timeline", str(tmp_path / "song.mid")]):
+        assert main(args) == 0, capsys.readouterr().err
+        assert _snapshot(tmp_path) == before, args
+    # the plan is stored only when asked
+    capsys.readouterr()
+    assert main(["plan", s, "--write"]) == 0
+    assert "plan written into" in capsys.readouterr().out
+    assert (tmp_path / "show.json.bak").read_bytes() == before["show.json"][0]

@@ -27,10 +27,10 @@ left behind is named, not imported (`rehearse record --recover --library DIR` do
 JSON contracts:
   list --json, import --json: [clip, ...]
   show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}
-  clip: {"id", "take", "first_measure", "last_measure", "frame_start", "frame_stop", "frame_time" (s),
-         "frames", "file" (relative to DIR), "step", "style", "foot", "start_pose", "end_pose",
-         "boundaries" (frame of each measure start), "locomotion": [{"measure", "forward_m", "left_m",
-         "turn_deg"}]}  (annotation fields null when not set)
+  clip: {"id", "take", "first_measure", "last_measure", "measures", "frame_start", "frame_stop",
+         "frame_time" (s), "fps", "frames", "file" (relative to DIR), "meter", "step", "style", "foot",
+         "start_pose", "end_pose", "boundaries" (frame of each measure start), "locomotion": [{"measure",
+         "forward_m", "left_m", "turn_deg"}]}  (annotation fields null when not set)
 """
 
 from __future__ import annotations

@@ -12,7 +12,6 @@ stdout when it is complete.  Errors name ``<stdin>``/``<stdout>``, not the tempo
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 import tempfile
@@ -158,7 +157,3 @@ def writable(path: str, suffix: str) -> Iterator[str]:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
-
-def shown(path: str | os.PathLike) -> str:
-    """How ``path`` is named in messages: ``<stdin>``/``<stdout>`` style for ``-``, else the path."""
-    return "-" if is_stdio(path) else str(path)

@@ -170,3 +170,18 @@ def test_offset_auto_finds_where_the_video_starts(rehearsal, tmp_path, capsys) -
     code = main(["compare", str(d / "show.json"), str(tmp_path / "late-start.csv"), "-o", str(tmp_path / "r"),
                  "--offset", "soon"])
     assert code == 2 and "expected seconds or auto" in capsys.readouterr().err
+
+
+def test_json_on_stdout_is_compare_json_and_the_tracks_may_come_from_stdin(rehearsal, tmp_path, capsys,
+                                                                           monkeypatch) -> None:
+    import io
+    import sys
+
+    d, _, r = rehearsal
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO((d / "tracked.csv").read_bytes())))
+    assert main(["compare", str(d / "show.json"), "-", "-o", str(tmp_path / "report"), "--json"]) == 0
+    cap = capsys.readouterr()
+    printed = json.loads(cap.out)
+    assert printed == json.loads((tmp_path / "report" / "compare.json").read_text())
+    assert printed["dancers"] == r["dancers"] and printed["swaps"] == r["swaps"]
+    assert "index.html" in cap.err  # the summary line moves to stderr, out of the JSON's way

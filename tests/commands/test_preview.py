@@ -88,3 +88,23 @@ def test_preview_with_an_unreadable_audio_is_one_line_and_writes_nothing(show_pa
         err = capsys.readouterr().err
         assert says in err and err.count("\n") == 1
         assert not out.exists()
+
+
+def test_preview_json_and_the_video_on_stdout(show_path, tmp_path, capsys):
+    out = tmp_path / "plan.mp4"
+    assert main(["preview", str(show_path), "-o", str(out), "--fps", str(FPS), "--scale", "20", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d == {"show": str(show_path), "output": str(out), "frames": d["frames"], "fps": float(FPS),
+                 "duration_s": pytest.approx(d["frames"] / FPS), "audio": None}
+    assert d["frames"] == pytest.approx(4 * FPS, abs=2) and out.stat().st_size > 1000
+    import os
+    import sys
+
+    from tests.conftest import REPO
+
+    p = subprocess.run([sys.executable, "-m", "rehearse", "preview", str(show_path), "-o", "-", "--fps", str(FPS),
+                        "--scale", "20"], capture_output=True, env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=120,
+                       cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout[4:8] == b"ftyp" and len(p.stdout) == pytest.approx(out.stat().st_size, rel=0.05)
+    assert b"-> <stdout>" in p.stderr and not (tmp_path / "-").exists()

@@ -91,6 +91,27 @@ def test_list_is_sorted_numerically(tmp_path, capsys):
     assert [ln.split()[0] for ln in capsys.readouterr().out.splitlines()] == ["1", "1.5", "2", "10"]
 
 
+def test_list_and_check_as_json_and_from_stdin(tmp_path, capsys, monkeypatch):
+    import io
+
+    show, path = demo_show(tmp_path)
+    assert main(["cues", "list", str(path), "--json"]) == 0
+    cues = json.loads(capsys.readouterr().out)
+    assert [c["number"] for c in cues] == ["1", "2", "3", "4", "5", "5.5", "6", "6.5", "7"]
+    for c in cues:
+        assert set(c) == {"number", "label", "trigger", "describe", "duration_s", "actions", "notes"}
+        assert set(c["trigger"]) == {"type", "measure", "beat", "wait_s"}
+        assert all(isinstance(a["type"], str) for a in c["actions"])
+    at = [c for c in cues if c["trigger"]["type"] == "at"]
+    assert at and all(c["describe"] == f"at {c['trigger']['measure']}.{c['trigger']['beat']:g}" for c in at)
+    assert any(a["type"] == "look" for c in cues for a in c["actions"])
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(path.read_bytes())))
+    assert main(["cues", "check", "-", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"file": "<stdin>", "ok": True, "cues": 9}
+    assert main(["cues", "run", "-"]) == 2  # the screen needs the terminal on stdin
+    assert "--headless" in capsys.readouterr().err
+
+
 @pytest.mark.peer
 def test_same_headless_run_drives_a_pty_enttec_olad_and_oscdump(tmp_path):
     """One run: Enttec frames on a socat pty (our widget twin reads them), Art-Net into olad, OSC into oscdump."""

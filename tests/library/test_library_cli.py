@@ -130,3 +130,39 @@ def test_import_prints_and_keeps_what_cleaning_did(capsys, tmp_path):
     shown = json.loads(ok(capsys, "library", "show", lib, clip, "--json"))
     assert "interpolated frames 307-319" in shown["source"]["cleaning"]
     assert "cleaning on import: " in ok(capsys, "library", "show", lib, clip)
+
+
+def test_a_take_from_stdin_needs_a_name(capsys, tmp_path, monkeypatch):
+    import io
+    import sys
+
+    lib = str(tmp_path / "lib")
+    ok(capsys, "library", "init", lib)
+    assert "--name" in fails(capsys, "library", "import", lib, "-", "--bpm", "120", "--offset", "0")
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(Path(LEAD).read_bytes())))
+    clips = json.loads(ok(capsys, "library", "import", lib, "-", "--bpm", "120", "--offset", "0", "--name", "piped",
+                          "--json"))
+    assert clips and all(c["take"] == "piped" for c in clips)
+    assert set(clips[0]) == {"id", "take", "first_measure", "last_measure", "measures", "frame_start", "frame_stop",
+                             "frame_time", "fps", "frames", "file", "meter", "step", "style", "foot", "start_pose",
+                             "end_pose", "boundaries", "locomotion"}  # the contract in `library --help`
+    by_file = json.loads(ok(capsys, "library", "import", lib, LEAD, "--bpm", "120", "--offset", "0", "--json"))
+    assert [c["frames"] for c in clips] == [c["frames"] for c in by_file]
+    assert json.loads(ok(capsys, "library", "show", lib, clips[0]["id"], "--json"))["source"]["file"] == "<stdin>"
+
+
+def test_list_and_show_only_read_even_with_an_interrupted_take_waiting(capsys, tmp_path):
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0")
+    (lib / "recording").mkdir()
+    (lib / "recording" / "cut.take").write_bytes(b"not a whole take log")  # what a crash may leave
+    before = {p: p.read_bytes() for p in lib.rglob("*") if p.is_file() and not p.name.endswith(("-wal", "-shm"))}
+    assert main(["library", "list", str(lib)]) == 0
+    err = capsys.readouterr().err
+    assert "1 interrupted take(s) waiting" in err and "record --recover" in err
+    after = {p: p.read_bytes() for p in lib.rglob("*") if p.is_file() and not p.name.endswith(("-wal", "-shm"))}
+    assert after == before  # not imported, not marked unrecoverable: a read command never writes
+    # a command that writes the library still recovers (here: notes the log cannot be recovered)
+    ok(capsys, "library", "rebuild", str(lib))
+    assert (lib / "recording" / "cut.take.unrecoverable").is_file()

@@ -118,3 +118,25 @@ def test_up_axis_override(capsys):
     assert estimated["up_axis"] == "y" and forced["up_axis"] == "z"
     assert forced["height"] < estimated["height"]  # a walker is shorter front to back than tall
     assert main(["bvh", "info", path, "--up-axis", "w"]) == 2
+
+
+def test_stdin_and_stdout_with_dash(capsys, tmp_path, monkeypatch):
+    import io
+    import sys
+
+    src = BUNDLED_BVH / "cmu_12_01_walk.bvh"
+    by_name = run_json(capsys, "bvh", "info", str(src), "--json")
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(src.read_bytes())))
+    assert run_json(capsys, "bvh", "info", "-", "--json") == by_name
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(src.read_bytes())))
+    assert main(["bvh", "convert", "-", "-", "--fps", "30"]) == 0
+    out = capsys.readouterr()
+    assert out.out.startswith("HIERARCHY") and "wrote stdout: " in out.err
+    (tmp_path / "w30.bvh").write_text(out.out)
+    assert main(["bvh", "convert", str(src), str(tmp_path / "f30.bvh"), "--fps", "30"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "w30.bvh").read_text() == (tmp_path / "f30.bvh").read_text()
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(b"HIERARCHY\nROOT Hips\n{\n")))
+    assert main(["bvh", "info", "-"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rehearse bvh: error: <stdin>:") and len(err.splitlines()) == 1

@@ -99,6 +99,18 @@ def test_four_image_points_on_the_command_line(tmp_path, capsys) -> None:
     assert "4 points" in out
     cal = FloorCalibration.load(tmp_path / "c.toml")
     np.testing.assert_allclose(cal.H / cal.H[2, 2], (H := np.linalg.inv(STAGE_TO_PX)) / H[2, 2], rtol=1e-6, atol=1e-9)
+    # the view from stdin, calib.toml to stdout: the same calibration, the summary on stderr
+    import io
+    import sys
+
+    sys_stdin = sys.stdin
+    sys.stdin = io.TextIOWrapper(io.BytesIO((tmp_path / "view.png").read_bytes()))
+    try:
+        assert main(["track", "calibrate", "-", *pts, "-o", "-"]) == 0
+    finally:
+        sys.stdin = sys_stdin
+    piped = capsys.readouterr()
+    assert piped.out == (tmp_path / "c.toml").read_text() and "<stdout>: 4 points" in piped.err
 
 
 K_TRUE = np.array([[900.0, 0, 652.0], [0, 900.0, 352.0], [0, 0, 1.0]])

@@ -133,3 +133,15 @@ def test_render_show_then_track_it(tmp_path) -> None:
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(SyntheticError, match="not JSON"):
         render_show(tmp_path / "bad.json", tmp_path / "x.mp4")
+
+
+def test_rows_to_stdout_with_the_summary_on_stderr(clip, capsys) -> None:
+    d, names, _, _ = clip
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
+                 "-o", "-"]) == 0
+    cap = capsys.readouterr()
+    lines = cap.out.splitlines()
+    assert lines[0] == "time_s,id,x,y,confidence" and {ln.split(",")[1] for ln in lines[1:]} == set(names)
+    assert "<stdout>: " in cap.err and f"{len(lines) - 1} rows" in cap.err
+    assert main(["track", str(d / "stage.mp4"), "--calib", str(d / "calib.toml"), "-o", "-", "--annotate", "-"]) == 2
+    assert "both write stdout" in capsys.readouterr().err
