@@ -197,7 +197,7 @@ def test_osc_control_in_drives_a_headless_run(tmp_path):
     import socket
 
     try:
-        wait_for(lambda: "start" in (log.read_text() if log.exists() else ""), 10, "the run to start")
+        wait_for(lambda: "start" in (log.read_text() if log.exists() else ""), 30, "the run to start")
         ok, bad = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         bad.bind(("127.0.0.2", 0))
         bad.sendto(encode_message("/rehearse/go"), ("127.0.0.1", port))  # off the allow-list
@@ -304,7 +304,7 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
         out = backend("jack").open_output("test clock", virtual=True)
         try:
             ports = wait_for(lambda: (p := jack.lsp()) and all(any(x.endswith(n) for x in p) for n in ("rh clock", "rh msc", "test clock"))
-                             and any(x.startswith("midi-monitor:") for x in p) and p, 10, "the JACK ports")  # fmt: skip
+                             and any(x.startswith("midi-monitor:") for x in p) and p, 30, "the JACK ports")  # fmt: skip
             name = {n: [x for x in ports if x.endswith(n)][0] for n in ("rh clock", "rh msc", "test clock")}
             subprocess.run(["jack_connect", name["test clock"], name["rh clock"]], env=jack.env, check=True, timeout=5)
             subprocess.run(["jack_connect", name["rh msc"], "midi-monitor:input"], env=jack.env, check=True, timeout=5)

@@ -130,8 +130,8 @@ def test_midi_clock_through_jack(tmp_path, monkeypatch):
         p.start()
         out = backend("jack").open_output("test clock", virtual=True)
         try:
-            a = wait_for(lambda: [x for x in jack.lsp() if x.endswith("test clock")], 5, "the sender")[0]
-            b = wait_for(lambda: [x for x in jack.lsp() if x.endswith("rehearse clock in")], 5, "our input")[0]
+            a = wait_for(lambda: [x for x in jack.lsp() if x.endswith("test clock")], 30, "the sender")[0]
+            b = wait_for(lambda: [x for x in jack.lsp() if x.endswith("rehearse clock in")], 30, "our input")[0]
             subprocess.run(["jack_connect", a, b], env=jack.env, check=True, timeout=5)
             time.sleep(0.2)
             send_clock(lambda m: out.send(mido.Message.from_bytes(list(m))), time.monotonic() + 0.05, 0.25 / 24, 24 * 8)

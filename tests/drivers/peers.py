@@ -28,6 +28,8 @@ OLA_PLUGINS = (
 
 
 def wait_for(cond, timeout_s: float, what: str, step_s: float = 0.02):
+    """Poll ``cond`` until it is true and return its value.  ``timeout_s`` is a margin, not an expectation:
+    startups are given 30 s, since a machine at load 3 starts processes many times slower than an idle one."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         v = cond()
@@ -83,7 +85,7 @@ class PtyPair:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        wait_for(lambda: os.path.exists(self.a) and os.path.exists(self.b), 5, "socat's pty links")
+        wait_for(lambda: os.path.exists(self.a) and os.path.exists(self.b), 30, "socat's pty links")
         if self.mode is not None:
             for p in (self.a, self.b):
                 os.chmod(os.path.realpath(p), self.mode)
@@ -148,7 +150,7 @@ class Olad:
         self._logf = open(self.log, "wb")
         self.proc = subprocess.Popen(cmd, stdout=self._logf, stderr=subprocess.STDOUT, **kwargs)
         try:
-            wait_for(self._up, 10, "olad's HTTP server", step_s=0.1)
+            wait_for(self._up, 30, "olad's HTTP server", step_s=0.1)
         except TimeoutError:
             self.close()
             raise
@@ -227,7 +229,7 @@ class Jackd:
             stderr=subprocess.STDOUT,
         )
         try:
-            wait_for(self._up, 10, "jackd", step_s=0.1)
+            wait_for(self._up, 30, "jackd", step_s=0.1)
         except BaseException:
             self.close()
             raise

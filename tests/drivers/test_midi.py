@@ -244,10 +244,10 @@ def test_msc_through_jack_to_jack_midi_dump(tmp_path, monkeypatch):
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)  # rtmidi in this process joins our private server
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         try:
-            wait_for(lambda: any(p.startswith("midi-monitor:") for p in jack.lsp()), 5, "jack_midi_dump's port")
+            wait_for(lambda: any(p.startswith("midi-monitor:") for p in jack.lsp()), 30, "jack_midi_dump's port")
             out = MscOut("rehearse msc", api="jack", virtual=True).start()
             assert out.health.state == "ok"
-            src = wait_for(lambda: [p for p in jack.lsp() if p.endswith("rehearse msc")], 5, "our JACK port")[0]
+            src = wait_for(lambda: [p for p in jack.lsp() if p.endswith("rehearse msc")], 30, "our JACK port")[0]
             subprocess.run(["jack_connect", src, "midi-monitor:input"], env=jack.env, check=True, timeout=5)
             time.sleep(0.2)
             sent = [out.send(m) for m, _ in SPEC_EXAMPLES]

@@ -82,7 +82,7 @@ def _jack_env(jack):
     return dict(os.environ, JACK_DEFAULT_SERVER=jack.name, PYTHONPATH=str(REPO))
 
 
-def _port(jack, suffix: str, timeout: float = 10.0) -> str:
+def _port(jack, suffix: str, timeout: float = 30.0) -> str:  # generous: a busy machine starts clients slowly
     from tests.drivers.peers import wait_for
 
     return wait_for(lambda: [p for p in jack.lsp() if p.endswith(suffix)], timeout, f"JACK port {suffix}")[0]
