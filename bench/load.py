@@ -3,7 +3,8 @@
 Runs the test files whose assertions depend on real time (cue playback, recording to a click, the device
 drivers, audio playback) with N busy-loop processes competing for the cores, R times over, and reports
 per run: passed / failed / skipped, the failing tests, the wall time and the load average (1-minute, as
-the kernel reports it: sampled every second, max and mean over the run).
+the kernel reports it: sampled every second, max and mean over the run).  pytest's full output of run K
+is kept in test-output/load-run-K.txt.
 
 The busy loops are plain Python processes (`while True: pass`) that end by themselves after
 ``--max-seconds`` even if this script is killed, and are stopped by their pid at the end.
@@ -113,6 +114,10 @@ def main(argv: list[str] | None = None) -> int:
             failed_any = True
             if not r["failing"]:
                 print(r["stdout"][-3000:])
+        report = REPO / "test-output" / f"load-run-{k}.txt"
+        report.parent.mkdir(exist_ok=True)
+        report.write_text(r["stdout"], encoding="utf-8")
+        print(f"  pytest's output: {report.relative_to(REPO)}", flush=True)
         rows.append((k, c, r, max(samples), sum(samples) / len(samples)))
 
     if args.append:
