@@ -14,12 +14,20 @@ from rehearse.music.midifile import read_tempo_map
 from rehearse.show.document import load_show
 
 
-def test_demo_writes_timeline_click_and_show(tmp_path):
+def test_demo_writes_timeline_click_and_show(tmp_path, capsys):
     from tests.conftest import require_program
 
     require_program("fluidsynth")  # the demo renders its song as audio and times it against the MIDI
     out = tmp_path / "demo-out"
-    assert main(["demo", "--out", str(out)]) == 0
+    assert main(["demo", "--out", str(out), "--json", "-q"]) == 0
+    said = capsys.readouterr()
+    summary = json.loads(said.out)  # --json: the stages and the files, on stdout at the end
+    assert set(summary) == {"out", "elapsed_s", "stages", "problems", "files"}
+    assert [s["stage"] for s in summary["stages"]] == list(range(1, 14)) and summary["problems"] == []
+    assert all(set(s) == {"stage", "of", "summary", "elapsed_s"} for s in summary["stages"])
+    assert summary["stages"][-1]["summary"].startswith("done") and "show.json" in summary["files"]
+    assert all((out / f).is_file() for f in summary["files"])
+    assert "[1/13]" not in said.err  # -q: no stage lines
     timeline = json.loads((out / "timeline.json").read_text())
     assert len(timeline["measures"]) == 17 and timeline["tempos"][0]["bpm"] == pytest.approx(138.0, abs=1e-3)
     edited = read_tempo_map(out / "song-sections.mid")
