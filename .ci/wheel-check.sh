@@ -25,10 +25,14 @@ rm -rf "$WORK/src" "$WORK/dist"; mkdir -p "$WORK/src" "$WORK/dist"
 if [ -n "${WHEEL_CHECK_REF:-}" ]; then
   step "building the wheel from $WHEEL_CHECK_REF"
   git -C "$REPO" archive "$WHEEL_CHECK_REF" | tar -C "$WORK/src" -xf -
-else
+elif git -C "$REPO" rev-parse --git-dir >/dev/null 2>&1; then
   step "building the wheel from the checkout's source files"
   git -C "$REPO" ls-files -z --cached --others --exclude-standard \
     | (cd "$REPO" && tar --null --ignore-failed-read -T - -cf - 2>/dev/null) | tar -C "$WORK/src" -xf -
+else  # an unpacked source archive: everything but what the Makefile and the demo create
+  step "building the wheel from the source tree"
+  tar -C "$REPO" --exclude-vcs --exclude=./.venv --exclude=./build --exclude=./dist --exclude=./demo-out \
+    --exclude='*.egg-info' --exclude=__pycache__ -cf - . | tar -C "$WORK/src" -xf -
 fi
 "$BUILD_PY" -m pip wheel -q --no-deps -w "$WORK/dist" "$WORK/src" >"$WORK/build.log" 2>&1 \
   || { cat "$WORK/build.log" >&2; exit 1; }
