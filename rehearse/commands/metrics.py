@@ -6,7 +6,13 @@
 The BVH's frame 0 is the first measure's downbeat (as `rehearse synth` writes it).
 Measures, all independent of the frame rate:
 
-  foot skate           median horizontal speed of a foot while it is grounded, cm/s
+  foot skate           by the standard definition (PhysDiff, Yuan et al. 2023; GMD; MDM):
+                       horizontal speed of each foot joint between adjacent frames while it
+                       is within 2 % of body height of its own lowest level (height alone
+                       decides contact, so a sliding foot cannot drop out), cm/s: median and
+                       p95 for the dancer and per measure, the sliding share (grounded
+                       frames over 10 cm/s), the worst measures; the source clips' figures
+                       as danced beside them (from synth-report.json)
   join discontinuity   largest joint move into or out of each measure-boundary frame (m),
                        against the as-danced source p95: the 95th percentile of the
                        frame-to-frame change of the clips this dancer uses, retimed as the
@@ -19,7 +25,7 @@ Measures, all independent of the frame rate:
                        --plan SHOW.json --dancer ID (the show's stored plan)
   clip alignment       where each clip starts against its measure start, in frames
                        (clip starts come from the synthesis report)
-  max root speed       m/s; a body does not exceed 6
+  root speed           m/s, the fastest frame and the 99.9th percentile; a body does not exceed 6
 
 --json prints one JSON object (the same names as synth-report.json uses).
 """
@@ -39,7 +45,7 @@ class MetricsError(RehearseError, ValueError):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("bvh", metavar="DANCER.bvh", help="a dancer's motion, frame 0 on the first downbeat")
+    parser.add_argument("bvh", metavar="DANCER.bvh", help="a dancer's motion, frame 0 on the first downbeat ('-': stdin)")
     add_tempo_arguments(parser)
     parser.add_argument("--plan", metavar="SHOW.json", help="the show whose stored plan gives the targets "
                         "(and its song when --song is not given)")
@@ -59,13 +65,17 @@ def compute(args: argparse.Namespace) -> dict:
     from ..motion.kinematics import metres_per_unit, parse_up_axis, skeleton_height, up_axis
     from ..synth import metrics
     from ..synth.synthesis import plan_targets
+    from .streams import only_one_stdin, readable
 
-    motion = read_bvh(args.bvh)
+    only_one_stdin(bvh=args.bvh, plan=args.plan)
+    with readable(args.bvh, ".bvh") as path:  # `-`: the BVH comes on stdin
+        motion = read_bvh(path)
     show = None
     if args.plan:
         from ..show.document import load_show
 
-        show = load_show(args.plan)
+        with readable(args.plan, ".json") as path:
+            show = load_show(path)
     has_song = bool(getattr(args, "song", None)) or args.bpm is not None
     tm = tempo_map_from_args(args) if has_song or show is None else show.music.tempo_map
     try:
@@ -78,10 +88,13 @@ def compute(args: argparse.Namespace) -> dict:
         have = int(np.searchsorted(bounds, motion.frame_count - 1 + 0.5)) - 1
         raise MetricsError(f"{args.bvh}: {motion.frame_count} frames at {motion.fps:g} fps hold {max(have, 0)} of "
                            f"the song's {tm.measure_count} measures")
-    report_path = Path(args.report) if args.report else Path(args.bvh).with_name("synth-report.json")
+    from .streams import is_stdio
+
+    beside = None if is_stdio(args.bvh) else Path(args.bvh).with_name("synth-report.json")  # stdin: no "beside"
+    report_path = Path(args.report) if args.report else beside
     dancer = args.dancer or Path(args.bvh).stem
     synth = None
-    if report_path.is_file():
+    if report_path is not None and report_path.is_file():
         synth = json.loads(report_path.read_text(encoding="utf-8")).get("dancers", {}).get(dancer)
     elif args.report:
         raise MetricsError(f"--report {args.report}: no such file")
@@ -92,7 +105,7 @@ def compute(args: argparse.Namespace) -> dict:
                                f"{', '.join(show.dancer_ids[:8])})")
         targets = plan_targets(show, dancer, tm.measure_count)
         if targets is None:
-            raise MetricsError(f"--plan {args.plan}: the show has no stored plan for {dancer}; run `rehearse plan`")
+            raise MetricsError(f"--plan {args.plan}: the show has no stored plan for {dancer}; run `rehearse plan {args.plan} --write`")
     ref = synth.get("source_change_p95_m") if synth else None
     out = {"file": str(args.bvh), "dancer": dancer,
            **metrics.summarize(motion, bounds, metres_per_unit=mpu, up=up, targets=targets, source_change_p95=ref)}
@@ -105,6 +118,8 @@ def compute(args: argparse.Namespace) -> dict:
                                         for r, o in zip(rows, off, strict=True)]
         out["clip_alignment_max_frames"] = float(np.abs(off).max()) if off.size else 0.0
         out["source_foot_skate_cm_s"] = synth.get("source_foot_skate_cm_s")
+        out["source_foot_skate_p95_cm_s"] = synth.get("source_foot_skate_p95_cm_s")
+        out["source_sliding_share"] = synth.get("source_sliding_share")
         out["source_change_p95_m"] = synth.get("source_change_p95_m")
         out["source_change_p95_as_recorded_m"] = synth.get("source_change_p95_as_recorded_m")
         out["source_speed_factor"] = synth.get("source_speed_factor")
@@ -118,15 +133,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     ref = out["reference_change_p95_m"]
     print(f"{out['file']}: {out['frames']} frames at {out['fps']:g} fps, {out['measures']} measures")
-    src = out.get("source_foot_skate_cm_s")
-    print(f"  foot skate          {out['foot_skate_cm_s']:.1f} cm/s" + (f" (sources {src:.1f})" if src else ""))
+    src, src95 = out.get("source_foot_skate_cm_s"), out.get("source_foot_skate_p95_cm_s")
+    print(f"  foot skate          {out['foot_skate_cm_s']:.1f} cm/s median, {out['foot_skate_p95_cm_s']:.1f} p95, "
+          f"{out['sliding_share']:.1%} of grounded frames over 10 cm/s"
+          + (f" (sources as danced {src:.1f}, {src95:.1f} p95)" if src is not None and src95 is not None else ""))
+    rows = sorted(enumerate(out["foot_skate_per_measure"], start=1), key=lambda r: -r[1]["p95_cm_s"])[:3]
+    print("  worst measures      " + ", ".join(f"{m}: {r['p95_cm_s']:.1f} p95, {r['median_cm_s']:.1f} median"
+                                             for m, r in rows) + " (cm/s)")
     line = f"  worst join          {out['join_discontinuity_max_m'] * 100:.1f} cm"
     if ref:
         raw, factor = out.get("source_change_p95_as_recorded_m"), out.get("source_speed_factor")
         also = f"; as recorded {raw * 100:.1f} cm, danced {factor:.2f}x as fast" if raw and factor else ""
         line += f" (p95 of {out['reference']}: {ref * 100:.1f} cm{also})"
     print(line)
-    print(f"  max root speed      {out['max_root_speed_m_s']:.2f} m/s (a body: < {out['root_speed_limit_m_s']:g})")
+    print(f"  root speed          {out['max_root_speed_m_s']:.2f} m/s at most, {out['root_speed_p999_m_s']:.2f} p99.9 "
+          f"(a body: < {out['root_speed_limit_m_s']:g})")
     if "path_error_max_m" in out:
         print(f"  worst path error    {out['path_error_max_m'] * 100:.1f} cm at a measure end")
     if "clip_alignment_max_frames" in out:

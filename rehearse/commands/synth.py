@@ -26,22 +26,39 @@ Writes into --out:
                      residual (m), foot skate (cm/s), join discontinuity (m), where the
                      clip starts against the measure start (frames); and any feedback
 
-When a dancer's steps cannot be danced exactly from the library, that dancer gets no
-BVH; the report (and --feedback FILE, a Markdown to-record list) says what the dancers
-should record, and the command exits with status 1.
+Feet stay planted: travel the plan adds to a clip goes into its swings, each grounded foot
+holding its footprint (grounded by height, as the foot-skate measure reads it), within a
+stride limit a dancer could do (the hip passes at most half a leg length further over a
+planted foot than in the clip).  A measure that needs more is followed only as far as that
+allows; the rest of the show is still followed (marks are absolute).  Each such measure, and
+any measure whose grounded feet slide (p95 over 30 cm/s), is a warning: printed here, listed
+in synth-report.json ("warnings", and per measure "followed": false), and in the --feedback
+record list ("record 'salsa basic' travelling about 1.1 m forward-left per measure,
+measures 2-3").
+
+Exit status:
+  0  every dancer synthesized and every measure followed
+  1  some dancer's steps cannot be danced from the library (no BVH for them; see the
+     record list), or --strict and some measure has a warning
+  3  every dancer synthesized, but some measures have warnings (BVH written; the warnings
+     say which dancer and measures, and what to record or change)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..progress import progress
+
+log = logging.getLogger(__name__)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", metavar="SHOW.json", help="the show: its steps (show.steps) and plan")
+    parser.add_argument("show", metavar="SHOW.json", help="the show: its steps (show.steps) and plan ('-': stdin)")
     parser.add_argument("--library", required=True, metavar="DIR", help="the step library (rehearse library init/import)")
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for DANCER.bvh and synth-report.json")
     parser.add_argument("--dancers", metavar="d1,d2", help="only these dancers (default: all)")
@@ -54,6 +71,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also render preview.mp4 (3D stick figures of every dancer on the stage) and a PNG per measure")
     parser.add_argument("--jobs", type=int, default=1, metavar="N",
                         help="dancers synthesized and written in N processes at once (default 1)")
+    parser.add_argument("--strict", action="store_true",
+                        help="a measure with a warning (not followed, feet sliding) fails the run: exit 1")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object: per dancer the summary figures, and every warning and feedback")
 
 
 def _with_plan(show: object) -> object:
@@ -160,31 +181,80 @@ def run(args: argparse.Namespace) -> int:
     from ..library import StepLibrary
     from ..show.document import load_show
     from ..synth.synthesis import synthesize
+    from .streams import readable
 
-    show = _with_plan(load_show(args.show))
+    with readable(args.show, ".json") as path:  # `-`: the show comes on stdin
+        show = _with_plan(load_show(path))
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with StepLibrary.open(args.library) as lib:
         # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)
-        result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                            blend=not args.no_blend, workers=max(1, args.jobs),
-                            progress=lambda msg: print(msg, file=sys.stderr, flush=True),
-                            sink=None if args.preview else BvhWriter(out))
+        total = len(dancers) if dancers else len(show.dancer_ids)
+        with progress("synth", total=total, unit="dancer") as bar:
+            def said(msg: str) -> None:
+                log.info(msg)
+                if msg.startswith("["):  # one line per dancer done
+                    bar.advance(1)
+
+            result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
+                                blend=not args.no_blend, workers=max(1, args.jobs), progress=said,
+                                sink=None if args.preview else BvhWriter(out))
         write_outputs(result, out, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
         if args.preview:
-            print("preview: rendering ...", file=sys.stderr, flush=True)
+            log.info("preview: rendering ...")
             files = write_preview(result, show, lib, out)
-            print(f"preview: {len(files)} files -> {out}/preview.mp4", file=sys.stderr)
-    print(f"{len(result.motions) + len(result.sunk)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
+            log.info(f"preview: {len(files)} files -> {out}/preview.mp4")
+    where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
+    for w in result.warnings:  # warnings stay on the console even with -q
+        log.warning(f"{w.line().removeprefix('warning: ')}\n  to record: {w.record}")
+    if args.json:
+        print(json.dumps(summary_json(result), separators=(",", ":")))
+    else:
+        print(f"{len(result.motions) + len(result.sunk)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
+        for line in worst_measures(result.report):
+            print(line)
+    if result.warnings:
+        who = sorted({w.dancer for w in result.warnings})
+        log.warning(f"{len(result.warnings)} warning(s) for {', '.join(who)}: measures danced, but not as "
+                    f"planned{where}")
     if result.feedback:
-        where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
         for f in result.feedback:
-            print(f"{f.dancer} (measures {f.first}-{f.last}): {f.feedback.summary}", file=sys.stderr)
-        print(f"{len({f.dancer for f in result.feedback})} dancer(s) cannot be danced exactly from the library{where}",
-              file=sys.stderr)
+            log.error(f"{f.dancer} (measures {f.first}-{f.last}): {f.feedback.summary}")
+        log.error(f"{len({f.dancer for f in result.feedback})} dancer(s) cannot be danced exactly from the "
+                  f"library{where}")
         return 1
+    if result.warnings:
+        return 1 if args.strict else 3
     return 0
+
+
+def worst_measures(report: dict, most: int = 3) -> list[str]:
+    """Per dancer one line: grounded-foot speed (median, p95) against the sources as danced, and the ``most``
+    worst measures by grounded-foot p95 (cm/s), with how many measures were followed."""
+    lines = []
+    for d, rep in report["dancers"].items():
+        if not rep.get("exact"):
+            continue
+        rows = sorted(rep["measures"], key=lambda r: -r["foot_skate"]["p95_cm_s"])[:most]
+        worst = ", ".join(f"m{r['measure']} {r['foot_skate']['p95_cm_s']:.0f}" for r in rows)
+        lines.append(f"  {d}: grounded feet {rep['foot_skate_cm_s']:.1f} cm/s median, {rep['foot_skate_p95_cm_s']:.1f} "
+                     f"p95 (sources {rep['source_foot_skate_cm_s']:.1f}, {rep['source_foot_skate_p95_cm_s']:.1f}); "
+                     f"worst p95 {worst}; {rep['followed_measures']}/{len(rep['measures'])} measures followed; root "
+                     f"p99.9 {rep['root_speed_p999_m_s']:.1f} m/s")
+    return lines
+
+
+def summary_json(result: object) -> dict:
+    """What ``rehearse synth --json`` prints: per dancer the summary figures (the names synth-report.json uses),
+    and every warning and feedback item."""
+    keys = ("frames", "foot_skate_cm_s", "foot_skate_p95_cm_s", "sliding_share", "source_foot_skate_cm_s",
+            "source_foot_skate_p95_cm_s", "source_sliding_share", "root_speed_p999_m_s", "max_root_speed_m_s",
+            "path_error_max_m", "join_discontinuity_max_m", "followed_measures")
+    rep = result.report  # type: ignore[attr-defined]
+    return {"dancers": {d: {k: r.get(k) for k in keys} | {"measures": len(r.get("measures", [])), "exact": r["exact"]}
+                        for d, r in rep["dancers"].items()},
+            "warnings": rep.get("warnings", []), "feedback": rep.get("feedback", [])}
 
 
 def demo_steps(show: object, library: object) -> list[dict]:
@@ -218,7 +288,8 @@ def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
             show.steps = demo_steps(show, lib)
             save_show(show, show_path)
         result = synthesize(_with_plan(show), lib, seed=0)
-        write_outputs(result, Path(out_dir), Path(out_dir) / "record-list.md" if result.feedback else None)
+        write_outputs(result, Path(out_dir),
+                      Path(out_dir) / "record-list.md" if result.feedback or result.warnings else None)
         previews = write_preview(result, show, lib, Path(out_dir))
     per = result.report["dancers"]
     done = [d for d in per.values() if d.get("exact")]
@@ -226,10 +297,18 @@ def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
         return f"synthesis: no dancer can be danced exactly; see {out_dir}/record-list.md"
     skate = float(np.median([d["foot_skate_cm_s"] for d in done]))
     src = float(np.median([d["source_foot_skate_cm_s"] for d in done]))
-    path = max((d["path_error_max_m"] or 0.0) for d in done)
+    p95 = max(d["foot_skate_p95_cm_s"] for d in done)
+    followed = [r for d in done for r in d["measures"] if r["followed"]]
+    path = max((r.get("path_residual_m") or 0.0 for r in followed), default=0.0)
     align = max(d["beat_alignment_max_frames"] for d in done)
     frames = done[0]["frames"]
-    return (f"synthesis: {len(result.motions)} dancers x {frames} frames, foot skate {skate:.1f} cm/s (sources "
-            f"{src:.1f}), worst path error {path * 100:.1f} cm, clip starts within {align:.2f} frame of the measure "
-            f"-> {Path(out_dir).name}/ (BVH per dancer, synth-report.json"
-            + (f", preview.mp4 + {len(previews) - 1} PNGs)" if previews else ")"))
+    total = sum(len(d["measures"]) for d in done)
+    lines = [f"synthesis: {len(result.motions)} dancers x {frames} frames, grounded feet {skate:.1f} cm/s median "
+             f"(sources as danced {src:.1f}), worst dancer p95 {p95:.1f} cm/s; {len(followed)}/{total} dancer-measures "
+             f"followed, worst path error there {path * 100:.1f} cm; clip starts within {align:.2f} frame of the "
+             f"measure -> {Path(out_dir).name}/ (BVH per dancer, synth-report.json"
+             + (f", preview.mp4 + {len(previews) - 1} PNGs" if previews else "")
+             + (", record-list.md)" if result.warnings else ")")]
+    lines += worst_measures(result.report)
+    lines += [w.line() for w in result.warnings]
+    return "\n".join(lines)

@@ -183,13 +183,15 @@ PLANT_SHARE = 0.021
 
 
 def ground_contacts(motion: Motion, *, share: float = PLANT_SHARE, pose: Pose | None = None,
-                    up: tuple[int, float] | None = None, fill_s: float = 0.02) -> np.ndarray:
+                    up: tuple[int, float] | None = None, fill_s: float = 0.02, still: bool = True) -> np.ndarray:
     """Per frame and foot (F x 2, left then right): whether the foot is on the ground, by height alone.
 
     A foot is down while some joint of it is within ``share`` x body height above that joint's own lowest
     level in ``motion`` -- what a viewer sees, and the contact of the standard foot-skate measure
     (:func:`rehearse.synth.metrics.foot_skate`).  Unlike :func:`foot_contacts` no speed decides, so a
-    foot that is down but sliding (a root moved under it) still counts as down.  Gaps shorter than
+    foot that is down but sliding (a root moved under it) still counts as down.  With ``still``, a foot
+    :func:`foot_contacts` finds down (low and slow: a held pose standing a little above its lowest level)
+    counts too -- read it on the motion before its root is moved.  Gaps shorter than
     ``fill_s`` seconds are closed (a foot rocking on the threshold is one contact).
     """
     feet = find_feet(motion.skeleton)
@@ -206,6 +208,8 @@ def ground_contacts(motion: Motion, *, share: float = PLANT_SHARE, pose: Pose | 
         down[1:] |= down[:-1].copy()
         down[:-1] |= down[1:].copy()
         out[:, col] = down
+    if still:
+        out |= foot_contacts(motion, pose=pose).both
     return out
 
 

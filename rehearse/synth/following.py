@@ -61,7 +61,7 @@ MAX_TURN_RATE = np.radians(270.0)
 # further than in the clip -- a stride lengthened by up to about 2 x STANCE_SHIFT leg lengths per step, as a
 # dancer stretches a step without changing it.  A measure that would need more travels as far as that allows
 # and is reported as limited.
-STANCE_SHIFT = 0.35
+STANCE_SHIFT = 0.5
 
 
 @dataclass(frozen=True)
@@ -506,8 +506,9 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
 
     With the corrections spread as :func:`follow_path` spreads them, each planted ankle's footprint
     (:func:`rehearse.synth.joins.footprint_offsets`) may lie at most :data:`STANCE_SHIFT` of its leg's length
-    further from the hip (on the floor) than in the clip.  A measure that asks more gets its share of the correction cut (by 0.7 a
-    round, a few rounds), the next measures still aim at their absolute marks.  Returns the corrections, the
+    further from the hip (on the floor) than in the clip.  A measure that asks more gets its share of the
+    correction cut by what the limit allows of it (a few rounds: a contact across a boundary feels both
+    measures), the next measures still aim at their absolute marks.  Returns the corrections, the
     limited measures and the contacts (F x 2) the check planted."""
     from ..motion.contacts import find_feet, ground_contacts
     from .joins import _leg, footprint_offsets
@@ -531,10 +532,12 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
         length = (np.linalg.norm(sk.offsets[knee]) + np.linalg.norm(sk.offsets[ankle])) * metres_per_unit
         ank0, hip0 = stage(pos[:, ankle]), stage(pos[:, hip])
         own = np.linalg.norm(ank0 + footprint_offsets(ank0, down[:, col])[0] - hip0, axis=1)
+        # (a stance leg the clip already holds nearly straight reaches the rest by the soft leg IK of
+        # rehearse.synth.joins, which lets the heel rise a centimetre or two late in the stance, as a heel-off)
         allowed = own + STANCE_SHIFT * length
         turned_a = np.einsum("fij,fj->fi", rot, ank0) + shift
         turned_h = np.einsum("fij,fj->fi", rot, hip0) + shift
-        sides.append((down[:, col], allowed, turned_a, turned_h))
+        sides.append((down[:, col], own, allowed, turned_a, turned_h))
     k_of = np.clip(np.searchsorted(b, np.arange(n), side="left"), 1, len(b) - 1) - 1  # frame -> measure
     m = len(b) - 1
     wanted = error.copy()
@@ -545,16 +548,18 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
         for k in range(1, m + 1):  # each measure aims at its absolute mark from where the last one ended
             got[k] = got[k - 1] + scale[k - 1] * (wanted[k] - got[k - 1])
         corr = _hermite(b, got, n)
-        ratio = np.zeros(m)
-        for d, allowed, ta, th in sides:
+        # per measure: the share of its stretch beyond the clip's own that the limit allows (1: within it)
+        room = np.ones(m)
+        for d, own, allowed, ta, th in sides:
             ank, hip = ta + corr, th + corr
             need = np.linalg.norm(ank + footprint_offsets(ank, d)[0] - hip, axis=1)
-            over = np.where(d, need / allowed, 0.0)
-            np.maximum.at(ratio, k_of, over)
-        bad = ratio > 1.0 + 1e-6
+            over = d & (need > allowed + 1e-6)
+            share = (allowed[over] - own[over]) / np.maximum(need[over] - own[over], 1e-9)
+            np.minimum.at(room, k_of[over], share)
+        bad = room < 1.0
         if not bad.any():
             break
-        scale[bad] *= 0.7
+        scale[bad] *= 0.97 * room[bad]  # the stretch beyond the clip's is about linear in the measure's share
     limited = []
     for k in np.flatnonzero(scale < 1.0):
         needed = float(np.linalg.norm(wanted[k + 1] - got[k]))

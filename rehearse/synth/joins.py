@@ -491,6 +491,8 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
 # when it must; meanwhile it clears the floor by SWING_LIFT of the body's height.
 SWING_CATCH_UP = 1.5
 SWING_LIFT = 0.03
+# a foot in the air longer than this (s) moves on to its next footprint only in its last SWING_S
+SWING_S = 0.3
 
 # the last share of a leg's length over which its reach is softened (see _soft_reach)
 SOFT_REACH = 0.03
@@ -583,8 +585,8 @@ def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, 
 _RISE = 0.2
 
 
-def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | None = None,
+                      swing_frames: int = 36) -> tuple[np.ndarray, np.ndarray]:
     """Per frame (F x D, like ``points``): the move that holds a foot on one footprint during each contact, and
     per frame (F) how far it is lifted off the floor while it moves between two (0..1, see below).
 
@@ -594,7 +596,8 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
     Gleicher 2002, "Footskate cleanup for motion capture editing"): the mean, not the touch-down, so a
     stride lengthened by a moving root stretches the leg half before and half after mid-stance.  Between two
     contacts the move goes smoothly (C1) from the one at lift-off to the one at the next touch-down, so the
-    swing foot covers whatever the footprints added.  Before the first contact and after the last it holds.
+    swing foot covers whatever the footprints added, over the last ``swing_frames`` frames before it lands
+    (the whole swing when shorter).  Before the first contact and after the last it holds.
 
     ``max_step`` (units per frame): a swing too short to cover the change between two footprints at that
     speed starts earlier and lands later, taking up to half of each neighbouring contact, and goes straight
@@ -636,20 +639,24 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
         lo, hi = lo - grow_lo, hi + grow_hi
     else:
         longer = np.zeros(lo.size, dtype=bool)
-    for g in range(lo.size):  # swings, a few per second of motion
+    # every swing at once: each frame between two contacts blends the lift-off and touch-down moves; a foot
+    # long in the air (a held pose with a foot raised, a jump) keeps its lift-off move and goes on to the next
+    # footprint only over the last SWING_S before it lands, so a hold stands still
+    mid = ~before & ~after
+    if mid.any():
+        t, km = gap[mid], k[mid]
+        off, z = stops[km] - 1, starts[km + 1]  # the lift-off and touch-down frames
+        a = np.maximum(off, z - np.maximum(swing_frames, 1))  # when the foot sets off for the next footprint
+        w = _smoothstep(np.clip((t - a) / (z - a), 0.0, 1.0))[:, None]
+        out[t] = held[off] * (1 - w) + held[z] * w
+    for g in np.flatnonzero(longer):  # the lengthened swings, a few per second of motion at most
         t = np.arange(lo[g] + 1, hi[g])
-        if not t.size:
-            continue
         u = (t - lo[g]) / (hi[g] - lo[g])
-        if longer[g]:
-            # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
-            # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
-            w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
-            out[t] = prints[g] * (1 - w) + prints[g + 1] * w - pts[t]
-            lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
-        else:
-            w = _smoothstep(u)[:, None]
-            out[t] = held[lo[g]] * (1 - w) + held[hi[g]] * w
+        # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
+        # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
+        w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
+        out[t] = prints[g] * (1 - w) + prints[g + 1] * w - pts[t]
+        lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
     return out, lift
 
 
@@ -692,7 +699,8 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
             continue
         here = pose.positions[:, ankle]  # type: ignore[attr-defined]
         shift = np.zeros_like(here)
-        shift[:, [a, b]], lift = footprint_offsets(here[:, [a, b]], down[:, col], step)
+        shift[:, [a, b]], lift = footprint_offsets(here[:, [a, b]], down[:, col], step,
+                                                   max(1, round(SWING_S / motion.frame_time)))
         if lift.any():  # a swing made longer lifts the whole foot clear of the floor, never less than it was
             pts = pose.positions[:, feet.joints[side], up[0]] * up[1]  # type: ignore[attr-defined]
             clear = np.maximum(pts.min(axis=0) + SWING_LIFT * body - pts, 0.0).max(axis=1)

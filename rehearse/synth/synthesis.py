@@ -681,6 +681,32 @@ def _meter_feedback(lib: LibraryData, run: Run, meters: Sequence[str]) -> object
                     problems, suggestions)
 
 
+def _one_style(lib: LibraryData, run: Run, seq: StepSequence, cost: np.ndarray | None) -> StepSequence:
+    """``seq`` with every item the show gave no style danced in one style through the run (the paper keeps
+    styles as separate steps: a phrase does not switch from the lead's basic to the follow's halfway), where
+    the library allows it; the style chosen is the one the sequencing used most for that item."""
+    import dataclasses
+
+    clips = lib.graph.clips
+    items = list(run.items)
+    first = 0
+    for i, item in enumerate(items):
+        if item.style is None:
+            styles = [clips[c].style for c, st in zip(seq.clips, seq.starts, strict=True)
+                      if first <= st < first + item.measures]
+            if len(set(styles)) > 1:
+                for style in sorted(set(styles), key=lambda x: (-styles.count(x), str(x))):
+                    trial = items[:i] + [dataclasses.replace(item, style=style)] + items[i + 1:]
+                    try:
+                        seq = sequence(lib.graph, trial, placement_cost=cost)
+                    except NoSequenceError:
+                        continue
+                    items = trial
+                    break
+        first += item.measures
+    return seq
+
+
 def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.ndarray,
                       targets: np.ndarray | None, rng: np.random.Generator, *, vary: bool = True,
                       plant: bool = True, cache: dict | None = None, blend: bool = True,
@@ -695,9 +721,9 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
     for run in runs:
         cost = _locomotion_cost(lib, run, targets)
         meter = _meter_cost(lib, run, meters)
+        both = cost if meter is None else (meter if cost is None else cost + meter)
         try:
-            seqs.append(sequence(lib.graph, list(run.items), placement_cost=cost if meter is None else (
-                meter if cost is None else cost + meter)))
+            seqs.append(_one_style(lib, run, sequence(lib.graph, list(run.items), placement_cost=both), both))
         except NoSequenceError as exc:
             fb = exc.feedback
             if meter is not None and np.isinf(meter).any():
@@ -888,6 +914,17 @@ def _ranges(measures: list[int]) -> list[tuple[int, int]]:
     return out
 
 
+def _split_by(span: tuple[int, int], key: dict[int, object]) -> list[tuple[int, int]]:
+    """``span`` (first, last measure) cut where ``key`` of the measure changes."""
+    out = [(span[0], span[0])]
+    for m in range(span[0] + 1, span[1] + 1):
+        if key.get(m) == key.get(out[-1][1]):
+            out[-1] = (out[-1][0], m)
+        else:
+            out.append((m, m))
+    return out
+
+
 def _measure_warnings(dancer: str, rows: list[dict], limited: dict[int, dict],
                       targets: np.ndarray | None) -> list[MeasureWarning]:
     """What a viewer would see wrong in a dancer's measures, and what to record: stretches the plan moves
@@ -900,7 +937,9 @@ def _measure_warnings(dancer: str, rows: list[dict], limited: dict[int, dict],
     if targets is not None and limited:
         goal = targets.copy()
         goal[:, 2] = np.radians(goal[:, 2])
-        for first, last in _ranges(sorted(limited)):
+        # a stretch per step danced (a hold is its own stretch: it asks for a travelling step, not a variation)
+        stretches = [r for run in _ranges(sorted(limited)) for r in _split_by(run, step_of)]
+        for first, last in stretches:
             want = wanted_locomotion(goal[first - 1], goal[first:last + 1])
             per = float(np.mean(np.linalg.norm(want[:, :2], axis=1)))
             way = _direction(float(want[:, 0].mean()), float(want[:, 1].mean()))
@@ -918,8 +957,7 @@ def _measure_warnings(dancer: str, rows: list[dict], limited: dict[int, dict],
                 record = (f"{span} hold a pose but the plan moves the dancer about {per:.1f} m {way} per measure: "
                           "give them a travelling step (record a walk or chassé travelling that far) or move the marks")
             out.append(MeasureWarning(dancer, first, last, "travel", msg, record))
-    slid = [r["measure"] for r in rows if r["measure"] not in limited
-            and r["foot_skate"]["p95_cm_s"] > metrics.FOLLOWED_P95_CM_S]
+    slid = [r["measure"] for r in rows if r["foot_skate"]["p95_cm_s"] > metrics.FOLLOWED_P95_CM_S]
     for first, last in _ranges(slid):
         worst = max((r for r in rows if first <= r["measure"] <= last), key=lambda r: r["foot_skate"]["p95_cm_s"])
         msg = (f"grounded feet slide (p95 {worst['foot_skate']['p95_cm_s']:.0f} cm/s in measure {worst['measure']}, "
@@ -1035,27 +1073,11 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     meters = [meter_text(tm.meter_at_measure(m)) for m in range(1, song_measures + 1)]
     tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend, meters)
              for d in chosen]
-    if workers > 1 and len(chosen) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        global _POOL_LIB, _POOL_SINK
-        _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
-        try:
-            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork"),
-                                     initializer=_pool_init) as pool:
-                results = pool.map(_pool_dancer, tasks)
-                done = list(zip(chosen, results, strict=True))
-        finally:
-            _POOL_LIB, _POOL_SINK = None, None
-    else:
-        walks: dict = {}
-        done = [(t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
-                                                     plant=plant, cache=walks, blend=blend, meters=meters), sink))
-                for t in tasks]
     sunk: dict[str, object] = {}
     warnings: list[MeasureWarning] = []
-    for i, (d, (motion, rep, fb)) in enumerate(done):
+
+    def collect(i: int, d: str, got: tuple) -> None:  # as each dancer is done, so progress is live
+        motion, rep, fb = got
         per[d] = rep
         feedback.extend(fb)
         warnings.extend(MeasureWarning(w["dancer"], w["measures"][0], w["measures"][1], w["kind"], w["message"],
@@ -1073,6 +1095,25 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
                 f"followed; worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
         else:
             say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")  # type: ignore[attr-defined]
+
+    if workers > 1 and len(chosen) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        global _POOL_LIB, _POOL_SINK
+        _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
+        try:
+            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork"),
+                                     initializer=_pool_init) as pool:
+                for i, (d, got) in enumerate(zip(chosen, pool.map(_pool_dancer, tasks), strict=True)):
+                    collect(i, d, got)
+        finally:
+            _POOL_LIB, _POOL_SINK = None, None
+    else:
+        walks: dict = {}
+        for i, t in enumerate(tasks):
+            collect(i, t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
+                                                           plant=plant, cache=walks, blend=blend, meters=meters), sink))
     report = {
         "version": 1,
         "song": {"measures": song_measures, "first_downbeat_s": float(tm.measure_start_s(1)),

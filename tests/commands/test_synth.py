@@ -51,7 +51,7 @@ def synthesized(demo):
 def test_synth_writes_a_bvh_per_dancer_and_the_report(demo, synthesized):
     code, out = synthesized
     root, show_path, lib_dir = demo
-    assert code == 0
+    assert code == 3  # the demo plan asks a salsa basic to cross the stage in places: named, BVH written
     assert sorted(p.name for p in out.iterdir()) == ["d1.bvh", "d5.bvh", "synth-report.json"]
     show = load_show(show_path)
     tm = show.music.tempo_map
@@ -131,7 +131,7 @@ def test_preview_renders_every_dancer_on_the_measures(demo, tmp_path):
     _, show_path, lib_dir = demo
     out = tmp_path / "out"
     assert main(["synth", str(show_path), "--library", str(lib_dir), "--out", str(out), "--dancers", "d4",
-                 "--preview"]) == 0
+                 "--preview"]) == 3
     tm = load_show(show_path).music.tempo_map
     cap = cv2.VideoCapture(str(out / "preview.mp4"))
     frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
@@ -151,7 +151,7 @@ def test_bvh_written_in_the_workers_is_byte_for_byte_the_in_memory_one(demo, syn
     _, serial = synthesized
     out = tmp_path / "jobs2"
     assert main(["synth", str(show), "--library", str(lib_dir), "--out", str(out), "--dancers", "d1,d5",
-                 "--seed", "3", "--jobs", "2"]) == 0
+                 "--seed", "3", "--jobs", "2"]) == 3
     with StepLibrary.open(lib_dir) as lib:
         result = synthesize(_with_plan(load_show(show)), lib, dancers=["d1", "d5"], seed=3)
     assert set(result.motions) == {"d1", "d5"} and not result.sunk  # no sink: the motions come back
@@ -160,3 +160,54 @@ def test_bvh_written_in_the_workers_is_byte_for_byte_the_in_memory_one(demo, syn
     for d in ("d1", "d5"):
         assert (out / f"{d}.bvh").read_bytes() == (memory / f"{d}.bvh").read_bytes() == (serial / f"{d}.bvh").read_bytes()
     assert json.loads((out / "synth-report.json").read_text()) == json.loads((memory / "synth-report.json").read_text())
+
+
+def test_exit_status_and_console_name_every_measure_not_danced_as_planned(demo, synthesized, tmp_path, capsys):
+    """Exit 3 with a warning line per stretch of measures (dancer, measures, what to record), the same
+    warnings in the report and the record list; --strict makes them a failure; --json prints them."""
+    code, out = synthesized
+    report = json.loads((out / "synth-report.json").read_text())
+    warnings = report["warnings"]
+    assert code == 3 and warnings
+    for w in warnings:
+        rows = {r["measure"]: r for r in report["dancers"][w["dancer"]]["measures"]}
+        assert all(not rows[m]["followed"] for m in range(w["measures"][0], w["measures"][1] + 1))
+    root, show, lib = demo
+    capsys.readouterr()
+    record = tmp_path / "record.md"
+    assert main(["synth", str(show), "--library", str(lib), "--out", str(tmp_path / "o"), "--dancers", "d1",
+                 "--feedback", str(record), "--strict", "--json"]) == 1
+    cap = capsys.readouterr()
+    got = json.loads(cap.out)
+    assert got["warnings"] and got["dancers"]["d1"]["followed_measures"] < 33
+    first = got["warnings"][0]
+    span = f"measure {first['measures'][0]}" if first["measures"][0] == first["measures"][1] else \
+        f"measures {first['measures'][0]}-{first['measures'][1]}"
+    assert f"warning: d1 {span}:" in cap.err and "to record: record 'salsa basic' travelling about" in cap.err
+    assert "record 'salsa basic' travelling about" in record.read_text()
+
+
+def test_a_plan_the_steps_can_dance_exits_0(demo, tmp_path, capsys):
+    """Marks where the clips' own travel puts the dancer: every measure followed, no warning, exit 0."""
+    from rehearse.synth.metrics import song_boundaries, stage_pose
+    from rehearse.synth.synthesis import synthesize
+
+    root, show_path, lib_dir = demo
+    show = load_show(show_path)
+    plan = show.plan
+    show.plan, show.segments = None, []
+    with StepLibrary.open(lib_dir) as lib:
+        free = synthesize(show, lib, dancers=["d5"], vary=False).motions["d5"]
+        pose = stage_pose(free, song_boundaries(show.music.tempo_map, free.fps), metres_per_unit=lib.metres_per_unit,
+                          up=lib.up)
+    for k, row in enumerate(plan["measures"]):
+        row["positions"]["d5"] = [float(v) for v in pose[k]]
+    show = load_show(show_path)
+    show.plan = plan
+    path = tmp_path / "easy.json"
+    save_show(show, path)
+    capsys.readouterr()
+    assert main(["synth", str(path), "--library", str(lib_dir), "--out", str(tmp_path / "o"), "--dancers", "d5",
+                 "--no-variation"]) == 0
+    cap = capsys.readouterr()
+    assert "warning" not in cap.err and "33/33 measures followed" in cap.out

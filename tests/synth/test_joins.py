@@ -195,8 +195,9 @@ def test_alignment_keeps_heights_when_the_root_has_an_offset(salsa):
 
 
 def test_a_foot_that_lands_while_its_last_footprint_is_fading_does_not_jump(salsa):
-    """A hop inside the lift-off fade: the new footprint takes the rest of the old offset along (on the demo show,
-    before this, an ankle jumped 10-19 cm in one frame where a short hop ended)."""
+    """A short hop between two footprints the sliding root has put apart: the swing is lengthened into the
+    contacts beside it so the foot never moves faster than the swing limit, and it is lifted clear meanwhile
+    (on the demo show an ankle once jumped 10-19 cm in one frame where a short hop ended)."""
     from rehearse.motion.contacts import Contacts, find_feet, foot_contacts
     from rehearse.synth.joins import PLANT_FADE_S, plant_contacts
 
@@ -230,9 +231,16 @@ def test_a_foot_that_lands_while_its_last_footprint_is_fading_does_not_jump(sals
     assert np.ptp(p[s0:s0 + 40][:, floor], axis=0).max() < 0.001  # held on its footprint (while the leg reaches)
     # at lift-off the foot is held well away from where the sliding motion puts it ...
     assert np.linalg.norm((p - own)[mid - 1, floor]) > 0.03
-    # ... and it lands a third of the way into the fade without snapping to where the motion puts it
-    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    assert step[mid + gap - 2: mid + gap + 2].max() < 0.01
+    # ... and it goes to the next footprint no faster than the swing limit (the smoothstep's peak over the
+    # travelling three fifths of the lengthened swing), never snapping, lifted clear of the floor meanwhile
+    from rehearse.motion.kinematics import skeleton_height
+    from rehearse.synth.joins import SWING_CATCH_UP, SWING_LIFT
+
+    body = skeleton_height(m, salsa.up) * salsa.metres_per_unit
+    step = np.linalg.norm(np.diff(p[:, floor], axis=0), axis=1)
+    assert step[s0:e0].max() <= SWING_CATCH_UP * body * m.frame_time * 1.5 / 0.6 * 1.05
+    up = salsa.up[0]
+    assert p[mid + gap // 2, up] - p[s0:e0, up].min() >= 0.8 * SWING_LIFT * body
 
 
 def test_the_cross_fade_is_centred_on_the_seam(salsa):
@@ -272,3 +280,47 @@ def test_a_leg_coming_back_within_reach_bends_smoothly(salsa):
     bend = 180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1)))
     assert bend.max() > 20.0 and bend.min() < 10.0  # it did go from nearly straight to bent
     assert np.abs(np.diff(bend)).max() < 4.0  # degrees per frame
+
+
+def test_footprints_hold_each_contact_still_and_a_short_swing_is_lengthened_and_lifted():
+    """footprint_offsets: during each contact the foot is exactly on one spot (the mean of where it was
+    drawn); between contacts it moves smoothly; a swing too short for the distance between footprints takes
+    frames from the contacts beside it, moves no faster than asked, and is marked to lift clear."""
+    from rehearse.synth.joins import footprint_offsets
+
+    n = 300
+    t = np.arange(n, dtype=float)
+    drawn = np.stack([0.01 * t, np.zeros(n)], axis=1)  # a root dragging the foot along at 1 cm a frame
+    down = np.ones(n, dtype=bool)
+    down[148:151] = False  # a three-frame swing between two long contacts
+    move, lift = footprint_offsets(drawn, down)
+    foot = drawn + move
+    assert np.ptp(foot[:148], axis=0).max() < 1e-12 and np.ptp(foot[151:], axis=0).max() < 1e-12
+    assert foot[0, 0] == pytest.approx(drawn[:148, 0].mean()) and not lift.any()
+    jump = np.linalg.norm(np.diff(foot, axis=0), axis=1).max()
+    assert jump > 0.3  # 1.5 m between the footprints in three frames: what the limit is for
+    move, lift = footprint_offsets(drawn, down, max_step=0.03)
+    foot = drawn + move
+    steps = np.linalg.norm(np.diff(foot, axis=0), axis=1)
+    assert steps.max() <= 0.03 * 1.5 / 0.6 + 1e-9  # the smoothstep's peak over the travelling three fifths
+    moving = steps > 1e-12
+    assert lift[1:][moving].min() > 0 and lift.max() == pytest.approx(1.0)
+    assert np.ptp(foot[:40], axis=0).max() < 1e-12 and np.ptp(foot[-40:], axis=0).max() < 1e-12
+
+
+def test_a_foot_long_in_the_air_keeps_its_lift_off_move_until_its_last_swing():
+    """A raised foot held for a second (a pose held mid-step) stays where it was lifted, then goes on to its
+    next footprint over the last swing_frames frames only: no jump at lift-off, no drift while held."""
+    from rehearse.synth.joins import footprint_offsets
+
+    n = 400
+    drawn = np.zeros((n, 2))
+    drawn[:, 0] = np.where(np.arange(n) < 100, 0.002 * np.arange(n), 0.2)  # slides, then still
+    down = np.zeros(n, dtype=bool)
+    down[:100] = True
+    down[300:] = True
+    move, _ = footprint_offsets(drawn, down, swing_frames=30)
+    foot = drawn + move
+    steps = np.linalg.norm(np.diff(foot, axis=0), axis=1)
+    assert steps[100:269].max() < 1e-12  # held where it lifted off, from lift-off to its last 30 frames
+    assert steps[269:300].max() > 0 and steps.max() < 0.2 / 30 * 1.6
