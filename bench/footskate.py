@@ -73,7 +73,8 @@ def travelling_show(root: Path, library: Path) -> Path:
     from rehearse.show.document import new_show, save_show
 
     n = 16
-    show = new_show(TempoMap.constant(138.0, (4, 4), n), 1, "travelling")
+    tm = TempoMap.constant(138.0, (4, 4), n)
+    show = new_show(tm, 1, "travelling")
     show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 12,
                    "constraints": {"style": "follow"}},
                   {"group": "d1", "step": "salsa basic", "start_measure": 15, "measures": 2,
@@ -86,8 +87,8 @@ def travelling_show(root: Path, library: Path) -> Path:
     x[14:] -= 2.0 * np.clip((k[14:] - 14) / 2, 0, 1)
     bearing = np.degrees(np.arctan2(np.gradient(x), -np.gradient(y)))
     show.plan = {"fps": 30.0, "dancers": ["d1"], "warnings": [],
-                 "measures": [{"index": int(i), "positions": {"d1": [float(x[i]), float(y[i]), float(bearing[i])]}}
-                              for i in k]}
+                 "measures": [{"index": int(i), "time_s": float(tm.measure_start_s(int(i) + 1) - tm.measure_start_s(1)),
+                               "positions": {"d1": [float(x[i]), float(y[i]), float(bearing[i])]}} for i in k]}
     path = root / "travelling.json"
     save_show(show, path)
     return path
