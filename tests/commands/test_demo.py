@@ -71,8 +71,14 @@ def test_demo_writes_timeline_click_and_show(tmp_path, capsys):
     # synthesis: one BVH per dancer as long as the song, on the measures, at the planned marks
     synth = json.loads((out / "synth" / "synth-report.json").read_text())
     assert sorted(synth["dancers"]) == [f"d{i}" for i in range(1, 9)]
-    assert all(d["exact"] and d["beat_alignment_max_frames"] <= 1 and d["path_error_max_m"] <= 0.05
-               for d in synth["dancers"].values())
+    assert all(d["exact"] and d["beat_alignment_max_frames"] <= 1 for d in synth["dancers"].values())
+    # on the marks where followed, feet held everywhere; every measure not followed named, with what to record
+    named = {(w["dancer"], m) for w in synth["warnings"] for m in range(w["measures"][0], w["measures"][1] + 1)}
+    for d, rep in synth["dancers"].items():
+        assert rep["foot_skate_cm_s"] <= 1.1 * rep["source_foot_skate_cm_s"] and rep["root_speed_p999_m_s"] < 6.0
+        for r in rep["measures"]:
+            assert r["path_residual_m"] <= 0.05 if r["followed"] else (d, r["measure"]) in named
+    assert synth["warnings"] and "record 'salsa basic' travelling about" in (out / "synth" / "record-list.md").read_text()
     assert all((out / "synth" / f"d{i}.bvh").read_bytes().startswith(b"HIERARCHY") for i in range(1, 9))
     # the choreographer's interface opened on the demo show: a picture of each mode
     assert all((out / "gui" / f"gui-{m}.png").stat().st_size > 20_000 for m in ("steps", "group"))
