@@ -661,7 +661,7 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
 
 
 def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
-                   fade_s: float = PLANT_FADE_S, pose: object | None = None) -> Motion:
+                   pose: object | None = None) -> Motion:
     """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
 
     Contacts are read from height alone (:func:`rehearse.motion.contacts.ground_contacts`: the frames the
@@ -672,12 +672,10 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
     faster than its own swing (a longer swing then lifts it :data:`SWING_LIFT` of the body's height clear).  For motion whose root was moved under planted feet, such
     as :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.  ``pose``: the
     motion's FK positions when already at hand (:func:`rehearse.synth.following.follow_path_pose`).
-    ``fade_s`` is kept for callers of the earlier touch-down footprints; the swing now decides the fade.
     """
     from ..motion.contacts import Contacts, find_feet, ground_contacts
     from ..motion.kinematics import forward_kinematics, skeleton_height
 
-    del fade_s
     try:
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs, nothing to plant

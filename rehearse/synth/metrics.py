@@ -104,27 +104,15 @@ def _ground_axes(up: tuple[int, float]) -> tuple[int, int]:
     return (axis + 1) % 3, (axis + 2) % 3
 
 
-def _speed(points: np.ndarray, frame_time: float, window_s: float | None = None) -> np.ndarray:
-    """Per frame speed (units/s) of points F x ... x d: the move over ``window_s`` seconds centred on the frame
-    (linearly interpolated between frames; shortened at the ends), or over one frame each side when None.
-
-    A fixed window in seconds makes the figure the same at any frame rate: capture jitter of a few
-    millimetres would otherwise count twice as fast at twice the rate.
-    """
+def _speed(points: np.ndarray, frame_time: float) -> np.ndarray:
+    """Per frame speed (units/s) of points F x ... x d: central differences, one-sided at the ends."""
     n = points.shape[0]
     if n < 2:
         return np.zeros(points.shape[:-1])
-    h = 1.0 if window_s is None else max(1.0, 0.5 * window_s / frame_time)
-    t = np.arange(n, dtype=float)
-    lo, hi = np.clip(t - h, 0, n - 1), np.clip(t + h, 0, n - 1)
-
-    def at(f: np.ndarray) -> np.ndarray:
-        i0 = np.minimum(np.floor(f).astype(np.intp), n - 2)
-        w = (f - i0).reshape((-1,) + (1,) * (points.ndim - 1))
-        return points[i0] * (1 - w) + points[i0 + 1] * w
-
+    t = np.arange(n)
+    lo, hi = np.maximum(t - 1, 0), np.minimum(t + 1, n - 1)
     span = ((hi - lo) * frame_time).reshape((-1,) + (1,) * (points.ndim - 2))
-    return np.linalg.norm(at(hi) - at(lo), axis=-1) / span
+    return np.linalg.norm(points[hi] - points[lo], axis=-1) / span
 
 
 def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],

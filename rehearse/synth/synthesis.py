@@ -648,14 +648,18 @@ def _meter_cost(lib: LibraryData, run: Run, meters: Sequence[str] | None) -> np.
         return None
     clips = lib.graph.clips
     total = run.last - run.first + 1
+    song = np.asarray(meters[run.first - 1: run.first - 1 + total], dtype=object)
     cost = np.zeros((total + 1, len(clips)))
+    # per (meter, length) of clips: measures of another meter inside each start's window, by a running count
+    groups: dict[tuple[str, int], list[int]] = {}
     for c, clip in enumerate(clips):
-        if not getattr(clip, "meter", None):
-            continue
-        for t in range(total):
-            span = meters[run.first - 1 + t: min(run.first - 1 + t + clip.measure_count, len(meters))]
-            if any(m != clip.meter for m in span):
-                cost[t, c] = np.inf
+        if getattr(clip, "meter", None):
+            groups.setdefault((clip.meter, clip.measure_count), []).append(c)
+    for (meter, length), idx in groups.items():
+        other = np.concatenate([[0], np.cumsum(song != meter)])
+        start = np.arange(total)
+        wrong = other[np.minimum(start + length, total)] - other[start] > 0
+        cost[np.ix_(np.flatnonzero(wrong), idx)] = np.inf
     return cost
 
 
