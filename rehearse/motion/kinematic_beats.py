@@ -56,7 +56,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
 from .contacts import find_feet
 from .kinematics import forward_kinematics, skeleton_height, up_axis
@@ -86,6 +85,9 @@ class BeatEstimate:
 
 def _signals(motion: Motion) -> tuple[np.ndarray, float]:
     """F' x S beat-likeness signals (see the module doc) and their frame time."""
+    # scipy.ndimage costs ~0.6 s to import: loaded here, not by `import rehearse.motion` (the GUI opens without it)
+    from scipy.ndimage import gaussian_filter1d, uniform_filter1d
+
     ft = motion.frame_time
     pose = forward_kinematics(motion)
     height = skeleton_height(motion) or 1.0

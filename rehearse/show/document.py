@@ -247,9 +247,8 @@ def _validator():
     import jsonschema
 
     schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
-    cls = jsonschema.validators.validator_for(schema)
-    cls.check_schema(schema)
-    return cls(schema)
+    # the schema itself is checked by tests/show/test_document.py, not on every open (0.3 s of the GUI's 2 s)
+    return jsonschema.validators.validator_for(schema)(schema)
 
 
 def _describe(error) -> str:

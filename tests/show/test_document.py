@@ -151,3 +151,13 @@ def test_a_tempo_map_snapshot_survives_json(tmp_path):
     s = new_show(tm, 3)
     back = load_show(save_show(s, tmp_path / "s.json"))
     assert back.music.tempo_map == tm and back.music.tempo_map.meters[0].grouping == (3, 2, 2)
+
+
+def test_the_show_schema_is_a_valid_json_schema():
+    """The schema is not checked on every open (it costs 0.3 s of the GUI's start): here instead."""
+    import jsonschema
+
+    from rehearse.show.document import SCHEMA_PATH
+
+    schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+    jsonschema.validators.validator_for(schema).check_schema(schema)
