@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import euler_to_quaternion, matrix_to_euler, quaternion_to_matrix, slerp
+from . import quaternions
 from .skeleton import Motion
 
 _CHUNK = 512  # frames per batch of the slerp
@@ -36,18 +36,17 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
     between = np.flatnonzero(t != 0)  # frames on an input frame are copied as they are (below)
     groups = _rotation_groups(motion)
     # every joint of one rotation order at once, in chunks of frames small enough to stay in cache
-    # (fresh large temporaries fault their pages in, which costs more than the maths)
+    # (fresh large temporaries fault their pages in, which costs more than the maths); each source
+    # frame a chunk reads is turned into quaternions once, though two output frames may share it
     for lo in range(0, between.size, _CHUNK):
         rows = between[lo: lo + _CHUNK]
+        src, inverse = np.unique(np.concatenate([i0[rows], i1[rows]]), return_inverse=True)
+        k0, k1 = inverse[: rows.size], inverse[rows.size:]
         tb = t[rows][:, None]
-        v0b, v1b, outb = v0[rows], v1[rows], out[rows]
+        outb = out[rows]
         for order, cols in groups:
-            flat, shape = cols.ravel(), (rows.size, *cols.shape)
-            a0, a1 = np.radians(v0b[:, flat]).reshape(shape), np.radians(v1b[:, flat]).reshape(shape)
-            q = slerp(euler_to_quaternion(a0, order), euler_to_quaternion(a1, order), tb)
-            ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order)).reshape(rows.size, -1)
-            ang += 360.0 * np.round((outb[:, flat] - ang) / 360.0)
-            outb[:, flat] = ang
+            q = quaternions.from_euler(motion.values[src][:, cols], order)
+            outb[:, cols] = quaternions.to_euler(quaternions.slerp(q[:, k0], q[:, k1], tb), order, outb[:, cols])
         out[rows] = outb
     exact = t == 0
     out[exact] = v0[exact]

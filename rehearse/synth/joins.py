@@ -43,7 +43,8 @@ from typing import TypeVar
 import numpy as np
 
 from ..errors import RehearseError
-from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix, slerp
+from ..motion import quaternions
+from ..motion.rotations import euler_to_matrix, matrix_to_euler
 from ..motion.skeleton import Motion
 
 T = TypeVar("T")
@@ -327,12 +328,10 @@ def _crossfade(joined: Motion, fades: list[_Fade], up: tuple[int, float]) -> Non
     floor = [c for i, c in enumerate(pos_cols) if i != up[0]]
     mixed[:, floor] = np.where(side_b[:, None], b[:, floor], a[:, floor])
     for order, (_, cols) in _rotation_groups(joined).items():
-        ra = euler_to_matrix(np.radians(a[:, cols]), order)
-        rb = euler_to_matrix(np.radians(b[:, cols]), order)
-        q = slerp(matrix_to_quaternion(ra), matrix_to_quaternion(rb), np.broadcast_to(w[:, None], ra.shape[:2]))
-        ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
+        q = quaternions.slerp(quaternions.from_euler(a[:, cols], order), quaternions.from_euler(b[:, cols], order),
+                              w[:, None])
         near = np.where(side_b[:, None, None], b[:, cols], a[:, cols])
-        mixed[:, cols] = ang + 360.0 * np.round((near - ang) / 360.0)
+        mixed[:, cols] = quaternions.to_euler(q, order, near)
     differs = np.concatenate([np.broadcast_to(f.differs, f.a.shape) for f in fades])
     for _, cols in _rotation_groups(joined).values():  # a joint is faded whole or not at all
         differs[:, cols] = differs[:, cols].any(axis=-1, keepdims=True)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import RehearseError
+from ..motion import quaternions as Q
 from ..motion.kinematics import _torso_and_legs
 from ..motion.skeleton import Motion
 
@@ -64,88 +65,6 @@ def _rotation_columns(motion: Motion, joints: np.ndarray) -> dict[str, tuple[np.
 def _columns_of(motion: Motion, joints: np.ndarray) -> np.ndarray:
     sk = motion.skeleton
     return np.array([sk.channel_starts[j] + k for j in joints for k in range(len(sk.channels[j]))], dtype=np.intp)
-
-
-# ---------------------------------------------------------------- quaternions straight from Euler angles
-# Quaternions here are component-major, shape (4, ...) as (w, x, y, z): every operation then runs over
-# contiguous arrays (measured several times faster than (..., 4) on a 3-minute take), and three half-angle
-# rotations multiplied need no 3 x 3 matrices on the way in.
-
-
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton products of component-major quaternions (4, ...)."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw])
-
-
-def _conj(q: np.ndarray) -> np.ndarray:
-    return np.concatenate([q[:1], -q[1:]])
-
-
-def _euler_to_quat(degrees: np.ndarray, order: str) -> np.ndarray:
-    """Unit quaternions (4, ...) of BVH Euler angles (..., 3) in degrees, R = R_order[0] R_order[1] R_order[2]."""
-    half = np.ascontiguousarray(np.moveaxis(np.radians(degrees) / 2, -1, 0))
-    c, s = np.cos(half), np.sin(half)
-    zero = np.zeros_like(c[0])
-    # the first rotation as it is, then each next one multiplied on: q (cos, sin * axis)
-    w, x, y, z = (c[0], s[0] if order[0] == "X" else zero, s[0] if order[0] == "Y" else zero,
-                  s[0] if order[0] == "Z" else zero)
-    for k, letter in enumerate(order[1:], start=1):
-        ck, sk = c[k], s[k]
-        if letter == "X":
-            w, x, y, z = w * ck - x * sk, x * ck + w * sk, y * ck + z * sk, z * ck - y * sk
-        elif letter == "Y":
-            w, x, y, z = w * ck - y * sk, x * ck - z * sk, y * ck + w * sk, z * ck + x * sk
-        else:
-            w, x, y, z = w * ck - z * sk, x * ck + y * sk, y * ck - x * sk, z * ck + w * sk
-    return np.stack([w, x, y, z])
-
-
-def _matrix_entry(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, i: int, j: int) -> np.ndarray:
-    """Entry (i, j) of the rotation matrix of the unit quaternion (w, x, y, z)."""
-    v = (x, y, z)
-    if i == j:
-        o = [k for k in range(3) if k != i]
-        return 1 - 2 * (v[o[0]] * v[o[0]] + v[o[1]] * v[o[1]])
-    k = 3 - i - j  # the third axis; the sign of w's term follows the cyclic order of (i, j)
-    return 2 * (v[i] * v[j] + (w * v[k] if (j - i) % 3 == 2 else -w * v[k]))
-
-
-def _quat_to_euler(q: np.ndarray, order: str, near: np.ndarray) -> np.ndarray:
-    """BVH Euler angles (..., 3, degrees) of quaternions (4, ...), on the 360-degree branch nearest ``near``.
-
-    The reading of :func:`rehearse.motion.rotations.matrix_to_euler`, from the five matrix
-    entries it needs computed straight from the quaternion (the whole matrix cost more than
-    the rest of a crowd copy).
-    """
-    w, x, y, z = q / np.sqrt(np.sum(q * q, axis=0))
-    a, b, c = ("XYZ".index(ch) for ch in order)
-    sign = 1.0 if (b - a) % 3 == 1 else -1.0
-    m_ac = _matrix_entry(w, x, y, z, a, c)
-    t2 = np.arcsin(np.clip(sign * m_ac, -1.0, 1.0))
-    t1 = np.arctan2(-sign * _matrix_entry(w, x, y, z, b, c), _matrix_entry(w, x, y, z, c, c))
-    t3 = np.arctan2(-sign * _matrix_entry(w, x, y, z, a, b), _matrix_entry(w, x, y, z, a, a))
-    lock = np.abs(m_ac) > 1.0 - 1e-12
-    if np.any(lock):  # gimbal lock: everything into the first angle, as matrix_to_euler does
-        t3 = np.where(lock, 0.0, t3)
-        t1 = np.where(lock, np.arctan2(sign * _matrix_entry(w, x, y, z, c, b), _matrix_entry(w, x, y, z, b, b)), t1)
-    ang = np.degrees(np.stack([t1, t2, t3], axis=-1))
-    return ang + 360.0 * np.round((near - ang) / 360.0)
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of component-major unit quaternions at fractions ``t`` (broadcast to ...)."""
-    dot = np.sum(q0 * q1, axis=0)
-    q1 = np.where(dot < 0, -q1, q1)  # the short way round
-    theta = np.arccos(np.clip(np.abs(dot), 0.0, 1.0))
-    sin = np.sin(theta)
-    near = sin < 1e-9
-    safe = np.where(near, 1.0, sin)
-    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * theta) / safe)
-    w1 = np.where(near, t, np.sin(t * theta) / safe)
-    return w0 * q0 + w1 * q1
 
 
 # ---------------------------------------------------------------- time warp
@@ -203,30 +122,6 @@ def warp_positions(frames: int, boundaries: np.ndarray, rng: np.random.Generator
 # ---------------------------------------------------------------- amplitude
 
 
-def _quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors (3, ..., radians) of component-major unit quaternions (4, ...), the short way."""
-    q = np.where(q[:1] < 0, -q, q)
-    v = q[1:]
-    s = np.sqrt(np.sum(v * v, axis=0))
-    angle = 2 * np.arctan2(s, q[0])
-    return v * np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
-
-
-def _quat_exp(r: np.ndarray) -> np.ndarray:
-    """Component-major unit quaternions (4, ...) of rotation vectors (3, ...)."""
-    angle = np.sqrt(np.sum(r * r, axis=0))
-    half = angle / 2
-    f = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
-    return np.concatenate([np.cos(half)[None], r * f])
-
-
-def _mean_quaternion(q: np.ndarray) -> np.ndarray:
-    """The mean rotation over frames (4 x F x J -> 4 x J): Markley's eigenvector of sum q q^T (sign-free)."""
-    cov = np.einsum("ifj,kfj->jik", q, q)
-    _, vecs = np.linalg.eigh(cov)
-    return np.ascontiguousarray(vecs[..., -1].T)
-
-
 def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | None = None) -> Motion:
     """Upper-body joint rotations swung ``scale`` times as far from the mean pose; lower body bit for bit.
 
@@ -265,17 +160,17 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
         mine = np.array([j in upper for j in js])
         q_src = np.empty((4, n, len(js)))
         for lo in range(0, n, _CHUNK):  # chunks of frames keep the temporaries in cache
-            q_src[:, lo:lo + _CHUNK] = _euler_to_quat(motion.values[lo:lo + _CHUNK][:, cols], order)
+            q_src[:, lo:lo + _CHUNK] = Q.from_euler(motion.values[lo:lo + _CHUNK][:, cols], order)
         if mine.any():
-            mean = (_mean_quaternion(q_src[:, :, mine]) if mean_pose is None else
-                    _euler_to_quat(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
+            mean = (Q.mean(q_src[:, :, mine]) if mean_pose is None else
+                    Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
         for lo in range(0, n, _CHUNK):
             hi = min(n, lo + _CHUNK)
-            q = _slerp(q_src[:, i0[lo:hi]], q_src[:, i1[lo:hi]], t[lo:hi, None]) if pos is not None else q_src[:, lo:hi]
+            q = Q.slerp(q_src[:, i0[lo:hi]], q_src[:, i1[lo:hi]], t[lo:hi, None]) if pos is not None else q_src[:, lo:hi]
             if mine.any():
-                dev = _quat_log(_qmul(_conj(mean)[:, None], q[:, :, mine]))
-                q[:, :, mine] = _qmul(mean[:, None], _quat_exp(scale * dev))
-            v[lo:hi, cols] = _quat_to_euler(q, order, v[lo:hi][:, cols])  # on the (interpolated) originals' branch
+                dev = Q.log(Q.multiply(Q.conjugate(mean)[:, None], q[:, :, mine]))
+                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * dev))
+            v[lo:hi, cols] = Q.to_euler(q, order, v[lo:hi][:, cols])  # on the (interpolated) originals' branch
     if pos is not None:
         whole = t == 0
         if scale == 1.0:
