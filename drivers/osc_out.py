@@ -20,8 +20,9 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from . import DecodeError, DriverError, Health
 
@@ -168,11 +169,16 @@ def eos(action: str, cue: str = "", cue_list: str = "1") -> tuple[str, list]:
 
 @dataclass(frozen=True)
 class ControlCommand:
-    """An accepted control message: ``kind`` go | stop | back | goto | blackout, ``cue`` for goto."""
+    """An accepted control message: ``kind`` go | stop | back | goto | blackout, ``cue`` for goto.
+
+    ``received_s``: when the listener took the datagram off its socket (``time.monotonic()`` seconds), so
+    a GO's lateness is measured from its arrival, not from when a busy handler got round to it.
+    """
 
     kind: str
     cue: str = ""
     host: str = ""
+    received_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -286,10 +292,68 @@ class OscOut:
         self.health.set("off", "closed")
 
 
+class RefusalLimiter:
+    """Rate-limits the log of refused packets: at most one line per source every ``interval_s`` seconds.
+
+    :meth:`refuse` counts a packet and returns the line to log now, if any: ``(host, count, reason)`` where
+    ``count`` is the packets refused from that host since its last line (this one included).  Idle sources
+    are forgotten by :meth:`flush`; at most ``max_sources`` are tracked at once, newer ones share one
+    ``"(other hosts)"`` entry, so a flood from many (spoofed) addresses cannot grow memory without bound.
+    """
+
+    OTHERS = "(other hosts)"
+
+    def __init__(self, interval_s: float = 1.0, max_sources: int = 256) -> None:
+        self.interval_s = interval_s
+        self.max_sources = max_sources
+        self._state: dict[str, list] = {}  # host -> [window start (s), packets not yet logged, last reason]
+
+    def __len__(self) -> int:
+        return len(self._state)
+
+    def refuse(self, host: str, reason: str, now: float) -> tuple[str, int, str] | None:
+        """Count one refused packet from ``host`` at ``now`` (monotonic s); the line to log now, or None."""
+        if host not in self._state and len(self._state) >= self.max_sources:
+            host = self.OTHERS
+        st = self._state.get(host)
+        if st is None:
+            self._state[host] = [now, 0, reason]
+            return host, 1, reason
+        if now - st[0] < self.interval_s:
+            st[1] += 1
+            st[2] = reason
+            return None
+        count = st[1] + 1
+        st[0], st[1], st[2] = now, 0, reason
+        return host, count, reason
+
+    def flush(self, now: float, force: bool = False) -> list[tuple[str, int, str]]:
+        """Lines for sources whose interval is over (every source with ``force``); idle sources are dropped."""
+        out = []
+        for host in list(self._state):
+            start, pending, reason = self._state[host]
+            if not force and now - start < self.interval_s:
+                continue
+            if pending:
+                out.append((host, pending, reason))
+                self._state[host] = [now, 0, reason]
+            if force or not pending:
+                del self._state[host]
+        return out
+
+
+REPLY_ADDRESS = "/rehearse/reply"
+
+
 class ControlServer:
     """Receives ``/rehearse/...`` on a UDP port; accepted commands go to ``on_command``, refusals to ``on_refused``.
 
-    GOs closer than the guard's minimum interval are refused as double-GOs.
+    GOs closer than the guard's minimum interval are refused as double-GOs.  Nothing a sender does stops the
+    listener: malformed datagrams, unknown commands, bad arguments and any exception raised by
+    ``on_command`` are refused, logged and (to allowed hosts) answered with ``/rehearse/reply``
+    ``[command, "ok" | "error", detail]``.  Packets from hosts off the allow-list get no answer, and their
+    log lines are rate-limited (:class:`RefusalLimiter`: one line per source per second, with a count);
+    ``on_refused_host(host, reason, count)`` receives those lines when given, else ``on_refused``.
     """
 
     def __init__(
@@ -301,15 +365,26 @@ class ControlServer:
         policy: ControlPolicy | None = None,
         min_go_interval_s: float = 0.5,
         on_refused: Callable[[str, str], None] | None = None,
+        on_refused_host: Callable[[str, str, int], None] | None = None,
         name: str = "osc-control",
+        refusal_interval_s: float = 1.0,
+        reply: bool = True,
     ) -> None:
         self.policy = policy or ControlPolicy()
         self.guard = GoGuard(min_go_interval_s)
         self.on_command = on_command
         self.on_refused = on_refused or (lambda host, reason: None)
+        self.on_refused_host = on_refused_host
         self.health = Health(name)
-        self.refused: list[tuple[float, str, str]] = []
+        self.refused: deque[tuple[float, str, str]] = deque(maxlen=1000)  # the latest refusals, bounded
+        self.limiter = RefusalLimiter(refusal_interval_s)
+        self.handled = 0  # datagrams taken off the socket and dealt with (accepted or refused)
+        self.reply = reply
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:  # room for a burst: a flood of junk must not push a GO out of the queue
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except OSError:
+            pass
         self._sock.bind((host, port))
         self._sock.settimeout(0.1)
         self.address = self._sock.getsockname()
@@ -321,34 +396,88 @@ class ControlServer:
         self._thread.start()
         return self
 
-    def handle(self, datagram: bytes, host: str) -> ControlCommand | None:
-        """Check one datagram; returns the accepted command (already passed to ``on_command``) or None."""
+    def handle(self, datagram: bytes, host: str, port: int | None = None, received_s: float | None = None,
+               ) -> ControlCommand | None:
+        """Check one datagram from ``host`` (``port``: where to answer); returns the accepted command (already
+        passed to ``on_command``) or None.  Never raises."""
+        now = time.monotonic() if received_s is None else received_s
+        if not self.policy.allowed(host):
+            self._refuse_stranger(host, f"host {host} is not on the control allow-list", now)
+            return None
+        what = "?"
         try:
             cmd = parse_control(datagram, host, self.policy)
+            what = f"{self.policy.prefix}/{cmd.kind}"
             if cmd.kind == "go" and not self.guard.accept():
                 raise ControlRefused(f"/go from {host}: within {self.guard.min_interval_s} s of the last GO")
+            cmd = replace(cmd, received_s=now)
+            self.on_command(cmd)
         except (ControlRefused, OscDecodeError) as exc:
-            self.refused.append((time.monotonic(), host, str(exc)))
-            self.health.errors += 1
-            self.on_refused(host, str(exc))
-            return None
-        self.health.sent += 1
-        self.on_command(cmd)
-        return cmd
+            reason = str(exc)
+        except Exception as exc:  # noqa: BLE001 - a failing handler must never stop the listener
+            reason = f"{what} from {host}: {exc or type(exc).__name__}"
+        else:
+            self.health.sent += 1
+            self._answer(host, port, what, "ok", cmd.cue)
+            return cmd
+        self.refused.append((now, host, reason))
+        self.health.errors += 1
+        try:
+            self.on_refused(host, reason)
+        except Exception:  # noqa: BLE001 - logging must not stop the listener either
+            pass
+        self._answer(host, port, what, "error", reason)
+        return None
+
+    def _refuse_stranger(self, host: str, reason: str, now: float) -> None:
+        self.health.errors += 1
+        line = self.limiter.refuse(host, reason, now)
+        if line is not None:
+            self._log_stranger(*line)
+
+    def _log_stranger(self, host: str, count: int, reason: str) -> None:
+        self.refused.append((time.monotonic(), host, reason))
+        try:
+            if self.on_refused_host is not None:
+                self.on_refused_host(host, reason, count)
+            else:
+                self.on_refused(host, reason if count == 1 else f"{reason} ({count} packets)")
+        except Exception:  # noqa: BLE001 - logging must not stop the listener
+            pass
+
+    def _answer(self, host: str, port: int | None, what: str, status: str, detail: str) -> None:
+        if not self.reply or port is None:
+            return
+        try:
+            self._sock.sendto(encode_message(REPLY_ADDRESS, [what, status, detail[:200]]), (host, port))
+        except (OSError, OscError):
+            pass  # an answer is a courtesy: a sender that is gone does not matter
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                data, (host, _port) = self._sock.recvfrom(65536)
+                data, (host, port) = self._sock.recvfrom(65536)
+                received = time.monotonic()
             except TimeoutError:
+                for line in self.limiter.flush(time.monotonic()):
+                    self._log_stranger(*line)
                 continue
             except OSError:
-                return
-            self.handle(data, host)
+                if self._stop.is_set():
+                    return
+                time.sleep(0.01)  # e.g. an ICMP error reported on the socket: keep listening
+                continue
+            self.handle(data, host, port, received)
+            self.handled += 1
+            if self.handled % 256 == 0:  # under a flood the timeout above never fires
+                for line in self.limiter.flush(received):
+                    self._log_stranger(*line)
 
     def close(self) -> None:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(2.0)
+        for line in self.limiter.flush(time.monotonic(), force=True):
+            self._log_stranger(*line)
         self._sock.close()
         self.health.set("off", "closed")

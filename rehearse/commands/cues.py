@@ -3,7 +3,8 @@
   rehearse cues run SHOW.json --clock internal --out dmx=enttec:/dev/ttyUSB0 \\
       --out artnet=127.0.0.1:0 --out qlab=osc://127.0.0.1:53000 [--headless --log FILE]
   rehearse cues list SHOW.json [--json]  the cue list as a table
-  rehearse cues check SHOW.json [--json] validate the cue list (one line naming the JSON path; exit 2)
+  rehearse cues check SHOW.json [--rig RIG.toml] [--out NAME=SPEC ...] [--json]
+                                         everything a run would drop or misplace, one line per problem (exit 2)
   rehearse cues demo SHOW.json -o OUT/   the show's cues (or the demo list) headless on simulated devices
 
 SHOW.json may be - (the show on stdin; `cues run` then needs --headless, the screen reads the terminal).
@@ -16,16 +17,37 @@ position), audio-silent[:SONG.wav] (the same clock on a null device, without sou
 Outputs (--out NAME=SPEC, repeatable): enttec:/dev/ttyUSB0, artnet:HOST[:UNIVERSE],
 sacn:HOST[:UNIVERSE], osc://HOST:PORT (NAME qlab or eos), msc:[jack/]PORT,
 spikes:/dev/ttyACM0, or sim.  Without --out everything is simulated.
+`cues check` (and `show check`) read the cue list against what a run would have: the patch
+(--rig, as for run), the outputs (--out, as for run; without --out the simulated set run uses),
+the song's measures and meters, the show's groups, dancers and plan.  Each problem is one line
+naming the cue, the JSON path of the field and the fix: fixtures or parameters not in the
+patch, an action whose output is not configured (MSC with no MSC output, QLab OSC with no QLab
+output), an at-trigger past its measure's beats ("measure 6 beat 8" in a 7/8 measure) or past
+the song, floor marks for a group that does not exist (with near matches) or with no plan,
+NaN and out-of-range numbers.  A list that passes loses nothing when it runs; a run prints
+every action it drops on stderr as it happens (and `cues run` warns of the check's problems
+when it starts).
+
 Screen keys: space GO, b back, Esc blackout, s stop, g go to, +/- rate, q q quit.
+Back (b, or /rehearse/back) moves the playhead to the previous cue without sending anything:
+the cue that last fired goes back on standby, its look is taken back on the lights, QLab, Eos,
+MSC and floor outputs receive nothing, and the clock does not fire it again; GO fires it.  The
+log records it as a manual action ({"event": "back", "manual": true, ...}).
 OSC control in (--control HOST:PORT): /rehearse/go, /stop, /back, /goto <cue>,
-/blackout, from --allow hosts only, with --passcode if set.
+/blackout, from --allow hosts only, with the passcode (last argument) if one is set.  Every
+message from an allowed host is answered with /rehearse/reply [command, "ok"|"error", detail];
+an unknown cue, bad arguments or a failing command is answered and logged and the listener
+keeps running.  Packets from other hosts get no answer and at most one log line per host per
+second, with a count.
 
 JSON contracts:
   list --json:  [{"number": str, "label": str, "trigger": {"type": "go"|"at"|"follow"|"hang", "measure": int,
                   "beat": float, "wait_s": float}, "describe": "GO"|"at 9.1"|"follow 2 s", "duration_s": float,
                   "actions": [{"type": "look"|"msc"|"osc"|"floor"|..., fields of the action}], "notes": str}]
                 (in firing order)
-  check --json: {"file": str, "ok": true, "cues": int}   (an invalid list: one line on stderr, exit 2)
+  check --json: {"file": str, "ok": bool, "cues": int, "problems": [{"cue": str, "field": str (JSON path),
+                 "problem": str, "fix": str}]}   (problems: also one line each on stderr, and exit 2;
+                 a show that cannot be read at all: one line on stderr, no JSON, exit 2)
   demo --json:  {"fired": [cue numbers], "late_ms_max": float, "problems": [str], "devices": [str],
                  "files": {name: path}, "completed": bool}
 """
@@ -35,6 +57,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from pathlib import Path
 
 from .show import load_show_arg
@@ -50,13 +73,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT | audio[:SONG] | audio-silent[:SONG] (default internal)")
     run.add_argument("--out", action="append", default=[], metavar="NAME=SPEC", help="an output device (repeatable)")
     run.add_argument("--headless", action="store_true", help="no screen: run to the end of the list, logging")
-    run.add_argument("--log", metavar="FILE", help="append every event and fired cue as JSON lines")
+    run.add_argument("--log", metavar="FILE", help="append every event and fired cue as JSON lines (- for stdout, "
+                                                  "with --headless; the console lines then go to stderr)")
     run.add_argument("--go-after", type=float, default=None, metavar="S",
                      help="headless: GO each GO cue S seconds after it comes on standby "
                           "(default: wait for --control; 1 s when there is no --control)")  # fmt: skip
     run.add_argument("--control", metavar="HOST:PORT", help="listen for OSC control (/rehearse/go ...)")
     run.add_argument("--allow", action="append", default=[], metavar="HOST", help="control allow-list (default 127.0.0.1)")
-    run.add_argument("--passcode", default="", help="control passcode (last argument of every message)")
+    run.add_argument("--passcode", default=None,
+                     help="control passcode (last argument of every message); other users can read a command "
+                          f"line, so prefer --passcode-file or ${PASSCODE_ENV}")
+    run.add_argument("--passcode-file", metavar="FILE",
+                     help="read the control passcode from the first line of FILE")
     run.add_argument("--min-go-interval", type=float, default=0.3, metavar="S", help="refuse GOs closer than this")
     run.add_argument("--rate", type=float, default=1.0, help="rate override, 1.0 = 100 %%")
     run.add_argument("--from-measure", type=int, default=1, metavar="M", help="start the internal clock at measure M")
@@ -65,12 +93,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--rig", metavar="RIG.toml", help="fixtures and moving heads (see config/devices/demo-rig.toml)")
     run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
     run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
-    run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines")
+    run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines (- for stdout)")
+    run.epilog = (f"The control passcode comes from --passcode, else --passcode-file, else the environment "
+                  f"variable {PASSCODE_ENV}.")
     contracts = __doc__[__doc__.index("JSON contracts"):]
-    for name, help_ in (("list", "the cue list as a table"), ("check", "validate the cue list")):
+    for name, help_ in (("list", "the cue list as a table"), ("check", "check the cue list against what a run would have")):
         p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".", epilog=contracts)
         p.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
         p.add_argument("--json", action="store_true", help="print it as JSON (contracts below)")
+        if name == "check":
+            add_check_arguments(p)
     demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices",
                           epilog=contracts)
     demo.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
@@ -79,22 +111,84 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     demo.add_argument("--json", action="store_true", help="print the result as JSON (contracts below)")
 
 
+PASSCODE_ENV = "REHEARSE_PASSCODE"
+
+
+def add_check_arguments(parser: argparse.ArgumentParser) -> None:
+    """--rig and --out for a check (`cues check`, `show check`): what the run would have."""
+    parser.add_argument("--rig", metavar="RIG.toml", help="the fixture patch and moving heads the run uses "
+                                                          "(default: the demo patch, as `cues run` without --rig)")
+    parser.add_argument("--out", action="append", default=[], metavar="NAME=SPEC",
+                        help="an output the run has (repeatable, as for `cues run`; default: its simulated set)")
+
+
+def check_problems(show, args: argparse.Namespace) -> list:
+    """The :class:`~rehearse.cues.checks.Problem` list of a show's cues with the check's --rig and --out."""
+    from ..cues.checks import check_show_cues
+    from ..cues.headless import DEMO_OUTPUTS
+    from ..cues.outputs import parse_outputs
+
+    patch, heads = None, None
+    if args.rig:
+        from ..cues.looks import load_rig
+
+        patch, heads = load_rig(args.rig)
+    outputs = parse_outputs(args.out or list(DEMO_OUTPUTS))  # devices are made, never opened
+    return check_show_cues(show, patch=patch, outputs=outputs, heads=heads)
+
+
+def report_problems(problems: list) -> None:
+    """One error line per problem on stderr."""
+    for p in problems:
+        log.error(p.line())
+
+
+def resolve_passcode(args: argparse.Namespace) -> str:
+    """The control passcode: --passcode, else the first line of --passcode-file, else $REHEARSE_PASSCODE."""
+    import os
+
+    from ..cues import CueError
+
+    if args.passcode is not None:
+        return args.passcode
+    if args.passcode_file:
+        try:
+            text = Path(args.passcode_file).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CueError(f"--passcode-file {args.passcode_file}: cannot read it: {exc}") from None
+        code = text.splitlines()[0].strip() if text.strip() else ""
+        if not code:
+            raise CueError(f"--passcode-file {args.passcode_file}: the first line is empty")
+        return code
+    return os.environ.get(PASSCODE_ENV, "")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.action == "run" and is_stdio(args.show) and not args.headless:
         from ..cues import CueError
 
         raise CueError("the stage manager's screen reads its keys from the terminal: a show on stdin (-) "
                        "runs with --headless")
+    if args.action == "run":
+        from ..cues import CueError
+        from .streams import only_one_stdout
+
+        only_one_stdout(**{"--log": is_stdio(args.log), "--trace": is_stdio(args.trace)})
+        if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
+            raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
     show = load_show_arg(args.show)
     name = "<stdin>" if is_stdio(args.show) else args.show
     if args.action == "check":
-        from ..cues.headless import check_cues
-
-        cl = check_cues(show)
+        problems = check_problems(show, args)
+        count = len(show.cues)
         if args.json:
-            print(json.dumps({"file": name, "ok": True, "cues": len(cl)}))
-        else:
-            print(f"{name}: {len(cl)} cues ok")
+            print(json.dumps({"file": name, "ok": not problems, "cues": count,
+                              "problems": [p.to_json() for p in problems]}))
+        report_problems(problems)
+        if problems:
+            return 2
+        if not args.json:
+            print(f"{name}: {count} cues ok")
         return 0
     if args.action == "list":
         from ..cues.headless import check_cues
@@ -139,9 +233,8 @@ def cue_json(cue) -> dict:
 
 
 def _run(args: argparse.Namespace, show) -> int:
-    from ..cues import CueError
     from ..cues.clocks import parse_clock
-    from ..cues.headless import DEMO_OUTPUTS, check_cues, run_headless, show_context, write_dmx_trace
+    from ..cues.headless import DEMO_OUTPUTS, check_cues, report_fired, run_headless, show_context, write_dmx_trace
     from ..cues.outputs import parse_outputs
     from ..cues.player import Player
 
@@ -157,34 +250,26 @@ def _run(args: argparse.Namespace, show) -> int:
         from ..cues.looks import load_rig
 
         patch, heads = load_rig(args.rig)
-    player = Player(cues, tm, clock, outputs, log_path=args.log, min_go_interval_s=args.min_go_interval,
-                    patch=patch, heads=heads, **show_context(show))  # fmt: skip
+    from ..cues.checks import check_show_cues
+
+    for p in check_show_cues(show, patch=patch, outputs=outputs, heads=heads):  # before the first GO, not during
+        log.warning(f"check: {p.line()}")
+    # JSON lines on stdout (--log - / --trace -) keep stdout to themselves: the console lines go to stderr
+    console = sys.stderr if is_stdio(args.log) or is_stdio(args.trace) else sys.stdout
+    player = Player(cues, tm, clock, outputs, log_path=sys.stdout if is_stdio(args.log) else args.log,
+                    min_go_interval_s=args.min_go_interval, patch=patch, heads=heads, **show_context(show))
     control = None
     if args.control:
-        from rehearse.drivers.osc_out import ControlPolicy, ControlServer
+        from ..cues.headless import control_server
 
-        host, _, port = args.control.rpartition(":")
-        if not host or not port.isdigit():
-            raise CueError(f"--control {args.control!r}: expected HOST:PORT")
-
-        def on_command(cmd) -> None:
-            {"go": lambda: player.go(source=f"osc {cmd.host}"), "stop": player.stop, "back": player.back,
-             "blackout": player.blackout, "goto": lambda: player.goto(cmd.cue)}[cmd.kind]()  # fmt: skip
-
-        def on_refused(host_: str, reason: str) -> None:
-            player._event("control_refused", host=host_, reason=reason)
-
-        control = ControlServer(
-            on_command, host=host, port=int(port), policy=ControlPolicy(tuple(args.allow or ["127.0.0.1"]), args.passcode),
-            min_go_interval_s=args.min_go_interval, on_refused=on_refused,
-        ).start()  # fmt: skip
+        control = control_server(player, args.control, allow=tuple(args.allow or ["127.0.0.1"]),
+                                 passcode=resolve_passcode(args), min_go_interval_s=args.min_go_interval)
     start_s = float(tm.measure_start_s(args.from_measure))
     player.start(song_s=start_s, run_clock=args.start == "now" or getattr(clock, "name", "") != "internal")
     if args.rate != 1.0:
         player.set_rate(args.rate)
     try:
         if args.headless:
-            n_before = 0
             import threading
 
             done_evt = threading.Event()
@@ -197,14 +282,15 @@ def _run(args: argparse.Namespace, show) -> int:
                 done_evt.set()
 
             threading.Thread(target=worker, daemon=True).start()
+            n_before = 0
             while not done_evt.wait(0.1):
-                for r in player.log[n_before:]:
-                    print(f"fired {r.number:>6} {r.how:<6} m{r.measure}.{r.beat} late {r.late_ms:+.2f} ms {r.label}", flush=True)
-                n_before = len(player.log)
-            for r in player.log[n_before:]:
-                print(f"fired {r.number:>6} {r.how:<6} m{r.measure}.{r.beat} late {r.late_ms:+.2f} ms {r.label}", flush=True)
+                n_before = report_fired(player, n_before, console)
+            report_fired(player, n_before, console)
             for line in player.status()["devices"]:
-                print(f"device {line}")
+                print(f"device {line}", file=console)
+            dropped = sum(len(r.problems) for r in player.log)
+            if dropped:
+                log.warning(f"{dropped} action{'s' if dropped > 1 else ''} dropped (listed above)")
             ok = bool(result and result[0])
             if not ok:
                 log.error("the cue list did not finish (timeout)")
@@ -218,4 +304,4 @@ def _run(args: argparse.Namespace, show) -> int:
             control.close()
         player.close()
         if args.trace:
-            write_dmx_trace(outputs, __import__("pathlib").Path(args.trace), player._t_start)
+            write_dmx_trace(outputs, args.trace, player._t_start)

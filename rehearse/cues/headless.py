@@ -10,6 +10,8 @@ against simulated devices and writes the cue log and a DMX trace.
 from __future__ import annotations
 
 import json
+import logging
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -21,6 +23,8 @@ from .clocks import InternalClock
 from .cuelist import CueList, parse_cues
 from .outputs import Outputs, parse_outputs
 from .player import Player
+
+log = logging.getLogger(__name__)
 
 DEMO_OUTPUTS = ("dmx=sim", "msc=sim", "qlab=sim", "eos=sim", "spikes=sim")
 DEMO_RIG = DEVICE_RIGS / "demo-rig.toml"
@@ -122,16 +126,84 @@ def run_headless(
     return False
 
 
-def write_dmx_trace(outputs: Outputs, path: Path, t0: float) -> int:
-    """The simulated universes' change traces as JSON lines: ``{"t_s", "output", "channels": {ch: value}}``."""
-    n = 0
+def write_dmx_trace(outputs: Outputs, path: Path | str, t0: float) -> int:
+    """The simulated universes' change traces as JSON lines: ``{"t_s", "output", "channels": {ch: value}}``
+    (``t_s``: seconds since ``t0``, monotonic); ``path`` ``-`` writes them to stdout.  Returns the line count."""
+    if str(path) == "-":  # as the commands' streams.is_stdio: a file argument "-" is stdout
+        return _write_trace(outputs, sys.stdout, t0)
     with open(path, "w", encoding="utf-8") as f:
-        for o in outputs.of_kind("dmx"):
-            for e in getattr(o.device, "trace", []):
-                nz = {str(i + 1): v for i, v in enumerate(e.frame) if v}
-                f.write(json.dumps({"t_s": round(e.t - t0, 4), "output": o.name, "channels": nz}) + "\n")
-                n += 1
+        return _write_trace(outputs, f, t0)
+
+
+def _write_trace(outputs: Outputs, f, t0: float) -> int:
+    n = 0
+    for o in outputs.of_kind("dmx"):
+        for e in getattr(o.device, "trace", []):
+            nz = {str(i + 1): v for i, v in enumerate(e.frame) if v}
+            f.write(json.dumps({"t_s": round(e.t - t0, 4), "output": o.name, "channels": nz}) + "\n")
+            n += 1
+    f.flush()
     return n
+
+
+def report_fired(player: Player, since: int, console=None) -> int:
+    """Print the records fired since index ``since`` of ``player.log`` (one line each, to ``console``, default
+    stdout) and every action the run dropped (a warning on stderr each); returns the new index."""
+    out = sys.stdout if console is None else console
+    records = player.log[since:]
+    for r in records:
+        print(f"fired {r.number:>6} {r.how:<6} m{r.measure}.{r.beat} late {r.late_ms:+.2f} ms {r.label}", file=out,
+              flush=True)
+        for p in r.problems:
+            log.warning(f"dropped: cue {r.number}: {p}")
+    return since + len(records)
+
+
+def control_server(player: Player, address: str, *, allow: tuple[str, ...] = ("127.0.0.1",), passcode: str = "",
+                   min_go_interval_s: float = 0.3):
+    """An OSC control listener on ``address`` (``HOST:PORT``) driving ``player``, started.
+
+    Accepted commands act on the player (a GO's lateness counts from the packet's receive time); refusals
+    and failed commands are logged as ``control_refused`` events and on the console.  Refusals from hosts
+    off ``allow`` come at most once per host per second, with a ``count``; console lines for allowed hosts
+    are limited the same way (every refusal of theirs is still in the JSON log).
+    """
+    from rehearse.drivers.osc_out import ControlPolicy, ControlServer, RefusalLimiter
+
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise CueError(f"--control {address!r}: expected HOST:PORT")
+
+    def on_command(cmd) -> None:
+        src = f"osc {cmd.host}"
+        if cmd.kind == "go":
+            player.go(source=src, received_s=cmd.received_s or None)
+        elif cmd.kind == "back":
+            player.back(source=src)
+        elif cmd.kind == "stop":
+            player.stop()
+        elif cmd.kind == "blackout":
+            player.blackout()
+        elif cmd.kind == "goto":
+            player.goto(cmd.cue)
+        else:  # parse_control accepts only the kinds above; a new one must be wired here, not ignored
+            raise CueError(f"control command {cmd.kind!r} is not handled")
+
+    console = RefusalLimiter(1.0)
+
+    def on_refused(host_: str, reason: str) -> None:
+        player.note("control_refused", host=host_, reason=reason)
+        line = console.refuse(host_, reason, time.monotonic())
+        if line is not None:
+            log.warning(f"control: {reason}" + (f" ({line[1]} refused since the last line)" if line[1] > 1 else ""))
+
+    def on_refused_host(host_: str, reason: str, count: int) -> None:
+        player.note("control_refused", host=host_, reason=reason, count=count)
+        log.warning(f"control: {reason} ({count} packet{'s' if count > 1 else ''})")
+
+    return ControlServer(on_command, host=host, port=int(port), policy=ControlPolicy(tuple(allow), passcode),
+                         min_go_interval_s=min_go_interval_s, on_refused=on_refused,
+                         on_refused_host=on_refused_host).start()
 
 
 def run_demo_cues(

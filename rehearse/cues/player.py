@@ -30,6 +30,7 @@ from rehearse.drivers.osc_out import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
 from . import CueError
+from .checks import osc_output
 from .cuelist import Cue, CueList, FloorAction, LookAction, MscAction, OscAction, parse_cues
 from .looks import Fixture, Universe, default_patch, look_channels
 from .outputs import Outputs
@@ -103,14 +104,17 @@ class Player:
         self._fired_evt = threading.Event()
         self._stop_evt = threading.Event()
         self._timers: list[tuple[float, int, str, float]] = []  # (deadline, index, how, scheduled)
-        self._fired: set[int] = set()
+        self._fired: set[int] = set()  # cues the clock must not fire (fired, skipped, or behind the start)
+        self._done: set[int] = set()  # cues that really fired (and were not taken back by BACK)
         self._snapshots: dict[int, dict[str, tuple]] = {}
         self._t_start = time.monotonic()
         self._at: list[tuple[float, int]] = []
         self._at_pos = 0  # first entry of _at that may still be unfired
         self._last_song: float | None = None
         self._last_wall = 0.0
-        self._logf = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115 - lives with the player
+        # a path is opened (and closed) here; a text stream (``cues run --log -``: stdout) is only written to
+        self._own_log = bool(log_path) and not hasattr(log_path, "write")
+        self._logf = open(log_path, "a", encoding="utf-8") if self._own_log else log_path or None  # noqa: SIM115
         self._health_seen: dict[str, str] = {}
         self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
         # the renderer is real-time too (lower): preempted while holding the GIL it would stall the scheduler
@@ -171,9 +175,9 @@ class Player:
         self.outputs.close()
         self.clock.close()
         self._event("close")
-        if self._logf:
+        if self._logf and self._own_log:
             self._logf.close()
-            self._logf = None
+        self._logf = None
 
     def __enter__(self) -> Player:
         return self
@@ -198,8 +202,12 @@ class Player:
 
     # -- commands --------------------------------------------------------------------
 
-    def go(self, source: str = "key") -> FireRecord | None:
-        """Fire the standby cue now (beats any pending follow or clock time); double GOs are refused."""
+    def go(self, source: str = "key", received_s: float | None = None) -> FireRecord | None:
+        """Fire the standby cue now (beats any pending follow or clock time); double GOs are refused.
+
+        ``received_s``: when the GO arrived (``time.monotonic()`` seconds, e.g. an OSC packet's receive
+        time); the record's lateness is counted from then.  Default: now.
+        """
         if not self.go_guard.accept():
             self._event("go_refused", source=source, reason=f"within {self.go_guard.min_interval_s} s of the last GO")
             return None
@@ -212,28 +220,42 @@ class Player:
             i = self.playhead
             self._timers = [x for x in self._timers if x[1] != i]
             now = time.monotonic()
-            rec = self._fire(i, "go", now, now)
+            rec = self._fire(i, "go", now if received_s is None else min(received_s, now), now, source=source)
         self._wake.set()
         return rec
 
-    def back(self) -> None:
-        """Undo the current cue: its look returns to what it was before, and it is on standby again."""
+    def back(self, source: str = "key") -> str | None:
+        """Move the playhead to the previous cue (QLab's "playhead to previous cue"); nothing is sent.
+
+        The cue before the standby cue goes on standby.  If it is the cue that last fired, its look is taken
+        back (the lights return to what they were before it, as a desk's Back does); MSC, OSC and floor outputs receive nothing, and
+        the clock does not fire the cue again even if its measure is behind the music: the next GO fires
+        it.  Pending follows are cancelled.  Logged as a manual ``back`` event.  Returns the number of the
+        cue now on standby (None at the top of the list).
+        """
         with self._lock:
-            if self.current is None:
-                return
-            i = self.current
+            if self.playhead > 0:
+                i = self.playhead - 1
+            else:
+                self._event("back_refused", source=source, manual=True, reason="top of the cue list")
+                return None
             now = time.monotonic()
             self._timers.clear()
-            snap = self._snapshots.get(i)
+            undone = i == self.current  # the cue on stage is taken back; any other one is only put on standby
+            snap = self._snapshots.get(i) if undone else None
             if snap:
                 for name, s in snap.items():
                     self.universes[name].restore(s, now)
             self.playhead = i
-            self._fired.discard(i)
-            self._at_pos = 0
-            self.current = max((j for j in self._fired if j < i), default=None)
-            self._event("back", to=self.cues[i].number)
+            self._fired.add(i)  # stays "fired" for the clock: only GO fires it again
+            if undone:
+                self._done.discard(i)
+                self.current = max((j for j in self._done if j < i), default=None)
+            self._event("back", source=source, manual=True, standby=self.cues[i].number, look_restored=bool(snap),
+                        current=None if self.current is None else self.cues[self.current].number)
+        self._wake.set()
         self.render_once()
+        return self.cues[i].number
 
     def stop(self) -> None:
         """Stop cues: pending follows are cancelled, fades freeze, the internal clock pauses (not a blackout)."""
@@ -299,7 +321,7 @@ class Player:
 
     # -- firing ------------------------------------------------------------------------
 
-    def _fire(self, i: int, how: str, scheduled: float, now: float) -> FireRecord:
+    def _fire(self, i: int, how: str, scheduled: float, now: float, source: str = "") -> FireRecord:
         cue = self.cues[i]
         self._snapshots[i] = {n: u.snapshot() for n, u in self.universes.items()}
         if len(self._snapshots) > MAX_SNAPSHOTS:
@@ -317,11 +339,12 @@ class Player:
             except Exception as exc:  # noqa: BLE001 - one bad action or device never stops the show
                 rec.problems.append(f"{type(a).__name__}: {exc}")
         self._fired.add(i)
+        self._done.add(i)
         self.current = i
         if self.playhead <= i:
             self.playhead = i + 1
         self.log.append(rec)
-        self._write({"event": "fire", **asdict(rec)})
+        self._write({"event": "fire", **asdict(rec), **({"source": source} if source else {})})
         self._fired_evt.set()
         self._chain(i, scheduled)
         return rec
@@ -359,7 +382,7 @@ class Player:
                 out = self.outputs.pick("osc", a.output)
             else:
                 address, args = qlab(a.action, a.cue) if a.target == "qlab" else eos(a.action, a.cue, a.list)
-                out = self.outputs.pick("osc", a.output, dialect=a.target)
+                out = osc_output(self.outputs, a)  # as `cues check` sees it: never QLab's cue to the Eos output
             if out is None:
                 raise CueError(f"no OSC output for {address}")
             out.device.send(address, args)
@@ -526,8 +549,13 @@ class Player:
             "blackout": self._blackout,
             "running": bool(self.clock.running),
             "fired": len(self.log),
+            "dropped": [f"cue {r.number}: {p}" for r in self.log[-20:] for p in r.problems][-3:],
             "devices": [self.clock.health.line(), *self.outputs.health_lines()],
         }
+
+    def note(self, kind: str, **fields: Any) -> None:
+        """Log an event of the run (``{"event": kind, "t_s": seconds since the start, **fields}``)."""
+        self._event(kind, **fields)
 
     def _event(self, kind: str, **kw) -> None:
         rec = {"event": kind, "t_s": round(self.rel(time.monotonic()), 6), **kw}

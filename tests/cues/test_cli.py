@@ -107,7 +107,7 @@ def test_list_and_check_as_json_and_from_stdin(tmp_path, capsys, monkeypatch):
     assert any(a["type"] == "look" for c in cues for a in c["actions"])
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(path.read_bytes())))
     assert main(["cues", "check", "-", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"file": "<stdin>", "ok": True, "cues": 9}
+    assert json.loads(capsys.readouterr().out) == {"file": "<stdin>", "ok": True, "cues": 9, "problems": []}
     assert main(["cues", "run", "-"]) == 2  # the screen needs the terminal on stdin
     assert "--headless" in capsys.readouterr().err
 

@@ -1,0 +1,323 @@
+"""Checks that see what a cue run would drop, before the show: one :class:`Problem` per thing wrong.
+
+A cue list that parses can still lose actions on the night: a look naming a
+fixture that is not in the patch, a colour for a dimmer, an MSC action when no
+MSC output is configured, QLab OSC with no QLab output, floor marks with no plan.
+It can also fire somewhere else than written: "measure 6 beat 8" in a 7/8
+measure is the next measure's downbeat.  :func:`check_cue_list` finds all of
+these (and every parse error, NaN and out-of-range number, not only the first)
+against the patch, outputs and tempo map a run would use.  Everything here is
+pure: it reads the cue JSON and returns problems; nothing is opened or sent.
+
+:func:`osc_output` is also how the player picks the output of an OSC action, so
+the check and the run agree on where each message goes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..show.checks import Problem, did_you_mean, non_finite_paths
+from . import CueError
+from .cuelist import Cue, FloorAction, LookAction, MscAction, OscAction, parse_cue
+from .looks import KINDS, Fixture
+from .outputs import Output, Outputs
+
+CUE_FIELDS = ("number", "label", "trigger", "actions", "notes")
+PARAMETERS_BY_ROLE = {"i": "intensity", "r": "colour", "g": "colour", "b": "colour", "w": "colour"}
+
+
+# -- routing, shared with the player --------------------------------------------------------
+
+
+def osc_output(outputs: Outputs, action: OscAction) -> Output | None:
+    """The output an OSC action goes to: its named ``output``; for a QLab/Eos ``target``, an OSC output of
+    that dialect (or a plain one without a dialect), never one of the other controller; for a raw
+    address, the first OSC output.  None when there is none (the run drops the action)."""
+    if action.output:
+        return outputs.pick("osc", action.output)
+    if not action.target:
+        return outputs.pick("osc")
+    outs = outputs.of_kind("osc")
+    for o in outs:
+        if o.dialect == action.target or o.name == action.target:
+            return o
+    return next((o for o in outs if not o.dialect), None)
+
+
+def fixture_parameters(fx: Fixture) -> set[str] | None:
+    """The look parameters a patched fixture can take ("intensity", "colour", ...), or None if unknown.
+
+    A fixture that lists its own ``parameters`` is believed; otherwise they follow from its channel kind
+    (a dimmer takes intensity only; RGB kinds take intensity and colour).
+    """
+    own = getattr(fx, "parameters", None)
+    if own is not None:
+        return set(own() if callable(own) else own)
+    roles = KINDS.get(getattr(fx, "kind", None) or "")
+    if roles is None:
+        return None
+    return {"intensity"} | {PARAMETERS_BY_ROLE[r] for r in roles}
+
+
+# -- the parts of a cue -------------------------------------------------------------------------
+
+
+def _split(message: str) -> tuple[str, str]:
+    """(JSON path, rest) of a parser message ``"$.cues[0].trigger.beat: 0.5 is outside 1..64"``."""
+    head, sep, rest = message.partition(": ")
+    return (head, rest) if sep and head.startswith("$") else ("", message)
+
+
+def _fix_for(problem: str) -> str:
+    """The fix a parser message implies, in a stage manager's words."""
+    if "is outside" in problem:
+        return "use a value in " + problem.rsplit("is outside ", 1)[1]
+    if "is below" in problem:
+        return "use a value of at least " + problem.rsplit("is below ", 1)[1]
+    if "finite" in problem:
+        return "give a finite number (NaN and infinity are not values)"
+    if problem.startswith("unknown field"):
+        return "remove the field or correct its spelling " + problem[len("unknown field"):].strip()
+    if "duplicates" in problem:
+        return "give one of the cues another number (an insert cue such as 5.5 goes between 5 and 6)"
+    if "expected " in problem:
+        return "give " + problem.split("expected ", 1)[1].split(", got")[0]
+    if "is missing" in problem:
+        return "add the field"
+    return "correct the field as the message says"
+
+
+def _parse(obj: Any, path: str) -> tuple[Cue | None, list[Problem]]:
+    """The cue, or the problems of its parts: every bad action is reported, not only the first."""
+    from . import cuelist
+
+    number = str(obj.get("number", "?")) if isinstance(obj, dict) else "?"
+    bad = [Problem(number, p, "NaN or infinity is not a number", _fix_for("finite")) for p in non_finite_paths(obj, path)]
+    try:
+        return parse_cue(obj, path), bad
+    except CueError as exc:
+        first = str(exc)
+    found = []
+    if isinstance(obj, dict):
+        parts = [(lambda t=obj["trigger"]: cuelist._trigger(t, f"{path}.trigger"))] if "trigger" in obj else []
+        acts = obj.get("actions")
+        if isinstance(acts, list):
+            parts += [(lambda a=a, i=i: cuelist._action(a, f"{path}.actions[{i}]")) for i, a in enumerate(acts)]
+        for part in parts:
+            try:
+                part()
+            except CueError as exc:
+                found.append(str(exc))
+    if first not in found:
+        found.insert(0, first)
+    nan_paths = {p.field for p in bad}
+    for msg in found:
+        field, rest = _split(msg)
+        if field not in nan_paths:
+            bad.append(Problem(number, field or path, rest, _fix_for(rest)))
+    return None, bad
+
+
+def _trigger_problems(cue: Cue, path: str, tempo_map) -> list[Problem]:
+    t = cue.trigger
+    if t.type != "at" or tempo_map is None:
+        return []
+    n = tempo_map.measure_count
+    where = f"{path}.trigger"
+    if t.measure > n + 1 or (t.measure == n + 1 and t.beat != 1):
+        return [Problem(cue.number, f"{where}.measure", f"measure {t.measure} beat {t.beat:g} is past the end of "
+                        f"the song ({n} measures; measure {n + 1} beat 1 is its end)",
+                        f"use a measure of 1..{n}, or a follow/GO trigger for after the song")]
+    if t.measure == n + 1:
+        return []
+    m = tempo_map.measures[t.measure - 1]
+    beats = m.length_ticks * m.denominator / (4 * tempo_map.ticks_per_beat)  # in the meter's unit
+    if t.beat >= beats + 1 - 1e-9:
+        meter = f"{m.numerator}/{m.denominator}" + (" (a short measure)" if m.short else "")
+        return [Problem(cue.number, f"{where}.beat", f"beat {t.beat:g} is past the end of measure {t.measure}, "
+                        f"which is {meter} with {beats:g} beats: the cue would fire in measure {t.measure + 1}",
+                        f"use a beat of 1..{beats + 1:g} (below {beats + 1:g}) or the next measure's beat")]
+    return []
+
+
+def _look_problems(cue: Cue, a: LookAction, raw: dict, path: str, patch: dict[str, Fixture],
+                   outputs: Outputs) -> list[Problem]:
+    out = []
+    dmx = [o.name for o in outputs.of_kind("dmx")]
+    if a.output and outputs.pick("dmx", a.output) is None:
+        out.append(Problem(cue.number, f"{path}.output", f"{a.output!r} is not a configured DMX output "
+                           f"(DMX outputs: {_list(dmx)})", f"{did_you_mean(a.output, dmx)}name one of them, or add "
+                           f"--out {a.output}=enttec:/dev/ttyUSB0 (or {a.output}=sim)"))
+    elif not dmx:
+        out.append(Problem(cue.number, path, "a look, but no DMX output is configured",
+                           "add --out dmx=enttec:/dev/ttyUSB0 (artnet:HOST, sacn:HOST, or dmx=sim)"))
+    fixtures = raw.get("fixtures") if isinstance(raw.get("fixtures"), dict) else {}
+    for name, levels in fixtures.items():
+        where = f"{path}.fixtures.{name}"
+        fx = patch.get(name)
+        if fx is None:
+            out.append(Problem(cue.number, where, f"fixture {name!r} is not in the patch ({_list(patch)})",
+                               f"{did_you_mean(name, list(patch))}name a patched fixture, or add {name} to the "
+                               "rig (--rig RIG.toml)"))
+            continue
+        have = fixture_parameters(fx)
+        if have is None or not isinstance(levels, dict):
+            continue
+        for param, value in levels.items():
+            if param not in have:
+                out.append(Problem(cue.number, f"{where}.{param}", f"fixture {name!r} has no {param} "
+                                   f"(it takes {_list(sorted(have))})",
+                                   f"remove {param} from this look, or patch a fixture that has it"))
+                continue
+            why = _fixture_refuses(fx, param, value)
+            if why:  # e.g. a pan beyond the profile's range: the run would drop it
+                out.append(Problem(cue.number, f"{where}.{param}", why, "use a value the fixture can reach"))
+    return out
+
+
+def _fixture_refuses(fx: Fixture, param: str, value: Any) -> str | None:
+    """Why the fixture's own check (when it has one) refuses ``param`` = ``value``; None if it takes it."""
+    check = getattr(fx, "check", None)
+    if check is None:
+        return None
+    try:
+        return check(param, value)
+    except (TypeError, ValueError) as exc:  # a value of the wrong kind: the parser names it already
+        return f"fixture {fx.name!r}: {param} {value!r}: {exc}"
+
+
+def _output_problems(cue: Cue, a, path: str, outputs: Outputs) -> list[Problem]:
+    if isinstance(a, MscAction):
+        if outputs.pick("msc", a.output) is not None:
+            return []
+        msc = [o.name for o in outputs.of_kind("msc")]
+        if a.output:
+            return [Problem(cue.number, f"{path}.output", f"{a.output!r} is not a configured MSC output "
+                            f"(MSC outputs: {_list(msc)})", f"{did_you_mean(a.output, msc)}name one of them, or "
+                            f"add --out {a.output}=msc:PORT")]
+        return [Problem(cue.number, path, f"MSC {a.command}, but no MSC output is configured",
+                        "add --out msc=msc:PORT (msc:jack/PORT, or msc=sim)")]
+    if isinstance(a, OscAction):
+        osc = [f"{o.name}{' (' + o.dialect + ')' if o.dialect else ''}" for o in outputs.of_kind("osc")]
+        problems = []
+        if osc_output(outputs, a) is None:
+            if a.output:
+                problems.append(Problem(cue.number, f"{path}.output", f"{a.output!r} is not a configured OSC "
+                                        f"output (OSC outputs: {_list(osc)})",
+                                        f"name one of them, or add --out {a.output}=osc://HOST:PORT"))
+            else:
+                who = {"qlab": "QLab", "eos": "Eos"}.get(a.target, "")
+                port = {"qlab": 53000, "eos": 8000}.get(a.target, 9000)
+                problems.append(Problem(cue.number, path, f"OSC to {who or 'an address'}, but no "
+                                        f"{who + ' ' if who else ''}OSC output is configured (OSC outputs: "
+                                        f"{_list(osc)})", f"add --out {a.target or 'osc'}=osc://HOST:{port}"))
+        if a.address:
+            from rehearse.drivers.osc_out import OscError, encode_message
+
+            try:
+                encode_message(a.address, list(a.args))
+            except OscError as exc:
+                problems.append(Problem(cue.number, f"{path}.args", str(exc),
+                                        "use 32-bit integers, finite numbers and strings without NUL"))
+        return problems
+    return []
+
+
+def _floor_problems(cue: Cue, a: FloorAction, path: str, *, groups: dict[str, list[str]], plan: dict | None,
+                    outputs: Outputs, heads: list, tempo_map) -> list[Problem]:
+    out = []
+    if a.group not in groups:
+        out.append(Problem(cue.number, f"{path}.group", f"{a.group!r} is not a group or dancer of the show",
+                           f"{did_you_mean(a.group, sorted(groups))}name a group or dancer ({_list(sorted(groups))})"))
+    rows = {m.get("index") for m in (plan or {}).get("measures", []) if isinstance(m, dict)}
+    if not rows:
+        out.append(Problem(cue.number, path, "floor marks, but the show has no stored plan",
+                           "run `rehearse plan SHOW.json --write` first"))
+    elif a.measure and a.measure not in rows:
+        out.append(Problem(cue.number, f"{path}.measure", f"measure {a.measure} is not in the plan "
+                           f"(it has measures {min(rows)}..{max(rows)})",
+                           "use a planned measure, or run `rehearse plan SHOW.json --write` again"))
+    if tempo_map is not None and a.measure > tempo_map.measure_count:
+        out.append(Problem(cue.number, f"{path}.measure", f"measure {a.measure} is past the end of the song "
+                           f"({tempo_map.measure_count} measures)", f"use a measure of 1..{tempo_map.measure_count}"))
+    if not outputs.of_kind("floor") and not (heads and outputs.of_kind("dmx")):
+        out.append(Problem(cue.number, path, "floor marks, but nothing shows them (no floor output, no moving "
+                           "heads on a DMX output)", "add --out spikes=spikes:/dev/ttyACM0 (or spikes=sim), or "
+                           "moving heads in the rig (--rig)"))
+    return out
+
+
+def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] | None = None,
+                   outputs: Outputs | None = None, groups: dict[str, list[str]] | None = None,
+                   plan: dict | None = None, heads: list | None = None, where: str = "$.cues") -> list[Problem]:
+    """Every problem of a cue list's JSON against what a run would have: the ``tempo_map`` (positions),
+    the fixture ``patch`` (default: the demo patch), the ``outputs`` (default: none are checked), the
+    show's ``groups`` (group or dancer id -> members), its stored ``plan`` and the rig's moving ``heads``.
+    An empty list means the run drops nothing and fires every cue where it is written."""
+    from .looks import default_patch
+
+    patch = default_patch() if patch is None else patch
+    groups = groups or {}
+    if not isinstance(cue_objs, list):
+        return [Problem("", where, "expected a list of cues", "make cues a JSON list of cue objects")]
+    problems: list[Problem] = []
+    seen: dict[tuple, tuple[str, str]] = {}
+    for i, obj in enumerate(cue_objs):
+        path = f"{where}[{i}]"
+        cue, bad = _parse(obj, path)
+        problems += bad
+        if cue is None:
+            continue
+        if cue.key in seen:
+            first_path, first_number = seen[cue.key]
+            problems.append(Problem(cue.number, f"{path}.number", f"cue {cue.number!r} is the same number as cue "
+                                    f"{first_number!r} at {first_path}", _fix_for("duplicates")))
+        else:
+            seen[cue.key] = (path, cue.number)
+        problems += _trigger_problems(cue, path, tempo_map)
+        for k, a in enumerate(cue.actions):
+            apath = f"{path}.actions[{k}]"
+            if isinstance(a, LookAction):
+                if outputs is not None:
+                    problems += _look_problems(cue, a, obj["actions"][k], apath, patch, outputs)
+                else:
+                    problems += _look_problems(cue, a, obj["actions"][k], apath, patch, _ANY_DMX)
+            elif isinstance(a, FloorAction):
+                problems += _floor_problems(cue, a, apath, groups=groups, plan=plan, outputs=outputs or _ANY_DMX,
+                                            heads=heads or [], tempo_map=tempo_map)
+            elif outputs is not None:
+                problems += _output_problems(cue, a, apath, outputs)
+    return problems
+
+
+class _AnyOutputs(Outputs):
+    """Stands for "outputs not checked": every kind is there."""
+
+    def of_kind(self, kind: str) -> list[Output]:
+        return [Output(kind, kind, None)]
+
+    def pick(self, kind: str, name: str = "", dialect: str = "") -> Output | None:
+        return Output(name or kind, kind, None, dialect)
+
+
+_ANY_DMX = _AnyOutputs()
+
+
+def _list(names, most: int = 8) -> str:
+    names = list(names)
+    return ", ".join(names[:most]) + (f" (+{len(names) - most} more)" if len(names) > most else "") if names else "none"
+
+
+def check_show_cues(show, *, patch: dict[str, Fixture] | None = None, outputs: Outputs | None = None,
+                    heads: list | None = None) -> list[Problem]:
+    """:func:`check_cue_list` of a :class:`~rehearse.show.document.Show`'s cues, with its tempo map,
+    groups, dancers and plan."""
+    from .headless import show_context
+
+    ctx = show_context(show)
+    return check_cue_list(show.cues, tempo_map=show.music.tempo_map, patch=patch, outputs=outputs,
+                          groups=ctx["groups"], plan=ctx["plan"], heads=heads)
+
+
+__all__ = ["Problem", "check_cue_list", "check_show_cues", "osc_output", "fixture_parameters", "did_you_mean"]
