@@ -13,9 +13,13 @@ they arrive, not at the end.  The file is::
         f64 receive time (s), f64 source time (s, NaN if unknown),
         N x f32 values, u32 CRC-32 of everything before it in the record
 
-The writer buffers records in memory and writes, flushes and fsyncs them at
-least every ``flush_interval`` seconds (default 0.05 s, so a crash loses at most
-that much; the brief is 100 ms).  :func:`read_take_log` returns every complete
+The writer buffers records in memory and writes them to the file at least every
+``flush_interval`` seconds (default 0.05 s, so a crash of the program loses at
+most that much; the brief is 100 ms).  Each write is then fsynced by a thread of
+its own: an fsync waits for the disk, which on a busy machine takes hundreds of
+milliseconds, and the loop that receives the frames must not wait with it (what
+is written survives a ``kill -9`` before it is fsynced; a power cut loses at most
+what the disk has not yet synced).  :func:`read_take_log` returns every complete
 record: a record cut short by the crash, or one whose CRC does not match (a
 torn write), ends the log there, so recovery never returns garbage frames.
 """
@@ -25,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import threading
 import time
 import zlib
 from dataclasses import dataclass
@@ -54,7 +59,9 @@ class TakeLogWriter:
     Call :meth:`append` per frame and :meth:`tick` whenever idle (it writes what
     has waited ``flush_interval`` seconds even when no frame arrives); :meth:`close`
     writes the rest.  Writes go straight to the file descriptor (no Python
-    buffer), so a ``kill -9`` loses only what is still in :attr:`pending`.
+    buffer), so a ``kill -9`` loses only what is still in :attr:`pending`; the
+    fsync after each write runs in a background thread (:attr:`synced_bytes` says
+    how far it got), so a slow disk never holds up :meth:`append`.
     """
 
     def __init__(self, path: str | Path, header: dict, flush_interval: float = 0.05) -> None:
@@ -72,6 +79,30 @@ class TakeLogWriter:
         os.fsync(self._fd)
         self._fsync_dir()  # the file's directory entry must survive a power cut too
         self._last_flush = time.monotonic()
+        self._written = self.synced_bytes = len(MAGIC) + 4 + len(blob)  # bytes in the file / on the disk
+        self._sync_wanted = threading.Condition()
+        self._closing = False
+        self._sync_error: OSError | None = None
+        self._syncer = threading.Thread(target=self._sync_loop, name=f"fsync {self.path.name}", daemon=True)
+        self._syncer.start()
+
+    def _sync_loop(self) -> None:
+        """fsync whatever has been written since the last fsync, whenever :meth:`flush` wrote something."""
+        while True:
+            with self._sync_wanted:
+                while self.synced_bytes == self._written and not self._closing:
+                    self._sync_wanted.wait()
+                if self.synced_bytes == self._written:
+                    return
+                target = self._written
+            try:
+                os.fsync(self._fd)
+            except OSError as exc:  # reported by the next flush or close, in the recording's thread
+                self._sync_error = exc
+                return
+            with self._sync_wanted:
+                self.synced_bytes = target
+                self._sync_wanted.notify_all()
 
     def _fsync_dir(self) -> None:
         try:
@@ -111,26 +142,46 @@ class TakeLogWriter:
         self.tick()
 
     def tick(self) -> None:
-        """Write, flush and fsync if the oldest buffered frame has waited ``flush_interval`` seconds."""
+        """Write (and have fsynced) what is buffered if the oldest buffered frame has waited ``flush_interval`` s."""
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
 
     def flush(self) -> None:
-        """Write everything buffered and fsync it now."""
+        """Write everything buffered now; the background thread fsyncs it (:meth:`sync` waits for that)."""
+        if self._sync_error is not None:
+            raise TakeLogError(f"{self.path}: cannot sync the take log to disk: {self._sync_error.strerror}")
         data, self._pending = self._pending, bytearray()
         view = memoryview(data)
         while view:
             n = os.write(self._fd, view)
             view = view[n:]
-        os.fsync(self._fd)
         self._last_flush = time.monotonic()
+        if data:
+            with self._sync_wanted:
+                self._written += len(data)
+                self._sync_wanted.notify_all()
+
+    def sync(self, timeout: float | None = None) -> bool:
+        """Write what is buffered and wait (up to ``timeout`` s) until it is on the disk; whether it is."""
+        self.flush()
+        with self._sync_wanted:
+            return self._sync_wanted.wait_for(lambda: self.synced_bytes == self._written or
+                                              self._sync_error is not None, timeout) and self._sync_error is None
 
     def close(self) -> None:
-        """Write the rest and close the file."""
+        """Write the rest, wait for it to be on the disk and close the file."""
         if self._fd >= 0:
-            self.flush()
-            os.close(self._fd)
-            self._fd = -1
+            try:
+                self.flush()
+            finally:
+                with self._sync_wanted:
+                    self._closing = True
+                    self._sync_wanted.notify_all()
+                self._syncer.join()
+                os.close(self._fd)
+                self._fd = -1
+            if self._sync_error is not None:
+                raise TakeLogError(f"{self.path}: cannot sync the take log to disk: {self._sync_error.strerror}")
 
     def __enter__(self) -> TakeLogWriter:
         return self

@@ -101,3 +101,34 @@ def test_kill_9_at_random_moments_loses_at_most_100_ms(tmp_path: Path) -> None:
             np.testing.assert_array_equal(log.values, np.stack([np.arange(n), 2 * np.arange(n), -np.arange(n)], 1))
             last = log.receive_time[-1] if n else float("-inf")
             assert t_kill - last <= 0.100, f"{p.name}: lost {t_kill - last:.3f} s of frames"
+
+
+def test_a_slow_disk_does_not_hold_up_the_frames(tmp_path: Path, monkeypatch) -> None:
+    """An fsync that takes long (a busy disk: hundreds of ms) runs beside the recording: frames keep being
+    written, so a kill -9 during it loses nothing written; close waits until the disk has everything."""
+    import threading
+
+    p = tmp_path / "slow.take"
+    w = TakeLogWriter(p, HEADER, flush_interval=0.0)  # write at every append
+    disk = threading.Event()
+    entered = threading.Event()
+    real_fsync = os.fsync
+
+    def slow_fsync(fd: int) -> None:
+        entered.set()
+        disk.wait(30)  # the disk answers only when the test says so
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", slow_fsync)
+    try:
+        w.append(0, 1.0, math.nan, [0, 0, 0, 0, 0])
+        assert entered.wait(10)  # the first write's fsync is under way, and does not return
+        for k in range(1, 50):  # meanwhile the frames are written, one write each, without waiting for it
+            w.append(k, 1.0 + k / 240, math.nan, [k, k, k, k, k])
+        assert read_take_log(p).index.tolist() == list(range(50))  # in the file: a kill -9 now loses none
+        assert w.synced_bytes < p.stat().st_size  # ... but not yet on the disk
+        assert not w.sync(timeout=0)
+    finally:
+        disk.set()
+    w.close()
+    assert w.synced_bytes == p.stat().st_size  # close waited for the disk
