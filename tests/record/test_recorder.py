@@ -204,15 +204,18 @@ def test_one_message_per_joint_records_every_frame(clip, tmp_path) -> None:
 
 
 def test_take_through_liblo_oscsend_lands_in_the_library(clip, tmp_path) -> None:
-    """liblo's oscsend as the mocap source (one process per message, so 8 frames/s), cut into the measure."""
+    """liblo's oscsendfile as the mocap source (8 frames/s, each frame one bundle of 32 messages that liblo
+    builds and paces itself), cut into the measure."""
     import subprocess
-    import threading
     import time
 
     from tests.conftest import require_program
 
-    oscsend = require_program("oscsend")
-    step = 15  # 120 Hz clip -> 8 Hz: oscsend needs ~2 ms per message, 32 messages per frame
+    # One liblo process for the whole take, not one oscsend per message: 256 process starts a second do
+    # not keep up on a loaded machine (at load 7 only 5-8 of the 16 frames came in time), and the test is
+    # about liblo's packets landing in the measure, not about how fast the machine starts programs.
+    oscsendfile = require_program("oscsendfile")
+    step = 15  # 120 Hz clip -> 8 Hz
     ft = clip.frame_time * step
     names, pos, q = motion_to_joint_arrays(clip)
     pos, q = pos[::step], q[::step]
@@ -220,31 +223,31 @@ def test_take_through_liblo_oscsend_lands_in_the_library(clip, tmp_path) -> None
     with MocapReceiver(names) as rx:
         rec = Recorder(rx, clip.skeleton, ft, tmap, log_path=tmp_path / "o.take", take="oscsend", count_in=1)
         url = f"osc.udp://127.0.0.1:{rx.port}"
-        t0 = time.time() + 0.1
-        stop = threading.Event()
-
-        def send() -> None:
-            k = 0
-            while not stop.is_set() and k < len(pos):
-                wait = t0 + k * ft - time.time()
-                if wait > 0:
-                    time.sleep(wait)
-                subprocess.run([oscsend, url, "/rehearse/frame", "i", str(k)], check=True, timeout=5)
-                for n, p, r in zip(names, pos[k], q[k]):
-                    subprocess.run([oscsend, url, "/rehearse/j", "sfffffff", n, *(f"{x:.9g}" for x in (*p, *r))],
-                                   check=True, timeout=5)
-                k += 1
-
-        th = threading.Thread(target=send)
-        th.start()
+        t0 = time.time() + 0.3
+        # oscsendfile's input: per line "NTP-timetag address types args"; the lines of one timetag go out as
+        # one bundle, and each bundle leaves its timetag's distance after the first one
+        lines = []
+        for k in range(len(pos)):
+            ntp = t0 + k * ft + 2208988800  # Unix -> NTP seconds
+            tt = f"{int(ntp):08x}.{int((ntp % 1) * 2**32):08x}"
+            lines.append(f"{tt} /rehearse/frame i {k}")
+            lines += [f"{tt} /rehearse/j sfffffff {n} " + " ".join(f"{x:.9g}" for x in (*p, *r))
+                      for n, p, r in zip(names, pos[k], q[k])]
+        (tmp_path / "take.osc").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        time.sleep(max(0.0, t0 - time.time()))  # frame 0 leaves as the program starts: at t0
+        sender = subprocess.Popen([oscsendfile, url, str(tmp_path / "take.osc")])
         try:
             take = rec.run(t0)
         finally:
-            stop.set()
-            th.join(10)
+            try:
+                assert sender.wait(30) == 0
+            finally:
+                if sender.poll() is None:
+                    sender.kill()
+                    sender.wait()
     log = read_take_log(rec.log_path)
     assert take.received >= 14 and log.index[0] == 0
-    truth = t0 - rec.t_zero  # frame 0's message left at t0 (+ an oscsend start-up, a few ms)
+    truth = t0 - rec.t_zero  # frame 0's bundle left at t0 (+ oscsendfile's start-up, a few ms)
     assert abs(take.take_start_s - truth) < ft
     _, pos2, _ = motion_to_joint_arrays(take.motion)
     np.testing.assert_allclose(pos2, pos[: len(pos2)], atol=1e-4)
