@@ -1,7 +1,7 @@
 """Create and check show documents.
 
   rehearse show new --song SONG.mid --dancers 8 -o show.json [--title "Spring piece"]
-  rehearse show check show.json [--json]
+  rehearse show check show.json [--rig RIG.toml] [--out NAME=SPEC ...] [--json]
   rehearse show new --bpm 120 --measures 16 -o - | rehearse show check -      (- : stdout / stdin)
 
 A show is one JSON file: the song and a snapshot of its tempo map (so the show
@@ -9,13 +9,20 @@ opens without the MIDI file), the stage, the dancers and their groups, the step
 timeline, formations, motion segments, the cue list and the derived plan.
 Saves are atomic and keep the previous file as show.json.bak.  `show check`
 prints one line naming the file, the JSON path and what was expected, and
-exits 2, when something is wrong.
+exits 2, when something is wrong: the document's shape first (stopping at the
+first error), then every reference the segments make to a formation, group,
+dancer or wing the show does not have (with near matches: "to": "circel" ->
+did you mean 'circle'?), every NaN or infinity, and everything `cues check`
+finds in the cue list (against --rig and --out, as `cues check` does).
 
 JSON contract (show check --json), when the show is valid:
   {"file": str ("<stdin>" for -), "ok": true, "version": int, "title": str, "dancers": int,
    "groups": int, "measures": int, "steps": int, "formations": int, "segments": int,
    "cues": int, "plan": bool (a derived plan is stored)}
-An invalid show prints no JSON: one line on stderr and exit status 2, as without --json.
+A show that cannot be read prints no JSON: one line on stderr and exit status 2, as without
+--json.  A readable show with problems (references, NaN, cues) prints one line per problem on
+stderr, exits 2 and prints {"file": str, "ok": false, "problems": [{"cue": str ("" for the
+show), "field": str (JSON path), "problem": str, "fix": str}]}.
 """
 
 from __future__ import annotations
@@ -45,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            epilog=__doc__[__doc__.index("JSON contract"):])
     check.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     check.add_argument("--json", action="store_true", help="print the summary as one JSON object (contract below)")
+    from .cues import add_check_arguments
+
+    add_check_arguments(check)
 
 
 def load_show_arg(path: str):
@@ -69,8 +79,17 @@ def run(args: argparse.Namespace) -> int:
     from ..show.document import dumps_show, new_show, save_show, validate
 
     if args.action == "check":
+        from ..show.checks import check_references
+        from .cues import check_problems, report_problems
+
         show = load_show_arg(args.show)
         d = check_summary(show, "<stdin>" if is_stdio(args.show) else args.show)
+        problems = check_references(show) + check_problems(show, args)
+        if problems:
+            if args.json:
+                print(json.dumps({"file": d["file"], "ok": False, "problems": [p.to_json() for p in problems]}))
+            report_problems(problems)
+            return 2
         if args.json:
             print(json.dumps(d))
             return 0

@@ -137,7 +137,8 @@ def _trigger_problems(cue: Cue, path: str, tempo_map) -> list[Problem]:
         meter = f"{m.numerator}/{m.denominator}" + (" (a short measure)" if m.short else "")
         return [Problem(cue.number, f"{where}.beat", f"beat {t.beat:g} is past the end of measure {t.measure}, "
                         f"which is {meter} with {beats:g} beats: the cue would fire in measure {t.measure + 1}",
-                        f"use a beat of 1..{beats + 1:g} (below {beats + 1:g}) or the next measure's beat")]
+                        f"use a beat from 1 up to (not including) {beats + 1:g}, or measure {t.measure + 1} beat "
+                        f"{t.beat - beats:g} if that is what is meant")]
     return []
 
 

@@ -1,9 +1,11 @@
 """The stage manager's terminal screen (curses).
 
-Keys: space = GO, b = back, Esc = blackout (latched; Esc again releases),
-s = stop, g = go to a cue (type its number, Enter), + / - = rate ±10 %,
-0 = rate 100 %, q twice = quit.  The screen shows the current and standby
-cues, measure and beat, the rate, each device's health and the last fired cues.
+Keys: space = GO, b = back (the playhead to the previous cue: nothing is sent,
+the last cue's look is taken back, GO fires it again), Esc = blackout (latched;
+Esc again releases), s = stop, g = go to a cue (type its number, Enter),
++ / - = rate ±10 %, 0 = rate 100 %, q twice = quit.  The screen shows the
+current and standby cues, measure and beat, the rate, each device's health,
+the last fired cues and the last actions the run dropped.
 """
 
 from __future__ import annotations
@@ -49,6 +51,12 @@ def draw(win, player: Player, title: str, message: str, entry: str | None) -> No
     for r in player.log[-6:]:
         y += 1
         _safe(win, y, 2, f"{r.number:>6} {r.how:<6} at {r.scheduled_s:8.3f} s  {r.late_ms:+7.2f} ms  {r.label[:30]}")
+    if st.get("dropped"):
+        y += 2
+        _safe(win, y, 0, "DROPPED (check the cue list: rehearse cues check):", curses.A_REVERSE | bold)
+        for line in st["dropped"]:
+            y += 1
+            _safe(win, y, 2, line)
     h, _ = win.getmaxyx()
     keys = "space GO  b back  Esc blackout  s stop  g goto  +/- rate  q q quit"
     _safe(win, h - 2, 0, entry if entry is not None else message)
@@ -90,8 +98,8 @@ def run_screen(player: Player, title: str = "") -> None:
             elif ch == 27:
                 message = "BLACKOUT" if player.blackout() else "blackout released"
             elif ch == ord("b"):
-                player.back()
-                message = "back"
+                standby = player.back(source="key")
+                message = f"back: standby {standby} (GO fires it)" if standby else "back: already at the top"
             elif ch == ord("s"):
                 player.stop()
                 message = "stopped (GO resumes)"
