@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, missing
 
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 # packages whose public names load on first use (rehearse/_lazy.py); motion, library and synth import eagerly
@@ -153,12 +153,15 @@ def test_the_readme_example_runs_and_does_what_it_says(tmp_path):
 
 def test_the_api_reference_has_a_page_for_every_exported_name(tmp_path):
     """``make docs`` in small: pdoc renders the top-level layer with a section per exported name."""
-    pytest.importorskip("pdoc")
+    try:  # in the test extra, so `make test` has it: skips outside CI only, fails in CI
+        import pdoc  # noqa: F401
+    except ImportError:
+        missing("pdoc is not installed (pip install -e '.[test]')")
     p = subprocess.run([sys.executable, "-W", "error::UserWarning", "-m", "pdoc", "--docformat", "restructuredtext",
                         "-o", str(tmp_path), "rehearse"], capture_output=True, text=True, env=ENV, timeout=300)
     assert p.returncode == 0, p.stderr
     import rehearse
 
     page = (tmp_path / "rehearse.html").read_text()
-    missing = [n for n in rehearse.__all__ if f'<section id="{n}">' not in page]
-    assert not missing
+    absent = [n for n in rehearse.__all__ if f'<section id="{n}">' not in page]
+    assert not absent
