@@ -247,11 +247,11 @@ def test_timeline_edit_and_click_write_midi_to_stdout():
 
 def test_show_new_to_stdout_and_show_check_from_stdin_with_json(tmp_path):
     new = rehearse_bytes("show", "new", "--bpm", "120", "--measures", "16", "--dancers", "4", "-o", "-", cwd=tmp_path)
-    assert new.returncode == 0 and json.loads(new.stdout)["version"] == 1
+    assert new.returncode == 0 and json.loads(new.stdout)["version"] == 2
     assert list(tmp_path.iterdir()) == []
     check = rehearse_bytes("show", "check", "-", "--json", stdin=new.stdout)
     d = json.loads(check.stdout)
-    assert d == {"file": "<stdin>", "ok": True, "version": 1, "title": "Untitled show", "dancers": 4, "groups": 1,
+    assert d == {"file": "<stdin>", "ok": True, "version": 2, "title": "Untitled show", "dancers": 4, "groups": 1,
                  "measures": 16, "steps": 0, "formations": 0, "segments": 0, "cues": 0, "plan": False}
     bad = json.loads(new.stdout)
     bad["dancers"][1]["id"] = "d1"

@@ -8,14 +8,22 @@ Cue JSON (``$.cues[i]`` in the show, schema ``$defs/cue``)::
               | {"type": "follow", "wait_s": 2.0}        # after the previous cue *starts*
               | {"type": "hang", "wait_s": 0.0},         # after the previous cue *completes*
      "actions": [
-       {"type": "look", "channels": {"1": 255}, "fixtures": {"wash": {"intensity": 0.8, "colour": "#ff8800"}},
-        "up_s": 3, "down_s": 5, "up_delay_s": 0, "down_delay_s": 0, "output": "dmx"},
+       {"type": "look", "channels": {"1": 255}, "fixtures": {"wash": {"intensity": 0.8, "colour": "#ff8800"},
+                                                             "mh1": {"pan": -30, "tilt": 45, "zoom": 0.5}},
+        "up_s": 3, "down_s": 5, "up_delay_s": 0, "down_delay_s": 0, "output": "dmx",
+        "block": false, "all_fade": false},
        {"type": "msc", "command": "GO", "cue": "12", "list": "1", "path": "", "device": 127, "format": "lighting"},
        {"type": "osc", "target": "qlab", "action": "start", "cue": "5"}
      | {"type": "osc", "target": "eos", "action": "fire", "cue": "3", "list": "1"}
      | {"type": "osc", "address": "/any/address", "args": [1, "x"], "output": "qlab"},
        {"type": "floor", "group": "all", "measure": 9}     # show group G its marks at measure M
      ]}
+
+Looks track (as on ETC Eos): a fixture's entry sets only the parameters it names
+(``intensity`` 0–1, ``colour``, ``pan``/``tilt`` in degrees from the centre of the
+fixture's range, ``zoom``/``focus`` 0–1); the others keep the value of the last
+cue that set them.  ``block`` re-asserts every value the cue holds, ``all_fade``
+takes every intensity the cue does not set to zero (see :mod:`rehearse.cues.tracking`).
 
 Numbers are strings sorted numerically ("1", "1.5", "2", "10"); a number may
 carry a non-numeric suffix ("10a") that sorts after "10".  Times in seconds,
@@ -55,17 +63,36 @@ class Trigger:
     wait_s: float = 0.0
 
 
+PARAMETERS = ("intensity", "colour", "pan", "tilt", "zoom", "focus")  # a fixture's tracked parameters
+
+
 @dataclass(frozen=True)
 class FixtureLevel:
-    """Fixture-level look: intensity 0–1 and an optional colour ``#rrggbb``."""
+    """What a look sets on one fixture; None = not set by this look (the value tracks from an earlier cue).
 
-    intensity: float = 1.0
+    ``intensity`` 0–1, ``colour`` ``#rrggbb``, ``pan``/``tilt`` degrees from the centre of the
+    fixture's range, ``zoom``/``focus`` 0–1 of their travel (0 = narrow / near).
+    """
+
+    intensity: float | None = None
     colour: str | None = None
+    pan: float | None = None
+    tilt: float | None = None
+    zoom: float | None = None
+    focus: float | None = None
+
+    def values(self) -> dict[str, float | str]:
+        """The parameters this look sets, by name (:data:`PARAMETERS` order)."""
+        return {p: v for p in PARAMETERS if (v := getattr(self, p)) is not None}
 
 
 @dataclass(frozen=True)
 class LookAction:
-    """Channel values (1-based channel -> 0–255) and/or fixture levels, with separate up/down times and delays (s)."""
+    """Channel values (1-based channel -> 0–255) and/or fixture levels, with separate up/down times and delays (s).
+
+    ``block``: the cue re-asserts every value it holds, tracked ones too; ``all_fade``: the intensity of
+    every fixture and raw channel the cue does not set goes to zero (colour, position and beam track).
+    """
 
     channels: dict[int, int] = field(default_factory=dict)
     fixtures: dict[str, FixtureLevel] = field(default_factory=dict)
@@ -74,6 +101,8 @@ class LookAction:
     up_delay_s: float = 0.0
     down_delay_s: float = 0.0
     output: str = ""
+    block: bool = False
+    all_fade: bool = False
 
     @property
     def duration_s(self) -> float:
@@ -224,7 +253,8 @@ def _action(obj: Any, path: str) -> Action:
     if kind not in ACTIONS:
         raise CueError(f"{path}.type: expected one of {list(ACTIONS)}, got {_show(kind)}")
     if kind == "look":
-        p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output"))
+        p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output",
+                           "block", "all_fade"))  # fmt: skip
         channels: dict[int, int] = {}
         raw = p.get("channels", dict, {})
         for k, v in raw.items():
@@ -236,10 +266,12 @@ def _action(obj: Any, path: str) -> Action:
             channels[int(k)] = v
         fixtures: dict[str, FixtureLevel] = {}
         for name, fv in p.get("fixtures", dict, {}).items():
-            fp = _P(fv, f"{path}.fixtures.{name}", ("intensity", "colour"))
+            fp = _P(fv, f"{path}.fixtures.{name}", PARAMETERS)
             col = fv.get("colour")
             fixtures[name] = FixtureLevel(
-                fp.get("intensity", float, 1.0, lo=0, hi=1), None if col is None else _colour(col, f"{fp.path}.colour")
+                fp.get("intensity", float, None, lo=0, hi=1), None if col is None else _colour(col, f"{fp.path}.colour"),
+                fp.get("pan", float, None, lo=-360, hi=360), fp.get("tilt", float, None, lo=-180, hi=180),
+                fp.get("zoom", float, None, lo=0, hi=1), fp.get("focus", float, None, lo=0, hi=1),
             )
         both = p.get("time_s", float, None, lo=0, hi=3600)
         up = p.get("up_s", float, both if both is not None else 0.0, lo=0, hi=3600)
@@ -247,7 +279,7 @@ def _action(obj: Any, path: str) -> Action:
         return LookAction(
             channels, fixtures, up, down,
             p.get("up_delay_s", float, 0.0, lo=0, hi=3600), p.get("down_delay_s", float, 0.0, lo=0, hi=3600),
-            p.get("output", str, ""),
+            p.get("output", str, ""), p.get("block", bool, False), p.get("all_fade", bool, False),
         )  # fmt: skip
     if kind == "msc":
         p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
@@ -390,10 +422,9 @@ def cue_to_json(cue: Cue) -> dict:
             if a.channels:
                 d["channels"] = {str(k): v for k, v in sorted(a.channels.items())}
             if a.fixtures:
-                d["fixtures"] = {
-                    n: {"intensity": f.intensity, **({"colour": f.colour} if f.colour else {})} for n, f in a.fixtures.items()
-                }
+                d["fixtures"] = {n: f.values() for n, f in a.fixtures.items()}
             d.update(up_s=a.up_s, down_s=a.down_s, up_delay_s=a.up_delay_s, down_delay_s=a.down_delay_s)
+            d.update({k: True for k in ("block", "all_fade") if getattr(a, k)})
         elif isinstance(a, MscAction):
             d = {"type": "msc", "command": a.command, "cue": a.cue, "list": a.list, "path": a.path, "device": a.device,
                  "format": a.format}  # fmt: skip

@@ -32,8 +32,9 @@ from ..music.timeline import TempoMap
 from . import CueError
 from .checks import osc_output
 from .cuelist import Cue, CueList, FloorAction, LookAction, MscAction, OscAction, parse_cues
-from .looks import Fixture, Universe, default_patch, look_channels
+from .looks import Fixture, Universe, default_patch, tracked_channels
 from .outputs import Outputs
+from .tracking import CHANNELS, Key, Tracked, Value, home, look_sets, track, values_at
 
 MAX_SNAPSHOTS = 64  # looks remembered for BACK
 JUMP_S = 0.25  # song time off its expected course by more than this: the clock was located
@@ -93,6 +94,9 @@ class Player:
         self.spin_s = spin_s
         self.realtime = realtime
         self.universes = {o.name: Universe() for o in outputs.of_kind("dmx")}
+        self._tracked_for: CueList | None = None  # the cue list _tracked and _cue_of_action were computed for
+        self._tracked: list[dict[Key, Tracked]] = []
+        self._cue_of_action: dict[int, int] = {}
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
         self.rate = 1.0
@@ -365,11 +369,7 @@ class Player:
             outs = [self.outputs.pick("dmx", a.output)] if a.output else self.outputs.of_kind("dmx")
             if not outs or outs[0] is None:
                 raise CueError(f"no DMX output{' ' + a.output if a.output else ''} for the look")
-            values = look_channels(a, self.patch)
-            for out in outs:
-                self.universes[out.name].apply(values, now, a, self.rate)
-            names = ", ".join(o.name for o in outs)
-            return f"look {len(values)} ch on {names} ↑{a.up_s:g}/↓{a.down_s:g} s"
+            return self._look(a, now, outs)
         if isinstance(a, MscAction):
             out = self.outputs.pick("msc", a.output)
             if out is None:
@@ -390,6 +390,57 @@ class Player:
         if isinstance(a, FloorAction):
             return self._floor(a, now, mb)
         raise CueError(f"unknown action {a!r}")
+
+    def _look(self, a: LookAction, now: float, outs: list) -> str:
+        """Play a look with tracking: fade only the parameters whose tracked value in this cue differs from
+        what the output has (in order, the cue's moves; after a GO TO or a locate, everything the jump
+        changes); a block cue re-asserts everything it holds.  A fixture or parameter the patch cannot take
+        is dropped alone, and named in the CueError raised after the rest has played."""
+        if self._tracked_for is not self.cues:
+            self._tracked_for = self.cues
+            self._tracked = track(self.cues, self.patch)
+            self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+        i = self._cue_of_action.get(id(a))
+        own = look_sets(a)
+        problems: list[str] = []
+        n = 0
+        for out in outs:
+            uni = self.universes[out.name]
+            with uni.lock:
+                before = dict(uni.params)
+            force = a.block
+            if i is None:  # a look from outside the cue list: its own values only
+                target: dict[Key, Value] = dict(own)
+                keys = set(own)
+            else:
+                target = values_at(self._tracked, i)
+                looks = [x for x in self.cues[i].actions if isinstance(x, LookAction)]
+                keys = set(own)
+                if a is looks[0]:  # the first look of the cue also takes what the cue tracks or sends home
+                    others = set().union(*(look_sets(x) for x in looks[1:]))
+                    force = any(x.block for x in looks)
+                    keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
+            moves = {k: target[k] for k in keys if force or before.get(k, home(k)) != target[k]}
+            if i is not None:  # earlier cues' problems were named when they played
+                moves = {k: v for k, v in moves.items() if k in own or self._playable(k, v)}
+            values, dropped = tracked_channels(self.patch, before, moves)
+            for d in dropped:
+                if d not in problems:
+                    problems.append(d)
+            uni.apply(values, now, a, self.rate)
+            with uni.lock:
+                uni.params.update({k: v for k, v in moves.items() if self._playable(k, v)})
+            n = max(n, len(values))
+        text = f"look {n} ch on {', '.join(o.name for o in outs)} ↑{a.up_s:g}/↓{a.down_s:g} s"
+        if problems:
+            raise CueError(f"{'; '.join(problems)} (the rest of the look played: {text})")
+        return text
+
+    def _playable(self, key: Key, value: Value) -> bool:
+        if key[0] == CHANNELS:
+            return True
+        fx = self.patch.get(key[0])
+        return fx is not None and fx.check(key[1], value) is None
 
     def _floor(self, a: FloorAction, now: float, mb) -> str:
         if not self.plan or not self.plan.get("measures"):

@@ -26,7 +26,7 @@ from ..errors import RehearseError
 from ..files import read_text, write_atomic
 from ..music.timeline import TempoMap, TimelineError
 
-SHOW_VERSION = 1
+SHOW_VERSION = 2  # 2: looks track (a fixture entry without "intensity" no longer means 1.0)
 MAX_SHOW_BYTES = 256 * 1024 * 1024
 SCHEMA_PATH = Path(__file__).with_name("show.schema.json")
 
@@ -54,6 +54,21 @@ def register_migration(from_version: int) -> Callable[[Migration], Migration]:
         return fn
 
     return deco
+
+
+@register_migration(1)
+def _looks_track(data: dict) -> dict:
+    """Version 1 -> 2: in version 1 a look's fixture entry without ``intensity`` meant intensity 1.0; from 2
+    on, looks track (an unset parameter keeps the last cue's value), so the 1.0 is written out."""
+    cues = data.get("cues")
+    for cue in cues if isinstance(cues, list) else ():
+        actions = cue.get("actions") if isinstance(cue, dict) else None
+        for a in actions if isinstance(actions, list) else ():
+            fixtures = a.get("fixtures") if isinstance(a, dict) and a.get("type") == "look" else None
+            for level in fixtures.values() if isinstance(fixtures, dict) else ():
+                if isinstance(level, dict) and "intensity" not in level:
+                    level["intensity"] = 1.0
+    return data
 
 
 @dataclass
@@ -180,7 +195,7 @@ class Show:
     # -- JSON ---------------------------------------------------------------------
 
     def to_json(self) -> dict:
-        """The document as a JSON-ready dict (version 1)."""
+        """The document as a JSON-ready dict (version :data:`SHOW_VERSION`)."""
         return {
             "version": SHOW_VERSION,
             "title": self.title,
@@ -267,7 +282,7 @@ def _describe(error) -> str:
 
 
 def validate(data: Any, where: str = "show") -> None:
-    """Raise :class:`ShowError` for the first problem in a version-1 document."""
+    """Raise :class:`ShowError` for the first problem in a current-version document."""
     if not isinstance(data, dict):
         raise ShowError(f"{where}: $: expected a JSON object, got {type(data).__name__}")
     errors = sorted(_validator().iter_errors(data), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))

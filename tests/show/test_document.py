@@ -87,7 +87,7 @@ def test_not_json_names_line_and_column():
 
 def test_newer_versions_are_refused_and_older_ones_migrate(show, monkeypatch):
     data = show.to_json()
-    data["version"] = 2
+    data["version"] = doc.SHOW_VERSION + 1
     with pytest.raises(ShowError, match="newer rehearse"):
         loads_show(json.dumps(data), "show.json")
     # A version-0 document (hypothetical older layout: "name" instead of "title") upgrades through the hook.
