@@ -182,3 +182,83 @@ def test_a_failing_action_is_logged_and_the_show_goes_on():
     finally:
         p.close()
     assert [r.number for r in p.log] == ["1", "2"] and "nosuch" in p.log[0].problems[0]
+
+
+def test_back_moves_the_playhead_without_sending_anything_and_go_fires_the_cue_again():
+    """The bug: Back re-armed a clock cue already behind the music, so the scheduler fired it again at once
+    (QLab got /cue/5/start twice; the log showed a clock fire seconds late)."""
+    cues = [
+        {"number": "4", "actions": [{"type": "look", "channels": {"1": 100}}]},
+        {"number": "5", "trigger": {"type": "at", "measure": 1, "beat": 2},
+         "actions": [{"type": "look", "channels": {"1": 250}}, {"type": "osc", "target": "qlab", "action": "start", "cue": "5"},
+                     {"type": "msc", "command": "GO", "cue": "5"}, {"type": "floor", "group": "all", "measure": 2}]},
+        {"number": "6", "actions": [{"type": "look", "channels": {"2": 9}}]},
+    ]  # fmt: skip
+    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    p, outs = make(cues, min_go_interval_s=0.0, plan=plan, groups={"all": ["d1"]})
+    p.start(run_clock=False)
+    try:
+        p.go()  # cue 4; the first GO starts the music
+        assert p.wait_idle(3)  # cue 5 fired on the clock
+        assert [r.number for r in p.log] == ["4", "5"] and p.log[1].how == "clock" and not p.log[1].problems
+        sent = (len(dev(outs, "qlab").sent), len(dev(outs, "msc").sent), dict(dev(outs, "spikes").board.marks))
+        assert p.back(source="key") == "5"
+        p.render_once()
+        assert dev(outs, "dmx").channels()[0] == 100  # cue 5's look taken back: cue 4's level again
+        assert p.status()["standby"].startswith("5") and p.status()["current"] == "4"
+        time.sleep(0.3)  # several scheduler passes with the music well past cue 5's beat
+        assert [r.number for r in p.log] == ["4", "5"]  # not fired again by the clock
+        assert (len(dev(outs, "qlab").sent), len(dev(outs, "msc").sent), dict(dev(outs, "spikes").board.marks)) == sent
+        [back] = [e for e in p.events if e["event"] == "back"]
+        assert back["manual"] is True and back["source"] == "key" and back["standby"] == "5"
+        rec = p.go()  # GO fires it, as a GO
+        assert rec.number == "5" and rec.how == "go" and not rec.problems
+        assert [a for _, a, _, _ in dev(outs, "qlab").sent] == ["/cue/5/start", "/cue/5/start"]
+        p.render_once()
+        assert dev(outs, "dmx").channels()[0] == 250
+    finally:
+        p.close()
+
+
+def test_back_walks_up_the_list_and_stops_at_the_top():
+    cues = [{"number": str(k), "actions": [{"type": "look", "channels": {"1": 10 * k}}]} for k in (1, 2, 3)]
+    p, outs = make(cues, min_go_interval_s=0.0)
+    p.start()
+    try:
+        p.go()
+        p.go()
+        assert p.back() == "2" and p.back() == "1"
+        p.render_once()
+        assert dev(outs, "dmx").channels()[0] == 0 and p.status()["current"] is None
+        assert p.back() is None  # the top of the list: refused, logged
+        assert p.events[-1]["event"] == "back_refused"
+        p.goto("3")
+        assert p.back() == "2"  # after a go-to: only the playhead moves, the look on stage stays
+        p.render_once()
+        assert dev(outs, "dmx").channels()[0] == 0 and len(p.log) == 2
+    finally:
+        p.close()
+
+
+def test_a_go_counts_its_lateness_from_when_it_arrived():
+    p, _ = make([{"number": "1"}], min_go_interval_s=0.0)
+    p.start()
+    try:
+        arrived = time.monotonic() - 0.25  # a packet that waited a quarter second behind others
+        rec = p.go(source="osc 127.0.0.1", received_s=arrived)
+        assert rec.late_ms >= 250 and rec.how == "go"
+    finally:
+        p.close()
+
+
+def test_the_log_can_be_a_stream(tmp_path):
+    import io
+
+    buf = io.StringIO()
+    p, _ = make([{"number": "1"}], log_path=buf)
+    p.start()
+    p.go()
+    p.close()
+    lines = [json.loads(x) for x in buf.getvalue().splitlines()]
+    assert [e["event"] for e in lines][0] == "start" and any(e["event"] == "fire" for e in lines)
+    assert not buf.closed  # the caller's stream (stdout) stays open
