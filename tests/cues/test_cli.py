@@ -329,3 +329,65 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
     assert [e["number"] for e in read_log(log) if e["event"] == "fire"] == ["1", "2", "3"]
     lines = [ln.split(":", 1)[1].strip().upper() for ln in text.splitlines() if "f0" in ln.lower()]
     assert lines == [f"F0 7F 7F 02 01 01 3{k} 2E 35 00 31 F7" for k in (1, 2, 3)]
+
+
+def test_log_and_trace_to_stdout(tmp_path, capsys):
+    cues = [{"number": "1", "actions": [{"type": "look", "channels": {"1": 255}}]}, {"number": "2", "trigger": {"type": "follow"}}]
+    _, path = demo_show(tmp_path, cues=cues)
+    assert main(["cues", "run", str(path), "--headless", "--go-after", "0.05", "--log", "-"]) == 0
+    cap = capsys.readouterr()
+    events = [json.loads(x) for x in cap.out.splitlines()]  # stdout is the log alone: JSON lines
+    assert [e["number"] for e in events if e["event"] == "fire"] == ["1", "2"] and events[-1]["event"] == "close"
+    assert cap.err.count("fired ") == 2  # the console lines moved to stderr
+    assert main(["cues", "run", str(path), "--headless", "--go-after", "0.05", "--trace", "-"]) == 0
+    trace = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert trace and trace[-1]["channels"] == {"1": 255} and trace[-1]["output"] == "dmx"
+    assert main(["cues", "run", str(path), "--headless", "--log", "-", "--trace", "-"]) == 2
+    assert "both write stdout" in capsys.readouterr().err
+    assert main(["cues", "run", str(path), "--log", "-"]) == 2  # the screen draws on stdout
+    assert "--headless" in capsys.readouterr().err
+
+
+def test_passcode_from_the_environment_or_a_file_and_a_bad_goto_does_not_stop_control(tmp_path):
+    import socket
+
+    from rehearse.drivers.osc_out import decode_message
+
+    help_text = subprocess.run([sys.executable, "-m", "rehearse", "cues", "run", "--help"], cwd=REPO,
+                               capture_output=True, text=True, timeout=60).stdout
+    assert "--passcode-file" in help_text and "REHEARSE_PASSCODE" in help_text
+    cues = [{"number": str(k), "label": f"go {k}"} for k in (1, 2)]
+    _, path = demo_show(tmp_path, cues=cues)
+    (tmp_path / "code").write_text("from-file\n")
+    for how, extra, env, code in (("env", [], {"REHEARSE_PASSCODE": "s3cret"}, "s3cret"),
+                                  ("file", ["--passcode-file", str(tmp_path / "code")], {"REHEARSE_PASSCODE": "x"}, "from-file")):
+        port = free_port()
+        log = tmp_path / f"log-{how}.jsonl"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--headless", "--control", f"127.0.0.1:{port}",
+             "--min-go-interval", "0", "--log", str(log), "--timeout", "30", *extra],
+            cwd=REPO, env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rx.settimeout(20)
+        try:
+            wait_for(lambda log=log: "start" in (log.read_text() if log.exists() else ""), 30, "the run to start")
+
+            def ask(address, *args, rx=rx, port=port):
+                rx.sendto(encode_message(address, list(args)), ("127.0.0.1", port))
+                return decode_message(rx.recv(2048))[1]
+
+            assert ask("/rehearse/go")[1:] == ["error", "/rehearse/go from 127.0.0.1: wrong or missing passcode"]
+            reply = ask("/rehearse/goto", "99", code)  # an unknown cue: answered, and the listener goes on
+            assert reply[1] == "error" and "no cue '99'" in reply[2]
+            assert ask("/rehearse/go", code)[1] == "ok"
+            assert ask("/rehearse/go", code)[1] == "ok"
+            proc.wait(20)
+        finally:
+            rx.close()
+            if proc.poll() is None:
+                stop(proc)
+        assert proc.returncode == 0, proc.stderr.read()
+        events = read_log(log)
+        assert [e["number"] for e in events if e["event"] == "fire"] == ["1", "2"], how
+        assert any(e["event"] == "control_refused" and "passcode" in e["reason"] for e in events)
