@@ -261,10 +261,14 @@ def look_channels(look: LookAction, patch: dict[str, Fixture]) -> dict[int, int]
 
 
 def tracked_channels(patch: dict[str, Fixture], before: dict[Key, Value], moves: dict[Key, Value]
-                     ) -> tuple[dict[int, int], list[str]]:  # fmt: skip
+                     ) -> tuple[dict[int, int], dict[Key, Value], list[str]]:  # fmt: skip
     """Channel -> value for ``moves`` on top of the tracked ``before`` values: only the channels the moved
-    parameters drive.  Returns the channels and one problem line per move dropped (a fixture not in the
-    patch, a parameter the fixture lacks or out of its range); the valid moves are never dropped with it."""
+    parameters drive, plus, for a fixture no cue has touched yet on this output, its other parameters at
+    home (a console outputs home values from the start: colour white, pan/tilt centred).
+
+    Returns the channels, the parameter values they carry (moves and homes), and one problem line per
+    move dropped (a fixture not in the patch, a parameter the fixture lacks or out of its range); the valid
+    moves of the look are never dropped with it."""
     problems: list[str] = []
     by_fixture: dict[str, dict[str, Value]] = {}
     raw: dict[int, int] = {}
@@ -286,12 +290,15 @@ def tracked_channels(patch: dict[str, Fixture], before: dict[Key, Value], moves:
     for name in missing:
         problems.append(f"dropped fixture {name!r}: not in the patch ({', '.join(patch) or 'empty'})")
     out: dict[int, int] = {}
+    carried: dict[Key, Value] = {(CHANNELS, str(c)): v for c, v in raw.items()}
     for name, moved in by_fixture.items():
         fx = patch[name]
+        fresh = set() if any(k[0] == name for k in before) else set(fx.parameters) - set(moved)
         state = {p: before.get((name, p), HOME[p]) for p in fx.parameters} | moved
-        out.update(fx.channels_for(state, set(moved)))
+        out.update(fx.channels_for(state, set(moved) | fresh))
+        carried.update({(name, p): state[p] for p in set(moved) | fresh})
     out.update(raw)
-    return out, problems
+    return out, carried, problems
 
 
 class Universe:

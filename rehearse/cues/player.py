@@ -423,13 +423,13 @@ class Player:
             moves = {k: target[k] for k in keys if force or before.get(k, home(k)) != target[k]}
             if i is not None:  # earlier cues' problems were named when they played
                 moves = {k: v for k, v in moves.items() if k in own or self._playable(k, v)}
-            values, dropped = tracked_channels(self.patch, before, moves)
+            values, carried, dropped = tracked_channels(self.patch, before, moves)
             for d in dropped:
                 if d not in problems:
                     problems.append(d)
             uni.apply(values, now, a, self.rate)
             with uni.lock:
-                uni.params.update({k: v for k, v in moves.items() if self._playable(k, v)})
+                uni.params.update(carried)
             n = max(n, len(values))
         text = f"look {n} ch on {', '.join(o.name for o in outs)} ↑{a.up_s:g}/↓{a.down_s:g} s"
         if problems:
