@@ -73,6 +73,8 @@ def _fix_for(problem: str) -> str:
     """The fix a parser message implies, in a stage manager's words."""
     if "is outside" in problem:
         return "use a value in " + problem.rsplit("is outside ", 1)[1]
+    if "is above" in problem:
+        return "use a value of at most " + problem.rsplit("is above ", 1)[1]
     if "is below" in problem:
         return "use a value of at least " + problem.rsplit("is below ", 1)[1]
     if "finite" in problem:

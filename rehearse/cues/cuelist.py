@@ -205,7 +205,7 @@ class _P:
         where = f"{self.path}.{key}"
         if kind is float:
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise CueError(f"{where}: expected a number, got {_show(v)}")
+                raise CueError(f"{where}: expected a finite number, got {_show(v)}")  # NaN/inf: JSON readers take them
             v = float(v)
         elif kind is int:
             if isinstance(v, bool) or not isinstance(v, int):
@@ -216,6 +216,8 @@ class _P:
         elif not isinstance(v, kind):
             raise CueError(f"{where}: expected {kind.__name__ if isinstance(kind, type) else 'a value'}, got {_show(v)}")
         if lo is not None and v < lo or hi is not None and v > hi:
+            if lo is None:
+                raise CueError(f"{where}: {v} is above {hi:g}")
             raise CueError(f"{where}: {v} is outside {lo:g}..{hi:g}" if hi is not None else f"{where}: {v} is below {lo:g}")
         return v
 
