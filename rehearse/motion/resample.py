@@ -40,8 +40,13 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
     # frame a chunk reads is turned into quaternions once, though two output frames may share it
     for lo in range(0, between.size, _CHUNK):
         rows = between[lo: lo + _CHUNK]
-        src, inverse = np.unique(np.concatenate([i0[rows], i1[rows]]), return_inverse=True)
-        k0, k1 = inverse[: rows.size], inverse[rows.size:]
+        a0, a1 = i0[rows], i1[rows]
+        first, last = int(a0.min()), int(a1.max())
+        if last - first < 2 * rows.size:  # the usual, about monotone positions: the span of source frames read
+            src, k0, k1 = np.arange(first, last + 1), a0 - first, a1 - first
+        else:
+            src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
+            k0, k1 = inverse[: rows.size], inverse[rows.size:]
         tb = t[rows][:, None]
         outb = out[rows]
         for order, cols in groups:

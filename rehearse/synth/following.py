@@ -42,8 +42,9 @@ import numpy as np
 from scipy.optimize import nnls
 
 from ..errors import RehearseError
+from ..motion import quaternions
 from ..motion.contacts import foot_contacts, single_support
-from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
+from ..motion.rotations import euler_to_matrix, matrix_to_euler
 from ..motion.skeleton import Motion
 from .joins import JoinError, _root_columns, _rotation_groups, _turn_about_up, align_to
 from .sequencing import TURN_METRES_PER_DEG
@@ -578,12 +579,20 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
     from ..motion.kinematics import Pose
     _, pos_cols, _, _ = _root_columns(motion)
     root = motion.skeleton.roots[0]
-    turn = _turn_about_up(up, yaw)
+    axis, sign = up
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    psi = np.asarray(yaw, dtype=np.float64) * sign  # as _turn_about_up: the up sign folded into the angle
+    cos, sin = np.cos(psi)[:, None], np.sin(psi)[:, None]
     was = pose.positions[:, root]  # type: ignore[attr-defined]
     now = out.values[:, pos_cols]  # the root's world position is its position channels
 
     def move(p: np.ndarray) -> np.ndarray:
-        return now[:, None] + np.einsum("fij,fkj->fki", turn, p - was[:, None])
+        # the turn about the up axis written on its two floor coordinates (a 3 x 3 product per point cost 5x more)
+        d = p - was[:, None]
+        moved = d + now[:, None]
+        moved[..., a] = cos * d[..., a] - sin * d[..., b] + now[:, None, a]
+        moved[..., b] = sin * d[..., a] + cos * d[..., b] + now[:, None, b]
+        return moved
 
     return Pose(move(pose.positions), move(pose.end_sites), None)  # type: ignore[attr-defined]
 
@@ -637,20 +646,6 @@ def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most:
     return w / w.sum()
 
 
-def _mean_rotations(mats: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted mean of rotation matrices (K x ... x 3 x 3) as the normalised weighted quaternion sum.
-
-    Signs are aligned to the first rotation first (q and -q are one rotation); for the
-    nearby poses of one step this is within a hair of the exact (Markley) mean and costs
-    one pass.
-    """
-    q = matrix_to_quaternion(mats)
-    flip = np.sum(q * q[:1], axis=-1, keepdims=True) < 0
-    q = np.where(flip, -q, q)
-    m = np.tensordot(weights, q, axes=(0, 0))
-    return quaternion_to_matrix(m / np.linalg.norm(m, axis=-1, keepdims=True))
-
-
 def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, float] | None = None) -> Motion:
     """The weighted mix of clips of one step (same skeleton): joint rotations averaged, root path mixed linearly.
 
@@ -684,8 +679,10 @@ def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, 
     vals = np.stack([m.values for m in placed])  # K x F x C
     out = np.tensordot(w, vals, axes=(0, 0))  # right for positions; angles are redone below
     for order, (_, cols) in _rotation_groups(first).items():
-        r = euler_to_matrix(np.radians(vals[:, :, cols]), order)  # K x F x J x 3 x 3
-        ang = np.degrees(matrix_to_euler(_mean_rotations(r, w), order))
-        ref = first.values[:, cols]
-        out[:, cols] = ang + 360.0 * np.round((ref - ang) / 360.0)  # the heaviest clip's angle branch
+        q = quaternions.from_euler(vals[:, :, cols], order)  # 4 x K x F x J
+        # the normalised weighted quaternion sum, signs aligned to the first clip (q and -q are one rotation):
+        # for the nearby poses of one step within a hair of the exact (Markley) mean, in one pass
+        q = np.where(np.sum(q * q[:, :1], axis=0) < 0, -q, q)
+        mean = np.tensordot(q, w, axes=(1, 0))  # 4 x F x J
+        out[:, cols] = quaternions.to_euler(mean, order, first.values[:, cols])  # the heaviest clip's angle branch
     return Motion(first.skeleton, first.frame_time, out, source="blend")

@@ -757,14 +757,17 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
         warp, scale = _crowd_warp(frames, song, rng)
         positions = np.interp(warp, np.arange(frames, dtype=float), positions)
         variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
-    motion = sample_at(joined, positions)
+    if vary:
+        from .variation import sample_scaled
+
+        # the upper body's amplitude is varied as the walk is sampled (one quaternion pass): following moves
+        # only the root and planting only the legs, so neither undoes it nor depends on it
+        motion = sample_scaled(joined, positions, variation["upper_body_scale"])
+    else:
+        motion = sample_at(joined, positions)
     motion, placement, pose, contacts = _follow(motion, song, targets, lib)
     if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
         motion = plant_contacts(motion, up=lib.up, pose=pose, contacts=contacts)
-    if vary:
-        from .variation import scale_upper_body
-
-        motion = scale_upper_body(motion, variation["upper_body_scale"])
     motion = Motion(motion.skeleton, 1.0 / lib.fps, motion.values, source=f"rehearse synth: {dancer}")
     # where each clip's first measure starts in the output, through the actual time map (frames)
     out_idx = np.arange(frames, dtype=float)

@@ -135,6 +135,18 @@ def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | No
     return _vary(motion, None, scale, mean_pose)
 
 
+def sample_scaled(motion: Motion, positions: np.ndarray, scale: float) -> Motion:
+    """``scale_upper_body(sample_at(motion, positions), scale)`` in one pass over the rotations.
+
+    ``positions`` are fractional frames of ``motion`` (any number of them); the amplitude's mean
+    pose is ``motion``'s own (over its frames).  Each rotation is turned into a quaternion and back
+    once, where the two calls do it twice for the upper body.
+    """
+    if not np.isfinite(scale) or scale < 0:
+        raise VariationError(f"amplitude scale must be a finite number >= 0, got {scale}")
+    return _vary(motion, np.asarray(positions, dtype=np.float64), scale)
+
+
 def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.ndarray | None = None) -> Motion:
     """``motion`` sampled at fractional frames ``pos`` (None: as it is), upper body scaled by ``scale``.
 
@@ -146,7 +158,8 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
     n = motion.frame_count
     v = motion.values.copy()
     if n == 0 or (pos is None and scale == 1.0):
-        return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+        return Motion(motion.skeleton, motion.frame_time, v if pos is None else v[:0], source=motion.source)
+    out_n = n if pos is None else len(pos)
     if pos is not None:
         pos = np.clip(pos, 0.0, n - 1)
         i0 = np.minimum(np.floor(pos).astype(np.intp), n - 1)
@@ -164,8 +177,8 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
         if mine.any():
             mean = (Q.mean(q_src[:, :, mine]) if mean_pose is None else
                     Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
-        for lo in range(0, n, _CHUNK):
-            hi = min(n, lo + _CHUNK)
+        for lo in range(0, out_n, _CHUNK):
+            hi = min(out_n, lo + _CHUNK)
             q = Q.slerp(q_src[:, i0[lo:hi]], q_src[:, i1[lo:hi]], t[lo:hi, None]) if pos is not None else q_src[:, lo:hi]
             if mine.any():
                 dev = Q.log(Q.multiply(Q.conjugate(mean)[:, None], q[:, :, mine]))

@@ -147,3 +147,29 @@ def test_one_pass_variation_is_the_warp_then_the_scaling(salsa):
     warped = time_warp(m, c.boundaries, np.random.default_rng(5))
     assert not np.allclose(both.values, warped.values)  # and the upper body is scaled
     assert np.array_equal(vary(m, c.boundaries, np.random.default_rng(5), scale=1.0).values, warped.values)
+
+
+def test_sampling_and_scaling_in_one_pass_is_the_two_calls(salsa):
+    """What `rehearse synth` does to a dancer's walk: resampled to the song (fewer or more frames than the
+    walk) and the upper body's amplitude varied, in one quaternion pass."""
+    from rehearse.motion import sample_at
+    from rehearse.motion.kinematics import forward_kinematics, metres_per_unit, skeleton_height
+    from rehearse.synth.variation import sample_scaled
+
+    _, m = _clip(salsa, 1)
+    for n in (m.frame_count * 3 // 4, m.frame_count + 37):  # slower and faster than recorded
+        pos = np.linspace(0.0, m.frame_count - 1.0, n)
+        one = sample_scaled(m, pos, 1.2)
+        assert one.frame_count == n
+        sampled = sample_at(m, pos)
+        lower = _lower_columns(m)
+        assert np.allclose(one.values[:, lower], sampled.values[:, lower], atol=1e-9)  # the legs as sampled
+        two = scale_upper_body(sampled, 1.2)
+        # the mean pose is over the walk's frames rather than the resampled ones: hands within 1 mm
+        hands = [m.skeleton.index(j) for j in ("lHand", "rHand")]
+        gap = np.linalg.norm(forward_kinematics(one).positions[:, hands] - forward_kinematics(two).positions[:, hands],
+                             axis=-1) * metres_per_unit(skeleton_height(m))
+        print(f"{n} frames: hands within {gap.max() * 1000:.2f} mm of the two calls'")
+        assert gap.max() < 0.001
+        assert not np.allclose(one.values, sampled.values)  # and the upper body is scaled
+        assert np.array_equal(sample_scaled(m, pos, 1.0).values, sampled.values)
