@@ -363,9 +363,10 @@ def find_profile(manufacturer: str, model: str, mode: str | None = None) -> Fixt
     dirs = tuple(library_dirs())
     path = _find_file(manufacturer, model, dirs)
     if path is None:
-        hint = "" if SYSTEM_LIBRARY.is_dir() else " (install Debian's qlcplus-data for the whole QLC+ library)"
+        searched = [d for d in dirs if d.is_dir()]
+        hint = "" if SYSTEM_LIBRARY in searched else " (install Debian's qlcplus-data for the whole QLC+ library)"
         raise ProfileError(f"fixture {manufacturer}/{model}: not in the fixture library "
-                           f"({', '.join(str(d) for d in dirs if d.is_dir())}){hint}")  # fmt: skip
+                           f"({', '.join(map(str, searched))}){hint}")  # fmt: skip
     return load_mode(path, mode)
 
 
