@@ -258,6 +258,9 @@ def test_terminal_screen_keys(tmp_path):
         assert b"STANDBY" in screen
         os.write(fd, b" ")
         pump(0.5)
+        os.write(fd, b"b")  # back: cue 1 on standby again, nothing re-fired
+        pump(0.5)
+        assert b"standby 1 (GO fires it)" in screen
         os.write(fd, b"\x1b")
         pump(0.5)
         assert b"BLACKOUT" in screen
@@ -274,6 +277,7 @@ def test_terminal_screen_keys(tmp_path):
     events = read_log(log)
     assert [e["number"] for e in events if e["event"] == "fire"] == ["1"]
     assert any(e["event"] == "blackout" and e["on"] for e in events)
+    assert [(e["source"], e["manual"], e["standby"]) for e in events if e["event"] == "back"] == [("key", True, "1")]
 
 
 @pytest.mark.peer
