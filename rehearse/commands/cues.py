@@ -44,7 +44,8 @@ JSON contracts:
   list --json:  [{"number": str, "label": str, "trigger": {"type": "go"|"at"|"follow"|"hang", "measure": int,
                   "beat": float, "wait_s": float}, "describe": "GO"|"at 9.1"|"follow 2 s", "duration_s": float,
                   "actions": [{"type": "look"|"msc"|"osc"|"floor"|..., fields of the action}], "notes": str}]
-                (in firing order)
+                (in firing order; with --tracking each also has "tracking": {fixture: {parameter: {"value",
+                "how": "move"|"block"|"track", "from": cue number}}}, raw channels under "channels")
   check --json: {"file": str, "ok": bool, "cues": int, "problems": [{"cue": str, "field": str (JSON path),
                  "problem": str, "fix": str}]}   (problems: also one line each on stderr, and exit 2;
                  a show that cannot be read at all: one line on stderr, no JSON, exit 2)
@@ -103,6 +104,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         p.add_argument("--json", action="store_true", help="print it as JSON (contracts below)")
         if name == "check":
             add_check_arguments(p)
+        if name == "list":
+            p.add_argument("--tracking", action="store_true",
+                           help="also each cue's tracked values per fixture: move, block, or track (from cue N)")
     demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices",
                           epilog=contracts)
     demo.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
@@ -192,14 +196,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.action == "list":
         from ..cues.headless import check_cues
+        from ..cues.tracking import describe, tracking_table
 
         cues = check_cues(show)
+        table = tracking_table(cues) if args.tracking else None
         if args.json:
-            print(json.dumps([cue_json(c) for c in cues]))
+            rows = [cue_json(c) for c in cues]
+            for row, t in zip(rows, table or []):
+                row["tracking"] = t["fixtures"]
+            print(json.dumps(rows))
             return 0
-        for c in cues:
+        for k, c in enumerate(cues):
             acts = ", ".join(_kind(a) for a in c.actions) or "-"
             print(f"{c.number:>8}  {c.label[:36]:<36}  {c.describe_trigger():<14} {acts}")
+            for line in describe(table[k]["fixtures"]) if table else ():
+                print(f"{'':>10}{line}")
         return 0
     if args.action == "demo":
         from dataclasses import asdict

@@ -92,8 +92,8 @@ def track(cues: CueList | list[Cue], patch: dict | None = None) -> list[dict[Key
         sets = cue_sets(cue, everything | set(state))
         block = any(a.block for a in looks)
         new: dict[Key, Tracked] = {}
-        for k, t in state.items():
-            new[k] = Tracked(t.value, "block" if block else "track", t.source)
+        for k, t in state.items():  # a block cue holds every value as its own hard value: later cues track from it
+            new[k] = Tracked(t.value, "block", cue.number) if block else Tracked(t.value, "track", t.source)
         for k, v in sets.items():
             before = state[k].value if k in state else home(k)
             new[k] = Tracked(v, "move" if v != before else "block", cue.number)
@@ -125,16 +125,16 @@ def _order(key: Key) -> tuple[int, int]:
     return (list(HOME).index(key[1]), 0)
 
 
-def describe(state: dict[Key, Tracked], hows: tuple[str, ...] = ("move", "block")) -> str:
-    """One cue's moves and blocks as a short text (``wash1 i0.3 c#ff0000 [b]; ch17 255``) for the cue table."""
-    parts: dict[str, list[str]] = {}
-    for (name, p), t in sorted(state.items(), key=lambda kv: (kv[0][0], _order(kv[0]))):
-        if t.how not in hows:
-            continue
-        v = t.value
-        text = f"{v:g}" if isinstance(v, float) else str(v)
-        label = f"ch{p}" if name == CHANNELS else f"{p[0]}{text}" if p not in ("pan", "tilt") else f"{p}{text}"
-        if name == CHANNELS:
-            label = f"ch{p}={text}"
-        parts.setdefault("" if name == CHANNELS else name, []).append(label + (" [b]" if t.how == "block" else ""))
-    return "; ".join((f"{n} " if n else "") + " ".join(v) for n, v in parts.items())
+def describe(fixtures: dict[str, dict]) -> list[str]:
+    """One :func:`tracking_table` row's fixtures as text lines for the cue table, one per fixture:
+    ``wash1  intensity 0.3 move · colour #ff0000 track (1)``; raw channels as ``channels  17=255 move``."""
+    lines = []
+    for name, params in fixtures.items():
+        parts = []
+        for p, t in params.items():
+            v = t["value"]
+            text = f"{v:g}" if isinstance(v, float) else str(v)
+            how = t["how"] + (f" ({t['from']})" if t["how"] == "track" else "")
+            parts.append(f"{p}={text} {how}" if name == CHANNELS else f"{p} {text} {how}")
+        lines.append(f"{name}  " + " · ".join(parts))
+    return lines

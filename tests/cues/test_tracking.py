@@ -99,7 +99,7 @@ def test_each_parameter_comes_from_the_last_cue_that_set_it():
     # all-fade: every intensity (raw channels too) not in the cue goes to zero; colour keeps tracking
     assert t[4][("wash1", "intensity")] == Tracked(0.0, "move", "5")
     assert t[4][("special", "intensity")] == Tracked(0.0, "move", "5")
-    assert t[4][("wash1", "colour")] == Tracked("#00ff00", "track", "3")
+    assert t[4][("wash1", "colour")] == Tracked("#00ff00", "track", "4")  # from the block cue, which holds it
     assert t[4][("wash2", "intensity")] == Tracked(1.0, "move", "5") and t[4][("channels", "40")].value == 9
     assert t[5][("channels", "40")] == Tracked(0, "move", "6") and t[5][("wash2", "intensity")].value == 0.0
 
@@ -344,3 +344,21 @@ def test_ten_tracking_cues_frame_by_frame_through_the_enttec_pty(tmp_path):
     check_frames(reader.frames, phases)
     during = [f for f in reader.frames if f[5:8] == bytes([255, 0, 255]) and 51 < f[9] < 204]
     assert during, "no frame shows cue 9's colour while cue 8's fade is still under way"
+
+
+def test_cues_list_shows_moves_blocks_and_tracked_values(tmp_path, capsys):
+    import json
+
+    from rehearse.cli import main
+    from rehearse.show.document import new_show, save_show
+
+    show = new_show(TempoMap.constant(120, measures=8), 2, "tracking")
+    show.cues = CUES
+    save_show(show, tmp_path / "show.json")
+    assert main(["cues", "list", str(tmp_path / "show.json"), "--tracking"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    two = lines[lines.index(next(x for x in lines if x.split()[0] == "2")) + 1 :][:2]
+    assert [x.strip() for x in two] == ["special  intensity 0.5 track (1)", "wash1  intensity 0.3 move · colour #ff0000 track (1)"]
+    assert main(["cues", "list", str(tmp_path / "show.json"), "--tracking", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows[3]["tracking"]["wash1"]["colour"] == {"value": "#00ff00", "how": "block", "from": "4"}
