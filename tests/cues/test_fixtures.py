@@ -22,6 +22,7 @@ from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.floor import FloorError
 from rehearse.music.timeline import TempoMap
+from tests.conftest import missing
 
 SHIPPED = CONFIG_FILES / "fixtures"
 AURA = SHIPPED / "Martin-MAC-Aura.qxf"
@@ -78,8 +79,9 @@ def test_profiles_by_name_without_qlcplus_data(shipped_only):
         resolve_profile("Martin/MAC Aura")
 
 
-@pytest.mark.skipif(not fxmod.SYSTEM_LIBRARY.is_dir(), reason="Debian's qlcplus-data is not installed")
 def test_the_whole_qlc_library_reads_or_fails_in_one_line():
+    if not fxmod.SYSTEM_LIBRARY.is_dir():
+        missing("Debian's qlcplus-data (the QLC+ fixture library in /usr/share/qlcplus/fixtures)")
     files = sorted(glob.glob(str(fxmod.SYSTEM_LIBRARY / "*" / "*.qxf")))
     assert len(files) > 1000
     good = 0
