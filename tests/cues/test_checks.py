@@ -157,7 +157,12 @@ def test_a_list_that_passes_loses_nothing_when_it_runs(tmp_path, capsys):
     fired = [e for e in read_log(log) if e["event"] == "fire"]
     assert [e["number"] for e in fired] == ["1", "2", "3", "4"]
     assert [p for e in fired for p in e["problems"]] == [] and "dropped" not in err
-    assert sum(len(e["actions"]) for e in fired) == 8  # every action played
+    done = [a for e in fired for a in e["actions"]]
+    assert len(done) == 8  # every action played, each on the output the check expected
+    assert [a.split(" ")[:3] for a in done if a.startswith(("msc", "osc"))] == [
+        ["msc", "msc", "f0"], ["osc", "qlab", "/cue/5/start"], ["osc", "eos", "/eos/cue/1/9/fire"],
+        ["osc", "qlab", "/lights/level"]]
+    assert sum("-> spikes" in a for a in done) == 2 and all(a.startswith("look") for a in (done[0], done[-1]))
 
 
 def test_what_the_check_finds_the_run_drops_and_says_so_on_the_console(tmp_path, capsys):
