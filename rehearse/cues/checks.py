@@ -233,7 +233,14 @@ def _floor_problems(cue: Cue, a: FloorAction, path: str, *, groups: dict[str, li
     if a.group not in groups:
         out.append(Problem(cue.number, f"{path}.group", f"{a.group!r} is not a group or dancer of the show",
                            f"{did_you_mean(a.group, sorted(groups))}name a group or dancer ({_list(sorted(groups))})"))
-    rows = {m.get("index") for m in (plan or {}).get("measures", []) if isinstance(m, dict)}
+    measures = [m for m in (plan or {}).get("measures", []) if isinstance(m, dict)]
+    rows = {m.get("index") for m in measures}
+    planned = set().union(*(m.get("positions", {}) for m in measures)) if measures else set()
+    missing = [d for d in groups.get(a.group, []) if d not in planned]
+    if rows and missing:  # the run would light the others' marks and leave these out
+        out.append(Problem(cue.number, f"{path}.group", f"{', '.join(missing)} of {a.group!r} have no place in the "
+                           "stored plan", "run `rehearse plan SHOW.json --write` again (the plan is older than "
+                           "the dancers)"))
     if not rows:
         out.append(Problem(cue.number, path, "floor marks, but the show has no stored plan",
                            "run `rehearse plan SHOW.json --write` first"))

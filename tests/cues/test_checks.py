@@ -179,3 +179,13 @@ def test_what_the_check_finds_the_run_drops_and_says_so_on_the_console(tmp_path,
     dropped = [ln for ln in err.splitlines() if "dropped: cue 1:" in ln]
     assert len(dropped) == 2 and "wash9" in dropped[0] and "MSC" in dropped[1]
     assert sum("check: cue 1:" in ln for ln in err.splitlines()) == 2  # warned before the first GO too
+
+
+def test_floor_marks_for_dancers_the_plan_does_not_have_are_named():
+    plan = {"measures": [{"index": 1, "time_s": 0.0, "positions": {"d1": [0.0, 1.0, 0.0]}}]}
+    cues = [{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 1}]}]
+    groups = {"all": ["d1", "d2"], "d1": ["d1"], "d2": ["d2"]}
+    [p] = check_cue_list(cues, groups=groups, plan=plan, outputs=parse_outputs(["spikes=sim"]))
+    assert p.field == "$.cues[0].actions[0].group" and p.problem.startswith("d2 of 'all' have no place")
+    assert check_cue_list([{"number": "1", "actions": [{"type": "floor", "group": "d1", "measure": 1}]}],
+                          groups=groups, plan=plan, outputs=parse_outputs(["spikes=sim"])) == []
