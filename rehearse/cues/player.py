@@ -97,6 +97,7 @@ class Player:
         self._tracked_for: CueList | None = None  # the cue list _tracked and _cue_of_action were computed for
         self._tracked: list[dict[Key, Tracked]] = []
         self._cue_of_action: dict[int, int] = {}
+        self._track_cues()  # now, not at the first look: a long list takes tens of ms to track
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
         self.rate = 1.0
@@ -396,10 +397,7 @@ class Player:
         what the output has (in order, the cue's moves; after a GO TO or a locate, everything the jump
         changes); a block cue re-asserts everything it holds.  A fixture or parameter the patch cannot take
         is dropped alone, and named in the CueError raised after the rest has played."""
-        if self._tracked_for is not self.cues:
-            self._tracked_for = self.cues
-            self._tracked = track(self.cues, self.patch)
-            self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+        self._track_cues()
         i = self._cue_of_action.get(id(a))
         own = look_sets(a)
         problems: list[str] = []
@@ -436,6 +434,13 @@ class Player:
             raise CueError(f"{'; '.join(problems)} (the rest of the look played: {text})")
         return text
 
+    def _track_cues(self) -> None:
+        """The tracking table of the cue list (recomputed when the list is replaced)."""
+        if self._tracked_for is not self.cues:
+            self._tracked_for = self.cues
+            self._tracked = track(self.cues, self.patch)
+            self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+
     def _playable(self, key: Key, value: Value) -> bool:
         if key[0] == CHANNELS:
             return True
@@ -468,7 +473,12 @@ class Player:
                         values.update(head.dmx(pan, tilt, 1.0, self.colours.get(d)))
                 self.universes[dmx.name].apply(values, now, LookAction(), self.rate)
                 done.append(f"{len(self.heads)} heads on {dmx.name}")
-        return f"floor {a.group} m{row['index']} {len(targets)} marks -> {', '.join(done) or 'no floor output'}"
+        text = f"floor {a.group} m{row['index']} {len(targets)} marks -> {', '.join(done) or 'no floor output'}"
+        unplaced = [d for d in members if d not in targets]
+        if unplaced:  # a partial drop is still a drop: named in the record and on the console
+            raise CueError(f"floor: {', '.join(unplaced)} have no place in the plan at measure {row['index']} "
+                           f"(the rest played: {text})")
+        return text
 
     # -- threads ---------------------------------------------------------------------
 

@@ -169,6 +169,26 @@ def test_a_block_cue_reasserts_what_a_stop_froze():
         p.close()
 
 
+def test_back_takes_the_tracked_values_back_too():
+    """Back restores the output's tracked parameters with its channels, so GO plays the cue again exactly."""
+    cues = [{"number": "1", "actions": [look({"wash1": {"intensity": 1.0, "colour": "#ff0000"}})]},
+            {"number": "2", "actions": [look({"wash1": {"colour": "#0000ff"}})]},
+            {"number": "3", "actions": [look({"wash1": {"intensity": 0.5}})]}]  # fmt: skip
+    p, outs = make(cues)
+    p.start()
+    try:
+        p.go()
+        p.go()
+        assert frame_after(p, outs)[:4] == bytes([255, 0, 0, 255])
+        p.back()
+        assert frame_after(p, outs)[:4] == bytes([255, 255, 0, 0])
+        p.go()
+        p.go()  # cue 3, intensity only: the colour cue 2 set (again) tracks
+        assert frame_after(p, outs)[:4] == bytes([128, 0, 0, 255])
+    finally:
+        p.close()
+
+
 # -- frame by frame through a socat pty --------------------------------------------------------------
 
 RIG = """
