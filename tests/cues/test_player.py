@@ -262,3 +262,16 @@ def test_the_log_can_be_a_stream(tmp_path):
     lines = [json.loads(x) for x in buf.getvalue().splitlines()]
     assert [e["event"] for e in lines][0] == "start" and any(e["event"] == "fire" for e in lines)
     assert not buf.closed  # the caller's stream (stdout) stays open
+
+
+def test_floor_marks_for_a_dancer_the_plan_lacks_are_a_named_drop_and_the_rest_play():
+    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    p, outs = make([{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 2}]}],
+                   plan=plan, groups={"all": ["d1", "d2"]})
+    p.start()
+    try:
+        rec = p.go()
+    finally:
+        p.close()
+    assert dev(outs, "spikes").board.marks == {"d1": (1000, 2000, "ffffff")}
+    assert rec.problems and "d2 have no place in the plan" in rec.problems[0]
