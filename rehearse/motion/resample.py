@@ -14,7 +14,7 @@ import numpy as np
 from . import quaternions
 from .skeleton import Motion
 
-_CHUNK = 512  # frames per batch of the slerp
+_CHUNK = 2048  # frames per batch of the slerp
 
 
 def _rotation_groups(motion: Motion) -> list[tuple[str, np.ndarray]]:

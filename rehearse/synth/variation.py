@@ -36,6 +36,8 @@ MAX_WARP = 0.3
 AMPLITUDE_SPREAD = 0.15
 # frames per chunk of quaternion work: temporaries of a few MB stay in cache (as forward kinematics does)
 _CHUNK = 2048
+# the amplitude's mean pose is taken over every this-many frames: the same mean to a hair, a fraction of the work
+_MEAN_STRIDE = 4
 
 
 class VariationError(RehearseError, ValueError):
@@ -126,7 +128,8 @@ def scale_upper_body(motion: Motion, scale: float, *, mean_pose: np.ndarray | No
     """Upper-body joint rotations swung ``scale`` times as far from the mean pose; lower body bit for bit.
 
     For each upper-body joint (:func:`upper_body_joints`) with three rotation channels,
-    R = M exp(scale * log(M^T R)) with M its mean rotation: over the motion's own frames,
+    R = M exp(scale * log(M^T R)) with M its mean rotation: over the motion's own frames (every
+    :data:`_MEAN_STRIDE`-th: the same mean to a hair),
     or from ``mean_pose`` (channel values, degrees, one frame) when given, so copies of
     one clip can share a mean.  ``scale`` 1 returns the motion's values unchanged.
     """
@@ -171,18 +174,27 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
     joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
     for order, (js, cols) in _rotation_columns(motion, joints).items():
         mine = np.array([j in upper for j in js])
-        q_src = np.empty((4, n, len(js)))
-        for lo in range(0, n, _CHUNK):  # chunks of frames keep the temporaries in cache
-            q_src[:, lo:lo + _CHUNK] = Q.from_euler(motion.values[lo:lo + _CHUNK][:, cols], order)
         if mine.any():
-            mean = (Q.mean(q_src[:, :, mine]) if mean_pose is None else
+            mean = (Q.mean(Q.from_euler(motion.values[::_MEAN_STRIDE][:, cols[mine]], order)) if mean_pose is None else
                     Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
-        for lo in range(0, out_n, _CHUNK):
+            back = Q.conjugate(mean)[:, None]
+        for lo in range(0, out_n, _CHUNK):  # chunks of frames keep the temporaries in cache
             hi = min(out_n, lo + _CHUNK)
-            q = Q.slerp(q_src[:, i0[lo:hi]], q_src[:, i1[lo:hi]], t[lo:hi, None]) if pos is not None else q_src[:, lo:hi]
+            if pos is None:
+                q = Q.from_euler(motion.values[lo:hi][:, cols], order)
+            else:
+                # the source frames this chunk reads, each turned into a quaternion once
+                a0, a1 = i0[lo:hi], i1[lo:hi]
+                first, last = int(a0.min()), int(a1.max())
+                if last - first < 2 * (hi - lo):  # about monotone positions (the usual): the span read
+                    src, k0, k1 = np.arange(first, last + 1), a0 - first, a1 - first
+                else:
+                    src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
+                    k0, k1 = inverse[: hi - lo], inverse[hi - lo:]
+                qs = Q.from_euler(motion.values[src][:, cols], order)
+                q = Q.slerp(qs[:, k0], qs[:, k1], t[lo:hi, None])
             if mine.any():
-                dev = Q.log(Q.multiply(Q.conjugate(mean)[:, None], q[:, :, mine]))
-                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * dev))
+                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * Q.log(Q.multiply(back, q[:, :, mine]))))
             v[lo:hi, cols] = Q.to_euler(q, order, v[lo:hi][:, cols])  # on the (interpolated) originals' branch
     if pos is not None:
         whole = t == 0
