@@ -381,8 +381,8 @@ def resolve_profile(spec: str, mode: str | None = None, base: Path | None = None
             p = base / p
         return load_mode(p, mode)
     parts = spec.split("/")
-    if len(parts) == 3 and mode is None:
-        return find_profile(parts[0], parts[1], parts[2])
-    if len(parts) == 2:
-        return find_profile(parts[0], parts[1], mode)
+    if len(parts) >= 3 and mode is None:  # a model's name may itself hold a "/" ("PAR 64 RGB/W")
+        return find_profile(parts[0], "/".join(parts[1:-1]), parts[-1])
+    if len(parts) >= 2:
+        return find_profile(parts[0], "/".join(parts[1:]), mode)
     raise ProfileError(f"profile {spec!r}: expected one of {', '.join(BUILTIN)}, Manufacturer/Model/Mode or a .qxf path")

@@ -106,8 +106,8 @@ class Fixture:
         for k, ch in enumerate(self.layout.channels):
             base = ch.role.removesuffix("_fine")
             driver = "colour" if base in _COLOUR_ROLES else base
-            if base in _COLOUR_ROLES and not has_dimmer:
-                driven = {"colour", "intensity"}
+            if base in _COLOUR_ROLES and (not has_dimmer or not roles & {"red", "green", "blue"}):
+                driven = {"colour", "intensity"}  # no dimmer: they carry the intensity; white alone: it is the lamp
             else:
                 driven = {driver}
             if parameters is not None and not (driven & parameters) and base != "other":
@@ -128,19 +128,6 @@ class Fixture:
                 out[self.address + k] = full & 0xFF if ch.role.endswith("_fine") else full >> 8
             else:
                 out[self.address + k] = int(round(f * 255))
-        return out
-
-    def dmx_of(self, frame: bytes | bytearray) -> dict[str, float]:
-        """The parameters a frame (512 bytes) gives this fixture, as fractions 0–1 of each coarse/fine pair
-        (for checking what went out)."""
-        out: dict[str, float] = {}
-        for k, ch in enumerate(self.layout.channels):
-            if ch.role == "other" or ch.role.endswith("_fine"):
-                continue
-            v = frame[self.address + k - 1] << 8
-            fine = next((j for j, c in enumerate(self.layout.channels) if c.role == ch.role + "_fine"), None)
-            v += frame[self.address + fine - 1] if fine is not None else frame[self.address + k - 1]
-            out.setdefault(ch.role, v / 65535)
         return out
 
 

@@ -112,3 +112,34 @@ def test_a_version_1_show_keeps_what_its_looks_meant():
     assert loaded.to_json()["version"] == SHOW_VERSION == 2
     _, frame = run(loaded.cues)
     assert frame[:4] == bytes([255, 255, 0, 0])
+
+
+WHITE_PAR = """<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE FixtureDefinition>
+<FixtureDefinition xmlns="http://www.qlcplus.org/FixtureDefinition">
+ <Manufacturer>Acme</Manufacturer>
+ <Model>PAR 64 W/WW</Model>
+ <Channel Name="Dimmer" Preset="IntensityMasterDimmer"/>
+ <Channel Name="White" Preset="IntensityWhite"/>
+ <Mode Name="2ch"><Channel Number="0">Dimmer</Channel><Channel Number="1">White</Channel></Mode>
+ <Mode Name="1ch"><Channel Number="0">White</Channel></Mode>
+</FixtureDefinition>
+"""
+
+
+def test_a_white_only_fixture_found_by_a_model_name_with_a_slash(tmp_path, monkeypatch):
+    from rehearse.cues import fixtures
+
+    (tmp_path / "Acme").mkdir()
+    (tmp_path / "Acme" / "Acme-PAR-64-W-WW.qxf").write_text(WHITE_PAR, encoding="utf-8")
+    monkeypatch.setenv("REHEARSE_FIXTURES", str(tmp_path))
+    fixtures._find_file.cache_clear()
+    (tmp_path / "rig.toml").write_text('[fixtures.a]\naddress = 1\nprofile = "Acme/PAR 64 W/WW/2ch"\n'
+                                       '[fixtures.b]\naddress = 3\nprofile = "Acme/PAR 64 W/WW"\nmode = "1ch"\n',
+                                       encoding="utf-8")  # fmt: skip
+    patch, _ = load_rig(tmp_path / "rig.toml")
+    fixtures._find_file.cache_clear()
+    assert patch["a"].parameters == ("intensity",) and patch["b"].parameters == ("intensity",)
+    _, frame = run([{"number": "1", "actions": [{"type": "look", "fixtures": {"a": {"intensity": 0.5},
+                                                                             "b": {"intensity": 0.5}}}]}], patch)  # fmt: skip
+    assert frame[:3] == bytes([128, 255, 128])  # the white emitter is the lamp: full behind a dimmer, dimmed alone
