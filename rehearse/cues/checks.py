@@ -23,7 +23,6 @@ from .cuelist import Cue, FloorAction, LookAction, MscAction, OscAction, parse_c
 from .looks import KINDS, Fixture
 from .outputs import Output, Outputs
 
-CUE_FIELDS = ("number", "label", "trigger", "actions", "notes")
 PARAMETERS_BY_ROLE = {"i": "intensity", "r": "colour", "g": "colour", "b": "colour", "w": "colour"}
 
 
@@ -288,13 +287,11 @@ def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] |
         problems += _trigger_problems(cue, path, tempo_map)
         for k, a in enumerate(cue.actions):
             apath = f"{path}.actions[{k}]"
+            have = _ANY_OUTPUT if outputs is None else outputs
             if isinstance(a, LookAction):
-                if outputs is not None:
-                    problems += _look_problems(cue, a, obj["actions"][k], apath, patch, outputs)
-                else:
-                    problems += _look_problems(cue, a, obj["actions"][k], apath, patch, _ANY_DMX)
+                problems += _look_problems(cue, a, obj["actions"][k], apath, patch, have)
             elif isinstance(a, FloorAction):
-                problems += _floor_problems(cue, a, apath, groups=groups, plan=plan, outputs=outputs or _ANY_DMX,
+                problems += _floor_problems(cue, a, apath, groups=groups, plan=plan, outputs=have,
                                             heads=heads or [], tempo_map=tempo_map)
             elif outputs is not None:
                 problems += _output_problems(cue, a, apath, outputs)
@@ -311,7 +308,7 @@ class _AnyOutputs(Outputs):
         return Output(name or kind, kind, None, dialect)
 
 
-_ANY_DMX = _AnyOutputs()
+_ANY_OUTPUT = _AnyOutputs()
 
 
 def _list(names, most: int = 8) -> str:
