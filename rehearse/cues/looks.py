@@ -298,6 +298,7 @@ class Universe:
         self.t0 = np.zeros(channels)
         self.dur = np.zeros(channels)
         self.params: dict[Key, Value] = {}  # tracked parameter values the targets were computed from
+        self.foreign: set[int] = set()  # channels last set outside tracking (floor cues aiming heads)
         self.lock = threading.Lock()
 
     def values_at(self, t: float) -> np.ndarray:
@@ -310,13 +311,18 @@ class Universe:
         frac = np.clip(frac, 0.0, 1.0)
         return self.start + (self.target - self.start) * frac
 
-    def apply(self, values: dict[int, int], t: float, look: LookAction, rate: float = 1.0) -> None:
-        """Start fades to ``values`` at wall time ``t`` (s); ``rate`` > 1 plays faster."""
+    def apply(self, values: dict[int, int], t: float, look: LookAction, rate: float = 1.0, tracked: bool = False) -> None:
+        """Start fades to ``values`` at wall time ``t`` (s); ``rate`` > 1 plays faster.  ``tracked``: the values
+        come from tracked parameters (a look); other callers' channels are remembered as :attr:`foreign`."""
         if not values:
             return
         idx = np.fromiter((c - 1 for c in values), dtype=np.int64)
         tgt = np.fromiter(values.values(), dtype=np.float64)
         with self.lock:
+            if tracked:
+                self.foreign.difference_update(values)
+            else:
+                self.foreign.update(values)
             now = self._values_at(t)
             up = tgt >= now[idx]
             self.start[idx] = now[idx]

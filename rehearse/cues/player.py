@@ -418,14 +418,17 @@ class Player:
                     others = set().union(*(look_sets(x) for x in looks[1:]))
                     force = any(x.block for x in looks)
                     keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
-            moves = {k: target[k] for k in keys if force or before.get(k, home(k)) != target[k]}
+            # a value the output already has is not a move (Eos), unless the output never had it or something
+            # outside tracking (a floor cue aiming a head) has set the fixture's channels since
+            stale = {k for k in own if k not in before or self._foreign(k, uni)}
+            moves = {k: target[k] for k in keys if force or k in stale or before.get(k, home(k)) != target[k]}
             if i is not None:  # earlier cues' problems were named when they played
                 moves = {k: v for k, v in moves.items() if k in own or self._playable(k, v)}
             values, carried, dropped = tracked_channels(self.patch, before, moves)
             for d in dropped:
                 if d not in problems:
                     problems.append(d)
-            uni.apply(values, now, a, self.rate)
+            uni.apply(values, now, a, self.rate, tracked=True)
             with uni.lock:
                 uni.params.update(carried)
             n = max(n, len(values))
@@ -440,6 +443,13 @@ class Player:
             self._tracked_for = self.cues
             self._tracked = track(self.cues, self.patch)
             self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+
+    def _foreign(self, key: Key, uni: Universe) -> bool:
+        """Whether channels of ``key``'s fixture were last set outside tracking."""
+        fx = self.patch.get(key[0]) if key[0] != CHANNELS else None
+        if fx is None:
+            return key[0] == CHANNELS and int(key[1]) in uni.foreign
+        return any(c in uni.foreign for c in range(fx.address, fx.address + len(fx.layout.channels)))
 
     def _playable(self, key: Key, value: Value) -> bool:
         if key[0] == CHANNELS:

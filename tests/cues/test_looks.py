@@ -143,3 +143,32 @@ def test_a_white_only_fixture_found_by_a_model_name_with_a_slash(tmp_path, monke
     _, frame = run([{"number": "1", "actions": [{"type": "look", "fixtures": {"a": {"intensity": 0.5},
                                                                              "b": {"intensity": 0.5}}}]}], patch)  # fmt: skip
     assert frame[:3] == bytes([128, 255, 128])  # the white emitter is the lamp: full behind a dimmer, dimmed alone
+
+
+def test_a_look_after_a_floor_cue_moves_the_head_the_floor_cue_aimed(tmp_path):
+    """A floor cue sets a head's channels outside tracking; a later look's value for it is a move even when
+    it equals what the looks had tracked (the head lit by the floor cue goes dark)."""
+    (tmp_path / "rig.toml").write_text('[fixtures.mh1]\naddress = 101\nprofile = "Stagg/Headbanger 10/12 Channel"\n'
+                                       '[[heads]]\nfixture = "mh1"\nposition = [0.0, 4.0, 6.0]\n', encoding="utf-8")
+    patch, heads = load_rig(tmp_path / "rig.toml")
+    plan = {"dancers": ["d1"], "measures": [{"index": 1, "time_s": 0.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 0.0}}}]},
+            {"number": "2", "actions": [{"type": "floor", "group": "d1", "measure": 1}]},
+            {"number": "3", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 0.0}}}]}]  # fmt: skip
+    outputs = parse_outputs(["dmx=sim", "spikes=sim"])
+    p = Player(parse_cues(cues), TempoMap.constant(120, measures=4), InternalClock(), outputs, patch=patch,
+               heads=heads, plan=plan, groups={"d1": ["d1"]}, min_go_interval_s=0.0, realtime=False)  # fmt: skip
+    p.start()
+    try:
+        p.go()
+        p.go()
+        p.render_once()
+        lit = outputs.by_name["dmx"].device.channels()
+        assert lit[104] == 255 and heads[0].floor_point(*heads[0].dmx_to_angles(
+            {c: lit[c - 1] for c in range(101, 113)})) == pytest.approx((1.0, 2.0), abs=0.01)  # fmt: skip
+        p.go()
+        p.render_once()
+        dark = outputs.by_name["dmx"].device.channels()
+    finally:
+        p.close()
+    assert dark[104] == 0 and dark[100:104] == lit[100:104]  # dark where the floor cue aimed it
