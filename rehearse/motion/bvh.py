@@ -8,6 +8,13 @@ message names file, line and column and what was expected.  Nothing is
 allocated from the declared ``Frames:`` count: arrays are sized from the data
 that is actually there.
 
+Bounds (a file beyond them is a :class:`BVHError` at the field, before any work is
+sized from it): ``Frame Time`` finite and within :data:`MIN_FRAME_TIME` ..
+:data:`MAX_FRAME_TIME` seconds (10,000 .. 0.1 fps); at most :data:`MAX_JOINTS`
+joints nested at most :data:`MAX_DEPTH` deep; at most :data:`MAX_VALUES` motion
+values (frames x channels, declared or present: 800 MB as float64, an hour at
+120 fps of a 230-channel rig).
+
 Writing uses ``repr`` (shortest round-trip) formatting, so read -> write -> read
 gives bit-identical values; ``precision=`` trades exactness for size.
 """
@@ -25,7 +32,14 @@ import numpy as np
 from ..errors import RehearseError
 from .skeleton import CANONICAL_CHANNEL, EndSite, Motion, Skeleton
 
-__all__ = ["BVHError", "read_bvh", "parse_bvh", "write_bvh", "format_bvh"]
+__all__ = ["BVHError", "read_bvh", "parse_bvh", "write_bvh", "format_bvh", "MIN_FRAME_TIME", "MAX_FRAME_TIME",
+           "MAX_JOINTS", "MAX_DEPTH", "MAX_VALUES"]
+
+MIN_FRAME_TIME = 1e-4  # seconds (10,000 fps): faster than any capture system
+MAX_FRAME_TIME = 10.0  # seconds (0.1 fps): slower is not motion, and resampling it would explode
+MAX_JOINTS = 100_000  # real rigs have tens to hundreds; this keeps a hostile hierarchy's cost bounded
+MAX_DEPTH = 200  # deeper than any real rig; stops a hostile file from exhausting the stack
+MAX_VALUES = 100_000_000  # frames x channels; 800 MB as float64
 
 
 class BVHError(RehearseError, ValueError):
@@ -42,7 +56,6 @@ _NEWLINE = re.compile(r"\r\n|\r|\n")
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
 _INT = re.compile(r"[+]?\d+\Z")
 _NAME = re.compile(r"[ \t]*([^\r\n{]*)")
-_MAX_DEPTH = 200  # deeper than any real rig; stops a hostile file from exhausting the stack
 # bytes a motion section may contain; anything else (nan, inf, 1_0, letters) is refused up front
 _MOTION_BYTES = b"0123456789+-.eE \t\r\n\x0b\x0c"
 _BAD_MOTION_BYTE = re.compile(rb"[^0-9+\-.eE \t\r\n\x0b\x0c]")
@@ -169,8 +182,10 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
         return (sc.number("an OFFSET x value"), sc.number("an OFFSET y value"), sc.number("an OFFSET z value"))
 
     def read_joint(parent: int, keyword: str, depth: int = 0) -> None:
-        if depth > _MAX_DEPTH:
-            raise sc.error(f"joints nested more than {_MAX_DEPTH} deep")
+        if depth > MAX_DEPTH:
+            raise sc.error(f"joints nested more than {MAX_DEPTH} deep")
+        if len(names) >= MAX_JOINTS:
+            raise sc.error(f"more than {MAX_JOINTS:,} joints (this reader's bound)")
         name = sc.name(keyword)
         sc.expect("{")
         index = len(names)
@@ -236,11 +251,17 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
     sc.label(("Frames",))
     f_at = sc.pos
     declared = sc.integer("the frame count after 'Frames:'")
+    if declared * n_chan > MAX_VALUES:
+        raise sc.error(f"'Frames:' declares {declared} frames x {n_chan} channels, more than the "
+                       f"{MAX_VALUES:,} values this reader takes", _SPACE.match(text, f_at).end())
     sc.label(("Frame", "Time"))
     ft_at = _SPACE.match(text, sc.pos).end()
     frame_time = sc.number("the frame time in seconds after 'Frame Time:'")
     if frame_time <= 0:
         raise sc.error(f"Frame Time must be positive, found {frame_time!r}", ft_at)
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise sc.error(f"Frame Time must be between {MIN_FRAME_TIME:g} and {MAX_FRAME_TIME:g} seconds "
+                       f"({1 / MAX_FRAME_TIME:g} .. {1 / MIN_FRAME_TIME:,.0f} fps), found {frame_time!r}", ft_at)
     values, warnings = _read_frames(raw, sc, n_chan, declared, f_at, lenient)
     return Motion(skeleton, frame_time, values, tuple(warnings), path)
 
@@ -262,6 +283,12 @@ def _read_frames(
         word = (re.match(rb"\S*", body[at:]).group() or body[at: at + 1]).decode("latin-1")
         hint = "NaN and infinity are not allowed" if word.lower().lstrip("+-")[:3] in ("nan", "inf") else ""
         raise BVHError(f"expected a number, found {_show(word)}" + (f" ({hint})" if hint else ""), path, line, col)
+    # a value takes at least 2 bytes with its separator, so only a body this long can hold too many; it is
+    # counted (a few MB at a time) and refused before the split makes its lists (~50 bytes a value)
+    if len(body) >= 2 * MAX_VALUES and _count_tokens(body) > MAX_VALUES:
+        line, col = sc.where(start + len(body) - len(body.lstrip()))  # at the first value
+        raise BVHError(f"the motion section holds more than the {MAX_VALUES:,} values this reader takes",
+                       path, line, col)
 
     lines = body.splitlines()
     per_line = [ln.split() for ln in lines]
@@ -336,6 +363,18 @@ def _read_frames(
         warnings.append(f"{path}:{line}:{col}: {msg}; kept {keep} complete frames (Frames: at line {dl})")
         return flat[: keep * n_chan].reshape(keep, n_chan), warnings
     return flat.reshape(complete, n_chan), warnings
+
+
+def _count_tokens(body: bytes, block: int = 1 << 24) -> int:
+    """Whitespace-separated tokens in ``body``, counted in blocks (a few bytes of memory per byte of a block)."""
+    space = np.zeros(256, dtype=bool)
+    space[list(b" \t\r\n\x0b\x0c")] = True
+    count, before = 0, True  # a token starts where a non-space follows a space (or the start)
+    for lo in range(0, len(body), block):
+        ws = space[np.frombuffer(body, np.uint8, min(block, len(body) - lo), lo)]
+        count += int(np.count_nonzero(~ws[1:] & ws[:-1])) + int(before and not ws[0])
+        before = bool(ws[-1])
+    return count
 
 
 def read_bvh(path: str | Path, *, lenient: bool = False) -> Motion:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import RehearseError
 from . import quaternions
 from .skeleton import Motion
 
@@ -58,13 +59,32 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
     return Motion(motion.skeleton, frame_time or motion.frame_time, out, source=motion.source)
 
 
+MAX_RESAMPLED_VALUES = 100_000_000  # frames x channels of a resampled take (800 MB as float64), as the BVH reader
+
+
+class ResampleError(RehearseError, ValueError):
+    """A resampling that cannot be done: a rate that is not a positive number, or an output beyond the bound."""
+
+
 def resample(motion: Motion, fps: float) -> Motion:
-    """``motion`` at ``fps`` frames per second over the same time span (frame 0 stays frame 0)."""
+    """``motion`` at ``fps`` frames per second over the same time span (frame 0 stays frame 0).
+
+    :class:`ResampleError` (before anything is allocated) when ``fps`` is not a finite positive
+    number or the output would hold more than :data:`MAX_RESAMPLED_VALUES` values (frames x channels).
+    """
     if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be positive, got {fps}")
+        raise ResampleError(f"fps must be positive, got {fps}")
     new_ft = 1.0 / fps
     if abs(new_ft - motion.frame_time) < 1e-12 * motion.frame_time:
         return motion
     span = (motion.frame_count - 1) * motion.frame_time
-    n = int(np.floor(span / new_ft + 1e-9)) + 1 if motion.frame_count else 0
+    # the count in floating point first: a huge frame time or rate must be refused, not allocated
+    count = np.floor(span / new_ft + 1e-9) + 1 if motion.frame_count else 0.0
+    channels = max(motion.skeleton.channel_count, 1)
+    if not np.isfinite(count) or count * channels > MAX_RESAMPLED_VALUES:
+        where = f"{motion.source}: " if motion.source else ""
+        raise ResampleError(f"{where}resampling {motion.frame_count} frames at {motion.frame_time:g} s to {fps:g} fps "
+                            f"would make {count:,.0f} frames x {channels} channels, more than the "
+                            f"{MAX_RESAMPLED_VALUES:,} values allowed")
+    n = int(count)
     return sample_at(motion, np.arange(n) * (new_ft / motion.frame_time), new_ft)

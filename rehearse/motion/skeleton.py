@@ -43,6 +43,7 @@ class Skeleton:
     end_sites: tuple[EndSite, ...] = ()
     channel_starts: tuple[int, ...] = field(init=False)
     channel_count: int = field(init=False)
+    _children: dict[int, tuple[int, ...]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         offsets = np.asarray(self.offsets, dtype=np.float64).reshape(len(self.names), 3)
@@ -54,6 +55,12 @@ class Skeleton:
             total += len(ch)
         object.__setattr__(self, "channel_starts", tuple(starts))
         object.__setattr__(self, "channel_count", total)
+        # children by parent, built once: a per-call scan of every joint made walks of the tree
+        # quadratic (80 s for `bvh info` on a 50,000-joint rig)
+        kids: dict[int, list[int]] = {}
+        for j, p in enumerate(self.parents):
+            kids.setdefault(p, []).append(j)
+        object.__setattr__(self, "_children", {p: tuple(js) for p, js in kids.items()})
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Skeleton):
@@ -86,8 +93,8 @@ class Skeleton:
             raise KeyError(f"no joint named {name!r}") from None
 
     def children(self, joint: int) -> list[int]:
-        """Indices of the joints whose parent is ``joint``."""
-        return [j for j, p in enumerate(self.parents) if p == joint]
+        """Indices of the joints whose parent is ``joint``, in file order (a table lookup, not a scan)."""
+        return list(self._children.get(joint, ()))
 
     def rotation_order(self, joint: int) -> str:
         """The joint's rotation channels as axis letters in file order, e.g. ``"ZXY"`` ('' if none)."""
