@@ -59,6 +59,7 @@ class Fixture:
 
     @property
     def roles(self) -> tuple[str, ...]:
+        """Each channel's role, in DMX order from the address (see :data:`rehearse.cues.fixtures.ROLES`)."""
         return tuple(c.role for c in self.layout.channels)
 
     @property
@@ -132,7 +133,7 @@ class Fixture:
 
 
 def default_patch() -> dict[str, Fixture]:
-    """Four dimmer+RGB washes at 1, 5, 9, 13 and a dimmer 'specials' at 17 (the default without a rig)."""
+    """Four dimmer+RGB washes at 1, 5, 9, 13 and a dimmer 'special' at 17 (the patch without a rig)."""
     fx = [Fixture(f"wash{i + 1}", 1 + 4 * i, "drgb") for i in range(4)] + [Fixture("special", 17, "dimmer")]
     return {f.name: f for f in fx}
 
@@ -159,7 +160,7 @@ def patch_from_config(table: dict, base: Path | None = None) -> dict[str, Fixtur
     return out
 
 
-def head_from_fixture(fx: Fixture, spec: dict):
+def head_from_fixture(fx: Fixture, spec: dict) -> ProfiledHead:
     """A moving head for floor cues from a patched fixture with pan and tilt: the profile gives the channels
     and the pan/tilt ranges, ``spec`` the rig's position, ``yaw_deg`` and ``hanging``."""
     lay = fx.layout
@@ -302,6 +303,7 @@ class Universe:
         self.lock = threading.Lock()
 
     def values_at(self, t: float) -> np.ndarray:
+        """Every channel's value (0–255, fractional mid-fade) at wall time ``t`` (s)."""
         with self.lock:
             return self._values_at(t)
 
@@ -356,4 +358,5 @@ class Universe:
                 self.params = dict(snap[4])
 
     def frame(self, t: float) -> bytes:
+        """The 512-byte DMX frame at wall time ``t`` (s)."""
         return np.clip(np.rint(self.values_at(t)), 0, 255).astype(np.uint8).tobytes()
