@@ -9,13 +9,22 @@ One library holds one skeleton (names, parents, channel layout): clips of one
 library can be blended and joined channel by channel.  Takes at another frame
 rate are resampled to the library's rate on import.  The locomotion table is a
 derived cache: :meth:`StepLibrary.rebuild` recomputes it from the clip files.
+Beside each clip, ``clips/<clip>.json`` keeps what the catalogue knows of it
+(annotation, take provenance, the library's units), so a lost or damaged
+catalogue is rebuilt whole from the clips folder (:mod:`rehearse.library.repair`).
+The folder is not trusted: see :mod:`rehearse.library.folder` for the paths the
+catalogue may name and how clip files are written; a take in other length units
+than the library is converted on import (:mod:`rehearse.library.units`).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import hashlib
 import json
+import logging
+import os
 import re
 import sqlite3
 from collections.abc import Sequence
@@ -26,7 +35,7 @@ import numpy as np
 
 from ..config import BUNDLED_DATA
 from ..errors import RehearseError
-from ..motion.bvh import format_bvh, parse_bvh, read_bvh, write_bvh
+from ..motion.bvh import format_bvh, parse_bvh, read_bvh
 from ..motion.glitches import repair_glitches
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.resample import resample
@@ -34,10 +43,26 @@ from ..motion.segmentation import cut_measures
 from ..motion.skeleton import Motion, Skeleton
 from ..music.timeline import TempoMap
 from .annotations import Annotation, check_foot
+from .folder import (
+    UnsafePathError,
+    clips_folder,
+    delete_clip_file,
+    os_message,
+    readable_clip,
+    sqlite_message,
+    write_clip_file,
+)
 from .locomotion import MeasureLocomotion, measure_locomotion
+from .units import UnitConversion, fits, unit_name
+
+log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 CATALOGUE = "catalogue.sqlite"
+# how long a command waits for another program's write to the catalogue to end before it says "locked", seconds
+BUSY_TIMEOUT_S = 10.0
+# the sidecar of a clip file: what the catalogue knows of the clip, for `library repair`
+SIDECAR_FORMAT = "rehearse clip 1"
 # where the recorder keeps the log of a take in progress (rehearse.record.recovery)
 RECORDING_DIR = "recording"
 # clips shipped with the package (see rehearse/data/bvh/LICENSES.md); the salsa pair share one skeleton
@@ -104,6 +129,23 @@ class LibraryError(RehearseError, ValueError):
     """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
 
 
+def _catalogue_errors(method):
+    """SQLite's and the file system's errors on the library as one LibraryError line naming the folder."""
+
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except sqlite3.Error as exc:
+            raise LibraryError(sqlite_message(self.root, exc)) from None
+        except UnsafePathError as exc:
+            raise LibraryError(f"{self.root}: the catalogue names a file outside the library's clips: {exc}; "
+                               f"nothing was touched (`rehearse library repair {self.root}` drops such entries)"
+                               ) from None
+
+    return guarded
+
+
 @dataclass(frozen=True)
 class Clip:
     """One catalogue entry.  ``boundaries`` are the fractional frames of each measure boundary in the clip."""
@@ -159,50 +201,150 @@ class StepLibrary:
 
     @staticmethod
     def _connect(path: Path) -> sqlite3.Connection:
-        conn = sqlite3.connect(str(path), timeout=10.0)
-        conn.row_factory = sqlite3.Row
-        conn.execute("PRAGMA foreign_keys = ON")
-        conn.execute("PRAGMA journal_mode = WAL")  # readers (GUI, synthesis) never block an import
+        conn = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S)
+        try:
+            conn.row_factory = sqlite3.Row
+            conn.execute("PRAGMA foreign_keys = ON")
+            conn.execute("PRAGMA journal_mode = WAL")  # readers (GUI, synthesis) never block an import
+        except BaseException:
+            conn.close()
+            raise
         return conn
 
     @classmethod
     def create(cls, root: str | Path, *, fps: float | None = None, scale: float | None = None) -> StepLibrary:
         """Make ``root`` a new, empty library.  ``fps``: the library's frame rate (default: the first take's);
-        ``scale``: metres per file unit (default: guessed from the first take's height)."""
+        ``scale``: metres per file unit (default: guessed from the first take's height).
+
+        A folder whose catalogue is damaged (0 bytes, not SQLite, without the library's
+        tables) is refused with what was found and the repair to run, unless it holds no
+        clip files: then the damaged catalogue is kept as ``catalogue.sqlite.damaged-<time>``
+        and a new one made.
+        """
+        from .repair import catalogue_problem, clip_files, set_aside
+
         root = Path(root)
         if (root / CATALOGUE).exists():
-            raise LibraryError(f"{root} is already a step library")
-        root.mkdir(parents=True, exist_ok=True)
-        (root / "clips").mkdir(exist_ok=True)
-        conn = cls._connect(root / CATALOGUE)
-        with conn:
-            conn.executescript(_SCHEMA)
-            conn.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-            if fps is not None:
-                conn.execute("INSERT INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
-            if scale is not None:
-                conn.execute("INSERT INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
+            problem = catalogue_problem(root)
+            if problem is None:
+                raise LibraryError(f"{root} is already a step library")
+            n = len(clip_files(root))
+            if n:
+                raise LibraryError(f"{root} is a step library whose catalogue {problem}, with {n} clip file(s): "
+                                   f"`rehearse library repair {root}` rebuilds the catalogue from them")
+            kept = set_aside(root)
+            log.warning(f"{root}: the catalogue {problem} and there are no clips; kept it as {kept.name} and made "
+                        f"a new, empty library")
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            clips_folder(root).mkdir(exist_ok=True)
+            conn = cls._connect(root / CATALOGUE)
+        except sqlite3.Error as exc:
+            raise LibraryError(sqlite_message(root, exc)) from None
+        except OSError as exc:
+            raise LibraryError(os_message(root, exc)) from None
+        except UnsafePathError as exc:
+            raise LibraryError(f"{root}: {exc}") from None
+        try:
+            with conn:
+                conn.executescript(_SCHEMA)
+                conn.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+                if fps is not None:
+                    conn.execute("INSERT INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
+                if scale is not None:
+                    conn.execute("INSERT INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
+        except sqlite3.Error as exc:
+            conn.close()
+            raise LibraryError(sqlite_message(root, exc)) from None
         return cls(root, conn)
 
     @classmethod
     def open(cls, root: str | Path, *, recover: bool = True) -> StepLibrary:
-        """Open an existing library folder (LibraryError if it is not one).
+        """Open an existing library folder (LibraryError if it is not one, or its catalogue is damaged: the
+        message names the repair).
 
-        With ``recover``, takes a crashed recording left in ``recording/`` are imported first.
+        With ``recover``, takes a crashed recording left in ``recording/`` are imported first;
+        a take log that cannot be read gets a ``.unrecoverable`` note and the library opens.
         """
+        from .repair import damaged_message
+
         root = Path(root)
-        if not (root / CATALOGUE).is_file():
+        path = root / CATALOGUE
+        if not path.is_file():
             raise LibraryError(f"{root} is not a step library (no {CATALOGUE}); make one with `rehearse library init`")
-        conn = cls._connect(root / CATALOGUE)
-        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        if version is None or int(version[0]) > SCHEMA_VERSION:
+        if path.stat().st_size == 0:  # before connecting: SQLite would take 0 bytes for a new, empty database
+            raise LibraryError(damaged_message(root, "is empty (0 bytes)"))
+        try:
+            conn = cls._connect(path)
+        except sqlite3.DatabaseError as exc:
+            if "not a database" in str(exc):
+                raise LibraryError(damaged_message(root, "is not an SQLite database")) from None
+            raise LibraryError(sqlite_message(root, exc)) from None
+        try:
+            if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
+                raise LibraryError(damaged_message(root, "has none of the library's tables"))
+            version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        except sqlite3.Error as exc:
+            conn.close()
+            raise LibraryError(sqlite_message(root, exc)) from None
+        except BaseException:
+            conn.close()
+            raise
+        if version is None or not str(version[0]).isdigit() or int(version[0]) > SCHEMA_VERSION:
+            conn.close()
             raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
         lib = cls(root, conn)
-        if recover and any((root / RECORDING_DIR).glob("*.take")):
-            from ..record.recovery import recover_pending  # only when the recorder left logs: its format, its code
-
-            recover_pending(lib)
+        if recover and (root / RECORDING_DIR).is_dir() and any((root / RECORDING_DIR).glob("*.take")):
+            try:
+                lib._recover_interrupted()
+            except BaseException:
+                lib.close()
+                raise
         return lib
+
+    @_catalogue_errors
+    def _recover_interrupted(self) -> None:
+        """Import the takes a crashed recording left (rehearse.record.recovery), never stopped by one bad log.
+
+        The recorder's code reads its logs and notes the ones it cannot recover; a log that
+        makes it fail in an unforeseen way (a header with impossible values) is found here,
+        gets the ``.unrecoverable`` note itself, and recovery goes on with the others.
+        """
+        from ..record.recorder import recover_take
+        from ..record.recovery import hold, pending_logs, recover_pending  # its format, its code
+        from .repair import note_unrecoverable
+
+        for _ in range(len(list((self.root / RECORDING_DIR).glob("*.take"))) + 1):
+            try:
+                recover_pending(self)
+                return
+            except (sqlite3.Error, OSError, LibraryError, KeyboardInterrupt, SystemExit):
+                raise  # the library's own trouble (full, read-only, locked): not the log's fault
+            except Exception as exc:  # noqa: BLE001 -- whatever a damaged log makes the reader raise
+                first = exc
+            known = {r[0] for r in self.conn.execute("SELECT name FROM takes")}
+            culprit = None
+            for path in pending_logs(self.root, known):
+                try:
+                    fd = hold(path)
+                except OSError:
+                    continue  # being recorded: not this one
+                try:
+                    recover_take(path)
+                except RehearseError:
+                    continue  # recovery notes these itself
+                except Exception as exc:  # noqa: BLE001
+                    culprit, first = path, exc
+                    break
+                finally:
+                    os.close(fd)
+            if culprit is None:
+                log.warning(f"{self.root}: recovering interrupted takes failed ({type(first).__name__}: {first}); "
+                            f"the library opened without them")
+                return
+            note = note_unrecoverable(culprit, f"the take log cannot be read ({type(first).__name__}: {first}); "
+                                               f"a damaged header?")
+            log.warning(f"{culprit}: not recoverable: {type(first).__name__}: {first} (noted in {note.name})")
 
     @classmethod
     def from_takes(
@@ -243,6 +385,7 @@ class StepLibrary:
 
     # -- library-wide facts ----------------------------------------------------------
 
+    @_catalogue_errors
     def _meta(self, key: str) -> str | None:
         row = self.conn.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
         return None if row is None else row[0]
@@ -300,6 +443,31 @@ class StepLibrary:
             shown = "; ".join(diffs[:8]) + (f"; and {len(diffs) - 8} more" if len(diffs) > 8 else "")
         raise LibraryError(f"{source} has another skeleton than the library {self.root}: {shown}")
 
+    def _units(self, motion: Motion, source: str, up: tuple[int, float], take_scale: float | None
+               ) -> UnitConversion | None:
+        """How ``motion``'s lengths come into the library's unit (None: they are in it already).
+
+        LibraryError with the fix for a take whose standing height is a human figure in no known unit.
+        """
+        lib_scale = self.metres_per_unit
+        if lib_scale is None:
+            return None  # the first take sets the library's unit
+        if take_scale is not None:
+            if abs(take_scale - lib_scale) <= 1e-9 * lib_scale:
+                return None
+            return UnitConversion(take_scale, lib_scale, given=True)
+        height = skeleton_height(motion, up)
+        if fits(height, lib_scale):
+            return None
+        guess = metres_per_unit(height)
+        if not fits(height, guess):
+            raise LibraryError(
+                f"{source}: its figure stands {height:.4g} file units tall, {height * lib_scale:.3g} m in the "
+                f"library's {unit_name(lib_scale)}, and a human figure in no unit known; give the take's unit: "
+                f"--scale S (metres per file unit, e.g. 0.01 for centimetres)")
+        return UnitConversion(guess, lib_scale, given=False)
+
+    @_catalogue_errors
     def import_take(
         self,
         take: str | Path | Motion,
@@ -310,6 +478,7 @@ class StepLibrary:
         name: str | None = None,
         clock: dict | None = None,
         joint_map: dict[str, str] | None = None,
+        scale: float | None = None,
     ) -> list[Clip]:
         """Cut a take into whole-measure clips and catalogue them; returns the new clips.
 
@@ -319,6 +488,12 @@ class StepLibrary:
         how the timing was given (song file, bpm, detected beat) for provenance.
         ``joint_map`` renames the take's joints (take name -> library name) before the
         skeleton check, for a take from a rig whose joints are only named differently.
+        ``scale``: the take's metres per file unit (default: guessed from its standing
+        height); a take in another unit than the library's is converted, and the
+        conversion logged (:mod:`rehearse.library.units`).
+
+        Either every clip of the take is catalogued or none: clip files are written
+        whole (temporary file, rename) before the one transaction that catalogues them.
         """
         if isinstance(take, Motion):
             motion, source = take, take.source or "<motion>"
@@ -341,8 +516,12 @@ class StepLibrary:
         if abs(motion.fps - fps) > 1e-9 * fps:
             motion = resample(motion, fps)
         up = self.up or up_axis(motion)  # one up axis for the whole library, from a whole take
+        units = self._units(motion, source, up, scale)
+        if units is not None:  # one library, one unit: locomotion and the glitch limits depend on it
+            motion = motion.scaled(units.factor)
+            log.info(units.note(source))
         height = skeleton_height(motion, up)
-        scale = self.metres_per_unit or metres_per_unit(height)
+        scale = self.metres_per_unit or scale or metres_per_unit(height)
         # frames a body cannot make never enter the library: trimmed, interpolated, or the take refused
         cleaning = repair_glitches(motion, scale=scale, height=height)
         take_frames = motion.frame_count
@@ -374,8 +553,8 @@ class StepLibrary:
                     span = f"m{cut.first:03d}" + (f"-{cut.last:03d}" if cut.last != cut.first else "")
                     clip_id = f"{take_name}.{span}"
                     rel = f"clips/{clip_id}.bvh"
-                    write_bvh(cut.motion, self.root / rel)
                     written.append(self.root / rel)
+                    write_clip_file(self.root, rel, format_bvh(cut.motion).encode())
                     clip = Clip(clip_id, take_name, cut.first, cut.last, cut.frame_start + trimmed,
                                 cut.frame_stop + trimmed,
                                 cut.motion.frame_time, cut.motion.frame_count, rel,
@@ -386,15 +565,35 @@ class StepLibrary:
                                 meter_text(tempo_map.meter_at_measure(cut.first)))
                     self._insert_clip(take_id, clip)
                     clips.append(clip)
-        except sqlite3.IntegrityError as exc:
-            for p in written:
-                p.unlink(missing_ok=True)
-            raise LibraryError(f"cannot import {source}: {exc}") from None
-        except BaseException:
-            for p in written:
-                p.unlink(missing_ok=True)
+                provenance = {"name": take_name, "source": source, "sha256": digest, "frame_time": motion.frame_time,
+                              "frames": take_frames, "start_s": take_start_s, "clock": clock or {},
+                              "cleaning": cleaning.summary()}
+                for clip in clips:
+                    written.append(self.root / _sidecar(clip.file))
+                    self._write_sidecar(clip, provenance)
+        except BaseException as exc:
+            for p in written:  # the transaction is rolled back: so are the files (a kill -9 leaves them: repair)
+                try:
+                    delete_clip_file(self.root, str(p.relative_to(self.root)))
+                except OSError:
+                    pass
+            if isinstance(exc, sqlite3.IntegrityError):
+                raise LibraryError(f"cannot import {source}: {exc}") from None
+            if isinstance(exc, OSError):
+                raise LibraryError(os_message(self.root, exc)) from None
             raise
         return clips
+
+    def _write_sidecar(self, clip: Clip, take: dict) -> None:
+        """``clips/<clip>.json``: the clip's catalogue entry, its take's provenance and the library's units."""
+        entry = clip.to_json()
+        for derived in ("measures", "fps", "locomotion"):
+            entry.pop(derived, None)
+        up = self.up
+        doc = {"format": SIDECAR_FORMAT, "clip": entry, "take": take,
+               "library": {"fps": self.fps, "metres_per_unit": self.metres_per_unit,
+                           "up_axis": None if up is None else list(up)}}
+        write_clip_file(self.root, _sidecar(clip.file), (json.dumps(doc, indent=1) + "\n").encode())
 
     def _insert_clip(self, take_id: int, c: Clip) -> None:
         self.conn.execute(
@@ -431,6 +630,7 @@ class StepLibrary:
 
     _SELECT = "SELECT clips.*, takes.name AS take FROM clips JOIN takes ON takes.id = clips.take_id"
 
+    @_catalogue_errors
     def clips(self, step: str | None = None) -> list[Clip]:
         """All clips (of one ``step`` if given), ordered by take and measure."""
         sql, args = self._SELECT, ()
@@ -439,6 +639,7 @@ class StepLibrary:
         rows = self.conn.execute(sql + " ORDER BY takes.id, clips.first_measure", args).fetchall()
         return [self._clip_from_row(r) for r in rows]
 
+    @_catalogue_errors
     def clip(self, clip_id: str) -> Clip:
         """One clip by id (LibraryError naming near matches if unknown)."""
         row = self.conn.execute(self._SELECT + " WHERE clips.id = ?", (clip_id,)).fetchone()
@@ -451,6 +652,7 @@ class StepLibrary:
             raise LibraryError(f"no clip {clip_id!r} in {self.root}{hint}")
         return self._clip_from_row(row)
 
+    @_catalogue_errors
     def take(self, name: str) -> dict:
         """A take's provenance: source file, sha256, frame time, frames, start on the song's clock, clock,
         and ``cleaning``: what glitch repair did on import (None for takes imported before it existed)."""
@@ -466,10 +668,12 @@ class StepLibrary:
         d["cleaning"] = None if note is None else note[0]
         return d
 
+    @_catalogue_errors
     def motion(self, clip_id: str) -> Motion:
-        """The clip's motion, read from its BVH file."""
-        return read_bvh(self.root / self.clip(clip_id).file)
+        """The clip's motion, read from its BVH file (which must lie inside the library's clips folder)."""
+        return read_bvh(readable_clip(self.root, self.clip(clip_id).file))
 
+    @_catalogue_errors
     def annotate(self, clip_id: str, **fields: str | None) -> Clip:
         """Set annotation fields (step, style, foot, start_pose, end_pose) of a clip; None leaves one unchanged."""
         allowed = {"step", "style", "foot", "start_pose", "end_pose"}
@@ -484,15 +688,37 @@ class StepLibrary:
             with self.conn:
                 sets = ", ".join(f"{k} = ?" for k in changes)
                 self.conn.execute(f"UPDATE clips SET {sets} WHERE id = ?", (*changes.values(), clip_id))
+                clip = self.clip(clip_id)
+                # the sidecar too, inside the transaction: a sidecar that cannot be written undoes the edit
+                try:
+                    self._write_sidecar(clip, self._sidecar_take(clip))
+                except OSError as exc:
+                    raise LibraryError(os_message(self.root, exc)) from None
         return self.clip(clip_id)
 
+    def _sidecar_take(self, clip: Clip) -> dict:
+        t = self.take(clip.take)
+        return {k: t[k] for k in ("name", "source", "sha256", "frame_time", "frames", "start_s", "clock", "cleaning")}
+
+    @_catalogue_errors
     def remove(self, clip_id: str) -> None:
-        """Remove a clip from the catalogue and delete its file."""
+        """Remove a clip from the catalogue and delete its file (and sidecar).
+
+        A catalogue entry naming a file outside the library's clips folder (an absolute
+        path, ``..``) is removed without touching that file, with a warning.
+        """
         clip = self.clip(clip_id)
         with self.conn:
             self.conn.execute("DELETE FROM clips WHERE id = ?", (clip_id,))
-        (self.root / clip.file).unlink(missing_ok=True)
+        try:
+            delete_clip_file(self.root, clip.file)
+            delete_clip_file(self.root, _sidecar(clip.file))
+        except UnsafePathError as exc:
+            log.warning(f"{self.root}: clip {clip_id}'s file {exc}; removed from the catalogue, the file not touched")
+        except OSError as exc:
+            raise LibraryError(os_message(self.root, exc)) from None
 
+    @_catalogue_errors
     def rebuild(self) -> int:
         """Recompute the derived locomotion cache from the clip files; returns the number of clips done."""
         scale = self.metres_per_unit or 1.0
@@ -500,6 +726,11 @@ class StepLibrary:
         clips = self.clips()
         with self.conn:
             for c in clips:
-                m = read_bvh(self.root / c.file)
+                m = read_bvh(readable_clip(self.root, c.file))
                 self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale, up))
         return len(clips)
+
+
+def _sidecar(rel: str) -> str:
+    """The catalogue path of a clip file's sidecar: ``clips/<clip>.json`` beside ``clips/<clip>.bvh``."""
+    return rel[: -len(".bvh")] + ".json" if rel.endswith(".bvh") else rel + ".json"

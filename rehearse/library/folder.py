@@ -1,0 +1,117 @@
+"""The library folder as untrusted ground: catalogue paths kept inside it, files replaced whole, SQLite errors named.
+
+The catalogue (``catalogue.sqlite``) is data anyone with write access to the
+folder may have edited, and the ``clips`` folder may hold what someone planted.
+So a path read from the catalogue is used only if it is ``clips/<name>.bvh``
+(relative, one plain file name, no ``..``) and resolves inside the library's
+``clips`` folder; a clip file is written to a temporary file in ``clips`` and
+renamed over its name, so a symlink planted there is replaced, never written
+through, and a crash leaves the old file or the new one, never half of one.
+SQLite's errors (read-only folder, full disk, locked or damaged catalogue) become
+one :class:`~rehearse.library.steps.LibraryError` line naming the folder.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sqlite3
+from pathlib import Path, PurePosixPath
+
+from ..files import write_atomic
+
+CLIPS_DIR = "clips"
+# a clip file's name: what `_safe_name` makes of a take name, a measure span, .bvh (or .json beside it)
+_CLIP_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
+
+
+class UnsafePathError(ValueError):
+    """A catalogue path that points outside the library's clips folder (the message says which and why)."""
+
+
+def clip_path(root: Path, rel: str) -> Path:
+    """The file of catalogue path ``rel`` (as stored: ``clips/<name>.bvh``) in the library ``root``.
+
+    UnsafePathError unless ``rel`` is relative, is ``clips/`` plus one plain file name
+    (no ``..``, no further folders) and ``root/clips`` is a real folder inside ``root``
+    (not a symlink).  The file itself may be a symlink: callers that read use
+    :func:`readable_clip`, callers that delete unlink the link, never its target.
+    """
+    text = str(rel)
+    pure = PurePosixPath(text.replace("\\", "/"))
+    if pure.is_absolute() or re.match(r"^[A-Za-z]:", text):
+        raise UnsafePathError(f"{text!r} is an absolute path")
+    if ".." in pure.parts:
+        raise UnsafePathError(f"{text!r} climbs out with '..'")
+    if len(pure.parts) != 2 or pure.parts[0] != CLIPS_DIR or not _CLIP_NAME.fullmatch(pure.parts[1]):
+        raise UnsafePathError(f"{text!r} is not {CLIPS_DIR}/<name>")
+    folder = clips_folder(root)
+    return folder / pure.parts[1]
+
+
+def clips_folder(root: Path) -> Path:
+    """``root/clips``, checked to be a real folder (not a symlink to elsewhere); UnsafePathError if it is not."""
+    folder = root / CLIPS_DIR
+    if folder.is_symlink():
+        raise UnsafePathError(f"{folder} is a symlink (to {os.readlink(folder)}); clips must live in the library")
+    if folder.exists() and not folder.is_dir():
+        raise UnsafePathError(f"{folder} is not a folder")
+    return folder
+
+
+def readable_clip(root: Path, rel: str) -> Path:
+    """:func:`clip_path`, also required to resolve (symlinks followed) inside ``root/clips``: what is read."""
+    path = clip_path(root, rel)
+    real = path.resolve()
+    if real.parent != clips_folder(root).resolve():
+        raise UnsafePathError(f"{rel!r} is a symlink to {real}, outside {root / CLIPS_DIR}")
+    return path
+
+
+def write_clip_file(root: Path, rel: str, data: bytes) -> Path:
+    """Write ``data`` as catalogue path ``rel``: a temporary file in ``clips`` renamed over the name.
+
+    A symlink (or anything) already at the name is replaced, not written through.
+    """
+    path = clip_path(root, rel)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        # write_atomic keeps an existing file's mode, which for a symlink means stat()ing its target: drop it first
+        if path.is_dir() and not path.is_symlink():
+            raise UnsafePathError(f"{path} is a folder")
+        path.unlink()
+    write_atomic(path, data)
+    return path
+
+
+def delete_clip_file(root: Path, rel: str) -> Path | None:
+    """Delete the file of catalogue path ``rel`` (a symlink there: the link, not its target); the path deleted."""
+    path = clip_path(root, rel)
+    if path.is_symlink() or path.is_file():
+        path.unlink()
+        return path
+    return None
+
+
+def sqlite_message(root: Path, exc: sqlite3.Error) -> str:
+    """One line naming the library folder and what to do, for an SQLite error on its catalogue."""
+    text = str(exc).lower()
+    if "readonly" in text or "read-only" in text:
+        return (f"{root}: the catalogue cannot be written (read-only folder or file?); check the permissions of "
+                f"{root} and its catalogue.sqlite")
+    if "locked" in text or "busy" in text:
+        return (f"{root}: the catalogue is locked by another program (an import, a recording?); try again when it "
+                f"has finished")
+    if "full" in text:
+        return f"{root}: the disk is full; free some space and try again (nothing was changed)"
+    if "unable to open" in text or "disk i/o" in text:
+        return (f"{root}: cannot open the catalogue ({exc}); check that {root} can be read and written "
+                f"(permissions, a read-only disk)")
+    if "not a database" in text or "malformed" in text:
+        return f"{root}: the catalogue is damaged ({exc}); `rehearse library repair {root}` rebuilds it"
+    return f"{root}: catalogue error: {exc}"
+
+
+def os_message(root: Path, exc: OSError) -> str:
+    """One line naming the file and the library folder, for an OSError while writing the library."""
+    where = exc.filename or root
+    return f"{where}: {exc.strerror or exc} (library {root})"

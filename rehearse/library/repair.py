@@ -1,0 +1,298 @@
+"""A damaged catalogue found and rebuilt from the clip files (`rehearse library repair`).
+
+A full disk during a write, a copy cut short or a stray tool can leave
+``catalogue.sqlite`` empty (0 bytes), not an SQLite database, or without the
+library's tables.  The clips survive it: each ``clips/<clip>.bvh`` has a sidecar
+``clips/<clip>.json`` with its catalogue entry, its take's provenance and the
+library's units (written on import and on every annotation), so
+:func:`repair_library` puts the damaged file aside (``catalogue.sqlite.damaged-<UTC
+time>``) and makes a new catalogue holding every clip, annotations included.  A
+clip without a sidecar (a library older than sidecars) comes back from its BVH
+and its name (take, measures): its annotation is lost and its measure boundaries
+are spread evenly over its frames; the report says how many.
+
+On a sound catalogue, repair drops entries whose file is gone or lies outside
+the clips folder (never touching such a file) and names the clip files the
+catalogue does not know (an import killed before it committed leaves them).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RehearseError
+from ..files import write_atomic
+from ..motion.bvh import read_bvh
+from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
+from ..motion.skeleton import Motion
+from .folder import CLIPS_DIR, UnsafePathError, clip_path, clips_folder, readable_clip
+from .locomotion import measure_locomotion
+from .steps import CATALOGUE, SIDECAR_FORMAT, Clip, LibraryError, StepLibrary, _sidecar
+
+# a clip file's name as import makes it: <take>.m<first>[-<last>].bvh
+_CLIP_ID = re.compile(r"^(?P<take>.+)\.m(?P<first>\d{3,})(?:-(?P<last>\d{3,}))?$")
+
+
+def catalogue_problem(root: Path) -> str | None:
+    """What is wrong with ``root``'s catalogue ("is empty (0 bytes)", ...), or None if it looks sound.
+
+    Opens the catalogue read-only (never changes it); a catalogue that cannot be opened
+    at all (permissions) counts as sound here: the error comes when it is used.
+    """
+    path = Path(root) / CATALOGUE
+    try:
+        if path.stat().st_size == 0:
+            return "is empty (0 bytes)"
+    except OSError:
+        return None
+    try:
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    except sqlite3.Error:
+        return None
+    try:
+        found = conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone()
+    except sqlite3.DatabaseError as exc:
+        if "not a database" in str(exc):
+            return "is not an SQLite database"
+        return None
+    finally:
+        conn.close()
+    return None if found else "has none of the library's tables"
+
+
+def clip_files(root: Path) -> list[Path]:
+    """The clip files (``clips/*.bvh``, plain files) in ``root``."""
+    folder = Path(root) / CLIPS_DIR
+    if folder.is_symlink() or not folder.is_dir():
+        return []
+    return sorted(p for p in folder.glob("*.bvh") if p.is_file() and not p.is_symlink())
+
+
+def damaged_message(root: Path, problem: str) -> str:
+    """The one line a command prints for a damaged catalogue: what, and the repair."""
+    n = len(clip_files(root))
+    return (f"{root}: the catalogue {CATALOGUE} {problem} (a full disk or an interrupted copy?); "
+            f"`rehearse library repair {root}` rebuilds it from the {n} clip file(s)")
+
+
+def set_aside(root: Path) -> Path:
+    """Rename the catalogue (and its -wal/-shm files) to ``catalogue.sqlite.damaged-<UTC time>``; the new name."""
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+    kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}"
+    n = 1
+    while kept.exists():
+        n += 1
+        kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}-{n}"
+    for suffix in ("-wal", "-shm"):
+        side = Path(root) / (CATALOGUE + suffix)
+        if side.exists():
+            side.rename(kept.with_name(kept.name + suffix))
+    (Path(root) / CATALOGUE).rename(kept)
+    return kept
+
+
+def note_unrecoverable(log: Path, reason: str) -> Path:
+    """Write ``<log>.unrecoverable`` with ``reason`` (the recorder's convention: such a log is reported once)."""
+    note = log.with_name(log.name + ".unrecoverable")
+    write_atomic(note, f"{reason}\n".encode())
+    return note
+
+
+@dataclass
+class RepairReport:
+    """What :func:`repair_library` found and did."""
+
+    root: Path
+    problem: str | None  # the catalogue's damage (None: it was sound)
+    kept_as: Path | None = None  # where the damaged catalogue went
+    clips: int = 0  # clips in the catalogue afterwards
+    from_sidecars: int = 0  # clips restored with their annotation and provenance
+    from_bvh_only: int = 0  # clips restored from the BVH and its name alone
+    skipped: list[str] = field(default_factory=list)  # clip files left out, with why
+    dropped: list[str] = field(default_factory=list)  # catalogue entries dropped (file gone or outside)
+    unknown_files: list[str] = field(default_factory=list)  # clip files a sound catalogue does not list
+
+    def lines(self) -> list[str]:
+        """The report, a line per fact."""
+        out = []
+        if self.problem is None:
+            out.append(f"{self.root}: the catalogue is sound ({self.clips} clip(s))")
+        else:
+            out.append(f"{self.root}: the catalogue {self.problem}; rebuilt it from the clip files: {self.clips} "
+                       f"clip(s), {self.from_sidecars} with annotation and provenance, {self.from_bvh_only} from "
+                       f"the BVH alone (annotation lost, measures spread evenly)")
+            if self.kept_as is not None:
+                out.append(f"  the damaged catalogue is kept as {self.kept_as.name}")
+        out += [f"  dropped {d}" for d in self.dropped]
+        out += [f"  left out {s}" for s in self.skipped]
+        if self.unknown_files:
+            out.append(f"  {len(self.unknown_files)} clip file(s) not in the catalogue (an import cut off before "
+                       f"it finished?): {', '.join(self.unknown_files)}")
+        return out
+
+    def to_json(self) -> dict:
+        """Plain data for ``--json``."""
+        return {"folder": str(self.root), "problem": self.problem, "kept_as": self.kept_as and str(self.kept_as),
+                "clips": self.clips, "from_sidecars": self.from_sidecars, "from_bvh_only": self.from_bvh_only,
+                "skipped": self.skipped, "dropped": self.dropped, "unknown_files": self.unknown_files}
+
+
+def repair_library(root: str | Path) -> RepairReport:
+    """Check ``root``'s catalogue and repair it: rebuilt from the clip files if damaged, else cleaned of
+    entries naming missing or outside files.  LibraryError if ``root`` is no library at all."""
+    root = Path(root)
+    if not root.is_dir():
+        raise LibraryError(f"{root} is not a folder")
+    try:
+        clips_folder(root)
+    except UnsafePathError as exc:
+        raise LibraryError(f"{root}: {exc}") from None
+    exists = (root / CATALOGUE).exists()
+    problem = catalogue_problem(root) if exists else "is missing"
+    if problem is None:
+        return _check_sound(root)
+    files = clip_files(root)
+    if not exists and not files:
+        raise LibraryError(f"{root} is not a step library (no {CATALOGUE}, no clip files); "
+                           f"make one with `rehearse library init`")
+    report = RepairReport(root, problem)
+    docs: list[tuple[Path, Motion, dict | None]] = []
+    for path in files:
+        try:
+            motion = read_bvh(path)
+        except (RehearseError, ValueError, OSError) as exc:
+            report.skipped.append(f"{path.name}: not readable ({exc})")
+            continue
+        docs.append((path, motion, _read_sidecar(path)))
+    if not docs and files:
+        raise LibraryError(f"{root}: none of the {len(files)} clip file(s) can be read; nothing to rebuild from")
+    lib_info = next((d["library"] for _, _, d in docs if d and isinstance(d.get("library"), dict)), {})
+    fps = lib_info.get("fps") or (1.0 / docs[0][1].frame_time if docs else None)
+    scale = lib_info.get("metres_per_unit")
+    if exists:
+        report.kept_as = set_aside(root)
+    with StepLibrary.create(root, fps=fps, scale=scale) as lib:
+        _restore(lib, docs, lib_info, report)
+        report.clips = len(lib.clips())
+    return report
+
+
+def _read_sidecar(path: Path) -> dict | None:
+    side = path.with_suffix(".json")
+    try:
+        doc = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != SIDECAR_FORMAT or not isinstance(doc.get("clip"), dict):
+        return None
+    return doc
+
+
+def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib_info: dict,
+             report: RepairReport) -> None:
+    """Catalogue each (clip file, motion, sidecar) in the new, empty library ``lib``."""
+    from ..motion.bvh import format_bvh
+
+    conn = lib.conn
+    takes: dict[str, int] = {}
+    skeleton = None
+    with conn:
+        for path, motion, doc in docs:
+            rel = f"{CLIPS_DIR}/{path.name}"
+            clip_id = path.stem
+            m = _CLIP_ID.match(clip_id)
+            entry = (doc or {}).get("clip") or {}
+            take_doc = (doc or {}).get("take") or {}
+            if skeleton is None:
+                skeleton = motion.skeleton
+                up = lib_info.get("up_axis") or list(up_axis(motion))
+                scale = lib.metres_per_unit or metres_per_unit(skeleton_height(motion, (int(up[0]), float(up[1]))))
+                empty = Motion(skeleton, motion.frame_time, np.zeros((0, skeleton.channel_count)))
+                conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
+                conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
+                conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{int(up[0])},{float(up[1])!r}",))
+            elif skeleton.topology_differences(motion.skeleton):
+                report.skipped.append(f"{path.name}: another skeleton than the library's first clip")
+                continue
+            take = str(entry.get("take") or (m.group("take") if m else clip_id))
+            if m is None and not entry:
+                report.skipped.append(f"{path.name}: not named <take>.m<measure>.bvh and no sidecar")
+                continue
+            first = int(entry.get("first_measure") or m.group("first"))  # type: ignore[union-attr]
+            last = int(entry.get("last_measure") or (m.group("last") or m.group("first")))  # type: ignore[union-attr]
+            if take not in takes:
+                cur = conn.execute(
+                    "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (take, str(take_doc.get("source") or "(rebuilt by library repair)"),
+                     str(take_doc.get("sha256") or ""), float(take_doc.get("frame_time") or motion.frame_time),
+                     int(take_doc.get("frames") or 0), float(take_doc.get("start_s") or 0.0),
+                     json.dumps(take_doc.get("clock") or {"repaired": True}),
+                     _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
+                takes[take] = int(cur.lastrowid)  # type: ignore[arg-type]
+                conn.execute("CREATE TABLE IF NOT EXISTS take_notes (take_id INTEGER PRIMARY KEY "
+                             "REFERENCES takes(id), cleaning TEXT NOT NULL)")
+                if take_doc.get("cleaning"):
+                    conn.execute("INSERT INTO take_notes VALUES (?, ?)", (takes[take], str(take_doc["cleaning"])))
+            n = last - first + 1
+            bounds = entry.get("boundaries")
+            if not (isinstance(bounds, list) and len(bounds) == n + 1):
+                bounds = [float(x) for x in np.linspace(0.0, motion.frame_count - 1, n + 1)]
+            frame_start = int(entry.get("frame_start") or 0)
+            foot = entry.get("foot")
+            clip = Clip(clip_id, take, first, last, frame_start,
+                        int(entry.get("frame_stop") or frame_start + motion.frame_count - 1), motion.frame_time,
+                        motion.frame_count, rel, _text(entry.get("step")), _text(entry.get("style")),
+                        foot if foot in ("L", "R") else None, _text(entry.get("start_pose")),
+                        _text(entry.get("end_pose")), [float(b) for b in bounds],
+                        measure_locomotion(motion, np.asarray(bounds, float), lib.metres_per_unit or 1.0, lib.up),
+                        _text(entry.get("meter")))
+            lib._insert_clip(takes[take], clip)
+            if doc:
+                report.from_sidecars += 1
+            else:
+                report.from_bvh_only += 1
+    # sidecars for the clips that had none, so a second repair loses nothing more
+    for clip in lib.clips():
+        if not (lib.root / _sidecar(clip.file)).exists():
+            lib._write_sidecar(clip, lib._sidecar_take(clip))
+
+
+def _text(value: object) -> str | None:
+    """A sidecar's text field as the catalogue stores it (anything else: not set)."""
+    return value if isinstance(value, str) and value else None
+
+
+def _check_sound(root: Path) -> RepairReport:
+    """Repair of a sound catalogue: drop entries whose file is missing or outside; name unknown clip files."""
+    report = RepairReport(root, None)
+    with StepLibrary.open(root, recover=False) as lib:
+        rows = lib.conn.execute("SELECT id, file FROM clips").fetchall()
+        bad = []
+        for clip_id, rel in rows:
+            try:
+                path = readable_clip(root, rel)
+                if not path.is_file():
+                    bad.append((clip_id, f"{clip_id}: its file {rel} is gone"))
+            except UnsafePathError as exc:
+                bad.append((clip_id, f"{clip_id}: its file {exc} (the file was not touched)"))
+        with lib.conn:
+            for clip_id, why in bad:
+                lib.conn.execute("DELETE FROM clips WHERE id = ?", (clip_id,))
+                report.dropped.append(why)
+        known = set()
+        for _, rel in rows:
+            try:
+                known.add(clip_path(root, rel).name)
+            except UnsafePathError:
+                pass
+        report.unknown_files = [p.name for p in clip_files(root) if p.name not in known]
+        report.clips = len(lib.clips())
+    return report

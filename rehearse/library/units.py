@@ -1,0 +1,55 @@
+"""Length units of a take against its library's: one library, one unit, or locomotion and glitch limits lie.
+
+A library keeps its lengths in one file unit (``metres_per_unit`` in its catalogue,
+from ``library init --scale`` or guessed from the first take's standing height).
+A take in another unit (centimetres into a metre library, or the reverse) is
+converted on import: its offsets and position channels are multiplied by
+take scale / library scale, and the import says so.  The take's scale is given
+(``--scale``) or guessed from its standing height (a 1.0-2.2 m figure, as
+:func:`rehearse.motion.kinematics.metres_per_unit`); a take whose height fits the
+library's unit is left alone, one that fits no unit is refused with the fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# metres per file unit -> the unit's name, for the console (the units metres_per_unit() knows)
+UNIT_NAMES = {1.0: "metres", 0.01: "centimetres", 0.0254: "inches", 0.1: "decimetres", 0.001: "millimetres",
+              0.056444: "CMU ASF units"}
+# standing heights a take may have, in metres, before its unit is in doubt (the guess's own range)
+BODY_HEIGHT_M = (1.0, 2.2)
+
+
+def unit_name(scale: float) -> str:
+    """A human name for ``scale`` metres per file unit ("centimetres", or "units of 0.5 m")."""
+    for s, name in UNIT_NAMES.items():
+        if abs(scale - s) <= 1e-9 * s:
+            return name
+    return f"units of {scale:g} m"
+
+
+def fits(height: float, scale: float) -> bool:
+    """Whether a standing ``height`` in file units is a human figure at ``scale`` metres per unit."""
+    lo, hi = BODY_HEIGHT_M
+    return lo <= height * scale <= hi
+
+
+@dataclass(frozen=True)
+class UnitConversion:
+    """How a take's lengths were brought into its library's unit: multiplied by ``factor``."""
+
+    take_scale: float  # metres per file unit of the take
+    library_scale: float  # metres per file unit of the library
+    given: bool  # the take's scale was given (--scale), not guessed from its height
+
+    @property
+    def factor(self) -> float:
+        """What the take's lengths are multiplied by."""
+        return self.take_scale / self.library_scale
+
+    def note(self, source: str) -> str:
+        """One line for the console: what was converted, from what to what."""
+        how = "as given" if self.given else "by its standing height"
+        return (f"{source} is in {unit_name(self.take_scale)} ({how}), the library in "
+                f"{unit_name(self.library_scale)}: lengths converted (x{self.factor:g})")
