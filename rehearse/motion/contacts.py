@@ -118,9 +118,13 @@ def _fill_short(mask: np.ndarray, value: bool, shorter_than: int) -> np.ndarray:
     change = np.flatnonzero(np.diff(mask.astype(np.int8))) + 1
     starts = np.concatenate([[0], change])
     stops = np.concatenate([change, [mask.size]])
-    for a, b in zip(starts, stops, strict=True):  # runs, not frames: a few dozen per clip
-        if mask[a] == value and b - a < shorter_than and 0 < a and b < mask.size:
-            out[a:b] = not value
+    # runs inside the take (not touching either end) of ``value`` that are too short; a synthesized show has
+    # thousands of runs, so they are flipped at once: +1 where one starts, -1 where it stops, summed
+    short = (mask[starts] == value) & (stops - starts < shorter_than) & (starts > 0) & (stops < mask.size)
+    edge = np.zeros(mask.size + 1, np.int32)
+    edge[starts[short]] += 1
+    edge[stops[short]] -= 1
+    out[np.cumsum(edge[:-1]) > 0] = not value
     return out
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rehearse.motion.bvh import read_bvh
 from rehearse.motion.contacts import find_feet, foot_contacts, single_support
@@ -91,3 +93,23 @@ def test_single_support_phases_follow_the_paper_rules():
         lifted = 0 if p.foot == "R" else 1
         assert c.heights[p.start: p.stop, lifted].mean() > c.heights[p.start: p.stop, 1 - lifted].mean()
     assert len(single_support(m, min_frames=40, contacts=c)) < len(phases)
+
+
+@given(st.lists(st.booleans(), max_size=80), st.booleans(), st.integers(0, 6))
+@settings(max_examples=300, deadline=None)
+def test_short_runs_inside_are_flipped_and_nothing_else(bits, value, k):
+    """Flicker removal (`_fill_short`): every run of ``value`` shorter than k frames that touches neither end of
+    the take is flipped; every other frame is kept."""
+    from rehearse.motion.contacts import _fill_short
+
+    mask = np.array(bits, dtype=bool)
+    out = _fill_short(mask, value, k)
+    runs = []  # (start, stop, value) of the input
+    for i, b in enumerate(bits):
+        if runs and runs[-1][2] == b:
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1, b])
+    for a, b, v in runs:
+        flip = k > 1 and v == value and b - a < k and a > 0 and b < len(bits)
+        assert (out[a:b] == (not v if flip else v)).all()
