@@ -3,6 +3,12 @@
 Parsing is mido's; this module decides what the events mean for the timeline
 (merging tracks, defaults, conflicts, text decoding) and turns every failure
 into one :class:`MidiFileError` that names the file and the byte offset.
+
+Edge cases: a tempo of 0 microseconds per quarter (infinitely fast) and a time
+signature whose denominator is not 1 .. :data:`MAX_METER_DENOMINATOR` (exponent
+0 .. 7) or whose numerator is 0 are refused as :class:`MidiFileError` naming the
+byte of the event, its track and tick; two different tempos (or meters) at one
+tick: the last one in file order wins, with a warning.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from pathlib import Path
 from .timeline import Marker, TempoMap, TimelineError
 
 MAX_MIDI_BYTES = 16 * 1024 * 1024  # the largest real songs are a few MB; mido needs ~1 s per MB
+MAX_METER_DENOMINATOR = 128  # 2**7: 64ths are the shortest beat real scores use; 2**66 is no meter
 GROUPING_PREFIX = "rehearse:grouping "
 SUGGESTION_PREFIX = "suggestion: "  # a section change found in a recording travels as a marker with this prefix
 
@@ -96,18 +103,78 @@ def _read_mido(data: bytes, name: str):
         raise MidiFileError(f"{name}: unreadable MIDI data near byte {buf.tell()}: {reason}") from None
 
 
+def _meta_offsets(data: bytes, start: int, length: int, meta_type: int) -> list[int]:
+    """Byte offsets of the FF ``meta_type`` events of one track chunk, in order.
+
+    mido gives messages without positions; this walks the events the way a reader
+    does (delta time, running status, meta and sysex lengths), and stops where the
+    data stops making sense, so the list may be short for a damaged track."""
+    out: list[int] = []
+    pos, end, running = start, start + length, 0
+
+    def varlen(p: int) -> tuple[int, int]:
+        n = 0
+        for _ in range(4):
+            if p >= end:
+                break
+            n = (n << 7) | (data[p] & 0x7F)
+            p += 1
+            if not data[p - 1] & 0x80:
+                break
+        return n, p
+
+    while pos < end:
+        _, pos = varlen(pos)  # delta time
+        if pos >= end:
+            break
+        status = data[pos]
+        if status == 0xFF:
+            if pos + 1 >= end:
+                break
+            if data[pos + 1] == meta_type:
+                out.append(pos)
+            n, pos = varlen(pos + 2)
+            pos += n
+        elif status in (0xF0, 0xF7):
+            n, pos = varlen(pos + 1)
+            pos += n
+        elif status >= 0xF0:
+            break  # not an event a file holds: the walk has lost its place
+        else:
+            if status & 0x80:
+                running, pos = status, pos + 1
+            elif not running:
+                break
+            pos += 1 if running & 0xF0 in (0xC0, 0xD0) else 2
+    return out
+
+
+def _event_error(name: str, data: bytes, track_chunks: list[tuple[int, int]], track: int, meta_type: int,
+                 nth: int, tick: int, what: str) -> MidiFileError:
+    """A MidiFileError for the ``nth`` (1-based) FF ``meta_type`` event of track ``track`` (0-based), at its byte."""
+    where = f"in track {track + 1}"
+    if track < len(track_chunks):
+        start, length = track_chunks[track]
+        offsets = _meta_offsets(data, start, length, meta_type)
+        where = f"at byte {offsets[nth - 1]}" if nth <= len(offsets) else f"in the track at byte {start - 8}"
+        where += f" (track {track + 1}, tick {tick})"
+    return MidiFileError(f"{name}: {what} {where}")
+
+
 def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] | None = None,
                     grouping: tuple[int, ...] = ()) -> SongFile:
     """Read a Standard MIDI File's bytes (type 0 or 1) into a :class:`SongFile`.
 
     ``meter`` replaces every time signature in the file (for songs such as a
     7/8 click that carry no FF 58 event); ``grouping`` sets how its beats pulse.
+    A zero tempo or an impossible time signature is a :class:`MidiFileError` at its byte;
+    two tempos at one tick: the last wins, with a warning (see the module notes).
     """
     if len(data) > MAX_MIDI_BYTES:
         raise MidiFileError(f"{name}: {len(data)} bytes is larger than any song ({MAX_MIDI_BYTES} bytes at most)")
     if data[:4] != b"MThd":
         raise MidiFileError(f"{name}: not a Standard MIDI File (no 'MThd' header at byte 0)")
-    _, trailing = scan_chunks(data, name)
+    chunks, trailing = scan_chunks(data, name)
     mid = _read_mido(data, name)
     if mid.type == 2:
         raise MidiFileError(f"{name}: MIDI type 2 (independent sequences) has no single timeline; "
@@ -124,14 +191,28 @@ def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] |
     names: list[str] = []
     groupings: dict[int, tuple[int, ...]] = {}
     end_tick = 0
-    for track in mid.tracks:
+    track_chunks = [(start, length) for kind, start, length in chunks if kind == b"MTrk"]
+    for number, track in enumerate(mid.tracks):
         tick = 0
         track_name = ""
+        seen = {"set_tempo": 0, "time_signature": 0}  # events of each kind so far, to find one's byte
         for msg in track:
             tick += msg.time
+            if msg.type in seen:
+                seen[msg.type] += 1
             if msg.type == "set_tempo":
+                if msg.tempo <= 0:
+                    raise _event_error(name, data, track_chunks, number, 0x51, seen["set_tempo"], tick,
+                                       "a tempo of 0 microseconds per quarter (infinitely fast; "
+                                       "a tempo is 1 .. 16777215)")
                 tempos.append((tick, float(msg.tempo)))
             elif msg.type == "time_signature":
+                bad = not (1 <= msg.numerator and 1 <= msg.denominator <= MAX_METER_DENOMINATOR)
+                if bad and meter is None:  # (a --meter replaces the file's signatures: theirs do not matter)
+                    den = msg.denominator if msg.denominator <= 2**20 else f"2^{msg.denominator.bit_length() - 1}"
+                    raise _event_error(name, data, track_chunks, number, 0x58, seen["time_signature"], tick,
+                                       f"time signature {msg.numerator}/{den} is not a meter (numerator "
+                                       f"1 .. 255, denominator 1 .. {MAX_METER_DENOMINATOR})")
                 meters.append((tick, msg.numerator, msg.denominator, ()))
             elif msg.type == "marker":
                 text = decode_text(msg.text)
