@@ -203,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     with logging_session(name, verbose, quiet):
         t0 = time.perf_counter()
         try:
+            from .commands.streams import refuse_stdio_folders
+
+            refuse_stdio_folders(parser, args)  # `-` for a FOLDER: one line, not a folder named "-"
             code = int(run(args) or 0)
         except RehearseError as exc:
             print(f"rehearse {name}: error: {exc}", file=sys.stderr)

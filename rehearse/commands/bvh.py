@@ -69,7 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _unit_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--up-axis", metavar="y|z", help="the file's up axis, instead of the estimate")
-    p.add_argument("--config", metavar="FILE.toml", help="read [motion] up_axis / metres_per_unit overrides")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="read [motion] up_axis / metres_per_unit overrides (- for stdin)")
 
 
 def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | None]:
@@ -78,9 +79,9 @@ def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | 
 
     up, scale = None, None
     if args.config:
-        from ..config import load_config
+        from .streams import load_config_arg
 
-        motion = load_config(args.config).data.get("motion", {})
+        motion = load_config_arg(args.config).data.get("motion", {})  # `-`: the TOML on stdin
         if motion.get("up_axis") not in (None, "", "auto"):
             up = motion["up_axis"]
         if motion.get("metres_per_unit"):
@@ -136,6 +137,11 @@ def _frames(text: str, count: int) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .streams import only_one_stdin
+
+    # stdin can be read once: checked before the BVH is read
+    only_one_stdin(FILE=getattr(args, "file", None) or getattr(args, "input", None),
+                   **{"--config": getattr(args, "config", None)})
     if args.action == "info":
         from dataclasses import asdict
 

@@ -40,7 +40,7 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored (- for stdin)")
     parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows (- for stdin)")
-    parser.add_argument("-o", "--out", required=True, metavar="report/", help="folder for index.html, PNGs, compare.json")
+    parser.add_argument("-o", "--out", required=True, metavar="FOLDER", help="folder for index.html, PNGs, compare.json (e.g. report/)")
     parser.add_argument("--offset", default="0", metavar="S|auto",
                         help="show time (s) of tracked time 0 (default 0: the video starts with the show); "
                              "'auto' finds the offset that lays the tracks over the plan best")

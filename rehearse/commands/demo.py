@@ -52,8 +52,9 @@ DEMO_EDITS = [
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="demo-out", help="output folder (default demo-out/)")
-    parser.add_argument("--song", default=str(DEMO_SONG), help="the song (default: the bundled groove)")
+    parser.add_argument("--out", default="demo-out", metavar="FOLDER", help="output folder (default demo-out/)")
+    parser.add_argument("--song", default=str(DEMO_SONG), metavar="SONG.mid",
+                        help="the song (default: the bundled groove; not -: every stage of the demo opens it by name)")
     parser.add_argument("--no-cues", action="store_true", help="skip running the cue list (it takes about 15 s)")
     parser.add_argument("--json", action="store_true", help="at the end, print the stages and files as JSON "
                         "(contract above)")
@@ -176,6 +177,10 @@ def run(args: argparse.Namespace) -> int:
     from ..music.plot import plot_timeline
     from ..show.document import load_show, new_show, save_show
 
+    if args.song == "-":
+        from ..errors import RehearseError
+
+        raise RehearseError("--song -: every stage of the demo opens the song by name; give the song's file")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     step = Stages(13)

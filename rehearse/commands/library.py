@@ -22,7 +22,7 @@ cannot make (root or joint speeds beyond human limits) are trimmed at the take's
 ends or interpolated when short, or the take is refused; Euler flips are unwrapped.
 What was done is printed and kept with the take (`library show`).  TAKE.bvh may be - (a
 BVH on stdin, with --name).  `list` and `show` only read: a take an interrupted recording
-left behind is named, not imported (`rehearse record --recover --library DIR` does that).
+left behind is named, not imported (`rehearse record --recover --library FOLDER` does that).
 
 JSON contracts:
   list --json, import --json: [clip, ...]
@@ -41,7 +41,7 @@ import logging
 import math
 
 from ..errors import RehearseError
-from .streams import STDIN_NAME, is_stdio, read_stdin
+from .streams import STDIN_NAME, is_stdio, only_one_stdin, read_stdin, read_text_arg
 
 log = logging.getLogger(__name__)
 
@@ -49,14 +49,15 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="init|import|list|show|annotate|remove|rebuild")
     p = sub.add_parser("init", help="make a new, empty library folder")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("--fps", type=float, help="the library's frame rate (default: the first take's)")
     p.add_argument("--scale", type=float, metavar="S", help="metres per file unit (default: guessed from body height)")
 
     p = sub.add_parser("import", help="cut a take into whole-measure clips and catalogue them")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("take", metavar="TAKE.bvh", help="the take (- for a BVH on stdin, with --name)")
-    p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file)")
+    p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file; not -: every "
+                   "clip keeps the song's path)")
     p.add_argument("--bpm", type=float, help="tempo in quarter notes per minute (no song file)")
     p.add_argument("--meter", metavar="A/B", help="meter, e.g. 4/4 (with --bpm or --detect-beat; default 4/4)")
     p.add_argument("--offset", type=float, metavar="S", help="the take's first frame on the song's clock, seconds")
@@ -64,22 +65,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--annotate", metavar="SPANS", help='e.g. "1-2=step:pas de bourree,foot:L; 3-4=step:..."')
     p.add_argument("--name", help="the take's name in the library (default: the file name)")
     p.add_argument("--joint-map", metavar="MAP",
-                   help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib}")
+                   help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib} "
+                        "(- for the JSON on stdin)")
     p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
     p.add_argument("--json", action="store_true", help="print the new clips as JSON")
 
     p = sub.add_parser("list", help="the clips in a library")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("--step", help="only clips of this step")
     p.add_argument("--json", action="store_true", help="a JSON list of clips")
 
     p = sub.add_parser("show", help="one clip: annotation, source, locomotion per measure")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("clip", metavar="CLIP")
     p.add_argument("--json", action="store_true", help="the clip as JSON")
 
     p = sub.add_parser("annotate", help="set a clip's step and variations")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("clip", metavar="CLIP")
     p.add_argument("--step", required=True, help="the step's name")
     p.add_argument("--style", help="style variation")
@@ -88,11 +90,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--end-pose", help="pose the step ends in")
 
     p = sub.add_parser("remove", help="remove a clip (its file too)")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("clip", metavar="CLIP")
 
     p = sub.add_parser("rebuild", help="recompute derived caches (locomotion) from the clip files")
-    p.add_argument("dir", metavar="DIR")
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
 
 
 class LibraryCommandError(RehearseError, ValueError):
@@ -108,6 +110,8 @@ def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
         raise LibraryCommandError("give exactly one of --song SONG --offset S, --bpm N --meter A/B --offset S, "
                                   "or --detect-beat")
     meter = parse_meter(args.meter) if args.meter else None
+    if is_stdio(args.song):
+        raise LibraryCommandError("--song -: every clip keeps the song's path in its provenance; give the song's file")
     if args.song:
         from ..music.song import load_song_map
 
@@ -145,9 +149,9 @@ def _joint_map(text: str | None) -> dict[str, str] | None:
         return None
     from pathlib import Path
 
-    if Path(text).is_file():
+    if is_stdio(text) or Path(text).is_file():
         try:
-            data = json.loads(Path(text).read_text(encoding="utf-8"))
+            data = json.loads(read_text_arg(text, "JSON")[0])  # `-`: the JSON object on stdin
         except (OSError, ValueError) as exc:
             raise LibraryCommandError(f"--joint-map {text}: not a JSON object of names ({exc})") from None
         if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
@@ -186,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"made an empty step library in {args.dir}")
         return 0
     reading = args.action in ("list", "show")
+    if args.action == "import":
+        only_one_stdin(TAKE=args.take, **{"--joint-map": args.joint_map})
     if args.action == "import" and is_stdio(args.take) and not args.name:
         raise LibraryCommandError("a take read from stdin needs a name in the library: --name NAME")
     # a read command never writes: takes an interrupted recording left are named, not imported

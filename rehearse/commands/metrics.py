@@ -48,10 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bvh", metavar="DANCER.bvh", help="a dancer's motion, frame 0 on the first downbeat ('-': stdin)")
     add_tempo_arguments(parser)
     parser.add_argument("--plan", metavar="SHOW.json", help="the show whose stored plan gives the targets "
-                        "(and its song when --song is not given)")
+                        "(and its song when --song is not given; - for stdin)")
     parser.add_argument("--dancer", metavar="ID", help="which dancer of --plan this BVH is (default: the file name)")
     parser.add_argument("--report", metavar="synth-report.json",
-                        help="the synthesis report (default: synth-report.json beside the BVH, if there)")
+                        help="the synthesis report (default: synth-report.json beside the BVH, if there; - for stdin)")
     parser.add_argument("--up", metavar="AXIS", help="up axis, e.g. y or -z (default: from the skeleton)")
     parser.add_argument("--scale", type=float, metavar="M", help="metres per file unit (default: from the height)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -67,7 +67,7 @@ def compute(args: argparse.Namespace) -> dict:
     from ..synth.synthesis import plan_targets
     from .streams import only_one_stdin, readable
 
-    only_one_stdin(bvh=args.bvh, plan=args.plan)
+    only_one_stdin(bvh=args.bvh, plan=args.plan, song=getattr(args, "song", None), report=args.report)
     with readable(args.bvh, ".bvh") as path:  # `-`: the BVH comes on stdin
         motion = read_bvh(path)
     show = None
@@ -88,13 +88,18 @@ def compute(args: argparse.Namespace) -> dict:
         have = int(np.searchsorted(bounds, motion.frame_count - 1 + 0.5)) - 1
         raise MetricsError(f"{args.bvh}: {motion.frame_count} frames at {motion.fps:g} fps hold {max(have, 0)} of "
                            f"the song's {tm.measure_count} measures")
-    from .streams import is_stdio
+    from .streams import is_stdio, read_text_arg
 
     beside = None if is_stdio(args.bvh) else Path(args.bvh).with_name("synth-report.json")  # stdin: no "beside"
     report_path = Path(args.report) if args.report else beside
     dancer = args.dancer or Path(args.bvh).stem
     synth = None
-    if report_path is not None and report_path.is_file():
+    if is_stdio(args.report):  # `--report -`: the report's JSON on stdin
+        try:
+            synth = json.loads(read_text_arg("-", "JSON")[0]).get("dancers", {}).get(dancer)
+        except (ValueError, AttributeError):
+            raise MetricsError("--report -: <stdin> is not a synthesis report (JSON with \"dancers\")") from None
+    elif report_path is not None and report_path.is_file():
         synth = json.loads(report_path.read_text(encoding="utf-8")).get("dancers", {}).get(dancer)
     elif args.report:
         raise MetricsError(f"--report {args.report}: no such file")

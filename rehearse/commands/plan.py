@@ -31,7 +31,7 @@ import sys
 import time
 
 from .show import load_show_arg
-from .streams import is_stdio, only_one_stdout
+from .streams import is_stdio, only_one_stdin, only_one_stdout
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     parser.add_argument("--json", action="store_true", help="print the plan as JSON (contract above)")
     parser.add_argument("--fps", type=float, default=30.0, help="samples per second of the stored plan (default 30)")
-    parser.add_argument("--config", metavar="FILE.toml", help="limits: [dancers] radius, near_miss, max_speed")
+    parser.add_argument("--config", metavar="FILE.toml",
+                        help="limits: [dancers] radius, near_miss, max_speed (- for stdin)")
     parser.add_argument("--write", action="store_true", help="store the plan in SHOW.json (the old file as .bak)")
     parser.add_argument("-o", "--output", metavar="OUT.json", help="write the show with its plan here (- for stdout)")
     parser.add_argument("--dry-run", action="store_true", help=argparse.SUPPRESS)  # the default now; old scripts
@@ -48,10 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def limits_from_config(path: str | None):
     """Feasibility limits from the configuration's ``[dancers]`` table."""
-    from ..config import load_config
     from ..stage.feasibility import Limits
+    from .streams import load_config_arg
 
-    cfg = load_config(path)
+    cfg = load_config_arg(path)  # `-`: the TOML on stdin
     d = cfg.data.get("dancers", {})
     return Limits(radius=float(d.get("radius", 0.35)), speed_limit=float(d.get("max_speed", 3.0)),
                   near_miss=float(d.get("near_miss", 0.6)))
@@ -71,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError("--dry-run writes nothing; it cannot go with --write or -o")
     to_stdout = is_stdio(args.output)
     only_one_stdout(**{"-o -": to_stdout, "--json": args.json})
+    only_one_stdin(SHOW=args.show, **{"--config": args.config})
     show = load_show_arg(args.show)
     t0 = time.perf_counter()
     plan = evaluate(show, fps=args.fps, limits=limits_from_config(args.config))

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, metavar="PLAN.mp4", help="the video (- for stdout)")
     parser.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     parser.add_argument("--scale", type=float, default=60.0, help="pixels per metre (default 60)")
-    parser.add_argument("--config", metavar="FILE.toml", help="limits ([dancers] radius)")
+    parser.add_argument("--config", metavar="FILE.toml", help="limits ([dancers] radius; - for stdin)")
     parser.add_argument("--audio", metavar="SONG.wav|SONG.mid",
                         help="mux this recording (or MIDI, rendered with fluidsynth) in as the sound (- for stdin)")
     parser.add_argument("--json", action="store_true", help="print what was written as JSON (contract above)")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{args.output}: the preview is written as .mp4")
     if not 1 <= args.fps <= 120 or not 10 <= args.scale <= 400:
         raise RehearseError("--fps must be 1..120 and --scale 10..400 pixels per metre")
-    only_one_stdin(SHOW=args.show, **{"--audio": args.audio})
+    only_one_stdin(SHOW=args.show, **{"--audio": args.audio, "--config": args.config})
     only_one_stdout(**{"-o -": to_stdout, "--json": args.json})
     show = load_show_arg(args.show)
     name = "<stdin>" if is_stdio(args.show) else args.show

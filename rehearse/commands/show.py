@@ -42,10 +42,10 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="{new,check}")
     new = sub.add_parser("new", help="a new show on a song", description="Create a new show document on a song.")
-    add_tempo_arguments(new)
+    add_tempo_arguments(new, song_stdin="a show names its song by path, to open it again")
     new.add_argument("--dancers", type=int, default=8, help="number of dancers (default 8), ids d1..dN")
     new.add_argument("--title", help="the show's title (default: the song's name)")
-    new.add_argument("--config", metavar="FILE.toml", help="stage settings (default: config/default.toml)")
+    new.add_argument("--config", metavar="FILE.toml", help="stage settings (default: config/default.toml; - for stdin)")
     new.add_argument("-o", "--output", required=True, metavar="SHOW.json", help="where the show goes (- for stdout)")
     new.add_argument("--force", action="store_true", help="replace an existing file (it is kept as .bak)")
     check = sub.add_parser("check", help="validate a show document", description="Validate a show document.",
@@ -103,9 +103,9 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"{out} exists; pass --force to replace it (the old file is kept as {out.name}.bak)")
     if is_stdio(args.song):
         raise RehearseError("--song -: a show names its song by path, to open it again; give the song's file")
-    from ..config import load_config
+    from .streams import load_config_arg
 
-    cfg = load_config(args.config)
+    cfg = load_config_arg(args.config)  # `-`: the TOML on stdin
     tm = tempo_map_from_args(args)
     for w in tm.warnings:
         log.warning(w)

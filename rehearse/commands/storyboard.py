@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the storyboard: PDF, or PNG pages; - for the PDF on stdout")
     parser.add_argument("--png", action="store_true", help="also write every page as PNG beside the PDF")
     parser.add_argument("--dpi", type=int, default=110, help="PNG resolution (default 110)")
-    parser.add_argument("--config", metavar="FILE.toml", help="limits for the warnings ([dancers])")
+    parser.add_argument("--config", metavar="FILE.toml", help="limits for the warnings ([dancers]; - for stdin)")
     parser.add_argument("--json", action="store_true", help="print what was written as JSON (contract above)")
 
 
@@ -53,6 +53,9 @@ def run(args: argparse.Namespace) -> int:
     if to_stdout and args.png:
         raise RehearseError("-o - writes the PDF to stdout; --png pages need a file name (-o board.pdf --png)")
     only_one_stdout(**{"-o -": to_stdout, "--json": args.json})
+    from .streams import only_one_stdin
+
+    only_one_stdin(SHOW=args.show, **{"--config": args.config})
     show = load_show_arg(args.show)
     name = "<stdin>" if is_stdio(args.show) else args.show
     if not show.segments:

@@ -8,10 +8,15 @@ Code that only takes paths (OpenCV, matplotlib, the song loaders) gets a tempora
 file holding stdin, named ``stdin`` plus the suffix the bytes say (``MThd`` -> .mid,
 ``RIFF....WAVE`` -> .wav, ...), and writes into a temporary file that is copied to
 stdout when it is complete.  Errors name ``<stdin>``/``<stdout>``, not the temporary file.
+
+Folders cannot be ``-``: a folder option's metavar is ``FOLDER`` (:data:`FOLDER`), and
+:func:`refuse_stdio_folders` (run by `rehearse` before every command) turns ``-`` given for
+one into a one-line error instead of a folder named ``-``.
 """
 
 from __future__ import annotations
 
+import argparse
 import shutil
 import sys
 import tempfile
@@ -23,6 +28,7 @@ from ..errors import RehearseError
 
 STDIO = "-"
 STDIN_NAME, STDOUT_NAME = "<stdin>", "<stdout>"
+FOLDER = "FOLDER"  # the metavar of every option or argument that names a folder (never `-`)
 
 # leading bytes -> the suffix the loaders choose a format by
 _MAGIC: tuple[tuple[bytes, int, str], ...] = (
@@ -104,18 +110,33 @@ def _renamed_errors(tmp: str, name: str) -> Iterator[None]:
         raise
 
 
+def refuse_stdio_folders(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """A one-line StreamError when ``-`` is given for a folder (an argument whose metavar is :data:`FOLDER`)
+    of the command ``parser`` parsed into ``args`` (its chosen sub-command's arguments included)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            chosen = getattr(args, action.dest, None) if action.dest != argparse.SUPPRESS else None
+            for name, sub in action.choices.items():
+                if chosen is None or name == chosen:
+                    refuse_stdio_folders(sub, args)
+        elif action.metavar == FOLDER and is_stdio(getattr(args, action.dest, None)):
+            name = max(action.option_strings, key=len, default=FOLDER)
+            raise StreamError(f"{name} -: a folder cannot be stdin or stdout; name the folder")
+
+
 @contextmanager
-def readable(path: str, suffix: str | None = None) -> Iterator[str]:
+def readable(path: str, suffix: str | None = None, default: str = "") -> Iterator[str]:
     """A path for code that reads files by name: ``path`` itself, or for ``-`` a temporary copy of stdin.
 
     ``suffix`` names the format of what comes on stdin (".bvh"); None guesses it from the
-    bytes (:func:`suffix_of`).  Errors naming the copy are raised naming ``<stdin>``.
+    bytes (:func:`suffix_of`), ``default`` when they say nothing (a text format: ".toml").
+    Errors naming the copy are raised naming ``<stdin>``.
     """
     if not is_stdio(path):
         yield path
         return
     data = read_stdin()
-    suffix = suffix or suffix_of(data)
+    suffix = suffix or suffix_of(data, default)
     if not suffix:
         raise StreamError(f"{STDIN_NAME}: cannot tell what kind of file this is; name the file instead of '-'")
     with tempfile.TemporaryDirectory(prefix="rehearse-stdin-") as tmp:
@@ -157,3 +178,13 @@ def writable(path: str, suffix: str) -> Iterator[str]:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
+
+
+def load_config_arg(path: str | None):
+    """:func:`rehearse.config.load_config` of a --config option, where ``-`` reads the TOML from stdin."""
+    from ..config import config_from_text, load_config
+
+    if not is_stdio(path):
+        return load_config(path)
+    text, name = read_text_arg(path, "TOML")
+    return config_from_text(text, name)

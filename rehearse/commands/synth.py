@@ -49,6 +49,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,11 +60,13 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", metavar="SHOW.json", help="the show: its steps (show.steps) and plan ('-': stdin)")
-    parser.add_argument("--library", required=True, metavar="DIR", help="the step library (rehearse library init/import)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="folder for DANCER.bvh and synth-report.json")
+    parser.add_argument("--library", required=True, metavar="FOLDER", help="the step library (rehearse library init/import)")
+    parser.add_argument("--out", required=True, metavar="FOLDER", help="folder for DANCER.bvh and synth-report.json")
     parser.add_argument("--dancers", metavar="d1,d2", help="only these dancers (default: all)")
     parser.add_argument("--seed", type=int, default=0, help="crowd variation seed (default 0): same seed, same dance")
-    parser.add_argument("--feedback", metavar="FILE.md", help="write what to record as a Markdown list here")
+    parser.add_argument("--feedback", metavar="FILE.md",
+                        help="write what to record as a Markdown list here (- for stdout; the summary then goes "
+                             "to stderr)")
     parser.add_argument("--no-variation", action="store_true", help="every dancer dances the clips exactly")
     parser.add_argument("--no-blend", action="store_true",
                         help="dance each sequenced clip as recorded: no mix of its locomotion variations toward the plan")
@@ -159,9 +162,14 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
     write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))  # type: ignore[attr-defined]
     paths.append(report)
     if feedback_path is not None:
+        from .streams import is_stdio, write_bytes
+
         text = result.record_list() or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"  # type: ignore[attr-defined]
-        write_atomic(feedback_path, text.encode("utf-8"))
-        paths.append(feedback_path)
+        if is_stdio(feedback_path):  # `--feedback -`: the list is what goes to stdout
+            write_bytes("-", text.encode("utf-8"))
+        else:
+            write_atomic(feedback_path, text.encode("utf-8"))
+            paths.append(feedback_path)
     return paths
 
 
@@ -181,8 +189,10 @@ def run(args: argparse.Namespace) -> int:
     from ..library import StepLibrary
     from ..show.document import load_show
     from ..synth.synthesis import synthesize
-    from .streams import readable
+    from .streams import STDOUT_NAME, is_stdio, only_one_stdout, readable
 
+    feedback_out = is_stdio(args.feedback)
+    only_one_stdout(**{"--feedback -": feedback_out, "--json": args.json})
     with readable(args.show, ".json") as path:  # `-`: the show comes on stdin
         show = _with_plan(load_show(path))
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
@@ -205,15 +215,18 @@ def run(args: argparse.Namespace) -> int:
             log.info("preview: rendering ...")
             files = write_preview(result, show, lib, out)
             log.info(f"preview: {len(files)} files -> {out}/preview.mp4")
-    where = f"; the to-record list is in {args.feedback}" if args.feedback else "; --feedback FILE writes a to-record list"
+    where = (f"; the to-record list is in {STDOUT_NAME if feedback_out else args.feedback}" if args.feedback
+             else "; --feedback FILE writes a to-record list")
     for w in result.warnings:  # warnings stay on the console even with -q
         log.warning(f"{w.line().removeprefix('warning: ')}\n  to record: {w.record}")
     if args.json:
         print(json.dumps(summary_json(result), separators=(",", ":")))
     else:
-        print(f"{len(result.motions) + len(result.sunk)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)")
+        summary = sys.stderr if feedback_out else sys.stdout  # stdout holds the to-record list
+        print(f"{len(result.motions) + len(result.sunk)} dancer(s) -> {out}/ (BVH per dancer, synth-report.json)",
+              file=summary)
         for line in worst_measures(result.report):
-            print(line)
+            print(line, file=summary)
     if result.warnings:
         who = sorted({w.dancer for w in result.warnings})
         log.warning(f"{len(result.warnings)} warning(s) for {', '.join(who)}: measures danced, but not as "

@@ -84,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--out", metavar="tracked.csv", help="where to write the rows (- for stdout)")
     parser.add_argument("--markerless", action="store_true",
                         help="no markers: silhouettes by background subtraction, named by the plan of --show")
-    parser.add_argument("--background", metavar="IMAGE", help="an empty-stage image for --markerless")
+    parser.add_argument("--background", metavar="IMAGE", help="an empty-stage image for --markerless (- for stdin)")
     parser.add_argument("--foot", action="store_true", help="--markerless with an elevated camera: use foot points")
     parser.add_argument("--shadows", action="store_true",
                         help="--markerless: leave cast shadows out of the silhouettes (slower; for soft floor shadows)")
@@ -112,8 +112,10 @@ def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="markers file: ArUco id = [x, y] stage metres, optional [board] (- for stdin)")
     parser.add_argument("--points", action="append", default=[], metavar="U,V,X,Y",
                         help="an image point (px) and its stage position (m); give four or more")
-    parser.add_argument("--lens", metavar="VIDEO|IMAGE", help="views of the [board] ChArUco board: fit lens distortion")
-    parser.add_argument("--tsai", metavar="FILE.xml", help="import a Tsai calibration (PETS 2009 XML) instead")
+    parser.add_argument("--lens", metavar="VIDEO|IMAGE",
+                        help="views of the [board] ChArUco board: fit lens distortion (- for stdin)")
+    parser.add_argument("--tsai", metavar="FILE.xml",
+                        help="import a Tsai calibration (PETS 2009 XML) instead (- for stdin)")
     parser.add_argument("--frames", type=int, default=30, metavar="N",
                         help="calibrate from a video: use its first N frames (median marker positions)")
 
@@ -413,7 +415,7 @@ def run(args: argparse.Namespace) -> int:
         raise TrackError("track: --live compares with the plan: give --show SHOW.json")
     if args.marks and not args.live:  # checked before any sink opens a socket or a device
         raise TrackError("track: --marks lights late dancers' marks in --live mode; add --live")
-    only_one_stdin(VIDEO=args.video, **{"--calib": args.calib, "--show": args.show})
+    only_one_stdin(VIDEO=args.video, **{"--calib": args.calib, "--show": args.show, "--background": args.background})
     only_one_stdout(**{"-o -": is_stdio(args.out), "--annotate -": is_stdio(args.annotate), "--live": args.live})
     show = None
     if args.show:  # read once: names, plan, stage and colours all come from it
@@ -430,6 +432,7 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         video = stack.enter_context(readable(args.video)) if is_stdio(args.video) else args.video
         calib = stack.enter_context(readable(args.calib, ".toml"))
+        background = stack.enter_context(readable(args.background)) if args.background else None  # `-`: stdin
         annotate = stack.enter_context(writable(args.annotate, ".mp4")) if args.annotate else None
         sinks: list = []
         if annotate:
@@ -449,7 +452,7 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             track_video(video, calib, names, frames_done, args.fps,
-                        args.markerless, args.background, args.foot, plan_at if args.markerless else None, sinks,
+                        args.markerless, background, args.foot, plan_at if args.markerless else None, sinks,
                         args.shadows, rows)
         except KeyboardInterrupt:  # Ctrl-C ends a live camera run: keep what was tracked
             interrupted = True
