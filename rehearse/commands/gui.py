@@ -2,6 +2,7 @@
 
   rehearse gui                                   an empty 8-dancer show
   rehearse gui show.json --library steps/        the show and its step library
+  rehearse show new --bpm 120 -o - | rehearse gui -     a show from stdin, opened untitled
 
 Steps mode (Ctrl+1): the library's steps (names, variations, clip counts) on the
 right, the selected clip as a figure in the centre; drag a step onto a group's
@@ -16,7 +17,10 @@ synthesized dancers in step with the music position.
 
 Every edit can be undone (Ctrl+Z) and redone (Ctrl+Shift+Z); the show is saved
 atomically (Ctrl+S, the old file kept as .bak) and autosaved to SHOW.json.autosave,
-which is offered back when the show is opened after a crash.
+which is offered back when the show is opened after a crash.  A show read from
+stdin (``-``) has no file to save back to: it opens untitled and unsaved, so
+Ctrl+S asks where to save it, closing asks before dropping it, and nothing is
+autosaved until it has a file.
 
   rehearse gui show.json --library steps/ --screenshot shots/
 
@@ -33,6 +37,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import RehearseError
+from .streams import FOLDER, STDIN_NAME, is_stdio, readable
 
 
 class GuiError(RehearseError):
@@ -40,15 +45,25 @@ class GuiError(RehearseError):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", nargs="?", metavar="SHOW.json", help="the show to open (default: a new one)")
-    parser.add_argument("--library", metavar="DIR", help="the step library (a folder made by `rehearse library init`)")
+    parser.add_argument("show", nargs="?", metavar="SHOW.json",
+                        help="the show to open (default: a new one); - reads it from stdin and opens it untitled: "
+                             "Ctrl+S then asks where to save it")
+    parser.add_argument("--library", metavar=FOLDER, help="the step library (a folder made by `rehearse library init`)")
     parser.add_argument("--mode", choices=("steps", "group"), default="steps", help="the mode to start in")
-    parser.add_argument("--screenshot", metavar="DIR",
-                        help="write a picture of each mode as the display shows it into DIR, then quit")
+    parser.add_argument("--screenshot", metavar=FOLDER,
+                        help="write a picture of each mode as the display shows it into FOLDER, then quit")
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.show and not Path(args.show).is_file():
+    if is_stdio(args.show):  # read before Qt starts; the copy lives as long as the window
+        with readable(args.show, ".json") as copy:
+            return _run(args, copy)
+    return _run(args, args.show)
+
+
+def _run(args: argparse.Namespace, show_path: str | None) -> int:
+    """The interface on the show at ``show_path`` (for ``-``, the temporary copy of stdin)."""
+    if args.show and not Path(show_path).is_file():
         raise GuiError(f"{args.show}: no such show file (make one with `rehearse show new`)")
     if args.library and not Path(args.library).is_dir():
         raise GuiError(f"{args.library}: no such step library folder")
@@ -78,8 +93,14 @@ def run(args: argparse.Namespace) -> int:
         win.warn = lambda text: print(f"rehearse gui: {text}", file=sys.stderr)
     if args.library and not win.open_library(args.library):
         raise GuiError(win.statusBar().currentMessage())  # the library's own message names the folder
-    if args.show and not win.open_show(args.show):
-        raise GuiError(win.statusBar().currentMessage())
+    if args.show and not win.open_show(show_path):
+        raise GuiError(win.statusBar().currentMessage().replace(str(show_path), str(args.show)
+                                                               if not is_stdio(args.show) else STDIN_NAME))
+    if is_stdio(args.show):
+        # no file behind it: untitled (Ctrl+S asks where), and unsaved (closing asks before dropping it)
+        win.editor.path = None
+        win.editor.undo.resetClean()
+        win.editor.path_changed.emit()
     win.set_mode(args.mode)
     win.show()
     if args.screenshot:

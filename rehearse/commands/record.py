@@ -37,10 +37,11 @@ $REHEARSE_RECORD_CONFIG or ~/.config/rehearse/record.toml); every take then take
 it off unless --latency says otherwise.
 
 While recording it shows the count-in, the measure and beat, frames received
-and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come, written and
-fsynced every --flush-ms (default 50 ms, never more than 100 ms): a crash or power
-cut loses at most that much.  An interrupted take is recovered when the library
-next opens it, or at once with `rehearse record --recover --library DIR`.  At the
+and dropped.  Frames go to LIBRARY/recording/TAKE.take as they come, written
+every --flush-ms (default 50 ms, never more than 100 ms) and fsynced right after
+by a thread of their own: a crash loses at most that much, a power cut also what
+a busy disk had not synced yet.  An interrupted take is recovered when the library
+next opens it, or at once with `rehearse record --recover --library FOLDER`.  At the
 end the take is put on the song's clock (minus --latency, the calibrated delay
 from movement to frame), cut into whole measures and imported into the library.
 """
@@ -61,7 +62,8 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`rehearse record` (and `record take`): a take into the library."""
-    _add_stream_arguments(parser)
+    _add_stream_arguments(parser, config_help="the record configuration holding the calibrated latency (default "
+                          "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml; - reads it from stdin)")
     parser.add_argument("--latency", type=float, default=None, metavar="S",
                         help="seconds from a movement to its frame arriving (default: the calibrated value in "
                              "--config, else 0)")
@@ -69,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="annotations of the take's measures, as `library import --annotate`: "
                              "\"1-2=step:pas de bourree,foot:L; 3-4=step:chasse\"")
     parser.add_argument("--take", metavar="NAME", help="the take's name in the library")
-    parser.add_argument("--library", metavar="DIR", help="the step library (created if new)")
+    parser.add_argument("--library", metavar="FOLDER", help="the step library (created if new)")
     parser.add_argument("--recover", action="store_true",
                         help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
     parser.set_defaults(action="take")
@@ -77,16 +79,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
     """`rehearse record calibrate`: the dancer jumps (or claps) on every beat; the latency goes into --config."""
-    _add_stream_arguments(parser)
+    _add_stream_arguments(parser, config_help="where the measured latency is stored (default "
+                          "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml; - writes the "
+                          "configuration to stdout instead)")
     parser.add_argument("--method", choices=("jump", "clap"), default="jump",
                         help="what the dancer does on each beat (default jump)")
-    parser.add_argument("--library", metavar="DIR", help="take the rig from this step library when there is no "
+    parser.add_argument("--library", metavar="FOLDER", help="take the rig from this step library when there is no "
                         "--skeleton")
     parser.set_defaults(action="calibrate", latency=None, annotate=None, take=None, recover=False)
 
 
-def _add_stream_arguments(parser: argparse.ArgumentParser) -> None:
-    """The song, the stream, the click and the clock: what a take and a calibration both need."""
+def _add_stream_arguments(parser: argparse.ArgumentParser, config_help: str) -> None:
+    """The song, the stream, the click and the clock: what a take and a calibration both need (``config_help``:
+    what --config is to this verb)."""
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
     parser.add_argument("--source", metavar="URL",
@@ -96,11 +101,10 @@ def _add_stream_arguments(parser: argparse.ArgumentParser) -> None:
                              " (presets: kinectv2, osceleton, natnet, rehearse, PATH.toml)")
     parser.add_argument("--skeleton", metavar="RIG.bvh",
                         help="the rig's BVH (joint names and channels; its frame time unless --fps; for bvh:// the "
-                             "reference header); default: the library's skeleton (for sim://, the clip's)")
+                             "reference header; - for stdin); default: the library's skeleton (for sim://, the "
+                             "clip's)")
     parser.add_argument("--fps", type=float, help="the mocap frame rate (default: the skeleton BVH's or library's)")
-    parser.add_argument("--config", metavar="PATH",
-                        help="the record configuration holding the calibrated latency (default "
-                             "$REHEARSE_RECORD_CONFIG, else ~/.config/rehearse/record.toml)")
+    parser.add_argument("--config", metavar="FILE.toml", help=config_help)
     parser.add_argument("--clock", default="receive", metavar="receive|source|midi:PORT|mtc:PORT|notes:PORT",
                         help="time frames by arrival (default) or by the sender's timetags; midi:PORT / mtc:PORT "
                              "follow an external MIDI clock or time code whose position 0 is the count-in start "
@@ -116,8 +120,8 @@ def _add_stream_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-jitter", type=float, default=0.0, metavar="S", help="sim:// extra random delay")
     parser.add_argument("--sim-drop", type=float, default=0.0, metavar="P", help="sim:// chance a frame is lost")
     parser.add_argument("--flush-ms", type=float, default=50.0, metavar="MS",
-                        help="the take log is written and fsynced at least every MS milliseconds (default 50, at "
-                             "most 100): a crash loses at most that much of the take")
+                        help="the take log is written at least every MS milliseconds (default 50, at most 100), "
+                             "and fsynced as fast as the disk allows: a crash loses at most that much of the take")
 
 
 def recover(library: str) -> int:
@@ -155,7 +159,10 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
     if clip is not None:
         return clip.skeleton, frame_time or clip.frame_time
     if args.skeleton:
-        rig = read_bvh(args.skeleton, lenient=True)
+        from .streams import readable
+
+        with readable(args.skeleton, ".bvh") as path:  # `-`: the rig's BVH on stdin
+            rig = read_bvh(path, lenient=True)
         return rig.skeleton, frame_time or rig.frame_time
     root = Path(args.library) if args.library else None
     if root is not None and (root / CATALOGUE).is_file():
@@ -293,13 +300,18 @@ def _simulator(kind, clip, preset, transport, rx, args):
 def run(args: argparse.Namespace) -> int:
     if args.recover:
         if not args.library:
-            raise RehearseError("--recover needs --library DIR")
+            raise RehearseError("--recover needs --library FOLDER")
         return recover(args.library)
     calibrate = args.action == "calibrate"
+    from .streams import is_stdio, only_one_stdin, readable
+
+    # stdin can be read once: one of the song, the rig and (for a take) the configuration
+    only_one_stdin(**{"--song": args.song, "--skeleton": args.skeleton,
+                      "--config": args.config if not calibrate else None})
     if not args.source or not (args.take or calibrate):
         raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
     if not calibrate and not args.library:
-        raise RehearseError("give --library DIR: the step library the take goes into")
+        raise RehearseError("give --library FOLDER: the step library the take goes into")
     if args.fps is not None and not args.fps > 0:
         raise RehearseError(f"--fps {args.fps}: expected a positive frame rate")
     if args.measures is not None and args.measures < 1:
@@ -334,7 +346,8 @@ def run(args: argparse.Namespace) -> int:
 
     latency = 0.0 if calibrate else args.latency
     if latency is None:
-        latency = load_latency(args.config) or 0.0
+        with readable(args.config, ".toml") if is_stdio(args.config) else _as_is(args.config) as config:
+            latency = load_latency(config) or 0.0
     skeleton, frame_time = _skeleton_and_frame_time(args, clip)
     if not frame_time:
         raise RehearseError("no frame rate: give --fps")
@@ -452,18 +465,31 @@ def _reanchor_on_clicks(take, src, t0: float) -> None:
     log.info(f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor")
 
 
+def _as_is(path):
+    """A context that gives ``path`` back unchanged (the file, or None for the default configuration)."""
+    import contextlib
+
+    return contextlib.nullcontext(path)
+
+
 def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:
-    """Measure the movement-vs-click offset of a calibration take and store it in the record configuration."""
+    """Measure the movement-vs-click offset of a calibration take and store it in the record configuration
+    (``--config -``: the configuration goes to stdout and the report line to stderr)."""
     from ..record.calibration import event_signal, measure_offset, save_calibration
     from ..record.metronome import beat_times
+    from .streams import STDOUT_NAME, is_stdio, writable
 
     beats = beat_times(rec.tempo_map, rec.count_in, rec.measures, t0) - rec.t_zero
     beats = beats[beats >= rec.song_start_s]  # the beats of the measures, not the count-in (the dancer starts)
     sig = event_signal(take.motion, args.method)
     cal = measure_offset(sig, take.motion.frame_time, take.take_start_s, beats, args.method)
-    path = save_calibration(cal, args.config)
+    to_stdout = is_stdio(args.config)
+    with writable(args.config, ".toml") if to_stdout else _as_is(args.config) as target:
+        saved = save_calibration(cal, target)  # `-`: into a temporary file that then goes to stdout
+    path = STDOUT_NAME if to_stdout else saved
     print(f"latency {cal.latency_s * 1000:.1f} ms (median of {cal.beats} beats, spread {cal.spread_s * 1000:.1f} ms) "
-          f"stored in {path}; every take now takes it off")
+          f"stored in {path}" + ("" if to_stdout else "; every take now takes it off"),
+          file=sys.stderr if to_stdout else sys.stdout)
     return 0
 
 
