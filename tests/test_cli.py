@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
+import tomllib
 
 import pytest
 
@@ -302,3 +305,218 @@ def test_read_commands_leave_every_file_as_it_was(tmp_path, capsys, monkeypatch)
     assert main(["plan", s, "--write"]) == 0
     assert "plan written into" in capsys.readouterr().out
     assert (tmp_path / "show.json.bak").read_bytes() == before["show.json"][0]
+
+
+# -- every file argument takes `-`; every folder argument says FOLDER and refuses `-` ---------------------
+
+# Every option and argument that names a file or a folder, by command: "in" reads stdin for `-`, "out" writes
+# stdout for `-`, "folder" names a folder (metavar FOLDER: `-` is a one-line error, never a folder named "-"),
+# "refused" cannot take `-` and its help says why ("not -: ...").  A new file or folder argument missing here
+# fails test_every_file_and_folder_argument_is_listed; its help must then say what `-` does.
+FILE_ARGS = {
+    ("align", "SONG.wav"): "in", ("align", "SONG.mid"): "in", ("align", "--output"): "out",
+    ("bvh convert", "IN"): "in", ("bvh convert", "OUT"): "out", ("bvh convert", "--config"): "in",
+    ("bvh fk", "FILE"): "in", ("bvh info", "FILE"): "in", ("bvh info", "--config"): "in",
+    ("click", "--song"): "in", ("click", "--output"): "out",
+    ("compare", "SHOW.json"): "in", ("compare", "tracked.csv"): "in", ("compare", "--out"): "folder",
+    ("cues check", "SHOW.json"): "in", ("cues check", "--rig"): "in",
+    ("cues demo", "SHOW.json"): "in", ("cues demo", "--out"): "folder",
+    ("cues list", "SHOW.json"): "in",
+    ("cues run", "SHOW.json"): "in", ("cues run", "--log"): "out", ("cues run", "--passcode-file"): "in",
+    ("cues run", "--rig"): "in", ("cues run", "--trace"): "out",
+    ("demo", "--out"): "folder", ("demo", "--song"): "refused",
+    ("gui", "SHOW.json"): "in", ("gui", "--library"): "folder", ("gui", "--screenshot"): "folder",
+    **{(" ".join(path), "FOLDER"): "folder" for path in PATHS if path[0] == "library" and len(path) == 2},  # its DIR
+    ("library import", "TAKE.bvh"): "in", ("library import", "--song"): "refused",
+    ("library import", "--joint-map"): "in",
+    ("metrics", "DANCER.bvh"): "in", ("metrics", "--song"): "in", ("metrics", "--plan"): "in",
+    ("metrics", "--report"): "in",
+    ("plan", "SHOW.json"): "in", ("plan", "--config"): "in", ("plan", "--output"): "out",
+    ("preview", "SHOW.json"): "in", ("preview", "--output"): "out", ("preview", "--config"): "in",
+    ("preview", "--audio"): "in",
+    **{(f"record{verb}", opt): "in" for verb in ("", " take", " calibrate") for opt in ("--song", "--skeleton")},
+    **{(f"record{verb}", "--library"): "folder" for verb in ("", " take", " calibrate")},
+    ("record", "--config"): "in", ("record take", "--config"): "in", ("record calibrate", "--config"): "out",
+    ("show check", "SHOW.json"): "in", ("show check", "--rig"): "in",
+    ("show new", "--song"): "refused", ("show new", "--config"): "in", ("show new", "--output"): "out",
+    ("storyboard", "SHOW.json"): "in", ("storyboard", "--output"): "out", ("storyboard", "--config"): "in",
+    ("synth", "SHOW.json"): "in", ("synth", "--library"): "folder", ("synth", "--out"): "folder",
+    ("synth", "--feedback"): "out",
+    ("timeline", "SONG"): "in", ("timeline", "--plot"): "out",
+    ("timeline edit", "SONG"): "in", ("timeline edit", "--edits"): "in", ("timeline edit", "--output"): "out",
+    ("timeline edit", "--changes"): "out",
+    ("timeline fix", "SONG.wav"): "in", ("timeline fix", "--output"): "out",
+    ("track", "VIDEO|CAMERA"): "in", ("track", "--calib"): "in", ("track", "--show"): "in", ("track", "--out"): "out",
+    ("track", "--background"): "in", ("track", "--annotate"): "out",
+    ("track calibrate", "IMAGE|VIDEO"): "in", ("track calibrate", "--out"): "out", ("track calibrate", "--markers"): "in",
+    ("track calibrate", "--lens"): "in", ("track calibrate", "--tsai"): "in",
+}
+# rehearse/commands/cues.py (where these are defined, `show check --rig` too) is another change of this round;
+# they still read only a named file.  Strict: once they take `-`, these fail until removed from here.
+CUES_PENDING = {("cues check", "--rig"), ("cues run", "--rig"), ("cues run", "--passcode-file"), ("show check", "--rig")}
+
+_PATHLIKE = re.compile(r"\.\w+\b|/$|\b(FILE|PATH|DIR|FOLDER|SONG|IN|OUT|IMAGE|VIDEO|MAP)\b")  # a metavar naming a file
+_NAMES_A_FILE = {"song", "out", "output", "config", "file", "input", "show", "library"}  # ... or a dest, without one
+_DASH = re.compile(r"(?<![\w-])['\"]?-['\"]?(?=[ :);,])")  # a lone "-" in a help text
+
+
+def _file_actions() -> dict:
+    """(command, its longest option string or metavar) -> the argparse action, for every file or folder."""
+    found = {}
+    for path in PATHS:
+        for a in parser_for(path)._actions:
+            if a.nargs == 0 or isinstance(a, (argparse._SubParsersAction, argparse._HelpAction)):
+                continue
+            metavar = a.metavar or ""
+            if _PATHLIKE.search(metavar) or (not metavar and a.dest in _NAMES_A_FILE):
+                found[(" ".join(path), max(a.option_strings, key=len, default=metavar or a.dest))] = (path, a)
+    return found
+
+
+FILE_ACTIONS = _file_actions()
+
+
+def test_every_file_and_folder_argument_is_listed():
+    unlisted = sorted(set(FILE_ACTIONS) - set(FILE_ARGS))
+    assert not unlisted, ("new file or folder arguments: make `-` work (rehearse/commands/streams.py) or say in "
+                          f"the help why it cannot, and list them in FILE_ARGS: {unlisted}")
+    assert not set(FILE_ARGS) - set(FILE_ACTIONS), sorted(set(FILE_ARGS) - set(FILE_ACTIONS))  # nothing stale
+
+
+@pytest.mark.parametrize("key", [
+    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="cues.py: `-` not yet taken")) if k in CUES_PENDING
+    else k for k in sorted(FILE_ARGS)], ids=lambda k: " ".join(k))
+def test_the_help_says_what_dash_does(key):
+    kind = FILE_ARGS[key]
+    _path, action = FILE_ACTIONS[key]
+    text = " ".join((action.help or "").split())
+    if kind == "folder":
+        assert action.metavar == "FOLDER", (key, action.metavar)
+    elif kind == "refused":
+        assert "not -: " in text, (key, text)  # and why
+    else:
+        assert _DASH.search(text) and ("stdin" if kind == "in" else "stdout") in text, (key, text)
+
+
+def _argv_with_dash_for(path: tuple[str, ...], target: argparse.Action) -> list[str]:
+    """`rehearse PATH ...` with `-` for ``target`` and a placeholder for every other required argument."""
+    argv = list(path)
+    for a in parser_for(path)._actions:  # a parser built anew: its actions are told apart by their dest
+        if a.nargs == 0 or isinstance(a, (argparse._SubParsersAction, argparse._HelpAction)):
+            continue
+        is_target = a.dest == target.dest and a.option_strings == target.option_strings
+        if is_target or a.required or (not a.option_strings and a.nargs not in ("?", "*")):
+            argv += [max(a.option_strings, key=len)] if a.option_strings else []
+            argv.append("-" if is_target else "x")
+    return argv
+
+
+@pytest.mark.parametrize("key", sorted(k for k, kind in FILE_ARGS.items() if kind == "folder"), ids=" ".join)
+def test_dash_for_a_folder_is_one_line_not_a_folder_named_dash(key, tmp_path, monkeypatch, capsys):
+    path, action = FILE_ACTIONS[key]
+    monkeypatch.chdir(tmp_path)
+    assert main(_argv_with_dash_for(path, action)) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "a folder cannot be stdin or stdout; name the folder" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_record_reads_its_song_rig_and_configuration_from_stdin_and_calibrate_writes_stdout(tmp_path):
+    from tests.record.test_calibration import jumping_clip
+
+    hop = jumping_clip(tmp_path / "hop.bvh")
+    sim = f"sim://{tmp_path / 'hop.bvh'}"
+    work = tmp_path / "cwd"
+    work.mkdir()
+    # calibrate --config -: the configuration to stdout, the report line to stderr, no file named "-"
+    cal = rehearse_bytes("record", "calibrate", "--bpm", "240", "--measures", "3", "--count-in", "1", "--source", sim,
+                         "--sim-latency", "0.037", "--config", "-", cwd=work)
+    assert cal.returncode == 0, cal.stderr
+    latency = tomllib.loads(cal.stdout.decode())["record"]["latency_s"]
+    assert abs(latency - 0.037) < hop.frame_time and b"stored in <stdout>" in cal.stderr
+    assert list(work.iterdir()) == []
+    # a take reads that configuration from stdin and takes the latency off
+    lib = str(tmp_path / "lib")
+    take = rehearse_bytes("record", "--bpm", "240", "--measures", "1", "--source", sim, "--sim-latency", "0.037",
+                          "--config", "-", "--take", "after", "--library", lib, stdin=cal.stdout, cwd=work)
+    assert take.returncode == 0, take.stderr
+    assert f"latency {latency * 1000:.1f} ms taken off".encode() in take.stdout
+    # the song on stdin: a MIDI file, its tempo the take's (no --bpm)
+    groove = BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
+    walk = BUNDLED / "bvh" / "cmu_12_01_walk.bvh"
+    song = rehearse_bytes("record", "--song", "-", "--measures", "1", "--source", f"sim://{walk}", "--take", "groove",
+                          "--library", lib, stdin=groove.read_bytes(), cwd=work)
+    assert song.returncode == 0, song.stderr
+    assert b"1 clip(s) into" in song.stdout
+    # the rig on stdin: read as a BVH, and its errors name <stdin>
+    rig = rehearse_bytes("record", "--bpm", "240", "--measures", "1", "--source", "osc://127.0.0.1:0",
+                         "--skeleton", "-", "--take", "rig", "--library", lib, stdin=b"HIERARCHY\nROOT x {", cwd=work)
+    assert rig.returncode == 2 and rig.stderr.count(b"\n") == 1 and b"<stdin>" in rig.stderr, rig.stderr
+    assert b"rehearse-stdin" not in rig.stderr
+    both = rehearse_bytes("record", "--song", "-", "--config", "-", "--source", sim, "--take", "x", "--library", lib)
+    assert both.returncode == 2 and b"both read stdin" in both.stderr
+    assert list(work.iterdir()) == []
+
+
+def test_gui_opens_a_show_from_stdin_untitled_and_unsaved(tmp_path):
+    """`rehearse show new -o - | rehearse gui -`: the show, with no file behind it, so Ctrl+S asks where and
+    closing asks first; nothing is written beside it.  Its own process: Qt's event loop runs until it closes."""
+    script = (
+        "import sys\n"
+        "from PySide6.QtCore import QTimer\n"
+        "from PySide6.QtWidgets import QApplication\n"
+        "from rehearse.cli import main\n"
+        "app = QApplication([])\n"
+        "def look():\n"
+        "    w = [w for w in QApplication.topLevelWidgets() if type(w).__name__ == 'MainWindow'][0]\n"
+        "    print(w.windowTitle()); print(w.editor.path, w.editor.dirty, len(w.editor.show.dancers))\n"
+        "    w.editor.undo.setClean(); w.close()\n"
+        "QTimer.singleShot(500, look)\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    new = rehearse_bytes("show", "new", "--bpm", "120", "--measures", "8", "--dancers", "3", "--title", "piped",
+                         "-o", "-")
+    assert new.returncode == 0, new.stderr
+    env = {**ENV, "QT_QPA_PLATFORM": "offscreen"}
+    run = subprocess.run([sys.executable, "-c", script, "gui", "-"], input=new.stdout, capture_output=True, env=env,
+                         timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    title, state = run.stdout.decode().splitlines()[-2:]
+    assert title.startswith("untitled •") and "piped" in title, title
+    assert state == "None True 3"  # no file, unsaved, the piped show's dancers
+    assert list(tmp_path.iterdir()) == []
+    bad = subprocess.run([sys.executable, "-m", "rehearse", "gui", "-"], input=b'{"version": 2}', capture_output=True,
+                         env=env, timeout=120, cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.count(b"\n") == 1 and b"<stdin>" in bad.stderr, bad.stderr
+    assert b"rehearse-stdin" not in bad.stderr
+
+
+def test_a_configuration_on_stdin():
+    walk = str(BUNDLED / "bvh" / "cmu_12_01_walk.bvh")
+    z = rehearse_bytes("bvh", "info", walk, "--json", "--config", "-", stdin=b'[motion]\nup_axis = "z"\n')
+    assert z.returncode == 0, z.stderr
+    assert json.loads(z.stdout)["up_axis"] == "z"  # the file alone says y
+    bad = rehearse_bytes("bvh", "info", walk, "--config", "-", stdin=b"[motion\n")
+    assert bad.returncode == 2 and bad.stderr.count(b"\n") == 1 and b"<stdin>" in bad.stderr, bad.stderr
+    for argv in (["bvh", "info", "-", "--config", "-"], ["plan", "-", "--config", "-"]):
+        both = rehearse_bytes(*argv, stdin=b"x")
+        assert both.returncode == 2 and b"both read stdin" in both.stderr, (argv, both.stderr)
+
+
+def test_a_synthesis_report_and_a_joint_map_on_stdin(tmp_path):
+    walk = str(BUNDLED / "bvh" / "cmu_12_01_walk.bvh")
+    report = {"dancers": {"w": {"source_foot_skate_cm_s": 1.5, "measures": []}}}
+    m = rehearse_bytes("metrics", walk, "--bpm", "120", "--measures", "2", "--dancer", "w", "--report", "-", "--json",
+                       stdin=json.dumps(report).encode())
+    assert m.returncode == 0, m.stderr
+    assert json.loads(m.stdout)["source_foot_skate_cm_s"] == 1.5  # the figure came from stdin
+    bad = rehearse_bytes("metrics", walk, "--bpm", "120", "--measures", "2", "--report", "-", stdin=b"[1, 2]")
+    assert bad.returncode == 2 and bad.stderr.count(b"\n") == 1 and b"not a synthesis report" in bad.stderr
+    lib = str(tmp_path / "lib")
+    rehearse("library", "init", lib)
+    ok = rehearse_bytes("library", "import", lib, walk, "--bpm", "120", "--offset", "0", "--joint-map", "-",
+                        stdin=b'{"Hips": "Hips"}')
+    assert ok.returncode == 0, ok.stderr
+    bad = rehearse_bytes("library", "import", lib, walk, "--bpm", "120", "--offset", "0", "--name", "w2", "--joint-map", "-",
+                         stdin=b'{"Hips": 3}')
+    assert bad.returncode == 2 and b"--joint-map -: expected a JSON object" in bad.stderr, bad.stderr
