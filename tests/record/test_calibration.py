@@ -61,7 +61,7 @@ def test_config_round_trip_and_bad_files(tmp_path, monkeypatch) -> None:
         load_latency(p)
 
 
-def test_calibrate_through_the_simulated_studio_recovers_the_latency(tmp_path, capsys) -> None:
+def test_calibrate_through_the_simulated_studio_recovers_the_latency(tmp_path, capsys, monkeypatch) -> None:
     """A dancer hopping on the click, frames arriving 37 ms late (with jitter): recovered within one frame,
     stored in the config, and taken off the next take."""
     clip = jumping_clip(tmp_path / "hop.bvh")
@@ -69,6 +69,11 @@ def test_calibrate_through_the_simulated_studio_recovers_the_latency(tmp_path, c
     latency = 0.037
     import tempfile
     from pathlib import Path
+
+    # a temporary folder of this test's own: other recordings on the machine (a parallel test run) make and
+    # remove their own rehearse-calibrate-* folders in the shared one meanwhile
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
 
     def calibration_logs() -> set:
         return set(Path(tempfile.gettempdir()).glob("rehearse-calibrate-*"))
