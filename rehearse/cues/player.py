@@ -417,6 +417,8 @@ class Player:
                 if a is looks[0]:  # the first look of the cue also takes what the cue tracks or sends home
                     others = set().union(*(look_sets(x) for x in looks[1:]))
                     force = any(x.block for x in looks)
+                    # out of sequence (GO TO an earlier cue), what no cue up to this one set goes home
+                    target.update({k: home(k) for k in before if k not in target})
                     keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
             # a value the output already has is not a move (Eos), unless the output never had it or something
             # outside tracking (a floor cue aiming a head) has set the fixture's channels since

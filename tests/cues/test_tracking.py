@@ -9,6 +9,8 @@ import time
 
 import pytest
 import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rehearse.cues.clocks import InternalClock
 from rehearse.cues.cuelist import parse_cues
@@ -382,3 +384,56 @@ def test_cues_list_shows_moves_blocks_and_tracked_values(tmp_path, capsys):
     assert main(["cues", "list", str(tmp_path / "show.json"), "--tracking", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert rows[3]["tracking"]["wash1"]["colour"] == {"value": "#00ff00", "how": "block", "from": "4"}
+
+
+# -- property: playing a list GO by GO leaves on the outputs what the tracking table says ---------------
+
+_level = st.fixed_dictionaries({}, optional={
+    "intensity": st.sampled_from([0.0, 0.25, 0.5, 1.0]),
+    "colour": st.sampled_from(["#ff0000", "#00ff00", "#0000ff", "#ffffff", "#123456"])})  # fmt: skip
+_look = st.fixed_dictionaries({"type": st.just("look")}, optional={
+    "fixtures": st.dictionaries(st.sampled_from(["wash1", "wash2", "wash3", "special"]), _level, max_size=3),
+    "channels": st.dictionaries(st.sampled_from(["100", "101"]), st.integers(0, 255), max_size=2),
+    "block": st.booleans(), "all_fade": st.booleans()})  # fmt: skip
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.lists(_look, min_size=1, max_size=2), min_size=1, max_size=6), st.integers(0, 5))
+def test_fuzz_playing_in_order_leaves_the_tracked_state(looks, back_to):
+    from rehearse.cues.looks import default_patch
+
+    patch = default_patch()
+    cues = [{"number": str(i + 1), "actions": acts} for i, acts in enumerate(looks)]
+    table = track(parse_cues(cues), patch)
+    p, outs = make(cues)
+    p.start()
+    try:
+        touched: set[str] = set()
+        for i, acts in enumerate(looks):
+            p.go()
+            frame = frame_after(p, outs)
+            touched |= {name for a in acts for name, level in a.get("fixtures", {}).items() if level}
+            if any(a.get("block") for a in acts):  # a block asserts every value the cue holds: those fixtures wake
+                touched |= {n for n, _ in table[i] if n in patch}
+            want = bytearray(512)
+            for name in touched:  # a fixture wakes when a look first names it; the rest stay at zero
+                state = {p_: t.value for (n, p_), t in table[i].items() if n == name}
+                for ch, v in patch[name].channels_for(state).items():
+                    want[ch - 1] = v
+            for (n, ch), t in table[i].items():
+                if n == "channels":
+                    want[int(ch) - 1] = t.value
+            assert frame == bytes(want), f"after cue {i + 1}"
+        # then GO TO an earlier cue: the outputs look as that cue does in sequence (what it had not set: home)
+        j = back_to % len(looks)
+        p.goto(str(j + 1), fire=True)  # every cue here has a look, which asserts the cue's tracked state
+        frame = frame_after(p, outs)
+        for name in touched:
+            state = {p_: t.value for (n, p_), t in table[j].items() if n == name}
+            fx = patch[name]
+            got = {ch: frame[ch - 1] for ch in range(fx.address, fx.address + len(fx.layout.channels))}
+            assert got == fx.channels_for(state), f"GO TO {j + 1}: {name}"
+        for ch in ("100", "101"):
+            assert frame[int(ch) - 1] == (table[j][("channels", ch)].value if ("channels", ch) in table[j] else 0)
+    finally:
+        p.close()
