@@ -25,9 +25,8 @@ from dataclasses import dataclass
 from .cuelist import Cue, CueList, LookAction
 
 CHANNELS = "channels"  # the pseudo-fixture of a look's raw channels: key (CHANNELS, "17")
+# home values, as a console's: intensity 0, colour white (every emitter full), pan/tilt centred, zoom/focus half
 HOME: dict[str, float | str] = {"intensity": 0.0, "colour": "#ffffff", "pan": 0.0, "tilt": 0.0, "zoom": 0.5, "focus": 0.5}
-CATEGORY = {"intensity": "intensity", "colour": "colour", "pan": "position", "tilt": "position", "zoom": "beam",
-            "focus": "beam"}  # fmt: skip
 
 Key = tuple[str, str]  # (fixture name, parameter) or (CHANNELS, channel number as text)
 Value = float | str | int
@@ -39,7 +38,7 @@ class Tracked:
 
     value: Value
     how: str
-    source: str  # the number of the cue the value comes from ("" = home)
+    source: str  # the number of the cue the value comes from (for ``track``, the cue that last set it)
 
 
 def home(key: Key) -> Value:
