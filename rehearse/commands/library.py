@@ -9,6 +9,7 @@
   rehearse library annotate DIR CLIP --step NAME [--style S] [--foot L|R] [--start-pose P] [--end-pose P]
   rehearse library remove DIR CLIP
   rehearse library rebuild DIR          recompute the derived locomotion cache from the clip files
+  rehearse library repair DIR [--json]  rebuild a damaged catalogue from the clip files (and their sidecars)
 
 --offset S is where the take's first frame lies on the song's clock, in seconds
 (with --bpm the clock's first downbeat is at 0 s, so a take whose first downbeat
@@ -23,10 +24,18 @@ ends or interpolated when short, or the take is refused; Euler flips are unwrapp
 What was done is printed and kept with the take (`library show`).  TAKE.bvh may be - (a
 BVH on stdin, with --name).  `list` and `show` only read: a take an interrupted recording
 left behind is named, not imported (`rehearse record --recover --library FOLDER` does that).
+One library, one length unit: a take in another (centimetres into a metre library, or the
+reverse) is converted on import, and the import says so; its unit is guessed from its
+standing height (a 1.0-2.2 m figure) or given with --scale S (metres per file unit).
+Catalogue paths must be clips/<name>: an entry naming a file elsewhere is never read,
+written or deleted.  Errors of the catalogue (read-only folder, full disk, locked or
+damaged catalogue) are one line naming the folder; a damaged one: `library repair DIR`.
 
 JSON contracts:
   list --json, import --json: [clip, ...]
   show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}
+  repair --json: {"folder", "problem" (null: the catalogue was sound), "kept_as", "clips", "from_sidecars",
+         "from_bvh_only", "skipped", "dropped", "unknown_files"}
   clip: {"id", "take", "first_measure", "last_measure", "measures", "frame_start", "frame_stop",
          "frame_time" (s), "fps", "frames", "file" (relative to DIR), "meter", "step", "style", "foot",
          "start_pose", "end_pose", "boundaries" (frame of each measure start), "locomotion": [{"measure",
@@ -47,7 +56,8 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="action", required=True, metavar="init|import|list|show|annotate|remove|rebuild")
+    sub = parser.add_subparsers(dest="action", required=True,
+                                metavar="init|import|list|show|annotate|remove|rebuild|repair")
     p = sub.add_parser("init", help="make a new, empty library folder")
     p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("--fps", type=float, help="the library's frame rate (default: the first take's)")
@@ -68,6 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib} "
                         "(- for the JSON on stdin)")
     p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    p.add_argument("--scale", type=float, metavar="S",
+                   help="the take's metres per file unit (default: guessed from its standing height); a take in "
+                        "another unit than the library's is converted (e.g. 0.01: a take in centimetres)")
     p.add_argument("--json", action="store_true", help="print the new clips as JSON")
 
     p = sub.add_parser("list", help="the clips in a library")
@@ -95,6 +108,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     p = sub.add_parser("rebuild", help="recompute derived caches (locomotion) from the clip files")
     p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
+
+    p = sub.add_parser("repair", help="rebuild a damaged catalogue from the clip files",
+                       description=REPAIR_HELP,
+                       epilog='JSON contract (--json): {"folder", "problem" (null: the catalogue was sound),\n'
+                              '  "kept_as", "clips", "from_sidecars", "from_bvh_only", "skipped", "dropped", '
+                              '"unknown_files"}')
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
+    p.add_argument("--json", action="store_true", help="the repair report as JSON")
+
+
+REPAIR_HELP = """Rebuild a damaged catalogue from the clip files.
+
+When: every library command says the catalogue "is empty (0 bytes)", "is not an
+SQLite database" or "has none of the library's tables" (a full disk during a
+write, a copy cut short).  The clips are safe: each clips/<clip>.bvh has a
+clips/<clip>.json beside it with its annotation, its take's provenance and the
+library's units, and repair makes a new catalogue of them all.  The damaged file
+is kept as catalogue.sqlite.damaged-<UTC time>.  A clip without a .json (a library
+made before they existed) comes back from its BVH and its name: its annotation
+is lost and its measures are spread evenly; the report counts those.
+
+On a sound catalogue, repair only drops entries whose clip file is gone or lies
+outside clips/ (such a file is never touched) and names clip files the catalogue
+does not list (an import killed before it finished leaves them).
+
+  rehearse library repair steps/            then: rehearse library list steps/"""
 
 
 class LibraryCommandError(RehearseError, ValueError):
@@ -183,11 +222,31 @@ def _clip_line(c) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..library import StepLibrary, parse_annotations
+    import sqlite3
+    from pathlib import Path
 
+    from ..library import StepLibrary, parse_annotations
+    from ..library.folder import sqlite_message
+
+    try:
+        return _run(args, StepLibrary, parse_annotations)
+    except sqlite3.Error as exc:  # the catalogue read outside the library's own guards (pending takes, recovery)
+        raise LibraryCommandError(sqlite_message(Path(args.dir), exc)) from None
+
+
+def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # noqa: N803 -- the class, imported late
     if args.action == "init":
         StepLibrary.create(args.dir, fps=args.fps, scale=args.scale).close()
         print(f"made an empty step library in {args.dir}")
+        return 0
+    if args.action == "repair":
+        from ..library.repair import repair_library
+
+        report = repair_library(args.dir)
+        if args.json:
+            print(json.dumps(report.to_json()))
+        else:
+            print("\n".join(report.lines()))
         return 0
     reading = args.action in ("list", "show")
     if args.action == "import":
@@ -217,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
                 annotations = parse_annotations(args.annotate) if args.annotate else None
                 bar.update(2, note="cleaning, cutting into measures, writing clips")
                 clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
-                                        clock=clock, joint_map=_joint_map(args.joint_map))
+                                        clock=clock, joint_map=_joint_map(args.joint_map), scale=args.scale)
                 bar.update(3)
             if clips:  # glitch repair on import (rehearse.motion.glitches): say what it did
                 log.info(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}")

@@ -234,7 +234,7 @@ def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib
                     (take, str(take_doc.get("source") or "(rebuilt by library repair)"),
                      str(take_doc.get("sha256") or ""), float(take_doc.get("frame_time") or motion.frame_time),
                      int(take_doc.get("frames") or 0), float(take_doc.get("start_s") or 0.0),
-                     json.dumps(take_doc.get("clock") or {"repaired": True}),
+                     json.dumps(take_doc["clock"] if isinstance(take_doc.get("clock"), dict) else {"repaired": True}),
                      _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
                 takes[take] = int(cur.lastrowid)  # type: ignore[arg-type]
                 conn.execute("CREATE TABLE IF NOT EXISTS take_notes (take_id INTEGER PRIMARY KEY "

@@ -166,3 +166,212 @@ def test_list_and_show_only_read_even_with_an_interrupted_take_waiting(capsys, t
     # a command that writes the library still recovers (here: notes the log cannot be recovered)
     ok(capsys, "library", "rebuild", str(lib))
     assert (lib / "recording" / "cut.take.unrecoverable").is_file()
+
+
+# -- a library that cannot be tricked (issue 16) --------------------------------------------------------------
+
+def _one_line(capsys, argv: list[str], folder) -> str:
+    """The command fails with exit 2 and one line naming the folder, no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and "sqlite3" not in err, err
+    assert str(folder) in err
+    return err
+
+
+def test_a_zero_byte_catalogue_is_named_and_repaired(capsys, tmp_path):
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--annotate", "2=step:basic")
+    before = json.loads(ok(capsys, "library", "list", str(lib), "--json"))
+    for p in lib.glob("catalogue.sqlite*"):
+        p.unlink()
+    (lib / "catalogue.sqlite").write_bytes(b"")  # what a full disk during a write left
+    for argv in (["list", str(lib)], ["show", str(lib), before[0]["id"]], ["rebuild", str(lib)]):
+        err = _one_line(capsys, ["library", *argv], lib)
+        assert "is empty (0 bytes)" in err and "library repair" in err and "no such table" not in err
+    err = _one_line(capsys, ["library", "init", str(lib)], lib)
+    assert "already a step library" not in err and f"{len(before)} clip file(s)" in err and "repair" in err
+    report = json.loads(ok(capsys, "library", "repair", str(lib), "--json"))
+    assert report["problem"] == "is empty (0 bytes)" and report["clips"] == len(before) == report["from_sidecars"]
+    assert json.loads(ok(capsys, "library", "list", str(lib), "--json")) == before
+    assert "is sound" in ok(capsys, "library", "repair", str(lib))
+
+
+def test_repair_help_teaches_when_and_what(capsys):
+    with pytest.raises(SystemExit):
+        main(["library", "repair", "--help"])
+    out = capsys.readouterr().out
+    assert "0 bytes" in out and "catalogue.sqlite.damaged" in out and "clips/<clip>.json" in out
+    assert "rehearse library repair steps/" in out
+
+
+def test_a_catalogue_path_outside_the_library_is_never_deleted(capsys, tmp_path):
+    import sqlite3
+
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    clip = json.loads(ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--json"))[0]
+    victim = tmp_path / "thesis.txt"
+    victim.write_text("years of work")
+    conn = sqlite3.connect(lib / "catalogue.sqlite")
+    with conn:
+        conn.execute("UPDATE clips SET file = ? WHERE id = ?", (str(victim), clip["id"]))
+    conn.close()
+    assert main(["library", "remove", str(lib), clip["id"]]) == 0
+    assert "not touched" in capsys.readouterr().err
+    assert victim.read_text() == "years of work"
+
+
+def _read_only(lib, monkeypatch) -> None:
+    """Make the library read-only: chmod, and (as root, whom chmod does not stop) a read-only SQLite URI."""
+    import os
+    import sqlite3
+
+    from rehearse.library.steps import StepLibrary
+
+    for p in [*lib.rglob("*"), lib]:
+        p.chmod(0o555 if p.is_dir() else 0o444)
+    if os.geteuid() == 0:
+        real = StepLibrary._connect
+
+        def read_only(path):
+            conn = real(path)
+            conn.close()
+            conn = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
+            conn.row_factory = sqlite3.Row
+            return conn
+
+        monkeypatch.setattr(StepLibrary, "_connect", staticmethod(read_only))
+
+
+def test_a_read_only_library_gives_one_line_naming_the_folder(capsys, tmp_path, monkeypatch):
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    clip = json.loads(ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--json"))[0]
+    _read_only(lib, monkeypatch)
+    try:
+        code = main(["library", "list", str(lib)])  # reading may work; if it cannot, one line
+        out = capsys.readouterr()
+        assert code == 0 or (code == 2 and len(out.err.strip().splitlines()) == 1 and str(lib) in out.err), out.err
+        err = _one_line(capsys, ["library", "annotate", str(lib), clip["id"], "--step", "basic"], lib)
+        assert "read-only" in err or "cannot open" in err
+    finally:
+        for p in [lib, *lib.rglob("*")]:
+            p.chmod(0o755 if p.is_dir() else 0o644)
+
+
+def test_a_locked_catalogue_gives_one_line_naming_the_folder(capsys, tmp_path, monkeypatch):
+    import sqlite3
+
+    from rehearse.library import steps
+
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    clip = json.loads(ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--json"))[0]
+    monkeypatch.setattr(steps, "BUSY_TIMEOUT_S", 0.05)  # the default waits 10 s for the other program
+    # another program writing: readers go on (WAL), a writer is told the catalogue is locked
+    other = sqlite3.connect(lib / "catalogue.sqlite", isolation_level=None)
+    other.execute("BEGIN IMMEDIATE")
+    other.execute("UPDATE meta SET value = value WHERE key = 'fps'")
+    try:
+        assert clip["id"] in ok(capsys, "library", "list", str(lib))
+        assert "locked" in _one_line(capsys, ["library", "annotate", str(lib), clip["id"], "--step", "x"], lib)
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+    # a program holding the catalogue exclusively: even `list` says so, in one line
+    other = sqlite3.connect(lib / "catalogue.sqlite", isolation_level=None)
+    other.execute("PRAGMA locking_mode = EXCLUSIVE")
+    other.execute("BEGIN EXCLUSIVE")
+    other.execute("UPDATE meta SET value = value WHERE key = 'fps'")
+    try:
+        assert "locked" in _one_line(capsys, ["library", "list", str(lib)], lib)
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+
+
+@pytest.mark.parametrize("values", [-7, 10**12])
+def test_a_take_log_with_an_impossible_header_does_not_stop_the_library(capsys, tmp_path, values):
+    import struct
+
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0")
+    (lib / "recording").mkdir()
+    header = json.dumps({"take": "forged", "values": values, "frame_time": 1 / 120}).encode()
+    log = lib / "recording" / "forged.take"
+    log.write_bytes(b"RHTAKE01" + struct.pack("<I", len(header)) + header + bytes(64))
+    assert main(["library", "rebuild", str(lib)]) == 0  # a write command: it tries to recover the log
+    err = capsys.readouterr().err
+    assert "forged.take" in err and "not recoverable" in err
+    assert (lib / "recording" / "forged.take.unrecoverable").is_file()
+    assert "interrupted" not in ok(capsys, "library", "list", str(lib))  # reported once, not at every open
+    capsys.readouterr()
+    assert main(["library", "rebuild", str(lib)]) == 0
+    assert "forged" not in capsys.readouterr().err
+
+
+def test_a_take_in_centimetres_into_a_metre_library_is_converted_and_said(capsys, tmp_path):
+    from rehearse.motion.bvh import read_bvh, write_bvh
+
+    lib = tmp_path / "lib"
+    ok(capsys, "library", "init", str(lib))
+    ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0")
+    cm = tmp_path / "follow_cm.bvh"
+    write_bvh(read_bvh(FOLLOW).scaled(100.0), cm)  # the partner's take, exported in centimetres
+    assert main(["library", "import", str(lib), str(cm), "--bpm", "120", "--offset", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "centimetres" in err and "metres" in err and "converted (x0.01)" in err
+    ok(capsys, "library", "import", str(lib), FOLLOW, "--bpm", "120", "--offset", "0")
+    clips = json.loads(ok(capsys, "library", "list", str(lib), "--json"))
+    by_take = {}
+    for c in clips:
+        by_take.setdefault(c["take"], []).append(c["locomotion"][0]["forward_m"])
+    assert by_take["follow_cm"] == pytest.approx(by_take["cmu_61_10_salsa_follow_scaled"], abs=1e-4)
+
+
+def test_kill_9_during_import_leaves_a_library_that_lists_every_complete_clip(tmp_path):
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rehearse.library import StepLibrary
+
+    lib = tmp_path / "lib"
+    assert main(["library", "init", str(lib)]) == 0
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+
+    def start(name: str) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "rehearse", "-q", "library", "import", str(lib), LEAD,
+                                 "--bpm", "120", "--offset", "0", "--name", name],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    t0 = time.monotonic()
+    assert start("whole").wait(timeout=300) == 0
+    full = time.monotonic() - t0
+    with StepLibrary.open(lib) as library:
+        per_take = len(library.clips())
+    rng = random.Random(16)
+    for i in range(5):
+        proc = start(f"cut{i}")
+        try:
+            proc.wait(timeout=rng.uniform(0.3, 1.1) * full)
+        except subprocess.TimeoutExpired:
+            pass
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        with StepLibrary.open(lib) as library:
+            clips = library.clips()
+            counts: dict[str, int] = {}
+            for c in clips:
+                counts[c.take] = counts.get(c.take, 0) + 1
+                assert library.motion(c.id).frame_count == c.frames  # every listed clip is whole
+            assert all(n == per_take for n in counts.values()), counts  # a take is catalogued whole or not at all
+            assert "whole" in counts
+    # and the library takes the next import, even under a name a killed import left files of
+    assert main(["library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--name", "cut4"]) == 0
