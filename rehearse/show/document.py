@@ -7,6 +7,12 @@ every error names the file, the JSON path and what was expected, e.g.
 ``show.json: $.dancers[3].id: duplicate id "d4"``.  :func:`save_show` writes
 atomically and keeps the previous file as ``<name>.bak``.
 
+Loading is bounded against hostile files: numbers must be finite (``NaN``,
+``Infinity`` and floats that overflow, such as ``1e400``, are refused), integers
+have at most :data:`MAX_INT_DIGITS` digits, and arrays/objects nest at most
+:data:`MAX_JSON_DEPTH` deep (groups about 30 subgroup levels); each is a
+:class:`ShowError` naming the file, line and column.
+
 Sections owned by other parts of rehearse (formations, segments, cues, plan)
 are kept here as JSON objects; their modules turn them into their own types.
 """
@@ -15,7 +21,9 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -28,6 +36,8 @@ from ..music.timeline import TempoMap, TimelineError
 
 SHOW_VERSION = 2  # 2: looks track (a fixture entry without "intensity" no longer means 1.0)
 MAX_SHOW_BYTES = 256 * 1024 * 1024
+MAX_INT_DIGITS = 20  # a 64-bit seed fits; a 4,301-digit integer made int() raise an uncaught ValueError
+MAX_JSON_DEPTH = 64  # arrays and objects; a real show nests about 8, and 400 subgroups overflowed the stack
 SCHEMA_PATH = Path(__file__).with_name("show.schema.json")
 
 # Colours a person can tell apart on a stage plot (Kelly/Tol-style), cycled for dancer N.
@@ -354,13 +364,103 @@ def load_show(path: str | os.PathLike) -> Show:
     return loads_show(read_text(path, MAX_SHOW_BYTES, ShowError, "a show document"), str(path))
 
 
+class _Refused(Exception):
+    """A JSON literal the show format refuses: raised by the parse hooks, placed in the text by loads_show."""
+
+    def __init__(self, literal: str, reason: str) -> None:
+        super().__init__(reason)
+        self.literal, self.reason = literal, reason
+
+
+def _refuse_constant(name: str) -> float:
+    raise _Refused(name, f"{name} is not a number a show can hold (only finite numbers)")
+
+
+def _finite_float(literal: str) -> float:
+    value = float(literal)
+    if not math.isfinite(value):  # 1e400 overflows to infinity
+        raise _Refused(literal, f"{_short(literal)} is out of range (only finite numbers)")
+    return value
+
+
+def _bounded_int(literal: str) -> int:
+    if len(literal.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Refused(literal, f"an integer of {len(literal.lstrip('-')):,} digits (at most {MAX_INT_DIGITS})")
+    return int(literal)
+
+
+def _short(literal: str) -> str:
+    return literal if len(literal) <= 24 else literal[:21] + "..."
+
+
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_STRING_OR_BRACKET = re.compile(r'"(?:[^"\\]|\\.)*"|[\[\]{}]')
+_NOT_BRACKET = str.maketrans({c: None for c in map(chr, range(128)) if c not in "[]{}"})
+_NON_ASCII = bytes(range(128, 256))
+# where a number could overflow a float (an exponent of 3 digits, 309+ digits) or be a big integer
+_LONG_NUMBER = re.compile(r"[eE][+]?\d{3,}|\d{" + str(MAX_INT_DIGITS + 1) + ",}")
+
+
+def _too_deep(text: str) -> int | None:
+    """Offset of the first bracket that opens level :data:`MAX_JSON_DEPTH` + 1 (outside strings), or None."""
+    if text.count("[") + text.count("{") <= MAX_JSON_DEPTH:
+        return None
+    # the depth from the brackets alone, strings removed, in C (~15 ms a MB); the place only when too deep
+    brackets = _STRING.sub("", text).translate(_NOT_BRACKET).encode("utf-8", "surrogatepass").translate(None, _NON_ASCII)
+    opens = brackets.translate(None, b"]}")
+    if len(opens) <= MAX_JSON_DEPTH:
+        return None
+    import numpy as np
+
+    steps = np.frombuffer(brackets, np.uint8)
+    if int(np.cumsum(np.where((steps == 91) | (steps == 123), 1, -1), dtype=np.int64).max()) <= MAX_JSON_DEPTH:
+        return None
+    depth = 0
+    for m in _STRING_OR_BRACKET.finditer(text):
+        c = m.group()
+        if c in "[{":
+            depth += 1
+            if depth > MAX_JSON_DEPTH:
+                return m.start()
+        elif c in "]}":
+            depth -= 1
+    return None
+
+
+def _offset_of(text: str, literal: str) -> int | None:
+    """Offset of the first ``literal`` outside strings that stands alone as a JSON value (None if not found)."""
+    pattern = re.compile(r'"(?:[^"\\]|\\.)*"|(?<![\w.+-])(' + re.escape(literal) + r')(?![\w.+-])')
+    for m in pattern.finditer(text):
+        if m.group(1) is not None:
+            return m.start(1)
+    return None
+
+
+def _line_column(text: str, offset: int) -> str:
+    line, line_start = text.count("\n", 0, offset) + 1, text.rfind("\n", 0, offset) + 1
+    return f"line {line}, column {offset - line_start + 1}"
+
+
 def loads_show(text: str, where: str = "show") -> Show:
-    """Parse and validate show JSON text; ``where`` names it in errors."""
+    """Parse and validate show JSON text; ``where`` names it in errors.
+
+    ShowError (with line and column) for text that is not JSON, for numbers that are not finite
+    (``NaN``, ``Infinity``, ``1e400``), integers beyond :data:`MAX_INT_DIGITS` digits and nesting
+    beyond :data:`MAX_JSON_DEPTH`; then the schema's and the references' errors with their JSON path."""
+    deep = _too_deep(text)
+    if deep is not None:  # before parsing: the validators recurse per level and would overflow the stack
+        raise ShowError(f"{where}: {_line_column(text, deep)}: JSON nested more than {MAX_JSON_DEPTH} deep")
+    # the number hooks cost a Python call a number: only for a text that holds a long one
+    hooks = {"parse_float": _finite_float, "parse_int": _bounded_int} if _LONG_NUMBER.search(text) else {}
     try:
-        data = json.loads(text)
+        data = json.loads(text, parse_constant=_refuse_constant, **hooks)
     except json.JSONDecodeError as exc:
         raise ShowError(f"{where}: line {exc.lineno}, column {exc.colno}: not valid JSON: {exc.msg}") from None
-    except RecursionError:
+    except _Refused as exc:
+        at = _offset_of(text, exc.literal)
+        place = _line_column(text, at) if at is not None else "$"
+        raise ShowError(f"{where}: {place}: {exc.reason}") from None
+    except RecursionError:  # not reached after _too_deep; kept so no input can give a traceback
         raise ShowError(f"{where}: JSON nested too deeply") from None
     return Show.from_json(data, where)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -12,7 +13,7 @@ from hypothesis import strategies as st
 from rehearse.music.midifile import read_tempo_map
 from rehearse.music.timeline import TempoMap
 from rehearse.show import document as doc
-from rehearse.show.document import Group, ShowError, load_show, loads_show, new_show, save_show
+from rehearse.show.document import Group, ShowError, dumps_show, load_show, loads_show, new_show, save_show
 from tests.conftest import BUNDLED
 
 
@@ -161,3 +162,102 @@ def test_the_show_schema_is_a_valid_json_schema():
 
     schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
     jsonschema.validators.validator_for(schema).check_schema(schema)
+
+
+# -- hostile numbers and nesting (issue 16) ------------------------------------------------------------------
+
+
+def _place(text: str, needle: str) -> str:
+    at = text.index(needle)
+    return f"line {text.count(chr(10), 0, at) + 1}, column {at - (text.rfind(chr(10), 0, at) + 1) + 1}"
+
+
+@pytest.mark.parametrize("literal, reason", [
+    ("NaN", "NaN is not a number a show can hold (only finite numbers)"),
+    ("Infinity", "Infinity is not a number a show can hold (only finite numbers)"),
+    ("-Infinity", "-Infinity is not a number a show can hold (only finite numbers)"),
+    ("1e400", "1e400 is out of range (only finite numbers)"),
+    ("-2.5E+999", "-2.5E+999 is out of range (only finite numbers)"),
+])
+def test_numbers_that_are_not_finite_are_refused_with_their_place(show, literal, reason):
+    # "width": NaN passed `show check` (json.loads takes NaN and Infinity by default)
+    text = dumps_show(show).replace('"width": 12.0', f'"width": {literal}', 1)
+    with pytest.raises(ShowError) as err:
+        loads_show(text, "show.json")
+    assert str(err.value) == f"show.json: {_place(text, literal)}: {reason}"
+
+
+def test_a_4301_digit_integer_is_a_show_error(show):
+    # int() refuses 4,301 digits with a ValueError that escaped as a traceback
+    big = "7" * 4301
+    text = dumps_show(show).replace('"version": 2', f'"version": {big}', 1)
+    with pytest.raises(ShowError) as err:
+        loads_show(text, "show.json")
+    assert str(err.value) == f"show.json: {_place(text, big)}: an integer of 4,301 digits (at most {doc.MAX_INT_DIGITS})"
+    # the same digits inside a string are only text
+    title = dumps_show(show).replace('"title": "Groove"', f'"title": "{big}"', 1)
+    assert loads_show(title).title == big
+    # a 20-digit integer (a 64-bit seed) is still a number
+    seeded = dumps_show(show).replace('"measures": 2', '"measures": ' + "1" * doc.MAX_INT_DIGITS, 1)
+    assert loads_show(seeded).steps[0]["measures"] == int("1" * doc.MAX_INT_DIGITS)
+
+
+def nested_groups(levels: int) -> list[dict]:
+    top = g = {"id": "g0", "name": "", "members": ["d1"], "subgroups": []}
+    for i in range(1, levels):
+        child = {"id": f"g{i}", "name": "", "members": ["d1"], "subgroups": []}
+        g["subgroups"].append(child)
+        g = child
+    return [top]
+
+
+def test_subgroups_400_deep_are_a_show_error_not_a_recursion_error(show):
+    d = show.to_json()
+    d["groups"] = nested_groups(400)
+    text = json.dumps(d)
+    with pytest.raises(ShowError) as err:
+        loads_show(text, "show.json")
+    # the first bracket past the bound: a group at depth 3 + 2k, so the opening '[' of level 65
+    assert re.fullmatch(rf"show\.json: line 1, column \d+: JSON nested more than {doc.MAX_JSON_DEPTH} deep",
+                        str(err.value))
+    col = int(str(err.value).split("column ")[1].split(":")[0])
+    assert text[col - 1] in "[{" and text[:col - 1].count("[") + text[:col - 1].count("{") >= doc.MAX_JSON_DEPTH
+
+
+def test_groups_30_levels_deep_load(show):
+    d = show.to_json()
+    d["groups"], d["steps"] = nested_groups(30), []
+    assert len(list(loads_show(json.dumps(d)).all_groups())) == 30
+
+
+def test_brackets_inside_strings_do_not_count_as_nesting(show):
+    text = dumps_show(show).replace('"title": "Groove"', '"title": "' + "[{" * 500 + '\\"' + '"', 1)
+    assert loads_show(text).title == "[{" * 500 + '"'
+
+
+def test_a_very_deep_array_is_a_show_error(show):
+    text = dumps_show(show).rstrip().rstrip("}") + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    with pytest.raises(ShowError, match=r"line \d+, column \d+: JSON nested more than 64 deep"):
+        loads_show(text, "show.json")
+
+
+HOSTILE = st.sampled_from(["NaN", "Infinity", "-Infinity", "1e309", "-1E+400", "9" * 21, "-" + "1" * 30,
+                           "[" * 70 + "]" * 70, "{\"a\":" * 70 + "0" + "}" * 70])
+
+
+@settings(max_examples=60, deadline=3000,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_hostile_literals_anywhere_give_a_show_error_with_line_and_column(show, data):
+    text = dumps_show(show)
+    # a value position: after a ': ' or a '[' outside strings (the pretty-printed text has both)
+    spots = [m.end() for m in re.finditer(r'": |\[\n *', text)]
+    at = data.draw(st.sampled_from(spots))
+    end = re.compile(r'"(?:[^"\\]|\\.)*"|[-\w.+]+|\{|\[').match(text, at)
+    if end is None or end.group() in "[{":
+        return
+    literal = data.draw(HOSTILE)
+    bad = text[:at] + literal + text[end.end():]
+    with pytest.raises(ShowError) as err:
+        loads_show(bad, "fuzz.json")
+    assert re.match(r"fuzz\.json: line \d+, column \d+: ", str(err.value)), str(err.value)
