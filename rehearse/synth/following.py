@@ -85,8 +85,9 @@ class LimitedMeasure:
 @dataclass
 class Following:
     """What :func:`follow_limited` made: the edited ``motion``, its ``residual`` per measure (m), its FK ``pose``
-    (positions; None without legs), the ground ``contacts`` (F x 2) its feet are planted on, and the measures
-    followed only as far as the stride limits allow (``limited``)."""
+    (positions of the legs: root, hips and both feet with their End Sites, every other joint NaN; None without
+    legs), the ground ``contacts`` (F x 2) its feet are planted on, and the measures followed only as far as
+    the stride limits allow (``limited``)."""
 
     motion: Motion
     residual: np.ndarray
@@ -280,11 +281,31 @@ def _hermite(knots: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return h00 * values[k] + h10 * h[:, None] * slope[k] + h01 * values[k + 1] + h11 * h[:, None] * slope[k + 1]
 
 
-def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
+def _legs_pose(motion: Motion, feet: object) -> object:
+    """FK positions of the legs only (the root, hips, and every joint and End Site of both feet, in full-skeleton
+    indices); every other joint is NaN, so a reader of what was not computed cannot go unnoticed.  Following,
+    its contacts and planting read nothing else, and the legs are a fifth of a body's joints."""
+    from ..motion.kinematics import Pose
+    from .joins import _legs_fk
+
+    sk = motion.skeleton
+    ends = [int(e) for s in ("L", "R") for e in feet.end_sites[s]]  # type: ignore[attr-defined]
+    joints = [int(j) for s in ("L", "R") for j in feet.joints[s]]  # type: ignore[attr-defined]
+    sub, col, ecol = _legs_fk(motion, slice(None), joints, rotations=False, end_sites=ends)
+    n = motion.frame_count
+    pos = np.full((n, sk.joint_count, 3), np.nan)
+    done = np.flatnonzero(col >= 0)
+    pos[:, done] = sub.positions[:, col[done]]  # type: ignore[attr-defined]
+    end = np.full((n, len(sk.end_sites), 3), np.nan)
+    end[:, ends] = sub.end_sites[:, ecol[ends]]  # type: ignore[attr-defined]
+    return Pose(pos, end, None)
+
+
+def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float, *, legs_only: bool = False
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, object | None]:
     """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
     rad, unwrapped; as :func:`stage_track`), the feet's stage positions (F x 2 x 2: L, R; None without legs),
-    and the FK pose itself (for the contacts)."""
+    and the FK pose itself (for the contacts; of the legs only with ``legs_only``, see :func:`_legs_pose`)."""
     from ..library.locomotion import facing_of_positions
     from ..motion.contacts import find_feet
     from ..motion.kinematics import forward_kinematics
@@ -294,7 +315,7 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float
     except ValueError:  # no legs: the library's own fallback for the facing
         xy, bearing = stage_track(motion, up, metres_per_unit)
         return xy, bearing, None, None
-    pose = forward_kinematics(motion)
+    pose = _legs_pose(motion, feet) if legs_only else forward_kinematics(motion)
     a, b, _ = _floor_axes(up)
 
     def stage(g: np.ndarray) -> np.ndarray:
@@ -442,7 +463,8 @@ def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: 
     b = _measure_frames(boundaries, motion.frame_count)
     if len(b) != len(targets) + 1:
         raise FollowError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
-    xy, bearing, feet, pose = _tracks(motion, up, metres_per_unit)
+    # degrading per measure is what synthesis uses: its pose is read for the legs only (contacts, planting)
+    xy, bearing, feet, pose = _tracks(motion, up, metres_per_unit, legs_only=limit)
     n = motion.frame_count
 
     # 1. rigid placement at boundary 0
