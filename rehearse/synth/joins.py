@@ -648,13 +648,16 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
         a = np.maximum(off, z - np.maximum(swing_frames, 1))  # when the foot sets off for the next footprint
         w = _smoothstep(np.clip((t - a) / (z - a), 0.0, 1.0))[:, None]
         out[t] = held[off] * (1 - w) + held[z] * w
-    for g in np.flatnonzero(longer):  # the lengthened swings, a few per second of motion at most
-        t = np.arange(lo[g] + 1, hi[g])
-        u = (t - lo[g]) / (hi[g] - lo[g])
+    g = np.flatnonzero(longer)  # the lengthened swings, all at once (a few per second of motion)
+    if g.size:
+        frames = np.maximum(hi[g] - lo[g] - 1, 0)  # frames strictly between lift-off and touch-down
+        gg = np.repeat(g, frames)
+        t = lo[gg] + 1 + np.arange(gg.size) - np.repeat(np.cumsum(frames) - frames, frames)
+        u = (t - lo[gg]) / (hi[gg] - lo[gg])
         # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
         # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
         w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
-        out[t] = prints[g] * (1 - w) + prints[g + 1] * w - pts[t]
+        out[t] = prints[gg] * (1 - w) + prints[gg + 1] * w - pts[t]
         lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
     return out, lift
 
