@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import os
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 
 from .errors import RehearseError
 from .files import read_text
+from .tomltext import parse_toml
 
 
 def bundled_path(package: str, *parts: str) -> Path:
@@ -95,10 +95,7 @@ def _merge(base: dict, over: dict, text: str, name: str, path: list[str]) -> Non
 
 
 def _parse(text: str, name: str) -> dict:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{name}: {exc}") from None
+    return parse_toml(text, name, ConfigError)  # syntax, nesting, 64-bit integers, nan/inf: NAME:LINE:COLUMN
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ def test_a_user_file_overrides_and_typos_are_errors_with_the_line():
         config_from_text("# mine\n[stage]\nwidht = 10\n", "my.toml")
     with pytest.raises(ConfigError, match=r"my.toml:2: stage.depth: expected a number, got text"):
         config_from_text("[stage]\ndepth = 'deep'\n", "my.toml")
-    with pytest.raises(ConfigError, match=r"my.toml: .*line 1"):
+    with pytest.raises(ConfigError, match=r"^my.toml:1:7: .*\(not valid TOML\)$"):
         config_from_text("[stage\n", "my.toml")
 
 

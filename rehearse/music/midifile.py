@@ -6,7 +6,7 @@ into one :class:`MidiFileError` that names the file and the byte offset.
 
 Edge cases: a tempo of 0 microseconds per quarter (infinitely fast) and a time
 signature whose denominator is not 1 .. :data:`MAX_METER_DENOMINATOR` (exponent
-0 .. 7) or whose numerator is 0 are refused as :class:`MidiFileError` naming the
+0 .. 8) or whose numerator is 0 are refused as :class:`MidiFileError` naming the
 byte of the event, its track and tick; two different tempos (or meters) at one
 tick: the last one in file order wins, with a warning.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 from .timeline import Marker, TempoMap, TimelineError
 
 MAX_MIDI_BYTES = 16 * 1024 * 1024  # the largest real songs are a few MB; mido needs ~1 s per MB
-MAX_METER_DENOMINATOR = 128  # 2**7: 64ths are the shortest beat real scores use; 2**66 is no meter
+MAX_METER_DENOMINATOR = 256  # 2**8, as the timeline's meters (parse_meter); 2**66 is no meter
 GROUPING_PREFIX = "rehearse:grouping "
 SUGGESTION_PREFIX = "suggestion: "  # a section change found in a recording travels as a marker with this prefix
 

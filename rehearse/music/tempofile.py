@@ -22,21 +22,25 @@ A tempo file is TOML::
     # writes it so that rubato survives.  `bpm` stays the section's nominal tempo.
     beat_bpm = [96.0, 95.1, 94.8, 96.3, 97.0, 95.5, 96.2, ...]
 
-Errors name the file, the line of the section and the field.
+Errors name the file, the line of the section (or of a top-level field) and the field;
+TOML that cannot be read (syntax, nesting, integers beyond 64 bits, nan/inf) is
+refused by :func:`rehearse.tomltext.parse_toml` as ``FILE:LINE:COLUMN: what``.
 """
 
 from __future__ import annotations
 
 import os
-import tomllib
+import re
 from fractions import Fraction
 from typing import Any
 
 from ..files import read_text
+from ..tomltext import parse_toml
 from .timeline import Marker, TempoMap, TimelineError, parse_grouping, parse_meter
 
 MAX_TEMPO_FILE_BYTES = 4 * 1024 * 1024
 MAX_MEASURES = 100_000
+MAX_OFFSET_S = 24 * 3600.0  # a downbeat a day into a recording is a typo
 
 
 class TempoFileError(TimelineError):
@@ -44,26 +48,36 @@ class TempoFileError(TimelineError):
 
 
 def _section_lines(text: str) -> list[int]:
-    return [i + 1 for i, line in enumerate(text.splitlines()) if line.strip().startswith("[[section]]")]
+    return [i + 1 for i, line in enumerate(text.splitlines()) if re.match(r"\s*\[\[\s*section\s*\]\]", line)]
+
+
+def _field_at(name: str, text: str, key: str) -> str:
+    """``NAME:LINE`` of the top-level ``key = ...`` line (before the first table), or ``NAME``."""
+    for i, line in enumerate(text.splitlines()):
+        if line.lstrip().startswith("["):
+            break
+        if re.match(rf"\s*[\"']?{re.escape(key)}[\"']?\s*=", line):
+            return f"{name}:{i + 1}"
+    return name
 
 
 def tempo_map_from_toml(text: str, name: str = "<tempo file>", ticks_per_beat: int = 960) -> TempoMap:
     """Build a TempoMap from tempo-file text; see the module docstring for the format."""
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TempoFileError(f"{name}: {exc}") from None
+    doc = parse_toml(text, name, TempoFileError)
     lines = _section_lines(text)
     known = {"offset_s", "section", "ticks_per_beat", "title"}
     for key in doc:
         if key not in known:
-            raise TempoFileError(f"{name}: unknown field {key!r} (expected offset_s, ticks_per_beat, title, [[section]])")
+            raise TempoFileError(f"{_field_at(name, text, key)}: unknown field {key!r} "
+                                 "(expected offset_s, ticks_per_beat, title, [[section]])")
     offset = doc.get("offset_s", 0.0)
-    if not isinstance(offset, (int, float)) or isinstance(offset, bool):
-        raise TempoFileError(f"{name}: offset_s: expected seconds as a number, got {offset!r}")
+    if not isinstance(offset, (int, float)) or isinstance(offset, bool) or not -MAX_OFFSET_S <= offset <= MAX_OFFSET_S:
+        raise TempoFileError(f"{_field_at(name, text, 'offset_s')}: offset_s: expected seconds as a number, "
+                             f"-{MAX_OFFSET_S:.0f}..{MAX_OFFSET_S:.0f}, got {offset!r}")
     tpb = doc.get("ticks_per_beat", ticks_per_beat)
     if not isinstance(tpb, int) or isinstance(tpb, bool) or not 1 <= tpb <= 32767:
-        raise TempoFileError(f"{name}: ticks_per_beat: expected an integer 1..32767, got {tpb!r}")
+        raise TempoFileError(f"{_field_at(name, text, 'ticks_per_beat')}: ticks_per_beat: expected an integer "
+                             f"1..32767, got {tpb!r}")
     sections = doc.get("section")
     if not isinstance(sections, list) or not sections:
         raise TempoFileError(f"{name}: no [[section]] tables: a tempo file needs at least one section")

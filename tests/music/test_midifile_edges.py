@@ -51,7 +51,7 @@ def test_a_zero_tempo_later_in_a_second_track_names_that_event():
         song_from_bytes(data, "song.mid")
 
 
-@pytest.mark.parametrize("exponent", [8, 66, 255])
+@pytest.mark.parametrize("exponent", [9, 66, 255])
 def test_an_absurd_meter_denominator_is_refused_at_its_byte(exponent):
     # exponent 66 gave "negative dimensions" from deep inside the timeline
     data = smf(tempo(500000) + meter(4, exponent) + NOTE)
@@ -69,8 +69,8 @@ def test_a_zero_numerator_is_refused_and_a_meter_override_ignores_the_file_signa
     assert song_from_bytes(data, "song.mid", meter=(7, 8)).tempo_map.meters[0].text == "7/8"
 
 
-@pytest.mark.parametrize("exponent", [0, 3, 7])
-def test_real_denominators_up_to_128_read(exponent):
+@pytest.mark.parametrize("exponent", [0, 3, 8])
+def test_real_denominators_up_to_256_read(exponent):
     tm = song_from_bytes(smf(meter(5, exponent) + NOTE)).tempo_map
     assert (tm.meters[0].numerator, tm.meters[0].denominator) == (5, 2**exponent)
 
@@ -107,14 +107,14 @@ def test_any_tempo_and_meter_values_read_or_name_their_event(us, num, exponent, 
     try:
         tm = song_from_bytes(data, "fuzz.mid").tempo_map
     except MidiFileError as exc:
-        assert us == 0 or num == 0 or exponent > 7, str(exc)
+        assert us == 0 or num == 0 or exponent > 8, str(exc)
         assert str(exc).startswith("fuzz.mid: ") and "\n" not in str(exc)
         if "unreadable MIDI data near byte" in str(exc):  # mido's own refusal of some huge exponents
-            assert exponent > 7
+            assert exponent > 8
             return
         assert "(track 1, tick " in str(exc)
         at = int(str(exc).split(" at byte ")[1].split()[0])
         assert data[at] == 0xFF and data[at + 1] in (0x51, 0x58)
         return
-    assert us > 0 and num > 0 and exponent <= 7
+    assert us > 0 and num > 0 and exponent <= 8
     assert tm.measure_count >= 1 and all(t.us_per_quarter > 0 for t in tm.tempos)

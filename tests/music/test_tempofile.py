@@ -44,7 +44,7 @@ def test_sections_become_measures_markers_and_tempos():
     ("[[section]]\nbpm = 'fast'\nmeasures = 2\n", "bpm"),
     ("[[section]]\nbpm = 90\nmeasures = 2\ncolour = 1\n", "unknown field 'colour'"),
     ("offset_s = 1\n", "no \\[\\[section\\]\\]"),
-    ("[[section]\nbpm = 1", "line 1"),
+    ("[[section]\nbpm = 1", r"^song\.tempo\.toml:1:\d+: .*\(not valid TOML\)$"),
 ])
 def test_errors_name_the_file_line_and_field(text, message):
     with pytest.raises(TempoFileError, match=message) as err:
