@@ -57,14 +57,18 @@ def catalogue_problem(root: Path) -> str | None:
     except sqlite3.Error:
         return None
     try:
-        found = conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone()
+        if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
+            return "has none of the library's tables"
+        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if version is None or not str(version[0]).isdigit():
+            return f"has no schema version ({version and version[0]!r})"
     except sqlite3.DatabaseError as exc:
         if "not a database" in str(exc):
             return "is not an SQLite database"
         return None
     finally:
         conn.close()
-    return None if found else "has none of the library's tables"
+    return None
 
 
 def clip_files(root: Path) -> list[Path]:

@@ -290,9 +290,12 @@ class StepLibrary:
         except BaseException:
             conn.close()
             raise
-        if version is None or not str(version[0]).isdigit() or int(version[0]) > SCHEMA_VERSION:
+        if version is None or not str(version[0]).isdigit():
             conn.close()
-            raise LibraryError(f"{root}: catalogue schema {version and version[0]} is newer than this program knows")
+            raise LibraryError(damaged_message(root, f"has no schema version ({version and version[0]!r})"))
+        if int(version[0]) > SCHEMA_VERSION:
+            conn.close()
+            raise LibraryError(f"{root}: catalogue schema {version[0]} is newer than this program knows")
         lib = cls(root, conn)
         if recover and (root / RECORDING_DIR).is_dir() and any((root / RECORDING_DIR).glob("*.take")):
             try:

@@ -106,3 +106,16 @@ def test_a_plain_clip_path_resolves_inside(tmp_path):
     (tmp_path / "clips").mkdir()
     (tmp_path / "clips" / "a.m001.bvh").write_text("x")
     assert readable_clip(tmp_path, "clips/a.m001.bvh") == tmp_path / "clips" / "a.m001.bvh"
+
+
+def test_a_full_catalogue_is_one_line_and_leaves_no_clip_files(tmp_path):
+    root = tmp_path / "lib"
+    with StepLibrary.create(root) as lib:
+        pages = lib.conn.execute("PRAGMA page_count").fetchone()[0]
+        lib.conn.execute(f"PRAGMA max_page_count = {pages}")  # SQLite's own "database or disk is full"
+        with pytest.raises(LibraryError, match="disk is full") as err:
+            lib.import_take(LEAD, TM, 0.5, name="first")
+        assert str(root) in str(err.value) and "\n" not in str(err.value)
+    assert list((root / "clips").iterdir()) == []  # the take's clip files and sidecars were taken back
+    with StepLibrary.open(root) as lib:
+        assert lib.clips() == [] and lib.skeleton is None

@@ -357,14 +357,20 @@ def test_kill_9_during_import_leaves_a_library_that_lists_every_complete_clip(tm
     with StepLibrary.open(lib) as library:
         per_take = len(library.clips())
     rng = random.Random(16)
-    for i in range(5):
+    cut_while_writing = 0
+    for i in range(6):
         proc = start(f"cut{i}")
-        try:
-            proc.wait(timeout=rng.uniform(0.3, 1.1) * full)
-        except subprocess.TimeoutExpired:
-            pass
+        if i % 2:  # anywhere in the run: reading, cleaning, cutting, writing, committing
+            try:
+                proc.wait(timeout=rng.uniform(0.3, 1.1) * full)
+            except subprocess.TimeoutExpired:
+                pass
+        else:  # while it writes clip files: the moment the first one appears, plus up to 20 ms
+            while proc.poll() is None and not list((lib / "clips").glob(f"*cut{i}.m*")):
+                time.sleep(0.001)
+            time.sleep(rng.uniform(0.0, 0.02))
         proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=60)
+        cut_while_writing += proc.wait(timeout=60) == -signal.SIGKILL and i % 2 == 0
         with StepLibrary.open(lib) as library:
             clips = library.clips()
             counts: dict[str, int] = {}
@@ -373,5 +379,9 @@ def test_kill_9_during_import_leaves_a_library_that_lists_every_complete_clip(tm
                 assert library.motion(c.id).frame_count == c.frames  # every listed clip is whole
             assert all(n == per_take for n in counts.values()), counts  # a take is catalogued whole or not at all
             assert "whole" in counts
+    assert cut_while_writing >= 1  # at least one kill landed while clips were being written
+    from rehearse.library.repair import repair_library
+
+    assert repair_library(lib).problem is None  # the catalogue itself never needs repair after a kill
     # and the library takes the next import, even under a name a killed import left files of
     assert main(["library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--name", "cut4"]) == 0
