@@ -44,7 +44,7 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
         a0, a1 = i0[rows], i1[rows]
         first, last = int(a0.min()), int(a1.max())
         if last - first < 2 * rows.size:  # the usual, about monotone positions: the span of source frames read
-            src, k0, k1 = np.arange(first, last + 1), a0 - first, a1 - first
+            src, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
         else:
             src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
             k0, k1 = inverse[: rows.size], inverse[rows.size:]

@@ -187,7 +187,7 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
                 a0, a1 = i0[lo:hi], i1[lo:hi]
                 first, last = int(a0.min()), int(a1.max())
                 if last - first < 2 * (hi - lo):  # about monotone positions (the usual): the span read
-                    src, k0, k1 = np.arange(first, last + 1), a0 - first, a1 - first
+                    src, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
                 else:
                     src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
                     k0, k1 = inverse[: hi - lo], inverse[hi - lo:]
