@@ -300,6 +300,7 @@ class Universe:
         self.dur = np.zeros(channels)
         self.params: dict[Key, Value] = {}  # tracked parameter values the targets were computed from
         self.foreign: set[int] = set()  # channels last set outside tracking (floor cues aiming heads)
+        self.state_of: int | None = None  # the cue (index) whose tracked state ``params`` holds
         self.lock = threading.Lock()
 
     def values_at(self, t: float) -> np.ndarray:
@@ -344,7 +345,8 @@ class Universe:
     def snapshot(self) -> tuple:
         """The fade state and the tracked parameters (for BACK)."""
         with self.lock:
-            return (self.start.copy(), self.target.copy(), self.t0.copy(), self.dur.copy(), dict(self.params))
+            return (self.start.copy(), self.target.copy(), self.t0.copy(), self.dur.copy(), dict(self.params),
+                    self.state_of)  # fmt: skip
 
     def restore(self, snap: tuple, t: float, fade_s: float = 0.0) -> None:
         """Go back to a snapshot's targets (and tracked parameters), fading from wherever the channels are now."""
@@ -354,8 +356,8 @@ class Universe:
             self.target[:] = snap[1]
             self.t0[:] = t
             self.dur[:] = fade_s
-            if len(snap) > 4:
-                self.params = dict(snap[4])
+            if len(snap) > 5:
+                self.params, self.state_of = dict(snap[4]), snap[5]
 
     def frame(self, t: float) -> bytes:
         """The 512-byte DMX frame at wall time ``t`` (s)."""

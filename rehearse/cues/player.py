@@ -34,7 +34,7 @@ from .checks import osc_output
 from .cuelist import Cue, CueList, FloorAction, LookAction, MscAction, OscAction, parse_cues
 from .looks import Fixture, Universe, default_patch, tracked_channels
 from .outputs import Outputs
-from .tracking import CHANNELS, Key, Tracked, Value, home, look_sets, track, values_at
+from .tracking import CHANNELS, Key, Tracker, Value, home, look_sets
 
 MAX_SNAPSHOTS = 64  # looks remembered for BACK
 JUMP_S = 0.25  # song time off its expected course by more than this: the clock was located
@@ -94,10 +94,11 @@ class Player:
         self.spin_s = spin_s
         self.realtime = realtime
         self.universes = {o.name: Universe() for o in outputs.of_kind("dmx")}
-        self._tracked_for: CueList | None = None  # the cue list _tracked and _cue_of_action were computed for
-        self._tracked: list[dict[Key, Tracked]] = []
+        self._tracked_for: CueList | None = None  # the cue list _tracker and _cue_of_action were made for
+        self._tracker = Tracker(cues, self.patch)
         self._cue_of_action: dict[int, int] = {}
-        self._track_cues()  # now, not at the first look: a long list takes tens of ms to track
+        self._prev_look: list[int | None] = []
+        self._track_cues()
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
         self.rate = 1.0
@@ -405,21 +406,26 @@ class Player:
         for out in outs:
             uni = self.universes[out.name]
             with uni.lock:
-                before = dict(uni.params)
+                before, after = dict(uni.params), uni.state_of
             force = a.block
             if i is None:  # a look from outside the cue list: its own values only
                 target: dict[Key, Value] = dict(own)
                 keys = set(own)
+                after = None
             else:
-                target = values_at(self._tracked, i)
+                target = self._tracker.state_at(i)
                 looks = [x for x in self.cues[i].actions if isinstance(x, LookAction)]
                 keys = set(own)
                 if a is looks[0]:  # the first look of the cue also takes what the cue tracks or sends home
                     others = set().union(*(look_sets(x) for x in looks[1:]))
                     force = any(x.block for x in looks)
-                    # out of sequence (GO TO an earlier cue), what no cue up to this one set goes home
-                    target.update({k: home(k) for k in before if k not in target})
-                    keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
+                    if after == self._prev_look[i] and not force:  # in sequence: only what this cue sets
+                        keys |= set(self._tracker.sets_of(i)) - others
+                    else:  # out of sequence (GO TO, a locate, a block): every value that differs; what no cue
+                        # up to this one set goes home
+                        target = {**{k: home(k) for k in before}, **target}
+                        keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
+                    after = i
             # a value the output already has is not a move (Eos), unless the output never had it or something
             # outside tracking (a floor cue aiming a head) has set the fixture's channels since
             stale = {k for k in own if k not in before or self._foreign(k, uni)}
@@ -433,6 +439,7 @@ class Player:
             uni.apply(values, now, a, self.rate, tracked=True)
             with uni.lock:
                 uni.params.update(carried)
+                uni.state_of = after
             n = max(n, len(values))
         text = f"look {n} ch on {', '.join(o.name for o in outs)} ↑{a.up_s:g}/↓{a.down_s:g} s"
         if problems:
@@ -440,11 +447,17 @@ class Player:
         return text
 
     def _track_cues(self) -> None:
-        """The tracking table of the cue list (recomputed when the list is replaced)."""
+        """The cue list's tracker and which cue each action belongs to (made again when the list is replaced)."""
         if self._tracked_for is not self.cues:
             self._tracked_for = self.cues
-            self._tracked = track(self.cues, self.patch)
+            self._tracker = Tracker(self.cues, self.patch)
             self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+            last = None
+            self._prev_look = []  # per cue: the last cue before it with a look (None: none)
+            for i, c in enumerate(self.cues):
+                self._prev_look.append(last)
+                if any(isinstance(x, LookAction) for x in c.actions):
+                    last = i
 
     def _foreign(self, key: Key, uni: Universe) -> bool:
         """Whether channels of ``key``'s fixture were last set outside tracking."""

@@ -101,6 +101,37 @@ def track(cues: CueList | list[Cue], patch: dict | None = None) -> list[dict[Key
     return out
 
 
+class Tracker:
+    """The tracked values of cue ``i`` for playback: :func:`track`'s values, computed forward from the last
+    cue asked for (GO by GO costs only each cue's own values; a jump back starts again from the top)."""
+
+    def __init__(self, cues: CueList | list[Cue], patch: dict | None = None) -> None:
+        self.cues = cues
+        self._patch_keys = patch_keys(patch)
+        self._i = -1
+        self._state: dict[Key, Value] = {}
+        self._sets: dict[int, dict[Key, Value]] = {}
+
+    def state_at(self, i: int) -> dict[Key, Value]:
+        """Every key's value in cue ``i`` (only keys some cue up to ``i`` set); the caller must not change it."""
+        if i < self._i:
+            self._i, self._state = -1, {}
+        while self._i < i:
+            self._i += 1
+            cue = self.cues[self._i]
+            all_fade = any(isinstance(a, LookAction) and a.all_fade for a in cue.actions)
+            sets = cue_sets(cue, self._patch_keys | set(self._state) if all_fade else None)
+            self._sets[self._i] = sets
+            self._state.update(sets)
+        return self._state
+
+    def sets_of(self, i: int) -> dict[Key, Value]:
+        """What cue ``i`` sets (its looks, and an all-fade's zeros), as its tracked state was computed."""
+        if i not in self._sets:
+            self.state_at(i)
+        return self._sets[i]
+
+
 def values_at(table: list[dict[Key, Tracked]], i: int) -> dict[Key, Value]:
     """The tracked values of cue ``i`` of a :func:`track` table."""
     return {k: t.value for k, t in table[i].items()} if 0 <= i < len(table) else {}

@@ -424,6 +424,9 @@ def test_fuzz_playing_in_order_leaves_the_tracked_state(looks, back_to):
                 if n == "channels":
                     want[int(ch) - 1] = t.value
             assert frame == bytes(want), f"after cue {i + 1}"
+        p.back()  # Back takes the last cue's look back; GO plays it again, to the same tracked state
+        p.go()
+        assert frame_after(p, outs) == bytes(want), "after Back and GO"
         # then GO TO an earlier cue: the outputs look as that cue does in sequence (what it had not set: home)
         j = back_to % len(looks)
         p.goto(str(j + 1), fire=True)  # every cue here has a look, which asserts the cue's tracked state
