@@ -259,9 +259,12 @@ class StepLibrary:
         return cls(root, conn)
 
     @classmethod
-    def open(cls, root: str | Path, *, recover: bool = True) -> StepLibrary:
+    def open(cls, root: str | Path, *, recover: bool = True, read_only: bool = False) -> StepLibrary:
         """Open an existing library folder (LibraryError if it is not one, or its catalogue is damaged: the
         message names the repair).
+
+        ``read_only``: the caller only reads, so a library in a folder that cannot be written
+        (a read-only disk or share) is opened as it is, unchanging (SQLite's ``immutable``).
 
         With ``recover``, takes a crashed recording left in ``recording/`` are imported first;
         a take log that cannot be read gets a ``.unrecoverable`` note and the library opens.
@@ -275,7 +278,13 @@ class StepLibrary:
         if path.stat().st_size == 0:  # before connecting: SQLite would take 0 bytes for a new, empty database
             raise LibraryError(damaged_message(root, "is empty (0 bytes)"))
         try:
-            conn = cls._connect(path)
+            try:
+                conn = cls._connect(path)
+            except sqlite3.OperationalError as exc:
+                if not (read_only and _cannot_write(root, exc)):
+                    raise
+                log.debug(f"{root} cannot be written ({exc}): reading its catalogue as it is")
+                conn = _connect_unchanging(path)
         except sqlite3.DatabaseError as exc:
             if "not a database" in str(exc):
                 raise LibraryError(damaged_message(root, "is not an SQLite database")) from None
@@ -732,6 +741,19 @@ class StepLibrary:
                 m = read_bvh(readable_clip(self.root, c.file))
                 self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale, up))
         return len(clips)
+
+
+def _cannot_write(root: Path, exc: sqlite3.Error) -> bool:
+    """Whether ``exc`` is SQLite failing to open the catalogue for writing in a folder that cannot be written."""
+    text = str(exc).lower()
+    return ("readonly" in text or "unable to open" in text) and not os.access(root, os.W_OK)
+
+
+def _connect_unchanging(path: Path) -> sqlite3.Connection:
+    """A read-only connection to a catalogue nobody can change (its folder is read-only): no -shm/-wal needed."""
+    conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro&immutable=1", uri=True)
+    conn.row_factory = sqlite3.Row
+    return conn
 
 
 def _sidecar(rel: str) -> str:

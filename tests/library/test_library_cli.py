@@ -223,42 +223,49 @@ def test_a_catalogue_path_outside_the_library_is_never_deleted(capsys, tmp_path)
     assert victim.read_text() == "years of work"
 
 
-def _read_only(lib, monkeypatch) -> None:
-    """Make the library read-only: chmod, and (as root, whom chmod does not stop) a read-only SQLite URI."""
+_AS_NOBODY = """
+import os, sys
+from rehearse.cli import main
+import difflib, rehearse.library.folder, rehearse.library.repair  # what the commands import late, while still root
+lib, clip = sys.argv[1], sys.argv[2]
+assert main(["library", "list", lib, "-q"]) == 0  # warm the rest (as root: the folder is writable to root)
+if os.geteuid() == 0:  # root writes anywhere: be somebody chmod stops
+    os.setgid(65534)
+    os.setuid(65534)
+print("codes", main(["library", "list", lib]), main(["library", "annotate", lib, clip, "--step", "basic"]))
+"""
+
+
+def test_a_read_only_library_lists_and_refuses_writes_in_one_line_naming_the_folder(tmp_path):
     import os
-    import sqlite3
+    import subprocess
+    import sys
+    import tempfile
 
-    from rehearse.library.steps import StepLibrary
-
-    for p in [*lib.rglob("*"), lib]:
-        p.chmod(0o555 if p.is_dir() else 0o444)
-    if os.geteuid() == 0:
-        real = StepLibrary._connect
-
-        def read_only(path):
-            conn = real(path)
-            conn.close()
-            conn = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
-            conn.row_factory = sqlite3.Row
-            return conn
-
-        monkeypatch.setattr(StepLibrary, "_connect", staticmethod(read_only))
-
-
-def test_a_read_only_library_gives_one_line_naming_the_folder(capsys, tmp_path, monkeypatch):
-    lib = tmp_path / "lib"
-    ok(capsys, "library", "init", str(lib))
-    clip = json.loads(ok(capsys, "library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--json"))[0]
-    _read_only(lib, monkeypatch)
+    # a folder others may enter (pytest's tmp_path is root's alone when the tests run as root)
+    base = Path(tempfile.mkdtemp(prefix="rehearse-ro-"))
+    base.chmod(0o755)
+    lib = base / "lib"
     try:
-        code = main(["library", "list", str(lib)])  # reading may work; if it cannot, one line
-        out = capsys.readouterr()
-        assert code == 0 or (code == 2 and len(out.err.strip().splitlines()) == 1 and str(lib) in out.err), out.err
-        err = _one_line(capsys, ["library", "annotate", str(lib), clip["id"], "--step", "basic"], lib)
-        assert "read-only" in err or "cannot open" in err
+        assert main(["library", "init", str(lib)]) == 0
+        assert main(["library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "-q"]) == 0
+        for p in [*lib.rglob("*"), lib]:
+            p.chmod(0o555 if p.is_dir() else 0o444)
+        catalogue = (lib / "catalogue.sqlite").read_bytes()
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+        done = subprocess.run([sys.executable, "-c", _AS_NOBODY, str(lib), "cmu_60_10_salsa_lead_scaled.m001"],
+                              env=env, capture_output=True, text=True, timeout=300)
+        assert "codes 0 2" in done.stdout, done.stderr  # reads work on a read-only disk; the write is refused
+        assert "cmu_60_10_salsa_lead_scaled.m002" in done.stdout
+        err = done.stderr.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err and str(lib) in err and "read-only" in err, err
+        assert (lib / "catalogue.sqlite").read_bytes() == catalogue
     finally:
         for p in [lib, *lib.rglob("*")]:
             p.chmod(0o755 if p.is_dir() else 0o644)
+        import shutil
+
+        shutil.rmtree(base)
 
 
 def test_a_locked_catalogue_gives_one_line_naming_the_folder(capsys, tmp_path, monkeypatch):
