@@ -132,11 +132,6 @@ class Tracker:
         return self._sets[i]
 
 
-def values_at(table: list[dict[Key, Tracked]], i: int) -> dict[Key, Value]:
-    """The tracked values of cue ``i`` of a :func:`track` table."""
-    return {k: t.value for k, t in table[i].items()} if 0 <= i < len(table) else {}
-
-
 def tracking_table(cues: CueList | list[Cue], patch: dict | None = None) -> list[dict]:
     """:func:`track` as JSON-ready rows: ``{"number", "fixtures": {name: {parameter: {"value", "how", "from"}}}}``
     (raw channels under ``"channels"``), for ``cues list``."""
