@@ -15,7 +15,8 @@ whole tracked state, as Eos does for an out-of-sequence cue.
 parameter's value and how it got there (:class:`Tracked`): ``move`` (this cue
 changes it), ``block`` (this cue sets it to the value it already had, or is a
 block cue), ``track`` (from an earlier cue).  It is pure: the cue list in, the
-table out; the player and ``cues list`` both use it.
+table out (``cues list --tracking`` shows it).  :class:`Tracker` gives the player
+the same values cue by cue, computed forward as the show plays.
 """
 
 from __future__ import annotations
