@@ -24,6 +24,7 @@ import functools
 import hashlib
 import json
 import logging
+import math
 import os
 import re
 import sqlite3
@@ -412,7 +413,7 @@ class StepLibrary:
     def fps(self) -> float | None:
         """The library's frame rate (None until set or the first import)."""
         v = self._meta("fps")
-        return None if v is None else float(v)
+        return None if v is None else self._positive("fps", v)
 
     @property
     def up(self) -> tuple[int, float] | None:
@@ -420,14 +421,29 @@ class StepLibrary:
         v = self._meta("up_axis")
         if v is None:
             return None
-        axis, sign = v.split(",")
-        return int(axis), float(sign)
+        try:
+            axis, sign = v.split(",")
+            if int(axis) in (0, 1, 2) and float(sign) in (-1.0, 1.0):
+                return int(axis), float(sign)
+        except ValueError:
+            pass
+        raise LibraryError(f"{self.root}: the catalogue's up axis {v!r} is not an axis and sign (damaged?)")
 
     @property
     def metres_per_unit(self) -> float | None:
         """Metres per file unit used for locomotion."""
         v = self._meta("metres_per_unit")
-        return None if v is None else float(v)
+        return None if v is None else self._positive("metres_per_unit", v)
+
+    def _positive(self, key: str, text: str) -> float:
+        """A library-wide number from the catalogue, required finite and positive (anyone may edit the file)."""
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and v > 0):
+            raise LibraryError(f"{self.root}: the catalogue's {key} {text!r} is not a positive number (damaged?)")
+        return v
 
     # -- import ----------------------------------------------------------------------
 
@@ -636,9 +652,18 @@ class StepLibrary:
         if self.conn.execute("SELECT 1 FROM sqlite_master WHERE name='clip_meters'").fetchone():
             got = self.conn.execute("SELECT meter FROM clip_meters WHERE clip_id=?", (row["id"],)).fetchone()
             meter = got[0] if got else None
-        return Clip(row["id"], row["take"], row["first_measure"], row["last_measure"], row["frame_start"],
-                    row["frame_stop"], row["frame_time"], row["frames"], row["file"], row["step"], row["style"],
-                    row["foot"], row["start_pose"], row["end_pose"], json.loads(row["boundaries"]), loco, meter)
+        try:  # the catalogue is a file anyone may have edited: its entries are checked as they are read
+            ints = [int(row[k]) for k in ("first_measure", "last_measure", "frame_start", "frame_stop", "frames")]
+            frame_time = float(row["frame_time"])
+            bounds = json.loads(row["boundaries"])
+            if not (isinstance(bounds, list) and all(isinstance(b, (int, float)) and math.isfinite(b) for b in bounds)
+                    and math.isfinite(frame_time) and frame_time > 0 and isinstance(row["file"], str)):
+                raise ValueError("boundaries, frame time or file out of kind")
+        except (ValueError, TypeError) as exc:
+            raise LibraryError(f"{self.root}: clip {row['id']!r}'s catalogue entry is damaged ({exc}); "
+                               f"`rehearse library remove {self.root} {row['id']}` drops it") from None
+        return Clip(row["id"], row["take"], *ints[:4], frame_time, ints[4], row["file"], row["step"], row["style"],
+                    row["foot"], row["start_pose"], row["end_pose"], [float(b) for b in bounds], loco, meter)
 
     _SELECT = "SELECT clips.*, takes.name AS take FROM clips JOIN takes ON takes.id = clips.take_id"
 
@@ -672,7 +697,10 @@ class StepLibrary:
         if row is None:
             raise LibraryError(f"no take {name!r} in {self.root}")
         d = dict(row)
-        d["clock"] = json.loads(d["clock"])
+        try:
+            d["clock"] = json.loads(d["clock"])
+        except (ValueError, TypeError):
+            d["clock"] = {"damaged": str(d["clock"])}  # provenance only: shown, never computed with
         try:
             note = self.conn.execute("SELECT cleaning FROM take_notes WHERE take_id = ?", (d["id"],)).fetchone()
         except sqlite3.OperationalError:  # a library older than the notes table
@@ -719,12 +747,15 @@ class StepLibrary:
         A catalogue entry naming a file outside the library's clips folder (an absolute
         path, ``..``) is removed without touching that file, with a warning.
         """
-        clip = self.clip(clip_id)
+        row = self.conn.execute("SELECT file FROM clips WHERE id = ?", (clip_id,)).fetchone()
+        if row is None:
+            self.clip(clip_id)  # the error naming near matches
+        rel = str(row[0])  # not through Clip: a damaged entry must still be removable
         with self.conn:
             self.conn.execute("DELETE FROM clips WHERE id = ?", (clip_id,))
         try:
-            delete_clip_file(self.root, clip.file)
-            delete_clip_file(self.root, _sidecar(clip.file))
+            delete_clip_file(self.root, rel)
+            delete_clip_file(self.root, _sidecar(rel))
         except UnsafePathError as exc:
             log.warning(f"{self.root}: clip {clip_id}'s file {exc}; removed from the catalogue, the file not touched")
         except OSError as exc:

@@ -119,3 +119,31 @@ def test_a_full_catalogue_is_one_line_and_leaves_no_clip_files(tmp_path):
     assert list((root / "clips").iterdir()) == []  # the take's clip files and sidecars were taken back
     with StepLibrary.open(root) as lib:
         assert lib.clips() == [] and lib.skeleton is None
+
+
+@pytest.mark.parametrize("column,value", [("boundaries", "not json"), ("boundaries", "[1, NaN]"),
+                                          ("frame_time", "fast"), ("first_measure", "one")])
+def test_a_damaged_catalogue_entry_is_named_and_can_be_removed(library, column, value):
+    root, clips = library
+    conn = sqlite3.connect(root / "catalogue.sqlite")
+    with conn:
+        conn.execute(f"UPDATE clips SET {column} = ? WHERE id = ?", (value, clips[0].id))
+    conn.close()
+    with StepLibrary.open(root) as lib:
+        with pytest.raises(LibraryError, match="catalogue entry is damaged") as err:
+            lib.clips()
+        assert clips[0].id in str(err.value) and "library remove" in str(err.value)
+        lib.remove(clips[0].id)
+        assert [c.id for c in lib.clips()] == [c.id for c in clips[1:]]
+    assert not (root / clips[0].file).exists()
+
+
+@pytest.mark.parametrize("key,value", [("fps", "nan"), ("metres_per_unit", "-1"), ("up_axis", "7,1")])
+def test_damaged_library_numbers_are_named(library, key, value):
+    root, _ = library
+    conn = sqlite3.connect(root / "catalogue.sqlite")
+    with conn:
+        conn.execute("UPDATE meta SET value = ? WHERE key = ?", (value, key))
+    conn.close()
+    with StepLibrary.open(root) as lib, pytest.raises(LibraryError, match="damaged"):
+        lib.import_take(LEAD, TM, 0.5, name="again")
