@@ -60,5 +60,13 @@ wheel-check: $(STAMP)
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 
+# Mutated real files through the file parsers (BVH, MIDI, TOML, show JSON; tests/fuzz/run.py): crashes, hangs and
+# memory per input counted, failing inputs saved to tests/fuzz/crashes/ (replayed by the suite). Exit 1 if any.
+FUZZ_SECONDS ?= 3600
+FUZZ_INPUTS  ?= 100000
+.PHONY: fuzz
+fuzz: $(STAMP)
+	$(PY) -m tests.fuzz.run --seconds $(FUZZ_SECONDS) --per-parser $(FUZZ_INPUTS)
+
 clean:
 	rm -rf $(VENV) demo-out test-output docs/api .pytest_cache .hypothesis

@@ -362,11 +362,15 @@ class TempoMap:
         seg_start = np.array([float(m.tick) for m in self.meters])
         seg_stop = np.append(seg_start[1:], max(float(self.end_tick), seg_start[-1] + 1.0))
         # Measures per meter segment; the last segment runs to the song's end (at least one measure).
-        counts = np.maximum(1, np.ceil((seg_stop - seg_start) / lengths_full - 1e-9)).astype(np.int64)
-        total = int(counts.sum())
-        if total > MAX_MEASURES:
-            raise TimelineError(f"the song would have {total} measures (it lasts to tick {self.end_tick}); "
+        counts_f = np.maximum(1, np.ceil((seg_stop - seg_start) / lengths_full - 1e-9))
+        total_f = float(counts_f.sum())  # checked as a float: a huge count cast to int64 wraps negative
+        if not total_f <= MAX_MEASURES:
+            shown = f"{total_f:.0f}" if total_f < 1e18 else f"{total_f:.3g}" if np.isfinite(total_f) else "endless"
+            end = f"{self.end_tick}" if abs(self.end_tick) < 1e18 else f"{self.end_tick:.3g}"
+            raise TimelineError(f"the song would have {shown} measures (it lasts to tick {end}); "
                                 f"more than {MAX_MEASURES} is no song")
+        counts = counts_f.astype(np.int64)
+        total = int(counts.sum())
         meter_idx = np.repeat(np.arange(len(self.meters)), counts)
         first = np.cumsum(counts) - counts
         k = np.arange(total) - np.repeat(first, counts)
