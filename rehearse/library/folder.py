@@ -92,6 +92,17 @@ def delete_clip_file(root: Path, rel: str) -> Path | None:
     return None
 
 
+def catalogue_symlink(root: Path, catalogue: str) -> str | None:
+    """Why ``root``'s catalogue cannot be trusted if it, or one of SQLite's files beside it (-wal, -shm,
+    -journal), is a symlink (SQLite would read or write the file it points to); None if none is."""
+    for name in (catalogue, catalogue + "-wal", catalogue + "-shm", catalogue + "-journal"):
+        path = root / name
+        if path.is_symlink():
+            return (f"{path} is a symlink (to {os.readlink(path)}); a library keeps its catalogue in its own "
+                    f"folder: put the file itself there")
+    return None
+
+
 def sqlite_message(root: Path, exc: sqlite3.Error) -> str:
     """One line naming the library folder and what to do, for an SQLite error on its catalogue."""
     text = str(exc).lower()

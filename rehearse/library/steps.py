@@ -46,6 +46,7 @@ from ..music.timeline import TempoMap
 from .annotations import Annotation, check_foot
 from .folder import (
     UnsafePathError,
+    catalogue_symlink,
     clips_folder,
     delete_clip_file,
     os_message,
@@ -225,6 +226,9 @@ class StepLibrary:
         from .repair import catalogue_problem, clip_files, set_aside
 
         root = Path(root)
+        planted = catalogue_symlink(root, CATALOGUE)
+        if planted:
+            raise LibraryError(planted)
         if (root / CATALOGUE).exists():
             problem = catalogue_problem(root)
             if problem is None:
@@ -274,6 +278,9 @@ class StepLibrary:
 
         root = Path(root)
         path = root / CATALOGUE
+        planted = catalogue_symlink(root, CATALOGUE)
+        if planted:
+            raise LibraryError(planted)
         if not path.is_file():
             raise LibraryError(f"{root} is not a step library (no {CATALOGUE}); make one with `rehearse library init`")
         if path.stat().st_size == 0:  # before connecting: SQLite would take 0 bytes for a new, empty database

@@ -147,3 +147,20 @@ def test_damaged_library_numbers_are_named(library, key, value):
     conn.close()
     with StepLibrary.open(root) as lib, pytest.raises(LibraryError, match="damaged"):
         lib.import_take(LEAD, TM, 0.5, name="again")
+
+
+@pytest.mark.parametrize("name", ["catalogue.sqlite", "catalogue.sqlite-wal", "catalogue.sqlite-shm"])
+def test_a_symlinked_catalogue_file_is_refused_naming_it(library, tmp_path, name):
+    root, _ = library
+    victim = tmp_path / "victim.db"
+    path = root / name
+    if path.exists():
+        path.rename(victim)
+    else:
+        victim.write_bytes(b"keep me")
+    before = victim.read_bytes()
+    path.symlink_to(victim)
+    for act in (lambda: StepLibrary.open(root), lambda: StepLibrary.create(root)):
+        with pytest.raises(LibraryError, match="is a symlink"):
+            act()
+    assert victim.read_bytes() == before
