@@ -124,5 +124,7 @@ def sqlite_message(root: Path, exc: sqlite3.Error) -> str:
 
 def os_message(root: Path, exc: OSError) -> str:
     """One line naming the file and the library folder, for an OSError while writing the library."""
-    where = exc.filename or root
-    return f"{where}: {exc.strerror or exc} (library {root})"
+    why = exc.strerror or str(exc)
+    if exc.filename:
+        return f"{exc.filename}: {why} (library {root}); nothing was added"
+    return f"{root}: cannot write the library: {why} (a full disk?); nothing was added"

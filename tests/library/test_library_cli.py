@@ -392,3 +392,37 @@ def test_kill_9_during_import_leaves_a_library_that_lists_every_complete_clip(tm
     assert repair_library(lib).problem is None  # the catalogue itself never needs repair after a kill
     # and the library takes the next import, even under a name a killed import left files of
     assert main(["library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--name", "cut4"]) == 0
+
+
+_LIMITED = """
+import resource, signal, sys
+from rehearse.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead of killing us
+limit = int(sys.argv[1])
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+sys.exit(main(["library", "import", *sys.argv[2:]]))
+"""
+
+
+@pytest.mark.parametrize("limit", [20_000, 60_000, 200_000])
+def test_a_write_that_cannot_finish_is_one_line_and_leaves_nothing_behind(tmp_path, limit):
+    """The disk runs out (here: the kernel's file size limit, the same failed write) at the catalogue or a clip."""
+    import os
+    import subprocess
+    import sys
+
+    lib = tmp_path / "lib"
+    assert main(["library", "init", str(lib)]) == 0
+    assert main(["library", "import", str(lib), LEAD, "--bpm", "120", "--offset", "0", "--name", "first", "-q"]) == 0
+    files = sorted(p.name for p in (lib / "clips").iterdir())
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    done = subprocess.run([sys.executable, "-c", _LIMITED, str(limit), str(lib), FOLLOW, "--bpm", "120", "--offset",
+                           "0", "-q"], env=env, capture_output=True, text=True, timeout=300)
+    err = done.stderr.strip()
+    assert done.returncode == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert str(lib) in err
+    assert sorted(p.name for p in (lib / "clips").iterdir()) == files  # no clip, sidecar or temporary file left
+    from rehearse.library import StepLibrary
+
+    with StepLibrary.open(lib) as library:
+        assert {c.take for c in library.clips()} == {"first"}
