@@ -7,6 +7,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rehearse.cli import main
 from rehearse.motion import bvh as bvh_module
@@ -147,3 +149,20 @@ def test_resampling_refuses_an_output_beyond_the_bound_before_allocating():
             resample(base, fps)
     # inside the bound it resamples as before
     assert resample(base, 200).frame_count == 3
+
+
+@settings(max_examples=150, deadline=3000)
+@given(frame_time=st.floats(min_value=0, allow_nan=False, allow_infinity=False) | st.sampled_from([5e-324, 1e308]),
+       fps=st.floats(min_value=0.01, max_value=2000))
+def test_any_frame_time_reads_within_the_bounds_and_resamples(frame_time, fps):
+    try:
+        m = parse_bvh(two_frames(repr(frame_time)), "take.bvh")
+    except BVHError as err:
+        assert not bvh_module.MIN_FRAME_TIME <= frame_time <= bvh_module.MAX_FRAME_TIME
+        assert err.line == FRAME_TIME_LINE
+        return
+    assert bvh_module.MIN_FRAME_TIME <= m.frame_time <= bvh_module.MAX_FRAME_TIME
+    # the span (one frame time) at any rate up to 2000 fps: at most 20,001 frames, well inside the bound
+    r = resample(m, fps)
+    assert r.frame_count == int(np.floor(m.frame_time * fps + 1e-9)) + 1 or abs(1 / fps - m.frame_time) < 1e-12
+    assert np.array_equal(r.values[0], m.values[0])
