@@ -11,7 +11,7 @@ runs in a worker process:
 * **hang**: no answer within ``--timeout`` seconds (the worker is killed and restarted);
 * **memory**: the worker's peak resident memory while reading the input, above its
   resident memory before (Linux ``VmHWM``, reset per input through
-  ``/proc/self/clear_refs``), must stay within ``max(16 MB, 20 x input size)`` and 1 GB;
+  ``/proc/self/clear_refs``), must stay within ``max(64 MB, 20 x input size)`` and 1 GB;
   the address space is limited so that a runaway allocation is a MemoryError, a crash.
 
 Each crashing, hanging or over-memory input is saved under tests/fuzz/crashes/ as
@@ -36,7 +36,9 @@ from multiprocessing.connection import Connection
 
 from .targets import CRASHES, DOCUMENTED, EXTENSIONS, NUMBER, NUMBERS, TARGETS, TOKENS, seeds
 
-MEMORY_FLOOR = 16 * 1024 * 1024  # bytes: the interpreter's own churn (numpy temporaries, regex caches) on any input
+# bytes any input may take: the timeline's segment index alone builds up to 2**20 buckets (~45 MB of
+# temporaries, a fixed cap) for a song whose tempo changes are far apart and uneven
+MEMORY_FLOOR = 64 * 1024 * 1024
 MEMORY_FACTOR = 20  # peak growth per byte of input
 MEMORY_CAP = 1024 * 1024 * 1024  # bytes, whatever the input
 EDGE_INTS = [0, 1, 0x7F, 0x80, 0xFF, 0x100, 0x7FFF, 0x8000, 0xFFFF, 0x7FFFFFFF, 0xFFFFFFFF, 2**24 - 1]
@@ -92,8 +94,9 @@ def _status_kb(key: str) -> int:
     return int(m.group(1)) if m else 0
 
 
-def _worker(conn: Connection, parser: str) -> None:
+def _worker(conn: Connection, parser: str, other_end: Connection) -> None:
     """Read (input) -> run the target -> send (outcome, detail, seconds, peak growth in bytes)."""
+    other_end.close()  # the parent's end, inherited by fork: closed, so a parent's death is our EOF
     target, documented = TARGETS[parser], DOCUMENTED[parser]
     # a runaway allocation becomes a MemoryError (a crash) instead of swapping the shared machine
     limit = _status_kb("VmSize") * 1024 + MEMORY_CAP + 512 * 1024 * 1024
@@ -162,7 +165,7 @@ class Runner:
 
     def start(self) -> None:
         parent, child = self.ctx.Pipe()
-        self.proc = self.ctx.Process(target=_worker, args=(child, self.parser), daemon=True)
+        self.proc = self.ctx.Process(target=_worker, args=(child, self.parser, parent), daemon=True)
         self.proc.start()
         child.close()
         self.conn = parent
@@ -234,7 +237,7 @@ def fuzz(parser: str, count: int, seconds: float, timeout: float, seed: int) -> 
                 save(tally, "hang", detail, data)
             if growth > memory_bound(len(data)):
                 tally.over_memory += 1
-                save(tally, "memory", f"peak growth {growth} bytes for {len(data)} bytes", data)
+                save(tally, "memory", f"peak growth over {growth // 2**24 * 16} MB", data)
             if tally.inputs % 5000 == 0:
                 tally.wall = time.monotonic() - t0
                 print(f"  {tally.line()}", file=sys.stderr, flush=True)
@@ -258,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown parser(s) {', '.join(unknown)}; known: {', '.join(TARGETS)}")
     print(f"fuzz: {args.per_parser} inputs per parser at most, {args.seconds:g} s in all, timeout {args.timeout:g} s, "
-          f"memory bound max(16 MB, {MEMORY_FACTOR}x input) and {MEMORY_CAP // 2**20} MB", flush=True)
+          f"memory bound max({MEMORY_FLOOR // 2**20} MB, {MEMORY_FACTOR}x input) and {MEMORY_CAP // 2**20} MB",
+          flush=True)
     found = 0
     for i, parser in enumerate(parsers):
         share = args.seconds / len(parsers)
