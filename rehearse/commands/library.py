@@ -26,7 +26,9 @@ BVH on stdin, with --name).  `list` and `show` only read: a take an interrupted 
 left behind is named, not imported (`rehearse record --recover --library FOLDER` does that).
 One library, one length unit: a take in another (centimetres into a metre library, or the
 reverse) is converted on import, and the import says so; its unit is guessed from its
-standing height (a 1.0-2.2 m figure) or given with --scale S (metres per file unit).
+standing height (a 1.0-2.2 m figure) or given with --scale S (metres per file unit); a
+take whose height is no figure in any unit (nor a short one, 0.3-3 m, in the library's) is
+refused until --scale says its unit.
 Catalogue paths must be clips/<name>: an entry naming a file elsewhere is never read,
 written or deleted.  Errors of the catalogue (read-only folder, full disk, locked or
 damaged catalogue) are one line naming the folder; a damaged one: `library repair DIR`.

@@ -55,7 +55,7 @@ from .folder import (
     write_clip_file,
 )
 from .locomotion import MeasureLocomotion, measure_locomotion
-from .units import UnitConversion, fits, unit_name
+from .units import UnitConversion, fits, plausible, unit_name
 
 log = logging.getLogger(__name__)
 
@@ -482,7 +482,8 @@ class StepLibrary:
                ) -> UnitConversion | None:
         """How ``motion``'s lengths come into the library's unit (None: they are in it already).
 
-        LibraryError with the fix for a take whose standing height is a human figure in no known unit.
+        LibraryError with the fix for a take whose standing height is a human figure in no known unit and
+        not even a short or crouched one in the library's (:mod:`rehearse.library.units`).
         """
         lib_scale = self.metres_per_unit
         if lib_scale is None:
@@ -495,12 +496,15 @@ class StepLibrary:
         if fits(height, lib_scale):
             return None
         guess = metres_per_unit(height)
-        if not fits(height, guess):
-            raise LibraryError(
-                f"{source}: its figure stands {height:.4g} file units tall, {height * lib_scale:.3g} m in the "
-                f"library's {unit_name(lib_scale)}, and a human figure in no unit known; give the take's unit: "
-                f"--scale S (metres per file unit, e.g. 0.01 for centimetres)")
-        return UnitConversion(guess, lib_scale, given=False)
+        if fits(height, guess) and abs(guess - lib_scale) > 1e-9 * lib_scale:
+            return UnitConversion(guess, lib_scale, given=False)
+        if plausible(height, lib_scale):  # a child, a crouch, floor work: short, but in the library's unit
+            log.debug(f"{source}: a figure {height * lib_scale:.2f} m tall, taken to be in the library's unit")
+            return None
+        raise LibraryError(
+            f"{source}: its figure stands {height:.4g} file units tall, {height * lib_scale:.3g} m in the "
+            f"library's {unit_name(lib_scale)}, and a human figure in no unit known; give the take's unit: "
+            f"--scale S (metres per file unit, e.g. 0.01 for centimetres)")
 
     @_catalogue_errors
     def import_take(

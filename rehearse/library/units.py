@@ -7,7 +7,9 @@ converted on import: its offsets and position channels are multiplied by
 take scale / library scale, and the import says so.  The take's scale is given
 (``--scale``) or guessed from its standing height (a 1.0-2.2 m figure, as
 :func:`rehearse.motion.kinematics.metres_per_unit`); a take whose height fits the
-library's unit is left alone, one that fits no unit is refused with the fix.
+library's unit is left alone, as is one that fits no unit but could still be a
+short or crouched figure in the library's unit (0.3-3 m); any other is refused
+with the fix (``--scale``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ UNIT_NAMES = {1.0: "metres", 0.01: "centimetres", 0.0254: "inches", 0.1: "decime
               0.056444: "CMU ASF units"}
 # standing heights a take may have, in metres, before its unit is in doubt (the guess's own range)
 BODY_HEIGHT_M = (1.0, 2.2)
+# what a take's standing extent may be in the library's unit without a unit in doubt: short or crouched figures
+PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
 
 
 def unit_name(scale: float) -> str:
@@ -27,6 +31,13 @@ def unit_name(scale: float) -> str:
         if abs(scale - s) <= 1e-9 * s:
             return name
     return f"units of {scale:g} m"
+
+
+def plausible(height: float, scale: float) -> bool:
+    """Whether a standing ``height`` in file units could be a figure at ``scale`` at all (a child, a crouch, floor
+    work: 0.3-3 m), so a take in no unit's human range is still taken to be in the library's."""
+    lo, hi = PLAUSIBLE_HEIGHT_M
+    return lo <= height * scale <= hi
 
 
 def fits(height: float, scale: float) -> bool:

@@ -72,6 +72,18 @@ def test_a_take_in_no_known_unit_is_refused_with_the_fix(tmp_path):
         assert {c.take for c in lib.clips()} == {"cmu_60_10_salsa_lead_scaled", "odd"}
 
 
+def test_a_short_or_crouched_figure_in_the_library_unit_is_left_alone(tmp_path, caplog):
+    short = read_bvh(FOLLOW).scaled(0.6)  # a 0.69 m standing extent: a child, or a take mostly on the floor
+    with StepLibrary.create(tmp_path / "lib") as lib:
+        lib.import_take(LEAD, TM, 0.0)
+        with caplog.at_level(logging.INFO, logger="rehearse"):
+            clips = lib.import_take(short, TM, 0.0, name="short")
+        assert "converted" not in caplog.text
+        # the clip's root positions are the take's (its first frames aside: held by glitch cleaning)
+        assert np.allclose(lib.motion(clips[0].id).values[-20:, :3],
+                           short.values[clips[0].frame_stop - 19: clips[0].frame_stop + 1, :3], atol=1e-4)
+
+
 def test_unit_words():
     assert unit_name(0.01) == "centimetres" and unit_name(0.5) == "units of 0.5 m"
     assert fits(170, 0.01) and not fits(170, 1.0)
