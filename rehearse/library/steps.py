@@ -141,9 +141,9 @@ def _catalogue_errors(method):
         except sqlite3.Error as exc:
             raise LibraryError(sqlite_message(self.root, exc)) from None
         except UnsafePathError as exc:
-            raise LibraryError(f"{self.root}: the catalogue names a file outside the library's clips: {exc}; "
-                               f"nothing was touched (`rehearse library repair {self.root}` drops such entries)"
-                               ) from None
+            raise LibraryError(f"{self.root}: {exc}: outside the library's clips, so nothing was read, written or "
+                               f"deleted there (`rehearse library repair {self.root}` drops catalogue entries "
+                               f"naming such files)") from None
 
     return guarded
 
