@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pytest
 
+from rehearse.drivers.midi import line_fit
 from rehearse.music.timeline import TempoMap
 from rehearse.record.metronome import Click, click_events
 from tests.conftest import BUNDLED, REPO, require_program
@@ -184,14 +185,16 @@ def test_recording_follows_an_external_midi_clock(tmp_path) -> None:
         t_fa = time.time()
         send(b"\xfa")
         i = 0
-        late = []  # how late each tick left: a sleeping Python loop on a busy machine, not a drum machine's crystal
+        sent = []  # (clock, when it left): a sleeping Python loop on a busy machine, not a drum machine's crystal
         while running() and time.time() - t_fa < 20:  # like a drum machine: runs until we stop
             i += 1
             time.sleep(max(0.0, t_fa + i * period - time.time()))
-            late.append(time.time() - (t_fa + i * period))
+            sent.append((i, time.time() - t_fa))
             send(b"\xf8")
-        # position 0 of the clock these ticks keep: the median lateness of the two beats the recorder settles on
-        return t_fa + (sorted(late[:48])[len(late[:48]) // 2] if late else 0.0)
+        # position 0 of the clock these ticks kept: the least-squares line through the two beats of clocks the
+        # recorder settles on (1-48), as the recorder draws it through their arrivals
+        fit = line_fit(sent[:48])
+        return t_fa + (fit[0] if fit is not None else 0.0)
 
     err, header = _record_on_jack_clock(tmp_path, "drum machine", "midi:jack/rh clock in", "onclock", drum_machine)
     assert "waiting for the clock" in err
@@ -242,15 +245,12 @@ def test_recording_follows_midi_time_code_through_jack(tmp_path) -> None:
     def tape_machine(send, running) -> float:
         t_tape0 = time.time() + 0.05
         k = 0
-        late = []  # how late each quarter frame left (a sleeping Python loop on a busy machine)
         while running() and k < 120 * 20:  # a quarter frame every 1/120 s until the take is done
             msg = encode_quarter_frames((k // 8) * 2 / 30, 3)[k % 8]
             time.sleep(max(0.0, t_tape0 + k / 120 - time.time()))
-            late.append(time.time() - (t_tape0 + k / 120))
             send(msg)
             k += 1
-        # tape 0 of the time code these frames keep: their median lateness over the first second
-        return t_tape0 + (sorted(late[:120])[len(late[:120]) // 2] if late else 0.0)
+        return t_tape0
 
     _err, header = _record_on_jack_clock(tmp_path, "tape machine", "mtc:jack/rh mtc in", "ontape", tape_machine)
     assert abs(header["t_zero"] - (header["_sent_zero"] + 1.0)) < 0.010, header["t_zero"] - header["_sent_zero"]

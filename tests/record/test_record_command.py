@@ -215,23 +215,52 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
     assert "junk" not in capsys.readouterr().err  # reported once, not at every open
 
 
+def _cpu_wait_s(pid: int) -> float:
+    """Seconds the threads of process ``pid`` have spent runnable but waiting for a CPU, summed (the kernel's
+    schedstat run delay; 0 once the process is gone)."""
+    total = 0.0
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return 0.0
+    for task in tasks:
+        try:
+            total += int((task / "schedstat").read_text().split()[1]) / 1e9
+        except (OSError, IndexError, ValueError):
+            continue
+    return total
+
+
+def _waited_between(samples: list[tuple[float, float]], start: float, end: float) -> float:
+    """CPU wait (s) accrued between Unix times ``start`` and ``end``, from (time, CPU wait so far) samples."""
+    if not samples:
+        return 0.0
+    before = [w for t, w in samples if t <= start] or [samples[0][1]]
+    upto = [w for t, w in samples if t <= end] or [samples[0][1]]
+    return max(0.0, upto[-1] - before[-1])
+
+
 def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
     """20 `rehearse record` processes killed at random moments of 3 s takes: every log opens, at most
     100 ms of received frames are lost, and recovery takes in every take that holds a whole measure."""
     import os
     import random
     import signal
+    import sqlite3
     import subprocess
     import sys
     import time
 
-    from rehearse.record.take_log import read_take_log
+    from rehearse.library.steps import CATALOGUE
+    from rehearse.record.recorder import RecordError, take_from_log
+    from rehearse.record.take_log import TakeLogError, read_take_log
     from tests.conftest import REPO
 
     rng = random.Random(20)
     lib = tmp_path / "lib"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     kills: dict[str, float] = {}
+    waited: dict[str, list[tuple[float, float]]] = {}  # per take: (Unix time, its CPU wait so far in s)
     for batch in range(10):  # two at a time: more would starve each other of the 2 cores, not test the log
         procs = []
         for k in range(2):
@@ -241,35 +270,75 @@ def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
                  "--source", f"sim://{CLIP}", "--flush-ms", "50", "--take", name, "--library", str(lib)],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)))
         due: dict[str, float] = {}
-        deadline = time.time() + 30
+        waited.update({name: [] for name, _ in procs})
+        deadline = time.time() + 60
         while len(due) < len(procs) and time.time() < deadline:  # each take's log appears as it starts
             for name, _proc in procs:
-                if name not in due and (lib / "recording" / f"{name}.take").exists():
-                    due[name] = time.time() + rng.uniform(0.05, 2.9)  # anywhere in the 3 s take
+                log_path = lib / "recording" / f"{name}.take"
+                if name not in due and log_path.exists():
+                    try:
+                        t_zero = read_take_log(log_path).header["t_zero"]
+                    except TakeLogError:  # created an instant ago, its header not written yet
+                        continue
+                    # anywhere in the 3 s take, on the take's own clock (the count-in starts 1 s before measure 1),
+                    # not on when this process noticed the log: on a loaded machine that can be seconds later
+                    due[name] = t_zero - 1.0 + rng.uniform(0.05, 2.9)
             time.sleep(0.005)
         for name, proc in sorted(procs, key=lambda p: due.get(p[0], 0.0)):
-            time.sleep(max(0.0, due.get(name, 0.0) - time.time()))
+            while time.time() < due.get(name, 0.0):  # meanwhile: how long the kernel kept each recorder waiting
+                for other, other_proc in procs:
+                    if other not in kills:
+                        waited[other].append((time.time(), _cpu_wait_s(other_proc.pid)))
+                time.sleep(0.005)
+            waited[name].append((time.time(), _cpu_wait_s(proc.pid)))
             kills[name] = time.time()
             os.kill(proc.pid, signal.SIGKILL)
-        for _name, proc in procs:
-            proc.wait(10)
-    whole = set()
+        for name, proc in procs:
+            if proc.wait(30) == 0:  # it had finished, take imported, before the kill came: nothing was cut off
+                del kills[name]
+    imported = set()  # takes in the catalogue: a kill after the import's commit cut off nothing either
+    if (lib / CATALOGUE).is_file():
+        db = sqlite3.connect(f"file:{lib / CATALOGUE}?mode=ro", uri=True)
+        try:
+            imported = {row[0] for row in db.execute("SELECT name FROM takes")}
+        finally:
+            db.close()
+    kills = {name: t for name, t in kills.items() if name not in imported}
+    whole, partial = set(), set()
     for name, t_kill in kills.items():
         log = read_take_log(lib / "recording" / f"{name}.take")  # always opens
         if len(log.index):
-            assert t_kill - log.receive_time[-1] <= 0.100, f"{name}: lost {t_kill - log.receive_time[-1]:.3f} s"
-            # measure 1 (1 s long, after a 1 s count-in) is whole when frames reach past its end
-            if log.receive_time[-1] - log.header["t_zero"] > 1.0 + 2 / 120:
-                whole.add(name)
-    assert 3 <= len(whole) <= 17  # both kinds happened: killed before and after a whole measure
+            # the recording ends with the last measure: a kill after it (while the take is imported) loses nothing
+            end = min(t_kill, log.header["t_zero"] + 2.0)
+            lost = end - log.receive_time[-1]
+            # what the log may not lose is what the recorder received: time the kernel kept its threads waiting
+            # for a CPU (another session's work on a loaded machine) it could neither receive nor write in
+            starved = _waited_between(waited[name], log.receive_time[-1], end)
+            assert lost - starved <= 0.100, (f"{name}: lost {lost:.3f} s, {starved:.3f} s of it waiting for a CPU "
+                                             f"(killed {t_kill - log.header['t_zero'] + 1.0:.2f} s into the take, "
+                                             f"{len(log.index)} frames logged)")
+        # measure 1 (1 s long, after a 1 s count-in) is whole when the last frame lies past its end on the song's
+        # clock, as the take is put on it (frame times fitted to the least-delayed frames, not the arrival times,
+        # which a loaded machine delays); within two frames of the end it may fall either way
+        try:
+            take = take_from_log(log)
+        except RecordError:  # fewer than two frames
+            partial.add(name)
+            continue
+        last = take.take_start_s + (take.motion.frame_count - 1) * take.motion.frame_time
+        if last > 1.0 + 2 / 120:
+            whole.add(name)
+        elif last < 1.0 - 2 / 120:
+            partial.add(name)
+    assert len(whole) >= 3 and len(partial) >= 3  # both kinds happened: killed before and after a whole measure
     code = main(["record", "--recover", "--library", str(lib)])
     out, err = capsys.readouterr()
     recovered = {line.split(":")[0] for line in out.splitlines() if ": recovered" in line}
-    assert recovered == whole, (recovered, whole)
+    assert whole <= recovered and not recovered & partial, (recovered, whole, partial)
     # the takes without a whole measure are reported on stderr, one line each, and make the exit status 1
     unrecoverable = {Path(line.split(":")[0]).stem for line in err.splitlines() if ": not recoverable: " in line}
-    assert unrecoverable == set(kills) - whole and code == (1 if unrecoverable else 0), (unrecoverable, code)
-    for name in set(kills) - whole:  # the rest are noted once, with the reason, not retried at every open
+    assert unrecoverable == set(kills) - recovered and code == (1 if unrecoverable else 0), (unrecoverable, code)
+    for name in unrecoverable:  # the rest are noted once, with the reason, not retried at every open
         assert (lib / "recording" / f"{name}.take.unrecoverable").is_file()
 
 
