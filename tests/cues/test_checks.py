@@ -70,12 +70,6 @@ BAD = {
     "floor marks for a group that does not exist": (
         [{"number": "9", "actions": [{"type": "floor", "group": "al", "measure": 3}]}], [],
         "9", "$.cues[0].actions[0].group", "did you mean 'all'"),
-    "NaN wait": (
-        [{"number": "10", "trigger": {"type": "follow", "wait_s": float("nan")}}], [],
-        "10", "$.cues[0].trigger.wait_s", "finite number"),
-    "NaN OSC argument": (
-        [{"number": "11", "actions": [{"type": "osc", "address": "/x", "args": [float("nan")]}]}], [],
-        "11", "$.cues[0].actions[0].args[0]", "finite number"),
     "out-of-range wait": (
         [{"number": "12", "trigger": {"type": "follow", "wait_s": 5000}}], [],
         "12", "$.cues[0].trigger.wait_s", "0..3600"),
@@ -90,6 +84,26 @@ def test_every_class_of_problem_fails_the_check_naming_cue_field_and_fix(tmp_pat
     assert code == 2 and out == ""
     assert len(lines) == 1, lines
     assert f"cue {cue}: {field}: " in lines[0] and "; fix: " in lines[0] and fix in lines[0].split("; fix: ")[1], lines
+
+
+# NaN is not JSON: a show file holding one is refused as it is read, at its line and column (issue 16), before
+# any cue is looked at; a cue list built in Python still has each NaN named at its field
+NAN = {
+    "NaN wait": ([{"number": "10", "trigger": {"type": "follow", "wait_s": float("nan")}}],
+                 "$.cues[0].trigger.wait_s"),
+    "NaN OSC argument": ([{"number": "11", "actions": [{"type": "osc", "address": "/x", "args": [float("nan")]}]}],
+                         "$.cues[0].actions[0].args[0]"),
+}
+
+
+@pytest.mark.parametrize("case", list(NAN))
+def test_a_nan_fails_the_check_at_its_line_in_the_file_and_at_its_field_in_python(tmp_path, capsys, case):
+    cues, field = NAN[case]
+    code, lines, out = check(capsys, show_file(tmp_path, cues))
+    assert code == 2 and out == "" and len(lines) == 1, lines
+    assert "show.json: line 1, column " in lines[0] and "NaN" in lines[0] and "finite" in lines[0], lines
+    problems = check_cue_list(cues)
+    assert [p.field for p in problems] == [field] and "finite number" in problems[0].fix, problems
 
 
 def test_a_beat_inside_the_7_8_measure_passes_and_every_problem_gets_its_own_line(tmp_path, capsys):
