@@ -53,7 +53,8 @@ class BVHError(RehearseError, ValueError):
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 _SPACE = re.compile(r"\s*")
 _NEWLINE = re.compile(r"\r\n|\r|\n")
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\Z")
+# one way to split any digit run (\d+\.?\d* had many: a long run that fails at its end took quadratic time)
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?\Z")
 _INT = re.compile(r"[+]?\d+\Z")
 _NAME = re.compile(r"[ \t]*([^\r\n{]*)")
 # bytes a motion section may contain; anything else (nan, inf, 1_0, letters) is refused up front

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import time
 import tracemalloc
 
 import numpy as np
@@ -166,3 +167,16 @@ def test_any_frame_time_reads_within_the_bounds_and_resamples(frame_time, fps):
     r = resample(m, fps)
     assert r.frame_count == int(np.floor(m.frame_time * fps + 1e-9)) + 1 or abs(1 / fps - m.frame_time) < 1e-12
     assert np.array_equal(r.values[0], m.values[0])
+
+
+@pytest.mark.parametrize("where", ["OFFSET 0 10 0", "0 1 2 3"])
+def test_a_long_digit_run_that_is_not_a_number_is_refused_in_linear_time(where):
+    # found by `make fuzz`: the number pattern split a digit run many ways, so 4,301 digits ending in a
+    # letter took 3 s per token (and a file with a few such tokens 4.8 s); 40,000 digits would take minutes
+    token = "9" * 40_000 + "x"
+    text = two_frames("0.01")
+    text = text.replace(where, where.rsplit(" ", 1)[0] + " " + token, 1)
+    t0 = time.perf_counter()
+    with pytest.raises(BVHError, match=r"expected .*found '9999"):
+        parse_bvh(text, "take.bvh")
+    assert time.perf_counter() - t0 < 5.0  # generous: linear is ~1 ms, the old pattern ~5 minutes
