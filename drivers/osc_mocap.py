@@ -295,6 +295,8 @@ class MocapStats:
     frames: int = 0
     dropped: int = 0  # frame indices skipped by the sender's count
     late: int = 0  # frames older than one already delivered (reordered or duplicate), discarded
+    rejected: int = 0  # frames whose index lies far outside the window the wall clock allows (forged), discarded
+    restarted: int = 0  # times the sender's count jumped and stayed there (a restart): numbered on from arrival
     incomplete: int = 0  # frames delivered with some joints missing
     junk: int = 0  # datagrams that are not OSC
     unknown_address: int = 0
@@ -306,7 +308,8 @@ class MocapStats:
     def line(self) -> str:
         """One short line for a progress display."""
         return (f"{self.frames} frames, {self.dropped} dropped, {self.incomplete} incomplete, "
-                f"{self.junk + self.unknown_address + self.bad_arguments + self.unknown_joint} bad packets")
+                f"{self.junk + self.unknown_address + self.bad_arguments + self.unknown_joint} bad packets, "
+                f"{self.rejected} rejected, {self.restarted} restarts")
 
 
 class ArrivalCounter:
@@ -349,22 +352,92 @@ def _deliver(stats: MocapStats, out: list[MocapFrame], index: int, rcv: float, s
     out.append(MocapFrame(index, rcv, src, vals[:, :3], vals[:, 3:], present))
 
 
+WINDOW_AHEAD_S = 0.5  # a frame may be numbered this far (s of frames) beyond what the wall clock allows
+WINDOW_BEHIND_S = 0.25  # a frame numbered up to this far behind the last one is late (reordered, duplicate)
+WINDOW_MIN_FRAMES = 8  # both margins are at least this many frames, however slow the stream
+RESTART_CONFIRM = 3  # frames that agree on a jumped count before it is believed (a sender restart)
+
+
 class _InOrder:
-    """What both assemblers share: frames are delivered in index order, skipped indices counted as dropped."""
+    """What both assemblers share: frames are delivered in index order, skipped indices counted as dropped.
+
+    The sender's frame index is never trusted on its own.  A frame is expected
+    at most ``2 x`` the wall-clock time since the last delivered frame (in
+    frame times of ``frame_time``, the stream's nominal rate: twice it, so a
+    sender faster than configured still fits) plus :data:`WINDOW_AHEAD_S`
+    beyond it; up to :data:`WINDOW_BEHIND_S` behind it is a late or duplicate
+    frame.  A frame outside that window is held, not delivered: one forged
+    packet (``/rehearse/frame 2147483647``) is then dropped and counted in
+    ``stats.rejected`` as soon as the real stream goes on, instead of making
+    every later real frame "late".  When :data:`RESTART_CONFIRM` frames in a
+    row agree on the new count (a sender that restarted from 0, or jumped) the
+    count is believed: ``stats.restarted`` is counted and the frames are
+    numbered on from the last delivered one by their arrival times, so the
+    take continues (the held frames are delivered too: none is lost).
+    Delivered indices are therefore never negative and grow at most at twice
+    the wall clock's rate, which bounds a take by its real length.
+    """
 
     stats: MocapStats
     _last_index: int | None
+    frame_time: float = 1 / 120  # s; FrameAssembler's streams carry their number, so this only sizes the window
+    _offset = 0  # added to the sender's index: changes at a restart
+    _last_rcv = math.nan  # receive time (s) of the last delivered frame
+    _held: tuple = ()  # frames outside the window, waiting to be confirmed as a restart: (index, rcv, args)
 
-    def _in_order(self, index: int) -> bool:
-        """Whether frame ``index`` comes after the last delivered one (counting the frames skipped to it)."""
+    def _margin(self, frames_s: float, elapsed: float) -> float:
+        return max(WINDOW_MIN_FRAMES, frames_s / self.frame_time) + 2.0 * max(0.0, elapsed) / self.frame_time
+
+    def _admit(self, out: list[MocapFrame], index: int, rcv: float, src: float, vals: np.ndarray,
+               present: np.ndarray, complete: bool) -> None:
+        """Deliver frame ``index`` (the sender's number) if it fits the window; hold, reject or re-number it else."""
         last = self._last_index
-        if last is not None and index <= last:
+        if last is None:
+            self._offset = -index if index < 0 else 0  # a negative first count starts the take at 0
+            self._accept(out, index + self._offset, rcv, src, vals, present, complete)
+            return
+        m = index + self._offset
+        if last < m <= last + self._margin(WINDOW_AHEAD_S, rcv - self._last_rcv):
+            if self._held:  # the stream went on where it was: what jumped away from it was forged
+                self.stats.rejected += len(self._held)
+                self._held = ()
+            self._accept(out, m, rcv, src, vals, present, complete)
+            return
+        if last - max(WINDOW_MIN_FRAMES, WINDOW_BEHIND_S / self.frame_time) <= m <= last:
             self.stats.late += 1
-            return False
-        if last is not None and index > last + 1:
-            self.stats.dropped += index - last - 1
-        self._last_index = index
-        return True
+            return
+        held = self._held
+        if held and 0 < index - held[-1][0] <= self._margin(WINDOW_AHEAD_S, rcv - held[-1][1]):
+            held = held + ((index, rcv, (src, vals, present, complete)),)
+        else:
+            self.stats.rejected += len(held)
+            held = ((index, rcv, (src, vals, present, complete)),)
+        if len(held) < RESTART_CONFIRM:
+            self._held = held
+            return
+        # a restart: the first held frame is numbered by its arrival after the last delivered one
+        first, t0, _ = held[0]
+        m0 = last + max(1, round((t0 - self._last_rcv) / self.frame_time))
+        self._offset = m0 - first
+        self._last_index = m0 - 1  # the time between is the sender's silence, not frames it dropped
+        self._held = ()
+        self.stats.restarted += 1
+        for i, t, args in held:
+            self._accept(out, i + self._offset, t, *args)
+
+    def _accept(self, out: list[MocapFrame], m: int, rcv: float, src: float, vals: np.ndarray,
+                present: np.ndarray, complete: bool) -> None:
+        last = self._last_index
+        if last is not None and m > last + 1:
+            self.stats.dropped += m - last - 1
+        self._last_index = m
+        self._last_rcv = rcv
+        _deliver(self.stats, out, m, rcv, src, vals, present, complete)
+
+    def _release_held(self) -> None:
+        """At the end of the stream: frames still held were never confirmed, so they are rejected."""
+        self.stats.rejected += len(self._held)
+        self._held = ()
 
     def _decode(self, data: bytes, receive_time: float) -> list | None:
         """The packet's messages, counted; None (and counted as junk) when it is not OSC."""
@@ -381,7 +454,10 @@ class _InOrder:
 class FrameAssembler(_InOrder):
     """Turns decoded messages into :class:`MocapFrame` objects and keeps the counters (pure; no I/O)."""
 
-    def __init__(self, joints: Sequence[str]) -> None:
+    def __init__(self, joints: Sequence[str], frame_time: float = 1 / 120) -> None:
+        if not frame_time > 0:
+            raise ValueError(f"frame time must be positive, got {frame_time}")
+        self.frame_time = float(frame_time)  # s: the stream's nominal rate, which sizes the index window
         self.joints = tuple(joints)
         if len(set(self.joints)) != len(self.joints) or not self.joints:
             raise ValueError("joint names must be distinct and at least one")
@@ -399,8 +475,7 @@ class FrameAssembler(_InOrder):
         if cur is None:
             return
         index, src, rcv, vals, present, _count = cur
-        if self._in_order(index):
-            _deliver(self.stats, out, index, rcv, src, vals, present, bool(present.all()))
+        self._admit(out, index, rcv, src, vals, present, bool(present.all()))
 
     def feed(self, data: bytes, receive_time: float, out: list[MocapFrame]) -> None:
         """Decode one datagram received at ``receive_time`` and append the frames it completes to ``out``."""
@@ -441,8 +516,9 @@ class FrameAssembler(_InOrder):
             self._close(out)  # a bundle is a whole frame
 
     def flush(self, out: list[MocapFrame]) -> None:
-        """Deliver a frame still being filled (end of stream)."""
+        """Deliver a frame still being filled (end of stream); frames held outside the window are rejected."""
         self._close(out)
+        self._release_held()
 
 
 # -- pure core: address presets of other senders (config/mocap/*.toml) -----------------
@@ -719,9 +795,8 @@ class PresetAssembler(_InOrder):
         for j, v in enumerate(slots):
             if v is not None:
                 vals[j] = v
-        if self._in_order(index):
-            present = np.array(bit_list, np.uint8) == self._need
-            _deliver(self.stats, out, index, rcv, src, vals, present, bool(present[self.mapped].all()))
+        present = np.array(bit_list, np.uint8) == self._need
+        self._admit(out, index, rcv, src, vals, present, bool(present[self.mapped].all()))
 
     def _complete(self) -> bool:
         cur = self._cur
@@ -827,8 +902,9 @@ class PresetAssembler(_InOrder):
                 self._close(out)
 
     def flush(self, out: list[MocapFrame]) -> None:
-        """Deliver a frame still being filled (end of stream)."""
+        """Deliver a frame still being filled (end of stream); frames held outside the window are rejected."""
         self._close(out)
+        self._release_held()
 
 
 def _encode_args(tags: str, values: dict[int, object]) -> list:
@@ -1078,7 +1154,7 @@ class MocapReceiver:
                  rcvbuf: int = 8 << 20, preset: Preset | None = None, frame_time: float = 1 / 120,
                  transport: str = "udp") -> None:
         if preset is None or preset.frames == "rehearse":
-            self.assembler: FrameAssembler | PresetAssembler = FrameAssembler(joints)
+            self.assembler: FrameAssembler | PresetAssembler = FrameAssembler(joints, frame_time)
         else:
             self.assembler = PresetAssembler(preset, joints, frame_time)
         if transport not in ("udp", "tcp"):
