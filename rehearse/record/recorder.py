@@ -44,6 +44,8 @@ from .take_log import TakeLog, TakeLogWriter, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
 END_WAIT_S = 0.5  # after the last measure, how long to wait for a late sender's last frame
+WINDOW_S = 1.0  # a frame numbered further than this (s of frames) from where its arrival puts it is not trusted
+MIN_FRAME_TIME_S, MAX_FRAME_TIME_S = 1e-4, 10.0  # 10 kHz to 0.1 Hz: any mocap stream; outside it, a damaged header
 
 
 class RecordError(RehearseError):
@@ -175,17 +177,26 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         name = str(h["take"])
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordError(f"{log.path}: the take log's header lacks what a take needs ({exc})") from None
+    if not (math.isfinite(frame_time) and MIN_FRAME_TIME_S <= frame_time <= MAX_FRAME_TIME_S) \
+            or not math.isfinite(t_zero):
+        raise RecordError(f"{log.path}: the take log's header is impossible (frame time {frame_time!r} s, "
+                          f"t_zero {t_zero!r})")
     latency_s = float(h.get("latency_s", 0.0)) if latency_s is None else latency_s
     clock = h.get("clock", "receive") if clock is None else clock
     stream = h.get("stream") or {}
     world = stream.get("space", "local") == "world"
     jn = sk.joint_count
+    if log.values.shape[1] != 7 * jn:
+        raise RecordError(f"{log.path}: the take log's header is impossible ({log.values.shape[1]} values a frame "
+                          f"for a skeleton of {jn} joints, which needs {7 * jn})")
     vals = log.values.reshape(len(log.index), jn, 7).astype(np.float64)
     if world:  # positions only, of the joints the stream gives: the rest is NaN by design
         streamed = np.isfinite(vals[:, :, :3]).all(axis=2).any(axis=0)
         ok = np.isfinite(vals[:, streamed, :3]).all(axis=(1, 2)) if streamed.any() else np.zeros(len(vals), bool)
     else:
         ok = np.isfinite(vals).all(axis=(1, 2))  # frames with missing joints count as missing
+    warnings: list[str] = []
+    ok &= _numbered_in_time(log.index, log.receive_time, frame_time, ok, warnings)
     k, order = np.unique(log.index[ok], return_index=True)
     vals = vals[ok][order]
     times = (log.source_time if clock == "source" else log.receive_time)[ok][order]
@@ -193,7 +204,6 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         raise RecordError(f"{log.path}: the source sent no timetags; record with the receive clock")
     if len(k) < 2:
         raise RecordError(f"{log.path}: the take has {len(k)} frame(s); nothing to keep")
-    warnings: list[str] = []
     resid = times - latency_s - k * frame_time
     a = float(np.quantile(resid, 0.05))  # the least-delayed frames: network delay is one-sided
     slope = float(np.polyfit(k.astype(float), times, 1)[0])
@@ -218,6 +228,44 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
     start = a + k[0] * frame_time - t_zero
     return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings,
                         dict(h))
+
+
+def _numbered_in_time(index: np.ndarray, receive_time: np.ndarray, frame_time: float, ok: np.ndarray,
+                      warnings: list[str]) -> np.ndarray:
+    """Which frames' numbers fit their arrival times: the take's frames (a mask over all of them).
+
+    A take whose numbers span at most twice its arrival times (in frame times)
+    is left as it is.  Only a longer span is looked at, frame by frame:
+
+    The frames of one sender lie on a line: number = rate x arrival time + c
+    (network delay jitters it a little).  The stream's own rate is the median
+    slope from the middle frame to every frame more than half a second away
+    (robust: a few forged frames do not move it; ``1 / frame_time`` when the take
+    is too short to tell).  A frame numbered further than ``WINDOW_S`` of frames,
+    plus 5 % of its distance in time from the middle, off that line (a forged
+    index, or one a log written before the receiver had its window kept) would
+    stretch the take to billions of frames of interpolation: it is left out.
+    This bounds the take, and the memory it needs, by the take's real length.
+    """
+    keep = np.zeros(len(index), bool)
+    use = ok & np.isfinite(receive_time)
+    if use.sum() < 2:
+        return ok
+    t, i = receive_time[use], index[use].astype(np.float64)
+    if i.max() - i.min() <= 2.0 * (t.max() - t.min()) / frame_time + max(8.0, WINDOW_S / frame_time):
+        return ok  # the numbers span no more than the time allows: trusted (pauses and bursts included)
+    t_mid, i_mid = float(np.median(t)), float(np.median(i))
+    far = np.abs(t - t_mid) > 0.5
+    rate = 1.0 / frame_time
+    if far.sum() >= 8:
+        rate = float(np.clip(np.median((i[far] - i_mid) / (t[far] - t_mid)), 0.25 * rate, 4.0 * rate))
+    allowed = max(8.0, WINDOW_S * rate) + 0.05 * np.abs(t - t_mid) * rate
+    keep[use] = np.abs(i - i_mid - rate * (t - t_mid)) <= allowed
+    out = int(use.sum() - keep.sum())
+    if out:
+        warnings.append(f"{out} frame(s) numbered far outside the take's time (a forged or restarted count) "
+                        f"were left out")
+    return keep
 
 
 def _fit_world_stream(sk: Skeleton, streamed_pos: np.ndarray, streamed: np.ndarray, stream: dict,
@@ -389,7 +437,19 @@ class Recorder:
                     next_progress = now + progress_every
         take = take_from_log(read_take_log(self.log_path))
         take.warnings.extend(gaps + ([warned + " at the end of the take"] if warned else []))
+        take.warnings.extend(sender_count_warnings(rx.stats))
         return take
+
+
+def sender_count_warnings(stats) -> list[str]:
+    """What the receiver's frame-number window did in a take (``stats``: a receiver's counters), one line each."""
+    lines = []
+    rejected, restarted = getattr(stats, "rejected", 0), getattr(stats, "restarted", 0)
+    if rejected:
+        lines.append(f"{rejected} frame(s) rejected: numbered far outside what the clock allows (forged?)")
+    if restarted:
+        lines.append(f"the sender restarted its frame count {restarted} time(s); the take went on by arrival time")
+    return lines
 
 
 def take_clock(take: RecordedTake, recovered: bool = False) -> dict:

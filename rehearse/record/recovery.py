@@ -11,14 +11,21 @@ A log still being written is not touched: the recorder holds an exclusive
 ``flock`` on it from the first frame until its take is in the library (the
 kernel drops the lock of a process that dies), and recovery skips a log it
 cannot lock.  A log that cannot be recovered (no whole measure in it, a damaged
-header) gets a ``TAKE.take.unrecoverable`` note beside it with the reason, so
-it is reported once, not at every open.
+header, impossible values such as -7 or 10^12 values a frame, or anything else
+that makes reading it fail) gets a ``TAKE.take.unrecoverable`` note beside it
+with the reason, so it is reported once, not at every open, and recovery goes
+on with the other logs.  Memory is bounded by the log's real length: the
+header is checked before any array is sized from it, and frames numbered far
+outside the take's time are left out (:func:`~rehearse.record.recorder.take_from_log`).
+Trouble of the library itself (full, read-only, locked) is raised, not noted:
+the log is fine and is recovered next time.
 """
 
 from __future__ import annotations
 
 import fcntl
 import os
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -44,6 +51,15 @@ def pending_logs(root: str | Path, known: set[str]) -> list[Path]:
         return []
     return [p for p in sorted(folder.glob("*.take"))
             if p.stem not in known and not p.with_name(p.name + ".unrecoverable").exists()]
+
+
+def _note(log: Path, reason: str, fail) -> None:
+    """Write ``LOG.unrecoverable`` (so the log is reported once, not at every open) and tell ``fail``."""
+    try:
+        log.with_name(log.name + ".unrecoverable").write_text(f"{reason}\n", encoding="utf-8")
+    except OSError as exc:  # a read-only folder: still say it, and go on with the other logs
+        reason += f" (the note could not be written: {exc.strerror})"
+    fail(f"{log}: not recoverable: {reason}")
 
 
 def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
@@ -72,9 +88,13 @@ def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
             annotations = parse_annotations(text) if text else None
             clips = lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
                                     clock=take_clock(take, recovered=True))
+        except (sqlite3.Error, OSError):
+            raise  # the library's own trouble (full, read-only, locked): the log is fine, keep it for next time
         except RehearseError as exc:
-            log.with_name(log.name + ".unrecoverable").write_text(f"{exc}\n", encoding="utf-8")
-            fail(f"{log}: not recoverable: {exc}")
+            _note(log, str(exc), fail)
+            continue
+        except Exception as exc:  # noqa: BLE001 -- whatever a damaged log makes the reader raise: this log only
+            _note(log, f"the take log cannot be read ({type(exc).__name__}: {exc})", fail)
             continue
         finally:
             os.close(fd)

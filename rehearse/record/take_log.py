@@ -42,6 +42,7 @@ from ..errors import RehearseError
 MAGIC = b"RHTAKE01"
 RECORD_MAGIC = 0x52454346
 _HEAD = struct.Struct("<IIdd")  # record magic, frame index, receive time, source time
+MAX_VALUES = 7 * 4096  # float32 values a record: 4,096 joints of 7 (far beyond any rig); more is a damaged header
 
 
 class TakeLogError(RehearseError):
@@ -215,11 +216,19 @@ def read_take_log(path: str | Path) -> TakeLog:
     if data[:8] != MAGIC or len(data) < 12:
         raise TakeLogError(f"{path}: not a take log (bad magic)")
     (hlen,) = struct.unpack_from("<I", data, 8)
+    if hlen > len(data) - 12:
+        raise TakeLogError(f"{path}: the take log's header is damaged (it says {hlen} bytes; the file is shorter)")
     try:
         header = json.loads(data[12:12 + hlen])
         nvals = int(header["values"])
-    except (ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError, RecursionError):
         raise TakeLogError(f"{path}: the take log's header is damaged") from None
+    if not isinstance(header, dict):
+        raise TakeLogError(f"{path}: the take log's header is damaged (not a JSON object)")
+    if not 1 <= nvals <= MAX_VALUES:
+        # a record of <= 0 bytes divides by zero; 10^12 values a record would ask for terabytes
+        raise TakeLogError(f"{path}: the take log's header is impossible ({nvals} values a frame; "
+                           f"a take log holds 1 to {MAX_VALUES})")
     body = memoryview(data)[12 + hlen:]
     size = record_size(nvals)
     whole = len(body) // size
