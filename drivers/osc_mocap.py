@@ -57,19 +57,23 @@ Core (pure): :func:`decode_packet`, :func:`encode_message`,
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import re
-import select
+import selectors
 import socket
 import struct
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import DecodeError, DriverError
+from .osc_out import RefusalLimiter
+
+_log = logging.getLogger(__name__)
 
 FRAME_ADDRESS = "/rehearse/frame"
 JOINT_ADDRESS = "/rehearse/j"
@@ -1142,24 +1146,40 @@ class MocapReceiver:
 
     ``preset`` (a :class:`Preset`; None = the rehearse scheme) says how the
     sender lays out its frames; ``frame_time`` (s) numbers the frames of
-    presets that carry no frame number.  ``port=0`` picks a free port (see
+    presets that carry no frame number, and sizes the window a sender's frame
+    numbers must fall in (see :class:`_InOrder`).  ``port=0`` picks a free port (see
     :attr:`port`).  The UDP socket's receive buffer is enlarged so a burst while
     the caller is busy (writing, fsyncing) is queued in the kernel instead of
-    dropped.  Over TCP, any number of senders may connect; each connection is
-    SLIP-framed (OSC 1.1) or size-prefixed (OSC 1.0, liblo), told apart by its
-    first byte (see :class:`StreamDecoder`).
+    dropped.  Over TCP, up to ``max_connections`` senders may be connected at
+    once; each connection is SLIP-framed (OSC 1.1) or size-prefixed (OSC 1.0,
+    liblo), told apart by its first byte (see :class:`StreamDecoder`).
+
+    A TCP port is open to anyone who can reach it, so it is bounded: a
+    connection beyond ``max_connections`` is accepted and closed at once
+    (counted in :attr:`refused`; ``on_refused(line)`` is told at most once per
+    peer host a second, with the count); a connection that sends nothing for
+    ``idle_timeout_s`` seconds is closed (:attr:`idle_closed`), so idle
+    connections cannot keep a real sender out for long.  The event loop is
+    :mod:`selectors` (epoll on Linux): no limit on file descriptor numbers,
+    unlike ``select()``, which crashed near 1,020 connections.
     """
 
     def __init__(self, joints: Sequence[str], host: str = "127.0.0.1", port: int = 0,
                  rcvbuf: int = 8 << 20, preset: Preset | None = None, frame_time: float = 1 / 120,
-                 transport: str = "udp") -> None:
+                 transport: str = "udp", max_connections: int = 16, idle_timeout_s: float = 10.0,
+                 on_refused: Callable[[str], None] | None = None) -> None:
         if preset is None or preset.frames == "rehearse":
             self.assembler: FrameAssembler | PresetAssembler = FrameAssembler(joints, frame_time)
         else:
             self.assembler = PresetAssembler(preset, joints, frame_time)
         if transport not in ("udp", "tcp"):
             raise ValueError(f"transport must be 'udp' or 'tcp', not {transport!r}")
+        if max_connections < 1 or not idle_timeout_s > 0:
+            raise ValueError("max_connections must be >= 1 and idle_timeout_s positive")
         self.transport = transport
+        self.max_connections = max_connections
+        self.idle_timeout_s = float(idle_timeout_s)
+        self.on_refused = on_refused or _log.warning
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if transport == "udp" else socket.SOCK_STREAM)
         try:
             if transport == "tcp":
@@ -1170,7 +1190,7 @@ class MocapReceiver:
         try:
             self.sock.bind((host, port))
             if transport == "tcp":
-                self.sock.listen(8)
+                self.sock.listen(128)  # a flood is taken off the queue and refused, not left to time out there
         except OSError:
             self.sock.close()
             raise
@@ -1178,19 +1198,30 @@ class MocapReceiver:
         self.port: int = self.sock.getsockname()[1]
         self._buf = bytearray(MAX_DATAGRAM)
         self._clients: dict[socket.socket, StreamDecoder] = {}
+        self._last_data: dict[socket.socket, float] = {}  # monotonic s of each connection's last bytes
+        self._sel = selectors.DefaultSelector()
+        self._sel.register(self.sock, selectors.EVENT_READ)
+        self._next_idle_check = 0.0
+        self._limiter = RefusalLimiter(1.0)
         self.connections = 0  # TCP connections accepted so far
+        self.refused = 0  # TCP connections closed at once: max_connections were open
+        self.idle_closed = 0  # TCP connections closed for sending nothing for idle_timeout_s
 
     @property
     def stats(self) -> MocapStats:
         return self.assembler.stats
+
+    @property
+    def open_connections(self) -> int:
+        """TCP connections open now (at most ``max_connections``)."""
+        return len(self._clients)
 
     def poll(self, timeout: float = 0.05, max_datagrams: int = 100_000) -> list[MocapFrame]:
         """Frames completed by the datagrams waiting now (waits up to ``timeout`` seconds for the first)."""
         if self.transport == "tcp":
             return self._poll_tcp(timeout)
         out: list[MocapFrame] = []
-        r, _, _ = select.select([self.sock], [], [], timeout)
-        if not r:
+        if not self._sel.select(timeout):
             return out
         recv_into, buf, feed = self.sock.recv_into, self._buf, self.assembler.feed
         view = memoryview(buf)
@@ -1205,29 +1236,73 @@ class MocapReceiver:
             feed(bytes(view[:n]), time.time(), out)
         return out
 
+    def _accept(self, budget: int = 256) -> None:
+        """Take waiting connections off the listen queue: keep up to ``max_connections``, refuse the rest."""
+        for _ in range(budget):
+            try:
+                conn, addr = self.sock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. EMFILE: no descriptor left; say so, keep serving who is connected
+                self._refuse("?", f"cannot accept: {exc.strerror or exc}")
+                return
+            if len(self._clients) >= self.max_connections:
+                conn.close()
+                self.refused += 1
+                self._refuse(addr[0], f"{self.max_connections} connections already open")
+                continue
+            conn.setblocking(False)
+            self._clients[conn] = StreamDecoder()
+            self._last_data[conn] = time.monotonic()
+            self._sel.register(conn, selectors.EVENT_READ)
+            self.connections += 1
+
+    def _refuse(self, host: str, reason: str) -> None:
+        line = self._limiter.refuse(host, reason, time.monotonic())
+        if line is not None:
+            self._say_refused(line)
+
+    def _say_refused(self, line: tuple[str, int, str]) -> None:
+        host, count, reason = line
+        try:
+            self.on_refused(f"mocap tcp port {self.port}: refused {count} connection(s) from {host}: {reason}")
+        except Exception:  # noqa: BLE001 -- a logging callback must not stop the receiver
+            pass
+
+    def _drop(self, conn: socket.socket) -> None:
+        self._sel.unregister(conn)
+        del self._clients[conn]
+        del self._last_data[conn]
+        conn.close()
+
     def _poll_tcp(self, timeout: float) -> list[MocapFrame]:
         out: list[MocapFrame] = []
-        r, _, _ = select.select([self.sock, *self._clients], [], [], timeout)
-        for s in r:
+        for key, _ev in self._sel.select(timeout):
+            s = key.fileobj
             if s is self.sock:
-                try:
-                    conn, _addr = self.sock.accept()
-                except OSError:
-                    continue
-                conn.setblocking(False)
-                self._clients[conn] = StreamDecoder()
-                self.connections += 1
+                self._accept()
                 continue
-            dec = self._clients[s]
-            chunks, closed = read_stream(s)
+            dec = self._clients.get(s)  # type: ignore[call-overload]
+            if dec is None:
+                continue
+            chunks, closed = read_stream(s)  # type: ignore[arg-type]
             before = dec.errors
             for data, now in chunks:
                 for packet in dec.feed(data):
                     self.assembler.feed(packet, now, out)
             self.assembler.stats.junk += dec.errors - before
+            if chunks:
+                self._last_data[s] = time.monotonic()  # type: ignore[index]
             if closed:  # the sender closed: what it sent is kept
-                del self._clients[s]
-                s.close()
+                self._drop(s)  # type: ignore[arg-type]
+        now = time.monotonic()
+        if now >= self._next_idle_check:  # twice a second is enough: the timeout is seconds
+            self._next_idle_check = now + 0.5
+            for conn in [c for c, t in self._last_data.items() if now - t > self.idle_timeout_s]:
+                self._drop(conn)
+                self.idle_closed += 1
+            for line in self._limiter.flush(now):  # the counts of refusals since a host's last line
+                self._say_refused(line)
         return out
 
     def close(self) -> None:
@@ -1235,6 +1310,10 @@ class MocapReceiver:
         for c in self._clients:
             c.close()
         self._clients.clear()
+        self._last_data.clear()
+        for line in self._limiter.flush(time.monotonic(), force=True):
+            self._say_refused(line)
+        self._sel.close()
         self.sock.close()
 
     def __enter__(self) -> MocapReceiver:
