@@ -159,50 +159,60 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
     converts each rotation once each way.  Channels nothing changes are copied as they are.
     """
     n = motion.frame_count
-    v = motion.values.copy()
+    src_v = motion.values
     if n == 0 or (pos is None and scale == 1.0):
-        return Motion(motion.skeleton, motion.frame_time, v if pos is None else v[:0], source=motion.source)
-    out_n = n if pos is None else len(pos)
+        return Motion(motion.skeleton, motion.frame_time, src_v.copy() if pos is None else src_v[:0].copy(),
+                      source=motion.source)
+    upper = set(upper_body_joints(motion).tolist()) if scale != 1.0 else set()
+    joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
+    groups = []  # (order, columns, which joints are upper body, their mean, its inverse)
+    for order, (js, cols) in _rotation_columns(motion, joints).items():
+        mine = np.array([j in upper for j in js])
+        mean = back = None
+        if mine.any():
+            mean = (Q.mean(Q.from_euler(src_v[::_MEAN_STRIDE][:, cols[mine]], order)) if mean_pose is None else
+                    Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
+            back = Q.conjugate(mean)[:, None]
+        groups.append((order, cols, mine, mean, back))
+    lower = np.setdiff1d(np.arange(motion.skeleton.channel_count), _columns_of(motion, np.array(sorted(upper))))
     if pos is not None:
         pos = np.clip(pos, 0.0, n - 1)
         i0 = np.minimum(np.floor(pos).astype(np.intp), n - 1)
         i1 = np.minimum(i0 + 1, n - 1)
         t = pos - i0
-        v0, v1 = motion.values[i0], motion.values[i1]
-        v = v0 + (v1 - v0) * t[:, None]  # right for positions and single-axis angles
-    upper = set(upper_body_joints(motion).tolist()) if scale != 1.0 else set()
-    joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
-    for order, (js, cols) in _rotation_columns(motion, joints).items():
-        mine = np.array([j in upper for j in js])
-        if mine.any():
-            mean = (Q.mean(Q.from_euler(motion.values[::_MEAN_STRIDE][:, cols[mine]], order)) if mean_pose is None else
-                    Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
-            back = Q.conjugate(mean)[:, None]
-        for lo in range(0, out_n, _CHUNK):  # chunks of frames keep the temporaries in cache
-            hi = min(out_n, lo + _CHUNK)
-            if pos is None:
-                q = Q.from_euler(motion.values[lo:hi][:, cols], order)
-            else:
-                # the source frames this chunk reads, each turned into a quaternion once
-                a0, a1 = i0[lo:hi], i1[lo:hi]
-                first, last = int(a0.min()), int(a1.max())
-                if last - first < 2 * (hi - lo):  # about monotone positions (the usual): the span read
-                    src, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
-                else:
-                    src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
-                    k0, k1 = inverse[: hi - lo], inverse[hi - lo:]
-                qs = Q.from_euler(motion.values[src][:, cols], order)
-                q = Q.slerp(qs[:, k0], qs[:, k1], t[lo:hi, None])
-            if mine.any():
-                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * Q.log(Q.multiply(back, q[:, :, mine]))))
-            v[lo:hi, cols] = Q.to_euler(q, order, v[lo:hi][:, cols])  # on the (interpolated) originals' branch
-    if pos is not None:
-        whole = t == 0
-        if scale == 1.0:
-            v[whole] = v0[whole]  # a source frame comes back bit for bit
+    out_n = n if pos is None else len(pos)
+    v = np.empty((out_n, src_v.shape[1]))
+    # a chunk of output frames at a time, every channel of it: its temporaries stay in cache (fresh arrays the
+    # size of a 3-minute take fault their pages in, which costs more than the maths)
+    for lo in range(0, out_n, _CHUNK):
+        hi = min(out_n, lo + _CHUNK)
+        if pos is None:
+            vc = src_v[lo:hi].copy()
         else:
-            lower = np.setdiff1d(np.arange(motion.skeleton.channel_count), _columns_of(motion, np.array(sorted(upper))))
-            v[np.ix_(np.flatnonzero(whole), lower)] = v0[whole][:, lower]
+            a0, a1, tc = i0[lo:hi], i1[lo:hi], t[lo:hi, None]
+            v0 = src_v[a0]
+            vc = v0 + (src_v[a1] - v0) * tc  # right for positions and single-axis angles
+            # the source frames this chunk reads, each turned into a quaternion once
+            first, last = int(a0.min()), int(a1.max())
+            if last - first < 2 * (hi - lo):  # about monotone positions (the usual): the span read
+                span, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
+            else:
+                span, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
+                k0, k1 = inverse[: hi - lo], inverse[hi - lo:]
+        for order, cols, mine, mean, back in groups:
+            if pos is None:
+                q = Q.from_euler(vc[:, cols], order)
+            else:
+                qs = Q.from_euler(src_v[span][:, cols], order)
+                q = Q.slerp(qs[:, k0], qs[:, k1], tc)
+            if mean is not None:
+                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * Q.log(Q.multiply(back, q[:, :, mine]))))
+            vc[:, cols] = Q.to_euler(q, order, vc[:, cols])  # on the (interpolated) originals' branch
+        if pos is not None:
+            whole = tc[:, 0] == 0  # a source frame comes back bit for bit, but for the upper body scaled
+            if whole.any():
+                vc[np.ix_(np.flatnonzero(whole), lower)] = v0[whole][:, lower]
+        v[lo:hi] = vc
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
