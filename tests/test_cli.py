@@ -353,7 +353,7 @@ FILE_ARGS = {
 }
 # rehearse/commands/cues.py (where these are defined, `show check --rig` too) is another change of this round;
 # they still read only a named file.  Strict: once they take `-`, these fail until removed from here.
-CUES_PENDING = {("cues check", "--rig"), ("cues run", "--rig"), ("cues run", "--passcode-file"), ("show check", "--rig")}
+CUES_PENDING: set = set()  # file arguments of the cues commands that do not take `-` yet
 
 _PATHLIKE = re.compile(r"\.\w+\b|/$|\b(FILE|PATH|DIR|FOLDER|SONG|IN|OUT|IMAGE|VIDEO|MAP)\b")  # a metavar naming a file
 _NAMES_A_FILE = {"song", "out", "output", "config", "file", "input", "show", "library"}  # ... or a dest, without one
@@ -520,3 +520,27 @@ def test_a_synthesis_report_and_a_joint_map_on_stdin(tmp_path):
     bad = rehearse_bytes("library", "import", lib, walk, "--bpm", "120", "--offset", "0", "--name", "w2", "--joint-map", "-",
                          stdin=b'{"Hips": 3}')
     assert bad.returncode == 2 and b"--joint-map -: expected a JSON object" in bad.stderr, bad.stderr
+
+
+def test_a_rig_and_a_passcode_on_stdin(tmp_path):
+    """`cues check --rig -` reads the patch from stdin (a look on a fixture only that rig has passes; without
+    it the check names the fixture); `cues run --passcode-file -` takes the first line; stdin is read once."""
+    from rehearse.music.timeline import TempoMap
+    from rehearse.show.document import new_show, save_show
+
+    show = new_show(TempoMap.constant(240, measures=4), 2, "rig on stdin")
+    show.cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"side9": {"intensity": 0.5}}}]}]
+    path = tmp_path / "show.json"
+    save_show(show, path)
+    rig = b'[fixtures.side9]\naddress = 40\nprofile = "Martin/RUSH Par 1 RGBW/5-Channel"\n'
+    ok = rehearse_bytes("cues", "check", str(path), "--rig", "-", "--json", stdin=rig, cwd=tmp_path)
+    assert ok.returncode == 0 and json.loads(ok.stdout)["ok"] is True, ok.stderr
+    missing = rehearse_bytes("cues", "check", str(path), "--json", cwd=tmp_path)
+    assert missing.returncode == 2 and b"side9" in missing.stdout + missing.stderr
+    bad = rehearse_bytes("cues", "check", str(path), "--rig", "-", stdin=b"[fixtures.side9\n", cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.count(b"\n") == 1 and b"<stdin>" in bad.stderr, bad.stderr
+    both = rehearse_bytes("cues", "check", "-", "--rig", "-", stdin=path.read_bytes(), cwd=tmp_path)
+    assert both.returncode == 2 and b"both read stdin" in both.stderr, both.stderr
+    empty = rehearse_bytes("cues", "run", str(path), "--headless", "--control", "127.0.0.1:0", "--passcode-file", "-",
+                           stdin=b"\n", cwd=tmp_path)
+    assert empty.returncode == 2 and b"first line is empty" in empty.stderr, empty.stderr

@@ -62,7 +62,7 @@ import sys
 from pathlib import Path
 
 from .show import load_show_arg
-from .streams import is_stdio
+from .streams import is_stdio, only_one_stdin, read_text_arg, readable
 
 log = logging.getLogger(__name__)
 
@@ -85,13 +85,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="control passcode (last argument of every message); other users can read a command "
                           f"line, so prefer --passcode-file or ${PASSCODE_ENV}")
     run.add_argument("--passcode-file", metavar="FILE",
-                     help="read the control passcode from the first line of FILE")
+                     help="read the control passcode from the first line of FILE (- for stdin)")
     run.add_argument("--min-go-interval", type=float, default=0.3, metavar="S", help="refuse GOs closer than this")
     run.add_argument("--rate", type=float, default=1.0, help="rate override, 1.0 = 100 %%")
     run.add_argument("--from-measure", type=int, default=1, metavar="M", help="start the internal clock at measure M")
     run.add_argument("--start", choices=("go", "now"), default="go", help="internal clock starts on the first GO or now")
     run.add_argument("--mtc-offset", type=float, default=0.0, metavar="S", help="time code of the song's start (s)")
-    run.add_argument("--rig", metavar="RIG.toml", help="fixtures and moving heads (see config/devices/demo-rig.toml)")
+    run.add_argument("--rig", metavar="RIG.toml", help="fixtures and moving heads (see config/devices/demo-rig.toml; "
+                                                       "- for stdin, its .qxf paths then relative to here)")
     run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
     run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
     run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines (- for stdout)")
@@ -121,7 +122,8 @@ PASSCODE_ENV = "REHEARSE_PASSCODE"
 def add_check_arguments(parser: argparse.ArgumentParser) -> None:
     """--rig and --out for a check (`cues check`, `show check`): what the run would have."""
     parser.add_argument("--rig", metavar="RIG.toml", help="the fixture patch and moving heads the run uses "
-                                                          "(default: the demo patch, as `cues run` without --rig)")
+                                                          "(default: the demo patch, as `cues run` without --rig; "
+                                                          "- for stdin)")
     parser.add_argument("--out", action="append", default=[], metavar="NAME=SPEC",
                         help="an output the run has (repeatable, as for `cues run`; default: its simulated set)")
 
@@ -132,13 +134,23 @@ def check_problems(show, args: argparse.Namespace) -> list:
     from ..cues.headless import DEMO_OUTPUTS
     from ..cues.outputs import parse_outputs
 
-    patch, heads = None, None
-    if args.rig:
-        from ..cues.looks import load_rig
-
-        patch, heads = load_rig(args.rig)
+    patch, heads = load_rig_arg(args.rig, show=getattr(args, "show", None))
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS))  # devices are made, never opened
     return check_show_cues(show, patch=patch, outputs=outputs, heads=heads)
+
+
+def load_rig_arg(path: str | None, **other_inputs: object) -> tuple[dict | None, list | None]:
+    """(patch, heads) of the --rig file, or of a rig on stdin for ``-`` (its .qxf paths relative to the current
+    folder); (None, None) without one.  ``other_inputs`` name the command's other arguments that may read stdin."""
+    from ..cues.looks import load_rig
+
+    if not path:
+        return None, None
+    only_one_stdin(rig=path, **other_inputs)
+    if not is_stdio(path):
+        return load_rig(path)
+    with readable(path, suffix=".toml") as copy:
+        return load_rig(copy, base=Path.cwd())
 
 
 def report_problems(problems: list) -> None:
@@ -156,8 +168,10 @@ def resolve_passcode(args: argparse.Namespace) -> str:
     if args.passcode is not None:
         return args.passcode
     if args.passcode_file:
+        only_one_stdin(show=args.show, passcode_file=args.passcode_file, rig=args.rig)
         try:
-            text = Path(args.passcode_file).read_text(encoding="utf-8")
+            text = (read_text_arg(args.passcode_file, "passcode")[0] if is_stdio(args.passcode_file) else
+                    Path(args.passcode_file).read_text(encoding="utf-8"))
         except (OSError, UnicodeDecodeError) as exc:
             raise CueError(f"--passcode-file {args.passcode_file}: cannot read it: {exc}") from None
         code = text.splitlines()[0].strip() if text.strip() else ""
@@ -256,11 +270,7 @@ def _run(args: argparse.Namespace, show) -> int:
     song = show.music.path and str(base / show.music.path)
     clock = parse_clock(args.clock, tm, args.mtc_offset, song_path=song)
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
-    patch, heads = None, None
-    if args.rig:
-        from ..cues.looks import load_rig
-
-        patch, heads = load_rig(args.rig)
+    patch, heads = load_rig_arg(args.rig, show=args.show, passcode_file=args.passcode_file)
     from ..cues.checks import check_show_cues
 
     for p in check_show_cues(show, patch=patch, outputs=outputs, heads=heads):  # before the first GO, not during

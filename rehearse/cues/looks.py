@@ -196,11 +196,12 @@ class ProfiledHead(MovingHead):
         return out
 
 
-def load_rig(path) -> tuple[dict[str, Fixture], list]:
+def load_rig(path, base: Path | None = None) -> tuple[dict[str, Fixture], list]:
     """A rig file (TOML, see ``config/devices/demo-rig.toml``): the fixture patch and the moving heads.
 
     A ``[[heads]]`` entry names a patched ``fixture`` (its profile gives channels and pan/tilt ranges) or,
-    the older way, gives ``address`` and the ranges by hand."""
+    the older way, gives ``address`` and the ranges by hand.  Profile (.qxf) paths are relative to ``base``,
+    by default the rig's own folder."""
     import tomllib
 
     try:
@@ -209,7 +210,8 @@ def load_rig(path) -> tuple[dict[str, Fixture], list]:
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise CueError(f"rig {path}: {exc}") from None
     try:
-        patch = patch_from_config(data["fixtures"], Path(path).parent) if "fixtures" in data else default_patch()
+        folder = Path(path).parent if base is None else base
+        patch = patch_from_config(data["fixtures"], folder) if "fixtures" in data else default_patch()
     except CueError as exc:
         raise CueError(f"rig {path}: {exc}") from None
     heads = []
