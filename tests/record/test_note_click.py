@@ -47,9 +47,10 @@ def _click_feeder(src, t_first: float, period: float, n: int, per_measure: int, 
                 return
             if k in drop:
                 continue
-            now = time.monotonic()
-            src.feed(note_on(9, 76, 127) if k % per_measure == 0 else note_on(9, 77, 105), now)
-            sent.append((k, now))
+            # stamped when the drum machine played it, as a port's reader stamps an arrival: this thread waking
+            # late on a busy machine (a sleep overshooting by ms) is not the drum machine's tempo
+            src.feed(note_on(9, 76, 127) if k % per_measure == 0 else note_on(9, 77, 105), t)
+            sent.append((k, t))
 
     th = threading.Thread(target=run)
     th.start()
