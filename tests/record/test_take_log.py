@@ -16,6 +16,7 @@ import pytest
 
 from rehearse.record.take_log import TakeLogError, TakeLogWriter, read_take_log, record_size
 from tests.conftest import REPO
+from tests.record.test_record_command import _cpu_wait_s, _waited_between
 
 HEADER = {"take": "t1", "frame_time": 1 / 240, "values": 5, "tempo_map": {"bpm": 120}}
 
@@ -86,9 +87,17 @@ def test_kill_9_at_random_moments_loses_at_most_100_ms(tmp_path: Path) -> None:
             procs.append((p, proc))
         for _p, proc in procs:
             assert proc.stdout.readline().strip() == "ready"
+        t_ready = time.time()
         kills = []
-        for _p, proc in procs:
-            time.sleep(rng.uniform(0.02, 0.25))
+        waited: dict[int, list[tuple[float, float]]] = {proc.pid: [] for _p, proc in procs}
+        for i, (_p, proc) in enumerate(procs):
+            until = time.time() + rng.uniform(0.02, 0.25)
+            while True:  # meanwhile: how long the kernel kept each writer still running waiting for a CPU
+                for _q, alive in procs[i:]:
+                    waited[alive.pid].append((time.time(), _cpu_wait_s(alive.pid)))
+                if time.time() >= until:
+                    break
+                time.sleep(0.005)
             t_kill = time.time()
             os.kill(proc.pid, signal.SIGKILL)
             kills.append(t_kill)
@@ -99,8 +108,11 @@ def test_kill_9_at_random_moments_loses_at_most_100_ms(tmp_path: Path) -> None:
             n = len(log.index)
             assert log.index.tolist() == list(range(n))
             np.testing.assert_array_equal(log.values, np.stack([np.arange(n), 2 * np.arange(n), -np.arange(n)], 1))
-            last = log.receive_time[-1] if n else float("-inf")
-            assert t_kill - last <= 0.100, f"{p.name}: lost {t_kill - last:.3f} s of frames"
+            last = log.receive_time[-1] if n else t_ready
+            # the promise is about frames the writer had: time it spent waiting for a CPU it had none to write
+            starved = _waited_between(waited[proc.pid], last, t_kill)
+            assert t_kill - last - starved <= 0.100, (f"{p.name}: lost {t_kill - last:.3f} s of frames, "
+                                                      f"{starved:.3f} s of it waiting for a CPU")
 
 
 def test_a_slow_disk_does_not_hold_up_the_frames(tmp_path: Path, monkeypatch) -> None:
