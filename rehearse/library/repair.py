@@ -102,13 +102,6 @@ def set_aside(root: Path) -> Path:
     return kept
 
 
-def note_unrecoverable(log: Path, reason: str) -> Path:
-    """Write ``<log>.unrecoverable`` with ``reason`` (the recorder's convention: such a log is reported once)."""
-    note = log.with_name(log.name + ".unrecoverable")
-    write_atomic(note, f"{reason}\n".encode())
-    return note
-
-
 @dataclass
 class RepairReport:
     """What :func:`repair_library` found and did."""

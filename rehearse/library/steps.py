@@ -326,45 +326,20 @@ class StepLibrary:
     def _recover_interrupted(self) -> None:
         """Import the takes a crashed recording left (rehearse.record.recovery), never stopped by one bad log.
 
-        The recorder's code reads its logs and notes the ones it cannot recover; a log that
-        makes it fail in an unforeseen way (a header with impossible values) is found here,
-        gets the ``.unrecoverable`` note itself, and recovery goes on with the others.
+        The recorder's code reads its logs, notes the ones it cannot recover (an ``.unrecoverable`` note beside
+        each, whatever it raised) and goes on with the others; what is left here is the library's own trouble
+        (full, read-only, locked), which is raised, and anything else, which opens the library without the
+        interrupted takes and says so.
         """
-        from ..record.recorder import recover_take
-        from ..record.recovery import hold, pending_logs, recover_pending  # its format, its code
-        from .repair import note_unrecoverable
+        from ..record.recovery import recover_pending  # its format, its code
 
-        for _ in range(len(list((self.root / RECORDING_DIR).glob("*.take"))) + 1):
-            try:
-                recover_pending(self)
-                return
-            except (sqlite3.Error, OSError, LibraryError, KeyboardInterrupt, SystemExit):
-                raise  # the library's own trouble (full, read-only, locked): not the log's fault
-            except Exception as exc:  # noqa: BLE001 -- whatever a damaged log makes the reader raise
-                first = exc
-            known = {r[0] for r in self.conn.execute("SELECT name FROM takes")}
-            culprit = None
-            for path in pending_logs(self.root, known):
-                try:
-                    fd = hold(path)
-                except OSError:
-                    continue  # being recorded: not this one
-                try:
-                    recover_take(path)
-                except RehearseError:
-                    continue  # recovery notes these itself
-                except Exception as exc:  # noqa: BLE001
-                    culprit, first = path, exc
-                    break
-                finally:
-                    os.close(fd)
-            if culprit is None:
-                log.warning(f"{self.root}: recovering interrupted takes failed ({type(first).__name__}: {first}); "
-                            f"the library opened without them")
-                return
-            note = note_unrecoverable(culprit, f"the take log cannot be read ({type(first).__name__}: {first}); "
-                                               f"a damaged header?")
-            log.warning(f"{culprit}: not recoverable: {type(first).__name__}: {first} (noted in {note.name})")
+        try:
+            recover_pending(self)
+        except (sqlite3.Error, OSError, LibraryError, KeyboardInterrupt, SystemExit):
+            raise  # the library's own trouble: not a log's fault
+        except Exception as exc:  # noqa: BLE001 -- recovery isolates each log; this is a last line of defence
+            log.warning(f"{self.root}: recovering interrupted takes failed ({type(exc).__name__}: {exc}); "
+                        f"the library opened without them")
 
     @classmethod
     def from_takes(
