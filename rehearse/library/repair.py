@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RehearseError
-from ..files import write_atomic
 from ..motion.bvh import read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
