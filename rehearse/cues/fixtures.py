@@ -147,6 +147,8 @@ def _tree(data: bytes, name: str) -> ET.Element:
                            f"not well-formed XML: {expat.ErrorString(exc.code)}") from None  # fmt: skip
     except RecursionError:
         raise ProfileError(f"{name}: elements nested too deeply") from None
+    except LookupError as exc:  # the XML declaration names an encoding Python does not know
+        raise ProfileError(f"{name}: line 1: {exc} (a fixture profile is UTF-8)") from None
     root = builder.close()
     if root.tag != NS + "FixtureDefinition":
         raise ProfileError(f"{name}: <{root.tag.rsplit('}', 1)[-1]}>: expected a QLC+ <FixtureDefinition> "

@@ -268,3 +268,11 @@ def test_fuzz_malformed_profiles_give_one_line_or_profiles(data):
     else:
         for p in profiles:
             assert p.channels and all(c.role in fxmod.ROLES and 0 <= c.home <= 255 for c in p.channels)
+
+
+def test_an_unknown_encoding_in_the_declaration_is_one_line():
+    """Found by the fuzz test above: expat asks Python for the codec the declaration names (LookupError)."""
+    data = MINIMAL.replace(b'encoding="UTF-8"', b'encoding="AUTF-8"', 1)
+    assert data != MINIMAL
+    with pytest.raises(ProfileError, match=r"^fuzz\.qxf: line 1: .*AUTF-8.*UTF-8\)$"):
+        parse_profiles(data, "fuzz.qxf")
