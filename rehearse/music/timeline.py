@@ -182,6 +182,12 @@ class SegmentIndex:
         for _ in range(self.steps):
             # knots_pad ends in +inf, so idx + 1 is always a valid place to look
             idx += self.knots_pad[idx + 1] <= x
+        # a bucket's edge is computed in floating point, so a query just below it may sit in the bucket while
+        # knots between it and the edge (a cluster of tiny knots near 0) lie above it: step back past those
+        back = (idx > 0) & (self.knots[idx] > x)
+        while back.any():
+            idx -= back
+            back = (idx > 0) & (self.knots[idx] > x)
         return idx.reshape(shape)
 
 

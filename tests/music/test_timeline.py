@@ -168,6 +168,8 @@ def test_a_damaged_length_that_would_make_millions_of_measures_is_refused_fast()
 
 @settings(max_examples=200, deadline=None)
 @example(knots=[0.0, 4.56330312700569e-306, -1.0], queries=[1.0])  # last bucket edge just short of the last knot
+@example(knots=[*map(float, range(12)), 1e6, 1.5, 0.5, 0.25, 1.3675835201765447e-102, -999999.9999999999],
+         queries=[0.0])  # a bucket edge computed just above 0, with a tiny knot between: the table said one too far
 @given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=300, unique=True),
        st.lists(st.floats(-2e6, 2e6) | st.just(float("nan")), min_size=1, max_size=300))
 def test_segment_index_agrees_with_searchsorted(knots, queries):
