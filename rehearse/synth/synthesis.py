@@ -993,6 +993,27 @@ def _pool_init() -> None:
 
     global _POOL_LIMITS
     _POOL_LIMITS = threadpool_limits(limits=1)
+    _reuse_freed_memory()
+
+
+def _reuse_freed_memory() -> None:
+    """In a worker of ours: glibc's malloc keeps freed blocks up to 512 MB for reuse instead of unmapping them.
+
+    A dancer's motion passes through a dozen arrays of 10-30 MB (samples, edits, poses, the BVH text); each
+    one mapped fresh from the kernel is zeroed and faulted in page by page, which measured ~15 % of a dancer's
+    CPU (1.59-1.76 CPU s a dancer against 1.79-2.26, 6 dancers, alternating runs).  Only in the forked workers
+    synthesis owns, never in a caller's process; where malloc is not glibc's it does nothing."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+    mallopt(m_mmap_threshold, 256 << 20)  # blocks below 256 MB come from the heap, not their own mapping
+    mallopt(m_trim_threshold, 512 << 20)  # and up to 512 MB of freed heap is kept, not given back
 
 
 _POOL_LIMITS: object = None
