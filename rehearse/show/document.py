@@ -478,7 +478,13 @@ def save_show(show: Show, path: str | os.PathLike) -> Path:
     """
     p = Path(path)
     text = dumps_show(show)
-    validate(json.loads(text), str(p))
+    data = json.loads(text)
+    from .checks import non_finite_paths
+
+    bad = non_finite_paths(data, "$")
+    if bad:  # Python's JSON writer writes NaN, which no JSON reader (ours included) takes back
+        raise ShowError(f"{p}: {bad[0]}: NaN or infinity cannot be saved (a show holds finite numbers only)")
+    validate(data, str(p))
     write_atomic(p, text.encode("utf-8"), keep_backup=True)
     return p
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.checks import check_references
-from rehearse.show.document import load_show, new_show, save_show
+from rehearse.show.document import ShowError, load_show, new_show, save_show
 
 CIRCLE = {"name": "circle", "shape": {"kind": "circle", "centre": [0.0, 4.0], "radius": 2.0}}
 LINE = {"name": "line", "shape": {"kind": "line", "from": [-3.0, 2.0], "to": [3.0, 2.0]}}
@@ -62,10 +64,23 @@ def test_every_missing_group_dancer_formation_and_wing_is_named(tmp_path, capsys
     assert d["ok"] is False and len(d["problems"]) == len(lines)
 
 
-def test_nan_in_a_formation_is_named(tmp_path):
-    path = show_path(tmp_path, [], formations=[{**CIRCLE, "shape": {**CIRCLE["shape"], "rotation_deg": float("nan")}}])
-    problems = check_references(load_show(path))
-    assert [p.field for p in problems] == ["$.formations[0].shape.rotation_deg"]
+def test_nan_in_a_formation_is_named(tmp_path, capsys):
+    """In a file, NaN is not JSON: the show reader refuses it at its line and column (issue 16); in a show built
+    in Python, the check names the field."""
+    nan = [{**CIRCLE, "shape": {**CIRCLE["shape"], "rotation_deg": float("nan")}}]
+    show = load_show(show_path(tmp_path, []))
+    show.formations = [dict(f) for f in nan]
+    with pytest.raises(ShowError, match=r"\$\.formations\[0\]\.shape\.rotation_deg: NaN or infinity cannot be saved"):
+        save_show(show, tmp_path / "never.json")  # a show is never written that no reader takes back
+    assert not (tmp_path / "never.json").exists()
+    path = tmp_path / "show.json"
+    data = json.loads(path.read_text())
+    data["formations"] = nan
+    path.write_text(json.dumps(data))  # as another program might: Python's json writes NaN
+    code, lines, out = run_check(capsys, path)
+    assert code == 2 and out == "" and len(lines) == 1, lines
+    assert "show.json: line " in lines[0] and ", column " in lines[0] and "NaN" in lines[0], lines
+    assert [p.field for p in check_references(show)] == ["$.formations[0].shape.rotation_deg"]
 
 
 def test_a_show_whose_references_exist_passes(tmp_path, capsys):
