@@ -128,7 +128,9 @@ step "rehearse cues demo demo/show.json (with the shipped demo rig)"
 "$BIN/python" - "$("$BIN/python" -c 'from rehearse.config import DEVICE_RIGS; print(DEVICE_RIGS / "demo-rig.toml")')" <<'EOF'
 import json, sys, tomllib
 
-heads = [h["address"] for h in tomllib.load(open(sys.argv[1], "rb"))["heads"]]
+rig = tomllib.load(open(sys.argv[1], "rb"))
+# a head names a patched fixture (its address is the fixture's) or, the older way, gives its own address
+heads = [h["address"] if "address" in h else rig["fixtures"][h["fixture"]]["address"] for h in rig["heads"]]
 text = open("cues/dmx-trace.jsonl").read()
 rows = [json.loads(line) for line in text.splitlines() if line.strip()]
 assert rows, "cues demo wrote an empty DMX trace"
