@@ -20,11 +20,8 @@ from typing import Any
 from ..show.checks import Problem, did_you_mean, non_finite_paths
 from . import CueError
 from .cuelist import Cue, FloorAction, LookAction, MscAction, OscAction, parse_cue
-from .looks import KINDS, Fixture
+from .looks import Fixture
 from .outputs import Output, Outputs
-
-PARAMETERS_BY_ROLE = {"i": "intensity", "r": "colour", "g": "colour", "b": "colour", "w": "colour"}
-
 
 # -- routing, shared with the player --------------------------------------------------------
 
@@ -42,21 +39,6 @@ def osc_output(outputs: Outputs, action: OscAction) -> Output | None:
         if o.dialect == action.target or o.name == action.target:
             return o
     return next((o for o in outs if not o.dialect), None)
-
-
-def fixture_parameters(fx: Fixture) -> set[str] | None:
-    """The look parameters a patched fixture can take ("intensity", "colour", ...), or None if unknown.
-
-    A fixture that lists its own ``parameters`` is believed; otherwise they follow from its channel kind
-    (a dimmer takes intensity only; RGB kinds take intensity and colour).
-    """
-    own = getattr(fx, "parameters", None)
-    if own is not None:
-        return set(own() if callable(own) else own)
-    roles = KINDS.get(getattr(fx, "kind", None) or "")
-    if roles is None:
-        return None
-    return {"intensity"} | {PARAMETERS_BY_ROLE[r] for r in roles}
 
 
 # -- the parts of a cue -------------------------------------------------------------------------
@@ -120,7 +102,7 @@ def _parse(obj: Any, path: str) -> tuple[Cue | None, list[Problem]]:
     return None, bad
 
 
-def _trigger_problems(cue: Cue, path: str, tempo_map) -> list[Problem]:
+def _trigger_problems(cue: Cue, path: str, tempo_map, measures: list) -> list[Problem]:
     t = cue.trigger
     if t.type != "at" or tempo_map is None:
         return []
@@ -132,7 +114,7 @@ def _trigger_problems(cue: Cue, path: str, tempo_map) -> list[Problem]:
                         f"use a measure of 1..{n}, or a follow/GO trigger for after the song")]
     if t.measure == n + 1:
         return []
-    m = tempo_map.measures[t.measure - 1]
+    m = measures[t.measure - 1]
     beats = m.length_ticks * m.denominator / (4 * tempo_map.ticks_per_beat)  # in the meter's unit
     if t.beat >= beats + 1 - 1e-9:
         meter = f"{m.numerator}/{m.denominator}" + (" (a short measure)" if m.short else "")
@@ -163,30 +145,18 @@ def _look_problems(cue: Cue, a: LookAction, raw: dict, path: str, patch: dict[st
                                f"{did_you_mean(name, list(patch))}name a patched fixture, or add {name} to the "
                                "rig (--rig RIG.toml)"))
             continue
-        have = fixture_parameters(fx)
-        if have is None or not isinstance(levels, dict):
+        if not isinstance(levels, dict):
             continue
         for param, value in levels.items():
-            if param not in have:
+            if param not in fx.parameters:
                 out.append(Problem(cue.number, f"{where}.{param}", f"fixture {name!r} has no {param} "
-                                   f"(it takes {_list(sorted(have))})",
+                                   f"(it takes {_list(sorted(fx.parameters))})",
                                    f"remove {param} from this look, or patch a fixture that has it"))
                 continue
-            why = _fixture_refuses(fx, param, value)
-            if why:  # e.g. a pan beyond the profile's range: the run would drop it
+            why = fx.check(param, value)  # the fixture's own limits (a pan beyond its profile's range)
+            if why:  # the run would drop it
                 out.append(Problem(cue.number, f"{where}.{param}", why, "use a value the fixture can reach"))
     return out
-
-
-def _fixture_refuses(fx: Fixture, param: str, value: Any) -> str | None:
-    """Why the fixture's own check (when it has one) refuses ``param`` = ``value``; None if it takes it."""
-    check = getattr(fx, "check", None)
-    if check is None:
-        return None
-    try:
-        return check(param, value)
-    except (TypeError, ValueError) as exc:  # a value of the wrong kind: the parser names it already
-        return f"fixture {fx.name!r}: {param} {value!r}: {exc}"
 
 
 def _output_problems(cue: Cue, a, path: str, outputs: Outputs) -> list[Problem]:
@@ -272,6 +242,7 @@ def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] |
         return [Problem("", where, "expected a list of cues", "make cues a JSON list of cue objects")]
     problems: list[Problem] = []
     seen: dict[tuple, tuple[str, str]] = {}
+    measures = tempo_map.measures if tempo_map is not None else []  # built once: it makes every measure
     for i, obj in enumerate(cue_objs):
         path = f"{where}[{i}]"
         cue, bad = _parse(obj, path)
@@ -284,7 +255,7 @@ def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] |
                                     f"{first_number!r} at {first_path}", _fix_for("duplicates")))
         else:
             seen[cue.key] = (path, cue.number)
-        problems += _trigger_problems(cue, path, tempo_map)
+        problems += _trigger_problems(cue, path, tempo_map, measures)
         for k, a in enumerate(cue.actions):
             apath = f"{path}.actions[{k}]"
             have = _ANY_OUTPUT if outputs is None else outputs
@@ -327,4 +298,4 @@ def check_show_cues(show, *, patch: dict[str, Fixture] | None = None, outputs: O
                           groups=ctx["groups"], plan=ctx["plan"], heads=heads)
 
 
-__all__ = ["Problem", "check_cue_list", "check_show_cues", "osc_output", "fixture_parameters", "did_you_mean"]
+__all__ = ["Problem", "check_cue_list", "check_show_cues", "osc_output", "did_you_mean"]
