@@ -202,13 +202,13 @@ def load_rig(path, base: Path | None = None) -> tuple[dict[str, Fixture], list]:
     A ``[[heads]]`` entry names a patched ``fixture`` (its profile gives channels and pan/tilt ranges) or,
     the older way, gives ``address`` and the ranges by hand.  Profile (.qxf) paths are relative to ``base``,
     by default the rig's own folder."""
-    import tomllib
+    from ..tomltext import parse_toml
 
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise CueError(f"rig {path}: {exc}") from None
+    data = parse_toml(text, f"rig {path}", CueError)  # FILE:LINE:COLUMN, as every TOML rehearse reads
     try:
         folder = Path(path).parent if base is None else base
         patch = patch_from_config(data["fixtures"], folder) if "fixtures" in data else default_patch()

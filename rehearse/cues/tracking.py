@@ -73,10 +73,10 @@ def cue_sets(cue: Cue, known: set[Key] | None = None) -> dict[Key, Value]:
 
 
 def patch_keys(patch: dict | None) -> set[Key]:
-    """Every (fixture, parameter) a patch has (fixtures with a ``parameters`` attribute)."""
+    """Every (fixture, parameter) a patch (name -> :class:`~rehearse.cues.looks.Fixture`) has."""
     if not patch:
         return set()
-    return {(name, p) for name, fx in patch.items() for p in getattr(fx, "parameters", ())}
+    return {(name, p) for name, fx in patch.items() for p in fx.parameters}
 
 
 def track(cues: CueList | list[Cue], patch: dict | None = None) -> list[dict[Key, Tracked]]:

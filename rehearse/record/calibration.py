@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 import os
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from ..errors import RehearseError
 from ..files import write_atomic
 from ..motion import Motion, forward_kinematics
 from ..motion.kinematics import up_axis
+from ..tomltext import parse_toml
 
 
 class CalibrationError(RehearseError):
@@ -60,9 +60,10 @@ def load_latency(path: str | Path | None = None) -> float | None:
     if not p.is_file():
         return None
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{p}: not a readable TOML file ({exc})") from None
+    data = parse_toml(text, str(p), CalibrationError)
     value = data.get("record", {}).get("latency_s")
     if value is None:
         return None

@@ -57,7 +57,7 @@ def test_config_round_trip_and_bad_files(tmp_path, monkeypatch) -> None:
     with pytest.raises(CalibrationError, match="latency_s"):
         load_latency(p)
     p.write_text("[record\n")
-    with pytest.raises(CalibrationError, match="not a readable TOML"):
+    with pytest.raises(CalibrationError, match=r"record\.toml:1:\d+: .*\(not valid TOML\)"):  # file, line, column
         load_latency(p)
 
 
