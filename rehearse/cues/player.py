@@ -95,9 +95,6 @@ class Player:
         self.realtime = realtime
         self.universes = {o.name: Universe() for o in outputs.of_kind("dmx")}
         self._tracked_for: CueList | None = None  # the cue list _tracker and _cue_of_action were made for
-        self._tracker = Tracker(cues, self.patch)
-        self._cue_of_action: dict[int, int] = {}
-        self._prev_look: list[int | None] = []
         self._track_cues()
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
@@ -450,10 +447,10 @@ class Player:
         """The cue list's tracker and which cue each action belongs to (made again when the list is replaced)."""
         if self._tracked_for is not self.cues:
             self._tracked_for = self.cues
-            self._tracker = Tracker(self.cues, self.patch)
-            self._cue_of_action = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
+            self._tracker: Tracker = Tracker(self.cues, self.patch)
+            self._cue_of_action: dict[int, int] = {id(x): i for i, c in enumerate(self.cues) for x in c.actions}
             last = None
-            self._prev_look = []  # per cue: the last cue before it with a look (None: none)
+            self._prev_look: list[int | None] = []  # per cue: the last cue before it with a look (None: none)
             for i, c in enumerate(self.cues):
                 self._prev_look.append(last)
                 if any(isinstance(x, LookAction) for x in c.actions):
