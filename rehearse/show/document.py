@@ -407,9 +407,6 @@ def _too_deep(text: str) -> int | None:
         return None
     # the depth from the brackets alone, strings removed, in C (~15 ms a MB); the place only when too deep
     brackets = _STRING.sub("", text).translate(_NOT_BRACKET).encode("utf-8", "surrogatepass").translate(None, _NON_ASCII)
-    opens = brackets.translate(None, b"]}")
-    if len(opens) <= MAX_JSON_DEPTH:
-        return None
     import numpy as np
 
     steps = np.frombuffer(brackets, np.uint8)
