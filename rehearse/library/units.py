@@ -16,18 +16,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-# metres per file unit -> the unit's name, for the console (the units metres_per_unit() knows)
-UNIT_NAMES = {1.0: "metres", 0.01: "centimetres", 0.0254: "inches", 0.1: "decimetres", 0.001: "millimetres",
-              0.056444: "CMU ASF units"}
-# standing heights a take may have, in metres, before its unit is in doubt (the guess's own range)
-BODY_HEIGHT_M = (1.0, 2.2)
+from ..motion.kinematics import LENGTH_UNITS, STANDING_HEIGHT_M
+
 # what a take's standing extent may be in the library's unit without a unit in doubt: short or crouched figures
 PLAUSIBLE_HEIGHT_M = (0.3, 3.0)
 
 
 def unit_name(scale: float) -> str:
     """A human name for ``scale`` metres per file unit ("centimetres", or "units of 0.5 m")."""
-    for s, name in UNIT_NAMES.items():
+    for s, name in LENGTH_UNITS.items():
         if abs(scale - s) <= 1e-9 * s:
             return name
     return f"units of {scale:g} m"
@@ -42,7 +39,7 @@ def plausible(height: float, scale: float) -> bool:
 
 def fits(height: float, scale: float) -> bool:
     """Whether a standing ``height`` in file units is a human figure at ``scale`` metres per unit."""
-    lo, hi = BODY_HEIGHT_M
+    lo, hi = STANDING_HEIGHT_M  # the range metres_per_unit guesses a unit by
     return lo <= height * scale <= hi
 
 

@@ -375,9 +375,18 @@ def skeleton_height(motion: Motion | Skeleton, up: tuple[int, float] | None = No
     return float(np.median(extent))
 
 
+# the length units a BVH is found in (metres per file unit), in the order a height is tried against them
+LENGTH_UNITS = {1.0: "metres", 0.01: "centimetres", 0.0254: "inches", 0.1: "decimetres", 0.001: "millimetres",
+                0.056444: "CMU ASF units"}
+# a standing figure's height, in metres, by which a file's unit is guessed
+STANDING_HEIGHT_M = (1.0, 2.2)
+
+
 def metres_per_unit(height: float) -> float:
-    """A guess of the scale to metres from a standing height in file units (assumes a 1.0-2.2 m figure)."""
-    for scale in (1.0, 0.01, 0.0254, 0.1, 0.001, 0.056444):  # m, cm, inch, dm, mm, CMU ASF units
-        if 1.0 <= height * scale <= 2.2:
+    """A guess of the scale to metres from a standing height in file units (the first of :data:`LENGTH_UNITS`
+    that makes it a :data:`STANDING_HEIGHT_M` figure; 1.0 if none does)."""
+    lo, hi = STANDING_HEIGHT_M
+    for scale in LENGTH_UNITS:
+        if lo <= height * scale <= hi:
             return scale
     return 1.0
