@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import sincos_degrees
-
-_AXIS = {"X": 0, "Y": 1, "Z": 2}
+from .rotations import _AXIS, sincos_degrees
 
 
 def _axes(order: str) -> tuple[int, int, int, float]:

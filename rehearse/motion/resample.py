@@ -23,6 +23,17 @@ def _rotation_groups(motion: Motion) -> list[tuple[str, np.ndarray]]:
     return [(o, cols) for o, _, cols in motion.skeleton.rotation_groups() if len(o) == 3 and len(set(o)) == 3]
 
 
+def source_frames(a0: np.ndarray, a1: np.ndarray) -> tuple[slice | np.ndarray, np.ndarray, np.ndarray]:
+    """The source frames a batch of samples reads, each once: (rows to read, the index into them of each
+    sample's frame before, and after).  For about monotone positions (the usual) the rows are the span
+    read, as a slice (a view, not a copy); otherwise the distinct frames."""
+    first, last = int(a0.min()), int(a1.max())
+    if last - first < 2 * a0.size:
+        return slice(first, last + 1), a0 - first, a1 - first
+    src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
+    return src, inverse[: a0.size], inverse[a0.size:]
+
+
 def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = None) -> Motion:
     """Motion at fractional frame ``positions`` (0 .. frame_count-1) of ``motion``; frame time given or kept."""
     pos = np.asarray(positions, dtype=np.float64)
@@ -41,13 +52,7 @@ def sample_at(motion: Motion, positions: np.ndarray, frame_time: float | None = 
     # frame a chunk reads is turned into quaternions once, though two output frames may share it
     for lo in range(0, between.size, _CHUNK):
         rows = between[lo: lo + _CHUNK]
-        a0, a1 = i0[rows], i1[rows]
-        first, last = int(a0.min()), int(a1.max())
-        if last - first < 2 * rows.size:  # the usual, about monotone positions: the span of source frames read
-            src, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
-        else:
-            src, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
-            k0, k1 = inverse[: rows.size], inverse[rows.size:]
+        src, k0, k1 = source_frames(i0[rows], i1[rows])
         tb = t[rows][:, None]
         outb = out[rows]
         for order, cols in groups:

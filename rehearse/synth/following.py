@@ -609,14 +609,12 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
     now = out.values[:, pos_cols]  # the root's world position is its position channels
 
     def move(p: np.ndarray) -> np.ndarray:
-        # only the points the pose holds (a legs-only pose is NaN elsewhere), turned about the up axis on their
-        # two floor coordinates (a 3 x 3 product per point cost 5x more)
-        held = np.flatnonzero(~np.isnan(p[0, :, 0])) if len(p) else np.arange(p.shape[1])
-        moved = np.full_like(p, np.nan)
-        d = p[:, held] - was[:, None]
-        moved[:, held] = d + now[:, None]
-        moved[:, held, a] = cos * d[..., a] - sin * d[..., b] + now[:, None, a]
-        moved[:, held, b] = sin * d[..., a] + cos * d[..., b] + now[:, None, b]
+        # the turn about the up axis written on its two floor coordinates (a 3 x 3 product per point cost 5x
+        # more); a legs-only pose's NaN joints stay NaN
+        d = p - was[:, None]
+        moved = d + now[:, None]
+        moved[..., a] = cos * d[..., a] - sin * d[..., b] + now[:, None, a]
+        moved[..., b] = sin * d[..., a] + cos * d[..., b] + now[:, None, b]
         return moved
 
     return Pose(move(pose.positions), move(pose.end_sites), None)  # type: ignore[attr-defined]

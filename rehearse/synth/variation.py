@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import RehearseError
 from ..motion import quaternions as Q
 from ..motion.kinematics import _torso_and_legs
+from ..motion.resample import source_frames
 from ..motion.skeleton import Motion
 
 # time warps larger than this fraction of a measure fold time back (the warp's slope would reach zero)
@@ -192,13 +193,7 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
             a0, a1, tc = i0[lo:hi], i1[lo:hi], t[lo:hi, None]
             v0 = src_v[a0]
             vc = v0 + (src_v[a1] - v0) * tc  # right for positions and single-axis angles
-            # the source frames this chunk reads, each turned into a quaternion once
-            first, last = int(a0.min()), int(a1.max())
-            if last - first < 2 * (hi - lo):  # about monotone positions (the usual): the span read
-                span, k0, k1 = slice(first, last + 1), a0 - first, a1 - first  # a view, not a copy
-            else:
-                span, inverse = np.unique(np.concatenate([a0, a1]), return_inverse=True)
-                k0, k1 = inverse[: hi - lo], inverse[hi - lo:]
+            span, k0, k1 = source_frames(a0, a1)  # each source frame of the chunk turned into a quaternion once
         for order, cols, mine, mean, back in groups:
             if pos is None:
                 q = Q.from_euler(vc[:, cols], order)

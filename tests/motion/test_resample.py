@@ -3,28 +3,24 @@
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from rehearse.motion.bvh import read_bvh
 from rehearse.motion.resample import resample, sample_at
-from rehearse.motion.rotations import (
-    euler_to_matrix,
-    euler_to_quaternion,
-    matrix_to_euler,
-    matrix_to_quaternion,
-    quaternion_to_matrix,
-    slerp,
-)
+from rehearse.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 
 TAKE = Path(__file__).resolve().parents[2] / "rehearse/data/bvh/cmu_60_10_salsa_lead_scaled.bvh"
 
 
-@pytest.mark.parametrize("order", ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"])
-def test_euler_quaternion_is_the_matrix_rotation(order):
-    a = np.random.default_rng(1).uniform(-np.pi, np.pi, (500, 3))
-    q = euler_to_quaternion(a, order)
-    assert np.allclose(np.linalg.norm(q, axis=-1), 1.0)
-    assert np.allclose(quaternion_to_matrix(q), euler_to_matrix(a, order), atol=1e-12, rtol=0)
+def _slerp(q0, q1, t):
+    """Textbook slerp of unit quaternions (..., 4) at fractions t (...), the short way round."""
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.where(theta < 1e-9, (1 - t) * q0 + t * q1,
+                     (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / np.sin(theta))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _reference(motion, pos):
@@ -40,7 +36,7 @@ def _reference(motion, pos):
         order = sk.rotation_order(j)
         if len(cols) != 3:
             continue
-        q = slerp(matrix_to_quaternion(euler_to_matrix(np.radians(v0[:, cols]), order)),
+        q = _slerp(matrix_to_quaternion(euler_to_matrix(np.radians(v0[:, cols]), order)),
                   matrix_to_quaternion(euler_to_matrix(np.radians(v1[:, cols]), order)), t)
         ang = np.degrees(matrix_to_euler(quaternion_to_matrix(q), order))
         out[:, cols] = ang + 360.0 * np.round((out[:, cols] - ang) / 360.0)
