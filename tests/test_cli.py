@@ -353,7 +353,6 @@ FILE_ARGS = {
 }
 # rehearse/commands/cues.py (where these are defined, `show check --rig` too) is another change of this round;
 # they still read only a named file.  Strict: once they take `-`, these fail until removed from here.
-CUES_PENDING: set = set()  # file arguments of the cues commands that do not take `-` yet
 
 _PATHLIKE = re.compile(r"\.\w+\b|/$|\b(FILE|PATH|DIR|FOLDER|SONG|IN|OUT|IMAGE|VIDEO|MAP)\b")  # a metavar naming a file
 _NAMES_A_FILE = {"song", "out", "output", "config", "file", "input", "show", "library"}  # ... or a dest, without one
@@ -383,9 +382,7 @@ def test_every_file_and_folder_argument_is_listed():
     assert not set(FILE_ARGS) - set(FILE_ACTIONS), sorted(set(FILE_ARGS) - set(FILE_ACTIONS))  # nothing stale
 
 
-@pytest.mark.parametrize("key", [
-    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason="cues.py: `-` not yet taken")) if k in CUES_PENDING
-    else k for k in sorted(FILE_ARGS)], ids=lambda k: " ".join(k))
+@pytest.mark.parametrize("key", sorted(FILE_ARGS), ids=lambda k: " ".join(k))
 def test_the_help_says_what_dash_does(key):
     kind = FILE_ARGS[key]
     _path, action = FILE_ACTIONS[key]
