@@ -169,11 +169,7 @@ def resolve_passcode(args: argparse.Namespace) -> str:
         return args.passcode
     if args.passcode_file:
         only_one_stdin(show=args.show, passcode_file=args.passcode_file, rig=args.rig)
-        try:
-            text = (read_text_arg(args.passcode_file, "passcode")[0] if is_stdio(args.passcode_file) else
-                    Path(args.passcode_file).read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError) as exc:
-            raise CueError(f"--passcode-file {args.passcode_file}: cannot read it: {exc}") from None
+        text, _ = read_text_arg(args.passcode_file, "passcode")  # a file, or stdin for `-`; one line if unreadable
         code = text.splitlines()[0].strip() if text.strip() else ""
         if not code:
             raise CueError(f"--passcode-file {args.passcode_file}: the first line is empty")
