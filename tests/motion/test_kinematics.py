@@ -10,15 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from rehearse.motion import quaternions
 from rehearse.motion.bvh import parse_bvh, read_bvh
 from rehearse.motion.kinematics import forward_kinematics, metres_per_unit, rest_pose, skeleton_height, up_axis
-from rehearse.motion.rotations import (
-    euler_to_matrix,
-    matrix_to_euler,
-    matrix_to_quaternion,
-    quaternion_to_matrix,
-    slerp,
-)
+from rehearse.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 
 from .bvh_files import BUNDLED, BUNDLED_BVH, REAL
 
@@ -93,7 +88,7 @@ def test_quaternions_and_slerp():
     assert np.allclose(quaternion_to_matrix(q), m, atol=1e-12)
     q0, q1 = q[:25], q[25:]
     t = rng.uniform(0, 1, 25)
-    mid = slerp(q0, q1, t)
+    mid = quaternions.slerp(q0.T, q1.T, t).T  # component-major in and out
     # the angle from q0 is t times the whole angle
     whole = (Rotation.from_matrix(m[:25]).inv() * Rotation.from_matrix(m[25:])).magnitude()
     part = (Rotation.from_matrix(m[:25]).inv() * Rotation.from_matrix(quaternion_to_matrix(mid))).magnitude()
