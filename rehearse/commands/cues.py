@@ -122,6 +122,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--track-lost", type=float, default=500.0, metavar="MS",
                      help="a dancer with no update for MS is lost: the head goes to the plan (default 500 ms)")
     run.add_argument("--calib", metavar="calib.toml", help="--track camera:...: the floor calibration (- for stdin)")
+    run.add_argument("--camera", metavar="SOURCE",
+                     help="record this camera during the run (a device index, video file or stream URL; needs --video)")
+    run.add_argument("--video", metavar="DIR", help="--camera: the footage folder, every frame stamped with the show's "
+                                                    "time from the clock that fires the cues")
+    run.add_argument("--camera-latency", type=float, default=None, metavar="S",
+                     help="--camera: seconds from the scene to its frame arriving, taken off every stamp "
+                          "(default: the latency `rehearse track calibrate-latency` stored, else 0)")
     run.epilog = (f"The control passcode comes from --passcode, else --passcode-file, else the environment "
                   f"variable {PASSCODE_ENV}.\n\n" + __doc__[__doc__.index("Follow spots ("):__doc__.index("Screen keys")])
     contracts = __doc__[__doc__.index("JSON contracts"):]
@@ -214,6 +221,8 @@ def run(args: argparse.Namespace) -> int:
         from .streams import only_one_stdout
 
         only_one_stdout(**{"--log": is_stdio(args.log), "--trace": is_stdio(args.trace)})
+        if bool(args.camera) != bool(args.video):
+            raise CueError("--camera SOURCE and --video DIR go together: the camera, and the folder for its footage")
         if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
             raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
     show = load_show_arg(args.show)
@@ -336,9 +345,11 @@ def _run(args: argparse.Namespace, show) -> int:
             raise
     start_s = float(tm.measure_start_s(args.from_measure))
     player.start(song_s=start_s, run_clock=args.start == "now" or getattr(clock, "name", "") != "internal")
+    video = None
     if args.rate != 1.0:
         player.set_rate(args.rate)
     try:
+        video = _start_video(args, clock, tm)
         if args.headless:
             import threading
 
@@ -370,6 +381,11 @@ def _run(args: argparse.Namespace, show) -> int:
         run_screen(player, title=f"{show.title} ({len(cues)} cues, clock {args.clock})")
         return 1 if _log_failed(player) else 0
     finally:
+        if video is not None:  # before the player closes the clock that stamps it
+            video.stop()
+            print(video.summary(), file=console)
+            if video.stats.error:
+                log.warning(f"video: {video.stats.error}")
         if control is not None:
             control.close()
         if source is not None:
@@ -378,6 +394,15 @@ def _run(args: argparse.Namespace, show) -> int:
         player.close()
         if args.trace:
             _write_trace(outputs, args.trace, player._t_start)
+
+
+def _start_video(args: argparse.Namespace, clock, tempo_map):
+    """``--camera SOURCE --video DIR``: the camera recording on the show clock, started (None without --camera)."""
+    if not args.camera:
+        return None
+    from ..cues.video import open_show_video
+
+    return open_show_video(args.camera, args.video, clock, tempo_map, latency_s=args.camera_latency)
 
 
 def _follow_spots(args: argparse.Namespace, show, heads: list | None):
