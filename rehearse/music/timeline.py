@@ -80,6 +80,10 @@ def parse_grouping(text: str, numerator: int | None = None) -> tuple[int, ...]:
     return groups
 
 
+MAX_OFFSET_S = 1e10
+"""The largest offset (s) a tempo map takes: any Unix time in seconds until 2286, at 2 µs resolution."""
+
+
 @dataclass(frozen=True)
 class Tempo:
     """A tempo change at ``tick``: microseconds per quarter note (MIDI FF 51)."""
@@ -237,8 +241,10 @@ class TempoMap:
         for t in self.tempos:
             if not (np.isfinite(t.us_per_quarter) and 1.0 <= t.us_per_quarter <= 2**24):
                 raise TimelineError(f"tempo at tick {t.tick}: {t.us_per_quarter} µs per quarter is out of range")
-        if not np.isfinite(self.offset_s):
-            raise TimelineError("offset must be a finite number of seconds")
+        if not (np.isfinite(self.offset_s) and abs(self.offset_s) <= MAX_OFFSET_S):
+            # beyond this the song's seconds overflow or lose their milliseconds; Unix times still fit
+            raise TimelineError(f"offset must be a finite number of seconds within ±{MAX_OFFSET_S:.0e}, "
+                                f"got {self.offset_s!r}")
         self._build_tempo_arrays()
         self._build_measure_arrays()
 

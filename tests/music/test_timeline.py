@@ -182,3 +182,16 @@ def test_segment_index_agrees_with_searchsorted(knots, queries):
     finite = ~np.isnan(q)
     assert np.array_equal(got[finite], want[finite])
     assert np.all((got >= 0) & (got < len(k)))
+
+
+@pytest.mark.parametrize("offset", [1e308, -1e11, float("inf"), float("nan")])
+def test_an_offset_that_would_overflow_the_song_is_refused_in_one_line(offset):
+    data = TempoMap.constant(120, (4, 4), measures=2).to_json()
+    data["offset_s"] = offset
+    with pytest.raises(TimelineError, match=r"offset must be a finite number of seconds within"):
+        TempoMap.from_json(data)
+
+
+def test_a_unix_time_offset_keeps_its_milliseconds():
+    tm = TempoMap.constant(120, (4, 4), measures=2, offset_s=1_766_000_000.0)
+    assert float(tm.measure_start_s(2)) - 1_766_000_000.0 == pytest.approx(2.0, abs=1e-5)
