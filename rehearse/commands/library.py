@@ -35,7 +35,7 @@ damaged catalogue) are one line naming the folder; a damaged one: `library repai
 
 JSON contracts:
   list --json, import --json: [clip, ...]
-  show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}
+  show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}, "footage" (or null)
   repair --json: {"folder", "problem" (null: the catalogue was sound), "kept_as", "clips", "from_sidecars",
          "from_bvh_only", "skipped", "dropped", "unknown_files"}
   clip: {"id", "take", "first_measure", "last_measure", "measures", "frame_start", "frame_stop",
@@ -305,6 +305,8 @@ def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # no
             d = c.to_json()
             d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
                            "clock": take["clock"], "cleaning": take["cleaning"]}
+            video = lib.footage(c.id)
+            d["footage"] = None if video is None else video.to_json()
             if args.json:
                 print(json.dumps(d))
                 return 0
@@ -312,6 +314,8 @@ def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # no
             print(f"  from {take['source']} frames {c.frame_start}-{c.frame_stop} at {1 / c.frame_time:.6g} fps")
             if take["cleaning"]:
                 print(f"  cleaning on import: {take['cleaning']}")
+            if video is not None:
+                print(f"  video: {video.folder} ({video.frames} frames, {video.seconds:.2f} s, on the clip's clock)")
             for m in c.locomotion:
                 print(f"  measure {c.first_measure + m.measure}: forward {m.forward_m:+.3f} m, "
                       f"left {m.left_m:+.3f} m, turn {m.turn_deg:+.1f}°")

@@ -80,6 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--library", metavar="FOLDER", help="the step library (created if new)")
     parser.add_argument("--recover", action="store_true",
                         help="import every take left in LIBRARY/recording by an interrupted recording, then stop")
+    parser.add_argument("--camera", metavar="SOURCE",
+                        help="record reference video beside the take: a device index (0), a video file or a stream "
+                             "URL (udp://127.0.0.1:PORT); every frame stamped on the take's clock, each clip gets "
+                             "its measures of video in the library")
+    parser.add_argument("--camera-latency", type=float, default=0.0, metavar="S",
+                        help="seconds from a moment to the camera's frame of it arriving, taken off every frame "
+                             "time (default 0)")
+    parser.add_argument("--camera-fps", type=float, default=None, metavar="F",
+                        help="the camera's frame rate when it reports none (default: the camera's own)")
     parser.set_defaults(action="take")
 
 
@@ -92,7 +101,7 @@ def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what the dancer does on each beat (default jump)")
     parser.add_argument("--library", metavar="FOLDER", help="take the rig from this step library when there is no "
                         "--skeleton")
-    parser.set_defaults(action="calibrate", latency=None, annotate=None, take=None, recover=False)
+    parser.set_defaults(action="calibrate", latency=None, annotate=None, take=None, recover=False, camera=None)
 
 
 def _add_stream_arguments(parser: argparse.ArgumentParser, config_help: str, config_written: bool = False) -> None:
@@ -427,8 +436,13 @@ def run(args: argparse.Namespace) -> int:
             log.info(line)
         last_shown[0] = line.split("  ")[0]
 
-    sim = None
+    sim = camera = camera_stats = None
+    camera_source = getattr(args, "camera", None)
     try:  # whatever fails from here on, every port opened is closed again
+        if camera_source:
+            from ..record.camera import open_camera
+
+            camera = open_camera(camera_source, args.camera_fps)  # before the count-in: a stream opens slowly
         click.open()  # the port exists from now on, so it can be connected before the count-in
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
                        count_in=args.count_in, measures=args.measures, latency_s=latency,
@@ -446,6 +460,12 @@ def run(args: argparse.Namespace) -> int:
             sim = _simulator(kind, clip, preset, transport, rx, args)
             sim.start(t0)  # the simulated dancer starts with the count-in
         click.start(t0)
+        if camera is not None:
+            from ..record.camera import take_camera
+
+            camera = take_camera(camera_source, log_path, rec.zero_at(t0), latency_s=args.camera_latency,
+                                 fps=args.camera_fps, camera=camera)
+            camera.start()
         try:
             take = rec.run(t0, progress=show)
         except TakeLogWriteError as exc:  # a full disk mid-take: one line, saying how to get the take back
@@ -458,6 +478,10 @@ def run(args: argparse.Namespace) -> int:
                 print(file=sys.stderr)
         stats = rx.stats
     finally:
+        if hasattr(camera, "stop"):
+            camera_stats = camera.stop()
+        elif camera is not None:
+            camera.release()  # opened, never started
         if sim is not None:
             sim.stop()
         click.close()
@@ -478,8 +502,14 @@ def run(args: argparse.Namespace) -> int:
             return _store_calibration(take, args, t0, rec)
         finally:
             shutil.rmtree(log_dir, ignore_errors=True)  # the take was only for measuring: no log left in /tmp
+    footage = None
+    if camera_stats is not None:
+        from ..record.camera import camera_summary, take_footage_folder
+
+        (log.warning if camera_stats.error else log.info)(camera_summary(camera_source, camera_stats))
+        footage = take_footage_folder(log_path)
     try:
-        clips = import_into_library(take, args.library, annotations)
+        clips = import_into_library(take, args.library, annotations, footage)
     except RehearseError as exc:  # the frames are safe in the log: say where
         raise RehearseError(f"{exc}; the frames are kept in {log_path}") from None
     finally:
@@ -488,6 +518,9 @@ def run(args: argparse.Namespace) -> int:
           f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
           f"{take.take_start_s:.3f} s on the song's clock (latency {latency * 1000:.1f} ms taken off)")
     print(f"{len(clips)} clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
+    if camera_stats is not None:
+        print(f"camera: {camera_stats.frames} frames, {camera_stats.dropped} dropped by the camera, "
+              f"{camera_stats.late} too late for the encoder; each clip's video is beside it (`library show`)")
     return 0
 
 

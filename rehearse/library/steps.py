@@ -700,6 +700,24 @@ class StepLibrary:
         return read_bvh(readable_clip(self.root, self.clip(clip_id).file))
 
     @_catalogue_errors
+    def footage(self, clip_id: str):
+        """The clip's reference video (:class:`rehearse.library.footage.ClipFootage`), None when it has none."""
+        from .footage import clip_footage
+
+        return clip_footage(self, self.clip(clip_id).id)
+
+    @_catalogue_errors
+    def add_footage(self, clip_id: str, footage, start_s: float, shift_s: float | None = None):
+        """Keep ``footage`` (:class:`rehearse.footage.Footage`) cut to the clip, its first frame at ``start_s`` on
+        the footage's clock (s), beside the clip; see :func:`rehearse.library.footage.add_clip_footage`."""
+        from .footage import add_clip_footage
+
+        try:
+            return add_clip_footage(self, clip_id, footage, start_s, shift_s)
+        except OSError as exc:
+            raise LibraryError(os_message(self.root, exc)) from None
+
+    @_catalogue_errors
     def annotate(self, clip_id: str, **fields: str | None) -> Clip:
         """Set annotation fields (step, style, foot, start_pose, end_pose) of a clip; None leaves one unchanged."""
         allowed = {"step", "style", "foot", "start_pose", "end_pose"}
@@ -742,6 +760,9 @@ class StepLibrary:
         try:
             delete_clip_file(self.root, rel)
             delete_clip_file(self.root, _sidecar(rel))
+            from .footage import remove_clip_footage
+
+            remove_clip_footage(self.root, clip_id)
         except UnsafePathError as exc:
             log.warning(f"{self.root}: clip {clip_id}'s file {exc}; removed from the catalogue, the file not touched")
         except OSError as exc:

@@ -452,11 +452,15 @@ class Recorder:
         m, b = self.tempo_map.seconds_to_measure_beat(s)
         return "recording", int(m), float(b)
 
+    def zero_at(self, start_time: float) -> float:
+        """The Unix time of song second 0 for a take started (count-in's first beat) at Unix time ``start_time``."""
+        return start_time + self.count_in_s - self.song_start_s
+
     def run(self, start_time: float | None = None, progress: Callable[[Progress], None] | None = None,
             should_stop: Callable[[], bool] | None = None, progress_every: float = 0.1) -> RecordedTake:
         """Record now (or from wall time ``start_time``) to the end of the last measure; returns the take."""
         t_start = time.time() if start_time is None else start_time
-        self.t_zero = t_start + self.count_in_s - self.song_start_s
+        self.t_zero = self.zero_at(t_start)
         # the last frames in flight: two frame times, and 50 ms for a sender or a loaded machine running late
         t_end = self.t_zero + self.song_end_s + self.latency_s + 2 * self.frame_time + 0.05
         rx = self.receiver
@@ -616,11 +620,18 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def import_into_library(take: RecordedTake, library: str | Path, annotations=None) -> list:
-    """Cut ``take`` into measures and add it to the step library at ``library`` (created if new)."""
+def import_into_library(take: RecordedTake, library: str | Path, annotations=None,
+                        footage: str | Path | None = None) -> list:
+    """Cut ``take`` into measures and add it to the step library at ``library`` (created if new); with
+    ``footage`` (the take's camera footage folder), each clip gets its measures of video beside it."""
     lib = open_or_create_library(library)
     try:
-        return lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
-                               clock=take_clock(take))
+        clips = lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
+                                clock=take_clock(take))
+        if footage is not None and clips:
+            from .camera import attach_take_footage
+
+            attach_take_footage(lib, clips[0].take, Path(footage), float(take.header.get("clicks_shift_s", 0.0)))
+        return clips
     finally:
         lib.close()

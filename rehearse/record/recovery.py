@@ -108,4 +108,34 @@ def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
         cut = " (cut off by a crash)" if take.recovered else ""
         say(f"{take.name}: recovered {take.received} frames{cut}, {len(clips)} clip(s): "
             + ", ".join(c.id for c in clips))
+    _recover_footage(lib, known, say, fail)
     return done
+
+
+def _recover_footage(lib, known: set[str], say, fail) -> None:
+    """Cut the camera footage of recorded takes (TAKE.footage beside TAKE.take) to those of their clips that
+    lack it: a take just recovered, or one whose import a crash cut off before its video was cut."""
+    from ..footage import FootageError
+    from .camera import attach_take_footage, take_footage_folder
+
+    folder = Path(lib.root) / RECORDING_DIR
+    filmed = [log for log in sorted(folder.glob("*.take"))
+              if log.stem in known and (take_footage_folder(log) / "footage.json").is_file()]
+    if not filmed:
+        return
+    lacking = {c.take for c in lib.clips() if lib.footage(c.id) is None}
+    for log in filmed:
+        if log.stem not in lacking:
+            continue
+        try:
+            fd = hold(log)
+        except (BlockingIOError, OSError):
+            continue  # its recorder is still at work: it cuts the video itself
+        try:
+            made = attach_take_footage(lib, log.stem, take_footage_folder(log))
+        except FootageError as exc:
+            fail(f"{log.stem}: the camera footage cannot be recovered: {exc}")
+            continue
+        finally:
+            os.close(fd)
+        say(f"{log.stem}: camera footage for {len(made)} clip(s), {sum(m.frames for m in made)} frames")

@@ -1,0 +1,77 @@
+"""A take's reference video: the camera recorded beside the mocap on the take's clock, cut with its clips.
+
+While a take records, ``LIBRARY/recording/TAKE.footage/`` fills with footage
+(:mod:`rehearse.footage`): every frame stamped in seconds on the song's clock (the
+take's clock, the one its mocap frames are put on), the camera's latency taken off,
+segments closed and fsynced every second.  When the take is in the library, each clip
+gets the frames of its measures beside it (:func:`attach_take_footage`); a take a crash
+cut off gets them when it is recovered, up to the last closed segment.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..footage import CameraRecording, FootageError, FootageStats, read_footage
+
+FOOTAGE_SUFFIX = ".footage"
+
+
+def take_footage_folder(log_path: Path) -> Path:
+    """Where a take's footage is recorded: ``TAKE.footage`` beside its log ``TAKE.take``."""
+    return Path(log_path).with_suffix(FOOTAGE_SUFFIX)
+
+
+def open_camera(source: str, fps: float | None = None):
+    """The camera at ``source`` (device index, file or stream URL), opened now (a stream waits for its first
+    data); :class:`FootageError` naming it when it cannot be opened."""
+    from ..drivers.camera import Camera, CameraError
+
+    try:
+        return Camera(source, fps=fps)
+    except CameraError as exc:
+        raise FootageError(f"--camera {exc}") from None
+
+
+def take_camera(source: str, log_path: Path, t_zero: float, *, latency_s: float = 0.0, fps: float | None = None,
+                segment_s: float = 1.0, camera=None) -> CameraRecording:
+    """A camera recording for the take logged at ``log_path`` whose song second 0 is Unix time ``t_zero``.
+
+    Frames are stamped on the song's clock (``time.time() - t_zero``, the clock the recorder
+    puts mocap frames on) minus ``latency_s``.  Not started: call ``start()``.
+    """
+    return CameraRecording(source, take_footage_folder(log_path), lambda: time.time() - t_zero, clock_name="take",
+                           latency_s=latency_s, fps=fps, segment_s=segment_s, camera=camera)
+
+
+def camera_summary(source: str, stats: FootageStats) -> str:
+    """One line on what the camera recorded."""
+    line = (f"camera {source}: {stats.frames} frames in {stats.segments} segment(s), {stats.dropped} dropped by the "
+            f"source, {stats.late} too late for the encoder")
+    return line + (f"; {stats.error}" if stats.error else "")
+
+
+def attach_take_footage(lib, take_name: str, folder: Path, clock_shift_s: float = 0.0) -> list:
+    """Cut the take's footage in ``folder`` to each of its clips in the open library ``lib`` (those without
+    footage yet, so running it again after a crash finishes the job); the :class:`ClipFootage` made.
+
+    ``clock_shift_s``: how far the take moved on the song's clock after recording (re-anchored on a drum
+    machine's clicks): a frame at footage time ``t`` is at ``t - clock_shift_s`` on the take's final clock.
+    """
+    footage = read_footage(folder)
+    take = lib.take(take_name)
+    made = []
+    try:
+        for clip in lib.clips():
+            if clip.take != take["name"] or lib.footage(clip.id) is not None:
+                continue
+            start = float(take["start_s"]) + clip.frame_start * clip.frame_time  # the clip's first frame, song s
+            made.append(lib.add_footage(clip.id, footage, start + clock_shift_s))
+    finally:
+        footage.close()
+    return made
+
+
+__all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera", "take_camera",
+           "take_footage_folder"]

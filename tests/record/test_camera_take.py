@@ -1,0 +1,98 @@
+"""`rehearse record --camera`: reference video beside the take, cut with its clips; kept through kill -9."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rehearse.cli import main
+from rehearse.footage import read_footage
+from rehearse.library import StepLibrary
+from tests.conftest import BUNDLED, REPO, require_program
+
+CLIP = BUNDLED / "bvh" / "cmu_12_01_walk.bvh"
+ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
+# 240 bpm in 4/4: a measure a second, so three measures and the count-in take four seconds
+TAKE = ["record", "--bpm", "240", "--measures", "3", "--count-in", "1", "--source", f"sim://{CLIP}"]
+
+
+@pytest.fixture(scope="module")
+def camera_file(tmp_path_factory) -> Path:
+    """Six seconds of a 30 fps test pattern (a file camera plays at its own rate, as a live one delivers)."""
+    ffmpeg = require_program("ffmpeg")
+    path = tmp_path_factory.mktemp("camera") / "camera.avi"
+    subprocess.run([ffmpeg, "-hide_banner", "-loglevel", "error", "-f", "lavfi", "-i",
+                    "testsrc=size=160x120:rate=30", "-t", "6", "-c:v", "mjpeg", "-q:v", "5", str(path)], check=True)
+    return path
+
+
+def _clip_video(lib: Path) -> dict[str, tuple[int, np.ndarray, float]]:
+    """clip id -> (footage frames, footage times on the clip's clock, clip seconds)."""
+    out = {}
+    with StepLibrary.open(lib, recover=False, read_only=True) as library:
+        for c in library.clips():
+            video = library.footage(c.id)
+            if video is not None:
+                footage = video.read()
+                out[c.id] = (video.frames, footage.times_s, c.frames * c.frame_time)
+    return out
+
+
+def test_each_clip_gets_its_measures_of_video_and_library_show_names_it(camera_file, tmp_path, capsys) -> None:
+    lib = tmp_path / "lib"
+    assert main([*TAKE, "--take", "cam", "--library", str(lib), "--camera", str(camera_file)]) == 0
+    assert "camera:" in capsys.readouterr().out
+    videos = _clip_video(lib)
+    assert sorted(videos) == ["cam.m001", "cam.m002", "cam.m003"]
+    for frames, times, seconds in videos.values():
+        assert abs(frames - 30 * seconds) <= 2  # a measure's second of 30 fps video, on the clip's clock
+        assert times[0] >= 0 and times[-1] < seconds and np.all(np.diff(times) > 0)
+    assert main(["library", "show", str(lib), "cam.m002"]) == 0
+    assert f"video: {lib / 'clips' / 'cam.m002.footage'}" in capsys.readouterr().out
+    assert main(["library", "show", str(lib), "cam.m002", "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)["footage"]
+    assert shown["frames"] == videos["cam.m002"][0] and shown["folder"].endswith("cam.m002.footage")
+    with StepLibrary.open(lib, recover=False) as library:  # removing a clip removes its video
+        library.remove("cam.m001")
+    assert not (lib / "clips" / "cam.m001.footage").exists()
+
+
+def test_a_camera_that_cannot_open_is_one_line_before_anything_records(tmp_path, capsys) -> None:
+    code = main([*TAKE, "--take", "nocam", "--library", str(tmp_path / "lib"), "--camera", str(tmp_path / "no.avi")])
+    err = capsys.readouterr().err
+    assert code != 0 and "no.avi: no such file" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "lib" / "recording" / "nocam.take").exists()
+
+
+def test_kill_9_mid_take_then_recover_keeps_the_clips_and_their_video(camera_file, tmp_path, capsys) -> None:
+    lib = tmp_path / "lib"
+    proc = subprocess.Popen([sys.executable, "-m", "rehearse", *TAKE, "--take", "crash", "--library", str(lib),
+                             "--camera", str(camera_file)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                            env=ENV, text=True)
+    try:
+        for line in proc.stderr:  # a beat into measure 3: measures 1 and 2 are whole in the log and the video
+            if "measure 3 beat 2" in line:
+                break
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    taken = read_footage(lib / "recording" / "crash.footage")  # the take's video, up to its last closed segment
+    assert len(taken) >= 30 * 3  # the count-in and two measures were filmed: at least 3 s closed
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    out = capsys.readouterr().out
+    assert "crash: recovered" in out and "camera footage for 2 clip(s)" in out
+    videos = _clip_video(lib)
+    assert sorted(videos) == ["crash.m001", "crash.m002"]
+    for frames, times, seconds in videos.values():
+        assert abs(frames - 30 * seconds) <= 2 and times[0] >= 0 and times[-1] < seconds
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    assert "nothing to recover" in capsys.readouterr().out
