@@ -81,6 +81,42 @@ class Health:
         return f"{self.name} off"
 
 
+class Port:
+    """The contract every transport keeps, as mido's ``BasePort`` does for MIDI ports.
+
+    ``start()`` opens the device (or begins its thread) and returns the port, so
+    ``out = OscOut(host, port).start()`` reads as one line; ports that open in their
+    constructor (listeners bound at once, so ``port=0`` can tell its number) inherit
+    this ``start``, which does nothing.  ``close()`` releases the device; calling it
+    twice is harmless.  ``with port:`` starts and closes it.  ``health`` is the
+    :class:`Health` the operator's screen shows; a port that keeps none gets one named
+    after its class, off.
+    """
+
+    health: Health
+
+    def __getattr__(self, name: str):
+        # only reached when the instance has no such attribute: a port that never set up its own Health
+        if name == "health":
+            self.health = Health(type(self).__name__.lower())
+            return self.health
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def start(self):
+        """Open the device and return the port (this default: already open since construction)."""
+        return self
+
+    def close(self) -> None:
+        """Release the device (idempotent)."""
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def user_config_file(name: str, env: str, path=None):
     """A per-installation file of rehearse's (a Path): ``path``, else ``$ENV``, else
     ``$XDG_CONFIG_HOME/rehearse/NAME``, else ``~/.config/rehearse/NAME`` (the record latency, the sACN CID)."""
