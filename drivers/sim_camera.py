@@ -60,23 +60,32 @@ class SimCamera:
             self._t0 = self._clock()
         shown = self._t0 + self._k / self.fps
         arrival = max(shown + self.latency_s + self._rng.uniform(0.0, self.jitter_s), self._last_arrival)
-        while (left := arrival - self._clock()) > 0:
-            if self._released.is_set():
-                return False, None
-            self._sleep(min(left, 0.02))
-        self._k += 1
-        self._last_arrival = arrival
-        if self.frames_left is not None:
-            self.frames_left -= 1
+        # drawn once its exposure is over and before it is handed out: drawing time is not latency
+        if not self._wait_until(shown + 0.5 / self.fps if self.exposure == "frame" else shown):
+            return False, None
         if self.exposure == "instant":
             img = self.scene(shown)
         else:  # the mean of 8 instants over the exposure: a light coming on mid-frame lights it part-way
             half = 0.5 / self.fps
             img = np.mean([self.scene(shown - half + (i + 0.5) / 8 * 2 * half) for i in range(8)], axis=0)
             img = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        if not self._wait_until(arrival):
+            return False, None
+        self._k += 1
+        self._last_arrival = arrival
+        if self.frames_left is not None:
+            self.frames_left -= 1
         self._size = (img.shape[1], img.shape[0])
         self.truth.append((shown, arrival))
         return True, img
+
+    def _wait_until(self, t: float) -> bool:
+        """Sleep until the monotonic instant ``t``; False when released meanwhile."""
+        while (left := t - self._clock()) > 0:
+            if self._released.is_set():
+                return False
+            self._sleep(min(left, 0.02))
+        return not self._released.is_set()
 
     def get(self, prop: int) -> float:
         """OpenCV properties: the frame rate, the frame size once known; no stream clock, no frame count."""

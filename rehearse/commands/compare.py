@@ -8,7 +8,12 @@ SHOW.json must hold a plan (`rehearse plan SHOW.json --write`); tracked.csv is w
 `rehearse track ... --show SHOW.json` writes (time_s,id,x,y,confidence, ids =
 the show's dancer ids).  --offset says where the video starts on the show's
 clock (s): tracked time 0 is show time OFFSET; --offset auto finds it by laying
-the tracks over the plan.
+the tracks over the plan (for videos from elsewhere).  Rows tracked from a cue run's
+footage (`rehearse cues run --camera SOURCE --video DIR`, then `rehearse track DIR`) carry
+show_s, the show time of each frame from the clock that fired the cues: those need no offset,
+and "timing: the video's show-clock stamps" is said (an --offset given still shifts them).
+Each dancer's lag_s is how far behind the plan they ran (s, negative = early), which only
+the stamps measure absolutely: --offset auto takes the cast's average lag for the video's start.
 
 For every dancer at every measure end: the offset from the planned mark (m), the
 lateness (how long after the measure end the mark was reached), swaps (two
@@ -41,8 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", metavar="SHOW.json", help="the show, with its plan stored (- for stdin)")
     parser.add_argument("tracked", metavar="tracked.csv", help="time_s,id,x,y[,confidence] rows (- for stdin)")
     parser.add_argument("-o", "--out", required=True, metavar="FOLDER", help="folder for index.html, PNGs, compare.json (e.g. report/)")
-    parser.add_argument("--offset", default="0", metavar="S|auto",
-                        help="show time (s) of tracked time 0 (default 0: the video starts with the show); "
+    parser.add_argument("--offset", default=None, metavar="S|auto",
+                        help="show time (s) of tracked time 0 (default: the video's show-clock stamps when the rows "
+                             "have show_s, else 0: the video starts with the show); "
                              "'auto' finds the offset that lays the tracks over the plan best")
     parser.add_argument("--tolerance", type=float, default=0.3, metavar="M",
                         help="how close (m) counts as on the mark (default 0.3)")
@@ -55,27 +61,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print compare.json's numbers on stdout (contract above)")
 
 
-def _offset(text: str, plan: dict, tracked: dict) -> float:
-    """``--offset``: seconds, or ``auto`` (estimated from the tracks and the show's ``plan``, and said on stderr)."""
+def _offset(text: str | None, plan: dict, tracked: dict, stamped: bool = False) -> tuple[float, str, str]:
+    """``--offset``: seconds, ``auto`` (estimated from the tracks and the show's ``plan``), or None (the rows'
+    show-clock stamps when ``stamped``, else 0).  Returns (offset s, timing kind, the line that says it)."""
     import math
 
     from ..track.compare import CompareError, estimate_offset
 
+    if text is None:
+        if stamped:
+            return 0.0, "stamps", "timing: the video's show-clock stamps"
+        return 0.0, "offset", "timing: --offset 0 (the video starts with the show)"
     if text.strip().lower() == "auto":
         offset, err = estimate_offset(plan, tracked)
-        log.info(f"compare: --offset auto: {offset:.3f} s (mean distance from the plan there {err * 100:.0f} cm)")
-        return offset
+        return offset, "auto", (f"timing: --offset auto: {offset:.3f} s, found by laying the tracks over the plan "
+                                f"(mean distance {err * 100:.0f} cm there)" + ("; the rows' show-clock stamps are not used" if stamped else ""))
     try:
         v = float(text)
     except ValueError:
         raise CompareError(f"--offset {text!r}: expected seconds or auto") from None
     if not math.isfinite(v):
         raise CompareError(f"--offset {text!r}: expected a finite number of seconds")
-    return v
+    return v, "offset", f"timing: --offset {v:g} s" + (" on top of the rows' show-clock stamps" if stamped else "")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..track.compare import CompareError, read_tracked_csv
+    from ..track.compare import CompareError, read_tracked_csv, tracked_on_show_clock
     from ..track.report import build_report, summary
 
     for name, v in (("--tolerance", args.tolerance), ("--near", args.near), ("--max-gap", args.max_gap)):
@@ -93,12 +104,14 @@ def run(args: argparse.Namespace) -> int:
     log.info(f"compare: reading {args.tracked}")
     with readable(args.tracked, ".csv") as path:
         tracked = read_tracked_csv(path)
-    offset = _offset(args.offset, show.plan, tracked)
+        stamped = tracked_on_show_clock(path)
+    offset, timing, said = _offset(args.offset, show.plan, tracked, stamped)
+    log.info(f"compare: {said}")
     log.info(f"compare: {len(tracked)} tracks; drawing the report")
     with progress("compare", unit="step") as bar:
         res = build_report(show, tracked, args.out, offset_s=offset, progress=bar.callback, tolerance_m=args.tolerance,
-                           late_s=args.late, max_gap_s=args.max_gap, near_m=args.near)
-    line = f"{args.out}: {summary(res)}; open {args.out.rstrip('/')}/index.html"
+                           late_s=args.late, max_gap_s=args.max_gap, near_m=args.near, timing=timing)
+    line = f"{args.out}: {summary(res)}; {said}; open {args.out.rstrip('/')}/index.html"
     if args.json:
         print(json.dumps(res))
         log.info(line)

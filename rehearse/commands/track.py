@@ -9,7 +9,10 @@ show's dancer list (--show gives the names: marker 0 is the first dancer);
 without --show tracks are named m0, m1, ...  The floor calibration (calib.toml)
 maps pixels to stage metres.  Output rows: time_s,id,x,y,confidence (seconds from
 the source's clock, metres, 0..1: 1 when seen in that frame, lower while coasting
-through an occlusion).  Progress goes to stderr: a bar on a terminal, a plain line every
+through an occlusion).  VIDEO may be footage (a folder, as `rehearse cues run --camera SOURCE --video DIR`
+records): its frames are tracked at their stamps, and footage on the show clock writes show_s (seconds of
+show time) in place of time_s, which `rehearse compare` lays over the plan as it is, with no --offset.
+Progress goes to stderr: a bar on a terminal, a plain line every
 10 s in a log file, none with -q.  - reads the video, --calib or --show from stdin and
 writes -o (the CSV) or --annotate to stdout.
 
@@ -60,7 +63,7 @@ import argparse
 import contextlib
 import logging
 
-from ..track.pipeline import TrackError, csv_text, track_video
+from ..track.pipeline import SHOW_TIME_COLUMN, TrackError, csv_text, footage_clock, track_video
 from . import Verb
 from .streams import is_stdio, only_one_stdin, only_one_stdout, readable, writable, writes
 
@@ -72,7 +75,8 @@ PLANNED_ID = 500  # PSN tracker id of dancer i's planned position: 500 + i (trac
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("video", metavar="VIDEO|CAMERA",
-                        help="a video file (- for stdin), a device index (0) or a stream URL")
+                        help="a video file (- for stdin), a device index (0), a stream URL, or footage (a folder: "
+                             "`cues run --video DIR`, tracked at its frames' stamps)")
     parser.add_argument("--calib", metavar="calib.toml",
                         help="floor calibration (image -> stage), from `rehearse track calibrate` (- for stdin)")
     parser.add_argument("--show", metavar="SHOW.json",
@@ -116,11 +120,12 @@ def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
                         help="calibrate from a video: use its first N frames (median marker positions)")
 
 
-def write_csv(rows: list, path: str) -> None:
-    """``time_s,id,x,y,confidence`` rows, written atomically (``-``: to stdout)."""
+def write_csv(rows: list, path: str, time_column: str = "time_s") -> None:
+    """``time_s,id,x,y,confidence`` rows, written atomically (``-``: to stdout); ``time_column`` ``show_s`` for
+    rows on the show clock."""
     from .streams import write_bytes
 
-    write_bytes(path, csv_text(rows).encode("utf-8"))
+    write_bytes(path, csv_text(rows, time_column).encode("utf-8"))
 
 
 class AnnotateSink:
@@ -399,8 +404,11 @@ def run(args: argparse.Namespace) -> int:
         log.warning(f"interrupted; keeping the {len(rows)} rows tracked so far")
     if not args.out:
         return 130 if interrupted else 0
-    write_csv(rows, args.out)
+    clock = footage_clock(video)
+    write_csv(rows, args.out, SHOW_TIME_COLUMN if clock == "show" else "time_s")
     say = log.info if is_stdio(args.out) or is_stdio(args.annotate) else print
+    log.info("timing: the video's show-clock stamps (show_s)" if clock == "show" else
+             f"timing: the footage's {clock} clock" if clock else "timing: the video's own clock (time_s from its start)")
     if args.annotate:
         say(f"{'<stdout>' if is_stdio(args.annotate) else args.annotate}: the video with tracks, ids and the stage grid")
     ids = sorted({r.id for r in rows})

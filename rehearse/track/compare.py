@@ -53,25 +53,32 @@ class Track:
 MAX_TRACKED_BYTES = 1_000_000_000  # 10 dancers at 60 fps for 8 hours is ≈ 700 MB
 
 
+SHOW_TIME = "show_s"  # the time column of rows already on the show clock (tracked from show-clock footage)
+
+
 def read_tracked_csv(path: str | Path) -> dict[str, Track]:
-    """``time_s,id,x,y[,confidence]`` rows (as ``rehearse track`` writes them) grouped by id, each sorted by time."""
+    """``time_s,id,x,y[,confidence]`` rows (as ``rehearse track`` writes them) grouped by id, each sorted by time.
+
+    ``show_s`` in place of ``time_s`` is read the same way: times already on the show clock
+    (:func:`tracked_on_show_clock` tells them apart)."""
     import io
 
     p = Path(path)
     text = read_text(p, MAX_TRACKED_BYTES, CompareError, "a tracked CSV")
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
-        need = {"time_s", "id", "x", "y"}
-        if not reader.fieldnames or not need <= set(reader.fieldnames):
+        fields = set(reader.fieldnames or ())
+        column = SHOW_TIME if SHOW_TIME in fields and "time_s" not in fields else "time_s"
+        if not {column, "id", "x", "y"} <= fields:
             raise CompareError(f"{p}: header must have time_s,id,x,y (got {reader.fieldnames})")
         by: dict[str, list[tuple[float, float, float]]] = {}
         for n, row in enumerate(reader, start=2):
             try:
-                v = (float(row["time_s"]), float(row["x"]), float(row["y"]))
+                v = (float(row[column]), float(row["x"]), float(row["y"]))
             except (TypeError, ValueError):
                 raise CompareError(f"{p}: line {n}: time_s, x and y must be numbers") from None
             if not all(map(np.isfinite, v)) or not row["id"]:
-                raise CompareError(f"{p}: line {n}: time_s, x and y must be finite and id not empty")
+                raise CompareError(f"{p}: line {n}: {column}, x and y must be finite and id not empty")
             by.setdefault(row["id"], []).append(v)
     except csv.Error as exc:
         raise CompareError(f"{p}: not CSV: {exc}") from None
@@ -79,6 +86,54 @@ def read_tracked_csv(path: str | Path) -> dict[str, Track]:
     for k, rows in by.items():
         a = np.array(sorted(rows))
         out[k] = Track(a[:, 0], a[:, 1:])
+    return out
+
+
+def tracked_on_show_clock(path: str | Path) -> bool:
+    """Whether a tracked CSV's times are the show's (its header names ``show_s``: tracked from footage that a
+    cue run stamped on the show clock), rather than the video's own from its start."""
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            header = next(csv.reader([f.readline()]), [])
+    except (OSError, UnicodeDecodeError):
+        return False  # read_tracked_csv names the problem
+    return SHOW_TIME in header and "time_s" not in header
+
+
+def dancer_lags(plan: dict, tracked: dict[str, Track], max_lag_s: float = 1.0, step_s: float = 0.01,
+                min_change_m: float = 0.05) -> dict[str, float | None]:
+    """How far (s) each dancer runs behind the plan: the delay that lays their track (on show time) best over
+    their planned path, searched over ±``max_lag_s`` at ``step_s`` and refined by a parabola (positive = late).
+
+    None for a dancer without tracking inside the plan, or whose best and worst delays lay the track over
+    the plan less than ``min_change_m`` (m) apart (standing still: no timing to see).
+    """
+    from ..stage.plan import plan_from_json, sample
+
+    ids, t, pos, fac = plan_from_json(plan)
+    lags = np.arange(-max_lag_s, max_lag_s + step_s / 2, step_s)
+    out: dict[str, float | None] = {}
+    for j, d in enumerate(ids):
+        tr = tracked.get(d)
+        inside = None if tr is None else (tr.times >= t[0]) & (tr.times <= t[-1])
+        if tr is None or inside.sum() < 3:
+            out[d] = None
+            continue
+        k = np.nonzero(inside)[0]
+        k = k[np.linspace(0, len(k) - 1, min(400, len(k))).round().astype(int)]
+        q = tr.times[k][None, :] - lags[:, None]  # (L, S): the plan time each sample is at, for each delay
+        planned = sample(t, pos[:, j:j + 1], fac[:, j:j + 1], q.ravel())[0].reshape(len(lags), len(k), 2)
+        score = np.linalg.norm(planned - tr.xy[k][None], axis=2).mean(axis=1)
+        if np.ptp(score) < min_change_m:
+            out[d] = None
+            continue
+        b = int(np.argmin(score))
+        frac = 0.0
+        if 0 < b < len(lags) - 1:
+            y0, y1, y2 = score[b - 1:b + 2]
+            den = y0 - 2 * y1 + y2
+            frac = float(np.clip(0.5 * (y0 - y2) / den, -0.5, 0.5)) if den > 0 else 0.0
+        out[d] = round(float(lags[b] + frac * step_s), 4) + 0.0
     return out
 
 
@@ -163,19 +218,22 @@ def shift(tracked: dict[str, Track], offset_s: float) -> dict[str, Track]:
 
 
 def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
-            late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5) -> dict:
+            late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5, timing: str = "offset") -> dict:
     """The comparison as ``compare.json`` data; see :func:`compare_with_timeline`."""
-    return compare_with_timeline(plan, tracked, offset_s, tolerance_m, late_s, max_gap_s, near_m)[0]
+    return compare_with_timeline(plan, tracked, offset_s, tolerance_m, late_s, max_gap_s, near_m, timing)[0]
 
 
 def compare_with_timeline(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
-                          late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5
+                          late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5, timing: str = "offset"
                           ) -> tuple[dict, tuple[list[str], np.ndarray, np.ndarray, np.ndarray]]:
     """The comparison as ``compare.json`` data: ``{"dancers": {id: {...}}, "measures": [{"index", "errors"}]}``.
 
     Per dancer: ``mean_error_m``, ``max_error_m`` (over measure ends with tracking), ``late_measures``
     (indices), ``lateness_s`` (per measure, ``None`` = not reached), ``tracked_measures``, ``swaps`` and
-    ``near_misses`` (counts).  Top level also: ``swaps`` (see :func:`find_swaps`) and ``near_misses``
+    ``near_misses`` (counts), ``lag_s`` (how far behind the plan they ran, :func:`dancer_lags`; None when it
+    cannot be seen).  ``timing`` (``"stamps"``: the tracks came on show time from the video's show-clock
+    stamps; ``"offset"``: ``offset_s`` was given; ``"auto"``: it was estimated) is kept in the settings.
+    Top level also: ``swaps`` (see :func:`find_swaps`) and ``near_misses``
     (:func:`find_near_misses`, closer than ``near_m``).  Also returns the :func:`timeline` (on show time) the
     near-misses were found on, for the report's pictures.
     """
@@ -229,14 +287,16 @@ def compare_with_timeline(plan: dict, tracked: dict[str, Track], offset_s: float
     swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
     line = timeline(plan, shifted, max_gap_s)
     near = find_near_misses(ids, *line[1:], mt, index, near_m)
+    lags = dancer_lags(plan, shifted)
     for d in ids:
+        dancers[d]["lag_s"] = lags.get(d)
         dancers[d]["swaps"] = sum(d in s["dancers"] for s in swaps)
         dancers[d]["near_misses"] = sum(d in e["dancers"] for e in near)
     measures = [{"index": index[m], "time_s": round(float(mt[m]), 6),
                  "errors": {d: num(err[m, j]) for j, d in enumerate(ids)},
                  "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(M)]
     return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
-            "settings": {"offset_s": offset_s, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
+            "settings": {"offset_s": offset_s, "timing": timing, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
 
 
 def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:
