@@ -15,7 +15,7 @@ stream carries no frame number and no capture time.  TCP loses nothing in
 transit, so by default every frame received is the next frame (numbered in
 order; a sender that stalls shows as silence, which the recorder reports);
 ``by_arrival=True`` numbers them by arrival time instead
-(:class:`drivers.osc_mocap.ArrivalCounter`), for a sender known to skip frames.
+(:class:`drivers.osc.mocap.ArrivalCounter`), for a sender known to skip frames.
 
 The binary variant goes to UDP port 7002: one datagram per frame, a 64-byte
 header then ``DataCount`` little-endian float32 values.  The header, packed
@@ -29,7 +29,7 @@ little-endian (the Perception Neuron SDK's ``BvhDataHeader``, ``Pack=1``)::
 With ``bWithReference`` the first 6 values are a reference bone (position and
 rotation) that is not part of the avatar's channels.  UDP may lose frames and
 the header carries no frame number: frames are numbered by arrival
-(:class:`drivers.osc_mocap.ArrivalCounter`).
+(:class:`drivers.osc.mocap.ArrivalCounter`).
 
 Core (pure): :func:`parse_frame`, :func:`encode_frame`, :class:`BvhFrameParser`,
 :func:`parse_binary_frame`, :func:`encode_binary_frame`.  Transport:
@@ -48,8 +48,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import DecodeError
-from .osc_mocap import ArrivalCounter, read_stream
+from . import DecodeError, Port
+from .osc.mocap import ArrivalCounter
+from .osc.transport import read_stream
 
 DEFAULT_PORT = 7001
 BINARY_PORT = 7002
@@ -208,7 +209,7 @@ class BvhFrameParser(_Frames):
         self._deliver(avatar, name, values, t, out)
 
 
-class BvhBroadcastReceiver:
+class BvhBroadcastReceiver(Port):
     """Connects to a BVH broadcast server (Axis Neuron, or the simulated studio) and reads its frames.
 
     :meth:`poll` waits at most ``timeout`` s; a lost or refused connection is
@@ -324,7 +325,7 @@ def parse_binary_frame(data: bytes, channels: int | None = None) -> tuple[int, s
     return avatar, name, values
 
 
-class BvhBinaryReceiver(_Frames):
+class BvhBinaryReceiver(_Frames, Port):
     """Receives the binary BVH broadcast on a UDP port (``port=0`` picks one, see :attr:`port`)."""
 
     def __init__(self, channels: int, host: str = "127.0.0.1", port: int = BINARY_PORT, frame_time: float = 1 / 60,

@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from . import DecodeError, DriverError, Health, RefreshLoop
+from . import DecodeError, DriverError, Health, Port, RefreshLoop
 
 SOM = 0x7E  # start of message
 EOM = 0xE7  # end of message
@@ -215,7 +215,7 @@ class FrameDecoder:
 # -- transport ---------------------------------------------------------------------
 
 
-class EnttecPro:
+class EnttecPro(Port):
     """An Enttec DMX USB Pro on a serial port, refreshed by its own thread.
 
     ``set_channels`` only changes the buffer; the refresh thread writes it at

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import DecodeError, DriverError, Health
+from . import DecodeError, DriverError, Health, Port
 
 
 class FloorError(DriverError):
@@ -253,7 +253,7 @@ def parse_reply(line: bytes) -> None:
     raise DecodeError(f"spike marks: reply {text[:40]!r} is neither OK nor ERR")
 
 
-class SpikeMarks:
+class SpikeMarks(Port):
     """The spike-mark device on a serial port: sends lines, checks each reply, reopens a lost port.
 
     ``show`` never raises for a lost device: it reports ``False`` and the

@@ -69,7 +69,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import DecodeError, DriverError, Health, RefreshLoop, user_config_file
+from . import DecodeError, DriverError, Health, Port, RefreshLoop, user_config_file
 
 ARTNET_PORT = 6454
 SACN_PORT = 5568
@@ -438,7 +438,7 @@ def _check_ipv4(addr: str, what: str) -> str:
     return addr
 
 
-class _UdpDmxSender:
+class _UdpDmxSender(Port):
     """Shared: a universe buffer, a UDP socket and a refresh thread repeating the last look."""
 
     def __init__(self, host: str, port: int, rate_hz: float, channels: int, name: str, bind: str | None) -> None:

@@ -18,7 +18,7 @@ IP and port (not to the sender's port); ``/eos/ping [args]`` is answered ``/eos/
 arguments; a cue that fires is announced ``/eos/out/event/cue/{list}/{cue}/fire``; ``/eos/out/active/cue``
 follows once a second.
 
-:class:`QLabPeer` and :class:`EosPeer` send like :class:`drivers.osc_out.OscOut` (same ``send``), listen on
+:class:`QLabPeer` and :class:`EosPeer` send like :class:`drivers.osc.transport.OscOut` (same ``send``), listen on
 their reply port, send a heartbeat every ``heartbeat_s`` and set their :class:`Health` to ``down`` when
 nothing has come back for ``timeout_s`` seconds.  What a reply confirms (or refuses), and what went
 unanswered, is handed to ``on_reply(kind, fields)``; the cue player logs it.
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
 from urllib.parse import parse_qsl
 
-from . import BindError, Health, bind
-from .osc_out import OscDecodeError, OscError, decode_message, encode_message
+from . import BindError, Health, Port, bind
+from .osc.codec import OscDecodeError, OscError, decode_message, encode_message
 
 QLAB_PASSCODE_ENV = "REHEARSE_QLAB_PASSCODE"
 QLAB_DEFAULT_REPLY_PORT = 53001  # where QLab 5 answers UDP clients that did not send /udpReplyPort
@@ -131,7 +131,7 @@ class _Pending:
     sent_s: float  # time.monotonic()
 
 
-class OscPeer:
+class OscPeer(Port):
     """OSC to a controller that answers: sends from the socket it listens on (``reply_port``, 0 = any free
     port), a heartbeat every ``heartbeat_s``, ``down`` after ``timeout_s`` s without a datagram from the
     peer's address.  A message whose answer is expected and has not come ``timeout_s`` s after it was sent

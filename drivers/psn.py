@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from . import DecodeError, Health, bind
+from . import DecodeError, Health, Port, bind
 
 DEFAULT_GROUP = "236.10.10.10"
 DEFAULT_PORT = 56565
@@ -215,7 +215,7 @@ def _tracker(tid: int, data: bytes) -> Tracker:
     return t
 
 
-class PsnSender:
+class PsnSender(Port):
     """Sends PSN packets by UDP to ``group``:``port`` (multicast, TTL ``ttl``; ``interface`` picks the NIC by address)."""
 
     def __init__(self, system_name: str = "rehearse", group: str = DEFAULT_GROUP, port: int = DEFAULT_PORT,
@@ -265,7 +265,7 @@ def is_multicast(host: str) -> bool:
         return False
 
 
-class PsnReceiver:
+class PsnReceiver(Port):
     """Listens for PSN on ``group``:``port`` (a multicast group, joined on ``interface``, or a unicast address
     to bind) and calls ``on_packet(packet, received_s)`` for every packet that decodes (``received_s``:
     ``time.monotonic()`` when it arrived), from its own thread.  Packets that do not decode are counted in

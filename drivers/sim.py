@@ -12,7 +12,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from . import Health
+from . import Health, Port
 
 # ===================================================================================
 # DMX: an in-memory universe, and an Enttec USB Pro widget on the far end of a serial port
@@ -27,7 +27,7 @@ class DmxTraceEntry:
     frame: bytes
 
 
-class SimDmxUniverse:
+class SimDmxUniverse(Port):
     """A universe that records every change (not every refresh) of its 512 slots.
 
     Has the same ``set_channels``/``channels``/``start``/``close``/``health``
@@ -62,7 +62,7 @@ class SimDmxUniverse:
         self.health.set("off", "closed")
 
 
-class _SerialTwin:
+class _SerialTwin(Port):
     """A simulated device on the far end of a serial port (a socat pty): a thread runs ``_run``."""
 
     thread_name = "sim-serial"
@@ -161,7 +161,7 @@ class SimEnttecWidget(_SerialTwin):
 # ===================================================================================
 
 
-class SimMscOut:
+class SimMscOut(Port):
     """Stands in for :class:`drivers.midi.MscOut`: encodes like it and keeps ``(t, bytes)``."""
 
     def __init__(self, name: str = "sim-msc", clock=time.monotonic) -> None:
@@ -185,8 +185,8 @@ class SimMscOut:
         self.health.set("off", "closed")
 
 
-class SimOscOut:
-    """Stands in for :class:`drivers.osc_out.OscOut`: keeps ``(t, address, args, bytes)``."""
+class SimOscOut(Port):
+    """Stands in for :class:`drivers.osc.transport.OscOut`: keeps ``(t, address, args, bytes)``."""
 
     def __init__(self, name: str = "sim-osc", clock=time.monotonic) -> None:
         self.health = Health(name)
@@ -198,7 +198,7 @@ class SimOscOut:
         return self
 
     def send(self, address: str, args=()) -> bytes:
-        from .osc_out import encode_message
+        from .osc.codec import encode_message
 
         pkt = encode_message(address, list(args))
         self.sent.append((self._clock(), address, list(args), pkt))
@@ -248,7 +248,7 @@ class SimSpikeBoard:
         return b"OK\n"
 
 
-class SimSpikeMarks:
+class SimSpikeMarks(Port):
     """Stands in for :class:`drivers.floor.SpikeMarks` in-process (same ``show``/``clear``/``health``)."""
 
     def __init__(self, name: str = "sim-spikes", clock=time.monotonic) -> None:

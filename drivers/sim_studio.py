@@ -11,7 +11,7 @@ carries that capture time as its bundle timetag.  It leaves the sender
 probability ``drop`` it is never sent.  The clip loops for as long as the
 sender runs, so a take of any length can be recorded.
 
-``settings.preset`` (a :class:`drivers.osc_mocap.Preset`) sends the frames as
+``settings.preset`` (a :class:`drivers.osc.presets.Preset`) sends the frames as
 that sender would (KinectV2-OSC, OSCeleton, NatNetThree2OSC ...): then
 ``names`` are the stream's joint names and ``positions``/``quats`` the stream's
 values (world positions for a positions-only preset).  ``settings.transport =
@@ -32,7 +32,10 @@ import numpy as np
 
 from . import BindError, bind
 from .bvh_broadcast import encode_binary_frame, encode_frame
-from .osc_mocap import Preset, encode_frame_bundle, encode_message, encode_preset_frame, joint_messages, slip_encode
+from .osc.codec import encode_message
+from .osc.framing import slip_encode
+from .osc.mocap import encode_frame_bundle, joint_messages
+from .osc.presets import Preset, encode_preset_frame
 
 
 @dataclass
@@ -153,7 +156,7 @@ class SimStudio(_Paced):
             return encode_preset_frame(s.preset, k, self.names, self.positions[f], quats,
                                        capture - self.start_time if s.timetags else 0.0)
         if s.per_joint:
-            return [encode_message("/rehearse/frame", "i", k), *joint_messages(self.names, self.positions[f],
+            return [encode_message("/rehearse/frame", [k], "i"), *joint_messages(self.names, self.positions[f],
                                                                                 self.quats[f])]
         tt = capture if s.timetags else math.nan
         return [encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt)]
