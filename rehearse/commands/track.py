@@ -417,5 +417,96 @@ def run(args: argparse.Namespace) -> int:
     return 130 if interrupted else 0
 
 
+def add_latency_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = ("Measure the camera's latency with the rig: the lights flash at known instants, the camera "
+                          "finds each flash, and the median delay is stored in the camera configuration, taken off "
+                          "every later camera recording (cues run --camera, record --camera) unless "
+                          "--camera-latency gives another.")
+    parser.add_argument("--camera", required=True, metavar="SOURCE",
+                        help="the camera: a device index or a stream URL; sim:LATENCY_MS[:JITTER_MS] is a simulated "
+                             "camera watching --out dmx=sim (to try the command)")
+    parser.add_argument("--out", required=True, metavar="NAME=SPEC",
+                        help="the DMX output that flashes, as for `cues run` (dmx=enttec:/dev/ttyUSB0, "
+                             "dmx=artnet:HOST, dmx=sacn:HOST, dmx=sim)")
+    parser.add_argument("--rig", metavar="RIG.toml", help="the fixture patch (default: the demo patch, as `cues run`)")
+    parser.add_argument("--fixture", action="append", default=[], metavar="NAME",
+                        help="flash this fixture of the patch (repeatable; default every fixture)")
+    parser.add_argument("--roi", metavar="X,Y,W,H", help="watch this region of the frame (px; default the whole frame)")
+    parser.add_argument("--flashes", type=int, default=8, metavar="N", help="how many flashes (default 8)")
+    parser.add_argument("--period", type=float, default=0.6, metavar="S",
+                        help="seconds between flashes (default 0.6; longer than the camera's latency)")
+    parser.add_argument("--on", type=float, default=0.25, metavar="S", help="seconds each flash is lit (default 0.25)")
+    parser.add_argument("--fps", type=float, help="the camera's frame rate, when it reports none")
+    parser.add_argument("--config", metavar="FILE.toml",
+                        help="where the latency is stored (default $REHEARSE_CAMERA_CONFIG, else "
+                             "~/.config/rehearse/camera.toml)")
+    parser.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (as for `cues run`)")
+
+
+def _sim_camera(spec: str, out, flasher, fps: float | None):
+    """``--camera sim:LATENCY_MS[:JITTER_MS]``: a simulated camera of that latency watching a simulated DMX output."""
+    from rehearse.drivers.camera import Camera
+    from rehearse.drivers.sim import SimDmxUniverse
+    from rehearse.drivers.sim_camera import SimCamera, dmx_scene
+
+    from ..track.latency import LatencyError
+
+    try:
+        ms = [float(v) for v in spec.split(":")[1:]]
+    except ValueError:
+        ms = []
+    if not 1 <= len(ms) <= 2 or min(ms) < 0:
+        raise LatencyError(f"--camera {spec!r}: expected sim:LATENCY_MS or sim:LATENCY_MS:JITTER_MS")
+    if not isinstance(out.device, SimDmxUniverse):
+        raise LatencyError(f"--camera {spec}: a simulated camera sees only simulated lights: give --out dmx=sim")
+    scene = dmx_scene(out.device, flasher.changing())
+    return Camera(spec, capture=SimCamera(scene, fps or 30.0, ms[0] / 1000, (ms[1] if len(ms) > 1 else 0.0) / 1000))
+
+
+def run_latency(args: argparse.Namespace) -> int:
+    """``rehearse track calibrate-latency --camera SOURCE --out dmx=...``: measure, store and say the latency."""
+    from rehearse.drivers.camera import Camera, CameraError
+
+    from ..cues.looks import default_patch
+    from ..cues.outputs import parse_outputs
+    from ..track.latency import LatencyError, calibrate, camera_frames, fixture_flasher, save_camera_latency
+    from .cues import load_rig_arg
+
+    roi = None
+    if args.roi:
+        try:
+            roi = tuple(int(v) for v in args.roi.split(","))
+        except ValueError:
+            roi = ()
+        if len(roi) != 4 or roi[2] <= 0 or roi[3] <= 0:
+            raise LatencyError(f"--roi {args.roi!r}: expected X,Y,W,H in pixels (width and height above 0)")
+    outputs = parse_outputs([args.out], dmx_rate_hz=args.dmx_rate)
+    out = next(iter(outputs.by_name.values()))
+    if out.kind != "dmx":
+        raise LatencyError(f"--out {args.out}: flashing needs a DMX output (dmx=enttec:..., artnet:, sacn:, sim)")
+    patch = load_rig_arg(args.rig)[0] or default_patch()
+    flasher = fixture_flasher(out.device, patch, args.fixture or None)
+    try:
+        cam = _sim_camera(args.camera, out, flasher, args.fps) if args.camera.startswith("sim") else \
+            Camera(args.camera, fps=args.fps)
+    except CameraError as exc:
+        raise LatencyError(f"--camera {exc}") from None
+    outputs.start()
+    try:
+        log.info(f"calibrate-latency: {args.flashes} flashes of {', '.join(args.fixture) or 'every fixture'} "
+                 f"on {out.name}, watching {args.camera}")
+        cal = calibrate(camera_frames(cam), flasher, cam.fps, flashes=args.flashes, period_s=args.period,
+                        on_s=args.on, roi=roi, method=f"flash {out.name}")
+    finally:
+        cam.release()
+        outputs.close()
+    path = save_camera_latency(cal, args.config)
+    print(f"camera latency {cal.latency_s * 1000:.1f} ms (median of {cal.flashes} of {cal.commanded} flashes seen, "
+          f"spread {cal.spread_s * 1000:.1f} ms, {cam.fps:g} fps) -> {path}")
+    return 0
+
+
 VERBS = {"calibrate": Verb("the floor calibration from the camera's view: image pixels to stage metres",
-                           add_calibrate_arguments, run_calibrate)}
+                           add_calibrate_arguments, run_calibrate),
+         "calibrate-latency": Verb("the camera's latency, measured by flashing the rig's lights (stored for every "
+                                   "later camera recording)", add_latency_arguments, run_latency)}
