@@ -23,6 +23,7 @@ and counted (``late``).
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -388,6 +389,10 @@ class CameraRecording:
     """
 
     QUEUE_S = 1.0  # frames held for a slow encoder, in seconds of video
+    # a frame waits this long (s, by arrival) before it is stamped, so frames arriving after it less delayed
+    # correct the driver clock's offset: a stream hands over its first frames in a burst, late
+    HOLD_S = 0.25
+    STOP_WAIT_S = 2.0  # how long stop() waits for a read in progress (a stream that went silent) to return
 
     def __init__(self, source: str | int, folder: Path, clock: Callable[[], float], *, clock_name: str = "take",
                  latency_s: float = 0.0, fps: float | None = None, segment_s: float = 1.0,
@@ -402,11 +407,15 @@ class CameraRecording:
         self.camera = camera
         self.stats = FootageStats()
         self._stop = threading.Event()
+        self._abandoned = threading.Event()
+        self._hold_lock = threading.Lock()  # the held frames: the grab thread's, or stop()'s once it gives up
         self._first = threading.Event()
         self._threads: list[threading.Thread] = []
         self._queue: queue.Queue[tuple[np.ndarray, float] | None] | None = None
         self._writer: FootageWriter | None = None
         self._offset: float | None = None
+        self._prev: tuple[float, float] | None = None  # the last frame's (driver time, arrival), s
+        self._held: collections.deque[tuple[float, float, np.ndarray]] = collections.deque()
         self._last_t = -math.inf
         self._started = False
 
@@ -437,17 +446,43 @@ class CameraRecording:
         """Block until the source ends (a file played out, a stream gone) or ``timeout_s``; True when it did."""
         return bool(self._threads) and (self._threads[0].join(timeout_s) or not self._threads[0].is_alive())
 
-    def _stamp(self, driver_s: float) -> float:
-        """Clock time (s) of a frame the driver stamped ``driver_s``, arriving now."""
+    def _arrived(self, driver_s: float, image: np.ndarray) -> None:
+        """A frame the driver stamped ``driver_s`` arrived now: held :data:`HOLD_S`, then stamped and queued."""
         arrived = self.clock()
         offset = arrived - driver_s
-        # The least-delayed frame seen gives the driver clock's offset; a jump of over a second
-        # (a stream that restarted its clock) starts the estimate again.
-        if self._offset is None or offset < self._offset or offset - self._offset > 1.0:
-            self._offset = offset
-        t = max(driver_s + self._offset - self.latency_s, self._last_t)
-        self._last_t = t
-        return t
+        # The least-delayed frame gives the driver clock's offset from ours, so network and decode
+        # jitter stay out of the stamps.  A driver clock that went back, or on by over a second more
+        # than ours (a stream that restarted its clock), starts the estimate again once the frames
+        # held on the old one are out; a frame that is only late keeps its driver time.
+        with self._hold_lock:
+            if self._abandoned.is_set():
+                return
+            if self._prev is not None:
+                on_driver, on_ours = driver_s - self._prev[0], arrived - self._prev[1]
+                if on_driver < 0 or on_driver > on_ours + 1.0:
+                    self._release_held(all_=True)
+                    self._offset = None
+            self._prev = (driver_s, arrived)
+            if self._offset is None or offset < self._offset:
+                self._offset = offset
+            self._held.append((arrived, driver_s, image))
+            while self._held and arrived - self._held[0][0] >= self.HOLD_S:
+                self._release_held()
+
+    def _release_held(self, all_: bool = False) -> None:
+        """Stamp and queue the oldest held frame (``all_``: every held frame); called with the hold lock."""
+        assert self._queue is not None
+        while self._held:
+            _, driver_s, image = self._held.popleft()
+            t = max(driver_s + (self._offset or 0.0) - self.latency_s, self._last_t)
+            self._last_t = t
+            try:
+                self._queue.put_nowait((image, t))
+            except queue.Full:
+                self.stats.late += 1
+            self._first.set()
+            if not all_:
+                return
 
     def _grab(self) -> None:
         cam = self.camera
@@ -462,20 +497,20 @@ class CameraRecording:
                     wait = t0 + frame.time_s - time.monotonic()
                     if wait > 0 and self._stop.wait(wait):
                         break
-                t = self._stamp(frame.time_s)
                 self.stats.dropped += int(getattr(frame, "dropped", 0))
-                try:
-                    self._queue.put_nowait((frame.image, t))
-                except queue.Full:
-                    self.stats.late += 1
-                self._first.set()
+                self._arrived(frame.time_s, frame.image)
             else:
                 if not self._stop.is_set() and getattr(cam, "live", True):
                     self.stats.error = f"camera {self.source}: the stream stopped"
         except Exception as exc:  # a camera that fails must not take the take down: reported at stop
             self.stats.error = f"camera {self.source}: {exc}"
         finally:
-            self._queue.put(None)  # blocks only until the encoder takes one item; the encoder always drains
+            with self._hold_lock:
+                if not self._abandoned.is_set():  # else stop() gave up waiting and ended the encoder itself
+                    self._release_held(all_=True)
+                    self._queue.put(None)  # blocks only until the encoder takes one item; it always drains
+            # released here, by the thread that reads it: OpenCV crashes when a capture is released mid-read
+            cam.release()
 
     def _encode(self) -> None:
         assert self._queue is not None
@@ -508,15 +543,17 @@ class CameraRecording:
         self._started = False
         self._stop.set()
         grab, encode = self._threads
-        grab.join(timeout=5.0)
-        if grab.is_alive():  # a read blocked on a silent stream: release it so the read returns
-            self.camera.release()
-            grab.join(timeout=5.0)
+        grab.join(timeout=self.STOP_WAIT_S)
+        if grab.is_alive():  # a read blocked on a silent stream: it releases the camera when it returns
+            with self._hold_lock:
+                if grab.is_alive():
+                    self._abandoned.set()
+                    self.stats.error = self.stats.error or (
+                        f"camera {self.source}: no frame for {self.STOP_WAIT_S:g} s at the end; the camera is let "
+                        "go when its read returns")
+                    self._release_held(all_=True)
+                    self._queue.put(None)  # the encoder takes it after what is queued
         encode.join()
-        if grab.is_alive():
-            self.stats.error = self.stats.error or f"camera {self.source}: the camera did not stop"
-        else:
-            self.camera.release()
         writer = self._writer
         if writer is None:  # not one frame: still leave readable (empty) footage
             writer = FootageWriter(self.folder, self._rate, (0, 0), clock=self.clock_name,

@@ -155,9 +155,10 @@ class JitteryCamera:
     live = True
 
     def __init__(self, fps: float, frames: int, latency_s: float, jitter_s: float, clock_offset_s: float,
-                 start_s: float) -> None:
+                 start_s: float, restart_at: int | None = None, late: int | None = None) -> None:
         self.fps, self.n, self.latency_s, self.jitter_s = fps, frames, latency_s, jitter_s
         self.clock_offset_s, self.start_s = clock_offset_s, start_s
+        self.restart_at, self.late = restart_at, late  # the camera's clock restarts there; that frame is 0.5 s late
         self.dropped = 0
         self.released = threading.Event()
 
@@ -165,18 +166,23 @@ class JitteryCamera:
         rng = np.random.default_rng(7)
         for k in range(self.n):
             captured = self.start_s + k / self.fps  # on time.monotonic()
-            arrive = captured + self.latency_s + rng.uniform(0, self.jitter_s)
+            arrive = captured + self.latency_s + rng.uniform(0, self.jitter_s) + (0.5 if k == self.late else 0.0)
             time.sleep(max(0.0, arrive - time.monotonic()))
-            yield Frame(k, captured - self.clock_offset_s, card(k))
+            restarted = self.restart_at is not None and k >= self.restart_at
+            yield Frame(k, captured - self.clock_offset_s - (500.0 if restarted else 0.0), card(k))
 
     def release(self) -> None:
         self.released.set()
 
 
-def test_camera_frames_are_stamped_within_a_frame_of_their_capture_on_the_take_clock(tmp_path: Path) -> None:
+@pytest.mark.parametrize("restart_at, late", [(None, None), (20, None), (None, 20)],
+                         ids=["steady", "camera-clock-restarts", "one-frame-late"])
+def test_camera_frames_are_stamped_within_a_frame_of_their_capture_on_the_take_clock(tmp_path: Path, restart_at,
+                                                                                    late) -> None:
     fps, latency, jitter = 30.0, 0.060, 0.025
     take_start = time.monotonic()
-    cam = JitteryCamera(fps, 45, latency, jitter, clock_offset_s=1234.5, start_s=take_start + 0.2)
+    cam = JitteryCamera(fps, 45, latency, jitter, clock_offset_s=1234.5, start_s=take_start + 0.2,
+                        restart_at=restart_at, late=late)
     rec = CameraRecording("sim", tmp_path / "f", lambda: time.monotonic() - take_start, latency_s=latency,
                           segment_s=0.5, camera=cam)
     rec.start()
@@ -190,3 +196,53 @@ def test_camera_frames_are_stamped_within_a_frame_of_their_capture_on_the_take_c
     assert np.abs(error).max() <= 1 / fps, f"stamp errors up to {np.abs(error).max() * 1000:.1f} ms"
     assert [which(img) for _, img in footage.frames()] == list(range(45))
     assert json.loads((tmp_path / "f" / "footage.json").read_text())["stats"]["frames"] == 45
+
+
+def test_a_udp_stream_of_known_latency_and_jitter_is_stamped_on_one_steady_offset(tmp_path: Path) -> None:
+    """ffmpeg streams a rendered clip over UDP on loopback; the frames are handed to it 60 ms (+ up to 25 ms of
+    jitter) after their capture.  The stamps use the stream's own clock, so the jitter and the late burst of the
+    first frames (OpenCV hands over what it buffered while opening) stay out: every frame is within a frame
+    interval of the others' offset.  That offset is the camera's whole latency beyond the 60 ms given, here
+    ffmpeg's encoder and decoder pipeline (some 4 frames): what a latency calibration measures and takes off."""
+    from rehearse.drivers.camera import Camera
+    from rehearse.drivers.sim_stream_camera import StreamedCamera, read_number
+    from tests.conftest import require_program
+    from tests.drivers.peers import free_port
+    from tests.drivers.test_camera import _udp_port_bound
+
+    require_program("ffmpeg")
+    fps, latency, jitter = 30.0, 0.060, 0.025
+    port = free_port()
+    opened: dict = {}
+
+    def open_camera() -> None:  # opening blocks until the stream's first frames come, so it waits in a thread
+        try:
+            opened["cam"] = Camera(f"udp://127.0.0.1:{port}?timeout=1000000", fps=fps)
+        except BaseException as exc:  # re-raised in the test's thread
+            opened["error"] = exc
+
+    opener = threading.Thread(target=open_camera, daemon=True)
+    opener.start()
+    deadline = time.monotonic() + 60
+    while not _udp_port_bound(port) and opener.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    zero = time.time()  # the take's clock: seconds since now
+    with StreamedCamera(port, fps=fps, latency_s=latency, jitter_s=jitter, frames=60) as sender:
+        sender.start(zero + 0.1)
+        opener.join(60)
+        if "error" in opened:
+            raise opened["error"]
+        rec = CameraRecording("udp", tmp_path / "f", lambda: time.time() - zero, latency_s=latency,
+                              camera=opened["cam"])
+        rec.start()
+        assert sender.done(60)
+        rec.wait_ended(10)  # the stream ends with its timeout after the last frame
+        stats = rec.stop()
+    footage = read_footage(tmp_path / "f")
+    numbers = np.array([read_number(img) for _, img in footage.frames()])
+    assert stats.frames == len(footage) >= 50 and np.all(np.diff(numbers) == 1)  # in order, none lost
+    captured = {n: c - zero for n, c, _ in sender.truth}
+    error = footage.times_s - np.array([captured[n] for n in numbers])
+    steady = np.median(error)
+    assert 0 <= steady < 0.3  # what is left to calibrate: the pipeline's own delay, never a negative one
+    assert np.abs(error - steady).max() <= 1 / fps, f"stamps off their offset by {np.abs(error - steady).max():.3f} s"
