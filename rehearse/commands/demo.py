@@ -17,7 +17,9 @@ Writes, with progress, into the output folder:
   rehearsal/                     a synthetic overhead video of the plan (dancers wearing markers),
                                  tracked back to stage positions and compared with the plan
   cues/                          the cue list run headless on simulated devices:
-                                 cue-log.jsonl, dmx-trace.jsonl, floor-marks.json, osc-msc.jsonl
+                                 cue-log.jsonl, dmx-trace.jsonl, floor-marks.json, osc-msc.jsonl, and
+                                 video/: a simulated overhead camera's footage of the run, every
+                                 frame stamped with the show's time from the clock that fired the cues
 
 A line per stage goes to stderr as it ends (-q: none).  JSON contract (--json, on stdout at the end):
   {"out": str, "elapsed_s": float, "stages": [{"stage": int, "of": int, "summary": str, "elapsed_s": float}],
@@ -238,9 +240,15 @@ def run(args: argparse.Namespace) -> int:
 
         show.cues = default_demo_cues(show)
         save_show(show, out / "show.json")
-        result = run_demo_cues(show, out / "cues")
+        result = run_demo_cues(show, out / "cues", video=True)
         late = f"latest {result.late_ms_max:.1f} ms after schedule"
-        step(f"cues: {len(result.fired)} fired on simulated DMX/MSC/OSC/floor, {late} -> cues/")
+        filmed = ""
+        if "video" in result.files:  # the overhead camera filmed the run on the show clock
+            clocked = json.loads((Path(result.files["video"]) / "show-clock.json").read_text(encoding="utf-8"))
+            filmed = (f"; the overhead camera filmed it, {clocked['frames']} frames stamped on the show clock "
+                      f"(measures {clocked.get('from', {}).get('measure', '-')}-"
+                      f"{clocked.get('to', {}).get('measure', '-')}) -> cues/video/")
+        step(f"cues: {len(result.fired)} fired on simulated DMX/MSC/OSC/floor, {late} -> cues/{filmed}")
         for problem in result.problems:
             problems.append(problem)
             log.warning(f"problem: {problem}")

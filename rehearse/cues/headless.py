@@ -223,6 +223,7 @@ def run_demo_cues(
     go_after_s: float = 1.0,
     timeout_s: float = 120.0,
     rig: str | Path | None = DEMO_RIG,
+    video: bool = False,
 ) -> RunResult:
     """Run the show's cue list (or :func:`default_demo_cues` when it has none) headless on simulated devices.
 
@@ -231,7 +232,8 @@ def run_demo_cues(
     ``cue-log.jsonl`` (every event and fired cue with scheduled and actual
     time), ``dmx-trace.jsonl`` (every change of the simulated DMX universe),
     ``floor-marks.json`` (the spike marks lit at the end) and ``osc-msc.jsonl``.  ``rig``: fixtures
-    and moving heads (default ``config/devices/demo-rig.toml`` when present).
+    and moving heads (default ``config/devices/demo-rig.toml`` when present).  ``video``: also film the plan
+    with a simulated overhead camera into ``video/``, stamped on the run's show clock (:func:`demo_show_video`).
     """
     from .looks import load_rig
 
@@ -250,11 +252,18 @@ def run_demo_cues(
                     patch=patch, heads=heads, **ctx)  # fmt: skip
     player.start(run_clock=False)  # the first GO starts the music
     player.set_rate(rate)
+    camera = None
     try:
+        if video and show.plan:
+            from .video import demo_show_video
+
+            camera = demo_show_video(show, clock, out / "video")
         done = run_headless(player, go_after_s=go_after_s, timeout_s=timeout_s)
         time.sleep(min(1.0, max(c.duration_s for c in cues) / rate) if len(cues) else 0)  # let the last fade land
         devices = outputs.health_lines()
     finally:
+        if camera is not None:  # before the player closes the clock that stamps it
+            camera.stop()
         player.close()
     files = {"cues": str(out / "cues.json"), "log": str(log), "dmx_trace": str(out / "dmx-trace.jsonl")}
     write_dmx_trace(outputs, out / "dmx-trace.jsonl", player._t_start)
@@ -268,6 +277,8 @@ def run_demo_cues(
             for t, addr, args, _ in outputs.by_name[name].device.sent:
                 f.write(json.dumps({"t_s": round(t - player._t_start, 4), "osc": name, "address": addr, "args": args}) + "\n")
     files["osc_msc"] = str(out / "osc-msc.jsonl")
+    if camera is not None:
+        files["video"] = str(out / "video")
     return RunResult(
         [r.number for r in player.log],
         max((r.late_ms for r in player.log if r.how != "go"), default=0.0),

@@ -264,3 +264,30 @@ def open_show_video(source: str, folder: str | Path, clock, tempo_map: TempoMap,
         except CameraError as exc:
             raise VideoError(f"--camera {exc}") from None
     return ShowVideo(camera, folder, clock, latency_s=lat, latency_from=said, tempo_map=tempo_map).start()
+
+
+DEMO_CAMERA = {"fps": 10.0, "size": (640, 360), "latency_s": 0.08, "jitter_s": 0.01}  # a small, late webcam
+
+
+def demo_show_video(show, clock, folder: str | Path) -> ShowVideo:
+    """The demo's overhead camera during its cue run, started: a simulated camera (:data:`DEMO_CAMERA`: 80 ms
+    late plus up to 10 ms jitter) filming the show's plan at the show time ``clock`` (the run's clock) says,
+    recorded on that clock with the latency taken off, as `cues run --camera SOURCE --video DIR` records."""
+    from rehearse.drivers.camera import Camera
+    from rehearse.drivers.sim_camera import SimCamera
+
+    from ..stage.plan import plan_from_json
+    from ..track.synthetic import Render, _marker_bits, empty_stage, render_frame, sample_plan
+
+    _, times, pos, fac = plan_from_json(show.plan)
+    r = Render(size=DEMO_CAMERA["size"], fps=DEMO_CAMERA["fps"])
+    H, base, bits = r.homography(), empty_stage(r), _marker_bits(pos.shape[1])
+
+    def stage_at(mono: float) -> np.ndarray:
+        s = clock.now(mono)
+        p, f = sample_plan(np.array([0.0 if s is None else s]), times, pos, fac)
+        return render_frame(base, H, p[0], f[0], bits, r)
+
+    sim = SimCamera(stage_at, r.fps, DEMO_CAMERA["latency_s"], DEMO_CAMERA["jitter_s"])
+    return ShowVideo(Camera("sim://demo", capture=sim), folder, clock, latency_s=DEMO_CAMERA["latency_s"] + 0.005,
+                     latency_from="the demo camera's, as calibrated", tempo_map=show.music.tempo_map).start()

@@ -200,7 +200,7 @@ def summarise(delays: np.ndarray, fps: float, method: str) -> LatencyCalibration
 
 class DmxFlasher:
     """Turns fixtures of a DMX output full white and back to black; each call returns the instant
-    (``time.monotonic()``) the frame was handed to the device."""
+    (``time.monotonic()``) the frame was handed to the device (just before the call)."""
 
     def __init__(self, device, on: dict[int, int], off: dict[int, int]) -> None:
         """``device``: a started DMX device (``set_channels``); ``on``/``off``: channel (1-based) -> value."""
@@ -219,8 +219,11 @@ class DmxFlasher:
         return [self.first + k for k, (a, b) in enumerate(zip(self._on, self._off, strict=True)) if a != b]
 
     def set(self, lit: bool) -> float:
+        # the instant before the call: the light cannot change earlier, and a thread switch inside the call
+        # (Python hands the interpreter to another thread every 5 ms) must not make the command look later
+        t = time.monotonic()
         self.device.set_channels(bytes(self._on if lit else self._off), self.first)
-        return time.monotonic()
+        return t
 
 
 def fixture_flasher(device, patch: dict, names: list[str] | None = None) -> DmxFlasher:

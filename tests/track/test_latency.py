@@ -70,15 +70,16 @@ def test_flashes_the_camera_did_not_see_are_nan_and_too_few_is_one_line() -> Non
 
 
 def test_a_simulated_camera_of_known_latency_through_a_sim_dmx_output() -> None:
-    """90 ms late plus up to 10 ms jitter: the latency found is within a frame of the truth (measured: within
-    a few ms), and the frames' times corrected by it are within a frame of when they were taken."""
+    """90 ms late plus up to 10 ms jitter, frames stamped on arrival (no driver clock, so each keeps its
+    jitter): the latency found is within a frame of the mean delay (bench/camera_latency.py: within a few ms),
+    and the frames' arrival times corrected by it are within a frame of when they were taken."""
     latency, jitter = 0.09, 0.01
     outputs = parse_outputs(["dmx=sim"])
     outputs.start()
     dmx = outputs.by_name["dmx"].device
     flasher = fixture_flasher(dmx, default_patch())
     sim = SimCamera(dmx_scene(dmx, flasher.changing()), FPS, latency, jitter, exposure="frame", seed=4)
-    cam = Camera("sim", capture=sim)
+    cam = Camera("sim://arrival", capture=sim)  # a live source without stream times: stamped on arrival
     frames = camera_frames(cam)
     cal = calibrate(frames, flasher, FPS, flashes=6, period_s=0.3, on_s=0.12, settle_s=0.2, tail_s=0.3)
     cam.release()
