@@ -20,7 +20,7 @@ import socket
 import threading
 import time
 
-from rehearse.drivers.osc_out import OscDecodeError, decode_message, encode_message
+from rehearse.drivers.osc.codec import OscDecodeError, decode_message, encode_message
 
 
 class _FakePeer:

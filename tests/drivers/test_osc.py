@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rehearse.drivers.osc_out import (
+from rehearse.drivers.osc_out import (  # the old path: it must keep working until every importer moves
     ControlPolicy,
     ControlRefused,
     ControlServer,

@@ -1,4 +1,4 @@
-"""drivers/osc_mocap.py: the lean OSC decoder, the rehearse frame scheme, and liblo's oscsend as a real sender."""
+"""drivers/osc (codec, mocap, presets, receiver): the lean OSC decoder, the rehearse frame scheme, and liblo's oscsend as a real sender."""
 
 from __future__ import annotations
 
@@ -13,19 +13,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rehearse.drivers.osc_mocap import (
+from rehearse.drivers.osc.codec import (
     IMMEDIATELY,
-    FrameAssembler,
-    MocapReceiver,
-    OscMocapDecodeError,
+    OscDecodeError,
     decode_packet,
     encode_bundle,
-    encode_frame_bundle,
     encode_message,
-    parse_osc_url,
     timetag_to_unix,
     unix_to_timetag,
 )
+from rehearse.drivers.osc.mocap import FrameAssembler, encode_frame_bundle
+from rehearse.drivers.osc.receiver import MocapReceiver
+from rehearse.drivers.osc.transport import parse_osc_url
 from tests.conftest import require_program
 
 JOINTS = ["Hips", "Spine", "Head"]
@@ -39,7 +38,7 @@ def _frame(rng: np.random.Generator, n: int = 3) -> tuple[np.ndarray, np.ndarray
 
 
 def test_message_round_trip_all_types() -> None:
-    data = encode_message("/a/b", "ifdhs", 7, 1.5, -2.25, 1 << 40, "héllo")
+    data = encode_message("/a/b", [7, 1.5, -2.25, 1 << 40, "héllo"], "ifdhs")
     [(tt, addr, tags, args)] = decode_packet(data)
     assert (tt, addr, tags) == (IMMEDIATELY, "/a/b", "ifdhs")
     assert args == [7, 1.5, -2.25, 1 << 40, "héllo"]
@@ -74,8 +73,8 @@ def test_gaps_late_incomplete_and_unknown_are_counted() -> None:
     pos, q = _frame(rng, 2)
     asm.feed(encode_frame_bundle(6, JOINTS[:2], pos, q), 0.0, out)  # Head missing
     asm.feed(encode_frame_bundle(7, ["Hips", "Nose", "Spine"], *_frame(rng)), 0.0, out)
-    asm.feed(encode_message("/other", "i", 1), 0.0, out)
-    asm.feed(encode_message("/rehearse/j", "i", 1), 0.0, out)
+    asm.feed(encode_message("/other", [1], "i"), 0.0, out)
+    asm.feed(encode_message("/rehearse/j", [1], "i"), 0.0, out)
     asm.feed(b"\x00garbage!", 0.0, out)
     s = asm.stats
     assert [f.index for f in out] == [0, 1, 4, 5, 6, 7]
@@ -89,10 +88,10 @@ def test_loose_messages_make_a_frame() -> None:
     pos, q = _frame(rng)
     asm = FrameAssembler(JOINTS)
     out: list = []
-    asm.feed(encode_message("/rehearse/frame", "i", 9), 5.0, out)
+    asm.feed(encode_message("/rehearse/frame", [9], "i"), 5.0, out)
     for n, p, r in zip(JOINTS, pos, q):
         assert not out
-        asm.feed(encode_message("/rehearse/j", "sfffffff", n, *p.tolist(), *r.tolist()), 5.5, out)
+        asm.feed(encode_message("/rehearse/j", [n, *p.tolist(), *r.tolist()], "sfffffff"), 5.5, out)
     [f] = out
     assert f.index == 9 and f.receive_time == 5.0 and math.isnan(f.source_time)
     np.testing.assert_array_equal(f.quats, q)
@@ -103,7 +102,7 @@ def test_loose_messages_make_a_frame() -> None:
 def test_fuzz_random_bytes_raise_only_the_documented_error(data: bytes) -> None:
     try:
         msgs = decode_packet(data)
-    except OscMocapDecodeError as exc:
+    except OscDecodeError as exc:
         assert "\n" not in str(exc)
     else:  # whatever decodes is well-formed: an address, type tags, one argument per tag
         for _tt, address, tags, args in msgs:
@@ -120,7 +119,7 @@ def test_fuzz_corrupted_valid_bundles(cut: int, noise: bytes) -> None:
     for data in (bytes(bad), good[:cut]):
         try:
             decode_packet(data)
-        except OscMocapDecodeError:
+        except OscDecodeError:
             pass
     asm = FrameAssembler(JOINTS)  # and the assembler never raises on them either
     out: list = []
@@ -132,10 +131,10 @@ def test_fuzz_corrupted_valid_bundles(cut: int, noise: bytes) -> None:
 
 
 def test_nested_bundle_and_malformed_sizes() -> None:
-    inner = encode_bundle(unix_to_timetag(5.0), [encode_message("/x", "i", 1)])
+    inner = encode_bundle(unix_to_timetag(5.0), [encode_message("/x", [1], "i")])
     [(tt, addr, _, args)] = decode_packet(encode_bundle(IMMEDIATELY, [inner]))
     assert addr == "/x" and args == [1] and timetag_to_unix(tt) == pytest.approx(5.0)
-    with pytest.raises(OscMocapDecodeError):
+    with pytest.raises(OscDecodeError):
         decode_packet(b"#bundle\0" + b"\0" * 8 + struct.pack(">i", 400) + b"/x\0\0,i\0\0\0\0\0\1")
 
 
@@ -190,17 +189,15 @@ def test_oscsend_frames_are_decoded() -> None:
 # -- presets of other senders ------------------------------------------------------------
 
 from rehearse.config import MOCAP_PRESETS  # noqa: E402
-from rehearse.drivers.osc_mocap import (  # noqa: E402
-    LengthPrefixDecoder,
+from rehearse.drivers.osc.framing import LengthPrefixDecoder, SlipDecoder, slip_encode  # noqa: E402
+from rehearse.drivers.osc.presets import (  # noqa: E402
     PresetAssembler,
     PresetError,
-    SlipDecoder,
     encode_preset_frame,
     load_preset,
-    parse_source_url,
     preset_from_toml,
-    slip_encode,
 )
+from rehearse.drivers.osc.transport import parse_source_url  # noqa: E402
 
 RIG = ["Spine", "Head", "LeftUpLeg", "LeftLeg"]
 
@@ -248,9 +245,9 @@ def test_second_body_and_unused_joints_are_counted_not_recorded() -> None:
         asm.feed(pkt, 1.0, out)
     for pkt in encode_preset_frame(p, 0, names, pos + 100, body=8):  # a second dancer walks in
         asm.feed(pkt, 1.001, out)
-    asm.feed(encode_message("/bodies/7/joints/ThumbLeft", "fffs", 0.0, 0.0, 0.0, "Tracked"), 1.002, out)
-    asm.feed(encode_message("/bodies/7/joints/Tail", "fffs", 0.0, 0.0, 0.0, "Tracked"), 1.003, out)
-    asm.feed(encode_message("/bodies/7/joints/Head", "iii", 1, 2, 3), 1.004, out)
+    asm.feed(encode_message("/bodies/7/joints/ThumbLeft", [0.0, 0.0, 0.0, "Tracked"], "fffs"), 1.002, out)
+    asm.feed(encode_message("/bodies/7/joints/Tail", [0.0, 0.0, 0.0, "Tracked"], "fffs"), 1.003, out)
+    asm.feed(encode_message("/bodies/7/joints/Head", [1, 2, 3], "iii"), 1.004, out)
     assert len(out) == 1 and out[0].receive_time == 1.0
     np.testing.assert_array_equal(out[0].positions, pos)
     s = asm.stats
@@ -462,7 +459,7 @@ def test_fuzz_preset_assembler_counts_and_never_raises(name, cut, noise, tags) -
     t = "".join(tags)
     args = [{"i": 1, "f": 1.0, "s": "x", "d": 2.0, "h": 3}[c] for c in t]
     for address in ("/bodies/1/joints/Head", "/joint", "/skeleton/bone", "/frame/start", "/frame/end"):
-        asm.feed(encode_message(address, t, *args), 2.0, out)
+        asm.feed(encode_message(address, [*args], t), 2.0, out)
     asm.flush(out)
     for f in out:
         assert f.positions.shape == (4, 3) and f.quats.shape == (4, 4)
@@ -476,12 +473,12 @@ def test_a_timestamp_that_is_not_a_time_is_counted() -> None:
     asm = PresetAssembler(p, RIG, 1 / 30)
     out: list = []
     for ts in (math.nan, math.inf, 1e300):
-        asm.feed(encode_message("/joint", "siiffffd", "head", 0, 1, 0.0, 0.0, 0.0, 1.0, ts), 1.0, out)
+        asm.feed(encode_message("/joint", ["head", 0, 1, 0.0, 0.0, 0.0, 1.0, ts], "siiffffd"), 1.0, out)
     assert not out and asm.stats.bad_arguments == 3
 
 
 def test_read_stream_drains_what_is_there_and_sees_the_peer_close() -> None:
-    from rehearse.drivers.osc_mocap import read_stream
+    from rehearse.drivers.osc.transport import read_stream
 
     a, b = socket.socketpair()
     a.setblocking(False)

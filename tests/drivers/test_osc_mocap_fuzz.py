@@ -1,4 +1,4 @@
-"""Hostile mocap OSC (drivers/osc_mocap.py), property-based and small: the suite's share of `make fuzz`'s ``osc``
+"""Hostile mocap OSC (drivers/osc/mocap.py, codec.py, framing.py), property-based and small: the suite's share of `make fuzz`'s ``osc``
 target (tests/fuzz/targets.py).  tests/drivers/test_osc_mocap.py fuzzes the decoder and assemblers with random
 bytes; here the packets are well-formed and their contents hostile, so they get past the decoder: frame
 numbers anywhere in int32, timetags at the edges, NaN and huge joint values, joints missing, repeated or
@@ -13,14 +13,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rehearse.drivers.osc_mocap import (
-    FrameAssembler,
-    OscMocapDecodeError,
-    StreamDecoder,
-    encode_bundle,
-    encode_message,
-    slip_encode,
-)
+from rehearse.drivers.osc.codec import OscDecodeError, encode_bundle, encode_message
+from rehearse.drivers.osc.framing import StreamDecoder, slip_encode
+from rehearse.drivers.osc.mocap import FrameAssembler
 from tests.fuzz.targets import _frame_bundles, _walk, run_osc
 
 CLIP = _walk()
@@ -37,8 +32,8 @@ frames = st.lists(st.tuples(
 
 
 def _bundle(index: int, timetag: int, joints: list[str], value: float) -> bytes:
-    msgs = [encode_message("/rehearse/frame", "i", index)] + [
-        encode_message("/rehearse/j", "sfffffff", n, *([value] * 7)) for n in joints]
+    msgs = [encode_message("/rehearse/frame", [index], "i")] + [
+        encode_message("/rehearse/j", [n, *([value] * 7)], "sfffffff") for n in joints]
     return encode_bundle(timetag, msgs)
 
 
@@ -96,7 +91,7 @@ def test_damaged_real_streams_through_every_assembler_raise_only_the_decode_erro
         data[(at + 3 * i) % len(data)] = b
     try:
         run_osc(bytes(data))
-    except OscMocapDecodeError as exc:
+    except OscDecodeError as exc:
         assert "\n" not in str(exc)
 
 

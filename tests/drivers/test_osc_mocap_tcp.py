@@ -1,4 +1,4 @@
-"""drivers/osc_mocap.py's TCP receiver under a connection flood: a limit, idle timeouts, rate-limited refusal
+"""drivers/osc (transport.py, receiver.py): the mocap TCP receiver under a connection flood: a limit, idle timeouts, rate-limited refusal
 lines, and an event loop (selectors) that does not crash past 1,024 descriptors.  Real loopback sockets."""
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ import time
 
 import numpy as np
 
-from rehearse.drivers.osc_mocap import MocapReceiver, encode_frame_bundle
+from rehearse.drivers.osc.mocap import encode_frame_bundle
+from rehearse.drivers.osc.receiver import MocapReceiver
 
 JOINTS = ["Hips", "Spine", "Head"]
 FLOOD = 1100  # past select()'s 1,024 descriptors: the old receiver died near 1,020 idle connections

@@ -1,11 +1,12 @@
-"""drivers/osc_mocap.py's frame-number window (pure, on FrameAssembler): a forged number is rejected, a restart
+"""drivers/osc/mocap.py's frame-number window (pure, on FrameAssembler): a forged number is rejected, a restart
 is numbered on by arrival time, and the counts say which is which."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from rehearse.drivers.osc_mocap import FrameAssembler, encode_frame_bundle, encode_message
+from rehearse.drivers.osc.codec import encode_message
+from rehearse.drivers.osc.mocap import FrameAssembler, encode_frame_bundle
 
 JOINTS = ["Hips", "Spine", "Head"]
 FT = 1 / 100  # s
@@ -33,7 +34,7 @@ def test_a_lone_frame_message_forged_between_bundles_is_rejected() -> None:
     """The 28-byte datagram: only ``/rehearse/frame 2147483647``, no joints."""
     asm = FrameAssembler(JOINTS, FT)
     out = _feed(asm, [0, 1, 2])
-    asm.feed(encode_message("/rehearse/frame", "i", 2147483647), 1000.025, out)
+    asm.feed(encode_message("/rehearse/frame", [2147483647], "i"), 1000.025, out)
     _feed(asm, [None, None, None, 3, 4], out=out)
     assert [f.index for f in out] == [0, 1, 2, 3, 4] and asm.stats.rejected == 1
 

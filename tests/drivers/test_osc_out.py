@@ -1,11 +1,13 @@
-"""The control listener's robustness (drivers/osc_out.py): a failing command handler, a failing logger and
+"""The control listener's robustness (drivers/osc/control.py): a failing command handler, a failing logger and
 floods from refused hosts never stop it; refusal lines are rate-limited per source with bounded memory."""
 
 from __future__ import annotations
 
 import socket
 
-from rehearse.drivers.osc_out import ControlPolicy, ControlServer, RefusalLimiter, decode_message, encode_message
+from rehearse.drivers.osc.codec import decode_message, encode_message
+from rehearse.drivers.osc.control import ControlPolicy, ControlServer
+from rehearse.drivers.osc.transport import RefusalLimiter
 from tests.drivers.peers import wait_for
 
 

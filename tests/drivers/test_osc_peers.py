@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from rehearse.drivers.osc_out import OscDecodeError, OscError, qlab
+from rehearse.drivers.osc.codec import OscDecodeError, OscError
+from rehearse.drivers.osc.control import qlab
 from rehearse.drivers.osc_peers import (
     EosPeer,
     QLabPeer,

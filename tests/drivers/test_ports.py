@@ -1,4 +1,5 @@
-"""drivers.bind: a port another program holds is one plain line naming the listener and the address."""
+"""drivers.bind: a port another program holds is one plain line naming the listener and the address; and the
+one Port contract (start, close, ``with``, health) every transport keeps."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import socket
 import numpy as np
 import pytest
 
-from rehearse.drivers import BindError, DriverError, bind
-from rehearse.drivers.osc_out import ControlServer
+from rehearse.drivers import BindError, DriverError, Port, bind
+from rehearse.drivers.osc.control import ControlServer
 from rehearse.drivers.sim_studio import SimBvhServer
 
 
@@ -54,7 +55,7 @@ def test_listeners_say_which_port_is_busy(taken):
 
 
 def test_the_mocap_receiver_says_which_port_is_busy(taken):
-    from rehearse.drivers.osc_mocap import MocapReceiver
+    from rehearse.drivers.osc.receiver import MocapReceiver
 
     with pytest.raises(BindError, match=rf"^mocap osc \(udp\) 127\.0\.0\.1:{taken}: port busy"):
         MocapReceiver(["Hips"], "127.0.0.1", taken)
@@ -71,3 +72,45 @@ def test_record_names_the_busy_port_in_one_line(taken, tmp_path, capsys):
     assert code == 2 and len(err) == 1, err
     assert err[0] == (f"rehearse record: error: --source osc://127.0.0.1:{taken}: cannot listen on 127.0.0.1:{taken}: "
                       "port busy: another program is listening there"), err
+
+
+def test_every_transport_is_a_port():
+    from rehearse.drivers import bvh_broadcast, enttec, floor, netdmx, osc_peers, psn, sim
+    from rehearse.drivers.midi import ports as midi_ports
+    from rehearse.drivers.osc import control, receiver, transport
+
+    transports = [enttec.EnttecPro, netdmx.ArtNetSender, netdmx.SacnSender, osc_peers.QLabPeer, osc_peers.EosPeer,
+                  psn.PsnSender, psn.PsnReceiver, bvh_broadcast.BvhBroadcastReceiver, bvh_broadcast.BvhBinaryReceiver,
+                  floor.SpikeMarks, transport.OscOut, transport.OscReceiver, receiver.MocapReceiver,
+                  control.ControlServer, midi_ports.MscOut, midi_ports.ScheduledOut, midi_ports.TimedInput,
+                  midi_ports.RtMidiOutput, midi_ports.RtMidiInput, sim.SimDmxUniverse, sim.SimMscOut, sim.SimOscOut,
+                  sim.SimSpikeMarks, sim.SimEnttecWidget]
+    assert [t.__name__ for t in transports if not issubclass(t, Port)] == []
+
+
+def test_with_starts_and_closes_and_health_follows():
+    from rehearse.drivers.midi import ScheduledOut
+    from rehearse.drivers.osc.receiver import MocapReceiver
+    from rehearse.drivers.osc.transport import OscOut
+
+    sent: list[bytes] = []
+    with ScheduledOut(sent.append, [(0.0, b"\xf8")]) as clock:  # an event already past is sent at once
+        assert clock.health.state == "ok" and clock.wait(5.0)
+    assert sent == [b"\xf8"] and clock.health.state == "off"
+    with MocapReceiver(["Hips"]) as rx, OscOut("127.0.0.1", rx.port) as out:
+        assert out.health.state == "ok" and rx.health.state == "ok" and str(rx.port) in rx.health.detail
+        out.send("/rehearse/frame", [1])
+    assert (out.health.state, rx.health.state) == ("off", "off")
+    with pytest.raises(OSError):
+        rx.sock.getsockname()  # released
+
+
+def test_a_port_that_keeps_no_health_gets_one_that_is_off():
+    class Bare(Port):
+        def close(self) -> None:
+            pass
+
+    with Bare() as p:
+        assert p.health.name == "bare" and p.health.state == "off"
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        p.nothing  # noqa: B018

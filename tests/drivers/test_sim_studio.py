@@ -7,7 +7,8 @@ import time
 import numpy as np
 
 from rehearse.config import MOCAP_PRESETS
-from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
+from rehearse.drivers.osc.presets import load_preset
+from rehearse.drivers.osc.receiver import MocapReceiver
 from rehearse.drivers.sim_studio import SimSettings, SimStudio
 
 JOINTS = ["a", "b"]
