@@ -64,6 +64,41 @@ def test_frames_before_the_clock_runs_are_not_kept(tmp_path) -> None:
     assert (np.diff(times) >= 0).all() and times[0] >= 0
 
 
+def test_a_midi_clock_stamps_the_frames_once_it_starts(tmp_path) -> None:
+    """The same recorder chasing a MIDI clock (120 bpm, fed in real time): frames before its START are off the
+    clock; after it, each is stamped with the song position at its capture, within a frame."""
+    import threading
+
+    from rehearse.cues.clocks import MidiClockSource
+
+    tm = TempoMap.constant(120, measures=8)
+    clock = MidiClockSource(tm)
+    clock.start()
+    sim = SimCamera(grey, 30.0, 0.05, frames=45, seed=5)
+    video = ShowVideo(Camera("sim", capture=sim), tmp_path / "v", clock, latency_s=0.05, tempo_map=tm).start()
+    started: list[float] = []
+
+    def sender() -> None:  # START 0.4 s in, then a clock every 1/48 s (24 per quarter at 120 bpm)
+        t0 = time.monotonic() + 0.4
+        time.sleep(0.4)
+        clock.feed(b"\xfa", t0)
+        started.append(t0)
+        for k in range(1, 24 * 4):
+            time.sleep(max(0.0, t0 + k / 48 - time.monotonic()))
+            clock.feed(b"\xf8", time.monotonic())
+
+    feeder = threading.Thread(target=sender, daemon=True)
+    feeder.start()
+    assert video.wait_ended(10.0)
+    feeder.join(5.0)
+    stats = video.stop()
+    footage = read_footage(tmp_path / "v")
+    assert stats.off_clock >= 6 and stats.late == 0 and stats.frames + stats.off_clock == 45 and stats.frames >= 20
+    # the frames kept are the last ones taken; song seconds = seconds since START (120 bpm from the top)
+    truth = np.array([shown for shown, _ in sim.truth[-stats.frames:]]) - started[0]
+    assert np.abs(footage.times_s - truth).max() <= 1 / 30
+
+
 def test_driver_timestamps_keep_their_spacing_through_arrival_jitter() -> None:
     """The least-delayed arrival maps driver time onto the monotonic clock: late arrivals keep their times."""
     m = DriverClock()
