@@ -245,6 +245,13 @@ class NoteClickDecoder:
         # never more than one beat past the last click: a stalling sender must not be overtaken
         return min((t - a) / slope, self.beat + 1.0)
 
+    @property
+    def marks(self) -> list[tuple[int, int, int]]:
+        """``(beat, note, velocity)`` of every click since the (re)start, the louder (or accent) note of a chord."""
+        return list(self._marks)
+
+    # The two guesses below moved to rehearse.record.accents (downbeats, beats_per_measure); they stay here
+    # only until record/metronome.py's note_click_warnings calls those, then they go.
     def downbeats(self) -> list[int]:
         """Beat numbers of the accented clicks (measure starts) since the start; [] when no click stands out."""
         marks = list(self._marks)
