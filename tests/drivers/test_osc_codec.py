@@ -146,3 +146,25 @@ def test_the_old_mocap_signature_still_encodes_the_same_bytes() -> None:
     assert osc_mocap.encode_message("/rehearse/j", "sfffffff", "Hips", 1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0) == \
         encode_message("/rehearse/j", ["Hips", 1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0], "sfffffff")
     assert osc_mocap.OscMocapDecodeError is OscDecodeError
+
+
+def test_the_codecs_are_pure() -> None:
+    """A codec is bytes <-> plain data: no sockets, threads, selectors or MIDI back-ends in the codec modules
+    (the transports are the only place I/O happens), so a codec runs and is tested anywhere."""
+    import ast
+    from pathlib import Path
+
+    drivers = Path(__file__).resolve().parents[2] / "drivers"
+    pure = ["osc/codec.py", "osc/framing.py", "osc/mocap.py", "osc/presets.py",
+            "midi/messages.py", "midi/msc.py", "midi/timecode.py", "midi/clock.py"]
+    io = {"socket", "selectors", "threading", "rtmidi", "mido", "serial", "subprocess"}
+    found = {}
+    for rel in pure:
+        tree = ast.parse((drivers / rel).read_text(encoding="utf-8"))
+        names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {(n.module or "").split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and not n.level}
+        names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level and n.module in
+                  ("transport", "receiver", "ports", "control")}
+        if names & (io | {"transport", "receiver", "ports", "control"}):
+            found[rel] = sorted(names & (io | {"transport", "receiver", "ports", "control"}))
+    assert found == {}
