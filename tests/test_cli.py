@@ -14,6 +14,7 @@ import tomllib
 import pytest
 
 from rehearse.cli import COMMANDS, command_paths, main, parser_for
+from rehearse.show.model import formations_from_json, segments_from_json
 from tests.conftest import BUNDLED, REPO
 
 SONG = BUNDLED / "midi" / "music21_test09_6-8_tempo_changes.mid"
@@ -324,6 +325,7 @@ FILE_ARGS = {
     ("cues list", "SHOW.json"): "in",
     ("cues run", "SHOW.json"): "in", ("cues run", "--log"): "out", ("cues run", "--passcode-file"): "in",
     ("cues run", "--rig"): "in", ("cues run", "--trace"): "out", ("cues run", "--calib"): "in",
+    ("cues run", "--video"): "folder",
     ("demo", "--out"): "folder", ("demo", "--song"): "refused",
     ("gui", "SHOW.json"): "in", ("gui", "--library"): "folder", ("gui", "--screenshot"): "folder",
     **{(" ".join(path), "FOLDER"): "folder" for path in PATHS if path[0] == "library" and len(path) == 2},  # its DIR
@@ -350,6 +352,7 @@ FILE_ARGS = {
     ("track", "--background"): "in", ("track", "--annotate"): "out",
     ("track calibrate", "IMAGE|VIDEO"): "in", ("track calibrate", "--out"): "out", ("track calibrate", "--markers"): "in",
     ("track calibrate", "--lens"): "in", ("track calibrate", "--tsai"): "in",
+    ("track calibrate-latency", "--rig"): "in", ("track calibrate-latency", "--config"): "out",
 }
 # rehearse/commands/cues.py (where these are defined, `show check --rig` too) is another change of this round;
 # they still read only a named file.  Strict: once they take `-`, these fail until removed from here.
@@ -585,10 +588,10 @@ def board_show(tmp_path):
     from rehearse.show.document import new_show, save_show
 
     show = new_show(TempoMap.constant(240, measures=2), dancers=2, title="outputs")
-    show.formations = [{"name": "line", "shape": {"kind": "line", "from": [-2.0, 2.0], "to": [2.0, 2.0]},
-                        "pattern": "even", "facing": "audience"}]
-    show.segments = [{"id": "in", "group": "all", "measures": [1, 2], "type": "boundary", "to": "line",
-                      "matching": "min_total", "facing": "path"}]
+    show.formations = formations_from_json([{"name": "line", "shape": {"kind": "line", "from": [-2.0, 2.0], "to": [2.0, 2.0]},
+                        "pattern": "even", "facing": "audience"}])
+    show.segments = segments_from_json([{"id": "in", "group": "all", "measures": [1, 2], "type": "boundary", "to": "line",
+                      "matching": "min_total", "facing": "path"}])
     save_show(show, tmp_path / "show.json")
     return tmp_path / "show.json"
 

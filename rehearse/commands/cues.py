@@ -123,9 +123,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      help="a dancer with no update for MS is lost: the head goes to the plan (default 500 ms)")
     run.add_argument("--calib", metavar="calib.toml", help="--track camera:...: the floor calibration (- for stdin)")
     run.add_argument("--camera", metavar="SOURCE",
-                     help="record this camera during the run (a device index, video file or stream URL; needs --video)")
-    run.add_argument("--video", metavar="DIR", help="--camera: the footage folder, every frame stamped with the show's "
-                                                    "time from the clock that fires the cues")
+                     help="record this camera during the run (a device index, video file or stream URL; with --video)")
+    run.add_argument("--video", metavar="FOLDER", help="--camera: the footage folder, every frame stamped with the "
+                                                       "show's time from the clock that fires the cues")
     run.add_argument("--camera-latency", type=float, default=None, metavar="S",
                      help="--camera: seconds from the scene to its frame arriving, taken off every stamp "
                           "(default: the latency `rehearse track calibrate-latency` stored, else 0)")
@@ -222,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
 
         only_one_stdout(**{"--log": is_stdio(args.log), "--trace": is_stdio(args.trace)})
         if bool(args.camera) != bool(args.video):
-            raise CueError("--camera SOURCE and --video DIR go together: the camera, and the folder for its footage")
+            raise CueError("--camera SOURCE and --video FOLDER go together: the camera, and the folder for its footage")
         if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
             raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
     show = load_show_arg(args.show)
@@ -397,7 +397,7 @@ def _run(args: argparse.Namespace, show) -> int:
 
 
 def _start_video(args: argparse.Namespace, clock, tempo_map):
-    """``--camera SOURCE --video DIR``: the camera recording on the show clock, started (None without --camera)."""
+    """``--camera SOURCE --video FOLDER``: the camera recording on the show clock, started (None without --camera)."""
     if not args.camera:
         return None
     from ..cues.video import open_show_video

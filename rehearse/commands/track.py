@@ -9,7 +9,7 @@ show's dancer list (--show gives the names: marker 0 is the first dancer);
 without --show tracks are named m0, m1, ...  The floor calibration (calib.toml)
 maps pixels to stage metres.  Output rows: time_s,id,x,y,confidence (seconds from
 the source's clock, metres, 0..1: 1 when seen in that frame, lower while coasting
-through an occlusion).  VIDEO may be footage (a folder, as `rehearse cues run --camera SOURCE --video DIR`
+through an occlusion).  VIDEO may be footage (a folder, as `rehearse cues run --camera SOURCE --video FOLDER`
 records): its frames are tracked at their stamps, and footage on the show clock writes show_s (seconds of
 show time) in place of time_s, which `rehearse compare` lays over the plan as it is, with no --offset.
 Progress goes to stderr: a bar on a terminal, a plain line every
@@ -62,6 +62,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import sys
 
 from ..track.pipeline import SHOW_TIME_COLUMN, TrackError, csv_text, footage_clock, track_video
 from . import Verb
@@ -76,7 +77,7 @@ PLANNED_ID = 500  # PSN tracker id of dancer i's planned position: 500 + i (trac
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("video", metavar="VIDEO|CAMERA",
                         help="a video file (- for stdin), a device index (0), a stream URL, or footage (a folder: "
-                             "`cues run --video DIR`, tracked at its frames' stamps)")
+                             "`cues run --video FOLDER`, tracked at its frames' stamps)")
     parser.add_argument("--calib", metavar="calib.toml",
                         help="floor calibration (image -> stage), from `rehearse track calibrate` (- for stdin)")
     parser.add_argument("--show", metavar="SHOW.json",
@@ -428,7 +429,8 @@ def add_latency_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="NAME=SPEC",
                         help="the DMX output that flashes, as for `cues run` (dmx=enttec:/dev/ttyUSB0, "
                              "dmx=artnet:HOST, dmx=sacn:HOST, dmx=sim)")
-    parser.add_argument("--rig", metavar="RIG.toml", help="the fixture patch (default: the demo patch, as `cues run`)")
+    parser.add_argument("--rig", metavar="RIG.toml",
+                        help="the fixture patch (default: the demo patch, as `cues run`; - for stdin)")
     parser.add_argument("--fixture", action="append", default=[], metavar="NAME",
                         help="flash this fixture of the patch (repeatable; default every fixture)")
     parser.add_argument("--roi", metavar="X,Y,W,H", help="watch this region of the frame (px; default the whole frame)")
@@ -437,9 +439,9 @@ def add_latency_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds between flashes (default 0.6; longer than the camera's latency)")
     parser.add_argument("--on", type=float, default=0.25, metavar="S", help="seconds each flash is lit (default 0.25)")
     parser.add_argument("--fps", type=float, help="the camera's frame rate, when it reports none")
-    parser.add_argument("--config", metavar="FILE.toml",
-                        help="where the latency is stored (default $REHEARSE_CAMERA_CONFIG, else "
-                             "~/.config/rehearse/camera.toml)")
+    writes(parser.add_argument("--config", metavar="FILE.toml",
+                               help="where the latency is stored (default $REHEARSE_CAMERA_CONFIG, else "
+                                    "~/.config/rehearse/camera.toml; - writes the configuration to stdout instead)"))
     parser.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (as for `cues run`)")
 
 
@@ -469,7 +471,14 @@ def run_latency(args: argparse.Namespace) -> int:
 
     from ..cues.looks import default_patch
     from ..cues.outputs import parse_outputs
-    from ..track.latency import LatencyError, calibrate, camera_frames, fixture_flasher, save_camera_latency
+    from ..track.latency import (
+        LatencyError,
+        calibrate,
+        camera_frames,
+        fixture_flasher,
+        latency_toml,
+        save_camera_latency,
+    )
     from .cues import load_rig_arg
 
     roi = None
@@ -500,8 +509,10 @@ def run_latency(args: argparse.Namespace) -> int:
     finally:
         cam.release()
         outputs.close()
-    path = save_camera_latency(cal, args.config)
-    print(f"camera latency {cal.latency_s * 1000:.1f} ms (median of {cal.flashes} of {cal.commanded} flashes seen, "
+    if is_stdio(args.config):
+        sys.stdout.write(latency_toml(cal))
+    path = "<stdout>" if is_stdio(args.config) else save_camera_latency(cal, args.config)
+    (log.info if is_stdio(args.config) else print)(f"camera latency {cal.latency_s * 1000:.1f} ms (median of {cal.flashes} of {cal.commanded} flashes seen, "
           f"spread {cal.spread_s * 1000:.1f} ms, {cam.fps:g} fps) -> {path}")
     return 0
 

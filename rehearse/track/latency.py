@@ -114,7 +114,13 @@ def save_camera_latency(cal: LatencyCalibration, path: str | Path | None = None)
     """Write ``cal`` as the ``[camera]`` table of the user's camera configuration (atomically); returns the path."""
     p = config_path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    text = ("# rehearse cameras: written by `rehearse track calibrate-latency` (see rehearse/track/latency.py)\n"
+    write_atomic(p, latency_toml(cal).encode())
+    return p
+
+
+def latency_toml(cal: LatencyCalibration) -> str:
+    """The camera configuration's text holding ``cal`` (see the module docstring)."""
+    return ("# rehearse cameras: written by `rehearse track calibrate-latency` (see rehearse/track/latency.py)\n"
             "[camera]\n"
             f"latency_s = {cal.latency_s:.6f}          # seconds from the scene to its frame arriving\n"
             f'measured = "{time.strftime("%Y-%m-%dT%H:%M:%S%z")}"\n'
@@ -122,8 +128,6 @@ def save_camera_latency(cal: LatencyCalibration, path: str | Path | None = None)
             f"flashes = {cal.flashes}\n"
             f"spread_s = {cal.spread_s:.6f}\n"
             f"fps = {cal.fps:.3f}\n")
-    write_atomic(p, text.encode())
-    return p
 
 
 def brightness(image: np.ndarray, roi: tuple[int, int, int, int] | None = None) -> float:

@@ -1,4 +1,4 @@
-"""Rehearsal video on the show clock: `cues run --camera SOURCE --video DIR` and the recorder under it."""
+"""Rehearsal video on the show clock: `cues run --camera SOURCE --video FOLDER` and the recorder under it."""
 
 from __future__ import annotations
 
@@ -143,4 +143,4 @@ def test_camera_and_video_go_together(tmp_path, capsys) -> None:
     show = new_show(TempoMap.constant(240, measures=2), 2, "x")
     save_show(show, tmp_path / "show.json")
     assert main(["cues", "run", str(tmp_path / "show.json"), "--headless", "--camera", "0"]) != 0
-    assert "--camera SOURCE and --video DIR go together" in capsys.readouterr().err
+    assert "--camera SOURCE and --video FOLDER go together" in capsys.readouterr().err
