@@ -119,6 +119,11 @@ class StreamedCamera:
         if self._thread is not None:
             self._thread.join(5)
         if self._proc is not None and self._proc.poll() is None:
+            try:
+                self._proc.wait(1)  # its input is closed: ffmpeg sends what it holds and ends
+                return
+            except subprocess.TimeoutExpired:
+                pass
             self._proc.terminate()
             try:
                 self._proc.wait(5)

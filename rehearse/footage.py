@@ -57,11 +57,13 @@ class FootageStats:
     late: int = 0
     segments: int = 0
     error: str | None = None  # why the recording ended early (camera lost, encoder failed), else None
+    preroll: int = 0  # frames read before the clock was set (CameraRecording.set_clock), let go
+
 
     def as_dict(self) -> dict[str, Any]:
         """The figures as plain JSON data."""
         return {"frames": self.frames, "dropped": self.dropped, "late": self.late, "segments": self.segments,
-                "error": self.error}
+                "error": self.error, "preroll": self.preroll}
 
 
 def _segment_name(n: int) -> str:
@@ -389,12 +391,14 @@ class CameraRecording:
     """
 
     QUEUE_S = 1.0  # frames held for a slow encoder, in seconds of video
-    # a frame waits this long (s, by arrival) before it is stamped, so frames arriving after it less delayed
-    # correct the driver clock's offset: a stream hands over its first frames in a burst, late
-    HOLD_S = 0.25
+    # While frames come later than the least-delayed one (a backlog: a stream hands over its first frames as
+    # fast as they decode, at 720p some 0.5 s to catch up), they wait, until the camera has sent this many
+    # seconds more by its own clock, so the frames after them correct the driver clock's offset; a frame
+    # about as early as any lets every waiting one go.  Held frames are memory: a second of 720p is 80 MB
+    HOLD_S = 1.0
     STOP_WAIT_S = 2.0  # how long stop() waits for a read in progress (a stream that went silent) to return
 
-    def __init__(self, source: str | int, folder: Path, clock: Callable[[], float], *, clock_name: str = "take",
+    def __init__(self, source: str | int, folder: Path, clock: Callable[[], float] | None, *, clock_name: str = "take",
                  latency_s: float = 0.0, fps: float | None = None, segment_s: float = 1.0,
                  camera: Any = None) -> None:
         self.source = source
@@ -438,6 +442,11 @@ class CameraRecording:
             t.start()
         self._started = True
 
+    def set_clock(self, clock: Callable[[], float]) -> None:
+        """Start stamping on ``clock`` (s): for a recording started with ``clock=None``, which reads the camera
+        from :meth:`start` on and lets its frames go until now, so a stream opened early builds no backlog."""
+        self.clock = clock
+
     def wait_first_frame(self, timeout_s: float) -> bool:
         """Block until the first frame is stamped (or ``timeout_s`` passes); True when it was."""
         return self._first.wait(timeout_s)
@@ -446,9 +455,16 @@ class CameraRecording:
         """Block until the source ends (a file played out, a stream gone) or ``timeout_s``; True when it did."""
         return bool(self._threads) and (self._threads[0].join(timeout_s) or not self._threads[0].is_alive())
 
-    def _arrived(self, driver_s: float, image: np.ndarray) -> None:
-        """A frame the driver stamped ``driver_s`` arrived now: held :data:`HOLD_S`, then stamped and queued."""
-        arrived = self.clock()
+    def _arrived(self, driver_s: float, image: np.ndarray, dropped: int) -> None:
+        """A frame the driver stamped ``driver_s`` arrived now, ``dropped`` frames missing before it: held
+        :data:`HOLD_S`, then stamped and queued."""
+        clock = self.clock
+        if clock is None:  # before the take's clock is set: read and let go, so no backlog builds up
+            self.stats.preroll += 1
+            return
+        arrived = clock()
+        if self._prev is not None:  # the first frame's gap is from before the take
+            self.stats.dropped += dropped
         offset = arrived - driver_s
         # The least-delayed frame gives the driver clock's offset from ours, so network and decode
         # jitter stay out of the stamps.  A driver clock that went back, or on by over a second more
@@ -463,21 +479,27 @@ class CameraRecording:
                     self._release_held(all_=True)
                     self._offset = None
             self._prev = (driver_s, arrived)
+            # settled: this frame did not lower the estimate by over a tenth of a frame (in a backlog each
+            # frame comes earlier than the one before it, relative to its driver time)
+            settled = self._offset is not None and self._offset - offset < 0.1 / self._rate
             if self._offset is None or offset < self._offset:
                 self._offset = offset
             self._held.append((arrived, driver_s, image))
-            while self._held and arrived - self._held[0][0] >= self.HOLD_S:
+            if settled:
+                self._release_held(all_=True)
+            while self._held and driver_s - self._held[0][1] >= self.HOLD_S:
                 self._release_held()
 
-    def _release_held(self, all_: bool = False) -> None:
-        """Stamp and queue the oldest held frame (``all_``: every held frame); called with the hold lock."""
+    def _release_held(self, all_: bool = False, block: bool = False) -> None:
+        """Stamp and queue the oldest held frame (``all_``: every held frame; ``block``: waiting for room in the
+        queue, as at the end, where nothing is grabbed any more); called with the hold lock."""
         assert self._queue is not None
         while self._held:
             _, driver_s, image = self._held.popleft()
             t = max(driver_s + (self._offset or 0.0) - self.latency_s, self._last_t)
             self._last_t = t
             try:
-                self._queue.put_nowait((image, t))
+                self._queue.put((image, t), timeout=5.0) if block else self._queue.put_nowait((image, t))
             except queue.Full:
                 self.stats.late += 1
             self._first.set()
@@ -497,8 +519,7 @@ class CameraRecording:
                     wait = t0 + frame.time_s - time.monotonic()
                     if wait > 0 and self._stop.wait(wait):
                         break
-                self.stats.dropped += int(getattr(frame, "dropped", 0))
-                self._arrived(frame.time_s, frame.image)
+                self._arrived(frame.time_s, frame.image, int(getattr(frame, "dropped", 0)))
             else:
                 if not self._stop.is_set() and getattr(cam, "live", True):
                     self.stats.error = f"camera {self.source}: the stream stopped"
@@ -507,7 +528,7 @@ class CameraRecording:
         finally:
             with self._hold_lock:
                 if not self._abandoned.is_set():  # else stop() gave up waiting and ended the encoder itself
-                    self._release_held(all_=True)
+                    self._release_held(all_=True, block=True)
                     self._queue.put(None)  # blocks only until the encoder takes one item; it always drains
             # released here, by the thread that reads it: OpenCV crashes when a capture is released mid-read
             cam.release()
@@ -551,7 +572,7 @@ class CameraRecording:
                     self.stats.error = self.stats.error or (
                         f"camera {self.source}: no frame for {self.STOP_WAIT_S:g} s at the end; the camera is let "
                         "go when its read returns")
-                    self._release_held(all_=True)
+                    self._release_held(all_=True, block=True)
                     self._queue.put(None)  # the encoder takes it after what is queued
         encode.join()
         writer = self._writer

@@ -440,9 +440,12 @@ def run(args: argparse.Namespace) -> int:
     camera_source = getattr(args, "camera", None)
     try:  # whatever fails from here on, every port opened is closed again
         if camera_source:
-            from ..record.camera import open_camera
+            from ..record.camera import open_camera, take_camera
 
-            camera = open_camera(camera_source, args.camera_fps)  # before the count-in: a stream opens slowly
+            # before the count-in (a stream opens slowly), and read from now on so no backlog builds up
+            camera = take_camera(camera_source, log_path, None, latency_s=args.camera_latency, fps=args.camera_fps,
+                                 camera=open_camera(camera_source, args.camera_fps))
+            camera.start()
         click.open()  # the port exists from now on, so it can be connected before the count-in
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
                        count_in=args.count_in, measures=args.measures, latency_s=latency,
@@ -461,11 +464,9 @@ def run(args: argparse.Namespace) -> int:
             sim.start(t0)  # the simulated dancer starts with the count-in
         click.start(t0)
         if camera is not None:
-            from ..record.camera import take_camera
+            from ..record.camera import start_take_clock
 
-            camera = take_camera(camera_source, log_path, rec.zero_at(t0), latency_s=args.camera_latency,
-                                 fps=args.camera_fps, camera=camera)
-            camera.start()
+            start_take_clock(camera, rec.zero_at(t0))
         try:
             take = rec.run(t0, progress=show)
         except TakeLogWriteError as exc:  # a full disk mid-take: one line, saying how to get the take back
@@ -478,10 +479,8 @@ def run(args: argparse.Namespace) -> int:
                 print(file=sys.stderr)
         stats = rx.stats
     finally:
-        if hasattr(camera, "stop"):
+        if camera is not None:
             camera_stats = camera.stop()
-        elif camera is not None:
-            camera.release()  # opened, never started
         if sim is not None:
             sim.stop()
         click.close()

@@ -34,15 +34,25 @@ def open_camera(source: str, fps: float | None = None):
         raise FootageError(f"--camera {exc}") from None
 
 
-def take_camera(source: str, log_path: Path, t_zero: float, *, latency_s: float = 0.0, fps: float | None = None,
-                segment_s: float = 1.0, camera=None) -> CameraRecording:
+def take_camera(source: str, log_path: Path, t_zero: float | None, *, latency_s: float = 0.0,
+                fps: float | None = None, segment_s: float = 1.0, camera=None) -> CameraRecording:
     """A camera recording for the take logged at ``log_path`` whose song second 0 is Unix time ``t_zero``.
 
     Frames are stamped on the song's clock (``time.time() - t_zero``, the clock the recorder
-    puts mocap frames on) minus ``latency_s``.  Not started: call ``start()``.
+    puts mocap frames on) minus ``latency_s``.  ``t_zero`` None: not known yet (the count-in
+    waits for a drum machine): the camera is read and its frames let go until
+    :func:`start_take_clock`.  Not started: call ``start()``.
     """
-    return CameraRecording(source, take_footage_folder(log_path), lambda: time.time() - t_zero, clock_name="take",
-                           latency_s=latency_s, fps=fps, segment_s=segment_s, camera=camera)
+    rec = CameraRecording(source, take_footage_folder(log_path), None, clock_name="take", latency_s=latency_s,
+                          fps=fps, segment_s=segment_s, camera=camera)
+    if t_zero is not None:
+        start_take_clock(rec, t_zero)
+    return rec
+
+
+def start_take_clock(rec: CameraRecording, t_zero: float) -> None:
+    """Stamp ``rec``'s frames from now on, in seconds on the song's clock whose 0 is Unix time ``t_zero``."""
+    rec.set_clock(lambda: time.time() - t_zero)
 
 
 def camera_summary(source: str, stats: FootageStats) -> str:
@@ -73,5 +83,5 @@ def attach_take_footage(lib, take_name: str, folder: Path, clock_shift_s: float 
     return made
 
 
-__all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera", "take_camera",
+__all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera", "start_take_clock", "take_camera",
            "take_footage_folder"]
