@@ -1,6 +1,6 @@
 """Rehearsal video on the show clock: the overhead camera recorded during a cue run.
 
-`rehearse cues run SHOW.json --camera SOURCE --video DIR` records the camera into footage
+`rehearse cues run SHOW.json --camera SOURCE --video FOLDER` records the camera into footage
 (:mod:`rehearse.footage`: segments, ``frames.tsv``, ``footage.json`` with ``"clock": "show"``) whose
 every frame is stamped with the show's time (song seconds) read from the clock source that fires the
 cues — internal, MIDI clock, MTC or audio — at the frame's capture instant:
@@ -68,17 +68,30 @@ class ShowVideoStats:
 
 class DriverClock:
     """Maps a driver's frame timestamps (s, any origin) onto the monotonic clock: the least arrival delay
-    seen is the offset, so a frame that arrives late keeps its driver time; a jump of over a second (a
-    stream that restarted its clock) starts the estimate again."""
+    seen is the offset, so a frame that arrives late keeps its driver time.  A delay over a second longer
+    than that, steady (within 0.25 s) over ``restart_frames`` frames in a row, is a stream that restarted its
+    clock: the estimate starts again from those frames.  This process stalling (a busy machine) instead
+    catches up on a burst of queued frames whose delays shrink frame by frame: they keep their driver times."""
 
-    def __init__(self) -> None:
+    def __init__(self, restart_frames: int = 15) -> None:
+        from collections import deque
+
         self._offset: float | None = None
+        self._jumped: deque[float] = deque(maxlen=restart_frames)
 
     def capture(self, driver_s: float, arrived: float) -> float:
         """The monotonic instant (s) of a frame stamped ``driver_s`` by its driver, arriving at ``arrived``."""
         offset = arrived - driver_s
-        if self._offset is None or offset < self._offset or offset - self._offset > 1.0:
+        if self._offset is None or offset < self._offset:
             self._offset = offset
+            self._jumped.clear()
+        elif offset - self._offset > 1.0:
+            self._jumped.append(offset)
+            if len(self._jumped) == self._jumped.maxlen and max(self._jumped) - min(self._jumped) <= 0.25:
+                self._offset = min(self._jumped)
+                self._jumped.clear()
+        else:
+            self._jumped.clear()
         return driver_s + self._offset
 
 
@@ -272,7 +285,7 @@ DEMO_CAMERA = {"fps": 10.0, "size": (640, 360), "latency_s": 0.08, "jitter_s": 0
 def demo_show_video(show, clock, folder: str | Path) -> ShowVideo:
     """The demo's overhead camera during its cue run, started: a simulated camera (:data:`DEMO_CAMERA`: 80 ms
     late plus up to 10 ms jitter) filming the show's plan at the show time ``clock`` (the run's clock) says,
-    recorded on that clock with the latency taken off, as `cues run --camera SOURCE --video DIR` records."""
+    recorded on that clock with the latency taken off, as `cues run --camera SOURCE --video FOLDER` records."""
     from rehearse.drivers.camera import Camera
     from rehearse.drivers.sim_camera import SimCamera
 

@@ -108,6 +108,18 @@ def test_driver_timestamps_keep_their_spacing_through_arrival_jitter() -> None:
     np.testing.assert_allclose(got, 100 + driver + 0.05, atol=1e-9)
 
 
+def test_a_stall_keeps_the_driver_times_and_a_restarted_stream_clock_is_followed() -> None:
+    m = DriverClock(restart_frames=15)
+    for k in range(30):
+        m.capture(k / 30, 100 + k / 30 + 0.05)
+    # this process stalls 1.5 s: 45 frames come in one burst, then on time again; each keeps its own time
+    burst = [m.capture(k / 30, 100 + 75 / 30 + 0.05 + (k - 30) * 0.001) for k in range(30, 75)]
+    np.testing.assert_allclose(burst, 100 + np.arange(30, 75) / 30 + 0.05, atol=1e-9)
+    # the stream restarts its clock at 0 (10 s after it began): after 15 frames the new clock is followed
+    got = [m.capture(k / 30, 110 + k / 30 + 0.05) for k in range(30)]
+    np.testing.assert_allclose(got[15:], 110 + np.arange(15, 30) / 30 + 0.05, atol=1e-9)
+
+
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory):
     """A 3 s, 30 fps 64×48 MJPG clip (a file played as a camera)."""
