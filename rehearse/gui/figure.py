@@ -128,6 +128,7 @@ class Looping:
     figures: list[Figure]
     frame: int
     timer: QTimer
+    on_frame = None  # called with the frame after each one drawn (the steps mode's video follows it)
 
     def play(self, on: bool = True) -> None:
         if on and self.figures:
@@ -208,6 +209,8 @@ class FigureView(Looping, pg.PlotWidget):
         if self.figures and not self.floor_fixed:
             lo, hi = self._extent
             self.floor.setData([lo, hi], [self.ground, self.ground])
+        if self.on_frame is not None:
+            self.on_frame(self.frame)
 
     def set_time(self, seconds: float) -> None:
         """Show the frame at ``seconds`` from the motions' first frame."""
@@ -257,6 +260,8 @@ class GLFigureView(Looping):
         across, depth = f.floor_axes()
         xyz = np.stack([p[:, across] - p[0, across], p[:, depth] - p[0, depth], p[:, f.up]], axis=1)
         self.lines.setData(pos=xyz[f.bones.reshape(-1)])
+        if self.on_frame is not None:
+            self.on_frame(self.frame)
 
 
 def make_clip_view(parent=None):

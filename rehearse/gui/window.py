@@ -27,6 +27,7 @@ from PySide6.QtWidgets import (
 from ..errors import RehearseError
 from .editing import ShowEditor
 from .figure import figure_of, make_clip_view
+from .footage_view import ClipFootagePane
 from .panels import FormationPanel, GroupPanel, SegmentPanel, StepPanel
 from .stage_view import StageView
 from .synthesis import SynthPanel
@@ -61,8 +62,9 @@ class MainWindow(QMainWindow):
         self.timeline = TimelineView(self.editor)
         self.stage = StageView(self.editor)
         clip_widget, self.clip_view = make_clip_view()
+        self.clip_footage = ClipFootagePane(clip_widget, self.clip_view)  # the clip's video beside it, a slider
         self.centre = QStackedWidget()
-        self.centre.addWidget(clip_widget)
+        self.centre.addWidget(self.clip_footage)
         self.centre.addWidget(self.stage)
 
         self.steps_panel = StepPanel(self.editor)
@@ -349,8 +351,18 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage(str(exc), 8000)
             return
         self.clip_view.set_figures([figure_of(motion, name=clip_id, scale=self.library.metres_per_unit)])
+        self.clip_footage.set_clip(self._clip_footage(clip_id), motion.frame_count, motion.frame_time)
         self.clip_view.play(True)
         self.statusBar().showMessage(f"clip {clip_id}: {motion.frame_count} frames at {motion.fps:.0f} fps", 5000)
+
+    def _clip_footage(self, clip_id: str):
+        """The clip's reference video (rehearse.footage.Footage), None when it has none or it cannot be read."""
+        try:
+            video = self.library.footage(clip_id)
+            return None if video is None else video.read()
+        except RehearseError as exc:
+            self.statusBar().showMessage(f"clip {clip_id}: its video cannot be read: {exc}", 8000)
+            return None
 
     def _block_selected(self, kind: str, index: int) -> None:
         if kind == "segment" or (kind == "" and self.mode == "group"):
