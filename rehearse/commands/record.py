@@ -84,9 +84,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record reference video beside the take: a device index (0), a video file or a stream "
                              "URL (udp://127.0.0.1:PORT); every frame stamped on the take's clock, each clip gets "
                              "its measures of video in the library")
-    parser.add_argument("--camera-latency", type=float, default=0.0, metavar="S",
+    parser.add_argument("--camera-latency", type=float, default=None, metavar="S",
                         help="seconds from a moment to the camera's frame of it arriving, taken off every frame "
-                             "time (default 0)")
+                             "time (default: the one `rehearse track calibrate-latency` stored in "
+                             "~/.config/rehearse/camera.toml, else 0)")
     parser.add_argument("--camera-fps", type=float, default=None, metavar="F",
                         help="the camera's frame rate when it reports none (default: the camera's own)")
     parser.set_defaults(action="take")
@@ -441,10 +442,13 @@ def run(args: argparse.Namespace) -> int:
     try:  # whatever fails from here on, every port opened is closed again
         if camera_source:
             from ..record.camera import open_camera, take_camera
+            from ..track.latency import camera_latency_or
 
+            camera_latency, latency_from = camera_latency_or(args.camera_latency)
             # before the count-in (a stream opens slowly), and read from now on so no backlog builds up
-            camera = take_camera(camera_source, log_path, None, latency_s=args.camera_latency, fps=args.camera_fps,
+            camera = take_camera(camera_source, log_path, None, latency_s=camera_latency, fps=args.camera_fps,
                                  camera=open_camera(camera_source, args.camera_fps))
+            log.info(f"camera {camera_source}: latency {camera_latency * 1000:.1f} ms ({latency_from})")
             camera.start()
         click.open()  # the port exists from now on, so it can be connected before the count-in
         rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
