@@ -1,9 +1,12 @@
 """Adapters to the outside world: each protocol is a pure encode/decode core plus a thin transport.
 
 Nothing here imports :mod:`rehearse`; drivers hand back plain data and raise
-their own :class:`DriverError` family.  Every device reports its health as a
-:class:`Health` so a stage manager's screen can show it, and a device that goes
-away is retried, never allowed to take the show down.
+their own :class:`DriverError` family.  Every transport is a :class:`Port`
+(``start``, ``close``, ``with``) and reports its health as a :class:`Health` so a
+stage manager's screen can show it, and a device that goes away is retried,
+never allowed to take the show down.  The protocols with more than one module
+are packages: :mod:`.osc` (one OSC codec, framing, UDP/TCP, control, mocap) and
+:mod:`.midi` (MSC, time code, clock, ports).
 """
 
 from __future__ import annotations
