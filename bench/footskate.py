@@ -35,6 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from rehearse.cli import main as rehearse  # noqa: E402
+from rehearse.show.model import steps_from_json  # noqa: E402
 
 
 def _metrics(bvh: Path, show: Path) -> dict:
@@ -75,10 +76,10 @@ def travelling_show(root: Path, library: Path) -> Path:
     n = 16
     tm = TempoMap.constant(138.0, (4, 4), n)
     show = new_show(tm, 1, "travelling")
-    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 12,
+    show.steps = steps_from_json([{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 12,
                    "constraints": {"style": "follow"}},
                   {"group": "d1", "step": "salsa basic", "start_measure": 15, "measures": 2,
-                   "constraints": {"style": "follow"}}]
+                   "constraints": {"style": "follow"}}])
     k = np.arange(n + 1)
     ang = 2 * np.pi * k / n
     x, y = 1.6 * np.sin(ang), 4.0 - 1.6 * np.cos(ang)

@@ -32,8 +32,8 @@ from timing import best_timed as best  # noqa: E402  (bench/timing.py)
 
 from rehearse.music.timeline import TempoMap  # noqa: E402
 from rehearse.show.document import Group, new_show  # noqa: E402
+from rehearse.show.model import formations_from_json, segments_from_json  # noqa: E402
 from rehearse.stage.avoidance import steer  # noqa: E402
-from rehearse.stage.document import formation_from_json  # noqa: E402
 from rehearse.stage.formations import Formation, Shape, layout  # noqa: E402
 from rehearse.stage.matching import match  # noqa: E402
 
@@ -43,7 +43,7 @@ def three_minute_show(dancers: int = 20):
     show = new_show(TempoMap.constant(120, measures=90), dancers=dancers, title="Three minutes")
     ids = show.dancer_ids
     show.groups[0].subgroups = [Group("front", ids[: dancers // 2]), Group("back", ids[dancers // 2:])]
-    show.formations = [
+    show.formations = formations_from_json([
         {"name": "rows", "shape": {"kind": "block", "centre": [0, 3.5], "width": 9.5, "depth": 2.2}, "pattern": "grid"},
         {"name": "ring", "shape": {"kind": "circle", "centre": [0, 4.2], "radius": 3.3}, "facing": "centre"},
         {"name": "arc", "shape": {"kind": "arc", "centre": [0, 7.6], "radius": 5.8, "start_deg": -72,
@@ -52,7 +52,7 @@ def three_minute_show(dancers: int = 20):
          "pattern": "poisson", "spacing": 1.2, "seed": 2},
         {"name": "diamond", "shape": {"kind": "polygon", "points": [[0, 0.8], [4.5, 4], [0, 7.2], [-4.5, 4]]},
          "pattern": "diagonal", "mirror": [[0, 0], [0, 8]]},
-    ]
+    ])
     segs, m = [], 1
 
     def add(span: int, **body) -> None:
@@ -77,12 +77,12 @@ def three_minute_show(dancers: int = 20):
                                                       {"kind": "separation", "radius": 1.5, "strength": 1.0}])
         else:
             # A small sway drawn from wherever the formation stands (sketches are absolute stage points).
-            c = layout(formation_from_json(next(x for x in show.formations if x["name"] == f)), dancers)
+            c = layout(next(x for x in show.formations if x.name == f), dancers)
             cx, cy = c.positions.mean(axis=0)
             add(4, type="sketch", path=[[cx, cy], [cx + 0.3, cy + 0.3], [cx - 0.3, cy + 0.2], [cx, cy]], spline=True)
         k += 1
     add(90 - m + 1, type="boundary", to="rows", matching="min_total")
-    show.segments = segs
+    show.segments = segments_from_json(segs)
     return show
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -160,7 +161,7 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: in
     demo_group_motion(show, "a")
     first = show.segments
     demo_group_motion(show, "b")
-    show.segments = first + [dict(s, id=f"{s['id']} (b)") for s in show.segments]
+    show.segments = first + [replace(s, id=f"{s.id} (b)") for s in show.segments]
     show.plan = plan_json(evaluate(show), stored=False)
     show.steps = demo_steps(show, lib)
     data = load_library(lib)  # the library's graph: built once per library, not per show

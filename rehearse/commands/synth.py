@@ -56,6 +56,10 @@ from pathlib import Path
 from ..progress import progress
 from .streams import writes
 
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from ..show.model import StepEntry
+
 log = logging.getLogger(__name__)
 
 
@@ -274,19 +278,17 @@ def summary_json(result: object) -> dict:
             "warnings": rep.get("warnings", []), "feedback": rep.get("feedback", [])}
 
 
-def demo_steps(show: object, library: object) -> list[dict]:
+def demo_steps(show: object, library: object) -> list[StepEntry]:
     """The demo's steps: every dancer dances the library's 'salsa basic' over the whole song, the first
     half of the dancers in the lead's style, the others in the follow's (when the library has both)."""
+    from ..show.model import StepEntry
+
     styles = sorted({c.style for c in library.clips() if c.step == "salsa basic" and c.style})  # type: ignore[attr-defined]
     n = show.music.tempo_map.measure_count  # type: ignore[attr-defined]
     ids = show.dancer_ids  # type: ignore[attr-defined]
-    steps = []
-    for i, d in enumerate(ids):
-        entry: dict = {"group": d, "step": "salsa basic", "start_measure": 1, "measures": n}
-        if styles:
-            entry["constraints"] = {"style": styles[min(len(styles) - 1, i * len(styles) // max(1, len(ids)))]}
-        steps.append(entry)
-    return steps
+    return [StepEntry(d, "salsa basic", 1, n,
+                      {"style": styles[min(len(styles) - 1, i * len(styles) // max(1, len(ids)))]} if styles else {})
+            for i, d in enumerate(ids)]
 
 
 def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:

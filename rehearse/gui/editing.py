@@ -22,7 +22,7 @@ from PySide6.QtGui import QUndoCommand, QUndoStack
 
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
-from ..show.document import MAX_SHOW_BYTES, Show, ShowError, dumps_show, loads_show, new_show, save_show, validate
+from ..show.document import MAX_SHOW_BYTES, Show, ShowError, dumps_show, loads_show, new_show, save_show
 from ..stage.plan import Plan
 
 AUTOSAVE_SUFFIX = ".autosave"
@@ -146,7 +146,7 @@ class ShowEditor(QObject):
             change(trial)
             trial.plan = None
             after = json.loads(json.dumps(trial.to_json()))  # as it will be saved: tuples become lists
-            validate(after, self.where)
+            Show.from_json(copy.deepcopy(after), self.where)  # the schema and the typed model's checks
         except (RehearseError, ValueError, KeyError, IndexError, StopIteration) as exc:
             self.message.emit(f"{text}: {exc or type(exc).__name__}")
             return False

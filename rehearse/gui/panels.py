@@ -6,8 +6,8 @@ is one undo step and the document is validated by the show module.
 
 from __future__ import annotations
 
-import copy
 from collections import Counter, defaultdict
+from dataclasses import replace
 from typing import Any
 
 from PySide6.QtCore import QMimeData, Qt, Signal
@@ -30,8 +30,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from ..stage.formations import PATTERNS
-from ..stage.matching import MODES
+from ..show.model import MATCHING as MODES
+from ..show.model import PATTERNS, Formation, Rule, Segment, Shape
 from .editing import ShowEditor
 from .timeline import STEP_MIME, step_payload
 
@@ -292,8 +292,8 @@ class GroupPanel(QWidget):
             show.groups = prune(show.groups)
             for g in show.all_groups():
                 g.subgroups = prune(g.subgroups)
-            show.steps = [s for s in show.steps if s["group"] not in gone]
-            show.segments = [s for s in show.segments if s.get("group") not in gone]
+            show.steps = [s for s in show.steps if s.group not in gone]
+            show.segments = [s for s in show.segments if s.group not in gone]
 
         return self.editor.edit(f"Delete group '{group_id}'", change)
 
@@ -316,24 +316,29 @@ class GroupPanel(QWidget):
 # -- formations -------------------------------------------------------------------------------
 
 
-def _formation(show, name: str) -> dict:
-    """The formation called ``name`` (StopIteration, which the editor reports, when there is none)."""
-    return next(f for f in show.formations if f["name"] == name)
+def _formation_at(show, name: str) -> int:
+    """The index of the formation called ``name`` (StopIteration, which the editor reports, when there is none)."""
+    return next(i for i, f in enumerate(show.formations) if f.name == name)
 
 
-def _formation_refs(seg: dict) -> list[tuple[dict, str]]:
-    """Where a segment names a formation, as (dict, key) pairs: a fixed segment's ``formation``, a boundary
-    segment's ``to`` (a name, or the ``formation`` of each {group, formation} part)."""
-    refs = [(seg, k) for k in ("formation", "to") if isinstance(seg.get(k), str)]
-    if isinstance(seg.get("to"), list):
-        refs += [(part, "formation") for part in seg["to"] if isinstance(part, dict) and "formation" in part]
-    return refs
+def _uses(seg: Segment, name: str) -> bool:
+    """Whether a segment names formation ``name``: a fixed segment's ``formation`` or a boundary segment's
+    ``to`` (the whole group's, or one {group, formation} part's)."""
+    return seg.formation == name or any(f == name for _, f in seg.to)
+
+
+def _renamed(seg: Segment, old: str, new: str) -> Segment:
+    """``seg`` with every reference to formation ``old`` naming ``new``."""
+    if not _uses(seg, old):
+        return seg
+    return replace(seg, formation=new if seg.formation == old else seg.formation,
+                   to=tuple((g, new if f == old else f) for g, f in seg.to))
 
 
 class FormationPanel(QWidget):
     """The formation list; draw a new shape on the stage; density, pattern, symmetry and facing."""
 
-    formation_selected = Signal(object)  # the formation's JSON dict or None
+    formation_selected = Signal(object)  # the selected Formation or None
     draw_requested = Signal(str)  # 'polyline' or 'polygon'
     replace_next = False  # the next drawn shape replaces the selected formation's instead of adding one
 
@@ -396,22 +401,22 @@ class FormationPanel(QWidget):
         self.list.blockSignals(True)
         self.list.clear()
         for f in self.editor.show.formations:
-            it = QListWidgetItem(f"{f['name']}  ·  {f['shape']['kind']}, {f.get('pattern', 'even')}")
-            it.setData(ROLE, f["name"])
+            it = QListWidgetItem(f"{f.name}  ·  {f.shape.kind}, {f.pattern}")
+            it.setData(ROLE, f.name)
             self.list.addItem(it)
         self.list.blockSignals(False)
         if self.list.count():
             self.list.setCurrentRow(min(max(row, 0), self.list.count() - 1))
             self._selected(self.list.currentRow())
 
-    def current(self) -> dict | None:
+    def current(self) -> Formation | None:
         r = self.list.currentRow()
         fs = self.editor.show.formations
         return fs[r] if 0 <= r < len(fs) else None
 
     def select(self, name: str) -> None:
         for i, f in enumerate(self.editor.show.formations):
-            if f["name"] == name:
+            if f.name == name:
                 self.list.setCurrentRow(i)
 
     def _selected(self, row: int) -> None:
@@ -419,30 +424,29 @@ class FormationPanel(QWidget):
         if f is not None:
             for w in (self.pattern, self.spacing, self.density, self.mirror, self.facing):
                 w.blockSignals(True)
-            self.pattern.setCurrentText(f.get("pattern", "even"))
-            self.spacing.setValue(float(f.get("spacing") or 0.0))
-            self.density.setValue(float(f.get("density") or 0.0))
-            self.mirror.setChecked(f.get("mirror") is not None)
-            fac = f.get("facing", "audience")
-            self.facing.setCurrentText(fac if isinstance(fac, str) else "audience")
+            self.pattern.setCurrentText(f.pattern)
+            self.spacing.setValue(float(f.spacing or 0.0))
+            self.density.setValue(float(f.density or 0.0))
+            self.mirror.setChecked(f.mirror is not None)
+            self.facing.setCurrentText(f.facing if isinstance(f.facing, str) else "audience")
             for w in (self.pattern, self.spacing, self.density, self.mirror, self.facing):
                 w.blockSignals(False)
-        self.formation_selected.emit(copy.deepcopy(f) if f else None)
+        self.formation_selected.emit(f)
 
     def _fields(self) -> dict[str, Any]:
+        """The panel's pattern, spacing (m), density (/m²), mirror line and facing, as Formation fields."""
         depth = self.editor.show.stage.depth
         return {"pattern": self.pattern.currentText(),
                 "spacing": self.spacing.value() or None,
                 "density": self.density.value() or None,
-                "mirror": [[0.0, 0.0], [0.0, depth]] if self.mirror.isChecked() else None,
+                "mirror": ((0.0, 0.0), (0.0, depth)) if self.mirror.isChecked() else None,
                 "facing": self.facing.currentText()}
 
     def redraw_current(self) -> None:
         cur = self.current()
         if cur is not None:
             self.replace_next = True
-            self.draw_requested.emit("polygon" if cur["shape"]["kind"] in ("polygon", "circle", "block")
-                                     else "polyline")
+            self.draw_requested.emit("polygon" if cur.shape.closed else "polyline")
 
     def add_from_positions(self, positions, facing) -> bool:
         """A new formation of explicit marks where the dancers stand now (the stage API's formation_from_positions)."""
@@ -455,7 +459,7 @@ class FormationPanel(QWidget):
         return self._edit_and_select(f"Save positions as '{name}'", lambda show: show.formations.append(f), name)
 
     def _fresh_name(self) -> str:
-        return _fresh("formation ", {f["name"] for f in self.editor.show.formations})
+        return _fresh("formation ", {f.name for f in self.editor.show.formations})
 
     def _edit_and_select(self, text: str, change, name: str) -> bool:
         """One undoable edit; afterwards formation ``name`` is the selected one."""
@@ -468,27 +472,27 @@ class FormationPanel(QWidget):
         """A new formation from a shape drawn on the stage (with the panel's pattern, density, symmetry);
         after "Redraw selected", the selected formation's shape is replaced instead."""
         need = {"polyline": 2, "polygon": 3}[kind]
-        replace, self.replace_next = self.replace_next, False
+        again, self.replace_next = self.replace_next, False
         if len(points) < need:
             self.editor.message.emit(f"a {kind} needs at least {need} points; got {len(points)}")
             return False
         cur = self.current()
-        if replace and cur is not None:
-            name = cur["name"]
+        shape = Shape(kind, points=tuple((float(x), float(y)) for x, y in points))
+        if again and cur is not None:
+            name = cur.name
 
             def change(show) -> None:
-                f = _formation(show, name)
-                f["shape"] = {"kind": kind, "points": [list(map(float, p)) for p in points]}
-                if kind != "polygon":
-                    f["pattern"] = "even"
-                f.pop("facings", None)
+                i = _formation_at(show, name)
+                f = show.formations[i]
+                show.formations[i] = replace(f, shape=shape, pattern=f.pattern if kind == "polygon" else "even",
+                                             facings=())
 
             return self._edit_and_select(f"Redraw formation '{name}'", change, name)
         name = self._fresh_name()
-        f: dict[str, Any] = {"name": name, "shape": {"kind": kind, "points": [list(map(float, p)) for p in points]}}
-        f.update({key: v for key, v in self._fields().items() if v is not None})
-        if f["pattern"] != "even" and kind != "polygon":
-            f["pattern"] = "even"  # area patterns need an enclosed shape
+        fields = self._fields()
+        if kind != "polygon":
+            fields["pattern"] = "even"  # area patterns need an enclosed shape
+        f = Formation(name, shape, **fields)
         return self._edit_and_select(f"Draw {kind} '{name}'", lambda show: show.formations.append(f), name)
 
     def apply_fields(self) -> bool:
@@ -496,49 +500,39 @@ class FormationPanel(QWidget):
         cur = self.current()
         if cur is None:
             return False
-        name = cur["name"]
+        name = cur.name
 
         def change(show) -> None:
-            f = _formation(show, name)
-            for key, v in self._fields().items():
-                if v is None:
-                    f.pop(key, None)
-                else:
-                    f[key] = v
+            i = _formation_at(show, name)
+            show.formations[i] = replace(show.formations[i], **self._fields())
 
         return self.editor.edit(f"Formation '{name}': pattern, density, symmetry", change)
 
     def rename(self, old: str, new: str) -> bool:
         """Rename a formation and every segment that uses it."""
         def change(show) -> None:
-            for f in show.formations:
-                if f["name"] == old:
-                    f["name"] = new
-            for s in show.segments:
-                for holder, key in _formation_refs(s):
-                    if holder[key] == old:
-                        holder[key] = new
+            show.formations = [replace(f, name=new) if f.name == old else f for f in show.formations]
+            show.segments = [_renamed(s, old, new) for s in show.segments]
 
         return self.editor.edit(f"Rename formation '{old}' to '{new}'", change)
 
     def _rename_dialog(self) -> None:
         cur = self.current()
         if cur is not None:
-            new, ok = QInputDialog.getText(self, "Rename formation", "Name:", text=cur["name"])
-            if ok and new and new != cur["name"]:
-                self.rename(cur["name"], new)
+            new, ok = QInputDialog.getText(self, "Rename formation", "Name:", text=cur.name)
+            if ok and new and new != cur.name:
+                self.rename(cur.name, new)
 
     def delete_current(self) -> bool:
         cur = self.current()
         if cur is None:
             return False
-        used = [s.get("id", "?") for s in self.editor.show.segments
-                if any(holder[key] == cur["name"] for holder, key in _formation_refs(s))]
+        used = [s.id for s in self.editor.show.segments if _uses(s, cur.name)]
         if used:
-            self.editor.message.emit(f"formation {cur['name']!r} is used by segments {', '.join(map(str, used))}")
+            self.editor.message.emit(f"formation {cur.name!r} is used by segments {', '.join(used)}")
             return False
-        return self.editor.edit(f"Delete formation '{cur['name']}'",
-                                lambda show: show.formations.remove(_formation(show, cur["name"])))
+        return self.editor.edit(f"Delete formation '{cur.name}'",
+                                lambda show: show.formations.pop(_formation_at(show, cur.name)))
 
 
 # -- motion segments --------------------------------------------------------------------------
@@ -548,7 +542,7 @@ class SegmentPanel(QWidget):
     """Motion segments of the selected lane and span: fixed, boundary (matching), sketch (path), procedural."""
 
     tool_requested = Signal(str)  # 'path' or 'attractor': the stage should take a click
-    segment_shown = Signal(object)  # the selected segment's dict (for the stage overlay) or None
+    segment_shown = Signal(object)  # the selected Segment (for the stage overlay) or None
 
     def __init__(self, editor: ShowEditor) -> None:
         super().__init__()
@@ -606,7 +600,7 @@ class SegmentPanel(QWidget):
         self.group.addItems([x.id for x in show.all_groups()] + show.dancer_ids)
         self.group.setCurrentText(g)
         self.formation.clear()
-        self.formation.addItems([x["name"] for x in show.formations])
+        self.formation.addItems([x.name for x in show.formations])
         self.formation.setCurrentText(f)
         M = show.music.tempo_map.measure_count
         self.first.setMaximum(M)
@@ -635,20 +629,20 @@ class SegmentPanel(QWidget):
             self.segment_shown.emit(None)
             return
         s = segs[self.index]
-        self.type.setCurrentText(s["type"])
-        self.group.setCurrentText(s["group"])
-        self.first.setValue(s["measures"][0])
-        self.last.setValue(s["measures"][1])
-        if isinstance(s.get("formation"), str):
-            self.formation.setCurrentText(s["formation"])
-        if isinstance(s.get("to"), str):
-            self.formation.setCurrentText(s["to"])
-        self.matching.setCurrentText(s.get("matching", "min_total"))
-        self.label.setText(f"segment {s.get('id', self.index + 1)!r}: {s['type']}, {s['group']}, "
-                           f"measures {s['measures'][0]}-{s['measures'][1]}")
-        self.segment_shown.emit(copy.deepcopy(s))
+        self.type.setCurrentText(s.type)
+        self.group.setCurrentText(s.group)
+        self.first.setValue(s.first)
+        self.last.setValue(s.last)
+        if s.formation is not None:
+            self.formation.setCurrentText(s.formation)
+        if len(s.to) == 1 and s.to[0][0] is None:
+            self.formation.setCurrentText(s.to[0][1])
+        self.matching.setCurrentText(s.matching)
+        self.label.setText(f"segment {s.id!r}: {s.type}, {s.group}, measures {s.first}-{s.last}")
+        self.segment_shown.emit(s)
 
     def _body(self) -> dict:
+        """The fields as a segment's JSON (type, group, measures and the type's own fields)."""
         typ = self.type.currentText()
         body: dict[str, Any] = {"type": typ, "group": self.group.currentText(),
                                 "measures": [self.first.value(), max(self.first.value(), self.last.value())]}
@@ -673,17 +667,17 @@ class SegmentPanel(QWidget):
     def _insert(self, body: dict) -> bool:
         first, last = body["measures"]
         segs = self.editor.show.segments
-        seg = {"id": _fresh(f"{body['type']} ", {str(s.get("id")) for s in segs}, len(segs) + 1), **body}
+        sid = _fresh(f"{body['type']} ", {s.id for s in segs}, len(segs) + 1)
 
         def change(show) -> None:
+            seg = Segment.from_json({"id": sid, **body}, len(show.segments))
             # A new segment replaces the ones it overlaps on the same lane (one segment owns a dancer at a time).
-            keep = [s for s in show.segments if s.get("group") != body["group"] or s["measures"][1] < first
-                    or s["measures"][0] > last]
-            show.segments = sorted(keep + [seg], key=lambda s: s["measures"][0])
+            keep = [s for s in show.segments if s.group != body["group"] or s.last < first or s.first > last]
+            show.segments = sorted(keep + [seg], key=lambda s: s.first)
 
         ok = self.editor.edit(f"Add {body['type']} segment, measures {first}-{last}", change)
         if ok:
-            self.select(next(i for i, s in enumerate(self.editor.show.segments) if s.get("id") == seg["id"]))
+            self.select(next(i for i, s in enumerate(self.editor.show.segments) if s.id == sid))
         return ok
 
     def stage_input(self, tool: str, points: list) -> bool:
@@ -704,13 +698,14 @@ class SegmentPanel(QWidget):
             return False
         i = self.index
         seg = self.editor.show.segments[i]
-        if tool == "path" and seg["type"] == "sketch":
+        if tool == "path" and seg.type == "sketch":
             def change(show) -> None:
-                show.segments[i]["path"] = points
+                show.segments[i] = replace(show.segments[i], path=tuple((x, y) for x, y in points))
             return self._edit_selected("Redraw the path", change)
-        if tool == "attractor" and seg["type"] == "procedural":
+        if tool == "attractor" and seg.type == "procedural":
             def change(show) -> None:
-                show.segments[i]["rules"].append(self._attractor(points[0]))
+                s = show.segments[i]
+                show.segments[i] = replace(s, rules=s.rules + (Rule.from_json(self._attractor(points[0])),))
             return self._edit_selected("Place an attractor", change)
         return False
 
@@ -732,9 +727,9 @@ class SegmentPanel(QWidget):
 
         def change(show) -> None:
             s = show.segments[i]
-            if s["type"] != body["type"]:
+            if s.type != body["type"]:
                 raise ValueError("to change a segment's type, delete it and add a new one")
-            s.update(body)
+            show.segments[i] = Segment.from_json({**s.to_json(), **body}, i)
 
         return self._edit_selected("Edit", change)
 

@@ -17,6 +17,7 @@ from PySide6.QtCore import QPoint, QPointF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPainterPath
 from PySide6.QtWidgets import QGraphicsPathItem, QGraphicsRectItem
 
+from ..show.model import Formation, Segment
 from ..stage.formations import bearing_to_vector
 from .editing import ShowEditor
 from .figure import bare_plot, view_pixel, view_point
@@ -197,11 +198,11 @@ class StageView(pg.PlotWidget):
 
     # -- overlays: formation shapes, paths, attractors ---------------------------------------
 
-    def show_formation(self, formation: dict | None) -> None:
+    def show_formation(self, formation: Formation | None) -> None:
         self.overlay_formation = formation
         self._draw_overlays()
 
-    def show_segment(self, segment: dict | None) -> None:
+    def show_segment(self, segment: Segment | None) -> None:
         self.overlay_segment = segment
         self._draw_overlays()
 
@@ -212,12 +213,12 @@ class StageView(pg.PlotWidget):
         if f is not None:
             self._formation_overlay(f)
         s = self.overlay_segment
-        if s is not None and s.get("type") == "sketch" and s.get("path"):
-            p = np.asarray(s["path"], dtype=float)
+        if s is not None and s.type == "sketch" and s.path:
+            p = np.asarray(s.path, dtype=float)
             self._overlay.append(pg.PlotDataItem(p[:, 0], p[:, 1], pen=pg.mkPen("#2a9d3a", width=3),
                                                  symbol="s", symbolSize=7, symbolBrush="#2a9d3a"))
-        if s is not None and s.get("type") == "procedural":
-            pts = [r["point"] for r in s.get("rules", []) if "point" in r]
+        if s is not None and s.type == "procedural":
+            pts = [r.point for r in s.rules if r.kind in ("attract", "repel", "seek", "flee")]
             if pts:
                 p = np.asarray(pts, dtype=float)
                 self._overlay.append(pg.ScatterPlotItem(p[:, 0], p[:, 1], symbol="star", size=22,
@@ -226,15 +227,10 @@ class StageView(pg.PlotWidget):
             it.setZValue(25)
             pi.addItem(it)
 
-    def _formation_overlay(self, f: dict) -> None:
+    def _formation_overlay(self, form: Formation) -> None:
         from ..errors import RehearseError
-        from ..stage.document import formation_from_json
         from ..stage.formations import layout
 
-        try:
-            form = formation_from_json(f)
-        except RehearseError:
-            return
         v = form.shape.vertices() if form.shape.kind != "points" else np.asarray(form.shape.points, dtype=float)
         if form.shape.closed and len(v):
             v = np.vstack([v, v[:1]])

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pyqtgraph as pg
@@ -20,6 +20,7 @@ from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
+from ..show.model import Segment, StepEntry
 from .editing import ShowEditor
 from .figure import view_pixel, view_point
 
@@ -61,21 +62,20 @@ def step_payload(step: str, measures: int, constraints: dict | None = None) -> b
     return json.dumps({"step": step, "measures": int(measures), "constraints": constraints or {}}).encode()
 
 
-def segment_label(seg: dict) -> str:
+def segment_label(seg: Segment) -> str:
     """A segment's text on the timeline: its id and what it does."""
-    typ = seg.get("type", "?")
-    what = {"fixed": seg.get("formation"), "boundary": f"-> {seg.get('to')} ({seg.get('matching', 'min_total')})"
-            if isinstance(seg.get("to"), str) else "-> sub-formations",
-            "sketch": f"path of {len(seg.get('path', []))} points",
-            "procedural": ", ".join(r.get("kind", "?") for r in seg.get("rules", []))}.get(typ, "")
-    name = seg.get("id")
-    return f"{name}: {typ} {what}" if name else f"{typ} {what}"
+    typ = seg.type
+    whole = len(seg.to) == 1 and seg.to[0][0] is None
+    what = {"fixed": seg.formation, "boundary": f"-> {seg.to[0][1]} ({seg.matching})" if whole else "-> sub-formations",
+            "sketch": f"path of {len(seg.path)} points",
+            "procedural": ", ".join(r.kind for r in seg.rules)}.get(typ, "")
+    return f"{seg.id}: {typ} {what}" if seg.id else f"{typ} {what}"
 
 
-def step_label(step: dict) -> str:
-    c = step.get("constraints") or {}
-    extra = ", ".join(f"{k} {v}" for k, v in c.items() if isinstance(v, str | int | float))
-    return f"{step['step']}" + (f" [{extra}]" if extra else "")
+def step_label(step: StepEntry) -> str:
+    """A step's text on the timeline: its name and constraints."""
+    extra = ", ".join(f"{k} {v}" for k, v in step.constraints.items() if isinstance(v, str | int | float))
+    return step.step + (f" [{extra}]" if extra else "")
 
 
 class TimelineView(pg.PlotWidget):
@@ -176,7 +176,7 @@ class TimelineView(pg.PlotWidget):
         known = {ln.id for ln in lanes}
         items = show.steps if self.mode == "steps" else show.segments
         for d in show.dancers:  # a dancer gets a lane when something addresses them directly
-            if d.id not in known and any(it.get("group") == d.id for it in items):
+            if d.id not in known and any(it.group == d.id for it in items):
                 lanes.append(Lane(d.id, d.name, 1))
         return lanes
 
@@ -237,7 +237,7 @@ class TimelineView(pg.PlotWidget):
         self.blocks = self._blocks()
         for b in self.blocks:
             colour = STEP_COLOUR if b.kind == "step" else SEGMENT_COLOURS.get(
-                show.segments[b.index].get("type"), "#888888")
+                show.segments[b.index].type, "#888888")
             r = QGraphicsRectItem(QRectF(b.first + 0.04, b.lane + 0.12, b.end - b.first - 0.08, 0.76))
             brush = QColor(colour)
             r.setBrush(QBrush(brush))
@@ -281,16 +281,14 @@ class TimelineView(pg.PlotWidget):
         out = []
         if self.mode == "steps":
             for i, s in enumerate(show.steps):
-                li = self.lane_index(s["group"])
+                li = self.lane_index(s.group)
                 if li is not None:
-                    first = int(s["start_measure"])
-                    out.append(Block("step", i, li, first, first + int(s["measures"]), step_label(s)))
+                    out.append(Block("step", i, li, s.start_measure, s.start_measure + s.measures, step_label(s)))
         else:
-            for i, s in enumerate(show.segments):
-                li = self.lane_index(str(s.get("group")))
-                ms = s.get("measures") or [1, 1]
+            for i, g in enumerate(show.segments):
+                li = self.lane_index(g.group)
                 if li is not None:
-                    out.append(Block("segment", i, li, int(ms[0]), int(ms[1]) + 1, segment_label(s)))
+                    out.append(Block("segment", i, li, g.first, g.last + 1, segment_label(g)))
         return out
 
     def _warnings(self, row: int) -> None:
@@ -392,11 +390,9 @@ class TimelineView(pg.PlotWidget):
 
         def change(show) -> None:
             if block.kind == "step":
-                s = show.steps[i]
-                s["start_measure"], s["group"] = first, lane
+                show.steps[i] = replace(show.steps[i], start_measure=first, group=lane)
             else:
-                s = show.segments[i]
-                s["measures"], s["group"] = [first, first + length - 1], lane
+                show.segments[i] = replace(show.segments[i], first=first, last=first + length - 1, group=lane)
 
         what = "step" if block.kind == "step" else "segment"
         ok = self.editor.edit(f"Move {what} to {lane}, measure {first}", change)
@@ -441,13 +437,11 @@ class TimelineView(pg.PlotWidget):
         n = max(1, min(int(payload.get("measures", 1)), M - measure + 1))
         if measure > M:
             return False
-        item = {"group": group, "step": payload["step"], "start_measure": measure, "measures": n}
-        if payload.get("constraints"):
-            item["constraints"] = dict(payload["constraints"])
+        item = StepEntry(group, payload["step"], measure, n, dict(payload.get("constraints") or {}))
 
         def change(show) -> None:
-            keep = [s for s in show.steps if s["group"] != group or s["start_measure"] + s["measures"] <= measure
-                    or s["start_measure"] >= measure + n]
-            show.steps = sorted(keep + [item], key=lambda s: (s["group"], s["start_measure"]))
+            keep = [s for s in show.steps if s.group != group or s.start_measure + s.measures <= measure
+                    or s.start_measure >= measure + n]
+            show.steps = sorted(keep + [item], key=lambda s: (s.group, s.start_measure))
 
         return self.editor.edit(f"Place '{payload['step']}' on {group}, measure {measure}", change)

@@ -8,6 +8,7 @@ undo step; the menus show the keyboard shortcuts.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from PySide6.QtCore import QElapsedTimer, Qt, QTimer
@@ -388,7 +389,7 @@ class MainWindow(QMainWindow):
         else:
             def change(show) -> None:
                 del show.steps[i]
-            self.editor.edit(f"Remove step '{self.editor.show.steps[i]['step']}'", change)
+            self.editor.edit(f"Remove step '{self.editor.show.steps[i].step}'", change)
         self.timeline.selected = None
         self.timeline.rebuild()
 
@@ -400,7 +401,7 @@ class MainWindow(QMainWindow):
 
         def change(show) -> None:
             s = show.steps[i]
-            s["measures"] = max(1, s["measures"] + by)
+            show.steps[i] = replace(s, measures=max(1, s.measures + by))
 
         self.editor.edit("Lengthen step" if by > 0 else "Shorten step", change)
 

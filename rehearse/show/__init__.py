@@ -3,7 +3,8 @@
 :func:`load_show` reads and validates one (errors name the file and the JSON path),
 :func:`save_show` writes it atomically, :func:`new_show` makes one for a song.  Stage
 positions in metres (origin centre stage on the front edge, x to stage left, y upstage),
-time in measures of the song.  Every name here loads on first use.
+time in measures of the song.  The steps, formations and segments are typed (:mod:`rehearse.show.model`).
+Every name here loads on first use.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ _EXPORTS = {
     **dict.fromkeys((
         "Show", "Music", "Stage", "Wing", "Dancer", "Group", "ShowError", "SHOW_VERSION", "load_show", "loads_show", "save_show", "dumps_show", "new_show", "validate", "migrate",
     ), ".document"),
+    **dict.fromkeys(("StepEntry", "Formation", "Shape", "Segment", "Rule"), ".model"),
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
@@ -35,10 +37,11 @@ if TYPE_CHECKING:
         save_show,
         validate,
     )
+    from .model import Formation, Rule, Segment, Shape, StepEntry
 
 __all__ = [
     "Show", "Music", "Stage", "Wing", "Dancer", "Group", "ShowError", "SHOW_VERSION", "load_show", "loads_show",
-    "save_show", "dumps_show", "new_show", "validate", "migrate",
+    "save_show", "dumps_show", "new_show", "validate", "migrate", "StepEntry", "Formation", "Shape", "Segment", "Rule",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

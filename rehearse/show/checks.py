@@ -1,12 +1,12 @@
 """What a show document refers to that it does not have, found before the planner or a run trips on it.
 
-The schema and :func:`rehearse.show.document.validate` check the document's shape
-and its groups' members; they stop at the first error and do not read the
-sections other parts of rehearse own.  :func:`check_references` reads the
-motion segments and formations as :mod:`rehearse.stage.document` does and
-reports, one :class:`~rehearse.cues.checks.Problem` each: a segment's group,
+The schema, :func:`rehearse.show.document.validate` and the typed model
+(:mod:`rehearse.show.model`) check the document's shape, its groups' members and
+each formation and segment when it is read; they stop at the first error.
+:func:`check_references` reads the typed segments and reports every problem,
+one :class:`~rehearse.cues.checks.Problem` each: a segment's group,
 formation, sub-formation (``"to": "circel"``), exits, pins or wing that does
-not exist (with the near matches), and NaN or infinity anywhere a person wrote
+not exist (with the near matches), a segment past the song's end, and NaN or infinity anywhere a person wrote
 a number.  Pure: nothing is written.  :class:`Problem` is the one-line report the cue checks
 (:mod:`rehearse.cues.checks`) give too.
 """
@@ -16,7 +16,10 @@ from __future__ import annotations
 import difflib
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .document import Show
 
 
 @dataclass(frozen=True)
@@ -59,12 +62,9 @@ def _ids(show) -> tuple[list[str], list[str]]:
     return [d.id for d in show.dancers], [g.id for g in show.all_groups()]
 
 
-def check_references(show) -> list[Problem]:
-    """Every missing formation, group, dancer or wing a show's segments name, every formation or segment
-    that does not parse, and every NaN/infinity outside the derived plan."""
-    from ..errors import RehearseError
-    from ..stage.document import formation_from_json, segment_from_json
-
+def check_references(show: Show) -> list[Problem]:
+    """Every missing formation, group, dancer or wing a show's segments name (the document's own checks
+    have passed when it was read), and every NaN/infinity outside the derived plan."""
     problems: list[Problem] = []
     data = show.to_json()
     for section in ("stage", "dancers", "groups", "steps", "formations", "segments", "cues", "music"):
@@ -72,26 +72,17 @@ def check_references(show) -> list[Problem]:
             if section != "cues":  # the cue check names these with their cue
                 problems.append(Problem("", path, "NaN or infinity is not a number",
                                         "give a finite number (NaN and infinity are not values)"))
-    formations: list[str] = []
-    for i, f in enumerate(show.formations):
-        try:
-            formations.append(formation_from_json(f, f"$.formations[{i}]").name)
-        except RehearseError as exc:
-            problems.append(_from_error(str(exc), f"$.formations[{i}]"))
-            if isinstance(f, dict) and isinstance(f.get("name"), str):
-                formations.append(f["name"])  # known by name, so segments naming it are not also wrong
+    formations = [f.name for f in show.formations]
     dancers, groups = _ids(show)
     targets = groups + dancers
     wings = [w.name for w in show.stage.wings]
     count = show.music.tempo_map.measure_count
-    for i, seg in enumerate(show.segments):
+    for i, s in enumerate(show.segments):
         path = f"$.segments[{i}]"
-        try:
-            s = segment_from_json(seg, i, count)
-        except RehearseError as exc:
-            problems.append(_from_error(str(exc).replace(f"segments[{i}]", path, 1), path))
-            continue
         label = f"segment {s.id or i + 1} (measures {s.first}-{s.last})"
+        if s.last > count:
+            problems.append(Problem("", f"{path}.measures", f"{label}: measure {s.last} is past the song's last "
+                                    f"measure {count}", "end the segment within the song"))
         if s.group not in targets:
             problems.append(_missing(f"{path}.group", label, "group or dancer", s.group, targets))
         if s.formation is not None and s.formation not in formations:
@@ -118,10 +109,3 @@ def _missing(field: str, label: str, what: str, name: str, known: list[str]) -> 
     shown = ", ".join(known[:10]) + (" ..." if len(known) > 10 else "") if known else "none"
     return Problem("", field, f"{label}: no {what} {name!r} in the show ({what}s: {shown})",
                    f"{did_you_mean(name, known)}name one that exists, or add {name!r} to the show")
-
-
-def _from_error(message: str, path: str) -> Problem:
-    head, sep, rest = message.partition(": ")
-    field = head if sep and head.startswith("$") else path
-    text = rest if sep and head.startswith("$") else message
-    return Problem("", field, text, "correct it as the message says (rehearse/stage/document.py documents the fields)")

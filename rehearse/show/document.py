@@ -13,8 +13,10 @@ have at most :data:`MAX_INT_DIGITS` digits, and arrays/objects nest at most
 :data:`MAX_JSON_DEPTH` deep (groups about 30 subgroup levels); each is a
 :class:`ShowError` naming the file, line and column.
 
-Sections owned by other parts of rehearse (formations, segments, cues, plan)
-are kept here as JSON objects; their modules turn them into their own types.
+Steps, formations and motion segments are typed (:mod:`rehearse.show.model`), built and checked once
+by :meth:`Show.from_json` and written back byte for byte by :meth:`Show.to_json`; the cue list and the
+derived plan are still kept as their JSON (:func:`rehearse.cues.cuelist.parse_cues` and
+:func:`rehearse.stage.plan.plan_from_json` read them).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from typing import Any
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
 from ..music.timeline import TempoMap, TimelineError
+from .model import Formation, ModelError, Segment, StepEntry, formations_from_json, segments_from_json, steps_from_json
 
 SHOW_VERSION = 2  # 2: looks track (a fixture entry without "intensity" no longer means 1.0)
 MAX_SHOW_BYTES = 256 * 1024 * 1024
@@ -157,10 +160,13 @@ class Show:
     """A whole dance show, as one versioned JSON document (see the module doc).
 
     Read with :func:`load_show`, make with :func:`new_show`, write with :func:`save_show`.
-    ``steps`` (the step timeline per group, in measures), ``formations``, ``segments`` (group
-    motion over measure spans), ``cues`` and ``plan`` (the derived plan, as :func:`rehearse.stage.plan.plan_json`
-    stores it: per measure end ``[x m, y m, facing deg]`` per dancer) are kept as their JSON;
-    :func:`rehearse.stage.plan.evaluate` and :func:`rehearse.cues.cuelist.parse_cues` turn them into types.
+    ``steps`` (:class:`~rehearse.show.model.StepEntry`: the step timeline per group, in measures),
+    ``formations`` (:class:`~rehearse.show.model.Formation`) and ``segments``
+    (:class:`~rehearse.show.model.Segment`: group motion over measure spans) are typed; edit them with
+    :func:`dataclasses.replace`.  ``cues`` and ``plan`` (the derived plan, as
+    :func:`rehearse.stage.plan.plan_json` stores it: per measure end ``[x m, y m, facing deg]`` per dancer)
+    are kept as their JSON; :func:`rehearse.cues.cuelist.parse_cues` and
+    :func:`rehearse.stage.plan.plan_from_json` read them.
     """
 
     title: str
@@ -168,9 +174,9 @@ class Show:
     stage: Stage
     dancers: list[Dancer] = field(default_factory=list)
     groups: list[Group] = field(default_factory=list)
-    steps: list[dict] = field(default_factory=list)
-    formations: list[dict] = field(default_factory=list)
-    segments: list[dict] = field(default_factory=list)
+    steps: list[StepEntry] = field(default_factory=list)
+    formations: list[Formation] = field(default_factory=list)
+    segments: list[Segment] = field(default_factory=list)
     cues: list[dict] = field(default_factory=list)
     plan: dict | None = None
 
@@ -220,9 +226,9 @@ class Show:
                 for d in self.dancers
             ],
             "groups": [_group_json(g) for g in self.groups],
-            "steps": copy.deepcopy(self.steps),
-            "formations": copy.deepcopy(self.formations),
-            "segments": copy.deepcopy(self.segments),
+            "steps": [s.to_json() for s in self.steps],
+            "formations": [f.to_json() for f in self.formations],
+            "segments": [s.to_json() for s in self.segments],
             "cues": copy.deepcopy(self.cues),
             "plan": copy.deepcopy(self.plan),
         }
@@ -242,15 +248,21 @@ class Show:
                        for w in st.get("wings", [])])
         dancers = [Dancer(d["id"], d["name"], d.get("colour", "#808080"), dict(d.get("attributes", {})))
                    for d in data["dancers"]]
+        try:
+            steps = steps_from_json(data.get("steps", []))
+            formations = formations_from_json(data.get("formations", []))
+            segments = segments_from_json(data.get("segments", []))
+        except ModelError as exc:
+            raise ShowError(f"{where}: {exc}") from None
         return cls(
             title=data["title"],
             music=Music(data["music"]["path"], tm),
             stage=stage,
             dancers=dancers,
             groups=[_group_from(g) for g in data["groups"]],
-            steps=list(data.get("steps", [])),
-            formations=list(data.get("formations", [])),
-            segments=list(data.get("segments", [])),
+            steps=steps,
+            formations=formations,
+            segments=segments,
             cues=list(data.get("cues", [])),
             plan=data.get("plan"),
         )
@@ -269,7 +281,7 @@ def _group_from(d: dict) -> Group:
 
 @lru_cache(maxsize=1)
 def _validator():
-    import jsonschema
+    import jsonschema  # type: ignore[import-untyped]  # (no stubs in the venv; types-jsonschema is not a dependency)
 
     schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
     # the schema itself is checked by tests/show/test_document.py, not on every open (0.3 s of the GUI's 2 s)
@@ -448,7 +460,7 @@ def loads_show(text: str, where: str = "show") -> Show:
     if deep is not None:  # before parsing: the validators recurse per level and would overflow the stack
         raise ShowError(f"{where}: {_line_column(text, deep)}: JSON nested more than {MAX_JSON_DEPTH} deep")
     # the number hooks cost a Python call a number: only for a text that holds a long one
-    hooks = {"parse_float": _finite_float, "parse_int": _bounded_int} if _LONG_NUMBER.search(text) else {}
+    hooks: dict[str, Any] = {"parse_float": _finite_float, "parse_int": _bounded_int} if _LONG_NUMBER.search(text) else {}
     try:
         data = json.loads(text, parse_constant=_refuse_constant, **hooks)
     except json.JSONDecodeError as exc:

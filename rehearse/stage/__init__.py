@@ -47,7 +47,7 @@ _EXPORTS = {
     **dict.fromkeys(("follow_path",), ".trajectories"),
     **dict.fromkeys(("Steering", "steer"), ".avoidance"),
     **dict.fromkeys((
-        "Segment", "formation_from_json", "formation_to_json", "formation_from_positions", "segments_from_show",
+        "Segment", "formation_from_json", "formation_to_json", "formation_from_positions",
     ), ".document"),
     **dict.fromkeys(("StageError",), ".errors"),
     **dict.fromkeys(("demo_group_motion", "write_group_motion_outputs"), ".choreography"),
@@ -57,7 +57,7 @@ TYPE_CHECKING = False  # type checkers read it as True; importing typing would c
 if TYPE_CHECKING:
     from .avoidance import Steering, steer
     from .choreography import demo_group_motion, write_group_motion_outputs
-    from .document import Segment, formation_from_json, formation_from_positions, formation_to_json, segments_from_show
+    from .document import Segment, formation_from_json, formation_from_positions, formation_to_json
     from .errors import StageError
     from .feasibility import Limits
     from .formations import Formation, Marks, layout
@@ -69,7 +69,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Plan", "evaluate", "plan_json", "plan_from_json", "Limits", "Formation", "Marks", "layout", "Assignment",
     "match", "Rule", "simulate", "follow_path", "Steering", "steer", "Segment", "formation_from_json",
-    "formation_to_json", "formation_from_positions", "segments_from_show", "StageError", "demo_group_motion",
+    "formation_to_json", "formation_from_positions", "StageError", "demo_group_motion",
     "write_group_motion_outputs",
 ]
 

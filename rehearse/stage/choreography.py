@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from ..show.model import formations_from_json, segments_from_json
 from .errors import StageError
 
 FORMATIONS: list[dict] = [
@@ -71,8 +72,8 @@ def demo_group_motion(show: Any, group: str | None = None, first: int = 1, last:
         seg.update(copy.deepcopy(body))
         segments.append(seg)
     names = {f["name"] for f in FORMATIONS}
-    show.formations = [f for f in show.formations if f.get("name") not in names] + copy.deepcopy(FORMATIONS)
-    show.segments = segments
+    show.formations = [f for f in show.formations if f.name not in names] + formations_from_json(FORMATIONS)
+    show.segments = segments_from_json(segments)
     return show
 
 

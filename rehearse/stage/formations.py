@@ -1,6 +1,7 @@
 """Formations: where a group stands, from a sketched shape, a density, a pattern and a symmetry.
 
-A :class:`Formation` is the choreographer's intention (paper section 4.3.1):
+A :class:`Formation` (the show document's type, :mod:`rehearse.show.model`, with its :class:`Shape`)
+is the choreographer's intention (paper section 4.3.1):
 
 * **shape** — the sketch: open ``polyline``, closed ``polygon``, ``circle``, ``arc``,
   ``line``, ``v``, ``block`` (a rectangle) or explicit ``points``;
@@ -22,27 +23,22 @@ turns a formation and a dancer count into marks; it is pure and deterministic.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..motion.rotations import wrap_deg
+from ..show.model import AREA_SHAPES, PATTERNS, SHAPES, Formation, Shape, bearing_to_vector
+from ..show.model import resample as _resample
 from .errors import StageError
 
+__all__ = ["AREA_SHAPES", "DEFAULT_RADIUS", "PATTERNS", "SHAPES", "Formation", "Marks", "Shape", "bearing_to_vector",
+           "layout", "polyline_length", "vector_to_bearing"]
+
 DEFAULT_RADIUS = 0.35  # metres: a dancer's personal disc (shoulders plus arm swing)
-SHAPES = ("points", "line", "polyline", "polygon", "circle", "arc", "v", "block")
-PATTERNS = ("even", "grid", "diagonal", "poisson")
-AREA_SHAPES = ("polygon", "circle", "block")
 
 
 # -- angles -------------------------------------------------------------------------------------
-
-
-def bearing_to_vector(deg: np.ndarray | float) -> np.ndarray:
-    """Unit floor vector(s) (..., 2) of bearing(s) in degrees (0 = audience, 90 = stage left)."""
-    r = np.radians(np.asarray(deg, dtype=float))
-    return np.stack([np.sin(r), -np.cos(r)], axis=-1)
 
 
 def vector_to_bearing(v: np.ndarray) -> np.ndarray:
@@ -54,122 +50,6 @@ def vector_to_bearing(v: np.ndarray) -> np.ndarray:
 # -- shapes -------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Shape:
-    """A sketched shape; every kind is reduced to a polyline (open) or polygon (closed).
-
-    Parameters by kind (metres, bearings in degrees):
-    ``points``/``polyline``/``polygon``: ``points``; ``line``: ``points`` = [from, to];
-    ``circle``: ``centre``, ``radius``; ``arc``: ``centre``, ``radius``, ``start_deg``,
-    ``end_deg`` (bearings from the centre, swept counter-clockwise from start to end);
-    ``v``: ``apex``, ``arm`` (length of each arm), ``opening_deg``, ``pointing_deg`` (where
-    the apex points, 0 = at the audience); ``block``: ``centre``, ``width``, ``depth``,
-    ``rotation_deg``.
-    """
-
-    kind: str
-    points: tuple[tuple[float, float], ...] = ()
-    centre: tuple[float, float] = (0.0, 4.0)
-    radius: float = 2.0
-    start_deg: float = -90.0
-    end_deg: float = 90.0
-    arm: float = 3.0
-    opening_deg: float = 60.0
-    pointing_deg: float = 0.0
-    width: float = 4.0
-    depth: float = 2.0
-    rotation_deg: float = 0.0
-
-    @property
-    def closed(self) -> bool:
-        """Whether the shape encloses an area (polygon, circle, block)."""
-        return self.kind in AREA_SHAPES
-
-    def vertices(self) -> np.ndarray:
-        """The outline as vertices (k, 2); closed shapes do not repeat the first vertex."""
-        c = np.asarray(self.centre, dtype=float)
-        if self.kind in ("points", "line", "polyline", "polygon"):
-            return np.asarray(self.points, dtype=float).reshape(-1, 2)
-        if self.kind == "circle":
-            b = np.linspace(0.0, 360.0, 360, endpoint=False)
-            return c + self.radius * bearing_to_vector(b)
-        if self.kind == "arc":
-            sweep = (self.end_deg - self.start_deg) % 360.0 or 360.0
-            b = self.start_deg + np.linspace(0.0, sweep, max(8, int(sweep)) + 1)
-            return c + self.radius * bearing_to_vector(b)
-        if self.kind == "v":
-            apex = np.asarray(self.points[0] if self.points else self.centre, dtype=float)
-            back = self.pointing_deg + 180.0
-            a = apex + self.arm * bearing_to_vector(back - self.opening_deg / 2)
-            b = apex + self.arm * bearing_to_vector(back + self.opening_deg / 2)
-            return np.stack([a, apex, b])
-        if self.kind == "block":
-            hw, hd = self.width / 2, self.depth / 2
-            corners = np.array([[-hw, -hd], [hw, -hd], [hw, hd], [-hw, hd]])
-            return c + corners @ _rotation(self.rotation_deg).T
-        raise StageError(f"unknown shape {self.kind!r}; expected one of {', '.join(SHAPES)}")
-
-    def centroid(self) -> np.ndarray:
-        """The shape's centre (area centroid for closed shapes, vertex mean otherwise), metres."""
-        v = self.vertices()
-        if self.kind == "circle":
-            return np.asarray(self.centre, dtype=float)
-        if self.closed and len(v) >= 3:
-            x, y = v[:, 0], v[:, 1]
-            xs, ys = np.roll(x, -1), np.roll(y, -1)
-            cross = x * ys - xs * y
-            a = cross.sum() / 2
-            if abs(a) > 1e-12:
-                return np.array([((x + xs) * cross).sum() / (6 * a), ((y + ys) * cross).sum() / (6 * a)])
-        if self.kind == "v":
-            return v.mean(axis=0)
-        return _resample(v, False, 200)[0].mean(axis=0) if len(v) > 1 else v.mean(axis=0)
-
-    def area(self) -> float:
-        """Area in square metres of a closed shape (0 for open ones)."""
-        if not self.closed:
-            return 0.0
-        v = self.vertices()
-        x, y = v[:, 0], v[:, 1]
-        return float(abs((x * np.roll(y, -1) - np.roll(x, -1) * y).sum()) / 2)
-
-    def contains(self, pts: np.ndarray) -> np.ndarray:
-        """Whether points (k, 2) lie inside a closed shape (even-odd rule, vectorised)."""
-        v = self.vertices()
-        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-        x, y = pts[:, 0:1], pts[:, 1:2]
-        x1, y1 = v[:, 0][None], v[:, 1][None]
-        x2, y2 = np.roll(v[:, 0], -1)[None], np.roll(v[:, 1], -1)[None]
-        crosses = (y1 > y) != (y2 > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-        return (crosses & (x < xint)).sum(axis=1) % 2 == 1
-
-
-def _rotation(deg: float) -> np.ndarray:
-    """Counter-clockwise (seen from above) rotation matrix: the same sense as bearings."""
-    r = np.radians(deg)
-    return np.array([[np.cos(r), -np.sin(r)], [np.sin(r), np.cos(r)]])
-
-
-def _resample(v: np.ndarray, closed: bool, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` points evenly spaced by arc length along a polyline, and their unit tangents."""
-    if closed:
-        v = np.vstack([v, v[:1]])
-    seg = np.diff(v, axis=0)
-    length = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(length)])
-    total = cum[-1]
-    if total <= 0:
-        return np.repeat(v[:1], count, axis=0), np.tile([[0.0, -1.0]], (count, 1))
-    s = np.linspace(0.0, total, count, endpoint=not closed) if count > 1 else np.array([total / 2])
-    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    t = (s - cum[i]) / np.where(length[i] > 0, length[i], 1.0)
-    pts = v[i] + seg[i] * t[:, None]
-    tan = seg[i] / np.where(length[i] > 0, length[i], 1.0)[:, None]
-    return pts, tan
-
-
 def polyline_length(v: np.ndarray, closed: bool = False) -> float:
     """Length in metres of a polyline (closed: including the closing edge)."""
     v = np.asarray(v, dtype=float)
@@ -179,21 +59,6 @@ def polyline_length(v: np.ndarray, closed: bool = False) -> float:
 
 
 # -- formations ---------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Formation:
-    """A named, reusable formation (see the module docstring for the vocabulary)."""
-
-    name: str
-    shape: Shape
-    pattern: str = "even"
-    spacing: float | None = None
-    density: float | None = None
-    mirror: tuple[tuple[float, float], tuple[float, float]] | None = None
-    facing: Any = "audience"
-    seed: int = 0
-    facings: tuple[float, ...] = field(default=())  # explicit per-mark facing for ``points``
 
 
 @dataclass(frozen=True)

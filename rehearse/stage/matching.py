@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..show.model import MATCHING as MODES  # the show document names the modes a boundary segment may ask for
 from .errors import StageError
 
-MODES = ("min_total", "equal", "bottleneck")
 _FORBIDDEN = 1e9  # metres: a cost no real stage reaches; used where scipy needs finite entries
 
 

@@ -29,14 +29,14 @@ Rules of the timeline
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from ..motion.rotations import wrap_deg
 from .avoidance import Steering, steer
-from .document import Segment, formations_from_show, segments_from_show
+from .document import Segment, check_span
 from .errors import StageError
 from .feasibility import Limits, Warning, check, in_wings, on_stage
 from .formations import Formation, layout, vector_to_bearing
@@ -179,8 +179,10 @@ def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steerin
     dancers = [d.id for d in show.dancers]
     col = {d: i for i, d in enumerate(dancers)}
     n = len(dancers)
-    formations = formations_from_show(show.formations)
-    segments = segments_from_show(show.segments, M)
+    formations = {f.name: f for f in show.formations}
+    segments = [s if s.index == i else replace(s, index=i) for i, s in enumerate(show.segments)]  # index: for messages
+    for s in segments:
+        check_span(s, M)
     groups = _group_table(show)
     for s in segments:
         if s.group not in groups:
@@ -224,13 +226,12 @@ def _step_limits(show: Any, groups: dict[str, _Group], col: dict[str, int], fram
     its measures (``start_measure`` for ``measures``); unknown groups are the show
     document's business, not the plan's, and are skipped.
     """
-    for st in show.steps or []:
-        lim = (st.get("constraints") or {}).get("max_speed") if isinstance(st, dict) else None
-        if not isinstance(lim, (int, float)) or isinstance(lim, bool) or lim <= 0 or st.get("group") not in groups:
+    for st in show.steps:
+        lim = st.constraints.get("max_speed")
+        if not isinstance(lim, (int, float)) or isinstance(lim, bool) or lim <= 0 or st.group not in groups:
             continue
-        a = int(st.get("start_measure", 1))
-        b = a + int(st.get("measures", 1)) - 1
-        idx = [col[d] for d in groups[st["group"]].members if d in col]
+        a, b = st.start_measure, st.last_measure
+        idx = [col[d] for d in groups[st.group].members if d in col]
         rows = (frame_measure >= a) & (frame_measure <= b)
         block = speed_limit[np.ix_(rows, idx)]
         speed_limit[np.ix_(rows, idx)] = np.minimum(block, float(lim))

@@ -77,7 +77,7 @@ def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
     canvas = StageCanvas(show, scale)
     tm = show.music.tempo_map
     colours = [_bgr(d.colour) for d in show.dancers]
-    names = {i: s.get("id", f"#{i + 1}") for i, s in enumerate(show.segments)}
+    names = {i: s.id for i, s in enumerate(show.segments)}
     grid = plan.grid_frame
     trail = max(1, int(round(trail_s * plan.fps)))
     m_all, b_all = tm.seconds_to_measure_beat(plan.times[grid])

@@ -23,30 +23,17 @@ transitions) and stay inside the stage.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
+from ..show.model import FORCES, Rule
+from ..show.model import RULE_KINDS as KINDS
 from .avoidance import _separate, steer
 from .errors import StageError
 from .formations import vector_to_bearing
 
+__all__ = ["FORCES", "KINDS", "SPACE", "Rule", "mirror", "simulate"]
+
 SPACE = 0.35  # metres of clearance beyond contact that procedural dancers keep from each other
-FORCES = ("attract", "repel", "spread", "separation", "cohesion", "alignment", "wander", "seek", "flee")
-KINDS = FORCES + ("cross_over",)
-
-
-@dataclass(frozen=True)
-class Rule:
-    """One rule: ``kind`` and its parameters (see the module docstring; metres, m/s^2)."""
-
-    kind: str
-    point: tuple[float, float] = (0.0, 4.0)
-    strength: float = 1.0
-    falloff: float = 2.0
-    radius: float = 1.5
-    axis: tuple[tuple[float, float], tuple[float, float]] | None = None
-    extra: dict = field(default_factory=dict)
 
 
 def simulate(

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ..show.model import Segment
 from .formations import bearing_to_vector
 from .plan import Plan
 
@@ -159,36 +160,36 @@ def _short(show: Any, i: int) -> str:
     return d.id if len(d.id) <= 3 else d.id[:3]
 
 
-def _segment_word(seg: dict) -> str:
-    kind = seg.get("type", "")
+def _segment_word(seg: Segment) -> str:
+    kind = seg.type
     words = TYPE_WORDS.get(kind, kind)
     if kind == "boundary":
-        words += f" to '{seg.get('to') if isinstance(seg.get('to'), str) else 'sub-formations'}', " \
-                 f"{MATCH_WORDS.get(seg.get('matching', 'min_total'), '')}"
-        if seg.get("exits"):
-            words += f"; exits: {', '.join(seg['exits'])}"
+        whole = len(seg.to) == 1 and seg.to[0][0] is None
+        words += f" to '{seg.to[0][1] if whole else 'sub-formations'}', {MATCH_WORDS.get(seg.matching, '')}"
+        if seg.exits:
+            words += f"; exits: {', '.join(seg.exits)}"
     elif kind == "fixed":
-        words += f" '{seg.get('formation')}'"
+        words += f" '{seg.formation}'"
     elif kind == "sketch":
-        words += " (formation " + ("turning with the path" if seg.get("orient") == "rotate" else "kept square") + ")"
+        words += " (formation " + ("turning with the path" if seg.orient == "rotate" else "kept square") + ")"
     elif kind == "procedural":
-        words += ": " + ", ".join(r.get("kind", "?").replace("_", "-") for r in seg.get("rules", []))
+        words += ": " + ", ".join(r.kind.replace("_", "-") for r in seg.rules)
     return words
 
 
-def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
-    """One storyboard page (a matplotlib Figure) for the segment ``seg`` (JSON), page ``k`` of ``total``."""
+def section_page(show: Any, plan: Plan, k: int, total: int, seg: Segment) -> Any:
+    """One storyboard page (a matplotlib Figure) for the segment ``seg``, page ``k`` of ``total``."""
     import matplotlib.pyplot as plt
 
     tm = show.music.tempo_map
-    first, last = seg["measures"]
+    first, last = seg.first, seg.last
     f0, f1 = int(plan.measure_frame[first - 1]), int(plan.measure_frame[last])
     t0, t1 = plan.times[f0], plan.times[f1]
     fig = plt.figure(figsize=PAGE)
     ax = fig.add_axes((0.03, 0.2, 0.74, 0.68))
     draw_stage(ax, show)
     idx = [i for i in range(len(plan.dancers)) if (plan.segment[f0:f1 + 1, i] == _seg_index(show, seg)).any()]
-    moving = seg.get("type") != "fixed"
+    moving = seg.type != "fixed"
     label_every = max(1, int(np.ceil((last - first + 1) / 6)))
     for i in range(len(plan.dancers)):
         colour = show.dancers[i].colour
@@ -209,12 +210,11 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
         draw_dancer(ax, *p1, plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
                     plan.radius[i])
     _draw_intent(ax, show, seg, plan, f0)
-    index = _seg_index(show, seg)
-    name = seg.get("id", f"#{index + 1}")
+    name = seg.id
     fig.text(0.04, 0.955, show.title, fontsize=15, weight="bold", color=INK)
     fig.text(0.04, 0.918, f"{k}/{total}  ·  {name}  ·  measures {first}–{last}  ({_mmss(t0)}–{_mmss(t1)})",
              fontsize=11, color=INK)
-    fig.text(0.04, 0.89, f"{_segment_word(seg)}; group '{seg.get('group')}'", fontsize=9, color=MUTED)
+    fig.text(0.04, 0.89, f"{_segment_word(seg)}; group '{seg.group}'", fontsize=9, color=MUTED)
     _legend(fig, show, plan, idx)
     warns = [w for w in plan.warnings if first <= w.measure <= last]
     y = 0.17
@@ -229,27 +229,27 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: dict) -> Any:
     return fig
 
 
-def _draw_intent(ax: Any, show: Any, seg: dict, plan: Plan, f0: int) -> None:
+def _draw_intent(ax: Any, show: Any, seg: Segment, plan: Plan, f0: int) -> None:
     """What the choreographer drew: a sketched path, attractors and repellers, a cross-over axis."""
-    if seg.get("type") == "sketch" and seg.get("path"):
+    if seg.type == "sketch" and seg.path:
         from .trajectories import catmull_rom
 
-        pts = np.asarray(seg["path"], dtype=float).reshape(-1, 2)
-        curve = catmull_rom(pts) if seg.get("spline") else pts
+        pts = np.asarray(seg.path, dtype=float).reshape(-1, 2)
+        curve = catmull_rom(pts) if seg.spline else pts
         ax.plot(curve[:, 0], curve[:, 1], color=INK, lw=1.2, ls=(0, (5, 3)), alpha=0.7, zorder=2)
         ax.scatter(pts[:, 0], pts[:, 1], s=14, marker="s", color=INK, alpha=0.7, zorder=2)
         ax.annotate("sketched path", curve[-1], xytext=(6, -10), textcoords="offset points", fontsize=7,
                     color=INK, alpha=0.8)
-    for r in seg.get("rules", []) if seg.get("type") == "procedural" else []:
-        kind = r.get("kind")
-        if kind in ("attract", "repel", "seek", "flee") and r.get("point") is not None:
-            x, y = r["point"]
+    for r in seg.rules if seg.type == "procedural" else ():
+        kind = r.kind
+        if kind in ("attract", "repel", "seek", "flee"):
+            x, y = r.point
             ax.scatter([x], [y], s=160, marker="*" if kind in ("attract", "seek") else "X", color="#f2b705",
                        edgecolors=INK, linewidths=0.8, zorder=7)
             ax.annotate(kind, (x, y), xytext=(8, 6), textcoords="offset points", fontsize=7.5, color=INK, zorder=7)
         elif kind == "cross_over":
-            if r.get("axis"):
-                (ax0, ay0), (ax1, ay1) = r["axis"]
+            if r.axis:
+                (ax0, ay0), (ax1, ay1) = r.axis
             else:
                 cx = float(np.nanmean(plan.positions[f0, :, 0]))
                 ax0, ay0, ax1, ay1 = cx, 0.0, cx, 1.0
@@ -264,7 +264,7 @@ def _draw_intent(ax: Any, show: Any, seg: dict, plan: Plan, f0: int) -> None:
                             color=INK)
 
 
-def _seg_index(show: Any, seg: dict) -> int:
+def _seg_index(show: Any, seg: Segment) -> int:
     for i, s in enumerate(show.segments):
         if s is seg:
             return i
@@ -291,10 +291,9 @@ def marks_of(show: Any, plan: Plan, i: int) -> list[Mark]:
     """The marks dancer ``i`` hits: where they are at the start and at the end of each of their segments."""
     from .feasibility import in_wings
 
-    ends = sorted({0} | {s["measures"][1] for k, s in enumerate(show.segments)
-                         if (plan.segment[:, i] == k).any()})
-    moves = sorted({s["measures"][0] for k, s in enumerate(show.segments)
-                    if (plan.segment[:, i] == k).any() and s.get("type") != "fixed"})
+    ends = sorted({0} | {s.last for k, s in enumerate(show.segments) if (plan.segment[:, i] == k).any()})
+    moves = sorted({s.first for k, s in enumerate(show.segments)
+                    if (plan.segment[:, i] == k).any() and s.type != "fixed"})
     out: list[Mark] = []
     for m in ends:
         f = int(plan.measure_frame[m])
@@ -393,11 +392,11 @@ def running_order(show: Any, plan: Plan) -> Any:
 
     tm = show.music.tempo_map
     M = tm.measure_count
-    segs = sorted(show.segments, key=lambda s: (s["measures"][0], s["measures"][1]))
+    segs = sorted(show.segments, key=lambda s: (s.first, s.last))
     groups: list[str] = []
     for sg in segs:
-        if sg["group"] not in groups:
-            groups.append(sg["group"])
+        if sg.group not in groups:
+            groups.append(sg.group)
     fig = plt.figure(figsize=PAGE)
     fig.text(0.04, 0.955, show.title, fontsize=18, weight="bold", color=INK)
     fig.text(0.04, 0.915, f"Group motion running order  ·  {len(show.dancers)} dancers  ·  {M} measures "
@@ -406,9 +405,9 @@ def running_order(show: Any, plan: Plan) -> Any:
     h = min(0.3, 0.05 * len(groups) + 0.03)
     ax = fig.add_axes((0.1, 0.86 - h, 0.86, h))
     for k, sg in enumerate(segs, start=1):
-        a, b = sg["measures"]
-        row = groups.index(sg["group"])
-        ax.barh(row, b - a + 1, left=a - 0.5, height=0.6, color=KIND_COLOURS.get(sg.get("type"), MUTED),
+        a, b = sg.first, sg.last
+        row = groups.index(sg.group)
+        ax.barh(row, b - a + 1, left=a - 0.5, height=0.6, color=KIND_COLOURS.get(sg.type, MUTED),
                 edgecolor="white")
         ax.text((a + b) / 2, row, str(k), ha="center", va="center", fontsize=8, color="white", weight="bold")
     ax.set_yticks(range(len(groups)))
@@ -434,10 +433,10 @@ def running_order(show: Any, plan: Plan) -> Any:
     row = min(0.06, 0.9 / max(len(segs), 1))
     for k, sg in enumerate(segs, start=1):
         y = 0.92 - k * row + row
-        a, b = sg["measures"]
+        a, b = sg.first, sg.last
         t0, t1 = float(tm.measure_start_s(a)), float(tm.measure_start_s(b + 1))
         n_warn = sum(a <= w.measure <= b for w in plan.warnings)
-        cells = [str(k), str(k + 1), str(sg.get("id", k)), f"{a}–{b}", f"{_mmss(t0)}–{_mmss(t1)}",
+        cells = [str(k), str(k + 1), sg.id, f"{a}–{b}", f"{_mmss(t0)}–{_mmss(t1)}",
                  _segment_word(sg) + (f"   ({n_warn} warnings)" if n_warn else "")]
         for (x, _), c in zip(heads, cells, strict=True):
             tab.text(x, y, c, fontsize=7.5, color=INK, va="top")
@@ -466,7 +465,7 @@ def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: in
     out = Path(output)
     as_pdf = out.suffix.lower() == ".pdf"
     want_png = png or not as_pdf
-    segs = sorted(show.segments, key=lambda s: (s["measures"][0], s["measures"][1]))
+    segs = sorted(show.segments, key=lambda s: (s.first, s.last))
     total = len(segs)
     written: list[Path] = []
     pdf = PdfPages(out) if as_pdf else None

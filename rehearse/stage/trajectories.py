@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..motion.rotations import wrap_deg
+from ..show.model import rotation as _rotation
 from .avoidance import smoothstep
 from .errors import StageError
-from .formations import _rotation, bearing_to_vector, vector_to_bearing
+from .formations import bearing_to_vector, vector_to_bearing
 
 
 def catmull_rom(points: np.ndarray, samples_per_span: int = 24) -> np.ndarray:

@@ -61,6 +61,7 @@ import numpy as np
 from ..errors import RehearseError
 from ..motion.resample import sample_at
 from ..motion.skeleton import Motion
+from ..show.model import StepEntry
 from . import metrics
 from .graph import MotionGraph
 from .joins import join, move_on_floor, plant_contacts
@@ -205,12 +206,12 @@ def _group_depths(show: object) -> dict[str, tuple[int, set[str]]]:
     return out
 
 
-def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) -> tuple[SpecItem, str | None]:
+def _item(entry: StepEntry, index: int, measures: int, at_start: bool, at_end: bool) -> tuple[SpecItem, str | None]:
     """The spec item of ``measures`` measures of show.steps[``index``], and the style of its upper body (None:
     the clip's own)."""
     kw: dict[str, str] = {}
     upper = None
-    for k, v in (entry.get("constraints") or {}).items():
+    for k, v in entry.constraints.items():
         key = _CONSTRAINT_KEYS.get(str(k).lower())
         if key is None:
             raise SynthesisError(f"show.steps[{index}].constraints.{k}: unknown constraint; expected one of "
@@ -223,7 +224,7 @@ def _item(entry: dict, index: int, measures: int, at_start: bool, at_end: bool) 
             upper = str(v)  # not sequenced: the upper body is taken from another clip afterwards
         elif not ((key == "start_pose" and not at_start) or (key == "end_pose" and not at_end)):
             kw[key] = str(v)  # (a pose asked for where another entry dances that measure does not apply)
-    return SpecItem(entry["step"], measures, **kw), upper
+    return SpecItem(entry.step, measures, **kw), upper
 
 
 def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
@@ -232,16 +233,16 @@ def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
     SynthesisError when an entry runs past the song's end (naming the measure) or has a bad constraint.
     """
     depths = _group_depths(show)
-    steps: list[dict] = list(show.steps)  # type: ignore[attr-defined]
+    steps: list[StepEntry] = list(show.steps)  # type: ignore[attr-defined]
     owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
     level = np.full(song_measures, -1, dtype=np.int64)
     for i, s in enumerate(steps):
-        first, n = int(s["start_measure"]), int(s["measures"])
+        first, n = s.start_measure, s.measures
         if first + n - 1 > song_measures:
             raise SynthesisError(
-                f"show.steps[{i}]: '{s['step']}' for {n} measures from measure {first} runs out of the song at "
+                f"show.steps[{i}]: '{s.step}' for {n} measures from measure {first} runs out of the song at "
                 f"measure {song_measures + 1}: the song has {song_measures} measures")
-        target = s["group"]
+        target = s.group
         if target == dancer:
             lv = 1 << 20  # the dancer's own entries win over any group's
         elif target in depths and dancer in depths[target][1]:
@@ -268,8 +269,8 @@ def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
             while k < song_measures and owner[k] == e:
                 k += 1
             s = steps[e]
-            entry_first = int(s["start_measure"]) - 1
-            entry_last = entry_first + int(s["measures"]) - 1
+            entry_first = s.start_measure - 1
+            entry_last = entry_first + s.measures - 1
             item, upper = _item(s, e, k - m, m == entry_first, k - 1 == entry_last)
             items.append(item)
             entries.append(e)
@@ -357,9 +358,9 @@ def check_steps(show: object, graph: MotionGraph) -> None:
     """SpecError naming the show.steps entry whose step the library lacks, with the nearest names."""
     for i, s in enumerate(show.steps):  # type: ignore[attr-defined]
         try:
-            check_spec(graph, [SpecItem(s["step"], int(s["measures"]))])
+            check_spec(graph, [SpecItem(s.step, s.measures)])
         except SpecError as exc:
-            raise SpecError(f"show.steps[{i}] (group {s['group']!r}, measure {s['start_measure']}): {exc}") from None
+            raise SpecError(f"show.steps[{i}] (group {s.group!r}, measure {s.start_measure}): {exc}") from None
 
 
 # -- placing motion on the stage ----------------------------------------------------------------

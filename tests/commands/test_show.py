@@ -11,6 +11,7 @@ from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.checks import check_references
 from rehearse.show.document import ShowError, load_show, new_show, save_show
+from rehearse.show.model import formations_from_json, segments_from_json
 
 CIRCLE = {"name": "circle", "shape": {"kind": "circle", "centre": [0.0, 4.0], "radius": 2.0}}
 LINE = {"name": "line", "shape": {"kind": "line", "from": [-3.0, 2.0], "to": [3.0, 2.0]}}
@@ -18,8 +19,8 @@ LINE = {"name": "line", "shape": {"kind": "line", "from": [-3.0, 2.0], "to": [3.
 
 def show_path(tmp_path, segments, cues=(), formations=(CIRCLE, LINE)):
     show = new_show(TempoMap.constant(120, measures=16), 4, "references")
-    show.formations = [dict(f) for f in formations]
-    show.segments = list(segments)
+    show.formations = formations_from_json([dict(f) for f in formations])
+    show.segments = segments_from_json(list(segments))
     show.cues = list(cues)
     path = tmp_path / "show.json"
     save_show(show, path)
@@ -69,7 +70,7 @@ def test_nan_in_a_formation_is_named(tmp_path, capsys):
     in Python, the check names the field."""
     nan = [{**CIRCLE, "shape": {**CIRCLE["shape"], "rotation_deg": float("nan")}}]
     show = load_show(show_path(tmp_path, []))
-    show.formations = [dict(f) for f in nan]
+    show.formations = formations_from_json([dict(f) for f in nan])
     with pytest.raises(ShowError, match=r"\$\.formations\[0\]\.shape\.rotation_deg: NaN or infinity cannot be saved"):
         save_show(show, tmp_path / "never.json")  # a show is never written that no reader takes back
     assert not (tmp_path / "never.json").exists()

@@ -12,6 +12,7 @@ import pytest
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
+from rehearse.show.model import formations_from_json, segments_from_json
 from tests.conftest import REPO
 
 LINE = {"name": "line", "shape": {"kind": "line", "from": [-2.0, 2.0], "to": [2.0, 2.0]}, "pattern": "even",
@@ -21,10 +22,10 @@ LINE = {"name": "line", "shape": {"kind": "line", "from": [-2.0, 2.0], "to": [2.
 @pytest.fixture
 def show_path(tmp_path):
     show = new_show(TempoMap.constant(240, measures=4), dancers=2, title="board")
-    show.formations = [LINE]
-    show.segments = [{"id": "in", "group": "all", "measures": [1, 2], "type": "boundary", "to": "line",
+    show.formations = formations_from_json([LINE])
+    show.segments = segments_from_json([{"id": "in", "group": "all", "measures": [1, 2], "type": "boundary", "to": "line",
                       "matching": "min_total", "facing": "path"},
-                     {"id": "hold", "group": "all", "measures": [3, 4], "type": "fixed", "formation": "line"}]
+                     {"id": "hold", "group": "all", "measures": [3, 4], "type": "fixed", "formation": "line"}])
     path = tmp_path / "show.json"
     save_show(show, path)
     return path

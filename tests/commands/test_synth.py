@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from rehearse.cli import main
 from rehearse.library import StepLibrary
 from rehearse.motion.bvh import read_bvh
 from rehearse.show.document import load_show, save_show
+from rehearse.show.model import steps_from_json
 from tests.conftest import require_program
 from tests.synth.demo_show import build_demo
 
@@ -90,8 +92,8 @@ def test_every_exported_bvh_imports_into_blender(demo, synthesized):
 def test_feedback_goes_into_the_report_and_the_to_record_list(demo, tmp_path):
     root, show_path, lib_dir = demo
     show = load_show(show_path)
-    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
-                   "constraints": {"style": "follow", "foot": "L"}}]
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                   "constraints": {"style": "follow", "foot": "L"}}])
     bad = tmp_path / "show.json"
     save_show(show, bad)
     out, md = tmp_path / "out", tmp_path / "record-list.md"
@@ -110,7 +112,7 @@ def test_feedback_goes_into_the_report_and_the_to_record_list(demo, tmp_path):
 def test_bad_input_is_one_line_and_exit_2(demo, tmp_path, capsys, edit, message):
     root, show_path, lib_dir = demo
     show = load_show(show_path)
-    show.steps[0].update(edit)
+    show.steps[0] = replace(show.steps[0], **edit)
     bad = tmp_path / "show.json"
     save_show(show, bad)
     assert main(["synth", str(bad), "--library", str(lib_dir), "--out", str(tmp_path / "o")]) == 2

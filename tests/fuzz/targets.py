@@ -77,6 +77,7 @@ from rehearse.record.studio import clip_stream
 from rehearse.record.take_log import MAGIC as TAKE_MAGIC
 from rehearse.record.take_log import TakeLogError, TakeLogWriter
 from rehearse.show.document import Group, ShowError, dumps_show, loads_show, new_show
+from rehearse.show.model import steps_from_json
 
 DATA = Path(__file__).resolve().parents[2] / "rehearse" / "data"
 CRASHES = Path(__file__).resolve().parent / "crashes"
@@ -654,7 +655,7 @@ def _show() -> bytes:
     s = new_show(tm, 8, "Groove", "song.mid")
     s.groups[0].subgroups = [Group("front", ["d1", "d2", "d3"], "Front line", [Group("soloist", ["d1"])]),
                              Group("back", ["d5", "d6"])]
-    s.steps = [{"group": "front", "step": "chassé", "start_measure": 1, "measures": 2}]
+    s.steps = steps_from_json([{"group": "front", "step": "chassé", "start_measure": 1, "measures": 2}])
     return dumps_show(s).encode("utf-8")
 
 

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from PySide6.QtCore import QPoint, QPointF, Qt
 from PySide6.QtWidgets import QApplication
 
 from rehearse.show.document import load_show
+from rehearse.show.model import StepEntry
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -123,14 +125,13 @@ def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window
     assert item is not None, "the library's variations are listed under the step"
     w.steps_panel.length.setValue(4)
     assert drag_and_drop(w.steps_panel.tree, item, tl, tl.pixel_of(3.4, tl.lane_index("all")))
-    assert w.editor.show.steps == [{"group": "all", "step": "salsa basic", "start_measure": 3, "measures": 4,
-                                    "constraints": {"style": "lead", "foot": "L"}}]
+    assert w.editor.show.steps == [StepEntry("all", "salsa basic", 3, 4, {"style": "lead", "foot": "L"})]
     assert any(b.kind == "step" and b.first == 3 and b.end == 7 for b in tl.blocks)
     # A second drop onto measure 5 replaces the part it covers.
     step_item = w.steps_panel.item_for("salsa basic")
     w.steps_panel.length.setValue(2)
     assert drag_and_drop(w.steps_panel.tree, step_item, tl, tl.pixel_of(5.2, 0))
-    assert [(s["start_measure"], s["measures"]) for s in w.editor.show.steps] == [(5, 2)]
+    assert [(s.start_measure, s.measures) for s in w.editor.show.steps] == [(5, 2)]
 
     # Group mode: draw a polygon with the mouse, make it a grid, mirrored.
     w.set_mode("group")
@@ -141,23 +142,23 @@ def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window
     click_stage(qtbot, stage, corners)
     assert len(w.editor.show.formations) == n_before + 1
     drawn = w.editor.show.formations[-1]
-    assert drawn["shape"]["kind"] == "polygon"
-    assert np.allclose(drawn["shape"]["points"], corners, atol=0.05)  # a pixel is about 2 cm here
+    assert drawn.shape.kind == "polygon"
+    assert np.allclose(drawn.shape.points, corners, atol=0.05)  # a pixel is about 2 cm here
     w.formations.pattern.setCurrentText("grid")
     w.formations.mirror.setChecked(True)
     w.formations.spacing.setValue(1.5)
     qtbot.mouseClick(w.formations.apply_btn, Qt.MouseButton.LeftButton)
     drawn = w.editor.show.formations[-1]
-    assert (drawn["pattern"], drawn["spacing"], drawn["mirror"]) == ("grid", 1.5, [[0.0, 0.0], [0.0, 8.0]])
+    assert (drawn.pattern, drawn.spacing, drawn.mirror) == ("grid", 1.5, ((0.0, 0.0), (0.0, 8.0)))
 
     # A fixed segment in the drawn formation over measures 13-16 (drag over the lane, then Add).
     drag_over_measures(qtbot, tl, tl.lane_index("all"), 13, 16)
     assert w.segments.first.value() == 13 and w.segments.last.value() == 16
     w.segments.type.setCurrentText("fixed")
-    w.segments.formation.setCurrentText(drawn["name"])
+    w.segments.formation.setCurrentText(drawn.name)
     assert w.segments.add_from_fields()
-    seg = next(s for s in w.editor.show.segments if s["measures"] == [13, 16])
-    assert (seg["type"], seg["formation"]) == ("fixed", drawn["name"])
+    seg = next(s for s in w.editor.show.segments if s.measures == (13, 16))
+    assert (seg.type, seg.formation) == ("fixed", drawn.name)
 
     # A sketched path over measures 17-18, drawn on the stage.
     drag_over_measures(qtbot, tl, tl.lane_index("all"), 17, 18)
@@ -165,8 +166,8 @@ def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window
     w.segments.add_from_fields()
     assert stage.tool == "path"
     click_stage(qtbot, stage, [(0.0, 3.0), (1.0, 3.6), (2.0, 3.2)])
-    seg = next(s for s in w.editor.show.segments if s["measures"] == [17, 18])
-    assert seg["type"] == "sketch" and np.allclose(seg["path"], [(0.0, 3.0), (1.0, 3.6), (2.0, 3.2)], atol=0.05)
+    seg = next(s for s in w.editor.show.segments if s.measures == (17, 18))
+    assert seg.type == "sketch" and np.allclose(seg.path, [(0.0, 3.0), (1.0, 3.6), (2.0, 3.2)], atol=0.05)
 
     # A procedural rule over measures 25-28 with its attractor placed by a click.
     drag_over_measures(qtbot, tl, tl.lane_index("all"), 25, 28)
@@ -174,17 +175,16 @@ def test_build_a_show_by_dragging_and_drawing_then_save_and_reload(qtbot, window
     w.segments.add_from_fields()
     assert stage.tool == "attractor"
     click_stage(qtbot, stage, [(1.5, 6.0)], finish=False)
-    seg = next(s for s in w.editor.show.segments if s["measures"] == [25, 28])
-    assert seg["rules"][0]["kind"] == "attract" and np.allclose(seg["rules"][0]["point"], (1.5, 6.0), atol=0.05)
+    seg = next(s for s in w.editor.show.segments if s.measures == (25, 28))
+    assert seg.rules[0].kind == "attract" and np.allclose(seg.rules[0].point, (1.5, 6.0), atol=0.05)
 
     # The plan follows the edits through the stage API: at the end of measure 16 everyone stands on a grid mark.
     plan = w.editor.regenerate_plan()
     assert plan is not None, w.editor.plan_error
     pos, _ = plan.at_measure_end(16)
-    from rehearse.stage.document import formation_from_json
     from rehearse.stage.formations import layout
 
-    marks = layout(formation_from_json(drawn), 8).positions
+    marks = layout(drawn, 8).positions
     assert np.abs(pos[:, None, :] - marks[None]).sum(axis=2).min(axis=1).max() < 0.05
 
     # Save (atomic, through the show module), reload, same document.
@@ -250,7 +250,7 @@ def test_an_invalid_edit_is_refused_and_changes_nothing(window):
     messages = []
     ed.message.connect(messages.append)
     assert not ed.edit("step for nobody", lambda show: show.steps.append(
-        {"group": "nobody", "step": "x", "start_measure": 1, "measures": 1}))
+        StepEntry("nobody", "x", 1, 1)))
     assert ed.document() == before and ed.undo.count() == 0
     assert "unknown group or dancer" in messages[-1]
 
@@ -395,7 +395,7 @@ def test_screenshots_of_both_modes(qtbot, window, out_dir):
     w.set_mode("group")
     w.formations.select("ring")
     tm = w.editor.show.music.tempo_map
-    travel = next(i for i, s in enumerate(w.editor.show.segments) if s["type"] == "sketch")
+    travel = next(i for i, s in enumerate(w.editor.show.segments) if s.type == "sketch")
     w.timeline.selected = ("segment", travel)
     w.timeline.block_selected.emit("segment", travel)  # as a click on its block does: the path shows on stage
     w.set_position(float(tm.measure_beat_to_seconds(13, 1.0)))
@@ -526,13 +526,12 @@ def test_change_an_existing_formation_by_redrawing_it(qtbot, window):
                           if b.text() == "Redraw selected"), Qt.MouseButton.LeftButton)
     assert w.stage.tool == "polyline"
     click_stage(qtbot, w.stage, [(-4.0, 1.5), (4.0, 5.5)])
-    line = next(f for f in w.editor.show.formations if f["name"] == "line")
-    assert line["shape"]["kind"] == "polyline" and np.allclose(line["shape"]["points"], [[-4, 1.5], [4, 5.5]],
-                                                                atol=0.05)
-    hold = next(s for s in w.editor.show.segments if s.get("formation") == "line")
-    w.set_position(float(w.editor.show.music.tempo_map.measure_start_s(hold["measures"][1])))
+    line = next(f for f in w.editor.show.formations if f.name == "line")
+    assert line.shape.kind == "polyline" and np.allclose(line.shape.points, [[-4, 1.5], [4, 5.5]], atol=0.05)
+    hold = next(s for s in w.editor.show.segments if s.formation == "line")
+    w.set_position(float(w.editor.show.music.tempo_map.measure_start_s(hold.last)))
     plan = w.editor.regenerate_plan()
-    pos, _ = plan.at_measure_end(hold["measures"][1])
+    pos, _ = plan.at_measure_end(hold.last)
     # everyone stands on the drawn diagonal y = 3.5 + x / 2
     assert np.allclose(pos[:, 1], 3.5 + pos[:, 0] / 2, atol=0.05)
     # the stage shows the new plan at once, at the music position
@@ -540,7 +539,7 @@ def test_change_an_existing_formation_by_redrawing_it(qtbot, window):
     now, _ = plan.at(w.seconds)
     assert np.allclose(x, now[0, :, 0]) and np.allclose(y, now[0, :, 1])
     w.undo_action.trigger()
-    assert next(f for f in w.editor.show.formations if f["name"] == "line")["shape"]["kind"] == "line"
+    assert next(f for f in w.editor.show.formations if f.name == "line").shape.kind == "line"
 
 
 def test_save_where_the_dancers_stand_as_a_formation(window):
@@ -551,7 +550,7 @@ def test_save_where_the_dancers_stand_as_a_formation(window):
     pos, fac, _ = w.stage.positions()
     assert w.formations.add_from_positions(pos, fac)
     f = w.editor.show.formations[-1]
-    assert f["shape"]["kind"] == "points" and np.allclose(f["shape"]["points"], pos, atol=1e-3)
+    assert f.shape.kind == "points" and np.allclose(f.shape.points, pos, atol=1e-3)
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -618,15 +617,15 @@ def test_move_a_step_and_a_segment_by_dragging_their_blocks(qtbot, window):
     vp = tl.viewport()
     qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(3.5, 0))
     qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(7.5, 0))
-    assert [(s["start_measure"], s["measures"]) for s in w.editor.show.steps] == [(7, 2)]
+    assert [(s.start_measure, s.measures) for s in w.editor.show.steps] == [(7, 2)]
     w.set_mode("group")
     bow = len(w.editor.show.segments) - 1
-    first, last = w.editor.show.segments[bow]["measures"]
+    first, last = w.editor.show.segments[bow].measures
     qtbot.mousePress(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(first + 0.5, 0))
     qtbot.mouseRelease(vp, Qt.MouseButton.LeftButton, pos=tl.pixel_of(first + 5.5, 0))
-    assert w.editor.show.segments[bow]["measures"] == [first, last]  # kept inside the song's last measure
+    assert w.editor.show.segments[bow].measures == (first, last)  # kept inside the song's last measure
     w.undo_action.trigger()
-    assert w.editor.show.steps[0]["start_measure"] == 3
+    assert w.editor.show.steps[0].start_measure == 3
 
 
 def test_a_formation_named_by_a_part_of_a_boundary_is_kept_and_renamed_with_it(window):
@@ -635,17 +634,22 @@ def test_a_formation_named_by_a_part_of_a_boundary_is_kept_and_renamed_with_it(w
     ed = w.editor
     assert w.groups.split("all", "halves")
     front, back = (g.id for g in ed.show.groups[0].subgroups)
-    i = next(k for k, s in enumerate(ed.show.segments) if s.get("to") == "wedge")
-    assert ed.edit("Split the wedge", lambda show: show.segments[i].update(
-        to=[{"group": front, "formation": "wedge"}, {"group": back, "formation": "ring"}]))
+    i = next(k for k, s in enumerate(ed.show.segments) if s.to == ((None, "wedge"),))
+
+    def split(show) -> None:
+        show.segments[i] = replace(show.segments[i], to=((front, "wedge"), (back, "ring")))
+
+    assert ed.edit("Split the wedge", split)
     messages: list[str] = []
     ed.message.connect(messages.append)
     w.formations.select("wedge")
     assert not w.formations.delete_current()
-    assert "wedge" in [f["name"] for f in ed.show.formations]
+    assert "wedge" in [f.name for f in ed.show.formations]
     assert "into the wedge" in messages[-1]
     assert w.formations.rename("wedge", "arrow")
-    assert [p["formation"] for p in ed.show.segments[i]["to"]] == ["arrow", "ring"]
+    assert [f for _, f in ed.show.segments[i].to] == ["arrow", "ring"]
+    assert ed.document()["segments"][i]["to"] == [{"group": front, "formation": "arrow"},
+                                                  {"group": back, "formation": "ring"}]
     assert ed.regenerate_plan() is not None and ed.plan_error is None, ed.plan_error
 
 
@@ -695,16 +699,16 @@ def test_the_song_markers_stand_on_their_measures(window):
 def test_an_attractor_placed_for_a_selected_procedural_segment_is_added_to_its_rules(qtbot, window):
     w = window
     w.set_mode("group")
-    i = next(k for k, s in enumerate(w.editor.show.segments) if s["type"] == "procedural")
-    rules_before = len(w.editor.show.segments[i]["rules"])
+    i = next(k for k, s in enumerate(w.editor.show.segments) if s.type == "procedural")
+    rules_before = len(w.editor.show.segments[i].rules)
     w.segments.select(i)
     w.segments.strength.setValue(2.5)
     qtbot.mouseClick(w.segments.attr_btn, Qt.MouseButton.LeftButton)
     assert w.stage.tool == "attractor"
     click_stage(qtbot, w.stage, [(-2.0, 4.0)], finish=False)
     assert w.stage.tool is None
-    rules = w.editor.show.segments[i]["rules"]
+    rules = w.editor.show.segments[i].rules
     assert len(rules) == rules_before + 1
-    assert rules[-1]["kind"] == "attract" and rules[-1]["strength"] == 2.5
-    assert np.allclose(rules[-1]["point"], (-2.0, 4.0), atol=0.05)
+    assert rules[-1].kind == "attract" and rules[-1].strength == 2.5
+    assert np.allclose(rules[-1].point, (-2.0, 4.0), atol=0.05)
     assert w.editor.undo.undoText().startswith("Place an attractor")

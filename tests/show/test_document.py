@@ -14,6 +14,7 @@ from rehearse.music.midifile import read_tempo_map
 from rehearse.music.timeline import TempoMap
 from rehearse.show import document as doc
 from rehearse.show.document import Group, ShowError, dumps_show, load_show, loads_show, new_show, save_show
+from rehearse.show.model import StepEntry
 from tests.conftest import BUNDLED
 
 
@@ -23,7 +24,7 @@ def show():
     s = new_show(tm, 8, "Groove", "song.mid")
     s.groups[0].subgroups = [Group("front", ["d1", "d2", "d3"], "Front line", [Group("soloist", ["d1"])]),
                              Group("back", ["d5", "d6"])]
-    s.steps = [{"group": "front", "step": "chassé", "start_measure": 1, "measures": 2}]
+    s.steps = [StepEntry("front", "chassé", 1, 2)]
     return s
 
 
@@ -199,7 +200,7 @@ def test_a_4301_digit_integer_is_a_show_error(show):
     assert loads_show(title).title == big
     # a 20-digit integer (a 64-bit seed) is still a number
     seeded = dumps_show(show).replace('"measures": 2', '"measures": ' + "1" * doc.MAX_INT_DIGITS, 1)
-    assert loads_show(seeded).steps[0]["measures"] == int("1" * doc.MAX_INT_DIGITS)
+    assert loads_show(seeded).steps[0].measures == int("1" * doc.MAX_INT_DIGITS)
 
 
 def nested_groups(levels: int) -> list[dict]:

@@ -153,8 +153,7 @@ def test_poisson_without_spacing_spreads_over_the_shape(mirror):
 def test_formation_from_positions_round_trips_through_json():
     from rehearse.stage.document import formation_from_json, formation_from_positions, formation_to_json
 
-    d = formation_from_positions("now", [[0, 2], [1.5, 3]], [0, 90])
-    f = formation_from_json(d)
+    f = formation_from_positions("now", [[0, 2], [1.5, 3]], [0, 90])
     m = layout(f, 2)
     assert np.allclose(m.positions, [[0, 2], [1.5, 3]]) and np.allclose(m.facing, [0, 90])
     assert formation_from_json(formation_to_json(f)) == f

@@ -8,6 +8,7 @@ import pytest
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import load_show, new_show, save_show
+from rehearse.show.model import segments_from_json
 from rehearse.stage.choreography import demo_group_motion
 from rehearse.stage.plan import evaluate
 from rehearse.stage.storyboard import direction_text, facing_text, marks_of, side_text
@@ -26,9 +27,9 @@ def demo_path(tmp_path_factory):
 def test_demo_has_three_formations_every_matching_mode_a_sketch_an_attractor_and_a_cross_over(demo_path):
     show = load_show(demo_path)
     assert len(show.formations) == 3
-    kinds = [s["type"] for s in show.segments]
-    modes = {s.get("matching") for s in show.segments if s["type"] == "boundary"}
-    rules = {r["kind"] for s in show.segments for r in s.get("rules", [])}
+    kinds = [s.type for s in show.segments]
+    modes = {s.matching for s in show.segments if s.type == "boundary"}
+    rules = {r.kind for s in show.segments for r in s.rules}
     assert {"min_total", "equal", "bottleneck"} <= modes and "sketch" in kinds
     assert {"attract", "cross_over"} <= rules
     plan = evaluate(show)
@@ -51,7 +52,7 @@ def test_plan_command_prints_the_contract_and_stores_the_plan(demo_path, capsys)
 
 def test_plan_command_errors_are_one_line_exit_2(tmp_path, capsys):
     show = new_show(TempoMap.constant(120, measures=8), dancers=4)
-    show.segments = [{"id": "x", "type": "fixed", "group": "ghosts", "measures": [3, 4], "formation": "f"}]
+    show.segments = segments_from_json([{"id": "x", "type": "fixed", "group": "ghosts", "measures": [3, 4], "formation": "f"}])
     path = tmp_path / "bad.json"
     save_show(show, path)
     assert main(["plan", str(path)]) == 2

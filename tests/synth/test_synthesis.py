@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,6 +12,7 @@ from rehearse.motion import forward_kinematics
 from rehearse.motion.bvh import read_bvh
 from rehearse.motion.resample import sample_at
 from rehearse.show.document import load_show
+from rehearse.show.model import steps_from_json
 from rehearse.synth import metrics
 from rehearse.synth.joins import DEFAULT_BLEND_S
 from rehearse.synth.sequencing import SpecError, SpecItem
@@ -40,7 +41,7 @@ def result(demo, data):
 
 def _style(show_path, dancer):
     show = load_show(show_path)
-    return next(s["constraints"]["style"] for s in show.steps if s["group"] == dancer)
+    return next(s.constraints["style"] for s in show.steps if s.group == dancer)
 
 
 def _dancers(demo, style):
@@ -217,12 +218,12 @@ def test_own_entries_win_over_the_groups_and_gaps_hold_the_last_pose(demo, data)
     show.plan = None
     n = show.music.tempo_map.measure_count
     show.groups[0].subgroups = []
-    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 6,
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 6,
                    "constraints": {"style": "follow"}},
                   {"group": "d1", "step": "salsa basic", "start_measure": 3, "measures": 2,
                    "constraints": {"style": "lead"}},
                   {"group": "all", "step": "salsa basic", "start_measure": 10, "measures": n - 9,
-                   "constraints": {"style": "follow"}}]
+                   "constraints": {"style": "follow"}}])
     runs = dancer_runs(show, "d1", n)
     assert [(r.first, r.last) for r in runs] == [(1, 6), (10, n)]
     assert [(i.measures, i.style) for i in runs[0].items] == [(2, "follow"), (2, "lead"), (2, "follow")]
@@ -244,8 +245,8 @@ def test_own_entries_win_over_the_groups_and_gaps_hold_the_last_pose(demo, data)
 
 def test_feedback_when_no_exact_sequence_exists(demo, data):
     show = load_show(demo[0])
-    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
-                   "constraints": {"style": "follow", "foot": "L"}}]  # the follow steps off on the right foot
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                   "constraints": {"style": "follow", "foot": "L"}}])  # the follow steps off on the right foot
     res = synthesize(show, demo[1], dancers=["d1", "d2"], lib_data=data)
     assert res.motions == {} and {f.dancer for f in res.feedback} == {"d1", "d2"}
     fb = res.report["feedback"][0]
@@ -257,7 +258,7 @@ def test_feedback_when_no_exact_sequence_exists(demo, data):
 
 def test_unknown_step_names_the_nearest(demo, data):
     show = load_show(demo[0])
-    show.steps[0]["step"] = "salsa basik"
+    show.steps[0] = replace(show.steps[0], step="salsa basik")
     with pytest.raises(SpecError, match=r"show.steps\[0\].*no step 'salsa basik'.*nearest: 'salsa basic'"):
         synthesize(show, demo[1], lib_data=data)
 
@@ -265,8 +266,7 @@ def test_unknown_step_names_the_nearest(demo, data):
 def test_a_step_past_the_songs_end_names_the_measure(demo, data):
     show = load_show(demo[0])
     n = show.music.tempo_map.measure_count
-    show.steps[0]["start_measure"] = n - 1
-    show.steps[0]["measures"] = 4
+    show.steps[0] = replace(show.steps[0], start_measure=n - 1, measures=4)
     with pytest.raises(SynthesisError, match=rf"show.steps\[0\].*from measure {n - 1} runs out of the song at "
                        rf"measure {n + 1}: the song has {n} measures"):
         synthesize(show, demo[1], lib_data=data)
@@ -274,7 +274,7 @@ def test_a_step_past_the_songs_end_names_the_measure(demo, data):
 
 def test_a_dancer_without_steps_is_named(demo, data):
     show = load_show(demo[0])
-    show.steps = [s for s in show.steps if s["group"] != "d3"]
+    show.steps = [s for s in show.steps if s.group != "d3"]
     with pytest.raises(SynthesisError, match=r"d3 has no steps in show.steps"):
         synthesize(show, demo[1], lib_data=data)
 
@@ -303,8 +303,7 @@ def test_a_library_with_two_skeletons_is_refused(demo, tmp_path):
 
 def test_constraints_with_unknown_keys_are_named(demo, data):
     show = load_show(demo[0])
-    show.steps = copy.deepcopy(show.steps)
-    show.steps[2]["constraints"] = {"colour": "red"}
+    show.steps[2] = replace(show.steps[2], constraints={"colour": "red"})
     with pytest.raises(SynthesisError, match=r"show.steps\[2\].constraints.colour: unknown constraint"):
         synthesize(show, demo[1], lib_data=data)
 
@@ -329,7 +328,7 @@ def test_any_step_timeline_gives_runs_or_one_clear_error():
     @settings(max_examples=200, deadline=None)
     @given(st.lists(entry, max_size=6))
     def check(steps):
-        show.steps = steps
+        show.steps = steps_from_json(steps)
         for d in show.dancer_ids:
             try:
                 runs = dancer_runs(show, d, 12)
@@ -433,10 +432,10 @@ def test_the_upper_body_of_one_style_on_the_lower_body_of_another(demo, data):
     show = load_show(demo[0])
     show.plan = None
     n = show.music.tempo_map.measure_count
-    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": n,
-                   "constraints": {"style": "follow"}}]
+    show.steps = steps_from_json([{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": n,
+                   "constraints": {"style": "follow"}}])
     plain = synthesize(show, demo[1], dancers=["d1"], vary=False, plant=False, lib_data=data)
-    show.steps[0]["constraints"]["upper"] = "lead"
+    show.steps[0] = replace(show.steps[0], constraints={**show.steps[0].constraints, "upper": "lead"})
     mixed = synthesize(show, demo[1], dancers=["d1"], vary=False, plant=False, lib_data=data)
     rows = mixed.report["dancers"]["d1"]["measures"]
     assert all("follow" in r["clip"] and "lead" in r["upper_body_from"] for r in rows)
@@ -447,7 +446,7 @@ def test_the_upper_body_of_one_style_on_the_lower_body_of_another(demo, data):
     # the steps and the path are the follow's (the cross-fades at seams mix the lead's arms in too)
     assert np.abs(b.values[:, lower] - a.values[:, lower]).max() < 1e-6
     assert np.abs(b.values[:, upper] - a.values[:, upper]).max() > 5.0  # degrees: other arms
-    show.steps[0]["constraints"]["upper"] = "ballet"
+    show.steps[0] = replace(show.steps[0], constraints={**show.steps[0].constraints, "upper": "ballet"})
     with pytest.raises(SynthesisError, match="style 'ballet'.*the library has follow, lead"):
         synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
 
@@ -457,10 +456,10 @@ def test_the_upper_constraint_is_read_like_every_other_constraint(demo):
     whatever way the show spells it, and it does not constrain sequencing."""
     show = load_show(demo[0])
     n = show.music.tempo_map.measure_count
-    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 2,
+    show.steps = steps_from_json([{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 2,
                    "constraints": {"Style": "follow", "Upper": "lead"}},
                   {"group": "d1", "step": "salsa basic", "start_measure": 3, "measures": n - 2,
-                   "constraints": {"upper_style": "follow"}}]
+                   "constraints": {"upper_style": "follow"}}])
     (run,) = dancer_runs(show, "d1", n)
     assert run.upper == ("lead", "follow")
     assert [i.style for i in run.items] == ["follow", None]
@@ -483,10 +482,10 @@ def test_a_hold_the_plan_moves_does_not_glide(demo, data):
     pose gliding along the floor."""
     show = load_show(demo[0])
     n = show.music.tempo_map.measure_count
-    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 4,
+    show.steps = steps_from_json([{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 4,
                    "constraints": {"style": "follow"}},
                   {"group": "d1", "step": "salsa basic", "start_measure": 7, "measures": n - 6,
-                   "constraints": {"style": "follow"}}]
+                   "constraints": {"style": "follow"}}])
     xyb, put = _plan_rows(show, "d1")
     xyb[:, :2] = xyb[0, :2]
     xyb[:, 2] = 0.0
@@ -536,7 +535,7 @@ def test_a_four_four_clip_is_not_stretched_into_a_seven_eight_measure(demo, data
 
     tm = TempoMap.constant(138.0, meter=(7, 8), measures=4, grouping=(2, 2, 3))
     show = new_show(tm, 1, "7/8")
-    show.steps = [{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4}]
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4}])
     res = synthesize(show, demo[1], lib_data=data)
     assert not res.motions and res.feedback
     fb = res.feedback[0].feedback
@@ -550,7 +549,7 @@ def test_a_step_without_a_style_keeps_one_style_through_the_phrase(demo, data):
     of them for the whole phrase, not a switch between the two partners' steps from measure to measure."""
     show = load_show(demo[0])
     show.plan = None
-    show.steps = [{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 12}]
+    show.steps = steps_from_json([{"group": "d1", "step": "salsa basic", "start_measure": 1, "measures": 12}])
     res = synthesize(show, demo[1], dancers=["d1"], vary=False, lib_data=data)
     rows = [r for r in res.report["dancers"]["d1"]["measures"] if r["step"]]
     styles = {data.graph.clips[data.clip_index[r["clip"]]].style for r in rows}
