@@ -106,11 +106,13 @@ class ShowVideo:
     QUEUE_S = 1.0
 
     def __init__(self, camera, folder: str | Path, clock, *, latency_s: float = 0.0, latency_from: str = "",
-                 tempo_map: TempoMap | None = None, clock_name: str = "", segment_s: float = 1.0) -> None:
+                 tempo_map: TempoMap | None = None, clock_name: str = "", segment_s: float = 1.0,
+                 realtime: bool = True) -> None:
         self.camera, self.folder, self.clock = camera, Path(folder), clock
         self.latency_s, self.latency_from = float(latency_s), latency_from
         self.tempo_map, self.clock_name, self.segment_s = tempo_map, clock_name or getattr(clock, "name", ""), segment_s
         self.stats = ShowVideoStats()
+        self.realtime, self.policy = realtime, "normal"  # the grab thread's scheduling (SCHED_FIFO when allowed)
         self._stop = threading.Event()
         self._queue: queue.Queue[tuple[np.ndarray, float] | None] = queue.Queue(
             maxsize=max(2, int(float(camera.fps) * self.QUEUE_S)))
@@ -148,6 +150,11 @@ class ShowVideo:
         return None if s is None or not math.isfinite(s) else float(s)
 
     def _grab(self) -> None:
+        from rehearse.drivers import set_realtime
+
+        # real-time below the cue scheduler (20) and renderer (15): a frame stamped on arrival must not wait
+        # in a preempted thread, and one holding the interpreter lock must not stall the cue threads
+        self.policy = set_realtime(10) if self.realtime else "normal"
         mapping = DriverClock()
         last = -math.inf
         live = getattr(self.camera, "live", True)

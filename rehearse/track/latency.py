@@ -267,6 +267,9 @@ class FrameLevels:
         return self
 
     def _run(self) -> None:
+        from rehearse.drivers import set_realtime
+
+        set_realtime(10)  # as the show-clock recorder's grab thread: the frames are stamped the same way
         try:
             for t, img in self._frames:
                 self.levels.append(brightness(img, self._roi))
