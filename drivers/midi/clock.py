@@ -250,26 +250,5 @@ class NoteClickDecoder:
         """``(beat, note, velocity)`` of every click since the (re)start, the louder (or accent) note of a chord."""
         return list(self._marks)
 
-    # The two guesses below moved to rehearse.record.accents (downbeats, beats_per_measure); they stay here
-    # only until record/metronome.py's note_click_warnings calls those, then they go.
-    def downbeats(self) -> list[int]:
-        """Beat numbers of the accented clicks (measure starts) since the start; [] when no click stands out."""
-        marks = list(self._marks)
-        if len(marks) < 2:
-            return []
-        if self.accent_note is not None:
-            return [b for b, n, _ in marks if n == self.accent_note]
-        notes = [n for _, n, _ in marks]
-        common = max(set(notes), key=notes.count)
-        vels = sorted(v for _, n, v in marks if n == common)
-        median = vels[len(vels) // 2]
-        return [b for b, n, v in marks if n != common or v >= median + 10]
-
-    def beats_per_measure(self) -> int | None:
-        """The most common spacing of the accents, in beats (None with fewer than two accents)."""
-        d = self.downbeats()
-        steps = [b - a for a, b in zip(d, d[1:]) if b > a]
-        return max(set(steps), key=steps.count) if steps else None
-
 
 __all__ = ["MIN_CLICK_GAP_S", "PPQN", "ClockDecoder", "NoteClickDecoder", "line_fit"]

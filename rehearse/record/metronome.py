@@ -31,6 +31,7 @@ import numpy as np
 from ..cues.clocks import _MidiInputSource
 from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, click_track, with_count_in
 from ..music.timeline import TempoMap
+from . import accents
 from .recorder import RecordError
 
 NOTE_S = 0.05  # a click note's length (s): off well before the next even at 300 bpm in sixteenths
@@ -296,8 +297,10 @@ def note_click_warnings(src: NoteClickSource, tempo_map: TempoMap, count_in: int
     dec = src.decoder
     out: list[str] = []
     with src._lock:
-        period, per_measure, downbeats = dec.period_s(), dec.beats_per_measure(), dec.downbeats()
+        period, marks = dec.period_s(), dec.marks
         bridged, starts = dec.bridged, dec.starts
+    downbeats = accents.downbeats(marks, dec.accent_note)
+    per_measure = accents.beats_per_measure(downbeats)
     song_period = float(src.grid_s[1] - src.grid_s[0])
     if period is not None and abs(period / song_period - 1) > 0.01:
         out.append(f"the drum machine clicks every {period * 1000:.1f} ms, the song every {song_period * 1000:.1f} "

@@ -86,17 +86,12 @@ def test_a_chord_is_one_click_and_accents_mark_measures() -> None:
         else:
             dec.feed(note_on(9, 42, 80), t)
     assert dec.clicks == 12 and dec.beat == 11
-    assert dec.downbeats() == [0, 3, 6, 9] and dec.beats_per_measure() == 3
+    # one mark per click, the accent (kick 2 ms after the hat) folded into its click: record.accents reads them
+    assert dec.marks == [(k, 36, 127) if k % 3 == 0 else (k, 42, 80) for k in range(12)]
     louder = NoteClickDecoder()
     for k in range(8):
         louder.feed(note_on(9, 37, 120 if k % 4 == 0 else 90), 1.0 + 0.25 * k)
-    assert louder.downbeats() == [0, 4] and louder.beats_per_measure() == 4
-    flat = NoteClickDecoder()
-    _play(flat, 1.0 + 0.25 * np.arange(8))
-    assert flat.downbeats() == [] and flat.beats_per_measure() is None
-    named = NoteClickDecoder(note=37, accent_note=76)
-    _play(named, 1.0 + 0.5 * np.arange(6), notes=[76, 37, 76, 37, 76, 37])
-    assert named.downbeats() == [0, 2, 4]
+    assert [v for _, _, v in louder.marks] == [120, 90, 90, 90, 120, 90, 90, 90]
 
 
 def test_silence_stops_and_the_next_click_starts_again() -> None:
@@ -142,6 +137,4 @@ def test_fuzz_only_decode_errors(messages) -> None:
             pass
         b = dec.beats(t)
         assert b is None or (np.isfinite(b) and b <= dec.beat + 1)  # never past one beat after the last click
-    assert all(0 <= d <= dec.beat for d in dec.downbeats())
-    per_measure = dec.beats_per_measure()
-    assert per_measure is None or per_measure >= 1
+    assert all(0 <= b <= dec.beat for b, _, _ in dec.marks)

@@ -41,13 +41,6 @@ def test_accents_by_velocity_by_note_or_none() -> None:
     assert downbeats(named.marks[:1], accent_note=76) == []  # one click is no meter
 
 
-def test_the_driver_s_old_methods_agree_while_they_remain() -> None:
-    dec = NoteClickDecoder()
-    _play(dec, 1.0 + 0.3 * np.arange(10), [37] * 10, [127 if k % 5 == 0 else 70 for k in range(10)])
-    assert dec.downbeats() == downbeats(dec.marks) == [0, 5]
-    assert dec.beats_per_measure() == beats_per_measure(downbeats(dec.marks)) == 5
-
-
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 200), st.integers(0, 127), st.integers(1, 127)), max_size=30),
        st.one_of(st.none(), st.integers(0, 127)))
