@@ -14,9 +14,14 @@ conductor track plus a change list for the musician:
       -o song-v2.mid --changes changes.md
 
 A recording without a tempo file is analysed (beats, downbeats, meter, tempo curve; with
---json also a confidence per measure and suggested sections). Correct it in seconds:
+--json also a confidence per measure and suggested sections). The table starts with the
+reading and how sure it is, beside the runner-up ("reading: 3/4 at 95 bpm, 0.81; next: 9/8 at
+95 dotted quarters per minute, 0.12; grid 0.74"); below 0.75 a warning names the
+`timeline fix` command that pins it. Correct it in seconds:
 
   rehearse timeline fix SONG.wav --downbeat 12.34 --meter 3/4 [--bpm 96] [--from-measure 33]
+  rehearse timeline fix SONG.wav --meter 3/4            (the downbeat and the tempo re-fitted in 3/4)
+  rehearse timeline fix SONG.wav --tap                  (tap the downbeats on the space bar)
 
 pins a downbeat (and the meter, and the tempo), re-fits the rest and writes SONG.tempo.toml
 beside the song, which every command then reads (-o FILE elsewhere, -o - to stdout).
@@ -95,6 +100,11 @@ def add_fix_arguments(parser: argparse.ArgumentParser) -> None:
     writes(parser.add_argument("-o", "--output", metavar="OUT.toml",
                         help="where the tempo file goes (default: SONG.tempo.toml beside the song; - for stdout)"))
     parser.add_argument("--json", action="store_true", help="also print the fixed timeline as JSON (contract above)")
+    parser.add_argument("--tap", action="store_true",
+                        help="tap the downbeats of a few measures on the space bar while the song plays (Enter or q "
+                             "ends); sets the grid, the meter (unless --meter) and the tempo from the taps")
+    parser.add_argument("--no-play", action="store_true",
+                        help="with --tap: do not play the song (tap along to it playing elsewhere, from its start)")
 
 
 def _print_warnings(tm) -> None:
@@ -118,6 +128,18 @@ def run(args: argparse.Namespace) -> int:
             json.dump(data, sys.stdout, indent=1)
             sys.stdout.write("\n")
             return 0
+        reading_line = None
+        if song and not args.json and args.bpm is None and _unanalysed_recording(song):
+            # the analysis, said as a person acts on it: the reading, how sure, what came next; the warning
+            # below the threshold names the `timeline fix` command that pins it
+            from ..music.beats import analyse_file
+
+            res = analyse_file(song, meter=args.meter)
+            for w in res.warnings:
+                log.warning(w)
+            reading = res.reading
+            if reading is not None:
+                reading_line = f"reading: {reading.line()}"
         tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
     if args.plot:
@@ -131,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
         json.dump(tm.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")
     elif not args.plot:
+        if reading_line:
+            print(reading_line)
         print(_table(tm, args.all))
     return 0
 
@@ -161,11 +185,12 @@ def run_fix(args: argparse.Namespace) -> int:
         raise RehearseError("`timeline fix -` has no song file to write the tempo file beside: give -o OUT.toml "
                             "(or -o - for stdout)")
     only_one_stdout(**{"-o -": is_stdio(args.output), "--json": args.json})
-    if args.downbeat is None or not args.meter:
+    if args.downbeat is None and not args.meter and args.bpm is None and not getattr(args, "tap", False):
         if not is_stdio(args.song) and not is_audio_path(args.song):
             raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
                                 "--meter A/B")
-        raise RehearseError("`timeline fix` needs --downbeat S (a downbeat, in seconds) and --meter A/B")
+        raise RehearseError("`timeline fix` needs what you know: --downbeat S (a downbeat, in seconds), --meter A/B, "
+                            "--bpm N, or --tap")
     if args.from_measure is not None and args.from_measure < 1:
         raise RehearseError(f"--from-measure {args.from_measure}: measures count from 1")
     if args.bpm is not None and not 20 <= args.bpm <= 400:
@@ -175,7 +200,25 @@ def run_fix(args: argparse.Namespace) -> int:
             raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
                                 "--meter A/B")
         previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
-        fixed = fix_timeline(song, args.downbeat, args.meter, args.bpm, args.from_measure, previous)
+        downbeat, meter, bpm = args.downbeat, args.meter, args.bpm
+        if getattr(args, "tap", False):
+            from ..music.taps import reading_from_taps, taps_from_terminal
+
+            taps = taps_from_terminal(song, play=not args.no_play)
+            tapped = reading_from_taps(taps, meter, song)
+            log.info(f"{len(taps)} taps: {tapped.text}")
+            downbeat = downbeat if downbeat is not None else tapped.downbeat_s
+            meter, bpm = meter or tapped.meter, bpm if bpm is not None else tapped.bpm
+        if downbeat is None or not meter:
+            # what the person did not give comes from the analysis with what they did give pinned
+            from ..music.beats import analyse_file
+
+            res = analyse_file(song, meter=meter, bpm=bpm)
+            meter = meter or res.meter.split()[0]
+            if downbeat is None:
+                downbeat = float(max(0.0, next((t for t in res.downbeats_s if t >= 0), 0.0)))
+            log.info(f"note: --meter {meter} --downbeat {downbeat:.3f} from the analysis")
+        fixed = fix_timeline(song, downbeat, meter, bpm, args.from_measure, previous)
     out = args.output or str(tempo_file_for(args.song))
     write_bytes(out, fixed.text.encode("utf-8"))
     for note in fixed.notes:

@@ -100,6 +100,50 @@ class BeatError(AudioError):
     """A recording with no beat we can honestly report."""
 
 
+MEASURE_LOW_CONFIDENCE = 0.3  # a measure below this is shown as unsure (timeline --json, the interface)
+
+
+@dataclass(frozen=True)
+class SongReading:
+    """The song's metrical reading as a person acts on it: what was found, how sure, what came next.
+
+    ``confidence`` is the reading's share of the probability over every (level, meter)
+    reading (see ``metrical_readings``) times 0.4 + 0.2 per single cue that reads the same
+    (``cue_agreement``: 1.0 when accents, repetition and measure length all agree); ``grid``
+    is the mean measure confidence.
+    """
+
+    text: str  # "3/4 at 95 bpm"
+    meter: str
+    bpm: float  # quarter notes per minute
+    confidence: float
+    grid: float
+    runner_up_text: str
+    runner_up_confidence: float
+    low: bool
+    fix: str  # the `rehearse timeline fix` command that pins the runner-up (or this reading)
+    pinned: bool = False  # the person gave the meter or the tempo
+
+    def line(self) -> str:
+        """``"3/4 at 95 bpm, 0.81; next: 9/8 at 95 dotted quarters per minute, 0.12; grid 0.74"``."""
+        nxt = f"; next: {self.runner_up_text}, {self.runner_up_confidence:.2f}" if self.runner_up_text else ""
+        return f"{self.text}, {self.confidence:.2f}{nxt}; grid {self.grid:.2f}"
+
+    def warning(self, song: str = "SONG") -> str | None:
+        """The low-confidence warning naming the fix command, or None when the reading is sure enough."""
+        if not self.low:
+            return None
+        return (f"unsure of the meter and tempo ({self.confidence:.2f} < {LOW_CONFIDENCE:g}): {self.text}, or "
+                f"{self.runner_up_text or 'something else'}? Listen, then pin it: "
+                f"{self.fix.replace('SONG', song)} (or `rehearse timeline fix {song} --tap`)")
+
+    def to_json(self) -> dict:
+        return {"text": self.text, "meter": self.meter, "bpm": round(self.bpm, 2),
+                "confidence": round(self.confidence, 3), "grid_confidence": round(self.grid, 3),
+                "runner_up": {"text": self.runner_up_text, "confidence": round(self.runner_up_confidence, 3)},
+                "low_confidence": self.low, "threshold": LOW_CONFIDENCE, "fix": self.fix, "pinned": self.pinned}
+
+
 @dataclass
 class Features:
     """Frame-wise analysis of one recording (frames of ``HOP`` samples)."""
@@ -129,6 +173,24 @@ class BeatAnalysis:
     suggestions: list[tuple[int, str, float]] = field(default_factory=list)  # (measure, label, strength)
     engine: str = "librosa"
     warnings: list[str] = field(default_factory=list)
+    readings: list = field(default_factory=list)  # Reading, best first (the few most probable)
+    pinned: bool = False  # a person gave the meter or the tempo
+    agreement: int = 3  # how many single cues read the same (cue_agreement)
+
+    @property
+    def reading(self) -> SongReading | None:
+        """The whole song's reading with its confidence and runner-up (None without readings)."""
+        if not self.readings:
+            return None
+        best = self.readings[0]
+        nxt = self.readings[1] if len(self.readings) > 1 else None
+        grid = float(np.mean(self.measure_confidence)) if len(self.measure_confidence) else 0.0
+        alt = nxt or best
+        fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
+               f"--downbeat {alt.downbeat_s:.3f}")
+        conf = 1.0 if self.pinned else best.probability * (0.4 + 0.2 * self.agreement)
+        return SongReading(best.text(), self.meter, best.bpm, conf, grid, nxt.text() if nxt else "",
+                           nxt.probability if nxt else 0.0, conf < LOW_CONFIDENCE, fix, self.pinned)
 
     def to_json(self) -> dict:
         """``TempoMap.to_json()`` plus per-measure confidence and an ``analysis`` block."""
@@ -137,6 +199,7 @@ class BeatAnalysis:
         for m in data["measures"]:
             i = m["index"] - 1
             m["confidence"] = float(conf[i]) if 0 <= i < len(conf) else 0.0
+            m["low_confidence"] = m["confidence"] < MEASURE_LOW_CONFIDENCE
         data["analysis"] = {
             "engine": self.engine,
             "meter": self.meter,
@@ -152,6 +215,12 @@ class BeatAnalysis:
             ],
             "warnings": list(self.warnings),
         }
+        reading = self.reading
+        if reading is not None:
+            data["analysis"]["reading"] = reading.to_json()
+            data["analysis"]["readings"] = [
+                {"text": r.text(), "meter": r.meter, "bpm": round(r.bpm, 2), "probability": round(r.probability, 3),
+                 "downbeat_s": round(r.downbeat_s, 3)} for r in self.readings]
         return data
 
 
@@ -618,6 +687,190 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
     return best, path, scores
 
 
+# -- the metrical reading: level and meter together (issue 21) ---------------------------------
+#
+# The tracked pulse may be the eighth, or a beat with eighths between (a fast 4/4 whose eighths are
+# weak), or a dotted-quarter beat with three eighths in it.  Each reading is a metrical level (how many
+# tatums each tracked pulse holds: 1, 2 or 3) and a meter on those tatums.  Its score adds what the
+# music says (the accent template at its best downbeat phase, with the chords' change on the
+# downbeat; how the music repeats at the measure's length; onsets found where the level puts tatums
+# between the tracked ones) to priors over tempo: the tactus (the tapped pulse) of dance music sits
+# near TACTUS_CENTRE per minute and a measure near BAR_CENTRE_S seconds (a waltz is 3/4 at 80-200, not
+# 9/8 at twice that).  The scores become probabilities with a softmax (READING_TEMPERATURE): the
+# song's confidence and its runner-up reading.  Every number below was chosen on the tuning half of
+# bench/meter_corpus.py only; its held-out half is the check.
+
+METRICAL_LEVELS = (1, 2, 3)
+MAX_TATUM_BPM = 440.0  # per minute: a level that puts tatums faster than this is not read
+# the tapped pulse per minute at the middle of each meter's dance tempi (not fitted: ballroom and folk
+# tempi): 4/4 foxtrot, cha-cha and pop ~120, rumba 100, jive 176; 2/4 polka and paso doble ~120; 3/4 the
+# slow waltz 84-90 to the Viennese 174-180; 6/8 jigs 100-120 dotted quarters (ballads 50-60); 9/8 slip
+# jigs; 12/8 slow blues and shuffles 50-80; 5/8 and 7/8 Balkan dances, 2-3 eighth groups at ~100-140
+TACTUS_CENTRE = {"4/4": 120.0, "2/4": 115.0, "3/4": 123.0, "6/8": 100.0, "9/8": 80.0, "12/8": 65.0,
+                 "5/8": 110.0, "5/8 3+2": 110.0, "7/8": 110.0, "7/8 3+2+2": 110.0}
+TACTUS_SCALE = 0.8  # every centre times this (tuning set: the corpus' songs are played a little slow)
+TACTUS_WIDTH = 0.24  # natural-log units: a tactus 1.27x off its centre costs W_TACTUS / 2
+BAR_CENTRE_S = 2.3  # s: a typical measure
+BAR_WIDTH = 1.0  # natural-log units
+W_ACCENT = 1.0
+W_REPEAT = 0.02  # bar_periodicity at the measure's length (its main say is through W_HIERARCHY)
+W_TACTUS = 0.57
+W_BAR = 0.15
+W_SUBDIVISION = 3.0
+W_HIERARCHY = 0.9  # the meter choose_meter gives at this level (measure length first, from how the music repeats)
+LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
+READING_TEMPERATURE = 0.2  # score units per e-fold of probability
+LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
+
+
+def meter_family(name: str) -> str:
+    """``"simple"`` (x/4), ``"compound"`` (6/8, 9/8, 12/8: pulses of three eighths) or ``"additive"`` (5/8, 7/8)."""
+    k, _, den, groups, _ = METERS[name]
+    if den == 4:
+        return "simple"
+    return "compound" if all(g == 3 for g in groups) else "additive"
+
+
+def tactus_per_minute(name: str, tatum_bpm: float) -> float:
+    """The tapped pulse of ``name`` on tatums at ``tatum_bpm`` per minute (a 2+3 pulse counts as 2.5 tatums)."""
+    k, _, _, groups, _ = METERS[name]
+    return tatum_bpm * len(groups) / k if meter_family(name) != "simple" else tatum_bpm / 2.0
+
+
+def quarter_bpm(name: str, tatum_bpm: float) -> float:
+    """Quarter notes per minute (what ``--bpm`` takes) of ``name`` on eighth tatums at ``tatum_bpm``."""
+    return tatum_bpm / 2.0
+
+
+def subdivide(tatums: np.ndarray, level: int) -> np.ndarray:
+    """``level`` evenly spaced tatums in every interval of ``tatums`` (level 1: unchanged)."""
+    if level == 1 or len(tatums) < 2:
+        return tatums
+    frac = np.arange(level) / level
+    inner = tatums[:-1, None] + np.diff(tatums)[:, None] * frac[None, :]
+    return np.concatenate([inner.ravel(), tatums[-1:]])
+
+
+def subdivision_onsets(feat: Features, tatums: np.ndarray, level: int) -> float:
+    """Onsets at the tatums a level puts between the tracked ones, against those on the tracked ones (0..1)."""
+    if level == 1 or len(tatums) < 3:
+        return 0.0
+    fine = subdivide(tatums, level)
+    frames = np.round(fine * FPS).astype(np.int64)
+    on = _peak_near(feat.onset, np.clip(frames, 0, len(feat.onset) - 1), 1)
+    inserted = np.arange(len(fine)) % level != 0
+    return float(np.clip(on[inserted].mean() / max(on[~inserted].mean(), 1e-9), 0.0, 1.0))
+
+
+@dataclass
+class Reading:
+    """One metrical reading of the song: a meter on tatums ``level`` to each tracked pulse, and its score."""
+
+    meter: str
+    level: int
+    tatum_bpm: float  # eighths per minute
+    phase: int  # tatum 0 of the level's grid is at position ``phase`` of the measure
+    score: float
+    parts: dict[str, float]
+    probability: float = 0.0
+    downbeat_s: float = 0.0  # the reading's first downbeat (s), what `timeline fix --downbeat` takes
+
+    @property
+    def bpm(self) -> float:
+        """Quarter notes per minute."""
+        return quarter_bpm(self.meter, self.tatum_bpm)
+
+    @property
+    def tactus_bpm(self) -> float:
+        return tactus_per_minute(self.meter, self.tatum_bpm)
+
+    def text(self) -> str:
+        """``"3/4 at 95 bpm"``: the meter and its tapped pulse (dotted quarters in 6/8, eighths in 7/8)."""
+        fam = meter_family(self.meter)
+        name = self.meter.split()[0]
+        if fam == "simple":
+            return f"{name} at {self.bpm:.0f} bpm"
+        if fam == "compound":
+            return f"{name} at {self.tactus_bpm:.0f} dotted quarters per minute"
+        return f"{name} at {self.tatum_bpm:.0f} eighths per minute"
+
+
+def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, names: list[str],
+                  pin: tuple[int, int] | None) -> list[Reading]:
+    """Every candidate meter in ``names`` at one metrical level, with the parts of its score (unweighted)."""
+    grid = subdivide(tatums, level)
+    rate = tbpm * level
+    pin_l = (pin[0] * level, pin[1]) if pin is not None else None
+    accent = tatum_accents(feat, grid)
+    harmony = {w: harmonic_change(feat, grid, w) for w in {harmony_width(METERS[n][0]) for n in names}}
+    period = bar_periodicity(feat, grid)
+    if not period and len(names) > 1:
+        names = [SHORT_SONG_METER]  # too short to hear how it repeats: the commonest meter, as a guess
+    sub = subdivision_onsets(feat, tatums, level)
+    by_length = choose_meter(accent, None, pin_l, period, None, harmony)[0] if len(names) > 1 else names[0]
+    out = []
+    for name in names:
+        k = METERS[name][0]
+        f, acc, _ = _phase_and_score(accent, name, harmony, pin_l)
+        tactus = tactus_per_minute(name, rate)
+        bar_s = 60.0 / rate * k
+        parts = {"accent": acc, "repeat": period.get(k, 0.0) if period else 0.0,
+                 "hierarchy": float(name == by_length),
+                 "tactus": -0.5 * (np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH) ** 2,
+                 "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
+                 "subdivision": sub}
+        first = grid[min((k - f) % k, len(grid) - 1)] - ONSET_LATENCY_S
+        out.append(Reading(name, level, rate, f, 0.0, {k2: float(v) for k2, v in parts.items()},
+                           downbeat_s=max(0.0, float(first))))
+    return out
+
+
+def _weighted(r: Reading, weights: dict[str, float]) -> float:
+    p = r.parts
+    w = {"accent": W_ACCENT, "repeat": W_REPEAT, "tactus": W_TACTUS, "bar": W_BAR, "subdivision": W_SUBDIVISION,
+         "hierarchy": W_HIERARCHY} | weights
+    return sum(w[k] * p[k] for k in w) + LEVEL_BIAS[r.level]
+
+
+# the cues one at a time (with the tempo priors): what each alone would read.  A reading all three
+# agree on is as sure as its probability; each that disagrees takes 0.2 off its confidence's factor
+CUES = {"accents": {"repeat": 0.0, "hierarchy": 0.0}, "repetition": {"repeat": 2.0, "hierarchy": 0.0},
+        "measure length first": {"hierarchy": 5.0}}
+
+
+def score_readings(readings: list[Reading]) -> list[Reading]:
+    """Weighted scores and softmax probabilities, best first."""
+    for r in readings:
+        r.score = _weighted(r, {})
+    readings.sort(key=lambda r: -r.score)
+    s = np.array([r.score for r in readings])
+    w = np.exp((s - s.max()) / READING_TEMPERATURE)
+    for r, p in zip(readings, w / w.sum()):
+        r.probability = float(p)
+    return readings
+
+
+def cue_agreement(readings: list[Reading]) -> int:
+    """How many of the single cues (CUES) read what all of them together read (0..3)."""
+    if not readings:
+        return 0
+    best = (readings[0].meter, readings[0].level)
+    alone = [max(readings, key=lambda r: _weighted(r, w)) for w in CUES.values()]
+    return sum((r.meter, r.level) == best for r in alone)
+
+
+def metrical_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
+                      pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
+    """Every (level, meter) reading of the tracked tatums, scored, best first (see above)."""
+    names = [only] if only else list(METERS)
+    out: list[Reading] = []
+    for level in levels:
+        if level > 1 and tbpm * level > MAX_TATUM_BPM:
+            continue
+        out.extend(reading_parts(feat, tatums, tbpm, level, names, pin))
+    return score_readings(out)
+
+
 # -- from positions to measures --------------------------------------------------------
 
 
@@ -811,21 +1064,12 @@ def _zscore_rows(x: np.ndarray) -> np.ndarray:
 # -- the whole analysis -----------------------------------------------------------------
 
 
-def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = None,
-                  downbeat_s: float | None = None, feat: Features | None = None,
-                  engine: str = "librosa") -> BeatAnalysis:
-    """Beats, downbeats, meter, tempo curve, confidences and section suggestions of ``audio``.
+def tracked_pulse(audio: Audio, feat: Features, bpm: float | None = None,
+                  engine: str = "librosa") -> tuple[np.ndarray, float, float]:
+    """Tracked tatum times (s, detector time), their rate per minute and the pulse strength (0..1).
 
-    ``meter`` ("3/4"), ``bpm`` (quarter notes per minute) and ``downbeat_s`` (a
-    time that is a downbeat) pin what a person knows; the rest is fitted.
+    Raises :class:`BeatError` when nothing regular is found.
     """
-    if meter is not None and meter not in METERS:
-        raise TimelineError(f"meter {meter}: the analysis knows {', '.join(METERS)}")
-    if audio.duration_s < MIN_BEAT_SECONDS:
-        raise BeatError(f"{audio.source}: only {audio.duration_s:.1f} s of audio; at least "
-                        f"{MIN_BEAT_SECONDS:g} s are needed to find a beat")
-    warnings: list[str] = []
-    feat = feat if feat is not None else features(audio)
     tbpm = tatum_bpm(feat.onset, bpm)
     if bpm is None and pulse_strength(feat.onset, tbpm) < NO_PULSE:
         # nothing regular at 110-320 per minute: the fastest pulse may be slower (a click at 90 has no
@@ -841,11 +1085,40 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if overall < NO_PULSE and bpm is None:
         raise BeatError(f"{audio.source}: no steady pulse found (periodicity {overall:.2f}); "
                         "give the tempo with `rehearse timeline fix SONG --downbeat S --meter A/B --bpm N`")
-    if tbpm < SLOW_TATUM_BPM:
-        # nothing faster than the beat (a click, a chorale): the meter model counts in eighths
-        tatums = np.sort(np.concatenate([tatums, 0.5 * (tatums[1:] + tatums[:-1])]))
+    if tbpm < SLOW_TATUM_BPM and bpm is not None:
+        # nothing faster than the beat the person gave: the meter model counts in eighths
+        tatums = subdivide(tatums, 2)
         tbpm *= 2
-    clarity = pulse_clarity(feat, tatums)
+    return tatums, tbpm, overall
+
+
+def reading_levels(tbpm: float, bpm: float | None = None) -> tuple[int, ...]:
+    """The metrical levels worth reading on a pulse tracked at ``tbpm`` per minute.
+
+    A tempo a person gave fixes the level; a pulse slower than SLOW_TATUM_BPM is a
+    beat (a click, a chorale, a jig's dotted quarters): two or three eighths go in it.
+    """
+    if bpm is not None:
+        return (1,)
+    return (2, 3) if tbpm < SLOW_TATUM_BPM else METRICAL_LEVELS
+
+
+def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = None,
+                  downbeat_s: float | None = None, feat: Features | None = None,
+                  engine: str = "librosa") -> BeatAnalysis:
+    """Beats, downbeats, meter, tempo curve, confidences and section suggestions of ``audio``.
+
+    ``meter`` ("3/4"), ``bpm`` (quarter notes per minute) and ``downbeat_s`` (a
+    time that is a downbeat) pin what a person knows; the rest is fitted.
+    """
+    if meter is not None and meter not in METERS:
+        raise TimelineError(f"meter {meter}: the analysis knows {', '.join(METERS)}")
+    if audio.duration_s < MIN_BEAT_SECONDS:
+        raise BeatError(f"{audio.source}: only {audio.duration_s:.1f} s of audio; at least "
+                        f"{MIN_BEAT_SECONDS:g} s are needed to find a beat")
+    warnings: list[str] = []
+    feat = feat if feat is not None else features(audio)
+    tatums, tbpm, overall = tracked_pulse(audio, feat, bpm, engine)
     pin = None
     if downbeat_s is not None:
         # the person's downbeat becomes a tatum: tracked tatums closer than half a period give way to it
@@ -853,13 +1126,22 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         at = downbeat_s + ONSET_LATENCY_S  # in the detector's time
         tatums = np.sort(np.append(tatums[np.abs(tatums - at) >= 0.5 * period], at))
         pin = (int(np.searchsorted(tatums, at)), 0)
-        clarity = pulse_clarity(feat, tatums)
+    # the metrical level and the meter, read together; a tempo a person gave fixes the level
+    readings = metrical_readings(feat, tatums, tbpm, meter, pin, reading_levels(tbpm, bpm))
+    best = readings[0]
+    if best.level > 1:
+        tatums = subdivide(tatums, best.level)
+        tbpm = best.tatum_bpm
+        pin = (pin[0] * best.level, pin[1]) if pin is not None else None
+    clarity = pulse_clarity(feat, tatums)
     accent = tatum_accents(feat, tatums)
     slips = slip_costs(tatums)
     if pin is not None:  # the intervals around an inserted downbeat are the person's, not the tracker's
         slips[max(pin[0] - 1, 0):pin[0] + 3] = SLIP_LOG_STEADY
+    if best.level > 1:  # tatums put between tracked ones are evenly spaced: nothing slipped there
+        slips[:] = SLIP_LOG_STEADY
     harmony = {w: harmonic_change(feat, tatums, w) for w in {harmony_width(v[0]) for v in METERS.values()}}
-    name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums), slips, harmony)
+    name, pos, scores = choose_meter(accent, best.meter, pin, bar_periodicity(feat, tatums), slips, harmony)
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
         warnings.append(f"only {audio.duration_s:.1f} s of audio: the meter {name} is a guess")
     k = METERS[name][0]
@@ -881,8 +1163,14 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if overall < 2 * NO_PULSE:
         warnings.append(f"weak pulse (periodicity {overall:.2f}): check the measures, or pin them with `timeline fix`")
     per_beat = 2 if METERS[name][2] == 4 else 1
-    return BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
-                        sugg, engine, warnings)
+    scores = scores | {r.text(): r.probability for r in readings[:6]}
+    res = BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
+                       sugg, engine, warnings, readings[:6], meter is not None or bpm is not None,
+                       cue_agreement(readings))
+    reading = res.reading
+    if reading is not None and reading.low and audio.duration_s >= MIN_METER_SECONDS:
+        warnings.append(reading.warning(Path(audio.source).name if audio.source else "SONG"))
+    return res
 
 
 @lru_cache(maxsize=8)

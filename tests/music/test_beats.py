@@ -167,14 +167,19 @@ def test_timeline_json_from_a_recording_carries_confidence_and_suggestions(tmp_p
     assert all(k["kind"] == "suggestion" for k in data["markers"])
 
 
-def test_timeline_fix_refuses_a_midi_song_and_needs_downbeat_and_meter(tmp_path, capsys):
+def test_timeline_fix_refuses_a_midi_song_and_needs_something_to_pin(tmp_path, capsys):
     assert main(["timeline", "fix", str(BUNDLED / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"),
                  "--downbeat", "0", "--meter", "4/4"]) == 2
     assert "corrects a recording" in capsys.readouterr().err
     song = tmp_path / "x.wav"
     song.write_bytes(wav_bytes(click_audio(click_track(TempoMap.constant(100, (4, 4), 8)), SR), SR))
-    assert main(["timeline", "fix", str(song), "--meter", "4/4"]) == 2
-    assert "needs --downbeat" in capsys.readouterr().err
+    assert main(["timeline", "fix", str(song)]) == 2
+    assert "needs what you know: --downbeat S" in capsys.readouterr().err
+    # the meter alone is enough: the downbeat and the tempo come from the analysis in that meter
+    assert main(["timeline", "fix", str(song), "--meter", "3/4"]) == 0
+    fixed = load_song_map(song)
+    assert fixed.meters[0].text == "3/4"
+    assert np.median([m.bpm for m in fixed.measures]) == pytest.approx(100, rel=0.03)
 
 
 # -- the tempo file's per-beat tempo curve (rehearse/music/tempofile.py, beat_bpm) --------------

@@ -1,0 +1,102 @@
+"""The song's metrical reading and its confidence (rehearse/music/beats.py: metrical_readings, SongReading).
+
+Songs nobody tuned for: General MIDI grooves written by bench/meter_corpus.py (drums,
+bass and chords; TimGM6mb; one meter and tempo each: the grooves of issue 21), 12 s,
+rendered with fluidsynth here.  None of them is in the corpus' tuning set.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+
+import mir_eval
+import numpy as np
+import pytest
+
+from bench.meter_corpus import Song, render, tempo_level_wrong, truth_of
+from rehearse.cli import main
+from rehearse.music.audio import load_audio
+from rehearse.music.beats import LOW_CONFIDENCE, analyse_audio
+from rehearse.music.song import load_song_map
+from tests.conftest import require_program
+
+SECONDS = 12.0
+# issue 21's grooves: (meter, eighths per minute).  2/4 at 102 is left out on purpose: it reads as 4/4 at
+# 102 with full confidence (the same beats, every other bar line), the known gap (bench/RESULTS.md)
+GROOVES = {"fast 4/4": ("4/4", 274.0), "jig": ("6/8", 354.0), "waltz 89": ("3/4", 178.0),
+           "waltz 95": ("3/4", 190.0), "4/4 129": ("4/4", 258.0)}
+
+
+@pytest.fixture(scope="module")
+def grooves(tmp_path_factory):
+    """name -> (MIDI, WAV): each groove rendered once for the module."""
+    require_program("fluidsynth")
+    folder = tmp_path_factory.mktemp("grooves")
+    out = {}
+    for i, (name, (meter, eighths)) in enumerate(GROOVES.items()):
+        song = Song(f"g{i}", meter, eighths, 1.0, 0.0, "pop", "timgm6mb", "dry", SECONDS, 2100 + i, "test")
+        out[name] = render(song, folder)
+    return out
+
+
+@pytest.mark.parametrize("name", list(GROOVES))
+def test_a_wrong_meter_or_tempo_level_comes_with_the_warning_that_names_the_fix(grooves, name):
+    mid, wav = grooves[name]
+    pulse, _, meter = truth_of(mid, SECONDS)
+    res = analyse_audio(load_audio(wav))
+    reading = res.reading
+    g = res.tempo_map.grid()
+    ours = g.seconds[(g.level <= 1) & (g.seconds < SECONDS)]
+    wrong = res.meter.split()[0] != meter or tempo_level_wrong(pulse, ours)
+    if wrong:
+        assert reading.low and reading.confidence < LOW_CONFIDENCE
+        warning = next(w for w in res.warnings if "unsure of the meter and tempo" in w)
+        assert f"rehearse timeline fix {wav.name} --meter " in warning and " --bpm " in warning
+    assert reading.runner_up_text and 0.0 <= reading.runner_up_confidence <= reading.confidence <= 1.0
+
+
+def test_the_fast_4_4_and_a_waltz_come_out_right(grooves):
+    for name, meter in (("fast 4/4", "4/4"), ("waltz 95", "3/4")):
+        mid, wav = grooves[name]
+        pulse, down, _ = truth_of(mid, SECONDS)
+        res = analyse_audio(load_audio(wav))
+        assert res.meter == meter, name
+        assert mir_eval.beat.f_measure(down, res.downbeats_s[res.downbeats_s < SECONDS], 0.07) >= 0.9, name
+
+
+def test_timeline_prints_the_reading_and_the_fix_it_names_gives_the_jigs_measures(grooves, tmp_path, capsys):
+    """The user's loop: the table says how sure it is; the warning's command, run as printed, pins 6/8."""
+    mid, wav = grooves["jig"]
+    song = tmp_path / "jig.wav"
+    song.write_bytes(wav.read_bytes())
+    assert main(["timeline", str(song)]) == 0
+    cap = capsys.readouterr()
+    first = cap.out.splitlines()[0]
+    assert first.startswith("reading: ") and "; next: " in first and "; grid " in first
+    warning = next(line for line in cap.err.splitlines() if "unsure of the meter and tempo" in line)
+    command = warning.split("pin it: ")[1].split(" (or ")[0]
+    argv = shlex.split(command)
+    assert argv[:3] == ["rehearse", "timeline", "fix"] and "--meter" in argv
+    assert main(argv[1:2] + argv[2:3] + [str(song)] + argv[4:]) == 0
+    capsys.readouterr()
+    fixed = load_song_map(song)
+    assert fixed.meters[0].text == "6/8"
+    _, down, _ = truth_of(mid, SECONDS)
+    ours = np.asarray(fixed.measure_start_s(np.arange(1, fixed.measure_count + 1)))
+    assert mir_eval.beat.f_measure(down, ours[ours < SECONDS], 0.07) >= 0.9
+
+
+def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(grooves, tmp_path, capsys):
+    _, wav = grooves["waltz 95"]
+    song = tmp_path / "waltz.wav"
+    song.write_bytes(wav.read_bytes())
+    assert main(["timeline", str(song), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    reading = data["analysis"]["reading"]
+    assert reading["meter"] == data["analysis"]["meter"]
+    assert reading["threshold"] == LOW_CONFIDENCE and reading["low_confidence"] == (reading["confidence"] < LOW_CONFIDENCE)
+    assert reading["runner_up"]["text"] and reading["fix"].startswith("rehearse timeline fix SONG --meter ")
+    probs = [r["probability"] for r in data["analysis"]["readings"]]
+    assert probs == sorted(probs, reverse=True) and sum(probs) <= 1.0 + 1e-6
+    assert all(m["low_confidence"] == (m["confidence"] < 0.3) for m in data["measures"])
