@@ -88,7 +88,7 @@ def wait_bound(port: int, proc: subprocess.Popen, what: str, timeout_s: float = 
         time.sleep(0.01)
 
 
-def load_run(seconds: float, work: Path) -> dict:
+def load_run(seconds: float, work: Path, niceness: int = 0) -> dict:
     """Figure 1: a real `rehearse record` with a 240 Hz mocap stream and a 720p camera stream."""
     from rehearse.motion import Motion, read_bvh, write_bvh
     from rehearse.motion.resample import resample
@@ -106,13 +106,15 @@ def load_run(seconds: float, work: Path) -> dict:
            "--count-in", "1", "--ready", "1", "--source", f"osc://127.0.0.1:{mocap_port}", "--skeleton", str(rig),
            "--fps", "240", "--take", "load", "--library", str(lib),
            "--camera", f"udp://127.0.0.1:{camera_port}?timeout=5000000", "--camera-fps", "30"]
+    nice = ["nice", "-n", str(niceness)] if niceness else []  # the studio's machine: ahead of other work
+    cmd = nice + cmd
     recorder = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, text=True)
     total = measures * 2.0 + 2.0 + 15.0  # the take, its count-in and a margin for starting up
     wait_bound(mocap_port, recorder, "the recorder's mocap receiver")
-    mocap = subprocess.Popen([sys.executable, "-c", MOCAP_SENDER, str(rig), str(mocap_port), str(total)],
+    mocap = subprocess.Popen([*nice, sys.executable, "-c", MOCAP_SENDER, str(rig), str(mocap_port), str(total)],
                              stdout=subprocess.PIPE, env=ENV, text=True)
     wait_bound(camera_port, recorder, "the recorder's camera")
-    camera = subprocess.Popen([sys.executable, "-c", CAMERA_SENDER, str(camera_port), str(total)],
+    camera = subprocess.Popen([*nice, sys.executable, "-c", CAMERA_SENDER, str(camera_port), str(total)],
                               stdout=subprocess.PIPE, env=ENV, text=True)
     started = time.monotonic()
     loads: list[float] = []
@@ -189,6 +191,9 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="the take's length (default 60)")
     ap.add_argument("--latency", type=float, default=0.080, help="the simulated camera's added latency, s")
     ap.add_argument("--jitter", type=float, default=0.030, help="its added jitter (uniform, up to), s")
+    ap.add_argument("--nice", type=int, default=0, metavar="N",
+                    help="run the recorder and both senders at this niceness (e.g. -10 as root: a machine shared "
+                         "with other work, the take ahead of it, as on a studio's own machine; default 0)")
     ap.add_argument("--append", action="store_true", help="append the figures to bench/RESULTS.md")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="rehearse-camera-bench-") as tmp:
@@ -204,7 +209,7 @@ def main() -> int:
               f"|error| max {np.abs(error).max() * 1000:.1f} ms, 95th pct {np.quantile(np.abs(error), 0.95) * 1000:.1f} "
               f"ms, mean {error.mean() * 1000:+.1f} ms", flush=True)
         print(f"load: {args.seconds:.0f} s take, 240 Hz mocap + 1280x720 30 fps camera ...", flush=True)
-        r = load_run(args.seconds, work)
+        r = load_run(args.seconds, work, args.nice)
     lines = [
         f"- frame-time error (30 fps, {args.latency * 1000:.0f} ms latency + up to {args.jitter * 1000:.0f} ms "
         f"jitter, ffmpeg MPEG-TS over UDP): the stream is {pipeline * 1000:.0f} ms later still (ffmpeg's pipeline, "
@@ -218,7 +223,7 @@ def main() -> int:
         f"intervals off the 30 fps grid by over half a frame; {r['clips_with_video']} "
         f"clips with their video; the recorder used {r['cpu_s']:.1f} s CPU in {r['wall_s']:.1f} s "
         f"({100 * r['cpu_s'] / r['wall_s']:.0f} % of one core); machine load average {r['load_mean']:.1f} mean, "
-        f"{r['load_max']:.1f} max (other users' work included)",
+        f"{r['load_max']:.1f} max (other users' work included)" + (f", take at nice {args.nice}" if args.nice else ""),
     ]
     print("\n".join(lines))
     if args.append:

@@ -291,15 +291,32 @@ def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # no
             return 0
         if args.action == "list":
             clips = lib.clips(args.step)
+            videos = lib.video_clips(args.step)  # of video-only takes: annotated, never synthesized
             if args.json:
-                print(json.dumps([c.to_json() for c in clips]))
+                print(json.dumps([c.to_json() for c in clips] + [v.to_json() for v in videos]))
             else:
                 for c in clips:
                     print(_clip_line(c))
-                if not clips:
+                for v in videos:
+                    print(f"{_clip_line(v)}  video only, not synthesizable")
+                if not clips and not videos:
                     print("(no clips)")
             return 0
         if args.action == "show":
+            from ..library.footage import video_clip
+
+            v = video_clip(lib, args.clip)
+            if v is not None:  # a clip of a video-only take
+                take = lib.take(v.take)
+                d = v.to_json()
+                d["source"] = {"file": take["source"], "start_s": take["start_s"], "clock": take["clock"]}
+                if args.json:
+                    print(json.dumps(d))
+                    return 0
+                print(f"{_clip_line(v)}  video only, not synthesizable")
+                print(f"  video: {v.folder} ({v.frames} frames, {v.seconds:.2f} s, on the clip's clock), from "
+                      f"{take['source']}")
+                return 0
             c = lib.clip(args.clip)
             take = lib.take(c.take)
             d = c.to_json()

@@ -157,10 +157,10 @@ def recover(library: str) -> int:
     """Import the takes whose logs a crash left behind (every complete frame of each)."""
     from ..library.steps import CATALOGUE
     from ..record.recorder import open_or_create_library
-    from ..record.recovery import RECORDING_DIR, pending_logs, recover_pending
+    from ..record.recovery import RECORDING_DIR, pending_logs, pending_video_takes, recover_pending
 
     root = Path(library)
-    if not (root / CATALOGUE).exists() and not pending_logs(root, set()):
+    if not (root / CATALOGUE).exists() and not pending_logs(root, set()) and not pending_video_takes(root, set()):
         print(f"nothing to recover in {root / RECORDING_DIR}")
         return 0
     failed: list[str] = []
@@ -348,6 +348,8 @@ def run(args: argparse.Namespace) -> int:
     # stdin can be read once: one of the song, the rig and (for a take) the configuration
     only_one_stdin(**{"--song": args.song, "--skeleton": args.skeleton,
                       "--config": args.config if not calibrate else None})
+    if getattr(args, "camera", None) and not args.source and not calibrate:
+        return _record_video_only(args)
     if not args.source or not (args.take or calibrate):
         raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
     if not calibrate and not args.library:
@@ -524,6 +526,58 @@ def run(args: argparse.Namespace) -> int:
     if camera_stats is not None:
         print(f"camera: {camera_stats.frames} frames, {camera_stats.dropped} dropped by the camera, "
               f"{camera_stats.late} too late for the encoder; each clip's video is beside it (`library show`)")
+    return 0
+
+
+def _record_video_only(args: argparse.Namespace) -> int:
+    """A take with a camera and no suit: video to the click, cut into measures, catalogued as video-only clips
+    (annotated like others, never synthesized)."""
+    import re
+
+    if not args.take or not args.library:
+        raise RehearseError("a video-only take (--camera without --source) needs --take NAME and --library FOLDER")
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.take):
+        raise RehearseError(f"--take {args.take!r}: use letters, digits, '.', '_' and '-' only")
+    if args.clock != "receive":
+        raise RehearseError(f"--clock {args.clock}: a video-only take follows its own click (no --clock)")
+    if args.measures is not None and args.measures < 1:
+        raise RehearseError(f"--measures {args.measures}: expected at least 1")
+    if args.annotate:
+        from ..library.annotations import parse_annotations
+
+        parse_annotations(args.annotate)  # a bad annotation is refused before the camera opens
+    tempo_map = tempo_map_from_args(args)
+    measures = args.measures or tempo_map.measure_count
+    from ..progress import on_terminal
+    from ..record.camera import record_video_take
+    from ..record.metronome import Click
+    from ..track.latency import camera_latency_or
+
+    latency, latency_from = camera_latency_or(args.camera_latency)
+    log.info(f"camera {args.camera}: latency {latency * 1000:.1f} ms ({latency_from})")
+    tty = on_terminal()
+
+    def show(line: str) -> None:
+        if tty:
+            print("\r" + f"{line:<24}", end="", file=sys.stderr, flush=True)
+        else:
+            log.info(line)
+
+    click = Click(args.click, tempo_map, args.count_in, measures)
+    try:
+        clips, stats = record_video_take(args.camera, Path(args.library), args.take, tempo_map,
+                                         count_in=args.count_in, measures=measures, click=click, latency_s=latency,
+                                         fps=args.camera_fps, annotate=args.annotate or "", ready_s=args.ready,
+                                         show=show)
+    finally:
+        if tty:
+            print(file=sys.stderr)
+    from ..record.camera import camera_summary
+
+    (log.warning if stats.error else log.info)(camera_summary(args.camera, stats))
+    print(f"{args.take}: video only, {stats.frames} frames ({stats.dropped} dropped by the camera, {stats.late} too "
+          f"late for the encoder); not synthesizable")
+    print(f"{len(clips)} video clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
     return 0
 
 

@@ -96,4 +96,171 @@ def remove_clip_footage(root: Path, clip_id: str) -> None:
         shutil.rmtree(target)
 
 
-__all__ = ["ClipFootage", "FootageError", "add_clip_footage", "clip_footage", "footage_rel", "remove_clip_footage"]
+# -- video-only takes -----------------------------------------------------------------------------
+
+VIDEO_CLIPS_TABLE = """CREATE TABLE IF NOT EXISTS video_clips (
+    id TEXT PRIMARY KEY, take TEXT NOT NULL, first_measure INTEGER NOT NULL, last_measure INTEGER NOT NULL,
+    start_s REAL NOT NULL, seconds REAL NOT NULL, frames INTEGER NOT NULL, folder TEXT NOT NULL,
+    step TEXT, style TEXT, foot TEXT CHECK (foot IN ('L', 'R') OR foot IS NULL), start_pose TEXT, end_pose TEXT,
+    meter TEXT)"""
+ANNOTATION_FIELDS = ("step", "style", "foot", "start_pose", "end_pose")
+
+
+@dataclass(frozen=True)
+class VideoClip:
+    """Whole measures of a video-only take (a camera and no suit): annotated like a clip, never synthesized.
+
+    ``start_s``: its first measure on the song's clock (s); ``folder``: its footage, times on the clip's clock.
+    """
+
+    id: str
+    take: str
+    first_measure: int
+    last_measure: int
+    start_s: float
+    seconds: float
+    frames: int
+    folder: Path
+    step: str | None = None
+    style: str | None = None
+    foot: str | None = None
+    start_pose: str | None = None
+    end_pose: str | None = None
+    meter: str | None = None
+    synthesizable = False  # no motion: synthesis and the record list never take it as a step's motion
+    locomotion = ()  # none measured: there is no motion
+
+    @property
+    def measure_count(self) -> int:
+        """How many measures the clip spans."""
+        return self.last_measure - self.first_measure + 1
+
+    def read(self) -> Footage:
+        """Its footage, times on the clip's clock (s)."""
+        return read_footage(self.folder)
+
+    def to_json(self) -> dict:
+        """Plain data for ``--json``: the clip, ``"video_only": true`` and ``"synthesizable": false``."""
+        return {"id": self.id, "take": self.take, "first_measure": self.first_measure,
+                "last_measure": self.last_measure, "measures": self.measure_count, "start_s": self.start_s,
+                "step": self.step, "style": self.style, "foot": self.foot, "start_pose": self.start_pose,
+                "end_pose": self.end_pose, "meter": self.meter, "video_only": True, "synthesizable": False,
+                "footage": {"folder": str(self.folder), "frames": self.frames, "seconds": self.seconds}}
+
+
+def _has_video_clips(lib) -> bool:
+    return lib.conn.execute("SELECT 1 FROM sqlite_master WHERE name='video_clips'").fetchone() is not None
+
+
+def _video_clip(lib, row) -> VideoClip:
+    folder = clip_path(lib.root, footage_rel(str(row["id"])))
+    return VideoClip(row["id"], row["take"], int(row["first_measure"]), int(row["last_measure"]),
+                     float(row["start_s"]), float(row["seconds"]), int(row["frames"]), folder, row["step"],
+                     row["style"], row["foot"], row["start_pose"], row["end_pose"], row["meter"])
+
+
+def video_clips(lib, step: str | None = None) -> list[VideoClip]:
+    """The video-only clips of the open library ``lib`` (of one ``step`` if given), by take and measure."""
+    if not _has_video_clips(lib):
+        return []
+    sql, args = "SELECT * FROM video_clips", ()
+    if step is not None:
+        sql, args = sql + " WHERE step = ?", (step,)
+    return [_video_clip(lib, r) for r in lib.conn.execute(sql + " ORDER BY take, first_measure", args)]
+
+
+def video_clip(lib, clip_id: str) -> VideoClip | None:
+    """The video-only clip ``clip_id`` of ``lib``, None when there is none of that id."""
+    if not _has_video_clips(lib):
+        return None
+    row = lib.conn.execute("SELECT * FROM video_clips WHERE id = ?", (clip_id,)).fetchone()
+    return None if row is None else _video_clip(lib, row)
+
+
+def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[tuple[int, int]],
+                      annotations: list[dict] | None = None) -> list[VideoClip]:
+    """Catalogue a video-only take: ``footage`` (times on the song's clock) cut into ``spans`` of measures
+    ((first, last), 1-based), each annotated with its ``annotations`` fields (step, style, ...).
+
+    The take is in the takes table like any other (``clock`` says ``video_only``), so it is named, shown
+    and recovered like one; its clips are in ``video_clips``, never among the motion clips.
+    """
+    import datetime as _dt
+    import json
+
+    from .annotations import check_foot
+    from .steps import LibraryError, _safe_name, meter_text
+
+    take = _safe_name(name)
+    if lib.conn.execute("SELECT 1 FROM takes WHERE name=?", (take,)).fetchone():
+        raise LibraryError(f"a take named {take!r} is already in {lib.root}; pass another name")
+    fields = annotations or [{} for _ in spans]
+    made: list[tuple[VideoClip, Path, Path]] = []
+    try:
+        for (first, last), f in zip(spans, fields, strict=True):
+            span = f"m{first:03d}" + (f"-{last:03d}" if last != first else "")
+            clip_id = f"{take}.{span}"
+            start = float(tempo_map.measure_start_s(first))
+            end = float(tempo_map.measure_start_s(last + 1))
+            target = clip_path(lib.root, footage_rel(clip_id))
+            scratch = target.with_name(f".{target.name}.new")
+            shutil.rmtree(scratch, ignore_errors=True)
+            cut = cut_footage(footage, start, end, scratch, shift_s=start, clock="clip")
+            cut.close()
+            made.append((VideoClip(clip_id, take, first, last, start, end - start, len(cut), target,
+                                   f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
+                                   f.get("start_pose") or None, f.get("end_pose") or None,
+                                   meter_text(tempo_map.meter_at_measure(first))), scratch, target))
+        for _, scratch, target in made:
+            if target.exists():
+                shutil.rmtree(target)
+            scratch.rename(target)
+        first_s = float(footage.times_s[0]) if len(footage) else 0.0
+        with lib.conn:
+            lib.conn.execute(VIDEO_CLIPS_TABLE)
+            lib.conn.execute(
+                "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (take, str(footage.folder), "", 1.0 / footage.fps, len(footage), first_s,
+                 json.dumps({"video_only": True, "recorded": True, "clock": footage.clock,
+                             "latency_s": footage.latency_s}),
+                 _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
+            for c, _, _ in made:
+                lib.conn.execute("INSERT INTO video_clips VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                                 (c.id, c.take, c.first_measure, c.last_measure, c.start_s, c.seconds, c.frames,
+                                  footage_rel(c.id), c.step, c.style, c.foot, c.start_pose, c.end_pose, c.meter))
+    except BaseException:
+        for _, scratch, target in made:  # nothing half-made stays: the catalogue names none of it
+            shutil.rmtree(scratch, ignore_errors=True)
+            if not video_clip(lib, target.name[: -len(".footage")]):
+                shutil.rmtree(target, ignore_errors=True)
+        raise
+    return [c for c, _, _ in made]
+
+
+def annotate_video_clip(lib, clip_id: str, **fields: str | None) -> VideoClip:
+    """Set annotation fields (step, style, foot, start_pose, end_pose) of a video-only clip; None leaves one."""
+    from .annotations import check_foot
+
+    changes = {k: v for k, v in fields.items() if v is not None and k in ANNOTATION_FIELDS}
+    if "foot" in changes:
+        changes["foot"] = check_foot(changes["foot"])
+    if changes:
+        with lib.conn:
+            lib.conn.execute(f"UPDATE video_clips SET {', '.join(f'{k} = ?' for k in changes)} WHERE id = ?",
+                             (*changes.values(), clip_id))
+    clip = video_clip(lib, clip_id)
+    assert clip is not None
+    return clip
+
+
+def remove_video_clip(lib, clip_id: str) -> None:
+    """Remove a video-only clip from the catalogue and delete its footage."""
+    with lib.conn:
+        lib.conn.execute("DELETE FROM video_clips WHERE id = ?", (clip_id,))
+    remove_clip_footage(lib.root, clip_id)
+
+
+__all__ = ["ClipFootage", "FootageError", "VideoClip", "add_clip_footage", "annotate_video_clip", "clip_footage",
+           "footage_rel", "import_video_take", "remove_clip_footage", "remove_video_clip", "video_clip",
+           "video_clips"]

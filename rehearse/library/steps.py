@@ -314,7 +314,8 @@ class StepLibrary:
             conn.close()
             raise LibraryError(f"{root}: catalogue schema {version[0]} is newer than this program knows")
         lib = cls(root, conn)
-        if recover and (root / RECORDING_DIR).is_dir() and any((root / RECORDING_DIR).glob("*.take")):
+        if recover and (root / RECORDING_DIR).is_dir() and any(
+                p.name.endswith((".take", ".video.json")) for p in (root / RECORDING_DIR).iterdir()):
             try:
                 lib._recover_interrupted()
             except BaseException:
@@ -702,9 +703,20 @@ class StepLibrary:
     @_catalogue_errors
     def footage(self, clip_id: str):
         """The clip's reference video (:class:`rehearse.library.footage.ClipFootage`), None when it has none."""
-        from .footage import clip_footage
+        from .footage import ClipFootage, clip_footage, video_clip
 
+        video = video_clip(self, clip_id)
+        if video is not None:  # a video-only clip is its footage
+            return ClipFootage(video.id, video.folder, video.frames, video.seconds)
         return clip_footage(self, self.clip(clip_id).id)
+
+    @_catalogue_errors
+    def video_clips(self, step: str | None = None) -> list:
+        """The clips of video-only takes (:class:`rehearse.library.footage.VideoClip`: annotated, not motion, never
+        synthesized), of one ``step`` if given."""
+        from .footage import video_clips
+
+        return video_clips(self, step)
 
     @_catalogue_errors
     def add_footage(self, clip_id: str, footage, start_s: float, shift_s: float | None = None):
@@ -724,6 +736,10 @@ class StepLibrary:
         bad = set(fields) - allowed
         if bad:
             raise LibraryError(f"unknown annotation field(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(allowed))}")
+        from .footage import annotate_video_clip, video_clip
+
+        if video_clip(self, clip_id) is not None:  # a video-only take's clip: annotated the same way
+            return annotate_video_clip(self, clip_id, **fields)
         self.clip(clip_id)
         changes = {k: v for k, v in fields.items() if v is not None}
         if "foot" in changes:
@@ -751,6 +767,11 @@ class StepLibrary:
         A catalogue entry naming a file outside the library's clips folder (an absolute
         path, ``..``) is removed without touching that file, with a warning.
         """
+        from .footage import remove_video_clip, video_clip
+
+        if video_clip(self, clip_id) is not None:
+            remove_video_clip(self, clip_id)
+            return
         row = self.conn.execute("SELECT file FROM clips WHERE id = ?", (clip_id,)).fetchone()
         if row is None:
             self.clip(clip_id)  # the error naming near matches

@@ -54,6 +54,15 @@ def pending_logs(root: str | Path, known: set[str]) -> list[Path]:
             if p.stem not in known and not p.with_name(p.name + ".unrecoverable").exists()]
 
 
+def pending_video_takes(root: str | Path, known: set[str]) -> list[Path]:
+    """Headers of video-only takes (``recording/TAKE.video.json``) whose take is not in ``known``, unnoted."""
+    folder = Path(root) / RECORDING_DIR
+    if not folder.is_dir():
+        return []
+    return [p for p in sorted(folder.glob("*.video.json"))
+            if p.name[: -len(".video.json")] not in known and not p.with_name(p.name + ".unrecoverable").exists()]
+
+
 def _note(log: Path, reason: str, fail) -> None:
     """Write ``LOG.unrecoverable`` (so the log is reported once, not at every open) and tell ``fail``."""
     try:
@@ -108,6 +117,7 @@ def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
         cut = " (cut off by a crash)" if take.recovered else ""
         say(f"{take.name}: recovered {take.received} frames{cut}, {len(clips)} clip(s): "
             + ", ".join(c.id for c in clips))
+    done.extend(_recover_video_takes(lib, Path(lib.root) / RECORDING_DIR, known, say, fail))
     _recover_footage(lib, known, say, fail)
     return done
 
@@ -139,3 +149,45 @@ def _recover_footage(lib, known: set[str], say, fail) -> None:
         finally:
             os.close(fd)
         say(f"{log.stem}: camera footage for {len(made)} clip(s), {sum(m.frames for m in made)} frames")
+
+
+def _recover_video_takes(lib, folder: Path, known: set[str], say, fail) -> list[tuple[str, list]]:
+    """Catalogue the video-only takes a crash cut off (``TAKE.video.json`` beside ``TAKE.footage``, the take not in
+    the library): their whole measures filmed, up to the last closed segment; (name, video clips) each."""
+    import json
+
+    from ..footage import FootageError, read_footage
+    from ..library.footage import import_video_take
+    from ..music.timeline import TempoMap
+    from .camera import VIDEO_HEADER_SUFFIX, video_spans
+
+    done: list[tuple[str, list]] = []
+    for header in pending_video_takes(lib.root, known):
+        take = header.name[: -len(VIDEO_HEADER_SUFFIX)]
+        try:
+            fd = hold(header)
+        except (BlockingIOError, OSError):
+            continue  # being recorded right now
+        try:
+            doc = json.loads(header.read_text(encoding="utf-8"))
+            tempo_map = TempoMap.from_json(doc["tempo_map"])
+            footage = read_footage(folder / f"{take}.footage")
+            last = float(footage.times_s[-1]) + 1.0 / footage.fps if len(footage) else -1e9
+            spans, fields = video_spans(tempo_map, int(doc["measures"]), str(doc.get("annotate") or ""), last)
+            if not spans:
+                _note(header, "no whole measure was filmed before the take was cut off", fail)
+                continue
+            clips = import_video_take(lib, footage, tempo_map, take, spans, fields)
+            footage.close()
+        except (sqlite3.Error, OSError):
+            raise  # the library's own trouble: the footage is fine, recovered next time
+        except (FootageError, KeyError, TypeError, ValueError, RehearseError) as exc:
+            _note(header, f"the video-only take cannot be read ({exc})", fail)
+            continue
+        finally:
+            os.close(fd)
+        known.add(take)
+        done.append((take, clips))
+        say(f"{take}: recovered a video-only take (cut off by a crash), {len(clips)} video clip(s): "
+            + ", ".join(c.id for c in clips))
+    return done

@@ -96,3 +96,53 @@ def test_kill_9_mid_take_then_recover_keeps_the_clips_and_their_video(camera_fil
         assert abs(frames - 30 * seconds) <= 2 and times[0] >= 0 and times[-1] < seconds
     assert main(["record", "--recover", "--library", str(lib)]) == 0
     assert "nothing to recover" in capsys.readouterr().out
+
+
+VIDEO_TAKE = ["record", "--bpm", "240", "--measures", "3", "--count-in", "1"]  # a camera and no --source
+
+
+def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_file, tmp_path, capsys) -> None:
+    lib = tmp_path / "lib"
+    assert main([*VIDEO_TAKE, "--take", "vid", "--library", str(lib), "--camera", str(camera_file),
+                 "--annotate", "1-2=step:turn; 3=step:basic,foot:L"]) == 0
+    assert "2 video clip(s)" in capsys.readouterr().out
+    assert main(["library", "annotate", str(lib), "vid.m003", "--step", "basic", "--style", "soft"]) == 0
+    assert "style=soft" in capsys.readouterr().out
+    assert main(["library", "list", str(lib), "--json"]) == 0
+    listed = {c["id"]: c for c in json.loads(capsys.readouterr().out)}
+    assert sorted(listed) == ["vid.m001-002", "vid.m003"]
+    assert listed["vid.m003"]["style"] == "soft" and not listed["vid.m003"]["synthesizable"]
+    assert abs(listed["vid.m001-002"]["footage"]["frames"] - 60) <= 2  # two measures of a second, 30 fps
+    with StepLibrary.open(lib, read_only=True) as library:
+        assert library.clips() == []  # synthesis takes its motion from these: a video-only take is not among them
+        video = library.footage("vid.m003").read()
+        assert video.times_s[0] >= 0 and video.times_s[-1] < 1.0
+    assert main(["library", "show", str(lib), "vid.m003"]) == 0
+    assert "video only, not synthesizable" in capsys.readouterr().out
+
+
+def test_kill_9_mid_video_only_take_then_recover_keeps_its_whole_measures(camera_file, tmp_path, capsys) -> None:
+    lib = tmp_path / "lib"
+    proc = subprocess.Popen([sys.executable, "-m", "rehearse", *VIDEO_TAKE[:4], "4", *VIDEO_TAKE[5:], "--take",
+                             "vcrash", "--library", str(lib), "--camera", str(camera_file)], stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, env=ENV, text=True)
+    try:
+        # a second into measure 3's end: measures 1 and 2 are in closed segments (they close every second,
+        # on the camera's frames, not on the measures)
+        said = []
+        for line in proc.stderr:
+            said.append(line)
+            if "measure 4 beat 1" in line:
+                break
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL, "".join(said)
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    assert "vcrash: recovered a video-only take" in capsys.readouterr().out
+    with StepLibrary.open(lib, read_only=True) as library:
+        ids = [c.id for c in library.video_clips()]
+    assert ids[:2] == ["vcrash.m001", "vcrash.m002"] and len(ids) <= 3  # whole measures filmed, none beyond
+    assert main(["record", "--recover", "--library", str(lib)]) == 0
+    assert "nothing to recover" in capsys.readouterr().out
