@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pyqtgraph as pg
@@ -20,6 +21,7 @@ from PySide6.QtCore import QPoint, QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
+from ..errors import RehearseError
 from ..show.model import Segment, StepEntry
 from .editing import ShowEditor
 from .figure import view_pixel, view_point
@@ -29,6 +31,7 @@ HEADER = 0.6  # the top row (measure numbers, meters, markers), in lane heights 
 SEGMENT_COLOURS = {"fixed": "#7f93b8", "boundary": "#e8a33d", "sketch": "#5fae6b", "procedural": "#a873c9"}
 STEP_COLOUR = "#4aa3a8"
 WARNING_COLOUR = "#d62728"
+UNSURE_COLOUR = "#5c4718"  # measures the recording's analysis is unsure of (header band: dark amber, markers stay legible)
 LABEL_CHARS, LABEL_WIDTH = 22, 160  # lane names longer than this are elided (the axis hides what does not fit)
 
 
@@ -98,6 +101,7 @@ class TimelineView(pg.PlotWidget):
         self._grabbed: Block | None = None
         self._ranged = False  # the x range is set once; later rebuilds keep the user's zoom
         self.warning_marks: pg.ScatterPlotItem | None = None  # the warning marks drawn in group mode
+        self.unsure_measures: list[tuple[int, float]] = []  # (measure, confidence) shown as unsure
         self.setAcceptDrops(True)
         self.viewport().setAcceptDrops(True)
         pi = self.getPlotItem()
@@ -226,6 +230,16 @@ class TimelineView(pg.PlotWidget):
             t = pg.TextItem(meter.text, color="#8fd0ff", anchor=(1, 0))  # top right of its first measure
             t.setPos(int(mi) + 0.97, -HEADER)
             self._add(t)
+        # measures the analysis of a recording is unsure of: an amber band in the header, with a tooltip
+        self.unsure_measures = self._unsure_measures()
+        for m, c in self.unsure_measures:
+            r = QGraphicsRectItem(QRectF(m, -HEADER, 1, HEADER))
+            r.setBrush(QBrush(QColor(UNSURE_COLOUR)))
+            r.setPen(QPen(Qt.PenStyle.NoPen))
+            r.setZValue(-9)
+            r.setToolTip(f"measure {m}: the analysis is unsure of it ({c:.2f}); check it, or pin it with "
+                         "`rehearse timeline fix SONG --downbeat S --meter A/B` (or --tap)")
+            self._add(r)
         # markers: dashed lines with their text
         for mk in tm.markers:
             x = self.seconds_to_measure(float(tm.ticks_to_seconds(mk.tick)))
@@ -271,6 +285,28 @@ class TimelineView(pg.PlotWidget):
         if not self._ranged:
             pi.setXRange(1, M + 1, padding=0.01)
             self._ranged = True
+
+    def _unsure_measures(self) -> list[tuple[int, float]]:
+        """(measure, confidence) of the measures below MEASURE_LOW_CONFIDENCE, when the show's song is a
+        recording read by the analysis (no tempo file pins it); [] otherwise."""
+        from ..music.audio import is_audio_path
+        from ..music.song import tempo_file_for
+
+        rel = self.editor.show.music.path
+        if not rel:
+            return []
+        song = Path(rel)
+        if not song.is_absolute() and self.editor.path is not None:
+            song = self.editor.path.parent / song
+        if not (is_audio_path(song) and song.is_file()) or tempo_file_for(song).exists():
+            return []
+        from ..music.beats import MEASURE_LOW_CONFIDENCE, analyse_file
+
+        try:
+            conf = analyse_file(song).measure_confidence  # cached per file: the show's map came from it
+        except RehearseError:
+            return []
+        return [(i + 1, float(c)) for i, c in enumerate(conf) if c < MEASURE_LOW_CONFIDENCE]
 
     def _add(self, item) -> None:
         self.getPlotItem().addItem(item, ignoreBounds=True)
