@@ -417,12 +417,11 @@ class Rule:
 class Segment:
     """One motion segment on the group-motion timeline (see the module docstring for the fields).
 
-    ``first``..``last``: the measures it spans (1-based, inclusive); ``index``: its place in
-    ``show.segments`` (for messages); ``to``: (group or None for the whole group, formation) parts;
-    ``pins``: dancer -> mark number (1-based) or [x, y] metres; speeds in m/s.
+    ``first``..``last``: the measures it spans (1-based, inclusive); ``to``: (group or None for the
+    whole group, formation) parts; ``pins``: dancer -> mark number (1-based) or [x, y] metres; speeds
+    in m/s; ``index``: its place in ``show.segments``, for messages (not compared).
     """
 
-    index: int
     id: str
     type: str
     group: str
@@ -444,6 +443,7 @@ class Segment:
     speed_limit: float | None = None
     name: str = ""
     description: str = ""
+    index: int = field(default=0, compare=False)
     json_keys: tuple[str, ...] = _keys()
 
     def __post_init__(self) -> None:

@@ -11,10 +11,13 @@ line for the bow.  The spans scale to the song's measures.
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..show.model import formations_from_json, segments_from_json
 from .errors import StageError
+
+if TYPE_CHECKING:
+    from ..show.document import Show
 
 FORMATIONS: list[dict] = [
     {"name": "line", "description": "a line across downstage, facing out",
@@ -43,7 +46,7 @@ _PLAN: list[tuple[str, int, dict]] = [
 ]
 
 
-def demo_group_motion(show: Any, group: str | None = None, first: int = 1, last: int | None = None) -> Any:
+def demo_group_motion(show: Show, group: str | None = None, first: int = 1, last: int | None = None) -> Show:
     """Write the demo formations and segments into ``show`` (in place) and return it.
 
     ``group`` (default: the first top-level group) is laid out for eight dancers; the
@@ -77,7 +80,7 @@ def demo_group_motion(show: Any, group: str | None = None, first: int = 1, last:
     return show
 
 
-def write_group_motion_outputs(show: Any, out_dir: Any, fps: float = 30.0, dpi: int = 110) -> list:
+def write_group_motion_outputs(show: Show, out_dir: Any, fps: float = 30.0, dpi: int = 110) -> list:
     """Plan ``show`` (stored into ``show.plan``), then write into ``out_dir``: ``storyboard.pdf``,
     its pages as ``storyboard-NN.png`` (sections, then one spike sheet per dancer) and
     ``plan.mp4``.  Returns the paths written; the caller saves the show.

@@ -30,7 +30,7 @@ Rules of the timeline
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from .formations import Formation, layout, vector_to_bearing
 from .matching import distance_matrix, match
 from .rules import simulate
 from .trajectories import fixed_facing, follow_path, interpolate_facing, travel_facing
+
+if TYPE_CHECKING:
+    from ..show.document import Show
 
 _TYPE_ORDER = {"fixed": 0, "sketch": 1, "procedural": 2, "boundary": 3}  # transitions steer around the rest
 
@@ -119,7 +122,7 @@ class _Group:
     depth: int
 
 
-def _group_table(show: Any) -> dict[str, _Group]:
+def _group_table(show: Show) -> dict[str, _Group]:
     order = {d.id: i for i, d in enumerate(show.dancers)}
     table: dict[str, _Group] = {}
 
@@ -161,7 +164,7 @@ def _time_grid(tm: Any, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return times, mf, gf
 
 
-def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steering: Steering | None = None) -> Plan:
+def evaluate(show: Show, fps: float = 30.0, limits: Limits | None = None, steering: Steering | None = None) -> Plan:
     """Build the plan of ``show`` (a :class:`rehearse.show.document.Show`) at ``fps`` samples per second.
 
     Every formation and motion segment of the show is evaluated over the song's measures; the
@@ -218,7 +221,7 @@ def evaluate(show: Any, fps: float = 30.0, limits: Limits | None = None, steerin
     return Plan(dancers, times, ctx.pos, ctx.fac, mf, gf, float(fps), ctx.segment, onstage, radius, warnings)
 
 
-def _step_limits(show: Any, groups: dict[str, _Group], col: dict[str, int], frame_measure: np.ndarray,
+def _step_limits(show: Show, groups: dict[str, _Group], col: dict[str, int], frame_measure: np.ndarray,
                  speed_limit: np.ndarray) -> None:
     """Lower the speed limit where a step on the timeline says how fast it can travel.
 
@@ -261,7 +264,7 @@ def _ownership(segments: list[Segment], groups: dict[str, _Group], col: dict[str
 class _Context:
     """The plan under construction: composed samples and what each segment needs from them."""
 
-    def __init__(self, show: Any, times: np.ndarray, mf: np.ndarray, radius: np.ndarray, steering: Steering,
+    def __init__(self, show: Show, times: np.ndarray, mf: np.ndarray, radius: np.ndarray, steering: Steering,
                  formations: dict[str, Formation], groups: dict[str, _Group], col: dict[str, int],
                  prior: np.ndarray | None = None) -> None:
         self.show = show

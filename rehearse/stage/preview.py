@@ -11,12 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .formations import bearing_to_vector
 from .plan import Plan
+
+if TYPE_CHECKING:
+    from ..show.document import Show
 
 
 def _bgr(colour: str) -> tuple[int, int, int]:
@@ -30,7 +33,7 @@ def _bgr(colour: str) -> tuple[int, int, int]:
 class StageCanvas:
     """Metres to pixels for a stage (``scale`` px per metre) and the static background image."""
 
-    def __init__(self, show: Any, scale: float = 60.0) -> None:
+    def __init__(self, show: Show, scale: float = 60.0) -> None:
         import cv2
 
         st = show.stage
@@ -64,7 +67,7 @@ class StageCanvas:
         return int(round((x - self.x0) * self.scale)), int(round((self.y_top - y) * self.scale))
 
 
-def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
+def frames(show: Show, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
            near_miss: float = 0.6) -> Iterator[np.ndarray]:
     """Yield BGR frames (h, w, 3) uint8 of the plan at its fixed rate.
 
@@ -120,7 +123,7 @@ def frames(show: Any, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
         yield img
 
 
-def write_video(show: Any, plan: Plan, output: str | Path, scale: float = 60.0,
+def write_video(show: Show, plan: Plan, output: str | Path, scale: float = 60.0,
                 progress: Callable[[int, int], None] | None = None) -> int:
     """Write the animated plan to ``output`` (MP4, the plan's fps); returns the number of frames.
 

@@ -19,13 +19,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..show.model import Segment
 from .formations import bearing_to_vector
 from .plan import Plan
+
+if TYPE_CHECKING:
+    from ..show.document import Show
 
 PAGE = (11.69, 8.27)  # inches: A4 landscape
 FLOOR = "#f3ede2"
@@ -77,7 +80,7 @@ def direction_text(dx: float, dy: float) -> str:
     return names[int(np.round(ang / 45.0)) % 8]
 
 
-def _counts(show: Any, m: int) -> int:
+def _counts(show: Show, m: int) -> int:
     return int(show.music.tempo_map.meter_at_measure(m).numerator)
 
 
@@ -90,7 +93,7 @@ def _at_times(plan: Plan, t: np.ndarray, i: int) -> np.ndarray:
                      np.interp(t, plan.times, plan.positions[:, i, 1])], axis=1)
 
 
-def draw_stage(ax: Any, show: Any, labels: bool = True) -> None:
+def draw_stage(ax: Any, show: Show, labels: bool = True) -> None:
     """The stage from above: floor, 1 m spike grid, centre line, wings, edge labels (metres)."""
     from matplotlib.patches import Rectangle
 
@@ -155,7 +158,7 @@ def _text_on(colour: str) -> str:
     return INK if 0.299 * r + 0.587 * g + 0.114 * b > 0.6 else "white"
 
 
-def _short(show: Any, i: int) -> str:
+def _short(show: Show, i: int) -> str:
     d = show.dancers[i]
     return d.id if len(d.id) <= 3 else d.id[:3]
 
@@ -177,7 +180,7 @@ def _segment_word(seg: Segment) -> str:
     return words
 
 
-def section_page(show: Any, plan: Plan, k: int, total: int, seg: Segment) -> Any:
+def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> Any:
     """One storyboard page (a matplotlib Figure) for the segment ``seg``, page ``k`` of ``total``."""
     import matplotlib.pyplot as plt
 
@@ -229,7 +232,7 @@ def section_page(show: Any, plan: Plan, k: int, total: int, seg: Segment) -> Any
     return fig
 
 
-def _draw_intent(ax: Any, show: Any, seg: Segment, plan: Plan, f0: int) -> None:
+def _draw_intent(ax: Any, show: Show, seg: Segment, plan: Plan, f0: int) -> None:
     """What the choreographer drew: a sketched path, attractors and repellers, a cross-over axis."""
     if seg.type == "sketch" and seg.path:
         from .trajectories import catmull_rom
@@ -264,14 +267,14 @@ def _draw_intent(ax: Any, show: Any, seg: Segment, plan: Plan, f0: int) -> None:
                             color=INK)
 
 
-def _seg_index(show: Any, seg: Segment) -> int:
+def _seg_index(show: Show, seg: Segment) -> int:
     for i, s in enumerate(show.segments):
         if s is seg:
             return i
     return show.segments.index(seg)
 
 
-def _legend(fig: Any, show: Any, plan: Plan, active: list[int]) -> None:
+def _legend(fig: Any, show: Show, plan: Plan, active: list[int]) -> None:
     ax = fig.add_axes((0.79, 0.17, 0.19, 0.72))
     ax.axis("off")
     ax.set_xlim(0, 1)
@@ -287,7 +290,7 @@ def _legend(fig: Any, show: Any, plan: Plan, active: list[int]) -> None:
         ax.text(0.13, y, d.name, va="center", fontsize=8, color=INK if j in active else MUTED)
 
 
-def marks_of(show: Any, plan: Plan, i: int) -> list[Mark]:
+def marks_of(show: Show, plan: Plan, i: int) -> list[Mark]:
     """The marks dancer ``i`` hits: where they are at the start and at the end of each of their segments."""
     from .feasibility import in_wings
 
@@ -331,7 +334,7 @@ def _leave_text(mk: Mark) -> str:
     return f"m{mk.leave[0]} ct{mk.leave[1]}"
 
 
-def spike_sheet(show: Any, plan: Plan, i: int) -> Any:
+def spike_sheet(show: Show, plan: Plan, i: int) -> Any:
     """A dancer's spike sheet (a matplotlib Figure): their marks on the stage and as a table."""
     import matplotlib.pyplot as plt
 
@@ -385,7 +388,7 @@ def spike_sheet(show: Any, plan: Plan, i: int) -> Any:
 KIND_COLOURS = {"fixed": "#9aa5b1", "boundary": "#4c78a8", "sketch": "#59a14f", "procedural": "#e15759"}
 
 
-def running_order(show: Any, plan: Plan) -> Any:
+def running_order(show: Show, plan: Plan) -> Any:
     """The cover page (a matplotlib Figure): every section on a measure timeline, one row per group."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
@@ -448,7 +451,7 @@ def running_order(show: Any, plan: Plan) -> Any:
     return fig
 
 
-def render(show: Any, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110,
+def render(show: Show, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110,
            progress: Callable[[int, int], None] | None = None) -> list[Path]:
     """Write the storyboard and spike sheets; returns the files written.
 

@@ -118,7 +118,7 @@ def test_objects_made_in_python_write_their_required_fields_and_every_non_defaul
     assert f.to_json() == {"name": "two", "shape": {"kind": "points", "points": [[0.0, 2.0], [1.0, 2.0]]},
                            "facings": [0.0, 90.0]}
     assert Formation.from_json(f.to_json()) == f
-    s = Segment(0, "go", "boundary", "all", 1, 4, to=((None, "two"),), matching="equal")
+    s = Segment("go", "boundary", "all", 1, 4, to=((None, "two"),), matching="equal")
     assert s.to_json() == {"id": "go", "type": "boundary", "group": "all", "measures": [1, 4], "to": "two",
                            "matching": "equal"}
     assert Segment.from_json(s.to_json()) == s
