@@ -9,7 +9,7 @@ SHOW.json must hold a plan (`rehearse plan SHOW.json --write`); tracked.csv is w
 the show's dancer ids).  --offset says where the video starts on the show's
 clock (s): tracked time 0 is show time OFFSET; --offset auto finds it by laying
 the tracks over the plan (for videos from elsewhere).  Rows tracked from a cue run's
-footage (`rehearse cues run --camera SOURCE --video DIR`, then `rehearse track DIR`) carry
+footage (`rehearse cues run --camera SOURCE --video FOLDER`, then `rehearse track FOLDER`) carry
 show_s, the show time of each frame from the clock that fired the cues: those need no offset,
 and "timing: the video's show-clock stamps" is said (an --offset given still shifts them).
 Each dancer's lag_s is how far behind the plan they ran (s, negative = early), which only
