@@ -6,9 +6,9 @@ import argparse
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
-import time
 import tomllib
 
 import pytest
@@ -39,14 +39,17 @@ def test_help_lists_every_command_and_starts_fast():
     p = rehearse("--help")
     for name in COMMANDS:
         assert f"\n  {name} " in p.stdout
-    best = min(_timed("--help") for _ in range(3))
-    assert best < 0.3, f"`rehearse --help` took {best:.3f} s"
+    best = min(_cpu_s("--help") for _ in range(3))
+    assert best < 0.3, f"`rehearse --help` took {best:.3f} CPU s"
 
 
-def _timed(*args: str) -> float:
-    t0 = time.perf_counter()
+def _cpu_s(*args: str) -> float:
+    """CPU seconds (user + system) the command took: what it costs, whatever else the machine is doing
+    (wall time on a busy machine measures the other programs)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     rehearse(*args)
-    return time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def test_help_does_not_import_heavy_libraries():
