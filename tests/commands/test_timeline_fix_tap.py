@@ -51,10 +51,10 @@ def test_taps_on_the_downbeats_of_a_waltz_give_its_meter_tempo_and_grid(tmp_path
         try:
             _wait_for(master, b"go")
             t0 = time.monotonic()
-            for i in range(1, 5):  # the downbeats of measures 2-5, as a person hears them
+            for i in range(1, 4):  # the downbeats of measures 2-4, as a person hears them (3: the fewest)
                 time.sleep(max(0.0, t0 + 1.5 * i - time.monotonic()))
                 os.write(master, b" ")
-            _wait_for(master, b"tap 4")
+            _wait_for(master, b"tap 3")
             os.write(master, b"\r")
         except BaseException as exc:  # noqa: BLE001 - reported by the test below
             errors.append(exc)
