@@ -56,6 +56,13 @@ PATTERNS = ("even", "grid", "diagonal", "poisson")
 AREA_SHAPES = ("polygon", "circle", "block")
 SEGMENT_TYPES = ("fixed", "boundary", "sketch", "procedural")
 _DEFAULT_FACING = {"boundary": "path", "sketch": "keep"}  # a segment type's facing when none is given
+_SEGMENT_COMMON = ("id", "name", "description", "type", "group", "measures", "speed_limit")
+_SEGMENT_FIELDS = {  # the JSON fields each type of segment reads
+    "fixed": _SEGMENT_COMMON + ("formation",),
+    "boundary": _SEGMENT_COMMON + ("to", "matching", "pins", "facing", "exits", "wing"),
+    "sketch": _SEGMENT_COMMON + ("path", "spline", "orient", "facing"),
+    "procedural": _SEGMENT_COMMON + ("rules", "seed", "max_speed"),
+}
 MATCHING = ("min_total", "equal", "bottleneck")  # how a boundary segment gives dancers their marks
 FORCES = ("attract", "repel", "spread", "separation", "cohesion", "alignment", "wander", "seek", "flee")
 RULE_KINDS = FORCES + ("cross_over",)
@@ -419,7 +426,8 @@ class Segment:
 
     ``first``..``last``: the measures it spans (1-based, inclusive); ``to``: (group or None for the
     whole group, formation) parts; ``pins``: dancer -> mark number (1-based) or [x, y] metres; speeds
-    in m/s; ``index``: its place in ``show.segments``, for messages (not compared).
+    in m/s; ``extra``: fields the document gives that this type does not read (a fixed segment's
+    ``matching``), kept as they are; ``index``: its place in ``show.segments``, for messages (not compared).
     """
 
     id: str
@@ -443,6 +451,7 @@ class Segment:
     speed_limit: float | None = None
     name: str = ""
     description: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
     index: int = field(default=0, compare=False)
     json_keys: tuple[str, ...] = _keys()
 
@@ -517,6 +526,7 @@ class Segment:
             kw["seed"] = seed
             if "max_speed" in d:
                 kw["max_speed"] = _number(d["max_speed"], f"{path}.max_speed", True)
+        kw["extra"] = {k: copy.deepcopy(v) for k, v in d.items() if k not in _SEGMENT_FIELDS[typ]}
         return cls(**kw, json_keys=tuple(d))
 
     def to_json(self) -> dict[str, Any]:
@@ -543,6 +553,7 @@ class Segment:
         else:
             full.update(rules=[r.to_json() for r in self.rules], seed=self.seed, max_speed=self.max_speed)
             absent.update(seed=0, max_speed=1.5)
+        full.update(copy.deepcopy(self.extra))
         return _emit(full, absent, self.json_keys)
 
 

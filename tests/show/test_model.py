@@ -38,7 +38,7 @@ FORMATIONS = [
     {"name": "marks", "shape": {"kind": "points", "points": [[0, 2], [1.5, 3]]}, "facings": [0, 90.5]},
 ]
 SEGMENTS = [
-    {"id": "in", "type": "fixed", "group": "all", "measures": [1, 2], "formation": "line"},
+    {"id": "in", "type": "fixed", "group": "all", "measures": [1, 2], "formation": "line", "matching": "equal"},
     {"type": "boundary", "group": "all", "measures": [3, 4], "to": "ring", "matching": "min_total"},
     {"id": "split", "type": "boundary", "group": "all", "measures": [5, 6], "speed_limit": 2,
      "to": [{"group": "left", "formation": "arc"}, {"group": "right", "formation": "wedge"}],
@@ -71,6 +71,7 @@ def test_every_part_reads_into_its_type_with_the_units_of_the_file():
     assert wedge.mirror == ((0, 0), (0, 8)) and wedge.shape.points == ((0, 1.5),) and wedge.facing == {"towards": [0, 4]}
     fixed, boundary, split, sketch, swarm = show.segments
     assert isinstance(fixed, Segment) and fixed.measures == (1, 2) and fixed.formation == "line"
+    assert fixed.extra == {"matching": "equal"}  # not a fixed segment's field: kept, not read
     assert boundary.id == "#2" and boundary.to == ((None, "ring"),) and boundary.facing == "path"
     assert split.to == (("left", "arc"), ("right", "wedge")) and split.pins == {"d1": (0, 2.5), "d2": 3}
     assert split.exits == ("d8",) and split.wing == "SL1" and split.speed_limit == 2 and split.label == \
@@ -106,7 +107,8 @@ def test_the_demo_show_with_its_plan_and_cues_round_trips_byte_for_byte():
 def test_replace_makes_an_edited_copy_that_writes_only_what_changed():
     show = Show.from_json(a_show())
     moved = replace(show.segments[0], first=3, last=4, group="left")
-    assert moved.to_json() == {"id": "in", "type": "fixed", "group": "left", "measures": [3, 4], "formation": "line"}
+    assert moved.to_json() == {"id": "in", "type": "fixed", "group": "left", "measures": [3, 4], "formation": "line",
+                               "matching": "equal"}
     wider = replace(show.formations[0], spacing=1.5)
     assert list(wider.to_json()) == ["name", "shape", "spacing"]
     assert replace(show.steps[0], measures=8).to_json()["measures"] == 8
