@@ -1169,7 +1169,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
                        cue_agreement(readings))
     reading = res.reading
     if reading is not None and reading.low and audio.duration_s >= MIN_METER_SECONDS:
-        warnings.append(reading.warning(Path(audio.source).name if audio.source else "SONG"))
+        warnings.append(reading.warning(audio.source or "SONG"))  # the path as given: the command runs as printed
     return res
 
 

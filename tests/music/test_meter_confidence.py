@@ -52,7 +52,7 @@ def test_a_wrong_meter_or_tempo_level_comes_with_the_warning_that_names_the_fix(
     if wrong:
         assert reading.low and reading.confidence < LOW_CONFIDENCE
         warning = next(w for w in res.warnings if "unsure of the meter and tempo" in w)
-        assert f"rehearse timeline fix {wav.name} --meter " in warning and " --bpm " in warning
+        assert f"rehearse timeline fix {wav} --meter " in warning and " --bpm " in warning
     assert reading.runner_up_text and 0.0 <= reading.runner_up_confidence <= reading.confidence <= 1.0
 
 
