@@ -396,6 +396,10 @@ class CameraRecording:
     # seconds more by its own clock, so the frames after them correct the driver clock's offset; a frame
     # about as early as any lets every waiting one go.  Held frames are memory: a second of 720p is 80 MB
     HOLD_S = 1.0
+    # how fast the offset floor may rise (s per s of the camera's clock): a camera clock running slow
+    # against ours (a cheap webcam's crystal, 100s of ppm) would else leave the stamps ever earlier;
+    # the least-delayed frames, which come every few frames, hold it down
+    DRIFT = 1e-3
     STOP_WAIT_S = 2.0  # how long stop() waits for a read in progress (a stream that went silent) to return
 
     def __init__(self, source: str | int, folder: Path, clock: Callable[[], float] | None, *, clock_name: str = "take",
@@ -434,7 +438,9 @@ class CameraRecording:
                 raise FootageError(f"camera {exc}") from None
         rate = float(self.fps or self.camera.fps)
         self._rate = rate
-        self._queue = queue.Queue(maxsize=max(2, int(rate * self.QUEUE_S)))
+        # room for the held frames too: released all at once when the stream settles, they must not crowd out
+        # the encoder's own second of slack
+        self._queue = queue.Queue(maxsize=max(2, int(rate * (self.QUEUE_S + self.HOLD_S))))
         self.folder.mkdir(parents=True, exist_ok=True)
         self._threads = [threading.Thread(target=self._grab, name="camera-grab", daemon=True),
                          threading.Thread(target=self._encode, name="camera-encode", daemon=True)]
@@ -478,6 +484,8 @@ class CameraRecording:
                 if on_driver < 0 or on_driver > on_ours + 1.0:
                     self._release_held(all_=True)
                     self._offset = None
+                elif self._offset is not None:  # the two clocks drift apart: let the floor rise slowly
+                    self._offset += self.DRIFT * on_driver
             self._prev = (driver_s, arrived)
             # settled: this frame did not lower the estimate by over a tenth of a frame (in a backlog each
             # frame comes earlier than the one before it, relative to its driver time)

@@ -246,3 +246,41 @@ def test_a_udp_stream_of_known_latency_and_jitter_is_stamped_on_one_steady_offse
     steady = np.median(error)
     assert 0 <= steady < 0.3  # what is left to calibrate: the pipeline's own delay, never a negative one
     assert np.abs(error - steady).max() <= 1 / fps, f"stamps off their offset by {np.abs(error - steady).max():.3f} s"
+
+
+class DriftingCamera:
+    """A live camera whose clock runs ``ppm`` slow against ours, on a simulated clock (no waiting in real time):
+    frame k is captured at k / fps on our clock, stamped k / fps * (1 - ppm/1e6) by its own, and arrives 40 ms
+    plus up to 20 ms of jitter later (``now`` is our clock, which the recording reads)."""
+
+    live, dropped = True, 0
+
+    def __init__(self, fps: float, frames: int, ppm: float) -> None:
+        self.fps, self.n, self.ppm, self.now = fps, frames, ppm, 0.0
+
+    def frames(self):
+        rng = np.random.default_rng(3)
+        for k in range(self.n):
+            self.now = k / self.fps + 0.040 + rng.uniform(0, 0.020)
+            time.sleep(0.0003)  # the encoder (16 x 16 frames) keeps up
+            image = np.zeros((16, 16, 3), np.uint8)
+            image[:, :8], image[:, 8:] = k % 64 * 4, k // 64 * 4  # its number in grey, one 8x8 block each
+            yield Frame(k, k / self.fps * (1 - self.ppm * 1e-6), image)
+
+    def release(self) -> None:
+        pass
+
+
+def test_a_camera_clock_drifting_800_ppm_stays_within_a_frame_over_two_minutes(tmp_path: Path) -> None:
+    fps = 30.0
+    cam = DriftingCamera(fps, int(120 * fps), ppm=800.0)  # 96 ms behind ours after two minutes, left alone
+    rec = CameraRecording("sim", tmp_path / "f", lambda: cam.now, latency_s=0.040, segment_s=10.0, camera=cam)
+    rec.start()
+    assert rec.wait_ended(60)
+    stats = rec.stop()
+    assert stats.frames + stats.late == cam.n and stats.frames > cam.n * 0.9  # a loaded machine may drop some
+    footage = read_footage(tmp_path / "f")
+    numbers = [int(round(img[:, :8].mean() / 4)) + 64 * int(round(img[:, 8:].mean() / 4)) for _, img in
+               footage.frames()]
+    error = footage.times_s - np.array(numbers) / fps
+    assert np.abs(error).max() <= 1 / fps, f"stamps off by up to {np.abs(error).max() * 1000:.0f} ms"

@@ -45,9 +45,12 @@ def _clip_video(lib: Path) -> dict[str, tuple[int, np.ndarray, float]]:
     return out
 
 
+FAST = ["--bpm", "480"]  # half-second measures where no crash needs whole segments: a quicker test
+
+
 def test_each_clip_gets_its_measures_of_video_and_library_show_names_it(camera_file, tmp_path, capsys) -> None:
     lib = tmp_path / "lib"
-    assert main([*TAKE, "--take", "cam", "--library", str(lib), "--camera", str(camera_file)]) == 0
+    assert main([*TAKE, *FAST, "--take", "cam", "--library", str(lib), "--camera", str(camera_file)]) == 0
     assert "camera:" in capsys.readouterr().out
     videos = _clip_video(lib)
     assert sorted(videos) == ["cam.m001", "cam.m002", "cam.m003"]
@@ -103,7 +106,7 @@ VIDEO_TAKE = ["record", "--bpm", "240", "--measures", "3", "--count-in", "1"]  #
 
 def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_file, tmp_path, capsys) -> None:
     lib = tmp_path / "lib"
-    assert main([*VIDEO_TAKE, "--take", "vid", "--library", str(lib), "--camera", str(camera_file),
+    assert main([*VIDEO_TAKE, *FAST, "--take", "vid", "--library", str(lib), "--camera", str(camera_file),
                  "--annotate", "1-2=step:turn; 3=step:basic,foot:L"]) == 0
     assert "2 video clip(s)" in capsys.readouterr().out
     assert main(["library", "annotate", str(lib), "vid.m003", "--step", "basic", "--style", "soft"]) == 0
@@ -112,11 +115,11 @@ def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_f
     listed = {c["id"]: c for c in json.loads(capsys.readouterr().out)}
     assert sorted(listed) == ["vid.m001-002", "vid.m003"]
     assert listed["vid.m003"]["style"] == "soft" and not listed["vid.m003"]["synthesizable"]
-    assert abs(listed["vid.m001-002"]["footage"]["frames"] - 60) <= 2  # two measures of a second, 30 fps
+    assert abs(listed["vid.m001-002"]["footage"]["frames"] - 30) <= 2  # two half-second measures, 30 fps
     with StepLibrary.open(lib, read_only=True) as library:
         assert library.clips() == []  # synthesis takes its motion from these: a video-only take is not among them
         video = library.footage("vid.m003").read()
-        assert video.times_s[0] >= 0 and video.times_s[-1] < 1.0
+        assert video.times_s[0] >= 0 and video.times_s[-1] < 0.5
     assert main(["library", "show", str(lib), "vid.m003"]) == 0
     assert "video only, not synthesizable" in capsys.readouterr().out
 
