@@ -133,6 +133,9 @@ class SongReading:
         """The low-confidence warning naming the fix command, or None when the reading is sure enough."""
         if not self.low:
             return None
+        import shlex
+
+        song = shlex.quote(song)  # a path with spaces still runs as printed
         return (f"unsure of the meter and tempo ({self.confidence:.2f} < {LOW_CONFIDENCE:g}): {self.text}, or "
                 f"{self.runner_up_text or 'something else'}? Listen, then pin it: "
                 f"{self.fix.replace('SONG', song)} (or `rehearse timeline fix {song} --tap`)")
