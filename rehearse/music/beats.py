@@ -35,6 +35,12 @@ The pipeline, and who does what:
    whole song in x/4; in x/8 a tracker slip is allowed only where its period
    jumps by 8 %.  A downbeat on the first sound is preferred unless the cues
    clearly disagree (START_MARGIN).
+   Since issue 21 the metrical level and the meter are read together (``metrical_readings``): the
+   tracked pulse may be the eighth or a beat holding 2 or 3 eighths, and every (level, meter) reading
+   is scored from the accents, the repetition, the measure-length-first choice above, onsets where
+   the level puts tatums, and per-meter dance-tempo priors; a softmax gives the song's confidence and
+   runner-up (``SongReading``), and below LOW_CONFIDENCE a warning names the ``timeline fix`` command.
+   The weights come from the tuning half of bench/meter_corpus.py; its held-out half is the check.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
    per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
@@ -46,8 +52,8 @@ Bad input: under 2.5 s is refused; no periodicity in the onsets ("no steady
 pulse": noise, a drone) is refused; under 8 s the meter is flagged as a guess
 and the confidences scaled down.
 
-Cost: a 232 s song analyses in about 1.5 s warm on one core (see
-bench/RESULTS.md for the measured figure).  librosa's tracker is numba-compiled; numba caches the machine code
+Cost: a 232 s song analyses in about 1.5 s warm on one quiet core; the metrical readings add
+0.07 s (bench/RESULTS.md has the measured figures).  librosa's tracker is numba-compiled; numba caches the machine code
 on disk, so only the very first run on a machine pays the compilation (~15 s).
 """
 
