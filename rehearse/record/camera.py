@@ -85,6 +85,59 @@ def attach_take_footage(lib, take_name: str, folder: Path, clock_shift_s: float 
     return made
 
 
+# -- the simulated studio's camera --------------------------------------------------------------
+
+class SimulatedTakeCamera:
+    """A network camera for the demo and tests: :mod:`rehearse.drivers.sim_stream_camera` (frames that show their
+    number, handed to ffmpeg ``latency_s`` plus up to ``jitter_s`` after capture, streamed as MPEG-TS over UDP on
+    loopback) recorded beside the take logged at ``log_path``.  Opens now (the stream's first frames are let go
+    until :meth:`start_clock`); needs ffmpeg."""
+
+    def __init__(self, log_path: Path, *, fps: float = 30.0, latency_s: float = 0.060, jitter_s: float = 0.020) -> None:
+        import socket
+
+        from ..drivers.sim_stream_camera import StreamedCamera
+
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port on loopback
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.url = f"udp://127.0.0.1:{port}"
+        self.sender = StreamedCamera(port, fps=fps, latency_s=latency_s, jitter_s=jitter_s)
+        self.sender.start()  # the camera opens on its stream: frames sent before it listens are simply lost
+        try:
+            camera = open_camera(self.url + "?timeout=2000000", fps)
+        except BaseException:
+            self.sender.stop()
+            raise
+        self.folder = take_footage_folder(log_path)
+        self.recording = take_camera(self.url, log_path, None, latency_s=latency_s, fps=fps, camera=camera)
+        self.recording.start()
+        self.t_zero = 0.0
+
+    def start_clock(self, t_zero: float) -> None:
+        """Stamp frames from now on, in seconds on the song's clock whose 0 is Unix time ``t_zero``."""
+        self.t_zero = t_zero
+        start_take_clock(self.recording, t_zero)
+
+    def stop(self) -> FootageStats:
+        """Stop the recording, then the stream; the recording's figures."""
+        try:
+            return self.recording.stop()
+        finally:
+            self.sender.stop()
+
+    def stamp_errors(self):
+        """Each recorded frame's stamp minus its true capture time on the song's clock (s, numpy array)."""
+        import numpy as np
+
+        from ..drivers.sim_stream_camera import read_number
+
+        captured = {n: c - self.t_zero for n, c, _ in self.sender.truth}
+        with read_footage(self.folder) as footage:
+            numbers = [read_number(img) for _, img in footage.frames()]
+            return np.array([t - captured.get(n, np.nan) for t, n in zip(footage.times_s, numbers)])
+
+
 # -- video-only takes ----------------------------------------------------------------------------
 
 VIDEO_HEADER_SUFFIX = ".video.json"  # beside TAKE.footage: what a recovery needs to catalogue the take
@@ -185,4 +238,4 @@ def record_video_take(source: str, library: Path, take: str, tempo_map, *, count
 
 
 __all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera", "record_video_take",
-           "start_take_clock", "take_camera", "take_footage_folder", "video_header_path", "video_spans"]
+           "SimulatedTakeCamera", "start_take_clock", "take_camera", "take_footage_folder", "video_header_path", "video_spans"]

@@ -41,7 +41,7 @@ def clip_stream(motion: Motion, preset=None, stream_units: float = 1.0
 
 
 def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures: int = 2,
-              latency_s: float = 0.030, jitter_s: float = 0.004, drop: float = 0.01) -> str:
+              latency_s: float = 0.030, jitter_s: float = 0.004, drop: float = 0.01, camera: bool = True) -> str:
     """Record a short take through the simulated studio into ``library_dir``; one line saying how it went.
 
     The simulated dancer is the bundled CMU walk (120 Hz), streamed over OSC on
@@ -52,7 +52,9 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     ``out_dir/demo-click.txt`` (each click's scheduled and sent time).  About
     ``(measures + 1) * 240 / bpm`` seconds (3.6 s by default; the take must stay
     shorter than the 4.4 s clip, whose loop back to its start is a jump the
-    library would cut out).
+    library would cut out).  With ``camera`` (and ffmpeg), a simulated network camera
+    (:class:`rehearse.record.camera.SimulatedTakeCamera`) films the take beside the mocap and
+    each clip gets its video; the line says how far the stamps were from the frames' capture.
     """
     import time
 
@@ -78,6 +80,12 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
         name = f"demo-take-{n}"
     names, pos, quats = clip_stream(clip)
     click = Click("sim", tempo_map, 1, measures)
+    import shutil
+
+    from .camera import SimulatedTakeCamera
+
+    cam = SimulatedTakeCamera(log_dir / f"{name}.take") if camera and shutil.which("ffmpeg") else None
+    cam_stats = None
     with MocapReceiver(names) as rx:
         sim = SimStudio(names, pos, quats, clip.frame_time, port=rx.port,
                         settings=SimSettings(latency=latency_s, jitter=jitter_s, drop=drop, seed=11))
@@ -86,14 +94,18 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
         t0 = time.time() + 0.1
         sim.start(t0)  # the dancer starts on the count-in's first click
         click.start(t0)
+        if cam is not None:
+            cam.start_clock(rec.zero_at(t0))
         try:
             take = rec.run(t0)
         finally:
+            if cam is not None:
+                cam_stats = cam.stop()
             sim.stop()
             click.close()
         dropped = rx.stats.dropped
     try:
-        clips = import_into_library(take, library_dir)
+        clips = import_into_library(take, library_dir, footage=cam.folder if cam is not None else None)
     finally:
         rec.release()
     log = read_take_log(rec.log_path)
@@ -105,6 +117,12 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     (out_dir / "demo-click.txt").write_text(
         "# click: scheduled and sent (Unix s), lateness (ms)\n"
         + "".join(f"{a:.6f} {b:.6f} {(b - a) * 1000:.2f}\n" for a, b in zip(planned, sent)), encoding="utf-8")
+    filmed = ""
+    if cam is not None and cam_stats is not None:
+        errors = cam.stamp_errors()
+        filmed = (f"; camera {cam_stats.frames} frames ({cam_stats.late} late), each clip's video beside it, stamps "
+                  f"{np.nanmedian(errors) * 1000:.0f} ms after capture (ffmpeg's pipeline, which calibrate-latency "
+                  f"takes off), spread {(np.nanmax(errors) - np.nanmin(errors)) * 1000:.0f} ms")
     return (f"{name}: {take.received} frames, {dropped} dropped ({take.missing} filled in), {len(clips)} measures cut "
             f"into {library_dir}, alignment error {error_frames:.2f} frames "
-            f"(latency {latency_s * 1000:.0f} ms, jitter {jitter_s * 1000:.0f} ms, {len(sent)} clicks)")
+            f"(latency {latency_s * 1000:.0f} ms, jitter {jitter_s * 1000:.0f} ms, {len(sent)} clicks){filmed}")
