@@ -23,9 +23,10 @@ loads each name on first use; the pictures and video only from their modules)
   ``Plan.times`` (F,) s, ``Plan.at(seconds)``, ``Plan.at_measure_end(m)``,
   ``Plan.warnings``; :func:`~rehearse.stage.plan.plan_json` (the CLI contract, and
   ``stored=True`` for the show's plan) and :func:`~rehearse.stage.plan.plan_from_json`.
-* :func:`rehearse.stage.formations.layout` ``(formation, count) -> Marks`` with
-  :func:`rehearse.stage.document.formation_from_json` / ``formation_to_json`` /
-  ``formation_from_positions``.
+* :func:`rehearse.stage.formations.layout` ``(formation, count) -> Marks``; the show's typed
+  :class:`~rehearse.show.model.Formation` and :class:`~rehearse.show.model.Segment` are the stage's
+  (``show.formations``, ``show.segments``), with
+  :func:`rehearse.stage.document.formation_from_positions` for an arrangement saved as a formation.
 * :func:`rehearse.stage.matching.match` ``(start, marks, mode, allowed) -> Assignment``.
 * :func:`rehearse.stage.avoidance.steer`, :func:`rehearse.stage.rules.simulate`,
   :func:`rehearse.stage.trajectories.follow_path`: the motion pieces on arrays.
