@@ -376,6 +376,47 @@ def cut_footage(footage: Footage, start_s: float, end_s: float, folder: Path, *,
     return read_footage(folder)
 
 
+def link_footage(footage: Footage, start_s: float, end_s: float, folder: Path, *, shift_s: float = 0.0,
+                 clock: str | None = None) -> Footage:
+    """As :func:`cut_footage`, without decoding or encoding a frame: the frames in [start_s, end_s), times
+    shifted by ``-shift_s``, as new footage in ``folder`` whose segments are the source's that hold them,
+    hard-linked (copied where links cannot be made).  A segment may hold frames beyond the span: ``frames.tsv``
+    names only the span's, so they are not the new footage's.  Instant, and lossless.
+    """
+    import shutil
+
+    meta = read_meta(footage.folder)
+    i0 = int(np.searchsorted(footage.times_s, start_s, side="left"))
+    i1 = int(np.searchsorted(footage.times_s, end_s, side="left"))
+    folder = Path(folder)
+    try:
+        (folder / "segments").mkdir(parents=True, exist_ok=True)
+        for seg in np.unique(footage.segments[i0:i1]):
+            src = footage.folder / "segments" / _segment_name(int(seg))
+            dst = folder / "segments" / src.name
+            dst.unlink(missing_ok=True)
+            try:
+                os.link(src, dst)
+            except OSError:  # another file system, or one without hard links
+                shutil.copyfile(src, dst)
+        lines = [FRAMES_HEADER] + [f"{j}\t{footage.times_s[i] - shift_s:.6f}\t{footage.segments[i]}\t"
+                                   f"{footage.positions[i]}" for j, i in enumerate(range(i0, i1))]
+        with open(folder / "frames.tsv", "w", encoding="utf-8") as f:
+            f.write("\n".join(lines) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        doc = {"clock": clock or footage.clock, "fps": footage.fps, "size": list(footage.size),
+               "latency_s": footage.latency_s, "segment_s": float(meta.get("segment_s", 1.0)),
+               "cut_from": {"start_s": start_s, "end_s": end_s, "shift_s": shift_s}}
+        with open(folder / "footage.json", "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        raise FootageError(f"{folder}: cannot write footage here: {exc.strerror or exc}") from exc
+    return read_footage(folder)
+
+
 class CameraRecording:
     """Records ``source`` (device index, file or stream URL) into footage in ``folder``, stamped by ``clock``.
 

@@ -21,6 +21,7 @@ from rehearse.footage import (
     FootageError,
     FootageWriter,
     cut_footage,
+    link_footage,
     read_footage,
 )
 
@@ -146,6 +147,23 @@ def test_cut_keeps_the_frames_in_the_span_on_clip_time(tmp_path: Path) -> None:
     assert np.allclose(clip.times_s, np.arange(10) / 10, atol=1e-6)
     assert [which(img) for _, img in clip.frames()] == list(range(10, 20))
     assert clip.clock == "clip" and clip.latency_s == 0.1 and clip.size == (W, H)
+
+
+def test_a_link_keeps_the_frames_in_the_span_without_coding_them_again(tmp_path: Path) -> None:
+    writer = FootageWriter(tmp_path / "take", 10.0, (W, H), latency_s=0.1)
+    for n in range(30):
+        writer.write(card(n), 5.0 + n / 10)
+    writer.close()
+    take = read_footage(tmp_path / "take")
+    clip = link_footage(take, 6.0, 7.5, tmp_path / "clip", shift_s=6.0, clock="clip")
+    assert np.allclose(clip.times_s, np.arange(15) / 10, atol=1e-6)
+    assert [which(img) for _, img in clip.frames()] == list(range(10, 25))
+    assert np.array_equal(clip.frame(3), take.frame(13))  # the very bytes: nothing was decoded and encoded again
+    linked = sorted(p.name for p in (tmp_path / "clip" / "segments").iterdir())
+    assert linked == ["000001.avi", "000002.avi"]  # the segments holding the span, no others
+    assert (tmp_path / "clip" / "segments" / "000001.avi").stat().st_ino == \
+        (tmp_path / "take" / "segments" / "000001.avi").stat().st_ino
+    assert clip.clock == "clip" and clip.latency_s == 0.1
 
 
 class JitteryCamera:

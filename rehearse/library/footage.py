@@ -2,7 +2,9 @@
 
 ``clips/<clip>.footage/`` is a footage folder (:mod:`rehearse.footage`) whose times are
 on the clip's clock: 0 s is the clip's first motion frame, so frame ``k`` of the BVH and
-the video frame shown at ``k * frame_time`` are one moment.  The catalogue's
+the video frame shown at ``k * frame_time`` are one moment.  Its segments are the take's that
+hold the clip's frames, hard-linked (:func:`rehearse.footage.link_footage`): cutting a take's
+video into clips codes no frame again, so it is instant and lossless.  The catalogue's
 ``clip_footage`` table (made on demand, so older libraries gain it) names the folder and
 its frames and seconds; removing a clip removes its footage.
 """
@@ -13,7 +15,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..footage import Footage, FootageError, cut_footage, read_footage
+from ..footage import Footage, FootageError, link_footage, read_footage
 from .folder import clip_path
 
 FOOTAGE_TABLE = """CREATE TABLE IF NOT EXISTS clip_footage (
@@ -49,7 +51,7 @@ def add_clip_footage(lib, clip_id: str, footage: Footage, start_s: float, shift_
 
     ``start_s`` is the clip's first frame on the footage's clock (s); the clip's frames
     from there (``frames * frame_time`` seconds) are kept, on the clip's clock (``shift_s``
-    is subtracted from their times; default ``start_s``).  Written to a scratch folder and
+    is subtracted from their times; default ``start_s``).  Linked into a scratch folder and
     renamed into place, so a crash leaves the old footage or the new one.
     """
     clip = lib.clip(clip_id)
@@ -58,7 +60,7 @@ def add_clip_footage(lib, clip_id: str, footage: Footage, start_s: float, shift_
     scratch = target.with_name(f".{target.name}.new")
     shutil.rmtree(scratch, ignore_errors=True)
     end_s = start_s + clip.frames * clip.frame_time
-    cut = cut_footage(footage, start_s, end_s, scratch, shift_s=start_s if shift_s is None else shift_s,
+    cut = link_footage(footage, start_s, end_s, scratch, shift_s=start_s if shift_s is None else shift_s,
                       clock="clip")
     cut.close()
     if target.is_symlink() or target.is_file():
@@ -205,7 +207,7 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
             target = clip_path(lib.root, footage_rel(clip_id))
             scratch = target.with_name(f".{target.name}.new")
             shutil.rmtree(scratch, ignore_errors=True)
-            cut = cut_footage(footage, start, end, scratch, shift_s=start, clock="clip")
+            cut = link_footage(footage, start, end, scratch, shift_s=start, clock="clip")
             cut.close()
             made.append((VideoClip(clip_id, take, first, last, start, end - start, len(cut), target,
                                    f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
