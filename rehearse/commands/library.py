@@ -206,12 +206,13 @@ def _joint_map(text: str | None) -> dict[str, str] | None:
 
 def _say_pending(lib) -> None:
     """A warning naming the take logs an interrupted recording left in the library (not imported here)."""
-    from ..record.recovery import pending_logs
+    from ..record.recovery import pending_logs, pending_video_takes
 
     known = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
-    left = pending_logs(lib.root, known)
+    left = pending_logs(lib.root, known) + pending_video_takes(lib.root, known)
     if left:
-        log.warning(f"{len(left)} interrupted take(s) waiting in {left[0].parent} ({', '.join(p.stem for p in left)}); "
+        names = ", ".join(p.name.removesuffix(".video.json").removesuffix(".take") for p in left)
+        log.warning(f"{len(left)} interrupted take(s) waiting in {left[0].parent} ({names}); "
                     f"`rehearse record --recover --library {lib.root}` imports them")
 
 

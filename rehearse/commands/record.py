@@ -46,6 +46,13 @@ a busy disk had not synced yet.  An interrupted take is recovered when the libra
 next opens it, or at once with `rehearse record --recover --library FOLDER`.  At the
 end the take is put on the song's clock (minus --latency, the calibrated delay
 from movement to frame), cut into whole measures and imported into the library.
+
+--camera SOURCE (a device index, a video file, udp://HOST:PORT ...) records reference
+video beside the take, every frame stamped on the take's clock minus --camera-latency
+(default: the one `rehearse track calibrate-latency` stored), into
+LIBRARY/recording/TAKE.footage in segments closed and fsynced every second; each clip
+gets its measures of video beside it.  --camera without --source is a video-only take:
+catalogued and annotated like others, never synthesized.
 """
 
 from __future__ import annotations
