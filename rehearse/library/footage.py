@@ -77,16 +77,23 @@ def add_clip_footage(lib, clip_id: str, footage: Footage, start_s: float, shift_
 
 
 def clip_footage(lib, clip_id: str) -> ClipFootage | None:
-    """The footage catalogued for ``clip_id`` (None when it has none, or its folder is gone)."""
-    if not lib.conn.execute("SELECT 1 FROM sqlite_master WHERE name='clip_footage'").fetchone():
-        return None
-    row = lib.conn.execute("SELECT folder, frames, seconds FROM clip_footage WHERE clip_id=?", (clip_id,)).fetchone()
-    if row is None or str(row[0]) != footage_rel(clip_id):  # only the clip's own folder name is trusted
-        return None
-    folder = clip_path(lib.root, str(row[0]))
+    """The footage of ``clip_id``: as catalogued, or (a catalogue rebuilt by `library repair`, which knows none)
+    found beside the clip and read; None when it has none."""
+    folder = clip_path(lib.root, footage_rel(clip_id))  # only the clip's own folder name is trusted
     if not (folder.is_dir() and not folder.is_symlink()):
         return None
-    return ClipFootage(clip_id, folder, int(row[1]), float(row[2]))
+    row = None
+    if lib.conn.execute("SELECT 1 FROM sqlite_master WHERE name='clip_footage'").fetchone():
+        row = lib.conn.execute("SELECT frames, seconds FROM clip_footage WHERE clip_id=?", (clip_id,)).fetchone()
+    if row is not None:
+        return ClipFootage(clip_id, folder, int(row[0]), float(row[1]))
+    if not (folder / "footage.json").is_file():
+        return None
+    try:
+        with read_footage(folder) as footage:
+            return ClipFootage(clip_id, folder, len(footage), footage.duration_s)
+    except FootageError:
+        return None  # half made (a crash before it was catalogued): not the clip's
 
 
 def remove_clip_footage(root: Path, clip_id: str) -> None:

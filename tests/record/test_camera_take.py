@@ -65,6 +65,11 @@ def test_each_clip_gets_its_measures_of_video_and_library_show_names_it(camera_f
     with StepLibrary.open(lib, recover=False) as library:  # removing a clip removes its video
         library.remove("cam.m001")
     assert not (lib / "clips" / "cam.m001.footage").exists()
+    (lib / "catalogue.sqlite").write_bytes(b"")  # a lost catalogue: rebuilt from the clips, the video is still there
+    assert main(["library", "repair", str(lib)]) == 0
+    capsys.readouterr()
+    assert main(["library", "show", str(lib), "cam.m002", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["footage"]["frames"] == videos["cam.m002"][0]
 
 
 def test_a_camera_that_cannot_open_is_one_line_before_anything_records(tmp_path, capsys) -> None:
