@@ -186,18 +186,23 @@ def test_frames_spread_thin_over_a_long_span_are_refused_not_filled_in(real_log,
         recover_take(path)
 
 
-def test_a_tempo_map_far_out_in_time_is_read_within_the_memory_bound(real_log, tmp_path) -> None:
-    """offset_s 2**63 with 1 tick a beat: float spacing swallows the beats, and the timeline's segment index
-    grew to 3.9 M buckets (143 MB for a 30 kB log, over the fuzzer's 64 MB bound); now it stops at 2**20."""
+@pytest.mark.parametrize("offset, refused", [
+    (2.0**63, "offset must be a finite number of seconds within"),  # past MAX_OFFSET_S: named, nothing built
+    (1e10, "1 frame"),  # the farthest a tempo map may start: read, and the one-frame take refused as such
+])
+def test_a_tempo_map_far_out_in_time_is_read_within_the_memory_bound(real_log, tmp_path, offset, refused) -> None:
+    """offset_s 2**63 with 1 tick a beat: float spacing swallowed the beats, and the timeline's segment index
+    grew to 3.9 M buckets (143 MB for a 30 kB log, over the fuzzer's 64 MB bound); the index stops at 2**20,
+    and such an offset is now refused when the tempo map is built."""
     import tracemalloc
 
     header, records = _take_log_parts(real_log)
-    tm = header["tempo_map"] | {"ticks_per_beat": 1, "offset_s": 2.0**63}
+    tm = header["tempo_map"] | {"ticks_per_beat": 1, "offset_s": offset}
     path = tmp_path / "far.take"
     path.write_bytes(_rebuild(header | {"tempo_map": tm}, records[:1]))
     tracemalloc.start()
     try:
-        with pytest.raises(RecordError, match="1 frame"):
+        with pytest.raises(RecordError, match=refused):
             recover_take(path)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
