@@ -67,6 +67,10 @@ from .graph import MotionGraph
 from .joins import join, move_on_floor, plant_contacts
 from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
 
+TYPE_CHECKING = False  # (type checkers read it as True)
+if TYPE_CHECKING:
+    from ..show.document import Group, Show
+
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
 TIME_WARP_STRENGTH = 0.05
 # a measure whose end is further than this from its mark is not called followed (m)
@@ -192,16 +196,16 @@ class Run:
 # -- the specification ------------------------------------------------------------------------
 
 
-def _group_depths(show: object) -> dict[str, tuple[int, set[str]]]:
+def _group_depths(show: Show) -> dict[str, tuple[int, set[str]]]:
     """Group id -> (nesting depth, 0 for top level; its members)."""
     out: dict[str, tuple[int, set[str]]] = {}
 
-    def walk(g: object, depth: int) -> None:
-        out[g.id] = (depth, set(g.members))  # type: ignore[attr-defined]
-        for s in g.subgroups:  # type: ignore[attr-defined]
+    def walk(g: Group, depth: int) -> None:
+        out[g.id] = (depth, set(g.members))
+        for s in g.subgroups:
             walk(s, depth + 1)
 
-    for g in show.groups:  # type: ignore[attr-defined]
+    for g in show.groups:
         walk(g, 0)
     return out
 
@@ -227,13 +231,13 @@ def _item(entry: StepEntry, index: int, measures: int, at_start: bool, at_end: b
     return SpecItem(entry.step, measures, **kw), upper
 
 
-def dancer_runs(show: object, dancer: str, song_measures: int) -> list[Run]:
+def dancer_runs(show: Show, dancer: str, song_measures: int) -> list[Run]:
     """The dancer's step specification as runs of consecutive measures (see the module doc for precedence).
 
     SynthesisError when an entry runs past the song's end (naming the measure) or has a bad constraint.
     """
     depths = _group_depths(show)
-    steps: list[StepEntry] = list(show.steps)  # type: ignore[attr-defined]
+    steps: list[StepEntry] = list(show.steps)
     owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
     level = np.full(song_measures, -1, dtype=np.int64)
     for i, s in enumerate(steps):
@@ -354,9 +358,9 @@ def load_library(library: object) -> LibraryData:
     return LibraryData(graph, motions, float(fps), up, mpu)
 
 
-def check_steps(show: object, graph: MotionGraph) -> None:
+def check_steps(show: Show, graph: MotionGraph) -> None:
     """SpecError naming the show.steps entry whose step the library lacks, with the nearest names."""
-    for i, s in enumerate(show.steps):  # type: ignore[attr-defined]
+    for i, s in enumerate(show.steps):
         try:
             check_spec(graph, [SpecItem(s.step, s.measures)])
         except SpecError as exc:
@@ -380,9 +384,9 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
-def plan_targets(show: object, dancer: str, measures: int) -> np.ndarray | None:
+def plan_targets(show: Show, dancer: str, measures: int) -> np.ndarray | None:
     """The plan's (x, y, bearing) for ``dancer`` at every measure boundary (measures + 1 rows), or None."""
-    plan = show.plan  # type: ignore[attr-defined]
+    plan = show.plan
     if not plan or dancer not in plan.get("dancers", []):
         return None
     rows = {int(m["index"]): m["positions"].get(dancer) for m in plan["measures"]}
@@ -1047,7 +1051,7 @@ class _Sunk:
     value: object
 
 
-def synthesize(show: object, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
+def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = None, seed: int = 0,
                progress: Callable[[str], None] | None = None, vary: bool = True,
                lib_data: LibraryData | None = None, workers: int = 1, plant: bool = True,
                sink: Callable[[str, Motion], object] | None = None, blend: bool = True) -> Synthesis:
@@ -1073,7 +1077,7 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
     exactly are in ``feedback`` and get no motion.
     """
     say = progress or (lambda _msg: None)
-    known = show.dancer_ids  # type: ignore[attr-defined]
+    known = show.dancer_ids
     chosen = list(known) if dancers is None else list(dancers)
     for d in chosen:
         if d not in known:
@@ -1081,7 +1085,7 @@ def synthesize(show: object, library: object, *, dancers: Sequence[str] | None =
 
             near = difflib.get_close_matches(d, known, n=3, cutoff=0.0)
             raise SynthesisError(f"no dancer {d!r} in the show; nearest: {', '.join(map(repr, near))}")
-    tm = show.music.tempo_map  # type: ignore[attr-defined]
+    tm = show.music.tempo_map
     song_measures = tm.measure_count
     lib = lib_data or load_library(library)
     say(f"library: {len(lib.graph.clips)} clips, {int(np.isfinite(lib.graph.cost).sum())} joins, "
