@@ -30,9 +30,12 @@ def test_frames_carry_the_show_time_of_their_capture_at_a_rate_override(tmp_path
     clock = InternalClock()
     clock.set_rate(2.0)
     clock.start()
+    while clock.now(time.monotonic()) < 0.3:  # the camera starts inside measure 1: its first frame, give or take one, is too
+        time.sleep(0.005)
     sim = SimCamera(grey, fps, latency, jitter, frames=30, seed=3)
+    tm = TempoMap.constant(120, measures=8)
     video = ShowVideo(Camera("sim", capture=sim), tmp_path / "v", clock, latency_s=latency + jitter / 2,
-                      tempo_map=TempoMap.constant(120, measures=8), latency_from="test").start()
+                      tempo_map=tm, latency_from="test").start()
     assert video.wait_ended(10.0)
     stats = video.stop()
     assert stats.frames == len(sim.truth) == 30 and stats.off_clock == 0 and stats.late == 0 and not stats.error
@@ -45,8 +48,10 @@ def test_frames_carry_the_show_time_of_their_capture_at_a_rate_override(tmp_path
     # not taking the latency off would put every stamp 2 × 125 ms late in show time: the test can fail
     assert np.abs(err + 2 * (latency + jitter / 2)).min() > frame_show_s
     side = json.loads((tmp_path / "v" / "show-clock.json").read_text())
-    assert side["frames"] == 30 and side["from"]["measure"] == 1 and side["latency_from"] == "test"
-    assert "30 frames, 0 dropped" in video.summary() and "from measure 1 beat 1" in video.summary()
+    first = tm.seconds_to_measure_beat(footage.times_s[0])
+    assert side["frames"] == 30 and side["latency_from"] == "test"
+    assert side["from"]["measure"] == int(first[0]) == 1 and side["from"]["beat"] == round(float(first[1]), 2)
+    assert "30 frames, 0 dropped" in video.summary() and f"from measure 1 beat {side['from']['beat']:g}" in video.summary()
 
 
 def test_frames_before_the_clock_runs_are_not_kept(tmp_path) -> None:
