@@ -34,9 +34,11 @@ demo: $(STAMP)
 apt:
 	$(call apt_install,$(APT_PACKAGES))
 
+# Two workers, one test file each at a time (--dist loadfile): a file's tests share their fixtures and peers
+# in one process, and the peers that are one per machine (jackd's server name) take a file lock.
 test: $(STAMP) apt
 	$(PY) -m ruff check rehearse drivers tests bench
-	$(PY) -m pytest -q --durations=25
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
 
 # The API reference from the docstrings: the public layer (rehearse and its subpackages) as HTML in docs/api/
 DOCS_STAMP := $(VENV)/.docs-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
