@@ -14,6 +14,9 @@ from rehearse.music.midifile import read_tempo_map
 from rehearse.show.document import load_show
 
 
+# the whole pipeline, 13 stages: about 130 s alone on two idle cores, beside another test worker it takes longer;
+# 600 s still fails a hang by name
+@pytest.mark.timeout(600)
 def test_demo_writes_timeline_click_and_show(tmp_path, capsys):
     from tests.conftest import require_program
 
