@@ -185,7 +185,7 @@ def _output_problems(cue: Cue, a, path: str, outputs: Outputs) -> list[Problem]:
                                         f"{who + ' ' if who else ''}OSC output is configured (OSC outputs: "
                                         f"{_list(osc)})", f"add --out {a.target or 'osc'}=osc://HOST:{port}"))
         if a.address:
-            from rehearse.drivers.osc_out import OscError, encode_message
+            from rehearse.drivers.osc.codec import OscError, encode_message
 
             try:
                 encode_message(a.address, list(a.args))

@@ -321,7 +321,8 @@ def _action(obj: Any, path: str) -> Action:
         return a
     if kind == "osc":
         p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
-        from rehearse.drivers.osc_out import OscError, eos, qlab
+        from rehearse.drivers.osc.codec import OscError
+        from rehearse.drivers.osc.control import eos, qlab
 
         target = p.get("target", str, "")
         address = p.get("address", str, "")

@@ -160,7 +160,7 @@ def report_fired(player: Player, since: int, console=None) -> int:
 
 
 def control_command(player: Player, cmd) -> None:
-    """Act on ``player`` for one accepted control command (a :class:`rehearse.drivers.osc_out.ControlCommand`).
+    """Act on ``player`` for one accepted control command (a :class:`rehearse.drivers.osc.control.ControlCommand`).
 
     The pure half of :func:`control_server` (the fuzz target ``control`` drives it without a socket).  Raises
     :class:`CueError` for a command the player refuses (``/goto`` a cue the list does not have).
@@ -189,7 +189,8 @@ def control_server(player: Player, address: str, *, allow: tuple[str, ...] = ("1
     off ``allow`` come at most once per host per second, with a ``count``; console lines for allowed hosts
     are limited the same way (every refusal of theirs is still in the JSON log).
     """
-    from rehearse.drivers.osc_out import ControlPolicy, ControlServer, RefusalLimiter
+    from rehearse.drivers.osc.control import ControlPolicy, ControlServer
+    from rehearse.drivers.osc.transport import RefusalLimiter
 
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit() or not 0 <= int(port) < 65536:

@@ -226,7 +226,8 @@ def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
     if scheme == "sacn":
         return Output(name, "dmx", _sacn(rest, name, dmx_rate_hz), "", spec)
     if scheme == "osc":
-        from rehearse.drivers.osc_out import OscError, OscOut
+        from rehearse.drivers.osc.codec import OscError
+        from rehearse.drivers.osc.transport import OscOut
 
         rest, _, query = rest.partition("?")  # ?reply, ?workspace=ID&passcode-file=F ...: two-way QLab / Eos
         host, _, port = rest.rpartition(":")

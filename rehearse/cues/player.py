@@ -29,7 +29,7 @@ from typing import Any
 
 from rehearse.drivers import RefreshLoop, set_realtime
 from rehearse.drivers.midi import MscMessage
-from rehearse.drivers.osc_out import GoGuard, eos, qlab
+from rehearse.drivers.osc.control import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
 from . import CueError

@@ -16,7 +16,7 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.cues.headless import default_demo_cues, run_demo_cues
-from rehearse.drivers.osc_out import encode_message
+from rehearse.drivers.osc.codec import encode_message
 from rehearse.drivers.sim import SimEnttecWidget
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
@@ -355,7 +355,7 @@ def test_log_and_trace_to_stdout(tmp_path, capsys):
 def test_passcode_from_the_environment_or_a_file_and_a_bad_goto_does_not_stop_control(tmp_path):
     import socket
 
-    from rehearse.drivers.osc_out import decode_message
+    from rehearse.drivers.osc.codec import decode_message
 
     help_text = subprocess.run([sys.executable, "-m", "rehearse", "cues", "run", "--help"], cwd=REPO,
                                capture_output=True, text=True, timeout=60).stdout

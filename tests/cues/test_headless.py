@@ -16,7 +16,8 @@ from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.headless import DEMO_OUTPUTS, control_command, default_demo_cues, show_context
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
-from rehearse.drivers.osc_out import ControlPolicy, ControlRefused, OscDecodeError, encode_message, parse_control
+from rehearse.drivers.osc.codec import OscDecodeError, encode_message
+from rehearse.drivers.osc.control import ControlPolicy, ControlRefused, parse_control
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show
 

@@ -10,7 +10,7 @@ from rehearse.drivers.enttec import EnttecPro
 from rehearse.drivers.floor import SpikeMarks
 from rehearse.drivers.midi import MscOut
 from rehearse.drivers.netdmx import ArtNetSender, SacnSender
-from rehearse.drivers.osc_out import OscOut
+from rehearse.drivers.osc.transport import OscOut
 from rehearse.drivers.sim import SimDmxUniverse, SimSpikeMarks
 
 

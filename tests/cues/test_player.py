@@ -91,7 +91,7 @@ def test_go_back_stop_goto_and_show_mode():
 
 
 def test_double_go_is_refused():
-    from rehearse.drivers.osc_out import GoGuard
+    from rehearse.drivers.osc.control import GoGuard
 
     p, _ = make([{"number": str(i)} for i in range(1, 5)], min_go_interval_s=0.2)
     now = [100.0]  # the guard's clock, moved by hand: a busy machine cannot stretch the 0.2 s between GOs

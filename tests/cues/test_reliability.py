@@ -84,7 +84,7 @@ def malformed_datagrams(seed: int = 15) -> list[bytes]:
     import random
     import struct
 
-    from rehearse.drivers.osc_out import encode_message
+    from rehearse.drivers.osc.codec import encode_message
 
     rnd = random.Random(seed)
     pool: list[bytes] = [b"", b"/", b"\x00" * 4, b"#bundle\x00", b"/\xff\xfe\x00", b"rehearse/go\x00",
@@ -187,7 +187,7 @@ def test_goto_an_unknown_cue_is_answered_and_the_listener_goes_on(tmp_path):
     import socket
 
     from rehearse.cues.headless import control_server
-    from rehearse.drivers.osc_out import decode_message, encode_message
+    from rehearse.drivers.osc.codec import decode_message, encode_message
 
     player = two_cue_player(tmp_path / "log.jsonl")
     server = control_server(player, "127.0.0.1:0")
@@ -214,7 +214,7 @@ def test_refused_hosts_get_one_log_line_per_second_with_a_count_and_memory_stays
     import tracemalloc
 
     from rehearse.cues.headless import control_server
-    from rehearse.drivers.osc_out import encode_message
+    from rehearse.drivers.osc.codec import encode_message
 
     log = tmp_path / "log.jsonl"
     player = two_cue_player(log)

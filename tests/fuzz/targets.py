@@ -47,6 +47,9 @@ from rehearse.drivers.bvh_broadcast import (
     encode_frame,
     parse_binary_frame,
 )
+from rehearse.drivers.osc.codec import OscDecodeError
+from rehearse.drivers.osc.codec import encode_message as osc_out_message
+from rehearse.drivers.osc.control import ControlPolicy, ControlRefused, parse_control
 from rehearse.drivers.osc_mocap import (
     MAX_DATAGRAM,
     FrameAssembler,
@@ -62,8 +65,6 @@ from rehearse.drivers.osc_mocap import (
     slip_encode,
     unix_to_timetag,
 )
-from rehearse.drivers.osc_out import ControlPolicy, ControlRefused, OscDecodeError, parse_control
-from rehearse.drivers.osc_out import encode_message as osc_out_message
 from rehearse.library.annotations import AnnotationError, parse_annotations
 from rehearse.motion import forward_kinematics, read_bvh
 from rehearse.motion.bvh import BVHError, parse_bvh
