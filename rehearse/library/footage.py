@@ -157,6 +157,64 @@ class VideoClip:
                 "footage": {"folder": str(self.folder), "frames": self.frames, "seconds": self.seconds}}
 
 
+VIDEO_SIDECAR = "video-clip.json"  # in the clip's footage folder: its catalogue entry, for `library repair`
+VIDEO_SIDECAR_FORMAT = "rehearse video clip 1"
+_VIDEO_COLUMNS = ("id", "take", "first_measure", "last_measure", "start_s", "seconds", "frames", "folder",
+                  "step", "style", "foot", "start_pose", "end_pose", "meter")
+
+
+def _write_video_sidecar(clip: VideoClip, take: dict) -> None:
+    """The clip's catalogue entry and its take's, beside its footage, so a lost catalogue loses neither."""
+    import json
+
+    from ..files import write_atomic
+
+    entry = {k: getattr(clip, k) for k in _VIDEO_COLUMNS if k != "folder"}
+    doc = {"format": VIDEO_SIDECAR_FORMAT, "clip": entry, "take": take}
+    write_atomic(clip.folder / VIDEO_SIDECAR, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
+
+
+def read_video_sidecar(folder: Path) -> dict | None:
+    """The sidecar of the video-only clip whose footage is ``folder``, or None (none, or not one we wrote)."""
+    import json
+
+    try:
+        doc = json.loads((folder / VIDEO_SIDECAR).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    ok = (isinstance(doc, dict) and doc.get("format") == VIDEO_SIDECAR_FORMAT and isinstance(doc.get("clip"), dict)
+          and isinstance(doc.get("take"), dict))
+    return doc if ok else None
+
+
+def _take_row(lib, take: str) -> dict:
+    row = lib.conn.execute("SELECT source, frame_time, frames, start_s, clock, imported_at FROM takes WHERE name=?",
+                           (take,)).fetchone()
+    return {} if row is None else {"name": take, "source": row[0], "frame_time": row[1], "frames": row[2],
+                                   "start_s": row[3], "clock": row[4], "imported_at": row[5]}
+
+
+def restore_video_clips(lib, docs: list[dict]) -> int:
+    """Catalogue again the video-only clips of ``docs`` (their sidecars) in ``lib``, a library rebuilt by
+    `library repair`; their takes too.  The number restored."""
+    n = 0
+    with lib.conn:
+        lib.conn.execute(VIDEO_CLIPS_TABLE)
+        for doc in docs:
+            c, t = doc["clip"], doc["take"]
+            if not lib.conn.execute("SELECT 1 FROM takes WHERE name=?", (c["take"],)).fetchone():
+                lib.conn.execute(
+                    "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (c["take"], str(t.get("source") or "(rebuilt by library repair)"), "",
+                     float(t.get("frame_time") or 0.0), int(t.get("frames") or 0), float(t.get("start_s") or 0.0),
+                     str(t.get("clock") or '{"video_only": true}'), str(t.get("imported_at") or "")))
+            lib.conn.execute(f"INSERT OR REPLACE INTO video_clips VALUES ({', '.join('?' * len(_VIDEO_COLUMNS))})",
+                             tuple(footage_rel(c["id"]) if k == "folder" else c.get(k) for k in _VIDEO_COLUMNS))
+            n += 1
+    return n
+
+
 def _has_video_clips(lib) -> bool:
     return lib.conn.execute("SELECT 1 FROM sqlite_master WHERE name='video_clips'").fetchone() is not None
 
@@ -238,6 +296,9 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
                 lib.conn.execute("INSERT INTO video_clips VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                                  (c.id, c.take, c.first_measure, c.last_measure, c.start_s, c.seconds, c.frames,
                                   footage_rel(c.id), c.step, c.style, c.foot, c.start_pose, c.end_pose, c.meter))
+        take_row = _take_row(lib, take)
+        for c, _, _ in made:
+            _write_video_sidecar(c, take_row)
     except BaseException:
         for _, scratch, target in made:  # nothing half-made stays: the catalogue names none of it
             shutil.rmtree(scratch, ignore_errors=True)
@@ -260,6 +321,8 @@ def annotate_video_clip(lib, clip_id: str, **fields: str | None) -> VideoClip:
                              (*changes.values(), clip_id))
     clip = video_clip(lib, clip_id)
     assert clip is not None
+    if changes:
+        _write_video_sidecar(clip, _take_row(lib, clip.take))
     return clip
 
 
@@ -271,5 +334,5 @@ def remove_video_clip(lib, clip_id: str) -> None:
 
 
 __all__ = ["ClipFootage", "FootageError", "VideoClip", "add_clip_footage", "annotate_video_clip", "clip_footage",
-           "footage_rel", "import_video_take", "remove_clip_footage", "remove_video_clip", "video_clip",
-           "video_clips"]
+           "footage_rel", "import_video_take", "read_video_sidecar", "remove_clip_footage", "remove_video_clip",
+           "restore_video_clips", "video_clip", "video_clips"]

@@ -32,6 +32,7 @@ from ..motion.bvh import read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
 from .folder import CLIPS_DIR, UnsafePathError, clip_path, clips_folder, readable_clip
+from .footage import footage_rel, read_video_sidecar, restore_video_clips, video_clips
 from .locomotion import measure_locomotion
 from .steps import CATALOGUE, SIDECAR_FORMAT, Clip, LibraryError, StepLibrary, _sidecar
 
@@ -114,16 +115,19 @@ class RepairReport:
     skipped: list[str] = field(default_factory=list)  # clip files left out, with why
     dropped: list[str] = field(default_factory=list)  # catalogue entries dropped (file gone or outside)
     unknown_files: list[str] = field(default_factory=list)  # clip files a sound catalogue does not list
+    video_clips: int = 0  # video-only clips in the catalogue afterwards (restored from their sidecars)
 
     def lines(self) -> list[str]:
         """The report, a line per fact."""
         out = []
         if self.problem is None:
-            out.append(f"{self.root}: the catalogue is sound ({self.clips} clip(s))")
+            out.append(f"{self.root}: the catalogue is sound ({self.clips} clip(s)"
+                       + (f", {self.video_clips} video-only" if self.video_clips else "") + ")")
         else:
             out.append(f"{self.root}: the catalogue {self.problem}; rebuilt it from the clip files: {self.clips} "
                        f"clip(s), {self.from_sidecars} with annotation and provenance, {self.from_bvh_only} from "
-                       f"the BVH alone (annotation lost, measures spread evenly)")
+                       f"the BVH alone (annotation lost, measures spread evenly)"
+                       + (f"; {self.video_clips} video-only clip(s) with their annotation" if self.video_clips else ""))
             if self.kept_as is not None:
                 out.append(f"  the damaged catalogue is kept as {self.kept_as.name}")
         out += [f"  dropped {d}" for d in self.dropped]
@@ -137,7 +141,8 @@ class RepairReport:
         """Plain data for ``--json``."""
         return {"folder": str(self.root), "problem": self.problem, "kept_as": self.kept_as and str(self.kept_as),
                 "clips": self.clips, "from_sidecars": self.from_sidecars, "from_bvh_only": self.from_bvh_only,
-                "skipped": self.skipped, "dropped": self.dropped, "unknown_files": self.unknown_files}
+                "skipped": self.skipped, "dropped": self.dropped, "unknown_files": self.unknown_files,
+                "video_clips": self.video_clips}
 
 
 def repair_library(root: str | Path) -> RepairReport:
@@ -155,7 +160,8 @@ def repair_library(root: str | Path) -> RepairReport:
     if problem is None:
         return _check_sound(root)
     files = clip_files(root)
-    if not exists and not files:
+    videos, orphans = _video_sidecars(root, files)
+    if not exists and not files and not videos:
         raise LibraryError(f"{root} is not a step library (no {CATALOGUE}, no clip files); "
                            f"make one with `rehearse library init`")
     report = RepairReport(root, problem)
@@ -167,17 +173,44 @@ def repair_library(root: str | Path) -> RepairReport:
             report.skipped.append(f"{path.name}: not readable ({exc})")
             continue
         docs.append((path, motion, _read_sidecar(path)))
-    if not docs and files:
+    if not docs and files and not videos:
         raise LibraryError(f"{root}: none of the {len(files)} clip file(s) can be read; nothing to rebuild from")
     lib_info = next((d["library"] for _, _, d in docs if d and isinstance(d.get("library"), dict)), {})
     fps = lib_info.get("fps") or (1.0 / docs[0][1].frame_time if docs else None)
     scale = lib_info.get("metres_per_unit")
     if exists:
         report.kept_as = set_aside(root)
+    report.skipped += orphans
     with StepLibrary.create(root, fps=fps, scale=scale) as lib:
         _restore(lib, docs, lib_info, report)
+        report.video_clips = restore_video_clips(lib, videos)
         report.clips = len(lib.clips())
     return report
+
+
+def _footage_folders(root: Path) -> list[Path]:
+    folder = Path(root) / CLIPS_DIR
+    if folder.is_symlink() or not folder.is_dir():
+        return []
+    return sorted(p for p in folder.glob("*.footage") if p.is_dir() and not p.is_symlink())
+
+
+def _video_sidecars(root: Path, files: list[Path]) -> tuple[list[dict], list[str]]:
+    """The sidecars of the video-only clips in ``root`` (footage folders with no clip file beside them), and
+    a line for each such folder that has none (it stays on disk, uncatalogued)."""
+    motion = {p.stem for p in files}
+    docs, orphans = [], []
+    for folder in _footage_folders(root):
+        clip_id = folder.name[: -len(".footage")]
+        if clip_id in motion:
+            continue  # a motion clip's reference video: found beside its clip
+        doc = read_video_sidecar(folder)
+        if doc is None or doc["clip"].get("id") != clip_id:
+            orphans.append(f"{folder.name}: video without a clip file or a video-only clip's sidecar "
+                           "(kept on disk, not catalogued)")
+        else:
+            docs.append(doc)
+    return docs, orphans
 
 
 def _read_sidecar(path: Path) -> dict | None:
@@ -289,6 +322,17 @@ def _check_sound(root: Path) -> RepairReport:
                 known.add(clip_path(root, rel).name)
             except UnsafePathError:
                 pass
-        report.unknown_files = [p.name for p in clip_files(root) if p.name not in known]
+        files = clip_files(root)
+        report.unknown_files = [p.name for p in files if p.name not in known]
+        listed = {c.id for c in video_clips(lib)}
+        for c in video_clips(lib):
+            if not c.folder.is_dir():
+                with lib.conn:
+                    lib.conn.execute("DELETE FROM video_clips WHERE id = ?", (c.id,))
+                report.dropped.append(f"{c.id}: its video {footage_rel(c.id)} is gone")
+        motion = {p.stem for p in files}
+        report.unknown_files += [f.name for f in _footage_folders(root)
+                                 if f.name[: -len(".footage")] not in motion | listed]
         report.clips = len(lib.clips())
+        report.video_clips = len(video_clips(lib))
     return report

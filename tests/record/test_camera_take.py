@@ -127,6 +127,22 @@ def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_f
         assert video.times_s[0] >= 0 and video.times_s[-1] < 0.5
     assert main(["library", "show", str(lib), "vid.m003"]) == 0
     assert "video only, not synthesizable" in capsys.readouterr().out
+    # a lost catalogue: `library repair` brings the video-only clips back from their sidecars, annotations too
+    (lib / "catalogue.sqlite").write_bytes(b"")
+    assert main(["library", "repair", str(lib)]) == 0
+    assert "2 video-only clip(s) with their annotation" in capsys.readouterr().out
+    assert main(["library", "list", str(lib), "--json"]) == 0
+    again = {c["id"]: c for c in json.loads(capsys.readouterr().out)}
+    assert again == listed
+    # video in the clips folder that no clip or sidecar claims is named, never catalogued or deleted
+    (lib / "clips" / "vid.m003.footage" / "video-clip.json").unlink()
+    assert main(["library", "repair", str(lib), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["unknown_files"] == []  # the catalogue is sound: it still lists it
+    (lib / "catalogue.sqlite").write_bytes(b"")
+    assert main(["library", "repair", str(lib), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["video_clips"] == 1 and any(s.startswith("vid.m003.footage: video without") for s in report["skipped"])
+    assert (lib / "clips" / "vid.m003.footage" / "footage.json").is_file()
 
 
 def test_kill_9_mid_video_only_take_then_recover_keeps_its_whole_measures(camera_file, tmp_path, capsys) -> None:
