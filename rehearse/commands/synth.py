@@ -140,7 +140,8 @@ def _write_forked(i: int) -> Path:
     return _write_bvh(_FORKED_ITEMS[i])
 
 
-def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1) -> list[Path]:
+def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1,
+                  references: list[str] | None = None) -> list[Path]:
     """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths.
 
     ``workers`` > 1 formats and writes the BVH files in that many processes.  Dancers a :class:`BvhWriter`
@@ -169,7 +170,7 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
     if feedback_path is not None:
         from .streams import is_stdio, write_bytes
 
-        text = result.record_list() or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"  # type: ignore[attr-defined]
+        text = result.record_list(references or ()) or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"  # type: ignore[attr-defined]
         if is_stdio(feedback_path):  # `--feedback -`: the list is what goes to stdout
             write_bytes("-", text.encode("utf-8"))
         else:
@@ -218,7 +219,12 @@ def run(args: argparse.Namespace) -> int:
             result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
                                 blend=not args.no_blend, workers=max(1, args.jobs), progress=said,
                                 sink=None if args.preview else BvhWriter(stage))
-        write_outputs(result, stage, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs))
+        from ..library.footage import video_clips
+        from ..synth.synthesis import video_references
+
+        references = video_references(show, result, video_clips(lib))  # steps asked for that only video shows
+        write_outputs(result, stage, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs),
+                      references=references)
         if args.preview:
             log.info("preview: rendering ...")
             files = write_preview(result, show, lib, stage)

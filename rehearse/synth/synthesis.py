@@ -150,9 +150,10 @@ class Synthesis:
     # measures danced but not as asked (too far to travel with planted feet, feet sliding): named, never hidden
     warnings: list[MeasureWarning] = field(default_factory=list)
 
-    def record_list(self) -> str:
+    def record_list(self, references: Sequence[str] = ()) -> str:
         """All feedback and every warning's request as one Markdown to-record list for the dancers (empty string
-        when there is none)."""
+        when there is none).  ``references``: lines naming video of the steps asked for (see
+        :func:`video_references`), listed at the end."""
         if not self.feedback and not self.warnings:
             return ""
         parts = []
@@ -166,7 +167,35 @@ class Synthesis:
             text = f.feedback.to_record_list()  # type: ignore[attr-defined]
             parts.append(f"<!-- {f.dancer}, measures {f.first}-{f.last} -->\n"
                          + text.replace("# To record", f"# To record for {f.dancer} (measures {f.first}-{f.last})", 1))
+        if references:
+            parts.append("\n".join(["## Video in the library to learn these from (video only: record them with the "
+                                    "suit to synthesize them)", "", *[f"- {r}" for r in references]]) + "\n")
         return "\n".join(parts)
+
+
+def video_references(show: Show, result: Synthesis, clips: Sequence) -> list[str]:
+    """For each step the record list asks for (a dancer's steps in the measures of its feedback or warnings)
+    that video-only clips of the library show (``clips``: :class:`rehearse.library.footage.VideoClip`), one
+    line naming the step and those clips: the dancers learn it from the video, then record it in the suit."""
+    by_step: dict[str, list[str]] = {}
+    for c in clips:
+        if c.step:
+            by_step.setdefault(c.step, []).append(c.id)
+    if not by_step:
+        return []
+    spans = [(f.dancer, f.first, f.last) for f in result.feedback] + [(w.dancer, w.first, w.last)
+                                                                      for w in result.warnings]
+    groups: dict[str, set[str]] = {}
+    for g in show.all_groups():
+        for d in g.members:
+            groups.setdefault(d, set()).add(g.id)
+    asked: list[str] = []
+    for dancer, first, last in spans:
+        mine = groups.get(dancer, set()) | {dancer}
+        for s in show.steps:
+            if s.group in mine and s.start_measure <= last and s.last_measure >= first and s.step not in asked:
+                asked.append(s.step)
+    return [f"{step}: {', '.join(by_step[step])}" for step in asked if step in by_step]
 
 
 @dataclass(frozen=True)

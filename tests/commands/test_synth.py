@@ -231,3 +231,35 @@ def test_a_full_disk_leaves_the_last_run_as_it_was(demo, tmp_path, capsys):
         err = [x for x in capsys.readouterr().err.splitlines() if "error" in x]
         assert len(err) == 1 and "disk full" in err[0] and str(out) in err[0], err
         assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the old set, whole; no temporary left
+
+
+def test_the_to_record_list_points_at_video_of_the_steps_it_asks_for(demo, tmp_path):
+    """A video-only clip (a take filmed without the suit) of a step the show needs: the list names it, as the
+    reference the dancers learn the step from before recording it in the suit."""
+    import shutil
+
+    from rehearse.footage import FootageWriter, read_footage
+    from rehearse.library.footage import import_video_take
+
+    root, show_path, lib_dir = demo
+    lib = tmp_path / "lib"
+    shutil.copytree(lib_dir, lib)
+    show = load_show(show_path)
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 4,
+                                   "constraints": {"style": "follow", "foot": "L"}}])
+    bad = tmp_path / "show.json"
+    save_show(show, bad)
+    tm = show.music.tempo_map
+    writer = FootageWriter(tmp_path / "filmed", 10.0, (32, 24), clock="song")
+    for t in np.arange(0.0, float(tm.measure_start_s(3)), 0.1):
+        writer.write(np.full((24, 32, 3), 80, np.uint8), float(t))
+    writer.close()
+    with StepLibrary.open(lib) as library, read_footage(tmp_path / "filmed") as footage:
+        import_video_take(library, footage, tm, "filmed", [(1, 1), (2, 2)],
+                          [{"step": "salsa basic", "foot": "L"}, {"step": "salsa turn"}])
+    md = tmp_path / "record-list.md"
+    assert main(["synth", str(bad), "--library", str(lib), "--out", str(tmp_path / "out"), "--dancers", "d2",
+                 "--feedback", str(md)]) == 1
+    text = md.read_text()
+    assert "## Video in the library to learn these from" in text
+    assert "- salsa basic: filmed.m001\n" in text and "salsa turn" not in text  # only the steps asked for
