@@ -252,7 +252,10 @@ class GLFigureView(Looping):
         self.set_frame(0)
 
     def set_frame(self, frame: int) -> None:
-        if not self.figures:
+        if not self.figures:  # nothing to draw; a video-only clip's video still follows the frame
+            self.frame = frame
+            if self.on_frame is not None:
+                self.on_frame(frame)
             return
         f = self.figures[0]
         self.frame = min(max(frame, 0), f.frames - 1)

@@ -122,13 +122,18 @@ class StepPanel(QWidget):
             self.source.setText("no step library: File > Open Step Library…")
             return
         clips = library.clips()
-        self.source.setText(f"library {library.root}: {len(clips)} clips")
+        videos = library.video_clips()  # filmed without the suit: listed to watch, never synthesized
+        self.source.setText(f"library {library.root}: {len(clips)} clips"
+                            + (f", {len(videos)} video only (not synthesizable)" if videos else ""))
         by_step: dict[str, list] = defaultdict(list)
+        by_video: dict[str, list] = defaultdict(list)
         for c in clips:
             by_step[c.step or "(not annotated)"].append(c)
-        for step in sorted(by_step):
+        for v in videos:
+            by_video[v.step or "(not annotated)"].append(v)
+        for step in sorted(set(by_step) | set(by_video)):
             cs = by_step[step]
-            typical = _typical_length(cs)
+            typical = _typical_length(cs or by_video[step])
             top = QTreeWidgetItem([step, str(len(cs)), str(typical)])
             top.setData(0, ROLE, {"step": step, "measures": typical})
             self.tree.addTopLevelItem(top)
@@ -147,6 +152,15 @@ class StepPanel(QWidget):
                     ci = QTreeWidgetItem([c.id, "", str(c.measure_count)])
                     ci.setData(0, ROLE, {"step": step, "measures": c.measure_count, "constraints": cons,
                                          "clip": c.id})
+                    vi.addChild(ci)
+            if by_video[step]:
+                vi = QTreeWidgetItem(["video only (not synthesizable)", str(len(by_video[step])), ""])
+                vi.setToolTip(0, "takes filmed without the suit: learn the step from them, then record it")
+                vi.setData(0, ROLE, {"step": step, "measures": typical})
+                top.addChild(vi)
+                for v in by_video[step]:
+                    ci = QTreeWidgetItem([v.id, "", str(v.measure_count)])
+                    ci.setData(0, ROLE, {"step": step, "measures": v.measure_count, "clip": v.id, "video_only": True})
                     vi.addChild(ci)
             top.setExpanded(True)
         self.tree.resizeColumnToContents(1)

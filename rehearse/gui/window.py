@@ -346,6 +346,9 @@ class MainWindow(QMainWindow):
         """Preview a library clip as a figure (looping)."""
         if self.library is None:
             return
+        if self.library.video_clip(clip_id) is not None:
+            self._show_video_only(clip_id)
+            return
         try:
             motion = self.library.motion(clip_id)
         except RehearseError as exc:
@@ -355,6 +358,16 @@ class MainWindow(QMainWindow):
         self.clip_footage.set_clip(self._clip_footage(clip_id), motion.frame_count, motion.frame_time)
         self.clip_view.play(True)
         self.statusBar().showMessage(f"clip {clip_id}: {motion.frame_count} frames at {motion.fps:.0f} fps", 5000)
+
+    def _show_video_only(self, clip_id: str) -> None:
+        """A video-only clip: its video, no figure; the slider scrubs it (nothing loops without a figure)."""
+        self.clip_view.play(False)
+        self.clip_view.set_figures([])
+        footage = self._clip_footage(clip_id)
+        frames = len(footage) if footage is not None else 0
+        self.clip_footage.set_clip(footage, frames, 1.0 / footage.fps if footage is not None else 1.0)
+        self.statusBar().showMessage(f"clip {clip_id}: video only, not synthesizable ({frames} frames): "
+                                     "record it with the suit to dance it", 8000)
 
     def _clip_footage(self, clip_id: str):
         """The clip's reference video (rehearse.footage.Footage), None when it has none or it cannot be read."""

@@ -719,6 +719,13 @@ class StepLibrary:
         return video_clips(self, step)
 
     @_catalogue_errors
+    def video_clip(self, clip_id: str):
+        """The video-only clip ``clip_id`` (:class:`rehearse.library.footage.VideoClip`), None when there is none."""
+        from .footage import video_clip
+
+        return video_clip(self, clip_id)
+
+    @_catalogue_errors
     def add_footage(self, clip_id: str, footage, start_s: float, shift_s: float | None = None):
         """Keep ``footage`` (:class:`rehearse.footage.Footage`) cut to the clip, its first frame at ``start_s`` on
         the footage's clock (s), beside the clip; see :func:`rehearse.library.footage.add_clip_footage`."""

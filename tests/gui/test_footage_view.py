@@ -57,3 +57,43 @@ def test_the_video_follows_the_figure_and_the_slider_scrubs_both(qtbot, show_cop
     assert not pane.video.isVisible() and pane.footage is None
     w.editor.undo.setClean()
     w.editor.discard_autosave()
+
+
+def test_a_video_only_clip_is_listed_under_its_step_and_its_video_scrubs(qtbot, show_copy, demo_files, tmp_path,
+                                                                        out_dir) -> None:
+    """Takes filmed without the suit: listed under their step as video only, shown without a figure, scrubbed."""
+    from rehearse.gui.window import MainWindow
+    from rehearse.library.footage import import_video_take
+    from rehearse.music.timeline import TempoMap
+
+    lib_dir = tmp_path / "steps"
+    shutil.copytree(demo_files[1], lib_dir)
+    tm = TempoMap.constant(120, measures=2)  # 2 s measures
+    writer = FootageWriter(tmp_path / "filmed.footage", 30.0, (192, 96), clock="song")
+    for n in range(120):
+        writer.write(number_card(n), n / 30)
+    writer.close()
+    with StepLibrary.open(lib_dir) as lib, read_footage(tmp_path / "filmed.footage") as footage:
+        import_video_take(lib, footage, tm, "filmed", [(1, 1), (2, 2)], [{"step": "salsa basic"}, {"step": "cross"}])
+    w = MainWindow(show_copy, lib_dir)
+    w.warn = lambda text: None
+    w.resize(1500, 920)
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    w.set_mode("steps")
+    panel = w.steps_panel
+    assert "2 video only (not synthesizable)" in panel.source.text()
+    item = panel.item_for("filmed.m002")
+    assert item.parent().text(0) == "video only (not synthesizable)" and item.parent().parent().text(0) == "cross"
+    assert panel.item_for("cross").text(1) == "0"  # no motion clip of it: nothing to synthesize from
+    panel.tree.setCurrentItem(panel.item_for("filmed.m001"))
+    pane = w.clip_footage
+    assert pane.video.isVisible() and pane.footage is not None and w.clip_view.figures == []
+    assert "video only, not synthesizable" in w.statusBar().currentMessage()
+    pane.slider.setValue(45)  # the user scrubs: frame 45 of the clip's 60 (its measure, 2 s at 30 fps)
+    assert read_number(pane.image) == 45
+    qtbot.wait(50)
+    w.grab().save(str(out_dir / "steps-mode-video-only.png"))
+    w.editor.undo.setClean()
+    w.editor.discard_autosave()
