@@ -15,6 +15,7 @@ import math
 import re
 import tomllib
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 from .errors import RehearseError
@@ -115,3 +116,22 @@ def parse_toml(text: str, name: str, error: type[RehearseError]) -> dict[str, An
             shown = str(value) if len(str(value)) <= 30 else f"an integer of {len(str(abs(value)))} digits"
             raise error(f"{_at(name, text, at)}: {field}: {shown} is beyond 64 bits (the TOML limit)")
     return doc
+
+
+def read_latency(path: Path, table: str, error: type[RehearseError], limit_s: float = 5.0) -> float | None:
+    """``[table] latency_s`` (seconds, within ±``limit_s``) of the user configuration file ``path``: None when the
+    file or the key is missing; ``error`` naming the file and the key for anything else.  The record and camera
+    calibrations are kept this way."""
+    if not path.is_file():
+        return None
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: not a readable TOML file ({exc})") from None
+    section = parse_toml(text, str(path), error).get(table, {})
+    value = section.get("latency_s") if isinstance(section, dict) else None
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or abs(value) > limit_s:
+        raise error(f"{path}: [{table}] latency_s = {value!r}: expected seconds between -{limit_s:g} and {limit_s:g}")
+    return float(value)

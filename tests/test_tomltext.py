@@ -70,3 +70,33 @@ def test_fuzz_pieces_of_toml_give_a_map_or_one_placed_line(pieces, at):
             fn(text, "fuzz.toml")
         except error as exc:
             assert PLACE.match(str(exc)) and "\n" not in str(exc), str(exc)
+
+
+@pytest.mark.parametrize("text, said", [
+    ("[camera]\nlatency_s = 9.0\n", "[camera] latency_s = 9.0: expected seconds between -5 and 5"),
+    ("[camera]\nlatency_s = true\n", "[camera] latency_s = True: expected seconds"),
+    ("[camera]\nlatency_s = nan\n", ":2:13: camera.latency_s: nan is not a finite number"),
+    ("[camera\nlatency_s = 0.1\n", ":1:"),  # broken TOML: file, line and column
+    (b"\xff\xfe[camera]", "not a readable TOML file"),
+])
+def test_a_stored_latency_that_is_not_seconds_names_the_file_and_the_key(tmp_path, text, said):
+    from rehearse.errors import RehearseError
+    from rehearse.tomltext import read_latency
+
+    p = tmp_path / "camera.toml"
+    p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(RehearseError) as e:
+        read_latency(p, "camera", RehearseError)
+    assert str(p) in str(e.value) and said in str(e.value)
+
+
+def test_a_missing_file_or_key_is_no_latency_and_a_good_one_is_its_seconds(tmp_path):
+    from rehearse.errors import RehearseError
+    from rehearse.tomltext import read_latency
+
+    p = tmp_path / "record.toml"
+    assert read_latency(p, "record", RehearseError) is None
+    p.write_text("[camera]\nlatency_s = 0.2\n")
+    assert read_latency(p, "record", RehearseError) is None  # another table's
+    p.write_text("[record]\nlatency_s = -0.0125\n")
+    assert read_latency(p, "record", RehearseError) == -0.0125

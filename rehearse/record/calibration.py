@@ -24,7 +24,6 @@ another.  It holds::
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +34,7 @@ from ..errors import RehearseError
 from ..files import write_atomic
 from ..motion import Motion, forward_kinematics
 from ..motion.kinematics import up_axis
-from ..tomltext import parse_toml
+from ..tomltext import read_latency
 
 
 class CalibrationError(RehearseError):
@@ -51,20 +50,7 @@ def config_path(path: str | Path | None = None) -> Path:
 
 def load_latency(path: str | Path | None = None) -> float | None:
     """The calibrated latency (s) from the user's record configuration, None when there is none."""
-    p = config_path(path)
-    if not p.is_file():
-        return None
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{p}: not a readable TOML file ({exc})") from None
-    data = parse_toml(text, str(p), CalibrationError)
-    value = data.get("record", {}).get("latency_s")
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or abs(value) > 5:
-        raise CalibrationError(f"{p}: [record] latency_s = {value!r}: expected seconds between -5 and 5")
-    return float(value)
+    return read_latency(config_path(path), "record", CalibrationError)
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..files import write_atomic
-from ..tomltext import parse_toml
+from ..tomltext import read_latency
 
 CONFIG_NAME, CONFIG_ENV = "camera.toml", "REHEARSE_CAMERA_CONFIG"
 MIN_STEP = 8.0  # grey levels between dark and lit below which no flash is seen (sensor noise is ≈ 1–3)
@@ -82,19 +82,7 @@ def config_path(path: str | Path | None = None) -> Path:
 
 def load_camera_latency(path: str | Path | None = None) -> float | None:
     """The calibrated camera latency (s) from the user's camera configuration, None when there is none."""
-    p = config_path(path)
-    if not p.is_file():
-        return None
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LatencyError(f"{p}: not a readable TOML file ({exc})") from None
-    value = parse_toml(text, str(p), LatencyError).get("camera", {}).get("latency_s")
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or abs(value) > 5:
-        raise LatencyError(f"{p}: [camera] latency_s = {value!r}: expected seconds between -5 and 5")
-    return float(value)
+    return read_latency(config_path(path), "camera", LatencyError)
 
 
 def camera_latency_or(given: float | None, path: str | Path | None = None) -> tuple[float, str]:
