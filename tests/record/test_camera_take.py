@@ -101,7 +101,13 @@ def test_kill_9_mid_take_then_recover_keeps_the_clips_and_their_video(camera_fil
     videos = _clip_video(lib)
     assert sorted(videos) == ["crash.m001", "crash.m002"]
     for frames, times, seconds in videos.values():
-        assert abs(frames - 30 * seconds) <= 2 and times[0] >= 0 and times[-1] < seconds
+        assert frames <= 30 * seconds + 2 and times[0] >= 0 and times[-1] < seconds
+    frames, _, seconds = videos["crash.m001"]
+    assert abs(frames - 30 * seconds) <= 2  # filmed over a second before the kill: whole
+    # measure 2 ended a quarter second before the kill: whole up to the last closed segment, which may end
+    # before it does (segments are 1 s of video from the camera's first frame, not from a measure)
+    frames, _, seconds = videos["crash.m002"]
+    assert frames >= 30 * seconds - 30 - 2
     assert main(["record", "--recover", "--library", str(lib)]) == 0
     assert "nothing to recover" in capsys.readouterr().out
 
