@@ -420,6 +420,8 @@ def _follow_spots(args: argparse.Namespace, show, heads: list | None):
                         plan=show.plan)
     for head, dancer in parse_follow(args.follow):
         spots.assign(head, dancer)
+    if spots.no_plan:
+        log.warning(f"--follow: {spots.no_plan}")
     return spots
 
 

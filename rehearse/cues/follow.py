@@ -194,11 +194,16 @@ class FollowSpots:
         self._step_lock = threading.Lock()
         self.changes: list[tuple[str, str, str]] = []  # (head, dancer, new mode) since the caller last drained it
         self._plan = None
+        # why a lost dancer's spot can only hold its last aim (None: it falls back on the plan)
+        self.no_plan: str | None = None
         if plan and plan.get("frames"):
             from ..stage.plan import plan_from_json
 
             ids, times, pos, _ = plan_from_json(plan)
             self._plan = ({d: i for i, d in enumerate(ids)}, times, pos)
+        else:
+            self.no_plan = ("the show has no stored plan" if not plan else "the show's plan holds no samples") + \
+                ": a spot that loses its dancer holds its last aim (store one with `rehearse plan SHOW --write`)"
 
     def speeds(self, head: str) -> tuple[float, float]:
         """The (pan, tilt) speed limit of ``head`` in °/s."""

@@ -417,7 +417,9 @@ class Player:
         if self.outputs.pick("dmx") is None:
             raise CueError("follow: no DMX output for the heads")
         self.follow.assign(a.head, a.dancer)
-        return f"follow {a.head} -> {a.dancer}" if a.dancer else f"follow {a.head} let go"
+        if not a.dancer:
+            return f"follow {a.head} let go"
+        return f"follow {a.head} -> {a.dancer}" + (f" ({self.follow.no_plan})" if self.follow.no_plan else "")
 
     def _look(self, a: LookAction, now: float, outs: list) -> str:
         """Play a look with tracking: fade only the parameters whose tracked value in this cue differs from

@@ -151,9 +151,14 @@ def test_a_lost_dancer_falls_back_to_the_plan_and_is_taken_back(heads) -> None:
     assert spots.target("d1", 20.05, 1.0) == (pytest.approx([1.0, 4.0]), "track")
     spots.step(20.05, 1.0)
     assert spots.changes == [("mh1", "d1", "track"), ("mh1", "d1", "plan"), ("mh1", "d1", "track")]
+    assert spots.no_plan is None
     no_plan = FollowSpots([heads["mh1"]], ["d1"])
     no_plan.assign("mh1", "d1")
     assert no_plan.target("d1", 1.0, 1.0) == (None, "hold") and no_plan.step(1.0, 1.0) == []  # nothing to aim at
+    # said, not silent: without planned positions a lost dancer's spot only holds, and the fix is named
+    assert no_plan.no_plan.startswith("the show has no stored plan") and "rehearse plan SHOW --write" in no_plan.no_plan
+    unsampled = {k: v for k, v in one_dancer_plan().items() if k != "frames"}  # `rehearse plan --json` output
+    assert FollowSpots([heads["mh1"]], ["d1"], plan=unsampled).no_plan.startswith("the show's plan holds no samples")
 
 
 def test_hand_over_and_release_and_unknown_names(heads) -> None:
