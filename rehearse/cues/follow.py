@@ -203,7 +203,7 @@ class FollowSpots:
             self._plan = ({d: i for i, d in enumerate(ids)}, times, pos)
         else:
             self.no_plan = ("the show has no stored plan" if not plan else "the show's plan holds no samples") + \
-                ": a spot that loses its dancer holds its last aim (store one with `rehearse plan SHOW --write`)"
+                ": a spot that loses its dancer holds its last aim; store one with `rehearse plan SHOW --write`"
 
     def speeds(self, head: str) -> tuple[float, float]:
         """The (pan, tilt) speed limit of ``head`` in °/s."""

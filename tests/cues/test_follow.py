@@ -300,7 +300,8 @@ def test_cues_run_follows_a_dancer_from_a_psn_stream_and_hands_over(tmp_path, he
     assert None not in near and near[0] < near[1] < near[2], near  # A, then B, then (handed over) C
     assert np.hypot(*(hits[-1] - c)) < 0.01  # and it stays on d5
     events = [json.loads(x) for x in log.read_text().splitlines()]
-    assert any(e["event"] == "fire" and e["number"] == "2" and e["actions"] == ["follow mh1 -> d5"] for e in events)
+    assert any(e["event"] == "fire" and e["number"] == "2" and e["actions"] == ["follow mh1 -> d5 (the show has no stored plan: a spot that loses its dancer holds its "
+               "last aim; store one with `rehearse plan SHOW --write`)"] for e in events)
 
 
 def test_a_camera_source_tracks_marked_dancers_into_the_follow(tmp_path) -> None:
