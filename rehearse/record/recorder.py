@@ -573,6 +573,24 @@ def take_clock(take: RecordedTake, recovered: bool = False) -> dict:
     return clock
 
 
+SCRATCH_PREFIX = ".new-catalogue-"
+SCRATCH_STALE_S = 600.0  # making a catalogue takes milliseconds: a scratch folder this old was left by a crash
+
+
+def _sweep_scratch(root: Path) -> None:
+    """Remove the scratch folders of catalogue creations a crash cut off (older than :data:`SCRATCH_STALE_S`;
+    a younger one may be another program's, making the library right now)."""
+    import shutil
+
+    try:
+        old = [p for p in root.glob(f"{SCRATCH_PREFIX}*")
+               if p.is_dir() and not p.is_symlink() and time.time() - p.stat().st_mtime > SCRATCH_STALE_S]
+    except OSError:
+        return
+    for p in old:
+        shutil.rmtree(p, ignore_errors=True)
+
+
 def open_or_create_library(library: str | Path, *, recover: bool = True):
     """The step library at ``library``, made first if there is none; its catalogue appears whole or not at all.
 
@@ -590,9 +608,10 @@ def open_or_create_library(library: str | Path, *, recover: bool = True):
 
     root = Path(library)
     target = root / CATALOGUE
+    _sweep_scratch(root)
     if not target.exists():
         root.mkdir(parents=True, exist_ok=True)
-        scratch = Path(tempfile.mkdtemp(prefix=".new-catalogue-", dir=root))
+        scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX, dir=root))
         try:
             try:
                 StepLibrary.create(scratch).close()  # closed: SQLite's -wal is folded into the file and removed

@@ -253,3 +253,22 @@ def test_take_through_liblo_oscsend_lands_in_the_library(clip, tmp_path) -> None
     np.testing.assert_allclose(pos2, pos[: len(pos2)], atol=1e-4)
     clips = import_into_library(take, tmp_path / "lib")
     assert [(c.first_measure, c.last_measure) for c in clips] == [(1, 1)]
+
+
+def test_a_crashed_catalogue_creation_leaves_no_scratch_folder_behind_for_good(tmp_path):
+    """A kill while a new library's catalogue is made leaves its scratch folder; the next opening sweeps one
+    that old away and keeps a fresh one (another program may be making the library at that moment)."""
+    import os
+    import time
+
+    from rehearse.record.recorder import SCRATCH_STALE_S, open_or_create_library
+
+    lib = tmp_path / "lib"
+    stale, fresh = lib / ".new-catalogue-abc", lib / ".new-catalogue-def"
+    for p in (stale, fresh):
+        p.mkdir(parents=True)
+        (p / "catalogue.sqlite").write_bytes(b"")
+    past = time.time() - SCRATCH_STALE_S - 60
+    os.utime(stale, (past, past))
+    open_or_create_library(lib).close()
+    assert not stale.exists() and fresh.is_dir() and (lib / "catalogue.sqlite").stat().st_size > 0
