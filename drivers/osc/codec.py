@@ -288,19 +288,26 @@ def encode_bundle(timetag: int, elements: Sequence[bytes]) -> bytes:
 
 
 def timetag_to_unix(timetag: int) -> float:
-    """Seconds of the Unix epoch for an NTP timetag; NaN for "immediately"."""
+    """Seconds of the Unix epoch for an NTP timetag; NaN for "immediately".
+
+    The 32-bit seconds wrap on 2036-02-07 06:28:16 UTC.  As RFC 4330 (section 3) reads them, seconds with
+    the top bit set count from 1900 (1968-2036) and the others from the wrap (2036-2104)."""
     if timetag == IMMEDIATELY:
         return math.nan
-    return (timetag >> 32) - NTP_UNIX_OFFSET + (timetag & 0xFFFFFFFF) / 4294967296.0
+    sec = timetag >> 32
+    if sec < 0x80000000:
+        sec += 1 << 32  # era 1
+    return sec - NTP_UNIX_OFFSET + (timetag & 0xFFFFFFFF) / 4294967296.0
 
 
 def unix_to_timetag(t: float) -> int:
-    """The NTP timetag of ``t`` seconds of the Unix epoch (NaN gives "immediately")."""
+    """The NTP timetag of ``t`` seconds of the Unix epoch (NaN gives "immediately"); times from 1968 to 2104
+    (the two eras :func:`timetag_to_unix` tells apart) come back as they went, others wrap."""
     if math.isnan(t):
         return IMMEDIATELY
     sec = math.floor(t)
     frac = int((t - sec) * 4294967296.0) & 0xFFFFFFFF
-    return ((int(sec) + NTP_UNIX_OFFSET) << 32) | frac
+    return (((int(sec) + NTP_UNIX_OFFSET) & 0xFFFFFFFF) << 32) | frac
 
 
 __all__ = ["BUNDLE_TAG", "IMMEDIATELY", "NTP_UNIX_OFFSET", "OscDecodeError", "OscError", "decode_message",

@@ -168,3 +168,18 @@ def test_the_codecs_are_pure() -> None:
         if names & (io | {"transport", "receiver", "ports", "control"}):
             found[rel] = sorted(names & (io | {"transport", "receiver", "ports", "control"}))
     assert found == {}
+
+
+@pytest.mark.parametrize("t", [2_085_978_495.5, 2_085_978_496.25, 2_208_988_800.0, 4_233_462_143.0])
+def test_timetags_after_the_2036_wrap_come_back_as_they_went(t) -> None:
+    """NTP seconds are 32 bits and wrap on 2036-02-07 06:28:16 UTC (Unix 2,085,978,496): the seconds are sent
+    modulo 2**32, and read back in era 1 when their top bit is clear (RFC 4330, section 3)."""
+    tt = unix_to_timetag(t)
+    assert tt >> 32 == (math.floor(t) + 2_208_988_800) % 2**32  # what goes on the wire
+    assert timetag_to_unix(tt) == pytest.approx(t, abs=1e-6)
+
+
+def test_the_wrap_is_one_second_after_its_last_era_0_second() -> None:
+    last = unix_to_timetag(2_085_978_495.0)
+    assert last >> 32 == 0xFFFFFFFF and unix_to_timetag(2_085_978_496.0) >> 32 == 0
+    assert timetag_to_unix(unix_to_timetag(2_085_978_496.0)) - timetag_to_unix(last) == 1.0
