@@ -661,7 +661,7 @@ def test_a_dropped_variation_fills_the_length_its_row_shows(window):
         return SimpleNamespace(id=cid, step="turn", style="lead", foot="L", start_pose=None, end_pose=None,
                                measure_count=measures)
 
-    lib = SimpleNamespace(root="mixed", clips=lambda: [clip("a", 2), clip("b", 4), clip("c", 4)])
+    lib = SimpleNamespace(root="mixed", clips=lambda: [clip("a", 2), clip("b", 4), clip("c", 4)], video_clips=lambda: [])
     panel = window.steps_panel
     panel.set_library(lib)
     panel.length.setValue(0)
