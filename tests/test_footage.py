@@ -18,6 +18,7 @@ from rehearse.drivers.camera import Frame
 from rehearse.errors import RehearseError
 from rehearse.footage import (
     CameraRecording,
+    Footage,
     FootageError,
     FootageWriter,
     cut_footage,
@@ -137,12 +138,18 @@ def test_kill_9_keeps_every_closed_segment_with_its_times(tmp_path: Path) -> Non
     assert len(footage) + footage.lost == listed  # every listed frame is kept or counted lost
 
 
-def test_cut_keeps_the_frames_in_the_span_on_clip_time(tmp_path: Path) -> None:
-    writer = FootageWriter(tmp_path / "take", 10.0, (W, H), latency_s=0.1)
+def ten_fps_take(folder: Path) -> Footage:
+    """Three seconds of 10 fps footage, card n stamped 5.0 + n / 10 s, 0.1 s camera latency: what cuts and links
+    are taken from."""
+    writer = FootageWriter(folder, 10.0, (W, H), latency_s=0.1)
     for n in range(30):
         writer.write(card(n), 5.0 + n / 10)
     writer.close()
-    take = read_footage(tmp_path / "take")
+    return read_footage(folder)
+
+
+def test_cut_keeps_the_frames_in_the_span_on_clip_time(tmp_path: Path) -> None:
+    take = ten_fps_take(tmp_path / "take")
     clip = cut_footage(take, 6.0, 7.0, tmp_path / "clip", shift_s=6.0, clock="clip")
     assert np.allclose(clip.times_s, np.arange(10) / 10, atol=1e-6)
     assert [which(img) for _, img in clip.frames()] == list(range(10, 20))
@@ -150,11 +157,7 @@ def test_cut_keeps_the_frames_in_the_span_on_clip_time(tmp_path: Path) -> None:
 
 
 def test_a_link_keeps_the_frames_in_the_span_without_coding_them_again(tmp_path: Path) -> None:
-    writer = FootageWriter(tmp_path / "take", 10.0, (W, H), latency_s=0.1)
-    for n in range(30):
-        writer.write(card(n), 5.0 + n / 10)
-    writer.close()
-    take = read_footage(tmp_path / "take")
+    take = ten_fps_take(tmp_path / "take")
     clip = link_footage(take, 6.0, 7.5, tmp_path / "clip", shift_s=6.0, clock="clip")
     assert np.allclose(clip.times_s, np.arange(15) / 10, atol=1e-6)
     assert [which(img) for _, img in clip.frames()] == list(range(10, 25))
