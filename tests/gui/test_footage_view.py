@@ -29,10 +29,10 @@ def filmed_library(demo_files, tmp_path):
     return lib_dir, clip
 
 
-def test_the_video_follows_the_figure_and_the_slider_scrubs_both(qtbot, show_copy, filmed_library, out_dir) -> None:
+def steps_window(qtbot, show_copy, lib_dir):
+    """The main window on ``lib_dir``, shown at 1500x920 and in steps mode, warnings silenced."""
     from rehearse.gui.window import MainWindow
 
-    lib_dir, clip = filmed_library
     w = MainWindow(show_copy, lib_dir)
     w.warn = lambda text: None
     w.resize(1500, 920)
@@ -40,6 +40,12 @@ def test_the_video_follows_the_figure_and_the_slider_scrubs_both(qtbot, show_cop
     w.show()
     qtbot.waitExposed(w)
     w.set_mode("steps")
+    return w
+
+
+def test_the_video_follows_the_figure_and_the_slider_scrubs_both(qtbot, show_copy, filmed_library, out_dir) -> None:
+    lib_dir, clip = filmed_library
+    w = steps_window(qtbot, show_copy, lib_dir)
     pane = w.clip_footage
     w.steps_panel.tree.setCurrentItem(w.steps_panel.item_for(clip.id))  # the user picks the clip
     assert pane.video.isVisible() and pane.footage is not None
@@ -62,7 +68,6 @@ def test_the_video_follows_the_figure_and_the_slider_scrubs_both(qtbot, show_cop
 def test_a_video_only_clip_is_listed_under_its_step_and_its_video_scrubs(qtbot, show_copy, demo_files, tmp_path,
                                                                         out_dir) -> None:
     """Takes filmed without the suit: listed under their step as video only, shown without a figure, scrubbed."""
-    from rehearse.gui.window import MainWindow
     from rehearse.library.footage import import_video_take
     from rehearse.music.timeline import TempoMap
 
@@ -75,13 +80,7 @@ def test_a_video_only_clip_is_listed_under_its_step_and_its_video_scrubs(qtbot, 
     writer.close()
     with StepLibrary.open(lib_dir) as lib, read_footage(tmp_path / "filmed.footage") as footage:
         import_video_take(lib, footage, tm, "filmed", [(1, 1), (2, 2)], [{"step": "salsa basic"}, {"step": "cross"}])
-    w = MainWindow(show_copy, lib_dir)
-    w.warn = lambda text: None
-    w.resize(1500, 920)
-    qtbot.addWidget(w)
-    w.show()
-    qtbot.waitExposed(w)
-    w.set_mode("steps")
+    w = steps_window(qtbot, show_copy, lib_dir)
     panel = w.steps_panel
     assert "2 video only (not synthesizable)" in panel.source.text()
     item = panel.item_for("filmed.m002")
