@@ -314,12 +314,6 @@ def apply_effect(src: Path, dst: Path, effect: str, seed: int) -> None:
 # -- scoring ----------------------------------------------------------------------------------
 
 
-def f70(ref: np.ndarray, est: np.ndarray) -> float:
-    import mir_eval
-
-    return float(mir_eval.beat.f_measure(np.asarray(ref, dtype=float), np.asarray(est, dtype=float), 0.07))
-
-
 def truth_of(mid: Path, seconds: float) -> tuple[np.ndarray, np.ndarray, str]:
     """Tactus times, downbeat times (s, before ``seconds``) and the meter of a MIDI file's tempo map."""
     from rehearse.music.midifile import read_tempo_map
@@ -340,6 +334,7 @@ def tempo_level_wrong(ref: np.ndarray, est: np.ndarray) -> bool:
 
 def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
     """Our analysis and plain librosa on one song, against its MIDI tempo map."""
+    from bench.audio import f70  # the same +-70 ms F-measure as the rendered set (imports mir_eval)
     from rehearse.music.audio import load_audio
     from rehearse.music.beats import analyse_audio, engine_beats
 
