@@ -37,7 +37,7 @@ JSON contracts:
   list --json, import --json: [clip, ...]
   show --json: clip plus "source": {"file", "sha256", "start_s", "clock", "cleaning"}, "footage" (or null)
   repair --json: {"folder", "problem" (null: the catalogue was sound), "kept_as", "clips", "from_sidecars",
-         "from_bvh_only", "skipped", "dropped", "unknown_files"}
+         "from_bvh_only", "skipped", "dropped", "unknown_files", "video_clips"}
   clip: {"id", "take", "first_measure", "last_measure", "measures", "frame_start", "frame_stop",
          "frame_time" (s), "fps", "frames", "file" (relative to DIR), "meter", "step", "style", "foot",
          "start_pose", "end_pose", "boundaries" (frame of each measure start), "locomotion": [{"measure",
@@ -304,9 +304,7 @@ def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # no
                     print("(no clips)")
             return 0
         if args.action == "show":
-            from ..library.footage import video_clip
-
-            v = video_clip(lib, args.clip)
+            v = lib.video_clip(args.clip)
             if v is not None:  # a clip of a video-only take
                 take = lib.take(v.take)
                 d = v.to_json()

@@ -32,7 +32,7 @@ from ..motion.bvh import read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
 from .folder import CLIPS_DIR, UnsafePathError, clip_path, clips_folder, readable_clip
-from .footage import footage_rel, read_video_sidecar, restore_video_clips, video_clips
+from .footage import footage_rel, read_video_sidecar, remove_video_clip, restore_video_clips, video_clips
 from .locomotion import measure_locomotion
 from .steps import CATALOGUE, SIDECAR_FORMAT, Clip, LibraryError, StepLibrary, _sidecar
 
@@ -324,15 +324,13 @@ def _check_sound(root: Path) -> RepairReport:
                 pass
         files = clip_files(root)
         report.unknown_files = [p.name for p in files if p.name not in known]
-        listed = {c.id for c in video_clips(lib)}
-        for c in video_clips(lib):
+        videos = video_clips(lib)
+        for c in videos:
             if not c.folder.is_dir():
-                with lib.conn:
-                    lib.conn.execute("DELETE FROM video_clips WHERE id = ?", (c.id,))
+                remove_video_clip(lib, c.id)
                 report.dropped.append(f"{c.id}: its video {footage_rel(c.id)} is gone")
-        motion = {p.stem for p in files}
-        report.unknown_files += [f.name for f in _footage_folders(root)
-                                 if f.name[: -len(".footage")] not in motion | listed]
+        claimed = {p.stem for p in files} | {c.id for c in videos}
+        report.unknown_files += [f.name for f in _footage_folders(root) if f.name[: -len(".footage")] not in claimed]
         report.clips = len(lib.clips())
-        report.video_clips = len(video_clips(lib))
+        report.video_clips = sum(c.folder.is_dir() for c in videos)
     return report

@@ -703,9 +703,9 @@ class StepLibrary:
     @_catalogue_errors
     def footage(self, clip_id: str):
         """The clip's reference video (:class:`rehearse.library.footage.ClipFootage`), None when it has none."""
-        from .footage import ClipFootage, clip_footage, video_clip
+        from .footage import ClipFootage, clip_footage
 
-        video = video_clip(self, clip_id)
+        video = self.video_clip(clip_id)
         if video is not None:  # a video-only clip is its footage
             return ClipFootage(video.id, video.folder, video.frames, video.seconds)
         return clip_footage(self, self.clip(clip_id).id)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,6 +150,12 @@ def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_f
     report = json.loads(capsys.readouterr().out)
     assert report["video_clips"] == 1 and any(s.startswith("vid.m003.footage: video without") for s in report["skipped"])
     assert (lib / "clips" / "vid.m003.footage" / "footage.json").is_file()
+    # a sound catalogue naming a video-only clip whose video is gone: the entry is dropped and said
+    shutil.rmtree(lib / "clips" / "vid.m001-002.footage")
+    assert main(["library", "repair", str(lib), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["dropped"] == ["vid.m001-002: its video clips/vid.m001-002.footage is gone"]
+    assert report["video_clips"] == 0 and report["unknown_files"] == ["vid.m003.footage"]
 
 
 def test_kill_9_mid_video_only_take_then_recover_keeps_its_whole_measures(camera_file, tmp_path, capsys) -> None:
