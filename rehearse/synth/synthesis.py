@@ -185,16 +185,18 @@ def video_references(show: Show, result: Synthesis, clips: Sequence) -> list[str
         return []
     spans = [(f.dancer, f.first, f.last) for f in result.feedback] + [(w.dancer, w.first, w.last)
                                                                       for w in result.warnings]
-    groups: dict[str, set[str]] = {}
-    for g in show.all_groups():
-        for d in g.members:
-            groups.setdefault(d, set()).add(g.id)
+    song_measures = show.music.tempo_map.measure_count
+    runs: dict[str, list[Run]] = {}
     asked: list[str] = []
     for dancer, first, last in spans:
-        mine = groups.get(dancer, set()) | {dancer}
-        for s in show.steps:
-            if s.group in mine and s.start_measure <= last and s.last_measure >= first and s.step not in asked:
-                asked.append(s.step)
+        if dancer not in runs:  # what the dancer dances, after precedence: an overridden group entry is not asked for
+            runs[dancer] = dancer_runs(show, dancer, song_measures)
+        for run in runs[dancer]:
+            m = run.first
+            for item in run.items:
+                if m <= last and m + item.measures - 1 >= first and item.step not in asked:
+                    asked.append(item.step)
+                m += item.measures
     return [f"{step}: {', '.join(by_step[step])}" for step in asked if step in by_step]
 
 

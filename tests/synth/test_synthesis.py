@@ -16,7 +16,15 @@ from rehearse.show.model import steps_from_json
 from rehearse.synth import metrics
 from rehearse.synth.joins import DEFAULT_BLEND_S
 from rehearse.synth.sequencing import SpecError, SpecItem
-from rehearse.synth.synthesis import SynthesisError, dancer_runs, load_library, synthesize
+from rehearse.synth.synthesis import (
+    MeasureWarning,
+    Synthesis,
+    SynthesisError,
+    dancer_runs,
+    load_library,
+    synthesize,
+    video_references,
+)
 
 from .demo_show import build_demo
 
@@ -211,6 +219,28 @@ def test_the_source_p95_is_that_of_the_clips_as_danced(demo, data, result):
 def test_same_seed_same_dance(demo, data, result):
     again = synthesize(load_show(demo[0]), demo[1], dancers=["d2"], seed=0, lib_data=data)
     assert np.array_equal(again.motions["d2"].values, result.motions["d2"].values)
+
+
+def test_video_references_name_only_the_steps_danced_in_the_measures_asked_for(demo, tmp_path):
+    """The to-record list's video lines follow what each dancer dances after precedence: where a dancer's own
+    entry replaces the group's, the group's step is not asked for by that dancer."""
+    from rehearse.library.footage import VideoClip
+
+    show = load_show(demo[0])
+    show.groups[0].subgroups = []
+    show.steps = steps_from_json([{"group": "all", "step": "salsa basic", "start_measure": 1, "measures": 6},
+                                  {"group": "d1", "step": "salsa turn", "start_measure": 3, "measures": 2}])
+    clips = [VideoClip(f"v.m00{i}", "v", i, i, 0.0, 2.0, 20, tmp_path, step=step)
+             for i, step in enumerate(["salsa basic", "salsa turn", "cha cha"], 1)]
+
+    def warned(*spans: tuple[str, int, int]) -> Synthesis:
+        return Synthesis({}, {}, warnings=[MeasureWarning(d, a, b, "travel", "off the mark", "") for d, a, b in spans])
+
+    assert video_references(show, warned(("d1", 3, 4)), clips) == ["salsa turn: v.m002"]
+    assert video_references(show, warned(("d1", 4, 5)), clips) == ["salsa turn: v.m002", "salsa basic: v.m001"]
+    assert video_references(show, warned(("d2", 3, 4)), clips) == ["salsa basic: v.m001"]
+    assert video_references(show, warned(("d2", 7, 8)), clips) == []  # no step there
+    assert "## Video in the library" in warned(("d1", 3, 4)).record_list(["salsa turn: v.m002"])
 
 
 def test_own_entries_win_over_the_groups_and_gaps_hold_the_last_pose(demo, data):
