@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Self
 
 
 class DriverError(Exception):
@@ -105,7 +106,7 @@ class Port:
             return self.health
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
-    def start(self):
+    def start(self) -> Self:
         """Open the device and return the port (this default: already open since construction)."""
         return self
 
@@ -113,7 +114,7 @@ class Port:
         """Release the device (idempotent)."""
         raise NotImplementedError
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

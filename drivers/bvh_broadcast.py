@@ -274,12 +274,6 @@ class BvhBroadcastReceiver(Port):
             self.sock.close()
             self.sock = None
 
-    def __enter__(self) -> BvhBroadcastReceiver:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 # -- the binary variant (UDP 7002) -------------------------------------------------------
 
@@ -370,9 +364,3 @@ class BvhBinaryReceiver(_Frames, Port):
 
     def close(self) -> None:
         self.sock.close()
-
-    def __enter__(self) -> BvhBinaryReceiver:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

@@ -281,11 +281,6 @@ class EnttecPro(Port):
             self._tick()
         self._drop("closed", state="off")
 
-    def __enter__(self) -> EnttecPro:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     @property
     def connected(self) -> bool:

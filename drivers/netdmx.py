@@ -516,12 +516,6 @@ class _UdpDmxSender(Port):
             self._release()
         self.health.set("off", "closed")
 
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
 
 # -- Art-Net node ------------------------------------------------------------------
 

@@ -250,12 +250,6 @@ class PsnSender(Port):
     def close(self) -> None:
         self.sock.close()
 
-    def __enter__(self) -> PsnSender:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 def is_multicast(host: str) -> bool:
     """Whether ``host`` (dotted IPv4) is a multicast group address (224.0.0.0/4)."""
@@ -329,9 +323,3 @@ class PsnReceiver(Port):
             self._thread.join(2.0)
         self.sock.close()
         self.health.set("off", "closed")
-
-    def __enter__(self) -> PsnReceiver:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

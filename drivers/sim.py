@@ -91,12 +91,6 @@ class _SerialTwin(Port):
         if self._serial is not None:
             self._serial.close()
 
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
 
 class SimEnttecWidget(_SerialTwin):
     """The widget side of an Enttec DMX USB Pro on a serial port (e.g. one end of a socat pty pair).
