@@ -117,7 +117,7 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     (out_dir / "demo-click.txt").write_text(
         "# click: scheduled and sent (Unix s), lateness (ms)\n"
         + "".join(f"{a:.6f} {b:.6f} {(b - a) * 1000:.2f}\n" for a, b in zip(planned, sent)), encoding="utf-8")
-    filmed = ""
+    filmed = "; not filmed: ffmpeg is missing (it serves the simulated camera)" if camera and cam is None else ""
     if cam is not None and cam_stats is not None:
         errors = cam.stamp_errors()
         filmed = (f"; camera {cam_stats.frames} frames ({cam_stats.late} late), each clip's video beside it, stamps "
