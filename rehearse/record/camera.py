@@ -227,10 +227,8 @@ def record_video_take(source: str, library: Path, take: str, tempo_map, *, count
             raise RecordError(f"camera {source}: no frame came during the take ({stats.error or 'a silent camera'}); "
                               "nothing was catalogued")
         spans, fields = video_spans(tempo_map, measures, annotate)
-        footage = read_footage(take_footage_folder(log_path))
-        with open_or_create_library(library) as lib:
+        with read_footage(take_footage_folder(log_path)) as footage, open_or_create_library(library) as lib:
             clips = import_video_take(lib, footage, tempo_map, take, spans, fields)
-        footage.close()
     finally:
         if lock is not None:
             os.close(lock)
