@@ -46,6 +46,23 @@ def _clip_video(lib: Path) -> dict[str, tuple[int, np.ndarray, float]]:
     return out
 
 
+def kill_9_when_said(args: list[str], line: str) -> None:
+    """Run `rehearse ARGS`, kill -9 it as soon as its stderr says ``line``, and check kill -9 is what ended it."""
+    proc = subprocess.Popen([sys.executable, "-m", "rehearse", *args], stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, env=ENV, text=True)
+    said = []
+    try:
+        for said_line in proc.stderr:
+            said.append(said_line)
+            if line in said_line:
+                break
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL, "".join(said)
+
+
 FAST = ["--bpm", "480"]  # half-second measures where no crash needs whole segments: a quicker test
 
 
@@ -82,18 +99,9 @@ def test_a_camera_that_cannot_open_is_one_line_before_anything_records(tmp_path,
 
 def test_kill_9_mid_take_then_recover_keeps_the_clips_and_their_video(camera_file, tmp_path, capsys) -> None:
     lib = tmp_path / "lib"
-    proc = subprocess.Popen([sys.executable, "-m", "rehearse", *TAKE, "--take", "crash", "--library", str(lib),
-                             "--camera", str(camera_file)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                            env=ENV, text=True)
-    try:
-        for line in proc.stderr:  # a beat into measure 3: measures 1 and 2 are whole in the log and the video
-            if "measure 3 beat 2" in line:
-                break
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait(30)
-        proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL
+    # a beat into measure 3: measures 1 and 2 are whole in the log and the video
+    kill_9_when_said([*TAKE, "--take", "crash", "--library", str(lib), "--camera", str(camera_file)],
+                     "measure 3 beat 2")
     taken = read_footage(lib / "recording" / "crash.footage")  # the take's video, up to its last closed segment
     assert len(taken) >= 30 * 3  # the count-in and two measures were filmed: at least 3 s closed
     assert main(["record", "--recover", "--library", str(lib)]) == 0
@@ -160,22 +168,10 @@ def test_a_video_only_take_is_catalogued_and_annotated_but_never_motion(camera_f
 
 def test_kill_9_mid_video_only_take_then_recover_keeps_its_whole_measures(camera_file, tmp_path, capsys) -> None:
     lib = tmp_path / "lib"
-    proc = subprocess.Popen([sys.executable, "-m", "rehearse", *VIDEO_TAKE[:4], "4", *VIDEO_TAKE[5:], "--take",
-                             "vcrash", "--library", str(lib), "--camera", str(camera_file)], stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, env=ENV, text=True)
-    try:
-        # a second into measure 3's end: measures 1 and 2 are in closed segments (they close every second,
-        # on the camera's frames, not on the measures)
-        said = []
-        for line in proc.stderr:
-            said.append(line)
-            if "measure 4 beat 1" in line:
-                break
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.wait(30)
-        proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL, "".join(said)
+    # a second into measure 3's end: measures 1 and 2 are in closed segments (they close every second,
+    # on the camera's frames, not on the measures)
+    kill_9_when_said([*VIDEO_TAKE[:4], "4", *VIDEO_TAKE[5:], "--take", "vcrash", "--library", str(lib),
+                      "--camera", str(camera_file)], "measure 4 beat 1")
     assert main(["record", "--recover", "--library", str(lib)]) == 0
     assert "vcrash: recovered a video-only take" in capsys.readouterr().out
     with StepLibrary.open(lib, read_only=True) as library:
