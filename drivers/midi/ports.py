@@ -210,7 +210,6 @@ class TimedInput(Port):
         while not self._stop.is_set():
             got = self._rt.get_message()
             if got is None:
-                self._t = self._t if self._t is not None else None
                 time.sleep(self.poll_s)
                 continue
             data, delta = got
