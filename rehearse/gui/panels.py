@@ -153,14 +153,15 @@ class StepPanel(QWidget):
                     ci.setData(0, ROLE, {"step": step, "measures": c.measure_count, "constraints": cons,
                                          "clip": c.id})
                     vi.addChild(ci)
-            if by_video[step]:
-                vi = QTreeWidgetItem(["video only (not synthesizable)", str(len(by_video[step])), ""])
+            if by_video[step]:  # (its own typical length: ``typical`` above is the last variation's)
+                typical = _typical_length(by_video[step])
+                vi = QTreeWidgetItem(["video only (not synthesizable)", str(len(by_video[step])), str(typical)])
                 vi.setToolTip(0, "takes filmed without the suit: learn the step from them, then record it")
                 vi.setData(0, ROLE, {"step": step, "measures": typical})
                 top.addChild(vi)
                 for v in by_video[step]:
                     ci = QTreeWidgetItem([v.id, "", str(v.measure_count)])
-                    ci.setData(0, ROLE, {"step": step, "measures": v.measure_count, "clip": v.id, "video_only": True})
+                    ci.setData(0, ROLE, {"step": step, "measures": v.measure_count, "clip": v.id})
                     vi.addChild(ci)
             top.setExpanded(True)
         self.tree.resizeColumnToContents(1)

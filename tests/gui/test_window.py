@@ -672,6 +672,25 @@ def test_a_dropped_variation_fills_the_length_its_row_shows(window):
         assert payload["measures"] == 4, text
 
 
+def test_the_video_only_row_fills_the_length_of_its_own_takes(window):
+    """A step's video-only row shows and fills its takes' common length, not that of the step's last variation."""
+    from types import SimpleNamespace
+
+    def clip(cid: str, measures: int, style: str | None = "lead") -> SimpleNamespace:
+        return SimpleNamespace(id=cid, step="turn", style=style, foot=None, start_pose=None, end_pose=None,
+                               measure_count=measures)
+
+    lib = SimpleNamespace(root="mixed", clips=lambda: [clip("a", 2), clip("b", 4, "follow")],
+                          video_clips=lambda: [clip("v1", 3, None), clip("v2", 3, None), clip("v3", 1, None)])
+    panel = window.steps_panel
+    panel.set_library(lib)
+    panel.length.setValue(0)
+    item = panel.item_for("video only (not synthesizable)")
+    assert item.parent().text(0) == "turn" and item.text(1) == "3" and item.text(2) == "3"
+    payload = json.loads(bytes(panel.tree.mimeData([item]).data("application/x-rehearse-step")).decode())
+    assert payload == {"step": "turn", "measures": 3, "constraints": {}}
+
+
 def test_saving_where_the_file_cannot_be_written_says_why_and_keeps_the_show(window, tmp_path):
     w = window
     where = w.editor.path
