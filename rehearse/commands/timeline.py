@@ -116,30 +116,24 @@ def run(args: argparse.Namespace) -> int:
     plot_stdout = is_stdio(args.plot)
     only_one_stdout(**{"--plot -": plot_stdout, "--json": args.json})
     with readable(args.song) if args.song else contextlib.nullcontext() as song:
-        if song and args.json and args.bpm is None and _unanalysed_recording(song):
+        reading_line = None
+        if song and args.bpm is None and _unanalysed_recording(song):
             from ..music.beats import analyse_file
 
             res = analyse_file(song, meter=args.meter)
             for w in res.warnings:
                 log.warning(w)
-            data = res.to_json()
-            if is_stdio(args.song):
-                data["source"] = STDIN_NAME
-            json.dump(data, sys.stdout, indent=1)
-            sys.stdout.write("\n")
-            return 0
-        reading_line = None
-        if song and not args.json and args.bpm is None and _unanalysed_recording(song):
+            if args.json:
+                data = res.to_json()
+                if is_stdio(args.song):
+                    data["source"] = STDIN_NAME
+                json.dump(data, sys.stdout, indent=1)
+                sys.stdout.write("\n")
+                return 0
             # the analysis, said as a person acts on it: the reading, how sure, what came next; the warning
             # below the threshold names the `timeline fix` command that pins it
-            from ..music.beats import analyse_file
-
-            res = analyse_file(song, meter=args.meter)
-            for w in res.warnings:
-                log.warning(w)
-            reading = res.reading
-            if reading is not None:
-                reading_line = f"reading: {reading.line()}"
+            if res.reading is not None:
+                reading_line = f"reading: {res.reading.line()}"
         tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
     if args.plot:
