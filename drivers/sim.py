@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Self
 
 from . import Health, Port
 
@@ -26,8 +27,19 @@ class DmxTraceEntry:
     t: float
     frame: bytes
 
+class _Simulated(Port):
+    """An in-process stand-in for a device: ``start`` marks it ok ("simulated"), ``close`` marks it off."""
 
-class SimDmxUniverse(Port):
+    health: Health
+
+    def start(self) -> Self:
+        self.health.set("ok", "simulated")
+        return self
+
+    def close(self) -> None:
+        self.health.set("off", "closed")
+
+class SimDmxUniverse(_Simulated):
     """A universe that records every change (not every refresh) of its 512 slots.
 
     Has the same ``set_channels``/``channels``/``start``/``close``/``health``
@@ -41,10 +53,6 @@ class SimDmxUniverse(Port):
         self._clock = clock
         self.trace: list[DmxTraceEntry] = []
 
-    def start(self) -> SimDmxUniverse:
-        self.health.set("ok", "simulated")
-        return self
-
     def set_channels(self, values: Iterable[int] | bytes, first: int = 1) -> None:
         data = bytes(values)
         with self._lock:
@@ -57,10 +65,6 @@ class SimDmxUniverse(Port):
     def channels(self) -> bytes:
         with self._lock:
             return bytes(self._values)
-
-    def close(self) -> None:
-        self.health.set("off", "closed")
-
 
 class _SerialTwin(Port):
     """A simulated device on the far end of a serial port (a socat pty): a thread runs ``_run``."""
@@ -90,7 +94,6 @@ class _SerialTwin(Port):
             self._thread.join(2.0)
         if self._serial is not None:
             self._serial.close()
-
 
 class SimEnttecWidget(_SerialTwin):
     """The widget side of an Enttec DMX USB Pro on a serial port (e.g. one end of a socat pty pair).
@@ -149,23 +152,17 @@ class SimEnttecWidget(_SerialTwin):
                 if reply is not None:
                     self._serial.write(reply)  # type: ignore[union-attr]
 
-
 # ===================================================================================
 # Show control: MSC and OSC sinks that keep what they were sent
 # ===================================================================================
 
-
-class SimMscOut(Port):
+class SimMscOut(_Simulated):
     """Stands in for :class:`drivers.midi.MscOut`: encodes like it and keeps ``(t, bytes)``."""
 
     def __init__(self, name: str = "sim-msc", clock=time.monotonic) -> None:
         self.health = Health(name)
         self.sent: list[tuple[float, bytes]] = []
         self._clock = clock
-
-    def start(self) -> SimMscOut:
-        self.health.set("ok", "simulated")
-        return self
 
     def send(self, msg) -> bytes:
         from .midi import encode_msc
@@ -175,21 +172,13 @@ class SimMscOut(Port):
         self.health.sent += 1
         return raw
 
-    def close(self) -> None:
-        self.health.set("off", "closed")
-
-
-class SimOscOut(Port):
+class SimOscOut(_Simulated):
     """Stands in for :class:`drivers.osc.transport.OscOut`: keeps ``(t, address, args, bytes)``."""
 
     def __init__(self, name: str = "sim-osc", clock=time.monotonic) -> None:
         self.health = Health(name)
         self.sent: list[tuple[float, str, list, bytes]] = []
         self._clock = clock
-
-    def start(self) -> SimOscOut:
-        self.health.set("ok", "simulated")
-        return self
 
     def send(self, address: str, args=()) -> bytes:
         from .osc.codec import encode_message
@@ -199,14 +188,9 @@ class SimOscOut(Port):
         self.health.sent += 1
         return pkt
 
-    def close(self) -> None:
-        self.health.set("off", "closed")
-
-
 # ===================================================================================
 # Floor targets: the LED spike-mark board (in memory, or answering on a serial port)
 # ===================================================================================
-
 
 class SimSpikeBoard:
     """The spike-mark device's logic: answers each protocol line and keeps the lit marks.
@@ -241,8 +225,7 @@ class SimSpikeBoard:
                 self.marks.pop(cmd.dancer, None)
         return b"OK\n"
 
-
-class SimSpikeMarks(Port):
+class SimSpikeMarks(_Simulated):
     """Stands in for :class:`drivers.floor.SpikeMarks` in-process (same ``show``/``clear``/``health``)."""
 
     def __init__(self, name: str = "sim-spikes", clock=time.monotonic) -> None:
@@ -250,10 +233,6 @@ class SimSpikeMarks(Port):
         self.board = SimSpikeBoard()
         self.trace: list[tuple[float, bytes, bytes]] = []
         self._clock = clock
-
-    def start(self) -> SimSpikeMarks:
-        self.health.set("ok", "simulated")
-        return self
 
     def send_lines(self, lines: list[bytes]) -> bool:
         ok = True
@@ -274,10 +253,6 @@ class SimSpikeMarks(Port):
 
         return self.send_lines([encode_clear("*")])
 
-    def close(self) -> None:
-        self.health.set("off", "closed")
-
-
 class SimSpikeDevice(_SerialTwin):
     """The spike-mark board answering on a serial port (the far end of a socat pty pair)."""
 
@@ -297,7 +272,6 @@ class SimSpikeDevice(_SerialTwin):
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 self._serial.write(self.board.handle(line))  # type: ignore[union-attr]
-
 
 # ===================================================================================
 # (further device families follow as sections below)

@@ -103,6 +103,12 @@ def test_with_starts_and_closes_and_health_follows():
     assert (out.health.state, rx.health.state) == ("off", "off")
     with pytest.raises(OSError):
         rx.sock.getsockname()  # released
+    from rehearse.drivers import sim
+
+    for stand_in in (sim.SimDmxUniverse, sim.SimMscOut, sim.SimOscOut, sim.SimSpikeMarks):
+        with stand_in() as s:  # the cue player starts and closes a simulated output like a real one
+            assert type(s) is stand_in and (s.health.state, s.health.detail) == ("ok", "simulated")
+        assert s.health.state == "off", stand_in.__name__
 
 
 def test_a_port_that_keeps_no_health_gets_one_that_is_off():
