@@ -87,7 +87,7 @@ def run(show, ids, times, pos, frames, latency_s: float, mode: str, lost: tuple[
         jitter_s: float = 0.0):
     """Aim errors (m) of every head-dancer pair at every render tick: (pairs, ticks), and the ticks (s).
     ``jitter_s``: each frame arrives up to that much later still (uniform, seeded: a network's jitter)."""
-    from rehearse.cues.follow import FollowConfig, FollowSpots, aim, floor_hit, limit_speed, pan_tilt_channels
+    from rehearse.cues.follow import FollowConfig, FollowSpots, limit_speed, pan_tilt_channels
     from rehearse.cues.looks import load_rig
     from rehearse.stage.plan import sample
 
@@ -124,7 +124,7 @@ def run(show, ids, times, pos, frames, latency_s: float, mode: str, lost: tuple[
                 if tgt is None:
                     continue
                 sp = spots.speeds(c.name)
-                want = aim(c, tgt[None], cmd.get(c.name), sp)[0]
+                want = c.aim_points(tgt[None], cmd.get(c.name), sp)[0]
                 if np.isnan(want).any():
                     continue
                 prev = cmd.get(c.name)
@@ -135,7 +135,7 @@ def run(show, ids, times, pos, frames, latency_s: float, mode: str, lost: tuple[
             # the copies share their head's DMX address: each one's pan/tilt channels on their own
             values = pan_tilt_channels(c, cmd[c.name])
             pan_tilt = np.array(c.dmx_to_angles(values))  # what the DMX says, back through the head's geometry
-            hit = floor_hit(c, pan_tilt[None])[0]
+            hit = c.floor_points(pan_tilt[None])[0]
             err[i, j] = np.hypot(*(hit - truth[j, ids.index(d)]))
     return err, ticks
 

@@ -12,7 +12,7 @@ The pure core (arrays in, arrays out; no sockets, no clocks):
   (:class:`~rehearse.drivers.floor.MovingHead`: position, yaw, hung or standing), on
   arrays; of the equivalent solutions inside the pan/tilt ranges, the one the head reaches
   soonest from where it is (no 360° swing mid-follow); straight below the head pan keeps
-  its value.  :func:`floor_hit` is the inverse (where a beam meets the floor).
+  its value.  :meth:`~rehearse.drivers.floor.MovingHead.floor_points` is the inverse (where a beam meets the floor).
 * **Speed limit** — pan and tilt move at most ``speed × dt`` per step.  QLC+ fixture
   profiles carry no pan/tilt speed, so the stated defaults apply unless the caller gives
   the fixture's own: :data:`DEFAULT_PAN_SPEED_DEG_S` 180°/s and
@@ -102,20 +102,7 @@ def predict(x: np.ndarray, v: np.ndarray, horizon_s: np.ndarray | float, max_hor
     return x + v * (h[..., None] if np.ndim(h) else h)
 
 
-# -- aim geometry ------------------------------------------------------------------------------
-
-
-def aim(head, points: np.ndarray, prev: np.ndarray | None = None,
-        speeds_deg_s: tuple[float, float] = (DEFAULT_PAN_SPEED_DEG_S, DEFAULT_TILT_SPEED_DEG_S)) -> np.ndarray:
-    """(pan, tilt) degrees (N, 2) that point ``head`` at ``points``, reached soonest from ``prev`` at the
-    follow's speeds (:meth:`~rehearse.drivers.floor.MovingHead.aim_points`); NaN where it cannot reach."""
-    return head.aim_points(points, prev, speeds_deg_s)
-
-
-def floor_hit(head, pan_tilt: np.ndarray, z: float = 0.0) -> np.ndarray:
-    """Where beams at ``pan_tilt`` (N, 2) degrees meet the plane at height ``z`` m (N, 2) m; NaN: never
-    (:meth:`~rehearse.drivers.floor.MovingHead.floor_points`)."""
-    return head.floor_points(pan_tilt, z)
+# -- speed limit and channels ----------------------------------------------------------------
 
 
 def limit_speed(prev: np.ndarray, target: np.ndarray, dt_s: float, speeds_deg_s: tuple[float, float]) -> np.ndarray:
@@ -287,7 +274,7 @@ class FollowSpots:
                     continue  # nothing known yet: leave the head where the looks put it
                 want = prev
             else:
-                want = aim(head, tgt[None], prev, speeds)[0]
+                want = head.aim_points(tgt[None], prev, speeds)[0]
                 if np.isnan(want).any():  # out of the head's reach: stay at the last aim
                     want = prev if prev is not None else None
                     if want is None:

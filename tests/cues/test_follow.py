@@ -22,11 +22,9 @@ from rehearse.cues.follow import (
     FollowConfig,
     FollowSpots,
     PsnFeed,
-    aim,
     alpha_beta,
     alpha_beta_step,
     benedict_bordner,
-    floor_hit,
     limit_speed,
     pan_tilt_channels,
     parse_follow,
@@ -93,20 +91,20 @@ def test_aim_matches_the_head_and_floor_hit_inverts_it(heads) -> None:
     rng = np.random.default_rng(3)
     pts = np.stack([rng.uniform(-6, 6, 200), rng.uniform(0, 8, 200)], -1)
     for h in heads.values():
-        got = aim(h, pts)
+        got = h.aim_points(pts)
         assert got == pytest.approx(np.array([h.aim(*p) for p in pts]), abs=1e-9)
-        assert floor_hit(h, got) == pytest.approx(pts, abs=1e-9)
+        assert h.floor_points(got) == pytest.approx(pts, abs=1e-9)
         back = np.array(h.dmx_to_angles(pan_tilt_channels(h, got[0])))  # 16-bit DMX: well under a cm on the floor
-        assert np.hypot(*(floor_hit(h, back[None])[0] - pts[0])) < 0.005
+        assert np.hypot(*(h.floor_points(back[None])[0] - pts[0])) < 0.005
 
 
 def test_aim_takes_the_solution_the_head_reaches_soonest() -> None:
     h = MovingHead("mh", 1, (0.0, 4.0, 6.0), pan_range_deg=540, tilt_range_deg=270)
     p, t = h.aim(3.0, 2.0)  # the smallest pan
-    near = aim(h, np.array([[3.0, 2.0]]), prev=np.array([p - 340.0, -t]))[0]
+    near = h.aim_points(np.array([[3.0, 2.0]]), prev=np.array([p - 340.0, -t]))[0]
     assert near == pytest.approx([p - 360.0, t]) or near == pytest.approx([p - 180.0, -t])
     assert abs(near[0] - (p - 340)) <= 180  # never the 340° swing back to the smallest pan
-    assert floor_hit(h, near[None])[0] == pytest.approx([3.0, 2.0])
+    assert h.floor_points(near[None])[0] == pytest.approx([3.0, 2.0])
 
 
 def test_speed_limit_per_axis() -> None:
@@ -129,8 +127,8 @@ def test_a_head_moves_no_faster_than_its_limit_and_gets_there(heads) -> None:
     steps = np.abs(np.diff(path, axis=0))
     assert steps[:, 0].max() <= DEFAULT_PAN_SPEED_DEG_S / 44 + 1e-9 and steps[:, 1].max() <= DEFAULT_TILT_SPEED_DEG_S / 44 + 1e-9
     assert steps[:, 0].max() == pytest.approx(DEFAULT_PAN_SPEED_DEG_S / 44)  # it did go at full speed
-    assert floor_hit(heads["mh1"], path[-1][None])[0] == pytest.approx([-5.0, 7.0], abs=1e-6)
-    assert floor_hit(heads["mh1"], first[None])[0] == pytest.approx([4.0, 1.0], abs=1e-6)
+    assert heads["mh1"].floor_points(path[-1][None])[0] == pytest.approx([-5.0, 7.0], abs=1e-6)
+    assert heads["mh1"].floor_points(first[None])[0] == pytest.approx([4.0, 1.0], abs=1e-6)
 
 
 # -- fallback and hand-over ----------------------------------------------------------------
@@ -146,7 +144,7 @@ def test_a_lost_dancer_falls_back_to_the_plan_and_is_taken_back(heads) -> None:
     assert mode == "plan" and tgt == pytest.approx([-1.0, 2.0])  # the plan at song 1 s
     for k in range(1, 200):  # the head travels to the plan at its speed limit
         a = spots.step(10.3 + k / 44, 1.0)[0]
-    assert a.mode == "plan" and floor_hit(heads["mh1"], a.pan_tilt[None])[0] == pytest.approx([-1.0, 2.0], abs=1e-6)
+    assert a.mode == "plan" and heads["mh1"].floor_points(a.pan_tilt[None])[0] == pytest.approx([-1.0, 2.0], abs=1e-6)
     spots.observe("d1", (1.0, 4.0), 20.0)  # seen again: a fresh start, no velocity from before
     assert spots.target("d1", 20.05, 1.0) == (pytest.approx([1.0, 4.0]), "track")
     spots.step(20.05, 1.0)
@@ -295,7 +293,7 @@ def test_cues_run_follows_a_dancer_from_a_psn_stream_and_hands_over(tmp_path, he
         ch = {int(k): v for k, v in json.loads(line)["channels"].items()}
         values = {n: ch.get(n, 0) for n in range(101, 105)}
         if any(values.values()):
-            hits.append(floor_hit(mh1, np.array([mh1.dmx_to_angles(values)]))[0])
+            hits.append(mh1.floor_points(np.array([mh1.dmx_to_angles(values)]))[0])
     near = [next((i for i, h in enumerate(hits) if np.hypot(*(h - p)) < 0.03), None) for p in (a, b, c)]
     assert None not in near and near[0] < near[1] < near[2], near  # A, then B, then (handed over) C
     assert np.hypot(*(hits[-1] - c)) < 0.01  # and it stays on d5
@@ -358,7 +356,7 @@ def test_cues_run_follows_a_dancer_on_camera_with_the_calibration_on_stdin(tmp_p
     last = json.loads((tmp_path / "trace.jsonl").read_text().splitlines()[-1])["channels"]
     mh1 = heads["mh1"]
     pan_tilt = mh1.dmx_to_angles({n: int(last.get(str(n), 0)) for n in range(101, 105)})
-    assert floor_hit(mh1, np.array([pan_tilt]))[0] == pytest.approx([1.0, 3.0], abs=0.03)
+    assert mh1.floor_points(np.array([pan_tilt]))[0] == pytest.approx([1.0, 3.0], abs=0.03)
 
 
 def test_a_follow_cue_without_tracking_follows_the_plan(tmp_path, heads) -> None:
@@ -372,7 +370,7 @@ def test_a_follow_cue_without_tracking_follows_the_plan(tmp_path, heads) -> None
     assert main(["cues", "run", str(tmp_path / "show.json"), "--headless", "--rig", str(DEMO_RIG), "--out", "dmx=sim",
                  "--go-after", "2", "--log", str(log), "--trace", str(trace)]) == 0
     mh1 = heads["mh1"]
-    hits = np.array([floor_hit(mh1, np.array([mh1.dmx_to_angles({n: int(ch.get(str(n), 0)) for n in range(101, 105)})]))[0]
+    hits = np.array([mh1.floor_points(np.array([mh1.dmx_to_angles({n: int(ch.get(str(n), 0)) for n in range(101, 105)})]))[0]
                      for ch in (json.loads(x)["channels"] for x in trace.read_text().splitlines())
                      if any(str(n) in ch for n in range(101, 105))])
     assert len(hits) > 20 and np.abs(hits[:, 1] - 2.0).max() < 0.03  # always on the dancer's line
