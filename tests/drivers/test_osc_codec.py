@@ -68,7 +68,8 @@ def test_a_message_is_byte_for_byte_python_osc_s_and_each_reads_the_other(msg) -
 
 
 @settings(max_examples=150, deadline=None)
-@given(addresses, st.lists(st.one_of(st.integers(-(2**31) + 1, 2**31 - 1),  # python-osc infers int64 for -2**31 st.floats(width=32, allow_nan=False), texts,
+# python-osc infers int64 for -2**31, so the ints start one above it
+@given(addresses, st.lists(st.one_of(st.integers(-(2**31) + 1, 2**31 - 1), st.floats(width=32, allow_nan=False), texts,
                                       st.binary(min_size=1, max_size=8), st.booleans(), st.none()), max_size=6))
 def test_types_inferred_from_values_match_python_osc_s_inference(address, values) -> None:
     b = OscMessageBuilder(address)
