@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..files import read_text
+from .pipeline import SHOW_TIME_COLUMN  # the column `rehearse track` writes for show-clock rows
 
 EDGE_S = 0.1  # how far (s) before its first or after its last sample a track still holds its position
 
@@ -53,9 +54,6 @@ class Track:
 MAX_TRACKED_BYTES = 1_000_000_000  # 10 dancers at 60 fps for 8 hours is ≈ 700 MB
 
 
-SHOW_TIME = "show_s"  # the time column of rows already on the show clock (tracked from show-clock footage)
-
-
 def read_tracked_csv(path: str | Path) -> dict[str, Track]:
     """``time_s,id,x,y[,confidence]`` rows (as ``rehearse track`` writes them) grouped by id, each sorted by time.
 
@@ -68,7 +66,7 @@ def read_tracked_csv(path: str | Path) -> dict[str, Track]:
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         fields = set(reader.fieldnames or ())
-        column = SHOW_TIME if SHOW_TIME in fields and "time_s" not in fields else "time_s"
+        column = SHOW_TIME_COLUMN if SHOW_TIME_COLUMN in fields and "time_s" not in fields else "time_s"
         if not {column, "id", "x", "y"} <= fields:
             raise CompareError(f"{p}: header must have time_s,id,x,y (got {reader.fieldnames})")
         by: dict[str, list[tuple[float, float, float]]] = {}
@@ -97,7 +95,7 @@ def tracked_on_show_clock(path: str | Path) -> bool:
             header = next(csv.reader([f.readline()]), [])
     except (OSError, UnicodeDecodeError):
         return False  # read_tracked_csv names the problem
-    return SHOW_TIME in header and "time_s" not in header
+    return SHOW_TIME_COLUMN in header and "time_s" not in header
 
 
 def dancer_lags(plan: dict, tracked: dict[str, Track], max_lag_s: float = 1.0, step_s: float = 0.01,
