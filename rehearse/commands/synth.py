@@ -219,10 +219,10 @@ def run(args: argparse.Namespace) -> int:
             result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
                                 blend=not args.no_blend, workers=max(1, args.jobs), progress=said,
                                 sink=None if args.preview else BvhWriter(stage))
-        from ..library.footage import video_clips
         from ..synth.synthesis import video_references
 
-        references = video_references(show, result, video_clips(lib))  # steps asked for that only video shows
+        # steps asked for that only video shows; only the to-record list names them
+        references = video_references(show, result, lib.video_clips()) if args.feedback else None
         write_outputs(result, stage, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs),
                       references=references)
         if args.preview:
