@@ -147,11 +147,19 @@ def load_run(seconds: float, work: Path, niceness: int = 0) -> dict:
     steps = np.diff(footage.times_s) * 30.0  # frame intervals, in frames: 1 when the stamps are regular
     irregular = int(np.sum(np.abs(steps - np.round(steps)) > 0.5) + np.sum(np.round(steps) < 1))
     frames, dropped, late = (int(g) for g in cam.groups())
+    # the outsider's count: every frame shows its number, so the numbers missing between the first and the
+    # last frame kept are the frames lost, whatever the recorder's own counters say
+    numbers = np.array([read_number(img) for _, img in footage.frames()])
+    span_numbers = int(numbers.max() - numbers.min() + 1) if len(numbers) else 0
+    missing = span_numbers - len(np.unique(numbers))
     with_clips = sum(1 for c in (lib / "clips").glob("*.footage"))
     return {"mocap_received": int(got.group(1)), "mocap_dropped": int(got.group(2)),
             "mocap_filled": int(got.group(3)), "video_frames": frames, "video_dropped": dropped,
             "video_late": late, "video_expected": expected, "video_span_s": span,
             "video_lost_pct": 100.0 * (dropped + late + max(0, expected - frames - dropped - late)) / max(1, expected),
+            "video_missing_numbers": missing, "video_numbered_span": span_numbers,
+            "video_missing_pct": 100.0 * missing / max(1, span_numbers),
+            "video_repeated_numbers": int(len(numbers) - len(np.unique(numbers))),
             "cpu_s": usage.ru_utime + usage.ru_stime, "wall_s": wall, "clips_with_video": with_clips,
             "measures": measures, "irregular": irregular, "load_mean": float(np.mean(loads)) if loads else 0.0,
             "load_max": max(loads, default=0.0)}
@@ -219,7 +227,9 @@ def main() -> int:
         f"- load ({r['measures']} measures, {r['video_span_s']:.1f} s of video): mocap {r['mocap_received']} frames "
         f"received, **{r['mocap_dropped']} dropped**, {r['mocap_filled']} filled in; video {r['video_frames']} "
         f"frames of {r['video_expected']} expected, {r['video_dropped']} dropped by the camera, {r['video_late']} "
-        f"too late for the encoder: **{r['video_lost_pct']:.2f} % lost** (target < 1 %), {r['irregular']} frame "
+        f"too late for the encoder: **{r['video_lost_pct']:.2f} % lost** (target < 1 %); by the frames' own "
+        f"numbers, {r['video_missing_numbers']} of {r['video_numbered_span']} missing "
+        f"(**{r['video_missing_pct']:.2f} %**), {r['video_repeated_numbers']} repeated; {r['irregular']} frame "
         f"intervals off the 30 fps grid by over half a frame; {r['clips_with_video']} "
         f"clips with their video; the recorder used {r['cpu_s']:.1f} s CPU in {r['wall_s']:.1f} s "
         f"({100 * r['cpu_s'] / r['wall_s']:.0f} % of one core); machine load average {r['load_mean']:.1f} mean, "
