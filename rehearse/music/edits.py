@@ -16,6 +16,12 @@ Edit language (one edit per string, case-insensitive keywords)::
     set tempo BPM at measure M [beat B]
 
 A section runs from its marker's measure to the measure before the next marker.
+
+Every edit also gives an :class:`EditMap`: where each old measure (and a beat inside it) lands in
+the new song, or that it was cut.  Maps compose over several edits (:meth:`EditMap.then`), and
+:func:`align_measures` derives one from two versions of a song when no edit list is known
+(sequence alignment over each measure's meter, tempo and markers), so whatever is addressed in
+measures -- steps, motion segments, cues -- can follow the music.
 """
 
 from __future__ import annotations
@@ -31,6 +37,85 @@ from .timeline import Marker, TempoMap, TimelineError, default_grouping, parse_g
 
 class EditError(TimelineError):
     """An edit that cannot be parsed or applied; names the edit and what was expected."""
+
+
+@dataclass(frozen=True)
+class EditMap:
+    """Old measures to new: ``target[i]`` is the new 1-based measure of old measure ``i + 1`` (None: cut);
+    ``scale[i]`` the new measure's beats per old beat (1 unless the measure was re-metered), so old
+    (measure m, beat b) lands on (``target[m-1]``, 1 + (b - 1) * ``scale[m-1]``).
+
+    ``new_count`` is the new song's measure count; ``how`` says how the map was made (``"edits"``:
+    from the edit list, exact; ``"aligned"``: by aligning the two songs' measures).
+    """
+
+    target: tuple[int | None, ...]
+    scale: tuple[float, ...]
+    new_count: int
+    how: str = "edits"
+
+    @classmethod
+    def identity(cls, count: int) -> EditMap:
+        """The map of a song onto itself (``count`` measures)."""
+        return cls(tuple(range(1, count + 1)), (1.0,) * count, count)
+
+    @property
+    def old_count(self) -> int:
+        """Measures of the old song."""
+        return len(self.target)
+
+    def measure(self, m: int) -> int | None:
+        """The new measure of old measure ``m`` (None: cut).  Measures past the old song's end keep their
+        distance from it (a span may end one past the last measure)."""
+        if m < 1:
+            return m
+        if m > len(self.target):
+            return self.new_count + (m - len(self.target))
+        return self.target[m - 1]
+
+    def position(self, m: int, beat: float = 1.0) -> tuple[int, float] | None:
+        """The new (measure, beat) of old (``m``, ``beat``); None when the measure was cut."""
+        new = self.measure(m)
+        if new is None:
+            return None
+        k = self.scale[m - 1] if 1 <= m <= len(self.scale) else 1.0
+        return new, 1.0 + (beat - 1.0) * k
+
+    def cut(self) -> list[int]:
+        """The old measures that were cut (1-based)."""
+        return [i + 1 for i, t in enumerate(self.target) if t is None]
+
+    def inserted(self) -> list[int]:
+        """The new measures no old measure lands on (1-based): added ones."""
+        hit = {t for t in self.target if t is not None}
+        return [m for m in range(1, self.new_count + 1) if m not in hit]
+
+    def next_kept(self, m: int) -> int | None:
+        """The new measure of the first old measure from ``m`` on that was not cut (None: none is left)."""
+        for k in range(m, len(self.target) + 1):
+            if self.target[k - 1] is not None:
+                return self.target[k - 1]
+        return None
+
+    def then(self, after: EditMap) -> EditMap:
+        """This map followed by ``after`` (which maps this map's new song onward)."""
+        target, scale = [], []
+        for t, k in zip(self.target, self.scale, strict=True):
+            if t is None or not 1 <= t <= after.old_count:
+                target.append(None if t is None else after.measure(t))
+                scale.append(k)
+                continue
+            target.append(after.target[t - 1])
+            scale.append(k * after.scale[t - 1])
+        how = self.how if self.how == after.how else "edits+aligned"
+        return EditMap(tuple(target), tuple(scale), after.new_count, how)
+
+    def to_json(self) -> dict:
+        """``{"how", "old_measures", "new_measures", "measures": [new or null per old], "scale": [...], "cut",
+        "inserted"}``."""
+        return {"how": self.how, "old_measures": self.old_count, "new_measures": self.new_count,
+                "measures": list(self.target), "scale": [round(k, 6) for k in self.scale],
+                "cut": self.cut(), "inserted": self.inserted()}
 
 
 @dataclass
@@ -149,6 +234,18 @@ PATTERNS = {
 
 def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
     """Apply one edit; returns the new map and one plain-language line for the musician."""
+    new, note, _ = apply_edit_mapped(tm, edit)
+    return new, note
+
+
+def _shifted(count: int, at: int, by: int, new_count: int) -> EditMap:
+    """Old measures from index ``at`` (0-based) on move by ``by``; the rest stay."""
+    return EditMap(tuple(i + 1 + (by if i >= at else 0) for i in range(count)), (1.0,) * count, new_count)
+
+
+def apply_edit_mapped(tm: TempoMap, edit: str) -> tuple[TempoMap, str, EditMap]:
+    """Apply one edit; returns the new map, one plain-language line for the musician and the
+    :class:`EditMap` from the old measures to the new."""
     text = " ".join(edit.strip().split())
     rows, initial = measure_rows(tm)
     tpb = tm.ticks_per_beat
@@ -182,13 +279,16 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         bpm = float(new.bpm_at_tick(new.measure_beat_to_ticks(last + 2)))
         note = (f"Inserted {n} measure{'s' * (n > 1)} of {model.numerator}/{model.denominator} at {bpm:.2f} bpm after "
                 f"measure {last + 1}, the end of section '{g['name']}' (now measures {first + 1}-{last + 1 + n}).")
-        return new, note + shift_note(new, last + 2, last + 2 + n)
+        return new, note + shift_note(new, last + 2, last + 2 + n), _shifted(len(rows) - n, last + 1, n, len(rows))
     if kind == "remove_measures":
         n = int(g["n"])
         first, last = _find_section(rows, g["name"], edit)
         if n < 1 or n >= last - first + 1:
             raise EditError(f"{edit!r}: section {g['name']!r} has {last - first + 1} measures; "
                             f"expected to remove 1..{last - first}")
+        count = len(rows)
+        emap = EditMap(tuple(None if last - n + 1 <= i <= last else i + 1 - (n if i > last else 0) for i in range(count)),
+                       (1.0,) * count, count - n)
         gone = rows[last - n + 1:last + 1]
         carried = [t for r in gone for t in r.tempos]
         moved = [mk for r in gone for mk in r.markers]
@@ -205,7 +305,7 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         note = f"Removed the last {n} measure{'s' * (n > 1)} of section '{g['name']}' (old measures {last - n + 2}-{last + 1})."
         if moved:
             note += " Moved marker(s) " + ", ".join(repr(t) for _, _, t in moved) + f" to measure {follow + 1}."
-        return new, note + shift_note(new, last + 2, follow + 1)
+        return new, note + shift_note(new, last + 2, follow + 1), emap
     if kind == "make_meter":
         a = _check_measure(rows, int(g["a"]), edit)
         b = _check_measure(rows, int(g["b"] or g["a"]), edit)
@@ -220,6 +320,12 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         if full != int(full):
             raise EditError(f"{edit!r}: {num}/{den} is not a whole number of ticks at {tpb} ticks per beat")
         was = sorted({f"{r.numerator}/{r.denominator}" for r in rows[a:b + 1]})
+        # a re-metered measure's beats scale with its length (events inside it are scaled the same way)
+        scale = [1.0] * len(rows)
+        for i in range(a, b + 1):
+            old_beats = rows[i].length / (4 * tpb / rows[i].denominator)
+            scale[i] = num / old_beats if old_beats else 1.0
+        emap = EditMap(tuple(range(1, len(rows) + 1)), tuple(scale), len(rows))
         for r in rows[a:b + 1]:
             scale = int(full) / r.length
             r.tempos = [(min(int(round(off * scale)), int(full) - 1), us) for off, us in r.tempos]
@@ -231,7 +337,8 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         span = f"measure {a + 1}" if a == b else f"measures {a + 1}-{b + 1}"
         group_txt = f" (grouped {'+'.join(map(str, grouping))})" if g["g"] else ""
         note = f"Made {span} {num}/{den}{group_txt}; they were {' and '.join(was)}."
-        return new, note + shift_note(new, b + 2, b + 2)
+        return new, note + shift_note(new, b + 2, b + 2), emap
+    same = EditMap.identity(len(rows))  # markers and tempos move no measure
     m = _check_measure(rows, int(g["m"]), edit)
     beat = float(g["b"]) if g.get("b") else 1.0
     off = _beat_offset(rows[m], beat, edit, tpb)
@@ -249,11 +356,11 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         old_beat = 1 + old_off / (4 * tpb / rows[i].denominator)
         rows[m].markers.append((off, k, t))
         return build_from_rows(rows, initial, tm), (f"Moved marker '{t}' from measure {i + 1} beat {old_beat:g} "
-                                            f"to measure {m + 1} beat {beat:g}.")
+                                            f"to measure {m + 1} beat {beat:g}."), same
     if kind == "add_marker":
         k = "cue" if g["kind"].lower() == "cue" else "marker"
         rows[m].markers.append((off, k, g["name"]))
-        return build_from_rows(rows, initial, tm), f"Added {k} '{g['name']}' at measure {m + 1} beat {beat:g}."
+        return build_from_rows(rows, initial, tm), f"Added {k} '{g['name']}' at measure {m + 1} beat {beat:g}.", same
     # set_tempo
     bpm = float(g["bpm"])
     if not 1 <= bpm <= 1000:
@@ -266,16 +373,94 @@ def apply_edit(tm: TempoMap, edit: str) -> tuple[TempoMap, str]:
         rows[m].tempos.sort()
     new = build_from_rows(rows, initial, tm)
     return new, (f"Tempo {bpm:g} bpm from measure {m + 1} beat {beat:g} (was {float(tm.bpm_at_tick(tm.measure_beat_to_ticks(m + 1, beat))):.2f})."
-                 + shift_note(new, m + 2, m + 2))
+                 + shift_note(new, m + 2, m + 2)), same
 
 
 def apply_edits(tm: TempoMap, edits: list[str]) -> tuple[TempoMap, list[str]]:
     """Apply edits in order; returns the new map and the change list, one line per edit."""
-    notes = []
-    for e in edits:
-        tm, note = apply_edit(tm, e)
-        notes.append(note)
+    tm, notes, _ = apply_edits_mapped(tm, edits)
     return tm, notes
+
+
+def apply_edits_mapped(tm: TempoMap, edits: list[str]) -> tuple[TempoMap, list[str], EditMap]:
+    """Apply edits in order; returns the new map, the change list and the composed :class:`EditMap`."""
+    notes = []
+    emap = EditMap.identity(tm.measure_count)
+    for e in edits:
+        tm, note, step = apply_edit_mapped(tm, e)
+        notes.append(note)
+        emap = emap.then(step)
+    return tm, notes, emap
+
+
+# Costs of the measure alignment: a measure kept with another meter costs more than one kept at
+# another tempo, and a marker that no longer falls on it more than either; adding or cutting a
+# measure costs 1, so two songs that share their markers align on them.
+_GAP = 1.0
+_METER_COST = 1.5
+_TEMPO_COST = 0.3
+_MARKER_COST = 2.5
+
+
+def _measure_features(tm: TempoMap) -> list[tuple[int, int, float, frozenset[str]]]:
+    """Per measure: numerator, denominator, bpm at its start and the texts of the markers inside it."""
+    ms = tm.measures
+    marks: list[set[str]] = [set() for _ in ms]
+    for k in tm.markers:
+        m, _ = tm.ticks_to_measure_beat(k.tick)
+        if 1 <= m <= len(ms):
+            marks[m - 1].add(k.text)
+    return [(m.numerator, m.denominator, round(m.bpm, 1), frozenset(t)) for m, t in zip(ms, marks, strict=True)]
+
+
+def _pair_cost(a: tuple, b: tuple) -> float:
+    cost = 0.0
+    if a[:2] != b[:2]:
+        cost += _METER_COST
+    if abs(a[2] - b[2]) > 0.5:
+        cost += _TEMPO_COST
+    cost += _MARKER_COST * len(a[3] ^ b[3])
+    return cost
+
+
+def align_measures(old: TempoMap, new: TempoMap) -> EditMap:
+    """The :class:`EditMap` between two versions of a song, found by aligning their measures.
+
+    Needleman-Wunsch over each measure's meter, tempo and marker texts: a measure that has no
+    counterpart is inserted (new) or cut (old).  Where several alignments cost the same the added
+    or cut measures go at the end of their section (just before the next match), as "add N
+    measures to section X" puts them.  ``how`` is ``"aligned"``.  O(old x new) time.
+    """
+    a, b = _measure_features(old), _measure_features(new)
+    n, m = len(a), len(b)
+    if n * m > 4_000_000:
+        raise EditError(f"aligning {n} measures with {m} is too large; give the edit list instead")
+    # a measure holding a marker is dear to cut or to add: the marker anchors the alignment
+    gap_a = [_GAP + _MARKER_COST * len(x[3]) for x in a]
+    gap_b = [_GAP + _MARKER_COST * len(y[3]) for y in b]
+    cost = np.zeros((n + 1, m + 1))
+    cost[1:, 0] = np.cumsum(gap_a)
+    cost[0, 1:] = np.cumsum(gap_b)
+    pair = np.array([[_pair_cost(x, y) for y in b] for x in a]).reshape(n, m)
+    for i in range(1, n + 1):
+        row, prev, ga = cost[i], cost[i - 1], gap_a[i - 1]
+        for j in range(1, m + 1):
+            row[j] = min(prev[j - 1] + pair[i - 1, j - 1], prev[j] + ga, row[j - 1] + gap_b[j - 1])
+    target: list[int | None] = [None] * n
+    scale = [1.0] * n
+    i, j = n, m
+    while i > 0 or j > 0:
+        # gaps first on ties: walking back from the end, the gap lands just before the next match
+        if j > 0 and np.isclose(cost[i, j], cost[i, j - 1] + gap_b[j - 1]):
+            j -= 1
+        elif i > 0 and np.isclose(cost[i, j], cost[i - 1, j] + gap_a[i - 1]):
+            i -= 1
+        else:
+            target[i - 1] = j
+            beats_old = a[i - 1][0]
+            scale[i - 1] = b[j - 1][0] / beats_old if a[i - 1][:2] != b[j - 1][:2] and beats_old else 1.0
+            i, j = i - 1, j - 1
+    return EditMap(tuple(target), tuple(scale), m, "aligned")
 
 
 def change_list(old: TempoMap, new: TempoMap, notes: list[str], song: str = "the song") -> str:

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import pytest
 
-from rehearse.music.edits import EditError, apply_edit, apply_edits, change_list
+from rehearse.music.edits import (
+    EditError,
+    EditMap,
+    align_measures,
+    apply_edit,
+    apply_edit_mapped,
+    apply_edits,
+    apply_edits_mapped,
+    change_list,
+)
 from rehearse.music.midifile import conductor_bytes, read_tempo_map, song_from_bytes
 from rehearse.music.tempofile import tempo_map_from_sections
 from tests.conftest import BUNDLED
@@ -111,3 +120,66 @@ def test_bad_edits_say_what_was_expected(song, edit, message):
     with pytest.raises(EditError, match=message) as err:
         apply_edit(song, edit)
     assert "\n" not in str(err.value) and edit in str(err.value)
+
+
+# -- the edit map: where each old measure (and beat) lands ------------------------------------------------
+
+
+def test_adding_measures_maps_every_later_measure_two_on(song):
+    new, _, emap = apply_edit_mapped(song, "add 2 measures to section 'chorus'")
+    assert emap.how == "edits" and emap.old_count == 24 and emap.new_count == 26
+    assert [emap.measure(m) for m in (1, 20)] == [1, 20]  # up to the chorus's end nothing moves
+    assert [emap.measure(m) for m in (21, 24)] == [23, 26]
+    assert emap.inserted() == [21, 22] and emap.cut() == []
+    assert emap.position(21, 2.5) == (23, 2.5)
+
+
+def test_removing_measures_cuts_them_and_pulls_the_rest_back(song):
+    _, _, emap = apply_edit_mapped(song, "remove 3 measures from section 'chorus'")
+    assert emap.cut() == [18, 19, 20]
+    assert emap.position(19, 1.0) is None
+    assert emap.measure(21) == 18 and emap.next_kept(18) == 18
+
+
+def test_a_remetered_measure_scales_its_beats(song):
+    _, _, emap = apply_edit_mapped(song, "make measures 17-20 3/4")
+    assert emap.position(17, 3.0) == (17, 2.5)  # beat 3 of 4 is half way: beat 2.5 of 3
+    assert emap.position(21, 2.0) == (21, 2.0)
+
+
+def test_maps_compose_like_the_edits():
+    a = EditMap((1, 2, 5, 6), (1.0,) * 4, 6)  # two measures added after measure 2
+    b = EditMap((1, None, 2, 3, 4, 5), (1.0,) * 6, 5)  # then measure 2 cut
+    assert a.then(b).target == (1, None, 4, 5)
+    assert EditMap.identity(4).then(a) == a
+
+
+EDIT_LISTS = [
+    ["add 2 measures to section 'verse'"],
+    ["remove 3 measures from section 'chorus'"],
+    ["add 2 measures to section 'verse'", "remove 3 measures from section 'chorus'"],
+    ["add 3 measures to section 'outro'", "remove 2 measures from section 'intro'", "make measures 5-6 3/4"],
+    ["add cue 'hit' at measure 14 beat 3", "add 1 measure to section 'verse'", "make measures 15-16 6/8"],
+]
+
+
+@pytest.mark.parametrize("edits", EDIT_LISTS)
+def test_the_composed_map_takes_every_marker_where_the_new_song_has_it(song, edits):
+    marked, _ = apply_edit(song, "add cue 'hit' at measure 14 beat 3") if "hit" not in str(edits) else (song, "")
+    new, _, emap = apply_edits_mapped(marked, edits)
+    old_at = {k.text: marked.ticks_to_measure_beat(k.tick) for k in marked.markers}
+    new_at = {k.text: new.ticks_to_measure_beat(k.tick) for k in new.markers}
+    for text, (m, b) in old_at.items():
+        assert emap.position(m, b) == pytest.approx(new_at[text]), text
+
+
+@pytest.mark.parametrize("edits", EDIT_LISTS)
+def test_aligning_the_two_songs_finds_the_edit_map(song, edits):
+    new, _, emap = apply_edits_mapped(song, edits)
+    aligned = align_measures(song, new)
+    assert aligned.how == "aligned"
+    assert aligned.target == emap.target and aligned.scale == pytest.approx(emap.scale)
+
+
+def test_a_song_aligned_with_itself_is_unchanged(song):
+    assert align_measures(song, song).target == EditMap.identity(song.measure_count).target
