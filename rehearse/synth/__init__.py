@@ -1,6 +1,5 @@
 """Synthesis: the measure-synchronous motion graph, exact step sequencing, feedback to dancers and joins (paper section 5)."""
 
-from .feedback import Feedback, explain
 from .following import (
     FollowError,
     PathTooFast,
@@ -17,10 +16,12 @@ from .following import (
 from .graph import BoundaryFeatures, GraphError, MotionGraph, boundary_states, component_of, pairwise_distances
 from .joins import JoinError, align_to, join, plant_contacts, sequence_motion, two_bone_ik
 from .sequencing import (
+    Feedback,
     NoSequenceError,
     SpecError,
     SpecItem,
     StepSequence,
+    explain,
     locomotion_array,
     nearest,
     parse_spec,

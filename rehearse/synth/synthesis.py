@@ -8,7 +8,7 @@ For each dancer:
    earlier one.  Consecutive measures of one entry form one spec item.
 2. **Exact sequencing** of each run of consecutive measures with steps over the
    measure-synchronous motion graph (:func:`~rehearse.synth.sequencing.sequence`).
-   A run that cannot be danced exactly gives :class:`~rehearse.synth.feedback.Feedback`
+   A run that cannot be danced exactly gives :class:`~rehearse.synth.sequencing.Feedback`
    (what to record) instead of a motion: the dancer gets no BVH, the report and
    the to-record list say why.
 3. **Measures without a step hold a pose.**  Before the first step the dancer
@@ -65,7 +65,7 @@ from ..show.model import StepEntry
 from . import metrics
 from .graph import MotionGraph
 from .joins import join, move_on_floor, plant_contacts
-from .sequencing import NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
+from .sequencing import Feedback, NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
 
 TYPE_CHECKING = False  # (type checkers read it as True)
 if TYPE_CHECKING:
@@ -102,14 +102,14 @@ class DancerFeedback:
     dancer: str
     first: int
     last: int
-    feedback: object  # rehearse.synth.feedback.Feedback
+    feedback: Feedback
 
     def to_json(self) -> dict:
         fb = self.feedback
-        return {"dancer": self.dancer, "measures": [self.first, self.last], "summary": fb.summary,  # type: ignore[attr-defined]
-                "problems": list(fb.problems), "suggestions": list(fb.suggestions),  # type: ignore[attr-defined]
+        return {"dancer": self.dancer, "measures": [self.first, self.last], "summary": fb.summary,
+                "problems": list(fb.problems), "suggestions": list(fb.suggestions),
                 "nearest": [{"clips": s.clip_ids, "off_the_list_measures": [self.first + m for m in s.mismatches]}
-                            for s in fb.nearest]}  # type: ignore[attr-defined]
+                            for s in fb.nearest]}
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,7 @@ class Synthesis:
                              f"{w.record or 'nothing to record: change the plan'} ({w.message})")
             parts.append("\n".join(lines) + "\n")
         for f in self.feedback:
-            text = f.feedback.to_record_list()  # type: ignore[attr-defined]
+            text = f.feedback.to_record_list()
             parts.append(f"<!-- {f.dancer}, measures {f.first}-{f.last} -->\n"
                          + text.replace("# To record", f"# To record for {f.dancer} (measures {f.first}-{f.last})", 1))
         if references:
@@ -699,10 +699,8 @@ def _meter_cost(lib: LibraryData, run: Run, meters: Sequence[str] | None) -> np.
     return cost
 
 
-def _meter_feedback(lib: LibraryData, run: Run, meters: Sequence[str]) -> object:
+def _meter_feedback(lib: LibraryData, run: Run, meters: Sequence[str]) -> Feedback:
     """Why ``run`` cannot be danced in the song's meters, and what to record (paper 5.1.1's feedback)."""
-    from .feedback import Feedback
-
     problems, suggestions = [], []
     m = run.first
     for item in run.items:
@@ -1158,7 +1156,7 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
                 f"{worst['foot_skate']['p95_cm_s']:.1f} p95; {rep['followed_measures']}/{len(rep['measures'])} measures "
                 f"followed; worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
         else:
-            say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")  # type: ignore[attr-defined]
+            say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")
 
     if workers > 1 and len(chosen) > 1:
         import multiprocessing as mp

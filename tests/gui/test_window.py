@@ -417,7 +417,7 @@ def test_feedback_and_progress_are_read_from_synthesis_output():
     assert progress_of("rendering 40%") == pytest.approx(0.4)
     assert progress_of("library: 8 clips") is None
     # what `rehearse synth --feedback` writes: the report's feedback list and the Markdown made from the same objects
-    from rehearse.synth.feedback import Feedback
+    from rehearse.synth.sequencing import Feedback
     from rehearse.synth.synthesis import DancerFeedback, Synthesis
 
     jazz = "record 'salsa basic' in style jazz"
