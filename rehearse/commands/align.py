@@ -35,8 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..music.alignment import align, aligned_tempo_file
-    from ..music.audio import is_audio_path
-    from ..music.song import MIDI_SUFFIXES, tempo_file_for
+    from ..music.formats import MIDI_SUFFIXES, is_audio_path
+    from ..music.song import tempo_file_for
 
     only_one_stdin(**{"SONG.wav": args.song, "SONG.mid": args.midi})
     only_one_stdout(**{"-o -": is_stdio(args.output) and not args.dry_run, "--json": args.json})

@@ -18,11 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RehearseError
+from .formats import AUDIO_SUFFIXES, MIDI_SUFFIXES, SOUNDFILE_SUFFIXES, is_audio_path
 
 ANALYSIS_SR = 22_050  # Hz: enough for onsets and chroma, half the work of 44.1 kHz
-SOUNDFILE_SUFFIXES = {".wav", ".wave", ".flac", ".ogg", ".oga", ".aif", ".aiff"}
-FFMPEG_SUFFIXES = {".mp3", ".m4a", ".aac", ".mp4", ".opus", ".wma"}
-AUDIO_SUFFIXES = SOUNDFILE_SUFFIXES | FFMPEG_SUFFIXES
 SILENCE_DBFS = -60.0  # a recording whose loudest 1-second stretch is quieter than this is silence
 MAX_SECONDS = 4 * 3600.0  # longer than any show; a bigger claim is a damaged header
 
@@ -42,11 +40,6 @@ class Audio:
     @property
     def duration_s(self) -> float:
         return len(self.samples) / self.sr
-
-
-def is_audio_path(path: str | os.PathLike) -> bool:
-    """True when the file's suffix is one we decode."""
-    return Path(path).suffix.lower() in AUDIO_SUFFIXES
 
 
 def _resample(y: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
@@ -179,8 +172,6 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
 
 def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = None) -> Path:
     """A recording of ``song``: the file itself if it is audio, a fluidsynth rendering (WAV in ``work_dir``) if MIDI."""
-    from .song import MIDI_SUFFIXES
-
     p = Path(song)
     midi = p.suffix.lower() in MIDI_SUFFIXES
     if not (midi or is_audio_path(p)):

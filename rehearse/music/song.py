@@ -10,10 +10,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from .formats import MIDI_SUFFIXES, TEMPO_SUFFIXES, is_audio_path
 from .timeline import TempoMap, TimelineError
-
-MIDI_SUFFIXES = {".mid", ".midi", ".smf", ".kar"}
-TEMPO_SUFFIXES = {".toml"}
 
 
 def tempo_file_for(song: str | os.PathLike) -> Path:
@@ -44,8 +42,6 @@ def load_song_map(song: str | os.PathLike, meter: tuple[int, int] | None = None,
         return read_tempo_file(beside)
     if not p.exists():
         raise TimelineError(f"{p}: no such file")
-    from .audio import is_audio_path
-
     if is_audio_path(p):  # no tempo file yet: listen to the recording (rehearse/music/beats.py)
         from .audio import AudioError
         from .beats import tempo_map_from_audio
