@@ -13,6 +13,9 @@ conductor track plus a change list for the musician:
       --edit "make measures 17-20 3/4" --edit "move marker 'hit' to measure 33 beat 3" \\
       -o song-v2.mid --changes changes.md
 
+With --show SHOW.json [--show-out OUT.json] the show moves onto the edited song too: its steps,
+segments and cues follow the edits measure for measure (`rehearse show retime --help`).
+
 A recording without a tempo file is analysed (beats, downbeats, meter, tempo curve; with
 --json also a confidence per measure and suggested sections). The table starts with the
 reading and how sure it is, beside the runner-up ("reading: 3/4 at 95 bpm, 0.81; next: 9/8 at
@@ -87,6 +90,10 @@ def add_edit_arguments(parser: argparse.ArgumentParser) -> None:
     writes(parser.add_argument("-o", "--output", metavar="OUT.mid", help="the new conductor track (MIDI; - for stdout)"))
     writes(parser.add_argument("--changes", metavar="OUT.md",
                         help="the change list for the musician (default: print it; - for stdout)"))
+    parser.add_argument("--show", metavar="SHOW.json",
+                        help="also move this show onto the edited song (see `rehearse show retime --help`)")
+    writes(parser.add_argument("--show-out", metavar="OUT.json",
+                               help="where the retimed show goes (default: over SHOW.json, the old one kept as .bak)"))
     add_tempo_arguments(parser, song_flag=False)
 
 
@@ -226,7 +233,7 @@ def run_fix(args: argparse.Namespace) -> int:
 
 def run_edit(args: argparse.Namespace) -> int:
     """`timeline edit SONG --edit TEXT ... -o OUT.mid [--changes OUT.md]`: the musician's loop."""
-    from ..music.edits import apply_edits, change_list
+    from ..music.edits import apply_edits_mapped, change_list
     from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
     from .streams import read_text_arg
 
@@ -246,7 +253,7 @@ def run_edit(args: argparse.Namespace) -> int:
     exact = quantized_for_midi(tm)
     if exact is not tm:
         log.info("note: tempos rounded to whole microseconds per quarter, as a MIDI file stores them")
-    new, notes = apply_edits(exact, edits)
+    new, notes, emap = apply_edits_mapped(exact, edits)
     data = conductor_bytes(new)
     check = song_from_bytes(data, args.output).tempo_map
     if check != new:  # the promise to the musician: the file is exactly the edited timeline
@@ -264,6 +271,10 @@ def run_edit(args: argparse.Namespace) -> int:
         else:
             print(text)
         log.info(f"wrote {wrote}")
+    if args.show:
+        from .show_edit import retime_show_file
+
+        retime_show_file(args.show, args.show_out or args.show, new, emap, notes, args.output)
     return 0
 
 

@@ -122,7 +122,7 @@ class RefitReport:
         out = [f"refit from {self.old_size[0]:g} m x {self.old_size[1]:g} m to {self.venue.describe()}",
                f"the show's own minimum separation at a measure end: {self.min_separation:.2f} m"]
         for f in self.formations:
-            flag = "" if f.fits else "  NOT KEPT: "
+            flag = "" if f.fits else "NOT KEPT: "
             out.append(f"  {flag}formation {f.name!r}: scaled {f.scale:.2f}, moved {f.moved:.2f} m, closest marks "
                        f"{f.was:.2f} -> {f.spacing:.2f} m" + (f" ({f.note})" if f.note else ""))
         for seg, old, new in self.wings:

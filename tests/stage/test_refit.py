@@ -73,7 +73,7 @@ def test_a_formation_that_cannot_fit_at_the_spacing_is_reported(show):
     assert not line.fits and "needs 5.6 m x 0.7 m at 0.70 m spacing" in line.note
     assert not rep.kept and out.plan is None
     lines = rep.lines()
-    assert any(x.startswith("    NOT KEPT: formation 'line'") for x in lines)
+    assert any(x.startswith("  NOT KEPT: formation 'line'") for x in lines)
     assert "more marks than space allows" in lines[-1] and lines[-1].startswith("NOT KEPT: the re-fitted show cannot")
     new_line = next(f for f in out.formations if f.name == "line")
     assert all(abs(x) <= 2.0 - 0.35 + 1e-6 for x, _ in new_line.shape.points)  # on the stage, a body from the edge
