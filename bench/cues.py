@@ -33,7 +33,6 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from rehearse.cues.clocks import InternalClock, MidiClockSource  # noqa: E402
-from rehearse.cues.cuelist import parse_cues  # noqa: E402
 from rehearse.cues.outputs import parse_outputs  # noqa: E402
 from rehearse.cues.player import Player  # noqa: E402
 from rehearse.drivers.enttec import EnttecPro  # noqa: E402
@@ -41,6 +40,7 @@ from rehearse.drivers.midi import ClockDecoder  # noqa: E402
 from rehearse.drivers.netdmx import ArtNetSender  # noqa: E402
 from rehearse.drivers.sim import SimEnttecWidget  # noqa: E402
 from rehearse.music.timeline import TempoMap  # noqa: E402
+from rehearse.show.cues import parse_cues  # noqa: E402
 from tests.drivers.peers import Jackd, Olad, PtyPair, public_dir, wait_for  # noqa: E402
 
 

@@ -18,7 +18,8 @@ The names a script or a notebook needs, in one place:
   and :func:`plan_json` (the form a show stores);
 - synthesis: :func:`synthesize` every dancer's motion from the steps, the library and the plan,
   giving a :class:`Synthesis`;
-- the cue list: :func:`parse_cues` of a show's cues gives a :class:`CueList` of :class:`Cue`;
+- the cue list: a show's ``cues`` are :class:`Cue` objects (document order), ``show.cue_list`` the
+  :class:`CueList` in number order; :func:`parse_cues` reads cue JSON into one;
 - :class:`RehearseError`: the base of every error rehearse raises for bad input.
 
 Units everywhere: metres, seconds, degrees; measures and beats are 1-based.  The stage
@@ -58,15 +59,14 @@ _EXPORTS = {
     "plan_json": ".stage.plan",
     "synthesize": ".synth.synthesis",
     "Synthesis": ".synth.synthesis",
-    "CueList": ".cues.cuelist",
-    "Cue": ".cues.cuelist",
-    "parse_cues": ".cues.cuelist",
+    "CueList": ".show.cues",
+    "Cue": ".show.cues",
+    "parse_cues": ".show.cues",
     "RehearseError": ".errors",
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
 if TYPE_CHECKING:
-    from .cues.cuelist import Cue, CueList, parse_cues
     from .errors import RehearseError
     from .library.steps import Clip, StepLibrary
     from .motion.bvh import read_bvh, write_bvh
@@ -75,6 +75,7 @@ if TYPE_CHECKING:
     from .music.midifile import read_tempo_map
     from .music.song import load_song_map
     from .music.timeline import TempoMap
+    from .show.cues import Cue, CueList, parse_cues
     from .show.document import Show, load_show, new_show, save_show
     from .stage.plan import Plan, plan_json
     from .stage.plan import evaluate as plan

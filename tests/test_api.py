@@ -136,7 +136,7 @@ def test_the_readme_example_runs_and_does_what_it_says(tmp_path):
     from rehearse.synth import stage_track
 
     show = rehearse.load_show(tmp_path / "show.json")
-    assert [c.number for c in rehearse.parse_cues(show.cues)] == ["1", "2", "3"]
+    assert [c.number for c in show.cue_list] == ["1", "2", "3"]
     tm = show.music.tempo_map
     assert tm.measure_count == 8
     motion = rehearse.read_bvh(tmp_path / "d1.bvh")

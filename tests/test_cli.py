@@ -14,6 +14,7 @@ import tomllib
 import pytest
 
 from rehearse.cli import COMMANDS, command_paths, main, parser_for
+from rehearse.show.cues import cues_from_json
 from rehearse.show.model import formations_from_json, segments_from_json
 from tests.conftest import BUNDLED, REPO
 
@@ -288,7 +289,7 @@ def test_read_commands_leave_every_file_as_it_was(tmp_path, capsys, monkeypatch)
 
     show = new_show(TempoMap.constant(138, measures=16), dancers=8, title="read only")
     demo_group_motion(show)
-    show.cues = [{"number": "1", "label": "house to half"}]
+    show.cues = cues_from_json([{"number": "1", "label": "house to half"}])
     save_show(show, tmp_path / "show.json")
     take = BUNDLED / "bvh" / "cmu_60_10_salsa_lead_scaled.bvh"
     (tmp_path / "take.bvh").write_bytes(take.read_bytes())
@@ -343,6 +344,9 @@ FILE_ARGS = {
     **{(f"record{verb}", "--library"): "folder" for verb in ("", " take", " calibrate")},
     ("record", "--config"): "in", ("record take", "--config"): "in", ("record calibrate", "--config"): "out",
     ("show check", "SHOW.json"): "in", ("show check", "--rig"): "in",
+    ("show diff", "OLD.json"): "in", ("show diff", "NEW.json"): "in", ("show diff", "--sheets"): "folder",
+    ("show merge", "BASE.json"): "in", ("show merge", "MINE.json"): "in", ("show merge", "THEIRS.json"): "in",
+    ("show merge", "--output"): "out",
     ("show new", "--song"): "refused", ("show new", "--config"): "in", ("show new", "--output"): "out",
     ("storyboard", "SHOW.json"): "in", ("storyboard", "--output"): "out", ("storyboard", "--config"): "in",
     ("synth", "SHOW.json"): "in", ("synth", "--library"): "folder", ("synth", "--out"): "folder",
@@ -532,7 +536,7 @@ def test_a_rig_and_a_passcode_on_stdin(tmp_path):
     from rehearse.show.document import new_show, save_show
 
     show = new_show(TempoMap.constant(240, measures=4), 2, "rig on stdin")
-    show.cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"side9": {"intensity": 0.5}}}]}]
+    show.cues = cues_from_json([{"number": "1", "actions": [{"type": "look", "fixtures": {"side9": {"intensity": 0.5}}}]}])
     path = tmp_path / "show.json"
     save_show(show, path)
     rig = b'[fixtures.side9]\naddress = 40\nprofile = "Martin/RUSH Par 1 RGBW/5-Channel"\n'

@@ -161,15 +161,16 @@ def add_check_arguments(parser: argparse.ArgumentParser) -> None:
                         help="an output the run has (repeatable, as for `cues run`; default: its simulated set)")
 
 
-def check_problems(show, args: argparse.Namespace) -> list:
-    """The :class:`~rehearse.cues.checks.Problem` list of a show's cues with the check's --rig and --out."""
+def check_problems(show, args: argparse.Namespace, cue_json: object = None) -> list:
+    """The :class:`~rehearse.cues.checks.Problem` list of a show's cues with the check's --rig and --out
+    (``cue_json``: the cue list as written, when the show could not read it)."""
     from ..cues.checks import check_show_cues
     from ..cues.headless import DEMO_OUTPUTS
     from ..cues.outputs import parse_outputs
 
     patch, heads = load_rig_arg(args.rig, show=getattr(args, "show", None))
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS))  # devices are made, never opened
-    return check_show_cues(show, patch=patch, outputs=outputs, heads=heads)
+    return check_show_cues(show, patch=patch, outputs=outputs, heads=heads, cue_json=cue_json)
 
 
 def load_rig_arg(path: str | None, **other_inputs: object) -> tuple[dict | None, list | None]:
@@ -225,11 +226,16 @@ def run(args: argparse.Namespace) -> int:
             raise CueError("--camera SOURCE and --video FOLDER go together: the camera, and the folder for its footage")
         if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
             raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
-    show = load_show_arg(args.show)
     name = "<stdin>" if is_stdio(args.show) else args.show
     if args.action == "check":
-        problems = check_problems(show, args)
-        count = len(show.cues)
+        from ..show.document import CueListError
+
+        try:
+            show, as_written = load_show_arg(args.show), None
+        except CueListError as exc:  # every problem of the cue list, not only the one the reader stopped at
+            show, as_written = exc.show, exc.cue_json
+        problems = check_problems(show, args, as_written)
+        count = len(show.cues) if as_written is None else len(as_written) if isinstance(as_written, list) else 0
         if args.json:
             print(json.dumps({"file": name, "ok": not problems, "cues": count,
                               "problems": [p.to_json() for p in problems]}))
@@ -239,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"{name}: {count} cues ok")
         return 0
+    show = load_show_arg(args.show)
     if args.action == "list":
         from ..cues.headless import check_cues
         from ..cues.tracking import describe, tracking_table
@@ -281,11 +288,23 @@ def _kind(action) -> str:
 
 def cue_json(cue) -> dict:
     """One cue of `cues list --json` (the contract above)."""
-    from dataclasses import asdict
-
-    return {"number": cue.number, "label": cue.label, "trigger": asdict(cue.trigger),
+    return {"number": cue.number, "label": cue.label, "trigger": _fields(cue.trigger),
             "describe": cue.describe_trigger(), "duration_s": cue.duration_s,
-            "actions": [{"type": _kind(a), **asdict(a)} for a in cue.actions], "notes": cue.notes}
+            "actions": [{"type": _kind(a), **_fields(a)} for a in cue.actions], "notes": cue.notes}
+
+
+def _fields(obj) -> dict:
+    """A cue part's fields as plain data, without the JSON it was read from (``source``)."""
+    from dataclasses import fields, is_dataclass
+
+    def plain(v):
+        if is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in fields(v) if f.name != "source"}
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return [plain(x) for x in v] if isinstance(v, list | tuple) else v
+
+    return plain(obj)
 
 
 def _run(args: argparse.Namespace, show) -> int:

@@ -15,11 +15,12 @@ the check and the run agree on where each message goes.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
+from ..show import cues as show_cues
 from ..show.checks import Problem, did_you_mean, non_finite_paths
-from . import CueError
-from .cuelist import Cue, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cue
+from ..show.cues import Action, Cue, CueError, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cue
 from .looks import Fixture
 from .outputs import Output, Outputs
 
@@ -71,10 +72,49 @@ def _fix_for(problem: str) -> str:
     return "correct the field as the message says"
 
 
+def protocol_errors(action: Action, path: str) -> list[str]:
+    """What a device would refuse in an action that reads (``"<path>.command: ..."``, parser style): an MSC
+    command or format the MSC codec does not know or cue text it cannot encode, a QLab/Eos action it has no
+    message for.  The show layer checks structure and ranges only; these are protocol facts of the drivers."""
+    if isinstance(action, MscAction):
+        from rehearse.drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
+
+        if action.command not in MSC_COMMANDS:
+            return [f"{path}.command: expected one of {list(MSC_COMMANDS)}, got {action.command!r}"]
+        if isinstance(action.format, str) and action.format.lower() not in MSC_FORMATS:
+            return [f"{path}.format: expected one of {list(MSC_FORMATS)} or 1..127, got {action.format!r}"]
+        a = action
+        try:
+            encode_msc(MscMessage(a.command, a.device, 0x01, a.cue, a.list, a.path, a.control, a.value, a.macro,
+                                  (0, 0, 0, 0, 0) if a.command == "TIMED_GO" else None))  # fmt: skip
+        except MidiError as exc:
+            return [f"{path}: {exc}"]
+    elif isinstance(action, OscAction) and not action.address:
+        from rehearse.drivers.osc.codec import OscError
+        from rehearse.drivers.osc.control import eos, qlab
+
+        try:
+            if action.target == "qlab":
+                qlab(action.action, action.cue)
+            else:
+                eos(action.action, action.cue, action.list)
+        except OscError as exc:
+            return [f"{path}: {exc}"]
+    return []
+
+
+def check_protocols(cues: Iterable[Cue], where: str = "$.cues") -> None:
+    """Raise :class:`CueError` for the first :func:`protocol_errors` of cues in document order (a show's
+    ``cues``), naming ``where[i].actions[k]``."""
+    for i, cue in enumerate(cues):
+        for k, a in enumerate(cue.actions):
+            errors = protocol_errors(a, f"{where}[{i}].actions[{k}]")
+            if errors:
+                raise CueError(errors[0])
+
+
 def _parse(obj: Any, path: str) -> tuple[Cue | None, list[Problem]]:
     """The cue, or the problems of its parts: every bad action is reported, not only the first."""
-    from . import cuelist
-
     number = str(obj.get("number", "?")) if isinstance(obj, dict) else "?"
     bad = [Problem(number, p, "NaN or infinity is not a number", _fix_for("finite")) for p in non_finite_paths(obj, path)]
     try:
@@ -83,10 +123,10 @@ def _parse(obj: Any, path: str) -> tuple[Cue | None, list[Problem]]:
         first = str(exc)
     found = []
     if isinstance(obj, dict):
-        parts = [(lambda t=obj["trigger"]: cuelist._trigger(t, f"{path}.trigger"))] if "trigger" in obj else []
+        parts = [(lambda t=obj["trigger"]: show_cues._trigger(t, f"{path}.trigger"))] if "trigger" in obj else []
         acts = obj.get("actions")
         if isinstance(acts, list):
-            parts += [(lambda a=a, i=i: cuelist._action(a, f"{path}.actions[{i}]")) for i, a in enumerate(acts)]
+            parts += [(lambda a=a, i=i: show_cues._action(a, f"{path}.actions[{i}]")) for i, a in enumerate(acts)]
         for part in parts:
             try:
                 part()
@@ -246,11 +286,12 @@ def _follow_problems(cue: Cue, a: FollowAction, path: str, *, heads: list, dance
     return out
 
 
-def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] | None = None,
+def check_cue_list(cue_objs: Iterable[Cue] | Any, *, tempo_map=None, patch: dict[str, Fixture] | None = None,
                    outputs: Outputs | None = None, groups: dict[str, list[str]] | None = None,
                    plan: dict | None = None, heads: list | None = None, where: str = "$.cues",
                    dancers: list[str] | None = None) -> list[Problem]:
-    """Every problem of a cue list's JSON against what a run would have: the ``tempo_map`` (positions),
+    """Every problem of a cue list (its JSON, or typed cues in document order as ``Show.cues`` holds them:
+    parse problems are then the show's load errors) against what a run would have: the ``tempo_map`` (positions),
     the fixture ``patch`` (default: the demo patch), the ``outputs`` (default: none are checked), the
     show's ``groups`` (group or dancer id -> members), its stored ``plan``, the rig's moving ``heads`` and
     the show's ``dancers`` (ids a follow spot can take; None: not checked).
@@ -259,6 +300,8 @@ def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] |
 
     patch = default_patch() if patch is None else patch
     groups = groups or {}
+    if isinstance(cue_objs, tuple) and all(isinstance(c, Cue) for c in cue_objs):
+        cue_objs = [c.to_json() for c in cue_objs]  # the checks name fixtures and parameters as written
     if not isinstance(cue_objs, list):
         return [Problem("", where, "expected a list of cues", "make cues a JSON list of cue objects")]
     problems: list[Problem] = []
@@ -279,6 +322,9 @@ def check_cue_list(cue_objs: Any, *, tempo_map=None, patch: dict[str, Fixture] |
         problems += _trigger_problems(cue, path, tempo_map, measures)
         for k, a in enumerate(cue.actions):
             apath = f"{path}.actions[{k}]"
+            for msg in protocol_errors(a, apath):
+                field, rest = _split(msg)
+                problems.append(Problem(cue.number, field or apath, rest, _fix_for(rest)))
             have = _ANY_OUTPUT if outputs is None else outputs
             if isinstance(a, LookAction):
                 problems += _look_problems(cue, a, obj["actions"][k], apath, patch, have)
@@ -311,14 +357,16 @@ def _list(names, most: int = 8) -> str:
 
 
 def check_show_cues(show, *, patch: dict[str, Fixture] | None = None, outputs: Outputs | None = None,
-                    heads: list | None = None) -> list[Problem]:
+                    heads: list | None = None, cue_json: Any = None) -> list[Problem]:
     """:func:`check_cue_list` of a :class:`~rehearse.show.document.Show`'s cues, with its tempo map,
-    groups, dancers and plan."""
+    groups, dancers and plan; ``cue_json``: check this cue list as written instead (the one a
+    :class:`~rehearse.show.document.CueListError` did not read), so every problem of it is named."""
     from .headless import show_context
 
     ctx = show_context(show)
-    return check_cue_list(show.cues, tempo_map=show.music.tempo_map, patch=patch, outputs=outputs,
+    return check_cue_list(show.cues if cue_json is None else cue_json, tempo_map=show.music.tempo_map, patch=patch, outputs=outputs,
                           groups=ctx["groups"], plan=ctx["plan"], heads=heads, dancers=[d.id for d in show.dancers])
 
 
-__all__ = ["Problem", "check_cue_list", "check_show_cues", "osc_output", "did_you_mean"]
+__all__ = ["Problem", "check_cue_list", "check_show_cues", "check_protocols", "protocol_errors", "osc_output",
+           "did_you_mean"]

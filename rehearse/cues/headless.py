@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from ..config import DEVICE_RIGS
-from . import CueError
+from ..show.cues import Cue, CueError, CueList, cues_from_json, cues_to_json
+from .checks import check_protocols
 from .clocks import InternalClock
-from .cuelist import CueList, parse_cues
 from .outputs import Outputs, parse_outputs
 from .player import Player
 
@@ -39,9 +39,10 @@ def show_context(show) -> dict[str, Any]:
     return {"groups": groups, "colours": {d.id: d.colour for d in show.dancers}, "plan": show.plan}
 
 
-def default_demo_cues(show) -> list[dict]:
+def default_demo_cues(show) -> tuple[Cue, ...]:
     """A small cue list on the show's measures: a preset on GO, looks on measures, an MSC and an OSC cue,
-    floor targets before the chorus, a follow, a hang, and a GO to fade out.  Returns cue JSON dicts."""
+    floor targets before the chorus, a follow, a hang, and a GO to fade out.  Returns typed cues in
+    document order (as ``Show.cues`` holds them), read from the JSON written below so a saved show has it."""
     n = max(1, show.music.tempo_map.measure_count)
 
     def m(frac: float) -> int:  # a measure a fraction of the way through the song
@@ -50,7 +51,7 @@ def default_demo_cues(show) -> list[dict]:
     verse, marks, chorus, hit = m(0.25), max(1, m(0.5) - 1), m(0.5), m(0.75)
     washes = lambda i, c: {f"wash{k}": {"intensity": i, "colour": c} for k in range(1, 5)}  # noqa: E731
     group = "all" if any(g.id == "all" for g in show.all_groups()) else (show.groups[0].id if show.groups else "all")
-    return [
+    return cues_from_json([
         {"number": "1", "label": "House to half", "trigger": {"type": "go"},
          "actions": [{"type": "look", "fixtures": washes(0.5, "#ffd8a0"), "up_s": 2.0, "down_s": 2.0}]},
         {"number": "2", "label": "Intro: blue wash, sound GO", "trigger": {"type": "at", "measure": 1, "beat": 1},
@@ -76,7 +77,7 @@ def default_demo_cues(show) -> list[dict]:
          "actions": [{"type": "look", "fixtures": washes(0.0, "#000000") | {"special": {"intensity": 0.0}},
                       "channels": {"17": 0}, "down_s": 2.0},
                      {"type": "msc", "command": "STOP", "format": "sound"}]},
-    ]  # fmt: skip
+    ])  # fmt: skip
 
 
 @dataclass
@@ -241,11 +242,12 @@ def run_demo_cues(
     patch, heads = load_rig(rig) if rig is not None and Path(rig).exists() else (None, None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cue_objs = show.cues or default_demo_cues(show)
-    cues = parse_cues(cue_objs)
+    typed = show.cues or default_demo_cues(show)
+    check_protocols(typed)
+    cues = CueList.of(typed)
     outputs = parse_outputs(list(DEMO_OUTPUTS))
     ctx = show_context(show)
-    (out / "cues.json").write_text(json.dumps(cue_objs, indent=1) + "\n", encoding="utf-8")
+    (out / "cues.json").write_text(json.dumps(cues_to_json(typed), indent=1) + "\n", encoding="utf-8")
     log = out / "cue-log.jsonl"
     log.unlink(missing_ok=True)
     clock = InternalClock()
@@ -295,8 +297,10 @@ def result_json(r: RunResult) -> dict:
 
 
 def check_cues(show) -> CueList:
-    """Parse a show's cue list, naming the show's JSON path in errors; also checks floor groups exist."""
-    cl = parse_cues(show.cues)
+    """A show's cue list in number order, ready to play: what its devices would refuse (:func:`check_protocols`,
+    naming the JSON path) and floor groups that do not exist are CueErrors."""
+    check_protocols(show.cues)
+    cl = show.cue_list
     groups = show_context(show)["groups"]
     for c in cl:
         for a in c.actions:

@@ -2,7 +2,7 @@
 
 A patched :class:`Fixture` has a profile (:mod:`rehearse.cues.fixtures`: a QLC+
 ``.qxf`` mode or a built-in kind) and turns its tracked parameters
-(:data:`~rehearse.cues.cuelist.PARAMETERS`) into channel values.  Only the
+(:data:`~rehearse.show.cues.PARAMETERS`) into channel values.  Only the
 channels of the parameters a cue moves are faded, so a colour that a cue does
 not set keeps its value (tracking; :mod:`rehearse.cues.tracking`).
 
@@ -23,8 +23,8 @@ import numpy as np
 
 from rehearse.drivers.floor import FloorError, MovingHead
 
+from ..show.cues import LookAction
 from . import CueError
-from .cuelist import LookAction
 from .fixtures import BUILTIN, FixtureProfile, ProfileError, builtin_profile, resolve_profile
 from .tracking import CHANNELS, HOME, Key, Value, look_sets
 

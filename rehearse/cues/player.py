@@ -32,9 +32,9 @@ from rehearse.drivers.midi import MscMessage
 from rehearse.drivers.osc.control import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
+from ..show.cues import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cues
 from . import CueError
 from .checks import osc_output
-from .cuelist import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cues
 from .looks import Fixture, Universe, default_patch, tracked_channels
 from .outputs import Outputs
 from .tracking import CHANNELS, Key, Tracker, Value, home, look_sets

@@ -1,7 +1,7 @@
 """Tracking, as ETC Eos documents it: a cue stores only what it changes; everything else tracks.
 
 Each parameter of each fixture (intensity, colour, pan, tilt, zoom, focus:
-:data:`~rehearse.cues.cuelist.PARAMETERS`) and each raw DMX channel is tracked on
+:data:`~rehearse.show.cues.PARAMETERS`) and each raw DMX channel is tracked on
 its own.  Its value in cue *n* is the value of the last cue up to *n* that set
 it, or its home value when none did.  A ``block`` look makes every value the
 cue holds a hard value (re-asserted when the cue plays, tracked or not); an
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .cuelist import Cue, CueList, LookAction
+from ..show.cues import Cue, CueList, LookAction
 
 CHANNELS = "channels"  # the pseudo-fixture of a look's raw channels: key (CHANNELS, "17")
 # home values, as a console's: intensity 0, colour white (every emitter full), pan/tilt centred, zoom/focus half

@@ -1,4 +1,9 @@
-"""The cue list of a show document as dataclasses.
+"""The cue list of a show document as typed, frozen dataclasses, built once when the show is read.
+
+:class:`~rehearse.show.document.Show` keeps ``cues`` as a ``tuple[Cue, ...]`` in document order (the order
+of ``$.cues``); :attr:`Show.cue_list <rehearse.show.document.Show.cue_list>` (or :meth:`CueList.of`) gives
+the :class:`CueList` in number order that playback uses.  Edits make new cues with
+:func:`dataclasses.replace` and a new tuple.
 
 Cue JSON (``$.cues[i]`` in the show, schema ``$defs/cue``)::
 
@@ -29,21 +34,42 @@ takes every intensity the cue does not set to zero (see :mod:`rehearse.cues.trac
 Numbers are strings sorted numerically ("1", "1.5", "2", "10"); a number may
 carry a non-numeric suffix ("10a") that sorts after "10".  Times in seconds,
 measures 1-based, beats 1-based in the meter's unit.
+
+Round trip: every object read from JSON keeps that JSON (``source``, not compared), so ``to_json`` writes
+back exactly what was read: keys in their order, numbers as written (``3`` stays ``3``), a colour's
+case, ``time_s`` for equal fade times, an MSC cue given as an integer.  A field changed since (through
+:func:`dataclasses.replace`) is written in its canonical form where it was, and a field not read is
+written when it differs from what its absence means.  Objects made in Python (``source`` None) write
+the canonical form of :func:`cue_to_json`.
+
+What a device accepts (MSC command names and cue text, QLab/Eos actions) is a protocol fact of the
+drivers, which the show layer does not import: :func:`rehearse.cues.checks.protocol_errors` checks it
+before a run and in ``rehearse cues check``.  Here: structure, types and ranges.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import re
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from decimal import Decimal
 from typing import Any
 
-from . import CueError
+from ..errors import RehearseError
+
+
+class CueError(RehearseError, ValueError):
+    """A bad cue, cue list or playback request; the message names the JSON path or the cue number.
+
+    Defined here, where cues are read; :mod:`rehearse.cues` re-exports the same class."""
+
 
 TRIGGERS = ("go", "at", "follow", "hang")
 ACTIONS = ("look", "msc", "osc", "floor", "follow")
 _NUMBER = re.compile(r"^(\d{1,6})(\.\d{1,3})?([A-Za-z]{0,3})$")
+_MSC_COMMAND = re.compile(r"^[A-Z_]{1,24}$")
 
 
 def number_key(number: str) -> tuple[Decimal, str]:
@@ -54,6 +80,11 @@ def number_key(number: str) -> tuple[Decimal, str]:
     return Decimal(m.group(1) + (m.group(2) or "")), m.group(3)
 
 
+def _source() -> Any:
+    """The JSON object a value was read from (None: made in Python); never compared, see the module doc."""
+    return field(default=None, compare=False, repr=False)
+
+
 @dataclass(frozen=True)
 class Trigger:
     """When a cue fires: ``go``; ``at`` (measure, beat); ``follow``/``hang`` after ``wait_s`` seconds."""
@@ -62,6 +93,18 @@ class Trigger:
     measure: int = 0
     beat: float = 1.0
     wait_s: float = 0.0
+    source: dict | None = _source()
+
+    def to_json(self) -> dict:
+        """The trigger's JSON object (as read when it was read; see the module doc)."""
+        full: dict[str, Any] = {"type": self.type}
+        if self.type == "at":
+            full.update(measure=self.measure, beat=self.beat)
+        elif self.type in ("follow", "hang"):
+            full["wait_s"] = self.wait_s
+        if self.source is None:
+            return full
+        return _as_read(self, full, {"beat": 1.0, "wait_s": 0.0})
 
 
 PARAMETERS = ("intensity", "colour", "pan", "tilt", "zoom", "focus")  # a fixture's tracked parameters
@@ -81,10 +124,16 @@ class FixtureLevel:
     tilt: float | None = None
     zoom: float | None = None
     focus: float | None = None
+    source: dict | None = _source()
 
     def values(self) -> dict[str, float | str]:
         """The parameters this look sets, by name (:data:`PARAMETERS` order)."""
         return {p: v for p in PARAMETERS if (v := getattr(self, p)) is not None}
+
+    def to_json(self) -> dict:
+        """The fixture entry's JSON object: the parameters set."""
+        full = self.values()
+        return full if self.source is None else _as_read(self, full, {})
 
 
 @dataclass(frozen=True)
@@ -104,10 +153,27 @@ class LookAction:
     output: str = ""
     block: bool = False
     all_fade: bool = False
+    source: dict | None = _source()
 
     @property
     def duration_s(self) -> float:
         return max(self.up_delay_s + self.up_s, self.down_delay_s + self.down_s)
+
+    def to_json(self) -> dict:
+        """The action's JSON object (``{"type": "look", ...}``)."""
+        full: dict[str, Any] = {"type": "look"}
+        if self.channels or self.source is not None:
+            full["channels"] = {str(k): v for k, v in sorted(self.channels.items())}
+        if self.fixtures or self.source is not None:
+            full["fixtures"] = {n: f.to_json() for n, f in self.fixtures.items()}
+        full.update(up_s=self.up_s, down_s=self.down_s, up_delay_s=self.up_delay_s, down_delay_s=self.down_delay_s)
+        if self.source is None:
+            full.update({k: True for k in ("block", "all_fade") if getattr(self, k)})
+            return _with_output(full, self.output)
+        full.update(output=self.output, block=self.block, all_fade=self.all_fade)
+        absent = {"channels": {}, "fixtures": {}, "up_s": 0.0, "down_s": self.up_s, "up_delay_s": 0.0,
+                  "down_delay_s": 0.0, "output": "", "block": False, "all_fade": False}
+        return _as_read(self, full, absent, {"time_s": ("up_s", "down_s")})
 
 
 @dataclass(frozen=True)
@@ -125,6 +191,22 @@ class MscAction:
     macro: int = 0
     output: str = ""
     duration_s: float = 0.0
+    source: dict | None = _source()
+
+    def to_json(self) -> dict:
+        """The action's JSON object (``{"type": "msc", ...}``)."""
+        full: dict[str, Any] = {"type": "msc", "command": self.command, "cue": self.cue, "list": self.list,
+                                "path": self.path, "device": self.device, "format": self.format}
+        if self.source is None:
+            if self.command == "SET":
+                full.update(control=self.control, value=self.value)
+            if self.command == "FIRE":
+                full["macro"] = self.macro
+            return _with_output(full, self.output)
+        full.update(control=self.control, value=self.value, macro=self.macro, output=self.output)
+        absent = {"command": "GO", "cue": "", "list": "", "path": "", "device": 0x7F, "format": "lighting",
+                  "control": 0, "value": 0, "macro": 0, "output": ""}
+        return _as_read(self, full, absent)
 
 
 @dataclass(frozen=True)
@@ -139,6 +221,18 @@ class OscAction:
     args: tuple = ()
     output: str = ""
     duration_s: float = 0.0
+    source: dict | None = _source()
+
+    def to_json(self) -> dict:
+        """The action's JSON object (``{"type": "osc", ...}``)."""
+        if self.source is None:
+            full: dict[str, Any] = {"type": "osc", **({"address": self.address, "args": list(self.args)} if self.address else
+                                    {"target": self.target, "action": self.action, "cue": self.cue, "list": self.list})}  # fmt: skip
+            return _with_output(full, self.output)
+        full = {"type": "osc", "target": self.target, "action": self.action, "cue": self.cue, "list": self.list,
+                "address": self.address, "args": list(self.args), "output": self.output}
+        absent = {"target": "", "action": "", "cue": "", "list": "1", "address": "", "args": [], "output": ""}
+        return _as_read(self, full, absent)
 
 
 @dataclass(frozen=True)
@@ -149,6 +243,15 @@ class FloorAction:
     measure: int = 0
     output: str = ""
     duration_s: float = 0.0
+    source: dict | None = _source()
+
+    def to_json(self) -> dict:
+        """The action's JSON object (``{"type": "floor", ...}``)."""
+        full: dict[str, Any] = {"type": "floor", "group": self.group, "measure": self.measure}
+        if self.source is None:
+            return _with_output(full, self.output)
+        full["output"] = self.output
+        return _as_read(self, full, {"group": "all", "measure": 0, "output": ""})
 
 
 @dataclass(frozen=True)
@@ -160,6 +263,14 @@ class FollowAction:
     dancer: str = ""
     output: str = ""
     duration_s: float = 0.0
+    source: dict | None = _source()
+
+    def to_json(self) -> dict:
+        """The action's JSON object (``{"type": "follow", "head": ..., "dancer": ...}``)."""
+        full: dict[str, Any] = {"type": "follow", "head": self.head, "dancer": self.dancer}
+        if self.source is None:
+            return _with_output(full, self.output)
+        return _as_read(self, full, {"dancer": ""})
 
 
 Action = LookAction | MscAction | OscAction | FloorAction | FollowAction
@@ -174,6 +285,7 @@ class Cue:
     trigger: Trigger = field(default_factory=Trigger)
     actions: tuple[Action, ...] = ()
     notes: str = ""
+    source: dict | None = _source()
 
     @property
     def key(self) -> tuple[Decimal, str]:
@@ -192,6 +304,61 @@ class Cue:
         if t.type in ("follow", "hang"):
             return f"{t.type} {t.wait_s:g} s"
         return "GO"
+
+    def to_json(self) -> dict:
+        """The cue's JSON object: as read when it was read (see the module doc), else :func:`cue_to_json`'s form."""
+        full: dict[str, Any] = {"number": self.number, "label": self.label, "trigger": self.trigger.to_json(),
+                                "actions": [a.to_json() for a in self.actions]}
+        if self.source is None:
+            return full | ({"notes": self.notes} if self.notes else {})
+        full["notes"] = self.notes
+        return _as_read(self, full, {"label": "", "trigger": {"type": "go"}, "actions": [], "notes": ""})
+
+
+def _with_output(d: dict, output: str) -> dict:
+    if output:
+        d["output"] = output
+    return d
+
+
+def _as_read(obj: Any, full: dict[str, Any], absent: dict[str, Any],
+             covers: dict[str, tuple[str, ...]] | None = None) -> dict[str, Any]:
+    """``obj``'s JSON written as it was read (``obj.source``): each key read whose field(s) still mean what was
+    read keeps its text (``covers``: a key that sets other fields, ``time_s`` -> up_s and down_s); a changed
+    one takes its value from ``full`` (every key, canonical values); then every key of ``full`` not read and
+    not covered, when it differs from what its absence means (``absent``)."""
+    src: dict = obj.source
+    covers = covers or {}
+    was = _parse_like(obj, src)  # what the source means: the fields compared with obj's own
+
+    def fields(k: str) -> tuple[str, ...]:
+        return covers.get(k, (k,) if k != "type" or hasattr(obj, "type") else ())
+
+    out: dict[str, Any] = {}
+    covered: set[str] = set()
+    for k, raw in src.items():
+        if all(getattr(was, f) == getattr(obj, f) for f in fields(k)):
+            out[k] = copy.deepcopy(raw)
+        elif k in full:
+            out[k] = full[k]
+        else:
+            continue
+        covered.update(fields(k))
+    for k, v in full.items():
+        if k not in out and not (fields(k) and set(fields(k)) <= covered) and not (k in absent and absent[k] == v):
+            out[k] = v
+    return out
+
+
+def _parse_like(obj: Any, src: dict) -> Any:
+    """``src`` read again as what ``obj`` is (it was read once, so it reads)."""
+    if isinstance(obj, Cue):
+        return parse_cue(src, "$")
+    if isinstance(obj, Trigger):
+        return _trigger(src, "$")
+    if isinstance(obj, FixtureLevel):
+        return _fixture(src, "$")
+    return _action(src, "$")
 
 
 # -- parsing -----------------------------------------------------------------------
@@ -245,13 +412,15 @@ def _show(v: Any) -> str:
 def _trigger(obj: Any, path: str) -> Trigger:
     p = _P(obj, path, ("type", "measure", "beat", "wait_s"))
     kind = p.get("type", str, _REQUIRED)
+    src = copy.deepcopy(obj)
     if kind not in TRIGGERS:
         raise CueError(f"{path}.type: expected one of {list(TRIGGERS)}, got {kind!r}")
     if kind == "at":
-        return Trigger("at", measure=p.get("measure", int, _REQUIRED, lo=1, hi=100000), beat=p.get("beat", float, 1.0, lo=1, hi=64))
+        return Trigger("at", measure=p.get("measure", int, _REQUIRED, lo=1, hi=100000),
+                       beat=p.get("beat", float, 1.0, lo=1, hi=64), source=src)
     if kind in ("follow", "hang"):
-        return Trigger(kind, wait_s=p.get("wait_s", float, 0.0, lo=-3600 if kind == "hang" else 0, hi=3600))
-    return Trigger("go")
+        return Trigger(kind, wait_s=p.get("wait_s", float, 0.0, lo=-3600 if kind == "hang" else 0, hi=3600), source=src)
+    return Trigger("go", source=src)
 
 
 def _colour(v: Any, path: str) -> str:
@@ -260,12 +429,24 @@ def _colour(v: Any, path: str) -> str:
     return v.lower()
 
 
+def _fixture(fv: Any, path: str) -> FixtureLevel:
+    fp = _P(fv, path, PARAMETERS)
+    col = fv.get("colour")
+    return FixtureLevel(
+        fp.get("intensity", float, None, lo=0, hi=1), None if col is None else _colour(col, f"{fp.path}.colour"),
+        fp.get("pan", float, None, lo=-360, hi=360), fp.get("tilt", float, None, lo=-180, hi=180),
+        fp.get("zoom", float, None, lo=0, hi=1), fp.get("focus", float, None, lo=0, hi=1), source=copy.deepcopy(fv),
+    )
+
+
 def _action(obj: Any, path: str) -> Action:
+    """One action from its JSON object (structure, types and ranges; protocols: the module doc)."""
     if not isinstance(obj, dict):
         raise CueError(f"{path}: expected an object, got {_show(obj)}")
     kind = obj.get("type")
     if kind not in ACTIONS:
         raise CueError(f"{path}.type: expected one of {list(ACTIONS)}, got {_show(kind)}")
+    src = copy.deepcopy(obj)
     if kind == "look":
         p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output",
                            "block", "all_fade"))  # fmt: skip
@@ -278,80 +459,54 @@ def _action(obj: Any, path: str) -> Action:
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
                 raise CueError(f"{where}: expected a DMX value 0..255, got {_show(v)}")
             channels[int(k)] = v
-        fixtures: dict[str, FixtureLevel] = {}
-        for name, fv in p.get("fixtures", dict, {}).items():
-            fp = _P(fv, f"{path}.fixtures.{name}", PARAMETERS)
-            col = fv.get("colour")
-            fixtures[name] = FixtureLevel(
-                fp.get("intensity", float, None, lo=0, hi=1), None if col is None else _colour(col, f"{fp.path}.colour"),
-                fp.get("pan", float, None, lo=-360, hi=360), fp.get("tilt", float, None, lo=-180, hi=180),
-                fp.get("zoom", float, None, lo=0, hi=1), fp.get("focus", float, None, lo=0, hi=1),
-            )
+        fixtures = {name: _fixture(fv, f"{path}.fixtures.{name}") for name, fv in p.get("fixtures", dict, {}).items()}
         both = p.get("time_s", float, None, lo=0, hi=3600)
         up = p.get("up_s", float, both if both is not None else 0.0, lo=0, hi=3600)
         down = p.get("down_s", float, both if both is not None else up, lo=0, hi=3600)
         return LookAction(
             channels, fixtures, up, down,
             p.get("up_delay_s", float, 0.0, lo=0, hi=3600), p.get("down_delay_s", float, 0.0, lo=0, hi=3600),
-            p.get("output", str, ""), p.get("block", bool, False), p.get("all_fade", bool, False),
+            p.get("output", str, ""), p.get("block", bool, False), p.get("all_fade", bool, False), source=src,
         )  # fmt: skip
     if kind == "msc":
         p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
-        from rehearse.drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
-
         cmd = p.get("command", str, "GO").upper()
-        if cmd not in MSC_COMMANDS:
-            raise CueError(f"{path}.command: expected one of {list(MSC_COMMANDS)}, got {cmd!r}")
+        if not _MSC_COMMAND.match(cmd):
+            raise CueError(f"{path}.command: expected an MSC command name such as GO, got {cmd!r}")
         fmt = obj.get("format", "lighting")
-        if isinstance(fmt, str) and fmt.lower() not in MSC_FORMATS:
-            raise CueError(f"{path}.format: expected one of {list(MSC_FORMATS)} or 1..127, got {fmt!r}")
-        if not isinstance(fmt, str):
+        if isinstance(fmt, str):
+            fmt = p.get("format", str, "lighting")
+        else:
             fmt = p.get("format", int, 1, lo=1, hi=127)
-        a = MscAction(
+        return MscAction(
             cmd, _cue_text(p, "cue"), _cue_text(p, "list"), _cue_text(p, "path"),
             p.get("device", int, 0x7F, lo=0, hi=0x7F), fmt,
             p.get("control", int, 0, lo=0, hi=16383), p.get("value", int, 0, lo=0, hi=16383),
-            p.get("macro", int, 0, lo=0, hi=127), p.get("output", str, ""),
+            p.get("macro", int, 0, lo=0, hi=127), p.get("output", str, ""), source=src,
         )  # fmt: skip
-        try:
-            encode_msc(MscMessage(a.command, a.device, 0x01, a.cue, a.list, a.path, a.control, a.value, a.macro,
-                                  (0, 0, 0, 0, 0) if cmd == "TIMED_GO" else None))  # fmt: skip
-        except MidiError as exc:
-            raise CueError(f"{path}: {exc}") from None
-        return a
     if kind == "osc":
         p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
-        from rehearse.drivers.osc.codec import OscError
-        from rehearse.drivers.osc.control import eos, qlab
-
         target = p.get("target", str, "")
         address = p.get("address", str, "")
         args = p.get("args", list, [])
         for i, a in enumerate(args):
             if not isinstance(a, int | float | str | bool) and a is not None:
                 raise CueError(f"{path}.args[{i}]: expected a number, string, boolean or null, got {_show(a)}")
-        a = OscAction(target, p.get("action", str, ""), _cue_text(p, "cue"), _cue_text(p, "list") or "1",
-                      address, tuple(args), p.get("output", str, ""))  # fmt: skip
-        try:
-            if address:
-                if target:
-                    raise CueError(f"{path}: give either target+action or address, not both")
-                if not address.startswith("/") or " " in address:
-                    raise CueError(f"{path}.address: expected an OSC address starting with '/', got {address!r}")
-            elif target == "qlab":
-                qlab(a.action, a.cue)
-            elif target == "eos":
-                eos(a.action, a.cue, a.list)
-            else:
-                raise CueError(f"{path}.target: expected 'qlab' or 'eos' (or give an address), got {target!r}")
-        except OscError as exc:
-            raise CueError(f"{path}: {exc}") from None
-        return a
+        if address:
+            if target:
+                raise CueError(f"{path}: give either target+action or address, not both")
+            if not address.startswith("/") or " " in address:
+                raise CueError(f"{path}.address: expected an OSC address starting with '/', got {address!r}")
+        elif target not in ("qlab", "eos"):
+            raise CueError(f"{path}.target: expected 'qlab' or 'eos' (or give an address), got {target!r}")
+        return OscAction(target, p.get("action", str, ""), _cue_text(p, "cue"), _cue_text(p, "list") or "1",
+                         address, tuple(args), p.get("output", str, ""), source=src)  # fmt: skip
     if kind == "follow":
         p = _P(obj, path, ("type", "head", "dancer"))
-        return FollowAction(p.get("head", str, _REQUIRED), p.get("dancer", str, ""))
+        return FollowAction(p.get("head", str, _REQUIRED), p.get("dancer", str, ""), source=src)
     p = _P(obj, path, ("type", "group", "measure", "output"))
-    return FloorAction(p.get("group", str, "all"), p.get("measure", int, 0, lo=0, hi=100000), p.get("output", str, ""))
+    return FloorAction(p.get("group", str, "all"), p.get("measure", int, 0, lo=0, hi=100000), p.get("output", str, ""),
+                       source=src)
 
 
 def _cue_text(p: _P, key: str) -> str:
@@ -378,14 +533,27 @@ def parse_cue(obj: Any, path: str = "$.cues[0]") -> Cue:
         _trigger(obj.get("trigger", {"type": "go"}), f"{path}.trigger"),
         tuple(_action(a, f"{path}.actions[{i}]") for i, a in enumerate(actions)),
         p.get("notes", str, ""),
+        source=copy.deepcopy(obj),
     )
 
 
 @dataclass(frozen=True)
 class CueList:
-    """Cues in number order (numbers are never rewritten)."""
+    """Cues in number order (numbers are never rewritten): what playback steps through."""
 
     cues: tuple[Cue, ...]
+
+    @classmethod
+    def of(cls, cues: Iterable[Cue], where: str = "$.cues") -> CueList:
+        """The cues (in document order, as :attr:`Show.cues <rehearse.show.document.Show.cues>` holds them)
+        in number order; numerically equal numbers are a CueError naming both positions (``where[i]``)."""
+        cues = tuple(cues)
+        seen: dict[tuple, int] = {}
+        for i, c in enumerate(cues):
+            if c.key in seen:
+                raise CueError(f"{where}[{i}].number: cue {c.number!r} duplicates {where}[{seen[c.key]}]")
+            seen[c.key] = i
+        return cls(tuple(sorted(cues, key=lambda c: c.key)))
 
     def index(self, number: str) -> int:
         """The position of cue ``number`` ("5" finds "5.0"); CueError if the list has no such cue."""
@@ -404,63 +572,33 @@ class CueList:
     def __len__(self) -> int:
         return len(self.cues)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Cue]:
         return iter(self.cues)
 
     def __getitem__(self, i: int) -> Cue:
         return self.cues[i]
 
 
-def parse_cues(objs: Any, where: str = "$.cues") -> CueList:
-    """The whole cue list from its JSON (a show's ``cues``), in number order; duplicate numbers (numerically
-    equal) are a CueError naming both JSON paths."""
+def cues_from_json(objs: Any, where: str = "$.cues") -> tuple[Cue, ...]:
+    """A show's cue list from its JSON, in document order (what ``Show.cues`` holds); duplicate numbers
+    (numerically equal) are a CueError naming both JSON paths, as every other problem names its path."""
     if not isinstance(objs, list):
         raise CueError(f"{where}: expected a list of cues, got {_show(objs)}")
-    cues = [parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs)]
-    seen: dict[tuple, int] = {}
-    for i, c in enumerate(cues):
-        if c.key in seen:
-            raise CueError(f"{where}[{i}].number: cue {c.number!r} duplicates {where}[{seen[c.key]}]")
-        seen[c.key] = i
-    return CueList(tuple(sorted(cues, key=lambda c: c.key)))
+    cues = tuple(parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs))
+    CueList.of(cues, where)  # the duplicate check
+    return cues
+
+
+def parse_cues(objs: Any, where: str = "$.cues") -> CueList:
+    """The whole cue list from its JSON, in number order (:func:`cues_from_json`, then :meth:`CueList.of`)."""
+    return CueList.of(cues_from_json(objs, where), where)
 
 
 def cue_to_json(cue: Cue) -> dict:
-    """The JSON object of a cue (the inverse of :func:`parse_cue` up to defaults)."""
-    t = cue.trigger
-    trig: dict = {"type": t.type}
-    if t.type == "at":
-        trig.update(measure=t.measure, beat=t.beat)
-    elif t.type in ("follow", "hang"):
-        trig["wait_s"] = t.wait_s
-    acts = []
-    for a in cue.actions:
-        if isinstance(a, LookAction):
-            d: dict = {"type": "look"}
-            if a.channels:
-                d["channels"] = {str(k): v for k, v in sorted(a.channels.items())}
-            if a.fixtures:
-                d["fixtures"] = {n: f.values() for n, f in a.fixtures.items()}
-            d.update(up_s=a.up_s, down_s=a.down_s, up_delay_s=a.up_delay_s, down_delay_s=a.down_delay_s)
-            d.update({k: True for k in ("block", "all_fade") if getattr(a, k)})
-        elif isinstance(a, MscAction):
-            d = {"type": "msc", "command": a.command, "cue": a.cue, "list": a.list, "path": a.path, "device": a.device,
-                 "format": a.format}  # fmt: skip
-            if a.command == "SET":
-                d.update(control=a.control, value=a.value)
-            if a.command == "FIRE":
-                d["macro"] = a.macro
-        elif isinstance(a, OscAction):
-            d = {"type": "osc", **({"address": a.address, "args": list(a.args)} if a.address else
-                                   {"target": a.target, "action": a.action, "cue": a.cue, "list": a.list})}  # fmt: skip
-        elif isinstance(a, FollowAction):
-            d = {"type": "follow", "head": a.head, "dancer": a.dancer}
-        else:
-            d = {"type": "floor", "group": a.group, "measure": a.measure}
-        if a.output:
-            d["output"] = a.output
-        acts.append(d)
-    out = {"number": cue.number, "label": cue.label, "trigger": trig, "actions": acts}
-    if cue.notes:
-        out["notes"] = cue.notes
-    return out
+    """The JSON object of a cue (the inverse of :func:`parse_cue`; :meth:`Cue.to_json`)."""
+    return cue.to_json()
+
+
+def cues_to_json(cues: Iterable[Cue]) -> list[dict]:
+    """The JSON list of cues in their order (``Show.to_json``'s ``cues``)."""
+    return [c.to_json() for c in cues]

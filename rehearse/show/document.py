@@ -13,10 +13,10 @@ have at most :data:`MAX_INT_DIGITS` digits, and arrays/objects nest at most
 :data:`MAX_JSON_DEPTH` deep (groups about 30 subgroup levels); each is a
 :class:`ShowError` naming the file, line and column.
 
-Steps, formations and motion segments are typed (:mod:`rehearse.show.model`), built and checked once
-by :meth:`Show.from_json` and written back byte for byte by :meth:`Show.to_json`; the cue list and the
-derived plan are still kept as their JSON (:func:`rehearse.cues.cuelist.parse_cues` and
-:func:`rehearse.stage.plan.plan_from_json` read them).
+Steps, formations and motion segments (:mod:`rehearse.show.model`) and the cue list
+(:mod:`rehearse.show.cues`) are typed, built and checked once by :meth:`Show.from_json` and written back
+byte for byte by :meth:`Show.to_json`; the derived plan is still kept as its JSON
+(:func:`rehearse.stage.plan.plan_from_json` reads it).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from typing import Any
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
 from ..music.timeline import TempoMap, TimelineError
+from .cues import Cue, CueError, CueList, cues_from_json, cues_to_json
 from .model import Formation, ModelError, Segment, StepEntry, formations_from_json, segments_from_json, steps_from_json
 
 SHOW_VERSION = 2  # 2: looks track (a fixture entry without "intensity" no longer means 1.0)
@@ -52,6 +53,17 @@ PALETTE = (
 
 class ShowError(RehearseError, ValueError):
     """A show document that cannot be read or is not valid; the message names file and JSON path."""
+
+
+class CueListError(ShowError):
+    """A show whose only problem is its cue list (the message names the first bad cue's JSON path).
+
+    ``show`` is the rest of the document, read and valid, with no cues; ``cue_json`` the cue list as written,
+    so a checker (``rehearse cues check``) can name every problem of it, not only the first."""
+
+    def __init__(self, message: str, show: Show, cue_json: Any) -> None:
+        super().__init__(message)
+        self.show, self.cue_json = show, cue_json
 
 
 # Migrations from older document versions: MIGRATIONS[n] turns a version-n dict into version n+1.
@@ -163,10 +175,11 @@ class Show:
     ``steps`` (:class:`~rehearse.show.model.StepEntry`: the step timeline per group, in measures),
     ``formations`` (:class:`~rehearse.show.model.Formation`) and ``segments``
     (:class:`~rehearse.show.model.Segment`: group motion over measure spans) are typed; edit them with
-    :func:`dataclasses.replace`.  ``cues`` and ``plan`` (the derived plan, as
-    :func:`rehearse.stage.plan.plan_json` stores it: per measure end ``[x m, y m, facing deg]`` per dancer)
-    are kept as their JSON; :func:`rehearse.cues.cuelist.parse_cues` and
-    :func:`rehearse.stage.plan.plan_from_json` read them.
+    :func:`dataclasses.replace`.  ``cues`` is a tuple of :class:`~rehearse.show.cues.Cue` in document
+    order (edit: a new tuple of :func:`dataclasses.replace`-d cues); :attr:`cue_list` is the
+    :class:`~rehearse.show.cues.CueList` in number order that playback uses.  ``plan`` (the derived plan,
+    as :func:`rehearse.stage.plan.plan_json` stores it: per measure end ``[x m, y m, facing deg]`` per
+    dancer) is kept as its JSON; :func:`rehearse.stage.plan.plan_from_json` reads it.
     """
 
     title: str
@@ -177,8 +190,13 @@ class Show:
     steps: list[StepEntry] = field(default_factory=list)
     formations: list[Formation] = field(default_factory=list)
     segments: list[Segment] = field(default_factory=list)
-    cues: list[dict] = field(default_factory=list)
+    cues: tuple[Cue, ...] = ()
     plan: dict | None = None
+
+    @property
+    def cue_list(self) -> CueList:
+        """The cues in number order (what playback steps through); CueError for numerically equal numbers."""
+        return CueList.of(self.cues)
 
     @property
     def dancer_ids(self) -> list[str]:
@@ -229,7 +247,7 @@ class Show:
             "steps": [s.to_json() for s in self.steps],
             "formations": [f.to_json() for f in self.formations],
             "segments": [s.to_json() for s in self.segments],
-            "cues": copy.deepcopy(self.cues),
+            "cues": cues_to_json(self.cues),
             "plan": copy.deepcopy(self.plan),
         }
 
@@ -254,7 +272,7 @@ class Show:
             segments = segments_from_json(data.get("segments", []))
         except ModelError as exc:
             raise ShowError(f"{where}: {exc}") from None
-        return cls(
+        show = cls(
             title=data["title"],
             music=Music(data["music"]["path"], tm),
             stage=stage,
@@ -263,9 +281,13 @@ class Show:
             steps=steps,
             formations=formations,
             segments=segments,
-            cues=list(data.get("cues", [])),
             plan=data.get("plan"),
         )
+        try:
+            show.cues = cues_from_json(data.get("cues", []))
+        except CueError as exc:
+            raise CueListError(f"{where}: {exc}", show, data.get("cues", [])) from None
+        return show
 
 
 def _group_json(g: Group) -> dict:

@@ -10,6 +10,7 @@ import pytest
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.checks import check_references
+from rehearse.show.cues import cues_from_json
 from rehearse.show.document import ShowError, load_show, new_show, save_show
 from rehearse.show.model import formations_from_json, segments_from_json
 
@@ -21,7 +22,7 @@ def show_path(tmp_path, segments, cues=(), formations=(CIRCLE, LINE)):
     show = new_show(TempoMap.constant(120, measures=16), 4, "references")
     show.formations = formations_from_json([dict(f) for f in formations])
     show.segments = segments_from_json(list(segments))
-    show.cues = list(cues)
+    show.cues = cues_from_json(list(cues))
     path = tmp_path / "show.json"
     save_show(show, path)
     return path

@@ -9,9 +9,9 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.cues.checks import check_cue_list, osc_output
-from rehearse.cues.cuelist import OscAction
 from rehearse.cues.outputs import parse_outputs
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import OscAction
 from rehearse.show.document import new_show, save_show
 
 

@@ -15,11 +15,11 @@ from hypothesis import strategies as st
 
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock, MidiClockSource, MtcSource, parse_clock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.midi import encode_quarter_frames
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import cues_from_json, parse_cues
 from tests.conftest import require_program
 from tests.drivers.peers import Jackd, wait_for
 
@@ -180,7 +180,7 @@ def audio_show(tmp_path, cues: list[dict], song_name: str | None = "song.wav"):
     from rehearse.show.document import new_show, save_show
 
     show = new_show(TM, 4, "audio clock", song_path=song_name)
-    show.cues = cues
+    show.cues = cues_from_json(cues)
     path = tmp_path / "show.json"
     save_show(show, path)
     return path

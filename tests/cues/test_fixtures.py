@@ -15,13 +15,13 @@ from hypothesis import strategies as st
 from rehearse.config import CONFIG_FILES
 from rehearse.cues import fixtures as fxmod
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.fixtures import ProfileError, find_profile, parse_profiles, read_profiles, resolve_profile
 from rehearse.cues.looks import load_rig
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.floor import FloorError
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import parse_cues
 from tests.conftest import missing
 
 SHIPPED = CONFIG_FILES / "fixtures"

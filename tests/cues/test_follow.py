@@ -15,7 +15,6 @@ import pytest
 from rehearse.cli import main
 from rehearse.cues import CueError
 from rehearse.cues.checks import check_cue_list
-from rehearse.cues.cuelist import FollowAction, cue_to_json, parse_cue
 from rehearse.cues.follow import (
     DEFAULT_PAN_SPEED_DEG_S,
     DEFAULT_TILT_SPEED_DEG_S,
@@ -35,6 +34,7 @@ from rehearse.cues.looks import load_rig
 from rehearse.drivers.floor import MovingHead
 from rehearse.drivers.psn import DEFAULT_GROUP, Packet, PsnSender, Tracker
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import FollowAction, cue_to_json, cues_from_json, parse_cue
 from rehearse.show.document import new_show, save_show
 from tests.drivers.peers import free_port
 
@@ -219,11 +219,11 @@ def test_check_refuses_an_unknown_head_or_dancer(heads) -> None:
 
 def test_cues_check_cli_names_the_unknown_dancer(tmp_path, capsys) -> None:
     show = new_show(TempoMap.constant(120, measures=4), 4, "follow check")
-    show.cues = [{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d9"}]}]
+    show.cues = cues_from_json([{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d9"}]}])
     save_show(show, tmp_path / "show.json")
     assert main(["cues", "check", str(tmp_path / "show.json"), "--rig", str(DEMO_RIG)]) == 2
     assert "$.cues[0].actions[0].dancer" in capsys.readouterr().err
-    show.cues = [{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d4"}]}]
+    show.cues = cues_from_json([{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d4"}]}])
     save_show(show, tmp_path / "show.json")
     assert main(["cues", "check", str(tmp_path / "show.json"), "--rig", str(DEMO_RIG)]) == 0
 
@@ -251,9 +251,9 @@ def test_cues_run_follows_a_dancer_from_a_psn_stream_and_hands_over(tmp_path, he
     if not _multicast_on_loopback():
         pytest.skip("no multicast on loopback here")
     show = new_show(TempoMap.constant(120, measures=8), 8, "follow e2e")
-    show.cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 1.0}}}]},
+    show.cues = cues_from_json([{"number": "1", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 1.0}}}]},
                  {"number": "2", "actions": [{"type": "follow", "head": "mh1", "dancer": "d5"}]},
-                 {"number": "3", "label": "the run goes on a while after the hand-over"}]
+                 {"number": "3", "label": "the run goes on a while after the hand-over"}])
     save_show(show, tmp_path / "show.json")
     port = free_port()
     a, b, c = (-1.0, 3.0), (1.5, 2.0), (2.0, 5.0)
@@ -343,7 +343,7 @@ def test_cues_run_follows_a_dancer_on_camera_with_the_calibration_on_stdin(tmp_p
     write_video(tmp_path / "cam.avi", render_plan(np.arange(15) / 30, pos, np.zeros((15, 2)), r=r), r.fps, r.size)
     calibration_for(r.homography(), r.size).save(tmp_path / "calib.toml")
     show = new_show(TempoMap.constant(120, measures=8), 2, "camera follow")
-    show.cues = [{"number": "1"}, {"number": "2"}]
+    show.cues = cues_from_json([{"number": "1"}, {"number": "2"}])
     save_show(show, tmp_path / "show.json")
     run = subprocess.run([sys.executable, "-m", "rehearse", "cues", "run", str(tmp_path / "show.json"), "--headless",
                           "--rig", str(DEMO_RIG), "--out", "dmx=sim", "--follow", "mh1=d1",
@@ -364,7 +364,7 @@ def test_a_follow_cue_without_tracking_follows_the_plan(tmp_path, heads) -> None
     (d1 walks along y = 2 m from x = -2 to 2 over the first 4 s)."""
     show = new_show(TempoMap.constant(120, measures=8), 1, "plan follow")
     show.plan = one_dancer_plan()
-    show.cues = [{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d1"}]}, {"number": "2"}]
+    show.cues = cues_from_json([{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d1"}]}, {"number": "2"}])
     save_show(show, tmp_path / "show.json")
     log, trace = tmp_path / "log.jsonl", tmp_path / "trace.jsonl"
     assert main(["cues", "run", str(tmp_path / "show.json"), "--headless", "--rig", str(DEMO_RIG), "--out", "dmx=sim",

@@ -12,13 +12,13 @@ from hypothesis import strategies as st
 
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.headless import DEMO_OUTPUTS, control_command, default_demo_cues, show_context
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.osc.codec import OscDecodeError, encode_message
 from rehearse.drivers.osc.control import ControlPolicy, ControlRefused, parse_control
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import CueList, Trigger
 from rehearse.show.document import new_show
 
 PASS = "s3cret"
@@ -30,8 +30,8 @@ def player():
     """A running player with the demo cue list of an 8-dancer show on simulated devices, every cue a GO cue:
     only a command moves it (clock, follow and hang cues would fire between a command and the check)."""
     show = new_show(TempoMap.constant(240, (4, 4), 16), 8, "Groove", "song.mid")
-    cues = [c | {"trigger": {"type": "go"}} for c in default_demo_cues(show)]
-    p = Player(parse_cues(cues), show.music.tempo_map, InternalClock(),
+    cues = [replace(c, trigger=Trigger("go")) for c in default_demo_cues(show)]
+    p = Player(CueList.of(cues), show.music.tempo_map, InternalClock(),
                parse_outputs(list(DEMO_OUTPUTS)), min_go_interval_s=0.0, realtime=False, **show_context(show))
     p.start(run_clock=False)
     yield p

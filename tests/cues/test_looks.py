@@ -10,11 +10,11 @@ import pytest
 from rehearse.config import DEVICE_RIGS
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import FixtureLevel, LookAction, cue_to_json, parse_cues
 from rehearse.cues.looks import Fixture, default_patch, load_rig, look_channels, tracked_channels
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import FixtureLevel, LookAction, cue_to_json, parse_cues
 from rehearse.show.document import SHOW_VERSION, loads_show, new_show
 
 
@@ -107,10 +107,10 @@ def test_a_version_1_show_keeps_what_its_looks_meant():
         {"type": "look", "fixtures": {"wash1": {"colour": "#ff0000"}, "wash2": {"intensity": 0.4}}}]}]  # fmt: skip
     loaded = loads_show(json.dumps(data), "old.json")
     # version 1: an entry without intensity meant full; written out, it still does under tracking
-    assert loaded.cues[0]["actions"][0]["fixtures"] == {"wash1": {"colour": "#ff0000", "intensity": 1.0},
+    assert loaded.cues[0].to_json()["actions"][0]["fixtures"] == {"wash1": {"colour": "#ff0000", "intensity": 1.0},
                                                         "wash2": {"intensity": 0.4}}  # fmt: skip
     assert loaded.to_json()["version"] == SHOW_VERSION == 2
-    _, frame = run(loaded.cues)
+    _, frame = run([c.to_json() for c in loaded.cues])
     assert frame[:4] == bytes([255, 255, 0, 0])
 
 

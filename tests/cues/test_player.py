@@ -9,11 +9,11 @@ import pytest
 
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.floor import MovingHead
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import parse_cues
 
 TM = TempoMap.constant(240, measures=16)  # 4/4 at 240 bpm: one measure per second, a beat per 0.25 s
 

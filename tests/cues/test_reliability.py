@@ -13,12 +13,12 @@ import time
 import pytest
 
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import Output, Outputs
 from rehearse.cues.player import Player
 from rehearse.drivers.enttec import EnttecPro
 from rehearse.drivers.sim import SimEnttecWidget
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import parse_cues
 from tests.conftest import require_program
 from tests.drivers.peers import PtyPair
 

@@ -16,6 +16,7 @@ from rehearse.drivers.camera import Camera
 from rehearse.drivers.sim_camera import SimCamera
 from rehearse.footage import read_footage
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import cues_from_json
 from rehearse.show.document import new_show, save_show
 
 
@@ -139,8 +140,8 @@ def clip(tmp_path_factory):
 def test_cues_run_records_the_camera_on_the_show_clock(tmp_path, clip, capsys) -> None:
     tm = TempoMap.constant(240, measures=8)
     show = new_show(tm, 2, "video test")
-    show.cues = [{"number": "1", "label": "go", "trigger": {"type": "go"}, "actions": []},
-                 {"number": "2", "label": "m3", "trigger": {"type": "at", "measure": 3, "beat": 1}, "actions": []}]
+    show.cues = cues_from_json([{"number": "1", "label": "go", "trigger": {"type": "go"}, "actions": []},
+                 {"number": "2", "label": "m3", "trigger": {"type": "at", "measure": 3, "beat": 1}, "actions": []}])
     save_show(show, tmp_path / "show.json")
     code = main(["cues", "run", str(tmp_path / "show.json"), "--headless", "--start", "now", "--camera", str(clip),
                  "--video", str(tmp_path / "video"), "--camera-latency", "0.05"])

@@ -13,12 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.looks import default_patch, load_rig
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.cues.tracking import Tracked, track, tracking_table
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import cues_from_json, parse_cues
 from tests.conftest import require_program
 from tests.drivers.peers import PtyPair, wait_for
 
@@ -375,7 +375,7 @@ def test_cues_list_shows_moves_blocks_and_tracked_values(tmp_path, capsys):
     from rehearse.show.document import new_show, save_show
 
     show = new_show(TempoMap.constant(120, measures=8), 2, "tracking")
-    show.cues = CUES
+    show.cues = cues_from_json(CUES)
     save_show(show, tmp_path / "show.json")
     assert main(["cues", "list", str(tmp_path / "show.json"), "--tracking"]) == 0
     lines = capsys.readouterr().out.splitlines()

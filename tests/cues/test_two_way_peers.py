@@ -11,12 +11,12 @@ import pytest
 
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.outputs import parse_outputs
 from rehearse.cues.player import Player
 from rehearse.cues.screen import reply_lines
 from rehearse.drivers.osc_peers import EosPeer, QLabPeer
 from rehearse.music.timeline import TempoMap
+from rehearse.show.cues import parse_cues
 from tests.drivers.fake_controllers import FakeEos, FakeQLab
 from tests.drivers.peers import free_port, wait_for
 

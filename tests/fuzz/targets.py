@@ -35,7 +35,6 @@ import numpy as np
 from rehearse.config import DEFAULT_PATH, MOCAP_PRESETS, ConfigError, config_from_text
 from rehearse.cues import CueError
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.cuelist import parse_cues
 from rehearse.cues.headless import DEMO_OUTPUTS, DEMO_RIG, control_command, default_demo_cues, show_context
 from rehearse.cues.looks import load_rig
 from rehearse.cues.outputs import parse_outputs
@@ -77,6 +76,7 @@ from rehearse.record.recorder import Recorder, RecordError, motion_to_joint_arra
 from rehearse.record.studio import clip_stream
 from rehearse.record.take_log import MAGIC as TAKE_MAGIC
 from rehearse.record.take_log import TakeLogError, TakeLogWriter
+from rehearse.show.cues import CueList
 from rehearse.show.document import Group, ShowError, dumps_show, loads_show, new_show
 from rehearse.show.model import steps_from_json
 
@@ -560,7 +560,7 @@ def _control_player() -> Player:
         held[0].close()
     show = new_show(TempoMap.constant(240, (4, 4), 16), 8, "Groove", "song.mid")  # 1 s measures
     patch, heads = load_rig(DEMO_RIG)
-    player = Player(parse_cues(default_demo_cues(show)), show.music.tempo_map, InternalClock(),
+    player = Player(CueList.of(default_demo_cues(show)), show.music.tempo_map, InternalClock(),
                     parse_outputs(list(DEMO_OUTPUTS)), patch=patch, heads=heads, min_go_interval_s=0.0,
                     realtime=False, **show_context(show))
     player.start(run_clock=False)
