@@ -20,7 +20,6 @@ nothing is read or written.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..music.edits import EditMap, align_measures, apply_edits_mapped
 from ..music.timeline import TempoMap
+from .cues import Cue, FloorAction
 from .document import Music, Show
 
 if TYPE_CHECKING:
@@ -183,47 +183,36 @@ class _CueTimes:
 
 
 def _read_cues(show: Show) -> list[_CueTimes]:
-    """The measure-addressed parts of the show's cues, in document order (typed cues or their JSON)."""
+    """The measure-addressed parts of the show's cues (:class:`~rehearse.show.cues.Cue`), in document order."""
     out = []
     for c in show.cues:
-        if isinstance(c, dict):
-            t = c.get("trigger") or {}
-            at = (int(t["measure"]), float(t.get("beat", 1))) if t.get("type") == "at" else None
-            floors = tuple(int(a.get("measure", 0)) for a in c.get("actions", []) if a.get("type") == "floor")
-            out.append(_CueTimes(str(c.get("number", "")), str(c.get("label", "")), at, floors))
-        else:
-            t = c.trigger
-            at = (int(t.measure), float(t.beat)) if t.type == "at" else None
-            floors = tuple(int(a.measure) for a in c.actions if type(a).__name__ == "FloorAction")
-            out.append(_CueTimes(c.number, c.label, at, floors))
+        t = c.trigger
+        at = (int(t.measure), float(t.beat)) if t.type == "at" else None
+        floors = tuple(int(a.measure) for a in c.actions if isinstance(a, FloorAction))
+        out.append(_CueTimes(c.number, c.label, at, floors))
     return out
 
 
-def _write_cues(show: Show, times: list[_CueTimes]) -> Any:
-    """The show's cues with the measures of ``times`` (same order as :func:`_read_cues`), in the show's form."""
+def _write_cues(show: Show, times: list[_CueTimes]) -> tuple[Cue, ...]:
+    """The show's cues with the measures of ``times`` (same order as :func:`_read_cues`), made with
+    :func:`dataclasses.replace` so everything else of each cue is written back as it was read."""
     out = []
     for c, ct in zip(show.cues, times, strict=True):
-        if isinstance(c, dict):
-            c = copy.deepcopy(c)
-            if ct.at is not None:
-                beat = ct.at[1]
-                c["trigger"] = {**c["trigger"], "measure": ct.at[0],
-                                "beat": int(beat) if float(beat).is_integer() else round(beat, 6)}
-            floors = iter(ct.floors)
-            for a in c.get("actions", []):
-                if a.get("type") == "floor":
-                    a["measure"] = next(floors)
-            out.append(c)
-        else:
-            trig = c.trigger if ct.at is None else dataclasses.replace(c.trigger, measure=ct.at[0], beat=ct.at[1])
-            floors = iter(ct.floors)
-            actions = tuple(dataclasses.replace(a, measure=next(floors)) if type(a).__name__ == "FloorAction" else a
-                            for a in c.actions)
-            out.append(dataclasses.replace(c, trigger=trig, actions=actions))
-    return type(show.cues)(out) if isinstance(show.cues, tuple) else out
+        trig = c.trigger if ct.at is None else dataclasses.replace(c.trigger, measure=ct.at[0], beat=_beat(ct.at[1]))
+        floors = iter(ct.floors)
+        actions = tuple(dataclasses.replace(a, measure=next(floors)) if isinstance(a, FloorAction) else a
+                        for a in c.actions)
+        out.append(c if (trig == c.trigger and actions == c.actions)
+                   else dataclasses.replace(c, trigger=trig, actions=actions))
+    return tuple(out)
 
 
-def _move_cues(show: Show, emap: EditMap, changes: list[Change]) -> Any:
+def _beat(b: float) -> float:
+    """A beat as the show writes it: a whole beat stays a whole number (1, not 1.0)."""
+    return int(b) if float(b).is_integer() else round(b, 6)
+
+
+def _move_cues(show: Show, emap: EditMap, changes: list[Change]) -> tuple[Cue, ...]:
     moved = []
     last = emap.new_count
     for ct in _read_cues(show):

@@ -48,6 +48,7 @@ def test_a_stage_80_percent_the_size_keeps_the_spacing_and_adds_no_speed_warning
     listed = {m for m, *_ in rep.too_close}
     for m, d in enumerate(_separations(new), 1):  # at every measure end: kept, or listed
         assert d >= own_min - SEPARATION_SLACK or m in listed, m
+    assert not listed  # on the demo, kept everywhere
     old_speed = {(w.dancer, w.measure) for w in original.warnings if w.kind == "speed"}
     new_speed = [w for w in new.warnings if w.kind == "speed" and (w.dancer, w.measure) not in old_speed]
     assert all(w in rep.new_warnings for w in new_speed)  # a new speed warning is never silent
