@@ -1,8 +1,10 @@
-"""Create and check show documents.
+"""Create, check, compare and merge show documents.
 
   rehearse show new --song SONG.mid --dancers 8 -o show.json [--title "Spring piece"]
   rehearse show check show.json [--rig RIG.toml] [--out NAME=SPEC ...] [--json]
   rehearse show new --bpm 120 --measures 16 -o - | rehearse show check -      (- : stdout / stdin)
+  rehearse show diff monday.json tuesday.json [--json] [--sheets sheets/]
+  rehearse show merge base.json mine.json theirs.json -o merged.json [--prefer mine|theirs] [--json]
 
 A show is one JSON file: the song and a snapshot of its tempo map (so the show
 opens without the MIDI file), the stage, the dancers and their groups, the step
@@ -34,9 +36,66 @@ import os
 from pathlib import Path
 
 from .songopts import add_tempo_arguments, tempo_map_from_args
-from .streams import is_stdio, write_bytes, writes
+from .streams import FOLDER, is_stdio, write_bytes, writes
 
 log = logging.getLogger(__name__)
+
+DIFF_HELP = """\
+What changed from OLD to NEW, per dancer and per measure (rehearse.show.versions).  Measures are
+matched first: when the song changed (measures added or removed, tempo, meter, markers) the two
+songs' measures are aligned, so "two measures added to the chorus" is one song change and every later
+measure is compared with the measure it was.  Per dancer: marks (the plan's place at each measure's
+end; moved more than 5 cm), facing (over 10 degrees), paths (over 10 cm apart inside a measure),
+steps (added, removed, changed: step, foot, style) and groups; cues by number (added, removed,
+moved, changed); formations and segments.  Marks come from each show's stored plan, or from a plan
+evaluated now when it has none; the first line says which.  Exit 0 when nothing changed, 1 when
+something did.
+
+examples:
+  rehearse show diff monday.json tuesday.json
+  rehearse show diff monday.json tuesday.json --sheets sheets/    # a page per dancer + the stage manager's
+  rehearse show diff monday.json tuesday.json --json | jq '.dancers.d3.changes'
+
+JSON contract (show diff --json):
+  {"same": bool, "marks": {"old": "stored"|"evaluated", "new": ...},
+   "song": {"measures": {"old": int, "new": int}, "matched_by": "identity"|"aligned"|"edits",
+            "measure_map": [new measure or null, per old measure],
+            "changes": [{"kind": "measures_added"|"measures_removed"|"tempo"|"meter"|"marker",
+                         "measures": [first, last] (new numbering) | null, "old_measures": [first, last] | null,
+                         "old": ..., "new": ..., "text": str}]},
+   "dancers": {"d1": {"name": str, "status": "same"|"added"|"removed",
+                      "changes": [{"measure": int (new numbering; 0 = the place before measure 1) | null,
+                                   "old_measure": int | null, "kind": "mark"|"facing"|"path"|"step"|"group",
+                                   "text": str, ...}]}},
+     mark/facing/path: "old": [x m, y m, facing deg], "new": [...], "moved_m" | "turned_deg" | "apart_m";
+     step: "measures": [first, last], "change": "added"|"removed"|"changed", "old_step"/"new_step":
+           {"step", "foot", "style", "constraints"} | null;  group: "joined": [ids], "left": [ids]
+   "cues": [{"number": str, "kind": "added"|"removed"|"moved"|"changed", "label": str,
+             "measure": int | null, "old": str | null, "new": str | null, "what": [str], "text": str}],
+   "formations": [{"name", "kind", "measures", "text"}], "segments": [{"name", "kind", "measures", "text"}],
+   "other": [str], "sheets": [file, ...] (with --sheets)}
+"""
+
+MERGE_HELP = """\
+Three-way merge of two people's edits (MINE and THEIRS) of one show (BASE) into OUT
+(rehearse.show.versions.merge_shows).  Whatever only one side changed is taken from it: the title,
+the stage, the song, each dancer, group, formation, segment and cue, each step entry.  When both
+changed one thing differently, or both changed steps or segments for one dancer in one measure, it
+is a conflict: listed (per dancer, measure, cue) and never resolved silently -- OUT keeps the base's
+version there and the exit status is 1, unless --prefer mine|theirs takes that side for every
+conflict (still listed).  OUT is checked as `show check` would (any problem: exit 2, nothing written).
+Its plan is kept when it is one side's, else evaluated again (--no-plan: left out).
+
+examples:
+  rehearse show merge base.json anna.json ben.json -o merged.json
+  rehearse show merge base.json anna.json ben.json -o merged.json --prefer theirs
+  rehearse show merge base.json anna.json ben.json -o - --json 2>/dev/null   # the report only, on stdout
+
+JSON contract (show merge --json): {"output": str, "conflicts": [{"what": str, "name": str,
+  "dancers": [str], "measures": [first, last] | null, "mine": str, "theirs": str,
+  "resolved": "mine"|"theirs"|null, "text": str}], "unresolved": int, "taken": [str],
+  "plan": "mine"|"theirs"|"base"|"evaluated"|"none", "problems": [str]}
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,6 +114,120 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from .cues import add_check_arguments
 
     add_check_arguments(check)
+    for name, (helps, adder, _) in ACTIONS.items():
+        adder(sub.add_parser(name, help=helps, description=globals()[f"{name.upper()}_HELP"],
+                             formatter_class=argparse.RawDescriptionHelpFormatter))
+    from .show_edit import add_parsers as add_edit_parsers  # retime, refit (rehearse/commands/show_edit.py)
+
+    add_edit_parsers(sub)
+    sub.metavar = "{" + ",".join(sub.choices) + "}"  # every action, however many modules add them
+
+
+def _add_diff(p: argparse.ArgumentParser) -> None:
+    p.add_argument("old", metavar="OLD.json", help="the earlier version (- for stdin)")
+    p.add_argument("new", metavar="NEW.json", help="the later version (- for stdin)")
+    p.add_argument("--json", action="store_true", help="print the diff as one JSON object (contract below)")
+    p.add_argument("--sheets", metavar=FOLDER,
+                   help="write 'what changed for me' pages into FOLDER: <dancer>.pdf/.png each and stage-manager.pdf/.png")
+    p.add_argument("--dancer", action="append", default=[], metavar="ID",
+                   help="sheets for this dancer only (repeatable; the stage manager's page is always written)")
+    p.add_argument("--dpi", type=int, default=110, help="resolution of the PNG sheets (default 110)")
+
+
+def _add_merge(p: argparse.ArgumentParser) -> None:
+    p.add_argument("base", metavar="BASE.json", help="the version both started from (- for stdin)")
+    p.add_argument("mine", metavar="MINE.json", help="one person's edit (- for stdin)")
+    p.add_argument("theirs", metavar="THEIRS.json", help="the other person's edit (- for stdin)")
+    writes(p.add_argument("-o", "--output", required=True, metavar="OUT.json",
+                          help="the merged show (- for stdout); the old file is kept as .bak"))
+    p.add_argument("--prefer", choices=("mine", "theirs"), help="take this side's version of every conflict")
+    p.add_argument("--no-plan", action="store_true", help="do not evaluate a plan the merge leaves out")
+    p.add_argument("--json", action="store_true", help="print the merge report as one JSON object (contract below)")
+
+
+def _run_diff(args: argparse.Namespace) -> int:
+    """`show diff`: print the diff (or its JSON), write the sheets when asked; 0 when nothing changed, 1 when
+    something did."""
+    from ..stage.changesheets import changes, render_change_sheets
+
+    old, new = _two_shows(args.old, args.new)
+    diff = changes(old, new)
+    files: list[str] = []
+    if args.sheets:
+        titles = (_name(args.old), _name(args.new))
+        files = [str(p) for p in render_change_sheets(diff, old, new, args.sheets, dpi=args.dpi, titles=titles,
+                                                      dancers=args.dancer or None)]
+    if args.json:
+        print(json.dumps(diff.to_json() | ({"sheets": files} if args.sheets else {})))
+    else:
+        for line in diff.lines():
+            print(line)
+        if files:
+            print(f"sheets: {len(files)} files in {args.sheets} (a PDF and a PNG for each dancer and the stage manager)")
+    return 0 if diff.empty else 1
+
+
+def _run_merge(args: argparse.Namespace) -> int:
+    """`show merge`: write the merged show; 1 while conflicts remain unresolved, 2 when it does not check."""
+    from ..errors import RehearseError
+    from ..show.document import dumps_show, save_show
+    from ..show.versions import merge_shows
+
+    named = [a for a in (args.base, args.mine, args.theirs) if is_stdio(a)]
+    if len(named) > 1:
+        raise RehearseError("show merge: only one of BASE, MINE and THEIRS can be - (stdin)")
+    base, mine, theirs = (load_show_arg(a) for a in (args.base, args.mine, args.theirs))
+    result = merge_shows(base, mine, theirs, prefer=args.prefer or "")
+    show, plan = result.show, result.plan
+    if result.problems:
+        for p in result.problems:
+            log.error(f"merged show: {p}")
+        if args.json:
+            print(json.dumps({"output": None, **result.to_json()}))
+        return 2
+    if show.plan is None and not args.no_plan and show.segments:
+        from ..stage.plan import evaluate, plan_json
+
+        show.plan = plan_json(evaluate(show), stored=True)
+        plan = "evaluated"
+    if is_stdio(args.output):
+        write_bytes(args.output, dumps_show(show).encode("utf-8"))
+    else:
+        save_show(show, args.output)
+    for line in result.taken:
+        log.info(f"merged: {line}")
+    for c in result.conflicts:
+        log.warning(f"conflict: {c.text}")
+    if args.json:
+        print(json.dumps({"output": args.output, **result.to_json(), "plan": plan}))
+    elif not is_stdio(args.output):
+        left = len(result.unresolved)
+        print(f"{args.output}: {len(result.taken)} changes merged, {len(result.conflicts)} conflicts"
+              + (f", {left} left at the base's version: decide them and edit {args.output}" if left else "")
+              + f"; plan {plan}")
+    return 1 if result.unresolved else 0
+
+
+def _two_shows(a: str, b: str):
+    from ..errors import RehearseError
+
+    if is_stdio(a) and is_stdio(b):
+        raise RehearseError("show diff: only one of OLD and NEW can be - (stdin)")
+    return load_show_arg(a), load_show_arg(b)
+
+
+def _name(path: str) -> str:
+    return "<stdin>" if is_stdio(path) else Path(path).name
+
+
+# name -> (one line of help, add its arguments, run it).  A new `show` action is one entry here plus its
+# NAME_HELP text (description, examples, JSON contract) above.
+ACTIONS = {
+    "diff": ("what changed between two versions, per dancer and measure; --sheets: a page per dancer",
+             _add_diff, _run_diff),
+    "merge": ("three-way merge of two people's edits of one show; conflicts listed, never silently resolved",
+              _add_merge, _run_merge),
+}
 
 
 def load_show_arg(path: str):
@@ -77,7 +250,12 @@ def load_show_arg(path: str):
 def run(args: argparse.Namespace) -> int:
     from ..errors import RehearseError
     from ..show.document import dumps_show, new_show, save_show, validate
+    from . import show_edit
 
+    if args.action in show_edit.ACTIONS:
+        return show_edit.run(args)
+    if args.action in ACTIONS:
+        return ACTIONS[args.action][2](args)
     if args.action == "check":
         from ..show.checks import check_references
         from .cues import check_problems, report_problems

@@ -35,12 +35,12 @@ import json
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
-from decimal import Decimal, InvalidOperation
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..music.timeline import TempoMap
+from .cues import FloorAction, number_key
 
 if TYPE_CHECKING:
     from ..music.edits import EditMap
@@ -128,8 +128,8 @@ def stored_marks(show: Show) -> Marks | None:
 
 @dataclass(frozen=True)
 class _CueFacts:
-    """What the diff compares of one cue (typed or JSON); ``actions`` as JSON text with every measure an
-    action names (a floor cue's) given separately so it can be matched through the measure map."""
+    """What the diff compares of one cue: ``actions`` as JSON text, with the measure a floor action names
+    given separately so it can be matched through the measure map."""
 
     number: str
     label: str
@@ -148,62 +148,29 @@ class _CueFacts:
         return "GO"
 
 
-def _cue_get(obj: Any, key: str, default: Any = None) -> Any:
-    return obj.get(key, default) if isinstance(obj, dict) else getattr(obj, key, default)
-
-
 def _cues(show: Show) -> list[_CueFacts]:
-    """The show's cues as the diff and merge compare them.  The one place this module reads cues: each is the
-    cue's JSON today (``show.cues`` is a list of dicts) or a typed ``Cue`` (number, label, trigger with type,
-    measure, beat, wait_s, actions, notes)."""
+    """The show's cues (typed :class:`~rehearse.show.cues.Cue`) as the diff and merge compare them.  The one
+    place this module reads cues."""
     out = []
     for c in show.cues:
-        t = _cue_get(c, "trigger") or {"type": "go"}
-        typ = _cue_get(t, "type", "go")
-        trig = (typ, int(_cue_get(t, "measure", 0) or 0) if typ == "at" else 0,
-                float(_cue_get(t, "beat", 1.0) or 1.0) if typ == "at" else 0.0,
-                float(_cue_get(t, "wait_s", 0.0) or 0.0) if typ in ("follow", "hang") else 0.0)
+        t = c.trigger
+        trig = (t.type, t.measure if t.type == "at" else 0, float(t.beat) if t.type == "at" else 0.0,
+                float(t.wait_s) if t.type in ("follow", "hang") else 0.0)
         acts, measures = [], []
-        for a in _cue_get(c, "actions", ()) or ():
-            d = dict(a) if isinstance(a, dict) else _plain(a)
-            kind = d.get("type", type(a).__name__.removesuffix("Action").lower())
-            if kind == "floor":
-                measures.append(int(d.pop("measure", 0) or 0))
-            d["type"] = kind
+        for a in c.actions:
+            d = a.to_json()
+            if isinstance(a, FloorAction):  # the measure it shows marks for follows the song's measures
+                measures.append(a.measure)
+                d.pop("measure", None)
             acts.append(json.dumps(d, sort_keys=True, default=str))
-        out.append(_CueFacts(str(_cue_get(c, "number", "")), str(_cue_get(c, "label", "") or ""), trig, tuple(acts),
-                             tuple(measures), str(_cue_get(c, "notes", "") or ""), c))
+        out.append(_CueFacts(c.number, c.label, trig, tuple(acts), tuple(measures), c.notes, c))
     return out
 
 
-def _plain(obj: Any) -> dict:
-    """A dataclass action as plain JSON-ready data."""
-    import dataclasses
-
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _plain_value(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    return {"value": repr(obj)}
-
-
-def _plain_value(v: Any) -> Any:
-    import dataclasses
-
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return _plain(v)
-    if isinstance(v, dict):
-        return {str(k): _plain_value(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain_value(x) for x in v]
-    return v
-
-
-def _number_key(number: str) -> tuple:
-    """Cue numbers compare by value ("5" is "5.0"), then by any letter suffix."""
-    head = number.rstrip("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz")
-    try:
-        return (Decimal(head).normalize(), number[len(head):])
-    except InvalidOperation:
-        return (Decimal(-1), number)
+def _cue_id(number: str) -> str:
+    """A cue number as one spelling for numerically equal numbers: "5.0" and "5" are both "5"."""
+    value, suffix = number_key(number)
+    return format(value.normalize(), "f") + suffix
 
 
 # -- the song: measures matched ------------------------------------------------------------------------
@@ -565,8 +532,8 @@ def _mapped_cue(c: _CueFacts, mm: MeasureMap) -> _CueFacts:
 
 def cue_changes(old: Show, new: Show, mm: MeasureMap) -> list[CueChange]:
     """Cue by cue (matched by number), what changed, the old cue read through the measure map."""
-    a = {_number_key(c.number): c for c in _cues(old)}
-    b = {_number_key(c.number): c for c in _cues(new)}
+    a = {number_key(c.number): c for c in _cues(old)}
+    b = {number_key(c.number): c for c in _cues(new)}
     out = []
     for key in sorted(set(a) | set(b)):
         x, y = a.get(key), b.get(key)
@@ -995,12 +962,12 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
                          lambda s: f"'{s.step}' for {s.group} at {_span(s.start_measure, s.last_measure)}")
     cue_where = lambda c: ((), (c.trigger[1], c.trigger[1]) if c.trigger[0] == "at" and c.trigger[1] else None)  # noqa: E731
     facts = {id(c.item): c for s in (base, mine, theirs) for c in _cues(s)}
-    cues = mg.keyed("cue", lambda c: _cue_id(_cue_get(c, "number", "")), list(base.cues), list(mine.cues),
+    cues = mg.keyed("cue", lambda c: _cue_id(c.number), list(base.cues), list(mine.cues),
                     list(theirs.cues), lambda c: cue_where(facts[id(c)]),
                     lambda c: f"'{facts[id(c)].label}' {facts[id(c)].describe()}")
     merged = Show(title=title, music=Music(path, tempo_map), stage=stage, dancers=dancers, groups=groups,
                   steps=steps, formations=formations, segments=[replace(s, index=i) for i, s in enumerate(segments)],
-                  cues=type(base.cues)(cues) if isinstance(base.cues, tuple) else cues, plan=None)
+                  cues=tuple(cues), plan=None)
     body = _without_plan(merged)
     plan, source = None, "none"
     for name, side in (("mine", mine), ("theirs", theirs), ("base", base)):
@@ -1012,11 +979,6 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     problems = tuple(p.line() for p in check_references(checked))
     return MergeResult(checked, tuple(mg.conflicts), tuple(mg.taken), source, problems)
 
-
-def _cue_id(number: str) -> str:
-    """A cue number as one spelling for equal numbers: "5.0" and "5" are both "5"."""
-    value, suffix = _number_key(number)
-    return (format(value, "f") if value >= 0 else number) + suffix
 
 
 def _without_plan(show: Show) -> dict:

@@ -11,18 +11,20 @@ manager's page lists the song's changes and every changed cue (old and new trigg
 
 :func:`show_marks` gives a show's marks (its stored plan, or one evaluated when it has none);
 :func:`changes` is the diff the command and the interface show; :func:`render_change_sheets`
-writes the pages (PDF and PNG each, and all of them in one ``changes.pdf``).
+writes the pages (PDF and PNG each: a dancer is handed their own file).
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..show.versions import Change, DancerDiff, Marks, ShowDiff, diff_shows, stored_marks
+from .errors import StageError
 from .storyboard import INK, MUTED, PAGE, WARN, draw_dancer, draw_stage
 
 if TYPE_CHECKING:
@@ -218,29 +220,30 @@ def _file_name(dancer: str) -> str:
 
 
 def render_change_sheets(diff: ShowDiff, old: Show, new: Show, out_dir: str | Path, dpi: int = 110,
-                         titles: tuple[str, str] = ("old", "new")) -> list[Path]:
-    """Write ``stage-manager.pdf/.png`` and ``<dancer id>.pdf/.png`` per dancer into ``out_dir`` (made if
-    missing), and every page in ``changes.pdf``; returns the files written.  ``titles`` name the two
-    versions on the pages (e.g. their file names)."""
+                         titles: tuple[str, str] = ("old", "new"), dancers: Iterable[str] | None = None) -> list[Path]:
+    """Write ``stage-manager.pdf/.png`` and ``<dancer id>.pdf/.png`` per dancer (or only ``dancers``) into
+    ``out_dir`` (made if missing); returns the files written.  ``titles`` name the two versions on the
+    pages (e.g. their file names).  A dancer neither show has is a StageError naming the known ones."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.backends.backend_pdf import PdfPages
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     pages = [("stage-manager", lambda: stage_manager_page(diff, new, titles))]
-    pages += [(_file_name(k), lambda k=k: dancer_page(diff, old, new, k, titles)) for k in diff.dancers]
-    with PdfPages(out / "changes.pdf") as book:
-        for name, make in pages:
-            fig = make()
-            try:
-                book.savefig(fig)
-                fig.savefig(out / f"{name}.pdf")
-                fig.savefig(out / f"{name}.png", dpi=dpi)
-            finally:
-                plt.close(fig)
-            written += [out / f"{name}.pdf", out / f"{name}.png"]
-    return [out / "changes.pdf", *written]
+    chosen = list(diff.dancers) if dancers is None else list(dict.fromkeys(dancers))
+    unknown = [k for k in chosen if k not in diff.dancers]
+    if unknown:
+        raise StageError(f"--dancer: no dancer {', '.join(map(repr, unknown))} in either show (dancers: {', '.join(diff.dancers)})")
+    pages += [(_file_name(k), lambda k=k: dancer_page(diff, old, new, k, titles)) for k in chosen]
+    for name, make in pages:
+        fig = make()
+        try:
+            fig.savefig(out / f"{name}.pdf")
+            fig.savefig(out / f"{name}.png", dpi=dpi)
+        finally:
+            plt.close(fig)
+        written += [out / f"{name}.pdf", out / f"{name}.png"]
+    return written

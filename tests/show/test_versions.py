@@ -26,7 +26,7 @@ ADDED_AFTER = 27  # the chorus ends at measure 27 of the demo song
 
 
 def _cue_json(cues) -> list[dict]:
-    return [c if isinstance(c, dict) else c.to_json() for c in cues]
+    return [c.to_json() for c in cues]
 
 
 def demo_show(plan: bool = True) -> Show:

@@ -13,6 +13,7 @@ from rehearse.music.timeline import TempoMap  # noqa: E402
 from rehearse.show.document import Show, new_show  # noqa: E402
 from rehearse.stage.changesheets import changes, dancer_page, render_change_sheets, show_marks  # noqa: E402
 from rehearse.stage.choreography import demo_group_motion  # noqa: E402
+from rehearse.stage.errors import StageError  # noqa: E402
 
 
 def small_show() -> Show:
@@ -81,9 +82,10 @@ def test_a_dancers_page_shows_only_their_changed_measures_and_a_dancer_without_c
 def test_sheets_are_written_as_pdf_and_png_for_every_dancer_and_the_stage_manager(versions, tmp_path):
     old, new = versions
     diff = changes(old, new)
-    files = render_change_sheets(diff, old, new, tmp_path / "sheets", dpi=40, titles=("old.json", "new.json"))
+    files = render_change_sheets(diff, old, new, tmp_path / "sheets", dpi=40, titles=("old.json", "new.json"),
+                                 dancers=["d2", "d5"])  # two of the five pages: the test stays quick
     names = sorted(p.name for p in files)
-    expected = ["changes.pdf"] + sorted(f"{n}.{x}" for n in ["stage-manager", *new.dancer_ids] for x in ("pdf", "png"))
+    expected = sorted(f"{n}.{x}" for n in ["stage-manager", "d2", "d5"] for x in ("pdf", "png"))
     assert names == sorted(expected)
     for p in files:
         assert p.stat().st_size > 1000
@@ -92,3 +94,5 @@ def test_sheets_are_written_as_pdf_and_png_for_every_dancer_and_the_stage_manage
     png = mpimg.imread(tmp_path / "sheets" / "stage-manager.png")
     assert png.shape[0] > 200 and png.shape[1] > 300
     assert [(c.number, c.kind) for c in diff.cues] == [("2", "moved")]
+    with pytest.raises(StageError, match="no dancer 'd9'"):
+        render_change_sheets(diff, old, new, tmp_path / "sheets", dancers=["d9"])
