@@ -464,15 +464,20 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     finally:
         if progress:
             progress(2, total)
-    from .plan import plan_json
-
-    out = dataclasses.replace(out, plan=plan_json(after, stored=True))
+    out = dataclasses.replace(out, plan=_stored_plan(after))
     report.too_close = [x for x in _measure_end_separation(after) if x[3] < min_sep - SEPARATION_SLACK]
     seen = {(w.kind, w.dancer, w.measure) for w in before.warnings}
     report.new_warnings = [w for w in after.warnings if (w.kind, w.dancer, w.measure) not in seen]
     report.blocked = _obstacle_hits(after, venue, radius)
     report.dancers = _summaries(before, after, stage_map, show, out)
     return out, report
+
+
+def _stored_plan(plan: Plan) -> Any:
+    """The plan in the form the show stores it (the one place that knows the form)."""
+    from .plan import plan_json
+
+    return plan_json(plan, stored=True)
 
 
 def _obstacle_hits(plan: Plan, venue: Venue, radius: float) -> list[str]:
