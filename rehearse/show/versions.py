@@ -31,6 +31,7 @@ is where the dancer is at the end of measure m; measure 0 is the place before me
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -110,11 +111,22 @@ class Marks:
 
 
 def _plan_marks(show: Show) -> Marks | None:
-    """The marks of the show's stored plan (None: no plan stored).  The one place this module reads a plan."""
+    """The marks of the show's stored plan (None: no plan stored).  The one place this module reads a plan:
+    a typed ``StoredPlan`` (``dancers``, ``measures`` of ``MeasureEnd``, ``samples()``), or the plan's JSON
+    in a show from before the plan was typed."""
     plan = show.plan
-    if not plan:
+    if plan is None:
         return None
-    return Marks.from_plan_json(plan, "stored")
+    if isinstance(plan, dict):
+        return Marks.from_plan_json(plan, "stored") if plan else None
+    ids = tuple(plan.dancers)
+    ends = np.array([[m.positions[d] for d in ids] for m in plan.measures], dtype=float).reshape(-1, len(ids), 3)
+    path = None
+    if plan.has_samples and ids:
+        _, times, positions, facing = plan.samples()
+        mt = np.array([m.time_s for m in plan.measures], dtype=float)
+        path = Marks.from_samples(ids, times, positions, facing, mt, "stored").path
+    return Marks(ids, ends, path, "stored")
 
 
 def stored_marks(show: Show) -> Marks | None:
@@ -972,7 +984,7 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     plan, source = None, "none"
     for name, side in (("mine", mine), ("theirs", theirs), ("base", base)):
         if side.plan and _without_plan(side) == body:
-            plan, source = json.loads(json.dumps(side.plan)), name
+            plan, source = copy.deepcopy(side.plan), name
             break
     merged.plan = plan
     checked = Show.from_json(merged.to_json(), "merged show")  # the result must be a show any reader takes
