@@ -40,11 +40,11 @@ the feasibility warnings it did not have before are listed, then what changed pe
 examples:
   rehearse show retime show.json --song song-v2.mid -o show-v2.json
   rehearse show retime show.json --edit "add 2 measures to section 'chorus'" -o show-v2.json
-  rehearse show retime show.json --edits changes.txt -o - --json > report.json
+  rehearse show retime show.json --edits changes.txt -o show-v2.json --json > report.json
   rehearse timeline edit song.mid --edit "remove 2 measures from section 'intro'" -o song-v2.mid \\
       --show show.json --show-out show-v2.json          (the song and the show in one go)
 
-JSON contract (--json, on stdout; with -o - the show goes to the file and the report is not printed):
+JSON contract (--json: one object on stdout, so not with -o -, which puts the show there):
   {"how": "edits" | "aligned", "map": {"how", "old_measures", "new_measures", "measures": [new measure
    or null per old measure], "scale": [...], "cut": [...], "inserted": [...]}, "notes": [str],
    "changes": [{"kind": "step"|"segment"|"cue"|"marker", "name", "old": [a, b], "new": [a, b] | null,
@@ -91,6 +91,14 @@ Venue file (TOML, metres; origin centre stage on the front edge, x to stage left
   y = 0.2
   width = 10.0
   depth = 0.4
+
+JSON contract (--json: one object on stdout, so not with -o -):
+  {"stage": {"width", "depth", "wings": [name], "obstacles": [name]}, "old_stage": [width, depth],
+   "min_separation": metres, "kept": bool, "formations": [{"name", "scale", "moved", "spacing", "was",
+   "fits", "note"}], "wings": [{"segment", "old", "new"}], "too_close": [{"measure", "dancers": [a, b],
+   "distance"}], "new_warnings": [warning], "blocked": [str], "dancers": [{"dancer", "top_speed":
+   [before, after], "travelled": [before, after], "off_map", "warnings": [before, after], "entrances":
+   [[wing], [wing]]}], "unplanned": str | null (why the re-fitted show could not be planned), "output": str}
 """
 
 
