@@ -106,7 +106,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add `retime` and `refit` to `rehearse show`'s sub-commands."""
     fmt = argparse.RawDescriptionHelpFormatter
     rt = sub.add_parser("retime", help="move a show onto a new version of its song (steps, segments, cues follow)",
-                        description=RETIME_HELP, formatter_class=fmt)
+                        description=_before_contract(RETIME_HELP), epilog=_contract(RETIME_HELP), formatter_class=fmt)
     rt.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     rt.add_argument("--song", metavar="NEW.mid", help="the new version of the song (MIDI or tempo file)")
     rt.add_argument("--edit", action="append", default=[], metavar="TEXT",
@@ -114,7 +114,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     rt.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment)")
     _output_arguments(rt)
     rf = sub.add_parser("refit", help="re-fit a show to another stage or venue (spacing first, then proportions)",
-                        description=REFIT_HELP, formatter_class=fmt)
+                        description=_before_contract(REFIT_HELP), epilog=_contract(REFIT_HELP), formatter_class=fmt)
     rf.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     where = rf.add_mutually_exclusive_group(required=True)
     where.add_argument("--stage", metavar="WxD", help="the new stage's width x depth in metres, e.g. 10x6")
@@ -126,6 +126,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     _output_arguments(rf)
     if isinstance(sub.metavar, str) and sub.metavar.endswith("}"):
         sub.metavar = sub.metavar[:-1] + "," + ",".join(ACTIONS) + "}"
+
+
+def _contract(text: str) -> str:
+    """The JSON contract at the end of a help text (shown after the options, as every command's is)."""
+    return text[text.index("JSON contract"):]
+
+
+def _before_contract(text: str) -> str:
+    return text[:text.index("JSON contract")].rstrip() + "\n"
 
 
 def _output_arguments(p: argparse.ArgumentParser) -> None:
