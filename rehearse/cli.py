@@ -25,7 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "timeline": ("rehearse.commands.timeline", "a song's measures, tempo and markers (table, --json, --plot); 'timeline edit'"),
     "align": ("rehearse.commands.align", "align a recording with its MIDI file: the MIDI's measures on the recording"),
     "click": ("rehearse.commands.click", "write a click track (MIDI or WAV) for a song or a tempo"),
-    "show": ("rehearse.commands.show", "create ('show new') and validate ('show check') show documents"),
+    "show": ("rehearse.commands.show", "show documents: new, check, diff, merge, retime, refit"),
     "bvh": ("rehearse.commands.bvh", "BVH motion capture: 'bvh info', 'bvh fk' joint positions, 'bvh convert'"),
     "library": ("rehearse.commands.library", "the step library: init, import takes cut into measures, list, annotate"),
     "cues": ("rehearse.commands.cues", "run a cue list: stage manager's screen or --headless; DMX, MSC, OSC, floor targets"),
