@@ -64,6 +64,8 @@ JSON contract (show diff --json):
                          "measures": [first, last] (new numbering) | null, "old_measures": [first, last] | null,
                          "old": ..., "new": ..., "text": str}]},
    "dancers": {"d1": {"name": str, "status": "same"|"added"|"removed",
+                      "in_added_measures": [{"measure": int, "kind": "added_measures", "measures": [first, last],
+                                             "steps": [str], "start"/"end": [x, y, facing] (with marks), "text"}],
                       "changes": [{"measure": int (new numbering; 0 = the place before measure 1) | null,
                                    "old_measure": int | null, "kind": "mark"|"facing"|"path"|"step"|"group",
                                    "text": str, ...}]}},
@@ -186,9 +188,9 @@ def _run_merge(args: argparse.Namespace) -> int:
             print(json.dumps({"output": None, **result.to_json()}))
         return 2
     if show.plan is None and not args.no_plan and show.segments:
-        from ..stage.plan import evaluate, plan_json
+        from ..stage.plan import evaluate, stored_plan
 
-        show.plan = plan_json(evaluate(show), stored=True)
+        show.plan = stored_plan(evaluate(show))
         plan = "evaluated"
     if is_stdio(args.output):
         write_bytes(args.output, dumps_show(show).encode("utf-8"))

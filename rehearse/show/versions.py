@@ -386,19 +386,43 @@ class Change:
 
 @dataclass(frozen=True)
 class DancerDiff:
-    """A dancer's changes; ``status`` "same", "added" (only in the new show) or "removed"."""
+    """A dancer's changes; ``status`` "same", "added" (only in the new show) or "removed".  ``in_added``:
+    what they do in measures the song gained (kind "added_measures", one per run: the marks they hold or
+    reach, the step they dance) -- the song's change seen from this dancer, not a change of their own."""
 
     dancer: str
     name: str
     status: str
     changes: tuple[Change, ...]
+    in_added: tuple[Change, ...] = ()
 
     @property
     def changed(self) -> bool:
         return self.status != "same" or bool(self.changes)
 
     def to_json(self) -> dict:
-        return {"name": self.name, "status": self.status, "changes": [c.to_json() for c in self.changes]}
+        return {"name": self.name, "status": self.status, "changes": [c.to_json() for c in self.changes],
+                "in_added_measures": [c.to_json() for c in self.in_added]}
+
+
+def _in_added(new: Show, dancer: str, mm: MeasureMap, nm: Marks | None) -> list[Change]:
+    """What ``dancer`` does in each run of measures the song gained: where they are at its end, what they dance."""
+    added = [(n, 0) for n in range(1, len(mm.old_of_new) + 1) if mm.old(n) is None]
+    steps = _steps_by_measure(new, dancer)
+    j = nm.column(dancer) if nm is not None else None
+    out = []
+    for a, b, _ in _runs(added):
+        dance = sorted({_step_words(steps[m - 1]) for m in range(a, b + 1) if m <= len(steps)})
+        data: dict[str, Any] = {"measures": [a, b], "steps": dance}
+        words = f"new {_span(a, b)}: {', '.join(dance) or 'no step (hold)'}"
+        if nm is not None and j is not None and b < len(nm.ends):
+            start, end = nm.ends[a - 1, j], nm.ends[b, j]
+            data["start"], data["end"] = [round(float(v), 3) for v in start], [round(float(v), 3) for v in end]
+            moved = float(np.hypot(*(end[:2] - start[:2])))
+            words += (f"; hold your mark {_words_xy(*end[:2])}" if moved <= MARK_TOL_M
+                      else f"; travel {moved:.2f} m {_direction(*(end[:2] - start[:2]))} to {_words_xy(*end[:2])}")
+        out.append(Change("added_measures", a, None, words, data))
+    return out
 
 
 def _step_facts(entry: StepEntry) -> tuple:
@@ -713,7 +737,8 @@ def diff_shows(old: Show, new: Show, old_marks: Marks | None = None, new_marks: 
         if d.id not in old_ids:
             dancers[d.id] = DancerDiff(d.id, d.name, "added", ())
         else:
-            dancers[d.id] = DancerDiff(d.id, d.name, "same", tuple(_dancer_changes(old, new, d.id, mm, om, nm)))
+            dancers[d.id] = DancerDiff(d.id, d.name, "same", tuple(_dancer_changes(old, new, d.id, mm, om, nm)),
+                                       tuple(_in_added(new, d.id, mm, nm)))
     for d in old.dancers:
         if d.id not in dancers:
             dancers[d.id] = DancerDiff(d.id, d.name, "removed", ())

@@ -86,6 +86,8 @@ def _counts_text(show: Show, first: int | None, last: int | None) -> str:
 def _row_text(kind: str, cs: list[Change]) -> str:
     if kind == "step":
         return cs[0].text.split(": ", 1)[-1]
+    if kind == "added_measures":
+        return "the song's new measures: " + cs[0].text.split(": ", 1)[-1]
     if kind != "mark" or len(cs) == 1:
         return cs[0].text
     moved = [c.data.get("moved_m", 0.0) for c in cs]
@@ -122,7 +124,7 @@ def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple
     fig.text(0.04, 0.955, f"What changed for you — {d.name} ({d.id})", fontsize=15, weight="bold", color=INK)
     fig.text(0.04, 0.918, f"{new.title}  ·  {titles[0]} → {titles[1]}  ·  marks from the {diff.marks['old']} / "
                           f"{diff.marks['new']} plan; measures of the new song", fontsize=9, color=MUTED)
-    if dd.status != "same" or not dd.changes:
+    if dd.status != "same" or not (dd.changes or dd.in_added):
         line = {"added": "You are new in this version of the show: your whole part is new (see the storyboard).",
                 "removed": "You are no longer in this version of the show."}.get(dd.status, "No change for you.")
         fig.text(0.04, 0.84, line, fontsize=13, color=INK)
@@ -132,7 +134,8 @@ def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple
     draw_stage(ax, new)
     colour = d.colour
     r = float(d.attributes.get("radius_m", 0.3)) if isinstance(d.attributes.get("radius_m"), (int, float)) else 0.3
-    rows = _rows(dd.changes)
+    rows = _rows(dd.changes) + [("added_measures", c.measure, c.data["measures"][1], [c]) for c in dd.in_added]
+    rows.sort(key=lambda r: (r[1] if r[1] is not None else -1, r[0] != "mark"))
     for kind, a, b, cs in rows:
         if kind != "mark":
             continue

@@ -9,15 +9,17 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rehearse.commands.demo import DEMO_EDITS
 from rehearse.cues.headless import default_demo_cues
 from rehearse.music.edits import apply_edit, apply_edits
 from rehearse.music.midifile import read_tempo_map
+from rehearse.music.timeline import TempoMap
 from rehearse.show.document import Show, new_show
 from rehearse.show.model import StepEntry
-from rehearse.show.versions import MARK_TOL_M, align_measures, diff_shows, merge_shows
+from rehearse.show.versions import MARK_TOL_M, PATH_SAMPLES, Marks, align_measures, diff_shows, merge_shows
 from rehearse.stage import plan as stage_plan
 from rehearse.stage.choreography import demo_group_motion
 from rehearse.stage.plan import evaluate
@@ -135,6 +137,29 @@ def test_marks_after_the_added_measures_are_compared_with_the_measures_they_were
     assert [c.kind for c in d.song] == ["measures_added"]
     assert all(not x.changes for x in d.dancers.values()), [c.text for x in d.dancers.values() for c in x.changes]
     assert d.cues == () and d.segments == ()
+    # ... and each dancer is told what they do in the new measures: the step goes on, they hold their mark
+    for x in d.dancers.values():
+        (c,) = x.in_added
+        assert c.data["measures"] == [28, 29] and c.data["steps"][0].startswith("'salsa basic'")
+        assert "hold your mark" in c.text and c.data["start"] == c.data["end"]
+
+
+def test_facing_and_path_changes_are_told_apart_from_moved_marks():
+    """Marks given directly (a plan's numbers): the same end with another facing, and another way there."""
+    tm = TempoMap.constant(120, measures=2)
+    show = new_show(tm, 2, "two")
+    ends = np.zeros((3, 2, 3))
+    ends[:, :, 1] = 4.0
+    path = np.zeros((2, PATH_SAMPLES, 2, 2))
+    path[..., 1] = 4.0
+    old = Marks(("d1", "d2"), ends, path, "stored")
+    turned, detour = ends.copy(), path.copy()
+    turned[1, 0, 2] = 90.0  # d1 faces stage left at the end of measure 1
+    detour[1, 3, 1, 0] = 0.6  # d2 swings 0.6 m to stage left half-way through measure 2, back by its end
+    d = diff_shows(show, show, old, Marks(("d1", "d2"), turned, detour, "evaluated"))
+    assert [(c.kind, c.measure) for c in d.dancers["d1"].changes] == [("facing", 1)]
+    assert [(c.kind, c.measure, c.data["apart_m"]) for c in d.dancers["d2"].changes] == [("path", 2, 0.6)]
+    assert d.marks == {"old": "stored", "new": "evaluated"}
 
 
 def test_alignment_of_a_tempo_change_is_one_change_over_its_measures(demo):

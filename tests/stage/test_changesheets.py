@@ -83,9 +83,9 @@ def test_sheets_are_written_as_pdf_and_png_for_every_dancer_and_the_stage_manage
     old, new = versions
     diff = changes(old, new)
     files = render_change_sheets(diff, old, new, tmp_path / "sheets", dpi=40, titles=("old.json", "new.json"),
-                                 dancers=["d2", "d5"])  # two of the five pages: the test stays quick
+                                 dancers=["d2"])  # one dancer's page of five: the test stays quick
     names = sorted(p.name for p in files)
-    expected = sorted(f"{n}.{x}" for n in ["stage-manager", "d2", "d5"] for x in ("pdf", "png"))
+    expected = sorted(f"{n}.{x}" for n in ["stage-manager", "d2"] for x in ("pdf", "png"))
     assert names == sorted(expected)
     for p in files:
         assert p.stat().st_size > 1000
