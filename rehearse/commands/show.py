@@ -85,13 +85,15 @@ the stage, the song, each dancer, group, formation, segment and cue, each step e
 changed one thing differently, or both changed steps or segments for one dancer in one measure, it
 is a conflict: listed (per dancer, measure, cue) and never resolved silently -- OUT keeps the base's
 version there and the exit status is 1, unless --prefer mine|theirs takes that side for every
-conflict (still listed).  OUT is checked as `show check` would (any problem: exit 2, nothing written).
+conflict (still listed).  When one side moved the song's measures and the other edited steps,
+segments or cues, nothing is merged: retime that side onto the new song first (show retime).  OUT
+must read as a show and its segments' references must exist (any problem: exit 2, nothing written).
 Its plan is kept when it is one side's, else evaluated again (--no-plan: left out).
 
 examples:
   rehearse show merge base.json anna.json ben.json -o merged.json
   rehearse show merge base.json anna.json ben.json -o merged.json --prefer theirs
-  rehearse show merge base.json anna.json ben.json -o - --json 2>/dev/null   # the report only, on stdout
+  rehearse show merge base.json anna.json ben.json -o merged.json --json | jq '.conflicts[].text'
 
 JSON contract (show merge --json): {"output": str, "conflicts": [{"what": str, "name": str,
   "dancers": [str], "measures": [first, last] | null, "mine": str, "theirs": str,

@@ -106,3 +106,24 @@ def test_show_merge_lists_conflicts_keeps_the_base_and_exits_1(base, tmp_path, c
     assert {c["number"]: c["trigger"]["measure"] for c in json.loads(out.read_text())["cues"]}["2"] == 9
     assert main(["show", "merge", *paths, "-o", str(out), "--no-plan", "--prefer", "mine", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["conflicts"][0]["resolved"] == "mine"
+
+
+def test_show_merge_that_leaves_a_dangling_reference_writes_nothing_and_exits_2(base, tmp_path, capsys):
+    """Mine drops the wedge (and its transition), theirs gives d1 a solo in the wedge: both merge, and the
+    result would name a formation it no longer has."""
+    base = replace(base, plan=None)
+
+    def drop_wedge(d):
+        d["formations"] = [f for f in d["formations"] if f["name"] != "wedge"]
+        d["segments"] = [s for s in d["segments"] if s.get("to") != "wedge"]
+
+    def solo(d):
+        d["segments"].append({"id": "solo", "type": "fixed", "group": "d1", "measures": [5, 5], "formation": "wedge"})
+
+    paths = [_save(s, tmp_path / f"{n}.json") for n, s in (
+        ("base", base), ("mine", _edit(base, drop_wedge)), ("theirs", _edit(base, solo)))]
+    out = tmp_path / "merged.json"
+    assert main(["show", "merge", *paths, "-o", str(out), "--no-plan", "--json"]) == 2
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["output"] is None and not out.exists()
+    assert "merged show: $.segments" in cap.err and "no formation 'wedge'" in cap.err
