@@ -718,6 +718,11 @@ class ShowDiff:
                 at = f"m{c.measure}" if c.measure is not None else "show"
                 out.append(f"{d.dancer} {at} {c.kind}: {c.text}")
         out += [f"cue {c.number}: {c.text}" for c in self.cues]
+        changed = [d for d in self.dancers.values() if d.changed]
+        out.append("no change" if self.empty else
+                   f"in all: {len(changed)} of {len(self.dancers)} dancers changed "
+                   f"({sum(len(d.changes) for d in changed)} changes), {len(self.cues)} cue changes, "
+                   f"{len(self.song)} song changes")
         return out
 
 

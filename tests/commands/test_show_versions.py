@@ -51,7 +51,8 @@ def test_show_diff_of_a_show_with_itself_says_no_change_and_exits_0(base, tmp_pa
     a = _save(base, tmp_path / "a.json")
     assert main(["show", "diff", a, a]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("marks: old show's stored plan") and out[1:] == [f"{d}: no change" for d in base.dancer_ids]
+    assert out[0].startswith("marks: old show's stored plan")
+    assert out[1:] == [f"{d}: no change" for d in base.dancer_ids] + ["no change"]
 
 
 def test_show_diff_json_follows_the_contract_and_exits_1(base, tmp_path, capsys):
