@@ -781,9 +781,9 @@ class Conflict:
 
     @property
     def text(self) -> str:
-        where = " ".join(x for x in (f"{self.what} {self.name}" if self.name else self.what,
-                                     f"dancers {', '.join(self.dancers)}" if self.dancers else "",
-                                     _span(*self.measures) if self.measures else "") if x)
+        at = ", ".join(x for x in (f"dancer{'s' * (len(self.dancers) > 1)} {', '.join(self.dancers)}"
+                                   if self.dancers else "", _span(*self.measures) if self.measures else "") if x)
+        where = (f"{self.what} {self.name}" if self.name else self.what) + (f" ({at})" if at else "")
         keep = {"": "kept the base's", "mine": "took mine", "theirs": "took theirs"}[self.resolved]
         return f"{where}: mine {self.mine}; theirs {self.theirs} ({keep})"
 

@@ -103,7 +103,7 @@ def test_show_merge_lists_conflicts_keeps_the_base_and_exits_1(base, tmp_path, c
     assert main(["show", "merge", *paths, "-o", str(out), "--no-plan"]) == 1
     cap = capsys.readouterr()
     assert "1 conflicts, 1 left at the base's version" in cap.out
-    assert "conflict: cue 2 measure 10: mine changed: 'Chorus' at m10 beat 1; theirs changed: 'Chorus' at m11" in cap.err
+    assert "conflict: cue 2 (measure 10): mine changed: 'Chorus' at m10 beat 1; theirs changed: 'Chorus' at m11" in cap.err
     assert {c["number"]: c["trigger"]["measure"] for c in json.loads(out.read_text())["cues"]}["2"] == 9
     assert main(["show", "merge", *paths, "-o", str(out), "--no-plan", "--prefer", "mine", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["conflicts"][0]["resolved"] == "mine"
