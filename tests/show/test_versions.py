@@ -19,7 +19,15 @@ from rehearse.music.midifile import read_tempo_map
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import Show, new_show
 from rehearse.show.model import StepEntry
-from rehearse.show.versions import MARK_TOL_M, PATH_SAMPLES, Marks, align_measures, diff_shows, merge_shows
+from rehearse.show.versions import (
+    MARK_TOL_M,
+    PATH_SAMPLES,
+    Marks,
+    align_measures,
+    diff_shows,
+    merge_shows,
+    song_changes,
+)
 from rehearse.stage import plan as stage_plan
 from rehearse.stage.choreography import demo_group_motion
 from rehearse.stage.plan import evaluate
@@ -245,3 +253,13 @@ def test_a_song_moved_under_the_other_sides_edits_is_a_conflict(demo):
     r2 = merge_shows(base, replace(base, music=replace(base.music, tempo_map=tm2)), theirs)
     assert r2.conflicts == () and r2.show.music.tempo_map.same_timeline(tm2)
     assert {c["number"]: c for c in _cue_json(r2.show.cues)}["6"]["trigger"]["measure"] == 26
+
+
+def test_songs_too_long_for_the_alignment_table_are_still_matched_measure_for_measure():
+    tm = TempoMap.constant(120, measures=2100)  # 2100 x 2102 is past the edit alignment's table
+    tm2, _ = apply_edits(tm, ["add marker 'bridge' at measure 1500", "add marker 'coda' at measure 1800"])
+    tm3, _ = apply_edit(tm2, "add 2 measures to section 'bridge'")
+    mm = align_measures(tm2, tm3)
+    assert mm.new(1799) == 1799 and mm.new(1800) == 1802 and mm.new(2100) == 2102
+    assert mm.old(1800) is None and mm.old(1801) is None
+    assert [(c.kind, c.measures) for c in song_changes(tm2, tm3, mm)] == [("measures_added", (1800, 1801))]
