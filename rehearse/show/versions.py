@@ -875,7 +875,7 @@ class _Merger:
               say: Callable[[Any], str] | None = None) -> list:
         """Items matched by ``key`` merged one by one; order: mine's, then theirs' additions."""
         bd, md, td = ({key(x): x for x in v} for v in (b, m, t))
-        order = list(md) + [k for k in td if k not in md and k not in bd] + [k for k in bd if k not in md and k not in td]
+        order = list(dict.fromkeys([*md, *td, *bd]))  # every key: one side's removal is a change to weigh too
         out = []
         for k in order:
             x, y, z = bd.get(k, _ABSENT), md.get(k, _ABSENT), td.get(k, _ABSENT)
@@ -885,6 +885,63 @@ class _Merger:
             if v is not _ABSENT:
                 out.append(v)
         return out
+
+
+def _flat_groups(show: Show) -> dict[str, tuple[str, str | None, tuple[str, ...]]]:
+    """Every group at any depth: id -> (name, parent id or None, members)."""
+    out: dict[str, tuple[str, str | None, tuple[str, ...]]] = {}
+
+    def walk(g: Any, parent: str | None) -> None:
+        out[g.id] = (g.name, parent, tuple(g.members))
+        for sg in g.subgroups:
+            walk(sg, g.id)
+
+    for g in show.groups:
+        walk(g, None)
+    return out
+
+
+def _merge_groups(mg: _Merger) -> list:
+    """Groups merged per group (at any depth) and per member: a dancer one side added to a group or took
+    out of it is merged as a change of its own, so two people regrouping different dancers do not conflict;
+    a group's name or parent changed differently by both is a conflict."""
+    from .document import Group
+
+    b, m, t = (_flat_groups(s) for s in (mg.base, mg.mine, mg.theirs))
+    order = list(dict.fromkeys([*m, *t, *b]))
+    merged: dict[str, tuple[str, str | None, list[str]]] = {}
+    for gid in order:
+        x, y, z = b.get(gid, _ABSENT), m.get(gid, _ABSENT), t.get(gid, _ABSENT)
+        gone = [side for side, v in (("mine", y), ("theirs", z)) if v is _ABSENT and x is not _ABSENT]
+        kept = [v for v in (y, z) if v is not _ABSENT]
+        if len(gone) == 1 and kept and kept[0] != x:  # one side removed the group, the other changed it
+            other = "theirs" if gone[0] == "mine" else "mine"
+            words = {gone[0]: "removed it", other: "changed it"}
+            mg.conflicts.append(Conflict("group", gid, tuple(x[2]), None, words["mine"], words["theirs"], mg.prefer))
+            keep = {"": x, other: kept[0]}.get(mg.prefer, _ABSENT)
+            if keep is not _ABSENT:
+                merged[gid] = (keep[0], keep[1], list(keep[2]))
+            continue
+        head = mg.pick("group", gid, *(v if v is _ABSENT else v[:2] for v in (x, y, z)))
+        if head is _ABSENT:
+            continue
+        base_m = set(x[2]) if x is not _ABSENT else set()
+        mine_m = set(y[2]) if y is not _ABSENT else base_m
+        theirs_m = set(z[2]) if z is not _ABSENT else base_m
+        members = (base_m - (base_m - mine_m) - (base_m - theirs_m)) | (mine_m - base_m) | (theirs_m - base_m)
+        written = [d for v in (y, z, x) if v is not _ABSENT for d in v[2]]
+        for side, got in (("mine", mine_m), ("theirs", theirs_m)):
+            if got != base_m and (y is not _ABSENT and z is not _ABSENT):
+                mg.taken.append(f"group {gid}: {side} " + "; ".join(
+                    w for w in (f"added {', '.join(sorted(got - base_m))}" if got - base_m else "",
+                                f"took out {', '.join(sorted(base_m - got))}" if base_m - got else "") if w))
+        merged[gid] = (head[0], head[1], [d for d in dict.fromkeys(written) if d in members])
+
+    def build(gid: str) -> Any:
+        name, _, members = merged[gid]
+        return Group(gid, members, name, [build(k) for k, v in merged.items() if v[1] == gid])
+
+    return [build(k) for k, v in merged.items() if v[1] is None or v[1] not in merged]
 
 
 def _members(show: Show, target: str) -> set[str]:
@@ -1007,8 +1064,7 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     path = mine.music.path if mine.music.path != base.music.path else theirs.music.path
     dancers = mg.keyed("dancer", lambda d: d.id, base.dancers, mine.dancers, theirs.dancers,
                        lambda d: ((d.id,), None))
-    groups = mg.keyed("group", lambda g: g.id, base.groups, mine.groups, theirs.groups,
-                      lambda g: (tuple(g.members), None))
+    groups = _merge_groups(mg)
     formations = mg.keyed("formation", lambda f: f.name, base.formations, mine.formations, theirs.formations)
     segments = _merge_timed(mg, "segment", lambda s: s.id, lambda s: list(s.segments),
                             lambda s: (s.group, s.first, s.last), lambda s: repr(s.id))

@@ -222,6 +222,31 @@ def test_disjoint_edits_merge_without_conflicts(demo):
     assert merge_shows(base, theirs, mine).show.to_json()["steps"] == got.to_json()["steps"]
 
 
+def test_two_people_regrouping_different_dancers_merge(demo):
+    base = replace(demo, plan=None)
+
+    def subgroup(gid, members):
+        return lambda d: d["groups"][0]["subgroups"].append({"id": gid, "name": "", "members": members,
+                                                               "subgroups": []})
+
+    mine = _json_edit(base, subgroup("left", ["d1", "d2", "d3", "d4"]))
+    theirs = _json_edit(base, subgroup("right", ["d5", "d6", "d7", "d8"]))
+    r = merge_shows(base, mine, theirs)
+    assert r.conflicts == ()
+    (top,) = r.show.groups
+    assert [(g.id, g.members) for g in top.subgroups] == [("left", ["d1", "d2", "d3", "d4"]),
+                                                          ("right", ["d5", "d6", "d7", "d8"])]
+    # both renaming one group differently is a conflict; the base's name stays
+    r2 = merge_shows(base, _json_edit(base, lambda d: d["groups"][0].update(name="Tutti")),
+                     _json_edit(base, lambda d: d["groups"][0].update(name="Company")))
+    assert [(c.what, c.name) for c in r2.conflicts] == [("group", "all")] and r2.show.groups[0].name == "Everyone"
+    # one side removes a group the other changed: a conflict, the group stays as it was
+    r3 = merge_shows(mine, _json_edit(mine, lambda d: d["groups"][0].update(subgroups=[])),
+                     _json_edit(mine, lambda d: d["groups"][0]["subgroups"][0]["members"].remove("d4")))
+    assert [(c.what, c.name, c.mine, c.theirs) for c in r3.conflicts] == [("group", "left", "removed it", "changed it")]
+    assert r3.show.groups[0].subgroups[0].members == ["d1", "d2", "d3", "d4"]
+
+
 def test_overlapping_edits_are_conflicts_and_keep_the_base(demo):
     base = replace(demo, plan=None)
     mine = _json_edit(base, _both(_add_step("d3", "cumbia", 12, 2), _move_cue("3", 10)))
@@ -239,6 +264,11 @@ def test_overlapping_edits_are_conflicts_and_keep_the_base(demo):
     assert [c.resolved for c in r2.conflicts] == ["theirs", "theirs"]
     assert {c["number"]: c for c in _cue_json(r2.show.cues)}["3"]["trigger"]["measure"] == 11
     assert any(s.step == "mambo" for s in r2.show.steps) and not any(s.step == "cumbia" for s in r2.show.steps)
+    # a cue one side removed and the other changed is a conflict too: it stays
+    drop3 = _json_edit(base, lambda d: d.update(cues=[c for c in d["cues"] if c["number"] != "3"]))
+    r3 = merge_shows(base, drop3, _json_edit(base, _move_cue("3", 11)))
+    assert [(c.what, c.name, c.mine) for c in r3.conflicts] == [("cue", "3", "removed it")]
+    assert "3" in {c.number for c in r3.show.cues}
 
 
 def test_a_song_moved_under_the_other_sides_edits_is_a_conflict(demo):
