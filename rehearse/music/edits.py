@@ -413,6 +413,24 @@ def _measure_features(tm: TempoMap) -> list[tuple[int, int, float, frozenset[str
     return [(m.numerator, m.denominator, round(m.bpm, 1), frozenset(t)) for m, t in zip(ms, marks, strict=True)]
 
 
+def _pair_costs(a: list[tuple], b: list[tuple]) -> np.ndarray:
+    """(len(a), len(b)) costs of keeping measure i of ``a`` as measure j of ``b`` (:func:`_pair_cost`), vectorised."""
+    meter_a = np.array([x[0] * 1000 + x[1] for x in a])[:, None]
+    meter_b = np.array([y[0] * 1000 + y[1] for y in b])[None, :]
+    bpm_a = np.array([x[2] for x in a])[:, None]
+    bpm_b = np.array([y[2] for y in b])[None, :]
+    cost = np.where(meter_a != meter_b, _METER_COST, 0.0) + np.where(np.abs(bpm_a - bpm_b) > 0.5, _TEMPO_COST, 0.0)
+    marked_a = [i for i, x in enumerate(a) if x[3]]
+    marked_b = [j for j, y in enumerate(b) if y[3]]
+    count_a = np.array([len(x[3]) for x in a], dtype=float)[:, None]
+    count_b = np.array([len(y[3]) for y in b], dtype=float)[None, :]
+    cost = cost + _MARKER_COST * (count_a + count_b)  # |A ^ B| = |A| + |B| - 2 |A & B|
+    for i in marked_a:
+        for j in marked_b:
+            cost[i, j] -= 2 * _MARKER_COST * len(a[i][3] & b[j][3])
+    return cost.reshape(len(a), len(b))
+
+
 def _pair_cost(a: tuple, b: tuple) -> float:
     cost = 0.0
     if a[:2] != b[:2]:
@@ -433,7 +451,7 @@ def align_measures(old: TempoMap, new: TempoMap) -> EditMap:
     """
     a, b = _measure_features(old), _measure_features(new)
     n, m = len(a), len(b)
-    if n * m > 4_000_000:
+    if n * m > 25_000_000:  # 5,000 x 5,000 measures: 200 MB of table
         raise EditError(f"aligning {n} measures with {m} is too large; give the edit list instead")
     # a measure holding a marker is dear to cut or to add: the marker anchors the alignment
     gap_a = [_GAP + _MARKER_COST * len(x[3]) for x in a]
@@ -441,19 +459,25 @@ def align_measures(old: TempoMap, new: TempoMap) -> EditMap:
     cost = np.zeros((n + 1, m + 1))
     cost[1:, 0] = np.cumsum(gap_a)
     cost[0, 1:] = np.cumsum(gap_b)
-    pair = np.array([[_pair_cost(x, y) for y in b] for x in a]).reshape(n, m)
+    pair = _pair_costs(a, b)
+    # Row by row, vectorised: the diagonal and vertical moves come from the row above; the horizontal
+    # move row[j] = min(c[j], row[j-1] + gap_b[j-1]) is a running minimum of c - G, G the cumulative gaps.
+    g = np.concatenate([[0.0], np.cumsum(gap_b)])
     for i in range(1, n + 1):
-        row, prev, ga = cost[i], cost[i - 1], gap_a[i - 1]
-        for j in range(1, m + 1):
-            row[j] = min(prev[j - 1] + pair[i - 1, j - 1], prev[j] + ga, row[j - 1] + gap_b[j - 1])
+        prev = cost[i - 1]
+        c = np.empty(m + 1)
+        c[0] = prev[0] + gap_a[i - 1]
+        c[1:] = np.minimum(prev[:-1] + pair[i - 1], prev[1:] + gap_a[i - 1])
+        cost[i] = np.minimum.accumulate(c - g) + g
     target: list[int | None] = [None] * n
     scale = [1.0] * n
     i, j = n, m
     while i > 0 or j > 0:
         # gaps first on ties: walking back from the end, the gap lands just before the next match
-        if j > 0 and np.isclose(cost[i, j], cost[i, j - 1] + gap_b[j - 1]):
+        here = float(cost[i, j])
+        if j > 0 and abs(here - (cost[i, j - 1] + gap_b[j - 1])) <= 1e-9 * max(1.0, here):
             j -= 1
-        elif i > 0 and np.isclose(cost[i, j], cost[i - 1, j] + gap_a[i - 1]):
+        elif i > 0 and abs(here - (cost[i - 1, j] + gap_a[i - 1])) <= 1e-9 * max(1.0, here):
             i -= 1
         else:
             target[i - 1] = j
