@@ -67,11 +67,12 @@ JSON contract (show diff --json):
                       "in_added_measures": [{"measure": int, "kind": "added_measures", "measures": [first, last],
                                              "steps": [str], "start"/"end": [x, y, facing] (with marks), "text"}],
                       "changes": [{"measure": int (new numbering; 0 = the place before measure 1) | null,
-                                   "old_measure": int | null, "kind": "mark"|"facing"|"path"|"step"|"group",
+                                   "old_measure": int | null, "kind": "mark"|"facing"|"path"|"step"|"group"|"dancer",
                                    "text": str, ...}]}},
      mark/facing/path: "old": [x m, y m, facing deg], "new": [...], "moved_m" | "turned_deg" | "apart_m";
      step: "measures": [first, last], "change": "added"|"removed"|"changed", "old_step"/"new_step":
-           {"step", "foot", "style", "constraints"} | null;  group: "joined": [ids], "left": [ids]
+           {"step", "foot", "style", "constraints"} | null;  group: "joined": [ids], "left": [ids];
+     dancer: "fields": ["name 'A' -> 'B'", "colour ...", "radius_m 0.3 -> 0.35"]
    "cues": [{"number": str, "kind": "added"|"removed"|"moved"|"changed", "label": str,
              "measure": int | null, "old": str | null, "new": str | null, "what": [str], "text": str}],
    "formations": [{"name", "kind", "measures", "text"}], "segments": [{"name", "kind", "measures", "text"}],

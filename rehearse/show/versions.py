@@ -381,10 +381,10 @@ def _jsonable(v: Any) -> Any:
 
 @dataclass(frozen=True)
 class Change:
-    """One change for one dancer: ``kind`` "mark", "facing", "path", "step" or "group"; ``measure`` in the new
-    show (``old_measure`` in the old one; None for "group", which holds for the whole show; a step removed
-    where the new show has no measure: the new measure it would be); ``data`` the kind's fields (JSON-ready);
-    ``text`` a sentence for the dancer."""
+    """One change for one dancer: ``kind`` "mark", "facing", "path", "step", "group" or "dancer" (name, colour,
+    attributes such as ``radius_m``); ``measure`` in the new show (``old_measure`` in the old one; None for
+    "group" and "dancer", which hold for the whole show); ``data`` the kind's fields (JSON-ready); ``text``
+    a sentence for the dancer."""
 
     kind: str
     measure: int | None
@@ -541,13 +541,19 @@ def _dancer_changes(old: Show, new: Show, dancer: str, mm: MeasureMap, om: Marks
                 "changed": f"step {_step_words(x)} -> {_step_words(y)}"}[what]
         out.append(Change("step", a, mm.old(a), f"{_span(a, b)}: {text}",
                           {"measures": [a, b], "change": what, "old_step": _step_json(x), "new_step": _step_json(y)}))
+    a, b = old.dancer(dancer), new.dancer(dancer)
+    what = [f"{k} {u!r} -> {v!r}" for k, u, v in (("name", a.name, b.name), ("colour", a.colour, b.colour)) if u != v]
+    what += [f"{k} {a.attributes.get(k)!r} -> {b.attributes.get(k)!r}"
+             for k in sorted(set(a.attributes) | set(b.attributes)) if a.attributes.get(k) != b.attributes.get(k)]
+    if what:
+        out.append(Change("dancer", None, None, "; ".join(what), {"fields": what}))
     go, gn = _memberships(old, dancer), _memberships(new, dancer)
     if go != gn:
         joined, left = sorted(gn - go), sorted(go - gn)
         words = "; ".join(x for x in (f"joins {', '.join(joined)}" if joined else "",
                                       f"leaves {', '.join(left)}" if left else "") if x)
         out.append(Change("group", None, None, f"groups: {words}", {"joined": joined, "left": left}))
-    order = {"group": 0, "mark": 1, "facing": 1, "path": 1, "step": 2}
+    order = {"dancer": 0, "group": 0, "mark": 1, "facing": 1, "path": 1, "step": 2}
     return sorted(out, key=lambda c: (c.measure if c.measure is not None else -1, order[c.kind]))
 
 

@@ -168,6 +168,10 @@ def test_facing_and_path_changes_are_told_apart_from_moved_marks():
     assert [(c.kind, c.measure) for c in d.dancers["d1"].changes] == [("facing", 1)]
     assert [(c.kind, c.measure, c.data["apart_m"]) for c in d.dancers["d2"].changes] == [("path", 2, 0.6)]
     assert d.marks == {"old": "stored", "new": "evaluated"}
+    renamed = _json_edit(show, lambda x: x["dancers"][1].update(name="Bo", attributes={"radius_m": 0.35}))
+    d2 = diff_shows(show, renamed, old, old)
+    assert [(c.kind, c.measure, c.text) for c in d2.dancers["d2"].changes] == [
+        ("dancer", None, "name 'Dancer 2' -> 'Bo'; radius_m None -> 0.35")]
 
 
 def test_alignment_of_a_tempo_change_is_one_change_over_its_measures(demo):
