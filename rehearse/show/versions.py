@@ -261,24 +261,11 @@ def align_measures(old: TempoMap, new: TempoMap) -> MeasureMap:
     """Match the two songs' measures: identical songs measure for measure, else
     :func:`rehearse.music.edits.align_measures` (an alignment of meter, tempo and markers that puts added
     or cut measures at the end of their section, as "add N measures to section X" does)."""
-    a, b = _measure_facts(old), _measure_facts(new)
-    if a == b:
+    if _measure_facts(old) == _measure_facts(new):
         return MeasureMap.identity(old.measure_count)
-    from ..music.edits import EditError
     from ..music.edits import align_measures as edit_alignment
 
-    try:
-        return MeasureMap.from_edit_map(edit_alignment(old, new))
-    except EditError:  # songs too long for its O(old x new) table: matching blocks instead (near linear)
-        import difflib
-
-        new_of_old: list[int | None] = [None] * len(a)
-        old_of_new: list[int | None] = [None] * len(b)
-        for op, i1, i2, j1, j2 in difflib.SequenceMatcher(None, a, b, autojunk=False).get_opcodes():
-            if op in ("equal", "replace"):
-                for k in range(min(i2 - i1, j2 - j1)):
-                    new_of_old[i1 + k], old_of_new[j1 + k] = j1 + k + 1, i1 + k + 1
-        return MeasureMap(tuple(new_of_old), tuple(old_of_new), (1.0,) * len(a), "aligned")
+    return MeasureMap.from_edit_map(edit_alignment(old, new))  # EditError (one line) for songs past its limit
 
 
 @dataclass(frozen=True)

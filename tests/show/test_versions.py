@@ -26,7 +26,6 @@ from rehearse.show.versions import (
     align_measures,
     diff_shows,
     merge_shows,
-    song_changes,
 )
 from rehearse.stage import plan as stage_plan
 from rehearse.stage.choreography import demo_group_motion
@@ -288,12 +287,3 @@ def test_a_song_moved_under_the_other_sides_edits_is_a_conflict(demo):
     assert r2.conflicts == () and r2.show.music.tempo_map.same_timeline(tm2)
     assert {c["number"]: c for c in _cue_json(r2.show.cues)}["6"]["trigger"]["measure"] == 26
 
-
-def test_songs_too_long_for_the_alignment_table_are_still_matched_measure_for_measure():
-    tm = TempoMap.constant(120, measures=2100)  # 2100 x 2102 is past the edit alignment's table
-    tm2, _ = apply_edits(tm, ["add marker 'bridge' at measure 1500", "add marker 'coda' at measure 1800"])
-    tm3, _ = apply_edit(tm2, "add 2 measures to section 'bridge'")
-    mm = align_measures(tm2, tm3)
-    assert mm.new(1799) == 1799 and mm.new(1800) == 1802 and mm.new(2100) == 2102
-    assert mm.old(1800) is None and mm.old(1801) is None
-    assert [(c.kind, c.measures) for c in song_changes(tm2, tm3, mm)] == [("measures_added", (1800, 1801))]
