@@ -19,11 +19,13 @@ trigger, through the measure map) or changed (label, actions, notes).  Formation
 segments (by id, measures mapped) are listed too: they say *why* the marks moved.
 
 **Three-way merge** (:func:`merge_shows`): every item of the document (title, stage, song, each dancer,
-group, formation, segment, cue; each step entry) is taken from the side that changed it; changes of
-both sides to one item that differ are a :class:`Conflict`, and so are step and segment changes of
-the two sides that touch one dancer in one measure.  A conflict is never resolved silently: the
-merged show keeps the base's version there, unless the caller names a side to prefer (and the
-conflict is still listed, as resolved).
+formation, segment, cue; each step entry; each group's name and place, and each of its members) is
+taken from the side that changed it; changes of both sides to one item that differ (one side's
+removal included) are a :class:`Conflict`, and so are step and segment changes of the two sides that
+touch one dancer in one measure.  A conflict is never resolved silently: the merged show keeps the
+base's version there, unless the caller names a side to prefer (and the conflict is still listed, as
+resolved).  When one side moved the song's measures and the other edited steps, segments or cues on
+the old ones, nothing is merged: that side is retimed first (:mod:`rehearse.show.retime`).
 
 Units: metres, degrees (bearings, 0 = towards the audience), measures 1-based (a mark "at measure m"
 is where the dancer is at the end of measure m; measure 0 is the place before measure 1).
