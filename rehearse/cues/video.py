@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RehearseError
+from ..footage import DriverClock
 from ..music.timeline import TempoMap
 
 log = logging.getLogger(__name__)
@@ -64,35 +65,6 @@ class ShowVideoStats:
     def seconds(self) -> float:
         """Show seconds covered by the frames kept."""
         return 0.0 if self.first_s is None or self.last_s is None else self.last_s - self.first_s
-
-
-class DriverClock:
-    """Maps a driver's frame timestamps (s, any origin) onto the monotonic clock: the least arrival delay
-    seen is the offset, so a frame that arrives late keeps its driver time.  A delay over a second longer
-    than that, steady (within 0.25 s) over ``restart_frames`` frames in a row, is a stream that restarted its
-    clock: the estimate starts again from those frames.  This process stalling (a busy machine) instead
-    catches up on a burst of queued frames whose delays shrink frame by frame: they keep their driver times."""
-
-    def __init__(self, restart_frames: int = 15) -> None:
-        from collections import deque
-
-        self._offset: float | None = None
-        self._jumped: deque[float] = deque(maxlen=restart_frames)
-
-    def capture(self, driver_s: float, arrived: float) -> float:
-        """The monotonic instant (s) of a frame stamped ``driver_s`` by its driver, arriving at ``arrived``."""
-        offset = arrived - driver_s
-        if self._offset is None or offset < self._offset:
-            self._offset = offset
-            self._jumped.clear()
-        elif offset - self._offset > 1.0:
-            self._jumped.append(offset)
-            if len(self._jumped) == self._jumped.maxlen and max(self._jumped) - min(self._jumped) <= 0.25:
-                self._offset = min(self._jumped)
-                self._jumped.clear()
-        else:
-            self._jumped.clear()
-        return driver_s + self._offset
 
 
 class ShowVideo:

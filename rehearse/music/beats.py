@@ -185,6 +185,8 @@ class BeatAnalysis:
     readings: list = field(default_factory=list)  # Reading, best first (the few most probable)
     pinned: bool = False  # a person gave the meter or the tempo
     agreement: int = 3  # how many single cues read the same (cue_agreement)
+    tracking_jitter: float = 0.0  # the tracked pulse's mean interval jump against its neighbours (tracking_jitter)
+    all_readings: list = field(default_factory=list, repr=False)  # every Reading, for reading_doubt
 
     @property
     def reading(self) -> SongReading | None:
@@ -197,9 +199,13 @@ class BeatAnalysis:
         alt = nxt or best
         fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
                f"--downbeat {alt.downbeat_s:.3f}")
-        conf = 1.0 if self.pinned else best.probability * (0.4 + 0.2 * self.agreement)
+        conf = 1.0 if self.pinned else (best.probability * (0.4 + 0.2 * self.agreement)
+                                          * reading_doubt(best, self.tracking_jitter, self.all_readings))
+        # the runner-up in the same units: its probability with the same doubts (they are the song's)
+        scale = conf / best.probability if best.probability > 0 else 0.0
         return SongReading(best.text(), self.meter, best.bpm, conf, grid, nxt.text() if nxt else "",
-                           nxt.probability if nxt else 0.0, conf < LOW_CONFIDENCE, fix, self.pinned)
+                           min(1.0, nxt.probability * scale) if nxt else 0.0, conf < LOW_CONFIDENCE, fix,
+                           self.pinned)
 
     def to_json(self) -> dict:
         """``TempoMap.to_json()`` plus per-measure confidence and an ``analysis`` block."""
@@ -722,11 +728,14 @@ TACTUS_WIDTH = 0.24  # natural-log units: a tactus 1.27x off its centre costs W_
 BAR_CENTRE_S = 2.3  # s: a typical measure
 BAR_WIDTH = 1.0  # natural-log units
 W_ACCENT = 1.0
-W_REPEAT = 0.02  # bar_periodicity at the measure's length (its main say is through W_HIERARCHY)
-W_TACTUS = 0.57
-W_BAR = 0.15
+W_REPEAT = 0.45  # bar_periodicity at the measure's length (its main say is through W_HIERARCHY)
+W_TACTUS = 0.5
+W_BAR = 0.1
 W_SUBDIVISION = 3.0
-W_HIERARCHY = 0.9  # the meter choose_meter gives at this level (measure length first, from how the music repeats)
+W_HIERARCHY = 0.75  # the meter choose_meter gives at this level (measure length first, from how the music repeats)
+W_HALVES = 0.35  # halves_contrast - HALVES_BIAS, on the longer reading of HALVES only
+HALVES_BIAS = 1.6
+W_BAR_ACCENT = 0.0  # bar_template's score at the reading's phase: accents over the beats
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
 READING_TEMPERATURE = 0.2  # score units per e-fold of probability
 LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
@@ -769,6 +778,64 @@ def subdivision_onsets(feat: Features, tatums: np.ndarray, level: int) -> float:
     on = _peak_near(feat.onset, np.clip(frames, 0, len(feat.onset) - 1), 1)
     inserted = np.arange(len(fine)) % level != 0
     return float(np.clip(on[inserted].mean() / max(on[~inserted].mean(), 1e-9), 0.0, 1.0))
+
+
+# a measure of two alike halves is also read as the half (4/4 as 2/4, 12/8 as 6/8): the longer reading must
+# show its downbeat differs from its middle, measure after measure (halves_contrast)
+HALVES = {"4/4": "2/4", "12/8": "6/8"}
+HALVES_CLIP = 3.0  # each cue's contrast is clipped to +-this (a steady contrast has a tiny spread, a huge z)
+LOW_ROWS = slice(0, 2)  # Features.timbre rows of the lowest mel bands (bass notes and kick, below ~250 Hz)
+
+
+def _paired_z(x: np.ndarray, first: np.ndarray, second: np.ndarray) -> float:
+    """Mean of ``x[first] - x[second]`` over its spread (ddof 1), clipped to +-HALVES_CLIP; NaN with < 3 pairs."""
+    if len(first) < 3:
+        return float("nan")
+    d = x[first] - x[second]
+    return float(np.clip(d.mean() / max(float(d.std(ddof=1)), 1e-6), -HALVES_CLIP, HALVES_CLIP))
+
+
+def low_loudness(feat: Features, grid: np.ndarray) -> np.ndarray:
+    """Per tatum, the loudest low-band level (dB) in the chroma frame at it and the next (46 ms each)."""
+    low = feat.timbre[LOW_ROWS].mean(axis=0)
+    cf = np.round(grid * FPS / 4).astype(np.int64)
+    idx = np.clip(cf[:, None] + np.arange(2)[None, :], 0, len(low) - 1)
+    return low[idx].max(axis=1)
+
+
+def bar_template(name: str) -> np.ndarray:
+    """The part of ``meter_template`` above the beat: the template less its mean over each beat position.
+
+    Any meter's template rewards the beats standing out from the eighths between
+    them; what tells 3/4 from 4/4 (or 9/8 from 12/8) is the accent pattern over the
+    beats, which this keeps.  Additive meters' beats are uneven: theirs is the whole template.
+    """
+    k, _, den, groups, _ = METERS[name]
+    w = meter_template(name)
+    beat = 2 if den == 4 else (3 if meter_family(name) == "compound" else 0)
+    if beat and k % beat == 0:
+        w = w - np.tile(w.reshape(-1, beat).mean(axis=0), k // beat)
+    return w
+
+
+def halves_contrast(feat: Features, grid: np.ndarray, accent: np.ndarray, harmony: np.ndarray, k: int,
+                    phase: int) -> float:
+    """How steadily each measure's downbeat stands out from its middle (3 x the median of three paired z).
+
+    Tatum ``i`` is at position ``(i + phase) % k``.  The cues: the low band's loudness
+    (the bass note or kick of the downbeat played harder), the chords' change and the
+    onset accent.  Alike halves give about 0; a real measure of two halves gives 2-9.  NaN under three
+    measures: no evidence either way.
+    """
+    n = len(grid)
+    pos = (np.arange(n) + phase) % k
+    down = np.flatnonzero(pos == 0)
+    down = down[down + k // 2 < n]
+    mid = down + k // 2
+    z = [_paired_z(low_loudness(feat, grid), down, mid), _paired_z(harmony, down, mid), _paired_z(accent, down, mid)]
+    # the median, not the sum: one cue alone must not make a measure (a 3/4 click's low band, steady to a
+    # hundredth of a dB, gave a huge z for 4/4; the sum also did worse on the tuning set with the clicks right)
+    return 3.0 * float(np.median(z))
 
 
 @dataclass
@@ -818,12 +885,23 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
     sub = subdivision_onsets(feat, tatums, level)
     by_length = choose_meter(accent, None, pin_l, period, None, harmony)[0] if len(names) > 1 else names[0]
     out = []
+    phased = {name: _phase_and_score(accent, name, harmony, pin_l) for name in names}
+    # the longer reading of each pair in HALVES, at its own phase: the pair's contrast (both readings carry it)
+    contrast = {name: halves_contrast(feat, grid, accent, harmony[harmony_width(METERS[name][0])],
+                                      METERS[name][0], phased[name][0])
+                for name in names if name in HALVES}
+    for short_of in [long for long in contrast if HALVES[long] in names]:
+        contrast[HALVES[short_of]] = contrast[short_of]
     for name in names:
         k = METERS[name][0]
-        f, acc, _ = _phase_and_score(accent, name, harmony, pin_l)
+        f, acc, _ = phased[name]
         tactus = tactus_per_minute(name, rate)
         bar_s = 60.0 / rate * k
+        bar_accent = float(phase_scores(accent, bar_template(name))[f])
         parts = {"accent": acc, "repeat": period.get(k, 0.0) if period else 0.0,
+                 "contrast": contrast.get(name, 0.0),
+                 "pair": 1.0 if name in HALVES else (-1.0 if name in contrast else 0.0),
+                 "bar_accent": bar_accent,
                  "hierarchy": float(name == by_length),
                  "tactus": -0.5 * (np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH) ** 2,
                  "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
@@ -834,10 +912,18 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
     return out
 
 
+def halves_term(parts: dict[str, float]) -> float:
+    """The pair's say (HALVES), on the longer reading: its contrast over HALVES_BIAS (a steady downbeat every
+    measure is evidence for that measure against any other; taking it only from the shorter reading, so that
+    neither could gain over other meters, did worse on the tuning set: 23-24 of 32 meters against 26)."""
+    c = parts.get("contrast", 0.0)
+    return c - HALVES_BIAS if parts.get("pair", 0.0) > 0 and np.isfinite(c) else 0.0
+
+
 def _weighted(r: Reading, weights: dict[str, float]) -> float:
-    p = r.parts
+    p = r.parts | {"halves": halves_term(r.parts)}
     w = {"accent": W_ACCENT, "repeat": W_REPEAT, "tactus": W_TACTUS, "bar": W_BAR, "subdivision": W_SUBDIVISION,
-         "hierarchy": W_HIERARCHY} | weights
+         "hierarchy": W_HIERARCHY, "halves": W_HALVES, "bar_accent": W_BAR_ACCENT} | weights
     return sum(w[k] * p[k] for k in w) + LEVEL_BIAS[r.level]
 
 
@@ -857,6 +943,47 @@ def score_readings(readings: list[Reading]) -> list[Reading]:
     for r, p in zip(readings, w / w.sum()):
         r.probability = float(p)
     return readings
+
+
+# what the softmax over readings cannot see, taken off the song's confidence (chosen on the tuning half):
+# a measure of two halves whose downbeat barely stands out (HALVES_SURE contrast units either side of
+# HALVES_BIAS leave it half as sure), eighths put between tracked beats (the tracker never heard them),
+# and a tracked pulse that jumps (JITTER_OK of its period on average is rubato; each JITTER_SPAN more
+# takes the confidence down to JITTER_FLOOR)
+HALVES_SURE = 1.5
+INSERTED_LEVEL_DOUBT = 0.85
+SUBDIVISION_DOUBT = 5.0  # per unit of subdivision_onsets by which the other inserted level (2 or 3) has more
+JITTER_OK = 0.04
+JITTER_SPAN = 0.06
+JITTER_FLOOR = 0.3
+
+
+def tracking_jitter(tatums: np.ndarray) -> float:
+    """Mean |interval / median of its 9 neighbours - 1| of tracked tatums: 0.01-0.04 steady or rubato,
+    over 0.08 where the tracker jumps between pulses (string pads)."""
+    if len(tatums) < 4:
+        return 0.0
+    dt = np.diff(tatums)
+    pad = np.pad(dt, 4, mode="edge")
+    med = np.median(np.lib.stride_tricks.sliding_window_view(pad, 9), axis=1)
+    return float(np.mean(np.abs(dt / np.maximum(med, 1e-6) - 1.0)))
+
+
+def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None) -> float:
+    """Factor (0..1] on the best reading's confidence for the doubts listed above HALVES_SURE."""
+    f = 1.0
+    if best.level > 1 and readings:
+        # two or three eighths put in each tracked beat: the other subdivision's onsets speak against it
+        other = max((r.parts.get("subdivision", 0.0) for r in readings if r.level > 1 and r.level != best.level),
+                    default=0.0)
+        f /= 1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0))
+    if best.parts.get("pair", 0.0) != 0.0:
+        margin = abs(best.parts.get("contrast", 0.0) - HALVES_BIAS)  # NaN (too short to tell): unsure
+        f *= 0.5 + 0.5 * min(1.0, margin / HALVES_SURE) if np.isfinite(margin) else 0.5
+    if best.level > 1:
+        f *= INSERTED_LEVEL_DOUBT
+    f *= float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))
+    return f
 
 
 def cue_agreement(readings: list[Reading]) -> int:
@@ -1137,6 +1264,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         pin = (int(np.searchsorted(tatums, at)), 0)
     # the metrical level and the meter, read together; a tempo a person gave fixes the level
     readings = metrical_readings(feat, tatums, tbpm, meter, pin, reading_levels(tbpm, bpm))
+    jitter = tracking_jitter(tatums)
     best = readings[0]
     if best.level > 1:
         tatums = subdivide(tatums, best.level)
@@ -1175,7 +1303,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     scores = scores | {r.text(): r.probability for r in readings[:6]}
     res = BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
                        sugg, engine, warnings, readings[:6], meter is not None or bpm is not None,
-                       cue_agreement(readings))
+                       cue_agreement(readings), jitter, readings)
     reading = res.reading
     if reading is not None and reading.low and audio.duration_s >= MIN_METER_SECONDS:
         warnings.append(reading.warning(audio.source or "SONG"))  # the path as given: the command runs as printed

@@ -11,10 +11,10 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.cues.clocks import InternalClock
-from rehearse.cues.video import DriverClock, ShowVideo
+from rehearse.cues.video import ShowVideo
 from rehearse.drivers.camera import Camera
 from rehearse.drivers.sim_camera import SimCamera
-from rehearse.footage import read_footage
+from rehearse.footage import DriverClock, read_footage
 from rehearse.music.timeline import TempoMap
 from rehearse.show.cues import cues_from_json
 from rehearse.show.document import new_show, save_show
