@@ -417,6 +417,33 @@ def link_footage(footage: Footage, start_s: float, end_s: float, folder: Path, *
     return read_footage(folder)
 
 
+class DriverClock:
+    """Maps a driver's frame timestamps (s, any origin) onto the monotonic clock: the least arrival delay
+    seen is the offset, so a frame that arrives late keeps its driver time.  A delay over a second longer
+    than that, steady (within 0.25 s) over ``restart_frames`` frames in a row, is a stream that restarted its
+    clock: the estimate starts again from those frames.  This process stalling (a busy machine) instead
+    catches up on a burst of queued frames whose delays shrink frame by frame: they keep their driver times."""
+
+    def __init__(self, restart_frames: int = 15) -> None:
+        self._offset: float | None = None
+        self._jumped: collections.deque[float] = collections.deque(maxlen=restart_frames)
+
+    def capture(self, driver_s: float, arrived: float) -> float:
+        """The monotonic instant (s) of a frame stamped ``driver_s`` by its driver, arriving at ``arrived``."""
+        offset = arrived - driver_s
+        if self._offset is None or offset < self._offset:
+            self._offset = offset
+            self._jumped.clear()
+        elif offset - self._offset > 1.0:
+            self._jumped.append(offset)
+            if len(self._jumped) == self._jumped.maxlen and max(self._jumped) - min(self._jumped) <= 0.25:
+                self._offset = min(self._jumped)
+                self._jumped.clear()
+        else:
+            self._jumped.clear()
+        return driver_s + self._offset
+
+
 class CameraRecording:
     """Records ``source`` (device index, file or stream URL) into footage in ``folder``, stamped by ``clock``.
 

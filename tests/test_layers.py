@@ -26,10 +26,7 @@ NOT_FOR_APPLICATIONS = ("commands", "gui", "cli")
 
 # Imports that break a contract today, each named exactly; the test fails when one of them
 # goes away, so the list only shrinks.
-KNOWN_BREACHES = {
-    # a library that opens after a crash replays the recorder's take logs with the recorder's code
-    ("rehearse.library.steps", "rehearse.record.recovery"),
-}
+KNOWN_BREACHES: set[tuple[str, str]] = set()
 
 
 def module_name(path: Path) -> tuple[str, bool]:

@@ -257,7 +257,9 @@ def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # no
     if args.action == "import" and is_stdio(args.take) and not args.name:
         raise LibraryCommandError("a take read from stdin needs a name in the library: --name NAME")
     # a read command never writes: takes an interrupted recording left are named, not imported
-    with StepLibrary.open(args.dir, recover=not reading, read_only=reading) as lib:
+    from ..record.recovery import recover_pending
+
+    with StepLibrary.open(args.dir, recover=None if reading else recover_pending, read_only=reading) as lib:
         if reading:
             _say_pending(lib)
         if args.action == "import":

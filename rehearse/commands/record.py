@@ -163,8 +163,8 @@ def _add_stream_arguments(parser: argparse.ArgumentParser, config_help: str, con
 def recover(library: str) -> int:
     """Import the takes whose logs a crash left behind (every complete frame of each)."""
     from ..library.steps import CATALOGUE
-    from ..record.recorder import open_or_create_library
     from ..record.recovery import RECORDING_DIR, pending_logs, pending_video_takes, recover_pending
+    from ..record.session import open_or_create_library
 
     root = Path(library)
     if not (root / CATALOGUE).exists() and not pending_logs(root, set()) and not pending_video_takes(root, set()):
@@ -189,6 +189,7 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
     from ..library import StepLibrary
     from ..library.steps import CATALOGUE
     from ..motion import read_bvh
+    from ..record.recovery import recover_pending
 
     frame_time = 1.0 / args.fps if args.fps else None
     if clip is not None:
@@ -201,7 +202,7 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
         return rig.skeleton, frame_time or rig.frame_time
     root = Path(args.library) if args.library else None
     if root is not None and (root / CATALOGUE).is_file():
-        with StepLibrary.open(root) as lib:
+        with StepLibrary.open(root, recover=recover_pending) as lib:
             if lib.skeleton is not None:
                 return lib.skeleton, frame_time or (1.0 / lib.fps if lib.fps else None)
     raise RehearseError("no skeleton: give --skeleton RIG.bvh (the library has none yet)")
@@ -415,7 +416,8 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from ..record.metronome import Click, clock_source, note_click_warnings, wait_for_clock
-    from ..record.recorder import Recorder, TakeLogWriteError, import_into_library
+    from ..record.recorder import Recorder, TakeLogWriteError
+    from ..record.session import import_into_library
 
     if calibrate:
         log_dir = Path(tempfile.mkdtemp(prefix="rehearse-calibrate-"))
@@ -556,8 +558,8 @@ def _record_video_only(args: argparse.Namespace) -> int:
     tempo_map = tempo_map_from_args(args)
     measures = args.measures or tempo_map.measure_count
     from ..progress import on_terminal
-    from ..record.camera import record_video_take
     from ..record.metronome import Click
+    from ..record.session import record_video_take
     from ..track.latency import camera_latency_or
 
     latency, latency_from = camera_latency_or(args.camera_latency)

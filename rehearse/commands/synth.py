@@ -205,7 +205,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     from ..files import staging
 
-    with StepLibrary.open(args.library) as lib, staging(out) as stage:
+    from ..record.recovery import recover_pending
+
+    with StepLibrary.open(args.library, recover=recover_pending) as lib, staging(out) as stage:
         # every file is written into `stage` and moved into `out` at the end: a full disk or a crash half-way
         # leaves the last run's set as it was, never some dancers new and some old
         # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)

@@ -232,9 +232,10 @@ class MainWindow(QMainWindow):
 
     def open_library(self, path) -> bool:
         from ..library import StepLibrary
+        from ..record.recovery import recover_pending
 
         try:
-            lib = StepLibrary.open(path)
+            lib = StepLibrary.open(path, recover=recover_pending)
         except RehearseError as exc:
             self.statusBar().showMessage(str(exc), 15000)
             return False

@@ -302,7 +302,7 @@ def _text(value: object) -> str | None:
 def _check_sound(root: Path) -> RepairReport:
     """Repair of a sound catalogue: drop entries whose file is missing or outside; name unknown clip files."""
     report = RepairReport(root, None)
-    with StepLibrary.open(root, recover=False) as lib:
+    with StepLibrary.open(root) as lib:
         rows = lib.conn.execute("SELECT id, file FROM clips").fetchall()
         bad = []
         for clip_id, rel in rows:

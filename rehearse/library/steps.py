@@ -28,7 +28,7 @@ import math
 import os
 import re
 import sqlite3
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -264,15 +264,18 @@ class StepLibrary:
         return cls(root, conn)
 
     @classmethod
-    def open(cls, root: str | Path, *, recover: bool = True, read_only: bool = False) -> StepLibrary:
+    def open(cls, root: str | Path, *, recover: Callable[[StepLibrary], object] | None = None,
+             read_only: bool = False) -> StepLibrary:
         """Open an existing library folder (LibraryError if it is not one, or its catalogue is damaged: the
         message names the repair).
 
         ``read_only``: the caller only reads, so a library in a folder that cannot be written
         (a read-only disk or share) is opened as it is, unchanging (SQLite's ``immutable``).
 
-        With ``recover``, takes a crashed recording left in ``recording/`` are imported first;
-        a take log that cannot be read gets a ``.unrecoverable`` note and the library opens.
+        ``recover(library)``, when given, imports the takes a crashed recording left in ``recording/`` before
+        the library is handed out: the recorder's :func:`rehearse.record.recovery.recover_pending`, which knows
+        its own take logs (a log it cannot read gets a ``.unrecoverable`` note and the library opens).  The
+        library only knows the folder; passing the recorder's code in keeps library below record.
         """
         from .repair import damaged_message
 
@@ -317,14 +320,14 @@ class StepLibrary:
         if recover and (root / RECORDING_DIR).is_dir() and any(
                 p.name.endswith((".take", ".video.json")) for p in (root / RECORDING_DIR).iterdir()):
             try:
-                lib._recover_interrupted()
+                lib._recover_interrupted(recover)
             except BaseException:
                 lib.close()
                 raise
         return lib
 
     @_catalogue_errors
-    def _recover_interrupted(self) -> None:
+    def _recover_interrupted(self, recover: Callable[[StepLibrary], object]) -> None:
         """Import the takes a crashed recording left (rehearse.record.recovery), never stopped by one bad log.
 
         The recorder's code reads its logs, notes the ones it cannot recover (an ``.unrecoverable`` note beside
@@ -332,10 +335,8 @@ class StepLibrary:
         (full, read-only, locked), which is raised, and anything else, which opens the library without the
         interrupted takes and says so.
         """
-        from ..record.recovery import recover_pending  # its format, its code
-
         try:
-            recover_pending(self)
+            recover(self)
         except (sqlite3.Error, OSError, LibraryError, KeyboardInterrupt, SystemExit):
             raise  # the library's own trouble: not a log's fault
         except Exception as exc:  # noqa: BLE001 -- recovery isolates each log; this is a last line of defence

@@ -8,7 +8,7 @@ starts fast):
     from rehearse.record import rotations_from_positions                     # positions-only streams -> BVH
     from rehearse.record import Click, click_events, clock_source, wait_for_clock
     from rehearse.record import load_latency, measure_offset, event_signal   # latency calibration (seconds)
-    from rehearse.record import recover_pending                              # called by StepLibrary.open
+    from rehearse.record import open_or_create_library, recover_pending     # a library, crashed takes back in
     from rehearse.record import clip_stream, demo_take                       # the simulated studio
 """
 
@@ -19,8 +19,9 @@ from .._lazy import lazy_exports
 _EXPORTS = {
     **dict.fromkeys(("TakeLog", "TakeLogWriter", "TakeLogError", "read_take_log"), ".take_log"),
     **dict.fromkeys((
-        "Recorder", "RecordedTake", "RecordError", "import_into_library", "recover_take", "take_from_log",
+        "Recorder", "RecordedTake", "RecordError", "recover_take", "take_from_log",
     ), ".recorder"),
+    **dict.fromkeys(("import_into_library", "open_or_create_library", "record_video_take"), ".session"),
     **dict.fromkeys(("RetargetError", "rotations_from_positions"), ".retarget"),
     **dict.fromkeys(("Click", "click_events", "clock_source", "wait_for_clock"), ".metronome"),
     **dict.fromkeys((
@@ -34,9 +35,10 @@ TYPE_CHECKING = False  # type checkers read it as True; importing typing would c
 if TYPE_CHECKING:
     from .calibration import Calibration, CalibrationError, event_signal, load_latency, measure_offset
     from .metronome import Click, click_events, clock_source, wait_for_clock
-    from .recorder import RecordedTake, Recorder, RecordError, import_into_library, recover_take, take_from_log
+    from .recorder import RecordedTake, Recorder, RecordError, recover_take, take_from_log
     from .recovery import recover_pending
     from .retarget import RetargetError, rotations_from_positions
+    from .session import import_into_library, open_or_create_library, record_video_take
     from .studio import clip_stream, demo_take
     from .take_log import TakeLog, TakeLogError, TakeLogWriter, read_take_log
 
@@ -44,7 +46,8 @@ __all__ = [
     "TakeLog", "TakeLogWriter", "TakeLogError", "read_take_log", "Recorder", "RecordedTake", "RecordError",
     "import_into_library", "recover_take", "take_from_log", "RetargetError", "rotations_from_positions", "Click",
     "click_events", "clock_source", "wait_for_clock", "Calibration", "CalibrationError", "load_latency",
-    "measure_offset", "event_signal", "recover_pending", "clip_stream", "demo_take",
+    "measure_offset", "event_signal", "recover_pending", "clip_stream", "demo_take", "open_or_create_library",
+    "record_video_take",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

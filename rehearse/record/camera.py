@@ -10,9 +10,7 @@ cut off gets them when it is recovered, up to the last closed segment.
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 from ..footage import CameraRecording, FootageError, FootageStats, read_footage
@@ -164,76 +162,5 @@ def video_spans(tempo_map, measures: int, annotate: str, last_frame_s: float | N
     return spans, fields
 
 
-def record_video_take(source: str, library: Path, take: str, tempo_map, *, count_in: int, measures: int, click,
-                      latency_s: float = 0.0, fps: float | None = None, annotate: str = "", ready_s: float = 0.1,
-                      show: Callable[[str], None] | None = None, camera=None) -> tuple[list, FootageStats]:
-    """Record a video-only take (a camera, no suit) to ``click`` for ``measures`` measures after ``count_in`` and
-    catalogue it in ``library`` as video-only clips (annotated like others, never synthesized); (clips, figures).
-
-    ``show(line)`` is told the count-in and measure/beat as it goes.  The footage goes to
-    ``LIBRARY/recording/TAKE.footage`` with ``TAKE.video.json`` beside it, held locked while recording, so a
-    take a crash cut off is recovered (its whole measures) when the library next opens.
-    """
-    import json
-
-    from ..library.footage import import_video_take
-    from .recorder import RecordError, open_or_create_library
-    from .recovery import RECORDING_DIR, hold
-
-    recording = Path(library) / RECORDING_DIR
-    recording.mkdir(parents=True, exist_ok=True)
-    log_path = recording / f"{take}.take"
-    header = video_header_path(recording, take)
-    if header.exists() or log_path.exists() or take_footage_folder(log_path).exists():
-        raise RecordError(f"{header} exists: a take named {take!r} was recorded already; pick another --take")
-    rec = take_camera(source, log_path, None, latency_s=latency_s, fps=fps,
-                      camera=camera if camera is not None else open_camera(source, fps))
-    rec.start()
-    lock = None
-    try:
-        click.open()
-        m1 = float(tempo_map.measure_start_s(1))
-        measure1_s = float(tempo_map.measure_start_s(2)) - m1
-        t0 = time.time() + ready_s
-        t_zero = t0 + count_in * measure1_s - m1
-        doc = {"format": "rehearse video take 1", "take": take, "tempo_map": tempo_map.to_json(),
-               "count_in": count_in, "measures": measures, "annotate": annotate, "t_zero": t_zero,
-               "latency_s": latency_s, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-        tmp = header.with_name(header.name + ".tmp")
-        tmp.write_text(json.dumps(doc), encoding="utf-8")
-        os.replace(tmp, header)
-        lock = hold(header)  # no one recovers a take still being recorded
-        start_take_clock(rec, t_zero)
-        click.start(t0)
-        end = t_zero + float(tempo_map.measure_start_s(measures + 1)) + max(0.0, latency_s) + 0.1
-        shown = ""
-        while (now := time.time()) < end:
-            s = now - t_zero
-            if s < m1:
-                per = tempo_map.meter_at_measure(1).numerator
-                line = f"count-in beat {int(((s - m1) / measure1_s * per) % per) + 1}" if now >= t0 else "get ready"
-            else:
-                m, b = tempo_map.seconds_to_measure_beat(s)
-                line = f"measure {int(m)} beat {int(b)}"
-            if show is not None and line != shown:
-                show(line)
-                shown = line
-            time.sleep(0.02)
-    finally:
-        stats = rec.stop()
-        click.close()
-    try:
-        if stats.frames == 0:
-            raise RecordError(f"camera {source}: no frame came during the take ({stats.error or 'a silent camera'}); "
-                              "nothing was catalogued")
-        spans, fields = video_spans(tempo_map, measures, annotate)
-        with read_footage(take_footage_folder(log_path)) as footage, open_or_create_library(library) as lib:
-            clips = import_video_take(lib, footage, tempo_map, take, spans, fields)
-    finally:
-        if lock is not None:
-            os.close(lock)
-    return clips, stats
-
-
-__all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera", "record_video_take",
+__all__ = ["FootageError", "attach_take_footage", "camera_summary", "open_camera",
            "SimulatedTakeCamera", "start_take_clock", "take_camera", "take_footage_folder", "video_header_path", "video_spans"]

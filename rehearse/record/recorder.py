@@ -41,7 +41,7 @@ from ..motion import Motion, Skeleton, format_bvh, parse_bvh
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
 from ..music.timeline import TempoMap
 from .retarget import RetargetError, apply_axes, fit_local_scale, fit_scale, rotations_from_positions
-from .take_log import TakeLog, TakeLogWriter, read_take_log
+from .take_log import TakeLog, TakeLogWriter, hold, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
 END_WAIT_S = 0.5  # after the last measure, how long to wait for a late sender's last frame
@@ -503,8 +503,6 @@ class Recorder:
             raise TakeLogWriteError(f"{self.log_path}: cannot start the take log: {exc.strerror}; nothing was "
                                     f"recorded", kept=False) from None
         with writer as log:
-            from .recovery import hold
-
             self._lock = hold(self.log_path)  # no one recovers a take that is still being recorded
             while True:
                 now = time.time()
@@ -571,86 +569,3 @@ def take_clock(take: RecordedTake, recovered: bool = False) -> dict:
     if recovered:
         clock["recovered"] = True
     return clock
-
-
-SCRATCH_PREFIX = ".new-catalogue-"
-SCRATCH_STALE_S = 600.0  # making a catalogue takes milliseconds: a scratch folder this old was left by a crash
-
-
-def _sweep_scratch(root: Path) -> None:
-    """Remove the scratch folders of catalogue creations a crash cut off (older than :data:`SCRATCH_STALE_S`;
-    a younger one may be another program's, making the library right now)."""
-    import shutil
-
-    try:
-        old = [p for p in root.glob(f"{SCRATCH_PREFIX}*")
-               if p.is_dir() and not p.is_symlink() and time.time() - p.stat().st_mtime > SCRATCH_STALE_S]
-    except OSError:
-        return
-    for p in old:
-        shutil.rmtree(p, ignore_errors=True)
-
-
-def open_or_create_library(library: str | Path, *, recover: bool = True):
-    """The step library at ``library``, made first if there is none; its catalogue appears whole or not at all.
-
-    SQLite makes a new catalogue as a 0-byte file and then writes its tables: a kill -9 or a full disk in
-    between would leave a catalogue every later command refuses as damaged.  So a new one is made in a
-    temporary folder inside ``library`` and linked into place only once it holds the library's tables (a
-    crash leaves that folder behind, nothing else).  ``recover``: as :meth:`StepLibrary.open`.
-    """
-    import shutil
-    import tempfile
-
-    from ..library import LibraryError, StepLibrary
-    from ..library.folder import clips_folder
-    from ..library.steps import CATALOGUE
-
-    root = Path(library)
-    target = root / CATALOGUE
-    _sweep_scratch(root)
-    if not target.exists():
-        root.mkdir(parents=True, exist_ok=True)
-        scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX, dir=root))
-        try:
-            try:
-                StepLibrary.create(scratch).close()  # closed: SQLite's -wal is folded into the file and removed
-            except LibraryError as exc:  # e.g. a full disk: named as the library's folder, where it was asked for
-                raise LibraryError(str(exc).replace(str(scratch), str(root))) from None
-            clips_folder(root).mkdir(exist_ok=True)
-            try:
-                os.link(scratch / CATALOGUE, target)  # never over a catalogue another program made meanwhile
-            except FileExistsError:
-                pass
-            except OSError:  # a file system without hard links
-                os.rename(scratch / CATALOGUE, target)
-            _fsync_folder(root)
-        finally:
-            shutil.rmtree(scratch, ignore_errors=True)
-    return StepLibrary.open(root, recover=recover)
-
-
-def _fsync_folder(folder: Path) -> None:
-    """Put ``folder``'s entries (a file just linked in) on the disk too (a power cut after it keeps them)."""
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def import_into_library(take: RecordedTake, library: str | Path, annotations=None,
-                        footage: str | Path | None = None) -> list:
-    """Cut ``take`` into measures and add it to the step library at ``library`` (created if new); with
-    ``footage`` (the take's camera footage folder), each clip gets its measures of video beside it."""
-    lib = open_or_create_library(library)
-    try:
-        clips = lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
-                                clock=take_clock(take))
-        if footage is not None and clips:
-            from .camera import attach_take_footage
-
-            attach_take_footage(lib, clips[0].take, Path(footage), float(take.header.get("clicks_shift_s", 0.0)))
-        return clips
-    finally:
-        lib.close()

@@ -24,25 +24,21 @@ recovered next time.
 
 from __future__ import annotations
 
-import fcntl
+import json
 import os
 import sqlite3
 import sys
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..footage import FootageError, read_footage
+from ..library.annotations import parse_annotations
+from ..library.footage import import_video_take
 from ..library.steps import RECORDING_DIR  # the library's folder for take logs
-
-
-def hold(path: str | Path) -> int:
-    """An exclusive lock on a take log (a file descriptor; close it to release); BlockingIOError if held."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise BlockingIOError(f"{path} is being recorded") from None
-    return fd
+from ..music.timeline import TempoMap
+from .camera import VIDEO_HEADER_SUFFIX, attach_take_footage, take_footage_folder, video_spans
+from .recorder import recover_take, take_clock
+from .take_log import hold
 
 
 def pending_logs(root: str | Path, known: set[str]) -> list[Path]:
@@ -78,9 +74,6 @@ def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
     ``report(line)`` is told what happened (default: a line on stderr per take); ``failed(line)`` is told of a
     take that cannot be recovered (default: ``report``).
     """
-    from ..library.annotations import parse_annotations
-    from .recorder import recover_take, take_clock
-
     say = report or (lambda line: print(line, file=sys.stderr))
     fail = failed or say
     known = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
@@ -125,9 +118,6 @@ def recover_pending(lib, report=None, failed=None) -> list[tuple[str, list]]:
 def _recover_footage(lib, known: set[str], say, fail) -> None:
     """Cut the camera footage of recorded takes (TAKE.footage beside TAKE.take) to those of their clips that
     lack it: a take just recovered, or one whose import a crash cut off before its video was cut."""
-    from ..footage import FootageError
-    from .camera import attach_take_footage, take_footage_folder
-
     folder = Path(lib.root) / RECORDING_DIR
     filmed = [log for log in sorted(folder.glob("*.take"))
               if log.stem in known and (take_footage_folder(log) / "footage.json").is_file()]
@@ -154,13 +144,6 @@ def _recover_footage(lib, known: set[str], say, fail) -> None:
 def _recover_video_takes(lib, folder: Path, known: set[str], say, fail) -> list[tuple[str, list]]:
     """Catalogue the video-only takes a crash cut off (``TAKE.video.json`` beside ``TAKE.footage``, the take not in
     the library): their whole measures filmed, up to the last closed segment; (name, video clips) each."""
-    import json
-
-    from ..footage import FootageError, read_footage
-    from ..library.footage import import_video_take
-    from ..music.timeline import TempoMap
-    from .camera import VIDEO_HEADER_SUFFIX, video_spans
-
     done: list[tuple[str, list]] = []
     for header in pending_video_takes(lib.root, known):
         take = header.name[: -len(VIDEO_HEADER_SUFFIX)]

@@ -64,8 +64,9 @@ def demo_take(library_dir: Path, out_dir: Path, *, bpm: float = 200.0, measures:
     from ..motion import read_bvh, write_bvh
     from ..music.timeline import TempoMap
     from .metronome import Click, click_events
-    from .recorder import Recorder, import_into_library
+    from .recorder import Recorder
     from .recovery import RECORDING_DIR
+    from .session import import_into_library
     from .take_log import read_take_log
 
     library_dir, out_dir = Path(library_dir), Path(out_dir)

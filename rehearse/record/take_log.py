@@ -26,6 +26,7 @@ torn write), ends the log there, so recovery never returns garbage frames.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import struct
@@ -244,3 +245,14 @@ def read_take_log(path: str | Path) -> TakeLog:
     recs = recs[:n]
     return TakeLog(header, recs["i"].astype(np.int64), recs["r"].copy(), recs["s"].copy(), recs["v"].copy(),
                    torn, path)
+
+
+def hold(path: str | Path) -> int:
+    """An exclusive lock on a take log (a file descriptor; close it to release); BlockingIOError if held."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise BlockingIOError(f"{path} is being recorded") from None
+    return fd

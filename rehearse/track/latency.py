@@ -48,6 +48,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..files import write_atomic
+from ..footage import DriverClock
 from ..tomltext import read_latency
 
 CONFIG_NAME, CONFIG_ENV = "camera.toml", "REHEARSE_CAMERA_CONFIG"
@@ -281,9 +282,7 @@ class FrameLevels:
 
 def camera_frames(camera) -> Iterator[tuple[float, np.ndarray]]:
     """``(capture time_s on time.monotonic, image)`` of a :class:`~rehearse.drivers.camera.Camera`'s frames, stamped
-    as a show-clock recording stamps them (:class:`~rehearse.cues.video.DriverClock`) with no latency taken off."""
-    from ..cues.video import DriverClock
-
+    as a show-clock recording stamps them (:class:`~rehearse.footage.DriverClock`) with no latency taken off."""
     mapping = DriverClock()
     for frame in camera.frames():
         yield mapping.capture(frame.time_s, time.monotonic()), frame.image

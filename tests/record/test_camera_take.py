@@ -37,7 +37,7 @@ def camera_file(tmp_path_factory) -> Path:
 def _clip_video(lib: Path) -> dict[str, tuple[int, np.ndarray, float]]:
     """clip id -> (footage frames, footage times on the clip's clock, clip seconds)."""
     out = {}
-    with StepLibrary.open(lib, recover=False, read_only=True) as library:
+    with StepLibrary.open(lib, read_only=True) as library:
         for c in library.clips():
             video = library.footage(c.id)
             if video is not None:
@@ -80,7 +80,7 @@ def test_each_clip_gets_its_measures_of_video_and_library_show_names_it(camera_f
     assert main(["library", "show", str(lib), "cam.m002", "--json"]) == 0
     shown = json.loads(capsys.readouterr().out)["footage"]
     assert shown["frames"] == videos["cam.m002"][0] and shown["folder"].endswith("cam.m002.footage")
-    with StepLibrary.open(lib, recover=False) as library:  # removing a clip removes its video
+    with StepLibrary.open(lib) as library:  # removing a clip removes its video
         library.remove("cam.m001")
     assert not (lib / "clips" / "cam.m001.footage").exists()
     (lib / "catalogue.sqlite").write_bytes(b"")  # a lost catalogue: rebuilt from the clips, the video is still there

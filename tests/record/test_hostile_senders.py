@@ -18,7 +18,8 @@ from rehearse.drivers.osc_mocap import MocapReceiver, encode_frame_bundle
 from rehearse.library import StepLibrary
 from rehearse.motion import read_bvh
 from rehearse.music.timeline import TempoMap
-from rehearse.record.recorder import Recorder, import_into_library, motion_to_joint_arrays
+from rehearse.record.recorder import Recorder, motion_to_joint_arrays
+from rehearse.record.session import import_into_library
 from rehearse.record.take_log import read_take_log
 from tests.conftest import BUNDLED, require_program
 

@@ -19,8 +19,9 @@ from rehearse.library import StepLibrary
 from rehearse.motion import Motion, forward_kinematics, read_bvh
 from rehearse.motion.kinematics import skeleton_height
 from rehearse.music.timeline import TempoMap
-from rehearse.record.recorder import Recorder, import_into_library
+from rehearse.record.recorder import Recorder
 from rehearse.record.retarget import rotations_from_positions
+from rehearse.record.session import import_into_library
 from rehearse.record.studio import clip_stream
 from rehearse.record.take_log import read_take_log
 from tests.conftest import BUNDLED

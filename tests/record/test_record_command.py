@@ -172,7 +172,8 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
     import subprocess
     import sys
 
-    from rehearse.record.recovery import hold
+    from rehearse.record.recovery import recover_pending
+    from rehearse.record.take_log import hold
     from tests.conftest import REPO
 
     lib = tmp_path / "lib"
@@ -197,7 +198,7 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
     fd = hold(busy)
     capsys.readouterr()
     try:
-        with StepLibrary.open(lib) as library:
+        with StepLibrary.open(lib, recover=recover_pending) as library:
             names = {r[0] for r in library.conn.execute("SELECT name FROM takes")}
             clips = {c.id: c for c in library.clips()}
     finally:
@@ -210,11 +211,11 @@ def test_a_crashed_take_is_recovered_when_the_library_next_opens(tmp_path, capsy
     busy.rename(lib / "recording" / "later.take")
     junk = lib / "recording" / "junk.take"
     junk.write_bytes(b"RHTAKE01" + b"\x05\x00\x00\x00" + b"{oops")
-    with StepLibrary.open(lib) as library:
+    with StepLibrary.open(lib, recover=recover_pending) as library:
         assert {r[0] for r in library.conn.execute("SELECT name FROM takes")} == {"first", "crash"}
     err = capsys.readouterr().err
     assert "junk.take: not recoverable" in err and (lib / "recording" / "junk.take.unrecoverable").is_file()
-    with StepLibrary.open(lib):
+    with StepLibrary.open(lib, recover=recover_pending):
         pass
     assert "junk" not in capsys.readouterr().err  # reported once, not at every open
 

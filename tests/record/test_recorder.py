@@ -14,12 +14,12 @@ from rehearse.music.timeline import TempoMap
 from rehearse.record.recorder import (
     Recorder,
     RecordError,
-    import_into_library,
     joint_arrays_to_values,
     motion_to_joint_arrays,
     recover_take,
     take_from_log,
 )
+from rehearse.record.session import import_into_library
 from rehearse.record.take_log import TakeLogError, read_take_log
 from tests.conftest import BUNDLED
 
@@ -261,7 +261,7 @@ def test_a_crashed_catalogue_creation_leaves_no_scratch_folder_behind_for_good(t
     import os
     import time
 
-    from rehearse.record.recorder import SCRATCH_STALE_S, open_or_create_library
+    from rehearse.record.session import SCRATCH_STALE_S, open_or_create_library
 
     lib = tmp_path / "lib"
     stale, fresh = lib / ".new-catalogue-abc", lib / ".new-catalogue-def"

@@ -64,7 +64,7 @@ def _copy_log(log: Path, lib: Path) -> None:
 
 
 def _clip_bytes(lib: Path) -> dict[str, bytes]:
-    with StepLibrary.open(lib, recover=False, read_only=True) as library:
+    with StepLibrary.open(lib, read_only=True) as library:
         return {c.id: (lib / c.file).read_bytes() for c in library.clips()}
 
 

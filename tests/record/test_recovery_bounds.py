@@ -117,7 +117,7 @@ def test_one_bad_log_of_any_kind_is_noted_and_the_others_are_recovered(clip, tmp
     _write_log(clip, rec_dir / "d_good.take", take="d_good")
     failed: list[str] = []
     said: list[str] = []
-    with StepLibrary.open(root, recover=False) as lib:
+    with StepLibrary.open(root) as lib:
         done = recover_pending(lib, said.append, failed.append)
     assert sorted(name for name, _clips in done) == ["a_forged", "d_good"]
     assert all(clips for _name, clips in done)  # each came with its measure

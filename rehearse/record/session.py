@@ -1,0 +1,179 @@
+"""A recording session's way into the library: open it (bringing back takes a crash left), file a take.
+
+The pieces below it know one thing each: the take log (:mod:`.take_log`), the recorder
+that writes it and reads it back (:mod:`.recorder`), the camera beside it (:mod:`.camera`)
+and the recovery of takes a crash cut off (:mod:`.recovery`).  Here they meet: a finished
+take is cut into the library with its video, a video-only take is filmed and catalogued,
+and a library is opened or made so that its catalogue appears whole or not at all.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ..footage import FootageStats, read_footage
+from ..library import LibraryError, StepLibrary
+from ..library.folder import clips_folder
+from ..library.footage import import_video_take
+from ..library.steps import CATALOGUE, RECORDING_DIR
+from .camera import (
+    attach_take_footage,
+    open_camera,
+    start_take_clock,
+    take_camera,
+    take_footage_folder,
+    video_header_path,
+    video_spans,
+)
+from .recorder import RecordedTake, RecordError, take_clock
+from .recovery import recover_pending
+from .take_log import hold
+
+SCRATCH_PREFIX = ".new-catalogue-"
+SCRATCH_STALE_S = 600.0  # making a catalogue takes milliseconds: a scratch folder this old was left by a crash
+
+
+def _sweep_scratch(root: Path) -> None:
+    """Remove the scratch folders of catalogue creations a crash cut off (older than :data:`SCRATCH_STALE_S`;
+    a younger one may be another program's, making the library right now)."""
+    try:
+        old = [p for p in root.glob(f"{SCRATCH_PREFIX}*")
+               if p.is_dir() and not p.is_symlink() and time.time() - p.stat().st_mtime > SCRATCH_STALE_S]
+    except OSError:
+        return
+    for p in old:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def open_or_create_library(library: str | Path, *, recover: bool = True) -> StepLibrary:
+    """The step library at ``library``, made first if there is none; its catalogue appears whole or not at all.
+
+    SQLite makes a new catalogue as a 0-byte file and then writes its tables: a kill -9 or a full disk in
+    between would leave a catalogue every later command refuses as damaged.  So a new one is made in a
+    temporary folder inside ``library`` and linked into place only once it holds the library's tables (a
+    crash leaves that folder behind, nothing else).  ``recover``: first import the takes a crash left
+    (:func:`~rehearse.record.recovery.recover_pending`, handed to :meth:`StepLibrary.open`).
+    """
+    root = Path(library)
+    target = root / CATALOGUE
+    _sweep_scratch(root)
+    if not target.exists():
+        root.mkdir(parents=True, exist_ok=True)
+        scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX, dir=root))
+        try:
+            try:
+                StepLibrary.create(scratch).close()  # closed: SQLite's -wal is folded into the file and removed
+            except LibraryError as exc:  # e.g. a full disk: named as the library's folder, where it was asked for
+                raise LibraryError(str(exc).replace(str(scratch), str(root))) from None
+            clips_folder(root).mkdir(exist_ok=True)
+            try:
+                os.link(scratch / CATALOGUE, target)  # never over a catalogue another program made meanwhile
+            except FileExistsError:
+                pass
+            except OSError:  # a file system without hard links
+                os.rename(scratch / CATALOGUE, target)
+            _fsync_folder(root)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+    return StepLibrary.open(root, recover=recover_pending if recover else None)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Put ``folder``'s entries (a file just linked in) on the disk too (a power cut after it keeps them)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def import_into_library(take: RecordedTake, library: str | Path, annotations=None,
+                        footage: str | Path | None = None) -> list:
+    """Cut ``take`` into measures and add it to the step library at ``library`` (created if new); with
+    ``footage`` (the take's camera footage folder), each clip gets its measures of video beside it."""
+    lib = open_or_create_library(library)
+    try:
+        clips = lib.import_take(take.motion, take.tempo_map, take.take_start_s, annotations, name=take.name,
+                                clock=take_clock(take))
+        if footage is not None and clips:
+            attach_take_footage(lib, clips[0].take, Path(footage), float(take.header.get("clicks_shift_s", 0.0)))
+        return clips
+    finally:
+        lib.close()
+
+
+# -- video-only takes --------------------------------------------------------------------------------------------
+
+
+def record_video_take(source: str, library: Path, take: str, tempo_map, *, count_in: int, measures: int, click,
+                      latency_s: float = 0.0, fps: float | None = None, annotate: str = "", ready_s: float = 0.1,
+                      show: Callable[[str], None] | None = None, camera=None) -> tuple[list, FootageStats]:
+    """Record a video-only take (a camera, no suit) to ``click`` for ``measures`` measures after ``count_in`` and
+    catalogue it in ``library`` as video-only clips (annotated like others, never synthesized); (clips, figures).
+
+    ``show(line)`` is told the count-in and measure/beat as it goes.  The footage goes to
+    ``LIBRARY/recording/TAKE.footage`` with ``TAKE.video.json`` beside it, held locked while recording, so a
+    take a crash cut off is recovered (its whole measures) when the library next opens.
+    """
+    recording = Path(library) / RECORDING_DIR
+    recording.mkdir(parents=True, exist_ok=True)
+    log_path = recording / f"{take}.take"
+    header = video_header_path(recording, take)
+    if header.exists() or log_path.exists() or take_footage_folder(log_path).exists():
+        raise RecordError(f"{header} exists: a take named {take!r} was recorded already; pick another --take")
+    rec = take_camera(source, log_path, None, latency_s=latency_s, fps=fps,
+                      camera=camera if camera is not None else open_camera(source, fps))
+    rec.start()
+    lock = None
+    try:
+        click.open()
+        m1 = float(tempo_map.measure_start_s(1))
+        measure1_s = float(tempo_map.measure_start_s(2)) - m1
+        t0 = time.time() + ready_s
+        t_zero = t0 + count_in * measure1_s - m1
+        doc = {"format": "rehearse video take 1", "take": take, "tempo_map": tempo_map.to_json(),
+               "count_in": count_in, "measures": measures, "annotate": annotate, "t_zero": t_zero,
+               "latency_s": latency_s, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        tmp = header.with_name(header.name + ".tmp")
+        tmp.write_text(json.dumps(doc), encoding="utf-8")
+        os.replace(tmp, header)
+        lock = hold(header)  # no one recovers a take still being recorded
+        start_take_clock(rec, t_zero)
+        click.start(t0)
+        end = t_zero + float(tempo_map.measure_start_s(measures + 1)) + max(0.0, latency_s) + 0.1
+        shown = ""
+        while (now := time.time()) < end:
+            s = now - t_zero
+            if s < m1:
+                per = tempo_map.meter_at_measure(1).numerator
+                line = f"count-in beat {int(((s - m1) / measure1_s * per) % per) + 1}" if now >= t0 else "get ready"
+            else:
+                m, b = tempo_map.seconds_to_measure_beat(s)
+                line = f"measure {int(m)} beat {int(b)}"
+            if show is not None and line != shown:
+                show(line)
+                shown = line
+            time.sleep(0.02)
+    finally:
+        stats = rec.stop()
+        click.close()
+    try:
+        if stats.frames == 0:
+            raise RecordError(f"camera {source}: no frame came during the take ({stats.error or 'a silent camera'}); "
+                              "nothing was catalogued")
+        spans, fields = video_spans(tempo_map, measures, annotate)
+        with read_footage(take_footage_folder(log_path)) as footage, open_or_create_library(library) as lib:
+            clips = import_video_take(lib, footage, tempo_map, take, spans, fields)
+    finally:
+        if lock is not None:
+            os.close(lock)
+    return clips, stats
+
+
+__all__ = ["import_into_library", "open_or_create_library", "record_video_take"]
