@@ -23,6 +23,7 @@ more than 20 % off the true one (an octave, or 3:2 between 6/8 and 3/4).
 Plain librosa (librosa.beat.beat_track) is scored on beats beside ours.
 
 Run: .venv/bin/python bench/meter_corpus.py [--cache DIR] [--set tuning|heldout|all] [--json OUT]
+[--check-warnings: exit 1 unless every wrong meter on the held-out set is warned]
 (needs fluidsynth, timgm6mb-soundfont, fluid-soundfont-gm, sox).  Rendering is cached
 in --cache (default /tmp/rehearse-meter-corpus) by the song's parameters.
 """
@@ -357,6 +358,11 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
     return row
 
 
+def unwarned_wrong_meters(rows: list[dict]) -> list[str]:
+    """Names of the songs whose meter is wrong and whose reading is not flagged low-confidence."""
+    return [r["name"] for r in rows if not r["meter_ok"] and not r.get("low_confidence", False)]
+
+
 def summary(rows: list[dict]) -> str:
     """One line of figures over ``rows``."""
     if not rows:
@@ -401,6 +407,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", metavar="OUT", help="write every song's row as JSON")
     ap.add_argument("--no-librosa", action="store_true", help="skip plain librosa (faster tuning runs)")
     ap.add_argument("--no-speed", action="store_true", help="skip the 4-minute timing")
+    ap.add_argument("--check-warnings", action="store_true",
+                    help="exit 1 unless every wrong meter on the held-out set is warned (issue 21's target)")
     args = ap.parse_args(argv)
     folder = Path(args.cache)
     print(f"load: {' '.join(f'{v:.2f}' for v in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
@@ -429,8 +437,13 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{split} {meter:>5}: {summary([r for r in sel if r['meter'] == meter])}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
+    unwarned = unwarned_wrong_meters([r for r in rows if r["split"] == "heldout"])
+    if any(r["split"] == "heldout" for r in rows):
+        print(f"held-out wrong meters not warned: {len(unwarned)}" + (f" ({', '.join(unwarned)})" if unwarned else ""))
     if not args.no_speed:
         print(speed(folder))
+    if args.check_warnings and unwarned:
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":

@@ -22,10 +22,11 @@ from rehearse.music.song import load_song_map
 from tests.conftest import require_program
 
 SECONDS = 12.0
-# issue 21's grooves: (meter, eighths per minute).  2/4 at 102 is left out on purpose: it reads as 4/4 at
-# 102 with full confidence (the same beats, every other bar line), the known gap (bench/RESULTS.md)
+# issue 21's grooves: (meter, eighths per minute).  2/4 at 102 may still read as 4/4 (the same beats, every
+# other bar line), but no longer with full confidence: its downbeats barely stand out from its middles.
+# The whole held-out half is checked by `bench/meter_corpus.py --set heldout --check-warnings`.
 GROOVES = {"fast 4/4": ("4/4", 274.0), "jig": ("6/8", 354.0), "waltz 89": ("3/4", 178.0),
-           "waltz 95": ("3/4", 190.0), "4/4 129": ("4/4", 258.0)}
+           "waltz 95": ("3/4", 190.0), "4/4 129": ("4/4", 258.0), "2/4 102": ("2/4", 204.0)}
 
 
 @pytest.fixture(scope="module")
