@@ -8,21 +8,32 @@ So a path read from the catalogue is used only if it is ``clips/<name>.bvh``
 renamed over its name, so a symlink planted there is replaced, never written
 through, and a crash leaves the old file or the new one, never half of one.
 SQLite's errors (read-only folder, full disk, locked or damaged catalogue) become
-one :class:`~rehearse.library.steps.LibraryError` line naming the folder.
+one :class:`LibraryError` line naming the folder.  What is wrong with a catalogue
+(:func:`catalogue_problem`) is told here too, below the library that refuses to open it
+and the repair that rebuilds it.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import os
 import re
 import sqlite3
 from pathlib import Path, PurePosixPath
 
+from ..errors import RehearseError
 from ..files import write_atomic
 
 CLIPS_DIR = "clips"
+CATALOGUE = "catalogue.sqlite"
+# where the recorder keeps the log of a take in progress (rehearse.record.recovery)
+RECORDING_DIR = "recording"
 # a clip file's name: what `_safe_name` makes of a take name, a measure span, .bvh (or .json beside it)
 _CLIP_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
+
+
+class LibraryError(RehearseError, ValueError):
+    """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
 
 
 class UnsafePathError(ValueError):
@@ -139,3 +150,80 @@ def os_message(root: Path, exc: OSError) -> str:
     if exc.filename:
         return f"{os_error_line(exc)} (library {root}); nothing was added"
     return f"{root}: cannot write the library: {os_error_line(exc)}; nothing was added"
+
+
+def meter_text(meter: object) -> str:
+    """A :class:`~rehearse.music.timeline.Meter` as a clip stores it: "4/4 2+2" (numerator/denominator and the
+    beats per pulse), so a 7/8 in 2+2+3 and one in 3+2+2 are told apart."""
+    return f"{meter.text} {'+'.join(str(g) for g in meter.grouping)}"  # type: ignore[attr-defined]
+
+
+def safe_name(text: str) -> str:
+    """``text`` (a take's name) as a file name: runs of other characters than letters, digits, ``_.-`` become ``_``."""
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")
+    return name or "take"
+
+
+# -- the catalogue's health -------------------------------------------------------------------------------------
+
+
+def catalogue_problem(root: Path) -> str | None:
+    """What is wrong with ``root``'s catalogue ("is empty (0 bytes)", ...), or None if it looks sound.
+
+    Opens the catalogue read-only (never changes it); a catalogue that cannot be opened
+    at all (permissions) counts as sound here: the error comes when it is used.
+    """
+    path = Path(root) / CATALOGUE
+    try:
+        if path.stat().st_size == 0:
+            return "is empty (0 bytes)"
+    except OSError:
+        return None
+    try:
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    except sqlite3.Error:
+        return None
+    try:
+        if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
+            return "has none of the library's tables"
+        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        if version is None or not str(version[0]).isdigit():
+            return f"has no schema version ({version and version[0]!r})"
+    except sqlite3.DatabaseError as exc:
+        if "not a database" in str(exc):
+            return "is not an SQLite database"
+        return None
+    finally:
+        conn.close()
+    return None
+
+
+def clip_files(root: Path) -> list[Path]:
+    """The clip files (``clips/*.bvh``, plain files) in ``root``."""
+    folder = Path(root) / CLIPS_DIR
+    if folder.is_symlink() or not folder.is_dir():
+        return []
+    return sorted(p for p in folder.glob("*.bvh") if p.is_file() and not p.is_symlink())
+
+
+def damaged_message(root: Path, problem: str) -> str:
+    """The one line a command prints for a damaged catalogue: what, and the repair."""
+    n = len(clip_files(root))
+    return (f"{root}: the catalogue {CATALOGUE} {problem} (a full disk or an interrupted copy?); "
+            f"`rehearse library repair {root}` rebuilds it from the {n} clip file(s)")
+
+
+def set_aside(root: Path) -> Path:
+    """Rename the catalogue (and its -wal/-shm files) to ``catalogue.sqlite.damaged-<UTC time>``; the new name."""
+    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+    kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}"
+    n = 1
+    while kept.exists():
+        n += 1
+        kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}-{n}"
+    for suffix in ("-wal", "-shm"):
+        side = Path(root) / (CATALOGUE + suffix)
+        if side.exists():
+            side.rename(kept.with_name(kept.name + suffix))
+    (Path(root) / CATALOGUE).rename(kept)
+    return kept

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..footage import Footage, FootageError, link_footage, read_footage
-from .folder import clip_path
+from .folder import LibraryError, clip_path, meter_text, safe_name
 
 FOOTAGE_TABLE = """CREATE TABLE IF NOT EXISTS clip_footage (
     clip_id TEXT PRIMARY KEY REFERENCES clips(id) ON DELETE CASCADE, folder TEXT NOT NULL,
@@ -256,9 +256,8 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
     import json
 
     from .annotations import check_foot
-    from .steps import LibraryError, _safe_name, meter_text
 
-    take = _safe_name(name)
+    take = safe_name(name)
     if lib.conn.execute("SELECT 1 FROM takes WHERE name=?", (take,)).fetchone():
         raise LibraryError(f"a take named {take!r} is already in {lib.root}; pass another name")
     fields = annotations or [{} for _ in spans]

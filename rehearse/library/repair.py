@@ -21,7 +21,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import re
-import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,75 +30,22 @@ from ..errors import RehearseError
 from ..motion.bvh import read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
-from .folder import CLIPS_DIR, UnsafePathError, clip_path, clips_folder, readable_clip
+from .folder import (
+    CLIPS_DIR,
+    UnsafePathError,
+    catalogue_problem,
+    clip_files,
+    clip_path,
+    clips_folder,
+    readable_clip,
+    set_aside,
+)
 from .footage import footage_rel, read_video_sidecar, remove_video_clip, restore_video_clips, video_clips
 from .locomotion import measure_locomotion
 from .steps import CATALOGUE, SIDECAR_FORMAT, Clip, LibraryError, StepLibrary, _sidecar
 
 # a clip file's name as import makes it: <take>.m<first>[-<last>].bvh
 _CLIP_ID = re.compile(r"^(?P<take>.+)\.m(?P<first>\d{3,})(?:-(?P<last>\d{3,}))?$")
-
-
-def catalogue_problem(root: Path) -> str | None:
-    """What is wrong with ``root``'s catalogue ("is empty (0 bytes)", ...), or None if it looks sound.
-
-    Opens the catalogue read-only (never changes it); a catalogue that cannot be opened
-    at all (permissions) counts as sound here: the error comes when it is used.
-    """
-    path = Path(root) / CATALOGUE
-    try:
-        if path.stat().st_size == 0:
-            return "is empty (0 bytes)"
-    except OSError:
-        return None
-    try:
-        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
-    except sqlite3.Error:
-        return None
-    try:
-        if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
-            return "has none of the library's tables"
-        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        if version is None or not str(version[0]).isdigit():
-            return f"has no schema version ({version and version[0]!r})"
-    except sqlite3.DatabaseError as exc:
-        if "not a database" in str(exc):
-            return "is not an SQLite database"
-        return None
-    finally:
-        conn.close()
-    return None
-
-
-def clip_files(root: Path) -> list[Path]:
-    """The clip files (``clips/*.bvh``, plain files) in ``root``."""
-    folder = Path(root) / CLIPS_DIR
-    if folder.is_symlink() or not folder.is_dir():
-        return []
-    return sorted(p for p in folder.glob("*.bvh") if p.is_file() and not p.is_symlink())
-
-
-def damaged_message(root: Path, problem: str) -> str:
-    """The one line a command prints for a damaged catalogue: what, and the repair."""
-    n = len(clip_files(root))
-    return (f"{root}: the catalogue {CATALOGUE} {problem} (a full disk or an interrupted copy?); "
-            f"`rehearse library repair {root}` rebuilds it from the {n} clip file(s)")
-
-
-def set_aside(root: Path) -> Path:
-    """Rename the catalogue (and its -wal/-shm files) to ``catalogue.sqlite.damaged-<UTC time>``; the new name."""
-    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
-    kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}"
-    n = 1
-    while kept.exists():
-        n += 1
-        kept = Path(root) / f"{CATALOGUE}.damaged-{stamp}-{n}"
-    for suffix in ("-wal", "-shm"):
-        side = Path(root) / (CATALOGUE + suffix)
-        if side.exists():
-            side.rename(kept.with_name(kept.name + suffix))
-    (Path(root) / CATALOGUE).rename(kept)
-    return kept
 
 
 @dataclass

@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import re
 import sqlite3
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -35,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from ..config import BUNDLED_DATA
-from ..errors import RehearseError
 from ..motion.bvh import format_bvh, parse_bvh, read_bvh
 from ..motion.glitches import repair_glitches
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
@@ -45,14 +43,33 @@ from ..motion.skeleton import Motion, Skeleton
 from ..music.timeline import TempoMap
 from .annotations import Annotation, check_foot
 from .folder import (
+    CATALOGUE,
+    RECORDING_DIR,
+    LibraryError,
     UnsafePathError,
+    catalogue_problem,
     catalogue_symlink,
+    clip_files,
     clips_folder,
+    damaged_message,
     delete_clip_file,
+    meter_text,
     os_message,
     readable_clip,
+    safe_name,
+    set_aside,
     sqlite_message,
     write_clip_file,
+)
+from .footage import (
+    ClipFootage,
+    add_clip_footage,
+    annotate_video_clip,
+    clip_footage,
+    remove_clip_footage,
+    remove_video_clip,
+    video_clip,
+    video_clips,
 )
 from .locomotion import MeasureLocomotion, measure_locomotion
 from .units import UnitConversion, fits, plausible, unit_name
@@ -60,13 +77,10 @@ from .units import UnitConversion, fits, plausible, unit_name
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
-CATALOGUE = "catalogue.sqlite"
 # how long a command waits for another program's write to the catalogue to end before it says "locked", seconds
 BUSY_TIMEOUT_S = 10.0
 # the sidecar of a clip file: what the catalogue knows of the clip, for `library repair`
 SIDECAR_FORMAT = "rehearse clip 1"
-# where the recorder keeps the log of a take in progress (rehearse.record.recovery)
-RECORDING_DIR = "recording"
 # clips shipped with the package (see rehearse/data/bvh/LICENSES.md); the salsa pair share one skeleton
 BUNDLED_BVH = BUNDLED_DATA / "bvh"
 BUNDLED_DANCE_TAKES = (BUNDLED_BVH / "cmu_60_10_salsa_lead_scaled.bvh", BUNDLED_BVH / "cmu_61_10_salsa_follow_scaled.bvh")
@@ -121,16 +135,6 @@ _METERS = """CREATE TABLE IF NOT EXISTS clip_meters (
     clip_id TEXT PRIMARY KEY REFERENCES clips(id) ON DELETE CASCADE, meter TEXT NOT NULL)"""
 
 
-def meter_text(meter: object) -> str:
-    """A :class:`~rehearse.music.timeline.Meter` as a clip stores it: "4/4 2+2" (numerator/denominator and the
-    beats per pulse), so a 7/8 in 2+2+3 and one in 3+2+2 are told apart."""
-    return f"{meter.text} {'+'.join(str(g) for g in meter.grouping)}"  # type: ignore[attr-defined]
-
-
-class LibraryError(RehearseError, ValueError):
-    """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
-
-
 def _catalogue_errors(method):
     """SQLite's and the file system's errors on the library as one LibraryError line naming the folder."""
 
@@ -183,11 +187,6 @@ class Clip:
         return d
 
 
-def _safe_name(text: str) -> str:
-    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")
-    return name or "take"
-
-
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
@@ -223,8 +222,6 @@ class StepLibrary:
         clip files: then the damaged catalogue is kept as ``catalogue.sqlite.damaged-<time>``
         and a new one made.
         """
-        from .repair import catalogue_problem, clip_files, set_aside
-
         root = Path(root)
         planted = catalogue_symlink(root, CATALOGUE)
         if planted:
@@ -277,8 +274,6 @@ class StepLibrary:
         its own take logs (a log it cannot read gets a ``.unrecoverable`` note and the library opens).  The
         library only knows the folder; passing the recorder's code in keeps library below record.
         """
-        from .repair import damaged_message
-
         root = Path(root)
         path = root / CATALOGUE
         planted = catalogue_symlink(root, CATALOGUE)
@@ -525,7 +520,7 @@ class StepLibrary:
             except KeyError as exc:
                 raise LibraryError(f"joint map for {source}: {exc.args[0]}") from None
         self.check_skeleton(motion.skeleton, source)
-        take_name = _safe_name(name or Path(source).stem)
+        take_name = safe_name(name or Path(source).stem)
         if self.conn.execute("SELECT 1 FROM takes WHERE name=?", (take_name,)).fetchone():
             raise LibraryError(f"a take named {take_name!r} is already in {self.root}; pass another name (--name)")
         fps = self.fps or motion.fps
@@ -704,8 +699,6 @@ class StepLibrary:
     @_catalogue_errors
     def footage(self, clip_id: str):
         """The clip's reference video (:class:`rehearse.library.footage.ClipFootage`), None when it has none."""
-        from .footage import ClipFootage, clip_footage
-
         video = self.video_clip(clip_id)
         if video is not None:  # a video-only clip is its footage
             return ClipFootage(video.id, video.folder, video.frames, video.seconds)
@@ -715,23 +708,17 @@ class StepLibrary:
     def video_clips(self, step: str | None = None) -> list:
         """The clips of video-only takes (:class:`rehearse.library.footage.VideoClip`: annotated, not motion, never
         synthesized), of one ``step`` if given."""
-        from .footage import video_clips
-
         return video_clips(self, step)
 
     @_catalogue_errors
     def video_clip(self, clip_id: str):
         """The video-only clip ``clip_id`` (:class:`rehearse.library.footage.VideoClip`), None when there is none."""
-        from .footage import video_clip
-
         return video_clip(self, clip_id)
 
     @_catalogue_errors
     def add_footage(self, clip_id: str, footage, start_s: float, shift_s: float | None = None):
         """Keep ``footage`` (:class:`rehearse.footage.Footage`) cut to the clip, its first frame at ``start_s`` on
         the footage's clock (s), beside the clip; see :func:`rehearse.library.footage.add_clip_footage`."""
-        from .footage import add_clip_footage
-
         try:
             return add_clip_footage(self, clip_id, footage, start_s, shift_s)
         except OSError as exc:
@@ -744,8 +731,6 @@ class StepLibrary:
         bad = set(fields) - allowed
         if bad:
             raise LibraryError(f"unknown annotation field(s) {', '.join(sorted(bad))}; known: {', '.join(sorted(allowed))}")
-        from .footage import annotate_video_clip, video_clip
-
         if video_clip(self, clip_id) is not None:  # a video-only take's clip: annotated the same way
             return annotate_video_clip(self, clip_id, **fields)
         self.clip(clip_id)
@@ -775,8 +760,6 @@ class StepLibrary:
         A catalogue entry naming a file outside the library's clips folder (an absolute
         path, ``..``) is removed without touching that file, with a warning.
         """
-        from .footage import remove_video_clip, video_clip
-
         if video_clip(self, clip_id) is not None:
             remove_video_clip(self, clip_id)
             return
@@ -789,8 +772,6 @@ class StepLibrary:
         try:
             delete_clip_file(self.root, rel)
             delete_clip_file(self.root, _sidecar(rel))
-            from .footage import remove_clip_footage
-
             remove_clip_footage(self.root, clip_id)
         except UnsafePathError as exc:
             log.warning(f"{self.root}: clip {clip_id}'s file {exc}; removed from the catalogue, the file not touched")
