@@ -40,6 +40,10 @@ The pipeline, and who does what:
    is scored from the accents, the repetition, the measure-length-first choice above, onsets where
    the level puts tatums, and per-meter dance-tempo priors; a softmax gives the song's confidence and
    runner-up (``SongReading``), and below LOW_CONFIDENCE a warning names the ``timeline fix`` command.
+   A measure of two alike halves (4/4 or 2/4, 12/8 or 6/8) is told by ``halves_contrast``: how steadily
+   its downbeat stands out from its middle (the bass played harder, the chords' change, the accent).
+   The confidence also takes off what the softmax cannot see (``reading_doubt``): a contrast too close
+   to call, eighths put in that were never tracked, the other subdivision's onsets, a jumping tracker.
    The weights come from the tuning half of bench/meter_corpus.py; its held-out half is the check.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
@@ -735,7 +739,6 @@ W_SUBDIVISION = 3.0
 W_HIERARCHY = 0.75  # the meter choose_meter gives at this level (measure length first, from how the music repeats)
 W_HALVES = 0.35  # halves_contrast - HALVES_BIAS, on the longer reading of HALVES only
 HALVES_BIAS = 1.6
-W_BAR_ACCENT = 0.0  # bar_template's score at the reading's phase: accents over the beats
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
 READING_TEMPERATURE = 0.2  # score units per e-fold of probability
 LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
@@ -801,21 +804,6 @@ def low_loudness(feat: Features, grid: np.ndarray) -> np.ndarray:
     cf = np.round(grid * FPS / 4).astype(np.int64)
     idx = np.clip(cf[:, None] + np.arange(2)[None, :], 0, len(low) - 1)
     return low[idx].max(axis=1)
-
-
-def bar_template(name: str) -> np.ndarray:
-    """The part of ``meter_template`` above the beat: the template less its mean over each beat position.
-
-    Any meter's template rewards the beats standing out from the eighths between
-    them; what tells 3/4 from 4/4 (or 9/8 from 12/8) is the accent pattern over the
-    beats, which this keeps.  Additive meters' beats are uneven: theirs is the whole template.
-    """
-    k, _, den, groups, _ = METERS[name]
-    w = meter_template(name)
-    beat = 2 if den == 4 else (3 if meter_family(name) == "compound" else 0)
-    if beat and k % beat == 0:
-        w = w - np.tile(w.reshape(-1, beat).mean(axis=0), k // beat)
-    return w
 
 
 def halves_contrast(feat: Features, grid: np.ndarray, accent: np.ndarray, harmony: np.ndarray, k: int,
@@ -897,11 +885,9 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
         f, acc, _ = phased[name]
         tactus = tactus_per_minute(name, rate)
         bar_s = 60.0 / rate * k
-        bar_accent = float(phase_scores(accent, bar_template(name))[f])
         parts = {"accent": acc, "repeat": period.get(k, 0.0) if period else 0.0,
                  "contrast": contrast.get(name, 0.0),
                  "pair": 1.0 if name in HALVES else (-1.0 if name in contrast else 0.0),
-                 "bar_accent": bar_accent,
                  "hierarchy": float(name == by_length),
                  "tactus": -0.5 * (np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH) ** 2,
                  "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
@@ -923,7 +909,7 @@ def halves_term(parts: dict[str, float]) -> float:
 def _weighted(r: Reading, weights: dict[str, float]) -> float:
     p = r.parts | {"halves": halves_term(r.parts)}
     w = {"accent": W_ACCENT, "repeat": W_REPEAT, "tactus": W_TACTUS, "bar": W_BAR, "subdivision": W_SUBDIVISION,
-         "hierarchy": W_HIERARCHY, "halves": W_HALVES, "bar_accent": W_BAR_ACCENT} | weights
+         "hierarchy": W_HIERARCHY, "halves": W_HALVES} | weights
     return sum(w[k] * p[k] for k in w) + LEVEL_BIAS[r.level]
 
 
