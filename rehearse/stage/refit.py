@@ -376,8 +376,8 @@ def _segment(sg: Segment, stage_map: _Affine, old_wings: dict[str, Any], venue: 
     kw: dict[str, Any] = {}
     if sg.type == "boundary":
         pins = {d: (stage_map(v) if isinstance(v, tuple) else v) for d, v in sg.pins.items()}
-        taken = {v for v in pins.values() if isinstance(v, int)}
-        pins.update({d: m for d, m in marks.items() if d not in pins and m not in taken})
+        if not pins:  # the choreographer's own pins decide; otherwise everyone keeps their old mark
+            pins = dict(marks)
         kw["pins"] = pins
         if sg.wing != "nearest" and sg.wing in old_wings:
             w = old_wings[sg.wing]
