@@ -14,7 +14,15 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.music.audio import Audio, render_midi_to_wav
-from rehearse.music.beats import BeatError, analyse_audio, analyse_file
+from rehearse.music.beats import (
+    JITTER_OK,
+    BeatError,
+    Reading,
+    analyse_audio,
+    analyse_file,
+    reading_doubt,
+    tracking_jitter,
+)
 from rehearse.music.click import click_audio, click_track, wav_bytes
 from rehearse.music.midifile import read_tempo_map
 from rehearse.music.song import load_song_map, tempo_file_for
@@ -219,3 +227,16 @@ def test_timeline_fix_from_a_measure_keeps_the_measures_before_it(tmp_path, caps
     assert err.max() < 0.03
     text = tempo_file_for(song).read_text()
     assert "--from-measure 9" in text and text.count("[[section]]") == 2
+
+
+def test_a_tracker_that_jumps_between_pulses_makes_the_reading_unsure():
+    """Rubato moves the tracked period smoothly and keeps the confidence; a tracker hopping between two
+    pulses (string pads: the eighth, then 1.5 of it) is a reading nobody should trust unwarned."""
+    rng = np.random.default_rng(21)
+    steady = np.arange(120) * 0.25
+    rubato = np.cumsum(0.25 * (1.0 + 0.1 * np.sin(np.arange(120) / 6.0)))  # +-10 % over a few measures
+    jumping = np.cumsum(rng.choice([0.25, 0.375], size=120))
+    reading = Reading("4/4", 1, 240.0, 0, 0.0, {"contrast": 5.0, "pair": 1.0, "subdivision": 0.0})
+    assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < JITTER_OK < tracking_jitter(jumping)
+    assert reading_doubt(reading, tracking_jitter(rubato)) == pytest.approx(1.0)
+    assert reading_doubt(reading, tracking_jitter(jumping)) < 0.6
