@@ -351,13 +351,53 @@ def run(args: argparse.Namespace) -> int:
             raise RehearseError("--recover needs --library FOLDER")
         return recover(args.library)
     calibrate = args.action == "calibrate"
-    from .streams import is_stdio, only_one_stdin, readable
+    from ..record.session import TakeSetup
+    from .streams import only_one_stdin
 
     # stdin can be read once: one of the song, the rig and (for a take) the configuration
     only_one_stdin(**{"--song": args.song, "--skeleton": args.skeleton,
                       "--config": args.config if not calibrate else None})
     if getattr(args, "camera", None) and not args.source and not calibrate:
         return _record_video_only(args)
+    take_name = _check_options(args, calibrate)
+    annotations = None
+    if args.annotate:
+        from ..library.annotations import parse_annotations
+
+        annotations = parse_annotations(args.annotate)
+    tempo_map = tempo_map_from_args(args)
+    external_clock = _check_clock(args)
+    # the arguments are checked before the clip is read and any port is opened
+    kind, clip, preset, stream, transport, host, port = _source(args)
+    latency = _stream_latency(args, calibrate)
+    skeleton, frame_time = _skeleton_and_frame_time(args, clip)
+    if not frame_time:
+        raise RehearseError("no frame rate: give --fps")
+    if kind == "bvh" and clip is None and not args.skeleton:
+        raise RehearseError("bvh:// needs the avatar's reference BVH: --skeleton REF.bvh, ?reference=, or "
+                            "config/mocap/bvh/axis_neuron.toml")
+    log_path = _log_path(args, take_name, calibrate)
+    setup = TakeSetup(log_path, take_name, tempo_map, args.count_in, args.measures, latency,
+                      "source" if args.clock == "source" else "receive", stream, args.flush_ms / 1000,
+                      args.annotate or "", args.ready)
+    ended = _record(args, setup, kind, clip, preset, transport, host, port, skeleton, frame_time, external_clock)
+    for w in ended.warnings:
+        log.warning(w)
+    if calibrate:
+        import shutil
+
+        ended.recorder.release()
+        try:
+            return _store_calibration(ended.take, args, ended.t0, ended.recorder)
+        finally:
+            shutil.rmtree(log_path.parent, ignore_errors=True)  # the take was only for measuring: no log left in /tmp
+    return _file_take(args, ended, annotations)
+
+
+def _check_options(args: argparse.Namespace, calibrate: bool) -> str:
+    """The take's name, once every number and name the take needs is checked (one line for the first wrong)."""
+    import re
+
     if not args.source or not (args.take or calibrate):
         raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
     if not calibrate and not args.library:
@@ -368,17 +408,9 @@ def run(args: argparse.Namespace) -> int:
         raise RehearseError(f"--measures {args.measures}: expected at least 1")
     if not 0.0 <= args.sim_drop < 1.0 or args.sim_latency < 0 or args.sim_jitter < 0:
         raise RehearseError("--sim-latency and --sim-jitter must be >= 0 and --sim-drop in [0, 1)")
-    import re
-
     take_name = args.take or "calibration"
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", take_name):  # it names a file in LIBRARY/recording
         raise RehearseError(f"--take {args.take!r}: use letters, digits, '.', '_' and '-' only")
-    annotations = None
-    if args.annotate:
-        from ..library.annotations import parse_annotations
-
-        annotations = parse_annotations(args.annotate)
-    tempo_map = tempo_map_from_args(args)
     if not 1 <= args.max_connections <= MAX_CONNECTIONS_LIMIT:
         raise RehearseError(f"--max-connections {args.max_connections}: use 1 to {MAX_CONNECTIONS_LIMIT} (senders "
                             "connected at once; each holds a file descriptor)")
@@ -388,55 +420,69 @@ def run(args: argparse.Namespace) -> int:
                             "silent that long loses its connection)")
     if not 1 <= args.flush_ms <= 100:
         raise RehearseError(f"--flush-ms {args.flush_ms:g}: use 1 to 100 (a crash may lose at most 100 ms)")
+    return take_name
+
+
+def _check_clock(args: argparse.Namespace) -> bool:
+    """Whether ``--clock`` names an outside clock (MIDI clock, MTC, drum-machine notes), once it is checked."""
     clock = args.clock
-    external_clock = clock.split(":", 1)[0] in ("midi", "mtc", "notes")
-    if clock not in ("receive", "source") and not external_clock:
+    external = clock.split(":", 1)[0] in ("midi", "mtc", "notes")
+    if clock not in ("receive", "source") and not external:
         raise RehearseError(f"--clock {clock!r}: expected receive, source, midi:PORT, mtc:PORT or notes:PORT")
-    if external_clock and args.count_in < 1:
+    if external and args.count_in < 1:
         raise RehearseError(f"--clock {clock}: give --count-in 1 or more (the clock is trusted after its first two "
                             "beats, which the count-in covers)")
-    if not external_clock and not 0 <= args.ready <= 600:
+    if not external and not 0 <= args.ready <= 600:
         raise RehearseError(f"--ready {args.ready:g}: expected 0 to 600 seconds")
-    # the arguments are checked before the clip is read and any port is opened
-    kind, clip, preset, stream, transport, host, port = _source(args)
+    return external
+
+
+def _stream_latency(args: argparse.Namespace, calibrate: bool) -> float:
+    """The stream's latency (s) taken off every frame: none while calibrating, else --latency or the config's."""
+    if calibrate:
+        return 0.0
+    if args.latency is not None:
+        return args.latency
     from ..record.calibration import load_latency
+    from .streams import is_stdio, readable
 
-    latency = 0.0 if calibrate else args.latency
-    if latency is None:
-        with readable(args.config, ".toml") if is_stdio(args.config) else _as_is(args.config) as config:
-            latency = load_latency(config) or 0.0
-    skeleton, frame_time = _skeleton_and_frame_time(args, clip)
-    if not frame_time:
-        raise RehearseError("no frame rate: give --fps")
-    if kind == "bvh" and clip is None and not args.skeleton:
-        raise RehearseError("bvh:// needs the avatar's reference BVH: --skeleton REF.bvh, ?reference=, or "
-                            "config/mocap/bvh/axis_neuron.toml")
+    with readable(args.config, ".toml") if is_stdio(args.config) else _as_is(args.config) as config:
+        return load_latency(config) or 0.0
 
+
+def _log_path(args: argparse.Namespace, take_name: str, calibrate: bool) -> Path:
+    """Where the take log goes: ``LIBRARY/recording/TAKE.take`` (a temporary folder while calibrating)."""
     import tempfile
-    import time
 
-    from ..record.metronome import Click, clock_source, note_click_warnings, wait_for_clock
-    from ..record.recorder import Recorder, TakeLogWriteError
-    from ..record.session import import_into_library
+    from ..record.recovery import RECORDING_DIR
 
     if calibrate:
         log_dir = Path(tempfile.mkdtemp(prefix="rehearse-calibrate-"))
     else:
-        from ..record.recovery import RECORDING_DIR
-
         log_dir = Path(args.library) / RECORDING_DIR
         log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{take_name}.take"
     if log_path.exists():
         raise RehearseError(f"{log_path} exists: a take named {take_name!r} was recorded already; pick another --take")
-    measures = args.measures or tempo_map.measure_count
-    click = Click(args.click, tempo_map, args.count_in, measures)
+    return log_path
+
+
+def _record(args: argparse.Namespace, setup, kind, clip, preset, transport, host, port, skeleton, frame_time,
+            external_clock: bool):
+    """The take recorded (:func:`rehearse.record.session.record_take`), its count-in and beats shown as it goes."""
+    from ..progress import on_terminal
+    from ..record.metronome import Click, clock_source
+    from ..record.recorder import TakeLogWriteError
+    from ..record.session import record_take
+
+    measures = args.measures or setup.tempo_map.measure_count
+    click = Click(args.click, setup.tempo_map, args.count_in, measures)
     # its port opens in wait_for_clock
-    external = clock_source(clock, tempo_map, args.count_in, measures) if external_clock else None
+    external = clock_source(args.clock, setup.tempo_map, args.count_in, measures) if external_clock else None
     rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source, args.max_connections,
                    args.idle_timeout)
-    from ..progress import on_terminal
-
+    if external is not None:
+        log.info(f"waiting for the clock on {args.clock} ...")
     tty = on_terminal()  # the live count-in line on a terminal (not with -q)
     last_shown = [""]
 
@@ -448,89 +494,59 @@ def run(args: argparse.Namespace) -> int:
             log.info(line)
         last_shown[0] = line.split("  ")[0]
 
-    sim = camera = camera_stats = None
-    camera_source = getattr(args, "camera", None)
-    try:  # whatever fails from here on, every port opened is closed again
-        if camera_source:
-            from ..record.camera import open_camera, take_camera
-            from ..track.latency import camera_latency_or
-
-            camera_latency, latency_from = camera_latency_or(args.camera_latency)
-            # before the count-in (a stream opens slowly), and read from now on so no backlog builds up
-            camera = take_camera(camera_source, log_path, None, latency_s=camera_latency, fps=args.camera_fps,
-                                 camera=open_camera(camera_source, args.camera_fps))
-            log.info(f"camera {camera_source}: latency {camera_latency * 1000:.1f} ms ({latency_from})")
-            camera.start()
-        click.open()  # the port exists from now on, so it can be connected before the count-in
-        rec = Recorder(rx, skeleton, frame_time, tempo_map, log_path=log_path, take=take_name,
-                       count_in=args.count_in, measures=args.measures, latency_s=latency,
-                       clock="source" if clock == "source" else "receive", stream=stream,
-                       flush_interval=args.flush_ms / 1000, annotate=args.annotate or "")
-        if external is not None:
-            from ..music.click import with_count_in
-
-            log.info(f"waiting for the clock on {clock} ...")
-            origin = float(with_count_in(tempo_map, args.count_in).measure_start_s(1))
-            t0 = wait_for_clock(external, origin)
-        else:
-            t0 = time.time() + args.ready
-        if clip is not None:
-            sim = _simulator(kind, clip, preset, transport, rx, args)
-            sim.start(t0)  # the simulated dancer starts with the count-in
-        click.start(t0)
-        if camera is not None:
-            from ..record.camera import start_take_clock
-
-            start_take_clock(camera, rec.zero_at(t0))
-        try:
-            take = rec.run(t0, progress=show)
-        except TakeLogWriteError as exc:  # a full disk mid-take: one line, saying how to get the take back
-            if calibrate or not exc.kept:
-                raise
-            raise RehearseError(f"{exc}; free some space, then `rehearse record --recover --library "
-                                f"{args.library}` imports its whole measures") from None
-        finally:
-            if tty:
-                print(file=sys.stderr)
-        stats = rx.stats
+    try:
+        return record_take(setup, rx, skeleton, frame_time, click, external=external, progress=show,
+                           simulate=(lambda: _simulator(kind, clip, preset, transport, rx, args)) if clip is not None
+                           else None, camera=_take_camera(args, setup.log_path))
+    except TakeLogWriteError as exc:  # a full disk mid-take: one line, saying how to get the take back
+        if args.action == "calibrate" or not exc.kept:
+            raise
+        raise RehearseError(f"{exc}; free some space, then `rehearse record --recover --library "
+                            f"{args.library}` imports its whole measures") from None
     finally:
-        if camera is not None:
-            camera_stats = camera.stop()
-        if sim is not None:
-            sim.stop()
-        click.close()
-        if external is not None:
-            external.close()
-        rx.close()
-    warnings = list(take.warnings)
-    if external is not None and hasattr(external, "ready"):
-        warnings += note_click_warnings(external, tempo_map, args.count_in)
-        _reanchor_on_clicks(take, external, t0)
-    for w in warnings:
-        log.warning(w)
-    if calibrate:
-        import shutil
+        if tty:
+            print(file=sys.stderr)
 
-        rec.release()
-        try:
-            return _store_calibration(take, args, t0, rec)
-        finally:
-            shutil.rmtree(log_dir, ignore_errors=True)  # the take was only for measuring: no log left in /tmp
+
+def _take_camera(args: argparse.Namespace, log_path: Path):
+    """``--camera``: a function opening the take's camera recording (its latency logged), else None."""
+    source = getattr(args, "camera", None)
+    if not source:
+        return None
+
+    def film():
+        from ..record.camera import open_camera, take_camera
+        from ..track.latency import camera_latency_or
+
+        latency, latency_from = camera_latency_or(args.camera_latency)
+        # before the count-in (a stream opens slowly), and read from now on so no backlog builds up
+        camera = take_camera(source, log_path, None, latency_s=latency, fps=args.camera_fps,
+                             camera=open_camera(source, args.camera_fps))
+        log.info(f"camera {source}: latency {latency * 1000:.1f} ms ({latency_from})")
+        return camera
+
+    return film
+
+
+def _file_take(args: argparse.Namespace, ended, annotations) -> int:
+    """The take cut into the library with its video, and the lines that say what came in."""
+    from ..record.camera import camera_summary, take_footage_folder
+    from ..record.session import import_into_library
+
+    take, stats, camera_stats, log_path = ended.take, ended.stats, ended.camera_stats, ended.recorder.log_path
     footage = None
     if camera_stats is not None:
-        from ..record.camera import camera_summary, take_footage_folder
-
-        (log.warning if camera_stats.error else log.info)(camera_summary(camera_source, camera_stats))
+        (log.warning if camera_stats.error else log.info)(camera_summary(args.camera, camera_stats))
         footage = take_footage_folder(log_path)
     try:
         clips = import_into_library(take, args.library, annotations, footage)
     except RehearseError as exc:  # the frames are safe in the log: say where
         raise RehearseError(f"{exc}; the frames are kept in {log_path}") from None
     finally:
-        rec.release()
-    print(f"{take_name}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
+        ended.recorder.release()
+    print(f"{take.name}: {take.received} frames received, {stats.dropped} dropped ({take.missing} filled in), "
           f"{stats.junk + stats.unknown_address + stats.bad_arguments} bad packets; first frame at "
-          f"{take.take_start_s:.3f} s on the song's clock (latency {latency * 1000:.1f} ms taken off)")
+          f"{take.take_start_s:.3f} s on the song's clock (latency {ended.recorder.latency_s * 1000:.1f} ms taken off)")
     print(f"{len(clips)} clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
     if camera_stats is not None:
         print(f"camera: {camera_stats.frames} frames, {camera_stats.dropped} dropped by the camera, "
@@ -588,23 +604,6 @@ def _record_video_only(args: argparse.Namespace) -> int:
           f"late for the encoder); not synthesizable")
     print(f"{len(clips)} video clip(s) into {args.library}: " + ", ".join(c.id for c in clips))
     return 0
-
-
-def _reanchor_on_clicks(take, src, t0: float) -> None:
-    """Put the take on the line through all of the drum machine's clicks (the count-in's few fixed ``t0``).
-
-    The take log keeps the count-in's anchor, which is what a recovery after a crash uses.
-    """
-    import time
-
-    fit = src.zero_from_all_clicks()
-    if fit is None:
-        return
-    mono, n = fit
-    shift = mono + (time.time() - time.monotonic()) - t0
-    take.take_start_s -= shift  # click 0 later than the count-in said: every frame is earlier on the song
-    take.header["clicks_shift_s"] = shift
-    log.info(f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor")
 
 
 def _as_is(path):

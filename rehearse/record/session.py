@@ -1,10 +1,13 @@
-"""A recording session's way into the library: open it (bringing back takes a crash left), file a take.
+"""A recording session: a take recorded to the click with its camera, then filed in the library.
 
 The pieces below it know one thing each: the take log (:mod:`.take_log`), the recorder
-that writes it and reads it back (:mod:`.recorder`), the camera beside it (:mod:`.camera`)
-and the recovery of takes a crash cut off (:mod:`.recovery`).  Here they meet: a finished
-take is cut into the library with its video, a video-only take is filmed and catalogued,
-and a library is opened or made so that its catalogue appears whole or not at all.
+that writes it and reads it back (:mod:`.recorder`), the camera beside it (:mod:`.camera`),
+the click and outside clocks (:mod:`.metronome`) and the recovery of takes a crash cut
+off (:mod:`.recovery`).  Here they meet: :func:`record_take` opens every port of a take
+in order and closes each whatever fails, a finished take is cut into the library with its
+video, a video-only take is filmed and catalogued, and a library is opened or made so that
+its catalogue appears whole or not at all.  ``rehearse record`` only reads its options
+and reports.
 """
 
 from __future__ import annotations
@@ -15,13 +18,18 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..footage import FootageStats, read_footage
 from ..library import LibraryError, StepLibrary
 from ..library.folder import clips_folder
 from ..library.footage import import_video_take
 from ..library.steps import CATALOGUE, RECORDING_DIR
+from ..music.click import with_count_in
+from ..music.timeline import TempoMap
+from . import metronome
 from .camera import (
     attach_take_footage,
     open_camera,
@@ -31,7 +39,7 @@ from .camera import (
     video_header_path,
     video_spans,
 )
-from .recorder import RecordedTake, RecordError, take_clock
+from .recorder import Progress, RecordedTake, Recorder, RecordError, take_clock
 from .recovery import recover_pending
 from .take_log import hold
 
@@ -108,6 +116,104 @@ def import_into_library(take: RecordedTake, library: str | Path, annotations=Non
         lib.close()
 
 
+# -- a take -------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TakeSetup:
+    """What a take is recorded with: its log, name and song, the count-in and measures, the stream's latency
+    (s) and clock (``receive`` or ``source``), how often the log is flushed (s), the annotations' text, and how
+    long after the start the count-in begins (``ready_s``) when no outside clock starts it."""
+
+    log_path: Path
+    take: str
+    tempo_map: TempoMap
+    count_in: int = 1
+    measures: int | None = None
+    latency_s: float = 0.0
+    clock: str = "receive"
+    stream: dict = field(default_factory=dict)
+    flush_s: float = 0.01
+    annotate: str = ""
+    ready_s: float = 1.0
+
+
+@dataclass
+class TakeRun:
+    """A take as it ended: the take, the receiver's and the camera's figures, the recorder (holding the log
+    until :meth:`Recorder.release`), the count-in's start ``t0`` (s, wall clock) and what went wrong on the way."""
+
+    take: RecordedTake
+    stats: Any
+    camera_stats: FootageStats | None
+    recorder: Recorder
+    t0: float
+    warnings: list[str]
+
+
+def record_take(setup: TakeSetup, receiver: Any, skeleton: Any, frame_time: float, click: Any, *,
+                external: Any = None, simulate: Callable[[], Any] | None = None,
+                camera: Callable[[], Any] | None = None,
+                progress: Callable[[Progress], None] | None = None) -> TakeRun:
+    """Record one take from ``receiver`` to ``click``: the camera (``camera()`` opens a
+    :class:`~rehearse.footage.CameraRecording`) first, as a stream opens slowly; then the click's port; the count-in starts on the outside
+    clock ``external`` (its first beats) or ``setup.ready_s`` from now, with the simulated dancer
+    ``simulate()`` gives, if any.  Every port is closed again whatever fails (``receiver`` and ``external``
+    too).  The take is put on the line through all of a drum machine's clicks when ``external`` heard them."""
+    recorder = sim = camera_stats = filming = None
+    try:
+        if camera is not None:
+            filming = camera()
+            filming.start()
+        click.open()  # the port exists from now on, so it can be connected before the count-in
+        recorder = Recorder(receiver, skeleton, frame_time, setup.tempo_map, log_path=setup.log_path, take=setup.take,
+                            count_in=setup.count_in, measures=setup.measures, latency_s=setup.latency_s,
+                            clock=setup.clock, stream=setup.stream, flush_interval=setup.flush_s,
+                            annotate=setup.annotate)
+        if external is not None:
+            t0 = metronome.wait_for_clock(external, float(with_count_in(setup.tempo_map, setup.count_in).measure_start_s(1)))
+        else:
+            t0 = time.time() + setup.ready_s
+        if simulate is not None:
+            sim = simulate()
+            sim.start(t0)  # the simulated dancer starts with the count-in
+        click.start(t0)
+        if filming is not None:
+            start_take_clock(filming, recorder.zero_at(t0))
+        take = recorder.run(t0, progress=progress)
+        stats = receiver.stats
+    finally:
+        if filming is not None:
+            camera_stats = filming.stop()
+        if sim is not None:
+            sim.stop()
+        click.close()
+        if external is not None:
+            external.close()
+        receiver.close()
+    warnings = list(take.warnings)
+    if external is not None and hasattr(external, "ready"):
+        warnings += metronome.note_click_warnings(external, setup.tempo_map, setup.count_in)
+        warnings += reanchor_on_clicks(take, external, t0)
+    return TakeRun(take, stats, camera_stats, recorder, t0, warnings)
+
+
+def reanchor_on_clicks(take: RecordedTake, src: Any, t0: float) -> list[str]:
+    """Put the take on the line through all of the drum machine's clicks (the count-in's few fixed ``t0``, s);
+    what it did, as a line to log (none when it could not fit them).
+
+    The take log keeps the count-in's anchor, which is what a recovery after a crash uses.
+    """
+    fit = src.zero_from_all_clicks()
+    if fit is None:
+        return []
+    mono, n = fit
+    shift = mono + (time.time() - time.monotonic()) - t0
+    take.take_start_s -= shift  # click 0 later than the count-in said: every frame is earlier on the song
+    take.header["clicks_shift_s"] = shift
+    return [f"on {n} clicks of the drum machine: the take moves {shift * 1000:+.1f} ms from the count-in's anchor"]
+
+
 # -- video-only takes --------------------------------------------------------------------------------------------
 
 
@@ -176,4 +282,5 @@ def record_video_take(source: str, library: Path, take: str, tempo_map, *, count
     return clips, stats
 
 
-__all__ = ["import_into_library", "open_or_create_library", "record_video_take"]
+__all__ = ["TakeRun", "TakeSetup", "import_into_library", "open_or_create_library", "reanchor_on_clicks",
+           "record_take", "record_video_take"]
