@@ -29,7 +29,7 @@ loads each name on first use; the pictures and video only from their modules)
   :func:`rehearse.stage.document.formation_from_positions` for an arrangement saved as a formation.
 * :func:`rehearse.stage.matching.match` ``(start, marks, mode, allowed) -> Assignment``.
 * :func:`rehearse.stage.avoidance.steer`, :func:`rehearse.stage.rules.simulate`,
-  :func:`rehearse.stage.trajectories.follow_path`: the motion pieces on arrays.
+  :func:`rehearse.stage.trajectories.group_along_path`: the motion pieces on arrays.
 * :func:`rehearse.stage.storyboard.render`, :func:`rehearse.stage.preview.write_video`,
   :func:`rehearse.stage.choreography.demo_group_motion` and
   :func:`~rehearse.stage.choreography.write_group_motion_outputs`.
@@ -45,7 +45,7 @@ _EXPORTS = {
     **dict.fromkeys(("Formation", "Marks", "layout"), ".formations"),
     **dict.fromkeys(("Assignment", "match"), ".matching"),
     **dict.fromkeys(("Rule", "simulate"), ".rules"),
-    **dict.fromkeys(("follow_path",), ".trajectories"),
+    **dict.fromkeys(("group_along_path",), ".trajectories"),
     **dict.fromkeys(("Steering", "steer"), ".avoidance"),
     **dict.fromkeys((
         "Segment", "formation_from_json", "formation_to_json", "formation_from_positions",
@@ -65,11 +65,11 @@ if TYPE_CHECKING:
     from .matching import Assignment, match
     from .plan import Plan, evaluate, plan_from_json, plan_json
     from .rules import Rule, simulate
-    from .trajectories import follow_path
+    from .trajectories import group_along_path
 
 __all__ = [
     "Plan", "evaluate", "plan_json", "plan_from_json", "Limits", "Formation", "Marks", "layout", "Assignment",
-    "match", "Rule", "simulate", "follow_path", "Steering", "steer", "Segment", "formation_from_json",
+    "match", "Rule", "simulate", "group_along_path", "Steering", "steer", "Segment", "formation_from_json",
     "formation_to_json", "formation_from_positions", "StageError", "demo_group_motion",
     "write_group_motion_outputs",
 ]

@@ -42,7 +42,7 @@ from .feasibility import Limits, Warning, check, in_wings, on_stage
 from .formations import Formation, layout, vector_to_bearing
 from .matching import distance_matrix, match
 from .rules import simulate
-from .trajectories import fixed_facing, follow_path, interpolate_facing, travel_facing
+from .trajectories import fixed_facing, group_along_path, interpolate_facing, travel_facing
 
 if TYPE_CHECKING:
     from ..show.document import Show
@@ -325,7 +325,7 @@ class _Context:
             pos, fac = self._boundary(s, idx, members, p0, a0, t, f0, f1, where)
         elif s.type == "sketch":
             self._need_positions(p0, members, s)
-            pos, fac = follow_path(p0, a0, np.asarray(s.path), t, s.orient, s.spline, s.facing, where)
+            pos, fac = group_along_path(p0, a0, np.asarray(s.path), t, s.orient, s.spline, s.facing, where)
             self._inside(pos, members, s, t)
         else:
             self._need_positions(p0, members, s)

@@ -60,7 +60,7 @@ def _along(curve: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return start[i] + seg[i] * t[:, None], seg[i] / length[i][:, None]
 
 
-def follow_path(
+def group_along_path(
     positions: np.ndarray,
     facing: np.ndarray,
     path: np.ndarray,
@@ -159,4 +159,4 @@ def interpolate_facing(start: np.ndarray, end: np.ndarray, u: np.ndarray) -> np.
     return wrap_deg(np.asarray(start)[None] + smoothstep(np.asarray(u))[:, None] * d[None])
 
 
-__all__ = ["catmull_rom", "follow_path", "fixed_facing", "travel_facing", "interpolate_facing", "bearing_to_vector"]
+__all__ = ["catmull_rom", "group_along_path", "fixed_facing", "travel_facing", "interpolate_facing", "bearing_to_vector"]

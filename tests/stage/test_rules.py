@@ -5,7 +5,7 @@ import pytest
 
 from rehearse.stage.errors import StageError
 from rehearse.stage.rules import Rule, mirror, simulate
-from rehearse.stage.trajectories import catmull_rom, follow_path, interpolate_facing, travel_facing
+from rehearse.stage.trajectories import catmull_rom, group_along_path, interpolate_facing, travel_facing
 
 BOUNDS = (-6.0, 6.0, 0.0, 8.0)
 TIMES = np.arange(0, 8 * 30 + 1) / 30.0
@@ -88,14 +88,14 @@ def test_unknown_rule_is_an_error():
         simulate(start_block(), np.zeros(6), TIMES, [Rule("dance")], where="segment 's' (measures 1-2): ")
 
 
-def test_follow_path_translates_or_rotates_the_formation():
+def test_group_along_path_translates_or_rotates_the_formation():
     p0 = np.array([[-1.0, 4.0], [1.0, 4.0], [0.0, 5.0]])
     path = np.array([[0.0, 13 / 3], [3.0, 13 / 3], [3.0, 7.0]])
     times = np.linspace(0, 4, 121)
-    pos, fac = follow_path(p0, np.zeros(3), path, times, "translate")
+    pos, fac = group_along_path(p0, np.zeros(3), path, times, "translate")
     assert np.allclose(pos[-1] - pos[-1].mean(0), p0 - p0.mean(0))
     assert np.allclose(pos[-1].mean(0), [3, 7]) and np.allclose(fac, 0)
-    pos, fac = follow_path(p0, np.zeros(3), path, times, "rotate")
+    pos, fac = group_along_path(p0, np.zeros(3), path, times, "rotate")
     # The path turned 90 degrees left (from heading stage left to heading upstage): so did the formation.
     rel0, rel1 = p0 - p0.mean(0), pos[-1] - pos[-1].mean(0)
     ang = np.degrees(np.arctan2(rel1[1, 1], rel1[1, 0]) - np.arctan2(rel0[1, 1], rel0[1, 0]))
@@ -128,7 +128,7 @@ def test_rotating_formation_has_no_speed_spike_at_unevenly_spaced_samples():
     p0 = np.array([[-2.0, 4.0], [2.0, 4.0], [0.0, 6.0], [0.0, 2.0]])
     path = np.array([[0.0, 4.0], [1.0, 4.5], [2.0, 4.0]])
     times = np.unique(np.concatenate([np.linspace(0, 4, 121), [1.2345, 2.5001, 3.0002]]))
-    pos, _ = follow_path(p0, np.zeros(4), path, times, "rotate", spline=True)
+    pos, _ = group_along_path(p0, np.zeros(4), path, times, "rotate", spline=True)
     speed = np.hypot(*np.diff(pos, axis=0).transpose(2, 0, 1)) / np.diff(times)[:, None]
     smooth = np.hypot(*np.diff(pos[::6], axis=0).transpose(2, 0, 1)).max() / np.diff(times[::6]).min()
     assert speed.max() < 1.5 * smooth
