@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 
 from rehearse.cli import main as rehearse  # noqa: E402
 from rehearse.show.model import steps_from_json  # noqa: E402
+from rehearse.show.plan import StoredPlan  # noqa: E402
 
 
 def _metrics(bvh: Path, show: Path) -> dict:
@@ -87,9 +88,9 @@ def travelling_show(root: Path, library: Path) -> Path:
     x[14:] += 2.0  # the hold over measures 13-14 is carried 2 m
     x[14:] -= 2.0 * np.clip((k[14:] - 14) / 2, 0, 1)
     bearing = np.degrees(np.arctan2(np.gradient(x), -np.gradient(y)))
-    show.plan = {"fps": 30.0, "dancers": ["d1"], "warnings": [],
+    show.plan = StoredPlan.from_json({"fps": 30.0, "dancers": ["d1"], "warnings": [],
                  "measures": [{"index": int(i), "time_s": float(tm.measure_start_s(int(i) + 1) - tm.measure_start_s(1)),
-                               "positions": {"d1": [float(x[i]), float(y[i]), float(bearing[i])]}} for i in k]}
+                               "positions": {"d1": [float(x[i]), float(y[i]), float(bearing[i])]}} for i in k]})
     path = root / "travelling.json"
     save_show(show, path)
     return path

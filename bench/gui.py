@@ -57,7 +57,7 @@ def demo(root: Path) -> tuple[Path, Path]:
     from rehearse.music.timeline import TempoMap
     from rehearse.show.document import new_show, save_show
     from rehearse.stage.choreography import demo_group_motion
-    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.stage.plan import evaluate, stored_plan
 
     tm = TempoMap.constant(100, measures=32)
     with StepLibrary.from_takes(root / "steps", tm, [(p, 0.0) for p in BUNDLED_DANCE_TAKES]) as lib:
@@ -65,7 +65,7 @@ def demo(root: Path) -> tuple[Path, Path]:
             lib.annotate(c.id, step="salsa basic")
     show = new_show(tm, 8, "bench")
     demo_group_motion(show)
-    show.plan = plan_json(evaluate(show), stored=True)
+    show.plan = stored_plan(evaluate(show))
     save_show(show, root / "show.json")
     return root / "show.json", root / "steps"
 

@@ -148,7 +148,7 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: in
     from rehearse.music.timeline import TempoMap
     from rehearse.show.document import new_show
     from rehearse.stage.choreography import demo_group_motion
-    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.stage.plan import evaluate, stored_plan
     from rehearse.synth.synthesis import load_library, synthesize
 
     measures = int(minutes * 60 / (4 * 60 / 138.0))
@@ -162,7 +162,7 @@ def bench_full(lib, out: Path, dancers: int = 20, minutes: float = 3.0, jobs: in
     first = show.segments
     demo_group_motion(show, "b")
     show.segments = first + [replace(s, id=f"{s.id} (b)") for s in show.segments]
-    show.plan = plan_json(evaluate(show), stored=False)
+    show.plan = stored_plan(evaluate(show), samples=False)
     show.steps = demo_steps(show, lib)
     data = load_library(lib)  # the library's graph: built once per library, not per show
     cpu0 = _cpu_s()

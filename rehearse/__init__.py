@@ -15,7 +15,7 @@ The names a script or a notebook needs, in one place:
 - steps: :class:`StepLibrary` (whole-measure clips, annotated) and its :class:`Clip`;
 - the show document: :class:`Show`, :func:`new_show`, :func:`load_show`, :func:`save_show`;
 - group motion: :func:`plan` (where every dancer is, sampled in time) giving a :class:`Plan`,
-  and :func:`plan_json` (the form a show stores);
+  and :func:`plan_json` (its JSON, which a show stores typed: ``rehearse.stage.plan.stored_plan``);
 - synthesis: :func:`synthesize` every dancer's motion from the steps, the library and the plan,
   giving a :class:`Synthesis`;
 - the cue list: a show's ``cues`` are :class:`Cue` objects (document order), ``show.cue_list`` the

@@ -146,7 +146,7 @@ def test_the_readme_example_runs_and_does_what_it_says(tmp_path):
     # one frame per library frame from the first downbeat to the end of measure 8
     assert abs(motion.frame_count - 1 - tm.measure_start_s(9) * motion.fps) <= 1.0
     # the dancer ends on the plan's last mark (the stored plan: [x m, y m, facing deg] per measure end)
-    x, y, _ = show.plan["measures"][8]["positions"]["d1"]
+    x, y, _ = show.plan.rows()[8].positions["d1"]
     xy, _ = stage_track(motion, up, mpu)
     assert abs(xy[-1, 0] - x) < 0.05 and abs(xy[-1, 1] - y) < 0.05, (xy[-1], (x, y))
 

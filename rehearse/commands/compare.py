@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print compare.json's numbers on stdout (contract above)")
 
 
-def _offset(text: str | None, plan: dict, tracked: dict, stamped: bool = False) -> tuple[float, str, str]:
+def _offset(text: str | None, plan, tracked: dict, stamped: bool = False) -> tuple[float, str, str]:
     """``--offset``: seconds, ``auto`` (estimated from the tracks and the show's ``plan``), or None (the rows'
     show-clock stamps when ``stamped``, else 0).  Returns (offset s, timing kind, the line that says it)."""
     import math

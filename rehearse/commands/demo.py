@@ -219,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
     demo_group_motion(show)
     files = write_group_motion_outputs(show, out / "stage") + _plan_with_sound(out)
     save_show(show, out / "show.json")
-    warnings = show.plan.get("warnings", []) if show.plan else []
+    warnings = show.plan.warnings if show.plan else ()
     step(f"group motion: {len(show.formations)} formations, {len(show.segments)} segments, {len(warnings)} "
          f"feasibility warnings -> stage/ ({len(files)} files), plan in show.json")
 

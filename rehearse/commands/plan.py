@@ -61,7 +61,7 @@ def limits_from_config(path: str | None):
 def run(args: argparse.Namespace) -> int:
     from ..errors import RehearseError
     from ..show.document import dumps_show, save_show, validate
-    from ..stage.plan import evaluate, plan_json
+    from ..stage.plan import evaluate, plan_json, stored_plan
     from .streams import write_bytes
 
     if args.write and is_stdio(args.show):
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     log.debug(f"evaluated the plan in {time.perf_counter() - t0:.2f} s: {len(plan.times)} samples at {args.fps:g} fps")
     written = ""
     if args.write or args.output:
-        show.plan = plan_json(plan, stored=True)
+        show.plan = stored_plan(plan)
         if to_stdout:
             text = dumps_show(show)
             validate(json.loads(text), "<stdout>")

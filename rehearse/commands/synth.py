@@ -88,9 +88,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _with_plan(show: object) -> object:
     """The show with a plan: its stored one, else one evaluated from formations and segments (not saved)."""
     if show.plan is None and show.segments:  # type: ignore[attr-defined]
-        from ..stage.plan import evaluate, plan_json
+        from ..stage.plan import evaluate, stored_plan
 
-        show.plan = plan_json(evaluate(show), stored=False)  # type: ignore[attr-defined]
+        show.plan = stored_plan(evaluate(show), samples=False)  # type: ignore[attr-defined]
     return show
 
 
@@ -204,7 +204,6 @@ def run(args: argparse.Namespace) -> int:
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
     out = Path(args.out)
     from ..files import staging
-
     from ..record.recovery import recover_pending
 
     with StepLibrary.open(args.library, recover=recover_pending) as lib, staging(out) as stage:

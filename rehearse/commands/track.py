@@ -202,7 +202,7 @@ class LiveSink:
         """``show``: the loaded :class:`~rehearse.show.document.Show` read from ``show_path``."""
         from ..track.live import LiveComparer
 
-        if not show.plan or not show.plan.get("measures"):
+        if show.plan is None or not show.plan.measures:
             raise TrackError(f"{show_path}: no plan stored; run `rehearse plan {show_path} --write` first")
         self.live = LiveComparer(show.plan, offset_s, tolerance_m)
         self.colours = {d.id: d.colour for d in show.dancers}
@@ -231,11 +231,12 @@ class LiveSink:
             self.marks.close()
 
 
-def plan_sampler(plan: dict):
-    """``t -> positions (n, 2) m`` of a show's stored ``plan`` (names markerless tracks, planned PSN trackers)."""
-    from ..stage.plan import plan_from_json, sample
+def plan_sampler(plan):
+    """``t -> positions (n, 2) m`` of a show's stored ``plan`` (a :class:`~rehearse.show.plan.StoredPlan`;
+    names markerless tracks, planned PSN trackers)."""
+    from ..stage.plan import sample
 
-    _, times, pos, fac = plan_from_json(plan)
+    _, times, pos, fac = plan.samples()
     # stage.plan.sample works on the two samples around t (synthetic.sample_plan unwraps the whole facing
     # track on every call: ≈ 8 ms a frame for 20 dancers over 3 minutes, on the live --psn path)
     return lambda t: sample(times, pos, fac, t)[0][0]

@@ -21,6 +21,7 @@ from typing import Any
 from ..show import cues as show_cues
 from ..show.checks import Problem, did_you_mean, non_finite_paths
 from ..show.cues import Action, Cue, CueError, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cue
+from ..show.plan import StoredPlan
 from .looks import Fixture
 from .outputs import Output, Outputs
 
@@ -236,15 +237,15 @@ def _output_problems(cue: Cue, a, path: str, outputs: Outputs) -> list[Problem]:
     return []
 
 
-def _floor_problems(cue: Cue, a: FloorAction, path: str, *, groups: dict[str, list[str]], plan: dict | None,
+def _floor_problems(cue: Cue, a: FloorAction, path: str, *, groups: dict[str, list[str]], plan: StoredPlan | None,
                     outputs: Outputs, heads: list, tempo_map) -> list[Problem]:
     out = []
     if a.group not in groups:
         out.append(Problem(cue.number, f"{path}.group", f"{a.group!r} is not a group or dancer of the show",
                            f"{did_you_mean(a.group, sorted(groups))}name a group or dancer ({_list(sorted(groups))})"))
-    measures = [m for m in (plan or {}).get("measures", []) if isinstance(m, dict)]
-    rows = {m.get("index") for m in measures}
-    planned = set().union(*(m.get("positions", {}) for m in measures)) if measures else set()
+    measures = plan.measures if plan is not None else ()
+    rows = {m.index for m in measures}
+    planned = set().union(*(m.positions for m in measures)) if measures else set()
     missing = [d for d in groups.get(a.group, []) if d not in planned]
     if rows and missing:  # the run would light the others' marks and leave these out
         out.append(Problem(cue.number, f"{path}.group", f"{', '.join(missing)} of {a.group!r} have no place in the "
@@ -288,7 +289,7 @@ def _follow_problems(cue: Cue, a: FollowAction, path: str, *, heads: list, dance
 
 def check_cue_list(cue_objs: Iterable[Cue] | Any, *, tempo_map=None, patch: dict[str, Fixture] | None = None,
                    outputs: Outputs | None = None, groups: dict[str, list[str]] | None = None,
-                   plan: dict | None = None, heads: list | None = None, where: str = "$.cues",
+                   plan: StoredPlan | dict | None = None, heads: list | None = None, where: str = "$.cues",
                    dancers: list[str] | None = None) -> list[Problem]:
     """Every problem of a cue list (its JSON, or typed cues in document order as ``Show.cues`` holds them:
     parse problems are then the show's load errors) against what a run would have: the ``tempo_map`` (positions),
@@ -300,6 +301,7 @@ def check_cue_list(cue_objs: Iterable[Cue] | Any, *, tempo_map=None, patch: dict
 
     patch = default_patch() if patch is None else patch
     groups = groups or {}
+    plan = StoredPlan.of(plan)
     if isinstance(cue_objs, tuple) and all(isinstance(c, Cue) for c in cue_objs):
         cue_objs = [c.to_json() for c in cue_objs]  # the checks name fixtures and parameters as written
     if not isinstance(cue_objs, list):

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..show.plan import StoredPlan
 from . import CueError
 
 DEFAULT_LATENCY_S = 0.100
@@ -167,7 +168,7 @@ class FollowSpots:
     (for the fallback), or None."""
 
     def __init__(self, heads: list, dancers: list[str], config: FollowConfig | None = None,
-                 plan: dict | None = None) -> None:
+                 plan: StoredPlan | dict | None = None) -> None:
         self.heads = {h.name: h for h in heads}
         self.dancers = list(dancers)
         self.config = config or FollowConfig()
@@ -183,10 +184,9 @@ class FollowSpots:
         self._plan = None
         # why a lost dancer's spot can only hold its last aim (None: it falls back on the plan)
         self.no_plan: str | None = None
-        if plan and plan.get("frames"):
-            from ..stage.plan import plan_from_json
-
-            ids, times, pos, _ = plan_from_json(plan)
+        plan = StoredPlan.of(plan)
+        if plan is not None and plan.has_samples and plan.frames.shape[0]:
+            ids, times, pos, _ = plan.samples()
             self._plan = ({d: i for i, d in enumerate(ids)}, times, pos)
         else:
             self.no_plan = ("the show has no stored plan" if not plan else "the show's plan holds no samples") + \

@@ -33,6 +33,7 @@ from rehearse.drivers.osc.control import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
 from ..show.cues import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cues
+from ..show.plan import StoredPlan
 from . import CueError
 from .checks import osc_output
 from .looks import Fixture, Universe, default_patch, tracked_channels
@@ -72,7 +73,7 @@ class Player:
         outputs: Outputs,
         *,
         patch: dict[str, Fixture] | None = None,
-        plan: dict | None = None,
+        plan: StoredPlan | dict | None = None,
         groups: dict[str, list[str]] | None = None,
         colours: dict[str, str] | None = None,
         heads: list | None = None,
@@ -89,7 +90,7 @@ class Player:
         self.clock = clock
         self.outputs = outputs
         self.patch = default_patch() if patch is None else patch
-        self.plan = plan
+        self.plan = StoredPlan.of(plan)
         self.groups = groups or {}
         self.colours = colours or {}
         self.heads = heads or []
@@ -501,15 +502,15 @@ class Player:
         return fx is not None and fx.check(key[1], value) is None
 
     def _floor(self, a: FloorAction, now: float, mb) -> str:
-        if not self.plan or not self.plan.get("measures"):
+        if self.plan is None or not self.plan.measures:
             raise CueError("floor targets need the show's plan (run the group-motion planner first)")
         measure = a.measure or ((mb[0] + 1) if mb else 1)
-        rows = {m["index"]: m for m in self.plan["measures"]}
+        rows = self.plan.rows()
         row = rows.get(measure) or rows[min(rows, key=lambda k: abs(k - measure))]
-        members = self.groups.get(a.group, [a.group] if a.group in row["positions"] else [])
+        members = self.groups.get(a.group, [a.group] if a.group in row.positions else [])
         if not members:
             raise CueError(f"floor: unknown group or dancer {a.group!r}")
-        targets = {d: (float(row["positions"][d][0]), float(row["positions"][d][1])) for d in members if d in row["positions"]}
+        targets = {d: (float(row.positions[d][0]), float(row.positions[d][1])) for d in members if d in row.positions}
         done = []
         for out in self.outputs.of_kind("floor"):
             out.device.show(targets, self.colours)
@@ -526,10 +527,10 @@ class Player:
                         values.update(head.dmx(pan, tilt, 1.0, self.colours.get(d)))
                 self.universes[dmx.name].apply(values, now, LookAction(), self.rate)
                 done.append(f"{len(self.heads)} heads on {dmx.name}")
-        text = f"floor {a.group} m{row['index']} {len(targets)} marks -> {', '.join(done) or 'no floor output'}"
+        text = f"floor {a.group} m{row.index} {len(targets)} marks -> {', '.join(done) or 'no floor output'}"
         unplaced = [d for d in members if d not in targets]
         if unplaced:  # a partial drop is still a drop: named in the record and on the console
-            raise CueError(f"floor: {', '.join(unplaced)} have no place in the plan at measure {row['index']} "
+            raise CueError(f"floor: {', '.join(unplaced)} have no place in the plan at measure {row.index} "
                            f"(the rest played: {text})")
         return text
 

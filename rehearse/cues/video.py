@@ -268,10 +268,9 @@ def demo_show_video(show, clock, folder: str | Path) -> ShowVideo:
     from rehearse.drivers.camera import Camera
     from rehearse.drivers.sim_camera import SimCamera
 
-    from ..stage.plan import plan_from_json
     from ..track.synthetic import Render, _marker_bits, empty_stage, render_frame, sample_plan
 
-    _, times, pos, fac = plan_from_json(show.plan)
+    _, times, pos, fac = show.plan.samples()
     r = Render(size=DEMO_CAMERA["size"], fps=DEMO_CAMERA["fps"])
     H, base, bits = r.homography(), empty_stage(r), _marker_bits(pos.shape[1])
 

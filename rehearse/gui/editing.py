@@ -23,6 +23,7 @@ from PySide6.QtGui import QUndoCommand, QUndoStack
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
 from ..show.document import MAX_SHOW_BYTES, Show, ShowError, dumps_show, loads_show, new_show, save_show
+from ..show.plan import PlanError, StoredPlan
 from ..stage.plan import Plan
 
 AUTOSAVE_SUFFIX = ".autosave"
@@ -51,7 +52,10 @@ def load_for_editing(path: str | os.PathLike) -> Show:
         return loads_show(text, str(path))  # raises the show module's one-line error
     plan = data.pop("plan", None) if isinstance(data, dict) else None
     show = Show.from_json(data, str(path))
-    show.plan = plan if isinstance(plan, dict) else None
+    try:  # the typed plan's own checks are numpy-fast; a plan that does not read is regenerated
+        show.plan = StoredPlan.from_json(plan) if isinstance(plan, dict) else None
+    except PlanError:
+        show.plan = None
     return show
 
 
@@ -60,13 +64,12 @@ def stored_plan(show: Show) -> Plan | None:
     import numpy as np
 
     from ..stage.feasibility import Limits, Warning
-    from ..stage.plan import plan_from_json
 
-    if not isinstance(show.plan, dict):
+    if show.plan is None:
         return None
     try:
-        ids, times, pos, fac = plan_from_json(show.plan)
-        warnings = [Warning.from_json(w) for w in show.plan.get("warnings", [])]
+        ids, times, pos, fac = show.plan.samples()
+        warnings = [Warning.from_json(w) for w in show.plan.warnings]
     except (RehearseError, KeyError, TypeError, ValueError, IndexError, AttributeError):
         return None
     if ids != show.dancer_ids or len(times) < 2 or not np.all(np.isfinite(pos)) or not np.all(np.isfinite(fac)):
@@ -76,7 +79,7 @@ def stored_plan(show: Show) -> Plan | None:
     mf = np.clip(np.searchsorted(times, ends - 1e-6), 0, len(times) - 1)
     radius = np.array([float(d.attributes.get("radius_m", Limits.radius)) for d in show.dancers])
     frames = np.arange(len(times))
-    return Plan(ids, times, pos, fac, mf, frames, float(show.plan["fps"]), np.full(pos.shape[:2], -1),
+    return Plan(ids, times, pos, fac, mf, frames, float(show.plan.fps), np.full(pos.shape[:2], -1),
                 np.ones(pos.shape[:2], dtype=bool), radius, warnings)
 
 
@@ -176,14 +179,15 @@ class ShowEditor(QObject):
 
     def regenerate_plan(self) -> Plan | None:
         """Evaluate the group motion now; the plan is stored into the show (derived, not undoable)."""
-        from ..stage.plan import evaluate, plan_json
+        from ..stage.plan import evaluate
+        from ..stage.plan import stored_plan as store
 
         self._replan.stop()
         self._replan_open.stop()
         try:
             self.plan = evaluate(self.show)
             self.plan_error = None
-            self.show.plan = plan_json(self.plan, stored=True)
+            self.show.plan = store(self.plan)
         except RehearseError as exc:
             self.plan_error = str(exc)
             self.message.emit(f"plan: {exc}")

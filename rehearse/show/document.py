@@ -15,8 +15,7 @@ have at most :data:`MAX_INT_DIGITS` digits, and arrays/objects nest at most
 
 Steps, formations and motion segments (:mod:`rehearse.show.model`) and the cue list
 (:mod:`rehearse.show.cues`) are typed, built and checked once by :meth:`Show.from_json` and written back
-byte for byte by :meth:`Show.to_json`; the derived plan is still kept as its JSON
-(:func:`rehearse.stage.plan.plan_from_json` reads it).
+byte for byte by :meth:`Show.to_json`, and so is the derived plan (:mod:`rehearse.show.plan`).
 """
 
 from __future__ import annotations
@@ -37,6 +36,7 @@ from ..files import read_text, write_atomic
 from ..music.timeline import TempoMap, TimelineError
 from .cues import Cue, CueError, CueList, cues_from_json, cues_to_json
 from .model import Formation, ModelError, Segment, StepEntry, formations_from_json, segments_from_json, steps_from_json
+from .plan import PlanError, StoredPlan
 
 SHOW_VERSION = 2  # 2: looks track (a fixture entry without "intensity" no longer means 1.0)
 MAX_SHOW_BYTES = 256 * 1024 * 1024
@@ -177,9 +177,10 @@ class Show:
     (:class:`~rehearse.show.model.Segment`: group motion over measure spans) are typed; edit them with
     :func:`dataclasses.replace`.  ``cues`` is a tuple of :class:`~rehearse.show.cues.Cue` in document
     order (edit: a new tuple of :func:`dataclasses.replace`-d cues); :attr:`cue_list` is the
-    :class:`~rehearse.show.cues.CueList` in number order that playback uses.  ``plan`` (the derived plan,
-    as :func:`rehearse.stage.plan.plan_json` stores it: per measure end ``[x m, y m, facing deg]`` per
-    dancer) is kept as its JSON; :func:`rehearse.stage.plan.plan_from_json` reads it.
+    :class:`~rehearse.show.cues.CueList` in number order that playback uses.  ``plan`` is the derived plan, a
+    :class:`~rehearse.show.plan.StoredPlan` (per measure end ``(x m, y m, facing deg)`` per dancer, and
+    the fixed-rate samples: :meth:`StoredPlan.samples <rehearse.show.plan.StoredPlan.samples>`) or None;
+    :func:`rehearse.stage.plan.stored_plan` makes one from an evaluated plan.
     """
 
     title: str
@@ -191,7 +192,7 @@ class Show:
     formations: list[Formation] = field(default_factory=list)
     segments: list[Segment] = field(default_factory=list)
     cues: tuple[Cue, ...] = ()
-    plan: dict | None = None
+    plan: StoredPlan | None = None
 
     @property
     def cue_list(self) -> CueList:
@@ -248,7 +249,7 @@ class Show:
             "formations": [f.to_json() for f in self.formations],
             "segments": [s.to_json() for s in self.segments],
             "cues": cues_to_json(self.cues),
-            "plan": copy.deepcopy(self.plan),
+            "plan": None if self.plan is None else self.plan.to_json(),
         }
 
     @classmethod
@@ -270,7 +271,8 @@ class Show:
             steps = steps_from_json(data.get("steps", []))
             formations = formations_from_json(data.get("formations", []))
             segments = segments_from_json(data.get("segments", []))
-        except ModelError as exc:
+            plan = None if data.get("plan") is None else StoredPlan.from_json(data["plan"])
+        except (ModelError, PlanError) as exc:
             raise ShowError(f"{where}: {exc}") from None
         show = cls(
             title=data["title"],
@@ -281,7 +283,7 @@ class Show:
             steps=steps,
             formations=formations,
             segments=segments,
-            plan=data.get("plan"),
+            plan=plan,
         )
         try:
             show.cues = cues_from_json(data.get("cues", []))

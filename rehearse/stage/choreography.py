@@ -87,14 +87,14 @@ def write_group_motion_outputs(show: Show, out_dir: Any, fps: float = 30.0, dpi:
     """
     from pathlib import Path
 
-    from .plan import evaluate, plan_json
+    from .plan import evaluate, stored_plan
     from .preview import write_video
     from .storyboard import render
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plan = evaluate(show, fps=fps)
-    show.plan = plan_json(plan, stored=True)
+    show.plan = stored_plan(plan)
     files = render(show, plan, out / "storyboard.pdf", png=True, dpi=dpi)
     write_video(show, plan, out / "plan.mp4")
     return files + [out / "plan.mp4"]

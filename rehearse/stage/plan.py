@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..motion.rotations import wrap_deg
+from ..show.plan import StoredPlan
 from .avoidance import Steering, steer
 from .document import Segment, check_span
 from .errors import StageError
@@ -101,9 +102,11 @@ def sample(times: np.ndarray, positions: np.ndarray, facing: np.ndarray,
 
 
 def plan_from_json(d: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
-    """The stored fixed-rate samples of a show's plan: dancers, times (F,) s, positions (F, n, 2), facing (F, n).
+    """The fixed-rate samples of a plan's JSON (as :func:`plan_json` with ``stored=True`` writes it): dancers,
+    times (F,) s, positions (F, n, 2), facing (F, n).
 
-    For readers (synthesis, GUI, tracking) that use the plan without re-evaluating it.
+    For plan JSON outside a show; a show's plan is typed (``show.plan.samples()``,
+    :class:`~rehearse.show.plan.StoredPlan`).
     """
     from .errors import StageError
 
@@ -171,7 +174,7 @@ def evaluate(show: Show, fps: float = 30.0, limits: Limits | None = None, steeri
     :class:`Plan` holds positions in metres, facing in degrees at times in seconds, and the
     feasibility warnings (speed, collision, near miss, off stage) against ``limits`` (metres, m/s).
     ``steering`` tunes collision avoidance in transitions.  The show is not changed: store the
-    result with ``show.plan = plan_json(plan, stored=True)``.  StageError for a bad segment.
+    result with ``show.plan = stored_plan(plan)``.  StageError for a bad segment.
     """
     limits = limits or Limits()
     steering = steering or Steering()
@@ -599,4 +602,11 @@ def plan_json(plan: Plan, stored: bool = False) -> dict:
     return out
 
 
-__all__ = ["Plan", "evaluate", "plan_json", "plan_from_json", "sample", "Limits", "in_wings"]
+def stored_plan(plan: Plan, samples: bool = True) -> StoredPlan:
+    """The plan as a show stores it (``show.plan``): :func:`plan_json` (with the fixed-rate samples unless
+    ``samples`` is False) read into a :class:`~rehearse.show.plan.StoredPlan`, so what is saved is exactly
+    what :func:`plan_json` writes."""
+    return StoredPlan.from_json(plan_json(plan, stored=samples))
+
+
+__all__ = ["Plan", "evaluate", "plan_json", "plan_from_json", "stored_plan", "sample", "Limits", "in_wings"]

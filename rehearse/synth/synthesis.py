@@ -418,9 +418,9 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
 def plan_targets(show: Show, dancer: str, measures: int) -> np.ndarray | None:
     """The plan's (x, y, bearing) for ``dancer`` at every measure boundary (measures + 1 rows), or None."""
     plan = show.plan
-    if not plan or dancer not in plan.get("dancers", []):
+    if plan is None or dancer not in plan.dancers:
         return None
-    rows = {int(m["index"]): m["positions"].get(dancer) for m in plan["measures"]}
+    rows = {m.index: m.positions.get(dancer) for m in plan.measures}
     if any(rows.get(k) is None for k in range(measures + 1)):
         return None
     return np.array([rows[k] for k in range(measures + 1)], dtype=float)

@@ -1,6 +1,6 @@
 """Planned versus tracked: per dancer per measure, how far from the mark and how late.
 
-The plan's measure ends (``plan["measures"]``: index, time_s, positions) are the
+The plan's measure ends (``plan.measures``: index, time_s, positions) are the
 marks.  A dancer's tracked position at a measure end is interpolated from their
 track (none when the track has a gap of more than ``max_gap_s`` there).  The
 *offset* is its distance from the planned position (m).  *Lateness* is how long
@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..files import read_text
+from ..show.plan import StoredPlan
 from .pipeline import SHOW_TIME_COLUMN  # the column `rehearse track` writes for show-clock rows
 
 EDGE_S = 0.1  # how far (s) before its first or after its last sample a track still holds its position
@@ -98,7 +99,7 @@ def tracked_on_show_clock(path: str | Path) -> bool:
     return SHOW_TIME_COLUMN in header and "time_s" not in header
 
 
-def dancer_lags(plan: dict, tracked: dict[str, Track], max_lag_s: float = 1.0, step_s: float = 0.01,
+def dancer_lags(plan: StoredPlan | dict, tracked: dict[str, Track], max_lag_s: float = 1.0, step_s: float = 0.01,
                 min_change_m: float = 0.05) -> dict[str, float | None]:
     """How far (s) each dancer runs behind the plan: the delay that lays their track (on show time) best over
     their planned path, searched over ±``max_lag_s`` at ``step_s`` and refined by a parabola (positive = late).
@@ -106,9 +107,9 @@ def dancer_lags(plan: dict, tracked: dict[str, Track], max_lag_s: float = 1.0, s
     None for a dancer without tracking inside the plan, or whose best and worst delays lay the track over
     the plan less than ``min_change_m`` (m) apart (standing still: no timing to see).
     """
-    from ..stage.plan import plan_from_json, sample
+    from ..stage.plan import sample
 
-    ids, t, pos, fac = plan_from_json(plan)
+    ids, t, pos, fac = _samples(plan)
     lags = np.arange(-max_lag_s, max_lag_s + step_s / 2, step_s)
     out: dict[str, float | None] = {}
     for j, d in enumerate(ids):
@@ -135,8 +136,26 @@ def dancer_lags(plan: dict, tracked: dict[str, Track], max_lag_s: float = 1.0, s
     return out
 
 
-def _marks(plan: dict) -> tuple[list[str], np.ndarray, np.ndarray, list[int]]:
-    """Dancers, measure-end times (M,) s, planned positions (M, n, 2) m and measure indices from a plan dict."""
+def _samples(plan: StoredPlan | dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """A plan's fixed-rate samples (dancers, times (F,) s, positions (F, n, 2) m, facing (F, n) deg): a show's
+    typed plan, or plan JSON as :func:`rehearse.stage.plan.plan_json` writes it (a file, a test's plan)."""
+    if isinstance(plan, StoredPlan):
+        return plan.samples()
+    from ..stage.plan import plan_from_json
+
+    return plan_from_json(plan)
+
+
+def _marks(plan: StoredPlan | dict) -> tuple[list[str], np.ndarray, np.ndarray, list[int]]:
+    """Dancers, measure-end times (M,) s, planned positions (M, n, 2) m and measure indices from a plan (a show's
+    typed plan or plan JSON)."""
+    if isinstance(plan, StoredPlan):
+        if not plan.measures:
+            raise CompareError("plan: no measures stored; run `rehearse plan SHOW.json --write` first")
+        ids = list(plan.dancers)
+        times = np.array([m.time_s for m in plan.measures], dtype=float)
+        pos = np.array([[m.positions[d][:2] for d in ids] for m in plan.measures], dtype=float)
+        return ids, times, pos, [m.index for m in plan.measures]
     if not isinstance(plan, dict) or not plan.get("measures"):
         raise CompareError("plan: no measures stored; run `rehearse plan SHOW.json --write` first")
     ids = list(plan["dancers"])
@@ -146,16 +165,14 @@ def _marks(plan: dict) -> tuple[list[str], np.ndarray, np.ndarray, list[int]]:
     return ids, times, pos, [int(m["index"]) for m in ms]
 
 
-def timeline(plan: dict, tracked: dict[str, Track], max_gap_s: float = 0.5
+def timeline(plan: StoredPlan | dict, tracked: dict[str, Track], max_gap_s: float = 0.5
              ) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
     """Planned and tracked positions on the plan's own frame times (show time) where any tracking exists.
 
     Returns dancers, times (F,) s, planned (F, n, 2) m and tracked (F, n, 2) m (NaN where a dancer is untracked).
     ``tracked`` is already on show time.
     """
-    from ..stage.plan import plan_from_json
-
-    ids, t, pos, _ = plan_from_json(plan)
+    ids, t, pos, _ = _samples(plan)
     spans = [(v.times[0], v.times[-1]) for k, v in tracked.items() if k in ids and len(v.times)]
     if not spans:
         return ids, t[:0], pos[:0], pos[:0]
@@ -215,13 +232,13 @@ def shift(tracked: dict[str, Track], offset_s: float) -> dict[str, Track]:
     return {k: Track(v.times + offset_s, v.xy) for k, v in tracked.items()}
 
 
-def compare(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
+def compare(plan: StoredPlan | dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
             late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5, timing: str = "offset") -> dict:
     """The comparison as ``compare.json`` data; see :func:`compare_with_timeline`."""
     return compare_with_timeline(plan, tracked, offset_s, tolerance_m, late_s, max_gap_s, near_m, timing)[0]
 
 
-def compare_with_timeline(plan: dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
+def compare_with_timeline(plan: StoredPlan | dict, tracked: dict[str, Track], offset_s: float = 0.0, tolerance_m: float = 0.3,
                           late_s: float = 0.25, max_gap_s: float = 0.5, near_m: float = 0.5, timing: str = "offset"
                           ) -> tuple[dict, tuple[list[str], np.ndarray, np.ndarray, np.ndarray]]:
     """The comparison as ``compare.json`` data: ``{"dancers": {id: {...}}, "measures": [{"index", "errors"}]}``.
@@ -297,16 +314,16 @@ def compare_with_timeline(plan: dict, tracked: dict[str, Track], offset_s: float
             "settings": {"offset_s": offset_s, "timing": timing, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
 
 
-def estimate_offset(plan: dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:
+def estimate_offset(plan: StoredPlan | dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:
     """The show time of tracked time 0 that best lays the tracks over the plan, and the mean distance (m) there.
 
     Every offset that keeps some tracking inside the plan is tried at 0.1 s, then around the best at
     ``step_s`` (default: the plan's frame interval); the score is the mean distance between each dancer's
     tracked positions (up to 300 samples each) and their planned positions at the shifted times.
     """
-    from ..stage.plan import plan_from_json, sample
+    from ..stage.plan import sample
 
-    ids, t, pos, fac = plan_from_json(plan)
+    ids, t, pos, fac = _samples(plan)
     step_s = step_s or (t[1] - t[0] if len(t) > 1 else 0.1)
     ts, js, xy = [], [], []
     for j, d in enumerate(ids):

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..show.plan import StoredPlan
 from .compare import _marks
 
 
@@ -23,7 +24,7 @@ from .compare import _marks
 class LiveComparer:
     """Per-measure deltas of a running rehearsal against ``plan`` (the stored plan dict)."""
 
-    plan: dict
+    plan: StoredPlan | dict
     offset_s: float = 0.0
     tolerance_m: float = 0.3
     late_s: float = 0.25

@@ -328,9 +328,7 @@ def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s:
     (from :func:`~rehearse.track.compare.compare`, which needs the plan's measures).
     """
     res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s=offset_s, **settings)
-    from ..stage.plan import plan_from_json
-
-    _, pt, ppos, _ = plan_from_json(show.plan)
+    _, pt, ppos, _ = show.plan.samples()
     by = {d.id: d for d in show.dancers}
     inp = ReportInputs(ids, {d: by[d].name if d in by else d for d in ids},
                        {d: by[d].colour if d in by else "#808080" for d in ids}, show.stage, times, planned, trk,
@@ -372,6 +370,6 @@ def demo_tracked_rehearsal(show_path: Path, folder: Path) -> str:
     rows = track_video(str(video), str(calib), [d.id for d in show.dancers])
     write_atomic(tracked, csv_text(rows).encode("utf-8"))
     # the video starts at the plan's first sample: that is the offset a user would pass
-    build_report(show, read_tracked_csv(tracked), folder / "report", offset_s=float(show.plan.get("t0_s", 0.0)))
+    build_report(show, read_tracked_csv(tracked), folder / "report", offset_s=float(show.plan.t0_s))
     res = json.loads((folder / "report" / "compare.json").read_text(encoding="utf-8"))
     return f"rehearsal: overhead video tracked and compared, {summary(res)} -> {folder.name}/report/index.html"

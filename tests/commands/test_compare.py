@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from rehearse.stage.plan import plan_from_json
 from rehearse.track.compare import CompareError, read_tracked_csv
 from tests.track.plans import crossing_plan, with_measures
@@ -27,7 +28,7 @@ def rehearsal(tmp_path_factory):
     d = tmp_path_factory.mktemp("compare")
     plan = with_measures(crossing_plan(seconds=6.0), 0.5) | {"warnings": []}
     show = new_show(TempoMap.constant(120, measures=3), dancers=8)
-    show.plan = plan
+    show.plan = StoredPlan.from_json(plan)
     save_show(show, d / "show.json")
     ids, t, pos, _ = plan_from_json(plan)
     tr = pos.copy()
@@ -142,7 +143,7 @@ def test_demo_tracked_rehearsal_renders_tracks_and_reports(tmp_path) -> None:
     from rehearse.track.report import demo_tracked_rehearsal
 
     show = new_show(TempoMap.constant(120, measures=2), dancers=8)
-    show.plan = with_measures(crossing_plan(seconds=2.0), 0.5) | {"warnings": []}
+    show.plan = StoredPlan.from_json(with_measures(crossing_plan(seconds=2.0), 0.5) | {"warnings": []})
     save_show(show, tmp_path / "show.json")
     line = demo_tracked_rehearsal(tmp_path / "show.json", tmp_path / "rehearsal")
     assert "\n" not in line and "8 dancers" in line and "0 swaps" in line

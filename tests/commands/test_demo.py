@@ -67,7 +67,7 @@ def test_demo_writes_timeline_click_and_show(tmp_path, capsys):
         assert len(lib.clips()) == 2
     # group motion: formations, segments and the derived plan in the show, storyboard and preview beside it
     assert len(show.formations) == 3 and len(show.segments) >= 8
-    assert show.plan is not None and len(show.plan["measures"]) >= 33
+    assert show.plan is not None and len(show.plan.measures) >= 33
     assert (out / "stage" / "storyboard.pdf").read_bytes()[:5] == b"%PDF-"
     assert (out / "stage" / "plan.mp4").stat().st_size > 10_000
     assert (out / "stage" / "plan-with-sound.mp4").stat().st_size > (out / "stage" / "plan.mp4").stat().st_size

@@ -38,7 +38,7 @@ def test_write_stores_the_plan_and_keeps_the_old_show(show_path, capsys):
     before = show_path.read_bytes()
     assert main(["plan", str(show_path), "--write", "--fps", "10"]) == 0
     assert f"plan written into {show_path}" in capsys.readouterr().out
-    stored = load_show(show_path).plan
+    stored = load_show(show_path).plan.to_json()
     assert stored["fps"] == 10 and len(stored["measures"]) == 17 and "frames" in stored
     assert (show_path.parent / "show.json.bak").read_bytes() == before
 
@@ -51,7 +51,7 @@ def test_output_elsewhere_or_to_stdout_and_a_show_from_stdin(show_path, capsys, 
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO(before)))
     assert main(["plan", "-", "-o", "-"]) == 0
     piped = loads_show(capsys.readouterr().out)
-    assert piped.plan["measures"] == load_show(tmp_path / "planned.json").plan["measures"]
+    assert piped.plan.to_json()["measures"] == load_show(tmp_path / "planned.json").plan.to_json()["measures"]
 
 
 def test_writes_that_cannot_be_are_one_line(show_path, capsys):

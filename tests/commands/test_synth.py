@@ -14,6 +14,7 @@ from rehearse.library import StepLibrary
 from rehearse.motion.bvh import read_bvh
 from rehearse.show.document import load_show, save_show
 from rehearse.show.model import steps_from_json
+from rehearse.show.plan import StoredPlan
 from tests.conftest import require_program
 from tests.synth.demo_show import build_demo
 
@@ -196,7 +197,7 @@ def test_a_plan_the_steps_can_dance_exits_0(demo, tmp_path, capsys):
 
     root, show_path, lib_dir = demo
     show = load_show(show_path)
-    plan = show.plan
+    plan = show.plan.to_json()
     show.plan, show.segments = None, []
     with StepLibrary.open(lib_dir) as lib:
         free = synthesize(show, lib, dancers=["d5"], vary=False).motions["d5"]
@@ -205,7 +206,7 @@ def test_a_plan_the_steps_can_dance_exits_0(demo, tmp_path, capsys):
     for k, row in enumerate(plan["measures"]):
         row["positions"]["d5"] = [float(v) for v in pose[k]]
     show = load_show(show_path)
-    show.plan = plan
+    show.plan = StoredPlan.from_json(plan)
     path = tmp_path / "easy.json"
     save_show(show, path)
     capsys.readouterr()

@@ -13,16 +13,17 @@ from rehearse.cues.outputs import parse_outputs
 from rehearse.music.timeline import TempoMap
 from rehearse.show.cues import OscAction
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import MeasureEnd, StoredPlan
 
 
 def show_file(tmp_path, cues, *, meter=(4, 4), measures=8, plan=True, name="show.json"):
     """A saved 4-dancer show with ``cues`` (written as JSON text, so NaN stays NaN) and a stored plan."""
     show = new_show(TempoMap.constant(240, meter=meter, measures=measures), 4, "check test")
     if plan:
-        show.plan = {"dancers": show.dancer_ids, "warnings": [], "measures": [
+        show.plan = StoredPlan.from_json({"dancers": show.dancer_ids, "warnings": [], "measures": [
             {"index": m, "time_s": float(m), "positions": {d: [0.5 * k - 1, 1.0 + 0.25 * m, 0.0]
                                                           for k, d in enumerate(show.dancer_ids)}}
-            for m in range(1, measures + 1)]}  # fmt: skip
+            for m in range(1, measures + 1)]})  # fmt: skip
     path = tmp_path / name
     save_show(show, path)
     data = json.loads(path.read_text())
@@ -196,7 +197,7 @@ def test_what_the_check_finds_the_run_drops_and_says_so_on_the_console(tmp_path,
 
 
 def test_floor_marks_for_dancers_the_plan_does_not_have_are_named():
-    plan = {"measures": [{"index": 1, "time_s": 0.0, "positions": {"d1": [0.0, 1.0, 0.0]}}]}
+    plan = StoredPlan(("d1",), (MeasureEnd(1, 0.0, {"d1": (0.0, 1.0, 0.0)}),))
     cues = [{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 1}]}]
     groups = {"all": ["d1", "d2"], "d1": ["d1"], "d2": ["d2"]}
     [p] = check_cue_list(cues, groups=groups, plan=plan, outputs=parse_outputs(["spikes=sim"]))

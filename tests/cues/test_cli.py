@@ -21,6 +21,7 @@ from rehearse.drivers.sim import SimEnttecWidget
 from rehearse.music.timeline import TempoMap
 from rehearse.show.cues import cues_from_json
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from tests.conftest import REPO, require_program
 from tests.drivers.peers import Olad, PtyPair, free_port, public_dir, stop, wait_for
 
@@ -29,9 +30,9 @@ def demo_show(tmp_path, measures=8, bpm=240, cues=None, plan=True):
     show = new_show(TempoMap.constant(bpm, measures=measures), 4, "cue test")
     show.cues = default_demo_cues(show) if cues is None else cues_from_json(cues)
     if plan:
-        show.plan = {"dancers": show.dancer_ids, "warnings": [], "measures": [
+        show.plan = StoredPlan.from_json({"dancers": show.dancer_ids, "warnings": [], "measures": [
             {"index": m, "time_s": float(m), "positions": {d: [0.5 * k - 1, 1.0 + 0.25 * m, 0.0] for k, d in enumerate(show.dancer_ids)}}
-            for m in range(1, measures + 1)]}  # fmt: skip
+            for m in range(1, measures + 1)]})  # fmt: skip
     path = tmp_path / "show.json"
     save_show(show, path)
     return show, path

@@ -36,6 +36,7 @@ from rehearse.drivers.psn import DEFAULT_GROUP, Packet, PsnSender, Tracker
 from rehearse.music.timeline import TempoMap
 from rehearse.show.cues import FollowAction, cue_to_json, cues_from_json, parse_cue
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from tests.drivers.peers import free_port
 
 
@@ -363,7 +364,7 @@ def test_a_follow_cue_without_tracking_follows_the_plan(tmp_path, heads) -> None
     """No --track: a follow cue still aims the head, at the dancer's planned position as the song plays
     (d1 walks along y = 2 m from x = -2 to 2 over the first 4 s)."""
     show = new_show(TempoMap.constant(120, measures=8), 1, "plan follow")
-    show.plan = one_dancer_plan()
+    show.plan = StoredPlan.from_json(one_dancer_plan())
     show.cues = cues_from_json([{"number": "1", "actions": [{"type": "follow", "head": "mh1", "dancer": "d1"}]}, {"number": "2"}])
     save_show(show, tmp_path / "show.json")
     log, trace = tmp_path / "log.jsonl", tmp_path / "trace.jsonl"

@@ -151,7 +151,7 @@ def test_a_look_after_a_floor_cue_moves_the_head_the_floor_cue_aimed(tmp_path):
     (tmp_path / "rig.toml").write_text('[fixtures.mh1]\naddress = 101\nprofile = "Stagg/Headbanger 10/12 Channel"\n'
                                        '[[heads]]\nfixture = "mh1"\nposition = [0.0, 4.0, 6.0]\n', encoding="utf-8")
     patch, heads = load_rig(tmp_path / "rig.toml")
-    plan = {"dancers": ["d1"], "measures": [{"index": 1, "time_s": 0.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    plan = {"dancers": ["d1"], "measures": [{"index": 1, "time_s": 0.0, "positions": {"d1": [1.0, 2.0, 0.0]}}], "warnings": []}
     cues = [{"number": "1", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 0.0}}}]},
             {"number": "2", "actions": [{"type": "floor", "group": "d1", "measure": 1}]},
             {"number": "3", "actions": [{"type": "look", "fixtures": {"mh1": {"intensity": 0.0}}}]}]  # fmt: skip

@@ -153,7 +153,7 @@ def test_blackout_is_latched_and_separate_from_stop():
 def test_floor_targets_from_the_plan_to_spikes_and_moving_heads():
     plan = {"dancers": ["d1", "d2"], "measures": [
         {"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0], "d2": [-1.0, 3.0, 90.0]}},
-        {"index": 3, "time_s": 2.0, "positions": {"d1": [0.5, 1.0, 0.0], "d2": [-2.0, 4.0, 90.0]}}]}  # fmt: skip
+        {"index": 3, "time_s": 2.0, "positions": {"d1": [0.5, 1.0, 0.0], "d2": [-2.0, 4.0, 90.0]}}], "warnings": []}  # fmt: skip
     heads = [MovingHead("mh1", 101, position=(0.0, 4.0, 6.0)), MovingHead("mh2", 121, position=(2.0, 4.0, 6.0))]
     cues = [{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 3}]}]
     p, outs = make(cues, plan=plan, groups={"all": ["d1", "d2"]}, colours={"d1": "#ff0000"}, heads=heads)
@@ -194,7 +194,7 @@ def test_back_moves_the_playhead_without_sending_anything_and_go_fires_the_cue_a
                      {"type": "msc", "command": "GO", "cue": "5"}, {"type": "floor", "group": "all", "measure": 2}]},
         {"number": "6", "actions": [{"type": "look", "channels": {"2": 9}}]},
     ]  # fmt: skip
-    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}], "warnings": []}
     p, outs = make(cues, min_go_interval_s=0.0, plan=plan, groups={"all": ["d1"]})
     p.start(run_clock=False)
     try:
@@ -265,7 +265,7 @@ def test_the_log_can_be_a_stream(tmp_path):
 
 
 def test_floor_marks_for_a_dancer_the_plan_lacks_are_a_named_drop_and_the_rest_play():
-    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}]}
+    plan = {"dancers": ["d1"], "measures": [{"index": 2, "time_s": 1.0, "positions": {"d1": [1.0, 2.0, 0.0]}}], "warnings": []}
     p, outs = make([{"number": "1", "actions": [{"type": "floor", "group": "all", "measure": 2}]}],
                    plan=plan, groups={"all": ["d1", "d2"]})
     p.start()

@@ -32,7 +32,7 @@ def demo_files(tmp_path_factory) -> tuple[Path, Path]:
     from rehearse.music.timeline import Marker, TempoMap
     from rehearse.show.document import new_show, save_show
     from rehearse.stage.choreography import demo_group_motion
-    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.stage.plan import evaluate, stored_plan
 
     root = tmp_path_factory.mktemp("gui-demo")
     base = TempoMap.constant(100, measures=32)
@@ -45,7 +45,7 @@ def demo_files(tmp_path_factory) -> tuple[Path, Path]:
             lib.annotate(c.id, step="salsa basic", style="lead" if lead else "follow", foot="L" if lead else "R")
     show = new_show(tm, 8, "Demo: salsa for eight")
     demo_group_motion(show)
-    show.plan = plan_json(evaluate(show), stored=True)  # as `rehearse plan` and the demo leave it
+    show.plan = stored_plan(evaluate(show))  # as `rehearse plan` and the demo leave it
     save_show(show, root / "show.json")
     return root / "show.json", root / "steps"
 

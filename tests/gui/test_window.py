@@ -15,6 +15,7 @@ from PySide6.QtWidgets import QApplication
 
 from rehearse.show.document import load_show
 from rehearse.show.model import StepEntry
+from rehearse.show.plan import PlanError, StoredPlan
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -601,7 +602,10 @@ def test_a_broken_stored_plan_is_ignored_and_rebuilt(demo_files):
                                                                                   max_size=3), max_size=8) | nums,
                                   "warnings": st.lists(st.dictionaries(st.text(max_size=6), nums), max_size=2)}))
     def check(plan) -> None:
-        show.plan = plan
+        try:
+            show.plan = StoredPlan.from_json(plan)
+        except PlanError:  # refused as it is read: load_for_editing leaves it out and the editor regenerates it
+            return
         p = stored_plan(show)  # never raises: a plan it cannot use is None (and gets regenerated)
         assert p is None or (p.positions.shape[1] == len(show.dancers) and np.isfinite(p.positions).all())
 

@@ -94,10 +94,10 @@ def test_the_text_written_reads_back_to_the_same_text():
 def test_the_demo_show_with_its_plan_and_cues_round_trips_byte_for_byte():
     from rehearse.cues.headless import default_demo_cues
     from rehearse.stage.choreography import demo_group_motion
-    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.stage.plan import evaluate, stored_plan
 
     show = demo_group_motion(new_show(TempoMap.constant(138, measures=16), 8, "Demo"))
-    show.plan = plan_json(evaluate(show, fps=10.0), stored=True)
+    show.plan = stored_plan(evaluate(show, fps=10.0))
     show.cues = default_demo_cues(show)
     text = dumps_show(show)
     assert dumps_show(loads_show(text)) == text

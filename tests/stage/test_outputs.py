@@ -44,7 +44,7 @@ def test_plan_command_prints_the_contract_and_stores_the_plan(demo_path, capsys)
     assert [m["index"] for m in out["measures"]] == list(range(34))
     for w in out["warnings"]:
         assert set(w) == {"kind", "dancer", "measure", "value", "limit", "message"}
-    stored = load_show(demo_path).plan
+    stored = load_show(demo_path).plan.to_json()
     duration = 33 * 4 * 60 / 138
     assert stored["fps"] == 10 and len(stored["frames"]["d1"]) == int(duration * 10) + 1
     assert stored["measures"] == out["measures"]
@@ -106,4 +106,4 @@ def test_write_group_motion_outputs_fills_a_demo_folder(demo_path, tmp_path):
     names = {f.name for f in files}
     assert {"storyboard.pdf", "plan.mp4", "storyboard-01.png", "storyboard-18.png"} <= names
     assert all(f.stat().st_size > 0 for f in files)
-    assert show.plan["fps"] == 5 and show.plan["dancers"] == show.dancer_ids
+    assert show.plan.fps == 5 and list(show.plan.dancers) == show.dancer_ids

@@ -13,7 +13,7 @@ from rehearse.music.edits import apply_edits
 from rehearse.music.midifile import read_tempo_map
 from rehearse.show.document import new_show, save_show
 from rehearse.stage.choreography import demo_group_motion
-from rehearse.stage.plan import evaluate, plan_json
+from rehearse.stage.plan import evaluate, stored_plan
 
 
 def build_demo(root: Path, *, steps: bool = True) -> tuple[Path, Path]:
@@ -26,7 +26,7 @@ def build_demo(root: Path, *, steps: bool = True) -> tuple[Path, Path]:
     with contextlib.redirect_stderr(io.StringIO()):
         _step_library(root / "steps")
     demo_group_motion(show)
-    show.plan = plan_json(evaluate(show, fps=30.0), stored=True)
+    show.plan = stored_plan(evaluate(show, fps=30.0))
     if steps:
         with StepLibrary.open(root / "steps") as lib:
             show.steps = demo_steps(show, lib)

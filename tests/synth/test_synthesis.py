@@ -13,6 +13,7 @@ from rehearse.motion.bvh import read_bvh
 from rehearse.motion.resample import sample_at
 from rehearse.show.document import load_show
 from rehearse.show.model import steps_from_json
+from rehearse.show.plan import StoredPlan
 from rehearse.synth import metrics
 from rehearse.synth.joins import DEFAULT_BLEND_S
 from rehearse.synth.sequencing import SpecError, SpecItem
@@ -498,11 +499,13 @@ def test_the_upper_constraint_is_read_like_every_other_constraint(demo):
 
 def _plan_rows(show, dancer):
     """The stored plan's (x, y, bearing) of ``dancer`` per boundary, and a function writing them back."""
-    rows = show.plan["measures"]
+    data = show.plan.to_json()
+    rows = data["measures"]
 
     def put(xyb):
         for k, r in enumerate(rows):
             r["positions"][dancer] = [float(v) for v in xyb[k]]
+        show.plan = StoredPlan.from_json(data)  # the plan is typed: a new one with the rows changed
     return np.array([r["positions"][dancer] for r in rows], dtype=float), put
 
 

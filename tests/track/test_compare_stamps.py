@@ -17,6 +17,7 @@ from rehearse.drivers.sim_camera import SimCamera
 from rehearse.footage import read_footage
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from rehearse.stage.plan import plan_from_json
 from rehearse.track.compare import Track, compare, estimate_offset, read_tracked_csv, tracked_on_show_clock
 from rehearse.track.synthetic import Render, _marker_bits, calibration_for, empty_stage, render_frame, sample_plan
@@ -36,7 +37,7 @@ def rehearsal(tmp_path_factory):
     d = tmp_path_factory.mktemp("stamps")
     plan = with_measures(crossing_plan(n=4, seconds=3.0), 0.5) | {"warnings": []}
     show = new_show(TempoMap.constant(BPM, measures=2), dancers=4)
-    show.plan = plan
+    show.plan = StoredPlan.from_json(plan)
     save_show(show, d / "show.json")
     ids, t, pos, fac = plan_from_json(plan)
     r = Render(fps=15.0)  # 15 frames a second: the simulated camera draws 720p in real time on a busy machine

@@ -12,6 +12,7 @@ from rehearse.cli import main
 from rehearse.drivers.psn import DEFAULT_GROUP, decode
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from rehearse.stage.plan import plan_from_json
 from rehearse.track.live import LiveComparer
 from rehearse.track.synthetic import Render, calibration_for, render_plan, write_video
@@ -70,7 +71,7 @@ def clip(tmp_path_factory, plan):
     truth = write_video(d / "v.mp4", render_plan(times, pos, fac, duration=1.6, r=r), r.fps, r.size)
     calibration_for(r.homography(), r.size).save(d / "calib.toml")
     show = new_show(TempoMap.constant(120, measures=2), dancers=len(ids))
-    show.plan = plan
+    show.plan = StoredPlan.from_json(plan)
     save_show(show, d / "show.json")
     return d, ids, truth
 

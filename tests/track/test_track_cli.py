@@ -14,6 +14,7 @@ from rehearse.cli import main
 from rehearse.errors import RehearseError
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import new_show, save_show
+from rehearse.show.plan import StoredPlan
 from rehearse.stage.plan import plan_from_json
 from rehearse.track.synthetic import Render, calibration_for, render_plan, write_video
 
@@ -99,7 +100,7 @@ def test_markerless_track_named_by_the_stored_plan(tmp_path, capsys) -> None:
     calibration_for(r.homography(), r.size).save(tmp_path / "calib.toml")
     cv2.imwrite(str(tmp_path / "empty.png"), empty_stage(r))
     show = new_show(TempoMap.constant(120, measures=2), dancers=len(ids))
-    show.plan = stored
+    show.plan = StoredPlan.from_json(stored)
     save_show(show, tmp_path / "show.json")
     out = tmp_path / "m.csv"
     assert main(["track", str(tmp_path / "m.mp4"), "--calib", str(tmp_path / "calib.toml"), "--show",
@@ -118,7 +119,7 @@ def test_render_show_then_track_it(tmp_path) -> None:
     from rehearse.track.synthetic import SyntheticError, render_show
 
     show = new_show(TempoMap.constant(120, measures=2), dancers=8)
-    show.plan = with_measures(crossing_plan(), 0.5) | {"warnings": []}
+    show.plan = StoredPlan.from_json(with_measures(crossing_plan(), 0.5) | {"warnings": []})
     save_show(show, tmp_path / "show.json")
     truth = render_show(tmp_path / "show.json", tmp_path / "s.mp4", tmp_path / "calib.toml", duration=1.0)
     assert truth.shape == (31, 8, 2)
