@@ -33,7 +33,6 @@ is where the dancer is at the end of measure m; measure 0 is the place before me
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -94,33 +93,17 @@ class Marks:
         ends = np.concatenate([ends_xy, fac[..., None]], axis=-1)
         return cls(tuple(dancers), ends, path, source)
 
-    @classmethod
-    def from_plan_json(cls, plan: dict, source: str = "stored") -> Marks:
-        """Marks from a plan as :func:`rehearse.stage.plan.plan_json` writes it (a show's stored plan)."""
-        ids = tuple(plan["dancers"])
-        ends = np.array([[m["positions"][d] for d in ids] for m in plan["measures"]], dtype=float).reshape(-1, len(ids), 3)
-        path = None
-        if "frames" in plan and "fps" in plan and ids:
-            arr = np.array([plan["frames"][d] for d in ids], dtype=float).reshape(len(ids), -1, 3)
-            times = float(plan.get("t0_s", 0.0)) + np.arange(arr.shape[1]) / float(plan["fps"])
-            mt = np.array([m["time_s"] for m in plan["measures"]], dtype=float)
-            path = cls.from_samples(ids, times, arr[:, :, :2].transpose(1, 0, 2), arr[:, :, 2].T, mt, source).path
-        return cls(ids, ends, path, source)
-
     def column(self, dancer: str) -> int | None:
         """The dancer's column, or None when the plan does not place them."""
         return self.dancers.index(dancer) if dancer in self.dancers else None
 
 
 def _plan_marks(show: Show) -> Marks | None:
-    """The marks of the show's stored plan (None: no plan stored).  The one place this module reads a plan:
-    a typed ``StoredPlan`` (``dancers``, ``measures`` of ``MeasureEnd``, ``samples()``), or the plan's JSON
-    in a show from before the plan was typed."""
+    """The marks of the show's stored plan (a :class:`~rehearse.show.plan.StoredPlan`; None: no plan stored).
+    The one place this module reads a plan."""
     plan = show.plan
     if plan is None:
         return None
-    if isinstance(plan, dict):
-        return Marks.from_plan_json(plan, "stored") if plan else None
     ids = tuple(plan.dancers)
     ends = np.array([[m.positions[d] for d in ids] for m in plan.measures], dtype=float).reshape(-1, len(ids), 3)
     path = None
@@ -1078,7 +1061,7 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     plan, source = None, "none"
     for name, side in (("mine", mine), ("theirs", theirs), ("base", base)):
         if side.plan and _without_plan(side) == body:
-            plan, source = copy.deepcopy(side.plan), name
+            plan, source = side.plan, name  # a StoredPlan is immutable: shared, not copied
             break
     merged.plan = plan
     checked = Show.from_json(merged.to_json(), "merged show")  # the result must be a show any reader takes

@@ -10,12 +10,8 @@ import pytest
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
 from rehearse.show.document import Show, load_show, new_show, save_show
-from rehearse.stage import plan as stage_plan
 from rehearse.stage.choreography import demo_group_motion
-from rehearse.stage.plan import evaluate
-
-# the plan as a show stores it: typed (stored_plan) once the show's plan is typed, its JSON before
-stored = getattr(stage_plan, "stored_plan", lambda p: stage_plan.plan_json(p, stored=True))
+from rehearse.stage.plan import evaluate, stored_plan
 
 
 def _save(show: Show, path) -> str:
@@ -33,7 +29,7 @@ def base() -> Show:
                      "actions": []}]
     show = Show.from_json(data)
     demo_group_motion(show)
-    show.plan = stored(evaluate(show))
+    show.plan = stored_plan(evaluate(show))
     return show
 
 

@@ -27,12 +27,8 @@ from rehearse.show.versions import (
     diff_shows,
     merge_shows,
 )
-from rehearse.stage import plan as stage_plan
 from rehearse.stage.choreography import demo_group_motion
-from rehearse.stage.plan import evaluate
-
-# the plan as a show stores it: typed (stored_plan) once the show's plan is typed, its JSON before
-stored = getattr(stage_plan, "stored_plan", lambda p: stage_plan.plan_json(p, stored=True))
+from rehearse.stage.plan import evaluate, stored_plan
 
 SONG = Path(__file__).resolve().parents[2] / "rehearse" / "data" / "midi" / "gmd_drummer1_funk-groove1_138_beat_4-4.mid"
 ADDED_AFTER = 27  # the chorus ends at measure 27 of the demo song
@@ -54,7 +50,7 @@ def demo_show(plan: bool = True) -> Show:
     data["cues"] = _cue_json(default_demo_cues(show))
     show = Show.from_json(data)
     if plan:
-        show.plan = stored(evaluate(show))
+        show.plan = stored_plan(evaluate(show))
     return show
 
 
@@ -85,7 +81,7 @@ def edited(show: Show, *, wedge=False, step=False, cue=False, measures=False, pl
     data["plan"] = None
     out = Show.from_json(data)
     if plan:
-        out.plan = stored(evaluate(out))
+        out.plan = stored_plan(evaluate(out))
     return out
 
 
