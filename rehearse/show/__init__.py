@@ -4,7 +4,7 @@
 :func:`save_show` writes it atomically, :func:`new_show` makes one for a song.  Stage
 positions in metres (origin centre stage on the front edge, x to stage left, y upstage),
 time in measures of the song.  The steps, formations and segments are typed (:mod:`rehearse.show.model`),
-and so is the cue list (:mod:`rehearse.show.cues`).
+and so are the cue list (:mod:`rehearse.show.cues`) and the stored plan (:mod:`rehearse.show.plan`).
 Every name here loads on first use.
 """
 
@@ -18,6 +18,7 @@ _EXPORTS = {
     ), ".document"),
     **dict.fromkeys(("StepEntry", "Formation", "Shape", "Segment", "Rule"), ".model"),
     **dict.fromkeys(("Cue", "CueList", "CueError", "cues_from_json", "parse_cues"), ".cues"),
+    **dict.fromkeys(("StoredPlan", "MeasureEnd", "PlanError"), ".plan"),
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
@@ -41,11 +42,12 @@ if TYPE_CHECKING:
         validate,
     )
     from .model import Formation, Rule, Segment, Shape, StepEntry
+    from .plan import MeasureEnd, PlanError, StoredPlan
 
 __all__ = [
     "Show", "Music", "Stage", "Wing", "Dancer", "Group", "ShowError", "SHOW_VERSION", "load_show", "loads_show",
     "save_show", "dumps_show", "new_show", "validate", "migrate", "StepEntry", "Formation", "Shape", "Segment", "Rule",
-    "Cue", "CueList", "CueError", "cues_from_json", "parse_cues",
+    "Cue", "CueList", "CueError", "cues_from_json", "parse_cues", "StoredPlan", "MeasureEnd", "PlanError",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
