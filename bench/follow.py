@@ -45,24 +45,23 @@ def demo_show():
     from rehearse.music.midifile import read_tempo_map
     from rehearse.show.document import new_show
     from rehearse.stage.choreography import demo_group_motion
-    from rehearse.stage.plan import evaluate, plan_json
+    from rehearse.stage.plan import evaluate, stored_plan
 
     edited, _ = apply_edits(read_tempo_map(DEMO_SONG), DEMO_EDITS)
     show = new_show(edited, 8, "Demo: funk groove", str(DEMO_SONG))
     demo_group_motion(show)
-    show.plan = plan_json(evaluate(show, fps=30.0), stored=True)
+    show.plan = stored_plan(evaluate(show, fps=30.0))
     return show
 
 
 def tracked(show, fps: float, seconds: float | None) -> tuple[list[str], np.ndarray, np.ndarray, list, tuple]:
     """Render the plan from above and track it: (dancers, plan times, plan positions, per-frame
     [(time, {dancer: (x, y)})], (frames, seconds spent))."""
-    from rehearse.stage.plan import plan_from_json
     from rehearse.track.detection import MarkerDetector
     from rehearse.track.synthetic import Render, calibration_for, render_plan
     from rehearse.track.tracking import Tracker
 
-    ids, times, pos, fac = plan_from_json(show.plan)
+    ids, times, pos, fac = show.plan.samples()
     r = Render(fps=fps)
     det = MarkerDetector(calibration_for(r.homography(), r.size), max_id=len(ids) - 1)
     tracker = Tracker(names=ids)
@@ -76,9 +75,9 @@ def tracked(show, fps: float, seconds: float | None) -> tuple[list[str], np.ndar
 
 def marks_at(show, ids: list[str], t: np.ndarray) -> np.ndarray:
     """(T, n, 2): each dancer's mark at the end of the measure being danced at ``t`` (s)."""
-    rows = sorted(show.plan["measures"], key=lambda m: m["time_s"])
-    mt = np.array([m["time_s"] for m in rows])
-    mp = np.array([[m["positions"][d][:2] for d in ids] for m in rows])
+    rows = sorted(show.plan.measures, key=lambda m: m.time_s)
+    mt = np.array([m.time_s for m in rows])
+    mp = np.array([[m.positions[d][:2] for d in ids] for m in rows])
     k = np.clip(np.searchsorted(mt, t, side="left"), 0, len(rows) - 1)
     return mp[k]
 
