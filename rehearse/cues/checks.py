@@ -19,8 +19,9 @@ from collections.abc import Iterable
 from typing import Any
 
 from ..show import cues as show_cues
-from ..show.checks import Problem, did_you_mean, non_finite_paths
+from ..show.checks import Problem, did_you_mean
 from ..show.cues import Action, Cue, CueError, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cue
+from ..show.document import non_finite_paths
 from ..show.plan import StoredPlan
 from .looks import Fixture
 from .outputs import Output, Outputs
@@ -358,17 +359,24 @@ def _list(names, most: int = 8) -> str:
     return ", ".join(names[:most]) + (f" (+{len(names) - most} more)" if len(names) > most else "") if names else "none"
 
 
+def show_context(show) -> dict[str, Any]:
+    """What the player needs from a :class:`~rehearse.show.document.Show`: groups, colours, plan."""
+    groups = {g.id: list(g.members) for g in show.all_groups()}
+    groups.setdefault("all", [d.id for d in show.dancers])
+    for d in show.dancers:
+        groups.setdefault(d.id, [d.id])
+    return {"groups": groups, "colours": {d.id: d.colour for d in show.dancers}, "plan": show.plan}
+
+
 def check_show_cues(show, *, patch: dict[str, Fixture] | None = None, outputs: Outputs | None = None,
                     heads: list | None = None, cue_json: Any = None) -> list[Problem]:
     """:func:`check_cue_list` of a :class:`~rehearse.show.document.Show`'s cues, with its tempo map,
     groups, dancers and plan; ``cue_json``: check this cue list as written instead (the one a
     :class:`~rehearse.show.document.CueListError` did not read), so every problem of it is named."""
-    from .headless import show_context
-
     ctx = show_context(show)
     return check_cue_list(show.cues if cue_json is None else cue_json, tempo_map=show.music.tempo_map, patch=patch, outputs=outputs,
                           groups=ctx["groups"], plan=ctx["plan"], heads=heads, dancers=[d.id for d in show.dancers])
 
 
-__all__ = ["Problem", "check_cue_list", "check_show_cues", "check_protocols", "protocol_errors", "osc_output",
+__all__ = ["Problem", "check_cue_list", "check_show_cues", "show_context", "check_protocols", "protocol_errors", "osc_output",
            "did_you_mean"]

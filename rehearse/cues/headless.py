@@ -15,11 +15,10 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 from ..config import DEVICE_RIGS
 from ..show.cues import Cue, CueError, CueList, cues_from_json, cues_to_json
-from .checks import check_protocols
+from .checks import check_protocols, show_context
 from .clocks import InternalClock
 from .outputs import Outputs, parse_outputs
 from .player import Player
@@ -28,15 +27,6 @@ log = logging.getLogger(__name__)
 
 DEMO_OUTPUTS = ("dmx=sim", "msc=sim", "qlab=sim", "eos=sim", "spikes=sim")
 DEMO_RIG = DEVICE_RIGS / "demo-rig.toml"
-
-
-def show_context(show) -> dict[str, Any]:
-    """What the player needs from a :class:`~rehearse.show.document.Show`: groups, colours, plan."""
-    groups = {g.id: list(g.members) for g in show.all_groups()}
-    groups.setdefault("all", [d.id for d in show.dancers])
-    for d in show.dancers:
-        groups.setdefault(d.id, [d.id])
-    return {"groups": groups, "colours": {d.id: d.colour for d in show.dancers}, "plan": show.plan}
 
 
 def default_demo_cues(show) -> tuple[Cue, ...]:

@@ -14,9 +14,10 @@ a number.  Pure: nothing is written.  :class:`Problem` is the one-line report th
 from __future__ import annotations
 
 import difflib
-import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from .document import non_finite_paths
 
 if TYPE_CHECKING:
     from .document import Show
@@ -45,17 +46,6 @@ def did_you_mean(name: str, known: list[str] | tuple[str, ...]) -> str:
     """``"did you mean 'circle'? "`` for the near matches of ``name`` among ``known`` (empty if none)."""
     near = difflib.get_close_matches(name, list(known), n=3)
     return f"did you mean {' or '.join(repr(n) for n in near)}? " if near else ""
-
-
-def non_finite_paths(obj: Any, path: str) -> list[str]:
-    """JSON paths of every NaN or infinity inside ``obj`` (Python's JSON reader accepts them)."""
-    if isinstance(obj, float):
-        return [] if math.isfinite(obj) else [path]
-    if isinstance(obj, dict):
-        return [p for k, v in obj.items() for p in non_finite_paths(v, f"{path}.{k}")]
-    if isinstance(obj, list):
-        return [p for i, v in enumerate(obj) for p in non_finite_paths(v, f"{path}[{i}]")]
-    return []
 
 
 def _ids(show) -> tuple[list[str], list[str]]:

@@ -503,6 +503,17 @@ def dumps_show(show: Show) -> str:
     return json.dumps(show.to_json(), indent=2, ensure_ascii=False) + "\n"
 
 
+def non_finite_paths(obj: Any, path: str) -> list[str]:
+    """JSON paths of every NaN or infinity inside ``obj`` (Python's JSON reader accepts them)."""
+    if isinstance(obj, float):
+        return [] if math.isfinite(obj) else [path]
+    if isinstance(obj, dict):
+        return [p for k, v in obj.items() for p in non_finite_paths(v, f"{path}.{k}")]
+    if isinstance(obj, list):
+        return [p for i, v in enumerate(obj) for p in non_finite_paths(v, f"{path}[{i}]")]
+    return []
+
+
 def save_show(show: Show, path: str | os.PathLike) -> Path:
     """Write ``show`` atomically (temporary file, fsync, rename); the old file becomes ``.bak``.
 
@@ -512,8 +523,6 @@ def save_show(show: Show, path: str | os.PathLike) -> Path:
     p = Path(path)
     text = dumps_show(show)
     data = json.loads(text)
-    from .checks import non_finite_paths
-
     bad = non_finite_paths(data, "$")
     if bad:  # Python's JSON writer writes NaN, which no JSON reader (ours included) takes back
         raise ShowError(f"{p}: {bad[0]}: NaN or infinity cannot be saved (a show holds finite numbers only)")
