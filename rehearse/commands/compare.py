@@ -36,8 +36,7 @@ import argparse
 import json
 import logging
 
-from .show import load_show_arg
-from .streams import is_stdio, only_one_stdin, readable
+from .streams import is_stdio, load_show_arg, only_one_stdin, readable
 
 log = logging.getLogger(__name__)
 

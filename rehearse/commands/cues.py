@@ -79,8 +79,7 @@ import logging
 import sys
 from pathlib import Path
 
-from .show import load_show_arg
-from .streams import is_stdio, only_one_stdin, read_text_arg, readable, writes
+from .streams import is_stdio, load_show_arg, only_one_stdin, read_text_arg, readable, writes
 
 log = logging.getLogger(__name__)
 

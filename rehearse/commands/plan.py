@@ -30,8 +30,7 @@ import logging
 import sys
 import time
 
-from .show import load_show_arg
-from .streams import is_stdio, only_one_stdin, only_one_stdout, writes
+from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, writes
 
 log = logging.getLogger(__name__)
 

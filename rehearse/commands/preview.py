@@ -28,8 +28,7 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
-from .show import load_show_arg
-from .streams import is_stdio, only_one_stdin, only_one_stdout, readable, writable, writes
+from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, readable, writable, writes
 
 log = logging.getLogger(__name__)
 

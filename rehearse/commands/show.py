@@ -36,7 +36,7 @@ import os
 from pathlib import Path
 
 from .songopts import add_tempo_arguments, tempo_map_from_args
-from .streams import FOLDER, is_stdio, write_bytes, writes
+from .streams import FOLDER, is_stdio, load_show_arg, write_bytes, writes
 
 log = logging.getLogger(__name__)
 
@@ -233,23 +233,6 @@ ACTIONS = {
     "merge": ("three-way merge of two people's edits of one show; conflicts listed, never silently resolved",
               _add_merge, _run_merge),
 }
-
-
-def load_show_arg(path: str):
-    """The show named by a command's argument: a file, or ``-`` for a show document on stdin."""
-    from ..show.document import MAX_SHOW_BYTES, load_show, loads_show
-    from .streams import STDIN_NAME, StreamError, read_stdin
-
-    if not is_stdio(path):
-        return load_show(path)
-    data = read_stdin()
-    if len(data) > MAX_SHOW_BYTES:
-        raise StreamError(f"{STDIN_NAME}: larger than {MAX_SHOW_BYTES} bytes; not a show document")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise StreamError(f"{STDIN_NAME}: byte {exc.start}: not UTF-8 text") from None
-    return loads_show(text, STDIN_NAME)
 
 
 def run(args: argparse.Namespace) -> int:

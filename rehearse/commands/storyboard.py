@@ -27,8 +27,7 @@ import logging
 from collections.abc import Iterator
 from pathlib import Path
 
-from .show import load_show_arg
-from .streams import is_stdio, only_one_stdout, writable, writes
+from .streams import is_stdio, load_show_arg, only_one_stdout, writable, writes
 
 log = logging.getLogger(__name__)
 

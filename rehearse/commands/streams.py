@@ -234,3 +234,19 @@ def load_config_arg(path: str | None):
         return load_config(path)
     text, name = read_text_arg(path, "TOML")
     return config_from_text(text, name)
+
+
+def load_show_arg(path: str):
+    """The show named by a command's argument: a file, or ``-`` for a show document on stdin."""
+    from ..show.document import MAX_SHOW_BYTES, load_show, loads_show
+
+    if not is_stdio(path):
+        return load_show(path)
+    data = read_stdin()
+    if len(data) > MAX_SHOW_BYTES:
+        raise StreamError(f"{STDIN_NAME}: larger than {MAX_SHOW_BYTES} bytes; not a show document")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise StreamError(f"{STDIN_NAME}: byte {exc.start}: not UTF-8 text") from None
+    return loads_show(text, STDIN_NAME)

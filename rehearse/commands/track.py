@@ -362,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
     only_one_stdout(**{"-o -": is_stdio(args.out), "--annotate -": is_stdio(args.annotate), "--live": args.live})
     show = None
     if args.show:  # read once: names, plan, stage and colours all come from it
-        from .show import load_show_arg
+        from .streams import load_show_arg
 
         show = load_show_arg(args.show)
     names = [d.id for d in show.dancers] if show is not None else None  # marker id i is the i-th dancer
