@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ..music.edits import EditMap, align_measures, apply_edits_mapped
 from ..music.timeline import TempoMap
@@ -33,6 +33,7 @@ from .document import Music, Show
 if TYPE_CHECKING:
     from ..stage.feasibility import Warning
     from ..stage.plan import Plan
+    from .plan import StoredPlan
 
 
 @dataclass(frozen=True)
@@ -248,11 +249,11 @@ def _move_cues(show: Show, emap: EditMap, changes: list[Change]) -> tuple[Cue, .
 # -- the plan ---------------------------------------------------------------------------------------------
 
 
-def _stored_plan(plan: Plan) -> Any:
-    """The plan in the form the show stores it."""
-    from ..stage.plan import plan_json
+def _stored_plan(plan: Plan) -> StoredPlan:
+    """The plan as the show stores it (:class:`~rehearse.show.plan.StoredPlan`, with its samples)."""
+    from ..stage.plan import stored_plan
 
-    return plan_json(plan, stored=True)
+    return stored_plan(plan)
 
 
 def _new_warnings(old: list[Warning], new: list[Warning], emap: EditMap) -> list[Warning]:

@@ -33,6 +33,7 @@ from .venue import Venue
 
 if TYPE_CHECKING:
     from ..show.document import Show
+    from ..show.plan import StoredPlan
     from .plan import Plan
 
 _SEARCH_STEP = 0.1  # metres between the places tried when a formation must move off an obstacle or an edge
@@ -473,11 +474,11 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     return out, report
 
 
-def _stored_plan(plan: Plan) -> Any:
-    """The plan in the form the show stores it (the one place that knows the form)."""
-    from .plan import plan_json
+def _stored_plan(plan: Plan) -> StoredPlan:
+    """The plan as the show stores it (:class:`~rehearse.show.plan.StoredPlan`, with its samples)."""
+    from .plan import stored_plan
 
-    return plan_json(plan, stored=True)
+    return stored_plan(plan)
 
 
 def _obstacle_hits(plan: Plan, venue: Venue, radius: float) -> list[str]:

@@ -125,9 +125,9 @@ def test_a_new_song_without_an_edit_list_is_aligned_to_the_same_map(show):
 def test_the_plan_is_re_derived_and_new_warnings_are_listed(show):
     out, rep = retime_with_edits(show, ["remove 2 measures from section 'verse'"], fps=5)
     assert rep.planned and out.plan is not None
-    assert len(out.plan["measures"]) == out.music.tempo_map.measure_count + 1
+    assert len(out.plan.measures) == out.music.tempo_map.measure_count + 1 and out.plan.has_samples
     for w in rep.new_warnings:  # each one is a warning of the new plan ...
-        assert w.to_json() in out.plan["warnings"]
+        assert w.to_json() in out.plan.warnings
     old_keys = {(w["kind"], w["dancer"], rep.map.measure(w["measure"])) for w in
                 json.loads(json.dumps(_old_plan_warnings(show)))}
     assert all((w.kind, w.dancer, w.measure) not in old_keys for w in rep.new_warnings)  # ... the old did not have
