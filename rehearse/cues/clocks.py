@@ -82,7 +82,7 @@ class InternalClock:
         pass
 
 
-class _MidiInputSource:
+class MidiInputSource:
     """What the MIDI-clock and time-code sources share: a port (or direct feeding), a lock, health.
 
     A subclass sets ``name`` and ``decoder`` and says how the decoder gives the song position.
@@ -137,7 +137,7 @@ class _MidiInputSource:
             self._port = None
 
 
-class MidiClockSource(_MidiInputSource):
+class MidiClockSource(MidiInputSource):
     """Chases a MIDI clock; the decoder's least-squares fit gives both position and speed."""
 
     name = "midi"
@@ -171,7 +171,7 @@ class MidiClockSource(_MidiInputSource):
         return a + slope * clocks
 
 
-class MtcSource(_MidiInputSource):
+class MtcSource(MidiInputSource):
     """Chases MIDI time code; ``offset_s`` is the time code at which the song starts (e.g. 3600 for 01:00:00:00)."""
 
     name = "mtc"

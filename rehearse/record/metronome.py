@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..cues.clocks import _MidiInputSource
+from ..cues.clocks import MidiInputSource
 from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, click_track, with_count_in
 from ..music.timeline import TempoMap
 from . import accents
@@ -198,7 +198,7 @@ def _extrapolate(x: float, xs: np.ndarray, ys: np.ndarray) -> float:
     return float(np.interp(x, xs, ys))
 
 
-class NoteClickSource(_MidiInputSource):
+class NoteClickSource(MidiInputSource):
     """Song time from a drum machine's click played as notes: click ``k`` is the song's click ``k``.
 
     ``grid_s``: the song time (count-in included, as ``with_count_in`` lays it out) of each click the
