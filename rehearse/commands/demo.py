@@ -133,18 +133,23 @@ def _step_library(root: Path) -> list:
     import io
     import shutil
 
-    from ..cli import main as rehearse
     from ..errors import RehearseError
     from ..library import BUNDLED_DANCE_TAKES, StepLibrary
+    from . import library
+
+    def rehearse_library(argv: list[str]) -> int:  # `rehearse library ARGV`, read by the command's own parser
+        parser = argparse.ArgumentParser(prog="rehearse library")
+        library.add_arguments(parser)
+        return library.run(parser.parse_args(argv))
 
     if root.exists():
         shutil.rmtree(root)
     said = io.StringIO()
     with contextlib.redirect_stdout(said):
-        if rehearse(["library", "init", str(root)]) != 0:
+        if rehearse_library(["init", str(root)]) != 0:
             raise RehearseError(f"could not create the step library in {root}")
         for take in BUNDLED_DANCE_TAKES[:2]:
-            if rehearse(["library", "import", str(root), str(take), "--detect-beat", "--meter", "4/4"]) != 0:
+            if rehearse_library(["import", str(root), str(take), "--detect-beat", "--meter", "4/4"]) != 0:
                 raise RehearseError(f"could not import {take}")
     for line in said.getvalue().splitlines():
         if line.startswith("detected beat"):
