@@ -247,6 +247,8 @@ def retime_show_file(show_path: str, output: str, new_map, emap, notes: list[str
         raise RehearseError(f"--show {show_path}: its song has {show.music.tempo_map.measure_count} measures, the "
                             f"edited song had {emap.old_count}: is it the show of this song?")
     song = None if is_stdio(song_output) else _song_rel(song_output, output)
+    if song is None:
+        log.warning(f"{output}: the show still names its old song {show.music.path!r}: the edited track went to stdout")
     with progress("retime: planning the old and the new show", total=2, unit="plan") as bar:
         out, report = retime(show, new_map, emap, song, fps=fps, notes=notes, progress=bar.callback)
     write_show(out, output)
