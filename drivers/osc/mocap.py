@@ -122,6 +122,9 @@ class MocapStats:
                 f"{self.rejected} rejected, {self.restarted} restarts")
 
 
+BURST_FRAMES = 0.5  # frame times: frames arriving closer than this to the one before came in a burst
+
+
 class ArrivalCounter:
     """Frame numbers for a stream that sends none, from arrival times (s) and the nominal ``frame_time``.
 
@@ -129,10 +132,24 @@ class ArrivalCounter:
     delayed arrivals (the running minimum of ``t - k * frame_time``), and a
     frame is numbered by the last frame slot that began before it arrived
     (``floor``, not ``round``): a frame up to one frame time later than the
-    least-delayed ones keeps its number, so a scheduler hiccup is not taken for
-    a drop (the next frames then come in a burst, and every later number would
-    stay one too high), while a lost frame is still counted as long as the
-    delay varies by less than a frame.  ``slack_frames`` widens that tolerance.
+    least-delayed ones keeps its number, while a lost frame is still counted as
+    long as the delay varies by less than a frame (once the least delay has been
+    seen).  ``slack_frames`` widens that tolerance.
+
+    A frame delayed by more than that (a scheduler hiccup on a busy machine)
+    is numbered one too high (a jump), and the frames queued behind it come in
+    a burst (within :data:`BURST_FRAMES` of a frame time of each other).  A
+    burst frame arrives earlier than the slot its number (the last + 1) allows,
+    which one-sided delays make impossible: the jump was a delay, not a drop.
+    The counter then keeps its origin (the burst says nothing of the least
+    delay) and counts the jump in :attr:`ahead` (numbers given above the
+    arrival times, added to every later number, which must keep growing) and
+    :attr:`delayed` (frames a jump took for dropped: a receiver takes them back
+    off its dropped count).  Later frames are numbered on from the same origin,
+    so a lost frame is still counted.  A frame earlier than its slot that is no
+    burst moves the origin instead (the frames before it were all late).
+    :func:`number_in_hindsight` renumbers a whole take so that the delayed
+    frame gets its own number back.
     """
 
     def __init__(self, frame_time: float, slack_frames: float = 0.5) -> None:
@@ -140,18 +157,69 @@ class ArrivalCounter:
         self.slack = slack_frames
         self.origin = math.nan
         self.last: int | None = None
+        self.ahead = 0  # frames numbered above what their arrival gives, since a delay was taken for a drop
+        self.delayed = 0  # frames of jumps that a burst after them showed to be delays
+        self._jump = 0  # frames of the last jump that the burst after it has not yet shown to be a delay
+        self._last_t = math.nan  # arrival of the last frame (s)
 
     def next(self, t: float) -> int:
         """The number of the frame arriving at ``t`` (0 for the first)."""
         if self.last is None:
             k = 0
         else:
-            k = max(self.last + 1, int(math.floor((t - self.origin) / self.frame_time - self.slack + 0.5)))
-        start = t - k * self.frame_time  # when this frame's slot began, if it arrived without delay
+            by_time = int(math.floor((t - self.origin) / self.frame_time - self.slack + 0.5)) + self.ahead
+            k = max(self.last + 1, by_time)
+            if not t - self._last_t < BURST_FRAMES * self.frame_time:
+                self._jump = 0  # no burst (any more): what jumped before stays a drop
+            if k > by_time:  # earlier than the slot of number last + 1 allows
+                late = min(k - by_time, self._jump)  # in a burst after a jump: it was a delay (the rest: origin)
+                self.delayed += late
+                self.ahead += late
+                self._jump -= late
+            elif k > self.last + 1:
+                self._jump = k - self.last - 1
+        start = t - (k - self.ahead) * self.frame_time  # when this frame's slot began, if it arrived without delay
         if not self.origin <= start:  # the first frame (origin NaN), or the least delayed so far
             self.origin = start
         self.last = k
+        self._last_t = t
         return k
+
+
+PHASE_SLACK = 0.25  # frames: how much earlier than the least delay seen a frame may come and keep its slot
+
+
+def number_in_hindsight(index: np.ndarray, arrival: np.ndarray, frame_time: float) -> np.ndarray:
+    """Frame numbers for a whole take numbered by arrival (:class:`ArrivalCounter`), from every arrival time.
+
+    ``index`` are the numbers given live (increasing, in arrival order), ``arrival`` their arrival times (s,
+    finite, non-decreasing), ``frame_time`` the nominal frame time (s).  With one-sided delays a frame cannot
+    arrive before its slot, so its number is at most the last slot begun at its arrival (measured from the
+    least-delayed frames), and at most one less than the next frame's: numbering from the last frame back,
+    the highest numbers both allow.  A frame delayed by more than a frame and followed by a burst gets its
+    number back (the live count took it for a drop, and numbered every later frame one too high), a frame
+    really lost leaves its gap, and frames up to 1 - :data:`PHASE_SLACK` of a frame late keep their slots
+    (a frame later than that just before a loss takes the lost frame's number).  The phase is taken again from
+    the new numbers until it settles (numbers only grow, so a few passes).  The first frame keeps its number.
+    """
+    k = np.asarray(index, np.int64).copy()
+    t = np.asarray(arrival, np.float64)
+    if len(k) < 2:
+        return k
+    for _ in range(4):
+        origin = float(np.min(t - k * frame_time))  # the least-delayed frame's slot start
+        # a frame may come up to PHASE_SLACK of a frame before that slot: the least delay is a minimum over
+        # frames numbered alike, and a frame less delayed than all of them (say, just after a loss) is on time;
+        # the last frame has none after it to say it was late, so only its own arrival bounds it
+        bound = np.floor((t - origin) / frame_time + PHASE_SLACK).astype(np.int64)
+        bound[-1] = np.floor((t[-1] - origin) / frame_time + 1e-9)  # 1e-9: the least-delayed frame's own slot
+        # n_i = min(bound_i, n_{i+1} - 1) from the end: min over j >= i of (bound_j - (j - i))
+        steps = np.arange(len(k))
+        new = np.minimum.accumulate((bound - steps)[::-1])[::-1] + steps
+        if np.array_equal(new, k):
+            break
+        k = new
+    return k - k[0] + int(index[0])  # the take starts at the number it was given live
 
 
 def _deliver(stats: MocapStats, out: list[MocapFrame], index: int, rcv: float, src: float, vals: np.ndarray,
@@ -332,4 +400,4 @@ class FrameAssembler(_InOrder):
 
 
 __all__ = ["FRAME_ADDRESS", "JOINT_ADDRESS", "ArrivalCounter", "FrameAssembler", "MocapFrame", "MocapStats",
-           "encode_frame_bundle", "joint_messages"]
+           "encode_frame_bundle", "joint_messages", "number_in_hindsight"]

@@ -117,7 +117,10 @@ class Preset:
 
     def describe(self) -> dict:
         """What the recorder needs to turn the raw stream into a take (kept in the take log's header)."""
-        return {"preset": self.name, "space": self.space, "axes": list(self.axes), "scale": self.scale}
+        out = {"preset": self.name, "space": self.space, "axes": list(self.axes), "scale": self.scale}
+        if self.frames == "sequence":  # no frame number on the wire: the take is renumbered from its arrival times
+            out["numbered"] = "arrival"
+        return out
 
 
 def _preset_error(path: str, key: str, expected: str) -> PresetError:
@@ -383,7 +386,10 @@ class PresetAssembler(_InOrder):
                     self._close(out)  # the joint came round again: a new frame began
                     cur = None
                 if cur is None:
-                    self._open(self._arrivals.next(receive_time), receive_time)
+                    arrivals = self._arrivals
+                    delayed = arrivals.delayed
+                    self._open(arrivals.next(receive_time), receive_time)
+                    st.dropped -= arrivals.delayed - delayed  # the jump before was a delay, not a drop
             elif cur is None:
                 st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
                 continue
