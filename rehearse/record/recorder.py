@@ -217,8 +217,9 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         with np.errstate(invalid="ignore", over="ignore"):
             ok &= (np.abs(np.linalg.norm(vals[:, :, 3:], axis=2) - 1.0) < 0.5).all(axis=1)
     warnings: list[str] = []
-    ok &= _numbered_in_time(log.index, log.receive_time, frame_time, ok, warnings)
-    k, order = np.unique(log.index[ok], return_index=True)
+    index = _renumbered_by_arrival(log, frame_time, warnings) if stream.get("numbered") == "arrival" else log.index
+    ok &= _numbered_in_time(index, log.receive_time, frame_time, ok, warnings)
+    k, order = np.unique(index[ok], return_index=True)
     vals = vals[ok][order]
     times = (log.source_time if clock == "source" else log.receive_time)[ok][order]
     one = _one_run(k, log.path, warnings)
@@ -284,6 +285,29 @@ def _header_stream(h: dict, path: Path) -> dict:
     if bad:
         raise RecordError(f"{path}: the take log's header is impossible ({bad})")
     return stream
+
+
+def _renumbered_by_arrival(log: TakeLog, frame_time: float, warnings: list[str]) -> np.ndarray:
+    """The frame numbers of a stream that sends none (the header's stream says ``"numbered": "arrival"``),
+    given again from every arrival time of the take (:func:`drivers.osc.mocap.number_in_hindsight`).
+
+    Live, a frame more than a frame time late (a busy machine) was numbered one too high and every frame
+    after it too: the take would run a frame late from there, with a frame filled in that was never
+    dropped.  Said in ``warnings`` when it happened.  A log whose arrival times or numbers are damaged (not
+    finite, going back, spanning more than a take can) keeps its numbers for the checks that follow.
+    """
+    from ..drivers.osc.mocap import number_in_hindsight
+
+    index, t = log.index.astype(np.int64), log.receive_time
+    if len(index) < 2 or not np.isfinite(t).all() or (np.diff(t) < 0).any() or (np.diff(index) <= 0).any() \
+            or (t[-1] - t[0]) / frame_time > 1e9:
+        return index
+    new = number_in_hindsight(index, t, frame_time)
+    fixed = int(index[-1] - new[-1])  # frames the live count took for dropped that were late
+    if fixed > 0:
+        warnings.append(f"{fixed} frame(s) came more than a frame late (a busy machine or network?) and were "
+                        f"numbered by the frames after them, not taken for dropped")
+    return new
 
 
 MAX_GAP_FRAMES = 4096  # frames a take may lack in a row (34 s at 120 Hz): filling more is no take, only memory

@@ -272,3 +272,46 @@ def test_a_crashed_catalogue_creation_leaves_no_scratch_folder_behind_for_good(t
     os.utime(stale, (past, past))
     open_or_create_library(lib).close()
     assert not stale.exists() and fresh.is_dir() and (lib / "catalogue.sqlite").stat().st_size > 0
+
+
+def test_a_stream_numbered_by_arrival_is_renumbered_in_hindsight(clip, tmp_path) -> None:
+    """A Kinect-like stream (no frame number: numbered live by arrival) whose frame 20 came 1.6 frames late,
+    the frames behind it in a burst (a busy machine's hiccup), and frame 40 really lost: the take has only
+    frame 40 filled in and every frame at its own time; numbered as it was live, the take ran a frame late
+    from frame 20 on, with a frame filled in that was never dropped."""
+    from rehearse.drivers.osc.mocap import ArrivalCounter
+    from rehearse.motion import Motion
+    from rehearse.record.take_log import TakeLogWriter
+
+    ft = clip.frame_time * 4  # 30 Hz, as a Kinect
+    walk = Motion(clip.skeleton, ft, clip.values[:240:4])
+    _, pos, q = motion_to_joint_arrays(walk)
+    n, t_zero, least = 60, 1_766_000_000.0, 0.015  # frame k's slot: t_zero + 1 + k * ft; delays from 15 ms
+    arrival = t_zero + 1.0 + least + np.arange(n) * ft + np.random.default_rng(7).uniform(0.0, 0.4 * ft, n)
+    arrival[20] = t_zero + 1.0 + least + 21.6 * ft
+    arrival[21:] = np.maximum(arrival[21:], arrival[20] + 1e-4 * np.arange(1, n - 20))
+    keep = np.ones(n, bool)
+    keep[40] = False
+    counter = ArrivalCounter(ft)
+    live = np.array([counter.next(t) for t in arrival[keep]])
+    vals = np.concatenate([pos, q], axis=2)[keep].reshape(keep.sum(), -1).astype(np.float32)
+
+    def take_of(stream: dict, name: str):
+        rec = Recorder(None, clip.skeleton, ft, TempoMap.constant(120, (4, 4), 4), log_path=tmp_path / name,
+                       take="k", latency_s=least, stream=stream)
+        rec.t_zero = t_zero
+        with TakeLogWriter(rec.log_path, rec._header()) as log:
+            log.append_many(live, arrival[keep], np.full(keep.sum(), np.nan), vals)
+        return take_from_log(read_take_log(rec.log_path))
+
+    take = take_of({"numbered": "arrival"}, "arrival.take")
+    assert take.motion.frame_count == n and (take.received, take.missing) == (59, 1)
+    _, got, _ = motion_to_joint_arrays(take.motion)
+    np.testing.assert_allclose(got[keep, 0], pos[keep, 0], atol=1e-3)  # the root, frame for frame
+    assert abs(take.take_start_s - 1.0) < 0.1 * ft  # frame 0's slot on the song's clock
+    assert any("1 frame(s) came more than a frame late" in w for w in take.warnings), take.warnings
+    # the numbers as given live (what a take log of a sender that numbers its frames is taken by)
+    as_live = take_of({}, "live.take")
+    assert as_live.missing == 2 and not any("late" in w for w in as_live.warnings)
+    _, got, _ = motion_to_joint_arrays(as_live.motion)
+    assert np.abs(got[21:41, 0] - pos[20:40, 0]).max() < 1e-3  # frames 20-39 sat one frame late
