@@ -62,6 +62,13 @@ _MOTION_BYTES = b"0123456789+-.eE \t\r\n\x0b\x0c"
 _BAD_MOTION_BYTE = re.compile(rb"[^0-9+\-.eE \t\r\n\x0b\x0c]")
 
 
+def _skip_space(text: str, pos: int) -> int:
+    """Offset of the first non-space character at or after ``pos`` (``len(text)`` at the end)."""
+    m = _SPACE.match(text, pos)
+    assert m is not None  # \s* matches the empty string, so it matches at any offset
+    return m.end()
+
+
 class _Scanner:
     """Tokens of the hierarchy with their positions; ``text`` is the file decoded as latin-1 (1 char = 1 byte)."""
 
@@ -88,7 +95,7 @@ class _Scanner:
 
     def next(self, expected: str) -> tuple[str, int]:
         """The next token and its offset; at end of file, an error saying what was ``expected``."""
-        self.pos = _SPACE.match(self.text, self.pos).end()
+        self.pos = _skip_space(self.text, self.pos)
         m = _TOKEN.match(self.text, self.pos)
         if m is None:
             raise self.error(f"unexpected end of file, expected {expected}")
@@ -96,7 +103,7 @@ class _Scanner:
         return m.group(), m.start()
 
     def peek(self) -> str:
-        m = _TOKEN.match(self.text, _SPACE.match(self.text, self.pos).end())
+        m = _TOKEN.match(self.text, _skip_space(self.text, self.pos))
         return m.group() if m else ""
 
     def expect(self, word: str) -> int:
@@ -125,6 +132,7 @@ class _Scanner:
     def name(self, keyword: str) -> str:
         """The rest of the line after JOINT/ROOT: names may contain spaces and colons."""
         m = _NAME.match(self.text, self.pos)
+        assert m is not None  # every part of _NAME may match empty, so it matches anywhere
         start, end = m.start(1), m.end(1)
         raw = m.group(1).strip()
         if not raw:
@@ -254,9 +262,9 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
     declared = sc.integer("the frame count after 'Frames:'")
     if declared * n_chan > MAX_VALUES:
         raise sc.error(f"'Frames:' declares {declared} frames x {n_chan} channels, more than the "
-                       f"{MAX_VALUES:,} values this reader takes", _SPACE.match(text, f_at).end())
+                       f"{MAX_VALUES:,} values this reader takes", _skip_space(text, f_at))
     sc.label(("Frame", "Time"))
-    ft_at = _SPACE.match(text, sc.pos).end()
+    ft_at = _skip_space(text, sc.pos)
     frame_time = sc.number("the frame time in seconds after 'Frame Time:'")
     if frame_time <= 0:
         raise sc.error(f"Frame Time must be positive, found {frame_time!r}", ft_at)
@@ -277,11 +285,14 @@ def _read_frames(
     path = sc.path
     if body.translate(None, _MOTION_BYTES):
         m = _BAD_MOTION_BYTE.search(body)
+        assert m is not None  # translate() left a byte outside _MOTION_BYTES, which this pattern finds
         at = m.start()
         while at > 0 and body[at - 1: at] not in b" \t\r\n\x0b\x0c":
             at -= 1  # point at the start of the offending token, not at its bad byte
         line, col = sc.where(start + at)
-        word = (re.match(rb"\S*", body[at:]).group() or body[at: at + 1]).decode("latin-1")
+        token = re.match(rb"\S*", body[at:])
+        assert token is not None  # \S* matches the empty string
+        word = (token.group() or body[at: at + 1]).decode("latin-1")
         hint = "NaN and infinity are not allowed" if word.lower().lstrip("+-")[:3] in ("nan", "inf") else ""
         raise BVHError(f"expected a number, found {_show(word)}" + (f" ({hint})" if hint else ""), path, line, col)
     # a value takes at least 2 bytes with its separator, so only a body this long can hold too many; it is
@@ -330,8 +341,8 @@ def _read_frames(
     # values in the middle of the file, which would otherwise shift every later value.
     if complete:
         boundaries = np.arange(n_chan, complete * n_chan, n_chan, dtype=np.int64)
-        at = np.minimum(np.searchsorted(ends, boundaries), len(ends) - 1)
-        aligned = ends[at] == boundaries
+        line_of = np.minimum(np.searchsorted(ends, boundaries), len(ends) - 1)
+        aligned = ends[line_of] == boundaries
         if not aligned.all():
             k = int(np.argmin(aligned))  # frame k+1 starts mid-line
             nz = counts[counts > 0]

@@ -56,12 +56,14 @@ def find_feet(skeleton: Skeleton) -> Feet:
     branches = sorted(branches, key=len, reverse=True)[:2]
     if len(branches) < 2:
         raise ValueError("could not find two legs in the skeleton")
-    feet_j, feet_e, hips = {}, {}, {}
-    sides = [_side([sk.names[x] for x in b]) for b in branches]
-    if sides[0] is None or sides[0] == sides[1]:
+    feet_j: dict[str, list[int]] = {}
+    feet_e: dict[str, list[int]] = {}
+    hips: dict[str, int] = {}
+    first, second = (_side([sk.names[x] for x in b]) for b in branches)
+    if first is None or first == second:
         sides = ["L", "R"]  # names do not say; keep an order, the caller can swap
-    elif sides[1] is None:
-        sides[1] = "R" if sides[0] == "L" else "L"
+    else:
+        sides = [first, second if second is not None else "R" if first == "L" else "L"]
     for side, branch in zip(sides, branches, strict=True):
         # the deepest chain of the leg: follow the child with the biggest subtree
         chain, k = [], branch[0]
@@ -254,7 +256,7 @@ def single_support(
     starts = np.concatenate([[0], cuts])
     stops = np.concatenate([cuts, [apart.size]])
     merge_gap = max(min_frames, int(round(0.15 / motion.frame_time)))
-    phases = []
+    phases: list[SupportPhase] = []
     for a, b in zip(starts, stops, strict=True):  # segments, not frames
         if not apart[a] or b - a < min_frames:
             continue

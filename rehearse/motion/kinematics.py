@@ -80,12 +80,13 @@ def _depth_order(parents: tuple[int, ...]) -> tuple[np.ndarray, list[tuple[slice
     perm = np.argsort(depth, kind="stable")
     where = np.empty_like(perm)
     where[perm] = np.arange(len(perm))
-    levels = []
+    levels: list[tuple[slice, np.ndarray | slice]] = []
     for d in range(1, int(depth.max(initial=0)) + 1):
         idx = np.flatnonzero(depth[perm] == d)
-        par = where[[parents[j] for j in perm[idx]]]
-        if np.array_equal(par, np.arange(par[0], par[0] + len(par))):
-            par = slice(int(par[0]), int(par[0]) + len(par))  # a view instead of a gather
+        gathered = where[[parents[j] for j in perm[idx]]]
+        par: np.ndarray | slice = gathered
+        if np.array_equal(gathered, np.arange(gathered[0], gathered[0] + len(gathered))):
+            par = slice(int(gathered[0]), int(gathered[0]) + len(gathered))  # a view instead of a gather
         levels.append((slice(int(idx[0]), int(idx[-1]) + 1), par))
     return perm, levels
 
@@ -171,11 +172,11 @@ def forward_kinematics_values(
     ends = sk.end_sites
     n_ends = len(ends)
     end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
-    end_offset = np.array([e.offset for e in ends], dtype=dtype).reshape(n_ends, 3)
+    end_offset: np.ndarray = np.array([e.offset for e in ends], dtype=dtype).reshape(n_ends, 3)
     pos_joint = where[lay.pos_joint]
-    out_pos = np.empty((n_frames, n_joints, 3), dtype)
-    out_end = np.empty((n_frames, n_ends, 3), dtype)
-    out_rot = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
+    out_pos: np.ndarray = np.empty((n_frames, n_joints, 3), dtype)
+    out_end: np.ndarray = np.empty((n_frames, n_ends, 3), dtype)
+    out_rot: np.ndarray | None = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
     if n_frames == 0:
         return Pose(out_pos, out_end, out_rot)
     n = min(n_frames, _CHUNK)
@@ -260,9 +261,10 @@ def forward_kinematics_values(
         wr[:, :, :n_roots] = lr[:, :, :n_roots]
         wp[:, :n_roots] = t[:, :n_roots]
         for block, par, gather, ptmp in level_bufs:
-            if gather is None:
+            if isinstance(par, slice):  # a contiguous parent block: views, no gather buffers
                 rp, pp = wr[:, :, par], wp[:, par]
             else:
+                assert gather is not None  # made for every level whose parents are gathered
                 rp, pp = gather
                 np.take(wr, par, axis=2, out=rp, mode="clip")
                 np.take(wp, par, axis=1, out=pp, mode="clip")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
+# An entry of a symbolic 3x3 rotation: an array over the angles' shape, or a plain float where it is constant.
+_Entry = float | np.ndarray
 
 
 def wrap_deg(deg: np.ndarray | float) -> np.ndarray:
@@ -25,21 +27,21 @@ def wrap_rad(rad: np.ndarray | float) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _elementary(axis: int, c: np.ndarray, s: np.ndarray) -> list[list[object]]:
+def _elementary(axis: int, c: np.ndarray, s: np.ndarray) -> list[list[_Entry]]:
     """Rotation about one axis as a 3x3 nested list whose constant entries are plain floats."""
-    m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    m: list[list[_Entry]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
     m[i][i], m[j][j], m[i][j], m[j][i] = c, c, -s, s
     return m
 
 
-def _product(a: list[list[object]], b: list[list[object]]) -> list[list[object]]:
+def _product(a: list[list[_Entry]], b: list[list[_Entry]]) -> list[list[_Entry]]:
     """3x3 product that skips the constant 0 and 1 entries, so three elementary rotations cost ~25 array ops."""
-    out: list[list[object]] = []
+    out: list[list[_Entry]] = []
     for r in range(3):
-        row: list[object] = []
+        row: list[_Entry] = []
         for c in range(3):
-            acc: object = 0.0
+            acc: _Entry = 0.0
             for k in range(3):
                 x, y = a[r][k], b[k][c]
                 if isinstance(x, float) and x == 0.0 or isinstance(y, float) and y == 0.0:
@@ -51,12 +53,12 @@ def _product(a: list[list[object]], b: list[list[object]]) -> list[list[object]]
     return out
 
 
-def euler_components(angles: list[np.ndarray], order: str) -> list[list[object]]:
+def euler_components(angles: list[np.ndarray], order: str) -> list[list[_Entry]]:
     """The 9 entries of the rotation for angle arrays ``angles[k]`` (radians, one per letter of ``order``).
 
     Entries are arrays of the angles' shape, or plain floats where they are constant.
     """
-    m: list[list[object]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    m: list[list[_Entry]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     for a, letter in zip(angles, order, strict=True):
         m = _product(m, _elementary(_AXIS[letter], np.cos(a), np.sin(a)))
     return m

@@ -207,7 +207,8 @@ class Motion:
         """Lengths multiplied by ``factor`` (offsets, End Sites, position channels); angles unchanged."""
         sk = self.skeleton
         new_sk = Skeleton(sk.names, sk.parents, sk.offsets * factor, sk.channels,
-                          tuple(EndSite(e.parent, tuple(float(x) * factor for x in e.offset)) for e in sk.end_sites))
+                          tuple(EndSite(e.parent, (float(e.offset[0]) * factor, float(e.offset[1]) * factor,
+                                                   float(e.offset[2]) * factor)) for e in sk.end_sites))
         values = self.values.copy()
         cols = [sk.channel_starts[j] + k for j, ch in enumerate(sk.channels) for k, c in enumerate(ch)
                 if c.endswith("position")]
