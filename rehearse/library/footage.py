@@ -230,7 +230,8 @@ def video_clips(lib, step: str | None = None) -> list[VideoClip]:
     """The video-only clips of the open library ``lib`` (of one ``step`` if given), by take and measure."""
     if not _has_video_clips(lib):
         return []
-    sql, args = "SELECT * FROM video_clips", ()
+    sql = "SELECT * FROM video_clips"
+    args: tuple[str, ...] = ()
     if step is not None:
         sql, args = sql + " WHERE step = ?", (step,)
     return [_video_clip(lib, r) for r in lib.conn.execute(sql + " ORDER BY take, first_measure", args)]
@@ -311,7 +312,7 @@ def annotate_video_clip(lib, clip_id: str, **fields: str | None) -> VideoClip:
     """Set annotation fields (step, style, foot, start_pose, end_pose) of a video-only clip; None leaves one."""
     from .annotations import check_foot
 
-    changes = {k: v for k, v in fields.items() if v is not None and k in ANNOTATION_FIELDS}
+    changes: dict[str, str | None] = {k: v for k, v in fields.items() if v is not None and k in ANNOTATION_FIELDS}
     if "foot" in changes:
         changes["foot"] = check_foot(changes["foot"])
     if changes:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..motion.contacts import find_feet
 from ..motion.kinematics import forward_kinematics, up_axis
-from ..motion.skeleton import Motion
+from ..motion.skeleton import Motion, Skeleton
 
 
 @dataclass(frozen=True)
@@ -41,17 +41,19 @@ def facing_angles(motion: Motion, up: tuple[int, float] | None = None) -> tuple[
     pose = forward_kinematics(motion)
     got = facing_of_positions(motion.skeleton, pose.positions, up)
     if got is None:  # no legs (a test rig): the root's own z axis is its facing
-        got = facing_of_root(motion.skeleton, pose.positions, forward_kinematics(motion, rotations=True).rotations, up)
+        rotations = forward_kinematics(motion, rotations=True).rotations
+        assert rotations is not None  # asked for with rotations=True
+        got = facing_of_root(motion.skeleton, pose.positions, rotations, up)
     return got[0], np.unwrap(got[1]), up[0]
 
 
-def facing_of_positions(skeleton: object, positions: np.ndarray, up: tuple[int, float]
+def facing_of_positions(skeleton: Skeleton, positions: np.ndarray, up: tuple[int, float]
                         ) -> tuple[np.ndarray, np.ndarray] | None:
     """The reading of :func:`facing_angles` from FK joint ``positions`` (F x J x 3) already at hand: the root's
     ground position (F x 2) and the facing angle (F, radians, *not* unwrapped: frames may be unrelated);
     None for a skeleton without two legs."""
     try:
-        feet = find_feet(skeleton)  # type: ignore[arg-type]
+        feet = find_feet(skeleton)
     except ValueError:
         return None
     axis, sign = up
@@ -59,16 +61,16 @@ def facing_of_positions(skeleton: object, positions: np.ndarray, up: tuple[int, 
     up_vec = np.zeros(3)
     up_vec[axis] = sign
     fwd = np.cross(positions[:, feet.hips["L"]] - positions[:, feet.hips["R"]], up_vec)
-    root = positions[:, skeleton.roots[0]]  # type: ignore[attr-defined]
+    root = positions[:, skeleton.roots[0]]
     return root[:, [a, b]], np.arctan2(fwd[:, b], fwd[:, a]) * sign
 
 
-def facing_of_root(skeleton: object, positions: np.ndarray, rotations: np.ndarray, up: tuple[int, float]
+def facing_of_root(skeleton: Skeleton, positions: np.ndarray, rotations: np.ndarray, up: tuple[int, float]
                    ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`facing_of_positions` for a skeleton without legs: the root's own z axis is its facing."""
     axis, sign = up
     a, b = (axis + 1) % 3, (axis + 2) % 3
-    root = skeleton.roots[0]  # type: ignore[attr-defined]
+    root = skeleton.roots[0]
     fwd = rotations[:, root, :, 2]
     return positions[:, root][:, [a, b]], np.arctan2(fwd[:, b], fwd[:, a]) * sign
 

@@ -23,6 +23,7 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -121,7 +122,7 @@ def repair_library(root: str | Path) -> RepairReport:
         docs.append((path, motion, _read_sidecar(path)))
     if not docs and files and not videos:
         raise LibraryError(f"{root}: none of the {len(files)} clip file(s) can be read; nothing to rebuild from")
-    lib_info = next((d["library"] for _, _, d in docs if d and isinstance(d.get("library"), dict)), {})
+    lib_info: dict[str, Any] = next((d["library"] for _, _, d in docs if d and isinstance(d.get("library"), dict)), {})
     fps = lib_info.get("fps") or (1.0 / docs[0][1].frame_time if docs else None)
     scale = lib_info.get("metres_per_unit")
     if exists:

@@ -63,6 +63,7 @@ from .folder import (
 )
 from .footage import (
     ClipFootage,
+    VideoClip,
     add_clip_footage,
     annotate_video_clip,
     clip_footage,
@@ -558,6 +559,7 @@ class StepLibrary:
                      json.dumps(clock or {}), _now()),
                 )
                 take_id = cur.lastrowid
+                assert take_id is not None  # sqlite sets it for the INSERT just run
                 self.conn.execute(_NOTES)
                 self.conn.execute("INSERT INTO take_notes VALUES (?, ?)", (take_id, cleaning.summary()))
                 for cut, f in zip(cuts, fields, strict=True):
@@ -645,7 +647,8 @@ class StepLibrary:
         except (ValueError, TypeError) as exc:
             raise LibraryError(f"{self.root}: clip {row['id']!r}'s catalogue entry is damaged ({exc}); "
                                f"`rehearse library remove {self.root} {row['id']}` drops it") from None
-        return Clip(row["id"], row["take"], *ints[:4], frame_time, ints[4], row["file"], row["step"], row["style"],
+        first, last, start, stop, frames = ints
+        return Clip(row["id"], row["take"], first, last, start, stop, frame_time, frames, row["file"], row["step"], row["style"],
                     row["foot"], row["start_pose"], row["end_pose"], [float(b) for b in bounds], loco, meter)
 
     _SELECT = "SELECT clips.*, takes.name AS take FROM clips JOIN takes ON takes.id = clips.take_id"
@@ -653,7 +656,8 @@ class StepLibrary:
     @_catalogue_errors
     def clips(self, step: str | None = None) -> list[Clip]:
         """All clips (of one ``step`` if given), ordered by take and measure."""
-        sql, args = self._SELECT, ()
+        sql = self._SELECT
+        args: tuple[str, ...] = ()
         if step is not None:
             sql, args = sql + " WHERE clips.step = ?", (step,)
         rows = self.conn.execute(sql + " ORDER BY takes.id, clips.first_measure", args).fetchall()
@@ -725,8 +729,10 @@ class StepLibrary:
             raise LibraryError(os_message(self.root, exc)) from None
 
     @_catalogue_errors
-    def annotate(self, clip_id: str, **fields: str | None) -> Clip:
-        """Set annotation fields (step, style, foot, start_pose, end_pose) of a clip; None leaves one unchanged."""
+    def annotate(self, clip_id: str, **fields: str | None) -> Clip | VideoClip:
+        """Set annotation fields (step, style, foot, start_pose, end_pose) of a clip; None leaves one unchanged.
+
+        Returns the clip as annotated: a :class:`VideoClip` when ``clip_id`` names a video-only take's clip."""
         allowed = {"step", "style", "foot", "start_pose", "end_pose"}
         bad = set(fields) - allowed
         if bad:
@@ -734,7 +740,7 @@ class StepLibrary:
         if video_clip(self, clip_id) is not None:  # a video-only take's clip: annotated the same way
             return annotate_video_clip(self, clip_id, **fields)
         self.clip(clip_id)
-        changes = {k: v for k, v in fields.items() if v is not None}
+        changes: dict[str, str | None] = {k: v for k, v in fields.items() if v is not None}
         if "foot" in changes:
             changes["foot"] = check_foot(changes["foot"])
         if changes:

@@ -65,7 +65,7 @@ def scan_chunks(data: bytes, name: str) -> tuple[list[tuple[bytes, int, int]], i
     if len(data) < 14:
         raise MidiFileError(f"{name}: truncated at byte {len(data)}: the MThd header needs 14 bytes")
     declared = int.from_bytes(data[10:12], "big")
-    chunks = []
+    chunks: list[tuple[bytes, int, int]] = []  # (chunk type, offset of its data, length in bytes)
     tracks = 0
     pos = 0
     while pos < len(data) and (not chunks or tracks < declared):
@@ -288,7 +288,7 @@ def conductor_bytes(tm: TempoMap, track_name: str = "Conductor (rehearse)") -> b
     """
     import mido
 
-    events: list[tuple[int, int, object]] = []
+    events: list[tuple[int, int, mido.MetaMessage]] = []
     for t in tm.tempos:
         events.append((t.tick, 0, mido.MetaMessage("set_tempo", tempo=int(round(t.us_per_quarter)))))
     from .timeline import default_grouping

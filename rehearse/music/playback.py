@@ -182,7 +182,8 @@ class _RecordingClock:
         if rate != 1.0:
             raise PlaybackError("the recording plays at its own speed: rate changes need the internal clock")
 
-    def now(self, t: float) -> float | None:
+    def now(self, t: float) -> float:
+        """Song seconds heard at monotonic ``t``: a recording's clock always has a position."""
         return self.position.now(t)
 
     def wall_at(self, song_s: float) -> float | None:

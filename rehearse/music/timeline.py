@@ -199,7 +199,7 @@ def _as_array(x: float | Sequence[float] | np.ndarray) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
-def _unwrap(result: np.ndarray, like: object) -> np.ndarray | float:
+def _unwrap(result: np.ndarray, like: float | Sequence[float] | np.ndarray) -> np.ndarray | float:
     if np.ndim(like) == 0:
         return float(result)
     return result
@@ -223,6 +223,30 @@ class TempoMap:
     source: str = ""
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
+    # Lookup tables derived from the fields above, built once in __post_init__ (set with
+    # object.__setattr__ because the map is frozen). Declared so that the type checker knows them;
+    # init=False/repr=False/compare=False keeps them out of the constructor, the repr and equality.
+    # Ticks, seconds and seconds per tick at each tempo change, and the indexes that find the segment:
+    _tempo_ticks: np.ndarray = field(init=False, repr=False, compare=False)
+    _tempo_secs: np.ndarray = field(init=False, repr=False, compare=False)
+    _sec_per_tick: np.ndarray = field(init=False, repr=False, compare=False)
+    _by_tick: SegmentIndex = field(init=False, repr=False, compare=False)
+    _by_sec: SegmentIndex = field(init=False, repr=False, compare=False)
+    # Per measure: start tick, length and full (metered) length in ticks, meter index, ticks per beat:
+    _m_start: np.ndarray = field(init=False, repr=False, compare=False)
+    _m_index: SegmentIndex = field(init=False, repr=False, compare=False)
+    _m_len: np.ndarray = field(init=False, repr=False, compare=False)
+    _m_full: np.ndarray = field(init=False, repr=False, compare=False)
+    _m_meter: np.ndarray = field(init=False, repr=False, compare=False)
+    _m_beat: np.ndarray = field(init=False, repr=False, compare=False)
+    # Seconds -> (measure, beat) table: knots in seconds, measure and beat at each knot, beats per second:
+    _mb_index: SegmentIndex = field(init=False, repr=False, compare=False)
+    _mb_secs: np.ndarray = field(init=False, repr=False, compare=False)
+    _mb_measure: np.ndarray = field(init=False, repr=False, compare=False)
+    _mb_beat0: np.ndarray = field(init=False, repr=False, compare=False)
+    _mb_rate: np.ndarray = field(init=False, repr=False, compare=False)
+    _mb_range: tuple[float, float] = field(init=False, repr=False, compare=False)
+
     # -- construction -------------------------------------------------------------
 
     def __post_init__(self) -> None:
@@ -235,9 +259,9 @@ class TempoMap:
         for a, b in zip(self.tempos, self.tempos[1:]):
             if b.tick <= a.tick:
                 raise TimelineError(f"tempo changes must have increasing ticks (tick {b.tick} after {a.tick})")
-        for a, b in zip(self.meters, self.meters[1:]):
-            if b.tick <= a.tick:
-                raise TimelineError(f"meter changes must have increasing ticks (tick {b.tick} after {a.tick})")
+        for ma, mb in zip(self.meters, self.meters[1:]):
+            if mb.tick <= ma.tick:
+                raise TimelineError(f"meter changes must have increasing ticks (tick {mb.tick} after {ma.tick})")
         for t in self.tempos:
             if not (np.isfinite(t.us_per_quarter) and 1.0 <= t.us_per_quarter <= 2**24):
                 raise TimelineError(f"tempo at tick {t.tick}: {t.us_per_quarter} µs per quarter is out of range")
@@ -304,14 +328,15 @@ class TempoMap:
         meter_by_tick.setdefault(0, Meter(0, *DEFAULT_METER))
         meter_list: list[Meter] = []
         for tick in sorted(meter_by_tick):
-            m = meter_by_tick[tick]
+            meter = meter_by_tick[tick]
             if meter_list:
                 prev = meter_list[-1]
-                same = (prev.numerator, prev.denominator, prev.grouping) == (m.numerator, m.denominator, m.grouping)
+                same = ((prev.numerator, prev.denominator, prev.grouping)
+                        == (meter.numerator, meter.denominator, meter.grouping))
                 full = Fraction(4 * ticks_per_beat * prev.numerator, prev.denominator)
                 if same and (tick - prev.tick) % full == 0:
                     continue
-            meter_list.append(m)
+            meter_list.append(meter)
         marker_list = sorted(markers, key=lambda mk: mk.tick)
         last = max([end_tick, *(t.tick for t in tempo_list), *(m.tick for m in meter_list), *(k.tick for k in marker_list)])
         return cls(
