@@ -130,6 +130,11 @@ class MainWindow(QMainWindow):
         self._action(f, "&Save", lambda: self.save(), QKeySequence.StandardKey.Save)
         self._action(f, "Save &As…", self._save_as_dialog, "Ctrl+Shift+S")
         f.addSeparator()
+        self._action(f, "&Compare with Earlier Version…", self._compare_dialog,
+                     tip="what changed for each dancer since another version of this show, and their sheets")
+        self._action(f, "&Refit to Another Stage…", self._refit_dialog,
+                     tip="this show on a stage of another size or a venue file, saved as a new show")
+        f.addSeparator()
         self._action(f, "&Quit", self.close, QKeySequence.StandardKey.Quit)
         e = mb.addMenu("&Edit")
         self.undo_action = self.editor.undo.createUndoAction(self, "&Undo")
@@ -273,6 +278,57 @@ class MainWindow(QMainWindow):
     def _save_as_dialog(self) -> bool:
         path, _ = QFileDialog.getSaveFileName(self, "Save show as", "", "Show documents (*.json)")
         return bool(path) and self.save(path)
+
+    def compare_with(self, path: str | Path):
+        """The changes from the show at ``path`` (an earlier version) to the one being edited, in a window
+        (:class:`~rehearse.gui.versions.ChangesDialog`, shown, not modal); None with the reason shown."""
+        from .versions import ChangesDialog, compare_shows
+
+        try:
+            diff, old = compare_shows(path, self.editor.show)
+        except RehearseError as exc:
+            self.warn(str(exc))
+            return None
+        name = self.editor.path.name if self.editor.path else "this version"
+        dialog = ChangesDialog(self, diff, old, self.editor.show, (Path(path).name, name))
+        dialog.show()
+        return dialog
+
+    def refit_to(self, stage: str, out: str | Path):
+        """The show re-fitted to ``stage`` (``10x6`` metres, or a venue TOML file) and saved to ``out``, then
+        opened; what could not be kept is shown in a window (returned), None with the reason shown."""
+        from .versions import ReportDialog, refit_show, venue_for
+
+        if not self._may_discard():
+            return None
+        try:
+            written, report = refit_show(self.editor.show, venue_for(stage), out)
+        except RehearseError as exc:
+            self.warn(str(exc))
+            return None
+        if not self.open_show(written):
+            return None
+        heading = (f"re-fitted to {stage} and saved as {written}: " +
+                   ("everything kept" if report.kept else "not everything could be kept (below)"))
+        dialog = ReportDialog(self, "Refit", heading, report.lines())
+        dialog.show()
+        return dialog
+
+    def _compare_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Compare with an earlier version", "", "Show documents (*.json)")
+        if path:
+            self.compare_with(path)
+
+    def _refit_dialog(self) -> None:
+        from PySide6.QtWidgets import QInputDialog
+
+        stage, ok = QInputDialog.getText(self, "Refit to another stage",
+                                         "Stage size in metres (width x depth, e.g. 10x6) or a venue .toml file:")
+        if not ok or not stage.strip():
+            return
+        out, _ = QFileDialog.getSaveFileName(self, "Save the re-fitted show as", "", "Show documents (*.json)")
+        if out:
+            self.refit_to(stage, out)
 
     def _may_discard(self) -> bool:
         """Closing or opening another show: offer to save unsaved changes (the autosave stays until answered)."""
