@@ -20,8 +20,12 @@ import threading
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from . import DecodeError, DriverError, Health, Port, RefreshLoop
+
+if TYPE_CHECKING:  # pyserial is imported when a port opens, so the core runs without it
+    import serial
 
 SOM = 0x7E  # start of message
 EOM = 0xE7  # end of message
@@ -247,7 +251,7 @@ class EnttecPro(Port):
         self.health = Health(name)
         self._values = bytearray(channels)
         self._lock = threading.Lock()
-        self._serial = None
+        self._serial: serial.Serial | None = None
         self._next_try = 0.0
         self._on_event = on_event or (lambda kind, detail: None)
         self._loop = RefreshLoop(rate_hz, self._tick, name=f"{name}-refresh", realtime_priority=10)
@@ -320,12 +324,19 @@ class EnttecPro(Port):
             self._on_event("lost", why)
         self.health.set(state, why)
 
+    def _open_serial(self) -> serial.Serial | None:
+        """The open port, opened now if it is closed and a retry is due; None while it cannot be."""
+        if self._serial is None:
+            self._try_open()
+        return self._serial
+
     def _tick(self) -> None:
-        if self._serial is None and not self._try_open():
+        ser = self._open_serial()
+        if ser is None:
             return
         frame = encode_dmx(self.channels())
         try:
-            self._serial.write(frame)  # type: ignore[union-attr]
+            ser.write(frame)
         except Exception as exc:  # noqa: BLE001 - SerialException, OSError(EIO), timeouts: all mean "gone"
             self.health.errors += 1
             self._drop(f"{self.port}: {exc.__class__.__name__}: {exc}")
@@ -338,13 +349,14 @@ class EnttecPro(Port):
         """Send a request and wait for the reply with ``label`` (only while the refresh thread is stopped)."""
         if self._loop.running:
             raise EnttecError(f"{self.health.name}: stop refreshing before querying the widget")
-        if self._serial is None and not self._try_open():
+        ser = self._open_serial()
+        if ser is None:
             raise EnttecError(f"{self.health.name}: {self.health.detail}")
         dec = FrameDecoder()
-        self._serial.write(request)  # type: ignore[union-attr]
+        ser.write(request)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for f in dec.feed(self._serial.read(64)):  # type: ignore[union-attr]
+            for f in dec.feed(ser.read(64)):
                 if f.label == label:
                     return f
         raise EnttecError(f"{self.health.name}: no reply with label {label} within {timeout_s} s")

@@ -30,10 +30,14 @@ import re
 import threading
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import DecodeError, DriverError, Health, Port
+
+if TYPE_CHECKING:  # pyserial is imported when a port opens, so the core runs without it
+    import serial
 
 
 class FloorError(DriverError):
@@ -263,7 +267,7 @@ class SpikeMarks(Port):
     def __init__(self, port: str, *, baudrate: int = 115200, reply_timeout_s: float = 0.5, name: str = "spikes") -> None:
         self.port, self.baudrate, self.reply_timeout_s = port, baudrate, reply_timeout_s
         self.health = Health(name)
-        self._serial = None
+        self._serial: serial.Serial | None = None
         self._lock = threading.Lock()
 
     def start(self) -> SpikeMarks:
@@ -313,7 +317,8 @@ class SpikeMarks(Port):
                 self.health.errors += 1
                 s, self._serial = self._serial, None
                 try:
-                    s.close()  # type: ignore[union-attr]
+                    if s is not None:  # always: the lock is held and the port was open for the transaction
+                        s.close()
                 except Exception:  # noqa: BLE001
                     pass
                 self.health.set("down", f"{self.port}: {exc}")

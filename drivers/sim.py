@@ -11,9 +11,12 @@ import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Self
+from typing import TYPE_CHECKING, Self
 
 from . import Health, Port
+
+if TYPE_CHECKING:  # pyserial is imported when a twin starts, so the other twins run without it
+    import serial
 
 # ===================================================================================
 # DMX: an in-memory universe, and an Enttec USB Pro widget on the far end of a serial port
@@ -75,7 +78,7 @@ class _SerialTwin(Port):
         self.port = port
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._serial = None
+        self._serial: serial.Serial | None = None
 
     def start(self):
         import serial
@@ -135,10 +138,12 @@ class SimEnttecWidget(_SerialTwin):
     def _run(self) -> None:
         from . import enttec as e
 
+        ser = self._serial
+        assert ser is not None  # start() opens the port before it starts this thread
         dec = e.FrameDecoder()
         while not self._stop.is_set():
             try:
-                chunk = self._serial.read(1024)  # type: ignore[union-attr]
+                chunk = ser.read(1024)
             except Exception:  # noqa: BLE001 - the host side went away; the twin just stops
                 return
             for f in dec.feed(chunk):
@@ -150,7 +155,7 @@ class SimEnttecWidget(_SerialTwin):
                 self.other.append((f.label, f.data))
                 reply = self._reply(f)
                 if reply is not None:
-                    self._serial.write(reply)  # type: ignore[union-attr]
+                    ser.write(reply)
 
 # ===================================================================================
 # Show control: MSC and OSC sinks that keep what they were sent
@@ -263,15 +268,17 @@ class SimSpikeDevice(_SerialTwin):
         self.board = SimSpikeBoard()
 
     def _run(self) -> None:
+        ser = self._serial
+        assert ser is not None  # start() opens the port before it starts this thread
         buf = b""
         while not self._stop.is_set():
             try:
-                buf += self._serial.read(256)  # type: ignore[union-attr]
+                buf += ser.read(256)
             except Exception:  # noqa: BLE001 - the host side went away
                 return
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
-                self._serial.write(self.board.handle(line))  # type: ignore[union-attr]
+                ser.write(self.board.handle(line))
 
 # ===================================================================================
 # (further device families follow as sections below)

@@ -57,9 +57,10 @@ class StreamedCamera:
         self.fps, self.size, self.latency_s, self.jitter_s = float(fps), size, float(latency_s), float(jitter_s)
         self.frames = frames
         self._rng = random.Random(seed)
-        self._ffmpeg = ffmpeg or shutil.which("ffmpeg")
-        if not self._ffmpeg:
+        found = ffmpeg or shutil.which("ffmpeg")
+        if not found:
             raise DriverError("the simulated camera needs ffmpeg (not found)")
+        self._ffmpeg: str = found
         self.truth: list[tuple[int, float, float]] = []
         self._stop = threading.Event()
         self._proc: subprocess.Popen | None = None

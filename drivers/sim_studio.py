@@ -149,17 +149,22 @@ class SimStudio(_Paced):
                 if time.monotonic() > deadline or self._stop.wait(0.05):
                     raise
 
+    def _quats(self, f: int) -> np.ndarray:
+        """Frame ``f``'s joint quaternions (J x 4), for a format that sends them."""
+        assert self.quats is not None  # the constructor refuses None unless a positions-only preset sends none
+        return self.quats[f]
+
     def _packets(self, k: int, f: int, capture: float) -> list[bytes]:
         s = self.settings
         if s.preset is not None and s.preset.frames != "rehearse":
-            quats = self.quats[f] if s.preset.space == "local" else None
+            quats = self._quats(f) if s.preset.space == "local" else None
             return encode_preset_frame(s.preset, k, self.names, self.positions[f], quats,
                                        capture - self.start_time if s.timetags else 0.0)
         if s.per_joint:
             return [encode_message("/rehearse/frame", [k], "i"), *joint_messages(self.names, self.positions[f],
-                                                                                self.quats[f])]
+                                                                                self._quats(f))]
         tt = capture if s.timetags else math.nan
-        return [encode_frame_bundle(k, self.names, self.positions[f], self.quats[f], tt)]
+        return [encode_frame_bundle(k, self.names, self.positions[f], self._quats(f), tt)]
 
     def _run(self) -> None:
         try:
@@ -237,7 +242,7 @@ class SimBvhServer(_Paced):
     def _run(self) -> None:
         for k, _capture in self._frames(before_each=self._accept):
             frame = self.values[k % len(self.values)]
-            if self._udp is not None:
+            if self._udp is not None and self.binary_to is not None:  # both or neither
                 self._udp.sendto(encode_binary_frame(self.avatar, self.name, frame), self.binary_to)
             data = encode_frame(self.avatar, self.name, frame)
             for c in list(self.clients):

@@ -142,7 +142,7 @@ class FootageWriter:
 
     def _open_segment(self) -> None:
         path = self.folder / "segments" / _segment_name(self.stats.segments)
-        out = self._cv2.VideoWriter(str(path), self._cv2.VideoWriter_fourcc(*"MJPG"), self.fps, self.size)
+        out = self._cv2.VideoWriter(str(path), self._cv2.VideoWriter.fourcc(*"MJPG"), self.fps, self.size)
         if not out.isOpened():
             raise FootageError(f"{path}: OpenCV cannot write MJPEG video here")
         self._segment = out
@@ -527,7 +527,10 @@ class CameraRecording:
 
     def wait_ended(self, timeout_s: float) -> bool:
         """Block until the source ends (a file played out, a stream gone) or ``timeout_s``; True when it did."""
-        return bool(self._threads) and (self._threads[0].join(timeout_s) or not self._threads[0].is_alive())
+        if not self._threads:
+            return False
+        self._threads[0].join(timeout_s)
+        return not self._threads[0].is_alive()
 
     def _arrived(self, driver_s: float, image: np.ndarray, dropped: int) -> None:
         """A frame the driver stamped ``driver_s`` arrived now, ``dropped`` frames missing before it: held
@@ -640,6 +643,7 @@ class CameraRecording:
         self._started = False
         self._stop.set()
         grab, encode = self._threads
+        assert self._queue is not None  # made by start()
         grab.join(timeout=self.STOP_WAIT_S)
         if grab.is_alive():  # a read blocked on a silent stream: it releases the camera when it returns
             with self._hold_lock:

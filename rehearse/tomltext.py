@@ -84,6 +84,11 @@ def _as_int(literal: str) -> int | None:
         return None
 
 
+def _reads_as(value: int) -> Callable[[str], bool]:
+    """For :func:`_first`: whether an integer literal's value is ``value`` (bound now, not at the loop's end)."""
+    return lambda literal: _as_int(literal) == value
+
+
 def parse_toml(text: str, name: str, error: type[RehearseError]) -> dict[str, Any]:
     """The TOML document ``text`` as a dict, or ``error`` as ``NAME:LINE:COLUMN: what`` (see the module notes).
 
@@ -112,7 +117,7 @@ def parse_toml(text: str, name: str, error: type[RehearseError]) -> dict[str, An
             at = _first(_SPECIAL_FLOAT, text, lambda s: True)
             raise error(f"{_at(name, text, at)}: {field}: {value!r} is not a finite number")
         if isinstance(value, int) and not INT_MIN <= value <= INT_MAX:
-            at = _first(_INTEGER, text, lambda s, v=value: _as_int(s) == v)
+            at = _first(_INTEGER, text, _reads_as(value))
             shown = str(value) if len(str(value)) <= 30 else f"an integer of {len(str(abs(value)))} digits"
             raise error(f"{_at(name, text, at)}: {field}: {shown} is beyond 64 bits (the TOML limit)")
     return doc

@@ -26,7 +26,7 @@ class Mp4Writer:
         self._cv2 = cv2
         self.path = Path(path)
         self.frames = 0
-        self._out = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), tuple(size))
+        self._out = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"mp4v"), float(fps), tuple(size))
         if not self._out.isOpened():
             if _disk_full(self.path.parent):
                 raise OutputError(f"{self.path}: cannot write: disk full; nothing was written", errno.ENOSPC)

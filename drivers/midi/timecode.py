@@ -84,8 +84,8 @@ class MtcDecoder:
         self._pieces[piece] = nibble
         self._expect = (piece + 1) % 8
         self._advance(t)
-        if piece == 7 and all(p is not None for p in self._pieces):
-            p = self._pieces
+        p = [x for x in self._pieces if x is not None]
+        if piece == 7 and len(p) == 8:  # all eight pieces of this frame heard
             fr, sc, mn = p[0] | p[1] << 4, p[2] | p[3] << 4, p[4] | p[5] << 4
             hr, rate = p[6] | (p[7] & 0x1) << 4, (p[7] >> 1) & 0x3
             try:
