@@ -347,13 +347,17 @@ FILE_ARGS = {
     ("show diff", "OLD.json"): "in", ("show diff", "NEW.json"): "in", ("show diff", "--sheets"): "folder",
     ("show merge", "BASE.json"): "in", ("show merge", "MINE.json"): "in", ("show merge", "THEIRS.json"): "in",
     ("show merge", "--output"): "out",
+    ("show retime", "SHOW.json"): "in", ("show retime", "--song"): "refused", ("show retime", "--edits"): "in",
+    ("show retime", "--config"): "in", ("show retime", "--output"): "out",
+    ("show refit", "SHOW.json"): "in", ("show refit", "--venue"): "in", ("show refit", "--config"): "in",
+    ("show refit", "--output"): "out",
     ("show new", "--song"): "refused", ("show new", "--config"): "in", ("show new", "--output"): "out",
     ("storyboard", "SHOW.json"): "in", ("storyboard", "--output"): "out", ("storyboard", "--config"): "in",
     ("synth", "SHOW.json"): "in", ("synth", "--library"): "folder", ("synth", "--out"): "folder",
     ("synth", "--feedback"): "out",
     ("timeline", "SONG"): "in", ("timeline", "--plot"): "out",
     ("timeline edit", "SONG"): "in", ("timeline edit", "--edits"): "in", ("timeline edit", "--output"): "out",
-    ("timeline edit", "--changes"): "out",
+    ("timeline edit", "--changes"): "out", ("timeline edit", "--show"): "in", ("timeline edit", "--show-out"): "out",
     ("timeline fix", "SONG.wav"): "in", ("timeline fix", "--output"): "out",
     ("track", "VIDEO|CAMERA"): "in", ("track", "--calib"): "in", ("track", "--show"): "in", ("track", "--out"): "out",
     ("track", "--background"): "in", ("track", "--annotate"): "out",
@@ -408,11 +412,15 @@ def test_the_help_says_what_dash_does(key):
 def _argv_with_dash_for(path: tuple[str, ...], target: argparse.Action) -> list[str]:
     """`rehearse PATH ...` with `-` for ``target`` and a placeholder for every other required argument."""
     argv = list(path)
-    for a in parser_for(path)._actions:  # a parser built anew: its actions are told apart by their dest
+    parser = parser_for(path)
+    # one option of each required either-or group (`show refit --stage | --venue`): the target's, or the first
+    chosen = [next((a for a in g._group_actions if a.dest == target.dest), g._group_actions[0])
+              for g in parser._mutually_exclusive_groups if g.required]
+    for a in parser._actions:  # a parser built anew: its actions are told apart by their dest
         if a.nargs == 0 or isinstance(a, (argparse._SubParsersAction, argparse._HelpAction)):
             continue
         is_target = a.dest == target.dest and a.option_strings == target.option_strings
-        if is_target or a.required or (not a.option_strings and a.nargs not in ("?", "*")):
+        if is_target or a.required or a in chosen or (not a.option_strings and a.nargs not in ("?", "*")):
             argv += [max(a.option_strings, key=len)] if a.option_strings else []
             argv.append("-" if is_target else "x")
     return argv

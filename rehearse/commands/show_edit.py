@@ -1,7 +1,7 @@
 """`rehearse show retime` and `rehearse show refit`: move a show onto a new song version or another venue.
 
 Added to `rehearse show` by :func:`add_parsers`; :func:`run` runs them.  The work is done by
-:mod:`rehearse.show.retime` and :mod:`rehearse.stage.refit`; here are the arguments, the files and
+:mod:`rehearse.stage.retime` and :mod:`rehearse.stage.refit`; here are the arguments, the files and
 the report.
 """
 
@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 from ..errors import RehearseError
-from .streams import is_stdio, writes
+from .streams import is_stdio, only_one_stdin, read_text_arg, writes
 
 log = logging.getLogger(__name__)
 
@@ -108,17 +108,20 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     rt = sub.add_parser("retime", help="move a show onto a new version of its song (steps, segments, cues follow)",
                         description=_before_contract(RETIME_HELP), epilog=_contract(RETIME_HELP), formatter_class=fmt)
     rt.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
-    rt.add_argument("--song", metavar="NEW.mid", help="the new version of the song (MIDI or tempo file)")
+    rt.add_argument("--song", metavar="NEW.mid", help="the new version of the song (MIDI or tempo file; not -: the "
+                                                      "show names its song by path, to open it again)")
     rt.add_argument("--edit", action="append", default=[], metavar="TEXT",
                     help="one change to the show's song, in measures (repeatable)")
-    rt.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment)")
+    rt.add_argument("--edits", metavar="FILE", help="a file of changes, one per line (# starts a comment; - for "
+                                                    "stdin)")
     _output_arguments(rt)
     rf = sub.add_parser("refit", help="re-fit a show to another stage or venue (spacing first, then proportions)",
                         description=_before_contract(REFIT_HELP), epilog=_contract(REFIT_HELP), formatter_class=fmt)
     rf.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     where = rf.add_mutually_exclusive_group(required=True)
     where.add_argument("--stage", metavar="WxD", help="the new stage's width x depth in metres, e.g. 10x6")
-    where.add_argument("--venue", metavar="VENUE.toml", help="a venue file: size, wings, obstacles (below)")
+    where.add_argument("--venue", metavar="VENUE.toml", help="a venue file: size, wings, obstacles (below; - for "
+                                                             "stdin)")
     rf.add_argument("--wings", type=int, default=3, metavar="N",
                     help="with --stage: N evenly spaced wings off each side (default 3)")
     rf.add_argument("--wing-width", type=float, default=1.5, metavar="M",
@@ -143,12 +146,16 @@ def _output_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing file (it is kept as .bak)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object (contract below)")
     p.add_argument("--fps", type=float, default=30.0, help="plan samples per second (default 30)")
-    p.add_argument("--config", metavar="FILE.toml", help="feasibility limits from [dancers] (default config)")
+    p.add_argument("--config", metavar="FILE.toml", help="feasibility limits from [dancers] (default config; - "
+                                                         "for stdin)")
     p.add_argument("--no-diff", action="store_true", help="do not print what changed per dancer")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run `show retime` or `show refit`."""
+    # stdin can be read once: one of the show, the edits or venue, and the configuration
+    only_one_stdin(**{"SHOW.json": args.show, "--config": args.config, "--edits": getattr(args, "edits", None),
+                      "--venue": getattr(args, "venue", None)})
     if args.action == "retime":
         return _retime(args)
     return _refit(args)
@@ -176,8 +183,6 @@ def write_show(show, output: str) -> None:
 
 
 def _edits(args: argparse.Namespace) -> list[str]:
-    from .streams import read_text_arg
-
     edits = list(args.edit)
     if args.edits:
         text, _ = read_text_arg(args.edits, "text")
@@ -194,9 +199,9 @@ def _retime(args: argparse.Namespace) -> int:
     from ..music.edits import apply_edits_mapped
     from ..music.song import load_song_map
     from ..progress import progress
-    from ..show.retime import retime, retime_to_song
+    from ..stage.retime import retime, retime_to_song
     from .plan import limits_from_config
-    from .show import load_show_arg
+    from .streams import load_show_arg
 
     _check_output(args)
     edits = _edits(args)
@@ -239,8 +244,8 @@ def retime_show_file(show_path: str, output: str, new_map, emap, notes: list[str
     """`timeline edit --show`: move the show at ``show_path`` onto the edited song ``new_map`` through ``emap``
     and write it to ``output`` (the report with the messages); the show then names ``song_output``."""
     from ..progress import progress
-    from ..show.retime import retime
-    from .show import load_show_arg
+    from ..stage.retime import retime
+    from .streams import load_show_arg
 
     show = load_show_arg(show_path)
     if show.music.tempo_map.measure_count != emap.old_count:
@@ -278,12 +283,16 @@ def _say(lines: list[str], output: str) -> None:
 def _refit(args: argparse.Namespace) -> int:
     from ..progress import progress
     from ..stage.refit import refit
-    from ..stage.venue import load_venue, venue_from_size
+    from ..stage.venue import load_venue, venue_from_size, venue_from_text
     from .plan import limits_from_config
-    from .show import load_show_arg
+    from .streams import load_show_arg
 
     _check_output(args)
-    venue = load_venue(args.venue) if args.venue else venue_from_size(args.stage, args.wings, args.wing_width)
+    if args.venue and is_stdio(args.venue):
+        text, name = read_text_arg(args.venue, "TOML")
+        venue = venue_from_text(text, name)
+    else:
+        venue = load_venue(args.venue) if args.venue else venue_from_size(args.stage, args.wings, args.wing_width)
     limits = limits_from_config(args.config)
     show = load_show_arg(args.show)
     with progress("refit: planning the original and the re-fitted show", total=2, unit="plan") as bar:

@@ -91,9 +91,11 @@ def add_edit_arguments(parser: argparse.ArgumentParser) -> None:
     writes(parser.add_argument("--changes", metavar="OUT.md",
                         help="the change list for the musician (default: print it; - for stdout)"))
     parser.add_argument("--show", metavar="SHOW.json",
-                        help="also move this show onto the edited song (see `rehearse show retime --help`)")
+                        help="also move this show onto the edited song (see `rehearse show retime --help`; "
+                             "- for stdin, with --show-out)")
     writes(parser.add_argument("--show-out", metavar="OUT.json",
-                               help="where the retimed show goes (default: over SHOW.json, the old one kept as .bak)"))
+                               help="where the retimed show goes (default: over SHOW.json, the old one kept as .bak; "
+                                    "- for stdout)"))
     add_tempo_arguments(parser, song_flag=False)
 
 
@@ -237,8 +239,12 @@ def run_edit(args: argparse.Namespace) -> int:
     from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
     from .streams import read_text_arg
 
-    only_one_stdin(SONG=args.song, **{"--edits": args.edits})
-    only_one_stdout(**{"-o -": is_stdio(args.output), "--changes -": is_stdio(args.changes)})
+    only_one_stdin(SONG=args.song, **{"--edits": args.edits, "--show": args.show})
+    if args.show and is_stdio(args.show) and not args.show_out:
+        raise RehearseError("--show -: a show read from stdin has no file to go back to: give --show-out OUT.json "
+                            "(or --show-out - for stdout)")
+    only_one_stdout(**{"-o -": is_stdio(args.output), "--changes -": is_stdio(args.changes),
+                       "--show-out -": bool(args.show) and is_stdio(args.show_out or "")})
     edits = list(args.edit)
     if args.edits:
         text, _ = read_text_arg(args.edits, "text")

@@ -25,7 +25,7 @@ removal included) are a :class:`Conflict`, and so are step and segment changes o
 touch one dancer in one measure.  A conflict is never resolved silently: the merged show keeps the
 base's version there, unless the caller names a side to prefer (and the conflict is still listed, as
 resolved).  When one side moved the song's measures and the other edited steps, segments or cues on
-the old ones, nothing is merged: that side is retimed first (:mod:`rehearse.show.retime`).
+the old ones, nothing is merged: that side is retimed first (:mod:`rehearse.stage.retime`).
 
 Units: metres, degrees (bearings, 0 = towards the audience), measures 1-based (a mark "at measure m"
 is where the dancer is at the end of measure m; measure 0 is the place before measure 1).

@@ -27,13 +27,13 @@ from typing import TYPE_CHECKING
 
 from ..music.edits import EditMap, align_measures, apply_edits_mapped
 from ..music.timeline import TempoMap
-from .cues import Cue, FloorAction
-from .document import Music, Show
+from ..show.cues import Cue, FloorAction
+from ..show.document import Music, Show, ShowError
 
 if TYPE_CHECKING:
-    from ..stage.feasibility import Warning
-    from ..stage.plan import Plan
-    from .plan import StoredPlan
+    from ..show.plan import StoredPlan
+    from .feasibility import Warning
+    from .plan import Plan
 
 
 @dataclass(frozen=True)
@@ -251,7 +251,7 @@ def _move_cues(show: Show, emap: EditMap, changes: list[Change]) -> tuple[Cue, .
 
 def _stored_plan(plan: Plan) -> StoredPlan:
     """The plan as the show stores it (:class:`~rehearse.show.plan.StoredPlan`, with its samples)."""
-    from ..stage.plan import stored_plan
+    from .plan import stored_plan
 
     return stored_plan(plan)
 
@@ -279,13 +279,9 @@ def retime(show: Show, new_map: TempoMap, emap: EditMap, song_path: str | None =
     StageError when the moved segments cannot be planned.
     """
     if emap.old_count != show.music.tempo_map.measure_count:
-        from .document import ShowError
-
         raise ShowError(f"the edit map is for a song of {emap.old_count} measures; the show's has "
                         f"{show.music.tempo_map.measure_count}")
     if emap.new_count != new_map.measure_count:
-        from .document import ShowError
-
         raise ShowError(f"the edit map leads to {emap.new_count} measures; the new song has {new_map.measure_count}")
     changes: list[Change] = []
     steps = []
@@ -311,7 +307,7 @@ def retime(show: Show, new_map: TempoMap, emap: EditMap, song_path: str | None =
                               steps=steps, segments=segments, cues=cues, plan=None)
     report = RetimeReport(emap.how, emap, list(notes or []), changes)
     if replan and (show.segments or show.plan):
-        from ..stage.plan import evaluate
+        from .plan import evaluate
 
         if progress:
             progress(0, 2)

@@ -12,8 +12,8 @@ from rehearse.music.tempofile import tempo_map_from_sections
 from rehearse.show.cues import FloorAction
 from rehearse.show.document import dumps_show, loads_show, new_show
 from rehearse.show.model import StepEntry
-from rehearse.show.retime import retime, retime_to_song, retime_with_edits
 from rehearse.stage.choreography import demo_group_motion
+from rehearse.stage.retime import retime, retime_to_song, retime_with_edits
 
 
 @pytest.fixture
