@@ -1292,7 +1292,9 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
                        cue_agreement(readings), jitter, readings)
     reading = res.reading
     if reading is not None and reading.low and audio.duration_s >= MIN_METER_SECONDS:
-        warnings.append(reading.warning(audio.source or "SONG"))  # the path as given: the command runs as printed
+        note = reading.warning(audio.source or "SONG")  # the path as given: the command runs as printed
+        if note is not None:  # always, for a low reading
+            warnings.append(note)
     return res
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +34,9 @@ from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, c
 from ..music.timeline import TempoMap
 from . import accents
 from .recorder import RecordError
+
+if TYPE_CHECKING:  # drivers load lazily: a take without a MIDI click or clock never imports them
+    from rehearse.drivers.midi import NoteClickDecoder, ScheduledOut
 
 NOTE_S = 0.05  # a click note's length (s): off well before the next even at 300 bpm in sixteenths
 
@@ -85,7 +89,7 @@ class Click:
             raise RecordError(f"--click {spec!r}: expected midi:PORT, audio, sim or none")
         self.kind, self.port_name = kind, port
         self.tempo_map, self.count_in, self.measures = tempo_map, count_in, measures
-        self.out = None
+        self.out: ScheduledOut | None = None
         self._port = None
         self._stream = None
         self.sent: list[tuple[float, bytes]] = []
@@ -120,8 +124,8 @@ class Click:
 
         self.open()
         events = click_events(self.tempo_map, self.count_in, self.measures, t_start)
-        self.out = ScheduledOut(self._send, events, name=f"click {self.port_name or self.kind}").start()
-        self.sent = self.out.sent
+        out = ScheduledOut(self._send, events, name=f"click {self.port_name or self.kind}").start()
+        self.out, self.sent = out, out.sent
 
     def _start_audio(self, t_start: float) -> None:
         import sounddevice as sd
@@ -206,8 +210,9 @@ class NoteClickSource(MidiInputSource):
     """
 
     name = "notes"
+    decoder: NoteClickDecoder
 
-    def __init__(self, decoder, grid_s: np.ndarray, settle: int, port: str = "", api: str | None = None):
+    def __init__(self, decoder: NoteClickDecoder, grid_s: np.ndarray, settle: int, port: str = "", api: str | None = None):
         self.decoder, self.grid_s, self.settle = decoder, np.asarray(grid_s, float), settle
         self._k = np.arange(len(self.grid_s), dtype=float)
         super().__init__(port, api)
