@@ -32,10 +32,10 @@ from rehearse.drivers.midi import MscMessage
 from rehearse.drivers.osc.control import GoGuard, eos, qlab
 
 from ..music.timeline import TempoMap
-from ..show.cues import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cues
+from ..show.cues import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, cues_from_json
 from ..show.plan import StoredPlan
 from . import CueError
-from .checks import osc_output
+from .checks import check_protocols, osc_output
 from .looks import Fixture, Universe, default_patch, tracked_channels
 from .outputs import Outputs
 from .tracking import CHANNELS, Key, Tracker, Value, home, look_sets
@@ -150,11 +150,14 @@ class Player:
         )
 
     def replace_cues(self, objs: list[dict]) -> None:
-        """Load a new cue list (refused in show mode: editing is locked while the show runs)."""
+        """Load a new cue list (refused in show mode: editing is locked while the show runs), checked as a run
+        checks it: what its devices would refuse is a CueError naming the JSON path, and nothing changes."""
         if self.show_mode:
             raise CueError("show mode: the cue list is locked while the show runs (leave show mode to edit)")
+        typed = cues_from_json(objs)
+        check_protocols(typed)
         with self._lock:
-            self.cues = parse_cues(objs)
+            self.cues = CueList.of(typed)
             self._index_at_cues()
             self.playhead = min(self.playhead, len(self.cues))
 

@@ -84,6 +84,11 @@ def test_go_back_stop_goto_and_show_mode():
         with pytest.raises(CueError, match="show mode"):
             p.replace_cues([{"number": "9"}])
         p.show_mode = False
+        # what the MSC device would refuse is refused here too, as a run refuses it, and the list stays
+        before = [c.number for c in p.cues]
+        with pytest.raises(CueError, match=r"\$\.cues\[1\]\.actions\[0\]\.command: expected one of"):
+            p.replace_cues([{"number": "8"}, {"number": "9", "actions": [{"type": "msc", "command": "JUMP"}]}])
+        assert [c.number for c in p.cues] == before and "8" not in before
         p.replace_cues([{"number": "9"}])
         assert len(p.cues) == 1
     finally:
