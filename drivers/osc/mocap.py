@@ -122,7 +122,9 @@ class MocapStats:
                 f"{self.rejected} rejected, {self.restarted} restarts")
 
 
-BURST_FRAMES = 0.5  # frame times: frames arriving closer than this to the one before came in a burst
+BURST_FRAMES = 0.25  # frame times: frames arriving closer than this to the one before came in a burst (a stalled
+# receiver reads the frames queued behind a late one within a millisecond or so; 0.5 took two frames of a
+# stream jittering by 0.6 frame for a burst one time in a hundred)
 
 
 class ArrivalCounter:
