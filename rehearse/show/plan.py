@@ -225,12 +225,17 @@ def _frames(v: Any, dancers: list[str], path: str) -> np.ndarray:
     for k in dancers:
         if k not in v:
             raise PlanError(f"{path}.{k}: is missing (every dancer of the plan has samples)")
+        samples = v[k]
+        # exact JSON numbers only: numpy would take "1.5" and true as 1.5 and 1.0 (the schema leaves these to us)
+        if not isinstance(samples, list) or not all(
+                isinstance(s, list) and all(type(x) is float or type(x) is int for x in s) for s in samples):
+            raise PlanError(f"{path}.{k}: expected a list of [x m, y m, facing deg] numbers")
         try:
-            a = np.array(v[k], dtype=float)
-        except (TypeError, ValueError):
+            a = np.array(samples, dtype=float)
+        except (TypeError, ValueError):  # rows of other lengths
             raise PlanError(f"{path}.{k}: expected a list of [x m, y m, facing deg]") from None
         if a.ndim != 2 or a.shape[1] != 3 or (rows and len(a) != len(rows[0])) or not np.isfinite(a).all():
-            raise PlanError(f"{path}.{k}: expected {len(rows[0]) if rows else 'F'} finite samples [x, y, facing]")
+            raise PlanError(f"{path}.{k}: expected {f'{len(rows[0])} ' if rows else ''}finite samples [x, y, facing]")
         rows.append(a)
     arr = np.stack(rows) if rows else np.zeros((0, 0, 3))
     arr.flags.writeable = False

@@ -73,6 +73,11 @@ def test_stored_plan_is_what_plan_json_writes_and_samples_agree():
     (lambda p: p["frames"]["d2"].pop(), r"\$\.plan\.frames\.d2: expected 3 finite samples"),
     (lambda p: p.pop("fps"), r"\$\.plan\.fps: is missing"),
     (lambda p: p["dancers"].append("d1"), r"\$\.plan\.dancers: a dancer is listed twice"),
+    # the schema leaves the samples to the reader (fast on arrays): text and true are not numbers there either
+    (lambda p: p["frames"]["d1"][1].__setitem__(0, "0.5"), r"\$\.plan\.frames\.d1: expected a list of \[x m"),
+    (lambda p: p["frames"]["d2"][0].__setitem__(2, True), r"\$\.plan\.frames\.d2: expected a list of \[x m"),
+    (lambda p: p["frames"]["d2"].__setitem__(1, [1.5, 2.5]), r"\$\.plan\.frames\.d2: expected"),
+    (lambda p: p["frames"]["d1"][0].__setitem__(1, float("nan")), r"\$\.plan\.frames\.d1: expected finite samples"),
 ])  # fmt: skip
 def test_a_bad_plan_is_a_show_error_naming_the_file_and_json_path(change, path):
     """What the schema lets through and the plan reader refuses: the show does not load."""
