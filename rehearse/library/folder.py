@@ -20,9 +20,13 @@ import os
 import re
 import sqlite3
 from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
 
 from ..errors import RehearseError
 from ..files import write_atomic
+
+if TYPE_CHECKING:
+    from ..music.timeline import Meter
 
 CLIPS_DIR = "clips"
 CATALOGUE = "catalogue.sqlite"
@@ -152,10 +156,10 @@ def os_message(root: Path, exc: OSError) -> str:
     return f"{root}: cannot write the library: {os_error_line(exc)}; nothing was added"
 
 
-def meter_text(meter: object) -> str:
+def meter_text(meter: Meter) -> str:
     """A :class:`~rehearse.music.timeline.Meter` as a clip stores it: "4/4 2+2" (numerator/denominator and the
     beats per pulse), so a 7/8 in 2+2+3 and one in 3+2+2 are told apart."""
-    return f"{meter.text} {'+'.join(str(g) for g in meter.grouping)}"  # type: ignore[attr-defined]
+    return f"{meter.text} {'+'.join(str(g) for g in meter.grouping)}"
 
 
 def safe_name(text: str) -> str:

@@ -201,8 +201,12 @@ def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib
             if m is None and not entry:
                 report.skipped.append(f"{path.name}: not named <take>.m<measure>.bvh and no sidecar")
                 continue
-            first = int(entry.get("first_measure") or m.group("first"))  # type: ignore[union-attr]
-            last = int(entry.get("last_measure") or (m.group("last") or m.group("first")))  # type: ignore[union-attr]
+            first_at = entry.get("first_measure") or (m.group("first") if m else None)
+            last_at = entry.get("last_measure") or ((m.group("last") or m.group("first")) if m else None)
+            if first_at is None or last_at is None:  # a sidecar without its measures, beside a file not named for them
+                report.skipped.append(f"{path.name}: neither its sidecar nor its name says its measures")
+                continue
+            first, last = int(first_at), int(last_at)
             if take not in takes:
                 cur = conn.execute(
                     "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
@@ -212,7 +216,8 @@ def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib
                      int(take_doc.get("frames") or 0), float(take_doc.get("start_s") or 0.0),
                      json.dumps(take_doc["clock"] if isinstance(take_doc.get("clock"), dict) else {"repaired": True}),
                      _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
-                takes[take] = int(cur.lastrowid)  # type: ignore[arg-type]
+                assert cur.lastrowid is not None  # sqlite sets it for the INSERT just run
+                takes[take] = cur.lastrowid
                 conn.execute("CREATE TABLE IF NOT EXISTS take_notes (take_id INTEGER PRIMARY KEY "
                              "REFERENCES takes(id), cleaning TEXT NOT NULL)")
                 if take_doc.get("cleaning"):

@@ -129,3 +129,19 @@ def test_a_sidecar_follows_annotation(library):
         lib.annotate(before[0]["id"], style="sharp")
     doc = json.loads((root / "clips" / (before[0]["id"] + ".json")).read_text())
     assert doc["clip"]["style"] == "sharp" and doc["clip"]["step"] == "pas de bourree"
+
+
+def test_a_clip_whose_sidecar_and_name_both_lack_its_measures_is_skipped_and_named(library):
+    root, before, _ = library
+    clip = root / before[0]["file"]
+    side = json.loads(clip.with_suffix(".json").read_text(encoding="utf-8"))
+    del side["clip"]["first_measure"]
+    renamed = clip.with_name("renamed.bvh")  # no <take>.m<measure> in the name either
+    clip.rename(renamed)
+    clip.with_suffix(".json").unlink()
+    renamed.with_suffix(".json").write_text(json.dumps(side), encoding="utf-8")
+    _damage(root, "empty")
+    report = repair_library(root)
+    assert any(s.startswith("renamed.bvh: ") and "measures" in s for s in report.skipped)
+    with StepLibrary.open(root) as lib:
+        assert [c.id for c in lib.clips()] == [c["id"] for c in before[1:]]
