@@ -441,6 +441,8 @@ def _check_ipv4(addr: str, what: str) -> str:
 class _UdpDmxSender(Port):
     """Shared: a universe buffer, a UDP socket and a refresh thread repeating the last look."""
 
+    health: NotedHealth  # a Port's health, with the standing note a fallback port or a new CID leaves
+
     def __init__(self, host: str, port: int, rate_hz: float, channels: int, name: str, bind: str | None) -> None:
         if not 1 <= channels <= 512:
             raise NetDmxError(f"{name}: {channels} channels is outside 1–512")
@@ -487,8 +489,10 @@ class _UdpDmxSender(Port):
         raise NotImplementedError
 
     def _send(self, pkt: bytes) -> None:
+        sock = self._sock
+        assert sock is not None  # _open() made it before the refresh loop started
         try:
-            self._sock.sendto(pkt, (self.host, self.port))  # type: ignore[union-attr]
+            sock.sendto(pkt, (self.host, self.port))
         except OSError as exc:  # network down: keep trying, report it
             self.health.errors += 1
             self.health.set("down", f"{exc.__class__.__name__}: {exc}")
@@ -607,11 +611,11 @@ class ArtNetNode:
         output which universes; :meth:`subscribers` then lists them."""
         with self._lock:
             self._poll_to[broadcast] = self._poll_to.get(broadcast, 0) + 1
-            start = self._poller is None
-            if start:
-                self._poller = threading.Thread(target=self._poll_loop, name="artnet-poll", daemon=True)
-        if start:
-            self._poller.start()  # type: ignore[union-attr]
+            poller = None
+            if self._poller is None:  # the first sender to poll starts the one polling thread
+                poller = self._poller = threading.Thread(target=self._poll_loop, name="artnet-poll", daemon=True)
+        if poller is not None:
+            poller.start()
 
     def stop_polling(self, broadcast: str) -> None:
         """One sender less polling ``broadcast``."""
@@ -659,7 +663,7 @@ class ArtNetNode:
         ip = self.bind or _local_ip_towards(poller_ip)
         with self._lock:
             senders = list(self._senders)
-        out = []
+        out: list[bytes] = []
         for i, snd in enumerate(senders):
             if not poll.wants(snd.universe):
                 continue
@@ -754,10 +758,12 @@ class ArtNetSender(_UdpDmxSender):
             self.health.set("down", f"no Art-Net node has subscribed to universe {self.universe} "
                                     f"(polling {self.poll})")  # fmt: skip
             return
+        sock = self._sock
+        assert sock is not None  # _open() made it before the refresh loop started
         sent = 0
         for ip in nodes:
             try:
-                self._sock.sendto(pkt, (ip, self.port))  # type: ignore[union-attr]
+                sock.sendto(pkt, (ip, self.port))
                 sent += 1
             except OSError as exc:
                 self.health.errors += 1
@@ -914,10 +920,11 @@ class SacnSender(_UdpDmxSender):
 
     def _packet(self, options: int = 0) -> bytes:
         self._seq = (self._seq + 1) & 0xFF
+        assert self.cid is not None  # _open() reads or makes the installation's CID before the first packet
         return encode_e131(
             self.universe,
             self.channels(),
-            cid=self.cid,  # type: ignore[arg-type]
+            cid=self.cid,
             source_name=self.source_name,
             priority=self.priority,
             sequence=self._seq,

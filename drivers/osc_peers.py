@@ -274,6 +274,8 @@ class OscPeer(Port):
             self.health.set("ok", f"answering {self.host}:{self.port}")
 
     def _run(self) -> None:
+        sock = self._sock
+        assert sock is not None  # start() binds it before it starts this thread
         next_beat = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
@@ -285,7 +287,7 @@ class OscPeer(Port):
                 self.health.set("down", f"no answer from {self.host}:{self.port} for {self.timeout_s:g} s")
                 self.handshake()  # a restarted peer forgot us (QLab: our reply port too): introduce ourselves again
             try:
-                data, (host, _) = self._sock.recvfrom(65536)  # type: ignore[union-attr]
+                data, (host, _) = sock.recvfrom(65536)
             except TimeoutError:
                 continue
             except OSError:
@@ -417,8 +419,10 @@ class EosPeer(OscPeer):
             return  # pings, /eos/out/active/cue ...: heard, nothing to match
         lst, cue = fired
         label = {"cue": f"{lst}/{cue}"}
-        if not self.confirm(lambda k: k[0] == "fire" and k[1] == lst and _same_number(k[2], cue), "ok", now, **label):
-            self.confirm(lambda k: k[0] == "go", "ok", now, **label)
+        # keys are eos_expectation's tuples: ("fire", list, cue) or ("go",)
+        if not self.confirm(lambda k: isinstance(k, tuple) and k[0] == "fire" and k[1] == lst
+                            and _same_number(k[2], cue), "ok", now, **label):
+            self.confirm(lambda k: isinstance(k, tuple) and k[0] == "go", "ok", now, **label)
 
 
 # -- from an --out spec -----------------------------------------------------------------

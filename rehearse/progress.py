@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sized
 from contextlib import contextmanager
 from typing import TypeVar
 
@@ -133,8 +133,8 @@ def progress(what: str, total: int | None = None, unit: str = "", *,
 
 def iterate(items: Iterable[T], what: str, total: int | None = None, unit: str = "") -> Iterator[T]:
     """``items`` one by one, advancing a :func:`progress` bar for each (``total`` defaults to ``len(items)``)."""
-    if total is None and hasattr(items, "__len__"):
-        total = len(items)  # type: ignore[arg-type]
+    if total is None and isinstance(items, Sized):
+        total = len(items)
     with progress(what, total, unit) as bar:
         for item in items:
             yield item

@@ -75,7 +75,7 @@ class RtMidiOutput(Port):
         try:
             self._rt = rtmidi.MidiOut(_rtmidi_api(api), name=CLIENT_NAME)
             self.name = _open_rt(self._rt, name, virtual, own_name or name, "output")
-        except rtmidi.RtMidiError as exc:  # type: ignore[attr-defined]
+        except rtmidi.RtMidiError as exc:
             raise MidiError(f"MIDI output {name!r}: {exc}") from exc
         self.closed = False
 
@@ -102,7 +102,7 @@ class RtMidiInput(Port):
             self._rt.ignore_types(sysex=False, timing=False, active_sense=True)
             self._rt.set_callback(lambda event, _data: callback(bytes(event[0]), time.monotonic()))
             self.name = _open_rt(self._rt, name, virtual, own_name or name, "input")
-        except rtmidi.RtMidiError as exc:  # type: ignore[attr-defined]
+        except rtmidi.RtMidiError as exc:
             raise MidiError(f"MIDI input {name!r}: {exc}") from exc
         self.closed = False
 
@@ -192,7 +192,7 @@ class TimedInput(Port):
         try:
             self._rt = rtmidi.MidiIn(_rtmidi_api(api), name=CLIENT_NAME)
             _open_rt(self._rt, name, virtual, own_name or name, "input")
-        except rtmidi.RtMidiError as exc:  # type: ignore[attr-defined]
+        except rtmidi.RtMidiError as exc:
             raise MidiError(f"MIDI input {name!r}: {exc}") from exc
         self._rt.ignore_types(sysex=False, timing=False, active_sense=True)
         self.quantum_s = (jack_period_s() or 0.0) if self._rt.get_current_api() == rtmidi.API_UNIX_JACK else 0.0

@@ -256,7 +256,7 @@ def _explicit(tags: str, args: Sequence) -> bytes:
         elif t == "s" or t == "S":
             out.append(_string(a))
         elif t == "b":
-            out.append(_blob(bytes(a)))  # type: ignore[arg-type]
+            out.append(_blob(bytes(a)))
         elif t not in _NOARG:
             raise OscError(f"OSC type tag {t!r} cannot be encoded")
     return b"".join(out)

@@ -98,8 +98,10 @@ class OscOut(Port):
         pkt = encode_message(address, list(args))
         if self._sock is None:
             self.start()
+        sock = self._sock
+        assert sock is not None  # start() opened it
         try:
-            self._sock.sendto(pkt, (self.host, self.port))  # type: ignore[union-attr]
+            sock.sendto(pkt, (self.host, self.port))
             self.health.sent += 1
             if self.health.state != "ok":
                 self.health.set("ok", f"{self.host}:{self.port}")
@@ -304,10 +306,12 @@ class OscReceiver(Port):
             if s is self.sock:
                 self._accept()
                 continue
-            dec = self._clients.get(s)  # type: ignore[call-overload]
+            if not isinstance(s, socket.socket):  # never: only the listener and its connections are registered
+                continue
+            dec = self._clients.get(s)
             if dec is None:
                 continue
-            chunks, closed = read_stream(s)  # type: ignore[arg-type]
+            chunks, closed = read_stream(s)
             before = dec.errors
             for data, now in chunks:
                 for packet in dec.feed(data):
@@ -315,9 +319,9 @@ class OscReceiver(Port):
             if dec.errors != before:
                 self.bad_packets(dec.errors - before)
             if chunks:
-                self._last_data[s] = time.monotonic()  # type: ignore[index]
+                self._last_data[s] = time.monotonic()
             if closed:  # the sender closed: what it sent is kept
-                self._drop(s)  # type: ignore[arg-type]
+                self._drop(s)
         now = time.monotonic()
         if now >= self._next_idle_check:  # twice a second is enough: the timeout is seconds
             self._next_idle_check = now + 0.5

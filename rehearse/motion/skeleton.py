@@ -73,7 +73,7 @@ class Skeleton:
             and np.array_equal(self.offsets, other.offsets)
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # unhashable on purpose (equality compares arrays); typeshed types __hash__ as a method
 
     @property
     def joint_count(self) -> int:

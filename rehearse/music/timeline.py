@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
+from typing import overload
 
 import numpy as np
 
@@ -315,7 +316,7 @@ class TempoMap:
         meter_by_tick: dict[int, Meter] = {}
         for m in meters:
             tick, num, den = int(m[0]), int(m[1]), int(m[2])
-            grouping = tuple(m[3]) if len(m) > 3 else ()  # type: ignore[misc]
+            grouping = tuple(m[3]) if len(m) > 3 else ()
             if tick < 0:
                 raise TimelineError(f"meter at negative tick {tick}")
             if num < 1 or den < 1:
@@ -482,7 +483,14 @@ class TempoMap:
         """Number of measures of the song (to the end of its last event)."""
         return len(self._m_start)
 
-    def ticks_to_measure_beat(self, ticks: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @overload
+    def ticks_to_measure_beat(self, ticks: float) -> tuple[int, float]: ...
+    @overload
+    def ticks_to_measure_beat(self, ticks: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def ticks_to_measure_beat(
+        self, ticks: float | Sequence[float] | np.ndarray
+    ) -> tuple[int, float] | tuple[np.ndarray, np.ndarray]:
         """(measure, beat) at ``ticks``: measure 1-based int, beat 1-based float in the meter's unit."""
         tk = np.atleast_1d(_as_array(ticks))
         starts = self._m_start
@@ -505,7 +513,7 @@ class TempoMap:
             measure[last] = (n + k).astype(np.int64)
         beat = 1.0 + (tk - start) / beat_ticks
         if np.ndim(ticks) == 0:
-            return int(measure[0]), float(beat[0])  # type: ignore[return-value]
+            return int(measure[0]), float(beat[0])
         return measure, beat
 
     def measure_beat_to_ticks(
@@ -523,7 +531,14 @@ class TempoMap:
         out = start + (b - 1.0) * beat_ticks
         return _unwrap(out, measure if np.ndim(measure) else beat)
 
-    def seconds_to_measure_beat(self, seconds: float | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @overload
+    def seconds_to_measure_beat(self, seconds: float) -> tuple[int, float]: ...
+    @overload
+    def seconds_to_measure_beat(self, seconds: Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def seconds_to_measure_beat(
+        self, seconds: float | Sequence[float] | np.ndarray
+    ) -> tuple[int, float] | tuple[np.ndarray, np.ndarray]:
         """(measure, beat) at the given seconds on the clock (vectorised)."""
         s = np.atleast_1d(_as_array(seconds))
         idx = self._mb_index(s)
@@ -536,7 +551,7 @@ class TempoMap:
             measure[outside] = m2
             beat[outside] = b2
         if np.ndim(seconds) == 0:
-            return int(measure[0]), float(beat[0])  # type: ignore[return-value]
+            return int(measure[0]), float(beat[0])
         return measure, beat
 
     def measure_beat_to_seconds(
@@ -660,7 +675,7 @@ class TempoMap:
     def __eq__(self, other: object) -> bool:
         return isinstance(other, TempoMap) and self.same_timeline(other)
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # unhashable on purpose (equality compares arrays); typeshed types __hash__ as a method
 
     def to_json(self) -> dict:
         """The timeline as the ``rehearse timeline --json`` contract (plus exact fields).
