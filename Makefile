@@ -38,6 +38,7 @@ apt:
 # in one process, and the peers that are one per machine (jackd's server name) take a file lock.
 test: $(STAMP) apt
 	$(PY) -m ruff check rehearse drivers tests bench
+	$(PY) -m mypy  # the modules [tool.mypy] files lists (~35 s cold); that list grows to the whole package
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
 
 # The API reference from the docstrings: the public layer (rehearse and its subpackages) as HTML in docs/api/
