@@ -209,6 +209,20 @@ class Show:
         for g in self.groups:
             yield from g.walk()
 
+    def group_depths(self) -> dict[str, tuple[int, set[str]]]:
+        """Group id -> (its nesting depth, 0 for a top-level group; its members): an inner group's entry wins
+        over an outer one's where both give a dancer a step (synthesis and `show diff` read the timeline so)."""
+        out: dict[str, tuple[int, set[str]]] = {}
+
+        def walk(g: Group, depth: int) -> None:
+            out[g.id] = (depth, set(g.members))
+            for s in g.subgroups:
+                walk(s, depth + 1)
+
+        for g in self.groups:
+            walk(g, 0)
+        return out
+
     def group(self, group_id: str) -> Group:
         """The group with this id at any depth (ShowError naming near matches if there is none)."""
         for g in self.all_groups():

@@ -421,15 +421,7 @@ def _steps_by_measure(show: Show, dancer: str) -> list[tuple | None]:
     the dancer's own entries win over groups', an inner group's over an outer one's, a later entry at the
     same level over an earlier one (as synthesis reads the timeline)."""
     M = show.music.tempo_map.measure_count
-    depth: dict[str, tuple[int, set[str]]] = {}
-
-    def walk(g: Any, d: int) -> None:
-        depth[g.id] = (d, set(g.members))
-        for s in g.subgroups:
-            walk(s, d + 1)
-
-    for g in show.groups:
-        walk(g, 0)
+    depth = show.group_depths()
     owner: list[tuple | None] = [None] * M
     level = [-1] * M
     for s in show.steps:

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RehearseError
+from ..files import read_text
 from ..show.document import Stage, Wing
 from ..tomltext import parse_toml
 
@@ -229,18 +230,7 @@ def venue_from_text(text: str, name: str = "venue.toml") -> Venue:
 
 def load_venue(path: str | Path) -> Venue:
     """Read a venue TOML file (:class:`VenueError` naming the file for anything wrong with it)."""
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise VenueError(f"{p}: cannot read the venue file ({exc.strerror or exc})") from None
-    if len(data) > MAX_VENUE_BYTES:
-        raise VenueError(f"{p}: larger than {MAX_VENUE_BYTES} bytes; not a venue file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise VenueError(f"{p}: byte {exc.start}: not UTF-8 text") from None
-    return venue_from_text(text, str(p))
+    return venue_from_text(read_text(path, MAX_VENUE_BYTES, VenueError, "a venue file"), str(path))
 
 
 _SIZE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*[x×X*]\s*(\d+(?:\.\d+)?)\s*(?:m)?\s*$")

@@ -69,7 +69,7 @@ from .sequencing import Feedback, NoSequenceError, SpecError, SpecItem, StepSequ
 
 TYPE_CHECKING = False  # (type checkers read it as True)
 if TYPE_CHECKING:
-    from ..show.document import Group, Show
+    from ..show.document import Show
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
 TIME_WARP_STRENGTH = 0.05
@@ -227,20 +227,6 @@ class Run:
 # -- the specification ------------------------------------------------------------------------
 
 
-def _group_depths(show: Show) -> dict[str, tuple[int, set[str]]]:
-    """Group id -> (nesting depth, 0 for top level; its members)."""
-    out: dict[str, tuple[int, set[str]]] = {}
-
-    def walk(g: Group, depth: int) -> None:
-        out[g.id] = (depth, set(g.members))
-        for s in g.subgroups:
-            walk(s, depth + 1)
-
-    for g in show.groups:
-        walk(g, 0)
-    return out
-
-
 def _item(entry: StepEntry, index: int, measures: int, at_start: bool, at_end: bool) -> tuple[SpecItem, str | None]:
     """The spec item of ``measures`` measures of show.steps[``index``], and the style of its upper body (None:
     the clip's own)."""
@@ -267,7 +253,7 @@ def dancer_runs(show: Show, dancer: str, song_measures: int) -> list[Run]:
 
     SynthesisError when an entry runs past the song's end (naming the measure) or has a bad constraint.
     """
-    depths = _group_depths(show)
+    depths = show.group_depths()
     steps: list[StepEntry] = list(show.steps)
     owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
     level = np.full(song_measures, -1, dtype=np.int64)

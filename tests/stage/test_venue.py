@@ -90,7 +90,7 @@ def test_a_mistake_is_one_line_naming_file_line_and_field(text, message):
 
 
 def test_a_missing_file_is_named(tmp_path):
-    with pytest.raises(VenueError, match="cannot read the venue file"):
+    with pytest.raises(VenueError, match=r"nowhere\.toml: cannot read: No such file"):
         load_venue(tmp_path / "nowhere.toml")
 
 
