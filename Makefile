@@ -39,6 +39,7 @@ apt:
 test: $(STAMP) apt
 	$(PY) -m ruff check rehearse drivers tests bench
 	$(PY) -m mypy  # the modules [tool.mypy] files lists (~35 s cold); that list grows to the whole package
+	$(VENV)/bin/lint-imports --no-cache  # .importlinter: the layers of DESIGN.md, no import cycle, drivers apart
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25
 
 # The API reference from the docstrings: the public layer (rehearse and its subpackages) as HTML in docs/api/
