@@ -271,6 +271,8 @@ def _source(args: argparse.Namespace):
             if ref and not args.skeleton:
                 args.skeleton = ref
         stream = {"preset": "axis_neuron", "space": "channels"}
+        if transport == "udp":  # binary BVH over UDP has no frame number: the take is renumbered from arrivals
+            stream["numbered"] = "arrival"
     return kind, clip, preset, stream, transport, host, port
 
 

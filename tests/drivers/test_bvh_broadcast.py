@@ -180,3 +180,19 @@ def test_both_receivers_refuse_a_layout_without_channels_or_frame_time() -> None
                  lambda: BvhBinaryReceiver(0, port=0), lambda: BvhBinaryReceiver(3, port=0, frame_time=-1.0)):
         with pytest.raises(ValueError, match="channels must be >= 1 and the frame time positive"):
             make()
+
+
+def test_binary_frames_over_udp_count_a_hiccup_as_no_drop() -> None:
+    """Binary BVH over UDP has no frame number: a frame held 1.6 frames by a busy receiver, then a burst, is
+    not counted as a drop (the delay is taken back), while a frame really lost still is."""
+    from rehearse.drivers.bvh_broadcast import BvhBinaryReceiver, encode_binary_frame
+    from tests.drivers.test_osc_mocap_arrival import FT, _arrivals, _hiccup
+
+    t = _hiccup(_arrivals(40, 7), 15, 1.6)
+    keep = np.ones(40, bool)
+    keep[30] = False  # lost on the way
+    with BvhBinaryReceiver(6, port=0, frame_time=FT) as rx:
+        out: list = []
+        for k, x in zip(np.arange(40)[keep], t[keep], strict=True):
+            rx.feed(encode_binary_frame(0, "dancer", np.full(6, float(k))), float(x), out)
+    assert len(out) == 39 and rx.stats.dropped == 1 and rx.stats.junk == 0
