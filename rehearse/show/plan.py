@@ -37,6 +37,7 @@ import numpy as np
 from ..errors import RehearseError
 
 Pose = tuple[float, float, float]  # x m, y m, facing deg
+_NUMBERS = (float, int, np.floating, np.integer)  # what a sample may hold (bool is an int: refused apart)
 
 
 class PlanError(RehearseError, ValueError):
@@ -226,9 +227,16 @@ def _frames(v: Any, dancers: list[str], path: str) -> np.ndarray:
         if k not in v:
             raise PlanError(f"{path}.{k}: is missing (every dancer of the plan has samples)")
         samples = v[k]
-        # exact JSON numbers only: numpy would take "1.5" and true as 1.5 and 1.0 (the schema leaves these to us)
-        if not isinstance(samples, list) or not all(
-                isinstance(s, list) and all(type(x) is float or type(x) is int for x in s) for s in samples):
+        # numbers only: numpy would take "1.5" and true as 1.5 and 1.0 (the schema leaves the samples to us);
+        # a plan built in code may hold numpy's own numbers and rows
+        if isinstance(samples, np.ndarray):
+            ok = samples.dtype.kind in "iuf"
+        else:
+            ok = isinstance(samples, list | tuple) and all(
+                isinstance(s, list | tuple | np.ndarray)
+                and all(isinstance(x, _NUMBERS) and type(x) is not bool for x in s)
+                for s in samples)
+        if not ok:
             raise PlanError(f"{path}.{k}: expected a list of [x m, y m, facing deg] numbers")
         try:
             a = np.array(samples, dtype=float)
