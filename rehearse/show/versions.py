@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..motion.rotations import wrap_deg
 from ..music.timeline import TempoMap
 from .cues import FloorAction, number_key
 
@@ -481,7 +482,7 @@ def _dancer_changes(old: Show, new: Show, dancer: str, mm: MeasureMap, om: Marks
                 continue
             a, b = om.ends[o, io], nm.ends[n, jn]
             dist = float(np.hypot(*(b[:2] - a[:2])))
-            turn = abs((float(b[2]) - float(a[2]) + 180.0) % 360.0 - 180.0)
+            turn = abs(float(wrap_deg(float(b[2]) - float(a[2]))))
             data = {"old": [round(float(v), 3) for v in a], "new": [round(float(v), 3) for v in b]}
             if dist > MARK_TOL_M:
                 data["moved_m"] = round(dist, 3)

@@ -180,7 +180,8 @@ def _wrap(text: str, width: int, lines: int = 3) -> str:
 
 
 def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> Any:
-    """The stage manager's page (a matplotlib Figure): the song's changes, every changed cue, who has changes."""
+    """The stage manager's page (a matplotlib Figure): the song's changes, the formations and motion segments
+    changed, every changed cue, who has changes."""
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=PAGE)
@@ -192,6 +193,18 @@ def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> An
         y -= 0.03
         fig.text(0.05, y, c.text, fontsize=8.5, color=WARN)
     if not diff.song:
+        y -= 0.03
+        fig.text(0.05, y, "no change", fontsize=8.5, color=MUTED)
+    y -= 0.05
+    fig.text(0.04, y, "Formations and motion segments", fontsize=11, weight="bold", color=INK)
+    moves = [*diff.formations, *diff.segments]
+    for c in moves[:4]:
+        y -= 0.03
+        fig.text(0.05, y, c.text, fontsize=8.5, color=WARN)
+    if len(moves) > 4:
+        y -= 0.03
+        fig.text(0.05, y, f"... and {len(moves) - 4} more (`rehearse show diff` lists them)", fontsize=8, color=WARN)
+    if not moves:
         y -= 0.03
         fig.text(0.05, y, "no change", fontsize=8.5, color=MUTED)
     y -= 0.05

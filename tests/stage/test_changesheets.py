@@ -11,7 +11,13 @@ import pytest  # noqa: E402
 
 from rehearse.music.timeline import TempoMap  # noqa: E402
 from rehearse.show.document import Show, new_show  # noqa: E402
-from rehearse.stage.changesheets import changes, dancer_page, render_change_sheets, show_marks  # noqa: E402
+from rehearse.stage.changesheets import (  # noqa: E402
+    changes,
+    dancer_page,
+    render_change_sheets,
+    show_marks,
+    stage_manager_page,
+)
 from rehearse.stage.choreography import demo_group_motion  # noqa: E402
 from rehearse.stage.errors import StageError  # noqa: E402
 
@@ -96,3 +102,15 @@ def test_sheets_are_written_as_pdf_and_png_for_every_dancer_and_the_stage_manage
     assert [(c.number, c.kind) for c in diff.cues] == [("2", "moved")]
     with pytest.raises(StageError, match="no dancer 'd9'"):
         render_change_sheets(diff, old, new, tmp_path / "sheets", dancers=["d9"])
+
+
+def test_the_stage_managers_page_names_the_moved_formation_and_the_moved_cue(versions):
+    old, new = versions
+    diff = changes(old, new)
+    text = _texts(stage_manager_page(diff, new, ("a", "b")))
+    plt.close("all")
+    assert "Formations and motion segments" in text and "'line'" in text and "upstage" in text, text
+    assert "moved" in text and "Chorus" in text
+    same = _texts(stage_manager_page(changes(old, old), old, ("a", "a")))
+    plt.close("all")
+    assert same.count("no change") == 3  # song, formations and segments, cues
