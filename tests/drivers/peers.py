@@ -8,6 +8,7 @@ stops it by its own PID on exit.  Callers check for the program first with
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import pwd
@@ -122,6 +123,11 @@ class Olad:
         self.log = folder / "olad.log"
 
     def start(self) -> Olad:
+        if "artnet" in self.plugins and not self.netns:
+            # Art-Net's port 6454 is one per host: a second olad (another test file on the other worker) or a
+            # rehearse node bound there first would take this one's ArtDmx, so they take turns
+            self._lock = open(Path(tempfile.gettempdir()) / "rehearse-tests-artnet-6454.lock", "w")  # noqa: SIM115
+            fcntl.flock(self._lock, fcntl.LOCK_EX)
         self.conf.mkdir(parents=True, exist_ok=True)
         for name in OLA_PLUGINS:
             opts = self.plugins.get(name)
@@ -192,6 +198,9 @@ class Olad:
             self.proc = None
         if getattr(self, "_logf", None):
             self._logf.close()
+        if getattr(self, "_lock", None):
+            self._lock.close()  # releases the flock
+            self._lock = None
 
     def __enter__(self) -> Olad:
         return self.start()
@@ -214,8 +223,6 @@ class Jackd:
         self.log = folder / "jackd.log"
 
     def start(self) -> Jackd:
-        import fcntl
-
         # one server name means one server at a time on this machine: a second test session (another
         # checkout, a helper) waits here instead of sharing, and then killing, the first one's server
         self._lock = open(Path(tempfile.gettempdir()) / f"{self.name}.lock", "w")  # noqa: SIM115 - held until close
