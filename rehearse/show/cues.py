@@ -547,12 +547,7 @@ class CueList:
     def of(cls, cues: Iterable[Cue], where: str = "$.cues") -> CueList:
         """The cues (in document order, as :attr:`Show.cues <rehearse.show.document.Show.cues>` holds them)
         in number order; numerically equal numbers are a CueError naming both positions (``where[i]``)."""
-        cues = tuple(cues)
-        seen: dict[tuple, int] = {}
-        for i, c in enumerate(cues):
-            if c.key in seen:
-                raise CueError(f"{where}[{i}].number: cue {c.number!r} duplicates {where}[{seen[c.key]}]")
-            seen[c.key] = i
+        cues = _no_duplicates(tuple(cues), where)
         return cls(tuple(sorted(cues, key=lambda c: c.key)))
 
     def index(self, number: str) -> int:
@@ -584,8 +579,16 @@ def cues_from_json(objs: Any, where: str = "$.cues") -> tuple[Cue, ...]:
     (numerically equal) are a CueError naming both JSON paths, as every other problem names its path."""
     if not isinstance(objs, list):
         raise CueError(f"{where}: expected a list of cues, got {_show(objs)}")
-    cues = tuple(parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs))
-    CueList.of(cues, where)  # the duplicate check
+    return _no_duplicates(tuple(parse_cue(o, f"{where}[{i}]") for i, o in enumerate(objs)), where)
+
+
+def _no_duplicates(cues: tuple[Cue, ...], where: str) -> tuple[Cue, ...]:
+    """``cues`` (document order), or a CueError naming both positions of numerically equal numbers."""
+    seen: dict[tuple, int] = {}
+    for i, c in enumerate(cues):
+        if c.key in seen:
+            raise CueError(f"{where}[{i}].number: cue {c.number!r} duplicates {where}[{seen[c.key]}]")
+        seen[c.key] = i
     return cues
 
 
