@@ -55,17 +55,15 @@ class ChangesDialog(ReportDialog):
         heading = (f"{titles[0]} → {titles[1]}: no change" if diff.empty else
                    f"{titles[0]} → {titles[1]}: changes for {n} of {len(diff.dancers)} dancers")
         super().__init__(parent, "What changed", heading, diff.lines())
-        self.diff, self.old, self.new, self.titles = diff, old, new, titles
-        self.written: list[Path] = []
+        self.diff, self.old, self.new, self.titles, self._heading = diff, old, new, titles, heading
         self.add_button("Write Sheets…", self._sheets_dialog)
 
     def write_sheets(self, folder: str | Path, dancers: list[str] | None = None) -> list[Path]:
         """The stage manager's page and one per dancer (or only ``dancers``'), PDF and PNG, into ``folder``;
         the files written."""
-        self.written = render_change_sheets(self.diff, self.old, self.new, folder, titles=self.titles,
-                                            dancers=dancers)
-        self.heading.setText(f"{self.heading.text()} — {len(self.written)} sheet files in {folder}")
-        return self.written
+        written = render_change_sheets(self.diff, self.old, self.new, folder, titles=self.titles, dancers=dancers)
+        self.heading.setText(f"{self._heading} — {len(written)} sheet files in {folder}")  # the last write's
+        return written
 
     def _sheets_dialog(self) -> None:
         folder = QFileDialog.getExistingDirectory(self, "Write the change sheets into")
