@@ -18,6 +18,7 @@ from rehearse.drivers.bvh_broadcast import (
     encode_frame,
     parse_frame,
 )
+from rehearse.drivers.osc.mocap import number_in_hindsight
 from rehearse.drivers.sim_studio import SimBvhServer, SimSettings
 from tests.conftest import BUNDLED
 
@@ -172,7 +173,20 @@ def test_binary_frames_over_udp_from_the_simulated_studio() -> None:
         server.stop()
     assert len(got) >= 100 and rx.stats.junk == 0
     np.testing.assert_allclose(got[0].values, clip.values[0], rtol=1e-6, atol=1e-5)  # float32 on the wire
-    assert rx.stats.dropped >= 1 and got[-1].index + 1 == len(got) + rx.stats.dropped  # the losses are counted
+    # the header has no frame number: each frame's own number is where its values lie in the clip (longer than
+    # the run, so never looped).  Numbers come from arrival times, taken in Python after select(): on an idle
+    # machine they are exact, but at 120 Hz a busy one (two test workers, or four busy loops per core) delays a
+    # frame by two or three frame times now and then, and a frame delayed just before a loss cannot be told
+    # from the lost one by its time alone: the count may be one off, and a frame may sit one slot off its own
+    truth = np.array([int(np.argmin(np.abs(clip.values - f.values).max(axis=1))) for f in got])
+    assert truth[-1] < len(clip.values) and np.all(np.diff(truth) > 0)
+    lost = int(truth[-1] - truth[0] + 1 - len(got))
+    assert lost >= 1 and abs(rx.stats.dropped - lost) <= 1  # the losses are counted, delays are not
+    live = np.array([f.index for f in got])  # after a delay taken for a drop, numbered ``ahead`` too high
+    assert live[-1] - live[0] + 1 - len(got) == rx.stats.dropped + rx._arrivals.ahead
+    again = number_in_hindsight(live, np.array([f.receive_time for f in got]), clip.frame_time)
+    off = (again - again[0]) - (truth - truth[0])
+    assert np.abs(off - np.median(off)).max() <= 1  # in hindsight every frame is within a slot of its own
 
 
 def test_both_receivers_refuse_a_layout_without_channels_or_frame_time() -> None:
