@@ -28,8 +28,8 @@ from rehearse.library import BUNDLED_DANCE_TAKES  # noqa: E402
 from rehearse.motion.bvh import read_bvh  # noqa: E402
 from rehearse.motion.skeleton import Motion  # noqa: E402
 from rehearse.music.timeline import TempoMap  # noqa: E402
+from rehearse.render.preview import render_preview  # noqa: E402
 from rehearse.show.document import Stage  # noqa: E402
-from rehearse.synth.preview import render_preview  # noqa: E402
 
 
 def main() -> int:

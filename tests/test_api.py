@@ -20,7 +20,7 @@ from tests.conftest import REPO, missing
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 # packages whose public names load on first use (rehearse/_lazy.py); motion, library and synth import eagerly
 LAZY = ["rehearse", "rehearse.music", "rehearse.show", "rehearse.stage", "rehearse.cues", "rehearse.record",
-        "rehearse.track"]
+        "rehearse.track", "rehearse.render"]
 PUBLIC = [*LAZY, "rehearse.motion", "rehearse.library", "rehearse.synth"]
 HEAVY = ("numpy", "scipy", "cv2", "matplotlib", "PySide6", "mido", "librosa", "jsonschema", "sounddevice")
 

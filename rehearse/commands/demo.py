@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
     from ..music.edits import apply_edits, change_list
     from ..music.midifile import conductor_bytes, read_tempo_map
-    from ..music.plot import plot_timeline
+    from ..render.timeline_plot import plot_timeline
     from ..show.document import load_show, new_show, save_show
 
     if args.song == "-":
@@ -219,7 +219,8 @@ def run(args: argparse.Namespace) -> int:
 
     step(_studio_take(out))
 
-    from ..stage.choreography import demo_group_motion, write_group_motion_outputs
+    from ..render.group_motion import write_group_motion_outputs
+    from ..stage.choreography import demo_group_motion
 
     demo_group_motion(show)
     files = write_group_motion_outputs(show, out / "stage") + _plan_with_sound(out)

@@ -56,7 +56,7 @@ def write_preview(show, plan, output: str | Path, scale: float = 60.0, audio: st
 
     from ..music.audio import mux_audio, recording_for
     from ..music.song import MIDI_SUFFIXES
-    from ..stage.preview import write_video
+    from ..render.plan_video import write_video
 
     out = Path(output)
     if audio is None:

@@ -153,7 +153,7 @@ def _add_merge(p: argparse.ArgumentParser) -> None:
 def _run_diff(args: argparse.Namespace) -> int:
     """`show diff`: print the diff (or its JSON), write the sheets when asked; 0 when nothing changed, 1 when
     something did."""
-    from ..stage.changesheets import changes, render_change_sheets
+    from ..render.changesheets import changes, render_change_sheets
 
     old, new = _two_shows(args.old, args.new)
     diff = changes(old, new)

@@ -45,8 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..errors import RehearseError
     from ..progress import progress
+    from ..render.storyboard import render
     from ..stage.plan import evaluate
-    from ..stage.storyboard import render
     from .plan import limits_from_config
 
     to_stdout = is_stdio(args.output)

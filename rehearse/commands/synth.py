@@ -181,7 +181,7 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
 
 def write_preview(result: object, show: object, library: object, out: Path) -> list[Path]:
     """preview.mp4 and a PNG per measure of every synthesized dancer in ``out``; returns the paths."""
-    from ..synth.preview import render_preview
+    from ..render.preview import render_preview
 
     if not result.motions:  # type: ignore[attr-defined]
         return []

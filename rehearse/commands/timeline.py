@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
     if args.plot:
-        from ..music.plot import plot_timeline
+        from ..render.timeline_plot import plot_timeline
 
         with writable(args.plot, ".png") as out:
             plot_timeline(tm, out)

@@ -69,8 +69,8 @@ def figure_of(motion: Motion, colour: str = "#2b6cb0", name: str = "", scale: fl
 
 def stage_figure(motion: Motion, colour: str, name: str, scale: float | None = None, lift: float = 0.35) -> Figure:
     """A synthesized dancer on the stage (metres, x stage left, y upstage), by the synthesis's own mapping
-    (:func:`rehearse.synth.preview.stage_points`), seen from the house with upstage drawn ``lift`` higher."""
-    from ..synth.preview import stage_points
+    (:func:`rehearse.render.preview.stage_points`), seen from the house with upstage drawn ``lift`` higher."""
+    from ..render.preview import stage_points
 
     up = up_axis(motion)
     if scale is None:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from PySide6.QtWidgets import QDialog, QFileDialog, QHBoxLayout, QLabel, QPlainTextEdit, QPushButton, QVBoxLayout
 
+from ..render.changesheets import changes, render_change_sheets
 from ..show.document import Show, load_show, save_show
 from ..show.versions import ShowDiff
-from ..stage.changesheets import changes, render_change_sheets
 from ..stage.refit import RefitReport, refit
 from ..stage.venue import Venue, load_venue, venue_from_size
 

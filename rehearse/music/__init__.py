@@ -29,7 +29,6 @@ _EXPORTS = {
     **dict.fromkeys(("Alignment", "AlignmentError", "align"), ".alignment"),
     **dict.fromkeys(("Audio", "AudioError", "load_audio", "render_midi_to_wav"), ".audio"),
     **dict.fromkeys(("PlaybackError", "recording_clock"), ".playback"),
-    **dict.fromkeys(("plot_timeline",), ".plot"),
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
@@ -41,7 +40,6 @@ if TYPE_CHECKING:
     from .edits import EditError, apply_edit, apply_edits, change_list
     from .midifile import MidiFileError, SongFile, conductor_bytes, read_song, read_tempo_map, song_from_bytes
     from .playback import PlaybackError, recording_clock
-    from .plot import plot_timeline
     from .song import load_song_map, tempo_file_for
     from .tempofile import TempoFileError, read_tempo_file, tempo_file_text, tempo_map_from_sections
     from .timeline import BeatGrid, Marker, Measure, Meter, Tempo, TempoMap, TimelineError, parse_grouping, parse_meter
@@ -53,7 +51,7 @@ __all__ = [
     "TempoFileError", "apply_edit", "apply_edits", "change_list", "EditError", "ClickTrack", "click_track",
     "click_midi_bytes", "click_audio", "with_count_in", "wav_bytes", "BeatAnalysis", "BeatError", "analyse_file",
     "tempo_map_from_audio", "fix_timeline", "Alignment", "AlignmentError", "align", "Audio", "AudioError",
-    "load_audio", "render_midi_to_wav", "PlaybackError", "recording_clock", "plot_timeline",
+    "load_audio", "render_midi_to_wav", "PlaybackError", "recording_clock",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

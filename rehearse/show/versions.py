@@ -117,7 +117,7 @@ def _plan_marks(show: Show) -> Marks | None:
 
 def stored_marks(show: Show) -> Marks | None:
     """The marks of ``show``'s stored plan, or None when it stores none (then evaluate one:
-    :func:`rehearse.stage.changesheets.show_marks`)."""
+    :func:`rehearse.render.changesheets.show_marks`)."""
     return _plan_marks(show)
 
 

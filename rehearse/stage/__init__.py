@@ -16,7 +16,7 @@ Conventions used everywhere in this package
   the downbeat of ``first`` to the end of ``last`` (inclusive).
 
 Public API (nothing heavy is imported here: ``from rehearse.stage import evaluate, layout``
-loads each name on first use; the pictures and video only from their modules)
+loads each name on first use)
 -------------------------------------------------------------------------------------------
 * :func:`rehearse.stage.plan.evaluate` ``(show, fps=30, limits=None) -> Plan``: the
   plan of a show; ``Plan.positions`` (F, n, 2) m, ``Plan.facing`` (F, n) deg at
@@ -30,7 +30,7 @@ loads each name on first use; the pictures and video only from their modules)
 * :func:`rehearse.stage.matching.match` ``(start, marks, mode, allowed) -> Assignment``.
 * :func:`rehearse.stage.avoidance.steer`, :func:`rehearse.stage.rules.simulate`,
   :func:`rehearse.stage.trajectories.group_along_path`: the motion pieces on arrays.
-* :func:`rehearse.stage.storyboard.render`, :func:`rehearse.stage.preview.write_video`,
+* :func:`rehearse.render.storyboard.render`, :func:`rehearse.render.plan_video.write_video`,
   :func:`rehearse.stage.choreography.demo_group_motion` and
   :func:`~rehearse.stage.choreography.write_group_motion_outputs`.
 """
@@ -51,13 +51,13 @@ _EXPORTS = {
         "Segment", "formation_from_json", "formation_to_json", "formation_from_positions",
     ), ".document"),
     **dict.fromkeys(("StageError",), ".errors"),
-    **dict.fromkeys(("demo_group_motion", "write_group_motion_outputs"), ".choreography"),
+    **dict.fromkeys(("demo_group_motion",), ".choreography"),
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
 if TYPE_CHECKING:
     from .avoidance import Steering, steer
-    from .choreography import demo_group_motion, write_group_motion_outputs
+    from .choreography import demo_group_motion
     from .document import Segment, formation_from_json, formation_from_positions, formation_to_json
     from .errors import StageError
     from .feasibility import Limits
@@ -71,7 +71,6 @@ __all__ = [
     "Plan", "evaluate", "plan_json", "plan_from_json", "Limits", "Formation", "Marks", "layout", "Assignment",
     "match", "Rule", "simulate", "group_along_path", "Steering", "steer", "Segment", "formation_from_json",
     "formation_to_json", "formation_from_positions", "StageError", "demo_group_motion",
-    "write_group_motion_outputs",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

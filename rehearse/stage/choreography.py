@@ -11,7 +11,7 @@ line for the bow.  The spans scale to the song's measures.
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ..show.model import formations_from_json, segments_from_json
 from .errors import StageError
@@ -78,23 +78,3 @@ def demo_group_motion(show: Show, group: str | None = None, first: int = 1, last
     show.formations = [f for f in show.formations if f.name not in names] + formations_from_json(FORMATIONS)
     show.segments = segments_from_json(segments)
     return show
-
-
-def write_group_motion_outputs(show: Show, out_dir: Any, fps: float = 30.0, dpi: int = 110) -> list:
-    """Plan ``show`` (stored into ``show.plan``), then write into ``out_dir``: ``storyboard.pdf``,
-    its pages as ``storyboard-NN.png`` (sections, then one spike sheet per dancer) and
-    ``plan.mp4``.  Returns the paths written; the caller saves the show.
-    """
-    from pathlib import Path
-
-    from .plan import evaluate, stored_plan
-    from .preview import write_video
-    from .storyboard import render
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    plan = evaluate(show, fps=fps)
-    show.plan = stored_plan(plan)
-    files = render(show, plan, out / "storyboard.pdf", png=True, dpi=dpi)
-    write_video(show, plan, out / "plan.mp4")
-    return files + [out / "plan.mp4"]

@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..show.model import Segment
-from .formations import bearing_to_vector
-from .plan import Plan
+from ..stage.formations import bearing_to_vector
+from ..stage.plan import Plan
 
 if TYPE_CHECKING:
     from ..show.document import Show
@@ -235,7 +235,7 @@ def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> An
 def _draw_intent(ax: Any, show: Show, seg: Segment, plan: Plan, f0: int) -> None:
     """What the choreographer drew: a sketched path, attractors and repellers, a cross-over axis."""
     if seg.type == "sketch" and seg.path:
-        from .trajectories import catmull_rom
+        from ..stage.trajectories import catmull_rom
 
         pts = np.asarray(seg.path, dtype=float).reshape(-1, 2)
         curve = catmull_rom(pts) if seg.spline else pts
@@ -292,7 +292,7 @@ def _legend(fig: Any, show: Show, plan: Plan, active: list[int]) -> None:
 
 def marks_of(show: Show, plan: Plan, i: int) -> list[Mark]:
     """The marks dancer ``i`` hits: where they are at the start and at the end of each of their segments."""
-    from .feasibility import in_wings
+    from ..stage.feasibility import in_wings
 
     ends = sorted({0} | {s.last for k, s in enumerate(show.segments) if (plan.segment[:, i] == k).any()})
     moves = sorted({s.first for k, s in enumerate(show.segments)

@@ -1,4 +1,4 @@
-"""rehearse.stage.changesheets: "what changed for me", a page per dancer and one for the stage manager."""
+"""rehearse.render.changesheets: "what changed for me", a page per dancer and one for the stage manager."""
 
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
 from rehearse.music.timeline import TempoMap  # noqa: E402
-from rehearse.show.document import Show, new_show  # noqa: E402
-from rehearse.stage.changesheets import (  # noqa: E402
+from rehearse.render.changesheets import (  # noqa: E402
     changes,
     dancer_page,
     render_change_sheets,
     show_marks,
     stage_manager_page,
 )
+from rehearse.show.document import Show, new_show  # noqa: E402
 from rehearse.stage.choreography import demo_group_motion  # noqa: E402
 from rehearse.stage.errors import StageError  # noqa: E402
 

@@ -8,8 +8,8 @@ import pytest
 from rehearse.library import BUNDLED_DANCE_TAKES
 from rehearse.motion.bvh import read_bvh
 from rehearse.music.timeline import TempoMap
+from rehearse.render.preview import PreviewError, house_camera, render_preview, stage_points
 from rehearse.show.document import Stage
-from rehearse.synth.preview import PreviewError, house_camera, render_preview, stage_points
 
 cv2 = pytest.importorskip("cv2")
 
@@ -93,8 +93,8 @@ def test_a_show_stage_and_no_tempo_map(salsa, tmp_path):
 def test_demo_preview_renders_a_shows_dancers(tmp_path):
     import shutil
 
+    from rehearse.render.preview import demo_preview
     from rehearse.show.document import new_show, save_show
-    from rehearse.synth.preview import demo_preview
 
     show = new_show(TempoMap.constant(120, (4, 4), 2), 3, "preview test")
     save_show(show, tmp_path / "show.json")

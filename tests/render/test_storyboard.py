@@ -7,11 +7,11 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.music.timeline import TempoMap
+from rehearse.render.storyboard import direction_text, facing_text, marks_of, side_text
 from rehearse.show.document import load_show, new_show, save_show
 from rehearse.show.model import segments_from_json
 from rehearse.stage.choreography import demo_group_motion
 from rehearse.stage.plan import evaluate
-from rehearse.stage.storyboard import direction_text, facing_text, marks_of, side_text
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def test_preview_writes_a_readable_mp4_with_one_frame_per_sample(demo_path, out_
 
 
 def test_write_group_motion_outputs_fills_a_demo_folder(demo_path, tmp_path):
-    from rehearse.stage.choreography import write_group_motion_outputs
+    from rehearse.render.group_motion import write_group_motion_outputs
 
     show = load_show(demo_path)
     show.plan = None

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from .timeline import TempoMap
+from ..music.timeline import TempoMap
 
 
 def plot_timeline(tm: TempoMap, path: str | os.PathLike, title: str | None = None) -> None:

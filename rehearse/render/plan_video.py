@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .formations import bearing_to_vector
-from .plan import Plan
+from ..stage.formations import bearing_to_vector
+from ..stage.plan import Plan
 
 if TYPE_CHECKING:
     from ..show.document import Show

@@ -1,6 +1,6 @@
 """"What changed for me": a page per dancer and one for the stage manager, from a diff of two show versions.
 
-A dancer's page, in the storyboard's style (:mod:`rehearse.stage.storyboard`: the stage from above,
+A dancer's page, in the storyboard's style (:mod:`rehearse.render.storyboard`: the stage from above,
 audience at the bottom, wings, centre line and the 1 m spike grid): only the measures that changed for
 them; on the stage their old marks as dashed rings joined by a dashed line and their new marks as
 their coloured circle with the facing triangle, an arrow from each old mark to its new one and the
@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..show.versions import Change, DancerDiff, Marks, ShowDiff, diff_shows, stored_marks
-from .errors import StageError
+from ..stage.errors import StageError
 from .storyboard import INK, MUTED, PAGE, WARN, draw_dancer, draw_stage
 
 if TYPE_CHECKING:
@@ -39,7 +39,7 @@ def show_marks(show: Show, fps: float = 30.0) -> Marks:
     marks = stored_marks(show)
     if marks is not None:
         return marks
-    from .plan import evaluate
+    from ..stage.plan import evaluate
 
     plan = evaluate(show, fps=fps)
     return Marks.from_samples(plan.dancers, plan.times, plan.positions, plan.facing,
