@@ -243,137 +243,194 @@ def _shifted(count: int, at: int, by: int, new_count: int) -> EditMap:
     return EditMap(tuple(i + 1 + (by if i >= at else 0) for i in range(count)), (1.0,) * count, new_count)
 
 
+@dataclass
+class _EditWork:
+    """One edit being applied: the song's measure rows (changed in place) and what the notes need."""
+
+    tm: TempoMap  # the song before the edit
+    edit: str  # the edit as given, for error messages
+    rows: list[MeasureRow]
+    initial: float  # the tempo at the start, microseconds per quarter note
+    g: dict[str, str]  # the edit's parsed fields
+    old_secs: np.ndarray  # the old measures' start times (s), one past the end
+
+    def build(self) -> TempoMap:
+        return build_from_rows(self.rows, self.initial, self.tm)
+
+    def shift_note(self, new: TempoMap, from_old_measure: int, new_measure: int) -> str:
+        """How far everything from ``from_old_measure`` on moved in time (empty past the edited song's end)."""
+        if from_old_measure > len(self.rows):
+            return ""
+        before = self.old_secs[from_old_measure - 1]
+        after = float(new.measure_start_s(new_measure))
+        return f" Everything from old measure {from_old_measure} now starts at measure {new_measure} ({after - before:+.2f} s)."
+
+    def place(self) -> tuple[int, float, int]:
+        """The edit's ``measure M [beat B]``: (0-based measure, beat, tick offset inside the measure)."""
+        m = _check_measure(self.rows, int(self.g["m"]), self.edit)
+        beat = float(self.g["b"]) if self.g.get("b") else 1.0
+        return m, beat, _beat_offset(self.rows[m], beat, self.edit, self.tm.ticks_per_beat)
+
+
+_Applied = tuple[TempoMap, str, EditMap]
+
+
+def _add_measures(w: _EditWork) -> _Applied:
+    """``add N measures to section 'NAME'``: copies of the section's last measure after it."""
+    rows, g = w.rows, w.g
+    n = int(g["n"])
+    if not 1 <= n <= 10_000:
+        raise EditError(f"{w.edit!r}: expected 1..10000 measures, got {n}")
+    first, last = _find_section(rows, g["name"], w.edit)
+    model = rows[last]
+    new_rows = [MeasureRow(model.numerator, model.denominator, model.grouping, model.full, model.full) for _ in range(n)]
+    if model.end_offset is not None:  # the section ends the song: the end moves with it
+        new_rows[-1].end_offset, model.end_offset = model.full, None
+    rows[last + 1:last + 1] = new_rows
+    new = w.build()
+    bpm = float(new.bpm_at_tick(new.measure_beat_to_ticks(last + 2)))
+    note = (f"Inserted {n} measure{'s' * (n > 1)} of {model.numerator}/{model.denominator} at {bpm:.2f} bpm after "
+            f"measure {last + 1}, the end of section '{g['name']}' (now measures {first + 1}-{last + 1 + n}).")
+    return new, note + w.shift_note(new, last + 2, last + 2 + n), _shifted(len(rows) - n, last + 1, n, len(rows))
+
+
+def _remove_measures(w: _EditWork) -> _Applied:
+    """``remove N measures from section 'NAME'``: its last N measures go; their tempo and markers carry on."""
+    rows, g = w.rows, w.g
+    n = int(g["n"])
+    first, last = _find_section(rows, g["name"], w.edit)
+    if n < 1 or n >= last - first + 1:
+        raise EditError(f"{w.edit!r}: section {g['name']!r} has {last - first + 1} measures; "
+                        f"expected to remove 1..{last - first}")
+    count = len(rows)
+    emap = EditMap(tuple(None if last - n + 1 <= i <= last else i + 1 - (n if i > last else 0) for i in range(count)),
+                   (1.0,) * count, count - n)
+    gone = rows[last - n + 1:last + 1]
+    carried = [t for r in gone for t in r.tempos]
+    moved = [mk for r in gone for mk in r.markers]
+    del rows[last - n + 1:last + 1]
+    follow = last - n + 1
+    if follow < len(rows):
+        if carried and not any(off == 0 for off, _ in rows[follow].tempos):
+            rows[follow].tempos.insert(0, (0, carried[-1][1]))  # keep the tempo that was in force
+        rows[follow].markers = [(0, k, t) for _, k, t in moved] + rows[follow].markers
+    else:
+        rows[-1].end_offset = rows[-1].length
+        rows[-1].markers += [(rows[-1].length - 1, k, t) for _, k, t in moved]
+    new = w.build()
+    note = f"Removed the last {n} measure{'s' * (n > 1)} of section '{g['name']}' (old measures {last - n + 2}-{last + 1})."
+    if moved:
+        note += " Moved marker(s) " + ", ".join(repr(t) for _, _, t in moved) + f" to measure {follow + 1}."
+    return new, note + w.shift_note(new, last + 2, follow + 1), emap
+
+
+def _new_meter(w: _EditWork) -> tuple[int, int, tuple[int, ...], int]:
+    """The meter ``make measures ... M/N [grouping G]`` asks for: (numerator, denominator, grouping, ticks)."""
+    g, tpb = w.g, w.tm.ticks_per_beat
+    try:
+        num, den = parse_meter(g["meter"])
+        grouping = parse_grouping(g["g"], num) if g["g"] else default_grouping(num, den)
+    except TimelineError as exc:
+        raise EditError(f"{w.edit!r}: {exc}") from None
+    full = 4 * tpb * num / den
+    if full != int(full):
+        raise EditError(f"{w.edit!r}: {num}/{den} is not a whole number of ticks at {tpb} ticks per beat")
+    return num, den, grouping, int(full)
+
+
+def _make_meter(w: _EditWork) -> _Applied:
+    """``make measures A-B M/N [grouping G]``: re-meter measures, scaling the events inside them."""
+    rows, g, tpb = w.rows, w.g, w.tm.ticks_per_beat
+    a = _check_measure(rows, int(g["a"]), w.edit)
+    b = _check_measure(rows, int(g["b"] or g["a"]), w.edit)
+    if b < a:
+        raise EditError(f"{w.edit!r}: measures {a + 1}-{b + 1} run backwards")
+    num, den, grouping, full = _new_meter(w)
+    was = sorted({f"{r.numerator}/{r.denominator}" for r in rows[a:b + 1]})
+    # a re-metered measure's beats scale with its length (events inside it are scaled the same way)
+    scale = [1.0] * len(rows)
+    for i in range(a, b + 1):
+        old_beats = rows[i].length / (4 * tpb / rows[i].denominator)
+        scale[i] = num / old_beats if old_beats else 1.0
+    emap = EditMap(tuple(range(1, len(rows) + 1)), tuple(scale), len(rows))
+    for r in rows[a:b + 1]:
+        stretch = full / r.length
+        r.tempos = [(min(int(round(off * stretch)), full - 1), us) for off, us in r.tempos]
+        r.markers = [(min(int(round(off * stretch)), full - 1), k, t) for off, k, t in r.markers]
+        if r.end_offset is not None:
+            r.end_offset = full
+        r.numerator, r.denominator, r.grouping, r.length, r.full = num, den, grouping, full, full
+    new = w.build()
+    span = f"measure {a + 1}" if a == b else f"measures {a + 1}-{b + 1}"
+    group_txt = f" (grouped {'+'.join(map(str, grouping))})" if g["g"] else ""
+    note = f"Made {span} {num}/{den}{group_txt}; they were {' and '.join(was)}."
+    return new, note + w.shift_note(new, b + 2, b + 2), emap
+
+
+def _move_marker(w: _EditWork) -> _Applied:
+    """``move marker 'NAME' to measure M [beat B]`` (markers move no measure)."""
+    rows, g, tpb = w.rows, w.g, w.tm.ticks_per_beat
+    m, beat, off = w.place()
+    found = [(i, j) for i, r in enumerate(rows) for j, (_, _, t) in enumerate(r.markers) if t == g["name"]]
+    if not found:
+        names = [t for r in rows for _, _, t in r.markers]
+        near = difflib.get_close_matches(g["name"], names, n=3)
+        hint = f"; did you mean {', '.join(repr(x) for x in near)}?" if near else ""
+        raise EditError(f"{w.edit!r}: no marker {g['name']!r}{hint}")
+    if len(found) > 1:
+        raise EditError(f"{w.edit!r}: {len(found)} markers are called {g['name']!r}; rename one first")
+    i, j = found[0]
+    old_off, k, t = rows[i].markers.pop(j)
+    old_beat = 1 + old_off / (4 * tpb / rows[i].denominator)
+    rows[m].markers.append((off, k, t))
+    return w.build(), (f"Moved marker '{t}' from measure {i + 1} beat {old_beat:g} "
+                       f"to measure {m + 1} beat {beat:g}."), EditMap.identity(len(rows))
+
+
+def _add_marker(w: _EditWork) -> _Applied:
+    """``add marker|cue 'NAME' at measure M [beat B]``."""
+    m, beat, off = w.place()
+    k = "cue" if w.g["kind"].lower() == "cue" else "marker"
+    w.rows[m].markers.append((off, k, w.g["name"]))
+    return w.build(), f"Added {k} '{w.g['name']}' at measure {m + 1} beat {beat:g}.", EditMap.identity(len(w.rows))
+
+
+def _set_tempo(w: _EditWork) -> _Applied:
+    """``set tempo BPM at measure M [beat B]`` (a tempo moves no measure, only their times)."""
+    m, beat, off = w.place()
+    bpm = float(w.g["bpm"])
+    if not 1 <= bpm <= 1000:
+        raise EditError(f"{w.edit!r}: tempo {bpm:g} bpm is outside 1..1000")
+    us = float(round(60e6 / bpm))
+    if m == 0 and off == 0:
+        w.initial = us
+    else:
+        w.rows[m].tempos = sorted([(o, u) for o, u in w.rows[m].tempos if o != off] + [(off, us)])
+    new = w.build()
+    was = float(w.tm.bpm_at_tick(w.tm.measure_beat_to_ticks(m + 1, beat)))
+    return new, (f"Tempo {bpm:g} bpm from measure {m + 1} beat {beat:g} (was {was:.2f})."
+                 + w.shift_note(new, m + 2, m + 2)), EditMap.identity(len(w.rows))
+
+
+_APPLY = {
+    "add_measures": _add_measures, "remove_measures": _remove_measures, "make_meter": _make_meter,
+    "move_marker": _move_marker, "add_marker": _add_marker, "set_tempo": _set_tempo,
+}
+
+
 def apply_edit_mapped(tm: TempoMap, edit: str) -> tuple[TempoMap, str, EditMap]:
     """Apply one edit; returns the new map, one plain-language line for the musician and the
     :class:`EditMap` from the old measures to the new."""
     text = " ".join(edit.strip().split())
-    rows, initial = measure_rows(tm)
-    tpb = tm.ticks_per_beat
-    old_secs = np.asarray(tm.measure_start_s(np.arange(1, len(rows) + 2)))
-
-    def shift_note(new: TempoMap, from_old_measure: int, new_measure: int) -> str:
-        if from_old_measure > len(rows):
-            return ""
-        before = old_secs[from_old_measure - 1]
-        after = float(new.measure_start_s(new_measure))
-        return f" Everything from old measure {from_old_measure} now starts at measure {new_measure} ({after - before:+.2f} s)."
-
     found = next(((k, m) for k, pat in PATTERNS.items() if (m := pat.match(text))), None)
     if found is None:
         raise EditError(f"{edit!r}: not an edit I know; expected one of: add N measures to section 'NAME' | "
                         "remove N measures from section 'NAME' | make measures A-B M/N | move marker 'NAME' to measure M "
                         "[beat B] | add marker 'NAME' at measure M [beat B] | set tempo BPM at measure M [beat B]")
     kind, mt = found
-    g = mt.groupdict()
-    if kind == "add_measures":
-        n = int(g["n"])
-        if not 1 <= n <= 10_000:
-            raise EditError(f"{edit!r}: expected 1..10000 measures, got {n}")
-        first, last = _find_section(rows, g["name"], edit)
-        model = rows[last]
-        new_rows = [MeasureRow(model.numerator, model.denominator, model.grouping, model.full, model.full) for _ in range(n)]
-        if model.end_offset is not None:  # the section ends the song: the end moves with it
-            new_rows[-1].end_offset, model.end_offset = model.full, None
-        rows[last + 1:last + 1] = new_rows
-        new = build_from_rows(rows, initial, tm)
-        bpm = float(new.bpm_at_tick(new.measure_beat_to_ticks(last + 2)))
-        note = (f"Inserted {n} measure{'s' * (n > 1)} of {model.numerator}/{model.denominator} at {bpm:.2f} bpm after "
-                f"measure {last + 1}, the end of section '{g['name']}' (now measures {first + 1}-{last + 1 + n}).")
-        return new, note + shift_note(new, last + 2, last + 2 + n), _shifted(len(rows) - n, last + 1, n, len(rows))
-    if kind == "remove_measures":
-        n = int(g["n"])
-        first, last = _find_section(rows, g["name"], edit)
-        if n < 1 or n >= last - first + 1:
-            raise EditError(f"{edit!r}: section {g['name']!r} has {last - first + 1} measures; "
-                            f"expected to remove 1..{last - first}")
-        count = len(rows)
-        emap = EditMap(tuple(None if last - n + 1 <= i <= last else i + 1 - (n if i > last else 0) for i in range(count)),
-                       (1.0,) * count, count - n)
-        gone = rows[last - n + 1:last + 1]
-        carried = [t for r in gone for t in r.tempos]
-        moved = [mk for r in gone for mk in r.markers]
-        del rows[last - n + 1:last + 1]
-        follow = last - n + 1
-        if follow < len(rows):
-            if carried and not any(off == 0 for off, _ in rows[follow].tempos):
-                rows[follow].tempos.insert(0, (0, carried[-1][1]))  # keep the tempo that was in force
-            rows[follow].markers = [(0, k, t) for _, k, t in moved] + rows[follow].markers
-        else:
-            rows[-1].end_offset = rows[-1].length
-            rows[-1].markers += [(rows[-1].length - 1, k, t) for _, k, t in moved]
-        new = build_from_rows(rows, initial, tm)
-        note = f"Removed the last {n} measure{'s' * (n > 1)} of section '{g['name']}' (old measures {last - n + 2}-{last + 1})."
-        if moved:
-            note += " Moved marker(s) " + ", ".join(repr(t) for _, _, t in moved) + f" to measure {follow + 1}."
-        return new, note + shift_note(new, last + 2, follow + 1), emap
-    if kind == "make_meter":
-        a = _check_measure(rows, int(g["a"]), edit)
-        b = _check_measure(rows, int(g["b"] or g["a"]), edit)
-        if b < a:
-            raise EditError(f"{edit!r}: measures {a + 1}-{b + 1} run backwards")
-        try:
-            num, den = parse_meter(g["meter"])
-            grouping = parse_grouping(g["g"], num) if g["g"] else default_grouping(num, den)
-        except TimelineError as exc:
-            raise EditError(f"{edit!r}: {exc}") from None
-        full = 4 * tpb * num / den
-        if full != int(full):
-            raise EditError(f"{edit!r}: {num}/{den} is not a whole number of ticks at {tpb} ticks per beat")
-        was = sorted({f"{r.numerator}/{r.denominator}" for r in rows[a:b + 1]})
-        # a re-metered measure's beats scale with its length (events inside it are scaled the same way)
-        scale = [1.0] * len(rows)
-        for i in range(a, b + 1):
-            old_beats = rows[i].length / (4 * tpb / rows[i].denominator)
-            scale[i] = num / old_beats if old_beats else 1.0
-        emap = EditMap(tuple(range(1, len(rows) + 1)), tuple(scale), len(rows))
-        for r in rows[a:b + 1]:
-            scale = int(full) / r.length
-            r.tempos = [(min(int(round(off * scale)), int(full) - 1), us) for off, us in r.tempos]
-            r.markers = [(min(int(round(off * scale)), int(full) - 1), k, t) for off, k, t in r.markers]
-            if r.end_offset is not None:
-                r.end_offset = int(full)
-            r.numerator, r.denominator, r.grouping, r.length, r.full = num, den, grouping, int(full), int(full)
-        new = build_from_rows(rows, initial, tm)
-        span = f"measure {a + 1}" if a == b else f"measures {a + 1}-{b + 1}"
-        group_txt = f" (grouped {'+'.join(map(str, grouping))})" if g["g"] else ""
-        note = f"Made {span} {num}/{den}{group_txt}; they were {' and '.join(was)}."
-        return new, note + shift_note(new, b + 2, b + 2), emap
-    same = EditMap.identity(len(rows))  # markers and tempos move no measure
-    m = _check_measure(rows, int(g["m"]), edit)
-    beat = float(g["b"]) if g.get("b") else 1.0
-    off = _beat_offset(rows[m], beat, edit, tpb)
-    if kind == "move_marker":
-        found = [(i, j) for i, r in enumerate(rows) for j, (_, _, t) in enumerate(r.markers) if t == g["name"]]
-        if not found:
-            names = [t for r in rows for _, _, t in r.markers]
-            near = difflib.get_close_matches(g["name"], names, n=3)
-            hint = f"; did you mean {', '.join(repr(x) for x in near)}?" if near else ""
-            raise EditError(f"{edit!r}: no marker {g['name']!r}{hint}")
-        if len(found) > 1:
-            raise EditError(f"{edit!r}: {len(found)} markers are called {g['name']!r}; rename one first")
-        i, j = found[0]
-        old_off, k, t = rows[i].markers.pop(j)
-        old_beat = 1 + old_off / (4 * tpb / rows[i].denominator)
-        rows[m].markers.append((off, k, t))
-        return build_from_rows(rows, initial, tm), (f"Moved marker '{t}' from measure {i + 1} beat {old_beat:g} "
-                                            f"to measure {m + 1} beat {beat:g}."), same
-    if kind == "add_marker":
-        k = "cue" if g["kind"].lower() == "cue" else "marker"
-        rows[m].markers.append((off, k, g["name"]))
-        return build_from_rows(rows, initial, tm), f"Added {k} '{g['name']}' at measure {m + 1} beat {beat:g}.", same
-    # set_tempo
-    bpm = float(g["bpm"])
-    if not 1 <= bpm <= 1000:
-        raise EditError(f"{edit!r}: tempo {bpm:g} bpm is outside 1..1000")
-    us = float(round(60e6 / bpm))
-    if m == 0 and off == 0:
-        initial = us
-    else:
-        rows[m].tempos = [(o, u) for o, u in rows[m].tempos if o != off] + [(off, us)]
-        rows[m].tempos.sort()
-    new = build_from_rows(rows, initial, tm)
-    return new, (f"Tempo {bpm:g} bpm from measure {m + 1} beat {beat:g} (was {float(tm.bpm_at_tick(tm.measure_beat_to_ticks(m + 1, beat))):.2f})."
-                 + shift_note(new, m + 2, m + 2)), same
+    rows, initial = measure_rows(tm)
+    old_secs = np.asarray(tm.measure_start_s(np.arange(1, len(rows) + 2)))
+    return _APPLY[kind](_EditWork(tm, edit, rows, initial, mt.groupdict(), old_secs))
 
 
 def apply_edits(tm: TempoMap, edits: list[str]) -> tuple[TempoMap, list[str]]:
