@@ -7,22 +7,36 @@
 - ``audio[:SONG]`` / ``audio-silent[:SONG]``: the recording's playback position
   (:mod:`rehearse.music.playback`), played on the output device or on a null device.
 
-Every source answers ``now(t)`` (song seconds, or None when stopped or not
-locked) and ``wall_at(song_s)`` (the monotonic time at which the song will
-reach ``song_s`` at the current speed), which the player uses to schedule
-ahead instead of polling.
+Every source is a :class:`rehearse.clock.Clock`: it answers ``now(t)`` (song
+seconds, or None when stopped or not locked) and ``wall_at(song_s)`` (the
+monotonic time at which the song will reach ``song_s`` at the current speed),
+which the player uses to schedule ahead instead of polling.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from typing import Protocol
 
-from rehearse.drivers import Health
-from rehearse.drivers.midi import ClockDecoder, MtcDecoder, split_api
+from rehearse.drivers import DecodeError, Health
+from rehearse.drivers.midi import ClockDecoder, MidiError, MtcDecoder, TimedInput, split_api
 
+from ..clock import Clock
+from ..music.audio import AudioError
+from ..music.playback import PlaybackClock, PlaybackError, SilentPlaybackClock, recording_clock
 from ..music.timeline import TempoMap
 from . import CueError
+
+
+class TimedDecoder(Protocol):
+    """What a MIDI input source asks of its decoder: messages stamped in monotonic seconds, and the stamps' step."""
+
+    quantum_s: float  # JACK stamps each message at its cycle: the cycle's length (s), 0 when exact
+
+    def feed(self, msg: bytes, t: float) -> None:
+        """One MIDI message (raw bytes) received at monotonic ``t`` (s)."""
+        ...
 
 
 class InternalClock:
@@ -89,18 +103,16 @@ class MidiInputSource:
     """
 
     name = "midi-in"
-    decoder: object
+    decoder: TimedDecoder
 
     def __init__(self, port: str = "", api: str | None = None) -> None:
         self.port_name, self.api = port, api
         self.health = Health(f"clock:{self.name} {port}".strip())
-        self._port = None
+        self._port: TimedInput | None = None
         self._lock = threading.Lock()
         self.rate = 1.0
 
     def feed(self, msg: bytes, t: float) -> None:
-        from rehearse.drivers import DecodeError
-
         with self._lock:
             try:
                 self.decoder.feed(msg, t)
@@ -112,8 +124,6 @@ class MidiInputSource:
 
     def start(self, t: float | None = None) -> None:
         if self.port_name and self._port is None:
-            from rehearse.drivers.midi import MidiError, TimedInput
-
             try:
                 self._port = TimedInput(self.port_name, self.feed, api=self.api, virtual=True)
                 with self._lock:
@@ -141,6 +151,7 @@ class MidiClockSource(MidiInputSource):
     """Chases a MIDI clock; the decoder's least-squares fit gives both position and speed."""
 
     name = "midi"
+    decoder: ClockDecoder
 
     def __init__(self, tempo_map: TempoMap, decoder: ClockDecoder | None = None, port: str = "", api: str | None = None):
         self.tempo_map = tempo_map
@@ -175,6 +186,7 @@ class MtcSource(MidiInputSource):
     """Chases MIDI time code; ``offset_s`` is the time code at which the song starts (e.g. 3600 for 01:00:00:00)."""
 
     name = "mtc"
+    decoder: MtcDecoder
 
     def __init__(self, decoder: MtcDecoder | None = None, offset_s: float = 0.0, port: str = "", api: str | None = None):
         self.decoder = decoder or MtcDecoder()
@@ -202,7 +214,7 @@ class MtcSource(MidiInputSource):
         return t0 + (song_s + self.offset_s - tape)
 
 
-def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_path: str | None = None):
+def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_path: str | None = None) -> Clock:
     """``internal`` | ``midi:PORT`` | ``mtc:PORT`` (PORT may be ``jack/NAME`` or ``alsa/NAME``)
     | ``audio[:SONG]`` | ``audio-silent[:SONG]``.
 
@@ -213,16 +225,16 @@ def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_
     """
     kind, _, port = spec.partition(":")
     if kind in ("audio", "audio-silent"):
-        from ..music.audio import AudioError
-        from ..music.playback import PlaybackError, recording_clock
-
         song = port or song_path
         if not song:
             raise CueError(f"--clock {spec}: the show names no song; give it as --clock {kind}:SONG.wav")
         try:
-            return recording_clock(song, silent=kind == "audio-silent")
+            clock = recording_clock(song, silent=kind == "audio-silent")
         except (AudioError, PlaybackError) as exc:
             raise CueError(f"--clock {spec}: {exc}") from None
+        # recording_clock is annotated with the playback clocks' base, which leaves close() to these two
+        assert isinstance(clock, (PlaybackClock, SilentPlaybackClock))
+        return clock
     api, port = split_api(port)
     if kind == "internal" and not port:
         return InternalClock()
