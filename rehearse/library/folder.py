@@ -23,7 +23,7 @@ from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
 from ..errors import RehearseError
-from ..files import write_atomic
+from ..files import OutputError, os_error_line, write_atomic
 
 if TYPE_CHECKING:
     from ..music.timeline import Meter
@@ -147,8 +147,6 @@ def _no_space_left(root: Path) -> bool:
 
 def os_message(root: Path, exc: OSError) -> str:
     """One line naming the file and the library folder, for an OSError while writing the library."""
-    from ..files import OutputError, os_error_line
-
     if isinstance(exc, OutputError):  # already names the file and why; "nothing was written" -> what it means here
         return f"{str(exc).removesuffix('; nothing was written')} (library {root}); nothing was added"
     if exc.filename:

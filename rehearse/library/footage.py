@@ -11,11 +11,15 @@ its frames and seconds; removing a clip removes its footage.
 
 from __future__ import annotations
 
+import datetime as _dt
+import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..files import write_atomic
 from ..footage import Footage, FootageError, link_footage, read_footage
+from .annotations import check_foot
 from .folder import LibraryError, clip_path, meter_text, safe_name
 
 FOOTAGE_TABLE = """CREATE TABLE IF NOT EXISTS clip_footage (
@@ -165,10 +169,6 @@ _VIDEO_COLUMNS = ("id", "take", "first_measure", "last_measure", "start_s", "sec
 
 def _write_video_sidecar(clip: VideoClip, take: dict) -> None:
     """The clip's catalogue entry and its take's, beside its footage, so a lost catalogue loses neither."""
-    import json
-
-    from ..files import write_atomic
-
     entry = {k: getattr(clip, k) for k in _VIDEO_COLUMNS if k != "folder"}
     doc = {"format": VIDEO_SIDECAR_FORMAT, "clip": entry, "take": take}
     write_atomic(clip.folder / VIDEO_SIDECAR, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
@@ -176,8 +176,6 @@ def _write_video_sidecar(clip: VideoClip, take: dict) -> None:
 
 def read_video_sidecar(folder: Path) -> dict | None:
     """The sidecar of the video-only clip whose footage is ``folder``, or None (none, or not one we wrote)."""
-    import json
-
     try:
         doc = json.loads((folder / VIDEO_SIDECAR).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -253,11 +251,6 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
     The take is in the takes table like any other (``clock`` says ``video_only``), so it is named, shown
     and recovered like one; its clips are in ``video_clips``, never among the motion clips.
     """
-    import datetime as _dt
-    import json
-
-    from .annotations import check_foot
-
     take = safe_name(name)
     if lib.conn.execute("SELECT 1 FROM takes WHERE name=?", (take,)).fetchone():
         raise LibraryError(f"a take named {take!r} is already in {lib.root}; pass another name")
@@ -265,37 +258,12 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
     made: list[tuple[VideoClip, Path, Path]] = []
     try:
         for (first, last), f in zip(spans, fields, strict=True):
-            span = f"m{first:03d}" + (f"-{last:03d}" if last != first else "")
-            clip_id = f"{take}.{span}"
-            start = float(tempo_map.measure_start_s(first))
-            end = float(tempo_map.measure_start_s(last + 1))
-            target = clip_path(lib.root, footage_rel(clip_id))
-            scratch = target.with_name(f".{target.name}.new")
-            shutil.rmtree(scratch, ignore_errors=True)
-            cut = link_footage(footage, start, end, scratch, shift_s=start, clock="clip")
-            cut.close()
-            made.append((VideoClip(clip_id, take, first, last, start, end - start, len(cut), target,
-                                   f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
-                                   f.get("start_pose") or None, f.get("end_pose") or None,
-                                   meter_text(tempo_map.meter_at_measure(first))), scratch, target))
+            made.append(_cut_video_clip(lib, footage, tempo_map, take, first, last, f))
         for _, scratch, target in made:
             if target.exists():
                 shutil.rmtree(target)
             scratch.rename(target)
-        first_s = float(footage.times_s[0]) if len(footage) else 0.0
-        with lib.conn:
-            lib.conn.execute(VIDEO_CLIPS_TABLE)
-            lib.conn.execute(
-                "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (take, str(footage.folder), "", 1.0 / footage.fps, len(footage), first_s,
-                 json.dumps({"video_only": True, "recorded": True, "clock": footage.clock,
-                             "latency_s": footage.latency_s}),
-                 _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
-            for c, _, _ in made:
-                lib.conn.execute("INSERT INTO video_clips VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                                 (c.id, c.take, c.first_measure, c.last_measure, c.start_s, c.seconds, c.frames,
-                                  footage_rel(c.id), c.step, c.style, c.foot, c.start_pose, c.end_pose, c.meter))
+        _catalogue_video_take(lib, footage, take, [c for c, _, _ in made])
         take_row = _take_row(lib, take)
         for c, _, _ in made:
             _write_video_sidecar(c, take_row)
@@ -308,10 +276,46 @@ def import_video_take(lib, footage: Footage, tempo_map, name: str, spans: list[t
     return [c for c, _, _ in made]
 
 
+def _cut_video_clip(lib, footage: Footage, tempo_map, take: str, first: int, last: int,
+                    f: dict) -> tuple[VideoClip, Path, Path]:
+    """Measures ``first``-``last`` of ``footage`` linked into a scratch folder beside the clip's footage folder:
+    (the clip, annotated with ``f``; the scratch folder; the folder it becomes)."""
+    span = f"m{first:03d}" + (f"-{last:03d}" if last != first else "")
+    clip_id = f"{take}.{span}"
+    start = float(tempo_map.measure_start_s(first))
+    end = float(tempo_map.measure_start_s(last + 1))
+    target = clip_path(lib.root, footage_rel(clip_id))
+    scratch = target.with_name(f".{target.name}.new")
+    shutil.rmtree(scratch, ignore_errors=True)
+    cut = link_footage(footage, start, end, scratch, shift_s=start, clock="clip")
+    cut.close()
+    clip = VideoClip(clip_id, take, first, last, start, end - start, len(cut), target,
+                     f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
+                     f.get("start_pose") or None, f.get("end_pose") or None,
+                     meter_text(tempo_map.meter_at_measure(first)))
+    return clip, scratch, target
+
+
+def _catalogue_video_take(lib, footage: Footage, take: str, clips: list[VideoClip]) -> None:
+    """One transaction: the video-only take ``take`` in the takes table, its ``clips`` in video_clips."""
+    first_s = float(footage.times_s[0]) if len(footage) else 0.0
+    with lib.conn:
+        lib.conn.execute(VIDEO_CLIPS_TABLE)
+        lib.conn.execute(
+            "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (take, str(footage.folder), "", 1.0 / footage.fps, len(footage), first_s,
+             json.dumps({"video_only": True, "recorded": True, "clock": footage.clock,
+                         "latency_s": footage.latency_s}),
+             _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
+        for c in clips:
+            lib.conn.execute("INSERT INTO video_clips VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                             (c.id, c.take, c.first_measure, c.last_measure, c.start_s, c.seconds, c.frames,
+                              footage_rel(c.id), c.step, c.style, c.foot, c.start_pose, c.end_pose, c.meter))
+
+
 def annotate_video_clip(lib, clip_id: str, **fields: str | None) -> VideoClip:
     """Set annotation fields (step, style, foot, start_pose, end_pose) of a video-only clip; None leaves one."""
-    from .annotations import check_foot
-
     changes: dict[str, str | None] = {k: v for k, v in fields.items() if v is not None and k in ANNOTATION_FIELDS}
     if "foot" in changes:
         changes["foot"] = check_foot(changes["foot"])

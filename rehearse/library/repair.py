@@ -21,6 +21,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import re
+import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RehearseError
-from ..motion.bvh import read_bvh
+from ..motion.bvh import format_bvh, read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
 from .folder import (
@@ -174,68 +175,26 @@ def _read_sidecar(path: Path) -> dict | None:
 def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib_info: dict,
              report: RepairReport) -> None:
     """Catalogue each (clip file, motion, sidecar) in the new, empty library ``lib``."""
-    from ..motion.bvh import format_bvh
-
     conn = lib.conn
     takes: dict[str, int] = {}
     skeleton = None
     with conn:
         for path, motion, doc in docs:
-            rel = f"{CLIPS_DIR}/{path.name}"
-            clip_id = path.stem
-            m = _CLIP_ID.match(clip_id)
             entry = (doc or {}).get("clip") or {}
-            take_doc = (doc or {}).get("take") or {}
             if skeleton is None:
                 skeleton = motion.skeleton
-                up = lib_info.get("up_axis") or list(up_axis(motion))
-                scale = lib.metres_per_unit or metres_per_unit(skeleton_height(motion, (int(up[0]), float(up[1]))))
-                empty = Motion(skeleton, motion.frame_time, np.zeros((0, skeleton.channel_count)))
-                conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
-                conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
-                conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{int(up[0])},{float(up[1])!r}",))
+                _settle_library_shape(lib, motion, lib_info)
             elif skeleton.topology_differences(motion.skeleton):
                 report.skipped.append(f"{path.name}: another skeleton than the library's first clip")
                 continue
-            take = str(entry.get("take") or (m.group("take") if m else clip_id))
-            if m is None and not entry:
-                report.skipped.append(f"{path.name}: not named <take>.m<measure>.bvh and no sidecar")
+            place = _clip_place(path, entry)
+            if isinstance(place, str):
+                report.skipped.append(place)
                 continue
-            first_at = entry.get("first_measure") or (m.group("first") if m else None)
-            last_at = entry.get("last_measure") or ((m.group("last") or m.group("first")) if m else None)
-            if first_at is None or last_at is None:  # a sidecar without its measures, beside a file not named for them
-                report.skipped.append(f"{path.name}: neither its sidecar nor its name says its measures")
-                continue
-            first, last = int(first_at), int(last_at)
+            take, first, last = place
             if take not in takes:
-                cur = conn.execute(
-                    "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    (take, str(take_doc.get("source") or "(rebuilt by library repair)"),
-                     str(take_doc.get("sha256") or ""), float(take_doc.get("frame_time") or motion.frame_time),
-                     int(take_doc.get("frames") or 0), float(take_doc.get("start_s") or 0.0),
-                     json.dumps(take_doc["clock"] if isinstance(take_doc.get("clock"), dict) else {"repaired": True}),
-                     _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
-                assert cur.lastrowid is not None  # sqlite sets it for the INSERT just run
-                takes[take] = cur.lastrowid
-                conn.execute("CREATE TABLE IF NOT EXISTS take_notes (take_id INTEGER PRIMARY KEY "
-                             "REFERENCES takes(id), cleaning TEXT NOT NULL)")
-                if take_doc.get("cleaning"):
-                    conn.execute("INSERT INTO take_notes VALUES (?, ?)", (takes[take], str(take_doc["cleaning"])))
-            n = last - first + 1
-            bounds = entry.get("boundaries")
-            if not (isinstance(bounds, list) and len(bounds) == n + 1):
-                bounds = [float(x) for x in np.linspace(0.0, motion.frame_count - 1, n + 1)]
-            frame_start = int(entry.get("frame_start") or 0)
-            foot = entry.get("foot")
-            clip = Clip(clip_id, take, first, last, frame_start,
-                        int(entry.get("frame_stop") or frame_start + motion.frame_count - 1), motion.frame_time,
-                        motion.frame_count, rel, _text(entry.get("step")), _text(entry.get("style")),
-                        foot if foot in ("L", "R") else None, _text(entry.get("start_pose")),
-                        _text(entry.get("end_pose")), [float(b) for b in bounds],
-                        measure_locomotion(motion, np.asarray(bounds, float), lib.metres_per_unit or 1.0, lib.up),
-                        _text(entry.get("meter")))
-            lib._insert_clip(takes[take], clip)
+                takes[take] = _restore_take(conn, take, (doc or {}).get("take") or {}, motion)
+            lib._insert_clip(takes[take], _restored_clip(lib, path, motion, entry, take, first, last))
             if doc:
                 report.from_sidecars += 1
             else:
@@ -244,6 +203,72 @@ def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib
     for clip in lib.clips():
         if not (lib.root / _sidecar(clip.file)).exists():
             lib._write_sidecar(clip, lib._sidecar_take(clip))
+
+
+def _settle_library_shape(lib: StepLibrary, motion: Motion, lib_info: dict) -> None:
+    """The first clip restored gives the library its skeleton; the sidecar's up axis, or else the clip's, and
+    the library's unit, or else one guessed from the clip's height, are kept."""
+    skeleton = motion.skeleton
+    up = lib_info.get("up_axis") or list(up_axis(motion))
+    scale = lib.metres_per_unit or metres_per_unit(skeleton_height(motion, (int(up[0]), float(up[1]))))
+    empty = Motion(skeleton, motion.frame_time, np.zeros((0, skeleton.channel_count)))
+    lib.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
+    lib.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
+    lib.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{int(up[0])},{float(up[1])!r}",))
+
+
+def _clip_place(path: Path, entry: dict) -> tuple[str, int, int] | str:
+    """The clip file's (take, first measure, last measure), from its sidecar ``entry`` or else its name; or why
+    neither says them (the line for the report's skipped list)."""
+    clip_id = path.stem
+    m = _CLIP_ID.match(clip_id)
+    take = str(entry.get("take") or (m.group("take") if m else clip_id))
+    if m is None and not entry:
+        return f"{path.name}: not named <take>.m<measure>.bvh and no sidecar"
+    first_at = entry.get("first_measure") or (m.group("first") if m else None)
+    last_at = entry.get("last_measure") or ((m.group("last") or m.group("first")) if m else None)
+    if first_at is None or last_at is None:  # a sidecar without its measures, beside a file not named for them
+        return f"{path.name}: neither its sidecar nor its name says its measures"
+    return take, int(first_at), int(last_at)
+
+
+def _restore_take(conn: sqlite3.Connection, take: str, take_doc: dict, motion: Motion) -> int:
+    """Catalogue the take ``take`` again from its sidecar provenance ``take_doc`` (what is missing: defaults
+    saying it was rebuilt) and its cleaning note; returns its row id."""
+    cur = conn.execute(
+        "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        (take, str(take_doc.get("source") or "(rebuilt by library repair)"),
+         str(take_doc.get("sha256") or ""), float(take_doc.get("frame_time") or motion.frame_time),
+         int(take_doc.get("frames") or 0), float(take_doc.get("start_s") or 0.0),
+         json.dumps(take_doc["clock"] if isinstance(take_doc.get("clock"), dict) else {"repaired": True}),
+         _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")))
+    take_id = cur.lastrowid
+    assert take_id is not None  # sqlite sets it for the INSERT just run
+    conn.execute("CREATE TABLE IF NOT EXISTS take_notes (take_id INTEGER PRIMARY KEY "
+                 "REFERENCES takes(id), cleaning TEXT NOT NULL)")
+    if take_doc.get("cleaning"):
+        conn.execute("INSERT INTO take_notes VALUES (?, ?)", (take_id, str(take_doc["cleaning"])))
+    return take_id
+
+
+def _restored_clip(lib: StepLibrary, path: Path, motion: Motion, entry: dict, take: str, first: int,
+                   last: int) -> Clip:
+    """The catalogue entry of clip file ``path`` from its sidecar ``entry``; without one, its measure boundaries
+    are spread evenly over its frames."""
+    n = last - first + 1
+    bounds = entry.get("boundaries")
+    if not (isinstance(bounds, list) and len(bounds) == n + 1):
+        bounds = [float(x) for x in np.linspace(0.0, motion.frame_count - 1, n + 1)]
+    frame_start = int(entry.get("frame_start") or 0)
+    foot = entry.get("foot")
+    return Clip(path.stem, take, first, last, frame_start,
+                int(entry.get("frame_stop") or frame_start + motion.frame_count - 1), motion.frame_time,
+                motion.frame_count, f"{CLIPS_DIR}/{path.name}", _text(entry.get("step")), _text(entry.get("style")),
+                foot if foot in ("L", "R") else None, _text(entry.get("start_pose")),
+                _text(entry.get("end_pose")), [float(b) for b in bounds],
+                measure_locomotion(motion, np.asarray(bounds, float), lib.metres_per_unit or 1.0, lib.up),
+                _text(entry.get("meter")))
 
 
 def _text(value: object) -> str | None:

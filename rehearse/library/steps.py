@@ -20,6 +20,7 @@ than the library is converted on import (:mod:`rehearse.library.units`).
 from __future__ import annotations
 
 import datetime as _dt
+import difflib
 import functools
 import hashlib
 import json
@@ -38,10 +39,10 @@ from ..motion.bvh import format_bvh, parse_bvh, read_bvh
 from ..motion.glitches import repair_glitches
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.resample import resample
-from ..motion.segmentation import cut_measures
+from ..motion.segmentation import MeasureClip, cut_measures
 from ..motion.skeleton import Motion, Skeleton
 from ..music.timeline import TempoMap
-from .annotations import Annotation, check_foot
+from .annotations import Annotation, check_foot, parse_annotations
 from .folder import (
     CATALOGUE,
     RECORDING_DIR,
@@ -192,6 +193,37 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
+@dataclass(frozen=True)
+class _PreparedTake:
+    """A take ready to be cut into clips: in the library's joint names, frame rate, unit and up axis, cleaned."""
+
+    name: str  # the take's name in the library
+    motion: Motion  # cleaned of glitches
+    fps: float  # frames per second
+    scale: float  # metres per file unit
+    up: tuple[int, float]  # up axis and sign
+    trimmed: int  # frames the cleaning cut from the take's start
+    provenance: dict  # the take as its clips' sidecars record it (name, source, sha256, ...)
+
+
+def _read_take(take: str | Path | Motion, joint_map: dict[str, str] | None) -> tuple[Motion, str, str]:
+    """A take file or motion as (motion with ``joint_map``'s names, source name, SHA-256 of its BVH text)."""
+    if isinstance(take, Motion):
+        motion, source = take, take.source or "<motion>"
+        digest = hashlib.sha256(format_bvh(take).encode()).hexdigest()
+    else:
+        source = str(take)
+        digest = hashlib.sha256(Path(take).read_bytes()).hexdigest()
+        motion = read_bvh(take)
+    if joint_map:
+        try:  # retargeting by name: the take's joints renamed to the library's
+            motion = Motion(motion.skeleton.renamed(joint_map), motion.frame_time, motion.values,
+                            motion.warnings, motion.source)
+        except KeyError as exc:
+            raise LibraryError(f"joint map for {source}: {exc.args[0]}") from None
+    return motion, source, digest
+
+
 class StepLibrary:
     """An open library folder.  Use :meth:`create` or :meth:`open`; close with :meth:`close` (or ``with``)."""
 
@@ -276,6 +308,22 @@ class StepLibrary:
         library only knows the folder; passing the recorder's code in keeps library below record.
         """
         root = Path(root)
+        conn = cls._connect_catalogue(root, read_only)
+        _check_schema(conn, root)
+        lib = cls(root, conn)
+        if recover and (root / RECORDING_DIR).is_dir() and any(
+                p.name.endswith((".take", ".video.json")) for p in (root / RECORDING_DIR).iterdir()):
+            try:
+                lib._recover_interrupted(recover)
+            except BaseException:
+                lib.close()
+                raise
+        return lib
+
+    @classmethod
+    def _connect_catalogue(cls, root: Path, read_only: bool) -> sqlite3.Connection:
+        """Connect to the catalogue of the library folder ``root``, refusing a folder that holds none (or a
+        planted link, or 0 bytes); ``read_only`` (see :meth:`open`) accepts a folder that cannot be written."""
         path = root / CATALOGUE
         planted = catalogue_symlink(root, CATALOGUE)
         if planted:
@@ -286,41 +334,16 @@ class StepLibrary:
             raise LibraryError(damaged_message(root, "is empty (0 bytes)"))
         try:
             try:
-                conn = cls._connect(path)
+                return cls._connect(path)
             except sqlite3.OperationalError as exc:
                 if not (read_only and _cannot_write(root, exc)):
                     raise
                 log.debug(f"{root} cannot be written ({exc}): reading its catalogue as it is")
-                conn = _connect_unchanging(path)
+                return _connect_unchanging(path)
         except sqlite3.DatabaseError as exc:
             if "not a database" in str(exc):
                 raise LibraryError(damaged_message(root, "is not an SQLite database")) from None
             raise LibraryError(sqlite_message(root, exc)) from None
-        try:
-            if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
-                raise LibraryError(damaged_message(root, "has none of the library's tables"))
-            version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        except sqlite3.Error as exc:
-            conn.close()
-            raise LibraryError(sqlite_message(root, exc)) from None
-        except BaseException:
-            conn.close()
-            raise
-        if version is None or not str(version[0]).isdigit():
-            conn.close()
-            raise LibraryError(damaged_message(root, f"has no schema version ({version and version[0]!r})"))
-        if int(version[0]) > SCHEMA_VERSION:
-            conn.close()
-            raise LibraryError(f"{root}: catalogue schema {version[0]} is newer than this program knows")
-        lib = cls(root, conn)
-        if recover and (root / RECORDING_DIR).is_dir() and any(
-                p.name.endswith((".take", ".video.json")) for p in (root / RECORDING_DIR).iterdir()):
-            try:
-                lib._recover_interrupted(recover)
-            except BaseException:
-                lib.close()
-                raise
-        return lib
 
     @_catalogue_errors
     def _recover_interrupted(self, recover: Callable[[StepLibrary], object]) -> None:
@@ -353,8 +376,6 @@ class StepLibrary:
 
         E.g. ``StepLibrary.from_takes(dir, TempoMap.constant(100), [(p, 0.0) for p in BUNDLED_DANCE_TAKES])``.
         """
-        from .annotations import parse_annotations
-
         lib = cls.create(root, fps=fps, scale=scale)
         try:
             for item in takes:
@@ -507,19 +528,33 @@ class StepLibrary:
         Either every clip of the take is catalogued or none: clip files are written
         whole (temporary file, rename) before the one transaction that catalogues them.
         """
-        if isinstance(take, Motion):
-            motion, source = take, take.source or "<motion>"
-            digest = hashlib.sha256(format_bvh(take).encode()).hexdigest()
-        else:
-            source = str(take)
-            digest = hashlib.sha256(Path(take).read_bytes()).hexdigest()
-            motion = read_bvh(take)
-        if joint_map:
-            try:  # retargeting by name: the take's joints renamed to the library's
-                motion = Motion(motion.skeleton.renamed(joint_map), motion.frame_time, motion.values,
-                                motion.warnings, motion.source)
-            except KeyError as exc:
-                raise LibraryError(f"joint map for {source}: {exc.args[0]}") from None
+        t = self._prepared_take(take, take_start_s, name=name, clock=clock, joint_map=joint_map, scale=scale)
+        spans = None if not annotations else [(a.first, a.last) for a in annotations]
+        cuts = cut_measures(t.motion, tempo_map, take_start_s + t.trimmed * t.motion.frame_time, spans)
+        fields = [a.fields for a in annotations] if annotations else [{} for _ in cuts]
+        written: list[Path] = []
+        clips: list[Clip] = []
+        try:
+            with self.conn:
+                self._settle_library_shape(t)
+                take_id = self._insert_take(t)
+                for cut, f in zip(cuts, fields, strict=True):
+                    clip = self._write_clip(t, cut, f, tempo_map, written)
+                    self._insert_clip(take_id, clip)
+                    clips.append(clip)
+                for clip in clips:
+                    written.append(self.root / _sidecar(clip.file))
+                    self._write_sidecar(clip, t.provenance)
+        except BaseException as exc:
+            self._undo_import(written, t.provenance["source"], exc)
+            raise
+        return clips
+
+    def _prepared_take(self, take: str | Path | Motion, take_start_s: float, *, name: str | None, clock: dict | None,
+                       joint_map: dict[str, str] | None, scale: float | None) -> _PreparedTake:
+        """Read ``take`` and bring it to the library: its joint names, frame rate, unit and up axis, cleaned of
+        glitches (see :meth:`import_take` for the arguments)."""
+        motion, source, digest = _read_take(take, joint_map)
         self.check_skeleton(motion.skeleton, source)
         take_name = safe_name(name or Path(source).stem)
         if self.conn.execute("SELECT 1 FROM takes WHERE name=?", (take_name,)).fetchone():
@@ -536,66 +571,67 @@ class StepLibrary:
         scale = self.metres_per_unit or scale or metres_per_unit(height)
         # frames a body cannot make never enter the library: trimmed, interpolated, or the take refused
         cleaning = repair_glitches(motion, scale=scale, height=height)
-        take_frames = motion.frame_count
-        motion = cleaning.motion
-        trimmed = cleaning.trimmed_start  # clip frames stay numbered as in the (resampled) take
-        spans = None if not annotations else [(a.first, a.last) for a in annotations]
-        cuts = cut_measures(motion, tempo_map, take_start_s + trimmed * motion.frame_time, spans)
-        fields = [a.fields for a in annotations] if annotations else [{} for _ in cuts]
-        written: list[Path] = []
-        clips: list[Clip] = []
-        try:
-            with self.conn:
-                if self.skeleton is None:
-                    empty = Motion(motion.skeleton, motion.frame_time, np.zeros((0, motion.skeleton.channel_count)))
-                    self.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
-                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(float(fps)),))
-                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(scale),))
-                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{up[0]},{up[1]!r}",))
-                cur = self.conn.execute(
-                    "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    (take_name, source, digest, motion.frame_time, take_frames, take_start_s,
-                     json.dumps(clock or {}), _now()),
-                )
-                take_id = cur.lastrowid
-                assert take_id is not None  # sqlite sets it for the INSERT just run
-                self.conn.execute(_NOTES)
-                self.conn.execute("INSERT INTO take_notes VALUES (?, ?)", (take_id, cleaning.summary()))
-                for cut, f in zip(cuts, fields, strict=True):
-                    span = f"m{cut.first:03d}" + (f"-{cut.last:03d}" if cut.last != cut.first else "")
-                    clip_id = f"{take_name}.{span}"
-                    rel = f"clips/{clip_id}.bvh"
-                    written.append(self.root / rel)
-                    write_clip_file(self.root, rel, format_bvh(cut.motion).encode())
-                    clip = Clip(clip_id, take_name, cut.first, cut.last, cut.frame_start + trimmed,
-                                cut.frame_stop + trimmed,
-                                cut.motion.frame_time, cut.motion.frame_count, rel,
-                                f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
-                                f.get("start_pose") or None, f.get("end_pose") or None,
-                                [float(x) for x in cut.boundaries],
-                                measure_locomotion(cut.motion, cut.boundaries, scale, up),
-                                meter_text(tempo_map.meter_at_measure(cut.first)))
-                    self._insert_clip(take_id, clip)
-                    clips.append(clip)
-                provenance = {"name": take_name, "source": source, "sha256": digest, "frame_time": motion.frame_time,
-                              "frames": take_frames, "start_s": take_start_s, "clock": clock or {},
-                              "cleaning": cleaning.summary()}
-                for clip in clips:
-                    written.append(self.root / _sidecar(clip.file))
-                    self._write_sidecar(clip, provenance)
-        except BaseException as exc:
-            for p in written:  # the transaction is rolled back: so are the files (a kill -9 leaves them: repair)
-                try:
-                    delete_clip_file(self.root, str(p.relative_to(self.root)))
-                except OSError:
-                    pass
-            if isinstance(exc, sqlite3.IntegrityError):
-                raise LibraryError(f"cannot import {source}: {exc}") from None
-            if isinstance(exc, OSError):
-                raise LibraryError(os_message(self.root, exc)) from None
-            raise
-        return clips
+        provenance = {"name": take_name, "source": source, "sha256": digest, "frame_time": cleaning.motion.frame_time,
+                      "frames": motion.frame_count, "start_s": take_start_s, "clock": clock or {},
+                      "cleaning": cleaning.summary()}
+        # clip frames stay numbered as in the (resampled) take: trimmed_start frames before the cleaned motion
+        return _PreparedTake(take_name, cleaning.motion, fps, scale, up, cleaning.trimmed_start, provenance)
+
+    def _settle_library_shape(self, t: _PreparedTake) -> None:
+        """The first take sets the library's skeleton, frame rate, unit and up axis (in the open transaction)."""
+        if self.skeleton is not None:
+            return
+        motion = t.motion
+        empty = Motion(motion.skeleton, motion.frame_time, np.zeros((0, motion.skeleton.channel_count)))
+        self.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
+        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(float(t.fps)),))
+        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(t.scale),))
+        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{t.up[0]},{t.up[1]!r}",))
+
+    def _insert_take(self, t: _PreparedTake) -> int:
+        """Catalogue the take itself and its cleaning note (in the open transaction); returns its row id."""
+        p = t.provenance
+        cur = self.conn.execute(
+            "INSERT INTO takes (name, source, sha256, frame_time, frames, start_s, clock, imported_at) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (p["name"], p["source"], p["sha256"], p["frame_time"], p["frames"], p["start_s"],
+             json.dumps(p["clock"]), _now()),
+        )
+        take_id = cur.lastrowid
+        assert take_id is not None  # sqlite sets it for the INSERT just run
+        self.conn.execute(_NOTES)
+        self.conn.execute("INSERT INTO take_notes VALUES (?, ?)", (take_id, p["cleaning"]))
+        return take_id
+
+    def _write_clip(self, t: _PreparedTake, cut: MeasureClip, f: dict[str, str], tempo_map: TempoMap,
+                    written: list[Path]) -> Clip:
+        """Write one cut's clip file (noted in ``written`` first, to be removed if the import fails) and
+        return its catalogue entry, annotated with the fields ``f``."""
+        span = f"m{cut.first:03d}" + (f"-{cut.last:03d}" if cut.last != cut.first else "")
+        clip_id = f"{t.name}.{span}"
+        rel = f"clips/{clip_id}.bvh"
+        written.append(self.root / rel)
+        write_clip_file(self.root, rel, format_bvh(cut.motion).encode())
+        return Clip(clip_id, t.name, cut.first, cut.last, cut.frame_start + t.trimmed, cut.frame_stop + t.trimmed,
+                    cut.motion.frame_time, cut.motion.frame_count, rel,
+                    f.get("step") or None, f.get("style") or None, check_foot(f.get("foot") or None),
+                    f.get("start_pose") or None, f.get("end_pose") or None,
+                    [float(x) for x in cut.boundaries],
+                    measure_locomotion(cut.motion, cut.boundaries, t.scale, t.up),
+                    meter_text(tempo_map.meter_at_measure(cut.first)))
+
+    def _undo_import(self, written: list[Path], source: str, exc: BaseException) -> None:
+        """After a failed import: remove the files it wrote (the transaction is rolled back: so are the files;
+        a kill -9 leaves them, for repair) and raise a database or disk error as a LibraryError."""
+        for p in written:
+            try:
+                delete_clip_file(self.root, str(p.relative_to(self.root)))
+            except OSError:
+                pass
+        if isinstance(exc, sqlite3.IntegrityError):
+            raise LibraryError(f"cannot import {source}: {exc}") from None
+        if isinstance(exc, OSError):
+            raise LibraryError(os_message(self.root, exc)) from None
 
     def _write_sidecar(self, clip: Clip, take: dict) -> None:
         """``clips/<clip>.json``: the clip's catalogue entry, its take's provenance and the library's units."""
@@ -668,8 +704,6 @@ class StepLibrary:
         """One clip by id (LibraryError naming near matches if unknown)."""
         row = self.conn.execute(self._SELECT + " WHERE clips.id = ?", (clip_id,)).fetchone()
         if row is None:
-            import difflib
-
             ids = [r[0] for r in self.conn.execute("SELECT id FROM clips")]
             near = difflib.get_close_matches(clip_id, ids, n=3)
             hint = f" (did you mean {', '.join(near)}?)" if near else ""
@@ -795,6 +829,27 @@ class StepLibrary:
                 m = read_bvh(readable_clip(self.root, c.file))
                 self._write_locomotion(c.id, measure_locomotion(m, np.asarray(c.boundaries), scale, up))
         return len(clips)
+
+
+def _check_schema(conn: sqlite3.Connection, root: Path) -> None:
+    """LibraryError (and ``conn`` closed) unless the catalogue of ``root`` has the library's tables in a schema
+    version this program knows."""
+    try:
+        if conn.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='meta'").fetchone() is None:
+            raise LibraryError(damaged_message(root, "has none of the library's tables"))
+        version = conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+    except sqlite3.Error as exc:
+        conn.close()
+        raise LibraryError(sqlite_message(root, exc)) from None
+    except BaseException:
+        conn.close()
+        raise
+    if version is None or not str(version[0]).isdigit():
+        conn.close()
+        raise LibraryError(damaged_message(root, f"has no schema version ({version and version[0]!r})"))
+    if int(version[0]) > SCHEMA_VERSION:
+        conn.close()
+        raise LibraryError(f"{root}: catalogue schema {version[0]} is newer than this program knows")
 
 
 def _cannot_write(root: Path, exc: sqlite3.Error) -> bool:
