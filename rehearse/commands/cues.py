@@ -76,10 +76,21 @@ import argparse
 import contextlib
 import json
 import logging
-import sys
+import os
+from collections.abc import Iterator
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
+from typing import Any
 
-from .streams import is_stdio, load_show_arg, only_one_stdin, read_text_arg, readable, writes
+from ..cues import CueError
+from ..cues.checks import Problem, check_show_cues
+from ..cues.headless import DEMO_OUTPUTS, check_cues, run_demo_cues
+from ..cues.looks import load_rig
+from ..cues.outputs import parse_outputs
+from ..cues.session import RunSettings, run_cue_list
+from ..cues.tracking import describe, tracking_table
+from ..show.document import CueListError, Show
+from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, read_text_arg, readable, writes
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +98,30 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="{run,list,check,demo}")
     run = sub.add_parser("run", help="play the cue list (screen, or --headless)", description="Play a show's cue list.")
+    _add_run_arguments(run)
+    _add_tracking_arguments(run)
+    run.epilog = (f"The control passcode comes from --passcode, else --passcode-file, else the environment "
+                  f"variable {PASSCODE_ENV}.\n\n" + __doc__[__doc__.index("Follow spots ("):__doc__.index("Screen keys")])
+    contracts = __doc__[__doc__.index("JSON contracts"):]
+    for name, help_ in (("list", "the cue list as a table"), ("check", "check the cue list against what a run would have")):
+        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".", epilog=contracts)
+        p.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
+        p.add_argument("--json", action="store_true", help="print it as JSON (contracts below)")
+        if name == "check":
+            add_check_arguments(p)
+        if name == "list":
+            p.add_argument("--tracking", action="store_true",
+                           help="also each cue's tracked values per fixture: move, block, or track (from cue N)")
+    demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices",
+                          epilog=contracts)
+    demo.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
+    demo.add_argument("-o", "--out", required=True, metavar="FOLDER")
+    demo.add_argument("--rate", type=float, default=4.0, help="speed (default 4× so the demo is short)")
+    demo.add_argument("--json", action="store_true", help="print the result as JSON (contracts below)")
+
+
+def _add_run_arguments(run: argparse.ArgumentParser) -> None:
+    """`cues run`: the show, its clock, outputs, log and control."""
     run.add_argument("show", metavar="SHOW.json", help="the show (- for stdin, with --headless)")
     run.add_argument("--clock", default="internal", help="internal | midi:PORT | mtc:PORT | audio[:SONG] | audio-silent[:SONG] (default internal)")
     run.add_argument("--out", action="append", default=[], metavar="NAME=SPEC", help="an output device (repeatable)")
@@ -113,6 +148,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--dmx-rate", type=float, default=40.0, metavar="HZ", help="DMX refresh (≤ 44 Hz)")
     run.add_argument("--timeout", type=float, default=3600.0, metavar="S", help="headless: give up after S seconds")
     writes(run.add_argument("--trace", metavar="FILE", help="headless: write simulated DMX changes as JSON lines (- for stdout)"))
+
+
+def _add_tracking_arguments(run: argparse.ArgumentParser) -> None:
+    """`cues run`: follow spots on tracked dancers, and a camera filming the run."""
     run.add_argument("--follow", action="append", default=[], metavar="HEAD=DANCER",
                      help="a follow spot: the rig's moving head HEAD aims at tracked DANCER (repeatable; needs --rig)")
     run.add_argument("--track", metavar="SOURCE", help="where dancers are tracked: psn://[GROUP][:PORT] or camera:SOURCE")
@@ -128,24 +167,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--camera-latency", type=float, default=None, metavar="S",
                      help="--camera: seconds from the scene to its frame arriving, taken off every stamp "
                           "(default: the latency `rehearse track calibrate-latency` stored, else 0)")
-    run.epilog = (f"The control passcode comes from --passcode, else --passcode-file, else the environment "
-                  f"variable {PASSCODE_ENV}.\n\n" + __doc__[__doc__.index("Follow spots ("):__doc__.index("Screen keys")])
-    contracts = __doc__[__doc__.index("JSON contracts"):]
-    for name, help_ in (("list", "the cue list as a table"), ("check", "check the cue list against what a run would have")):
-        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + ".", epilog=contracts)
-        p.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
-        p.add_argument("--json", action="store_true", help="print it as JSON (contracts below)")
-        if name == "check":
-            add_check_arguments(p)
-        if name == "list":
-            p.add_argument("--tracking", action="store_true",
-                           help="also each cue's tracked values per fixture: move, block, or track (from cue N)")
-    demo = sub.add_parser("demo", help="run the show's cues (or the demo list) headless on simulated devices",
-                          epilog=contracts)
-    demo.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
-    demo.add_argument("-o", "--out", required=True, metavar="FOLDER")
-    demo.add_argument("--rate", type=float, default=4.0, help="speed (default 4× so the demo is short)")
-    demo.add_argument("--json", action="store_true", help="print the result as JSON (contracts below)")
 
 
 PASSCODE_ENV = "REHEARSE_PASSCODE"
@@ -160,13 +181,9 @@ def add_check_arguments(parser: argparse.ArgumentParser) -> None:
                         help="an output the run has (repeatable, as for `cues run`; default: its simulated set)")
 
 
-def check_problems(show, args: argparse.Namespace, cue_json: object = None) -> list:
+def check_problems(show: Show, args: argparse.Namespace, cue_json: object = None) -> list[Problem]:
     """The :class:`~rehearse.cues.checks.Problem` list of a show's cues with the check's --rig and --out
     (``cue_json``: the cue list as written, when the show could not read it)."""
-    from ..cues.checks import check_show_cues
-    from ..cues.headless import DEMO_OUTPUTS
-    from ..cues.outputs import parse_outputs
-
     patch, heads = load_rig_arg(args.rig, show=getattr(args, "show", None))
     outputs = parse_outputs(args.out or list(DEMO_OUTPUTS))  # devices are made, never opened
     return check_show_cues(show, patch=patch, outputs=outputs, heads=heads, cue_json=cue_json)
@@ -175,8 +192,6 @@ def check_problems(show, args: argparse.Namespace, cue_json: object = None) -> l
 def load_rig_arg(path: str | None, **other_inputs: object) -> tuple[dict | None, list | None]:
     """(patch, heads) of the --rig file, or of a rig on stdin for ``-`` (its .qxf paths relative to the current
     folder); (None, None) without one.  ``other_inputs`` name the command's other arguments that may read stdin."""
-    from ..cues.looks import load_rig
-
     if not path:
         return None, None
     only_one_stdin(rig=path, **other_inputs)
@@ -186,7 +201,7 @@ def load_rig_arg(path: str | None, **other_inputs: object) -> tuple[dict | None,
         return load_rig(copy, base=Path.cwd())
 
 
-def report_problems(problems: list) -> None:
+def report_problems(problems: list[Problem]) -> None:
     """One error line per problem on stderr."""
     for p in problems:
         log.error(p.line())
@@ -194,12 +209,8 @@ def report_problems(problems: list) -> None:
 
 def resolve_passcode(args: argparse.Namespace) -> str:
     """The control passcode: --passcode, else the first line of --passcode-file, else $REHEARSE_PASSCODE."""
-    import os
-
-    from ..cues import CueError
-
     if args.passcode is not None:
-        return args.passcode
+        return str(args.passcode)
     if args.passcode_file:
         only_one_stdin(show=args.show, passcode_file=args.passcode_file, rig=args.rig)
         text, _ = read_text_arg(args.passcode_file, "passcode")  # a file, or stdin for `-`; one line if unreadable
@@ -211,253 +222,131 @@ def resolve_passcode(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.action == "run" and is_stdio(args.show) and not args.headless:
-        from ..cues import CueError
+    if args.action == "check":
+        return _check(args)
+    if args.action == "run":
+        _refuse_run_options(args)
+    show = load_show_arg(args.show)
+    return ACTIONS[args.action](args, show)
 
+
+def _refuse_run_options(args: argparse.Namespace) -> None:
+    """`cues run` options that do not go together (CueError), before the show is read."""
+    if is_stdio(args.show) and not args.headless:
         raise CueError("the stage manager's screen reads its keys from the terminal: a show on stdin (-) "
                        "runs with --headless")
-    if args.action == "run":
-        from ..cues import CueError
-        from .streams import only_one_stdout
+    only_one_stdout(**{"--log": is_stdio(args.log), "--trace": is_stdio(args.trace)})
+    if bool(args.camera) != bool(args.video):
+        raise CueError("--camera SOURCE and --video FOLDER go together: the camera, and the folder for its footage")
+    if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
+        raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
 
-        only_one_stdout(**{"--log": is_stdio(args.log), "--trace": is_stdio(args.trace)})
-        if bool(args.camera) != bool(args.video):
-            raise CueError("--camera SOURCE and --video FOLDER go together: the camera, and the folder for its footage")
-        if not args.headless and (is_stdio(args.log) or is_stdio(args.trace)):
-            raise CueError("--log - and --trace - write stdout, which the screen draws on: use them with --headless")
+
+def _check(args: argparse.Namespace) -> int:
+    """`cues check`: every problem a run would have, one line each (exit 2), or "N cues ok"."""
     name = "<stdin>" if is_stdio(args.show) else args.show
-    if args.action == "check":
-        from ..show.document import CueListError
+    try:
+        show, as_written = load_show_arg(args.show), None
+    except CueListError as exc:  # every problem of the cue list, not only the one the reader stopped at
+        show, as_written = exc.show, exc.cue_json
+    problems = check_problems(show, args, as_written)
+    count = len(show.cues) if as_written is None else len(as_written) if isinstance(as_written, list) else 0
+    if args.json:
+        print(json.dumps({"file": name, "ok": not problems, "cues": count,
+                          "problems": [p.to_json() for p in problems]}))
+    report_problems(problems)
+    if problems:
+        return 2
+    if not args.json:
+        print(f"{name}: {count} cues ok")
+    return 0
 
-        try:
-            show, as_written = load_show_arg(args.show), None
-        except CueListError as exc:  # every problem of the cue list, not only the one the reader stopped at
-            show, as_written = exc.show, exc.cue_json
-        problems = check_problems(show, args, as_written)
-        count = len(show.cues) if as_written is None else len(as_written) if isinstance(as_written, list) else 0
-        if args.json:
-            print(json.dumps({"file": name, "ok": not problems, "cues": count,
-                              "problems": [p.to_json() for p in problems]}))
-        report_problems(problems)
-        if problems:
-            return 2
-        if not args.json:
-            print(f"{name}: {count} cues ok")
+
+def _list(args: argparse.Namespace, show: Show) -> int:
+    """`cues list`: the cue list in firing order, a table or JSON (with --tracking, what each cue tracks)."""
+    cues = check_cues(show)
+    table = tracking_table(cues) if args.tracking else None
+    if args.json:
+        rows = [cue_json(c) for c in cues]
+        for row, t in zip(rows, table or []):
+            row["tracking"] = t["fixtures"]
+        print(json.dumps(rows))
         return 0
-    show = load_show_arg(args.show)
-    if args.action == "list":
-        from ..cues.headless import check_cues
-        from ..cues.tracking import describe, tracking_table
+    for k, c in enumerate(cues):
+        acts = ", ".join(_kind(a) for a in c.actions) or "-"
+        print(f"{c.number:>8}  {c.label[:36]:<36}  {c.describe_trigger():<14} {acts}")
+        for line in describe(table[k]["fixtures"]) if table else ():
+            print(f"{'':>10}{line}")
+    return 0
 
-        cues = check_cues(show)
-        table = tracking_table(cues) if args.tracking else None
-        if args.json:
-            rows = [cue_json(c) for c in cues]
-            for row, t in zip(rows, table or []):
-                row["tracking"] = t["fixtures"]
-            print(json.dumps(rows))
-            return 0
-        for k, c in enumerate(cues):
-            acts = ", ".join(_kind(a) for a in c.actions) or "-"
-            print(f"{c.number:>8}  {c.label[:36]:<36}  {c.describe_trigger():<14} {acts}")
-            for line in describe(table[k]["fixtures"]) if table else ():
-                print(f"{'':>10}{line}")
-        return 0
-    if args.action == "demo":
-        from dataclasses import asdict
 
-        from ..cues.headless import run_demo_cues
-
-        r = run_demo_cues(show, args.out, rate=args.rate)
-        if args.json:
-            print(json.dumps(asdict(r)))
-            return 0 if r.completed else 1
-        print(f"fired {len(r.fired)} cues ({' '.join(r.fired)}), worst clock lateness {r.late_ms_max:.2f} ms")
-        for p in r.problems:
-            print(f"  problem: {p}")
-        print("files: " + ", ".join(r.files.values()))
+def _demo(args: argparse.Namespace, show: Show) -> int:
+    """`cues demo`: the show's cues (or the demo list) headless on simulated devices; 1 when it did not finish."""
+    r = run_demo_cues(show, args.out, rate=args.rate)
+    if args.json:
+        print(json.dumps(asdict(r)))
         return 0 if r.completed else 1
-    return _run(args, show)
+    print(f"fired {len(r.fired)} cues ({' '.join(r.fired)}), worst clock lateness {r.late_ms_max:.2f} ms")
+    for p in r.problems:
+        print(f"  problem: {p}")
+    print("files: " + ", ".join(r.files.values()))
+    return 0 if r.completed else 1
 
 
-def _kind(action) -> str:
+def _run(args: argparse.Namespace, show: Show) -> int:
+    """`cues run`: the inputs read (rig, passcode, calibration; any may be stdin), then the run itself."""
+    patch, heads = load_rig_arg(args.rig, show=args.show, passcode_file=args.passcode_file)
+    passcode = resolve_passcode(args) if args.control else ""
+    with _calibration(args) as calib:
+        return run_cue_list(show, run_settings(args, patch=patch, heads=heads, passcode=passcode, calib=calib))
+
+
+ACTIONS = {"list": _list, "demo": _demo, "run": _run}
+
+
+@contextlib.contextmanager
+def _calibration(args: argparse.Namespace) -> Iterator[str | None]:
+    """The --calib file of a camera-tracked run (for ``-``, a copy of stdin, kept while the camera tracks)."""
+    if not (args.track and args.calib):
+        yield None
+        return
+    only_one_stdin(show=args.show, rig=args.rig, passcode_file=args.passcode_file, calib=args.calib)
+    with readable(args.calib, suffix=".toml") as copy:
+        yield copy
+
+
+def run_settings(args: argparse.Namespace, **inputs: Any) -> RunSettings:
+    """`cues run`'s options as :class:`RunSettings`; ``inputs``: the ones already read (patch, heads,
+    passcode, calib)."""
+    return RunSettings(
+        clock=args.clock, outputs=tuple(args.out), headless=args.headless, log=args.log, trace=args.trace,
+        go_after_s=args.go_after, control=args.control, allow=tuple(args.allow or ["127.0.0.1"]),
+        min_go_interval_s=args.min_go_interval, rate=args.rate, from_measure=args.from_measure,
+        start_now=args.start == "now", mtc_offset_s=args.mtc_offset, dmx_rate_hz=args.dmx_rate,
+        timeout_s=args.timeout,
+        # the show's song path is relative to the show file (an absolute one stays as it is)
+        song_folder=Path.cwd() if is_stdio(args.show) else Path(args.show).parent,
+        follow=tuple(args.follow), track=args.track, track_latency_ms=args.track_latency,
+        track_lost_ms=args.track_lost, camera=args.camera, video=args.video, camera_latency_s=args.camera_latency,
+        **inputs)
+
+
+def _kind(action: object) -> str:
     """An action's kind as the cue list names it: LookAction -> "look"."""
     return type(action).__name__.replace("Action", "").lower()
 
 
-def cue_json(cue) -> dict:
+def cue_json(cue: Any) -> dict:
     """One cue of `cues list --json` (the contract above)."""
     return {"number": cue.number, "label": cue.label, "trigger": _fields(cue.trigger),
             "describe": cue.describe_trigger(), "duration_s": cue.duration_s,
             "actions": [{"type": _kind(a), **_fields(a)} for a in cue.actions], "notes": cue.notes}
 
 
-def _fields(obj) -> dict:
+def _fields(obj: object) -> Any:
     """A cue part's fields as plain data, without the JSON it was read from (``source``)."""
-    from dataclasses import fields, is_dataclass
-
-    def plain(v):
-        if is_dataclass(v):
-            return {f.name: plain(getattr(v, f.name)) for f in fields(v) if f.name != "source"}
-        if isinstance(v, dict):
-            return {k: plain(x) for k, x in v.items()}
-        return [plain(x) for x in v] if isinstance(v, list | tuple) else v
-
-    return plain(obj)
-
-
-def _run(args: argparse.Namespace, show) -> int:
-    from ..cues.clocks import parse_clock
-    from ..cues.headless import DEMO_OUTPUTS, check_cues, report_fired, run_headless, show_context
-    from ..cues.outputs import parse_outputs
-    from ..cues.player import Player
-
-    cues = check_cues(show)
-    tm = show.music.tempo_map
-    # the show's song path is relative to the show file (an absolute one stays as it is)
-    base = Path.cwd() if is_stdio(args.show) else Path(args.show).parent
-    song = show.music.path and str(base / show.music.path)
-    clock = parse_clock(args.clock, tm, args.mtc_offset, song_path=song)
-    outputs = parse_outputs(args.out or list(DEMO_OUTPUTS), dmx_rate_hz=args.dmx_rate)
-    patch, heads = load_rig_arg(args.rig, show=args.show, passcode_file=args.passcode_file)
-    from ..cues.checks import check_show_cues
-
-    for p in check_show_cues(show, patch=patch, outputs=outputs, heads=heads):  # before the first GO, not during
-        log.warning(f"check: {p.line()}")
-    # JSON lines on stdout (--log - / --trace -) keep stdout to themselves: the console lines go to stderr
-    console = sys.stderr if is_stdio(args.log) or is_stdio(args.trace) else sys.stdout
-    follow = _follow_spots(args, show, heads)
-    player = Player(cues, tm, clock, outputs, log_path=sys.stdout if is_stdio(args.log) else args.log,
-                    min_go_interval_s=args.min_go_interval, patch=patch, heads=heads, follow=follow,
-                    **show_context(show))
-    control = None
-    if args.control:
-        from ..cues.headless import control_server
-
-        try:
-            control = control_server(player, args.control, allow=tuple(args.allow or ["127.0.0.1"]),
-                                     passcode=resolve_passcode(args), min_go_interval_s=args.min_go_interval)
-        except OSError as exc:  # a busy port above all: say which, before anything is sent
-            from rehearse.drivers import BindError
-
-            from ..cues import CueError
-            from ..files import os_error_line
-
-            player.close()
-            why = exc.why if isinstance(exc, BindError) else os_error_line(exc)
-            raise CueError(f"--control {args.control}: {why}; choose another HOST:PORT") from None
-    source = None
-    calib_copy = contextlib.ExitStack()  # --calib -: a copy of stdin, kept while the camera is tracked
-    if follow is not None and args.track:
-        from ..cues.follow import open_source
-
-        try:
-            calib = None
-            if args.calib:
-                only_one_stdin(show=args.show, rig=args.rig, passcode_file=args.passcode_file, calib=args.calib)
-                calib = calib_copy.enter_context(readable(args.calib, suffix=".toml"))
-            source = open_source(args.track, follow, calib)
-        except Exception:
-            calib_copy.close()
-            player.close()
-            raise
-    start_s = float(tm.measure_start_s(args.from_measure))
-    player.start(song_s=start_s, run_clock=args.start == "now" or getattr(clock, "name", "") != "internal")
-    video = None
-    if args.rate != 1.0:
-        player.set_rate(args.rate)
-    try:
-        video = _start_video(args, clock, tm)
-        if args.headless:
-            import threading
-
-            done_evt = threading.Event()
-            result: list[bool] = []
-
-            go_after = args.go_after if (args.go_after is not None or args.control) else 1.0
-
-            def worker() -> None:
-                result.append(run_headless(player, go_after_s=go_after, timeout_s=args.timeout))
-                done_evt.set()
-
-            threading.Thread(target=worker, daemon=True).start()
-            n_before = 0
-            while not done_evt.wait(0.1):
-                n_before = report_fired(player, n_before, console)
-            report_fired(player, n_before, console)
-            for line in player.status()["devices"]:
-                print(f"device {line}", file=console)
-            dropped = sum(len(r.problems) for r in player.log)
-            if dropped:
-                log.warning(f"{dropped} action{'s' if dropped > 1 else ''} dropped (listed above)")
-            ok = bool(result and result[0])
-            if not ok:
-                log.error("the cue list did not finish (timeout)")
-            return 0 if ok and not _log_failed(player) else 1
-        from ..cues.screen import run_screen
-
-        run_screen(player, title=f"{show.title} ({len(cues)} cues, clock {args.clock})")
-        return 1 if _log_failed(player) else 0
-    finally:
-        if video is not None:  # before the player closes the clock that stamps it
-            video.stop()
-            print(video.summary(), file=console)
-            if video.stats.error:
-                log.warning(f"video: {video.stats.error}")
-        if control is not None:
-            control.close()
-        if source is not None:
-            source.close()
-        calib_copy.close()
-        player.close()
-        if args.trace:
-            _write_trace(outputs, args.trace, player._t_start)
-
-
-def _start_video(args: argparse.Namespace, clock, tempo_map):
-    """``--camera SOURCE --video FOLDER``: the camera recording on the show clock, started (None without --camera)."""
-    if not args.camera:
-        return None
-    from ..cues.video import open_show_video
-
-    return open_show_video(args.camera, args.video, clock, tempo_map, latency_s=args.camera_latency)
-
-
-def _follow_spots(args: argparse.Namespace, show, heads: list | None):
-    """The follow spots of --follow / --track (None without either); CueError names a head or dancer the
-    rig or show does not have."""
-    if not args.follow and not args.track:
-        return None
-    from ..cues import CueError
-    from ..cues.follow import FollowConfig, FollowSpots, parse_follow
-
-    if not heads:
-        raise CueError("--follow/--track: the rig has no moving heads to aim (give --rig RIG.toml with [[heads]])")
-    spots = FollowSpots(heads, [d.id for d in show.dancers],
-                        FollowConfig(latency_s=args.track_latency / 1000, lost_s=args.track_lost / 1000),
-                        plan=show.plan)
-    for head, dancer in parse_follow(args.follow):
-        spots.assign(head, dancer)
-    if spots.no_plan:
-        log.warning(f"--follow: {spots.no_plan}")
-    return spots
-
-
-def _log_failed(player) -> bool:
-    """Name a run whose --log stopped (a full disk) once more at the end: the log is not the whole run."""
-    if player.log_failure:
-        log.error(f"--log is incomplete: {player.log_failure}")
-    return bool(player.log_failure)
-
-
-def _write_trace(outputs, path: str, t0: float) -> None:
-    """--trace: the DMX changes as JSON lines, written whole or not at all (stdout for ``-``)."""
-    from ..cues.headless import write_dmx_trace
-
-    if is_stdio(path):
-        write_dmx_trace(outputs, path, t0)
-        return
-    from ..files import replacing
-
-    with replacing(path, ".jsonl") as tmp:
-        write_dmx_trace(outputs, tmp, t0)
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _fields(getattr(obj, f.name)) for f in fields(obj) if f.name != "source"}
+    if isinstance(obj, dict):
+        return {k: _fields(x) for k, x in obj.items()}
+    return [_fields(x) for x in obj] if isinstance(obj, list | tuple) else obj

@@ -49,9 +49,21 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
+import sqlite3
+from pathlib import Path
 
 from ..errors import RehearseError
+from ..library import Clip, StepLibrary, parse_annotations
+from ..library.folder import sqlite_message
+from ..library.footage import VideoClip
+from ..library.importing import ClickTiming, take_clock
+from ..library.repair import repair_library
+from ..motion.bvh import parse_bvh, read_bvh
+from ..motion.skeleton import Motion
+from ..music.song import load_song_map
+from ..music.timeline import TempoMap, parse_meter
+from ..progress import progress
+from ..record.recovery import pending_logs, pending_video_takes, recover_pending
 from .streams import STDIN_NAME, is_stdio, only_one_stdin, read_stdin, read_text_arg
 
 log = logging.getLogger(__name__)
@@ -65,25 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, help="the library's frame rate (default: the first take's)")
     p.add_argument("--scale", type=float, metavar="S", help="metres per file unit (default: guessed from body height)")
 
-    p = sub.add_parser("import", help="cut a take into whole-measure clips and catalogue them")
-    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
-    p.add_argument("take", metavar="TAKE.bvh", help="the take (- for a BVH on stdin, with --name)")
-    p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file; not -: every "
-                   "clip keeps the song's path)")
-    p.add_argument("--bpm", type=float, help="tempo in quarter notes per minute (no song file)")
-    p.add_argument("--meter", metavar="A/B", help="meter, e.g. 4/4 (with --bpm or --detect-beat; default 4/4)")
-    p.add_argument("--offset", type=float, metavar="S", help="the take's first frame on the song's clock, seconds")
-    p.add_argument("--detect-beat", action="store_true", help="estimate tempo and phase from the motion")
-    p.add_argument("--annotate", metavar="SPANS", help='e.g. "1-2=step:pas de bourree,foot:L; 3-4=step:..."')
-    p.add_argument("--name", help="the take's name in the library (default: the file name)")
-    p.add_argument("--joint-map", metavar="MAP",
-                   help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib} "
-                        "(- for the JSON on stdin)")
-    p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
-    p.add_argument("--scale", type=float, metavar="S",
-                   help="the take's metres per file unit (default: guessed from its standing height); a take in "
-                        "another unit than the library's is converted (e.g. 0.01: a take in centimetres)")
-    p.add_argument("--json", action="store_true", help="print the new clips as JSON")
+    _add_import_arguments(sub.add_parser("import", help="cut a take into whole-measure clips and catalogue them"))
 
     p = sub.add_parser("list", help="the clips in a library")
     p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
@@ -103,7 +97,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--foot", help="lead foot, L or R")
     p.add_argument("--start-pose", help="pose the step starts from")
     p.add_argument("--end-pose", help="pose the step ends in")
+    _add_maintenance_parsers(sub)
 
+
+def _add_import_arguments(p: argparse.ArgumentParser) -> None:
+    """`library import`: the take, its timing, annotations and units."""
+    p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
+    p.add_argument("take", metavar="TAKE.bvh", help="the take (- for a BVH on stdin, with --name)")
+    p.add_argument("--song", metavar="SONG", help="the song the take was danced to (MIDI or tempo file; not -: every "
+                   "clip keeps the song's path)")
+    p.add_argument("--bpm", type=float, help="tempo in quarter notes per minute (no song file)")
+    p.add_argument("--meter", metavar="A/B", help="meter, e.g. 4/4 (with --bpm or --detect-beat; default 4/4)")
+    p.add_argument("--offset", type=float, metavar="S", help="the take's first frame on the song's clock, seconds")
+    p.add_argument("--detect-beat", action="store_true", help="estimate tempo and phase from the motion")
+    p.add_argument("--annotate", metavar="SPANS", help='e.g. "1-2=step:pas de bourree,foot:L; 3-4=step:..."')
+    p.add_argument("--name", help="the take's name in the library (default: the file name)")
+    p.add_argument("--joint-map", metavar="MAP",
+                   help="rename the take's joints to the library's: 'take=lib,take2=lib2' or a JSON file {take: lib} "
+                        "(- for the JSON on stdin)")
+    p.add_argument("--lenient", action="store_true", help="keep complete frames when Frames: disagrees")
+    p.add_argument("--scale", type=float, metavar="S",
+                   help="the take's metres per file unit (default: guessed from its standing height); a take in "
+                        "another unit than the library's is converted (e.g. 0.01: a take in centimetres)")
+    p.add_argument("--json", action="store_true", help="print the new clips as JSON")
+
+
+def _add_maintenance_parsers(sub: argparse._SubParsersAction) -> None:
+    """`library remove`, `rebuild` and `repair`."""
     p = sub.add_parser("remove", help="remove a clip (its file too)")
     p.add_argument("dir", metavar="FOLDER", help="the step library (a folder)")
     p.add_argument("clip", metavar="CLIP")
@@ -142,10 +162,9 @@ class LibraryCommandError(RehearseError, ValueError):
     """Options of `rehearse library` that do not fit together."""
 
 
-def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
-    """TempoMap, take start on its clock, and a record of how the timing was given."""
-    from ..music.timeline import TempoMap, parse_meter
 
+def _clock(args: argparse.Namespace, motion: Motion) -> tuple[TempoMap, float, dict]:
+    """TempoMap, take start on its clock, and a record of how the timing was given."""
     given = [bool(args.song), args.bpm is not None and not args.detect_beat, args.detect_beat]
     if sum(given) != 1:
         raise LibraryCommandError("give exactly one of --song SONG --offset S, --bpm N --meter A/B --offset S, "
@@ -154,42 +173,20 @@ def _clock(args: argparse.Namespace, motion) -> tuple[object, float, dict]:
     if is_stdio(args.song):
         raise LibraryCommandError("--song -: every clip keeps the song's path in its provenance; give the song's file")
     if args.song:
-        from ..music.song import load_song_map
-
         if args.offset is None:
             raise LibraryCommandError("--song needs --offset S: where the take starts on the song's clock")
         tm = load_song_map(args.song, meter, ())
         return tm, args.offset, {"song": args.song, "offset_s": args.offset}
-    meter = meter or (4, 4)
-    if not args.detect_beat:
-        if args.offset is None:
-            raise LibraryCommandError("--bpm needs --offset S: where the take starts on the click's clock")
-        start = args.offset
-        bpm = args.bpm
-        clock = {"bpm": bpm, "meter": f"{meter[0]}/{meter[1]}", "offset_s": start}
-    else:
-        from ..motion.kinematic_beats import estimate_beats
-
-        pulse_bpm = None if args.bpm is None else args.bpm * meter[1] / 4
-        first = None if args.offset is None else -args.offset
-        est = estimate_beats(motion, bpm=pulse_bpm, first_beat_s=first)
-        bpm = est.bpm * 4 / meter[1]  # the pulse is the meter's beat unit; TempoMap counts quarters
-        start = -est.first_beat_s
-        log.info(f"detected beat: {est.bpm:.2f} beats per minute, first beat {est.first_beat_s:.3f} s into the take, "
-                 f"confidence {est.confidence:.2f}")
-        clock = {"detected": True, "bpm": bpm, "meter": f"{meter[0]}/{meter[1]}", "offset_s": start,
-                 "confidence": est.confidence}
-    measure_s = 240.0 / bpm * meter[0] / meter[1]
-    measures = max(1, math.ceil((motion.duration_s + abs(start)) / measure_s) + 1)
-    return TempoMap.constant(bpm, meter, measures, 0.0, source=f"--bpm {bpm:g}"), start, clock
+    if not args.detect_beat and args.offset is None:
+        raise LibraryCommandError("--bpm needs --offset S: where the take starts on the click's clock")
+    return take_clock(motion, ClickTiming(meter=meter or (4, 4), bpm=args.bpm, offset_s=args.offset,
+                                          detect_beat=args.detect_beat))
 
 
 def _joint_map(text: str | None) -> dict[str, str] | None:
     """``--joint-map``: 'a=b,c=d' or the path of a JSON object."""
     if not text:
         return None
-    from pathlib import Path
-
     if is_stdio(text) or Path(text).is_file():
         try:
             data = json.loads(read_text_arg(text, "JSON")[0])  # `-`: the JSON object on stdin
@@ -204,10 +201,8 @@ def _joint_map(text: str | None) -> dict[str, str] | None:
     return {a.strip(): b.strip() for a, b in pairs}
 
 
-def _say_pending(lib) -> None:
+def _say_pending(lib: StepLibrary) -> None:
     """A warning naming the take logs an interrupted recording left in the library (not imported here)."""
-    from ..record.recovery import pending_logs, pending_video_takes
-
     known = {r[0] for r in lib.conn.execute("SELECT name FROM takes")}
     left = pending_logs(lib.root, known) + pending_video_takes(lib.root, known)
     if left:
@@ -216,7 +211,8 @@ def _say_pending(lib) -> None:
                     f"`rehearse record --recover --library {lib.root}` imports them")
 
 
-def _clip_line(c) -> str:
+def _clip_line(c: Clip | VideoClip) -> str:
+    """One clip on a line: id, measures, frames, annotation, locomotion per measure."""
     loco = " ".join(f"{m.forward_m:+.2f}/{m.left_m:+.2f}m {m.turn_deg:+.0f}°" for m in c.locomotion)
     ann = ", ".join(f"{k}={v}" for k, v in (("step", c.step), ("style", c.style), ("foot", c.foot),
                                              ("start", c.start_pose), ("end", c.end_pose)) if v)
@@ -225,128 +221,136 @@ def _clip_line(c) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sqlite3
-    from pathlib import Path
-
-    from ..library import StepLibrary, parse_annotations
-    from ..library.folder import sqlite_message
-
     try:
-        return _run(args, StepLibrary, parse_annotations)
+        return _run(args)
     except sqlite3.Error as exc:  # the catalogue read outside the library's own guards (pending takes, recovery)
         raise LibraryCommandError(sqlite_message(Path(args.dir), exc)) from None
 
 
-def _run(args: argparse.Namespace, StepLibrary, parse_annotations) -> int:  # noqa: N803 -- the class, imported late
+def _run(args: argparse.Namespace) -> int:
+    """The action on the library: init and repair on the folder, the others on the opened catalogue."""
     if args.action == "init":
         StepLibrary.create(args.dir, fps=args.fps, scale=args.scale).close()
         print(f"made an empty step library in {args.dir}")
         return 0
     if args.action == "repair":
-        from ..library.repair import repair_library
-
         report = repair_library(args.dir)
-        if args.json:
-            print(json.dumps(report.to_json()))
-        else:
-            print("\n".join(report.lines()))
+        print(json.dumps(report.to_json()) if args.json else "\n".join(report.lines()))
         return 0
     reading = args.action in ("list", "show")
     if args.action == "import":
         only_one_stdin(TAKE=args.take, **{"--joint-map": args.joint_map})
-    if args.action == "import" and is_stdio(args.take) and not args.name:
-        raise LibraryCommandError("a take read from stdin needs a name in the library: --name NAME")
+        if is_stdio(args.take) and not args.name:
+            raise LibraryCommandError("a take read from stdin needs a name in the library: --name NAME")
     # a read command never writes: takes an interrupted recording left are named, not imported
-    from ..record.recovery import recover_pending
-
     with StepLibrary.open(args.dir, recover=None if reading else recover_pending, read_only=reading) as lib:
         if reading:
             _say_pending(lib)
-        if args.action == "import":
-            from pathlib import Path
+        return ACTIONS[args.action](args, lib)
 
-            from ..motion.bvh import parse_bvh, read_bvh
-            from ..progress import progress
 
-            with progress("library import", total=3, unit="step") as bar:
-                bar.update(0, note="reading the take")
-                if is_stdio(args.take):
-                    motion = parse_bvh(read_stdin(), STDIN_NAME, lenient=args.lenient)
-                else:
-                    motion = read_bvh(args.take, lenient=args.lenient)
-                for w in motion.warnings:
-                    log.warning(w)
-                bar.update(1, note="finding the beat" if args.detect_beat else "placing it on the clock")
-                tm, start, clock = _clock(args, motion)
-                annotations = parse_annotations(args.annotate) if args.annotate else None
-                bar.update(2, note="cleaning, cutting into measures, writing clips")
-                clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
-                                        clock=clock, joint_map=_joint_map(args.joint_map), scale=args.scale)
-                bar.update(3)
-            if clips:  # glitch repair on import (rehearse.motion.glitches): say what it did
-                log.info(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}")
-            if args.json:
-                print(json.dumps([c.to_json() for c in clips]))
-            else:
-                print(f"imported {len(clips)} clip(s) from {args.take}:")
-                for c in clips:
-                    print("  " + _clip_line(c))
-            return 0
-        if args.action == "list":
-            clips = lib.clips(args.step)
-            videos = lib.video_clips(args.step)  # of video-only takes: annotated, never synthesized
-            if args.json:
-                print(json.dumps([c.to_json() for c in clips] + [v.to_json() for v in videos]))
-            else:
-                for c in clips:
-                    print(_clip_line(c))
-                for v in videos:
-                    print(f"{_clip_line(v)}  video only, not synthesizable")
-                if not clips and not videos:
-                    print("(no clips)")
-            return 0
-        if args.action == "show":
-            v = lib.video_clip(args.clip)
-            if v is not None:  # a clip of a video-only take
-                take = lib.take(v.take)
-                d = v.to_json()
-                d["source"] = {"file": take["source"], "start_s": take["start_s"], "clock": take["clock"]}
-                if args.json:
-                    print(json.dumps(d))
-                    return 0
-                print(f"{_clip_line(v)}  video only, not synthesizable")
-                print(f"  video: {v.folder} ({v.frames} frames, {v.seconds:.2f} s, on the clip's clock), from "
-                      f"{take['source']}")
-                return 0
-            c = lib.clip(args.clip)
-            take = lib.take(c.take)
-            d = c.to_json()
-            d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
-                           "clock": take["clock"], "cleaning": take["cleaning"]}
-            video = lib.footage(c.id)
-            d["footage"] = None if video is None else video.to_json()
-            if args.json:
-                print(json.dumps(d))
-                return 0
-            print(_clip_line(c))
-            print(f"  from {take['source']} frames {c.frame_start}-{c.frame_stop} at {1 / c.frame_time:.6g} fps")
-            if take["cleaning"]:
-                print(f"  cleaning on import: {take['cleaning']}")
-            if video is not None:
-                print(f"  video: {video.folder} ({video.frames} frames, {video.seconds:.2f} s, on the clip's clock)")
-            for m in c.locomotion:
-                print(f"  measure {c.first_measure + m.measure}: forward {m.forward_m:+.3f} m, "
-                      f"left {m.left_m:+.3f} m, turn {m.turn_deg:+.1f}°")
-            return 0
-        if args.action == "annotate":
-            c = lib.annotate(args.clip, step=args.step, style=args.style, foot=args.foot,
-                             start_pose=args.start_pose, end_pose=args.end_pose)
-            print(_clip_line(c))
-            return 0
-        if args.action == "remove":
-            lib.remove(args.clip)
-            print(f"removed {args.clip}")
-            return 0
-        n = lib.rebuild()
-        print(f"rebuilt locomotion for {n} clip(s)")
+def _import(args: argparse.Namespace, lib: StepLibrary) -> int:
+    """`library import`: read the take, place it on its clock, cut it into clips; the clips printed."""
+    with progress("library import", total=3, unit="step") as bar:
+        bar.update(0, note="reading the take")
+        if is_stdio(args.take):
+            motion = parse_bvh(read_stdin(), STDIN_NAME, lenient=args.lenient)
+        else:
+            motion = read_bvh(args.take, lenient=args.lenient)
+        for w in motion.warnings:
+            log.warning(w)
+        bar.update(1, note="finding the beat" if args.detect_beat else "placing it on the clock")
+        tm, start, clock = _clock(args, motion)
+        annotations = parse_annotations(args.annotate) if args.annotate else None
+        bar.update(2, note="cleaning, cutting into measures, writing clips")
+        clips = lib.import_take(motion, tm, start, annotations, name=args.name or Path(args.take).stem,
+                                clock=clock, joint_map=_joint_map(args.joint_map), scale=args.scale)
+        bar.update(3)
+    if clips:  # glitch repair on import (rehearse.motion.glitches): say what it did
+        log.info(f"cleaning {args.take}: {lib.take(clips[0].take)['cleaning']}")
+    if args.json:
+        print(json.dumps([c.to_json() for c in clips]))
+    else:
+        print(f"imported {len(clips)} clip(s) from {args.take}:")
+        for c in clips:
+            print("  " + _clip_line(c))
+    return 0
+
+
+def _list(args: argparse.Namespace, lib: StepLibrary) -> int:
+    """`library list`: the clips (of one step), then the clips of video-only takes."""
+    clips = lib.clips(args.step)
+    videos = lib.video_clips(args.step)  # of video-only takes: annotated, never synthesized
+    if args.json:
+        print(json.dumps([c.to_json() for c in clips] + [v.to_json() for v in videos]))
         return 0
+    for c in clips:
+        print(_clip_line(c))
+    for v in videos:
+        print(f"{_clip_line(v)}  video only, not synthesizable")
+    if not clips and not videos:
+        print("(no clips)")
+    return 0
+
+
+def _show(args: argparse.Namespace, lib: StepLibrary) -> int:
+    """`library show`: one clip with its source take, footage and locomotion per measure."""
+    v = lib.video_clip(args.clip)
+    if v is not None:  # a clip of a video-only take
+        return _show_video_clip(args, lib, v)
+    c = lib.clip(args.clip)
+    take = lib.take(c.take)
+    d = c.to_json()
+    d["source"] = {"file": take["source"], "sha256": take["sha256"], "start_s": take["start_s"],
+                   "clock": take["clock"], "cleaning": take["cleaning"]}
+    video = lib.footage(c.id)
+    d["footage"] = None if video is None else video.to_json()
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(_clip_line(c))
+    print(f"  from {take['source']} frames {c.frame_start}-{c.frame_stop} at {1 / c.frame_time:.6g} fps")
+    if take["cleaning"]:
+        print(f"  cleaning on import: {take['cleaning']}")
+    if video is not None:
+        print(f"  video: {video.folder} ({video.frames} frames, {video.seconds:.2f} s, on the clip's clock)")
+    for m in c.locomotion:
+        print(f"  measure {c.first_measure + m.measure}: forward {m.forward_m:+.3f} m, "
+              f"left {m.left_m:+.3f} m, turn {m.turn_deg:+.1f}°")
+    return 0
+
+
+def _show_video_clip(args: argparse.Namespace, lib: StepLibrary, v: VideoClip) -> int:
+    """`library show` of a clip of a video-only take: its footage and source."""
+    take = lib.take(v.take)
+    d = v.to_json()
+    d["source"] = {"file": take["source"], "start_s": take["start_s"], "clock": take["clock"]}
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"{_clip_line(v)}  video only, not synthesizable")
+    print(f"  video: {v.folder} ({v.frames} frames, {v.seconds:.2f} s, on the clip's clock), from {take['source']}")
+    return 0
+
+
+def _annotate(args: argparse.Namespace, lib: StepLibrary) -> int:
+    c = lib.annotate(args.clip, step=args.step, style=args.style, foot=args.foot,
+                     start_pose=args.start_pose, end_pose=args.end_pose)
+    print(_clip_line(c))
+    return 0
+
+
+def _remove(args: argparse.Namespace, lib: StepLibrary) -> int:
+    lib.remove(args.clip)
+    print(f"removed {args.clip}")
+    return 0
+
+
+def _rebuild(args: argparse.Namespace, lib: StepLibrary) -> int:
+    n = lib.rebuild()
+    print(f"rebuilt locomotion for {n} clip(s)")
+    return 0
+
+
+ACTIONS = {"import": _import, "list": _list, "show": _show, "annotate": _annotate, "remove": _remove,
+           "rebuild": _rebuild}
