@@ -42,6 +42,47 @@ def smoothstep(u: np.ndarray) -> np.ndarray:
     return u * u * (3.0 - 2.0 * u)
 
 
+@dataclass(frozen=True)
+class _Pairs:
+    """Who meets whom in one transition: n steered dancers against n + m (themselves, then the obstacles)."""
+
+    n: int
+    m: int
+    contact: np.ndarray  # (n, n + m) metres: the two radii of every pair
+    share: np.ndarray  # (n + m,): the part of a pair's correction a steered dancer takes (obstacles give none)
+    self_pair: np.ndarray  # (n, n + m) bool: a dancer against itself
+
+    @classmethod
+    def of(cls, radius: np.ndarray | float, n: int, obstacle_radius: np.ndarray | float, m: int) -> _Pairs:
+        """The pairs of ``n`` dancers of ``radius`` and ``m`` obstacles of ``obstacle_radius`` (metres)."""
+        r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
+        r_o = np.broadcast_to(np.asarray(obstacle_radius, dtype=float), (m,)).astype(float)
+        r_all = np.concatenate([r_a, r_o])
+        self_pair = np.zeros((n, n + m), dtype=bool)
+        self_pair[np.arange(n), np.arange(n)] = True
+        return cls(n, m, r_a[:, None] + r_all[None, :], np.concatenate([np.full(n, 0.5), np.ones(m)]), self_pair)
+
+
+@dataclass(frozen=True)
+class _Confinement:
+    """The stage box (lo, hi corners in metres) and which dancers must stay inside it."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    mask: np.ndarray  # (n, 1) bool
+
+    @classmethod
+    def of(cls, bounds: tuple[float, float, float, float], start: np.ndarray, goal: np.ndarray) -> _Confinement:
+        """Only dancers that start and end on stage are kept inside it; entrances and exits cross its edge."""
+        lo = np.array([bounds[0], bounds[2]])
+        hi = np.array([bounds[1], bounds[3]])
+        return cls(lo, hi, (_inside(start, lo, hi) & _inside(goal, lo, hi))[:, None])
+
+    def clip(self, p: np.ndarray) -> np.ndarray:
+        """``p`` with the confined dancers put back inside the box."""
+        return np.where(self.mask, np.clip(p, self.lo, self.hi), p)
+
+
 def steer(
     start: np.ndarray,
     goal: np.ndarray,
@@ -74,103 +115,127 @@ def steer(
         if F > 1:
             out[1:] = goal
         return out
-    r_a = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).astype(float)
-    m = 0 if obstacles is None else obstacles.shape[1]
-    r_o = np.broadcast_to(np.asarray(obstacle_radius, dtype=float), (m,)).astype(float)
-    r_all = np.concatenate([r_a, r_o])
-    R = r_a[:, None] + r_all[None, :]  # contact distances, agents x (agents + obstacles)
-    share = np.concatenate([np.full(n, 0.5), np.ones(m)])[None, :]  # obstacles do not give way
-    self_pair = np.zeros((n, n + m), dtype=bool)
-    self_pair[np.arange(n), np.arange(n)] = True
-    t0, T = times[0], max(times[-1] - times[0], 1e-9)
-    delta = goal - start
-    u = (times - t0) / T
-    ref = start[None] + smoothstep(u)[:, None, None] * delta[None]
-    if bulge:
-        length = np.hypot(delta[:, 0], delta[:, 1])
-        right = np.stack([delta[:, 1], -delta[:, 0]], axis=1) / np.maximum(length, 1e-9)[:, None]
-        ref = ref + (bulge * np.sin(np.pi * smoothstep(u)))[:, None, None] * right[None] * (length > 0.1)[None, :, None]
+    pairs = _Pairs.of(radius, n, obstacle_radius, 0 if obstacles is None else obstacles.shape[1])
+    box = None if bounds is None else _Confinement.of(bounds, start, goal)
+    ref = _reference_paths(start, goal, times, bulge)
     p = start.copy()
     v = np.zeros((n, 2))
-    if bounds is not None:
-        lo = np.array([bounds[0], bounds[2]])
-        hi = np.array([bounds[1], bounds[3]])
-        # Only dancers that start and end on stage are kept inside it; entrances and exits cross its edge.
-        confine = (_inside(start, lo, hi) & _inside(goal, lo, hi))[:, None]
-    pr = params
     for k in range(1, F):
         dt = times[k] - times[k - 1]
         if dt <= 0:
             out[k] = p
             continue
-        remaining = times[-1] - times[k - 1]
-        gain = min(max(pr.gain, 2.0 / (remaining + dt)), 1.0 / dt)
-        v_pref = (ref[k] - ref[k - 1]) / dt + gain * (ref[k - 1] - p)
-        v_pref = _cap(v_pref, pr.max_speed)
-        if m:
-            o_now = obstacles[k - 1]
-            o_next = obstacles[k]
-            o_vel = np.nan_to_num((o_next - o_now) / dt)
-            q = np.concatenate([p, o_now])
-            qv = np.concatenate([v, o_vel])
-        else:
-            q, qv = p, v
-        # Broad phase on all pairs (cheap), then the exact maths only on pairs that can interact.
+        v_pref = _tracking_velocity(ref, p, times, k, params)
+        o_now = obstacles[k - 1] if obstacles is not None and pairs.m else None
+        o_next = obstacles[k] if obstacles is not None and pairs.m else None
+        q, qv = _everyone(p, v, o_now, o_next, dt)
         xx = q[None, :, 0] - p[:, None, 0]
         xy = q[None, :, 1] - p[:, None, 1]
         dist = np.sqrt(xx * xx + xy * xy)
-        speed = np.sqrt((v_pref * v_pref).sum(axis=1))
-        q_speed = np.sqrt((qv * qv).sum(axis=1))
-        reach = R + pr.margin + pr.horizon_s * (speed[:, None] + q_speed[None, :])
-        # Anticipation for every pair with at least one dancer on stage, so a queue out of a wing
-        # files on in order; backstage pairs (both in the wings) are left alone, and the hard
-        # separation below only binds on stage.
-        present = np.isfinite(q).all(axis=1)
-        on = _active(q, bounds)
-        near = (dist < reach) & present[None, :] & (on[:n, None] | on[None, :]) & ~self_pair
-        ii, jj = np.nonzero(near)
-        if len(ii):
-            ex, ey = xx[ii, jj], xy[ii, jj]
-            wx = v_pref[ii, 0] - qv[jj, 0]
-            wy = v_pref[ii, 1] - qv[jj, 1]
-            a = wx * wx + wy * wy
-            # Time of closest approach; pairs not moving relative to each other get -1 (no threat).
-            tc = np.where(a > 1e-9, (ex * wx + ey * wy) / np.where(a > 1e-9, a, 1.0), -1.0)
-            cx = ex - wx * tc
-            cy = ey - wy * tc
-            dmin = np.sqrt(cx * cx + cy * cy)
-            Rm = R[ii, jj] + pr.margin
-            threat = (tc > 0) & (tc < pr.horizon_s) & (dmin < Rm)
-            if threat.any():
-                ii, jj, wx, wy, a, tc, cx, cy, dmin, Rm = (z[threat] for z in (ii, jj, wx, wy, a, tc, cx, cy, dmin, Rm))
-                # Head-on (closest approach almost through the centre): pass on the right of the relative motion.
-                head_on = dmin < 1e-3
-                wn = np.sqrt(a) + 1e-12
-                ux = np.where(head_on, -wy / wn, cx / (dmin + 1e-12))
-                uy = np.where(head_on, wx / wn, cy / (dmin + 1e-12))
-                need = (Rm - dmin) / np.maximum(tc, dt) * share[0, jj]
-                v_pref = v_pref - np.stack([np.bincount(ii, need * ux, n), np.bincount(ii, need * uy, n)], axis=1)
-                v_pref = _cap(v_pref, pr.max_speed)
+        v_pref = _anticipate(v_pref, q, qv, xx, xy, dist, pairs, bounds, params, dt)
         p_new = p + v_pref * dt
-        if bounds is not None:
-            p_new = np.where(confine, np.clip(p_new, lo, hi), p_new)
-        # -- hard separation: only pairs that can touch after this frame's moves (each moves <= max_speed*dt).
-        touch = (dist < R + 2.5 * pr.max_speed * dt + 0.01) & ~self_pair
-        ii, jj = np.nonzero(touch)
-        if len(ii):
-            others = None if not m else np.nan_to_num(o_next, nan=1e6)
-            box = (lo, hi, confine) if bounds is not None else None
-            p_new = _separate(p_new, others, ii, jj, R[ii, jj], share[0, jj], bounds, pr.passes, n, box)
-        if bounds is not None:
-            p_new = np.where(confine, np.clip(p_new, lo, hi), p_new)
+        if box is not None:
+            p_new = box.clip(p_new)
+        p_new = _separated(p_new, o_next, dist, pairs, bounds, box, params, dt)
+        if box is not None:
+            p_new = box.clip(p_new)
         if regions:
-            p_new = np.where(confine, p_new, _into_regions(p_new, regions)) if bounds is not None else \
+            p_new = np.where(box.mask, p_new, _into_regions(p_new, regions)) if box is not None else \
                 _into_regions(p_new, regions)
         v = (p_new - p) / dt
         p = p_new
         out[k] = p
     out[-1] = goal
     return out
+
+
+def _reference_paths(start: np.ndarray, goal: np.ndarray, times: np.ndarray, bulge: float) -> np.ndarray:
+    """(F, n, 2) metres: each dancer's eased straight line (bowed ``bulge`` metres to its right at mid-way)."""
+    T = max(times[-1] - times[0], 1e-9)
+    delta = goal - start
+    u = (times - times[0]) / T
+    ref = start[None] + smoothstep(u)[:, None, None] * delta[None]
+    if bulge:
+        length = np.hypot(delta[:, 0], delta[:, 1])
+        right = np.stack([delta[:, 1], -delta[:, 0]], axis=1) / np.maximum(length, 1e-9)[:, None]
+        ref = ref + (bulge * np.sin(np.pi * smoothstep(u)))[:, None, None] * right[None] * (length > 0.1)[None, :, None]
+    return ref
+
+
+def _tracking_velocity(ref: np.ndarray, p: np.ndarray, times: np.ndarray, k: int, pr: Steering) -> np.ndarray:
+    """(n, 2) m/s towards frame ``k`` of the reference paths: their own velocity plus a pull back onto them
+    that strengthens as the deadline nears (so everyone arrives), capped at the sprint speed."""
+    dt = times[k] - times[k - 1]
+    remaining = times[-1] - times[k - 1]
+    gain = min(max(pr.gain, 2.0 / (remaining + dt)), 1.0 / dt)
+    v_pref = (ref[k] - ref[k - 1]) / dt + gain * (ref[k - 1] - p)
+    return _cap(v_pref, pr.max_speed)
+
+
+def _everyone(p: np.ndarray, v: np.ndarray, o_now: np.ndarray | None, o_next: np.ndarray | None,
+              dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (m) and velocities (m/s) of the steered dancers followed by the obstacles (still where absent)."""
+    if o_now is None or o_next is None:
+        return p, v
+    o_vel = np.nan_to_num((o_next - o_now) / dt)
+    return np.concatenate([p, o_now]), np.concatenate([v, o_vel])
+
+
+def _anticipate(v_pref: np.ndarray, q: np.ndarray, qv: np.ndarray, xx: np.ndarray, xy: np.ndarray,
+                dist: np.ndarray, pairs: _Pairs, bounds: tuple[float, float, float, float] | None,
+                pr: Steering, dt: float) -> np.ndarray:
+    """``v_pref`` (n, 2) m/s turned aside from every closest approach within the horizon that would come
+    nearer than the two radii plus the margin (``xx``, ``xy``, ``dist``: offsets from each dancer to all of ``q``)."""
+    speed = np.sqrt((v_pref * v_pref).sum(axis=1))
+    q_speed = np.sqrt((qv * qv).sum(axis=1))
+    # Broad phase on all pairs (cheap), then the exact maths only on pairs that can interact.
+    reach = pairs.contact + pr.margin + pr.horizon_s * (speed[:, None] + q_speed[None, :])
+    # Anticipation for every pair with at least one dancer on stage, so a queue out of a wing
+    # files on in order; backstage pairs (both in the wings) are left alone, and the hard
+    # separation only binds on stage.
+    present = np.isfinite(q).all(axis=1)
+    on = _active(q, bounds)
+    near = (dist < reach) & present[None, :] & (on[:pairs.n, None] | on[None, :]) & ~pairs.self_pair
+    ii, jj = np.nonzero(near)
+    if not len(ii):
+        return v_pref
+    ex, ey = xx[ii, jj], xy[ii, jj]
+    wx = v_pref[ii, 0] - qv[jj, 0]
+    wy = v_pref[ii, 1] - qv[jj, 1]
+    a = wx * wx + wy * wy
+    # Time of closest approach; pairs not moving relative to each other get -1 (no threat).
+    tc = np.where(a > 1e-9, (ex * wx + ey * wy) / np.where(a > 1e-9, a, 1.0), -1.0)
+    cx = ex - wx * tc
+    cy = ey - wy * tc
+    dmin = np.sqrt(cx * cx + cy * cy)
+    Rm = pairs.contact[ii, jj] + pr.margin
+    threat = (tc > 0) & (tc < pr.horizon_s) & (dmin < Rm)
+    if not threat.any():
+        return v_pref
+    ii, jj, wx, wy, a, tc, cx, cy, dmin, Rm = (z[threat] for z in (ii, jj, wx, wy, a, tc, cx, cy, dmin, Rm))
+    # Head-on (closest approach almost through the centre): pass on the right of the relative motion.
+    head_on = dmin < 1e-3
+    wn = np.sqrt(a) + 1e-12
+    ux = np.where(head_on, -wy / wn, cx / (dmin + 1e-12))
+    uy = np.where(head_on, wx / wn, cy / (dmin + 1e-12))
+    need = (Rm - dmin) / np.maximum(tc, dt) * pairs.share[jj]
+    n = pairs.n
+    v_pref = v_pref - np.stack([np.bincount(ii, need * ux, n), np.bincount(ii, need * uy, n)], axis=1)
+    return _cap(v_pref, pr.max_speed)
+
+
+def _separated(p_new: np.ndarray, o_next: np.ndarray | None, dist: np.ndarray, pairs: _Pairs,
+               bounds: tuple[float, float, float, float] | None, box: _Confinement | None, pr: Steering,
+               dt: float) -> np.ndarray:
+    """``p_new`` (n, 2) m with the dancers on stage pushed apart, checking only the pairs that can touch after
+    this frame's moves (each moves at most max_speed * dt; ``dist`` is their distance before it)."""
+    touch = (dist < pairs.contact + 2.5 * pr.max_speed * dt + 0.01) & ~pairs.self_pair
+    ii, jj = np.nonzero(touch)
+    if not len(ii):
+        return p_new
+    others = None if o_next is None else np.nan_to_num(o_next, nan=1e6)
+    limits = None if box is None else (box.lo, box.hi, box.mask)
+    return _separate(p_new, others, ii, jj, pairs.contact[ii, jj], pairs.share[jj], bounds, pr.passes, pairs.n, limits)
 
 
 def _into_regions(p: np.ndarray, regions: list[tuple[float, float, float, float]]) -> np.ndarray:
