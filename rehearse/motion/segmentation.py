@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import RehearseError
 from ..music.timeline import TempoMap
+from .resample import sample_at
 from .skeleton import Motion
 
 
@@ -133,8 +134,6 @@ def sample_measures(motion: Motion, boundaries: np.ndarray, frames_per_measure: 
     clips of equal measure count line up frame for frame, whatever their tempo.
     Its frame time is the mean measure length divided by ``frames_per_measure``.
     """
-    from .resample import sample_at
-
     b = np.asarray(boundaries, dtype=np.float64)
     if b.ndim != 1 or b.size < 2 or frames_per_measure < 1:
         raise SegmentationError("need at least two measure boundaries and one frame per measure")

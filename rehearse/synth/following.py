@@ -42,11 +42,23 @@ import numpy as np
 from scipy.optimize import nnls
 
 from ..errors import RehearseError
+from ..library.locomotion import facing_angles, facing_of_positions
 from ..motion import quaternions
-from ..motion.contacts import foot_contacts, single_support
+from ..motion.contacts import find_feet, foot_contacts, ground_contacts, single_support
+from ..motion.kinematics import Pose, forward_kinematics, up_axis
+from ..motion.resample import sample_at
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, wrap_rad
 from ..motion.skeleton import Motion
-from .joins import JoinError, _root_columns, _rotation_groups, _turn_about_up, align_to
+from .joins import (
+    JoinError,
+    _leg,
+    _legs_fk,
+    _root_columns,
+    _rotation_groups,
+    _turn_about_up,
+    align_to,
+    footprint_offsets,
+)
 from .sequencing import TURN_METRES_PER_DEG
 
 # travelling faster than this cannot be danced (the stage planner's and config's default: a run is ~3 m/s)
@@ -148,8 +160,6 @@ def on_stage(ga: np.ndarray, gb: np.ndarray, up: tuple[int, float], metres_per_u
 
 def stage_track(motion: Motion, up: tuple[int, float], metres_per_unit: float) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: the root's stage position (F x 2, metres) and facing bearing (F, radians, unwrapped)."""
-    from ..library.locomotion import facing_angles
-
     ground, ang, _ = facing_angles(motion, up)
     return on_stage(ground[:, 0], ground[:, 1], up, metres_per_unit), ang
 
@@ -281,9 +291,6 @@ def _legs_pose(motion: Motion, feet: object) -> object:
     """FK positions of the legs only (the root, hips, and every joint and End Site of both feet, in full-skeleton
     indices); every other joint is NaN, so a reader of what was not computed cannot go unnoticed.  Following,
     its contacts and planting read nothing else, and the legs are a fifth of a body's joints."""
-    from ..motion.kinematics import Pose
-    from .joins import _legs_fk
-
     sk = motion.skeleton
     ends = [int(e) for s in ("L", "R") for e in feet.end_sites[s]]  # type: ignore[attr-defined]
     joints = [int(j) for s in ("L", "R") for j in feet.joints[s]]  # type: ignore[attr-defined]
@@ -302,10 +309,6 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float, *, le
     """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
     rad, unwrapped; as :func:`stage_track`), the feet's stage positions (F x 2 x 2: L, R; None without legs),
     and the FK pose itself (for the contacts; of the legs only with ``legs_only``, see :func:`_legs_pose`)."""
-    from ..library.locomotion import facing_of_positions
-    from ..motion.contacts import find_feet
-    from ..motion.kinematics import forward_kinematics
-
     try:
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs: the library's own fallback for the facing
@@ -529,9 +532,6 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
     correction cut by what the limit allows of it (a few rounds: a contact across a boundary feels both
     measures), the next measures still aim at their absolute marks.  Returns the corrections, the
     limited measures and the contacts (F x 2) the check planted."""
-    from ..motion.contacts import find_feet, ground_contacts
-    from .joins import _leg, footprint_offsets
-
     try:
         feet = find_feet(motion.skeleton)
         legs = [(feet.joints[s][0],) + _leg(motion.skeleton, feet.joints[s][0]) for s in ("L", "R")]
@@ -594,7 +594,6 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
     (to rounding); None without a pose."""
     if pose is None:
         return None
-    from ..motion.kinematics import Pose
     _, pos_cols, _, _ = _root_columns(motion)
     root = motion.skeleton.roots[0]
     axis, sign = up
@@ -674,9 +673,6 @@ def blend_motions(motions: list[Motion], weights: np.ndarray, *, up: tuple[int, 
     (fractional resampling with slerp).  ``weights`` >= 0 are normalised; ``up`` is the
     library's (estimated if None).  One clip with all the weight comes back unchanged.
     """
-    from ..motion.kinematics import up_axis
-    from ..motion.resample import sample_at
-
     if not motions:
         raise FollowError("blend_motions: nothing to blend")
     w = np.asarray(weights, dtype=np.float64).ravel()

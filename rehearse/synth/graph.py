@@ -24,7 +24,10 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import RehearseError
+from ..library.locomotion import facing_angles
 from ..library.steps import Clip
+from ..motion.contacts import find_feet
+from ..motion.kinematics import forward_kinematics, up_axis
 from ..motion.skeleton import Motion
 
 # Frames in the boundary window (at 120 fps: 1/12 s, a fraction of a beat at dance tempi).
@@ -93,10 +96,6 @@ def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_
     duration so both halves are in metres.  Natural continuations share the
     boundary frame, so their positions agree exactly and only acceleration shows.
     """
-    from ..library.locomotion import facing_angles
-    from ..motion.contacts import find_feet
-    from ..motion.kinematics import forward_kinematics, up_axis
-
     up = up if up is not None else up_axis(motion)
     F = motion.frame_count
     if F < 2:

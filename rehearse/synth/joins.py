@@ -43,9 +43,12 @@ from typing import TypeVar
 import numpy as np
 
 from ..errors import RehearseError
+from ..library.locomotion import facing_of_positions, facing_of_root
 from ..motion import quaternions
+from ..motion.contacts import Contacts, find_feet, foot_contacts, ground_contacts
+from ..motion.kinematics import forward_kinematics, forward_kinematics_values, skeleton_height
 from ..motion.rotations import euler_to_matrix, matrix_to_euler
-from ..motion.skeleton import Motion
+from ..motion.skeleton import EndSite, Motion, Skeleton
 
 T = TypeVar("T")
 
@@ -104,9 +107,6 @@ def _per_skeleton(fn: Callable[[object], T]) -> Callable[[object], T]:
 def _facing_of_rows(skeleton: object, rows: np.ndarray, up: tuple[int, float]) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` of single frames (channel rows, unrelated to each
     other, so not unwrapped): ground positions (n x 2) and facing angles (n, radians); one FK for them all."""
-    from ..library.locomotion import facing_of_positions, facing_of_root
-    from ..motion.kinematics import forward_kinematics_values
-
     pose = forward_kinematics_values(skeleton, rows)  # type: ignore[arg-type]
     got = facing_of_positions(skeleton, pose.positions, up)
     if got is None:  # no legs: the root's axis, which needs the rotations
@@ -162,8 +162,6 @@ def _rotation_groups(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]
 def _leg_columns(sk: object) -> np.ndarray:
     """Channels of the root and of every joint from it down to the feet: where two clips must differ for a
     seam to move a foot (an upper body danced from another clip does not)."""
-    from ..motion.contacts import find_feet
-
     try:
         feet = find_feet(sk)
     except ValueError:  # no legs: every channel counts
@@ -378,8 +376,6 @@ def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndar
     the leg's current plane), then the hip swings the leg onto the target.  Out-of-reach
     targets straighten the leg towards them.  Vectorised over the frames.
     """
-    from ..motion.kinematics import forward_kinematics
-
     frames = np.asarray(frames, dtype=np.intp)
     _leg(motion.skeleton, ankle)
     if frames.size == 0:
@@ -414,9 +410,6 @@ def _legs_fk(motion: Motion, frames: np.ndarray | slice, ankles: Sequence[int], 
     on them): the pose, and per skeleton joint and End Site its column in it (-1 where not computed).  Leg IK
     and contact detection read nothing else, and the chains are a fifth of a body's joints: the same
     arithmetic per joint at a fifth of the work."""
-    from ..motion.kinematics import forward_kinematics_values
-    from ..motion.skeleton import EndSite, Skeleton
-
     sk = motion.skeleton
     joints = _chains(sk, ankles)
     col = np.full(sk.joint_count, -1, dtype=np.intp)
@@ -536,9 +529,6 @@ def _runs(mask: np.ndarray, at: int) -> tuple[int, int]:
 
 def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, float]) -> Motion:
     """Feet down across a join stay on the previous clip's footprint until they lift (then fade to their own)."""
-    from ..motion.contacts import find_feet, foot_contacts
-    from ..motion.kinematics import forward_kinematics_values
-
     try:
         feet = find_feet(joined.skeleton)
     except ValueError:  # no legs, nothing to plant
@@ -675,9 +665,6 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
     as :func:`rehearse.synth.following.follow_path`'s; the source's own skate goes too.  ``pose``: the
     motion's FK positions when already at hand (:func:`rehearse.synth.following.follow_path_pose`).
     """
-    from ..motion.contacts import Contacts, find_feet, ground_contacts
-    from ..motion.kinematics import forward_kinematics, skeleton_height
-
     try:
         feet = find_feet(motion.skeleton)
     except ValueError:  # no legs, nothing to plant

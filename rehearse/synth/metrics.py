@@ -50,8 +50,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..library.locomotion import facing_angles, facing_of_positions
+from ..motion.contacts import find_feet
+from ..motion.kinematics import forward_kinematics, skeleton_height
 from ..motion.rotations import wrap_deg
 from ..motion.skeleton import Motion
+from .following import on_stage
 
 # Frames on each side of a measure boundary that a join may disturb, in seconds (the cross-fade reaches half of
 # rehearse.synth.joins.DEFAULT_BLEND_S, 1/8 s, to each side of the seam in the clips' time).
@@ -132,9 +136,6 @@ def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
 
     ``pose``: the motion's :func:`~rehearse.motion.kinematics.forward_kinematics` if already computed.
     """
-    from ..motion.contacts import find_feet
-    from ..motion.kinematics import forward_kinematics, skeleton_height
-
     feet = find_feet(motion.skeleton)
     joints = [j for side in ("L", "R") for j in feet.joints[side]]
     side = np.array([0] * len(feet.joints["L"]) + [1] * len(feet.joints["R"]))
@@ -216,8 +217,6 @@ def interior_change(change: np.ndarray, boundaries: np.ndarray, window: int) -> 
 
 def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray | None = None) -> np.ndarray:
     """Per frame speed of the root joint in 3D, m/s (central differences)."""
-    from ..motion.kinematics import forward_kinematics
-
     pos = forward_kinematics(motion).positions if positions is None else positions
     return _speed(pos[:, motion.skeleton.roots[0]] * metres_per_unit, motion.frame_time)
 
@@ -225,8 +224,6 @@ def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray 
 def _facing(motion: Motion, up: tuple[int, float], pose: object | None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` (ground position, unwrapped facing) from an FK ``pose``
     of the whole motion already at hand, or by its own FK."""
-    from ..library.locomotion import facing_angles, facing_of_positions
-
     got = None if pose is None else facing_of_positions(motion.skeleton, pose.positions, up)  # type: ignore[attr-defined]
     if got is None:  # no pose, or no legs (the root's own axis, which needs the rotations)
         return facing_angles(motion, up)[:2]
@@ -238,8 +235,6 @@ def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
     """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180)).
 
     ``pose``: the motion's FK (:func:`rehearse.motion.kinematics.forward_kinematics`) when already computed."""
-    from .following import on_stage
-
     ground, yaw = _facing(motion, up, pose)
     idx = np.arange(motion.frame_count, dtype=float)
     f = np.clip(np.asarray(frames, dtype=float), 0, motion.frame_count - 1)
@@ -279,8 +274,6 @@ def summarize(motion: Motion, boundaries: np.ndarray, *, metres_per_unit: float,
     frame change is ``source_change_p95`` (m) when given, else the motion's own change away
     from the boundaries.
     """
-    from ..motion.kinematics import forward_kinematics
-
     # single precision, as Blender draws the motion: twice as fast, positions within ~1e-6 of body height
     fk = forward_kinematics(motion, dtype=np.float32)
     pos = fk.positions

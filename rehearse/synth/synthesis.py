@@ -51,21 +51,45 @@ Everything is in memory; :mod:`rehearse.commands.synth` writes the files.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import dataclasses
+import difflib
+import multiprocessing as mp
 import zlib
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..errors import RehearseError
+from ..library.locomotion import facing_angles
+from ..library.steps import meter_text
+from ..motion.kinematics import forward_kinematics
 from ..motion.resample import sample_at
+from ..motion.rotations import wrap_deg
 from ..motion.skeleton import Motion
 from ..show.model import StepEntry
 from . import metrics
-from .graph import MotionGraph
+from .following import blend_motions, choose_variations, follow_limited, wanted_locomotion
+from .graph import MotionGraph, component_of
 from .joins import join, move_on_floor, plant_contacts
-from .sequencing import Feedback, NoSequenceError, SpecError, SpecItem, StepSequence, check_spec, sequence
+from .sequencing import (
+    TURN_METRES_PER_DEG,
+    Feedback,
+    NoSequenceError,
+    SpecError,
+    SpecItem,
+    StepSequence,
+    check_spec,
+    locomotion_array,
+    locomotion_costs,
+    sequence,
+)
+from .variation import recombine, sample_scaled, warp_positions
 
 TYPE_CHECKING = False  # (type checkers read it as True)
 if TYPE_CHECKING:
@@ -391,8 +415,6 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
                    metres_per_unit: float) -> Motion:
     """``motion`` moved on the floor and turned about the vertical, rigidly, so that at ``frame`` its
     root stands on stage point (x, y) metres facing bearing ``target[2]`` degrees (rehearse.stage)."""
-    from ..library.locomotion import facing_angles
-
     ground, yaw, _ = facing_angles(motion.slice(frame, frame + 1), up)  # only the frame placed needs FK
     # the facing angle is the stage bearing; stage (x, y) is the floor's (b, -a) axes turned by the up sign
     # (see rehearse.synth.metrics for the floor-to-stage map)
@@ -421,8 +443,6 @@ def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
     ``placement["limited"]`` (with what it needed, what was danced and how far off the mark it ends); the
     rest of the show is still followed.
     """
-    from .following import follow_limited
-
     if targets is None:
         return (motion, {"following": False, "why": "the show has no plan: the motion stays where the clips put it",
                          "limited": []}, None, None)
@@ -439,8 +459,6 @@ def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
 def _crowd_warp(frames: int, song: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """Crowd variation drawn from ``rng`` (:mod:`~rehearse.synth.variation`): the time warp (for each output
     frame, the unwarped output frame it shows; every measure boundary kept) and the upper-body scale."""
-    from .variation import warp_positions
-
     scale = float(rng.uniform(*UPPER_BODY_SCALE))
     return warp_positions(frames, song, rng, TIME_WARP_STRENGTH), scale
 
@@ -520,9 +538,6 @@ def _on_frames_of(lib: LibraryData, src: int, dst: int) -> Motion:
 def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
     """How far per-measure travel (M x 3: forward m, left m, turn degrees) is from the plan's: metres summed over
     the measures, a turn's degrees counted as the sequencing's locomotion cost does (TURN_METRES_PER_DEG)."""
-    from ..motion.rotations import wrap_deg
-    from .sequencing import TURN_METRES_PER_DEG
-
     d = np.asarray(locomotion) - np.asarray(wanted)
     return float(np.linalg.norm(d[:, :2], axis=1).sum() + TURN_METRES_PER_DEG * np.abs(wrap_deg(d[:, 2])).sum())
 
@@ -530,9 +545,6 @@ def _mismatch(locomotion: np.ndarray, wanted: np.ndarray) -> float:
 def _mix_weights(lib: LibraryData, p: _Piece, same: list[int], wanted: np.ndarray) -> np.ndarray | None:
     """Weights over the variations ``same`` (the sequenced clip among them) whose mix of travel comes nearest
     ``wanted`` (M x 3), or None when no mix is clearly nearer than the sequenced clip alone."""
-    from .following import choose_variations
-    from .sequencing import locomotion_array
-
     loco = np.stack([locomotion_array(lib.graph.clips[i].locomotion) for i in same])
     here = same.index(p.clip)
     # the sequenced clip keeps at least BLEND_KEEP: sequencing chose it for its joins too, so a mix may adjust
@@ -555,11 +567,6 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
     with an ``upper`` style, the clip of that style lending its upper body (recombination, paper 5.2.1).  With a
     plan, each clip piece also carries how far its own travel is from the plan's per measure.  Only the choice:
     :func:`_danced` makes the motion, once per walk."""
-    from ..motion.rotations import wrap_deg
-    from .following import wanted_locomotion
-    from .graph import component_of
-    from .sequencing import locomotion_array
-
     clips = lib.graph.clips
     components, clusters = lib.graph.components(), lib.graph.clusters()
     goal = None
@@ -611,9 +618,6 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
 def _danced(p: _Piece, lib: LibraryData) -> Motion:
     """The motion of a piece as :func:`_variants` chose it: its clip, the mix of its variations, with another
     style's upper body."""
-    from .following import blend_motions
-    from .variation import recombine
-
     index = lib.clip_index
     motion = p.motion
     if p.blend:
@@ -654,9 +658,6 @@ def _locomotion_cost(lib: LibraryData, run: Run, targets: np.ndarray | None) -> 
     so sequencing picks the locomotion variations that follow the path (paper 5.1.2); None without a plan."""
     if targets is None or LOCOMOTION_WEIGHT == 0:
         return None
-    from .following import wanted_locomotion
-    from .sequencing import locomotion_costs
-
     seg = targets[run.first - 1: run.last + 1].copy()
     seg[:, 2] = np.radians(seg[:, 2])
     return LOCOMOTION_WEIGHT * locomotion_costs(lib.graph, wanted_locomotion(seg[0], seg[1:]))
@@ -709,8 +710,6 @@ def _one_style(lib: LibraryData, run: Run, seq: StepSequence, cost: np.ndarray |
     """``seq`` with every item the show gave no style danced in one style through the run (the paper keeps
     styles as separate steps: a phrase does not switch from the lead's basic to the follow's halfway), where
     the library allows it; the style chosen is the one the sequencing used most for that item."""
-    import dataclasses
-
     clips = lib.graph.clips
     items = list(run.items)
     first = 0
@@ -778,8 +777,6 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
         positions = np.interp(warp, np.arange(frames, dtype=float), positions)
         variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
     if vary:
-        from .variation import sample_scaled
-
         # the upper body's amplitude is varied as the walk is sampled (one quaternion pass): following moves
         # only the root and planting only the legs, so neither undoes it nor depends on it
         motion = sample_scaled(joined, positions, variation["upper_body_scale"])
@@ -804,8 +801,6 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
 
 def _recorded_change(lib: LibraryData, clip_index: int) -> np.ndarray:
     """Frame changes (m) of a clip as recorded: its own frames from its first to its last measure boundary."""
-    from ..motion.kinematics import forward_kinematics
-
     m = lib.motions[lib.graph.clips[clip_index].id]
     b = lib.bounds(clip_index)
     lo = int(np.clip(np.floor(b[0]), 0, m.frame_count - 1))
@@ -826,8 +821,6 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
     used = sorted({p.clip for p in pieces if p.clip >= 0} | {index[c] for p in pieces for c in (p.blend or {})}
                   | {index[p.upper] for p in pieces if p.upper})
     src_speed, src_change, src_raw, src_frames = [], [], [], []
-    from ..motion.kinematics import forward_kinematics
-
     for c in used:
         key = (c, round(per_measure_frames, 3))
         if key not in lib.source_measures:  # the same clips serve many dancers: measure each once
@@ -957,8 +950,6 @@ def _measure_warnings(dancer: str, rows: list[dict], limited: dict[int, dict],
     """What a viewer would see wrong in a dancer's measures, and what to record: stretches the plan moves
     further than planted feet allow (the paper's locomotion feedback: the step, the measures, the direction
     and distance per measure to record it travelling), and measures whose grounded feet slide."""
-    from .following import wanted_locomotion
-
     out = []
     step_of = {r["measure"]: r.get("step") for r in rows}
     if targets is not None and limited:
@@ -1009,8 +1000,6 @@ _POOL_WALKS: dict = {}
 def _pool_init() -> None:
     """A worker uses one BLAS thread: with a multi-threaded BLAS in each of two workers on two cores, the small
     matrix products of FK and IK fight over the cores (6 dancers: 14.3 s against 9.8 s with one thread each)."""
-    from threadpoolctl import threadpool_limits
-
     global _POOL_LIMITS
     _POOL_LIMITS = threadpool_limits(limits=1)
     _reuse_freed_memory()
@@ -1023,9 +1012,6 @@ def _reuse_freed_memory() -> None:
     one mapped fresh from the kernel is zeroed and faulted in page by page, which measured ~15 % of a dancer's
     CPU (1.59-1.76 CPU s a dancer against 1.79-2.26, 6 dancers, alternating runs).  Only in the forked workers
     synthesis owns, never in a caller's process; where malloc is not glibc's it does nothing."""
-    import ctypes
-    import ctypes.util
-
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
@@ -1096,8 +1082,6 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
     chosen = list(known) if dancers is None else list(dancers)
     for d in chosen:
         if d not in known:
-            import difflib
-
             near = difflib.get_close_matches(d, known, n=3, cutoff=0.0)
             raise SynthesisError(f"no dancer {d!r} in the show; nearest: {', '.join(map(repr, near))}")
     tm = show.music.tempo_map
@@ -1116,8 +1100,6 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
     motions: dict[str, Motion] = {}
     feedback: list[DancerFeedback] = []
     per: dict[str, dict] = {}
-    from ..library.steps import meter_text
-
     meters = [meter_text(tm.meter_at_measure(m)) for m in range(1, song_measures + 1)]
     tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend, meters)
              for d in chosen]
@@ -1145,9 +1127,6 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
             say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")
 
     if workers > 1 and len(chosen) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
         global _POOL_LIB, _POOL_SINK
         _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
         try:

@@ -30,6 +30,7 @@ from ..motion import quaternions as Q
 from ..motion.kinematics import _torso_and_legs
 from ..motion.resample import source_frames
 from ..motion.skeleton import Motion
+from .joins import _rotation_groups
 
 # time warps larger than this fraction of a measure fold time back (the warp's slope would reach zero)
 MAX_WARP = 0.3
@@ -54,8 +55,6 @@ def upper_body_joints(motion: Motion) -> np.ndarray:
 
 def _rotation_columns(motion: Motion, joints: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Rotation order -> (joints, J x 3 columns) for the given joints that have three rotation channels."""
-    from .joins import _rotation_groups
-
     wanted = np.asarray(joints, dtype=np.intp)
     out = {}
     for order, (js, cols) in _rotation_groups(motion).items():
