@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rehearse.drivers import user_config_file
+
 from ..errors import RehearseError
 from ..files import write_atomic
 from ..motion import Motion, forward_kinematics
@@ -43,8 +45,6 @@ class CalibrationError(RehearseError):
 
 def config_path(path: str | Path | None = None) -> Path:
     """The user's record configuration file (see the module docstring for the search order)."""
-    from rehearse.drivers import user_config_file
-
     return user_config_file("record.toml", "REHEARSE_RECORD_CONFIG", path)
 
 

@@ -10,10 +10,17 @@ cut off gets them when it is recovered, up to the last closed segment.
 
 from __future__ import annotations
 
+import socket
 import time
 from pathlib import Path
 
+import numpy as np
+
+from rehearse.drivers.camera import Camera, CameraError
+from rehearse.drivers.sim_stream_camera import StreamedCamera, read_number
+
 from ..footage import CameraRecording, FootageError, FootageStats, read_footage
+from ..library.annotations import parse_annotations
 
 FOOTAGE_SUFFIX = ".footage"
 
@@ -26,8 +33,6 @@ def take_footage_folder(log_path: Path) -> Path:
 def open_camera(source: str, fps: float | None = None):
     """The camera at ``source`` (device index, file or stream URL), opened now (a stream waits for its first
     data); :class:`FootageError` naming it when it cannot be opened."""
-    from ..drivers.camera import Camera, CameraError
-
     try:
         return Camera(source, fps=fps)
     except CameraError as exc:
@@ -92,10 +97,6 @@ class SimulatedTakeCamera:
     until :meth:`start_clock`); needs ffmpeg."""
 
     def __init__(self, log_path: Path, *, fps: float = 30.0, latency_s: float = 0.060, jitter_s: float = 0.020) -> None:
-        import socket
-
-        from ..drivers.sim_stream_camera import StreamedCamera
-
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port on loopback
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -126,10 +127,6 @@ class SimulatedTakeCamera:
 
     def stamp_errors(self):
         """Each recorded frame's stamp minus its true capture time on the song's clock (s, numpy array)."""
-        import numpy as np
-
-        from ..drivers.sim_stream_camera import read_number
-
         captured = {n: c - self.t_zero for n, c, _ in self.sender.truth}
         with read_footage(self.folder) as footage:
             numbers = [read_number(img) for _, img in footage.frames()]
@@ -150,8 +147,6 @@ def video_spans(tempo_map, measures: int, annotate: str, last_frame_s: float | N
     """The (first, last) measure spans and annotation fields of a video-only take: the ``annotate`` text's spans,
     else one clip per measure; with ``last_frame_s`` (a take a crash cut off), only whole measures filmed."""
     if annotate:
-        from ..library.annotations import parse_annotations
-
         ann = parse_annotations(annotate)
         spans, fields = [(a.first, a.last) for a in ann], [dict(a.fields) for a in ann]
     else:

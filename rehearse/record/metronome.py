@@ -25,18 +25,31 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from urllib.parse import parse_qsl
 
 import numpy as np
 
-from ..cues.clocks import MidiInputSource
+from rehearse.drivers.midi import (
+    CLOCK,
+    PPQN,
+    START,
+    STOP,
+    MidiError,
+    NoteClickDecoder,
+    ScheduledOut,
+    note_off,
+    note_on,
+    open_bytes_output,
+    split_api,
+)
+
+from ..cues.clocks import MidiInputSource, parse_clock
+from ..errors import RehearseError
 from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, click_track, with_count_in
+from ..music.playback import output_available
 from ..music.timeline import TempoMap
 from . import accents
 from .recorder import RecordError
-
-if TYPE_CHECKING:  # drivers load lazily: a take without a MIDI click or clock never imports them
-    from rehearse.drivers.midi import NoteClickDecoder, ScheduledOut
 
 NOTE_S = 0.05  # a click note's length (s): off well before the next even at 300 bpm in sixteenths
 
@@ -53,8 +66,6 @@ def _clicks(tempo_map: TempoMap, count_in: int, measures: int):
 def click_events(tempo_map: TempoMap, count_in: int, measures: int, t_start: float,
                  clock: bool = True) -> list[tuple[float, bytes]]:
     """``(unix time, MIDI bytes)`` of the click notes (and MIDI clock) for ``count_in`` + ``measures`` measures."""
-    from rehearse.drivers.midi import CLOCK, PPQN, START, STOP, note_off, note_on
-
     track, full, keep, origin, end_s = _clicks(tempo_map, count_in, measures)
     beats = track.grid.seconds[keep] - origin + t_start
     levels = track.grid.level[keep].astype(int)
@@ -99,16 +110,12 @@ class Click:
         if self.kind == "sim":
             self._send: Callable[[bytes], None] = lambda _msg: None  # the simulated device only listens
         elif self.kind == "midi" and self._port is None:
-            from rehearse.drivers.midi import MidiError, open_bytes_output, split_api
-
             api, name = split_api(self.port_name)
             try:
                 self._port, self._send = open_bytes_output(name, api, virtual=True)
             except MidiError as exc:
                 raise RecordError(f"--click {self.kind}:{self.port_name}: {exc}") from None
         elif self.kind == "audio":
-            from ..music.playback import output_available
-
             if not output_available():
                 raise RecordError("--click audio: no audio output device (PortAudio found none); "
                                   "use --click midi:PORT")
@@ -120,15 +127,13 @@ class Click:
         if self.kind == "audio":
             self._start_audio(t_start)
             return
-        from rehearse.drivers.midi import ScheduledOut
-
         self.open()
         events = click_events(self.tempo_map, self.count_in, self.measures, t_start)
         out = ScheduledOut(self._send, events, name=f"click {self.port_name or self.kind}").start()
         self.out, self.sent = out, out.sent
 
     def _start_audio(self, t_start: float) -> None:
-        import sounddevice as sd
+        import sounddevice as sd  # lazy: it raises OSError at import on a machine without PortAudio
 
         self.open()
         samples = click_audio(click_track(self.tempo_map, self.count_in), SAMPLE_RATE)
@@ -152,9 +157,6 @@ class Click:
 def clock_source(spec: str, tempo_map: TempoMap, count_in: int, measures: int | None = None):
     """The clock source for ``midi:PORT`` / ``mtc:PORT`` (the cue player's) or ``notes:PORT[?...]``, on the song
     with its count-in (``measures``: how many the take records, for the note click's grid)."""
-    from ..cues.clocks import parse_clock
-    from ..errors import RehearseError
-
     if spec.split(":", 1)[0] == "notes" and spec[len("notes:"):]:
         return note_click_source(spec, tempo_map, count_in, measures or tempo_map.measure_count)
     if spec.split(":", 1)[0] not in ("midi", "mtc") or ":" not in spec:
@@ -257,10 +259,6 @@ class NoteClickSource(MidiInputSource):
 
 def _parse_note_spec(spec: str) -> tuple[str, str | None, dict]:
     """``notes:[jack/|alsa/]PORT[?note=N&channel=C&accent=N]`` -> (port, api, NoteClickDecoder keywords)."""
-    from urllib.parse import parse_qsl
-
-    from rehearse.drivers.midi import split_api
-
     port, _, query = spec[len("notes:"):].partition("?")
     api, port = split_api(port)
     if not port:
@@ -283,8 +281,6 @@ def note_click_source(spec: str, tempo_map: TempoMap, count_in: int, measures: i
     It is ready once it has heard all but the last click of the count-in (at least 2): the
     fit then spans the count-in, and one click is left before measure 1 to start recording.
     """
-    from rehearse.drivers.midi import MidiError, NoteClickDecoder
-
     port, api, kw = _parse_note_spec(spec)
     try:
         decoder = NoteClickDecoder(**kw)

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rehearse.drivers.osc.mocap import number_in_hindsight
+
 from ..errors import RehearseError
 from ..motion import Motion, Skeleton, format_bvh, parse_bvh
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quaternion, quaternion_to_matrix
@@ -184,18 +186,7 @@ def _fill(k: np.ndarray, grid: np.ndarray, x: np.ndarray) -> np.ndarray:
 def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | None = None) -> RecordedTake:
     """The take a log holds, on the song's clock.  ``latency_s``/``clock`` override what the header says."""
     h = log.header
-    try:
-        sk = parse_bvh(h["skeleton"]).skeleton
-        frame_time = float(h["frame_time"])
-        tmap = TempoMap.from_json(h["tempo_map"])
-        t_zero = float(h["t_zero"])
-        name = str(h["take"])
-    except (KeyError, TypeError, ValueError, OverflowError) as exc:  # OverflowError: a tempo map's tick of 1e400
-        raise RecordError(f"{log.path}: the take log's header lacks what a take needs ({exc})") from None
-    if not (math.isfinite(frame_time) and MIN_FRAME_TIME_S <= frame_time <= MAX_FRAME_TIME_S) \
-            or not math.isfinite(t_zero):
-        raise RecordError(f"{log.path}: the take log's header is impossible (frame time {frame_time!r} s, "
-                          f"t_zero {t_zero!r})")
+    sk, frame_time, tmap, t_zero, name = _header_take(log)
     latency_s = _header_latency(h, log.path) if latency_s is None else latency_s
     clock = h.get("clock", "receive") if clock is None else clock
     stream = _header_stream(h, log.path)
@@ -208,14 +199,9 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         raise RecordError(f"{log.path}: the take log's header is impossible ({log.values.shape[1]} values a frame "
                           f"for a skeleton of {jn} joints, which needs {7 * jn})")
     vals = log.values.reshape(len(log.index), jn, 7).astype(np.float64)
-    if world:  # positions only, of the joints the stream gives: the rest is NaN by design
-        streamed = np.isfinite(vals[:, :, :3]).all(axis=2).any(axis=0)
-        ok = np.isfinite(vals[:, streamed, :3]).all(axis=(1, 2)) if streamed.any() else np.zeros(len(vals), bool)
-    else:
-        ok = np.isfinite(vals).all(axis=(1, 2))  # frames with missing joints count as missing
-        # a rotation no unit quaternion is near (all zeros, 1e38) is a damaged frame: missing too, not NaN later
-        with np.errstate(invalid="ignore", over="ignore"):
-            ok &= (np.abs(np.linalg.norm(vals[:, :, 3:], axis=2) - 1.0) < 0.5).all(axis=1)
+    # world: positions only, of the joints the stream gives (the rest is NaN by design)
+    streamed = np.asarray(np.isfinite(vals[:, :, :3]).all(axis=2).any(axis=0))
+    ok = _whole_world_frames(vals, streamed) if world else _whole_local_frames(vals)
     warnings: list[str] = []
     index = _renumbered_by_arrival(log, frame_time, warnings) if stream.get("numbered") == "arrival" else log.index
     ok &= _numbered_in_time(index, log.receive_time, frame_time, ok, warnings)
@@ -228,30 +214,80 @@ def take_from_log(log: TakeLog, latency_s: float | None = None, clock: str | Non
         raise RecordError(f"{log.path}: the source sent no timetags; record with the receive clock")
     if len(k) < 2:
         raise RecordError(f"{log.path}: the take has {len(k)} frame(s); nothing to keep")
-    resid = times - latency_s - k * frame_time
-    a = float(np.quantile(resid, 0.05))  # the least-delayed frames: network delay is one-sided
-    slope = float(np.polyfit(k.astype(float), times, 1)[0])
-    if abs(slope - frame_time) > 0.01 * frame_time:
-        warnings.append(f"frames came every {slope * 1e3:.3f} ms, not the expected {frame_time * 1e3:.3f} ms")
+    a = _least_delay(k, times, latency_s, frame_time, warnings)
     grid = np.arange(k[0], k[-1] + 1)
     if world:
         pos, q = _fit_world_stream(sk, _fill(k, grid, vals[:, streamed, :3]), streamed, stream, log.path)
     else:
-        pos = _fill(k, grid, vals[:, :, :3])
-        q = vals[:, :, 3:].copy()
-        # hemisphere-align consecutive quaternions (q and -q are one rotation) before interpolating
-        flip = np.sign(np.einsum("fjc,fjc->fj", q[1:], q[:-1]))
-        flip[flip == 0] = 1
-        q[1:] *= np.cumprod(flip, axis=0)[..., None]
-        q = _fill(k, grid, q)
-        q /= np.linalg.norm(q, axis=-1, keepdims=True)
-        scale = stream.get("scale", 1.0)
-        if scale != 1.0:  # a sender in metres (NatNet) onto a rig in its own units
-            pos = pos * (fit_local_scale(sk, pos) if scale == "auto" else float(scale))
+        pos, q = _local_pose(sk, k, grid, vals, stream)
     motion = Motion(sk, frame_time, joint_arrays_to_values(sk, pos, q), source=str(log.path))
     start = a + k[0] * frame_time - t_zero
     return RecordedTake(motion, start, tmap, name, int(len(k)), int(len(grid) - len(k)), log.path, log.torn, warnings,
                         dict(h))
+
+
+def _header_take(log: TakeLog) -> tuple[Skeleton, float, TempoMap, float, str]:
+    """The take log header's skeleton, frame time (s), tempo map, t_zero (Unix s) and take name, checked."""
+    h = log.header
+    try:
+        sk = parse_bvh(h["skeleton"]).skeleton
+        frame_time = float(h["frame_time"])
+        tmap = TempoMap.from_json(h["tempo_map"])
+        t_zero = float(h["t_zero"])
+        name = str(h["take"])
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:  # OverflowError: a tempo map's tick of 1e400
+        raise RecordError(f"{log.path}: the take log's header lacks what a take needs ({exc})") from None
+    if not (math.isfinite(frame_time) and MIN_FRAME_TIME_S <= frame_time <= MAX_FRAME_TIME_S) \
+            or not math.isfinite(t_zero):
+        raise RecordError(f"{log.path}: the take log's header is impossible (frame time {frame_time!r} s, "
+                          f"t_zero {t_zero!r})")
+    return sk, frame_time, tmap, t_zero, name
+
+
+def _whole_world_frames(vals: np.ndarray, streamed: np.ndarray) -> np.ndarray:
+    """Which frames (F x J x 7) of a positions-only stream have every ``streamed`` joint's position."""
+    if not streamed.any():
+        return np.zeros(len(vals), bool)
+    return np.isfinite(vals[:, streamed, :3]).all(axis=(1, 2))
+
+
+def _whole_local_frames(vals: np.ndarray) -> np.ndarray:
+    """Which frames (F x J x 7) have every joint, each with a rotation: a frame missing a joint counts as
+    missing, and so does a rotation no unit quaternion is near (all zeros, 1e38), not NaN later."""
+    ok = np.isfinite(vals).all(axis=(1, 2))
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok &= (np.abs(np.linalg.norm(vals[:, :, 3:], axis=2) - 1.0) < 0.5).all(axis=1)
+    return ok
+
+
+def _least_delay(k: np.ndarray, times: np.ndarray, latency_s: float, frame_time: float,
+                 warnings: list[str]) -> float:
+    """When frame 0 was sent (s, on the log's clock), from the least-delayed frames ``k`` arriving at ``times``
+    (network delay is one-sided); a warning when the frames came at another rate than ``frame_time``."""
+    resid = times - latency_s - k * frame_time
+    a = float(np.quantile(resid, 0.05))
+    slope = float(np.polyfit(k.astype(float), times, 1)[0])
+    if abs(slope - frame_time) > 0.01 * frame_time:
+        warnings.append(f"frames came every {slope * 1e3:.3f} ms, not the expected {frame_time * 1e3:.3f} ms")
+    return a
+
+
+def _local_pose(sk: Skeleton, k: np.ndarray, grid: np.ndarray, vals: np.ndarray,
+                stream: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Local positions and unit quaternions of frames ``k`` (F x J x 7) filled in on every frame of ``grid``,
+    in the rig's units (the stream's ``scale``)."""
+    pos = _fill(k, grid, vals[:, :, :3])
+    q = vals[:, :, 3:].copy()
+    # hemisphere-align consecutive quaternions (q and -q are one rotation) before interpolating
+    flip = np.sign(np.einsum("fjc,fjc->fj", q[1:], q[:-1]))
+    flip[flip == 0] = 1
+    q[1:] *= np.cumprod(flip, axis=0)[..., None]
+    q = _fill(k, grid, q)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    scale = stream.get("scale", 1.0)
+    if scale != 1.0:  # a sender in metres (NatNet) onto a rig in its own units
+        pos = pos * (fit_local_scale(sk, pos) if scale == "auto" else float(scale))
+    return pos, q
 
 
 MAX_LATENCY_S = 60.0  # a calibrated delay of a minute is no mocap link: beyond it, a damaged header
@@ -296,8 +332,6 @@ def _renumbered_by_arrival(log: TakeLog, frame_time: float, warnings: list[str])
     dropped.  Said in ``warnings`` when it happened.  A log whose arrival times or numbers are damaged (not
     finite, going back, spanning more than a take can) keeps its numbers for the checks that follow.
     """
-    from ..drivers.osc.mocap import number_in_hindsight
-
     index, t = log.index.astype(np.int64), log.receive_time
     if len(index) < 2 or not np.isfinite(t).all() or (np.diff(t) < 0).any() or (np.diff(index) <= 0).any() \
             or (t[-1] - t[0]) / frame_time > 1e9:
@@ -538,13 +572,7 @@ class Recorder:
                     break
                 frames = rx.poll(min(0.02, max(0.005, t_end - now)))
                 if frames:
-                    n = len(frames)
-                    vals = np.empty((n, jn, 7), np.float32)
-                    for i, f in enumerate(frames):
-                        vals[i, :, :3] = f.positions
-                        vals[i, :, 3:] = f.quats
-                    log.append_many(np.array([f.index for f in frames]), np.array([f.receive_time for f in frames]),
-                                    np.array([f.source_time for f in frames]), vals.reshape(n, -1))
+                    _append_frames(log, frames, jn)
                     if warned:  # the source came back: say for how long it was gone
                         gaps.append(f"no frames from the source for {frames[-1].receive_time - last_frame:.1f} s "
                                     f"(until {time.strftime('%H:%M:%S', time.localtime(now))})")
@@ -564,6 +592,17 @@ class Recorder:
         take.warnings.extend(gaps + ([warned + " at the end of the take"] if warned else []))
         take.warnings.extend(receiver_warnings(rx))
         return take
+
+
+def _append_frames(log: TakeLogWriter, frames: list, jn: int) -> None:
+    """Write the received ``frames`` (each ``jn`` joints' positions and quaternions) to the take log at once."""
+    n = len(frames)
+    vals = np.empty((n, jn, 7), np.float32)
+    for i, f in enumerate(frames):
+        vals[i, :, :3] = f.positions
+        vals[i, :, 3:] = f.quats
+    log.append_many(np.array([f.index for f in frames]), np.array([f.receive_time for f in frames]),
+                    np.array([f.source_time for f in frames]), vals.reshape(n, -1))
 
 
 def receiver_warnings(rx) -> list[str]:

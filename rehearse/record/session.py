@@ -243,29 +243,15 @@ def record_video_take(source: str, library: Path, take: str, tempo_map, *, count
         measure1_s = float(tempo_map.measure_start_s(2)) - m1
         t0 = time.time() + ready_s
         t_zero = t0 + count_in * measure1_s - m1
-        doc = {"format": "rehearse video take 1", "take": take, "tempo_map": tempo_map.to_json(),
-               "count_in": count_in, "measures": measures, "annotate": annotate, "t_zero": t_zero,
-               "latency_s": latency_s, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-        tmp = header.with_name(header.name + ".tmp")
-        tmp.write_text(json.dumps(doc), encoding="utf-8")
-        os.replace(tmp, header)
+        _write_video_header(header, {
+            "format": "rehearse video take 1", "take": take, "tempo_map": tempo_map.to_json(), "count_in": count_in,
+            "measures": measures, "annotate": annotate, "t_zero": t_zero, "latency_s": latency_s,
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         lock = hold(header)  # no one recovers a take still being recorded
         start_take_clock(rec, t_zero)
         click.start(t0)
         end = t_zero + float(tempo_map.measure_start_s(measures + 1)) + max(0.0, latency_s) + 0.1
-        shown = ""
-        while (now := time.time()) < end:
-            s = now - t_zero
-            if s < m1:
-                per = tempo_map.meter_at_measure(1).numerator
-                line = f"count-in beat {int(((s - m1) / measure1_s * per) % per) + 1}" if now >= t0 else "get ready"
-            else:
-                m, b = tempo_map.seconds_to_measure_beat(s)
-                line = f"measure {int(m)} beat {int(b)}"
-            if show is not None and line != shown:
-                show(line)
-                shown = line
-            time.sleep(0.02)
+        _show_progress(tempo_map, t0, t_zero, end, show)
     finally:
         stats = rec.stop()
         click.close()
@@ -280,6 +266,34 @@ def record_video_take(source: str, library: Path, take: str, tempo_map, *, count
         if lock is not None:
             os.close(lock)
     return clips, stats
+
+
+def _write_video_header(header: Path, doc: dict) -> None:
+    """``TAKE.video.json``, whole or not at all (a temporary file renamed): what recovery needs of the take."""
+    tmp = header.with_name(header.name + ".tmp")
+    tmp.write_text(json.dumps(doc), encoding="utf-8")
+    os.replace(tmp, header)
+
+
+def _show_progress(tempo_map: TempoMap, t0: float, t_zero: float, end: float,
+                   show: Callable[[str], None] | None) -> None:
+    """Until Unix time ``end``, tell ``show`` where the take is ("get ready", the count-in's beat from the first
+    click at ``t0``, then measure and beat of the song, whose 0 s is ``t_zero``) each time that changes."""
+    m1 = float(tempo_map.measure_start_s(1))
+    measure1_s = float(tempo_map.measure_start_s(2)) - m1
+    shown = ""
+    while (now := time.time()) < end:
+        s = now - t_zero
+        if s < m1:
+            per = tempo_map.meter_at_measure(1).numerator
+            line = f"count-in beat {int(((s - m1) / measure1_s * per) % per) + 1}" if now >= t0 else "get ready"
+        else:
+            m, b = tempo_map.seconds_to_measure_beat(s)
+            line = f"measure {int(m)} beat {int(b)}"
+        if show is not None and line != shown:
+            show(line)
+            shown = line
+        time.sleep(0.02)
 
 
 __all__ = ["TakeRun", "TakeSetup", "import_into_library", "open_or_create_library", "reanchor_on_clicks",
