@@ -112,41 +112,59 @@ def steer(
     out = np.empty((F, n, 2))
     out[0] = start
     if n == 0 or F < 2:
-        if F > 1:
-            out[1:] = goal
+        out[1:] = goal
         return out
     pairs = _Pairs.of(radius, n, obstacle_radius, 0 if obstacles is None else obstacles.shape[1])
     box = None if bounds is None else _Confinement.of(bounds, start, goal)
-    ref = _reference_paths(start, goal, times, bulge)
-    p = start.copy()
-    v = np.zeros((n, 2))
+    run = _Transition(times, _reference_paths(start, goal, times, bulge), obstacles, pairs, bounds, box, regions,
+                      params)
+    p, v = start.copy(), np.zeros((n, 2))
     for k in range(1, F):
         dt = times[k] - times[k - 1]
-        if dt <= 0:
-            out[k] = p
-            continue
-        v_pref = _tracking_velocity(ref, p, times, k, params)
+        if dt > 0:
+            p_new = run.step(k, p, v)
+            p, v = p_new, (p_new - p) / dt
+        out[k] = p
+    out[-1] = goal
+    return out
+
+
+@dataclass(frozen=True)
+class _Transition:
+    """What stays fixed over one :func:`steer` call; :meth:`step` moves the dancers on by one frame."""
+
+    times: np.ndarray  # (F,) s
+    ref: np.ndarray  # (F, n, 2) m: the reference paths
+    obstacles: np.ndarray | None  # (F, m, 2) m
+    pairs: _Pairs
+    bounds: tuple[float, float, float, float] | None
+    box: _Confinement | None
+    regions: list[tuple[float, float, float, float]] | None
+    params: Steering
+
+    def step(self, k: int, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Positions (n, 2) m at frame ``k`` of dancers at ``p`` moving at ``v`` (m/s) at frame k - 1."""
+        dt = self.times[k] - self.times[k - 1]
+        obstacles, pairs, box = self.obstacles, self.pairs, self.box
+        v_pref = _tracking_velocity(self.ref, p, self.times, k, self.params)
         o_now = obstacles[k - 1] if obstacles is not None and pairs.m else None
         o_next = obstacles[k] if obstacles is not None and pairs.m else None
         q, qv = _everyone(p, v, o_now, o_next, dt)
         xx = q[None, :, 0] - p[:, None, 0]
         xy = q[None, :, 1] - p[:, None, 1]
         dist = np.sqrt(xx * xx + xy * xy)
-        v_pref = _anticipate(v_pref, q, qv, xx, xy, dist, pairs, bounds, params, dt)
+        v_pref = _anticipate(v_pref, q, qv, xx, xy, dist, pairs, self.bounds, self.params, dt)
         p_new = p + v_pref * dt
         if box is not None:
             p_new = box.clip(p_new)
-        p_new = _separated(p_new, o_next, dist, pairs, bounds, box, params, dt)
+        p_new = _separated(p_new, o_next, dist, pairs, self.bounds, box, self.params, dt)
         if box is not None:
             p_new = box.clip(p_new)
-        if regions:
-            p_new = np.where(box.mask, p_new, _into_regions(p_new, regions)) if box is not None else \
-                _into_regions(p_new, regions)
-        v = (p_new - p) / dt
-        p = p_new
-        out[k] = p
-    out[-1] = goal
-    return out
+        if self.regions:
+            # Entrances and exits keep to the stage and its wings; the confined are already on stage.
+            inside = _into_regions(p_new, self.regions)
+            p_new = inside if box is None else np.where(box.mask, p_new, inside)
+        return p_new
 
 
 def _reference_paths(start: np.ndarray, goal: np.ndarray, times: np.ndarray, bulge: float) -> np.ndarray:
