@@ -7,12 +7,14 @@ overlay that every frame is blended with.
 
 from __future__ import annotations
 
+import colorsys
 import zlib
 from collections import deque
 from pathlib import Path
 
 import numpy as np
 
+from ..video import Mp4Writer
 from .calibration import FloorCalibration
 
 TRAIL = 45  # frames of trail behind each track (1.5 s at 30 fps)
@@ -20,8 +22,6 @@ TRAIL = 45  # frames of trail behind each track (1.5 s at 30 fps)
 
 def _colour(name: str) -> tuple[int, int, int]:
     """A stable bright BGR colour for a track id."""
-    import colorsys
-
     h = (zlib.crc32(name.encode()) % 360) / 360.0
     r, g, b = colorsys.hsv_to_rgb(h, 0.85, 1.0)
     return int(b * 255), int(g * 255), int(r * 255)
@@ -43,13 +43,11 @@ class Annotator:
 
     def __init__(self, path: str | Path, calibration: FloorCalibration, fps: float, width: float = 12.0,
                  depth: float = 8.0) -> None:
-        import cv2
+        import cv2  # lazy: cv2 costs 0.3 s at import; the tracking modules load with `rehearse track`'s parser
 
         self._cv2 = cv2
         self.cal = calibration
         w, h = (int(v) for v in calibration.image_size)
-        from ..video import Mp4Writer
-
         self._out = Mp4Writer(path, fps, (w, h))
         self.path = str(path)
         self._overlay = np.zeros((h, w, 3), np.uint8)

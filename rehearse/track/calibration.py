@@ -92,7 +92,7 @@ class Lens:
         if self.model == "tsai":
             m = apply_homography(np.linalg.inv(self.K), q)
             return apply_homography(self.K, m * (1.0 + self.dist[0] * (m**2).sum(-1, keepdims=True))).reshape(p.shape)
-        import cv2
+        import cv2  # lazy: cv2 costs 0.3 s at import; the tracking modules load with `rehearse track`'s parser
 
         # OpenCV's default 5 iterations leave ~0.1 px at the corners of a strong lens; iterate to convergence
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
@@ -158,6 +158,18 @@ class FloorCalibration:
         return {"points": int(len(es)), "rms_m": float(np.sqrt(np.mean(es**2))), "max_m": float(es.max()),
                 "rms_px": float(np.sqrt(np.mean(ei**2))), "max_px": float(ei.max())}
 
+    def accuracy_line(self) -> str:
+        """The reprojection errors in words: RMS and max in cm on the stage and px in the image, and where the
+        worst point is (image px = stage m)."""
+        rep = self.report()
+        es, _ = self.reprojection_errors()
+        worst = int(np.argmax(es)) if len(es) else -1
+        far = "" if worst < 0 else (f"; worst at image ({self.image_points[worst][0]:.0f}, "
+                                    f"{self.image_points[worst][1]:.0f}) px = stage ({self.stage_points[worst][0]:.2f}, "
+                                    f"{self.stage_points[worst][1]:.2f}) m")
+        return (f"reprojection RMS {rep.get('rms_m', 0) * 100:.2f} cm (max {rep.get('max_m', 0) * 100:.2f} cm) on the "
+                f"stage, {rep.get('rms_px', 0):.2f} px (max {rep.get('max_px', 0):.2f} px) in the image{far}")
+
     # ---- TOML --------------------------------------------------------------------------------------
     def to_toml(self) -> str:
         """``calib.toml`` text: [homography] matrix and image size, [[points]], [error]."""
@@ -219,7 +231,7 @@ class FloorCalibration:
             except CalibrationError as exc:
                 raise CalibrationError(f"{where}: {exc}") from None
         try:
-            return cls(H, size, img, stg, lens)  # type: ignore[arg-type]
+            return cls(H, (size[0], size[1]), img, stg, lens)
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
 
@@ -369,7 +381,7 @@ class TsaiCamera:
         pts = pts[depth > 0]
         px = self.world_to_image(np.c_[pts * 1000.0, np.zeros(len(pts))]) @ S[:2, :2]
         inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
-        return FloorCalibration(H, (w, h), px[inside], pts[inside], Lens("tsai", Kmm, [self.kappa1]))
+        return FloorCalibration(H, (w, h), px[inside], pts[inside], Lens("tsai", Kmm, np.array([self.kappa1])))
 
     def ground_mapper(self, size: tuple[int, int] | None = None) -> TsaiGround:
         """An ``image_to_stage`` mapper for video of ``size`` (w, h) px (a rescaled copy of this camera's image)."""

@@ -13,6 +13,7 @@ was missed.  Tracked time 0 is show time ``offset_s``.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +22,8 @@ import numpy as np
 from ..errors import RehearseError
 from ..files import read_text
 from ..show.plan import StoredPlan
-from .pipeline import SHOW_TIME_COLUMN  # the column `rehearse track` writes for show-clock rows
+from ..stage.plan import plan_from_json, sample
+from .rows import SHOW_TIME_COLUMN  # the column `rehearse track` writes for show-clock rows
 
 EDGE_S = 0.1  # how far (s) before its first or after its last sample a track still holds its position
 
@@ -60,8 +62,6 @@ def read_tracked_csv(path: str | Path) -> dict[str, Track]:
 
     ``show_s`` in place of ``time_s`` is read the same way: times already on the show clock
     (:func:`tracked_on_show_clock` tells them apart)."""
-    import io
-
     p = Path(path)
     text = read_text(p, MAX_TRACKED_BYTES, CompareError, "a tracked CSV")
     try:
@@ -107,15 +107,16 @@ def dancer_lags(plan: StoredPlan | dict, tracked: dict[str, Track], max_lag_s: f
     None for a dancer without tracking inside the plan, or whose best and worst delays lay the track over
     the plan less than ``min_change_m`` (m) apart (standing still: no timing to see).
     """
-    from ..stage.plan import sample
-
     ids, t, pos, fac = _samples(plan)
     lags = np.arange(-max_lag_s, max_lag_s + step_s / 2, step_s)
     out: dict[str, float | None] = {}
     for j, d in enumerate(ids):
         tr = tracked.get(d)
-        inside = None if tr is None else (tr.times >= t[0]) & (tr.times <= t[-1])
-        if tr is None or inside.sum() < 3:
+        if tr is None:
+            out[d] = None
+            continue
+        inside = (tr.times >= t[0]) & (tr.times <= t[-1])
+        if inside.sum() < 3:
             out[d] = None
             continue
         k = np.nonzero(inside)[0]
@@ -141,8 +142,6 @@ def _samples(plan: StoredPlan | dict) -> tuple[list[str], np.ndarray, np.ndarray
     typed plan, or plan JSON as :func:`rehearse.stage.plan.plan_json` writes it (a file, a test's plan)."""
     if isinstance(plan, StoredPlan):
         return plan.samples()
-    from ..stage.plan import plan_from_json
-
     return plan_from_json(plan)
 
 
@@ -254,6 +253,30 @@ def compare_with_timeline(plan: StoredPlan | dict, tracked: dict[str, Track], of
     """
     ids, mt, mpos, index = _marks(plan)
     shifted = shift(tracked, offset_s)
+    _check_overlap(ids, tracked, shifted, mt)
+    at_marks = np.stack([shifted[d].at(mt, max_gap_s) if d in shifted and len(shifted[d].times)
+                         else np.full((len(mt), 2), np.nan) for d in ids], axis=1)  # (M, n, 2), NaN untracked
+    err = np.linalg.norm(at_marks - mpos, axis=2)  # (M, n)
+    late, reached = _lateness(ids, shifted, mt, mpos, err, tolerance_m)
+    dancers = {d: _dancer_summary(err[:, j], late[:, j], reached[:, j], d in shifted, index, late_s)
+               for j, d in enumerate(ids)}
+    swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
+    line = timeline(plan, shifted, max_gap_s)
+    near = find_near_misses(ids, *line[1:], mt, index, near_m)
+    lags = dancer_lags(plan, shifted)
+    for d in ids:
+        dancers[d]["lag_s"] = lags.get(d)
+        dancers[d]["swaps"] = sum(d in s["dancers"] for s in swaps)
+        dancers[d]["near_misses"] = sum(d in e["dancers"] for e in near)
+    measures = [{"index": index[m], "time_s": round(float(mt[m]), 6),
+                 "errors": {d: _num(err[m, j]) for j, d in enumerate(ids)},
+                 "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(len(mt))]
+    return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
+            "settings": {"offset_s": offset_s, "timing": timing, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
+
+
+def _check_overlap(ids: list[str], tracked: dict[str, Track], shifted: dict[str, Track], mt: np.ndarray) -> None:
+    """Tracks that name no dancer, or lie wholly outside the measures (show time): nothing to compare."""
     if tracked and not set(ids) & set(tracked):
         raise CompareError(f"tracked ids {', '.join(sorted(tracked)[:6])} name none of the show's dancers "
                            f"({', '.join(ids[:6])}); track with --show so tracks take the dancers' ids")
@@ -263,10 +286,13 @@ def compare_with_timeline(plan: StoredPlan | dict, tracked: dict[str, Track], of
         hi = max((s[1] for s in spans), default=float("nan"))
         raise CompareError(f"tracked times {lo:.2f}..{hi:.2f} s (show time) do not overlap the show's "
                            f"measures {mt[0]:.2f}..{mt[-1]:.2f} s; give the show time of the video's start (--offset S)")
+
+
+def _lateness(ids: list[str], shifted: dict[str, Track], mt: np.ndarray, mpos: np.ndarray, err: np.ndarray,
+              tolerance_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per measure end and dancer (M, n): how late (s) they came within ``tolerance_m`` of the mark (0 when on it
+    at the measure end, NaN with no tracking over the measure), and whether they reached it before the next."""
     M = len(mt)
-    at_marks = np.stack([shifted[d].at(mt, max_gap_s) if d in shifted and len(shifted[d].times)
-                         else np.full((M, 2), np.nan) for d in ids], axis=1)  # (M, n, 2), NaN untracked
-    err = np.linalg.norm(at_marks - mpos, axis=2)  # (M, n)
     late: np.ndarray = np.full((M, len(ids)), np.nan)
     reached = np.zeros((M, len(ids)), bool)
     ends = np.append(mt[1:], mt[-1] + (mt[-1] - mt[-2] if M > 1 else 1.0))
@@ -283,35 +309,25 @@ def compare_with_timeline(plan: StoredPlan | dict, tracked: dict[str, Track], of
         late[:, j] = np.where(on_mark, 0.0, first - mt)
         reached[:, j] = on_mark | hit.any(axis=1)
         late[~window.any(axis=1), j] = np.nan  # no tracking over that measure: unknown, not late
+    return late, reached
 
-    def num(v: float) -> float | None:
-        return None if not np.isfinite(v) else round(float(v), 4)
 
-    dancers = {}
-    for j, d in enumerate(ids):
-        e = err[:, j]
-        known = np.isfinite(e)
-        tracked_j = d in shifted
-        late_idx = [index[m] for m in range(M) if tracked_j and np.isfinite(e[m])
-                    and (not reached[m, j] or late[m, j] > late_s)]
-        dancers[d] = {"mean_error_m": num(np.nanmean(e)) if known.any() else None,
-                      "max_error_m": num(np.nanmax(e)) if known.any() else None,
-                      "late_measures": late_idx,
-                      "lateness_s": [num(v) if reached[m, j] else None for m, v in enumerate(late[:, j])],
-                      "tracked_measures": int(known.sum())}
-    swaps = find_swaps(ids, mpos, at_marks, index, tolerance_m)
-    line = timeline(plan, shifted, max_gap_s)
-    near = find_near_misses(ids, *line[1:], mt, index, near_m)
-    lags = dancer_lags(plan, shifted)
-    for d in ids:
-        dancers[d]["lag_s"] = lags.get(d)
-        dancers[d]["swaps"] = sum(d in s["dancers"] for s in swaps)
-        dancers[d]["near_misses"] = sum(d in e["dancers"] for e in near)
-    measures = [{"index": index[m], "time_s": round(float(mt[m]), 6),
-                 "errors": {d: num(err[m, j]) for j, d in enumerate(ids)},
-                 "late": [d for d in ids if index[m] in dancers[d]["late_measures"]]} for m in range(M)]
-    return {"dancers": dancers, "measures": measures, "swaps": swaps, "near_misses": near,
-            "settings": {"offset_s": offset_s, "timing": timing, "tolerance_m": tolerance_m, "late_s": late_s, "near_m": near_m}}, line
+def _num(v: float) -> float | None:
+    """A figure for compare.json: rounded to 4 decimals, None when not finite."""
+    return None if not np.isfinite(v) else round(float(v), 4)
+
+
+def _dancer_summary(e: np.ndarray, late: np.ndarray, reached: np.ndarray, tracked: bool, index: list[int],
+                    late_s: float) -> dict:
+    """One dancer's errors (m) and lateness (s) over the measure ends: ``e``, ``late``, ``reached`` (M,)."""
+    known = np.isfinite(e)
+    late_idx = [index[m] for m in range(len(e)) if tracked and np.isfinite(e[m])
+                and (not reached[m] or late[m] > late_s)]
+    return {"mean_error_m": _num(np.nanmean(e)) if known.any() else None,
+            "max_error_m": _num(np.nanmax(e)) if known.any() else None,
+            "late_measures": late_idx,
+            "lateness_s": [_num(v) if reached[m] else None for m, v in enumerate(late)],
+            "tracked_measures": int(known.sum())}
 
 
 def estimate_offset(plan: StoredPlan | dict, tracked: dict[str, Track], step_s: float | None = None) -> tuple[float, float]:
@@ -321,8 +337,6 @@ def estimate_offset(plan: StoredPlan | dict, tracked: dict[str, Track], step_s: 
     ``step_s`` (default: the plan's frame interval); the score is the mean distance between each dancer's
     tracked positions (up to 300 samples each) and their planned positions at the shifted times.
     """
-    from ..stage.plan import sample
-
     ids, t, pos, fac = _samples(plan)
     step_s = step_s or (t[1] - t[0] if len(t) > 1 else 0.1)
     ts, js, xy = [], [], []
@@ -357,5 +371,5 @@ def estimate_offset(plan: StoredPlan | dict, tracked: dict[str, Track], step_s: 
     best = coarse[int(np.argmin(s))]
     fine = np.arange(best - 0.1, best + 0.1 + 1e-9, step_s)
     sf = score(fine)
-    k = int(np.argmin(sf))
-    return float(fine[k]) + 0.0, float(sf[k])  # + 0.0: no "-0.000 s"
+    best_k = int(np.argmin(sf))
+    return float(fine[best_k]) + 0.0, float(sf[best_k])  # + 0.0: no "-0.000 s"

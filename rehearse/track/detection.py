@@ -47,7 +47,7 @@ class MarkerDetector:
     """ArUco detector (``DICT_4X4_50``) tuned for small overhead markers (≈ 5 px per cell)."""
 
     def __init__(self, calibration: FloorCalibration, max_id: int | None = None) -> None:
-        import cv2
+        import cv2  # lazy: cv2 costs 0.3 s at import; the tracking modules load with `rehearse track`'s parser
 
         p = cv2.aruco.DetectorParameters()
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX

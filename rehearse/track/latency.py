@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rehearse.drivers import set_realtime, user_config_file
+
 from ..errors import RehearseError
 from ..files import write_atomic
 from ..footage import DriverClock
@@ -76,8 +78,6 @@ class LatencyCalibration:
 
 def config_path(path: str | Path | None = None) -> Path:
     """The user's camera configuration file (see the module docstring for the search order)."""
-    from rehearse.drivers import user_config_file
-
     return user_config_file(CONFIG_NAME, CONFIG_ENV, path)
 
 
@@ -256,8 +256,6 @@ class FrameLevels:
         return self
 
     def _run(self) -> None:
-        from rehearse.drivers import set_realtime
-
         set_realtime(10)  # as the show-clock recorder's grab thread: the frames are stamped the same way
         try:
             for t, img in self._frames:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rehearse.drivers.camera import Camera
+
 from ..files import read_text
 from .calibration import CalibrationError, TsaiCamera
 from .detection import BlobDetector
@@ -74,8 +76,6 @@ def pets_tracker() -> Tracker:
 
 def evaluate(data: Path, max_m: float = 1.0) -> dict[str, dict[str, float]]:
     """MOTA, MOTP (m), IDF1 ... of ``ours`` and ``baseline`` on PETS S2.L1 View_001 under ``data`` (shared/data/video)."""
-    from rehearse.drivers.camera import Camera
-
     cam = TsaiCamera.from_xml(data / TSAI)
     gt = read_pets_boxes(data / GT)
     # two passes over the video, so only the background's samples are held (the whole clip is ≈ 400 MB)

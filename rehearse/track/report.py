@@ -21,8 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import write_atomic
-from .compare import Track, compare_with_timeline
+from ..files import staging, write_atomic
+from ..show.document import Show, load_show
+from .compare import CompareError, Track, compare_with_timeline, read_tracked_csv
+from .pipeline import track_video
+from .rows import csv_text
+from .synthetic import render_show
 
 LATE = "#d62728"  # late or missed marks, in every picture
 FIGURES = ("paths.png", "paths_by_dancer.png", "error.png", "measures.png")
@@ -84,66 +88,82 @@ def paths_figure(inp: ReportInputs, focus: str | None = None, ax=None):
 
     With ``focus`` only that dancer is drawn strongly, the others faint (one panel of the small multiples).
     """
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib costs 0.3 s at import; only the report draws
 
     fig = None
     if ax is None:
         fig = Figure(figsize=(11, 7.5))
         ax = fig.add_subplot()
     _draw_stage(ax, inp.stage)
-    mt, err, mindex = _mark_arrays(inp)
-    pt = inp.plan_times
-    marks_at = np.clip(np.searchsorted(pt, mt - 1e-9), 0, len(pt) - 1)
-    res = inp.result
-    for j, d in enumerate(inp.ids):
-        strong = focus is None or focus == d
-        c = inp.colours[d] if strong else "#cfcfcf"
-        z = 3 if strong else 2
-        ax.plot(inp.plan_pos[:, j, 0], inp.plan_pos[:, j, 1], ls=(0, (4, 3)), lw=1.0, color=c, alpha=0.9, zorder=z)
-        ax.plot(inp.tracked[:, j, 0], inp.tracked[:, j, 1], lw=1.8 if strong else 0.8, color=c, alpha=0.85, zorder=z)
-        if not strong:
-            continue
-        marks = inp.plan_pos[marks_at, j]
-        late = np.isin(mindex, res["dancers"][d]["late_measures"])
-        ax.scatter(marks[~late, 0], marks[~late, 1], s=36, facecolors="none", edgecolors=c, lw=1.2, zorder=4)
-        ax.scatter(marks[late, 0], marks[late, 1], s=60, facecolors=LATE, edgecolors="k", lw=1.0, alpha=0.8, zorder=5)
-        if focus is not None:  # one label per spot: a held mark missed at m10, m11, m12 reads "m10–m12"
-            spots: list[tuple[np.ndarray, list[int]]] = []
-            for p, k in zip(marks[late], mindex[late], strict=True):
-                if spots and np.linalg.norm(spots[-1][0] - p) < 0.05:
-                    spots[-1][1].append(int(k))
-                else:
-                    spots.append((p, [int(k)]))
-            for p, ks in spots:
-                text = f"m{ks[0]}" if len(ks) == 1 else f"m{ks[0]}–m{ks[-1]}"
-                ax.annotate(text, tuple(p), xytext=(4, 4), textcoords="offset points", fontsize=7)
-        start = inp.plan_pos[0, j]
-        ax.annotate(inp.names[d], start, xytext=(-6, 6), textcoords="offset points", fontsize=8, color=c,
-                    fontweight="bold", zorder=6)
+    mt, _, mindex = _mark_arrays(inp)
+    marks_at = np.clip(np.searchsorted(inp.plan_times, mt - 1e-9), 0, len(inp.plan_times) - 1)
+    for j in range(len(inp.ids)):
+        _draw_dancer_paths(ax, inp, j, marks_at, mindex, focus)
     if focus is None:
-        ms = {m["index"]: m["time_s"] for m in res["measures"]}
-        for first, last, pair in swap_runs(res.get("swaps", [])):  # one arrow per run of swapped measures
-            i, k = (inp.ids.index(x) for x in pair)
-            f = int(np.clip(np.searchsorted(inp.times, ms[first]), 0, len(inp.times) - 1))
-            p, q = inp.tracked[f, i], inp.tracked[f, k]
-            ax.annotate("", p, q, arrowprops={"arrowstyle": "<->", "color": "k", "lw": 1.5}, zorder=7)
-            span = f"m{first}" if first == last else f"m{first}–m{last}"
-            ax.text(*(p + q) / 2, f" swap {span}", fontsize=8, zorder=7,
-                    bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1})
-        for e in res.get("near_misses", []):
-            i, k = (inp.ids.index(x) for x in e["dancers"])
-            f = int(np.clip(np.searchsorted(inp.times, e["start_s"]), 0, len(inp.times) - 1))
-            mid = (inp.tracked[f, i] + inp.tracked[f, k]) / 2
-            ax.scatter([mid[0]], [mid[1]], marker="X", s=60, color="#ff7f0e", edgecolors="k", lw=0.5, zorder=7)
+        _draw_swaps_and_near_misses(ax, inp)
         ax.set_title("Planned (dashed) and tracked (solid) paths; rings: marks at measure ends, filled red: late "
                      "or missed, orange X: near-miss, arrows: swaps", fontsize=9)
     else:
-        r = res["dancers"][focus]
+        r = inp.result["dancers"][focus]
         mean = "—" if r["mean_error_m"] is None else f"{r['mean_error_m'] * 100:.0f} cm"
         ax.set_title(f"{inp.names[focus]}: mean {mean}, {len(r['late_measures'])} late", fontsize=8)
     ax.set_xlabel("x (m, stage left →)", fontsize=8)
     ax.set_ylabel("y (m, upstage ↑)", fontsize=8)
     return fig
+
+
+def _draw_dancer_paths(ax, inp: ReportInputs, j: int, marks_at: np.ndarray, mindex: np.ndarray,
+                       focus: str | None) -> None:
+    """Dancer ``j``'s planned and tracked paths; when drawn strongly (no focus, or the focus) also the marks
+    (rings, late ones filled red, labelled when focused) and the name at the start."""
+    d = inp.ids[j]
+    strong = focus is None or focus == d
+    c = inp.colours[d] if strong else "#cfcfcf"
+    z = 3 if strong else 2
+    ax.plot(inp.plan_pos[:, j, 0], inp.plan_pos[:, j, 1], ls=(0, (4, 3)), lw=1.0, color=c, alpha=0.9, zorder=z)
+    ax.plot(inp.tracked[:, j, 0], inp.tracked[:, j, 1], lw=1.8 if strong else 0.8, color=c, alpha=0.85, zorder=z)
+    if not strong:
+        return
+    marks = inp.plan_pos[marks_at, j]
+    late = np.isin(mindex, inp.result["dancers"][d]["late_measures"])
+    ax.scatter(marks[~late, 0], marks[~late, 1], s=36, facecolors="none", edgecolors=c, lw=1.2, zorder=4)
+    ax.scatter(marks[late, 0], marks[late, 1], s=60, facecolors=LATE, edgecolors="k", lw=1.0, alpha=0.8, zorder=5)
+    if focus is not None:
+        _label_late_marks(ax, marks[late], mindex[late])
+    ax.annotate(inp.names[d], inp.plan_pos[0, j], xytext=(-6, 6), textcoords="offset points", fontsize=8, color=c,
+                fontweight="bold", zorder=6)
+
+
+def _label_late_marks(ax, marks: np.ndarray, measures: np.ndarray) -> None:
+    """One label per spot: a held mark missed at m10, m11, m12 reads "m10–m12"."""
+    spots: list[tuple[np.ndarray, list[int]]] = []
+    for p, k in zip(marks, measures, strict=True):
+        if spots and np.linalg.norm(spots[-1][0] - p) < 0.05:
+            spots[-1][1].append(int(k))
+        else:
+            spots.append((p, [int(k)]))
+    for p, ks in spots:
+        text = f"m{ks[0]}" if len(ks) == 1 else f"m{ks[0]}–m{ks[-1]}"
+        ax.annotate(text, tuple(p), xytext=(4, 4), textcoords="offset points", fontsize=7)
+
+
+def _draw_swaps_and_near_misses(ax, inp: ReportInputs) -> None:
+    """An arrow per run of swapped measures between the two dancers, an orange X at each near-miss."""
+    res = inp.result
+    ms = {m["index"]: m["time_s"] for m in res["measures"]}
+    for first, last, pair in swap_runs(res.get("swaps", [])):
+        i, k = (inp.ids.index(x) for x in pair)
+        f = int(np.clip(np.searchsorted(inp.times, ms[first]), 0, len(inp.times) - 1))
+        p, q = inp.tracked[f, i], inp.tracked[f, k]
+        ax.annotate("", p, q, arrowprops={"arrowstyle": "<->", "color": "k", "lw": 1.5}, zorder=7)
+        span = f"m{first}" if first == last else f"m{first}–m{last}"
+        ax.text(*(p + q) / 2, f" swap {span}", fontsize=8, zorder=7,
+                bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1})
+    for e in res.get("near_misses", []):
+        i, k = (inp.ids.index(x) for x in e["dancers"])
+        f = int(np.clip(np.searchsorted(inp.times, e["start_s"]), 0, len(inp.times) - 1))
+        mid = (inp.tracked[f, i] + inp.tracked[f, k]) / 2
+        ax.scatter([mid[0]], [mid[1]], marker="X", s=60, color="#ff7f0e", edgecolors="k", lw=0.5, zorder=7)
 
 
 def paths_small_multiples(inp: ReportInputs):
@@ -255,24 +275,10 @@ def report_html(inp: ReportInputs, title: str) -> str:
     """The report page: summary, pictures (``FIGURES`` beside it), swaps, near-misses, per-measure table."""
     res = inp.result
     e = html.escape
-    rows = []
-    for d in inp.ids:
-        r = res["dancers"][d]
-        late = ", ".join(str(k) for k in r["late_measures"]) or "none"
-        rows.append(f"<tr><td style='border-left:6px solid {e(inp.colours[d])}'>{e(inp.names[d])} ({e(d)})</td>"
-                    f"<td>{_cm(r['mean_error_m'])}</td><td>{_cm(r['max_error_m'])}</td>"
-                    f"<td class='{'bad' if r['late_measures'] else ''}'>{e(late)}</td><td>{r['swaps']}</td>"
-                    f"<td>{r['near_misses']}</td><td>{r['tracked_measures']}/{len(res['measures'])}</td></tr>")
-    swaps = "".join(f"<li>{'measure ' + str(a) if a == b else f'measures {a}–{b}'}: {e(inp.names[p[0]])} and "
-                    f"{e(inp.names[p[1]])} stood on each other's marks</li>" for a, b, p in swap_runs(res["swaps"]))
-    near = "".join(f"<li>measure {m['measure']}, {m['start_s']:.2f}–{m['end_s']:.2f} s: "
-                   f"{e(inp.names[m['dancers'][0]])} and {e(inp.names[m['dancers'][1]])} came within "
-                   f"{m['min_distance_m'] * 100:.0f} cm</li>" for m in res["near_misses"])
+    rows = _dancer_rows(inp)
+    swaps, near = _swap_items(inp), _near_miss_items(inp)
     head = "".join(f"<th>{e(inp.names[d])}</th>" for d in inp.ids)
-    body = []
-    for m in res["measures"]:
-        cells = "".join(f"<td class='{'bad' if d in m['late'] else ''}'>{_cm(m['errors'][d])}</td>" for d in inp.ids)
-        body.append(f"<tr><td>{m['index']}</td><td>{m['time_s']:.2f}</td>{cells}</tr>")
+    body = _measure_rows(inp)
     s = summary(res)
     tol = res["settings"]["tolerance_m"]
     return f"""<!doctype html>
@@ -308,6 +314,44 @@ measure ended, or did not come within {tol * 100:.0f} cm of it before the next m
 """
 
 
+def _dancer_rows(inp: ReportInputs) -> list[str]:
+    """The summary table's rows: per dancer mean and max error (cm), late measures, swaps, near-misses."""
+    res, e = inp.result, html.escape
+    rows = []
+    for d in inp.ids:
+        r = res["dancers"][d]
+        late = ", ".join(str(k) for k in r["late_measures"]) or "none"
+        rows.append(f"<tr><td style='border-left:6px solid {e(inp.colours[d])}'>{e(inp.names[d])} ({e(d)})</td>"
+                    f"<td>{_cm(r['mean_error_m'])}</td><td>{_cm(r['max_error_m'])}</td>"
+                    f"<td class='{'bad' if r['late_measures'] else ''}'>{e(late)}</td><td>{r['swaps']}</td>"
+                    f"<td>{r['near_misses']}</td><td>{r['tracked_measures']}/{len(res['measures'])}</td></tr>")
+    return rows
+
+
+def _swap_items(inp: ReportInputs) -> str:
+    """``<li>`` per run of swapped measures ('' when none)."""
+    e = html.escape
+    return "".join(f"<li>{'measure ' + str(a) if a == b else f'measures {a}–{b}'}: {e(inp.names[p[0]])} and "
+                   f"{e(inp.names[p[1]])} stood on each other's marks</li>" for a, b, p in swap_runs(inp.result["swaps"]))
+
+
+def _near_miss_items(inp: ReportInputs) -> str:
+    """``<li>`` per near-miss: the measure, when (s) and how close (cm) ('' when none)."""
+    e = html.escape
+    return "".join(f"<li>measure {m['measure']}, {m['start_s']:.2f}–{m['end_s']:.2f} s: "
+                   f"{e(inp.names[m['dancers'][0]])} and {e(inp.names[m['dancers'][1]])} came within "
+                   f"{m['min_distance_m'] * 100:.0f} cm</li>" for m in inp.result["near_misses"])
+
+
+def _measure_rows(inp: ReportInputs) -> list[str]:
+    """The per-measure table's rows: each dancer's error (cm) at the measure end, late cells marked."""
+    body = []
+    for m in inp.result["measures"]:
+        cells = "".join(f"<td class='{'bad' if d in m['late'] else ''}'>{_cm(m['errors'][d])}</td>" for d in inp.ids)
+        body.append(f"<tr><td>{m['index']}</td><td>{m['time_s']:.2f}</td>{cells}</tr>")
+    return body
+
+
 def summary(res: dict) -> str:
     """One line: dancers, worst error, late marks, swaps, near-misses."""
     worst = [d["max_error_m"] for d in res["dancers"].values() if d["max_error_m"] is not None]
@@ -317,24 +361,26 @@ def summary(res: dict) -> str:
             f"{len(res['near_misses'])} near-misses")
 
 
-def build_report(show, tracked: dict[str, Track], out_dir: str | Path, offset_s: float = 0.0,
-                 progress: Callable[[int, int], None] | None = None, **settings: float) -> dict:
+def build_report(show: Show, tracked: dict[str, Track], out_dir: str | Path, offset_s: float = 0.0,
+                 progress: Callable[[int, int], None] | None = None, *, tolerance_m: float = 0.3, late_s: float = 0.25,
+                 max_gap_s: float = 0.5, near_m: float = 0.5, timing: str = "offset") -> dict:
     """Compare ``tracked`` (tracked time 0 = show time ``offset_s``) with the plan of ``show`` (a loaded
     :class:`~rehearse.show.document.Show`); write the report folder.
 
-    ``settings`` go to :func:`~rehearse.track.compare.compare` (tolerance_m, late_s, max_gap_s, near_m).
+    ``tolerance_m``, ``late_s``, ``max_gap_s``, ``near_m`` and ``timing`` are :func:`~rehearse.track.compare.compare`'s.
     ``progress(steps done, steps)`` is called after the comparison and after each figure and page.
     Returns the ``compare.json`` data.  A show without a plan raises :class:`~rehearse.track.compare.CompareError`
     (from :func:`~rehearse.track.compare.compare`, which needs the plan's measures).
     """
-    res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s=offset_s, **settings)
+    if show.plan is None:
+        raise CompareError("plan: no measures stored; run `rehearse plan SHOW.json --write` first")
+    res, (ids, times, planned, trk) = compare_with_timeline(show.plan, tracked, offset_s, tolerance_m, late_s,
+                                                            max_gap_s, near_m, timing)
     _, pt, ppos, _ = show.plan.samples()
     by = {d.id: d for d in show.dancers}
     inp = ReportInputs(ids, {d: by[d].name if d in by else d for d in ids},
                        {d: by[d].colour if d in by else "#808080" for d in ids}, show.stage, times, planned, trk,
                        pt, ppos, res)
-    from ..files import staging
-
     with staging(out_dir) as out:  # the page and its pictures arrive together, or the old report stays
         write_atomic(out / "compare.json", (json.dumps(res, indent=1) + "\n").encode("utf-8"))
         steps = 2 + len(FIGURES)
@@ -355,12 +401,6 @@ def demo_tracked_rehearsal(show_path: Path, folder: Path) -> str:
     Writes ``folder``/overhead.mp4, calib.toml, tracked.csv and report/ (index.html, PNGs, compare.json);
     returns the one-line summary.
     """
-    from ..files import write_atomic
-    from ..show.document import load_show
-    from .compare import read_tracked_csv
-    from .pipeline import csv_text, track_video
-    from .synthetic import render_show
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     video, calib, tracked = folder / "overhead.mp4", folder / "calib.toml", folder / "tracked.csv"
@@ -370,6 +410,6 @@ def demo_tracked_rehearsal(show_path: Path, folder: Path) -> str:
     rows = track_video(str(video), str(calib), [d.id for d in show.dancers])
     write_atomic(tracked, csv_text(rows).encode("utf-8"))
     # the video starts at the plan's first sample: that is the offset a user would pass
-    build_report(show, read_tracked_csv(tracked), folder / "report", offset_s=float(show.plan.t0_s))
+    build_report(show, read_tracked_csv(tracked), folder / "report", offset_s=float(show.plan.t0_s) if show.plan else 0.0)
     res = json.loads((folder / "report" / "compare.json").read_text(encoding="utf-8"))
     return f"rehearsal: overhead video tracked and compared, {summary(res)} -> {folder.name}/report/index.html"

@@ -26,13 +26,17 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from rehearse.drivers.camera import Camera, CameraError
+
 from ..files import read_text
-from .calibration import CalibrationError, Lens
+from .calibration import CalibrationError, FloorCalibration, Lens, fit_homography
+from .detection import diagonal_centres
 
 MAX_MARKERS_BYTES = 1_000_000
 
@@ -51,7 +55,7 @@ class Board:
 
     def cv(self):
         """The OpenCV ``CharucoBoard``."""
-        import cv2
+        import cv2  # lazy: cv2 costs 0.3 s at import; the tracking modules load with `rehearse track`'s parser
 
         return cv2.aruco.CharucoBoard(self.squares, self.square_m, self.marker_m, aruco_dictionary(self.dictionary))
 
@@ -153,8 +157,6 @@ def find_aruco(image: np.ndarray, dictionary: str = "DICT_4X4_50") -> tuple[np.n
     """ArUco markers in ``image``: ids (N,) and diagonal-intersection centres (N, 2) px; repeated ids dropped."""
     import cv2
 
-    from .detection import diagonal_centres
-
     p = cv2.aruco.DetectorParameters()
     p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     det = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), p)
@@ -196,7 +198,8 @@ def survey(images: list[np.ndarray], markers: FloorMarkers) -> tuple[np.ndarray,
                 seen.setdefault(("board corner", int(i)), []).append(p)
     keys = sorted(seen)
     img_pts = np.array([np.median(seen[k], axis=0) for k in keys]).reshape(-1, 2)
-    stage = [markers.positions[i] if kind == "marker" else tuple(markers.board.stage_points([i])[0])  # type: ignore[union-attr]
+    board = markers.board  # a board corner is only seen (above) when there is a board
+    stage = [markers.positions[i] if kind == "marker" or board is None else tuple(board.stage_points(np.array([i]))[0])
              for kind, i in keys]
     missing = [f"marker {i}" for i in sorted(markers.positions) if ("marker", i) not in seen]
     return img_pts, np.array(stage, dtype=float).reshape(-1, 2), missing
@@ -229,3 +232,60 @@ def calibrate_lens(images: list[np.ndarray], board: Board, min_corners: int = 8)
     # k3 fixed at 0: with the few views a rehearsal takes it only overfits the frame corners
     rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
     return Lens("opencv", K, dist.ravel()[:5]), float(rms), len(obj)
+
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def read_views(source: str, max_frames: int, step: int = 1) -> list[np.ndarray]:
+    """Images (BGR) of ``source``: one image file, or up to ``max_frames`` frames (every ``step``-th) of a video."""
+    if source.lower().endswith(IMAGE_SUFFIXES):
+        import cv2
+
+        img = cv2.imread(source)
+        if img is None:
+            raise CalibrationError(f"{source}: cannot read as an image")
+        return [img]
+    try:
+        cam = Camera(source)
+    except CameraError as exc:
+        raise CalibrationError(str(exc)) from None
+    views = []
+    with cam:
+        for k, frame in enumerate(cam.frames()):
+            if k % step == 0:
+                views.append(frame.image)
+            if len(views) >= max_frames:
+                break
+    if not views:
+        raise CalibrationError(f"{source}: no frames could be read")
+    return views
+
+
+def parse_point(text: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``"U,V,X,Y"`` → ((u, v) px, (x, y) m)."""
+    try:
+        u, v, x, y = (float(t) for t in text.split(","))
+    except ValueError:
+        raise CalibrationError(f"--points {text!r}: expected U,V,X,Y (pixel column, row, stage x, y in m)") from None
+    if not all(map(math.isfinite, (u, v, x, y))):
+        raise CalibrationError(f"--points {text!r}: numbers must be finite")
+    return (u, v), (x, y)
+
+
+def fit_surveyed(views: list[np.ndarray], markers: FloorMarkers | None,
+                 pairs: list[tuple[tuple[float, float], tuple[float, float]]], lens: Lens | None = None,
+                 warn: Callable[[str], None] = print) -> FloorCalibration:
+    """The floor homography from the ``markers`` seen in ``views`` and the given image (px) ↔ stage (m)
+    ``pairs``; markers never seen are passed to ``warn`` (an error when fewer than 4 points are known)."""
+    img, stg, missing = survey(views, markers) if markers else (np.zeros((0, 2)), np.zeros((0, 2)), [])
+    if pairs:
+        img = np.r_[img, np.array([p[0] for p in pairs])]
+        stg = np.r_[stg, np.array([p[1] for p in pairs])]
+    if len(img) < 4:
+        lost = f"; not seen: {', '.join(missing[:8])}" if missing else ""
+        raise CalibrationError(f"{len(img)} known points found, need at least 4{lost}")
+    if missing:
+        warn(f"not seen: {', '.join(missing)}")
+    size = (views[0].shape[1], views[0].shape[0])
+    return fit_homography(img, stg, size, lens=lens)

@@ -10,6 +10,7 @@ the ground truth is exact to well under a pixel.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RehearseError
+from ..files import read_text
+from ..stage.plan import plan_from_json
 from .calibration import FloorCalibration, apply_homography
 
 ARUCO_DICT = "DICT_4X4_50"
@@ -53,7 +56,7 @@ def calibration_for(stage_to_px: np.ndarray, size: tuple[int, int]) -> FloorCali
 
 def _marker_bits(n: int) -> np.ndarray:
     """(n, 6, 6) bool: the white cells of markers 0..n-1, black border included."""
-    import cv2
+    import cv2  # lazy: cv2 costs 0.3 s at import; the tracking modules load with `rehearse track`'s parser
 
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, ARUCO_DICT))
     if n > 50:
@@ -177,7 +180,7 @@ def write_video(path: str | Path, frames: Iterator[tuple[float, np.ndarray, np.n
     import cv2
 
     four = "MJPG" if str(path).lower().endswith(".avi") else "mp4v"
-    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*four), fps, size)
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*four), fps, size)
     if not out.isOpened():
         raise SyntheticError(f"{path}: cannot write video ({four})")
     truth = []
@@ -196,17 +199,12 @@ def render_show(show_path: str | Path, video_path: str | Path, calib_path: str |
 
     Video time 0 is the plan's first sample (``t0_s``): compare with ``offset_s=t0_s``.
     """
-    import json
-
-    from ..files import read_text
-    from ..stage.plan import plan_from_json
-
     r = r or Render()
     try:
         doc = json.loads(read_text(show_path, 200_000_000, SyntheticError, "a show document"))
     except json.JSONDecodeError as exc:
         raise SyntheticError(f"{show_path}: not JSON: {exc.msg} at line {exc.lineno}") from None
-    _, times, pos, fac = plan_from_json(doc.get("plan") if isinstance(doc, dict) else None)
+    _, times, pos, fac = plan_from_json(doc.get("plan", {}) if isinstance(doc, dict) else {})
     truth = write_video(video_path, render_plan(times - times[0], pos, fac, duration=duration, r=r), r.fps, r.size)
     if calib_path is not None:
         calibration_for(r.homography(), r.size).save(calib_path)

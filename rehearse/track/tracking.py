@@ -16,11 +16,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from .detection import Detections
 
 _FORBIDDEN = 1e12
+
+
+def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Hungarian assignment of least total ``cost`` (rows, columns): SciPy's linear_sum_assignment."""
+    # lazy: scipy.optimize costs 0.6 s CPU at import, and this module comes with the tracking pipeline, which
+    # `rehearse compare` (through the report) and `rehearse track calibrate` import without tracking a frame
+    from scipy.optimize import linear_sum_assignment
+
+    return linear_sum_assignment(cost)
 
 
 @dataclass
@@ -112,7 +120,7 @@ class Tracker:
         plan = np.asarray(self.plan_at(t), dtype=float)[free_d]
         X = np.array([self.tracks[i].x[:2] for i in free_t])
         d = np.linalg.norm(X[:, None] - plan[None], axis=2)
-        rows, cols = linear_sum_assignment(np.where(d <= self.claim_m, d, _FORBIDDEN))
+        rows, cols = _assign(np.where(d <= self.claim_m, d, _FORBIDDEN))
         for r, c in zip(rows, cols, strict=True):
             if d[r, c] <= self.claim_m:
                 self.tracks[free_t[r]].label = free_d[c]
@@ -141,7 +149,7 @@ class Tracker:
         used_t: set[int] = set()
         used_d: set[int] = set()
         if C.size:
-            rows, cols = linear_sum_assignment(C)
+            rows, cols = _assign(C)
             for r, c in zip(rows, cols, strict=True):
                 if C[r, c] < _FORBIDDEN:
                     self._update(self.tracks[r], det.points[c], t)
@@ -195,7 +203,7 @@ def score(truth: np.ndarray, names: list[str], frames: list[list[TrackPoint]],
             continue
         est = np.array([[p.x, p.y] for p in pts])
         d = np.linalg.norm(g[:, None] - est[None], axis=2)
-        r, c = linear_sum_assignment(np.where(d <= match_m, d, 1e6))
+        r, c = _assign(np.where(d <= match_m, d, 1e6))
         good = d[r, c] <= match_m
         missed += len(g) - int(good.sum())
         for i, j in zip(r[good], c[good], strict=True):

@@ -172,11 +172,11 @@ def test_live_lights_late_dancers_marks_on_the_spike_floor(clip, tmp_path, capsy
 
 def test_an_interrupted_live_run_keeps_its_rows(clip, monkeypatch, capsys) -> None:
     """Ctrl-C during a camera run: the rows tracked so far are written, the exit code says interrupted."""
-    from rehearse.commands import track as cmd
+    from rehearse.track import sinks
 
     d, ids, _ = clip
     seen = []
-    real = cmd.LiveSink.__call__
+    real = sinks.LiveSink.__call__
 
     def stop_after_ten(self, frame, points):
         real(self, frame, points)
@@ -184,7 +184,7 @@ def test_an_interrupted_live_run_keeps_its_rows(clip, monkeypatch, capsys) -> No
         if len(seen) == 10:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(cmd.LiveSink, "__call__", stop_after_ten)
+    monkeypatch.setattr(sinks.LiveSink, "__call__", stop_after_ten)
     out = d / "partial.csv"
     assert main(["track", str(d / "v.mp4"), "--calib", str(d / "calib.toml"), "--show", str(d / "show.json"),
                  "--live", "-o", str(out)]) == 130
