@@ -159,108 +159,141 @@ def forward_kinematics_values(
     local matrix from the closed-form products of its three angles
     (:func:`~rehearse.motion.rotations.euler_polynomials`), then one batched product
     with the parents' world rotations per depth level.  Every operation writes into
-    arrays made once per call.
+    arrays made once per call (:class:`_ChunkedFK`).
     """
-    sk = skeleton
     values = np.asarray(values, dtype=np.float64)
-    n_frames, n_joints = values.shape[0], sk.joint_count
-    lay = _layout(sk)
-    perm, levels = _depth_order(sk.parents)
-    where = np.empty_like(perm)
-    where[perm] = np.arange(n_joints)
-    n_roots = len(sk.roots)
-    ends = sk.end_sites
-    n_ends = len(ends)
-    end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
-    end_offset: np.ndarray = np.array([e.offset for e in ends], dtype=dtype).reshape(n_ends, 3)
-    pos_joint = where[lay.pos_joint]
+    n_frames, n_joints, n_ends = values.shape[0], skeleton.joint_count, len(skeleton.end_sites)
     out_pos: np.ndarray = np.empty((n_frames, n_joints, 3), dtype)
     out_end: np.ndarray = np.empty((n_frames, n_ends, 3), dtype)
     out_rot: np.ndarray | None = np.empty((n_frames, n_joints, 3, 3), dtype) if rotations else None
     if n_frames == 0:
         return Pose(out_pos, out_end, out_rot)
-    n = min(n_frames, _CHUNK)
-    buf = _Scratch(dtype)
+    fk = _ChunkedFK(skeleton, min(n_frames, _CHUNK), dtype)
+    for lo in range(0, n_frames, fk.n):
+        hi = min(n_frames, lo + fk.n)
+        fk.world(values[lo:hi])
+        fk.write(lo, hi, out_pos, out_rot, out_end)
+    return Pose(out_pos, out_end, out_rot)
 
-    # rotation channels as rows of one angle block: group by group, letter by letter
+
+@dataclass(frozen=True)
+class _RotationRows:
+    """Where each rotation channel goes in the angle block: its column in the frame (``columns``, block row
+    order), and per rotation group its order, its joints in depth order and the block rows of each letter."""
+
+    columns: np.ndarray
+    groups: list[tuple[str, np.ndarray, list[slice]]]
+    covered: np.ndarray  # per depth-order joint: has rotation channels (the others keep the identity)
+
+
+def _rotation_rows(lay: _Layout, where: np.ndarray, n_joints: int) -> _RotationRows:
+    """Rotation channels as rows of one angle block: group by group, letter by letter."""
     rot_cols: list[np.ndarray] = []
-    programs: list[tuple] = []
-    lr = buf.new(3, 3, n_joints, n)  # local rotations
     covered = np.zeros(n_joints, bool)
     row = 0
-    group_rows = []
+    groups = []
     for order, joints, cols in lay.rot_groups:
         wj = where[joints]
         sort = np.argsort(wj)
         wj, cols = wj[sort], cols[sort]
         covered[wj] = True
         k = len(order)
-        rows = [slice(row + i * len(wj), row + (i + 1) * len(wj)) for i in range(k)]
+        groups.append((order, wj, [slice(row + i * len(wj), row + (i + 1) * len(wj)) for i in range(k)]))
         row += k * len(wj)
         rot_cols.extend(cols[:, i] for i in range(k))
-        group_rows.append((order, wj, rows))
-    n_rot = row
-    ang_sin = buf.new(max(n_rot, 1), n)
-    ang_cos = buf.new(max(n_rot, 1), n)
-    rot_cols_all = np.concatenate(rot_cols) if rot_cols else np.zeros(0, np.intp)
-    for order, wj, rows in group_rows:
-        contiguous = np.array_equal(wj, np.arange(wj[0], wj[0] + len(wj)))
-        cs = {}
-        for i in range(len(order)):
-            cs[("c", i)] = ang_cos[rows[i]]
-            cs[("s", i)] = ang_sin[rows[i]]
-        pairs: dict[tuple, np.ndarray] = {}
-        entry_ops = []
-        for r, row_polys in enumerate(euler_polynomials(order)):
-            for c, terms in enumerate(row_polys):
-                if all(not factors for _, factors in terms):
-                    # a constant entry (0, or 1 on the axis of a single rotation): set once, never touched again
-                    lr[r, c, wj] = sum(sign for sign, _ in terms)
-                    continue
-                if contiguous:
-                    target = lr[r, c, int(wj[0]):int(wj[0]) + len(wj)]
-                else:
-                    target = buf.new(len(wj), n)
-                entry_ops.extend(_entry_program(terms, cs, target, pairs, buf))
-                if not contiguous:
-                    entry_ops.append((_scatter, (lr[r, c], wj, target)))
-        pair_ops = [(np.multiply, (cs[key[0]], cs[key[1]], arr)) for key, arr in pairs.items()]
-        programs.extend(pair_ops + entry_ops)
-    for j in np.flatnonzero(~covered):
-        lr[:, :, j] = np.eye(3, dtype=dtype)[:, :, None]
+    return _RotationRows(np.concatenate(rot_cols) if rot_cols else np.zeros(0, np.intp), groups, covered)
 
-    # local translations: the offsets, with position channels written over them per chunk
-    t = buf.new(3, n_joints, n)
-    t[:] = sk.offsets[perm].T[:, :, None]
-    vt = buf.new(sk.channel_count, n)
-    wr = buf.new(3, 3, n_joints, n)
-    wp = buf.new(3, n_joints, n)
-    level_bufs = []
-    for block, par in levels:
-        size = block.stop - block.start
-        gather = None if isinstance(par, slice) else (buf.new(3, 3, size, n), buf.new(3, size, n))
-        level_bufs.append((block, par, gather, buf.new(3, size, n)))
-    if n_ends:
-        end_rot = buf.new(3, 3, n_ends, n)
-        end_pos = buf.new(3, n_ends, n)
-        end_tip = buf.new(3, n_ends, n)
-    sincos = sincos_degrees_into if dtype == np.float64 else _sincos_float
-    order_out = perm  # depth-order joint i is file joint perm[i]
 
-    for lo in range(0, n_frames, n):
-        hi = min(n_frames, lo + n)
-        m = hi - lo
-        np.copyto(vt[:, :m], values[lo:hi].T)
-        if n_rot:
-            np.take(vt, rot_cols_all, axis=0, out=ang_sin, mode="clip")
-            sincos(ang_sin, ang_sin, ang_cos)
-            for fn, args in programs:
+def _local_rotation_program(order: str, wj: np.ndarray, rows: list[slice], ang_sin: np.ndarray,
+                            ang_cos: np.ndarray, lr: np.ndarray, buf: _Scratch) -> list[tuple]:
+    """The in-place operations that fill the local rotations ``lr`` (3 x 3 x J x n) of one rotation group's
+    joints ``wj`` from their angles' sines and cosines (block ``rows`` per letter); constant entries are set
+    here, once."""
+    contiguous = np.array_equal(wj, np.arange(wj[0], wj[0] + len(wj)))
+    cs = {}
+    for i in range(len(order)):
+        cs[("c", i)] = ang_cos[rows[i]]
+        cs[("s", i)] = ang_sin[rows[i]]
+    pairs: dict[tuple, np.ndarray] = {}
+    entry_ops = []
+    for r, row_polys in enumerate(euler_polynomials(order)):
+        for c, terms in enumerate(row_polys):
+            if all(not factors for _, factors in terms):
+                # a constant entry (0, or 1 on the axis of a single rotation): set once, never touched again
+                lr[r, c, wj] = sum(sign for sign, _ in terms)
+                continue
+            if contiguous:
+                target = lr[r, c, int(wj[0]):int(wj[0]) + len(wj)]
+            else:
+                target = buf.new(len(wj), lr.shape[-1])
+            entry_ops.extend(_entry_program(terms, cs, target, pairs, buf))
+            if not contiguous:
+                entry_ops.append((_scatter, (lr[r, c], wj, target)))
+    pair_ops = [(np.multiply, (cs[key[0]], cs[key[1]], arr)) for key, arr in pairs.items()]
+    return pair_ops + entry_ops
+
+
+class _ChunkedFK:
+    """One :func:`forward_kinematics_values` call's buffers (chunks of ``n`` frames, joints in depth order) and
+    its two steps per chunk: :meth:`world` (world rotations and positions) and :meth:`write` (to the output)."""
+
+    def __init__(self, sk: Skeleton, n: int, dtype: type) -> None:
+        self.n, buf = n, _Scratch(dtype)
+        lay = _layout(sk)
+        self.perm, levels = _depth_order(sk.parents)  # depth-order joint i is file joint perm[i]
+        where = np.empty_like(self.perm)
+        where[self.perm] = np.arange(sk.joint_count)
+        self.n_roots = len(sk.roots)
+        self.lr = buf.new(3, 3, sk.joint_count, n)  # local rotations
+        self._rotation_programs(_rotation_rows(lay, where, sk.joint_count), buf, dtype)
+        # local translations: the offsets, with position channels written over them per chunk
+        self.t = buf.new(3, sk.joint_count, n)
+        self.t[:] = sk.offsets[self.perm].T[:, :, None]
+        self.pos_axis, self.pos_joint, self.pos_col = lay.pos_axis, where[lay.pos_joint], lay.pos_col
+        self.vt = buf.new(sk.channel_count, n)
+        self.wr = buf.new(3, 3, sk.joint_count, n)
+        self.wp = buf.new(3, sk.joint_count, n)
+        self.level_bufs = []
+        for block, par in levels:
+            size = block.stop - block.start
+            gather = None if isinstance(par, slice) else (buf.new(3, 3, size, n), buf.new(3, size, n))
+            self.level_bufs.append((block, par, gather, buf.new(3, size, n)))
+        ends = sk.end_sites
+        self.n_ends = len(ends)
+        self.end_parent = where[np.array([e.parent for e in ends], dtype=np.intp)]
+        self.end_offset: np.ndarray = np.array([e.offset for e in ends], dtype=dtype).reshape(self.n_ends, 3)
+        if self.n_ends:
+            self.end_rot = buf.new(3, 3, self.n_ends, n)
+            self.end_pos = buf.new(3, self.n_ends, n)
+            self.end_tip = buf.new(3, self.n_ends, n)
+
+    def _rotation_programs(self, rows: _RotationRows, buf: _Scratch, dtype: type) -> None:
+        """The angle block, its sines and cosines, and the operations that turn them into local rotations."""
+        self.rot_cols, self.n_rot = rows.columns, rows.columns.size
+        self.ang_sin = buf.new(max(self.n_rot, 1), self.n)
+        self.ang_cos = buf.new(max(self.n_rot, 1), self.n)
+        self.programs: list[tuple] = []
+        for order, wj, block_rows in rows.groups:
+            self.programs.extend(_local_rotation_program(order, wj, block_rows, self.ang_sin, self.ang_cos,
+                                                         self.lr, buf))
+        for j in np.flatnonzero(~rows.covered):
+            self.lr[:, :, j] = np.eye(3, dtype=dtype)[:, :, None]
+        self.sincos = sincos_degrees_into if dtype == np.float64 else _sincos_float
+
+    def world(self, values: np.ndarray) -> None:
+        """World rotations ``wr`` and positions ``wp`` of the frames ``values`` (at most ``n`` x channels)."""
+        np.copyto(self.vt[:, :len(values)], values.T)
+        if self.n_rot:
+            np.take(self.vt, self.rot_cols, axis=0, out=self.ang_sin, mode="clip")
+            self.sincos(self.ang_sin, self.ang_sin, self.ang_cos)
+            for fn, args in self.programs:
                 fn(*args)
-        if lay.pos_col.size:
-            t[lay.pos_axis, pos_joint] = vt[lay.pos_col]
-        wr[:, :, :n_roots] = lr[:, :, :n_roots]
-        wp[:, :n_roots] = t[:, :n_roots]
-        for block, par, gather, ptmp in level_bufs:
+        if self.pos_col.size:
+            self.t[self.pos_axis, self.pos_joint] = self.vt[self.pos_col]
+        wr, wp, lr, t = self.wr, self.wp, self.lr, self.t
+        wr[:, :, :self.n_roots] = lr[:, :, :self.n_roots]
+        wp[:, :self.n_roots] = t[:, :self.n_roots]
+        for block, par, gather, ptmp in self.level_bufs:
             if isinstance(par, slice):  # a contiguous parent block: views, no gather buffers
                 rp, pp = wr[:, :, par], wp[:, par]
             else:
@@ -272,16 +305,19 @@ def forward_kinematics_values(
             np.einsum("ikjn,kljn->iljn", rp, lr[:, :, block], out=wr[:, :, block])
             np.einsum("ikjn,kjn->ijn", rp, t[:, block], out=ptmp)
             np.add(pp, ptmp, out=wp[:, block])
-        out_pos[lo:hi].transpose(2, 1, 0)[:, order_out] = wp[:, :, :m]
+
+    def write(self, lo: int, hi: int, out_pos: np.ndarray, out_rot: np.ndarray | None, out_end: np.ndarray) -> None:
+        """The chunk :meth:`world` computed as output frames ``lo:hi``, in file joint order, End Sites added."""
+        m = hi - lo
+        out_pos[lo:hi].transpose(2, 1, 0)[:, self.perm] = self.wp[:, :, :m]
         if out_rot is not None:
-            out_rot[lo:hi].transpose(2, 3, 1, 0)[:, :, order_out] = wr[:, :, :, :m]
-        if n_ends:
-            np.take(wr, end_parent, axis=2, out=end_rot, mode="clip")
-            np.take(wp, end_parent, axis=1, out=end_pos, mode="clip")
-            np.einsum("ikjn,kj->ijn", end_rot, end_offset.T, out=end_tip)
-            end_tip += end_pos
-            np.copyto(out_end[lo:hi].transpose(2, 1, 0), end_tip[:, :, :m])
-    return Pose(out_pos, out_end, out_rot)
+            out_rot[lo:hi].transpose(2, 3, 1, 0)[:, :, self.perm] = self.wr[:, :, :, :m]
+        if self.n_ends:
+            np.take(self.wr, self.end_parent, axis=2, out=self.end_rot, mode="clip")
+            np.take(self.wp, self.end_parent, axis=1, out=self.end_pos, mode="clip")
+            np.einsum("ikjn,kj->ijn", self.end_rot, self.end_offset.T, out=self.end_tip)
+            self.end_tip += self.end_pos
+            np.copyto(out_end[lo:hi].transpose(2, 1, 0), self.end_tip[:, :, :m])
 
 
 def _scatter(dest: np.ndarray, index: np.ndarray, src: np.ndarray) -> None:
