@@ -28,15 +28,17 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-from typing import TYPE_CHECKING
+from dataclasses import asdict
 
 from ..errors import RehearseError
-from .streams import STDIN_NAME, is_stdio, read_stdin, write_bytes, writes
+from ..motion.bvh import format_bvh, parse_bvh, read_bvh
+from ..motion.glitches import find_glitches
+from ..motion.kinematics import forward_kinematics, metres_per_unit, parse_up_axis, skeleton_height, up_axis
+from ..motion.resample import resample
+from ..motion.skeleton import Motion
+from .streams import STDIN_NAME, is_stdio, load_config_arg, only_one_stdin, read_stdin, write_bytes, writes
 
 log = logging.getLogger(__name__)
-
-if TYPE_CHECKING:
-    from ..motion.skeleton import Motion
 
 
 class BVHCommandError(RehearseError, ValueError):
@@ -75,12 +77,8 @@ def _unit_arguments(p: argparse.ArgumentParser) -> None:
 
 def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | None]:
     """(up axis, metres per unit) overrides from --up-axis and the config's [motion] table."""
-    from ..motion.kinematics import parse_up_axis
-
     up, scale = None, None
     if args.config:
-        from .streams import load_config_arg
-
         motion = load_config_arg(args.config).data.get("motion", {})  # `-`: the TOML on stdin
         if motion.get("up_axis") not in (None, "", "auto"):
             up = motion["up_axis"]
@@ -93,10 +91,8 @@ def _units(args: argparse.Namespace) -> tuple[tuple[int, float] | None, float | 
         raise BVHCommandError(str(exc)) from None
 
 
-def _read(args: argparse.Namespace, path: str):
+def _read(args: argparse.Namespace, path: str) -> Motion:
     """The Motion of ``path`` (``-``: a BVH on stdin), its warnings logged."""
-    from ..motion.bvh import parse_bvh, read_bvh
-
     m = parse_bvh(read_stdin(), STDIN_NAME, lenient=args.lenient) if is_stdio(path) else read_bvh(path, lenient=args.lenient)
     for w in m.warnings:
         log.warning(w)
@@ -106,8 +102,6 @@ def _read(args: argparse.Namespace, path: str):
 
 def info_dict(motion: Motion, up: tuple[int, float] | None = None) -> dict:
     """The `bvh info --json` object for a Motion (``up`` overrides the estimated up axis)."""
-    from ..motion.kinematics import skeleton_height, up_axis
-
     sk = motion.skeleton
     up = up or up_axis(motion)
     axis = up[0]
@@ -125,6 +119,7 @@ def info_dict(motion: Motion, up: tuple[int, float] | None = None) -> dict:
 
 
 def _frames(text: str, count: int) -> list[int]:
+    """--frames: the frame numbers, each within the motion's ``count`` frames."""
     try:
         frames = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -137,69 +132,59 @@ def _frames(text: str, count: int) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .streams import only_one_stdin
-
     # stdin can be read once: checked before the BVH is read
     only_one_stdin(FILE=getattr(args, "file", None) or getattr(args, "input", None),
                    **{"--config": getattr(args, "config", None)})
-    if args.action == "info":
-        from dataclasses import asdict
+    return ACTIONS[args.action](args)
 
-        from ..motion.glitches import find_glitches
 
-        m = _read(args, args.file)
-        up, scale = _units(args)
-        d = info_dict(m, up)
-        # frames a body cannot make (rehearse.motion.glitches): an addition to the contract's keys
-        found = find_glitches(m, scale=scale, height=d["height"]).glitches
-        d["glitches"] = [asdict(g) for g in found]
-        if args.json:
-            print(json.dumps(d))
-            return 0
-        orders = sorted(set(d["rotation_orders"].values()))
-        print(f"{STDIN_NAME if is_stdio(args.file) else args.file}")
-        print(f"  roots       {', '.join(d['roots'])}")
-        print(f"  joints      {d['joints']} (+ {d['end_sites']} End Sites), {d['channels']} channels")
-        print(f"  frames      {d['frames']} at {d['frame_time']!r} s = {m.fps:.6g} fps, {m.duration_s:.3f} s")
-        print(f"  rotations   {', '.join(orders) or 'none'}")
-        print(f"  height      {d['height']:.4g} file units, up axis {d['up_axis']}")
-        print(f"  glitches    {len(found) or 'none'}" + "".join(f"\n    {g.describe(m.frame_time)}" for g in found[:5])
-              + (f"\n    and {len(found) - 5} more" if len(found) > 5 else ""))
+def _info(args: argparse.Namespace) -> int:
+    """`bvh info`: what the file holds, and the frames a body cannot make."""
+    m = _read(args, args.file)
+    up, scale = _units(args)
+    d = info_dict(m, up)
+    # frames a body cannot make (rehearse.motion.glitches): an addition to the contract's keys
+    found = find_glitches(m, scale=scale, height=d["height"]).glitches
+    d["glitches"] = [asdict(g) for g in found]
+    if args.json:
+        print(json.dumps(d))
         return 0
-    if args.action == "fk":
-        from ..motion.kinematics import forward_kinematics
+    orders = sorted(set(d["rotation_orders"].values()))
+    print(f"{STDIN_NAME if is_stdio(args.file) else args.file}")
+    print(f"  roots       {', '.join(d['roots'])}")
+    print(f"  joints      {d['joints']} (+ {d['end_sites']} End Sites), {d['channels']} channels")
+    print(f"  frames      {d['frames']} at {d['frame_time']!r} s = {m.fps:.6g} fps, {m.duration_s:.3f} s")
+    print(f"  rotations   {', '.join(orders) or 'none'}")
+    print(f"  height      {d['height']:.4g} file units, up axis {d['up_axis']}")
+    print(f"  glitches    {len(found) or 'none'}" + "".join(f"\n    {g.describe(m.frame_time)}" for g in found[:5])
+          + (f"\n    and {len(found) - 5} more" if len(found) > 5 else ""))
+    return 0
 
-        m = _read(args, args.file)
-        frames = _frames(args.frames, m.frame_count)
-        pos = forward_kinematics(m, frames).positions
-        names = list(m.skeleton.names)
-        if args.json:
-            print(json.dumps({"joints": names, "frames": {str(f): pos[i].tolist() for i, f in enumerate(frames)}}))
-            return 0
-        width = max(len(n) for n in names)
-        for i, f in enumerate(frames):
-            print(f"frame {f}")
-            for n, p in zip(names, pos[i], strict=True):
-                print(f"  {n:<{width}}  {p[0]:12.6g} {p[1]:12.6g} {p[2]:12.6g}")
+
+def _fk(args: argparse.Namespace) -> int:
+    """`bvh fk`: world joint positions at the asked frames, in the file's units."""
+    m = _read(args, args.file)
+    frames = _frames(args.frames, m.frame_count)
+    pos = forward_kinematics(m, frames).positions
+    names = list(m.skeleton.names)
+    if args.json:
+        print(json.dumps({"joints": names, "frames": {str(f): pos[i].tolist() for i, f in enumerate(frames)}}))
         return 0
-    # convert
-    from ..motion.bvh import format_bvh
-    from ..motion.kinematics import metres_per_unit, skeleton_height
-    from ..motion.resample import resample
+    width = max(len(n) for n in names)
+    for i, f in enumerate(frames):
+        print(f"frame {f}")
+        for n, p in zip(names, pos[i], strict=True):
+            print(f"  {n:<{width}}  {p[0]:12.6g} {p[1]:12.6g} {p[2]:12.6g}")
+    return 0
 
+
+def _convert(args: argparse.Namespace) -> int:
+    """`bvh convert`: the motion scaled, resampled and written again."""
     m = _read(args, args.input)
     up, config_scale = _units(args)
     if args.scale is not None:
-        if args.scale == "auto":
-            factor = config_scale or metres_per_unit(skeleton_height(m, up))
-        else:
-            try:
-                factor = float(args.scale)
-            except ValueError:
-                raise BVHCommandError(f"--scale takes a number or 'auto', got {args.scale!r}") from None
-            if not factor > 0:
-                raise BVHCommandError(f"--scale must be positive, got {args.scale}")
-        m = m.scaled(factor)
+        auto = args.scale == "auto"  # the config's metres per unit, else the estimate from the body's height
+        m = m.scaled((config_scale or metres_per_unit(skeleton_height(m, up))) if auto else _scale_factor(args.scale))
     if args.fps is not None:
         if not args.fps > 0:
             raise BVHCommandError(f"--fps must be positive, got {args.fps}")
@@ -209,3 +194,17 @@ def run(args: argparse.Namespace) -> int:
     write_bytes(args.output, format_bvh(m, args.precision).encode("utf-8"))
     log.info(f"wrote {'stdout' if is_stdio(args.output) else args.output}: {m.frame_count} frames at {m.fps:.6g} fps")
     return 0
+
+
+def _scale_factor(text: str) -> float:
+    """--scale S: a positive number."""
+    try:
+        factor = float(text)
+    except ValueError:
+        raise BVHCommandError(f"--scale takes a number or 'auto', got {text!r}") from None
+    if not factor > 0:
+        raise BVHCommandError(f"--scale must be positive, got {text}")
+    return factor
+
+
+ACTIONS = {"info": _info, "fk": _fk, "convert": _convert}
