@@ -253,7 +253,7 @@ def _separated(p_new: np.ndarray, o_next: np.ndarray | None, dist: np.ndarray, p
         return p_new
     others = None if o_next is None else np.nan_to_num(o_next, nan=1e6)
     limits = None if box is None else (box.lo, box.hi, box.mask)
-    return _separate(p_new, others, ii, jj, pairs.contact[ii, jj], pairs.share[jj], bounds, pr.passes, pairs.n, limits)
+    return separate(p_new, others, ii, jj, pairs.contact[ii, jj], pairs.share[jj], bounds, pr.passes, pairs.n, limits)
 
 
 def _into_regions(p: np.ndarray, regions: list[tuple[float, float, float, float]]) -> np.ndarray:
@@ -287,7 +287,7 @@ def _active(q: np.ndarray, bounds: tuple[float, float, float, float] | None) -> 
     return ok & ((q >= lo) & (q <= hi)).all(axis=1)
 
 
-def _separate(p: np.ndarray, others: np.ndarray | None, ii: np.ndarray, jj: np.ndarray, R: np.ndarray,
+def separate(p: np.ndarray, others: np.ndarray | None, ii: np.ndarray, jj: np.ndarray, R: np.ndarray,
               share: np.ndarray, bounds: tuple[float, float, float, float] | None, passes: int, n: int,
               box: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Project agent positions apart (Jacobi passes over the candidate pairs ii-jj) until no pair on stage touches.
