@@ -19,10 +19,13 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import mido
 import numpy as np
 
 from .audio import ANALYSIS_SR, AudioError, load_audio
-from .beats import BarSpan, spans_from_map, tempo_map_from_bars
+from .beats import BarSpan, sections_from_bars, spans_from_map, tempo_map_from_bars
+from .midifile import read_tempo_map
+from .tempofile import tempo_file_text
 from .timeline import Marker, TempoMap, TimelineError
 
 CHROMA_HOP = 1024  # samples at 22.05 kHz: 46 ms per chroma frame
@@ -51,8 +54,6 @@ class Alignment:
 
 def midi_chroma(path: str | os.PathLike, frames: int | None = None) -> np.ndarray:
     """12 x frames chroma of a MIDI file's pitched notes, at ``FRAME_S`` per frame."""
-    import mido
-
     try:
         mid = mido.MidiFile(str(path))
         events = []
@@ -84,16 +85,14 @@ def midi_chroma(path: str | os.PathLike, frames: int | None = None) -> np.ndarra
 
 def audio_chroma(samples: np.ndarray) -> np.ndarray:
     """12 x frames chroma of the recording at ``FRAME_S`` per frame."""
-    import librosa
+    import librosa  # lazy: librosa brings scipy and numba, seconds at first use
 
     return librosa.feature.chroma_stft(y=samples, sr=ANALYSIS_SR, n_fft=4096, hop_length=CHROMA_HOP)
 
 
 def align(song: str | os.PathLike, mid: str | os.PathLike) -> Alignment:
     """Align recording ``song`` with MIDI ``mid``; the result carries the MIDI's measures on the recording."""
-    import librosa
-
-    from .midifile import read_tempo_map
+    import librosa  # lazy: as in audio_chroma
 
     audio = load_audio(song, min_seconds=2.0)
     midi_map = read_tempo_map(mid)
@@ -163,9 +162,6 @@ def _warp_beats(beats: np.ndarray, midi_s: np.ndarray, audio_s: np.ndarray) -> n
 
 def aligned_tempo_file(alignment: Alignment, song: str | os.PathLike, mid: str | os.PathLike) -> str:
     """Tempo-file text of the alignment: one section per meter run, named at the MIDI's measure-start markers."""
-    from .beats import sections_from_bars
-    from .tempofile import tempo_file_text
-
     tm = alignment.tempo_map
     spans = spans_from_map(tm, tm.measure_count)
     names: dict[int, str] = {}

@@ -12,10 +12,13 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import tempfile
 from dataclasses import dataclass
+from math import gcd
 from pathlib import Path
 
 import numpy as np
+import soundfile as sf
 
 from ..errors import RehearseError
 from .formats import AUDIO_SUFFIXES, MIDI_SUFFIXES, SOUNDFILE_SUFFIXES, is_audio_path
@@ -45,17 +48,13 @@ class Audio:
 def _resample(y: np.ndarray, sr_in: int, sr_out: int) -> np.ndarray:
     if sr_in == sr_out:
         return y
-    from math import gcd
-
-    from scipy.signal import resample_poly
+    from scipy.signal import resample_poly  # lazy: scipy.signal costs seconds at import
 
     g = gcd(int(sr_in), int(sr_out))
     return resample_poly(y, sr_out // g, sr_in // g).astype(np.float32)
 
 
 def _read_soundfile(p: Path, max_s: float | None) -> tuple[np.ndarray, int]:
-    import soundfile as sf
-
     try:
         with sf.SoundFile(str(p)) as f:
             sr = int(f.samplerate)
@@ -146,8 +145,6 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
     ``seconds`` keeps only the first stretch (the rest is cut after rendering).
     Debian: ``apt-get install fluidsynth timgm6mb-soundfont``.
     """
-    import soundfile as sf
-
     exe = shutil.which("fluidsynth")
     if exe is None:
         raise AudioError("rendering MIDI needs fluidsynth (Debian: apt-get install fluidsynth timgm6mb-soundfont)")
@@ -181,8 +178,6 @@ def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = 
         raise AudioError(f"{p}: no such file")
     if not midi:
         return p
-    import tempfile
-
     folder = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="rehearse-render-"))
     folder.mkdir(parents=True, exist_ok=True)
     return render_midi_to_wav(p, folder / (p.stem + ".wav"), sr=44_100)  # CD rate: it may be listened to

@@ -13,9 +13,11 @@ import io
 import wave
 from dataclasses import dataclass
 
+import mido
 import numpy as np
 
 from .edits import MeasureRow, build_from_rows, measure_rows
+from .midifile import conductor_bytes
 from .timeline import BeatGrid, TempoMap, TimelineError
 
 SAMPLE_RATE = 48_000
@@ -59,10 +61,6 @@ def click_track(tm: TempoMap, count_in: int = 0, subdivide: int = 1) -> ClickTra
 
 def click_midi_bytes(track: ClickTrack) -> bytes:
     """A type-1 MIDI file: the conductor track plus a drum track of clicks on channel 10."""
-    import mido
-
-    from .midifile import conductor_bytes
-
     mid = mido.MidiFile(file=io.BytesIO(conductor_bytes(track.tempo_map, "Click conductor (rehearse)")))
     tpb = track.tempo_map.ticks_per_beat
     ticks = np.rint(track.grid.ticks).astype(np.int64)

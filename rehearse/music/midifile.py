@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import io
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from .timeline import Marker, TempoMap, TimelineError
+import mido
+
+from .timeline import Marker, TempoMap, TimelineError, default_grouping
 
 MAX_MIDI_BYTES = 16 * 1024 * 1024  # the largest real songs are a few MB; mido needs ~1 s per MB
 MAX_METER_DENOMINATOR = 256  # 2**8, as the timeline's meters (parse_meter); 2**66 is no meter
@@ -90,9 +92,7 @@ def scan_chunks(data: bytes, name: str) -> tuple[list[tuple[bytes, int, int]], i
     return chunks, len(data) - pos
 
 
-def _read_mido(data: bytes, name: str):
-    import mido
-
+def _read_mido(data: bytes, name: str) -> mido.MidiFile:
     buf = io.BytesIO(data)
     try:
         return mido.MidiFile(file=buf, clip=True)
@@ -170,81 +170,108 @@ def song_from_bytes(data: bytes, name: str = "<bytes>", meter: tuple[int, int] |
     A zero tempo or an impossible time signature is a :class:`MidiFileError` at its byte;
     two tempos at one tick: the last wins, with a warning (see the module notes).
     """
+    mid, chunks = _song_midi(data, name)
+    track_chunks = [(start, length) for kind, start, length in chunks if kind == b"MTrk"]
+    c = _Conductor()
+    for number, track in enumerate(mid.tracks):
+        _read_track(c, number, track, data, name, track_chunks, meter)
+    warnings: list[str] = []
+    has_meter = bool(c.meters)
+    if meter is not None:
+        meters = [(0, meter[0], meter[1], grouping)]
+    else:
+        meters = [(t, n, d, c.groupings.get(t, ())) for t, n, d, _ in c.meters]
+        if not has_meter:
+            warnings.append(f"{name}: no time signature (FF 58) event: reading it as 4/4; "
+                            "pass --meter A/B if the song is in another meter")
+    try:
+        tm = TempoMap.from_events(mid.ticks_per_beat, c.tempos, meters, c.markers, c.end_tick, 0.0, source=str(name),
+                                  warnings=warnings)
+    except TimelineError as exc:
+        raise MidiFileError(f"{name}: {exc}") from None
+    return SongFile(tm, mid.type, tuple(c.names), has_meter)
+
+
+def _song_midi(data: bytes, name: str) -> tuple[mido.MidiFile, list[tuple[bytes, int, int]]]:
+    """mido's reading of a song's bytes and the file's chunks (kind, start, length), once it is one timeline
+    (type 0 or 1) in ticks per quarter note; MidiFileError saying what it is otherwise."""
     if len(data) > MAX_MIDI_BYTES:
         raise MidiFileError(f"{name}: {len(data)} bytes is larger than any song ({MAX_MIDI_BYTES} bytes at most)")
     if data[:4] != b"MThd":
         raise MidiFileError(f"{name}: not a Standard MIDI File (no 'MThd' header at byte 0)")
-    chunks, trailing = scan_chunks(data, name)
+    chunks, _trailing = scan_chunks(data, name)
     mid = _read_mido(data, name)
     if mid.type == 2:
         raise MidiFileError(f"{name}: MIDI type 2 (independent sequences) has no single timeline; "
                             "export the song as type 0 or 1")
     if mid.type not in (0, 1):
         raise MidiFileError(f"{name}: unknown MIDI file type {mid.type} at byte 8 (expected 0 or 1)")
-    tpb = mid.ticks_per_beat
-    if tpb <= 0:
+    if mid.ticks_per_beat <= 0:
         raise MidiFileError(f"{name}: SMPTE time division at byte 12 is not supported; "
                             "export with ticks per quarter note")
-    tempos: list[tuple[int, float]] = []
-    meters: list[tuple[int, int, int, tuple[int, ...]]] = []
-    markers: list[Marker] = []
-    names: list[str] = []
-    groupings: dict[int, tuple[int, ...]] = {}
-    end_tick = 0
-    track_chunks = [(start, length) for kind, start, length in chunks if kind == b"MTrk"]
-    for number, track in enumerate(mid.tracks):
-        tick = 0
-        track_name = ""
-        seen = {"set_tempo": 0, "time_signature": 0}  # events of each kind so far, to find one's byte
-        for msg in track:
-            tick += msg.time
-            if msg.type in seen:
-                seen[msg.type] += 1
-            if msg.type == "set_tempo":
-                if msg.tempo <= 0:
-                    raise _event_error(name, data, track_chunks, number, 0x51, seen["set_tempo"], tick,
-                                       "a tempo of 0 microseconds per quarter (infinitely fast; "
-                                       "a tempo is 1 .. 16777215)")
-                tempos.append((tick, float(msg.tempo)))
-            elif msg.type == "time_signature":
-                bad = not (1 <= msg.numerator and 1 <= msg.denominator <= MAX_METER_DENOMINATOR)
-                if bad and meter is None:  # (a --meter replaces the file's signatures: theirs do not matter)
-                    den = msg.denominator if msg.denominator <= 2**20 else f"2^{msg.denominator.bit_length() - 1}"
-                    raise _event_error(name, data, track_chunks, number, 0x58, seen["time_signature"], tick,
-                                       f"time signature {msg.numerator}/{den} is not a meter (numerator "
-                                       f"1 .. 255, denominator 1 .. {MAX_METER_DENOMINATOR})")
-                meters.append((tick, msg.numerator, msg.denominator, ()))
-            elif msg.type == "marker":
-                text = decode_text(msg.text)
-                if text.startswith(SUGGESTION_PREFIX):
-                    markers.append(Marker("suggestion", text[len(SUGGESTION_PREFIX):], tick))
-                else:
-                    markers.append(Marker("marker", text, tick))
-            elif msg.type == "cue_marker":
-                markers.append(Marker("cue", decode_text(msg.text), tick))
-            elif msg.type == "track_name" and not track_name:
-                track_name = decode_text(msg.name)
-            elif msg.type == "text" and msg.text.startswith(GROUPING_PREFIX):
-                try:
-                    groupings[tick] = tuple(int(g) for g in msg.text[len(GROUPING_PREFIX):].split("+"))
-                except ValueError:
-                    pass
-        end_tick = max(end_tick, tick)
-        names.append(track_name)
-    warnings: list[str] = []
-    has_meter = bool(meters)
-    if meter is not None:
-        meters = [(0, meter[0], meter[1], grouping)]
-    else:
-        meters = [(t, n, d, groupings.get(t, ())) for t, n, d, _ in meters]
-        if not has_meter:
-            warnings.append(f"{name}: no time signature (FF 58) event: reading it as 4/4; "
-                            "pass --meter A/B if the song is in another meter")
-    try:
-        tm = TempoMap.from_events(tpb, tempos, meters, markers, end_tick, 0.0, source=str(name), warnings=warnings)
-    except TimelineError as exc:
-        raise MidiFileError(f"{name}: {exc}") from None
-    return SongFile(tm, mid.type, tuple(names), has_meter)
+    return mid, chunks
+
+
+@dataclass
+class _Conductor:
+    """The conductor events of every track of a MIDI file, gathered in file order (ticks)."""
+
+    tempos: list[tuple[int, float]] = field(default_factory=list)  # (tick, microseconds per quarter)
+    meters: list[tuple[int, int, int, tuple[int, ...]]] = field(default_factory=list)  # (tick, num, den, ())
+    markers: list[Marker] = field(default_factory=list)
+    names: list[str] = field(default_factory=list)  # each track's name ("" for none)
+    groupings: dict[int, tuple[int, ...]] = field(default_factory=dict)  # tick -> our grouping text event's
+    end_tick: int = 0
+
+
+def _read_track(c: _Conductor, number: int, track: mido.MidiTrack, data: bytes, name: str,
+                track_chunks: list[tuple[int, int]], meter: tuple[int, int] | None) -> None:
+    """Gather track ``number``'s conductor events into ``c``; a zero tempo or (unless ``meter`` replaces them)
+    an impossible time signature is a MidiFileError at its byte of ``data``."""
+    tick = 0
+    track_name = ""
+    seen = {"set_tempo": 0, "time_signature": 0}  # events of each kind so far, to find one's byte
+    for msg in track:
+        tick += msg.time
+        if msg.type in seen:
+            seen[msg.type] += 1
+        if msg.type == "set_tempo":
+            if msg.tempo <= 0:
+                raise _event_error(name, data, track_chunks, number, 0x51, seen["set_tempo"], tick,
+                                   "a tempo of 0 microseconds per quarter (infinitely fast; "
+                                   "a tempo is 1 .. 16777215)")
+            c.tempos.append((tick, float(msg.tempo)))
+        elif msg.type == "time_signature":
+            bad = not (1 <= msg.numerator and 1 <= msg.denominator <= MAX_METER_DENOMINATOR)
+            if bad and meter is None:  # (a --meter replaces the file's signatures: theirs do not matter)
+                den = msg.denominator if msg.denominator <= 2**20 else f"2^{msg.denominator.bit_length() - 1}"
+                raise _event_error(name, data, track_chunks, number, 0x58, seen["time_signature"], tick,
+                                   f"time signature {msg.numerator}/{den} is not a meter (numerator "
+                                   f"1 .. 255, denominator 1 .. {MAX_METER_DENOMINATOR})")
+            c.meters.append((tick, msg.numerator, msg.denominator, ()))
+        elif msg.type == "track_name" and not track_name:
+            track_name = decode_text(msg.name)
+        else:
+            _read_text_event(c, msg, tick)
+    c.end_tick = max(c.end_tick, tick)
+    c.names.append(track_name)
+
+
+def _read_text_event(c: _Conductor, msg: mido.Message | mido.MetaMessage, tick: int) -> None:
+    """A marker, a cue or our grouping text event into ``c`` (any other event: nothing)."""
+    if msg.type == "marker":
+        text = decode_text(msg.text)
+        if text.startswith(SUGGESTION_PREFIX):
+            c.markers.append(Marker("suggestion", text[len(SUGGESTION_PREFIX):], tick))
+        else:
+            c.markers.append(Marker("marker", text, tick))
+    elif msg.type == "cue_marker":
+        c.markers.append(Marker("cue", decode_text(msg.text), tick))
+    elif msg.type == "text" and msg.text.startswith(GROUPING_PREFIX):
+        try:
+            c.groupings[tick] = tuple(int(g) for g in msg.text[len(GROUPING_PREFIX):].split("+"))
+        except ValueError:
+            pass
 
 
 def read_song(path: str | os.PathLike, meter: tuple[int, int] | None = None, grouping: tuple[int, ...] = ()) -> SongFile:
@@ -286,13 +313,9 @@ def conductor_bytes(tm: TempoMap, track_name: str = "Conductor (rehearse)") -> b
     meter groupings that differ from the default travel as text events
     (``rehearse:grouping 2+2+3``) that other programs ignore.
     """
-    import mido
-
     events: list[tuple[int, int, mido.MetaMessage]] = []
     for t in tm.tempos:
         events.append((t.tick, 0, mido.MetaMessage("set_tempo", tempo=int(round(t.us_per_quarter)))))
-    from .timeline import default_grouping
-
     for m in tm.meters:
         events.append((m.tick, 1, mido.MetaMessage("time_signature", numerator=m.numerator, denominator=m.denominator,
                                                    clocks_per_click=24, notated_32nd_notes_per_beat=8)))

@@ -10,7 +10,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from .audio import AudioError
+from .beats import tempo_map_from_audio
 from .formats import MIDI_SUFFIXES, TEMPO_SUFFIXES, is_audio_path
+from .midifile import read_tempo_map
+from .tempofile import read_tempo_file
 from .timeline import TempoMap, TimelineError
 
 
@@ -28,24 +32,15 @@ def load_song_map(song: str | os.PathLike, meter: tuple[int, int] | None = None,
     p = Path(song)
     suffix = p.suffix.lower()
     if suffix in MIDI_SUFFIXES:
-        from .midifile import read_tempo_map
-
         return read_tempo_map(p, meter, grouping)
     if suffix in TEMPO_SUFFIXES:
-        from .tempofile import read_tempo_file
-
         return read_tempo_file(p)
     beside = tempo_file_for(p)
     if beside.exists():
-        from .tempofile import read_tempo_file
-
         return read_tempo_file(beside)
     if not p.exists():
         raise TimelineError(f"{p}: no such file")
     if is_audio_path(p):  # no tempo file yet: listen to the recording (rehearse/music/beats.py)
-        from .audio import AudioError
-        from .beats import tempo_map_from_audio
-
         try:
             return tempo_map_from_audio(p, meter=f"{meter[0]}/{meter[1]}" if meter else None)
         except AudioError as exc:

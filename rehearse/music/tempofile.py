@@ -29,6 +29,7 @@ refused by :func:`rehearse.tomltext.parse_toml` as ``FILE:LINE:COLUMN: what``.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from fractions import Fraction
@@ -94,46 +95,16 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
     total = 0
     for i, sec in enumerate(sections):
         where = f"{name}: section {i + 1}" + (f" (line {lines[i]})" if lines and i < len(lines) else "")
-        if not isinstance(sec, dict):
-            raise TempoFileError(f"{where}: expected a table")
-        unknown = set(sec) - {"name", "bpm", "meter", "measures", "grouping", "beat_bpm"}
-        if unknown:
-            raise TempoFileError(f"{where}: unknown field {sorted(unknown)[0]!r} "
-                                 "(expected name, bpm, meter, measures, grouping, beat_bpm)")
-        bpm = sec.get("bpm")
-        if not isinstance(bpm, (int, float)) or isinstance(bpm, bool) or not 1 <= bpm <= 1000:
-            raise TempoFileError(f"{where}: bpm: expected quarter notes per minute, 1..1000, got {bpm!r}")
-        meas = sec.get("measures")
-        if not isinstance(meas, int) or isinstance(meas, bool) or meas < 1:
-            raise TempoFileError(f"{where}: measures: expected a whole number of measures, at least 1, got {meas!r}")
+        bpm, meas = _section_pace(sec, where)
         total += meas
         if total > MAX_MEASURES:
             raise TempoFileError(f"{where}: measures: more than {MAX_MEASURES} measures in all")
-        meter_text = sec.get("meter", "4/4")
-        if not isinstance(meter_text, str):
-            raise TempoFileError(f"{where}: meter: expected text such as \"7/8\", got {meter_text!r}")
-        try:
-            num, den = parse_meter(meter_text)
-            grouping = parse_grouping(str(sec["grouping"]), num) if "grouping" in sec else ()
-        except TimelineError as exc:
-            raise TempoFileError(f"{where}: {exc}") from None
+        meter_text, num, den, grouping = _section_meter(sec, where)
         itick = int(tick)
         if tick != itick:
             raise TempoFileError(f"{where}: meter {meter_text} does not fit a whole number of ticks; "
                                  "raise ticks_per_beat")
-        beat_bpm = sec.get("beat_bpm")
-        if beat_bpm is None:
-            tempos.append((itick, 60e6 / bpm))
-        else:
-            if (not isinstance(beat_bpm, list) or len(beat_bpm) != meas * num
-                    or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and 1 <= b <= 1000
-                               for b in beat_bpm)):
-                raise TempoFileError(f"{where}: beat_bpm: expected {meas * num} numbers 1..1000 "
-                                     f"(one per beat: {meas} measures of {num})")
-            beat = Fraction(4 * ticks_per_beat, den)
-            if beat != int(beat):
-                raise TempoFileError(f"{where}: beats of {meter_text} do not fit whole ticks; raise ticks_per_beat")
-            tempos.extend((itick + k * int(beat), 60e6 / b) for k, b in enumerate(beat_bpm))
+        tempos.extend(_section_tempos(sec, where, itick, bpm, meas, (num, den), ticks_per_beat))
         meters.append((itick, num, den, grouping))
         label = sec.get("name")
         if label is not None:
@@ -145,6 +116,56 @@ def tempo_map_from_sections(sections: list[dict[str, Any]], offset_s: float = 0.
         return TempoMap.from_events(ticks_per_beat, tempos, meters, markers, int(tick), offset_s, source=name)
     except TimelineError as exc:
         raise TempoFileError(f"{name}: {exc}") from None
+
+
+def _section_pace(sec: object, where: str) -> tuple[float, int]:
+    """A section table's ``bpm`` (quarter notes a minute) and ``measures``, checked with its field names."""
+    if not isinstance(sec, dict):
+        raise TempoFileError(f"{where}: expected a table")
+    unknown = set(sec) - {"name", "bpm", "meter", "measures", "grouping", "beat_bpm"}
+    if unknown:
+        raise TempoFileError(f"{where}: unknown field {sorted(unknown)[0]!r} "
+                             "(expected name, bpm, meter, measures, grouping, beat_bpm)")
+    bpm = sec.get("bpm")
+    if not isinstance(bpm, (int, float)) or isinstance(bpm, bool) or not 1 <= bpm <= 1000:
+        raise TempoFileError(f"{where}: bpm: expected quarter notes per minute, 1..1000, got {bpm!r}")
+    meas = sec.get("measures")
+    if not isinstance(meas, int) or isinstance(meas, bool) or meas < 1:
+        raise TempoFileError(f"{where}: measures: expected a whole number of measures, at least 1, got {meas!r}")
+    return bpm, meas
+
+
+def _section_meter(sec: dict[str, Any], where: str) -> tuple[str, int, int, tuple[int, ...]]:
+    """A section's ``meter`` (default 4/4) as (its text, numerator, denominator, ``grouping`` or ())."""
+    meter_text = sec.get("meter", "4/4")
+    if not isinstance(meter_text, str):
+        raise TempoFileError(f"{where}: meter: expected text such as \"7/8\", got {meter_text!r}")
+    try:
+        num, den = parse_meter(meter_text)
+        grouping = parse_grouping(str(sec["grouping"]), num) if "grouping" in sec else ()
+    except TimelineError as exc:
+        raise TempoFileError(f"{where}: {exc}") from None
+    return meter_text, num, den, grouping
+
+
+def _section_tempos(sec: dict[str, Any], where: str, itick: int, bpm: float, meas: int, meter: tuple[int, int],
+                    ticks_per_beat: int) -> list[tuple[int, float]]:
+    """The (tick, microseconds per quarter) tempos of a section starting at ``itick``: its ``bpm``, or one per
+    beat from its ``beat_bpm`` list."""
+    num, den = meter
+    beat_bpm = sec.get("beat_bpm")
+    if beat_bpm is None:
+        return [(itick, 60e6 / bpm)]
+    if (not isinstance(beat_bpm, list) or len(beat_bpm) != meas * num
+            or not all(isinstance(b, (int, float)) and not isinstance(b, bool) and 1 <= b <= 1000
+                       for b in beat_bpm)):
+        raise TempoFileError(f"{where}: beat_bpm: expected {meas * num} numbers 1..1000 "
+                             f"(one per beat: {meas} measures of {num})")
+    beat = Fraction(4 * ticks_per_beat, den)
+    if beat != int(beat):
+        raise TempoFileError(f"{where}: beats of {sec.get('meter', '4/4')} do not fit whole ticks; "
+                             "raise ticks_per_beat")
+    return [(itick + k * int(beat), 60e6 / b) for k, b in enumerate(beat_bpm)]
 
 
 def read_tempo_file(path: str | os.PathLike) -> TempoMap:
@@ -183,6 +204,4 @@ def tempo_file_text(sections: list[dict[str, Any]], offset_s: float = 0.0, title
 
 def _toml_str(text: str) -> str:
     """A TOML basic string (JSON's escaping is a subset TOML accepts)."""
-    import json
-
     return json.dumps(text, ensure_ascii=False)

@@ -295,49 +295,8 @@ class TempoMap:
         if int(ticks_per_beat) <= 0:  # the meters' measure length below divides by it (found by the take log fuzzer)
             raise TimelineError(f"ticks per beat must be positive, got {ticks_per_beat}")
         notes = list(warnings)
-        by_tick: dict[int, float] = {}
-        for tick, us in tempos:
-            tick = int(tick)
-            if tick < 0:
-                raise TimelineError(f"tempo at negative tick {tick}")
-            if tick in by_tick and by_tick[tick] != us:
-                notes.append(
-                    f"two tempos at tick {tick} ({60e6 / by_tick[tick]:.3f} and {60e6 / us:.3f} bpm): "
-                    f"the last one, {60e6 / us:.3f} bpm, wins"
-                )
-            by_tick[tick] = float(us)
-        by_tick.setdefault(0, DEFAULT_US_PER_QUARTER)
-        tempo_list: list[Tempo] = []
-        for tick in sorted(by_tick):
-            if tempo_list and tempo_list[-1].us_per_quarter == by_tick[tick]:
-                continue  # a repeated tempo changes nothing
-            tempo_list.append(Tempo(tick, by_tick[tick]))
-
-        meter_by_tick: dict[int, Meter] = {}
-        for m in meters:
-            tick, num, den = int(m[0]), int(m[1]), int(m[2])
-            grouping = tuple(m[3]) if len(m) > 3 else ()
-            if tick < 0:
-                raise TimelineError(f"meter at negative tick {tick}")
-            if num < 1 or den < 1:
-                raise TimelineError(f"meter {num}/{den} at tick {tick} is not a meter")
-            new = Meter(tick, num, den, grouping)
-            old = meter_by_tick.get(tick)
-            if old is not None and (old.numerator, old.denominator, old.grouping) != (num, den, new.grouping):
-                notes.append(f"two meters at tick {tick} ({old.text} and {new.text}): the last one, {new.text}, wins")
-            meter_by_tick[tick] = new
-        meter_by_tick.setdefault(0, Meter(0, *DEFAULT_METER))
-        meter_list: list[Meter] = []
-        for tick in sorted(meter_by_tick):
-            meter = meter_by_tick[tick]
-            if meter_list:
-                prev = meter_list[-1]
-                same = ((prev.numerator, prev.denominator, prev.grouping)
-                        == (meter.numerator, meter.denominator, meter.grouping))
-                full = Fraction(4 * ticks_per_beat * prev.numerator, prev.denominator)
-                if same and (tick - prev.tick) % full == 0:
-                    continue
-            meter_list.append(meter)
+        tempo_list = _tempo_changes(tempos, notes)
+        meter_list = _meter_changes(meters, int(ticks_per_beat), notes)
         marker_list = sorted(markers, key=lambda mk: mk.tick)
         last = max([end_tick, *(t.tick for t in tempo_list), *(m.tick for m in meter_list), *(k.tick for k in marker_list)])
         return cls(
@@ -684,57 +643,40 @@ class TempoMap:
         ``us_per_quarter`` per tempo and ``grouping`` per meter, so that
         :func:`from_json` rebuilds the identical map.
         """
-        tempo_ticks = np.array([t.tick for t in self.tempos], dtype=np.float64)
-        meter_ticks = np.array([m.tick for m in self.meters], dtype=np.float64)
-        marker_ticks = np.array([m.tick for m in self.markers], dtype=np.float64)
-        meter_measures, _ = self.ticks_to_measure_beat(meter_ticks)
-        marker_measures, marker_beats = self.ticks_to_measure_beat(marker_ticks)
         return {
             "source": self.source,
             "ticks_per_beat": self.ticks_per_beat,
             "duration_s": self.duration_s,
             "offset_s": self.offset_s,
             "end_tick": self.end_tick,
-            "tempos": [
-                {"tick": t.tick, "time_s": float(s), "bpm": t.bpm, "us_per_quarter": t.us_per_quarter}
-                for t, s in zip(self.tempos, np.atleast_1d(self.ticks_to_seconds(tempo_ticks)))
-            ],
-            "meters": [
-                {
-                    "tick": m.tick,
-                    "time_s": float(s),
-                    "measure": int(mm),
-                    "numerator": m.numerator,
-                    "denominator": m.denominator,
-                    "grouping": list(m.grouping),
-                }
-                for m, s, mm in zip(self.meters, np.atleast_1d(self.ticks_to_seconds(meter_ticks)), meter_measures)
-            ],
-            "markers": [
-                {
-                    "kind": k.kind,
-                    "text": k.text,
-                    "tick": k.tick,
-                    "time_s": float(s),
-                    "measure": int(mm),
-                    "beat": float(bb),
-                }
-                for k, s, mm, bb in zip(
-                    self.markers, np.atleast_1d(self.ticks_to_seconds(marker_ticks)), marker_measures, marker_beats
-                )
-            ],
+            "tempos": self._tempos_json(),
+            "meters": self._meters_json(),
+            "markers": self._markers_json(),
             "measures": [
-                {
-                    "index": m.index,
-                    "start_s": m.start_s,
-                    "duration_s": m.duration_s,
-                    "numerator": m.numerator,
-                    "denominator": m.denominator,
-                    "bpm": m.bpm,
-                }
+                {"index": m.index, "start_s": m.start_s, "duration_s": m.duration_s, "numerator": m.numerator,
+                 "denominator": m.denominator, "bpm": m.bpm}
                 for m in self.measures
             ],
         }
+
+    def _tempos_json(self) -> list[dict]:
+        ticks = np.array([t.tick for t in self.tempos], dtype=np.float64)
+        return [{"tick": t.tick, "time_s": float(s), "bpm": t.bpm, "us_per_quarter": t.us_per_quarter}
+                for t, s in zip(self.tempos, np.atleast_1d(self.ticks_to_seconds(ticks)))]
+
+    def _meters_json(self) -> list[dict]:
+        ticks = np.array([m.tick for m in self.meters], dtype=np.float64)
+        measures, _ = self.ticks_to_measure_beat(ticks)
+        return [{"tick": m.tick, "time_s": float(s), "measure": int(mm), "numerator": m.numerator,
+                 "denominator": m.denominator, "grouping": list(m.grouping)}
+                for m, s, mm in zip(self.meters, np.atleast_1d(self.ticks_to_seconds(ticks)), measures)]
+
+    def _markers_json(self) -> list[dict]:
+        ticks = np.array([m.tick for m in self.markers], dtype=np.float64)
+        measures, beats = self.ticks_to_measure_beat(ticks)
+        return [{"kind": k.kind, "text": k.text, "tick": k.tick, "time_s": float(s), "measure": int(mm),
+                 "beat": float(bb)}
+                for k, s, mm, bb in zip(self.markers, np.atleast_1d(self.ticks_to_seconds(ticks)), measures, beats)]
 
     @classmethod
     def from_json(cls, data: dict, where: str = "tempo map") -> TempoMap:
@@ -765,3 +707,59 @@ class BeatGrid:
     seconds: np.ndarray
     level: np.ndarray
     measure: np.ndarray
+
+
+def _tempo_changes(tempos: Iterable[tuple[int, float]], notes: list[str]) -> list[Tempo]:
+    """The tempo changes of raw (tick, microseconds per quarter) events in file order: 120 bpm until the first,
+    the last of two different tempos at one tick (said in ``notes``), a repeated tempo dropped."""
+    by_tick: dict[int, float] = {}
+    for tick, us in tempos:
+        tick = int(tick)
+        if tick < 0:
+            raise TimelineError(f"tempo at negative tick {tick}")
+        if tick in by_tick and by_tick[tick] != us:
+            notes.append(
+                f"two tempos at tick {tick} ({60e6 / by_tick[tick]:.3f} and {60e6 / us:.3f} bpm): "
+                f"the last one, {60e6 / us:.3f} bpm, wins"
+            )
+        by_tick[tick] = float(us)
+    by_tick.setdefault(0, DEFAULT_US_PER_QUARTER)
+    tempo_list: list[Tempo] = []
+    for tick in sorted(by_tick):
+        if tempo_list and tempo_list[-1].us_per_quarter == by_tick[tick]:
+            continue  # a repeated tempo changes nothing
+        tempo_list.append(Tempo(tick, by_tick[tick]))
+    return tempo_list
+
+
+def _meter_changes(meters: Iterable[tuple[int, int, int] | tuple[int, int, int, tuple[int, ...]]],
+                   ticks_per_beat: int, notes: list[str]) -> list[Meter]:
+    """The meter changes of raw (tick, numerator, denominator[, grouping]) events in file order: 4/4 until the
+    first, the last of two different meters at one tick (said in ``notes``), and a repeated meter dropped when
+    it falls on a measure boundary (inside a measure it still starts a new one)."""
+    meter_by_tick: dict[int, Meter] = {}
+    for m in meters:
+        tick, num, den = int(m[0]), int(m[1]), int(m[2])
+        grouping = tuple(m[3]) if len(m) > 3 else ()
+        if tick < 0:
+            raise TimelineError(f"meter at negative tick {tick}")
+        if num < 1 or den < 1:
+            raise TimelineError(f"meter {num}/{den} at tick {tick} is not a meter")
+        new = Meter(tick, num, den, grouping)
+        old = meter_by_tick.get(tick)
+        if old is not None and (old.numerator, old.denominator, old.grouping) != (num, den, new.grouping):
+            notes.append(f"two meters at tick {tick} ({old.text} and {new.text}): the last one, {new.text}, wins")
+        meter_by_tick[tick] = new
+    meter_by_tick.setdefault(0, Meter(0, *DEFAULT_METER))
+    meter_list: list[Meter] = []
+    for tick in sorted(meter_by_tick):
+        meter = meter_by_tick[tick]
+        if meter_list:
+            prev = meter_list[-1]
+            same = ((prev.numerator, prev.denominator, prev.grouping)
+                    == (meter.numerator, meter.denominator, meter.grouping))
+            full = Fraction(4 * ticks_per_beat * prev.numerator, prev.denominator)
+            if same and (tick - prev.tick) % full == 0:
+                continue
+        meter_list.append(meter)
+    return meter_list
