@@ -40,13 +40,14 @@ from .avoidance import Steering, steer
 from .document import Segment, check_span
 from .errors import StageError
 from .feasibility import Limits, Warning, check, in_wings, on_stage
-from .formations import Formation, layout, vector_to_bearing
-from .matching import distance_matrix, match
+from .formations import Formation, Marks, layout, vector_to_bearing
+from .matching import Assignment, distance_matrix, match
 from .rules import simulate
 from .trajectories import fixed_facing, group_along_path, interpolate_facing, travel_facing
 
 if TYPE_CHECKING:
-    from ..show.document import Show
+    from ..music.timeline import TempoMap
+    from ..show.document import Group, Show
 
 _TYPE_ORDER = {"fixed": 0, "sketch": 1, "procedural": 2, "boundary": 3}  # transitions steer around the rest
 
@@ -108,8 +109,6 @@ def plan_from_json(d: dict) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarr
     For plan JSON outside a show; a show's plan is typed (``show.plan.samples()``,
     :class:`~rehearse.show.plan.StoredPlan`).
     """
-    from .errors import StageError
-
     if not isinstance(d, dict) or "frames" not in d or "fps" not in d:
         raise StageError("plan: no fixed-rate samples stored; run `rehearse plan SHOW.json --write` first")
     ids = list(d["dancers"])
@@ -129,14 +128,14 @@ def _group_table(show: Show) -> dict[str, _Group]:
     order = {d.id: i for i, d in enumerate(show.dancers)}
     table: dict[str, _Group] = {}
 
-    def members_of(g: Any) -> set[str]:
+    def members_of(g: Group) -> set[str]:
         """Every dancer of a group, its subgroups' included."""
         out = set(g.members)
         for s in g.subgroups:
             out |= members_of(s)
         return out
 
-    def walk(g: Any, ancestors: frozenset[str], depth: int) -> None:
+    def walk(g: Group, ancestors: frozenset[str], depth: int) -> None:
         """Record a group with its ancestors and depth, then its subgroups."""
         ms = tuple(sorted(members_of(g), key=lambda d: order.get(d, 1 << 30)))
         table[g.id] = _Group(ms, ancestors, depth)
@@ -151,7 +150,7 @@ def _group_table(show: Show) -> dict[str, _Group]:
     return table
 
 
-def _time_grid(tm: Any, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _time_grid(tm: TempoMap, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample times: the fps grid merged with every measure boundary; their indices."""
     M = tm.measure_count
     tb = np.asarray(tm.measure_start_s(np.arange(1, M + 2)), dtype=float)
@@ -184,20 +183,13 @@ def evaluate(show: Show, fps: float = 30.0, limits: Limits | None = None, steeri
     M = tm.measure_count
     dancers = [d.id for d in show.dancers]
     col = {d: i for i, d in enumerate(dancers)}
-    n = len(dancers)
     formations = {f.name: f for f in show.formations}
-    segments = [s if s.index == i else replace(s, index=i) for i, s in enumerate(show.segments)]  # index: for messages
-    for s in segments:
-        check_span(s, M)
     groups = _group_table(show)
-    for s in segments:
-        if s.group not in groups:
-            raise StageError(f"{s.label}: unknown group {s.group!r}")
+    segments = _checked_segments(show, groups, M)
     times, mf, gf = _time_grid(tm, fps)
     frame_measure = np.clip(np.searchsorted(times[mf], times, side="left"), 1, M)
-    radius = np.array([float(d.attributes.get("radius_m", limits.radius)) if isinstance(d.attributes, dict)
-                       else limits.radius for d in show.dancers])
-    owner = _ownership(segments, groups, col, M, n)
+    radius = _radii(show, limits)
+    owner = _ownership(segments, groups, col, M, len(dancers))
     order = sorted(segments, key=lambda s: (s.first, groups[s.group].depth, _TYPE_ORDER[s.type], s.index))
     seg_limit = np.array([s.speed_limit or limits.speed_limit for s in segments] + [limits.speed_limit])
 
@@ -224,6 +216,23 @@ def evaluate(show: Show, fps: float = 30.0, limits: Limits | None = None, steeri
     return Plan(dancers, times, ctx.pos, ctx.fac, mf, gf, float(fps), ctx.segment, onstage, radius, warnings)
 
 
+def _checked_segments(show: Show, groups: dict[str, _Group], measure_count: int) -> list[Segment]:
+    """The show's segments, each numbered by its place (for messages), within the song and of a known group."""
+    segments = [s if s.index == i else replace(s, index=i) for i, s in enumerate(show.segments)]
+    for s in segments:
+        check_span(s, measure_count)
+    for s in segments:
+        if s.group not in groups:
+            raise StageError(f"{s.label}: unknown group {s.group!r}")
+    return segments
+
+
+def _radii(show: Show, limits: Limits) -> np.ndarray:
+    """Body radius (n,) m of every dancer: its ``radius_m`` attribute, else the configured one."""
+    return np.array([float(d.attributes.get("radius_m", limits.radius)) if isinstance(d.attributes, dict)
+                     else limits.radius for d in show.dancers])
+
+
 def _step_limits(show: Show, groups: dict[str, _Group], col: dict[str, int], frame_measure: np.ndarray,
                  speed_limit: np.ndarray) -> None:
     """Lower the speed limit where a step on the timeline says how fast it can travel.
@@ -237,7 +246,7 @@ def _step_limits(show: Show, groups: dict[str, _Group], col: dict[str, int], fra
         if not isinstance(lim, (int, float)) or isinstance(lim, bool) or lim <= 0 or st.group not in groups:
             continue
         a, b = st.start_measure, st.last_measure
-        idx = [col[d] for d in groups[st.group].members if d in col]
+        idx = np.array([col[d] for d in groups[st.group].members if d in col], dtype=int)
         rows = (frame_measure >= a) & (frame_measure <= b)
         block = speed_limit[np.ix_(rows, idx)]
         speed_limit[np.ix_(rows, idx)] = np.minimum(block, float(lim))
@@ -264,6 +273,17 @@ def _ownership(segments: list[Segment], groups: dict[str, _Group], col: dict[str
     return owner
 
 
+@dataclass(frozen=True)
+class _Targets:
+    """The marks of a transition: ``rows`` (dancer rows, one per mark, in mark order), ``marks`` (k, 2) m,
+    ``facing`` (k,) deg, and ``allowed`` (k, k): which dancer may take which mark."""
+
+    rows: list[int]
+    marks: np.ndarray
+    facing: np.ndarray
+    allowed: np.ndarray
+
+
 class _Context:
     """The plan under construction: composed samples and what each segment needs from them."""
 
@@ -281,7 +301,7 @@ class _Context:
         st = show.stage
         self.bounds = (-st.width / 2, st.width / 2, 0.0, st.depth)
         self.wings = list(st.wings)
-        self._marks: dict[tuple[str, int], Any] = {}
+        self._marks: dict[tuple[str, int], Marks] = {}
         self.prior = prior  # a previous pass's positions (F, n, 2): where not-yet-planned dancers will be
 
     # -- reading the composed state -------------------------------------------------------
@@ -289,7 +309,7 @@ class _Context:
     def state(self, idx: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
         """Positions (k, 2) (NaN: never placed) and facing (k,) of dancers ``idx`` at sample ``f``."""
         w = self.written[: f + 1, idx][::-1]
-        has = w.any(axis=0)
+        has = np.any(w, axis=0)
         last = f - np.argmax(w, axis=0)
         p = np.where(has[:, None], self.pos[last, idx], np.nan)
         return p, np.where(has, self.fac[last, idx], 0.0)
@@ -353,7 +373,7 @@ class _Context:
             raise StageError(f"{s.label}: unknown formation {name!r} (formations: {known})")
         return self.formations[name]
 
-    def _layout(self, name: str, count: int, s: Segment, where: str):
+    def _layout(self, name: str, count: int, s: Segment, where: str) -> Marks:
         """Marks of a formation for ``count`` dancers; repeated formations are laid out once."""
         key = (name, count)
         if key not in self._marks:
@@ -383,8 +403,10 @@ class _Context:
             raise StageError(f"{s.label}: the path takes {members[i]} off the stage at measure {int(m)} "
                              f"(x={x:.2f}, y={y:.2f} m)")
 
-    def _fixed(self, s: Segment, members: list[str], p0: np.ndarray, F: int, where: str):
-        from scipy.optimize import linear_sum_assignment
+    def _fixed(self, s: Segment, members: list[str], p0: np.ndarray, F: int,
+               where: str) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (F, k, 2) m and facing (F, k) deg of dancers standing on a formation's marks."""
+        from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.5 s at import
 
         marks = self._layout(s.formation or "", len(members), s, where)
         placed = np.isfinite(p0).all(axis=1) & on_stage(np.nan_to_num(p0, nan=-1e6), *self._wd())
@@ -431,7 +453,7 @@ class _Context:
         out by a minimal-cost matching -- so a crowd spreads over neighbouring wings
         instead of queueing in one.
         """
-        from scipy.optimize import linear_sum_assignment
+        from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.5 s at import
 
         byname = {w.name: w for w in self.wings}
         half = self.show.stage.width / 2
@@ -464,12 +486,45 @@ class _Context:
         return out
 
     def _boundary(self, s: Segment, idx: np.ndarray, members: list[str], p0: np.ndarray, a0: np.ndarray,
-                  t: np.ndarray, f0: int, f1: int, where: str):
+                  t: np.ndarray, f0: int, f1: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (F, k, 2) m and facing (F, k) deg of a transition of dancers ``idx`` (``members``) from
+        ``p0``, ``a0``: matched to the target marks (or a wing, for those who exit), entering from the wings
+        those not on stage yet, steered around everyone else over samples f0..f1 (times ``t`` s)."""
         exits = self._expand(s.exits, s, "exits") & set(members)
         stay = [i for i, m in enumerate(members) if m not in exits]
         leave = [i for i, m in enumerate(members) if m in exits]
-        # Target marks, with sub-formation restrictions.
-        parts: list[tuple[list[int], Any]] = []
+        target = self._targets(s, members, stay, where)
+        rows = target.rows
+        start = p0[rows]
+        entering = ~(np.isfinite(start).all(axis=1) & on_stage(np.nan_to_num(start, nan=-1e6), *self._wd()))
+        self._pin(s, members, target, where)
+        assign = self._match(s, start, entering, target, where)
+        goal_stay = target.marks[assign.mark]
+        if entering.any():
+            wpts, wnames = self._wing_points(s)
+            ent = np.flatnonzero(entering)
+            start = start.copy()
+            start[ent] = self._slots(goal_stay[ent], wpts, wnames)
+        start_all = np.nan_to_num(p0.copy(), nan=0.0)
+        goal_all = start_all.copy()
+        end_fac = a0.copy()
+        start_all[rows] = start
+        goal_all[rows] = goal_stay
+        end_fac[rows] = target.facing[assign.mark]
+        if leave:
+            goal_all[leave] = self._exit_slots(s, members, p0, leave, where)
+        start_fac = a0.copy()
+        ent_rows = np.array(rows)[entering] if entering.any() else np.zeros(0, dtype=int)
+        if len(ent_rows):
+            # Dancers coming on face the way they walk in.
+            start_fac[ent_rows] = vector_to_bearing(goal_all[ent_rows] - start_all[ent_rows])
+        pos = self._steered(idx, start_all, goal_all, t, f0, f1)
+        return pos, _transition_facing(s, pos, t, start_fac, end_fac, where)
+
+    def _targets(self, s: Segment, members: list[str], stay: list[int], where: str) -> _Targets:
+        """The marks of the segment's formations for the dancers who stay (rows ``stay`` of ``members``):
+        a sub-formation's marks only for its group's dancers, the whole formation for the rest."""
+        parts: list[tuple[list[int], Marks]] = []
         covered: set[int] = set()
         for g, fname in s.to:
             if g is None:
@@ -485,17 +540,20 @@ class _Context:
         marks = np.vstack([m.positions for _, m in parts]) if parts else np.zeros((0, 2))
         mark_fac = np.concatenate([m.facing for _, m in parts]) if parts else np.zeros(0)
         rows = [r for rr, _ in parts for r in rr]  # dancer row per mark block, in mark order
-        k = len(rows)
-        allowed = np.zeros((k, k), dtype=bool)
-        start = p0[rows]
-        wd = self._wd()
-        entering = ~(np.isfinite(start).all(axis=1) & on_stage(np.nan_to_num(start, nan=-1e6), *wd))
-        off = 0
+        allowed = np.zeros((len(rows), len(rows)), dtype=bool)
         row_pos = {r: i for i, r in enumerate(rows)}
+        off = 0
         for rr, m in parts:
             for r in rr:
                 allowed[row_pos[r], off:off + len(m)] = True
             off += len(m)
+        return _Targets(rows, marks, mark_fac, allowed)
+
+    def _pin(self, s: Segment, members: list[str], target: _Targets, where: str) -> None:
+        """Restrict ``target.allowed`` by the segment's pins: a pinned dancer takes its mark (a number, or the
+        mark nearest a point) and nobody else does."""
+        allowed, k = target.allowed, len(target.rows)
+        row_pos = {r: i for i, r in enumerate(target.rows)}
         for d, pin in s.pins.items():
             if d not in members or self.col.get(d) is None:
                 raise StageError(f"{where}pin for {d!r}, who is not in group {s.group!r}")
@@ -507,54 +565,43 @@ class _Context:
                     raise StageError(f"{where}{d} is pinned to mark {pin}; marks are 1..{k}")
                 j = pin - 1
             else:
-                j = int(np.argmin(np.hypot(*(marks - np.asarray(pin, dtype=float)).T)))
+                j = int(np.argmin(np.hypot(*(target.marks - np.asarray(pin, dtype=float)).T)))
             row = allowed[row_pos[i]].copy()
             allowed[:, j] = False
             allowed[row_pos[i]] = False
             allowed[row_pos[i], j] = row[j]
-        cost = distance_matrix(np.nan_to_num(start, nan=0.0), marks)
+
+    def _match(self, s: Segment, start: np.ndarray, entering: np.ndarray, target: _Targets,
+               where: str) -> Assignment:
+        """Who takes which mark, by the segment's matching mode; a dancer entering costs its mark's distance
+        from the nearest wing."""
+        cost = distance_matrix(np.nan_to_num(start, nan=0.0), target.marks)
         if entering.any():
             wpts, _ = self._wing_points(s)
-            dw = distance_matrix(marks, wpts)  # (marks, wings)
+            dw = distance_matrix(target.marks, wpts)  # (marks, wings)
             cost[entering] = dw.min(axis=1)[None, :]
-        assign = match(np.nan_to_num(start, nan=0.0), marks, s.matching, allowed, cost, where)
-        goal_stay = marks[assign.mark]
-        if entering.any():
-            wpts, wnames = self._wing_points(s)
-            ent = np.flatnonzero(entering)
-            start = start.copy()
-            start[ent] = self._slots(goal_stay[ent], wpts, wnames)
-        start_all = np.nan_to_num(p0.copy(), nan=0.0)
-        goal_all = start_all.copy()
-        end_fac = a0.copy()
-        start_all[rows] = start
-        goal_all[rows] = goal_stay
-        end_fac[rows] = mark_fac[assign.mark]
-        if leave:
-            wpts, wnames = self._wing_points(s)
-            lp = p0[leave]
-            if not np.isfinite(lp).all():
-                bad = [members[i] for i, p in zip(leave, lp, strict=True) if not np.isfinite(p).all()]
-                raise StageError(f"{where}{', '.join(bad)} exit but are not on stage")
-            goal_all[leave] = self._slots(lp, wpts, wnames)
-        start_fac = a0.copy()
-        ent_rows = np.array(rows)[entering] if entering.any() else np.zeros(0, dtype=int)
-        if len(ent_rows):
-            start_fac[ent_rows] = vector_to_bearing(goal_all[ent_rows] - start_all[ent_rows])
+        return match(np.nan_to_num(start, nan=0.0), target.marks, s.matching, target.allowed, cost, where)
+
+    def _exit_slots(self, s: Segment, members: list[str], p0: np.ndarray, leave: list[int],
+                    where: str) -> np.ndarray:
+        """Places in the wings (k, 2) m for the dancers ``leave`` (rows of ``members``, at ``p0``) who exit."""
+        wpts, wnames = self._wing_points(s)
+        lp = p0[leave]
+        if not np.isfinite(lp).all():
+            bad = [members[i] for i, p in zip(leave, lp, strict=True) if not np.isfinite(p).all()]
+            raise StageError(f"{where}{', '.join(bad)} exit but are not on stage")
+        return self._slots(lp, wpts, wnames)
+
+    def _steered(self, idx: np.ndarray, start: np.ndarray, goal: np.ndarray, t: np.ndarray, f0: int,
+                 f1: int) -> np.ndarray:
+        """Collision-free paths (F, k, 2) m of dancers ``idx`` from ``start`` to ``goal`` over times ``t`` s."""
         # Everyone else already planned over this span is an obstacle to steer around.
         others = np.setdiff1d(np.arange(len(self.col)), idx)
         obstacles = self.view(others, f0, f1) if len(others) else None
         regions = [self.bounds] + [(w.x - w.width / 2, w.x + w.width / 2, w.y - w.depth / 2, w.y + w.depth / 2)
                                    for w in self.wings]
-        pos = steer(start_all, goal_all, t, self.radius[idx], obstacles,
-                    self.radius[others] if len(others) else 0.35, self.bounds, self.steering, regions=regions)
-        if s.facing == "path":
-            fac = travel_facing(pos, t, start_fac, end_fac)
-        elif s.facing == "interpolate":
-            fac = interpolate_facing(start_fac, end_fac, (t - t[0]) / max(t[-1] - t[0], 1e-9))
-        else:
-            fac = fixed_facing(s.facing, pos, where)
-        return pos, fac
+        return steer(start, goal, t, self.radius[idx], obstacles,
+                     self.radius[others] if len(others) else 0.35, self.bounds, self.steering, regions=regions)
 
     def fill(self) -> None:
         """Hold between segments; preset before the first; never-placed dancers wait in the first wing."""
@@ -572,6 +619,16 @@ class _Context:
             park = np.array([w.x, w.y]) if w else np.array([-self.show.stage.width / 2 - 1.0, 0.5])
             pos = np.where(np.isnan(pos), park, pos)
         self.pos, self.fac = pos, fac
+
+
+def _transition_facing(s: Segment, pos: np.ndarray, t: np.ndarray, start_fac: np.ndarray, end_fac: np.ndarray,
+                       where: str) -> np.ndarray:
+    """Facing (F, k) deg over a transition's paths ``pos`` (F, k, 2) m at times ``t`` s, by its ``facing`` mode."""
+    if s.facing == "path":
+        return travel_facing(pos, t, start_fac, end_fac)
+    if s.facing == "interpolate":
+        return interpolate_facing(start_fac, end_fac, (t - t[0]) / max(t[-1] - t[0], 1e-9))
+    return fixed_facing(s.facing, pos, where)
 
 
 def plan_json(plan: Plan, stored: bool = False) -> dict:
