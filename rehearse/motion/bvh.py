@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
+from dataclasses import dataclass
 from functools import cache
 from itertools import chain
 from pathlib import Path
@@ -179,100 +180,127 @@ def parse_bvh(data: bytes | str, path: str = "<bvh>", *, lenient: bool = False) 
     tok, at = sc.next("'HIERARCHY'")
     if tok.lower().lstrip("\ufeff\xef\xbb\xbf") != "hierarchy":
         raise sc.error(f"expected 'HIERARCHY' at the start of the file, found {_show(tok)}", at)
+    skeleton = _HierarchyReader(sc).skeleton()
+    n_chan = skeleton.channel_count
+    declared, declared_at, frame_time = _motion_header(sc, n_chan)
+    values, warnings = _read_frames(raw, sc, n_chan, declared, declared_at, lenient)
+    return Motion(skeleton, frame_time, values, tuple(warnings), path)
 
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[tuple[float, float, float]] = []
-    channels: list[tuple[str, ...]] = []
-    end_sites: list[EndSite] = []
 
-    def read_offset() -> tuple[float, float, float]:
+class _HierarchyReader:
+    """The joints of a HIERARCHY section, read from ``sc`` up to and including the ``MOTION`` keyword."""
+
+    def __init__(self, sc: _Scanner) -> None:
+        self.sc = sc
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[tuple[float, float, float]] = []
+        self.channels: list[tuple[str, ...]] = []
+        self.end_sites: list[EndSite] = []
+
+    def skeleton(self) -> Skeleton:
+        """Every ROOT up to ``MOTION`` as a :class:`Skeleton` (refused if it has no joint or no channel)."""
+        sc = self.sc
+        while True:
+            tok, at = sc.next("'ROOT' or 'MOTION'")
+            low = tok.lower()
+            if low == "root":
+                self.joint(-1, "ROOT")
+            elif low == "motion":
+                break
+            else:
+                raise sc.error(f"expected 'ROOT' or 'MOTION', found {_show(tok)}", at)
+        if not self.names:
+            raise sc.error("expected at least one ROOT before MOTION", at)
+        # End Sites in joint order: a file may list one before its parent's other children,
+        # which the writer puts after them; sorting keeps read -> write -> read identical
+        self.end_sites.sort(key=lambda e: e.parent)
+        skeleton = Skeleton(tuple(self.names), tuple(self.parents), np.array(self.offsets, dtype=np.float64),
+                            tuple(self.channels), tuple(self.end_sites))
+        if skeleton.channel_count == 0:
+            raise sc.error("the hierarchy declares no CHANNELS, so the motion has nothing to hold", at)
+        return skeleton
+
+    def offset(self) -> tuple[float, float, float]:
+        sc = self.sc
         sc.expect("OFFSET")
         return (sc.number("an OFFSET x value"), sc.number("an OFFSET y value"), sc.number("an OFFSET z value"))
 
-    def read_joint(parent: int, keyword: str, depth: int = 0) -> None:
+    def joint(self, parent: int, keyword: str, depth: int = 0) -> None:
+        """One JOINT (or ROOT) after its keyword: name, offset, channels, then its children up to its ``}``."""
+        sc = self.sc
         if depth > MAX_DEPTH:
             raise sc.error(f"joints nested more than {MAX_DEPTH} deep")
-        if len(names) >= MAX_JOINTS:
+        if len(self.names) >= MAX_JOINTS:
             raise sc.error(f"more than {MAX_JOINTS:,} joints (this reader's bound)")
         name = sc.name(keyword)
         sc.expect("{")
-        index = len(names)
-        names.append(name)
-        parents.append(parent)
-        offsets.append(read_offset())
-        chans: tuple[str, ...] = ()
-        if sc.peek().lower() == "channels":
-            sc.next("'CHANNELS'")
-            n_at = sc.pos
-            n = sc.integer("the channel count after CHANNELS")
-            if n > 6:
-                raise sc.error(f"a joint has at most 6 channels, CHANNELS declares {n}", n_at)
-            got = []
-            for _ in range(n):
-                ctok, cat = sc.next("a channel name (Xposition ... Zrotation)")
-                canon = CANONICAL_CHANNEL.get(ctok.lower())
-                if canon is None:
-                    raise sc.error(f"expected a channel name (Xposition ... Zrotation), found {_show(ctok)}", cat)
-                if canon in got:
-                    raise sc.error(f"channel {canon} listed twice for joint {name!r}", cat)
-                got.append(canon)
-            chans = tuple(got)
-        channels.append(chans)
+        index = len(self.names)
+        self.names.append(name)
+        self.parents.append(parent)
+        self.offsets.append(self.offset())
+        self.channels.append(self.joint_channels(name) if sc.peek().lower() == "channels" else ())
         while True:
             tok, at = sc.next(f"'JOINT', 'End Site' or '}}' closing joint {name!r}")
             low = tok.lower()
             if tok == "}":
                 return
             if low == "joint":
-                read_joint(index, "JOINT", depth + 1)
+                self.joint(index, "JOINT", depth + 1)
             elif low in ("end", "endsite"):
-                if low == "end":
-                    stok, sat = sc.next("'Site'")
-                    if stok.lower() != "site":
-                        raise sc.error(f"expected 'Site' after 'End', found {_show(stok)}", sat)
-                sc.expect("{")
-                end_sites.append(EndSite(index, read_offset()))
-                sc.expect("}")
+                self.end_site(index, low)
             else:
                 raise sc.error(f"expected 'JOINT', 'End Site' or '}}' in joint {name!r}, found {_show(tok)}", at)
 
-    while True:
-        tok, at = sc.next("'ROOT' or 'MOTION'")
-        low = tok.lower()
-        if low == "root":
-            read_joint(-1, "ROOT")
-        elif low == "motion":
-            break
-        else:
-            raise sc.error(f"expected 'ROOT' or 'MOTION', found {_show(tok)}", at)
-    if not names:
-        raise sc.error("expected at least one ROOT before MOTION", at)
-    # End Sites in joint order: a file may list one before its parent's other children,
-    # which the writer puts after them; sorting keeps read -> write -> read identical
-    end_sites.sort(key=lambda e: e.parent)
-    skeleton = Skeleton(tuple(names), tuple(parents), np.array(offsets, dtype=np.float64), tuple(channels),
-                        tuple(end_sites))
-    n_chan = skeleton.channel_count
-    if n_chan == 0:
-        raise sc.error("the hierarchy declares no CHANNELS, so the motion has nothing to hold", at)
+    def joint_channels(self, name: str) -> tuple[str, ...]:
+        """``CHANNELS n name...`` of joint ``name``: at most 6, canonical spelling, none twice."""
+        sc = self.sc
+        sc.next("'CHANNELS'")
+        n_at = sc.pos
+        n = sc.integer("the channel count after CHANNELS")
+        if n > 6:
+            raise sc.error(f"a joint has at most 6 channels, CHANNELS declares {n}", n_at)
+        got: list[str] = []
+        for _ in range(n):
+            ctok, cat = sc.next("a channel name (Xposition ... Zrotation)")
+            canon = CANONICAL_CHANNEL.get(ctok.lower())
+            if canon is None:
+                raise sc.error(f"expected a channel name (Xposition ... Zrotation), found {_show(ctok)}", cat)
+            if canon in got:
+                raise sc.error(f"channel {canon} listed twice for joint {name!r}", cat)
+            got.append(canon)
+        return tuple(got)
 
+    def end_site(self, parent: int, keyword: str) -> None:
+        """An End Site of joint ``parent`` after its keyword (``end``, then ``Site``; or ``endsite``)."""
+        sc = self.sc
+        if keyword == "end":
+            stok, sat = sc.next("'Site'")
+            if stok.lower() != "site":
+                raise sc.error(f"expected 'Site' after 'End', found {_show(stok)}", sat)
+        sc.expect("{")
+        self.end_sites.append(EndSite(parent, self.offset()))
+        sc.expect("}")
+
+
+def _motion_header(sc: _Scanner, n_chan: int) -> tuple[int, int, float]:
+    """``Frames:`` and ``Frame Time:`` after MOTION: the declared frame count, the offset where it is, and the
+    frame time (s), each refused beyond this reader's bounds."""
     sc.label(("Frames",))
     f_at = sc.pos
     declared = sc.integer("the frame count after 'Frames:'")
     if declared * n_chan > MAX_VALUES:
         raise sc.error(f"'Frames:' declares {declared} frames x {n_chan} channels, more than the "
-                       f"{MAX_VALUES:,} values this reader takes", _skip_space(text, f_at))
+                       f"{MAX_VALUES:,} values this reader takes", _skip_space(sc.text, f_at))
     sc.label(("Frame", "Time"))
-    ft_at = _skip_space(text, sc.pos)
+    ft_at = _skip_space(sc.text, sc.pos)
     frame_time = sc.number("the frame time in seconds after 'Frame Time:'")
     if frame_time <= 0:
         raise sc.error(f"Frame Time must be positive, found {frame_time!r}", ft_at)
     if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
         raise sc.error(f"Frame Time must be between {MIN_FRAME_TIME:g} and {MAX_FRAME_TIME:g} seconds "
                        f"({1 / MAX_FRAME_TIME:g} .. {1 / MIN_FRAME_TIME:,.0f} fps), found {frame_time!r}", ft_at)
-    values, warnings = _read_frames(raw, sc, n_chan, declared, f_at, lenient)
-    return Motion(skeleton, frame_time, values, tuple(warnings), path)
+    return declared, f_at, frame_time
 
 
 def _read_frames(
@@ -280,101 +308,141 @@ def _read_frames(
 ) -> tuple[np.ndarray, list[str]]:
     """The motion section as frames x channels; only the values present are ever allocated."""
     start = sc.pos
-    first_line, _ = sc.where(start)
     body = raw[start:]
-    path = sc.path
-    if body.translate(None, _MOTION_BYTES):
-        m = _BAD_MOTION_BYTE.search(body)
-        assert m is not None  # translate() left a byte outside _MOTION_BYTES, which this pattern finds
-        at = m.start()
-        while at > 0 and body[at - 1: at] not in b" \t\r\n\x0b\x0c":
-            at -= 1  # point at the start of the offending token, not at its bad byte
-        line, col = sc.where(start + at)
-        token = re.match(rb"\S*", body[at:])
-        assert token is not None  # \S* matches the empty string
-        word = (token.group() or body[at: at + 1]).decode("latin-1")
-        hint = "NaN and infinity are not allowed" if word.lower().lstrip("+-")[:3] in ("nan", "inf") else ""
-        raise BVHError(f"expected a number, found {_show(word)}" + (f" ({hint})" if hint else ""), path, line, col)
+    _refuse_bad_bytes(body, sc, start)
     # a value takes at least 2 bytes with its separator, so only a body this long can hold too many; it is
     # counted (a few MB at a time) and refused before the split makes its lists (~50 bytes a value)
     if len(body) >= 2 * MAX_VALUES and _count_tokens(body) > MAX_VALUES:
         line, col = sc.where(start + len(body) - len(body.lstrip()))  # at the first value
         raise BVHError(f"the motion section holds more than the {MAX_VALUES:,} values this reader takes",
-                       path, line, col)
+                       sc.path, line, col)
+    tokens = _MotionTokens(raw, sc, body)
+    flat = tokens.numbers()
+    problem = _frame_problem(tokens, n_chan, declared, declared_at)
+    if problem is None:
+        return flat.reshape(tokens.total // n_chan, n_chan), []
+    if not lenient:
+        raise BVHError(problem.message, sc.path, problem.line, problem.column)
+    warning = f"{sc.path}:{problem.line}:{problem.column}: {problem.message}; {problem.kept}"
+    return flat[: problem.keep * n_chan].reshape(problem.keep, n_chan), [warning]
 
-    lines = body.splitlines()
-    per_line = [ln.split() for ln in lines]
-    counts = np.fromiter(map(len, per_line), dtype=np.int64, count=len(per_line))
-    total = int(counts.sum())
-    ends = np.cumsum(counts)  # tokens up to and including line i
 
-    def locate(k: int) -> tuple[int, int]:
+def _refuse_bad_bytes(body: bytes, sc: _Scanner, start: int) -> None:
+    """A :class:`BVHError` at the first token of the motion section ``body`` (at offset ``start``) holding a
+    byte no number has (nan, inf, 1_0, letters); checked on the bytes at once, before any split."""
+    if not body.translate(None, _MOTION_BYTES):
+        return
+    m = _BAD_MOTION_BYTE.search(body)
+    assert m is not None  # translate() left a byte outside _MOTION_BYTES, which this pattern finds
+    at = m.start()
+    while at > 0 and body[at - 1: at] not in b" \t\r\n\x0b\x0c":
+        at -= 1  # point at the start of the offending token, not at its bad byte
+    line, col = sc.where(start + at)
+    token = re.match(rb"\S*", body[at:])
+    assert token is not None  # \S* matches the empty string
+    word = (token.group() or body[at: at + 1]).decode("latin-1")
+    hint = "NaN and infinity are not allowed" if word.lower().lstrip("+-")[:3] in ("nan", "inf") else ""
+    raise BVHError(f"expected a number, found {_show(word)}" + (f" ({hint})" if hint else ""), sc.path, line, col)
+
+
+class _MotionTokens:
+    """The motion section split into lines and whitespace-separated tokens, with counts per line so a value's
+    number in the section can be placed at its line and column (only errors ask)."""
+
+    def __init__(self, raw: bytes, sc: _Scanner, body: bytes) -> None:
+        self.raw, self.sc, self.start = raw, sc, sc.pos
+        self.first_line, _ = sc.where(self.start)
+        self.lines = body.splitlines()
+        self.per_line = [ln.split() for ln in self.lines]
+        self.counts = np.fromiter(map(len, self.per_line), dtype=np.int64, count=len(self.per_line))
+        self.total = int(self.counts.sum())
+        self.ends = np.cumsum(self.counts)  # tokens up to and including line i
+
+    def numbers(self) -> np.ndarray:
+        """Every token as a float64 (flat); a :class:`BVHError` at the first that is not a finite number."""
+        try:
+            flat = np.fromiter(map(float, chain.from_iterable(self.per_line)), dtype=np.float64, count=self.total)
+        except ValueError:
+            for k, tok in enumerate(chain.from_iterable(self.per_line)):
+                if not _NUMBER.match(tok.decode("latin-1")):
+                    line, col = self.locate(k)
+                    raise BVHError(f"expected a number, found {_show(tok.decode('latin-1'))}", self.sc.path,
+                                   line, col) from None
+            raise
+        bad = np.flatnonzero(~np.isfinite(flat))
+        if bad.size:
+            line, col = self.locate(int(bad[0]))
+            raise BVHError("value out of range (NaN and infinity are not allowed)", self.sc.path, line, col)
+        return flat
+
+    def locate(self, k: int) -> tuple[int, int]:
         """Line and column of value number k of the motion section (k == total: end of data)."""
-        if total == 0:
-            return sc.where(len(raw))
-        if k >= total:
-            i = int(np.flatnonzero(counts)[-1])
-            return first_line + i, len(lines[i].rstrip()) + 1
-        i = int(np.searchsorted(ends, k, side="right"))
-        within = k - (int(ends[i - 1]) if i else 0)
-        m = list(re.finditer(rb"\S+", lines[i]))[within]
-        col = m.start() + 1 + (start - sc.line_start(start) if i == 0 else 0)
-        return first_line + i, col
+        if self.total == 0:
+            return self.sc.where(len(self.raw))
+        if k >= self.total:
+            i = int(np.flatnonzero(self.counts)[-1])
+            return self.first_line + i, len(self.lines[i].rstrip()) + 1
+        i = int(np.searchsorted(self.ends, k, side="right"))
+        within = k - (int(self.ends[i - 1]) if i else 0)
+        m = list(re.finditer(rb"\S+", self.lines[i]))[within]
+        col = m.start() + 1 + (self.start - self.sc.line_start(self.start) if i == 0 else 0)
+        return self.first_line + i, col
 
-    try:
-        flat = np.fromiter(map(float, chain.from_iterable(per_line)), dtype=np.float64, count=total)
-    except ValueError:
-        for k, tok in enumerate(chain.from_iterable(per_line)):
-            if not _NUMBER.match(tok.decode("latin-1")):
-                line, col = locate(k)
-                raise BVHError(f"expected a number, found {_show(tok.decode('latin-1'))}", path, line, col) from None
-        raise
-    bad = np.flatnonzero(~np.isfinite(flat))
-    if bad.size:
-        line, col = locate(int(bad[0]))
-        raise BVHError("value out of range (NaN and infinity are not allowed)", path, line, col)
 
-    warnings: list[str] = []
-    complete = total // n_chan
-    problem: tuple[int, str, int] | None = None  # (frames kept, message, value index where it is)
+@dataclass(frozen=True)
+class _FrameProblem:
+    """Frames that do not add up: the ``keep`` complete frames a lenient read keeps, the message and where it
+    is (1-based), and what the lenient warning says was kept."""
+
+    keep: int
+    message: str
+    line: int
+    column: int
+    kept: str
+
+
+def _frame_problem(tok: _MotionTokens, n_chan: int, declared: int, declared_at: int) -> _FrameProblem | None:
+    """The first way the values fail to make ``declared`` whole frames of ``n_chan``, None if they do: a frame
+    not starting a line, a frame cut short at the end, or a count other than ``Frames:`` declares."""
+    complete = tok.total // n_chan
+
+    def at_value(keep: int, message: str, k: int) -> _FrameProblem:
+        line, col = tok.locate(k)
+        kept = f"kept {keep} complete frames (Frames: at line {tok.sc.where(declared_at)[0]})"
+        return _FrameProblem(keep, message, line, col, kept)
+
     # A frame must start at the start of a line: this catches a frame with too few
     # values in the middle of the file, which would otherwise shift every later value.
     if complete:
         boundaries = np.arange(n_chan, complete * n_chan, n_chan, dtype=np.int64)
-        line_of = np.minimum(np.searchsorted(ends, boundaries), len(ends) - 1)
-        aligned = ends[line_of] == boundaries
+        line_of = np.minimum(np.searchsorted(tok.ends, boundaries), len(tok.ends) - 1)
+        aligned = tok.ends[line_of] == boundaries
         if not aligned.all():
             k = int(np.argmin(aligned))  # frame k+1 starts mid-line
-            nz = counts[counts > 0]
-            if nz.size and np.median(nz) == n_chan:  # one frame per line: name the short/long line
-                i = int(np.flatnonzero((counts != n_chan) & (counts > 0))[0])
-                frame = int(ends[i - 1] // n_chan) if i else 0
-                msg = f"frame {frame} has {int(counts[i])} values, expected {n_chan} (one per channel)"
-                line, col = first_line + i, len(lines[i].rstrip()) + 1
-                if not lenient:
-                    raise BVHError(msg, path, line, col)
-                warnings.append(f"{path}:{line}:{col}: {msg}; kept the {frame} frames before it")
-                return flat[: frame * n_chan].reshape(frame, n_chan), warnings
-            problem = (k + 1, f"frame {k + 1} does not start at the start of a line: a frame before it has "
-                              f"too few or too many values (expected {n_chan})", int(boundaries[k]))
-    if problem is None and total % n_chan:
-        problem = (complete, f"frame {complete} has only {total % n_chan} of {n_chan} values "
-                             f"(the file ends in the middle of a frame)", total)
-    if problem is None and complete != declared:
-        if complete < declared:
-            problem = (complete, f"'Frames:' declares {declared} frames but the data holds {complete}", total)
-        else:
-            problem = (complete, f"'Frames:' declares {declared} frames but the data holds {complete}",
-                       declared * n_chan)
-    if problem is not None:
-        keep, msg, where = problem
-        line, col = locate(where)
-        if not lenient:
-            raise BVHError(msg, path, line, col)
-        dl, dc = sc.where(declared_at)
-        warnings.append(f"{path}:{line}:{col}: {msg}; kept {keep} complete frames (Frames: at line {dl})")
-        return flat[: keep * n_chan].reshape(keep, n_chan), warnings
-    return flat.reshape(complete, n_chan), warnings
+            return _odd_line(tok, n_chan) or at_value(
+                k + 1, f"frame {k + 1} does not start at the start of a line: a frame before it has "
+                       f"too few or too many values (expected {n_chan})", int(boundaries[k]))
+    if tok.total % n_chan:
+        return at_value(complete, f"frame {complete} has only {tok.total % n_chan} of {n_chan} values "
+                                  f"(the file ends in the middle of a frame)", tok.total)
+    if complete != declared:
+        message = f"'Frames:' declares {declared} frames but the data holds {complete}"
+        return at_value(complete, message, tok.total if complete < declared else declared * n_chan)
+    return None
+
+
+def _odd_line(tok: _MotionTokens, n_chan: int) -> _FrameProblem | None:
+    """When the section holds one frame per line, the first line with another count of values (so the message
+    names that line, not the frame after it that starts mid-line); None when the lines are not one frame each."""
+    counts = tok.counts
+    nz = counts[counts > 0]
+    if not (nz.size and np.median(nz) == n_chan):
+        return None
+    i = int(np.flatnonzero((counts != n_chan) & (counts > 0))[0])
+    frame = int(tok.ends[i - 1] // n_chan) if i else 0
+    message = f"frame {frame} has {int(counts[i])} values, expected {n_chan} (one per channel)"
+    return _FrameProblem(frame, message, tok.first_line + i, len(tok.lines[i].rstrip()) + 1,
+                         f"kept the {frame} frames before it")
 
 
 def _count_tokens(body: bytes, block: int = 1 << 24) -> int:
