@@ -35,13 +35,18 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
-from ..errors import RehearseError
+import numpy as np
+
+from ..motion.bvh import read_bvh
+from ..motion.kinematics import parse_up_axis
+from ..music.timeline import TempoMap
+from ..show.document import Show, load_show
+from ..synth.quality import MetricsError, QualitySettings, dancer_quality, song_bounds
+from ..synth.synthesis import plan_targets
 from .songopts import add_tempo_arguments, tempo_map_from_args
-
-
-class MetricsError(RehearseError, ValueError):
-    """Metrics that cannot be computed as asked (a BVH shorter than the song's measures, unknown dancer)."""
+from .streams import is_stdio, only_one_stdin, read_text_arg, readable
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,78 +62,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def compute(args: argparse.Namespace) -> dict:
+def compute(args: argparse.Namespace) -> dict[str, Any]:
     """The metrics the options ask for, as plain data."""
-    import numpy as np
-
-    from ..motion.bvh import read_bvh
-    from ..motion.kinematics import metres_per_unit, parse_up_axis, skeleton_height, up_axis
-    from ..synth import metrics
-    from ..synth.synthesis import plan_targets
-    from .streams import only_one_stdin, readable
-
     only_one_stdin(bvh=args.bvh, plan=args.plan, song=getattr(args, "song", None), report=args.report)
     with readable(args.bvh, ".bvh") as path:  # `-`: the BVH comes on stdin
         motion = read_bvh(path)
     show = None
     if args.plan:
-        from ..show.document import load_show
-
         with readable(args.plan, ".json") as path:
             show = load_show(path)
     has_song = bool(getattr(args, "song", None)) or args.bpm is not None
     tm = tempo_map_from_args(args) if has_song or show is None else show.music.tempo_map
     try:
-        up = parse_up_axis(args.up) if args.up else up_axis(motion)
+        up = parse_up_axis(args.up) if args.up else None
     except ValueError as exc:
         raise MetricsError(f"--up: {exc}") from None
-    mpu = args.scale or metres_per_unit(skeleton_height(motion, up))
-    bounds = metrics.song_boundaries(tm, motion.fps)
-    if bounds[-1] > motion.frame_count - 1 + 0.5:
-        have = int(np.searchsorted(bounds, motion.frame_count - 1 + 0.5)) - 1
-        raise MetricsError(f"{args.bvh}: {motion.frame_count} frames at {motion.fps:g} fps hold {max(have, 0)} of "
-                           f"the song's {tm.measure_count} measures")
-    from .streams import is_stdio, read_text_arg
+    bounds = song_bounds(motion, tm, str(args.bvh))
+    dancer = args.dancer or Path(args.bvh).stem
+    synth = _synth_report(args, dancer)
+    return dancer_quality(motion, bounds, file=str(args.bvh), dancer=dancer, synth=synth,
+                          settings=QualitySettings(up=up, metres_per_unit=args.scale),
+                          targets=None if show is None else _targets(args, show, dancer, tm))
 
+
+def _synth_report(args: argparse.Namespace, dancer: str) -> dict[str, Any] | None:
+    """The dancer's entry of --report (default: synth-report.json beside the BVH, if there; ``-``: stdin)."""
     beside = None if is_stdio(args.bvh) else Path(args.bvh).with_name("synth-report.json")  # stdin: no "beside"
     report_path = Path(args.report) if args.report else beside
-    dancer = args.dancer or Path(args.bvh).stem
-    synth = None
     if is_stdio(args.report):  # `--report -`: the report's JSON on stdin
         try:
-            synth = json.loads(read_text_arg("-", "JSON")[0]).get("dancers", {}).get(dancer)
+            entry = json.loads(read_text_arg("-", "JSON")[0]).get("dancers", {}).get(dancer)
         except (ValueError, AttributeError):
             raise MetricsError("--report -: <stdin> is not a synthesis report (JSON with \"dancers\")") from None
-    elif report_path is not None and report_path.is_file():
-        synth = json.loads(report_path.read_text(encoding="utf-8")).get("dancers", {}).get(dancer)
-    elif args.report:
+        return entry
+    if report_path is not None and report_path.is_file():
+        entry = json.loads(report_path.read_text(encoding="utf-8")).get("dancers", {}).get(dancer)
+        return entry
+    if args.report:
         raise MetricsError(f"--report {args.report}: no such file")
-    targets = None
-    if show is not None:
-        if dancer not in show.dancer_ids:
-            raise MetricsError(f"--plan {args.plan}: no dancer {dancer!r}; give --dancer (dancers: "
-                               f"{', '.join(show.dancer_ids[:8])})")
-        targets = plan_targets(show, dancer, tm.measure_count)
-        if targets is None:
-            raise MetricsError(f"--plan {args.plan}: the show has no stored plan for {dancer}; run `rehearse plan {args.plan} --write`")
-    ref = synth.get("source_change_p95_m") if synth else None
-    out = {"file": str(args.bvh), "dancer": dancer,
-           **metrics.summarize(motion, bounds, metres_per_unit=mpu, up=up, targets=targets, source_change_p95=ref)}
-    if synth:
-        rows = [r for r in synth.get("measures", []) if "clip_start_frame" in r]
-        starts = [r["clip_start_frame"] for r in rows]
-        # the clip starts as written, against the song's measure starts on this file's frame grid
-        off = metrics.alignment_frames(np.rint(starts), bounds[[r["measure"] - 1 for r in rows]])
-        out["clip_alignment_frames"] = [{"measure": r["measure"], "clip": r["clip"], "frames": float(o)}
-                                        for r, o in zip(rows, off, strict=True)]
-        out["clip_alignment_max_frames"] = float(np.abs(off).max()) if off.size else 0.0
-        out["source_foot_skate_cm_s"] = synth.get("source_foot_skate_cm_s")
-        out["source_foot_skate_p95_cm_s"] = synth.get("source_foot_skate_p95_cm_s")
-        out["source_sliding_share"] = synth.get("source_sliding_share")
-        out["source_change_p95_m"] = synth.get("source_change_p95_m")
-        out["source_change_p95_as_recorded_m"] = synth.get("source_change_p95_as_recorded_m")
-        out["source_speed_factor"] = synth.get("source_speed_factor")
-    return out
+    return None
+
+
+def _targets(args: argparse.Namespace, show: Show, dancer: str, tm: TempoMap) -> np.ndarray:
+    """The plan's (x, y, bearing) of ``dancer`` at every measure boundary of --plan's show."""
+    if dancer not in show.dancer_ids:
+        raise MetricsError(f"--plan {args.plan}: no dancer {dancer!r}; give --dancer (dancers: "
+                           f"{', '.join(show.dancer_ids[:8])})")
+    targets = plan_targets(show, dancer, tm.measure_count)
+    if targets is None:
+        raise MetricsError(f"--plan {args.plan}: the show has no stored plan for {dancer}; run `rehearse plan {args.plan} --write`")
+    return targets
 
 
 def run(args: argparse.Namespace) -> int:
