@@ -311,79 +311,118 @@ def repair_glitches(
     that does not come back: the frames beyond it are the wrong ones) is trimmed with
     them; any other run longer than ``max_repair_s`` is refused, naming its frames and seconds.
     """
-    name = motion.source or "the take"
     clean, flips = unwrap_euler(motion)
-    ft = motion.frame_time
     s, h_m = _scale(clean, scale, height)
     # one forward kinematics of the take gives both the glitches and the pace their ramps are judged by
     report, worst = _detect(clean, s, h_m, root_limit_mps, joint_limit_mps)
-    rl, jl = report.root_limit_mps, report.joint_limit_mps
-    n = clean.frame_count
-    edge = max(1, int(round(edge_s / ft)))
-    longest = max(1, int(round(max_repair_s / ft)))
-    values = clean.values.copy()
-    trim_start, trim_end = 0, 0
-    runs: list[tuple[int, int]] = []
-    ramp = _ramp(worst, report.mask)
-    reach = max(1, int(round(EDGE_RAMP_S / ft)))
+    mend = _Mending(clean, motion.source or "the take", s, report.root_limit_mps, report.joint_limit_mps,
+                    _ramp(worst, report.mask), max_repair_s, trim_s)
+    edge = max(1, int(round(edge_s / clean.frame_time)))
     for g in report.glitches:
         if g.frame_start - 1 < edge:
-            trim_start = max(trim_start, g.frame_end + 1)
-            continue
-        if g.frame_end + 1 >= n - edge:
-            trim_end = max(trim_end, n - g.frame_start)
-            continue
+            mend.trim_start = max(mend.trim_start, g.frame_end + 1)
+        elif g.frame_end + 1 >= mend.n - edge:
+            mend.trim_end = max(mend.trim_end, mend.n - g.frame_start)
+        else:
+            mend.interior(g)
+    mend.trim_ramps()
+    held_start, held_end = mend.hold_short_trims(hold_s)
+    out = Motion(clean.skeleton, clean.frame_time, mend.kept(), motion.warnings, motion.source)
+    return Repair(out, mend.trim_start, mend.trim_end, tuple(mend.runs), flips, report.glitches, clean.frame_time,
+                  held_start, held_end)
+
+
+class _Mending:
+    """The state of one :func:`repair_glitches`: the take's ``values`` as mended so far, the frames to trim at
+    each end, and the runs interpolated (inclusive frames); ``ramp`` per transition is the take's robust pace
+    test (:func:`_ramp`), ``scale`` / ``rl`` / ``jl`` the speed limits' terms (:func:`_run_ok`)."""
+
+    def __init__(self, clean: Motion, name: str, scale: float, rl: float, jl: float, ramp: np.ndarray,
+                 max_repair_s: float, trim_s: float) -> None:
+        self.clean, self.name, self.scale, self.rl, self.jl, self.ramp = clean, name, scale, rl, jl, ramp
+        self.max_repair_s, self.trim_s = max_repair_s, trim_s
+        self.ft, self.n = clean.frame_time, clean.frame_count
+        self.longest = max(1, int(round(max_repair_s / self.ft)))
+        self.reach = max(1, int(round(EDGE_RAMP_S / self.ft)))
+        self.values = clean.values.copy()
+        self.trim_start, self.trim_end = 0, 0
+        self.runs: list[tuple[int, int]] = []
+
+    def interior(self, g: Glitch) -> None:
+        """Interpolate over glitch ``g`` and its ramp, widening the run until it moves within the limits; trim
+        instead when it is within ``trim_s`` of an end; GlitchError when neither can be done."""
         lo, hi = g.frame_start, g.frame_end
-        if any(a <= lo and hi <= b for a, b in runs):
-            continue  # the same frames broke both limits: already repaired
-        # the glitch's ramp: the anchor frames either side still far off the take's own speeds belong to it
-        for _ in range(reach):
-            if lo - 2 >= max(trim_start, 0) and ramp[lo - 2]:
-                lo -= 1
-        for _ in range(reach):
-            if hi + 2 < n - trim_end and ramp[hi + 1]:
-                hi += 1
+        if any(a <= lo and hi <= b for a, b in self.runs):
+            return  # the same frames broke both limits: already repaired
+        lo, hi = self._with_ramp(lo, hi)
+        values, n, ft = self.values, self.n, self.ft
         while True:
-            if hi - lo + 1 > longest or lo - 1 < trim_start or hi + 1 >= n - trim_end:
-                if g.frame_start * ft <= trim_s:
-                    trim_start = max(trim_start, g.frame_end + 1)
-                    break
-                if (n - g.frame_end - 1) * ft <= trim_s:
-                    trim_end = max(trim_end, n - g.frame_start)
-                    break
-                raise GlitchError(
-                    f"{name}: {g.describe(ft)}, a body cannot move so; the good frames around it are more than "
-                    f"{max_repair_s:g} s apart, too long to interpolate, and more than {trim_s:g} s from either end "
-                    f"of the take to trim: re-record or cut the take there")
-            anchors = Motion(clean.skeleton, ft, values[[lo - 1, hi + 1]])
+            if hi - lo + 1 > self.longest or lo - 1 < self.trim_start or hi + 1 >= n - self.trim_end:
+                self._trim_instead(g)
+                return
+            anchors = Motion(self.clean.skeleton, ft, values[[lo - 1, hi + 1]])
             kept = values[lo:hi + 1].copy()
             values[lo:hi + 1] = sample_at(anchors, np.arange(1, hi - lo + 2) / (hi - lo + 2)).values
-            if _run_ok(values, clean, lo, hi, s, rl, jl):
-                runs.append((lo, hi))
-                break
+            if _run_ok(values, self.clean, lo, hi, self.scale, self.rl, self.jl):
+                self.runs.append((lo, hi))
+                return
             values[lo:hi + 1] = kept  # still too fast: a step, not a spike; widen the run
             lo, hi = lo - 1, hi + 1
-    # a trimmed glitch's ramp goes with it: the first (last) frames kept must not still be off
-    if trim_start:
-        for _ in range(reach):  # the move from the first frame kept is still far off: that frame goes too
-            if trim_start < n - 2 and ramp[trim_start] and all(trim_start + 1 < a for a, _ in runs):
-                trim_start += 1
-    if trim_end:
-        for _ in range(reach):
-            last = n - trim_end - 1  # the last frame kept
-            if last > trim_start + 1 and ramp[last - 1] and all(b < last - 1 for _, b in runs):
-                trim_end += 1
-    if trim_start + trim_end >= n:
-        raise GlitchError(f"{name}: every frame is part of a glitch; nothing is left to keep")
-    held_start = held_end = 0
-    if 0 < trim_start * ft <= hold_s + 1e-12:
-        values[:trim_start] = values[trim_start]
-        held_start, trim_start = trim_start, 0
-    if 0 < trim_end * ft <= hold_s + 1e-12:
-        values[n - trim_end:] = values[n - trim_end - 1]
-        held_end, trim_end = trim_end, 0
-    if trim_start or trim_end:
-        values = values[trim_start:n - trim_end]
-    out = Motion(clean.skeleton, ft, values, motion.warnings, motion.source)
-    return Repair(out, trim_start, trim_end, tuple(runs), flips, report.glitches, ft, held_start, held_end)
+
+    def _with_ramp(self, lo: int, hi: int) -> tuple[int, int]:
+        """The glitch's ramp: the anchor frames either side still far off the take's own speeds belong to it."""
+        for _ in range(self.reach):
+            if lo - 2 >= max(self.trim_start, 0) and self.ramp[lo - 2]:
+                lo -= 1
+        for _ in range(self.reach):
+            if hi + 2 < self.n - self.trim_end and self.ramp[hi + 1]:
+                hi += 1
+        return lo, hi
+
+    def _trim_instead(self, g: Glitch) -> None:
+        """A glitch interpolation cannot mend: trimmed with the frames beyond it when near an end, else refused."""
+        ft, n = self.ft, self.n
+        if g.frame_start * ft <= self.trim_s:
+            self.trim_start = max(self.trim_start, g.frame_end + 1)
+        elif (n - g.frame_end - 1) * ft <= self.trim_s:
+            self.trim_end = max(self.trim_end, n - g.frame_start)
+        else:
+            raise GlitchError(
+                f"{self.name}: {g.describe(ft)}, a body cannot move so; the good frames around it are more than "
+                f"{self.max_repair_s:g} s apart, too long to interpolate, and more than {self.trim_s:g} s from "
+                f"either end of the take to trim: re-record or cut the take there")
+
+    def trim_ramps(self) -> None:
+        """A trimmed glitch's ramp goes with it: the first (last) frames kept must not still be off."""
+        n, ramp, runs = self.n, self.ramp, self.runs
+        if self.trim_start:
+            for _ in range(self.reach):  # the move from the first frame kept is still far off: that frame goes too
+                if self.trim_start < n - 2 and ramp[self.trim_start] and all(self.trim_start + 1 < a for a, _ in runs):
+                    self.trim_start += 1
+        if self.trim_end:
+            for _ in range(self.reach):
+                last = n - self.trim_end - 1  # the last frame kept
+                if last > self.trim_start + 1 and ramp[last - 1] and all(b < last - 1 for _, b in runs):
+                    self.trim_end += 1
+        if self.trim_start + self.trim_end >= n:
+            raise GlitchError(f"{self.name}: every frame is part of a glitch; nothing is left to keep")
+
+    def hold_short_trims(self, hold_s: float) -> tuple[int, int]:
+        """Trims of at most ``hold_s`` become holds of the nearest good pose (the take keeps its length);
+        the frames held at the start and at the end."""
+        values, n, ft = self.values, self.n, self.ft
+        held_start = held_end = 0
+        if 0 < self.trim_start * ft <= hold_s + 1e-12:
+            values[:self.trim_start] = values[self.trim_start]
+            held_start, self.trim_start = self.trim_start, 0
+        if 0 < self.trim_end * ft <= hold_s + 1e-12:
+            values[n - self.trim_end:] = values[n - self.trim_end - 1]
+            held_end, self.trim_end = self.trim_end, 0
+        return held_start, held_end
+
+    def kept(self) -> np.ndarray:
+        """The mended values without the trimmed frames."""
+        if self.trim_start or self.trim_end:
+            return self.values[self.trim_start:self.n - self.trim_end]
+        return self.values
 
