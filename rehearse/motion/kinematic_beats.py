@@ -159,53 +159,79 @@ def estimate_beats(
         beats = np.arange(first, duration, 60.0 / bpm)
         return BeatEstimate(float(bpm), float(first), confidence, beats[beats >= 0])
     x, dt = _signals(motion)
-    n, _ = x.shape
-    t = np.arange(n) * dt
     confidence = 1.0
     if bpm is None:
-        bpms = np.exp(np.linspace(np.log(min_bpm), np.log(max_bpm), 600))
-        periods = 60.0 / bpms
-        # autocorrelation (unbiased, 1 at lag 0) and Fourier amplitude (1 for a unit-RMS sinusoid), by FFT
-        size = int(2 ** np.ceil(np.log2(8 * n)))
-        spec = np.fft.rfft(x, size, axis=0)
-        ac = np.fft.irfft(np.abs(spec) ** 2, size, axis=0)[:n] / np.arange(n, 0, -1)[:, None]
-        ac = ac / np.where(ac[:1] > 0, ac[:1], 1.0)
-        lag = periods / dt
-        auto = np.where((lag < n / 2)[:, None], _at(ac, lag), 0.0)
-        amp = _at(np.abs(spec), size * dt / periods) * np.sqrt(2.0) / n
-        salience = (np.clip(auto, 0.0, None) * np.clip(amp, 0.0, 1.0)).mean(axis=1)
-        k0 = int(np.argmax(salience))
-        # refine the dominant period with its multiples: their peaks sharpen it
-        fine = periods[k0] * np.linspace(0.95, 1.05, 201)
-        mult = np.arange(1, 9)
-        lags = fine[:, None] * mult[None, :] / dt
-        fit = np.where(lags < n / 2, _at(ac, lags).mean(axis=-1) / mult, 0.0).sum(axis=1)
-        p0 = float(fine[int(np.argmax(fit))])
-        # the octave: the tactus unless another octave has a peak of its own
-        lb = np.log2(bpms)
-        dist = np.maximum(0.0, np.maximum(np.log2(tactus[0]) - lb, lb - np.log2(tactus[1])))
-        prior = np.exp(-0.5 * (dist / octaves) ** 2)
-        best, factor = -1.0, 1.0
-        for side in ((1.0, 2.0, 4.0), (0.5, 0.25)):  # outwards from P0, faster then slower
-            for m in side:
-                f = 60.0 / p0 * m
-                near = np.abs(np.log2(bpms / f)) < 0.04
-                if not (min_bpm <= f <= max_bpm) or not near.any():
-                    break
-                j = np.flatnonzero(near)[int(np.argmax(salience[near]))]
-                # anti-periodic there (halfway between the steps of a slow walk): no beat at this
-                # octave, nor at any beyond it
-                if m != 1.0 and auto[j].mean() < -0.2:
-                    break
-                s = prior[j] * (1.0 if salience[j] >= 0.5 * salience[k0] else 0.6)
-                if s > best:
-                    best, factor = s, m
-        bpm = 60.0 / p0 * factor
-        confidence = float(min(1.0, np.sqrt(2.0 * max(float(salience[k0]), 0.0))))
+        bpm, confidence = _tempo(x, dt, min_bpm, max_bpm, tactus, octaves)
     period = 60.0 / bpm
     if first_beat_s is None:
-        low = x[:, _ROOT_LOW].sum(axis=1)  # the root low and bottoming out: dancers mark a beat by going down
-        z = np.sum(low * np.exp(-2j * np.pi * t / period))
-        first_beat_s = float((-np.angle(z) / (2 * np.pi) * period) % period) if abs(z) > 0 else 0.0
+        first_beat_s = _first_beat(x, dt, period)
     beats = np.arange(first_beat_s, duration, period)
     return BeatEstimate(float(bpm), float(first_beat_s), confidence, beats[beats >= 0])
+
+
+def _tempo(x: np.ndarray, dt: float, min_bpm: float, max_bpm: float, tactus: tuple[float, float],
+           octaves: float) -> tuple[float, float]:
+    """Tempo (bpm) of the signals ``x`` (one row per ``dt`` seconds) and the confidence in it (0..1): the most
+    salient period, refined by its multiples, at the octave the prior and the peaks choose."""
+    n = x.shape[0]
+    bpms = np.exp(np.linspace(np.log(min_bpm), np.log(max_bpm), 600))
+    periods = 60.0 / bpms
+    ac, auto, salience = _salience(x, dt, periods)
+    k0 = int(np.argmax(salience))
+    # refine the dominant period with its multiples: their peaks sharpen it
+    fine = periods[k0] * np.linspace(0.95, 1.05, 201)
+    mult = np.arange(1, 9)
+    lags = fine[:, None] * mult[None, :] / dt
+    fit = np.where(lags < n / 2, _at(ac, lags).mean(axis=-1) / mult, 0.0).sum(axis=1)
+    p0 = float(fine[int(np.argmax(fit))])
+    # the octave: the tactus unless another octave has a peak of its own
+    lb = np.log2(bpms)
+    dist = np.maximum(0.0, np.maximum(np.log2(tactus[0]) - lb, lb - np.log2(tactus[1])))
+    prior = np.exp(-0.5 * (dist / octaves) ** 2)
+    factor = _octave(p0, bpms, salience, auto, prior, k0, min_bpm, max_bpm)
+    return 60.0 / p0 * factor, float(min(1.0, np.sqrt(2.0 * max(float(salience[k0]), 0.0))))
+
+
+def _salience(x: np.ndarray, dt: float, periods: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The signals' autocorrelation (lags x signals; unbiased, 1 at lag 0), its value at each period (periods x
+    signals, 0 beyond half the take), and each period's salience: autocorrelation times Fourier amplitude (1 for
+    a unit-RMS sinusoid), averaged over the signals; by FFT."""
+    n = x.shape[0]
+    size = int(2 ** np.ceil(np.log2(8 * n)))
+    spec = np.fft.rfft(x, size, axis=0)
+    ac = np.fft.irfft(np.abs(spec) ** 2, size, axis=0)[:n] / np.arange(n, 0, -1)[:, None]
+    ac = ac / np.where(ac[:1] > 0, ac[:1], 1.0)
+    lag = periods / dt
+    auto = np.where((lag < n / 2)[:, None], _at(ac, lag), 0.0)
+    amp = _at(np.abs(spec), size * dt / periods) * np.sqrt(2.0) / n
+    return ac, auto, (np.clip(auto, 0.0, None) * np.clip(amp, 0.0, 1.0)).mean(axis=1)
+
+
+def _octave(p0: float, bpms: np.ndarray, salience: np.ndarray, auto: np.ndarray, prior: np.ndarray, k0: int,
+            min_bpm: float, max_bpm: float) -> float:
+    """The factor (1, 2, 4, 0.5 or 0.25) on the tempo of period ``p0`` (s) whose octave the prior and the
+    salience peaks favour; outwards from ``p0``, stopping at an octave with no peak or an anti-periodic one."""
+    best, factor = -1.0, 1.0
+    for side in ((1.0, 2.0, 4.0), (0.5, 0.25)):  # outwards from P0, faster then slower
+        for m in side:
+            f = 60.0 / p0 * m
+            near = np.abs(np.log2(bpms / f)) < 0.04
+            if not (min_bpm <= f <= max_bpm) or not near.any():
+                break
+            j = np.flatnonzero(near)[int(np.argmax(salience[near]))]
+            # anti-periodic there (halfway between the steps of a slow walk): no beat at this
+            # octave, nor at any beyond it
+            if m != 1.0 and auto[j].mean() < -0.2:
+                break
+            s = prior[j] * (1.0 if salience[j] >= 0.5 * salience[k0] else 0.6)
+            if s > best:
+                best, factor = s, m
+    return factor
+
+
+def _first_beat(x: np.ndarray, dt: float, period: float) -> float:
+    """The first beat's time (s, within the first ``period``): the phase of the root going low."""
+    t = np.arange(x.shape[0]) * dt
+    low = x[:, _ROOT_LOW].sum(axis=1)  # the root low and bottoming out: dancers mark a beat by going down
+    z = np.sum(low * np.exp(-2j * np.pi * t / period))
+    return float((-np.angle(z) / (2 * np.pi) * period) % period) if abs(z) > 0 else 0.0
