@@ -58,13 +58,40 @@ catalogued and annotated like others, never synthesized.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import re
+import shutil
 import sys
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..footage import CameraRecording
+from ..library import StepLibrary
+from ..library.annotations import Annotation, parse_annotations
+from ..library.steps import CATALOGUE
+from ..motion import Motion, Skeleton, read_bvh
+from ..progress import on_terminal
+from ..record.calibration import event_signal, load_latency, measure_offset, save_calibration
+from ..record.camera import camera_summary, open_camera, take_camera, take_footage_folder
+from ..record.metronome import Click, beat_times, clock_source
+from ..record.recorder import Progress, RecordedTake, Recorder, TakeLogWriteError
+from ..record.recovery import RECORDING_DIR, pending_logs, pending_video_takes, recover_pending
+from ..record.session import (
+    TakeRun,
+    TakeSetup,
+    import_into_library,
+    open_or_create_library,
+    record_take,
+    record_video_take,
+)
+from ..record.sources import MocapSource, open_receiver, parse_mocap_source, simulator
+from ..track.latency import camera_latency_or
 from . import Verb
 from .songopts import add_tempo_arguments, tempo_map_from_args
+from .streams import STDOUT_NAME, is_stdio, only_one_stdin, readable, writable, writes
 
 log = logging.getLogger(__name__)
 # the TCP receiver's bounds (drivers/osc_mocap.py MocapReceiver): senders at once, and seconds a silent one keeps
@@ -115,8 +142,6 @@ def add_calibrate_arguments(parser: argparse.ArgumentParser) -> None:
 def _add_stream_arguments(parser: argparse.ArgumentParser, config_help: str, config_written: bool = False) -> None:
     """The song, the stream, the click and the clock: what a take and a calibration both need (``config_help``:
     what --config is to this verb; ``config_written``: the verb writes it, so it is checked before any work)."""
-    from .streams import writes
-
     add_tempo_arguments(parser)
     parser.add_argument("--count-in", type=int, default=1, metavar="N", help="measures counted in before measure 1")
     parser.add_argument("--source", metavar="URL",
@@ -162,10 +187,6 @@ def _add_stream_arguments(parser: argparse.ArgumentParser, config_help: str, con
 
 def recover(library: str) -> int:
     """Import the takes whose logs a crash left behind (every complete frame of each)."""
-    from ..library.steps import CATALOGUE
-    from ..record.recovery import RECORDING_DIR, pending_logs, pending_video_takes, recover_pending
-    from ..record.session import open_or_create_library
-
     root = Path(library)
     if not (root / CATALOGUE).exists() and not pending_logs(root, set()) and not pending_video_takes(root, set()):
         print(f"nothing to recover in {root / RECORDING_DIR}")
@@ -184,20 +205,15 @@ def recover(library: str) -> int:
     return 1 if failed else 0
 
 
-def _skeleton_and_frame_time(args: argparse.Namespace, clip):
-    """The rig the stream follows and its frame time in seconds."""
-    from ..library import StepLibrary
-    from ..library.steps import CATALOGUE
-    from ..motion import read_bvh
-    from ..record.recovery import recover_pending
-
+def _skeleton_and_frame_time(args: argparse.Namespace, skeleton: str | None,
+                             clip: Motion | None) -> tuple[Skeleton, float | None]:
+    """The rig the stream follows (a ``sim://`` clip's, the ``skeleton`` BVH's, else the library's) and its frame
+    time in seconds (--fps first)."""
     frame_time = 1.0 / args.fps if args.fps else None
     if clip is not None:
         return clip.skeleton, frame_time or clip.frame_time
-    if args.skeleton:
-        from .streams import readable
-
-        with readable(args.skeleton, ".bvh") as path:  # `-`: the rig's BVH on stdin
+    if skeleton:
+        with readable(skeleton, ".bvh") as path:  # `-`: the rig's BVH on stdin
             rig = read_bvh(path, lenient=True)
         return rig.skeleton, frame_time or rig.frame_time
     root = Path(args.library) if args.library else None
@@ -208,186 +224,39 @@ def _skeleton_and_frame_time(args: argparse.Namespace, clip):
     raise RehearseError("no skeleton: give --skeleton RIG.bvh (the library has none yet)")
 
 
-def _source(args: argparse.Namespace):
-    """(kind, clip, preset, stream description, transport, host, port) of --source."""
-    from rehearse.config import MOCAP_PRESETS
-    from rehearse.drivers.osc_mocap import PresetError, load_preset, parse_osc_url, parse_source_url, parse_url_options
-
-    source = args.source
-    clip = None
-    kind, options = "osc", {}
-    if source.startswith("sim://"):
-        from ..motion import read_bvh
-
-        path, _, query = source[len("sim://"):].partition("?")
-        if not Path(path).is_file():
-            raise RehearseError(f"--source {source}: no such BVH file {path}")
-        host, port = "127.0.0.1", 0
-        try:
-            options = parse_url_options(query, source, "--source")
-        except ValueError as exc:
-            raise RehearseError(str(exc)) from None
-        transport = options.pop("transport", "udp")
-        if transport not in ("udp", "tcp", "bvh", "bvh.udp"):
-            raise RehearseError(f"--source {source}: transport is udp, tcp, bvh or bvh.udp")
-        clip = read_bvh(path)
-        kind = "osc" if transport in ("udp", "tcp") else "bvh"
-        transport = "udp" if transport == "bvh.udp" else transport
-    elif source.startswith(("bvh://", "bvh.udp://")):
-        kind, transport = "bvh", ("udp" if source.startswith("bvh.udp://") else "tcp")
-        rest, _, query = source.split("://", 1)[1].partition("?")
-        try:
-            host, port = parse_osc_url("osc://" + rest)
-            options = parse_url_options(query, source, "--source")
-        except ValueError as exc:
-            raise RehearseError(str(exc).replace("osc://", "bvh://")) from None
-    elif source.split("://", 1)[0] in ("osc", "osc.udp", "osc.tcp"):
-        try:
-            transport, host, port, options = parse_source_url(source)
-        except ValueError as exc:
-            raise RehearseError(str(exc)) from None
-    else:
-        raise RehearseError(f"--source {source}: expected osc://HOST:PORT, osc.tcp://, bvh://HOST:PORT, bvh.udp:// "
-                            "or sim://CLIP.bvh")
-    known = {"preset", "scale"} if kind == "osc" else {"reference"}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise RehearseError(f"--source {source}: unknown option {unknown[0]!r} (known: {', '.join(sorted(known))})")
-    preset, stream = None, {}
-    if kind == "osc":
-        try:
-            preset = load_preset(options.get("preset", "rehearse"), MOCAP_PRESETS)
-        except PresetError as exc:
-            raise RehearseError(f"--source {source}: {exc}") from None
-        stream = preset.describe()
-        if "scale" in options:
-            try:
-                stream["scale"] = float(options["scale"])
-            except ValueError:
-                raise RehearseError(f"--source {source}: scale={options['scale']}: expected a number") from None
-    else:  # a BVH broadcast, real or simulated: the take log says so either way
-        if clip is None:
-            ref = options.get("reference") or _bvh_reference()
-            if ref and not args.skeleton:
-                args.skeleton = ref
-        stream = {"preset": "axis_neuron", "space": "channels"}
-        if transport == "udp":  # binary BVH over UDP has no frame number: the take is renumbered from arrivals
-            stream["numbered"] = "arrival"
-    return kind, clip, preset, stream, transport, host, port
-
-
-def _bvh_reference() -> str:
-    """The reference BVH named in config/mocap/bvh/axis_neuron.toml ('' when none)."""
-    import tomllib
-
-    from rehearse.config import MOCAP_PRESETS as PRESET_DIR
-
-    path = PRESET_DIR / "bvh" / "axis_neuron.toml"
-    try:
-        ref = str(tomllib.loads(path.read_text(encoding="utf-8")).get("reference", ""))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise RehearseError(f"{path}: {exc}") from None
-    if ref and not Path(ref).is_absolute():
-        ref = str(path.parent / ref)
-    return ref
-
-
-def _receiver(kind, skeleton, frame_time, preset, transport, host, port, source, max_connections=MAX_CONNECTIONS,
-              idle_timeout_s=IDLE_TIMEOUT_S):
-    """The receive side: an OSC receiver (over TCP: at most ``max_connections`` senders, each closed after
-    ``idle_timeout_s`` seconds of silence), or a BVH broadcast client (connecting to host:port)."""
-    from rehearse.drivers.osc_mocap import MocapReceiver, PresetError
-
-    if kind == "bvh":
-        from rehearse.drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
-
-        from ..record.recorder import ChannelStream
-
-        if transport == "udp":  # the binary variant: we listen
-            try:
-                binary = BvhBinaryReceiver(skeleton.channel_count, host, port, frame_time)
-            except OSError as exc:
-                raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {_why(exc)}") from None
-            return ChannelStream(binary, skeleton, frame_time)
-        return ChannelStream(BvhBroadcastReceiver(skeleton.channel_count, host, port, frame_time), skeleton,
-                             frame_time)
-    try:
-        return MocapReceiver(skeleton.names, host, port, preset=preset, frame_time=frame_time, transport=transport,
-                             max_connections=max_connections, idle_timeout_s=idle_timeout_s)
-    except PresetError as exc:  # the preset's joints are not the rig's
-        raise RehearseError(f"--source {source}: {exc}") from None
-    except OSError as exc:
-        raise RehearseError(f"--source {source}: cannot listen on {host}:{port}: {_why(exc)}") from None
-
-
-def _why(exc: OSError) -> str:
-    """Why a port could not be listened on, in plain words ("port busy: another program is listening there")."""
-    from rehearse.drivers import BindError
-
-    from ..files import os_error_line
-
-    return exc.why if isinstance(exc, BindError) else os_error_line(exc)
-
-
-def _simulator(kind, clip, preset, transport, rx, args):
-    """The simulated studio streaming ``clip`` to ``rx`` (or serving it as a BVH broadcast)."""
-    from rehearse.drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
-
-    from ..record.studio import clip_stream
-
-    settings = SimSettings(args.sim_latency, args.sim_jitter, args.sim_drop, preset=preset,
-                           transport=transport if kind == "osc" else "tcp")
-    if kind == "bvh":
-        if transport == "udp":
-            return SimBvhServer(clip.values, clip.frame_time, settings=settings, binary_to=("127.0.0.1", rx.source.port))
-        server = SimBvhServer(clip.values, clip.frame_time, settings=settings)
-        rx.source.addr = ("127.0.0.1", server.port)
-        return server
-    names, pos, quats = clip_stream(clip, preset)  # quats None: a positions-only preset
-    return SimStudio(names, pos, quats, clip.frame_time, "127.0.0.1", rx.port, settings)
-
-
 def run(args: argparse.Namespace) -> int:
     if args.recover:
         if not args.library:
             raise RehearseError("--recover needs --library FOLDER")
         return recover(args.library)
     calibrate = args.action == "calibrate"
-    from ..record.session import TakeSetup
-    from .streams import only_one_stdin
-
     # stdin can be read once: one of the song, the rig and (for a take) the configuration
     only_one_stdin(**{"--song": args.song, "--skeleton": args.skeleton,
                       "--config": args.config if not calibrate else None})
     if getattr(args, "camera", None) and not args.source and not calibrate:
         return _record_video_only(args)
     take_name = _check_options(args, calibrate)
-    annotations = None
-    if args.annotate:
-        from ..library.annotations import parse_annotations
-
-        annotations = parse_annotations(args.annotate)
+    annotations = parse_annotations(args.annotate) if args.annotate else None
     tempo_map = tempo_map_from_args(args)
     external_clock = _check_clock(args)
     # the arguments are checked before the clip is read and any port is opened
-    kind, clip, preset, stream, transport, host, port = _source(args)
+    source = parse_mocap_source(args.source)
     latency = _stream_latency(args, calibrate)
-    skeleton, frame_time = _skeleton_and_frame_time(args, clip)
+    rig = args.skeleton or source.reference or None  # a BVH broadcast's rig: its reference BVH
+    skeleton, frame_time = _skeleton_and_frame_time(args, rig, source.clip)
     if not frame_time:
         raise RehearseError("no frame rate: give --fps")
-    if kind == "bvh" and clip is None and not args.skeleton:
+    if source.kind == "bvh" and source.clip is None and not rig:
         raise RehearseError("bvh:// needs the avatar's reference BVH: --skeleton REF.bvh, ?reference=, or "
                             "config/mocap/bvh/axis_neuron.toml")
     log_path = _log_path(args, take_name, calibrate)
     setup = TakeSetup(log_path, take_name, tempo_map, args.count_in, args.measures, latency,
-                      "source" if args.clock == "source" else "receive", stream, args.flush_ms / 1000,
+                      "source" if args.clock == "source" else "receive", source.stream, args.flush_ms / 1000,
                       args.annotate or "", args.ready)
-    ended = _record(args, setup, kind, clip, preset, transport, host, port, skeleton, frame_time, external_clock)
+    ended = _record(args, setup, source, skeleton, frame_time, external_clock)
     for w in ended.warnings:
         log.warning(w)
     if calibrate:
-        import shutil
-
         ended.recorder.release()
         try:
             return _store_calibration(ended.take, args, ended.t0, ended.recorder)
@@ -398,8 +267,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _check_options(args: argparse.Namespace, calibrate: bool) -> str:
     """The take's name, once every number and name the take needs is checked (one line for the first wrong)."""
-    import re
-
     if not args.source or not (args.take or calibrate):
         raise RehearseError("give --source osc://HOST:PORT or sim://CLIP.bvh and --take NAME (or --recover)")
     if not calibrate and not args.library:
@@ -445,19 +312,12 @@ def _stream_latency(args: argparse.Namespace, calibrate: bool) -> float:
         return 0.0
     if args.latency is not None:
         return args.latency
-    from ..record.calibration import load_latency
-    from .streams import is_stdio, readable
-
     with readable(args.config, ".toml") if is_stdio(args.config) else _as_is(args.config) as config:
         return load_latency(config) or 0.0
 
 
 def _log_path(args: argparse.Namespace, take_name: str, calibrate: bool) -> Path:
     """Where the take log goes: ``LIBRARY/recording/TAKE.take`` (a temporary folder while calibrating)."""
-    import tempfile
-
-    from ..record.recovery import RECORDING_DIR
-
     if calibrate:
         log_dir = Path(tempfile.mkdtemp(prefix="rehearse-calibrate-"))
     else:
@@ -469,37 +329,21 @@ def _log_path(args: argparse.Namespace, take_name: str, calibrate: bool) -> Path
     return log_path
 
 
-def _record(args: argparse.Namespace, setup, kind, clip, preset, transport, host, port, skeleton, frame_time,
-            external_clock: bool):
+def _record(args: argparse.Namespace, setup: TakeSetup, source: MocapSource, skeleton: Skeleton, frame_time: float,
+            external_clock: bool) -> TakeRun:
     """The take recorded (:func:`rehearse.record.session.record_take`), its count-in and beats shown as it goes."""
-    from ..progress import on_terminal
-    from ..record.metronome import Click, clock_source
-    from ..record.recorder import TakeLogWriteError
-    from ..record.session import record_take
-
     measures = args.measures or setup.tempo_map.measure_count
     click = Click(args.click, setup.tempo_map, args.count_in, measures)
     # its port opens in wait_for_clock
     external = clock_source(args.clock, setup.tempo_map, args.count_in, measures) if external_clock else None
-    rx = _receiver(kind, skeleton, frame_time, preset, transport, host, port, args.source, args.max_connections,
-                   args.idle_timeout)
+    rx = open_receiver(source, skeleton, frame_time, args.max_connections, args.idle_timeout)
     if external is not None:
         log.info(f"waiting for the clock on {args.clock} ...")
     tty = on_terminal()  # the live count-in line on a terminal (not with -q)
-    last_shown = [""]
-
-    def show(p) -> None:
-        line = p.line()
-        if tty:
-            print("\r" + line, end="", file=sys.stderr, flush=True)
-        elif line.split("  ")[0] != last_shown[0]:  # in a log file: one line per beat, not per update
-            log.info(line)
-        last_shown[0] = line.split("  ")[0]
-
     try:
-        return record_take(setup, rx, skeleton, frame_time, click, external=external, progress=show,
-                           simulate=(lambda: _simulator(kind, clip, preset, transport, rx, args)) if clip is not None
-                           else None, camera=_take_camera(args, setup.log_path))
+        return record_take(setup, rx, skeleton, frame_time, click, external=external, progress=_show_count(tty),
+                           simulate=(lambda: simulator(source, rx, args.sim_latency, args.sim_jitter, args.sim_drop))
+                           if source.clip is not None else None, camera=_take_camera(args, setup.log_path))
     except TakeLogWriteError as exc:  # a full disk mid-take: one line, saying how to get the take back
         if args.action == "calibrate" or not exc.kept:
             raise
@@ -510,16 +354,28 @@ def _record(args: argparse.Namespace, setup, kind, clip, preset, transport, host
             print(file=sys.stderr)
 
 
-def _take_camera(args: argparse.Namespace, log_path: Path):
+def _show_count(tty: bool) -> Callable[[Progress], None]:
+    """The take's progress line: redrawn in place on a terminal, one line per beat in a log file."""
+    last_shown = [""]
+
+    def show(p: Progress) -> None:
+        line = p.line()
+        if tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif line.split("  ")[0] != last_shown[0]:  # in a log file: one line per beat, not per update
+            log.info(line)
+        last_shown[0] = line.split("  ")[0]
+
+    return show
+
+
+def _take_camera(args: argparse.Namespace, log_path: Path) -> Callable[[], CameraRecording] | None:
     """``--camera``: a function opening the take's camera recording (its latency logged), else None."""
     source = getattr(args, "camera", None)
     if not source:
         return None
 
-    def film():
-        from ..record.camera import open_camera, take_camera
-        from ..track.latency import camera_latency_or
-
+    def film() -> CameraRecording:
         latency, latency_from = camera_latency_or(args.camera_latency)
         # before the count-in (a stream opens slowly), and read from now on so no backlog builds up
         camera = take_camera(source, log_path, None, latency_s=latency, fps=args.camera_fps,
@@ -530,11 +386,8 @@ def _take_camera(args: argparse.Namespace, log_path: Path):
     return film
 
 
-def _file_take(args: argparse.Namespace, ended, annotations) -> int:
+def _file_take(args: argparse.Namespace, ended: TakeRun, annotations: list[Annotation] | None) -> int:
     """The take cut into the library with its video, and the lines that say what came in."""
-    from ..record.camera import camera_summary, take_footage_folder
-    from ..record.session import import_into_library
-
     take, stats, camera_stats, log_path = ended.take, ended.stats, ended.camera_stats, ended.recorder.log_path
     footage = None
     if camera_stats is not None:
@@ -559,8 +412,6 @@ def _file_take(args: argparse.Namespace, ended, annotations) -> int:
 def _record_video_only(args: argparse.Namespace) -> int:
     """A take with a camera and no suit: video to the click, cut into measures, catalogued as video-only clips
     (annotated like others, never synthesized)."""
-    import re
-
     if not args.take or not args.library:
         raise RehearseError("a video-only take (--camera without --source) needs --take NAME and --library FOLDER")
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", args.take):
@@ -570,16 +421,9 @@ def _record_video_only(args: argparse.Namespace) -> int:
     if args.measures is not None and args.measures < 1:
         raise RehearseError(f"--measures {args.measures}: expected at least 1")
     if args.annotate:
-        from ..library.annotations import parse_annotations
-
         parse_annotations(args.annotate)  # a bad annotation is refused before the camera opens
     tempo_map = tempo_map_from_args(args)
     measures = args.measures or tempo_map.measure_count
-    from ..progress import on_terminal
-    from ..record.metronome import Click
-    from ..record.session import record_video_take
-    from ..track.latency import camera_latency_or
-
     latency, latency_from = camera_latency_or(args.camera_latency)
     log.info(f"camera {args.camera}: latency {latency * 1000:.1f} ms ({latency_from})")
     tty = on_terminal()
@@ -599,8 +443,6 @@ def _record_video_only(args: argparse.Namespace) -> int:
     finally:
         if tty:
             print(file=sys.stderr)
-    from ..record.camera import camera_summary
-
     (log.warning if stats.error else log.info)(camera_summary(args.camera, stats))
     print(f"{args.take}: video only, {stats.frames} frames ({stats.dropped} dropped by the camera, {stats.late} too "
           f"late for the encoder); not synthesizable")
@@ -608,20 +450,14 @@ def _record_video_only(args: argparse.Namespace) -> int:
     return 0
 
 
-def _as_is(path):
+def _as_is(path: str | None) -> contextlib.AbstractContextManager[str | None]:
     """A context that gives ``path`` back unchanged (the file, or None for the default configuration)."""
-    import contextlib
-
     return contextlib.nullcontext(path)
 
 
-def _store_calibration(take, args: argparse.Namespace, t0: float, rec) -> int:
+def _store_calibration(take: RecordedTake, args: argparse.Namespace, t0: float, rec: Recorder) -> int:
     """Measure the movement-vs-click offset of a calibration take and store it in the record configuration
     (``--config -``: the configuration goes to stdout and the report line to stderr)."""
-    from ..record.calibration import event_signal, measure_offset, save_calibration
-    from ..record.metronome import beat_times
-    from .streams import STDOUT_NAME, is_stdio, writable
-
     beats = beat_times(rec.tempo_map, rec.count_in, rec.measures, t0) - rec.t_zero
     beats = beats[beats >= rec.song_start_s]  # the beats of the measures, not the count-in (the dancer starts)
     sig = event_signal(take.motion, args.method)

@@ -349,6 +349,7 @@ def test_kill_9_of_real_recorders_at_random_moments(tmp_path, capsys) -> None:
 
 def test_a_clock_that_never_comes_closes_the_click_and_the_clock_port(tmp_path, capsys, monkeypatch) -> None:
     """`--clock midi:PORT` with no sender: one line, and the click output and the clock input are closed."""
+    from rehearse.commands import record as record_command
     from rehearse.record import metronome
 
     closed: list[str] = []
@@ -361,7 +362,7 @@ def test_a_clock_that_never_comes_closes_the_click_and_the_clock_port(tmp_path, 
         raise metronome.RecordError("no clock arrived on 'x' within 30 s (is the sender playing?)")
 
     monkeypatch.setattr(metronome.Click, "close", lambda self: closed.append("click"))
-    monkeypatch.setattr(metronome, "clock_source", lambda *a, **k: Source())
+    monkeypatch.setattr(record_command, "clock_source", lambda *a, **k: Source())  # the name the command calls
     monkeypatch.setattr(metronome, "wait_for_clock", no_clock)
     code = main(["record", "--bpm", "240", "--measures", "1", "--source", f"sim://{CLIP}", "--clock", "midi:x",
                  "--click", "sim", "--take", "t", "--library", str(tmp_path / "lib")])
