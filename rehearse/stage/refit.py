@@ -19,22 +19,21 @@ Pure: :func:`refit` returns a new :class:`~rehearse.show.document.Show` and a :c
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..show.model import Formation, Segment, Shape
+from ..show.model import Facing, Formation, Segment, Shape
 from .errors import StageError
-from .feasibility import Limits, Warning
+from .feasibility import Limits, Warning, in_wings
 from .formations import layout
+from .plan import Plan, evaluate, stored_plan
 from .venue import Venue
 
 if TYPE_CHECKING:
-    from ..show.document import Show
-    from ..show.plan import StoredPlan
-    from .plan import Plan
+    from ..show.document import Group, Show, Wing
 
 _SEARCH_STEP = 0.1  # metres between the places tried when a formation must move off an obstacle or an edge
 _SEARCH_REACH = 3.0  # metres: how far a formation may move from where the stage map puts it
@@ -169,7 +168,8 @@ class _Affine:
     scale: tuple[float, float]
     offset: tuple[float, float] = (0.0, 0.0)
 
-    def __call__(self, p: Any) -> tuple[float, float]:
+    def __call__(self, p: Sequence[float] | np.ndarray) -> tuple[float, float]:
+        """The image of point ``p`` (x, y metres)."""
         return (self.offset[0] + self.scale[0] * float(p[0]), self.offset[1] + self.scale[1] * float(p[1]))
 
     @property
@@ -185,11 +185,13 @@ def _shape(sh: Shape, t: _Affine) -> Shape:
                                arm=sh.arm * k, width=sh.width * k, depth=sh.depth * k)
 
 
-def _facing(f: Any, t: _Affine) -> Any:
+def _facing(f: Facing, t: _Affine) -> Facing:
+    """A facing under the map: a point faced towards moves with the stage, bearings and rules stay."""
     return {"towards": list(t(f["towards"]))} if isinstance(f, dict) and "towards" in f else f
 
 
 def _formation(f: Formation, t: _Affine) -> Formation:
+    """``f`` under a uniform map ``t``: its shape, spacing, density, mirror line and facing point."""
     k = t.k
     return dataclasses.replace(
         f, shape=_shape(f.shape, t), spacing=None if f.spacing is None else f.spacing * k,
@@ -208,7 +210,7 @@ def _closest(pts: np.ndarray) -> float:
 
 def _measure_end_separation(plan: Plan) -> list[tuple[int, str, str, float]]:
     """Per measure end (1-based measure, 0 = the downbeat of measure 1 left out): the closest pair on stage."""
-    out = []
+    out: list[tuple[int, str, str, float]] = []
     for m in range(1, len(plan.measure_frame)):
         f = int(plan.measure_frame[m])
         on = np.flatnonzero(plan.onstage[f])
@@ -246,10 +248,10 @@ def _formation_counts(show: Show, plan: Plan) -> dict[str, set[int]]:
         driven -= exits
         parts = [(None, s.formation)] if s.type == "fixed" else list(s.to)
         covered: set[str] = set()
-        for g, name in parts:
+        for part, name in parts:
             if name is None:
                 continue
-            who = driven - covered if g is None else (driven & members.get(g, set())) - covered
+            who = driven - covered if part is None else (driven & members.get(part, set())) - covered
             covered |= who
             if who:
                 out.setdefault(name, set()).add(len(who))
@@ -286,7 +288,8 @@ def _original_marks(show: Show, plan: Plan, radius: float) -> dict[int, dict[str
     return out
 
 
-def _all_members(g: Any) -> set[str]:
+def _all_members(g: Group) -> set[str]:
+    """Every dancer of group ``g``, its subgroups' included."""
     out = set(g.members)
     for s in g.subgroups:
         out |= _all_members(s)
@@ -298,6 +301,7 @@ def _all_members(g: Any) -> set[str]:
 
 def _fit_formation(f: Formation, counts: set[int], stage_map: _Affine, s: float, min_sep: float, venue: Venue,
                    radius: float) -> tuple[Formation, FormationFit]:
+    """Formation ``f`` scaled and placed on the new stage for every dancer count in ``counts``, and the fit."""
     marks = [layout(f, c, radius).positions for c in sorted(counts)]
     allpts = np.vstack(marks)
     was = min(_closest(m) for m in marks)
@@ -333,6 +337,22 @@ def _fit_formation(f: Formation, counts: set[int], stage_map: _Affine, s: float,
     moved = float(np.hypot(*(place - c1)))
     return _formation(f, t), FormationFit(f.name, round(k, 4), round(moved, 3), round(spacing, 3), round(was, 3),
                                           fits, note)
+
+
+def _fitted_formations(show: Show, plan: Plan, stage_map: _Affine, s: float, min_sep: float, venue: Venue,
+                       radius: float) -> tuple[list[Formation], list[FormationFit]]:
+    """The show's formations on the new stage (scaled by ``s`` at most, never under ``min_sep`` metres apart)
+    and how each on the timeline of ``plan`` was fitted; the ones it does not use are kept as they are."""
+    counts = _formation_counts(show, plan)
+    formations, fits = [], []
+    for f in show.formations:
+        if f.name not in counts:  # not on the timeline: nothing to fit it to
+            formations.append(f)
+            continue
+        nf, fit = _fit_formation(f, counts[f.name], stage_map, s, min_sep, venue, radius)
+        formations.append(nf)
+        fits.append(fit)
+    return formations, fits
 
 
 def _place(rel: np.ndarray, k: float, want: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray, venue: Venue,
@@ -372,8 +392,11 @@ def _clamp(p: tuple[float, float], margin: tuple[float, float], venue: Venue) ->
     return (float(np.clip(p[0], -st.width / 2 + mx, st.width / 2 - mx)), float(np.clip(p[1], my, st.depth - my)))
 
 
-def _segment(sg: Segment, stage_map: _Affine, old_wings: dict[str, Any], venue: Venue,
+def _segment(sg: Segment, stage_map: _Affine, old_wings: dict[str, Wing], venue: Venue,
              spread: tuple[float, float], wings: list[tuple[str, str, str]], marks: dict[str, int]) -> Segment:
+    """``sg`` on the new stage: pins (``marks`` when it has none), its named wing, sketched path (kept
+    ``spread`` metres off the edges), rule points and facing point mapped; a remapped wing is added to
+    ``wings``."""
     kw: dict[str, Any] = {}
     if sg.type == "boundary":
         pins = {d: (stage_map(v) if isinstance(v, tuple) else v) for d, v in sg.pins.items()}
@@ -424,8 +447,6 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     ``progress(done, total)`` is called around the two plans.  StageError when the re-fitted show cannot be
     planned (the message names the segment).
     """
-    from .plan import evaluate
-
     limits = limits or Limits()
     total = 2
     if progress:
@@ -437,18 +458,9 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     sx, sy = venue.stage.width / old.width, venue.stage.depth / old.depth
     stage_map = _Affine((sx, sy))
     s = min(sx, sy)  # a formation keeps its proportions: one scale, the tighter of the two
-    seps = _measure_end_separation(before)
-    min_sep = min((d for *_, d in seps), default=float("inf"))
+    min_sep = min((d for *_, d in _measure_end_separation(before)), default=float("inf"))
     radius = float(before.radius.max()) if len(before.radius) else limits.radius
-    counts = _formation_counts(show, before)
-    formations, fits = [], []
-    for f in show.formations:
-        if f.name not in counts:  # not on the timeline: nothing to fit it to
-            formations.append(f)
-            continue
-        nf, fit = _fit_formation(f, counts[f.name], stage_map, s, min_sep, venue, radius)
-        formations.append(nf)
-        fits.append(fit)
+    formations, fits = _fitted_formations(show, before, stage_map, s, min_sep, venue, radius)
     old_wings = {w.name: w for w in old.wings}
     wings: list[tuple[str, str, str]] = []
     keep = _original_marks(show, before, radius)
@@ -465,7 +477,7 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     finally:
         if progress:
             progress(2, total)
-    out = dataclasses.replace(out, plan=_stored_plan(after))
+    out = dataclasses.replace(out, plan=stored_plan(after))
     report.too_close = [x for x in _measure_end_separation(after) if x[3] < min_sep - SEPARATION_SLACK]
     seen = {(w.kind, w.dancer, w.measure) for w in before.warnings}
     report.new_warnings = [w for w in after.warnings if (w.kind, w.dancer, w.measure) not in seen]
@@ -474,16 +486,9 @@ def refit(show: Show, venue: Venue, fps: float = 30.0, limits: Limits | None = N
     return out, report
 
 
-def _stored_plan(plan: Plan) -> StoredPlan:
-    """The plan as the show stores it (:class:`~rehearse.show.plan.StoredPlan`, with its samples)."""
-    from .plan import stored_plan
-
-    return stored_plan(plan)
-
-
 def _obstacle_hits(plan: Plan, venue: Venue, radius: float) -> list[str]:
     """One sentence per dancer and obstacle their planned path enters (first measure)."""
-    out = []
+    out: list[str] = []
     if not venue.obstacles:
         return out
     measure = np.clip(np.searchsorted(plan.times[plan.measure_frame], plan.times, side="left"), 1, None)
@@ -495,9 +500,8 @@ def _obstacle_hits(plan: Plan, venue: Venue, radius: float) -> list[str]:
     return out
 
 
-def _entrances(plan: Plan, wings: list) -> list[tuple[str, ...]]:
-    from .feasibility import in_wings
-
+def _entrances(plan: Plan, wings: list[Wing]) -> list[tuple[str, ...]]:
+    """Per dancer, the wings they enter the stage from, in order ("?" for an entrance from nowhere known)."""
     out = []
     for i in range(len(plan.dancers)):
         on = plan.onstage[:, i]
