@@ -29,11 +29,11 @@ from ..music.edits import EditMap, align_measures, apply_edits_mapped
 from ..music.timeline import TempoMap
 from ..show.cues import Cue, FloorAction
 from ..show.document import Music, Show, ShowError
+from ..show.model import Segment, StepEntry
+from .plan import evaluate, stored_plan
 
 if TYPE_CHECKING:
-    from ..show.plan import StoredPlan
     from .feasibility import Warning
-    from .plan import Plan
 
 
 @dataclass(frozen=True)
@@ -249,13 +249,6 @@ def _move_cues(show: Show, emap: EditMap, changes: list[Change]) -> tuple[Cue, .
 # -- the plan ---------------------------------------------------------------------------------------------
 
 
-def _stored_plan(plan: Plan) -> StoredPlan:
-    """The plan as the show stores it (:class:`~rehearse.show.plan.StoredPlan`, with its samples)."""
-    from .plan import stored_plan
-
-    return stored_plan(plan)
-
-
 def _new_warnings(old: list[Warning], new: list[Warning], emap: EditMap) -> list[Warning]:
     """Warnings of ``new`` with none of the same kind for the same dancer at the same musical place in ``old``."""
     seen = set()
@@ -284,6 +277,30 @@ def retime(show: Show, new_map: TempoMap, emap: EditMap, song_path: str | None =
     if emap.new_count != new_map.measure_count:
         raise ShowError(f"the edit map leads to {emap.new_count} measures; the new song has {new_map.measure_count}")
     changes: list[Change] = []
+    steps = _move_steps(show, emap, changes)
+    segments = _move_segments(show, emap, changes)
+    cues = _move_cues(show, emap, changes)
+    changes += _marker_changes(show.music.tempo_map, new_map, emap)
+    out = dataclasses.replace(show, music=Music(song_path if song_path is not None else show.music.path, new_map),
+                              steps=steps, segments=segments, cues=cues, plan=None)
+    report = RetimeReport(emap.how, emap, list(notes or []), changes)
+    if replan and (show.segments or show.plan):
+        if progress:
+            progress(0, 2)
+        before = evaluate(show, fps=fps).warnings if show.segments else []
+        if progress:
+            progress(1, 2)
+        plan = evaluate(out, fps=fps)
+        if progress:
+            progress(2, 2)
+        out = dataclasses.replace(out, plan=stored_plan(plan))
+        report.new_warnings = _new_warnings(before, plan.warnings, emap)
+        report.planned = True
+    return out, report
+
+
+def _move_steps(show: Show, emap: EditMap, changes: list[Change]) -> list[StepEntry]:
+    """The show's steps on the new song (a step wholly cut is dropped); what moved is added to ``changes``."""
     steps = []
     for st in show.steps:
         name = f"step {st.step!r} ({st.group})"
@@ -293,7 +310,13 @@ def retime(show: Show, new_map: TempoMap, emap: EditMap, song_path: str | None =
         if sp.new is not None:
             a, b = sp.new
             steps.append(dataclasses.replace(st, start_measure=a, measures=b - a + 1))
-    segments = []
+    return steps
+
+
+def _move_segments(show: Show, emap: EditMap, changes: list[Change]) -> list[Segment]:
+    """The show's motion segments on the new song, renumbered (a segment wholly cut is dropped); what moved
+    is added to ``changes``."""
+    segments: list[Segment] = []
     for sg in show.segments:
         name = f"segment {sg.id!r} ({sg.type}, {sg.group})"
         sp, ch = _move_span("segment", name, sg.first, sg.last, emap)
@@ -301,26 +324,7 @@ def retime(show: Show, new_map: TempoMap, emap: EditMap, song_path: str | None =
             changes.append(ch)
         if sp.new is not None:
             segments.append(dataclasses.replace(sg, first=sp.new[0], last=sp.new[1], index=len(segments)))
-    cues = _move_cues(show, emap, changes)
-    changes += _marker_changes(show.music.tempo_map, new_map, emap)
-    out = dataclasses.replace(show, music=Music(song_path if song_path is not None else show.music.path, new_map),
-                              steps=steps, segments=segments, cues=cues, plan=None)
-    report = RetimeReport(emap.how, emap, list(notes or []), changes)
-    if replan and (show.segments or show.plan):
-        from .plan import evaluate
-
-        if progress:
-            progress(0, 2)
-        before = evaluate(show, fps=fps).warnings if show.segments else []
-        if progress:
-            progress(1, 2)
-        plan = evaluate(out, fps=fps)
-        if progress:
-            progress(2, 2)
-        out = dataclasses.replace(out, plan=_stored_plan(plan))
-        report.new_warnings = _new_warnings(before, plan.warnings, emap)
-        report.planned = True
-    return out, report
+    return segments
 
 
 def _marker_changes(old: TempoMap, new: TempoMap, emap: EditMap) -> list[Change]:
