@@ -812,80 +812,12 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
                    song: np.ndarray, targets: np.ndarray | None, runs: list[Run], placement: dict,
                    variation: dict) -> dict:
     """The report entry of one dancer: per measure clips, costs, residuals, skate and beat alignment."""
-    mpu, up = lib.metres_per_unit, lib.up
-    summary = metrics.summarize(motion, song, metres_per_unit=mpu, up=up, targets=targets)
-    # the sources as the dancers use them: each clip retimed to this song's measure length
-    per_measure_frames = float(np.mean(np.diff(song)))
-    index = lib.clip_index
-    # every clip danced: the sequenced ones, the variations mixed into them and those lending an upper body
-    used = sorted({p.clip for p in pieces if p.clip >= 0} | {index[c] for p in pieces for c in (p.blend or {})}
-                  | {index[p.upper] for p in pieces if p.upper})
-    src_speed, src_change, src_raw, src_frames = [], [], [], []
-    for c in used:
-        key = (c, round(per_measure_frames, 3))
-        if key not in lib.source_measures:  # the same clips serve many dancers: measure each once
-            m = lib.retimed(c, per_measure_frames)
-            fk = forward_kinematics(m)
-            sk = metrics.foot_skate(m, metres_per_unit=mpu, up=up, pose=fk)
-            lib.source_measures[key] = (sk.speed_cm_s[sk.grounded], metrics.frame_change(fk.positions, mpu),
-                                        _recorded_change(lib, c))
-        speed, change, raw = lib.source_measures[key]
-        src_speed.append(speed)
-        src_change.append(change)
-        src_raw.append(raw)
-        b = lib.bounds(c)
-        src_frames.append((b[-1] - b[0]) / (len(b) - 1))
-    speeds = np.concatenate(src_speed) if src_speed else np.zeros(0)
-    change = np.concatenate(src_change) if src_change else np.zeros(0)
-    raw = np.concatenate(src_raw) if src_raw else np.zeros(0)
-    src_skate = float(np.median(speeds)) if speeds.size else None
-    src_skate_p95 = float(np.percentile(speeds, 95)) if speeds.size else None
-    src_sliding = float(np.mean(speeds > metrics.SLIDE_CM_S)) if speeds.size else None
-    src_p95 = float(np.percentile(change, 95)) if change.size else None
-    raw_p95 = float(np.percentile(raw, 95)) if raw.size else None
-    lengths = [f for f in src_frames if f]
-    speed_factor = float(np.mean(lengths)) / per_measure_frames if lengths and per_measure_frames > 0 else None
+    summary = metrics.summarize(motion, song, metres_per_unit=lib.metres_per_unit, up=lib.up, targets=targets)
+    src = _source_figures(lib, pieces, float(np.mean(np.diff(song))))
     alignment = {p.first: (shown, start) for p, shown, start in clip_rows}
-    measures = []
-    m_skate = summary["foot_skate_per_measure_cm_s"]
     limited = {x["measure"]: x for x in placement.get("limited", [])}
-    clips = lib.graph.clips
-    for p in pieces:
-        for k in range(p.measures):
-            n = p.first + k  # 1-based song measure
-            row: dict = {"measure": n}
-            if p.clip >= 0:
-                row["step"] = clips[p.clip].step
-                row["clip"] = clips[p.clip].id
-                row["clip_measure"] = k + 1
-                if p.blend:
-                    row["blend"] = p.blend  # locomotion variations mixed (clip id -> weight)
-                if p.upper:
-                    row["upper_body_from"] = p.upper
-                if p.travel_off is not None:  # what following had to add to the clip's own travel
-                    row["travel_correction_m"] = p.travel_off[k]
-                if k == 0:
-                    row["transition_cost"] = p.cost
-                    shown, start = alignment[p.first]
-                    row["clip_start_frame"] = shown
-                    row["measure_start_frame"] = start
-                    row["beat_alignment_frames"] = float(metrics.alignment_frames([round(shown)], [start])[0])
-            else:
-                row["step"] = None
-                row["clip"] = "hold"
-            row["foot_skate_cm_s"] = m_skate[n - 1]
-            row["foot_skate"] = summary["foot_skate_per_measure"][n - 1]
-            if "path_error_m" in summary:
-                row["path_residual_m"] = summary["path_error_m"][n]
-                row["facing_residual_deg"] = summary["facing_error_deg"][n]
-            if n in limited:
-                row["limited"] = limited[n]["message"]
-            row["followed"] = bool(targets is not None and placement.get("following") and n not in limited
-                                   and row.get("path_residual_m", 0.0) <= FOLLOWED_RESIDUAL_M
-                                   and row["foot_skate"]["p95_cm_s"] <= metrics.FOLLOWED_P95_CM_S)
-            if n >= 2:  # the join into this measure, at its first boundary
-                row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 2]
-            measures.append(row)
+    measures = [_measure_row(p, k, lib, alignment, summary, limited, targets, placement)
+                for p in pieces for k in range(p.measures)]
     joins = np.asarray(summary["join_discontinuity_m"])
     aligns = [abs(r["beat_alignment_frames"]) for r in measures if "beat_alignment_frames" in r]
     return {
@@ -899,15 +831,15 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         "foot_skate_p95_cm_s": summary["foot_skate_p95_cm_s"],
         "sliding_share": summary["sliding_share"],
         "foot_skate_definition": summary["foot_skate_definition"],
-        "source_foot_skate_cm_s": src_skate,
-        "source_foot_skate_p95_cm_s": src_skate_p95,
-        "source_sliding_share": src_sliding,
+        "source_foot_skate_cm_s": src["skate"],
+        "source_foot_skate_p95_cm_s": src["skate_p95"],
+        "source_sliding_share": src["sliding"],
         "root_speed_p999_m_s": summary["root_speed_p999_m_s"],
         "followed_measures": sum(1 for r in measures if r["followed"]),
         "warnings": [w.to_json() for w in _measure_warnings(dancer, measures, limited, targets)],
-        "source_change_p95_m": src_p95,
-        "source_change_p95_as_recorded_m": raw_p95,
-        "source_speed_factor": speed_factor,
+        "source_change_p95_m": src["change_p95"],
+        "source_change_p95_as_recorded_m": src["raw_p95"],
+        "source_speed_factor": src["speed_factor"],
         "join_discontinuity_max_m": float(joins.max()) if joins.size else 0.0,
         "max_root_speed_m_s": summary["max_root_speed_m_s"],
         "path_error_max_m": summary.get("path_error_max_m"),
@@ -915,6 +847,89 @@ def _dancer_report(dancer: str, motion: Motion, pieces: list[_Piece], clip_rows:
         "total_transition_cost": float(sum(p.cost for p in pieces if p.cost is not None)),
         "measures": measures,
     }
+
+
+def _source_measures(lib: LibraryData, c: int, per_measure_frames: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip ``c`` as the dancers use it, retimed to ``per_measure_frames``: its grounded feet's speeds (cm/s),
+    its frame changes (m), and its frame changes as recorded (m); measured once per library and length."""
+    key = (c, round(per_measure_frames, 3))
+    if key not in lib.source_measures:  # the same clips serve many dancers: measure each once
+        m = lib.retimed(c, per_measure_frames)
+        fk = forward_kinematics(m)
+        sk = metrics.foot_skate(m, metres_per_unit=lib.metres_per_unit, up=lib.up, pose=fk)
+        change = metrics.frame_change(fk.positions, lib.metres_per_unit)
+        lib.source_measures[key] = (sk.speed_cm_s[sk.grounded], change, _recorded_change(lib, c))
+    return lib.source_measures[key]
+
+
+def _source_figures(lib: LibraryData, pieces: list[_Piece], per_measure_frames: float) -> dict[str, float | None]:
+    """The sources as the dancers use them (each clip retimed to this song's measure length), over every clip
+    danced: grounded feet's median and p95 speed (cm/s) and sliding share, frame change p95 retimed and as
+    recorded (m), and how much faster the song's measures are than the clips' (None where nothing is danced)."""
+    index = lib.clip_index
+    # every clip danced: the sequenced ones, the variations mixed into them and those lending an upper body
+    used = sorted({p.clip for p in pieces if p.clip >= 0} | {index[c] for p in pieces for c in (p.blend or {})}
+                  | {index[p.upper] for p in pieces if p.upper})
+    measured = [_source_measures(lib, c, per_measure_frames) for c in used]
+    speeds, change, raw = (np.concatenate([m[i] for m in measured]) if measured else np.zeros(0) for i in range(3))
+    per_clip = [(b[-1] - b[0]) / (len(b) - 1) for b in map(lib.bounds, used)]  # frames per measure as recorded
+    lengths = [f for f in per_clip if f]
+    return {
+        "skate": float(np.median(speeds)) if speeds.size else None,
+        "skate_p95": float(np.percentile(speeds, 95)) if speeds.size else None,
+        "sliding": float(np.mean(speeds > metrics.SLIDE_CM_S)) if speeds.size else None,
+        "change_p95": float(np.percentile(change, 95)) if change.size else None,
+        "raw_p95": float(np.percentile(raw, 95)) if raw.size else None,
+        "speed_factor": (float(np.mean(lengths)) / per_measure_frames if lengths and per_measure_frames > 0
+                         else None),
+    }
+
+
+def _measure_row(p: _Piece, k: int, lib: LibraryData, alignment: dict[int, tuple[float, float]], summary: dict,
+                 limited: dict[int, dict], targets: np.ndarray | None, placement: dict) -> dict:
+    """The report row of measure ``k`` (0-based) of piece ``p``: what is danced there, its skate, residuals and
+    join, and whether it was followed."""
+    n = p.first + k  # 1-based song measure
+    row: dict = {"measure": n}
+    if p.clip >= 0:
+        row.update(_clip_fields(p, k, lib, alignment))
+    else:
+        row["step"] = None
+        row["clip"] = "hold"
+    row["foot_skate_cm_s"] = summary["foot_skate_per_measure_cm_s"][n - 1]
+    row["foot_skate"] = summary["foot_skate_per_measure"][n - 1]
+    if "path_error_m" in summary:
+        row["path_residual_m"] = summary["path_error_m"][n]
+        row["facing_residual_deg"] = summary["facing_error_deg"][n]
+    if n in limited:
+        row["limited"] = limited[n]["message"]
+    row["followed"] = bool(targets is not None and placement.get("following") and n not in limited
+                           and row.get("path_residual_m", 0.0) <= FOLLOWED_RESIDUAL_M
+                           and row["foot_skate"]["p95_cm_s"] <= metrics.FOLLOWED_P95_CM_S)
+    if n >= 2:  # the join into this measure, at its first boundary
+        row["join_discontinuity_m"] = summary["join_discontinuity_m"][n - 2]
+    return row
+
+
+def _clip_fields(p: _Piece, k: int, lib: LibraryData, alignment: dict[int, tuple[float, float]]) -> dict:
+    """The clip danced in measure ``k`` of piece ``p``: step, clip and its measure, blend, upper body, travel
+    correction; at its first measure also the transition cost and where the clip starts (frames)."""
+    clip = lib.graph.clips[p.clip]
+    row: dict = {"step": clip.step, "clip": clip.id, "clip_measure": k + 1}
+    if p.blend:
+        row["blend"] = p.blend  # locomotion variations mixed (clip id -> weight)
+    if p.upper:
+        row["upper_body_from"] = p.upper
+    if p.travel_off is not None:  # what following had to add to the clip's own travel
+        row["travel_correction_m"] = p.travel_off[k]
+    if k == 0:
+        row["transition_cost"] = p.cost
+        shown, start = alignment[p.first]
+        row["clip_start_frame"] = shown
+        row["measure_start_frame"] = start
+        row["beat_alignment_frames"] = float(metrics.alignment_frames([round(shown)], [start])[0])
+    return row
 
 
 def _direction(fwd: float, left: float) -> str:
@@ -1025,19 +1040,26 @@ def _reuse_freed_memory() -> None:
 _POOL_LIMITS: object = None
 
 
-def _pool_dancer(task: tuple) -> tuple[Motion | None, dict, list[DancerFeedback]]:
+def _pool_dancer(task: tuple) -> tuple[Motion | _Sunk | None, dict, list[DancerFeedback]]:
     """One dancer in a worker process (the library and the sink come from the parent by fork)."""
-    d, runs, song, targets, seed, vary, plant, blend, meters = task
     assert _POOL_LIB is not None
-    return _sunk(d, synthesize_dancer(d, runs, _POOL_LIB, song, targets, _rng(seed, d), vary=vary, plant=plant,
-                                      cache=_POOL_WALKS, blend=blend, meters=meters), _POOL_SINK)
+    return _dancer_task(task, _POOL_LIB, _POOL_WALKS, _POOL_SINK)
+
+
+def _dancer_task(task: tuple, lib: LibraryData, walks: dict, sink: Callable[[str, Motion], object] | None
+                 ) -> tuple[Motion | _Sunk | None, dict, list[DancerFeedback]]:
+    """One dancer's :func:`synthesize_dancer` from its task tuple (as :func:`synthesize` makes them), its motion
+    handed to ``sink``; ``walks`` caches joined walks between the dancers of one process."""
+    d, runs, song, targets, seed, vary, plant, blend, meters = task
+    return _sunk(d, synthesize_dancer(d, runs, lib, song, targets, _rng(seed, d), vary=vary, plant=plant,
+                                      cache=walks, blend=blend, meters=meters), sink)
 
 
 _POOL_SINK: Callable[[str, Motion], object] | None = None
 
 
 def _sunk(dancer: str, done: tuple[Motion | None, dict, list[DancerFeedback]],
-          sink: Callable[[str, Motion], object] | None) -> tuple[Motion | object | None, dict, list[DancerFeedback]]:
+          sink: Callable[[str, Motion], object] | None) -> tuple[Motion | _Sunk | None, dict, list[DancerFeedback]]:
     """``done`` with its motion handed to ``sink`` and replaced by the sink's return value (wrapped in _Sunk)."""
     motion, rep, fb = done
     if sink is None or motion is None:
@@ -1078,69 +1100,25 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
     exactly are in ``feedback`` and get no motion.
     """
     say = progress or (lambda _msg: None)
-    known = show.dancer_ids
-    chosen = list(known) if dancers is None else list(dancers)
-    for d in chosen:
-        if d not in known:
-            near = difflib.get_close_matches(d, known, n=3, cutoff=0.0)
-            raise SynthesisError(f"no dancer {d!r} in the show; nearest: {', '.join(map(repr, near))}")
+    chosen = _chosen_dancers(show, dancers)
     tm = show.music.tempo_map
     song_measures = tm.measure_count
     lib = lib_data or load_library(library)
     say(f"library: {len(lib.graph.clips)} clips, {int(np.isfinite(lib.graph.cost).sum())} joins, "
         f"{lib.fps:g} fps")
     check_steps(show, lib.graph)
-    runs = {d: dancer_runs(show, d, song_measures) for d in chosen}
-    missing = [d for d in chosen if not runs[d]]
-    if missing:
-        raise SynthesisError(f"{', '.join(missing)} {'has' if len(missing) == 1 else 'have'} no steps in show.steps "
-                             "(for the dancer or a group of theirs); add e.g. {\"group\": \"all\", \"step\": \"NAME\", "
-                             f"\"start_measure\": 1, \"measures\": {song_measures}}}")
+    runs = _runs_of(show, chosen, song_measures)
     song = metrics.song_boundaries(tm, lib.fps)
-    motions: dict[str, Motion] = {}
-    feedback: list[DancerFeedback] = []
-    per: dict[str, dict] = {}
     meters = [meter_text(tm.meter_at_measure(m)) for m in range(1, song_measures + 1)]
     tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend, meters)
              for d in chosen]
-    sunk: dict[str, object] = {}
-    warnings: list[MeasureWarning] = []
-
-    def collect(i: int, d: str, got: tuple) -> None:  # as each dancer is done, so progress is live
-        motion, rep, fb = got
-        per[d] = rep
-        feedback.extend(fb)
-        warnings.extend(MeasureWarning(w["dancer"], w["measures"][0], w["measures"][1], w["kind"], w["message"],
-                                       w["record"]) for w in rep.get("warnings", []))
-        if motion is not None:
-            if isinstance(motion, _Sunk):
-                sunk[d] = motion.value
-            else:
-                motions[d] = motion
-            worst = max(rep["measures"], key=lambda r: r["foot_skate"]["p95_cm_s"])
-            say(f"[{i + 1}/{len(chosen)}] {d}: {rep['frames']} frames, grounded feet {rep['foot_skate_cm_s']:.1f} "
-                f"cm/s median, {rep['foot_skate_p95_cm_s']:.1f} p95 (sources as danced {rep['source_foot_skate_cm_s']:.1f}"
-                f", {rep['source_foot_skate_p95_cm_s']:.1f}); worst measure {worst['measure']} at "
-                f"{worst['foot_skate']['p95_cm_s']:.1f} p95; {rep['followed_measures']}/{len(rep['measures'])} measures "
-                f"followed; worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
-        else:
-            say(f"[{i + 1}/{len(chosen)}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")
-
+    done = _Collected(say, len(chosen))
     if workers > 1 and len(chosen) > 1:
-        global _POOL_LIB, _POOL_SINK
-        _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
-        try:
-            with ProcessPoolExecutor(min(workers, len(chosen)), mp_context=mp.get_context("fork"),
-                                     initializer=_pool_init) as pool:
-                for i, (d, got) in enumerate(zip(chosen, pool.map(_pool_dancer, tasks), strict=True)):
-                    collect(i, d, got)
-        finally:
-            _POOL_LIB, _POOL_SINK = None, None
+        _in_workers(tasks, lib, sink, workers, done)
     else:
         walks: dict = {}
         for i, t in enumerate(tasks):
-            collect(i, t[0], _sunk(t[0], synthesize_dancer(t[0], t[1], lib, t[2], t[3], _rng(seed, t[0]), vary=vary,
-                                                           plant=plant, cache=walks, blend=blend, meters=meters), sink))
+            done.add(i, t[0], _dancer_task(t, lib, walks, sink))
     report = {
         "version": 1,
         "song": {"measures": song_measures, "first_downbeat_s": float(tm.measure_start_s(1)),
@@ -1150,8 +1128,78 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
         "seed": int(seed),
         "holds": "measures without a step hold the previous step's last pose (before the first step, its first pose) "
                  "with its feet planted; a hold the plan moves further than planted feet allow is named in warnings",
-        "dancers": per,
-        "feedback": [f.to_json() for f in feedback],
-        "warnings": [w.to_json() for w in warnings],
+        "dancers": done.per,
+        "feedback": [f.to_json() for f in done.feedback],
+        "warnings": [w.to_json() for w in done.warnings],
     }
-    return Synthesis(motions, report, feedback, sunk, warnings)
+    return Synthesis(done.motions, report, done.feedback, done.sunk, done.warnings)
+
+
+def _chosen_dancers(show: Show, dancers: Sequence[str] | None) -> list[str]:
+    """The dancers to synthesize (default: all of the show's); SynthesisError naming the nearest for an unknown one."""
+    known = show.dancer_ids
+    chosen = list(known) if dancers is None else list(dancers)
+    for d in chosen:
+        if d not in known:
+            near = difflib.get_close_matches(d, known, n=3, cutoff=0.0)
+            raise SynthesisError(f"no dancer {d!r} in the show; nearest: {', '.join(map(repr, near))}")
+    return chosen
+
+
+def _runs_of(show: Show, chosen: list[str], song_measures: int) -> dict[str, list[Run]]:
+    """Each chosen dancer's runs of steps (:func:`dancer_runs`); SynthesisError for dancers without any."""
+    runs = {d: dancer_runs(show, d, song_measures) for d in chosen}
+    missing = [d for d in chosen if not runs[d]]
+    if missing:
+        raise SynthesisError(f"{', '.join(missing)} {'has' if len(missing) == 1 else 'have'} no steps in show.steps "
+                             "(for the dancer or a group of theirs); add e.g. {\"group\": \"all\", \"step\": \"NAME\", "
+                             f"\"start_measure\": 1, \"measures\": {song_measures}}}")
+    return runs
+
+
+def _in_workers(tasks: list[tuple], lib: LibraryData, sink: Callable[[str, Motion], object] | None, workers: int,
+                done: _Collected) -> None:
+    """The dancers' ``tasks`` in ``workers`` forked processes, each result handed to ``done`` in dancer order."""
+    global _POOL_LIB, _POOL_SINK
+    _POOL_LIB, _POOL_SINK = lib, sink  # forked workers inherit both: the clips are not pickled per task
+    try:
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=mp.get_context("fork"),
+                                 initializer=_pool_init) as pool:
+            for i, (t, got) in enumerate(zip(tasks, pool.map(_pool_dancer, tasks), strict=True)):
+                done.add(i, t[0], got)
+    finally:
+        _POOL_LIB, _POOL_SINK = None, None
+
+
+class _Collected:
+    """The dancers synthesized so far: motions (or what the sink returned), report entries, feedback and
+    warnings; :meth:`add` takes each dancer as it is done, so ``say`` reports progress live."""
+
+    def __init__(self, say: Callable[[str], None], total: int) -> None:
+        self.say, self.total = say, total
+        self.motions: dict[str, Motion] = {}
+        self.sunk: dict[str, object] = {}
+        self.per: dict[str, dict] = {}
+        self.feedback: list[DancerFeedback] = []
+        self.warnings: list[MeasureWarning] = []
+
+    def add(self, i: int, d: str, got: tuple[Motion | _Sunk | None, dict, list[DancerFeedback]]) -> None:
+        """Dancer ``d`` (number ``i`` from 0) done: ``got`` as :func:`_sunk` returns it."""
+        motion, rep, fb = got
+        self.per[d] = rep
+        self.feedback.extend(fb)
+        self.warnings.extend(MeasureWarning(w["dancer"], w["measures"][0], w["measures"][1], w["kind"], w["message"],
+                                            w["record"]) for w in rep.get("warnings", []))
+        if motion is None:
+            self.say(f"[{i + 1}/{self.total}] {d}: cannot be danced exactly: {fb[0].feedback.summary}")
+            return
+        if isinstance(motion, _Sunk):
+            self.sunk[d] = motion.value
+        else:
+            self.motions[d] = motion
+        worst = max(rep["measures"], key=lambda r: r["foot_skate"]["p95_cm_s"])
+        self.say(f"[{i + 1}/{self.total}] {d}: {rep['frames']} frames, grounded feet {rep['foot_skate_cm_s']:.1f} "
+                 f"cm/s median, {rep['foot_skate_p95_cm_s']:.1f} p95 (sources as danced "
+                 f"{rep['source_foot_skate_cm_s']:.1f}, {rep['source_foot_skate_p95_cm_s']:.1f}); worst measure "
+                 f"{worst['measure']} at {worst['foot_skate']['p95_cm_s']:.1f} p95; {rep['followed_measures']}/"
+                 f"{len(rep['measures'])} measures followed; worst join {rep['join_discontinuity_max_m'] * 100:.1f} cm")
