@@ -16,9 +16,14 @@ vectorised over frames and dancer pairs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..show.document import Wing
 
 CONTACT_SLACK = 1e-3  # metres: overlaps under a millimetre are rounding, not contact
 
@@ -56,7 +61,7 @@ class Warning:
                    str(d["message"]))
 
 
-def in_wings(pos: np.ndarray, wings: list) -> np.ndarray:
+def in_wings(pos: np.ndarray, wings: Sequence[Wing]) -> np.ndarray:
     """Whether positions (..., 2) lie inside any wing rectangle (objects with x, y, width, depth)."""
     out = np.zeros(pos.shape[:-1], dtype=bool)
     for w in wings:
@@ -76,7 +81,7 @@ def check(
     frame_measure: np.ndarray,
     width: float,
     depth: float,
-    wings: list,
+    wings: list[Wing],
     radius: np.ndarray,
     speed_limit: np.ndarray,
     limits: Limits = Limits(),
@@ -85,37 +90,12 @@ def check(
 
     ``speed_limit`` (F, n) m/s is the limit in force for each dancer at each frame.
     """
-    F, n = positions.shape[:2]
-    out: list[Warning] = []
+    n = positions.shape[1]
     stage = on_stage(positions, width, depth)
     wing = in_wings(positions, wings)
-    dt = np.diff(times)
-    step = np.hypot(*np.diff(positions, axis=0).transpose(2, 0, 1))  # (F-1, n)
-    speed = np.where(dt[:, None] > 1e-4, step / np.maximum(dt, 1e-4)[:, None], 0.0)
-    # A step counts for the measure it ends in; only steps touching the stage count.
-    seen = stage[1:] | stage[:-1]
-    m_step = frame_measure[1:]
-    over = (speed > speed_limit[1:] + 1e-6) & seen
-    for key, vals in _worst(over, speed, m_step, n):
-        m, i = key
-        lim = float(speed_limit[1:][over[:, i] & (m_step == m), i].min())
-        out.append(Warning("speed", dancers[i], m, vals, lim,
-                           f"{dancers[i]} must travel at {vals:.2f} m/s in measure {m}, over the {lim:.2f} m/s limit"))
-    # Off stage, not in a wing.
-    off = ~stage & ~wing
-    dist_out = np.maximum.reduce([np.abs(positions[..., 0]) - width / 2, -positions[..., 1],
-                                  positions[..., 1] - depth, np.zeros((F, n))])
-    for (m, i), v in _worst(off, dist_out, frame_measure, n):
-        out.append(Warning("off_stage", dancers[i], m, v, 0.0,
-                           f"{dancers[i]} is {v:.2f} m off the stage in measure {m}, not in a wing"))
-    # Entrances and exits: a change between on stage and off stage must happen next to a wing.
-    change = stage[1:] != stage[:-1]
-    offside = np.where(stage[1:], wing[:-1], wing[1:])  # the off-stage end of the step
-    bad = change & ~offside
-    for (m, i), _ in _worst(bad, np.ones((F - 1, n)), m_step, n):
-        what = "enters" if bool(stage[1:][bad[:, i] & (m_step == m), i][0]) else "leaves"
-        out.append(Warning("wing", dancers[i], m, 1.0, 0.0,
-                           f"{dancers[i]} {what} the stage in measure {m} away from any wing"))
+    out = _speed_warnings(dancers, times, positions, frame_measure, stage, speed_limit)
+    out += _off_stage_warnings(dancers, positions, frame_measure, width, depth, stage, wing)
+    out += _wing_warnings(dancers, frame_measure, stage, wing)
     # Pairs: collisions and near-misses, among dancers on stage.
     if n > 1:
         out.extend(_pairs(dancers, times, positions, stage, frame_measure, radius, limits))
@@ -123,7 +103,55 @@ def check(
     return out
 
 
-def _worst(mask: np.ndarray, value: np.ndarray, measure: np.ndarray, n: int):
+def _speed_warnings(dancers: list[str], times: np.ndarray, positions: np.ndarray, frame_measure: np.ndarray,
+                    stage: np.ndarray, speed_limit: np.ndarray) -> list[Warning]:
+    """The fastest travel (m/s) of each dancer in each measure where it goes over ``speed_limit`` (F, n)."""
+    n = positions.shape[1]
+    dt = np.diff(times)
+    step = np.hypot(*np.diff(positions, axis=0).transpose(2, 0, 1))  # (F-1, n)
+    speed = np.where(dt[:, None] > 1e-4, step / np.maximum(dt, 1e-4)[:, None], 0.0)
+    # A step counts for the measure it ends in; only steps touching the stage count.
+    seen = stage[1:] | stage[:-1]
+    m_step = frame_measure[1:]
+    over = (speed > speed_limit[1:] + 1e-6) & seen
+    out = []
+    for key, vals in _worst(over, speed, m_step, n):
+        m, i = key
+        lim = float(speed_limit[1:][over[:, i] & (m_step == m), i].min())
+        out.append(Warning("speed", dancers[i], m, vals, lim,
+                           f"{dancers[i]} must travel at {vals:.2f} m/s in measure {m}, over the {lim:.2f} m/s limit"))
+    return out
+
+
+def _off_stage_warnings(dancers: list[str], positions: np.ndarray, frame_measure: np.ndarray, width: float,
+                        depth: float, stage: np.ndarray, wing: np.ndarray) -> list[Warning]:
+    """How far (m) each dancer is off the stage, and not in a wing, at worst in each measure."""
+    F, n = positions.shape[:2]
+    off = ~stage & ~wing
+    dist_out = np.maximum.reduce([np.abs(positions[..., 0]) - width / 2, -positions[..., 1],
+                                  positions[..., 1] - depth, np.zeros((F, n))])
+    return [Warning("off_stage", dancers[i], m, v, 0.0,
+                    f"{dancers[i]} is {v:.2f} m off the stage in measure {m}, not in a wing")
+            for (m, i), v in _worst(off, dist_out, frame_measure, n)]
+
+
+def _wing_warnings(dancers: list[str], frame_measure: np.ndarray, stage: np.ndarray,
+                   wing: np.ndarray) -> list[Warning]:
+    """Entrances and exits: a change between on stage and off stage must happen next to a wing."""
+    F, n = stage.shape
+    m_step = frame_measure[1:]
+    change = stage[1:] != stage[:-1]
+    offside = np.where(stage[1:], wing[:-1], wing[1:])  # the off-stage end of the step
+    bad = change & ~offside
+    out = []
+    for (m, i), _ in _worst(bad, np.ones((F - 1, n)), m_step, n):
+        what = "enters" if bool(stage[1:][bad[:, i] & (m_step == m), i][0]) else "leaves"
+        out.append(Warning("wing", dancers[i], m, 1.0, 0.0,
+                           f"{dancers[i]} {what} the stage in measure {m} away from any wing"))
+    return out
+
+
+def _worst(mask: np.ndarray, value: np.ndarray, measure: np.ndarray, n: int) -> list[tuple[tuple[int, int], float]]:
     """(measure, dancer) -> the largest value where ``mask`` holds, over (frames, dancers) arrays."""
     f, i = np.nonzero(mask)
     if len(f) == 0:
@@ -157,7 +185,8 @@ def _episodes(mask: np.ndarray, value: np.ndarray, other: np.ndarray) -> list[tu
     return [(int(b // (F + 1)), int(b % (F + 1)), float(x), float(y)) for b, x, y in zip(best, lo, hi, strict=True)]
 
 
-def _pairs(dancers, times, positions, stage, frame_measure, radius, limits: Limits) -> list[Warning]:
+def _pairs(dancers: list[str], times: np.ndarray, positions: np.ndarray, stage: np.ndarray, frame_measure: np.ndarray,
+           radius: np.ndarray, limits: Limits) -> list[Warning]:
     """One warning per collision or near-miss episode of a pair, at the measure of its closest moment.
 
     A near-miss episode is a stretch where the pair is within the clearance limit and, at
@@ -194,4 +223,5 @@ def _pairs(dancers, times, positions, stage, frame_measure, radius, limits: Limi
 
 
 def _near_text(i: str, j: str, m: int, v: float, limits: Limits) -> str:
+    """The sentence of a near-miss of dancers ``i`` and ``j`` in measure ``m``, ``v`` metres apart."""
     return f"{i} passes {j} in measure {m} with {v:.2f} m between them (under {limits.near_miss:.2f} m)"

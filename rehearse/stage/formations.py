@@ -308,7 +308,8 @@ def _area_at(f: Formation, count: int, spacing: float) -> np.ndarray:
         # Anchor the lattice on the centre or half a spacing off it, whichever gives the most
         # compact block for this count (8 dancers: a 4 x 2 block, not a 3 x 3 missing one).
         # Balanced first (the block's centre on the shape's), then the smallest reach, then the tightest.
-        best, score = None, (np.inf,)
+        best: np.ndarray | None = None
+        score: tuple[float, ...] = (np.inf,)  # sorts after every real score
         c = f.shape.centroid()
         for shift in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)):
             cand = _lattice(f, spacing, shift=shift)[:count]

@@ -92,7 +92,8 @@ def match(
 
 
 def _lsa(w: np.ndarray, ok: np.ndarray, where: str) -> np.ndarray:
-    from scipy.optimize import linear_sum_assignment
+    """The mark (column) of each dancer (row) of minimal total cost ``w`` among the ``ok`` pairs."""
+    from scipy.optimize import linear_sum_assignment  # lazy: scipy.optimize costs ~0.5 s at import
 
     cost = np.where(ok, w, _FORBIDDEN)
     rows, cols = linear_sum_assignment(cost)
@@ -105,6 +106,7 @@ def _lsa(w: np.ndarray, ok: np.ndarray, where: str) -> np.ndarray:
 
 def _perfect(mask: np.ndarray) -> bool:
     """Whether the bipartite graph ``mask`` has a perfect matching (Hopcroft-Karp)."""
+    # lazy: scipy.sparse.csgraph costs ~0.5 s at import
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import maximum_bipartite_matching
 

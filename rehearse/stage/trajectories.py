@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..motion.rotations import wrap_deg
+from ..show.model import Facing
 from ..show.model import rotation as _rotation
 from .avoidance import smoothstep
 from .errors import StageError
@@ -67,7 +68,7 @@ def group_along_path(
     times: np.ndarray,
     orient: str = "translate",
     spline: bool = False,
-    facing_mode: object = "keep",
+    facing_mode: Facing | None = "keep",
     where: str = "",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (F, n, 2) m and facing (F, n) deg of a group whose centre follows ``path`` over ``times`` (F,) s.
@@ -89,23 +90,12 @@ def group_along_path(
     curve = catmull_rom(path) if spline else path
     total = float(np.hypot(*np.diff(curve, axis=0).T).sum()) if len(curve) > 1 else 0.0
     u = (times - times[0]) / max(times[-1] - times[0], 1e-9)
-    s = smoothstep(u) * total
-    c, tan = _along(curve, s)
+    c, tan = _along(curve, smoothstep(u) * total)
     offsets = positions - centre
     F, n = len(times), len(positions)
     travel = vector_to_bearing(tan)  # (F,)
     if orient == "rotate":
-        turn = np.unwrap(np.radians(travel))
-        turn = np.degrees(turn - turn[0])
-        # A block turns its corners over about a second, not in one frame: smooth the heading
-        # (sigma 0.5 s) on a uniform clock, since samples at measure ends are unevenly spaced.
-        from scipy.ndimage import gaussian_filter1d
-
-        if F > 2 and times[-1] > times[0]:
-            clock = np.linspace(times[0], times[-1], max(3, int((times[-1] - times[0]) * 60) + 1))
-            even = gaussian_filter1d(np.interp(clock, times, turn), 0.5 * 60, mode="nearest")
-            turn = np.interp(times, clock, even)
-            turn -= turn[0]
+        turn = _turn(travel, times)
         rot = np.stack([_rotation(a) for a in turn])  # (F, 2, 2)
         pos = c[:, None, :] + np.einsum("fij,nj->fni", rot, offsets)
     else:
@@ -121,7 +111,24 @@ def group_along_path(
     return pos, fac
 
 
-def fixed_facing(mode: object, pos: np.ndarray, where: str = "") -> np.ndarray:
+def _turn(travel: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """How far (deg, (F,)) a formation rotating with the path has turned since the start, ``travel`` the path's
+    bearing (F,) at ``times`` (F,) s."""
+    turn = np.unwrap(np.radians(travel))
+    turn = np.degrees(turn - turn[0])
+    # A block turns its corners over about a second, not in one frame: smooth the heading
+    # (sigma 0.5 s) on a uniform clock, since samples at measure ends are unevenly spaced.
+    from scipy.ndimage import gaussian_filter1d  # lazy: scipy.ndimage costs ~0.5 s at import
+
+    if len(times) > 2 and times[-1] > times[0]:
+        clock = np.linspace(times[0], times[-1], max(3, int((times[-1] - times[0]) * 60) + 1))
+        even = gaussian_filter1d(np.interp(clock, times, turn), 0.5 * 60, mode="nearest")
+        turn = np.interp(times, clock, even)
+        turn -= turn[0]
+    return turn
+
+
+def fixed_facing(mode: Facing | None, pos: np.ndarray, where: str = "") -> np.ndarray:
     """Facing (F, n) deg for ``"audience"``, a bearing, or ``{"towards": [x, y]}`` over positions (F, n, 2)."""
     F, n = pos.shape[:2]
     if mode == "audience":
