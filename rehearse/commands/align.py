@@ -18,6 +18,9 @@ import sys
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..music.alignment import align, aligned_tempo_file
+from ..music.formats import MIDI_SUFFIXES, is_audio_path
+from ..music.song import tempo_file_for
 from .streams import is_stdio, only_one_stdin, only_one_stdout, readable, write_bytes, writes
 
 log = logging.getLogger(__name__)
@@ -34,10 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..music.alignment import align, aligned_tempo_file
-    from ..music.formats import MIDI_SUFFIXES, is_audio_path
-    from ..music.song import tempo_file_for
-
     only_one_stdin(**{"SONG.wav": args.song, "SONG.mid": args.midi})
     only_one_stdout(**{"-o -": is_stdio(args.output) and not args.dry_run, "--json": args.json})
     if is_stdio(args.song) and not args.output and not args.dry_run:

@@ -19,6 +19,7 @@ import logging
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
 from .songopts import add_tempo_arguments, tempo_map_from_args
 from .streams import is_stdio, readable, write_bytes, writes
 
@@ -36,8 +37,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
-
     out = Path(args.output)
     suffix = f".{args.format}" if args.format else out.suffix.lower()
     if suffix == ".midi":

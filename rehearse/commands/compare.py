@@ -35,7 +35,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 
+from ..progress import progress
+from ..show.plan import StoredPlan
+from ..track.compare import CompareError, Track, estimate_offset, read_tracked_csv, tracked_on_show_clock
+from ..track.report import build_report, summary
 from .streams import is_stdio, load_show_arg, only_one_stdin, readable
 
 log = logging.getLogger(__name__)
@@ -60,13 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print compare.json's numbers on stdout (contract above)")
 
 
-def _offset(text: str | None, plan, tracked: dict, stamped: bool = False) -> tuple[float, str, str]:
+def _offset(text: str | None, plan: StoredPlan, tracked: dict[str, Track], stamped: bool = False) -> tuple[float, str, str]:
     """``--offset``: seconds, ``auto`` (estimated from the tracks and the show's ``plan``), or None (the rows'
     show-clock stamps when ``stamped``, else 0).  Returns (offset s, timing kind, the line that says it)."""
-    import math
-
-    from ..track.compare import CompareError, estimate_offset
-
     if text is None:
         if stamped:
             return 0.0, "stamps", "timing: the video's show-clock stamps"
@@ -85,9 +86,6 @@ def _offset(text: str | None, plan, tracked: dict, stamped: bool = False) -> tup
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..track.compare import CompareError, read_tracked_csv, tracked_on_show_clock
-    from ..track.report import build_report, summary
-
     for name, v in (("--tolerance", args.tolerance), ("--near", args.near), ("--max-gap", args.max_gap)):
         if not v > 0:
             raise CompareError(f"{name}: expected a positive number, got {v}")
@@ -98,8 +96,6 @@ def run(args: argparse.Namespace) -> int:
     name = "<stdin>" if is_stdio(args.show) else args.show
     if not show.plan:
         raise CompareError(f"{name}: no plan stored; run `rehearse plan {args.show} --write` first")
-    from ..progress import progress
-
     log.info(f"compare: reading {args.tracked}")
     with readable(args.tracked, ".csv") as path:
         tracked = read_tracked_csv(path)

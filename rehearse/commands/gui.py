@@ -34,10 +34,19 @@ a missing one is named with its Debian package instead of Qt's abort.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from ..errors import RehearseError
+from ..gui.qt_platform import platform_problem
 from .streams import FOLDER, STDIN_NAME, is_stdio, readable
+
+if TYPE_CHECKING:
+    from PySide6.QtWidgets import QApplication
+
+    from ..gui.window import MainWindow
 
 
 class GuiError(RehearseError):
@@ -63,29 +72,25 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, show_path: str | None) -> int:
     """The interface on the show at ``show_path`` (for ``-``, the temporary copy of stdin)."""
-    if args.show and not Path(show_path).is_file():
+    if args.show and (show_path is None or not Path(show_path).is_file()):
         raise GuiError(f"{args.show}: no such show file (make one with `rehearse show new`)")
     if args.library and not Path(args.library).is_dir():
         raise GuiError(f"{args.library}: no such step library folder")
-    import os
-    import sys
-
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
                                                  or os.environ.get("QT_QPA_PLATFORM")):
         raise GuiError("no display to open the window on (DISPLAY is not set); on a machine without one, "
                        "QT_QPA_PLATFORM=offscreen runs it invisibly")
-    from ..gui.qt_platform import platform_problem
-
     problem = platform_problem()  # Qt would abort the process (status 134) without saying what is missing
     if problem:
         raise GuiError(problem)
     try:
-        from PySide6.QtWidgets import QApplication
+        from PySide6.QtWidgets import QApplication  # lazy: Qt loads only once the display and its libraries are there
     except ImportError as exc:  # a broken Qt install: say what is missing, in one line
         raise GuiError(f"the interface needs PySide6 and pyqtgraph ({exc})") from None
-    from ..gui.window import MainWindow
+    from ..gui.window import MainWindow  # lazy: it imports Qt
 
-    app = QApplication.instance() or QApplication(["rehearse"])
+    # a running instance is the widgets' QApplication (instance() is typed as its QCoreApplication base)
+    app = cast("QApplication", QApplication.instance() or QApplication(["rehearse"]))
     app.setApplicationName("rehearse")
     win = MainWindow()
     if args.screenshot:  # nobody is there to answer: keep an autosave for later, warnings go to stderr
@@ -108,9 +113,9 @@ def _run(args: argparse.Namespace, show_path: str | None) -> int:
     return int(app.exec())
 
 
-def _screenshots(app, win, out: Path) -> int:
+def _screenshots(app: QApplication, win: MainWindow, out: Path) -> int:
     """Both modes' pictures from the display, one line each (path, size in pixels, platform); then quit."""
-    from ..gui.window import mode_pictures
+    from ..gui.window import mode_pictures  # lazy: it imports Qt
 
     try:
         shots = mode_pictures(win, out, from_screen=True)
@@ -119,7 +124,7 @@ def _screenshots(app, win, out: Path) -> int:
     finally:
         win.editor.undo.setClean()  # nothing was edited: close without the save question
         win.close()
-    from PySide6.QtGui import QImage
+    from PySide6.QtGui import QImage  # lazy: Qt, as above
 
     for path in shots:
         img = QImage(str(path))
