@@ -30,7 +30,7 @@ import copy
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -88,10 +88,10 @@ class StoredPlan:
         """The fixed-rate samples: dancers, times (F,) s, positions (F, n, 2) m, facing (F, n) deg.
 
         PlanError when the plan holds marks only."""
-        if not self.has_samples:
+        arr, fps = self.frames, self.fps
+        if arr is None or fps is None:  # not has_samples
             raise PlanError("plan: no fixed-rate samples stored; run `rehearse plan SHOW.json --write` first")
-        arr = self.frames
-        times = float(self.t0_s) + np.arange(arr.shape[1]) / float(self.fps)
+        times = float(self.t0_s) + np.arange(arr.shape[1]) / float(fps)
         return list(self.dancers), times, arr[:, :, :2].transpose(1, 0, 2), arr[:, :, 2].T
 
     def rows(self) -> dict[int, MeasureEnd]:
@@ -189,7 +189,8 @@ def _values(plan: StoredPlan) -> tuple:
     return tuple(getattr(plan, f) for f in _FIELDS)
 
 
-def _is_number(v: Any) -> bool:
+def _is_number(v: Any) -> TypeGuard[float]:
+    """Whether ``v`` is a finite JSON number (an int or a float, not a boolean)."""
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -222,7 +223,7 @@ def _frames(v: Any, dancers: list[str], path: str) -> np.ndarray:
     """(n, F, 3) float samples, read-only; every dancer has the same number of finite samples."""
     if not isinstance(v, dict):
         raise PlanError(f"{path}: expected an object of dancer -> samples")
-    rows = []
+    rows: list[np.ndarray] = []
     for k in dancers:
         if k not in v:
             raise PlanError(f"{path}.{k}: is missing (every dancer of the plan has samples)")

@@ -33,22 +33,26 @@ is where the dancer is at the end of measure m; measure 0 is the place before me
 
 from __future__ import annotations
 
+import enum
 import json
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import numpy as np
 
 from ..motion.rotations import wrap_deg
+from ..music.edits import align_measures as edit_alignment
 from ..music.timeline import TempoMap
-from .cues import FloorAction, number_key
+from .checks import check_references
+from .cues import Cue, FloorAction, number_key
+from .document import Group, Music, Show
 
 if TYPE_CHECKING:
     from ..music.edits import EditMap
-    from .document import Show
     from .model import StepEntry
+    from .plan import StoredPlan
 
 MARK_TOL_M = 0.05  # a mark that moved less is the same mark (stored plans keep millimetres)
 FACING_TOL_DEG = 10.0
@@ -133,9 +137,9 @@ class _CueFacts:
     label: str
     trigger: tuple  # (type, measure, beat, wait_s)
     actions: tuple[str, ...]
-    action_measures: tuple[int, ...]
+    action_measures: tuple[int | None, ...]  # None: a measure the song no longer has (read through a map)
     notes: str
-    item: Any = field(compare=False)
+    item: Cue = field(compare=False)
 
     def describe(self) -> str:
         typ, m, b, w = self.trigger
@@ -249,8 +253,6 @@ def align_measures(old: TempoMap, new: TempoMap) -> MeasureMap:
     or cut measures at the end of their section, as "add N measures to section X" does)."""
     if _measure_facts(old) == _measure_facts(new):
         return MeasureMap.identity(old.measure_count)
-    from ..music.edits import align_measures as edit_alignment
-
     return MeasureMap.from_edit_map(edit_alignment(old, new))  # EditError (one line) for songs past its limit
 
 
@@ -483,7 +485,7 @@ def _dancer_changes(old: Show, new: Show, dancer: str, mm: MeasureMap, om: Marks
             a, b = om.ends[o, io], nm.ends[n, jn]
             dist = float(np.hypot(*(b[:2] - a[:2])))
             turn = abs(float(wrap_deg(float(b[2]) - float(a[2]))))
-            data = {"old": [round(float(v), 3) for v in a], "new": [round(float(v), 3) for v in b]}
+            data: dict[str, Any] = {"old": [round(float(v), 3) for v in a], "new": [round(float(v), 3) for v in b]}
             if dist > MARK_TOL_M:
                 data["moved_m"] = round(dist, 3)
                 out.append(Change("mark", n, o, f"mark moved {dist:.2f} m {_direction(*(b[:2] - a[:2]))}: "
@@ -507,11 +509,11 @@ def _dancer_changes(old: Show, new: Show, dancer: str, mm: MeasureMap, om: Marks
         out.append(Change("step", a, mm.old(a), f"{_span(a, b)}: {text}",
                           {"measures": [a, b], "change": what, "old_step": _step_json(x), "new_step": _step_json(y)}))
     a, b = old.dancer(dancer), new.dancer(dancer)
-    what = [f"{k} {u!r} -> {v!r}" for k, u, v in (("name", a.name, b.name), ("colour", a.colour, b.colour)) if u != v]
-    what += [f"{k} {a.attributes.get(k)!r} -> {b.attributes.get(k)!r}"
-             for k in sorted(set(a.attributes) | set(b.attributes)) if a.attributes.get(k) != b.attributes.get(k)]
-    if what:
-        out.append(Change("dancer", None, None, "; ".join(what), {"fields": what}))
+    fields = [f"{k} {u!r} -> {v!r}" for k, u, v in (("name", a.name, b.name), ("colour", a.colour, b.colour)) if u != v]
+    fields += [f"{k} {a.attributes.get(k)!r} -> {b.attributes.get(k)!r}"
+               for k in sorted(set(a.attributes) | set(b.attributes)) if a.attributes.get(k) != b.attributes.get(k)]
+    if fields:
+        out.append(Change("dancer", None, None, "; ".join(fields), {"fields": fields}))
     go, gn = _memberships(old, dancer), _memberships(new, dancer)
     if go != gn:
         joined, left = sorted(gn - go), sorted(go - gn)
@@ -557,14 +559,15 @@ def cue_changes(old: Show, new: Show, mm: MeasureMap) -> list[CueChange]:
     out = []
     for key in sorted(set(a) | set(b)):
         x, y = a.get(key), b.get(key)
-        at = (y.trigger[1] if y.trigger[0] == "at" else None) if y else None
+        if y is None:  # then x is not: the key is one of theirs
+            if x is not None:
+                out.append(CueChange(x.number, "removed", x.label, None, x.describe(), None,
+                                     f"cue {x.number} '{x.label}' removed (was {x.describe()})"))
+            continue
+        at = y.trigger[1] if y.trigger[0] == "at" else None
         if x is None:
             out.append(CueChange(y.number, "added", y.label, at, None, y.describe(),
                                  f"cue {y.number} '{y.label}' added ({y.describe()})"))
-            continue
-        if y is None:
-            out.append(CueChange(x.number, "removed", x.label, None, x.describe(), None,
-                                 f"cue {x.number} '{x.label}' removed (was {x.describe()})"))
             continue
         xm = _mapped_cue(x, mm)
         if xm.trigger != y.trigger:
@@ -623,8 +626,10 @@ def _segment_changes(old: Show, new: Show, mm: MeasureMap) -> list[ItemChange]:
     out = []
     for sid in list(a) + [n for n in b if n not in a]:
         x, y = a.get(sid), b.get(sid)
-        if y is None:
-            out.append(ItemChange("segment", sid, "removed", x.measures, f"segment '{sid}' ({_span(*x.measures)}) removed"))
+        if y is None:  # then x is not: the id is one of theirs
+            if x is not None:
+                out.append(ItemChange("segment", sid, "removed", x.measures,
+                                      f"segment '{sid}' ({_span(*x.measures)}) removed"))
             continue
         if x is None:
             out.append(ItemChange("segment", sid, "added", y.measures, f"segment '{sid}' ({_span(*y.measures)}) added"))
@@ -798,7 +803,14 @@ class MergeResult:
                 "taken": list(self.taken), "plan": self.plan, "problems": list(self.problems)}
 
 
-_ABSENT = object()
+class _Absent(enum.Enum):
+    """Not in that version of the show (a sentinel typed apart from every item)."""
+
+    ABSENT = "absent"
+
+
+_ABSENT: Final = _Absent.ABSENT
+_GroupFacts = tuple[str, "str | None", tuple[str, ...]]  # name, parent id or None, members
 
 
 def _describe(item: Any, base: Any) -> str:
@@ -858,11 +870,11 @@ class _Merger:
         return out
 
 
-def _flat_groups(show: Show) -> dict[str, tuple[str, str | None, tuple[str, ...]]]:
+def _flat_groups(show: Show) -> dict[str, _GroupFacts]:
     """Every group at any depth: id -> (name, parent id or None, members)."""
-    out: dict[str, tuple[str, str | None, tuple[str, ...]]] = {}
+    out: dict[str, _GroupFacts] = {}
 
-    def walk(g: Any, parent: str | None) -> None:
+    def walk(g: Group, parent: str | None) -> None:
         out[g.id] = (g.name, parent, tuple(g.members))
         for sg in g.subgroups:
             walk(sg, g.id)
@@ -872,20 +884,20 @@ def _flat_groups(show: Show) -> dict[str, tuple[str, str | None, tuple[str, ...]
     return out
 
 
-def _merge_groups(mg: _Merger) -> list:
+def _merge_groups(mg: _Merger) -> list[Group]:
     """Groups merged per group (at any depth) and per member: a dancer one side added to a group or took
     out of it is merged as a change of its own, so two people regrouping different dancers do not conflict;
     a group's name or parent changed differently by both is a conflict."""
-    from .document import Group
-
     b, m, t = (_flat_groups(s) for s in (mg.base, mg.mine, mg.theirs))
     order = list(dict.fromkeys([*m, *t, *b]))
     merged: dict[str, tuple[str, str | None, list[str]]] = {}
     for gid in order:
-        x, y, z = b.get(gid, _ABSENT), m.get(gid, _ABSENT), t.get(gid, _ABSENT)
+        x: _GroupFacts | Literal[_Absent.ABSENT] = b.get(gid, _ABSENT)
+        y: _GroupFacts | Literal[_Absent.ABSENT] = m.get(gid, _ABSENT)
+        z: _GroupFacts | Literal[_Absent.ABSENT] = t.get(gid, _ABSENT)
         gone = [side for side, v in (("mine", y), ("theirs", z)) if v is _ABSENT and x is not _ABSENT]
         kept = [v for v in (y, z) if v is not _ABSENT]
-        if len(gone) == 1 and kept and kept[0] != x:  # one side removed the group, the other changed it
+        if x is not _ABSENT and len(gone) == 1 and kept and kept[0] != x:  # one side removed it, the other changed it
             other = "theirs" if gone[0] == "mine" else "mine"
             words = {gone[0]: "removed it", other: "changed it"}
             mg.conflicts.append(Conflict("group", gid, tuple(x[2]), None, words["mine"], words["theirs"], mg.prefer))
@@ -893,7 +905,8 @@ def _merge_groups(mg: _Merger) -> list:
             if keep is not _ABSENT:
                 merged[gid] = (keep[0], keep[1], list(keep[2]))
             continue
-        head = mg.pick("group", gid, *(v if v is _ABSENT else v[:2] for v in (x, y, z)))
+        hx, hy, hz = (v if v is _ABSENT else v[:2] for v in (x, y, z))
+        head = mg.pick("group", gid, hx, hy, hz)
         if head is _ABSENT:
             continue
         base_m = set(x[2]) if x is not _ABSENT else set()
@@ -908,7 +921,7 @@ def _merge_groups(mg: _Merger) -> list:
                                 f"took out {', '.join(sorted(base_m - got))}" if base_m - got else "") if w))
         merged[gid] = (head[0], head[1], [d for d in dict.fromkeys(written) if d in members])
 
-    def build(gid: str) -> Any:
+    def build(gid: str) -> Group:
         name, _, members = merged[gid]
         return Group(gid, members, name, [build(k) for k, v in merged.items() if v[1] == gid])
 
@@ -967,21 +980,7 @@ def _merge_timed(mg: _Merger, what: str, key: Callable[[Any], Any], items: Calla
 
     tm = {k: touched(m, k, mg.mine) for k in ch_m - alike}
     tt = {k: touched(t, k, mg.theirs) for k in ch_t - alike}
-    bad_m, bad_t = set(), set()
-    for km, pm in tm.items():
-        for kt, pt in tt.items():
-            both = pm & pt
-            if not both:
-                continue
-            bad_m.add(km)
-            bad_t.add(kt)
-            for dancers, measures in _overlap_runs(both):
-                probe_m = m.get(km, b.get(km))
-                probe_t = t.get(kt, b.get(kt))
-                mg.conflicts.append(Conflict(
-                    what, name(probe_m) if name(probe_m) == name(probe_t) else f"{name(probe_m)} / {name(probe_t)}",
-                    dancers, measures, _describe(m.get(km, _ABSENT), b.get(km, _ABSENT)).replace("it", name(probe_m)),
-                    _describe(t.get(kt, _ABSENT), b.get(kt, _ABSENT)).replace("it", name(probe_t)), mg.prefer))
+    bad_m, bad_t = _overlapping_changes(mg, what, name, b, m, t, tm, tt)
     apply_m = set(ch_m) - (bad_m if mg.prefer != "mine" else set())
     apply_t = set(ch_t) - (bad_t if mg.prefer != "theirs" else set())
     if mg.prefer == "mine":
@@ -1003,6 +1002,30 @@ def _merge_timed(mg: _Merger, what: str, key: Callable[[Any], Any], items: Calla
     return [result[k] for k in dict.fromkeys(order)]
 
 
+def _overlapping_changes(mg: _Merger, what: str, name: Callable[[Any], str], b: dict, m: dict, t: dict,
+                         tm: dict[Any, set[tuple[str, int]]],
+                         tt: dict[Any, set[tuple[str, int]]]) -> tuple[set[Any], set[Any]]:
+    """The keys of mine's and of theirs' changes (``tm``, ``tt``: the (dancer, measure) pairs each touches)
+    that touch one dancer in one measure; a conflict is listed for every run of such pairs."""
+    bad_m: set[Any] = set()
+    bad_t: set[Any] = set()
+    for km, pm in tm.items():
+        for kt, pt in tt.items():
+            both = pm & pt
+            if not both:
+                continue
+            bad_m.add(km)
+            bad_t.add(kt)
+            for dancers, measures in _overlap_runs(both):
+                probe_m = m.get(km, b.get(km))
+                probe_t = t.get(kt, b.get(kt))
+                mg.conflicts.append(Conflict(
+                    what, name(probe_m) if name(probe_m) == name(probe_t) else f"{name(probe_m)} / {name(probe_t)}",
+                    dancers, measures, _describe(m.get(km, _ABSENT), b.get(km, _ABSENT)).replace("it", name(probe_m)),
+                    _describe(t.get(kt, _ABSENT), b.get(kt, _ABSENT)).replace("it", name(probe_t)), mg.prefer))
+    return bad_m, bad_t
+
+
 def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> MergeResult:
     """Three-way merge of two people's edits (``mine``, ``theirs``) of ``base`` (see the module doc).
 
@@ -1011,27 +1034,14 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     through ``Show.from_json`` (a ShowError if it is not a valid show) and ``check_references``."""
     if prefer not in ("", "mine", "theirs"):
         raise ValueError(f"prefer: expected '', 'mine' or 'theirs', got {prefer!r}")
-    from .checks import check_references
-    from .document import Music, Show
-
     mg = _Merger(base, mine, theirs, prefer)
     title = mg.pick("title", "", base.title, mine.title, theirs.title)
     stage = mg.pick("stage", "", base.stage, mine.stage, theirs.stage)
     btm, mtm, ttm = base.music.tempo_map, mine.music.tempo_map, theirs.music.tempo_map
-    song_m, song_t = not mtm.same_timeline(btm), not ttm.same_timeline(btm)
     tempo_map = mg.pick("song", "", btm, mtm, ttm, eq=lambda x, y: x.same_timeline(y))
-    for side, other, changed, tmx in (("mine", mg.theirs, song_m, mtm), ("theirs", mg.mine, song_t, ttm)):
-        moved = changed and not (song_m and song_t) and not align_measures(btm, tmx).is_identity
-        if moved and _timed_changes(base, other):
-            # the other side's steps, segments and cues are on the old measures: no merge is right until they
-            # follow the new song, so nothing is merged (whichever side is preferred)
-            other_side = "theirs" if side == "mine" else "mine"
-            words = ("changed the song's measures", "edited steps, segments or cues on the old measures")
-            conflict = Conflict("song", "", (), None, *(words if side == "mine" else words[::-1]))
-            note = (f"nothing merged: {side} moved the song's measures while {other_side} edited on the old ones; "
-                    f"retime {other_side}'s show onto the new song (rehearse show retime) and merge again")
-            checked = Show.from_json(base.to_json(), "merged show")
-            return MergeResult(checked, (conflict,), (note,), "base" if base.plan else "none")
+    unmerged = _edited_under_moved_song(base, mine, theirs)
+    if unmerged is not None:
+        return unmerged
     path = mine.music.path if mine.music.path != base.music.path else theirs.music.path
     dancers = mg.keyed("dancer", lambda d: d.id, base.dancers, mine.dancers, theirs.dancers,
                        lambda d: ((d.id,), None))
@@ -1050,17 +1060,41 @@ def merge_shows(base: Show, mine: Show, theirs: Show, prefer: str = "") -> Merge
     merged = Show(title=title, music=Music(path, tempo_map), stage=stage, dancers=dancers, groups=groups,
                   steps=steps, formations=formations, segments=[replace(s, index=i) for i, s in enumerate(segments)],
                   cues=tuple(cues), plan=None)
-    body = _without_plan(merged)
-    plan, source = None, "none"
-    for name, side in (("mine", mine), ("theirs", theirs), ("base", base)):
-        if side.plan and _without_plan(side) == body:
-            plan, source = side.plan, name  # a StoredPlan is immutable: shared, not copied
-            break
-    merged.plan = plan
+    merged.plan, source = _plan_for(merged, {"mine": mine, "theirs": theirs, "base": base})
     checked = Show.from_json(merged.to_json(), "merged show")  # the result must be a show any reader takes
     problems = tuple(p.line() for p in check_references(checked))
     return MergeResult(checked, tuple(mg.conflicts), tuple(mg.taken), source, problems)
 
+
+
+def _edited_under_moved_song(base: Show, mine: Show, theirs: Show) -> MergeResult | None:
+    """The refused merge (the base, one conflict and what to do) when one side moved the song's measures and
+    the other edited steps, segments or cues on the old ones; None when the merge can go ahead."""
+    btm, mtm, ttm = base.music.tempo_map, mine.music.tempo_map, theirs.music.tempo_map
+    song_m, song_t = not mtm.same_timeline(btm), not ttm.same_timeline(btm)
+    for side, other, changed, tmx in (("mine", theirs, song_m, mtm), ("theirs", mine, song_t, ttm)):
+        moved = changed and not (song_m and song_t) and not align_measures(btm, tmx).is_identity
+        if moved and _timed_changes(base, other):
+            # the other side's steps, segments and cues are on the old measures: no merge is right until they
+            # follow the new song, so nothing is merged (whichever side is preferred)
+            other_side = "theirs" if side == "mine" else "mine"
+            words = ("changed the song's measures", "edited steps, segments or cues on the old measures")
+            conflict = Conflict("song", "", (), None, *(words if side == "mine" else words[::-1]))
+            note = (f"nothing merged: {side} moved the song's measures while {other_side} edited on the old ones; "
+                    f"retime {other_side}'s show onto the new song (rehearse show retime) and merge again")
+            checked = Show.from_json(base.to_json(), "merged show")
+            return MergeResult(checked, (conflict,), (note,), "base" if base.plan else "none")
+    return None
+
+
+def _plan_for(merged: Show, versions: dict[str, Show]) -> tuple[StoredPlan | None, str]:
+    """The stored plan of the first of ``versions`` (by name) that is the merged show but for its plan, and
+    that name; (None, "none") when none is: the plan is to be re-derived."""
+    body = _without_plan(merged)
+    for name, version in versions.items():
+        if version.plan and _without_plan(version) == body:
+            return version.plan, name  # a StoredPlan is immutable: shared, not copied
+    return None, "none"
 
 
 def _without_plan(show: Show) -> dict:
