@@ -30,7 +30,11 @@ import logging
 import sys
 import time
 
-from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, writes
+from ..errors import RehearseError
+from ..show.document import Show, dumps_show, save_show, validate
+from ..stage.feasibility import Limits
+from ..stage.plan import Plan, evaluate, plan_json, stored_plan
+from .streams import is_stdio, load_config_arg, load_show_arg, only_one_stdin, only_one_stdout, write_bytes, writes
 
 log = logging.getLogger(__name__)
 
@@ -46,11 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true", help=argparse.SUPPRESS)  # the default now; old scripts
 
 
-def limits_from_config(path: str | None):
-    """Feasibility limits from the configuration's ``[dancers]`` table."""
-    from ..stage.feasibility import Limits
-    from .streams import load_config_arg
-
+def limits_from_config(path: str | None) -> Limits:
+    """Feasibility limits from the configuration's ``[dancers]`` table (radius and near_miss m, max_speed m/s)."""
     cfg = load_config_arg(path)  # `-`: the TOML on stdin
     d = cfg.data.get("dancers", {})
     return Limits(radius=float(d.get("radius", 0.35)), speed_limit=float(d.get("max_speed", 3.0)),
@@ -58,11 +59,6 @@ def limits_from_config(path: str | None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RehearseError
-    from ..show.document import dumps_show, save_show, validate
-    from ..stage.plan import evaluate, plan_json, stored_plan
-    from .streams import write_bytes
-
     if args.write and is_stdio(args.show):
         raise RehearseError("--write stores the plan in the show file, and this show came from stdin: use -o FILE or -o -")
     if args.write and args.output:
@@ -76,17 +72,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     plan = evaluate(show, fps=args.fps, limits=limits_from_config(args.config))
     log.debug(f"evaluated the plan in {time.perf_counter() - t0:.2f} s: {len(plan.times)} samples at {args.fps:g} fps")
-    written = ""
-    if args.write or args.output:
-        show.plan = stored_plan(plan)
-        if to_stdout:
-            text = dumps_show(show)
-            validate(json.loads(text), "<stdout>")
-            write_bytes("-", text.encode("utf-8"))
-            written = "stdout"
-        else:
-            written = str(save_show(show, args.show if args.write else args.output))
-            log.info(f"wrote {written}: the show with its plan")
+    written = _store(show, plan, args.show if args.write else args.output) if args.write or args.output else ""
     out = plan_json(plan)
     if args.json:
         json.dump(out, sys.stdout, separators=(",", ":"))
@@ -94,7 +80,25 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if to_stdout:  # the show went to stdout; the table would spoil it
         return 0
-    name = "<stdin>" if is_stdio(args.show) else args.show
+    _print_table(out, "<stdin>" if is_stdio(args.show) else args.show, written)
+    return 0
+
+
+def _store(show: Show, plan: Plan, path: str) -> str:
+    """The show with its plan written to ``path`` (``-``: stdout); returns where it went."""
+    show.plan = stored_plan(plan)
+    if is_stdio(path):
+        text = dumps_show(show)
+        validate(json.loads(text), "<stdout>")
+        write_bytes("-", text.encode("utf-8"))
+        return "stdout"
+    written = str(save_show(show, path))
+    log.info(f"wrote {written}: the show with its plan")
+    return written
+
+
+def _print_table(out: dict, name: str, written: str) -> None:
+    """The plan as a table: every dancer's x,y@facing at every measure end, then the warnings."""
     ids = out["dancers"]
     print(f"{name}: {len(ids)} dancers, {len(out['measures']) - 1} measures, "
           f"{len(out['warnings'])} warnings" + (f"; plan written into {written}" if written else ""))
@@ -110,4 +114,3 @@ def run(args: argparse.Namespace) -> int:
         print(f"{m['index']:>7} {m['time_s']:>7.2f}s  {cells}")
     for w in out["warnings"]:
         print(f"warning: {w['kind']}: {w['message']}")
-    return 0

@@ -35,8 +35,16 @@ import logging
 import os
 from pathlib import Path
 
+from ..errors import RehearseError
+from ..render.changesheets import changes, render_change_sheets
+from ..show.checks import check_references
+from ..show.document import SHOW_VERSION, Show, dumps_show, new_show, save_show, validate
+from ..show.versions import merge_shows
+from ..stage.plan import evaluate, stored_plan
+from . import show_edit
+from .cues import add_check_arguments, check_problems, report_problems
 from .songopts import add_tempo_arguments, tempo_map_from_args
-from .streams import FOLDER, is_stdio, load_show_arg, write_bytes, writes
+from .streams import FOLDER, is_stdio, load_config_arg, load_show_arg, write_bytes, writes
 
 log = logging.getLogger(__name__)
 
@@ -116,15 +124,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            epilog=__doc__[__doc__.index("JSON contract"):])
     check.add_argument("show", metavar="SHOW.json", help="the show (- for stdin)")
     check.add_argument("--json", action="store_true", help="print the summary as one JSON object (contract below)")
-    from .cues import add_check_arguments
-
     add_check_arguments(check)
     for name, (helps, adder, _) in ACTIONS.items():
         adder(sub.add_parser(name, help=helps, description=globals()[f"{name.upper()}_HELP"],
                              formatter_class=argparse.RawDescriptionHelpFormatter))
-    from .show_edit import add_parsers as add_edit_parsers  # retime, refit (rehearse/commands/show_edit.py)
-
-    add_edit_parsers(sub)
+    show_edit.add_parsers(sub)  # retime, refit (rehearse/commands/show_edit.py)
     sub.metavar = "{" + ",".join(sub.choices) + "}"  # every action, however many modules add them
 
 
@@ -153,8 +157,6 @@ def _add_merge(p: argparse.ArgumentParser) -> None:
 def _run_diff(args: argparse.Namespace) -> int:
     """`show diff`: print the diff (or its JSON), write the sheets when asked; 0 when nothing changed, 1 when
     something did."""
-    from ..render.changesheets import changes, render_change_sheets
-
     old, new = _two_shows(args.old, args.new)
     diff = changes(old, new)
     files: list[str] = []
@@ -174,10 +176,6 @@ def _run_diff(args: argparse.Namespace) -> int:
 
 def _run_merge(args: argparse.Namespace) -> int:
     """`show merge`: write the merged show; 1 while conflicts remain unresolved, 2 when it does not check."""
-    from ..errors import RehearseError
-    from ..show.document import dumps_show, save_show
-    from ..show.versions import merge_shows
-
     named = [a for a in (args.base, args.mine, args.theirs) if is_stdio(a)]
     if len(named) > 1:
         raise RehearseError("show merge: only one of BASE, MINE and THEIRS can be - (stdin)")
@@ -191,8 +189,6 @@ def _run_merge(args: argparse.Namespace) -> int:
             print(json.dumps({"output": None, **result.to_json()}))
         return 2
     if show.plan is None and not args.no_plan and show.segments:
-        from ..stage.plan import evaluate, stored_plan
-
         show.plan = stored_plan(evaluate(show))
         plan = "evaluated"
     if is_stdio(args.output):
@@ -213,15 +209,15 @@ def _run_merge(args: argparse.Namespace) -> int:
     return 1 if result.unresolved else 0
 
 
-def _two_shows(a: str, b: str):
-    from ..errors import RehearseError
-
+def _two_shows(a: str, b: str) -> tuple[Show, Show]:
+    """OLD and NEW of `show diff`, at most one of them from stdin."""
     if is_stdio(a) and is_stdio(b):
         raise RehearseError("show diff: only one of OLD and NEW can be - (stdin)")
     return load_show_arg(a), load_show_arg(b)
 
 
 def _name(path: str) -> str:
+    """The name a sheet's title gives a show file."""
     return "<stdin>" if is_stdio(path) else Path(path).name
 
 
@@ -236,41 +232,40 @@ ACTIONS = {
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RehearseError
-    from ..show.document import dumps_show, new_show, save_show, validate
-    from . import show_edit
-
     if args.action in show_edit.ACTIONS:
         return show_edit.run(args)
     if args.action in ACTIONS:
         return ACTIONS[args.action][2](args)
-    if args.action == "check":
-        from ..show.checks import check_references
-        from .cues import check_problems, report_problems
+    return _run_check(args) if args.action == "check" else _run_new(args)
 
-        show = load_show_arg(args.show)
-        d = check_summary(show, "<stdin>" if is_stdio(args.show) else args.show)
-        problems = check_references(show) + check_problems(show, args)
-        if problems:
-            if args.json:
-                print(json.dumps({"file": d["file"], "ok": False, "problems": [p.to_json() for p in problems]}))
-            report_problems(problems)
-            return 2
+
+def _run_check(args: argparse.Namespace) -> int:
+    """`show check`: 0 and a summary line (or JSON) for a valid show, 2 and the problems for one that is not."""
+    show = load_show_arg(args.show)
+    d = check_summary(show, "<stdin>" if is_stdio(args.show) else args.show)
+    problems = check_references(show) + check_problems(show, args)
+    if problems:
         if args.json:
-            print(json.dumps(d))
-            return 0
-        print(f"{d['file']}: ok: '{d['title']}', {d['dancers']} dancers, {d['groups']} groups, "
-              f"{d['measures']} measures, {d['steps']} steps, {d['formations']} "
-              f"formations, {d['segments']} segments, {d['cues']} cues")
+            print(json.dumps({"file": d["file"], "ok": False, "problems": [p.to_json() for p in problems]}))
+        report_problems(problems)
+        return 2
+    if args.json:
+        print(json.dumps(d))
         return 0
+    print(f"{d['file']}: ok: '{d['title']}', {d['dancers']} dancers, {d['groups']} groups, "
+          f"{d['measures']} measures, {d['steps']} steps, {d['formations']} "
+          f"formations, {d['segments']} segments, {d['cues']} cues")
+    return 0
+
+
+def _run_new(args: argparse.Namespace) -> int:
+    """`show new`: a new show on the song (its path relative to the show's folder) with ``--dancers`` dancers."""
     to_stdout = is_stdio(args.output)
     out = Path(args.output)
     if not to_stdout and out.exists() and not args.force:
         raise RehearseError(f"{out} exists; pass --force to replace it (the old file is kept as {out.name}.bak)")
     if is_stdio(args.song):
         raise RehearseError("--song -: a show names its song by path, to open it again; give the song's file")
-    from .streams import load_config_arg
-
     cfg = load_config_arg(args.config)  # `-`: the TOML on stdin
     tm = tempo_map_from_args(args)
     for w in tm.warnings:
@@ -292,10 +287,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def check_summary(show, name: str) -> dict:
+def check_summary(show: Show, name: str) -> dict:
     """The `show check --json` object of a valid ``show`` read from ``name``."""
-    from ..show.document import SHOW_VERSION
-
     return {"file": name, "ok": True, "version": SHOW_VERSION, "title": show.title, "dancers": len(show.dancers),
             "groups": sum(1 for _ in show.all_groups()), "measures": show.music.tempo_map.measure_count,
             "steps": len(show.steps), "formations": len(show.formations), "segments": len(show.segments),

@@ -49,16 +49,26 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import multiprocessing as mp
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..progress import progress
-from .streams import writes
+import numpy as np
 
-TYPE_CHECKING = False
-if TYPE_CHECKING:
-    from ..show.model import StepEntry
+from ..files import staging, write_atomic
+from ..library import StepLibrary
+from ..motion.bvh import format_bvh, format_frames
+from ..motion.skeleton import Motion
+from ..progress import progress
+from ..record.recovery import recover_pending
+from ..render.preview import render_preview
+from ..show.document import Show, load_show, save_show
+from ..show.model import StepEntry
+from ..stage.plan import evaluate, stored_plan
+from ..synth.synthesis import Synthesis, synthesize, video_references
+from .streams import STDOUT_NAME, is_stdio, only_one_stdout, readable, write_bytes, writes
 
 log = logging.getLogger(__name__)
 
@@ -85,28 +95,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print one JSON object: per dancer the summary figures, and every warning and feedback")
 
 
-def _with_plan(show: object) -> object:
+def _with_plan(show: Show) -> Show:
     """The show with a plan: its stored one, else one evaluated from formations and segments (not saved)."""
-    if show.plan is None and show.segments:  # type: ignore[attr-defined]
-        from ..stage.plan import evaluate, stored_plan
-
-        show.plan = stored_plan(evaluate(show), samples=False)  # type: ignore[attr-defined]
+    if show.plan is None and show.segments:
+        show.plan = stored_plan(evaluate(show), samples=False)
     return show
 
 
-def bvh_bytes(motion: object, decimals: int = 5) -> bytes:
+def bvh_bytes(motion: Motion, decimals: int = 5) -> bytes:
     """``motion`` as BVH with ``decimals`` decimals per channel value (1e-5 degree, 1e-5 file unit).
 
     The hierarchy is :func:`rehearse.motion.bvh.format_bvh`'s; the frames are
     :func:`rehearse.motion.bvh.format_frames` (all values formatted at once, about twice as
     fast as a printf format per row for the 20-dancer, 3-minute shows the synthesis writes).
     """
-    from ..motion.bvh import format_bvh, format_frames
-
-    head = format_bvh(motion.slice(0, 0))  # type: ignore[attr-defined]
+    head = format_bvh(motion.slice(0, 0))
     head = head[: head.index("MOTION\n")]
-    text = f"{head}MOTION\nFrames: {motion.frame_count}\nFrame Time: {motion.frame_time!r}\n"  # type: ignore[attr-defined]
-    return text.encode("ascii") + format_frames(motion.values, decimals)  # type: ignore[attr-defined]
+    text = f"{head}MOTION\nFrames: {motion.frame_count}\nFrame Time: {motion.frame_time!r}\n"
+    return text.encode("ascii") + format_frames(motion.values, decimals)
 
 
 @dataclass(frozen=True)
@@ -116,22 +122,19 @@ class BvhWriter:
 
     out: Path
 
-    def __call__(self, dancer: str, motion: object) -> Path:
-        from ..files import write_atomic
-
+    def __call__(self, dancer: str, motion: Motion) -> Path:
         path = self.out / f"{dancer}.bvh"
         write_atomic(path, bvh_bytes(motion))
         return path
 
 
-def _write_bvh(item: tuple[Path, object]) -> Path:
-    from ..files import write_atomic
-
+def _write_bvh(item: tuple[Path, Motion]) -> Path:
+    """Write one ``(path, motion)`` as BVH; returns the path."""
     write_atomic(item[0], bvh_bytes(item[1]))
     return item[0]
 
 
-_FORKED_ITEMS: list[tuple[Path, object]] = []
+_FORKED_ITEMS: list[tuple[Path, Motion]] = []
 
 
 def _write_forked(i: int) -> Path:
@@ -140,20 +143,15 @@ def _write_forked(i: int) -> Path:
     return _write_bvh(_FORKED_ITEMS[i])
 
 
-def write_outputs(result: object, out: Path, feedback_path: Path | None = None, *, workers: int = 1,
+def write_outputs(result: Synthesis, out: Path, feedback_path: Path | None = None, *, workers: int = 1,
                   references: list[str] | None = None) -> list[Path]:
     """Write one BVH per synthesized dancer and synth-report.json into ``out`` (atomically); returns the paths.
 
     ``workers`` > 1 formats and writes the BVH files in that many processes.  Dancers a :class:`BvhWriter`
     sink already wrote (``result.sunk``) are not written again; their paths are in the list."""
-    from ..files import write_atomic
-
     out.mkdir(parents=True, exist_ok=True)
-    items = [(out / f"{d}.bvh", m) for d, m in result.motions.items()]  # type: ignore[attr-defined]
+    items = [(out / f"{d}.bvh", m) for d, m in result.motions.items()]
     if workers > 1 and len(items) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
         global _FORKED_ITEMS
         _FORKED_ITEMS = items
         try:
@@ -163,14 +161,12 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
             _FORKED_ITEMS = []
     else:
         paths = [_write_bvh(i) for i in items]
-    paths = [Path(p) for p in result.sunk.values()] + paths  # type: ignore[attr-defined]
+    paths = [Path(str(p)) for p in result.sunk.values()] + paths
     report = out / "synth-report.json"
-    write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))  # type: ignore[attr-defined]
+    write_atomic(report, (json.dumps(result.report, indent=1) + "\n").encode("utf-8"))
     paths.append(report)
     if feedback_path is not None:
-        from .streams import is_stdio, write_bytes
-
-        text = result.record_list(references or ()) or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"  # type: ignore[attr-defined]
+        text = result.record_list(references or ()) or "# To record\n\nNothing: every dancer's steps can be danced exactly.\n"
         if is_stdio(feedback_path):  # `--feedback -`: the list is what goes to stdout
             write_bytes("-", text.encode("utf-8"))
         else:
@@ -179,49 +175,26 @@ def write_outputs(result: object, out: Path, feedback_path: Path | None = None, 
     return paths
 
 
-def write_preview(result: object, show: object, library: object, out: Path) -> list[Path]:
+def write_preview(result: Synthesis, show: Show, library: StepLibrary, out: Path) -> list[Path]:
     """preview.mp4 and a PNG per measure of every synthesized dancer in ``out``; returns the paths."""
-    from ..render.preview import render_preview
-
-    if not result.motions:  # type: ignore[attr-defined]
+    if not result.motions:
         return []
-    colours = {d.id: d.colour for d in show.dancers}  # type: ignore[attr-defined]
-    return render_preview(result.motions, out / "preview.mp4", tempo_map=show.music.tempo_map,  # type: ignore[attr-defined]
-                          stage=show.stage, colours=colours, up=library.up,  # type: ignore[attr-defined]
-                          scale=library.metres_per_unit)  # type: ignore[attr-defined]
+    colours = {d.id: d.colour for d in show.dancers}
+    return render_preview(result.motions, out / "preview.mp4", tempo_map=show.music.tempo_map,
+                          stage=show.stage, colours=colours, up=library.up, scale=library.metres_per_unit)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..library import StepLibrary
-    from ..show.document import load_show
-    from ..synth.synthesis import synthesize
-    from .streams import STDOUT_NAME, is_stdio, only_one_stdout, readable
-
     feedback_out = is_stdio(args.feedback)
     only_one_stdout(**{"--feedback -": feedback_out, "--json": args.json})
     with readable(args.show, ".json") as path:  # `-`: the show comes on stdin
         show = _with_plan(load_show(path))
     dancers = [d.strip() for d in args.dancers.split(",") if d.strip()] if args.dancers else None
     out = Path(args.out)
-    from ..files import staging
-    from ..record.recovery import recover_pending
-
     with StepLibrary.open(args.library, recover=recover_pending) as lib, staging(out) as stage:
         # every file is written into `stage` and moved into `out` at the end: a full disk or a crash half-way
         # leaves the last run's set as it was, never some dancers new and some old
-        # each BVH is written where its dancer is synthesized (the preview needs the motions here instead)
-        total = len(dancers) if dancers else len(show.dancer_ids)
-        with progress("synth", total=total, unit="dancer") as bar:
-            def said(msg: str) -> None:
-                log.info(msg)
-                if msg.startswith("["):  # one line per dancer done
-                    bar.advance(1)
-
-            result = synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
-                                blend=not args.no_blend, workers=max(1, args.jobs), progress=said,
-                                sink=None if args.preview else BvhWriter(stage))
-        from ..synth.synthesis import video_references
-
+        result = _synthesize(args, show, lib, dancers, stage)
         # steps asked for that only video shows; only the to-record list names them
         references = video_references(show, result, lib.video_clips()) if args.feedback else None
         write_outputs(result, stage, Path(args.feedback) if args.feedback else None, workers=max(1, args.jobs),
@@ -242,6 +215,28 @@ def run(args: argparse.Namespace) -> int:
               file=summary)
         for line in worst_measures(result.report):
             print(line, file=summary)
+    return _exit_status(result, where, args.strict)
+
+
+def _synthesize(args: argparse.Namespace, show: Show, lib: StepLibrary, dancers: list[str] | None,
+                stage: Path) -> Synthesis:
+    """The synthesis with a bar per dancer done; each BVH is written into ``stage`` where its dancer is
+    synthesized (the preview needs the motions here instead)."""
+    total = len(dancers) if dancers else len(show.dancer_ids)
+    with progress("synth", total=total, unit="dancer") as bar:
+        def said(msg: str) -> None:
+            log.info(msg)
+            if msg.startswith("["):  # one line per dancer done
+                bar.advance(1)
+
+        return synthesize(show, lib, dancers=dancers, seed=args.seed, vary=not args.no_variation,
+                          blend=not args.no_blend, workers=max(1, args.jobs), progress=said,
+                          sink=None if args.preview else BvhWriter(stage))
+
+
+def _exit_status(result: Synthesis, where: str, strict: bool) -> int:
+    """1 when some dancer cannot be danced exactly (or, with ``strict``, any warning), 3 for warnings, else 0;
+    the summary of what went wrong is logged (``where``: where the to-record list is)."""
     if result.warnings:
         who = sorted({w.dancer for w in result.warnings})
         log.warning(f"{len(result.warnings)} warning(s) for {', '.join(who)}: measures danced, but not as "
@@ -253,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
                   f"library{where}")
         return 1
     if result.warnings:
-        return 1 if args.strict else 3
+        return 1 if strict else 3
     return 0
 
 
@@ -273,26 +268,24 @@ def worst_measures(report: dict, most: int = 3) -> list[str]:
     return lines
 
 
-def summary_json(result: object) -> dict:
+def summary_json(result: Synthesis) -> dict:
     """What ``rehearse synth --json`` prints: per dancer the summary figures (the names synth-report.json uses),
     and every warning and feedback item."""
     keys = ("frames", "foot_skate_cm_s", "foot_skate_p95_cm_s", "sliding_share", "source_foot_skate_cm_s",
             "source_foot_skate_p95_cm_s", "source_sliding_share", "root_speed_p999_m_s", "max_root_speed_m_s",
             "path_error_max_m", "join_discontinuity_max_m", "followed_measures")
-    rep = result.report  # type: ignore[attr-defined]
+    rep = result.report
     return {"dancers": {d: {k: r.get(k) for k in keys} | {"measures": len(r.get("measures", [])), "exact": r["exact"]}
                         for d, r in rep["dancers"].items()},
             "warnings": rep.get("warnings", []), "feedback": rep.get("feedback", [])}
 
 
-def demo_steps(show: object, library: object) -> list[StepEntry]:
+def demo_steps(show: Show, library: StepLibrary) -> list[StepEntry]:
     """The demo's steps: every dancer dances the library's 'salsa basic' over the whole song, the first
     half of the dancers in the lead's style, the others in the follow's (when the library has both)."""
-    from ..show.model import StepEntry
-
-    styles = sorted({c.style for c in library.clips() if c.step == "salsa basic" and c.style})  # type: ignore[attr-defined]
-    n = show.music.tempo_map.measure_count  # type: ignore[attr-defined]
-    ids = show.dancer_ids  # type: ignore[attr-defined]
+    styles = sorted({c.style for c in library.clips() if c.step == "salsa basic" and c.style})
+    n = show.music.tempo_map.measure_count
+    ids = show.dancer_ids
     return [StepEntry(d, "salsa basic", 1, n,
                       {"style": styles[min(len(styles) - 1, i * len(styles) // max(1, len(ids)))]} if styles else {})
             for i, d in enumerate(ids)]
@@ -302,12 +295,6 @@ def demo_synthesis(show_path: Path, library_dir: Path, out_dir: Path) -> str:
     """The demo's synthesis stage: give every dancer of ``show_path`` the demo steps (saved into the show)
     when it has none, synthesize all dancers from ``library_dir``, write BVH + report + preview.mp4 (and a
     PNG per measure) into ``out_dir``; returns a one-line summary."""
-    import numpy as np
-
-    from ..library import StepLibrary
-    from ..show.document import load_show, save_show
-    from ..synth.synthesis import synthesize
-
     show = load_show(show_path)
     with StepLibrary.open(library_dir) as lib:
         if not show.steps:

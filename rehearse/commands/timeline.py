@@ -58,15 +58,35 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import sys
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..music.audio import is_audio_path
+from ..music.beats import analyse_file, fix_timeline
+from ..music.edits import apply_edits_mapped, change_list
+from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
+from ..music.song import load_song_map, tempo_file_for
+from ..music.taps import reading_from_taps, taps_from_terminal
+from ..music.timeline import TempoMap
+from ..render.timeline_plot import plot_timeline
 from . import Verb
+from .show_edit import retime_show_file
 from .songopts import add_tempo_arguments, tempo_map_from_args
-from .streams import STDIN_NAME, is_stdio, only_one_stdin, only_one_stdout, readable, writable, write_bytes, writes
+from .streams import (
+    STDIN_NAME,
+    is_stdio,
+    only_one_stdin,
+    only_one_stdout,
+    read_text_arg,
+    readable,
+    writable,
+    write_bytes,
+    writes,
+)
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +136,8 @@ def add_fix_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --tap: do not play the song (tap along to it playing elsewhere, from its start)")
 
 
-def _print_warnings(tm) -> None:
+def _print_warnings(tm: TempoMap) -> None:
+    """The song's warnings (a meter guessed, a short measure ...) on stderr."""
     for w in tm.warnings:
         log.warning(w)
 
@@ -127,8 +148,6 @@ def run(args: argparse.Namespace) -> int:
     with readable(args.song) if args.song else contextlib.nullcontext() as song:
         reading_line = None
         if song and args.bpm is None and _unanalysed_recording(song):
-            from ..music.beats import analyse_file
-
             res = analyse_file(song, meter=args.meter)
             for w in res.warnings:
                 log.warning(w)
@@ -146,8 +165,6 @@ def run(args: argparse.Namespace) -> int:
         tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
     if args.plot:
-        from ..render.timeline_plot import plot_timeline
-
         with writable(args.plot, ".png") as out:
             plot_timeline(tm, out)
         if not plot_stdout:
@@ -162,28 +179,41 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _named(tm, song: str | None):
+def _named(tm: TempoMap, song: str | None) -> TempoMap:
     """``tm`` with its source called ``<stdin>`` when it was read from stdin (not the temporary copy's name)."""
     if not is_stdio(song):
         return tm
-    import dataclasses
-
     return dataclasses.replace(tm, source=STDIN_NAME)
 
 
 def _unanalysed_recording(song: str) -> bool:
-    from ..music.audio import is_audio_path
-    from ..music.song import tempo_file_for
-
+    """Whether ``song`` is a recording with no tempo file beside it (so its timeline is the analysis)."""
     return is_audio_path(song) and Path(song).is_file() and not tempo_file_for(song).exists()
 
 
 def run_fix(args: argparse.Namespace) -> int:
     """`timeline fix SONG --downbeat S --meter A/B [--bpm N] [--from-measure M]`: write SONG.tempo.toml."""
-    from ..music.audio import is_audio_path
-    from ..music.beats import fix_timeline
-    from ..music.song import load_song_map, tempo_file_for
+    _check_fix_args(args)
+    with readable(args.song) as song:
+        if not is_audio_path(song):
+            raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
+                                "--meter A/B")
+        previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
+        downbeat, meter, bpm = _known_grid(args, song)
+        fixed = fix_timeline(song, downbeat, meter, bpm, args.from_measure, previous)
+    out = args.output or str(tempo_file_for(args.song))
+    write_bytes(out, fixed.text.encode("utf-8"))
+    for note in fixed.notes:
+        log.info(f"note: {note}")
+    log.info(f"wrote {'stdout' if is_stdio(out) else out}: {fixed.tempo_map.measure_count} measures")
+    if args.json:
+        json.dump(fixed.tempo_map.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    return 0
 
+
+def _check_fix_args(args: argparse.Namespace) -> None:
+    """Refuse a `timeline fix` that has nothing to pin or nowhere to write, before the song is read."""
     if is_stdio(args.song) and not args.output:
         raise RehearseError("`timeline fix -` has no song file to write the tempo file beside: give -o OUT.toml "
                             "(or -o - for stdout)")
@@ -198,47 +228,30 @@ def run_fix(args: argparse.Namespace) -> int:
         raise RehearseError(f"--from-measure {args.from_measure}: measures count from 1")
     if args.bpm is not None and not 20 <= args.bpm <= 400:
         raise RehearseError(f"--bpm {args.bpm:g}: expected quarter notes per minute, 20..400")
-    with readable(args.song) as song:
-        if not is_audio_path(song):
-            raise RehearseError("`timeline fix` corrects a recording: rehearse timeline fix SONG.wav --downbeat S "
-                                "--meter A/B")
-        previous = load_song_map(song) if args.from_measure and args.from_measure > 1 else None
-        downbeat, meter, bpm = args.downbeat, args.meter, args.bpm
-        if getattr(args, "tap", False):
-            from ..music.taps import reading_from_taps, taps_from_terminal
 
-            taps = taps_from_terminal(song, play=not args.no_play)
-            tapped = reading_from_taps(taps, meter, song)
-            log.info(f"{len(taps)} taps: {tapped.text}")
-            downbeat = downbeat if downbeat is not None else tapped.downbeat_s
-            meter, bpm = meter or tapped.meter, bpm if bpm is not None else tapped.bpm
-        if downbeat is None or not meter:
-            # what the person did not give comes from the analysis with what they did give pinned
-            from ..music.beats import analyse_file
 
-            res = analyse_file(song, meter=meter, bpm=bpm)
-            meter = meter or res.meter.split()[0]
-            if downbeat is None:
-                downbeat = float(max(0.0, next((t for t in res.downbeats_s if t >= 0), 0.0)))
-            log.info(f"note: --meter {meter} --downbeat {downbeat:.3f} from the analysis")
-        fixed = fix_timeline(song, downbeat, meter, bpm, args.from_measure, previous)
-    out = args.output or str(tempo_file_for(args.song))
-    write_bytes(out, fixed.text.encode("utf-8"))
-    for note in fixed.notes:
-        log.info(f"note: {note}")
-    log.info(f"wrote {'stdout' if is_stdio(out) else out}: {fixed.tempo_map.measure_count} measures")
-    if args.json:
-        json.dump(fixed.tempo_map.to_json(), sys.stdout, indent=1)
-        sys.stdout.write("\n")
-    return 0
+def _known_grid(args: argparse.Namespace, song: str) -> tuple[float, str, float | None]:
+    """The downbeat (s), meter and tempo (bpm, None: re-fitted) to pin: as given, else tapped (--tap), else
+    from the analysis with what was given pinned."""
+    downbeat, meter, bpm = args.downbeat, args.meter, args.bpm
+    if getattr(args, "tap", False):
+        taps = taps_from_terminal(song, play=not args.no_play)
+        tapped = reading_from_taps(taps, meter, song)
+        log.info(f"{len(taps)} taps: {tapped.text}")
+        downbeat = downbeat if downbeat is not None else tapped.downbeat_s
+        meter, bpm = meter or tapped.meter, bpm if bpm is not None else tapped.bpm
+    if downbeat is None or not meter:
+        # what the person did not give comes from the analysis with what they did give pinned
+        res = analyse_file(song, meter=meter, bpm=bpm)
+        meter = meter or res.meter.split()[0]
+        if downbeat is None:
+            downbeat = float(max(0.0, next((t for t in res.downbeats_s if t >= 0), 0.0)))
+        log.info(f"note: --meter {meter} --downbeat {downbeat:.3f} from the analysis")
+    return downbeat, meter, bpm
 
 
 def run_edit(args: argparse.Namespace) -> int:
     """`timeline edit SONG --edit TEXT ... -o OUT.mid [--changes OUT.md]`: the musician's loop."""
-    from ..music.edits import apply_edits_mapped, change_list
-    from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
-    from .streams import read_text_arg
-
     only_one_stdin(SONG=args.song, **{"--edits": args.edits, "--show": args.show})
     if args.show and is_stdio(args.show) and not args.show_out:
         raise RehearseError("--show -: a show read from stdin has no file to go back to: give --show-out OUT.json "
@@ -278,8 +291,6 @@ def run_edit(args: argparse.Namespace) -> int:
             print(text)
         log.info(f"wrote {wrote}")
     if args.show:
-        from .show_edit import retime_show_file
-
         retime_show_file(args.show, args.show_out or args.show, new, emap, notes, args.output)
     return 0
 
@@ -291,7 +302,8 @@ VERBS = {
 }
 
 
-def _table(tm, show_all: bool) -> str:
+def _table(tm: TempoMap, show_all: bool) -> str:
+    """The timeline as text: the tempo changes (the first 20 unless ``show_all``), meters, markers, measures."""
     out = [f"{tm.source or 'song'}: {tm.measure_count} measures, {tm.duration_s:.3f} s, "
            f"{tm.ticks_per_beat} ticks per quarter, {len(tm.tempos)} tempo(s), {len(tm.meters)} meter(s), "
            f"{len(tm.markers)} marker(s)"]
@@ -316,8 +328,8 @@ def _table(tm, show_all: bool) -> str:
             out.append(f"{k.kind:<6}{k.tick:>10d} {float(tm.ticks_to_seconds(k.tick)):>11.3f} {meas:>8d} {beat:>6.2f}  {k.text}")
     out.append("")
     out.append("measure   start_s  duration_s  meter      bpm")
-    for m in tm.measures:
-        flag = "  (short)" if m.short else ""
-        out.append(f"{m.index:>7d} {m.start_s:>9.3f} {m.duration_s:>11.3f}  {m.numerator:>2d}/{m.denominator:<2d} "
-                   f"{m.bpm:>8.2f}{flag}")
+    for ms in tm.measures:
+        flag = "  (short)" if ms.short else ""
+        out.append(f"{ms.index:>7d} {ms.start_s:>9.3f} {ms.duration_s:>11.3f}  {ms.numerator:>2d}/{ms.denominator:<2d} "
+                   f"{ms.bpm:>8.2f}{flag}")
     return "\n".join(out)
