@@ -15,15 +15,20 @@ the check and the run agree on where each message goes.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from functools import partial
 from typing import Any
+
+from rehearse.drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
+from rehearse.drivers.osc.codec import OscError, encode_message
+from rehearse.drivers.osc.control import eos, qlab
 
 from ..show import cues as show_cues
 from ..show.checks import Problem, did_you_mean
 from ..show.cues import Action, Cue, CueError, FloorAction, FollowAction, LookAction, MscAction, OscAction, parse_cue
 from ..show.document import non_finite_paths
 from ..show.plan import StoredPlan
-from .looks import Fixture
+from .looks import Fixture, default_patch
 from .outputs import Output, Outputs
 
 # -- routing, shared with the player --------------------------------------------------------
@@ -79,8 +84,6 @@ def protocol_errors(action: Action, path: str) -> list[str]:
     command or format the MSC codec does not know or cue text it cannot encode, a QLab/Eos action it has no
     message for.  The show layer checks structure and ranges only; these are protocol facts of the drivers."""
     if isinstance(action, MscAction):
-        from rehearse.drivers.midi import MSC_COMMANDS, MSC_FORMATS, MidiError, MscMessage, encode_msc
-
         if action.command not in MSC_COMMANDS:
             return [f"{path}.command: expected one of {list(MSC_COMMANDS)}, got {action.command!r}"]
         if isinstance(action.format, str) and action.format.lower() not in MSC_FORMATS:
@@ -92,9 +95,6 @@ def protocol_errors(action: Action, path: str) -> list[str]:
         except MidiError as exc:
             return [f"{path}: {exc}"]
     elif isinstance(action, OscAction) and not action.address:
-        from rehearse.drivers.osc.codec import OscError
-        from rehearse.drivers.osc.control import eos, qlab
-
         try:
             if action.target == "qlab":
                 qlab(action.action, action.cue)
@@ -125,10 +125,12 @@ def _parse(obj: Any, path: str) -> tuple[Cue | None, list[Problem]]:
         first = str(exc)
     found = []
     if isinstance(obj, dict):
-        parts = [(lambda t=obj["trigger"]: show_cues._trigger(t, f"{path}.trigger"))] if "trigger" in obj else []
+        parts: list[Callable[[], object]] = []
+        if "trigger" in obj:
+            parts.append(partial(show_cues._trigger, obj["trigger"], f"{path}.trigger"))
         acts = obj.get("actions")
         if isinstance(acts, list):
-            parts += [(lambda a=a, i=i: show_cues._action(a, f"{path}.actions[{i}]")) for i, a in enumerate(acts)]
+            parts += [partial(show_cues._action, a, f"{path}.actions[{i}]") for i, a in enumerate(acts)]
         for part in parts:
             try:
                 part()
@@ -178,8 +180,8 @@ def _look_problems(cue: Cue, a: LookAction, raw: dict, path: str, patch: dict[st
     elif not dmx:
         out.append(Problem(cue.number, path, "a look, but no DMX output is configured",
                            "add --out dmx=enttec:/dev/ttyUSB0 (artnet:HOST, sacn:HOST, or dmx=sim)"))
-    fixtures = raw.get("fixtures") if isinstance(raw.get("fixtures"), dict) else {}
-    for name, levels in fixtures.items():
+    fixtures = raw.get("fixtures")
+    for name, levels in fixtures.items() if isinstance(fixtures, dict) else ():
         where = f"{path}.fixtures.{name}"
         fx = patch.get(name)
         if fx is None:
@@ -227,8 +229,6 @@ def _output_problems(cue: Cue, a, path: str, outputs: Outputs) -> list[Problem]:
                                         f"{who + ' ' if who else ''}OSC output is configured (OSC outputs: "
                                         f"{_list(osc)})", f"add --out {a.target or 'osc'}=osc://HOST:{port}"))
         if a.address:
-            from rehearse.drivers.osc.codec import OscError, encode_message
-
             try:
                 encode_message(a.address, list(a.args))
             except OscError as exc:
@@ -298,8 +298,6 @@ def check_cue_list(cue_objs: Iterable[Cue] | Any, *, tempo_map=None, patch: dict
     show's ``groups`` (group or dancer id -> members), its stored ``plan``, the rig's moving ``heads`` and
     the show's ``dancers`` (ids a follow spot can take; None: not checked).
     An empty list means the run drops nothing and fires every cue where it is written."""
-    from .looks import default_patch
-
     patch = default_patch() if patch is None else patch
     groups = groups or {}
     plan = StoredPlan.of(plan)
@@ -324,20 +322,31 @@ def check_cue_list(cue_objs: Iterable[Cue] | Any, *, tempo_map=None, patch: dict
             seen[cue.key] = (path, cue.number)
         problems += _trigger_problems(cue, path, tempo_map, measures)
         for k, a in enumerate(cue.actions):
-            apath = f"{path}.actions[{k}]"
-            for msg in protocol_errors(a, apath):
-                field, rest = _split(msg)
-                problems.append(Problem(cue.number, field or apath, rest, _fix_for(rest)))
-            have = _ANY_OUTPUT if outputs is None else outputs
-            if isinstance(a, LookAction):
-                problems += _look_problems(cue, a, obj["actions"][k], apath, patch, have)
-            elif isinstance(a, FloorAction):
-                problems += _floor_problems(cue, a, apath, groups=groups, plan=plan, outputs=have,
-                                            heads=heads or [], tempo_map=tempo_map)
-            elif isinstance(a, FollowAction):
-                problems += _follow_problems(cue, a, apath, heads=heads or [], dancers=dancers, outputs=have)
-            elif outputs is not None:
-                problems += _output_problems(cue, a, apath, outputs)
+            problems += _action_problems(cue, a, obj["actions"][k], f"{path}.actions[{k}]", tempo_map=tempo_map,
+                                         patch=patch, outputs=outputs, groups=groups, plan=plan, heads=heads or [],
+                                         dancers=dancers)
+    return problems
+
+
+def _action_problems(cue: Cue, a: Action, raw: dict, path: str, *, tempo_map, patch: dict[str, Fixture],
+                     outputs: Outputs | None, groups: dict[str, list[str]], plan: StoredPlan | None, heads: list,
+                     dancers: list[str] | None) -> list[Problem]:
+    """The problems of action ``a`` (``raw``: as written, at ``path``) of ``cue``: what its device would refuse,
+    then what the run's patch, outputs (None: not checked), plan, heads and dancers cannot do of it."""
+    problems = []
+    for msg in protocol_errors(a, path):
+        field, rest = _split(msg)
+        problems.append(Problem(cue.number, field or path, rest, _fix_for(rest)))
+    have = _ANY_OUTPUT if outputs is None else outputs
+    if isinstance(a, LookAction):
+        problems += _look_problems(cue, a, raw, path, patch, have)
+    elif isinstance(a, FloorAction):
+        problems += _floor_problems(cue, a, path, groups=groups, plan=plan, outputs=have, heads=heads,
+                                    tempo_map=tempo_map)
+    elif isinstance(a, FollowAction):
+        problems += _follow_problems(cue, a, path, heads=heads, dancers=dancers, outputs=have)
+    elif outputs is not None:
+        problems += _output_problems(cue, a, path, outputs)
     return problems
 
 

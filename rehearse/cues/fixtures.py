@@ -30,6 +30,7 @@ from functools import lru_cache
 from pathlib import Path
 from xml.parsers import expat
 
+from ..config import CONFIG_FILES
 from . import CueError
 
 NS = "{http://www.qlcplus.org/FixtureDefinition}"
@@ -329,8 +330,6 @@ def pick_mode(profiles: list[FixtureProfile], mode: str | None, name: str) -> Fi
 def library_dirs() -> list[Path]:
     """Where profiles are looked up by name: ``$REHEARSE_FIXTURES`` (``:``-separated), the system's QLC+
     library, then the profiles shipped with rehearse."""
-    from ..config import CONFIG_FILES
-
     dirs = [Path(p) for p in os.environ.get("REHEARSE_FIXTURES", "").split(os.pathsep) if p]
     return [*dirs, SYSTEM_LIBRARY, CONFIG_FILES / "fixtures"]
 

@@ -36,12 +36,18 @@ feed :meth:`FollowSpots.observe`.  Units: metres (stage coordinates, see
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
+from rehearse.drivers.psn import DEFAULT_GROUP, DEFAULT_PORT, PsnReceiver
+
 from ..show.plan import StoredPlan
+from ..stage.plan import sample
+from ..track.pipeline import track_video
 from . import CueError
 
 DEFAULT_LATENCY_S = 0.100
@@ -185,7 +191,7 @@ class FollowSpots:
         # why a lost dancer's spot can only hold its last aim (None: it falls back on the plan)
         self.no_plan: str | None = None
         plan = StoredPlan.of(plan)
-        if plan is not None and plan.has_samples and plan.frames.shape[0]:
+        if plan is not None and plan.frames is not None and plan.has_samples and plan.frames.shape[0]:
             ids, times, pos, _ = plan.samples()
             self._plan = ({d: i for i, d in enumerate(ids)}, times, pos)
         else:
@@ -224,12 +230,12 @@ class FollowSpots:
         t = received_s - self.config.latency_s
         with self._lock:
             st = self._state.get(dancer)
-            fresh = st is None or received_s - st.received > self.config.lost_s
-            if not fresh and t <= st.t:
-                return  # no newer than what the estimate already holds (a duplicate, out of order)
-            if fresh:  # new, or back after being lost: the old velocity means nothing now
+            if st is None or received_s - st.received > self.config.lost_s:
+                # new, or back after being lost: the old velocity means nothing now
                 self._state[dancer] = _Dancer(z.copy(), np.zeros(2), t, received_s)
                 return
+            if t <= st.t:
+                return  # no newer than what the estimate already holds (a duplicate, out of order)
             st.x, st.v = alpha_beta_step(st.x, st.v, t - st.t, z, self.config.alpha, self.beta)
             st.t, st.received = t, received_s
 
@@ -237,8 +243,6 @@ class FollowSpots:
         """The dancer's planned position (m) at song time ``song_s`` (s), or None without a plan or time."""
         if self._plan is None or song_s is None or dancer not in self._plan[0]:
             return None
-        from ..stage.plan import sample
-
         index, times, pos = self._plan
         return sample(times, pos[:, index[dancer]:index[dancer] + 1], np.zeros((len(times), 1)), song_s)[0][0, 0]
 
@@ -276,9 +280,9 @@ class FollowSpots:
             else:
                 want = head.aim_points(tgt[None], prev, speeds)[0]
                 if np.isnan(want).any():  # out of the head's reach: stay at the last aim
-                    want = prev if prev is not None else None
-                    if want is None:
+                    if prev is None:
                         continue
+                    want = prev
             # the first aim jumps (where the head was is not known); then at most the speed limit per step
             new = want.copy() if prev is None else limit_speed(prev, want, dt, speeds)
             self._aim[name] = new
@@ -344,10 +348,6 @@ class PsnFeed:
 def psn_source(spec: str, spots: FollowSpots):
     """``psn://[GROUP][:PORT][?interface=ADDR]`` (default 236.10.10.10:56565) -> a started
     :class:`~rehearse.drivers.psn.PsnReceiver` feeding ``spots``; CueError names a bad spec or a busy port."""
-    from urllib.parse import parse_qs, urlsplit
-
-    from rehearse.drivers.psn import DEFAULT_GROUP, DEFAULT_PORT, PsnReceiver
-
     u = urlsplit(spec)
     try:
         host, port = u.hostname or DEFAULT_GROUP, u.port or DEFAULT_PORT
@@ -389,8 +389,6 @@ class CameraFeed:
                 self.spots.observe(p.id, (p.x, p.y), now)
 
     def _run(self) -> None:
-        from ..track.pipeline import track_video
-
         try:
             track_video(self.video, self.calib, self.spots.dancers, sinks=[self])
         except _Stop:
@@ -413,8 +411,6 @@ def camera_source(spec: str, calib: str | None, spots: FollowSpots, clock: Calla
 
 def open_source(spec: str, spots: FollowSpots, calib: str | None = None, clock: Callable[[], float] | None = None):
     """The tracking source ``spec`` names (``psn://...`` or ``camera:...``), started; it has ``close()``."""
-    import time
-
     if spec.startswith("psn:"):
         return psn_source(spec, spots)
     if spec.startswith("camera:"):

@@ -16,12 +16,17 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from rehearse.drivers.osc.control import ControlPolicy, ControlServer
+from rehearse.drivers.osc.transport import RefusalLimiter
+
 from ..config import DEVICE_RIGS
 from ..show.cues import Cue, CueError, CueList, cues_from_json, cues_to_json
 from .checks import check_protocols, show_context
 from .clocks import InternalClock
+from .looks import Fixture, load_rig
 from .outputs import Outputs, parse_outputs
 from .player import Player
+from .video import demo_show_video
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +85,18 @@ class RunResult:
     devices: list[str]
     files: dict[str, str] = field(default_factory=dict)
     completed: bool = True
+
+    @classmethod
+    def of(cls, player: Player, devices: list[str], files: dict[str, str], completed: bool) -> RunResult:
+        """The result of ``player``'s run from its log: the cues fired, the latest timed cue (ms), what dropped."""
+        return cls(
+            [r.number for r in player.log],
+            max((r.late_ms for r in player.log if r.how != "go"), default=0.0),
+            [f"cue {r.number}: {p}" for r in player.log for p in r.problems],
+            devices,
+            files,
+            completed,
+        )
 
 
 def run_headless(
@@ -180,9 +197,6 @@ def control_server(player: Player, address: str, *, allow: tuple[str, ...] = ("1
     off ``allow`` come at most once per host per second, with a ``count``; console lines for allowed hosts
     are limited the same way (every refusal of theirs is still in the JSON log).
     """
-    from rehearse.drivers.osc.control import ControlPolicy, ControlServer
-    from rehearse.drivers.osc.transport import RefusalLimiter
-
     host, _, port = address.rpartition(":")
     if not host or not port.isdigit() or not 0 <= int(port) < 65536:
         raise CueError(f"--control {address!r}: expected HOST:PORT")
@@ -227,8 +241,6 @@ def run_demo_cues(
     and moving heads (default ``config/devices/demo-rig.toml`` when present).  ``video``: also film the plan
     with a simulated overhead camera into ``video/``, stamped on the run's show clock (:func:`demo_show_video`).
     """
-    from .looks import load_rig
-
     patch, heads = load_rig(rig) if rig is not None and Path(rig).exists() else (None, None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -236,20 +248,16 @@ def run_demo_cues(
     check_protocols(typed)
     cues = CueList.of(typed)
     outputs = parse_outputs(list(DEMO_OUTPUTS))
-    ctx = show_context(show)
     (out / "cues.json").write_text(json.dumps(cues_to_json(typed), indent=1) + "\n", encoding="utf-8")
     log = out / "cue-log.jsonl"
     log.unlink(missing_ok=True)
     clock = InternalClock()
-    player = Player(cues, show.music.tempo_map, clock, outputs, log_path=log, min_go_interval_s=0.0,
-                    patch=patch, heads=heads, **ctx)  # fmt: skip
+    player = _demo_player(show, cues, clock, outputs, log, patch, heads)
     player.start(run_clock=False)  # the first GO starts the music
     player.set_rate(rate)
     camera = None
     try:
         if video and show.plan:
-            from .video import demo_show_video
-
             camera = demo_show_video(show, clock, out / "video")
         done = run_headless(player, go_after_s=go_after_s, timeout_s=timeout_s)
         time.sleep(min(1.0, max(c.duration_s for c in cues) / rate) if len(cues) else 0)  # let the last fade land
@@ -258,28 +266,36 @@ def run_demo_cues(
         if camera is not None:  # before the player closes the clock that stamps it
             camera.stop()
         player.close()
-    files = {"cues": str(out / "cues.json"), "log": str(log), "dmx_trace": str(out / "dmx-trace.jsonl")}
-    write_dmx_trace(outputs, out / "dmx-trace.jsonl", player._t_start)
+    files = {"cues": str(out / "cues.json"), "log": str(log), **write_demo_devices(outputs, out, player._t_start)}
+    if camera is not None:
+        files["video"] = str(out / "video")
+    return RunResult.of(player, devices, files, done)
+
+
+def _demo_player(show, cues: CueList, clock: InternalClock, outputs: Outputs, log: Path,
+                 patch: dict[str, Fixture] | None, heads: list | None) -> Player:
+    """The demo's player: the show's groups, colours and plan, the rig's ``patch`` and ``heads`` (None: the
+    demo patch, no heads), every GO accepted at once."""
+    return Player(cues, show.music.tempo_map, clock, outputs, log_path=log, min_go_interval_s=0.0,
+                  patch=patch, heads=heads, **show_context(show))  # fmt: skip
+
+
+def write_demo_devices(outputs: Outputs, out: Path, t_start: float) -> dict[str, str]:
+    """What the demo's simulated devices received, into ``out``: the DMX trace, the spike marks lit at the end,
+    the MSC and OSC messages (times in seconds from monotonic ``t_start``).  Returns {what: file written}."""
+    files = {"dmx_trace": str(out / "dmx-trace.jsonl")}
+    write_dmx_trace(outputs, out / "dmx-trace.jsonl", t_start)
     spikes = outputs.by_name["spikes"].device
     (out / "floor-marks.json").write_text(json.dumps(spikes.board.marks, indent=1) + "\n", encoding="utf-8")
     files["floor_marks"] = str(out / "floor-marks.json")
     with open(out / "osc-msc.jsonl", "w", encoding="utf-8") as f:
         for t, raw in outputs.by_name["msc"].device.sent:
-            f.write(json.dumps({"t_s": round(t - player._t_start, 4), "msc": raw.hex(" ")}) + "\n")
+            f.write(json.dumps({"t_s": round(t - t_start, 4), "msc": raw.hex(" ")}) + "\n")
         for name in ("qlab", "eos"):
             for t, addr, args, _ in outputs.by_name[name].device.sent:
-                f.write(json.dumps({"t_s": round(t - player._t_start, 4), "osc": name, "address": addr, "args": args}) + "\n")
+                f.write(json.dumps({"t_s": round(t - t_start, 4), "osc": name, "address": addr, "args": args}) + "\n")
     files["osc_msc"] = str(out / "osc-msc.jsonl")
-    if camera is not None:
-        files["video"] = str(out / "video")
-    return RunResult(
-        [r.number for r in player.log],
-        max((r.late_ms for r in player.log if r.how != "go"), default=0.0),
-        [f"cue {r.number}: {p}" for r in player.log for p in r.problems],
-        devices,
-        files,
-        done,
-    )
+    return files
 
 
 def result_json(r: RunResult) -> dict:

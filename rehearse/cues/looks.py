@@ -24,6 +24,7 @@ import numpy as np
 from rehearse.drivers.floor import FloorError, MovingHead
 
 from ..show.cues import LookAction
+from ..tomltext import parse_toml
 from . import CueError
 from .fixtures import BUILTIN, FixtureProfile, ProfileError, builtin_profile, resolve_profile
 from .tracking import CHANNELS, HOME, Key, Value, look_sets
@@ -174,8 +175,7 @@ def head_from_fixture(fx: Fixture, spec: dict) -> ProfiledHead:
     red = lay.offset("red")
     rgb = red if red is not None and lay.offset("green") == red + 1 and lay.offset("blue") == red + 2 else None
     keys = {k: spec[k] for k in ("yaw_deg", "hanging") if k in spec}
-    position = tuple(float(v) for v in spec.get("position", (0.0, 4.0, 6.0)))
-    return ProfiledHead(fx.name, fx.address, position, pan_range_deg=lay.pan_range_deg,  # type: ignore[arg-type]
+    return ProfiledHead(fx.name, fx.address, head_position(spec), pan_range_deg=lay.pan_range_deg,
                         tilt_range_deg=lay.tilt_range_deg, bits=bits, pan_offset=pan, tilt_offset=tilt,
                         dimmer_offset=lay.offset("intensity"), rgb_offset=rgb, fixture=fx, **keys)  # fmt: skip
 
@@ -196,14 +196,19 @@ class ProfiledHead(MovingHead):
         return out
 
 
+def head_position(spec: dict) -> tuple[float, float, float]:
+    """A moving head's ``position`` in a rig entry: (x, y, z) in metres, default (0, 4, 6); three numbers or
+    a ValueError, at load rather than when the head first aims."""
+    x, y, z = (float(v) for v in spec.get("position", (0.0, 4.0, 6.0)))
+    return x, y, z
+
+
 def load_rig(path, base: Path | None = None) -> tuple[dict[str, Fixture], list]:
     """A rig file (TOML, see ``config/devices/demo-rig.toml``): the fixture patch and the moving heads.
 
     A ``[[heads]]`` entry names a patched ``fixture`` (its profile gives channels and pan/tilt ranges) or,
     the older way, gives ``address`` and the ranges by hand.  Profile (.qxf) paths are relative to ``base``,
     by default the rig's own folder."""
-    from ..tomltext import parse_toml
-
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -222,9 +227,8 @@ def load_rig(path, base: Path | None = None) -> tuple[dict[str, Fixture], list]:
                     raise CueError(f"fixture {h['fixture']!r} is not in the rig's fixtures")
                 heads.append(head_from_fixture(patch[h["fixture"]], h))
                 continue
-            pos = tuple(float(v) for v in h.get("position", (0.0, 4.0, 6.0)))
             keys = ("yaw_deg", "hanging", "pan_range_deg", "tilt_range_deg", "bits")
-            heads.append(MovingHead(str(h.get("name", f"head{i + 1}")), int(h["address"]), pos,  # type: ignore[arg-type]
+            heads.append(MovingHead(str(h.get("name", f"head{i + 1}")), int(h["address"]), head_position(h),
                                     **{k: h[k] for k in keys if k in h}))  # fmt: skip
         except (KeyError, TypeError, ValueError, FloorError, CueError) as exc:
             raise CueError(f"rig {path}: heads[{i}]: {exc}") from None

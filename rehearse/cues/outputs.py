@@ -40,8 +40,19 @@ outputs by name and do not configure outputs).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import unquote
+
+from rehearse.drivers import sim
+from rehearse.drivers.enttec import EnttecPro
+from rehearse.drivers.floor import SpikeMarks
+from rehearse.drivers.midi import MscOut, split_api
+from rehearse.drivers.netdmx import ArtNetSender, NetDmxError, SacnSender
+from rehearse.drivers.osc.codec import OscError
+from rehearse.drivers.osc.transport import OscOut
+from rehearse.drivers.osc_peers import make_peer
 
 from . import CueError
 
@@ -121,8 +132,6 @@ ARTNET_OPTIONS = ("iface", "poll")
 
 def _options(value: str, allowed: tuple[str, ...], name: str) -> tuple[str, dict[str, str]]:
     """``HOST:UNIVERSE?k=v&k=v`` as the address part and the options (each known and given once)."""
-    from urllib.parse import unquote
-
     address, q, query = value.partition("?")
     opts: dict[str, str] = {}
     if not q:
@@ -149,9 +158,7 @@ def _int_option(opts: dict[str, str], key: str, lo: int, hi: int, name: str) -> 
     return int(v)
 
 
-def _artnet(rest: str, name: str, rate_hz: float):
-    from rehearse.drivers.netdmx import ArtNetSender, NetDmxError
-
+def _artnet(rest: str, name: str, rate_hz: float) -> ArtNetSender:
     address, opts = _options(rest, ARTNET_OPTIONS, name)
     host, uni = _host_universe(address, 0, name)
     if "poll" in opts and host != "subscribers":
@@ -163,9 +170,7 @@ def _artnet(rest: str, name: str, rate_hz: float):
         raise CueError(f"--out {name}: {exc}") from None
 
 
-def _sacn(rest: str, name: str, rate_hz: float):
-    from rehearse.drivers.netdmx import NetDmxError, SacnSender
-
+def _sacn(rest: str, name: str, rate_hz: float) -> SacnSender:
     address, opts = _options(rest, SACN_OPTIONS, name)
     host, uni = _host_universe(address, 1, name)
     if not 1 <= uni <= 63999:
@@ -189,70 +194,84 @@ def _sacn(rest: str, name: str, rate_hz: float):
         raise CueError(f"--out {name}: {exc}") from None
 
 
+def _scheme(name: str, value: str) -> tuple[str, str]:
+    """The device scheme of ``NAME=VALUE`` and the rest of VALUE; without a scheme, NAME says it."""
+    if value.startswith("osc://"):
+        return "osc", value[len("osc://") :]
+    if ":" in value and value.split(":", 1)[0] in ("enttec", "artnet", "sacn", "msc", "midi", "spikes", "serial"):
+        scheme, rest = value.split(":", 1)
+        return {"midi": "msc", "serial": "spikes"}.get(scheme, scheme), rest  # config/default.toml's spellings
+    if value == "sim":
+        return "sim", ""
+    return name, value
+
+
+def _sim_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    kind = KIND_BY_NAME.get(name)
+    if kind is None:
+        raise CueError(f"--out {spec!r}: 'sim' needs a NAME that says the kind ({', '.join(KIND_BY_NAME)})")
+    dev = {"dmx": sim.SimDmxUniverse, "msc": sim.SimMscOut, "osc": sim.SimOscOut, "floor": sim.SimSpikeMarks}[kind](
+        name=name
+    )
+    return Output(name, kind, dev, dialect, spec)
+
+
+def _enttec_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    if not rest:
+        raise CueError(f"--out {spec!r}: enttec needs a serial port, e.g. enttec:/dev/ttyUSB0")
+    return Output(name, "dmx", EnttecPro(rest, rate_hz=rate_hz, name=name), "", spec)
+
+
+def _artnet_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    return Output(name, "dmx", _artnet(rest, name, rate_hz), "", spec)
+
+
+def _sacn_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    return Output(name, "dmx", _sacn(rest, name, rate_hz), "", spec)
+
+
+def _osc_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    rest, _, query = rest.partition("?")  # ?reply, ?workspace=ID&passcode-file=F ...: two-way QLab / Eos
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise CueError(f"--out {spec!r}: expected osc://HOST:PORT")
+    if query:
+        try:
+            return Output(name, "osc", make_peer(dialect, host, int(port), query, name), dialect, spec)
+        except OscError as exc:
+            raise CueError(f"--out {spec!r}: {exc}") from None
+    return Output(name, "osc", OscOut(host, int(port), name=name), dialect, spec)
+
+
+def _msc_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    api, rest = split_api(rest)
+    if not rest:
+        raise CueError(f"--out {spec!r}: msc needs a MIDI port name")
+    return Output(name, "msc", MscOut(rest, api=api, virtual=api == "jack", name=name), "", spec)
+
+
+def _floor_output(name: str, rest: str, spec: str, dialect: str, rate_hz: float) -> Output:
+    return Output(name, "floor", SpikeMarks(rest, name=name), "", spec)
+
+
+# scheme -> the Output of (NAME, the rest of SPEC, the whole spec, OSC dialect, DMX refresh rate in Hz)
+_OUTPUT_OF: dict[str, Callable[[str, str, str, str, float], Output]] = {
+    "sim": _sim_output, "enttec": _enttec_output, "artnet": _artnet_output, "sacn": _sacn_output,
+    "osc": _osc_output, "msc": _msc_output, "midi": _msc_output, "spikes": _floor_output, "floor": _floor_output,
+}  # fmt: skip
+
+
 def make_output(spec: str, dmx_rate_hz: float = 40.0) -> Output:
     """One ``NAME=SPEC`` into an :class:`Output` (devices are created but not started)."""
     name, eq, value = spec.partition("=")
     name = name.strip()
     if not eq or not name or not value:
         raise CueError(f"--out {spec!r}: expected NAME=SPEC, e.g. dmx=enttec:/dev/ttyUSB0")
-    if value.startswith("osc://"):
-        scheme, rest = "osc", value[len("osc://") :]
-    elif ":" in value and value.split(":", 1)[0] in ("enttec", "artnet", "sacn", "msc", "midi", "spikes", "serial"):
-        scheme, rest = value.split(":", 1)
-        scheme = {"midi": "msc", "serial": "spikes"}.get(scheme, scheme)  # config/default.toml's spellings
-    elif value == "sim":
-        scheme, rest = "sim", ""
-    else:
-        scheme, rest = name, value
-    dialect = name if name in ("qlab", "eos") else ""
-    if scheme == "sim":
-        from rehearse.drivers import sim
-
-        kind = KIND_BY_NAME.get(name)
-        if kind is None:
-            raise CueError(f"--out {spec!r}: 'sim' needs a NAME that says the kind ({', '.join(KIND_BY_NAME)})")
-        dev = {"dmx": sim.SimDmxUniverse, "msc": sim.SimMscOut, "osc": sim.SimOscOut, "floor": sim.SimSpikeMarks}[kind](
-            name=name
-        )
-        return Output(name, kind, dev, dialect, spec)
-    if scheme == "enttec":
-        from rehearse.drivers.enttec import EnttecPro
-
-        if not rest:
-            raise CueError(f"--out {spec!r}: enttec needs a serial port, e.g. enttec:/dev/ttyUSB0")
-        return Output(name, "dmx", EnttecPro(rest, rate_hz=dmx_rate_hz, name=name), "", spec)
-    if scheme == "artnet":
-        return Output(name, "dmx", _artnet(rest, name, dmx_rate_hz), "", spec)
-    if scheme == "sacn":
-        return Output(name, "dmx", _sacn(rest, name, dmx_rate_hz), "", spec)
-    if scheme == "osc":
-        from rehearse.drivers.osc.codec import OscError
-        from rehearse.drivers.osc.transport import OscOut
-
-        rest, _, query = rest.partition("?")  # ?reply, ?workspace=ID&passcode-file=F ...: two-way QLab / Eos
-        host, _, port = rest.rpartition(":")
-        if not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise CueError(f"--out {spec!r}: expected osc://HOST:PORT")
-        if query:
-            from rehearse.drivers.osc_peers import make_peer
-
-            try:
-                return Output(name, "osc", make_peer(dialect, host, int(port), query, name), dialect, spec)
-            except OscError as exc:
-                raise CueError(f"--out {spec!r}: {exc}") from None
-        return Output(name, "osc", OscOut(host, int(port), name=name), dialect, spec)
-    if scheme in ("msc", "midi"):
-        from rehearse.drivers.midi import MscOut, split_api
-
-        api, rest = split_api(rest)
-        if not rest:
-            raise CueError(f"--out {spec!r}: msc needs a MIDI port name")
-        return Output(name, "msc", MscOut(rest, api=api, virtual=api == "jack", name=name), "", spec)
-    if scheme in ("spikes", "floor"):
-        from rehearse.drivers.floor import SpikeMarks
-
-        return Output(name, "floor", SpikeMarks(rest, name=name), "", spec)
-    raise CueError(f"--out {spec!r}: unknown device {scheme!r} (enttec, artnet, sacn, osc://, msc, spikes, sim)")
+    scheme, rest = _scheme(name, value)
+    build = _OUTPUT_OF.get(scheme)
+    if build is None:
+        raise CueError(f"--out {spec!r}: unknown device {scheme!r} (enttec, artnet, sacn, osc://, msc, spikes, sim)")
+    return build(name, rest, spec, name if name in ("qlab", "eos") else "", dmx_rate_hz)
 
 
 def specs_from_config(devices: dict[str, str]) -> list[str]:

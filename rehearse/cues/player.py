@@ -18,6 +18,7 @@ to ``log_path``.  In show mode the cue list cannot be edited.
 from __future__ import annotations
 
 import errno
+import gc
 import json
 import logging
 import os
@@ -25,19 +26,22 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, TextIO
 
 from rehearse.drivers import RefreshLoop, set_realtime
 from rehearse.drivers.midi import MscMessage
 from rehearse.drivers.osc.control import GoGuard, eos, qlab
 
+from ..clock import Clock
+from ..files import os_error_line, output_file
 from ..music.timeline import TempoMap
 from ..show.cues import Cue, CueList, FloorAction, FollowAction, LookAction, MscAction, OscAction, cues_from_json
 from ..show.plan import StoredPlan
 from . import CueError
 from .checks import check_protocols, osc_output
+from .follow import FollowSpots
 from .looks import Fixture, Universe, default_patch, tracked_channels
-from .outputs import Outputs
+from .outputs import Output, Outputs
 from .tracking import CHANNELS, Key, Tracker, Value, home, look_sets
 
 MAX_SNAPSHOTS = 64  # looks remembered for BACK
@@ -69,7 +73,7 @@ class Player:
         self,
         cues: CueList,
         tempo_map: TempoMap,
-        clock,
+        clock: Clock,
         outputs: Outputs,
         *,
         patch: dict[str, Fixture] | None = None,
@@ -77,8 +81,8 @@ class Player:
         groups: dict[str, list[str]] | None = None,
         colours: dict[str, str] | None = None,
         heads: list | None = None,
-        follow=None,
-        log_path: str | Path | None = None,
+        follow: FollowSpots | None = None,
+        log_path: str | Path | TextIO | None = None,
         min_go_interval_s: float = 0.3,
         render_hz: float = 44.0,
         show_mode: bool = True,
@@ -107,9 +111,22 @@ class Player:
         self.log: list[FireRecord] = []
         self.events: list[dict] = []
         self.rate = 1.0
+        self._blackout = False
+        self._init_schedule()
+        self._open_log(log_path)
+        self._health_seen: dict[str, str] = {}
+        self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
+        # the renderer is real-time too (lower): preempted while holding the GIL it would stall the scheduler
+        self._render = RefreshLoop(render_hz, self.render_once, name="cue-render", realtime_priority=15 if realtime else None)
+        self._index_at_cues()
+
+    # -- set-up ----------------------------------------------------------------------
+
+    def _init_schedule(self) -> None:
+        """The scheduler's state: the standby and current cues, its lock and wake-ups, pending timers, what
+        has fired, the at-cue index."""
         self.playhead = 0  # index of the standby cue
         self.current: int | None = None
-        self._blackout = False
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self._fired_evt = threading.Event()
@@ -123,24 +140,22 @@ class Player:
         self._at_pos = 0  # first entry of _at that may still be unfired
         self._last_song: float | None = None
         self._last_wall = 0.0
-        # a path is opened (and closed) here; a text stream (``cues run --log -``: stdout) is only written to
-        self._own_log = bool(log_path) and not hasattr(log_path, "write")
-        self._log_name = str(log_path) if self._own_log else "<stdout>"
-        if self._own_log:
-            from ..files import output_file
 
+    def _open_log(self, log_path: str | Path | TextIO | None) -> None:
+        """The event log: a path is opened (and closed) here; a text stream (``cues run --log -``: stdout) is
+        only written to; None keeps the events in memory only."""
+        self._log_file: BinaryIO | None = None
+        self._log_stream: TextIO | None = None
+        self._log_name = "<stdout>"
+        if not isinstance(log_path, (str, os.PathLike)):
+            self._log_stream = log_path
+        elif log_path:
+            self._log_name = str(log_path)
             output_file(log_path)  # its folder created, a folder in its place refused: as for every output
-        # unbuffered bytes: one write per record, so a full disk cuts the log at a record, never inside one
-        self._logf = open(log_path, "ab", buffering=0) if self._own_log else log_path or None  # noqa: SIM115
+            # unbuffered bytes: one write per record, so a full disk cuts the log at a record, never inside one
+            self._log_file = open(log_path, "ab", buffering=0)  # noqa: SIM115
         #: why the event log stopped being written (a full disk...), or None; the show itself goes on
         self.log_failure: str | None = None
-        self._health_seen: dict[str, str] = {}
-        self._thread = threading.Thread(target=self._run, name="cue-player", daemon=True)
-        # the renderer is real-time too (lower): preempted while holding the GIL it would stall the scheduler
-        self._render = RefreshLoop(render_hz, self.render_once, name="cue-render", realtime_priority=15 if realtime else None)
-        self._index_at_cues()
-
-    # -- set-up ----------------------------------------------------------------------
 
     def _index_at_cues(self) -> None:
         self._at = sorted(
@@ -172,8 +187,7 @@ class Player:
             if hasattr(o.device, "on_reply"):
                 o.device.on_reply = lambda kind, fields, name=o.name: self.note(kind, output=name, **fields)
         self.outputs.start()
-        if hasattr(self.clock, "locate"):
-            self.clock.locate(song_s)
+        self.clock.locate(song_s)
         # at-cues already behind the start position are not fired (a run starting mid-song)
         for s, i in self._at:
             if s < song_s - 1e-9:
@@ -181,10 +195,8 @@ class Player:
                 self.playhead = max(self.playhead, i + 1)
         if run_clock:
             self.clock.start()
-        import gc
-
         gc.freeze()  # what exists now is long-lived: keep it out of collections that would pause the cue thread
-        self._event("start", song_s=song_s, clock=getattr(self.clock, "name", "?"))
+        self._event("start", song_s=song_s, clock=self.clock.name)
         self._thread.start()
         self._render.start()
         return self
@@ -235,7 +247,7 @@ class Player:
             self._event("go_refused", source=source, reason=f"within {self.go_guard.min_interval_s} s of the last GO")
             return None
         with self._lock:
-            if not self.clock.running and hasattr(self.clock, "start"):
+            if not self.clock.running:
                 self.clock.start()
             if self.playhead >= len(self.cues):
                 self._event("go_refused", source=source, reason="end of the cue list")
@@ -298,7 +310,7 @@ class Player:
             self._timers.clear()
             self.playhead = i
             now = time.monotonic()
-            if self.cues[i].trigger.type == "at" and getattr(self.clock, "name", "") == "internal":
+            if self.cues[i].trigger.type == "at" and self.clock.name == "internal":
                 # going to a clock cue moves the music there: locate the internal clock to its time
                 self.clock.locate(next(s for s, j in self._at if j == i) - 1e-6)
             song = self.clock.now(now)
@@ -322,7 +334,7 @@ class Player:
         if not 0.01 <= rate <= 20:
             raise CueError(f"rate {rate:g} is outside 1 %–2000 %")
         with self._lock:
-            if hasattr(self.clock, "set_rate") and getattr(self.clock, "name", "") == "internal":
+            if self.clock.name == "internal":
                 self.clock.set_rate(rate)
             self.rate = rate
             self._event("rate", rate=rate)
@@ -385,8 +397,9 @@ class Player:
     def _do(self, a, now: float, mb) -> str:
         if isinstance(a, LookAction):
             # a look names its output, or goes to every DMX output (one universe mirrored to each interface)
-            outs = [self.outputs.pick("dmx", a.output)] if a.output else self.outputs.of_kind("dmx")
-            if not outs or outs[0] is None:
+            named = self.outputs.pick("dmx", a.output) if a.output else None
+            outs = ([named] if named else []) if a.output else self.outputs.of_kind("dmx")
+            if not outs:
                 raise CueError(f"no DMX output{' ' + a.output if a.output else ''} for the look")
             return self._look(a, now, outs)
         if isinstance(a, MscAction):
@@ -415,8 +428,6 @@ class Player:
     def _follow(self, a: FollowAction) -> str:
         """Hand a follow spot to a dancer (or let it go); the render thread aims it (:meth:`_follow_tick`)."""
         if self.follow is None:
-            from .follow import FollowSpots
-
             self.follow = FollowSpots(self.heads, sorted({d for m in self.groups.values() for d in m}), plan=self.plan)
         if self.outputs.pick("dmx") is None:
             raise CueError("follow: no DMX output for the heads")
@@ -425,45 +436,20 @@ class Player:
             return f"follow {a.head} let go"
         return f"follow {a.head} -> {a.dancer}" + (f" ({self.follow.no_plan})" if self.follow.no_plan else "")
 
-    def _look(self, a: LookAction, now: float, outs: list) -> str:
+    def _look(self, a: LookAction, now: float, outs: list[Output]) -> str:
         """Play a look with tracking: fade only the parameters whose tracked value in this cue differs from
         what the output has (in order, the cue's moves; after a GO TO or a locate, everything the jump
         changes); a block cue re-asserts everything it holds.  A fixture or parameter the patch cannot take
         is dropped alone, and named in the CueError raised after the rest has played."""
         self._track_cues()
         i = self._cue_of_action.get(id(a))
-        own = look_sets(a)
         problems: list[str] = []
         n = 0
         for out in outs:
             uni = self.universes[out.name]
             with uni.lock:
-                before, after = dict(uni.params), uni.state_of
-            force = a.block
-            if i is None:  # a look from outside the cue list: its own values only
-                target: dict[Key, Value] = dict(own)
-                keys = set(own)
-                after = None
-            else:
-                target = self._tracker.state_at(i)
-                looks = [x for x in self.cues[i].actions if isinstance(x, LookAction)]
-                keys = set(own)
-                if a is looks[0]:  # the first look of the cue also takes what the cue tracks or sends home
-                    others = set().union(*(look_sets(x) for x in looks[1:]))
-                    force = any(x.block for x in looks)
-                    if after == self._prev_look[i] and not force:  # in sequence: only what this cue sets
-                        keys |= set(self._tracker.sets_of(i)) - others
-                    else:  # out of sequence (GO TO, a locate, a block): every value that differs; what no cue
-                        # up to this one set goes home
-                        target = {**{k: home(k) for k in before}, **target}
-                        keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
-                    after = i
-            # a value the output already has is not a move (Eos), unless the output never had it or something
-            # outside tracking (a floor cue aiming a head) has set the fixture's channels since
-            stale = {k for k in own if k not in before or self._foreign(k, uni)}
-            moves = {k: target[k] for k in keys if force or k in stale or before.get(k, home(k)) != target[k]}
-            if i is not None:  # earlier cues' problems were named when they played
-                moves = {k: v for k, v in moves.items() if k in own or self._playable(k, v)}
+                before, state_of = dict(uni.params), uni.state_of
+            moves, after = self._look_moves(a, i, before, state_of, uni)
             values, carried, dropped = tracked_channels(self.patch, before, moves)
             for d in dropped:
                 if d not in problems:
@@ -477,6 +463,43 @@ class Player:
         if problems:
             raise CueError(f"{'; '.join(problems)} (the rest of the look played: {text})")
         return text
+
+    def _look_moves(self, a: LookAction, i: int | None, before: dict[Key, Value], state_of: int | None,
+                    uni: Universe) -> tuple[dict[Key, Value], int | None]:
+        """What look ``a`` (of cue ``i``; None: from outside the cue list) moves on an output that has
+        ``before`` and last played cue ``state_of``; and the cue the output then shows."""
+        own = look_sets(a)
+        if i is None:  # a look from outside the cue list: its own values only
+            target: dict[Key, Value] = dict(own)
+            keys, force, after = set(own), a.block, None
+        else:
+            target, keys, force = self._cue_look_target(a, i, before, state_of)
+            after = i
+        # a value the output already has is not a move (Eos), unless the output never had it or something
+        # outside tracking (a floor cue aiming a head) has set the fixture's channels since
+        stale = {k for k in own if k not in before or self._foreign(k, uni)}
+        moves = {k: target[k] for k in keys if force or k in stale or before.get(k, home(k)) != target[k]}
+        if i is not None:  # earlier cues' problems were named when they played
+            moves = {k: v for k, v in moves.items() if k in own or self._playable(k, v)}
+        return moves, after
+
+    def _cue_look_target(self, a: LookAction, i: int, before: dict[Key, Value],
+                         state_of: int | None) -> tuple[dict[Key, Value], set[Key], bool]:
+        """For look ``a`` of cue ``i``: the tracked state to reach, the keys it may move, whether it forces them."""
+        target = self._tracker.state_at(i)
+        looks = [x for x in self.cues[i].actions if isinstance(x, LookAction)]
+        keys = set(look_sets(a))
+        force = a.block
+        if a is looks[0]:  # the first look of the cue also takes what the cue tracks or sends home
+            others = set().union(*(look_sets(x) for x in looks[1:]))
+            force = any(x.block for x in looks)
+            if state_of == self._prev_look[i] and not force:  # in sequence: only what this cue sets
+                keys |= set(self._tracker.sets_of(i)) - others
+            else:  # out of sequence (GO TO, a locate, a block): every value that differs; what no cue
+                # up to this one set goes home
+                target = {**{k: home(k) for k in before}, **target}
+                keys |= {k for k, v in target.items() if force or before.get(k, home(k)) != v} - others
+        return target, keys, force
 
     def _track_cues(self) -> None:
         """The cue list's tracker and which cue each action belongs to (made again when the list is replaced)."""
@@ -541,8 +564,8 @@ class Player:
 
     def _due(self, now: float) -> list[tuple[float, int, str, float]]:
         """Work due at ``now`` and the next deadline (for sleeping)."""
-        due = []
-        keep = []
+        due: list[tuple[float, int, str, float]] = []
+        keep: list[tuple[float, int, str, float]] = []
         for tm in self._timers:
             (due if tm[0] <= now else keep).append(tm)
         self._timers = keep
@@ -572,7 +595,7 @@ class Player:
         self._last_song, last_wall = song, self._last_wall
         self._last_wall = now
         if last is not None:
-            expected = last + (now - last_wall) * getattr(self.clock, "rate", 1.0)
+            expected = last + (now - last_wall) * self.clock.rate
             if abs(song - expected) <= JUMP_S:
                 return
         skipped, rearmed = [], []
@@ -609,7 +632,7 @@ class Player:
 
     def _run(self) -> None:
         self._event("scheduler", policy=self._realtime())
-        external = getattr(self.clock, "name", "internal") != "internal"
+        external = self.clock.name != "internal"
         while not self._stop_evt.is_set():
             with self._lock:
                 now = time.monotonic()
@@ -649,17 +672,17 @@ class Player:
     def _follow_tick(self, now: float) -> None:
         """Aim every follow spot for this frame (pan/tilt at once: the speed limit is the follow's), and log a
         head whose dancer is lost (aimed at the plan) or found again."""
-        dmx = self.outputs.pick("dmx")
-        if dmx is None:
+        dmx, follow = self.outputs.pick("dmx"), self.follow
+        if dmx is None or follow is None:
             return
         try:
-            values = self.follow.channels(now, self.song_now(now))
+            values = follow.channels(now, self.song_now(now))
         except Exception as exc:  # noqa: BLE001 - a follow problem must not stop the frame going out
             self._event("follow_error", error=str(exc))
             return
         self.universes[dmx.name].apply(values, now, LookAction(), 1.0)
-        while self.follow.changes:
-            head, dancer, mode = self.follow.changes.pop(0)
+        while follow.changes:
+            head, dancer, mode = follow.changes.pop(0)
             self._event("follow", head=head, dancer=dancer, mode=mode)
 
     def _watch_health(self) -> None:
@@ -699,21 +722,19 @@ class Player:
         self._write(rec)
 
     def _write(self, rec: dict) -> None:
-        if self._logf:
+        if self._log_file or self._log_stream:
             line = json.dumps(rec, ensure_ascii=False) + "\n"
             try:
-                if self._own_log:
+                if self._log_file:
                     data = line.encode("utf-8")
-                    at = self._logf.tell()
-                    if self._logf.write(data) != len(data):  # the disk filled part-way: take the piece back
-                        os.ftruncate(self._logf.fileno(), at)
+                    at = self._log_file.tell()
+                    if self._log_file.write(data) != len(data):  # the disk filled part-way: take the piece back
+                        os.ftruncate(self._log_file.fileno(), at)
                         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-                else:
-                    self._logf.write(line)
-                    self._logf.flush()
+                elif self._log_stream:
+                    self._log_stream.write(line)
+                    self._log_stream.flush()
             except (OSError, ValueError) as exc:  # a full disk must not stop the show: the log stops, named once
-                from ..files import os_error_line
-
                 # a write error names no file: say which log it was
                 self.log_failure = f"{self._log_name}: {os_error_line(exc) if isinstance(exc, OSError) else exc}"
                 logging.getLogger(__name__).error(f"event log stopped at {rec.get('t_s', 0):.1f} s: "
@@ -721,8 +742,8 @@ class Player:
                 self._drop_log()
 
     def _drop_log(self) -> None:
-        f, self._logf = self._logf, None
-        if f is not None and self._own_log:
+        f, self._log_file, self._log_stream = self._log_file, None, None
+        if f is not None:
             try:
                 f.close()
             except OSError:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import curses
 import time
+from collections.abc import Callable
 
 from .player import Player
 
@@ -86,6 +87,66 @@ def draw(win, player: Player, title: str, message: str, entry: str | None) -> No
     win.refresh()
 
 
+GOTO_PROMPT = "go to cue: "
+
+
+def _go(player: Player) -> str:
+    rec = player.go(source="key")
+    return f"GO {rec.number} {rec.label}" if rec else "GO refused (too soon or end of list)"
+
+
+def _blackout(player: Player) -> str:
+    return "BLACKOUT" if player.blackout() else "blackout released"
+
+
+def _back(player: Player) -> str:
+    standby = player.back(source="key")
+    return f"back: standby {standby} (GO fires it)" if standby else "back: already at the top"
+
+
+def _stop(player: Player) -> str:
+    player.stop()
+    return "stopped (GO resumes)"
+
+
+def _faster(player: Player) -> None:
+    player.set_rate(min(20.0, round(player.rate + 0.1, 2)))
+
+
+def _slower(player: Player) -> None:
+    player.set_rate(max(0.1, round(player.rate - 0.1, 2)))
+
+
+def _normal_rate(player: Player) -> None:
+    player.set_rate(1.0)
+
+
+# key -> what it does to the player, and the message it leaves (None: the last message stays)
+KEYS: dict[int, Callable[[Player], str | None]] = {
+    ord(" "): _go, 27: _blackout, ord("b"): _back, ord("s"): _stop,
+    ord("+"): _faster, ord("="): _faster, ord("-"): _slower, ord("0"): _normal_rate,
+}  # fmt: skip
+
+
+def type_goto(player: Player, entry: str, ch: int) -> tuple[str | None, str | None]:
+    """Key ``ch`` while the operator types a go-to cue number into ``entry`` (Enter goes to it, Esc gives up):
+    the entry (None once it is done) and the message it leaves (None: the last message stays)."""
+    if ch in (10, 13, curses.KEY_ENTER):
+        number = entry[len(GOTO_PROMPT) :].strip()
+        try:
+            player.goto(number)
+            return None, f"standby {number}"
+        except Exception as exc:  # noqa: BLE001 - show the operator, never crash the screen
+            return None, str(exc)
+    if ch == 27:
+        return None, None
+    if ch in (curses.KEY_BACKSPACE, 127, 8):
+        return (entry[:-1] if len(entry) > len(GOTO_PROMPT) else entry), None
+    if 32 <= ch < 127:
+        return entry + chr(ch), None
+    return entry, None
+
+
 def run_screen(player: Player, title: str = "") -> None:
     """Run the screen until the operator quits (q twice)."""
 
@@ -99,45 +160,18 @@ def run_screen(player: Player, title: str = "") -> None:
             ch = win.getch()
             if ch == -1:
                 continue
-            if entry is not None:  # typing a cue number for go-to
-                if ch in (10, 13, curses.KEY_ENTER):
-                    try:
-                        player.goto(entry[len("go to cue: ") :].strip())
-                        message = f"standby {entry[len('go to cue: '):].strip()}"
-                    except Exception as exc:  # noqa: BLE001 - show the operator, never crash the screen
-                        message = str(exc)
-                    entry = None
-                elif ch == 27:
-                    entry = None
-                elif ch in (curses.KEY_BACKSPACE, 127, 8):
-                    entry = entry[:-1] if len(entry) > len("go to cue: ") else entry
-                elif 32 <= ch < 127:
-                    entry += chr(ch)
-                continue
-            if ch == ord(" "):
-                rec = player.go(source="key")
-                message = f"GO {rec.number} {rec.label}" if rec else "GO refused (too soon or end of list)"
-            elif ch == 27:
-                message = "BLACKOUT" if player.blackout() else "blackout released"
-            elif ch == ord("b"):
-                standby = player.back(source="key")
-                message = f"back: standby {standby} (GO fires it)" if standby else "back: already at the top"
-            elif ch == ord("s"):
-                player.stop()
-                message = "stopped (GO resumes)"
+            said: str | None = None
+            if entry is not None:
+                entry, said = type_goto(player, entry, ch)
             elif ch == ord("g"):
-                entry = "go to cue: "
-            elif ch in (ord("+"), ord("=")):
-                player.set_rate(min(20.0, round(player.rate + 0.1, 2)))
-            elif ch == ord("-"):
-                player.set_rate(max(0.1, round(player.rate - 0.1, 2)))
-            elif ch == ord("0"):
-                player.set_rate(1.0)
+                entry = GOTO_PROMPT
             elif ch == ord("q"):
                 if time.monotonic() - quit_armed < 2.0:
                     return
-                quit_armed = time.monotonic()
-                message = "press q again to quit"
+                quit_armed, said = time.monotonic(), "press q again to quit"
+            elif ch in KEYS:
+                said = KEYS[ch](player)
+            message = message if said is None else said
 
     curses.set_escdelay(25)  # Esc is the blackout key: it must act at once, not after 1 s
     curses.wrapper(main)

@@ -114,8 +114,7 @@ def _open(show: Show, cues: CueList, clock: Any, outputs: Outputs, settings: Run
     """The player with its control listener and tracking source, not started (closed again on failure)."""
     follow = follow_spots(show, settings)
     player = Player(cues, show.music.tempo_map, clock, outputs,
-                    # Player takes an open stream too (it tests for .write); its annotation names only paths
-                    log_path=sys.stdout if settings.log == STDOUT else settings.log,  # type: ignore[arg-type]
+                    log_path=sys.stdout if settings.log == STDOUT else settings.log,  # a path, or a text stream
                     min_go_interval_s=settings.min_go_interval_s, patch=settings.patch, heads=settings.heads,
                     follow=follow, **show_context(show))
     run = _Run(player, outputs)

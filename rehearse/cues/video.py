@@ -33,9 +33,17 @@ from typing import Any
 
 import numpy as np
 
+from rehearse.drivers import set_realtime
+from rehearse.drivers.camera import Camera, CameraError
+from rehearse.drivers.sim_camera import SimCamera
+
+from ..clock import Clock
 from ..errors import RehearseError
-from ..footage import DriverClock
+from ..files import write_atomic
+from ..footage import DriverClock, FootageError, FootageWriter
 from ..music.timeline import TempoMap
+from ..track.latency import camera_latency_or
+from ..track.synthetic import Render, _marker_bits, empty_stage, render_frame, sample_plan
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +77,7 @@ class ShowVideoStats:
 
 class ShowVideo:
     """Records ``camera`` (a :class:`rehearse.drivers.camera.Camera`, started by :meth:`start`) into footage in
-    ``folder`` stamped by the show clock ``clock`` (anything with ``now(t)`` and ``running``, as the cue clocks).
+    ``folder`` stamped by the show clock ``clock`` (a :class:`rehearse.clock.Clock`, as the cue clocks).
 
     Two threads, grab and encode, with a bounded queue (1 s of frames) between: the cue scheduler and the
     camera never wait for the encoder; a frame it cannot keep up with is counted as ``late``.
@@ -77,19 +85,19 @@ class ShowVideo:
 
     QUEUE_S = 1.0
 
-    def __init__(self, camera, folder: str | Path, clock, *, latency_s: float = 0.0, latency_from: str = "",
+    def __init__(self, camera: Camera, folder: str | Path, clock: Clock, *, latency_s: float = 0.0, latency_from: str = "",
                  tempo_map: TempoMap | None = None, clock_name: str = "", segment_s: float = 1.0,
                  realtime: bool = True) -> None:
         self.camera, self.folder, self.clock = camera, Path(folder), clock
         self.latency_s, self.latency_from = float(latency_s), latency_from
-        self.tempo_map, self.clock_name, self.segment_s = tempo_map, clock_name or getattr(clock, "name", ""), segment_s
+        self.tempo_map, self.clock_name, self.segment_s = tempo_map, clock_name or clock.name, segment_s
         self.stats = ShowVideoStats()
         self.realtime, self.policy = realtime, "normal"  # the grab thread's scheduling (SCHED_FIFO when allowed)
         self._stop = threading.Event()
         self._queue: queue.Queue[tuple[np.ndarray, float] | None] = queue.Queue(
             maxsize=max(2, int(float(camera.fps) * self.QUEUE_S)))
         self._threads: list[threading.Thread] = []
-        self._writer = None
+        self._writer: FootageWriter | None = None
         self._first = threading.Event()
 
     def start(self) -> ShowVideo:
@@ -116,14 +124,12 @@ class ShowVideo:
         """The show time (s) of a frame stamped ``driver_s`` by the driver arriving at ``arrived`` (monotonic),
         None while the show clock is stopped or unlocked."""
         captured = mapping.capture(driver_s, arrived) - self.latency_s
-        if not getattr(self.clock, "running", True):
+        if not self.clock.running:
             return None
         s = self.clock.now(captured)
         return None if s is None or not math.isfinite(s) else float(s)
 
     def _grab(self) -> None:
-        from rehearse.drivers import set_realtime
-
         # real-time below the cue scheduler (20) and renderer (15): a frame stamped on arrival must not wait
         # in a preempted thread, and one holding the interpreter lock must not stall the cue threads
         self.policy = set_realtime(10) if self.realtime else "normal"
@@ -159,8 +165,6 @@ class ShowVideo:
             self._queue.put(None)
 
     def _encode(self) -> None:
-        from ..footage import FootageError, FootageWriter
-
         failed = False
         while (item := self._queue.get()) is not None:
             if failed:
@@ -182,8 +186,6 @@ class ShowVideo:
 
     def stop(self) -> ShowVideoStats:
         """Stop grabbing, encode what is queued, close the footage and write ``show-clock.json``."""
-        from ..footage import FootageError, FootageWriter
-
         self._stop.set()
         if not self._threads:
             return self.stats
@@ -204,11 +206,9 @@ class ShowVideo:
         return self.stats
 
     def _write_side_file(self) -> None:
-        from ..files import write_atomic
-
         data: dict[str, Any] = {"clock": self.clock_name, "latency_s": self.latency_s,
                                 "latency_from": self.latency_from, **asdict(self.stats)}
-        if self.tempo_map is not None and self.stats.first_s is not None:
+        if self.tempo_map is not None and self.stats.first_s is not None and self.stats.last_s is not None:
             data["from"] = position(self.tempo_map, self.stats.first_s)
             data["to"] = position(self.tempo_map, self.stats.last_s)
         try:
@@ -220,7 +220,7 @@ class ShowVideo:
         """One line: what was recorded (frames, dropped, seconds and measures of show time)."""
         st = self.stats
         span = ""
-        if st.first_s is not None and self.tempo_map is not None:
+        if st.first_s is not None and st.last_s is not None and self.tempo_map is not None:
             a, b = position(self.tempo_map, st.first_s), position(self.tempo_map, st.last_s)
             span = f", from measure {a['measure']} beat {a['beat']:g} to measure {b['measure']} beat {b['beat']:g}"
         extra = "".join(f", {n} {what}" for n, what in ((st.late, "late (encoder behind)"),
@@ -241,14 +241,10 @@ def position(tempo_map: TempoMap, song_s: float) -> dict[str, float]:
     return {"s": round(float(song_s), 6), "measure": int(m), "beat": round(float(b), 2)}
 
 
-def open_show_video(source: str, folder: str | Path, clock, tempo_map: TempoMap, *,
-                    latency_s: float | None = None, fps: float | None = None, camera=None) -> ShowVideo:
+def open_show_video(source: str, folder: str | Path, clock: Clock, tempo_map: TempoMap, *,
+                    latency_s: float | None = None, fps: float | None = None, camera: Camera | None = None) -> ShowVideo:
     """A started :class:`ShowVideo` of ``source`` (a device index, file or stream URL; or ``camera``, an opened
     :class:`~rehearse.drivers.camera.Camera`) into ``folder``; ``latency_s`` None takes the calibrated one."""
-    from rehearse.drivers.camera import Camera, CameraError
-
-    from ..track.latency import camera_latency_or
-
     lat, said = camera_latency_or(latency_s)
     if camera is None:
         try:
@@ -258,20 +254,25 @@ def open_show_video(source: str, folder: str | Path, clock, tempo_map: TempoMap,
     return ShowVideo(camera, folder, clock, latency_s=lat, latency_from=said, tempo_map=tempo_map).start()
 
 
-DEMO_CAMERA = {"fps": 10.0, "size": (640, 360), "latency_s": 0.08, "jitter_s": 0.01}  # a small, late webcam
+@dataclass(frozen=True)
+class SimulatedCamera:
+    """What a simulated camera is like: frames per second, image size (px), latency and its jitter (s)."""
+
+    fps: float
+    size: tuple[int, int]
+    latency_s: float
+    jitter_s: float
 
 
-def demo_show_video(show, clock, folder: str | Path) -> ShowVideo:
+DEMO_CAMERA = SimulatedCamera(fps=10.0, size=(640, 360), latency_s=0.08, jitter_s=0.01)  # a small, late webcam
+
+
+def demo_show_video(show, clock: Clock, folder: str | Path) -> ShowVideo:
     """The demo's overhead camera during its cue run, started: a simulated camera (:data:`DEMO_CAMERA`: 80 ms
     late plus up to 10 ms jitter) filming the show's plan at the show time ``clock`` (the run's clock) says,
     recorded on that clock with the latency taken off, as `cues run --camera SOURCE --video FOLDER` records."""
-    from rehearse.drivers.camera import Camera
-    from rehearse.drivers.sim_camera import SimCamera
-
-    from ..track.synthetic import Render, _marker_bits, empty_stage, render_frame, sample_plan
-
     _, times, pos, fac = show.plan.samples()
-    r = Render(size=DEMO_CAMERA["size"], fps=DEMO_CAMERA["fps"])
+    r = Render(size=DEMO_CAMERA.size, fps=DEMO_CAMERA.fps)
     H, base, bits = r.homography(), empty_stage(r), _marker_bits(pos.shape[1])
 
     def stage_at(mono: float) -> np.ndarray:
@@ -279,6 +280,6 @@ def demo_show_video(show, clock, folder: str | Path) -> ShowVideo:
         p, f = sample_plan(np.array([0.0 if s is None else s]), times, pos, fac)
         return render_frame(base, H, p[0], f[0], bits, r)
 
-    sim = SimCamera(stage_at, r.fps, DEMO_CAMERA["latency_s"], DEMO_CAMERA["jitter_s"])
-    return ShowVideo(Camera("sim://demo", capture=sim), folder, clock, latency_s=DEMO_CAMERA["latency_s"] + 0.005,
+    sim = SimCamera(stage_at, r.fps, DEMO_CAMERA.latency_s, DEMO_CAMERA.jitter_s)
+    return ShowVideo(Camera("sim://demo", capture=sim), folder, clock, latency_s=DEMO_CAMERA.latency_s + 0.005,
                      latency_from="the demo camera's, as calibrated", tempo_map=show.music.tempo_map).start()
