@@ -52,7 +52,7 @@ from __future__ import annotations
 import copy
 import math
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from decimal import Decimal
 from typing import Any
@@ -446,67 +446,88 @@ def _action(obj: Any, path: str) -> Action:
     kind = obj.get("type")
     if kind not in ACTIONS:
         raise CueError(f"{path}.type: expected one of {list(ACTIONS)}, got {_show(kind)}")
-    src = copy.deepcopy(obj)
-    if kind == "look":
-        p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output",
-                           "block", "all_fade"))  # fmt: skip
-        channels: dict[int, int] = {}
-        raw = p.get("channels", dict, {})
-        for k, v in raw.items():
-            where = f"{path}.channels.{k}"
-            if not (isinstance(k, str) and k.isdigit() and 1 <= int(k) <= 512):
-                raise CueError(f"{where}: channel must be 1..512")
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
-                raise CueError(f"{where}: expected a DMX value 0..255, got {_show(v)}")
-            channels[int(k)] = v
-        fixtures = {name: _fixture(fv, f"{path}.fixtures.{name}") for name, fv in p.get("fixtures", dict, {}).items()}
-        both = p.get("time_s", float, None, lo=0, hi=3600)
-        up = p.get("up_s", float, both if both is not None else 0.0, lo=0, hi=3600)
-        down = p.get("down_s", float, both if both is not None else up, lo=0, hi=3600)
-        return LookAction(
-            channels, fixtures, up, down,
-            p.get("up_delay_s", float, 0.0, lo=0, hi=3600), p.get("down_delay_s", float, 0.0, lo=0, hi=3600),
-            p.get("output", str, ""), p.get("block", bool, False), p.get("all_fade", bool, False), source=src,
-        )  # fmt: skip
-    if kind == "msc":
-        p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
-        cmd = p.get("command", str, "GO").upper()
-        if not _MSC_COMMAND.match(cmd):
-            raise CueError(f"{path}.command: expected an MSC command name such as GO, got {cmd!r}")
-        fmt = obj.get("format", "lighting")
-        if isinstance(fmt, str):
-            fmt = p.get("format", str, "lighting")
-        else:
-            fmt = p.get("format", int, 1, lo=1, hi=127)
-        return MscAction(
-            cmd, _cue_text(p, "cue"), _cue_text(p, "list"), _cue_text(p, "path"),
-            p.get("device", int, 0x7F, lo=0, hi=0x7F), fmt,
-            p.get("control", int, 0, lo=0, hi=16383), p.get("value", int, 0, lo=0, hi=16383),
-            p.get("macro", int, 0, lo=0, hi=127), p.get("output", str, ""), source=src,
-        )  # fmt: skip
-    if kind == "osc":
-        p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
-        target = p.get("target", str, "")
-        address = p.get("address", str, "")
-        args = p.get("args", list, [])
-        for i, a in enumerate(args):
-            if not isinstance(a, int | float | str | bool) and a is not None:
-                raise CueError(f"{path}.args[{i}]: expected a number, string, boolean or null, got {_show(a)}")
-        if address:
-            if target:
-                raise CueError(f"{path}: give either target+action or address, not both")
-            if not address.startswith("/") or " " in address:
-                raise CueError(f"{path}.address: expected an OSC address starting with '/', got {address!r}")
-        elif target not in ("qlab", "eos"):
-            raise CueError(f"{path}.target: expected 'qlab' or 'eos' (or give an address), got {target!r}")
-        return OscAction(target, p.get("action", str, ""), _cue_text(p, "cue"), _cue_text(p, "list") or "1",
-                         address, tuple(args), p.get("output", str, ""), source=src)  # fmt: skip
-    if kind == "follow":
-        p = _P(obj, path, ("type", "head", "dancer"))
-        return FollowAction(p.get("head", str, _REQUIRED), p.get("dancer", str, ""), source=src)
+    return _ACTION_READERS[kind](obj, path, copy.deepcopy(obj))
+
+
+def _look_action(obj: dict, path: str, src: dict) -> Action:
+    """A ``look``: DMX channel levels and fixture parameters with their fades (s)."""
+    p = _P(obj, path, ("type", "channels", "fixtures", "up_s", "down_s", "up_delay_s", "down_delay_s", "time_s", "output",
+                       "block", "all_fade"))  # fmt: skip
+    channels: dict[int, int] = {}
+    raw = p.get("channels", dict, {})
+    for k, v in raw.items():
+        where = f"{path}.channels.{k}"
+        if not (isinstance(k, str) and k.isdigit() and 1 <= int(k) <= 512):
+            raise CueError(f"{where}: channel must be 1..512")
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
+            raise CueError(f"{where}: expected a DMX value 0..255, got {_show(v)}")
+        channels[int(k)] = v
+    fixtures = {name: _fixture(fv, f"{path}.fixtures.{name}") for name, fv in p.get("fixtures", dict, {}).items()}
+    both = p.get("time_s", float, None, lo=0, hi=3600)
+    up = p.get("up_s", float, both if both is not None else 0.0, lo=0, hi=3600)
+    down = p.get("down_s", float, both if both is not None else up, lo=0, hi=3600)
+    return LookAction(
+        channels, fixtures, up, down,
+        p.get("up_delay_s", float, 0.0, lo=0, hi=3600), p.get("down_delay_s", float, 0.0, lo=0, hi=3600),
+        p.get("output", str, ""), p.get("block", bool, False), p.get("all_fade", bool, False), source=src,
+    )  # fmt: skip
+
+
+def _msc_action(obj: dict, path: str, src: dict) -> Action:
+    """An ``msc`` action: a MIDI Show Control command."""
+    p = _P(obj, path, ("type", "command", "cue", "list", "path", "device", "format", "control", "value", "macro", "output"))
+    cmd = p.get("command", str, "GO").upper()
+    if not _MSC_COMMAND.match(cmd):
+        raise CueError(f"{path}.command: expected an MSC command name such as GO, got {cmd!r}")
+    fmt = obj.get("format", "lighting")
+    if isinstance(fmt, str):
+        fmt = p.get("format", str, "lighting")
+    else:
+        fmt = p.get("format", int, 1, lo=1, hi=127)
+    return MscAction(
+        cmd, _cue_text(p, "cue"), _cue_text(p, "list"), _cue_text(p, "path"),
+        p.get("device", int, 0x7F, lo=0, hi=0x7F), fmt,
+        p.get("control", int, 0, lo=0, hi=16383), p.get("value", int, 0, lo=0, hi=16383),
+        p.get("macro", int, 0, lo=0, hi=127), p.get("output", str, ""), source=src,
+    )  # fmt: skip
+
+
+def _osc_action(obj: dict, path: str, src: dict) -> Action:
+    """An ``osc`` action: a QLab or Eos command, or a raw address with arguments."""
+    p = _P(obj, path, ("type", "target", "action", "cue", "list", "address", "args", "output"))
+    target = p.get("target", str, "")
+    address = p.get("address", str, "")
+    args = p.get("args", list, [])
+    for i, a in enumerate(args):
+        if not isinstance(a, int | float | str | bool) and a is not None:
+            raise CueError(f"{path}.args[{i}]: expected a number, string, boolean or null, got {_show(a)}")
+    if address:
+        if target:
+            raise CueError(f"{path}: give either target+action or address, not both")
+        if not address.startswith("/") or " " in address:
+            raise CueError(f"{path}.address: expected an OSC address starting with '/', got {address!r}")
+    elif target not in ("qlab", "eos"):
+        raise CueError(f"{path}.target: expected 'qlab' or 'eos' (or give an address), got {target!r}")
+    return OscAction(target, p.get("action", str, ""), _cue_text(p, "cue"), _cue_text(p, "list") or "1",
+                     address, tuple(args), p.get("output", str, ""), source=src)  # fmt: skip
+
+
+def _follow_action(obj: dict, path: str, src: dict) -> Action:
+    """A ``follow`` action: a moving head follows a dancer."""
+    p = _P(obj, path, ("type", "head", "dancer"))
+    return FollowAction(p.get("head", str, _REQUIRED), p.get("dancer", str, ""), source=src)
+
+
+def _floor_action(obj: dict, path: str, src: dict) -> Action:
+    """A ``floor`` action: a group's marks of a measure shown on the floor."""
     p = _P(obj, path, ("type", "group", "measure", "output"))
     return FloorAction(p.get("group", str, "all"), p.get("measure", int, 0, lo=0, hi=100000), p.get("output", str, ""),
                        source=src)
+
+
+_ACTION_READERS: dict[str, Callable[[dict, str, dict], Action]] = {
+    "look": _look_action, "msc": _msc_action, "osc": _osc_action, "follow": _follow_action, "floor": _floor_action,
+}
 
 
 def _cue_text(p: _P, key: str) -> str:

@@ -21,6 +21,7 @@ byte for byte by :meth:`Show.to_json`, and so is the derived plan (:mod:`rehears
 from __future__ import annotations
 
 import copy
+import difflib
 import json
 import math
 import os
@@ -30,6 +31,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
@@ -228,8 +231,6 @@ class Show:
         for g in self.all_groups():
             if g.id == group_id:
                 return g
-        import difflib
-
         near = difflib.get_close_matches(group_id, [g.id for g in self.all_groups()], n=3)
         hint = f"; did you mean {', '.join(repr(n) for n in near)}?" if near else ""
         raise ShowError(f"unknown group {group_id!r}{hint}")
@@ -319,6 +320,7 @@ def _group_from(d: dict) -> Group:
 
 @lru_cache(maxsize=1)
 def _validator():
+    # lazy: jsonschema costs ~0.1 s at import (tests/test_api.py counts it heavy), paid on the first check
     import jsonschema  # type: ignore[import-untyped]  # (no stubs in the venv; types-jsonschema is not a dependency)
 
     schema = json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
@@ -457,8 +459,6 @@ def _too_deep(text: str) -> int | None:
         return None
     # the depth from the brackets alone, strings removed, in C (~15 ms a MB); the place only when too deep
     brackets = _STRING.sub("", text).translate(_NOT_BRACKET).encode("utf-8", "surrogatepass").translate(None, _NON_ASCII)
-    import numpy as np
-
     steps = np.frombuffer(brackets, np.uint8)
     if int(np.cumsum(np.where((steps == 91) | (steps == 123), 1, -1), dtype=np.int64).max()) <= MAX_JSON_DEPTH:
         return None

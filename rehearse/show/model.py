@@ -39,6 +39,7 @@ every field that is not the default.  Parse errors are :class:`ShowError` naming
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -498,34 +499,7 @@ class Segment:
                                   name=str(d.get("name", "")), description=str(d.get("description", "")))
         if d.get("speed_limit") is not None:
             kw["speed_limit"] = _number(d["speed_limit"], f"{path}.speed_limit", True)
-        if typ == "fixed":
-            if not isinstance(d.get("formation"), str):
-                raise _err(f"{path}.formation", f"{where}: a fixed segment names a formation")
-            kw["formation"] = d["formation"]
-        elif typ == "boundary":
-            kw.update(_boundary(d, path, where))
-        elif typ == "sketch":
-            kw["path"] = _points(d.get("path"), f"{path}.path", 1)
-            spline = d.get("spline", False)
-            if not isinstance(spline, bool):
-                raise _err(f"{path}.spline", f"{where}: expected true or false, got {spline!r}")
-            kw["spline"] = spline
-            orient = d.get("orient", "translate")
-            if orient not in ("translate", "rotate"):
-                raise _err(f"{path}.orient", f"{where}: orient {orient!r}; expected 'translate' or 'rotate'")
-            kw["orient"] = orient
-            kw["facing"] = _facing(d.get("facing", "keep"), f"{path}.facing", ("keep", "path", "audience"))
-        else:
-            rules = d.get("rules")
-            if not isinstance(rules, list) or not rules:
-                raise _err(f"{path}.rules", f"{where}: a procedural segment needs a list of rules")
-            kw["rules"] = tuple(Rule.from_json(r, f"{path}.rules[{i}]") for i, r in enumerate(rules))
-            seed = d.get("seed", 0)
-            if isinstance(seed, bool) or not isinstance(seed, int):
-                raise _err(f"{path}.seed", f"{where}: expected an integer seed, got {seed!r}")
-            kw["seed"] = seed
-            if "max_speed" in d:
-                kw["max_speed"] = _number(d["max_speed"], f"{path}.max_speed", True)
+        kw.update(_SEGMENT_READERS[typ](d, path, where))
         kw["extra"] = {k: copy.deepcopy(v) for k, v in d.items() if k not in _SEGMENT_FIELDS[typ]}
         return cls(**kw, json_keys=tuple(d))
 
@@ -557,7 +531,45 @@ class Segment:
         return _emit(full, absent, self.json_keys)
 
 
+def _fixed(d: dict, path: str, where: str) -> dict[str, Any]:
+    """The fields of a ``fixed`` segment: the formation it stands in."""
+    if not isinstance(d.get("formation"), str):
+        raise _err(f"{path}.formation", f"{where}: a fixed segment names a formation")
+    return {"formation": d["formation"]}
+
+
+def _sketch(d: dict, path: str, where: str) -> dict[str, Any]:
+    """The fields of a ``sketch`` segment: the path (metres), spline, orient and facing."""
+    kw: dict[str, Any] = {"path": _points(d.get("path"), f"{path}.path", 1)}
+    spline = d.get("spline", False)
+    if not isinstance(spline, bool):
+        raise _err(f"{path}.spline", f"{where}: expected true or false, got {spline!r}")
+    kw["spline"] = spline
+    orient = d.get("orient", "translate")
+    if orient not in ("translate", "rotate"):
+        raise _err(f"{path}.orient", f"{where}: orient {orient!r}; expected 'translate' or 'rotate'")
+    kw["orient"] = orient
+    kw["facing"] = _facing(d.get("facing", "keep"), f"{path}.facing", ("keep", "path", "audience"))
+    return kw
+
+
+def _procedural(d: dict, path: str, where: str) -> dict[str, Any]:
+    """The fields of a ``procedural`` segment: its rules, seed and top speed (m/s)."""
+    rules = d.get("rules")
+    if not isinstance(rules, list) or not rules:
+        raise _err(f"{path}.rules", f"{where}: a procedural segment needs a list of rules")
+    kw: dict[str, Any] = {"rules": tuple(Rule.from_json(r, f"{path}.rules[{i}]") for i, r in enumerate(rules))}
+    seed = d.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise _err(f"{path}.seed", f"{where}: expected an integer seed, got {seed!r}")
+    kw["seed"] = seed
+    if "max_speed" in d:
+        kw["max_speed"] = _number(d["max_speed"], f"{path}.max_speed", True)
+    return kw
+
+
 def _boundary(d: dict, path: str, where: str) -> dict[str, Any]:
+    """The fields of a ``boundary`` segment: target formations, matching, pins, facing, exits and wing."""
     kw: dict[str, Any] = {}
     to = d.get("to")
     if isinstance(to, str):
@@ -592,6 +604,11 @@ def _boundary(d: dict, path: str, where: str) -> dict[str, Any]:
         raise _err(f"{path}.wing", f"{where}: expected a wing name or 'nearest', got {wing!r}")
     kw["wing"] = wing
     return kw
+
+
+_SEGMENT_READERS: dict[str, Callable[[dict, str, str], dict[str, Any]]] = {
+    "fixed": _fixed, "boundary": _boundary, "sketch": _sketch, "procedural": _procedural,
+}
 
 
 # -- the step timeline -------------------------------------------------------------------------
