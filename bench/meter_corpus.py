@@ -23,7 +23,8 @@ more than 20 % off the true one (an octave, or 3:2 between 6/8 and 3/4).
 Plain librosa (librosa.beat.beat_track) is scored on beats beside ours.
 
 Run: .venv/bin/python bench/meter_corpus.py [--cache DIR] [--set tuning|heldout|all] [--json OUT]
-[--check-warnings: exit 1 unless every wrong meter on the held-out set is warned]
+[--set fresh [--fresh-seed N]: 64 songs from the same generator and mix with new seeds, split "fresh"]
+[--check-warnings: exit 1 unless every wrong meter on the held-out (or fresh) set is warned]
 (needs fluidsynth, timgm6mb-soundfont, fluid-soundfont-gm, sox).  Rendering is cached
 in --cache (default /tmp/rehearse-meter-corpus) by the song's parameters.
 """
@@ -98,9 +99,22 @@ class Song:
 
 def corpus(seconds: float = 30.0) -> list[Song]:
     """The 64 songs, each with its split (see the module docstring)."""
+    return _songs(seconds, SPLIT_SEED, "", 0)
+
+
+FRESH_SEED = 2612  # the fresh held-out set's seed (issue 21, third round): songs nobody has run before
+
+
+def fresh_corpus(seed: int = FRESH_SEED, seconds: float = 30.0) -> list[Song]:
+    """64 more songs from the same generator and the same mix (meters, kinds, bands, soundfonts, effects),
+    with new tempi, band order and note seeds from ``seed``; all in the split ``"fresh"``."""
+    return [Song(**{**asdict(s), "split": "fresh"}) for s in _songs(seconds, seed, "fresh_", 100_000 + 1000 * seed)]
+
+
+def _songs(seconds: float, seed: int, prefix: str, seed_base: int) -> list[Song]:
     songs: list[Song] = []
     for mi, meter in enumerate(METER_SHAPES):
-        rng = random.Random(SPLIT_SEED * 7 + mi)
+        rng = random.Random(seed * 7 + mi)
         bands = list(BANDS) + ["pop", "nodrums", "piano"]  # 8 songs: every band, the common ones twice
         rng.shuffle(bands)
         lo, hi = EIGHTH_RANGE[meter]
@@ -113,9 +127,9 @@ def corpus(seconds: float = 30.0) -> list[Song]:
             band = bands[j]
             if rubato and band in ("drums", "pop"):
                 band = "piano"  # rubato belongs to players without a drum machine
-            songs.append(Song(f"{meter.replace('/', '-')}_{j}", meter, round(bpm, 1), end, rubato, band,
+            songs.append(Song(f"{prefix}{meter.replace('/', '-')}_{j}", meter, round(bpm, 1), end, rubato, band,
                               ("timgm6mb", "fluidr3")[(j + mi) % 2], EFFECTS[(j + 2 * mi) % 4], seconds,
-                              1000 * mi + j, ""))
+                              seed_base + 1000 * mi + j, ""))
         order = list(range(SONGS_PER_METER))
         random.Random(SPLIT_SEED + mi).shuffle(order)
         tuning = set(order[:TUNING_PER_METER])
@@ -403,18 +417,20 @@ def speed(folder: Path) -> str:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", default="/tmp/rehearse-meter-corpus", help="where renderings are kept")
-    ap.add_argument("--set", choices=("tuning", "heldout", "all"), default="all")
+    ap.add_argument("--set", choices=("tuning", "heldout", "all", "fresh"), default="all",
+                    help="all: tuning and held-out halves; fresh: 64 songs from --fresh-seed, never tuned on")
+    ap.add_argument("--fresh-seed", type=int, default=FRESH_SEED, help="seed of the fresh set")
     ap.add_argument("--json", metavar="OUT", help="write every song's row as JSON")
     ap.add_argument("--no-librosa", action="store_true", help="skip plain librosa (faster tuning runs)")
     ap.add_argument("--no-speed", action="store_true", help="skip the 4-minute timing")
     ap.add_argument("--check-warnings", action="store_true",
-                    help="exit 1 unless every wrong meter on the held-out set is warned (issue 21's target)")
+                    help="exit 1 unless every wrong meter on the held-out or fresh set is warned (issue 21's target)")
     args = ap.parse_args(argv)
     folder = Path(args.cache)
     print(f"load: {' '.join(f'{v:.2f}' for v in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
     rows = []
-    for song in corpus():
-        if args.set != "all" and song.split != args.set:
+    for song in (fresh_corpus(args.fresh_seed) if args.set == "fresh" else corpus()):
+        if args.set not in ("all", "fresh") and song.split != args.set:
             continue
         mid, wav = render(song, folder)
         row = score(song, mid, wav, not args.no_librosa)
@@ -426,7 +442,7 @@ def main(argv: list[str] | None = None) -> None:
               f"tempo {'x' if row['tempo_wrong'] else 'ok'} librosa {row['librosa_f']:.2f}"
               + (f"  conf {row['confidence']:.2f}{' LOW' if row['low_confidence'] else ''} next {row['runner_up']}"
                  if "confidence" in row else ""), flush=True)
-    for split in ("tuning", "heldout"):
+    for split in ("tuning", "heldout", "fresh"):
         sel = [r for r in rows if r["split"] == split]
         if not sel:
             continue
@@ -435,10 +451,15 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{split}: rubato only {summary([r for r in sel if r['rubato']])}")
         for meter in METER_SHAPES:
             print(f"{split} {meter:>5}: {summary([r for r in sel if r['meter'] == meter])}")
+            for rub, label in ((False, "steady"), (True, "rubato")):
+                part = [r for r in sel if r["meter"] == meter and bool(r["rubato"]) == rub]
+                if part:
+                    print(f"{split} {meter:>5} {label}: {summary(part)}")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
-    unwarned = unwarned_wrong_meters([r for r in rows if r["split"] == "heldout"])
-    if any(r["split"] == "heldout" for r in rows):
+    held = [r for r in rows if r["split"] in ("heldout", "fresh")]
+    unwarned = unwarned_wrong_meters(held)
+    if held:
         print(f"held-out wrong meters not warned: {len(unwarned)}" + (f" ({', '.join(unwarned)})" if unwarned else ""))
     if not args.no_speed:
         print(speed(folder))

@@ -200,16 +200,22 @@ class BeatAnalysis:
         best = self.readings[0]
         nxt = self.readings[1] if len(self.readings) > 1 else None
         grid = float(np.mean(self.measure_confidence)) if len(self.measure_confidence) else 0.0
-        alt = nxt or best
-        fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
-               f"--downbeat {alt.downbeat_s:.3f}")
         conf = 1.0 if self.pinned else (best.probability * (0.4 + 0.2 * self.agreement)
                                           * reading_doubt(best, self.tracking_jitter, self.all_readings))
         # the runner-up in the same units: its probability with the same doubts (they are the song's)
         scale = conf / best.probability if best.probability > 0 else 0.0
+        nxt_conf = min(1.0, nxt.probability * scale) if nxt else 0.0
+        pf = pair_doubt(best)
+        partner = pair_partner(best, self.all_readings or self.readings)
+        if pf < 1.0 and partner is not None and not self.pinned:
+            # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
+            # (the softmax gave it next to nothing: the rest of the evidence is the same for both)
+            nxt, nxt_conf = partner, max(partner.probability * scale, conf / pf * (1.0 - pf))
+        alt = nxt or best
+        fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
+               f"--downbeat {alt.downbeat_s:.3f}")
         return SongReading(best.text(), self.meter, best.bpm, conf, grid, nxt.text() if nxt else "",
-                           min(1.0, nxt.probability * scale) if nxt else 0.0, conf < LOW_CONFIDENCE, fix,
-                           self.pinned)
+                           nxt_conf, conf < LOW_CONFIDENCE, fix, self.pinned)
 
     def to_json(self) -> dict:
         """``TempoMap.to_json()`` plus per-measure confidence and an ``analysis`` block."""
@@ -963,13 +969,34 @@ def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None =
         other = max((r.parts.get("subdivision", 0.0) for r in readings if r.level > 1 and r.level != best.level),
                     default=0.0)
         f /= 1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0))
-    if best.parts.get("pair", 0.0) != 0.0:
-        margin = abs(best.parts.get("contrast", 0.0) - HALVES_BIAS)  # NaN (too short to tell): unsure
-        f *= 0.5 + 0.5 * min(1.0, margin / HALVES_SURE) if np.isfinite(margin) else 0.5
+    f *= pair_doubt(best)
     if best.level > 1:
         f *= INSERTED_LEVEL_DOUBT
     f *= float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))
     return f
+
+
+def pair_doubt(best: Reading) -> float:
+    """Factor (0.5..1] on a reading of a HALVES pair (4/4 or 2/4, 12/8 or 6/8): how clearly the halves contrast
+    speaks for it; 1.0 for a reading outside the pairs."""
+    f = 1.0
+    if best.parts.get("pair", 0.0) != 0.0:
+        # sided: the contrast must speak *for* the chosen reading (over the bias for the longer, under it for
+        # the shorter).  A 4/4 kept by the rest of the evidence while its halves sound alike is a guess between
+        # two meters (it was sure before, when only the distance from the bias counted: 2/4 songs read as 4/4
+        # at 0.8-0.99, unwarned).  Sharing the pair's other evidence so that the contrast alone decides was
+        # tried and not kept: real 4/4 recordings (bench/audio.py's drummer, Debussy, Bach, tonejs drums,
+        # CountryStrum) have contrasts of -0.04..1.6, as low as the corpus' 2/4 grooves (0.05-0.86), and
+        # all came out 2/4; for 12/8 against 6/8 it read the fast 6/8 jig as 12/8
+        margin = best.parts["pair"] * (best.parts.get("contrast", 0.0) - HALVES_BIAS)  # NaN: too short to tell
+        f *= 0.5 + 0.5 * float(np.clip(margin / HALVES_SURE, 0.0, 1.0)) if np.isfinite(margin) else 0.5
+    return f
+
+
+def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
+    """The other reading of ``best``'s HALVES pair at the same level (4/4 for 2/4, 6/8 for 12/8), if read."""
+    other = HALVES.get(best.meter) or next((long for long, short in HALVES.items() if short == best.meter), None)
+    return next((r for r in readings if r.meter == other and r.level == best.level), None)
 
 
 def cue_agreement(readings: list[Reading]) -> int:

@@ -17,7 +17,13 @@ import pytest
 from bench.meter_corpus import Song, render, tempo_level_wrong, truth_of
 from rehearse.cli import main
 from rehearse.music.audio import load_audio
-from rehearse.music.beats import LOW_CONFIDENCE, analyse_audio
+from rehearse.music.beats import (
+    HALVES_BIAS,
+    LOW_CONFIDENCE,
+    Reading,
+    analyse_audio,
+    reading_doubt,
+)
 from rehearse.music.song import load_song_map
 from tests.conftest import require_program
 
@@ -101,3 +107,17 @@ def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(gro
     probs = [r["probability"] for r in data["analysis"]["readings"]]
     assert probs == sorted(probs, reverse=True) and sum(probs) <= 1.0 + 1e-6
     assert all(m["low_confidence"] == (m["confidence"] < 0.3) for m in data["measures"])
+
+
+def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halves_is_not():
+    """2/4 against 4/4 on grooves without accents: the evidence cannot decide, 4/4 is kept as the common meter,
+    and the reading must come out unsure (it used to be sure whenever the contrast was far from the bias,
+    on either side: 2/4 songs read as 4/4 at 0.8, unwarned)."""
+    alike = {"contrast": HALVES_BIAS - 1.5, "subdivision": 0.0}
+    stands_out = {"contrast": HALVES_BIAS + 2.0, "subdivision": 0.0}
+    four = Reading("4/4", 1, 240.0, 0, 0.0, alike | {"pair": 1.0})
+    two = Reading("2/4", 1, 240.0, 0, 0.0, alike | {"pair": -1.0})
+    assert reading_doubt(four, 0.0) <= 0.55 < 0.95 <= reading_doubt(two, 0.0)
+    assert reading_doubt(Reading("4/4", 1, 240.0, 0, 0.0, stands_out | {"pair": 1.0}), 0.0) == pytest.approx(1.0)
+    assert reading_doubt(Reading("2/4", 1, 240.0, 0, 0.0, stands_out | {"pair": -1.0}), 0.0) <= 0.55
+
