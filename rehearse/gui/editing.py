@@ -17,14 +17,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtGui import QUndoCommand, QUndoStack
 
 from ..errors import RehearseError
 from ..files import read_text, write_atomic
+from ..music.timeline import TempoMap
 from ..show.document import MAX_SHOW_BYTES, Show, ShowError, dumps_show, loads_show, new_show, save_show
 from ..show.plan import PlanError, StoredPlan
-from ..stage.plan import Plan
+from ..stage.feasibility import Limits, Warning
+from ..stage.plan import Plan, evaluate
+from ..stage.plan import stored_plan as plan_to_store
 
 AUTOSAVE_SUFFIX = ".autosave"
 AUTOSAVE_INTERVAL_MS = 20_000
@@ -61,11 +65,7 @@ def load_for_editing(path: str | os.PathLike) -> Show:
 
 def stored_plan(show: Show) -> Plan | None:
     """The plan stored in the show (positions, facing and warnings), or None if there is none usable."""
-    import numpy as np
-
-    from ..stage.feasibility import Limits, Warning
-
-    if show.plan is None:
+    if show.plan is None or show.plan.fps is None:  # (no fps: marks only, no samples)
         return None
     try:
         ids, times, pos, fac = show.plan.samples()
@@ -115,8 +115,6 @@ class ShowEditor(QObject):
     def __init__(self, show: Show | None = None, path: str | os.PathLike | None = None,
                  parent: QObject | None = None) -> None:
         super().__init__(parent)
-        from ..music.timeline import TempoMap
-
         self.show: Show = show or new_show(TempoMap.constant(120, measures=32), 8)
         self.path: Path | None = Path(path) if path else None
         self.undo = QUndoStack(self)
@@ -179,15 +177,12 @@ class ShowEditor(QObject):
 
     def regenerate_plan(self) -> Plan | None:
         """Evaluate the group motion now; the plan is stored into the show (derived, not undoable)."""
-        from ..stage.plan import evaluate
-        from ..stage.plan import stored_plan as store
-
         self._replan.stop()
         self._replan_open.stop()
         try:
             self.plan = evaluate(self.show)
             self.plan_error = None
-            self.show.plan = store(self.plan)
+            self.show.plan = plan_to_store(self.plan)
         except RehearseError as exc:
             self.plan_error = str(exc)
             self.message.emit(f"plan: {exc}")

@@ -18,6 +18,7 @@ from PySide6.QtCore import QPoint, QPointF, QTimer
 
 from ..motion.kinematics import forward_kinematics, metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
+from ..render.preview import stage_points
 
 
 @dataclass
@@ -70,8 +71,6 @@ def figure_of(motion: Motion, colour: str = "#2b6cb0", name: str = "", scale: fl
 def stage_figure(motion: Motion, colour: str, name: str, scale: float | None = None, lift: float = 0.35) -> Figure:
     """A synthesized dancer on the stage (metres, x stage left, y upstage), by the synthesis's own mapping
     (:func:`rehearse.render.preview.stage_points`), seen from the house with upstage drawn ``lift`` higher."""
-    from ..render.preview import stage_points
-
     up = up_axis(motion)
     if scale is None:
         scale = metres_per_unit(skeleton_height(motion, up))
@@ -223,7 +222,7 @@ def opengl_available() -> bool:
     if os.environ.get("QT_QPA_PLATFORM", "") in ("offscreen", "minimal") or os.environ.get("REHEARSE_GUI_NO_GL"):
         return False
     try:
-        import pyqtgraph.opengl  # noqa: F401  (needs PyOpenGL)
+        import pyqtgraph.opengl  # noqa: F401  # lazy: needs PyOpenGL, optional; without it the 2D view is used
     except Exception:  # noqa: BLE001 -- any failure means: use the 2D view
         return False
     return True
@@ -233,7 +232,7 @@ class GLFigureView(Looping):
     """The clip as a 3D figure in pyqtgraph's OpenGL view (same interface as :class:`FigureView`)."""
 
     def __init__(self, parent=None) -> None:
-        import pyqtgraph.opengl as gl
+        import pyqtgraph.opengl as gl  # lazy: as in opengl_available (made only where that says it can be)
 
         self.widget = gl.GLViewWidget(parent)
         self.widget.setCameraPosition(distance=4.5, elevation=12, azimuth=-90)

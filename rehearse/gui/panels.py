@@ -7,9 +7,11 @@ is one undo step and the document is validated by the show module.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
 from PySide6.QtCore import QMimeData, Qt, Signal
 from PySide6.QtWidgets import (
     QAbstractItemView,
@@ -30,8 +32,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from ..show.document import Group
 from ..show.model import MATCHING as MODES
 from ..show.model import PATTERNS, Formation, Rule, Segment, Shape
+from ..stage.document import formation_from_positions
 from .editing import ShowEditor
 from .timeline import STEP_MIME, step_payload
 
@@ -137,32 +141,9 @@ class StepPanel(QWidget):
             top = QTreeWidgetItem([step, str(len(cs)), str(typical)])
             top.setData(0, ROLE, {"step": step, "measures": typical})
             self.tree.addTopLevelItem(top)
-            variations: dict[tuple, list] = defaultdict(list)
-            for c in cs:
-                variations[(c.style, c.foot, c.start_pose, c.end_pose)].append(c)
-            for (style, foot, start, end), vcs in sorted(variations.items(), key=lambda kv: str(kv[0])):
-                cons = {k: v for k, v in (("style", style), ("foot", foot), ("start_pose", start),
-                                          ("end_pose", end)) if v}
-                label = ", ".join(f"{k.replace('_pose', '')} {v}" for k, v in cons.items()) or "any variation"
-                typical = _typical_length(vcs)
-                vi = QTreeWidgetItem([label, str(len(vcs)), str(typical)])
-                vi.setData(0, ROLE, {"step": step, "measures": typical, "constraints": cons})
-                top.addChild(vi)
-                for c in vcs:
-                    ci = QTreeWidgetItem([c.id, "", str(c.measure_count)])
-                    ci.setData(0, ROLE, {"step": step, "measures": c.measure_count, "constraints": cons,
-                                         "clip": c.id})
-                    vi.addChild(ci)
-            if by_video[step]:  # (its own typical length: ``typical`` above is the last variation's)
-                typical = _typical_length(by_video[step])
-                vi = QTreeWidgetItem(["video only (not synthesizable)", str(len(by_video[step])), str(typical)])
-                vi.setToolTip(0, "takes filmed without the suit: learn the step from them, then record it")
-                vi.setData(0, ROLE, {"step": step, "measures": typical})
-                top.addChild(vi)
-                for v in by_video[step]:
-                    ci = QTreeWidgetItem([v.id, "", str(v.measure_count)])
-                    ci.setData(0, ROLE, {"step": step, "measures": v.measure_count, "clip": v.id})
-                    vi.addChild(ci)
+            _add_variations(top, step, cs)
+            if by_video[step]:
+                _add_video_only(top, step, by_video[step])
             top.setExpanded(True)
         self.tree.resizeColumnToContents(1)
 
@@ -181,6 +162,40 @@ class StepPanel(QWidget):
         clip = (it.data(0, ROLE) or {}).get("clip")
         if clip:
             self.clip_selected.emit(clip)
+
+
+def _add_variations(top: QTreeWidgetItem, step: str, clips: list) -> None:
+    """Under step ``top``: one item per variation (style, foot, start and end pose) of ``clips``, each clip
+    under its variation; a dropped variation carries its constraints, a dropped clip its id."""
+    variations: dict[tuple, list] = defaultdict(list)
+    for c in clips:
+        variations[(c.style, c.foot, c.start_pose, c.end_pose)].append(c)
+    for (style, foot, start, end), vcs in sorted(variations.items(), key=lambda kv: str(kv[0])):
+        cons = {k: v for k, v in (("style", style), ("foot", foot), ("start_pose", start),
+                                  ("end_pose", end)) if v}
+        label = ", ".join(f"{k.replace('_pose', '')} {v}" for k, v in cons.items()) or "any variation"
+        typical = _typical_length(vcs)
+        vi = QTreeWidgetItem([label, str(len(vcs)), str(typical)])
+        vi.setData(0, ROLE, {"step": step, "measures": typical, "constraints": cons})
+        top.addChild(vi)
+        for c in vcs:
+            ci = QTreeWidgetItem([c.id, "", str(c.measure_count)])
+            ci.setData(0, ROLE, {"step": step, "measures": c.measure_count, "constraints": cons, "clip": c.id})
+            vi.addChild(ci)
+
+
+def _add_video_only(top: QTreeWidgetItem, step: str, videos: list) -> None:
+    """Under step ``top``: the takes filmed without the suit (to watch, never synthesized), with their own
+    typical length."""
+    typical = _typical_length(videos)
+    vi = QTreeWidgetItem(["video only (not synthesizable)", str(len(videos)), str(typical)])
+    vi.setToolTip(0, "takes filmed without the suit: learn the step from them, then record it")
+    vi.setData(0, ROLE, {"step": step, "measures": typical})
+    top.addChild(vi)
+    for v in videos:
+        ci = QTreeWidgetItem([v.id, "", str(v.measure_count)])
+        ci.setData(0, ROLE, {"step": step, "measures": v.measure_count, "clip": v.id})
+        vi.addChild(ci)
 
 
 # -- groups -----------------------------------------------------------------------------------
@@ -243,10 +258,8 @@ class GroupPanel(QWidget):
     def _fresh_id(self, show, base: str) -> str:
         return _fresh(base, {g.id for g in show.all_groups()} | set(show.dancer_ids))
 
-    def create(self, parent_id: str | None, name: str, members: list[str]) -> bool:
+    def new_group(self, parent_id: str | None, name: str, members: list[str]) -> bool:
         """A new subgroup of ``parent_id`` (top level when None) holding ``members``."""
-        from ..show.document import Group
-
         def change(show) -> None:
             gid = self._fresh_id(show, "g")
             g = Group(gid, list(members), name)
@@ -277,7 +290,6 @@ class GroupPanel(QWidget):
         if any(not p for _, p in parts):
             self.editor.message.emit(f"split by {how}: one side would be empty")
             return False
-        from ..show.document import Group
 
         def change(show) -> None:
             g = show.group(group_id)
@@ -325,7 +337,7 @@ class GroupPanel(QWidget):
         text, ok = QInputDialog.getText(self, "New subgroup", "Members (ids, comma separated):",
                                         text=", ".join(pool[: max(1, len(pool) // 2)]))
         if ok:
-            self.create(parent, name, [m.strip() for m in text.split(",") if m.strip()])
+            self.new_group(parent, name, [m.strip() for m in text.split(",") if m.strip()])
 
 
 # -- formations -------------------------------------------------------------------------------
@@ -360,8 +372,29 @@ class FormationPanel(QWidget):
     def __init__(self, editor: ShowEditor) -> None:
         super().__init__()
         self.editor = editor
+        #: () -> (positions (n, 2) m, facing (n,) deg) at the music position; the window sets it
+        self.positions: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         self.list = QListWidget()
         self.list.currentRowChanged.connect(self._selected)
+        form = self._fields_form()
+        self.rename_btn = QPushButton("Rename…")
+        self.rename_btn.clicked.connect(self._rename_dialog)
+        self.delete_btn = QPushButton("Delete")
+        self.delete_btn.clicked.connect(self.delete_current)
+        self.apply_btn = QPushButton("Apply")
+        self.apply_btn.clicked.connect(self.apply_fields)
+        poly, gon, redraw, here = self._drawing_buttons()
+        lay = QVBoxLayout(self)
+        lay.addWidget(self.list, 1)
+        lay.addWidget(_row(poly, gon))
+        lay.addWidget(_row(redraw, here))
+        lay.addLayout(form)
+        lay.addWidget(_row(self.apply_btn, self.rename_btn, self.delete_btn))
+        editor.changed.connect(lambda parts: self.rebuild() if "formations" in parts else None)
+        self.rebuild()
+
+    def _drawing_buttons(self) -> tuple[QPushButton, QPushButton, QPushButton, QPushButton]:
+        """Draw a polyline, draw a polygon, redraw the selected shape, save where the dancers stand."""
         poly = QPushButton("Draw polyline")
         poly.setToolTip("click points on the stage; double-click or Enter to finish, Esc to cancel")
         poly.clicked.connect(lambda: self.draw_requested.emit("polyline"))
@@ -374,7 +407,10 @@ class FormationPanel(QWidget):
         here = QPushButton("Save positions as formation")
         here.setToolTip("where the dancers stand at the music position, as a new formation of explicit marks")
         here.clicked.connect(lambda: self.add_from_positions(*self.positions()) if self.positions else None)
-        self.positions = None  # () -> (positions (n, 2), facing (n,)) at the music position
+        return poly, gon, redraw, here
+
+    def _fields_form(self) -> QFormLayout:
+        """The selected formation's pattern, spacing (m), density (/m²), symmetry and facing."""
         self.pattern = QComboBox()
         self.pattern.addItems(list(PATTERNS))
         self.spacing = QDoubleSpinBox()
@@ -390,26 +426,13 @@ class FormationPanel(QWidget):
         self.mirror = QCheckBox("mirror on the centre line")
         self.facing = QComboBox()
         self.facing.addItems(["audience", "centre", "along"])
-        self.rename_btn = QPushButton("Rename…")
-        self.rename_btn.clicked.connect(self._rename_dialog)
-        self.delete_btn = QPushButton("Delete")
-        self.delete_btn.clicked.connect(self.delete_current)
-        self.apply_btn = QPushButton("Apply")
-        self.apply_btn.clicked.connect(self.apply_fields)
         form = QFormLayout()
         form.addRow("pattern", self.pattern)
         form.addRow("spacing", self.spacing)
         form.addRow("density", self.density)
         form.addRow("symmetry", self.mirror)
         form.addRow("facing", self.facing)
-        lay = QVBoxLayout(self)
-        lay.addWidget(self.list, 1)
-        lay.addWidget(_row(poly, gon))
-        lay.addWidget(_row(redraw, here))
-        lay.addLayout(form)
-        lay.addWidget(_row(self.apply_btn, self.rename_btn, self.delete_btn))
-        editor.changed.connect(lambda parts: self.rebuild() if "formations" in parts else None)
-        self.rebuild()
+        return form
 
     def rebuild(self) -> None:
         row = self.list.currentRow()
@@ -465,8 +488,6 @@ class FormationPanel(QWidget):
 
     def add_from_positions(self, positions, facing) -> bool:
         """A new formation of explicit marks where the dancers stand now (the stage API's formation_from_positions)."""
-        from ..stage.document import formation_from_positions
-
         if len(positions) == 0:
             return False
         name = self._fresh_name()
@@ -716,22 +737,23 @@ class SegmentPanel(QWidget):
         if tool == "path" and seg.type == "sketch":
             def change(show) -> None:
                 show.segments[i] = replace(show.segments[i], path=tuple((x, y) for x, y in points))
-            return self._edit_selected("Redraw the path", change)
+            return self._edit_segment(i, "Redraw the path", change)
         if tool == "attractor" and seg.type == "procedural":
             def change(show) -> None:
                 s = show.segments[i]
                 show.segments[i] = replace(s, rules=s.rules + (Rule.from_json(self._attractor(points[0])),))
-            return self._edit_selected("Place an attractor", change)
+            return self._edit_segment(i, "Place an attractor", change)
         return False
 
     def _attractor(self, point: list) -> dict:
         """An attract rule toward ``point`` (metres) at the panel's strength."""
         return {"kind": "attract", "point": point, "strength": self.strength.value(), "falloff": 2.5}
 
-    def _edit_selected(self, text: str, change) -> bool:
-        ok = self.editor.edit(f"{text} of segment {self.index + 1}", change)
+    def _edit_segment(self, i: int, text: str, change) -> bool:
+        """One undoable edit of segment ``i`` (the selected one), selected again afterwards."""
+        ok = self.editor.edit(f"{text} of segment {i + 1}", change)
         if ok:
-            self.select(self.index)
+            self.select(i)
         return ok
 
     def apply_fields(self) -> bool:
@@ -746,7 +768,7 @@ class SegmentPanel(QWidget):
                 raise ValueError("to change a segment's type, delete it and add a new one")
             show.segments[i] = Segment.from_json({**s.to_json(), **body}, i)
 
-        return self._edit_selected("Edit", change)
+        return self._edit_segment(i, "Edit", change)
 
     def delete_selected(self) -> bool:
         if self.index is None:

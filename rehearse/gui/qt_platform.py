@@ -20,6 +20,7 @@ import os
 import re
 import shutil
 import subprocess
+from collections.abc import Mapping
 from pathlib import Path
 
 # Debian's package for a library, where Debian's naming rule (see debian_package) does not give it
@@ -42,7 +43,7 @@ def debian_package(soname: str) -> str:
     return f"{name}-{major}" if name[-1].isdigit() else f"{name}{major}"
 
 
-def platform_to_use(environ: dict[str, str] | None = None) -> str:
+def platform_to_use(environ: Mapping[str, str] | None = None) -> str:
     """The platform plugin Qt will try first: ``QT_QPA_PLATFORM``'s first entry, else (on Linux) wayland in a
     Wayland session, xcb otherwise."""
     env = os.environ if environ is None else environ
@@ -84,7 +85,7 @@ def missing_libraries(library: str | os.PathLike) -> list[str]:
     return []
 
 
-def platform_problem(environ: dict[str, str] | None = None) -> str | None:
+def platform_problem(environ: Mapping[str, str] | None = None) -> str | None:
     """Why Qt could not start on the platform it will use here, in one line naming the missing libraries and
     their Debian packages; None when nothing is missing (or the plugin is not PySide6's own, unchecked)."""
     env = os.environ if environ is None else environ

@@ -17,8 +17,9 @@ from PySide6.QtCore import QPoint, QPointF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPainterPath
 from PySide6.QtWidgets import QGraphicsPathItem, QGraphicsRectItem
 
+from ..errors import RehearseError
 from ..show.model import Formation, Segment
-from ..stage.formations import bearing_to_vector
+from ..stage.formations import bearing_to_vector, layout
 from .editing import ShowEditor
 from .figure import bare_plot, view_pixel, view_point
 from .timeline import WARNING_COLOUR
@@ -79,8 +80,8 @@ class StageView(pg.PlotWidget):
                                        symbol="o", symbolSize=8, symbolBrush="#1f77b4")
         self.drawing.setZValue(40)
         pi.addItem(self.drawing)
-        self.overlay_formation: dict | None = None
-        self.overlay_segment: dict | None = None
+        self.overlay_formation: Formation | None = None
+        self.overlay_segment: Segment | None = None
         editor.changed.connect(self._changed)
         editor.plan_changed.connect(self.refresh)
         self.build_stage()
@@ -228,9 +229,6 @@ class StageView(pg.PlotWidget):
             pi.addItem(it)
 
     def _formation_overlay(self, form: Formation) -> None:
-        from ..errors import RehearseError
-        from ..stage.formations import layout
-
         v = form.shape.vertices() if form.shape.kind != "points" else np.asarray(form.shape.points, dtype=float)
         if form.shape.closed and len(v):
             v = np.vstack([v, v[:1]])

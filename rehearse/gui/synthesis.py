@@ -27,6 +27,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from ..errors import RehearseError
+from ..motion.bvh import read_bvh
 from .editing import ShowEditor
 from .figure import FigureView, stage_figure
 
@@ -124,6 +126,8 @@ class SynthPanel(QWidget):
     def command(self) -> list[str]:
         """The argument list of ``rehearse synth`` for the saved show."""
         show = self.editor.path
+        if show is None:
+            raise RehearseError("save the show first: synthesis reads it from its file")
         self.out_dir = show.with_name(show.stem + "-synth")
         return ["-m", "rehearse", "synth", str(show), "--library", str(self.library_dir), "--out",
                 str(self.out_dir), "--seed", str(self.seed.value()), "--feedback", str(self.out_dir / "feedback.md")]
@@ -144,7 +148,7 @@ class SynthPanel(QWidget):
         p.setArguments(self.command())
         p.readyReadStandardError.connect(self._stderr)
         p.readyReadStandardOutput.connect(lambda: self.log.appendPlainText(
-            bytes(p.readAllStandardOutput()).decode(errors="replace").rstrip()))
+            bytes(p.readAllStandardOutput().data()).decode(errors="replace").rstrip()))
         p.finished.connect(self._done)
         self.process = p
         self.run_btn.setEnabled(False)
@@ -153,7 +157,9 @@ class SynthPanel(QWidget):
         return True
 
     def _stderr(self) -> None:
-        text = bytes(self.process.readAllStandardError()).decode(errors="replace")
+        if self.process is None:
+            return
+        text = bytes(self.process.readAllStandardError().data()).decode(errors="replace")
         for line in text.splitlines():
             if line.strip():
                 self.log.appendPlainText(line)
@@ -190,9 +196,6 @@ class SynthPanel(QWidget):
         self.feedback.clear()
         lines = feedback_lines(report, md)
         self.feedback.addItems(lines or ["nothing to record: every step can be danced from the library"])
-        from ..errors import RehearseError
-        from ..motion.bvh import read_bvh
-
         colours = {d.id: d.colour for d in self.editor.show.dancers}
         scale = _report_scale(report)
         figures = []

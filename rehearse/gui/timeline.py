@@ -22,6 +22,10 @@ from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
 from ..errors import RehearseError
+from ..music.audio import is_audio_path
+from ..music.beats import MEASURE_LOW_CONFIDENCE, analyse_file
+from ..music.song import tempo_file_for
+from ..music.timeline import TempoMap
 from ..show.model import Segment, StepEntry
 from .editing import ShowEditor
 from .figure import view_pixel, view_point
@@ -191,39 +195,48 @@ class TimelineView(pg.PlotWidget):
             pi.removeItem(it)
         self._items = []
         self.warning_marks = None
-        show = self.editor.show
-        tm = show.music.tempo_map
-        M = tm.measure_count
+        tm = self.editor.show.music.tempo_map
         self.lanes = self._lanes()
         n = len(self.lanes)
         bottom = n + (1 if self.mode == "group" else 0)
-        # lane backgrounds, alternating
+        self._draw_grid(tm.measure_count, bottom)
+        self._draw_header(tm)
+        self.blocks = self._blocks()
+        self._draw_blocks()
+        self._draw_span()
+        if self.mode == "group":
+            self._warnings(n)
+        self._set_axes(tm.measure_count, bottom)
+
+    def _band(self, rect: QRectF, colour: str | QColor, z: float) -> QGraphicsRectItem:
+        """A filled rectangle without an outline at depth ``z``, added to the plot."""
+        r = QGraphicsRectItem(rect)
+        r.setBrush(QBrush(QColor(colour)))
+        r.setPen(QPen(Qt.PenStyle.NoPen))
+        r.setZValue(z)
+        self._add(r)
+        return r
+
+    def _draw_grid(self, measures: int, bottom: int) -> None:
+        """Lane backgrounds (alternating), the header row, a thin line at every measure, a stronger one at
+        every 4th (phrases)."""
         for i in range(bottom):
-            r = QGraphicsRectItem(QRectF(1, i, M, 1))
-            r.setBrush(QBrush(QColor("#262a30" if i % 2 == 0 else "#2c3037")))
-            r.setPen(QPen(Qt.PenStyle.NoPen))
-            r.setZValue(-10)
-            self._add(r)
-        # header row
-        hdr = QGraphicsRectItem(QRectF(1, -HEADER, M, HEADER))
-        hdr.setBrush(QBrush(QColor("#33373e")))
-        hdr.setPen(QPen(Qt.PenStyle.NoPen))
-        hdr.setZValue(-10)
-        self._add(hdr)
-        # measure lines: every measure thin, every 4th stronger (phrases)
-        xs = np.arange(1, M + 2, dtype=float)
-        thin = np.repeat(xs, 2)
+            self._band(QRectF(1, i, measures, 1), "#262a30" if i % 2 == 0 else "#2c3037", -10)
+        self._band(QRectF(1, -HEADER, measures, HEADER), "#33373e", -10)
+        xs = np.arange(1, measures + 2, dtype=float)
         ys = np.tile([-HEADER, bottom], len(xs))
-        self._add(pg.PlotDataItem(thin, ys, connect="pairs", pen=pg.mkPen("#464b53", width=1)))
+        self._add(pg.PlotDataItem(np.repeat(xs, 2), ys, connect="pairs", pen=pg.mkPen("#464b53", width=1)))
         strong = xs[(xs - 1) % 4 == 0]
         self._add(pg.PlotDataItem(np.repeat(strong, 2), np.tile([-HEADER, bottom], len(strong)), connect="pairs",
                                   pen=pg.mkPen("#6a717b", width=1.5)))
-        # measure numbers and meter changes in the header
-        every = 1 if M <= 48 else 4
-        for m in tm.measures:
-            if (m.index - 1) % every == 0:
-                t = pg.TextItem(str(m.index), color="#c8ccd2", anchor=(0, 0))
-                t.setPos(m.index + 0.05, -HEADER)
+
+    def _draw_header(self, tm: TempoMap) -> None:
+        """Measure numbers and meter changes in the header, the measures the analysis is unsure of, markers."""
+        every = 1 if tm.measure_count <= 48 else 4
+        for measure in tm.measures:
+            if (measure.index - 1) % every == 0:
+                t = pg.TextItem(str(measure.index), color="#c8ccd2", anchor=(0, 0))
+                t.setPos(measure.index + 0.05, -HEADER)
                 self._add(t)
         for meter in tm.meters:
             mi, _ = tm.ticks_to_measure_beat(meter.tick)
@@ -233,22 +246,20 @@ class TimelineView(pg.PlotWidget):
         # measures the analysis of a recording is unsure of: an amber band in the header, with a tooltip
         self.unsure_measures = self._unsure_measures()
         for m, c in self.unsure_measures:
-            r = QGraphicsRectItem(QRectF(m, -HEADER, 1, HEADER))
-            r.setBrush(QBrush(QColor(UNSURE_COLOUR)))
-            r.setPen(QPen(Qt.PenStyle.NoPen))
-            r.setZValue(-9)
-            r.setToolTip(f"measure {m}: the analysis is unsure of it ({c:.2f}); check it, or pin it with "
-                         "`rehearse timeline fix SONG --downbeat S --meter A/B` (or --tap)")
-            self._add(r)
+            band = self._band(QRectF(m, -HEADER, 1, HEADER), UNSURE_COLOUR, -9)
+            band.setToolTip(f"measure {m}: the analysis is unsure of it ({c:.2f}); check it, or pin it with "
+                            "`rehearse timeline fix SONG --downbeat S --meter A/B` (or --tap)")
         # markers: dashed lines with their text
         for mk in tm.markers:
             x = self.seconds_to_measure(float(tm.ticks_to_seconds(mk.tick)))
-            ln = pg.InfiniteLine(pos=x, angle=90, pen=pg.mkPen("#f0b030", width=1.5, style=Qt.PenStyle.DashLine))
-            self._add(ln)
+            self._add(pg.InfiniteLine(pos=x, angle=90, pen=pg.mkPen("#f0b030", width=1.5, style=Qt.PenStyle.DashLine)))
             t = pg.TextItem(mk.text, color="#f0b030", anchor=(0, 1))
             t.setPos(x + 0.05, -0.02)
             self._add(t)
-        self.blocks = self._blocks()
+
+    def _draw_blocks(self) -> None:
+        """The steps or segments as boxes on their lanes, the selected one outlined, each with its label."""
+        show = self.editor.show
         for b in self.blocks:
             colour = STEP_COLOUR if b.kind == "step" else SEGMENT_COLOURS.get(
                 show.segments[b.index].type, "#888888")
@@ -265,33 +276,37 @@ class TimelineView(pg.PlotWidget):
             t = pg.TextItem(b.label, color="#101214", anchor=(0, 0.5))
             t.setParentItem(r)
             t.setPos(b.first + 0.1, b.lane + 0.5)
-        if self.span is not None and self.lane_index(self.span[0]) is not None:
-            li = self.lane_index(self.span[0])
-            r = QGraphicsRectItem(QRectF(self.span[1], li + 0.05, self.span[2] - self.span[1] + 1, 0.9))
-            r.setBrush(QBrush(QColor(255, 255, 255, 40)))
-            r.setPen(pg.mkPen("#ffffff", width=1, style=Qt.PenStyle.DotLine))
-            r.setZValue(4)
-            self._add(r)
-        if self.mode == "group":
-            self._warnings(n)
+
+    def _draw_span(self) -> None:
+        """The span being drawn (lane, first and last measure), as a dotted box."""
+        li = None if self.span is None else self.lane_index(self.span[0])
+        if self.span is None or li is None:
+            return
+        r = QGraphicsRectItem(QRectF(self.span[1], li + 0.05, self.span[2] - self.span[1] + 1, 0.9))
+        r.setBrush(QBrush(QColor(255, 255, 255, 40)))
+        r.setPen(pg.mkPen("#ffffff", width=1, style=Qt.PenStyle.DotLine))
+        r.setZValue(4)
+        self._add(r)
+
+    def _set_axes(self, measures: int, bottom: int) -> None:
+        """Lane names down the left, measure numbers along the bottom, the limits; the first time, the whole song."""
+        pi = self.getPlotItem()
+        n = len(self.lanes)
         ticks = [(self.lane_y(i), _elide(("  " * ln.depth) + ln.label, LABEL_CHARS)) for i, ln in enumerate(self.lanes)]
         if self.mode == "group":
             ticks.append((self.lane_y(n), "warnings"))
         pi.getAxis("left").setTicks([ticks, []])
-        pi.getAxis("bottom").setTicks([[(float(m), str(m)) for m in range(1, M + 2, 4)],
-                                       [(float(m), "") for m in range(1, M + 2)]])
-        pi.setLimits(xMin=0.5, xMax=M + 1.5, yMin=-HEADER - 0.1, yMax=bottom + 0.1)
+        pi.getAxis("bottom").setTicks([[(float(m), str(m)) for m in range(1, measures + 2, 4)],
+                                       [(float(m), "") for m in range(1, measures + 2)]])
+        pi.setLimits(xMin=0.5, xMax=measures + 1.5, yMin=-HEADER - 0.1, yMax=bottom + 0.1)
         pi.setYRange(-HEADER, bottom, padding=0.02)
         if not self._ranged:
-            pi.setXRange(1, M + 1, padding=0.01)
+            pi.setXRange(1, measures + 1, padding=0.01)
             self._ranged = True
 
     def _unsure_measures(self) -> list[tuple[int, float]]:
         """(measure, confidence) of the measures below MEASURE_LOW_CONFIDENCE, when the show's song is a
         recording read by the analysis (no tempo file pins it); [] otherwise."""
-        from ..music.audio import is_audio_path
-        from ..music.song import tempo_file_for
-
         rel = self.editor.show.music.path
         if not rel:
             return []
@@ -300,8 +315,6 @@ class TimelineView(pg.PlotWidget):
             song = self.editor.path.parent / song
         if not (is_audio_path(song) and song.is_file()) or tempo_file_for(song).exists():
             return []
-        from ..music.beats import MEASURE_LOW_CONFIDENCE, analyse_file
-
         try:
             conf = analyse_file(song).measure_confidence  # cached per file: the show's map came from it
         except RehearseError:

@@ -8,13 +8,17 @@ undo step; the menus show the keyboard shortcuts.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
-from PySide6.QtCore import QElapsedTimer, Qt, QTimer
-from PySide6.QtGui import QAction, QColor, QKeySequence
+import shiboken6
+from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QElapsedTimer, QEventLoop, Qt, QTimer
+from PySide6.QtGui import QAction, QColor, QGuiApplication, QKeySequence
 from PySide6.QtWidgets import (
+    QApplication,
     QFileDialog,
+    QInputDialog,
     QLabel,
     QListWidget,
     QListWidgetItem,
@@ -26,6 +30,9 @@ from PySide6.QtWidgets import (
 )
 
 from ..errors import RehearseError
+from ..footage import Footage
+from ..library import StepLibrary
+from ..record.recovery import recover_pending
 from .editing import ShowEditor
 from .figure import figure_of, make_clip_view
 from .footage_view import ClipFootagePane
@@ -33,6 +40,7 @@ from .panels import FormationPanel, GroupPanel, SegmentPanel, StepPanel
 from .stage_view import StageView
 from .synthesis import SynthPanel
 from .timeline import TimelineView
+from .versions import ChangesDialog, ReportDialog, compare_shows, refit_show, venue_for
 
 PLAY_FPS = 30
 
@@ -42,8 +50,6 @@ class _NobodyToAsk(Exception):
 
 
 def _someone_can_answer() -> bool:
-    from PySide6.QtGui import QGuiApplication
-
     return QGuiApplication.platformName() != "offscreen"
 
 
@@ -53,7 +59,7 @@ class MainWindow(QMainWindow):
     def __init__(self, show_path: str | Path | None = None, library: str | Path | None = None) -> None:
         super().__init__()
         self.editor = ShowEditor(parent=self)
-        self.library = None
+        self.library: StepLibrary | None = None
         self.ask = self._ask  # yes/no questions and warnings go through these two (tests replace them)
         self.warn = self._warn
         self.mode = "steps"
@@ -68,34 +74,8 @@ class MainWindow(QMainWindow):
         self.centre.addWidget(self.clip_footage)
         self.centre.addWidget(self.stage)
 
-        self.steps_panel = StepPanel(self.editor)
-        self.formations = FormationPanel(self.editor)
-        self.segments = SegmentPanel(self.editor)
-        self.groups = GroupPanel(self.editor, self.positions_by_dancer)
-        self.formations.positions = lambda: self.stage.positions()[:2]
-        self.synth = SynthPanel(self.editor)
-        self.warnings = QListWidget()
-        self.warnings.setToolTip("feasibility warnings of the plan; double-click one to go to its measure")
-        self.warnings.itemDoubleClicked.connect(self._go_to_warning)
-        self.tabs = QTabWidget()
-        for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),
-                        (self.warnings, "Warnings"), (self.groups, "Groups"), (self.synth, "Synthesis")):
-            self.tabs.addTab(w, name)
-        self.tabs.setMinimumWidth(440)
-
-        top = QSplitter(Qt.Orientation.Horizontal)
-        top.addWidget(self.centre)
-        top.addWidget(self.tabs)
-        top.setStretchFactor(0, 3)
-        top.setStretchFactor(1, 1)
-        top.setSizes([1020, 480])
-        main = QSplitter(Qt.Orientation.Vertical)
-        main.addWidget(top)
-        main.addWidget(self.timeline)
-        main.setStretchFactor(0, 3)
-        main.setStretchFactor(1, 1)
-        main.setSizes([620, 300])
-        self.setCentralWidget(main)
+        self.tabs = self._panels()
+        self.setCentralWidget(self._splitters())
 
         self.where = QLabel()
         self.statusBar().addPermanentWidget(self.where)
@@ -110,6 +90,40 @@ class MainWindow(QMainWindow):
             self.editor.schedule_plan()
         self._title()
         self.set_position(self.timeline.measure_to_seconds(1.0))
+
+    def _panels(self) -> QTabWidget:
+        """The tabs on the right: steps, formations, segments, warnings, groups, synthesis."""
+        self.steps_panel = StepPanel(self.editor)
+        self.formations = FormationPanel(self.editor)
+        self.segments = SegmentPanel(self.editor)
+        self.groups = GroupPanel(self.editor, self.positions_by_dancer)
+        self.formations.positions = lambda: self.stage.positions()[:2]
+        self.synth = SynthPanel(self.editor)
+        self.warnings = QListWidget()
+        self.warnings.setToolTip("feasibility warnings of the plan; double-click one to go to its measure")
+        self.warnings.itemDoubleClicked.connect(self._go_to_warning)
+        tabs = QTabWidget()
+        for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),
+                        (self.warnings, "Warnings"), (self.groups, "Groups"), (self.synth, "Synthesis")):
+            tabs.addTab(w, name)
+        tabs.setMinimumWidth(440)
+        return tabs
+
+    def _splitters(self) -> QSplitter:
+        """The mode's view beside the tabs, over the timeline."""
+        top = QSplitter(Qt.Orientation.Horizontal)
+        top.addWidget(self.centre)
+        top.addWidget(self.tabs)
+        top.setStretchFactor(0, 3)
+        top.setStretchFactor(1, 1)
+        top.setSizes([1020, 480])
+        main = QSplitter(Qt.Orientation.Vertical)
+        main.addWidget(top)
+        main.addWidget(self.timeline)
+        main.setStretchFactor(0, 3)
+        main.setStretchFactor(1, 1)
+        main.setSizes([620, 300])
+        return main
 
     # -- menus and shortcuts ------------------------------------------------------------------
 
@@ -196,8 +210,6 @@ class MainWindow(QMainWindow):
         self._title()
 
     def _title(self) -> None:
-        import shiboken6
-
         ed = self.editor
         if not (shiboken6.isValid(self) and shiboken6.isValid(ed.undo)):
             return  # the undo stack says "clean" once more while the window is being destroyed
@@ -236,9 +248,6 @@ class MainWindow(QMainWindow):
         return True
 
     def open_library(self, path) -> bool:
-        from ..library import StepLibrary
-        from ..record.recovery import recover_pending
-
         try:
             lib = StepLibrary.open(path, recover=recover_pending)
         except RehearseError as exc:
@@ -282,8 +291,6 @@ class MainWindow(QMainWindow):
     def compare_with(self, path: str | Path):
         """The changes from the show at ``path`` (an earlier version) to the one being edited, in a window
         (:class:`~rehearse.gui.versions.ChangesDialog`, shown, not modal); None with the reason shown."""
-        from .versions import ChangesDialog, compare_shows
-
         try:
             diff, old = compare_shows(path, self.editor.show)
         except RehearseError as exc:
@@ -297,8 +304,6 @@ class MainWindow(QMainWindow):
     def refit_to(self, stage: str, out: str | Path):
         """The show re-fitted to ``stage`` (``10x6`` metres, or a venue TOML file) and saved to ``out``, then
         opened; what could not be kept is shown in a window (returned), None with the reason shown."""
-        from .versions import ReportDialog, refit_show, venue_for
-
         if not self._may_discard():
             return None
         try:
@@ -320,8 +325,6 @@ class MainWindow(QMainWindow):
             self.compare_with(path)
 
     def _refit_dialog(self) -> None:
-        from PySide6.QtWidgets import QInputDialog
-
         stage, ok = QInputDialog.getText(self, "Refit to another stage",
                                          "Stage size in metres (width x depth, e.g. 10x6) or a venue .toml file:")
         if not ok or not stage.strip():
@@ -426,8 +429,10 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage(f"clip {clip_id}: video only, not synthesizable ({frames} frames): "
                                      "record it with the suit to dance it", 8000)
 
-    def _clip_footage(self, clip_id: str):
-        """The clip's reference video (rehearse.footage.Footage), None when it has none or it cannot be read."""
+    def _clip_footage(self, clip_id: str) -> Footage | None:
+        """The clip's reference video, None when it has none or it cannot be read."""
+        if self.library is None:
+            return None
         try:
             video = self.library.footage(clip_id)
             return None if video is None else video.read()
@@ -497,8 +502,6 @@ class MainWindow(QMainWindow):
 
 def settle(win: MainWindow, timeout_s: float = 10.0) -> None:
     """Process events until the window is exposed on its screen, the plan is evaluated and the paint is done."""
-    from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QEventLoop
-
     deadline = QDeadlineTimer(int(timeout_s * 1000))
     handle = win.windowHandle()
     while not deadline.hasExpired() and (handle is None or not handle.isExposed() or win.editor.plan_pending()):
@@ -549,12 +552,8 @@ def mode_pictures(win: MainWindow, out_dir: str | Path, from_screen: bool = Fals
 def demo_screenshots(show_path: str | Path, library_dir: str | Path | None, out_dir: str | Path) -> str:
     """Open the interface on a show (offscreen when there is no display) and write a picture of each mode
     into ``out_dir`` (see :func:`mode_pictures`).  Returns a one-line summary."""
-    import os
-
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
-    from PySide6.QtWidgets import QApplication
-
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # read when the application is made, below
     app = QApplication.instance() or QApplication(["rehearse"])
     out = Path(out_dir)
     win = MainWindow(show_path, library_dir)

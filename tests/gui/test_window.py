@@ -305,7 +305,7 @@ def test_closing_with_unsaved_changes_where_nobody_can_answer_keeps_them(qtbot, 
 
 def test_group_hierarchy_create_split_rename(window):
     w = window
-    assert w.groups.create("all", "soloists", ["d1", "d2"])
+    assert w.groups.new_group("all", "soloists", ["d1", "d2"])
     assert w.groups.split("all", "stage sides")
     all_ = w.editor.show.groups[0]
     names = [g.name for g in all_.subgroups]
