@@ -44,7 +44,7 @@ from scipy.optimize import nnls
 from ..errors import RehearseError
 from ..library.locomotion import facing_angles, facing_of_positions
 from ..motion import quaternions
-from ..motion.contacts import find_feet, foot_contacts, ground_contacts, single_support
+from ..motion.contacts import Feet, find_feet, foot_contacts, ground_contacts, single_support
 from ..motion.kinematics import Pose, forward_kinematics, up_axis
 from ..motion.resample import sample_at
 from ..motion.rotations import euler_to_matrix, matrix_to_euler, wrap_rad
@@ -103,7 +103,7 @@ class Following:
 
     motion: Motion
     residual: np.ndarray
-    pose: object | None
+    pose: Pose | None
     contacts: np.ndarray | None
     limited: list[LimitedMeasure]
 
@@ -223,7 +223,7 @@ def wanted_locomotion(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- editing
 
 
-def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray, pose: object | None = None
+def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray, pose: Pose | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: its weight in its measure's added turn, and the foot it turns about (-1 the root, 0 L, 1 R).
 
@@ -235,7 +235,7 @@ def _turn_weights(motion: Motion, b: np.ndarray, turns: np.ndarray, pose: object
     ss = np.zeros(n)
     foot = np.full(n, -1, dtype=np.intp)
     try:
-        phases = single_support(motion, contacts=foot_contacts(motion, pose=pose))  # type: ignore[arg-type]
+        phases = single_support(motion, contacts=foot_contacts(motion, pose=pose))
     except ValueError:  # no two legs: no single support to turn on
         phases = []
     for p in phases:  # phases, not frames: a few per measure
@@ -287,25 +287,25 @@ def _hermite(knots: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return h00 * values[k] + h10 * h[:, None] * slope[k] + h01 * values[k + 1] + h11 * h[:, None] * slope[k + 1]
 
 
-def _legs_pose(motion: Motion, feet: object) -> object:
+def _legs_pose(motion: Motion, feet: Feet) -> Pose:
     """FK positions of the legs only (the root, hips, and every joint and End Site of both feet, in full-skeleton
     indices); every other joint is NaN, so a reader of what was not computed cannot go unnoticed.  Following,
     its contacts and planting read nothing else, and the legs are a fifth of a body's joints."""
     sk = motion.skeleton
-    ends = [int(e) for s in ("L", "R") for e in feet.end_sites[s]]  # type: ignore[attr-defined]
-    joints = [int(j) for s in ("L", "R") for j in feet.joints[s]]  # type: ignore[attr-defined]
+    ends = [int(e) for s in ("L", "R") for e in feet.end_sites[s]]
+    joints = [int(j) for s in ("L", "R") for j in feet.joints[s]]
     sub, col, ecol = _legs_fk(motion, slice(None), joints, rotations=False, end_sites=ends)
     n = motion.frame_count
     pos = np.full((n, sk.joint_count, 3), np.nan)
     done = np.flatnonzero(col >= 0)
-    pos[:, done] = sub.positions[:, col[done]]  # type: ignore[attr-defined]
+    pos[:, done] = sub.positions[:, col[done]]
     end = np.full((n, len(sk.end_sites), 3), np.nan)
-    end[:, ends] = sub.end_sites[:, ecol[ends]]  # type: ignore[attr-defined]
+    end[:, ends] = sub.end_sites[:, ecol[ends]]
     return Pose(pos, end, None)
 
 
 def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float, *, legs_only: bool = False
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, object | None]:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, Pose | None]:
     """One forward-kinematics pass for :func:`follow_path`: root stage position (F x 2, m), facing bearing (F,
     rad, unwrapped; as :func:`stage_track`), the feet's stage positions (F x 2 x 2: L, R; None without legs),
     and the FK pose itself (for the contacts; of the legs only with ``legs_only``, see :func:`_legs_pose`)."""
@@ -320,7 +320,9 @@ def _tracks(motion: Motion, up: tuple[int, float], metres_per_unit: float, *, le
     def stage(g: np.ndarray) -> np.ndarray:
         return on_stage(g[:, a], g[:, b], up, metres_per_unit)
 
-    ground, facing = facing_of_positions(motion.skeleton, pose.positions, up)  # type: ignore[misc]
+    got = facing_of_positions(motion.skeleton, pose.positions, up)
+    assert got is not None  # the skeleton has legs (find_feet above): the facing is read from them
+    ground, facing = got
     bearing = np.unwrap(facing)
     xy = on_stage(ground[:, 0], ground[:, 1], up, metres_per_unit)
     foot = [stage(np.concatenate([pose.positions[:, feet.joints[s]], pose.end_sites[:, feet.end_sites[s]]],
@@ -413,7 +415,7 @@ def follow_path(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, 
 def follow_path_pose(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
                      metres_per_unit: float, start: np.ndarray | None = None, max_speed: float = DANCEABLE_SPEED,
                      first_measure: int = 1, turn_about: str = "support"
-                     ) -> tuple[Motion, np.ndarray, object | None]:
+                     ) -> tuple[Motion, np.ndarray, Pose | None]:
     """See :func:`_follow`; raises :class:`PathTooFast` for a measure too fast to follow."""
     got = _follow(motion, boundaries, targets, up=up, metres_per_unit=metres_per_unit, start=start,
                   max_speed=max_speed, first_measure=first_measure, turn_about=turn_about, limit=False)
@@ -435,93 +437,120 @@ def follow_limited(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, 
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray, *, up: tuple[int, float],
             metres_per_unit: float, start: np.ndarray | None, max_speed: float, first_measure: int,
             turn_about: str, limit: bool) -> Following:
-    """``motion`` steered so each measure ends on its target; returns (edited motion, residual per measure in m).
+    """``motion`` steered so each measure ends on its target (a :class:`Following`).
 
-    ``boundaries`` (M+1,) are frames of the measure boundaries (fractional ones are
-    rounded to the nearest frame), ``targets`` (M x 3) the stage x, y (metres) and
-    facing bearing (radians) at the end of each measure, ``start`` (3,) the same at
-    boundary 0 (default: the motion stays where it is).  ``up`` and
-    ``metres_per_unit`` are the library's.  The residual is read back from the edited
-    motion's root channels (its ground position against the target), so it checks the edit.
-    ``turn_about="root"`` turns about the root even in single support (for comparison).
-    The third value is the edited motion's FK positions (a :class:`~rehearse.motion.kinematics.Pose`
-    without rotations; None for a skeleton without legs), for :func:`rehearse.synth.joins.plant_contacts`.
+    ``boundaries`` (M+1,) are frames of the measure boundaries (fractional ones are rounded to the nearest
+    frame), ``targets`` (M x 3) the stage x, y (metres) and facing bearing (radians) at the end of each measure,
+    ``start`` (3,) the same at boundary 0 (default: the motion stays where it is).  ``up`` and
+    ``metres_per_unit`` are the library's.  The residual is read back from the edited motion's root channels
+    (its ground position against the target), so it checks the edit.  ``turn_about="root"`` turns about the
+    root even in single support (for comparison).  ``limit``: each measure travels only as far as planted feet
+    allow (:func:`_limit_travel`), and the pose is of the legs only.
 
-    Raises :class:`PathTooFast` when a measure needs more than ``max_speed`` m/s on
-    average (check first with :func:`path_speeds`), or the edit would push the root
-    past :data:`HUMAN_SPEED` at a frame; measures are named from ``first_measure``.
-    A source clip's own capture glitch (a root teleport) is not the path's fault and
-    is not raised here: :func:`root_speeds` on :func:`stage_track` finds it.
+    Raises :class:`PathTooFast` when a measure needs more than ``max_speed`` m/s on average (check first with
+    :func:`path_speeds`), or (without ``limit``) the edit would push the root past :data:`HUMAN_SPEED` at a
+    frame; measures are named from ``first_measure``.  A source clip's own capture glitch (a root teleport) is
+    not the path's fault and is not raised here: :func:`root_speeds` on :func:`stage_track` finds it.
     """
-    targets = np.asarray(targets, dtype=np.float64)
-    if targets.ndim != 2 or targets.shape[1] != 3:
-        raise FollowError(f"targets: expected M x 3 (x m, y m, facing rad), got shape {targets.shape}")
-    bad = np.flatnonzero(~np.isfinite(targets).all(axis=1))
-    if bad.size:
-        raise FollowError(f"measure {int(bad[0]) + first_measure}: target {targets[bad[0]].tolist()} is not a number")
-    b = _measure_frames(boundaries, motion.frame_count)
-    if len(b) != len(targets) + 1:
-        raise FollowError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
+    targets, b = _checked_targets(targets, boundaries, motion.frame_count, first_measure)
     # degrading per measure is what synthesis uses: its pose is read for the legs only (contacts, planting)
     xy, bearing, feet, pose = _tracks(motion, up, metres_per_unit, legs_only=limit)
-    n = motion.frame_count
-
     # 1. rigid placement at boundary 0
-    if start is None:
-        start = np.array([xy[b[0], 0], xy[b[0], 1], bearing[b[0]]])
-    start = np.asarray(start, dtype=np.float64)
-    if start.shape != (3,) or not np.isfinite(start).all():
-        raise FollowError(f"start: expected three numbers (x m, y m, facing rad), got {start.tolist()}")
+    start = _start(start, xy, bearing, b)
     speeds = path_speeds(start, targets, b, motion.frame_time)
     dur = np.diff(b) * motion.frame_time
-    slow = np.flatnonzero(speeds > max_speed + 1e-9)
-    if slow.size:
-        raise PathTooFast([SpeedProblem(int(k) + first_measure, float(speeds[k] * dur[k]), float(dur[k]),
-                                        float(speeds[k]), max_speed) for k in slow])
-    alpha0 = float(wrap_rad(start[2] - bearing[b[0]]))
+    _refuse_average_speed(speeds, dur, max_speed, first_measure)
 
     # 2. the turn each measure needs, reached over its single-support frames about the supporting foot
-    # extra turn by each boundary: target facing minus the motion's own, both relative to boundary 0;
-    # each measure adds the short way round, so a pirouette the clip dances is kept, not undone
-    gap = np.concatenate([[0.0], (targets[:, 2] - start[2]) - (bearing[b[1:]] - bearing[b[0]])])
-    need = np.concatenate([[0.0], np.cumsum(wrap_rad(np.diff(gap)))])
-    w, support = _turn_weights(motion, b, np.diff(need), pose)
-    ramp, k = _ramps(w, b)
-    yaw = alpha0 + need[k - 1] + (need[k] - need[k - 1]) * ramp
-    yaw = np.where(np.arange(n) <= b[0], alpha0, yaw)
-
+    yaw, support = _added_yaw(motion, b, targets, start, bearing, pose)
     rot, shift = _turn_edit(motion, yaw, support, xy, feet, turn_about)
     shift += start[:2] - (rot[b[0]] @ xy[b[0]] + shift[b[0]])
 
     # 3. what is left at each boundary, spread by a C1 cubic between boundaries
-    placed = np.einsum("fij,fj->fi", rot, xy) + shift
-    error = np.vstack([start[None, :2], targets[:, :2]]) - placed[b]
+    error = np.vstack([start[None, :2], targets[:, :2]]) - (np.einsum("fij,fj->fi", rot, xy) + shift)[b]
     error[0] = 0.0
     limited: list[LimitedMeasure] = []
     contacts = None
     if limit and pose is not None:
         error, limited, contacts = _limit_travel(motion, pose, b, error, rot, shift, up, metres_per_unit,
                                                  first_measure)
-    shift += _hermite(b, error, n)
+    shift += _hermite(b, error, motion.frame_count)
 
     out = _apply(motion, yaw, shift, up, metres_per_unit)
     got = _root_track(out, up, metres_per_unit)  # read back from the written channels: checks the edit
     residual = np.linalg.norm(got[b[1:]] - targets[:, :2], axis=1)
-
-    # a danceable plan on a clean source stays far below a body's limit; where the edit itself pushes the
-    # root past it, say so (a source's own glitch is the library's to clean: see root_speeds)
     limited = [LimitedMeasure(x.measure, x.needed_m, x.danced_m, float(residual[x.measure - first_measure]))
                for x in limited]
-    speed, own = root_speeds(got, motion.frame_time), root_speeds(xy, motion.frame_time)
-    fast = (speed > HUMAN_SPEED) & (speed > own + 0.5)
-    if fast.any() and not limit:
-        bad = sorted(set(np.clip(np.searchsorted(b, np.flatnonzero(fast), side="left"), 1, len(b) - 1) - 1))
-        raise PathTooFast([SpeedProblem(int(m) + first_measure, float(speeds[m] * dur[m]), float(dur[m]),
-                                        float(speed[b[m]:b[m + 1] + 1].max()), HUMAN_SPEED, peak=True) for m in bad])
+    if not limit:
+        _refuse_peak_speed(got, xy, b, speeds, dur, motion.frame_time, first_measure)
     return Following(out, residual, _moved_pose(motion, out, pose, yaw, up), contacts, limited)
 
 
-def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray, rot: np.ndarray,
+def _start(start: np.ndarray | None, xy: np.ndarray, bearing: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where boundary 0 is placed (x m, y m, facing rad): ``start``, or where the motion stands there; FollowError
+    for anything but three numbers."""
+    if start is None:
+        start = np.array([xy[b[0], 0], xy[b[0], 1], bearing[b[0]]])
+    start = np.asarray(start, dtype=np.float64)
+    if start.shape != (3,) or not np.isfinite(start).all():
+        raise FollowError(f"start: expected three numbers (x m, y m, facing rad), got {start.tolist()}")
+    return start
+
+
+def _checked_targets(targets: np.ndarray, boundaries: np.ndarray, frames: int, first_measure: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The targets as M x 3 floats and the boundaries as M+1 whole frames; FollowError for any other shape, a
+    target that is not a number (naming its measure) or boundaries outside the motion's ``frames``."""
+    targets = np.asarray(targets, dtype=np.float64)
+    if targets.ndim != 2 or targets.shape[1] != 3:
+        raise FollowError(f"targets: expected M x 3 (x m, y m, facing rad), got shape {targets.shape}")
+    bad = np.flatnonzero(~np.isfinite(targets).all(axis=1))
+    if bad.size:
+        raise FollowError(f"measure {int(bad[0]) + first_measure}: target {targets[bad[0]].tolist()} is not a number")
+    b = _measure_frames(boundaries, frames)
+    if len(b) != len(targets) + 1:
+        raise FollowError(f"{len(targets)} targets need {len(targets) + 1} boundaries, got {len(b)}")
+    return targets, b
+
+
+def _added_yaw(motion: Motion, b: np.ndarray, targets: np.ndarray, start: np.ndarray, bearing: np.ndarray,
+               pose: Pose | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: the turn added to the motion (radians, boundary 0 turned onto ``start``'s facing) and the
+    foot it turns about (as :func:`_turn_weights`).  Extra turn by each boundary: target facing minus the
+    motion's own, both relative to boundary 0; each measure adds the short way round, so a pirouette the clip
+    dances is kept, not undone."""
+    alpha0 = float(wrap_rad(start[2] - bearing[b[0]]))
+    gap = np.concatenate([[0.0], (targets[:, 2] - start[2]) - (bearing[b[1:]] - bearing[b[0]])])
+    need = np.concatenate([[0.0], np.cumsum(wrap_rad(np.diff(gap)))])
+    w, support = _turn_weights(motion, b, np.diff(need), pose)
+    ramp, k = _ramps(w, b)
+    yaw = alpha0 + need[k - 1] + (need[k] - need[k - 1]) * ramp
+    return np.where(np.arange(motion.frame_count) <= b[0], alpha0, yaw), support
+
+
+def _refuse_average_speed(speeds: np.ndarray, dur: np.ndarray, max_speed: float, first_measure: int) -> None:
+    """PathTooFast for the measures whose plan needs more than ``max_speed`` m/s on average (``speeds`` m/s and
+    ``dur`` s per measure)."""
+    slow = np.flatnonzero(speeds > max_speed + 1e-9)
+    if slow.size:
+        raise PathTooFast([SpeedProblem(int(k) + first_measure, float(speeds[k] * dur[k]), float(dur[k]),
+                                        float(speeds[k]), max_speed) for k in slow])
+
+
+def _refuse_peak_speed(got: np.ndarray, xy: np.ndarray, b: np.ndarray, speeds: np.ndarray, dur: np.ndarray,
+                       frame_time: float, first_measure: int) -> None:
+    """PathTooFast for the measures where the edit pushes the root (stage track ``got``, m) past
+    :data:`HUMAN_SPEED`: a danceable plan on a clean source stays far below it; a source's own glitch (in
+    ``xy``, the track before the edit) is the library's to clean (see :func:`root_speeds`)."""
+    speed, own = root_speeds(got, frame_time), root_speeds(xy, frame_time)
+    fast = (speed > HUMAN_SPEED) & (speed > own + 0.5)
+    if fast.any():
+        bad = sorted(set(np.clip(np.searchsorted(b, np.flatnonzero(fast), side="left"), 1, len(b) - 1) - 1))
+        raise PathTooFast([SpeedProblem(int(m) + first_measure, float(speeds[m] * dur[m]), float(dur[m]),
+                                        float(speed[b[m]:b[m + 1] + 1].max()), HUMAN_SPEED, peak=True) for m in bad])
+
+
+def _limit_travel(motion: Motion, pose: Pose, b: np.ndarray, error: np.ndarray, rot: np.ndarray,
                   shift: np.ndarray, up: tuple[int, float], metres_per_unit: float, first_measure: int
                   ) -> tuple[np.ndarray, list[LimitedMeasure], np.ndarray | None]:
     """The boundary corrections (M+1 x 2, m) cut back, measure by measure, to what planted feet allow.
@@ -537,26 +566,10 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
         legs = [(feet.joints[s][0],) + _leg(motion.skeleton, feet.joints[s][0]) for s in ("L", "R")]
     except (ValueError, JoinError):
         return error, [], None
-    down = ground_contacts(motion, pose=pose, up=up)  # type: ignore[arg-type]
-    pos = pose.positions  # type: ignore[attr-defined]
-    a, bb, _ = _floor_axes(up)
-    sk = motion.skeleton
+    down = ground_contacts(motion, pose=pose, up=up)
+    sides = [_Stance.of(motion, pose, leg, down[:, col], rot, shift, up, metres_per_unit)
+             for col, leg in enumerate(legs)]
     n = motion.frame_count
-
-    def stage(p: np.ndarray) -> np.ndarray:
-        return on_stage(p[:, a], p[:, bb], up, metres_per_unit)
-
-    sides = []
-    for col, (ankle, hip, knee) in enumerate(legs):
-        length = (np.linalg.norm(sk.offsets[knee]) + np.linalg.norm(sk.offsets[ankle])) * metres_per_unit
-        ank0, hip0 = stage(pos[:, ankle]), stage(pos[:, hip])
-        own = np.linalg.norm(ank0 + footprint_offsets(ank0, down[:, col])[0] - hip0, axis=1)
-        # (a stance leg the clip already holds nearly straight reaches the rest by the soft leg IK of
-        # rehearse.synth.joins, which lets the heel rise a centimetre or two late in the stance, as a heel-off)
-        allowed = own + STANCE_SHIFT * length
-        turned_a = np.einsum("fij,fj->fi", rot, ank0) + shift
-        turned_h = np.einsum("fij,fj->fi", rot, hip0) + shift
-        sides.append((down[:, col], own, allowed, turned_a, turned_h))
     k_of = np.clip(np.searchsorted(b, np.arange(n), side="left"), 1, len(b) - 1) - 1  # frame -> measure
     m = len(b) - 1
     wanted = error.copy()
@@ -569,26 +582,60 @@ def _limit_travel(motion: Motion, pose: object, b: np.ndarray, error: np.ndarray
         corr = _hermite(b, got, n)
         # per measure: the share of its stretch beyond the clip's own that the limit allows (1: within it)
         room = np.ones(m)
-        for d, own, allowed, ta, th in sides:
-            ank, hip = ta + corr, th + corr
-            need = np.linalg.norm(ank + footprint_offsets(ank, d)[0] - hip, axis=1)
-            over = d & (need > allowed + 1e-6)
-            share = (allowed[over] - own[over]) / np.maximum(need[over] - own[over], 1e-9)
-            np.minimum.at(room, k_of[over], share)
+        for side in sides:
+            side.room(corr, k_of, room)
         bad = room < 1.0
         if not bad.any():
             break
         scale[bad] *= 0.97 * room[bad]  # the stretch beyond the clip's is about linear in the measure's share
     limited = []
-    for k in np.flatnonzero(scale < 1.0):
+    for k in np.flatnonzero(scale < 1.0).tolist():
         needed = float(np.linalg.norm(wanted[k + 1] - got[k]))
         danced = float(np.linalg.norm(got[k + 1] - got[k]))
         limited.append(LimitedMeasure(int(k) + first_measure, needed, danced))
     return got, limited, down
 
 
-def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarray,
-                up: tuple[int, float]) -> object | None:
+@dataclass(frozen=True)
+class _Stance:
+    """One leg for :func:`_limit_travel`, per frame: on the ground (``down``), the clip's own hip-to-footprint
+    reach on the floor (``own``, m), the most it may reach (``allowed``, m), and its ankle and hip on the stage
+    (m) with the turn and shift of the edit so far (``ankle``, ``hip``)."""
+
+    down: np.ndarray
+    own: np.ndarray
+    allowed: np.ndarray
+    ankle: np.ndarray
+    hip: np.ndarray
+
+    @classmethod
+    def of(cls, motion: Motion, pose: Pose, leg: tuple[int, int, int], down: np.ndarray, rot: np.ndarray,
+           shift: np.ndarray, up: tuple[int, float], metres_per_unit: float) -> _Stance:
+        """The leg ``(ankle, hip, knee)`` of ``motion`` (FK ``pose``) turned by ``rot`` and moved by ``shift``."""
+        ankle, hip, knee = leg
+        sk = motion.skeleton
+        a, b, _ = _floor_axes(up)
+        length = (np.linalg.norm(sk.offsets[knee]) + np.linalg.norm(sk.offsets[ankle])) * metres_per_unit
+        ank0, hip0 = (on_stage(pose.positions[:, j, a], pose.positions[:, j, b], up, metres_per_unit)
+                      for j in (ankle, hip))
+        own = np.linalg.norm(ank0 + footprint_offsets(ank0, down)[0] - hip0, axis=1)
+        # (a stance leg the clip already holds nearly straight reaches the rest by the soft leg IK of
+        # rehearse.synth.joins, which lets the heel rise a centimetre or two late in the stance, as a heel-off)
+        return cls(down, own, own + STANCE_SHIFT * length, np.einsum("fij,fj->fi", rot, ank0) + shift,
+                   np.einsum("fij,fj->fi", rot, hip0) + shift)
+
+    def room(self, corr: np.ndarray, k_of: np.ndarray, room: np.ndarray) -> None:
+        """Lower ``room`` (per measure; frame -> measure ``k_of``) to the share of its stretch beyond the clip's
+        own that this leg allows, with the boundary corrections spread as ``corr`` (F x 2, m)."""
+        ank, hip = self.ankle + corr, self.hip + corr
+        need = np.linalg.norm(ank + footprint_offsets(ank, self.down)[0] - hip, axis=1)
+        over = self.down & (need > self.allowed + 1e-6)
+        share = (self.allowed[over] - self.own[over]) / np.maximum(need[over] - self.own[over], 1e-9)
+        np.minimum.at(room, k_of[over], share)
+
+
+def _moved_pose(motion: Motion, out: Motion, pose: Pose | None, yaw: np.ndarray,
+                up: tuple[int, float]) -> Pose | None:
     """FK positions of ``out`` (``motion`` turned by ``yaw`` about the up axis and moved, frame by frame, by its
     root channels) from ``motion``'s FK ``pose``: the edit is rigid per frame, so no second FK is needed
     (to rounding); None without a pose."""
@@ -600,7 +647,7 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
     a, b = (axis + 1) % 3, (axis + 2) % 3
     psi = np.asarray(yaw, dtype=np.float64) * sign  # as _turn_about_up: the up sign folded into the angle
     cos, sin = np.cos(psi)[:, None], np.sin(psi)[:, None]
-    was = pose.positions[:, root]  # type: ignore[attr-defined]
+    was = pose.positions[:, root]
     now = out.values[:, pos_cols]  # the root's world position is its position channels
 
     def move(p: np.ndarray) -> np.ndarray:
@@ -612,7 +659,7 @@ def _moved_pose(motion: Motion, out: Motion, pose: object | None, yaw: np.ndarra
         moved[..., b] = sin * d[..., a] + cos * d[..., b] + now[:, None, b]
         return moved
 
-    return Pose(move(pose.positions), move(pose.end_sites), None)  # type: ignore[attr-defined]
+    return Pose(move(pose.positions), move(pose.end_sites), None)
 
 
 # ---------------------------------------------------------------- locomotion variations

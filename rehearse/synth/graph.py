@@ -107,14 +107,7 @@ def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_
     ground, yaw, _ = facing_angles(motion, up)
     ground = ground * metres_per_unit
     J = pos.shape[1]
-    weights = np.ones(J)
-    try:
-        feet = find_feet(motion.skeleton)
-        for side in ("L", "R"):
-            weights[feet.joints[side]] = foot_weight
-    except ValueError:  # a rig without legs: weigh all joints alike
-        pass
-    sw = np.sqrt(weights / weights.sum())[:, None]  # per joint, so ||state||^2 is the weighted mean
+    sw = _joint_weights(motion, J, foot_weight)
 
     def states(anchor: np.ndarray, step: int) -> np.ndarray:
         """States (len(anchor) x D) at boundary frames ``anchor``, the window running ``step`` (+1 after, -1 before)."""
@@ -137,6 +130,19 @@ def boundary_states(motion: Motion, *, window: int = DEFAULT_WINDOW, metres_per_
     else:
         consecutive = np.zeros(0)
     return start, end, consecutive
+
+
+def _joint_weights(motion: Motion, joints: int, foot_weight: float) -> np.ndarray:
+    """Per joint (J x 1): the square root of its share in a state's distance, the feet's joints weighing
+    ``foot_weight`` each and every other joint 1, so ||state||^2 is the weighted mean."""
+    weights = np.ones(joints)
+    try:
+        feet = find_feet(motion.skeleton)
+        for side in ("L", "R"):
+            weights[feet.joints[side]] = foot_weight
+    except ValueError:  # a rig without legs: weigh all joints alike
+        pass
+    return np.sqrt(weights / weights.sum())[:, None]
 
 
 def pairwise_distances(end: np.ndarray, start: np.ndarray) -> np.ndarray:

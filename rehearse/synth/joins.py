@@ -46,7 +46,7 @@ from ..errors import RehearseError
 from ..library.locomotion import facing_of_positions, facing_of_root
 from ..motion import quaternions
 from ..motion.contacts import Contacts, find_feet, foot_contacts, ground_contacts
-from ..motion.kinematics import forward_kinematics, forward_kinematics_values, skeleton_height
+from ..motion.kinematics import Pose, forward_kinematics, forward_kinematics_values, skeleton_height
 from ..motion.rotations import euler_to_matrix, matrix_to_euler
 from ..motion.skeleton import EndSite, Motion, Skeleton
 
@@ -88,12 +88,12 @@ def _turn_about_up(up: tuple[int, float], angle: float | np.ndarray) -> np.ndarr
     return g
 
 
-def _per_skeleton(fn: Callable[[object], T]) -> Callable[[object], T]:
+def _per_skeleton(fn: Callable[[Skeleton], T]) -> Callable[[Skeleton], T]:
     """``fn(skeleton)`` worked out once per skeleton object (skeletons compare by value but are not hashable;
     one library has one, so a handful of entries, each keeping its skeleton alive so its id stays its own)."""
-    cache: dict[int, tuple[object, T]] = {}
+    cache: dict[int, tuple[Skeleton, T]] = {}
 
-    def cached(sk: object) -> T:
+    def cached(sk: Skeleton) -> T:
         hit = cache.get(id(sk))
         if hit is None or hit[0] is not sk:
             if len(cache) >= 16:
@@ -104,13 +104,14 @@ def _per_skeleton(fn: Callable[[object], T]) -> Callable[[object], T]:
     return cached
 
 
-def _facing_of_rows(skeleton: object, rows: np.ndarray, up: tuple[int, float]) -> tuple[np.ndarray, np.ndarray]:
+def _facing_of_rows(skeleton: Skeleton, rows: np.ndarray, up: tuple[int, float]) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` of single frames (channel rows, unrelated to each
     other, so not unwrapped): ground positions (n x 2) and facing angles (n, radians); one FK for them all."""
-    pose = forward_kinematics_values(skeleton, rows)  # type: ignore[arg-type]
+    pose = forward_kinematics_values(skeleton, rows)
     got = facing_of_positions(skeleton, pose.positions, up)
     if got is None:  # no legs: the root's axis, which needs the rotations
-        pose = forward_kinematics_values(skeleton, rows, rotations=True)  # type: ignore[arg-type]
+        pose = forward_kinematics_values(skeleton, rows, rotations=True)
+        assert pose.rotations is not None  # asked for
         got = facing_of_root(skeleton, pose.positions, pose.rotations, up)
     return got
 
@@ -159,35 +160,33 @@ def _rotation_groups(motion: Motion) -> dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 @_per_skeleton
-def _leg_columns(sk: object) -> np.ndarray:
+def _leg_columns(sk: Skeleton) -> np.ndarray:
     """Channels of the root and of every joint from it down to the feet: where two clips must differ for a
     seam to move a foot (an upper body danced from another clip does not)."""
     try:
         feet = find_feet(sk)
     except ValueError:  # no legs: every channel counts
-        return np.arange(sk.channel_count)  # type: ignore[attr-defined]
+        return np.arange(sk.channel_count)
     joints = _chains(sk, [feet.joints[side][0] for side in ("L", "R")])
-    return np.array([sk.channel_starts[j] + i for j in joints  # type: ignore[attr-defined]
-                     for i in range(len(sk.channels[j]))], dtype=np.intp)  # type: ignore[attr-defined]
+    return np.array([sk.channel_starts[j] + i for j in joints for i in range(len(sk.channels[j]))], dtype=np.intp)
 
 
-def _chains(sk: object, ends: Sequence[int]) -> list[int]:
+def _chains(sk: Skeleton, ends: Sequence[int]) -> list[int]:
     """The joints from the root down to each of ``ends``, sorted (so a parent comes before its children, as in
     the file)."""
     keep: set[int] = set()
     for j in ends:
         while j >= 0 and j not in keep:
             keep.add(j)
-            j = sk.parents[j]  # type: ignore[attr-defined]
+            j = sk.parents[j]
     return sorted(keep)
 
 
 @_per_skeleton
-def _rotation_groups_of(sk: object) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def _rotation_groups_of(sk: Skeleton) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """:func:`_rotation_groups` per skeleton (by identity: one library has one), worked out once: the skeleton's
     rotation groups (:meth:`~rehearse.motion.skeleton.Skeleton.rotation_groups`) of three distinct axes."""
-    return {o: (js, cols) for o, js, cols in sk.rotation_groups()  # type: ignore[attr-defined]
-            if len(o) == 3 and len(set(o)) == 3}
+    return {o: (js, cols) for o, js, cols in sk.rotation_groups() if len(o) == 3 and len(set(o)) == 3}
 
 
 def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequence[tuple[float, float]] | None = None,
@@ -210,9 +209,30 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
     bounds = list(boundaries) if boundaries is not None else [(0.0, m.frame_count - 1.0) for m in motions]
     if len(bounds) != len(motions):
         raise JoinError(f"{len(motions)} clips but {len(bounds)} boundary pairs")
+    fill, done = _fill(motions, bounds)
+    moves = _seam_moves(motions, fill, up)
+    placed = [m.values if n == 0 or fill[n][2] is None else move_on_floor(m, up, *moves[n])
+              for n, m in enumerate(motions)]
     blend_frames = max(1, round(blend_s / first.frame_time))
-    # which frames of each clip fill which output frames, and where each clip meets the one before
-    fill: list[tuple[np.ndarray, int, tuple[int, int, int, int] | None]] = []  # (idx, first output frame, seam)
+    fades, cuts = _seams(placed, fill, done, blend_frames, first.skeleton)
+    joined = Motion(first.skeleton, first.frame_time, np.concatenate([placed[n][idx] for n, (idx, _, _) in
+                                                                      enumerate(fill)]), source="joined")
+    if fades:
+        _crossfade(joined, fades, up)
+    if plant_feet and cuts:
+        joined = _plant(joined, cuts, max(1, round(PLANT_FADE_S / first.frame_time)), up)
+    return joined
+
+
+# per clip: the frames of it that fill the output, its first output frame, and where it meets the clip before
+# (that clip, its frame and this clip's frame that meet, and the output frame where they do; None: no seam)
+_Fill = tuple[np.ndarray, int, tuple[int, int, int, int] | None]
+
+
+def _fill(motions: Sequence[Motion], bounds: list[tuple[float, float]]) -> tuple[list[_Fill], int]:
+    """Which frames of each clip fill which output frames, and where each clip meets the one before; and the
+    output's frame count."""
+    fill: list[_Fill] = []
     done, t = 0, 0.0  # output frames written; output time (frames) of the current clip's first boundary
     prev, prev_last = -1, 0  # the last clip with output frames; its frame shown last
     for n, (m, (b0, b1)) in enumerate(zip(motions, bounds, strict=True)):
@@ -233,47 +253,53 @@ def join(motions: Sequence[Motion], up: tuple[int, float], *, boundaries: Sequen
         if len(idx):
             prev, prev_last = n, int(idx[-1])
         done, t = stop, t_next
-    # every clip on the floor where the one before leaves off: the facing of all frames that meet from one FK
-    # of the clips as they are, then each clip's move composed with its predecessor's (the moves are rigid)
+    return fill, done
+
+
+def _seam_moves(motions: Sequence[Motion], fill: list[_Fill], up: tuple[int, float]
+                ) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Per clip, the floor move (:func:`move_on_floor`'s turn, pivot, target) that puts it where the one before
+    leaves off: the facing of all frames that meet from one FK of the clips as they are, then each clip's move
+    composed with its predecessor's (the moves are rigid)."""
     seams = [(n, s) for n, (_, _, s) in enumerate(fill) if s is not None]
     moves: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, np.zeros(2), np.zeros(2))] * len(motions)
     if seams:
         rows = np.stack([r for n, (p, a_frame, ref, _) in seams
                          for r in (motions[p].values[a_frame], motions[n].values[ref])])
-        ground, yaw = _facing_of_rows(first.skeleton, rows, up)
+        ground, yaw = _facing_of_rows(motions[0].skeleton, rows, up)
         for k, (n, (p, _, _, _)) in enumerate(seams):
             turn_p, pivot_p, target_p = moves[p]
             meets = _floor_map(up, turn_p, pivot_p, target_p, ground[2 * k])  # A's frame, as A was moved
             moves[n] = (float(yaw[2 * k] + turn_p - yaw[2 * k + 1]), ground[2 * k + 1], meets)
-    placed = [m.values if n == 0 or fill[n][2] is None else move_on_floor(m, up, *moves[n])
-              for n, m in enumerate(motions)]
-    parts: list[np.ndarray] = []
+    return moves
+
+
+def _seams(placed: list[np.ndarray], fill: list[_Fill], done: int, blend_frames: int, skeleton: Skeleton
+           ) -> tuple[list[_Fade], list[_Seam]]:
+    """The cross-fades at the real seams between the ``placed`` clips' values (not a take's own continuation),
+    half before and half after each, and the seams where the legs differ (their feet are planted from the first
+    faded frame)."""
     cuts: list[_Seam] = []
     fades: list[_Fade] = []
     starts = [d for _, d, _ in fill] + [done]
     for n, (idx, start, seam) in enumerate(fill):
+        if seam is None or not len(idx):
+            continue
         v = placed[n]
-        if seam is not None and len(idx):
-            p, a_frame, ref, meet = seam
-            pv = placed[p]
-            differs = np.abs(pv[a_frame] - v[ref]) > 1e-6
-            if differs.any():
-                # a real seam (not a take's own continuation): cross-fade across it, half before and half after
-                before = min(blend_frames // 2, (start - starts[p]) // 2)
-                after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
-                frames = np.arange(start - before, start + after)
-                fades.append(_Fade(frames, pv[np.clip(a_frame + frames - meet, 0, len(pv) - 1)],
-                                   v[np.clip(ref + frames - meet, 0, len(v) - 1)],
-                                   _crossfade_weights(before, after), start, differs))
-                if differs[_leg_columns(first.skeleton)].any():
-                    cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
-        parts.append(v[idx])
-    joined = Motion(first.skeleton, first.frame_time, np.concatenate(parts), source="joined")
-    if fades:
-        _crossfade(joined, fades, up)
-    if plant_feet and cuts:
-        joined = _plant(joined, cuts, max(1, round(PLANT_FADE_S / first.frame_time)), up)
-    return joined
+        p, a_frame, ref, meet = seam
+        pv = placed[p]
+        differs = np.abs(pv[a_frame] - v[ref]) > 1e-6
+        if not differs.any():
+            continue
+        before = min(blend_frames // 2, (start - starts[p]) // 2)
+        after = max(1, min(blend_frames - blend_frames // 2, len(idx) // 2))
+        frames = np.arange(start - before, start + after)
+        fades.append(_Fade(frames, pv[np.clip(a_frame + frames - meet, 0, len(pv) - 1)],
+                           v[np.clip(ref + frames - meet, 0, len(v) - 1)],
+                           _crossfade_weights(before, after), start, differs))
+        if differs[_leg_columns(skeleton)].any():
+            cuts.append(_Seam(start - before, starts[n + 1]))  # plant feet from the first faded frame
+    return fades, cuts
 
 
 @dataclass(frozen=True)
@@ -381,31 +407,32 @@ def two_bone_ik(motion: Motion, frames: np.ndarray, ankle: int, targets: np.ndar
     if frames.size == 0:
         return motion
     pose = forward_kinematics(motion, frames, rotations=True)
+    assert pose.rotations is not None  # asked for
     v = motion.values.copy()
     _leg_ik(motion, v, frames, ankle, np.asarray(targets, dtype=np.float64), pose.positions, pose.rotations)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
-def _leg(sk: object, ankle: int) -> tuple[int, int]:
+def _leg(sk: Skeleton, ankle: int) -> tuple[int, int]:
     """(hip, knee) above ``ankle``; JoinError when there are not two bones."""
-    knee = sk.parents[ankle]  # type: ignore[attr-defined]
-    hip = sk.parents[knee] if knee >= 0 else -1  # type: ignore[attr-defined]
+    knee = sk.parents[ankle]
+    hip = sk.parents[knee] if knee >= 0 else -1
     if hip < 0:
-        raise JoinError(f"joint {sk.names[ankle]!r} has no two bones above it for leg IK")  # type: ignore[attr-defined]
+        raise JoinError(f"joint {sk.names[ankle]!r} has no two bones above it for leg IK")
     return hip, knee
 
 
-def _can_bend(sk: object, ankle: int) -> bool:
+def _can_bend(sk: Skeleton, ankle: int) -> bool:
     """Whether the leg above ``ankle`` has the two bones and three-axis rotations leg IK writes."""
     try:
         joints = (*_leg(sk, ankle), ankle)
     except JoinError:
         return False
-    return all(len(o) == 3 and len(set(o)) == 3 for o in (sk.rotation_order(j) for j in joints))  # type: ignore[attr-defined]
+    return all(len(o) == 3 and len(set(o)) == 3 for o in (sk.rotation_order(j) for j in joints))
 
 
 def _legs_fk(motion: Motion, frames: np.ndarray | slice, ankles: Sequence[int], *, rotations: bool = True,
-             end_sites: Sequence[int] = ()) -> tuple[object, np.ndarray, np.ndarray]:
+             end_sites: Sequence[int] = ()) -> tuple[Pose, np.ndarray, np.ndarray]:
     """FK at ``frames`` of only the joints from the root down to ``ankles`` (and the skeleton's ``end_sites``
     on them): the pose, and per skeleton joint and End Site its column in it (-1 where not computed).  Leg IK
     and contact detection read nothing else, and the chains are a fifth of a body's joints: the same
@@ -430,8 +457,8 @@ def _legs_fk(motion: Motion, frames: np.ndarray | slice, ankles: Sequence[int], 
 class _FeetPose:
     """A pose of some joints read with the whole skeleton's joint and End Site indices (for foot_contacts)."""
 
-    positions: object
-    end_sites: object
+    positions: _Columns
+    end_sites: _Columns
 
 
 def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np.ndarray, p: np.ndarray,
@@ -472,7 +499,7 @@ def _leg_ik(motion: Motion, v: np.ndarray, frames: np.ndarray, ankle: int, t: np
         order = sk.rotation_order(j)
         if len(order) != 3 or len(set(order)) != 3:
             raise JoinError(f"leg IK needs three rotation channels on {sk.names[j]!r}")
-        cols = [sk.channel_index(j, f"{x}rotation") for x in order]
+        cols = np.array([sk.channel_index(j, f"{x}rotation") for x in order], dtype=np.intp)  # all three exist
         ang = np.degrees(matrix_to_euler(r, order))
         old = motion.values[np.ix_(frames, cols)]
         v[np.ix_(frames, cols)] = ang + 360.0 * np.round((old - ang) / 360.0)
@@ -538,8 +565,9 @@ def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, 
     foot = [j for side in ("L", "R") for j in feet.joints[side]]
     ends = [e for side in ("L", "R") for e in feet.end_sites[side]]
     sub, col, ecol = _legs_fk(joined, slice(None), foot, rotations=False, end_sites=ends)
-    down = foot_contacts(joined, pose=_FeetPose(_Columns(sub.positions, col),  # type: ignore[arg-type]
-                                                _Columns(sub.end_sites, ecol))).both  # type: ignore[attr-defined]
+    # foot_contacts reads a Pose's positions[:, joints] and end_sites[:, sites] only, which _Columns answers
+    legs = _FeetPose(_Columns(sub.positions, col), _Columns(sub.end_sites, ecol))
+    down = foot_contacts(joined, pose=legs).both  # type: ignore[arg-type]  # (_FeetPose: a Pose's duck type)
     # one working copy edited in place seam by seam (two_bone_ik would copy the whole motion per contact)
     v = joined.values.copy()
     out = Motion(joined.skeleton, joined.frame_time, v, source=joined.source)
@@ -547,17 +575,18 @@ def _plant(joined: Motion, seams: list[_Seam], fade_frames: int, up: tuple[int, 
         j = seam.start
         if j < 1 or j >= out.frame_count:
             continue
-        for col, side in enumerate(("L", "R")):
+        for c, side in enumerate(("L", "R")):
             ankle = feet.joints[side][0]
             # a foot in the air may move (the blend is not a slide there); a leg without rotations cannot bend
-            if not (down[j - 1, col] and down[j, col]) or not _can_bend(out.skeleton, ankle):
+            if not (down[j - 1, c] and down[j, c]) or not _can_bend(out.skeleton, ankle):
                 continue
-            _, stop = _runs(down[:, col], j)
+            _, stop = _runs(down[:, c], j)
             stop = min(stop, seam.stop)
             fade = np.arange(stop, min(stop + fade_frames, seam.stop, out.frame_count))
             frames = np.concatenate([np.arange(j, stop), fade])
             # one FK of the frame before the seam (the footprint) and of the frames to bend
             pose = forward_kinematics_values(out.skeleton, v[np.concatenate([[j - 1], frames])], rotations=True)
+            assert pose.rotations is not None  # asked for
             here = pose.positions[1:, ankle]
             # the footprint: where the foot was at j - 1, on the floor plane; heights as blended
             path = np.repeat(pose.positions[:1, ankle], len(frames), axis=0)
@@ -601,11 +630,7 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
     lift = np.zeros(n)
     if n == 0 or not d.any():
         return out, lift
-    edges = np.diff(np.concatenate([[0], d.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    total = np.concatenate([np.zeros((1,) + pts.shape[1:]), np.cumsum(pts, axis=0)])
-    prints = (total[stops] - total[starts]) / (stops - starts)[:, None]
-    run = np.cumsum(edges[:-1] == 1) - 1  # each frame's latest contact (-1 before the first)
+    starts, stops, prints, run = _footprints(pts, d)
     out[d] = prints[run[d]] - pts[d]
     held = out.copy()
     gap = np.flatnonzero(~d)
@@ -613,21 +638,6 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
     before, after = k < 0, k >= len(starts) - 1
     out[gap[before]] = out[starts[0]]
     out[gap[after & ~before]] = out[stops[-1] - 1]
-    # the swings between contacts: lift-off at lo (the last frame down), touch-down at hi
-    lo, hi = stops[:-1] - 1, starts[1:].copy()
-    if max_step is not None and lo.size:
-        dist = np.linalg.norm(prints[1:] - prints[:-1], axis=-1)
-        need = np.ceil(dist / max(max_step, 1e-12) / (1 - 2 * _RISE)).astype(np.intp)
-        short = np.maximum(need - (hi - lo), 0)
-        room_lo = (stops[:-1] - starts[:-1]) // 2
-        room_hi = (stops[1:] - starts[1:]) // 2
-        grow_lo = np.minimum((short + 1) // 2, room_lo)
-        grow_hi = np.minimum(short - grow_lo, room_hi)
-        grow_lo = np.minimum(short - grow_hi, room_lo)
-        longer = short > 0
-        lo, hi = lo - grow_lo, hi + grow_hi
-    else:
-        longer = np.zeros(lo.size, dtype=bool)
     # every swing at once: each frame between two contacts blends the lift-off and touch-down moves; a foot
     # long in the air (a held pose with a foot raised, a jump) keeps its lift-off move and goes on to the next
     # footprint only over the last SWING_S before it lands, so a hold stands still
@@ -638,22 +648,55 @@ def footprint_offsets(points: np.ndarray, down: np.ndarray, max_step: float | No
         a = np.maximum(off, z - np.maximum(swing_frames, 1))  # when the foot sets off for the next footprint
         w = _smoothstep(np.clip((t - a) / (z - a), 0.0, 1.0))[:, None]
         out[t] = held[off] * (1 - w) + held[z] * w
-    g = np.flatnonzero(longer)  # the lengthened swings, all at once (a few per second of motion)
-    if g.size:
-        frames = np.maximum(hi[g] - lo[g] - 1, 0)  # frames strictly between lift-off and touch-down
-        gg = np.repeat(g, frames)
-        t = lo[gg] + 1 + np.arange(gg.size) - np.repeat(np.cumsum(frames) - frames, frames)
-        u = (t - lo[gg]) / (hi[gg] - lo[gg])
-        # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
-        # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
-        w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
-        out[t] = prints[gg] * (1 - w) + prints[gg + 1] * w - pts[t]
-        lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
+    if max_step is not None and len(starts) > 1:
+        _lengthened_swings(out, lift, pts, prints, starts, stops, max_step)
     return out, lift
 
 
-def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | None = None,
-                   pose: object | None = None) -> Motion:
+def _footprints(pts: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The contacts of a foot drawn at ``pts`` (F x D) and down at ``d`` (F,): their first and one-past-last
+    frames, their footprints (the mean of where the foot is drawn over each), and per frame its latest contact
+    (-1 before the first)."""
+    edges = np.diff(np.concatenate([[0], d.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    total = np.concatenate([np.zeros((1,) + pts.shape[1:]), np.cumsum(pts, axis=0)])
+    prints = (total[stops] - total[starts]) / (stops - starts)[:, None]
+    return starts, stops, prints, np.cumsum(edges[:-1] == 1) - 1
+
+
+def _lengthened_swings(out: np.ndarray, lift: np.ndarray, pts: np.ndarray, prints: np.ndarray, starts: np.ndarray,
+                       stops: np.ndarray, max_step: float) -> None:
+    """:func:`footprint_offsets`'s swings too short to cover the change between two footprints at ``max_step``
+    (units per frame): started earlier and landed later, taking up to half of each neighbouring contact, and
+    gone straight from footprint to footprint; ``out`` (the moves) and ``lift`` (0..1..0) written over them.
+    ``starts`` / ``stops`` are the contacts' first and one-past-last frames, ``prints`` their footprints."""
+    # the swings between contacts: lift-off at lo (the last frame down), touch-down at hi
+    lo, hi = stops[:-1] - 1, starts[1:].copy()
+    dist = np.linalg.norm(prints[1:] - prints[:-1], axis=-1)
+    need = np.ceil(dist / max(max_step, 1e-12) / (1 - 2 * _RISE)).astype(np.intp)
+    short = np.maximum(need - (hi - lo), 0)
+    room_lo = (stops[:-1] - starts[:-1]) // 2
+    room_hi = (stops[1:] - starts[1:]) // 2
+    grow_lo = np.minimum((short + 1) // 2, room_lo)
+    grow_hi = np.minimum(short - grow_lo, room_hi)
+    grow_lo = np.minimum(short - grow_hi, room_lo)
+    lo, hi = lo - grow_lo, hi + grow_hi
+    g = np.flatnonzero(short > 0)  # the lengthened swings, all at once (a few per second of motion)
+    if not g.size:
+        return
+    frames = np.maximum(hi[g] - lo[g] - 1, 0)  # frames strictly between lift-off and touch-down
+    gg = np.repeat(g, frames)
+    t = lo[gg] + 1 + np.arange(gg.size) - np.repeat(np.cumsum(frames) - frames, frames)
+    u = (t - lo[gg]) / (hi[gg] - lo[gg])
+    # from footprint to footprint, as a step is taken: the foot rises in its first fifth, travels in the
+    # middle three, is set down in the last; the drawn foot's own skim over the floor does not show
+    w = _smoothstep(np.clip((u - _RISE) / (1 - 2 * _RISE), 0.0, 1.0))[:, None]
+    out[t] = prints[gg] * (1 - w) + prints[gg + 1] * w - pts[t]
+    lift[t] = _smoothstep(np.clip(u / _RISE, 0.0, 1.0)) * _smoothstep(np.clip((1 - u) / _RISE, 0.0, 1.0))
+
+
+def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: Contacts | np.ndarray | None = None,
+                   pose: Pose | None = None) -> Motion:
     """Every foot contact of ``motion`` held on one footprint: foot-skate cleanup after editing the root.
 
     Contacts are read from height alone (:func:`rehearse.motion.contacts.ground_contacts`: the frames the
@@ -675,36 +718,45 @@ def plant_contacts(motion: Motion, *, up: tuple[int, float], contacts: object | 
     elif contacts is not None:
         down = np.asarray(contacts, dtype=bool)
     else:
-        down = ground_contacts(motion, pose=pose, up=up)  # type: ignore[arg-type]
-    a, b = (up[0] + 1) % 3, (up[0] + 2) % 3
+        down = ground_contacts(motion, pose=pose, up=up)
     body = skeleton_height(motion, up)
-    step = SWING_CATCH_UP * body * motion.frame_time
     work = []  # (ankle, frames, targets) per foot
     for col, side in enumerate(("L", "R")):
         ankle = feet.joints[side][0]
         if not down[:, col].any() or not _can_bend(motion.skeleton, ankle):
             continue
-        here = pose.positions[:, ankle]  # type: ignore[attr-defined]
-        shift = np.zeros_like(here)
-        shift[:, [a, b]], lift = footprint_offsets(here[:, [a, b]], down[:, col], step,
-                                                   max(1, round(SWING_S / motion.frame_time)))
-        if lift.any():  # a swing made longer lifts the whole foot clear of the floor, never less than it was
-            pts = pose.positions[:, feet.joints[side], up[0]] * up[1]  # type: ignore[attr-defined]
-            clear = np.maximum(pts.min(axis=0) + SWING_LIFT * body - pts, 0.0).max(axis=1)
-            shift[:, up[0]] = up[1] * lift * clear
-        frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
+        frames, targets = _ankle_targets(motion, pose, feet.joints[side], down[:, col], up, body)
         if frames.size:
-            work.append((ankle, frames, here[frames] + shift[frames]))
+            work.append((ankle, frames, targets))
     if not work:
         return motion
     # one FK with rotations for both legs: a leg's IK moves nothing of the other leg
     union = np.unique(np.concatenate([f for _, f, _ in work]))
-    sub, col, _ = _legs_fk(motion, union, [a for a, _, _ in work])
+    sub, cols, _ = _legs_fk(motion, union, [a for a, _, _ in work])
+    assert sub.rotations is not None  # asked for
     v = motion.values.copy()
     for ankle, frames, targets in work:
         at = np.searchsorted(union, frames)
-        _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at], col)
+        _leg_ik(motion, v, frames, ankle, targets, sub.positions[at], sub.rotations[at], cols)
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+def _ankle_targets(motion: Motion, pose: Pose, foot: list[int], down: np.ndarray, up: tuple[int, float],
+                   body: float) -> tuple[np.ndarray, np.ndarray]:
+    """The frames where the ankle (``foot[0]``) of a foot whose joints are ``foot`` must move to hold its
+    footprints (:func:`footprint_offsets` of its contacts ``down``), and where it must go there (file units);
+    a swing made longer lifts the whole foot clear of the floor (``body``: the body's height)."""
+    a, b = (up[0] + 1) % 3, (up[0] + 2) % 3
+    here = pose.positions[:, foot[0]]
+    shift = np.zeros_like(here)
+    shift[:, [a, b]], lift = footprint_offsets(here[:, [a, b]], down, SWING_CATCH_UP * body * motion.frame_time,
+                                               max(1, round(SWING_S / motion.frame_time)))
+    if lift.any():  # a swing made longer lifts the whole foot clear of the floor, never less than it was
+        pts = pose.positions[:, foot, up[0]] * up[1]
+        clear = np.maximum(pts.min(axis=0) + SWING_LIFT * body - pts, 0.0).max(axis=1)
+        shift[:, up[0]] = up[1] * lift * clear
+    frames = np.flatnonzero(np.linalg.norm(shift, axis=1) > 0)
+    return frames, here[frames] + shift[frames]
 
 
 # ---------------------------------------------------------------- sequenced walks

@@ -52,9 +52,10 @@ import numpy as np
 
 from ..library.locomotion import facing_angles, facing_of_positions
 from ..motion.contacts import find_feet
-from ..motion.kinematics import forward_kinematics, skeleton_height
+from ..motion.kinematics import Pose, forward_kinematics, skeleton_height
 from ..motion.rotations import wrap_deg
 from ..motion.skeleton import Motion
+from ..music.timeline import TempoMap
 from .following import on_stage
 
 # Frames on each side of a measure boundary that a join may disturb, in seconds (the cross-fade reaches half of
@@ -124,7 +125,7 @@ def _speed(points: np.ndarray, frame_time: float) -> np.ndarray:
 
 
 def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
-               pose: object | None = None) -> FootSkate:
+               pose: Pose | None = None) -> FootSkate:
     """Foot skating by the standard definition: the horizontal displacement between adjacent frames of each foot
     joint while it is in contact with the ground, as a speed (cm/s).
 
@@ -140,7 +141,7 @@ def foot_skate(motion: Motion, *, metres_per_unit: float, up: tuple[int, float],
     joints = [j for side in ("L", "R") for j in feet.joints[side]]
     side = np.array([0] * len(feet.joints["L"]) + [1] * len(feet.joints["R"]))
     pose = forward_kinematics(motion) if pose is None else pose
-    pos = pose.positions[:, joints]  # type: ignore[attr-defined]
+    pos = pose.positions[:, joints]
     a, b = _ground_axes(up)
     height = pos[..., up[0]] * up[1]
     body = skeleton_height(motion, up)
@@ -221,17 +222,17 @@ def root_speed(motion: Motion, *, metres_per_unit: float, positions: np.ndarray 
     return _speed(pos[:, motion.skeleton.roots[0]] * metres_per_unit, motion.frame_time)
 
 
-def _facing(motion: Motion, up: tuple[int, float], pose: object | None) -> tuple[np.ndarray, np.ndarray]:
+def _facing(motion: Motion, up: tuple[int, float], pose: Pose | None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rehearse.library.locomotion.facing_angles` (ground position, unwrapped facing) from an FK ``pose``
     of the whole motion already at hand, or by its own FK."""
-    got = None if pose is None else facing_of_positions(motion.skeleton, pose.positions, up)  # type: ignore[attr-defined]
+    got = None if pose is None else facing_of_positions(motion.skeleton, pose.positions, up)
     if got is None:  # no pose, or no legs (the root's own axis, which needs the rotations)
         return facing_angles(motion, up)[:2]
     return got[0], np.unwrap(got[1])
 
 
 def stage_pose(motion: Motion, frames: np.ndarray, *, metres_per_unit: float,
-               up: tuple[int, float], pose: object | None = None) -> np.ndarray:
+               up: tuple[int, float], pose: Pose | None = None) -> np.ndarray:
     """The root on the stage at fractional ``frames``: K x 3 (x m, y m, bearing deg in [-180, 180)).
 
     ``pose``: the motion's FK (:func:`rehearse.motion.kinematics.forward_kinematics`) when already computed."""
@@ -250,13 +251,13 @@ def path_errors(pose: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.n
     return pos, turn
 
 
-def song_boundaries(tempo_map: object, fps: float, first: int = 1, last: int | None = None) -> np.ndarray:
+def song_boundaries(tempo_map: TempoMap, fps: float, first: int = 1, last: int | None = None) -> np.ndarray:
     """Fractional output frames of the song's measure boundaries, measure ``first``'s start at frame 0.
 
     ``last`` (default the song's last measure) is included: the result has last - first + 2 values.
     """
-    last = tempo_map.measure_count if last is None else last  # type: ignore[attr-defined]
-    starts = np.asarray(tempo_map.measure_start_s(np.arange(first, last + 2)), dtype=float)  # type: ignore[attr-defined]
+    last = tempo_map.measure_count if last is None else last
+    starts = np.asarray(tempo_map.measure_start_s(np.arange(first, last + 2)), dtype=float)
     return (starts - starts[0]) * fps
 
 

@@ -211,39 +211,13 @@ def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, f
     clips = graph.clips
     n = len(clips)
     length = np.array([c.last_measure - c.first_measure + 1 for c in clips])
-    src, dst, w = graph.edges()
-    indptr = graph.out_edges()
     best = np.full((total + 1, n), np.inf)
     back = np.full((total + 1, n), -1, dtype=np.int64)
     first = penalty[0]
-    ends0 = length
-    okf = np.isfinite(first) & (ends0 <= total)
-    best[ends0[okf], np.flatnonzero(okf)] = first[okf]
+    okf = np.isfinite(first) & (length <= total)
+    best[length[okf], np.flatnonzero(okf)] = first[okf]
     for t in range(1, total):
-        row = best[t]
-        ending = np.flatnonzero(np.isfinite(row))
-        if ending.size == 0:
-            continue
-        # only the out-edges of clips that end at t: gather their CSR ranges in one go
-        lo, hi = indptr[ending], indptr[ending + 1]
-        count = hi - lo
-        if count.sum() == 0:
-            continue
-        e = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(count.sum())
-        score = row[src[e]] + w[e] + penalty[t, dst[e]]
-        live = np.isfinite(score)
-        if not live.any():
-            continue
-        s, d, v = src[e][live], dst[e][live], score[live]
-        order = np.lexsort((v, d))  # per destination, the cheapest predecessor first
-        d_sorted = d[order]
-        head = np.ones(len(order), dtype=bool)
-        head[1:] = d_sorted[1:] != d_sorted[:-1]
-        pick = order[head]
-        dd, tt = d[pick], t + length[d[pick]]
-        better = v[pick] < best[tt, dd]
-        best[tt[better], dd[better]] = v[pick][better]
-        back[tt[better], dd[better]] = s[pick][better]
+        _extend(graph, penalty, length, best, back, t)
     last = int(np.argmin(best[total]))
     if not np.isfinite(best[total, last]):
         return None
@@ -257,6 +231,38 @@ def _walk(graph: MotionGraph, penalty: np.ndarray, total: int) -> tuple[float, f
     starts.reverse()
     pen = float(sum(penalty[s, c] for s, c in zip(starts, seq, strict=True)))
     return float(best[total, last]), pen, seq, starts
+
+
+def _extend(graph: MotionGraph, penalty: np.ndarray, length: np.ndarray, best: np.ndarray, back: np.ndarray,
+            t: int) -> None:
+    """One row of :func:`_walk`: every walk ending at measure ``t`` extended by each clip an edge leads to,
+    improving ``best`` (and ``back``, the predecessor) where that clip then ends."""
+    src, dst, w = graph.edges()
+    indptr = graph.out_edges()
+    row = best[t]
+    ending = np.flatnonzero(np.isfinite(row))
+    if ending.size == 0:
+        return
+    # only the out-edges of clips that end at t: gather their CSR ranges in one go
+    lo, hi = indptr[ending], indptr[ending + 1]
+    count = hi - lo
+    if count.sum() == 0:
+        return
+    e = np.repeat(lo - np.cumsum(count) + count, count) + np.arange(count.sum())
+    score = row[src[e]] + w[e] + penalty[t, dst[e]]
+    live = np.isfinite(score)
+    if not live.any():
+        return
+    s, d, v = src[e][live], dst[e][live], score[live]
+    order = np.lexsort((v, d))  # per destination, the cheapest predecessor first
+    d_sorted = d[order]
+    head = np.ones(len(order), dtype=bool)
+    head[1:] = d_sorted[1:] != d_sorted[:-1]
+    pick = order[head]
+    dd, tt = d[pick], t + length[d[pick]]
+    better = v[pick] < best[tt, dd]
+    best[tt[better], dd[better]] = v[pick][better]
+    back[tt[better], dd[better]] = s[pick][better]
 
 
 def _result(graph: MotionGraph, walk: tuple[float, float, list[int], list[int]], spec: list[SpecItem]) -> StepSequence:
@@ -463,7 +469,7 @@ def explain(graph: MotionGraph, spec: list[SpecItem]) -> Feedback:
             cost = graph.cost[np.ix_(ends, starts)]
             if np.isfinite(cost).any():
                 continue
-            end_idx, start_idx = list(np.flatnonzero(ends)), list(np.flatnonzero(starts))
+            end_idx, start_idx = np.flatnonzero(ends).tolist(), np.flatnonzero(starts).tolist()
             problems.append(f"no way from '{a.step}' {_ways(graph, end_idx, 'end_pose', 'ending in')} "
                             f"into '{b.step}' {_ways(graph, start_idx, 'start_pose', 'from')}")
             # the smallest fix is one recording: either step in the variation that meets the other

@@ -67,15 +67,15 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import RehearseError
 from ..library.locomotion import facing_angles
-from ..library.steps import meter_text
-from ..motion.kinematics import forward_kinematics
+from ..library.steps import Clip, meter_text
+from ..motion.kinematics import Pose, forward_kinematics
 from ..motion.resample import sample_at
 from ..motion.rotations import wrap_deg
 from ..motion.skeleton import Motion
 from ..show.model import StepEntry
 from . import metrics
 from .following import blend_motions, choose_variations, follow_limited, wanted_locomotion
-from .graph import MotionGraph, component_of
+from .graph import Component, MotionGraph, component_of
 from .joins import join, move_on_floor, plant_contacts
 from .sequencing import (
     TURN_METRES_PER_DEG,
@@ -93,6 +93,7 @@ from .variation import recombine, sample_scaled, warp_positions
 
 TYPE_CHECKING = False  # (type checkers read it as True)
 if TYPE_CHECKING:
+    from ..music.timeline import TempoMap
     from ..show.document import Show
 
 # Crowd variation strengths: a time warp of up to this share of a measure, upper-body amplitude within this range.
@@ -277,27 +278,8 @@ def dancer_runs(show: Show, dancer: str, song_measures: int) -> list[Run]:
 
     SynthesisError when an entry runs past the song's end (naming the measure) or has a bad constraint.
     """
-    depths = show.group_depths()
     steps: list[StepEntry] = list(show.steps)
-    owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
-    level = np.full(song_measures, -1, dtype=np.int64)
-    for i, s in enumerate(steps):
-        first, n = s.start_measure, s.measures
-        if first + n - 1 > song_measures:
-            raise SynthesisError(
-                f"show.steps[{i}]: '{s.step}' for {n} measures from measure {first} runs out of the song at "
-                f"measure {song_measures + 1}: the song has {song_measures} measures")
-        target = s.group
-        if target == dancer:
-            lv = 1 << 20  # the dancer's own entries win over any group's
-        elif target in depths and dancer in depths[target][1]:
-            lv = depths[target][0]
-        else:
-            continue
-        span = slice(first - 1, first - 1 + n)
-        take = level[span] <= lv  # same level: the later entry wins
-        owner[span] = np.where(take, i, owner[span])
-        level[span] = np.where(take, lv, level[span])
+    owner = _measure_owners(show, dancer, song_measures)
     runs: list[Run] = []
     m = 0
     while m < song_measures:
@@ -323,6 +305,32 @@ def dancer_runs(show: Show, dancer: str, song_measures: int) -> list[Run]:
             m = k
         runs.append(Run(start + 1, tuple(items), tuple(entries), tuple(uppers)))
     return runs
+
+
+def _measure_owners(show: Show, dancer: str, song_measures: int) -> np.ndarray:
+    """Per song measure: the index in show.steps of the entry the dancer dances there (-1: none), the dancer's
+    own entries winning over their groups', an inner group's over an outer one's, a later one at the same level."""
+    depths = show.group_depths()
+    owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
+    level = np.full(song_measures, -1, dtype=np.int64)
+    for i, s in enumerate(show.steps):
+        first, n = s.start_measure, s.measures
+        if first + n - 1 > song_measures:
+            raise SynthesisError(
+                f"show.steps[{i}]: '{s.step}' for {n} measures from measure {first} runs out of the song at "
+                f"measure {song_measures + 1}: the song has {song_measures} measures")
+        target = s.group
+        if target == dancer:
+            lv = 1 << 20  # the dancer's own entries win over any group's
+        elif target in depths and dancer in depths[target][1]:
+            lv = depths[target][0]
+        else:
+            continue
+        span = slice(first - 1, first - 1 + n)
+        take = level[span] <= lv  # same level: the later entry wins
+        owner[span] = np.where(take, i, owner[span])
+        level[span] = np.where(take, lv, level[span])
+    return owner
 
 
 # -- the library --------------------------------------------------------------------------------
@@ -435,7 +443,7 @@ def plan_targets(show: Show, dancer: str, measures: int) -> np.ndarray | None:
 
 
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
-            lib: LibraryData) -> tuple[Motion, dict, object | None, object | None]:
+            lib: LibraryData) -> tuple[Motion, dict, Pose | None, np.ndarray | None]:
     """Every measure end on the plan (:func:`~rehearse.synth.following.follow_limited`): the motion, how it was
     placed, its FK positions and the ground contacts to plant.
 
@@ -579,40 +587,56 @@ def _variants(pieces: list[_Piece], runs: list[Run], lib: LibraryData, targets: 
             out.append(p)
             continue
         c = clips[p.clip]
-        mixed_in, upper, off = None, None, None
+        mixed_in, off = None, None
         if goal is not None and len(c.locomotion) == c.measure_count:
-            wanted = wanted_locomotion(goal[p.first - 1], goal[p.first: p.first + p.measures])
-            own = locomotion_array(c.locomotion)
-            off = own - wanted
-            before = pieces[k - 1].clip if k > 0 and pieces[k - 1].first + pieces[k - 1].measures == p.first else -1
-            after = pieces[k + 1].clip if k + 1 < len(pieces) else -1
-            # the variations that could stand in this clip's place: same component, style and length, joined
-            # by the graph to both neighbours, and turning alike (a mix averages rotations frame by frame: a
-            # clip with a half turn and one without would average to nonsense mid-turn)
-            same = [i for i in components[component_of(c)] if i == p.clip or (
-                clips[i].style == c.style and len(clips[i].locomotion) == c.measure_count
-                and (before < 0 or np.isfinite(lib.graph.cost[before, i]))
-                and (after < 0 or np.isfinite(lib.graph.cost[i, after]))
-                and np.all(np.abs(wrap_deg(locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2])) <= BLEND_TURN_DEG))]
-            w = _mix_weights(lib, p, same, wanted) if blend and len(same) > 1 else None
-            if w is not None:
-                mixed_in = {clips[i].id: float(x) for i, x in zip(same, w, strict=True) if x > 0}
-                off = np.tensordot(w, np.stack([locomotion_array(clips[i].locomotion) for i in same]),
-                                   axes=(0, 0)) - wanted
+            mixed_in, off = _travel_mix(lib, pieces, k, goal, components, blend)
         style = next((r.upper_at(p.first) for r in runs if r.first <= p.first <= r.last), None)
-        if style is not None and style != c.style:
-            other = [i for i in clusters.get(c.step, []) if clips[i].style == style
-                     and clips[i].measure_count == c.measure_count]
-            if not other:
-                styles = sorted({str(clips[i].style) for i in clusters.get(c.step, [])})
-                raise SynthesisError(f"no {c.measure_count}-measure clip of '{c.step}' in style {style!r} to take the "
-                                     f"upper body from; the library has {', '.join(styles)}: record '{c.step}' in "
-                                     f"style {style!r} or change the 'upper' constraint")
-            # the one recorded at the same measure of its take when there is one, so the arms fit the phrase
-            upper = clips[next((i for i in other if clips[i].first_measure == c.first_measure), other[0])].id
+        upper = _upper_body_clip(lib, c, style, clusters.get(c.step, [])) if style is not None and style != c.style else None
         travel = None if off is None else [float(x) for x in np.linalg.norm(off[:, :2], axis=1)]
         out.append(_Piece(p.motion, p.b0, p.b1, p.first, p.measures, p.clip, p.cost, mixed_in, upper, travel))
     return out
+
+
+def _travel_mix(lib: LibraryData, pieces: list[_Piece], k: int, goal: np.ndarray, components: dict[Component, list[int]],
+                blend: bool) -> tuple[dict[str, float] | None, np.ndarray]:
+    """For clip piece ``k`` on the plan ``goal`` (M x 3: x m, y m, bearing rad): the mix of its locomotion
+    variations danced instead (clip id -> weight; None: the clip alone) and how far the danced travel is from
+    the plan's per measure (measures x 3, as :func:`~rehearse.synth.following.wanted_locomotion`); ``components``
+    as :meth:`MotionGraph.components`."""
+    clips, p = lib.graph.clips, pieces[k]
+    c = clips[p.clip]
+    wanted = wanted_locomotion(goal[p.first - 1], goal[p.first: p.first + p.measures])
+    own = locomotion_array(c.locomotion)
+    before = pieces[k - 1].clip if k > 0 and pieces[k - 1].first + pieces[k - 1].measures == p.first else -1
+    after = pieces[k + 1].clip if k + 1 < len(pieces) else -1
+    # the variations that could stand in this clip's place: same component, style and length, joined
+    # by the graph to both neighbours, and turning alike (a mix averages rotations frame by frame: a
+    # clip with a half turn and one without would average to nonsense mid-turn)
+    same = [i for i in components[component_of(c)] if i == p.clip or (
+        clips[i].style == c.style and len(clips[i].locomotion) == c.measure_count
+        and (before < 0 or np.isfinite(lib.graph.cost[before, i]))
+        and (after < 0 or np.isfinite(lib.graph.cost[i, after]))
+        and np.all(np.abs(wrap_deg(locomotion_array(clips[i].locomotion)[:, 2] - own[:, 2])) <= BLEND_TURN_DEG))]
+    w = _mix_weights(lib, p, same, wanted) if blend and len(same) > 1 else None
+    if w is None:
+        return None, own - wanted
+    mixed_in = {clips[i].id: float(x) for i, x in zip(same, w, strict=True) if x > 0}
+    return mixed_in, np.tensordot(w, np.stack([locomotion_array(clips[i].locomotion) for i in same]),
+                                  axes=(0, 0)) - wanted
+
+
+def _upper_body_clip(lib: LibraryData, c: Clip, style: str, cluster: list[int]) -> str:
+    """The id of the clip of ``c``'s step in ``style`` whose upper body is danced on ``c`` (same length, the one
+    recorded at the same measure of its take when there is one, so the arms fit the phrase); SynthesisError
+    naming the styles there are when there is none.  ``cluster``: the indices of the step's clips."""
+    clips = lib.graph.clips
+    other = [i for i in cluster if clips[i].style == style and clips[i].measure_count == c.measure_count]
+    if not other:
+        styles = sorted({str(clips[i].style) for i in cluster})
+        raise SynthesisError(f"no {c.measure_count}-measure clip of '{c.step}' in style {style!r} to take the "
+                             f"upper body from; the library has {', '.join(styles)}: record '{c.step}' in "
+                             f"style {style!r} or change the 'upper' constraint")
+    return clips[next((i for i in other if clips[i].first_measure == c.first_measure), other[0])].id
 
 
 def _danced(p: _Piece, lib: LibraryData) -> Motion:
@@ -676,13 +700,14 @@ def _meter_cost(lib: LibraryData, run: Run, meters: Sequence[str] | None) -> np.
     # per (meter, length) of clips: measures of another meter inside each start's window, by a running count
     groups: dict[tuple[str, int], list[int]] = {}
     for c, clip in enumerate(clips):
-        if getattr(clip, "meter", None):
-            groups.setdefault((clip.meter, clip.measure_count), []).append(c)
+        meter = getattr(clip, "meter", None)
+        if meter:
+            groups.setdefault((meter, clip.measure_count), []).append(c)
     for (meter, length), idx in groups.items():
         other = np.concatenate([[0], np.cumsum(song != meter)])
         start = np.arange(total)
         wrong = other[np.minimum(start + length, total)] - other[start] > 0
-        cost[np.ix_(np.flatnonzero(wrong), idx)] = np.inf
+        cost[np.ix_(np.flatnonzero(wrong), np.asarray(idx))] = np.inf
     return cost
 
 
@@ -738,7 +763,38 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
     report entry and any feedback (then the motion is None).  ``cache`` keeps joined walks between dancers.
     ``meters`` (the song's meter per measure, as :func:`rehearse.library.steps.meter_text`) refuses clips
     recorded in another meter, with feedback saying what to record."""
-    song_measures = len(song) - 1
+    seqs, feedback = _sequenced(dancer, runs, lib, targets, meters)
+    if feedback:
+        return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
+    pieces = _variants(_pieces(runs, seqs, lib, song, len(song) - 1), runs, lib, targets, blend=blend)
+    # with plant, every contact is held on its footprint after following: planting seams first is work undone
+    joined, positions, joined_bounds = _cached_walk(pieces, lib, song, cache, plant_seams=not plant)
+    frames = len(positions)
+    variation: dict = {"applied": False, "why": "switched off"}
+    if vary:
+        # the crowd time warp is folded into the retiming: one resampling, and following and planting then
+        # work on the warped motion, so the warp can neither move a mark nor slide a planted foot
+        warp, scale = _crowd_warp(frames, song, rng)
+        positions = np.interp(warp, np.arange(frames, dtype=float), positions)
+        variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
+        # the upper body's amplitude is varied as the walk is sampled (one quaternion pass): following moves
+        # only the root and planting only the legs, so neither undoes it nor depends on it
+        motion = sample_scaled(joined, positions, scale)
+    else:
+        motion = sample_at(joined, positions)
+    motion, placement, pose, contacts = _follow(motion, song, targets, lib)
+    if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
+        motion = plant_contacts(motion, up=lib.up, pose=pose, contacts=contacts)
+    motion = Motion(motion.skeleton, 1.0 / lib.fps, motion.values, source=f"rehearse synth: {dancer}")
+    clip_rows = _clip_starts(pieces, joined_bounds, positions, song)
+    report = _dancer_report(dancer, motion, pieces, clip_rows, lib, song, targets, runs, placement, variation)
+    return motion, report, []
+
+
+def _sequenced(dancer: str, runs: list[Run], lib: LibraryData, targets: np.ndarray | None,
+               meters: Sequence[str] | None) -> tuple[list[StepSequence], list[DancerFeedback]]:
+    """Each run sequenced exactly on the graph (nearest the plan's travel, in the song's meters, one style per
+    item), or the feedback for the runs that cannot be (a run danceable but for the meter says so)."""
     seqs: list[StepSequence] = []
     feedback: list[DancerFeedback] = []
     for run in runs:
@@ -749,54 +805,42 @@ def synthesize_dancer(dancer: str, runs: list[Run], lib: LibraryData, song: np.n
             seqs.append(_one_style(lib, run, sequence(lib.graph, list(run.items), placement_cost=both), both))
         except NoSequenceError as exc:
             fb = exc.feedback
-            if meter is not None and np.isinf(meter).any():
+            if meters is not None and meter is not None and np.isinf(meter).any():
                 try:  # danceable but for the meter: say so, rather than blame a missing join
                     sequence(lib.graph, list(run.items), placement_cost=cost)
-                    fb = _meter_feedback(lib, run, meters)  # type: ignore[arg-type]
+                    fb = _meter_feedback(lib, run, meters)
                 except NoSequenceError:
                     pass
             feedback.append(DancerFeedback(dancer, run.first, run.last, fb))
-    if feedback:
-        return None, {"exact": False, "feedback": [f.to_json() for f in feedback]}, feedback
-    pieces = _variants(_pieces(runs, seqs, lib, song, song_measures), runs, lib, targets, blend=blend)
-    # dancers with the same steps get the same walk: join it once (retiming and variation make them differ)
+    return seqs, feedback
+
+
+def _cached_walk(pieces: list[_Piece], lib: LibraryData, song: np.ndarray, cache: dict | None, *,
+                 plant_seams: bool) -> tuple[Motion, np.ndarray, np.ndarray]:
+    """:func:`_joined_walk` of ``pieces``, from ``cache`` when another dancer danced the same: dancers with the
+    same steps get the same walk, joined once (retiming and variation make them differ)."""
     key = tuple((p.clip, p.first, p.measures, tuple(sorted((p.blend or {}).items())), p.upper) for p in pieces)
     if cache is not None and key in cache:
-        joined, positions, joined_bounds = cache[key]
-    else:
-        # with plant, every contact is held on its footprint after following: planting seams first is work undone
-        joined, positions, joined_bounds = _joined_walk(pieces, lib, song, plant_seams=not plant)
-        if cache is not None:
-            cache[key] = (joined, positions, joined_bounds)
-    frames = len(positions)
-    variation: dict = {"applied": False, "why": "switched off"}
-    if vary:
-        # the crowd time warp is folded into the retiming: one resampling, and following and planting then
-        # work on the warped motion, so the warp can neither move a mark nor slide a planted foot
-        warp, scale = _crowd_warp(frames, song, rng)
-        positions = np.interp(warp, np.arange(frames, dtype=float), positions)
-        variation = {"applied": True, "time_warp_strength": TIME_WARP_STRENGTH, "upper_body_scale": scale}
-    if vary:
-        # the upper body's amplitude is varied as the walk is sampled (one quaternion pass): following moves
-        # only the root and planting only the legs, so neither undoes it nor depends on it
-        motion = sample_scaled(joined, positions, variation["upper_body_scale"])
-    else:
-        motion = sample_at(joined, positions)
-    motion, placement, pose, contacts = _follow(motion, song, targets, lib)
-    if plant:  # the root was moved under the feet (joins, retiming, following): hold every contact on its footprint
-        motion = plant_contacts(motion, up=lib.up, pose=pose, contacts=contacts)
-    motion = Motion(motion.skeleton, 1.0 / lib.fps, motion.values, source=f"rehearse synth: {dancer}")
-    # where each clip's first measure starts in the output, through the actual time map (frames)
-    out_idx = np.arange(frames, dtype=float)
-    clip_rows = []
+        return cache[key]
+    walk = _joined_walk(pieces, lib, song, plant_seams=plant_seams)
+    if cache is not None:
+        cache[key] = walk
+    return walk
+
+
+def _clip_starts(pieces: list[_Piece], joined_bounds: np.ndarray, positions: np.ndarray,
+                 song: np.ndarray) -> list[tuple[_Piece, float, float]]:
+    """Per clip piece: the output frame showing its first measure's start (through the actual time map
+    ``positions``, output frame -> joined frame) and that measure's start on the song grid (frames)."""
+    out_idx = np.arange(len(positions), dtype=float)
+    rows = []
     for p in pieces:
         if p.clip < 0:
             continue
         k = p.first - 1
         shown = float(np.interp(joined_bounds[k], positions, out_idx))  # output frame showing the clip's start
-        clip_rows.append((p, shown, float(song[k])))
-    report = _dancer_report(dancer, motion, pieces, clip_rows, lib, song, targets, runs, placement, variation)
-    return motion, report, []
+        rows.append((p, shown, float(song[k])))
+    return rows
 
 
 def _recorded_change(lib: LibraryData, clip_index: int) -> np.ndarray:
@@ -1119,7 +1163,14 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
         walks: dict = {}
         for i, t in enumerate(tasks):
             done.add(i, t[0], _dancer_task(t, lib, walks, sink))
-    report = {
+    return Synthesis(done.motions, _show_report(tm, lib, seed, done), done.feedback, done.sunk, done.warnings)
+
+
+def _show_report(tm: TempoMap, lib: LibraryData, seed: int, done: _Collected) -> dict:
+    """synth-report.json of the show: the song's measures and times (s), the library, the seed, how holds are
+    danced, and per dancer the entry of :func:`_dancer_report`, then all feedback and warnings."""
+    song_measures = tm.measure_count
+    return {
         "version": 1,
         "song": {"measures": song_measures, "first_downbeat_s": float(tm.measure_start_s(1)),
                  "end_s": float(tm.measure_start_s(song_measures + 1))},
@@ -1132,7 +1183,6 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
         "feedback": [f.to_json() for f in done.feedback],
         "warnings": [w.to_json() for w in done.warnings],
     }
-    return Synthesis(done.motions, report, done.feedback, done.sunk, done.warnings)
 
 
 def _chosen_dancers(show: Show, dancers: Sequence[str] | None) -> list[str]:

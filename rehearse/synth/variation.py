@@ -164,16 +164,7 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
         return Motion(motion.skeleton, motion.frame_time, src_v.copy() if pos is None else src_v[:0].copy(),
                       source=motion.source)
     upper = set(upper_body_joints(motion).tolist()) if scale != 1.0 else set()
-    joints = np.arange(motion.skeleton.joint_count) if pos is not None else np.array(sorted(upper), dtype=np.intp)
-    groups = []  # (order, columns, which joints are upper body, their mean, its inverse)
-    for order, (js, cols) in _rotation_columns(motion, joints).items():
-        mine = np.array([j in upper for j in js])
-        mean = back = None
-        if mine.any():
-            mean = (Q.mean(Q.from_euler(src_v[::_MEAN_STRIDE][:, cols[mine]], order)) if mean_pose is None else
-                    Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
-            back = Q.conjugate(mean)[:, None]
-        groups.append((order, cols, mine, mean, back))
+    groups = _scaled_groups(motion, upper, pos is not None, mean_pose)
     lower = np.setdiff1d(np.arange(motion.skeleton.channel_count), _columns_of(motion, np.array(sorted(upper))))
     if pos is not None:
         pos = np.clip(pos, 0.0, n - 1)
@@ -187,27 +178,57 @@ def _vary(motion: Motion, pos: np.ndarray | None, scale: float, mean_pose: np.nd
     for lo in range(0, out_n, _CHUNK):
         hi = min(out_n, lo + _CHUNK)
         if pos is None:
-            vc = src_v[lo:hi].copy()
-        else:
-            a0, a1, tc = i0[lo:hi], i1[lo:hi], t[lo:hi, None]
-            v0 = src_v[a0]
-            vc = v0 + (src_v[a1] - v0) * tc  # right for positions and single-axis angles
-            span, k0, k1 = source_frames(a0, a1)  # each source frame of the chunk turned into a quaternion once
-        for order, cols, mine, mean, back in groups:
-            if pos is None:
-                q = Q.from_euler(vc[:, cols], order)
-            else:
-                qs = Q.from_euler(src_v[span][:, cols], order)
-                q = Q.slerp(qs[:, k0], qs[:, k1], tc)
-            if mean is not None:
-                q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * Q.log(Q.multiply(back, q[:, :, mine]))))
-            vc[:, cols] = Q.to_euler(q, order, vc[:, cols])  # on the (interpolated) originals' branch
-        if pos is not None:
-            whole = tc[:, 0] == 0  # a source frame comes back bit for bit, but for the upper body scaled
-            if whole.any():
-                vc[np.ix_(np.flatnonzero(whole), lower)] = v0[whole][:, lower]
-        v[lo:hi] = vc
+            v[lo:hi] = _scaled_rows(src_v[lo:hi].copy(), groups, scale)
+            continue
+        a0, a1, tc = i0[lo:hi], i1[lo:hi], t[lo:hi, None]
+        v0 = src_v[a0]
+        vc = v0 + (src_v[a1] - v0) * tc  # right for positions and single-axis angles
+        v[lo:hi] = _scaled_rows(vc, groups, scale, (src_v, a0, a1, tc))
+        whole = tc[:, 0] == 0  # a source frame comes back bit for bit, but for the upper body scaled
+        if whole.any():
+            v[lo:hi][np.ix_(np.flatnonzero(whole), lower)] = v0[whole][:, lower]
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
+
+
+# per rotation group: order, columns, which joints are upper body, their mean and its inverse (None: none is)
+_Group = tuple[str, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]
+
+
+def _scaled_groups(motion: Motion, upper: set[int], sampled: bool, mean_pose: np.ndarray | None) -> list[_Group]:
+    """The rotation groups :func:`_vary` rewrites (all of them when ``sampled``, else those of the ``upper``
+    joints), each with its upper-body joints' mean rotation (of the take, or of ``mean_pose``) and its inverse."""
+    src_v = motion.values
+    joints = np.arange(motion.skeleton.joint_count) if sampled else np.array(sorted(upper), dtype=np.intp)
+    groups: list[_Group] = []
+    for order, (js, cols) in _rotation_columns(motion, joints).items():
+        mine = np.array([j in upper for j in js])
+        mean = back = None
+        if mine.any():
+            mean = (Q.mean(Q.from_euler(src_v[::_MEAN_STRIDE][:, cols[mine]], order)) if mean_pose is None else
+                    Q.from_euler(np.asarray(mean_pose, dtype=np.float64)[cols[mine]], order))
+            back = Q.conjugate(mean)[:, None]
+        groups.append((order, cols, mine, mean, back))
+    return groups
+
+
+def _scaled_rows(vc: np.ndarray, groups: list[_Group], scale: float,
+                 sampled: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Rows ``vc`` (a chunk of output frames) with each group's rotations slerped between source frames ``a0``
+    and ``a1`` at ``tc`` (``sampled``: source values, a0, a1, tc; None: ``vc`` as they are) and the upper
+    body's spread about its mean scaled by ``scale``; on the (interpolated) originals' angle branch."""
+    if sampled is not None:
+        src_v, a0, a1, tc = sampled
+        span, k0, k1 = source_frames(a0, a1)  # each source frame of the chunk turned into a quaternion once
+    for order, cols, mine, mean, back in groups:
+        if sampled is None:
+            q = Q.from_euler(vc[:, cols], order)
+        else:
+            qs = Q.from_euler(src_v[span][:, cols], order)
+            q = Q.slerp(qs[:, k0], qs[:, k1], tc)
+        if mean is not None and back is not None:
+            q[:, :, mine] = Q.multiply(mean[:, None], Q.exp(scale * Q.log(Q.multiply(back, q[:, :, mine]))))
+        vc[:, cols] = Q.to_euler(q, order, vc[:, cols])
+    return vc
 
 
 # ---------------------------------------------------------------- crowds and recombination
