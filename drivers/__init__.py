@@ -11,9 +11,12 @@ are packages: :mod:`.osc` (one OSC codec, framing, UDP/TCP, control, mocap) and
 
 from __future__ import annotations
 
+import errno
+import os
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Self
 
 
@@ -43,8 +46,6 @@ class BindError(DriverError, OSError):
 def bind(sock, host: str, port: int, what: str) -> None:
     """``sock.bind((host, port))``, or :class:`BindError` naming ``what`` and the address in plain words
     ("mocap osc 0.0.0.0:9000: port busy: another program is listening there")."""
-    import errno
-
     try:
         sock.bind((host, port))
     except OSError as exc:
@@ -124,9 +125,6 @@ class Port:
 def user_config_file(name: str, env: str, path=None):
     """A per-installation file of rehearse's (a Path): ``path``, else ``$ENV``, else
     ``$XDG_CONFIG_HOME/rehearse/NAME``, else ``~/.config/rehearse/NAME`` (the record latency, the sACN CID)."""
-    import os
-    from pathlib import Path
-
     if path:
         return Path(path)
     if os.environ.get(env):
@@ -140,8 +138,6 @@ def set_realtime(priority: int) -> str:
     Time-critical threads of one process should all be real-time: a normal
     thread preempted while holding the GIL would otherwise stall them.
     """
-    import os
-
     try:
         os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(priority))
         return f"SCHED_FIFO {priority}"

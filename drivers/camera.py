@@ -60,7 +60,7 @@ class Camera:
         self.live = not (isinstance(self.source, str) and "://" not in self.source)
         if capture is None:
             os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
-            import cv2
+            import cv2  # lazy: cv2 costs ~0.3-0.6 s at import, and a test hands in its own capture
 
             if isinstance(self.source, str) and "://" not in self.source and not os.path.isfile(self.source):
                 raise CameraError(f"{self.source}: no such file")

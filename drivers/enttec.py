@@ -20,12 +20,10 @@ import threading
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+
+import serial
 
 from . import DecodeError, DriverError, Health, Port, RefreshLoop
-
-if TYPE_CHECKING:  # pyserial is imported when a port opens, so the core runs without it
-    import serial
 
 SOM = 0x7E  # start of message
 EOM = 0xE7  # end of message
@@ -292,8 +290,6 @@ class EnttecPro(Port):
 
     # the refresh thread's side
     def _try_open(self) -> bool:
-        import serial  # pyserial; imported late so the core needs nothing
-
         now = time.monotonic()
         if now < self._next_try:
             return False

@@ -30,14 +30,11 @@ import re
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
+import serial
 
 from . import DecodeError, DriverError, Health, Port
-
-if TYPE_CHECKING:  # pyserial is imported when a port opens, so the core runs without it
-    import serial
 
 
 class FloorError(DriverError):
@@ -275,8 +272,6 @@ class SpikeMarks(Port):
         return self
 
     def _open(self) -> bool:
-        import serial
-
         try:
             self._serial = serial.Serial(self.port, self.baudrate, timeout=0.05, write_timeout=0.5)
             self._serial.reset_input_buffer()

@@ -11,12 +11,15 @@ import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Self
+from typing import Self
 
-from . import Health, Port
+import serial
 
-if TYPE_CHECKING:  # pyserial is imported when a twin starts, so the other twins run without it
-    import serial
+from . import DecodeError, Health, Port
+from . import enttec as e
+from .floor import encode_clear, encode_target, parse_command
+from .midi import encode_msc
+from .osc.codec import encode_message
 
 # ===================================================================================
 # DMX: an in-memory universe, and an Enttec USB Pro widget on the far end of a serial port
@@ -81,8 +84,6 @@ class _SerialTwin(Port):
         self._serial: serial.Serial | None = None
 
     def start(self):
-        import serial
-
         self._serial = serial.Serial(self.port, 115200, timeout=0.05)
         self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
         self._thread.start()
@@ -123,8 +124,6 @@ class SimEnttecWidget(_SerialTwin):
             return self._cond.wait_for(lambda: len(self.frames) >= n, timeout_s)
 
     def _reply(self, frame) -> bytes | None:
-        from . import enttec as e
-
         if frame.label == e.LABEL_GET_SERIAL:
             return e.encode_serial_reply(self.serial_number)
         if frame.label == e.LABEL_GET_PARAMS:
@@ -136,8 +135,6 @@ class SimEnttecWidget(_SerialTwin):
         return None
 
     def _run(self) -> None:
-        from . import enttec as e
-
         ser = self._serial
         assert ser is not None  # start() opens the port before it starts this thread
         dec = e.FrameDecoder()
@@ -170,8 +167,6 @@ class SimMscOut(_Simulated):
         self._clock = clock
 
     def send(self, msg) -> bytes:
-        from .midi import encode_msc
-
         raw = encode_msc(msg)
         self.sent.append((self._clock(), raw))
         self.health.sent += 1
@@ -186,8 +181,6 @@ class SimOscOut(_Simulated):
         self._clock = clock
 
     def send(self, address: str, args=()) -> bytes:
-        from .osc.codec import encode_message
-
         pkt = encode_message(address, list(args))
         self.sent.append((self._clock(), address, list(args), pkt))
         self.health.sent += 1
@@ -210,9 +203,6 @@ class SimSpikeBoard:
         self.lines: list[bytes] = []
 
     def handle(self, line: bytes) -> bytes:
-        from . import DecodeError
-        from .floor import parse_command
-
         self.lines.append(line)
         try:
             cmd = parse_command(line)
@@ -249,13 +239,9 @@ class SimSpikeMarks(_Simulated):
         return ok
 
     def show(self, targets: dict[str, tuple[float, float]], colours: dict[str, str]) -> bool:
-        from .floor import encode_target
-
         return self.send_lines([encode_target(d, x, y, colours.get(d, "#ffffff")) for d, (x, y) in targets.items()])
 
     def clear(self) -> bool:
-        from .floor import encode_clear
-
         return self.send_lines([encode_clear("*")])
 
 class SimSpikeDevice(_SerialTwin):

@@ -10,10 +10,15 @@ sends ``(t, bytes)`` events at their times (the recording's click and clock).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import threading
 import time
 
-from .. import Health, Port
+import mido
+import rtmidi
+
+from .. import Health, Port, set_realtime
 from .messages import MidiError
 from .msc import MscMessage, encode_msc
 
@@ -26,8 +31,6 @@ def split_api(port: str) -> tuple[str | None, str]:
 
 def backend(api: str | None = None):
     """A mido backend: ``api`` 'jack' or 'alsa' picks rtmidi's UNIX_JACK or LINUX_ALSA."""
-    import mido
-
     if api is None:
         return mido
     name = {"jack": "UNIX_JACK", "alsa": "LINUX_ALSA"}.get(api.lower(), api)
@@ -38,8 +41,6 @@ CLIENT_NAME = "rehearse"  # the MIDI client every port of ours belongs to (JACK 
 
 
 def _rtmidi_api(api: str | None):
-    import rtmidi
-
     apis = {"jack": rtmidi.API_UNIX_JACK, "alsa": rtmidi.API_LINUX_ALSA, None: rtmidi.API_UNSPECIFIED}
     key = api.lower() if api else None
     if key not in apis:
@@ -70,8 +71,6 @@ class RtMidiOutput(Port):
     unless it is virtual (its ``client_name`` makes every port virtual), so ports are opened here."""
 
     def __init__(self, name: str, api: str | None = None, virtual: bool = False, own_name: str | None = None) -> None:
-        import rtmidi
-
         try:
             self._rt = rtmidi.MidiOut(_rtmidi_api(api), name=CLIENT_NAME)
             self.name = _open_rt(self._rt, name, virtual, own_name or name, "output")
@@ -95,8 +94,6 @@ class RtMidiInput(Port):
 
     def __init__(self, name: str, callback, api: str | None = None, virtual: bool = False,
                  own_name: str | None = None) -> None:  # fmt: skip
-        import rtmidi
-
         try:
             self._rt = rtmidi.MidiIn(_rtmidi_api(api), name=CLIENT_NAME)
             self._rt.ignore_types(sysex=False, timing=False, active_sense=True)
@@ -142,9 +139,6 @@ def jack_period_s() -> float | None:
     Asked through a short-lived client of our own (libjack by ctypes): rtmidi does not expose its client.
     The server is the one ``JACK_DEFAULT_SERVER`` names, as for rtmidi.
     """
-    import ctypes
-    import ctypes.util
-
     try:
         lib = ctypes.CDLL(ctypes.util.find_library("jack") or "libjack.so.0")
     except OSError:
@@ -186,10 +180,6 @@ class TimedInput(Port):
     def __init__(self, name: str, callback, api: str | None = None, virtual: bool = True, poll_s: float = 0.0005,
                  own_name: str | None = None) -> None:  # fmt: skip
         try:
-            import rtmidi
-        except ImportError as exc:  # pragma: no cover - python-rtmidi is a dependency
-            raise MidiError(f"MIDI input {name!r}: python-rtmidi is not installed") from exc
-        try:
             self._rt = rtmidi.MidiIn(_rtmidi_api(api), name=CLIENT_NAME)
             _open_rt(self._rt, name, virtual, own_name or name, "input")
         except rtmidi.RtMidiError as exc:
@@ -204,8 +194,6 @@ class TimedInput(Port):
         self._thread.start()
 
     def _run(self) -> None:
-        from .. import set_realtime
-
         set_realtime(25)  # above the cue scheduler: a clock tick read late is a cue fired late
         while not self._stop.is_set():
             got = self._rt.get_message()
@@ -250,8 +238,6 @@ class MscOut(Port):
 
     def send(self, msg: MscMessage) -> bytes:
         """Encode and send; returns the bytes (sent or not, so the log can show them)."""
-        import mido
-
         raw = encode_msc(msg)
         with self._lock:
             if self._port is None:
@@ -302,8 +288,6 @@ class ScheduledOut(Port):
         return self
 
     def _run(self) -> None:
-        from .. import set_realtime
-
         set_realtime(20)  # a click heard late is a dancer out of time
         for t, msg in self.events:
             while True:
@@ -341,8 +325,6 @@ class ScheduledOut(Port):
 
 def open_bytes_output(name: str, api: str | None = None, virtual: bool = True):
     """A MIDI output and a function sending raw bytes on it: ``(port, send)``."""
-    import mido
-
     port = open_output(name, api, virtual)
     return port, lambda msg: port.send(mido.Message.from_bytes(list(msg)))
 

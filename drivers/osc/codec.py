@@ -76,6 +76,13 @@ def decode_message_at(data: bytes, pos: int, end: int) -> tuple[str, str, list]:
 
     ``pos`` must be 4-aligned.  Arrays (``[`` ``]``) are flattened into the argument list.
     """
+    address, tags, pos = _address_and_tags(data, pos, end)
+    return address, tags, _decode_args(data, pos, end, tags)
+
+
+def _address_and_tags(data: bytes, pos: int, end: int) -> tuple[str, str, int]:
+    """The message's address, its type tags without the comma ("" when it has no type tag string, which OSC
+    1.0 allows from old senders) and the byte its arguments start at."""
     raw_addr, pos = _padded_string(data, pos, end)
     if not raw_addr.startswith(b"/"):
         raise OscDecodeError("OSC address does not start with '/'")
@@ -83,8 +90,8 @@ def decode_message_at(data: bytes, pos: int, end: int) -> tuple[str, str, list]:
         address = raw_addr.decode("utf-8")
     except UnicodeDecodeError:
         raise OscDecodeError("OSC address is not UTF-8") from None
-    if pos == end:  # OSC 1.0 allows a missing type tag string from old senders: no arguments
-        return address, "", []
+    if pos == end:  # no type tag string: no arguments
+        return address, "", pos
     raw_tags, pos = _padded_string(data, pos, end)
     if not raw_tags.startswith(b","):
         raise OscDecodeError("OSC type tag string does not start with ','")
@@ -92,6 +99,11 @@ def decode_message_at(data: bytes, pos: int, end: int) -> tuple[str, str, list]:
         tags = raw_tags[1:].decode("ascii")
     except UnicodeDecodeError:
         raise OscDecodeError("OSC type tags are not ASCII") from None
+    return address, tags, pos
+
+
+def _decode_args(data: bytes, pos: int, end: int, tags: str) -> list:
+    """The arguments ``tags`` describe, from ``data[pos:end]`` (a run of fixed-size ones unpacked at once)."""
     args: list = []
     i, n = 0, len(tags)
     while i < n:
@@ -111,16 +123,8 @@ def decode_message_at(data: bytes, pos: int, end: int) -> tuple[str, str, list]:
             raw, pos = _padded_string(data, pos, end)
             args.append(raw.decode("utf-8", "replace"))
         elif t == "b":
-            if pos + 4 > end:
-                raise OscDecodeError("OSC blob size runs past the end")
-            (size,) = struct.unpack_from(">i", data, pos)
-            stop = pos + 4 + size
-            if size < 0 or stop > end:
-                raise OscDecodeError("OSC blob runs past the end")
-            args.append(data[pos + 4:stop])
-            pos = (stop + 3) & ~3
-            if pos > end:
-                raise OscDecodeError("OSC blob padding runs past the end")
+            blob, pos = _decode_blob(data, pos, end)
+            args.append(blob)
         elif t in _NOARG:
             args.append(_NOARG[t])
         elif t in "[]":
@@ -128,7 +132,21 @@ def decode_message_at(data: bytes, pos: int, end: int) -> tuple[str, str, list]:
         else:
             raise OscDecodeError(f"unknown OSC type tag {t!r}")
         i += 1
-    return address, tags, args
+    return args
+
+
+def _decode_blob(data: bytes, pos: int, end: int) -> tuple[bytes, int]:
+    """An OSC blob at ``pos`` (int32 size, bytes, padding to 4) and the position after it."""
+    if pos + 4 > end:
+        raise OscDecodeError("OSC blob size runs past the end")
+    (size,) = struct.unpack_from(">i", data, pos)
+    stop = pos + 4 + size
+    if size < 0 or stop > end:
+        raise OscDecodeError("OSC blob runs past the end")
+    after = (stop + 3) & ~3
+    if after > end:
+        raise OscDecodeError("OSC blob padding runs past the end")
+    return data[pos + 4:stop], after
 
 
 def _decode_into(data: bytes, pos: int, end: int, timetag: int, out: list, depth: int) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import re
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,8 +153,6 @@ def _arg_table(d: dict, key: str, path: str) -> tuple[tuple[int, object], ...]:
 
 def preset_from_toml(text: str, path: str = "<preset>") -> Preset:
     """Parse a preset file; :class:`PresetError` naming the file and key if it is not one."""
-    import tomllib
-
     try:
         d = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -171,51 +170,12 @@ def preset_from_toml(text: str, path: str = "<preset>") -> Preset:
         raise _preset_error(path, "space", '"local" or "world"')
     if frames not in ("rehearse", "markers", "timestamp", "sequence"):
         raise _preset_error(path, "frames", '"rehearse", "markers", "timestamp" or "sequence"')
-    msgs = []
     raw_msgs = d.get("message", [])
     if not isinstance(raw_msgs, list) or (frames != "rehearse" and not raw_msgs):
         raise _preset_error(path, "message", "one or more [[message]] tables")
-    for i, m in enumerate(raw_msgs):
-        where = f"message[{i}]"
-        if not isinstance(m, dict) or not isinstance(m.get("address"), str) or not m["address"].startswith("/"):
-            raise _preset_error(path, f"{where}.address", "an OSC address starting with '/'")
-        tags = m.get("tags")
-        tags = [tags] if isinstance(tags, str) else tags
-        if not isinstance(tags, list) or not tags or not all(isinstance(t, str) and set(t) <= set(_ARG_TYPES)
-                                                             for t in tags):
-            raise _preset_error(path, f"{where}.tags", "type tags (from i h f d s), or a list of them")
-        spec = MessageSpec(m["address"], tuple(tags), _opt_int(m, "joint", path), _opt_int(m, "body", path),
-                           _opt_int(m, "time", path), _ints(m.get("position", []), path, f"{where}.position"),
-                           _ints(m.get("quat", []), path, f"{where}.quat"), _arg_table(m, "constants", path),
-                           _arg_table(m, "fill", path))
-        if spec.position and len(spec.position) != 3 or spec.quat and len(spec.quat) != 4:
-            raise _preset_error(path, where, "position as 3 indices (x y z) and quat as 4 (w x y z)")
-        if spec.joint is None and "{joint}" not in spec.address:
-            raise _preset_error(path, where, "a joint: an argument index (joint = N) or {joint} in the address")
-        used = [*spec.position, *spec.quat, *(x for x in (spec.joint, spec.body, spec.time) if x is not None),
-                *(k for k, _ in spec.constants)]
-        for t in spec.tags:
-            if any(u >= len(t) for u in used):
-                raise _preset_error(path, f"{where}.tags", f"at least {max(used) + 1} arguments (got {t!r})")
-            if any(t[u] not in "fd" for u in (*spec.position, *spec.quat)):
-                raise _preset_error(path, f"{where}.tags", f"floats where position and quat are (got {t!r})")
-        msgs.append(spec)
-    joints = d.get("joints", {})
-    if not isinstance(joints, dict) or not all(isinstance(v, str) for v in joints.values()):
-        raise _preset_error(path, "joints", "a table of stream joint = skeleton joint (text)")
-    joint_ids = d.get("joint_ids", "names")
-    if joint_ids not in ("names", "order") or (joint_ids == "names" and frames != "rehearse" and not joints):
-        raise _preset_error(path, "joint_ids", '"order", or "names" with a [joints] table')
-    axes = d.get("axes", ["x", "y", "z"])
-    if not isinstance(axes, list) or len(axes) != 3 or sorted(a.lstrip("-") for a in axes if isinstance(a, str)) != [
-            "x", "y", "z"]:
-        raise _preset_error(path, "axes", 'three signed stream axes, e.g. ["x", "-y", "z"]')
-    scale = d.get("scale", 1.0)
-    if not (scale == "auto" or isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0):
-        raise _preset_error(path, "scale", 'a positive number of skeleton units per stream unit, or "auto"')
-    ignore = d.get("ignore", [])
-    if not isinstance(ignore, list) or not all(isinstance(a, str) for a in ignore):
-        raise _preset_error(path, "ignore", "a list of OSC address patterns")
+    msgs = [_message_spec(m, f"message[{i}]", path) for i, m in enumerate(raw_msgs)]
+    joints, joint_ids = _joint_naming(d, frames, path)
+    axes, scale, ignore = _stream_shape(d, path)
     for key in ("start_address", "end_address"):
         if not isinstance(d.get(key, ""), str):
             raise _preset_error(path, key, "an OSC address")
@@ -230,7 +190,63 @@ def preset_from_toml(text: str, path: str = "<preset>") -> Preset:
         raise PresetError(f"{path}: time_scale, port, id_base and frame_arg must be numbers") from None
     return Preset(name, str(d.get("title", name)), space, frames, tuple(msgs), tuple(joints.items()), joint_ids,
                   id_base, d.get("start_address", ""), d.get("end_address", ""), frame_arg, time_scale,
-                  tuple(ignore), tuple(axes), scale, port, path)
+                  tuple(ignore), axes, scale, port, path)
+
+
+def _message_spec(m: object, where: str, path: str) -> MessageSpec:
+    """One ``[[message]]`` table (``where``: its place in the file) as a MessageSpec whose argument indices fit
+    its type tags, with floats where the position and rotation are."""
+    if not isinstance(m, dict) or not isinstance(m.get("address"), str) or not m["address"].startswith("/"):
+        raise _preset_error(path, f"{where}.address", "an OSC address starting with '/'")
+    tags = m.get("tags")
+    tags = [tags] if isinstance(tags, str) else tags
+    if not isinstance(tags, list) or not tags or not all(isinstance(t, str) and set(t) <= set(_ARG_TYPES)
+                                                         for t in tags):
+        raise _preset_error(path, f"{where}.tags", "type tags (from i h f d s), or a list of them")
+    spec = MessageSpec(m["address"], tuple(tags), _opt_int(m, "joint", path), _opt_int(m, "body", path),
+                       _opt_int(m, "time", path), _ints(m.get("position", []), path, f"{where}.position"),
+                       _ints(m.get("quat", []), path, f"{where}.quat"), _arg_table(m, "constants", path),
+                       _arg_table(m, "fill", path))
+    if spec.position and len(spec.position) != 3 or spec.quat and len(spec.quat) != 4:
+        raise _preset_error(path, where, "position as 3 indices (x y z) and quat as 4 (w x y z)")
+    if spec.joint is None and "{joint}" not in spec.address:
+        raise _preset_error(path, where, "a joint: an argument index (joint = N) or {joint} in the address")
+    used = [*spec.position, *spec.quat, *(x for x in (spec.joint, spec.body, spec.time) if x is not None),
+            *(k for k, _ in spec.constants)]
+    for t in spec.tags:
+        if any(u >= len(t) for u in used):
+            raise _preset_error(path, f"{where}.tags", f"at least {max(used) + 1} arguments (got {t!r})")
+        if any(t[u] not in "fd" for u in (*spec.position, *spec.quat)):
+            raise _preset_error(path, f"{where}.tags", f"floats where position and quat are (got {t!r})")
+    return spec
+
+
+def _joint_naming(d: dict, frames: str, path: str) -> tuple[dict[str, str], str]:
+    """The preset's ``[joints]`` table (stream joint -> skeleton joint) and how the stream names joints
+    (``joint_ids``: "names" or "order")."""
+    joints = d.get("joints", {})
+    if not isinstance(joints, dict) or not all(isinstance(v, str) for v in joints.values()):
+        raise _preset_error(path, "joints", "a table of stream joint = skeleton joint (text)")
+    joint_ids = d.get("joint_ids", "names")
+    if joint_ids not in ("names", "order") or (joint_ids == "names" and frames != "rehearse" and not joints):
+        raise _preset_error(path, "joint_ids", '"order", or "names" with a [joints] table')
+    return joints, joint_ids
+
+
+def _stream_shape(d: dict, path: str) -> tuple[tuple[str, str, str], float | str, list[str]]:
+    """The preset's stream ``axes`` (three signed), ``scale`` (skeleton units per stream unit, or "auto") and
+    the address patterns it ``ignore``s."""
+    axes = d.get("axes", ["x", "y", "z"])
+    if not isinstance(axes, list) or len(axes) != 3 or sorted(a.lstrip("-") for a in axes if isinstance(a, str)) != [
+            "x", "y", "z"]:
+        raise _preset_error(path, "axes", 'three signed stream axes, e.g. ["x", "-y", "z"]')
+    scale = d.get("scale", 1.0)
+    if not (scale == "auto" or isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0):
+        raise _preset_error(path, "scale", 'a positive number of skeleton units per stream unit, or "auto"')
+    ignore = d.get("ignore", [])
+    if not isinstance(ignore, list) or not all(isinstance(a, str) for a in ignore):
+        raise _preset_error(path, "ignore", "a list of OSC address patterns")
+    return (axes[0], axes[1], axes[2]), scale, ignore
 
 
 def load_preset(spec: str, directory: str | Path) -> Preset:
@@ -337,78 +353,106 @@ class PresetAssembler(_InOrder):
             return
         for _tt, address, tags, args in msgs:
             st.messages += 1
-            if address == p.start_address:
-                if tags[p.frame_arg:p.frame_arg + 1] not in ("i", "h"):
-                    st.bad_arguments += 1
-                    continue
-                self._close(out)
-                self._open(int(args[p.frame_arg]), receive_time)
-                continue
-            if address == p.end_address:
-                self._close(out)
+            if address in (p.start_address, p.end_address):
+                self._frame_marker(address, tags, args, receive_time, out)
                 continue
             spec, fields, ours = self._spec(address, tags, args)
             if spec is None:
-                if self._end is not None and self._end.match(address):
-                    if fields.get("body", self._body) == self._body:
-                        self._close(out)
-                elif ours:
-                    st.bad_arguments += 1
-                elif not any(rx.match(address) for rx in self._ignore):
-                    st.unknown_address += 1
+                self._unmatched(address, fields, ours, out)
                 continue
-            body = fields.get("body") if spec.body is None else args[spec.body]
-            if self._body is None:
-                self._body = body
-            elif body != self._body:
-                st.other_body += 1
+            j = self._joint(spec, fields, args)
+            if j is None or not self._frame_for(spec, args, j, receive_time, out):
                 continue
-            name = fields["joint"] if spec.joint is None else str(args[spec.joint])
-            if name not in self._map:
-                st.unknown_joint += 1
-                continue
-            j = self._map[name]
-            if j is None:
-                continue  # a joint of the sender's body that the skeleton does without
-            cur = self._cur
-            if p.frames == "timestamp":
-                key = args[spec.time]
-                if not (isinstance(key, (int, float)) and abs(key * p.time_scale) < 1e9):  # also NaN, inf
-                    st.bad_arguments += 1
-                    continue
-                if cur is not None and cur[5] != key:
-                    self._close(out)
-                    cur = None
-                if cur is None:
-                    self._open(int(round(key * p.time_scale / self.frame_time)), receive_time, key)
-            elif p.frames == "sequence":
-                if cur is not None and cur[4][j]:
-                    self._close(out)  # the joint came round again: a new frame began
-                    cur = None
-                if cur is None:
-                    arrivals = self._arrivals
-                    delayed = arrivals.delayed
-                    self._open(arrivals.next(receive_time), receive_time)
-                    st.dropped -= arrivals.delayed - delayed  # the jump before was a delay, not a drop
-            elif cur is None:
-                st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
-                continue
-            cur = self._cur
-            slot = cur[3][j]
-            if slot is None:
-                slot = cur[3][j] = [math.nan] * 7
-            before = cur[4][j]
-            if spec.position:
-                slot[0], slot[1], slot[2] = args[spec.position[0]], args[spec.position[1]], args[spec.position[2]]
-                cur[4][j] = before | 1
-            if spec.quat:
-                q = spec.quat
-                slot[3], slot[4], slot[5], slot[6] = args[q[0]], args[q[1]], args[q[2]], args[q[3]]
-                cur[4][j] |= 2
-            if before != self._need and cur[4][j] == self._need:
-                cur[6] += 1  # joints complete so far
+            self._store(spec, args, j)
             if p.frames in ("timestamp", "sequence") and self._complete():
                 self._close(out)
+
+    def _frame_marker(self, address: str, tags: str, args: list, receive_time: float, out: list[MocapFrame]) -> None:
+        """A ``start_address`` message (its frame number opens a frame) or an ``end_address`` one (it closes)."""
+        p = self.preset
+        if address == p.start_address:
+            if tags[p.frame_arg:p.frame_arg + 1] not in ("i", "h"):
+                self.stats.bad_arguments += 1
+                return
+            self._close(out)
+            self._open(int(args[p.frame_arg]), receive_time)
+            return
+        self._close(out)
+
+    def _unmatched(self, address: str, fields: dict, ours: bool, out: list[MocapFrame]) -> None:
+        """A message no spec takes: the end of our body's frame, wrong arguments, ignored, or counted unknown."""
+        st = self.stats
+        if self._end is not None and self._end.match(address):
+            if fields.get("body", self._body) == self._body:
+                self._close(out)
+        elif ours:
+            st.bad_arguments += 1
+        elif not any(rx.match(address) for rx in self._ignore):
+            st.unknown_address += 1
+
+    def _joint(self, spec: MessageSpec, fields: dict, args: list) -> int | None:
+        """The skeleton joint a message is about; None when it is another body's (counted), a joint the
+        preset does not know (counted) or one the skeleton does without."""
+        st = self.stats
+        body = fields.get("body") if spec.body is None else args[spec.body]
+        if self._body is None:
+            self._body = body
+        elif body != self._body:
+            st.other_body += 1
+            return None
+        name = fields["joint"] if spec.joint is None else str(args[spec.joint])
+        if name not in self._map:
+            st.unknown_joint += 1
+            return None
+        return self._map[name]
+
+    def _frame_for(self, spec: MessageSpec, args: list, j: int, receive_time: float, out: list[MocapFrame]) -> bool:
+        """Make sure the frame joint ``j``'s message belongs to is open: by its time argument (``timestamp``), by
+        arrival (``sequence``: a joint that comes round again begins a new frame), or the one the markers opened;
+        False (counted) when there is none for it."""
+        p, st, cur = self.preset, self.stats, self._cur
+        if p.frames == "timestamp":
+            assert spec.time is not None  # preset_from_toml requires it of every message (frames = "timestamp")
+            key = args[spec.time]
+            if not (isinstance(key, (int, float)) and abs(key * p.time_scale) < 1e9):  # also NaN, inf
+                st.bad_arguments += 1
+                return False
+            if cur is not None and cur[5] != key:
+                self._close(out)
+                cur = None
+            if cur is None:
+                self._open(int(round(key * p.time_scale / self.frame_time)), receive_time, key)
+        elif p.frames == "sequence":
+            if cur is not None and cur[4][j]:
+                self._close(out)  # the joint came round again: a new frame began
+                cur = None
+            if cur is None:
+                arrivals = self._arrivals
+                delayed = arrivals.delayed
+                self._open(arrivals.next(receive_time), receive_time)
+                st.dropped -= arrivals.delayed - delayed  # the jump before was a delay, not a drop
+        elif cur is None:
+            st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
+            return False
+        return True
+
+    def _store(self, spec: MessageSpec, args: list, j: int) -> None:
+        """Joint ``j``'s position and/or rotation from the message into the open frame."""
+        cur = self._cur
+        assert cur is not None  # _frame_for opened it
+        slot = cur[3][j]
+        if slot is None:
+            slot = cur[3][j] = [math.nan] * 7
+        before = cur[4][j]
+        if spec.position:
+            slot[0], slot[1], slot[2] = args[spec.position[0]], args[spec.position[1]], args[spec.position[2]]
+            cur[4][j] = before | 1
+        if spec.quat:
+            q = spec.quat
+            slot[3], slot[4], slot[5], slot[6] = args[q[0]], args[q[1]], args[q[2]], args[q[3]]
+            cur[4][j] |= 2
+        if before != self._need and cur[4][j] == self._need:
+            cur[6] += 1  # joints complete so far
 
     def flush(self, out: list[MocapFrame]) -> None:
         """Deliver a frame still being filled (end of stream); frames held outside the window are rejected."""
@@ -443,7 +487,7 @@ def encode_preset_frame(preset: Preset, index: int, stream_names: Sequence[str],
             vals.update(spec.constants)
             for i, v in zip(spec.position, pos[j]):
                 vals[i] = v
-            if spec.quat:
+            if spec.quat and rot is not None:  # (a quat spec without rotations was skipped above)
                 for i, v in zip(spec.quat, rot[j]):
                     vals[i] = v
             if spec.time is not None:
