@@ -298,7 +298,7 @@ def _run(args: argparse.Namespace, show: Show) -> int:
     patch, heads = load_rig_arg(args.rig, show=args.show, passcode_file=args.passcode_file)
     passcode = resolve_passcode(args) if args.control else ""
     with _calibration(args) as calib:
-        return run_cue_list(show, run_settings(args, patch=patch, heads=heads, passcode=passcode, calib=calib))
+        return run_cue_list(show, _run_settings(args, patch=patch, heads=heads, passcode=passcode, calib=calib))
 
 
 ACTIONS = {"list": _list, "demo": _demo, "run": _run}
@@ -315,9 +315,9 @@ def _calibration(args: argparse.Namespace) -> Iterator[str | None]:
         yield copy
 
 
-def run_settings(args: argparse.Namespace, **inputs: Any) -> RunSettings:
-    """`cues run`'s options as :class:`RunSettings`; ``inputs``: the ones already read (patch, heads,
-    passcode, calib)."""
+def _run_settings(args: argparse.Namespace, *, patch: dict | None, heads: list | None, passcode: str,
+                  calib: str | None) -> RunSettings:
+    """`cues run`'s options as :class:`RunSettings`, with the inputs already read (rig, passcode, calibration)."""
     return RunSettings(
         clock=args.clock, outputs=tuple(args.out), headless=args.headless, log=args.log, trace=args.trace,
         go_after_s=args.go_after, control=args.control, allow=tuple(args.allow or ["127.0.0.1"]),
@@ -328,7 +328,7 @@ def run_settings(args: argparse.Namespace, **inputs: Any) -> RunSettings:
         song_folder=Path.cwd() if is_stdio(args.show) else Path(args.show).parent,
         follow=tuple(args.follow), track=args.track, track_latency_ms=args.track_latency,
         track_lost_ms=args.track_lost, camera=args.camera, video=args.video, camera_latency_s=args.camera_latency,
-        **inputs)
+        patch=patch, heads=heads, passcode=passcode, calib=calib)
 
 
 def _kind(action: object) -> str:
