@@ -17,17 +17,22 @@ writes the pages (PDF and PNG each: a dancer is handed their own file).
 from __future__ import annotations
 
 import re
+import textwrap
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..show.versions import Change, DancerDiff, Marks, ShowDiff, diff_shows, stored_marks
 from ..stage.errors import StageError
+from ..stage.plan import evaluate
 from .storyboard import INK, MUTED, PAGE, WARN, draw_dancer, draw_stage
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from ..show.document import Show
 
 MAX_ROWS = 22  # table rows a page holds; the rest are counted ("rehearse show diff" lists them all)
@@ -39,8 +44,6 @@ def show_marks(show: Show, fps: float = 30.0) -> Marks:
     marks = stored_marks(show)
     if marks is not None:
         return marks
-    from ..stage.plan import evaluate
-
     plan = evaluate(show, fps=fps)
     return Marks.from_samples(plan.dancers, plan.times, plan.positions, plan.facing,
                               plan.times[plan.measure_frame], "evaluated")
@@ -84,6 +87,7 @@ def _counts_text(show: Show, first: int | None, last: int | None) -> str:
 
 
 def _row_text(kind: str, cs: list[Change]) -> str:
+    """What a table row says changed: a step, the song's new measures, or a run of marks (the largest move)."""
     if kind == "step":
         return cs[0].text.split(": ", 1)[-1]
     if kind == "added_measures":
@@ -100,6 +104,7 @@ def _row_text(kind: str, cs: list[Change]) -> str:
 
 
 def _span_text(a: int | None, b: int | None) -> str:
+    """Measures a..b as a table names them ("m3", "m3–5", "start", "show")."""
     if a is None:
         return "show"
     if a == 0:
@@ -108,14 +113,15 @@ def _span_text(a: int | None, b: int | None) -> str:
 
 
 def _song_line(diff: ShowDiff) -> str:
+    """One line on the song's changes (the first three)."""
     if not diff.song:
         return "The song did not change."
     return "Song: " + "; ".join(c.text for c in diff.song[:3]) + (" ..." if len(diff.song) > 3 else "")
 
 
-def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple[str, str]) -> Any:
+def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple[str, str]) -> Figure:
     """A dancer's "what changed for me" page (a matplotlib Figure)."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib costs ~1 s at import; only the sheets draw
 
     dd: DancerDiff = diff.dancers[dancer]
     show = new if dd.status != "removed" else old
@@ -132,29 +138,39 @@ def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple
     fig.text(0.04, 0.885, _song_line(diff), fontsize=9, color=WARN if diff.song else MUTED)
     ax = fig.add_axes((0.03, 0.14, 0.5, 0.70))
     draw_stage(ax, new)
-    colour = d.colour
     r = float(d.attributes.get("radius_m", 0.3)) if isinstance(d.attributes.get("radius_m"), (int, float)) else 0.3
     rows = _rows(dd.changes) + [("added_measures", c.measure, c.data["measures"][1], [c]) for c in dd.in_added]
     rows.sort(key=lambda r: (r[1] if r[1] is not None else -1, r[0] != "mark"))
     for kind, a, b, cs in rows:
-        if kind != "mark":
-            continue
-        olds = np.array([c.data["old"] for c in cs])
-        news = np.array([c.data["new"] for c in cs])
-        if len(cs) > 1:
-            ax.plot(olds[:, 0], olds[:, 1], color=MUTED, lw=1.0, ls=(0, (3, 2)), zorder=3)
-            ax.plot(news[:, 0], news[:, 1], color=colour, lw=1.8, alpha=0.9, zorder=3)
-        for o, n in zip(olds, news, strict=True):
-            if np.hypot(*(n[:2] - o[:2])) > 0.05:
-                ax.annotate("", n[:2], o[:2], arrowprops={"arrowstyle": "->", "color": INK, "lw": 0.7}, zorder=4)
-        draw_dancer(ax, *olds[-1][:2], olds[-1][2], colour, "", r, ghost=True)
-        draw_dancer(ax, *news[-1][:2], news[-1][2], colour, d.id[:3], r)
-        ax.annotate(_span_text(a, b), news[-1][:2], xytext=(8, 8), textcoords="offset points", fontsize=7.5,
-                    color=INK, weight="bold", zorder=8,
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+        if kind == "mark":
+            _draw_moved_marks(ax, cs, d.colour, d.id[:3], r, _span_text(a, b))
     fig.text(0.04, 0.10, "dashed rings and line: your old marks  ·  coloured: your new marks (triangle: facing)  ·  "
                          "arrows: old → new", fontsize=8, color=MUTED)
-    tab = fig.add_axes((0.55, 0.06, 0.43, 0.80))
+    _change_table(fig.add_axes((0.55, 0.06, 0.43, 0.80)), rows, new)
+    return fig
+
+
+def _draw_moved_marks(ax: Axes, cs: list[Change], colour: str, label: str, r: float, when: str) -> None:
+    """One run of mark changes on the stage: the old marks dashed, the new ones in ``colour``, an arrow from
+    each old mark to its new one, the last of each drawn as the dancer (radius ``r`` m) and ``when`` beside it."""
+    olds = np.array([c.data["old"] for c in cs])
+    news = np.array([c.data["new"] for c in cs])
+    if len(cs) > 1:
+        ax.plot(olds[:, 0], olds[:, 1], color=MUTED, lw=1.0, ls=(0, (3, 2)), zorder=3)
+        ax.plot(news[:, 0], news[:, 1], color=colour, lw=1.8, alpha=0.9, zorder=3)
+    for o, n in zip(olds, news, strict=True):
+        if np.hypot(*(n[:2] - o[:2])) > 0.05:
+            ax.annotate("", n[:2], o[:2], arrowprops={"arrowstyle": "->", "color": INK, "lw": 0.7}, zorder=4)
+    last_old, last_new = olds[-1], news[-1]
+    draw_dancer(ax, last_old[0], last_old[1], last_old[2], colour, "", r, ghost=True)
+    draw_dancer(ax, last_new[0], last_new[1], last_new[2], colour, label, r)
+    ax.annotate(when, last_new[:2], xytext=(8, 8), textcoords="offset points", fontsize=7.5,
+                color=INK, weight="bold", zorder=8,
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+
+
+def _change_table(tab: Axes, rows: list[tuple[str, int | None, int | None, list[Change]]], new: Show) -> None:
+    """The page's table on ``tab``: per row the measures, the new counts and what changed (MAX_ROWS of them)."""
     tab.axis("off")
     tab.set_xlim(0, 1)
     tab.set_ylim(0, 1)
@@ -170,19 +186,17 @@ def dancer_page(diff: ShowDiff, old: Show, new: Show, dancer: str, titles: tuple
     if len(rows) > MAX_ROWS:
         tab.text(0.0, 0.94 - MAX_ROWS * step, f"... and {len(rows) - MAX_ROWS} more (rehearse show diff lists them "
                                               "all)", fontsize=7.5, color=WARN, va="top")
-    return fig
 
 
 def _wrap(text: str, width: int, lines: int = 3) -> str:
-    import textwrap
-
+    """``text`` wrapped at ``width`` characters, at most ``lines`` lines."""
     return "\n".join(textwrap.wrap(text, width)[:lines])
 
 
-def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> Any:
+def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> Figure:
     """The stage manager's page (a matplotlib Figure): the song's changes, the formations and motion segments
     changed, every changed cue, who has changes."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: as in dancer_page
 
     fig = plt.figure(figsize=PAGE)
     fig.text(0.04, 0.955, "Stage manager — what changed", fontsize=15, weight="bold", color=INK)
@@ -198,9 +212,9 @@ def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> An
     y -= 0.05
     fig.text(0.04, y, "Formations and motion segments", fontsize=11, weight="bold", color=INK)
     moves = [*diff.formations, *diff.segments]
-    for c in moves[:4]:
+    for move in moves[:4]:
         y -= 0.03
-        fig.text(0.05, y, c.text, fontsize=8.5, color=WARN)
+        fig.text(0.05, y, move.text, fontsize=8.5, color=WARN)
     if len(moves) > 4:
         y -= 0.03
         fig.text(0.05, y, f"... and {len(moves) - 4} more (`rehearse show diff` lists them)", fontsize=8, color=WARN)
@@ -217,10 +231,10 @@ def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> An
     else:
         y -= 0.03
         fig.text(0.05, y, "no change", fontsize=8.5, color=MUTED)
-    for c in diff.cues[:MAX_ROWS]:
+    for cue in diff.cues[:MAX_ROWS]:
         y -= 0.027
-        what = c.kind + (f" ({', '.join(c.what)})" if c.what else "")
-        for (x, _), cell in zip(heads, [c.number, what, c.label[:44], c.old or "", c.new or ""], strict=True):
+        what = cue.kind + (f" ({', '.join(cue.what)})" if cue.what else "")
+        for (x, _), cell in zip(heads, [cue.number, what, cue.label[:44], cue.old or "", cue.new or ""], strict=True):
             fig.text(x, y, cell, fontsize=8, color=INK)
     if len(diff.cues) > MAX_ROWS:
         fig.text(0.05, y - 0.027, f"... and {len(diff.cues) - MAX_ROWS} more", fontsize=8, color=WARN)
@@ -232,6 +246,7 @@ def stage_manager_page(diff: ShowDiff, new: Show, titles: tuple[str, str]) -> An
 
 
 def _file_name(dancer: str) -> str:
+    """A dancer id as a safe file name."""
     return re.sub(r"[^A-Za-z0-9._-]+", "_", dancer) or "dancer"
 
 
@@ -240,7 +255,7 @@ def render_change_sheets(diff: ShowDiff, old: Show, new: Show, out_dir: str | Pa
     """Write ``stage-manager.pdf/.png`` and ``<dancer id>.pdf/.png`` per dancer (or only ``dancers``) into
     ``out_dir`` (made if missing); returns the files written.  ``titles`` name the two versions on the
     pages (e.g. their file names).  A dancer neither show has is a StageError naming the known ones."""
-    import matplotlib
+    import matplotlib  # lazy: as in dancer_page
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -17,12 +17,14 @@ import numpy as np
 
 from ..stage.formations import bearing_to_vector
 from ..stage.plan import Plan
+from ..video import Mp4Writer
 
 if TYPE_CHECKING:
     from ..show.document import Show
 
 
 def _bgr(colour: str) -> tuple[int, int, int]:
+    """OpenCV's (blue, green, red) of "#rrggbb" (grey for anything else)."""
     c = colour.lstrip("#")
     if len(c) != 6:
         return (128, 128, 128)
@@ -34,7 +36,7 @@ class StageCanvas:
     """Metres to pixels for a stage (``scale`` px per metre) and the static background image."""
 
     def __init__(self, show: Show, scale: float = 60.0) -> None:
-        import cv2
+        import cv2  # lazy: as in frames
 
         st = show.stage
         self.show, self.scale = show, scale
@@ -74,7 +76,7 @@ def frames(show: Show, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
     Dancers closer than ``near_miss`` metres of clearance are linked in orange, touching
     ones in red, so a rehearsal director sees the tight spots while it plays.
     """
-    import cv2
+    import cv2  # lazy: cv2 costs 0.3 s at import; only the video draws with it
 
     contact = plan.radius[:, None] + plan.radius[None, :]
     canvas = StageCanvas(show, scale)
@@ -86,35 +88,10 @@ def frames(show: Show, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
     m_all, b_all = tm.seconds_to_measure_beat(plan.times[grid])
     for k, f in enumerate(grid):
         img = canvas.background.copy()
+        _draw_trails(img, canvas, plan, grid[max(0, k - trail):k + 1], colours)
+        _draw_tight_pairs(img, canvas, plan, f, contact, near_miss)
         for i in range(len(plan.dancers)):
-            seg = grid[max(0, k - trail):k + 1]
-            pts = np.array([canvas.px(*p) for p in plan.positions[seg, i]], np.int32)
-            if len(pts) > 1:
-                cv2.polylines(img, [pts], False, colours[i], 2, cv2.LINE_AA)
-        # Pairs on stage closer than the near-miss clearance get an orange link, touching ones red.
-        p = plan.positions[f]
-        gap = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1]) - contact
-        on = plan.onstage[f]
-        for a, b in zip(*np.nonzero(np.triu(gap < near_miss, 1) & on[:, None] & on[None, :]), strict=True):
-            colour = (40, 40, 200) if gap[a, b] < 0 else (40, 140, 245)
-            cv2.line(img, canvas.px(*p[a]), canvas.px(*p[b]), colour, 2, cv2.LINE_AA)
-        for i in range(len(plan.dancers)):
-            x, y = plan.positions[f, i]
-            c = canvas.px(x, y)
-            r = max(2, int(round(plan.radius[i] * scale)))
-            cv2.circle(img, c, r, colours[i], -1, cv2.LINE_AA)
-            cv2.circle(img, c, r, (43, 43, 43), 1, cv2.LINE_AA)
-            v = bearing_to_vector(plan.facing[f, i])
-            side = np.array([-v[1], v[0]])
-            tip = np.array([x, y]) + v * (plan.radius[i] + 0.22)
-            base = np.array([x, y]) + v * (plan.radius[i] - 0.02)
-            tri = np.array([canvas.px(*tip), canvas.px(*(base + side * 0.16)), canvas.px(*(base - side * 0.16))],
-                           np.int32)
-            cv2.fillConvexPoly(img, tri, (43, 43, 43), cv2.LINE_AA)
-            label = plan.dancers[i][:3]
-            (tw, th), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)
-            cv2.putText(img, label, (c[0] - tw // 2, c[1] + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
-                        (255, 255, 255), 1, cv2.LINE_AA)
+            _draw_dancer(img, canvas, plan, f, i, colours[i])
         t = float(plan.times[f])
         running = {int(s) for s in plan.segment[f] if s >= 0}
         caption = (f"{show.title}   {int(t // 60)}:{t % 60:05.2f}   measure {int(m_all[k])} count "
@@ -123,14 +100,60 @@ def frames(show: Show, plan: Plan, scale: float = 60.0, trail_s: float = 1.0,
         yield img
 
 
+def _draw_trails(img: np.ndarray, canvas: StageCanvas, plan: Plan, samples: np.ndarray,
+                 colours: list[tuple[int, int, int]]) -> None:
+    """Every dancer's path over the plan ``samples`` (the last second), in their colour."""
+    import cv2  # lazy: as in frames
+
+    for i in range(len(plan.dancers)):
+        pts = np.array([canvas.px(*p) for p in plan.positions[samples, i]], np.int32)
+        if len(pts) > 1:
+            cv2.polylines(img, [pts], False, colours[i], 2, cv2.LINE_AA)
+
+
+def _draw_tight_pairs(img: np.ndarray, canvas: StageCanvas, plan: Plan, f: int, contact: np.ndarray,
+                      near_miss: float) -> None:
+    """Pairs on stage at sample ``f`` closer than ``near_miss`` m of clearance get an orange link, touching
+    ones (closer than ``contact``, their two radii) red."""
+    import cv2  # lazy: as in frames
+
+    p = plan.positions[f]
+    gap = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1]) - contact
+    on = plan.onstage[f]
+    for a, b in zip(*np.nonzero(np.triu(gap < near_miss, 1) & on[:, None] & on[None, :]), strict=True):
+        colour = (40, 40, 200) if gap[a, b] < 0 else (40, 140, 245)
+        cv2.line(img, canvas.px(*p[a]), canvas.px(*p[b]), colour, 2, cv2.LINE_AA)
+
+
+def _draw_dancer(img: np.ndarray, canvas: StageCanvas, plan: Plan, f: int, i: int,
+                 colour: tuple[int, int, int]) -> None:
+    """Dancer ``i`` at sample ``f``: a circle at true size, the facing triangle and the id's first letters."""
+    import cv2  # lazy: as in frames
+
+    x, y = plan.positions[f, i]
+    c = canvas.px(x, y)
+    r = max(2, int(round(plan.radius[i] * canvas.scale)))
+    cv2.circle(img, c, r, colour, -1, cv2.LINE_AA)
+    cv2.circle(img, c, r, (43, 43, 43), 1, cv2.LINE_AA)
+    v = bearing_to_vector(plan.facing[f, i])
+    side = np.array([-v[1], v[0]])
+    tip = np.array([x, y]) + v * (plan.radius[i] + 0.22)
+    base = np.array([x, y]) + v * (plan.radius[i] - 0.02)
+    tri = np.array([canvas.px(*tip), canvas.px(*(base + side * 0.16)), canvas.px(*(base - side * 0.16))],
+                   np.int32)
+    cv2.fillConvexPoly(img, tri, (43, 43, 43), cv2.LINE_AA)
+    label = plan.dancers[i][:3]
+    (tw, th), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)
+    cv2.putText(img, label, (c[0] - tw // 2, c[1] + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.38,
+                (255, 255, 255), 1, cv2.LINE_AA)
+
+
 def write_video(show: Show, plan: Plan, output: str | Path, scale: float = 60.0,
                 progress: Callable[[int, int], None] | None = None) -> int:
     """Write the animated plan to ``output`` (MP4, the plan's fps); returns the number of frames.
 
     ``progress(frames done, frames)`` is called every 30 frames and at the end.
     """
-    from ..video import Mp4Writer
-
     out = Path(output)
     canvas = StageCanvas(show, scale)
     writer = Mp4Writer(out, plan.fps, (canvas.w, canvas.h))

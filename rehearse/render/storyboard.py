@@ -19,15 +19,20 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..show.model import Segment
+from ..stage.feasibility import in_wings
 from ..stage.formations import bearing_to_vector
 from ..stage.plan import Plan
+from ..stage.trajectories import catmull_rom
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from ..show.document import Show
 
 PAGE = (11.69, 8.27)  # inches: A4 landscape
@@ -89,13 +94,14 @@ def _mmss(t: float) -> str:
 
 
 def _at_times(plan: Plan, t: np.ndarray, i: int) -> np.ndarray:
+    """Positions (T, 2) m of dancer ``i`` at times ``t`` (T,) s, between the plan's samples."""
     return np.stack([np.interp(t, plan.times, plan.positions[:, i, 0]),
                      np.interp(t, plan.times, plan.positions[:, i, 1])], axis=1)
 
 
-def draw_stage(ax: Any, show: Show, labels: bool = True) -> None:
+def draw_stage(ax: Axes, show: Show, labels: bool = True) -> None:
     """The stage from above: floor, 1 m spike grid, centre line, wings, edge labels (metres)."""
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # lazy: as in running_order
 
     st = show.stage
     hw, d = st.width / 2, st.depth
@@ -132,10 +138,10 @@ def draw_stage(ax: Any, show: Show, labels: bool = True) -> None:
         ax.text(0, d + 0.35, "UPSTAGE", ha="center", va="center", fontsize=8, color=MUTED)
 
 
-def draw_dancer(ax: Any, x: float, y: float, facing: float, colour: str, label: str, r: float = 0.35,
+def draw_dancer(ax: Axes, x: float, y: float, facing: float, colour: str, label: str, r: float = 0.35,
                 ghost: bool = False, z: int = 5) -> None:
     """A dancer as a circle of radius ``r`` m with a triangle on its rim pointing the way it faces."""
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.patches import Circle, Polygon  # lazy: as in running_order
 
     if ghost:
         ax.add_patch(Circle((x, y), r, facecolor="none", edgecolor=colour, lw=1.0, ls=(0, (2, 2)), alpha=0.8,
@@ -152,18 +158,21 @@ def draw_dancer(ax: Any, x: float, y: float, facing: float, colour: str, label: 
 
 
 def _text_on(colour: str) -> str:
-    from matplotlib.colors import to_rgb
+    """The text colour readable on ``colour``: ink on light colours, white on dark ones."""
+    from matplotlib.colors import to_rgb  # lazy: as in running_order
 
     r, g, b = to_rgb(colour)
     return INK if 0.299 * r + 0.587 * g + 0.114 * b > 0.6 else "white"
 
 
 def _short(show: Show, i: int) -> str:
+    """Dancer ``i``'s id as it fits in a circle (three characters)."""
     d = show.dancers[i]
     return d.id if len(d.id) <= 3 else d.id[:3]
 
 
 def _segment_word(seg: Segment) -> str:
+    """What a segment does, in words ("transition to 'ring', shortest total travel")."""
     kind = seg.type
     words = TYPE_WORDS.get(kind, kind)
     if kind == "boundary":
@@ -180,9 +189,9 @@ def _segment_word(seg: Segment) -> str:
     return words
 
 
-def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> Any:
+def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> Figure:
     """One storyboard page (a matplotlib Figure) for the segment ``seg``, page ``k`` of ``total``."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: as in running_order
 
     tm = show.music.tempo_map
     first, last = seg.first, seg.last
@@ -198,7 +207,7 @@ def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> An
         colour = show.dancers[i].colour
         p0, p1 = plan.positions[f0, i], plan.positions[f1, i]
         if i in idx and moving:
-            draw_dancer(ax, *p0, plan.facing[f0, i], colour, "", plan.radius[i], ghost=True)
+            draw_dancer(ax, p0[0], p0[1], plan.facing[f0, i], colour, "", plan.radius[i], ghost=True)
             path = plan.positions[f0:f1 + 1, i]
             ax.plot(path[:, 0], path[:, 1], color=colour, lw=2.0, alpha=0.9, zorder=3, solid_capstyle="round")
             for m in range(first, last + 1):
@@ -210,7 +219,7 @@ def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> An
                 if (m - first) % label_every == 0:  # long sections: a number on every other downbeat or so
                     ax.annotate(str(m), pts[0], xytext=(4, 4), textcoords="offset points", fontsize=6, color=INK,
                                 zorder=6)
-        draw_dancer(ax, *p1, plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
+        draw_dancer(ax, p1[0], p1[1], plan.facing[f1, i], colour if i in idx else "#cfcac0", _short(show, i),
                     plan.radius[i])
     _draw_intent(ax, show, seg, plan, f0)
     name = seg.id
@@ -232,11 +241,9 @@ def section_page(show: Show, plan: Plan, k: int, total: int, seg: Segment) -> An
     return fig
 
 
-def _draw_intent(ax: Any, show: Show, seg: Segment, plan: Plan, f0: int) -> None:
+def _draw_intent(ax: Axes, show: Show, seg: Segment, plan: Plan, f0: int) -> None:
     """What the choreographer drew: a sketched path, attractors and repellers, a cross-over axis."""
     if seg.type == "sketch" and seg.path:
-        from ..stage.trajectories import catmull_rom
-
         pts = np.asarray(seg.path, dtype=float).reshape(-1, 2)
         curve = catmull_rom(pts) if seg.spline else pts
         ax.plot(curve[:, 0], curve[:, 1], color=INK, lw=1.2, ls=(0, (5, 3)), alpha=0.7, zorder=2)
@@ -268,13 +275,15 @@ def _draw_intent(ax: Any, show: Show, seg: Segment, plan: Plan, f0: int) -> None
 
 
 def _seg_index(show: Show, seg: Segment) -> int:
+    """The place of ``seg`` among the show's segments (the plan numbers them so)."""
     for i, s in enumerate(show.segments):
         if s is seg:
             return i
     return show.segments.index(seg)
 
 
-def _legend(fig: Any, show: Show, plan: Plan, active: list[int]) -> None:
+def _legend(fig: Figure, show: Show, plan: Plan, active: list[int]) -> None:
+    """The dancers' key beside the stage, the ``active`` ones (indices) in their colours."""
     ax = fig.add_axes((0.79, 0.17, 0.19, 0.72))
     ax.axis("off")
     ax.set_xlim(0, 1)
@@ -292,7 +301,6 @@ def _legend(fig: Any, show: Show, plan: Plan, active: list[int]) -> None:
 
 def marks_of(show: Show, plan: Plan, i: int) -> list[Mark]:
     """The marks dancer ``i`` hits: where they are at the start and at the end of each of their segments."""
-    from ..stage.feasibility import in_wings
 
     ends = sorted({0} | {s.last for k, s in enumerate(show.segments) if (plan.segment[:, i] == k).any()})
     moves = sorted({s.first for k, s in enumerate(show.segments)
@@ -327,6 +335,7 @@ def marks_of(show: Show, plan: Plan, i: int) -> list[Mark]:
 
 
 def _leave_text(mk: Mark) -> str:
+    """When the dancer leaves mark ``mk`` ("m5 ct1", "no stop", or nothing at the end)."""
     if not mk.leave:
         return ""
     if mk.leave[0] == mk.measure and mk.number > 1:
@@ -334,9 +343,9 @@ def _leave_text(mk: Mark) -> str:
     return f"m{mk.leave[0]} ct{mk.leave[1]}"
 
 
-def spike_sheet(show: Show, plan: Plan, i: int) -> Any:
+def spike_sheet(show: Show, plan: Plan, i: int) -> Figure:
     """A dancer's spike sheet (a matplotlib Figure): their marks on the stage and as a table."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: as in running_order
 
     d = show.dancers[i]
     marks = marks_of(show, plan, i)
@@ -388,23 +397,33 @@ def spike_sheet(show: Show, plan: Plan, i: int) -> Any:
 KIND_COLOURS = {"fixed": "#9aa5b1", "boundary": "#4c78a8", "sketch": "#59a14f", "procedural": "#e15759"}
 
 
-def running_order(show: Show, plan: Plan) -> Any:
+def running_order(show: Show, plan: Plan) -> Figure:
     """The cover page (a matplotlib Figure): every section on a measure timeline, one row per group."""
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
+    import matplotlib.pyplot as plt  # lazy: matplotlib costs ~1 s at import; only the pages draw
 
     tm = show.music.tempo_map
     M = tm.measure_count
     segs = sorted(show.segments, key=lambda s: (s.first, s.last))
-    groups: list[str] = []
-    for sg in segs:
-        if sg.group not in groups:
-            groups.append(sg.group)
     fig = plt.figure(figsize=PAGE)
     fig.text(0.04, 0.955, show.title, fontsize=18, weight="bold", color=INK)
     fig.text(0.04, 0.915, f"Group motion running order  ·  {len(show.dancers)} dancers  ·  {M} measures "
              f"({_mmss(float(tm.measure_start_s(M + 1)) - float(tm.measure_start_s(1)))})  ·  stage "
              f"{show.stage.width:g} x {show.stage.depth:g} m", fontsize=10, color=MUTED)
+    h = _section_timeline(fig, segs, M)
+    top = 0.86 - h - 0.12
+    _section_table(fig.add_axes((0.04, 0.04, 0.92, top - 0.04)), show, plan, segs)
+    return fig
+
+
+def _section_timeline(fig: Figure, segs: list[Segment], M: int) -> float:
+    """The sections as numbered bars over ``M`` measures, one row per group, with the legend of the kinds of
+    segment; returns the height of the timeline (fraction of the page)."""
+    from matplotlib.patches import Patch  # lazy: as in running_order
+
+    groups: list[str] = []
+    for sg in segs:
+        if sg.group not in groups:
+            groups.append(sg.group)
     h = min(0.3, 0.05 * len(groups) + 0.03)
     ax = fig.add_axes((0.1, 0.86 - h, 0.86, h))
     for k, sg in enumerate(segs, start=1):
@@ -425,14 +444,19 @@ def running_order(show: Show, plan: Plan) -> Any:
         ax.spines[sp].set_visible(False)
     ax.legend(handles=[Patch(color=c, label=TYPE_WORDS[k]) for k, c in KIND_COLOURS.items()], fontsize=7,
               loc="upper left", bbox_to_anchor=(0.0, -0.45 / max(h / 0.08, 1.0)), ncol=4, frameon=False)
-    top = 0.86 - h - 0.12
-    tab = fig.add_axes((0.04, 0.04, 0.92, top - 0.04))
+    return h
+
+
+def _section_table(tab: Axes, show: Show, plan: Plan, segs: list[Segment]) -> None:
+    """The running order as a table on ``tab``: each section's page, measures, time, what it is and its
+    warnings, then which pages are the spike sheets."""
+    tm = show.music.tempo_map
     tab.axis("off")
     tab.set_xlim(0, 1)
     tab.set_ylim(0, 1)
     heads = [(0.0, "#"), (0.03, "page"), (0.08, "section"), (0.25, "measures"), (0.34, "time"), (0.45, "what")]
-    for x, h in heads:
-        tab.text(x, 0.98, h, fontsize=8.5, weight="bold", color=INK, va="top")
+    for x, head in heads:
+        tab.text(x, 0.98, head, fontsize=8.5, weight="bold", color=INK, va="top")
     row = min(0.06, 0.9 / max(len(segs), 1))
     for k, sg in enumerate(segs, start=1):
         y = 0.92 - k * row + row
@@ -448,7 +472,6 @@ def running_order(show: Show, plan: Plan) -> Any:
              f"pages {first}–{first + len(show.dancers) - 1}: a spike sheet for each dancer "
              f"({', '.join(d.name for d in show.dancers[:6])}{' ...' if len(show.dancers) > 6 else ''})",
              fontsize=8, color=MUTED, va="top")
-    return fig
 
 
 def render(show: Show, plan: Plan, output: str | Path, png: bool = False, dpi: int = 110,
@@ -459,7 +482,7 @@ def render(show: Show, plan: Plan, output: str | Path, png: bool = False, dpi: i
     ``png``); ending in ``.png`` gives only the PNG pages ``<stem>-NN.png``.  ``progress(pages
     done, pages)`` is called after each page.
     """
-    import matplotlib
+    import matplotlib  # lazy: as in running_order
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

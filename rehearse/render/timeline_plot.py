@@ -11,7 +11,7 @@ from ..music.timeline import TempoMap
 
 def plot_timeline(tm: TempoMap, path: str | os.PathLike, title: str | None = None) -> None:
     """Draw ``tm`` to ``path`` (format from the suffix): tempo over time, bar lines, meters, markers."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib costs ~1 s at import; only the plot draws
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
