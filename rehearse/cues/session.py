@@ -17,6 +17,7 @@ from typing import Any, TextIO
 
 from rehearse.drivers import BindError
 
+from ..clock import Clock
 from ..files import os_error_line, replacing
 from ..show.cues import CueError, CueList
 from ..show.document import Show
@@ -110,7 +111,7 @@ def run_cue_list(show: Show, settings: RunSettings, console: TextIO | None = Non
         _close(run, settings, console)
 
 
-def _open(show: Show, cues: CueList, clock: Any, outputs: Outputs, settings: RunSettings) -> _Run:
+def _open(show: Show, cues: CueList, clock: Clock, outputs: Outputs, settings: RunSettings) -> _Run:
     """The player with its control listener and tracking source, not started (closed again on failure)."""
     follow = follow_spots(show, settings)
     player = Player(cues, show.music.tempo_map, clock, outputs,
