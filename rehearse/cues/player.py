@@ -195,6 +195,7 @@ class Player:
                 self.playhead = max(self.playhead, i + 1)
         if run_clock:
             self.clock.start()
+            self._on_course(time.monotonic())
         gc.freeze()  # what exists now is long-lived: keep it out of collections that would pause the cue thread
         self._event("start", song_s=song_s, clock=self.clock.name)
         self._thread.start()
@@ -249,6 +250,7 @@ class Player:
         with self._lock:
             if not self.clock.running:
                 self.clock.start()
+                self._on_course(time.monotonic())
             if self.playhead >= len(self.cues):
                 self._event("go_refused", source=source, reason="end of the cue list")
                 return None
@@ -586,6 +588,14 @@ class Player:
                     w = self.clock.wall_at(s)
                     due.append((w if w is not None else now, i, "clock", 0.0))
         return sorted(due)
+
+    def _on_course(self, now: float) -> None:
+        """The player itself set the clock running: the song from here on is played, not located.  A
+        scheduler that first looks at the clock late (a busy machine) then fires the cues it passed, late,
+        instead of taking the start for a locate that left them behind."""
+        song = self.clock.now(now)
+        if song is not None:
+            self._last_song, self._last_wall = song, now
 
     def _follow_jumps(self, song: float, now: float) -> None:
         """Chase a clock that jumps: a locate forward skips the clock cues left behind (more than

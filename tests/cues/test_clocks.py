@@ -161,6 +161,23 @@ def test_a_clock_jumping_back_rearms_and_forward_skips():
     assert "5" in skipped and "6" in skipped
 
 
+
+def test_a_scheduler_that_first_looks_late_fires_the_cues_the_music_passed():
+    """A busy machine can keep the cue thread from the clock for a moment after GO: the music from the
+    start was played, not located past, so its cues fire (late, and logged so), none is skipped."""
+    p = Player(beat_cues(4), TM, InternalClock(), parse_outputs(["dmx=sim"]), min_go_interval_s=0)
+    with p._lock:  # the scheduler's first look waits for this: 0.3 s of song (cues at 0 and 0.25 s) pass
+        p.start()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.3:
+            time.sleep(0.01)
+    try:
+        wait_for(lambda: len(p.log) >= 4, 5, "cues 1-4 (0 .. 0.75 s)")
+    finally:
+        p.close()
+    assert [r.number for r in p.log] == ["1", "2", "3", "4"]
+    assert not [n for e in p.events if e["event"] == "locate" for n in e["skipped"]]
+
 # -- the recording as the clock: `rehearse cues run SHOW --clock audio-silent[:SONG]` -----------------------
 
 
