@@ -244,10 +244,12 @@ def test_terminal_screen_keys(tmp_path):
         os.execv(sys.executable, [sys.executable, "-m", "rehearse", "cues", "run", str(path), "--log", str(log)])
     screen = b""
 
-    def pump(seconds: float) -> None:
+    def pump_until(done, what: str, timeout: float = 30.0) -> None:
+        """Read the screen until ``done()`` (a busy machine starts the run in seconds, not a fixed wait)."""
         nonlocal screen
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        end = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < end, f"no {what} on the screen after {timeout} s: {screen[-400:]!r}"
             r, _, _ = select.select([fd], [], [], 0.05)
             if r:
                 try:
@@ -255,20 +257,28 @@ def test_terminal_screen_keys(tmp_path):
                 except OSError:
                     return
 
+    def fired() -> bool:
+        return log.exists() and '"event": "fire"' in log.read_text()
+
+    status = -1
     try:
-        pump(2.0)
-        assert b"STANDBY" in screen
+        pump_until(lambda: b"STANDBY" in screen, "STANDBY line")
         os.write(fd, b" ")
-        pump(0.5)
+        pump_until(fired, "cue 1 fired (in the log)")
         os.write(fd, b"b")  # back: cue 1 on standby again, nothing re-fired
-        pump(0.5)
-        assert b"standby 1 (GO fires it)" in screen
+        pump_until(lambda: b"standby 1 (GO fires it)" in screen, "back message")
         os.write(fd, b"\x1b")
-        pump(0.5)
-        assert b"BLACKOUT" in screen
+        pump_until(lambda: b"BLACKOUT" in screen, "BLACKOUT")
         os.write(fd, b"qq")
-        pump(1.0)
-        _, status = os.waitpid(pid, 0)
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            pump_until(lambda: True, "")
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the screen did not quit within 30 s of q q")
     finally:
         try:
             os.kill(pid, 9)
