@@ -14,10 +14,21 @@ errors as one line on stderr with exit status 2; progress only on a terminal
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
+import os
 import sys
 import time
-from collections.abc import Iterator
+import traceback
+from collections.abc import Callable, Iterator
+
+from . import __version__
+from .commands.streams import check_paths
+from .console import add_verbosity_arguments, log, logging_session
+from .errors import RehearseError
+from .files import os_error_line
+
+RunFunction = Callable[[argparse.Namespace], int | None]  # a command's run(args): its exit code (None: 0)
 
 # name -> (module, one line of help).  Keep the lines short: `rehearse --help` shows them.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -56,8 +67,6 @@ examples:
 
 
 def _top_parser() -> argparse.ArgumentParser:
-    from .console import add_verbosity_arguments
-
     width = max(len(n) for n in COMMANDS)
     listing = "\n".join(f"  {name:<{width}}  {help_}" for name, (_, help_) in COMMANDS.items())
     parser = argparse.ArgumentParser(
@@ -75,10 +84,11 @@ def _top_parser() -> argparse.ArgumentParser:
 
 def json_contract(doc: str | None) -> str | None:
     """The "JSON contract(s) ..." paragraph of a command's documentation, if it has one."""
-    start = (doc or "").find("JSON contract")
+    text = doc or ""
+    start = text.find("JSON contract")
     if start < 0:
         return None
-    lines = doc[start:].splitlines()
+    lines = text[start:].splitlines()
     end = next((i for i in range(1, len(lines)) if not lines[i].strip() and
                 (i + 1 == len(lines) or not lines[i + 1][:1].isspace())), len(lines))
     return "\n".join(lines[:end]).rstrip()
@@ -91,25 +101,22 @@ def _has_json(parser: argparse.ArgumentParser) -> bool:
 def _finish(parser: argparse.ArgumentParser, doc: str | None = None) -> None:
     """Give every sub-command parser below ``parser`` -v/-q, a description, the raw layout and, when it
     has --json, the JSON contract from the command's documentation ``doc`` as its epilog."""
-    from .console import add_verbosity_arguments
-
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             helps = {a.dest: a.help for a in action._choices_actions}
             for name, sub in action.choices.items():
                 sub.formatter_class = argparse.RawDescriptionHelpFormatter
-                if not sub.description and helps.get(name):
-                    sub.description = helps[name][0].upper() + helps[name][1:] + "."
+                line = helps.get(name)
+                if not sub.description and line:
+                    sub.description = line[0].upper() + line[1:] + "."
                 if not sub.epilog and _has_json(sub):
                     sub.epilog = json_contract(doc)
                 add_verbosity_arguments(sub, inherited=True)
                 _finish(sub, doc)
 
 
-def command_parser(name: str, verb: str | None = None) -> tuple[argparse.ArgumentParser, object]:
+def command_parser(name: str, verb: str | None = None) -> tuple[argparse.ArgumentParser, RunFunction]:
     """The argument parser of one command (or of its ``verb``, `track calibrate`), and its run function."""
-    from .console import add_verbosity_arguments
-
     module_name, help_ = COMMANDS[name]
     module = importlib.import_module(module_name)
     verbs = getattr(module, "VERBS", {})
@@ -175,16 +182,12 @@ def main(argv: list[str] | None = None) -> int:
     top = _top_parser()
     ns = top.parse_args(argv[: at + 1])
     if ns.version:
-        from . import __version__
-
         print(f"rehearse {__version__}")
         return 0
     if ns.command is None:
         top.print_help()
         return 0
     if ns.command not in COMMANDS:
-        import difflib
-
         near = difflib.get_close_matches(ns.command, COMMANDS, n=3)
         hint = f" (did you mean {', '.join(near)}?)" if near else ""
         print(f"rehearse: unknown command {ns.command!r}{hint}; run `rehearse --help` for the list", file=sys.stderr)
@@ -195,46 +198,40 @@ def main(argv: list[str] | None = None) -> int:
     parser, run = command_parser(ns.command, verb)
     args = parser.parse_args(rest[1:] if verb else rest)
     name = f"{ns.command} {verb}" if verb else ns.command
-    from .console import logging_session
-    from .errors import RehearseError
-
     verbose = ns.verbose + getattr(args, "verbose", 0)
     quiet = ns.quiet + getattr(args, "quiet", 0)
     with logging_session(name, verbose, quiet):
-        t0 = time.perf_counter()
-        try:
-            from .commands.streams import check_paths
+        return _run_command(name, parser, run, args, traceback_too=verbose > quiet)
 
-            check_paths(parser, args)  # `-` for a FOLDER, an output that is a folder...: one line, before any work
-            code = int(run(args) or 0)
-        except RehearseError as exc:
-            print(f"rehearse {name}: error: {exc}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print(f"rehearse {name}: interrupted", file=sys.stderr)
-            return 130
-        except BrokenPipeError:  # `rehearse ... | head`: the reader has what it wanted
-            _quiet_stdout()
-            return 0
-        except OSError as exc:  # a file that cannot be written, a device gone: one line, not a traceback
-            from .files import os_error_line
 
-            print(f"rehearse {name}: error: {os_error_line(exc)}", file=sys.stderr)
-            if verbose > quiet:
-                import traceback
-
-                traceback.print_exc()
-            return 2
-        from .console import log
-
-        log.debug(f"finished in {time.perf_counter() - t0:.2f} s with status {code}")
-        return code
+def _run_command(name: str, parser: argparse.ArgumentParser, run: RunFunction, args: argparse.Namespace,
+                 traceback_too: bool) -> int:
+    """Run command ``name``'s ``run(args)``; its exit code, or the code of the error it ended with, said in one
+    line on stderr (``traceback_too``: an OSError's traceback as well, for -v)."""
+    t0 = time.perf_counter()
+    try:
+        check_paths(parser, args)  # `-` for a FOLDER, an output that is a folder...: one line, before any work
+        code = int(run(args) or 0)
+    except RehearseError as exc:
+        print(f"rehearse {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rehearse {name}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `rehearse ... | head`: the reader has what it wanted
+        _quiet_stdout()
+        return 0
+    except OSError as exc:  # a file that cannot be written, a device gone: one line, not a traceback
+        print(f"rehearse {name}: error: {os_error_line(exc)}", file=sys.stderr)
+        if traceback_too:
+            traceback.print_exc()
+        return 2
+    log.debug(f"finished in {time.perf_counter() - t0:.2f} s with status {code}")
+    return code
 
 
 def _quiet_stdout() -> None:
     """After a broken pipe, point stdout at /dev/null so the interpreter's final flush does not complain."""
-    import os
-
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

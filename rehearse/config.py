@@ -22,6 +22,7 @@ from typing import Any
 
 from .errors import RehearseError
 from .files import read_text
+from .show.document import Stage
 from .tomltext import parse_toml
 
 
@@ -113,8 +114,6 @@ class Config:
 
     def stage(self):
         """The configured stage (a :class:`rehearse.show.document.Stage`)."""
-        from .show.document import Stage
-
         s = self.data["stage"]
         if s["width"] <= 0 or s["depth"] <= 0:
             raise ConfigError(f"{self.sources[-1]}: stage width and depth must be positive metres")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -193,8 +194,6 @@ def _put_in_place(tmp: Path, path: Path, keep_backup: bool) -> None:
                 tmp_bak.unlink()
             os.link(path, tmp_bak)
         except OSError:
-            import shutil
-
             shutil.copy2(path, tmp_bak)
         os.replace(tmp_bak, bak)
     os.replace(tmp, path)
@@ -215,8 +214,6 @@ def staging(folder: str | os.PathLike) -> Iterator[Path]:
     removed with everything in it otherwise, so a full disk or a crash never leaves half a set beside an
     older run's other half.  An OS error becomes :class:`OutputError` naming the file or ``folder``.
     """
-    import shutil
-
     folder = output_folder(folder)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name or 'out'}.", suffix=".tmp", dir=folder))

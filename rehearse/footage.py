@@ -28,6 +28,7 @@ import json
 import math
 import os
 import queue
+import shutil
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -36,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from rehearse.drivers.camera import Camera, CameraError
 
 from .errors import RehearseError
 
@@ -80,7 +83,7 @@ class FootageWriter:
 
     def __init__(self, folder: Path, fps: float, size: tuple[int, int], *, clock: str = "take",
                  latency_s: float = 0.0, segment_s: float = 1.0) -> None:
-        import cv2
+        import cv2  # lazy: cv2 costs ~0.3-0.6 s at import (here, in frame() and in read_footage)
 
         if not (fps > 0 and math.isfinite(fps)):
             raise FootageError(f"{folder}: footage needs a frame rate above 0 (got {fps})")
@@ -383,8 +386,6 @@ def link_footage(footage: Footage, start_s: float, end_s: float, folder: Path, *
     hard-linked (copied where links cannot be made).  A segment may hold frames beyond the span: ``frames.tsv``
     names only the span's, so they are not the new footage's.  Instant, and lossless.
     """
-    import shutil
-
     meta = read_meta(footage.folder)
     i0 = int(np.searchsorted(footage.times_s, start_s, side="left"))
     i1 = int(np.searchsorted(footage.times_s, end_s, side="left"))
@@ -498,8 +499,6 @@ class CameraRecording:
     def start(self) -> None:
         """Open the camera (raising :class:`FootageError` naming it if it cannot) and start both threads."""
         if self.camera is None:
-            from .drivers.camera import Camera, CameraError
-
             try:
                 self.camera = Camera(self.source, fps=self.fps)
             except CameraError as exc:

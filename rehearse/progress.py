@@ -21,11 +21,14 @@ whose log should still show that it is alive (a long tracking run).
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sized
 from contextlib import contextmanager
 from typing import TypeVar
+
+from tqdm import tqdm
 
 from . import console
 
@@ -44,8 +47,6 @@ def on_terminal() -> bool:
 
 def _columns() -> int:
     """Columns of the terminal stderr is on (0 when it does not say)."""
-    import os
-
     try:
         return os.get_terminal_size(sys.stderr.fileno()).columns
     except (OSError, ValueError, AttributeError):
@@ -63,8 +64,6 @@ class Progress:
         self._plain_every_s = plain_every_s
         self._last_plain = time.monotonic()
         if on_terminal():
-            from tqdm import tqdm
-
             # a terminal that reports no size (a bare pty) would get no bar at all: assume 80 columns there
             sized = _columns() > 0
             self._bar = tqdm(total=total, desc=what, unit=f" {unit}" if unit else "it", file=sys.stderr,

@@ -21,7 +21,7 @@ class Mp4Writer:
     """Writes ``path`` (MP4, mp4v) at ``fps`` frames per second, ``size`` = (width, height) pixels."""
 
     def __init__(self, path: str | os.PathLike, fps: float, size: tuple[int, int]) -> None:
-        import cv2
+        import cv2  # lazy: cv2 costs ~0.3-0.6 s at import
 
         self._cv2 = cv2
         self.path = Path(path)
