@@ -25,9 +25,18 @@ import argparse
 import contextlib
 import json
 import logging
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from ..errors import RehearseError
+from ..music.audio import mux_audio, recording_for
+from ..music.song import MIDI_SUFFIXES
+from ..progress import progress
+from ..render.plan_video import write_video
+from ..show.document import Show
+from ..stage.plan import Plan, evaluate
+from .plan import limits_from_config
 from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, readable, writable, writes
 
 log = logging.getLogger(__name__)
@@ -44,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print what was written as JSON (contract above)")
 
 
-def write_preview(show, plan, output: str | Path, scale: float = 60.0, audio: str | Path | None = None,
+def write_preview(show: Show, plan: Plan, output: str | Path, scale: float = 60.0, audio: str | Path | None = None,
                   progress: Callable[[int, int], None] | None = None) -> tuple[str, int]:
     """Write the plan video (MP4) to ``output``, with ``audio`` (a recording or a MIDI file) muxed in.
 
@@ -52,12 +61,6 @@ def write_preview(show, plan, output: str | Path, scale: float = 60.0, audio: st
     follows the video.  Raises AudioError (one line) for an audio file that cannot be read
     or rendered, before any video is written.
     """
-    import tempfile
-
-    from ..music.audio import mux_audio, recording_for
-    from ..music.song import MIDI_SUFFIXES
-    from ..render.plan_video import write_video
-
     out = Path(output)
     if audio is None:
         n = write_video(show, plan, out, scale, progress)
@@ -74,11 +77,6 @@ def write_preview(show, plan, output: str | Path, scale: float = 60.0, audio: st
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RehearseError
-    from ..progress import progress
-    from ..stage.plan import evaluate
-    from .plan import limits_from_config
-
     to_stdout = is_stdio(args.output)
     if not to_stdout and not args.output.lower().endswith(".mp4"):
         raise RehearseError(f"{args.output}: the preview is written as .mp4")

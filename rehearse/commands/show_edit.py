@@ -14,7 +14,17 @@ import os
 from pathlib import Path
 
 from ..errors import RehearseError
-from .streams import is_stdio, only_one_stdin, read_text_arg, writes
+from ..music.edits import EditMap, apply_edits_mapped
+from ..music.song import load_song_map
+from ..music.timeline import TempoMap
+from ..progress import progress
+from ..show.document import Show, dumps_show, save_show, validate
+from ..show.versions import MeasureMap, diff_shows
+from ..stage.refit import refit
+from ..stage.retime import retime, retime_to_song
+from ..stage.venue import load_venue, venue_from_size, venue_from_text
+from .plan import limits_from_config
+from .streams import is_stdio, load_show_arg, only_one_stdin, read_text_arg, write_bytes, writes
 
 log = logging.getLogger(__name__)
 
@@ -162,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_output(args: argparse.Namespace) -> None:
+    """Refuse to replace a file without --force, and -o - with --json (both want stdout)."""
     if not is_stdio(args.output) and Path(args.output).exists() and not args.force:
         out = Path(args.output)
         raise RehearseError(f"{out} exists; pass --force to replace it (the old file is kept as {out.name}.bak)")
@@ -169,11 +180,8 @@ def _check_output(args: argparse.Namespace) -> None:
         raise RehearseError("-o - and --json both want stdout: write the show to a file, or leave out --json")
 
 
-def write_show(show, output: str) -> None:
+def write_show(show: Show, output: str) -> None:
     """Write ``show`` to ``output`` (a file, atomically with a .bak, or ``-`` for stdout), validated first."""
-    from ..show.document import dumps_show, save_show, validate
-    from .streams import write_bytes
-
     if is_stdio(output):
         text = dumps_show(show)
         validate(json.loads(text), "<stdout>")
@@ -183,6 +191,7 @@ def write_show(show, output: str) -> None:
 
 
 def _edits(args: argparse.Namespace) -> list[str]:
+    """The --edit texts and the lines of --edits FILE (blank lines and # comments left out)."""
     edits = list(args.edit)
     if args.edits:
         text, _ = read_text_arg(args.edits, "text")
@@ -191,18 +200,13 @@ def _edits(args: argparse.Namespace) -> list[str]:
 
 
 def _song_rel(song: str, output: str) -> str:
+    """The song's path as the show at ``output`` names it: relative to the show's folder."""
     base = Path.cwd() if is_stdio(output) else Path(output).resolve().parent
     return os.path.relpath(Path(song).resolve(), base)
 
 
 def _retime(args: argparse.Namespace) -> int:
-    from ..music.edits import apply_edits_mapped
-    from ..music.song import load_song_map
-    from ..progress import progress
-    from ..stage.retime import retime, retime_to_song
-    from .plan import limits_from_config
-    from .streams import load_show_arg
-
+    """`show retime`: the show moved onto --song or through --edit, written to -o, and what changed."""
     _check_output(args)
     edits = _edits(args)
     if not args.song and not edits:
@@ -239,14 +243,10 @@ def _retime(args: argparse.Namespace) -> int:
     return 0
 
 
-def retime_show_file(show_path: str, output: str, new_map, emap, notes: list[str], song_output: str,
-                     fps: float = 30.0) -> None:
+def retime_show_file(show_path: str, output: str, new_map: TempoMap, emap: EditMap, notes: list[str],
+                     song_output: str, fps: float = 30.0) -> None:
     """`timeline edit --show`: move the show at ``show_path`` onto the edited song ``new_map`` through ``emap``
     and write it to ``output`` (the report with the messages); the show then names ``song_output``."""
-    from ..progress import progress
-    from ..stage.retime import retime
-    from .streams import load_show_arg
-
     show = load_show_arg(show_path)
     if show.music.tempo_map.measure_count != emap.old_count:
         raise RehearseError(f"--show {show_path}: its song has {show.music.tempo_map.measure_count} measures, the "
@@ -262,10 +262,8 @@ def retime_show_file(show_path: str, output: str, new_map, emap, notes: list[str
     log.info(f"wrote {'stdout' if is_stdio(output) else output}: the show on the edited song")
 
 
-def _diff_lines(old, new, emap=None) -> list[str]:
+def _diff_lines(old: Show, new: Show, emap: EditMap | None = None) -> list[str]:
     """What changed per dancer, as `rehearse show diff` says it (measures matched through ``emap``)."""
-    from ..show.versions import MeasureMap, diff_shows
-
     mm = MeasureMap.from_edit_map(emap) if emap is not None else None
     d = diff_shows(old, new, measure_map=mm)
     return ["", "what changed (rehearse show diff):"] + [f"  {x}" for x in d.lines()]
@@ -281,12 +279,7 @@ def _say(lines: list[str], output: str) -> None:
 
 
 def _refit(args: argparse.Namespace) -> int:
-    from ..progress import progress
-    from ..stage.refit import refit
-    from ..stage.venue import load_venue, venue_from_size, venue_from_text
-    from .plan import limits_from_config
-    from .streams import load_show_arg
-
+    """`show refit`: the show fitted to --venue or --stage, written to -o; 1 when some mark could not be kept."""
     _check_output(args)
     if args.venue and is_stdio(args.venue):
         text, name = read_text_arg(args.venue, "TOML")
@@ -310,11 +303,9 @@ def _refit(args: argparse.Namespace) -> int:
     return 0 if report.kept else 1
 
 
-def _dancer_totals(old, new) -> list[str]:
+def _dancer_totals(old: Show, new: Show) -> list[str]:
     """Per dancer, how many measure-end marks `show diff` finds moved and the largest move (on a smaller stage
     every mark moves, so the count and the largest say more than the list `show diff` prints)."""
-    from ..show.versions import diff_shows
-
     d = diff_shows(old, new)
     out = []
     for k, dd in d.dancers.items():

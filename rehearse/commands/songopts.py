@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from ..music.song import load_song_map
 from ..music.timeline import TempoMap, TimelineError, parse_grouping, parse_meter
+from .streams import readable
 
 
 def add_tempo_arguments(parser: argparse.ArgumentParser, song_flag: bool = True, song_stdin: str = "") -> None:
@@ -32,9 +34,6 @@ def tempo_map_from_args(args: argparse.Namespace, song: str | None = None) -> Te
     if song and args.bpm is not None:
         raise TimelineError("give either a song or --bpm, not both")
     if song:
-        from ..music.song import load_song_map
-        from .streams import readable
-
         # `-`: a copy of stdin named for what its bytes are (MThd: .mid, RIFF WAVE: .wav ...), text: a tempo file
         with readable(song, default=".toml") as path:
             return load_song_map(path, meter, grouping)

@@ -27,7 +27,13 @@ import logging
 from collections.abc import Iterator
 from pathlib import Path
 
-from .streams import is_stdio, load_show_arg, only_one_stdout, writable, writes
+from ..errors import RehearseError
+from ..files import output_file, staging
+from ..progress import progress
+from ..render.storyboard import render
+from ..stage.plan import evaluate
+from .plan import limits_from_config
+from .streams import is_stdio, load_show_arg, only_one_stdin, only_one_stdout, writable, writes
 
 log = logging.getLogger(__name__)
 
@@ -43,20 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RehearseError
-    from ..progress import progress
-    from ..render.storyboard import render
-    from ..stage.plan import evaluate
-    from .plan import limits_from_config
-
     to_stdout = is_stdio(args.output)
     if not to_stdout and not args.output.lower().endswith((".pdf", ".png")):
         raise RehearseError(f"{args.output}: the storyboard is written as .pdf or .png")
     if to_stdout and args.png:
         raise RehearseError("-o - writes the PDF to stdout; --png pages need a file name (-o board.pdf --png)")
     only_one_stdout(**{"-o -": to_stdout, "--json": args.json})
-    from .streams import only_one_stdin
-
     only_one_stdin(SHOW=args.show, **{"--config": args.config})
     show = load_show_arg(args.show)
     name = "<stdin>" if is_stdio(args.show) else args.show
@@ -90,8 +88,6 @@ def _pages_into(output: str) -> Iterator[str]:
         with writable(output, ".pdf") as out:
             yield out
         return
-    from ..files import output_file, staging
-
     target = output_file(output)
     with staging(target.parent) as tmp:  # every page, or none: a full disk leaves no half board
         yield str(tmp / target.name)

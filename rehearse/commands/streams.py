@@ -27,6 +27,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import RehearseError
+from ..files import OutputError, output_file, output_folder, replacing, write_atomic
+
+TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
+if TYPE_CHECKING:
+    from ..config import Config
+    from ..show.document import Show
 
 STDIO = "-"
 STDIN_NAME, STDOUT_NAME = "<stdin>", "<stdout>"
@@ -134,8 +140,6 @@ def check_paths(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
 
     Nothing is created here; the writers create missing folders.
     """
-    from ..files import OutputError, output_file, output_folder
-
     for action, value in _named_paths(parser, args):
         name = max(action.option_strings, key=len, default=action.metavar or action.dest)
         try:
@@ -196,8 +200,6 @@ def write_bytes(path: str, data: bytes, keep_backup: bool = False) -> None:
             stream.write(data)
             stream.flush()
         return
-    from ..files import write_atomic
-
     write_atomic(path, data, keep_backup=keep_backup)
 
 
@@ -210,10 +212,8 @@ def writable(path: str, suffix: str) -> Iterator[str]:
     its folder is created, a folder at ``path`` is refused, and an error leaves nothing behind.
     """
     if not is_stdio(path):
-        from ..files import replacing
-
-        with replacing(path, suffix) as tmp:
-            yield str(tmp)
+        with replacing(path, suffix) as named:
+            yield str(named)
         return
     tmp = tempfile.mkdtemp(prefix="rehearse-stdout-")
     try:
@@ -226,18 +226,22 @@ def writable(path: str, suffix: str) -> Iterator[str]:
 
 
 
-def load_config_arg(path: str | None):
+def load_config_arg(path: str | None) -> Config:
     """:func:`rehearse.config.load_config` of a --config option, where ``-`` reads the TOML from stdin."""
+    # lazy: `rehearse --help` imports this module (cli checks paths with it) and must not load NumPy, which the
+    # configuration brings with the show model's Stage
     from ..config import config_from_text, load_config
 
-    if not is_stdio(path):
+    if path is None or not is_stdio(path):
         return load_config(path)
     text, name = read_text_arg(path, "TOML")
     return config_from_text(text, name)
 
 
-def load_show_arg(path: str):
+def load_show_arg(path: str) -> Show:
     """The show named by a command's argument: a file, or ``-`` for a show document on stdin."""
+    # lazy: `rehearse --help` imports this module (cli checks paths with it) and must not load NumPy, which
+    # the show model brings (0.2 s CPU)
     from ..show.document import MAX_SHOW_BYTES, load_show, loads_show
 
     if not is_stdio(path):
