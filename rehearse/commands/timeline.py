@@ -278,21 +278,25 @@ def run_edit(args: argparse.Namespace) -> int:
     if check != new:  # the promise to the musician: the file is exactly the edited timeline
         raise RehearseError("internal: the written conductor track does not read back to the edited timeline")
     write_bytes(args.output, data)
-    name = "the song" if not args.song or is_stdio(args.song) else Path(args.song).name
-    text = change_list(tm, new, notes, name)
+    _write_change_list(args, change_list(tm, new, notes, "the song" if not args.song or is_stdio(args.song)
+                                         else Path(args.song).name))
+    if args.show:
+        retime_show_file(args.show, args.show_out or args.show, new, emap, notes, args.output)
+    return 0
+
+
+def _write_change_list(args: argparse.Namespace, text: str) -> None:
+    """The musician's change list into --changes, else printed (with the messages when stdout holds the MIDI)."""
     wrote = "stdout" if is_stdio(args.output) else args.output
     if args.changes:
         write_bytes(args.changes, text.encode("utf-8"))
         log.info(f"wrote {wrote} and {'stdout' if is_stdio(args.changes) else args.changes}")
+        return
+    if is_stdio(args.output):  # stdout holds the MIDI: the change list goes with the messages
+        log.info(text)
     else:
-        if is_stdio(args.output):  # stdout holds the MIDI: the change list goes with the messages
-            log.info(text)
-        else:
-            print(text)
-        log.info(f"wrote {wrote}")
-    if args.show:
-        retime_show_file(args.show, args.show_out or args.show, new, emap, notes, args.output)
-    return 0
+        print(text)
+    log.info(f"wrote {wrote}")
 
 
 VERBS = {
