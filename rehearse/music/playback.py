@@ -23,7 +23,9 @@ file (a MIDI song is rendered with fluidsynth first).
 
 from __future__ import annotations
 
+import contextlib
 import os
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RehearseError
-from .audio import Audio
+from .audio import Audio, load_audio, recording_for
 
 PLAYBACK_SR = 44_100  # Hz: what every output device takes
 
@@ -104,7 +106,7 @@ class PlaybackPosition:
 def output_available() -> bool:
     """True when PortAudio loads and there is a default output device."""
     try:
-        import sounddevice as sd
+        import sounddevice as sd  # lazy: it raises OSError at import on a machine without PortAudio
 
         sd.query_devices(kind="output")
         return True
@@ -297,11 +299,6 @@ def recording_clock(song: str | os.PathLike, silent: bool = False, device: int |
     A MIDI song is rendered to a WAV in ``work_dir`` first (by default a temporary folder, removed once the
     rendering is loaded: the clock plays from memory).
     """
-    import contextlib
-    import tempfile
-
-    from .audio import load_audio, recording_for
-
     folder = tempfile.TemporaryDirectory(prefix="rehearse-render-") if work_dir is None else None
     with folder or contextlib.nullcontext():
         wav = recording_for(song, folder.name if folder else work_dir)
