@@ -209,8 +209,11 @@ class BeatAnalysis:
         partner = pair_partner(best, self.all_readings or self.readings)
         if pf < 1.0 and partner is not None and not self.pinned:
             # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
-            # (the softmax gave it next to nothing: the rest of the evidence is the same for both)
-            nxt, nxt_conf = partner, max(partner.probability * scale, conf / pf * (1.0 - pf))
+            # (the softmax gave it next to nothing: the rest of the evidence is the same for both); it is named
+            # next when that makes it likelier than the softmax's runner-up (a 3/4 read as 12/8 keeps its 3/4)
+            partner_conf = max(partner.probability * scale, conf / pf * (1.0 - pf))
+            if partner is nxt or partner_conf > nxt_conf:
+                nxt, nxt_conf = partner, partner_conf
         alt = nxt or best
         fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
                f"--downbeat {alt.downbeat_s:.3f}")
