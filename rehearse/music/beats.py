@@ -42,8 +42,10 @@ The pipeline, and who does what:
    runner-up (``SongReading``), and below LOW_CONFIDENCE a warning names the ``timeline fix`` command.
    A measure of two alike halves (4/4 or 2/4, 12/8 or 6/8) is told by ``halves_contrast``: how steadily
    its downbeat stands out from its middle (the bass played harder, the chords' change, the accent).
-   The confidence also takes off what the softmax cannot see (``reading_doubt``): a contrast too close
-   to call, eighths put in that were never tracked, the other subdivision's onsets, a jumping tracker.
+   The confidence also takes off what the softmax cannot see (``reading_doubt``): a contrast that does
+   not speak for the chosen one of the pair (a 4/4 whose halves sound alike is a coin flip with 2/4, which
+   is then named next), eighths put in that were never tracked, the other subdivision's onsets, a
+   jumping tracker.
    The weights come from the tuning half of bench/meter_corpus.py; its held-out half is the check.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
