@@ -53,6 +53,7 @@ def test_a_wrong_meter_or_tempo_level_comes_with_the_warning_that_names_the_fix(
     pulse, _, meter = truth_of(mid, SECONDS)
     res = analyse_audio(load_audio(wav))
     reading = res.reading
+    assert reading is not None
     g = res.tempo_map.grid()
     ours = g.seconds[(g.level <= 1) & (g.seconds < SECONDS)]
     wrong = res.meter.split()[0] != meter or tempo_level_wrong(pulse, ours)
