@@ -66,13 +66,16 @@ on disk, so only the very first run on a machine pays the compilation (~15 s).
 from __future__ import annotations
 
 import os
+import shlex
 from dataclasses import dataclass, field
 from functools import lru_cache
+from math import gcd
 from pathlib import Path
 
 import numpy as np
 
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
+from .tempofile import tempo_file_text, tempo_map_from_toml
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
 
 HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
@@ -145,8 +148,6 @@ class SongReading:
         """The low-confidence warning naming the fix command, or None when the reading is sure enough."""
         if not self.low:
             return None
-        import shlex
-
         song = shlex.quote(song)  # a path with spaces still runs as printed
         return (f"unsure of the meter and tempo ({self.confidence:.2f} < {LOW_CONFIDENCE:g}): {self.text}, or "
                 f"{self.runner_up_text or 'something else'}? Listen, then pin it: "
@@ -441,8 +442,6 @@ def engine_beats(audio: Audio, engine: str) -> np.ndarray:
 
 
 def _resample_to(audio: Audio, sr: int) -> np.ndarray:
-    from math import gcd
-
     from scipy.signal import resample_poly
 
     g = gcd(audio.sr, sr)
@@ -1391,8 +1390,6 @@ def fix_timeline(song: str | os.PathLike, downbeat_s: float, meter: str, bpm: fl
     With it, measures before ``from_measure`` stay as ``previous`` has them and
     measure ``from_measure`` starts at ``downbeat_s``.
     """
-    from .tempofile import tempo_file_text, tempo_map_from_toml
-
     key = meter if meter in METERS else None
     if key is None:
         raise TimelineError(f"meter {meter}: `timeline fix` knows {', '.join(k for k in METERS if ' ' not in k)}")

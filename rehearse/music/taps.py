@@ -20,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import RehearseError
+from .audio import load_audio
 from .beats import METERS, analyse_file
+from .playback import PlaybackClock, output_available
 
 MIN_TAPS = 3  # two intervals: a measure length that is not one stray interval
 END_KEYS = (b"\r", b"\n", b"q", b"Q")
@@ -53,7 +55,7 @@ def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=
     sample being heard (PortAudio's output time); without it, time 0 is the moment the
     prompt is printed: start the song then.
     """
-    import termios
+    import termios  # POSIX only: imported here so the module (and `timeline fix` without --tap) loads anywhere
     import tty
 
     fd = sys.stdin.fileno() if fd is None else fd
@@ -62,9 +64,6 @@ def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=
         raise TapError("--tap reads the space bar from a terminal; stdin is not one")
     clock = None
     if play:
-        from .audio import load_audio
-        from .playback import PlaybackClock, output_available
-
         if not output_available():
             raise TapError("--tap plays the song, but there is no audio output here: give --no-play and start "
                            "the song elsewhere when the prompt says go")
