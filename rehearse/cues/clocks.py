@@ -24,7 +24,7 @@ from rehearse.drivers.midi import ClockDecoder, MidiError, MtcDecoder, TimedInpu
 
 from ..clock import Clock
 from ..music.audio import AudioError
-from ..music.playback import PlaybackClock, PlaybackError, SilentPlaybackClock, recording_clock
+from ..music.playback import PlaybackError, recording_clock
 from ..music.timeline import TempoMap
 from . import CueError
 
@@ -232,8 +232,6 @@ def parse_clock(spec: str, tempo_map: TempoMap, mtc_offset_s: float = 0.0, song_
             clock = recording_clock(song, silent=kind == "audio-silent")
         except (AudioError, PlaybackError) as exc:
             raise CueError(f"--clock {spec}: {exc}") from None
-        # recording_clock is annotated with the playback clocks' base, which leaves close() to these two
-        assert isinstance(clock, (PlaybackClock, SilentPlaybackClock))
         return clock
     api, port = split_api(port)
     if kind == "internal" and not port:

@@ -293,7 +293,7 @@ class SilentPlaybackClock(_RecordingClock):
 
 
 def recording_clock(song: str | os.PathLike, silent: bool = False, device: int | str | None = None,
-                    work_dir: str | os.PathLike | None = None) -> _RecordingClock:
+                    work_dir: str | os.PathLike | None = None) -> PlaybackClock | SilentPlaybackClock:
     """The show clock from a song file: played on ``device``, or silent (the null device) when ``silent``.
 
     A MIDI song is rendered to a WAV in ``work_dir`` first (by default a temporary folder, removed once the
