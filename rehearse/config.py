@@ -18,11 +18,10 @@ import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from .errors import RehearseError
 from .files import read_text
-from .show.document import Stage
 from .tomltext import parse_toml
 
 
@@ -99,6 +98,17 @@ def _parse(text: str, name: str) -> dict:
     return parse_toml(text, name, ConfigError)  # syntax, nesting, 64-bit integers, nan/inf: NAME:LINE:COLUMN
 
 
+class StageSize(NamedTuple):
+    """A stage as the configuration gives it: width and depth (m), wings per side, a wing's width (m).
+
+    Plain numbers, so reading the configuration never loads the show model (and numpy with it)."""
+
+    width: float
+    depth: float
+    wings_per_side: int
+    wing_width: float
+
+
 @dataclass(frozen=True)
 class Config:
     """The merged settings; ``data`` holds the nested tables as read."""
@@ -112,12 +122,12 @@ class Config:
             node = node[part]
         return node
 
-    def stage(self):
-        """The configured stage (a :class:`rehearse.show.document.Stage`)."""
+    def stage(self) -> StageSize:
+        """The configured stage's size in metres and its wings (``Stage.default(*cfg.stage())`` builds it)."""
         s = self.data["stage"]
         if s["width"] <= 0 or s["depth"] <= 0:
             raise ConfigError(f"{self.sources[-1]}: stage width and depth must be positive metres")
-        return Stage.default(float(s["width"]), float(s["depth"]), int(s["wings_per_side"]), float(s["wing_width"]))
+        return StageSize(float(s["width"]), float(s["depth"]), int(s["wings_per_side"]), float(s["wing_width"]))
 
 
 def config_from_text(text: str, name: str = "<config>", defaults: dict | None = None) -> Config:

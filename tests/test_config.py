@@ -20,6 +20,7 @@ from rehearse.config import (
 from rehearse.cues.looks import load_rig
 from rehearse.drivers.osc_mocap import load_preset
 from rehearse.errors import RehearseError
+from rehearse.show.document import Stage
 
 
 def test_defaults_describe_the_stage_convention_and_simulated_devices():
@@ -28,7 +29,7 @@ def test_defaults_describe_the_stage_convention_and_simulated_devices():
     assert all(v == "sim" for v in cfg.get("devices").values())
     text = DEFAULT_PATH.read_text()
     assert "centre stage on the front edge" in text and "UPSTAGE" in text
-    stage = cfg.stage()
+    stage = Stage.default(*cfg.stage())
     assert stage.contains(0, 0) and stage.contains(-6, 8) and not stage.contains(6.1, 1)
 
 

@@ -38,7 +38,7 @@ from pathlib import Path
 from ..errors import RehearseError
 from ..render.changesheets import changes, render_change_sheets
 from ..show.checks import check_references
-from ..show.document import SHOW_VERSION, Show, dumps_show, new_show, save_show, validate
+from ..show.document import SHOW_VERSION, Show, Stage, dumps_show, new_show, save_show, validate
 from ..show.versions import merge_shows
 from ..stage.plan import evaluate, stored_plan
 from . import show_edit
@@ -275,7 +275,7 @@ def _run_new(args: argparse.Namespace) -> int:
         base = Path.cwd() if to_stdout else out.resolve().parent
         song_rel = os.path.relpath(Path(args.song).resolve(), base)
     title = args.title or (Path(args.song).stem if args.song else "Untitled show")
-    show = new_show(tm, args.dancers, title, song_rel, cfg.stage())
+    show = new_show(tm, args.dancers, title, song_rel, Stage.default(*cfg.stage()))
     if to_stdout:
         text = dumps_show(show)
         validate(json.loads(text), "<stdout>")

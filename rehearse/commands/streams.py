@@ -26,12 +26,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from ..config import Config, config_from_text, load_config
 from ..errors import RehearseError
 from ..files import OutputError, output_file, output_folder, replacing, write_atomic
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
 if TYPE_CHECKING:
-    from ..config import Config
     from ..show.document import Show
 
 STDIO = "-"
@@ -228,10 +228,6 @@ def writable(path: str, suffix: str) -> Iterator[str]:
 
 def load_config_arg(path: str | None) -> Config:
     """:func:`rehearse.config.load_config` of a --config option, where ``-`` reads the TOML from stdin."""
-    # lazy: `rehearse --help` imports this module (cli checks paths with it) and must not load NumPy, which the
-    # configuration brings with the show model's Stage
-    from ..config import config_from_text, load_config
-
     if path is None or not is_stdio(path):
         return load_config(path)
     text, name = read_text_arg(path, "TOML")
