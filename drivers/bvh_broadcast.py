@@ -151,9 +151,8 @@ class _Frames:
             st.other_body += 1
             return
         if self._arrivals is not None:
-            delayed = self._arrivals.delayed
-            index = self._arrivals.next(t)
-            st.dropped -= self._arrivals.delayed - delayed  # the jump before was a delay, not a drop
+            index, delays = self._arrivals.number(t)
+            st.dropped -= delays
         else:
             index = 0 if self._last_index is None else self._last_index + 1
         if self._last_index is not None:

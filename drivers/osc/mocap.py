@@ -164,6 +164,13 @@ class ArrivalCounter:
         self._jump = 0  # frames of the last jump that the burst after it has not yet shown to be a delay
         self._last_t = math.nan  # arrival of the last frame (s)
 
+    def number(self, t: float) -> tuple[int, int]:
+        """(the number of the frame arriving at ``t``, how many frames of an earlier jump its arrival showed to be
+        a delay): a receiver takes the second off its dropped count, to which it added the jump."""
+        before = self.delayed
+        k = self.next(t)
+        return k, self.delayed - before
+
     def next(self, t: float) -> int:
         """The number of the frame arriving at ``t`` (0 for the first)."""
         if self.last is None:

@@ -427,10 +427,9 @@ class PresetAssembler(_InOrder):
                 self._close(out)  # the joint came round again: a new frame began
                 cur = None
             if cur is None:
-                arrivals = self._arrivals
-                delayed = arrivals.delayed
-                self._open(arrivals.next(receive_time), receive_time)
-                st.dropped -= arrivals.delayed - delayed  # the jump before was a delay, not a drop
+                index, delays = self._arrivals.number(receive_time)
+                self._open(index, receive_time)
+                st.dropped -= delays
         elif cur is None:
             st.bad_arguments += 1  # a joint outside /frame/start ... /frame/end
             return False

@@ -40,7 +40,7 @@ class LibraryError(RehearseError, ValueError):
     """A library request that cannot be met (not a library, other skeleton, unknown clip...)."""
 
 
-class UnsafePathError(ValueError):
+class UnsafePathError(LibraryError):
     """A catalogue path that points outside the library's clips folder (the message says which and why)."""
 
 
