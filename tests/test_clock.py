@@ -19,17 +19,6 @@ from rehearse.music.playback import PlaybackClock, SilentPlaybackClock
 from rehearse.music.timeline import TempoMap
 from rehearse.record.metronome import NoteClickSource
 
-TYPE_CHECKING = False
-if TYPE_CHECKING:
-    # mypy reads drivers/ as the package `drivers` (it cannot follow the rehearse.drivers mapping, and so sees
-    # rehearse.drivers.* as Any): the device clocks are held to the Protocol under that name
-    from drivers.audio_out import PlaybackClock as DevicePlaybackClock
-    from drivers.audio_out import SilentPlaybackClock as DeviceSilentClock
-
-    def _device_clocks(a: DevicePlaybackClock, b: DeviceSilentClock) -> list[Clock]:
-        return [a, b]
-
-
 TM = TempoMap.constant(120, measures=4)
 SECOND = Audio(np.zeros(22_050, dtype=np.float32), 22_050, "silence")
 
