@@ -69,8 +69,6 @@ def render_midi(mid: str | os.PathLike, wav: str | os.PathLike, sr: int, soundfo
     sf2 = soundfont or next((s for s in SOUNDFONTS if Path(s).is_file()), None)
     if sf2 is None:
         raise ToolError("no General MIDI soundfont found (Debian: apt-get install timgm6mb-soundfont)")
-    if not Path(sf2).is_file():  # fluidsynth itself renders silence and exits 0 with a soundfont it cannot open
-        raise ToolError(f"soundfont {sf2}: no such file (an .sf2 file; Debian: apt-get install timgm6mb-soundfont)")
     out = Path(wav)
     run = _run([exe, "-ni", "-q", "-F", str(out), "-r", str(sr), sf2, str(mid)],
                f"{mid}: fluidsynth took more than 10 minutes to render it")

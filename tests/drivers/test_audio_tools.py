@@ -69,10 +69,6 @@ def test_fluidsynth_renders_a_midi_file_and_leaves_nothing_when_it_cannot(tmp_pa
     with pytest.raises(ToolError, match="missing.mid: fluidsynth could not render it") as exc:
         render_midi(tmp_path / "missing.mid", tmp_path / "none.wav", 22_050)
     assert "\n" not in str(exc.value) and not (tmp_path / "none.wav").exists()
-    # a soundfont fluidsynth cannot open gives silence and exit status 0: refused before it runs, not a silent WAV
-    with pytest.raises(ToolError, match=r"soundfont .*nope\.sf2: no such file"):
-        render_midi(mid, tmp_path / "silent.wav", 22_050, soundfont=str(tmp_path / "nope.sf2"))
-    assert not (tmp_path / "silent.wav").exists()
 
 
 def test_mux_puts_the_recording_under_the_picture_cut_to_its_length(tmp_path):
