@@ -4,27 +4,21 @@ Everything downstream (beat tracking, alignment) works on one mono float32
 array at one sample rate, so decoding mixes down and resamples here.  Every
 failure is an :class:`AudioError` with one line naming the file and what is
 wrong with it: no such file, a format we do not read, bytes that are not
-audio, silence, or too little audio to say anything about.  The programs
-(ffmpeg, fluidsynth) run in :mod:`rehearse.drivers.audio_tools`; their
-failures reach here as one-line :class:`AudioError` too.
+audio, silence, or too little audio to say anything about.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
+import shutil
+import subprocess
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from math import gcd
 from pathlib import Path
 
 import numpy as np
 import soundfile as sf
-
-from rehearse.drivers import audio_tools
-from rehearse.drivers.audio_tools import SOUNDFONTS as SOUNDFONTS  # where the soundfont is looked for
-from rehearse.drivers.audio_tools import ToolError
 
 from ..errors import RehearseError
 from .formats import AUDIO_SUFFIXES, MIDI_SUFFIXES, SOUNDFILE_SUFFIXES, is_audio_path
@@ -36,15 +30,6 @@ MAX_SECONDS = 4 * 3600.0  # longer than any show; a bigger claim is a damaged he
 
 class AudioError(RehearseError):
     """A recording that cannot be decoded or holds nothing to analyse."""
-
-
-@contextlib.contextmanager
-def _tool_failures() -> Iterator[None]:
-    """A program's ToolError as our AudioError (same one line), so commands report it like any bad recording."""
-    try:
-        yield
-    except ToolError as exc:
-        raise AudioError(str(exc)) from None
 
 
 @dataclass(frozen=True)
@@ -86,6 +71,25 @@ def _read_soundfile(p: Path, max_s: float | None) -> tuple[np.ndarray, int]:
     return data.mean(axis=1), sr
 
 
+def _read_ffmpeg(p: Path, sr: int, max_s: float | None) -> np.ndarray:
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise AudioError(f"{p}: decoding {p.suffix.lower()} needs ffmpeg (Debian: apt-get install ffmpeg)")
+    cmd = [exe, "-nostdin", "-v", "error", "-i", str(p), "-vn"]
+    if max_s is not None:
+        cmd += ["-t", f"{max_s:.3f}"]
+    cmd += ["-f", "f32le", "-ac", "1", "-ar", str(sr), "-"]
+    try:
+        run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
+    except subprocess.TimeoutExpired:
+        raise AudioError(f"{p}: ffmpeg took more than 10 minutes to decode it") from None
+    if run.returncode != 0 or not run.stdout:
+        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
+        reason = lines[-1] if lines else "no audio stream"
+        raise AudioError(f"{p}: ffmpeg cannot decode it ({reason})")
+    return np.frombuffer(run.stdout[: len(run.stdout) // 4 * 4], dtype="<f4").astype(np.float32)
+
+
 def load_audio(path: str | os.PathLike, sr: int = ANALYSIS_SR, min_seconds: float = 0.0,
                max_seconds: float | None = None) -> Audio:
     """Decode ``path`` to mono float32 at ``sr`` Hz (first ``max_seconds`` only, when given).
@@ -105,8 +109,7 @@ def load_audio(path: str | os.PathLike, sr: int = ANALYSIS_SR, min_seconds: floa
         y, native = _read_soundfile(p, max_seconds)
         y = _resample(y.astype(np.float32), native, sr)
     else:
-        with _tool_failures():
-            y = audio_tools.decode_with_ffmpeg(p, sr, max_seconds)
+        y = _read_ffmpeg(p, sr, max_seconds)
     if len(y) == 0:
         raise AudioError(f"{p}: holds no audio samples")
     if not np.all(np.isfinite(y)):
@@ -131,6 +134,10 @@ def loudest_second_dbfs(audio: Audio) -> float:
     return 10.0 * np.log10(peak) if peak > 0 else -np.inf
 
 
+SOUNDFONTS = ("/usr/share/sounds/sf2/TimGM6mb.sf2", "/usr/share/sounds/sf2/FluidR3_GM.sf2",
+              "/usr/share/sounds/sf2/default-GM.sf2")
+
+
 def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int = ANALYSIS_SR,
                        seconds: float | None = None, soundfont: str | None = None) -> Path:
     """Render a MIDI file to a mono WAV with fluidsynth and a General MIDI soundfont.
@@ -138,10 +145,19 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
     ``seconds`` keeps only the first stretch (the rest is cut after rendering).
     Debian: ``apt-get install fluidsynth timgm6mb-soundfont``.
     """
+    exe = shutil.which("fluidsynth")
+    if exe is None:
+        raise AudioError("rendering MIDI needs fluidsynth (Debian: apt-get install fluidsynth timgm6mb-soundfont)")
+    sf2 = soundfont or next((s for s in SOUNDFONTS if Path(s).is_file()), None)
+    if sf2 is None:
+        raise AudioError("no General MIDI soundfont found (Debian: apt-get install timgm6mb-soundfont)")
     out = Path(wav)
     tmp = out.with_name(out.name + ".render.wav")
-    with _tool_failures():
-        audio_tools.render_midi(mid, tmp, sr, soundfont)
+    run = subprocess.run([exe, "-ni", "-q", "-F", str(tmp), "-r", str(sr), sf2, str(mid)],
+                         capture_output=True, timeout=600, check=False)
+    if run.returncode != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        raise AudioError(f"{mid}: fluidsynth could not render it ({run.stderr.decode('utf-8', 'replace').strip()[:200]})")
     y, got_sr = sf.read(str(tmp), dtype="float32", always_2d=True)
     tmp.unlink(missing_ok=True)
     y = y.mean(axis=1)
@@ -178,6 +194,19 @@ def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.
     length, frames / fps) makes the cut exact; without it ffmpeg's ``-shortest``
     may leave an AAC packet or two (~50 ms) of sound past the last frame.
     """
-    with _tool_failures():
-        dst = audio_tools.mux(video, audio, out, offset_s, duration_s)
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        raise AudioError("muxing audio into a video needs ffmpeg (Debian: apt-get install ffmpeg)")
+    dst = Path(out)
+    cmd = [exe, "-nostdin", "-v", "error", "-y", "-i", str(video)]
+    if offset_s > 0:
+        cmd += ["-ss", f"{offset_s:.6f}"]
+    cmd += ["-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-af", "apad", "-c:a", "aac",
+            "-b:a", "160k"]
+    cmd += ["-t", f"{duration_s:.6f}"] if duration_s is not None else ["-shortest"]
+    cmd += [str(dst)]
+    run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
+    if run.returncode != 0:
+        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
+        raise AudioError(f"{dst}: ffmpeg could not mux {audio} into {video} ({lines[-1] if lines else 'failed'})")
     return dst

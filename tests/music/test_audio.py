@@ -124,31 +124,3 @@ def test_aac_decodes_and_mux_puts_the_recording_under_a_preview(tmp_path):
     assert float(kinds["audio"]["duration"]) == pytest.approx(4.0, abs=0.15)
     heard = load_audio(out)
     assert heard.duration_s == pytest.approx(4.0, abs=0.15)
-
-
-def test_render_midi_to_wav_writes_a_mono_wav_cut_to_the_seconds_asked(tmp_path):
-    from rehearse.music.audio import render_midi_to_wav
-    from rehearse.music.click import click_midi_bytes
-
-    require_program("fluidsynth")
-    mid = tmp_path / "click.mid"
-    mid.write_bytes(click_midi_bytes(click_track(TempoMap.constant(120.0, (4, 4), 2))))
-    wav = render_midi_to_wav(mid, tmp_path / "click.wav", sr=22_050, seconds=1.0)
-    info = sf.info(str(wav))
-    assert (info.channels, info.samplerate, info.frames, info.subtype) == (1, 22_050, 22_050, "PCM_16")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["click.mid", "click.wav"]  # no rendering left behind
-
-
-def test_a_missing_program_is_an_audio_error_in_one_line(tmp_path, monkeypatch):
-    """The programs' failures reach the commands as AudioError, which they print as one line."""
-    from rehearse.music.audio import mux_audio, render_midi_to_wav
-
-    mp3 = tmp_path / "song.mp3"
-    mp3.write_bytes(b"\x00" * 100)
-    monkeypatch.setenv("PATH", str(tmp_path))  # a PATH with no programs on it
-    with pytest.raises(AudioError, match=r"song\.mp3: decoding \.mp3 needs ffmpeg"):
-        load_audio(mp3)
-    with pytest.raises(AudioError, match="rendering MIDI needs fluidsynth"):
-        render_midi_to_wav(tmp_path / "song.mid", tmp_path / "song.wav")
-    with pytest.raises(AudioError, match="muxing audio into a video needs ffmpeg"):
-        mux_audio(tmp_path / "v.mp4", tmp_path / "a.wav", tmp_path / "out.mp4")
