@@ -100,6 +100,54 @@ def test_fuzz_random_bytes_named_wav_give_only_audio_error(tmp_path, data):
         assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))
 
 
+# -- the recording as the show clock (rehearse/music/playback.py) --------------------------------
+
+
+def test_playback_position_follows_the_dac_time_not_the_callback_time():
+    from rehearse.music.playback import PlaybackPosition
+
+    pos = PlaybackPosition(48_000)
+    pos.playing = True
+    # the callback runs at stream time 10.0 (monotonic 100.0) for samples 0.. heard 50 ms later
+    pos.report(0, dac_time=10.05, stream_time=10.0, mono_now=100.0)
+    assert pos.now(100.05) == pytest.approx(0.0)
+    assert pos.now(100.25) == pytest.approx(0.2)
+    assert pos.wall_at(1.0) == pytest.approx(101.05)
+    # the next buffer (1024 samples later) arrives 1 ms late: the clock does not jump
+    pos.report(1024, dac_time=10.05 + 1024 / 48_000, stream_time=10.0 + 1024 / 48_000 + 0.001,
+               mono_now=100.0 + 1024 / 48_000 + 0.001)
+    assert pos.now(100.25) == pytest.approx(0.2, abs=1e-9)
+    pos.playing = False
+    assert pos.now(200.0) == pytest.approx(1024 / 48_000) and pos.wall_at(5.0) is None
+
+
+def test_playback_clock_plays_where_there_is_an_output_device():
+    from rehearse.music.playback import PlaybackClock, PlaybackError, output_available
+
+    audio = load_audio_from(click_samples(measures=2, sr=48_000), 48_000)
+    if not output_available():
+        with pytest.raises(PlaybackError, match="no output device|PortAudio is missing"):
+            PlaybackClock(audio)
+        pytest.skip("no audio output device here (the clock refuses cleanly, checked above)")
+    import time
+
+    clock = PlaybackClock(audio)
+    try:
+        clock.start()
+        time.sleep(0.5)
+        t = time.monotonic()
+        assert 0.3 < clock.now(t) < 0.6
+        assert clock.wall_at(clock.now(t) + 0.1) == pytest.approx(t + 0.1, abs=0.01)
+    finally:
+        clock.close()
+
+
+def load_audio_from(samples: np.ndarray, sr: int):
+    from rehearse.music.audio import Audio
+
+    return Audio(samples.astype(np.float32), sr, "click")
+
+
 def test_aac_decodes_and_mux_puts_the_recording_under_a_preview(tmp_path):
     ffmpeg = require_program("ffmpeg")
     import json
