@@ -151,13 +151,16 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
     sf2 = soundfont or next((s for s in SOUNDFONTS if Path(s).is_file()), None)
     if sf2 is None:
         raise AudioError("no General MIDI soundfont found (Debian: apt-get install timgm6mb-soundfont)")
+    if not Path(sf2).is_file():  # fluidsynth itself renders silence and exits 0 with a soundfont it cannot open
+        raise AudioError(f"soundfont {sf2}: no such file (an .sf2 file; Debian: apt-get install timgm6mb-soundfont)")
     out = Path(wav)
     tmp = out.with_name(out.name + ".render.wav")
     run = subprocess.run([exe, "-ni", "-q", "-F", str(tmp), "-r", str(sr), sf2, str(mid)],
                          capture_output=True, timeout=600, check=False)
     if run.returncode != 0 or not tmp.is_file():
         tmp.unlink(missing_ok=True)
-        raise AudioError(f"{mid}: fluidsynth could not render it ({run.stderr.decode('utf-8', 'replace').strip()[:200]})")
+        said = "; ".join(line.strip() for line in run.stderr.decode("utf-8", "replace").splitlines() if line.strip())
+        raise AudioError(f"{mid}: fluidsynth could not render it ({said[:200]})")  # one line: it says several
     y, got_sr = sf.read(str(tmp), dtype="float32", always_2d=True)
     tmp.unlink(missing_ok=True)
     y = y.mean(axis=1)

@@ -172,3 +172,23 @@ def test_aac_decodes_and_mux_puts_the_recording_under_a_preview(tmp_path):
     assert float(kinds["audio"]["duration"]) == pytest.approx(4.0, abs=0.15)
     heard = load_audio(out)
     assert heard.duration_s == pytest.approx(4.0, abs=0.15)
+
+
+def test_midi_renders_to_mono_and_a_bad_soundfont_or_midi_is_one_line(tmp_path):
+    """fluidsynth renders a song; a soundfont it cannot open gives silence and exit status 0 on its own, so it is
+    refused before fluidsynth runs (a MIDI song never becomes a silent recording reported as fine); what fluidsynth
+    says when it fails spans lines, and comes out as one."""
+    require_program("fluidsynth")
+    from rehearse.music.audio import render_midi_to_wav
+    from rehearse.music.click import click_midi_bytes
+
+    mid = tmp_path / "click.mid"
+    mid.write_bytes(click_midi_bytes(click_track(TempoMap.constant(120.0, (4, 4), 1))))  # 4 clicks in 2 s
+    y, sr = sf.read(str(render_midi_to_wav(mid, tmp_path / "click.wav", 22_050, seconds=1.5)), always_2d=True)
+    assert sr == 22_050 and y.shape[1] == 1 and len(y) == int(1.5 * sr) and np.abs(y).max() > 0.05
+    with pytest.raises(AudioError, match=r"soundfont .*nope\.sf2: no such file"):
+        render_midi_to_wav(mid, tmp_path / "silent.wav", 22_050, soundfont=str(tmp_path / "nope.sf2"))
+    assert not (tmp_path / "silent.wav").exists()
+    with pytest.raises(AudioError, match="missing.mid: fluidsynth could not render it") as exc:
+        render_midi_to_wav(tmp_path / "missing.mid", tmp_path / "none.wav", 22_050)
+    assert "\n" not in str(exc.value) and not (tmp_path / "none.wav").exists()
