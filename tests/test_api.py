@@ -18,10 +18,10 @@ import pytest
 from tests.conftest import REPO, missing
 
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
-# packages whose public names load on first use (rehearse/_lazy.py); motion, library and synth import eagerly
+# packages whose public names load on first use (rehearse/_lazy.py); motion and library import eagerly
 LAZY = ["rehearse", "rehearse.music", "rehearse.show", "rehearse.stage", "rehearse.cues", "rehearse.record",
-        "rehearse.track", "rehearse.render"]
-PUBLIC = [*LAZY, "rehearse.motion", "rehearse.library", "rehearse.synth"]
+        "rehearse.track", "rehearse.render", "rehearse.synth"]
+PUBLIC = [*LAZY, "rehearse.motion", "rehearse.library"]
 HEAVY = ("numpy", "scipy", "cv2", "matplotlib", "PySide6", "mido", "librosa", "jsonschema", "sounddevice")
 
 

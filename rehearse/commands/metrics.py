@@ -44,7 +44,6 @@ from ..motion.kinematics import parse_up_axis
 from ..music.timeline import TempoMap
 from ..show.document import Show, load_show
 from ..synth.quality import MetricsError, QualitySettings, dancer_quality, song_bounds
-from ..synth.synthesis import plan_targets
 from .songopts import add_tempo_arguments, tempo_map_from_args
 from .streams import is_stdio, only_one_stdin, read_text_arg, readable
 
@@ -108,7 +107,7 @@ def _targets(args: argparse.Namespace, show: Show, dancer: str, tm: TempoMap) ->
     if dancer not in show.dancer_ids:
         raise MetricsError(f"--plan {args.plan}: no dancer {dancer!r}; give --dancer (dancers: "
                            f"{', '.join(show.dancer_ids[:8])})")
-    targets = plan_targets(show, dancer, tm.measure_count)
+    targets = show.plan.marks(dancer, tm.measure_count) if show.plan is not None else None
     if targets is None:
         raise MetricsError(f"--plan {args.plan}: the show has no stored plan for {dancer}; run `rehearse plan {args.plan} --write`")
     return targets

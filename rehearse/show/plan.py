@@ -98,6 +98,16 @@ class StoredPlan:
         """The measure ends by their index (0: the downbeat of measure 1)."""
         return {m.index: m for m in self.measures}
 
+    def marks(self, dancer: str, measures: int) -> np.ndarray | None:
+        """``dancer``'s (x m, y m, bearing deg) at every measure boundary 0..``measures`` (``measures + 1`` rows), or
+        None when the plan does not place them at every one."""
+        if dancer not in self.dancers:
+            return None
+        rows = {m.index: m.positions.get(dancer) for m in self.measures}
+        if any(rows.get(k) is None for k in range(measures + 1)):
+            return None
+        return np.array([rows[k] for k in range(measures + 1)], dtype=float)
+
     def __bool__(self) -> bool:
         return True  # a stored plan is there (``if show.plan``), even with no measures yet
 

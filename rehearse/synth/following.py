@@ -39,7 +39,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from ..errors import RehearseError
 from ..library.locomotion import facing_angles, facing_of_positions
@@ -703,6 +702,8 @@ def choose_variations(candidates: list[np.ndarray], wanted: np.ndarray, *, most:
     heavy = 1e3 * max(1.0, float(np.abs(a).max(initial=0.0)))
     mat = np.vstack([a[near].T, np.full((1, len(near)), heavy)])
     rhs = np.concatenate([want, [heavy]])
+    from scipy.optimize import nnls  # lazy: scipy.optimize costs 0.6 s at import (on_stage users never need it)
+
     w_near, _ = nnls(mat, rhs)
     w_near = w_near / w_near.sum() if w_near.sum() > 0 else np.eye(len(near))[0]
     w = np.zeros(len(candidates))

@@ -431,17 +431,6 @@ def place_on_stage(motion: Motion, frame: int, target: Sequence[float], *, up: t
     return Motion(motion.skeleton, motion.frame_time, v, source=motion.source)
 
 
-def plan_targets(show: Show, dancer: str, measures: int) -> np.ndarray | None:
-    """The plan's (x, y, bearing) for ``dancer`` at every measure boundary (measures + 1 rows), or None."""
-    plan = show.plan
-    if plan is None or dancer not in plan.dancers:
-        return None
-    rows = {m.index: m.positions.get(dancer) for m in plan.measures}
-    if any(rows.get(k) is None for k in range(measures + 1)):
-        return None
-    return np.array([rows[k] for k in range(measures + 1)], dtype=float)
-
-
 def _follow(motion: Motion, boundaries: np.ndarray, targets: np.ndarray | None,
             lib: LibraryData) -> tuple[Motion, dict, Pose | None, np.ndarray | None]:
     """Every measure end on the plan (:func:`~rehearse.synth.following.follow_limited`): the motion, how it was
@@ -1154,8 +1143,9 @@ def synthesize(show: Show, library: object, *, dancers: Sequence[str] | None = N
     runs = _runs_of(show, chosen, song_measures)
     song = metrics.song_boundaries(tm, lib.fps)
     meters = [meter_text(tm.meter_at_measure(m)) for m in range(1, song_measures + 1)]
-    tasks = [(d, runs[d], song, plan_targets(show, d, song_measures), seed, vary, plant, blend, meters)
-             for d in chosen]
+    plan = show.plan
+    tasks = [(d, runs[d], song, plan.marks(d, song_measures) if plan is not None else None, seed, vary, plant, blend,
+              meters) for d in chosen]
     done = _Collected(say, len(chosen))
     if workers > 1 and len(chosen) > 1:
         _in_workers(tasks, lib, sink, workers, done)
