@@ -95,11 +95,11 @@ def run_cue_list(show: Show, settings: RunSettings, console: TextIO | None = Non
     for p in check_show_cues(show, patch=settings.patch, outputs=outputs, heads=settings.heads):
         log.warning(f"check: {p.line()}")  # before the first GO, not during
     run = _open(show, cues, clock, outputs, settings)
-    run.player.start(song_s=float(tm.measure_start_s(settings.from_measure)),
-                     run_clock=settings.start_now or getattr(clock, "name", "") != "internal")
-    if settings.rate != 1.0:
-        run.player.set_rate(settings.rate)
-    try:
+    try:  # from here on the control port, the tracking source and the outputs are open: closed whatever happens
+        run.player.start(song_s=float(tm.measure_start_s(settings.from_measure)),
+                         run_clock=settings.start_now or clock.name != "internal")
+        if settings.rate != 1.0:
+            run.player.set_rate(settings.rate)  # a chasing or recording clock refuses a rate: CueError
         if settings.camera:
             run.video = open_show_video(settings.camera, settings.video or "", clock, tm,
                                         latency_s=settings.camera_latency_s)
