@@ -201,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     names = [d.id for d in show.dancers] if show is not None else None  # marker id i is the i-th dancer
     # the plan names markerless tracks and gives --psn its planned trackers
     plan_at = plan_sampler(show.plan) if show is not None and show.plan is not None and (
-        args.markerless or args.psn and show.plan) else None
+        args.markerless or args.psn) else None
     rows: list[TrackPoint] = []
     with contextlib.ExitStack() as stack:
         video = stack.enter_context(readable(args.video)) if is_stdio(args.video) else args.video

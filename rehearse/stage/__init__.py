@@ -30,9 +30,8 @@ loads each name on first use)
 * :func:`rehearse.stage.matching.match` ``(start, marks, mode, allowed) -> Assignment``.
 * :func:`rehearse.stage.avoidance.steer`, :func:`rehearse.stage.rules.simulate`,
   :func:`rehearse.stage.trajectories.group_along_path`: the motion pieces on arrays.
-* :func:`rehearse.render.storyboard.render`, :func:`rehearse.render.plan_video.write_video`,
-  :func:`rehearse.stage.choreography.demo_group_motion` and
-  :func:`~rehearse.stage.choreography.write_group_motion_outputs`.
+* :func:`rehearse.stage.choreography.demo_group_motion` (the demo's formations and segments); the pictures and
+  video of a plan are :mod:`rehearse.render`'s (``render``, ``write_video``, ``write_group_motion_outputs``).
 """
 
 from __future__ import annotations
