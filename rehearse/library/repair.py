@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RehearseError
-from ..motion.bvh import format_bvh, read_bvh
+from ..motion.bvh import read_bvh
 from ..motion.kinematics import metres_per_unit, skeleton_height, up_axis
 from ..motion.skeleton import Motion
 from .folder import (
@@ -208,13 +208,9 @@ def _restore(lib: StepLibrary, docs: list[tuple[Path, Motion, dict | None]], lib
 def _settle_library_shape(lib: StepLibrary, motion: Motion, lib_info: dict) -> None:
     """The first clip restored gives the library its skeleton; the sidecar's up axis, or else the clip's, and
     the library's unit, or else one guessed from the clip's height, are kept."""
-    skeleton = motion.skeleton
-    up = lib_info.get("up_axis") or list(up_axis(motion))
-    scale = lib.metres_per_unit or metres_per_unit(skeleton_height(motion, (int(up[0]), float(up[1]))))
-    empty = Motion(skeleton, motion.frame_time, np.zeros((0, skeleton.channel_count)))
-    lib.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
-    lib.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(float(scale)),))
-    lib.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{int(up[0])},{float(up[1])!r}",))
+    raw = lib_info.get("up_axis") or list(up_axis(motion))
+    up = (int(raw[0]), float(raw[1]))
+    lib._write_shape(motion, float(lib.metres_per_unit or metres_per_unit(skeleton_height(motion, up))), up)
 
 
 def _clip_place(path: Path, entry: dict) -> tuple[str, int, int] | str:

@@ -579,14 +579,18 @@ class StepLibrary:
 
     def _settle_library_shape(self, t: _PreparedTake) -> None:
         """The first take sets the library's skeleton, frame rate, unit and up axis (in the open transaction)."""
-        if self.skeleton is not None:
-            return
-        motion = t.motion
+        if self.skeleton is None:
+            self._write_shape(t.motion, float(t.scale), (int(t.up[0]), float(t.up[1])), fps=float(t.fps))
+
+    def _write_shape(self, motion: Motion, scale: float, up: tuple[int, float], fps: float | None = None) -> None:
+        """Store the library's skeleton (``motion``'s, as an empty BVH), and its unit (metres per unit), up axis and
+        frame rate unless the catalogue has them already (in the open transaction)."""
         empty = Motion(motion.skeleton, motion.frame_time, np.zeros((0, motion.skeleton.channel_count)))
         self.conn.execute("INSERT INTO meta VALUES ('skeleton', ?)", (format_bvh(empty),))
-        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(float(t.fps)),))
-        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(t.scale),))
-        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{t.up[0]},{t.up[1]!r}",))
+        if fps is not None:
+            self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('fps', ?)", (repr(fps),))
+        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('metres_per_unit', ?)", (repr(scale),))
+        self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('up_axis', ?)", (f"{up[0]},{up[1]!r}",))
 
     def _insert_take(self, t: _PreparedTake) -> int:
         """Catalogue the take itself and its cleaning note (in the open transaction); returns its row id."""
