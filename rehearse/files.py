@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .drivers import BindError
 from .errors import RehearseError
 
 
@@ -65,6 +66,12 @@ def os_error_line(exc: OSError) -> str:
     if exc.filename2 is not None and exc.errno in (errno.EISDIR, errno.EEXIST):
         where = exc.filename2  # a rename onto a folder: the folder is what the user named
     return _reason(exc) if where is None else f"{where}: {_reason(exc)}"
+
+
+def listen_error_line(exc: OSError) -> str:
+    """Why an address could not be listened on, in plain words ("port busy: another program is listening
+    there"), for a message that names the address itself."""
+    return exc.why if isinstance(exc, BindError) else os_error_line(exc)
 
 
 def _reason(exc: OSError) -> str:

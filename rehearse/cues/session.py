@@ -15,10 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from rehearse.drivers import BindError
-
 from ..clock import Clock
-from ..files import os_error_line, replacing
+from ..files import listen_error_line, replacing
 from ..show.cues import CueError, CueList
 from ..show.document import Show
 from .checks import check_show_cues, show_context
@@ -139,8 +137,7 @@ def _control(player: Player, settings: RunSettings) -> Any:
         return control_server(player, settings.control, allow=settings.allow or ("127.0.0.1",),
                               passcode=settings.passcode, min_go_interval_s=settings.min_go_interval_s)
     except OSError as exc:  # a busy port above all: say which, before anything is sent
-        why = exc.why if isinstance(exc, BindError) else os_error_line(exc)
-        raise CueError(f"--control {settings.control}: {why}; choose another HOST:PORT") from None
+        raise CueError(f"--control {settings.control}: {listen_error_line(exc)}; choose another HOST:PORT") from None
 
 
 def follow_spots(show: Show, settings: RunSettings) -> FollowSpots | None:

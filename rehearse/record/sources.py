@@ -9,12 +9,10 @@ or ``bvh.udp://HOST:PORT`` (its binary variant) with ``?reference=REF.bvh``; ``s
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from rehearse.config import MOCAP_PRESETS
-from rehearse.drivers import BindError
 from rehearse.drivers.bvh_broadcast import BvhBinaryReceiver, BvhBroadcastReceiver
 from rehearse.drivers.osc_mocap import (
     MocapReceiver,
@@ -28,8 +26,9 @@ from rehearse.drivers.osc_mocap import (
 from rehearse.drivers.sim_studio import SimBvhServer, SimSettings, SimStudio
 
 from ..errors import RehearseError
-from ..files import os_error_line
+from ..files import listen_error_line, read_text
 from ..motion import Motion, Skeleton, read_bvh
+from ..tomltext import parse_toml
 from .recorder import ChannelStream
 from .studio import clip_stream
 
@@ -134,10 +133,8 @@ def _osc_stream(url: str, options: dict[str, str]) -> tuple[Preset, dict]:
 def bvh_reference() -> str:
     """The reference BVH named in config/mocap/bvh/axis_neuron.toml ('' when none)."""
     path = MOCAP_PRESETS / "bvh" / "axis_neuron.toml"
-    try:
-        ref = str(tomllib.loads(path.read_text(encoding="utf-8")).get("reference", ""))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise RehearseError(f"{path}: {exc}") from None
+    text = read_text(path, 1 << 20, RehearseError, "a stream preset")  # errors name the file, line and field
+    ref = str(parse_toml(text, str(path), RehearseError).get("reference", ""))
     if ref and not Path(ref).is_absolute():
         ref = str(path.parent / ref)
     return ref
@@ -154,7 +151,7 @@ def open_receiver(source: MocapSource, skeleton: Skeleton, frame_time: float, ma
             try:
                 binary = BvhBinaryReceiver(skeleton.channel_count, host, port, frame_time)
             except OSError as exc:
-                raise RehearseError(f"--source {source.url}: cannot listen on {host}:{port}: {why(exc)}") from None
+                raise RehearseError(f"--source {source.url}: cannot listen on {host}:{port}: {listen_error_line(exc)}") from None
             return ChannelStream(binary, skeleton, frame_time)
         return ChannelStream(BvhBroadcastReceiver(skeleton.channel_count, host, port, frame_time), skeleton,
                              frame_time)
@@ -165,12 +162,8 @@ def open_receiver(source: MocapSource, skeleton: Skeleton, frame_time: float, ma
     except PresetError as exc:  # the preset's joints are not the rig's
         raise RehearseError(f"--source {source.url}: {exc}") from None
     except OSError as exc:
-        raise RehearseError(f"--source {source.url}: cannot listen on {host}:{port}: {why(exc)}") from None
+        raise RehearseError(f"--source {source.url}: cannot listen on {host}:{port}: {listen_error_line(exc)}") from None
 
-
-def why(exc: OSError) -> str:
-    """Why a port could not be listened on, in plain words ("port busy: another program is listening there")."""
-    return exc.why if isinstance(exc, BindError) else os_error_line(exc)
 
 
 def simulator(source: MocapSource, rx: MocapReceiver | ChannelStream, latency_s: float, jitter_s: float,
