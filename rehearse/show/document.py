@@ -226,6 +226,27 @@ class Show:
             walk(g, 0)
         return out
 
+    def step_owners(self, dancer: str, measures: int) -> np.ndarray:
+        """Per measure 1..``measures`` (index m - 1): the index in ``steps`` of the entry ``dancer`` dances there
+        (-1: none).  The dancer's own entries win over their groups', an inner group's over an outer one's
+        (:meth:`group_depths`), a later entry over an earlier one at the same level; entries are cut at
+        ``measures``."""
+        depths = self.group_depths()
+        owner = np.full(measures, -1, dtype=np.int64)
+        level = np.full(measures, -1, dtype=np.int64)
+        for i, s in enumerate(self.steps):
+            if s.group == dancer:
+                lv = 1 << 20  # the dancer's own entries win over any group's
+            elif s.group in depths and dancer in depths[s.group][1]:
+                lv = depths[s.group][0]
+            else:
+                continue
+            span = slice(s.start_measure - 1, min(measures, s.start_measure - 1 + s.measures))
+            take = level[span] <= lv  # same level: the later entry wins
+            owner[span] = np.where(take, i, owner[span])
+            level[span] = np.where(take, lv, level[span])
+        return owner
+
     def group(self, group_id: str) -> Group:
         """The group with this id at any depth (ShowError naming near matches if there is none)."""
         for g in self.all_groups():

@@ -423,22 +423,8 @@ def _steps_by_measure(show: Show, dancer: str) -> list[tuple | None]:
     """Per measure (index m - 1): what the dancer dances there (step, foot, style, other constraints) or None;
     the dancer's own entries win over groups', an inner group's over an outer one's, a later entry at the
     same level over an earlier one (as synthesis reads the timeline)."""
-    M = show.music.tempo_map.measure_count
-    depth = show.group_depths()
-    owner: list[tuple | None] = [None] * M
-    level = [-1] * M
-    for s in show.steps:
-        if s.group == dancer:
-            lv = 1 << 20
-        elif s.group in depth and dancer in depth[s.group][1]:
-            lv = depth[s.group][0]
-        else:
-            continue
-        facts = _step_facts(s)
-        for m in range(s.start_measure - 1, min(M, s.start_measure - 1 + s.measures)):
-            if level[m] <= lv:
-                owner[m], level[m] = facts, lv
-    return owner
+    owners = show.step_owners(dancer, show.music.tempo_map.measure_count)
+    return [_step_facts(show.steps[i]) if i >= 0 else None for i in owners]
 
 
 def _step_words(f: tuple | None) -> str:

@@ -308,29 +308,14 @@ def dancer_runs(show: Show, dancer: str, song_measures: int) -> list[Run]:
 
 
 def _measure_owners(show: Show, dancer: str, song_measures: int) -> np.ndarray:
-    """Per song measure: the index in show.steps of the entry the dancer dances there (-1: none), the dancer's
-    own entries winning over their groups', an inner group's over an outer one's, a later one at the same level."""
-    depths = show.group_depths()
-    owner = np.full(song_measures, -1, dtype=np.int64)  # per song measure: the show.steps index dancing it
-    level = np.full(song_measures, -1, dtype=np.int64)
+    """:meth:`Show.step_owners` over the song, after refusing any entry that runs past its end."""
     for i, s in enumerate(show.steps):
         first, n = s.start_measure, s.measures
         if first + n - 1 > song_measures:
             raise SynthesisError(
                 f"show.steps[{i}]: '{s.step}' for {n} measures from measure {first} runs out of the song at "
                 f"measure {song_measures + 1}: the song has {song_measures} measures")
-        target = s.group
-        if target == dancer:
-            lv = 1 << 20  # the dancer's own entries win over any group's
-        elif target in depths and dancer in depths[target][1]:
-            lv = depths[target][0]
-        else:
-            continue
-        span = slice(first - 1, first - 1 + n)
-        take = level[span] <= lv  # same level: the later entry wins
-        owner[span] = np.where(take, i, owner[span])
-        level[span] = np.where(take, lv, level[span])
-    return owner
+    return show.step_owners(dancer, song_measures)
 
 
 # -- the library --------------------------------------------------------------------------------
