@@ -261,13 +261,13 @@ class _Clock:
         if tempo_map is not None:
             m, b = tempo_map.seconds_to_measure_beat(times)
             measure, beat = np.asarray(m), np.asarray(b)
-            counts = {int(mm): tempo_map.meter_at_measure(int(mm)).numerator for mm in np.unique(measure)}
-            starts = np.asarray(tempo_map.measure_start_s(np.unique(measure)), dtype=float)
-            png_frames = {int(round((s - t0) * fps)): int(mm) for s, mm in zip(starts, np.unique(measure), strict=True)}
+            shown = np.unique(measure)
+            counts = {int(mm): tempo_map.meter_at_measure(int(mm)).numerator for mm in shown}
+            starts = np.asarray(tempo_map.measure_start_s(shown), dtype=float)
+            png_frames = {int(round((s - t0) * fps)): int(mm) for s, mm in zip(starts, shown, strict=True)}
             return cls(measure, beat, counts, {k: v for k, v in png_frames.items() if 0 <= k < n} if pngs else {})
-        every = max(1, int(round(2.0 * fps)))
-        png_frames = {k: k // every for k in range(0, n, every)}
-        return cls(None, None, {}, {k: v for k, v in png_frames.items() if 0 <= k < n} if pngs else {})
+        every = max(1, int(round(2.0 * fps)))  # no song: a picture every 2 s
+        return cls(None, None, {}, {k: k // every for k in range(0, n, every)} if pngs else {})
 
     def caption(self, img: np.ndarray, k: int, t: float) -> None:
         """Draw frame ``k``'s corner (song time ``t`` s)."""
