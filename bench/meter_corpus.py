@@ -24,6 +24,8 @@ Plain librosa (librosa.beat.beat_track) is scored on beats beside ours.
 
 Run: .venv/bin/python bench/meter_corpus.py [--cache DIR] [--set tuning|heldout|all] [--json OUT]
 [--set fresh [--fresh-seed N]: 64 songs from the same generator and mix with new seeds, split "fresh"]
+[--set train [--train-seed N]: render the 160-song training set (20 per meter, same mix, TRAIN_SEED 3131) that
+bench/fit_meter_weights.py fits the reading weights on; nothing is scored on it]
 [--check-warnings: exit 1 unless every wrong meter on the held-out (or fresh) set is warned]
 (needs fluidsynth, timgm6mb-soundfont, fluid-soundfont-gm, sox).  Rendering is cached
 in --cache (default /tmp/rehearse-meter-corpus) by the song's parameters.
@@ -111,16 +113,32 @@ def fresh_corpus(seed: int = FRESH_SEED, seconds: float = 30.0) -> list[Song]:
     return [Song(**{**asdict(s), "split": "fresh"}) for s in _songs(seconds, seed, "fresh_", 100_000 + 1000 * seed)]
 
 
-def _songs(seconds: float, seed: int, prefix: str, seed_base: int) -> list[Song]:
+TRAIN_SEED = 3131  # the training set's seed (issue 21, fourth round): fitted on, never scored
+TRAIN_PER_METER = 20
+
+
+def train_corpus(seed: int = TRAIN_SEED, per_meter: int = TRAIN_PER_METER, seconds: float = 30.0) -> list[Song]:
+    """``8 x per_meter`` songs from the same generator and mix, new seeds, all in the split ``"train"``.
+
+    The weights of rehearse/music/beats.py are fitted on these (bench/fit_meter_weights.py); no figure
+    is reported on them.  Song seeds are 100 000 + 1000 x ``seed`` + 1000 x meter index + j, apart from
+    the other sets' (their seeds 2121 and 2612 give bases 2 221 000 and 2 712 000, and j < 1000).
+    """
+    return [Song(**{**asdict(s), "split": "train"})
+            for s in _songs(seconds, seed, "train_", 100_000 + 1000 * seed, per_meter)]
+
+
+def _songs(seconds: float, seed: int, prefix: str, seed_base: int, per_meter: int = SONGS_PER_METER) -> list[Song]:
     songs: list[Song] = []
     for mi, meter in enumerate(METER_SHAPES):
         rng = random.Random(seed * 7 + mi)
         bands = list(BANDS) + ["pop", "nodrums", "piano"]  # 8 songs: every band, the common ones twice
+        bands = (bands * -(-per_meter // len(bands)))[:per_meter]  # more songs: the same mix, repeated
         rng.shuffle(bands)
         lo, hi = EIGHTH_RANGE[meter]
-        for j in range(SONGS_PER_METER):
+        for j in range(per_meter):
             # tempi spread over the range (stratified), so both ends are always in the corpus
-            bpm = lo + (hi - lo) * (j + rng.random()) / SONGS_PER_METER
+            bpm = lo + (hi - lo) * (j + rng.random()) / per_meter
             kind = j % 4  # 0, 1 steady, 2 ramp, 3 rubato (ordered by tempo, then shuffled by the split)
             end = 1.0 if kind != 2 else rng.choice((0.8, 0.85, 1.15, 1.2))
             rubato = 0.1 if kind == 3 else 0.0
@@ -130,6 +148,8 @@ def _songs(seconds: float, seed: int, prefix: str, seed_base: int) -> list[Song]
             songs.append(Song(f"{prefix}{meter.replace('/', '-')}_{j}", meter, round(bpm, 1), end, rubato, band,
                               ("timgm6mb", "fluidr3")[(j + mi) % 2], EFFECTS[(j + 2 * mi) % 4], seconds,
                               seed_base + 1000 * mi + j, ""))
+        if per_meter != SONGS_PER_METER:
+            continue  # the training set has no tuning/held-out split (train_corpus names it)
         order = list(range(SONGS_PER_METER))
         random.Random(SPLIT_SEED + mi).shuffle(order)
         tuning = set(order[:TUNING_PER_METER])
@@ -287,13 +307,13 @@ def write_midi(song: Song, path: Path) -> Path:
 
 def render(song: Song, folder: Path) -> tuple[Path, Path]:
     """The song's MIDI and its rendering (WAV at 22.05 kHz, cut at ``seconds``, effect applied), cached."""
-    from rehearse.music.audio import render_midi_to_wav
+    from rehearse.render.sound import render_midi_to_wav
 
     folder.mkdir(parents=True, exist_ok=True)
     mid = folder / f"{song.name}.mid"
     wav = folder / f"{song.name}.wav"
     stamp = folder / f"{song.name}.key"
-    if wav.is_file() and stamp.is_file() and stamp.read_text() == song.key:
+    if _cached_render(song, folder):
         return mid, wav
     write_midi(song, mid)
     dry = folder / f"{song.name}.dry.wav"
@@ -302,6 +322,24 @@ def render(song: Song, folder: Path) -> tuple[Path, Path]:
     dry.unlink(missing_ok=True)
     stamp.write_text(song.key)
     return mid, wav
+
+
+def render_all(songs: list[Song], folder: Path, jobs: int = 2) -> str:
+    """Render ``songs`` into ``folder`` (``jobs`` at once; cached ones are skipped); a line with the time taken."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    t0 = time.perf_counter()
+    todo = [s for s in songs if not _cached_render(s, folder)]
+    with ProcessPoolExecutor(max(1, jobs)) as pool:
+        list(pool.map(render, todo, [folder] * len(todo)))
+    dt = time.perf_counter() - t0
+    return (f"{len(songs)} songs, {len(todo)} rendered in {dt:.0f} s ({dt / max(len(todo), 1):.1f} s each, "
+            f"{jobs} at once), {len(songs) - len(todo)} already in {folder}")
+
+
+def _cached_render(song: Song, folder: Path) -> bool:
+    stamp = folder / f"{song.name}.key"
+    return (folder / f"{song.name}.wav").is_file() and stamp.is_file() and stamp.read_text() == song.key
 
 
 def apply_effect(src: Path, dst: Path, effect: str, seed: int) -> None:
@@ -417,8 +455,11 @@ def speed(folder: Path) -> str:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", default="/tmp/rehearse-meter-corpus", help="where renderings are kept")
-    ap.add_argument("--set", choices=("tuning", "heldout", "all", "fresh"), default="all",
-                    help="all: tuning and held-out halves; fresh: 64 songs from --fresh-seed, never tuned on")
+    ap.add_argument("--set", choices=("tuning", "heldout", "all", "fresh", "train"), default="all",
+                    help="all: tuning and held-out halves; fresh: 64 songs from --fresh-seed, never tuned on; "
+                         "train: render the training set only (bench/fit_meter_weights.py fits on it; not scored)")
+    ap.add_argument("--train-seed", type=int, default=TRAIN_SEED, help="seed of the training set")
+    ap.add_argument("--jobs", type=int, default=2, help="renderings at once for --set train")
     ap.add_argument("--fresh-seed", type=int, default=FRESH_SEED, help="seed of the fresh set")
     ap.add_argument("--json", metavar="OUT", help="write every song's row as JSON")
     ap.add_argument("--no-librosa", action="store_true", help="skip plain librosa (faster tuning runs)")
@@ -428,6 +469,9 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     folder = Path(args.cache)
     print(f"load: {' '.join(f'{v:.2f}' for v in os.getloadavg())} (1, 5, 15 min) on {os.cpu_count()} cores")
+    if args.set == "train":
+        print(render_all(train_corpus(args.train_seed), folder, args.jobs))
+        return
     rows = []
     for song in (fresh_corpus(args.fresh_seed) if args.set == "fresh" else corpus()):
         if args.set not in ("all", "fresh") and song.split != args.set:
