@@ -39,9 +39,10 @@ sys.path.insert(0, str(REPO))
 
 import mir_eval  # noqa: E402
 
-from rehearse.music.audio import load_audio, render_midi_to_wav  # noqa: E402
+from rehearse.music.audio import load_audio  # noqa: E402
 from rehearse.music.beats import analyse_audio, engine_beats  # noqa: E402
 from rehearse.music.midifile import read_tempo_map  # noqa: E402
+from rehearse.render.sound import render_midi_to_wav  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data"
 SET = [

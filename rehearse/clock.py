@@ -3,8 +3,8 @@
 Six classes are show clocks: :class:`~rehearse.cues.clocks.InternalClock` (the monotonic clock through a
 rate), :class:`~rehearse.cues.clocks.MidiClockSource` and :class:`~rehearse.cues.clocks.MtcSource` (chasing
 an incoming MIDI clock or time code), :class:`~rehearse.record.metronome.NoteClickSource` (a drum
-machine's click played as notes), :class:`~rehearse.music.playback.PlaybackClock` and
-:class:`~rehearse.music.playback.SilentPlaybackClock` (the recording's playback position).  The cue
+machine's click played as notes), :class:`~rehearse.cues.playback.PlaybackClock` and
+:class:`~rehearse.cues.playback.SilentPlaybackClock` (the recording's playback position).  The cue
 player, the show video's stamping, the tap recorder and the take recorder use them only through
 :class:`Clock`, so any of them can drive any of those.
 

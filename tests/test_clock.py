@@ -10,11 +10,12 @@ import pytest
 
 from rehearse.clock import Clock, ClockHealth
 from rehearse.cues.clocks import InternalClock, MidiClockSource, MtcSource
+from rehearse.cues.playback import PlaybackClock, SilentPlaybackClock
+from rehearse.drivers.audio_out import RecordingClock
 from rehearse.drivers.midi import NoteClickDecoder
 from rehearse.errors import RehearseError
 from rehearse.footage import DriverClock
 from rehearse.music.audio import Audio
-from rehearse.music.playback import PlaybackClock, SilentPlaybackClock, _RecordingClock
 from rehearse.music.timeline import TempoMap
 from rehearse.record.metronome import NoteClickSource
 
@@ -26,7 +27,7 @@ def audible_clock_without_a_device() -> PlaybackClock:
     """A PlaybackClock as its constructor leaves it, less the output stream (CI machines have no sound card):
     its constructor checks the device, then runs the shared base's, which sets what a Clock answers from."""
     clock = PlaybackClock.__new__(PlaybackClock)
-    _RecordingClock.__init__(clock, SECOND, "clock:audio")
+    RecordingClock.__init__(clock, SECOND.samples, SECOND.sr, "clock:audio")
     return clock
 
 

@@ -367,7 +367,7 @@ def test_each_program_run_comes_from_a_listed_package(program):
 def test_the_soundfont_comes_from_a_listed_package():
     """fluidsynth renders the song with the first General MIDI soundfont found: its package is listed."""
     require_dpkg()
-    from rehearse.music.audio import SOUNDFONTS
+    from rehearse.drivers.audio_tools import SOUNDFONTS
 
     found = [s for s in SOUNDFONTS if Path(s).is_file()]
     if not found:

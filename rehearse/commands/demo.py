@@ -46,7 +46,6 @@ from ..cues.headless import default_demo_cues, run_demo_cues
 from ..errors import RehearseError
 from ..files import write_atomic
 from ..library import BUNDLED_DANCE_TAKES, Clip, StepLibrary
-from ..music.audio import mux_audio, recording_for, render_midi_to_wav
 from ..music.beats import tempo_map_from_audio
 from ..music.click import click_audio, click_midi_bytes, click_track, wav_bytes
 from ..music.edits import apply_edits, change_list
@@ -54,6 +53,7 @@ from ..music.midifile import conductor_bytes, read_tempo_map
 from ..music.timeline import TempoMap
 from ..record.studio import demo_take
 from ..render.group_motion import write_group_motion_outputs
+from ..render.sound import mux_audio, recording_for, render_midi_to_wav
 from ..render.timeline_plot import plot_timeline
 from ..show.document import Show, load_show, new_show, save_show
 from ..stage.choreography import demo_group_motion

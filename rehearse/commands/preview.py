@@ -30,10 +30,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import RehearseError
-from ..music.audio import mux_audio, recording_for
 from ..music.song import MIDI_SUFFIXES
 from ..progress import progress
 from ..render.plan_video import write_video
+from ..render.sound import mux_audio, recording_for
 from ..show.document import Show
 from ..stage.plan import Plan, evaluate
 from .plan import limits_from_config

@@ -65,13 +65,14 @@ import sys
 from pathlib import Path
 
 from ..errors import RehearseError
-from ..music.audio import is_audio_path
 from ..music.beats import analyse_file, fix_timeline
 from ..music.edits import apply_edits_mapped, change_list
+from ..music.formats import is_audio_path
 from ..music.midifile import conductor_bytes, quantized_for_midi, song_from_bytes
 from ..music.song import load_song_map, tempo_file_for
-from ..music.taps import reading_from_taps, taps_from_terminal
+from ..music.taps import reading_from_taps
 from ..music.timeline import TempoMap
+from ..record.taps import taps_from_terminal
 from ..render.timeline_plot import plot_timeline
 from . import Verb
 from .show_edit import retime_show_file

@@ -4,6 +4,7 @@
   sorted numerically, never renumbered, errors naming the JSON path); its names are re-exported here.
 - :mod:`.looks`: lighting looks, the fixture patch and fades.
 - :mod:`.clocks`: internal, MIDI clock and MTC clock sources.
+- :mod:`.playback`: the recording as the clock (played on an output device, or silent).
 - :mod:`.player`: GO / back / stop / go-to / rate / blackout, look-ahead
   scheduling, and the log of every fired cue.
 - :mod:`.outputs`: ``--out`` specifications to devices (real or simulated).
@@ -39,6 +40,7 @@ from ..show.cues import (
 _EXPORTS = {
     **dict.fromkeys(("Player", "FireRecord"), ".player"),
     **dict.fromkeys(("InternalClock", "parse_clock"), ".clocks"),
+    **dict.fromkeys(("PlaybackClock", "SilentPlaybackClock", "PlaybackError", "recording_clock"), ".playback"),
     **dict.fromkeys(("Outputs", "parse_outputs"), ".outputs"),
     **dict.fromkeys(("Fixture", "Universe", "default_patch", "load_rig"), ".looks"),
     **dict.fromkeys(("RunResult", "run_headless", "run_demo_cues", "default_demo_cues", "check_cues"), ".headless"),
@@ -50,12 +52,14 @@ if TYPE_CHECKING:
     from .headless import RunResult, check_cues, default_demo_cues, run_demo_cues, run_headless
     from .looks import Fixture, Universe, default_patch, load_rig
     from .outputs import Outputs, parse_outputs
+    from .playback import PlaybackClock, PlaybackError, SilentPlaybackClock, recording_clock
     from .player import FireRecord, Player
 
 __all__ = [
     "CueError", "CueList", "Cue", "Trigger", "LookAction", "MscAction", "OscAction", "FloorAction", "FollowAction",
     "FixtureLevel", "parse_cue", "parse_cues", "cues_from_json", "cue_to_json", "number_key", "Player", "FireRecord",
-    "InternalClock", "parse_clock", "Outputs", "parse_outputs", "Fixture", "Universe", "default_patch", "load_rig", "RunResult", "run_headless",
+    "InternalClock", "parse_clock", "PlaybackClock", "SilentPlaybackClock", "PlaybackError", "recording_clock",
+    "Outputs", "parse_outputs", "Fixture", "Universe", "default_patch", "load_rig", "RunResult", "run_headless",
     "run_demo_cues", "default_demo_cues", "check_cues",
 ]
 

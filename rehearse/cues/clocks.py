@@ -5,7 +5,7 @@
   song position pointer) through the song's :class:`~rehearse.music.timeline.TempoMap`.
 - :class:`MtcSource`: chases MIDI time code (free-wheel and jam), minus a start offset.
 - ``audio[:SONG]`` / ``audio-silent[:SONG]``: the recording's playback position
-  (:mod:`rehearse.music.playback`), played on the output device or on a null device.
+  (:mod:`rehearse.cues.playback`), played on the output device or on a null device.
 
 Every source is a :class:`rehearse.clock.Clock`: it answers ``now(t)`` (song
 seconds, or None when stopped or not locked) and ``wall_at(song_s)`` (the
@@ -24,9 +24,9 @@ from rehearse.drivers.midi import ClockDecoder, MidiError, MtcDecoder, TimedInpu
 
 from ..clock import Clock
 from ..music.audio import AudioError
-from ..music.playback import PlaybackError, recording_clock
 from ..music.timeline import TempoMap
 from . import CueError
+from .playback import PlaybackError, recording_clock
 
 
 class TimedDecoder(Protocol):

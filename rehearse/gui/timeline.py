@@ -22,8 +22,8 @@ from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
 from ..errors import RehearseError
-from ..music.audio import is_audio_path
 from ..music.beats import MEASURE_LOW_CONFIDENCE, analyse_file
+from ..music.formats import is_audio_path
 from ..music.song import tempo_file_for
 from ..music.timeline import TempoMap
 from ..show.model import Segment, StepEntry

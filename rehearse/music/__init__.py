@@ -27,19 +27,17 @@ _EXPORTS = {
     ), ".click"),
     **dict.fromkeys(("BeatAnalysis", "BeatError", "analyse_file", "tempo_map_from_audio", "fix_timeline"), ".beats"),
     **dict.fromkeys(("Alignment", "AlignmentError", "align"), ".alignment"),
-    **dict.fromkeys(("Audio", "AudioError", "load_audio", "render_midi_to_wav"), ".audio"),
-    **dict.fromkeys(("PlaybackError", "recording_clock"), ".playback"),
+    **dict.fromkeys(("Audio", "AudioError", "load_audio"), ".audio"),
 }
 
 TYPE_CHECKING = False  # type checkers read it as True; importing typing would cost ~6 ms
 if TYPE_CHECKING:
     from .alignment import Alignment, AlignmentError, align
-    from .audio import Audio, AudioError, load_audio, render_midi_to_wav
+    from .audio import Audio, AudioError, load_audio
     from .beats import BeatAnalysis, BeatError, analyse_file, fix_timeline, tempo_map_from_audio
     from .click import ClickTrack, click_audio, click_midi_bytes, click_track, wav_bytes, with_count_in
     from .edits import EditError, apply_edit, apply_edits, change_list
     from .midifile import MidiFileError, SongFile, conductor_bytes, read_song, read_tempo_map, song_from_bytes
-    from .playback import PlaybackError, recording_clock
     from .song import load_song_map, tempo_file_for
     from .tempofile import TempoFileError, read_tempo_file, tempo_file_text, tempo_map_from_sections
     from .timeline import BeatGrid, Marker, Measure, Meter, Tempo, TempoMap, TimelineError, parse_grouping, parse_meter
@@ -51,7 +49,7 @@ __all__ = [
     "TempoFileError", "apply_edit", "apply_edits", "change_list", "EditError", "ClickTrack", "click_track",
     "click_midi_bytes", "click_audio", "with_count_in", "wav_bytes", "BeatAnalysis", "BeatError", "analyse_file",
     "tempo_map_from_audio", "fix_timeline", "Alignment", "AlignmentError", "align", "Audio", "AudioError",
-    "load_audio", "render_midi_to_wav", "PlaybackError", "recording_clock",
+    "load_audio",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

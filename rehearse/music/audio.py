@@ -1,4 +1,4 @@
-"""Decode a recording into mono samples: soundfile for WAV/FLAC/OGG, ffmpeg for MP3/AAC.
+"""Decode a recording into mono samples: soundfile for WAV/FLAC/OGG, PyAV (FFmpeg's libraries) for MP3/AAC.
 
 Everything downstream (beat tracking, alignment) works on one mono float32
 array at one sample rate, so decoding mixes down and resamples here.  Every
@@ -10,9 +10,6 @@ audio, silence, or too little audio to say anything about.
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from math import gcd
 from pathlib import Path
@@ -21,7 +18,7 @@ import numpy as np
 import soundfile as sf
 
 from ..errors import RehearseError
-from .formats import AUDIO_SUFFIXES, MIDI_SUFFIXES, SOUNDFILE_SUFFIXES, is_audio_path
+from .formats import AUDIO_SUFFIXES, SOUNDFILE_SUFFIXES
 
 ANALYSIS_SR = 22_050  # Hz: enough for onsets and chroma, half the work of 44.1 kHz
 SILENCE_DBFS = -60.0  # a recording whose loudest 1-second stretch is quieter than this is silence
@@ -71,23 +68,36 @@ def _read_soundfile(p: Path, max_s: float | None) -> tuple[np.ndarray, int]:
     return data.mean(axis=1), sr
 
 
-def _read_ffmpeg(p: Path, sr: int, max_s: float | None) -> np.ndarray:
-    exe = shutil.which("ffmpeg")
-    if exe is None:
-        raise AudioError(f"{p}: decoding {p.suffix.lower()} needs ffmpeg (Debian: apt-get install ffmpeg)")
-    cmd = [exe, "-nostdin", "-v", "error", "-i", str(p), "-vn"]
-    if max_s is not None:
-        cmd += ["-t", f"{max_s:.3f}"]
-    cmd += ["-f", "f32le", "-ac", "1", "-ar", str(sr), "-"]
+def _read_compressed(p: Path, sr: int, max_s: float | None) -> np.ndarray:
+    """MP3, AAC, Opus, WMA (or the sound of an MP4) through FFmpeg's libraries (PyAV), in this process:
+    mixed down and resampled by libswresample, as the ffmpeg program would."""
+    import av  # lazy: PyAV loads FFmpeg's libraries (0.13 s); only compressed recordings need them
+
+    limit = int((MAX_SECONDS if max_s is None else min(max_s, MAX_SECONDS)) * sr)
+    chunks: list[np.ndarray] = []
+    have = 0
     try:
-        run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
-    except subprocess.TimeoutExpired:
-        raise AudioError(f"{p}: ffmpeg took more than 10 minutes to decode it") from None
-    if run.returncode != 0 or not run.stdout:
-        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
-        reason = lines[-1] if lines else "no audio stream"
-        raise AudioError(f"{p}: ffmpeg cannot decode it ({reason})")
-    return np.frombuffer(run.stdout[: len(run.stdout) // 4 * 4], dtype="<f4").astype(np.float32)
+        with av.open(str(p), mode="r") as container:
+            if not container.streams.audio:
+                raise AudioError(f"{p}: holds no audio stream")
+            resampler = av.AudioResampler(format="flt", layout="mono", rate=sr)
+            for frame in container.decode(container.streams.audio[0]):
+                for out in resampler.resample(frame):
+                    chunks.append(out.to_ndarray().reshape(-1))
+                    have += len(chunks[-1])
+                if have >= limit:  # enough (max_s), or more than any show: stop before memory runs out
+                    if max_s is None:
+                        raise AudioError(f"{p}: longer than {MAX_SECONDS / 3600:g} hours; not a recording we can use")
+                    break
+            else:
+                chunks.extend(out.to_ndarray().reshape(-1) for out in resampler.resample(None))
+    except AudioError:
+        raise
+    except (av.error.FFmpegError, ValueError, OSError, MemoryError) as exc:
+        reason = str(exc).split("\n")[0].strip() or type(exc).__name__
+        raise AudioError(f"{p}: not a readable {p.suffix.lower().lstrip('.').upper()} file ({reason})") from None
+    y = np.concatenate(chunks).astype(np.float32, copy=False) if chunks else np.zeros(0, np.float32)
+    return y[:limit]
 
 
 def load_audio(path: str | os.PathLike, sr: int = ANALYSIS_SR, min_seconds: float = 0.0,
@@ -109,7 +119,7 @@ def load_audio(path: str | os.PathLike, sr: int = ANALYSIS_SR, min_seconds: floa
         y, native = _read_soundfile(p, max_seconds)
         y = _resample(y.astype(np.float32), native, sr)
     else:
-        y = _read_ffmpeg(p, sr, max_seconds)
+        y = _read_compressed(p, sr, max_seconds)
     if len(y) == 0:
         raise AudioError(f"{p}: holds no audio samples")
     if not np.all(np.isfinite(y)):
@@ -132,84 +142,3 @@ def loudest_second_dbfs(audio: Audio) -> float:
     power = (csum[n:] - csum[:-n]) / n
     peak = float(power.max()) if len(power) else 0.0
     return 10.0 * np.log10(peak) if peak > 0 else -np.inf
-
-
-SOUNDFONTS = ("/usr/share/sounds/sf2/TimGM6mb.sf2", "/usr/share/sounds/sf2/FluidR3_GM.sf2",
-              "/usr/share/sounds/sf2/default-GM.sf2")
-
-
-def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int = ANALYSIS_SR,
-                       seconds: float | None = None, soundfont: str | None = None) -> Path:
-    """Render a MIDI file to a mono WAV with fluidsynth and a General MIDI soundfont.
-
-    ``seconds`` keeps only the first stretch (the rest is cut after rendering).
-    Debian: ``apt-get install fluidsynth timgm6mb-soundfont``.
-    """
-    exe = shutil.which("fluidsynth")
-    if exe is None:
-        raise AudioError("rendering MIDI needs fluidsynth (Debian: apt-get install fluidsynth timgm6mb-soundfont)")
-    sf2 = soundfont or next((s for s in SOUNDFONTS if Path(s).is_file()), None)
-    if sf2 is None:
-        raise AudioError("no General MIDI soundfont found (Debian: apt-get install timgm6mb-soundfont)")
-    if not Path(sf2).is_file():  # fluidsynth itself renders silence and exits 0 with a soundfont it cannot open
-        raise AudioError(f"soundfont {sf2}: no such file (an .sf2 file; Debian: apt-get install timgm6mb-soundfont)")
-    out = Path(wav)
-    tmp = out.with_name(out.name + ".render.wav")
-    run = subprocess.run([exe, "-ni", "-q", "-F", str(tmp), "-r", str(sr), sf2, str(mid)],
-                         capture_output=True, timeout=600, check=False)
-    if run.returncode != 0 or not tmp.is_file():
-        tmp.unlink(missing_ok=True)
-        said = "; ".join(line.strip() for line in run.stderr.decode("utf-8", "replace").splitlines() if line.strip())
-        raise AudioError(f"{mid}: fluidsynth could not render it ({said[:200]})")  # one line: it says several
-    y, got_sr = sf.read(str(tmp), dtype="float32", always_2d=True)
-    tmp.unlink(missing_ok=True)
-    y = y.mean(axis=1)
-    if seconds is not None:
-        y = y[: int(seconds * got_sr)]
-    sf.write(str(out), y, got_sr, subtype="PCM_16")
-    return out
-
-
-def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = None) -> Path:
-    """A recording of ``song``: the file itself if it is audio, a fluidsynth rendering (WAV in ``work_dir``) if MIDI."""
-    p = Path(song)
-    midi = p.suffix.lower() in MIDI_SUFFIXES
-    if not (midi or is_audio_path(p)):
-        known, midis = (" ".join(sorted(s.lstrip(".") for s in suffixes)) for suffixes in (AUDIO_SUFFIXES, MIDI_SUFFIXES))
-        raise AudioError(f"{p}: not a recording or a MIDI file (audio: {known}; MIDI: {midis})")
-    if not p.is_file():
-        raise AudioError(f"{p}: no such file")
-    if not midi:
-        return p
-    folder = Path(work_dir) if work_dir is not None else Path(tempfile.mkdtemp(prefix="rehearse-render-"))
-    folder.mkdir(parents=True, exist_ok=True)
-    return render_midi_to_wav(p, folder / (p.stem + ".wav"), sr=44_100)  # CD rate: it may be listened to
-
-
-def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.PathLike,
-              offset_s: float = 0.0, duration_s: float | None = None) -> Path:
-    """Write ``out``: the video's picture (copied, not re-encoded) with the recording as AAC sound.
-
-    ``offset_s`` is where in the recording the video's first frame is (a preview
-    that starts at measure 17 starts that far into the song).  The result is
-    as long as the picture: a recording that ends first is padded with silence,
-    one that runs on is cut at the last frame.  ``duration_s`` (the picture's
-    length, frames / fps) makes the cut exact; without it ffmpeg's ``-shortest``
-    may leave an AAC packet or two (~50 ms) of sound past the last frame.
-    """
-    exe = shutil.which("ffmpeg")
-    if exe is None:
-        raise AudioError("muxing audio into a video needs ffmpeg (Debian: apt-get install ffmpeg)")
-    dst = Path(out)
-    cmd = [exe, "-nostdin", "-v", "error", "-y", "-i", str(video)]
-    if offset_s > 0:
-        cmd += ["-ss", f"{offset_s:.6f}"]
-    cmd += ["-i", str(audio), "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-af", "apad", "-c:a", "aac",
-            "-b:a", "160k"]
-    cmd += ["-t", f"{duration_s:.6f}"] if duration_s is not None else ["-shortest"]
-    cmd += [str(dst)]
-    run = subprocess.run(cmd, capture_output=True, timeout=600, check=False)
-    if run.returncode != 0:
-        lines = run.stderr.decode("utf-8", "replace").strip().splitlines()
-        raise AudioError(f"{dst}: ffmpeg could not mux {audio} into {video} ({lines[-1] if lines else 'failed'})")
-    return dst

@@ -1,8 +1,7 @@
 """Taps on the downbeats: a person's grid for a recording (`rehearse timeline fix SONG --tap`).
 
-Musicians set a DAW's grid by tapping: here the space bar on the downbeats of a few
-measures, while the song plays (or while it plays elsewhere, started with the prompt:
-``--no-play``).  Enter or q ends; Ctrl-C gives up.  The taps give the measure's length
+Musicians set a DAW's grid by tapping the downbeats of a few measures (read from the
+terminal by :mod:`rehearse.record.taps`).  The taps give the measure's length
 (the median interval, with a skipped measure counted as two) and the first downbeat
 (a least-squares line through the taps, which averages a person's +-30 ms); the
 analysis's tatum gives the number of eighths in that measure, and so the meter,
@@ -11,22 +10,14 @@ unless the person names it.
 
 from __future__ import annotations
 
-import os
-import select
-import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import RehearseError
-from .audio import load_audio
 from .beats import METERS, analyse_file
-from .playback import PlaybackClock, output_available
 
 MIN_TAPS = 3  # two intervals: a measure length that is not one stray interval
-END_KEYS = (b"\r", b"\n", b"q", b"Q")
-TAP_KEYS = (b" ",)
 
 
 class TapError(RehearseError):
@@ -45,61 +36,6 @@ class TappedGrid:
     @property
     def text(self) -> str:
         return f"{self.meter} at {self.bpm:.1f} bpm, a downbeat at {self.downbeat_s:.3f} s (measure {self.measure_s:.3f} s)"
-
-
-def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=None,
-                       timeout_s: float = 600.0) -> list[float]:
-    """Song times (s) of the space-bar presses on terminal ``fd`` (default stdin) until Enter or q.
-
-    With ``play`` the song plays on the default output and each press is placed at the
-    sample being heard (PortAudio's output time); without it, time 0 is the moment the
-    prompt is printed: start the song then.
-    """
-    import termios  # POSIX only: imported here so the module (and `timeline fix` without --tap) loads anywhere
-    import tty
-
-    fd = sys.stdin.fileno() if fd is None else fd
-    out = out or sys.stderr
-    if not os.isatty(fd):
-        raise TapError("--tap reads the space bar from a terminal; stdin is not one")
-    clock = None
-    if play:
-        if not output_available():
-            raise TapError("--tap plays the song, but there is no audio output here: give --no-play and start "
-                           "the song elsewhere when the prompt says go")
-        clock = PlaybackClock(load_audio(song))
-    old = termios.tcgetattr(fd)
-    taps: list[float] = []
-    try:
-        tty.setcbreak(fd)
-        out.write("tap the space bar on the downbeats (beat 1) of a few measures; Enter or q ends\n")
-        out.write("go\n" if clock is None else "playing\n")
-        out.flush()
-        t0 = time.monotonic()
-        if clock is not None:
-            clock.start(t0)
-        while True:
-            ready, _, _ = select.select([fd], [], [], max(0.0, t0 + timeout_s - time.monotonic()))
-            if not ready:
-                break
-            now = time.monotonic()
-            data = os.read(fd, 64)
-            if not data:
-                break
-            for b in (data[i:i + 1] for i in range(len(data))):
-                if b in TAP_KEYS:
-                    taps.append(clock.now(now) if clock is not None else now - t0)
-                    out.write(f"tap {len(taps)} at {taps[-1]:.3f} s\n")
-                    out.flush()
-                elif b in END_KEYS:
-                    return [t for t in taps if t is not None]
-                elif b == b"\x03":
-                    raise TapError("tapping given up (Ctrl-C)")
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, old)
-        if clock is not None:
-            clock.stop()
-    return [t for t in taps if t is not None]
 
 
 def measure_from_taps(taps: list[float]) -> tuple[float, float]:

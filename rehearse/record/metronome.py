@@ -29,6 +29,7 @@ from urllib.parse import parse_qsl
 
 import numpy as np
 
+from rehearse.drivers.audio_out import output_available
 from rehearse.drivers.midi import (
     CLOCK,
     PPQN,
@@ -46,7 +47,6 @@ from rehearse.drivers.midi import (
 from ..cues.clocks import MidiInputSource, parse_clock
 from ..errors import RehearseError
 from ..music.click import DRUM_CHANNEL, MIDI_VOICES, SAMPLE_RATE, click_audio, click_track, with_count_in
-from ..music.playback import output_available
 from ..music.timeline import TempoMap
 from . import accents
 from .recorder import RecordError

@@ -11,8 +11,9 @@ import pytest
 import soundfile as sf
 
 from rehearse.cli import main
-from rehearse.music.audio import load_audio, render_midi_to_wav
+from rehearse.music.audio import load_audio
 from rehearse.music.timeline import TempoMap
+from rehearse.render.sound import render_midi_to_wav
 from rehearse.show.document import new_show, save_show
 from tests.conftest import BUNDLED, require_program
 

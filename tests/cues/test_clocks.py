@@ -244,7 +244,7 @@ def test_silent_recording_clock_starts_at_the_from_measure(tmp_path, capsys):
 
 
 def test_recording_clock_specs_and_their_errors(tmp_path):
-    from rehearse.music.playback import SilentPlaybackClock, output_available
+    from rehearse.cues.playback import SilentPlaybackClock, output_available
 
     wav = click_wav(tmp_path / "song.wav", 1.0)
     assert isinstance(parse_clock(f"audio-silent:{wav}", TM), SilentPlaybackClock)

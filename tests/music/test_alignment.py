@@ -13,9 +13,9 @@ import pytest
 
 from rehearse.cli import main
 from rehearse.music.alignment import AlignmentError, align, midi_chroma
-from rehearse.music.audio import render_midi_to_wav
 from rehearse.music.midifile import read_tempo_map
 from rehearse.music.song import load_song_map, tempo_file_for
+from rehearse.render.sound import render_midi_to_wav
 from tests.conftest import BUNDLED, require_program
 
 PIECE = "pianomidi_debussy_childrens_corner_4_timesig_changes.mid"

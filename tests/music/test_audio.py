@@ -41,15 +41,39 @@ def test_soundfile_formats_decode_to_mono_at_the_analysis_rate(tmp_path, suffix,
     assert env[half - 50: half + 200].max() > 0.2 and env[half - 400: half - 100].max() < 0.01
 
 
-def test_mp3_decodes_through_ffmpeg(tmp_path):
+def encoded(tmp_path, y: np.ndarray, suffix: str, *codec: str):
+    """``y`` (44.1 kHz) written as WAV and encoded to ``suffix`` by the ffmpeg program (an outside encoder)."""
     ffmpeg = require_program("ffmpeg")
     wav = tmp_path / "click.wav"
-    sf.write(str(wav), click_samples(), 44_100)
-    mp3 = tmp_path / "click.mp3"
-    subprocess.run([ffmpeg, "-v", "error", "-y", "-i", str(wav), str(mp3)], check=True)
-    a, b = load_audio(wav), load_audio(mp3)
-    assert b.duration_s == pytest.approx(a.duration_s, abs=0.1)  # MP3 pads a frame or two
+    sf.write(str(wav), y, 44_100)
+    out = tmp_path / f"click{suffix}"
+    subprocess.run([ffmpeg, "-v", "error", "-y", "-i", str(wav), *codec, str(out)], check=True)
+    return wav, out
+
+
+@pytest.mark.parametrize("suffix,codec", [(".mp3", ()), (".m4a", ("-c:a", "aac")), (".opus", ("-c:a", "libopus"))])
+def test_compressed_recordings_decode_in_process_with_no_ffmpeg_program(tmp_path, monkeypatch, suffix, codec):
+    """MP3, AAC and Opus decode through PyAV (FFmpeg's libraries in this process): the same clicks at the same
+    times as the WAV they were encoded from, at the analysis rate, with no ffmpeg on PATH."""
+    wav, comp = encoded(tmp_path, click_samples(), suffix, *codec)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no programs: decoding must not run one
+    a, b = load_audio(wav), load_audio(comp)
+    assert b.sr == ANALYSIS_SR and b.samples.dtype == np.float32
+    assert b.duration_s == pytest.approx(a.duration_s, abs=0.1)  # encoders pad a frame or two
     assert loudest_second_dbfs(b) == pytest.approx(loudest_second_dbfs(a), abs=1.5)
+    # every click where the WAV has it (a codec's delay is at most a few ms once the decoder drops its padding)
+    lag = np.argmax(np.correlate(np.abs(b.samples[:ANALYSIS_SR]), np.abs(a.samples[:ANALYSIS_SR // 2]), "valid"))
+    assert lag / ANALYSIS_SR < 0.03
+    assert load_audio(comp, max_seconds=1.0).duration_s == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_video_without_sound_says_so(tmp_path):
+    ffmpeg = require_program("ffmpeg")
+    video = tmp_path / "silent.mp4"
+    subprocess.run([ffmpeg, "-v", "error", "-y", "-f", "lavfi", "-i", "testsrc2=size=64x48:rate=25:duration=1",
+                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(video)], check=True)
+    with pytest.raises(AudioError, match="silent.mp4: holds no audio stream"):
+        load_audio(video)
 
 
 def test_missing_unsupported_and_garbage_files_give_one_line_errors(tmp_path):
@@ -66,13 +90,26 @@ def test_missing_unsupported_and_garbage_files_give_one_line_errors(tmp_path):
     assert "\n" not in str(exc.value)
 
 
-def test_garbage_mp3_gives_the_ffmpeg_error_in_one_line(tmp_path):
-    require_program("ffmpeg")
+def test_garbage_mp3_gives_one_line_naming_the_file(tmp_path):
     bad = tmp_path / "song.mp3"
     bad.write_bytes(b"\x00" * 1000)
-    with pytest.raises(AudioError, match="ffmpeg cannot decode it") as exc:
+    with pytest.raises(AudioError, match="not a readable MP3 file") as exc:
         load_audio(bad)
-    assert "\n" not in str(exc.value)
+    assert str(exc.value).startswith(str(bad)) and "\n" not in str(exc.value)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.one_of(st.binary(max_size=2000), st.binary(max_size=400).map(lambda b: b"ID3\x03\x00\x00\x00\x00\x00\x00"
+                                                                           + b"\xff\xfb\x90\x00" + b)))
+def test_fuzz_random_bytes_named_mp3_give_only_audio_error(tmp_path, data):
+    path = tmp_path / "fuzz.mp3"
+    path.write_bytes(data)
+    try:
+        audio = load_audio(path)
+    except AudioError as exc:
+        assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+    else:
+        assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))
 
 
 def test_silence_and_too_short_are_refused(tmp_path):
@@ -98,97 +135,3 @@ def test_fuzz_random_bytes_named_wav_give_only_audio_error(tmp_path, data):
         assert str(exc).startswith(str(path)) and "\n" not in str(exc)
     else:  # a few random headers are valid WAVs: then the samples must be usable
         assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))
-
-
-# -- the recording as the show clock (rehearse/music/playback.py) --------------------------------
-
-
-def test_playback_position_follows_the_dac_time_not_the_callback_time():
-    from rehearse.music.playback import PlaybackPosition
-
-    pos = PlaybackPosition(48_000)
-    pos.playing = True
-    # the callback runs at stream time 10.0 (monotonic 100.0) for samples 0.. heard 50 ms later
-    pos.report(0, dac_time=10.05, stream_time=10.0, mono_now=100.0)
-    assert pos.now(100.05) == pytest.approx(0.0)
-    assert pos.now(100.25) == pytest.approx(0.2)
-    assert pos.wall_at(1.0) == pytest.approx(101.05)
-    # the next buffer (1024 samples later) arrives 1 ms late: the clock does not jump
-    pos.report(1024, dac_time=10.05 + 1024 / 48_000, stream_time=10.0 + 1024 / 48_000 + 0.001,
-               mono_now=100.0 + 1024 / 48_000 + 0.001)
-    assert pos.now(100.25) == pytest.approx(0.2, abs=1e-9)
-    pos.playing = False
-    assert pos.now(200.0) == pytest.approx(1024 / 48_000) and pos.wall_at(5.0) is None
-
-
-def test_playback_clock_plays_where_there_is_an_output_device():
-    from rehearse.music.playback import PlaybackClock, PlaybackError, output_available
-
-    audio = load_audio_from(click_samples(measures=2, sr=48_000), 48_000)
-    if not output_available():
-        with pytest.raises(PlaybackError, match="no output device|PortAudio is missing"):
-            PlaybackClock(audio)
-        pytest.skip("no audio output device here (the clock refuses cleanly, checked above)")
-    import time
-
-    clock = PlaybackClock(audio)
-    try:
-        clock.start()
-        time.sleep(0.5)
-        t = time.monotonic()
-        assert 0.3 < clock.now(t) < 0.6
-        assert clock.wall_at(clock.now(t) + 0.1) == pytest.approx(t + 0.1, abs=0.01)
-    finally:
-        clock.close()
-
-
-def load_audio_from(samples: np.ndarray, sr: int):
-    from rehearse.music.audio import Audio
-
-    return Audio(samples.astype(np.float32), sr, "click")
-
-
-def test_aac_decodes_and_mux_puts_the_recording_under_a_preview(tmp_path):
-    ffmpeg = require_program("ffmpeg")
-    import json
-
-    from rehearse.music.audio import mux_audio
-
-    wav = tmp_path / "click.wav"
-    y = click_samples(measures=3)
-    sf.write(str(wav), y, 44_100)
-    m4a = tmp_path / "click.m4a"
-    subprocess.run([ffmpeg, "-v", "error", "-y", "-i", str(wav), "-c:a", "aac", str(m4a)], check=True)
-    assert load_audio(m4a).duration_s == pytest.approx(len(y) / 44_100, abs=0.1)
-    video = tmp_path / "preview.mp4"
-    subprocess.run([ffmpeg, "-v", "error", "-y", "-f", "lavfi", "-i", "testsrc2=size=160x120:rate=25:duration=4",
-                    "-c:v", "libx264", "-pix_fmt", "yuv420p", str(video)], check=True)
-    out = mux_audio(video, wav, tmp_path / "with_sound.mp4", offset_s=1.0)
-    probe = subprocess.run(["ffprobe", "-v", "error", "-show_streams", "-of", "json", str(out)],
-                           capture_output=True, check=True)
-    kinds = {s["codec_type"]: s for s in json.loads(probe.stdout)["streams"]}
-    assert set(kinds) == {"video", "audio"} and kinds["audio"]["codec_name"] == "aac"
-    # the sound starts 1 s into the clicks: 6 s of clicks minus 1 s, under 4 s of picture -> 4 s
-    assert float(kinds["audio"]["duration"]) == pytest.approx(4.0, abs=0.15)
-    heard = load_audio(out)
-    assert heard.duration_s == pytest.approx(4.0, abs=0.15)
-
-
-def test_midi_renders_to_mono_and_a_bad_soundfont_or_midi_is_one_line(tmp_path):
-    """fluidsynth renders a song; a soundfont it cannot open gives silence and exit status 0 on its own, so it is
-    refused before fluidsynth runs (a MIDI song never becomes a silent recording reported as fine); what fluidsynth
-    says when it fails spans lines, and comes out as one."""
-    require_program("fluidsynth")
-    from rehearse.music.audio import render_midi_to_wav
-    from rehearse.music.click import click_midi_bytes
-
-    mid = tmp_path / "click.mid"
-    mid.write_bytes(click_midi_bytes(click_track(TempoMap.constant(120.0, (4, 4), 1))))  # 4 clicks in 2 s
-    y, sr = sf.read(str(render_midi_to_wav(mid, tmp_path / "click.wav", 22_050, seconds=1.5)), always_2d=True)
-    assert sr == 22_050 and y.shape[1] == 1 and len(y) == int(1.5 * sr) and np.abs(y).max() > 0.05
-    with pytest.raises(AudioError, match=r"soundfont .*nope\.sf2: no such file"):
-        render_midi_to_wav(mid, tmp_path / "silent.wav", 22_050, soundfont=str(tmp_path / "nope.sf2"))
-    assert not (tmp_path / "silent.wav").exists()
-    with pytest.raises(AudioError, match="missing.mid: fluidsynth could not render it") as exc:
-        render_midi_to_wav(tmp_path / "missing.mid", tmp_path / "none.wav", 22_050)
-    assert "\n" not in str(exc.value) and not (tmp_path / "none.wav").exists()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rehearse.cli import main
-from rehearse.music.audio import Audio, render_midi_to_wav
+from rehearse.music.audio import Audio
 from rehearse.music.beats import (
     JITTER_OK,
     BeatError,
@@ -28,6 +28,7 @@ from rehearse.music.midifile import read_tempo_map
 from rehearse.music.song import load_song_map, tempo_file_for
 from rehearse.music.tempofile import TempoFileError, tempo_file_text, tempo_map_from_toml
 from rehearse.music.timeline import TempoMap
+from rehearse.render.sound import render_midi_to_wav
 from tests.conftest import BUNDLED, require_program
 
 SR = 22_050

@@ -47,7 +47,7 @@ def test_click_sim_sends_on_time_and_audio_needs_a_device() -> None:
     ons = [t for t, m in c.sent if m[0] == 0x99]
     assert len(ons) == 8
     assert np.abs(np.array(ons) - (t0 + 0.25 * np.arange(8))).max() < 0.01
-    from rehearse.music.playback import output_available
+    from rehearse.drivers.audio_out import output_available
     from rehearse.record.recorder import RecordError
 
     if output_available():
@@ -57,7 +57,7 @@ def test_click_sim_sends_on_time_and_audio_needs_a_device() -> None:
 
 
 def test_audio_click_plays_when_a_device_exists() -> None:
-    from rehearse.music.playback import output_available
+    from rehearse.drivers.audio_out import output_available
 
     if not output_available():
         pytest.skip("no audio output device here (PortAudio found none): --click audio cannot play")

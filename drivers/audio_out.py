@@ -1,9 +1,9 @@
-"""The recording as the show clock: play it with sounddevice and report where the listener is.
+"""A recording played on an output device (sounddevice), and where the listener is in it.
 
-:class:`PlaybackClock` plays a decoded recording on an output device and answers
-the cue player's clock protocol (``start``, ``stop``, ``locate``, ``now(t)``,
-``wall_at(song_s)``, ``running``, ``health``), so cues fire on what the audience
-hears rather than on a separate timer.
+:class:`PlaybackClock` plays mono float32 samples at ``sr`` Hz on an output device and
+answers a show clock's questions (``start``, ``stop``, ``locate``, ``now(t)``,
+``wall_at(song_s)``, ``running``, ``health``), so whoever follows it acts on what the
+audience hears rather than on a separate timer.
 
 Where the listener is: each audio callback tells us which sample it fills and
 when that buffer reaches the DAC (``outputBufferDacTime``, on the stream's
@@ -15,56 +15,35 @@ jitter.  Rate changes are not supported (the recording plays at its speed).
 
 sounddevice needs PortAudio and an output device; :func:`output_available`
 says whether there is one (CI machines and containers often have none).
-:class:`SilentPlaybackClock` is the same clock on a null device: it consumes
+:class:`SilentPlaybackClock` is the same clock on a null device: a thread consumes
 the samples in real time without sound, for CI and for a desk that follows a
-recording played elsewhere.  :func:`recording_clock` opens either from a song
-file (a MIDI song is rendered with fluidsynth first).
+recording played elsewhere.  Failures are :class:`AudioOutError`, one line each.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import RehearseError
-from .audio import Audio, load_audio, recording_for
-
-PLAYBACK_SR = 44_100  # Hz: what every output device takes
+from . import DriverError, Health
 
 
-class PlaybackError(RehearseError):
+class AudioOutError(DriverError):
     """No output device, or the device failed."""
 
 
 @dataclass
-class ClockHealth:
-    """The clock's state for the operator's screen (same shape as the drivers' Health)."""
-
-    name: str
-    state: str = "off"
-    detail: str = ""
-    sent: int = 0  # callbacks served
-    errors: int = 0  # underruns reported by the device
-    reconnects: int = 0
-    since: float = field(default_factory=time.monotonic)
-
-    def set(self, state: str, detail: str = "") -> None:
-        if state != self.state:
-            self.since = time.monotonic()
-        self.state, self.detail = state, detail
+class OutputHealth(Health):
+    """A playback clock's :class:`Health`: ``sent`` counts buffers served, ``errors`` the underruns."""
 
     def line(self) -> str:
+        """``clock:audio ok 120 buffers (2 underruns)``, or the DOWN / off line of every device."""
         if self.state == "ok":
             return f"{self.name} ok {self.sent} buffers" + (f" ({self.errors} underruns)" if self.errors else "")
-        if self.state == "down":
-            return f"{self.name} DOWN {time.monotonic() - self.since:.1f} s: {self.detail}"
-        return f"{self.name} off"
+        return super().line()
 
 
 class PlaybackPosition:
@@ -84,6 +63,7 @@ class PlaybackPosition:
             self._dac_mono = mono_now + (dac_time - stream_time)
 
     def seek(self, sample: int) -> None:
+        """Hold the position at ``sample`` (not heard yet: ``now`` answers that sample's time)."""
         with self._lock:
             self._sample = sample
             self._dac_mono = None
@@ -97,6 +77,7 @@ class PlaybackPosition:
             return base + (t - self._dac_mono)
 
     def wall_at(self, song_s: float) -> float | None:
+        """The monotonic instant ``song_s`` is heard, or None while paused or not yet heard."""
         with self._lock:
             if not self.playing or self._dac_mono is None:
                 return None
@@ -114,38 +95,41 @@ def output_available() -> bool:
         return False
 
 
-class _RecordingClock:
-    """What both playback clocks share: the recording, the position, start/stop/locate and the clock protocol.
+class RecordingClock:
+    """What both playback clocks share: the samples, the position, start/stop/locate and the clock's answers.
 
-    A subclass says how buffers reach the listener: ``_begin()`` and ``_end()``
-    start and stop them, ``close()`` lets the output go; each buffer it hands out
-    goes through :meth:`_serve`, which advances the sample position.
+    ``samples`` are mono float32 at ``sr`` Hz.  A subclass says how buffers reach the
+    listener: ``_begin()`` and ``_end()`` start and stop them, ``close()`` lets the
+    output go; each buffer it hands out goes through :meth:`_serve`, which advances
+    the sample position.
     """
 
     name = "playback"
 
-    def __init__(self, audio: Audio, health_name: str) -> None:
-        self.audio = audio
-        self.health = ClockHealth(health_name)
-        self.position = PlaybackPosition(audio.sr)
+    def __init__(self, samples: np.ndarray, sr: int, health_name: str) -> None:
+        self.samples = np.ascontiguousarray(samples, dtype=np.float32)
+        self.sr = int(sr)
+        self.health = OutputHealth(health_name)
+        self.position = PlaybackPosition(self.sr)
         self._next = 0  # next sample to hand to the device
         self._lock = threading.Lock()
         self.rate = 1.0
 
     @property
     def running(self) -> bool:
+        """True while the recording plays."""
         return self.position.playing
 
     @property
     def finished(self) -> bool:
         """True once every sample of the recording has been handed out."""
-        return self._next >= len(self.audio.samples)
+        return self._next >= len(self.samples)
 
     def _serve(self, frames: int) -> tuple[int, np.ndarray]:
         """The next ``frames`` samples (zero-padded past the end) and the index of the first."""
         with self._lock:
             start = self._next
-            chunk = self.audio.samples[start:start + frames]
+            chunk = self.samples[start:start + frames]
             self._next = start + frames
         if len(chunk) < frames:
             chunk = np.concatenate([chunk, np.zeros(frames - len(chunk), dtype=np.float32)])
@@ -157,17 +141,23 @@ class _RecordingClock:
     def _end(self) -> None:
         raise NotImplementedError
 
+    def close(self) -> None:
+        """Let the output go."""
+        raise NotImplementedError
+
     def start(self, t: float | None = None) -> None:
+        """Play from the current position (``t`` is ignored: the device decides when the first buffer is heard)."""
         self.position.playing = True
         try:
             self._begin()
-        except PlaybackError as exc:
+        except AudioOutError as exc:
             self.position.playing = False
             self.health.set("down", str(exc))
             raise
         self.health.set("ok", "playing")
 
     def stop(self, t: float | None = None) -> None:
+        """Stop the sound and hold the position at what was heard at monotonic ``t`` (default now)."""
         heard = self.position.now(time.monotonic() if t is None else t)
         self._end()
         self.position.playing = False
@@ -175,40 +165,43 @@ class _RecordingClock:
         self.health.set("ok", "stopped")
 
     def locate(self, song_s: float, t: float | None = None) -> None:
-        sample = int(np.clip(round(song_s * self.audio.sr), 0, len(self.audio.samples)))
+        """Move to ``song_s`` seconds into the recording (clipped to its length)."""
+        sample = int(np.clip(round(song_s * self.sr), 0, len(self.samples)))
         with self._lock:
             self._next = sample
         self.position.seek(sample)
 
     def set_rate(self, rate: float, t: float | None = None) -> None:
+        """Only 1.0: the recording plays at its own speed."""
         if rate != 1.0:
-            raise PlaybackError("the recording plays at its own speed: rate changes need the internal clock")
+            raise AudioOutError("the recording plays at its own speed: rate changes need the internal clock")
 
     def now(self, t: float) -> float:
         """Song seconds heard at monotonic ``t``: a recording's clock always has a position."""
         return self.position.now(t)
 
     def wall_at(self, song_s: float) -> float | None:
+        """The monotonic instant ``song_s`` is heard, or None while not playing."""
         return self.position.wall_at(song_s)
 
 
-class PlaybackClock(_RecordingClock):
-    """Play ``audio`` on an output device (sounddevice) and be the show clock: song seconds are the recording's."""
+class PlaybackClock(RecordingClock):
+    """Play ``samples`` (mono float32 at ``sr`` Hz) on an output device and be the show clock."""
 
     name = "audio"
 
-    def __init__(self, audio: Audio, device: int | str | None = None, blocksize: int = 512) -> None:
+    def __init__(self, samples: np.ndarray, sr: int, device: int | str | None = None, blocksize: int = 512) -> None:
         try:
-            import sounddevice as sd
+            import sounddevice as sd  # lazy: it raises OSError at import on a machine without PortAudio
         except OSError as exc:
-            raise PlaybackError(f"cannot play audio: PortAudio is missing ({exc}); "
+            raise AudioOutError(f"cannot play audio: PortAudio is missing ({exc}); "
                                 "Debian: apt-get install libportaudio2") from None
         if not output_available():
-            raise PlaybackError("cannot play audio: no output device (--clock audio-silent:SONG runs the same "
+            raise AudioOutError("cannot play audio: no output device (--clock audio-silent:SONG runs the same "
                                 "clock without sound, or use the internal clock)")
-        super().__init__(audio, "clock:audio")
+        super().__init__(samples, sr, "clock:audio")
         self._sd = sd
-        self._stream = sd.OutputStream(samplerate=audio.sr, channels=1, dtype="float32", device=device,
+        self._stream = sd.OutputStream(samplerate=self.sr, channels=1, dtype="float32", device=device,
                                        blocksize=blocksize, latency="low", callback=self._callback,
                                        finished_callback=self._finished)
 
@@ -228,17 +221,18 @@ class PlaybackClock(_RecordingClock):
         try:
             self._stream.start()
         except self._sd.PortAudioError as exc:
-            raise PlaybackError(f"cannot play audio: {exc}") from None
+            raise AudioOutError(f"cannot play audio: {exc}") from None
 
     def _end(self) -> None:
         self._stream.stop()
 
     def close(self) -> None:
+        """Close the output stream."""
         self._stream.close()
         self.health.set("off", "closed")
 
 
-class SilentPlaybackClock(_RecordingClock):
+class SilentPlaybackClock(RecordingClock):
     """The recording as the show clock with no sound: a null output device that consumes samples in real time.
 
     A thread takes one buffer of ``blocksize`` samples every ``blocksize / sr``
@@ -251,14 +245,14 @@ class SilentPlaybackClock(_RecordingClock):
 
     name = "audio-silent"
 
-    def __init__(self, audio: Audio, blocksize: int = 512) -> None:
-        super().__init__(audio, "clock:audio-silent")
+    def __init__(self, samples: np.ndarray, sr: int, blocksize: int = 512) -> None:
+        super().__init__(samples, sr, "clock:audio-silent")
         self.blocksize = int(blocksize)
         self._thread: threading.Thread | None = None
         self._halt = threading.Event()
 
     def _run(self) -> None:
-        period = self.blocksize / self.audio.sr
+        period = self.blocksize / self.sr
         due = time.monotonic()
         while not self._halt.is_set():
             if self.finished:
@@ -287,22 +281,7 @@ class SilentPlaybackClock(_RecordingClock):
             self._thread = None
 
     def close(self) -> None:
+        """Stop the thread."""
         self._end()
         self.position.playing = False
         self.health.set("off", "closed")
-
-
-def recording_clock(song: str | os.PathLike, silent: bool = False, device: int | str | None = None,
-                    work_dir: str | os.PathLike | None = None) -> PlaybackClock | SilentPlaybackClock:
-    """The show clock from a song file: played on ``device``, or silent (the null device) when ``silent``.
-
-    A MIDI song is rendered to a WAV in ``work_dir`` first (by default a temporary folder, removed once the
-    rendering is loaded: the clock plays from memory).
-    """
-    folder = tempfile.TemporaryDirectory(prefix="rehearse-render-") if work_dir is None else None
-    with folder or contextlib.nullcontext():
-        wav = recording_for(song, folder.name if folder else work_dir)
-        audio = load_audio(wav) if silent else load_audio(wav, sr=PLAYBACK_SR)
-    if silent:
-        return SilentPlaybackClock(audio)
-    return PlaybackClock(audio, device=device)
