@@ -2,7 +2,8 @@
 
 drivers/ (installed as ``rehearse.drivers``) imports nothing else of rehearse and names
 itself only relatively; the core (music, motion, library, show, stage, synth) imports
-neither the applications nor the drivers; the applications (record, cues, track) do not
+neither the applications nor the drivers, and runs no program and opens no device (no subprocess,
+sounddevice, socket, serial, threading or cv2); the applications (record, cues, track) do not
 import the commands or the interface; and no code names the checkout's top-level
 ``drivers`` or ``config`` folders, which exist only in the checkout (the wheel installs
 them inside ``rehearse``), so such an import passes the tests and breaks every install.
@@ -21,7 +22,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 CORE = ("music", "motion", "library", "show", "stage", "synth")
 APPLICATIONS = ("record", "cues", "track")
-NOT_FOR_CORE = ("drivers", "commands", "gui", "cues", "record", "track", "cli")
+NOT_FOR_CORE = ("drivers", "commands", "gui", "cues", "record", "track", "render", "cli")
+# what a device or another program is reached with: the drivers' business, never the core's (it decodes files
+# with soundfile and PyAV, and synth's worker processes compute; neither talks to the outside world)
+DEVICE_AND_PROCESS = ("subprocess", "sounddevice", "socket", "serial", "rtmidi", "threading", "cv2")
 NOT_FOR_APPLICATIONS = ("commands", "gui", "cli")
 
 # Imports that break a contract today, each named exactly; the test fails when one of them
@@ -94,6 +98,9 @@ def breaches(path: Path, source: str | None = None) -> list[tuple[str, str, str]
                 found.append((name, imported, f"{where}: drivers name their siblings relatively"))
         elif own in CORE and target in NOT_FOR_CORE:
             found.append((name, imported, f"{where}: the core ({own}) does not use {target}"))
+        elif own in CORE and imported.split(".")[0] in DEVICE_AND_PROCESS:
+            found.append((name, imported, f"{where}: the core ({own}) runs no program and opens no device "
+                                          f"({imported.split('.')[0]}: drivers/ does)"))
         elif own in APPLICATIONS and target in NOT_FOR_APPLICATIONS:
             found.append((name, imported, f"{where}: an application ({own}) does not use {target}"))
     return found
@@ -131,6 +138,9 @@ def test_tests_benches_and_scripts_import_only_installed_names() -> None:
     ("rehearse/music/beats.py", "import importlib\nimportlib.import_module('rehearse.gui.window')\n",
      "core (music) does not use gui"),
     ("rehearse/cues/player.py", "from ..commands import cues\n", "application (cues) does not use commands"),
+    ("rehearse/music/audio.py", "def f():\n    import subprocess\n", "core (music) runs no program"),
+    ("rehearse/music/click.py", "import sounddevice as sd\n", "core (music) runs no program and opens no device"),
+    ("rehearse/stage/plan.py", "from ..render.plan_video import write_video\n", "core (stage) does not use render"),
     ("rehearse/record/recorder.py", "from drivers.osc_mocap import Preset\n", "top-level drivers/"),
 ])
 def test_a_breach_is_found_and_named(path: str, source: str, contract: str) -> None:
