@@ -42,7 +42,7 @@ class MscMessage:
 
     command: str
     device: int = ALL_CALL
-    format: int = 0x01
+    format: int | str = 0x01  # a byte, or a name of MSC_FORMATS ('lighting'): format_code reads both
     cue: str = ""
     list: str = ""
     path: str = ""

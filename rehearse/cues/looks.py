@@ -219,7 +219,7 @@ def load_rig(path, base: Path | None = None) -> tuple[dict[str, Fixture], list]:
         patch = patch_from_config(data["fixtures"], folder) if "fixtures" in data else default_patch()
     except CueError as exc:
         raise CueError(f"rig {path}: {exc}") from None
-    heads = []
+    heads: list[MovingHead] = []
     for i, h in enumerate(data.get("heads", [])):
         try:
             if "fixture" in h:

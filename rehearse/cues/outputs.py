@@ -164,8 +164,9 @@ def _artnet(rest: str, name: str, rate_hz: float) -> ArtNetSender:
     if "poll" in opts and host != "subscribers":
         raise CueError(f"--out {name}: poll= is for artnet:subscribers:UNIVERSE (the nodes that subscribed)")
     try:
-        return ArtNetSender(host, uni, rate_hz=rate_hz, name=name, bind=opts.get("iface"),
-                            **({"poll": opts["poll"]} if "poll" in opts else {}))  # fmt: skip
+        sender = ArtNetSender(host, uni, rate_hz=rate_hz, name=name, bind=opts.get("iface"), poll=opts["poll"]) \
+            if "poll" in opts else ArtNetSender(host, uni, rate_hz=rate_hz, name=name, bind=opts.get("iface"))
+        return sender
     except NetDmxError as exc:
         raise CueError(f"--out {name}: {exc}") from None
 

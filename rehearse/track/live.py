@@ -32,7 +32,8 @@ class LiveComparer:
     _next: int | None = field(init=False, default=None)  # the next measure to report; None before the first frame
     _pending: dict = field(init=False, default_factory=dict)  # dancer -> measure position k still to reach
     _last: dict = field(init=False, default_factory=dict)  # dancer -> (x, y) last seen
-    corrections: list = field(init=False, default_factory=list)  # ("show"|"clear", dancer, (x, y) | None)
+    # ("show", dancer, (x, y) of its mark) or ("clear", dancer, None): what the floor should show next
+    corrections: list[tuple[str, str, tuple[float, float] | None]] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
         self.ids, self.times, self.marks, self.index = _marks(self.plan)

@@ -125,8 +125,8 @@ class LiveSink:
         for line in self.live.update(frame.time_s, points):
             print(line, flush=True)
         if self.marks is not None and self.live.corrections:
-            lines = [encode_target(d, *xy, self.colours.get(d, "#ffffff")) if op == "show" else encode_clear(d)
-                     for op, d, xy in self.live.corrections]
+            lines = [encode_target(d, xy[0], xy[1], self.colours.get(d, "#ffffff")) if op == "show" and xy
+                     else encode_clear(d) for op, d, xy in self.live.corrections]
             if not self.marks.send_lines(lines):  # a lost device is retried with the next correction
                 log.warning(f"spike marks: {self.marks.health.state}: {self.marks.health.detail}")
         self.live.corrections.clear()  # sent, or nowhere to send them
