@@ -37,7 +37,8 @@ sys.path.insert(0, str(REPO))
 
 from rehearse.drivers.camera import Camera  # noqa: E402
 from rehearse.drivers.sim_stream_camera import StreamedCamera, read_number  # noqa: E402
-from rehearse.footage import CameraRecording, read_footage  # noqa: E402
+from rehearse.footage import read_footage  # noqa: E402
+from rehearse.record.camera import CameraRecording  # noqa: E402
 from tests.drivers.peers import free_port  # noqa: E402
 
 CLIP = REPO / "rehearse" / "data" / "bvh" / "cmu_12_01_walk.bvh"

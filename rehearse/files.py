@@ -10,7 +10,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .drivers import BindError
 from .errors import RehearseError
 
 
@@ -71,7 +70,10 @@ def os_error_line(exc: OSError) -> str:
 def listen_error_line(exc: OSError) -> str:
     """Why an address could not be listened on, in plain words ("port busy: another program is listening
     there"), for a message that names the address itself."""
-    return exc.why if isinstance(exc, BindError) else os_error_line(exc)
+    # rehearse.drivers.BindError carries those words as ``why``: read by attribute, since the core reads files
+    # through this module and imports no driver
+    why = getattr(exc, "why", None)
+    return why if isinstance(why, str) else os_error_line(exc)
 
 
 def _reason(exc: OSError) -> str:

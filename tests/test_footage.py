@@ -17,7 +17,6 @@ import pytest
 from rehearse.drivers.camera import Frame
 from rehearse.errors import RehearseError
 from rehearse.footage import (
-    CameraRecording,
     Footage,
     FootageError,
     FootageWriter,
@@ -25,6 +24,7 @@ from rehearse.footage import (
     link_footage,
     read_footage,
 )
+from rehearse.record.camera import CameraRecording  # the recorder writes footage; its tests are here with the format's
 
 W, H = 64, 48
 

@@ -68,14 +68,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import RehearseError
-from ..footage import CameraRecording
 from ..library import StepLibrary
 from ..library.annotations import Annotation, parse_annotations
 from ..library.steps import CATALOGUE
 from ..motion import Motion, Skeleton, read_bvh
 from ..progress import on_terminal
 from ..record.calibration import event_signal, load_latency, measure_offset, save_calibration
-from ..record.camera import camera_summary, open_camera, take_camera, take_footage_folder
+from ..record.camera import CameraRecording, camera_summary, open_camera, take_camera, take_footage_folder
 from ..record.metronome import Click, beat_times, clock_source
 from ..record.recorder import Progress, RecordedTake, Recorder, TakeLogWriteError
 from ..record.recovery import RECORDING_DIR, pending_logs, pending_video_takes, recover_pending

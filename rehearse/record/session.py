@@ -156,7 +156,7 @@ def record_take(setup: TakeSetup, receiver: Any, skeleton: Any, frame_time: floa
                 camera: Callable[[], Any] | None = None,
                 progress: Callable[[Progress], None] | None = None) -> TakeRun:
     """Record one take from ``receiver`` to ``click``: the camera (``camera()`` opens a
-    :class:`~rehearse.footage.CameraRecording`) first, as a stream opens slowly; then the click's port; the count-in starts on the outside
+    :class:`~rehearse.record.camera.CameraRecording`) first, as a stream opens slowly; then the click's port; the count-in starts on the outside
     clock ``external`` (its first beats) or ``setup.ready_s`` from now, with the simulated dancer
     ``simulate()`` gives, if any.  Every port is closed again whatever fails (``receiver`` and ``external``
     too).  The take is put on the line through all of a drum machine's clicks when ``external`` heard them."""
