@@ -35,7 +35,7 @@ from .bvh_broadcast import encode_binary_frame, encode_frame
 from .osc.codec import encode_message
 from .osc.framing import slip_encode
 from .osc.mocap import encode_frame_bundle, joint_messages
-from .osc.presets import Preset, encode_preset_frame
+from .osc.presets import Preset, PresetEncoder
 
 
 @dataclass
@@ -63,6 +63,7 @@ class _Paced:
     def _init_pacing(self) -> None:
         self.sent = 0
         self.dropped = 0
+        self.behind_s = 0.0  # the most a frame went out after its due time (s): the sender's own lag, not the network's
         self.start_time = math.nan
         self.error = ""
         self._stop = threading.Event()
@@ -95,6 +96,7 @@ class _Paced:
             wait = send_at - time.time()
             if wait > 0 and self._stop.wait(wait):
                 return
+            self.behind_s = max(self.behind_s, -wait)  # a starved sender sends late (never drops): say how late
             last_send = send_at
             yield k, capture
             self.sent += 1
@@ -113,7 +115,9 @@ class SimStudio(_Paced):
 
     ``quats`` is None for a positions-only preset (``settings.preset.space == "world"``).
 
-    ``sent``, ``dropped`` count frames; ``start_time`` is the capture time of frame 0.
+    ``sent``, ``dropped`` count frames; ``start_time`` is the capture time of frame 0; ``behind_s`` is how far
+    behind its own clock the sender fell (s; a starved process sends late, and numbered frames then cover less
+    time than the wall clock).
     """
 
     thread_name = "sim-studio"
@@ -134,6 +138,9 @@ class SimStudio(_Paced):
             raise ValueError(f"frame time must be positive, got {frame_time}")
         self.frame_time = float(frame_time)
         self.addr = (host, port)
+        # compiled once: encoding a NatNet frame message by message made a starved sender fall behind its clock
+        self._encoder = PresetEncoder(preset, self.names) if preset is not None and preset.frames != "rehearse" \
+            else None
         self._init_pacing()
 
     def _connect(self) -> socket.socket:
@@ -156,10 +163,9 @@ class SimStudio(_Paced):
 
     def _packets(self, k: int, f: int, capture: float) -> list[bytes]:
         s = self.settings
-        if s.preset is not None and s.preset.frames != "rehearse":
+        if self._encoder is not None and s.preset is not None:
             quats = self._quats(f) if s.preset.space == "local" else None
-            return encode_preset_frame(s.preset, k, self.names, self.positions[f], quats,
-                                       capture - self.start_time if s.timetags else 0.0)
+            return self._encoder.frame(k, self.positions[f], quats, capture - self.start_time if s.timetags else 0.0)
         if s.per_joint:
             return [encode_message("/rehearse/frame", [k], "i"), *joint_messages(self.names, self.positions[f],
                                                                                 self._quats(f))]

@@ -7,8 +7,8 @@ argument is what, how a frame begins and ends, the joint names): ``kinectv2``
 ``/skeleton/bone ...``, ``/frame/end``) and ``rehearse`` (the scheme of
 :mod:`drivers.osc.mocap`).  :func:`load_preset` reads one,
 :class:`PresetAssembler` turns its messages into the same
-:class:`~drivers.osc.mocap.MocapFrame` objects, and :func:`encode_preset_frame`
-is the simulated studio's sender.
+:class:`~drivers.osc.mocap.MocapFrame` objects, and :class:`PresetEncoder`
+(:func:`encode_preset_frame` for one frame) is the simulated studio's sender.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import re
+import struct
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import DriverError
-from .codec import encode_message
+from .codec import _pad, encode_message
 from .mocap import ArrivalCounter, MocapFrame, MocapStats, _InOrder
 
 _ARG_TYPES = {"i": int, "h": int, "f": float, "d": float, "s": str}
@@ -459,49 +460,110 @@ class PresetAssembler(_InOrder):
         self._release_held()
 
 
-def _encode_args(tags: str, values: dict[int, object]) -> list:
-    return [_ARG_TYPES[t](values.get(i, 0 if t != "s" else "")) for i, t in enumerate(tags)]
+_PACK = {"i": "i", "h": "q", "f": "f", "d": "d"}  # big-endian struct codes of the fixed-size tags a preset uses
+_Slot = tuple[int, str, int, bool]  # an argument filled each frame: its slot, kind "p"/"q"/"t", component, an int tag
+_Compiled = tuple[int, bool, bytes, struct.Struct, list[object], tuple[_Slot, ...]]
+
+
+class PresetEncoder:
+    """The packets a sender using ``preset`` sends for each frame of ``stream_names`` (the simulated studio's
+    encoder), compiled once: a frame is then one :mod:`struct` pack per message.
+
+    Why compiled: NatNet sends one message per bone and value kind (62 for a 31-joint rig, 7,440 a second at
+    120 Hz); encoding each from its argument list cost 0.6 ms a frame, and a simulated sender sharing a
+    starved test process with the receiver fell behind its 120 Hz clock.  Everything of a message but its
+    position, rotation and time arguments is the same every frame (address, type tags, joint, body,
+    constants, fill), so it is encoded here once.  ``body`` names the body / user every message is about.
+    """
+
+    def __init__(self, preset: Preset, stream_names: Sequence[str], body: object = 1) -> None:
+        if preset.frames == "rehearse":
+            raise ValueError("the rehearse scheme is encoded by encode_frame_bundle")
+        self.preset = preset
+        self.joints = len(stream_names)
+        # per message, in send order: (joint row, quaternion needed, head bytes, struct of the arguments,
+        # argument template, the arguments filled each frame)
+        self._messages: list[_Compiled] = []
+        for j, name in enumerate(stream_names):
+            for spec in preset.messages:
+                self._messages.append(self._compile(spec, j, name, body))
+        self._end = preset.end_address.replace("{body}", str(body))
+        # without a start marker the end marker carries no frame number: the same bytes every frame
+        self._end_message = encode_message(self._end, ["Open", "High"], "ss") if self._end else b""
+
+    def _compile(self, spec: MessageSpec, j: int, name: str, body: object) -> _Compiled:
+        tags = spec.tags[0]
+        vals: dict[int, object] = dict(spec.fill)
+        vals.update(spec.constants)
+        if spec.joint is not None:
+            vals[spec.joint] = int(name) if tags[spec.joint] in "ih" else name
+        if spec.body is not None:
+            vals[spec.body] = body
+        slots = {i: ("p", c) for c, i in enumerate(spec.position)}
+        slots.update({i: ("q", c) for c, i in enumerate(spec.quat)})
+        if spec.time is not None:
+            slots[spec.time] = ("t", 0)
+        fmt: list[str] = [">"]
+        template: list[object] = []
+        fill: list[_Slot] = []
+        for i, t in enumerate(tags):
+            if i in slots:
+                kind, c = slots[i]
+                fmt.append(_PACK[t])
+                fill.append((len(template), kind, c, t in "ih"))
+                template.append(0)
+                continue
+            v = _ARG_TYPES[t](vals.get(i, 0 if t != "s" else ""))
+            if t == "s":  # a constant string: its padded bytes, as encode_message writes them
+                b = _pad(str(v).encode("utf-8"))
+                fmt.append(f"{len(b)}s")
+                v = b
+            else:
+                fmt.append(_PACK[t])
+            template.append(v)
+        address = spec.address.replace("{joint}", name).replace("{body}", str(body))
+        head = _pad(address.encode("utf-8")) + _pad(("," + tags).encode("ascii"))
+        return j, bool(spec.quat), head, struct.Struct("".join(fmt)), template, tuple(fill)
+
+    def frame(self, index: int, positions: np.ndarray, quats: np.ndarray | None = None,
+              capture_time: float = 0.0) -> list[bytes]:
+        """Frame ``index``'s packets: ``positions`` (J x 3) and ``quats`` (J x 4, w x y z; None for a
+        positions-only stream, whose rotation messages are then not sent) in the stream's units;
+        ``capture_time`` (s) feeds a time argument."""
+        p = self.preset
+        pkts: list[bytes] = []
+        if p.start_address:
+            pkts.append(encode_message(p.start_address, [index], "i"))
+        pos = np.asarray(positions, np.float64).tolist()
+        rot = None if quats is None else np.asarray(quats, np.float64).tolist()
+        t = capture_time / p.time_scale
+        for j, needs_rot, head, st, template, fill in self._messages:
+            if needs_rot and rot is None:
+                continue
+            args = list(template)
+            for slot, kind, c, whole in fill:
+                if kind == "p":
+                    args[slot] = pos[j][c]
+                elif kind == "q" and rot is not None:  # (rot is None only when rotation messages are skipped)
+                    args[slot] = rot[j][c]
+                elif kind == "t":
+                    args[slot] = int(t) if whole else t
+            pkts.append(head + st.pack(*args))
+        if self._end:
+            pkts.append(encode_message(self._end, [index], "i") if p.start_address else self._end_message)
+        return pkts
 
 
 def encode_preset_frame(preset: Preset, index: int, stream_names: Sequence[str], positions: np.ndarray,
                         quats: np.ndarray | None = None, capture_time: float = 0.0, body: object = 1) -> list[bytes]:
-    """The packets a sender using ``preset`` sends for one frame (the simulated studio's encoder).
+    """The packets a sender using ``preset`` sends for one frame (see :class:`PresetEncoder`, which a sender of
+    many frames keeps).
 
     ``positions`` (J x 3) and ``quats`` (J x 4, w x y z) are stream values for
     ``stream_names``; ``capture_time`` (s) feeds a time argument.  Bodies: ``body``.
     """
-    if preset.frames == "rehearse":
-        raise ValueError("the rehearse scheme is encoded by encode_frame_bundle")
-    pkts: list[bytes] = []
-    if preset.start_address:
-        pkts.append(encode_message(preset.start_address, [index], "i"))
-    pos = np.asarray(positions, np.float64).tolist()
-    rot = None if quats is None else np.asarray(quats, np.float64).tolist()
-    for j, name in enumerate(stream_names):
-        for spec in preset.messages:
-            if spec.quat and rot is None:
-                continue
-            tags = spec.tags[0]
-            vals: dict[int, object] = dict(spec.fill)
-            vals.update(spec.constants)
-            for i, v in zip(spec.position, pos[j]):
-                vals[i] = v
-            if spec.quat and rot is not None:  # (a quat spec without rotations was skipped above)
-                for i, v in zip(spec.quat, rot[j]):
-                    vals[i] = v
-            if spec.time is not None:
-                vals[spec.time] = capture_time / preset.time_scale
-            if spec.joint is not None:
-                vals[spec.joint] = int(name) if tags[spec.joint] in "ih" else name
-            if spec.body is not None:
-                vals[spec.body] = body
-            address = spec.address.replace("{joint}", name).replace("{body}", str(body))
-            pkts.append(encode_message(address, _encode_args(tags, vals), tags))
-    if preset.end_address:
-        end = preset.end_address.replace("{body}", str(body))
-        pkts.append(encode_message(end, [index], "i") if preset.start_address else encode_message(end, ["Open", "High"], "ss"))
-    return pkts
+    return PresetEncoder(preset, stream_names, body).frame(index, positions, quats, capture_time)
 
 
-__all__ = ["MessageSpec", "Preset", "PresetAssembler", "PresetError", "encode_preset_frame", "load_preset",
-           "preset_from_toml"]
+__all__ = ["MessageSpec", "Preset", "PresetAssembler", "PresetEncoder", "PresetError", "encode_preset_frame",
+           "load_preset", "preset_from_toml"]
