@@ -46,7 +46,11 @@ The pipeline, and who does what:
    not speak for the chosen one of the pair (a 4/4 whose halves sound alike is a coin flip with 2/4, which
    is then named next), eighths put in that were never tracked, the other subdivision's onsets, a
    jumping tracker.
-   The weights come from the tuning half of bench/meter_corpus.py; its held-out half is the check.
+   The weights of the readings' evidence (and the softmax temperature, and which doubts the confidence
+   keeps) are fitted, not set by hand: a conditional logit over each song's readings on 160 generated
+   training songs (bench/meter_corpus.py --set train) plus the real-file tests' recordings as anchors,
+   with a prior centred on the old hand weights (bench/fit_meter_weights.py); they are read once from
+   rehearse/data/meter_weights.json.  The tuning, held-out and fresh sets are not fitted on.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
    per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
@@ -65,6 +69,8 @@ on disk, so only the very first run on a machine pays the compilation (~15 s).
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import shlex
 from dataclasses import dataclass, field
@@ -124,8 +130,9 @@ class SongReading:
 
     ``confidence`` is the reading's share of the probability over every (level, meter)
     reading (see ``metrical_readings``) times 0.4 + 0.2 per single cue that reads the same
-    (``cue_agreement``: 1.0 when accents, repetition and measure length all agree); ``grid``
-    is the mean measure confidence.
+    (``cue_agreement``: 1.0 when accents, repetition and measure length all agree; where the fitted
+    file keeps it) times the doubts the file keeps (``reading_doubt``); ``grid`` is the mean measure
+    confidence.
     """
 
     text: str  # "3/4 at 95 bpm"
@@ -203,12 +210,12 @@ class BeatAnalysis:
         best = self.readings[0]
         nxt = self.readings[1] if len(self.readings) > 1 else None
         grid = float(np.mean(self.measure_confidence)) if len(self.measure_confidence) else 0.0
-        conf = 1.0 if self.pinned else (best.probability * (0.4 + 0.2 * self.agreement)
+        conf = 1.0 if self.pinned else (best.probability * agreement_factor(self.agreement)
                                           * reading_doubt(best, self.tracking_jitter, self.all_readings))
         # the runner-up in the same units: its probability with the same doubts (they are the song's)
         scale = conf / best.probability if best.probability > 0 else 0.0
         nxt_conf = min(1.0, nxt.probability * scale) if nxt else 0.0
-        pf = pair_doubt(best)
+        pf = pair_doubt(best) if "pair" in DOUBTS else 1.0
         partner = pair_partner(best, self.all_readings or self.readings)
         if pf < 1.0 and partner is not None and not self.pinned:
             # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
@@ -483,13 +490,40 @@ def tatum_accents(feat: Features, tatums: np.ndarray, weights: tuple[float, floa
     tatum with no onset begins a group (in q e e e of 5/8, the second group
     starts on the eighth after the quarter's silent half).
     """
+    zo, zb, zg = accent_components(feat, tatums)
+    wo, wb, wg = weights or ACCENT_WEIGHTS
+    return wo * zo + wb * zb + wg * zg
+
+
+def accent_components(feat: Features, tatums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tatum, z-scored: the onset peak, the bass onset peak and the run start (see tatum_accents)."""
     frames = np.round(tatums * FPS).astype(np.int64)
     o = _peak_near(feat.onset, frames)
     b = _peak_near(feat.bass, frames)
     present = _onset_presence(feat.onset, frames)
     run_start = present * (1.0 - np.concatenate([present[:1], present[:-1]]))
-    wo, wb, wg = weights or ACCENT_WEIGHTS
-    return wo * _zscore(o) + wb * _zscore(b) + wg * _zscore(run_start)
+    return _zscore(o), _zscore(b), _zscore(run_start)
+
+
+def accent_profile(components: tuple[np.ndarray, ...], accent: np.ndarray, harmony_down: float, name: str,
+                   phase: int) -> dict[str, float]:
+    """Where a reading at ``phase`` puts the accents (z units): on its downbeats each cue's mean
+    (``down_onset``, ``down_bass``, ``down_run``, and the chords' change ``down_harmony``), the accent's mean on
+    its other pulse starts (``pulse_accent``: beats in x/4, groups in x/8) and within pulses (``within_accent``).
+    The accent template weighs these in one fixed proportion; the fit weighs them apart."""
+    k, _, _, groups, _ = METERS[name]
+    pos = (np.arange(len(accent)) + phase) % k
+    starts = np.zeros(k, dtype=bool)
+    starts[np.cumsum((0,) + groups[:-1])] = True
+    down, pulse, within = pos == 0, starts[pos] & (pos != 0), ~starts[pos]
+
+    def mean(x: np.ndarray, sel: np.ndarray) -> float:
+        return float(x[sel].mean()) if sel.any() else 0.0
+
+    zo, zb, zg = components
+    return {"down_onset": mean(zo, down), "down_bass": mean(zb, down), "down_run": mean(zg, down),
+            "down_harmony": float(harmony_down), "pulse_accent": mean(accent, pulse),
+            "within_accent": mean(accent, within)}
 
 
 def harmonic_change(feat: Features, tatums: np.ndarray, width: int) -> np.ndarray:
@@ -726,8 +760,8 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
 # between the tracked ones) to priors over tempo: the tactus (the tapped pulse) of dance music sits
 # near TACTUS_CENTRE per minute and a measure near BAR_CENTRE_S seconds (a waltz is 3/4 at 80-200, not
 # 9/8 at twice that).  The scores become probabilities with a softmax (READING_TEMPERATURE): the
-# song's confidence and its runner-up reading.  Every number below was chosen on the tuning half of
-# bench/meter_corpus.py only; its held-out half is the check.
+# song's confidence and its runner-up reading.  The numbers below were chosen on the tuning half of
+# bench/meter_corpus.py (the W_* weights are now only the fit's prior: READING_WEIGHTS is what scores).
 
 METRICAL_LEVELS = (1, 2, 3)
 MAX_TATUM_BPM = 440.0  # per minute: a level that puts tatums faster than this is not read
@@ -741,6 +775,10 @@ TACTUS_SCALE = 0.8  # every centre times this (tuning set: the corpus' songs are
 TACTUS_WIDTH = 0.24  # natural-log units: a tactus 1.27x off its centre costs W_TACTUS / 2
 BAR_CENTRE_S = 2.3  # s: a typical measure
 BAR_WIDTH = 1.0  # natural-log units
+# The weights below are the hand-set ones of the first three rounds (tuning half only).  Since the fourth
+# round the analysis scores with the weights fitted on a training corpus (READING_WEIGHTS, loaded from
+# rehearse/data/meter_weights.json; bench/fit_meter_weights.py), and these are the prior the fit is
+# centred on: a feature with little evidence in the training songs keeps its hand weight.
 W_ACCENT = 1.0
 W_REPEAT = 0.45  # bar_periodicity at the measure's length (its main say is through W_HIERARCHY)
 W_TACTUS = 0.5
@@ -750,8 +788,72 @@ W_HIERARCHY = 0.75  # the meter choose_meter gives at this level (measure length
 W_HALVES = 0.35  # halves_contrast - HALVES_BIAS, on the longer reading of HALVES only
 HALVES_BIAS = 1.6
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
-READING_TEMPERATURE = 0.2  # score units per e-fold of probability
+HAND_TEMPERATURE = 0.2  # score units per e-fold of probability
 LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
+# the evidence of a reading that is weighted (reading_features): its parts, the halves term, and one-hots
+EVIDENCE = ("accent", "repeat", "tactus", "bar", "subdivision", "hierarchy", "halves")
+# where a reading puts the accents (accent_profile): weighed by the fit alone (prior 0), 0 in a file without them
+INSERTED_APART = ("accent", "repeat", "hierarchy")  # reading_features: their extra weight on inserted levels
+PROFILE = ("down_onset", "down_bass", "down_run", "down_harmony", "pulse_accent", "within_accent")
+HAND_WEIGHTS: dict[str, float] = {
+    "accent": W_ACCENT, "repeat": W_REPEAT, "tactus": W_TACTUS, "bar": W_BAR, "subdivision": W_SUBDIVISION,
+    "hierarchy": W_HIERARCHY, "halves": W_HALVES} | {f"level:{k}": v for k, v in LEVEL_BIAS.items()}
+WEIGHTS_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_weights.json"
+
+
+class ReadingWeightsError(RuntimeError):
+    """The reading weights file is missing or broken (an installation fault, not the song's)."""
+
+
+DOUBT_NAMES = ("subdivision", "pair", "inserted", "jitter")  # doubt_factors, what the file may keep
+
+
+@dataclass(frozen=True)
+class ReadingWeights:
+    """What bench/fit_meter_weights.py fitted: feature weights (score units), the softmax temperature
+    (score units per e-fold of probability), and which confidence factors the cross-validation kept."""
+
+    weights: dict[str, float]
+    temperature: float
+    doubts: tuple[str, ...]  # the doubt_factors multiplied into the confidence
+    agreement: bool  # whether the confidence takes 0.4 + 0.2 x cue_agreement
+
+
+def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
+    """The fitted reading weights file (rehearse/data/meter_weights.json), checked.
+
+    Raises :class:`ReadingWeightsError` naming the file when it is missing, not JSON, or lacks
+    a finite weight for every evidence in EVIDENCE, a positive temperature or the confidence's factors.
+    """
+    hint = "it is written by bench/fit_meter_weights.py and installed with rehearse (reinstall, or re-run the fit)"
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ReadingWeightsError(f"{path}: the meter reading weights are missing; {hint}") from None
+    except (OSError, ValueError) as err:
+        raise ReadingWeightsError(f"{path}: the meter reading weights cannot be read ({err}); {hint}") from None
+    weights = data.get("weights") if isinstance(data, dict) else None
+    temperature = data.get("temperature") if isinstance(data, dict) else None
+    if not isinstance(weights, dict) or not all(
+            isinstance(k, str) and isinstance(v, (int, float)) and math.isfinite(v) for k, v in weights.items()):
+        raise ReadingWeightsError(f"{path}: 'weights' must map feature names to finite numbers; {hint}")
+    missing = [k for k in EVIDENCE if k not in weights]
+    if missing:
+        raise ReadingWeightsError(f"{path}: no weight for {', '.join(missing)}; {hint}")
+    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
+        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
+    conf = data.get("confidence")
+    doubts = conf.get("doubts") if isinstance(conf, dict) else None
+    agreement = conf.get("agreement") if isinstance(conf, dict) else None
+    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
+        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
+                                  f"and 'agreement' (true or false); {hint}")
+    return ReadingWeights({k: float(v) for k, v in weights.items()}, float(temperature), tuple(doubts), agreement)
+
+
+# loaded once, when the analysis is first imported (a few hundred bytes of JSON)
+FITTED = load_reading_weights()
+READING_WEIGHTS, READING_TEMPERATURE, DOUBTS = FITTED.weights, FITTED.temperature, FITTED.doubts
 
 
 def meter_family(name: str) -> str:
@@ -875,7 +977,9 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
     grid = subdivide(tatums, level)
     rate = tbpm * level
     pin_l = (pin[0] * level, pin[1]) if pin is not None else None
-    accent = tatum_accents(feat, grid)
+    components = accent_components(feat, grid)
+    wo, wb, wg = ACCENT_WEIGHTS
+    accent = wo * components[0] + wb * components[1] + wg * components[2]  # tatum_accents, its parts kept
     harmony = {w: harmonic_change(feat, grid, w) for w in {harmony_width(METERS[n][0]) for n in names}}
     period = bar_periodicity(feat, grid)
     if not period and len(names) > 1:
@@ -892,17 +996,18 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
         contrast[HALVES[short_of]] = contrast[short_of]
     for name in names:
         k = METERS[name][0]
-        f, acc, _ = phased[name]
+        f, acc, dh = phased[name]
         tactus = tactus_per_minute(name, rate)
         bar_s = 60.0 / rate * k
         parts = {"accent": acc, "repeat": period.get(k, 0.0) if period else 0.0,
                  "contrast": contrast.get(name, 0.0),
                  "pair": 1.0 if name in HALVES else (-1.0 if name in contrast else 0.0),
                  "hierarchy": float(name == by_length),
-                 "tactus": -0.5 * (np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH) ** 2,
+                 "tactus_z": np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH,
                  "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
-                 "subdivision": sub}
+                 "subdivision": sub} | accent_profile(components, accent, dh[f], name, f)
         first = grid[min((k - f) % k, len(grid) - 1)] - ONSET_LATENCY_S
+        parts["tactus"] = -0.5 * parts["tactus_z"] ** 2
         out.append(Reading(name, level, rate, f, 0.0, {k2: float(v) for k2, v in parts.items()},
                            downbeat_s=max(0.0, float(first))))
     return out
@@ -916,11 +1021,26 @@ def halves_term(parts: dict[str, float]) -> float:
     return c - HALVES_BIAS if parts.get("pair", 0.0) > 0 and np.isfinite(c) else 0.0
 
 
-def _weighted(r: Reading, weights: dict[str, float]) -> float:
-    p = r.parts | {"halves": halves_term(r.parts)}
-    w = {"accent": W_ACCENT, "repeat": W_REPEAT, "tactus": W_TACTUS, "bar": W_BAR, "subdivision": W_SUBDIVISION,
-         "hierarchy": W_HIERARCHY, "halves": W_HALVES} | weights
-    return sum(w[k] * p[k] for k in w) + LEVEL_BIAS[r.level]
+def reading_features(r: Reading) -> dict[str, float]:
+    """What a reading's score weighs (unitless): the evidence (EVIDENCE), a one-hot of its level
+    (``level:2``) and of its meter (``meter:6/8``: the per-meter prior), and ``tactus_shift:6/8``, its
+    tactus in widths from the meter's centre (signed: a weight on it moves the centre of the tempo prior)."""
+    p = r.parts
+    f = {k: float(p.get(k, 0.0)) for k in EVIDENCE + PROFILE if k != "halves"}
+    f["halves"] = halves_term(p)
+    f[f"level:{r.level}"] = 1.0
+    f[f"meter:{r.meter}"] = 1.0
+    f[f"tactus_shift:{r.meter}"] = float(p.get("tactus_z", 0.0))
+    if r.level > 1:  # on eighths put between tracked beats (a click, a slow pulse) the cues may weigh otherwise
+        for k in INSERTED_APART:
+            f[f"{k}@inserted"] = f[k]
+    return f
+
+
+def _weighted(r: Reading, overrides: dict[str, float], weights: dict[str, float] | None = None) -> float:
+    """The reading's score: its features (reading_features) times ``weights`` (READING_WEIGHTS), ``overrides`` first."""
+    w = (READING_WEIGHTS if weights is None else weights) | overrides
+    return sum(w.get(k, 0.0) * v for k, v in reading_features(r).items())
 
 
 # the cues one at a time (with the tempo priors): what each alone would read.  A reading all three
@@ -929,13 +1049,14 @@ CUES = {"accents": {"repeat": 0.0, "hierarchy": 0.0}, "repetition": {"repeat": 2
         "measure length first": {"hierarchy": 5.0}}
 
 
-def score_readings(readings: list[Reading]) -> list[Reading]:
-    """Weighted scores and softmax probabilities, best first."""
+def score_readings(readings: list[Reading], weights: dict[str, float] | None = None,
+                   temperature: float | None = None) -> list[Reading]:
+    """Weighted scores and softmax probabilities, best first (READING_WEIGHTS and READING_TEMPERATURE unless given)."""
     for r in readings:
-        r.score = _weighted(r, {})
+        r.score = _weighted(r, {}, weights)
     readings.sort(key=lambda r: -r.score)
     s = np.array([r.score for r in readings])
-    w = np.exp((s - s.max()) / READING_TEMPERATURE)
+    w = np.exp((s - s.max()) / (READING_TEMPERATURE if temperature is None else temperature))
     for r, p in zip(readings, w / w.sum()):
         r.probability = float(p)
     return readings
@@ -965,19 +1086,23 @@ def tracking_jitter(tatums: np.ndarray) -> float:
     return float(np.mean(np.abs(dt / np.maximum(med, 1e-6) - 1.0)))
 
 
-def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None) -> float:
-    """Factor (0..1] on the best reading's confidence for the doubts listed above HALVES_SURE."""
-    f = 1.0
+def doubt_factors(best: Reading, jitter: float, readings: list[Reading] | None = None) -> dict[str, float]:
+    """Each doubt listed above HALVES_SURE as a factor (0..1] on the best reading's confidence, by name."""
+    f = {"subdivision": 1.0, "pair": pair_doubt(best), "inserted": INSERTED_LEVEL_DOUBT if best.level > 1 else 1.0,
+         "jitter": float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))}
     if best.level > 1 and readings:
         # two or three eighths put in each tracked beat: the other subdivision's onsets speak against it
         other = max((r.parts.get("subdivision", 0.0) for r in readings if r.level > 1 and r.level != best.level),
                     default=0.0)
-        f /= 1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0))
-    f *= pair_doubt(best)
-    if best.level > 1:
-        f *= INSERTED_LEVEL_DOUBT
-    f *= float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))
+        f["subdivision"] = 1.0 / (1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0)))
     return f
+
+
+def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None,
+                  kept: tuple[str, ...] | None = None) -> float:
+    """Factor (0..1] on the best reading's confidence: the product of the doubts ``kept`` (DOUBTS unless given)."""
+    factors = doubt_factors(best, jitter, readings)
+    return float(np.prod([factors[k] for k in (DOUBTS if kept is None else kept)]))
 
 
 def pair_doubt(best: Reading) -> float:
@@ -1003,12 +1128,17 @@ def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
     return next((r for r in readings if r.meter == other and r.level == best.level), None)
 
 
-def cue_agreement(readings: list[Reading]) -> int:
+def agreement_factor(agreement: int, used: bool | None = None) -> float:
+    """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it (``used``: FITTED's)."""
+    return 0.4 + 0.2 * agreement if (FITTED.agreement if used is None else used) else 1.0
+
+
+def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = None) -> int:
     """How many of the single cues (CUES) read what all of them together read (0..3)."""
     if not readings:
         return 0
     best = (readings[0].meter, readings[0].level)
-    alone = [max(readings, key=lambda r: _weighted(r, w)) for w in CUES.values()]
+    alone = [max(readings, key=lambda r: _weighted(r, w, weights)) for w in CUES.values()]
     return sum((r.meter, r.level) == best for r in alone)
 
 
