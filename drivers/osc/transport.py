@@ -17,6 +17,8 @@ from __future__ import annotations
 import logging
 import selectors
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable, Iterable
 
@@ -25,6 +27,13 @@ from .codec import encode_message
 from .framing import MAX_DATAGRAM, StreamDecoder
 
 _log = logging.getLogger("rehearse.drivers.osc_mocap")  # the name the receiver always logged under
+
+DRAIN_S = 0.05  # s: one receive call reads what is queued for at most this long, then hands back control
+# Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; Python's socket module names neither): the kernel stamps each
+# datagram with its arrival (a struct timespec in the ancillary data), however late the process reads it
+_SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+_TIMESPEC = struct.Struct("@qq")
+_ANC_SIZE = socket.CMSG_SPACE(_TIMESPEC.size) if hasattr(socket, "CMSG_SPACE") else 0
 
 
 class RefusalLimiter:
@@ -219,6 +228,13 @@ class OscReceiver(Port):
             raise
         self.sock.setblocking(False)
         self.port: int = self.sock.getsockname()[1]
+        self.kernel_stamps = False  # receive times are the kernel's arrival stamps (else the read's own clock)
+        if transport == "udp" and _SO_TIMESTAMPNS is not None and _ANC_SIZE:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self.kernel_stamps = True
+            except OSError:
+                pass
         self._buf = bytearray(MAX_DATAGRAM)
         self._clients: dict[socket.socket, StreamDecoder] = {}
         self._last_data: dict[socket.socket, float] = {}  # monotonic s of each connection's last bytes
@@ -243,23 +259,45 @@ class OscReceiver(Port):
         self.health.errors += n
 
     def receive(self, feed: PacketFeed, out: list, timeout: float = 0.05, max_datagrams: int = 100_000) -> None:
-        """Hand every packet waiting now to ``feed(packet, receive_time, out)`` (waits up to ``timeout`` s for one)."""
+        """Hand the packets waiting now to ``feed(packet, receive_time, out)`` (waits up to ``timeout`` s for one).
+
+        ``receive_time`` is Unix seconds: over UDP on Linux the kernel's arrival stamp, so a datagram read late
+        (a busy machine) keeps the time it came.  At most ``max_datagrams`` and :data:`DRAIN_S` seconds of
+        reading per call: a receiver only just keeping up with a sender of many datagrams (NatNet: 7,680 a
+        second) would otherwise never find the socket empty and not return for seconds, and the caller could
+        not flush its log, show progress or end a take on time; what is left stays queued for the next call.
+        """
         if self.transport == "tcp":
             self._receive_tcp(feed, out, timeout)
             return
         if not self._sel.select(timeout):
             return
-        recv_into, buf = self.sock.recv_into, self._buf
+        buf = self._buf
         view = memoryview(buf)
-        for _ in range(max_datagrams):  # drain the socket: one wake-up, many datagrams
+        stamped, recvmsg_into, recv_into = self.kernel_stamps, self.sock.recvmsg_into, self.sock.recv_into
+        bufs = [buf]
+        no_anc: list[tuple[int, int, bytes]] = []
+        level, stamp_type, unpack = socket.SOL_SOCKET, _SO_TIMESTAMPNS, _TIMESPEC.unpack_from
+        stop_at = time.monotonic() + DRAIN_S
+        for i in range(max_datagrams):  # drain the socket: one wake-up, many datagrams
+            if i & 63 == 63 and time.monotonic() > stop_at:
+                break
             try:
-                n = recv_into(buf)
+                if stamped:
+                    n, anc, _flags, _addr = recvmsg_into(bufs, _ANC_SIZE)
+                else:
+                    n, anc = recv_into(buf), no_anc
             except BlockingIOError:
                 break
             except OSError:
                 self.bad_packets(1)  # e.g. ICMP errors reported on the socket
                 continue
-            feed(bytes(view[:n]), time.time(), out)
+            t = 0.0
+            for lv, ty, data in anc:
+                if lv == level and ty == stamp_type and len(data) >= _TIMESPEC.size:
+                    sec, nsec = unpack(data)
+                    t = sec + nsec * 1e-9
+            feed(bytes(view[:n]), t or time.time(), out)
 
     def _accept(self, budget: int = 256) -> None:
         """Take waiting connections off the listen queue: keep up to ``max_connections``, refuse the rest."""
