@@ -14,15 +14,21 @@ import mir_eval
 import numpy as np
 import pytest
 
-from bench.meter_corpus import Song, render, tempo_level_wrong, truth_of
+from bench.meter_corpus import TRAIN_SEED, Song, render, tempo_level_wrong, truth_of
 from rehearse.cli import main
 from rehearse.music.audio import load_audio
 from rehearse.music.beats import (
     HALVES_BIAS,
     LOW_CONFIDENCE,
+    READING_TEMPERATURE,
+    READING_WEIGHTS,
+    WEIGHTS_FILE,
     Reading,
+    ReadingWeightsError,
     analyse_audio,
+    load_reading_weights,
     reading_doubt,
+    score_readings,
 )
 from rehearse.music.song import load_song_map
 from tests.conftest import require_program
@@ -74,25 +80,37 @@ def test_the_fast_4_4_and_a_waltz_come_out_right(grooves):
 
 
 def test_timeline_prints_the_reading_and_the_fix_it_names_gives_the_jigs_measures(grooves, tmp_path, capsys):
-    """The user's loop: the table says how sure it is; the warning's command, run as printed, pins 6/8."""
+    """The user's loop: the table says how sure it is; the jig's 6/8 measures come from the reading itself or,
+    when it reads another meter, from the warning's command run as printed.  Either way a warning's command
+    runs as printed and pins what it names.  (With the hand weights the jig was read 4/4 and the warning named
+    6/8; the fitted weights read it 6/8, still unsure, and name 12/8 next.)"""
     mid, wav = grooves["jig"]
     song = tmp_path / "jig.wav"
     song.write_bytes(wav.read_bytes())
+    _, down, _ = truth_of(mid, SECONDS)
+    res = analyse_audio(load_audio(song))
     assert main(["timeline", str(song)]) == 0
     cap = capsys.readouterr()
     first = cap.out.splitlines()[0]
     assert first.startswith("reading: ") and "; next: " in first and "; grid " in first
-    warning = next(line for line in cap.err.splitlines() if "unsure of the meter and tempo" in line)
+    warning = next((line for line in cap.err.splitlines() if "unsure of the meter and tempo" in line), None)
+    if res.meter != "6/8":
+        assert warning is not None  # a wrong meter is always warned
+    else:
+        assert mir_eval.beat.f_measure(down, res.downbeats_s[res.downbeats_s < SECONDS], 0.07) >= 0.9
+    if warning is None:
+        return
     command = warning.split("pin it: ")[1].split(" (or ")[0]
     argv = shlex.split(command)
     assert argv[:3] == ["rehearse", "timeline", "fix"] and "--meter" in argv
     assert main(argv[1:2] + argv[2:3] + [str(song)] + argv[4:]) == 0
     capsys.readouterr()
     fixed = load_song_map(song)
-    assert fixed.meters[0].text == "6/8"
-    _, down, _ = truth_of(mid, SECONDS)
-    ours = np.asarray(fixed.measure_start_s(np.arange(1, fixed.measure_count + 1)))
-    assert mir_eval.beat.f_measure(down, ours[ours < SECONDS], 0.07) >= 0.9
+    assert fixed.meters[0].text == argv[argv.index("--meter") + 1]  # the command pins what it names
+    if res.meter != "6/8":  # the reading was wrong: the runner-up the warning names gives the jig's measures
+        assert fixed.meters[0].text == "6/8"
+        ours = np.asarray(fixed.measure_start_s(np.arange(1, fixed.measure_count + 1)))
+        assert mir_eval.beat.f_measure(down, ours[ours < SECONDS], 0.07) >= 0.9
 
 
 def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(grooves, tmp_path, capsys):
@@ -122,3 +140,59 @@ def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halve
     assert reading_doubt(Reading("4/4", 1, 240.0, 0, 0.0, stands_out | {"pair": 1.0}), 0.0) == pytest.approx(1.0)
     assert reading_doubt(Reading("2/4", 1, 240.0, 0, 0.0, stands_out | {"pair": -1.0}), 0.0) <= 0.55
 
+
+
+def test_the_analysis_scores_readings_with_the_fitted_weights_file():
+    """rehearse/data/meter_weights.json (bench/fit_meter_weights.py) is what the readings are scored with: two
+    readings scored by hand from the file's numbers get score_readings' scores and softmax probabilities."""
+    data = json.loads(WEIGHTS_FILE.read_text())
+    assert data["training_set"]["seed"] == TRAIN_SEED and data["training_set"]["songs"] >= 160
+    w = {k: float(v) for k, v in data["weights"].items()}
+    assert READING_WEIGHTS == w and READING_TEMPERATURE == data["temperature"]
+    g = w.get  # a feature the file has no weight for counts 0
+    waltz = Reading("3/4", 1, 190.0, 0, 0.0, {"accent": 1.2, "repeat": 0.3, "hierarchy": 1.0, "tactus_z": 0.5,
+                                              "tactus": -0.125, "bar": -0.1, "subdivision": 0.0, "contrast": 0.0,
+                                              "pair": 0.0, "down_bass": 0.8})
+    jig = Reading("6/8", 3, 190.0, 0, 0.0, {"accent": 0.9, "repeat": 0.5, "hierarchy": 0.0, "tactus_z": -1.0,
+                                            "tactus": -0.5, "bar": -0.3, "subdivision": 0.4, "contrast": 0.0,
+                                            "pair": -1.0, "within_accent": -0.6})
+    by_hand = {
+        "3/4": (1.2 * g("accent", 0) + 0.3 * g("repeat", 0) + g("hierarchy", 0) - 0.125 * g("tactus", 0)
+                - 0.1 * g("bar", 0) + g("level:1", 0) + g("meter:3/4", 0) + 0.5 * g("tactus_shift:3/4", 0)
+                + 0.8 * g("down_bass", 0)),
+        "6/8": (0.9 * g("accent", 0) + 0.5 * g("repeat", 0) - 0.5 * g("tactus", 0) - 0.3 * g("bar", 0)
+                + 0.4 * g("subdivision", 0) + g("level:3", 0) + g("meter:6/8", 0) - 1.0 * g("tactus_shift:6/8", 0)
+                - 0.6 * g("within_accent", 0)
+                + 0.9 * g("accent@inserted", 0) + 0.5 * g("repeat@inserted", 0))}  # level 3: eighths put in
+    scored = {r.meter: r for r in score_readings([waltz, jig])}
+    for meter, score in by_hand.items():
+        assert scored[meter].score == pytest.approx(score, abs=1e-9)
+    p_waltz = 1.0 / (1.0 + np.exp((by_hand["6/8"] - by_hand["3/4"]) / data["temperature"]))
+    assert scored["3/4"].probability == pytest.approx(p_waltz, abs=1e-9)
+    assert set(data["confidence"]["doubts"]) <= {"subdivision", "pair", "inserted", "jitter"}
+
+
+def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ReadingWeightsError, match=r"missing.json: the meter reading weights are missing; it is "
+                                                  r"written by bench/fit_meter_weights.py"):
+        load_reading_weights(tmp_path / "missing.json")
+    good = json.loads(WEIGHTS_FILE.read_text())
+    broken = {"not json": "{\"weights\": ",
+              "no accent weight": json.dumps(good | {"weights": {k: v for k, v in good["weights"].items()
+                                                                 if k != "accent"}}),
+              "a weight that is text": json.dumps(good | {"weights": good["weights"] | {"tactus": "high"}}),
+              "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
+              "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
+    messages = {}
+    for name, text in broken.items():
+        path = tmp_path / f"{name}.json"
+        path.write_text(text)
+        with pytest.raises(ReadingWeightsError) as err:
+            load_reading_weights(path)
+        messages[name] = str(err.value)
+        assert str(path) in messages[name] and "bench/fit_meter_weights.py" in messages[name]
+    assert "cannot be read" in messages["not json"] and "no weight for accent" in messages["no accent weight"]
+    assert "'temperature' must be a positive number" in messages["no temperature"]
+    assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
+    (tmp_path / "copy.json").write_text(WEIGHTS_FILE.read_text())
+    assert load_reading_weights(tmp_path / "copy.json").weights == READING_WEIGHTS
