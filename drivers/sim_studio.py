@@ -21,8 +21,11 @@ values (world positions for a positions-only preset).  ``settings.transport =
 from __future__ import annotations
 
 import math
+import multiprocessing
+import multiprocessing.connection
 import random
 import socket
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -192,6 +195,80 @@ class SimStudio(_Paced):
             self.error = str(exc)
         finally:
             sock.close()
+
+
+def _serve_studio(args: tuple, start_time: float, conn) -> None:
+    """The child process of :class:`SimStudioProcess`: stream until told to stop, then report the counts."""
+    sim = SimStudio(*args)
+    sim.start(start_time)
+    try:
+        conn.recv()  # "stop", or EOFError when the parent went away
+    except (EOFError, OSError):
+        pass
+    sim.stop()
+    try:
+        conn.send((sim.sent, sim.dropped, sim.behind_s, sim.error))
+    except OSError:
+        pass
+
+
+class SimStudioProcess:
+    """A :class:`SimStudio` in a process of its own, as a real sender is (NatNetThree2OSC, KinectV2-OSC ...).
+
+    Same arguments, :meth:`start` and :meth:`stop`; ``sent``, ``dropped``, ``behind_s`` and ``error`` are
+    the child's, known after :meth:`stop`.  Why a process: a sender thread shares the receiver's interpreter
+    lock, and a NatNet frame's 64 datagrams hand that lock back and forth 64 times; on a loaded machine each
+    hand-over waits for the scheduler, so sender and receiver starve each other as no real pair does.
+    """
+
+    def __init__(self, names: Sequence[str], positions: np.ndarray, quats: np.ndarray | None, frame_time: float,
+                 host: str = "127.0.0.1", port: int = 9000, settings: SimSettings | None = None) -> None:
+        self._args = (list(names), np.asarray(positions, np.float64),
+                      None if quats is None else np.asarray(quats, np.float64), float(frame_time), host, port,
+                      settings or SimSettings())
+        SimStudio(*self._args)  # bad arguments are the caller's ValueError here, not a dead child
+        self.frame_time = float(frame_time)
+        self.sent = 0
+        self.dropped = 0
+        self.behind_s = 0.0
+        self.error = ""
+        self.start_time = math.nan
+        self._proc: multiprocessing.process.BaseProcess | None = None
+        self._conn: multiprocessing.connection.Connection | None = None
+
+    def start(self, start_time: float | None = None) -> None:
+        """Begin sending from a new process; frame 0 is captured at ``start_time`` (Unix s, default: now)."""
+        self.start_time = time.time() if start_time is None else start_time
+        # fork: the child needs no imports, so it sends on time (spawn, where fork is unsafe, imports first)
+        ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else \
+            multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_serve_studio, args=(self._args, self.start_time, child), daemon=True,
+                                 name="sim-studio")
+        self._proc.start()
+        child.close()
+
+    def stop(self) -> None:
+        """Stop sending, wait for the process and take its counts (``error`` says if it could not tell them)."""
+        proc, conn = self._proc, self._conn
+        if proc is None or conn is None:
+            return
+        self._proc = self._conn = None
+        try:
+            conn.send("stop")
+            if conn.poll(10.0):
+                self.sent, self.dropped, self.behind_s, error = conn.recv()
+                self.error = self.error or error
+            else:
+                self.error = "the simulated studio's process did not answer"
+        except (EOFError, OSError) as exc:
+            self.error = f"the simulated studio's process ended ({exc or 'no answer'})"
+        finally:
+            conn.close()
+            proc.join(5)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
 
 
 class SimBvhServer(_Paced):

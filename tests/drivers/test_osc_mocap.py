@@ -192,6 +192,7 @@ from rehearse.config import MOCAP_PRESETS  # noqa: E402
 from rehearse.drivers.osc.framing import LengthPrefixDecoder, SlipDecoder, slip_encode  # noqa: E402
 from rehearse.drivers.osc.presets import (  # noqa: E402
     PresetAssembler,
+    PresetEncoder,
     PresetError,
     encode_preset_frame,
     load_preset,
@@ -209,18 +210,21 @@ def _stream_names(preset, rig=RIG):
 
 @pytest.mark.parametrize("name", ["kinectv2", "osceleton", "natnet"])
 def test_each_preset_round_trips_frames_with_drops(name) -> None:
-    """The simulated sender's packets for each preset decode to the same values; a skipped frame is a drop."""
+    """The simulated sender's packets for each preset decode to the same values; a skipped frame is a drop.
+
+    One encoder sends every frame, as the simulated studio does: each frame carries its own number and values."""
     p = load_preset(name, MOCAP_PRESETS)
     rng = np.random.default_rng(5)
     ft = 1 / 30
     names = _stream_names(p) if p.joint_ids == "names" else [str(p.id_base + j) for j in range(len(RIG))]
     asm = PresetAssembler(p, RIG, ft)
+    enc = PresetEncoder(p, names)
     out: list = []
     sent = []
     for k in (0, 1, 2, 4, 5):  # frame 3 never sent
         pos, q = _frame(rng, len(RIG))
         sent.append((pos, q))
-        for pkt in encode_preset_frame(p, k, names, pos, q if p.space == "local" else None, k * ft):
+        for pkt in enc.frame(k, pos, q if p.space == "local" else None, k * ft):
             asm.feed(pkt, 100.0 + k * ft, out)
     asm.flush(out)
     assert [f.index for f in out] == [0, 1, 2, 4, 5]

@@ -14,7 +14,7 @@ import pytest
 
 from rehearse.config import MOCAP_PRESETS
 from rehearse.drivers.osc_mocap import MocapReceiver, load_preset
-from rehearse.drivers.sim_studio import SimSettings, SimStudio
+from rehearse.drivers.sim_studio import SimSettings, SimStudioProcess
 from rehearse.library import StepLibrary
 from rehearse.motion import Motion, forward_kinematics, read_bvh
 from rehearse.motion.kinematics import skeleton_height
@@ -41,7 +41,9 @@ def _record(clip, tmp_path, preset, transport="udp", stream_units=1.0, latency=0
     tmap = TempoMap.constant(240, (4, 4), 2)  # 1 s measures
     with MocapReceiver(clip.skeleton.names, preset=preset, frame_time=ft, transport=transport) as rx:
         settings = SimSettings(latency=latency, jitter=jitter, drop=drop, seed=4, preset=preset, transport=transport)
-        sim = SimStudio(names, values, quats, ft, port=rx.port, settings=settings)  # quats None: positions only
+        # the sender in a process of its own, as the real ones are: a thread starved the receiver on a busy
+        # machine (and was starved by it), and the natnet take lost a third of its frames to that alone
+        sim = SimStudioProcess(names, values, quats, ft, port=rx.port, settings=settings)  # quats None: positions only
         rec = Recorder(rx, clip.skeleton, ft, tmap, log_path=tmp_path / f"{preset.name}.take", take=preset.name,
                        count_in=1, latency_s=latency, stream=preset.describe())
         t0 = time.time() + 0.05
@@ -70,7 +72,13 @@ def test_clip_through_each_preset_lands_in_the_library(clip, tmp_path, name, tra
     log = read_take_log(rec.log_path)
     assert log.header["stream"]["preset"] == name
     assert stats.junk == stats.unknown_address == stats.unknown_joint == stats.bad_arguments == 0
-    assert take.received >= 2.9 / ft and take.missing <= 2
+    # the sim skips no frame (drop 0; a starved sender sends late, and says how late in behind_s), so every
+    # frame the take lacks was lost by the receive path, and the receiver must have counted it
+    why = f"sender: {sim.sent} sent, {sim.dropped} dropped, {sim.behind_s:.3f} s behind its clock; rx: {stats.line()}"
+    assert take.received >= 2.9 / ft and take.missing <= 2, why
+    assert stats.frames <= sim.sent and sim.dropped == 0, why
+    if name != "kinectv2":  # numbered by the sender: each frame filled in is a gap or a torn frame it reported
+        assert take.missing <= stats.dropped + stats.incomplete and int(log.index.max()) < sim.sent, why
     # on the beat: the sim captured frame k at start_time + k*ft; the take starts within a frame of the truth
     k0 = int(log.index.min())
     sim_k0 = k0 if name != "kinectv2" else 0  # the Kinect sends no frame number: counted from the first arrival
