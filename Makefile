@@ -37,7 +37,7 @@ apt:
 # Two workers, one test file each at a time (--dist loadfile): a file's tests share their fixtures and peers
 # in one process, and the peers that are one per machine (jackd's server name) take a file lock.
 test: $(STAMP) apt
-	$(PY) -m ruff check rehearse drivers tests bench
+	$(PY) -m ruff check rehearse tests bench
 	$(PY) -m mypy  # the modules [tool.mypy] files lists (~35 s cold); that list grows to the whole package
 	$(VENV)/bin/lint-imports --no-cache  # .importlinter: the layers of DESIGN.md, no import cycle, drivers apart
 	$(PY) -m pytest -q -n 2 --dist loadfile --durations=25

@@ -53,7 +53,7 @@ top_level = wheel.read(f"{info}/top_level.txt").decode().split() if f"{info}/top
 if top_level not in ([], ["rehearse"]):
     problems.append(f"top_level.txt names {top_level}")
 want = {f"rehearse/config_files/{p.relative_to(src / 'config')}" for p in (src / "config").rglob("*.toml")}
-want |= {f"rehearse/drivers/{p.relative_to(src / 'drivers')}" for p in (src / "drivers").rglob("*.py")}
+want |= {f"rehearse/drivers/{p.relative_to(src / 'rehearse' / 'drivers')}" for p in (src / "rehearse" / "drivers").rglob("*.py")}
 want |= {f"rehearse/{p.relative_to(src / 'rehearse')}" for p in (src / "rehearse" / "data").rglob("*") if p.is_file()}
 want |= {"rehearse/show/show.schema.json", "rehearse/config_files/__init__.py"}
 problems += [f"missing from the wheel: {n}" for n in sorted(want - names)]

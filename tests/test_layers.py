@@ -1,12 +1,12 @@
 """The layer contracts of ../shared/DESIGN.md, read from the source's import statements.
 
-drivers/ (installed as ``rehearse.drivers``) imports nothing else of rehearse and names
+rehearse/drivers/ imports nothing else of rehearse and names
 itself only relatively; the core (music, motion, library, show, stage, synth) imports
 neither the applications nor the drivers, and runs no program and opens no device (no subprocess,
 sounddevice, socket, serial, threading or cv2); the applications (record, cues, track) do not
 import the commands or the interface; and no code names the checkout's top-level
-``drivers`` or ``config`` folders, which exist only in the checkout (the wheel installs
-them inside ``rehearse``), so such an import passes the tests and breaks every install.
+``drivers`` (moved into rehearse/) or ``config`` folders (the wheel installs config/
+inside ``rehearse``), so such an import passes the tests and breaks every install.
 Lazy imports inside functions and ``TYPE_CHECKING`` blocks count like any other.
 """
 
@@ -34,11 +34,9 @@ KNOWN_BREACHES: set[tuple[str, str]] = set()
 
 
 def module_name(path: Path) -> tuple[str, bool]:
-    """The installed dotted name of a source file under rehearse/ or drivers/, and whether it is a package."""
+    """The installed dotted name of a source file under rehearse/, and whether it is a package."""
     rel = path.relative_to(REPO).with_suffix("")
     parts = list(rel.parts)
-    if parts[0] == "drivers":
-        parts = ["rehearse", *parts]
     is_package = parts[-1] == "__init__"
     return ".".join(parts[:-1] if is_package else parts), is_package
 
@@ -80,7 +78,7 @@ def layer(dotted: str) -> str:
 
 
 def breaches(path: Path, source: str | None = None) -> list[tuple[str, str, str]]:
-    """(module, imported name, the contract it breaks) for one source file of rehearse/ or drivers/."""
+    """(module, imported name, the contract it breaks) for one source file of rehearse/."""
     name, is_package = module_name(path)
     own = layer(name)
     found = []
@@ -111,8 +109,8 @@ def known(module: str, imported: str) -> bool:
 
 
 def test_the_package_keeps_its_layers() -> None:
-    """Every import in rehearse/ and drivers/ keeps the layer contracts (except the breaches named above)."""
-    found = [b for p in sources("rehearse", "drivers") for b in breaches(p)]
+    """Every import in rehearse/ keeps the layer contracts (except the breaches named above)."""
+    found = [b for p in sources("rehearse") for b in breaches(p)]
     assert [why for module, imported, why in found if not known(module, imported)] == []
     still = {(m, i) for m, i in KNOWN_BREACHES if any(m == f[0] and (f[1] == i or f[1].startswith(i + "."))
                                                       for f in found)}
@@ -130,9 +128,10 @@ def test_tests_benches_and_scripts_import_only_installed_names() -> None:
 
 
 @pytest.mark.parametrize(("path", "source", "contract"), [
-    ("drivers/enttec.py", "from rehearse.music.timeline import TempoMap\n", "drivers import nothing else"),
-    ("drivers/enttec.py", "def f():\n    from ..music import timeline\n", "drivers import nothing else"),
-    ("drivers/sim.py", "from rehearse.drivers import enttec\n", "name their siblings relatively"),
+    ("rehearse/drivers/enttec.py", "from rehearse.music.timeline import TempoMap\n", "drivers import nothing else"),
+    ("rehearse/drivers/osc/transport.py", "from ... import errors\n", "drivers import nothing else"),
+    ("rehearse/drivers/enttec.py", "def f():\n    from ..music import timeline\n", "drivers import nothing else"),
+    ("rehearse/drivers/sim.py", "from rehearse.drivers import enttec\n", "name their siblings relatively"),
     ("rehearse/stage/plan.py", "if True:\n    from ..cues.player import Player\n", "core (stage) does not use cues"),
     ("rehearse/synth/joins.py", "import rehearse.drivers.midi\n", "core (synth) does not use drivers"),
     ("rehearse/music/beats.py", "import importlib\nimportlib.import_module('rehearse.gui.window')\n",
@@ -150,7 +149,7 @@ def test_a_breach_is_found_and_named(path: str, source: str, contract: str) -> N
 
 
 def test_what_keeps_the_contracts_is_not_reported() -> None:
-    assert breaches(REPO / "drivers/sim.py", "from . import enttec\nfrom .midi import encode_msc\nimport numpy\n") == []
+    assert breaches(REPO / "rehearse/drivers/sim.py", "from . import enttec\nfrom .midi import encode_msc\nimport numpy\n") == []
     assert breaches(REPO / "rehearse/synth/joins.py", "from ..motion.skeleton import Skeleton\n"
                                                       "from ..config import BUNDLED_DATA\n") == []
     assert breaches(REPO / "rehearse/track/live.py", "from ..drivers.camera import Frame\n") == []

@@ -1,7 +1,7 @@
 """pyproject.toml ships every package and every shipped file of the checkout, under ``rehearse`` only.
 
-The package list is written by hand (drivers/ and config/ are mapped into ``rehearse``,
-which ``packages.find`` cannot do), so a new subpackage or a new kind of config file
+The package list is written by hand (config/ is mapped into ``rehearse``, which
+``packages.find`` cannot do), so a new subpackage or a new kind of config file
 would silently be left out of the wheel; these tests name it instead. The wheel itself
 is built, installed and run by .ci/wheel-check.sh.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SETUPTOOLS = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
-MAPPED = {"rehearse.drivers": "drivers", "rehearse.config_files": "config"}
+MAPPED = {"rehearse.config_files": "config"}
 
 
 def _package_of(folder: Path) -> str:
@@ -30,7 +30,7 @@ def _shipped(root: Path, patterns: list[str]) -> set[Path]:
 
 
 def test_every_package_is_listed_and_all_install_under_rehearse() -> None:
-    folders = [p.parent for top in ("rehearse", "drivers", "config") for p in (REPO / top).rglob("__init__.py")
+    folders = [p.parent for top in ("rehearse", "config") for p in (REPO / top).rglob("__init__.py")
                if "__pycache__" not in p.parts]
     assert sorted(SETUPTOOLS["packages"]) == sorted({_package_of(f) for f in folders})
     assert all(p == "rehearse" or p.startswith("rehearse.") for p in SETUPTOOLS["packages"])

@@ -30,7 +30,7 @@ from tests.conftest import IN_CI, REPO, missing, require_program
 
 APT_LIST = REPO / ".ci" / "apt-packages.txt"
 BASE_LIST = REPO / ".ci" / "base-packages.txt"
-SOURCE_DIRS = ("rehearse", "drivers")
+SOURCE_DIRS = ("rehearse",)  # drivers are rehearse/drivers/
 # files the system generates after installing (no package owns them), which a fresh machine makes the same way
 GENERATED = (re.compile(r"^/usr/lib/locale/locale-archive$"), re.compile(r"^/usr/share/fonts/.*\.uuid$"))
 
@@ -60,7 +60,7 @@ def _sources(dirs) -> list[Path]:
 
 
 def imported_modules() -> list[str]:
-    """Every third-party module (dotted, as written) that rehearse/ and drivers/ import, at any depth."""
+    """Every third-party module (dotted, as written) that rehearse/ (drivers included) imports, at any depth."""
     mods: set[str] = set()
     for f in _sources(SOURCE_DIRS):
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
@@ -68,7 +68,7 @@ def imported_modules() -> list[str]:
                 mods.update(a.name for a in node.names)
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 mods.add(node.module)
-    own = {"rehearse", "drivers", "__future__", "tests"}
+    own = {"rehearse", "__future__", "tests"}
     return sorted(m for m in mods if m.split(".")[0] not in sys.stdlib_module_names and m.split(".")[0] not in own)
 
 

@@ -155,7 +155,7 @@ def test_the_codecs_are_pure() -> None:
     import ast
     from pathlib import Path
 
-    drivers = Path(__file__).resolve().parents[2] / "drivers"
+    drivers = Path(__file__).resolve().parents[2] / "rehearse" / "drivers"
     pure = ["osc/codec.py", "osc/framing.py", "osc/mocap.py", "osc/presets.py",
             "midi/messages.py", "midi/msc.py", "midi/timecode.py", "midi/clock.py"]
     io = {"socket", "selectors", "threading", "rtmidi", "mido", "serial", "subprocess"}
