@@ -102,14 +102,7 @@ def test_garbage_mp3_gives_one_line_naming_the_file(tmp_path):
 @given(data=st.one_of(st.binary(max_size=2000), st.binary(max_size=400).map(lambda b: b"ID3\x03\x00\x00\x00\x00\x00\x00"
                                                                            + b"\xff\xfb\x90\x00" + b)))
 def test_fuzz_random_bytes_named_mp3_give_only_audio_error(tmp_path, data):
-    path = tmp_path / "fuzz.mp3"
-    path.write_bytes(data)
-    try:
-        audio = load_audio(path)
-    except AudioError as exc:
-        assert str(exc).startswith(str(path)) and "\n" not in str(exc)
-    else:
-        assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))
+    decodes_or_says_why_in_one_line(tmp_path / "fuzz.mp3", data)
 
 
 def test_silence_and_too_short_are_refused(tmp_path):
@@ -127,11 +120,16 @@ def test_silence_and_too_short_are_refused(tmp_path):
 @given(data=st.one_of(st.binary(max_size=2000),
                       st.binary(max_size=200).map(lambda b: b"RIFF\x24\x00\x00\x00WAVEfmt " + b)))
 def test_fuzz_random_bytes_named_wav_give_only_audio_error(tmp_path, data):
-    path = tmp_path / "fuzz.wav"
+    decodes_or_says_why_in_one_line(tmp_path / "fuzz.wav", data)
+
+
+def decodes_or_says_why_in_one_line(path, data: bytes) -> None:
+    """Hostile bytes at ``path``: an AudioError naming the file in one line, or (a few random headers are valid
+    files) samples that are usable."""
     path.write_bytes(data)
     try:
         audio = load_audio(path)
     except AudioError as exc:
         assert str(exc).startswith(str(path)) and "\n" not in str(exc)
-    else:  # a few random headers are valid WAVs: then the samples must be usable
+    else:
         assert audio.samples.dtype == np.float32 and np.all(np.isfinite(audio.samples))
