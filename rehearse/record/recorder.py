@@ -47,6 +47,7 @@ from .take_log import TakeLog, TakeLogWriter, hold, read_take_log
 
 SILENCE_S = 1.0  # a source quiet this long mid-take is reported (the brief: within a second)
 END_WAIT_S = 0.5  # after the last measure, how long to wait for a late sender's last frame
+BACKLOG_S = 5.0  # past that wait, how long frames that arrived before the end (a busy receiver's backlog) are read on
 WINDOW_S = 1.0  # a frame numbered further than this (s of frames) from where its arrival puts it is not trusted
 MIN_FRAME_TIME_S, MAX_FRAME_TIME_S = 1e-4, 10.0  # 10 kHz to 0.1 Hz: any mocap stream; outside it, a damaged header
 
@@ -562,11 +563,15 @@ class Recorder:
                                     f"recorded", kept=False) from None
         with writer as log:
             self._lock = hold(self.log_path)  # no one recovers a take that is still being recorded
+            frames: list = []
             while True:
                 now = time.time()
                 # the end: a frame from past the last measure is in (a slow sender's may come late: wait up
-                # to half a second more for it), or the caller stops us
-                if now >= t_end and (last_frame >= t_end or now >= t_end + END_WAIT_S):
+                # to half a second more for it; then read on while polls still bring frames that arrived before
+                # the end, which a busy receiver has queued: the UDP receiver dates them by arrival), or the
+                # caller stops us
+                if now >= t_end and (last_frame >= t_end or now >= t_end + END_WAIT_S and (
+                        not frames or now >= t_end + END_WAIT_S + BACKLOG_S)):
                     break
                 if should_stop is not None and should_stop():
                     break
