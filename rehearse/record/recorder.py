@@ -549,7 +549,7 @@ class Recorder:
             self.release()
 
     def _record(self, t_end, rx, jn, progress, should_stop, progress_every) -> RecordedTake:
-        last_frame = time.time()
+        last_frame = last_read = time.time()  # the last frame's arrival, and when frames were last read
         next_progress = 0.0
         warned = ""
         gaps: list[str] = []
@@ -582,11 +582,13 @@ class Recorder:
                         gaps.append(f"no frames from the source for {frames[-1].receive_time - last_frame:.1f} s "
                                     f"(until {time.strftime('%H:%M:%S', time.localtime(now))})")
                     last_frame = frames[-1].receive_time
+                    last_read = now
                     warned = ""
                 log.tick()
                 now = time.time()
-                if now - last_frame > SILENCE_S and now - self.t_zero > self.song_start_s - self.count_in_s:
-                    warned = f"no frames from the source for {now - last_frame:.1f} s"
+                # silence is nothing read (a backlog read late has old arrival times, and is no silence)
+                if now - last_read > SILENCE_S and now - self.t_zero > self.song_start_s - self.count_in_s:
+                    warned = f"no frames from the source for {now - last_read:.1f} s"
                 if progress is not None and now >= next_progress:
                     phase, m, b = self._where(now)
                     st = rx.stats
