@@ -11,9 +11,9 @@ import os
 import select
 import sys
 import time
+from typing import TextIO
 
-from ..cues.playback import PlaybackClock, output_available
-from ..music.audio import load_audio
+from ..cues.playback import PlaybackClock, SilentPlaybackClock, output_available, recording_clock
 from ..music.taps import TapError
 
 END_KEYS = (b"\r", b"\n", b"q", b"Q")
@@ -28,11 +28,7 @@ def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=
     sample being heard (PortAudio's output time); without it, time 0 is the moment the
     prompt is printed: start the song then.
     """
-    import termios  # POSIX only: imported here so the module (and `timeline fix` without --tap) loads anywhere
-    import tty
-
     fd = sys.stdin.fileno() if fd is None else fd
-    out = out or sys.stderr
     if not os.isatty(fd):
         raise TapError("--tap reads the space bar from a terminal; stdin is not one")
     clock = None
@@ -40,7 +36,19 @@ def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=
         if not output_available():
             raise TapError("--tap plays the song, but there is no audio output here: give --no-play and start "
                            "the song elsewhere when the prompt says go")
-        clock = PlaybackClock(load_audio(song))
+        clock = recording_clock(song)  # at the device's rate; a MIDI song is rendered first
+    try:
+        return _read_taps(fd, clock, out or sys.stderr, timeout_s)
+    finally:
+        if clock is not None:
+            clock.close()  # the output stream too, not only the sound
+
+
+def _read_taps(fd: int, clock: PlaybackClock | SilentPlaybackClock | None, out: TextIO, timeout_s: float) -> list[float]:
+    """The presses on terminal ``fd`` in cbreak mode (restored after), timed on ``clock`` or from the prompt."""
+    import termios  # POSIX only: imported here so the module (and `timeline fix` without --tap) loads anywhere
+    import tty
+
     old = termios.tcgetattr(fd)
     taps: list[float] = []
     try:
@@ -53,23 +61,20 @@ def taps_from_terminal(song: str, play: bool = True, fd: int | None = None, out=
             clock.start(t0)
         while True:
             ready, _, _ = select.select([fd], [], [], max(0.0, t0 + timeout_s - time.monotonic()))
-            if not ready:
-                break
             now = time.monotonic()
-            data = os.read(fd, 64)
-            if not data:
-                break
+            data = os.read(fd, 64) if ready else b""
+            if not data:  # the time is up, or the terminal closed
+                return taps
             for b in (data[i:i + 1] for i in range(len(data))):
                 if b in TAP_KEYS:
                     taps.append(clock.now(now) if clock is not None else now - t0)
                     out.write(f"tap {len(taps)} at {taps[-1]:.3f} s\n")
                     out.flush()
                 elif b in END_KEYS:
-                    return [t for t in taps if t is not None]
+                    return taps
                 elif b == b"\x03":
                     raise TapError("tapping given up (Ctrl-C)")
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, old)
         if clock is not None:
             clock.stop()
-    return [t for t in taps if t is not None]
