@@ -69,6 +69,7 @@ on disk, so only the very first run on a machine pays the compilation (~15 s).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -215,7 +216,7 @@ class BeatAnalysis:
         # the runner-up in the same units: its probability with the same doubts (they are the song's)
         scale = conf / best.probability if best.probability > 0 else 0.0
         nxt_conf = min(1.0, nxt.probability * scale) if nxt else 0.0
-        pf = pair_doubt(best) if "pair" in DOUBTS else 1.0
+        pf = pair_doubt(best) if "pair" in fitted().doubts else 1.0
         partner = pair_partner(best, self.all_readings or self.readings)
         if pf < 1.0 and partner is not None and not self.pinned:
             # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
@@ -759,9 +760,9 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
 # downbeat; how the music repeats at the measure's length; onsets found where the level puts tatums
 # between the tracked ones) to priors over tempo: the tactus (the tapped pulse) of dance music sits
 # near TACTUS_CENTRE per minute and a measure near BAR_CENTRE_S seconds (a waltz is 3/4 at 80-200, not
-# 9/8 at twice that).  The scores become probabilities with a softmax (READING_TEMPERATURE): the
+# 9/8 at twice that).  The scores become probabilities with a softmax (the fitted temperature): the
 # song's confidence and its runner-up reading.  The numbers below were chosen on the tuning half of
-# bench/meter_corpus.py (the W_* weights are now only the fit's prior: READING_WEIGHTS is what scores).
+# bench/meter_corpus.py (the W_* weights are now only the fit's prior: fitted() is what scores).
 
 METRICAL_LEVELS = (1, 2, 3)
 MAX_TATUM_BPM = 440.0  # per minute: a level that puts tatums faster than this is not read
@@ -776,7 +777,7 @@ TACTUS_WIDTH = 0.24  # natural-log units: a tactus 1.27x off its centre costs W_
 BAR_CENTRE_S = 2.3  # s: a typical measure
 BAR_WIDTH = 1.0  # natural-log units
 # The weights below are the hand-set ones of the first three rounds (tuning half only).  Since the fourth
-# round the analysis scores with the weights fitted on a training corpus (READING_WEIGHTS, loaded from
+# round the analysis scores with the weights fitted on a training corpus (fitted(), loaded from
 # rehearse/data/meter_weights.json; bench/fit_meter_weights.py), and these are the prior the fit is
 # centred on: a feature with little evidence in the training songs keeps its hand weight.
 W_ACCENT = 1.0
@@ -801,8 +802,8 @@ HAND_WEIGHTS: dict[str, float] = {
 WEIGHTS_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_weights.json"
 
 
-class ReadingWeightsError(RuntimeError):
-    """The reading weights file is missing or broken (an installation fault, not the song's)."""
+class ReadingWeightsError(BeatError):
+    """The reading weights file is missing or broken (an installation fault, not the song's): one error line."""
 
 
 DOUBT_NAMES = ("subdivision", "pair", "inserted", "jitter")  # doubt_factors, what the file may keep
@@ -851,9 +852,11 @@ def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
     return ReadingWeights({k: float(v) for k, v in weights.items()}, float(temperature), tuple(doubts), agreement)
 
 
-# loaded once, when the analysis is first imported (a few hundred bytes of JSON)
-FITTED = load_reading_weights()
-READING_WEIGHTS, READING_TEMPERATURE, DOUBTS = FITTED.weights, FITTED.temperature, FITTED.doubts
+@functools.lru_cache(maxsize=1)
+def fitted() -> ReadingWeights:
+    """The installed reading weights (:data:`WEIGHTS_FILE`), read once, when a song is first analysed: a broken file
+    fails that analysis in one error line, not every command that imports this module."""
+    return load_reading_weights(WEIGHTS_FILE)
 
 
 def meter_family(name: str) -> str:
@@ -1038,8 +1041,8 @@ def reading_features(r: Reading) -> dict[str, float]:
 
 
 def _weighted(r: Reading, overrides: dict[str, float], weights: dict[str, float] | None = None) -> float:
-    """The reading's score: its features (reading_features) times ``weights`` (READING_WEIGHTS), ``overrides`` first."""
-    w = (READING_WEIGHTS if weights is None else weights) | overrides
+    """The reading's score: its features (reading_features) times ``weights`` (the fitted ones), ``overrides`` first."""
+    w = (fitted().weights if weights is None else weights) | overrides
     return sum(w.get(k, 0.0) * v for k, v in reading_features(r).items())
 
 
@@ -1051,12 +1054,12 @@ CUES = {"accents": {"repeat": 0.0, "hierarchy": 0.0}, "repetition": {"repeat": 2
 
 def score_readings(readings: list[Reading], weights: dict[str, float] | None = None,
                    temperature: float | None = None) -> list[Reading]:
-    """Weighted scores and softmax probabilities, best first (READING_WEIGHTS and READING_TEMPERATURE unless given)."""
+    """Weighted scores and softmax probabilities, best first (the fitted weights and temperature unless given)."""
     for r in readings:
         r.score = _weighted(r, {}, weights)
     readings.sort(key=lambda r: -r.score)
     s = np.array([r.score for r in readings])
-    w = np.exp((s - s.max()) / (READING_TEMPERATURE if temperature is None else temperature))
+    w = np.exp((s - s.max()) / (fitted().temperature if temperature is None else temperature))
     for r, p in zip(readings, w / w.sum()):
         r.probability = float(p)
     return readings
@@ -1100,9 +1103,9 @@ def doubt_factors(best: Reading, jitter: float, readings: list[Reading] | None =
 
 def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None,
                   kept: tuple[str, ...] | None = None) -> float:
-    """Factor (0..1] on the best reading's confidence: the product of the doubts ``kept`` (DOUBTS unless given)."""
+    """Factor (0..1] on the best reading's confidence: the product of the doubts ``kept`` (the fitted ones unless given)."""
     factors = doubt_factors(best, jitter, readings)
-    return float(np.prod([factors[k] for k in (DOUBTS if kept is None else kept)]))
+    return float(np.prod([factors[k] for k in (fitted().doubts if kept is None else kept)]))
 
 
 def pair_doubt(best: Reading) -> float:
@@ -1129,8 +1132,8 @@ def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
 
 
 def agreement_factor(agreement: int, used: bool | None = None) -> float:
-    """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it (``used``: FITTED's)."""
-    return 0.4 + 0.2 * agreement if (FITTED.agreement if used is None else used) else 1.0
+    """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it (``used``: the fit's)."""
+    return 0.4 + 0.2 * agreement if (fitted().agreement if used is None else used) else 1.0
 
 
 def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = None) -> int:

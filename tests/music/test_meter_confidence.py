@@ -20,12 +20,11 @@ from rehearse.music.audio import load_audio
 from rehearse.music.beats import (
     HALVES_BIAS,
     LOW_CONFIDENCE,
-    READING_TEMPERATURE,
-    READING_WEIGHTS,
     WEIGHTS_FILE,
     Reading,
     ReadingWeightsError,
     analyse_audio,
+    fitted,
     load_reading_weights,
     reading_doubt,
     score_readings,
@@ -148,7 +147,7 @@ def test_the_analysis_scores_readings_with_the_fitted_weights_file():
     data = json.loads(WEIGHTS_FILE.read_text())
     assert data["training_set"]["seed"] == TRAIN_SEED and data["training_set"]["songs"] >= 160
     w = {k: float(v) for k, v in data["weights"].items()}
-    assert READING_WEIGHTS == w and READING_TEMPERATURE == data["temperature"]
+    assert fitted().weights == w and fitted().temperature == data["temperature"]
     g = w.get  # a feature the file has no weight for counts 0
     waltz = Reading("3/4", 1, 190.0, 0, 0.0, {"accent": 1.2, "repeat": 0.3, "hierarchy": 1.0, "tactus_z": 0.5,
                                               "tactus": -0.125, "bar": -0.1, "subdivision": 0.0, "contrast": 0.0,
@@ -195,4 +194,32 @@ def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
     assert "'temperature' must be a positive number" in messages["no temperature"]
     assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
     (tmp_path / "copy.json").write_text(WEIGHTS_FILE.read_text())
-    assert load_reading_weights(tmp_path / "copy.json").weights == READING_WEIGHTS
+    assert load_reading_weights(tmp_path / "copy.json").weights == fitted().weights
+
+
+def test_a_broken_installed_weights_file_fails_the_analysis_in_one_line_not_the_import(tmp_path, monkeypatch,
+                                                                                         capsys):
+    """The weights are read when a song is first analysed: a broken installed file is one error line of the
+    command that analyses (exit 2), and importing the analysis (which every song command does) still works."""
+    import importlib
+
+    import soundfile as sf
+
+    from rehearse.music import beats
+    from rehearse.music.click import click_audio, click_track
+    from rehearse.music.timeline import TempoMap
+
+    song = tmp_path / "clicks.wav"
+    sf.write(str(song), click_audio(click_track(TempoMap.constant(120.0, (4, 4), 8)), 22_050), 22_050)
+    broken = tmp_path / "meter_weights.json"
+    broken.write_text("{\"weights\": ")
+    monkeypatch.setattr(beats, "WEIGHTS_FILE", broken)
+    fitted.cache_clear()
+    try:
+        importlib.import_module("rehearse.commands.timeline")  # loads beats: no file read, nothing raised
+        assert main(["timeline", str(song)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "meter_weights.json: the meter reading weights cannot be read" in err[0]
+        assert err[0].startswith("rehearse timeline: error:")
+    finally:
+        fitted.cache_clear()  # the next analysis reads the installed file again
