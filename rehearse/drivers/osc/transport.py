@@ -274,7 +274,8 @@ class OscReceiver(Port):
             return
         buf = self._buf
         view = memoryview(buf)
-        stamped, recvmsg_into, recv_into = self.kernel_stamps, self.sock.recvmsg_into, self.sock.recv_into
+        stamped, recv_into = self.kernel_stamps, self.sock.recv_into
+        recvmsg_into = self.sock.recvmsg_into if stamped else None  # Windows sockets have none
         bufs = [buf]
         no_anc: list[tuple[int, int, bytes]] = []
         level, stamp_type, unpack = socket.SOL_SOCKET, _SO_TIMESTAMPNS, _TIMESPEC.unpack_from
@@ -283,7 +284,7 @@ class OscReceiver(Port):
             if i & 63 == 63 and time.monotonic() > stop_at:
                 break
             try:
-                if stamped:
+                if recvmsg_into is not None:
                     n, anc, _flags, _addr = recvmsg_into(bufs, _ANC_SIZE)
                 else:
                     n, anc = recv_into(buf), no_anc
