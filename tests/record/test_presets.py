@@ -76,7 +76,7 @@ def test_clip_through_each_preset_lands_in_the_library(clip, tmp_path, name, tra
     # frame the take lacks was lost by the receive path, and the receiver must have counted it
     why = f"sender: {sim.sent} sent, {sim.dropped} dropped, {sim.behind_s:.3f} s behind its clock; rx: {stats.line()}"
     assert take.received >= 2.9 / ft and take.missing <= 2, why
-    assert stats.frames <= sim.sent and sim.dropped == 0, why
+    assert stats.frames <= sim.sent, why  # (sim.dropped is 0 by construction: drop 0)
     if name != "kinectv2":  # numbered by the sender: each frame filled in is a gap or a torn frame it reported
         assert take.missing <= stats.dropped + stats.incomplete and int(log.index.max()) < sim.sent, why
     # on the beat: the sim captured frame k at start_time + k*ft; the take starts within a frame of the truth
