@@ -570,16 +570,17 @@ class Recorder:
                 # to half a second more for it; then read on while polls still bring frames that arrived before
                 # the end, which a busy receiver has queued: the UDP receiver dates them by arrival), or the
                 # caller stops us
-                if now >= t_end and (last_frame >= t_end or now >= t_end + END_WAIT_S and (
-                        not frames or now >= t_end + END_WAIT_S + BACKLOG_S)):
-                    break
+                if now >= t_end:
+                    waited = now >= t_end + END_WAIT_S and (not frames or now >= t_end + END_WAIT_S + BACKLOG_S)
+                    if last_frame >= t_end or waited:
+                        break
                 if should_stop is not None and should_stop():
                     break
                 frames = rx.poll(min(0.02, max(0.005, t_end - now)))
                 if frames:
                     _append_frames(log, frames, jn)
                     if warned:  # the source came back: say for how long it was gone
-                        gaps.append(f"no frames from the source for {frames[-1].receive_time - last_frame:.1f} s "
+                        gaps.append(f"no frames from the source for {now - last_read:.1f} s "  # the warning's clock
                                     f"(until {time.strftime('%H:%M:%S', time.localtime(now))})")
                     last_frame = frames[-1].receive_time
                     last_read = now
