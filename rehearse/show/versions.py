@@ -423,8 +423,8 @@ def _steps_by_measure(show: Show, dancer: str) -> list[tuple | None]:
     """Per measure (index m - 1): what the dancer dances there (step, foot, style, other constraints) or None;
     the dancer's own entries win over groups', an inner group's over an outer one's, a later entry at the
     same level over an earlier one (as synthesis reads the timeline)."""
-    owners = show.step_owners(dancer, show.music.tempo_map.measure_count)
-    return [_step_facts(show.steps[i]) if i >= 0 else None for i in owners]
+    facts = [_step_facts(s) for s in show.steps]  # once per entry, not per measure it covers
+    return [facts[i] if i >= 0 else None for i in show.step_owners(dancer, show.music.tempo_map.measure_count)]
 
 
 def _step_words(f: tuple | None) -> str:
