@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import RehearseError
-from ..music.song import MIDI_SUFFIXES
+from ..music.formats import MIDI_SUFFIXES
 from ..progress import progress
 from ..render.plan_video import write_video
 from ..render.sound import mux_audio, recording_for

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import TypeVar
 
 from rehearse.drivers import audio_tools
 from rehearse.drivers.audio_tools import ToolError
@@ -23,12 +23,11 @@ LISTENING_SR = 44_100  # Hz: CD rate, for a rendering that may be listened to
 
 __all__ = ["LISTENING_SR", "mux_audio", "recording_for", "render_midi_to_wav"]
 
-T = TypeVar("T")
-
-
-def _as_audio_error(run: Callable[[], T]) -> T:
+@contextmanager
+def _as_audio_error() -> Iterator[None]:
+    """A program's ToolError as the one-line AudioError every song command reports."""
     try:
-        return run()
+        yield
     except ToolError as exc:
         raise AudioError(str(exc)) from None
 
@@ -40,7 +39,8 @@ def render_midi_to_wav(mid: str | os.PathLike, wav: str | os.PathLike, sr: int =
     ``seconds`` keeps only the first stretch (the rest is cut after rendering).
     Debian: ``apt-get install fluidsynth timgm6mb-soundfont``.
     """
-    return _as_audio_error(lambda: audio_tools.render_midi(mid, wav, sr, seconds, soundfont))
+    with _as_audio_error():
+        return audio_tools.render_midi(mid, wav, sr, seconds, soundfont)
 
 
 def recording_for(song: str | os.PathLike, work_dir: str | os.PathLike | None = None) -> Path:
@@ -67,4 +67,5 @@ def mux_audio(video: str | os.PathLike, audio: str | os.PathLike, out: str | os.
     at measure 17 starts that far into the song); ``duration_s`` (frames / fps) cuts the
     sound exactly at the last frame.
     """
-    return _as_audio_error(lambda: audio_tools.mux(video, audio, out, offset_s, duration_s))
+    with _as_audio_error():
+        return audio_tools.mux(video, audio, out, offset_s, duration_s)
