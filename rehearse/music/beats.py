@@ -491,8 +491,13 @@ def tatum_accents(feat: Features, tatums: np.ndarray, weights: tuple[float, floa
     tatum with no onset begins a group (in q e e e of 5/8, the second group
     starts on the eighth after the quarter's silent half).
     """
-    zo, zb, zg = accent_components(feat, tatums)
-    wo, wb, wg = weights or ACCENT_WEIGHTS
+    return combine_accents(accent_components(feat, tatums), weights)
+
+
+def combine_accents(components: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    weights: tuple[float, float, float] | None = None) -> np.ndarray:
+    """:func:`tatum_accents` from its :func:`accent_components` (``weights``: ACCENT_WEIGHTS unless given)."""
+    (zo, zb, zg), (wo, wb, wg) = components, weights or ACCENT_WEIGHTS
     return wo * zo + wb * zb + wg * zg
 
 
@@ -981,8 +986,7 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
     rate = tbpm * level
     pin_l = (pin[0] * level, pin[1]) if pin is not None else None
     components = accent_components(feat, grid)
-    wo, wb, wg = ACCENT_WEIGHTS
-    accent = wo * components[0] + wb * components[1] + wg * components[2]  # tatum_accents, its parts kept
+    accent = combine_accents(components)  # tatum_accents, its parts kept
     harmony = {w: harmonic_change(feat, grid, w) for w in {harmony_width(METERS[n][0]) for n in names}}
     period = bar_periodicity(feat, grid)
     if not period and len(names) > 1:
