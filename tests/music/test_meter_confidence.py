@@ -24,6 +24,7 @@ from rehearse.music.beats import (
     Reading,
     ReadingWeightsError,
     analyse_audio,
+    analyse_file,
     fitted,
     load_reading_weights,
     reading_doubt,
@@ -87,7 +88,7 @@ def test_timeline_prints_the_reading_and_the_fix_it_names_gives_the_jigs_measure
     song = tmp_path / "jig.wav"
     song.write_bytes(wav.read_bytes())
     _, down, _ = truth_of(mid, SECONDS)
-    res = analyse_audio(load_audio(song))
+    res = analyse_file(song)  # the command below reads the same cached analysis
     assert main(["timeline", str(song)]) == 0
     cap = capsys.readouterr()
     first = cap.out.splitlines()[0]
