@@ -22,6 +22,7 @@ from pathlib import Path
 import mido
 import numpy as np
 
+from . import numba_cache
 from .audio import ANALYSIS_SR, AudioError, load_audio
 from .beats import BarSpan, sections_from_bars, spans_from_map, tempo_map_from_bars
 from .midifile import read_tempo_map
@@ -85,14 +86,14 @@ def midi_chroma(path: str | os.PathLike, frames: int | None = None) -> np.ndarra
 
 def audio_chroma(samples: np.ndarray) -> np.ndarray:
     """12 x frames chroma of the recording at ``FRAME_S`` per frame."""
-    import librosa  # lazy: librosa brings scipy and numba, seconds at first use
+    librosa = numba_cache.librosa()  # lazy: librosa brings scipy and numba, seconds at first use
 
     return librosa.feature.chroma_stft(y=samples, sr=ANALYSIS_SR, n_fft=4096, hop_length=CHROMA_HOP)
 
 
 def align(song: str | os.PathLike, mid: str | os.PathLike) -> Alignment:
     """Align recording ``song`` with MIDI ``mid``; the result carries the MIDI's measures on the recording."""
-    import librosa  # lazy: as in audio_chroma
+    librosa = numba_cache.librosa()  # lazy: as in audio_chroma
 
     audio = load_audio(song, min_seconds=2.0)
     midi_map = read_tempo_map(mid)

@@ -81,6 +81,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import numba_cache
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
 from .tempofile import tempo_file_text, tempo_map_from_toml
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
@@ -268,7 +269,7 @@ class BeatAnalysis:
 
 def features(audio: Audio) -> Features:
     """Onset envelopes, chroma and a timbre summary (librosa, imported here: it is heavy)."""
-    import librosa
+    librosa = numba_cache.librosa()
 
     y = audio.samples
     if audio.sr != ANALYSIS_SR:
@@ -404,7 +405,7 @@ def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Aud
         return _from_first_sound(feat, t[t >= 0])
     if engine != "librosa":
         raise TimelineError(f"unknown beat engine {engine!r}")
-    import librosa
+    librosa = numba_cache.librosa()
 
     # the tracker always follows the local rate: a steady song's local rate is its one rate anyway, and a
     # rule that kept one period when the rates' inter-quartile spread was under 3 % lost Bach's Presto
@@ -436,7 +437,7 @@ def _from_first_sound(feat: Features, t: np.ndarray) -> np.ndarray:
 def engine_beats(audio: Audio, engine: str) -> np.ndarray:
     """Plain library beats, as the library gives them (the bench's peers): librosa or essentia."""
     if engine == "librosa":
-        import librosa
+        librosa = numba_cache.librosa()
 
         _, beats = librosa.beat.beat_track(y=audio.samples, sr=audio.sr, units="time")
         return np.asarray(beats, dtype=np.float64)
