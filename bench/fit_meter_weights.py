@@ -57,14 +57,21 @@ def candidate_rows(song: Song, mid: Path, wav: Path) -> dict:
 
     _, down, meter = truth_of(mid, song.seconds)
     eighth_bpm = 60.0 * METER_SHAPES[meter][0] / float(np.median(np.diff(down)))
-    return {"key": song.key, "song": asdict(song)} | audio_rows(load_audio(wav), meter, eighth_bpm)
+    try:
+        rows = audio_rows(load_audio(wav), meter, eighth_bpm)
+    except beats.ReadingWeightsError:
+        raise  # an installation fault, not the song's
+    except beats.BeatError as e:  # no steady pulse: no candidate at all, a miss like a tracker off the eighths
+        rows = {"version": ROWS_VERSION, "truth": meter, "eighth_bpm": eighth_bpm, "tracked_bpm": float("nan"),
+                "jitter": float("nan"), "true": None, "candidates": [], "error": str(e)}
+    return {"key": song.key, "song": asdict(song)} | rows
 
 
 def audio_rows(audio: Audio, meter: str, eighth_bpm: float) -> dict:
     """The candidates of one recording whose meter and eighth rate (per minute) are known."""
     feat = beats.features(audio)
     tatums, tbpm, _ = beats.tracked_pulse(audio, feat)
-    readings = beats.metrical_readings(feat, tatums, tbpm, None, None, beats.reading_levels(tbpm))
+    readings = beats.candidate_readings(feat, tatums, tbpm, None, None, beats.reading_levels(tbpm))
     cands = [{"meter": r.meter, "level": r.level, "tatum_bpm": r.tatum_bpm, "phase": r.phase, "parts": r.parts}
              for r in readings]
     return {"version": ROWS_VERSION, "truth": meter, "eighth_bpm": eighth_bpm, "tracked_bpm": tbpm,
@@ -340,14 +347,15 @@ def confidence(row: dict, p: np.ndarray, w: dict[str, float], doubts: tuple[str,
         best, row["jitter"], order, doubts)
 
 
-def warned(rows: list[dict], d: Design, fits: list[tuple[np.ndarray, float]], outs: list[Outcome],
-           doubts: tuple[str, ...], agreement: bool) -> tuple[int, int, int, int]:
-    """(wrong meters warned, wrong meters, right meters warned, right meters) on the CV folds."""
-    fold = folds_of(rows)
+def warned(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome], doubts: tuple[str, ...],
+           agreement: bool, weights: dict[int, dict[str, float]] | None = None) -> tuple[int, int, int, int]:
+    """(wrong meters warned, wrong meters, right meters warned, right meters) given each song's candidate
+    probabilities ``probs`` (cross-validated) and the linear weights its cues are read with (``weights``
+    per song; the installed ones where None)."""
     ww = wn = rw = rn = 0
     for i, o in enumerate(outs):
-        w, temp = fits[fold[i]]
-        conf = confidence(rows[i], probabilities(d, i, w, temp), dict(zip(d.names, w)), doubts, agreement)
+        w = beats.fitted().weights if weights is None else weights[i]
+        conf = confidence(rows[i], probs[i], w, doubts, agreement)
         low = conf < beats.LOW_CONFIDENCE
         if o.meter_ok:
             rn += 1
@@ -358,19 +366,19 @@ def warned(rows: list[dict], d: Design, fits: list[tuple[np.ndarray, float]], ou
     return ww, wn, rw, rn
 
 
-def choose_factors(rows: list[dict], d: Design, fits: list[tuple[np.ndarray, float]],
-                   outs: list[Outcome]) -> tuple[tuple[str, ...], bool, list[str]]:
+def choose_factors(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome],
+                   weights: dict[int, dict[str, float]] | None = None) -> tuple[tuple[str, ...], bool, list[str]]:
     """Drop each factor (greedily) while that warns no fewer wrong meters and no more right ones."""
     doubts, agreement = tuple(beats.DOUBT_NAMES), True
     log = []
-    base = warned(rows, d, fits, outs, doubts, agreement)
+    base = warned(rows, probs, outs, doubts, agreement, weights)
     log.append(f"all factors: wrong meters warned {base[0]}/{base[1]}, right ones warned {base[2]}/{base[3]}")
     changed = True
     while changed:
         changed = False
         for name in [*doubts, "agreement"] if agreement else list(doubts):
             trial = (tuple(x for x in doubts if x != name), agreement and name != "agreement")
-            got = warned(rows, d, fits, outs, *trial)
+            got = warned(rows, probs, outs, *trial, weights)
             # a factor goes when that unwarns no wrong meter and spares MIN_SPARED right ones: one song of the
             # 160 either way is noise, and a doubt the real-file tests rely on (jitter) is not dropped for it
             verdict = "dropped" if got[0] >= base[0] and got[2] <= base[2] - MIN_SPARED else "kept"
@@ -445,7 +453,10 @@ def main(argv: list[str] | None = None) -> None:
     for kind, test in (("steady", lambda s: s["end_ratio"] == 1 and not s["rubato"]),
                        ("ramp", lambda s: s["end_ratio"] != 1), ("rubato", lambda s: bool(s["rubato"]))):
         print(f"  CV {kind}: {figures([o for o, r in zip(outs, rows) if test(r['song'])])}")
-    doubts, agreement, log = choose_factors(rows, d, fits, outs)
+    fold = folds_of(rows)
+    probs = {i: probabilities(d, i, *fits[fold[i]]) for i in range(len(rows))}
+    doubts, agreement, log = choose_factors(rows, probs, outs,
+                                            {i: dict(zip(d.names, fits[fold[i]][0])) for i in range(len(rows))})
     for line in log:
         print(f"  confidence, CV: {line}")
     print(f"  confidence kept: doubts {', '.join(doubts) or 'none'}; cue agreement {'yes' if agreement else 'no'}")

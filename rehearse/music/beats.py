@@ -46,11 +46,15 @@ The pipeline, and who does what:
    not speak for the chosen one of the pair (a 4/4 whose halves sound alike is a coin flip with 2/4, which
    is then named next), eighths put in that were never tracked, the other subdivision's onsets, a
    jumping tracker.
-   The weights of the readings' evidence (and the softmax temperature, and which doubts the confidence
-   keeps) are fitted, not set by hand: a conditional logit over each song's readings on 160 generated
-   training songs (bench/meter_corpus.py --set train) plus the real-file tests' recordings as anchors,
-   with a prior centred on the old hand weights (bench/fit_meter_weights.py); they are read once from
-   rehearse/data/meter_weights.json.  The tuning, held-out and fresh sets are not fitted on.
+   Which reading wins is learned, not set by hand (issue 21, fifth round): boosted decision trees on
+   each reading's evidence (``reading_features``) give it a raw score, the log-odds that it is the
+   song's true reading, and a softmax over the song's readings at a fitted temperature gives their
+   probabilities.  They were fitted on 1,600 generated training songs (bench/meter_corpus.py's
+   generator, 10 training seeds) plus the real-file tests' recordings as anchors
+   (bench/fit_meter_model.py), and are read once from rehearse/data/meter_model.json and evaluated
+   in numpy (``rehearse.music.trees``).  The linear weights of the fourth round
+   (rehearse/data/meter_weights.json, bench/fit_meter_weights.py) stay what each single cue is read
+   with for the confidence's cue agreement.  The tuning, held-out and fresh sets are not fitted on.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
    earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
    per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
@@ -85,6 +89,7 @@ from . import numba_cache
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
 from .tempofile import tempo_file_text, tempo_map_from_toml
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
+from .trees import TreeEnsemble, TreeModelError, ensemble_from_dict
 
 HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
 BASS_HZ = 200.0  # the "bass" onset: mel bands below this (kick drum, bass line)
@@ -217,7 +222,7 @@ class BeatAnalysis:
         # the runner-up in the same units: its probability with the same doubts (they are the song's)
         scale = conf / best.probability if best.probability > 0 else 0.0
         nxt_conf = min(1.0, nxt.probability * scale) if nxt else 0.0
-        pf = pair_doubt(best) if "pair" in fitted().doubts else 1.0
+        pf = pair_doubt(best) if "pair" in reading_model().doubts else 1.0
         partner = pair_partner(best, self.all_readings or self.readings)
         if pf < 1.0 and partner is not None and not self.pinned:
             # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
@@ -858,6 +863,53 @@ def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
     return ReadingWeights({k: float(v) for k, v in weights.items()}, float(temperature), tuple(doubts), agreement)
 
 
+MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_model.json"
+
+
+@dataclass(frozen=True)
+class ReadingModel:
+    """What bench/fit_meter_model.py fitted: boosted trees giving each reading a raw score (log-odds that it is
+    the song's true reading), the softmax temperature over a song's readings (raw-score units per e-fold), and
+    which confidence factors its cross-validation kept."""
+
+    trees: TreeEnsemble
+    temperature: float
+    doubts: tuple[str, ...]
+    agreement: bool
+
+
+def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
+    """The fitted ranking model (rehearse/data/meter_model.json), checked; :class:`ReadingWeightsError` naming
+    the file when it is missing, not JSON, or not a well-formed model."""
+    hint = "it is written by bench/fit_meter_model.py and installed with rehearse (reinstall, or re-run the fit)"
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ReadingWeightsError(f"{path}: the meter reading model is missing; {hint}") from None
+    except (OSError, ValueError) as err:
+        raise ReadingWeightsError(f"{path}: the meter reading model cannot be read ({err}); {hint}") from None
+    try:
+        ensemble = ensemble_from_dict(data)
+    except TreeModelError as err:
+        raise ReadingWeightsError(f"{path}: not a reading model ({err}); {hint}") from None
+    temperature = data.get("temperature")
+    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
+        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
+    conf = data.get("confidence")
+    doubts = conf.get("doubts") if isinstance(conf, dict) else None
+    agreement = conf.get("agreement") if isinstance(conf, dict) else None
+    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
+        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
+                                  f"and 'agreement' (true or false); {hint}")
+    return ReadingModel(ensemble, float(temperature), tuple(doubts), agreement)
+
+
+@functools.lru_cache(maxsize=1)
+def reading_model() -> ReadingModel:
+    """The installed ranking model (:data:`MODEL_FILE`), read once, at the first analysis (as :func:`fitted`)."""
+    return load_reading_model(MODEL_FILE)
+
+
 @functools.lru_cache(maxsize=1)
 def fitted() -> ReadingWeights:
     """The installed reading weights (:data:`WEIGHTS_FILE`), read once, when a song is first analysed: a broken file
@@ -1057,14 +1109,18 @@ CUES = {"accents": {"repeat": 0.0, "hierarchy": 0.0}, "repetition": {"repeat": 2
         "measure length first": {"hierarchy": 5.0}}
 
 
-def score_readings(readings: list[Reading], weights: dict[str, float] | None = None,
-                   temperature: float | None = None) -> list[Reading]:
-    """Weighted scores and softmax probabilities, best first (the fitted weights and temperature unless given)."""
-    for r in readings:
-        r.score = _weighted(r, {}, weights)
+def score_readings(readings: list[Reading], model: ReadingModel | None = None) -> list[Reading]:
+    """Raw scores (the ranking model's log-odds) and softmax probabilities, best first (the installed model unless
+    given).  The linear weights (:func:`fitted`) stay what the single cues are read with (cue_agreement)."""
+    m = reading_model() if model is None else model
+    if not readings:
+        return readings
+    raw = m.trees.raw(m.trees.rows([reading_features(r) for r in readings]))
+    for r, v in zip(readings, raw):
+        r.score = float(v)
     readings.sort(key=lambda r: -r.score)
     s = np.array([r.score for r in readings])
-    w = np.exp((s - s.max()) / (fitted().temperature if temperature is None else temperature))
+    w = np.exp((s - s.max()) / m.temperature)
     for r, p in zip(readings, w / w.sum()):
         r.probability = float(p)
     return readings
@@ -1110,7 +1166,7 @@ def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None =
                   kept: tuple[str, ...] | None = None) -> float:
     """Factor (0..1] on the best reading's confidence: the product of the doubts ``kept`` (the fitted ones unless given)."""
     factors = doubt_factors(best, jitter, readings)
-    return float(np.prod([factors[k] for k in (fitted().doubts if kept is None else kept)]))
+    return float(np.prod([factors[k] for k in (reading_model().doubts if kept is None else kept)]))
 
 
 def pair_doubt(best: Reading) -> float:
@@ -1138,7 +1194,7 @@ def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
 
 def agreement_factor(agreement: int, used: bool | None = None) -> float:
     """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it (``used``: the fit's)."""
-    return 0.4 + 0.2 * agreement if (fitted().agreement if used is None else used) else 1.0
+    return 0.4 + 0.2 * agreement if (reading_model().agreement if used is None else used) else 1.0
 
 
 def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = None) -> int:
@@ -1150,16 +1206,23 @@ def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = No
     return sum((r.meter, r.level) == best for r in alone)
 
 
-def metrical_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
-                      pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
-    """Every (level, meter) reading of the tracked tatums, scored, best first (see above)."""
+def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
+                       pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
+    """Every (level, meter) reading of the tracked tatums with the parts of its score, not yet scored (what the
+    fits in bench/ learn from)."""
     names = [only] if only else list(METERS)
     out: list[Reading] = []
     for level in levels:
         if level > 1 and tbpm * level > MAX_TATUM_BPM:
             continue
         out.extend(reading_parts(feat, tatums, tbpm, level, names, pin))
-    return score_readings(out)
+    return out
+
+
+def metrical_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
+                      pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
+    """Every (level, meter) reading of the tracked tatums, scored, best first (see above)."""
+    return score_readings(candidate_readings(feat, tatums, tbpm, only, pin, levels))
 
 
 # -- from positions to measures --------------------------------------------------------

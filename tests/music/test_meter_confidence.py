@@ -20,14 +20,17 @@ from rehearse.music.audio import load_audio
 from rehearse.music.beats import (
     HALVES_BIAS,
     LOW_CONFIDENCE,
+    MODEL_FILE,
     WEIGHTS_FILE,
     Reading,
     ReadingWeightsError,
     analyse_audio,
     analyse_file,
     fitted,
+    load_reading_model,
     load_reading_weights,
     reading_doubt,
+    reading_model,
     score_readings,
 )
 from rehearse.music.song import load_song_map
@@ -142,34 +145,67 @@ def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halve
 
 
 
-def test_the_analysis_scores_readings_with_the_fitted_weights_file():
-    """rehearse/data/meter_weights.json (bench/fit_meter_weights.py) is what the readings are scored with: two
-    readings scored by hand from the file's numbers get score_readings' scores and softmax probabilities."""
-    data = json.loads(WEIGHTS_FILE.read_text())
-    assert data["training_set"]["seed"] == TRAIN_SEED and data["training_set"]["songs"] >= 160
-    w = {k: float(v) for k, v in data["weights"].items()}
-    assert fitted().weights == w and fitted().temperature == data["temperature"]
-    g = w.get  # a feature the file has no weight for counts 0
+def _walk(tree: dict, row: list[float]) -> float:
+    """One row down one tree of the model file, node by node (scikit-learn's rule: <= goes left)."""
+    i = 0
+    while not tree["leaf"][i]:
+        v = row[tree["feature"][i]]
+        left = tree["missing_left"][i] if np.isnan(v) else v <= tree["threshold"][i]
+        i = tree["left"][i] if left else tree["right"][i]
+    return tree["value"][i]
+
+
+def test_the_analysis_scores_readings_with_the_fitted_model_file():
+    """rehearse/data/meter_model.json (bench/fit_meter_model.py) is what the readings are scored with: two
+    readings scored by hand from the file (its trees walked node by node over the readings' features) get
+    score_readings' scores and softmax probabilities."""
+    data = json.loads(MODEL_FILE.read_text())
+    assert TRAIN_SEED in data["training_set"]["seeds"] and data["training_set"]["songs"] >= 1600
+    assert reading_model().temperature == data["temperature"]
     waltz = Reading("3/4", 1, 190.0, 0, 0.0, {"accent": 1.2, "repeat": 0.3, "hierarchy": 1.0, "tactus_z": 0.5,
                                               "tactus": -0.125, "bar": -0.1, "subdivision": 0.0, "contrast": 0.0,
                                               "pair": 0.0, "down_bass": 0.8})
     jig = Reading("6/8", 3, 190.0, 0, 0.0, {"accent": 0.9, "repeat": 0.5, "hierarchy": 0.0, "tactus_z": -1.0,
                                             "tactus": -0.5, "bar": -0.3, "subdivision": 0.4, "contrast": 0.0,
                                             "pair": -1.0, "within_accent": -0.6})
-    by_hand = {
-        "3/4": (1.2 * g("accent", 0) + 0.3 * g("repeat", 0) + g("hierarchy", 0) - 0.125 * g("tactus", 0)
-                - 0.1 * g("bar", 0) + g("level:1", 0) + g("meter:3/4", 0) + 0.5 * g("tactus_shift:3/4", 0)
-                + 0.8 * g("down_bass", 0)),
-        "6/8": (0.9 * g("accent", 0) + 0.5 * g("repeat", 0) - 0.5 * g("tactus", 0) - 0.3 * g("bar", 0)
-                + 0.4 * g("subdivision", 0) + g("level:3", 0) + g("meter:6/8", 0) - 1.0 * g("tactus_shift:6/8", 0)
-                - 0.6 * g("within_accent", 0)
-                + 0.9 * g("accent@inserted", 0) + 0.5 * g("repeat@inserted", 0))}  # level 3: eighths put in
+    # the features as the fit's design matrix has them: evidence, level and tempo-shift one-hots, and on an
+    # inserted level (the jig's 3) accent, repeat and hierarchy again; a name a reading lacks is 0
+    named = {"3/4": {"accent": 1.2, "repeat": 0.3, "hierarchy": 1.0, "tactus": -0.125, "bar": -0.1,
+                     "down_bass": 0.8, "level:1": 1.0, "tactus_shift:3/4": 0.5},
+             "6/8": {"accent": 0.9, "repeat": 0.5, "tactus": -0.5, "bar": -0.3, "subdivision": 0.4,
+                     "within_accent": -0.6, "level:3": 1.0, "tactus_shift:6/8": -1.0, "accent@inserted": 0.9,
+                     "repeat@inserted": 0.5, "hierarchy@inserted": 0.0}}
+    by_hand = {m: data["baseline"] + sum(_walk(t, [f.get(k, 0.0) for k in data["features"]]) for t in data["trees"])
+               for m, f in named.items()}
     scored = {r.meter: r for r in score_readings([waltz, jig])}
     for meter, score in by_hand.items():
         assert scored[meter].score == pytest.approx(score, abs=1e-9)
     p_waltz = 1.0 / (1.0 + np.exp((by_hand["6/8"] - by_hand["3/4"]) / data["temperature"]))
     assert scored["3/4"].probability == pytest.approx(p_waltz, abs=1e-9)
     assert set(data["confidence"]["doubts"]) <= {"subdivision", "pair", "inserted", "jitter"}
+
+
+def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ReadingWeightsError, match=r"missing.json: the meter reading model is missing; it is "
+                                                  r"written by bench/fit_meter_model.py"):
+        load_reading_model(tmp_path / "missing.json")
+    good = json.loads(MODEL_FILE.read_text())
+    tree = good["trees"][0]
+    broken = {"not json": "{\"trees\": ",
+              "a cycle": json.dumps(good | {"trees": [tree | {"left": [0] * len(tree["left"])}]}),
+              "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
+              "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
+    messages = {}
+    for name, text in broken.items():
+        path = tmp_path / f"{name}.json"
+        path.write_text(text)
+        with pytest.raises(ReadingWeightsError) as err:
+            load_reading_model(path)
+        messages[name] = str(err.value)
+        assert str(path) in messages[name] and "bench/fit_meter_model.py" in messages[name]
+    assert "cannot be read" in messages["not json"] and "children must be later nodes" in messages["a cycle"]
+    assert "'temperature' must be a positive number" in messages["no temperature"]
+    assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
 
 
 def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
@@ -198,8 +234,11 @@ def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
     assert load_reading_weights(tmp_path / "copy.json").weights == fitted().weights
 
 
+@pytest.mark.parametrize("which, attr, words", [
+    ("meter_weights.json", "WEIGHTS_FILE", "the meter reading weights cannot be read"),
+    ("meter_model.json", "MODEL_FILE", "the meter reading model cannot be read")])
 def test_a_broken_installed_weights_file_fails_the_analysis_in_one_line_not_the_import(tmp_path, monkeypatch,
-                                                                                         capsys):
+                                                                                         capsys, which, attr, words):
     """The weights are read when a song is first analysed: a broken installed file is one error line of the
     command that analyses (exit 2), and importing the analysis (which every song command does) still works."""
     import importlib
@@ -212,15 +251,17 @@ def test_a_broken_installed_weights_file_fails_the_analysis_in_one_line_not_the_
 
     song = tmp_path / "clicks.wav"
     sf.write(str(song), click_audio(click_track(TempoMap.constant(120.0, (4, 4), 8)), 22_050), 22_050)
-    broken = tmp_path / "meter_weights.json"
+    broken = tmp_path / which
     broken.write_text("{\"weights\": ")
-    monkeypatch.setattr(beats, "WEIGHTS_FILE", broken)
+    monkeypatch.setattr(beats, attr, broken)
     fitted.cache_clear()
+    reading_model.cache_clear()
     try:
         importlib.import_module("rehearse.commands.timeline")  # loads beats: no file read, nothing raised
         assert main(["timeline", str(song)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "meter_weights.json: the meter reading weights cannot be read" in err[0]
+        assert len(err) == 1 and f"{which}: {words}" in err[0]
         assert err[0].startswith("rehearse timeline: error:")
     finally:
-        fitted.cache_clear()  # the next analysis reads the installed file again
+        fitted.cache_clear()  # the next analysis reads the installed files again
+        reading_model.cache_clear()
