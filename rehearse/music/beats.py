@@ -831,36 +831,49 @@ class ReadingWeights:
     agreement: bool  # whether the confidence takes 0.4 + 0.2 x cue_agreement
 
 
+def _fitted_json(path: Path, what: str, script: str) -> tuple[object, str]:
+    """A fitted file's JSON and the hint every error about it ends with (``what``: "weights are", "model is")."""
+    hint = f"it is written by {script} and installed with rehearse (reinstall, or re-run the fit)"
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8")), hint
+    except FileNotFoundError:
+        raise ReadingWeightsError(f"{path}: the meter reading {what} missing; {hint}") from None
+    except (OSError, ValueError) as err:
+        name = what.rsplit(" ", 1)[0]
+        raise ReadingWeightsError(f"{path}: the meter reading {name} cannot be read ({err}); {hint}") from None
+
+
+def _temperature_and_factors(data: object, path: Path, hint: str) -> tuple[float, tuple[str, ...], bool]:
+    """A fitted file's softmax temperature and confidence factors (doubts, cue agreement), checked."""
+    d = data if isinstance(data, dict) else {}
+    temperature = d.get("temperature")
+    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
+        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
+    conf = d.get("confidence")
+    doubts = conf.get("doubts") if isinstance(conf, dict) else None
+    agreement = conf.get("agreement") if isinstance(conf, dict) else None
+    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
+        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
+                                  f"and 'agreement' (true or false); {hint}")
+    return float(temperature), tuple(doubts), agreement
+
+
 def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
     """The fitted reading weights file (rehearse/data/meter_weights.json), checked.
 
     Raises :class:`ReadingWeightsError` naming the file when it is missing, not JSON, or lacks
     a finite weight for every evidence in EVIDENCE, a positive temperature or the confidence's factors.
     """
-    hint = "it is written by bench/fit_meter_weights.py and installed with rehearse (reinstall, or re-run the fit)"
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ReadingWeightsError(f"{path}: the meter reading weights are missing; {hint}") from None
-    except (OSError, ValueError) as err:
-        raise ReadingWeightsError(f"{path}: the meter reading weights cannot be read ({err}); {hint}") from None
+    data, hint = _fitted_json(path, "weights are", "bench/fit_meter_weights.py")
     weights = data.get("weights") if isinstance(data, dict) else None
-    temperature = data.get("temperature") if isinstance(data, dict) else None
     if not isinstance(weights, dict) or not all(
             isinstance(k, str) and isinstance(v, (int, float)) and math.isfinite(v) for k, v in weights.items()):
         raise ReadingWeightsError(f"{path}: 'weights' must map feature names to finite numbers; {hint}")
     missing = [k for k in EVIDENCE if k not in weights]
     if missing:
         raise ReadingWeightsError(f"{path}: no weight for {', '.join(missing)}; {hint}")
-    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
-        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
-    conf = data.get("confidence")
-    doubts = conf.get("doubts") if isinstance(conf, dict) else None
-    agreement = conf.get("agreement") if isinstance(conf, dict) else None
-    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
-        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
-                                  f"and 'agreement' (true or false); {hint}")
-    return ReadingWeights({k: float(v) for k, v in weights.items()}, float(temperature), tuple(doubts), agreement)
+    temperature, doubts, agreement = _temperature_and_factors(data, path, hint)
+    return ReadingWeights({k: float(v) for k, v in weights.items()}, temperature, doubts, agreement)
 
 
 MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_model.json"
@@ -881,27 +894,12 @@ class ReadingModel:
 def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
     """The fitted ranking model (rehearse/data/meter_model.json), checked; :class:`ReadingWeightsError` naming
     the file when it is missing, not JSON, or not a well-formed model."""
-    hint = "it is written by bench/fit_meter_model.py and installed with rehearse (reinstall, or re-run the fit)"
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ReadingWeightsError(f"{path}: the meter reading model is missing; {hint}") from None
-    except (OSError, ValueError) as err:
-        raise ReadingWeightsError(f"{path}: the meter reading model cannot be read ({err}); {hint}") from None
+    data, hint = _fitted_json(path, "model is", "bench/fit_meter_model.py")
     try:
         ensemble = ensemble_from_dict(data)
     except TreeModelError as err:
         raise ReadingWeightsError(f"{path}: not a reading model ({err}); {hint}") from None
-    temperature = data.get("temperature")
-    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
-        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
-    conf = data.get("confidence")
-    doubts = conf.get("doubts") if isinstance(conf, dict) else None
-    agreement = conf.get("agreement") if isinstance(conf, dict) else None
-    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
-        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
-                                  f"and 'agreement' (true or false); {hint}")
-    return ReadingModel(ensemble, float(temperature), tuple(doubts), agreement)
+    return ReadingModel(ensemble, *_temperature_and_factors(data, path, hint))
 
 
 @functools.lru_cache(maxsize=1)

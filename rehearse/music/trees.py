@@ -115,7 +115,7 @@ class TreeEnsemble:
             len(named), len(self.features))
 
 
-def ensemble_from_dict(d: dict) -> TreeEnsemble:
+def ensemble_from_dict(d: object) -> TreeEnsemble:
     """A :class:`TreeEnsemble` from ``{"features": [...], "baseline": b, "trees": [...]}``, checked."""
     if not isinstance(d, dict):
         raise TreeModelError("the model must be a JSON object")

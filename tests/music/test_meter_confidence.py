@@ -35,6 +35,7 @@ from rehearse.music.beats import (
 )
 from rehearse.music.song import load_song_map
 from tests.conftest import require_program
+from tests.music.test_trees import walk
 
 SECONDS = 12.0
 # issue 21's grooves: (meter, eighths per minute).  2/4 at 102 may still read as 4/4 (the same beats, every
@@ -145,16 +146,6 @@ def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halve
 
 
 
-def _walk(tree: dict, row: list[float]) -> float:
-    """One row down one tree of the model file, node by node (scikit-learn's rule: <= goes left)."""
-    i = 0
-    while not tree["leaf"][i]:
-        v = row[tree["feature"][i]]
-        left = tree["missing_left"][i] if np.isnan(v) else v <= tree["threshold"][i]
-        i = tree["left"][i] if left else tree["right"][i]
-    return tree["value"][i]
-
-
 def test_the_analysis_scores_readings_with_the_fitted_model_file():
     """rehearse/data/meter_model.json (bench/fit_meter_model.py) is what the readings are scored with: two
     readings scored by hand from the file (its trees walked node by node over the readings' features) get
@@ -175,7 +166,7 @@ def test_the_analysis_scores_readings_with_the_fitted_model_file():
              "6/8": {"accent": 0.9, "repeat": 0.5, "tactus": -0.5, "bar": -0.3, "subdivision": 0.4,
                      "within_accent": -0.6, "level:3": 1.0, "tactus_shift:6/8": -1.0, "accent@inserted": 0.9,
                      "repeat@inserted": 0.5, "hierarchy@inserted": 0.0}}
-    by_hand = {m: data["baseline"] + sum(_walk(t, [f.get(k, 0.0) for k in data["features"]]) for t in data["trees"])
+    by_hand = {m: data["baseline"] + sum(walk(t, [f.get(k, 0.0) for k in data["features"]]) for t in data["trees"])
                for m, f in named.items()}
     scored = {r.meter: r for r in score_readings([waltz, jig])}
     for meter, score in by_hand.items():
@@ -183,6 +174,19 @@ def test_the_analysis_scores_readings_with_the_fitted_model_file():
     p_waltz = 1.0 / (1.0 + np.exp((by_hand["6/8"] - by_hand["3/4"]) / data["temperature"]))
     assert scored["3/4"].probability == pytest.approx(p_waltz, abs=1e-9)
     assert set(data["confidence"]["doubts"]) <= {"subdivision", "pair", "inserted", "jitter"}
+
+
+def _refusals(load, broken: dict[str, str], folder, script: str) -> dict[str, str]:
+    """Each broken file's error from ``load``: a ReadingWeightsError naming the file and the fit ``script``."""
+    messages = {}
+    for name, text in broken.items():
+        path = folder / f"{name}.json"
+        path.write_text(text)
+        with pytest.raises(ReadingWeightsError) as err:
+            load(path)
+        messages[name] = str(err.value)
+        assert str(path) in messages[name] and script in messages[name]
+    return messages
 
 
 def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
@@ -195,14 +199,7 @@ def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
               "a cycle": json.dumps(good | {"trees": [tree | {"left": [0] * len(tree["left"])}]}),
               "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
               "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
-    messages = {}
-    for name, text in broken.items():
-        path = tmp_path / f"{name}.json"
-        path.write_text(text)
-        with pytest.raises(ReadingWeightsError) as err:
-            load_reading_model(path)
-        messages[name] = str(err.value)
-        assert str(path) in messages[name] and "bench/fit_meter_model.py" in messages[name]
+    messages = _refusals(load_reading_model, broken, tmp_path, "bench/fit_meter_model.py")
     assert "cannot be read" in messages["not json"] and "children must be later nodes" in messages["a cycle"]
     assert "'temperature' must be a positive number" in messages["no temperature"]
     assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
@@ -219,14 +216,7 @@ def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
               "a weight that is text": json.dumps(good | {"weights": good["weights"] | {"tactus": "high"}}),
               "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
               "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
-    messages = {}
-    for name, text in broken.items():
-        path = tmp_path / f"{name}.json"
-        path.write_text(text)
-        with pytest.raises(ReadingWeightsError) as err:
-            load_reading_weights(path)
-        messages[name] = str(err.value)
-        assert str(path) in messages[name] and "bench/fit_meter_weights.py" in messages[name]
+    messages = _refusals(load_reading_weights, broken, tmp_path, "bench/fit_meter_weights.py")
     assert "cannot be read" in messages["not json"] and "no weight for accent" in messages["no accent weight"]
     assert "'temperature' must be a positive number" in messages["no temperature"]
     assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
