@@ -1,5 +1,9 @@
 """Fit the metrical reading's weights on the training corpus (issue 21, fourth round).
 
+Since the fifth round the readings are ranked by boosted trees (bench/fit_meter_model.py); these linear
+weights are what the confidence's single cues (beats.CUES, cue_agreement) are read with, and the fit's
+prior and figures stay the baseline the trees are compared with.
+
 Every training song (bench/meter_corpus.py ``--set train``: 160 songs, 20 per meter, TRAIN_SEED) is
 analysed up to the reading (features, tracked pulse, every (level, meter) candidate with its unweighted
 parts); the rows are cached beside the renderings.  The TRUE reading of a song is the candidate whose
