@@ -4,7 +4,7 @@ Two figures:
 
 1. Load.  A real `rehearse record` process records ``--seconds`` of a take (mocap over OSC from the
    simulated studio at 240 Hz in a process of its own, the bundled walk resampled to 240 Hz) with
-   ``--camera udp://...``: a simulated network camera (drivers/sim_stream_camera.py: 1280x720 frames
+   ``--camera udp://...``: a simulated network camera (rehearse/drivers/sim_stream_camera.py: 1280x720 frames
    drawn in a process of its own, encoded and streamed as MPEG-TS by ffmpeg).  The recorder decodes,
    stamps and encodes the video (MJPEG segments) on threads of its own beside the mocap.  Targets: 0
    mocap frames lost; video frames dropped counted and under 1 %.  Also the recorder's CPU time.

@@ -9,7 +9,7 @@
   rehearse record calibrate --bpm 120 --measures 4 --source osc://0.0.0.0:9000 --skeleton rig.bvh --click audio
 
 Sources: osc://HOST:PORT (UDP) or osc.tcp://HOST:PORT (OSC 1.1 SLIP framing, or
-OSC 1.0 size prefixes as liblo sends) in the rehearse scheme (drivers/osc_mocap.py:
+OSC 1.0 size prefixes as liblo sends) in the rehearse scheme (rehearse/drivers/osc_mocap.py:
 one timetagged bundle per frame, /rehearse/frame i and /rehearse/j sfffffff per
 joint), or ?preset=NAME for another sender: kinectv2 (KinectV2-OSC), osceleton,
 natnet (NatNetThree2OSC), or a PATH.toml like those in config/mocap/.  Positions-
@@ -93,7 +93,7 @@ from .songopts import add_tempo_arguments, tempo_map_from_args
 from .streams import STDOUT_NAME, is_stdio, only_one_stdin, readable, writable, writes
 
 log = logging.getLogger(__name__)
-# the TCP receiver's bounds (drivers/osc_mocap.py MocapReceiver): senders at once, and seconds a silent one keeps
+# the TCP receiver's bounds (rehearse/drivers/osc_mocap.py MocapReceiver): senders at once, and seconds a silent one keeps
 # its place; and how far they may be set (a connection is a file descriptor; an hour of silence is no sender)
 MAX_CONNECTIONS, MAX_CONNECTIONS_LIMIT = 16, 1024
 IDLE_TIMEOUT_S, IDLE_TIMEOUT_RANGE_S = 10.0, (0.1, 3600.0)

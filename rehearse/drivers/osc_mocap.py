@@ -1,8 +1,8 @@
-"""Old home of mocap over OSC: the names now live in :mod:`drivers.osc` (re-exported here).
+"""Old home of mocap over OSC: the names now live in :mod:`rehearse.drivers.osc` (re-exported here).
 
-The codec is :mod:`drivers.osc.codec`, framing :mod:`drivers.osc.framing`, the scheme and frames
-:mod:`drivers.osc.mocap`, presets :mod:`drivers.osc.presets`, URLs and sockets
-:mod:`drivers.osc.transport`, the receiver :mod:`drivers.osc.receiver`.  Only
+The codec is :mod:`rehearse.drivers.osc.codec`, framing :mod:`rehearse.drivers.osc.framing`, the scheme and frames
+:mod:`rehearse.drivers.osc.mocap`, presets :mod:`rehearse.drivers.osc.presets`, URLs and sockets
+:mod:`rehearse.drivers.osc.transport`, the receiver :mod:`rehearse.drivers.osc.receiver`.  Only
 :func:`encode_message` keeps its old signature here: ``(address, tags, *args)``.
 """
 

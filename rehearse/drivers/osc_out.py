@@ -1,7 +1,7 @@
-"""Old home of OSC out and OSC control in: the names now live in :mod:`drivers.osc` (re-exported here).
+"""Old home of OSC out and OSC control in: the names now live in :mod:`rehearse.drivers.osc` (re-exported here).
 
-Codec: :mod:`drivers.osc.codec`; :class:`OscOut` and :class:`RefusalLimiter`: :mod:`drivers.osc.transport`;
-controller addresses and the control listener: :mod:`drivers.osc.control`.
+Codec: :mod:`rehearse.drivers.osc.codec`; :class:`OscOut` and :class:`RefusalLimiter`: :mod:`rehearse.drivers.osc.transport`;
+controller addresses and the control listener: :mod:`rehearse.drivers.osc.control`.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ studio); ``none`` is silent.  Events are scheduled on Unix time from the
 count-in start (``t_start``), the recorder's clock.
 
 In (``--clock midi:PORT`` / ``mtc:PORT``): the recording follows an external
-MIDI clock or time code (the decoders of :mod:`drivers.midi`, through the cue
+MIDI clock or time code (the decoders of :mod:`rehearse.drivers.midi`, through the cue
 player's clock sources).  The sender's position 0 is the start of the count-in;
 :func:`wait_for_clock` returns the Unix time of that instant once the clock is
 running and steady.

@@ -1,4 +1,4 @@
-"""A recording played on an output device (drivers/audio_out.py): where the listener is, from the DAC times the
+"""A recording played on an output device (rehearse/drivers/audio_out.py): where the listener is, from the DAC times the
 callback reports; the silent (null-device) clock advancing by the sample position in real time, locating,
 stopping and ending with the recording; the audible clock where there is a device, a one-line refusal where not."""
 

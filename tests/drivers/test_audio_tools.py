@@ -1,4 +1,4 @@
-"""The audio programs (drivers/audio_tools.py) on tiny real inputs: fluidsynth renders a MIDI file to mono,
+"""The audio programs (rehearse/drivers/audio_tools.py) on tiny real inputs: fluidsynth renders a MIDI file to mono,
 ffmpeg muxes a recording under a picture; a missing program, a soundfont that is not there or a file the program
 refuses is one ToolError line naming the file."""
 

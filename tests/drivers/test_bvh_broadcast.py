@@ -1,4 +1,4 @@
-"""drivers/bvh_broadcast.py: Axis Neuron BVH broadcast text frames, the stream parser, and a take through it."""
+"""rehearse/drivers/bvh_broadcast.py: Axis Neuron BVH broadcast text frames, the stream parser, and a take through it."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Hostile BVH broadcast frames (drivers/bvh_broadcast.py), property-based and small: the suite's share of
+"""Hostile BVH broadcast frames (rehearse/drivers/bvh_broadcast.py), property-based and small: the suite's share of
 `make fuzz`'s ``bvhstream`` target (tests/fuzz/targets.py).  tests/drivers/test_bvh_broadcast.py fuzzes with
 random bytes and text; here the frames are the CMU walk's real channel values with their header fields and
 counts hostile, so they reach the checks behind the framing."""

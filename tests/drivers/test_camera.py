@@ -1,4 +1,4 @@
-"""drivers/camera.py on a real stream: ffmpeg sends MPEG-TS over UDP, with five frames cut out of it."""
+"""rehearse/drivers/camera.py on a real stream: ffmpeg sends MPEG-TS over UDP, with five frames cut out of it."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Floor targets: moving-head aiming (geometry round trip, DMX scaling) and the spike-mark line protocol.
 
-The spike-mark protocol is our own, documented in drivers/floor.py; it is
+The spike-mark protocol is our own, documented in rehearse/drivers/floor.py; it is
 checked through a real socat pty pair against its simulator.
 """
 

@@ -1,4 +1,4 @@
-"""Two-way QLab 5 and Eos (drivers/osc_peers.py) against fakes that answer as the published OSC dictionaries
+"""Two-way QLab 5 and Eos (rehearse/drivers/osc_peers.py) against fakes that answer as the published OSC dictionaries
 say (tests/drivers/fake_controllers.py), and against liblo's oscdump / oscsend for the bytes themselves."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""drivers/sim_stream_camera.py: the frame numbers it draws survive lossy coding (the stream itself is tested
+"""rehearse/drivers/sim_stream_camera.py: the frame numbers it draws survive lossy coding (the stream itself is tested
 through a recording in tests/test_footage.py)."""
 
 from __future__ import annotations

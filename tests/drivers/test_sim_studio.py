@@ -1,4 +1,4 @@
-"""drivers/sim_studio.py: the simulated studio's timing (latency, jitter, drops) and its transports."""
+"""rehearse/drivers/sim_studio.py: the simulated studio's timing (latency, jitter, drops) and its transports."""
 
 from __future__ import annotations
 

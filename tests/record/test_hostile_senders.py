@@ -1,5 +1,5 @@
 """Takes recorded while someone else talks to the port (rehearse/record/recorder.py with
-drivers/osc_mocap.py): a forged frame number from liblo's oscsend, a sender that restarts its count,
+rehearse/drivers/osc_mocap.py): a forged frame number from liblo's oscsend, a sender that restarts its count,
 and a flood of 1,100 TCP connections.  Every legitimate frame is kept, the counts are true, and the
 library opens afterwards.  Real loopback sockets; waits are events and generous deadlines."""
 

@@ -1,4 +1,4 @@
-"""rehearse/record/recorder.py with drivers/sim_studio.py: a real BVH clip streamed over OSC, on the beat."""
+"""rehearse/record/recorder.py with rehearse/drivers/sim_studio.py: a real BVH clip streamed over OSC, on the beat."""
 
 from __future__ import annotations
 

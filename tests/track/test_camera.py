@@ -1,4 +1,4 @@
-"""drivers/camera.py: frames with timestamps from files and live sources, dropped-frame detection."""
+"""rehearse/drivers/camera.py: frames with timestamps from files and live sources, dropped-frame detection."""
 
 from __future__ import annotations
 

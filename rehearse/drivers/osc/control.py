@@ -6,7 +6,7 @@ which turns a datagram from a host into a :class:`ControlCommand` or raises
 :class:`~drivers.osc.codec.OscDecodeError` (malformed); :class:`GoGuard`, the minimum
 interval between GOs.  Transport: :class:`ControlServer` (UDP); messages out go through
 :class:`drivers.osc.transport.OscOut`; the two-way QLab and Eos peers (replies, heartbeat,
-workspace, passcode) are in :mod:`drivers.osc_peers`.
+workspace, passcode) are in :mod:`rehearse.drivers.osc_peers`.
 
 Addresses: QLab (qlab.app OSC dictionary v5) ``/go``, ``/cue/{number}/start``,
 ``/stop``, ``/panic``, ``/playhead/{number}``; Eos (ETC "OSC Eos Control") ``/eos/cue/{list}/{cue}/fire``,

@@ -4,7 +4,7 @@ Why our own decoder: python-osc's dispatcher tops out near 15,000 messages/s on
 this machine, and 240 Hz x 60 joints as one message per joint is 14,400/s.  The
 receive path (:class:`drivers.osc.receiver.MocapReceiver`) reads raw datagrams
 from a plain non-blocking UDP socket, drains the socket in a loop per wake-up
-(Python has no ``recvmmsg``) and parses with :mod:`drivers.osc.codec`'s
+(Python has no ``recvmmsg``) and parses with :mod:`rehearse.drivers.osc.codec`'s
 precompiled :mod:`struct` formats.
 
 The rehearse scheme (UDP, OSC 1.0)
@@ -30,7 +30,7 @@ in the configured joint order, a mask of the joints present).  Counting, never
 printing: frames dropped (gaps in the index), late or duplicate frames,
 incomplete frames, junk datagrams (undecodable), unknown addresses and unknown
 joint names are counters of :class:`MocapStats`.  Other senders' layouts are
-presets (:mod:`drivers.osc.presets`), assembled into the same frames.
+presets (:mod:`rehearse.drivers.osc.presets`), assembled into the same frames.
 """
 
 from __future__ import annotations

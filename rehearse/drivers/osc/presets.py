@@ -5,7 +5,7 @@ argument is what, how a frame begins and ends, the joint names): ``kinectv2``
 (KinectV2-OSC, ``/bodies/{id}/joints/{joint} fff s``), ``osceleton``
 (``/joint siiffffd``), ``natnet`` (NatNetThree2OSC, ``/frame/start``,
 ``/skeleton/bone ...``, ``/frame/end``) and ``rehearse`` (the scheme of
-:mod:`drivers.osc.mocap`).  :func:`load_preset` reads one,
+:mod:`rehearse.drivers.osc.mocap`).  :func:`load_preset` reads one,
 :class:`PresetAssembler` turns its messages into the same
 :class:`~drivers.osc.mocap.MocapFrame` objects, and :class:`PresetEncoder`
 (:func:`encode_preset_frame` for one frame) is the simulated studio's sender.

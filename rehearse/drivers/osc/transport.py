@@ -3,8 +3,8 @@
 :class:`OscOut` sends messages by UDP to one controller (QLab, Eos, a console),
 counting errors instead of raising them.  :class:`OscReceiver` takes packets off a
 UDP port, or off TCP connections framed by SLIP or size prefixes
-(:mod:`drivers.osc.framing`), and hands each one with its receive time to a
-``feed`` callable: the mocap receiver (:mod:`drivers.osc.mocap`) feeds its frame
+(:mod:`rehearse.drivers.osc.framing`), and hands each one with its receive time to a
+``feed`` callable: the mocap receiver (:mod:`rehearse.drivers.osc.mocap`) feeds its frame
 assembler so.  A TCP port is open to anyone who can reach it, so the receiver is
 bounded: at most ``max_connections`` at once, idle connections closed, refusals
 logged at most once a second per host (:class:`RefusalLimiter`, also the control
