@@ -95,6 +95,35 @@ def output_available() -> bool:
         return False
 
 
+class OneShot:
+    """Samples playing once on the default output device (:func:`play_once`); :meth:`stop` ends them early."""
+
+    def __init__(self, sd) -> None:
+        self._sd = sd
+
+    def stop(self) -> None:
+        self._sd.stop()
+
+
+def play_once(samples: np.ndarray, sr: int, wall_s: float) -> OneShot:
+    """Play mono ``samples`` at ``sr`` Hz on the default output so that the first is heard at Unix time ``wall_s``.
+
+    Waits until the device's low output latency before ``wall_s`` (not at all when that is past), then starts
+    and returns.  :class:`AudioOutError` without PortAudio or an output device.
+    """
+    try:
+        import sounddevice as sd  # lazy: it raises OSError at import on a machine without PortAudio
+
+        latency = float(sd.query_devices(kind="output")["default_low_output_latency"])
+    except Exception as exc:  # noqa: BLE001 — OSError (no PortAudio) or PortAudioError (no device)
+        raise AudioOutError(f"no audio output device ({exc})") from None
+    wait = wall_s - time.time() - latency
+    if wait > 0:
+        time.sleep(wait)
+    sd.play(samples, sr)  # at the rate the samples were made at, or they play off tempo
+    return OneShot(sd)
+
+
 class RecordingClock:
     """What both playback clocks share: the samples, the position, start/stop/locate and the clock's answers.
 

@@ -5,7 +5,7 @@ Out (``--click``): ``midi:PORT`` sends the click as General MIDI drum notes
 beats, as :mod:`rehearse.music.click` writes them) *and* MIDI clock (FA at
 the start of the count-in, F8 24 times per quarter note, FC after the last
 measure) so a drum machine or DAW can follow; ``audio`` plays the same click
-through sounddevice; ``sim`` keeps the events in memory (the simulated
+through the output device (:func:`rehearse.drivers.audio_out.play_once`); ``sim`` keeps the events in memory (the simulated
 studio); ``none`` is silent.  Events are scheduled on Unix time from the
 count-in start (``t_start``), the recorder's clock.
 
@@ -29,7 +29,7 @@ from urllib.parse import parse_qsl
 
 import numpy as np
 
-from rehearse.drivers.audio_out import output_available
+from rehearse.drivers.audio_out import AudioOutError, OneShot, output_available, play_once
 from rehearse.drivers.midi import (
     CLOCK,
     PPQN,
@@ -102,7 +102,7 @@ class Click:
         self.tempo_map, self.count_in, self.measures = tempo_map, count_in, measures
         self.out: ScheduledOut | None = None
         self._port = None
-        self._stream = None
+        self._stream: OneShot | None = None
         self.sent: list[tuple[float, bytes]] = []
 
     def open(self) -> None:
@@ -133,15 +133,12 @@ class Click:
         self.out, self.sent = out, out.sent
 
     def _start_audio(self, t_start: float) -> None:
-        import sounddevice as sd  # lazy: it raises OSError at import on a machine without PortAudio
-
         self.open()
         samples = click_audio(click_track(self.tempo_map, self.count_in), SAMPLE_RATE)
-        wait = t_start - time.time() - float(sd.query_devices(kind="output")["default_low_output_latency"])
-        if wait > 0:
-            time.sleep(wait)
-        sd.play(samples, SAMPLE_RATE)  # the rate the samples were made at, or the click plays off tempo
-        self._stream = sd
+        try:
+            self._stream = play_once(samples, SAMPLE_RATE, t_start)
+        except AudioOutError as exc:
+            raise RecordError(f"--click audio: {exc}; use --click midi:PORT") from None
 
     def close(self) -> None:
         if self.out is not None:

@@ -112,3 +112,27 @@ def test_playback_clock_plays_where_there_is_an_output_device():
         assert clock.wall_at(clock.now(t) + 0.1) == pytest.approx(t + 0.1, abs=0.01)
     finally:
         clock.close()
+
+
+def test_play_once_starts_at_the_wall_time_or_refuses_in_one_line():
+    """play_once (the audio click of `rehearse record --click audio`): a one-line AudioOutError without a device;
+    with one, it returns playing no earlier than the device's latency before the time asked for."""
+    from rehearse.drivers.audio_out import play_once
+
+    samples = tone(1.0)
+    if not output_available():
+        with pytest.raises(AudioOutError, match="no audio output device") as exc:
+            play_once(samples, SR, time.time() + 0.05)
+        assert isinstance(exc.value, DriverError) and "\n" not in str(exc.value)
+        return
+    import sounddevice as sd
+
+    t0 = time.time() + 0.2
+    shot = play_once(samples, SR, t0)
+    stream = sd.get_stream()
+    try:
+        assert stream.active and stream.samplerate == SR
+        assert time.time() >= t0 - stream.latency - 0.05
+    finally:
+        shot.stop()
+    assert not stream.active
