@@ -120,7 +120,10 @@ def play_once(samples: np.ndarray, sr: int, wall_s: float) -> OneShot:
     wait = wall_s - time.time() - latency
     if wait > 0:
         time.sleep(wait)
-    sd.play(samples, sr)  # at the rate the samples were made at, or they play off tempo
+    try:
+        sd.play(samples, sr)  # at the rate the samples were made at, or they play off tempo
+    except Exception as exc:  # noqa: BLE001 — PortAudioError: device busy or gone, rate not supported
+        raise AudioOutError(f"cannot play on the output device ({exc})") from None
     return OneShot(sd)
 
 

@@ -838,16 +838,25 @@ def _fitted_json(path: Path, what: str, script: str) -> tuple[object, str]:
         return json.loads(Path(path).read_text(encoding="utf-8")), hint
     except FileNotFoundError:
         raise ReadingWeightsError(f"{path}: the meter reading {what} missing; {hint}") from None
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, RecursionError) as err:  # RecursionError: JSON nested deeper than the parser goes
         name = what.rsplit(" ", 1)[0]
         raise ReadingWeightsError(f"{path}: the meter reading {name} cannot be read ({err}); {hint}") from None
+
+
+def _finite_number(v: float) -> bool:
+    """Finite as a float (an integer too big for one is not)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def _temperature_and_factors(data: object, path: Path, hint: str) -> tuple[float, tuple[str, ...], bool]:
     """A fitted file's softmax temperature and confidence factors (doubts, cue agreement), checked."""
     d = data if isinstance(data, dict) else {}
     temperature = d.get("temperature")
-    if not isinstance(temperature, (int, float)) or not math.isfinite(temperature) or temperature <= 0:
+    if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not _finite_number(temperature) \
+            or temperature <= 0:
         raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
     conf = d.get("confidence")
     doubts = conf.get("doubts") if isinstance(conf, dict) else None
@@ -867,7 +876,8 @@ def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
     data, hint = _fitted_json(path, "weights are", "bench/fit_meter_weights.py")
     weights = data.get("weights") if isinstance(data, dict) else None
     if not isinstance(weights, dict) or not all(
-            isinstance(k, str) and isinstance(v, (int, float)) and math.isfinite(v) for k, v in weights.items()):
+            isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_number(v)
+            for k, v in weights.items()):
         raise ReadingWeightsError(f"{path}: 'weights' must map feature names to finite numbers; {hint}")
     missing = [k for k in EVIDENCE if k not in weights]
     if missing:

@@ -10,8 +10,10 @@ measured here 4 of 4 times with two processes started together on an empty cache
 0.11.0), 0 of 2 one after the other.
 
 So everything in rehearse gets librosa through :func:`librosa`, which imports those four modules under an
-exclusive lock on a file in the temporary directory.  The lock is held only while they import (about 10 s
-when the cache is empty, 0.1 s once it is written); a process that waited then loads the finished cache.
+exclusive lock on a file beside the cache (:func:`lock_path`).  The lock is held only while they import
+(about 10 s when the cache is empty, 0.1 s once it is written); a process that waited then loads the
+finished cache.  tests/music/test_numba_cache.py checks that the module list matches the installed librosa
+and that nothing in rehearse or bench imports librosa another way.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,34 +31,79 @@ from types import ModuleType
 GUFUNC_MODULES = ("librosa.core.audio", "librosa.core.pitch", "librosa.beat", "librosa.util.utils")
 
 
+LOCK_NAME = "rehearse-numba-cache.lock"
+LOCK_WAIT_S = 300.0  # a holder this long is stuck (stopped with Ctrl-Z, say): go on unlocked rather than hang
+LOCK_POLL_S = 0.1
+
+
+def _writable_dir(path: Path) -> bool:
+    return path.is_dir() and os.access(path, os.W_OK)
+
+
 def lock_path() -> Path:
-    """The lock file: one per user (a file another user created may not be ours to open)."""
+    """The lock file, beside the cache it guards, so that every process writing that cache takes the same lock:
+    in ``NUMBA_CACHE_DIR`` when that is set, else in librosa's ``__pycache__`` (where numba writes when it can),
+    else numba's per-user cache folder, else the temporary directory (one file per user)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return Path(env) / LOCK_NAME
+    import importlib.util
+
+    spec = importlib.util.find_spec("librosa")  # finds the package without importing it
+    if spec is not None and spec.origin:
+        pycache = Path(spec.origin).parent / "__pycache__"
+        if _writable_dir(pycache) or (not pycache.exists() and _writable_dir(pycache.parent)):
+            return pycache / LOCK_NAME
+    user_cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba"
+    if _writable_dir(user_cache.parent):
+        return user_cache / LOCK_NAME
     uid = os.getuid() if hasattr(os, "getuid") else 0
     return Path(tempfile.gettempdir()) / f"rehearse-numba-cache-{uid}.lock"
 
 
-@contextmanager
-def cache_lock(path: Path | None = None) -> Iterator[None]:
-    """Hold the exclusive lock on ``path`` (default :func:`lock_path`) while the block runs.
+def _locked(fd: int, fcntl: ModuleType | None, wait_s: float) -> bool:
+    """Take the exclusive lock on ``fd``, polling up to ``wait_s``; False when it could not be had."""
+    if fcntl is None:
+        return False
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(LOCK_POLL_S)
+        except OSError:  # a file system without locks (ENOLCK, EOPNOTSUPP): as if there were no fcntl
+            return False
 
-    Where there is no ``fcntl`` (Windows) or the file cannot be opened, the block runs unlocked, as
-    librosa would be imported without rehearse.
+
+@contextmanager
+def cache_lock(path: Path | None = None, wait_s: float = LOCK_WAIT_S) -> Iterator[bool]:
+    """Hold the exclusive lock on ``path`` (default :func:`lock_path`) while the block runs; yields whether it
+    is held.
+
+    Where there is no ``fcntl`` (Windows), the file cannot be opened or locked, or another process has held
+    it for ``wait_s``, the block runs unlocked, as librosa would be imported without rehearse.
     """
+    fcntl: ModuleType | None
     try:
         import fcntl
     except ImportError:
-        yield
-        return
+        fcntl = None
+    fd = None
+    if fcntl is not None:
+        target = path or lock_path()
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(target, os.O_RDONLY | os.O_CREAT, 0o644)  # flock needs no write access: a shared venv's
+        except OSError:
+            fd = None
     try:
-        fd = os.open(path or lock_path(), os.O_RDWR | os.O_CREAT, 0o600)
-    except OSError:
-        yield
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
+        yield fd is not None and _locked(fd, fcntl, wait_s)
     finally:
-        os.close(fd)  # closing releases the lock
+        if fd is not None:
+            os.close(fd)  # closing releases the lock
 
 
 @functools.cache

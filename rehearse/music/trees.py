@@ -37,6 +37,15 @@ class Tree:
     depth: int  # the longest root-to-leaf path (edges)
 
 
+def _is_kind(v: object, kind: str) -> bool:
+    """A JSON scalar of the kind a tree's list holds (a bool is not a number here, nor a number a bool)."""
+    if kind == "true or false":
+        return isinstance(v, bool)
+    if isinstance(v, bool):
+        return False
+    return isinstance(v, int) if kind == "whole numbers" else isinstance(v, (int, float))
+
+
 def tree_from_dict(d: dict, n_features: int) -> Tree:
     """A :class:`Tree` from its JSON form, checked: sizes, child indices that point down the tree, depth."""
     keys = ("feature", "threshold", "missing_left", "left", "right", "leaf", "value")
@@ -45,16 +54,21 @@ def tree_from_dict(d: dict, n_features: int) -> Tree:
     n = len(d["value"])
     if not 1 <= n <= MAX_NODES or any(len(d[k]) != n for k in keys):
         raise TreeModelError(f"a tree's lists must all have the same length, 1 to {MAX_NODES}")
+    kinds = {"feature": "whole numbers", "left": "whole numbers", "right": "whole numbers", "threshold": "numbers",
+             "value": "numbers", "leaf": "true or false", "missing_left": "true or false"}
+    for k, kind in kinds.items():
+        if not all(_is_kind(v, kind) for v in d[k]):
+            raise TreeModelError(f"a tree's {k!r} must hold {kind} only")
     try:
         feature = np.asarray(d["feature"], dtype=np.int64)
         left = np.asarray(d["left"], dtype=np.int64)
         right = np.asarray(d["right"], dtype=np.int64)
         threshold = np.asarray(d["threshold"], dtype=np.float64)
         value = np.asarray(d["value"], dtype=np.float64)
-        leaf = np.asarray(d["leaf"], dtype=bool)
-        missing_left = np.asarray(d["missing_left"], dtype=bool)
-    except (TypeError, ValueError, OverflowError) as err:
-        raise TreeModelError(f"a tree holds a value of the wrong kind ({err})") from None
+    except (TypeError, ValueError, OverflowError) as err:  # a whole number too big for 64 bits, say
+        raise TreeModelError(f"a tree holds a number out of range ({err})") from None
+    leaf = np.asarray(d["leaf"], dtype=bool)
+    missing_left = np.asarray(d["missing_left"], dtype=bool)
     split = ~leaf
     if not np.all(np.isfinite(value[leaf])):
         raise TreeModelError("a leaf value is not a finite number")
@@ -115,6 +129,14 @@ class TreeEnsemble:
             len(named), len(self.features))
 
 
+def _finite(v: object) -> bool:
+    """A finite float (an integer too big for a float is not)."""
+    try:
+        return bool(np.isfinite(float(v)))  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 def ensemble_from_dict(d: object) -> TreeEnsemble:
     """A :class:`TreeEnsemble` from ``{"features": [...], "baseline": b, "trees": [...]}``, checked."""
     if not isinstance(d, dict):
@@ -122,11 +144,17 @@ def ensemble_from_dict(d: object) -> TreeEnsemble:
     names, baseline, trees = d.get("features"), d.get("baseline"), d.get("trees")
     if not isinstance(names, list) or not names or not all(isinstance(k, str) for k in names):
         raise TreeModelError("'features' must be a list of feature names")
-    if not isinstance(baseline, (int, float)) or not np.isfinite(baseline):
+    if not _is_kind(baseline, "numbers") or not _finite(baseline):
         raise TreeModelError("'baseline' must be a finite number")
     if not isinstance(trees, list) or not 1 <= len(trees) <= MAX_TREES:
         raise TreeModelError(f"'trees' must be a list of 1 to {MAX_TREES} trees")
-    return TreeEnsemble(tuple(names), float(baseline), tuple(tree_from_dict(t, len(names)) for t in trees))
+    out = []
+    for i, t in enumerate(trees):
+        try:
+            out.append(tree_from_dict(t, len(names)))
+        except TreeModelError as err:
+            raise TreeModelError(f"tree {i}: {err}") from None
+    return TreeEnsemble(tuple(names), float(baseline), tuple(out))  # type: ignore[arg-type]
 
 
 def ensemble_to_dict(e: TreeEnsemble) -> dict:

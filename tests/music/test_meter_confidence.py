@@ -198,8 +198,14 @@ def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
     broken = {"not json": "{\"trees\": ",
               "a cycle": json.dumps(good | {"trees": [tree | {"left": [0] * len(tree["left"])}]}),
               "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
+              "a temperature too big for a float": json.dumps(good | {"temperature": 10 ** 400}),
+              "nested too deep": "[" * 100_000,
+              "a threshold list of lists": json.dumps(good | {"trees": [tree | {"threshold": [[0.0]] * len(tree["left"])}]}),
               "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
     messages = _refusals(load_reading_model, broken, tmp_path, "bench/fit_meter_model.py")
+    assert "'temperature' must be a positive number" in messages["a temperature too big for a float"]
+    assert "cannot be read" in messages["nested too deep"]
+    assert "tree 0: a tree's 'threshold' must hold numbers" in messages["a threshold list of lists"]
     assert "cannot be read" in messages["not json"] and "children must be later nodes" in messages["a cycle"]
     assert "'temperature' must be a positive number" in messages["no temperature"]
     assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]

@@ -63,7 +63,8 @@ def test_the_lock_is_exclusive_between_processes(tmp_path: Path) -> None:
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom pathlib import Path\n"
          "from rehearse.music.numba_cache import cache_lock\n"
-         "with cache_lock(Path(sys.argv[1])):\n    print('held', flush=True)\n    sys.stdin.readline()\n",
+         "with cache_lock(Path(sys.argv[1])) as held:\n    print('held' if held else 'not held', flush=True)\n"
+         "    sys.stdin.readline()\n",
          str(lock)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     assert holder.stdout is not None and holder.stdin is not None
     assert holder.stdout.readline().strip() == "held"
@@ -83,6 +84,65 @@ def test_the_lock_is_exclusive_between_processes(tmp_path: Path) -> None:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # released with the holder's exit: no error
     finally:
         os.close(fd)
+
+
+def test_a_lock_held_too_long_is_given_up_and_the_import_goes_ahead(tmp_path: Path) -> None:
+    """A holder that never lets go (stopped with Ctrl-Z, say) costs a waiting process ``wait_s``, not forever."""
+    import fcntl
+
+    lock = tmp_path / "lock"
+    fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        t0 = time.monotonic()
+        with numba_cache.cache_lock(lock, wait_s=0.3) as held:
+            waited = time.monotonic() - t0
+        assert not held and waited >= 0.3
+    finally:
+        os.close(fd)
+    with numba_cache.cache_lock(lock, wait_s=0.3) as held:
+        assert held
+
+
+def test_the_lock_sits_beside_the_cache_numba_writes(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert numba_cache.lock_path() == tmp_path / numba_cache.LOCK_NAME
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    import importlib.util
+
+    origin = importlib.util.find_spec("librosa").origin
+    assert origin is not None
+    if os.access(Path(origin).parent, os.W_OK):  # numba writes into the package's __pycache__ when it can
+        assert numba_cache.lock_path() == Path(origin).parent / "__pycache__" / numba_cache.LOCK_NAME
+
+
+def test_the_module_list_is_every_librosa_module_with_cached_gufuncs() -> None:
+    """GUFUNC_MODULES against the installed librosa's sources: a new release that adds one fails here."""
+    import importlib.util
+    import re
+
+    origin = importlib.util.find_spec("librosa").origin
+    assert origin is not None
+    root = Path(origin).parent
+    found = set()
+    for f in root.rglob("*.py"):
+        text = f.read_text(encoding="utf-8")
+        for m in re.finditer(r"guvectorize\(", text):
+            call = text[m.end():m.end() + 600]
+            if re.search(r"cache\s*=\s*True", call.split("\ndef ", 1)[0]):
+                found.add(".".join(("librosa",) + f.relative_to(root).with_suffix("").parts))
+    assert found, "no cached gufunc found: the scan is broken"
+    assert found == set(numba_cache.GUFUNC_MODULES)
+
+
+def test_nothing_in_rehearse_or_bench_imports_librosa_past_the_lock() -> None:
+    import re
+
+    repo = Path(__file__).resolve().parents[2]
+    bare = re.compile(r"^\s*(import librosa\b|from librosa\b)", re.M)
+    offenders = [str(f.relative_to(repo)) for d in ("rehearse", "bench", "tests") for f in (repo / d).rglob("*.py")
+                 if f.name != "numba_cache.py" and bare.search(f.read_text(encoding="utf-8"))]
+    assert offenders == [], f"import librosa through rehearse.music.numba_cache.librosa(): {offenders}"
 
 
 def test_librosa_is_the_module_with_its_gufunc_modules_imported() -> None:

@@ -61,16 +61,33 @@ def test_the_shipped_model_equals_a_node_by_node_walk():
     ({"feature": [0, 7, 0, 0, 0]}, "outside 0..1"),
     ({"value": [0.0, 0.0, float("inf"), 10.0, 20.0]}, "not a finite number"),
     ({"value": [0.0, 0.0]}, "same length"),
-    ({"threshold": ["x", 0, 0, 0, 0]}, "wrong kind"),
+    ({"threshold": ["x", 0, 0, 0, 0]}, "must hold numbers"),
 ])
 def test_a_malformed_tree_is_named(change, words):
     with pytest.raises(TreeModelError, match=words):
         tree_from_dict(TREE | change, 2)
 
 
+@pytest.mark.parametrize("change, words", [
+    ({"feature": [[0, 0]] * 5}, "'feature' must hold whole numbers"),  # lists of the right length, one level deeper
+    ({"threshold": [[0.0, 1.0]] * 5}, "'threshold' must hold numbers"),
+    ({"leaf": [[False, True]] * 5}, "'leaf' must hold true or false"),
+    ({"leaf": ["false", "false", "true", "true", "true"]}, "'leaf' must hold true or false"),
+    ({"left": ["1", 3, 0, 0, 0]}, "'left' must hold whole numbers"),
+    ({"left": [1.7, 3, 0, 0, 0]}, "'left' must hold whole numbers"),
+    ({"value": [True, 0.0, 30.0, 10.0, 20.0]}, "'value' must hold numbers"),
+    ({"left": [10 ** 400, 3, 0, 0, 0]}, "out of range"),
+])
+def test_a_tree_of_the_wrong_kinds_is_named(change, words):
+    with pytest.raises(TreeModelError, match=words):
+        tree_from_dict(TREE | change, 2)
+
+
 def test_a_malformed_model_is_named():
     for bad, words in (([], "JSON object"), (MODEL | {"features": []}, "'features'"),
-                       (MODEL | {"baseline": "0"}, "'baseline'"), (MODEL | {"trees": []}, "'trees'")):
+                       (MODEL | {"baseline": "0"}, "'baseline'"), (MODEL | {"baseline": 10 ** 400}, "'baseline'"),
+                       (MODEL | {"baseline": True}, "'baseline'"), (MODEL | {"trees": []}, "'trees'"),
+                       (MODEL | {"trees": [TREE, TREE | {"value": [0.0]}]}, "tree 1: ")):
         with pytest.raises(TreeModelError, match=words):
             ensemble_from_dict(bad)
     with pytest.raises(TreeModelError, match=f"1 to {MAX_NODES}"):
