@@ -10,9 +10,10 @@ measured here 4 of 4 times with two processes started together on an empty cache
 0.11.0), 0 of 2 one after the other.
 
 So everything in rehearse gets librosa through :func:`librosa`, which imports those four modules under an
-exclusive lock on a file beside the cache (:func:`lock_path`).  The lock is held only while they import
-(about 10 s when the cache is empty, 0.1 s once it is written); a process that waited then loads the
-finished cache.  tests/music/test_numba_cache.py checks that the module list matches the installed librosa
+exclusive lock on a file beside the cache (:func:`lock_path`).  The lock is held only while they import:
+about 5 s on two idle cores with the cache written (numba loading the machine code; so two processes
+starting at once load one after the other), 10-20 s when it is empty; a process that waited then loads
+the finished cache.  tests/music/test_numba_cache.py checks that the module list matches the installed librosa
 and that nothing in rehearse or bench imports librosa another way.
 """
 
