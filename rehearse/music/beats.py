@@ -75,7 +75,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import os
 import shlex
 from dataclasses import dataclass, field
@@ -89,7 +88,7 @@ from . import numba_cache
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
 from .tempofile import tempo_file_text, tempo_map_from_toml
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
-from .trees import TreeEnsemble, TreeModelError, ensemble_from_dict
+from .trees import TreeEnsemble, TreeModelError, ensemble_from_dict, finite_number
 
 HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
 BASS_HZ = 200.0  # the "bass" onset: mel bands below this (kick drum, bass line)
@@ -822,13 +821,11 @@ DOUBT_NAMES = ("subdivision", "pair", "inserted", "jitter")  # doubt_factors, wh
 
 @dataclass(frozen=True)
 class ReadingWeights:
-    """What bench/fit_meter_weights.py fitted: feature weights (score units), the softmax temperature
-    (score units per e-fold of probability), and which confidence factors the cross-validation kept."""
+    """What bench/fit_meter_weights.py fitted and the analysis still uses: the linear feature weights (score
+    units) each single cue is read with (cue_agreement).  The file's temperature and confidence factors are
+    the linear baseline's; the analysis takes its own from the ranking model (:class:`ReadingModel`)."""
 
     weights: dict[str, float]
-    temperature: float
-    doubts: tuple[str, ...]  # the doubt_factors multiplied into the confidence
-    agreement: bool  # whether the confidence takes 0.4 + 0.2 x cue_agreement
 
 
 def _fitted_json(path: Path, what: str, script: str) -> tuple[object, str]:
@@ -843,47 +840,21 @@ def _fitted_json(path: Path, what: str, script: str) -> tuple[object, str]:
         raise ReadingWeightsError(f"{path}: the meter reading {name} cannot be read ({err}); {hint}") from None
 
 
-def _finite_number(v: float) -> bool:
-    """Finite as a float (an integer too big for one is not)."""
-    try:
-        return math.isfinite(v)
-    except OverflowError:
-        return False
-
-
-def _temperature_and_factors(data: object, path: Path, hint: str) -> tuple[float, tuple[str, ...], bool]:
-    """A fitted file's softmax temperature and confidence factors (doubts, cue agreement), checked."""
-    d = data if isinstance(data, dict) else {}
-    temperature = d.get("temperature")
-    if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not _finite_number(temperature) \
-            or temperature <= 0:
-        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
-    conf = d.get("confidence")
-    doubts = conf.get("doubts") if isinstance(conf, dict) else None
-    agreement = conf.get("agreement") if isinstance(conf, dict) else None
-    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
-        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
-                                  f"and 'agreement' (true or false); {hint}")
-    return float(temperature), tuple(doubts), agreement
-
-
 def load_reading_weights(path: Path = WEIGHTS_FILE) -> ReadingWeights:
     """The fitted reading weights file (rehearse/data/meter_weights.json), checked.
 
     Raises :class:`ReadingWeightsError` naming the file when it is missing, not JSON, or lacks
-    a finite weight for every evidence in EVIDENCE, a positive temperature or the confidence's factors.
+    a finite weight for every evidence in EVIDENCE.
     """
     data, hint = _fitted_json(path, "weights are", "bench/fit_meter_weights.py")
     weights = data.get("weights") if isinstance(data, dict) else None
     if not isinstance(weights, dict) or not all(
-            isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and _finite_number(v)
-            for k, v in weights.items()):
+            isinstance(k, str) and finite_number(v) for k, v in weights.items()):
         raise ReadingWeightsError(f"{path}: 'weights' must map feature names to finite numbers; {hint}")
     missing = [k for k in EVIDENCE if k not in weights]
     if missing:
         raise ReadingWeightsError(f"{path}: no weight for {', '.join(missing)}; {hint}")
-    temperature, doubts, agreement = _temperature_and_factors(data, path, hint)
-    return ReadingWeights({k: float(v) for k, v in weights.items()}, temperature, doubts, agreement)
+    return ReadingWeights({k: float(v) for k, v in weights.items()})
 
 
 MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_model.json"
@@ -909,7 +880,17 @@ def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
         ensemble = ensemble_from_dict(data)
     except TreeModelError as err:
         raise ReadingWeightsError(f"{path}: not a reading model ({err}); {hint}") from None
-    return ReadingModel(ensemble, *_temperature_and_factors(data, path, hint))
+    d = data if isinstance(data, dict) else {}  # ensemble_from_dict has refused anything else
+    temperature = d.get("temperature")
+    if not finite_number(temperature) or temperature <= 0:
+        raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
+    conf = d.get("confidence")
+    doubts = conf.get("doubts") if isinstance(conf, dict) else None
+    agreement = conf.get("agreement") if isinstance(conf, dict) else None
+    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
+        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
+                                  f"and 'agreement' (true or false); {hint}")
+    return ReadingModel(ensemble, float(temperature), tuple(doubts), agreement)
 
 
 @functools.lru_cache(maxsize=1)

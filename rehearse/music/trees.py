@@ -10,7 +10,9 @@ leaf value of every tree (the learning rate is already in the values).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 
@@ -35,6 +37,16 @@ class Tree:
     leaf: np.ndarray  # bool
     value: np.ndarray  # float, a leaf's contribution to the raw score
     depth: int  # the longest root-to-leaf path (edges)
+
+
+def finite_number(v: object) -> TypeGuard[int | float]:
+    """A JSON number (an int or a float, not a bool) that is finite as a float (an int too big for one is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
 
 
 def _is_kind(v: object, kind: str) -> bool:
@@ -129,14 +141,6 @@ class TreeEnsemble:
             len(named), len(self.features))
 
 
-def _finite(v: object) -> bool:
-    """A finite float (an integer too big for a float is not)."""
-    try:
-        return bool(np.isfinite(float(v)))  # type: ignore[arg-type]
-    except (TypeError, ValueError, OverflowError):
-        return False
-
-
 def ensemble_from_dict(d: object) -> TreeEnsemble:
     """A :class:`TreeEnsemble` from ``{"features": [...], "baseline": b, "trees": [...]}``, checked."""
     if not isinstance(d, dict):
@@ -144,7 +148,7 @@ def ensemble_from_dict(d: object) -> TreeEnsemble:
     names, baseline, trees = d.get("features"), d.get("baseline"), d.get("trees")
     if not isinstance(names, list) or not names or not all(isinstance(k, str) for k in names):
         raise TreeModelError("'features' must be a list of feature names")
-    if not _is_kind(baseline, "numbers") or not _finite(baseline):
+    if not finite_number(baseline):
         raise TreeModelError("'baseline' must be a finite number")
     if not isinstance(trees, list) or not 1 <= len(trees) <= MAX_TREES:
         raise TreeModelError(f"'trees' must be a list of 1 to {MAX_TREES} trees")
@@ -154,7 +158,7 @@ def ensemble_from_dict(d: object) -> TreeEnsemble:
             out.append(tree_from_dict(t, len(names)))
         except TreeModelError as err:
             raise TreeModelError(f"tree {i}: {err}") from None
-    return TreeEnsemble(tuple(names), float(baseline), tuple(out))  # type: ignore[arg-type]
+    return TreeEnsemble(tuple(names), float(baseline), tuple(out))
 
 
 def ensemble_to_dict(e: TreeEnsemble) -> dict:

@@ -220,12 +220,15 @@ def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
               "no accent weight": json.dumps(good | {"weights": {k: v for k, v in good["weights"].items()
                                                                  if k != "accent"}}),
               "a weight that is text": json.dumps(good | {"weights": good["weights"] | {"tactus": "high"}}),
-              "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
-              "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
+              "a weight too big for a float": json.dumps(good | {"weights": good["weights"] | {"tactus": 10 ** 400}})}
     messages = _refusals(load_reading_weights, broken, tmp_path, "bench/fit_meter_weights.py")
     assert "cannot be read" in messages["not json"] and "no weight for accent" in messages["no accent weight"]
-    assert "'temperature' must be a positive number" in messages["no temperature"]
-    assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
+    assert "'weights' must map feature names to finite numbers" in messages["a weight too big for a float"]
+    # the temperature and confidence factors the analysis uses are the model's: the weights file's own (the
+    # linear baseline's) may be missing or odd without failing the analysis
+    bare = tmp_path / "weights only.json"
+    bare.write_text(json.dumps({"weights": good["weights"], "confidence": {"doubts": ["luck"]}}))
+    assert load_reading_weights(bare).weights == fitted().weights
     (tmp_path / "copy.json").write_text(WEIGHTS_FILE.read_text())
     assert load_reading_weights(tmp_path / "copy.json").weights == fitted().weights
 
