@@ -58,17 +58,19 @@ def _is_kind(v: object, kind: str) -> bool:
     return isinstance(v, int) if kind == "whole numbers" else isinstance(v, (int, float))
 
 
+# a tree's node lists in its JSON form, and what each holds
+NODE_LISTS = {"feature": "whole numbers", "threshold": "numbers", "missing_left": "true or false",
+              "left": "whole numbers", "right": "whole numbers", "leaf": "true or false", "value": "numbers"}
+
+
 def tree_from_dict(d: dict, n_features: int) -> Tree:
     """A :class:`Tree` from its JSON form, checked: sizes, child indices that point down the tree, depth."""
-    keys = ("feature", "threshold", "missing_left", "left", "right", "leaf", "value")
-    if not isinstance(d, dict) or any(not isinstance(d.get(k), list) for k in keys):
-        raise TreeModelError(f"a tree must be an object with the lists {', '.join(keys)}")
+    if not isinstance(d, dict) or any(not isinstance(d.get(k), list) for k in NODE_LISTS):
+        raise TreeModelError(f"a tree must be an object with the lists {', '.join(NODE_LISTS)}")
     n = len(d["value"])
-    if not 1 <= n <= MAX_NODES or any(len(d[k]) != n for k in keys):
+    if not 1 <= n <= MAX_NODES or any(len(d[k]) != n for k in NODE_LISTS):
         raise TreeModelError(f"a tree's lists must all have the same length, 1 to {MAX_NODES}")
-    kinds = {"feature": "whole numbers", "left": "whole numbers", "right": "whole numbers", "threshold": "numbers",
-             "value": "numbers", "leaf": "true or false", "missing_left": "true or false"}
-    for k, kind in kinds.items():
+    for k, kind in NODE_LISTS.items():
         if not all(_is_kind(v, kind) for v in d[k]):
             raise TreeModelError(f"a tree's {k!r} must hold {kind} only")
     try:
@@ -103,9 +105,7 @@ def tree_from_dict(d: dict, n_features: int) -> Tree:
 
 def tree_to_dict(t: Tree) -> dict:
     """The JSON form :func:`tree_from_dict` reads."""
-    return {"feature": t.feature.tolist(), "threshold": t.threshold.tolist(), "missing_left": t.missing_left.tolist(),
-            "left": t.left.tolist(), "right": t.right.tolist(), "leaf": t.leaf.tolist(), "value": t.value.tolist(),
-            "depth": t.depth}
+    return {k: getattr(t, k).tolist() for k in NODE_LISTS}  # the depth is derived again on reading
 
 
 def tree_values(x: np.ndarray, t: Tree) -> np.ndarray:
