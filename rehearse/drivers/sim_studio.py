@@ -257,8 +257,7 @@ class SimStudioProcess:
         try:
             conn.send("stop")
             if conn.poll(10.0):
-                self.sent, self.dropped, self.behind_s, error = conn.recv()
-                self.error = self.error or error
+                self.sent, self.dropped, self.behind_s, self.error = conn.recv()
             else:
                 self.error = "the simulated studio's process did not answer"
         except (EOFError, OSError) as exc:
