@@ -60,24 +60,23 @@ def training_rows(cache: Path, seeds: tuple[int, ...], jobs: int) -> list[dict]:
     return rows
 
 
-def matrix(model_features: list[str], d: fmw.Design, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Candidates of songs ``idx`` as rows (features in ``model_features`` order), is-true labels, song index."""
+def matrix(d: fmw.Design, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidates of songs ``idx`` as rows (features in ``d.names`` order), is-true labels, song index."""
     xs, ys, song = [], [], []
     for i in idx:
         xs.append(d.x[i])
         ys.append(np.arange(len(d.x[i])) == d.true[i])
         song.append(np.full(len(d.x[i]), i))
-    assert model_features == d.names
     return np.vstack(xs), np.concatenate(ys), np.concatenate(song)
 
 
 def train(d: fmw.Design, idx, anchors: fmw.Design | None, anchor_weight: float):
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    x, y, _ = matrix(d.names, d, idx)
+    x, y, _ = matrix(d, idx)
     w = np.ones(len(y))
     if anchors is not None:
-        xa, ya, _ = matrix(d.names, anchors, range(len(anchors.x)))
+        xa, ya, _ = matrix(anchors, range(len(anchors.x)))
         x, y, w = np.vstack([x, xa]), np.concatenate([y, ya]), np.concatenate([w, np.full(len(ya), anchor_weight)])
     return HistGradientBoostingClassifier(**PARAMS).fit(x, y, sample_weight=w)
 
@@ -115,20 +114,20 @@ def main(argv: list[str] | None = None) -> None:
     rows = training_rows(args.cache, tuple(args.seeds), args.jobs)
     empty = [r["song"]["name"] for r in rows if not r["candidates"]]
     rows = [r for r in rows if r["candidates"]]
-    names = [k for k in fmw.design(rows).names if not k.startswith("meter:")]
-    d = fmw.design(rows, names)
+    # the per-meter one-hots are left out as in the conditional logit (they learn the corpus' even meter mix)
+    d = fmw.design(rows, keep=lambda k: not k.startswith("meter:"))
+    names = d.names
     arows = fmw.anchor_rows(args.cache)
     anchors = fmw.design(arows, names)
     missing = sum(r["true"] is None for r in rows)
     print(f"training: {len(rows) + len(empty)} songs ({len(empty)} with no steady pulse, {missing} more without the "
           f"true reading among the candidates); {len(arows)} anchors x {args.anchor_weight:g}; {len(names)} features")
-    # the per-meter one-hots are left out as in the conditional logit (they learn the corpus' even meter mix)
     fold = fmw.folds_of(rows)
     raw_cv: dict[int, np.ndarray] = {}
     for k in range(fmw.FOLDS):
         clf = train(d, np.flatnonzero(fold != k), anchors, args.anchor_weight)
         te = np.flatnonzero(fold == k)
-        x, _, song = matrix(names, d, te)
+        x, _, song = matrix(d, te)
         raw = clf.decision_function(x)
         for i in te:
             raw_cv[int(i)] = raw[song == i]
@@ -139,30 +138,23 @@ def main(argv: list[str] | None = None) -> None:
         return float(-np.mean([np.log(max(softmax(raw_cv[i], temp)[d.true[i]], 1e-12)) for i in have]))
 
     temp = float(min(TEMPERATURES, key=log_loss))
-    outs = []
-    for i, r in enumerate(rows):
-        p = softmax(raw_cv[i], temp)
-        b = int(np.argmax(p))
-        c = r["candidates"][b]
-        outs.append(fmw.Outcome(b, float(p[b]), c["meter"].split()[0] == r["truth"],
-                                abs(c["tatum_bpm"] / r["eighth_bpm"] - 1.0) <= fmw.TRUE_RATE,
-                                float(p[d.true[i]]) if d.true[i] >= 0 else float("nan")))
+    probs = {i: softmax(raw_cv[i], temp) for i in range(len(rows))}
+    outs = [fmw.outcome_of(r, probs[i], int(d.true[i])) for i, r in enumerate(rows)]
     print(f"boosted trees, {fmw.FOLDS}-fold CV: {fmw.figures(outs)}; temperature {temp:.3f}")
     print(f"  CV calibration: {fmw.calibration(outs)}")
     for meter in METER_SHAPES:
         print(f"  CV {meter:>5}: {fmw.figures([o for o, r in zip(outs, rows) if r['truth'] == meter])}")
-    probs = {i: softmax(raw_cv[i], temp) for i in range(len(rows))}
     doubts, agreement, log = fmw.choose_factors(rows, probs, outs)
     for line in log:
         print(f"  confidence, CV: {line}")
     clf = train(d, np.arange(len(rows)), anchors, args.anchor_weight)
     model = export(clf, names)
-    x, _, _ = matrix(names, d, range(len(rows)))
+    x, _, _ = matrix(d, range(len(rows)))
     gap = float(np.max(np.abs(model.raw(x) - clf.decision_function(x))))
     print(f"final model: {len(model.trees)} trees; exported raw scores differ from scikit-learn's by at most {gap:.2e}")
     if gap > 1e-9:
         raise SystemExit("the exported trees do not reproduce the classifier")
-    xa, _, sa = matrix(names, anchors, range(len(arows)))
+    xa, _, sa = matrix(anchors, range(len(arows)))
     raw_a = model.raw(xa)
     for i, r in enumerate(arows):
         p = softmax(raw_a[sa == i], temp)

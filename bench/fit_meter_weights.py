@@ -30,6 +30,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -193,10 +194,13 @@ class Design:
     true: np.ndarray
 
 
-def design(rows: list[dict], names: list[str] | None = None) -> Design:
+def design(rows: list[dict], names: list[str] | None = None, keep: Callable[[str], bool] | None = None) -> Design:
+    """The songs' candidates as feature matrices: on ``names``, or on every feature they have (and the hand
+    weights'), those ``keep`` accepts."""
     feats = [[beats.reading_features(reading_of(c)) for c in r["candidates"]] for r in rows]
     if names is None:
-        names = sorted({k for song in feats for f in song for k in f} | set(beats.HAND_WEIGHTS))
+        names = sorted(k for k in {k for song in feats for f in song for k in f} | set(beats.HAND_WEIGHTS)
+                       if keep is None or keep(k))
     x = [np.array([[f.get(k, 0.0) for k in names] for f in song]) for song in feats]
     true = np.array([-1 if r["true"] is None else r["true"] for r in rows])
     return Design(names, x, true)
@@ -289,12 +293,16 @@ class Outcome:
 
 
 def outcome(d: Design, rows: list[dict], i: int, w: np.ndarray, temp: float) -> Outcome:
-    p = probabilities(d, i, w, temp)
+    return outcome_of(rows[i], probabilities(d, i, w, temp), int(d.true[i]))
+
+
+def outcome_of(row: dict, p: np.ndarray, true: int) -> Outcome:
+    """The song's reading given its candidates' probabilities ``p`` (``true``: the true candidate, -1 none)."""
     b = int(np.argmax(p))
-    c = rows[i]["candidates"][b]
-    level_ok = abs(c["tatum_bpm"] / rows[i]["eighth_bpm"] - 1.0) <= TRUE_RATE
-    return Outcome(b, float(p[b]), c["meter"].split()[0] == rows[i]["truth"], level_ok,
-                   float(p[d.true[i]]) if d.true[i] >= 0 else float("nan"))
+    c = row["candidates"][b]
+    level_ok = abs(c["tatum_bpm"] / row["eighth_bpm"] - 1.0) <= TRUE_RATE
+    return Outcome(b, float(p[b]), c["meter"].split()[0] == row["truth"], level_ok,
+                   float(p[true]) if true >= 0 else float("nan"))
 
 
 def cross_validate(d: Design, rows: list[dict], prior_sd: float | np.ndarray, anchors: Design | None = None,
@@ -418,12 +426,11 @@ def main(argv: list[str] | None = None) -> None:
     songs = train_corpus()
     rows, took = load_rows(songs, folder, args.jobs)
     print(f"training set: {len(rows)} songs (TRAIN_SEED {TRAIN_SEED}); {took}")
-    d = design(rows)
     # the per-meter one-hots are left out unless asked for: fitted, they learn the training corpus' meter mix
     # (every meter equally often: 5/8 and 7/8 gained +0.57 over 4/4's -0.69), and real music is mostly 4/4 (the
     # drummer, Debussy and the 5/8 and 6/8 files came out 7/8); the hand per-meter priors (METERS, BAR_PRIOR) stay
-    d = design(rows, [k for k in d.names if (args.meter_bias or not k.startswith("meter:"))
-                      and not (args.no_profile and k in beats.PROFILE)])
+    d = design(rows, keep=lambda k: (args.meter_bias or not k.startswith("meter:"))
+               and not (args.no_profile and k in beats.PROFILE))
     arows = [] if args.no_anchors else anchor_rows(folder)
     anchors = design(arows, d.names) if arows else None
     if arows:
