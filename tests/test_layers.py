@@ -153,3 +153,16 @@ def test_what_keeps_the_contracts_is_not_reported() -> None:
     assert breaches(REPO / "rehearse/synth/joins.py", "from ..motion.skeleton import Skeleton\n"
                                                       "from ..config import BUNDLED_DATA\n") == []
     assert breaches(REPO / "rehearse/track/live.py", "from ..drivers.camera import Frame\n") == []
+
+
+def test_import_linter_forbids_the_drivers_every_other_part_of_rehearse() -> None:
+    """.importlinter lists the modules the drivers may not import by hand (a forbidden contract takes no wildcard,
+    and ``rehearse`` itself would include the drivers): a new part of rehearse must join the list."""
+    import configparser
+
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / ".importlinter", encoding="utf-8")
+    listed = set(cfg["importlinter:contract:drivers"]["forbidden_modules"].split())
+    parts = {f"rehearse.{p.stem if p.is_file() else p.name}" for p in (REPO / "rehearse").iterdir()
+             if (p.suffix == ".py" and p.stem not in ("__init__", "__main__", "_lazy")) or (p / "__init__.py").is_file()}
+    assert listed == parts - {"rehearse.drivers"}
