@@ -146,6 +146,11 @@ def test_nothing_in_rehearse_or_bench_imports_librosa_past_the_lock() -> None:
 
 
 def test_librosa_is_the_module_with_its_gufunc_modules_imported() -> None:
-    lr = numba_cache.librosa()
-    assert lr.__name__ == "librosa"
-    assert all(name in sys.modules for name in numba_cache.GUFUNC_MODULES)
+    """In a fresh process (this one may have imported them already through another test file's analysis):
+    none of the gufunc modules before librosa(), all of them after."""
+    probe = ("import sys\nfrom rehearse.music import numba_cache as nc\n"
+             "before = [m for m in nc.GUFUNC_MODULES if m in sys.modules]\n"
+             "lr = nc.librosa()\n"
+             "print(lr.__name__, before, [m for m in nc.GUFUNC_MODULES if m not in sys.modules])\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=600, check=True)
+    assert out.stdout.split() == ["librosa", "[]", "[]"], out.stdout + out.stderr
