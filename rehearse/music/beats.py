@@ -106,6 +106,9 @@ LOCAL_WINDOW_S = 6.0  # s: the windows local_tatum_bpm reads the tatum rate in
 # earlier (features are still read at the detector's own times, where its peaks are)
 ONSET_LATENCY_S = 0.020
 NO_PULSE = 0.15  # onset autocorrelation at the tatum below this: no steady pulse to hang measures on
+# a tatum whose own onset autocorrelation (mean removed, 1 at lag 0) is below this has no pulse of its own; a
+# share of the beat's instead (0.05-0.2) moved twice as many songs off a right eighth, additive meters among them
+WEAK_TATUM = 0.0
 SLOW_TATUM_BPM = 135.0  # a tracked pulse slower than this is the beat itself: eighths are put between
 
 # name -> (tatums per measure, numerator, denominator, grouping in tatums, prior per tatum)
@@ -334,6 +337,19 @@ def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None,
     compound = peak[3 * lags] + peak[6 * lags]
     score = ac[lags] + 0.5 * np.maximum(simple, compound)
     best = int(lags[int(np.argmax(score))])
+    beat = max((peak[2 * best], 2 * best), (peak[3 * best], 3 * best))[1]
+    if ac[best] < WEAK_TATUM:
+        # chosen for the pulse above it alone, with no periodicity of its own: string pads (a pizzicato beat
+        # under slow bowed attacks) give 1.5 and 1 eighth under a dotted quarter the same hierarchy, and the
+        # tie fell either way. The beat is what sounds: the tracker follows it, and its readings divide it in
+        # 2 and 3; it is divided here only where a division holds half its strength
+        best = beat
+        while True:
+            divs = [(peak[int(round(best / d))], int(round(best / d))) for d in (2, 3) if best / d >= lags[0]]
+            divs = [dv for dv in divs if dv[0] >= 0.5 * peak[best]]
+            if not divs:
+                break
+            best = max(divs)[1]
     # the tatum is the fastest regular pulse: halve the period while the half is in range and holds
     # at least half the strength (the eighths under a quarter-note pulse)
     while best // 2 >= lags[0] and peak[int(round(best / 2))] >= 0.5 * peak[best]:
@@ -776,6 +792,10 @@ def choose_meter(accent: np.ndarray, only: str | None = None, pin: tuple[int, in
 
 METRICAL_LEVELS = (1, 2, 3)
 MAX_TATUM_BPM = 440.0  # per minute: a level that puts tatums faster than this is not read
+# a slow pulse may be the measure itself: string pads in 5/8 or 7/8 sound only the bass's downbeat, and no
+# division in 2 or 3 reaches the eighth (28 of the 51 training songs without a true reading); it is also read
+# divided into 5 or 7 eighths, as the meters of that length only
+BAR_LEVELS = (5, 7)
 # the tapped pulse per minute at the middle of each meter's dance tempi (not fitted: ballroom and folk
 # tempi): 4/4 foxtrot, cha-cha and pop ~120, rumba 100, jive 176; 2/4 polka and paso doble ~120; 3/4 the
 # slow waltz 84-90 to the Viennese 174-180; 6/8 jigs 100-120 dotted quarters (ballads 50-60); 9/8 slip
@@ -1032,7 +1052,8 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
     harmony = {w: harmonic_change(feat, grid, w) for w in {harmony_width(METERS[n][0]) for n in names}}
     period = bar_periodicity(feat, grid)
     if not period and len(names) > 1:
-        names = [SHORT_SONG_METER]  # too short to hear how it repeats: the commonest meter, as a guess
+        # too short to hear how it repeats: the commonest meter, as a guess (of those asked)
+        names = [SHORT_SONG_METER] if SHORT_SONG_METER in names else names[:1]
     sub = subdivision_onsets(feat, tatums, level)
     by_length = choose_meter(accent, None, pin_l, period, None, harmony)[0] if len(names) > 1 else names[0]
     out = []
@@ -1145,8 +1166,8 @@ def doubt_factors(best: Reading, jitter: float, readings: list[Reading] | None =
          "jitter": float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))}
     if best.level > 1 and readings:
         # two or three eighths put in each tracked beat: the other subdivision's onsets speak against it
-        other = max((r.parts.get("subdivision", 0.0) for r in readings if r.level > 1 and r.level != best.level),
-                    default=0.0)
+        other = max((r.parts.get("subdivision", 0.0) for r in readings
+                     if r.level in (2, 3) and r.level != best.level), default=0.0)
         f["subdivision"] = 1.0 / (1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0)))
     return f
 
@@ -1204,7 +1225,10 @@ def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: st
     for level in levels:
         if level > 1 and tbpm * level > MAX_TATUM_BPM:
             continue
-        out.extend(reading_parts(feat, tatums, tbpm, level, names, pin))
+        # a measure divided into its eighths is read only as the meters of that many eighths
+        at = [n for n in names if METERS[n][0] == level] if level in BAR_LEVELS else names
+        if at:
+            out.extend(reading_parts(feat, tatums, tbpm, level, at, pin))
     return out
 
 
@@ -1439,11 +1463,12 @@ def reading_levels(tbpm: float, bpm: float | None = None) -> tuple[int, ...]:
     """The metrical levels worth reading on a pulse tracked at ``tbpm`` per minute.
 
     A tempo a person gave fixes the level; a pulse slower than SLOW_TATUM_BPM is a
-    beat (a click, a chorale, a jig's dotted quarters): two or three eighths go in it.
+    beat (a click, a chorale, a jig's dotted quarters): two or three eighths go in it,
+    or it is the measure of an additive meter (BAR_LEVELS).
     """
     if bpm is not None:
         return (1,)
-    return (2, 3) if tbpm < SLOW_TATUM_BPM else METRICAL_LEVELS
+    return (2, 3) + BAR_LEVELS if tbpm < SLOW_TATUM_BPM else METRICAL_LEVELS
 
 
 def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = None,

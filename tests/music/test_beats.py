@@ -7,20 +7,28 @@ fluidsynth (their tempo map is what the audio must give back).
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import mir_eval
 import numpy as np
 import pytest
 
+from bench.meter_corpus import METER_SHAPES, SOUNDFONTS, Song, render, truth_of
 from rehearse.cli import main
-from rehearse.music.audio import Audio
+from rehearse.music.audio import Audio, load_audio
 from rehearse.music.beats import (
     JITTER_OK,
     BeatError,
     Reading,
     analyse_audio,
     analyse_file,
+    candidate_readings,
+    features,
     reading_doubt,
+    reading_levels,
+    score_readings,
+    tatum_bpm,
+    tracked_pulse,
     tracking_jitter,
 )
 from rehearse.music.click import click_audio, click_track, wav_bytes
@@ -29,7 +37,7 @@ from rehearse.music.song import load_song_map, tempo_file_for
 from rehearse.music.tempofile import TempoFileError, tempo_file_text, tempo_map_from_toml
 from rehearse.music.timeline import TempoMap
 from rehearse.render.sound import render_midi_to_wav
-from tests.conftest import BUNDLED, require_program
+from tests.conftest import BUNDLED, missing, require_program
 
 SR = 22_050
 
@@ -241,3 +249,46 @@ def test_a_tracker_that_jumps_between_pulses_makes_the_reading_unsure():
     assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < JITTER_OK < tracking_jitter(jumping)
     assert reading_doubt(reading, tracking_jitter(rubato)) == pytest.approx(1.0)
     assert reading_doubt(reading, tracking_jitter(jumping)) < 0.6
+
+
+def string_pads(folder: Path, meter: str, eighths: float, seed: int) -> tuple[Path, float]:
+    """A 12 s groove of string pads (bench/meter_corpus.py: pizzicato bass on the beats, bowed chords and
+    melody) through FluidR3, and its eighths per minute."""
+    require_program("fluidsynth")
+    if not Path(SOUNDFONTS["fluidr3"]).is_file():
+        missing("FluidR3_GM.sf2 is not installed (Debian: fluid-soundfont-gm)")
+    song = Song(f"s{seed}", meter, eighths, 1.0, 0.0, "strings", "fluidr3", "dry", 12.0, seed, "test")
+    mid, wav = render(song, folder)
+    _, down, _ = truth_of(mid, song.seconds)
+    return wav, 60.0 * METER_SHAPES[meter][0] / float(np.median(np.diff(down)))
+
+
+def test_string_pads_in_compound_meter_put_their_eighths_among_the_readings(tmp_path):
+    """A pizzicato beat under bowed chords: the eighths barely sound, and the pulse found must be the eighth
+    or a beat the readings divide into eighths (1.5 eighths under a dotted quarter used to win a tie, 8 of
+    these 12 then had no true reading to choose)."""
+    misses = []
+    for i, (meter, eighths) in enumerate((m, e) for m in ("6/8", "9/8", "12/8") for e in (160, 200, 240, 280)):
+        wav, eighth = string_pads(tmp_path, meter, float(eighths), 2200 + i)
+        rate = tatum_bpm(features(load_audio(wav)).onset)
+        if not any(abs(rate * level / eighth - 1.0) < 0.06 for level in reading_levels(rate)):
+            misses.append(f"{meter} at {eighths} eighths/min: pulse at {rate:.0f}/min")
+    assert len(misses) <= 1, misses
+
+
+def test_string_pads_in_5_8_whose_pulse_is_the_measure_read_as_5_8_at_their_eighths(tmp_path):
+    """Only the bass's downbeat sounds: the tracked pulse is the measure, which no division in 2 or 3 makes
+    into eighths; read divided in 5 (BAR_LEVELS), these came out 5/8 at the right rate (before: 9/8, all 4)."""
+    found, right = [], []
+    for i, eighths in enumerate((170.0, 210.0, 250.0, 290.0)):
+        wav, eighth = string_pads(tmp_path, "5/8", eighths, 2300 + i)
+        audio = load_audio(wav)
+        feat = features(audio)
+        tatums, tbpm, _ = tracked_pulse(audio, feat)
+        readings = candidate_readings(feat, tatums, tbpm, None, None, reading_levels(tbpm))
+        true = [r for r in readings if r.meter.startswith("5/8") and abs(r.tatum_bpm / eighth - 1.0) < 0.06]
+        found.append(bool(true))
+        best = score_readings(readings)[0]
+        right.append(best.meter.startswith("5/8") and abs(best.tatum_bpm / eighth - 1.0) < 0.06)
+    assert all(found), found
+    assert sum(right) >= 3, right
