@@ -405,6 +405,8 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
     reading = getattr(res, "reading", None)
     if reading is not None:
         row["confidence"] = reading.confidence
+        row["grid"] = reading.grid
+        row["warned"] = bool(res.warnings)  # any warning: the reading, the measures (grid), a weak pulse
         row["low_confidence"] = reading.low
         row["runner_up"] = reading.runner_up_text
     return row
@@ -413,6 +415,9 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
 def unwarned_wrong_meters(rows: list[dict]) -> list[str]:
     """Names of the songs whose meter is wrong and whose reading is not flagged low-confidence."""
     return [r["name"] for r in rows if not r["meter_ok"] and not r.get("low_confidence", False)]
+
+
+DOWNBEATS_OFF = 0.75  # downbeat F below this: the issue's floor for every steady song
 
 
 def summary(rows: list[dict]) -> str:
@@ -432,6 +437,10 @@ def summary(rows: list[dict]) -> str:
         wrong = [x for x in r if not x["meter_ok"] or x["tempo_wrong"]]
         text += f"; wrong readings warned {sum(x['low_confidence'] for x in wrong)}/{len(wrong)}, " \
                 f"right ones warned {sum(x['low_confidence'] for x in r if x not in wrong)}/{len(r) - len(wrong)}"
+    if "warned" in r[0]:
+        off = [x for x in r if x["down_f"] < DOWNBEATS_OFF]
+        text += f"; downbeats off (F < {DOWNBEATS_OFF:g}) with any warning {sum(x['warned'] for x in off)}/{len(off)}, " \
+                f"the rest warned {sum(x['warned'] for x in r if x not in off)}/{len(r) - len(off)}"
     return text
 
 

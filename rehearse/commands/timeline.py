@@ -20,7 +20,10 @@ A recording without a tempo file is analysed (beats, downbeats, meter, tempo cur
 --json also a confidence per measure and suggested sections). The table starts with the
 reading and how sure it is, beside the runner-up ("reading: 3/4 at 95 bpm, 0.81; next: 9/8 at
 95 dotted quarters per minute, 0.12; grid 0.74"); below 0.75 a warning names the
-`timeline fix` command that pins it. Correct it in seconds:
+`timeline fix` command that pins it, and below a grid of 0.2 a warning says the measures
+themselves are unsure. Exit status 3 when the analysis warns (unsure reading or measures, weak
+pulse, too short to tell the meter; the timeline is printed all the same), 2 for input it cannot
+read, else 0. Correct it in seconds:
 
   rehearse timeline fix SONG.wav --downbeat 12.34 --meter 3/4 [--bpm 96] [--from-measure 33]
   rehearse timeline fix SONG.wav --meter 3/4            (the downbeat and the tempo re-fitted in 3/4)
@@ -90,6 +93,7 @@ from .streams import (
 )
 
 log = logging.getLogger(__name__)
+WARNED = 3  # exit status: the analysis of a recording warned (as `rehearse synth` does for its warnings)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -146,6 +150,7 @@ def _print_warnings(tm: TempoMap) -> None:
 def run(args: argparse.Namespace) -> int:
     plot_stdout = is_stdio(args.plot)
     only_one_stdout(**{"--plot -": plot_stdout, "--json": args.json})
+    status = 0
     with readable(args.song) if args.song else contextlib.nullcontext() as song:
         reading_line = None
         if song and args.bpm is None and _unanalysed_recording(song):
@@ -158,11 +163,12 @@ def run(args: argparse.Namespace) -> int:
                     data["source"] = STDIN_NAME
                 json.dump(data, sys.stdout, indent=1)
                 sys.stdout.write("\n")
-                return 0
+                return WARNED if res.warnings else 0
             # the analysis, said as a person acts on it: the reading, how sure, what came next; the warning
             # below the threshold names the `timeline fix` command that pins it
             if res.reading is not None:
                 reading_line = f"reading: {res.reading.line()}"
+            status = WARNED if res.warnings else 0
         tm = _named(tempo_map_from_args(args, song), args.song)
     _print_warnings(tm)
     if args.plot:
@@ -177,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         if reading_line:
             print(reading_line)
         print(_table(tm, args.all))
-    return 0
+    return status
 
 
 def _named(tm: TempoMap, song: str | None) -> TempoMap:

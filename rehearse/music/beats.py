@@ -173,7 +173,8 @@ class SongReading:
         return {"text": self.text, "meter": self.meter, "bpm": round(self.bpm, 2),
                 "confidence": round(self.confidence, 3), "grid_confidence": round(self.grid, 3),
                 "runner_up": {"text": self.runner_up_text, "confidence": round(self.runner_up_confidence, 3)},
-                "low_confidence": self.low, "threshold": LOW_CONFIDENCE, "fix": self.fix, "pinned": self.pinned}
+                "low_confidence": self.low, "threshold": LOW_CONFIDENCE, "fix": self.fix, "pinned": self.pinned,
+                "grid_low": self.grid < GRID_LOW, "grid_threshold": GRID_LOW}
 
 
 @dataclass
@@ -821,6 +822,11 @@ HALVES_BIAS = 1.6
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
 HAND_TEMPERATURE = 0.2  # score units per e-fold of probability
 LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
+# below this mean measure confidence the measures themselves are flagged (the reading may be right and its bar
+# lines off: a 7/8 tracked in pairs of eighths, a rubato the tracker lost). Chosen on 640 training songs
+# (bench/meter_corpus.py rows): of 15 songs with downbeat F < 0.75 the reading did not warn of, it flags 8,
+# and 33 of 563 with right downbeats (0.3: 8 and 70; 0.6: 15 and 181)
+GRID_LOW = 0.2
 # the evidence of a reading that is weighted (reading_features): its parts, the halves term, and one-hots
 EVIDENCE = ("accent", "repeat", "tactus", "bar", "subdivision", "hierarchy", "halves")
 # where a reading puts the accents (accent_profile): weighed by the fit alone (prior 0), 0 in a file without them
@@ -1541,6 +1547,12 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         note = reading.warning(audio.source or "SONG")  # the path as given: the command runs as printed
         if note is not None:  # always, for a low reading
             warnings.append(note)
+    if reading is not None and downbeat_s is None and reading.grid < GRID_LOW:
+        unsure = int(np.sum(conf < GRID_LOW))
+        song = shlex.quote(audio.source or "SONG")
+        warnings.append(f"unsure where the measures fall (grid {reading.grid:.2f} < {GRID_LOW:g}; {unsure} of "
+                        f"{len(conf)} measures): check the downbeats, then tap them: `rehearse timeline fix {song} "
+                        f"--tap`, or pin one: `rehearse timeline fix {song} --downbeat SECONDS`")
     return res
 
 

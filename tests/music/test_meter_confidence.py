@@ -7,6 +7,7 @@ rendered with fluidsynth here.  None of them is in the corpus' tuning set.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 
@@ -14,10 +15,11 @@ import mir_eval
 import numpy as np
 import pytest
 
-from bench.meter_corpus import TRAIN_SEED, Song, render, tempo_level_wrong, truth_of
+from bench.meter_corpus import TRAIN_SEED, Song, render, tempo_level_wrong, train_corpus, truth_of
 from rehearse.cli import main
 from rehearse.music.audio import load_audio
 from rehearse.music.beats import (
+    GRID_LOW,
     HALVES_BIAS,
     LOW_CONFIDENCE,
     MODEL_FILE,
@@ -93,7 +95,7 @@ def test_timeline_prints_the_reading_and_the_fix_it_names_gives_the_jigs_measure
     song.write_bytes(wav.read_bytes())
     _, down, _ = truth_of(mid, SECONDS)
     res = analyse_file(song)  # the command below reads the same cached analysis
-    assert main(["timeline", str(song)]) == 0
+    assert main(["timeline", str(song)]) == (3 if res.warnings else 0)  # a warning is in the exit status too
     cap = capsys.readouterr()
     first = cap.out.splitlines()[0]
     assert first.startswith("reading: ") and "; next: " in first and "; grid " in first
@@ -126,10 +128,33 @@ def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(gro
     reading = data["analysis"]["reading"]
     assert reading["meter"] == data["analysis"]["meter"]
     assert reading["threshold"] == LOW_CONFIDENCE and reading["low_confidence"] == (reading["confidence"] < LOW_CONFIDENCE)
+    assert reading["grid_threshold"] == GRID_LOW and reading["grid_low"] == (reading["grid_confidence"] < GRID_LOW)
     assert reading["runner_up"]["text"] and reading["fix"].startswith("rehearse timeline fix SONG --meter ")
     probs = [r["probability"] for r in data["analysis"]["readings"]]
     assert probs == sorted(probs, reverse=True) and sum(probs) <= 1.0 + 1e-6
     assert all(m["low_confidence"] == (m["confidence"] < 0.3) for m in data["measures"])
+
+
+def test_measures_the_analysis_cannot_place_are_named_on_the_console_in_json_and_in_the_exit_status(tmp_path,
+                                                                                                  capsys):
+    """A 12/8 of bass, chords and melody in noise (a training song, 12 s): the reading is 12/8 and the bar lines
+    are a guess (grid near 0). That is a warning naming the tap fix, the JSON's grid_low, and exit status 3."""
+    require_program("fluidsynth")
+    song = dataclasses.replace(next(s for s in train_corpus(TRAIN_SEED) if s.name == "train_12-8_12"),
+                               seconds=SECONDS)
+    _, wav = render(song, tmp_path)
+    assert main(["timeline", str(wav)]) == 3
+    cap = capsys.readouterr()
+    grid = float(cap.out.splitlines()[0].rsplit("; grid ", 1)[1])
+    assert grid < GRID_LOW
+    warning = next(line for line in cap.err.splitlines() if "unsure where the measures fall" in line)
+    assert f"rehearse timeline fix {wav} --tap" in warning and "--downbeat" in warning
+    assert main(["timeline", str(wav), "--json"]) == 3
+    reading = json.loads(capsys.readouterr().out)["analysis"]["reading"]
+    assert reading["grid_low"] and reading["grid_confidence"] == pytest.approx(grid, abs=0.006)
+    # a downbeat the person pins places the measures: the same song, fixed, is no longer a guess there
+    assert main(["timeline", "fix", str(wav), "--meter", "12/8", "--downbeat", "0.05"]) == 0
+    assert main(["timeline", str(wav)]) == 0  # the tempo file beside it is the timeline now
 
 
 def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halves_is_not():
