@@ -105,6 +105,7 @@ def corpus(seconds: float = 30.0) -> list[Song]:
 
 
 FRESH_SEED = 2612  # the fresh held-out set's seed (issue 21, third round): songs nobody has run before
+FRESH_SEED_6 = 2727  # a second fresh set (sixth round), after 2612 had been looked at in three rounds
 
 
 def fresh_corpus(seed: int = FRESH_SEED, seconds: float = 30.0) -> list[Song]:
@@ -469,7 +470,9 @@ def main(argv: list[str] | None = None) -> None:
                          "train: render the training set only (bench/fit_meter_weights.py fits on it; not scored)")
     ap.add_argument("--train-seed", type=int, default=TRAIN_SEED, help="seed of the training set")
     ap.add_argument("--jobs", type=int, default=2, help="renderings at once for --set train")
-    ap.add_argument("--fresh-seed", type=int, default=FRESH_SEED, help="seed of the fresh set")
+    ap.add_argument("--fresh-seed", type=int, default=FRESH_SEED,
+                    help=f"seed of the fresh set ({FRESH_SEED}: the third round's; {FRESH_SEED_6}: the sixth round's, "
+                         "with its own --cache, since the songs' file names are the same)")
     ap.add_argument("--json", metavar="OUT", help="write every song's row as JSON")
     ap.add_argument("--no-librosa", action="store_true", help="skip plain librosa (faster tuning runs)")
     ap.add_argument("--no-speed", action="store_true", help="skip the 4-minute timing")
