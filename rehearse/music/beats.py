@@ -626,9 +626,11 @@ def slip_costs(tatums: np.ndarray) -> np.ndarray:
     pad = np.pad(dt, 4, mode="edge")
     med = np.median(np.lib.stride_tricks.sliding_window_view(pad, 9), axis=1)
     ratio = dt / np.maximum(med, 1e-6)
+    # the tracker's beats fall on onset frames: ODD_FRAMES of that rounding is never a slip
+    odd = ODD_INTERVAL + ODD_FRAMES / (np.maximum(med, 1e-6) * FPS)
     # a short interval may hide an extra tatum (stay), a long one a missed tatum (skip); not the other way
-    stay = np.where(ratio < 1.0 - ODD_INTERVAL, SLIP_LOG_ODD, SLIP_LOG_STEADY)
-    skip = np.where(ratio > 1.0 + ODD_INTERVAL, SLIP_LOG_ODD, SLIP_LOG_STEADY)
+    stay = np.where(ratio < 1.0 - odd, SLIP_LOG_ODD, SLIP_LOG_STEADY)
+    skip = np.where(ratio > 1.0 + odd, SLIP_LOG_ODD, SLIP_LOG_STEADY)
     return np.stack([skip, stay], axis=1)
 
 
@@ -654,7 +656,8 @@ def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
 # best phase alone is often a beat or half a bar off.  1.5 was measured on the rendered set: 1.0 kept
 # the demo drummer a beat off, 2.0 cost the Debussy 9/8 (bench/audio.py); `timeline fix` corrects it.
 START_MARGIN = 1.5
-ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd"
+ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd" ...
+ODD_FRAMES = 1.0  # ... plus this many onset frames
 SLIP_LOG_STEADY = -1e6  # a missed/extra tatum where the tracker's period is steady: never (-40 was outbid by
 # a few dozen measures of accents, which undid the first-sound prior right after the start)
 SLIP_LOG_ODD = -3.0  # where its period jumps by 8 %: payable by a few measures of clearly better accents

@@ -17,7 +17,9 @@ from bench.meter_corpus import METER_SHAPES, SOUNDFONTS, Song, render, truth_of
 from rehearse.cli import main
 from rehearse.music.audio import Audio, load_audio
 from rehearse.music.beats import (
+    FPS,
     JITTER_OK,
+    SLIP_LOG_STEADY,
     BeatError,
     Reading,
     analyse_audio,
@@ -27,6 +29,7 @@ from rehearse.music.beats import (
     reading_doubt,
     reading_levels,
     score_readings,
+    slip_costs,
     tatum_bpm,
     tracked_pulse,
     tracking_jitter,
@@ -292,3 +295,15 @@ def test_string_pads_in_5_8_whose_pulse_is_the_measure_read_as_5_8_at_their_eigh
         right.append(best.meter.startswith("5/8") and abs(best.tatum_bpm / eighth - 1.0) < 0.06)
     assert all(found), found
     assert sum(right) >= 3, right
+
+
+def test_onset_frame_rounding_is_never_taken_for_a_missed_or_extra_tatum():
+    """The tracker's beats fall on onset frames: a steady 253 eighths per minute comes out as intervals of 19,
+    20 and 21 frames. Read as "odd" (2 frames short of a 21-frame median is 9.5 %), those let the measure
+    grid slip an eighth (a steady 12/8 got two 13-tatum measures); a real jump of a fifth still may."""
+    frames = np.cumsum(np.tile([21, 21, 19, 21, 21, 20, 21, 20], 8))
+    steady = frames / FPS
+    slips = slip_costs(steady)
+    assert np.all(slips == SLIP_LOG_STEADY)
+    jumped = np.concatenate([steady[:30], steady[30:] - 0.2 * np.median(np.diff(steady))])
+    assert np.any(slip_costs(jumped)[:, 1] > SLIP_LOG_STEADY)  # a short interval may hide an extra tatum
