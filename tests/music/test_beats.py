@@ -307,3 +307,19 @@ def test_onset_frame_rounding_is_never_taken_for_a_missed_or_extra_tatum():
     assert np.all(slips == SLIP_LOG_STEADY)
     jumped = np.concatenate([steady[:30], steady[30:] - 0.2 * np.median(np.diff(steady))])
     assert np.any(slip_costs(jumped)[:, 1] > SLIP_LOG_STEADY)  # a short interval may hide an extra tatum
+
+
+@pytest.mark.parametrize("band", ["pop", "drums"])
+def test_a_7_8_groove_over_a_pulse_of_two_eighths_keeps_its_bar_lines(tmp_path, band):
+    """Fast 7/8 grooves (2+2+3) are tracked at pairs of eighths: 3.5 tracked beats a measure, which drift.
+    Put between them, the eighths gave downbeat F 0.10-0.35 for these six; tracked again at their own rate
+    (the measures that stand out more are kept), all six are right."""
+    require_program("fluidsynth")
+    for i, eighths in enumerate((280.0, 310.0, 340.0)):
+        seed = 2400 + i + (3 if band == "drums" else 0)
+        song = Song(f"a{seed}", "7/8", eighths, 1.0, 0.0, band, "timgm6mb", "dry", 12.0, seed, "test")
+        mid, wav = render(song, tmp_path)
+        _, down, _ = truth_of(mid, song.seconds)
+        res = analyse_audio(load_audio(wav))
+        assert res.meter.startswith("7/8"), (eighths, res.meter)
+        assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:4], down[:4])
