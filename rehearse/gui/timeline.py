@@ -22,7 +22,7 @@ from PySide6.QtGui import QBrush, QColor, QPen
 from PySide6.QtWidgets import QGraphicsRectItem
 
 from ..errors import RehearseError
-from ..music.beats import MEASURE_LOW_CONFIDENCE, analyse_file
+from ..music.beats import MEASURE_LOW_CONFIDENCE, BeatAnalysis, analyse_file
 from ..music.formats import is_audio_path
 from ..music.song import tempo_file_for
 from ..music.timeline import TempoMap
@@ -307,19 +307,10 @@ class TimelineView(pg.PlotWidget):
     def _unsure_measures(self) -> list[tuple[int, float]]:
         """(measure, confidence) of the measures below MEASURE_LOW_CONFIDENCE, when the show's song is a
         recording read by the analysis (no tempo file pins it); [] otherwise."""
-        rel = self.editor.show.music.path
-        if not rel:
+        res = song_analysis(self.editor)
+        if res is None:
             return []
-        song = Path(rel)
-        if not song.is_absolute() and self.editor.path is not None:
-            song = self.editor.path.parent / song
-        if not (is_audio_path(song) and song.is_file()) or tempo_file_for(song).exists():
-            return []
-        try:
-            conf = analyse_file(song).measure_confidence  # cached per file: the show's map came from it
-        except RehearseError:
-            return []
-        return [(i + 1, float(c)) for i, c in enumerate(conf) if c < MEASURE_LOW_CONFIDENCE]
+        return [(i + 1, float(c)) for i, c in enumerate(res.measure_confidence) if c < MEASURE_LOW_CONFIDENCE]
 
     def _add(self, item) -> None:
         self.getPlotItem().addItem(item, ignoreBounds=True)
@@ -494,3 +485,20 @@ class TimelineView(pg.PlotWidget):
             show.steps = sorted(keep + [item], key=lambda s: (s.group, s.start_measure))
 
         return self.editor.edit(f"Place '{payload['step']}' on {group}, measure {measure}", change)
+
+
+def song_analysis(editor: ShowEditor) -> BeatAnalysis | None:
+    """The analysis the show's song was read by, when it is a recording that no tempo file pins (cached per
+    file: the show's map came from it); None for a MIDI song, a pinned one, or one that cannot be read."""
+    rel = editor.show.music.path
+    if not rel:
+        return None
+    song = Path(rel)
+    if not song.is_absolute() and editor.path is not None:
+        song = editor.path.parent / song
+    if not (is_audio_path(song) and song.is_file()) or tempo_file_for(song).exists():
+        return None
+    try:
+        return analyse_file(song)
+    except RehearseError:
+        return None

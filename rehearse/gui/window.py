@@ -39,7 +39,7 @@ from .footage_view import ClipFootagePane
 from .panels import FormationPanel, GroupPanel, SegmentPanel, StepPanel
 from .stage_view import StageView
 from .synthesis import SynthPanel
-from .timeline import TimelineView
+from .timeline import TimelineView, song_analysis
 from .versions import ChangesDialog, ReportDialog, compare_shows, refit_show, venue_for
 
 PLAY_FPS = 30
@@ -100,7 +100,8 @@ class MainWindow(QMainWindow):
         self.formations.positions = lambda: self.stage.positions()[:2]
         self.synth = SynthPanel(self.editor)
         self.warnings = QListWidget()
-        self.warnings.setToolTip("feasibility warnings of the plan; double-click one to go to its measure")
+        self.warnings.setToolTip("what the song's analysis warned, and the plan's feasibility warnings; double-click one "
+                                 "to go to its measure")
         self.warnings.itemDoubleClicked.connect(self._go_to_warning)
         tabs = QTabWidget()
         for w, name in ((self.steps_panel, "Steps"), (self.formations, "Formations"), (self.segments, "Segments"),
@@ -488,6 +489,15 @@ class MainWindow(QMainWindow):
     def _plan_status(self) -> None:
         ed = self.editor
         self.warnings.clear()
+        # what the analysis of the show's recording warned (an unsure meter, unsure measures) comes first: the
+        # plan is counted in those measures
+        song = song_analysis(ed)
+        for text in (song.warnings if song is not None else []):
+            it = QListWidgetItem(f"song  {text}")
+            it.setToolTip(text)  # the line is longer than the list is wide: the fix command is at its end
+            it.setData(Qt.ItemDataRole.UserRole, 1)
+            it.setForeground(QColor("#7a4a00"))
+            self.warnings.addItem(it)
         for w in (ed.plan.warnings if ed.plan is not None else []):
             it = QListWidgetItem(f"m{w.measure}  {w.kind}: {w.message}")
             it.setData(Qt.ItemDataRole.UserRole, int(w.measure))
@@ -497,7 +507,8 @@ class MainWindow(QMainWindow):
         if ed.plan_error:
             self.statusBar().showMessage(f"plan: {ed.plan_error}", 15000)
         elif ed.plan is not None:
-            self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings", 5000)
+            said = f"; the song's analysis: {len(song.warnings)} warning(s)" if song is not None and song.warnings else ""
+            self.statusBar().showMessage(f"plan: {len(ed.plan.warnings)} feasibility warnings{said}", 5000)
 
 
 def settle(win: MainWindow, timeout_s: float = 10.0) -> None:

@@ -1,4 +1,5 @@
-"""The authoring timeline (rehearse/gui/timeline.py): measures a recording's analysis is unsure of are shown."""
+"""The authoring timeline (rehearse/gui/timeline.py): measures a recording's analysis is unsure of are shown,
+and what the analysis warned leads the window's warnings tab."""
 
 from __future__ import annotations
 
@@ -38,3 +39,35 @@ def test_measures_the_analysis_is_unsure_of_get_a_band_in_the_header(qtbot, tmp_
     (tmp_path / "song.tempo.toml").write_text('[[section]]\nbpm = 110\nmeter = "3/4"\nmeasures = 24\n')
     view.rebuild()
     assert view.unsure_measures == []
+
+
+def test_what_the_songs_analysis_warned_leads_the_warnings_tab(qtbot, tmp_path, out_dir):
+    """A click drowned in noise: the analysis is unsure of the meter and of where the measures fall. The
+    interface says so where the plan's warnings are, not only on a console nobody sees; pinned, it is gone."""
+    import numpy as np
+
+    from rehearse.gui.window import MainWindow, settle
+
+    tm = TempoMap.constant(120, (4, 4), 16)
+    y = click_audio(click_track(tm), SR)
+    y = y + 0.3 * float(np.max(np.abs(y))) * np.random.default_rng(0).standard_normal(len(y)).astype(np.float32)
+    song = tmp_path / "song.wav"
+    song.write_bytes(wav_bytes(y, SR))
+    res = analyse_file(song)
+    assert any("unsure where the measures fall" in w for w in res.warnings)
+    save_show(new_show(res.tempo_map, 2, "noisy", song_path="song.wav"), tmp_path / "show.json")
+    w = MainWindow(tmp_path / "show.json")
+    w.ask = lambda question: True
+    w.warn = lambda text: None
+    w.resize(1200, 700)
+    qtbot.addWidget(w)
+    w.show()
+    settle(w)
+    items = [w.warnings.item(i).text() for i in range(w.warnings.count())]
+    assert items[:len(res.warnings)] == [f"song  {text}" for text in res.warnings]
+    assert w.tabs.tabText(3) == f"Warnings ({len(items)})"
+    w.tabs.setCurrentIndex(3)
+    w.grab().save(str(out_dir / "warnings-song.png"))
+    (tmp_path / "song.tempo.toml").write_text('[[section]]\nbpm = 120\nmeter = "4/4"\nmeasures = 16\n')
+    w.editor.plan_changed.emit()
+    assert not any(w.warnings.item(i).text().startswith("song  ") for i in range(w.warnings.count()))
