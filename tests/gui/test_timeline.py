@@ -11,9 +11,22 @@ from rehearse.show.document import new_show, save_show
 SR = 22_050
 
 
-def test_measures_the_analysis_is_unsure_of_get_a_band_in_the_header(qtbot, tmp_path, out_dir):
+def window_on(qtbot, tm: TempoMap, folder):
+    """The interface on a two-dancer show of ``folder``/song.wav (its map ``tm``), shown and exposed."""
     from rehearse.gui.window import MainWindow
 
+    save_show(new_show(tm, 2, "song", song_path="song.wav"), folder / "show.json")
+    w = MainWindow(folder / "show.json")
+    w.ask = lambda question: True
+    w.warn = lambda text: None
+    w.resize(1200, 700)
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    return w
+
+
+def test_measures_the_analysis_is_unsure_of_get_a_band_in_the_header(qtbot, tmp_path, out_dir):
     tm = TempoMap.constant(110, (3, 4), 24)
     y = click_audio(click_track(tm), SR)
     a, b = (int(float(tm.measure_start_s(m)) * SR) for m in (9, 13))
@@ -21,15 +34,7 @@ def test_measures_the_analysis_is_unsure_of_get_a_band_in_the_header(qtbot, tmp_
     song = tmp_path / "song.wav"
     song.write_bytes(wav_bytes(y, SR))
     res = analyse_file(song)
-    show = new_show(res.tempo_map, 2, "unsure", song_path="song.wav")
-    save_show(show, tmp_path / "show.json")
-    w = MainWindow(tmp_path / "show.json")
-    w.ask = lambda question: True
-    w.warn = lambda text: None
-    w.resize(1200, 700)
-    qtbot.addWidget(w)
-    w.show()
-    qtbot.waitExposed(w)
+    w = window_on(qtbot, res.tempo_map, tmp_path)
     view = w.timeline
     unsure = [m for m, _ in view.unsure_measures]
     expected = [i + 1 for i, c in enumerate(res.measure_confidence) if c < MEASURE_LOW_CONFIDENCE]
@@ -46,7 +51,7 @@ def test_what_the_songs_analysis_warned_leads_the_warnings_tab(qtbot, tmp_path, 
     interface says so where the plan's warnings are, not only on a console nobody sees; pinned, it is gone."""
     import numpy as np
 
-    from rehearse.gui.window import MainWindow, settle
+    from rehearse.gui.window import settle
 
     tm = TempoMap.constant(120, (4, 4), 16)
     y = click_audio(click_track(tm), SR)
@@ -55,13 +60,7 @@ def test_what_the_songs_analysis_warned_leads_the_warnings_tab(qtbot, tmp_path, 
     song.write_bytes(wav_bytes(y, SR))
     res = analyse_file(song)
     assert any("unsure where the measures fall" in w for w in res.warnings)
-    save_show(new_show(res.tempo_map, 2, "noisy", song_path="song.wav"), tmp_path / "show.json")
-    w = MainWindow(tmp_path / "show.json")
-    w.ask = lambda question: True
-    w.warn = lambda text: None
-    w.resize(1200, 700)
-    qtbot.addWidget(w)
-    w.show()
+    w = window_on(qtbot, res.tempo_map, tmp_path)
     settle(w)
     items = [w.warnings.item(i).text() for i in range(w.warnings.count())]
     assert items[:len(res.warnings)] == [f"song  {text}" for text in res.warnings]
