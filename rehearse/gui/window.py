@@ -63,6 +63,7 @@ class MainWindow(QMainWindow):
         self.ask = self._ask  # yes/no questions and warnings go through these two (tests replace them)
         self.warn = self._warn
         self.mode = "steps"
+        self.song_warned = False  # the analysis of the show's recording warned (the warnings tab shows in every mode)
         self.seconds = 0.0
         self.resize(1500, 920)
 
@@ -205,7 +206,7 @@ class MainWindow(QMainWindow):
         self.tabs.setTabVisible(0, steps)
         self.tabs.setTabVisible(1, not steps)
         self.tabs.setTabVisible(2, not steps)
-        self.tabs.setTabVisible(3, not steps)
+        self.tabs.setTabVisible(3, not steps or self.song_warned)  # the song's warnings concern steps too
         self.tabs.setCurrentIndex(0 if steps else 1)
         self.timeline.set_mode(mode)
         self._title()
@@ -492,6 +493,8 @@ class MainWindow(QMainWindow):
         # what the analysis of the show's recording warned (an unsure meter, unsure measures) comes first: the
         # plan is counted in those measures
         song = song_analysis(ed)
+        self.song_warned = bool(song is not None and song.warnings)
+        self.tabs.setTabVisible(3, self.mode != "steps" or self.song_warned)
         for text in (song.warnings if song is not None else []):
             it = QListWidgetItem(f"song  {text}")
             it.setToolTip(text)  # the line is longer than the list is wide: the fix command is at its end

@@ -65,8 +65,11 @@ def test_what_the_songs_analysis_warned_leads_the_warnings_tab(qtbot, tmp_path, 
     items = [w.warnings.item(i).text() for i in range(w.warnings.count())]
     assert items[:len(res.warnings)] == [f"song  {text}" for text in res.warnings]
     assert w.tabs.tabText(3) == f"Warnings ({len(items)})"
+    w.set_mode("steps")  # where steps are sequenced the song's warnings still show
+    assert w.tabs.isTabVisible(3)
     w.tabs.setCurrentIndex(3)
     w.grab().save(str(out_dir / "warnings-song.png"))
     (tmp_path / "song.tempo.toml").write_text('[[section]]\nbpm = 120\nmeter = "4/4"\nmeasures = 16\n')
     w.editor.plan_changed.emit()
     assert not any(w.warnings.item(i).text().startswith("song  ") for i in range(w.warnings.count()))
+    assert not w.tabs.isTabVisible(3)  # in the steps mode, with nothing the song warned of
