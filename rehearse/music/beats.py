@@ -338,23 +338,22 @@ def tatum_bpm(onset: np.ndarray, hint_bpm: float | None = None,
     compound = peak[3 * lags] + peak[6 * lags]
     score = ac[lags] + 0.5 * np.maximum(simple, compound)
     best = int(lags[int(np.argmax(score))])
-    beat = max((peak[2 * best], 2 * best), (peak[3 * best], 3 * best))[1]
+    divisions: tuple[int, ...] = (2,)
     if ac[best] < WEAK_TATUM:
         # chosen for the pulse above it alone, with no periodicity of its own: string pads (a pizzicato beat
         # under slow bowed attacks) give 1.5 and 1 eighth under a dotted quarter the same hierarchy, and the
         # tie fell either way. The beat is what sounds: the tracker follows it, and its readings divide it in
-        # 2 and 3; it is divided here only where a division holds half its strength
-        best = beat
-        while True:
-            divs = [(peak[int(round(best / d))], int(round(best / d))) for d in (2, 3) if best / d >= lags[0]]
-            divs = [dv for dv in divs if dv[0] >= 0.5 * peak[best]]
-            if not divs:
-                break
-            best = max(divs)[1]
-    # the tatum is the fastest regular pulse: halve the period while the half is in range and holds
+        # 2 and 3; here it is divided, in 2 or in 3, only where a division holds half its strength
+        best = max((peak[2 * best], 2 * best), (peak[3 * best], 3 * best))[1]
+        divisions = (2, 3)
+    # the tatum is the fastest regular pulse: divide the period while the division is in range and holds
     # at least half the strength (the eighths under a quarter-note pulse)
-    while best // 2 >= lags[0] and peak[int(round(best / 2))] >= 0.5 * peak[best]:
-        best = int(round(best / 2))
+    while True:
+        divs = [(peak[int(round(best / d))], int(round(best / d))) for d in divisions if best / d >= lags[0]]
+        divs = [dv for dv in divs if dv[0] >= 0.5 * peak[best]]
+        if not divs:
+            break
+        best = max(divs)[1]
     # one frame is 4 % of an eighth at 280 per minute, enough for the tracker to drift: refine the period
     # at its 2x, 4x and 8x multiples (8 tatums: a measure of 4/4), each search centred on the last estimate
     long = _autocorr(onset, min(8 * best + 12, len(onset) - 1))
