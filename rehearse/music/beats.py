@@ -657,7 +657,6 @@ def phase_scores(accent: np.ndarray, template: np.ndarray) -> np.ndarray:
 START_MARGIN = 1.5
 ODD_INTERVAL = 0.08  # an interval this far off the local median period is "odd" ...
 ODD_FRAMES = 1.0  # ... plus this many onset frames
-RETRACK_ADDITIVE = True  # a 5/8 or 7/8 read over a slower pulse is tracked again at its eighths
 SLIP_LOG_STEADY = -1e6  # a missed/extra tatum where the tracker's period is steady: never (-40 was outbid by
 # a few dozen measures of accents, which undid the first-sound prior right after the start)
 SLIP_LOG_ODD = -3.0  # where its period jumps by 8 %: payable by a few measures of clearly better accents
@@ -1474,7 +1473,6 @@ class Measures:
 
     tatums: np.ndarray  # s, detector time
     meter: str
-    pos: np.ndarray  # each tatum's position in its measure
     scores: dict[str, float]
     grid: np.ndarray  # s: the regular tatum grid, smoothed, in reported time
     span: BarSpan
@@ -1507,7 +1505,7 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
     m_of_t = np.clip(np.searchsorted(downbeats, tatums - ONSET_LATENCY_S + 1e-6, side="right") - 1, 0,
                      span.measures - 1)
     conf = measure_confidence(accent, pos, meter_template(name), clarity, m_of_t, span.measures)
-    return Measures(tatums, name, pos, scores, grid, span, conf)
+    return Measures(tatums, name, scores, grid, span, conf)
 
 
 def reading_levels(tbpm: float, bpm: float | None = None) -> tuple[int, ...]:
@@ -1552,11 +1550,12 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if best.level > 1:
         pin = (pin[0] * best.level, pin[1]) if pin is not None else None
     laid = measures_of(feat, subdivide(tatums, best.level), best.meter, pin, steady=best.level > 1)
-    if best.level > 1 and pin is None and RETRACK_ADDITIVE and best.meter.split()[0] in ("5/8", "7/8"):
-        # an additive measure over a pulse of two eighths: 3.5 tracked beats a measure cannot stay in step.
-        # The eighths are also tracked at their own rate, and the measures that stand out more are kept (the
-        # grid): on 160 training songs in 5/8 and 7/8 downbeat F 0.79 -> 0.92, against 0.88 always re-tracked
-        # (the rubato ones lost)
+    if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1:
+        # a measure of unequal groups (5/8, 7/8) over a pulse of two eighths: 3.5 tracked beats a measure cannot
+        # stay in step. The eighths are also tracked at their own rate, and the measures that stand out more
+        # are kept (the grid): on 160 training songs in 5/8 and 7/8 downbeat F 0.79 -> 0.92, against 0.88
+        # always re-tracked (the rubato ones lost). Meters of equal groups keep the even division: re-tracking
+        # them too took their 480 training songs from 0.970 to 0.963
         fine = track_tatums(feat, best.tatum_bpm, engine, audio)
         if len(fine) >= 8:
             other = measures_of(feat, fine, best.meter, None, steady=False)
