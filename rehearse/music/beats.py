@@ -1586,7 +1586,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         if note is not None:  # always, for a low reading
             warnings.append(note)
     if reading is not None and downbeat_s is None and reading.grid < GRID_LOW:
-        unsure = int(np.sum(conf < GRID_LOW))
+        unsure = int(np.sum(conf < MEASURE_LOW_CONFIDENCE))  # as the interface marks them
         song = shlex.quote(audio.source or "SONG")
         warnings.append(f"unsure where the measures fall (grid {reading.grid:.2f} < {GRID_LOW:g}; {unsure} of "
                         f"{len(conf)} measures): check the downbeats, then tap them: `rehearse timeline fix {song} "
