@@ -102,9 +102,15 @@ FOLLOW_TEMPO = True
 TIGHTNESS = 50.0  # librosa beat_track: how strongly the tracker keeps its period against the onsets
 LOCAL_WINDOW_S = 6.0  # s: the windows local_tatum_bpm reads the tatum rate in
 # spectral flux peaks while a note's energy rises, after its start: tracked tatums were 12 ms late on
-# clicks and 18-46 ms late on the rendered set (bench/audio.py), so the reported times are moved 20 ms
-# earlier (features are still read at the detector's own times, where its peaks are)
-ONSET_LATENCY_S = 0.020
+# clicks and 18-46 ms late on the rendered set (bench/audio.py), and the slower the attack the later (on
+# 320 training songs: +23 ms after the written note for drums, +35 piano, +46 bowed strings; librosa#1052
+# reports the same 20-60 ms on real records). The reported times are moved earlier by the song's own
+# latency (attack_latency: LATENCY_PER_RISE x the half-rise time of its clear onset peaks, within
+# LATENCY_RANGE_S); features are still read at the detector's own times, where its peaks are
+ONSET_LATENCY_S = 0.020  # the latency of a song too short or too quiet to measure one
+LATENCY_PER_RISE = 3.0  # fitted on 320 training songs (seeds 4141, 5151): residual spread 10.7 ms, 12.5 for a constant
+LATENCY_RANGE_S = (0.012, 0.07)
+ATTACK_PEAK_PERCENTILE = 90.0  # onset frames above this, and the largest within +-4 frames, are the clear attacks
 NO_PULSE = 0.15  # onset autocorrelation at the tatum below this: no steady pulse to hang measures on
 # a tatum whose own onset autocorrelation (mean removed, 1 at lag 0) is below this has no pulse of its own; a
 # share of the beat's instead (0.05-0.2) moved twice as many songs off a right eighth, additive meters among them
@@ -188,6 +194,7 @@ class Features:
     bands: np.ndarray  # 8 x frames: spectral flux in 8 groups of mel bands (the rhythm's colour)
     duration_s: float
     first_sound_s: float = 0.0  # first sample above 1 % of the peak (a song starting at sample 0 has no onset rise)
+    latency_s: float = ONSET_LATENCY_S  # how late the onset peaks come after the notes start (attack_latency)
 
 
 @dataclass
@@ -295,8 +302,36 @@ def features(audio: Audio) -> Features:
     bands = flux.reshape(8, 8, -1).mean(axis=1)
     loud = np.flatnonzero(np.abs(y) > 0.01 * float(np.max(np.abs(y))))
     first = float(loud[0]) / ANALYSIS_SR if len(loud) else 0.0
-    return Features(onset.astype(np.float64), bass.astype(np.float64), chroma.astype(np.float64),
-                    timbre.astype(np.float64), bands.astype(np.float64), audio.duration_s, first)
+    onset = onset.astype(np.float64)
+    return Features(onset, bass.astype(np.float64), chroma.astype(np.float64),
+                    timbre.astype(np.float64), bands.astype(np.float64), audio.duration_s, first,
+                    attack_latency(onset))
+
+
+def attack_latency(onset: np.ndarray) -> float:
+    """How late (s) the onset envelope's peaks come after the notes start, from how slowly they rise.
+
+    The clear peaks (above ``ATTACK_PEAK_PERCENTILE``, each the largest within
+    +-4 frames) are averaged, each scaled to 1 at its top; the time from half
+    height to the top, times ``LATENCY_PER_RISE``, within ``LATENCY_RANGE_S``.
+    Fewer than 4 clear peaks: ``ONSET_LATENCY_S``.
+    """
+    back = 10  # frames before a peak that are read: 116 ms, longer than a bowed attack's rise
+    if len(onset) < 2 * back:
+        return ONSET_LATENCY_S
+    windows = np.lib.stride_tricks.sliding_window_view(np.pad(onset, 4, mode="edge"), 9)
+    peaks = np.flatnonzero((onset >= windows.max(axis=1)) & (onset > np.percentile(onset, ATTACK_PEAK_PERCENTILE)))
+    peaks = peaks[(peaks >= back) & (peaks < len(onset) - 4)]
+    if len(peaks) < 4:
+        return ONSET_LATENCY_S
+    rises = onset[peaks[:, None] + np.arange(-back, 1)[None, :]]
+    profile = (rises / rises[:, -1:]).mean(axis=0)
+    half = profile.min() + 0.5 * (1.0 - profile.min())
+    below = np.flatnonzero(profile < half)
+    i = int(below[-1]) + 1 if len(below) else 0  # the first frame of the last stretch at or above half height
+    frac = (profile[i] - half) / max(profile[i] - profile[i - 1], 1e-12) if i > 0 else 0.0
+    rise_s = (back - (i - frac)) / FPS
+    return float(np.clip(LATENCY_PER_RISE * rise_s, *LATENCY_RANGE_S))
 
 
 def _autocorr(x: np.ndarray, max_lag: int) -> np.ndarray:
@@ -421,7 +456,7 @@ def track_tatums(feat: Features, bpm: float, engine: str = "librosa", audio: Aud
         ratio = max(1, int(round(bpm / (60.0 / float(np.median(np.diff(beats)))))))
         k = np.arange(ratio * (len(beats) - 1) + 1) / ratio
         # essentia reports onsets a little earlier than our detector; put them on its time base
-        t = np.interp(k, np.arange(len(beats)), beats) + ONSET_LATENCY_S
+        t = np.interp(k, np.arange(len(beats)), beats) + feat.latency_s
         return _from_first_sound(feat, t[t >= 0])
     if engine != "librosa":
         raise TimelineError(f"unknown beat engine {engine!r}")
@@ -1084,7 +1119,7 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
                  "tactus_z": np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH,
                  "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
                  "subdivision": sub} | accent_profile(components, accent, dh[f], name, f)
-        first = grid[min((k - f) % k, len(grid) - 1)] - ONSET_LATENCY_S
+        first = grid[min((k - f) % k, len(grid) - 1)] - feat.latency_s
         parts["tactus"] = -0.5 * parts["tactus_z"] ** 2
         out.append(Reading(name, level, rate, f, 0.0, {k2: float(v) for k2, v in parts.items()},
                            downbeat_s=max(0.0, float(first))))
@@ -1498,11 +1533,11 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
     name, pos, scores = choose_meter(accent, meter, pin, bar_periodicity(feat, tatums), slips, harmony)
     k = METERS[name][0]
     _, grid = regular_grid(tatums, pos, k)
-    grid = smooth_times(grid) - ONSET_LATENCY_S
+    grid = smooth_times(grid) - feat.latency_s
     span = bars_from_grid(grid, name)
     # confidence: map each tracked tatum to its measure by time
     downbeats = grid[::k]
-    m_of_t = np.clip(np.searchsorted(downbeats, tatums - ONSET_LATENCY_S + 1e-6, side="right") - 1, 0,
+    m_of_t = np.clip(np.searchsorted(downbeats, tatums - feat.latency_s + 1e-6, side="right") - 1, 0,
                      span.measures - 1)
     conf = measure_confidence(accent, pos, meter_template(name), clarity, m_of_t, span.measures)
     return Measures(tatums, name, scores, grid, span, conf)
@@ -1540,7 +1575,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     if downbeat_s is not None:
         # the person's downbeat becomes a tatum: tracked tatums closer than half a period give way to it
         period = 60.0 / tbpm
-        at = downbeat_s + ONSET_LATENCY_S  # in the detector's time
+        at = downbeat_s + feat.latency_s  # in the detector's time
         tatums = np.sort(np.append(tatums[np.abs(tatums - at) >= 0.5 * period], at))
         pin = (int(np.searchsorted(tatums, at)), 0)
     # the metrical level and the meter, read together; a tempo a person gave fixes the level
@@ -1577,7 +1612,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         warnings.append(f"weak pulse (periodicity {overall:.2f}): check the measures, or pin them with `timeline fix`")
     per_beat = 2 if METERS[name][2] == 4 else 1
     scores = scores | {r.text(): r.probability for r in readings[:6]}
-    res = BeatAnalysis(tm, name, tatums - ONSET_LATENCY_S, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
+    res = BeatAnalysis(tm, name, tatums - feat.latency_s, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
                        sugg, engine, warnings, readings[:6], meter is not None or bpm is not None,
                        cue_agreement(readings), jitter, readings)
     reading = res.reading
