@@ -35,10 +35,10 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench import fit_meter_weights as fmw  # noqa: E402
-from bench.meter_corpus import METER_SHAPES, TRAIN_SEED, train_corpus  # noqa: E402
+from bench.meter_corpus import METER_SHAPES, TRAIN16_SEEDS, TRAIN_SEED, train_corpus  # noqa: E402
 from rehearse.music import beats, trees  # noqa: E402
 
-TRAIN_SEEDS = (TRAIN_SEED, 4141, 5151, 6161, 7171, 8181, 9191, 10101, 11111, 12121)
+TRAIN_SEEDS = (TRAIN_SEED, 4141, 5151, 6161, 7171, 8181, 9191, 10101, 11111, 12121, *TRAIN16_SEEDS)
 ANCHOR_WEIGHT = 5.0
 # chosen on the training songs' 5-fold CV (800 songs, 2026-12-21): 300 rounds at 0.05 with 15 leaves
 # read 89 % of meters right against the conditional logit's 73 % on the same songs and folds

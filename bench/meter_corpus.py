@@ -23,7 +23,8 @@ more than 20 % off the true one (an octave, or 3:2 between 6/8 and 3/4).
 Plain librosa (librosa.beat.beat_track) is scored on beats beside ours.
 
 Run: .venv/bin/python bench/meter_corpus.py [--cache DIR] [--set tuning|heldout|all] [--json OUT]
-[--set fresh [--fresh-seed N]: 64 songs from the same generator and mix with new seeds, split "fresh"]
+[--set fresh [--fresh-seed N] [--sixteenths]: 64 songs from the same generator and mix with new seeds, split
+"fresh"; --sixteenths gives the drums and pop songs sixteenth hi-hats]
 [--set train [--train-seed N]: render the 160-song training set (20 per meter, same mix, TRAIN_SEED 3131) that
 bench/fit_meter_weights.py fits the reading weights on; nothing is scored on it]
 [--check-warnings: exit 1 unless every wrong meter on the held-out (or fresh) set is warned]
@@ -92,11 +93,12 @@ class Song:
     seconds: float
     seed: int
     split: str  # "tuning" or "heldout"
+    sixteenths: bool = False  # the hi-hat plays sixteenths (drums and pop band only), as most dance records do
 
     @property
     def key(self) -> str:
         return f"{self.name}-{self.eighth_bpm:.1f}-{self.end_ratio:.3f}-{self.rubato:.3f}-{self.band}-" \
-               f"{self.soundfont}-{self.effect}-{self.seconds:g}-{self.seed}"
+               f"{self.soundfont}-{self.effect}-{self.seconds:g}-{self.seed}" + ("-16ths" if self.sixteenths else "")
 
 
 def corpus(seconds: float = 30.0) -> list[Song]:
@@ -104,14 +106,21 @@ def corpus(seconds: float = 30.0) -> list[Song]:
     return _songs(seconds, SPLIT_SEED, "", 0)
 
 
+SIXTEENTH_BANDS = ("drums", "pop")
+TRAIN16_SEEDS = (13131, 14141)  # training sets whose drums and pop songs have sixteenth hi-hats (seventh round)
 FRESH_SEED = 2612  # the fresh held-out set's seed (issue 21, third round): songs nobody has run before
 FRESH_SEED_6 = 2727  # a second fresh set (sixth round), after 2612 had been looked at in three rounds
 
 
-def fresh_corpus(seed: int = FRESH_SEED, seconds: float = 30.0) -> list[Song]:
+def fresh_corpus(seed: int = FRESH_SEED, seconds: float = 30.0, sixteenths: bool = False) -> list[Song]:
     """64 more songs from the same generator and the same mix (meters, kinds, bands, soundfonts, effects),
-    with new tempi, band order and note seeds from ``seed``; all in the split ``"fresh"``."""
-    return [Song(**{**asdict(s), "split": "fresh"}) for s in _songs(seconds, seed, "fresh_", 100_000 + 1000 * seed)]
+    with new tempi, band order and note seeds from ``seed``; all in the split ``"fresh"``.
+
+    ``sixteenths``: every drums and pop-band song's hi-hat plays sixteenths (names ``fresh16_...``).
+    """
+    prefix = "fresh16_" if sixteenths else "fresh_"
+    return [Song(**{**asdict(s), "split": "fresh", "sixteenths": sixteenths and s.band in SIXTEENTH_BANDS})
+            for s in _songs(seconds, seed, prefix, 100_000 + 1000 * seed)]
 
 
 TRAIN_SEED = 3131  # the training set's seed (issue 21, fourth round): fitted on, never scored
@@ -121,12 +130,15 @@ TRAIN_PER_METER = 20
 def train_corpus(seed: int = TRAIN_SEED, per_meter: int = TRAIN_PER_METER, seconds: float = 30.0) -> list[Song]:
     """``8 x per_meter`` songs from the same generator and mix, new seeds, all in the split ``"train"``.
 
+    The seeds of TRAIN16_SEEDS give the drums and pop songs sixteenth hi-hats (names ``train16_...``).
+
     The weights of rehearse/music/beats.py are fitted on these (bench/fit_meter_weights.py); no figure
     is reported on them.  Song seeds are 100 000 + 1000 x ``seed`` + 1000 x meter index + j, apart from
     the other sets' (their seeds 2121 and 2612 give bases 2 221 000 and 2 712 000, and j < 1000).
     """
-    return [Song(**{**asdict(s), "split": "train"})
-            for s in _songs(seconds, seed, "train_", 100_000 + 1000 * seed, per_meter)]
+    sixteenths = seed in TRAIN16_SEEDS
+    return [Song(**{**asdict(s), "split": "train", "sixteenths": sixteenths and s.band in SIXTEENTH_BANDS})
+            for s in _songs(seconds, seed, "train16_" if sixteenths else "train_", 100_000 + 1000 * seed, per_meter)]
 
 
 def _songs(seconds: float, seed: int, prefix: str, seed_base: int, per_meter: int = SONGS_PER_METER) -> list[Song]:
@@ -232,6 +244,8 @@ def write_midi(song: Song, path: Path) -> Path:
                 t = t0 + p * EIGHTH
                 accent = 100 if p == 0 else (85 if p in starts else 65)
                 note(9, t, 42 if not (fill and p >= k - 2) else 46, accent - 20, EIGHTH // 2)
+                if song.sixteenths:  # the off-sixteenth, softer (a real kit's hat: loud, soft, medium, soft)
+                    note(9, t + EIGHTH // 2, 42, 45, EIGHTH // 4)
             kicks = [0]
             snares: list[int] = []
             if song.meter == "4/4":
@@ -473,6 +487,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--fresh-seed", type=int, default=FRESH_SEED,
                     help=f"seed of the fresh set ({FRESH_SEED}: the third round's; {FRESH_SEED_6}: the sixth round's, "
                          "with its own --cache, since the songs' file names are the same)")
+    ap.add_argument("--sixteenths", action="store_true",
+                    help="with --set fresh: the drums and pop songs' hi-hats play sixteenths (songs fresh16_...)")
     ap.add_argument("--json", metavar="OUT", help="write every song's row as JSON")
     ap.add_argument("--no-librosa", action="store_true", help="skip plain librosa (faster tuning runs)")
     ap.add_argument("--no-speed", action="store_true", help="skip the 4-minute timing")
@@ -485,7 +501,7 @@ def main(argv: list[str] | None = None) -> None:
         print(render_all(train_corpus(args.train_seed), folder, args.jobs))
         return
     rows = []
-    for song in (fresh_corpus(args.fresh_seed) if args.set == "fresh" else corpus()):
+    for song in (fresh_corpus(args.fresh_seed, sixteenths=args.sixteenths) if args.set == "fresh" else corpus()):
         if args.set not in ("all", "fresh") and song.split != args.set:
             continue
         mid, wav = render(song, folder)
