@@ -480,13 +480,20 @@ def _from_first_sound(feat: Features, t: np.ndarray) -> np.ndarray:
     if len(on) == 0:
         return np.zeros(0)
     first, last = min(on[0] / FPS, feat.first_sound_s) - 0.05, on[-1] / FPS + 0.05
-    t = t[(t >= first) & (t <= last)]
-    if len(t) >= 2:
-        period = t[1] - t[0]
-        back = int(np.floor((t[0] - first) / period + 0.35))
-        if back > 0:
-            t = np.concatenate([t[0] - period * np.arange(back, 0, -1), t])
-    return t
+    return _back_to_first_sound(feat, t[(t >= first) & (t <= last)])
+
+
+def _back_to_first_sound(feat: Features, grid: np.ndarray) -> np.ndarray:
+    """``grid`` (detector time) extended back at its first period by the whole periods between the song's first
+    onset and its first tatum (the tatums are the envelope's peaks, ``feat.latency_s`` after the notes)."""
+    on = np.flatnonzero(feat.onset > 0.1 * np.percentile(feat.onset, 99))
+    if len(on) == 0 or len(grid) < 2:
+        return grid
+    period = grid[1] - grid[0]
+    back = int(np.round((grid[0] - on[0] / FPS - feat.latency_s) / period))
+    if back <= 0:
+        return grid
+    return np.concatenate([grid[0] - period * np.arange(back, 0, -1), grid])
 
 
 def engine_beats(audio: Audio, engine: str) -> np.ndarray:
@@ -530,6 +537,7 @@ def _peak_near(env: np.ndarray, frames: np.ndarray, radius: int = 2) -> np.ndarr
 # only (harmonic_change).  The weights are a small grid's best on the rendered bench set (bench/audio.py),
 # so those figures flatter the method; the extras and the annotated sample are the check.
 ACCENT_WEIGHTS = (0.5, 1.0, 1.0)
+MEASURE_ACCENT_WEIGHTS = ACCENT_WEIGHTS
 
 
 def _onset_presence(env: np.ndarray, frames: np.ndarray, span: int = 8) -> np.ndarray:
@@ -1523,7 +1531,7 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
     """The measures of ``meter`` over ``tatums`` (``steady``: evenly put between tracked beats, so nothing
     slipped there; ``pin``: tatum ``i`` is at position ``j``, a person's downbeat)."""
     clarity = pulse_clarity(feat, tatums)
-    accent = tatum_accents(feat, tatums)
+    accent = tatum_accents(feat, tatums, MEASURE_ACCENT_WEIGHTS)
     slips = slip_costs(tatums)
     if pin is not None:  # the intervals around an inserted downbeat are the person's, not the tracker's
         slips[max(pin[0] - 1, 0):pin[0] + 3] = SLIP_LOG_STEADY
@@ -1579,12 +1587,24 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         tatums = np.sort(np.append(tatums[np.abs(tatums - at) >= 0.5 * period], at))
         pin = (int(np.searchsorted(tatums, at)), 0)
     # the metrical level and the meter, read together; a tempo a person gave fixes the level
-    readings = metrical_readings(feat, tatums, tbpm, meter, pin, reading_levels(tbpm, bpm))
+    # under MIN_METER_SECONDS the meter is a guess (and said to be): the commonest one, not whichever meter's
+    # measures happen to fit twice into the few tatums there are (2.8 s of a 4/4: 15 tatums, two 6/8 measures)
+    only = meter if meter is not None or audio.duration_s >= MIN_METER_SECONDS else SHORT_SONG_METER
+    readings = metrical_readings(feat, tatums, tbpm, only, pin, reading_levels(tbpm, bpm))
+    if only == SHORT_SONG_METER and meter is None and bpm is None:
+        # nor can a few seconds tell the level (the model was fitted on 30 s songs): the likeliest tactus
+        readings.sort(key=lambda r: -r.parts.get("tactus", 0.0))
     jitter = tracking_jitter(tatums)
     best = readings[0]
     if best.level > 1:
         pin = (pin[0] * best.level, pin[1]) if pin is not None else None
-    laid = measures_of(feat, subdivide(tatums, best.level), best.meter, pin, steady=best.level > 1)
+    grid = subdivide(tatums, best.level)
+    if best.level > 1 and pin is None:
+        # the eighths before the first tracked beat: a beat tracked on the chords (a jig's second and third
+        # eighths) starts an eighth after the song's first bass note, and the measures, which prefer to start
+        # at the first tatum, started there too (24 of 1,920 training songs a whole eighth off, downbeat F 0)
+        grid = _back_to_first_sound(feat, grid)
+    laid = measures_of(feat, grid, best.meter, pin, steady=best.level > 1)
     if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1:
         # a measure of unequal groups (5/8, 7/8) over a pulse of two eighths: 3.5 tracked beats a measure cannot
         # stay in step. The eighths are also tracked at their own rate, and the measures that stand out more

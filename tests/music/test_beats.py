@@ -323,3 +323,40 @@ def test_a_7_8_groove_over_a_pulse_of_two_eighths_keeps_its_bar_lines(tmp_path, 
         res = analyse_audio(load_audio(wav))
         assert res.meter.startswith("7/8"), (eighths, res.meter)
         assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:4], down[:4])
+
+
+@pytest.mark.parametrize("band", ["nodrums", "piano"])
+def test_a_fast_jig_without_drums_starts_its_measures_on_the_first_bass_note(tmp_path, band):
+    """6/8 at 110-125 dotted quarters with the chords on the second and third eighths: the beat is tracked on
+    the chords, an eighth after the bass. The walk back to the song's first sound put a tatum before it (its
+    rounding took 80 ms for most of a 160 ms eighth), or none between the first bass note and the first
+    chord; either way the measures, which start at the first tatum, were an eighth off: downbeat F 0.00-0.08
+    for all eight of these, 0.92-1.00 now."""
+    require_program("fluidsynth")
+    for i, eighths in enumerate((330.0, 345.0, 360.0, 375.0)):
+        seed = 2500 + i + (4 if band == "piano" else 0)
+        song = Song(f"j{seed}", "6/8", eighths, 1.0, 0.0, band, "timgm6mb", "dry", 12.0, seed, "test")
+        mid, wav = render(song, tmp_path)
+        _, down, _ = truth_of(mid, song.seconds)
+        res = analyse_audio(load_audio(wav))
+        assert res.meter == "6/8", (eighths, res.meter)
+        assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:3], down[:3])
+
+
+
+def test_beats_are_reported_where_the_notes_start_whatever_their_attack(tmp_path):
+    """The onset envelope peaks while a note rises: 23 ms after a drum hit, 46 ms after a bowed note. One
+    fixed correction (20 ms) left bowed strings 30-90 ms late, at the edge of the +-70 ms every beat score
+    allows; the song's own latency (from how its onset peaks rise) centres both on the written notes."""
+    require_program("fluidsynth")
+    late: dict[str, list[float]] = {"strings": [], "drums": []}
+    for i, (band, meter, eighths) in enumerate((b, m, e) for b in late for m in ("4/4", "3/4") for e in (200.0, 260.0)):
+        song = Song(f"l{2600 + i}", meter, eighths, 1.0, 0.0, band, "fluidr3", "dry", 12.0, 2600 + i, "test")
+        mid, wav = render(song, tmp_path)
+        pulse, _, _ = truth_of(mid, song.seconds)
+        res = analyse_audio(load_audio(wav))
+        t = res.tempo_map.grid().seconds
+        off = t[np.argmin(np.abs(t[:, None] - pulse[None, :]), axis=0)] - pulse
+        late[band].append(float(np.median(off[np.abs(off) < 0.1])))
+    assert all(abs(float(np.median(v))) < 0.012 for v in late.values()), late
+    assert max(abs(x) for v in late.values() for x in v) < 0.035, late
