@@ -404,12 +404,21 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
     """Our analysis and plain librosa on one song, against its MIDI tempo map."""
     from bench.audio import f70  # the same +-70 ms F-measure as the rendered set (imports mir_eval)
     from rehearse.music.audio import load_audio
-    from rehearse.music.beats import analyse_audio, engine_beats
+    from rehearse.music.beats import BeatError, analyse_audio, engine_beats
 
     pulse, down, meter = truth_of(mid, song.seconds)
     audio = load_audio(wav)
     t0 = time.perf_counter()
-    res = analyse_audio(audio)
+    try:
+        res = analyse_audio(audio)
+    except BeatError as e:
+        # the analysis refused (no steady pulse): nothing right, and the person was told (the error names the
+        # `timeline fix` that pins it), so it counts as warned
+        return {**asdict(song), "truth": meter, "found": "none", "meter_ok": False, "beat_f": 0.0, "down_f": 0.0,
+                "tempo_wrong": True, "seconds_taken": time.perf_counter() - t0,
+                "librosa_f": f70(pulse, engine_beats(audio, "librosa")) if with_librosa else float("nan"),
+                "confidence": 0.0, "grid": 0.0, "warned": True, "low_confidence": True, "runner_up": "",
+                "refused": str(e)}
     dt = time.perf_counter() - t0
     g = res.tempo_map.grid()
     ours = g.seconds[(g.level <= 1) & (g.seconds < song.seconds)]

@@ -349,6 +349,8 @@ def test_beats_are_reported_where_the_notes_start_whatever_their_attack(tmp_path
     fixed correction (20 ms) left bowed strings 30-90 ms late, at the edge of the +-70 ms every beat score
     allows; the song's own latency (from how its onset peaks rise) centres both on the written notes."""
     require_program("fluidsynth")
+    if not Path(SOUNDFONTS["fluidr3"]).is_file():
+        missing("FluidR3_GM.sf2 is not installed (Debian: fluid-soundfont-gm)")
     late: dict[str, list[float]] = {"strings": [], "drums": []}
     for i, (band, meter, eighths) in enumerate((b, m, e) for b in late for m in ("4/4", "3/4") for e in (200.0, 260.0)):
         song = Song(f"l{2600 + i}", meter, eighths, 1.0, 0.0, band, "fluidr3", "dry", 12.0, 2600 + i, "test")
