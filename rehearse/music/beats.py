@@ -49,14 +49,14 @@ The pipeline, and who does what:
    Which reading wins is learned, not set by hand (issue 21, fifth round): boosted decision trees on
    each reading's evidence (``reading_features``) give it a raw score, the log-odds that it is the
    song's true reading, and a softmax over the song's readings at a fitted temperature gives their
-   probabilities.  They were fitted on 1,600 generated training songs (bench/meter_corpus.py's
-   generator, 10 training seeds) plus the real-file tests' recordings as anchors
+   probabilities.  They were fitted on 1,920 generated training songs (bench/meter_corpus.py's
+   generator, 12 training seeds, 2 of them with sixteenth hi-hats) plus the real-file tests' recordings as anchors
    (bench/fit_meter_model.py), and are read once from rehearse/data/meter_model.json and evaluated
    in numpy (``rehearse.music.trees``).  The linear weights of the fourth round
    (rehearse/data/meter_weights.json, bench/fit_meter_weights.py) stay what each single cue is read
    with for the confidence's cue agreement.  The tuning, held-out and fresh sets are not fitted on.
-5. **Measures**: the tatum grid (smoothed against frame jitter, moved 20 ms
-   earlier for the detector's lag) becomes a :class:`TempoMap` with one tempo
+5. **Measures**: the tatum grid (smoothed against frame jitter, moved earlier
+   by the song's onset latency, ``attack_latency``: 12-70 ms, the slower its attacks the more) becomes a :class:`TempoMap` with one tempo
    per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
    clarity x how clearly its downbeat beats the other phases), and a novelty
    curve over measure-wise chroma/timbre suggests where sections change; those
