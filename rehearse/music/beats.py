@@ -196,6 +196,14 @@ class Features:
     first_sound_s: float = 0.0  # first sample above 1 % of the peak (a song starting at sample 0 has no onset rise)
     latency_s: float = ONSET_LATENCY_S  # how late the onset peaks come after the notes start (attack_latency)
 
+    @functools.cached_property
+    def sounding_s(self) -> tuple[float, float] | None:
+        """Detector times (s) of the first and last onset frames above 10 % of the envelope's 99th percentile
+        (the first and last real sound); None for silence."""
+        on = np.flatnonzero(self.onset > 0.1 * np.percentile(self.onset, 99))
+        return (on[0] / FPS, on[-1] / FPS) if len(on) else None
+
+
 
 @dataclass
 class BeatAnalysis:
@@ -476,21 +484,19 @@ def _from_first_sound(feat: Features, t: np.ndarray) -> np.ndarray:
 
     A tracker keeps walking through silence, and often settles a few tatums in.
     """
-    on = np.flatnonzero(feat.onset > 0.1 * np.percentile(feat.onset, 99))
-    if len(on) == 0:
+    if feat.sounding_s is None:
         return np.zeros(0)
-    first, last = min(on[0] / FPS, feat.first_sound_s) - 0.05, on[-1] / FPS + 0.05
+    first, last = min(feat.sounding_s[0], feat.first_sound_s) - 0.05, feat.sounding_s[1] + 0.05
     return _back_to_first_sound(feat, t[(t >= first) & (t <= last)])
 
 
 def _back_to_first_sound(feat: Features, grid: np.ndarray) -> np.ndarray:
     """``grid`` (detector time) extended back at its first period by the whole periods between the song's first
     onset and its first tatum (the tatums are the envelope's peaks, ``feat.latency_s`` after the notes)."""
-    on = np.flatnonzero(feat.onset > 0.1 * np.percentile(feat.onset, 99))
-    if len(on) == 0 or len(grid) < 2:
+    if feat.sounding_s is None or len(grid) < 2:
         return grid
     period = grid[1] - grid[0]
-    back = int(np.round((grid[0] - on[0] / FPS - feat.latency_s) / period))
+    back = int(np.round((grid[0] - feat.sounding_s[0] - feat.latency_s) / period))
     if back <= 0:
         return grid
     return np.concatenate([grid[0] - period * np.arange(back, 0, -1), grid])
@@ -537,7 +543,6 @@ def _peak_near(env: np.ndarray, frames: np.ndarray, radius: int = 2) -> np.ndarr
 # only (harmonic_change).  The weights are a small grid's best on the rendered bench set (bench/audio.py),
 # so those figures flatter the method; the extras and the annotated sample are the check.
 ACCENT_WEIGHTS = (0.5, 1.0, 1.0)
-MEASURE_ACCENT_WEIGHTS = ACCENT_WEIGHTS
 
 
 def _onset_presence(env: np.ndarray, frames: np.ndarray, span: int = 8) -> np.ndarray:
@@ -1531,7 +1536,7 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
     """The measures of ``meter`` over ``tatums`` (``steady``: evenly put between tracked beats, so nothing
     slipped there; ``pin``: tatum ``i`` is at position ``j``, a person's downbeat)."""
     clarity = pulse_clarity(feat, tatums)
-    accent = tatum_accents(feat, tatums, MEASURE_ACCENT_WEIGHTS)
+    accent = tatum_accents(feat, tatums)
     slips = slip_costs(tatums)
     if pin is not None:  # the intervals around an inserted downbeat are the person's, not the tracker's
         slips[max(pin[0] - 1, 0):pin[0] + 3] = SLIP_LOG_STEADY
