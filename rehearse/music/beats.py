@@ -204,7 +204,6 @@ class Features:
         return (on[0] / FPS, on[-1] / FPS) if len(on) else None
 
 
-
 @dataclass
 class BeatAnalysis:
     """What the recording's analysis found; ``tempo_map`` is what every command uses."""
@@ -1184,9 +1183,14 @@ def score_readings(readings: list[Reading], model: ReadingModel | None = None) -
     raw = m.trees.raw(m.trees.rows([reading_features(r) for r in readings]))
     for r, v in zip(readings, raw):
         r.score = float(v)
+    return _ranked(readings, m.temperature)
+
+
+def _ranked(readings: list[Reading], temperature: float) -> list[Reading]:
+    """``readings`` best first by score, with softmax probabilities at ``temperature`` (score units)."""
     readings.sort(key=lambda r: -r.score)
     s = np.array([r.score for r in readings])
-    w = np.exp((s - s.max()) / m.temperature)
+    w = np.exp((s - s.max()) / temperature)
     for r, p in zip(readings, w / w.sum()):
         r.probability = float(p)
     return readings
@@ -1290,8 +1294,22 @@ def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: st
 
 def metrical_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
                       pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
-    """Every (level, meter) reading of the tracked tatums, scored, best first (see above)."""
+    """Every (level, meter) reading of the tracked tatums, scored, best first (see above).
+
+    A recording under MIN_METER_SECONDS (where the meter is reported as a guess) gives the model, fitted on
+    30 s songs, too little to read: the commonest meter (or the one asked), each level ranked by the tempo prior
+    alone (``prior_ranked``).
+    """
+    if feat.duration_s < MIN_METER_SECONDS:
+        return prior_ranked(candidate_readings(feat, tatums, tbpm, only or SHORT_SONG_METER, pin, levels))
     return score_readings(candidate_readings(feat, tatums, tbpm, only, pin, levels))
+
+
+def prior_ranked(readings: list[Reading]) -> list[Reading]:
+    """``readings`` scored by the tactus prior alone (its log-density, -z^2/2), softmax probabilities, best first."""
+    for r in readings:
+        r.score = float(r.parts.get("tactus", 0.0))
+    return _ranked(readings, 1.0) if readings else readings
 
 
 # -- from positions to measures --------------------------------------------------------
@@ -1592,13 +1610,7 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         tatums = np.sort(np.append(tatums[np.abs(tatums - at) >= 0.5 * period], at))
         pin = (int(np.searchsorted(tatums, at)), 0)
     # the metrical level and the meter, read together; a tempo a person gave fixes the level
-    # under MIN_METER_SECONDS the meter is a guess (and said to be): the commonest one, not whichever meter's
-    # measures happen to fit twice into the few tatums there are (2.8 s of a 4/4: 15 tatums, two 6/8 measures)
-    only = meter if meter is not None or audio.duration_s >= MIN_METER_SECONDS else SHORT_SONG_METER
-    readings = metrical_readings(feat, tatums, tbpm, only, pin, reading_levels(tbpm, bpm))
-    if only == SHORT_SONG_METER and meter is None and bpm is None:
-        # nor can a few seconds tell the level (the model was fitted on 30 s songs): the likeliest tactus
-        readings.sort(key=lambda r: -r.parts.get("tactus", 0.0))
+    readings = metrical_readings(feat, tatums, tbpm, meter, pin, reading_levels(tbpm, bpm))
     jitter = tracking_jitter(tatums)
     best = readings[0]
     if best.level > 1:

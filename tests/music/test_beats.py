@@ -97,6 +97,22 @@ def test_noise_has_no_steady_pulse_and_two_seconds_are_too_short():
         analyse_audio(Audio(click, SR, "short.wav"))
 
 
+@pytest.mark.parametrize("meter,bpm", [((3, 4), 100), ((4, 4), 150)])
+def test_a_clip_too_short_to_repeat_is_a_4_4_guess_ranked_by_the_tempo_prior(meter, bpm):
+    """4.5 s, under MIN_METER_SECONDS: the model, fitted on 30 s songs, is not asked; the readings are the
+    commonest meter at each level, their probabilities from the tactus prior, the best one the likeliest (the
+    ranking's probabilities used to be the model's, left beside a tempo-prior order: "0.00; next: ..., 0.20")."""
+    y = click_audio(click_track(TempoMap.constant(bpm, meter, 3)), SR)[: int(4.5 * SR)]
+    res = analyse_audio(Audio(y, SR, "clip.wav"))
+    assert res.meter == "4/4" and "only 4.5 s of audio: the meter 4/4 is a guess" in res.warnings
+    probs = [r.probability for r in res.readings]
+    assert {r.meter for r in res.readings} == {"4/4"} and len(probs) >= 2
+    assert probs == sorted(probs, reverse=True) and sum(probs) == pytest.approx(1.0)
+    assert [r.parts["tactus"] for r in res.readings] == sorted((r.parts["tactus"] for r in res.readings), reverse=True)
+    if meter == (3, 4):
+        assert res.reading.bpm == pytest.approx(bpm, rel=0.03)  # its clicks are the quarters
+
+
 @pytest.mark.shared_data
 def test_a_short_recording_reports_its_meter_as_a_guess(shared_data):
     res = analyse_file(shared_data / "audio" / "noncommercial" / "madmom_sample.wav")
@@ -341,7 +357,6 @@ def test_a_fast_jig_without_drums_starts_its_measures_on_the_first_bass_note(tmp
         res = analyse_audio(load_audio(wav))
         assert res.meter == "6/8", (eighths, res.meter)
         assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:3], down[:3])
-
 
 
 def test_beats_are_reported_where_the_notes_start_whatever_their_attack(tmp_path):
