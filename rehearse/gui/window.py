@@ -206,7 +206,7 @@ class MainWindow(QMainWindow):
         self.tabs.setTabVisible(0, steps)
         self.tabs.setTabVisible(1, not steps)
         self.tabs.setTabVisible(2, not steps)
-        self.tabs.setTabVisible(3, not steps or self.song_warned)  # the song's warnings concern steps too
+        self._show_warnings_tab()
         self.tabs.setCurrentIndex(0 if steps else 1)
         self.timeline.set_mode(mode)
         self._title()
@@ -487,6 +487,11 @@ class MainWindow(QMainWindow):
         tm = self.editor.show.music.tempo_map
         self.set_position(float(tm.measure_beat_to_seconds(m, 1.5)))
 
+    def _show_warnings_tab(self) -> None:
+        """The warnings tab shows in the formation modes, and in the steps mode while the song warns (its
+        warnings concern the steps too)."""
+        self.tabs.setTabVisible(3, self.mode != "steps" or self.song_warned)
+
     def _plan_status(self) -> None:
         ed = self.editor
         self.warnings.clear()
@@ -494,7 +499,7 @@ class MainWindow(QMainWindow):
         # plan is counted in those measures
         song = song_analysis(ed)
         self.song_warned = bool(song is not None and song.warnings)
-        self.tabs.setTabVisible(3, self.mode != "steps" or self.song_warned)
+        self._show_warnings_tab()
         for text in (song.warnings if song is not None else []):
             it = QListWidgetItem(f"song  {text}")
             it.setToolTip(text)  # the line is longer than the list is wide: the fix command is at its end
