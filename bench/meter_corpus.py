@@ -408,6 +408,7 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
 
     pulse, down, meter = truth_of(mid, song.seconds)
     audio = load_audio(wav)
+    librosa_f = f70(pulse, engine_beats(audio, "librosa")) if with_librosa else float("nan")
     t0 = time.perf_counter()
     try:
         res = analyse_audio(audio)
@@ -415,8 +416,7 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
         # the analysis refused (no steady pulse): nothing right, and the person was told (the error names the
         # `timeline fix` that pins it), so it counts as warned
         return {**asdict(song), "truth": meter, "found": "none", "meter_ok": False, "beat_f": 0.0, "down_f": 0.0,
-                "tempo_wrong": True, "seconds_taken": time.perf_counter() - t0,
-                "librosa_f": f70(pulse, engine_beats(audio, "librosa")) if with_librosa else float("nan"),
+                "tempo_wrong": True, "seconds_taken": time.perf_counter() - t0, "librosa_f": librosa_f,
                 "confidence": 0.0, "grid": 0.0, "warned": True, "low_confidence": True, "runner_up": "",
                 "refused": str(e)}
     dt = time.perf_counter() - t0
@@ -424,8 +424,7 @@ def score(song: Song, mid: Path, wav: Path, with_librosa: bool = True) -> dict:
     ours = g.seconds[(g.level <= 1) & (g.seconds < song.seconds)]
     row = {**asdict(song), "truth": meter, "found": res.meter, "meter_ok": res.meter.split()[0] == meter,
            "beat_f": f70(pulse, ours), "down_f": f70(down, res.downbeats_s[res.downbeats_s < song.seconds]),
-           "tempo_wrong": tempo_level_wrong(pulse, ours), "seconds_taken": dt,
-           "librosa_f": f70(pulse, engine_beats(audio, "librosa")) if with_librosa else float("nan")}
+           "tempo_wrong": tempo_level_wrong(pulse, ours), "seconds_taken": dt, "librosa_f": librosa_f}
     reading = getattr(res, "reading", None)
     if reading is not None:
         row["confidence"] = reading.confidence
