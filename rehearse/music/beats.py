@@ -3,8 +3,9 @@
 The pipeline, and who does what:
 
 1. **Onsets** (librosa): a mel spectral-flux onset envelope at 11.6 ms hops,
-   the same for the mel bands below 200 Hz (bass and kick), 8-band flux and a
-   chromagram.
+   the same for the mel bands below 200 Hz (bass and kick), 8-band flux, a
+   chromagram, and the new pitch classes per frame (``pitch_change``: where a
+   slow attack's eighths show when its loudness hardly rises).
 2. **Tatum** (ours): the fastest regular pulse the music is built on, normally
    the eighth note.  Its period is the onset autocorrelation peak between 110
    and 320 per minute best backed by its metrical multiples (2x and 4x, or 3x
@@ -37,8 +38,8 @@ The pipeline, and who does what:
    clearly disagree (START_MARGIN).
    Since issue 21 the metrical level and the meter are read together (``metrical_readings``): the
    tracked pulse may be the eighth or a beat holding 2 or 3 eighths, and every (level, meter) reading
-   is scored from the accents, the repetition, the measure-length-first choice above, onsets where
-   the level puts tatums, and per-meter dance-tempo priors; a softmax gives the song's confidence and
+   is scored from the accents, the repetition, the measure-length-first choice above, onsets and new
+   pitches where the level puts tatums, and per-meter dance-tempo priors; a softmax gives the song's confidence and
    runner-up (``SongReading``), and below LOW_CONFIDENCE a warning names the ``timeline fix`` command.
    A measure of two alike halves (4/4 or 2/4, 12/8 or 6/8) is told by ``halves_contrast``: how steadily
    its downbeat stands out from its middle (the bass played harder, the chords' change, the accent).
@@ -91,6 +92,7 @@ from .timeline import Marker, TempoMap, TimelineError, default_grouping
 from .trees import TreeEnsemble, TreeModelError, ensemble_from_dict, finite_number
 
 HOP = 256  # samples at 22.05 kHz: 11.6 ms per onset frame
+N_FFT = 2048  # samples: the onset envelope's (and the new pitches') STFT window, 93 ms
 BASS_HZ = 200.0  # the "bass" onset: mel bands below this (kick drum, bass line)
 FPS = ANALYSIS_SR / HOP
 MIN_BEAT_SECONDS = 2.5  # below this there are too few beats to call anything a pulse
@@ -195,6 +197,7 @@ class Features:
     duration_s: float
     first_sound_s: float = 0.0  # first sample above 1 % of the peak (a song starting at sample 0 has no onset rise)
     latency_s: float = ONSET_LATENCY_S  # how late the onset peaks come after the notes start (attack_latency)
+    pitch: np.ndarray | None = None  # per onset frame: new pitch classes sounding (pitch_change)
 
     @functools.cached_property
     def sounding_s(self) -> tuple[float, float] | None:
@@ -290,29 +293,49 @@ class BeatAnalysis:
 
 
 def features(audio: Audio) -> Features:
-    """Onset envelopes, chroma and a timbre summary (librosa, imported here: it is heavy)."""
+    """Onset envelopes, chroma, new pitches and a timbre summary (librosa, imported here: it is heavy)."""
     librosa = numba_cache.librosa()
 
     y = audio.samples
     if audio.sr != ANALYSIS_SR:
         raise AudioError(f"{audio.source}: analysis needs {ANALYSIS_SR} Hz samples, got {audio.sr}")
-    mel = librosa.feature.melspectrogram(y=y, sr=ANALYSIS_SR, n_fft=2048, hop_length=HOP, n_mels=64, fmax=8000)
+    power = np.abs(librosa.stft(y, n_fft=N_FFT, hop_length=HOP)) ** 2  # one STFT for the mel bands and the pitches
+    mel = librosa.feature.melspectrogram(S=power, sr=ANALYSIS_SR, n_mels=64, fmax=8000)
     logmel = librosa.power_to_db(mel, ref=np.max)
     onset = librosa.onset.onset_strength(S=logmel, sr=ANALYSIS_SR, hop_length=HOP)
     freqs = librosa.mel_frequencies(n_mels=64, fmax=8000)
     low = freqs < BASS_HZ
     bass = librosa.onset.onset_strength(S=logmel[low], sr=ANALYSIS_SR, hop_length=HOP)
-    chroma = librosa.feature.chroma_stft(y=y, sr=ANALYSIS_SR, n_fft=4096, hop_length=4 * HOP)
+    coarse = np.abs(librosa.stft(y, n_fft=4096, hop_length=4 * HOP)) ** 2
+    # the tuning once, for both chromas (chroma_stft would estimate it again from each spectrogram: slow at HOP)
+    tuning = librosa.estimate_tuning(S=coarse, sr=ANALYSIS_SR, bins_per_octave=12)
+    chroma = librosa.feature.chroma_stft(S=coarse, sr=ANALYSIS_SR, tuning=tuning)
     # timbre for section novelty: 16 coarse log-mel bands at the chroma hop
     timbre = logmel[:, ::4].reshape(16, 4, -1).mean(axis=1)
     flux = np.maximum(0.0, np.diff(logmel, axis=1, prepend=logmel[:, :1]))
     bands = flux.reshape(8, 8, -1).mean(axis=1)
+    pitch = pitch_change(librosa.feature.chroma_stft(S=power, sr=ANALYSIS_SR, tuning=tuning))
     loud = np.flatnonzero(np.abs(y) > 0.01 * float(np.max(np.abs(y))))
     first = float(loud[0]) / ANALYSIS_SR if len(loud) else 0.0
     onset = onset.astype(np.float64)
     return Features(onset, bass.astype(np.float64), chroma.astype(np.float64),
                     timbre.astype(np.float64), bands.astype(np.float64), audio.duration_s, first,
-                    attack_latency(onset))
+                    attack_latency(onset), pitch)
+
+
+PITCH_LAG = 4  # onset frames (46 ms): a bowed or blown note's pitch takes this long to settle
+
+
+def pitch_change(chroma: np.ndarray) -> np.ndarray:
+    """Per onset frame: how much new pitch class sounds against ``PITCH_LAG`` frames before (unitless, >= 0).
+
+    ``chroma`` is 12 x frames at the onset hop. A new note shows here however slowly it starts (strings, a
+    flute, through reverb), where the onset envelope's loudness rise can be too small to see; the frames are
+    put on the onset envelope's time base (librosa's onset_strength centres its frames n_fft / 2 later).
+    """
+    rise = np.maximum(0.0, chroma[:, PITCH_LAG:] - chroma[:, :-PITCH_LAG]).sum(axis=0)
+    shift = PITCH_LAG + N_FFT // (2 * HOP)
+    return np.concatenate([np.zeros(shift), rise])[: chroma.shape[1]].astype(np.float64)
 
 
 def attack_latency(onset: np.ndarray) -> float:
@@ -1009,13 +1032,15 @@ def subdivide(tatums: np.ndarray, level: int) -> np.ndarray:
     return np.concatenate([inner.ravel(), tatums[-1:]])
 
 
-def subdivision_onsets(feat: Features, tatums: np.ndarray, level: int) -> float:
-    """Onsets at the tatums a level puts between the tracked ones, against those on the tracked ones (0..1)."""
-    if level == 1 or len(tatums) < 3:
+def subdivision_onsets(feat: Features, tatums: np.ndarray, level: int, envelope: np.ndarray | None = None) -> float:
+    """Onsets at the tatums a level puts between the tracked ones, against those on the tracked ones (0..1);
+    ``envelope`` instead of the onset envelope (the same time base)."""
+    env = feat.onset if envelope is None else envelope
+    if level == 1 or len(tatums) < 3 or len(env) == 0:
         return 0.0
     fine = subdivide(tatums, level)
     frames = np.round(fine * FPS).astype(np.int64)
-    on = _peak_near(feat.onset, np.clip(frames, 0, len(feat.onset) - 1), 1)
+    on = _peak_near(env, np.clip(frames, 0, len(env) - 1), 1)
     inserted = np.arange(len(fine)) % level != 0
     return float(np.clip(on[inserted].mean() / max(on[~inserted].mean(), 1e-9), 0.0, 1.0))
 
@@ -1110,6 +1135,8 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
         # too short to hear how it repeats: the commonest meter, as a guess (of those asked)
         names = [SHORT_SONG_METER] if SHORT_SONG_METER in names else names[:1]
     sub = subdivision_onsets(feat, tatums, level)
+    # the same for new pitches: slow attacks (strings, a flute) show their eighths there, not in the onsets
+    sub_pitch = subdivision_onsets(feat, tatums, level, feat.pitch) if feat.pitch is not None else 0.0
     by_length = choose_meter(accent, None, pin_l, period, None, harmony)[0] if len(names) > 1 else names[0]
     out = []
     phased = {name: _phase_and_score(accent, name, harmony, pin_l) for name in names}
@@ -1130,7 +1157,7 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
                  "hierarchy": float(name == by_length),
                  "tactus_z": np.log(tactus / (TACTUS_SCALE * TACTUS_CENTRE[name])) / TACTUS_WIDTH,
                  "bar": -0.5 * (np.log(bar_s / BAR_CENTRE_S) / BAR_WIDTH) ** 2,
-                 "subdivision": sub} | accent_profile(components, accent, dh[f], name, f)
+                 "subdivision": sub, "subdivision_pitch": sub_pitch} | accent_profile(components, accent, dh[f], name, f)
         first = grid[min((k - f) % k, len(grid) - 1)] - feat.latency_s
         parts["tactus"] = -0.5 * parts["tactus_z"] ** 2
         out.append(Reading(name, level, rate, f, 0.0, {k2: float(v) for k2, v in parts.items()},
@@ -1153,6 +1180,7 @@ def reading_features(r: Reading) -> dict[str, float]:
     p = r.parts
     f = {k: float(p.get(k, 0.0)) for k in EVIDENCE + PROFILE if k != "halves"}
     f["halves"] = halves_term(p)
+    f["subdivision_pitch"] = float(p.get("subdivision_pitch", 0.0))
     f[f"level:{r.level}"] = 1.0
     f[f"meter:{r.meter}"] = 1.0
     f[f"tactus_shift:{r.meter}"] = float(p.get("tactus_z", 0.0))

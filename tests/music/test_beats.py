@@ -30,6 +30,7 @@ from rehearse.music.beats import (
     reading_levels,
     score_readings,
     slip_costs,
+    subdivision_onsets,
     tatum_bpm,
     tracked_pulse,
     tracking_jitter,
@@ -377,3 +378,28 @@ def test_beats_are_reported_where_the_notes_start_whatever_their_attack(tmp_path
         late[band].append(float(np.median(off[np.abs(off) < 0.1])))
     assert all(abs(float(np.median(v))) < 0.012 for v in late.values()), late
     assert max(abs(x) for v in late.values() for x in v) < 0.035, late
+
+
+def test_eighths_that_sound_only_as_new_pitches_are_heard_between_the_beats(tmp_path):
+    """A band without drums in simple meter plays its beats (bass, chords) and only the melody's passing
+    notes between them: the onsets there are as faint at a wrong division of the beat as at the eighths (the
+    right division scored highest in 15 of 29 such training songs). The melody's new pitches show where the
+    eighths are (pitch_change): the eighths' division must score above every other."""
+    require_program("fluidsynth")
+    if not Path(SOUNDFONTS["fluidr3"]).is_file():
+        missing("FluidR3_GM.sf2 is not installed (Debian: fluid-soundfont-gm)")
+    right, seen = [], []
+    for i, (meter, eighths) in enumerate((m, e) for m in ("2/4", "3/4", "4/4") for e in (170.0, 200.0, 230.0)):
+        song = Song(f"p{2700 + i}", meter, eighths, 1.0, 0.0, "nodrums", ("timgm6mb", "fluidr3")[i % 2], "dry",
+                    12.0, 2700 + i, "test")
+        mid, wav = render(song, tmp_path)
+        audio = load_audio(wav)
+        feat = features(audio)
+        tatums, tbpm, _ = tracked_pulse(audio, feat)
+        level = round(eighths / tbpm)
+        assert abs(eighths / tbpm - level) < 0.05 and level in reading_levels(tbpm), (meter, eighths, tbpm)
+        assert feat.pitch is not None and len(feat.pitch) == len(feat.onset)
+        by_level = {lv: subdivision_onsets(feat, tatums, lv, feat.pitch) for lv in reading_levels(tbpm)}
+        seen.append(f"{meter} at {eighths:.0f}: level {level}, " + ", ".join(f"{k} {v:.2f}" for k, v in by_level.items()))
+        right.append(max(by_level, key=by_level.__getitem__) == level)
+    assert sum(right) >= 7, seen
