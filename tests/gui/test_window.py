@@ -30,10 +30,16 @@ def drag_and_drop(source_tree, item, target, pos: QPoint) -> bool:
     mime = source_tree.mimeData([item])
     vp = target.viewport()
     args = (Qt.DropAction.CopyAction, mime, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier)
-    enter = QDragEnterEvent(pos, *args)
+    def event(cls):
+        try:
+            return cls(QPointF(pos), *args)  # newer Qt: the QPoint constructors are deprecated
+        except TypeError:
+            return cls(pos, *args)  # older Qt (PySide6 >= 6.6 is allowed): QPoint only
+
+    enter = event(QDragEnterEvent)
     QApplication.sendEvent(vp, enter)
     assert enter.isAccepted(), "the timeline refused the drag"
-    move = QDragMoveEvent(pos, *args)
+    move = event(QDragMoveEvent)
     QApplication.sendEvent(vp, move)
     drop = QDropEvent(QPointF(pos), *args)
     QApplication.sendEvent(vp, drop)
