@@ -324,6 +324,9 @@ def features(audio: Audio) -> Features:
 
 
 PITCH_LAG = 4  # onset frames (46 ms): a bowed or blown note's pitch takes this long to settle
+# onset frames the rise is moved later by: a pitch change then peaks where the onset envelope peaks for the same
+# change (legato steps of a synthetic tone: both 10-25 ms after it; n_fft / 2 + PITCH_LAG put it 33 ms later)
+PITCH_SHIFT = 5
 
 
 def pitch_change(chroma: np.ndarray) -> np.ndarray:
@@ -331,11 +334,10 @@ def pitch_change(chroma: np.ndarray) -> np.ndarray:
 
     ``chroma`` is 12 x frames at the onset hop. A new note shows here however slowly it starts (strings, a
     flute, through reverb), where the onset envelope's loudness rise can be too small to see; the frames are
-    put on the onset envelope's time base (librosa's onset_strength centres its frames n_fft / 2 later).
+    put on the onset envelope's time base (PITCH_SHIFT).
     """
     rise = np.maximum(0.0, chroma[:, PITCH_LAG:] - chroma[:, :-PITCH_LAG]).sum(axis=0)
-    shift = PITCH_LAG + N_FFT // (2 * HOP)
-    return np.concatenate([np.zeros(shift), rise])[: chroma.shape[1]].astype(np.float64)
+    return np.concatenate([np.zeros(PITCH_SHIFT), rise])[: chroma.shape[1]].astype(np.float64)
 
 
 def attack_latency(onset: np.ndarray) -> float:

@@ -403,3 +403,30 @@ def test_eighths_that_sound_only_as_new_pitches_are_heard_between_the_beats(tmp_
         seen.append(f"{meter} at {eighths:.0f}: level {level}, " + ", ".join(f"{k} {v:.2f}" for k, v in by_level.items()))
         right.append(max(by_level, key=by_level.__getitem__) == level)
     assert sum(right) >= 7, seen
+
+
+def test_a_new_pitch_shows_where_the_onsets_would_show_it():
+    """A tone that changes pitch without getting louder (legato, at a steady level): its new pitches peak at
+    every change and hardly anywhere else, and on the onset envelope's time base, where the subdivision cues
+    look for them (before the shift they peaked 33 ms after the onsets did: three frames, beyond the one frame
+    those cues search)."""
+    rng = np.random.default_rng(5)
+    changes = np.arange(0.5, 9.5, 0.4) + rng.uniform(0.0, 0.05, 23)
+    t = np.arange(10 * SR) / SR
+    freq = np.full(len(t), 220.0)
+    for c, step in zip(changes, rng.permutation(np.arange(23) % 12 + 1)):
+        freq[t >= c] = 220.0 * 2 ** (step / 12)
+    phase = 2 * np.pi * np.cumsum(freq) / SR
+    feat = features(Audio((0.3 * np.sin(phase) + 0.15 * np.sin(2 * phase)).astype(np.float32), SR, "legato"))
+    assert feat.pitch is not None
+
+    def peaks(env: np.ndarray) -> np.ndarray:
+        lo = np.round((changes - 0.1) * FPS).astype(int)
+        return np.array([a + int(np.argmax(env[a:a + int(0.25 * FPS)])) for a in lo]) / FPS
+
+    late = peaks(feat.pitch) - peaks(feat.onset)
+    assert abs(float(np.median(late))) <= 1.5 / FPS, late
+    near = np.zeros(len(feat.pitch), dtype=bool)
+    for c in changes:
+        near[int(c * FPS) - 3:int(c * FPS) + 12] = True
+    assert feat.pitch[~near].max() < 0.1 * np.median(feat.pitch[np.round(peaks(feat.pitch) * FPS).astype(int)])
