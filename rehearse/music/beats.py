@@ -194,10 +194,10 @@ class Features:
     chroma: np.ndarray  # 12 x frames (chroma hop = 4 onset frames)
     timbre: np.ndarray  # n x frames, log-mel summary for section novelty (same hop as chroma)
     bands: np.ndarray  # 8 x frames: spectral flux in 8 groups of mel bands (the rhythm's colour)
+    pitch: np.ndarray  # per onset frame: new pitch classes sounding (pitch_change)
     duration_s: float
     first_sound_s: float = 0.0  # first sample above 1 % of the peak (a song starting at sample 0 has no onset rise)
     latency_s: float = ONSET_LATENCY_S  # how late the onset peaks come after the notes start (attack_latency)
-    pitch: np.ndarray | None = None  # per onset frame: new pitch classes sounding (pitch_change)
 
     @functools.cached_property
     def sounding_s(self) -> tuple[float, float] | None:
@@ -319,8 +319,8 @@ def features(audio: Audio) -> Features:
     first = float(loud[0]) / ANALYSIS_SR if len(loud) else 0.0
     onset = onset.astype(np.float64)
     return Features(onset, bass.astype(np.float64), chroma.astype(np.float64),
-                    timbre.astype(np.float64), bands.astype(np.float64), audio.duration_s, first,
-                    attack_latency(onset), pitch)
+                    timbre.astype(np.float64), bands.astype(np.float64), pitch, audio.duration_s, first,
+                    attack_latency(onset))
 
 
 PITCH_LAG = 4  # onset frames (46 ms): a bowed or blown note's pitch takes this long to settle
@@ -1038,7 +1038,7 @@ def subdivision_onsets(feat: Features, tatums: np.ndarray, level: int, envelope:
     """Onsets at the tatums a level puts between the tracked ones, against those on the tracked ones (0..1);
     ``envelope`` instead of the onset envelope (the same time base)."""
     env = feat.onset if envelope is None else envelope
-    if level == 1 or len(tatums) < 3 or len(env) == 0:
+    if level == 1 or len(tatums) < 3:
         return 0.0
     fine = subdivide(tatums, level)
     frames = np.round(fine * FPS).astype(np.int64)
@@ -1138,7 +1138,7 @@ def reading_parts(feat: Features, tatums: np.ndarray, tbpm: float, level: int, n
         names = [SHORT_SONG_METER] if SHORT_SONG_METER in names else names[:1]
     sub = subdivision_onsets(feat, tatums, level)
     # the same for new pitches: slow attacks (strings, a flute) show their eighths there, not in the onsets
-    sub_pitch = subdivision_onsets(feat, tatums, level, feat.pitch) if feat.pitch is not None else 0.0
+    sub_pitch = subdivision_onsets(feat, tatums, level, feat.pitch)
     by_length = choose_meter(accent, None, pin_l, period, None, harmony)[0] if len(names) > 1 else names[0]
     out = []
     phased = {name: _phase_and_score(accent, name, harmony, pin_l) for name in names}

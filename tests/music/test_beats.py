@@ -398,7 +398,7 @@ def test_eighths_that_sound_only_as_new_pitches_are_heard_between_the_beats(tmp_
         tatums, tbpm, _ = tracked_pulse(audio, feat)
         level = round(eighths / tbpm)
         assert abs(eighths / tbpm - level) < 0.05 and level in reading_levels(tbpm), (meter, eighths, tbpm)
-        assert feat.pitch is not None and len(feat.pitch) == len(feat.onset)
+        assert len(feat.pitch) == len(feat.onset)
         by_level = {lv: subdivision_onsets(feat, tatums, lv, feat.pitch) for lv in reading_levels(tbpm)}
         seen.append(f"{meter} at {eighths:.0f}: level {level}, " + ", ".join(f"{k} {v:.2f}" for k, v in by_level.items()))
         right.append(max(by_level, key=by_level.__getitem__) == level)
@@ -418,7 +418,6 @@ def test_a_new_pitch_shows_where_the_onsets_would_show_it():
         freq[t >= c] = 220.0 * 2 ** (step / 12)
     phase = 2 * np.pi * np.cumsum(freq) / SR
     feat = features(Audio((0.3 * np.sin(phase) + 0.15 * np.sin(2 * phase)).astype(np.float32), SR, "legato"))
-    assert feat.pitch is not None
 
     def peaks(env: np.ndarray) -> np.ndarray:
         lo = np.round((changes - 0.1) * FPS).astype(int)
