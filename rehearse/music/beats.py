@@ -1218,6 +1218,8 @@ def score_readings(readings: list[Reading], model: ReadingModel | None = None) -
 
 def _ranked(readings: list[Reading], temperature: float) -> list[Reading]:
     """``readings`` best first by score, with softmax probabilities at ``temperature`` (score units)."""
+    if not readings:
+        return readings
     readings.sort(key=lambda r: -r.score)
     s = np.array([r.score for r in readings])
     w = np.exp((s - s.max()) / temperature)
@@ -1339,7 +1341,7 @@ def prior_ranked(readings: list[Reading]) -> list[Reading]:
     """``readings`` scored by the tactus prior alone (its log-density, -z^2/2), softmax probabilities, best first."""
     for r in readings:
         r.score = float(r.parts.get("tactus", 0.0))
-    return _ranked(readings, 1.0) if readings else readings
+    return _ranked(readings, 1.0)
 
 
 # -- from positions to measures --------------------------------------------------------
