@@ -20,8 +20,11 @@ A recording without a tempo file is analysed (beats, downbeats, meter, tempo cur
 --json also a confidence per measure and suggested sections). The table starts with the
 reading and how sure it is, beside the runner-up ("reading: 3/4 at 95 bpm, 0.81; next: 9/8 at
 95 dotted quarters per minute, 0.12; grid 0.74"); below 0.75 a warning names the
-`timeline fix` command that pins it, and below a grid of 0.2 a warning says the measures
-themselves are unsure. Exit status 3 when the analysis warns (unsure reading or measures, weak
+`timeline fix` command that pins it. Each measure's confidence is the probability that its
+downbeat is right, and the grid their mean: a stretch of two or more measures under 0.5 after
+surer ones is named with the `timeline fix --from-measure M` that pins it (a bar of 3/4 in a
+4/4 song puts every measure after it off), and a grid under 0.7 says the measures themselves
+are unsure. Exit status 3 when the analysis warns (unsure reading or measures, weak
 pulse, too short to tell the meter; the timeline is printed all the same), 2 for input it cannot
 read, else 0. Correct it in seconds:
 
@@ -46,7 +49,7 @@ JSON contract (timeline --json, timeline fix --json): {"source", "ticks_per_beat
 fields: offset_s, end_tick, us_per_quarter, grouping). Measures run to the end of
 the song's last event; beats count in the meter's unit (eighths in 6/8), from 1.
 A recording without a tempo file adds "analysis" ({"meter", "suggested_sections": [...]})
-and a "confidence" (0..1) per measure.
+and a "confidence" (0..1: the probability that the measure's downbeat is right) per measure.
 
 Tempo file (TOML), for a song that exists only as a recording:
   offset_s = 0.48

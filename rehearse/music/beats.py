@@ -58,10 +58,15 @@ The pipeline, and who does what:
    with for the confidence's cue agreement.  The tuning, held-out and fresh sets are not fitted on.
 5. **Measures**: the tatum grid (smoothed against frame jitter, moved earlier
    by the song's onset latency, ``attack_latency``: 12-70 ms, the slower its attacks the more) becomes a :class:`TempoMap` with one tempo
-   per beat: the tempo curve.  Each measure gets a confidence in [0, 1] (pulse
-   clarity x how clearly its downbeat beats the other phases), and a novelty
-   curve over measure-wise chroma/timbre suggests where sections change; those
-   come as markers of kind ``"suggestion"``.
+   per beat: the tempo curve.  Each measure gets a confidence: the probability
+   that its downbeat is right (within 70 ms of a true one), from how clearly its
+   downbeat beats the other phases in the accents and the chords' change, in the
+   measure, around it and over the song (``downbeat_confidence``: boosted trees
+   fitted by bench/fit_downbeat_confidence.py, with songs that change measure length
+   mid-way and click tracks).  A song whose mean is under GRID_LOW, or a stretch of measures under
+   MEASURE_LOW_CONFIDENCE, is warned of, naming the `timeline fix` that pins it.  A
+   novelty curve over measure-wise chroma/timbre suggests where sections change;
+   those come as markers of kind ``"suggestion"``.
 
 Bad input: under 2.5 s is refused; no periodicity in the onsets ("no steady
 pulse": noise, a drone) is refused; under 8 s the meter is flagged as a guess
@@ -87,6 +92,8 @@ import numpy as np
 
 from . import numba_cache
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
+from .downbeat_confidence import FEATURES as DOWNBEAT_FEATURES
+from .downbeat_confidence import downbeat_probability, measure_evidence, unsure_stretches
 from .tempofile import tempo_file_text, tempo_map_from_toml
 from .timeline import Marker, TempoMap, TimelineError, default_grouping
 from .trees import TreeEnsemble, TreeModelError, ensemble_from_dict, finite_number
@@ -138,7 +145,8 @@ class BeatError(AudioError):
     """A recording with no beat we can honestly report."""
 
 
-MEASURE_LOW_CONFIDENCE = 0.3  # a measure below this is shown as unsure (timeline --json, the interface)
+MEASURE_LOW_CONFIDENCE = 0.5  # a measure below this is shown as unsure (timeline --json, the interface): its
+# confidence is the probability that its downbeat is right (downbeat_confidence), so below it likelier wrong
 
 
 @dataclass(frozen=True)
@@ -228,6 +236,8 @@ class BeatAnalysis:
     agreement: int = 3  # how many single cues read the same (cue_agreement)
     tracking_jitter: float = 0.0  # the tracked pulse's mean interval jump against its neighbours (tracking_jitter)
     all_readings: list = field(default_factory=list, repr=False)  # every Reading, for reading_doubt
+    # per measure, what measure_confidence is read from (downbeat_confidence.FEATURES; what its fit learns from)
+    measure_evidence: np.ndarray = field(default_factory=lambda: np.zeros((0, len(DOWNBEAT_FEATURES))), repr=False)
 
     @property
     def reading(self) -> SongReading | None:
@@ -896,11 +906,13 @@ HALVES_BIAS = 1.6
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
 HAND_TEMPERATURE = 0.2  # score units per e-fold of probability
 LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
-# below this mean measure confidence the measures themselves are flagged (the reading may be right and its bar
-# lines off: a 7/8 tracked in pairs of eighths, a rubato the tracker lost). Chosen on 640 training songs
-# (bench/meter_corpus.py rows): of 15 songs with downbeat F < 0.75 the reading did not warn of, it flags 8,
-# and 33 of 563 with right downbeats (0.3: 8 and 70; 0.6: 15 and 181)
-GRID_LOW = 0.2
+# below this mean measure confidence (the share of downbeats likely right) the measures themselves are flagged
+# (the reading may be right and its bar lines off: a 7/8 tracked in pairs of eighths, a rubato the tracker lost).
+# With the downbeat model's probabilities, on 1,914 training songs (cross-validated): 0.5-0.8 flag none of the
+# songs with right downbeats; 0.7 flags most of those with over a quarter wrong that the stretches do not
+GRID_LOW = 0.7
+UNSURE_STRETCH = 2  # measures in a row under MEASURE_LOW_CONFIDENCE that are warned of on their own
+MAX_STRETCH_WARNINGS = 3
 # the evidence of a reading that is weighted (reading_features): its parts, the halves term, and one-hots
 EVIDENCE = ("accent", "repeat", "tactus", "bar", "subdivision", "hierarchy", "halves")
 # where a reading puts the accents (accent_profile): weighed by the fit alone (prior 0), 0 in a file without them
@@ -997,6 +1009,29 @@ def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
 def reading_model() -> ReadingModel:
     """The installed ranking model (:data:`MODEL_FILE`), read once, at the first analysis (as :func:`fitted`)."""
     return load_reading_model(MODEL_FILE)
+
+
+DOWNBEAT_MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "downbeat_confidence.json"
+
+
+def load_downbeat_model(path: Path = DOWNBEAT_MODEL_FILE) -> TreeEnsemble:
+    """The fitted per-measure downbeat model (rehearse/data/downbeat_confidence.json: boosted trees on
+    downbeat_confidence.FEATURES), checked; :class:`ReadingWeightsError` naming the file when it is missing, not
+    JSON, or not that model."""
+    data, hint = _fitted_json(path, "downbeat model is", "bench/fit_downbeat_confidence.py")
+    try:
+        ensemble = ensemble_from_dict(data)
+    except TreeModelError as err:
+        raise ReadingWeightsError(f"{path}: not a downbeat model ({err}); {hint}") from None
+    if ensemble.features != DOWNBEAT_FEATURES:
+        raise ReadingWeightsError(f"{path}: 'features' must be {', '.join(DOWNBEAT_FEATURES)} in that order; {hint}")
+    return ensemble
+
+
+@functools.lru_cache(maxsize=1)
+def downbeat_model() -> TreeEnsemble:
+    """The installed downbeat model (:data:`DOWNBEAT_MODEL_FILE`), read once, at the first analysis."""
+    return load_downbeat_model(DOWNBEAT_MODEL_FILE)
 
 
 @functools.lru_cache(maxsize=1)
@@ -1469,7 +1504,7 @@ def pulse_clarity(feat: Features, tatums: np.ndarray) -> np.ndarray:
     return np.clip((ratio - 1.0) / 3.0, 0.0, 1.0)
 
 
-def measure_confidence(accent: np.ndarray, pos: np.ndarray, template: np.ndarray, clarity: np.ndarray,
+def accent_clarity(accent: np.ndarray, pos: np.ndarray, template: np.ndarray, clarity: np.ndarray,
                        measure_of_tatum: np.ndarray, n_measures: int) -> np.ndarray:
     """Per measure: pulse clarity x how clearly its downbeat phase beats every other phase."""
     k = len(template)
@@ -1574,11 +1609,17 @@ class Measures:
     scores: dict[str, float]
     grid: np.ndarray  # s: the regular tatum grid, smoothed, in reported time
     span: BarSpan
-    confidence: np.ndarray  # per measure (measure_confidence)
+    confidence: np.ndarray  # per measure: the probability that its downbeat is right (downbeat_confidence)
+    evidence: np.ndarray  # per measure, what that probability is read from (downbeat_confidence.FEATURES)
+    accent_clarity: np.ndarray  # per measure: pulse clarity x how clearly its downbeat beats the other phases
 
     @property
     def grid_confidence(self) -> float:
         return float(np.mean(self.confidence)) if len(self.confidence) else 0.0
+
+    @property
+    def clarity(self) -> float:
+        return float(np.mean(self.accent_clarity)) if len(self.accent_clarity) else 0.0
 
 
 def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, int] | None,
@@ -1602,8 +1643,12 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
     downbeats = grid[::k]
     m_of_t = np.clip(np.searchsorted(downbeats, tatums - feat.latency_s + 1e-6, side="right") - 1, 0,
                      span.measures - 1)
-    conf = measure_confidence(accent, pos, meter_template(name), clarity, m_of_t, span.measures)
-    return Measures(tatums, name, scores, grid, span, conf)
+    evidence = measure_evidence(accent, harmony[harmony_width(k)], clarity, pos, meter_template(name), m_of_t,
+                                span.measures, METERS[name][2] == 8)
+    counted = np.bincount(m_of_t, minlength=span.measures)[:span.measures] > 0
+    conf = np.where(counted, downbeat_probability(evidence, downbeat_model()), 0.0)
+    return Measures(tatums, name, scores, grid, span, conf, evidence,
+                    accent_clarity(accent, pos, meter_template(name), clarity, m_of_t, span.measures))
 
 
 def reading_levels(tbpm: float, bpm: float | None = None) -> tuple[int, ...]:
@@ -1663,7 +1708,9 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         fine = track_tatums(feat, best.tatum_bpm, engine, audio)
         if len(fine) >= 8:
             other = measures_of(feat, fine, best.meter, None, steady=False)
-            if other.grid_confidence >= laid.grid_confidence:
+            # which stands out more by the accents (the downbeat confidence, tried instead on fresh sets 2612, 2727,
+            # 3333 and 3737, chose alike but for one song, whose tempo level it then got wrong)
+            if other.clarity >= laid.clarity:
                 laid = other
     tatums, tbpm, name, scores, conf = laid.tatums, best.tatum_bpm, laid.meter, laid.scores, laid.confidence
     if audio.duration_s < MIN_METER_SECONDS and meter is None:
@@ -1683,19 +1730,37 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     scores = scores | {r.text(): r.probability for r in readings[:6]}
     res = BeatAnalysis(tm, name, tatums - feat.latency_s, grid[::per_beat], downbeats, conf, scores, overall, tbpm,
                        sugg, engine, warnings, readings[:6], meter is not None or bpm is not None,
-                       cue_agreement(readings), jitter, readings)
+                       cue_agreement(readings), jitter, readings, laid.evidence)
     reading = res.reading
     if reading is not None and reading.low and audio.duration_s >= MIN_METER_SECONDS:
         note = reading.warning(audio.source or "SONG")  # the path as given: the command runs as printed
         if note is not None:  # always, for a low reading
             warnings.append(note)
-    if reading is not None and downbeat_s is None and reading.grid < GRID_LOW:
-        unsure = int(np.sum(conf < MEASURE_LOW_CONFIDENCE))  # as the interface marks them
-        song = shlex.quote(audio.source or "SONG")
-        warnings.append(f"unsure where the measures fall (grid {reading.grid:.2f} < {GRID_LOW:g}; {unsure} of "
-                        f"{len(conf)} measures): check the downbeats, then tap them: `rehearse timeline fix {song} "
-                        f"--tap`, or pin one: `rehearse timeline fix {song} --downbeat SECONDS`")
+    if reading is not None and downbeat_s is None:
+        warnings.extend(grid_warnings(conf, reading.grid, name, audio.source or "SONG", reading.low))
     return res
+
+
+def grid_warnings(conf: np.ndarray, grid: float, meter: str, source: str, reading_low: bool = False) -> list[str]:
+    """The warnings about where the measures fall: one per stretch of UNSURE_STRETCH measures or more under
+    MEASURE_LOW_CONFIDENCE after a sure start (up to MAX_STRETCH_WARNINGS of them), else the whole song's when
+    its mean confidence is under GRID_LOW or it has such stretches anyway (always when the reading itself is
+    ``reading_low``: measures pinned from the middle of a song in a doubtful meter fix nothing)."""
+    song = shlex.quote(source)
+    stretches = unsure_stretches(conf, MEASURE_LOW_CONFIDENCE, UNSURE_STRETCH)
+    if stretches and stretches[0][0] > 1 and len(stretches) <= MAX_STRETCH_WARNINGS and not reading_low:
+        # sure measures, then unsure ones: the measures went wrong there (a bar of another length, a slip), and
+        # pinning where they go wrong keeps the ones before
+        return [f"unsure where measures {first}-{last} fall (confidence under {MEASURE_LOW_CONFIDENCE:g}; the measures "
+                f"before them likelier right): check them, then pin measure {first}'s downbeat: `rehearse "
+                f"timeline fix {song} --from-measure {first} --downbeat SECONDS --meter {meter.split()[0]}`"
+                for first, last in stretches]
+    if grid < GRID_LOW or stretches:
+        unsure = int(np.sum(conf < MEASURE_LOW_CONFIDENCE))  # as the interface marks them
+        return [f"unsure where the measures fall (grid {grid:.2f}: about {grid:.0%} of the downbeats right; {unsure} "
+                f"of {len(conf)} measures unsure): check the downbeats, then tap them: `rehearse timeline fix {song} "
+                f"--tap`, or pin one: `rehearse timeline fix {song} --downbeat SECONDS`"]
+    return []
 
 
 @lru_cache(maxsize=8)
@@ -1741,6 +1806,23 @@ def spans_from_map(tm: TempoMap, last_measure: int) -> list[BarSpan]:
     return spans
 
 
+def _ended_at(last: BarSpan, downbeat_s: float, measure: int) -> tuple[list[BarSpan], str]:
+    """``last`` (whose final measure is number ``measure``) with that measure ending at ``downbeat_s``: stretched
+    to it, or cut to the beats before it (a bar of 3/4 in a 4/4 song: the spans, and the new meter's text)."""
+    final = last.beats_s[-(last.numerator + 1):-1]  # the final measure's beats
+    beat = float(np.median(np.diff(last.beats_s[-(last.numerator + 1):])))
+    keep = final[final < downbeat_s - 0.25 * beat]
+    if len(keep) == 0:
+        raise TimelineError(f"--downbeat {downbeat_s:g} is not after measure {measure}'s downbeat "
+                            f"({final[0]:.3f} s): give the downbeat of measure {measure + 1} or later")
+    if len(keep) == last.numerator:
+        return [BarSpan(last.numerator, last.denominator, last.grouping, np.append(last.beats_s[:-1], downbeat_s))], ""
+    head = BarSpan(last.numerator, last.denominator, last.grouping, last.beats_s[:-last.numerator])
+    b = len(keep)
+    short = BarSpan(b, last.denominator, default_grouping(b, last.denominator), np.append(keep, downbeat_s))
+    return [sp for sp in (head, short) if sp.measures >= 1], f"{b}/{last.denominator}"
+
+
 @dataclass
 class Fix:
     """The corrected timeline, the tempo-file text that holds it, and notes for the person."""
@@ -1781,19 +1863,14 @@ def fix_timeline(song: str | os.PathLike, downbeat_s: float, meter: str, bpm: fl
         if previous is None:
             raise TimelineError("--from-measure needs the song's current timeline")
         kept = spans_from_map(previous, from_measure - 1)
-        last = kept[-1]
-        if downbeat_s <= last.beats_s[-2]:
-            raise TimelineError(f"--downbeat {downbeat_s:g} is before the last beat of measure {from_measure - 1} "
-                                f"({last.beats_s[-2]:.3f} s)")
-        kept[-1] = BarSpan(last.numerator, last.denominator, last.grouping,
-                           np.append(last.beats_s[:-1], downbeat_s))
+        kept[-1:], short = _ended_at(kept[-1], downbeat_s, from_measure - 1)
         spans = kept + [BarSpan(num, den, grouping, new_beats)]
         for mk in previous.markers:
             mm, bb = previous.ticks_to_measure_beat(mk.tick)
             if mk.kind == "marker" and mm < from_measure and abs(bb - 1.0) < 1e-6:
                 names[int(mm)] = mk.text
         notes.append(f"measures 1-{from_measure - 1} kept; measure {from_measure} starts at {downbeat_s:.3f} s "
-                     f"in {meter}")
+                     f"in {meter}" + (f" (measure {from_measure - 1}, ending there, is now {short})" if short else ""))
     else:
         whole = beats[: first * num + 1] if first > 0 else np.zeros(0)
         if len(whole):

@@ -22,6 +22,7 @@ from rehearse.music.beats import (
     GRID_LOW,
     HALVES_BIAS,
     LOW_CONFIDENCE,
+    MEASURE_LOW_CONFIDENCE,
     MODEL_FILE,
     WEIGHTS_FILE,
     Reading,
@@ -132,29 +133,26 @@ def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(gro
     assert reading["runner_up"]["text"] and reading["fix"].startswith("rehearse timeline fix SONG --meter ")
     probs = [r["probability"] for r in data["analysis"]["readings"]]
     assert probs == sorted(probs, reverse=True) and sum(probs) <= 1.0 + 1e-6
-    assert all(m["low_confidence"] == (m["confidence"] < 0.3) for m in data["measures"])
+    assert all(m["low_confidence"] == (m["confidence"] < MEASURE_LOW_CONFIDENCE) for m in data["measures"])
 
 
-def test_measures_the_analysis_cannot_place_are_named_on_the_console_in_json_and_in_the_exit_status(tmp_path,
-                                                                                                  capsys):
-    """A 12/8 of bass, chords and melody in noise (a training song, 12 s): the reading is 12/8 and the bar lines
-    are a guess (grid near 0). That is a warning naming the tap fix, the JSON's grid_low, and exit status 3."""
+def test_measures_that_are_right_are_not_called_unsure(tmp_path, capsys):
+    """A 12/8 of bass, chords and melody in noise (a training song, 12 s): its downbeats are right, and the grid
+    says so. (The accent-only confidence of the eighth round put its grid near 0 and warned that the measures
+    were a guess; a warning that cries wolf on right measures teaches users to ignore it.) A stretch of
+    unsure measures is named in tests/music/test_downbeat_confidence.py."""
     require_program("fluidsynth")
     song = dataclasses.replace(next(s for s in train_corpus(TRAIN_SEED) if s.name == "train_12-8_12"),
                                seconds=SECONDS)
-    _, wav = render(song, tmp_path)
-    assert main(["timeline", str(wav)]) == 3
-    cap = capsys.readouterr()
-    grid = float(cap.out.splitlines()[0].rsplit("; grid ", 1)[1])
-    assert grid < GRID_LOW
-    warning = next(line for line in cap.err.splitlines() if "unsure where the measures fall" in line)
-    assert f"rehearse timeline fix {wav} --tap" in warning and "--downbeat" in warning
-    assert main(["timeline", str(wav), "--json"]) == 3
+    mid, wav = render(song, tmp_path)
+    _, down, _ = truth_of(mid, SECONDS)
+    res = analyse_audio(load_audio(wav))
+    assert res.meter == "12/8"
+    assert mir_eval.beat.f_measure(down, res.downbeats_s[res.downbeats_s < SECONDS], 0.07) == 1.0
+    assert res.reading.grid > GRID_LOW and not any(w.startswith("unsure where") for w in res.warnings)
+    main(["timeline", str(wav), "--json"])
     reading = json.loads(capsys.readouterr().out)["analysis"]["reading"]
-    assert reading["grid_low"] and reading["grid_confidence"] == pytest.approx(grid, abs=0.006)
-    # a downbeat the person pins places the measures: the same song, fixed, is no longer a guess there
-    assert main(["timeline", "fix", str(wav), "--meter", "12/8", "--downbeat", "0.05"]) == 0
-    assert main(["timeline", str(wav)]) == 0  # the tempo file beside it is the timeline now
+    assert not reading["grid_low"] and reading["grid_confidence"] == pytest.approx(res.reading.grid, abs=0.001)
 
 
 def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halves_is_not():
