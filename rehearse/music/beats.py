@@ -1504,21 +1504,6 @@ def pulse_clarity(feat: Features, tatums: np.ndarray) -> np.ndarray:
     return np.clip((ratio - 1.0) / 3.0, 0.0, 1.0)
 
 
-def accent_clarity(accent: np.ndarray, pos: np.ndarray, template: np.ndarray, clarity: np.ndarray,
-                       measure_of_tatum: np.ndarray, n_measures: int) -> np.ndarray:
-    """Per measure: pulse clarity x how clearly its downbeat phase beats every other phase."""
-    k = len(template)
-    shifts = np.stack([np.roll(template, -s) for s in range(k)])  # shift s: template[(pos + s) % k]
-    contrib = accent[:, None] * shifts[:, pos].T  # n x k
-    per_shift = np.zeros((n_measures, k))
-    np.add.at(per_shift, measure_of_tatum, contrib)  # summed per measure and phase shift
-    count = np.bincount(measure_of_tatum, minlength=n_measures)[:n_measures]
-    clear = np.bincount(measure_of_tatum, weights=clarity, minlength=n_measures)[:n_measures] / np.maximum(count, 1)
-    margin = per_shift[:, 0] - (per_shift[:, 1:].max(axis=1) if k > 1 else 0.0)
-    phase = 1.0 / (1.0 + np.exp(-2.0 * margin))  # margin in accent units: 1 unit -> 0.88
-    return np.clip(np.where(count > 0, clear * phase, 0.0), 0.0, 1.0)
-
-
 def suggest_sections(feat: Features, downbeats: np.ndarray, min_measures: int = 4,
                      max_count: int = 12) -> list[tuple[int, str, float]]:
     """Measures where the music changes (Foote novelty on measure-wise chroma and timbre).
@@ -1611,7 +1596,6 @@ class Measures:
     span: BarSpan
     confidence: np.ndarray  # per measure: the probability that its downbeat is right (downbeat_confidence)
     evidence: np.ndarray  # per measure, what that probability is read from (downbeat_confidence.FEATURES)
-    accent_clarity: np.ndarray  # per measure: pulse clarity x how clearly its downbeat beats the other phases
 
     @property
     def grid_confidence(self) -> float:
@@ -1619,7 +1603,13 @@ class Measures:
 
     @property
     def clarity(self) -> float:
-        return float(np.mean(self.accent_clarity)) if len(self.accent_clarity) else 0.0
+        """Mean over the measures of pulse clarity x how clearly the downbeat phase beats every other phase in
+        the accents (a sigmoid of the lead, 1 accent unit -> 0.88; a measure with no tatum has no clarity)."""
+        if not len(self.evidence):
+            return 0.0
+        col = {f: i for i, f in enumerate(DOWNBEAT_FEATURES)}
+        lead = self.evidence[:, col["accent_here"]] * METERS[self.meter][0]  # per tatum -> per measure
+        return float(np.mean(self.evidence[:, col["clarity_here"]] / (1.0 + np.exp(-2.0 * lead))))
 
 
 def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, int] | None,
@@ -1647,8 +1637,7 @@ def measures_of(feat: Features, tatums: np.ndarray, meter: str, pin: tuple[int, 
                                 span.measures, METERS[name][2] == 8)
     counted = np.bincount(m_of_t, minlength=span.measures)[:span.measures] > 0
     conf = np.where(counted, downbeat_probability(evidence, downbeat_model()), 0.0)
-    return Measures(tatums, name, scores, grid, span, conf, evidence,
-                    accent_clarity(accent, pos, meter_template(name), clarity, m_of_t, span.measures))
+    return Measures(tatums, name, scores, grid, span, conf, evidence)
 
 
 def reading_levels(tbpm: float, bpm: float | None = None) -> tuple[int, ...]:
@@ -1863,8 +1852,8 @@ def fix_timeline(song: str | os.PathLike, downbeat_s: float, meter: str, bpm: fl
         if previous is None:
             raise TimelineError("--from-measure needs the song's current timeline")
         kept = spans_from_map(previous, from_measure - 1)
-        kept[-1:], short = _ended_at(kept[-1], downbeat_s, from_measure - 1)
-        spans = kept + [BarSpan(num, den, grouping, new_beats)]
+        ended, short = _ended_at(kept[-1], downbeat_s, from_measure - 1)
+        spans = kept[:-1] + ended + [BarSpan(num, den, grouping, new_beats)]
         for mk in previous.markers:
             mm, bb = previous.ticks_to_measure_beat(mk.tick)
             if mk.kind == "marker" and mm < from_measure and abs(bb - 1.0) < 1e-6:

@@ -40,22 +40,22 @@ def phase_sums(x: np.ndarray, pos: np.ndarray, weights: np.ndarray, measure_of_t
 
 
 def window_mean(per_measure: np.ndarray, half: int | None) -> np.ndarray:
-    """Each row averaged over the rows ``half`` either side (clipped at the ends); ``None``: over all rows."""
+    """Each row of ``per_measure`` (measures x phases) averaged over the rows ``half`` either side (clipped at
+    the ends); ``None``: over all rows."""
     n = len(per_measure)
     if n == 0:
         return per_measure
     if half is None:
         return np.broadcast_to(per_measure.mean(axis=0), per_measure.shape)
-    c = np.concatenate([np.zeros((1,) + per_measure.shape[1:]), np.cumsum(per_measure, axis=0)])
+    c = np.concatenate([np.zeros((1, per_measure.shape[1])), np.cumsum(per_measure, axis=0)])
     i = np.arange(n)
     lo, hi = np.clip(i - half, 0, n), np.clip(i + half + 1, 0, n)
-    return (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (per_measure.ndim - 1))
+    return (c[hi] - c[lo]) / (hi - lo)[:, None]
 
 
 def phase_margin(per_shift: np.ndarray) -> np.ndarray:
-    """Per row: the reading's phase (column 0) less the best other phase (positive: the reading's is best)."""
-    if per_shift.shape[1] < 2:
-        return per_shift[:, 0].copy()
+    """Per row: the reading's phase (column 0) less the best other phase (positive: the reading's is best; every
+    meter has 4 or more phases)."""
     return per_shift[:, 0] - per_shift[:, 1:].max(axis=1)
 
 
