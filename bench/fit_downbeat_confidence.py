@@ -198,24 +198,18 @@ def fit(x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None) -> TreeEnsemb
     return model
 
 
-def probabilities(model: TreeEnsemble, x: np.ndarray) -> np.ndarray:
-    return downbeat_probability(x, model)
-
-
 def log_loss(p: np.ndarray, y: np.ndarray) -> float:
-    p = np.clip(p, 1e-4, 1 - 1e-4)
-    return float(-np.mean(np.where(y, np.log(p), np.log(1 - p))))
+    """scikit-learn's log-loss, probabilities clipped to 1e-4..1-1e-4 (one sure miss does not swamp a set)."""
+    from sklearn.metrics import log_loss as sk_log_loss
+
+    return float(sk_log_loss(y, np.clip(p, 1e-4, 1 - 1e-4), labels=[False, True]))
 
 
 def auc(p: np.ndarray, y: np.ndarray) -> float:
-    """P(a right measure scores above a wrong one) (ties count half); nan without both."""
-    from scipy.stats import rankdata
+    """P(a right measure scores above a wrong one) (scikit-learn's ROC AUC); nan without both."""
+    from sklearn.metrics import roc_auc_score
 
-    n1, n0 = int(y.sum()), int((~y).sum())
-    if n1 == 0 or n0 == 0:
-        return float("nan")
-    r = rankdata(p)
-    return float((r[y].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+    return float(roc_auc_score(y, p)) if 0 < y.sum() < len(y) else float("nan")
 
 
 def calibration(p: np.ndarray, y: np.ndarray) -> str:
@@ -233,7 +227,7 @@ def cross_validated(x: np.ndarray, y: np.ndarray, g: np.ndarray, w: np.ndarray, 
     out = np.zeros(len(y))
     fold = g % folds
     for f in range(folds):
-        out[fold == f] = probabilities(fit(x[fold != f], y[fold != f], w[fold != f]), x[fold == f])
+        out[fold == f] = downbeat_probability(x[fold == f], fit(x[fold != f], y[fold != f], w[fold != f]))
     return out
 
 
@@ -246,12 +240,13 @@ def _names(names: list[str], at_most: int = 8) -> str:
     return ", ".join(names[:at_most]) + (f" and {len(names) - at_most} more" if len(names) > at_most else "")
 
 
-def report(rows: list[dict], p: np.ndarray, y: np.ndarray, g: np.ndarray, what: str) -> None:
+def report(rows: list[dict], p: np.ndarray, y: np.ndarray, what: str) -> None:
     print(f"{what}: {len(rows)} songs, {len(y)} measures, {int((~y).sum())} downbeats wrong")
     print(f"  log-loss {log_loss(p, y):.4f}, AUC {auc(p, y):.3f}")
     print(f"  calibration: {calibration(p, y)}")
-    wrong = [r for r in rows if r["right"] and 1 - np.mean(r["right"]) > WRONG_SHARE]
-    fine = [r for r in rows if r not in wrong]
+    off = [bool(r["right"]) and 1 - float(np.mean(r["right"])) > WRONG_SHARE for r in rows]
+    wrong = [r for r, o in zip(rows, off) if o]
+    fine = [r for r, o in zip(rows, off) if not o]
     print(f"  songs with over {WRONG_SHARE:.0%} of downbeats wrong: {len(wrong)}; grid-warned "
           f"{sum(warned_grid(r) for r in wrong)}, warned at all {sum(bool(r['warnings']) for r in wrong)} "
           f"({_names([r['name'] for r in wrong if not r['warnings']]) or 'none unwarned'}); "
@@ -278,9 +273,9 @@ def main() -> int:
         else:  # a fresh set other than 2612 has its own --cache (bench/meter_corpus.py: the names are the same)
             songs, folder = fresh_corpus(args.fresh_seed, sixteenths=args.sixteenths), args.cache
         rows = load_rows(songs, folder, args.jobs, cached=False, splice=args.splice)
-        x, y, g = matrices(rows)
+        _, y, _ = matrices(rows)
         p = np.concatenate([np.asarray(r["confidence"], dtype=float) for r in rows])
-        report(rows, p, y, g, f"{args.set}" + (f" {args.fresh_seed}" if args.set == "fresh" else "")
+        report(rows, p, y, f"{args.set}" + (f" {args.fresh_seed}" if args.set == "fresh" else "")
                + (", spliced" if args.splice else ""))
         return 0
     t0 = time.perf_counter()
