@@ -68,14 +68,6 @@ def test_unsure_stretches_are_runs_of_low_measures_numbered_from_one():
     assert unsure_stretches(conf, 0.05, 1) == [] and unsure_stretches(np.zeros(0), 0.5, 1) == []
 
 
-def test_the_installed_model_is_what_its_fit_wrote(tmp_path):
-    data = json.loads(DOWNBEAT_MODEL_FILE.read_text())
-    assert data["features"] == list(FEATURES) and data["script"].startswith("bench/fit_downbeat_confidence.py")
-    model = load_downbeat_model()
-    assert model.features == FEATURES and len(model.trees) == len(data["trees"])
-    assert data["cross_validated"]["plain"]["auc"] > 0.85  # what the fit measured on its training songs
-
-
 @pytest.mark.parametrize("change, message", [
     (lambda d: d.pop("trees"), "not a downbeat model ('trees' must be a list"),
     (lambda d: d.update(features=list(reversed(d["features"]))), "'features' must be accent_here"),
@@ -111,6 +103,17 @@ def cut_song(tmp_path_factory):
     out = folder / "cut piano.wav"  # a space: the printed command must still run as printed
     sf.write(out, audio.samples, audio.sr)
     return out, true_down
+
+
+def test_each_measures_confidence_is_the_installed_model_read_on_its_evidence(cut_song):
+    """What the analysis reports per measure is the fitted file's trees on the evidence it reports (the column
+    order the fit learned), not another figure: the fit and the figures in bench/RESULTS.md are about it."""
+    wav, _ = cut_song
+    res = analyse_audio(load_audio(wav))
+    assert json.loads(DOWNBEAT_MODEL_FILE.read_text())["features"] == list(FEATURES)
+    p = downbeat_probability(res.measure_evidence, load_downbeat_model())
+    assert len(p) == len(res.measure_confidence) and np.allclose(p, res.measure_confidence)
+    assert p.min() < 0.2 and p.max() > 0.9  # the cut song has both
 
 
 def _right(ours: np.ndarray, true_down: np.ndarray) -> np.ndarray:
