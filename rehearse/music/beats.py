@@ -1802,8 +1802,8 @@ def _ended_at(last: BarSpan, downbeat_s: float, measure: int) -> tuple[list[BarS
     beat = float(np.median(np.diff(last.beats_s[-(last.numerator + 1):])))
     keep = final[final < downbeat_s - 0.25 * beat]
     if len(keep) == 0:
-        raise TimelineError(f"--downbeat {downbeat_s:g} is not after measure {measure}'s downbeat "
-                            f"({final[0]:.3f} s): give the downbeat of measure {measure + 1} or later")
+        raise TimelineError(f"--downbeat {downbeat_s:g} leaves measure {measure} (from {final[0]:.3f} s) less than a "
+                            f"beat: give the downbeat of measure {measure + 1}, after {final[0] + 0.25 * beat:.3f} s")
     if len(keep) == last.numerator:
         return [BarSpan(last.numerator, last.denominator, last.grouping, np.append(last.beats_s[:-1], downbeat_s))], ""
     head = BarSpan(last.numerator, last.denominator, last.grouping, last.beats_s[:-last.numerator])
@@ -1851,6 +1851,9 @@ def fix_timeline(song: str | os.PathLike, downbeat_s: float, meter: str, bpm: fl
     if from_measure is not None and from_measure > 1:
         if previous is None:
             raise TimelineError("--from-measure needs the song's current timeline")
+        if from_measure > previous.measure_count:
+            raise TimelineError(f"--from-measure {from_measure}: the song's timeline has {previous.measure_count} "
+                                f"measures")
         kept = spans_from_map(previous, from_measure - 1)
         ended, short = _ended_at(kept[-1], downbeat_s, from_measure - 1)
         spans = kept[:-1] + ended + [BarSpan(num, den, grouping, new_beats)]

@@ -256,6 +256,13 @@ def test_timeline_fix_from_a_measure_keeps_the_measures_before_it(tmp_path, caps
     assert err.max() < 0.03
     text = tempo_file_for(song).read_text()
     assert "--from-measure 9" in text and text.count("[[section]]") == 2
+    # a measure past the song's end, or a downbeat that leaves the measure before it no beat: one clear line each
+    assert main(["timeline", "fix", str(song), "--downbeat", "5", "--meter", "3/4", "--from-measure", "99"]) == 2
+    assert "--from-measure 99: the song's timeline has 18 measures" in capsys.readouterr().err
+    eight = float(tm.measure_start_s(8))
+    assert main(["timeline", "fix", str(song), "--downbeat", f"{eight + 0.1:.3f}", "--meter", "3/4",
+                 "--from-measure", "9"]) == 2
+    assert "leaves measure 8 (from " in capsys.readouterr().err
 
 
 def test_a_tracker_that_jumps_between_pulses_makes_the_reading_unsure():
