@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
 import json
 import sys
 import time
@@ -36,6 +37,7 @@ if str(REPO) not in sys.path:
 
 from bench.fit_meter_model import TRAIN_SEEDS, export, folder_of  # noqa: E402
 from bench.meter_corpus import FRESH_SEED, Song, corpus, fresh_corpus, render, train_corpus, truth_of  # noqa: E402
+from bench.song_rows import cached_rows  # noqa: E402
 from rehearse.music import beats  # noqa: E402
 from rehearse.music.audio import Audio, load_audio  # noqa: E402
 from rehearse.music.downbeat_confidence import FEATURES, downbeat_probability  # noqa: E402
@@ -108,10 +110,6 @@ def _row(name: str, key: str, version: int | str, audio: Audio, down: np.ndarray
             "warnings": list(res.warnings)}
 
 
-def _job(args: tuple[Song, Path, bool]) -> dict:
-    return song_row(*args)
-
-
 # click tracks (rehearse's own click, what dancers record to and the tests play): their downbeat sounds a
 # higher tone and no chord changes, so the chords' cue reads them otherwise than songs; tempi apart from the
 # tests' clicks (100-120 bpm), noise as the tests add it (0.3 x the peak), another seed
@@ -121,26 +119,33 @@ CLICK_METERS = ("2/4", "3/4", "4/4", "6/8", "9/8", "12/8", "5/8", "7/8")
 CLICK_SECONDS = 30.0
 
 
-def click_row(args: tuple[str, float, float, bool]) -> dict:
-    """One click track's row (as :func:`song_row`): ``meter`` at ``bpm`` quarters per minute, 30 s, with noise
-    at ``noise`` x the peak, ``splice``d or not."""
+def click_song(meter: str, bpm: float, noise: float) -> tuple[Audio, np.ndarray, np.ndarray, str]:
+    """rehearse's click of ``meter`` at ``bpm`` quarters per minute, CLICK_SECONDS long, with white noise at
+    ``noise`` x the peak: the recording, its true beats and downbeats (s) and its name."""
     from rehearse.music.click import click_audio, click_track
     from rehearse.music.timeline import TempoMap
 
-    meter, bpm, noise, splice = args
     num, den = map(int, meter.split("/"))
     measure_s = num * (4.0 / den) * 60.0 / bpm
     tm = TempoMap.constant(bpm, (num, den), int(np.ceil(CLICK_SECONDS / measure_s)) + 1)
     y = click_audio(click_track(tm), 22050).astype(np.float64)
     rng = np.random.default_rng(int(bpm * 10) + num * 7 + den)
     y = y + noise * float(np.max(np.abs(y))) * rng.standard_normal(len(y))
-    name = f"click_{meter.replace('/', '-')}_{bpm:g}_{noise:g}" + ("_spliced" if splice else "")
+    name = f"click_{meter.replace('/', '-')}_{bpm:g}_{noise:g}"
     g = tm.grid()
     keep = g.seconds < CLICK_SECONDS
     pulse, down = g.seconds[keep & (g.level <= 1)], g.seconds[keep & (g.level == 0)]
-    audio = Audio(np.clip(y, -1, 1).astype(np.float32), 22050, name)
+    return Audio(np.clip(y, -1, 1).astype(np.float32), 22050, name), pulse, down, name
+
+
+def click_row(args: tuple[str, float, float, bool]) -> dict:
+    """One click track's row (as :func:`song_row`): ``meter`` at ``bpm`` quarters per minute, 30 s, with noise
+    at ``noise`` x the peak, ``splice``d or not."""
+    meter, bpm, noise, splice = args
+    audio, pulse, down, name = click_song(meter, bpm, noise)
     if splice:
         audio, down = spliced(audio, pulse, down)
+        name += "_spliced"
     return _row(name, name, _version(splice), audio, down, meter, 0.0)
 
 
@@ -148,27 +153,10 @@ def load_rows(songs: list[Song], folder: Path, jobs: int, cached: bool = True, s
     """Every song's row, from ``folder``/downbeat_rows where its key and ROWS_VERSION match (``cached``), else
     analysed.  (What a row holds besides the evidence and the labels, the installed model's confidence and
     warnings, is stale once the model is refitted: scoring analyses afresh.)"""
-    cache = folder / "downbeat_rows"
-    cache.mkdir(parents=True, exist_ok=True)
-    rows: dict[str, dict] = {}
-    todo = []
-    tag = "_spliced" if splice else ""
-    for s in songs:
-        p = cache / f"{s.name}{tag}.json"
-        if cached and p.is_file():
-            row = json.loads(p.read_text())
-            if row.get("key") == s.key and row.get("version") == _version(splice):
-                rows[s.name] = row
-                continue
-        todo.append(s)
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max(1, jobs)) as pool:
-        for i, (s, row) in enumerate(zip(todo, pool.map(_job, [(s, folder, splice) for s in todo], chunksize=4))):
-            (cache / f"{s.name}{tag}.json").write_text(json.dumps(row))
-            rows[s.name] = row
-            if (i + 1) % 40 == 0:
-                print(f"    {i + 1}/{len(todo)} analysed ({time.perf_counter() - t0:.0f} s)", flush=True)
-    print(f"  {folder}: {len(todo)} songs analysed, {len(songs) - len(todo)} cached", flush=True)
+    rows, took = cached_rows(songs, folder / "downbeat_rows", _version(splice),
+                             functools.partial(song_row, folder=folder, splice=splice), jobs, cached,
+                             "_spliced" if splice else "")
+    print(f"  {took}", flush=True)
     return [rows[s.name] for s in songs if "error" not in rows[s.name]]
 
 

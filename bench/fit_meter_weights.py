@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import functools
 import json
 import os
 import sys
-import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -42,6 +41,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.meter_corpus import METER_SHAPES, TRAIN_SEED, Song, render, train_corpus, truth_of  # noqa: E402
+from bench.song_rows import cached_rows  # noqa: E402
 from rehearse.music import beats  # noqa: E402
 from rehearse.music.audio import Audio  # noqa: E402
 
@@ -151,31 +151,14 @@ def true_index(cands: list[dict], meter: str, eighth_bpm: float) -> int | None:
 
 def _row_job(song: Song, folder: Path) -> dict:
     mid, wav = render(song, folder)
-    row = candidate_rows(song, mid, wav)
-    (folder / "rows").mkdir(exist_ok=True)
-    (folder / "rows" / f"{song.name}.json").write_text(json.dumps(row))
-    return row
+    return candidate_rows(song, mid, wav)
 
 
 def load_rows(songs: list[Song], folder: Path, jobs: int) -> tuple[list[dict], str]:
-    """Every song's rows, from the cache where its key and ROWS_VERSION match, else analysed (``jobs`` at once)."""
-    rows: dict[str, dict] = {}
-    todo = []
-    for s in songs:
-        p = folder / "rows" / f"{s.name}.json"
-        if p.is_file():
-            row = json.loads(p.read_text())
-            if row.get("key") == s.key and row.get("version") == ROWS_VERSION:
-                rows[s.name] = row
-                continue
-        todo.append(s)
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max(1, jobs)) as pool:
-        for s, row in zip(todo, pool.map(_row_job, todo, [folder] * len(todo))):
-            rows[s.name] = row
-    took = time.perf_counter() - t0
-    return [rows[s.name] for s in songs], f"{len(todo)} songs analysed in {took:.0f} s ({jobs} at once), " \
-                                           f"{len(songs) - len(todo)} rows cached"
+    """Every song's rows, from ``folder``/rows where its key and ROWS_VERSION match, else analysed (``jobs`` at
+    once)."""
+    rows, took = cached_rows(songs, folder / "rows", ROWS_VERSION, functools.partial(_row_job, folder=folder), jobs)
+    return [rows[s.name] for s in songs], took
 
 
 def reading_of(c: dict) -> beats.Reading:

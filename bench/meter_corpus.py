@@ -108,6 +108,10 @@ def corpus(seconds: float = 30.0) -> list[Song]:
 
 SIXTEENTH_BANDS = ("drums", "pop")
 TRAIN16_SEEDS = (13131, 14141)  # training sets whose drums and pop songs have sixteenth hi-hats (seventh round)
+# sets of the training kind that no model is fitted on but the song's confidence (bench/fit_reading_confidence.py,
+# tenth round): the meter and downbeat models have never seen them, so the analysis reads them as it reads a new song
+CALIBRATION_SEEDS = (15151, 16161, 17171, 18181)
+CALIBRATION16_SEEDS = (19191, 20201)
 FRESH_SEED = 2612  # the fresh held-out set's seed (issue 21, third round): songs nobody has run before
 FRESH_SEED_6 = 2727  # a second fresh set (sixth round), after 2612 had been looked at in three rounds
 
@@ -130,13 +134,13 @@ TRAIN_PER_METER = 20
 def train_corpus(seed: int = TRAIN_SEED, per_meter: int = TRAIN_PER_METER, seconds: float = 30.0) -> list[Song]:
     """``8 x per_meter`` songs from the same generator and mix, new seeds, all in the split ``"train"``.
 
-    The seeds of TRAIN16_SEEDS give the drums and pop songs sixteenth hi-hats (names ``train16_...``).
+    The seeds of TRAIN16_SEEDS and CALIBRATION16_SEEDS give the drums and pop songs sixteenth hi-hats (names ``train16_...``).
 
     The weights of rehearse/music/beats.py are fitted on these (bench/fit_meter_weights.py); no figure
     is reported on them.  Song seeds are 100 000 + 1000 x ``seed`` + 1000 x meter index + j, apart from
     the other sets' (their seeds 2121 and 2612 give bases 2 221 000 and 2 712 000, and j < 1000).
     """
-    sixteenths = seed in TRAIN16_SEEDS
+    sixteenths = seed in TRAIN16_SEEDS or seed in CALIBRATION16_SEEDS
     return [Song(**{**asdict(s), "split": "train", "sixteenths": sixteenths and s.band in SIXTEENTH_BANDS})
             for s in _songs(seconds, seed, "train16_" if sixteenths else "train_", 100_000 + 1000 * seed, per_meter)]
 
