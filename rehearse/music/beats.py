@@ -39,14 +39,18 @@ The pipeline, and who does what:
    Since issue 21 the metrical level and the meter are read together (``metrical_readings``): the
    tracked pulse may be the eighth or a beat holding 2 or 3 eighths, and every (level, meter) reading
    is scored from the accents, the repetition, the measure-length-first choice above, onsets and new
-   pitches where the level puts tatums, and per-meter dance-tempo priors; a softmax gives the song's confidence and
-   runner-up (``SongReading``), and below LOW_CONFIDENCE a warning names the ``timeline fix`` command.
+   pitches where the level puts tatums, and per-meter dance-tempo priors; a softmax shares the probability
+   among the readings, best first.
    A measure of two alike halves (4/4 or 2/4, 12/8 or 6/8) is told by ``halves_contrast``: how steadily
    its downbeat stands out from its middle (the bass played harder, the chords' change, the accent).
-   The confidence also takes off what the softmax cannot see (``reading_doubt``): a contrast that does
-   not speak for the chosen one of the pair (a 4/4 whose halves sound alike is a coin flip with 2/4, which
-   is then named next), eighths put in that were never tracked, the other subdivision's onsets, a
-   jumping tracker.
+   The song's confidence (``SongReading``) is the probability that its reading is right, meter and tempo
+   level (issue 21, tenth round: ``reading_confidence``, boosted trees fitted by
+   bench/fit_reading_confidence.py on calibration songs no other model was fitted on).  It is read from how
+   the softmax shares the probability and from what the softmax cannot see: the single cues' agreement, a halves contrast that
+   does not speak for the chosen one of its pair (``pair_doubt``: a 4/4 whose halves sound alike is a coin
+   flip with 2/4, which is then named next), eighths put in that were never tracked, a jumping tracker, the
+   tempo against the meter's dance tempi, and how sure the measures' downbeats are.  Below LOW_CONFIDENCE a
+   warning names the ``timeline fix`` command.
    Which reading wins is learned, not set by hand (issue 21, fifth round): boosted decision trees on
    each reading's evidence (``reading_features``) give it a raw score, the log-odds that it is the
    song's true reading, and a softmax over the song's readings at a fitted temperature gives their
@@ -90,7 +94,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import numba_cache
+from . import numba_cache, reading_confidence
 from .audio import ANALYSIS_SR, Audio, AudioError, load_audio
 from .downbeat_confidence import FEATURES as DOWNBEAT_FEATURES
 from .downbeat_confidence import downbeat_probability, measure_evidence, unsure_stretches
@@ -149,15 +153,20 @@ MEASURE_LOW_CONFIDENCE = 0.5  # a measure below this is shown as unsure (timelin
 # confidence is the probability that its downbeat is right (downbeat_confidence), so below it likelier wrong
 
 
+def sureness(confidence: float) -> str:
+    """A confidence as printed: two decimals, three where two would round it up to LOW_CONFIDENCE or over while
+    it is under (0.987 is not shown as 0.99 beside a warning under 0.99)."""
+    text = f"{confidence:.2f}"
+    return f"{confidence:.3f}" if confidence < LOW_CONFIDENCE <= float(text) else text
+
+
 @dataclass(frozen=True)
 class SongReading:
     """The song's metrical reading as a person acts on it: what was found, how sure, what came next.
 
-    ``confidence`` is the reading's share of the probability over every (level, meter)
-    reading (see ``metrical_readings``) times 0.4 + 0.2 per single cue that reads the same
-    (``cue_agreement``: 1.0 when accents, repetition and measure length all agree; where the fitted
-    file keeps it) times the doubts the file keeps (``reading_doubt``); ``grid`` is the mean measure
-    confidence.
+    ``confidence`` is the probability that the reading is right, its meter and its tempo level
+    (``reading_confidence``); the runner-up's is its share of the rest (never above the reading's);
+    ``grid`` is the mean measure confidence.
     """
 
     text: str  # "3/4 at 95 bpm"
@@ -174,20 +183,22 @@ class SongReading:
     def line(self) -> str:
         """``"3/4 at 95 bpm, 0.81; next: 9/8 at 95 dotted quarters per minute, 0.12; grid 0.74"``."""
         nxt = f"; next: {self.runner_up_text}, {self.runner_up_confidence:.2f}" if self.runner_up_text else ""
-        return f"{self.text}, {self.confidence:.2f}{nxt}; grid {self.grid:.2f}"
+        return f"{self.text}, {sureness(self.confidence)}{nxt}; grid {self.grid:.2f}"
 
     def warning(self, song: str = "SONG") -> str | None:
         """The low-confidence warning naming the fix command, or None when the reading is sure enough."""
         if not self.low:
             return None
         song = shlex.quote(song)  # a path with spaces still runs as printed
-        return (f"unsure of the meter and tempo ({self.confidence:.2f} < {LOW_CONFIDENCE:g}): {self.text}, or "
+        wrong = max(1, round(100 * (1.0 - self.confidence)))
+        return (f"unsure of the meter and tempo ({sureness(self.confidence)} < {LOW_CONFIDENCE:g}: about {wrong} % "
+                f"of readings this sure are wrong): {self.text}, or "
                 f"{self.runner_up_text or 'something else'}? Listen, then pin it: "
                 f"{self.fix.replace('SONG', song)} (or `rehearse timeline fix {song} --tap`)")
 
     def to_json(self) -> dict:
         return {"text": self.text, "meter": self.meter, "bpm": round(self.bpm, 2),
-                "confidence": round(self.confidence, 3), "grid_confidence": round(self.grid, 3),
+                "confidence": self.confidence, "grid_confidence": round(self.grid, 3),
                 "runner_up": {"text": self.runner_up_text, "confidence": round(self.runner_up_confidence, 3)},
                 "low_confidence": self.low, "threshold": LOW_CONFIDENCE, "fix": self.fix, "pinned": self.pinned,
                 "grid_low": self.grid < GRID_LOW, "grid_threshold": GRID_LOW}
@@ -235,7 +246,7 @@ class BeatAnalysis:
     pinned: bool = False  # a person gave the meter or the tempo
     agreement: int = 3  # how many single cues read the same (cue_agreement)
     tracking_jitter: float = 0.0  # the tracked pulse's mean interval jump against its neighbours (tracking_jitter)
-    all_readings: list = field(default_factory=list, repr=False)  # every Reading, for reading_doubt
+    all_readings: list = field(default_factory=list, repr=False)  # every Reading: the doubts, the runner-ups' shares
     # per measure, what measure_confidence is read from (downbeat_confidence.FEATURES; what its fit learns from)
     measure_evidence: np.ndarray = field(default_factory=lambda: np.zeros((0, len(DOWNBEAT_FEATURES))), repr=False)
 
@@ -245,27 +256,48 @@ class BeatAnalysis:
         if not self.readings:
             return None
         best = self.readings[0]
-        nxt = self.readings[1] if len(self.readings) > 1 else None
         grid = float(np.mean(self.measure_confidence)) if len(self.measure_confidence) else 0.0
-        conf = 1.0 if self.pinned else (best.probability * agreement_factor(self.agreement)
-                                          * reading_doubt(best, self.tracking_jitter, self.all_readings))
-        # the runner-up in the same units: its probability with the same doubts (they are the song's)
-        scale = conf / best.probability if best.probability > 0 else 0.0
-        nxt_conf = min(1.0, nxt.probability * scale) if nxt else 0.0
-        pf = pair_doubt(best) if "pair" in reading_model().doubts else 1.0
-        partner = pair_partner(best, self.all_readings or self.readings)
+        conf = 1.0 if self.pinned else reading_confidence.reading_probability(self.reading_evidence(),
+                                                                              reading_confidence_model())
+        every = self.all_readings or self.readings
+        others = [r for r in every if r is not best]
+        weight = [r.probability for r in others]
+        pf = pair_doubt(best)
+        partner = pair_partner(best, every)
         if pf < 1.0 and partner is not None and not self.pinned:
-            # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): what the doubt took off is the partner's
-            # (the softmax gave it next to nothing: the rest of the evidence is the same for both); it is named
-            # next when that makes it likelier than the softmax's runner-up (a 3/4 read as 12/8 keeps its 3/4)
-            partner_conf = max(partner.probability * scale, conf / pf * (1.0 - pf))
-            if partner is nxt or partner_conf > nxt_conf:
-                nxt, nxt_conf = partner, partner_conf
+            # halves that do not tell 4/4 from 2/4 (or 12/8 from 6/8): the softmax gives the partner next to nothing
+            # (the rest of the evidence is the same for both), so it gets at least what the halves doubt takes off
+            # the best reading (a 3/4 read as 12/8 keeps its 3/4 next when that is likelier)
+            i = others.index(partner)
+            weight[i] = max(weight[i], best.probability * (1.0 - pf) / pf)
+        rest = reading_confidence.shared_rest(conf, np.array(weight))
+        j = int(np.argmax(rest)) if len(rest) else -1
+        # never likelier than the reading itself (the rest is of the evidence against it, not all for the runner-up)
+        nxt, nxt_conf = (others[j], min(float(rest[j]), conf)) if j >= 0 else (None, 0.0)
         alt = nxt or best
         fix = (f"rehearse timeline fix SONG --meter {alt.meter.split()[0]} --bpm {alt.bpm:.4g} "
                f"--downbeat {alt.downbeat_s:.3f}")
         return SongReading(best.text(), self.meter, best.bpm, conf, grid, nxt.text() if nxt else "",
                            nxt_conf, conf < LOW_CONFIDENCE, fix, self.pinned)
+
+    def reading_evidence(self) -> np.ndarray:
+        """The evidence the song's confidence is read from (reading_confidence.FEATURES; what its fit learns
+        from); empty without readings."""
+        if not self.readings:
+            return np.zeros(0)
+        best = self.readings[0]
+        every = self.all_readings or self.readings
+        partner = pair_partner(best, every)
+        factors = doubt_factors(best, self.tracking_jitter, self.all_readings)
+        parts = reading_features(best)
+        return reading_confidence.reading_evidence(
+            np.array([r.probability for r in self.readings]), np.array([r.score for r in self.readings]),
+            partner.probability if partner is not None else 0.0, self.agreement, factors["pair"],
+            factors["subdivision"], best.level, METERS[best.meter][2] == 8,
+            best.meter in HALVES or best.meter in HALVES.values(), self.tracking_jitter,
+            reading_confidence.tactus_offset(best.tactus_bpm, TACTUS_CENTRE[best.meter] * TACTUS_SCALE),
+            self.pulse_clarity, {k: parts[k] for k in reading_confidence.PARTS}, self.measure_confidence,
+            MEASURE_LOW_CONFIDENCE)
 
     def to_json(self) -> dict:
         """``TempoMap.to_json()`` plus per-measure confidence and an ``analysis`` block."""
@@ -905,12 +937,21 @@ W_HALVES = 0.35  # halves_contrast - HALVES_BIAS, on the longer reading of HALVE
 HALVES_BIAS = 1.6
 LEVEL_BIAS = {1: 0.0, 2: -0.75, 3: -0.5}  # a level puts tatums the tracker did not find: it must earn them
 HAND_TEMPERATURE = 0.2  # score units per e-fold of probability
-LOW_CONFIDENCE = 0.75  # below this the reading is flagged and the `timeline fix` command is named
+# below this the reading is flagged and the `timeline fix` command is named.  The confidence is the probability that
+# the reading is right (reading_confidence), so this warns unless 99 readings in 100 as sure are right: a wrong meter
+# shifts every count of the show, and listening to check costs a minute.  On the calibration songs' cross-validation
+# (bench/fit_reading_confidence.py: 958 songs, 74 wrong meters, 872 right readings) 0.95 warns 69 wrong meters and
+# 138 right readings, 0.97 69 and 183, 0.99 73 and 335, 0.995 74 and 499; the confidence before (a product of
+# doubts) under its 0.75 warned 73 and 481
+LOW_CONFIDENCE = 0.99
 # below this mean measure confidence (the share of downbeats likely right) the measures themselves are flagged
 # (the reading may be right and its bar lines off: a 7/8 tracked in pairs of eighths, a rubato the tracker lost).
 # With the downbeat model's probabilities, on 1,914 training songs (cross-validated): 0.5-0.8 flag none of the
 # songs with right downbeats; 0.7 flags most of those with over a quarter wrong that the stretches do not
 GRID_LOW = 0.7
+# a reading under this is likelier wrong than right: its measures are not pinned one stretch at a time (a stretch
+# pinned in the middle of a song in the wrong meter fixes nothing), the whole song is warned of instead
+READING_DOUBTFUL = 0.5
 UNSURE_STRETCH = 2  # measures in a row under MEASURE_LOW_CONFIDENCE that are warned of on their own
 MAX_STRETCH_WARNINGS = 3
 # the evidence of a reading that is weighted (reading_features): its parts, the halves term, and one-hots
@@ -1014,24 +1055,44 @@ def reading_model() -> ReadingModel:
 DOWNBEAT_MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "downbeat_confidence.json"
 
 
-def load_downbeat_model(path: Path = DOWNBEAT_MODEL_FILE) -> TreeEnsemble:
-    """The fitted per-measure downbeat model (rehearse/data/downbeat_confidence.json: boosted trees on
-    downbeat_confidence.FEATURES), checked; :class:`ReadingWeightsError` naming the file when it is missing, not
-    JSON, or not that model."""
-    data, hint = _fitted_json(path, "downbeat model is", "bench/fit_downbeat_confidence.py")
+def _tree_model(path: Path, kind: str, script: str, features: tuple[str, ...]) -> TreeEnsemble:
+    """A fitted file of boosted trees on ``features`` (``kind``: "downbeat model"), checked; one
+    :class:`ReadingWeightsError` line naming the file and ``script`` when it is missing, not JSON, or not that model."""
+    data, hint = _fitted_json(path, f"{kind} is", script)
     try:
         ensemble = ensemble_from_dict(data)
     except TreeModelError as err:
-        raise ReadingWeightsError(f"{path}: not a downbeat model ({err}); {hint}") from None
-    if ensemble.features != DOWNBEAT_FEATURES:
-        raise ReadingWeightsError(f"{path}: 'features' must be {', '.join(DOWNBEAT_FEATURES)} in that order; {hint}")
+        raise ReadingWeightsError(f"{path}: not a {kind} ({err}); {hint}") from None
+    if ensemble.features != features:
+        raise ReadingWeightsError(f"{path}: 'features' must be {', '.join(features)} in that order; {hint}")
     return ensemble
+
+
+def load_downbeat_model(path: Path = DOWNBEAT_MODEL_FILE) -> TreeEnsemble:
+    """The fitted per-measure downbeat model (rehearse/data/downbeat_confidence.json: boosted trees on
+    downbeat_confidence.FEATURES), checked (:func:`_tree_model`)."""
+    return _tree_model(path, "downbeat model", "bench/fit_downbeat_confidence.py", DOWNBEAT_FEATURES)
 
 
 @functools.lru_cache(maxsize=1)
 def downbeat_model() -> TreeEnsemble:
     """The installed downbeat model (:data:`DOWNBEAT_MODEL_FILE`), read once, at the first analysis."""
     return load_downbeat_model(DOWNBEAT_MODEL_FILE)
+
+
+READING_CONFIDENCE_FILE = Path(__file__).resolve().parents[1] / "data" / "reading_confidence.json"
+
+
+def load_reading_confidence_model(path: Path = READING_CONFIDENCE_FILE) -> TreeEnsemble:
+    """The fitted song-confidence model (rehearse/data/reading_confidence.json: boosted trees on
+    reading_confidence.FEATURES), checked (:func:`_tree_model`)."""
+    return _tree_model(path, "confidence model", "bench/fit_reading_confidence.py", reading_confidence.FEATURES)
+
+
+@functools.lru_cache(maxsize=1)
+def reading_confidence_model() -> TreeEnsemble:
+    """The installed song-confidence model (:data:`READING_CONFIDENCE_FILE`), read once, at the first analysis."""
+    return load_reading_confidence_model(READING_CONFIDENCE_FILE)
 
 
 @functools.lru_cache(maxsize=1)
@@ -1301,7 +1362,10 @@ def doubt_factors(best: Reading, jitter: float, readings: list[Reading] | None =
 
 def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None,
                   kept: tuple[str, ...] | None = None) -> float:
-    """Factor (0..1] on the best reading's confidence: the product of the doubts ``kept`` (the fitted ones unless given)."""
+    """Factor (0..1] on the best reading's softmax share: the product of the doubts ``kept`` (the fitted ones unless
+    given).  Until the tenth round the song's confidence was that share times this and :func:`agreement_factor`;
+    bench/fit_meter_weights.py still scores the linear baseline so, and the confidence now reads the doubts one by
+    one as evidence (``reading_evidence``)."""
     factors = doubt_factors(best, jitter, readings)
     return float(np.prod([factors[k] for k in (reading_model().doubts if kept is None else kept)]))
 
@@ -1726,7 +1790,8 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         if note is not None:  # always, for a low reading
             warnings.append(note)
     if reading is not None and downbeat_s is None:
-        warnings.extend(grid_warnings(conf, reading.grid, name, audio.source or "SONG", reading.low))
+        warnings.extend(grid_warnings(conf, reading.grid, name, audio.source or "SONG",
+                                      reading.confidence < READING_DOUBTFUL))
     return res
 
 
@@ -1734,7 +1799,8 @@ def grid_warnings(conf: np.ndarray, grid: float, meter: str, source: str, readin
     """The warnings about where the measures fall: one per stretch of UNSURE_STRETCH measures or more under
     MEASURE_LOW_CONFIDENCE after a sure start (up to MAX_STRETCH_WARNINGS of them), else the whole song's when
     its mean confidence is under GRID_LOW or it has such stretches anyway (always when the reading itself is
-    ``reading_low``: measures pinned from the middle of a song in a doubtful meter fix nothing)."""
+    ``reading_low``, likelier wrong than right: measures pinned from the middle of a song in a wrong meter fix
+    nothing)."""
     song = shlex.quote(source)
     stretches = unsure_stretches(conf, MEASURE_LOW_CONFIDENCE, UNSURE_STRETCH)
     if stretches and stretches[0][0] > 1 and len(stretches) <= MAX_STRETCH_WARNINGS and not reading_low:

@@ -124,8 +124,9 @@ def test_timeline_json_carries_the_reading_its_runner_up_and_unsure_measures(gro
     _, wav = grooves["waltz 95"]
     song = tmp_path / "waltz.wav"
     song.write_bytes(wav.read_bytes())
-    assert main(["timeline", str(song), "--json"]) == 0
+    rc = main(["timeline", str(song), "--json"])
     data = json.loads(capsys.readouterr().out)
+    assert rc == (3 if data["analysis"]["warnings"] else 0)  # the exit status says what the warnings say
     reading = data["analysis"]["reading"]
     assert reading["meter"] == data["analysis"]["meter"]
     assert reading["threshold"] == LOW_CONFIDENCE and reading["low_confidence"] == (reading["confidence"] < LOW_CONFIDENCE)
