@@ -117,7 +117,9 @@ def main() -> None:
             rows.append((group, name, truth, res.meter, right, f70(pulse, ours), f70(down, res.downbeats_s), lib, ess, tat,
                          *ess_ours, terr))
             print(f"{name[:44]:44} {res.meter + ('' if right else ' x'):>10} {rows[-1][5]:>10.2f} {rows[-1][6]:>6.2f} "
-                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  tempo err {100 * terr:.1f} %  truth {truth}  | "
+                  f"{lib:>8.2f} {ess:>8.2f}  eighths F {tat:.2f}  tempo err {100 * terr:.1f} %  truth {truth}  "
+                  f"sure {res.reading.confidence if res.reading else 0.0:.3f}"
+                  f"{' (warned)' if res.reading is None or res.reading.low else ''}  | "
                   f"our pipeline on essentia: "
                   f"beat {ess_ours[0]:.2f} down {ess_ours[1]:.2f} meter {'ok' if ess_ours[2] else 'x'}")
     for group in ("set", "extra"):
