@@ -13,8 +13,9 @@ seeds apart from the tuning, held-out and fresh sets'), rendered and analysed he
 (``--cache`` for the first seed, ``--cache``-train-SEED for the others).  The real-file tests' recordings
 (fit_meter_weights.anchor_rows) join every training fold as ANCHOR_WEIGHT songs each, as in the fourth
 round: the tests that read them are not an independent check of the model.  Nothing here looks at the
-tuning, held-out or fresh sets.  The confidence's factors (doubts, cue agreement) are chosen on the
-cross-validated probabilities as fit_meter_weights.py chooses them; the cues stay the linear weights'.
+tuning, held-out or fresh sets.  The single cues of the song's confidence stay the linear weights' (the
+confidence itself is bench/fit_reading_confidence.py's; until its tenth round this fit also chose the factors
+that confidence was made of).
 
 Run: nice -n 5 .venv/bin/python bench/fit_meter_model.py [--cache DIR] [--jobs 2] [--seeds N ...] [--write]
 """
@@ -144,9 +145,6 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  CV calibration: {fmw.calibration(outs)}")
     for meter in METER_SHAPES:
         print(f"  CV {meter:>5}: {fmw.figures([o for o, r in zip(outs, rows) if r['truth'] == meter])}")
-    doubts, agreement, log = fmw.choose_factors(rows, probs, outs)
-    for line in log:
-        print(f"  confidence, CV: {line}")
     clf = train(d, np.arange(len(rows)), anchors, args.anchor_weight)
     model = export(clf, names)
     x, _, _ = matrix(d, range(len(rows)))
@@ -169,8 +167,7 @@ def main(argv: list[str] | None = None) -> None:
                                  "songs": len(rows) + len(empty), "anchors": len(arows),
                                  "anchor_weight": args.anchor_weight, "params": PARAMS},
                 "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-                "cv_meter_right": f"{cv_ok}/{len(outs)}", "temperature": round(temp, 4),
-                "confidence": {"doubts": list(doubts), "agreement": agreement}} | trees.ensemble_to_dict(model)
+                "cv_meter_right": f"{cv_ok}/{len(outs)}", "temperature": round(temp, 4)} | trees.ensemble_to_dict(model)
         args.out.write_text(json.dumps(data, separators=(",", ":")) + "\n")
         print(f"wrote {args.out} ({args.out.stat().st_size / 1e6:.1f} MB)")
 

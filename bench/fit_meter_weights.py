@@ -326,10 +326,43 @@ def calibration(outs: list[Outcome]) -> str:
 
 
 # -- the confidence: which factors the cross-validation keeps -----------------------------------
+#
+# Until the tenth round of issue 21 the song's confidence was the best reading's softmax share times these factors
+# (chosen here and by bench/fit_meter_model.py), warned under BASELINE_LOW_CONFIDENCE; since then the analysis
+# fits a probability instead (bench/fit_reading_confidence.py), and this is the baseline the bench compares with.
+
+BASELINE_LOW_CONFIDENCE = 0.75
+DOUBT_NAMES = ("subdivision", "pair", "inserted", "jitter")
+INSERTED_LEVEL_DOUBT = 0.85  # eighths put between tracked beats (the tracker never heard them)
+# a tracked pulse that jumps: JITTER_OK of its period on average is rubato; each JITTER_SPAN more takes the
+# confidence down to JITTER_FLOOR
+JITTER_OK = 0.04
+JITTER_SPAN = 0.06
+JITTER_FLOOR = 0.3
+
+
+def doubt_factors(best: beats.Reading, jitter: float, readings: list[beats.Reading] | None = None) -> dict[str, float]:
+    """Each of DOUBT_NAMES as a factor (0..1] on the best reading's softmax share."""
+    return {"subdivision": beats.subdivision_doubt(best, readings), "pair": beats.pair_doubt(best),
+            "inserted": INSERTED_LEVEL_DOUBT if best.level > 1 else 1.0,
+            "jitter": float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR,
+                                    1.0))}
+
+
+def reading_doubt(best: beats.Reading, jitter: float, readings: list[beats.Reading] | None,
+                  kept: tuple[str, ...]) -> float:
+    """The product of the doubts ``kept``."""
+    factors = doubt_factors(best, jitter, readings)
+    return float(np.prod([factors[k] for k in kept]))
+
+
+def agreement_factor(agreement: int, used: bool) -> float:
+    """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it."""
+    return 0.4 + 0.2 * agreement if used else 1.0
 
 
 def confidence(row: dict, p: np.ndarray, w: dict[str, float], doubts: tuple[str, ...], agreement: bool) -> float:
-    """The song's confidence as SongReading computes it, with the given factors."""
+    """The song's confidence as SongReading computed it before the tenth round, with the given factors."""
     readings = [reading_of(c) for c in row["candidates"]]
     for r, q in zip(readings, p):
         r.probability = float(q)
@@ -338,8 +371,7 @@ def confidence(row: dict, p: np.ndarray, w: dict[str, float], doubts: tuple[str,
         r.score = beats._weighted(r, {}, w)
     best = order[0]
     agree = beats.cue_agreement(order, w)
-    return best.probability * beats.agreement_factor(agree, agreement) * beats.reading_doubt(
-        best, row["jitter"], order, doubts)
+    return best.probability * agreement_factor(agree, agreement) * reading_doubt(best, row["jitter"], order, doubts)
 
 
 def warned(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome], doubts: tuple[str, ...],
@@ -351,7 +383,7 @@ def warned(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome], 
     for i, o in enumerate(outs):
         w = beats.fitted().weights if weights is None else weights[i]
         conf = confidence(rows[i], probs[i], w, doubts, agreement)
-        low = conf < beats.LOW_CONFIDENCE
+        low = conf < BASELINE_LOW_CONFIDENCE
         if o.meter_ok:
             rn += 1
             rw += low
@@ -364,7 +396,7 @@ def warned(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome], 
 def choose_factors(rows: list[dict], probs: dict[int, np.ndarray], outs: list[Outcome],
                    weights: dict[int, dict[str, float]] | None = None) -> tuple[tuple[str, ...], bool, list[str]]:
     """Drop each factor (greedily) while that warns no fewer wrong meters and no more right ones."""
-    doubts, agreement = tuple(beats.DOUBT_NAMES), True
+    doubts, agreement = DOUBT_NAMES, True
     log = []
     base = warned(rows, probs, outs, doubts, agreement, weights)
     log.append(f"all factors: wrong meters warned {base[0]}/{base[1]}, right ones warned {base[2]}/{base[3]}")

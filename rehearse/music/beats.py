@@ -288,12 +288,11 @@ class BeatAnalysis:
         best = self.readings[0]
         every = self.all_readings or self.readings
         partner = pair_partner(best, every)
-        factors = doubt_factors(best, self.tracking_jitter, self.all_readings)
         parts = reading_features(best)
         return reading_confidence.reading_evidence(
             np.array([r.probability for r in self.readings]), np.array([r.score for r in self.readings]),
-            partner.probability if partner is not None else 0.0, self.agreement, factors["pair"],
-            factors["subdivision"], best.level, METERS[best.meter][2] == 8,
+            partner.probability if partner is not None else 0.0, self.agreement, pair_doubt(best),
+            subdivision_doubt(best, self.all_readings), best.level, METERS[best.meter][2] == 8,
             best.meter in HALVES or best.meter in HALVES.values(), self.tracking_jitter,
             reading_confidence.tactus_offset(best.tactus_bpm, TACTUS_CENTRE[best.meter] * TACTUS_SCALE),
             self.pulse_clarity, {k: parts[k] for k in reading_confidence.PARTS}, self.measure_confidence,
@@ -969,9 +968,6 @@ class ReadingWeightsError(BeatError):
     """The reading weights file is missing or broken (an installation fault, not the song's): one error line."""
 
 
-DOUBT_NAMES = ("subdivision", "pair", "inserted", "jitter")  # doubt_factors, what the file may keep
-
-
 @dataclass(frozen=True)
 class ReadingWeights:
     """What bench/fit_meter_weights.py fitted and the analysis still uses: the linear feature weights (score
@@ -1016,13 +1012,12 @@ MODEL_FILE = Path(__file__).resolve().parents[1] / "data" / "meter_model.json"
 @dataclass(frozen=True)
 class ReadingModel:
     """What bench/fit_meter_model.py fitted: boosted trees giving each reading a raw score (log-odds that it is
-    the song's true reading), the softmax temperature over a song's readings (raw-score units per e-fold), and
-    which confidence factors its cross-validation kept."""
+    the song's true reading) and the softmax temperature over a song's readings (raw-score units per e-fold).
+    (Files fitted before the tenth round also carry the factors of the song's confidence then, a 'confidence'
+    block: it is not read.)"""
 
     trees: TreeEnsemble
     temperature: float
-    doubts: tuple[str, ...]
-    agreement: bool
 
 
 def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
@@ -1037,13 +1032,7 @@ def load_reading_model(path: Path = MODEL_FILE) -> ReadingModel:
     temperature = d.get("temperature")
     if not finite_number(temperature) or temperature <= 0:
         raise ReadingWeightsError(f"{path}: 'temperature' must be a positive number; {hint}")
-    conf = d.get("confidence")
-    doubts = conf.get("doubts") if isinstance(conf, dict) else None
-    agreement = conf.get("agreement") if isinstance(conf, dict) else None
-    if not isinstance(doubts, list) or not set(doubts) <= set(DOUBT_NAMES) or not isinstance(agreement, bool):
-        raise ReadingWeightsError(f"{path}: 'confidence' must give 'doubts' (some of {', '.join(DOUBT_NAMES)}) "
-                                  f"and 'agreement' (true or false); {hint}")
-    return ReadingModel(ensemble, float(temperature), tuple(doubts), agreement)
+    return ReadingModel(ensemble, float(temperature))
 
 
 @functools.lru_cache(maxsize=1)
@@ -1324,17 +1313,11 @@ def _ranked(readings: list[Reading], temperature: float) -> list[Reading]:
     return readings
 
 
-# what the softmax over readings cannot see, taken off the song's confidence (chosen on the tuning half):
-# a measure of two halves whose downbeat barely stands out (HALVES_SURE contrast units either side of
-# HALVES_BIAS leave it half as sure), eighths put between tracked beats (the tracker never heard them),
-# and a tracked pulse that jumps (JITTER_OK of its period on average is rubato; each JITTER_SPAN more
-# takes the confidence down to JITTER_FLOOR)
+# two doubts the softmax over readings cannot see, evidence of the song's confidence (reading_confidence): a measure
+# of two halves whose downbeat barely stands out (HALVES_SURE contrast units either side of HALVES_BIAS leave it
+# half as sure), and eighths put between tracked beats that the other subdivision's onsets speak against
 HALVES_SURE = 1.5
-INSERTED_LEVEL_DOUBT = 0.85
 SUBDIVISION_DOUBT = 5.0  # per unit of subdivision_onsets by which the other inserted level (2 or 3) has more
-JITTER_OK = 0.04
-JITTER_SPAN = 0.06
-JITTER_FLOOR = 0.3
 
 
 def tracking_jitter(tatums: np.ndarray) -> float:
@@ -1348,26 +1331,14 @@ def tracking_jitter(tatums: np.ndarray) -> float:
     return float(np.mean(np.abs(dt / np.maximum(med, 1e-6) - 1.0)))
 
 
-def doubt_factors(best: Reading, jitter: float, readings: list[Reading] | None = None) -> dict[str, float]:
-    """Each doubt listed above HALVES_SURE as a factor (0..1] on the best reading's confidence, by name."""
-    f = {"subdivision": 1.0, "pair": pair_doubt(best), "inserted": INSERTED_LEVEL_DOUBT if best.level > 1 else 1.0,
-         "jitter": float(np.clip(1.0 - (jitter - JITTER_OK) / JITTER_SPAN * (1.0 - JITTER_FLOOR), JITTER_FLOOR, 1.0))}
-    if best.level > 1 and readings:
-        # two or three eighths put in each tracked beat: the other subdivision's onsets speak against it
-        other = max((r.parts.get("subdivision", 0.0) for r in readings
-                     if r.level in (2, 3) and r.level != best.level), default=0.0)
-        f["subdivision"] = 1.0 / (1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0)))
-    return f
-
-
-def reading_doubt(best: Reading, jitter: float, readings: list[Reading] | None = None,
-                  kept: tuple[str, ...] | None = None) -> float:
-    """Factor (0..1] on the best reading's softmax share: the product of the doubts ``kept`` (the fitted ones unless
-    given).  Until the tenth round the song's confidence was that share times this and :func:`agreement_factor`;
-    bench/fit_meter_weights.py still scores the linear baseline so, and the confidence now reads the doubts one by
-    one as evidence (``reading_evidence``)."""
-    factors = doubt_factors(best, jitter, readings)
-    return float(np.prod([factors[k] for k in (reading_model().doubts if kept is None else kept)]))
+def subdivision_doubt(best: Reading, readings: list[Reading] | None = None) -> float:
+    """Factor (0..1] on a reading that puts two or three eighths in each tracked beat: how much more the other
+    subdivision's onsets are heard (1.0 for a reading on the tracked pulse, or without the other readings)."""
+    if best.level <= 1 or not readings:
+        return 1.0
+    other = max((r.parts.get("subdivision", 0.0) for r in readings if r.level in (2, 3) and r.level != best.level),
+                default=0.0)
+    return 1.0 / (1.0 + SUBDIVISION_DOUBT * max(0.0, other - best.parts.get("subdivision", 0.0)))
 
 
 def pair_doubt(best: Reading) -> float:
@@ -1391,11 +1362,6 @@ def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
     """The other reading of ``best``'s HALVES pair at the same level (4/4 for 2/4, 6/8 for 12/8), if read."""
     other = HALVES.get(best.meter) or next((long for long, short in HALVES.items() if short == best.meter), None)
     return next((r for r in readings if r.meter == other and r.level == best.level), None)
-
-
-def agreement_factor(agreement: int, used: bool | None = None) -> float:
-    """0.4 + 0.2 per single cue that agrees (0..3 of them), or 1.0 where the fit dropped it (``used``: the fit's)."""
-    return 0.4 + 0.2 * agreement if (reading_model().agreement if used is None else used) else 1.0
 
 
 def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = None) -> int:

@@ -39,9 +39,8 @@ def reading_evidence(probabilities: np.ndarray, scores: np.ndarray, partner: flo
     ``probabilities``: the readings' softmax probabilities, best first; ``scores``: their raw scores (the meter
     model's log-odds that each is the true reading: low for all when none sounds like one, which the softmax
     hides); ``partner``: the probability of the other reading of the best one's halves pair (0 when none);
-    ``agreement``: single cues (0..3) reading the same; the doubts: the
-    factors (0..1] of ``beats.doubt_factors``; ``level``: tatums per tracked pulse; ``eighths``: the meter is
-    x/8; ``pair``: the meter is one of a halves pair; ``jitter``: ``beats.tracking_jitter``; ``tactus_offset``:
+    ``agreement``: single cues (0..3) reading the same; the doubts: the factors (0..1] of ``beats.pair_doubt``
+    and ``beats.subdivision_doubt``; ``level``: tatums per tracked pulse; ``eighths``: the meter is x/8; ``pair``: the meter is one of a halves pair; ``jitter``: ``beats.tracking_jitter``; ``tactus_offset``:
     |ln(tapped pulse / the meter's dance-tempo centre)|; ``pulse``: the onsets' periodicity at the tracked
     pulse; ``parts``: the best reading's PARTS (0 where missing); ``measure_confidence``: per measure, the probability
     that its downbeat is right; ``unsure_below``: the per-measure threshold the interface marks.

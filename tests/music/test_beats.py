@@ -18,15 +18,14 @@ from rehearse.cli import main
 from rehearse.music.audio import Audio, load_audio
 from rehearse.music.beats import (
     FPS,
-    JITTER_OK,
     SLIP_LOG_STEADY,
+    BeatAnalysis,
     BeatError,
     Reading,
     analyse_audio,
     analyse_file,
     candidate_readings,
     features,
-    reading_doubt,
     reading_levels,
     score_readings,
     slip_costs,
@@ -37,6 +36,7 @@ from rehearse.music.beats import (
 )
 from rehearse.music.click import click_audio, click_track, wav_bytes
 from rehearse.music.midifile import read_tempo_map
+from rehearse.music.reading_confidence import FEATURES as READING_FEATURES
 from rehearse.music.song import load_song_map, tempo_file_for
 from rehearse.music.tempofile import TempoFileError, tempo_file_text, tempo_map_from_toml
 from rehearse.music.timeline import TempoMap
@@ -265,17 +265,19 @@ def test_timeline_fix_from_a_measure_keeps_the_measures_before_it(tmp_path, caps
     assert "leaves measure 8 (from " in capsys.readouterr().err
 
 
-def test_a_tracker_that_jumps_between_pulses_makes_the_reading_unsure():
-    """Rubato moves the tracked period smoothly and keeps the confidence; a tracker hopping between two
-    pulses (string pads: the eighth, then 1.5 of it) is a reading nobody should trust unwarned."""
+def test_the_jitter_tells_a_tracker_that_jumps_between_pulses_from_rubato():
+    """Rubato moves the tracked period smoothly; a tracker hopping between two pulses (string pads: the eighth,
+    then 1.5 of it) jumps from beat to beat. The jitter tells them apart, and it is evidence of the song's
+    confidence (reading_confidence: the column the analysis reports is this figure)."""
     rng = np.random.default_rng(21)
     steady = np.arange(120) * 0.25
     rubato = np.cumsum(0.25 * (1.0 + 0.1 * np.sin(np.arange(120) / 6.0)))  # +-10 % over a few measures
     jumping = np.cumsum(rng.choice([0.25, 0.375], size=120))
-    reading = Reading("4/4", 1, 240.0, 0, 0.0, {"contrast": 5.0, "pair": 1.0, "subdivision": 0.0})
-    assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < JITTER_OK < tracking_jitter(jumping)
-    assert reading_doubt(reading, tracking_jitter(rubato)) == pytest.approx(1.0)
-    assert reading_doubt(reading, tracking_jitter(jumping)) < 0.6
+    assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < 0.04 < 0.08 < tracking_jitter(jumping)
+    res = BeatAnalysis(TempoMap.constant(120.0, (4, 4), 4), "4/4", jumping, jumping, jumping[::4], np.full(4, 0.9),
+                       {}, 0.5, 240.0, readings=[Reading("4/4", 1, 240.0, 0, 1.0, {}, 1.0)],
+                       tracking_jitter=tracking_jitter(jumping))
+    assert dict(zip(READING_FEATURES, res.reading_evidence()))["jitter"] == tracking_jitter(jumping)
 
 
 def string_pads(folder: Path, meter: str, eighths: float, seed: int) -> tuple[Path, float]:

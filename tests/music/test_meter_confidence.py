@@ -32,7 +32,7 @@ from rehearse.music.beats import (
     fitted,
     load_reading_model,
     load_reading_weights,
-    reading_doubt,
+    pair_doubt,
     reading_model,
     score_readings,
 )
@@ -158,15 +158,15 @@ def test_measures_that_are_right_are_not_called_unsure(tmp_path, capsys):
 
 def test_a_4_4_whose_halves_sound_alike_is_a_guess_and_a_2_4_with_the_same_halves_is_not():
     """2/4 against 4/4 on grooves without accents: the evidence cannot decide, 4/4 is kept as the common meter,
-    and the reading must come out unsure (it used to be sure whenever the contrast was far from the bias,
-    on either side: 2/4 songs read as 4/4 at 0.8, unwarned)."""
+    and its halves doubt (evidence of the song's confidence) says so (it used to be sure whenever the contrast
+    was far from the bias, on either side: 2/4 songs read as 4/4 at 0.8, unwarned)."""
     alike = {"contrast": HALVES_BIAS - 1.5, "subdivision": 0.0}
     stands_out = {"contrast": HALVES_BIAS + 2.0, "subdivision": 0.0}
     four = Reading("4/4", 1, 240.0, 0, 0.0, alike | {"pair": 1.0})
     two = Reading("2/4", 1, 240.0, 0, 0.0, alike | {"pair": -1.0})
-    assert reading_doubt(four, 0.0) <= 0.55 < 0.95 <= reading_doubt(two, 0.0)
-    assert reading_doubt(Reading("4/4", 1, 240.0, 0, 0.0, stands_out | {"pair": 1.0}), 0.0) == pytest.approx(1.0)
-    assert reading_doubt(Reading("2/4", 1, 240.0, 0, 0.0, stands_out | {"pair": -1.0}), 0.0) <= 0.55
+    assert pair_doubt(four) <= 0.55 < 0.95 <= pair_doubt(two)
+    assert pair_doubt(Reading("4/4", 1, 240.0, 0, 0.0, stands_out | {"pair": 1.0})) == pytest.approx(1.0)
+    assert pair_doubt(Reading("2/4", 1, 240.0, 0, 0.0, stands_out | {"pair": -1.0})) <= 0.55
 
 
 
@@ -197,7 +197,6 @@ def test_the_analysis_scores_readings_with_the_fitted_model_file():
         assert scored[meter].score == pytest.approx(score, abs=1e-9)
     p_waltz = 1.0 / (1.0 + np.exp((by_hand["6/8"] - by_hand["3/4"]) / data["temperature"]))
     assert scored["3/4"].probability == pytest.approx(p_waltz, abs=1e-9)
-    assert set(data["confidence"]["doubts"]) <= {"subdivision", "pair", "inserted", "jitter"}
 
 
 def _refusals(load, broken: dict[str, str], folder, script: str) -> dict[str, str]:
@@ -224,15 +223,13 @@ def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
               "no temperature": json.dumps({k: v for k, v in good.items() if k != "temperature"}),
               "a temperature too big for a float": json.dumps(good | {"temperature": 10 ** 400}),
               "nested too deep": "[" * 100_000,
-              "a threshold list of lists": json.dumps(good | {"trees": [tree | {"threshold": [[0.0]] * len(tree["left"])}]}),
-              "an unknown doubt": json.dumps(good | {"confidence": {"doubts": ["luck"], "agreement": True}})}
+              "a threshold list of lists": json.dumps(good | {"trees": [tree | {"threshold": [[0.0]] * len(tree["left"])}]})}
     messages = _refusals(load_reading_model, broken, tmp_path, "bench/fit_meter_model.py")
     assert "'temperature' must be a positive number" in messages["a temperature too big for a float"]
     assert "cannot be read" in messages["nested too deep"]
     assert "tree 0: a tree's 'threshold' must hold numbers" in messages["a threshold list of lists"]
     assert "cannot be read" in messages["not json"] and "children must be later nodes" in messages["a cycle"]
     assert "'temperature' must be a positive number" in messages["no temperature"]
-    assert "'confidence' must give 'doubts'" in messages["an unknown doubt"]
 
 
 def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
