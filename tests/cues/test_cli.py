@@ -309,7 +309,10 @@ def test_headless_run_chases_midi_clock_and_sends_msc_through_jack(tmp_path, mon
              "actions": [{"type": "msc", "command": "GO", "cue": f"{k}.5", "list": "1"}]} for k in (1, 2, 3)]  # fmt: skip
     _, path = demo_show(tmp_path, cues=cues)
     log = tmp_path / "log.jsonl"
-    with Jackd(tmp_path, period=2048) as jack:  # bytes counted, not timed: slack against xruns
+    # bytes counted, not timed: a long period is slack against xruns, and as root (CI) the server's cycle and its
+    # clients' (jack_midi_dump's, rtmidi's) run SCHED_FIFO, as bench/cues.py runs them: a client that misses a cycle
+    # on a busy machine loses that cycle's MIDI (a CI run lost the first of the three GOs at the peer so)
+    with Jackd(tmp_path, period=2048, realtime=os.geteuid() == 0) as jack:
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         run = subprocess.Popen(

@@ -214,7 +214,10 @@ class Jackd:
 
     def __init__(self, folder: Path, period: int = 256, realtime: bool = False) -> None:
         self.period = period
-        self.realtime = realtime  # SCHED_FIFO for jackd's cycle (root only): steady periods on a busy machine
+        # SCHED_FIFO for jackd's cycle and its clients' (root only): steady periods on a busy machine.  The tests that
+        # count MIDI bytes through jack_midi_dump ask for it as root: without it a client that misses a cycle of the
+        # dummy backend loses that cycle's events (a loaded CI run lost one GO of three so)
+        self.realtime = realtime
         # one fixed name: JACK keeps a small table of server names in shared memory, and a new
         # name per run fills it up ("Too many servers already active")
         self.name = "rehearse-test"

@@ -12,6 +12,7 @@ F0 7F cc 01 01 hr mn sc fr F7 full frame, hr = 0rrhhhhh).
 from __future__ import annotations
 
 import math
+import os
 import random
 import subprocess
 import threading
@@ -241,7 +242,7 @@ def test_msc_through_jack_to_jack_midi_dump(tmp_path, monkeypatch):
     require_program("jack_midi_dump")
     require_program("jack_connect")
     pytest.importorskip("rtmidi")
-    with Jackd(tmp_path, period=2048) as jack:  # bytes counted, not timed: slack against xruns
+    with Jackd(tmp_path, period=2048, realtime=os.geteuid() == 0) as jack:  # bytes counted: see Jackd.realtime
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)  # rtmidi in this process joins our private server
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         try:
@@ -282,7 +283,7 @@ def test_every_port_is_in_client_rehearse_and_named_for_its_output(tmp_path, mon
     require_program("jack_lsp")
     pytest.importorskip("rtmidi")
     ours = re.compile(r"^rehearse(-\d+)?:(.*)$")  # JACK numbers a second client of the same name rehearse-01
-    with Jackd(tmp_path, period=2048) as jack:
+    with Jackd(tmp_path, period=2048, realtime=os.geteuid() == 0) as jack:
         monkeypatch.setenv("JACK_DEFAULT_SERVER", jack.name)
         dump = subprocess.Popen(["jack_midi_dump"], env=jack.env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         dumped: list[str] = []

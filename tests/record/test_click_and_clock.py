@@ -99,7 +99,7 @@ def test_click_and_midi_clock_out_reach_jack_midi_dump(tmp_path) -> None:
 
     # every byte is counted here, not timed: a long period (43 ms) gives the monitor slack, so a loaded
     # machine's late cycle (an xrun of the dummy backend, which drops that cycle's events) is rare
-    with Jackd(tmp_path, period=2048) as jack:
+    with Jackd(tmp_path, period=2048, realtime=os.geteuid() == 0) as jack:
         env = _jack_env(jack)
         dump = subprocess.Popen(["jack_midi_dump"], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                 text=True)
