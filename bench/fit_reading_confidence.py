@@ -137,16 +137,12 @@ def fit(x: np.ndarray, y: np.ndarray, params: dict | None = None) -> TreeEnsembl
     return model
 
 
-def probabilities(x: np.ndarray, model: TreeEnsemble) -> np.ndarray:
-    return np.array([reading_probability(row, model) for row in x])
-
-
 def cross_validated(x: np.ndarray, y: np.ndarray, params: dict | None = None) -> np.ndarray:
     """Each song's probability from a model fitted without its fold."""
     out = np.zeros(len(y))
     fold = np.arange(len(y)) % FOLDS
     for f in range(FOLDS):
-        out[fold == f] = probabilities(x[fold == f], fit(x[fold != f], y[fold != f], params))
+        out[fold == f] = reading_probability(x[fold == f], fit(x[fold != f], y[fold != f], params))
     return out
 
 
@@ -180,7 +176,7 @@ def score_set(args: argparse.Namespace) -> None:
              else [s for s in corpus() if s.split == args.set])
     rows = load_rows(songs, args.cache, args.jobs, cached=not args.fresh_rows)
     x, y = matrix(rows)
-    p = probabilities(x, beats.reading_confidence_model())
+    p = reading_probability(x, beats.reading_confidence_model())
     report(f"{args.set} {args.fresh_seed if args.set == 'fresh' else ''} (installed model)", p, y,
            (beats.LOW_CONFIDENCE,), np.array([not r["meter_ok"] for r in rows]))
     for r, q in zip(rows, p):

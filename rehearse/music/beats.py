@@ -250,15 +250,16 @@ class BeatAnalysis:
     # per measure, what measure_confidence is read from (downbeat_confidence.FEATURES; what its fit learns from)
     measure_evidence: np.ndarray = field(default_factory=lambda: np.zeros((0, len(DOWNBEAT_FEATURES))), repr=False)
 
-    @property
+    @functools.cached_property
     def reading(self) -> SongReading | None:
-        """The whole song's reading with its confidence and runner-up (None without readings)."""
+        """The whole song's reading with its confidence and runner-up (None without readings; worked out once:
+        the analysis, its warnings and the commands all read it)."""
         if not self.readings:
             return None
         best = self.readings[0]
         grid = float(np.mean(self.measure_confidence)) if len(self.measure_confidence) else 0.0
-        conf = 1.0 if self.pinned else reading_confidence.reading_probability(self.reading_evidence(),
-                                                                              reading_confidence_model())
+        conf = 1.0 if self.pinned else float(reading_confidence.reading_probability(self.reading_evidence(),
+                                                                                    reading_confidence_model())[0])
         every = self.all_readings or self.readings
         others = [r for r in every if r is not best]
         weight = [r.probability for r in others]

@@ -90,9 +90,7 @@ def downbeat_probability(evidence: np.ndarray, model: TreeEnsemble) -> np.ndarra
     trees on FEATURES giving the log-odds)."""
     if model.features != FEATURES:
         raise ValueError(f"the model reads {', '.join(model.features)}, not this evidence")
-    if len(evidence) == 0:
-        return np.zeros(0)
-    return 1.0 / (1.0 + np.exp(-np.clip(model.raw(evidence), -50.0, 50.0)))
+    return model.probability(evidence) if len(evidence) else np.zeros(0)
 
 
 def unsure_stretches(confidence: np.ndarray, below: float, at_least: int) -> list[tuple[int, int]]:

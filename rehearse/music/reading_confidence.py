@@ -22,8 +22,8 @@ import numpy as np
 
 from .trees import TreeEnsemble
 
-# the best reading's parts of its score that the evidence also reads on their own (beats.reading_features)
 NO_RUNNER_UP = 20.0  # a song with one reading: its runner-up's raw score is taken this far under the best's
+# the best reading's parts of its score that the evidence also reads on their own (beats.reading_features)
 PARTS = ("accent", "repeat", "subdivision", "halves")
 FEATURES = ("probability", "runner_up", "partner", "score", "runner_up_score", "agreement", "pair_doubt",
             "subdivision_doubt", "level", "eighths", "pair", "jitter", "tactus_offset", "pulse", *PARTS, "grid",
@@ -40,10 +40,11 @@ def reading_evidence(probabilities: np.ndarray, scores: np.ndarray, partner: flo
     model's log-odds that each is the true reading: low for all when none sounds like one, which the softmax
     hides); ``partner``: the probability of the other reading of the best one's halves pair (0 when none);
     ``agreement``: single cues (0..3) reading the same; the doubts: the factors (0..1] of ``beats.pair_doubt``
-    and ``beats.subdivision_doubt``; ``level``: tatums per tracked pulse; ``eighths``: the meter is x/8; ``pair``: the meter is one of a halves pair; ``jitter``: ``beats.tracking_jitter``; ``tactus_offset``:
+    and ``beats.subdivision_doubt``; ``level``: tatums per tracked pulse; ``eighths``: the meter is x/8;
+    ``pair``: the meter is one of a halves pair; ``jitter``: ``beats.tracking_jitter``; ``tactus_offset``:
     |ln(tapped pulse / the meter's dance-tempo centre)|; ``pulse``: the onsets' periodicity at the tracked
-    pulse; ``parts``: the best reading's PARTS (0 where missing); ``measure_confidence``: per measure, the probability
-    that its downbeat is right; ``unsure_below``: the per-measure threshold the interface marks.
+    pulse; ``parts``: the best reading's PARTS (0 where missing); ``measure_confidence``: per measure, the
+    probability that its downbeat is right; ``unsure_below``: the per-measure threshold the interface marks.
     """
     p = np.asarray(probabilities, dtype=float)
     raw = np.asarray(scores, dtype=float)
@@ -63,13 +64,12 @@ def tactus_offset(tactus_bpm: float, centre_bpm: float) -> float:
     return abs(math.log(max(tactus_bpm, 1e-6) / max(centre_bpm, 1e-6)))
 
 
-def reading_probability(evidence: np.ndarray, model: TreeEnsemble) -> float:
-    """The probability (0..1) that the reading is right (``model``: boosted trees on FEATURES giving the
-    log-odds; ``evidence``: one row, :func:`reading_evidence`)."""
+def reading_probability(evidence: np.ndarray, model: TreeEnsemble) -> np.ndarray:
+    """Per row of ``evidence`` (:func:`reading_evidence`; one song or many), the probability (0..1) that the
+    reading is right (``model``: boosted trees on FEATURES giving the log-odds)."""
     if model.features != FEATURES:
         raise ValueError(f"the model reads {', '.join(model.features)}, not this evidence")
-    raw = float(model.raw(np.asarray(evidence, dtype=float)[None, :])[0])
-    return 1.0 / (1.0 + math.exp(-min(50.0, max(-50.0, raw))))
+    return model.probability(evidence)
 
 
 def shared_rest(confidence: float, weights: np.ndarray) -> np.ndarray:

@@ -135,6 +135,10 @@ class TreeEnsemble:
             out += tree_values(x, t)
         return out
 
+    def probability(self, x: np.ndarray) -> np.ndarray:
+        """P(true) (0..1) of the rows of ``x`` for a binary classifier's trees: the logistic of :meth:`raw`."""
+        return 1.0 / (1.0 + np.exp(-np.clip(self.raw(x), -50.0, 50.0)))
+
     def rows(self, named: list[dict[str, float]]) -> np.ndarray:
         """Rows x features from one dict per row (a name the dict lacks is 0, as the fit's design matrix has it)."""
         return np.array([[r.get(k, 0.0) for k in self.features] for r in named], dtype=np.float64).reshape(

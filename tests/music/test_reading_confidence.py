@@ -71,7 +71,10 @@ def test_the_probability_is_the_models_log_odds_and_refuses_another_models_evide
     model = load_reading_confidence_model()
     row = np.array(list(_row().values()))
     raw = float(model.raw(row[None, :])[0])
-    assert reading_probability(row, model) == pytest.approx(1.0 / (1.0 + np.exp(-raw)))
+    assert reading_probability(row, model).tolist() == pytest.approx([1.0 / (1.0 + np.exp(-raw))])
+    # many songs at once: one probability each, in their order
+    two = np.stack([row, row * 0.0])
+    assert reading_probability(two, model).tolist() == pytest.approx([reading_probability(r, model)[0] for r in two])
     other = TreeEnsemble(tuple(reversed(FEATURES)), model.baseline, model.trees)
     with pytest.raises(ValueError, match="not this evidence"):
         reading_probability(row, other)
@@ -112,7 +115,7 @@ def test_the_songs_confidence_is_the_installed_model_read_on_its_evidence(waltz)
     res = analyse_audio(load_audio(waltz))
     reading = res.reading
     assert reading is not None and json.loads(READING_CONFIDENCE_FILE.read_text())["features"] == list(FEATURES)
-    p = reading_probability(res.reading_evidence(), load_reading_confidence_model())
+    p = float(reading_probability(res.reading_evidence(), load_reading_confidence_model())[0])
     assert reading.confidence == pytest.approx(p) and reading.low == (p < LOW_CONFIDENCE)
     # the runner-up has a share of the rest, never more than the reading itself
     assert 0.0 <= reading.runner_up_confidence <= min(1.0 - p, p) + 1e-12
