@@ -26,7 +26,6 @@ import functools
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -35,9 +34,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.fit_meter_model import TRAIN_SEEDS, export, folder_of  # noqa: E402
+from bench.fit_meter_model import TRAIN_SEEDS, fit_trees, folder_of  # noqa: E402
 from bench.meter_corpus import FRESH_SEED, Song, corpus, fresh_corpus, render, train_corpus, truth_of  # noqa: E402
-from bench.song_rows import cached_rows  # noqa: E402
+from bench.song_rows import analysed, cached_rows  # noqa: E402
 from rehearse.music import beats  # noqa: E402
 from rehearse.music.audio import Audio, load_audio  # noqa: E402
 from rehearse.music.downbeat_confidence import FEATURES, downbeat_probability  # noqa: E402
@@ -176,14 +175,7 @@ def song_weights(rows: list[dict], g: np.ndarray) -> np.ndarray:
 
 def fit(x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None) -> TreeEnsemble:
     """Boosted trees on the evidence (``w``: per-measure weights), as rehearse.music.trees evaluates them."""
-    from sklearn.ensemble import HistGradientBoostingClassifier
-
-    clf = HistGradientBoostingClassifier(**PARAMS).fit(x, y, sample_weight=w)
-    model = export(clf, list(FEATURES))
-    gap = np.max(np.abs(model.raw(x[:2000]) - clf.decision_function(x[:2000])))
-    if gap > 1e-6:
-        raise SystemExit(f"the exported trees differ from scikit-learn's by {gap:g}")
-    return model
+    return fit_trees(x, y, PARAMS, list(FEATURES), w)
 
 
 def log_loss(p: np.ndarray, y: np.ndarray) -> float:
@@ -200,12 +192,17 @@ def auc(p: np.ndarray, y: np.ndarray) -> float:
     return float(roc_auc_score(y, p)) if 0 < y.sum() < len(y) else float("nan")
 
 
-def calibration(p: np.ndarray, y: np.ndarray) -> str:
+MEASURE_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.01)
+
+
+def calibration(p: np.ndarray, y: np.ndarray, edges: tuple[float, ...] = MEASURE_BINS, unit: str = "measures") -> str:
+    """Per bin of the probabilities ``p`` (between ``edges``): how many ``unit``, what they said, how many were
+    right (``y``)."""
     parts = []
-    for lo, hi in ((0.0, 0.1), (0.1, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.01)):
+    for lo, hi in zip(edges[:-1], edges[1:]):
         s = (p >= lo) & (p < hi)
         if s.any():
-            parts.append(f"[{lo:.1f},{min(hi, 1):.1f}) {int(s.sum())} measures: said {p[s].mean():.2f}, "
+            parts.append(f"[{lo:.2f},{min(hi, 1):.2f}) {int(s.sum())} {unit}: said {p[s].mean():.2f}, "
                          f"right {y[s].mean():.2f}")
     return "; ".join(parts)
 
@@ -272,9 +269,7 @@ def main() -> int:
         for splice in (False, True):
             rows += load_rows(train_corpus(seed), folder_of(args.cache, seed), args.jobs, splice=splice)
     clicks = [(m, b, n, sp) for m in CLICK_METERS for b in CLICK_BPMS for n in CLICK_NOISE for sp in (False, True)]
-    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        rows += [r for r in pool.map(click_row, clicks, chunksize=4) if "error" not in r]
-    print(f"  {len(clicks)} click tracks analysed", flush=True)
+    rows += analysed(click_row, clicks, args.jobs, "click tracks")
     x, y, g = matrices(rows)
     w = song_weights(rows, g)
     cv = cross_validated(x, y, g, w)

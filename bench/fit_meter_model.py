@@ -97,6 +97,21 @@ def export(clf, names: list[str]) -> trees.TreeEnsemble:
     return trees.TreeEnsemble(tuple(names), float(np.ravel(clf._baseline_prediction)[0]), tuple(out))
 
 
+def fit_trees(x: np.ndarray, y: np.ndarray, params: dict, names: list[str],
+              weight: np.ndarray | None = None) -> trees.TreeEnsemble:
+    """scikit-learn's HistGradientBoostingClassifier with ``params`` on rows ``x`` (``names`` their columns),
+    labels ``y`` and per-row ``weight``, as a TreeEnsemble checked against the classifier's own raw scores."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    clf = HistGradientBoostingClassifier(**params).fit(x, y, sample_weight=weight)
+    model = export(clf, names)
+    probe = x[:2000]
+    gap = float(np.max(np.abs(model.raw(probe) - clf.decision_function(probe))))
+    if gap > 1e-6:
+        raise SystemExit(f"the exported trees differ from scikit-learn's by {gap:g}")
+    return model
+
+
 def softmax(raw: np.ndarray, temp: float) -> np.ndarray:
     p = np.exp((raw - raw.max()) / temp)
     return p / p.sum()

@@ -27,7 +27,6 @@ import datetime as dt
 import functools
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +35,16 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.fit_downbeat_confidence import CLICK_METERS, CLICK_NOISE, CLICK_SECONDS, auc, click_song, log_loss  # noqa: E402
-from bench.fit_meter_model import export  # noqa: E402
+from bench.fit_downbeat_confidence import (  # noqa: E402
+    CLICK_METERS,
+    CLICK_NOISE,
+    CLICK_SECONDS,
+    auc,
+    calibration,
+    click_song,
+    log_loss,
+)
+from bench.fit_meter_model import fit_trees  # noqa: E402
 from bench.meter_corpus import (  # noqa: E402
     CALIBRATION16_SEEDS,
     CALIBRATION_SEEDS,
@@ -50,7 +57,7 @@ from bench.meter_corpus import (  # noqa: E402
     train_corpus,
     truth_of,
 )
-from bench.song_rows import cached_rows  # noqa: E402
+from bench.song_rows import analysed, cached_rows  # noqa: E402
 from rehearse.music import beats  # noqa: E402
 from rehearse.music.audio import Audio, load_audio  # noqa: E402
 from rehearse.music.reading_confidence import FEATURES, reading_probability  # noqa: E402
@@ -63,6 +70,7 @@ ROWS_VERSION = 2  # bump when the evidence changes: cached rows of another versi
 PARAMS = {"max_iter": 150, "learning_rate": 0.05, "max_leaf_nodes": 7, "l2_regularization": 1.0,
           "min_samples_leaf": 20, "random_state": 0}
 FOLDS = 5
+SONG_BINS = (0.0, 0.3, 0.5, 0.7, 0.9, 0.97, 1.01)  # calibration's bins: most songs are read at 0.97 or more
 
 
 def calibration_folder(cache: Path, seed: int) -> Path:
@@ -70,7 +78,7 @@ def calibration_folder(cache: Path, seed: int) -> Path:
 
 
 def song_row(song: Song, folder: Path) -> dict:
-    """One song's evidence and label (meter right and tempo level right), and what the analysis said."""
+    """One song's evidence and label (meter right and tempo level right) and what it was read as."""
     mid, wav = render(song, folder)
     pulse, _, meter = truth_of(mid, song.seconds)
     base = {"name": song.name, "key": song.key, "version": ROWS_VERSION, "meter": meter, "rubato": song.rubato}
@@ -87,8 +95,7 @@ def _row(base: dict, audio: Audio, pulse: np.ndarray, meter: str, seconds: float
     meter_ok = res.meter.split()[0] == meter
     tempo_wrong = tempo_level_wrong(pulse, ours)
     return base | {"found": res.meter, "meter_ok": meter_ok, "tempo_wrong": tempo_wrong,
-                   "right": bool(meter_ok and not tempo_wrong), "evidence": res.reading_evidence().tolist(),
-                   "warnings": list(res.warnings), "confidence": res.reading.confidence if res.reading else 0.0}
+                   "right": bool(meter_ok and not tempo_wrong), "evidence": res.reading_evidence().tolist()}
 
 
 # rehearse's click tracks, at tempi neither the downbeat model's clicks (72, 92, 136, 168) nor the tests' (100-120)
@@ -101,14 +108,6 @@ def click_row(args: tuple[str, float, float]) -> dict:
     audio, pulse, _, name = click_song(meter, bpm, noise)
     return _row({"name": name, "key": name, "version": ROWS_VERSION, "meter": meter, "rubato": 0.0}, audio, pulse,
                 meter, CLICK_SECONDS)
-
-
-def click_rows(jobs: int) -> list[dict]:
-    clicks = [(m, b, n) for m in CLICK_METERS for b in CLICK_BPMS for n in CLICK_NOISE]
-    with ProcessPoolExecutor(max(1, jobs)) as pool:
-        rows = [r for r in pool.map(click_row, clicks, chunksize=4) if "error" not in r]
-    print(f"  {len(clicks)} click tracks analysed", flush=True)
-    return rows
 
 
 def load_rows(songs: list[Song], folder: Path, jobs: int, cached: bool = True) -> list[dict]:
@@ -127,14 +126,7 @@ def matrix(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
 
 def fit(x: np.ndarray, y: np.ndarray, params: dict | None = None) -> TreeEnsemble:
     """Boosted trees on the evidence, as rehearse.music.trees evaluates them."""
-    from sklearn.ensemble import HistGradientBoostingClassifier
-
-    clf = HistGradientBoostingClassifier(**(params or PARAMS)).fit(x, y)
-    model = export(clf, list(FEATURES))
-    gap = np.max(np.abs(model.raw(x) - clf.decision_function(x)))
-    if gap > 1e-6:
-        raise SystemExit(f"the exported trees differ from scikit-learn's by {gap:g}")
-    return model
+    return fit_trees(x, y, params or PARAMS, list(FEATURES))
 
 
 def cross_validated(x: np.ndarray, y: np.ndarray, params: dict | None = None) -> np.ndarray:
@@ -144,16 +136,6 @@ def cross_validated(x: np.ndarray, y: np.ndarray, params: dict | None = None) ->
     for f in range(FOLDS):
         out[fold == f] = reading_probability(x[fold == f], fit(x[fold != f], y[fold != f], params))
     return out
-
-
-def calibration(p: np.ndarray, y: np.ndarray) -> str:
-    parts = []
-    for lo, hi in ((0.0, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 0.97), (0.97, 1.01)):
-        s = (p >= lo) & (p < hi)
-        if s.any():
-            parts.append(f"[{lo:.2f},{min(hi, 1):.2f}) {int(s.sum())} songs: said {p[s].mean():.2f}, right "
-                         f"{y[s].mean():.2f}")
-    return "; ".join(parts)
 
 
 def warned_at(p: np.ndarray, y: np.ndarray, threshold: float, meter_wrong: np.ndarray | None = None) -> str:
@@ -166,7 +148,7 @@ def warned_at(p: np.ndarray, y: np.ndarray, threshold: float, meter_wrong: np.nd
 def report(label: str, p: np.ndarray, y: np.ndarray, thresholds: tuple[float, ...],
            meter_wrong: np.ndarray | None = None) -> None:
     print(f"{label}: {len(y)} songs, {int(np.sum(~y))} wrong; log-loss {log_loss(p, y):.3f}, AUC {auc(p, y):.3f}")
-    print(f"  calibration: {calibration(p, y)}")
+    print(f"  calibration: {calibration(p, y, SONG_BINS, 'songs')}")
     for t in thresholds:
         print(f"  {warned_at(p, y, t, meter_wrong)}")
 
@@ -205,7 +187,8 @@ def main(argv: list[str] | None = None) -> None:
         rows += load_rows(train_corpus(seed), calibration_folder(args.cache, seed), args.jobs,
                           cached=not args.fresh_rows)
     if not args.no_clicks:
-        rows += click_rows(args.jobs)
+        rows += analysed(click_row, [(m, b, n) for m in CLICK_METERS for b in CLICK_BPMS for n in CLICK_NOISE],
+                         args.jobs, "click tracks")
     x, y = matrix(rows)
     thresholds = (0.5, 0.8, 0.9, 0.95, 0.97, 0.99, 0.995)
     cv = cross_validated(x, y)

@@ -44,3 +44,12 @@ def cached_rows(songs: list[Song], cache: Path, version: int | str, job: Callabl
     took = time.perf_counter() - t0
     return rows, (f"{len(todo)} songs analysed in {took:.0f} s ({jobs} at once), {len(songs) - len(todo)} rows "
                   f"cached in {cache}")
+
+
+def analysed(job: Callable, items: list, jobs: int, what: str) -> list[dict]:
+    """``job(item)`` for every item (``jobs`` at once, not cached: click tracks are made, not rendered), the rows
+    the analysis refused left out."""
+    with ProcessPoolExecutor(max(1, jobs)) as pool:
+        rows = [r for r in pool.map(job, items, chunksize=4) if "error" not in r]
+    print(f"  {len(items)} {what} analysed", flush=True)
+    return rows
