@@ -245,8 +245,8 @@ def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):
     messages = _refusals(load_reading_weights, broken, tmp_path, "bench/fit_meter_weights.py")
     assert "cannot be read" in messages["not json"] and "no weight for accent" in messages["no accent weight"]
     assert "'weights' must map feature names to finite numbers" in messages["a weight too big for a float"]
-    # the temperature and confidence factors the analysis uses are the model's: the weights file's own (the
-    # linear baseline's) may be missing or odd without failing the analysis
+    # the temperature the analysis uses is the model's, and the song's confidence is reading_confidence's: the
+    # weights file's own temperature and confidence factors (the linear baseline's) may be missing or odd
     bare = tmp_path / "weights only.json"
     bare.write_text(json.dumps({"weights": good["weights"], "confidence": {"doubts": ["luck"]}}))
     assert load_reading_weights(bare).weights == fitted().weights

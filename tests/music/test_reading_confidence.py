@@ -34,6 +34,8 @@ from rehearse.music.reading_confidence import (
 )
 from rehearse.music.trees import TreeEnsemble
 from tests.conftest import require_program
+from tests.music.test_meter_confidence import _refusals
+from tests.music.test_trees import broken_tree_files
 
 
 def _row(**kw) -> dict[str, float]:
@@ -80,26 +82,18 @@ def test_the_probability_is_the_models_log_odds_and_refuses_another_models_evide
         reading_probability(row, other)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d.pop("trees"), "not a confidence model ('trees' must be a list"),
-    (lambda d: d.update(features=list(reversed(d["features"]))), "'features' must be probability"),
-    (lambda d: d.update(features=d["features"][:-1] + ["tempo"]), "'features' must be probability"),
-    (lambda d: d.update(baseline="sure"), "'baseline' must be a finite number"),
-    (lambda d: d["trees"][0].update(value="x"), "not a confidence model (tree 0:"),
-])
-def test_a_broken_reading_confidence_file_is_a_clear_error(tmp_path, change, message):
-    data = json.loads(READING_CONFIDENCE_FILE.read_text())
-    change(data)
-    path = tmp_path / "reading_confidence.json"
-    path.write_text(json.dumps(data))
-    with pytest.raises(ReadingWeightsError, match=str(path)) as err:
-        load_reading_confidence_model(path)
-    assert message in str(err.value) and "bench/fit_reading_confidence.py" in str(err.value)
-    with pytest.raises(ReadingWeightsError, match="missing"):
+def test_a_missing_or_broken_reading_confidence_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ReadingWeightsError, match=r"nothing.json: the meter reading confidence model is missing; it "
+                                                  r"is written by bench/fit_reading_confidence.py"):
         load_reading_confidence_model(tmp_path / "nothing.json")
-    path.write_text("[1, 2")
-    with pytest.raises(ReadingWeightsError, match="cannot be read"):
-        load_reading_confidence_model(path)
+    messages = _refusals(load_reading_confidence_model, broken_tree_files(json.loads(READING_CONFIDENCE_FILE.read_text())),
+                         tmp_path, "bench/fit_reading_confidence.py")
+    assert "not a confidence model ('trees' must be a list" in messages["no trees"]
+    assert "'features' must be probability" in messages["features reversed"]
+    assert "'features' must be probability" in messages["another feature"]
+    assert "'baseline' must be a finite number" in messages["a baseline that is text"]
+    assert "not a confidence model (tree 0:" in messages["a leaf value that is text"]
+    assert "cannot be read" in messages["not json"]
 
 
 @pytest.fixture(scope="module")
