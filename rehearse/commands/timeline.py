@@ -20,8 +20,8 @@ A recording without a tempo file is analysed (beats, downbeats, meter, tempo cur
 --json also a confidence per measure and suggested sections). The table starts with the
 reading and how sure it is, beside the runner-up ("reading: 3/4 at 95 bpm, 0.96; next: 9/8 at
 95 dotted quarters per minute, 0.03; grid 0.74"): the probability that the meter and tempo
-level are right. Below 0.99 a warning names the `timeline fix` command that pins it. Each measure's confidence is the probability that its
-downbeat is right, and the grid their mean: a stretch of two or more measures under 0.5 after
+level are right. Below 0.99 a warning names the `timeline fix` command that pins it. Each
+measure's confidence is the probability that its downbeat is right, and the grid their mean: a stretch of two or more measures under 0.5 after
 surer ones is named with the `timeline fix --from-measure M` that pins it (a bar of 3/4 in a
 4/4 song puts every measure after it off), and a grid under 0.7 says the measures themselves
 are unsure. Exit status 3 when the analysis warns (unsure reading or measures, weak

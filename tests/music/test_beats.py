@@ -273,7 +273,8 @@ def test_the_jitter_tells_a_tracker_that_jumps_between_pulses_from_rubato():
     steady = np.arange(120) * 0.25
     rubato = np.cumsum(0.25 * (1.0 + 0.1 * np.sin(np.arange(120) / 6.0)))  # +-10 % over a few measures
     jumping = np.cumsum(rng.choice([0.25, 0.375], size=120))
-    assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < 0.04 < 0.08 < tracking_jitter(jumping)
+    # its docstring's ranges: 0.01-0.04 steady or rubato, over 0.08 where the tracker jumps
+    assert tracking_jitter(steady) < 0.01 and tracking_jitter(rubato) < 0.04 and tracking_jitter(jumping) > 0.08
     res = BeatAnalysis(TempoMap.constant(120.0, (4, 4), 4), "4/4", jumping, jumping, jumping[::4], np.full(4, 0.9),
                        {}, 0.5, 240.0, readings=[Reading("4/4", 1, 240.0, 0, 1.0, {}, 1.0)],
                        tracking_jitter=tracking_jitter(jumping))
