@@ -24,7 +24,6 @@ from rehearse.music.beats import (
     DOWNBEAT_MODEL_FILE,
     GRID_LOW,
     MEASURE_LOW_CONFIDENCE,
-    ReadingWeightsError,
     analyse_audio,
     downbeat_model,
     load_downbeat_model,
@@ -38,8 +37,6 @@ from rehearse.music.downbeat_confidence import (
 )
 from rehearse.music.song import load_song_map
 from tests.conftest import require_program
-from tests.music.test_meter_confidence import _refusals
-from tests.music.test_trees import broken_tree_files
 
 
 def _evidence(shift: int, n_measures: int = 12, k: int = 8) -> np.ndarray:
@@ -68,20 +65,6 @@ def test_unsure_stretches_are_runs_of_low_measures_numbered_from_one():
     assert unsure_stretches(conf, 0.5, 2) == [(2, 3), (7, 9)]
     assert unsure_stretches(conf, 0.5, 1) == [(2, 3), (5, 5), (7, 9)]
     assert unsure_stretches(conf, 0.05, 1) == [] and unsure_stretches(np.zeros(0), 0.5, 1) == []
-
-
-def test_a_missing_or_broken_downbeat_model_file_is_a_clear_error(tmp_path):
-    with pytest.raises(ReadingWeightsError, match=r"nothing.json: the meter reading downbeat model is missing; it is "
-                                                  r"written by bench/fit_downbeat_confidence.py"):
-        load_downbeat_model(tmp_path / "nothing.json")
-    messages = _refusals(load_downbeat_model, broken_tree_files(json.loads(DOWNBEAT_MODEL_FILE.read_text())),
-                         tmp_path, "bench/fit_downbeat_confidence.py")
-    assert "not a downbeat model ('trees' must be a list" in messages["no trees"]
-    assert "'features' must be accent_here" in messages["features reversed"]
-    assert "'features' must be accent_here" in messages["another feature"]
-    assert "'baseline' must be a finite number" in messages["a baseline that is text"]
-    assert "not a downbeat model (tree 0:" in messages["a leaf value that is text"]
-    assert "cannot be read" in messages["not json"]
 
 
 @pytest.fixture(scope="module")

@@ -19,17 +19,21 @@ from bench.meter_corpus import TRAIN_SEED, Song, render, tempo_level_wrong, trai
 from rehearse.cli import main
 from rehearse.music.audio import load_audio
 from rehearse.music.beats import (
+    DOWNBEAT_MODEL_FILE,
     GRID_LOW,
     HALVES_BIAS,
     LOW_CONFIDENCE,
     MEASURE_LOW_CONFIDENCE,
     MODEL_FILE,
+    READING_CONFIDENCE_FILE,
     WEIGHTS_FILE,
     Reading,
     ReadingWeightsError,
     analyse_audio,
     analyse_file,
     fitted,
+    load_downbeat_model,
+    load_reading_confidence_model,
     load_reading_model,
     load_reading_weights,
     pair_doubt,
@@ -230,6 +234,40 @@ def test_a_missing_or_broken_model_file_is_a_clear_error(tmp_path):
     assert "tree 0: a tree's 'threshold' must hold numbers" in messages["a threshold list of lists"]
     assert "cannot be read" in messages["not json"] and "children must be later nodes" in messages["a cycle"]
     assert "'temperature' must be a positive number" in messages["no temperature"]
+
+
+def broken_tree_files(good: dict) -> dict[str, str]:
+    """What can go wrong with an installed boosted-trees file (``good``: its JSON), by name: the texts a loader
+    must refuse in one line (:func:`_refusals`)."""
+    def changed(change) -> str:
+        d = json.loads(json.dumps(good))
+        change(d)
+        return json.dumps(d)
+
+    return {"no trees": changed(lambda d: d.pop("trees")),
+            "features reversed": changed(lambda d: d.update(features=list(reversed(d["features"])))),
+            "another feature": changed(lambda d: d.update(features=d["features"][:-1] + ["tempo"])),
+            "a baseline that is text": changed(lambda d: d.update(baseline="sure")),
+            "a leaf value that is text": changed(lambda d: d["trees"][0].update(value="x")),
+            "not json": "[1, 2"}
+
+
+@pytest.mark.parametrize("load, installed, script, kind, first", [
+    (load_downbeat_model, DOWNBEAT_MODEL_FILE, "bench/fit_downbeat_confidence.py", "downbeat model", "accent_here"),
+    (load_reading_confidence_model, READING_CONFIDENCE_FILE, "bench/fit_reading_confidence.py", "confidence model",
+     "probability")])
+def test_a_missing_or_broken_confidence_model_file_is_a_clear_error(tmp_path, load, installed, script, kind, first):
+    """The two per-measure and per-song confidence models (boosted trees on a fixed list of features)."""
+    with pytest.raises(ReadingWeightsError, match=rf"nothing.json: the meter reading {kind} is missing; it is "
+                                                  rf"written by {script}"):
+        load(tmp_path / "nothing.json")
+    messages = _refusals(load, broken_tree_files(json.loads(installed.read_text())), tmp_path, script)
+    assert f"not a {kind} ('trees' must be a list" in messages["no trees"]
+    assert f"'features' must be {first}" in messages["features reversed"]
+    assert f"'features' must be {first}" in messages["another feature"]
+    assert "'baseline' must be a finite number" in messages["a baseline that is text"]
+    assert f"not a {kind} (tree 0:" in messages["a leaf value that is text"]
+    assert "cannot be read" in messages["not json"]
 
 
 def test_a_missing_or_broken_weights_file_is_a_clear_error(tmp_path):

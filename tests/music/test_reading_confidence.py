@@ -18,7 +18,6 @@ from rehearse.music.beats import (
     LOW_CONFIDENCE,
     MEASURE_LOW_CONFIDENCE,
     READING_CONFIDENCE_FILE,
-    ReadingWeightsError,
     SongReading,
     analyse_audio,
     load_reading_confidence_model,
@@ -34,8 +33,6 @@ from rehearse.music.reading_confidence import (
 )
 from rehearse.music.trees import TreeEnsemble
 from tests.conftest import require_program
-from tests.music.test_meter_confidence import _refusals
-from tests.music.test_trees import broken_tree_files
 
 
 def _row(**kw) -> dict[str, float]:
@@ -80,20 +77,6 @@ def test_the_probability_is_the_models_log_odds_and_refuses_another_models_evide
     other = TreeEnsemble(tuple(reversed(FEATURES)), model.baseline, model.trees)
     with pytest.raises(ValueError, match="not this evidence"):
         reading_probability(row, other)
-
-
-def test_a_missing_or_broken_reading_confidence_file_is_a_clear_error(tmp_path):
-    with pytest.raises(ReadingWeightsError, match=r"nothing.json: the meter reading confidence model is missing; it "
-                                                  r"is written by bench/fit_reading_confidence.py"):
-        load_reading_confidence_model(tmp_path / "nothing.json")
-    messages = _refusals(load_reading_confidence_model, broken_tree_files(json.loads(READING_CONFIDENCE_FILE.read_text())),
-                         tmp_path, "bench/fit_reading_confidence.py")
-    assert "not a confidence model ('trees' must be a list" in messages["no trees"]
-    assert "'features' must be probability" in messages["features reversed"]
-    assert "'features' must be probability" in messages["another feature"]
-    assert "'baseline' must be a finite number" in messages["a baseline that is text"]
-    assert "not a confidence model (tree 0:" in messages["a leaf value that is text"]
-    assert "cannot be read" in messages["not json"]
 
 
 @pytest.fixture(scope="module")

@@ -34,22 +34,6 @@ def walk(tree: dict, row: list[float]) -> float:
     return tree["value"][i]
 
 
-def broken_tree_files(good: dict) -> dict[str, str]:
-    """What can go wrong with an installed boosted-trees file (``good``: its JSON), by name: the texts a loader
-    must refuse in one line (with :func:`tests.music.test_meter_confidence._refusals`)."""
-    def changed(change) -> str:
-        d = json.loads(json.dumps(good))
-        change(d)
-        return json.dumps(d)
-
-    return {"no trees": changed(lambda d: d.pop("trees")),
-            "features reversed": changed(lambda d: d.update(features=list(reversed(d["features"])))),
-            "another feature": changed(lambda d: d.update(features=d["features"][:-1] + ["tempo"])),
-            "a baseline that is text": changed(lambda d: d.update(baseline="sure")),
-            "a leaf value that is text": changed(lambda d: d["trees"][0].update(value="x")),
-            "not json": "[1, 2"}
-
-
 def test_rows_go_down_the_tree_as_scikit_learn_sends_them():
     m = ensemble_from_dict(MODEL)
     x = np.array([[1.0, -1.0], [1.5, 0.0], [1.0, 0.5], [2.0, -5.0], [np.nan, -1.0], [0.0, np.nan]])
