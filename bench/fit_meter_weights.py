@@ -45,7 +45,7 @@ from bench.song_rows import cached_rows  # noqa: E402
 from rehearse.music import beats  # noqa: E402
 from rehearse.music.audio import Audio  # noqa: E402
 
-ROWS_VERSION = 11  # bump when reading_parts changes what a row holds
+ROWS_VERSION = 13  # bump when reading_parts changes what a row holds (13: unequal meters on re-tracked eighths)
 TRUE_RATE = 0.08  # a candidate's tatum rate this close to the truth's eighth rate is at the true level
 PRIOR_SDS = (0.1, 0.2, 0.4, 0.8, 1.6)  # the prior sds the cross-validation chooses from (score units)
 LOG_T_SD = 1.0  # the temperature's prior: e-folds around the hand temperature (wide: it is for calibration)

@@ -40,7 +40,10 @@ The pipeline, and who does what:
    tracked pulse may be the eighth or a beat holding 2 or 3 eighths, and every (level, meter) reading
    is scored from the accents, the repetition, the measure-length-first choice above, onsets and new
    pitches where the level puts tatums, and per-meter dance-tempo priors; a softmax shares the probability
-   among the readings, best first.
+   among the readings, best first.  Meters of unequal groups (5/8, 7/8) are read on eighths tracked at
+   their own rate, not on the pulse divided (a pulse of two eighths drifts through a 2+2+3), and also with
+   the tracked pulse as their groups (eighths at 5/2 or 7/3 of it: ``group_readings``; issue 21, eleventh
+   round).
    A measure of two alike halves (4/4 or 2/4, 12/8 or 6/8) is told by ``halves_contrast``: how steadily
    its downbeat stands out from its middle (the bass played harder, the chords' change, the accent).
    The song's confidence (``SongReading``) is the probability that its reading is right, meter and tempo
@@ -1188,6 +1191,9 @@ class Reading:
     parts: dict[str, float]
     probability: float = 0.0
     downbeat_s: float = 0.0  # the reading's first downbeat (s), what `timeline fix --downbeat` takes
+    # eighths tracked at their own rate (retracked_readings), else None: the level's division of the tracked pulse
+    grid: np.ndarray | None = field(default=None, compare=False, repr=False)
+    own_rate: bool = False  # ``grid``'s rate is not the level's division of the pulse (group_readings): only it fits
 
     @property
     def bpm(self) -> float:
@@ -1374,6 +1380,67 @@ def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = No
     return sum((r.meter, r.level) == best for r in alone)
 
 
+UNEQUAL = tuple(n for n, v in METERS.items() if len(set(v[3])) > 1)  # 5/8 and 7/8, either grouping
+SAME_RATE = 0.08  # tatum rates this close are one level (bench/fit_meter_weights.py's TRUE_RATE)
+
+
+def retracked_readings(feat: Features, tatums: np.ndarray, tbpm: float, names: list[str],
+                       divided: list[Reading]) -> list[Reading]:
+    """``divided`` (the level-2 readings of ``names`` on the tracked pulse halved) with those of unequal groups
+    (UNEQUAL) read instead on eighths tracked at their own rate.
+
+    A pulse of two eighths cannot stay in step with a measure of 2+2+3: the tracker drifts through the group of
+    three, and halving its beats puts tatums between the eighths, where the accents and the repeats of a 7/8
+    are lost (a 7/8 drum groove at 320 eighths per minute read 5/8 at 0.97).  The measures were already laid on
+    re-tracked eighths once the meter was chosen (analyse_audio); here the choice itself sees them.  The
+    subdivision cue stays the tracked pulse's, as for every level-2 reading.
+    """
+    if not any(n in UNEQUAL for n in names):
+        return divided
+    fine = track_tatums(feat, 2.0 * tbpm)
+    if len(fine) < 8:
+        return divided
+    tracked = {r.meter: r for r in reading_parts(feat, fine, 2.0 * tbpm, 1, names, None)}
+    out = []
+    for r in divided:
+        if r.meter in UNEQUAL and r.meter in tracked:
+            t = tracked[r.meter]
+            t.level = 2
+            t.parts["subdivision"] = r.parts["subdivision"]
+            t.parts["subdivision_pitch"] = r.parts["subdivision_pitch"]
+            t.grid = fine
+            r = t
+        out.append(r)
+    return out
+
+
+def group_readings(feat: Features, tbpm: float, names: list[str], subdivision: dict[str, float]) -> list[Reading]:
+    """Readings of the meters of unequal groups in ``names`` with the tracked pulse as their groups: a 7/8 of
+    2+2+3 whose bass or chords mark each group is tracked at its groups' mean rate, 3 to the measure, and its
+    eighths are 7/3 of that (5/2 in 5/8), so neither halving nor thirding the pulse finds them (12 of 240
+    training songs in 7/8 had no candidate at their eighths).  The eighths are tracked at that rate; the
+    readings count as level 2 (eighths put between the tracked pulses), with its ``subdivision`` cues."""
+    out: list[Reading] = []
+    for k in sorted({METERS[n][0] for n in names if n in UNEQUAL}):
+        at = [n for n in names if n in UNEQUAL and METERS[n][0] == k]
+        rate = tbpm * k / len(METERS[at[0]][3])
+        if rate > MAX_TATUM_BPM:
+            continue
+        fine = track_tatums(feat, rate)
+        if len(fine) < 8:
+            continue
+        # the tracker follows the onsets more than the rate it is given: eighths it found at the pulse's half
+        # are retracked_readings' already, and a reading's tempo is what its eighths do
+        rate = 60.0 / float(np.median(np.diff(fine)))
+        if abs(rate / (2.0 * tbpm) - 1.0) < SAME_RATE:
+            continue
+        for r in reading_parts(feat, fine, rate, 1, at, None):
+            r.level, r.grid, r.own_rate = 2, fine, True
+            r.parts.update(subdivision)
+            out.append(r)
+    return out
+
+
 def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
                        pin: tuple[int, int] | None = None, levels: tuple[int, ...] = METRICAL_LEVELS) -> list[Reading]:
     """Every (level, meter) reading of the tracked tatums with the parts of its score, not yet scored (what the
@@ -1386,7 +1453,12 @@ def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: st
         # a measure divided into its eighths is read only as the meters of that many eighths
         at = [n for n in names if METERS[n][0] == level] if level in BAR_LEVELS else names
         if at:
-            out.extend(reading_parts(feat, tatums, tbpm, level, at, pin))
+            readings = reading_parts(feat, tatums, tbpm, level, at, pin)
+            if level == 2 and pin is None:  # a person's downbeat is a tracked tatum: the divided pulse keeps it
+                readings = retracked_readings(feat, tatums, tbpm, at, readings)
+                sub = {k: readings[0].parts[k] for k in ("subdivision", "subdivision_pitch")}
+                readings += group_readings(feat, tbpm, at, sub)
+            out.extend(readings)
     return out
 
 
@@ -1718,14 +1790,18 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
         # eighths) starts an eighth after the song's first bass note, and the measures, which prefer to start
         # at the first tatum, started there too (24 of 1,920 training songs a whole eighth off, downbeat F 0)
         grid = _back_to_first_sound(feat, grid)
-    laid = measures_of(feat, grid, best.meter, pin, steady=best.level > 1)
-    if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1:
+    if best.own_rate and best.grid is not None:  # eighths tracked at its groups' rate: no division of the pulse fits
+        laid = measures_of(feat, best.grid, best.meter, None, steady=False)
+    else:
+        laid = measures_of(feat, grid, best.meter, pin, steady=best.level > 1)
+    if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1 and not best.own_rate:
         # a measure of unequal groups (5/8, 7/8) over a pulse of two eighths: 3.5 tracked beats a measure cannot
         # stay in step. The eighths are also tracked at their own rate, and the measures that stand out more
         # are kept (the grid): on 160 training songs in 5/8 and 7/8 downbeat F 0.79 -> 0.92, against 0.88
         # always re-tracked (the rubato ones lost). Meters of equal groups keep the even division: re-tracking
         # them too took their 480 training songs from 0.970 to 0.963
-        fine = track_tatums(feat, best.tatum_bpm, engine, audio)
+        fine = best.grid if best.grid is not None and engine == "librosa" else track_tatums(feat, best.tatum_bpm,
+                                                                                             engine, audio)
         if len(fine) >= 8:
             other = measures_of(feat, fine, best.meter, None, steady=False)
             # which stands out more by the accents (the downbeat confidence, tried instead on fresh sets 2612, 2727,

@@ -352,6 +352,44 @@ def test_a_7_8_groove_over_a_pulse_of_two_eighths_keeps_its_bar_lines(tmp_path, 
         assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:4], down[:4])
 
 
+@pytest.mark.parametrize(("band", "eighths", "seed"), [("drums", 290.0, 2700), ("drums", 320.0, 2701), ("pop", 320.0, 2721)])
+def test_a_7_8_groove_is_chosen_on_its_own_eighths_not_on_the_pulse_halved(tmp_path, band, eighths, seed):
+    """The meter used to be chosen on the tracked pulse of two eighths halved, where a 2+2+3 drifts, and the
+    eighths were tracked at their own rate only once 5/8 or 7/8 had won: these three 12 s grooves read 3/4, 4/4
+    (at 0.99) and 12/8. The readings of unequal groups are now read on re-tracked eighths."""
+    require_program("fluidsynth")
+    effect = "compress" if band == "drums" else "dry"
+    sf = "timgm6mb" if band == "drums" else "fluidr3"
+    if not Path(SOUNDFONTS[sf]).is_file():
+        missing("FluidR3_GM.sf2 is not installed (Debian: fluid-soundfont-gm)")
+    song = Song(f"s{seed}", "7/8", eighths, 1.0, 0.0, band, sf, effect, 12.0, seed, "test")
+    mid, wav = render(song, tmp_path)
+    _, down, _ = truth_of(mid, song.seconds)
+    res = analyse_audio(load_audio(wav))
+    assert res.meter.startswith("7/8"), res.meter
+    assert abs(2.0 * res.reading.bpm / eighths - 1.0) < 0.06, res.reading.text  # quarter notes: two eighths
+    assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (res.downbeats_s[:4], down[:4])
+
+
+def test_no_two_candidate_readings_are_one_meter_at_one_rate(tmp_path):
+    """Eighths tracked at a 7/8's group rate (7/3 of the pulse) often come back at the pulse's half, the eighths
+    the level-2 reading already has: kept, the one reading counted twice in the softmax, and its text gave the
+    rate asked for (340 eighths per minute) instead of the 292 its eighths played at."""
+    require_program("fluidsynth")
+    song = Song("s2700", "7/8", 290.0, 1.0, 0.0, "drums", "timgm6mb", "compress", 12.0, 2700, "test")
+    _, wav = render(song, tmp_path)
+    audio = load_audio(wav)
+    feat = features(audio)
+    tatums, tbpm, _ = tracked_pulse(audio, feat)
+    cands = candidate_readings(feat, tatums, tbpm, None, None, reading_levels(tbpm))
+    for a in cands:
+        if a.grid is not None:  # a reading on tracked eighths says their rate
+            assert abs(60.0 / np.median(np.diff(a.grid)) / a.tatum_bpm - 1.0) < 0.02, a.text()
+        for b in cands:
+            if a is not b and a.meter == b.meter:
+                assert abs(a.tatum_bpm / b.tatum_bpm - 1.0) >= 0.08, (a.text(), b.text())
+
+
 @pytest.mark.parametrize("band", ["nodrums", "piano"])
 def test_a_fast_jig_without_drums_starts_its_measures_on_the_first_bass_note(tmp_path, band):
     """6/8 at 110-125 dotted quarters with the chords on the second and third eighths: the beat is tracked on
