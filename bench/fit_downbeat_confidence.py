@@ -8,7 +8,9 @@ rehearse.music.trees) on the evidence rehearse.music.downbeat_confidence gathers
 
 Fitted on the meter model's training songs (bench/fit_meter_model.py's TRAIN_SEEDS: 1,920 songs), each also once
 with a beat cut out mid-song (``spliced``: real songs change measure length, the generator's never do, and the
-analysis lays one meter over the whole song), weighted SPLICE_WEIGHT, and 128 click tracks (CLICK_*); nothing here
+analysis lays one meter over the whole song), weighted SPLICE_WEIGHT, once laid a whole beat off (``offbeat``: the
+meter and a downbeat a beat late pinned, as the analysis alone now and then lays a song), weighted OFFBEAT_WEIGHT,
+and 128 click tracks (CLICK_*); nothing here
 fits on the tuning, held-out or fresh sets.  ``--score`` reports, on any of bench/meter_corpus.py's sets, the
 per-measure log-loss, AUC and calibration, and how the grid warning sorts the songs: those with more than a
 quarter of their downbeats wrong should be warned, the rest not.
@@ -43,8 +45,9 @@ from rehearse.music.downbeat_confidence import FEATURES, downbeat_probability  #
 from rehearse.music.trees import TreeEnsemble, ensemble_to_dict  # noqa: E402
 
 CACHE = Path("/tmp/rehearse-meter-corpus")
-ROWS_VERSION = 1  # bump when the evidence changes: cached rows of another version are recomputed
+ROWS_VERSION = 2  # bump when the evidence or the readings change: cached rows of another version are recomputed (2: unequal meters read on re-tracked eighths)
 SPLICE_VERSION = 2  # bump when spliced() changes (2: the last beat of a measure, not the one nearest the middle)
+OFFBEAT_VERSION = 1  # bump when offbeat_pin() changes
 WINDOW_S = 0.07  # a downbeat this close to a true one is right (mir_eval's F-measure window)
 WRONG_SHARE = 0.25  # a song with more of its downbeats wrong than this should be warned
 # boosted trees, as the meter model (bench/fit_meter_model.py); a linear model on the same evidence, with the click
@@ -57,6 +60,11 @@ PARAMS = {"max_iter": 300, "learning_rate": 0.05, "max_leaf_nodes": 15, "l2_regu
 # 192 of 496 spliced songs with over a quarter of their downbeats wrong and warns 0 of 491 right plain songs;
 # 0.1: 376 and 3; 0.25: 398 and 6; 0.5: 411 and 13; 1: 425 and 22
 SPLICE_WEIGHT = 0.25
+# the copies laid a beat off (offbeat_pin): the analysis lays a whole song off now and then (8 of 1,582 steady
+# training songs with their meter right), too rarely for the trees to learn what that looks like; refitted on the
+# eleventh round's readings without them, the trees put measures whose accents and chords both sit a beat away at
+# 0.94 (test_downbeat_confidence). Weighted as rare
+OFFBEAT_WEIGHT = 0.1
 CLICK_WEIGHT = 4.0  # 128 click tracks beside 3,840 songs: each counts as 4 songs, so clicks are 1 in 8 of the fit
 
 
@@ -76,25 +84,40 @@ def spliced(audio: Audio, pulse: np.ndarray, down: np.ndarray) -> tuple[Audio, n
     return cut, np.concatenate([down[down < t0 - 1e-6], down[down >= t1 - 1e-6] - (t1 - t0)])
 
 
-def _version(splice: bool) -> int | str:
-    return f"{ROWS_VERSION}s{SPLICE_VERSION}" if splice else ROWS_VERSION
+def offbeat_pin(pulse: np.ndarray, down: np.ndarray) -> float:
+    """The beat after the true downbeat nearest the middle of the song (s): pinned as a downbeat, with the meter
+    pinned too, the analysis lays every measure a beat off, as it now and then does alone."""
+    d = float(down[np.argmin(np.abs(down - down[len(down) // 2]))])
+    return float(pulse[np.searchsorted(pulse, d + 1e-6)])
 
 
-def song_row(song: Song, folder: Path, splice: bool = False) -> dict:
-    """One song's per-measure evidence and labels (our downbeat within WINDOW_S of a true one); ``splice``:
-    with a beat cut out mid-song (:func:`spliced`)."""
+COPIES = ("", "spliced", "offbeat")  # a song as rendered; with a beat cut out (spliced); laid a beat off (offbeat_pin)
+
+
+def _version(copy: str) -> int | str:
+    return {"": ROWS_VERSION, "spliced": f"{ROWS_VERSION}s{SPLICE_VERSION}",
+            "offbeat": f"{ROWS_VERSION}o{OFFBEAT_VERSION}"}[copy]
+
+
+def song_row(song: Song, folder: Path, copy: str = "") -> dict:
+    """One song's per-measure evidence and labels (our downbeat within WINDOW_S of a true one); ``copy``: as
+    rendered (""), with a beat cut out mid-song ("spliced", :func:`spliced`), or laid a beat off ("offbeat")."""
     mid, wav = render(song, folder)
     pulse, down, meter = truth_of(mid, song.seconds)
-    name = song.name + ("_spliced" if splice else "")
+    name = song.name + (f"_{copy}" if copy else "")
     audio = load_audio(wav)
-    if splice:
+    pin = None
+    if copy == "spliced":
         audio, down = spliced(audio, pulse, down)
-    return _row(name, song.key, _version(splice), audio, down, meter, song.rubato)
+    elif copy == "offbeat":
+        pin = (meter, offbeat_pin(pulse, down))
+    return _row(name, song.key, _version(copy), audio, down, meter, song.rubato, pin)
 
 
-def _row(name: str, key: str, version: int | str, audio: Audio, down: np.ndarray, meter: str, rubato: float) -> dict:
+def _row(name: str, key: str, version: int | str, audio: Audio, down: np.ndarray, meter: str, rubato: float,
+         pin: tuple[str, float] | None = None) -> dict:
     try:
-        res = beats.analyse_audio(audio)
+        res = beats.analyse_audio(audio) if pin is None else beats.analyse_audio(audio, pin[0], downbeat_s=pin[1])
     except beats.BeatError as err:
         return {"name": name, "key": key, "version": version, "error": str(err)}
     ev = res.measure_evidence
@@ -145,16 +168,16 @@ def click_row(args: tuple[str, float, float, bool]) -> dict:
     if splice:
         audio, down = spliced(audio, pulse, down)
         name += "_spliced"
-    return _row(name, name, _version(splice), audio, down, meter, 0.0)
+    return _row(name, name, _version("spliced" if splice else ""), audio, down, meter, 0.0)
 
 
-def load_rows(songs: list[Song], folder: Path, jobs: int, cached: bool = True, splice: bool = False) -> list[dict]:
+def load_rows(songs: list[Song], folder: Path, jobs: int, cached: bool = True, copy: str = "") -> list[dict]:
     """Every song's row, from ``folder``/downbeat_rows where its key and ROWS_VERSION match (``cached``), else
     analysed.  (What a row holds besides the evidence and the labels, the installed model's confidence and
     warnings, is stale once the model is refitted: scoring analyses afresh.)"""
-    rows, took = cached_rows(songs, folder / "downbeat_rows", _version(splice),
-                             functools.partial(song_row, folder=folder, splice=splice), jobs, cached,
-                             "_spliced" if splice else "")
+    rows, took = cached_rows(songs, folder / "downbeat_rows", _version(copy),
+                             functools.partial(song_row, folder=folder, copy=copy), jobs, cached,
+                             f"_{copy}" if copy else "")
     print(f"  {took}", flush=True)
     return [rows[s.name] for s in songs if "error" not in rows[s.name]]
 
@@ -168,8 +191,10 @@ def matrices(rows: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def song_weights(rows: list[dict], g: np.ndarray) -> np.ndarray:
-    """Per measure: SPLICE_WEIGHT for a spliced copy's, 1 for a plain song's, each x CLICK_WEIGHT for a click's."""
-    return np.array([(SPLICE_WEIGHT if r["name"].endswith("_spliced") else 1.0)
+    """Per measure: SPLICE_WEIGHT for a spliced copy's, OFFBEAT_WEIGHT for one laid a beat off, 1 for a plain
+    song's, each x CLICK_WEIGHT for a click's."""
+    return np.array([(SPLICE_WEIGHT if r["name"].endswith("_spliced") else
+                      OFFBEAT_WEIGHT if r["name"].endswith("_offbeat") else 1.0)
                      * (CLICK_WEIGHT if r["name"].startswith("click_") else 1.0) for r in rows])[g]
 
 
@@ -257,7 +282,7 @@ def main() -> int:
             songs, folder = [s for s in corpus() if s.split == "heldout"], args.cache
         else:  # a fresh set other than 2612 has its own --cache (bench/meter_corpus.py: the names are the same)
             songs, folder = fresh_corpus(args.fresh_seed, sixteenths=args.sixteenths), args.cache
-        rows = load_rows(songs, folder, args.jobs, cached=False, splice=args.splice)
+        rows = load_rows(songs, folder, args.jobs, cached=False, copy="spliced" if args.splice else "")
         _, y, _ = matrices(rows)
         p = np.concatenate([np.asarray(r["confidence"], dtype=float) for r in rows])
         report(rows, p, y, f"{args.set}" + (f" {args.fresh_seed}" if args.set == "fresh" else "")
@@ -266,17 +291,19 @@ def main() -> int:
     t0 = time.perf_counter()
     rows = []
     for seed in TRAIN_SEEDS:
-        for splice in (False, True):
-            rows += load_rows(train_corpus(seed), folder_of(args.cache, seed), args.jobs, splice=splice)
+        for copy in COPIES:
+            rows += load_rows(train_corpus(seed), folder_of(args.cache, seed), args.jobs, copy=copy)
     clicks = [(m, b, n, sp) for m in CLICK_METERS for b in CLICK_BPMS for n in CLICK_NOISE for sp in (False, True)]
     rows += analysed(click_row, clicks, args.jobs, "click tracks")
     x, y, g = matrices(rows)
     w = song_weights(rows, g)
     cv = cross_validated(x, y, g, w)
     spliced_song = np.array([r["name"].endswith("_spliced") for r in rows])[g]
+    offbeat = np.array([r["name"].endswith("_offbeat") for r in rows])[g]
     click = np.array([r["name"].startswith("click_") for r in rows])[g]
-    plain = ~spliced_song & ~click
-    for what, sel in (("plain", plain), ("spliced", spliced_song & ~click), ("click tracks, plain and spliced", click)):
+    plain = ~spliced_song & ~offbeat & ~click
+    for what, sel in (("plain", plain), ("spliced", spliced_song & ~click), ("laid a beat off", offbeat),
+                      ("click tracks, plain and spliced", click)):
         print(f"training songs, {what}, 5-fold cross-validated: {len(np.unique(g[sel]))} songs, {int(sel.sum())} "
               f"measures, {int((~y[sel]).sum())} downbeats wrong; log-loss {log_loss(cv[sel], y[sel]):.4f}, "
               f"AUC {auc(cv[sel], y[sel]):.3f}")
@@ -289,7 +316,7 @@ def main() -> int:
         data = ensemble_to_dict(model) | {"fitted": dt.date.today().isoformat(),
                   "training_set": {"corpus": "bench/meter_corpus.py --set train", "seeds": list(TRAIN_SEEDS),
                                    "songs": len(rows), "measures": int(len(y))},
-                  "spliced_weight": SPLICE_WEIGHT, "click_weight": CLICK_WEIGHT,
+                  "spliced_weight": SPLICE_WEIGHT, "offbeat_weight": OFFBEAT_WEIGHT, "click_weight": CLICK_WEIGHT,
                   "cross_validated": {"plain": {"log_loss": round(log_loss(cv[plain], y[plain]), 4),
                                                 "auc": round(auc(cv[plain], y[plain]), 4)},
                                       "spliced": {"log_loss": round(log_loss(cv[spliced_song], y[spliced_song]), 4),

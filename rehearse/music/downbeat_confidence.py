@@ -10,9 +10,9 @@ measures of x/4 share one phase).  Where the phases around a measure say another
 margin turns negative; its size counts apart (``*_against``): that is how a slipped stretch shows.
 
 Boosted trees map the evidence to the probability (a linear model could not: a click track's downbeat sounds a
-higher tone and no chord changes, so the chords' cue reads it otherwise than a song's); bench/fit_downbeat_confidence.py
-fits them on training songs, copies of them with a beat cut out and click tracks, and the held-out and fresh
-sets score them.  Pure functions on arrays: the fitted file is read by
+higher tone and no chord changes, so the chords' cue reads it otherwise than a song's);
+bench/fit_downbeat_confidence.py fits them on training songs, copies of them with a beat cut out or laid a whole
+beat off, and click tracks; the held-out and fresh sets score them.  Pure functions on arrays: the fitted file is read by
 :mod:`rehearse.music.beats`.
 """
 
