@@ -1191,7 +1191,8 @@ class Reading:
     parts: dict[str, float]
     probability: float = 0.0
     downbeat_s: float = 0.0  # the reading's first downbeat (s), what `timeline fix --downbeat` takes
-    # eighths tracked at their own rate (retracked_readings), else None: the level's division of the tracked pulse
+    # eighths tracked at their own rate (retracked_readings, group_readings), else None: the level's division of the
+    # tracked pulse
     grid: np.ndarray | None = field(default=None, compare=False, repr=False)
     own_rate: bool = False  # ``grid``'s rate is not the level's division of the pulse (group_readings): only it fits
 
@@ -1391,7 +1392,7 @@ def retracked_readings(feat: Features, tatums: np.ndarray, tbpm: float, names: l
 
     A pulse of two eighths cannot stay in step with a measure of 2+2+3: the tracker drifts through the group of
     three, and halving its beats puts tatums between the eighths, where the accents and the repeats of a 7/8
-    are lost (a 7/8 drum groove at 320 eighths per minute read 5/8 at 0.97).  The measures were already laid on
+    are lost (a 7/8 drum groove at 320 eighths per minute read 5/8, downbeat F 0.20).  The measures were already laid on
     re-tracked eighths once the meter was chosen (analyse_audio); here the choice itself sees them.  The
     subdivision cue stays the tracked pulse's, as for every level-2 reading.
     """
