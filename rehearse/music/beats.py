@@ -1373,12 +1373,12 @@ def pair_partner(best: Reading, readings: list[Reading]) -> Reading | None:
 
 
 def cue_agreement(readings: list[Reading], weights: dict[str, float] | None = None) -> int:
-    """How many of the single cues (CUES) read what all of them together read (0..3)."""
+    """How many of the single cues (CUES) read what all of them together read (0..3): the same reading, so the
+    same meter, level and rate (two readings of 7/8 at level 2 may differ in rate: group_readings)."""
     if not readings:
         return 0
-    best = (readings[0].meter, readings[0].level)
     alone = [max(readings, key=lambda r: _weighted(r, w, weights)) for w in CUES.values()]
-    return sum((r.meter, r.level) == best for r in alone)
+    return sum(r is readings[0] for r in alone)
 
 
 UNEQUAL = tuple(n for n, v in METERS.items() if len(set(v[3])) > 1)  # 5/8 and 7/8, either grouping

@@ -25,6 +25,7 @@ from rehearse.music.beats import (
     analyse_audio,
     analyse_file,
     candidate_readings,
+    cue_agreement,
     features,
     reading_levels,
     score_readings,
@@ -388,6 +389,16 @@ def test_no_two_candidate_readings_are_one_meter_at_one_rate(tmp_path):
         for b in cands:
             if a is not b and a.meter == b.meter:
                 assert abs(a.tatum_bpm / b.tatum_bpm - 1.0) >= 0.08, (a.text(), b.text())
+
+
+def test_a_single_cue_agrees_only_with_the_reading_itself_not_one_of_its_meter_and_level_at_another_rate():
+    """Two readings of 7/8 at level 2 (the pulse halved and its groups' 7/3) differ in tempo; a cue whose best is
+    the other one reads another tempo, and the song's confidence takes agreement as evidence."""
+    weights = {"accent": 1.0, "repeat": 1.0, "hierarchy": 1.0}
+    weak = Reading("7/8", 2, 320.0, 0, 0.0, {"accent": 0.1, "repeat": 0.1, "hierarchy": 0.0})
+    strong = Reading("7/8", 2, 280.0, 0, 0.0, {"accent": 2.0, "repeat": 2.0, "hierarchy": 1.0})
+    assert cue_agreement([weak, strong], weights) == 0
+    assert cue_agreement([strong, weak], weights) == 3
 
 
 @pytest.mark.parametrize("band", ["nodrums", "piano"])
