@@ -45,7 +45,9 @@ from rehearse.music.downbeat_confidence import FEATURES, downbeat_probability  #
 from rehearse.music.trees import TreeEnsemble, ensemble_to_dict  # noqa: E402
 
 CACHE = Path("/tmp/rehearse-meter-corpus")
-ROWS_VERSION = 2  # bump when the evidence or the readings change: cached rows of another version are recomputed (2: unequal meters read on re-tracked eighths)
+# bump when the evidence or the readings change: cached rows of another version are recomputed (2: unequal meters
+# read on re-tracked eighths)
+ROWS_VERSION = 2
 SPLICE_VERSION = 2  # bump when spliced() changes (2: the last beat of a measure, not the one nearest the middle)
 OFFBEAT_VERSION = 1  # bump when offbeat_pin() changes
 WINDOW_S = 0.07  # a downbeat this close to a true one is right (mir_eval's F-measure window)
@@ -87,8 +89,7 @@ def spliced(audio: Audio, pulse: np.ndarray, down: np.ndarray) -> tuple[Audio, n
 def offbeat_pin(pulse: np.ndarray, down: np.ndarray) -> float:
     """The beat after the true downbeat nearest the middle of the song (s): pinned as a downbeat, with the meter
     pinned too, the analysis lays every measure a beat off, as it now and then does alone."""
-    d = float(down[np.argmin(np.abs(down - down[len(down) // 2]))])
-    return float(pulse[np.searchsorted(pulse, d + 1e-6)])
+    return float(pulse[np.searchsorted(pulse, down[len(down) // 2] + 1e-6)])
 
 
 COPIES = ("", "spliced", "offbeat")  # a song as rendered; with a beat cut out (spliced); laid a beat off (offbeat_pin)

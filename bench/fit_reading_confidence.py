@@ -64,7 +64,9 @@ from rehearse.music.reading_confidence import FEATURES, reading_probability  # n
 from rehearse.music.trees import TreeEnsemble, ensemble_to_dict  # noqa: E402
 
 CACHE = Path("/tmp/rehearse-meter-corpus")
-ROWS_VERSION = 5  # bump when the evidence or the readings change: cached rows of another version are recomputed (5: unequal meters read on re-tracked eighths; cues agree on one reading, not one meter and level)
+# bump when the evidence or the readings change: cached rows of another version are recomputed (5: unequal meters
+# read on re-tracked eighths; cues agree on one reading, not on one meter and level)
+ROWS_VERSION = 5
 # few songs (1,022, 125 wrong): shallow trees, many songs per leaf.  Over 5-fold CV, 300 rounds, 4 or 15 leaves,
 # 40 songs a leaf or an L2 of 5 all came within 0.01 of this log-loss and 0.007 of its AUC
 PARAMS = {"max_iter": 150, "learning_rate": 0.05, "max_leaf_nodes": 7, "l2_regularization": 1.0,

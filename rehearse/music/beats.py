@@ -1194,7 +1194,6 @@ class Reading:
     # eighths tracked at their own rate (retracked_readings, group_readings), else None: the level's division of the
     # tracked pulse
     grid: np.ndarray | None = field(default=None, compare=False, repr=False)
-    own_rate: bool = False  # ``grid``'s rate is not the level's division of the pulse (group_readings): only it fits
 
     @property
     def bpm(self) -> float:
@@ -1385,42 +1384,44 @@ UNEQUAL = tuple(n for n, v in METERS.items() if len(set(v[3])) > 1)  # 5/8 and 7
 SAME_RATE = 0.08  # tatum rates this close are one level (bench/fit_meter_weights.py's TRUE_RATE)
 
 
-def retracked_readings(feat: Features, tatums: np.ndarray, tbpm: float, names: list[str],
-                       divided: list[Reading]) -> list[Reading]:
+def _on_own_eighths(feat: Features, fine: np.ndarray, rate: float, names: list[str],
+                    subdivision: dict[str, float]) -> list[Reading]:
+    """Readings of ``names`` on eighths ``fine`` tracked at ``rate`` per minute, counted as level 2 (eighths put
+    between the tracked pulses), with that level's ``subdivision`` cues (they are the tracked pulse's)."""
+    out = reading_parts(feat, fine, rate, 1, names, None)
+    for r in out:
+        r.level, r.grid = 2, fine
+        r.parts.update(subdivision)
+    return out
+
+
+def retracked_readings(feat: Features, tbpm: float, names: list[str], divided: list[Reading],
+                       subdivision: dict[str, float]) -> list[Reading]:
     """``divided`` (the level-2 readings of ``names`` on the tracked pulse halved) with those of unequal groups
     (UNEQUAL) read instead on eighths tracked at their own rate.
 
     A pulse of two eighths cannot stay in step with a measure of 2+2+3: the tracker drifts through the group of
     three, and halving its beats puts tatums between the eighths, where the accents and the repeats of a 7/8
-    are lost (a 7/8 drum groove at 320 eighths per minute read 5/8, downbeat F 0.20).  The measures were already laid on
-    re-tracked eighths once the meter was chosen (analyse_audio); here the choice itself sees them.  The
-    subdivision cue stays the tracked pulse's, as for every level-2 reading.
+    are lost (a 7/8 drum groove at 320 eighths per minute read 5/8, downbeat F 0.20).  The measures were already
+    laid on re-tracked eighths once the meter was chosen (analyse_audio); here the choice itself sees them.
+    Every meter of ``names`` is read on them, as on the divided pulse: the measure-length-first cue (``hierarchy``)
+    compares them all.
     """
     if not any(n in UNEQUAL for n in names):
         return divided
     fine = track_tatums(feat, 2.0 * tbpm)
     if len(fine) < 8:
         return divided
-    tracked = {r.meter: r for r in reading_parts(feat, fine, 2.0 * tbpm, 1, names, None)}
-    out = []
-    for r in divided:
-        if r.meter in UNEQUAL and r.meter in tracked:
-            t = tracked[r.meter]
-            t.level = 2
-            t.parts["subdivision"] = r.parts["subdivision"]
-            t.parts["subdivision_pitch"] = r.parts["subdivision_pitch"]
-            t.grid = fine
-            r = t
-        out.append(r)
-    return out
+    tracked = {r.meter: r for r in _on_own_eighths(feat, fine, 2.0 * tbpm, names, subdivision)}
+    return [tracked[r.meter] if r.meter in UNEQUAL else r for r in divided]
 
 
 def group_readings(feat: Features, tbpm: float, names: list[str], subdivision: dict[str, float]) -> list[Reading]:
     """Readings of the meters of unequal groups in ``names`` with the tracked pulse as their groups: a 7/8 of
     2+2+3 whose bass or chords mark each group is tracked at its groups' mean rate, 3 to the measure, and its
-    eighths are 7/3 of that (5/2 in 5/8), so neither halving nor thirding the pulse finds them (12 of 240
-    training songs in 7/8 had no candidate at their eighths).  The eighths are tracked at that rate; the
-    readings count as level 2 (eighths put between the tracked pulses), with its ``subdivision`` cues."""
+    eighths are 7/3 of that (5/2 in 5/8), so neither halving nor thirding the pulse finds them (7 of 240
+    training songs in 7/8 had no candidate at their eighths, and 5 more no steady pulse).  The eighths are
+    tracked at that rate (see :func:`_on_own_eighths`)."""
     out: list[Reading] = []
     for k in sorted({METERS[n][0] for n in names if n in UNEQUAL}):
         at = [n for n in names if n in UNEQUAL and METERS[n][0] == k]
@@ -1433,13 +1434,15 @@ def group_readings(feat: Features, tbpm: float, names: list[str], subdivision: d
         # the tracker follows the onsets more than the rate it is given: eighths it found at the pulse's half
         # are retracked_readings' already, and a reading's tempo is what its eighths do
         rate = 60.0 / float(np.median(np.diff(fine)))
-        if abs(rate / (2.0 * tbpm) - 1.0) < SAME_RATE:
+        if not own_rate(rate, tbpm, 2):
             continue
-        for r in reading_parts(feat, fine, rate, 1, at, None):
-            r.level, r.grid, r.own_rate = 2, fine, True
-            r.parts.update(subdivision)
-            out.append(r)
+        out.extend(_on_own_eighths(feat, fine, rate, at, subdivision))
     return out
+
+
+def own_rate(rate: float, tbpm: float, level: int) -> bool:
+    """Whether tatums at ``rate`` per minute are not the tracked pulse (``tbpm``) divided by ``level``."""
+    return abs(rate / (level * tbpm) - 1.0) >= SAME_RATE
 
 
 def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: str | None = None,
@@ -1456,9 +1459,8 @@ def candidate_readings(feat: Features, tatums: np.ndarray, tbpm: float, only: st
         if at:
             readings = reading_parts(feat, tatums, tbpm, level, at, pin)
             if level == 2 and pin is None:  # a person's downbeat is a tracked tatum: the divided pulse keeps it
-                readings = retracked_readings(feat, tatums, tbpm, at, readings)
                 sub = {k: readings[0].parts[k] for k in ("subdivision", "subdivision_pitch")}
-                readings += group_readings(feat, tbpm, at, sub)
+                readings = retracked_readings(feat, tbpm, at, readings, sub) + group_readings(feat, tbpm, at, sub)
             out.extend(readings)
     return out
 
@@ -1785,17 +1787,19 @@ def analyse_audio(audio: Audio, meter: str | None = None, bpm: float | None = No
     best = readings[0]
     if best.level > 1:
         pin = (pin[0] * best.level, pin[1]) if pin is not None else None
-    grid = subdivide(tatums, best.level)
-    if best.level > 1 and pin is None:
-        # the eighths before the first tracked beat: a beat tracked on the chords (a jig's second and third
-        # eighths) starts an eighth after the song's first bass note, and the measures, which prefer to start
-        # at the first tatum, started there too (24 of 1,920 training songs a whole eighth off, downbeat F 0)
-        grid = _back_to_first_sound(feat, grid)
-    if best.own_rate and best.grid is not None:  # eighths tracked at its groups' rate: no division of the pulse fits
-        laid = measures_of(feat, best.grid, best.meter, None, steady=False)
+    # eighths tracked at the groups' rate (group_readings): no division of the pulse fits them
+    groups = best.grid if best.grid is not None and own_rate(best.tatum_bpm, tbpm, best.level) else None
+    if groups is not None:
+        laid = measures_of(feat, groups, best.meter, None, steady=False)
     else:
+        grid = subdivide(tatums, best.level)
+        if best.level > 1 and pin is None:
+            # the eighths before the first tracked beat: a beat tracked on the chords (a jig's second and third
+            # eighths) starts an eighth after the song's first bass note, and the measures, which prefer to start
+            # at the first tatum, started there too (24 of 1,920 training songs a whole eighth off, downbeat F 0)
+            grid = _back_to_first_sound(feat, grid)
         laid = measures_of(feat, grid, best.meter, pin, steady=best.level > 1)
-    if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1 and not best.own_rate:
+    if best.level > 1 and pin is None and len(set(METERS[best.meter][3])) > 1 and groups is None:
         # a measure of unequal groups (5/8, 7/8) over a pulse of two eighths: 3.5 tracked beats a measure cannot
         # stay in step. The eighths are also tracked at their own rate, and the measures that stand out more
         # are kept (the grid): on 160 training songs in 5/8 and 7/8 downbeat F 0.79 -> 0.92, against 0.88

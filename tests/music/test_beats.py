@@ -353,14 +353,14 @@ def test_a_7_8_groove_over_a_pulse_of_two_eighths_keeps_its_bar_lines(tmp_path, 
         assert f70(down, res.downbeats_s[res.downbeats_s < song.seconds]) >= 0.9, (eighths, res.downbeats_s[:4], down[:4])
 
 
-@pytest.mark.parametrize(("band", "eighths", "seed"), [("drums", 290.0, 2700), ("drums", 320.0, 2701), ("pop", 320.0, 2721)])
-def test_a_7_8_groove_is_chosen_on_its_own_eighths_not_on_the_pulse_halved(tmp_path, band, eighths, seed):
+@pytest.mark.parametrize(("band", "eighths", "seed", "sf", "effect"), [("drums", 290.0, 2700, "timgm6mb", "compress"),
+                                                                     ("drums", 320.0, 2701, "timgm6mb", "compress"),
+                                                                     ("pop", 320.0, 2721, "fluidr3", "dry")])
+def test_a_7_8_groove_is_chosen_on_its_own_eighths_not_on_the_pulse_halved(tmp_path, band, eighths, seed, sf, effect):
     """The meter used to be chosen on the tracked pulse of two eighths halved, where a 2+2+3 drifts, and the
     eighths were tracked at their own rate only once 5/8 or 7/8 had won: these three 12 s grooves read 3/4, 4/4
     (at 0.99) and 12/8. The readings of unequal groups are now read on re-tracked eighths."""
     require_program("fluidsynth")
-    effect = "compress" if band == "drums" else "dry"
-    sf = "timgm6mb" if band == "drums" else "fluidr3"
     if not Path(SOUNDFONTS[sf]).is_file():
         missing("FluidR3_GM.sf2 is not installed (Debian: fluid-soundfont-gm)")
     song = Song(f"s{seed}", "7/8", eighths, 1.0, 0.0, band, sf, effect, 12.0, seed, "test")
